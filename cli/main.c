@@ -1,0 +1,27 @@
+#include <stdio.h>
+#include <string.h>
+
+#include "render_cmd.h"
+
+static void usage(FILE *f)
+{
+    fprintf(f, "usage: metrofarm render SCENE [--algo pt|bdpt] [--spp N] [-o out.exr] [options]\n"
+               "       metrofarm render --help\n");
+}
+
+int main(int argc, char **argv)
+{
+    if (argc < 2) {
+        usage(stderr);
+        return MF_EXIT_USAGE;
+    }
+    if (strcmp(argv[1], "render") == 0)
+        return mf_render_cmd_main(argc - 1, argv + 1);
+    if (strcmp(argv[1], "--help") == 0 || strcmp(argv[1], "-h") == 0) {
+        usage(stdout);
+        return MF_EXIT_OK;
+    }
+    fprintf(stderr, "metrofarm: unknown command '%s'\n", argv[1]);
+    usage(stderr);
+    return MF_EXIT_USAGE;
+}

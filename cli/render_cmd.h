@@ -1,0 +1,16 @@
+/* `metrofarm render`: one scene, one process, all cores. */
+#ifndef MF_CLI_RENDER_CMD_H
+#define MF_CLI_RENDER_CMD_H
+
+/* Exit codes of the metrofarm command. */
+enum {
+    MF_EXIT_OK = 0,
+    MF_EXIT_FAILURE = 1, /* the render or an output file failed */
+    MF_EXIT_USAGE = 2,   /* bad flags */
+    MF_EXIT_SCENE = 3,   /* the scene could not be loaded */
+};
+
+/* argv[0] is "render". Returns an exit code. */
+int mf_render_cmd_main(int argc, char **argv);
+
+#endif

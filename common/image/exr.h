@@ -1,0 +1,27 @@
+/* OpenEXR files through OpenEXR's C API (the only module that uses it).
+ *
+ * Images are interleaved float RGB, row-major from the top-left corner. */
+#ifndef MF_IMAGE_EXR_H
+#define MF_IMAGE_EXR_H
+
+#include <stddef.h>
+
+/* One RGB layer. An empty name gives channels R, G, B; "stderr" gives
+ * stderr.R, stderr.G, stderr.B. rgb is borrowed for the call. */
+struct mf_exr_layer {
+    const char *name;
+    const float *rgb;
+};
+
+/* Writes float32 channels, ZIP-compressed, to a temporary file next to path
+ * and renames it into place, so readers never see half a file. */
+int mf_exr_write(const char *path, int width, int height, const struct mf_exr_layer *layers,
+                 int layer_count);
+
+/* Reads layer `name` ("" for R, G, B) of a scanline EXR of any pixel type
+ * as float RGB. *rgb is malloc'ed and owned by the caller. On failure,
+ * writes a reason to err. */
+int mf_exr_read(const char *path, const char *name, int *width, int *height, float **rgb,
+                char *err, size_t err_size);
+
+#endif

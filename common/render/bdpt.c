@@ -1,0 +1,531 @@
+#include "render/bdpt.h"
+
+#include <stdlib.h>
+#include <string.h>
+
+#include "base/error.h"
+#include "render/bsdf.h"
+#include "render/light.h"
+#include "render/ray.h"
+
+enum vertex_type { V_CAMERA, V_LIGHT, V_SURFACE };
+
+/* One subpath vertex. pdf_fwd is the area density of this vertex as its
+ * subpath sampled it; pdf_rev is the area density with which the other
+ * direction would have (filled in by the next vertex, or at connection). */
+struct vertex {
+    enum vertex_type type;
+    int delta;
+    struct mf_v3 p, n; /* n is zero off surfaces (pinhole, point light) */
+    float err;
+    struct mf_v3 wo; /* surfaces: unit direction towards the previous vertex */
+    struct mf_rgb beta;
+    float pdf_fwd, pdf_rev;
+    uint32_t material;
+    int32_t light; /* V_LIGHT: the light; V_SURFACE: the emitter hit, or -1 */
+};
+
+struct mf_bdpt {
+    struct mf_bdpt_options opt;
+    struct vertex *camera, *light;
+    int max_camera, max_light;
+};
+
+int mf_bdpt_create(struct mf_bdpt **out, const struct mf_bdpt_options *opt)
+{
+    if (opt->max_depth < 0)
+        return MF_EINVAL;
+    struct mf_bdpt *b = calloc(1, sizeof(*b));
+    if (b == NULL)
+        return MF_ENOMEM;
+    b->opt = *opt;
+    b->max_camera = opt->max_depth + 2;
+    b->max_light = opt->max_depth + 1;
+    b->camera = calloc((size_t)b->max_camera, sizeof(struct vertex));
+    b->light = calloc((size_t)b->max_light, sizeof(struct vertex));
+    if (b->camera == NULL || b->light == NULL) {
+        mf_bdpt_destroy(b);
+        return MF_ENOMEM;
+    }
+    *out = b;
+    return 0;
+}
+
+void mf_bdpt_destroy(struct mf_bdpt *b)
+{
+    if (b == NULL)
+        return;
+    free(b->camera);
+    free(b->light);
+    free(b);
+}
+
+static int on_surface(const struct vertex *v)
+{
+    return v->n.x != 0.0f || v->n.y != 0.0f || v->n.z != 0.0f;
+}
+
+static int is_delta_light(const struct mf_scene *s, const struct vertex *v)
+{
+    return v->type == V_LIGHT && mf_light_is_delta(&s->lights[v->light]);
+}
+
+static int connectible(const struct vertex *v)
+{
+    return v->type != V_SURFACE || !v->delta;
+}
+
+/* Solid angle to area density at `to`. */
+static float convert_density(float pdf, const struct vertex *from, const struct vertex *to)
+{
+    struct mf_v3 d = mf_v3_sub(to->p, from->p);
+    float dist2 = mf_v3_length_sq(d);
+    if (dist2 == 0.0f)
+        return 0.0f;
+    if (on_surface(to))
+        pdf *= fabsf(mf_v3_dot(to->n, d)) / sqrtf(dist2);
+    return pdf / dist2;
+}
+
+/* The BSDF at surface vertex v from its wo towards `next`. */
+static struct mf_rgb vertex_f(const struct mf_scene *s, const struct vertex *v,
+                              const struct vertex *next, enum mf_transport mode)
+{
+    struct mf_v3 w = mf_v3_normalize(mf_v3_sub(next->p, v->p));
+    struct mf_frame fr = mf_frame_from_normal(v->n);
+    return mf_bsdf_eval(&s->materials[v->material], mf_frame_to_local(&fr, v->wo),
+                        mf_frame_to_local(&fr, w), mode);
+}
+
+/* Area density at `next` of light vertex v emitting towards it. */
+static float pdf_light(const struct mf_scene *s, const struct vertex *v, const struct vertex *next)
+{
+    struct mf_v3 d = mf_v3_sub(next->p, v->p);
+    float dist2 = mf_v3_length_sq(d);
+    if (dist2 == 0.0f)
+        return 0.0f;
+    struct mf_v3 w = mf_v3_scale(d, 1.0f / sqrtf(dist2));
+    float pdf = mf_light_pdf_dir(&s->lights[v->light], v->n, w) / dist2;
+    if (on_surface(next))
+        pdf *= fabsf(mf_v3_dot(next->n, w));
+    return pdf;
+}
+
+/* Density of choosing v's point as a light subpath origin. */
+static float pdf_light_origin(const struct mf_scene *s, const struct vertex *v)
+{
+    const struct mf_light *l = &s->lights[v->light];
+    return mf_light_pmf(s, v->light) * mf_light_pdf_point(l);
+}
+
+/* Area density at `next` of v sampling it, having arrived from prev. */
+static float vertex_pdf(const struct mf_scene *s, const struct vertex *v,
+                        const struct vertex *prev, const struct vertex *next)
+{
+    if (v->type == V_LIGHT)
+        return pdf_light(s, v, next);
+    struct mf_v3 wn = mf_v3_normalize(mf_v3_sub(next->p, v->p));
+    float pdf;
+    if (v->type == V_CAMERA) {
+        pdf = mf_camera_pdf_dir(&s->camera, wn);
+    } else {
+        struct mf_v3 wp = mf_v3_normalize(mf_v3_sub(prev->p, v->p));
+        struct mf_frame fr = mf_frame_from_normal(v->n);
+        pdf = mf_bsdf_pdf(&s->materials[v->material], mf_frame_to_local(&fr, wp),
+                          mf_frame_to_local(&fr, wn));
+    }
+    return convert_density(pdf, v, next);
+}
+
+/* Extends a subpath from path[-1] along dir; returns the vertices added. */
+static int random_walk(struct mf_path_ctx *ctx, struct mf_sampler *sampler,
+                       enum mf_stream stream, struct mf_v3 dir, struct mf_rgb beta, float pdf,
+                       int max_vertices, enum mf_transport mode, int rr_depth,
+                       struct vertex *path)
+{
+    const struct mf_scene *s = ctx->scene;
+    int bounces = 0;
+    float pdf_fwd = pdf;
+    struct vertex *prev = path - 1;
+    struct mf_v3 o = mf_ray_offset(prev->p, prev->n, prev->err, dir);
+    while (bounces < max_vertices) {
+        struct mf_hit hit;
+        if (!mf_bvh_intersect(ctx->bvh, o, dir, INFINITY, &hit, &ctx->stats))
+            break;
+        struct vertex *v = &path[bounces];
+        prev = v - 1;
+        const struct mf_material *mat = &s->materials[hit.material];
+        v->type = V_SURFACE;
+        v->p = hit.p;
+        v->n = hit.n;
+        v->err = hit.err;
+        v->wo = mf_v3_neg(dir);
+        v->beta = beta;
+        v->material = hit.material;
+        v->light = hit.light;
+        v->delta = mf_bsdf_is_delta(mat);
+        v->pdf_fwd = convert_density(pdf_fwd, prev, v);
+        v->pdf_rev = 0.0f;
+        if (++bounces >= max_vertices)
+            break;
+        float u[4];
+        for (int i = 0; i < 4; i++)
+            u[i] = mf_sampler_next(sampler, stream);
+        struct mf_frame fr = mf_frame_from_normal(v->n);
+        struct mf_v3 wo = mf_frame_to_local(&fr, v->wo);
+        struct mf_bsdf_sample bs;
+        if (!mf_bsdf_sample(mat, wo, u[0], u[1], u[2], mode, &bs))
+            break;
+        struct mf_rgb w = mf_rgb_scale(bs.f, fabsf(bs.wi.z) / bs.pdf);
+        beta = mf_rgb_mul(beta, w);
+        float pdf_rev;
+        if (bs.delta) {
+            pdf_fwd = pdf_rev = 0.0f;
+        } else {
+            pdf_fwd = bs.pdf;
+            pdf_rev = mf_bsdf_pdf(mat, bs.wi, wo);
+        }
+        prev->pdf_rev = convert_density(pdf_rev, v, prev);
+        if (mf_rgb_is_black(beta))
+            break;
+        /* Roulette is compensated in beta; the MIS densities leave it out,
+         * which keeps the weights a partition of unity. */
+        if (bounces >= rr_depth) {
+            float q = fminf(1.0f, mf_rgb_max(w));
+            if (!(u[3] < q))
+                break;
+            beta = mf_rgb_scale(beta, 1.0f / q);
+        }
+        dir = mf_frame_to_world(&fr, bs.wi);
+        o = mf_ray_offset(v->p, v->n, v->err, dir);
+    }
+    return bounces;
+}
+
+static int camera_subpath(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct mf_sampler *sampler,
+                          float rx, float ry)
+{
+    const struct mf_camera *cam = &ctx->scene->camera;
+    struct vertex *v = &b->camera[0];
+    memset(v, 0, sizeof(*v));
+    v->type = V_CAMERA;
+    v->p = cam->position;
+    v->beta = mf_rgb(1, 1, 1);
+    v->light = -1;
+    struct mf_v3 dir = mf_camera_direction(cam, rx, ry);
+    float pdf = mf_camera_pdf_dir(cam, dir);
+    return 1 + random_walk(ctx, sampler, MF_STREAM_CAMERA, dir, v->beta, pdf, b->max_camera - 1,
+                           MF_TRANSPORT_RADIANCE, b->opt.rr_depth, b->camera + 1);
+}
+
+static int light_subpath(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct mf_sampler *sampler)
+{
+    const struct mf_scene *s = ctx->scene;
+    float u[5];
+    for (int i = 0; i < 5; i++)
+        u[i] = mf_sampler_next(sampler, MF_STREAM_LIGHT);
+    float pmf;
+    int li = mf_light_choose(s, u[0], &pmf);
+    if (li < 0 || pmf == 0.0f)
+        return 0;
+    const struct mf_light *l = &s->lights[li];
+    struct mf_light_point lp;
+    mf_light_sample_point(s, l, u[1], u[2], &lp);
+    float pdf_dir;
+    struct mf_v3 dir = mf_light_sample_dir(l, lp.n, u[3], u[4], &pdf_dir);
+    struct mf_rgb le = mf_light_emitted(l, lp.n, dir);
+    if (pdf_dir == 0.0f || mf_rgb_is_black(le))
+        return 0;
+    struct vertex *v = &b->light[0];
+    memset(v, 0, sizeof(*v));
+    v->type = V_LIGHT;
+    v->p = lp.p;
+    v->n = lp.n;
+    v->err = lp.err;
+    v->light = li;
+    v->beta = le;
+    v->pdf_fwd = pmf * lp.pdf_area;
+    float cos_l = on_surface(v) ? fabsf(mf_v3_dot(lp.n, dir)) : 1.0f;
+    struct mf_rgb beta = mf_rgb_scale(le, cos_l / (v->pdf_fwd * pdf_dir));
+    return 1 + random_walk(ctx, sampler, MF_STREAM_LIGHT, dir, beta, pdf_dir, b->max_light - 1,
+                           MF_TRANSPORT_IMPORTANCE, b->opt.rr_depth, b->light + 1);
+}
+
+static double mis_power(const struct mf_bdpt *b, double r)
+{
+    return b->opt.mis == MF_MIS_POWER ? r * r : r;
+}
+
+static float remap0(float f)
+{
+    return f != 0.0f ? f : 1.0f;
+}
+
+/* The weight of strategy (s, t) for the path formed by light[0..s-1] and
+ * camera[0..t-1], where `sampled` replaces light[0] (s = 1) or camera[0]
+ * (t = 1). Temporarily edits the vertices next to the connection and puts
+ * them back before returning. */
+static float mis_weight(const struct mf_bdpt *b, const struct mf_scene *s, struct vertex *light,
+                        struct vertex *camera, const struct vertex *sampled, int ns, int nt)
+{
+    if (ns + nt == 2)
+        return 1.0f;
+    if (b->opt.mis == MF_MIS_NONE)
+        return 1.0f;
+    struct vertex *pt = nt > 0 ? &camera[nt - 1] : NULL;
+    struct vertex *qs = ns > 0 ? &light[ns - 1] : NULL;
+    struct vertex *pt_minus = nt > 1 ? &camera[nt - 2] : NULL;
+    struct vertex *qs_minus = ns > 1 ? &light[ns - 2] : NULL;
+    /* Save everything we touch. */
+    struct vertex saved_end = ns == 1 ? light[0] : camera[0];
+    struct vertex saved_pt = pt ? *pt : saved_end, saved_qs = qs ? *qs : saved_end;
+    float saved_ptm = pt_minus ? pt_minus->pdf_rev : 0.0f;
+    float saved_qsm = qs_minus ? qs_minus->pdf_rev : 0.0f;
+    if (ns == 1)
+        light[0] = *sampled;
+    else if (nt == 1)
+        camera[0] = *sampled;
+    if (pt)
+        pt->delta = 0;
+    if (qs)
+        qs->delta = 0;
+    if (pt)
+        pt->pdf_rev = ns > 0 ? vertex_pdf(s, qs, qs_minus, pt) : pdf_light_origin(s, pt);
+    if (pt_minus)
+        pt_minus->pdf_rev = ns > 0 ? vertex_pdf(s, pt, qs, pt_minus) : pdf_light(s, pt, pt_minus);
+    if (qs)
+        qs->pdf_rev = vertex_pdf(s, pt, pt_minus, qs);
+    if (qs_minus)
+        qs_minus->pdf_rev = vertex_pdf(s, qs, pt, qs_minus);
+
+    /* Walk outwards from the connection, multiplying density ratios.
+     * Accumulated in double: a long glossy path can take ratios far from 1. */
+    double sum = 0.0, r = 1.0;
+    for (int i = nt - 1; i > 0; i--) {
+        r *= mis_power(b, (double)remap0(camera[i].pdf_rev) / (double)remap0(camera[i].pdf_fwd));
+        if (!camera[i].delta && !camera[i - 1].delta)
+            sum += r;
+    }
+    r = 1.0;
+    for (int i = ns - 1; i >= 0; i--) {
+        r *= mis_power(b, (double)remap0(light[i].pdf_rev) / (double)remap0(light[i].pdf_fwd));
+        int delta_before = i > 0 ? light[i - 1].delta : is_delta_light(s, &light[0]);
+        if (!light[i].delta && !delta_before)
+            sum += r;
+    }
+
+    if (qs_minus)
+        qs_minus->pdf_rev = saved_qsm;
+    if (pt_minus)
+        pt_minus->pdf_rev = saved_ptm;
+    if (qs)
+        *qs = saved_qs;
+    if (pt)
+        *pt = saved_pt;
+    if (ns == 1)
+        light[0] = saved_end;
+    else if (nt == 1)
+        camera[0] = saved_end;
+    return (float)(1.0 / (1.0 + sum));
+}
+
+/* Geometry term with visibility between two vertices. */
+static float geometry(struct mf_path_ctx *ctx, const struct vertex *a, const struct vertex *c)
+{
+    struct mf_v3 d = mf_v3_sub(a->p, c->p);
+    float dist2 = mf_v3_length_sq(d);
+    if (dist2 == 0.0f)
+        return 0.0f;
+    struct mf_v3 w = mf_v3_scale(d, 1.0f / sqrtf(dist2));
+    float g = 1.0f / dist2;
+    if (on_surface(a))
+        g *= fabsf(mf_v3_dot(a->n, w));
+    if (on_surface(c))
+        g *= fabsf(mf_v3_dot(c->n, w));
+    if (g == 0.0f)
+        return 0.0f;
+    struct mf_v3 o = mf_ray_offset(a->p, a->n, a->err, mf_v3_neg(w));
+    struct mf_v3 t = mf_ray_offset(c->p, c->n, c->err, mf_v3_sub(o, c->p));
+    if (mf_bvh_occluded(ctx->bvh, o, mf_v3_sub(t, o), MF_RAY_SHADOW_END, &ctx->stats))
+        return 0.0f;
+    return g;
+}
+
+/* s = 1: connect camera vertex pt to a freshly sampled light point. */
+static struct mf_rgb connect_light(struct mf_bdpt *b, struct mf_path_ctx *ctx,
+                                   struct mf_sampler *sampler, int nt, struct vertex *sampled)
+{
+    const struct mf_scene *s = ctx->scene;
+    const struct vertex *pt = &b->camera[nt - 1];
+    float u[3];
+    for (int i = 0; i < 3; i++)
+        u[i] = mf_sampler_next(sampler, MF_STREAM_CONNECT);
+    if (!connectible(pt))
+        return mf_rgb(0, 0, 0);
+    float pmf;
+    int li = mf_light_choose(s, u[0], &pmf);
+    if (li < 0 || pmf == 0.0f)
+        return mf_rgb(0, 0, 0);
+    const struct mf_light *l = &s->lights[li];
+    struct mf_light_point lp;
+    mf_light_sample_point(s, l, u[1], u[2], &lp);
+    memset(sampled, 0, sizeof(*sampled));
+    sampled->type = V_LIGHT;
+    sampled->p = lp.p;
+    sampled->n = lp.n;
+    sampled->err = lp.err;
+    sampled->light = li;
+    sampled->pdf_fwd = pmf * lp.pdf_area;
+    struct mf_v3 w = mf_v3_normalize(mf_v3_sub(lp.p, pt->p));
+    struct mf_rgb le = mf_light_emitted(l, lp.n, mf_v3_neg(w));
+    /* Area-measure estimate: Le / (pmf * pdf_area), times f and G. */
+    sampled->beta = mf_rgb_scale(le, 1.0f / sampled->pdf_fwd);
+    struct mf_rgb f = vertex_f(s, pt, sampled, MF_TRANSPORT_RADIANCE);
+    struct mf_rgb c = mf_rgb_mul(mf_rgb_mul(pt->beta, f), sampled->beta);
+    if (mf_rgb_is_black(c))
+        return c;
+    return mf_rgb_scale(c, geometry(ctx, pt, sampled));
+}
+
+/* t = 1: connect light vertex qs to the pinhole; sets the raster point. */
+static struct mf_rgb connect_camera(struct mf_bdpt *b, struct mf_path_ctx *ctx, int ns,
+                                    struct vertex *sampled, float *rx, float *ry)
+{
+    const struct mf_scene *s = ctx->scene;
+    const struct vertex *qs = &b->light[ns - 1];
+    if (!connectible(qs))
+        return mf_rgb(0, 0, 0);
+    struct mf_v3 w = mf_v3_normalize(mf_v3_sub(qs->p, s->camera.position));
+    if (!mf_camera_raster(&s->camera, w, rx, ry))
+        return mf_rgb(0, 0, 0);
+    memset(sampled, 0, sizeof(*sampled));
+    sampled->type = V_CAMERA;
+    sampled->p = s->camera.position;
+    sampled->light = -1;
+    float we = mf_camera_importance(&s->camera, w);
+    sampled->beta = mf_rgb(we, we, we);
+    /* s >= 2 here (s = t = 1 is never used), so qs is a surface. */
+    struct mf_rgb f = vertex_f(s, qs, sampled, MF_TRANSPORT_IMPORTANCE);
+    struct mf_rgb c = mf_rgb_mul(mf_rgb_mul(qs->beta, f), sampled->beta);
+    if (mf_rgb_is_black(c))
+        return c;
+    return mf_rgb_scale(c, geometry(ctx, qs, sampled));
+}
+
+/* General s >= 2, t >= 2 connection. */
+static struct mf_rgb connect_inner(struct mf_bdpt *b, struct mf_path_ctx *ctx, int ns, int nt)
+{
+    const struct mf_scene *s = ctx->scene;
+    const struct vertex *qs = &b->light[ns - 1], *pt = &b->camera[nt - 1];
+    if (!connectible(qs) || !connectible(pt))
+        return mf_rgb(0, 0, 0);
+    struct mf_rgb c = mf_rgb_mul(mf_rgb_mul(qs->beta, vertex_f(s, qs, pt, MF_TRANSPORT_IMPORTANCE)),
+                                 mf_rgb_mul(vertex_f(s, pt, qs, MF_TRANSPORT_RADIANCE), pt->beta));
+    if (mf_rgb_is_black(c))
+        return c;
+    return mf_rgb_scale(c, geometry(ctx, qs, pt));
+}
+
+/* s = 0: the camera subpath's last vertex is on an emitter. */
+static struct mf_rgb connect_none(struct mf_bdpt *b, const struct mf_scene *s, int nt)
+{
+    const struct vertex *pt = &b->camera[nt - 1];
+    if (pt->type != V_SURFACE || pt->light < 0)
+        return mf_rgb(0, 0, 0);
+    struct mf_rgb le = mf_light_emitted(&s->lights[pt->light], pt->n, pt->wo);
+    return mf_rgb_mul(pt->beta, le);
+}
+
+static int wanted(const struct mf_bdpt *b, int ns, int nt)
+{
+    return b->opt.only_s < 0 || b->opt.only_t < 0 || (ns == b->opt.only_s && nt == b->opt.only_t);
+}
+
+int mf_bdpt_sample(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct mf_sampler *sampler,
+                   float rx, float ry, struct mf_splats *out)
+{
+    const struct mf_scene *s = ctx->scene;
+    out->count = 0;
+    int nc = camera_subpath(b, ctx, sampler, rx, ry);
+    int nl = light_subpath(b, ctx, sampler);
+    struct mf_rgb here = mf_rgb(0, 0, 0);
+    int rc = 0;
+    for (int nt = 1; nt <= nc; nt++) {
+        for (int ns = 0; ns <= nl; ns++) {
+            int depth = nt + ns - 2;
+            if ((ns == 1 && nt == 1) || depth < 0 || depth > b->opt.max_depth)
+                continue;
+            /* s = 1 draws from the connection stream whether or not it is
+             * wanted, so that every strategy sees the same numbers. */
+            struct vertex sampled = {.type = V_CAMERA};
+            struct mf_rgb c;
+            float px = rx, py = ry;
+            if (ns == 0)
+                c = connect_none(b, s, nt);
+            else if (ns == 1)
+                c = connect_light(b, ctx, sampler, nt, &sampled);
+            else if (!wanted(b, ns, nt))
+                continue;
+            else if (nt == 1)
+                c = connect_camera(b, ctx, ns, &sampled, &px, &py);
+            else
+                c = connect_inner(b, ctx, ns, nt);
+            if (mf_rgb_is_black(c) || !wanted(b, ns, nt))
+                continue;
+            c = mf_rgb_scale(c, mis_weight(b, s, b->light, b->camera, &sampled, ns, nt));
+            if (nt == 1)
+                rc |= mf_splats_push(out, px, py, c);
+            else
+                here = mf_rgb_add(here, c);
+        }
+    }
+    if (!mf_rgb_is_black(here))
+        rc |= mf_splats_push(out, rx, ry, here);
+    return rc < 0 ? MF_ENOMEM : 0;
+}
+
+/* Rebuilds, from camera[0..n-1], the light subpath that strategy s would
+ * have sampled: the same points in reverse, with the densities swapped. */
+static void reverse_tail(struct mf_bdpt *b, const struct mf_scene *s, int n, int ns)
+{
+    for (int j = 0; j < ns; j++) {
+        const struct vertex *c = &b->camera[n - 1 - j];
+        struct vertex *v = &b->light[j];
+        *v = *c;
+        v->pdf_rev = c->pdf_fwd;
+        if (j == 0) {
+            v->type = V_LIGHT;
+            v->delta = 0;
+            v->pdf_fwd = pdf_light_origin(s, v);
+        } else {
+            v->wo = mf_v3_normalize(mf_v3_sub(b->light[j - 1].p, v->p));
+            v->pdf_fwd = j == 1 ? pdf_light(s, &b->light[0], v) : c->pdf_rev;
+        }
+    }
+}
+
+int mf_bdpt_path_mis_weights(struct mf_bdpt *b, struct mf_path_ctx *ctx,
+                             struct mf_sampler *sampler, float rx, float ry, double *weights)
+{
+    const struct mf_scene *s = ctx->scene;
+    int nc = camera_subpath(b, ctx, sampler, rx, ry);
+    int k = 1;
+    while (k < nc && b->camera[k].light < 0)
+        k++;
+    if (k >= nc || mf_rgb_is_black(connect_none(b, s, k + 1)))
+        return 0;
+    int n = k + 1;
+    for (int ns = 0; ns < n; ns++) {
+        int nt = n - ns;
+        weights[ns] = 0.0;
+        if (ns == 1 && nt == 1)
+            continue;
+        reverse_tail(b, s, n, ns);
+        if (ns > 0 && (!connectible(&b->light[ns - 1]) || !connectible(&b->camera[nt - 1])))
+            continue;
+        const struct vertex *sampled = ns == 1 ? &b->light[0] : &b->camera[0];
+        struct vertex copy = *sampled;
+        weights[ns] = mis_weight(b, s, b->light, b->camera, &copy, ns, nt);
+    }
+    return n;
+}

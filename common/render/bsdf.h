@@ -1,0 +1,43 @@
+/* Scattering at a surface, in the local shading frame (normal = +z; wo and
+ * wi both point away from the surface). Pure functions of the material.
+ *
+ * Diffuse and conductor surfaces reflect on both sides. A dielectric's
+ * normal points outwards: wo.z > 0 is outside, and ior is inside / outside.
+ *
+ * f excludes the cosine. For delta (perfectly smooth) lobes eval and pdf
+ * return 0, and sample returns f and pdf as the coefficients of the Dirac
+ * delta, so f * |cos| / pdf is the sample's weight as usual. */
+#ifndef MF_RENDER_BSDF_H
+#define MF_RENDER_BSDF_H
+
+#include "render/scene.h"
+
+enum mf_transport { MF_TRANSPORT_RADIANCE, MF_TRANSPORT_IMPORTANCE };
+
+struct mf_bsdf_sample {
+    struct mf_v3 wi;
+    struct mf_rgb f;
+    float pdf; /* solid angle */
+    int delta;
+};
+
+int mf_bsdf_is_delta(const struct mf_material *m);
+
+struct mf_rgb mf_bsdf_eval(const struct mf_material *m, struct mf_v3 wo, struct mf_v3 wi,
+                           enum mf_transport mode);
+
+float mf_bsdf_pdf(const struct mf_material *m, struct mf_v3 wo, struct mf_v3 wi);
+
+/* Consumes exactly three numbers (u1, u2 for the direction, uc for the lobe)
+ * whatever the material, so a path's sample layout does not depend on what
+ * it hits. Returns 0 when no direction is produced (out untouched). */
+int mf_bsdf_sample(const struct mf_material *m, struct mf_v3 wo, float u1, float u2, float uc,
+                   enum mf_transport mode, struct mf_bsdf_sample *out);
+
+/* Unpolarized Fresnel reflectance of a dielectric; cos_i may be negative
+ * (inside), eta is inside / outside. */
+float mf_fresnel_dielectric(float cos_i, float eta);
+/* Conductor Fresnel for one channel with complex index eta + i k. */
+float mf_fresnel_conductor(float cos_i, float eta, float k);
+
+#endif

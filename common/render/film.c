@@ -1,0 +1,103 @@
+#include "render/film.h"
+
+#include <stdlib.h>
+#include <string.h>
+
+#include "base/error.h"
+
+int mf_film_init(struct mf_film *film, int width, int height)
+{
+    if (width <= 0 || height <= 0)
+        return MF_EINVAL;
+    film->width = width;
+    film->height = height;
+    film->nonfinite = 0;
+    film->rgb = calloc((size_t)width * (size_t)height * 3, sizeof(double));
+    return film->rgb == NULL ? MF_ENOMEM : 0;
+}
+
+void mf_film_close(struct mf_film *film)
+{
+    free(film->rgb);
+    film->rgb = NULL;
+}
+
+void mf_film_clear(struct mf_film *film)
+{
+    memset(film->rgb, 0, (size_t)film->width * (size_t)film->height * 3 * sizeof(double));
+    film->nonfinite = 0;
+}
+
+int mf_film_splat(struct mf_film *film, float x, float y, struct mf_rgb v)
+{
+    if (!mf_rgb_is_finite(v)) {
+        film->nonfinite++;
+        return 1;
+    }
+    if (!(x >= 0.0f && y >= 0.0f))
+        return 0;
+    int px = (int)x, py = (int)y;
+    if (px >= film->width || py >= film->height)
+        return 0;
+    double *d = film->rgb + 3 * ((size_t)py * (size_t)film->width + (size_t)px);
+    d[0] += (double)v.r;
+    d[1] += (double)v.g;
+    d[2] += (double)v.b;
+    return 0;
+}
+
+void mf_film_splat_all(struct mf_film *film, const struct mf_splats *s, float scale)
+{
+    for (size_t i = 0; i < s->count; i++)
+        mf_film_splat(film, s->items[i].x, s->items[i].y, mf_rgb_scale(s->items[i].value, scale));
+}
+
+void mf_film_add(struct mf_film *dst, const struct mf_film *src)
+{
+    size_t n = (size_t)dst->width * (size_t)dst->height * 3;
+    for (size_t i = 0; i < n; i++)
+        dst->rgb[i] += src->rgb[i];
+    dst->nonfinite += src->nonfinite;
+}
+
+void mf_film_to_float(const struct mf_film *film, double scale, float *out)
+{
+    size_t n = (size_t)film->width * (size_t)film->height * 3;
+    for (size_t i = 0; i < n; i++)
+        out[i] = (float)(film->rgb[i] * scale);
+}
+
+double mf_film_mean_luminance(const struct mf_film *film, double scale)
+{
+    size_t n = (size_t)film->width * (size_t)film->height;
+    double sum = 0.0;
+    for (size_t i = 0; i < n; i++) {
+        const double *d = film->rgb + 3 * i;
+        sum += 0.2126 * d[0] + 0.7152 * d[1] + 0.0722 * d[2];
+    }
+    return sum * scale / (double)n;
+}
+
+int mf_splats_push(struct mf_splats *s, float x, float y, struct mf_rgb value)
+{
+    if (s->count == s->cap) {
+        size_t n = s->cap ? 2 * s->cap : 16;
+        struct mf_splat *p = realloc(s->items, n * sizeof(*p));
+        if (p == NULL)
+            return MF_ENOMEM;
+        s->items = p;
+        s->cap = n;
+    }
+    s->items[s->count].x = x;
+    s->items[s->count].y = y;
+    s->items[s->count].value = value;
+    s->count++;
+    return 0;
+}
+
+void mf_splats_close(struct mf_splats *s)
+{
+    free(s->items);
+    s->items = NULL;
+    s->count = s->cap = 0;
+}

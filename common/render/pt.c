@@ -1,0 +1,119 @@
+#include "render/pt.h"
+
+#include "render/bsdf.h"
+#include "render/light.h"
+#include "render/ray.h"
+
+static float power_heuristic(float a, float b)
+{
+    float a2 = a * a, b2 = b * b;
+    /* Both zero cannot happen for a sampled direction; keep 0 finite. */
+    return a2 + b2 > 0.0f ? a2 / (a2 + b2) : 0.0f;
+}
+
+/* Direct light at a non-delta vertex by sampling a light. */
+static struct mf_rgb next_event(struct mf_path_ctx *ctx, const struct mf_hit *hit,
+                                const struct mf_frame *fr, struct mf_v3 wo,
+                                const struct mf_material *mat, const float u[3])
+{
+    const struct mf_scene *s = ctx->scene;
+    float pmf;
+    int li = mf_light_choose(s, u[0], &pmf);
+    if (li < 0 || pmf == 0.0f)
+        return mf_rgb(0, 0, 0);
+    const struct mf_light *l = &s->lights[li];
+    struct mf_light_point lp;
+    mf_light_sample_point(s, l, u[1], u[2], &lp);
+    struct mf_v3 d = mf_v3_sub(lp.p, hit->p);
+    float dist2 = mf_v3_length_sq(d);
+    if (!(dist2 > 0.0f))
+        return mf_rgb(0, 0, 0);
+    struct mf_v3 w = mf_v3_scale(d, 1.0f / sqrtf(dist2));
+    struct mf_rgb le = mf_light_emitted(l, lp.n, mf_v3_neg(w));
+    struct mf_v3 wi = mf_frame_to_local(fr, w);
+    struct mf_rgb f = mf_bsdf_eval(mat, wo, wi, MF_TRANSPORT_RADIANCE);
+    if (mf_rgb_is_black(le) || mf_rgb_is_black(f))
+        return mf_rgb(0, 0, 0);
+    /* Solid-angle density of the light sample; a point light has none. */
+    float pdf_light, weight = 1.0f;
+    if (mf_light_is_delta(l)) {
+        pdf_light = pmf * dist2;
+    } else {
+        float cos_l = fabsf(mf_v3_dot(lp.n, w));
+        if (cos_l == 0.0f)
+            return mf_rgb(0, 0, 0);
+        pdf_light = pmf * lp.pdf_area * dist2 / cos_l;
+        weight = power_heuristic(pdf_light, mf_bsdf_pdf(mat, wo, wi));
+    }
+    struct mf_v3 o = mf_ray_offset(hit->p, hit->n, hit->err, w);
+    struct mf_v3 t = mf_ray_offset(lp.p, lp.n, lp.err, mf_v3_sub(o, lp.p));
+    if (mf_bvh_occluded(ctx->bvh, o, mf_v3_sub(t, o), MF_RAY_SHADOW_END, &ctx->stats))
+        return mf_rgb(0, 0, 0);
+    return mf_rgb_scale(mf_rgb_mul(f, le), fabsf(wi.z) * weight / pdf_light);
+}
+
+/* Emission found by BSDF sampling, weighted against light sampling. */
+static struct mf_rgb emitted_hit(const struct mf_scene *s, const struct mf_hit *hit,
+                                 struct mf_v3 dir, int weighted, float bsdf_pdf)
+{
+    const struct mf_light *l = &s->lights[hit->light];
+    struct mf_rgb le = mf_light_emitted(l, hit->n, mf_v3_neg(dir));
+    if (!weighted || mf_rgb_is_black(le))
+        return le;
+    float cos_l = fabsf(mf_v3_dot(hit->n, dir));
+    if (cos_l == 0.0f)
+        return mf_rgb(0, 0, 0);
+    float pdf_light = mf_light_pmf(s, hit->light) * mf_light_pdf_point(l) * hit->t * hit->t / cos_l;
+    return mf_rgb_scale(le, power_heuristic(bsdf_pdf, pdf_light));
+}
+
+struct mf_rgb mf_pt_radiance(struct mf_path_ctx *ctx, struct mf_sampler *sampler, float rx,
+                             float ry, const struct mf_pt_options *opt)
+{
+    const struct mf_scene *s = ctx->scene;
+    struct mf_rgb sum = mf_rgb(0, 0, 0), beta = mf_rgb(1, 1, 1);
+    struct mf_v3 o = s->camera.position, dir = mf_camera_direction(&s->camera, rx, ry);
+    float prev_pdf = 0.0f;
+    int prev_delta = 1;
+    for (int depth = 0;; depth++) {
+        struct mf_hit hit;
+        if (!mf_bvh_intersect(ctx->bvh, o, dir, INFINITY, &hit, &ctx->stats))
+            break;
+        if (hit.light >= 0 && depth >= opt->min_depth) {
+            struct mf_rgb le = emitted_hit(s, &hit, dir, !prev_delta, prev_pdf);
+            sum = mf_rgb_add(sum, mf_rgb_mul(beta, le));
+        }
+        if (depth >= opt->max_depth)
+            break;
+        const struct mf_material *mat = &s->materials[hit.material];
+        struct mf_frame fr = mf_frame_from_normal(hit.n);
+        struct mf_v3 wo = mf_frame_to_local(&fr, mf_v3_neg(dir));
+        /* A fixed count of numbers per vertex keeps the sample layout stable. */
+        float u[7];
+        for (int i = 0; i < 7; i++)
+            u[i] = mf_sampler_next(sampler, MF_STREAM_CAMERA);
+        if (!mf_bsdf_is_delta(mat) && depth + 1 >= opt->min_depth) {
+            struct mf_rgb ld = next_event(ctx, &hit, &fr, wo, mat, u);
+            sum = mf_rgb_add(sum, mf_rgb_mul(beta, ld));
+        }
+        struct mf_bsdf_sample bs;
+        if (!mf_bsdf_sample(mat, wo, u[3], u[4], u[5], MF_TRANSPORT_RADIANCE, &bs))
+            break;
+        struct mf_rgb w = mf_rgb_scale(bs.f, fabsf(bs.wi.z) / bs.pdf);
+        beta = mf_rgb_mul(beta, w);
+        if (mf_rgb_is_black(beta))
+            break;
+        if (depth + 1 >= opt->rr_depth) {
+            float q = fminf(1.0f, mf_rgb_max(w));
+            if (!(u[6] < q))
+                break;
+            beta = mf_rgb_scale(beta, 1.0f / q);
+        }
+        prev_pdf = bs.pdf;
+        prev_delta = bs.delta;
+        struct mf_v3 wi = mf_frame_to_world(&fr, bs.wi);
+        o = mf_ray_offset(hit.p, hit.n, hit.err, wi);
+        dir = wi;
+    }
+    return sum;
+}

@@ -1,0 +1,187 @@
+#include "render/runner.h"
+
+#include <pthread.h>
+#include <stdatomic.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+#include <unistd.h>
+
+#include "base/error.h"
+
+struct shared {
+    const struct mf_scene *scene;
+    const struct mf_bvh *bvh;
+    const struct mf_runner_options *opt;
+    struct mf_pt_options pt;
+    struct mf_bdpt_options bdpt;
+    atomic_int next_row;
+    atomic_int rows_done;
+    atomic_int error;
+};
+
+struct worker {
+    pthread_t thread;
+    struct shared *sh;
+    struct mf_film film;
+    struct mf_path_ctx ctx;
+    uint64_t samples, ticks;
+};
+
+void mf_runner_options_init(struct mf_runner_options *opt)
+{
+    memset(opt, 0, sizeof(*opt));
+    opt->algo = MF_ALGO_PT;
+    opt->spp = 16;
+    opt->max_depth = -1;
+    opt->rr_depth = -1;
+    opt->mis = MF_MIS_POWER;
+    opt->only_s = opt->only_t = -1;
+}
+
+int mf_runner_cpu_count(void)
+{
+    long n = sysconf(_SC_NPROCESSORS_ONLN);
+    return n > 0 ? (int)n : 1;
+}
+
+static int render_row(struct worker *w, struct mf_bdpt *bdpt, struct mf_splats *splats, int y)
+{
+    const struct shared *sh = w->sh;
+    const struct mf_camera *cam = &sh->scene->camera;
+    for (int x = 0; x < cam->width; x++) {
+        uint64_t pixel = (uint64_t)y * (uint64_t)cam->width + (uint64_t)x;
+        for (int i = 0; i < sh->opt->spp; i++) {
+            struct mf_independent_sampler is;
+            mf_independent_sampler_init(&is, mf_rng_hash3(sh->opt->seed, pixel, (uint64_t)i));
+            float rx = (float)x + mf_sampler_next(&is.base, MF_STREAM_CAMERA);
+            float ry = (float)y + mf_sampler_next(&is.base, MF_STREAM_CAMERA);
+            if (bdpt == NULL) {
+                struct mf_rgb l = mf_pt_radiance(&w->ctx, &is.base, rx, ry, &sh->pt);
+                mf_film_splat(&w->film, rx, ry, l);
+            } else {
+                int rc = mf_bdpt_sample(bdpt, &w->ctx, &is.base, rx, ry, splats);
+                if (rc < 0)
+                    return rc;
+                mf_film_splat_all(&w->film, splats, 1.0f);
+            }
+            w->samples++;
+        }
+    }
+    return 0;
+}
+
+static void *on_worker_start(void *arg)
+{
+    struct worker *w = arg;
+    struct shared *sh = w->sh;
+    uint64_t t0 = mf_bvh_ticks();
+    struct mf_bdpt *bdpt = NULL;
+    struct mf_splats splats = {0};
+    int rc = 0;
+    if (sh->opt->algo == MF_ALGO_BDPT)
+        rc = mf_bdpt_create(&bdpt, &sh->bdpt);
+    int height = sh->scene->camera.height;
+    while (rc == 0) {
+        int y = atomic_fetch_add(&sh->next_row, 1);
+        if (y >= height)
+            break;
+        rc = render_row(w, bdpt, &splats, y);
+        atomic_fetch_add(&sh->rows_done, 1);
+    }
+    if (rc < 0) {
+        atomic_store(&sh->error, rc);
+        atomic_store(&sh->next_row, height);
+    }
+    mf_splats_close(&splats);
+    mf_bdpt_destroy(bdpt);
+    w->ticks = mf_bvh_ticks() - t0;
+    return NULL;
+}
+
+static double now_seconds(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+static void setup(struct shared *sh, const struct mf_scene *scene, const struct mf_bvh *bvh,
+                  const struct mf_runner_options *opt)
+{
+    memset(sh, 0, sizeof(*sh));
+    sh->scene = scene;
+    sh->bvh = bvh;
+    sh->opt = opt;
+    int max_depth = opt->max_depth >= 0 ? opt->max_depth : scene->integrator.max_depth;
+    int rr_depth = opt->rr_depth >= 0 ? opt->rr_depth : scene->integrator.rr_depth;
+    sh->pt.max_depth = max_depth;
+    sh->pt.min_depth = opt->min_depth;
+    sh->pt.rr_depth = rr_depth;
+    sh->bdpt.max_depth = max_depth;
+    sh->bdpt.rr_depth = rr_depth;
+    sh->bdpt.mis = opt->mis;
+    sh->bdpt.only_s = opt->only_s;
+    sh->bdpt.only_t = opt->only_t;
+}
+
+static void wait_for_rows(struct shared *sh, const struct mf_runner_options *opt, int height)
+{
+    while (atomic_load(&sh->rows_done) < height && atomic_load(&sh->error) == 0) {
+        if (opt->progress)
+            opt->progress(opt->user, (double)atomic_load(&sh->rows_done) / height);
+        struct timespec ts = {0, 100 * 1000 * 1000};
+        nanosleep(&ts, NULL);
+    }
+    if (opt->progress && atomic_load(&sh->error) == 0)
+        opt->progress(opt->user, 1.0);
+}
+
+int mf_runner_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
+                     const struct mf_runner_options *opt, struct mf_film *film,
+                     struct mf_runner_result *res)
+{
+    if (opt->spp <= 0 || film->width != scene->camera.width ||
+        film->height != scene->camera.height)
+        return MF_EINVAL;
+    struct shared sh;
+    setup(&sh, scene, bvh, opt);
+    int n = opt->threads > 0 ? opt->threads : mf_runner_cpu_count();
+    struct worker *ws = calloc((size_t)n, sizeof(*ws));
+    if (ws == NULL)
+        return MF_ENOMEM;
+    double t0 = now_seconds();
+    int started = 0, rc = 0;
+    for (; started < n; started++) {
+        struct worker *w = &ws[started];
+        w->sh = &sh;
+        w->ctx.scene = scene;
+        w->ctx.bvh = bvh;
+        w->ctx.stats.profile = opt->profile;
+        if ((rc = mf_film_init(&w->film, film->width, film->height)) < 0)
+            break;
+        if (pthread_create(&w->thread, NULL, on_worker_start, w) != 0) {
+            mf_film_close(&w->film);
+            rc = MF_ENOMEM;
+            break;
+        }
+    }
+    if (rc < 0)
+        atomic_store(&sh.error, rc);
+    else
+        wait_for_rows(&sh, opt, scene->camera.height);
+    memset(res, 0, sizeof(*res));
+    for (int i = 0; i < started; i++) {
+        pthread_join(ws[i].thread, NULL);
+        mf_film_add(film, &ws[i].film);
+        mf_film_close(&ws[i].film);
+        res->samples += ws[i].samples;
+        res->rays += ws[i].ctx.stats.rays;
+        res->embree_ticks += ws[i].ctx.stats.embree_ticks;
+        res->thread_ticks += ws[i].ticks;
+    }
+    res->seconds = now_seconds() - t0;
+    res->nonfinite = film->nonfinite;
+    free(ws);
+    return rc < 0 ? rc : atomic_load(&sh.error);
+}

@@ -1,0 +1,53 @@
+/* Renders a whole image with PT or BDPT on a pool of threads: the
+ * stratified reference estimators behind `metrofarm render --algo pt|bdpt`.
+ *
+ * Every sample is keyed by (seed, pixel, sample index), so an image does not
+ * depend on which thread rendered which pixel (up to the order in which
+ * thread films are summed). */
+#ifndef MF_RENDER_RUNNER_H
+#define MF_RENDER_RUNNER_H
+
+#include <stdint.h>
+
+#include "render/bdpt.h"
+
+enum mf_algo { MF_ALGO_PT, MF_ALGO_BDPT };
+
+struct mf_runner_options {
+    enum mf_algo algo;
+    int spp;
+    int threads; /* 0: one per core */
+    uint64_t seed;
+    int max_depth; /* < 0: the scene's */
+    int min_depth; /* PT only: leave out shorter paths */
+    int rr_depth;  /* < 0: the scene's */
+    enum mf_mis mis;
+    int only_s, only_t; /* BDPT: a single strategy (both >= 0) */
+    int profile;        /* time Embree calls */
+    /* Called from the calling thread about 10 times a second. May be NULL. */
+    void (*progress)(void *user, double fraction);
+    void *user;
+};
+
+struct mf_runner_result {
+    double seconds;
+    uint64_t samples;
+    uint64_t rays;
+    uint64_t nonfinite;
+    uint64_t embree_ticks, thread_ticks; /* with profile */
+};
+
+/* The defaults: PT, 16 spp, all cores, power heuristic, scene depths. */
+void mf_runner_options_init(struct mf_runner_options *opt);
+
+/* Adds every sample's contribution to film (which must match the camera's
+ * resolution); pixel values are film sums / spp. Returns 0 or a negative
+ * code. */
+int mf_runner_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
+                     const struct mf_runner_options *opt, struct mf_film *film,
+                     struct mf_runner_result *result);
+
+/* Number of online cores (at least 1). */
+int mf_runner_cpu_count(void);
+
+#endif

@@ -1,0 +1,37 @@
+/* Where path samplers take their random numbers from.
+ *
+ * Three streams keep the parts of a bidirectional path apart, so that a
+ * primary-sample-space mutation of one subpath does not reshuffle the
+ * others: the camera subpath, the light subpath, and the connection
+ * choices (which light to connect to). Within a stream numbers are consumed
+ * in a fixed order for a given path, so a sampler that replays a stream
+ * replays the path. */
+#ifndef MF_RENDER_SAMPLER_H
+#define MF_RENDER_SAMPLER_H
+
+#include <stdint.h>
+
+#include "base/rng.h"
+
+enum mf_stream { MF_STREAM_CAMERA, MF_STREAM_LIGHT, MF_STREAM_CONNECT, MF_STREAM_COUNT };
+
+struct mf_sampler {
+    /* Returns the next number in [0, 1) of the stream. */
+    float (*next)(struct mf_sampler *self, enum mf_stream stream);
+};
+
+static inline float mf_sampler_next(struct mf_sampler *s, enum mf_stream stream)
+{
+    return s->next(s, stream);
+}
+
+/* Independent uniform numbers, one PCG32 sequence per stream. */
+struct mf_independent_sampler {
+    struct mf_sampler base;
+    struct mf_rng rng[MF_STREAM_COUNT];
+};
+
+/* Seeds all streams from one key, e.g. a hash of (job seed, pixel, sample). */
+void mf_independent_sampler_init(struct mf_independent_sampler *s, uint64_t key);
+
+#endif

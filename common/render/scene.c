@@ -1,0 +1,213 @@
+#include "render/scene.h"
+
+#include <float.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "base/error.h"
+
+/* Grows *arr (elem bytes each) so that it holds at least need elements. */
+static int reserve(void **arr, size_t *cap, size_t need, size_t elem)
+{
+    if (need <= *cap)
+        return 0;
+    size_t n = *cap ? *cap : 16;
+    while (n < need)
+        n *= 2;
+    void *p = realloc(*arr, n * elem);
+    if (p == NULL)
+        return MF_ENOMEM;
+    *arr = p;
+    *cap = n;
+    return 0;
+}
+
+int mf_scene_create(struct mf_scene **out)
+{
+    struct mf_scene *s = calloc(1, sizeof(*s));
+    if (s == NULL)
+        return MF_ENOMEM;
+    mf_camera_init(&s->camera, mf_v3(0, 0, 0), mf_v3(0, 0, -1), mf_v3(0, 1, 0), 45.0f, 256, 256);
+    s->integrator.max_depth = 64;
+    s->integrator.rr_depth = 5;
+    *out = s;
+    return 0;
+}
+
+void mf_scene_destroy(struct mf_scene *s)
+{
+    if (s == NULL)
+        return;
+    free(s->positions);
+    free(s->indices);
+    free(s->tri_material);
+    free(s->tri_light);
+    free(s->spheres);
+    free(s->materials);
+    free(s->lights);
+    free(s->light_cdf);
+    free(s);
+}
+
+int mf_scene_add_material(struct mf_scene *s, const struct mf_material *m)
+{
+    int rc = reserve((void **)&s->materials, &s->material_cap, s->material_count + 1, sizeof(*m));
+    if (rc < 0)
+        return rc;
+    s->materials[s->material_count] = *m;
+    return (int)s->material_count++;
+}
+
+static int add_light(struct mf_scene *s, const struct mf_light *l)
+{
+    int rc = reserve((void **)&s->lights, &s->light_cap, s->light_count + 1, sizeof(*l));
+    if (rc < 0)
+        return rc;
+    s->lights[s->light_count] = *l;
+    return (int)s->light_count++;
+}
+
+static int is_emitter(const struct mf_emission *e)
+{
+    return e != NULL && !mf_rgb_is_black(e->radiance);
+}
+
+static float triangle_area(struct mf_v3 a, struct mf_v3 b, struct mf_v3 c)
+{
+    return 0.5f * mf_v3_length(mf_v3_cross(mf_v3_sub(b, a), mf_v3_sub(c, a)));
+}
+
+int mf_scene_add_triangles(struct mf_scene *s, const struct mf_v3 *positions,
+                           size_t vertex_count, const uint32_t *indices, size_t triangle_count,
+                           uint32_t material, const struct mf_emission *emission)
+{
+    size_t v0 = s->vertex_count, nt = s->triangle_count;
+    int rc;
+    if ((rc = reserve((void **)&s->positions, &s->vertex_cap, v0 + vertex_count,
+                      sizeof(*s->positions))) < 0)
+        return rc;
+    size_t old_cap = s->triangle_cap;
+    if ((rc = reserve((void **)&s->indices, &old_cap, nt + triangle_count, 3 * sizeof(uint32_t))) <
+        0)
+        return rc;
+    old_cap = s->triangle_cap;
+    if ((rc = reserve((void **)&s->tri_material, &old_cap, nt + triangle_count,
+                      sizeof(uint32_t))) < 0)
+        return rc;
+    if ((rc = reserve((void **)&s->tri_light, &s->triangle_cap, nt + triangle_count,
+                      sizeof(int32_t))) < 0)
+        return rc;
+    memcpy(s->positions + v0, positions, vertex_count * sizeof(*positions));
+    s->vertex_count += vertex_count;
+    for (size_t i = 0; i < triangle_count; i++) {
+        const uint32_t *t = indices + 3 * i;
+        if (t[0] >= vertex_count || t[1] >= vertex_count || t[2] >= vertex_count)
+            return MF_EINVAL;
+        float area = triangle_area(positions[t[0]], positions[t[1]], positions[t[2]]);
+        if (!(area > 0.0f) || !isfinite(area)) {
+            s->degenerate_dropped++;
+            continue;
+        }
+        uint32_t *dst = s->indices + 3 * s->triangle_count;
+        for (int k = 0; k < 3; k++)
+            dst[k] = (uint32_t)v0 + t[k];
+        s->tri_material[s->triangle_count] = material;
+        s->tri_light[s->triangle_count] = -1;
+        if (is_emitter(emission)) {
+            struct mf_light l = {.type = MF_LIGHT_TRIANGLE,
+                                 .prim = (uint32_t)s->triangle_count,
+                                 .radiance = emission->radiance,
+                                 .two_sided = emission->two_sided,
+                                 .area = area};
+            if ((rc = add_light(s, &l)) < 0)
+                return rc;
+            s->tri_light[s->triangle_count] = rc;
+        }
+        s->triangle_count++;
+    }
+    return 0;
+}
+
+int mf_scene_add_sphere(struct mf_scene *s, struct mf_v3 center, float radius,
+                        uint32_t material, const struct mf_emission *emission)
+{
+    if (!(radius > 0.0f) || !isfinite(radius) || !mf_v3_is_finite(center))
+        return MF_EINVAL;
+    int rc = reserve((void **)&s->spheres, &s->sphere_cap, s->sphere_count + 1,
+                     sizeof(*s->spheres));
+    if (rc < 0)
+        return rc;
+    struct mf_sphere *sp = &s->spheres[s->sphere_count];
+    sp->center = center;
+    sp->radius = radius;
+    sp->material = material;
+    sp->light = -1;
+    if (is_emitter(emission)) {
+        struct mf_light l = {.type = MF_LIGHT_SPHERE,
+                             .prim = (uint32_t)s->sphere_count,
+                             .radiance = emission->radiance,
+                             .two_sided = 0,
+                             .area = 4.0f * MF_PI * radius * radius};
+        if ((rc = add_light(s, &l)) < 0)
+            return rc;
+        sp->light = rc;
+    }
+    s->sphere_count++;
+    return 0;
+}
+
+int mf_scene_add_point_light(struct mf_scene *s, struct mf_v3 position, struct mf_rgb intensity)
+{
+    struct mf_light l = {.type = MF_LIGHT_POINT, .radiance = intensity, .position = position};
+    int rc = add_light(s, &l);
+    return rc < 0 ? rc : 0;
+}
+
+/* Emitted power up to a constant factor pi, in luminance. */
+static float light_power(const struct mf_light *l)
+{
+    float y = fmaxf(mf_rgb_luminance(l->radiance), 1e-3f * mf_rgb_max(l->radiance));
+    if (l->type == MF_LIGHT_POINT)
+        return 4.0f * y;
+    return y * l->area * (l->two_sided ? 2.0f : 1.0f);
+}
+
+static void grow_bounds(struct mf_scene *s, struct mf_v3 p, float r)
+{
+    s->bounds_min = mf_v3(fminf(s->bounds_min.x, p.x - r), fminf(s->bounds_min.y, p.y - r),
+                          fminf(s->bounds_min.z, p.z - r));
+    s->bounds_max = mf_v3(fmaxf(s->bounds_max.x, p.x + r), fmaxf(s->bounds_max.y, p.y + r),
+                          fmaxf(s->bounds_max.z, p.z + r));
+}
+
+int mf_scene_finalize(struct mf_scene *s, char *err, size_t err_size)
+{
+    if (s->triangle_count == 0 && s->sphere_count == 0) {
+        snprintf(err, err_size, "the scene has no geometry (no shapes, or only degenerate ones)");
+        return MF_ESCENE;
+    }
+    s->bounds_min = mf_v3(FLT_MAX, FLT_MAX, FLT_MAX);
+    s->bounds_max = mf_v3(-FLT_MAX, -FLT_MAX, -FLT_MAX);
+    for (size_t i = 0; i < s->triangle_count * 3; i++)
+        grow_bounds(s, s->positions[s->indices[i]], 0.0f);
+    for (size_t i = 0; i < s->sphere_count; i++)
+        grow_bounds(s, s->spheres[i].center, s->spheres[i].radius);
+    free(s->light_cdf);
+    s->light_cdf = malloc((s->light_count + 1) * sizeof(float));
+    if (s->light_cdf == NULL)
+        return MF_ENOMEM;
+    /* Accumulate in double so that many small lights keep their share. */
+    double sum = 0.0;
+    s->light_cdf[0] = 0.0f;
+    for (size_t i = 0; i < s->light_count; i++) {
+        sum += (double)light_power(&s->lights[i]);
+        s->light_cdf[i + 1] = (float)sum;
+    }
+    s->total_power = (float)sum;
+    for (size_t i = 1; i <= s->light_count; i++)
+        s->light_cdf[i] = (float)((double)s->light_cdf[i] / sum);
+    if (s->light_count > 0)
+        s->light_cdf[s->light_count] = 1.0f;
+    return 0;
+}

@@ -1,0 +1,121 @@
+/* The scene as the renderer sees it: flat arrays of triangles and spheres,
+ * materials, lights and the camera. Everything is in world space; loaders
+ * (scene_json.c, later importers) apply transforms before adding shapes.
+ *
+ * A scene is built single-threaded, then frozen by mf_scene_finalize();
+ * after that it is read-only and may be shared by any number of threads. */
+#ifndef MF_RENDER_SCENE_H
+#define MF_RENDER_SCENE_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "base/v3.h"
+#include "render/camera.h"
+
+enum mf_material_type {
+    MF_MATERIAL_DIFFUSE,
+    MF_MATERIAL_CONDUCTOR,
+    MF_MATERIAL_DIELECTRIC,
+};
+
+/* Roughness below this GGX alpha is treated as a perfect (delta) surface. */
+#define MF_MATERIAL_SMOOTH_ALPHA 1e-3f
+
+struct mf_material {
+    enum mf_material_type type;
+    struct mf_rgb albedo;  /* diffuse reflectance in [0, 1] */
+    struct mf_rgb eta, k;  /* conductor: complex index of refraction */
+    float ior;             /* dielectric: interior over exterior index */
+    float alpha_u, alpha_v; /* GGX roughness along the tangent / bitangent */
+};
+
+struct mf_emission {
+    struct mf_rgb radiance; /* all zero: not an emitter */
+    int two_sided;          /* 0: emits only on the side the normal faces */
+};
+
+enum mf_light_type { MF_LIGHT_TRIANGLE, MF_LIGHT_SPHERE, MF_LIGHT_POINT };
+
+struct mf_light {
+    enum mf_light_type type;
+    uint32_t prim;          /* triangle or sphere index */
+    struct mf_rgb radiance; /* area lights: emitted radiance; point: intensity */
+    int two_sided;
+    struct mf_v3 position; /* point lights */
+    float area;            /* area lights */
+};
+
+struct mf_sphere {
+    struct mf_v3 center;
+    float radius;
+    uint32_t material;
+    int32_t light; /* index into lights, or -1 */
+};
+
+struct mf_integrator_settings {
+    int max_depth; /* most scattering vertices on a path; 0 = emitters seen directly */
+    int rr_depth;  /* Russian roulette starts after this many vertices */
+};
+
+struct mf_scene {
+    struct mf_camera camera;
+    struct mf_integrator_settings integrator;
+
+    struct mf_v3 *positions;
+    size_t vertex_count, vertex_cap;
+    uint32_t *indices; /* three per triangle */
+    uint32_t *tri_material;
+    int32_t *tri_light; /* index into lights, or -1 */
+    size_t triangle_count, triangle_cap;
+    size_t degenerate_dropped; /* zero-area triangles left out while loading */
+
+    struct mf_sphere *spheres;
+    size_t sphere_count, sphere_cap;
+
+    struct mf_material *materials;
+    size_t material_count, material_cap;
+
+    struct mf_light *lights;
+    size_t light_count, light_cap;
+    float *light_cdf; /* light_count + 1 entries, by emitted power */
+    float total_power;
+
+    struct mf_v3 bounds_min, bounds_max;
+};
+
+/* Allocates an empty scene with a default camera (256x256, fov 45) and
+ * integrator (max depth 64, roulette after 5). */
+int mf_scene_create(struct mf_scene **out);
+void mf_scene_destroy(struct mf_scene *scene);
+
+/* Returns the new material's index, or a negative code. */
+int mf_scene_add_material(struct mf_scene *scene, const struct mf_material *m);
+
+/* Copies the triangles in. Zero-area triangles are skipped and counted in
+ * degenerate_dropped. emission may be NULL. Returns 0 or a negative code. */
+int mf_scene_add_triangles(struct mf_scene *scene, const struct mf_v3 *positions,
+                           size_t vertex_count, const uint32_t *indices, size_t triangle_count,
+                           uint32_t material, const struct mf_emission *emission);
+
+int mf_scene_add_sphere(struct mf_scene *scene, struct mf_v3 center, float radius,
+                        uint32_t material, const struct mf_emission *emission);
+
+int mf_scene_add_point_light(struct mf_scene *scene, struct mf_v3 position,
+                             struct mf_rgb intensity);
+
+/* Builds the light distribution and bounds. Call once, after the last add.
+ * Fails with MF_ESCENE (and a message in err) for a scene with nothing in it. */
+int mf_scene_finalize(struct mf_scene *scene, char *err, size_t err_size);
+
+/* The three corners of triangle i. */
+static inline void mf_scene_triangle(const struct mf_scene *s, size_t i, struct mf_v3 *a,
+                                     struct mf_v3 *b, struct mf_v3 *c)
+{
+    const uint32_t *t = s->indices + 3 * i;
+    *a = s->positions[t[0]];
+    *b = s->positions[t[1]];
+    *c = s->positions[t[2]];
+}
+
+#endif
