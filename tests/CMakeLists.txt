@@ -1,1 +1,27 @@
+# One cmocka executable per module, registered with a label and a timeout.
+add_library(mf_test_support STATIC support/tstat.c)
+target_link_libraries(mf_test_support PUBLIC mf_render mf_image PkgConfig::CMOCKA)
+target_include_directories(mf_test_support PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/support)
+target_compile_definitions(mf_test_support PUBLIC
+  MF_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
+  MF_SHARED_SCENES_DIR="${CMAKE_SOURCE_DIR}/../shared/scenes")
 
+function(mf_test name dir label timeout)
+  add_executable(${name} ${dir}/${name}.c)
+  target_link_libraries(${name} PRIVATE mf_test_support)
+  add_test(NAME ${name} COMMAND ${name})
+  set_tests_properties(${name} PROPERTIES LABELS ${label} TIMEOUT ${timeout})
+endfunction()
+
+mf_test(test_error unit unit 30)
+mf_test(test_camera unit unit 30)
+mf_test(test_film unit unit 60)
+mf_test(test_bsdf unit unit 120)
+mf_test(test_exr unit unit 30)
+mf_test(test_png unit unit 30)
+mf_test(test_scene_json unit unit 60)
+mf_test(test_cli integration integration 120)
+mf_test(test_estimators integration integration 900)
+mf_test(test_bdpt_strategies integration integration 900)
+mf_test(test_scale_invariance stability stability 900)
+set_tests_properties(test_cli PROPERTIES ENVIRONMENT "MF_CLI=$<TARGET_FILE:metrofarm>")

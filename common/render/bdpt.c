@@ -137,15 +137,21 @@ static float vertex_pdf(const struct mf_scene *s, const struct vertex *v,
     return convert_density(pdf, v, next);
 }
 
-/* Extends a subpath from path[-1] along dir; returns the vertices added. */
+/* Extends a subpath from path[-1] along dir; returns the vertices added.
+ *
+ * The densities stored for MIS are evaluated from the vertex positions with
+ * vertex_pdf(), exactly as mis_weight() re-evaluates them at connections,
+ * rather than taken from the sampled directions: then every strategy's
+ * density ratios use bit-identical factors and the weights of a path sum to
+ * one to rounding, even for short edges in corners where a direction
+ * rebuilt from two nearby points differs from the sampled one. */
 static int random_walk(struct mf_path_ctx *ctx, struct mf_sampler *sampler,
-                       enum mf_stream stream, struct mf_v3 dir, struct mf_rgb beta, float pdf,
+                       enum mf_stream stream, struct mf_v3 dir, struct mf_rgb beta,
                        int max_vertices, enum mf_transport mode, int rr_depth,
                        struct vertex *path)
 {
     const struct mf_scene *s = ctx->scene;
     int bounces = 0;
-    float pdf_fwd = pdf;
     struct vertex *prev = path - 1;
     struct mf_v3 o = mf_ray_offset(prev->p, prev->n, prev->err, dir);
     while (bounces < max_vertices) {
@@ -164,8 +170,10 @@ static int random_walk(struct mf_path_ctx *ctx, struct mf_sampler *sampler,
         v->material = hit.material;
         v->light = hit.light;
         v->delta = mf_bsdf_is_delta(mat);
-        v->pdf_fwd = convert_density(pdf_fwd, prev, v);
+        v->pdf_fwd = vertex_pdf(s, prev, bounces > 0 ? prev - 1 : NULL, v);
         v->pdf_rev = 0.0f;
+        if (bounces > 0)
+            (prev - 1)->pdf_rev = vertex_pdf(s, prev, v, prev - 1);
         if (++bounces >= max_vertices)
             break;
         float u[4];
@@ -178,14 +186,6 @@ static int random_walk(struct mf_path_ctx *ctx, struct mf_sampler *sampler,
             break;
         struct mf_rgb w = mf_rgb_scale(bs.f, fabsf(bs.wi.z) / bs.pdf);
         beta = mf_rgb_mul(beta, w);
-        float pdf_rev;
-        if (bs.delta) {
-            pdf_fwd = pdf_rev = 0.0f;
-        } else {
-            pdf_fwd = bs.pdf;
-            pdf_rev = mf_bsdf_pdf(mat, bs.wi, wo);
-        }
-        prev->pdf_rev = convert_density(pdf_rev, v, prev);
         if (mf_rgb_is_black(beta))
             break;
         /* Roulette is compensated in beta; the MIS densities leave it out,
@@ -213,8 +213,7 @@ static int camera_subpath(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct mf_
     v->beta = mf_rgb(1, 1, 1);
     v->light = -1;
     struct mf_v3 dir = mf_camera_direction(cam, rx, ry);
-    float pdf = mf_camera_pdf_dir(cam, dir);
-    return 1 + random_walk(ctx, sampler, MF_STREAM_CAMERA, dir, v->beta, pdf, b->max_camera - 1,
+    return 1 + random_walk(ctx, sampler, MF_STREAM_CAMERA, dir, v->beta, b->max_camera - 1,
                            MF_TRANSPORT_RADIANCE, b->opt.rr_depth, b->camera + 1);
 }
 
@@ -247,7 +246,7 @@ static int light_subpath(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct mf_s
     v->pdf_fwd = pmf * lp.pdf_area;
     float cos_l = on_surface(v) ? fabsf(mf_v3_dot(lp.n, dir)) : 1.0f;
     struct mf_rgb beta = mf_rgb_scale(le, cos_l / (v->pdf_fwd * pdf_dir));
-    return 1 + random_walk(ctx, sampler, MF_STREAM_LIGHT, dir, beta, pdf_dir, b->max_light - 1,
+    return 1 + random_walk(ctx, sampler, MF_STREAM_LIGHT, dir, beta, b->max_light - 1,
                            MF_TRANSPORT_IMPORTANCE, b->opt.rr_depth, b->light + 1);
 }
 
@@ -402,7 +401,9 @@ static struct mf_rgb connect_camera(struct mf_bdpt *b, struct mf_path_ctx *ctx, 
     sampled->type = V_CAMERA;
     sampled->p = s->camera.position;
     sampled->light = -1;
-    float we = mf_camera_importance(&s->camera, w);
+    /* The pinhole is not a surface, so geometry() leaves out its cosine:
+     * fold it in here, with We. */
+    float we = mf_camera_importance(&s->camera, w) * mf_v3_dot(w, s->camera.frame.n);
     sampled->beta = mf_rgb(we, we, we);
     /* s >= 2 here (s = t = 1 is never used), so qs is a surface. */
     struct mf_rgb f = vertex_f(s, qs, sampled, MF_TRANSPORT_IMPORTANCE);

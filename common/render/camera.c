@@ -64,3 +64,14 @@ float mf_camera_pdf_dir(const struct mf_camera *cam, struct mf_v3 dir)
         return 0.0f;
     return 1.0f / (cam->image_area * c * c * c);
 }
+
+int mf_camera_set_resolution(struct mf_camera *cam, int width, int height)
+{
+    if (width <= 0 || height <= 0)
+        return MF_EINVAL;
+    cam->width = width;
+    cam->height = height;
+    cam->tan_half_x = cam->tan_half_y * (float)width / (float)height;
+    cam->image_area = 4.0f * cam->tan_half_x * cam->tan_half_y;
+    return 0;
+}

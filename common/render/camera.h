@@ -24,6 +24,9 @@ struct mf_camera {
 int mf_camera_init(struct mf_camera *cam, struct mf_v3 position, struct mf_v3 look_at,
                    struct mf_v3 up, float fov_y_deg, int width, int height);
 
+/* Changes the resolution, keeping the vertical field of view. */
+int mf_camera_set_resolution(struct mf_camera *cam, int width, int height);
+
 /* The unit direction through raster point (rx, ry). */
 struct mf_v3 mf_camera_direction(const struct mf_camera *cam, float rx, float ry);
 

@@ -168,7 +168,7 @@ int mf_runner_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
     }
     if (rc < 0)
         atomic_store(&sh.error, rc);
-    else
+    else if (opt->progress)
         wait_for_rows(&sh, opt, scene->camera.height);
     memset(res, 0, sizeof(*res));
     for (int i = 0; i < started; i++) {
