@@ -42,7 +42,8 @@ static void check_keys(struct parser *p, const char *path, json_t *obj, const ch
         for (const char *const *k = known; *k && !ok; k++)
             ok = strcmp(*k, key) == 0;
         if (!ok)
-            mf_log_warn("%s: %s.%s: unknown key, ignored", p->file, path, key);
+            mf_log_warn("%s: %s%s%s: unknown key, ignored", p->file, path, path[0] ? "." : "",
+                        key);
     }
 }
 
@@ -720,7 +721,7 @@ static int parse_root(struct parser *p, json_t *root)
         return fail(p, "(top level)", "expected an object");
     static const char *const known[] = {"camera", "integrator", "materials", "shapes",
                                         "lights", "transform", NULL};
-    check_keys(p, "(top level)", root, known);
+    check_keys(p, "", root, known);
     struct mf_transform world;
     int rc;
     if ((rc = parse_transform(p, "transform", json_object_get(root, "transform"), &world)) < 0 ||

@@ -1,6 +1,61 @@
+/* The PNG preview's tone map and file output. */
+#include <math.h>
+#include <png.h>
 #include <setjmp.h>
 #include <stdarg.h>
 #include <stddef.h>
+#include <stdio.h>
+#include <string.h>
+#include <unistd.h>
+
 #include <cmocka.h>
-static void t(void **s){(void)s;fail_msg("not written");}
-int main(void){const struct CMUnitTest x[]={cmocka_unit_test(t)};return cmocka_run_group_tests(x,NULL,NULL);}
+
+#include "image/png.h"
+
+static void test_png_tonemap_is_srgb_clamped(void **state)
+{
+    (void)state;
+    assert_int_equal(mf_png_tonemap(0.0f), 0);
+    assert_int_equal(mf_png_tonemap(-1.0f), 0);
+    assert_int_equal(mf_png_tonemap(NAN), 0);
+    assert_int_equal(mf_png_tonemap(1.0f), 255);
+    assert_int_equal(mf_png_tonemap(100.0f), 255);
+    assert_int_equal(mf_png_tonemap(INFINITY), 255);
+    /* sRGB: linear 0.5 encodes to 0.735, i.e. 188. */
+    assert_int_equal(mf_png_tonemap(0.5f), 188);
+    /* The linear toe: 12.92 * 0.0015654 * 255 = 5.16. */
+    assert_int_equal(mf_png_tonemap(0.0031308f * 0.5f), 5);
+}
+
+static void test_png_writes_readable_file(void **state)
+{
+    (void)state;
+    float rgb[2 * 3 * 3];
+    for (int i = 0; i < 18; i++)
+        rgb[i] = (float)i / 17.0f;
+    char path[256];
+    snprintf(path, sizeof(path), "%s/mf-test-%d.png", P_tmpdir, (int)getpid());
+    assert_int_equal(mf_png_write_preview(path, 3, 2, rgb, 1.0f), 0);
+    png_image img;
+    memset(&img, 0, sizeof(img));
+    img.version = PNG_IMAGE_VERSION;
+    assert_true(png_image_begin_read_from_file(&img, path));
+    assert_int_equal(img.width, 3);
+    assert_int_equal(img.height, 2);
+    img.format = PNG_FORMAT_RGB;
+    unsigned char px[18];
+    assert_true(png_image_finish_read(&img, NULL, px, 0, NULL));
+    /* Exposure +1 doubles before the curve. */
+    assert_int_equal(px[5], mf_png_tonemap(2.0f * 5.0f / 17.0f));
+    remove(path);
+    assert_true(mf_png_write_preview("/nonexistent/dir/x.png", 3, 2, rgb, 0.0f) < 0);
+}
+
+int main(void)
+{
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test(test_png_tonemap_is_srgb_clamped),
+        cmocka_unit_test(test_png_writes_readable_file),
+    };
+    return cmocka_run_group_tests(tests, NULL, NULL);
+}

@@ -1,6 +1,225 @@
+/* The JSON scene loader: good scenes load with what they say, bad ones get
+ * one clear message that names the file, the place and what was expected,
+ * and never crash. */
 #include <setjmp.h>
 #include <stdarg.h>
 #include <stddef.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <unistd.h>
+
 #include <cmocka.h>
-static void t(void **s){(void)s;fail_msg("not written");}
-int main(void){const struct CMUnitTest x[]={cmocka_unit_test(t)};return cmocka_run_group_tests(x,NULL,NULL);}
+
+#include "base/error.h"
+#include "render/scene_json.h"
+#include "tstat.h"
+
+#define CAMERA "\"camera\": {\"position\": [0, 0, -3], \"look_at\": [0, 0, 0], \"fov\": 40, " \
+               "\"resolution\": [8, 8]}"
+#define WHITE "\"materials\": {\"white\": {\"type\": \"diffuse\", \"albedo\": 0.5}}"
+#define QUAD "{\"type\": \"quad\", \"material\": \"white\", \"vertices\": " \
+             "[[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]]}"
+
+/* Parses text expecting failure; checks the message holds every needle. */
+static void expect_error(const char *text, const char *needle1, const char *needle2)
+{
+    struct mf_scene *scene = NULL;
+    char err[1024] = "";
+    int rc = mf_scene_json_parse(&scene, text, "bad.json", ".", err, sizeof(err));
+    printf("  -> %s\n", err);
+    assert_int_equal(rc, MF_ESCENE);
+    assert_null(scene);
+    assert_non_null(strstr(err, "bad.json"));
+    assert_non_null(strstr(err, needle1));
+    if (needle2)
+        assert_non_null(strstr(err, needle2));
+}
+
+static struct mf_scene *expect_ok(const char *text)
+{
+    struct mf_scene *scene = NULL;
+    char err[1024] = "";
+    int rc = mf_scene_json_parse(&scene, text, "good.json", MF_SOURCE_DIR, err, sizeof(err));
+    if (rc != 0)
+        fail_msg("%s", err);
+    return scene;
+}
+
+static void test_scene_json_truncated_names_line_and_column(void **state)
+{
+    (void)state;
+    expect_error("{\n  " CAMERA ",\n  \"shapes\": [\n", "bad.json:4:", NULL);
+}
+
+static void test_scene_json_unknown_material_type(void **state)
+{
+    (void)state;
+    expect_error("{" CAMERA ", \"materials\": {\"m\": {\"type\": \"plastic\"}}, \"shapes\": []}",
+                 "materials.m.type", "plastic");
+}
+
+static void test_scene_json_unknown_material_reference(void **state)
+{
+    (void)state;
+    expect_error("{" CAMERA ", " WHITE ", \"shapes\": [{\"type\": \"quad\", \"material\": "
+                 "\"gold\", \"vertices\": [[0,0,0],[1,0,0],[1,1,0],[0,1,0]]}]}",
+                 "shapes[0].material", "gold");
+}
+
+static void test_scene_json_missing_mesh_file(void **state)
+{
+    (void)state;
+    expect_error("{" CAMERA ", " WHITE ", \"shapes\": [{\"type\": \"mesh\", \"material\": "
+                 "\"white\", \"file\": \"no-such-mesh.obj\"}]}",
+                 "shapes[0].file", "no-such-mesh.obj");
+}
+
+static void test_scene_json_nan_in_transform(void **state)
+{
+    (void)state;
+    /* JSON has no NaN: the literal is a syntax error at its position. */
+    expect_error("{" CAMERA ", " WHITE ",\n\"shapes\": [" QUAD "],\n\"transform\": {\"scale\": NaN}}",
+                 "bad.json:3:", NULL);
+    /* A transform that overflows to infinity is caught where it is applied. */
+    expect_error("{" CAMERA ", " WHITE ", \"shapes\": [{\"type\": \"quad\", \"material\": "
+                 "\"white\", \"vertices\": [[1e30,0,0],[1,0,0],[1,1,0],[0,1,0]], "
+                 "\"transform\": {\"scale\": 1e30}}]}",
+                 "shapes[0]", "non-finite");
+    expect_error("{" CAMERA ", " WHITE ", \"shapes\": [" QUAD "], \"transform\": "
+                 "{\"matrix\": [1,0,0,0, 0,1,0,0, 0,0,1,0, 0,0,1,1]}}",
+                 "transform.matrix", "affine");
+}
+
+static void test_scene_json_missing_required_key(void **state)
+{
+    (void)state;
+    expect_error("{\"camera\": {\"position\": [0,0,-3], \"look_at\": [0,0,0], \"fov\": 40}, "
+                 "\"shapes\": []}",
+                 "camera.resolution", "missing");
+    expect_error("{" CAMERA ", " WHITE ", \"shapes\": [{\"type\": \"sphere\", \"material\": "
+                 "\"white\", \"center\": [0, 0, 0]}]}",
+                 "shapes[0].radius", "missing");
+    expect_error("{" CAMERA ", " WHITE ", \"shapes\": [{\"type\": \"box\", \"material\": "
+                 "\"white\", \"min\": [0, 0, 0], \"max\": [1, \"x\", 1]}]}",
+                 "shapes[0].max[1]", "number");
+}
+
+static void test_scene_json_empty_scene(void **state)
+{
+    (void)state;
+    expect_error("{" CAMERA ", \"shapes\": []}", "no geometry", NULL);
+}
+
+static void test_scene_json_zero_area_triangles_are_dropped(void **state)
+{
+    (void)state;
+    struct mf_scene *s = expect_ok(
+        "{" CAMERA ", " WHITE ", \"shapes\": [" QUAD ", {\"type\": \"triangles\", "
+        "\"material\": \"white\", \"positions\": [[0,0,0],[1,1,1],[2,2,2],[0,0,1]], "
+        "\"indices\": [[0,1,2],[0,0,3],[0,1,3]]}], "
+        "\"lights\": [{\"type\": \"point\", \"position\": [0, 0, -2], \"intensity\": 5}]}");
+    assert_int_equal(s->triangle_count, 3);
+    assert_int_equal(s->degenerate_dropped, 2);
+    /* And the image of what is left is finite. */
+    struct mf_bvh *bvh;
+    assert_int_equal(mf_bvh_create(&bvh, s, MF_BVH_MEDIUM), 0);
+    struct mf_film film;
+    assert_int_equal(mf_film_init(&film, 8, 8), 0);
+    struct mf_runner_options opt;
+    mf_runner_options_init(&opt);
+    opt.algo = MF_ALGO_BDPT;
+    opt.spp = 4;
+    struct mf_runner_result res;
+    assert_int_equal(mf_runner_render(s, bvh, &opt, &film, &res), 0);
+    double mean = mf_film_mean_luminance(&film, 0.25);
+    assert_true(isfinite(mean) && mean > 0.0);
+    assert_int_equal(res.nonfinite, 0);
+    mf_film_close(&film);
+    mf_bvh_destroy(bvh);
+    mf_scene_destroy(s);
+}
+
+static void test_scene_json_unknown_key_is_only_a_warning(void **state)
+{
+    (void)state;
+    struct mf_scene *s =
+        expect_ok("{" CAMERA ", " WHITE ", \"shapes\": [" QUAD "], \"colour_grading\": 1}");
+    assert_int_equal(s->triangle_count, 2);
+    mf_scene_destroy(s);
+}
+
+static void test_scene_json_shapes_materials_lights(void **state)
+{
+    (void)state;
+    struct mf_scene *s = expect_ok(
+        "{" CAMERA ", \"integrator\": {\"max_depth\": 7, \"rr_depth\": 2},"
+        " \"materials\": {\"white\": {\"type\": \"diffuse\", \"albedo\": [0.1, 0.2, 0.3]},"
+        "  \"gold\": {\"type\": \"conductor\", \"eta\": [0.2, 0.4, 1.4], \"k\": [3.6, 2.4, 1.8],"
+        "   \"roughness\": [0.1, 0.3]},"
+        "  \"glass\": {\"type\": \"dielectric\", \"ior\": 1.5}},"
+        " \"shapes\": [" QUAD ","
+        "  {\"type\": \"box\", \"min\": [0, 0, 0], \"max\": [1, 2, 3], \"material\": \"gold\","
+        "   \"transform\": [{\"rotate\": {\"axis\": [0, 1, 0], \"angle\": 30}},"
+        "                  {\"translate\": [1, 0, 0]}]},"
+        "  {\"type\": \"sphere\", \"center\": [0, 0, 0], \"radius\": 0.05, \"emission\": [1, 2, 3],"
+        "   \"transform\": [{\"scale\": 2}, {\"translate\": [0, 1, 0]}]},"
+        "  {\"type\": \"sphere\", \"center\": [1, 1, 1], \"radius\": 0.5, \"material\": \"glass\"},"
+        "  {\"type\": \"mesh\", \"file\": \"tests/scenes/tetrahedron.obj\", \"material\": \"white\","
+        "   \"emission\": {\"radiance\": 2, \"two_sided\": true}}],"
+        " \"lights\": [{\"type\": \"point\", \"position\": [0, 3, 0], \"intensity\": [1, 1, 1]}]}");
+    assert_int_equal(s->integrator.max_depth, 7);
+    assert_int_equal(s->integrator.rr_depth, 2);
+    assert_int_equal(s->triangle_count, 2 + 12 + 4);
+    assert_int_equal(s->sphere_count, 2);
+    /* The emissive sphere was scaled then moved. */
+    assert_true(fabsf(s->spheres[0].radius - 0.1f) < 1e-6f);
+    assert_true(fabsf(s->spheres[0].center.y - 1.0f) < 1e-6f);
+    /* 1 sphere light + 4 mesh triangles + 1 point light. */
+    assert_int_equal(s->light_count, 6);
+    assert_true(s->lights[1].two_sided);
+    assert_true(fabsf(s->materials[1].alpha_v - 0.3f) < 1e-6f);
+    assert_true(fabsf(s->light_cdf[s->light_count] - 1.0f) < 1e-6f);
+    mf_scene_destroy(s);
+}
+
+static void test_scene_json_sphere_rejects_nonuniform_scale(void **state)
+{
+    (void)state;
+    expect_error("{" CAMERA ", " WHITE ", \"shapes\": [{\"type\": \"sphere\", \"material\": "
+                 "\"white\", \"center\": [0,0,0], \"radius\": 1, \"transform\": {\"scale\": [1, 2, 1]}}]}",
+                 "shapes[0]", "uniform");
+}
+
+static void test_scene_json_demo_scene_loads(void **state)
+{
+    (void)state;
+    struct mf_scene *s;
+    char err[1024];
+    assert_int_equal(
+        mf_scene_json_load(&s, MF_SOURCE_DIR "/scenes/cornell-box.json", err, sizeof(err)), 0);
+    assert_int_equal(s->light_count, 2);
+    assert_int_equal(s->camera.width, 256);
+    mf_scene_destroy(s);
+    assert_int_equal(mf_scene_json_load(&s, "no/such/scene.json", err, sizeof(err)), MF_ESCENE);
+    assert_non_null(strstr(err, "no/such/scene.json"));
+}
+
+int main(void)
+{
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test(test_scene_json_truncated_names_line_and_column),
+        cmocka_unit_test(test_scene_json_unknown_material_type),
+        cmocka_unit_test(test_scene_json_unknown_material_reference),
+        cmocka_unit_test(test_scene_json_missing_mesh_file),
+        cmocka_unit_test(test_scene_json_nan_in_transform),
+        cmocka_unit_test(test_scene_json_missing_required_key),
+        cmocka_unit_test(test_scene_json_empty_scene),
+        cmocka_unit_test(test_scene_json_zero_area_triangles_are_dropped),
+        cmocka_unit_test(test_scene_json_unknown_key_is_only_a_warning),
+        cmocka_unit_test(test_scene_json_shapes_materials_lights),
+        cmocka_unit_test(test_scene_json_sphere_rejects_nonuniform_scale),
+        cmocka_unit_test(test_scene_json_demo_scene_loads),
+    };
+    return cmocka_run_group_tests(tests, NULL, NULL);
+}
