@@ -19,6 +19,7 @@ struct render_args {
     const char *scene;
     const char *out;
     const char *png;
+    int width, height; /* 0: the scene's */
     struct mf_runner_options opt;
 };
 
@@ -33,6 +34,7 @@ static void print_help(void)
            "  --threads N         render threads (default: one per core)\n"
            "  --seed N            random seed (default 0)\n"
            "  --max-depth N       most scattering events per path (default: the scene's)\n"
+           "  --resolution WxH    override the scene's image size (same vertical fov)\n"
            "  --mis power|balance MIS heuristic for BDPT (default power)\n"
            "  --quiet             no progress bar\n");
 }
@@ -55,6 +57,7 @@ static int parse_args(int argc, char **argv, struct render_args *a, int *quiet)
 {
     mf_runner_options_init(&a->opt);
     a->scene = a->out = a->png = NULL;
+    a->width = a->height = 0;
     for (int i = 1; i < argc; i++) {
         const char *f = argv[i];
         const char *v = i + 1 < argc ? argv[i + 1] : NULL;
@@ -115,6 +118,14 @@ static int parse_args(int argc, char **argv, struct render_args *a, int *quiet)
             if (parse_int(f, v, 0, 4096, &n) < 0)
                 return -1;
             a->opt.max_depth = (int)n;
+        } else if (strcmp(f, "--resolution") == 0) {
+            char tail;
+            if (sscanf(v, "%dx%d%c", &a->width, &a->height, &tail) != 2 || a->width <= 0 ||
+                a->height <= 0 || a->width > 32768 || a->height > 32768) {
+                fprintf(stderr, "metrofarm render: --resolution: expected WIDTHxHEIGHT, got '%s'\n",
+                        v);
+                return -1;
+            }
         } else if (strcmp(f, "-o") == 0 || strcmp(f, "--output") == 0) {
             a->out = v;
         } else if (strcmp(f, "--png") == 0) {
@@ -191,8 +202,7 @@ static void report(const struct render_args *a, const struct mf_runner_result *r
     printf("%s: %llu samples in %.2f s on %d threads: %.3g samples/s (%.3g per thread), "
            "%.3g rays/s\n",
            a->opt.algo == MF_ALGO_PT ? "pt" : "bdpt", (unsigned long long)r->samples, r->seconds,
-           threads, (double)r->samples / s, (double)r->samples / s / threads,
-           (double)r->rays / s);
+           threads, (double)r->samples / s, (double)r->samples / s / threads, (double)r->rays / s);
     printf("non-finite samples dropped: %llu\n", (unsigned long long)r->nonfinite);
 }
 
@@ -209,6 +219,8 @@ int mf_render_cmd_main(int argc, char **argv)
         fprintf(stderr, "metrofarm render: %s\n", err);
         return MF_EXIT_SCENE;
     }
+    if (a.width > 0)
+        mf_camera_set_resolution(&scene->camera, a.width, a.height);
     struct mf_bvh *bvh;
     int rc = mf_bvh_create(&bvh, scene, MF_BVH_MEDIUM);
     if (rc < 0) {

@@ -21,8 +21,8 @@ static void channel_name(char *out, size_t n, const char *layer, int c)
 }
 
 /* Maps the encoder's channel list (sorted by name) back to our layers. */
-static int bind_channels(exr_encode_pipeline_t *enc, int width,
-                         const struct mf_exr_layer *layers, int layer_count, int y)
+static int bind_channels(exr_encode_pipeline_t *enc, int width, const struct mf_exr_layer *layers,
+                         int layer_count, int y)
 {
     for (int i = 0; i < enc->channel_count; i++) {
         exr_coding_channel_info_t *ch = &enc->channels[i];
@@ -49,8 +49,8 @@ static int bind_channels(exr_encode_pipeline_t *enc, int width,
     return 0;
 }
 
-static int write_chunks(exr_context_t ctx, int width, int height,
-                        const struct mf_exr_layer *layers, int layer_count)
+static int write_chunks(exr_context_t ctx, int width, int height, const struct mf_exr_layer *layers,
+                        int layer_count)
 {
     int32_t lines;
     if (exr_get_scanlines_per_chunk(ctx, 0, &lines) != EXR_ERR_SUCCESS)

@@ -18,8 +18,7 @@ unsigned char mf_png_tonemap(float v)
     return (unsigned char)lrintf(s * 255.0f);
 }
 
-int mf_png_write_preview(const char *path, int width, int height, const float *rgb,
-                         float exposure)
+int mf_png_write_preview(const char *path, int width, int height, const float *rgb, float exposure)
 {
     if (width <= 0 || height <= 0)
         return MF_EINVAL;

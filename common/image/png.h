@@ -7,8 +7,7 @@
 #define MF_IMAGE_PNG_H
 
 /* rgb is interleaved linear float RGB, borrowed for the call. */
-int mf_png_write_preview(const char *path, int width, int height, const float *rgb,
-                         float exposure);
+int mf_png_write_preview(const char *path, int width, int height, const float *rgb, float exposure);
 
 /* The 8-bit value the tone map gives to linear v at exposure 0. */
 unsigned char mf_png_tonemap(float v);

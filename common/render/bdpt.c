@@ -119,8 +119,8 @@ static float pdf_light_origin(const struct mf_scene *s, const struct vertex *v)
 }
 
 /* Area density at `next` of v sampling it, having arrived from prev. */
-static float vertex_pdf(const struct mf_scene *s, const struct vertex *v,
-                        const struct vertex *prev, const struct vertex *next)
+static float vertex_pdf(const struct mf_scene *s, const struct vertex *v, const struct vertex *prev,
+                        const struct vertex *next)
 {
     if (v->type == V_LIGHT)
         return pdf_light(s, v, next);
@@ -145,10 +145,9 @@ static float vertex_pdf(const struct mf_scene *s, const struct vertex *v,
  * density ratios use bit-identical factors and the weights of a path sum to
  * one to rounding, even for short edges in corners where a direction
  * rebuilt from two nearby points differs from the sampled one. */
-static int random_walk(struct mf_path_ctx *ctx, struct mf_sampler *sampler,
-                       enum mf_stream stream, struct mf_v3 dir, struct mf_rgb beta,
-                       int max_vertices, enum mf_transport mode, int rr_depth,
-                       struct vertex *path)
+static int random_walk(struct mf_path_ctx *ctx, struct mf_sampler *sampler, enum mf_stream stream,
+                       struct mf_v3 dir, struct mf_rgb beta, int max_vertices,
+                       enum mf_transport mode, int rr_depth, struct vertex *path)
 {
     const struct mf_scene *s = ctx->scene;
     int bounces = 0;
@@ -442,8 +441,8 @@ static int wanted(const struct mf_bdpt *b, int ns, int nt)
     return b->opt.only_s < 0 || b->opt.only_t < 0 || (ns == b->opt.only_s && nt == b->opt.only_t);
 }
 
-int mf_bdpt_sample(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct mf_sampler *sampler,
-                   float rx, float ry, struct mf_splats *out)
+int mf_bdpt_sample(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct mf_sampler *sampler, float rx,
+                   float ry, struct mf_splats *out)
 {
     const struct mf_scene *s = ctx->scene;
     out->count = 0;
@@ -505,8 +504,8 @@ static void reverse_tail(struct mf_bdpt *b, const struct mf_scene *s, int n, int
     }
 }
 
-int mf_bdpt_path_mis_weights(struct mf_bdpt *b, struct mf_path_ctx *ctx,
-                             struct mf_sampler *sampler, float rx, float ry, double *weights)
+int mf_bdpt_path_mis_weights(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct mf_sampler *sampler,
+                             float rx, float ry, double *weights)
 {
     const struct mf_scene *s = ctx->scene;
     int nc = camera_subpath(b, ctx, sampler, rx, ry);

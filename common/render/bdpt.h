@@ -39,8 +39,8 @@ void mf_bdpt_destroy(struct mf_bdpt *b);
  * point (rx, ry). Clears out and appends the sample's splats: the camera
  * strategies' sum at (rx, ry) and each t = 1 connection where it lands.
  * Returns 0 or MF_ENOMEM. */
-int mf_bdpt_sample(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct mf_sampler *sampler,
-                   float rx, float ry, struct mf_splats *out);
+int mf_bdpt_sample(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct mf_sampler *sampler, float rx,
+                   float ry, struct mf_splats *out);
 
 /* For testing the MIS weights: traces a camera subpath through (rx, ry); if
  * it reaches an emitter (at a vertex other than the first), computes the MIS
@@ -48,7 +48,7 @@ int mf_bdpt_sample(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct mf_sampler
  * to weights[s] for s = 0 .. n-1 (0 for strategies that cannot) and
  * returns n. Returns 0 when the path hit no emitter. weights needs
  * max_depth + 2 entries. */
-int mf_bdpt_path_mis_weights(struct mf_bdpt *b, struct mf_path_ctx *ctx,
-                             struct mf_sampler *sampler, float rx, float ry, double *weights);
+int mf_bdpt_path_mis_weights(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct mf_sampler *sampler,
+                             float rx, float ry, double *weights);
 
 #endif

@@ -272,9 +272,8 @@ static int sample_smooth_dielectric(const struct mf_material *m, struct mf_v3 wo
     return 1;
 }
 
-static int sample_rough_dielectric(const struct mf_material *m, struct mf_v3 wo, float u1,
-                                   float u2, float uc, enum mf_transport mode,
-                                   struct mf_bsdf_sample *out)
+static int sample_rough_dielectric(const struct mf_material *m, struct mf_v3 wo, float u1, float u2,
+                                   float uc, enum mf_transport mode, struct mf_bsdf_sample *out)
 {
     if (wo.z == 0.0f)
         return 0;

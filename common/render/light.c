@@ -48,8 +48,7 @@ void mf_light_sample_point(const struct mf_scene *s, const struct mf_light *l, f
         struct mf_v3 n = mf_warp_uniform_sphere(u1, u2);
         out->p = mf_v3_add(sp->center, mf_v3_scale(n, sp->radius));
         out->n = n;
-        out->err = 32.0f * FLT_EPSILON *
-                   (mf_v3_max_component(mf_v3_abs(sp->center)) + sp->radius);
+        out->err = 32.0f * FLT_EPSILON * (mf_v3_max_component(mf_v3_abs(sp->center)) + sp->radius);
         out->pdf_area = 1.0f / l->area;
         return;
     }

@@ -141,8 +141,7 @@ int mf_runner_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
                      const struct mf_runner_options *opt, struct mf_film *film,
                      struct mf_runner_result *res)
 {
-    if (opt->spp <= 0 || film->width != scene->camera.width ||
-        film->height != scene->camera.height)
+    if (opt->spp <= 0 || film->width != scene->camera.width || film->height != scene->camera.height)
         return MF_EINVAL;
     struct shared sh;
     setup(&sh, scene, bvh, opt);

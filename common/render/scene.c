@@ -78,9 +78,9 @@ static float triangle_area(struct mf_v3 a, struct mf_v3 b, struct mf_v3 c)
     return 0.5f * mf_v3_length(mf_v3_cross(mf_v3_sub(b, a), mf_v3_sub(c, a)));
 }
 
-int mf_scene_add_triangles(struct mf_scene *s, const struct mf_v3 *positions,
-                           size_t vertex_count, const uint32_t *indices, size_t triangle_count,
-                           uint32_t material, const struct mf_emission *emission)
+int mf_scene_add_triangles(struct mf_scene *s, const struct mf_v3 *positions, size_t vertex_count,
+                           const uint32_t *indices, size_t triangle_count, uint32_t material,
+                           const struct mf_emission *emission)
 {
     size_t v0 = s->vertex_count, nt = s->triangle_count;
     int rc;
@@ -92,8 +92,8 @@ int mf_scene_add_triangles(struct mf_scene *s, const struct mf_v3 *positions,
         0)
         return rc;
     old_cap = s->triangle_cap;
-    if ((rc = reserve((void **)&s->tri_material, &old_cap, nt + triangle_count,
-                      sizeof(uint32_t))) < 0)
+    if ((rc = reserve((void **)&s->tri_material, &old_cap, nt + triangle_count, sizeof(uint32_t))) <
+        0)
         return rc;
     if ((rc = reserve((void **)&s->tri_light, &s->triangle_cap, nt + triangle_count,
                       sizeof(int32_t))) < 0)
@@ -129,13 +129,13 @@ int mf_scene_add_triangles(struct mf_scene *s, const struct mf_v3 *positions,
     return 0;
 }
 
-int mf_scene_add_sphere(struct mf_scene *s, struct mf_v3 center, float radius,
-                        uint32_t material, const struct mf_emission *emission)
+int mf_scene_add_sphere(struct mf_scene *s, struct mf_v3 center, float radius, uint32_t material,
+                        const struct mf_emission *emission)
 {
     if (!(radius > 0.0f) || !isfinite(radius) || !mf_v3_is_finite(center))
         return MF_EINVAL;
-    int rc = reserve((void **)&s->spheres, &s->sphere_cap, s->sphere_count + 1,
-                     sizeof(*s->spheres));
+    int rc =
+        reserve((void **)&s->spheres, &s->sphere_cap, s->sphere_count + 1, sizeof(*s->spheres));
     if (rc < 0)
         return rc;
     struct mf_sphere *sp = &s->spheres[s->sphere_count];

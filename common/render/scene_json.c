@@ -37,13 +37,13 @@ static void check_keys(struct parser *p, const char *path, json_t *obj, const ch
 {
     const char *key;
     json_t *val;
-    json_object_foreach(obj, key, val) {
+    json_object_foreach(obj, key, val)
+    {
         int ok = 0;
         for (const char *const *k = known; *k && !ok; k++)
             ok = strcmp(*k, key) == 0;
         if (!ok)
-            mf_log_warn("%s: %s%s%s: unknown key, ignored", p->file, path, path[0] ? "." : "",
-                        key);
+            mf_log_warn("%s: %s%s%s: unknown key, ignored", p->file, path, path[0] ? "." : "", key);
     }
 }
 
@@ -141,7 +141,8 @@ static int parse_transform_step(struct parser *p, const char *key, json_t *step,
         json_t *axis, *ang;
         if (!json_is_object(v))
             return fail(p, k, "expected {\"axis\": [x, y, z], \"angle\": degrees}");
-        if ((rc = require(p, k, v, "axis", &axis)) < 0 || (rc = require(p, k, v, "angle", &ang)) < 0)
+        if ((rc = require(p, k, v, "axis", &axis)) < 0 ||
+            (rc = require(p, k, v, "angle", &ang)) < 0)
             return rc;
         if ((rc = get_vec3(p, k, axis, &a)) < 0 || (rc = get_number(p, k, ang, &angle)) < 0)
             return rc;
@@ -265,15 +266,16 @@ static int parse_material(struct parser *p, const char *name, json_t *v)
         if (i && (rc = get_number(p, k, i, &ior)) < 0)
             return rc;
         if (!(ior > 0.0) || ior == 1.0)
-            return fail(p, k, "ior must be positive and not 1 (index-matched surfaces are "
-                              "invisible; leave them out)");
+            return fail(p, k,
+                        "ior must be positive and not 1 (index-matched surfaces are "
+                        "invisible; leave them out)");
         m.ior = (float)ior;
         join(k, sizeof(k), path, "roughness");
         if ((rc = parse_roughness(p, k, json_object_get(v, "roughness"), &m)) < 0)
             return rc;
     } else {
-        return fail(p, k, "unknown material type \"%s\" (expected diffuse, conductor or dielectric)",
-                    t);
+        return fail(p, k,
+                    "unknown material type \"%s\" (expected diffuse, conductor or dielectric)", t);
     }
     if ((rc = mf_scene_add_material(p->scene, &m)) < 0)
         return rc;
@@ -289,7 +291,8 @@ static int parse_materials(struct parser *p, json_t *v)
         return fail(p, "materials", "expected an object of named materials");
     const char *name;
     json_t *m;
-    json_object_foreach(v, name, m) {
+    json_object_foreach(v, name, m)
+    {
         int rc = parse_material(p, name, m);
         if (rc < 0)
             return rc;
@@ -407,7 +410,8 @@ static int parse_box(struct parser *p, const char *path, json_t *s, struct mf_v3
     struct mf_v3 lo, hi;
     char k[320];
     int rc;
-    if ((rc = require(p, path, s, "min", &lo_v)) < 0 || (rc = require(p, path, s, "max", &hi_v)) < 0)
+    if ((rc = require(p, path, s, "min", &lo_v)) < 0 ||
+        (rc = require(p, path, s, "max", &hi_v)) < 0)
         return rc;
     join(k, sizeof(k), path, "min");
     if ((rc = get_vec3(p, k, lo_v, &lo)) < 0)
@@ -437,8 +441,8 @@ static int parse_box(struct parser *p, const char *path, json_t *s, struct mf_v3
     return 0;
 }
 
-static int parse_triangle_list(struct parser *p, const char *path, json_t *s,
-                               struct mf_v3 **pos, size_t *nv, uint32_t **idx, size_t *nt)
+static int parse_triangle_list(struct parser *p, const char *path, json_t *s, struct mf_v3 **pos,
+                               size_t *nv, uint32_t **idx, size_t *nt)
 {
     json_t *pv, *iv;
     char k[320];
@@ -487,9 +491,8 @@ static void resolve_path(const struct parser *p, const char *rel, char *out, siz
         snprintf(out, n, "%s/%s", p->base_dir, rel);
 }
 
-static int parse_sphere(struct parser *p, const char *path, json_t *s,
-                        const struct mf_transform *t, uint32_t material,
-                        const struct mf_emission *e)
+static int parse_sphere(struct parser *p, const char *path, json_t *s, const struct mf_transform *t,
+                        uint32_t material, const struct mf_emission *e)
 {
     json_t *cv, *rv;
     struct mf_v3 c;
@@ -523,8 +526,8 @@ static int parse_shape(struct parser *p, size_t index, json_t *s, const struct m
     if (!json_is_object(s))
         return fail(p, path, "expected an object");
     static const char *const known[] = {"type", "material", "emission", "transform", "vertices",
-                                        "min", "max", "inward", "positions", "indices", "file",
-                                        "center", "radius", NULL};
+                                        "min",  "max",      "inward",   "positions", "indices",
+                                        "file", "center",   "radius",   NULL};
     check_keys(p, path, s, known);
     json_t *type;
     int rc;
@@ -580,8 +583,8 @@ static int parse_shape(struct parser *p, size_t index, json_t *s, const struct m
         nv = mesh.vertex_count;
         nt = mesh.triangle_count;
     } else {
-        return fail(p, k, "unknown shape type \"%s\" (expected quad, box, triangles, mesh or sphere)",
-                    ty);
+        return fail(
+            p, k, "unknown shape type \"%s\" (expected quad, box, triangles, mesh or sphere)", ty);
     }
     if (rc == 0)
         rc = add_transformed(p, path, pos, nv, idx, nt, &t, mat, &e);
@@ -625,8 +628,9 @@ static int parse_lights(struct parser *p, json_t *v, const struct mf_transform *
             return rc;
         join(k, sizeof(k), path, "type");
         if (json_string_value(type) == NULL || strcmp(json_string_value(type), "point") != 0)
-            return fail(p, k, "unknown light type (expected \"point\"; area lights are shapes "
-                              "with \"emission\")");
+            return fail(p, k,
+                        "unknown light type (expected \"point\"; area lights are shapes "
+                        "with \"emission\")");
         struct mf_v3 at;
         struct mf_rgb in;
         if ((rc = require(p, path, l, "position", &pos)) < 0 ||
@@ -720,7 +724,7 @@ static int parse_root(struct parser *p, json_t *root)
     if (!json_is_object(root))
         return fail(p, "(top level)", "expected an object");
     static const char *const known[] = {"camera", "integrator", "materials", "shapes",
-                                        "lights", "transform", NULL};
+                                        "lights", "transform",  NULL};
     check_keys(p, "", root, known);
     struct mf_transform world;
     int rc;

@@ -96,14 +96,15 @@ static const char *const glossy_scene =
     "  {\"type\": \"quad\", \"material\": \"metal\","
     "   \"vertices\": [[-1.9, -1.9, 1.9], [1.9, -1.9, 1.9], [1.9, 1.0, 1.5], [-1.9, 1.0, 1.5]]},"
     "  {\"type\": \"quad\", \"emission\": [8, 8, 8],"
-    "   \"vertices\": [[-0.5, 1.99, -0.5], [0.5, 1.99, -0.5], [0.5, 1.99, 0.5], [-0.5, 1.99, 0.5]]},"
+    "   \"vertices\": [[-0.5, 1.99, -0.5], [0.5, 1.99, -0.5], [0.5, 1.99, 0.5], [-0.5, 1.99, "
+    "0.5]]},"
     "  {\"type\": \"sphere\", \"center\": [1.5, 1.5, -1], \"radius\": 0.2, \"emission\": 20}"
     " ]}";
 
 static void check_mis_sums(const struct mf_scene *scene, const struct mf_bvh *bvh, enum mf_mis mis)
 {
-    struct mf_bdpt_options o = {.max_depth = 8, .rr_depth = 1000, .mis = mis, .only_s = -1,
-                                .only_t = -1};
+    struct mf_bdpt_options o = {
+        .max_depth = 8, .rr_depth = 1000, .mis = mis, .only_s = -1, .only_t = -1};
     struct mf_bdpt *b;
     assert_int_equal(mf_bdpt_create(&b, &o), 0);
     struct mf_path_ctx ctx = {.scene = scene, .bvh = bvh};

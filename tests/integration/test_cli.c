@@ -1,6 +1,115 @@
+/* The metrofarm command as a user runs it: exit codes, messages, outputs. */
 #include <setjmp.h>
 #include <stdarg.h>
 #include <stddef.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
 #include <cmocka.h>
-static void t(void **s){(void)s;fail_msg("not written");}
-int main(void){const struct CMUnitTest x[]={cmocka_unit_test(t)};return cmocka_run_group_tests(x,NULL,NULL);}
+
+#include "image/exr.h"
+#include "tstat.h"
+
+static char tmpdir[256];
+
+/* Runs the CLI with args through the shell; returns its exit status and
+ * what it printed (both streams) in out. */
+static int run(const char *args, char *out, size_t n)
+{
+    const char *cli = getenv("MF_CLI");
+    assert_non_null(cli);
+    char cmd[2048];
+    snprintf(cmd, sizeof(cmd), "%s %s 2>&1", cli, args);
+    FILE *p = popen(cmd, "r");
+    assert_non_null(p);
+    size_t len = fread(out, 1, n - 1, p);
+    out[len] = '\0';
+    int st = pclose(p);
+    return WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+}
+
+static int setup(void **state)
+{
+    (void)state;
+    snprintf(tmpdir, sizeof(tmpdir), "%s/mf-cli-%d", P_tmpdir, (int)getpid());
+    char cmd[512];
+    snprintf(cmd, sizeof(cmd), "mkdir -p %s", tmpdir);
+    return system(cmd);
+}
+
+static int teardown(void **state)
+{
+    (void)state;
+    char cmd[512];
+    snprintf(cmd, sizeof(cmd), "rm -rf %s", tmpdir);
+    return system(cmd);
+}
+
+static void test_cli_renders_demo_scene(void **state)
+{
+    (void)state;
+    char out[8192], args[1024];
+    for (int a = 0; a < 2; a++) {
+        snprintf(args, sizeof(args),
+                 "render %s/scenes/cornell-box.json --algo %s --spp 1 --threads 2 "
+                 "--resolution 32x24 -o %s/out.exr",
+                 MF_SOURCE_DIR, a ? "bdpt" : "pt", tmpdir);
+        assert_int_equal(run(args, out, sizeof(out)), 0);
+        printf("%s", out);
+        assert_non_null(strstr(out, "samples/s"));
+        assert_non_null(strstr(out, "rays/s"));
+        assert_non_null(strstr(out, "non-finite samples dropped: 0"));
+        char path[512], msg[512];
+        snprintf(path, sizeof(path), "%s/out.exr", tmpdir);
+        int w, h;
+        float *rgb;
+        assert_int_equal(mf_exr_read(path, "", &w, &h, &rgb, msg, sizeof(msg)), 0);
+        assert_int_equal(w, 32);
+        assert_int_equal(h, 24);
+        free(rgb);
+        snprintf(path, sizeof(path), "%s/out.png", tmpdir);
+        assert_int_equal(access(path, R_OK), 0);
+    }
+}
+
+static void test_cli_bad_flags_exit_2(void **state)
+{
+    (void)state;
+    char out[8192];
+    assert_int_equal(run("render scene.json --algo mlt", out, sizeof(out)), 2);
+    assert_non_null(strstr(out, "--algo"));
+    assert_int_equal(run("render scene.json --spp -4", out, sizeof(out)), 2);
+    assert_non_null(strstr(out, "--spp"));
+    assert_int_equal(run("render scene.json --resolution 12", out, sizeof(out)), 2);
+    assert_non_null(strstr(out, "--resolution"));
+    assert_int_equal(run("render", out, sizeof(out)), 2);
+    assert_int_equal(run("frobnicate", out, sizeof(out)), 2);
+    assert_int_equal(run("render --help", out, sizeof(out)), 0);
+    assert_non_null(strstr(out, "--algo"));
+}
+
+static void test_cli_bad_scene_exit_3(void **state)
+{
+    (void)state;
+    char out[8192], args[1024], path[512];
+    snprintf(path, sizeof(path), "%s/broken.json", tmpdir);
+    FILE *f = fopen(path, "w");
+    fputs("{\"camera\": {\"position\": [0, 0, 0],\n", f);
+    fclose(f);
+    snprintf(args, sizeof(args), "render %s -o %s/x.exr", path, tmpdir);
+    assert_int_equal(run(args, out, sizeof(out)), 3);
+    assert_non_null(strstr(out, "broken.json:2:"));
+}
+
+int main(void)
+{
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test(test_cli_renders_demo_scene),
+        cmocka_unit_test(test_cli_bad_flags_exit_2),
+        cmocka_unit_test(test_cli_bad_scene_exit_3),
+    };
+    return cmocka_run_group_tests(tests, setup, teardown);
+}

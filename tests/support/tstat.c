@@ -134,8 +134,8 @@ int tstat_tiles_agree(const char *what, const struct tstat_tiles *a, const struc
     double chi2_bound = tstat_chi2_quantile(alpha, used) * dof / (dof - 2.0);
     printf("%s: %d tiles, worst z %.2f at tile %d (%.5g vs %.5g), bound %.2f; "
            "sum z^2 %.1f, bound %.1f; image %.5g +- %.2g vs %.5g +- %.2g\n",
-           what, used, worst, worst_i, a->mean[worst_i], b->mean[worst_i], bound, chi2,
-           chi2_bound, a->image_mean, a->image_se, b->image_mean, b->image_se);
+           what, used, worst, worst_i, a->mean[worst_i], b->mean[worst_i], bound, chi2, chi2_bound,
+           a->image_mean, a->image_se, b->image_mean, b->image_se);
     return fabs(worst) < bound && chi2 < chi2_bound;
 }
 

@@ -173,8 +173,11 @@ static void test_bsdf_reciprocity_and_adjoint(void **state)
     (void)state;
     struct mf_material mats[] = {
         {.type = MF_MATERIAL_DIFFUSE, .albedo = {0.5f, 0.5f, 0.5f}},
-        {.type = MF_MATERIAL_CONDUCTOR, .eta = {0.2f, 0.9f, 1.1f}, .k = {3.9f, 2.4f, 2.2f},
-         .alpha_u = 0.2f, .alpha_v = 0.4f},
+        {.type = MF_MATERIAL_CONDUCTOR,
+         .eta = {0.2f, 0.9f, 1.1f},
+         .k = {3.9f, 2.4f, 2.2f},
+         .alpha_u = 0.2f,
+         .alpha_v = 0.4f},
         {.type = MF_MATERIAL_DIELECTRIC, .ior = 1.5f, .alpha_u = 0.25f, .alpha_v = 0.25f},
     };
     struct mf_rng rng;
@@ -182,10 +185,10 @@ static void test_bsdf_reciprocity_and_adjoint(void **state)
     int checked = 0;
     for (size_t mi = 0; mi < sizeof(mats) / sizeof(mats[0]); mi++)
         for (int k = 0; k < 20000; k++) {
-            struct mf_v3 a = dir_of(2.0 * mf_rng_next_double(&rng) - 1.0,
-                                    2.0 * M_PI * mf_rng_next_double(&rng));
-            struct mf_v3 b = dir_of(2.0 * mf_rng_next_double(&rng) - 1.0,
-                                    2.0 * M_PI * mf_rng_next_double(&rng));
+            struct mf_v3 a =
+                dir_of(2.0 * mf_rng_next_double(&rng) - 1.0, 2.0 * M_PI * mf_rng_next_double(&rng));
+            struct mf_v3 b =
+                dir_of(2.0 * mf_rng_next_double(&rng) - 1.0, 2.0 * M_PI * mf_rng_next_double(&rng));
             struct mf_rgb rad = mf_bsdf_eval(&mats[mi], a, b, MF_TRANSPORT_RADIANCE);
             struct mf_rgb imp = mf_bsdf_eval(&mats[mi], b, a, MF_TRANSPORT_IMPORTANCE);
             /* Near-grazing microfacet configurations are ill-conditioned (1 - F

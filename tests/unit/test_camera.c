@@ -16,9 +16,8 @@ static void test_camera_raster_round_trip(void **state)
 {
     (void)state;
     struct mf_camera c;
-    assert_int_equal(mf_camera_init(&c, mf_v3(1, 2, 3), mf_v3(4, 1, 7), mf_v3(0, 1, 0), 35.0f,
-                                    320, 200),
-                     0);
+    assert_int_equal(
+        mf_camera_init(&c, mf_v3(1, 2, 3), mf_v3(4, 1, 7), mf_v3(0, 1, 0), 35.0f, 320, 200), 0);
     struct mf_rng r;
     mf_rng_seed(&r, 4, 4);
     for (int i = 0; i < 10000; i++) {
@@ -41,9 +40,8 @@ static void test_camera_importance_normalized(void **state)
 {
     (void)state;
     struct mf_camera c;
-    assert_int_equal(mf_camera_init(&c, mf_v3(0, 0, 0), mf_v3(0, 0, 1), mf_v3(0, 1, 0), 60.0f,
-                                    64, 32),
-                     0);
+    assert_int_equal(
+        mf_camera_init(&c, mf_v3(0, 0, 0), mf_v3(0, 0, 1), mf_v3(0, 1, 0), 60.0f, 64, 32), 0);
     /* And by brute force over directions on the sphere. */
     struct mf_rng r;
     mf_rng_seed(&r, 8, 8);

@@ -15,11 +15,13 @@
 #include "render/scene_json.h"
 #include "tstat.h"
 
-#define CAMERA "\"camera\": {\"position\": [0, 0, -3], \"look_at\": [0, 0, 0], \"fov\": 40, " \
-               "\"resolution\": [8, 8]}"
+#define CAMERA                                                                                     \
+    "\"camera\": {\"position\": [0, 0, -3], \"look_at\": [0, 0, 0], \"fov\": 40, "                 \
+    "\"resolution\": [8, 8]}"
 #define WHITE "\"materials\": {\"white\": {\"type\": \"diffuse\", \"albedo\": 0.5}}"
-#define QUAD "{\"type\": \"quad\", \"material\": \"white\", \"vertices\": " \
-             "[[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]]}"
+#define QUAD                                                                                       \
+    "{\"type\": \"quad\", \"material\": \"white\", \"vertices\": "                                 \
+    "[[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]]}"
 
 /* Parses text expecting failure; checks the message holds every needle. */
 static void expect_error(const char *text, const char *needle1, const char *needle2)
@@ -79,7 +81,8 @@ static void test_scene_json_nan_in_transform(void **state)
 {
     (void)state;
     /* JSON has no NaN: the literal is a syntax error at its position. */
-    expect_error("{" CAMERA ", " WHITE ",\n\"shapes\": [" QUAD "],\n\"transform\": {\"scale\": NaN}}",
+    expect_error("{" CAMERA ", " WHITE ",\n\"shapes\": [" QUAD
+                 "],\n\"transform\": {\"scale\": NaN}}",
                  "bad.json:3:", NULL);
     /* A transform that overflows to infinity is caught where it is applied. */
     expect_error("{" CAMERA ", " WHITE ", \"shapes\": [{\"type\": \"quad\", \"material\": "
@@ -165,7 +168,8 @@ static void test_scene_json_shapes_materials_lights(void **state)
         "  {\"type\": \"sphere\", \"center\": [0, 0, 0], \"radius\": 0.05, \"emission\": [1, 2, 3],"
         "   \"transform\": [{\"scale\": 2}, {\"translate\": [0, 1, 0]}]},"
         "  {\"type\": \"sphere\", \"center\": [1, 1, 1], \"radius\": 0.5, \"material\": \"glass\"},"
-        "  {\"type\": \"mesh\", \"file\": \"tests/scenes/tetrahedron.obj\", \"material\": \"white\","
+        "  {\"type\": \"mesh\", \"file\": \"tests/scenes/tetrahedron.obj\", \"material\": "
+        "\"white\","
         "   \"emission\": {\"radiance\": 2, \"two_sided\": true}}],"
         " \"lights\": [{\"type\": \"point\", \"position\": [0, 3, 0], \"intensity\": [1, 1, 1]}]}");
     assert_int_equal(s->integrator.max_depth, 7);
@@ -186,9 +190,10 @@ static void test_scene_json_shapes_materials_lights(void **state)
 static void test_scene_json_sphere_rejects_nonuniform_scale(void **state)
 {
     (void)state;
-    expect_error("{" CAMERA ", " WHITE ", \"shapes\": [{\"type\": \"sphere\", \"material\": "
-                 "\"white\", \"center\": [0,0,0], \"radius\": 1, \"transform\": {\"scale\": [1, 2, 1]}}]}",
-                 "shapes[0]", "uniform");
+    expect_error(
+        "{" CAMERA ", " WHITE ", \"shapes\": [{\"type\": \"sphere\", \"material\": "
+        "\"white\", \"center\": [0,0,0], \"radius\": 1, \"transform\": {\"scale\": [1, 2, 1]}}]}",
+        "shapes[0]", "uniform");
 }
 
 static void test_scene_json_demo_scene_loads(void **state)
