@@ -19,6 +19,8 @@ struct vertex {
     struct mf_v3 p, n; /* n is zero off surfaces (pinhole, point light) */
     float err;
     struct mf_v3 wo; /* surfaces: unit direction towards the previous vertex */
+    struct mf_frame frame; /* surfaces: the shading frame, built once */
+    struct mf_v3 wo_local; /* wo in that frame */
     struct mf_rgb beta;
     float pdf_fwd, pdf_rev;
     uint32_t material;
@@ -92,9 +94,8 @@ static struct mf_rgb vertex_f(const struct mf_scene *s, const struct vertex *v,
                               const struct vertex *next, enum mf_transport mode)
 {
     struct mf_v3 w = mf_v3_normalize(mf_v3_sub(next->p, v->p));
-    struct mf_frame fr = mf_frame_from_normal(v->n);
-    return mf_bsdf_eval(&s->materials[v->material], mf_frame_to_local(&fr, v->wo),
-                        mf_frame_to_local(&fr, w), mode);
+    return mf_bsdf_eval(&s->materials[v->material], v->wo_local, mf_frame_to_local(&v->frame, w),
+                        mode);
 }
 
 /* Area density at `next` of light vertex v emitting towards it. */
@@ -130,9 +131,8 @@ static float vertex_pdf(const struct mf_scene *s, const struct vertex *v, const 
         pdf = mf_camera_pdf_dir(&s->camera, wn);
     } else {
         struct mf_v3 wp = mf_v3_normalize(mf_v3_sub(prev->p, v->p));
-        struct mf_frame fr = mf_frame_from_normal(v->n);
-        pdf = mf_bsdf_pdf(&s->materials[v->material], mf_frame_to_local(&fr, wp),
-                          mf_frame_to_local(&fr, wn));
+        pdf = mf_bsdf_pdf(&s->materials[v->material], mf_frame_to_local(&v->frame, wp),
+                          mf_frame_to_local(&v->frame, wn));
     }
     return convert_density(pdf, v, next);
 }
@@ -165,6 +165,8 @@ static int random_walk(struct mf_path_ctx *ctx, struct mf_sampler *sampler, enum
         v->n = hit.n;
         v->err = hit.err;
         v->wo = mf_v3_neg(dir);
+        v->frame = mf_frame_from_normal(v->n);
+        v->wo_local = mf_frame_to_local(&v->frame, v->wo);
         v->beta = beta;
         v->material = hit.material;
         v->light = hit.light;
@@ -178,8 +180,8 @@ static int random_walk(struct mf_path_ctx *ctx, struct mf_sampler *sampler, enum
         float u[4];
         for (int i = 0; i < 4; i++)
             u[i] = mf_sampler_next(sampler, stream);
-        struct mf_frame fr = mf_frame_from_normal(v->n);
-        struct mf_v3 wo = mf_frame_to_local(&fr, v->wo);
+        const struct mf_frame *fr = &v->frame;
+        struct mf_v3 wo = v->wo_local;
         struct mf_bsdf_sample bs;
         if (!mf_bsdf_sample(mat, wo, u[0], u[1], u[2], mode, &bs))
             break;
@@ -195,7 +197,7 @@ static int random_walk(struct mf_path_ctx *ctx, struct mf_sampler *sampler, enum
                 break;
             beta = mf_rgb_scale(beta, 1.0f / q);
         }
-        dir = mf_frame_to_world(&fr, bs.wi);
+        dir = mf_frame_to_world(fr, bs.wi);
         o = mf_ray_offset(v->p, v->n, v->err, dir);
     }
     return bounces;
@@ -274,9 +276,10 @@ static float mis_weight(const struct mf_bdpt *b, const struct mf_scene *s, struc
     struct vertex *qs = ns > 0 ? &light[ns - 1] : NULL;
     struct vertex *pt_minus = nt > 1 ? &camera[nt - 2] : NULL;
     struct vertex *qs_minus = ns > 1 ? &light[ns - 2] : NULL;
-    /* Save everything we touch. */
+    /* Save what we touch: the replaced endpoint whole, elsewhere two fields. */
     struct vertex saved_end = ns == 1 ? light[0] : camera[0];
-    struct vertex saved_pt = pt ? *pt : saved_end, saved_qs = qs ? *qs : saved_end;
+    int pt_delta = pt ? pt->delta : 0, qs_delta = qs ? qs->delta : 0;
+    float pt_rev = pt ? pt->pdf_rev : 0.0f, qs_rev = qs ? qs->pdf_rev : 0.0f;
     float saved_ptm = pt_minus ? pt_minus->pdf_rev : 0.0f;
     float saved_qsm = qs_minus ? qs_minus->pdf_rev : 0.0f;
     if (ns == 1)
@@ -316,10 +319,14 @@ static float mis_weight(const struct mf_bdpt *b, const struct mf_scene *s, struc
         qs_minus->pdf_rev = saved_qsm;
     if (pt_minus)
         pt_minus->pdf_rev = saved_ptm;
-    if (qs)
-        *qs = saved_qs;
-    if (pt)
-        *pt = saved_pt;
+    if (qs) {
+        qs->delta = qs_delta;
+        qs->pdf_rev = qs_rev;
+    }
+    if (pt) {
+        pt->delta = pt_delta;
+        pt->pdf_rev = pt_rev;
+    }
     if (ns == 1)
         light[0] = saved_end;
     else if (nt == 1)
@@ -499,6 +506,7 @@ static void reverse_tail(struct mf_bdpt *b, const struct mf_scene *s, int n, int
             v->pdf_fwd = pdf_light_origin(s, v);
         } else {
             v->wo = mf_v3_normalize(mf_v3_sub(b->light[j - 1].p, v->p));
+            v->wo_local = mf_frame_to_local(&v->frame, v->wo);
             v->pdf_fwd = j == 1 ? pdf_light(s, &b->light[0], v) : c->pdf_rev;
         }
     }
