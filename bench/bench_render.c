@@ -31,9 +31,9 @@ static void summarize(const char *name, int threads, const struct run *r, int n)
     }
     for (int k = 0; k < 3; k++)
         qsort(v[k], (size_t)n, sizeof(double), cmp);
-    printf("| %s | %d | %.0f (%.0f–%.0f) | %.2f (%.2f–%.2f) | %.0f (%.0f–%.0f) |\n", name,
-           threads, v[0][n / 2], v[0][0], v[0][n - 1], v[1][n / 2] / 1e6, v[1][0] / 1e6,
-           v[1][n - 1] / 1e6, v[2][n / 2], v[2][0], v[2][n - 1]);
+    printf("| %s | %d | %.0f (%.0f–%.0f) | %.2f (%.2f–%.2f) | %.0f (%.0f–%.0f) |\n", name, threads,
+           v[0][n / 2], v[0][0], v[0][n - 1], v[1][n / 2] / 1e6, v[1][0] / 1e6, v[1][n - 1] / 1e6,
+           v[2][n / 2], v[2][0], v[2][n - 1]);
 }
 
 int main(int argc, char **argv)

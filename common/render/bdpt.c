@@ -18,7 +18,7 @@ struct vertex {
     int delta;
     struct mf_v3 p, n; /* n is zero off surfaces (pinhole, point light) */
     float err;
-    struct mf_v3 wo; /* surfaces: unit direction towards the previous vertex */
+    struct mf_v3 wo;       /* surfaces: unit direction towards the previous vertex */
     struct mf_frame frame; /* surfaces: the shading frame, built once */
     struct mf_v3 wo_local; /* wo in that frame */
     struct mf_rgb beta;

@@ -14,16 +14,6 @@
 #include "render/scene_json.h"
 #include "tstat.h"
 
-static void load_cornell(struct mf_scene **scene, struct mf_bvh **bvh, int res)
-{
-    char err[1024];
-    int rc = mf_scene_json_load(scene, MF_SOURCE_DIR "/scenes/cornell-box.json", err, sizeof(err));
-    if (rc < 0)
-        fail_msg("%s", err);
-    assert_int_equal(mf_camera_set_resolution(&(*scene)->camera, res, res), 0);
-    assert_int_equal(mf_bvh_create(bvh, *scene, MF_BVH_MEDIUM), 0);
-}
-
 static void check_depth(const struct mf_scene *scene, const struct mf_bvh *bvh, int depth,
                         int *failures)
 {
@@ -66,7 +56,7 @@ static void test_bdpt_strategies_each_unbiased(void **state)
     (void)state;
     struct mf_scene *scene;
     struct mf_bvh *bvh;
-    load_cornell(&scene, &bvh, 32);
+    tstat_load_demo(&scene, &bvh, 32);
     int failures = 0;
     for (int d = 1; d <= 3; d++)
         check_depth(scene, bvh, d, &failures);

@@ -67,16 +67,6 @@ static void test_estimators_furnace_bdpt(void **state)
     furnace(MF_ALGO_BDPT, 0.95, 3);
 }
 
-static void load_cornell(struct mf_scene **scene, struct mf_bvh **bvh, int res)
-{
-    char err[1024];
-    int rc = mf_scene_json_load(scene, MF_SOURCE_DIR "/scenes/cornell-box.json", err, sizeof(err));
-    if (rc < 0)
-        fail_msg("%s", err);
-    assert_int_equal(mf_camera_set_resolution(&(*scene)->camera, res, res), 0);
-    assert_int_equal(mf_bvh_create(bvh, *scene, MF_BVH_MEDIUM), 0);
-}
-
 /* PT and BDPT per 8x8 tile on the demo Cornell box: Bonferroni over the
  * tiles plus a chi-square over all of them, family-wise rate 1e-3. */
 static void test_estimators_cornell_pt_matches_bdpt(void **state)
@@ -84,7 +74,7 @@ static void test_estimators_cornell_pt_matches_bdpt(void **state)
     (void)state;
     struct mf_scene *scene;
     struct mf_bvh *bvh;
-    load_cornell(&scene, &bvh, 64);
+    tstat_load_demo(&scene, &bvh, 64);
     struct mf_runner_options opt;
     mf_runner_options_init(&opt);
     opt.spp = 8;

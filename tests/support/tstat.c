@@ -148,3 +148,13 @@ void tstat_load(const char *json, struct mf_scene **scene, struct mf_bvh **bvh)
     rc = mf_bvh_create(bvh, *scene, MF_BVH_MEDIUM);
     assert_int_equal(rc, 0);
 }
+
+void tstat_load_demo(struct mf_scene **scene, struct mf_bvh **bvh, int res)
+{
+    char err[1024];
+    int rc = mf_scene_json_load(scene, MF_SOURCE_DIR "/scenes/cornell-box.json", err, sizeof(err));
+    if (rc < 0)
+        fail_msg("%s", err);
+    assert_int_equal(mf_camera_set_resolution(&(*scene)->camera, res, res), 0);
+    assert_int_equal(mf_bvh_create(bvh, *scene, MF_BVH_MEDIUM), 0);
+}

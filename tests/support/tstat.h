@@ -42,4 +42,7 @@ int tstat_tiles_agree(const char *what, const struct tstat_tiles *a, const struc
 /* Loads a scene from text and builds its BVH; fails the test on error. */
 void tstat_load(const char *json, struct mf_scene **scene, struct mf_bvh **bvh);
 
+/* Loads the demo Cornell box at res x res pixels and builds its BVH. */
+void tstat_load_demo(struct mf_scene **scene, struct mf_bvh **bvh, int res);
+
 #endif
