@@ -34,6 +34,7 @@ pkg_check_modules(CMOCKA REQUIRED IMPORTED_TARGET cmocka)
 add_subdirectory(common/base)
 add_subdirectory(common/render)
 add_subdirectory(common/image)
+add_subdirectory(common/stats)
 add_subdirectory(cli)
 add_subdirectory(bench)
 

@@ -203,8 +203,9 @@ static int random_walk(struct mf_path_ctx *ctx, struct mf_sampler *sampler, enum
     return bounces;
 }
 
+/* At most max_vertices vertices, the camera included. */
 static int camera_subpath(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct mf_sampler *sampler,
-                          float rx, float ry)
+                          float rx, float ry, int max_vertices)
 {
     const struct mf_camera *cam = &ctx->scene->camera;
     struct vertex *v = &b->camera[0];
@@ -214,12 +215,16 @@ static int camera_subpath(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct mf_
     v->beta = mf_rgb(1, 1, 1);
     v->light = -1;
     struct mf_v3 dir = mf_camera_direction(cam, rx, ry);
-    return 1 + random_walk(ctx, sampler, MF_STREAM_CAMERA, dir, v->beta, b->max_camera - 1,
+    return 1 + random_walk(ctx, sampler, MF_STREAM_CAMERA, dir, v->beta, max_vertices - 1,
                            MF_TRANSPORT_RADIANCE, b->opt.rr_depth, b->camera + 1);
 }
 
-static int light_subpath(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct mf_sampler *sampler)
+/* At most max_vertices vertices, the light included; 0 draws nothing. */
+static int light_subpath(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct mf_sampler *sampler,
+                         int max_vertices)
 {
+    if (max_vertices <= 0)
+        return 0;
     const struct mf_scene *s = ctx->scene;
     float u[5];
     for (int i = 0; i < 5; i++)
@@ -247,7 +252,7 @@ static int light_subpath(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct mf_s
     v->pdf_fwd = pmf * lp.pdf_area;
     float cos_l = on_surface(v) ? fabsf(mf_v3_dot(lp.n, dir)) : 1.0f;
     struct mf_rgb beta = mf_rgb_scale(le, cos_l / (v->pdf_fwd * pdf_dir));
-    return 1 + random_walk(ctx, sampler, MF_STREAM_LIGHT, dir, beta, b->max_light - 1,
+    return 1 + random_walk(ctx, sampler, MF_STREAM_LIGHT, dir, beta, max_vertices - 1,
                            MF_TRANSPORT_IMPORTANCE, b->opt.rr_depth, b->light + 1);
 }
 
@@ -448,38 +453,47 @@ static int wanted(const struct mf_bdpt *b, int ns, int nt)
     return b->opt.only_s < 0 || b->opt.only_t < 0 || (ns == b->opt.only_s && nt == b->opt.only_t);
 }
 
+/* Strategy (ns, nt), MIS-weighted; *px, *py is where it lands. The s = 1
+ * strategy draws from the connection stream even when its result is not
+ * wanted, so that every strategy sees the same numbers. */
+static struct mf_rgb connect(struct mf_bdpt *b, struct mf_path_ctx *ctx,
+                             struct mf_sampler *sampler, int ns, int nt, float *px, float *py)
+{
+    const struct mf_scene *s = ctx->scene;
+    struct vertex sampled = {.type = V_CAMERA};
+    struct mf_rgb c;
+    if (ns == 0)
+        c = connect_none(b, s, nt);
+    else if (ns == 1)
+        c = connect_light(b, ctx, sampler, nt, &sampled);
+    else if (!wanted(b, ns, nt))
+        return mf_rgb(0, 0, 0);
+    else if (nt == 1)
+        c = connect_camera(b, ctx, ns, &sampled, px, py);
+    else
+        c = connect_inner(b, ctx, ns, nt);
+    if (mf_rgb_is_black(c) || !wanted(b, ns, nt))
+        return mf_rgb(0, 0, 0);
+    return mf_rgb_scale(c, mis_weight(b, s, b->light, b->camera, &sampled, ns, nt));
+}
+
 int mf_bdpt_sample(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct mf_sampler *sampler, float rx,
                    float ry, struct mf_splats *out)
 {
-    const struct mf_scene *s = ctx->scene;
     out->count = 0;
-    int nc = camera_subpath(b, ctx, sampler, rx, ry);
-    int nl = light_subpath(b, ctx, sampler);
+    int nc = camera_subpath(b, ctx, sampler, rx, ry, b->max_camera);
+    int nl = light_subpath(b, ctx, sampler, b->max_light);
     struct mf_rgb here = mf_rgb(0, 0, 0);
     int rc = 0;
     for (int nt = 1; nt <= nc; nt++) {
         for (int ns = 0; ns <= nl; ns++) {
             int depth = nt + ns - 2;
-            if ((ns == 1 && nt == 1) || depth < 0 || depth > b->opt.max_depth)
+            if ((ns == 1 && nt == 1) || depth < b->opt.min_depth || depth > b->opt.max_depth)
                 continue;
-            /* s = 1 draws from the connection stream whether or not it is
-             * wanted, so that every strategy sees the same numbers. */
-            struct vertex sampled = {.type = V_CAMERA};
-            struct mf_rgb c;
             float px = rx, py = ry;
-            if (ns == 0)
-                c = connect_none(b, s, nt);
-            else if (ns == 1)
-                c = connect_light(b, ctx, sampler, nt, &sampled);
-            else if (!wanted(b, ns, nt))
+            struct mf_rgb c = connect(b, ctx, sampler, ns, nt, &px, &py);
+            if (mf_rgb_is_black(c))
                 continue;
-            else if (nt == 1)
-                c = connect_camera(b, ctx, ns, &sampled, &px, &py);
-            else
-                c = connect_inner(b, ctx, ns, nt);
-            if (mf_rgb_is_black(c) || !wanted(b, ns, nt))
-                continue;
-            c = mf_rgb_scale(c, mis_weight(b, s, b->light, b->camera, &sampled, ns, nt));
             if (nt == 1)
                 rc |= mf_splats_push(out, px, py, c);
             else
@@ -489,6 +503,30 @@ int mf_bdpt_sample(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct mf_sampler
     if (!mf_rgb_is_black(here))
         rc |= mf_splats_push(out, rx, ry, here);
     return rc < 0 ? MF_ENOMEM : 0;
+}
+
+int mf_bdpt_sample_strategy(struct mf_bdpt *b, struct mf_path_ctx *ctx,
+                            struct mf_sampler *sampler, float rx, float ry, int ns, int nt,
+                            struct mf_splats *out)
+{
+    out->count = 0;
+    if (nt < 1 || ns < 0 || (ns == 1 && nt == 1) || nt > b->max_camera || ns > b->max_light ||
+        ns + nt - 2 > b->opt.max_depth)
+        return MF_EINVAL;
+    int nc = camera_subpath(b, ctx, sampler, rx, ry, nt);
+    int nl = light_subpath(b, ctx, sampler, ns);
+    if (nc < nt || nl < ns)
+        return 0;
+    float px = rx, py = ry;
+    int saved_s = b->opt.only_s, saved_t = b->opt.only_t;
+    b->opt.only_s = ns;
+    b->opt.only_t = nt;
+    struct mf_rgb c = connect(b, ctx, sampler, ns, nt, &px, &py);
+    b->opt.only_s = saved_s;
+    b->opt.only_t = saved_t;
+    if (mf_rgb_is_black(c))
+        return 0;
+    return mf_splats_push(out, px, py, c);
 }
 
 /* Rebuilds, from camera[0..n-1], the light subpath that strategy s would
@@ -516,7 +554,7 @@ int mf_bdpt_path_mis_weights(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct 
                              float rx, float ry, double *weights)
 {
     const struct mf_scene *s = ctx->scene;
-    int nc = camera_subpath(b, ctx, sampler, rx, ry);
+    int nc = camera_subpath(b, ctx, sampler, rx, ry, b->max_camera);
     int k = 1;
     while (k < nc && b->camera[k].light < 0)
         k++;

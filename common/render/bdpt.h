@@ -23,6 +23,7 @@ enum mf_mis { MF_MIS_POWER, MF_MIS_BALANCE, MF_MIS_NONE };
 
 struct mf_bdpt_options {
     int max_depth;
+    int min_depth; /* strategies for shorter paths are left out (0: none) */
     int rr_depth;
     enum mf_mis mis; /* MF_MIS_NONE: every strategy gets weight 1 */
     /* When both are >= 0, only strategy (only_s, only_t) contributes. */
@@ -41,6 +42,14 @@ void mf_bdpt_destroy(struct mf_bdpt *b);
  * Returns 0 or MF_ENOMEM. */
 int mf_bdpt_sample(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct mf_sampler *sampler, float rx,
                    float ry, struct mf_splats *out);
+
+/* Traces only what strategy (ns, nt) needs (a camera subpath of nt
+ * vertices, a light subpath of ns) and appends its MIS-weighted value, if
+ * non-zero, as one splat. For multiplexed MLT. Returns 0, MF_EINVAL for a
+ * strategy outside the options' depth, or MF_ENOMEM. */
+int mf_bdpt_sample_strategy(struct mf_bdpt *b, struct mf_path_ctx *ctx,
+                            struct mf_sampler *sampler, float rx, float ry, int ns, int nt,
+                            struct mf_splats *out);
 
 /* For testing the MIS weights: traces a camera subpath through (rx, ry); if
  * it reaches an emitter (at a vertex other than the first), computes the MIS

@@ -119,6 +119,7 @@ static void setup(struct shared *sh, const struct mf_scene *scene, const struct 
     sh->pt.min_depth = opt->min_depth;
     sh->pt.rr_depth = rr_depth;
     sh->bdpt.max_depth = max_depth;
+    sh->bdpt.min_depth = opt->min_depth;
     sh->bdpt.rr_depth = rr_depth;
     sh->bdpt.mis = opt->mis;
     sh->bdpt.only_s = opt->only_s;

@@ -19,7 +19,7 @@ struct mf_runner_options {
     int threads; /* 0: one per core */
     uint64_t seed;
     int max_depth; /* < 0: the scene's */
-    int min_depth; /* PT only: leave out shorter paths */
+    int min_depth; /* leave out shorter paths */
     int rr_depth;  /* < 0: the scene's */
     enum mf_mis mis;
     int only_s, only_t; /* BDPT: a single strategy (both >= 0) */

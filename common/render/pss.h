@@ -1,0 +1,77 @@
+/* The primary sample space state of one Metropolis chain: three lazily
+ * extended vectors of coordinates in [0, 1), one per sampler stream.
+ *
+ * Mutations are lazy (Kelemen et al. 2002, as in pbrt's MLT sampler): a
+ * coordinate is perturbed only when the path reads it, using its
+ * "last modified" stamp, and only the coordinates touched in an iteration
+ * are backed up, so a rejection restores them without copying the state.
+ *
+ * Not thread-safe; a chain belongs to one thread at a time. */
+#ifndef MF_RENDER_PSS_H
+#define MF_RENDER_PSS_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "render/sampler.h"
+
+enum mf_pss_kernel {
+    MF_PSS_KELEMEN,  /* exponential, between s1 and s2 (default 1/1024, 1/64) */
+    MF_PSS_GAUSSIAN, /* wrapped Gaussian of the given sigma (default 0.01) */
+};
+
+struct mf_pss_options {
+    float p_large;
+    enum mf_pss_kernel kernel;
+    float s1, s2; /* Kelemen */
+    float sigma;  /* Gaussian */
+};
+
+struct mf_pss_coord {
+    float value, backup;
+    uint64_t modified, backup_modified;
+};
+
+struct mf_pss_stream {
+    struct mf_pss_coord *x;
+    size_t size, cap;
+    size_t next; /* the next index the path will read */
+};
+
+struct mf_pss {
+    struct mf_sampler base; /* first: a struct mf_pss is a struct mf_sampler */
+    struct mf_pss_options opt;
+    struct mf_pss_stream s[MF_STREAM_COUNT];
+    struct mf_rng rng;
+    uint64_t iteration, last_large;
+    int large;
+    uint32_t *touched; /* (stream << 28 | index) of coordinates backed up this iteration */
+    size_t touched_count, touched_cap;
+    int oom; /* an allocation failed: the current path is invalid */
+};
+
+void mf_pss_options_init(struct mf_pss_options *opt);
+
+/* A fresh state whose coordinates are drawn from the RNG keyed by key, in
+ * the order the path reads them: evaluating a path right after init
+ * replays the independent sample keyed the same way. */
+void mf_pss_init(struct mf_pss *pss, const struct mf_pss_options *opt, uint64_t key);
+void mf_pss_close(struct mf_pss *pss);
+
+/* Fixes coordinate idx of a stream before the first evaluation (used for
+ * the stratified image position of pool samples). Returns 0 or MF_ENOMEM. */
+int mf_pss_preset(struct mf_pss *pss, enum mf_stream stream, size_t idx, float value);
+
+/* Reseeds the mutation RNG, e.g. with the chain's own key after the start
+ * state was replayed from its pool sample's key. */
+void mf_pss_reseed(struct mf_pss *pss, uint64_t key);
+
+/* Rewinds every stream to its first coordinate; call before evaluating. */
+void mf_pss_rewind(struct mf_pss *pss);
+
+/* Starts a mutation: decides large or small step. Returns 1 for large. */
+int mf_pss_start_iteration(struct mf_pss *pss);
+void mf_pss_accept(struct mf_pss *pss);
+void mf_pss_reject(struct mf_pss *pss);
+
+#endif

@@ -1,0 +1,2 @@
+add_library(mf_stats STATIC rhat.c convergence.c)
+target_link_libraries(mf_stats PUBLIC mf_base)

@@ -1,0 +1,206 @@
+#include "stats/convergence.h"
+
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "base/error.h"
+
+static double lum(const double *d)
+{
+    return 0.2126 * d[0] + 0.7152 * d[1] + 0.0722 * d[2];
+}
+
+int mf_conv_init(struct mf_conv *c, int groups, int width, int height, int tile,
+                 int max_batches)
+{
+    memset(c, 0, sizeof(*c));
+    if (groups < 2 || width <= 0 || height <= 0 || tile <= 0 || max_batches < 8 ||
+        max_batches % 2)
+        return MF_EINVAL;
+    c->groups = groups;
+    c->width = width;
+    c->height = height;
+    c->tile = tile;
+    c->tiles_x = (width + tile - 1) / tile;
+    c->tiles_y = (height + tile - 1) / tile;
+    c->tiles = c->tiles_x * c->tiles_y;
+    c->max_batches = max_batches;
+    size_t gt = (size_t)groups * (size_t)c->tiles;
+    c->series = calloc(gt * (size_t)max_batches, sizeof(double));
+    c->lengths = calloc((size_t)groups * (size_t)max_batches, sizeof(uint64_t));
+    c->prev_sum = calloc(gt * 2, sizeof(double));
+    c->prev_mut = calloc((size_t)groups, sizeof(uint64_t));
+    c->scratch = calloc((size_t)groups * (size_t)max_batches, sizeof(double));
+    if (!c->series || !c->lengths || !c->prev_sum || !c->prev_mut || !c->scratch) {
+        mf_conv_close(c);
+        return MF_ENOMEM;
+    }
+    return 0;
+}
+
+void mf_conv_close(struct mf_conv *c)
+{
+    free(c->series);
+    free(c->lengths);
+    free(c->prev_sum);
+    free(c->prev_mut);
+    free(c->scratch);
+    memset(c, 0, sizeof(*c));
+}
+
+static double *series_at(const struct mf_conv *c, int tile, int group)
+{
+    return c->series + ((size_t)tile * c->groups + (size_t)group) * c->max_batches;
+}
+
+/* Halves the number of batches by merging neighbours, weighted by length. */
+static void merge_pairs(struct mf_conv *c)
+{
+    int half = c->batches / 2;
+    for (int g = 0; g < c->groups; g++) {
+        uint64_t *len = c->lengths + (size_t)g * c->max_batches;
+        for (int t = 0; t < c->tiles; t++) {
+            double *s = series_at(c, t, g);
+            for (int b = 0; b < half; b++) {
+                double n0 = (double)len[2 * b], n1 = (double)len[2 * b + 1];
+                s[b] = (s[2 * b] * n0 + s[2 * b + 1] * n1) / (n0 + n1);
+            }
+        }
+        for (int b = 0; b < half; b++)
+            len[b] = len[2 * b] + len[2 * b + 1];
+    }
+    c->batches = half;
+}
+
+void mf_conv_add_batch(struct mf_conv *c, const double *const *films, const uint64_t *mutations)
+{
+    for (int g = 0; g < c->groups; g++)
+        if (mutations[g] <= c->prev_mut[g])
+            return;
+    if (c->batches == c->max_batches)
+        merge_pairs(c);
+    double *sums = c->prev_sum + (size_t)c->groups * c->tiles; /* second half: this batch */
+    for (int g = 0; g < c->groups; g++) {
+        double *ts = sums + (size_t)g * c->tiles;
+        for (int t = 0; t < c->tiles; t++)
+            ts[t] = 0.0;
+        for (int y = 0; y < c->height; y++)
+            for (int x = 0; x < c->width; x++)
+                ts[(y / c->tile) * c->tiles_x + x / c->tile] +=
+                    lum(films[g] + 3 * ((size_t)y * c->width + x));
+        double dn = (double)(mutations[g] - c->prev_mut[g]);
+        double *prev = c->prev_sum + (size_t)g * c->tiles;
+        for (int t = 0; t < c->tiles; t++) {
+            series_at(c, t, g)[c->batches] = (ts[t] - prev[t]) / dn;
+            prev[t] = ts[t];
+        }
+        c->lengths[(size_t)g * c->max_batches + c->batches] = mutations[g] - c->prev_mut[g];
+        c->prev_mut[g] = mutations[g];
+    }
+    c->batches++;
+}
+
+static int cmp_double(const void *a, const void *b)
+{
+    double x = *(const double *)a, y = *(const double *)b;
+    return (x > y) - (x < y);
+}
+
+int mf_conv_diagnose(const struct mf_conv *c, struct mf_conv_summary *out)
+{
+    if (c->batches < 4)
+        return MF_EINVAL;
+    struct mf_conv_summary s = {.max_rhat_bulk = 0, .max_rhat_tail = 0, .max_rhat = 0,
+                                .min_ess_bulk = HUGE_VAL, .min_ess_tail = HUGE_VAL,
+                                .batches = c->batches};
+    double *ess = malloc((size_t)c->tiles * sizeof(double));
+    if (ess == NULL)
+        return MF_ENOMEM;
+    for (int t = 0; t < c->tiles; t++) {
+        for (int g = 0; g < c->groups; g++)
+            memcpy(c->scratch + (size_t)g * c->batches, series_at(c, t, g),
+                   (size_t)c->batches * sizeof(double));
+        struct mf_rhat r;
+        int rc = mf_rhat_compute(c->scratch, c->groups, c->batches, &r);
+        if (rc < 0) {
+            free(ess);
+            return rc;
+        }
+        if (r.rhat > s.max_rhat) {
+            s.max_rhat = r.rhat;
+            s.worst_tile = t;
+        }
+        s.max_rhat_bulk = fmax(s.max_rhat_bulk, r.rhat_bulk);
+        s.max_rhat_tail = fmax(s.max_rhat_tail, r.rhat_tail);
+        s.min_ess_bulk = fmin(s.min_ess_bulk, r.ess_bulk);
+        s.min_ess_tail = fmin(s.min_ess_tail, r.ess_tail);
+        ess[t] = r.ess_bulk;
+    }
+    qsort(ess, (size_t)c->tiles, sizeof(double), cmp_double);
+    s.median_ess_bulk = ess[c->tiles / 2];
+    free(ess);
+    *out = s;
+    return 0;
+}
+
+double mf_conv_error(const double *const *films, const uint64_t *mutations, int groups,
+                     size_t pixels, double scale, float *image, float *se)
+{
+    uint64_t total = 0;
+    for (int g = 0; g < groups; g++)
+        total += mutations[g];
+    if (total == 0)
+        return HUGE_VAL;
+    double rel = 0.0;
+    for (size_t p = 0; p < pixels; p++) {
+        double mean[3] = {0, 0, 0}, m2[3] = {0, 0, 0}, merged[3] = {0, 0, 0};
+        int used = 0;
+        for (int g = 0; g < groups; g++) {
+            const double *d = films[g] + 3 * p;
+            for (int k = 0; k < 3; k++)
+                merged[k] += d[k];
+            if (mutations[g] == 0)
+                continue;
+            used++;
+            for (int k = 0; k < 3; k++) {
+                /* Welford's update of the between-group mean and variance. */
+                double v = scale * d[k] / (double)mutations[g];
+                double delta = v - mean[k];
+                mean[k] += delta / used;
+                m2[k] += delta * (v - mean[k]);
+            }
+        }
+        double sev[3], img[3];
+        for (int k = 0; k < 3; k++) {
+            img[k] = scale * merged[k] / (double)total;
+            sev[k] = used > 1 ? sqrt(m2[k] / (used - 1) / used) : HUGE_VAL;
+            if (image)
+                image[3 * p + k] = (float)img[k];
+            if (se)
+                se[3 * p + k] = (float)sev[k];
+        }
+        double l = lum(img), sl = lum(sev);
+        rel += sl * sl / (l * l + 0.01);
+    }
+    return rel / (double)pixels;
+}
+
+void mf_conv_compare(const float *image, const float *reference, size_t pixels,
+                     struct mf_conv_metrics *out)
+{
+    double rel = 0.0, mse = 0.0, smape = 0.0;
+    for (size_t p = 0; p < pixels; p++) {
+        const float *a = image + 3 * p, *b = reference + 3 * p;
+        double la = 0.2126 * (double)a[0] + 0.7152 * (double)a[1] + 0.0722 * (double)a[2];
+        double lb = 0.2126 * (double)b[0] + 0.7152 * (double)b[1] + 0.0722 * (double)b[2];
+        double d = la - lb;
+        mse += d * d;
+        rel += d * d / (lb * lb + 0.01);
+        double den = fabs(la) + fabs(lb);
+        smape += den > 0.0 ? fabs(d) / den : 0.0;
+    }
+    out->relmse = rel / (double)pixels;
+    out->mse = mse / (double)pixels;
+    out->smape = 2.0 * smape / (double)pixels;
+}

@@ -1,0 +1,63 @@
+/* Reference-free error and convergence measures for an image rendered by G
+ * independent chain groups (design section 2). Pure: no I/O, no threads.
+ *
+ * Every group g has its own accumulated film S_g (double RGB per pixel)
+ * and mutation count n_g; its image is scale * S_g / n_g, and the merged
+ * image is scale * sum S_g / sum n_g. */
+#ifndef MF_STATS_CONVERGENCE_H
+#define MF_STATS_CONVERGENCE_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "stats/rhat.h"
+
+/* Per-tile batch-mean time series of every group, for R-hat and ESS.
+ * Batches are merged pairwise when max_batches is reached, so the cost of
+ * a diagnosis stays bounded however long a job runs. */
+struct mf_conv {
+    int groups, width, height, tile, tiles_x, tiles_y, tiles;
+    int batches, max_batches;
+    double *series;     /* [tile][group][batch]: tile luminance per mutation */
+    uint64_t *lengths;  /* [group][batch]: mutations in the batch */
+    double *prev_sum;   /* [group][tile]: tile sums at the last batch */
+    uint64_t *prev_mut; /* [group] */
+    double *scratch;
+};
+
+struct mf_conv_summary {
+    double max_rhat_bulk, max_rhat_tail, max_rhat;
+    double min_ess_bulk, min_ess_tail;
+    double median_ess_bulk;
+    int worst_tile; /* the tile with the largest R-hat */
+    int batches;
+};
+
+int mf_conv_init(struct mf_conv *c, int groups, int width, int height, int tile,
+                 int max_batches);
+void mf_conv_close(struct mf_conv *c);
+
+/* Closes a batch: films[g] are the groups' cumulative films (3 doubles per
+ * pixel) and mutations[g] their cumulative mutation counts. A batch in
+ * which some group made no mutation is skipped. */
+void mf_conv_add_batch(struct mf_conv *c, const double *const *films, const uint64_t *mutations);
+
+/* R-hat and ESS over all tiles; needs at least 4 batches (returns
+ * MF_EINVAL before that, leaving out untouched). */
+int mf_conv_diagnose(const struct mf_conv *c, struct mf_conv_summary *out);
+
+/* Per-pixel standard error between groups, written as RGB into se (may be
+ * NULL); merged into image (may be NULL). Returns the estimated relMSE of
+ * the merged image: the mean over pixels of SE^2 / (I^2 + 0.01), in
+ * luminance. */
+double mf_conv_error(const double *const *films, const uint64_t *mutations, int groups,
+                     size_t pixels, double scale, float *image, float *se);
+
+/* relMSE, MSE and SMAPE of an image against a reference (luminance). */
+struct mf_conv_metrics {
+    double relmse, mse, smape;
+};
+void mf_conv_compare(const float *image, const float *reference, size_t pixels,
+                     struct mf_conv_metrics *out);
+
+#endif

@@ -1,0 +1,230 @@
+#include "stats/rhat.h"
+
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "base/error.h"
+
+struct ranked {
+    double v;
+    int i;
+};
+
+static int cmp_ranked(const void *a, const void *b)
+{
+    double x = ((const struct ranked *)a)->v, y = ((const struct ranked *)b)->v;
+    return (x > y) - (x < y);
+}
+
+/* Inverse of the standard normal CDF (Acklam's rational approximation with
+ * one Newton step; |error| < 1e-12 on (0, 1)). */
+static double normal_quantile(double p)
+{
+    static const double a[] = {-3.969683028665376e+01, 2.209460984245205e+02,
+                               -2.759285104469687e+02, 1.383577518672690e+02,
+                               -3.066479806614716e+01, 2.506628277459239e+00};
+    static const double b[] = {-5.447609879822406e+01, 1.615858368580409e+02,
+                               -1.556989798598866e+02, 6.680131188771972e+01,
+                               -1.328068155288572e+01};
+    static const double c[] = {-7.784894002430293e-03, -3.223964580411365e-01,
+                               -2.400758277161838e+00, -2.549732539343734e+00,
+                               4.374664141464968e+00,  2.938163982698783e+00};
+    static const double d[] = {7.784695709041462e-03, 3.224671290700398e-01,
+                               2.445134137142996e+00, 3.754408661907416e+00};
+    double q, r, x;
+    if (p < 0.02425) {
+        q = sqrt(-2 * log(p));
+        x = (((((c[0] * q + c[1]) * q + c[2]) * q + c[3]) * q + c[4]) * q + c[5]) /
+            ((((d[0] * q + d[1]) * q + d[2]) * q + d[3]) * q + 1);
+    } else if (p > 1 - 0.02425) {
+        q = sqrt(-2 * log(1 - p));
+        x = -(((((c[0] * q + c[1]) * q + c[2]) * q + c[3]) * q + c[4]) * q + c[5]) /
+            ((((d[0] * q + d[1]) * q + d[2]) * q + d[3]) * q + 1);
+    } else {
+        q = p - 0.5;
+        r = q * q;
+        x = (((((a[0] * r + a[1]) * r + a[2]) * r + a[3]) * r + a[4]) * r + a[5]) * q /
+            (((((b[0] * r + b[1]) * r + b[2]) * r + b[3]) * r + b[4]) * r + 1);
+    }
+    double e = 0.5 * erfc(-x / sqrt(2.0)) - p;
+    double u = e * sqrt(2 * M_PI) * exp(x * x / 2);
+    return x - u / (1 + x * u / 2);
+}
+
+/* Replaces x[0..s-1] by normal scores of their ranks, ties averaged. */
+static int rank_normalize(double *x, int s)
+{
+    struct ranked *r = malloc((size_t)s * sizeof(*r));
+    if (r == NULL)
+        return MF_ENOMEM;
+    for (int i = 0; i < s; i++) {
+        r[i].v = x[i];
+        r[i].i = i;
+    }
+    qsort(r, (size_t)s, sizeof(*r), cmp_ranked);
+    for (int i = 0; i < s;) {
+        int j = i;
+        while (j + 1 < s && r[j + 1].v == r[i].v)
+            j++;
+        double rank = 0.5 * (i + j) + 1.0; /* 1-based average rank */
+        double z = normal_quantile((rank - 0.375) / (s + 0.25));
+        for (int k = i; k <= j; k++)
+            x[r[k].i] = z;
+        i = j + 1;
+    }
+    free(r);
+    return 0;
+}
+
+/* Split-R-hat of m chains of n draws (n >= 2). */
+static double rhat_of(const double *x, int m, int n, double *w_out, double *var_out)
+{
+    double mean_all = 0.0, w = 0.0, b = 0.0;
+    for (int c = 0; c < m; c++) {
+        double mc = 0.0;
+        for (int i = 0; i < n; i++)
+            mc += x[c * n + i];
+        mc /= n;
+        double v = 0.0;
+        for (int i = 0; i < n; i++)
+            v += (x[c * n + i] - mc) * (x[c * n + i] - mc);
+        w += v / (n - 1);
+        mean_all += mc;
+        b += mc * mc;
+    }
+    w /= m;
+    mean_all /= m;
+    /* B / n = variance of the chain means. */
+    double b_over_n = m > 1 ? (b / m - mean_all * mean_all) * m / (m - 1) : 0.0;
+    double var = (double)(n - 1) / n * w + b_over_n;
+    if (w_out)
+        *w_out = w;
+    if (var_out)
+        *var_out = var;
+    if (w <= 0.0)
+        return var <= 0.0 ? 1.0 : HUGE_VAL;
+    return sqrt(var / w);
+}
+
+/* Effective sample size with Geyer's initial monotone sequence. */
+static double ess_of(const double *x, int m, int n)
+{
+    double w, var;
+    rhat_of(x, m, n, &w, &var);
+    if (var <= 0.0 || w <= 0.0)
+        return (double)m * n;
+    double *acov = calloc((size_t)n, sizeof(double));
+    if (acov == NULL)
+        return NAN;
+    for (int c = 0; c < m; c++) {
+        const double *xc = x + (size_t)c * n;
+        double mc = 0.0;
+        for (int i = 0; i < n; i++)
+            mc += xc[i];
+        mc /= n;
+        for (int t = 0; t < n; t++) {
+            double s = 0.0;
+            for (int i = 0; i + t < n; i++)
+                s += (xc[i] - mc) * (xc[i + t] - mc);
+            acov[t] += s / n / m;
+        }
+    }
+    /* rho_t = 1 - (W - mean acov_t) / var+, with acov_0 scaled to W. */
+    double sum = 0.0, prev_pair = HUGE_VAL;
+    double scale0 = (double)n / (n - 1);
+    for (int t = 0; t + 1 < n; t += 2) {
+        double r0 = 1.0 - (w - acov[t] * (t == 0 ? scale0 : 1.0)) / var;
+        double r1 = 1.0 - (w - acov[t + 1]) / var;
+        if (t == 0)
+            r0 = 1.0;
+        double pair = r0 + r1;
+        if (pair < 0.0)
+            break;
+        if (pair > prev_pair)
+            pair = prev_pair;
+        prev_pair = pair;
+        sum += pair;
+    }
+    free(acov);
+    double tau = -1.0 + 2.0 * sum;
+    double mn = (double)m * n;
+    if (tau < 1.0 / log10(mn))
+        tau = 1.0 / log10(mn);
+    return mn / tau;
+}
+
+/* Halves every chain: m chains of n become 2m of n / 2 (a middle draw of
+ * an odd-length chain is dropped). */
+static void split(const double *src, int m, int n, double *dst)
+{
+    int h = n / 2;
+    for (int c = 0; c < m; c++) {
+        memcpy(dst + (size_t)(2 * c) * h, src + (size_t)c * n, (size_t)h * sizeof(double));
+        memcpy(dst + (size_t)(2 * c + 1) * h, src + (size_t)c * n + (n - h),
+               (size_t)h * sizeof(double));
+    }
+}
+
+static int cmp_double(const void *a, const void *b)
+{
+    double x = *(const double *)a, y = *(const double *)b;
+    return (x > y) - (x < y);
+}
+
+static double quantile_of(const double *x, int s, double q, double *scratch)
+{
+    memcpy(scratch, x, (size_t)s * sizeof(double));
+    qsort(scratch, (size_t)s, sizeof(double), cmp_double);
+    double pos = q * (s - 1);
+    int i = (int)pos;
+    double f = pos - i;
+    return i + 1 < s ? scratch[i] * (1 - f) + scratch[i + 1] * f : scratch[s - 1];
+}
+
+int mf_rhat_compute(const double *draws, int m, int n, struct mf_rhat *out)
+{
+    if (m < 1 || n < 4)
+        return MF_EINVAL;
+    int h = n / 2, m2 = 2 * m, s = m2 * h;
+    double *z = malloc((size_t)s * sizeof(double) * 3);
+    if (z == NULL)
+        return MF_ENOMEM;
+    double *fold = z + s, *tmp = z + 2 * s;
+    split(draws, m, n, z);
+    double med = quantile_of(z, s, 0.5, tmp);
+    double q05 = quantile_of(z, s, 0.05, tmp), q95 = quantile_of(z, s, 0.95, tmp);
+    for (int i = 0; i < s; i++)
+        fold[i] = fabs(z[i] - med);
+    /* Tail ESS from the 5 % and 95 % indicator draws. */
+    for (int i = 0; i < s; i++)
+        tmp[i] = z[i] <= q05 ? 1.0 : 0.0;
+    double ess_lo = ess_of(tmp, m2, h);
+    for (int i = 0; i < s; i++)
+        tmp[i] = z[i] >= q95 ? 1.0 : 0.0;
+    double ess_hi = ess_of(tmp, m2, h);
+    int rc = rank_normalize(z, s);
+    if (rc == 0)
+        rc = rank_normalize(fold, s);
+    if (rc == 0) {
+        out->rhat_bulk = rhat_of(z, m2, h, NULL, NULL);
+        out->rhat_tail = rhat_of(fold, m2, h, NULL, NULL);
+        out->rhat = fmax(out->rhat_bulk, out->rhat_tail);
+        out->ess_bulk = ess_of(z, m2, h);
+        out->ess_tail = fmin(ess_lo, ess_hi);
+    }
+    free(z);
+    return rc;
+}
+
+double mf_rhat_split_raw(const double *draws, int m, int n)
+{
+    int h = n / 2;
+    double *z = malloc((size_t)(2 * m * h) * sizeof(double));
+    if (z == NULL)
+        return NAN;
+    split(draws, m, n, z);
+    double r = rhat_of(z, 2 * m, h, NULL, NULL);
+    free(z);
+    return r;
+}

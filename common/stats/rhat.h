@@ -1,0 +1,20 @@
+/* Convergence diagnostics for several chains of draws: rank-normalized
+ * split-R-hat (bulk and tail) and bulk and tail effective sample size,
+ * after Vehtari, Gelman, Simpson, Carpenter & Buerkner (2021). Pure. */
+#ifndef MF_STATS_RHAT_H
+#define MF_STATS_RHAT_H
+
+struct mf_rhat {
+    double rhat_bulk, rhat_tail, rhat; /* rhat = max(bulk, tail) */
+    double ess_bulk, ess_tail;
+};
+
+/* draws holds m chains of n draws each, chain-major (draws[c * n + i]).
+ * Needs m >= 1 and n >= 4. Chains are split in halves. Constant draws give
+ * R-hat 1 and ESS m * n. Returns 0, or MF_EINVAL / MF_ENOMEM. */
+int mf_rhat_compute(const double *draws, int m, int n, struct mf_rhat *out);
+
+/* The classic split-R-hat of the raw draws (no rank normalization). */
+double mf_rhat_split_raw(const double *draws, int m, int n);
+
+#endif

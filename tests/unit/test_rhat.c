@@ -1,0 +1,194 @@
+/* The convergence diagnostics catch chains that have not mixed, and accept
+ * chains that have. Includes the survey's Fig. 2 toy: Metropolis-Hastings on
+ * pi(u) ~ (u - 0.5)^2 over [0, 1], whose two modes a local mutation cannot
+ * connect. */
+#include <math.h>
+#include <setjmp.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdio.h>
+#include <stdlib.h>
+
+#include <cmocka.h>
+
+#include "base/rng.h"
+#include "stats/convergence.h"
+
+static double gauss(struct mf_rng *r)
+{
+    double u1 = 1.0 - mf_rng_next_double(r), u2 = mf_rng_next_double(r);
+    return sqrt(-2.0 * log(u1)) * cos(2.0 * M_PI * u2);
+}
+
+static double target(double u)
+{
+    return (u - 0.5) * (u - 0.5);
+}
+
+/* m chains of n steps; half start near 0, half near 1. Local steps are
+ * Gaussian (sigma 0.02) and rejected outside [0, 1]; with p_large > 0 a step
+ * is a fresh uniform draw instead (the survey's Q_C). */
+static void run_toy(double p_large, int m, int n, double *draws, uint64_t seed)
+{
+    for (int c = 0; c < m; c++) {
+        struct mf_rng r;
+        mf_rng_seed(&r, seed, (uint64_t)c);
+        /* Start just off the boundary so that pi(u) > 0. */
+        double u = c < m / 2 ? 0.001 : 0.999;
+        for (int i = 0; i < n; i++) {
+            double v = mf_rng_next_double(&r) < p_large ? mf_rng_next_double(&r)
+                                                         : u + 0.02 * gauss(&r);
+            if (v >= 0.0 && v <= 1.0 && mf_rng_next_double(&r) * target(u) < target(v))
+                u = v;
+            draws[(size_t)c * n + i] = u;
+        }
+    }
+}
+
+static void test_rhat_toy_local_mutation_is_caught(void **state)
+{
+    (void)state;
+    enum { M = 8, N = 20000 };
+    double *d = malloc(sizeof(double) * M * N);
+    run_toy(0.0, M, N, d, 1);
+    struct mf_rhat r;
+    assert_int_equal(mf_rhat_compute(d, M, N, &r), 0);
+    printf("local mutation only: rhat bulk %.3f tail %.3f, ess bulk %.1f\n", r.rhat_bulk,
+           r.rhat_tail, r.ess_bulk);
+    assert_true(r.rhat > 1.1);
+    /* The chains started low spend most of their time low: pi gives each
+     * half exactly 50 %. */
+    double above = 0.0;
+    for (int c = 0; c < M / 2; c++)
+        for (int i = 0; i < N; i++)
+            above += d[(size_t)c * N + i] > 0.5;
+    above /= (double)(M / 2) * N;
+    printf("chains started low spend %.1f %% above 0.5\n", 100.0 * above);
+    assert_true(above < 0.45);
+    free(d);
+}
+
+static void test_rhat_toy_mixed_mutation_converges(void **state)
+{
+    (void)state;
+    enum { M = 8, N = 20000, BINS = 10 };
+    double *d = malloc(sizeof(double) * M * N);
+    run_toy(0.3, M, N, d, 2);
+    struct mf_rhat r;
+    assert_int_equal(mf_rhat_compute(d, M, N, &r), 0);
+    printf("mixed mutation: rhat bulk %.4f tail %.4f, ess bulk %.0f tail %.0f\n", r.rhat_bulk,
+           r.rhat_tail, r.ess_bulk, r.ess_tail);
+    assert_true(r.rhat < 1.01);
+    /* The histogram follows pi: 12 (u - 0.5)^2 integrated over each bin,
+     * within 4 standard errors at the effective sample size. */
+    double hist[BINS] = {0};
+    for (size_t i = 0; i < (size_t)M * N; i++)
+        hist[(int)fmin(d[i] * BINS, BINS - 1)] += 1.0;
+    for (int b = 0; b < BINS; b++) {
+        double a = (double)b / BINS - 0.5, z = (double)(b + 1) / BINS - 0.5;
+        double p = 4.0 * (z * z * z - a * a * a);
+        double ph = hist[b] / ((double)M * N);
+        double se = sqrt(p * (1 - p) / r.ess_bulk);
+        assert_true(fabs(ph - p) < 4.0 * se + 1e-3);
+    }
+    free(d);
+}
+
+static void test_rhat_iid_and_shifted(void **state)
+{
+    (void)state;
+    enum { M = 16, N = 64 };
+    double d[M * N];
+    struct mf_rng rng;
+    mf_rng_seed(&rng, 3, 3);
+    for (int i = 0; i < M * N; i++)
+        d[i] = gauss(&rng);
+    struct mf_rhat r;
+    assert_int_equal(mf_rhat_compute(d, M, N, &r), 0);
+    printf("iid: rhat %.4f, ess bulk %.0f tail %.0f of %d\n", r.rhat, r.ess_bulk, r.ess_tail,
+           M * N);
+    assert_true(r.rhat < 1.02);
+    assert_true(r.ess_bulk > 0.6 * M * N && r.ess_bulk < 1.6 * M * N);
+    /* One chain offset by two standard deviations: a missed mode. */
+    for (int i = 0; i < N; i++)
+        d[i] += 2.0;
+    assert_int_equal(mf_rhat_compute(d, M, N, &r), 0);
+    printf("one chain shifted: rhat %.4f\n", r.rhat);
+    assert_true(r.rhat > 1.05);
+    /* A chain with a drift (not stationary) is caught by the split. */
+    mf_rng_seed(&rng, 4, 4);
+    for (int i = 0; i < M * N; i++)
+        d[i] = gauss(&rng) + ((i % N) < N / 2 ? 0.0 : 1.5);
+    assert_int_equal(mf_rhat_compute(d, M, N, &r), 0);
+    printf("drifting chains: rhat %.4f\n", r.rhat);
+    assert_true(r.rhat > 1.1);
+    /* Autocorrelated AR(1) chains, phi = 0.9: ESS near m n (1 - phi) / (1 + phi). */
+    mf_rng_seed(&rng, 5, 5);
+    enum { NL = 4000 };
+    double *ar = malloc(sizeof(double) * 4 * NL);
+    for (int c = 0; c < 4; c++) {
+        double x = gauss(&rng) / sqrt(1 - 0.81);
+        for (int i = 0; i < NL; i++) {
+            x = 0.9 * x + gauss(&rng);
+            ar[c * NL + i] = x;
+        }
+    }
+    assert_int_equal(mf_rhat_compute(ar, 4, NL, &r), 0);
+    double expect = 4.0 * NL * 0.1 / 1.9;
+    printf("ar(1): ess bulk %.0f, theory %.0f\n", r.ess_bulk, expect);
+    assert_true(r.ess_bulk > 0.6 * expect && r.ess_bulk < 1.5 * expect);
+    free(ar);
+}
+
+static void test_rhat_group_error_and_tiles(void **state)
+{
+    (void)state;
+    /* Four groups, two pixels: known between-group spread. */
+    double f0[6] = {1, 1, 1, 2, 2, 2}, f1[6] = {3, 3, 3, 2, 2, 2};
+    double f2[6] = {1, 1, 1, 2, 2, 2}, f3[6] = {3, 3, 3, 2, 2, 2};
+    const double *films[4] = {f0, f1, f2, f3};
+    uint64_t muts[4] = {1, 1, 1, 1};
+    float img[6], se[6];
+    double rel = mf_conv_error(films, muts, 4, 2, 1.0, img, se);
+    /* Pixel 0: values 1, 3, 1, 3 -> mean 2, sd 1.1547, se 0.57735. */
+    assert_true(fabsf(img[0] - 2.0f) < 1e-6f);
+    assert_true(fabsf(se[0] - 0.57735f) < 1e-5f);
+    assert_true(se[3] == 0.0f);
+    double expect = (0.57735 * 0.57735 / (4.0 + 0.01)) / 2.0;
+    assert_true(fabs(rel - expect) < 1e-6);
+
+    /* Tile series: identical groups give R-hat 1; a stuck group is caught. */
+    struct mf_conv c;
+    assert_int_equal(mf_conv_init(&c, 4, 2, 1, 1, 8), 0);
+    double acc[4][6] = {{0}};
+    uint64_t n[4] = {0};
+    struct mf_rng rng;
+    mf_rng_seed(&rng, 6, 6);
+    for (int b = 0; b < 40; b++) {
+        for (int g = 0; g < 4; g++) {
+            for (int k = 0; k < 6; k++)
+                acc[g][k] += 10.0 + gauss(&rng) + (g == 3 && k < 3 ? 5.0 : 0.0);
+            n[g] += 10;
+        }
+        const double *fs[4] = {acc[0], acc[1], acc[2], acc[3]};
+        mf_conv_add_batch(&c, fs, n);
+    }
+    assert_true(c.batches <= 8 && c.batches >= 4);
+    struct mf_conv_summary s;
+    assert_int_equal(mf_conv_diagnose(&c, &s), 0);
+    printf("tiles: max rhat %.3f at tile %d\n", s.max_rhat, s.worst_tile);
+    assert_int_equal(s.worst_tile, 0);
+    assert_true(s.max_rhat > 1.5);
+    mf_conv_close(&c);
+}
+
+int main(void)
+{
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test(test_rhat_toy_local_mutation_is_caught),
+        cmocka_unit_test(test_rhat_toy_mixed_mutation_converges),
+        cmocka_unit_test(test_rhat_iid_and_shifted),
+        cmocka_unit_test(test_rhat_group_error_and_tiles),
+    };
+    return cmocka_run_group_tests(tests, NULL, NULL);
+}
