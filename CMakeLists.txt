@@ -35,6 +35,7 @@ add_subdirectory(common/base)
 add_subdirectory(common/render)
 add_subdirectory(common/image)
 add_subdirectory(common/stats)
+add_subdirectory(common/engine)
 add_subdirectory(cli)
 add_subdirectory(bench)
 

@@ -1,6 +1,7 @@
 #include "render_cmd.h"
 
 #include <errno.h>
+#include <math.h>
 #include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -14,20 +15,24 @@
 #include "render/bvh.h"
 #include "render/runner.h"
 #include "render/scene_json.h"
+#include "report.h"
 
 struct render_args {
     const char *scene;
     const char *out;
     const char *png;
     int width, height; /* 0: the scene's */
+    const char *reference;
+    int mlt; /* --algo pssmlt or mmlt: the MCMC engine */
     struct mf_runner_options opt;
+    struct mf_engine_options eng;
 };
 
 static void print_help(void)
 {
     printf("usage: metrofarm render SCENE [options]\n"
            "\n"
-           "  --algo pt|bdpt      estimator (default pt)\n"
+           "  --algo pt|bdpt|pssmlt|mmlt  estimator (default pt)\n"
            "  --spp N             samples per pixel (default 16)\n"
            "  -o, --output FILE   EXR output (default render.exr)\n"
            "  --png FILE          PNG preview (default: the output name with .png)\n"
@@ -36,7 +41,17 @@ static void print_help(void)
            "  --max-depth N       most scattering events per path (default: the scene's)\n"
            "  --resolution WxH    override the scene's image size (same vertical fov)\n"
            "  --mis power|balance MIS heuristic for BDPT (default power)\n"
-           "  --quiet             no progress bar\n");
+           "  --quiet             no progress bar\n"
+           "\n"
+           "MCMC (pssmlt, mmlt), stopping at whichever budget comes first:\n"
+           "  --mutations-per-pixel K  mutation budget (default 64 when no budget is given)\n"
+           "  --time S            time budget in seconds\n"
+           "  --target-rel-error E  stop when the estimated relative error <= E and R-hat <= 1.01\n"
+           "  --chains M          chains (default 16 per group)\n"
+           "  --groups G          chain groups for the error estimate (default 16)\n"
+           "  --pool-size N       seed pool samples (default: sized for 1 %% error of b*)\n"
+           "  --reference FILE    an EXR to report the true error against in the trace\n"
+           "Writes the image and a stderr layer to the EXR and a JSON report beside it.\n");
 }
 
 static int parse_int(const char *flag, const char *v, long lo, long hi, long *out)
@@ -56,6 +71,9 @@ static int parse_int(const char *flag, const char *v, long lo, long hi, long *ou
 static int parse_args(int argc, char **argv, struct render_args *a, int *quiet)
 {
     mf_runner_options_init(&a->opt);
+    mf_engine_options_init(&a->eng);
+    a->mlt = 0;
+    a->reference = NULL;
     a->scene = a->out = a->png = NULL;
     a->width = a->height = 0;
     for (int i = 1; i < argc; i++) {
@@ -88,8 +106,13 @@ static int parse_args(int argc, char **argv, struct render_args *a, int *quiet)
                 a->opt.algo = MF_ALGO_PT;
             else if (strcmp(v, "bdpt") == 0)
                 a->opt.algo = MF_ALGO_BDPT;
-            else {
-                fprintf(stderr, "metrofarm render: --algo: expected pt or bdpt, got '%s'\n", v);
+            else if (strcmp(v, "pssmlt") == 0 || strcmp(v, "mmlt") == 0) {
+                a->mlt = 1;
+                a->eng.kind = v[0] == 'p' ? MF_MLT_PSSMLT : MF_MLT_MMLT;
+            } else {
+                fprintf(stderr,
+                        "metrofarm render: --algo: expected pt, bdpt, pssmlt or mmlt, got '%s'\n",
+                        v);
                 return -1;
             }
         } else if (strcmp(f, "--mis") == 0) {
@@ -118,6 +141,37 @@ static int parse_args(int argc, char **argv, struct render_args *a, int *quiet)
             if (parse_int(f, v, 0, 4096, &n) < 0)
                 return -1;
             a->opt.max_depth = (int)n;
+        } else if (strcmp(f, "--mutations-per-pixel") == 0 || strcmp(f, "--time") == 0 ||
+                   strcmp(f, "--target-rel-error") == 0) {
+            char *end;
+            double d = strtod(v, &end);
+            if (*end != '\0' || end == v || !(d > 0.0) || !isfinite(d)) {
+                fprintf(stderr, "metrofarm render: %s: expected a positive number, got '%s'\n", f,
+                        v);
+                return -1;
+            }
+            if (f[2] == 'm')
+                a->eng.mutations_per_pixel = d;
+            else if (f[2] == 't' && f[3] == 'i')
+                a->eng.time_budget = d;
+            else
+                a->eng.target_rel_error = d;
+        } else if (strcmp(f, "--chains") == 0 || strcmp(f, "--groups") == 0) {
+            if (parse_int(f, v, 2, 1 << 20, &n) < 0)
+                return -1;
+            if (f[2] == 'c')
+                a->eng.chains = (int)n;
+            else if (n > 256) {
+                fprintf(stderr, "metrofarm render: --groups: at most 256\n");
+                return -1;
+            } else
+                a->eng.groups = (int)n;
+        } else if (strcmp(f, "--pool-size") == 0) {
+            if (parse_int(f, v, 1000, 1L << 30, &n) < 0)
+                return -1;
+            a->eng.pool.size = (size_t)n;
+        } else if (strcmp(f, "--reference") == 0) {
+            a->reference = v;
         } else if (strcmp(f, "--resolution") == 0) {
             char tail;
             if (sscanf(v, "%dx%d%c", &a->width, &a->height, &tail) != 2 || a->width <= 0 ||
@@ -139,6 +193,18 @@ static int parse_args(int argc, char **argv, struct render_args *a, int *quiet)
         fprintf(stderr, "metrofarm render: no scene file given (see --help)\n");
         return -1;
     }
+    if (a->mlt && a->eng.chains > 0 && a->eng.chains < a->eng.groups) {
+        fprintf(stderr, "metrofarm render: --chains must be at least --groups (%d)\n",
+                a->eng.groups);
+        return -1;
+    }
+    if (a->mlt &&
+        !(a->eng.mutations_per_pixel > 0 || a->eng.time_budget > 0 || a->eng.target_rel_error > 0))
+        a->eng.mutations_per_pixel = 64;
+    a->eng.seed = a->opt.seed;
+    a->eng.threads = a->opt.threads;
+    a->eng.max_depth = a->opt.max_depth;
+    a->eng.mis = a->opt.mis;
     return 0;
 }
 
@@ -157,7 +223,7 @@ static void on_progress(void *user, double fraction)
     fflush(stderr);
 }
 
-static void default_png_name(const char *exr, char *out, size_t n)
+static void sibling_name(const char *exr, const char *ext, char *out, size_t n)
 {
     snprintf(out, n, "%s", exr);
     char *dot = strrchr(out, '.');
@@ -165,7 +231,7 @@ static void default_png_name(const char *exr, char *out, size_t n)
     if (dot && (!slash || dot > slash))
         *dot = '\0';
     size_t len = strlen(out);
-    snprintf(out + len, n - len, ".png");
+    snprintf(out + len, n - len, "%s", ext);
 }
 
 static int write_outputs(const struct render_args *a, const struct mf_film *film)
@@ -185,7 +251,7 @@ static int write_outputs(const struct render_args *a, const struct mf_film *film
         if (a->png)
             snprintf(png, sizeof(png), "%s", a->png);
         else
-            default_png_name(out, png, sizeof(png));
+            sibling_name(out, ".png", png, sizeof(png));
         rc = mf_png_write_preview(png, film->width, film->height, rgb, 0.0f);
         if (rc < 0)
             mf_log_error("cannot write %s: %s", png, mf_strerror(rc));
@@ -204,6 +270,117 @@ static void report(const struct render_args *a, const struct mf_runner_result *r
            a->opt.algo == MF_ALGO_PT ? "pt" : "bdpt", (unsigned long long)r->samples, r->seconds,
            threads, (double)r->samples / s, (double)r->samples / s / threads, (double)r->rays / s);
     printf("non-finite samples dropped: %llu\n", (unsigned long long)r->nonfinite);
+}
+
+static void on_round(void *user, const struct mf_engine_options *opt, double seconds,
+                     uint64_t mutations, double rel_error, double max_rhat)
+{
+    (void)user;
+    double frac = 0.0;
+    if (opt->time_budget > 0)
+        frac = fmax(frac, seconds / opt->time_budget);
+    if (opt->target_rel_error > 0 && rel_error > 0)
+        frac = fmax(frac, fmin(1.0, (opt->target_rel_error * opt->target_rel_error) /
+                                        (rel_error * rel_error)));
+    fprintf(stderr, "\r%6.1f s  %.3g mutations  rel. error %.3g  max R-hat %.3f  [%3.0f%%]   ",
+            seconds, (double)mutations, rel_error, max_rhat, 100.0 * fmin(frac, 1.0));
+    fflush(stderr);
+}
+
+static int load_reference(const char *path, int w, int h, float **out)
+{
+    int rw, rh;
+    char err[1024];
+    if (mf_exr_read(path, "", &rw, &rh, out, err, sizeof(err)) < 0) {
+        fprintf(stderr, "metrofarm render: --reference: %s\n", err);
+        return -1;
+    }
+    if (rw != w || rh != h) {
+        fprintf(stderr, "metrofarm render: --reference: %s is %dx%d, the render is %dx%d\n", path,
+                rw, rh, w, h);
+        free(*out);
+        return -1;
+    }
+    return 0;
+}
+
+static int write_mlt_outputs(const struct render_args *a, const struct mf_engine_result *r)
+{
+    const char *out = a->out ? a->out : "render.exr";
+    struct mf_exr_layer layers[2] = {{"", r->image}, {"stderr", r->stderr_rgb}};
+    int rc = mf_exr_write(out, r->width, r->height, layers, 2);
+    if (rc < 0) {
+        mf_log_error("cannot write %s: %s", out, mf_strerror(rc));
+        return rc;
+    }
+    char png[4096], json[4096];
+    if (a->png)
+        snprintf(png, sizeof(png), "%s", a->png);
+    else
+        sibling_name(out, ".png", png, sizeof(png));
+    sibling_name(out, ".json", json, sizeof(json));
+    if ((rc = mf_png_write_preview(png, r->width, r->height, r->image, 0.0f)) < 0)
+        mf_log_error("cannot write %s: %s", png, mf_strerror(rc));
+    else if ((rc = mf_report_write(json, a->scene, &a->eng, r)) < 0)
+        mf_log_error("cannot write %s: %s", json, mf_strerror(rc));
+    else
+        printf("wrote %s, %s and %s\n", out, png, json);
+    return rc;
+}
+
+static void mlt_summary(const struct render_args *a, const struct mf_engine_result *r)
+{
+    const struct mf_pool *p = &r->pool_stats;
+    double cs = r->chain_seconds > 0 ? r->chain_seconds : 1e-9;
+    int threads = a->eng.threads > 0 ? a->eng.threads : mf_runner_cpu_count();
+    printf("%s: pool %zu samples, b* = %.6g +- %.2g (%.2f %%), weight ESS %.0f, largest share "
+           "%.2g, zero %.1f %%\n",
+           a->eng.kind == MF_MLT_MMLT ? "mmlt" : "pssmlt", p->total, p->b, p->se,
+           p->b > 0 ? 100.0 * p->se / p->b : 0.0, p->ess, p->max_share, 100.0 * p->zero_fraction);
+    printf("%d chains in %d groups: %.4g mutations in %.2f s, %.3g mutations/s (%.3g per "
+           "thread), acceptance small %.2f large %.2f\n",
+           r->chains, r->groups, (double)r->mutations, r->chain_seconds, (double)r->mutations / cs,
+           (double)r->mutations / cs / threads,
+           r->small_proposed ? (double)r->small_accepted / (double)r->small_proposed : 0.0,
+           r->large_proposed ? (double)r->large_accepted / (double)r->large_proposed : 0.0);
+    printf("estimated relative error %.4g, max R-hat %.4f, min bulk ESS %.0f; non-finite "
+           "dropped: %llu proposals, %llu splats; replay mismatches %llu\n",
+           r->rel_error, r->conv_valid ? r->conv.max_rhat : -1.0,
+           r->conv_valid ? r->conv.min_ess_bulk : -1.0, (unsigned long long)r->nonfinite,
+           (unsigned long long)r->film_nonfinite, (unsigned long long)r->replay_mismatches);
+}
+
+static int run_mlt(struct render_args *a, const struct mf_scene *scene, const struct mf_bvh *bvh,
+                   int quiet)
+{
+    float *ref = NULL;
+    if (a->reference &&
+        load_reference(a->reference, scene->camera.width, scene->camera.height, &ref) < 0)
+        return MF_EXIT_USAGE;
+    a->eng.reference = ref;
+    if (!quiet && isatty(STDERR_FILENO))
+        a->eng.on_round = on_round;
+    struct mf_engine_result r;
+    int rc = mf_engine_render(scene, bvh, &a->eng, &r);
+    if (a->eng.on_round)
+        fputc('\n', stderr);
+    free(ref);
+    if (rc < 0) {
+        fprintf(stderr, "metrofarm render: %s\n", mf_strerror(rc));
+        return MF_EXIT_FAILURE;
+    }
+    int exit_code = MF_EXIT_OK;
+    if (r.stop == MF_STOP_NO_LIGHT) {
+        printf("no light reaches the camera: the seed pool's weights are all zero; the image "
+               "holds only what the separate pass found\n");
+        exit_code = MF_EXIT_NO_LIGHT;
+    } else {
+        mlt_summary(a, &r);
+    }
+    if (write_mlt_outputs(a, &r) < 0)
+        exit_code = MF_EXIT_FAILURE;
+    mf_engine_result_close(&r);
+    return exit_code;
 }
 
 int mf_render_cmd_main(int argc, char **argv)
@@ -227,6 +404,12 @@ int mf_render_cmd_main(int argc, char **argv)
         fprintf(stderr, "metrofarm render: cannot build the BVH: %s\n", mf_strerror(rc));
         mf_scene_destroy(scene);
         return MF_EXIT_FAILURE;
+    }
+    if (a.mlt) {
+        int code = run_mlt(&a, scene, bvh, quiet);
+        mf_bvh_destroy(bvh);
+        mf_scene_destroy(scene);
+        return code;
     }
     struct mf_film film;
     if ((rc = mf_film_init(&film, scene->camera.width, scene->camera.height)) == 0) {

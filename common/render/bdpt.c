@@ -456,8 +456,8 @@ static int wanted(const struct mf_bdpt *b, int ns, int nt)
 /* Strategy (ns, nt), MIS-weighted; *px, *py is where it lands. The s = 1
  * strategy draws from the connection stream even when its result is not
  * wanted, so that every strategy sees the same numbers. */
-static struct mf_rgb connect(struct mf_bdpt *b, struct mf_path_ctx *ctx,
-                             struct mf_sampler *sampler, int ns, int nt, float *px, float *py)
+static struct mf_rgb connect(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct mf_sampler *sampler,
+                             int ns, int nt, float *px, float *py)
 {
     const struct mf_scene *s = ctx->scene;
     struct vertex sampled = {.type = V_CAMERA};
@@ -505,9 +505,8 @@ int mf_bdpt_sample(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct mf_sampler
     return rc < 0 ? MF_ENOMEM : 0;
 }
 
-int mf_bdpt_sample_strategy(struct mf_bdpt *b, struct mf_path_ctx *ctx,
-                            struct mf_sampler *sampler, float rx, float ry, int ns, int nt,
-                            struct mf_splats *out)
+int mf_bdpt_sample_strategy(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct mf_sampler *sampler,
+                            float rx, float ry, int ns, int nt, struct mf_splats *out)
 {
     out->count = 0;
     if (nt < 1 || ns < 0 || (ns == 1 && nt == 1) || nt > b->max_camera || ns > b->max_light ||

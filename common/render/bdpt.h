@@ -47,9 +47,8 @@ int mf_bdpt_sample(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct mf_sampler
  * vertices, a light subpath of ns) and appends its MIS-weighted value, if
  * non-zero, as one splat. For multiplexed MLT. Returns 0, MF_EINVAL for a
  * strategy outside the options' depth, or MF_ENOMEM. */
-int mf_bdpt_sample_strategy(struct mf_bdpt *b, struct mf_path_ctx *ctx,
-                            struct mf_sampler *sampler, float rx, float ry, int ns, int nt,
-                            struct mf_splats *out);
+int mf_bdpt_sample_strategy(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct mf_sampler *sampler,
+                            float rx, float ry, int ns, int nt, struct mf_splats *out);
 
 /* For testing the MIS weights: traces a camera subpath through (rx, ry); if
  * it reaches an emitter (at a vertex other than the first), computes the MIS

@@ -5,6 +5,7 @@
 #include <string.h>
 
 #include "base/error.h"
+#include "base/v3.h"
 
 void mf_pss_options_init(struct mf_pss_options *opt)
 {

@@ -11,12 +11,10 @@ static double lum(const double *d)
     return 0.2126 * d[0] + 0.7152 * d[1] + 0.0722 * d[2];
 }
 
-int mf_conv_init(struct mf_conv *c, int groups, int width, int height, int tile,
-                 int max_batches)
+int mf_conv_init(struct mf_conv *c, int groups, int width, int height, int tile, int max_batches)
 {
     memset(c, 0, sizeof(*c));
-    if (groups < 2 || width <= 0 || height <= 0 || tile <= 0 || max_batches < 8 ||
-        max_batches % 2)
+    if (groups < 2 || width <= 0 || height <= 0 || tile <= 0 || max_batches < 8 || max_batches % 2)
         return MF_EINVAL;
     c->groups = groups;
     c->width = width;
@@ -111,8 +109,11 @@ int mf_conv_diagnose(const struct mf_conv *c, struct mf_conv_summary *out)
 {
     if (c->batches < 4)
         return MF_EINVAL;
-    struct mf_conv_summary s = {.max_rhat_bulk = 0, .max_rhat_tail = 0, .max_rhat = 0,
-                                .min_ess_bulk = HUGE_VAL, .min_ess_tail = HUGE_VAL,
+    struct mf_conv_summary s = {.max_rhat_bulk = 0,
+                                .max_rhat_tail = 0,
+                                .max_rhat = 0,
+                                .min_ess_bulk = HUGE_VAL,
+                                .min_ess_tail = HUGE_VAL,
                                 .batches = c->batches};
     double *ess = malloc((size_t)c->tiles * sizeof(double));
     if (ess == NULL)

@@ -33,8 +33,7 @@ struct mf_conv_summary {
     int batches;
 };
 
-int mf_conv_init(struct mf_conv *c, int groups, int width, int height, int tile,
-                 int max_batches);
+int mf_conv_init(struct mf_conv *c, int groups, int width, int height, int tile, int max_batches);
 void mf_conv_close(struct mf_conv *c);
 
 /* Closes a batch: films[g] are the groups' cumulative films (3 doubles per

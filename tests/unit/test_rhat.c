@@ -36,8 +36,8 @@ static void run_toy(double p_large, int m, int n, double *draws, uint64_t seed)
         /* Start just off the boundary so that pi(u) > 0. */
         double u = c < m / 2 ? 0.001 : 0.999;
         for (int i = 0; i < n; i++) {
-            double v = mf_rng_next_double(&r) < p_large ? mf_rng_next_double(&r)
-                                                         : u + 0.02 * gauss(&r);
+            double v =
+                mf_rng_next_double(&r) < p_large ? mf_rng_next_double(&r) : u + 0.02 * gauss(&r);
             if (v >= 0.0 && v <= 1.0 && mf_rng_next_double(&r) * target(u) < target(v))
                 u = v;
             draws[(size_t)c * n + i] = u;

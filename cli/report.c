@@ -1,0 +1,123 @@
+#include "report.h"
+
+#include <jansson.h>
+#include <math.h>
+#include <stdio.h>
+
+#include "base/error.h"
+
+static const char *stop_name(enum mf_engine_stop s)
+{
+    switch (s) {
+    case MF_STOP_MUTATIONS:
+        return "mutation budget";
+    case MF_STOP_TIME:
+        return "time budget";
+    case MF_STOP_CONVERGED:
+        return "converged";
+    case MF_STOP_NO_LIGHT:
+        return "no light reaches the camera";
+    }
+    return "unknown";
+}
+
+static double ratio(uint64_t a, uint64_t b)
+{
+    return b ? (double)a / (double)b : 0.0;
+}
+
+static json_t *pool_json(const struct mf_pool *p)
+{
+    return json_pack("{s:I, s:f, s:f, s:f, s:f, s:f, s:f, s:f, s:f}", "samples",
+                     (json_int_t)p->total, "b", p->b, "b_se", p->se, "b_rel_se",
+                     p->b > 0 ? p->se / p->b : 0.0, "weight_cov", p->cov, "weight_ess", p->ess,
+                     "max_share", p->max_share, "zero_fraction", p->zero_fraction, "seconds",
+                     p->seconds);
+}
+
+static json_t *trace_json(const struct mf_engine_result *r)
+{
+    json_t *a = json_array();
+    for (size_t i = 0; i < r->trace_count; i++) {
+        const struct mf_engine_trace *t = &r->trace[i];
+        json_t *o = json_pack("{s:f, s:I, s:f, s:f, s:f}", "seconds", t->seconds, "mutations",
+                              (json_int_t)t->mutations, "est_relmse", t->est_relmse, "max_rhat",
+                              t->max_rhat, "b_rel_se", t->b_rel_se);
+        if (t->true_relmse >= 0) {
+            json_object_set_new(o, "true_relmse", json_real(t->true_relmse));
+            json_object_set_new(o, "true_mse", json_real(t->true_mse));
+            json_object_set_new(o, "true_smape", json_real(t->true_smape));
+        }
+        json_array_append_new(a, o);
+    }
+    return a;
+}
+
+static json_t *groups_json(const struct mf_engine_result *r)
+{
+    json_t *a = json_array();
+    double worst = 0.0;
+    for (int g = 0; g < r->groups; g++) {
+        json_array_append_new(a, json_real(r->group_rel_rms[g]));
+        worst = fmax(worst, r->group_rel_rms[g]);
+    }
+    return json_pack("{s:o, s:f, s:s}", "tile_rel_rms_per_group", a, "worst", worst, "meaning",
+                     "RMS over tiles of (group image - merged image) / merged image");
+}
+
+int mf_report_write(const char *path, const char *scene, const struct mf_engine_options *opt,
+                    const struct mf_engine_result *r)
+{
+    double cs = r->chain_seconds > 0 ? r->chain_seconds : 1e-9;
+    json_t *root = json_pack(
+        "{s:s, s:s, s:s, s:I, s:i, s:i, s:f, s:I, s:f, s:f, s:f}", "scene", scene, "algorithm",
+        opt->kind == MF_MLT_MMLT ? "mmlt" : "pssmlt", "stop", stop_name(r->stop), "seed",
+        (json_int_t)opt->seed, "chains", r->chains, "groups", r->groups, "seconds", r->seconds,
+        "mutations", (json_int_t)r->mutations, "mutations_per_second", (double)r->mutations / cs,
+        "mutations_per_pixel", (double)r->mutations / ((double)r->width * r->height),
+        "est_rel_error", r->rel_error);
+    if (root == NULL)
+        return MF_ENOMEM;
+    json_object_set_new(root, "pool", pool_json(&r->pool_stats));
+    json_object_set_new(root, "acceptance",
+                        json_pack("{s:f, s:f, s:f}", "small",
+                                  ratio(r->small_accepted, r->small_proposed), "large",
+                                  ratio(r->large_accepted, r->large_proposed), "all",
+                                  ratio(r->small_accepted + r->large_accepted,
+                                        r->small_proposed + r->large_proposed)));
+    json_object_set_new(root, "estimators",
+                        json_pack("{s:s, s:f, s:f, s:f, s:f}", "separate_pass",
+                                  opt->separate_direct
+                                      ? "emitters seen directly and direct light (path tracing)"
+                                  : opt->separate_emitters ? "emitters seen directly (path tracing)"
+                                                           : "none",
+                                  "separate_pass_share", r->direct_share, "separate_pass_seconds",
+                                  r->direct_seconds, "pool_seconds", r->pool_seconds,
+                                  "chain_seconds", r->chain_seconds));
+    json_object_set_new(root, "groups", groups_json(r));
+    if (r->conv_valid)
+        json_object_set_new(root, "convergence",
+                            json_pack("{s:f, s:f, s:f, s:f, s:f, s:f, s:i, s:i, s:f}",
+                                      "max_rhat_bulk", r->conv.max_rhat_bulk, "max_rhat_tail",
+                                      r->conv.max_rhat_tail, "max_rhat", r->conv.max_rhat,
+                                      "min_ess_bulk", r->conv.min_ess_bulk, "min_ess_tail",
+                                      r->conv.min_ess_tail, "median_ess_bulk",
+                                      r->conv.median_ess_bulk, "worst_tile", r->conv.worst_tile,
+                                      "batches", r->conv.batches, "est_relmse", r->est_relmse));
+    json_object_set_new(root, "counts",
+                        json_pack("{s:I, s:I, s:I, s:I}", "nonfinite_proposals",
+                                  (json_int_t)r->nonfinite, "nonfinite_splats",
+                                  (json_int_t)r->film_nonfinite, "replay_mismatches",
+                                  (json_int_t)r->replay_mismatches, "reseeded_chains",
+                                  (json_int_t)r->reseeded_chains));
+    json_object_set_new(root, "trace", trace_json(r));
+    char tmp[4096];
+    snprintf(tmp, sizeof(tmp), "%s.tmp", path);
+    int rc = json_dump_file(root, tmp, JSON_INDENT(2) | JSON_REAL_PRECISION(8));
+    json_decref(root);
+    if (rc != 0 || rename(tmp, path) != 0) {
+        remove(tmp);
+        return MF_EIO;
+    }
+    return 0;
+}

@@ -1,0 +1,510 @@
+#include "engine/engine.h"
+
+#include <math.h>
+#include <pthread.h>
+#include <stdatomic.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#include "base/error.h"
+#include "base/log.h"
+#include "render/runner.h"
+
+struct job {
+    const struct mf_scene *scene;
+    const struct mf_engine_options *opt;
+    struct mf_mlt_setup setup;
+    int threads, chains, groups;
+    struct mf_mlt_worker *workers;
+    struct mf_chain *chain;
+    struct mf_film *film; /* one per group */
+    pthread_mutex_t *lock;
+    uint64_t *group_mutations;
+    const float *direct; /* the direct pass, added to the chains' image */
+    /* The current round. */
+    atomic_int next;
+    atomic_int error;
+    uint64_t per_chain;
+};
+
+struct round_arg {
+    struct job *job;
+    int worker;
+};
+
+void mf_engine_options_init(struct mf_engine_options *opt)
+{
+    memset(opt, 0, sizeof(*opt));
+    opt->kind = MF_MLT_PSSMLT;
+    opt->groups = 16;
+    opt->max_depth = opt->rr_depth = -1;
+    opt->mis = MF_MIS_POWER;
+    mf_pss_options_init(&opt->pss);
+    mf_pool_options_init(&opt->pool);
+    opt->separate_emitters = 1;
+    opt->direct_spp = 16;
+    opt->rhat_max = 1.01;
+    opt->tile = 16;
+}
+
+static double now_seconds(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+static void *on_round_start(void *arg)
+{
+    struct round_arg *ra = arg;
+    struct job *j = ra->job;
+    for (;;) {
+        int k = atomic_fetch_add(&j->next, 1);
+        if (k >= j->chains || atomic_load(&j->error) != 0)
+            break;
+        int g = k % j->groups;
+        pthread_mutex_lock(&j->lock[g]);
+        int rc = mf_chain_run(&j->chain[k], &j->workers[ra->worker], &j->setup, j->per_chain,
+                              &j->film[g]);
+        j->group_mutations[g] += j->per_chain;
+        pthread_mutex_unlock(&j->lock[g]);
+        if (rc < 0)
+            atomic_store(&j->error, rc);
+    }
+    return NULL;
+}
+
+/* Every chain advances per_chain mutations; a chain's segments never
+ * overlap, so its trajectory does not depend on which thread runs it. */
+static int run_round(struct job *j, uint64_t per_chain)
+{
+    atomic_store(&j->next, 0);
+    j->per_chain = per_chain;
+    struct round_arg args[64];
+    pthread_t tids[64];
+    int n = j->threads < 64 ? j->threads : 64, started = 1;
+    for (int t = 0; t < n; t++)
+        args[t] = (struct round_arg){j, t};
+    for (int t = 1; t < n; t++)
+        if (pthread_create(&tids[t], NULL, on_round_start, &args[t]) == 0)
+            started++;
+        else
+            break;
+    on_round_start(&args[0]);
+    for (int t = 1; t < started; t++)
+        pthread_join(tids[t], NULL);
+    return atomic_load(&j->error);
+}
+
+/* The emitters seen directly (and optionally direct light), stratified. */
+static int direct_pass(const struct mf_scene *scene, const struct mf_bvh *bvh,
+                       const struct mf_engine_options *opt, int threads, float *out)
+{
+    struct mf_film film;
+    int rc = mf_film_init(&film, scene->camera.width, scene->camera.height);
+    if (rc < 0)
+        return rc;
+    struct mf_runner_options ro;
+    mf_runner_options_init(&ro);
+    ro.algo = MF_ALGO_PT;
+    ro.spp = opt->direct_spp;
+    ro.threads = threads;
+    ro.seed = mf_rng_hash3(opt->seed, 0xd1u, 0);
+    ro.max_depth = opt->separate_direct ? 1 : 0;
+    struct mf_runner_result res;
+    rc = mf_runner_render(scene, bvh, &ro, &film, &res);
+    if (rc == 0)
+        mf_film_to_float(&film, 1.0 / ro.spp, out);
+    mf_film_close(&film);
+    return rc;
+}
+
+/* Flattens the pool into one weight per sample as it enters b*. */
+static double *flat_weights(const struct mf_pool *p)
+{
+    double *w = malloc(p->total * sizeof(double));
+    if (w == NULL)
+        return NULL;
+    size_t o = 0;
+    for (int k = 0; k < p->classes; k++)
+        for (size_t i = 0; i < p->cls[k].count; i++)
+            w[o++] = (double)p->cls[k].w[i] / (double)p->cls[k].count;
+    return w;
+}
+
+static void locate(const struct mf_pool *p, uint64_t flat, int *cls, uint64_t *index)
+{
+    int k = 0;
+    while (k + 1 < p->classes && flat >= p->cls[k].count) {
+        flat -= p->cls[k].count;
+        k++;
+    }
+    *cls = k;
+    *index = flat;
+}
+
+/* One pool index drawn in proportion to weight, from u in [0, 1). */
+static uint64_t draw_one(const double *w, size_t n, double u)
+{
+    uint64_t out;
+    if (mf_pool_resample(w, n, 1, u, &out) < 0)
+        return 0;
+    return out;
+}
+
+static int seed_chains(struct job *j, const struct mf_pool *p, struct mf_engine_result *res)
+{
+    double *w = flat_weights(p);
+    uint64_t *idx = malloc((size_t)j->chains * sizeof(uint64_t));
+    int rc = (w && idx) ? 0 : MF_ENOMEM;
+    struct mf_rng r;
+    mf_rng_seed(&r, j->opt->seed, 0x5eedu);
+    if (rc == 0)
+        rc = mf_pool_resample(w, p->total, (size_t)j->chains, mf_rng_next_double(&r), idx);
+    for (int k = 0; k < j->chains && rc >= 0; k++) {
+        uint64_t flat = idx[k];
+        for (int attempt = 0; attempt < 8; attempt++) {
+            int cls;
+            uint64_t i;
+            locate(p, flat, &cls, &i);
+            rc = mf_chain_start(&j->chain[k], &j->workers[0], &j->setup, (uint64_t)k, i,
+                                p->cls[cls].depth, p->cls[cls].w[i]);
+            if (rc <= 0)
+                break;
+            /* The start did not replay its pool weight: never run from it. */
+            res->replay_mismatches++;
+            if (attempt == 0)
+                res->reseeded_chains++;
+            flat = draw_one(w, p->total, mf_rng_next_double(&r));
+            rc = 0;
+        }
+    }
+    free(w);
+    free(idx);
+    return rc < 0 ? rc : 0;
+}
+
+static int job_init(struct job *j, const struct mf_scene *scene, const struct mf_bvh *bvh,
+                    const struct mf_engine_options *opt)
+{
+    memset(j, 0, sizeof(*j));
+    j->scene = scene;
+    j->opt = opt;
+    j->threads = opt->threads > 0 ? opt->threads : mf_runner_cpu_count();
+    j->groups = opt->groups;
+    j->chains = opt->chains > 0 ? opt->chains : 16 * opt->groups;
+    struct mf_mlt_setup *s = &j->setup;
+    s->kind = opt->kind;
+    s->max_depth = opt->max_depth >= 0 ? opt->max_depth : scene->integrator.max_depth;
+    s->rr_depth = opt->rr_depth >= 0 ? opt->rr_depth : scene->integrator.rr_depth;
+    s->min_depth = opt->separate_direct ? 2 : (opt->separate_emitters ? 1 : 0);
+    s->mis = opt->mis;
+    s->pss = opt->pss;
+    s->width = scene->camera.width;
+    s->height = scene->camera.height;
+    s->seed = opt->seed;
+    s->inject_nonfinite = opt->inject_nonfinite;
+    if (s->min_depth > s->max_depth)
+        s->min_depth = s->max_depth;
+    j->workers = calloc((size_t)j->threads, sizeof(*j->workers));
+    j->chain = calloc((size_t)j->chains, sizeof(*j->chain));
+    j->film = calloc((size_t)j->groups, sizeof(*j->film));
+    j->lock = calloc((size_t)j->groups, sizeof(*j->lock));
+    j->group_mutations = calloc((size_t)j->groups, sizeof(uint64_t));
+    if (!j->workers || !j->chain || !j->film || !j->lock || !j->group_mutations)
+        return MF_ENOMEM;
+    for (int t = 0; t < j->threads; t++) {
+        int rc = mf_mlt_worker_init(&j->workers[t], s, scene, bvh);
+        if (rc < 0)
+            return rc;
+    }
+    for (int g = 0; g < j->groups; g++) {
+        int rc = mf_film_init(&j->film[g], s->width, s->height);
+        if (rc < 0)
+            return rc;
+        pthread_mutex_init(&j->lock[g], NULL);
+    }
+    return 0;
+}
+
+static void job_close(struct job *j)
+{
+    if (j->workers)
+        for (int t = 0; t < j->threads; t++)
+            mf_mlt_worker_close(&j->workers[t]);
+    if (j->chain)
+        for (int k = 0; k < j->chains; k++)
+            mf_chain_close(&j->chain[k]);
+    if (j->film)
+        for (int g = 0; g < j->groups; g++) {
+            mf_film_close(&j->film[g]);
+            pthread_mutex_destroy(&j->lock[g]);
+        }
+    free(j->workers);
+    free(j->chain);
+    free(j->film);
+    free(j->lock);
+    free(j->group_mutations);
+}
+
+static uint64_t total_mutations(const struct job *j)
+{
+    uint64_t n = 0;
+    for (int g = 0; g < j->groups; g++)
+        n += j->group_mutations[g];
+    return n;
+}
+
+static int add_trace(struct mf_engine_result *res, const struct mf_engine_trace *t)
+{
+    if ((res->trace_count & (res->trace_count - 1)) == 0) {
+        size_t cap = res->trace_count ? 2 * res->trace_count : 16;
+        struct mf_engine_trace *p = realloc(res->trace, cap * sizeof(*p));
+        if (p == NULL)
+            return MF_ENOMEM;
+        res->trace = p;
+    }
+    res->trace[res->trace_count++] = *t;
+    return 0;
+}
+
+/* After a round: statistics, the trace point and the stop decision.
+ * Returns 1 to stop. */
+static int after_round(struct job *j, struct mf_conv *conv, const struct mf_pool *pool, double t0,
+                       struct mf_engine_result *res)
+{
+    const struct mf_engine_options *opt = j->opt;
+    size_t pixels = (size_t)j->setup.width * (size_t)j->setup.height;
+    const double *films[256];
+    for (int g = 0; g < j->groups; g++)
+        films[g] = j->film[g].rgb;
+    mf_conv_add_batch(conv, films, j->group_mutations);
+    res->conv_valid = mf_conv_diagnose(conv, &res->conv) == 0;
+    double scale = (double)pixels * pool->b;
+    res->est_relmse =
+        mf_conv_error(films, j->group_mutations, j->groups, pixels, scale, res->image, NULL);
+    double brel = pool->b > 0.0 ? pool->se / pool->b : 0.0;
+    res->rel_error = sqrt(res->est_relmse + brel * brel);
+    struct mf_engine_trace t = {.seconds = now_seconds() - t0,
+                                .mutations = total_mutations(j),
+                                .est_relmse = res->est_relmse,
+                                .max_rhat = res->conv_valid ? res->conv.max_rhat : -1.0,
+                                .b_rel_se = brel,
+                                .true_relmse = -1.0,
+                                .true_mse = -1.0,
+                                .true_smape = -1.0};
+    if (opt->reference) {
+        struct mf_conv_metrics m;
+        for (size_t i = 0; i < 3 * pixels; i++)
+            res->image[i] += j->direct[i];
+        mf_conv_compare(res->image, opt->reference, pixels, &m);
+        t.true_relmse = m.relmse;
+        t.true_mse = m.mse;
+        t.true_smape = m.smape;
+    }
+    if (add_trace(res, &t) < 0)
+        return -1;
+    if (opt->on_round)
+        opt->on_round(opt->user, opt, t.seconds, t.mutations, res->rel_error, t.max_rhat);
+    if (opt->mutations_per_pixel > 0 &&
+        (double)t.mutations >= opt->mutations_per_pixel * (double)pixels) {
+        res->stop = MF_STOP_MUTATIONS;
+        return 1;
+    }
+    if (opt->target_rel_error > 0 && res->conv_valid && res->rel_error <= opt->target_rel_error &&
+        res->conv.max_rhat <= opt->rhat_max) {
+        res->stop = MF_STOP_CONVERGED;
+        return 1;
+    }
+    if (opt->time_budget > 0 && t.seconds >= opt->time_budget) {
+        res->stop = MF_STOP_TIME;
+        return 1;
+    }
+    return 0;
+}
+
+static uint64_t next_segment(const struct job *j, uint64_t segment, double round_seconds, int first)
+{
+    const struct mf_engine_options *opt = j->opt;
+    uint64_t per = segment;
+    if (opt->segment == 0 && first) {
+        /* Aim at rounds of about a second (a statistics update each). */
+        double rate = (double)segment / fmax(round_seconds, 1e-3);
+        per = (uint64_t)fmax(1.0, fmin(rate * 1.0, 1e7));
+    }
+    if (opt->mutations_per_pixel > 0) {
+        double pixels = (double)j->setup.width * (double)j->setup.height;
+        double left = opt->mutations_per_pixel * pixels - (double)total_mutations(j);
+        uint64_t need = (uint64_t)ceil(fmax(left, 0.0) / j->chains);
+        if (need < per)
+            per = need > 0 ? need : 1;
+    }
+    return per;
+}
+
+static int run_chains(struct job *j, const struct mf_pool *pool, double t0,
+                      struct mf_engine_result *res)
+{
+    struct mf_conv conv;
+    int rc = mf_conv_init(&conv, j->groups, j->setup.width, j->setup.height, j->opt->tile, 64);
+    if (rc < 0)
+        return rc;
+    uint64_t segment = j->opt->segment ? j->opt->segment : 32;
+    segment = next_segment(j, segment, 1.0, 0);
+    for (int round = 0;; round++) {
+        double r0 = now_seconds();
+        if ((rc = run_round(j, segment)) < 0)
+            break;
+        int stop = after_round(j, &conv, pool, t0, res);
+        if (stop != 0) {
+            rc = stop < 0 ? MF_ENOMEM : 0;
+            break;
+        }
+        segment = next_segment(j, segment, now_seconds() - r0, round == 0);
+    }
+    mf_conv_close(&conv);
+    return rc;
+}
+
+static void group_agreement(const struct job *j, double scale, struct mf_engine_result *res)
+{
+    int w = j->setup.width, h = j->setup.height, tile = j->opt->tile;
+    int tx = (w + tile - 1) / tile, ty = (h + tile - 1) / tile, nt = tx * ty;
+    double *tiles = calloc((size_t)nt * (size_t)(j->groups + 1), sizeof(double));
+    if (tiles == NULL)
+        return;
+    uint64_t total = 0;
+    for (int g = 0; g < j->groups; g++)
+        total += j->group_mutations[g];
+    for (int g = 0; g < j->groups; g++) {
+        double sg = j->group_mutations[g] ? scale / (double)j->group_mutations[g] : 0.0;
+        for (int y = 0; y < h; y++)
+            for (int x = 0; x < w; x++) {
+                const double *d = j->film[g].rgb + 3 * ((size_t)y * w + x);
+                double l = 0.2126 * d[0] + 0.7152 * d[1] + 0.0722 * d[2];
+                int t = (y / tile) * tx + x / tile;
+                tiles[(size_t)g * nt + t] += l * sg;
+                tiles[(size_t)j->groups * nt + t] += l * scale / (double)total;
+            }
+    }
+    const double *merged = tiles + (size_t)j->groups * nt;
+    for (int g = 0; g < j->groups; g++) {
+        double sum = 0.0;
+        for (int t = 0; t < nt; t++) {
+            double d = (tiles[(size_t)g * nt + t] - merged[t]) / (fabs(merged[t]) + 1e-3);
+            sum += d * d;
+        }
+        res->group_rel_rms[g] = sqrt(sum / nt);
+    }
+    free(tiles);
+}
+
+static void finish(struct job *j, const struct mf_pool *pool, const float *direct,
+                   struct mf_engine_result *res)
+{
+    size_t pixels = (size_t)j->setup.width * (size_t)j->setup.height;
+    const double *films[256];
+    for (int g = 0; g < j->groups; g++)
+        films[g] = j->film[g].rgb;
+    double scale = (double)pixels * pool->b;
+    res->est_relmse = mf_conv_error(films, j->group_mutations, j->groups, pixels, scale, res->image,
+                                    res->stderr_rgb);
+    double chain_mean = 0.0, direct_mean = 0.0;
+    for (size_t i = 0; i < pixels; i++) {
+        const float *a = res->image + 3 * i, *d = direct + 3 * i;
+        chain_mean += 0.2126 * (double)a[0] + 0.7152 * (double)a[1] + 0.0722 * (double)a[2];
+        direct_mean += 0.2126 * (double)d[0] + 0.7152 * (double)d[1] + 0.0722 * (double)d[2];
+    }
+    for (size_t i = 0; i < 3 * pixels; i++)
+        res->image[i] += direct[i];
+    res->direct_share = direct_mean / fmax(chain_mean + direct_mean, 1e-300);
+    group_agreement(j, scale, res);
+    for (int k = 0; k < j->chains; k++) {
+        const struct mf_chain *c = &j->chain[k];
+        res->small_proposed += c->small_proposed;
+        res->small_accepted += c->small_accepted;
+        res->large_proposed += c->large_proposed;
+        res->large_accepted += c->large_accepted;
+        res->nonfinite += c->nonfinite;
+    }
+    for (int g = 0; g < j->groups; g++)
+        res->film_nonfinite += j->film[g].nonfinite;
+    res->mutations = total_mutations(j);
+}
+
+static int alloc_result(struct mf_engine_result *res, const struct mf_scene *scene, int groups)
+{
+    memset(res, 0, sizeof(*res));
+    res->width = scene->camera.width;
+    res->height = scene->camera.height;
+    size_t n = (size_t)res->width * (size_t)res->height * 3;
+    res->image = calloc(n, sizeof(float));
+    res->stderr_rgb = calloc(n, sizeof(float));
+    res->group_rel_rms = calloc((size_t)groups, sizeof(double));
+    return res->image && res->stderr_rgb && res->group_rel_rms ? 0 : MF_ENOMEM;
+}
+
+int mf_engine_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
+                     const struct mf_engine_options *opt, struct mf_engine_result *res)
+{
+    if (opt->groups < 2 || opt->groups > 256 || opt->chains < 0 ||
+        (opt->chains > 0 && opt->chains < opt->groups) ||
+        !(opt->mutations_per_pixel > 0 || opt->time_budget > 0 || opt->target_rel_error > 0))
+        return MF_EINVAL;
+    double t0 = now_seconds();
+    struct job j;
+    int rc = job_init(&j, scene, bvh, opt);
+    if (rc == 0)
+        rc = alloc_result(res, scene, j.groups);
+    res->chains = j.chains;
+    res->groups = j.groups;
+    size_t n = (size_t)res->width * (size_t)res->height * 3;
+    float *direct = rc == 0 ? calloc(n, sizeof(float)) : NULL;
+    if (rc == 0 && direct == NULL)
+        rc = MF_ENOMEM;
+    if (rc == 0 && (opt->separate_emitters || opt->separate_direct))
+        rc = direct_pass(scene, bvh, opt, j.threads, direct);
+    res->direct_seconds = now_seconds() - t0;
+    struct mf_pool pool = {0};
+    if (rc == 0) {
+        struct mf_pool_options po = opt->pool;
+        po.threads = j.threads;
+        rc = mf_pool_build(&pool, &j.setup, j.workers, &po);
+        res->pool_seconds = pool.seconds;
+    }
+    if (rc == 0 && !(pool.b > 0.0)) {
+        /* Nothing for the chains: the image is the direct pass alone. */
+        res->stop = MF_STOP_NO_LIGHT;
+        memcpy(res->image, direct, n * sizeof(float));
+    } else if (rc == 0) {
+        rc = seed_chains(&j, &pool, res);
+        double c0 = now_seconds();
+        j.direct = direct;
+        if (rc == 0)
+            rc = run_chains(&j, &pool, t0, res);
+        res->chain_seconds = now_seconds() - c0;
+        if (rc == 0)
+            finish(&j, &pool, direct, res);
+    }
+    struct mf_pool summary = pool;
+    summary.cls = NULL;
+    summary.classes = 0;
+    res->pool_stats = summary;
+    mf_pool_close(&pool);
+    free(direct);
+    job_close(&j);
+    res->seconds = now_seconds() - t0;
+    if (rc < 0)
+        mf_engine_result_close(res);
+    return rc;
+}
+
+void mf_engine_result_close(struct mf_engine_result *res)
+{
+    free(res->image);
+    free(res->stderr_rgb);
+    free(res->group_rel_rms);
+    free(res->trace);
+    memset(res, 0, sizeof(*res));
+}

@@ -1,0 +1,91 @@
+/* One MCMC render job in one process: the direct pass for what the chains
+ * should not carry, the seed pool and b*, stratified chain seeding, chain
+ * groups run in rounds on a thread pool, convergence statistics after each
+ * round, and the stop rule (design sections 1 and 2).
+ *
+ * The farm (coordinator and workers) distributes exactly these pieces. */
+#ifndef MF_ENGINE_ENGINE_H
+#define MF_ENGINE_ENGINE_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "engine/pool.h"
+#include "render/bvh.h"
+#include "stats/convergence.h"
+
+struct mf_engine_options {
+    enum mf_mlt_kind kind;
+    int chains; /* M; 0: 16 per group */
+    int groups; /* G >= 2 (default 16); chain k belongs to group k mod G */
+    uint64_t seed;
+    int threads;             /* 0: one per core */
+    int max_depth, rr_depth; /* < 0: the scene's */
+    enum mf_mis mis;
+    struct mf_pss_options pss;
+    struct mf_pool_options pool;
+    /* What the chains leave out, rendered by a stratified path-traced pass:
+     * emitters seen directly (default on) and, optionally, direct light. */
+    int separate_emitters, separate_direct;
+    int direct_spp;
+    /* Stop rule: whichever comes first. At least one must be set. */
+    double mutations_per_pixel;
+    double time_budget;        /* seconds, the whole job */
+    double target_rel_error;   /* sqrt(est. relMSE + (se(b*)/b*)^2) */
+    double rhat_max;           /* with target_rel_error (default 1.01) */
+    uint64_t segment;          /* mutations per chain per round; 0: about 1 s */
+    int tile;                  /* convergence tile size (default 16) */
+    const float *reference;    /* optional RGB reference for the trace */
+    uint64_t inject_nonfinite; /* tests only: see struct mf_mlt_setup */
+    void (*on_round)(void *user, const struct mf_engine_options *opt, double seconds,
+                     uint64_t mutations, double rel_error, double max_rhat);
+    void *user;
+};
+
+struct mf_engine_trace {
+    double seconds;
+    uint64_t mutations;
+    double est_relmse, max_rhat, b_rel_se;
+    double true_relmse, true_mse, true_smape; /* -1 without a reference */
+};
+
+enum mf_engine_stop {
+    MF_STOP_MUTATIONS,
+    MF_STOP_TIME,
+    MF_STOP_CONVERGED,
+    MF_STOP_NO_LIGHT, /* the pool found no light reaching the camera */
+};
+
+struct mf_engine_result {
+    int width, height;
+    float *image;      /* final RGB: chains + direct pass */
+    float *stderr_rgb; /* per-pixel standard error between groups (chains part) */
+    enum mf_engine_stop stop;
+    struct mf_pool pool_stats; /* pool summary (weights freed) */
+    double pool_seconds, direct_seconds, chain_seconds, seconds;
+    uint64_t mutations;
+    uint64_t small_proposed, small_accepted, large_proposed, large_accepted;
+    uint64_t nonfinite;      /* chain proposals dropped */
+    uint64_t film_nonfinite; /* splats dropped by the films */
+    uint64_t replay_mismatches, reseeded_chains;
+    int chains, groups;
+    /* Per group: RMS over tiles of the relative difference between the
+     * group's image and the merged one; groups that agree give similar
+     * values, a group stuck on a feature stands out. */
+    double *group_rel_rms;
+    struct mf_conv_summary conv;
+    int conv_valid;
+    double est_relmse, rel_error;
+    double direct_share; /* share of the image mean from the direct pass */
+    struct mf_engine_trace *trace;
+    size_t trace_count;
+};
+
+void mf_engine_options_init(struct mf_engine_options *opt);
+
+/* Renders; on success the caller owns result (free with _close). */
+int mf_engine_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
+                     const struct mf_engine_options *opt, struct mf_engine_result *result);
+void mf_engine_result_close(struct mf_engine_result *result);
+
+#endif

@@ -1,0 +1,227 @@
+#include "engine/pool.h"
+
+#include <math.h>
+#include <pthread.h>
+#include <stdatomic.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#include "base/error.h"
+
+void mf_pool_options_init(struct mf_pool_options *opt)
+{
+    memset(opt, 0, sizeof(*opt));
+    opt->rel_error = 0.01;
+    opt->min = 50000;
+    opt->max = 4000000;
+    opt->pilot = 8192;
+    opt->threads = 1;
+}
+
+struct fill_job {
+    const struct mf_mlt_setup *setup;
+    struct mf_mlt_worker *worker;
+    struct mf_pool_class *cls;
+    size_t from, to; /* sample indices to evaluate */
+    atomic_size_t *next;
+};
+
+static void *on_fill_start(void *arg)
+{
+    struct fill_job *j = arg;
+    struct mf_pss pss;
+    memset(&pss, 0, sizeof(pss));
+    for (;;) {
+        size_t i0 = atomic_fetch_add(j->next, 1024);
+        if (i0 >= j->to)
+            break;
+        size_t i1 = i0 + 1024 < j->to ? i0 + 1024 : j->to;
+        for (size_t i = i0; i < i1; i++)
+            j->cls->w[i] = mf_mlt_pool_weight(j->worker, j->setup, &pss, j->cls->depth, i);
+    }
+    return NULL;
+}
+
+/* Evaluates samples [from, to) of a class on all threads. */
+static void fill(const struct mf_mlt_setup *setup, struct mf_mlt_worker *workers, int threads,
+                 struct mf_pool_class *cls, size_t from, size_t to)
+{
+    atomic_size_t next = from;
+    struct fill_job jobs[64];
+    pthread_t tids[64];
+    int n = threads < 64 ? threads : 64, started = 0;
+    for (int t = 0; t < n; t++) {
+        jobs[t] = (struct fill_job){setup, &workers[t], cls, from, to, &next};
+        if (t > 0 && pthread_create(&tids[t], NULL, on_fill_start, &jobs[t]) == 0)
+            started++;
+    }
+    on_fill_start(&jobs[0]);
+    for (int t = 1; t <= started; t++)
+        pthread_join(tids[t], NULL);
+}
+
+static void class_stats(struct mf_pool_class *c)
+{
+    double s = 0.0, s2 = 0.0;
+    for (size_t i = 0; i < c->count; i++) {
+        s += (double)c->w[i];
+        s2 += (double)c->w[i] * (double)c->w[i];
+    }
+    double n = (double)c->count;
+    c->b = s / n;
+    double var = n > 1 ? (s2 - s * s / n) / (n - 1) : 0.0;
+    c->se = sqrt(fmax(var, 0.0) / n);
+}
+
+static int grow(struct mf_pool_class *c, size_t n)
+{
+    float *w = realloc(c->w, n * sizeof(float));
+    if (w == NULL)
+        return MF_ENOMEM;
+    c->w = w;
+    return 0;
+}
+
+/* Pool sizes per class from the pilot: Neyman allocation, N_d proportional
+ * to sd_d, with the total set so that se(b*) / b* reaches rel_error. */
+static void plan_sizes(const struct mf_pool *p, const struct mf_pool_options *opt, size_t *sizes)
+{
+    double b = 0.0, sum_sd = 0.0;
+    for (int k = 0; k < p->classes; k++) {
+        const struct mf_pool_class *c = &p->cls[k];
+        b += c->b;
+        sum_sd += c->se * sqrt((double)c->count);
+    }
+    double total = b > 0.0 ? (sum_sd / (opt->rel_error * b)) * (sum_sd / (opt->rel_error * b))
+                           : (double)opt->min;
+    total = fmin(fmax(total, (double)opt->min), (double)opt->max);
+    for (int k = 0; k < p->classes; k++) {
+        const struct mf_pool_class *c = &p->cls[k];
+        double sd = c->se * sqrt((double)c->count);
+        double share = sum_sd > 0.0 ? sd / sum_sd : 1.0 / p->classes;
+        size_t n = (size_t)ceil(total * share);
+        sizes[k] = n > c->count ? n : c->count;
+    }
+}
+
+static void summarize(struct mf_pool *p)
+{
+    double sum = 0.0, sum2 = 0.0, biggest = 0.0, var_b = 0.0;
+    size_t zeros = 0, total = 0;
+    p->b = 0.0;
+    for (int k = 0; k < p->classes; k++) {
+        struct mf_pool_class *c = &p->cls[k];
+        class_stats(c);
+        p->b += c->b;
+        var_b += c->se * c->se;
+        for (size_t i = 0; i < c->count; i++) {
+            /* Weights as they enter b*: w / N_d. */
+            double w = (double)c->w[i] / (double)c->count;
+            sum += w;
+            sum2 += w * w;
+            biggest = fmax(biggest, w);
+            zeros += c->w[i] == 0.0f;
+        }
+        total += c->count;
+    }
+    p->se = sqrt(var_b);
+    p->total = total;
+    p->ess = sum2 > 0.0 ? sum * sum / sum2 : 0.0;
+    p->max_share = sum > 0.0 ? biggest / sum : 0.0;
+    p->zero_fraction = (double)zeros / (double)total;
+    /* CoV of the weights in b* terms: sqrt(N / ESS - 1). */
+    p->cov = p->ess > 0.0 ? sqrt(fmax((double)total / p->ess - 1.0, 0.0)) : 0.0;
+}
+
+static double now_seconds(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+int mf_pool_build(struct mf_pool *p, const struct mf_mlt_setup *setup,
+                  struct mf_mlt_worker *workers, const struct mf_pool_options *opt)
+{
+    double t0 = now_seconds();
+    memset(p, 0, sizeof(*p));
+    int lo = setup->kind == MF_MLT_MMLT ? setup->min_depth : 0;
+    p->classes = setup->kind == MF_MLT_MMLT ? setup->max_depth - setup->min_depth + 1 : 1;
+    if (p->classes < 1)
+        return MF_EINVAL;
+    p->cls = calloc((size_t)p->classes, sizeof(*p->cls));
+    size_t *sizes = calloc((size_t)p->classes, sizeof(size_t));
+    if (p->cls == NULL || sizes == NULL) {
+        free(sizes);
+        mf_pool_close(p);
+        return MF_ENOMEM;
+    }
+    int rc = 0;
+    size_t first = opt->size ? opt->size : opt->pilot;
+    for (int k = 0; k < p->classes && rc == 0; k++) {
+        struct mf_pool_class *c = &p->cls[k];
+        c->depth = setup->kind == MF_MLT_MMLT ? lo + k : 0;
+        if ((rc = grow(c, first)) == 0) {
+            fill(setup, workers, opt->threads, c, 0, first);
+            c->count = first;
+            class_stats(c);
+        }
+    }
+    if (rc == 0 && opt->size == 0) {
+        /* The pilot samples are the pool's first samples: nothing is wasted. */
+        plan_sizes(p, opt, sizes);
+        for (int k = 0; k < p->classes && rc == 0; k++) {
+            struct mf_pool_class *c = &p->cls[k];
+            if (sizes[k] > c->count && (rc = grow(c, sizes[k])) == 0) {
+                fill(setup, workers, opt->threads, c, c->count, sizes[k]);
+                c->count = sizes[k];
+            }
+        }
+    }
+    free(sizes);
+    if (rc < 0) {
+        mf_pool_close(p);
+        return rc;
+    }
+    summarize(p);
+    p->seconds = now_seconds() - t0;
+    return 0;
+}
+
+void mf_pool_close(struct mf_pool *p)
+{
+    if (p->cls)
+        for (int k = 0; k < p->classes; k++)
+            free(p->cls[k].w);
+    free(p->cls);
+    memset(p, 0, sizeof(*p));
+}
+
+int mf_pool_resample(const double *w, size_t n, size_t m, double xi, uint64_t *out)
+{
+    double total = 0.0;
+    for (size_t i = 0; i < n; i++)
+        total += w[i];
+    if (!(total > 0.0) || m == 0)
+        return MF_EINVAL;
+    double cum = 0.0;
+    size_t i = 0;
+    for (size_t k = 0; k < m; k++) {
+        double target = ((double)k + xi) / (double)m * total;
+        /* Never stop on a zero weight: move on while cum has not passed. */
+        while (i < n && (cum + w[i] <= target || w[i] == 0.0)) {
+            cum += w[i];
+            i++;
+        }
+        if (i >= n) {
+            /* Rounding at the very end: take the last non-zero weight. */
+            size_t j = n;
+            while (j > 0 && w[j - 1] == 0.0)
+                j--;
+            i = j - 1;
+        }
+        out[k] = i;
+    }
+    return 0;
+}

@@ -1,0 +1,56 @@
+/* The seed pool: N independent BDPT samples in primary sample space, their
+ * weights C*, the shared start-up weight b* with its standard error, and
+ * systematic resampling of the pool into chains (design section 1).
+ *
+ * For MMLT the pool has one class per path depth, each with its own b*;
+ * the total b* is their sum. */
+#ifndef MF_ENGINE_POOL_H
+#define MF_ENGINE_POOL_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "render/mlt.h"
+
+struct mf_pool_class {
+    int depth; /* MMLT: the path depth; PSSMLT: 0 */
+    size_t count;
+    float *w;
+    double b, se; /* mean weight and its standard error */
+};
+
+struct mf_pool {
+    int classes;
+    struct mf_pool_class *cls;
+    double b, se;         /* total b* and se(b*) */
+    double cov;           /* coefficient of variation of all weights */
+    double ess;           /* (sum w)^2 / sum w^2 */
+    double max_share;     /* the largest single weight's share of the sum */
+    double zero_fraction; /* weights that are exactly zero */
+    size_t total;         /* samples over all classes */
+    double seconds;
+};
+
+struct mf_pool_options {
+    size_t size;      /* samples per class; 0: sized from a pilot */
+    double rel_error; /* target se(b*) / b* for the sizing (default 0.01) */
+    size_t min, max;  /* clamp of the sized total (default 50 k, 4 M) */
+    size_t pilot;     /* pilot samples per class (default 8192) */
+    int threads;
+};
+
+void mf_pool_options_init(struct mf_pool_options *opt);
+
+/* workers[0..threads-1] are the threads' scratch spaces. */
+int mf_pool_build(struct mf_pool *pool, const struct mf_mlt_setup *setup,
+                  struct mf_mlt_worker *workers, const struct mf_pool_options *opt);
+void mf_pool_close(struct mf_pool *pool);
+
+/* Systematic resampling: with one uniform xi in [0, 1), slot k takes the
+ * first index whose cumulative normalized weight exceeds (k + xi) / m, so
+ * an index of weight w gets floor or ceil of m w / sum w slots and zero
+ * weights get none. Writes m indices in increasing order; returns 0, or
+ * MF_EINVAL when the weights sum to zero. */
+int mf_pool_resample(const double *w, size_t n, size_t m, double xi, uint64_t *out);
+
+#endif

@@ -1,0 +1,184 @@
+#include "render/mlt.h"
+
+#include <math.h>
+#include <string.h>
+
+#include "base/error.h"
+
+int mf_mlt_worker_init(struct mf_mlt_worker *w, const struct mf_mlt_setup *setup,
+                       const struct mf_scene *scene, const struct mf_bvh *bvh)
+{
+    memset(w, 0, sizeof(*w));
+    struct mf_bdpt_options o = {.max_depth = setup->max_depth,
+                                .min_depth = setup->min_depth,
+                                .rr_depth = setup->kind == MF_MLT_MMLT ? 1 << 30 : setup->rr_depth,
+                                .mis = setup->mis,
+                                .only_s = -1,
+                                .only_t = -1};
+    w->ctx.scene = scene;
+    w->ctx.bvh = bvh;
+    return mf_bdpt_create(&w->bdpt, &o);
+}
+
+void mf_mlt_worker_close(struct mf_mlt_worker *w)
+{
+    mf_bdpt_destroy(w->bdpt);
+    mf_splats_close(&w->prop);
+    memset(w, 0, sizeof(*w));
+}
+
+float mf_mlt_target(const struct mf_splats *s)
+{
+    struct mf_rgb sum = mf_rgb(0, 0, 0);
+    float biggest = 0.0f;
+    for (size_t i = 0; i < s->count; i++) {
+        struct mf_rgb v = s->items[i].value;
+        if (!mf_rgb_is_finite(v))
+            return NAN;
+        sum = mf_rgb_add(sum, v);
+        biggest = fmaxf(biggest, fmaxf(fabsf(v.r), fmaxf(fabsf(v.g), fabsf(v.b))));
+    }
+    return fmaxf(mf_rgb_luminance(sum), 1e-3f * biggest);
+}
+
+float mf_mlt_eval(struct mf_mlt_worker *w, const struct mf_mlt_setup *setup, struct mf_pss *pss,
+                  int depth, struct mf_splats *out)
+{
+    mf_pss_rewind(pss);
+    struct mf_sampler *smp = &pss->base;
+    float rx = mf_sampler_next(smp, MF_STREAM_CAMERA) * (float)setup->width;
+    float ry = mf_sampler_next(smp, MF_STREAM_CAMERA) * (float)setup->height;
+    int rc;
+    out->count = 0;
+    if (setup->kind == MF_MLT_PSSMLT) {
+        rc = mf_bdpt_sample(w->bdpt, &w->ctx, smp, rx, ry, out);
+    } else {
+        /* The first connection coordinate picks one of depth + 2 strategies;
+         * the chosen one is weighted by that count. */
+        int n = depth + 2;
+        int s = (int)(mf_sampler_next(smp, MF_STREAM_CONNECT) * (float)n);
+        s = s < n ? s : n - 1;
+        int t = depth + 2 - s;
+        if (s == 1 && t == 1)
+            return 0.0f;
+        rc = mf_bdpt_sample_strategy(w->bdpt, &w->ctx, smp, rx, ry, s, t, out);
+        if (rc == 0 && out->count == 1)
+            out->items[0].value = mf_rgb_scale(out->items[0].value, (float)n);
+    }
+    if (rc < 0 || pss->oom) {
+        out->count = 0;
+        return 0.0f;
+    }
+    return mf_mlt_target(out);
+}
+
+int mf_mlt_pool_state(struct mf_pss *pss, const struct mf_mlt_setup *setup, int depth,
+                      uint64_t index)
+{
+    uint64_t key = mf_rng_hash3(setup->seed, (uint64_t)depth + 1, index);
+    mf_pss_init(pss, &setup->pss, key);
+    /* R2 sequence (Roberts 2018) with a per-job Cranley-Patterson shift. */
+    const double a1 = 0.75487766624669276005, a2 = 0.56984029099805326591;
+    struct mf_rng r;
+    mf_rng_seed(&r, setup->seed, 0x52u);
+    double o1 = mf_rng_next_double(&r), o2 = mf_rng_next_double(&r);
+    double x = fmod(o1 + a1 * (double)index, 1.0), y = fmod(o2 + a2 * (double)index, 1.0);
+    int rc = mf_pss_preset(pss, MF_STREAM_CAMERA, 0, (float)x);
+    if (rc == 0)
+        rc = mf_pss_preset(pss, MF_STREAM_CAMERA, 1, (float)y);
+    return rc;
+}
+
+float mf_mlt_pool_weight(struct mf_mlt_worker *w, const struct mf_mlt_setup *setup,
+                         struct mf_pss *pss, int depth, uint64_t index)
+{
+    if (mf_mlt_pool_state(pss, setup, depth, index) < 0)
+        return 0.0f;
+    float c = mf_mlt_eval(w, setup, pss, depth, &w->prop);
+    mf_pss_close(pss);
+    return isfinite(c) ? c : 0.0f;
+}
+
+static int copy_splats(struct mf_splats *dst, const struct mf_splats *src)
+{
+    dst->count = 0;
+    for (size_t i = 0; i < src->count; i++)
+        if (mf_splats_push(dst, src->items[i].x, src->items[i].y, src->items[i].value) < 0)
+            return MF_ENOMEM;
+    return 0;
+}
+
+int mf_chain_start(struct mf_chain *c, struct mf_mlt_worker *w, const struct mf_mlt_setup *setup,
+                   uint64_t id, uint64_t pool_index, int depth, float expected)
+{
+    mf_pss_close(&c->pss);
+    struct mf_splats keep = c->cur;
+    memset(c, 0, sizeof(*c));
+    c->cur = keep;
+    c->id = id;
+    c->pool_index = pool_index;
+    c->depth = depth;
+    int rc = mf_mlt_pool_state(&c->pss, setup, depth, pool_index);
+    if (rc < 0)
+        return rc;
+    c->c_cur = mf_mlt_eval(w, setup, &c->pss, depth, &w->prop);
+    if ((rc = copy_splats(&c->cur, &w->prop)) < 0)
+        return rc;
+    /* From here on the chain mutates with its own random numbers. */
+    mf_pss_reseed(&c->pss, mf_rng_hash3(setup->seed, 0xc4a1u, id));
+    if (!(fabsf(c->c_cur - expected) <= 1e-4f * fabsf(expected)) || !(c->c_cur > 0.0f))
+        return 1;
+    return 0;
+}
+
+void mf_chain_close(struct mf_chain *c)
+{
+    mf_pss_close(&c->pss);
+    mf_splats_close(&c->cur);
+}
+
+int mf_chain_run(struct mf_chain *c, struct mf_mlt_worker *w, const struct mf_mlt_setup *setup,
+                 uint64_t n, struct mf_film *film)
+{
+    for (uint64_t i = 0; i < n; i++) {
+        int large = mf_pss_start_iteration(&c->pss);
+        float cp = mf_mlt_eval(w, setup, &c->pss, c->depth, &w->prop);
+        if (c->pss.oom)
+            return MF_ENOMEM;
+        if (setup->inject_nonfinite && (c->mutations + 1) % setup->inject_nonfinite == 0 &&
+            w->prop.count > 0) {
+            w->prop.items[0].value.g = NAN;
+            cp = mf_mlt_target(&w->prop);
+        }
+        if (!isfinite(cp)) {
+            /* Dropped: the proposal contributes nothing and is rejected. */
+            c->nonfinite++;
+            cp = 0.0f;
+            w->prop.count = 0;
+        }
+        float a = c->c_cur > 0.0f ? fminf(1.0f, cp / c->c_cur) : 1.0f;
+        if (a > 0.0f && cp > 0.0f)
+            mf_film_splat_all(film, &w->prop, a / cp);
+        if (a < 1.0f && c->c_cur > 0.0f)
+            mf_film_splat_all(film, &c->cur, (1.0f - a) / c->c_cur);
+        if (large)
+            c->large_proposed++;
+        else
+            c->small_proposed++;
+        if (mf_rng_next_float(&c->pss.rng) < a) {
+            struct mf_splats tmp = c->cur;
+            c->cur = w->prop;
+            w->prop = tmp;
+            c->c_cur = cp;
+            mf_pss_accept(&c->pss);
+            if (large)
+                c->large_accepted++;
+            else
+                c->small_accepted++;
+        } else {
+            mf_pss_reject(&c->pss);
+        }
+        c->mutations++;
+    }
+    return 0;
+}

@@ -1,0 +1,300 @@
+/* The MCMC engine: unbiased against BDPT per tile, b* equal to the mean of
+ * what the chains target, the furnace's closed form, bit-identical chains
+ * on 1 and 2 threads, non-finite contributions dropped, black scenes, and
+ * the pool's b* stable across job seeds. */
+#include <math.h>
+#include <setjmp.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include <cmocka.h>
+
+#include "engine/engine.h"
+#include "tstat.h"
+
+/* Independent engine runs (seeds seed, seed + 1, ...) summarized per tile:
+ * the mean over runs and its standard error. Also returns the mean b*. */
+static void mlt_tiles(const struct mf_scene *scene, const struct mf_bvh *bvh,
+                      const struct mf_engine_options *base, int runs, int tile,
+                      struct tstat_tiles *out, double *b_mean, double *b_se)
+{
+    int w = scene->camera.width, h = scene->camera.height;
+    out->tiles_x = (w + tile - 1) / tile;
+    out->tiles_y = (h + tile - 1) / tile;
+    out->count = out->tiles_x * out->tiles_y;
+    out->batches = runs;
+    out->mean = calloc((size_t)out->count, sizeof(double));
+    out->se = calloc((size_t)out->count, sizeof(double));
+    double *sum2 = calloc((size_t)out->count, sizeof(double));
+    double *cur = calloc((size_t)out->count, sizeof(double));
+    double img = 0.0, img2 = 0.0, b2 = 0.0;
+    *b_mean = 0.0;
+    for (int r = 0; r < runs; r++) {
+        struct mf_engine_options o = *base;
+        o.seed = base->seed + (uint64_t)r;
+        struct mf_engine_result res;
+        assert_int_equal(mf_engine_render(scene, bvh, &o, &res), 0);
+        assert_int_equal(res.replay_mismatches, 0);
+        *b_mean += res.pool_stats.b / runs;
+        b2 += res.pool_stats.b * res.pool_stats.b / runs;
+        memset(cur, 0, (size_t)out->count * sizeof(double));
+        double m = 0.0;
+        for (int y = 0; y < h; y++)
+            for (int x = 0; x < w; x++) {
+                const float *p = res.image + 3 * ((size_t)y * w + x);
+                assert_true(isfinite(p[0]) && isfinite(p[1]) && isfinite(p[2]));
+                double l = 0.2126 * (double)p[0] + 0.7152 * (double)p[1] + 0.0722 * (double)p[2];
+                cur[(y / tile) * out->tiles_x + x / tile] += l / ((double)tile * tile);
+                m += l / ((double)w * h);
+            }
+        for (int t = 0; t < out->count; t++) {
+            out->mean[t] += cur[t];
+            sum2[t] += cur[t] * cur[t];
+        }
+        img += m;
+        img2 += m * m;
+        mf_engine_result_close(&res);
+    }
+    for (int t = 0; t < out->count; t++) {
+        double m = out->mean[t] / runs;
+        out->mean[t] = m;
+        out->se[t] = sqrt(fmax(sum2[t] / runs - m * m, 0.0) / (runs - 1));
+    }
+    out->image_mean = img / runs;
+    out->image_se = sqrt(fmax(img2 / runs - out->image_mean * out->image_mean, 0.0) / (runs - 1));
+    *b_se = sqrt(fmax(b2 - *b_mean * *b_mean, 0.0) / (runs - 1));
+    free(sum2);
+    free(cur);
+}
+
+static void engine_defaults(struct mf_engine_options *o, enum mf_mlt_kind kind)
+{
+    mf_engine_options_init(o);
+    o->kind = kind;
+    o->mutations_per_pixel = kind == MF_MLT_MMLT ? 256 : 64;
+    o->seed = 1000;
+    o->groups = 8;
+    o->chains = 64;
+    o->max_depth = 8;
+}
+
+/* A long BDPT reference of the demo box at 64x64, per 16x16 tile, and of
+ * the part the chains target (paths of depth >= 1). */
+static void bdpt_reference(const struct mf_scene *scene, const struct mf_bvh *bvh, int min_depth,
+                           struct tstat_tiles *out)
+{
+    struct mf_runner_options opt;
+    mf_runner_options_init(&opt);
+    opt.algo = MF_ALGO_BDPT;
+    opt.spp = 16;
+    opt.seed = 77;
+    opt.max_depth = 8;
+    opt.min_depth = min_depth;
+    assert_int_equal(tstat_render(scene, bvh, &opt, 24, 16, out), 0);
+}
+
+static void check_unbiased(enum mf_mlt_kind kind)
+{
+    struct mf_scene *scene;
+    struct mf_bvh *bvh;
+    tstat_load_demo(&scene, &bvh, 64);
+    struct tstat_tiles ref, target, mlt;
+    bdpt_reference(scene, bvh, 0, &ref);
+    bdpt_reference(scene, bvh, 1, &target);
+    struct mf_engine_options o;
+    engine_defaults(&o, kind);
+    double b, b_se;
+    mlt_tiles(scene, bvh, &o, 12, 16, &mlt, &b, &b_se);
+    const char *name = kind == MF_MLT_MMLT ? "mmlt" : "pssmlt";
+    char what[64];
+    snprintf(what, sizeof(what), "%s vs bdpt", name);
+    assert_true(tstat_tiles_agree(what, &mlt, &ref, 1e-3));
+    /* With luminance as the target, b* is the image mean of what the chains
+     * target: the BDPT image without the directly seen emitters. */
+    double z = (b - target.image_mean) / sqrt(b_se * b_se + target.image_se * target.image_se);
+    printf("%s: b* %.6f +- %.2g vs bdpt depth >= 1 mean %.6f +- %.2g (z %.2f)\n", name, b, b_se,
+           target.image_mean, target.image_se, z);
+    assert_true(fabs(z) < 3.0);
+    assert_true(mlt.image_se < 0.01 * mlt.image_mean);
+    tstat_tiles_close(&ref);
+    tstat_tiles_close(&target);
+    tstat_tiles_close(&mlt);
+    mf_bvh_destroy(bvh);
+    mf_scene_destroy(scene);
+}
+
+static void test_mlt_pssmlt_unbiased(void **state)
+{
+    (void)state;
+    check_unbiased(MF_MLT_PSSMLT);
+}
+
+static void test_mlt_mmlt_unbiased(void **state)
+{
+    (void)state;
+    check_unbiased(MF_MLT_MMLT);
+}
+
+static void test_mlt_furnace(void **state)
+{
+    (void)state;
+    const char *json =
+        "{\"camera\": {\"position\": [0.1, -0.2, 0.05], \"look_at\": [0.3, 0.1, 1],"
+        " \"fov\": 70, \"resolution\": [16, 16]}, \"integrator\": {\"max_depth\": 6},"
+        " \"materials\": {\"wall\": {\"type\": \"diffuse\", \"albedo\": 0.5}},"
+        " \"shapes\": [{\"type\": \"box\", \"min\": [-1, -1, -1], \"max\": [1, 1, 1],"
+        " \"inward\": true, \"material\": \"wall\", \"emission\": 1.0}]}";
+    struct mf_scene *scene;
+    struct mf_bvh *bvh;
+    tstat_load(json, &scene, &bvh);
+    double exact = (1.0 - pow(0.5, 7)) / 0.5;
+    for (int k = 0; k < 2; k++) {
+        struct mf_engine_options o;
+        engine_defaults(&o, k ? MF_MLT_MMLT : MF_MLT_PSSMLT);
+        o.max_depth = 6;
+        o.mutations_per_pixel = 512;
+        struct tstat_tiles t;
+        double b, b_se;
+        mlt_tiles(scene, bvh, &o, 8, 16, &t, &b, &b_se);
+        double z = (t.image_mean - exact) / t.image_se;
+        printf("furnace %s: %.5f +- %.5f, exact %.5f, z %.2f\n", k ? "mmlt" : "pssmlt",
+               t.image_mean, t.image_se, exact, z);
+        assert_true(fabs(z) < 3.0);
+        assert_true(t.image_se < 0.005 * exact);
+        tstat_tiles_close(&t);
+    }
+    mf_bvh_destroy(bvh);
+    mf_scene_destroy(scene);
+}
+
+/* One chain per group: a group's film is its chain's film. */
+static void test_mlt_same_result_on_1_and_2_threads(void **state)
+{
+    (void)state;
+    struct mf_scene *scene;
+    struct mf_bvh *bvh;
+    tstat_load_demo(&scene, &bvh, 32);
+    for (int k = 0; k < 2; k++) {
+        struct mf_engine_options o;
+        engine_defaults(&o, k ? MF_MLT_MMLT : MF_MLT_PSSMLT);
+        o.groups = o.chains = 16;
+        o.segment = 500;
+        o.mutations_per_pixel = 16;
+        o.separate_emitters = 0; /* its thread films would add in another order */
+        struct mf_engine_result r1, r2;
+        o.threads = 1;
+        assert_int_equal(mf_engine_render(scene, bvh, &o, &r1), 0);
+        o.threads = 2;
+        assert_int_equal(mf_engine_render(scene, bvh, &o, &r2), 0);
+        assert_int_equal(r1.mutations, r2.mutations);
+        size_t n = (size_t)r1.width * r1.height * 3;
+        assert_memory_equal(r1.image, r2.image, n * sizeof(float));
+        assert_memory_equal(r1.stderr_rgb, r2.stderr_rgb, n * sizeof(float));
+        assert_true(r1.small_accepted == r2.small_accepted);
+        mf_engine_result_close(&r1);
+        mf_engine_result_close(&r2);
+    }
+    mf_bvh_destroy(bvh);
+    mf_scene_destroy(scene);
+}
+
+static void test_mlt_nonfinite_is_dropped(void **state)
+{
+    (void)state;
+    struct mf_scene *scene;
+    struct mf_bvh *bvh;
+    tstat_load_demo(&scene, &bvh, 32);
+    struct mf_engine_options o;
+    engine_defaults(&o, MF_MLT_PSSMLT);
+    o.mutations_per_pixel = 16;
+    o.inject_nonfinite = 7;
+    struct mf_engine_result r;
+    assert_int_equal(mf_engine_render(scene, bvh, &o, &r), 0);
+    printf("injected: %llu non-finite proposals dropped of %llu\n", (unsigned long long)r.nonfinite,
+           (unsigned long long)r.mutations);
+    /* About one in seven proposals. */
+    assert_true(r.nonfinite > r.mutations / 10 && r.nonfinite < r.mutations / 5);
+    for (size_t i = 0; i < (size_t)r.width * r.height * 3; i++)
+        assert_true(isfinite(r.image[i]) && isfinite(r.stderr_rgb[i]));
+    assert_int_equal(r.film_nonfinite, 0);
+    mf_engine_result_close(&r);
+    mf_bvh_destroy(bvh);
+    mf_scene_destroy(scene);
+}
+
+static void test_mlt_black_scene(void **state)
+{
+    (void)state;
+    /* The only light faces away from everything the camera sees. */
+    const char *json =
+        "{\"camera\": {\"position\": [0, 0, -3], \"look_at\": [0, 0, 0], \"fov\": 40,"
+        " \"resolution\": [16, 16]},"
+        " \"materials\": {\"w\": {\"type\": \"diffuse\", \"albedo\": 0.5}},"
+        " \"shapes\": [{\"type\": \"quad\", \"material\": \"w\","
+        "  \"vertices\": [[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]]},"
+        " {\"type\": \"quad\", \"emission\": 5,"
+        "  \"vertices\": [[-1, -1, 1], [-1, 1, 1], [1, 1, 1], [1, -1, 1]]}]}";
+    struct mf_scene *scene;
+    struct mf_bvh *bvh;
+    tstat_load(json, &scene, &bvh);
+    struct mf_engine_options o;
+    engine_defaults(&o, MF_MLT_PSSMLT);
+    o.mutations_per_pixel = 4;
+    struct mf_engine_result r;
+    assert_int_equal(mf_engine_render(scene, bvh, &o, &r), 0);
+    assert_int_equal(r.stop, MF_STOP_NO_LIGHT);
+    assert_true(r.pool_stats.b == 0.0);
+    for (size_t i = 0; i < (size_t)r.width * r.height * 3; i++)
+        assert_true(r.image[i] == 0.0f);
+    mf_engine_result_close(&r);
+    mf_bvh_destroy(bvh);
+    mf_scene_destroy(scene);
+}
+
+/* With the default pool, the image mean over 5 job seeds varies by less
+ * than 3 se(b*). */
+static void test_mlt_pool_stable_across_seeds(void **state)
+{
+    (void)state;
+    struct mf_scene *scene;
+    struct mf_bvh *bvh;
+    tstat_load_demo(&scene, &bvh, 64);
+    double means[5], se = 0.0, avg = 0.0;
+    for (int s = 0; s < 5; s++) {
+        struct mf_engine_options o;
+        engine_defaults(&o, MF_MLT_PSSMLT);
+        o.max_depth = 64;
+        o.seed = 31 + (uint64_t)s * 1000;
+        o.mutations_per_pixel = 1;
+        struct mf_engine_result r;
+        assert_int_equal(mf_engine_render(scene, bvh, &o, &r), 0);
+        means[s] = r.pool_stats.b;
+        se = fmax(se, r.pool_stats.se);
+        avg += means[s] / 5;
+        printf("seed %d: b* %.6f +- %.2g (pool %zu)\n", s, r.pool_stats.b, r.pool_stats.se,
+               r.pool_stats.total);
+        assert_true(r.pool_stats.se < 0.011 * r.pool_stats.b);
+        mf_engine_result_close(&r);
+    }
+    for (int s = 0; s < 5; s++)
+        assert_true(fabs(means[s] - avg) < 3.0 * se);
+    mf_bvh_destroy(bvh);
+    mf_scene_destroy(scene);
+}
+
+int main(void)
+{
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test(test_mlt_same_result_on_1_and_2_threads),
+        cmocka_unit_test(test_mlt_nonfinite_is_dropped),
+        cmocka_unit_test(test_mlt_black_scene),
+        cmocka_unit_test(test_mlt_pool_stable_across_seeds),
+        cmocka_unit_test(test_mlt_furnace),
+        cmocka_unit_test(test_mlt_pssmlt_unbiased),
+        cmocka_unit_test(test_mlt_mmlt_unbiased),
+    };
+    return cmocka_run_group_tests(tests, NULL, NULL);
+}
