@@ -1,3 +1,6 @@
 add_executable(bench_render bench_render.c)
 target_link_libraries(bench_render PRIVATE mf_render)
 target_compile_definitions(bench_render PRIVATE MF_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+add_executable(bench_mlt bench_mlt.c)
+target_link_libraries(bench_mlt PRIVATE mf_engine mf_image)
+target_compile_definitions(bench_mlt PRIVATE MF_SOURCE_DIR="${CMAKE_SOURCE_DIR}")

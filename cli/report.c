@@ -95,7 +95,12 @@ int mf_report_write(const char *path, const char *scene, const struct mf_engine_
                                   r->direct_seconds, "pool_seconds", r->pool_seconds,
                                   "chain_seconds", r->chain_seconds));
     json_object_set_new(root, "groups", groups_json(r));
-    if (r->conv_valid)
+    if (!r->conv_valid)
+        json_object_set_new(root, "convergence",
+                            json_pack("{s:s, s:f}", "note",
+                                      "fewer than 4 rounds: no R-hat or ESS yet", "est_relmse",
+                                      r->est_relmse));
+    else
         json_object_set_new(root, "convergence",
                             json_pack("{s:f, s:f, s:f, s:f, s:f, s:f, s:i, s:i, s:f}",
                                       "max_rhat_bulk", r->conv.max_rhat_bulk, "max_rhat_tail",

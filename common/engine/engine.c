@@ -21,10 +21,12 @@ struct job {
     struct mf_film *film; /* one per group */
     pthread_mutex_t *lock;
     uint64_t *group_mutations;
-    const float *direct; /* the direct pass, added to the chains' image */
+    const float *direct;                   /* the direct pass, added to the chains' image */
+    uint64_t pool_rays, pool_embree_ticks; /* worker counters after the pool */
     /* The current round. */
     atomic_int next;
     atomic_int error;
+    atomic_uint_fast64_t thread_ticks;
     uint64_t per_chain;
 };
 
@@ -59,6 +61,7 @@ static void *on_round_start(void *arg)
 {
     struct round_arg *ra = arg;
     struct job *j = ra->job;
+    uint64_t t0 = mf_bvh_ticks();
     for (;;) {
         int k = atomic_fetch_add(&j->next, 1);
         if (k >= j->chains || atomic_load(&j->error) != 0)
@@ -72,6 +75,7 @@ static void *on_round_start(void *arg)
         if (rc < 0)
             atomic_store(&j->error, rc);
     }
+    atomic_fetch_add(&j->thread_ticks, mf_bvh_ticks() - t0);
     return NULL;
 }
 
@@ -218,6 +222,7 @@ static int job_init(struct job *j, const struct mf_scene *scene, const struct mf
         int rc = mf_mlt_worker_init(&j->workers[t], s, scene, bvh);
         if (rc < 0)
             return rc;
+        j->workers[t].ctx.stats.profile = opt->profile;
     }
     for (int g = 0; g < j->groups; g++) {
         int rc = mf_film_init(&j->film[g], s->width, s->height);
@@ -335,7 +340,12 @@ static uint64_t next_segment(const struct job *j, uint64_t segment, double round
     }
     if (opt->mutations_per_pixel > 0) {
         double pixels = (double)j->setup.width * (double)j->setup.height;
-        double left = opt->mutations_per_pixel * pixels - (double)total_mutations(j);
+        /* At least 16 rounds, so that R-hat has batches to work with. */
+        double budget = opt->mutations_per_pixel * pixels;
+        uint64_t cap = (uint64_t)fmax(1.0, floor(budget / (16.0 * j->chains)));
+        if (opt->segment == 0 && per > cap)
+            per = cap;
+        double left = budget - (double)total_mutations(j);
         uint64_t need = (uint64_t)ceil(fmax(left, 0.0) / j->chains);
         if (need < per)
             per = need > 0 ? need : 1;
@@ -431,6 +441,14 @@ static void finish(struct job *j, const struct mf_pool *pool, const float *direc
     for (int g = 0; g < j->groups; g++)
         res->film_nonfinite += j->film[g].nonfinite;
     res->mutations = total_mutations(j);
+    /* Worker counters include the pool's rays: report the chains' alone. */
+    for (int t = 0; t < j->threads; t++) {
+        res->rays += j->workers[t].ctx.stats.rays;
+        res->embree_ticks += j->workers[t].ctx.stats.embree_ticks;
+    }
+    res->rays -= j->pool_rays;
+    res->embree_ticks -= j->pool_embree_ticks;
+    res->thread_ticks = atomic_load(&j->thread_ticks);
 }
 
 static int alloc_result(struct mf_engine_result *res, const struct mf_scene *scene, int groups)
@@ -478,6 +496,10 @@ int mf_engine_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
         res->stop = MF_STOP_NO_LIGHT;
         memcpy(res->image, direct, n * sizeof(float));
     } else if (rc == 0) {
+        for (int t = 0; t < j.threads; t++) {
+            j.pool_rays += j.workers[t].ctx.stats.rays;
+            j.pool_embree_ticks += j.workers[t].ctx.stats.embree_ticks;
+        }
         rc = seed_chains(&j, &pool, res);
         double c0 = now_seconds();
         j.direct = direct;

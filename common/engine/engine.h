@@ -37,6 +37,7 @@ struct mf_engine_options {
     int tile;                  /* convergence tile size (default 16) */
     const float *reference;    /* optional RGB reference for the trace */
     uint64_t inject_nonfinite; /* tests only: see struct mf_mlt_setup */
+    int profile;               /* time the Embree calls of the chains */
     void (*on_round)(void *user, const struct mf_engine_options *opt, double seconds,
                      uint64_t mutations, double rel_error, double max_rhat);
     void *user;
@@ -68,6 +69,8 @@ struct mf_engine_result {
     uint64_t nonfinite;      /* chain proposals dropped */
     uint64_t film_nonfinite; /* splats dropped by the films */
     uint64_t replay_mismatches, reseeded_chains;
+    uint64_t rays;                       /* traced by the chains */
+    uint64_t embree_ticks, thread_ticks; /* with profile: chain threads' time */
     int chains, groups;
     /* Per group: RMS over tiles of the relative difference between the
      * group's image and the merged one; groups that agree give similar

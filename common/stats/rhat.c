@@ -107,37 +107,43 @@ static double rhat_of(const double *x, int m, int n, double *w_out, double *var_
     return sqrt(var / w);
 }
 
-/* Effective sample size with Geyer's initial monotone sequence. */
+/* Mean over chains of the lag-t autocovariance (divided by n). */
+static double acov_at(const double *x, const double *means, int m, int n, int t)
+{
+    double sum = 0.0;
+    for (int c = 0; c < m; c++) {
+        const double *xc = x + (size_t)c * n;
+        double s = 0.0;
+        for (int i = 0; i + t < n; i++)
+            s += (xc[i] - means[c]) * (xc[i + t] - means[c]);
+        sum += s / n;
+    }
+    return sum / m;
+}
+
+/* Effective sample size with Geyer's initial monotone sequence. Lags are
+ * evaluated only as far as the sequence stays positive, which is a few for
+ * well-mixed series. */
 static double ess_of(const double *x, int m, int n)
 {
     double w, var;
     rhat_of(x, m, n, &w, &var);
     if (var <= 0.0 || w <= 0.0)
         return (double)m * n;
-    double *acov = calloc((size_t)n, sizeof(double));
-    if (acov == NULL)
+    double *means = malloc((size_t)m * sizeof(double));
+    if (means == NULL)
         return NAN;
     for (int c = 0; c < m; c++) {
-        const double *xc = x + (size_t)c * n;
         double mc = 0.0;
         for (int i = 0; i < n; i++)
-            mc += xc[i];
-        mc /= n;
-        for (int t = 0; t < n; t++) {
-            double s = 0.0;
-            for (int i = 0; i + t < n; i++)
-                s += (xc[i] - mc) * (xc[i + t] - mc);
-            acov[t] += s / n / m;
-        }
+            mc += x[(size_t)c * n + i];
+        means[c] = mc / n;
     }
-    /* rho_t = 1 - (W - mean acov_t) / var+, with acov_0 scaled to W. */
+    /* rho_t = 1 - (W - mean acov_t) / var+, rho_0 = 1. */
     double sum = 0.0, prev_pair = HUGE_VAL;
-    double scale0 = (double)n / (n - 1);
     for (int t = 0; t + 1 < n; t += 2) {
-        double r0 = 1.0 - (w - acov[t] * (t == 0 ? scale0 : 1.0)) / var;
-        double r1 = 1.0 - (w - acov[t + 1]) / var;
-        if (t == 0)
-            r0 = 1.0;
+        double r0 = t == 0 ? 1.0 : 1.0 - (w - acov_at(x, means, m, n, t)) / var;
+        double r1 = 1.0 - (w - acov_at(x, means, m, n, t + 1)) / var;
         double pair = r0 + r1;
         if (pair < 0.0)
             break;
@@ -146,7 +152,7 @@ static double ess_of(const double *x, int m, int n)
         prev_pair = pair;
         sum += pair;
     }
-    free(acov);
+    free(means);
     double tau = -1.0 + 2.0 * sum;
     double mn = (double)m * n;
     if (tau < 1.0 / log10(mn))

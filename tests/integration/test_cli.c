@@ -104,9 +104,80 @@ static void test_cli_bad_scene_exit_3(void **state)
     assert_non_null(strstr(out, "broken.json:2:"));
 }
 
+static char *slurp(const char *path)
+{
+    FILE *f = fopen(path, "rb");
+    if (f == NULL)
+        return NULL;
+    static char buf[1 << 20];
+    size_t n = fread(buf, 1, sizeof(buf) - 1, f);
+    buf[n] = '\0';
+    fclose(f);
+    return buf;
+}
+
+static void test_cli_mcmc_writes_image_error_layer_and_report(void **state)
+{
+    (void)state;
+    char out[8192], args[1024], path[512], msg[512];
+    for (int a = 0; a < 2; a++) {
+        snprintf(args, sizeof(args),
+                 "render %s/scenes/cornell-box.json --algo %s --resolution 32x32 "
+                 "--mutations-per-pixel 8 --chains 32 --groups 8 -o %s/m.exr",
+                 MF_SOURCE_DIR, a ? "mmlt" : "pssmlt", tmpdir);
+        assert_int_equal(run(args, out, sizeof(out)), 0);
+        printf("%s", out);
+        assert_non_null(strstr(out, "b* ="));
+        assert_non_null(strstr(out, "mutations/s"));
+        assert_non_null(strstr(out, "R-hat"));
+        snprintf(path, sizeof(path), "%s/m.exr", tmpdir);
+        int w, h;
+        float *rgb;
+        assert_int_equal(mf_exr_read(path, "stderr", &w, &h, &rgb, msg, sizeof(msg)), 0);
+        assert_int_equal(w, 32);
+        free(rgb);
+        snprintf(path, sizeof(path), "%s/m.json", tmpdir);
+        const char *json = slurp(path);
+        assert_non_null(json);
+        const char *keys[] = {"\"pool\"",
+                              "\"b_se\"",
+                              "\"weight_ess\"",
+                              "\"acceptance\"",
+                              "\"convergence\"",
+                              "\"trace\"",
+                              "\"replay_mismatches\"",
+                              "\"separate_pass\"",
+                              "\"mutations_per_second\""};
+        for (size_t k = 0; k < sizeof(keys) / sizeof(keys[0]); k++)
+            if (strstr(json, keys[k]) == NULL)
+                fail_msg("report lacks %s", keys[k]);
+    }
+}
+
+static void test_cli_mcmc_black_scene_exit_4(void **state)
+{
+    (void)state;
+    char out[8192], args[1024], path[512];
+    snprintf(path, sizeof(path), "%s/black.json", tmpdir);
+    FILE *f = fopen(path, "w");
+    fputs("{\"camera\": {\"position\": [0, 0, -3], \"look_at\": [0, 0, 0], \"fov\": 40,"
+          " \"resolution\": [8, 8]}, \"materials\": {\"w\": {\"type\": \"diffuse\"}},"
+          " \"shapes\": [{\"type\": \"quad\", \"material\": \"w\", \"vertices\":"
+          " [[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]]}]}",
+          f);
+    fclose(f);
+    snprintf(args, sizeof(args), "render %s --algo pssmlt -o %s/black.exr", path, tmpdir);
+    assert_int_equal(run(args, out, sizeof(out)), 4);
+    assert_non_null(strstr(out, "no light reaches the camera"));
+    snprintf(path, sizeof(path), "%s/black.exr", tmpdir);
+    assert_int_equal(access(path, R_OK), 0);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
+        cmocka_unit_test(test_cli_mcmc_writes_image_error_layer_and_report),
+        cmocka_unit_test(test_cli_mcmc_black_scene_exit_4),
         cmocka_unit_test(test_cli_renders_demo_scene),
         cmocka_unit_test(test_cli_bad_flags_exit_2),
         cmocka_unit_test(test_cli_bad_scene_exit_3),
