@@ -51,6 +51,10 @@ static void print_help(void)
            "  --groups G          chain groups for the error estimate (default 16)\n"
            "  --pool-size N       seed pool samples (default: sized for 1 %% error of b*)\n"
            "  --reference FILE    an EXR to report the true error against in the trace\n"
+           "  --kernel kelemen|gaussian  small-step kernel (default kelemen, 1/1024..1/64)\n"
+           "  --p-large P         probability of a large step (default 0.3)\n"
+           "  --separate-direct   also leave direct light to the separate path-traced pass\n"
+           "  --chains-see-emitters  let the chains carry emitters seen directly too\n"
            "Writes the image and a stderr layer to the EXR and a JSON report beside it.\n");
 }
 
@@ -86,6 +90,14 @@ static int parse_args(int argc, char **argv, struct render_args *a, int *quiet)
         }
         if (strcmp(f, "--quiet") == 0) {
             *quiet = 1;
+            continue;
+        }
+        if (strcmp(f, "--separate-direct") == 0) {
+            a->eng.separate_direct = 1;
+            continue;
+        }
+        if (strcmp(f, "--chains-see-emitters") == 0) {
+            a->eng.separate_emitters = 0;
             continue;
         }
         if (f[0] != '-') {
@@ -170,6 +182,25 @@ static int parse_args(int argc, char **argv, struct render_args *a, int *quiet)
             if (parse_int(f, v, 1000, 1L << 30, &n) < 0)
                 return -1;
             a->eng.pool.size = (size_t)n;
+        } else if (strcmp(f, "--kernel") == 0) {
+            if (strcmp(v, "kelemen") == 0)
+                a->eng.pss.kernel = MF_PSS_KELEMEN;
+            else if (strcmp(v, "gaussian") == 0)
+                a->eng.pss.kernel = MF_PSS_GAUSSIAN;
+            else {
+                fprintf(stderr,
+                        "metrofarm render: --kernel: expected kelemen or gaussian, got '%s'\n", v);
+                return -1;
+            }
+        } else if (strcmp(f, "--p-large") == 0) {
+            char *end;
+            double d = strtod(v, &end);
+            if (*end != '\0' || end == v || !(d >= 0.0 && d <= 1.0)) {
+                fprintf(stderr,
+                        "metrofarm render: --p-large: expected a number in [0, 1], got '%s'\n", v);
+                return -1;
+            }
+            a->eng.pss.p_large = (float)d;
         } else if (strcmp(f, "--reference") == 0) {
             a->reference = v;
         } else if (strcmp(f, "--resolution") == 0) {

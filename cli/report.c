@@ -78,7 +78,15 @@ int mf_report_write(const char *path, const char *scene, const struct mf_engine_
         "est_rel_error", r->rel_error);
     if (root == NULL)
         return MF_ENOMEM;
-    json_object_set_new(root, "pool", pool_json(&r->pool_stats));
+    json_t *pool = pool_json(&r->pool_stats);
+    if (opt->kind == MF_MLT_MMLT && r->classes > 0) {
+        json_t *per = json_array();
+        for (int k = 0; k < r->classes; k++)
+            json_array_append_new(per, json_pack("{s:i, s:f, s:f}", "depth", r->class_depth[k], "b",
+                                                 r->class_b[k], "b_se", r->class_se[k]));
+        json_object_set_new(pool, "per_depth", per);
+    }
+    json_object_set_new(root, "pool", pool);
     json_object_set_new(root, "acceptance",
                         json_pack("{s:f, s:f, s:f}", "small",
                                   ratio(r->small_accepted, r->small_proposed), "large",

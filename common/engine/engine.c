@@ -329,15 +329,17 @@ static int after_round(struct job *j, struct mf_conv *conv, const struct mf_pool
     return 0;
 }
 
-static uint64_t next_segment(const struct job *j, uint64_t segment, double round_seconds, int first)
+/* Mutations per chain for the next round: rounds of about a second (one
+ * statistics update each), adjusted every round from the last one's
+ * rendering time, and trimmed to what a mutation budget has left. */
+static uint64_t next_segment(const struct job *j, uint64_t per, double render_seconds)
 {
     const struct mf_engine_options *opt = j->opt;
-    uint64_t per = segment;
-    if (opt->segment == 0 && first) {
-        /* Aim at rounds of about a second (a statistics update each). */
-        double rate = (double)segment / fmax(round_seconds, 1e-3);
-        per = (uint64_t)fmax(1.0, fmin(rate * 1.0, 1e7));
-    }
+    if (opt->segment)
+        per = opt->segment;
+    else
+        per = (uint64_t)fmax(
+            1.0, fmin((double)per * fmin(fmax(1.0 / fmax(render_seconds, 1e-6), 0.5), 4.0), 1e7));
     if (opt->mutations_per_pixel > 0) {
         double pixels = (double)j->setup.width * (double)j->setup.height;
         /* At least 16 rounds, so that R-hat has batches to work with. */
@@ -360,18 +362,18 @@ static int run_chains(struct job *j, const struct mf_pool *pool, double t0,
     int rc = mf_conv_init(&conv, j->groups, j->setup.width, j->setup.height, j->opt->tile, 64);
     if (rc < 0)
         return rc;
-    uint64_t segment = j->opt->segment ? j->opt->segment : 32;
-    segment = next_segment(j, segment, 1.0, 0);
-    for (int round = 0;; round++) {
+    uint64_t segment = next_segment(j, 32, 1.0);
+    for (;;) {
         double r0 = now_seconds();
         if ((rc = run_round(j, segment)) < 0)
             break;
+        double rendered = now_seconds() - r0;
         int stop = after_round(j, &conv, pool, t0, res);
         if (stop != 0) {
             rc = stop < 0 ? MF_ENOMEM : 0;
             break;
         }
-        segment = next_segment(j, segment, now_seconds() - r0, round == 0);
+        segment = next_segment(j, segment, rendered);
     }
     mf_conv_close(&conv);
     return rc;
@@ -513,6 +515,19 @@ int mf_engine_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
     summary.cls = NULL;
     summary.classes = 0;
     res->pool_stats = summary;
+    if (rc == 0 && pool.classes > 0) {
+        res->class_depth = calloc((size_t)pool.classes, sizeof(int));
+        res->class_b = calloc((size_t)pool.classes, sizeof(double));
+        res->class_se = calloc((size_t)pool.classes, sizeof(double));
+        if (res->class_depth && res->class_b && res->class_se) {
+            res->classes = pool.classes;
+            for (int k = 0; k < pool.classes; k++) {
+                res->class_depth[k] = pool.cls[k].depth;
+                res->class_b[k] = pool.cls[k].b;
+                res->class_se[k] = pool.cls[k].se;
+            }
+        }
+    }
     mf_pool_close(&pool);
     free(direct);
     job_close(&j);
@@ -527,6 +542,9 @@ void mf_engine_result_close(struct mf_engine_result *res)
     free(res->image);
     free(res->stderr_rgb);
     free(res->group_rel_rms);
+    free(res->class_depth);
+    free(res->class_b);
+    free(res->class_se);
     free(res->trace);
     memset(res, 0, sizeof(*res));
 }

@@ -63,6 +63,9 @@ struct mf_engine_result {
     float *stderr_rgb; /* per-pixel standard error between groups (chains part) */
     enum mf_engine_stop stop;
     struct mf_pool pool_stats; /* pool summary (weights freed) */
+    int classes;               /* MMLT: one b* per depth */
+    int *class_depth;
+    double *class_b, *class_se;
     double pool_seconds, direct_seconds, chain_seconds, seconds;
     uint64_t mutations;
     uint64_t small_proposed, small_accepted, large_proposed, large_accepted;

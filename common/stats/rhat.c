@@ -17,8 +17,8 @@ static int cmp_ranked(const void *a, const void *b)
     return (x > y) - (x < y);
 }
 
-/* Inverse of the standard normal CDF (Acklam's rational approximation with
- * one Newton step; |error| < 1e-12 on (0, 1)). */
+/* Inverse of the standard normal CDF: Acklam's rational approximation,
+ * relative error below 1.2e-9 on (0, 1), far below what ranks resolve. */
 static double normal_quantile(double p)
 {
     static const double a[] = {-3.969683028665376e+01, 2.209460984245205e+02,
@@ -32,24 +32,21 @@ static double normal_quantile(double p)
                                4.374664141464968e+00,  2.938163982698783e+00};
     static const double d[] = {7.784695709041462e-03, 3.224671290700398e-01, 2.445134137142996e+00,
                                3.754408661907416e+00};
-    double q, r, x;
+    double q, r;
     if (p < 0.02425) {
         q = sqrt(-2 * log(p));
-        x = (((((c[0] * q + c[1]) * q + c[2]) * q + c[3]) * q + c[4]) * q + c[5]) /
-            ((((d[0] * q + d[1]) * q + d[2]) * q + d[3]) * q + 1);
-    } else if (p > 1 - 0.02425) {
-        q = sqrt(-2 * log(1 - p));
-        x = -(((((c[0] * q + c[1]) * q + c[2]) * q + c[3]) * q + c[4]) * q + c[5]) /
-            ((((d[0] * q + d[1]) * q + d[2]) * q + d[3]) * q + 1);
-    } else {
-        q = p - 0.5;
-        r = q * q;
-        x = (((((a[0] * r + a[1]) * r + a[2]) * r + a[3]) * r + a[4]) * r + a[5]) * q /
-            (((((b[0] * r + b[1]) * r + b[2]) * r + b[3]) * r + b[4]) * r + 1);
+        return (((((c[0] * q + c[1]) * q + c[2]) * q + c[3]) * q + c[4]) * q + c[5]) /
+               ((((d[0] * q + d[1]) * q + d[2]) * q + d[3]) * q + 1);
     }
-    double e = 0.5 * erfc(-x / sqrt(2.0)) - p;
-    double u = e * sqrt(2 * M_PI) * exp(x * x / 2);
-    return x - u / (1 + x * u / 2);
+    if (p > 1 - 0.02425) {
+        q = sqrt(-2 * log(1 - p));
+        return -(((((c[0] * q + c[1]) * q + c[2]) * q + c[3]) * q + c[4]) * q + c[5]) /
+               ((((d[0] * q + d[1]) * q + d[2]) * q + d[3]) * q + 1);
+    }
+    q = p - 0.5;
+    r = q * q;
+    return (((((a[0] * r + a[1]) * r + a[2]) * r + a[3]) * r + a[4]) * r + a[5]) * q /
+           (((((b[0] * r + b[1]) * r + b[2]) * r + b[3]) * r + b[4]) * r + 1);
 }
 
 /* Replaces x[0..s-1] by normal scores of their ranks, ties averaged. */
@@ -178,14 +175,13 @@ static int cmp_double(const void *a, const void *b)
     return (x > y) - (x < y);
 }
 
-static double quantile_of(const double *x, int s, double q, double *scratch)
+/* Quantile q of already sorted values. */
+static double quantile_sorted(const double *sorted, int s, double q)
 {
-    memcpy(scratch, x, (size_t)s * sizeof(double));
-    qsort(scratch, (size_t)s, sizeof(double), cmp_double);
     double pos = q * (s - 1);
     int i = (int)pos;
     double f = pos - i;
-    return i + 1 < s ? scratch[i] * (1 - f) + scratch[i + 1] * f : scratch[s - 1];
+    return i + 1 < s ? sorted[i] * (1 - f) + sorted[i + 1] * f : sorted[s - 1];
 }
 
 int mf_rhat_compute(const double *draws, int m, int n, struct mf_rhat *out)
@@ -198,8 +194,10 @@ int mf_rhat_compute(const double *draws, int m, int n, struct mf_rhat *out)
         return MF_ENOMEM;
     double *fold = z + s, *tmp = z + 2 * s;
     split(draws, m, n, z);
-    double med = quantile_of(z, s, 0.5, tmp);
-    double q05 = quantile_of(z, s, 0.05, tmp), q95 = quantile_of(z, s, 0.95, tmp);
+    memcpy(tmp, z, (size_t)s * sizeof(double));
+    qsort(tmp, (size_t)s, sizeof(double), cmp_double);
+    double med = quantile_sorted(tmp, s, 0.5);
+    double q05 = quantile_sorted(tmp, s, 0.05), q95 = quantile_sorted(tmp, s, 0.95);
     for (int i = 0; i < s; i++)
         fold[i] = fabs(z[i] - med);
     /* Tail ESS from the 5 % and 95 % indicator draws. */
