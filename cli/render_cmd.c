@@ -14,7 +14,7 @@
 #include "image/png.h"
 #include "render/bvh.h"
 #include "render/runner.h"
-#include "render/scene_json.h"
+#include "render/scene_file.h"
 #include "report.h"
 
 struct render_args {
@@ -31,6 +31,8 @@ struct render_args {
 static void print_help(void)
 {
     printf("usage: metrofarm render SCENE [options]\n"
+           "\n"
+           "SCENE is a metrofarm JSON scene, or a pbrt-v4 file (name ending in .pbrt).\n"
            "\n"
            "  --algo pt|bdpt|pssmlt|mmlt  estimator (default pt)\n"
            "  --spp N             samples per pixel (default 16)\n"
@@ -423,7 +425,7 @@ int mf_render_cmd_main(int argc, char **argv)
         return prc > 0 ? MF_EXIT_OK : MF_EXIT_USAGE;
     char err[1024];
     struct mf_scene *scene;
-    if (mf_scene_json_load(&scene, a.scene, err, sizeof(err)) < 0) {
+    if (mf_scene_file_load(&scene, a.scene, err, sizeof(err)) < 0) {
         fprintf(stderr, "metrofarm render: %s\n", err);
         return MF_EXIT_SCENE;
     }

@@ -49,11 +49,12 @@ float mf_fresnel_conductor(float cos_i, float eta, float k)
     return 0.5f * (a * a + b * b);
 }
 
+/* Conductor Fresnel times the material's albedo (1 for a physical metal). */
 static struct mf_rgb fresnel_conductor_rgb(const struct mf_material *m, float cos_i)
 {
-    return mf_rgb(mf_fresnel_conductor(cos_i, m->eta.r, m->k.r),
-                  mf_fresnel_conductor(cos_i, m->eta.g, m->k.g),
-                  mf_fresnel_conductor(cos_i, m->eta.b, m->k.b));
+    return mf_rgb_mul(m->albedo, mf_rgb(mf_fresnel_conductor(cos_i, m->eta.r, m->k.r),
+                                        mf_fresnel_conductor(cos_i, m->eta.g, m->k.g),
+                                        mf_fresnel_conductor(cos_i, m->eta.b, m->k.b)));
 }
 
 static struct mf_v3 reflect(struct mf_v3 wo, struct mf_v3 n)

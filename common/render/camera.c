@@ -75,3 +75,26 @@ int mf_camera_set_resolution(struct mf_camera *cam, int width, int height)
     cam->image_area = 4.0f * cam->tan_half_x * cam->tan_half_y;
     return 0;
 }
+
+int mf_camera_init_frame(struct mf_camera *cam, struct mf_v3 position, struct mf_v3 right,
+                         struct mf_v3 up, struct mf_v3 forward, float fov_y_deg, int width,
+                         int height)
+{
+    struct mf_v3 f = mf_v3_normalize(forward);
+    struct mf_v3 r = mf_v3_normalize(mf_v3_sub(right, mf_v3_scale(f, mf_v3_dot(f, right))));
+    struct mf_v3 u = mf_v3_sub(up, mf_v3_scale(f, mf_v3_dot(f, up)));
+    u = mf_v3_normalize(mf_v3_sub(u, mf_v3_scale(r, mf_v3_dot(r, u))));
+    if (!(mf_v3_length(f) > 0.5f && mf_v3_length(r) > 0.5f && mf_v3_length(u) > 0.5f) ||
+        !(fov_y_deg > 0.0f && fov_y_deg < 180.0f) || width <= 0 || height <= 0)
+        return MF_EINVAL;
+    cam->position = position;
+    cam->frame.s = r;
+    cam->frame.t = u;
+    cam->frame.n = f;
+    cam->width = width;
+    cam->height = height;
+    cam->tan_half_y = tanf(0.5f * fov_y_deg * MF_PI / 180.0f);
+    cam->tan_half_x = cam->tan_half_y * (float)width / (float)height;
+    cam->image_area = 4.0f * cam->tan_half_x * cam->tan_half_y;
+    return 0;
+}

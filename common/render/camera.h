@@ -24,6 +24,13 @@ struct mf_camera {
 int mf_camera_init(struct mf_camera *cam, struct mf_v3 position, struct mf_v3 look_at,
                    struct mf_v3 up, float fov_y_deg, int width, int height);
 
+/* The same from an explicit frame: image right, image up and the view
+ * direction (made orthonormal here, keeping right's side, so a mirrored
+ * frame stays mirrored). */
+int mf_camera_init_frame(struct mf_camera *cam, struct mf_v3 position, struct mf_v3 right,
+                         struct mf_v3 up, struct mf_v3 forward, float fov_y_deg, int width,
+                         int height);
+
 /* Changes the resolution, keeping the vertical field of view. */
 int mf_camera_set_resolution(struct mf_camera *cam, int width, int height);
 

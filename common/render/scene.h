@@ -24,7 +24,7 @@ enum mf_material_type {
 
 struct mf_material {
     enum mf_material_type type;
-    struct mf_rgb albedo;   /* diffuse reflectance in [0, 1] */
+    struct mf_rgb albedo;   /* diffuse: reflectance; conductor: a factor on Fresnel (1) */
     struct mf_rgb eta, k;   /* conductor: complex index of refraction */
     float ior;              /* dielectric: interior over exterior index */
     float alpha_u, alpha_v; /* GGX roughness along the tangent / bitangent */

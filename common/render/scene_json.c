@@ -239,9 +239,16 @@ static int parse_material(struct parser *p, const char *name, json_t *v)
         if (!(m.albedo.r >= 0 && m.albedo.g >= 0 && m.albedo.b >= 0) || mf_rgb_max(m.albedo) > 1.0f)
             return fail(p, k, "albedo must be in [0, 1]");
     } else if (strcmp(t, "conductor") == 0) {
-        static const char *const known[] = {"type", "eta", "k", "roughness", NULL};
+        static const char *const known[] = {"type", "eta", "k", "roughness", "albedo", NULL};
         check_keys(p, path, v, known);
         m.type = MF_MATERIAL_CONDUCTOR;
+        m.albedo = mf_rgb(1, 1, 1);
+        json_t *al = json_object_get(v, "albedo");
+        join(k, sizeof(k), path, "albedo");
+        if (al && (rc = get_rgb(p, k, al, &m.albedo)) < 0)
+            return rc;
+        if (!(m.albedo.r >= 0 && m.albedo.g >= 0 && m.albedo.b >= 0) || mf_rgb_max(m.albedo) > 1.0f)
+            return fail(p, k, "albedo must be in [0, 1]");
         /* Default: an ideal mirror-like metal (eta 0, k large is undefined;
          * use aluminium-like values). */
         m.eta = mf_rgb(1.66f, 0.88f, 0.52f);

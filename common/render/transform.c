@@ -107,3 +107,41 @@ int mf_transform_uniform_scale(const struct mf_transform *t, double *out)
     *out = sqrt(s2);
     return 1;
 }
+
+int mf_transform_inverse(const struct mf_transform *t, struct mf_transform *out)
+{
+    /* Gauss-Jordan elimination with partial pivoting on [t | I]. */
+    double a[4][8];
+    for (int i = 0; i < 4; i++)
+        for (int j = 0; j < 4; j++) {
+            a[i][j] = t->m[i][j];
+            a[i][j + 4] = i == j ? 1.0 : 0.0;
+        }
+    for (int c = 0; c < 4; c++) {
+        int piv = c;
+        for (int r = c + 1; r < 4; r++)
+            if (fabs(a[r][c]) > fabs(a[piv][c]))
+                piv = r;
+        if (!(fabs(a[piv][c]) > 1e-300))
+            return 0;
+        for (int j = 0; j < 8; j++) {
+            double tmp = a[c][j];
+            a[c][j] = a[piv][j];
+            a[piv][j] = tmp;
+        }
+        double inv = 1.0 / a[c][c];
+        for (int j = 0; j < 8; j++)
+            a[c][j] *= inv;
+        for (int r = 0; r < 4; r++) {
+            if (r == c)
+                continue;
+            double f = a[r][c];
+            for (int j = 0; j < 8; j++)
+                a[r][j] -= f * a[c][j];
+        }
+    }
+    for (int i = 0; i < 4; i++)
+        for (int j = 0; j < 4; j++)
+            out->m[i][j] = a[i][j + 4];
+    return 1;
+}

@@ -21,6 +21,9 @@ struct mf_transform mf_transform_mul(const struct mf_transform *a, const struct 
 struct mf_v3 mf_transform_point(const struct mf_transform *t, struct mf_v3 p);
 struct mf_v3 mf_transform_vector(const struct mf_transform *t, struct mf_v3 v);
 
+/* The inverse of t; returns 0 (out untouched) when t is singular. */
+int mf_transform_inverse(const struct mf_transform *t, struct mf_transform *out);
+
 /* Returns 1 if every entry is finite and the last row is (0, 0, 0, 1). */
 int mf_transform_is_affine(const struct mf_transform *t);
 

@@ -1,0 +1,1017 @@
+#include "render/scene_pbrt.h"
+
+#include <ctype.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "base/error.h"
+#include "base/log.h"
+#include "render/mesh_import.h"
+#include "render/transform.h"
+
+enum tok_kind { T_EOF, T_IDENT, T_STRING, T_NUMBER, T_LBRACK, T_RBRACK, T_BAD };
+
+struct token {
+    enum tok_kind kind;
+    const char *s;
+    size_t len;
+    double num;
+    int line;
+};
+
+struct param {
+    char type[24], name[64];
+    int line;
+    double *nums;
+    size_t count;
+    char **strs; /* string and bool values */
+    size_t nstr;
+    int used;
+};
+
+struct params {
+    struct param *p;
+    size_t count;
+};
+
+struct gstate {
+    struct mf_transform ctm;
+    int reverse;
+    int material; /* index into the scene's materials */
+    int has_area;
+    struct mf_emission area;
+};
+
+struct named {
+    char name[128];
+    int material;
+};
+
+struct parser {
+    const char *file, *base_dir, *p;
+    int line;
+    struct token look; /* one token of lookahead */
+    int have_look;
+    char *err;
+    size_t err_size;
+    struct mf_scene *scene;
+    struct gstate gs;
+    struct gstate stack[64];
+    int depth;
+    struct named *names;
+    size_t name_count, name_cap;
+    /* The camera is built once the whole file is read. */
+    int have_camera;
+    struct mf_transform world_to_camera;
+    double fov;
+    int width, height;
+    int default_material;
+    int warned_normals;
+};
+
+__attribute__((format(printf, 3, 4))) static int fail(struct parser *p, int line, const char *fmt,
+                                                      ...)
+{
+    char msg[600];
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(msg, sizeof(msg), fmt, ap);
+    va_end(ap);
+    snprintf(p->err, p->err_size, "%s:%d: %s", p->file, line, msg);
+    return MF_ESCENE;
+}
+
+static void lex(struct parser *p, struct token *t)
+{
+    for (;;) {
+        while (*p->p && isspace((unsigned char)*p->p)) {
+            if (*p->p == '\n')
+                p->line++;
+            p->p++;
+        }
+        if (*p->p != '#')
+            break;
+        while (*p->p && *p->p != '\n')
+            p->p++;
+    }
+    t->line = p->line;
+    t->s = p->p;
+    char c = *p->p;
+    if (c == '\0') {
+        t->kind = T_EOF;
+        t->len = 0;
+    } else if (c == '[' || c == ']') {
+        t->kind = c == '[' ? T_LBRACK : T_RBRACK;
+        t->len = 1;
+        p->p++;
+    } else if (c == '"') {
+        const char *e = strchr(p->p + 1, '"');
+        const char *nl = strchr(p->p + 1, '\n');
+        if (e == NULL || (nl && nl < e)) {
+            t->kind = T_BAD;
+            t->len = 1;
+            p->p++;
+            return;
+        }
+        t->kind = T_STRING;
+        t->s = p->p + 1;
+        t->len = (size_t)(e - p->p - 1);
+        p->p = e + 1;
+    } else if (isdigit((unsigned char)c) || c == '-' || c == '+' || c == '.') {
+        char *end;
+        t->num = strtod(p->p, &end);
+        t->kind = end == p->p ? T_BAD : T_NUMBER;
+        t->len = end == p->p ? 1 : (size_t)(end - p->p);
+        p->p += t->len;
+    } else if (isalpha((unsigned char)c) || c == '_') {
+        const char *q = p->p;
+        while (isalnum((unsigned char)*q) || *q == '_')
+            q++;
+        t->kind = T_IDENT;
+        t->len = (size_t)(q - p->p);
+        p->p = q;
+    } else {
+        t->kind = T_BAD;
+        t->len = 1;
+        p->p++;
+    }
+}
+
+static void next(struct parser *p, struct token *t)
+{
+    if (p->have_look) {
+        *t = p->look;
+        p->have_look = 0;
+    } else {
+        lex(p, t);
+    }
+}
+
+static struct token *peek(struct parser *p)
+{
+    if (!p->have_look) {
+        lex(p, &p->look);
+        p->have_look = 1;
+    }
+    return &p->look;
+}
+
+static int expect_string(struct parser *p, const char *what, char *out, size_t n)
+{
+    struct token t;
+    next(p, &t);
+    if (t.kind != T_STRING)
+        return fail(p, t.line, "%s: expected a quoted string", what);
+    snprintf(out, n, "%.*s", (int)t.len, t.s);
+    return 0;
+}
+
+static int read_numbers(struct parser *p, const char *what, double *out, int n)
+{
+    struct token t;
+    int bracket = peek(p)->kind == T_LBRACK;
+    if (bracket)
+        next(p, &t);
+    for (int i = 0; i < n; i++) {
+        next(p, &t);
+        if (t.kind != T_NUMBER)
+            return fail(p, t.line, "%s: expected %d numbers", what, n);
+        out[i] = t.num;
+    }
+    if (bracket) {
+        next(p, &t);
+        if (t.kind != T_RBRACK)
+            return fail(p, t.line, "%s: expected ']' after %d numbers", what, n);
+    }
+    return 0;
+}
+
+static void params_free(struct params *ps)
+{
+    for (size_t i = 0; i < ps->count; i++) {
+        free(ps->p[i].nums);
+        for (size_t k = 0; k < ps->p[i].nstr; k++)
+            free(ps->p[i].strs[k]);
+        free(ps->p[i].strs);
+    }
+    free(ps->p);
+    ps->p = NULL;
+    ps->count = 0;
+}
+
+static int push_value(struct parser *p, struct param *pr, const struct token *t)
+{
+    if (t->kind == T_NUMBER) {
+        double *n = realloc(pr->nums, (pr->count + 1) * sizeof(double));
+        if (n == NULL)
+            return MF_ENOMEM;
+        pr->nums = n;
+        pr->nums[pr->count++] = t->num;
+        return 0;
+    }
+    if (t->kind == T_STRING || t->kind == T_IDENT) {
+        char **s = realloc(pr->strs, (pr->nstr + 1) * sizeof(char *));
+        if (s == NULL)
+            return MF_ENOMEM;
+        pr->strs = s;
+        pr->strs[pr->nstr] = strndup(t->s, t->len);
+        if (pr->strs[pr->nstr] == NULL)
+            return MF_ENOMEM;
+        pr->nstr++;
+        return 0;
+    }
+    return fail(p, t->line, "parameter \"%s %s\": unexpected token", pr->type, pr->name);
+}
+
+/* Reads "type name" value pairs until the next directive. */
+static int read_params(struct parser *p, struct params *ps)
+{
+    ps->p = NULL;
+    ps->count = 0;
+    while (peek(p)->kind == T_STRING) {
+        struct token t;
+        next(p, &t);
+        struct param pr;
+        memset(&pr, 0, sizeof(pr));
+        pr.line = t.line;
+        char decl[128];
+        snprintf(decl, sizeof(decl), "%.*s", (int)t.len, t.s);
+        if (sscanf(decl, "%23s %63s", pr.type, pr.name) != 2)
+            return fail(p, t.line, "parameter \"%s\": expected \"type name\"", decl);
+        struct param *grown = realloc(ps->p, (ps->count + 1) * sizeof(*grown));
+        if (grown == NULL)
+            return MF_ENOMEM;
+        ps->p = grown;
+        ps->p[ps->count] = pr;
+        struct param *cur = &ps->p[ps->count++];
+        next(p, &t);
+        int rc = 0;
+        if (t.kind == T_LBRACK) {
+            for (;;) {
+                next(p, &t);
+                if (t.kind == T_RBRACK)
+                    break;
+                if (t.kind == T_EOF)
+                    return fail(p, t.line, "parameter \"%s\": missing ']'", decl);
+                if ((rc = push_value(p, cur, &t)) < 0)
+                    return rc;
+            }
+        } else if ((rc = push_value(p, cur, &t)) < 0) {
+            return rc;
+        }
+    }
+    return 0;
+}
+
+static struct param *find(struct params *ps, const char *name)
+{
+    for (size_t i = 0; i < ps->count; i++)
+        if (strcmp(ps->p[i].name, name) == 0) {
+            ps->p[i].used = 1;
+            return &ps->p[i];
+        }
+    return NULL;
+}
+
+static int get_float(struct parser *p, struct params *ps, const char *name, double *v)
+{
+    struct param *pr = find(ps, name);
+    if (pr == NULL)
+        return 0;
+    if ((strcmp(pr->type, "float") && strcmp(pr->type, "integer")) || pr->count != 1)
+        return fail(p, pr->line, "parameter \"%s\": expected one float", name);
+    *v = pr->nums[0];
+    return 0;
+}
+
+static int get_bool(struct parser *p, struct params *ps, const char *name, int *v)
+{
+    struct param *pr = find(ps, name);
+    if (pr == NULL)
+        return 0;
+    if (strcmp(pr->type, "bool") || pr->nstr != 1 ||
+        (strcmp(pr->strs[0], "true") && strcmp(pr->strs[0], "false")))
+        return fail(p, pr->line, "parameter \"%s\": expected true or false", name);
+    *v = strcmp(pr->strs[0], "true") == 0;
+    return 0;
+}
+
+/* An RGB parameter; one float is grey. Spectra are not supported. */
+static int get_rgb(struct parser *p, struct params *ps, const char *name, struct mf_rgb *v)
+{
+    struct param *pr = find(ps, name);
+    if (pr == NULL)
+        return 0;
+    if (strcmp(pr->type, "rgb") == 0 && pr->count == 3) {
+        *v = mf_rgb((float)pr->nums[0], (float)pr->nums[1], (float)pr->nums[2]);
+        return 0;
+    }
+    if (strcmp(pr->type, "float") == 0 && pr->count == 1) {
+        *v = mf_rgb((float)pr->nums[0], (float)pr->nums[0], (float)pr->nums[0]);
+        return 0;
+    }
+    return fail(p, pr->line,
+                "parameter \"%s %s\": only \"rgb\" values are supported (spectra and "
+                "blackbodies are not)",
+                pr->type, name);
+}
+
+/* Warns about parameters nothing read. */
+static void warn_unused(struct parser *p, struct params *ps, const char *directive)
+{
+    for (size_t i = 0; i < ps->count; i++)
+        if (!ps->p[i].used)
+            mf_log_warn("%s:%d: %s: parameter \"%s %s\" is not supported and was ignored", p->file,
+                        ps->p[i].line, directive, ps->p[i].type, ps->p[i].name);
+}
+
+static void apply(struct parser *p, struct mf_transform t)
+{
+    p->gs.ctm = mf_transform_mul(&p->gs.ctm, &t);
+}
+
+/* pbrt lists matrices column by column. */
+static struct mf_transform from_pbrt(const double *m)
+{
+    struct mf_transform t;
+    for (int i = 0; i < 4; i++)
+        for (int j = 0; j < 4; j++)
+            t.m[i][j] = m[j * 4 + i];
+    return t;
+}
+
+static int do_transform(struct parser *p, int line, int concat)
+{
+    double m[16];
+    int rc = read_numbers(p, concat ? "ConcatTransform" : "Transform", m, 16);
+    if (rc < 0)
+        return rc;
+    struct mf_transform t = from_pbrt(m);
+    if (!mf_transform_is_affine(&t))
+        return fail(p, line, "%s: only affine transforms are supported",
+                    concat ? "ConcatTransform" : "Transform");
+    if (concat)
+        apply(p, t);
+    else
+        p->gs.ctm = t;
+    return 0;
+}
+
+static int do_lookat(struct parser *p, int line)
+{
+    double v[9];
+    int rc = read_numbers(p, "LookAt", v, 9);
+    if (rc < 0)
+        return rc;
+    struct mf_v3 eye = mf_v3((float)v[0], (float)v[1], (float)v[2]);
+    struct mf_v3 at = mf_v3((float)v[3], (float)v[4], (float)v[5]);
+    struct mf_v3 up = mf_v3((float)v[6], (float)v[7], (float)v[8]);
+    struct mf_v3 dir = mf_v3_normalize(mf_v3_sub(at, eye));
+    struct mf_v3 right = mf_v3_cross(mf_v3_normalize(up), dir);
+    if (mf_v3_length(right) == 0.0f || mf_v3_length(dir) == 0.0f)
+        return fail(p, line, "LookAt: the up vector is parallel to the view, or eye equals look");
+    right = mf_v3_normalize(right);
+    struct mf_v3 nu = mf_v3_cross(dir, right);
+    /* Camera-to-world has columns right, up, dir, eye (pbrt's LookAt). */
+    struct mf_transform c2w = mf_transform_identity();
+    struct mf_v3 cols[4] = {right, nu, dir, eye};
+    for (int c = 0; c < 4; c++) {
+        c2w.m[0][c] = cols[c].x;
+        c2w.m[1][c] = cols[c].y;
+        c2w.m[2][c] = cols[c].z;
+    }
+    struct mf_transform w2c;
+    if (!mf_transform_inverse(&c2w, &w2c))
+        return fail(p, line, "LookAt: degenerate");
+    apply(p, w2c);
+    return 0;
+}
+
+static int add_material(struct parser *p, struct params *ps, const char *type, int line, int *out)
+{
+    struct mf_material m;
+    memset(&m, 0, sizeof(m));
+    int rc = 0;
+    if (strcmp(type, "diffuse") == 0) {
+        m.type = MF_MATERIAL_DIFFUSE;
+        m.albedo = mf_rgb(0.5f, 0.5f, 0.5f);
+        rc = get_rgb(p, ps, "reflectance", &m.albedo);
+    } else if (strcmp(type, "conductor") == 0 || strcmp(type, "dielectric") == 0) {
+        int conductor = type[0] == 'c';
+        m.type = conductor ? MF_MATERIAL_CONDUCTOR : MF_MATERIAL_DIELECTRIC;
+        m.albedo = mf_rgb(1, 1, 1);
+        /* pbrt's default conductor is copper; without spectra, ask for it. */
+        m.eta = mf_rgb(0.2f, 0.92f, 1.1f);
+        m.k = mf_rgb(3.91f, 2.45f, 2.14f);
+        double eta = 1.5, r = 0.0, ru = -1.0, rv = -1.0;
+        int remap = 1;
+        if (conductor) {
+            if (find(ps, "reflectance"))
+                return fail(p, line,
+                            "Material \"conductor\": \"reflectance\" is not supported; "
+                            "give \"rgb eta\" and \"rgb k\"");
+            if ((rc = get_rgb(p, ps, "eta", &m.eta)) < 0 || (rc = get_rgb(p, ps, "k", &m.k)) < 0)
+                return rc;
+        } else if ((rc = get_float(p, ps, "eta", &eta)) < 0) {
+            return rc;
+        }
+        if ((rc = get_float(p, ps, "roughness", &r)) < 0 ||
+            (rc = get_float(p, ps, "uroughness", &ru)) < 0 ||
+            (rc = get_float(p, ps, "vroughness", &rv)) < 0 ||
+            (rc = get_bool(p, ps, "remaproughness", &remap)) < 0)
+            return rc;
+        double au = ru >= 0 ? ru : r, av = rv >= 0 ? rv : r;
+        if (remap) {
+            /* pbrt-v4's RoughnessToAlpha. */
+            au = sqrt(au);
+            av = sqrt(av);
+        }
+        if (au < 0 || av < 0 || au > 1 || av > 1)
+            return fail(p, line, "Material \"%s\": roughness must give an alpha in [0, 1]", type);
+        m.alpha_u = (float)au;
+        m.alpha_v = (float)av;
+        if (!conductor) {
+            if (!(eta > 0.0) || eta == 1.0)
+                return fail(p, line, "Material \"dielectric\": eta must be positive and not 1");
+            m.ior = (float)eta;
+        }
+    } else {
+        return fail(p, line,
+                    "Material \"%s\" is not supported (diffuse, conductor and dielectric are)",
+                    type);
+    }
+    if (rc < 0)
+        return rc;
+    warn_unused(p, ps, "Material");
+    int idx = mf_scene_add_material(p->scene, &m);
+    if (idx < 0)
+        return idx;
+    *out = idx;
+    return 0;
+}
+
+static int do_material(struct parser *p, int line, int named)
+{
+    char name[128] = "", type[64];
+    int rc;
+    if (named && (rc = expect_string(p, "MakeNamedMaterial", name, sizeof(name))) < 0)
+        return rc;
+    if (!named && (rc = expect_string(p, "Material", type, sizeof(type))) < 0)
+        return rc;
+    struct params ps;
+    if ((rc = read_params(p, &ps)) < 0) {
+        params_free(&ps);
+        return rc;
+    }
+    if (named) {
+        struct param *t = find(&ps, "type");
+        if (t == NULL || t->nstr != 1) {
+            params_free(&ps);
+            return fail(p, line, "MakeNamedMaterial \"%s\": needs \"string type\"", name);
+        }
+        snprintf(type, sizeof(type), "%s", t->strs[0]);
+    }
+    int idx = 0;
+    rc = add_material(p, &ps, type, line, &idx);
+    params_free(&ps);
+    if (rc < 0)
+        return rc;
+    if (!named) {
+        p->gs.material = idx;
+        return 0;
+    }
+    if (p->name_count == p->name_cap) {
+        size_t n = p->name_cap ? 2 * p->name_cap : 16;
+        struct named *g = realloc(p->names, n * sizeof(*g));
+        if (g == NULL)
+            return MF_ENOMEM;
+        p->names = g;
+        p->name_cap = n;
+    }
+    snprintf(p->names[p->name_count].name, sizeof(p->names[0].name), "%s", name);
+    p->names[p->name_count++].material = idx;
+    return 0;
+}
+
+static int do_named_material(struct parser *p, int line)
+{
+    char name[128];
+    int rc = expect_string(p, "NamedMaterial", name, sizeof(name));
+    if (rc < 0)
+        return rc;
+    for (size_t i = p->name_count; i-- > 0;)
+        if (strcmp(p->names[i].name, name) == 0) {
+            p->gs.material = p->names[i].material;
+            return 0;
+        }
+    return fail(p, line, "NamedMaterial \"%s\": no such material was made", name);
+}
+
+static double det3(const struct mf_transform *t)
+{
+    const double(*m)[4] = t->m;
+    return m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) -
+           m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0]) +
+           m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]);
+}
+
+static const struct mf_emission *current_emission(const struct parser *p)
+{
+    return p->gs.has_area ? &p->gs.area : NULL;
+}
+
+/* Orients each triangle as pbrt does for its emission side: facing the
+ * shading normals when given, else flipped by ReverseOrientation and by a
+ * handedness-swapping transform. */
+static void orient(struct parser *p, const struct mf_v3 *pos, uint32_t *idx, size_t nt,
+                   const double *normals, int line)
+{
+    struct mf_transform inv;
+    int have_inv = mf_transform_inverse(&p->gs.ctm, &inv);
+    int flip = p->gs.reverse ^ (det3(&p->gs.ctm) < 0.0);
+    for (size_t i = 0; i < nt; i++) {
+        uint32_t *t = idx + 3 * i;
+        int f = flip;
+        if (normals && have_inv) {
+            struct mf_v3 ng =
+                mf_v3_cross(mf_v3_sub(pos[t[1]], pos[t[0]]), mf_v3_sub(pos[t[2]], pos[t[0]]));
+            double n[3] = {0, 0, 0};
+            for (int k = 0; k < 3; k++)
+                for (int c = 0; c < 3; c++)
+                    n[c] += normals[3 * t[k] + c];
+            /* Normals transform by the inverse transpose. */
+            double w[3];
+            for (int c = 0; c < 3; c++)
+                w[c] = inv.m[0][c] * n[0] + inv.m[1][c] * n[1] + inv.m[2][c] * n[2];
+            f = (double)ng.x * w[0] + (double)ng.y * w[1] + (double)ng.z * w[2] < 0.0;
+        }
+        if (f) {
+            uint32_t tmp = t[1];
+            t[1] = t[2];
+            t[2] = tmp;
+        }
+    }
+    if (normals && !p->warned_normals) {
+        mf_log_warn("%s:%d: shading normals (\"normal N\") orient emission but are not used for "
+                    "shading; surfaces render with their geometric normals",
+                    p->file, line);
+        p->warned_normals = 1;
+    }
+}
+
+static int add_mesh(struct parser *p, int line, struct mf_v3 *pos, size_t nv, uint32_t *idx,
+                    size_t nt, const double *normals)
+{
+    for (size_t i = 0; i < nv; i++) {
+        pos[i] = mf_transform_point(&p->gs.ctm, pos[i]);
+        if (!mf_v3_is_finite(pos[i]))
+            return fail(p, line, "Shape: the transform makes vertex %zu non-finite", i);
+    }
+    orient(p, pos, idx, nt, normals, line);
+    size_t before = p->scene->degenerate_dropped;
+    int rc = mf_scene_add_triangles(p->scene, pos, nv, idx, nt, (uint32_t)p->gs.material,
+                                    current_emission(p));
+    if (rc == MF_EINVAL)
+        return fail(p, line, "Shape: a vertex index is out of range");
+    if (p->scene->degenerate_dropped > before)
+        mf_log_warn("%s:%d: %zu zero-area triangles left out", p->file, line,
+                    p->scene->degenerate_dropped - before);
+    return rc;
+}
+
+static int shape_trianglemesh(struct parser *p, struct params *ps, int line)
+{
+    struct param *P = find(ps, "P"), *I = find(ps, "indices"), *N = find(ps, "N");
+    find(ps, "uv");
+    if (P == NULL || P->count == 0 || P->count % 3)
+        return fail(p, line, "Shape \"trianglemesh\": needs \"point3 P\" with 3 numbers a vertex");
+    size_t nv = P->count / 3;
+    if (I == NULL && nv != 3)
+        return fail(p, line, "Shape \"trianglemesh\": needs \"integer indices\"");
+    size_t nt = I ? I->count / 3 : 1;
+    if (I && I->count % 3)
+        return fail(p, line, "Shape \"trianglemesh\": indices must come in threes");
+    if (N && N->count != P->count)
+        return fail(p, line, "Shape \"trianglemesh\": \"normal N\" needs one normal a vertex");
+    struct mf_v3 *pos = malloc(nv * sizeof(*pos));
+    uint32_t *idx = malloc(nt * 3 * sizeof(*idx));
+    int rc = (pos && idx) ? 0 : MF_ENOMEM;
+    for (size_t i = 0; rc == 0 && i < nv; i++)
+        pos[i] = mf_v3((float)P->nums[3 * i], (float)P->nums[3 * i + 1], (float)P->nums[3 * i + 2]);
+    for (size_t i = 0; rc == 0 && i < 3 * nt; i++) {
+        double v = I ? I->nums[i] : (double)i;
+        if (!(v >= 0 && v < (double)nv))
+            rc = fail(p, line, "Shape \"trianglemesh\": index %g out of range", v);
+        else
+            idx[i] = (uint32_t)v;
+    }
+    if (rc == 0)
+        rc = add_mesh(p, line, pos, nv, idx, nt, N ? N->nums : NULL);
+    free(pos);
+    free(idx);
+    return rc;
+}
+
+static int shape_plymesh(struct parser *p, struct params *ps, int line)
+{
+    struct param *f = find(ps, "filename");
+    if (f == NULL || f->nstr != 1)
+        return fail(p, line, "Shape \"plymesh\": needs \"string filename\"");
+    if (find(ps, "displacement"))
+        return fail(p, line, "Shape \"plymesh\": displacement is not supported");
+    char full[4096], why[600];
+    if (f->strs[0][0] == '/' || p->base_dir == NULL)
+        snprintf(full, sizeof(full), "%s", f->strs[0]);
+    else
+        snprintf(full, sizeof(full), "%s/%s", p->base_dir, f->strs[0]);
+    struct mf_mesh m;
+    if (mf_mesh_import(&m, full, why, sizeof(why)) < 0)
+        return fail(p, line, "Shape \"plymesh\": %s", why);
+    int rc = add_mesh(p, line, m.positions, m.vertex_count, m.indices, m.triangle_count, NULL);
+    mf_mesh_close(&m);
+    return rc;
+}
+
+static int shape_sphere(struct parser *p, struct params *ps, int line)
+{
+    double r = 1.0, zmin = -1e30, zmax = 1e30, phimax = 360.0, scale;
+    int rc;
+    if ((rc = get_float(p, ps, "radius", &r)) < 0 || (rc = get_float(p, ps, "zmin", &zmin)) < 0 ||
+        (rc = get_float(p, ps, "zmax", &zmax)) < 0 ||
+        (rc = get_float(p, ps, "phimax", &phimax)) < 0)
+        return rc;
+    if (zmin > -r || zmax < r || phimax < 360.0)
+        return fail(p, line,
+                    "Shape \"sphere\": partial spheres (zmin, zmax, phimax) are not "
+                    "supported");
+    if (!(r > 0.0))
+        return fail(p, line, "Shape \"sphere\": the radius must be positive");
+    if (!mf_transform_uniform_scale(&p->gs.ctm, &scale))
+        return fail(p, line, "Shape \"sphere\": only rotations, translations and uniform scales");
+    if (p->gs.has_area && (p->gs.reverse ^ (det3(&p->gs.ctm) < 0.0)))
+        return fail(p, line, "Shape \"sphere\": inward-facing sphere lights are not supported");
+    struct mf_v3 c = mf_transform_point(&p->gs.ctm, mf_v3(0, 0, 0));
+    rc = mf_scene_add_sphere(p->scene, c, (float)(r * scale), (uint32_t)p->gs.material,
+                             current_emission(p));
+    return rc == MF_EINVAL ? fail(p, line, "Shape \"sphere\": degenerate after the transform") : rc;
+}
+
+static int do_shape(struct parser *p, int line)
+{
+    char type[64];
+    int rc = expect_string(p, "Shape", type, sizeof(type));
+    if (rc < 0)
+        return rc;
+    struct params ps;
+    if ((rc = read_params(p, &ps)) < 0) {
+        params_free(&ps);
+        return rc;
+    }
+    if (find(&ps, "alpha"))
+        rc = fail(p, line, "Shape: alpha cut-outs are not supported");
+    else if (strcmp(type, "trianglemesh") == 0)
+        rc = shape_trianglemesh(p, &ps, line);
+    else if (strcmp(type, "plymesh") == 0)
+        rc = shape_plymesh(p, &ps, line);
+    else if (strcmp(type, "sphere") == 0)
+        rc = shape_sphere(p, &ps, line);
+    else
+        rc = fail(p, line, "Shape \"%s\" is not supported (trianglemesh, plymesh and sphere are)",
+                  type);
+    if (rc == 0)
+        warn_unused(p, &ps, "Shape");
+    params_free(&ps);
+    return rc;
+}
+
+static int do_area_light(struct parser *p, int line)
+{
+    char type[64];
+    int rc = expect_string(p, "AreaLightSource", type, sizeof(type));
+    if (rc < 0)
+        return rc;
+    struct params ps;
+    if ((rc = read_params(p, &ps)) < 0) {
+        params_free(&ps);
+        return rc;
+    }
+    if (strcmp(type, "diffuse") != 0) {
+        params_free(&ps);
+        return fail(p, line, "AreaLightSource \"%s\" is not supported (\"diffuse\" is)", type);
+    }
+    struct mf_rgb l = mf_rgb(1, 1, 1);
+    double scale = 1.0;
+    int two = 0;
+    if (find(&ps, "power") || find(&ps, "filename"))
+        rc = fail(p, line, "AreaLightSource: \"power\" and image emission are not supported");
+    if (rc == 0 && (rc = get_rgb(p, &ps, "L", &l)) == 0 &&
+        (rc = get_float(p, &ps, "scale", &scale)) == 0 &&
+        (rc = get_bool(p, &ps, "twosided", &two)) == 0)
+        warn_unused(p, &ps, "AreaLightSource");
+    params_free(&ps);
+    if (rc < 0)
+        return rc;
+    p->gs.has_area = 1;
+    p->gs.area.radiance = mf_rgb_scale(l, (float)scale);
+    p->gs.area.two_sided = two;
+    if (!(l.r >= 0 && l.g >= 0 && l.b >= 0 && scale >= 0))
+        return fail(p, line, "AreaLightSource: radiance must not be negative");
+    return 0;
+}
+
+static int do_light(struct parser *p, int line)
+{
+    char type[64];
+    int rc = expect_string(p, "LightSource", type, sizeof(type));
+    if (rc < 0)
+        return rc;
+    struct params ps;
+    if ((rc = read_params(p, &ps)) < 0) {
+        params_free(&ps);
+        return rc;
+    }
+    if (strcmp(type, "point") != 0) {
+        params_free(&ps);
+        return fail(p, line, "LightSource \"%s\" is not supported (\"point\" is)", type);
+    }
+    struct mf_rgb in = mf_rgb(1, 1, 1);
+    double scale = 1.0, from[3] = {0, 0, 0};
+    struct param *f = find(&ps, "from");
+    if (f && f->count == 3)
+        memcpy(from, f->nums, sizeof(from));
+    else if (f)
+        rc = fail(p, line, "LightSource \"point\": \"point3 from\" needs three numbers");
+    if (rc == 0 && find(&ps, "power"))
+        rc = fail(p, line, "LightSource \"point\": \"power\" is not supported; give \"I\"");
+    if (rc == 0 && (rc = get_rgb(p, &ps, "I", &in)) == 0 &&
+        (rc = get_float(p, &ps, "scale", &scale)) == 0)
+        warn_unused(p, &ps, "LightSource");
+    params_free(&ps);
+    if (rc < 0)
+        return rc;
+    struct mf_v3 at =
+        mf_transform_point(&p->gs.ctm, mf_v3((float)from[0], (float)from[1], (float)from[2]));
+    return mf_scene_add_point_light(p->scene, at, mf_rgb_scale(in, (float)scale));
+}
+
+/* Camera, Film and Integrator: the settings this renderer has. */
+static int do_setting(struct parser *p, const char *directive, int line)
+{
+    char type[64];
+    int rc = expect_string(p, directive, type, sizeof(type));
+    if (rc < 0)
+        return rc;
+    struct params ps;
+    if ((rc = read_params(p, &ps)) < 0) {
+        params_free(&ps);
+        return rc;
+    }
+    double v;
+    if (strcmp(directive, "Camera") == 0) {
+        if (strcmp(type, "perspective") != 0)
+            rc = fail(p, line, "Camera \"%s\" is not supported (\"perspective\" is)", type);
+        double lens = 0.0;
+        p->fov = 90.0;
+        if (rc == 0 && (rc = get_float(p, &ps, "fov", &p->fov)) == 0 &&
+            (rc = get_float(p, &ps, "lensradius", &lens)) == 0 && lens > 0.0)
+            rc = fail(p, line, "Camera: depth of field (lensradius) is not supported");
+        if (rc == 0 && (find(&ps, "screenwindow") || find(&ps, "frameaspectratio")))
+            rc = fail(p, line, "Camera: screenwindow and frameaspectratio are not supported");
+        find(&ps, "focaldistance");
+        p->world_to_camera = p->gs.ctm;
+        p->have_camera = 1;
+    } else if (strcmp(directive, "Film") == 0) {
+        if (find(&ps, "cropwindow") || find(&ps, "pixelbounds"))
+            rc = fail(p, line, "Film: crop windows are not supported");
+        find(&ps, "filename");
+        if (rc == 0 && (v = p->width, rc = get_float(p, &ps, "xresolution", &v)) == 0)
+            p->width = (int)v;
+        if (rc == 0 && (v = p->height, rc = get_float(p, &ps, "yresolution", &v)) == 0)
+            p->height = (int)v;
+        if (rc == 0 && (p->width <= 0 || p->height <= 0 || p->width > 32768 || p->height > 32768))
+            rc = fail(p, line, "Film: resolution out of range");
+    } else {
+        v = 5;
+        if ((rc = get_float(p, &ps, "maxdepth", &v)) == 0) {
+            if (v < 0 || v > 4096)
+                rc = fail(p, line, "Integrator: maxdepth must be between 0 and 4096");
+            p->scene->integrator.max_depth = (int)v;
+        }
+    }
+    if (rc == 0)
+        warn_unused(p, &ps, directive);
+    params_free(&ps);
+    return rc;
+}
+
+/* Directives whose effect this renderer does not need: skipped with a
+ * warning (they change noise, not the expected image). */
+static int do_skip(struct parser *p, const char *directive, int line)
+{
+    char type[128];
+    int rc = expect_string(p, directive, type, sizeof(type));
+    if (rc < 0)
+        return rc;
+    struct params ps;
+    rc = read_params(p, &ps);
+    params_free(&ps);
+    if (rc == 0)
+        mf_log_warn("%s:%d: %s \"%s\" ignored (metrofarm chooses its own)", p->file, line,
+                    directive, type);
+    return rc;
+}
+
+static int directive(struct parser *p, const struct token *t)
+{
+    int line = t->line;
+    char name[64];
+    snprintf(name, sizeof(name), "%.*s", (int)(t->len < 63 ? t->len : 63), t->s);
+    double v[4];
+    int rc;
+    if (strcmp(name, "Transform") == 0 || strcmp(name, "ConcatTransform") == 0)
+        return do_transform(p, line, name[0] == 'C');
+    if (strcmp(name, "Translate") == 0 || strcmp(name, "Scale") == 0) {
+        if ((rc = read_numbers(p, name, v, 3)) < 0)
+            return rc;
+        apply(p, name[0] == 'T' ? mf_transform_translate(v[0], v[1], v[2])
+                                : mf_transform_scale(v[0], v[1], v[2]));
+        return 0;
+    }
+    if (strcmp(name, "Rotate") == 0) {
+        if ((rc = read_numbers(p, name, v, 4)) < 0)
+            return rc;
+        if (v[1] == 0 && v[2] == 0 && v[3] == 0)
+            return fail(p, line, "Rotate: the axis must not be zero");
+        apply(p, mf_transform_rotate(v[0], mf_v3((float)v[1], (float)v[2], (float)v[3])));
+        return 0;
+    }
+    if (strcmp(name, "LookAt") == 0)
+        return do_lookat(p, line);
+    if (strcmp(name, "Identity") == 0) {
+        p->gs.ctm = mf_transform_identity();
+        return 0;
+    }
+    if (strcmp(name, "WorldBegin") == 0) {
+        p->gs.ctm = mf_transform_identity();
+        return 0;
+    }
+    if (strcmp(name, "AttributeBegin") == 0 || strcmp(name, "TransformBegin") == 0) {
+        if (p->depth == 64)
+            return fail(p, line, "%s: nested more than 64 deep", name);
+        p->stack[p->depth++] = p->gs;
+        return 0;
+    }
+    if (strcmp(name, "AttributeEnd") == 0 || strcmp(name, "TransformEnd") == 0) {
+        if (p->depth == 0)
+            return fail(p, line, "%s without a matching begin", name);
+        struct gstate saved = p->stack[--p->depth];
+        if (name[0] == 'T')
+            p->gs.ctm = saved.ctm;
+        else
+            p->gs = saved;
+        return 0;
+    }
+    if (strcmp(name, "ReverseOrientation") == 0) {
+        p->gs.reverse = !p->gs.reverse;
+        return 0;
+    }
+    if (strcmp(name, "Camera") == 0 || strcmp(name, "Film") == 0 || strcmp(name, "Integrator") == 0)
+        return do_setting(p, name, line);
+    if (strcmp(name, "Sampler") == 0 || strcmp(name, "PixelFilter") == 0 ||
+        strcmp(name, "ColorSpace") == 0 || strcmp(name, "Accelerator") == 0)
+        return do_skip(p, name, line);
+    if (strcmp(name, "MakeNamedMaterial") == 0 || strcmp(name, "Material") == 0)
+        return do_material(p, line, name[0] == 'M' && name[1] == 'a' && name[2] == 'k');
+    if (strcmp(name, "NamedMaterial") == 0)
+        return do_named_material(p, line);
+    if (strcmp(name, "Shape") == 0)
+        return do_shape(p, line);
+    if (strcmp(name, "AreaLightSource") == 0)
+        return do_area_light(p, line);
+    if (strcmp(name, "LightSource") == 0)
+        return do_light(p, line);
+    return fail(p, line, "directive %s is not supported by this importer", name);
+}
+
+static int finish_camera(struct parser *p)
+{
+    if (!p->have_camera) {
+        p->world_to_camera = mf_transform_identity();
+        p->fov = 90.0;
+    }
+    struct mf_transform c2w;
+    if (!mf_transform_inverse(&p->world_to_camera, &c2w))
+        return fail(p, 1, "Camera: the camera transform is singular");
+    struct mf_v3 pos = mf_transform_point(&c2w, mf_v3(0, 0, 0));
+    struct mf_v3 right = mf_v3_normalize(mf_transform_vector(&c2w, mf_v3(1, 0, 0)));
+    struct mf_v3 up = mf_v3_normalize(mf_transform_vector(&c2w, mf_v3(0, 1, 0)));
+    struct mf_v3 fwd = mf_v3_normalize(mf_transform_vector(&c2w, mf_v3(0, 0, 1)));
+    /* pbrt's fov spans the shorter image axis; ours is vertical. */
+    double fov = p->fov;
+    if (p->width < p->height)
+        fov = 2.0 * atan(tan(fov * M_PI / 360.0) * p->height / p->width) * 180.0 / M_PI;
+    if (mf_camera_init_frame(&p->scene->camera, pos, right, up, fwd, (float)fov, p->width,
+                             p->height) < 0)
+        return fail(p, 1, "Camera: degenerate camera (fov %g)", fov);
+    return 0;
+}
+
+static int parse_all(struct parser *p)
+{
+    for (;;) {
+        struct token t;
+        next(p, &t);
+        if (t.kind == T_EOF)
+            break;
+        if (t.kind != T_IDENT)
+            return fail(p, t.line, "expected a directive, found '%.*s'", (int)t.len, t.s);
+        int rc = directive(p, &t);
+        if (rc < 0)
+            return rc;
+    }
+    if (p->depth != 0)
+        return fail(p, p->line, "AttributeBegin without AttributeEnd at the end of the file");
+    int rc = finish_camera(p);
+    if (rc < 0)
+        return rc;
+    char why[400];
+    if ((rc = mf_scene_finalize(p->scene, why, sizeof(why))) < 0)
+        return rc == MF_ESCENE ? fail(p, p->line, "%s", why) : rc;
+    if (p->scene->light_count == 0)
+        mf_log_warn("%s: the scene has no emitters; the image will be black", p->file);
+    return 0;
+}
+
+int mf_scene_pbrt_parse(struct mf_scene **out, const char *text, const char *name,
+                        const char *base_dir, char *err, size_t err_size)
+{
+    struct parser p;
+    memset(&p, 0, sizeof(p));
+    p.file = name;
+    p.base_dir = base_dir;
+    p.p = text;
+    p.line = 1;
+    p.err = err;
+    p.err_size = err_size;
+    p.width = 1280;
+    p.height = 720;
+    int rc = mf_scene_create(&p.scene);
+    if (rc < 0)
+        return rc;
+    p.scene->integrator.max_depth = 5;
+    p.gs.ctm = mf_transform_identity();
+    struct mf_material def = {.type = MF_MATERIAL_DIFFUSE, .albedo = {0.5f, 0.5f, 0.5f}};
+    p.gs.material = mf_scene_add_material(p.scene, &def);
+    rc = p.gs.material < 0 ? p.gs.material : parse_all(&p);
+    free(p.names);
+    if (rc < 0) {
+        if (rc == MF_ENOMEM)
+            snprintf(err, err_size, "%s: out of memory", name);
+        mf_scene_destroy(p.scene);
+        return rc;
+    }
+    *out = p.scene;
+    return 0;
+}
+
+int mf_scene_pbrt_load(struct mf_scene **out, const char *path, char *err, size_t err_size)
+{
+    FILE *f = fopen(path, "rb");
+    if (f == NULL) {
+        snprintf(err, err_size, "%s: cannot open the file", path);
+        return MF_ESCENE;
+    }
+    fseek(f, 0, SEEK_END);
+    long n = ftell(f);
+    fseek(f, 0, SEEK_SET);
+    if (n < 0 || n > (1L << 30)) {
+        fclose(f);
+        snprintf(err, err_size, "%s: cannot read the file", path);
+        return MF_ESCENE;
+    }
+    char *text = malloc((size_t)n + 1);
+    if (text == NULL) {
+        fclose(f);
+        return MF_ENOMEM;
+    }
+    size_t got = fread(text, 1, (size_t)n, f);
+    fclose(f);
+    text[got] = '\0';
+    if (memchr(text, '\0', got) != NULL) {
+        free(text);
+        snprintf(err, err_size, "%s: binary data in a pbrt text file", path);
+        return MF_ESCENE;
+    }
+    char dir[4096];
+    snprintf(dir, sizeof(dir), "%s", path);
+    char *slash = strrchr(dir, '/');
+    if (slash)
+        *slash = '\0';
+    else
+        snprintf(dir, sizeof(dir), ".");
+    int rc = mf_scene_pbrt_parse(out, text, path, dir, err, err_size);
+    free(text);
+    return rc;
+}
