@@ -1,0 +1,289 @@
+/* Stiff and extreme cases: each states what a correct renderer shows and
+ * checks it (zero non-finite splats, the mean within its standard errors of
+ * the answer). */
+#include <math.h>
+#include <pthread.h>
+#include <setjmp.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include <cmocka.h>
+
+#include "base/rng.h"
+#include "engine/engine.h"
+#include "tstat.h"
+
+static void render_mean(const char *json, enum mf_algo algo, int spp, int batches,
+                        struct tstat_tiles *t)
+{
+    struct mf_scene *s;
+    struct mf_bvh *bvh;
+    tstat_load(json, &s, &bvh);
+    struct mf_runner_options o;
+    mf_runner_options_init(&o);
+    o.algo = algo;
+    o.spp = spp;
+    o.seed = 3;
+    assert_int_equal(tstat_render(s, bvh, &o, batches, 8, t), 0);
+    mf_bvh_destroy(bvh);
+    mf_scene_destroy(s);
+}
+
+#define ROOM(LIGHT, ALBEDO)                                                                        \
+    "{\"camera\": {\"position\": [0, 0, -0.9], \"look_at\": [0, 0, 1], \"fov\": 70,"               \
+    " \"resolution\": [16, 16]}, \"integrator\": {\"max_depth\": 16},"                             \
+    " \"materials\": {\"w\": {\"type\": \"diffuse\", \"albedo\": " ALBEDO "}},"                    \
+    " \"shapes\": [{\"type\": \"box\", \"min\": [-1, -1, -1], \"max\": [1, 1, 1], \"inward\": "    \
+    "true, \"material\": \"w\"}, " LIGHT "]}"
+
+#define QUAD_LIGHT(L, H)                                                                           \
+    "{\"type\": \"quad\", \"emission\": " L ", \"vertices\": [[-" H ", 0.99, -" H "], [" H         \
+    ", 0.99, -" H "], [" H ", 0.99, " H "], [-" H ", 0.99, " H "]]}"
+
+/* Radiance x 1e6: the image x 1e6, exactly up to rounding (the estimators
+ * are linear in the emission), with nothing overflowing. */
+static void test_extreme_radiance_times_1e6(void **state)
+{
+    (void)state;
+    for (int a = 0; a < 2; a++) {
+        struct tstat_tiles lo, hi;
+        render_mean(ROOM(QUAD_LIGHT("10", "0.3"), "0.7"), a, 4, 4, &lo);
+        render_mean(ROOM(QUAD_LIGHT("1e7", "0.3"), "0.7"), a, 4, 4, &hi);
+        double r = hi.image_mean / lo.image_mean;
+        printf("%s: ratio %.9g\n", a ? "bdpt" : "pt", r);
+        assert_true(fabs(r / 1e6 - 1.0) < 1e-5);
+        tstat_tiles_close(&lo);
+        tstat_tiles_close(&hi);
+    }
+}
+
+/* The same power from a light of 1e-6 the area: the same image within
+ * noise. */
+static void test_extreme_near_point_light(void **state)
+{
+    (void)state;
+    struct tstat_tiles big, tiny;
+    render_mean(ROOM(QUAD_LIGHT("1000", "0.03"), "0.7"), MF_ALGO_BDPT, 8, 16, &big);
+    /* Half-size 0.03 -> 0.00003: area 1e-6 times, radiance 1e6 times. */
+    render_mean(ROOM(QUAD_LIGHT("1e9", "0.00003"), "0.7"), MF_ALGO_BDPT, 8, 16, &tiny);
+    double z = (big.image_mean - tiny.image_mean) /
+               sqrt(big.image_se * big.image_se + tiny.image_se * tiny.image_se);
+    printf("area light %.5f +- %.2g, near-point %.5f +- %.2g, z %.2f\n", big.image_mean,
+           big.image_se, tiny.image_mean, tiny.image_se, z);
+    /* A 6 cm light and a point at its centre light a 2 m room alike to far
+     * better than the noise. */
+    assert_true(fabs(z) < 3.0);
+    tstat_tiles_close(&big);
+    tstat_tiles_close(&tiny);
+}
+
+/* Furnace with albedo 0.999 and max depth 1000: paths of ~600 vertices on
+ * average; MIS ratios and throughputs stay finite and unbiased. */
+static void test_extreme_furnace_albedo_0999(void **state)
+{
+    (void)state;
+    const char *json =
+        "{\"camera\": {\"position\": [0.1, -0.2, 0.05], \"look_at\": [0.3, 0.1, 1],"
+        " \"fov\": 70, \"resolution\": [4, 4]}, \"integrator\": {\"max_depth\": 1000, "
+        "\"rr_depth\": 1},"
+        " \"materials\": {\"w\": {\"type\": \"diffuse\", \"albedo\": 0.999}},"
+        " \"shapes\": [{\"type\": \"box\", \"min\": [-1, -1, -1], \"max\": [1, 1, 1],"
+        " \"inward\": true, \"material\": \"w\", \"emission\": 1.0}]}";
+    double exact = (1.0 - pow(0.999, 1001)) / 0.001;
+    for (int a = 0; a < 2; a++) {
+        struct tstat_tiles t;
+        render_mean(json, a, a ? 1 : 64, 16, &t);
+        /* BDPT's connections grow with the square of the path length: it
+         * gets few samples, and a looser precision requirement. */
+        double z = (t.image_mean - exact) / t.image_se;
+        printf("%s: %.3f +- %.3f, exact %.3f, z %.2f\n", a ? "bdpt" : "pt", t.image_mean,
+               t.image_se, exact, z);
+        assert_true(isfinite(t.image_mean));
+        assert_true(fabs(z) < 3.0);
+        assert_true(t.image_se < (a ? 0.05 : 0.01) * exact);
+        tstat_tiles_close(&t);
+    }
+}
+
+/* Degenerate geometry contributes nothing and is never sampled as a
+ * light: a zero-area emitter, duplicate and collinear vertices, a needle. */
+static void test_extreme_degenerate_geometry(void **state)
+{
+    (void)state;
+    const char *json =
+        ROOM(QUAD_LIGHT(
+                 "10", "0.3") ", {\"type\": \"triangles\", \"emission\": 1e6, "
+                              "\"positions\": [[0,0,0],[0,0,0],[0.1,0.1,0.1],[0.2,0.2,0.2]], "
+                              "\"indices\": [[0,1,2],[0,2,3],[1,1,1]]},"
+                              "{\"type\": \"triangles\", \"material\": \"w\", "
+                              "\"positions\": [[-0.5,-0.5,0.5],[0.5,-0.5,0.5],[0.5,-0.49999,0.5]], "
+                              "\"indices\": [[0,1,2]]}",
+             "0.7");
+    struct mf_scene *s;
+    struct mf_bvh *bvh;
+    tstat_load(json, &s, &bvh);
+    assert_int_equal(s->light_count, 2); /* the quad's two triangles only */
+    assert_int_equal(s->degenerate_dropped, 3);
+    mf_bvh_destroy(bvh);
+    mf_scene_destroy(s);
+    struct tstat_tiles with, without;
+    render_mean(json, MF_ALGO_BDPT, 8, 8, &with);
+    render_mean(ROOM(QUAD_LIGHT("10", "0.3"), "0.7"), MF_ALGO_BDPT, 8, 8, &without);
+    assert_true(isfinite(with.image_mean));
+    assert_true(tstat_tiles_agree("degenerate vs clean", &with, &without, 1e-3));
+    tstat_tiles_close(&with);
+    tstat_tiles_close(&without);
+}
+
+/* Point light, glass sphere, diffuse floor: a caustic only bidirectional
+ * estimators can find (specular-diffuse-specular from the camera's side).
+ * BDPT and PSSMLT agree on it, with no NaN from delta densities. */
+static void test_extreme_point_light_caustic(void **state)
+{
+    (void)state;
+    const char *json =
+        "{\"camera\": {\"position\": [0, 2, -3], \"look_at\": [0, 0, 0], \"fov\": 40,"
+        " \"resolution\": [32, 32]}, \"integrator\": {\"max_depth\": 6},"
+        " \"materials\": {\"floor\": {\"type\": \"diffuse\", \"albedo\": 0.8},"
+        "  \"glass\": {\"type\": \"dielectric\", \"ior\": 1.5}},"
+        " \"shapes\": [{\"type\": \"quad\", \"material\": \"floor\", \"vertices\":"
+        "  [[-3, 0, -3], [-3, 0, 3], [3, 0, 3], [3, 0, -3]]},"
+        "  {\"type\": \"sphere\", \"center\": [0, 0.8, 0], \"radius\": 0.5, \"material\": "
+        "\"glass\"}],"
+        " \"lights\": [{\"type\": \"point\", \"position\": [0, 3, 0], \"intensity\": 20}]}";
+    struct mf_scene *s;
+    struct mf_bvh *bvh;
+    tstat_load(json, &s, &bvh);
+    struct mf_runner_options o;
+    mf_runner_options_init(&o);
+    o.algo = MF_ALGO_BDPT;
+    o.spp = 16;
+    o.seed = 8;
+    struct tstat_tiles bd;
+    assert_int_equal(tstat_render(s, bvh, &o, 16, 8, &bd), 0);
+    struct mf_engine_options e;
+    mf_engine_options_init(&e);
+    e.mutations_per_pixel = 256;
+    e.groups = 8;
+    e.chains = 64;
+    struct tstat_tiles ml = {0};
+    ml.tiles_x = bd.tiles_x;
+    ml.tiles_y = bd.tiles_y;
+    ml.count = bd.count;
+    ml.batches = 8;
+    ml.mean = calloc((size_t)ml.count, sizeof(double));
+    ml.se = calloc((size_t)ml.count, sizeof(double));
+    double *m2 = calloc((size_t)ml.count, sizeof(double));
+    for (int r = 0; r < ml.batches; r++) {
+        e.seed = 100 + (uint64_t)r;
+        struct mf_engine_result res;
+        assert_int_equal(mf_engine_render(s, bvh, &e, &res), 0);
+        assert_int_equal(res.film_nonfinite, 0);
+        assert_int_equal(res.nonfinite, 0);
+        double tiles[16] = {0};
+        for (int y = 0; y < 32; y++)
+            for (int x = 0; x < 32; x++) {
+                const float *p = res.image + 3 * (y * 32 + x);
+                assert_true(isfinite(p[0]) && isfinite(p[1]) && isfinite(p[2]));
+                tiles[(y / 8) * 4 + x / 8] +=
+                    (0.2126 * (double)p[0] + 0.7152 * (double)p[1] + 0.0722 * (double)p[2]) / 64;
+            }
+        for (int t = 0; t < 16; t++) {
+            ml.mean[t] += tiles[t] / ml.batches;
+            m2[t] += tiles[t] * tiles[t] / ml.batches;
+        }
+        mf_engine_result_close(&res);
+    }
+    for (int t = 0; t < 16; t++) {
+        ml.se[t] = sqrt(fmax(m2[t] - ml.mean[t] * ml.mean[t], 0.0) / (ml.batches - 1));
+        ml.image_mean += ml.mean[t] / 16;
+    }
+    /* The caustic under the sphere is several times brighter than the
+     * floor's far corner. */
+    printf("caustic tile %.4f, corner tile %.4f\n", bd.mean[9], bd.mean[0]);
+    assert_true(bd.mean[9] > 3.0 * bd.mean[0]);
+    assert_true(tstat_tiles_agree("caustic bdpt vs pssmlt", &bd, &ml, 1e-3));
+    free(m2);
+    tstat_tiles_close(&bd);
+    tstat_tiles_close(&ml);
+    mf_bvh_destroy(bvh);
+    mf_scene_destroy(s);
+}
+
+/* 2^30 synthetic splats through the real film and merge code, on two
+ * threads into a 2x2 film, against a compensated long-double sum. */
+struct splat_job {
+    struct mf_film film;
+    long double sum[12], comp[12];
+    uint64_t seed, n;
+};
+
+static void *on_splat_start(void *arg)
+{
+    struct splat_job *j = arg;
+    struct mf_rng r;
+    mf_rng_seed(&r, j->seed, 1);
+    for (uint64_t i = 0; i < j->n; i++) {
+        float v = mf_rng_next_float(&r) * 0.01f;
+        int px = (int)(i & 3);
+        mf_film_splat(&j->film, (float)(px & 1) + 0.5f, (float)(px >> 1) + 0.5f,
+                      mf_rgb(v, 2.0f * v, 1e-3f * v));
+        float c[3] = {v, 2.0f * v, 1e-3f * v};
+        for (int k = 0; k < 3; k++) {
+            /* Kahan in long double: the reference. */
+            long double y = (long double)c[k] - j->comp[3 * px + k];
+            long double t = j->sum[3 * px + k] + y;
+            j->comp[3 * px + k] = (t - j->sum[3 * px + k]) - y;
+            j->sum[3 * px + k] = t;
+        }
+    }
+    return NULL;
+}
+
+static void test_extreme_billion_splats(void **state)
+{
+    (void)state;
+    struct splat_job jobs[2];
+    pthread_t tid[2];
+    for (int t = 0; t < 2; t++) {
+        memset(&jobs[t], 0, sizeof(jobs[t]));
+        assert_int_equal(mf_film_init(&jobs[t].film, 2, 2), 0);
+        jobs[t].seed = 10 + (uint64_t)t;
+        jobs[t].n = (uint64_t)1 << 29;
+        assert_int_equal(pthread_create(&tid[t], NULL, on_splat_start, &jobs[t]), 0);
+    }
+    for (int t = 0; t < 2; t++)
+        pthread_join(tid[t], NULL);
+    struct mf_film merged;
+    assert_int_equal(mf_film_init(&merged, 2, 2), 0);
+    mf_film_add(&merged, &jobs[0].film);
+    mf_film_add(&merged, &jobs[1].film);
+    double worst = 0.0;
+    for (int i = 0; i < 12; i++) {
+        long double ref = jobs[0].sum[i] + jobs[1].sum[i];
+        double rel = fabs((double)(((long double)merged.rgb[i] - ref) / ref));
+        worst = fmax(worst, rel);
+    }
+    printf("2^30 splats: worst relative difference %.3g\n", worst);
+    assert_true(worst < 1e-6);
+    assert_int_equal(merged.nonfinite, 0);
+    mf_film_close(&merged);
+    for (int t = 0; t < 2; t++)
+        mf_film_close(&jobs[t].film);
+}
+
+int main(void)
+{
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test(test_extreme_radiance_times_1e6),
+        cmocka_unit_test(test_extreme_near_point_light),
+        cmocka_unit_test(test_extreme_degenerate_geometry),
+        cmocka_unit_test(test_extreme_point_light_caustic),
+        cmocka_unit_test(test_extreme_furnace_albedo_0999),
+        cmocka_unit_test(test_extreme_billion_splats),
+    };
+    return cmocka_run_group_tests(tests, NULL, NULL);
+}
