@@ -122,12 +122,15 @@ static void chi2_check(const char *name, const struct mf_material *m, struct mf_
     assert_true(fabs(integral - (double)ok / N) < 0.01);
     assert_true(chi2 < bound);
     assert_true(mean <= 1.0 + 3.0 * se);
+    /* And the lobe carries energy at all (a black lobe passes the rest). */
+    assert_true(mean > 0.3);
 }
 
 static void test_bsdf_rough_conductor_sampling_matches_pdf(void **state)
 {
     (void)state;
     struct mf_material iso = {.type = MF_MATERIAL_CONDUCTOR,
+                              .albedo = {1.0f, 1.0f, 1.0f},
                               .eta = {0.2f, 0.9f, 1.1f},
                               .k = {3.9f, 2.4f, 2.2f},
                               .alpha_u = 0.3f,
@@ -174,6 +177,7 @@ static void test_bsdf_reciprocity_and_adjoint(void **state)
     struct mf_material mats[] = {
         {.type = MF_MATERIAL_DIFFUSE, .albedo = {0.5f, 0.5f, 0.5f}},
         {.type = MF_MATERIAL_CONDUCTOR,
+         .albedo = {1.0f, 1.0f, 1.0f},
          .eta = {0.2f, 0.9f, 1.1f},
          .k = {3.9f, 2.4f, 2.2f},
          .alpha_u = 0.2f,
