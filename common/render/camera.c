@@ -6,24 +6,13 @@ int mf_camera_init(struct mf_camera *cam, struct mf_v3 position, struct mf_v3 lo
                    struct mf_v3 up, float fov_y_deg, int width, int height)
 {
     struct mf_v3 fwd = mf_v3_sub(look_at, position);
-    if (!(mf_v3_length(fwd) > 0.0f) || !(fov_y_deg > 0.0f && fov_y_deg < 180.0f) || width <= 0 ||
-        height <= 0)
+    if (!(mf_v3_length(fwd) > 0.0f))
         return MF_EINVAL;
     fwd = mf_v3_normalize(fwd);
     struct mf_v3 right = mf_v3_cross(fwd, up);
     if (!(mf_v3_length(right) > 1e-6f * mf_v3_length(up)))
         return MF_EINVAL;
-    right = mf_v3_normalize(right);
-    cam->position = position;
-    cam->frame.n = fwd;
-    cam->frame.s = right;
-    cam->frame.t = mf_v3_cross(right, fwd);
-    cam->width = width;
-    cam->height = height;
-    cam->tan_half_y = tanf(0.5f * fov_y_deg * MF_PI / 180.0f);
-    cam->tan_half_x = cam->tan_half_y * (float)width / (float)height;
-    cam->image_area = 4.0f * cam->tan_half_x * cam->tan_half_y;
-    return 0;
+    return mf_camera_init_frame(cam, position, right, up, fwd, fov_y_deg, width, height);
 }
 
 struct mf_v3 mf_camera_direction(const struct mf_camera *cam, float rx, float ry)
@@ -91,10 +80,6 @@ int mf_camera_init_frame(struct mf_camera *cam, struct mf_v3 position, struct mf
     cam->frame.s = r;
     cam->frame.t = u;
     cam->frame.n = f;
-    cam->width = width;
-    cam->height = height;
     cam->tan_half_y = tanf(0.5f * fov_y_deg * MF_PI / 180.0f);
-    cam->tan_half_x = cam->tan_half_y * (float)width / (float)height;
-    cam->image_area = 4.0f * cam->tan_half_x * cam->tan_half_y;
-    return 0;
+    return mf_camera_set_resolution(cam, width, height);
 }

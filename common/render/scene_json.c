@@ -8,6 +8,7 @@
 
 #include "base/error.h"
 #include "base/log.h"
+#include "base/path.h"
 #include "render/mesh_import.h"
 #include "render/transform.h"
 
@@ -800,12 +801,7 @@ int mf_scene_json_load(struct mf_scene **out, const char *path, char *err, size_
         return MF_ESCENE;
     }
     char dir[4096];
-    snprintf(dir, sizeof(dir), "%s", path);
-    char *slash = strrchr(dir, '/');
-    if (slash)
-        *slash = '\0';
-    else
-        snprintf(dir, sizeof(dir), ".");
+    mf_path_dirname(path, dir, sizeof(dir));
     int rc = parse_json(out, root, path, dir, err, err_size);
     json_decref(root);
     return rc;

@@ -8,6 +8,7 @@
 
 #include "base/error.h"
 #include "base/log.h"
+#include "base/path.h"
 #include "render/mesh_import.h"
 #include "render/transform.h"
 
@@ -263,6 +264,22 @@ static int read_params(struct parser *p, struct params *ps)
         }
     }
     return 0;
+}
+
+/* A directive of the form  Name "type" params... : reads both. On failure
+ * ps is already freed. */
+static int read_typed(struct parser *p, const char *directive, char *type, size_t type_size,
+                      struct params *ps)
+{
+    int rc = expect_string(p, directive, type, type_size);
+    if (rc < 0) {
+        ps->p = NULL;
+        ps->count = 0;
+        return rc;
+    }
+    if ((rc = read_params(p, ps)) < 0)
+        params_free(ps);
+    return rc;
 }
 
 static struct param *find(struct params *ps, const char *name)
@@ -661,14 +678,10 @@ static int shape_sphere(struct parser *p, struct params *ps, int line)
 static int do_shape(struct parser *p, int line)
 {
     char type[64];
-    int rc = expect_string(p, "Shape", type, sizeof(type));
+    struct params ps;
+    int rc = read_typed(p, "Shape", type, sizeof(type), &ps);
     if (rc < 0)
         return rc;
-    struct params ps;
-    if ((rc = read_params(p, &ps)) < 0) {
-        params_free(&ps);
-        return rc;
-    }
     if (find(&ps, "alpha"))
         rc = fail(p, line, "Shape: alpha cut-outs are not supported");
     else if (strcmp(type, "trianglemesh") == 0)
@@ -689,14 +702,10 @@ static int do_shape(struct parser *p, int line)
 static int do_area_light(struct parser *p, int line)
 {
     char type[64];
-    int rc = expect_string(p, "AreaLightSource", type, sizeof(type));
+    struct params ps;
+    int rc = read_typed(p, "AreaLightSource", type, sizeof(type), &ps);
     if (rc < 0)
         return rc;
-    struct params ps;
-    if ((rc = read_params(p, &ps)) < 0) {
-        params_free(&ps);
-        return rc;
-    }
     if (strcmp(type, "diffuse") != 0) {
         params_free(&ps);
         return fail(p, line, "AreaLightSource \"%s\" is not supported (\"diffuse\" is)", type);
@@ -724,14 +733,10 @@ static int do_area_light(struct parser *p, int line)
 static int do_light(struct parser *p, int line)
 {
     char type[64];
-    int rc = expect_string(p, "LightSource", type, sizeof(type));
+    struct params ps;
+    int rc = read_typed(p, "LightSource", type, sizeof(type), &ps);
     if (rc < 0)
         return rc;
-    struct params ps;
-    if ((rc = read_params(p, &ps)) < 0) {
-        params_free(&ps);
-        return rc;
-    }
     if (strcmp(type, "point") != 0) {
         params_free(&ps);
         return fail(p, line, "LightSource \"%s\" is not supported (\"point\" is)", type);
@@ -760,14 +765,10 @@ static int do_light(struct parser *p, int line)
 static int do_setting(struct parser *p, const char *directive, int line)
 {
     char type[64];
-    int rc = expect_string(p, directive, type, sizeof(type));
+    struct params ps;
+    int rc = read_typed(p, directive, type, sizeof(type), &ps);
     if (rc < 0)
         return rc;
-    struct params ps;
-    if ((rc = read_params(p, &ps)) < 0) {
-        params_free(&ps);
-        return rc;
-    }
     double v;
     if (strcmp(directive, "Camera") == 0) {
         if (strcmp(type, "perspective") != 0)
@@ -811,12 +812,10 @@ static int do_setting(struct parser *p, const char *directive, int line)
 static int do_skip(struct parser *p, const char *directive, int line)
 {
     char type[128];
-    int rc = expect_string(p, directive, type, sizeof(type));
-    if (rc < 0)
-        return rc;
     struct params ps;
-    rc = read_params(p, &ps);
-    params_free(&ps);
+    int rc = read_typed(p, directive, type, sizeof(type), &ps);
+    if (rc == 0)
+        params_free(&ps);
     if (rc == 0)
         mf_log_warn("%s:%d: %s \"%s\" ignored (metrofarm chooses its own)", p->file, line,
                     directive, type);
@@ -1005,12 +1004,7 @@ int mf_scene_pbrt_load(struct mf_scene **out, const char *path, char *err, size_
         return MF_ESCENE;
     }
     char dir[4096];
-    snprintf(dir, sizeof(dir), "%s", path);
-    char *slash = strrchr(dir, '/');
-    if (slash)
-        *slash = '\0';
-    else
-        snprintf(dir, sizeof(dir), ".");
+    mf_path_dirname(path, dir, sizeof(dir));
     int rc = mf_scene_pbrt_parse(out, text, path, dir, err, err_size);
     free(text);
     return rc;
