@@ -14,6 +14,7 @@
 
 #include "base/rng.h"
 #include "engine/engine.h"
+#include "render/transform.h"
 #include "tstat.h"
 
 static void render_mean(const char *json, enum mf_algo algo, int spp, int batches,
@@ -275,6 +276,137 @@ static void test_extreme_billion_splats(void **state)
         mf_film_close(&jobs[t].film);
 }
 
+/* All albedos 1e-3: the image is direct light plus a 1e-3-sized indirect
+ * term, and Russian roulette from the first bounce (survival 1e-3, weight
+ * 1e3) stays unbiased against no roulette at all. */
+static void test_extreme_tiny_albedo_roulette(void **state)
+{
+    (void)state;
+    struct mf_scene *s;
+    struct mf_bvh *bvh;
+    tstat_load(ROOM(QUAD_LIGHT("10", "0.3"), "0.001"), &s, &bvh);
+    struct mf_runner_options o;
+    mf_runner_options_init(&o);
+    o.spp = 64;
+    o.seed = 21;
+    struct tstat_tiles direct, off, on, bd;
+    o.max_depth = 1;
+    assert_int_equal(tstat_render(s, bvh, &o, 16, 8, &direct), 0);
+    o.max_depth = 16;
+    o.rr_depth = 1000;
+    assert_int_equal(tstat_render(s, bvh, &o, 16, 8, &off), 0);
+    o.rr_depth = 1;
+    o.seed = 22;
+    assert_int_equal(tstat_render(s, bvh, &o, 16, 8, &on), 0);
+    o.algo = MF_ALGO_BDPT;
+    o.spp = 16;
+    assert_int_equal(tstat_render(s, bvh, &o, 16, 8, &bd), 0);
+    double indirect = off.image_mean - direct.image_mean;
+    printf("direct %.6g, full %.6g (indirect %.3g), roulette %.6g +- %.2g, bdpt %.6g +- %.2g\n",
+           direct.image_mean, off.image_mean, indirect, on.image_mean, on.image_se, bd.image_mean,
+           bd.image_se);
+    /* The indirect term is positive and about albedo times the direct. */
+    assert_true(indirect > 0.0 && indirect < 0.01 * direct.image_mean);
+    double z = (on.image_mean - off.image_mean) /
+               sqrt(on.image_se * on.image_se + off.image_se * off.image_se);
+    assert_true(fabs(z) < 3.0);
+    assert_true(tstat_tiles_agree("tiny albedo bdpt vs pt", &bd, &off, 1e-3));
+    tstat_tiles_close(&direct);
+    tstat_tiles_close(&off);
+    tstat_tiles_close(&on);
+    tstat_tiles_close(&bd);
+    mf_bvh_destroy(bvh);
+    mf_scene_destroy(s);
+}
+
+/* Grazing camera and grazing light on a large plane, tilted and moved off
+ * the axes so that hit points carry rounding error: direct light only, so
+ * every pixel has a closed form, albedo / pi * I cos / r^2 at the point its
+ * ray hits; shadow acne would darken whole stripes of pixels. */
+static void test_extreme_grazing_plane(void **state)
+{
+    (void)state;
+    const char *json =
+        "{\"camera\": {\"position\": [0, 0.05, -10], \"look_at\": [0, 0, 10], \"fov\": 10,"
+        " \"resolution\": [64, 32]}, \"integrator\": {\"max_depth\": 1},"
+        " \"materials\": {\"w\": {\"type\": \"diffuse\", \"albedo\": 0.5}},"
+        " \"shapes\": [{\"type\": \"quad\", \"material\": \"w\", \"vertices\":"
+        "  [[-1000, 0, -1000], [-1000, 0, 1000], [1000, 0, 1000], [1000, 0, -1000]]}],"
+        " \"lights\": [{\"type\": \"point\", \"position\": [0, 0.02, 30], \"intensity\": 1e4}],"
+        " \"transform\": [{\"rotate\": {\"axis\": [1, 0.3, 0.2], \"angle\": 37}},"
+        "  {\"translate\": [123.4, 56.7, -89.1]}]}";
+    struct mf_scene *s;
+    struct mf_bvh *bvh;
+    tstat_load(json, &s, &bvh);
+    struct mf_transform rot = mf_transform_rotate(37.0, mf_v3(1.0f, 0.3f, 0.2f));
+    struct mf_transform move = mf_transform_translate(123.4, 56.7, -89.1);
+    struct mf_transform t = mf_transform_mul(&move, &rot);
+    struct mf_v3 p0 = mf_transform_point(&t, mf_v3(0, 0, 0));
+    struct mf_v3 n = mf_v3_normalize(mf_transform_vector(&t, mf_v3(0, 1, 0)));
+    struct mf_v3 light = mf_transform_point(&t, mf_v3(0, 0.02f, 30));
+    struct mf_film film;
+    assert_int_equal(mf_film_init(&film, 64, 32), 0);
+    struct mf_runner_options o;
+    mf_runner_options_init(&o);
+    o.spp = 64;
+    struct mf_runner_result res;
+    assert_int_equal(mf_runner_render(s, bvh, &o, &film, &res), 0);
+    assert_int_equal(res.nonfinite, 0);
+    int checked = 0, over = 0, wx = 0, wy = 0;
+    double worst = 0.0;
+    struct mf_v3 org = s->camera.position;
+    for (int y = 0; y < 32; y++)
+        for (int x = 0; x < 64; x++) {
+            double expect = 0.0, lo = HUGE_VAL, hi = 0.0;
+            int hits = 0;
+            for (int j = 0; j < 64; j++) {
+                struct mf_v3 d =
+                    mf_camera_direction(&s->camera, (float)x + ((float)(j % 8) + 0.5f) / 8.0f,
+                                        (float)y + ((float)(j / 8) + 0.5f) / 8.0f);
+                double dn = (double)mf_v3_dot(d, n);
+                if (!(dn < 0.0))
+                    continue;
+                double tt = (double)mf_v3_dot(mf_v3_sub(p0, org), n) / dn;
+                double q[3] = {(double)org.x + tt * (double)d.x, (double)org.y + tt * (double)d.y,
+                               (double)org.z + tt * (double)d.z};
+                double l[3] = {(double)light.x - q[0], (double)light.y - q[1],
+                               (double)light.z - q[2]};
+                double r2 = l[0] * l[0] + l[1] * l[1] + l[2] * l[2];
+                double c =
+                    (l[0] * (double)n.x + l[1] * (double)n.y + l[2] * (double)n.z) / sqrt(r2);
+                double e = 0.5 / M_PI * 1e4 * c / r2;
+                expect += e;
+                lo = fmin(lo, e);
+                hi = fmax(hi, e);
+                hits++;
+            }
+            expect /= 64.0;
+            /* Pixels on the horizon mix plane and sky, and pixels whose
+             * irradiance varies by more than 2x inside them are too noisy
+             * for a 64-sample comparison. */
+            if (hits < 64 || hi > 2.0 * lo)
+                continue;
+            const double *d = film.rgb + 3 * ((size_t)y * 64 + x);
+            double got = d[1] / o.spp;
+            double rel = fabs(got - expect) / expect;
+            if (rel > worst) {
+                worst = rel;
+                wx = x;
+                wy = y;
+            }
+            over += rel > 0.05;
+            checked++;
+        }
+    printf("grazing plane: %d pixels, worst relative error %.3g at (%d, %d), %d over 5 %%\n",
+           checked, worst, wx, wy, over);
+    assert_true(checked > 500);
+    /* Jitter noise over 64 samples of a smooth field is well under 5 %. */
+    assert_true(worst < 0.05);
+    mf_film_close(&film);
+    mf_bvh_destroy(bvh);
+    mf_scene_destroy(s);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -284,6 +416,8 @@ int main(void)
         cmocka_unit_test(test_extreme_point_light_caustic),
         cmocka_unit_test(test_extreme_furnace_albedo_0999),
         cmocka_unit_test(test_extreme_billion_splats),
+        cmocka_unit_test(test_extreme_tiny_albedo_roulette),
+        cmocka_unit_test(test_extreme_grazing_plane),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
