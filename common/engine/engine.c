@@ -11,13 +11,24 @@
 #include "base/log.h"
 #include "render/runner.h"
 
+/* Each on its own cache lines: the counters a thread bumps on every ray and
+ * every mutation must not share a line with another thread's (measured:
+ * without this, two threads ran MMLT at 0.70x the per-thread rate of one). */
+struct worker_slot {
+    _Alignas(64) struct mf_mlt_worker w;
+};
+struct chain_slot {
+    _Alignas(64) struct mf_chain c;
+};
+
 struct job {
     const struct mf_scene *scene;
     const struct mf_engine_options *opt;
     struct mf_mlt_setup setup;
     int threads, chains, groups;
-    struct mf_mlt_worker *workers;
-    struct mf_chain *chain;
+    struct worker_slot *workers;
+    struct mf_mlt_worker **worker_ptrs; /* for the pool */
+    struct chain_slot *chain;
     struct mf_film *film; /* one per group */
     pthread_mutex_t *lock;
     uint64_t *group_mutations;
@@ -68,7 +79,7 @@ static void *on_round_start(void *arg)
             break;
         int g = k % j->groups;
         pthread_mutex_lock(&j->lock[g]);
-        int rc = mf_chain_run(&j->chain[k], &j->workers[ra->worker], &j->setup, j->per_chain,
+        int rc = mf_chain_run(&j->chain[k].c, &j->workers[ra->worker].w, &j->setup, j->per_chain,
                               &j->film[g]);
         j->group_mutations[g] += j->per_chain;
         pthread_mutex_unlock(&j->lock[g]);
@@ -172,7 +183,7 @@ static int seed_chains(struct job *j, const struct mf_pool *p, struct mf_engine_
             int cls;
             uint64_t i;
             locate(p, flat, &cls, &i);
-            rc = mf_chain_start(&j->chain[k], &j->workers[0], &j->setup, (uint64_t)k, i,
+            rc = mf_chain_start(&j->chain[k].c, &j->workers[0].w, &j->setup, (uint64_t)k, i,
                                 p->cls[cls].depth, p->cls[cls].w[i]);
             if (rc <= 0)
                 break;
@@ -211,18 +222,24 @@ static int job_init(struct job *j, const struct mf_scene *scene, const struct mf
     s->inject_nonfinite = opt->inject_nonfinite;
     if (s->min_depth > s->max_depth)
         s->min_depth = s->max_depth;
-    j->workers = calloc((size_t)j->threads, sizeof(*j->workers));
-    j->chain = calloc((size_t)j->chains, sizeof(*j->chain));
+    j->workers = aligned_alloc(64, (size_t)j->threads * sizeof(*j->workers));
+    j->worker_ptrs = calloc((size_t)j->threads, sizeof(*j->worker_ptrs));
+    j->chain = aligned_alloc(64, (size_t)j->chains * sizeof(*j->chain));
+    if (j->workers)
+        memset(j->workers, 0, (size_t)j->threads * sizeof(*j->workers));
+    if (j->chain)
+        memset(j->chain, 0, (size_t)j->chains * sizeof(*j->chain));
     j->film = calloc((size_t)j->groups, sizeof(*j->film));
     j->lock = calloc((size_t)j->groups, sizeof(*j->lock));
     j->group_mutations = calloc((size_t)j->groups, sizeof(uint64_t));
-    if (!j->workers || !j->chain || !j->film || !j->lock || !j->group_mutations)
+    if (!j->workers || !j->worker_ptrs || !j->chain || !j->film || !j->lock || !j->group_mutations)
         return MF_ENOMEM;
     for (int t = 0; t < j->threads; t++) {
-        int rc = mf_mlt_worker_init(&j->workers[t], s, scene, bvh);
+        int rc = mf_mlt_worker_init(&j->workers[t].w, s, scene, bvh);
         if (rc < 0)
             return rc;
-        j->workers[t].ctx.stats.profile = opt->profile;
+        j->workers[t].w.ctx.stats.profile = opt->profile;
+        j->worker_ptrs[t] = &j->workers[t].w;
     }
     for (int g = 0; g < j->groups; g++) {
         int rc = mf_film_init(&j->film[g], s->width, s->height);
@@ -237,16 +254,17 @@ static void job_close(struct job *j)
 {
     if (j->workers)
         for (int t = 0; t < j->threads; t++)
-            mf_mlt_worker_close(&j->workers[t]);
+            mf_mlt_worker_close(&j->workers[t].w);
     if (j->chain)
         for (int k = 0; k < j->chains; k++)
-            mf_chain_close(&j->chain[k]);
+            mf_chain_close(&j->chain[k].c);
     if (j->film)
         for (int g = 0; g < j->groups; g++) {
             mf_film_close(&j->film[g]);
             pthread_mutex_destroy(&j->lock[g]);
         }
     free(j->workers);
+    free(j->worker_ptrs);
     free(j->chain);
     free(j->film);
     free(j->lock);
@@ -433,7 +451,7 @@ static void finish(struct job *j, const struct mf_pool *pool, const float *direc
     res->direct_share = direct_mean / fmax(chain_mean + direct_mean, 1e-300);
     group_agreement(j, scale, res);
     for (int k = 0; k < j->chains; k++) {
-        const struct mf_chain *c = &j->chain[k];
+        const struct mf_chain *c = &j->chain[k].c;
         res->small_proposed += c->small_proposed;
         res->small_accepted += c->small_accepted;
         res->large_proposed += c->large_proposed;
@@ -445,8 +463,8 @@ static void finish(struct job *j, const struct mf_pool *pool, const float *direc
     res->mutations = total_mutations(j);
     /* Worker counters include the pool's rays: report the chains' alone. */
     for (int t = 0; t < j->threads; t++) {
-        res->rays += j->workers[t].ctx.stats.rays;
-        res->embree_ticks += j->workers[t].ctx.stats.embree_ticks;
+        res->rays += j->workers[t].w.ctx.stats.rays;
+        res->embree_ticks += j->workers[t].w.ctx.stats.embree_ticks;
     }
     res->rays -= j->pool_rays;
     res->embree_ticks -= j->pool_embree_ticks;
@@ -490,7 +508,7 @@ int mf_engine_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
     if (rc == 0) {
         struct mf_pool_options po = opt->pool;
         po.threads = j.threads;
-        rc = mf_pool_build(&pool, &j.setup, j.workers, &po);
+        rc = mf_pool_build(&pool, &j.setup, j.worker_ptrs, &po);
         res->pool_seconds = pool.seconds;
     }
     if (rc == 0 && !(pool.b > 0.0)) {
@@ -499,8 +517,8 @@ int mf_engine_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
         memcpy(res->image, direct, n * sizeof(float));
     } else if (rc == 0) {
         for (int t = 0; t < j.threads; t++) {
-            j.pool_rays += j.workers[t].ctx.stats.rays;
-            j.pool_embree_ticks += j.workers[t].ctx.stats.embree_ticks;
+            j.pool_rays += j.workers[t].w.ctx.stats.rays;
+            j.pool_embree_ticks += j.workers[t].w.ctx.stats.embree_ticks;
         }
         rc = seed_chains(&j, &pool, res);
         double c0 = now_seconds();

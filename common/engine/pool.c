@@ -44,15 +44,15 @@ static void *on_fill_start(void *arg)
 }
 
 /* Evaluates samples [from, to) of a class on all threads. */
-static void fill(const struct mf_mlt_setup *setup, struct mf_mlt_worker *workers, int threads,
-                 struct mf_pool_class *cls, size_t from, size_t to)
+static void fill(const struct mf_mlt_setup *setup, struct mf_mlt_worker *const *workers,
+                 int threads, struct mf_pool_class *cls, size_t from, size_t to)
 {
     atomic_size_t next = from;
     struct fill_job jobs[64];
     pthread_t tids[64];
     int n = threads < 64 ? threads : 64, started = 0;
     for (int t = 0; t < n; t++) {
-        jobs[t] = (struct fill_job){setup, &workers[t], cls, from, to, &next};
+        jobs[t] = (struct fill_job){setup, workers[t], cls, from, to, &next};
         if (t > 0 && pthread_create(&tids[t], NULL, on_fill_start, &jobs[t]) == 0)
             started++;
     }
@@ -142,7 +142,7 @@ static double now_seconds(void)
 }
 
 int mf_pool_build(struct mf_pool *p, const struct mf_mlt_setup *setup,
-                  struct mf_mlt_worker *workers, const struct mf_pool_options *opt)
+                  struct mf_mlt_worker *const *workers, const struct mf_pool_options *opt)
 {
     double t0 = now_seconds();
     memset(p, 0, sizeof(*p));

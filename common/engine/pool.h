@@ -41,9 +41,9 @@ struct mf_pool_options {
 
 void mf_pool_options_init(struct mf_pool_options *opt);
 
-/* workers[0..threads-1] are the threads' scratch spaces. */
+/* workers[0..threads-1] are the threads' scratch spaces (borrowed). */
 int mf_pool_build(struct mf_pool *pool, const struct mf_mlt_setup *setup,
-                  struct mf_mlt_worker *workers, const struct mf_pool_options *opt);
+                  struct mf_mlt_worker *const *workers, const struct mf_pool_options *opt);
 void mf_pool_close(struct mf_pool *pool);
 
 /* Systematic resampling: with one uniform xi in [0, 1), slot k takes the

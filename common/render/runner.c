@@ -20,8 +20,10 @@ struct shared {
     atomic_int error;
 };
 
+/* Cache-line aligned: the counters each thread bumps on every ray must not
+ * share a line with a neighbour's. */
 struct worker {
-    pthread_t thread;
+    _Alignas(64) pthread_t thread;
     struct shared *sh;
     struct mf_film film;
     struct mf_path_ctx ctx;
@@ -147,9 +149,10 @@ int mf_runner_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
     struct shared sh;
     setup(&sh, scene, bvh, opt);
     int n = opt->threads > 0 ? opt->threads : mf_runner_cpu_count();
-    struct worker *ws = calloc((size_t)n, sizeof(*ws));
+    struct worker *ws = aligned_alloc(64, (size_t)n * sizeof(*ws));
     if (ws == NULL)
         return MF_ENOMEM;
+    memset(ws, 0, (size_t)n * sizeof(*ws));
     double t0 = now_seconds();
     int started = 0, rc = 0;
     for (; started < n; started++) {
