@@ -5,7 +5,8 @@
  *       mutations/s per thread for PSSMLT and MMLT on 1 and 2 threads, and
  *       the share of chain-thread time inside Embree.
  *   build/bench/bench_mlt equal-time REFERENCE.exr [seconds]
- *       PT, BDPT, PSSMLT and MMLT for the same wall time on 2 threads,
+ *       PT, BDPT, PSSMLT and MMLT for the same wall time on 2 threads (PT and
+ *       BDPT in passes of a few spp until the time is used),
  *       relMSE against the reference with the directly seen light masked,
  *       plus each MCMC run's estimated-vs-true error trace.
  *
@@ -82,24 +83,32 @@ static double relmse(const float *img, const float *ref, const unsigned char *ma
     return sum / (double)used;
 }
 
-static double render_spp(enum mf_algo algo, int spp, float *out)
+/* Renders passes of a few spp (new seed each) until the time is used up;
+ * returns the seconds taken and the spp reached. */
+static double render_for(enum mf_algo algo, double seconds, float *out, int *spp_done)
 {
-    struct mf_film film;
-    mf_film_init(&film, 256, 256);
+    struct mf_film sum;
+    mf_film_init(&sum, 256, 256);
     struct mf_runner_options o;
     mf_runner_options_init(&o);
     o.algo = algo;
-    o.spp = spp;
+    o.spp = algo == MF_ALGO_PT ? 16 : 4;
     o.threads = 2;
     o.max_depth = 64;
-    o.seed = 4242;
-    struct mf_runner_result r;
-    if (mf_runner_render(scene, bvh, &o, &film, &r) < 0)
-        exit(1);
-    if (out)
-        mf_film_to_float(&film, 1.0 / spp, out);
-    mf_film_close(&film);
-    return r.seconds;
+    double took = 0.0;
+    int spp = 0;
+    for (uint64_t pass = 0; took < seconds; pass++) {
+        o.seed = 4242 + 1000 * pass;
+        struct mf_runner_result r;
+        if (mf_runner_render(scene, bvh, &o, &sum, &r) < 0)
+            exit(1);
+        took += r.seconds;
+        spp += o.spp;
+    }
+    mf_film_to_float(&sum, 1.0 / spp, out);
+    mf_film_close(&sum);
+    *spp_done = spp;
+    return took;
 }
 
 static void equal_time(const char *ref_path, double seconds)
@@ -130,10 +139,8 @@ static void equal_time(const char *ref_path, double seconds)
     printf("%zu of %zu pixels masked (light seen directly)\n\n", masked, n);
     printf("| algorithm | wall s | samples or mutations per pixel | relMSE |\n|---|---|---|---|\n");
     for (int a = 0; a < 2; a++) {
-        enum mf_algo algo = a ? MF_ALGO_BDPT : MF_ALGO_PT;
-        double t = render_spp(algo, 2, NULL);
-        int spp = (int)fmax(1.0, floor(2.0 * seconds / t));
-        double took = render_spp(algo, spp, img);
+        int spp;
+        double took = render_for(a ? MF_ALGO_BDPT : MF_ALGO_PT, seconds, img, &spp);
         printf("| %s | %.1f | %d | %.3g |\n", a ? "BDPT" : "PT", took, spp,
                relmse(img, ref, mask, n));
     }
