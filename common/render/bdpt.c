@@ -281,16 +281,18 @@ static float mis_weight(const struct mf_bdpt *b, const struct mf_scene *s, struc
     struct vertex *qs = ns > 0 ? &light[ns - 1] : NULL;
     struct vertex *pt_minus = nt > 1 ? &camera[nt - 2] : NULL;
     struct vertex *qs_minus = ns > 1 ? &light[ns - 2] : NULL;
-    /* Save what we touch: the replaced endpoint whole, elsewhere two fields. */
-    struct vertex saved_end = ns == 1 ? light[0] : camera[0];
+    /* Save what we touch: the replaced endpoint (s = 1 or t = 1 only) whole,
+     * elsewhere two fields. */
+    struct vertex *replaced = ns == 1 ? &light[0] : (nt == 1 ? &camera[0] : NULL);
+    struct vertex saved_end;
     int pt_delta = pt ? pt->delta : 0, qs_delta = qs ? qs->delta : 0;
     float pt_rev = pt ? pt->pdf_rev : 0.0f, qs_rev = qs ? qs->pdf_rev : 0.0f;
     float saved_ptm = pt_minus ? pt_minus->pdf_rev : 0.0f;
     float saved_qsm = qs_minus ? qs_minus->pdf_rev : 0.0f;
-    if (ns == 1)
-        light[0] = *sampled;
-    else if (nt == 1)
-        camera[0] = *sampled;
+    if (replaced) {
+        saved_end = *replaced;
+        *replaced = *sampled;
+    }
     if (pt)
         pt->delta = 0;
     if (qs)
@@ -332,10 +334,8 @@ static float mis_weight(const struct mf_bdpt *b, const struct mf_scene *s, struc
         pt->delta = pt_delta;
         pt->pdf_rev = pt_rev;
     }
-    if (ns == 1)
-        light[0] = saved_end;
-    else if (nt == 1)
-        camera[0] = saved_end;
+    if (replaced)
+        *replaced = saved_end;
     return (float)(1.0 / (1.0 + sum));
 }
 
