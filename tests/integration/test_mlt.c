@@ -15,61 +15,6 @@
 #include "engine/engine.h"
 #include "tstat.h"
 
-/* Independent engine runs (seeds seed, seed + 1, ...) summarized per tile:
- * the mean over runs and its standard error. Also returns the mean b*. */
-static void mlt_tiles(const struct mf_scene *scene, const struct mf_bvh *bvh,
-                      const struct mf_engine_options *base, int runs, int tile,
-                      struct tstat_tiles *out, double *b_mean, double *b_se)
-{
-    int w = scene->camera.width, h = scene->camera.height;
-    out->tiles_x = (w + tile - 1) / tile;
-    out->tiles_y = (h + tile - 1) / tile;
-    out->count = out->tiles_x * out->tiles_y;
-    out->batches = runs;
-    out->mean = calloc((size_t)out->count, sizeof(double));
-    out->se = calloc((size_t)out->count, sizeof(double));
-    double *sum2 = calloc((size_t)out->count, sizeof(double));
-    double *cur = calloc((size_t)out->count, sizeof(double));
-    double img = 0.0, img2 = 0.0, b2 = 0.0;
-    *b_mean = 0.0;
-    for (int r = 0; r < runs; r++) {
-        struct mf_engine_options o = *base;
-        o.seed = base->seed + (uint64_t)r;
-        struct mf_engine_result res;
-        assert_int_equal(mf_engine_render(scene, bvh, &o, &res), 0);
-        assert_int_equal(res.replay_mismatches, 0);
-        *b_mean += res.pool_stats.b / runs;
-        b2 += res.pool_stats.b * res.pool_stats.b / runs;
-        memset(cur, 0, (size_t)out->count * sizeof(double));
-        double m = 0.0;
-        for (int y = 0; y < h; y++)
-            for (int x = 0; x < w; x++) {
-                const float *p = res.image + 3 * ((size_t)y * w + x);
-                assert_true(isfinite(p[0]) && isfinite(p[1]) && isfinite(p[2]));
-                double l = 0.2126 * (double)p[0] + 0.7152 * (double)p[1] + 0.0722 * (double)p[2];
-                cur[(y / tile) * out->tiles_x + x / tile] += l / ((double)tile * tile);
-                m += l / ((double)w * h);
-            }
-        for (int t = 0; t < out->count; t++) {
-            out->mean[t] += cur[t];
-            sum2[t] += cur[t] * cur[t];
-        }
-        img += m;
-        img2 += m * m;
-        mf_engine_result_close(&res);
-    }
-    for (int t = 0; t < out->count; t++) {
-        double m = out->mean[t] / runs;
-        out->mean[t] = m;
-        out->se[t] = sqrt(fmax(sum2[t] / runs - m * m, 0.0) / (runs - 1));
-    }
-    out->image_mean = img / runs;
-    out->image_se = sqrt(fmax(img2 / runs - out->image_mean * out->image_mean, 0.0) / (runs - 1));
-    *b_se = sqrt(fmax(b2 - *b_mean * *b_mean, 0.0) / (runs - 1));
-    free(sum2);
-    free(cur);
-}
-
 static void engine_defaults(struct mf_engine_options *o, enum mf_mlt_kind kind)
 {
     mf_engine_options_init(o);
@@ -107,7 +52,7 @@ static void check_unbiased(enum mf_mlt_kind kind)
     struct mf_engine_options o;
     engine_defaults(&o, kind);
     double b, b_se;
-    mlt_tiles(scene, bvh, &o, 12, 16, &mlt, &b, &b_se);
+    tstat_mlt(scene, bvh, &o, 12, 16, &mlt, &b, &b_se);
     const char *name = kind == MF_MLT_MMLT ? "mmlt" : "pssmlt";
     char what[64];
     snprintf(what, sizeof(what), "%s vs bdpt", name);
@@ -158,7 +103,7 @@ static void test_mlt_furnace(void **state)
         o.mutations_per_pixel = 512;
         struct tstat_tiles t;
         double b, b_se;
-        mlt_tiles(scene, bvh, &o, 8, 16, &t, &b, &b_se);
+        tstat_mlt(scene, bvh, &o, 8, 16, &t, &b, &b_se);
         double z = (t.image_mean - exact) / t.image_se;
         printf("furnace %s: %.5f +- %.5f, exact %.5f, z %.2f\n", k ? "mmlt" : "pssmlt",
                t.image_mean, t.image_se, exact, z);

@@ -170,44 +170,15 @@ static void test_extreme_point_light_caustic(void **state)
     e.mutations_per_pixel = 256;
     e.groups = 8;
     e.chains = 64;
-    struct tstat_tiles ml = {0};
-    ml.tiles_x = bd.tiles_x;
-    ml.tiles_y = bd.tiles_y;
-    ml.count = bd.count;
-    ml.batches = 8;
-    ml.mean = calloc((size_t)ml.count, sizeof(double));
-    ml.se = calloc((size_t)ml.count, sizeof(double));
-    double *m2 = calloc((size_t)ml.count, sizeof(double));
-    for (int r = 0; r < ml.batches; r++) {
-        e.seed = 100 + (uint64_t)r;
-        struct mf_engine_result res;
-        assert_int_equal(mf_engine_render(s, bvh, &e, &res), 0);
-        assert_int_equal(res.film_nonfinite, 0);
-        assert_int_equal(res.nonfinite, 0);
-        double tiles[16] = {0};
-        for (int y = 0; y < 32; y++)
-            for (int x = 0; x < 32; x++) {
-                const float *p = res.image + 3 * (y * 32 + x);
-                assert_true(isfinite(p[0]) && isfinite(p[1]) && isfinite(p[2]));
-                tiles[(y / 8) * 4 + x / 8] +=
-                    (0.2126 * (double)p[0] + 0.7152 * (double)p[1] + 0.0722 * (double)p[2]) / 64;
-            }
-        for (int t = 0; t < 16; t++) {
-            ml.mean[t] += tiles[t] / ml.batches;
-            m2[t] += tiles[t] * tiles[t] / ml.batches;
-        }
-        mf_engine_result_close(&res);
-    }
-    for (int t = 0; t < 16; t++) {
-        ml.se[t] = sqrt(fmax(m2[t] - ml.mean[t] * ml.mean[t], 0.0) / (ml.batches - 1));
-        ml.image_mean += ml.mean[t] / 16;
-    }
+    e.seed = 100;
+    struct tstat_tiles ml;
+    double b, b_se;
+    tstat_mlt(s, bvh, &e, 8, 8, &ml, &b, &b_se);
     /* The caustic under the sphere is several times brighter than the
      * floor's far corner. */
     printf("caustic tile %.4f, corner tile %.4f\n", bd.mean[9], bd.mean[0]);
     assert_true(bd.mean[9] > 3.0 * bd.mean[0]);
     assert_true(tstat_tiles_agree("caustic bdpt vs pssmlt", &bd, &ml, 1e-3));
-    free(m2);
     tstat_tiles_close(&bd);
     tstat_tiles_close(&ml);
     mf_bvh_destroy(bvh);

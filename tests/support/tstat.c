@@ -11,22 +11,82 @@
 
 #include "render/scene_json.h"
 
-int tstat_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
-                 const struct mf_runner_options *opt, int batches, int tile,
-                 struct tstat_tiles *out)
+/* Per-tile and image means over independent batches of an image. */
+struct acc {
+    int w, h, tile, batches;
+    struct tstat_tiles *out;
+    double *sum2, *cur;
+    double img, img2;
+};
+
+static int acc_init(struct acc *a, int w, int h, int tile, int batches, struct tstat_tiles *out)
 {
-    int w = scene->camera.width, h = scene->camera.height;
+    a->w = w;
+    a->h = h;
+    a->tile = tile;
+    a->batches = batches;
+    a->out = out;
+    a->img = a->img2 = 0.0;
     out->tiles_x = (w + tile - 1) / tile;
     out->tiles_y = (h + tile - 1) / tile;
     out->count = out->tiles_x * out->tiles_y;
     out->batches = batches;
     out->mean = calloc((size_t)out->count, sizeof(double));
     out->se = calloc((size_t)out->count, sizeof(double));
-    double *sum2 = calloc((size_t)out->count, sizeof(double));
-    double *cur = calloc((size_t)out->count, sizeof(double));
-    if (!out->mean || !out->se || !sum2 || !cur)
+    a->sum2 = calloc((size_t)out->count, sizeof(double));
+    a->cur = calloc((size_t)out->count, sizeof(double));
+    return out->mean && out->se && a->sum2 && a->cur ? 0 : -1;
+}
+
+/* One batch: lum holds every pixel's luminance. */
+static void acc_add(struct acc *a, const double *lum)
+{
+    struct tstat_tiles *out = a->out;
+    for (int i = 0; i < out->count; i++)
+        a->cur[i] = 0.0;
+    double img = 0.0;
+    for (int y = 0; y < a->h; y++)
+        for (int x = 0; x < a->w; x++) {
+            double l = lum[(size_t)y * a->w + x];
+            a->cur[(y / a->tile) * out->tiles_x + x / a->tile] += l;
+            img += l;
+        }
+    img /= (double)a->w * a->h;
+    a->img += img;
+    a->img2 += img * img;
+    for (int i = 0; i < out->count; i++) {
+        double v = a->cur[i] / ((double)a->tile * a->tile);
+        out->mean[i] += v;
+        a->sum2[i] += v * v;
+    }
+}
+
+static void acc_finish(struct acc *a)
+{
+    struct tstat_tiles *out = a->out;
+    int n = a->batches;
+    for (int i = 0; i < out->count; i++) {
+        double m = out->mean[i] / n;
+        double var = (a->sum2[i] / n - m * m) * n / (n - 1);
+        out->mean[i] = m;
+        out->se[i] = sqrt(fmax(var, 0.0) / n);
+    }
+    out->image_mean = a->img / n;
+    double var = (a->img2 / n - out->image_mean * out->image_mean) * n / (n - 1);
+    out->image_se = sqrt(fmax(var, 0.0) / n);
+    free(a->sum2);
+    free(a->cur);
+}
+
+int tstat_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
+                 const struct mf_runner_options *opt, int batches, int tile,
+                 struct tstat_tiles *out)
+{
+    int w = scene->camera.width, h = scene->camera.height;
+    struct acc a;
+    double *lum = malloc((size_t)w * h * sizeof(double));
+    if (lum == NULL || acc_init(&a, w, h, tile, batches, out) < 0)
         return -1;
-    double img_sum = 0.0, img_sum2 = 0.0;
     for (int b = 0; b < batches; b++) {
         struct mf_film film;
         if (mf_film_init(&film, w, h) < 0)
@@ -37,38 +97,50 @@ int tstat_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
         int rc = mf_runner_render(scene, bvh, &o, &film, &res);
         if (rc < 0)
             return rc;
-        for (int i = 0; i < out->count; i++)
-            cur[i] = 0.0;
-        double img = 0.0;
-        for (int y = 0; y < h; y++)
-            for (int x = 0; x < w; x++) {
-                const double *d = film.rgb + 3 * ((size_t)y * w + x);
-                double l = (0.2126 * d[0] + 0.7152 * d[1] + 0.0722 * d[2]) / o.spp;
-                cur[(y / tile) * out->tiles_x + x / tile] += l;
-                img += l;
-            }
-        img /= (double)w * h;
-        img_sum += img;
-        img_sum2 += img * img;
-        for (int i = 0; i < out->count; i++) {
-            double v = cur[i] / ((double)tile * tile);
-            out->mean[i] += v;
-            sum2[i] += v * v;
+        for (size_t p = 0; p < (size_t)w * h; p++) {
+            const double *d = film.rgb + 3 * p;
+            lum[p] = (0.2126 * d[0] + 0.7152 * d[1] + 0.0722 * d[2]) / o.spp;
         }
+        acc_add(&a, lum);
         mf_film_close(&film);
     }
-    for (int i = 0; i < out->count; i++) {
-        double m = out->mean[i] / batches;
-        double var = (sum2[i] / batches - m * m) * batches / (batches - 1);
-        out->mean[i] = m;
-        out->se[i] = sqrt(fmax(var, 0.0) / batches);
-    }
-    out->image_mean = img_sum / batches;
-    double var = (img_sum2 / batches - out->image_mean * out->image_mean) * batches / (batches - 1);
-    out->image_se = sqrt(fmax(var, 0.0) / batches);
-    free(sum2);
-    free(cur);
+    acc_finish(&a);
+    free(lum);
     return 0;
+}
+
+void tstat_mlt(const struct mf_scene *scene, const struct mf_bvh *bvh,
+               const struct mf_engine_options *base, int runs, int tile, struct tstat_tiles *out,
+               double *b_mean, double *b_se)
+{
+    int w = scene->camera.width, h = scene->camera.height;
+    struct acc a;
+    double *lum = malloc((size_t)w * h * sizeof(double));
+    assert_non_null(lum);
+    assert_int_equal(acc_init(&a, w, h, tile, runs, out), 0);
+    double b = 0.0, b2 = 0.0;
+    for (int r = 0; r < runs; r++) {
+        struct mf_engine_options o = *base;
+        o.seed = base->seed + (uint64_t)r;
+        struct mf_engine_result res;
+        assert_int_equal(mf_engine_render(scene, bvh, &o, &res), 0);
+        assert_int_equal(res.replay_mismatches, 0);
+        assert_int_equal(res.nonfinite, 0);
+        assert_int_equal(res.film_nonfinite, 0);
+        b += res.pool_stats.b / runs;
+        b2 += res.pool_stats.b * res.pool_stats.b / runs;
+        for (size_t p = 0; p < (size_t)w * h; p++) {
+            const float *c = res.image + 3 * p;
+            assert_true(isfinite(c[0]) && isfinite(c[1]) && isfinite(c[2]));
+            lum[p] = 0.2126 * (double)c[0] + 0.7152 * (double)c[1] + 0.0722 * (double)c[2];
+        }
+        acc_add(&a, lum);
+        mf_engine_result_close(&res);
+    }
+    acc_finish(&a);
+    free(lum);
+    *b_mean = b;
+    *b_se = sqrt(fmax(b2 - b * b, 0.0) / (runs - 1));
 }
 
 void tstat_tiles_close(struct tstat_tiles *t)

@@ -4,6 +4,7 @@
 #ifndef MF_TESTS_TSTAT_H
 #define MF_TESTS_TSTAT_H
 
+#include "engine/engine.h"
 #include "render/bvh.h"
 #include "render/runner.h"
 #include "render/scene.h"
@@ -22,6 +23,13 @@ int tstat_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
                  const struct mf_runner_options *opt, int batches, int tile,
                  struct tstat_tiles *out);
 void tstat_tiles_close(struct tstat_tiles *t);
+
+/* The same over independent MCMC jobs (seeds base->seed + r), failing the
+ * test on any non-finite pixel or replay mismatch; also the mean of b*
+ * over the runs and its standard error. */
+void tstat_mlt(const struct mf_scene *scene, const struct mf_bvh *bvh,
+               const struct mf_engine_options *base, int runs, int tile, struct tstat_tiles *out,
+               double *b_mean, double *b_se);
 
 /* Upper alpha quantile of the standard normal (alpha in (0, 0.5)). */
 double tstat_normal_quantile(double alpha);
