@@ -7,6 +7,7 @@
 #include <string.h>
 #include <time.h>
 
+#include "base/array.h"
 #include "base/error.h"
 #include "base/log.h"
 #include "render/runner.h"
@@ -281,13 +282,9 @@ static uint64_t total_mutations(const struct job *j)
 
 static int add_trace(struct mf_engine_result *res, const struct mf_engine_trace *t)
 {
-    if ((res->trace_count & (res->trace_count - 1)) == 0) {
-        size_t cap = res->trace_count ? 2 * res->trace_count : 16;
-        struct mf_engine_trace *p = realloc(res->trace, cap * sizeof(*p));
-        if (p == NULL)
-            return MF_ENOMEM;
-        res->trace = p;
-    }
+    if (mf_array_reserve((void **)&res->trace, &res->trace_cap, res->trace_count + 1,
+                         sizeof(*res->trace)) < 0)
+        return MF_ENOMEM;
     res->trace[res->trace_count++] = *t;
     return 0;
 }

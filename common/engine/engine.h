@@ -84,7 +84,7 @@ struct mf_engine_result {
     double est_relmse, rel_error;
     double direct_share; /* share of the image mean from the direct pass */
     struct mf_engine_trace *trace;
-    size_t trace_count;
+    size_t trace_count, trace_cap;
 };
 
 void mf_engine_options_init(struct mf_engine_options *opt);

@@ -3,6 +3,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "base/array.h"
 #include "base/error.h"
 
 int mf_film_init(struct mf_film *film, int width, int height)
@@ -80,14 +81,8 @@ double mf_film_mean_luminance(const struct mf_film *film, double scale)
 
 int mf_splats_push(struct mf_splats *s, float x, float y, struct mf_rgb value)
 {
-    if (s->count == s->cap) {
-        size_t n = s->cap ? 2 * s->cap : 16;
-        struct mf_splat *p = realloc(s->items, n * sizeof(*p));
-        if (p == NULL)
-            return MF_ENOMEM;
-        s->items = p;
-        s->cap = n;
-    }
+    if (mf_array_reserve((void **)&s->items, &s->cap, s->count + 1, sizeof(*s->items)) < 0)
+        return MF_ENOMEM;
     s->items[s->count].x = x;
     s->items[s->count].y = y;
     s->items[s->count].value = value;

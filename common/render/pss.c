@@ -4,6 +4,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "base/array.h"
 #include "base/error.h"
 #include "base/v3.h"
 
@@ -56,16 +57,8 @@ static struct mf_pss_coord *coord_at(struct mf_pss *pss, enum mf_stream stream, 
 {
     struct mf_pss_stream *st = &pss->s[stream];
     if (idx >= st->size) {
-        if (idx >= st->cap) {
-            size_t n = st->cap ? 2 * st->cap : 64;
-            while (n <= idx)
-                n *= 2;
-            struct mf_pss_coord *x = realloc(st->x, n * sizeof(*x));
-            if (x == NULL)
-                return NULL;
-            st->x = x;
-            st->cap = n;
-        }
+        if (mf_array_reserve((void **)&st->x, &st->cap, idx + 1, sizeof(*st->x)) < 0)
+            return NULL;
         /* A new coordinate is a uniform number stamped 0, as if set by the
          * start state: read in iteration 0 it is returned as is (replaying
          * the start), read later it is mutated like any other. */
@@ -91,14 +84,9 @@ int mf_pss_preset(struct mf_pss *pss, enum mf_stream stream, size_t idx, float v
 
 static int remember(struct mf_pss *pss, enum mf_stream stream, size_t idx)
 {
-    if (pss->touched_count == pss->touched_cap) {
-        size_t n = pss->touched_cap ? 2 * pss->touched_cap : 256;
-        uint32_t *t = realloc(pss->touched, n * sizeof(*t));
-        if (t == NULL)
-            return MF_ENOMEM;
-        pss->touched = t;
-        pss->touched_cap = n;
-    }
+    if (mf_array_reserve((void **)&pss->touched, &pss->touched_cap, pss->touched_count + 1,
+                         sizeof(*pss->touched)) < 0)
+        return MF_ENOMEM;
     pss->touched[pss->touched_count++] = ((uint32_t)stream << 28) | (uint32_t)idx;
     return 0;
 }

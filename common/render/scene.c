@@ -5,23 +5,8 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "base/array.h"
 #include "base/error.h"
-
-/* Grows *arr (elem bytes each) so that it holds at least need elements. */
-static int reserve(void **arr, size_t *cap, size_t need, size_t elem)
-{
-    if (need <= *cap)
-        return 0;
-    size_t n = *cap ? *cap : 16;
-    while (n < need)
-        n *= 2;
-    void *p = realloc(*arr, n * elem);
-    if (p == NULL)
-        return MF_ENOMEM;
-    *arr = p;
-    *cap = n;
-    return 0;
-}
 
 int mf_scene_create(struct mf_scene **out)
 {
@@ -52,7 +37,8 @@ void mf_scene_destroy(struct mf_scene *s)
 
 int mf_scene_add_material(struct mf_scene *s, const struct mf_material *m)
 {
-    int rc = reserve((void **)&s->materials, &s->material_cap, s->material_count + 1, sizeof(*m));
+    int rc = mf_array_reserve((void **)&s->materials, &s->material_cap, s->material_count + 1,
+                              sizeof(*m));
     if (rc < 0)
         return rc;
     s->materials[s->material_count] = *m;
@@ -61,7 +47,7 @@ int mf_scene_add_material(struct mf_scene *s, const struct mf_material *m)
 
 static int add_light(struct mf_scene *s, const struct mf_light *l)
 {
-    int rc = reserve((void **)&s->lights, &s->light_cap, s->light_count + 1, sizeof(*l));
+    int rc = mf_array_reserve((void **)&s->lights, &s->light_cap, s->light_count + 1, sizeof(*l));
     if (rc < 0)
         return rc;
     s->lights[s->light_count] = *l;
@@ -84,26 +70,25 @@ int mf_scene_add_triangles(struct mf_scene *s, const struct mf_v3 *positions, si
 {
     size_t v0 = s->vertex_count, nt = s->triangle_count;
     int rc;
-    if ((rc = reserve((void **)&s->positions, &s->vertex_cap, v0 + vertex_count,
-                      sizeof(*s->positions))) < 0)
+    /* Validate first, so that bad input leaves the scene as it was. */
+    for (size_t i = 0; i < 3 * triangle_count; i++)
+        if (indices[i] >= vertex_count)
+            return MF_EINVAL;
+    if ((rc = mf_array_reserve((void **)&s->positions, &s->vertex_cap, v0 + vertex_count,
+                               sizeof(*s->positions))) < 0)
         return rc;
-    size_t old_cap = s->triangle_cap;
-    if ((rc = reserve((void **)&s->indices, &old_cap, nt + triangle_count, 3 * sizeof(uint32_t))) <
-        0)
-        return rc;
-    old_cap = s->triangle_cap;
-    if ((rc = reserve((void **)&s->tri_material, &old_cap, nt + triangle_count, sizeof(uint32_t))) <
-        0)
-        return rc;
-    if ((rc = reserve((void **)&s->tri_light, &s->triangle_cap, nt + triangle_count,
-                      sizeof(int32_t))) < 0)
+    size_t need = nt + triangle_count;
+    if ((rc = mf_array_reserve((void **)&s->indices, &s->index_cap, need, 3 * sizeof(uint32_t))) <
+            0 ||
+        (rc = mf_array_reserve((void **)&s->tri_material, &s->tri_material_cap, need,
+                               sizeof(uint32_t))) < 0 ||
+        (rc = mf_array_reserve((void **)&s->tri_light, &s->tri_light_cap, need, sizeof(int32_t))) <
+            0)
         return rc;
     memcpy(s->positions + v0, positions, vertex_count * sizeof(*positions));
     s->vertex_count += vertex_count;
     for (size_t i = 0; i < triangle_count; i++) {
         const uint32_t *t = indices + 3 * i;
-        if (t[0] >= vertex_count || t[1] >= vertex_count || t[2] >= vertex_count)
-            return MF_EINVAL;
         float area = triangle_area(positions[t[0]], positions[t[1]], positions[t[2]]);
         if (!(area > 0.0f) || !isfinite(area)) {
             s->degenerate_dropped++;
@@ -134,8 +119,8 @@ int mf_scene_add_sphere(struct mf_scene *s, struct mf_v3 center, float radius, u
 {
     if (!(radius > 0.0f) || !isfinite(radius) || !mf_v3_is_finite(center))
         return MF_EINVAL;
-    int rc =
-        reserve((void **)&s->spheres, &s->sphere_cap, s->sphere_count + 1, sizeof(*s->spheres));
+    int rc = mf_array_reserve((void **)&s->spheres, &s->sphere_cap, s->sphere_count + 1,
+                              sizeof(*s->spheres));
     if (rc < 0)
         return rc;
     struct mf_sphere *sp = &s->spheres[s->sphere_count];

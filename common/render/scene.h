@@ -67,7 +67,8 @@ struct mf_scene {
     uint32_t *indices; /* three per triangle */
     uint32_t *tri_material;
     int32_t *tri_light; /* index into lights, or -1 */
-    size_t triangle_count, triangle_cap;
+    size_t triangle_count;
+    size_t index_cap, tri_material_cap, tri_light_cap; /* in triangles */
     size_t degenerate_dropped; /* zero-area triangles left out while loading */
 
     struct mf_sphere *spheres;

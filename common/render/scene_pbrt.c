@@ -6,6 +6,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "base/array.h"
 #include "base/error.h"
 #include "base/log.h"
 #include "base/path.h"
@@ -26,15 +27,15 @@ struct param {
     char type[24], name[64];
     int line;
     double *nums;
-    size_t count;
+    size_t count, nums_cap;
     char **strs; /* string and bool values */
-    size_t nstr;
+    size_t nstr, strs_cap;
     int used;
 };
 
 struct params {
     struct param *p;
-    size_t count;
+    size_t count, cap;
 };
 
 struct gstate {
@@ -199,24 +200,23 @@ static void params_free(struct params *ps)
     }
     free(ps->p);
     ps->p = NULL;
-    ps->count = 0;
+    ps->count = ps->cap = 0;
 }
 
 static int push_value(struct parser *p, struct param *pr, const struct token *t)
 {
     if (t->kind == T_NUMBER) {
-        double *n = realloc(pr->nums, (pr->count + 1) * sizeof(double));
-        if (n == NULL)
+        /* Doubling: a mesh's "point3 P" can hold millions of numbers. */
+        if (mf_array_reserve((void **)&pr->nums, &pr->nums_cap, pr->count + 1, sizeof(*pr->nums)) <
+            0)
             return MF_ENOMEM;
-        pr->nums = n;
         pr->nums[pr->count++] = t->num;
         return 0;
     }
     if (t->kind == T_STRING || t->kind == T_IDENT) {
-        char **s = realloc(pr->strs, (pr->nstr + 1) * sizeof(char *));
-        if (s == NULL)
+        if (mf_array_reserve((void **)&pr->strs, &pr->strs_cap, pr->nstr + 1, sizeof(*pr->strs)) <
+            0)
             return MF_ENOMEM;
-        pr->strs = s;
         pr->strs[pr->nstr] = strndup(t->s, t->len);
         if (pr->strs[pr->nstr] == NULL)
             return MF_ENOMEM;
@@ -230,7 +230,7 @@ static int push_value(struct parser *p, struct param *pr, const struct token *t)
 static int read_params(struct parser *p, struct params *ps)
 {
     ps->p = NULL;
-    ps->count = 0;
+    ps->count = ps->cap = 0;
     while (peek(p)->kind == T_STRING) {
         struct token t;
         next(p, &t);
@@ -241,10 +241,8 @@ static int read_params(struct parser *p, struct params *ps)
         snprintf(decl, sizeof(decl), "%.*s", (int)t.len, t.s);
         if (sscanf(decl, "%23s %63s", pr.type, pr.name) != 2)
             return fail(p, t.line, "parameter \"%s\": expected \"type name\"", decl);
-        struct param *grown = realloc(ps->p, (ps->count + 1) * sizeof(*grown));
-        if (grown == NULL)
+        if (mf_array_reserve((void **)&ps->p, &ps->cap, ps->count + 1, sizeof(*ps->p)) < 0)
             return MF_ENOMEM;
-        ps->p = grown;
         ps->p[ps->count] = pr;
         struct param *cur = &ps->p[ps->count++];
         next(p, &t);
@@ -274,7 +272,7 @@ static int read_typed(struct parser *p, const char *directive, char *type, size_
     int rc = expect_string(p, directive, type, type_size);
     if (rc < 0) {
         ps->p = NULL;
-        ps->count = 0;
+        ps->count = ps->cap = 0;
         return rc;
     }
     if ((rc = read_params(p, ps)) < 0)
@@ -499,14 +497,9 @@ static int do_material(struct parser *p, int line, int named)
         p->gs.material = idx;
         return 0;
     }
-    if (p->name_count == p->name_cap) {
-        size_t n = p->name_cap ? 2 * p->name_cap : 16;
-        struct named *g = realloc(p->names, n * sizeof(*g));
-        if (g == NULL)
-            return MF_ENOMEM;
-        p->names = g;
-        p->name_cap = n;
-    }
+    if (mf_array_reserve((void **)&p->names, &p->name_cap, p->name_count + 1, sizeof(*p->names)) <
+        0)
+        return MF_ENOMEM;
     snprintf(p->names[p->name_count].name, sizeof(p->names[0].name), "%s", name);
     p->names[p->name_count++].material = idx;
     return 0;
