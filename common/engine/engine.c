@@ -280,6 +280,13 @@ static uint64_t total_mutations(const struct job *j)
     return n;
 }
 
+/* The groups' film sums, as the statistics take them (groups <= 256). */
+static void group_films(const struct job *j, const double **films)
+{
+    for (int g = 0; g < j->groups; g++)
+        films[g] = j->film[g].rgb;
+}
+
 static int add_trace(struct mf_engine_result *res, const struct mf_engine_trace *t)
 {
     if (mf_array_reserve((void **)&res->trace, &res->trace_cap, res->trace_count + 1,
@@ -297,8 +304,7 @@ static int after_round(struct job *j, struct mf_conv *conv, const struct mf_pool
     const struct mf_engine_options *opt = j->opt;
     size_t pixels = (size_t)j->setup.width * (size_t)j->setup.height;
     const double *films[256];
-    for (int g = 0; g < j->groups; g++)
-        films[g] = j->film[g].rgb;
+    group_films(j, films);
     mf_conv_add_batch(conv, films, j->group_mutations);
     res->conv_valid = mf_conv_diagnose(conv, &res->conv) == 0;
     double scale = (double)pixels * pool->b;
@@ -394,46 +400,12 @@ static int run_chains(struct job *j, const struct mf_pool *pool, double t0,
     return rc;
 }
 
-static void group_agreement(const struct job *j, double scale, struct mf_engine_result *res)
-{
-    int w = j->setup.width, h = j->setup.height, tile = j->opt->tile;
-    int tx = (w + tile - 1) / tile, ty = (h + tile - 1) / tile, nt = tx * ty;
-    double *tiles = calloc((size_t)nt * (size_t)(j->groups + 1), sizeof(double));
-    if (tiles == NULL)
-        return;
-    uint64_t total = 0;
-    for (int g = 0; g < j->groups; g++)
-        total += j->group_mutations[g];
-    for (int g = 0; g < j->groups; g++) {
-        double sg = j->group_mutations[g] ? scale / (double)j->group_mutations[g] : 0.0;
-        for (int y = 0; y < h; y++)
-            for (int x = 0; x < w; x++) {
-                const double *d = j->film[g].rgb + 3 * ((size_t)y * w + x);
-                double l = 0.2126 * d[0] + 0.7152 * d[1] + 0.0722 * d[2];
-                int t = (y / tile) * tx + x / tile;
-                tiles[(size_t)g * nt + t] += l * sg;
-                tiles[(size_t)j->groups * nt + t] += l * scale / (double)total;
-            }
-    }
-    const double *merged = tiles + (size_t)j->groups * nt;
-    for (int g = 0; g < j->groups; g++) {
-        double sum = 0.0;
-        for (int t = 0; t < nt; t++) {
-            double d = (tiles[(size_t)g * nt + t] - merged[t]) / (fabs(merged[t]) + 1e-3);
-            sum += d * d;
-        }
-        res->group_rel_rms[g] = sqrt(sum / nt);
-    }
-    free(tiles);
-}
-
 static void finish(struct job *j, const struct mf_pool *pool, const float *direct,
                    struct mf_engine_result *res)
 {
     size_t pixels = (size_t)j->setup.width * (size_t)j->setup.height;
     const double *films[256];
-    for (int g = 0; g < j->groups; g++)
-        films[g] = j->film[g].rgb;
+    group_films(j, films);
     double scale = (double)pixels * pool->b;
     res->est_relmse = mf_conv_error(films, j->group_mutations, j->groups, pixels, scale, res->image,
                                     res->stderr_rgb);
@@ -446,7 +418,8 @@ static void finish(struct job *j, const struct mf_pool *pool, const float *direc
     for (size_t i = 0; i < 3 * pixels; i++)
         res->image[i] += direct[i];
     res->direct_share = direct_mean / fmax(chain_mean + direct_mean, 1e-300);
-    group_agreement(j, scale, res);
+    mf_conv_group_agreement(films, j->group_mutations, j->groups, j->setup.width, j->setup.height,
+                            j->opt->tile, scale, res->group_rel_rms);
     for (int k = 0; k < j->chains; k++) {
         const struct mf_chain *c = &j->chain[k].c;
         res->small_proposed += c->small_proposed;

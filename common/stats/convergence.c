@@ -11,6 +11,17 @@ static double lum(const double *d)
     return 0.2126 * d[0] + 0.7152 * d[1] + 0.0722 * d[2];
 }
 
+/* Luminance summed over each tile of a w x h RGB film, into sums[tiles]. */
+static void tile_sums(const double *film, int w, int h, int tile, double *sums)
+{
+    int tx = (w + tile - 1) / tile, ty = (h + tile - 1) / tile;
+    for (int t = 0; t < tx * ty; t++)
+        sums[t] = 0.0;
+    for (int y = 0; y < h; y++)
+        for (int x = 0; x < w; x++)
+            sums[(y / tile) * tx + x / tile] += lum(film + 3 * ((size_t)y * w + x));
+}
+
 int mf_conv_init(struct mf_conv *c, int groups, int width, int height, int tile, int max_batches)
 {
     memset(c, 0, sizeof(*c));
@@ -81,12 +92,7 @@ void mf_conv_add_batch(struct mf_conv *c, const double *const *films, const uint
     double *sums = c->prev_sum + (size_t)c->groups * c->tiles; /* second half: this batch */
     for (int g = 0; g < c->groups; g++) {
         double *ts = sums + (size_t)g * c->tiles;
-        for (int t = 0; t < c->tiles; t++)
-            ts[t] = 0.0;
-        for (int y = 0; y < c->height; y++)
-            for (int x = 0; x < c->width; x++)
-                ts[(y / c->tile) * c->tiles_x + x / c->tile] +=
-                    lum(films[g] + 3 * ((size_t)y * c->width + x));
+        tile_sums(films[g], c->width, c->height, c->tile, ts);
         double dn = (double)(mutations[g] - c->prev_mut[g]);
         double *prev = c->prev_sum + (size_t)g * c->tiles;
         for (int t = 0; t < c->tiles; t++) {
@@ -204,4 +210,35 @@ void mf_conv_compare(const float *image, const float *reference, size_t pixels,
     out->relmse = rel / (double)pixels;
     out->mse = mse / (double)pixels;
     out->smape = 2.0 * smape / (double)pixels;
+}
+
+int mf_conv_group_agreement(const double *const *films, const uint64_t *mutations, int groups,
+                            int width, int height, int tile, double scale, double *rms)
+{
+    int nt = ((width + tile - 1) / tile) * ((height + tile - 1) / tile);
+    double *tiles = calloc((size_t)nt * (size_t)(groups + 1), sizeof(double));
+    if (tiles == NULL)
+        return MF_ENOMEM;
+    double *merged = tiles + (size_t)groups * nt;
+    uint64_t total = 0;
+    for (int g = 0; g < groups; g++)
+        total += mutations[g];
+    for (int g = 0; g < groups; g++) {
+        double *tg = tiles + (size_t)g * nt;
+        tile_sums(films[g], width, height, tile, tg);
+        for (int t = 0; t < nt; t++) {
+            merged[t] += total ? scale * tg[t] / (double)total : 0.0;
+            tg[t] = mutations[g] ? scale * tg[t] / (double)mutations[g] : 0.0;
+        }
+    }
+    for (int g = 0; g < groups; g++) {
+        double sum = 0.0;
+        for (int t = 0; t < nt; t++) {
+            double d = (tiles[(size_t)g * nt + t] - merged[t]) / (fabs(merged[t]) + 1e-3);
+            sum += d * d;
+        }
+        rms[g] = sqrt(sum / nt);
+    }
+    free(tiles);
+    return 0;
 }

@@ -52,6 +52,13 @@ int mf_conv_diagnose(const struct mf_conv *c, struct mf_conv_summary *out);
 double mf_conv_error(const double *const *films, const uint64_t *mutations, int groups,
                      size_t pixels, double scale, float *image, float *se);
 
+/* Per group, the RMS over tiles of (group image - merged image) / (|merged|
+ * + 1e-3), with images scale * S / n as in mf_conv_error. Groups that agree
+ * give similar values; a group stuck on a feature stands out. rms needs
+ * groups entries. Returns 0 or MF_ENOMEM. */
+int mf_conv_group_agreement(const double *const *films, const uint64_t *mutations, int groups,
+                            int width, int height, int tile, double scale, double *rms);
+
 /* relMSE, MSE and SMAPE of an image against a reference (luminance). */
 struct mf_conv_metrics {
     double relmse, mse, smape;
