@@ -10,12 +10,13 @@
 
 #include "base/error.h"
 #include "base/log.h"
+#include "engine/report.h"
+#include "farm_cmd.h"
 #include "image/exr.h"
 #include "image/png.h"
 #include "render/bvh.h"
 #include "render/runner.h"
 #include "render/scene_file.h"
-#include "report.h"
 
 struct render_args {
     const char *scene;
@@ -23,7 +24,8 @@ struct render_args {
     const char *png;
     int width, height; /* 0: the scene's */
     const char *reference;
-    int mlt; /* --algo pssmlt or mmlt: the MCMC engine */
+    int mlt;        /* --algo pssmlt or mmlt: the MCMC engine */
+    int in_process; /* MCMC in this process instead of the embedded farm */
     struct mf_runner_options opt;
     struct mf_engine_options eng;
 };
@@ -44,6 +46,8 @@ static void print_help(void)
            "  --resolution WxH    override the scene's image size (same vertical fov)\n"
            "  --mis power|balance MIS heuristic for BDPT (default power)\n"
            "  --quiet             no progress bar\n"
+           "  --in-process        MCMC: run the engine in this process instead of the\n"
+           "                      embedded farm (also used with --reference)\n"
            "\n"
            "MCMC (pssmlt, mmlt), stopping at whichever budget comes first:\n"
            "  --mutations-per-pixel K  mutation budget (default 64 when no budget is given)\n"
@@ -92,6 +96,10 @@ static int parse_args(int argc, char **argv, struct render_args *a, int *quiet)
         }
         if (strcmp(f, "--quiet") == 0) {
             *quiet = 1;
+            continue;
+        }
+        if (strcmp(f, "--in-process") == 0) {
+            a->in_process = 1;
             continue;
         }
         if (strcmp(f, "--separate-direct") == 0) {
@@ -354,7 +362,7 @@ static int write_mlt_outputs(const struct render_args *a, const struct mf_engine
     sibling_name(out, ".json", json, sizeof(json));
     if ((rc = mf_png_write_preview(png, r->width, r->height, r->image, 0.0f)) < 0)
         mf_log_error("cannot write %s: %s", png, mf_strerror(rc));
-    else if ((rc = mf_report_write(json, a->scene, &a->eng, r)) < 0)
+    else if ((rc = mf_report_write(json, a->scene, &a->eng, r, NULL)) < 0)
         mf_log_error("cannot write %s: %s", json, mf_strerror(rc));
     else
         printf("wrote %s, %s and %s\n", out, png, json);
@@ -437,6 +445,12 @@ int mf_render_cmd_main(int argc, char **argv)
         fprintf(stderr, "metrofarm render: cannot build the BVH: %s\n", mf_strerror(rc));
         mf_scene_destroy(scene);
         return MF_EXIT_FAILURE;
+    }
+    if (a.mlt && !a.in_process && a.reference == NULL) {
+        /* The embedded farm: a coordinator and a worker on loopback. */
+        mf_bvh_destroy(bvh);
+        mf_scene_destroy(scene);
+        return mf_farm_embedded(a.scene, &a.eng, a.width, a.height, a.out, a.png, quiet);
     }
     if (a.mlt) {
         int code = run_mlt(&a, scene, bvh, quiet);

@@ -169,48 +169,50 @@ static uint64_t draw_one(const double *w, size_t n, double u)
     return out;
 }
 
-static int seed_chains(struct job *j, const struct mf_pool *p, struct mf_engine_result *res)
+/* Systematic resampling of the pool into chain starts, each checked by
+ * replaying it: a start that does not reproduce its pool weight is never
+ * used, another index is drawn for it instead. */
+static int seed_chains(const struct mf_mlt_setup *setup, struct mf_mlt_worker *w, uint64_t seed,
+                       struct mf_engine_prep *prep)
 {
-    double *w = flat_weights(p);
-    uint64_t *idx = malloc((size_t)j->chains * sizeof(uint64_t));
-    int rc = (w && idx) ? 0 : MF_ENOMEM;
+    const struct mf_pool *p = &prep->pool;
+    double *wts = flat_weights(p);
+    uint64_t *idx = malloc((size_t)prep->chains * sizeof(uint64_t));
+    int rc = (wts && idx) ? 0 : MF_ENOMEM;
     struct mf_rng r;
-    mf_rng_seed(&r, j->opt->seed, 0x5eedu);
+    mf_rng_seed(&r, seed, 0x5eedu);
     if (rc == 0)
-        rc = mf_pool_resample(w, p->total, (size_t)j->chains, mf_rng_next_double(&r), idx);
-    for (int k = 0; k < j->chains && rc >= 0; k++) {
+        rc = mf_pool_resample(wts, p->total, (size_t)prep->chains, mf_rng_next_double(&r), idx);
+    struct mf_chain probe;
+    memset(&probe, 0, sizeof(probe));
+    for (int k = 0; k < prep->chains && rc >= 0; k++) {
         uint64_t flat = idx[k];
         for (int attempt = 0; attempt < 8; attempt++) {
             int cls;
             uint64_t i;
             locate(p, flat, &cls, &i);
-            rc = mf_chain_start(&j->chain[k].c, &j->workers[0].w, &j->setup, (uint64_t)k, i,
-                                p->cls[cls].depth, p->cls[cls].w[i]);
+            prep->seeds[k] = (struct mf_engine_seed){i, p->cls[cls].depth, p->cls[cls].w[i]};
+            rc = mf_chain_start(&probe, w, setup, (uint64_t)k, i, p->cls[cls].depth,
+                                p->cls[cls].w[i]);
             if (rc <= 0)
                 break;
-            /* The start did not replay its pool weight: never run from it. */
-            res->replay_mismatches++;
+            prep->replay_mismatches++;
             if (attempt == 0)
-                res->reseeded_chains++;
-            flat = draw_one(w, p->total, mf_rng_next_double(&r));
+                prep->reseeded_chains++;
+            flat = draw_one(wts, p->total, mf_rng_next_double(&r));
             rc = 0;
         }
     }
-    free(w);
+    mf_chain_close(&probe);
+    free(wts);
     free(idx);
     return rc < 0 ? rc : 0;
 }
 
-static int job_init(struct job *j, const struct mf_scene *scene, const struct mf_bvh *bvh,
-                    const struct mf_engine_options *opt)
+void mf_engine_setup(const struct mf_scene *scene, const struct mf_engine_options *opt,
+                     struct mf_mlt_setup *s)
 {
-    memset(j, 0, sizeof(*j));
-    j->scene = scene;
-    j->opt = opt;
-    j->threads = opt->threads > 0 ? opt->threads : mf_runner_cpu_count();
-    j->groups = opt->groups;
-    j->chains = opt->chains > 0 ? opt->chains : 16 * opt->groups;
-    struct mf_mlt_setup *s = &j->setup;
+    memset(s, 0, sizeof(*s));
     s->kind = opt->kind;
     s->max_depth = opt->max_depth >= 0 ? opt->max_depth : scene->integrator.max_depth;
     s->rr_depth = opt->rr_depth >= 0 ? opt->rr_depth : scene->integrator.rr_depth;
@@ -223,6 +225,62 @@ static int job_init(struct job *j, const struct mf_scene *scene, const struct mf
     s->inject_nonfinite = opt->inject_nonfinite;
     if (s->min_depth > s->max_depth)
         s->min_depth = s->max_depth;
+}
+
+int mf_engine_prepare(const struct mf_scene *scene, const struct mf_bvh *bvh,
+                      const struct mf_engine_options *opt, struct mf_mlt_worker *const *workers,
+                      int threads, struct mf_engine_prep *prep)
+{
+    double t0 = now_seconds();
+    memset(prep, 0, sizeof(*prep));
+    prep->width = scene->camera.width;
+    prep->height = scene->camera.height;
+    prep->groups = opt->groups;
+    prep->chains = opt->chains > 0 ? opt->chains : 16 * opt->groups;
+    size_t n = (size_t)prep->width * (size_t)prep->height * 3;
+    prep->direct = calloc(n, sizeof(float));
+    prep->seeds = calloc((size_t)prep->chains, sizeof(*prep->seeds));
+    if (prep->direct == NULL || prep->seeds == NULL) {
+        mf_engine_prep_close(prep);
+        return MF_ENOMEM;
+    }
+    int rc = 0;
+    if (opt->separate_emitters || opt->separate_direct)
+        rc = direct_pass(scene, bvh, opt, threads, prep->direct);
+    prep->direct_seconds = now_seconds() - t0;
+    struct mf_mlt_setup setup;
+    mf_engine_setup(scene, opt, &setup);
+    if (rc == 0) {
+        struct mf_pool_options po = opt->pool;
+        po.threads = threads;
+        rc = mf_pool_build(&prep->pool, &setup, workers, &po);
+    }
+    if (rc == 0 && prep->pool.b > 0.0)
+        rc = seed_chains(&setup, workers[0], opt->seed, prep);
+    if (rc < 0)
+        mf_engine_prep_close(prep);
+    return rc;
+}
+
+void mf_engine_prep_close(struct mf_engine_prep *prep)
+{
+    free(prep->direct);
+    free(prep->seeds);
+    mf_pool_close(&prep->pool);
+    memset(prep, 0, sizeof(*prep));
+}
+
+static int job_init(struct job *j, const struct mf_scene *scene, const struct mf_bvh *bvh,
+                    const struct mf_engine_options *opt)
+{
+    memset(j, 0, sizeof(*j));
+    j->scene = scene;
+    j->opt = opt;
+    j->threads = opt->threads > 0 ? opt->threads : mf_runner_cpu_count();
+    j->groups = opt->groups;
+    j->chains = opt->chains > 0 ? opt->chains : 16 * opt->groups;
+    struct mf_mlt_setup *s = &j->setup;
+    mf_engine_setup(scene, opt, s);
     j->workers = aligned_alloc(64, (size_t)j->threads * sizeof(*j->workers));
     j->worker_ptrs = calloc((size_t)j->threads, sizeof(*j->worker_ptrs));
     j->chain = aligned_alloc(64, (size_t)j->chains * sizeof(*j->chain));
@@ -453,6 +511,41 @@ static int alloc_result(struct mf_engine_result *res, const struct mf_scene *sce
     return res->image && res->stderr_rgb && res->group_rel_rms ? 0 : MF_ENOMEM;
 }
 
+int mf_engine_result_set_pool(struct mf_engine_result *res, const struct mf_pool *pool)
+{
+    struct mf_pool summary = *pool;
+    summary.cls = NULL;
+    summary.classes = 0;
+    res->pool_stats = summary;
+    res->pool_seconds = pool->seconds;
+    if (pool->classes == 0)
+        return 0;
+    res->class_depth = calloc((size_t)pool->classes, sizeof(int));
+    res->class_b = calloc((size_t)pool->classes, sizeof(double));
+    res->class_se = calloc((size_t)pool->classes, sizeof(double));
+    if (!res->class_depth || !res->class_b || !res->class_se)
+        return MF_ENOMEM;
+    res->classes = pool->classes;
+    for (int k = 0; k < pool->classes; k++) {
+        res->class_depth[k] = pool->cls[k].depth;
+        res->class_b[k] = pool->cls[k].b;
+        res->class_se[k] = pool->cls[k].se;
+    }
+    return 0;
+}
+
+static int start_chains(struct job *j, const struct mf_engine_prep *prep)
+{
+    for (int k = 0; k < j->chains; k++) {
+        const struct mf_engine_seed *sd = &prep->seeds[k];
+        int rc = mf_chain_start(&j->chain[k].c, &j->workers[0].w, &j->setup, (uint64_t)k,
+                                sd->pool_index, sd->depth, sd->weight);
+        if (rc < 0)
+            return rc;
+    }
+    return 0;
+}
+
 int mf_engine_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
                      const struct mf_engine_options *opt, struct mf_engine_result *res)
 {
@@ -468,56 +561,34 @@ int mf_engine_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
     res->chains = j.chains;
     res->groups = j.groups;
     size_t n = (size_t)res->width * (size_t)res->height * 3;
-    float *direct = rc == 0 ? calloc(n, sizeof(float)) : NULL;
-    if (rc == 0 && direct == NULL)
-        rc = MF_ENOMEM;
-    if (rc == 0 && (opt->separate_emitters || opt->separate_direct))
-        rc = direct_pass(scene, bvh, opt, j.threads, direct);
-    res->direct_seconds = now_seconds() - t0;
-    struct mf_pool pool = {0};
-    if (rc == 0) {
-        struct mf_pool_options po = opt->pool;
-        po.threads = j.threads;
-        rc = mf_pool_build(&pool, &j.setup, j.worker_ptrs, &po);
-        res->pool_seconds = pool.seconds;
-    }
-    if (rc == 0 && !(pool.b > 0.0)) {
+    struct mf_engine_prep prep;
+    memset(&prep, 0, sizeof(prep));
+    if (rc == 0)
+        rc = mf_engine_prepare(scene, bvh, opt, j.worker_ptrs, j.threads, &prep);
+    res->direct_seconds = prep.direct_seconds;
+    if (rc == 0)
+        rc = mf_engine_result_set_pool(res, &prep.pool);
+    if (rc == 0 && !(prep.pool.b > 0.0)) {
         /* Nothing for the chains: the image is the direct pass alone. */
         res->stop = MF_STOP_NO_LIGHT;
-        memcpy(res->image, direct, n * sizeof(float));
+        memcpy(res->image, prep.direct, n * sizeof(float));
     } else if (rc == 0) {
         for (int t = 0; t < j.threads; t++) {
             j.pool_rays += j.workers[t].w.ctx.stats.rays;
             j.pool_embree_ticks += j.workers[t].w.ctx.stats.embree_ticks;
         }
-        rc = seed_chains(&j, &pool, res);
+        res->replay_mismatches = prep.replay_mismatches;
+        res->reseeded_chains = prep.reseeded_chains;
+        rc = start_chains(&j, &prep);
         double c0 = now_seconds();
-        j.direct = direct;
+        j.direct = prep.direct;
         if (rc == 0)
-            rc = run_chains(&j, &pool, t0, res);
+            rc = run_chains(&j, &prep.pool, t0, res);
         res->chain_seconds = now_seconds() - c0;
         if (rc == 0)
-            finish(&j, &pool, direct, res);
+            finish(&j, &prep.pool, prep.direct, res);
     }
-    struct mf_pool summary = pool;
-    summary.cls = NULL;
-    summary.classes = 0;
-    res->pool_stats = summary;
-    if (rc == 0 && pool.classes > 0) {
-        res->class_depth = calloc((size_t)pool.classes, sizeof(int));
-        res->class_b = calloc((size_t)pool.classes, sizeof(double));
-        res->class_se = calloc((size_t)pool.classes, sizeof(double));
-        if (res->class_depth && res->class_b && res->class_se) {
-            res->classes = pool.classes;
-            for (int k = 0; k < pool.classes; k++) {
-                res->class_depth[k] = pool.cls[k].depth;
-                res->class_b[k] = pool.cls[k].b;
-                res->class_se[k] = pool.cls[k].se;
-            }
-        }
-    }
-    mf_pool_close(&pool);
-    free(direct);
+    mf_engine_prep_close(&prep);
     job_close(&j);
     res->seconds = now_seconds() - t0;
     if (rc < 0)

@@ -89,9 +89,42 @@ struct mf_engine_result {
 
 void mf_engine_options_init(struct mf_engine_options *opt);
 
+/* The chains' setup the engine derives from its options and the scene. */
+void mf_engine_setup(const struct mf_scene *scene, const struct mf_engine_options *opt,
+                     struct mf_mlt_setup *setup);
+
+/* Where chain k starts: a pool sample, replayable from (job seed, depth,
+ * pool index) alone, and the weight that replay must reproduce. */
+struct mf_engine_seed {
+    uint64_t pool_index;
+    int depth;
+    float weight;
+};
+
+/* Everything before the chains run: the separate pass, the pool and b*,
+ * and the chains' stratified starts (each checked by replay). This is what
+ * the coordinator computes before it leases chains to workers. */
+struct mf_engine_prep {
+    int width, height, chains, groups;
+    float *direct; /* the separate pass, RGB, already normalized */
+    struct mf_pool pool;
+    struct mf_engine_seed *seeds; /* chains entries; unset when pool.b == 0 */
+    uint64_t replay_mismatches, reseeded_chains;
+    double direct_seconds;
+};
+
+/* workers[0..threads-1] are borrowed scratch spaces for setup's chains. */
+int mf_engine_prepare(const struct mf_scene *scene, const struct mf_bvh *bvh,
+                      const struct mf_engine_options *opt, struct mf_mlt_worker *const *workers,
+                      int threads, struct mf_engine_prep *prep);
+void mf_engine_prep_close(struct mf_engine_prep *prep);
+
 /* Renders; on success the caller owns result (free with _close). */
 int mf_engine_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
                      const struct mf_engine_options *opt, struct mf_engine_result *result);
 void mf_engine_result_close(struct mf_engine_result *result);
+
+/* Copies the pool's summary and per-depth b* into res. */
+int mf_engine_result_set_pool(struct mf_engine_result *res, const struct mf_pool *pool);
 
 #endif

@@ -32,7 +32,24 @@ void mf_scene_destroy(struct mf_scene *s)
     free(s->materials);
     free(s->lights);
     free(s->light_cdf);
+    for (size_t i = 0; i < s->file_count; i++)
+        free(s->files[i]);
+    free(s->files);
     free(s);
+}
+
+int mf_scene_add_file(struct mf_scene *s, const char *path)
+{
+    for (size_t i = 0; i < s->file_count; i++)
+        if (strcmp(s->files[i], path) == 0)
+            return 0;
+    if (mf_array_reserve((void **)&s->files, &s->file_cap, s->file_count + 1, sizeof(char *)) < 0)
+        return MF_ENOMEM;
+    char *copy = strdup(path);
+    if (copy == NULL)
+        return MF_ENOMEM;
+    s->files[s->file_count++] = copy;
+    return 0;
 }
 
 int mf_scene_add_material(struct mf_scene *s, const struct mf_material *m)

@@ -83,12 +83,20 @@ struct mf_scene {
     float total_power;
 
     struct mf_v3 bounds_min, bounds_max;
+
+    /* Every file the loaders read besides the scene file itself (meshes),
+     * as they were opened: what a client uploads with the scene. */
+    char **files;
+    size_t file_count, file_cap;
 };
 
 /* Allocates an empty scene with a default camera (256x256, fov 45) and
  * integrator (max depth 64, roulette after 5). */
 int mf_scene_create(struct mf_scene **out);
 void mf_scene_destroy(struct mf_scene *scene);
+
+/* Records a file the scene depends on (duplicates are kept once). */
+int mf_scene_add_file(struct mf_scene *scene, const char *path);
 
 /* Returns the new material's index, or a negative code. */
 int mf_scene_add_material(struct mf_scene *scene, const struct mf_material *m);

@@ -586,6 +586,10 @@ static int parse_shape(struct parser *p, size_t index, json_t *s, const struct m
         resolve_path(p, json_string_value(f), full, sizeof(full));
         if ((rc = mf_mesh_import(&mesh, full, why, sizeof(why))) < 0)
             return fail(p, k, "%s", why);
+        if (mf_scene_add_file(p->scene, full) < 0) {
+            mf_mesh_close(&mesh);
+            return fail(p, k, "out of memory");
+        }
         pos = mesh.positions;
         idx = mesh.indices;
         nv = mesh.vertex_count;

@@ -639,6 +639,10 @@ static int shape_plymesh(struct parser *p, struct params *ps, int line)
     struct mf_mesh m;
     if (mf_mesh_import(&m, full, why, sizeof(why)) < 0)
         return fail(p, line, "Shape \"plymesh\": %s", why);
+    if (mf_scene_add_file(p->scene, full) < 0) {
+        mf_mesh_close(&m);
+        return fail(p, line, "out of memory");
+    }
     int rc = add_mesh(p, line, m.positions, m.vertex_count, m.indices, m.triangle_count, NULL);
     mf_mesh_close(&m);
     return rc;

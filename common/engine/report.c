@@ -1,4 +1,4 @@
-#include "report.h"
+#include "engine/report.h"
 
 #include <jansson.h>
 #include <math.h>
@@ -65,8 +65,25 @@ static json_t *groups_json(const struct mf_engine_result *r)
                      "RMS over tiles of (group image - merged image) / merged image");
 }
 
+static json_t *farm_json(const struct mf_report_farm *f)
+{
+    json_t *ws = json_array();
+    for (int i = 0; i < f->worker_count; i++)
+        json_array_append_new(ws,
+                              json_pack("{s:s, s:I, s:f}", "name", f->workers[i].name, "mutations",
+                                        (json_int_t)f->workers[i].mutations, "mutations_per_second",
+                                        f->workers[i].mutations_per_second));
+    return json_pack(
+        "{s:s, s:o, s:I, s:I, s:I, s:I, s:I, s:I, s:I}", "job", f->job, "workers", ws,
+        "leases_issued", (json_int_t)f->leases_issued, "leases_reissued",
+        (json_int_t)f->leases_reissued, "deltas_applied", (json_int_t)f->deltas_applied,
+        "stale_deltas_rejected", (json_int_t)f->stale_deltas, "duplicate_deltas_ignored",
+        (json_int_t)f->duplicate_deltas, "unknown_lease_deltas", (json_int_t)f->unknown_deltas,
+        "malformed_deltas", (json_int_t)f->malformed_deltas);
+}
+
 int mf_report_write(const char *path, const char *scene, const struct mf_engine_options *opt,
-                    const struct mf_engine_result *r)
+                    const struct mf_engine_result *r, const struct mf_report_farm *farm)
 {
     double cs = r->chain_seconds > 0 ? r->chain_seconds : 1e-9;
     json_t *root = json_pack(
@@ -124,6 +141,8 @@ int mf_report_write(const char *path, const char *scene, const struct mf_engine_
                                   (json_int_t)r->replay_mismatches, "reseeded_chains",
                                   (json_int_t)r->reseeded_chains));
     json_object_set_new(root, "trace", trace_json(r));
+    if (farm)
+        json_object_set_new(root, "farm", farm_json(farm));
     char tmp[4096];
     snprintf(tmp, sizeof(tmp), "%s.tmp", path);
     int rc = json_dump_file(root, tmp, JSON_INDENT(2) | JSON_REAL_PRECISION(8));

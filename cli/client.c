@@ -1,0 +1,289 @@
+#include "client.h"
+
+#include <errno.h>
+#include <netinet/in.h>
+#include <netinet/tcp.h>
+#include <poll.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/socket.h>
+#include <time.h>
+#include <unistd.h>
+
+#include "base/error.h"
+#include "net/auth.h"
+#include "net/conn.h"
+
+#define WIRE(name) METROFARM__V1__ENVELOPE__BODY_##name
+
+struct mf_client_frame {
+    mf_envelope_t *env;
+    struct mf_client_frame *next;
+};
+
+static double now_s(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+static int queue_frame(void *user, mf_envelope_t *env)
+{
+    struct mf_client *c = user;
+    struct mf_client_frame *f = malloc(sizeof(*f));
+    if (f == NULL) {
+        mf_frame_free(env);
+        return MF_ENOMEM;
+    }
+    f->env = env;
+    f->next = NULL;
+    if (c->tail)
+        c->tail->next = f;
+    else
+        c->head = f;
+    c->tail = f;
+    return 0;
+}
+
+int mf_client_send(struct mf_client *c, const mf_envelope_t *env)
+{
+    uint8_t *buf;
+    size_t len;
+    int rc = mf_frame_pack(env, c->limit, &buf, &len);
+    if (rc < 0)
+        return rc;
+    size_t off = 0;
+    while (off < len) {
+        ssize_t n = send(c->fd, buf + off, len - off, MSG_NOSIGNAL);
+        if (n < 0 && errno == EINTR)
+            continue;
+        if (n <= 0) {
+            free(buf);
+            return MF_EIO;
+        }
+        off += (size_t)n;
+    }
+    free(buf);
+    return 0;
+}
+
+int mf_client_recv(struct mf_client *c, double timeout, mf_envelope_t **out, char *why,
+                   size_t why_len)
+{
+    double end = now_s() + timeout;
+    while (c->head == NULL) {
+        double left = end - now_s();
+        if (left <= 0)
+            return 1;
+        struct pollfd p = {c->fd, POLLIN, 0};
+        int r = poll(&p, 1, (int)(left * 1000.0) + 1);
+        if (r < 0 && errno == EINTR)
+            continue;
+        if (r == 0)
+            continue;
+        uint8_t buf[1 << 16];
+        ssize_t n = recv(c->fd, buf, sizeof(buf), 0);
+        if (n < 0 && errno == EINTR)
+            continue;
+        if (n <= 0) {
+            snprintf(why, why_len, "the coordinator closed the connection");
+            return MF_EIO;
+        }
+        int rc = mf_frame_reader_feed(&c->reader, buf, (size_t)n, queue_frame, c, why, why_len);
+        if (rc < 0)
+            return rc;
+    }
+    struct mf_client_frame *f = c->head;
+    c->head = f->next;
+    if (c->head == NULL)
+        c->tail = NULL;
+    *out = f->env;
+    free(f);
+    return 0;
+}
+
+int mf_client_connect(struct mf_client *c, const char *host_port, const char *token, double timeout,
+                      char *why, size_t why_len)
+{
+    memset(c, 0, sizeof(*c));
+    c->fd = -1;
+    c->limit = MF_FRAME_DEFAULT_LIMIT;
+    mf_frame_reader_init(&c->reader, c->limit);
+    struct sockaddr_storage addr;
+    int rc = mf_net_resolve(host_port, &addr, why, why_len);
+    if (rc < 0)
+        return rc;
+    c->fd = socket(addr.ss_family, SOCK_STREAM | SOCK_CLOEXEC, 0);
+    socklen_t alen =
+        addr.ss_family == AF_INET ? sizeof(struct sockaddr_in) : sizeof(struct sockaddr_in6);
+    if (c->fd < 0 || connect(c->fd, (struct sockaddr *)&addr, alen) != 0) {
+        snprintf(why, why_len, "cannot connect to the coordinator at %s: %s", host_port,
+                 strerror(errno));
+        return MF_EIO;
+    }
+    int one = 1;
+    setsockopt(c->fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof(one));
+    Metrofarm__V1__Hello h = METROFARM__V1__HELLO__INIT;
+    h.role = METROFARM__V1__ROLE__ROLE_CLIENT;
+    h.major = MF_PROTO_MAJOR;
+    h.minor = MF_PROTO_MINOR;
+    h.build = (char *)MF_BUILD_ID;
+    h.name = "metrofarm";
+    mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
+    env.body_case = WIRE(HELLO);
+    env.hello = &h;
+    if (mf_client_send(c, &env) < 0) {
+        snprintf(why, why_len, "cannot send to the coordinator at %s", host_port);
+        return MF_EIO;
+    }
+    for (;;) {
+        mf_envelope_t *in = NULL;
+        rc = mf_client_recv(c, timeout, &in, why, why_len);
+        if (rc == 1) {
+            snprintf(why, why_len, "no answer from the coordinator at %s within %.0f s", host_port,
+                     timeout);
+            return MF_EIO;
+        }
+        if (rc < 0)
+            return rc;
+        if (in->body_case == WIRE(CHALLENGE)) {
+            uint8_t mac[MF_MAC_BYTES];
+            mf_auth_mac(token ? token : "", in->challenge->nonce.data, in->challenge->nonce.len,
+                        mac);
+            Metrofarm__V1__Auth a = METROFARM__V1__AUTH__INIT;
+            a.mac.data = mac;
+            a.mac.len = MF_MAC_BYTES;
+            mf_envelope_t e = METROFARM__V1__ENVELOPE__INIT;
+            e.body_case = WIRE(AUTH);
+            e.auth = &a;
+            rc = mf_client_send(c, &e);
+        } else if (in->body_case == WIRE(WELCOME)) {
+            mf_frame_free(in);
+            return 0;
+        } else if (in->body_case == WIRE(ERROR)) {
+            snprintf(why, why_len, "coordinator refused the connection: %s",
+                     in->error->message ? in->error->message : "?");
+            rc = MF_EPROTO;
+        } else {
+            snprintf(why, why_len, "unexpected %s during the handshake", mf_frame_kind(in));
+            rc = MF_EPROTO;
+        }
+        mf_frame_free(in);
+        if (rc < 0)
+            return rc;
+    }
+}
+
+void mf_client_close(struct mf_client *c)
+{
+    if (c->fd >= 0)
+        close(c->fd);
+    c->fd = -1;
+    while (c->head) {
+        struct mf_client_frame *f = c->head;
+        c->head = f->next;
+        mf_frame_free(f->env);
+        free(f);
+    }
+    c->tail = NULL;
+    mf_frame_reader_close(&c->reader);
+}
+
+int mf_client_upload(struct mf_client *c, const char *path, uint8_t sha[32], uint64_t *size)
+{
+    int rc = mf_sha256_file(path, sha, size);
+    if (rc < 0)
+        return rc;
+    FILE *f = fopen(path, "rb");
+    if (f == NULL)
+        return MF_EIO;
+    uint8_t *buf = malloc(MF_CHUNK_BYTES);
+    rc = buf ? 0 : MF_ENOMEM;
+    uint64_t off = 0;
+    while (rc == 0) {
+        size_t n = fread(buf, 1, MF_CHUNK_BYTES, f);
+        Metrofarm__V1__BlobChunk ch = METROFARM__V1__BLOB_CHUNK__INIT;
+        ch.sha256.data = sha;
+        ch.sha256.len = 32;
+        ch.size = *size;
+        ch.offset = off;
+        ch.data.data = buf;
+        ch.data.len = n;
+        mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
+        env.body_case = WIRE(BLOB);
+        env.blob = &ch;
+        rc = mf_client_send(c, &env);
+        off += n;
+        if (n == 0 || off >= *size)
+            break;
+    }
+    free(buf);
+    fclose(f);
+    return rc;
+}
+
+int mf_client_receive_file(struct mf_client *c, uint64_t request, const char *path, double timeout,
+                           char *why, size_t why_len)
+{
+    char tmp[4200];
+    snprintf(tmp, sizeof(tmp), "%s.part", path);
+    FILE *f = NULL;
+    struct mf_sha256_ctx *ctx = NULL;
+    uint8_t want[32];
+    uint64_t size = 0, got = 0;
+    int rc = 0, begun = 0;
+    while (rc == 0 && (!begun || got < size)) {
+        mf_envelope_t *in = NULL;
+        rc = mf_client_recv(c, timeout, &in, why, why_len);
+        if (rc == 1) {
+            snprintf(why, why_len, "the transfer stalled for %.0f s", timeout);
+            rc = MF_EIO;
+        }
+        if (rc < 0)
+            break;
+        if (in->body_case == WIRE(ERROR) && in->error->request == request) {
+            snprintf(why, why_len, "%s", in->error->message ? in->error->message : "?");
+            rc = MF_EINVAL;
+        } else if (in->body_case == WIRE(FETCH_BEGIN) && in->fetch_begin->request == request) {
+            begun = 1;
+            size = in->fetch_begin->size;
+            if (in->fetch_begin->sha256.len == 32)
+                memcpy(want, in->fetch_begin->sha256.data, 32);
+            f = fopen(tmp, "wb");
+            ctx = mf_sha256_begin();
+            if (f == NULL || ctx == NULL) {
+                snprintf(why, why_len, "cannot write %s: %s", tmp, strerror(errno));
+                rc = MF_EIO;
+            }
+        } else if (in->body_case == WIRE(BLOB) && begun && in->blob->request == request) {
+            const ProtobufCBinaryData *d = &in->blob->data;
+            if (in->blob->offset != got || got + d->len > size ||
+                fwrite(d->data, 1, d->len, f) != d->len) {
+                snprintf(why, why_len, "the transfer broke at byte %llu", (unsigned long long)got);
+                rc = MF_EIO;
+            } else {
+                mf_sha256_update(ctx, d->data, d->len);
+                got += d->len;
+            }
+        }
+        mf_frame_free(in);
+    }
+    uint8_t sha[32];
+    if (ctx)
+        mf_sha256_end(ctx, sha);
+    if (f && fclose(f) != 0 && rc == 0)
+        rc = MF_EIO;
+    if (rc == 0 && memcmp(sha, want, 32) != 0) {
+        snprintf(why, why_len, "the received file does not match its SHA-256");
+        rc = MF_EIO;
+    }
+    if (rc == 0 && rename(tmp, path) != 0) {
+        snprintf(why, why_len, "cannot rename %s to %s", tmp, path);
+        rc = MF_EIO;
+    }
+    if (rc < 0)
+        remove(tmp);
+    return rc;
+}

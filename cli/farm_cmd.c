@@ -1,0 +1,757 @@
+#define _XOPEN_SOURCE 700
+#include "farm_cmd.h"
+
+#include <errno.h>
+#include <ftw.h>
+#include <jansson.h>
+#include <math.h>
+#include <pthread.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <unistd.h>
+
+#include "base/error.h"
+#include "base/log.h"
+#include "base/path.h"
+#include "client.h"
+#include "coord.h"
+#include "net/auth.h"
+#include "render/scene_file.h"
+#include "render_cmd.h"
+#include "worker.h"
+
+#define WIRE(name) METROFARM__V1__ENVELOPE__BODY_##name
+
+struct farm_args {
+    const char *coordinator;
+    const char *token_file;
+    char token[MF_TOKEN_MAX];
+    int json;
+    double timeout;
+};
+
+static void farm_usage(FILE *f)
+{
+    fprintf(f, "usage: metrofarm COMMAND [options]   (--coordinator HOST:PORT or "
+               "$METROFARM_COORDINATOR)\n"
+               "  submit SCENE [--algo pssmlt|mmlt] [--time S] [--target-rel-error E]\n"
+               "         [--mutations-per-pixel N] [--resolution WxH] [--seed N] [--groups G]\n"
+               "         [--chains M] [--max-depth N] [--name NAME] [--wait] [-o out.exr]\n"
+               "  status [JOB] [--json]\n"
+               "  watch JOB [--json]\n"
+               "  cancel JOB\n"
+               "  fetch JOB -o out.exr      (also writes out.png and out.json)\n"
+               "  workers [--json]\n"
+               "common: --coordinator HOST:PORT, --token-file F (or $METROFARM_TOKEN_FILE)\n"
+               "exit: 0 ok, 1 failure, 2 usage, 3 scene rejected, 4 no light, 5 no coordinator,\n"
+               "      6 job failed or cancelled, 7 no such job\n");
+}
+
+static int connect_farm(struct farm_args *fa, struct mf_client *c)
+{
+    char why[600];
+    if (fa->token_file && mf_auth_read_token(fa->token_file, fa->token, why, sizeof(why)) < 0) {
+        fprintf(stderr, "metrofarm: %s\n", why);
+        return -1;
+    }
+    if (mf_client_connect(c, fa->coordinator, fa->token_file ? fa->token : NULL, fa->timeout, why,
+                          sizeof(why)) < 0) {
+        fprintf(stderr, "metrofarm: %s\n", why);
+        mf_client_close(c);
+        return -1;
+    }
+    return 0;
+}
+
+/* Waits for the reply to request; Error replies are printed. Returns the
+ * frame (caller frees) or NULL. */
+static mf_envelope_t *await_reply(struct mf_client *c, uint64_t request, double timeout,
+                                  int *not_found)
+{
+    char why[600];
+    for (;;) {
+        mf_envelope_t *in = NULL;
+        int rc = mf_client_recv(c, timeout, &in, why, sizeof(why));
+        if (rc != 0) {
+            fprintf(stderr, "metrofarm: %s\n", rc == 1 ? "no reply from the coordinator" : why);
+            return NULL;
+        }
+        if (in->body_case == WIRE(ERROR)) {
+            fprintf(stderr, "metrofarm: %s\n", in->error->message ? in->error->message : "?");
+            if (not_found)
+                *not_found = in->error->message && strncmp(in->error->message, "no job", 6) == 0;
+            mf_frame_free(in);
+            return NULL;
+        }
+        uint64_t r = 0;
+        switch (in->body_case) {
+        case WIRE(SUBMITTED):
+            r = in->submitted->request;
+            break;
+        case WIRE(JOB_STATUS):
+            r = in->job_status->request;
+            break;
+        case WIRE(CANCELLED):
+            r = in->cancelled->request;
+            break;
+        case WIRE(WORKER_LIST):
+            r = in->worker_list->request;
+            break;
+        default:
+            break;
+        }
+        if (r == request)
+            return in;
+        mf_frame_free(in);
+    }
+}
+
+/* ---- submit ------------------------------------------------------------ */
+
+/* The path of file relative to dir, if it lies inside dir. */
+static int relative_to(const char *dir, const char *file, char *out, size_t n)
+{
+    size_t dl = strlen(dir);
+    if (strcmp(dir, ".") == 0 && file[0] != '/' && strncmp(file, "../", 3) != 0) {
+        snprintf(out, n, "%s", strncmp(file, "./", 2) == 0 ? file + 2 : file);
+        return 0;
+    }
+    if (strncmp(file, dir, dl) != 0 || file[dl] != '/' || strstr(file + dl, "/../"))
+        return -1;
+    snprintf(out, n, "%s", file + dl + 1);
+    return 0;
+}
+
+static int submit_scene(struct mf_client *c, const char *scene_path, Metrofarm__V1__JobOptions *o,
+                        const char *name, char *job, size_t job_n)
+{
+    char err[1024];
+    struct mf_scene *scene;
+    if (mf_scene_file_load(&scene, scene_path, err, sizeof(err)) < 0) {
+        fprintf(stderr, "metrofarm submit: %s\n", err);
+        return MF_EXIT_SCENE;
+    }
+    char dir[4096];
+    mf_path_dirname(scene_path, dir, sizeof(dir));
+    size_t nf = scene->file_count + 1;
+    Metrofarm__V1__FileRef *refs = calloc(nf, sizeof(*refs));
+    Metrofarm__V1__FileRef **refp = calloc(nf, sizeof(*refp));
+    char(*rel)[1024] = calloc(nf, sizeof(*rel));
+    uint8_t(*sha)[32] = calloc(nf, sizeof(*sha));
+    int code = refs && refp && rel && sha ? MF_EXIT_OK : MF_EXIT_FAILURE;
+    for (size_t i = 0; code == MF_EXIT_OK && i < nf; i++) {
+        const char *path = i == 0 ? scene_path : scene->files[i - 1];
+        if (relative_to(dir, path, rel[i], sizeof(rel[i])) < 0) {
+            fprintf(stderr,
+                    "metrofarm submit: %s is outside the scene's folder %s; only files "
+                    "under it are uploaded\n",
+                    path, dir);
+            code = MF_EXIT_SCENE;
+            break;
+        }
+        metrofarm__v1__file_ref__init(&refs[i]);
+        if (mf_client_upload(c, path, sha[i], &refs[i].size) < 0) {
+            fprintf(stderr, "metrofarm submit: cannot upload %s\n", path);
+            code = MF_EXIT_FAILURE;
+            break;
+        }
+        refs[i].path = rel[i];
+        refs[i].sha256.data = sha[i];
+        refs[i].sha256.len = 32;
+        refp[i] = &refs[i];
+    }
+    mf_scene_destroy(scene);
+    if (code == MF_EXIT_OK) {
+        Metrofarm__V1__Submit s = METROFARM__V1__SUBMIT__INIT;
+        s.request = ++c->next_request;
+        s.name = (char *)(name ? name : rel[0]);
+        s.scene = rel[0];
+        s.n_files = nf;
+        s.files = refp;
+        s.options = o;
+        mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
+        env.body_case = WIRE(SUBMIT);
+        env.submit = &s;
+        mf_envelope_t *in = NULL;
+        if (mf_client_send(c, &env) < 0 || (in = await_reply(c, s.request, 120.0, NULL)) == NULL)
+            code = MF_EXIT_SCENE;
+        else
+            snprintf(job, job_n, "%s", in->submitted->job);
+        mf_frame_free(in);
+    }
+    free(refs);
+    free(refp);
+    free(rel);
+    free(sha);
+    return code;
+}
+
+/* ---- status and watch ---------------------------------------------------- */
+
+static json_t *status_json(const Metrofarm__V1__JobStatus *s)
+{
+    json_t *groups = json_array(), *workers = json_array();
+    for (size_t i = 0; i < s->n_groups; i++)
+        json_array_append_new(groups,
+                              json_pack("{s:i, s:I, s:f, s:f}", "group", (int)s->groups[i]->group,
+                                        "mutations", (json_int_t)s->groups[i]->mutations, "mean",
+                                        s->groups[i]->mean, "rel_rms", s->groups[i]->rel_rms));
+    for (size_t i = 0; i < s->n_workers; i++)
+        json_array_append_new(workers,
+                              json_pack("{s:s, s:f, s:i}", "name", s->workers[i]->name,
+                                        "mutations_per_second", s->workers[i]->mutations_per_second,
+                                        "leases", (int)s->workers[i]->leases));
+    return json_pack("{s:s, s:s, s:s, s:s, s:f, s:f, s:I, s:f, s:f, s:f, s:f, s:f, s:f, s:s, "
+                     "s:I, s:I, s:o, s:o}",
+                     "job", s->job, "name", s->name, "state", s->state, "message", s->message,
+                     "seconds", s->seconds, "progress", s->progress, "mutations",
+                     (json_int_t)s->mutations, "mutations_per_second", s->mutations_per_second,
+                     "est_relmse", s->est_relmse, "rel_error", s->rel_error, "b", s->b, "b_se",
+                     s->b_se, "max_rhat", s->max_rhat, "stop", s->stop, "leases_reissued",
+                     (json_int_t)s->leases_reissued, "stale_deltas", (json_int_t)s->stale_deltas,
+                     "groups", groups, "workers", workers);
+}
+
+static void print_json_line(json_t *o)
+{
+    char *t = json_dumps(o, JSON_COMPACT | JSON_REAL_PRECISION(8));
+    if (t)
+        printf("%s\n", t);
+    free(t);
+    json_decref(o);
+    fflush(stdout);
+}
+
+static int terminal_state(const char *state)
+{
+    return strcmp(state, "done") == 0 || strcmp(state, "failed") == 0 ||
+           strcmp(state, "cancelled") == 0;
+}
+
+/* Draws one status block; returns the number of lines written. */
+static int draw_status(const Metrofarm__V1__JobStatus *s, int with_groups)
+{
+    int lines = 0;
+    char bar[41];
+    int filled = (int)(40.0 * fmin(fmax(s->progress, 0.0), 1.0));
+    for (int i = 0; i < 40; i++)
+        bar[i] = i < filled ? '#' : '.';
+    bar[40] = '\0';
+    double remaining = s->progress > 0.01 ? s->seconds * (1.0 / s->progress - 1.0) : -1.0;
+    printf("job %s (%s): %s  [%s] %3.0f%%  elapsed %.1f s", s->job, s->name, s->state, bar,
+           100.0 * s->progress, s->seconds);
+    if (remaining >= 0 && !terminal_state(s->state))
+        printf(", about %.0f s left", remaining);
+    printf("\n");
+    lines++;
+    char rhat[32] = "n/a (fewer than 4 batches)";
+    if (s->max_rhat > 0)
+        snprintf(rhat, sizeof(rhat), "%.4f", s->max_rhat);
+    printf("  %.4g mutations (%.3g/s)  est. rel. error %.4g (relMSE %.3g)  b* %.6g +- %.2g  "
+           "max R-hat %s\n",
+           (double)s->mutations, s->mutations_per_second, s->rel_error, s->est_relmse, s->b,
+           s->b_se, rhat);
+    lines++;
+    printf("  leases re-issued %llu, stale deltas rejected %llu; %s\n",
+           (unsigned long long)s->leases_reissued, (unsigned long long)s->stale_deltas, s->message);
+    lines++;
+    for (size_t i = 0; i < s->n_workers; i++, lines++)
+        printf("  worker %-24s %10.3g mutations/s  %u leases\n", s->workers[i]->name,
+               s->workers[i]->mutations_per_second, s->workers[i]->leases);
+    if (with_groups && s->n_groups > 0) {
+        printf("  group  mutations        mean   rel. RMS vs merged\n");
+        lines++;
+        for (size_t i = 0; i < s->n_groups; i++, lines++)
+            printf("  %5u  %9.3g  %10.5g   %.4f\n", s->groups[i]->group,
+                   (double)s->groups[i]->mutations, s->groups[i]->mean, s->groups[i]->rel_rms);
+    }
+    fflush(stdout);
+    return lines;
+}
+
+/* Follows a job until it ends; *final_state gets its last state. */
+static int watch_job(struct mf_client *c, const char *job, int json, int live, char *final_state,
+                     size_t n, int *not_found)
+{
+    Metrofarm__V1__Watch w = METROFARM__V1__WATCH__INIT;
+    w.request = ++c->next_request;
+    w.job = (char *)job;
+    mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
+    env.body_case = WIRE(WATCH);
+    env.watch = &w;
+    if (mf_client_send(c, &env) < 0)
+        return -1;
+    mf_envelope_t *first = await_reply(c, w.request, 30.0, not_found);
+    if (first == NULL)
+        return -1;
+    int drawn = 0;
+    mf_envelope_t *in = first;
+    char why[600];
+    for (;;) {
+        if (in->body_case == WIRE(JOB_STATUS) && in->job_status->n_jobs == 1) {
+            const Metrofarm__V1__JobStatus *s = in->job_status->jobs[0];
+            if (json) {
+                print_json_line(status_json(s));
+            } else if (live) {
+                if (drawn)
+                    printf("\033[%dA\033[J", drawn);
+                drawn = draw_status(s, 1);
+            }
+            if (terminal_state(s->state)) {
+                snprintf(final_state, n, "%s", s->state);
+                if (!json && !live)
+                    draw_status(s, 0);
+                mf_frame_free(in);
+                return 0;
+            }
+        }
+        mf_frame_free(in);
+        in = NULL;
+        int rc = mf_client_recv(c, 600.0, &in, why, sizeof(why));
+        if (rc != 0) {
+            fprintf(stderr, "metrofarm watch: %s\n", rc == 1 ? "no news for 10 minutes" : why);
+            return -1;
+        }
+    }
+}
+
+static void sibling(const char *path, const char *ext, char *out, size_t n)
+{
+    snprintf(out, n, "%s", path);
+    char *dot = strrchr(out, '.'), *slash = strrchr(out, '/');
+    if (dot && (!slash || dot > slash))
+        *dot = '\0';
+    strncat(out, ext, n - strlen(out) - 1);
+}
+
+static int fetch_one(struct mf_client *c, const char *job, const char *what, const char *path)
+{
+    Metrofarm__V1__Fetch f = METROFARM__V1__FETCH__INIT;
+    f.request = ++c->next_request;
+    f.job = (char *)job;
+    f.what = (char *)what;
+    mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
+    env.body_case = WIRE(FETCH);
+    env.fetch = &f;
+    char why[600];
+    if (mf_client_send(c, &env) < 0 ||
+        mf_client_receive_file(c, f.request, path, 60.0, why, sizeof(why)) < 0) {
+        fprintf(stderr, "metrofarm fetch: %s: %s\n", path, why);
+        return -1;
+    }
+    return 0;
+}
+
+static int fetch_all(struct mf_client *c, const char *job, const char *out, const char *png)
+{
+    char p[4200], j[4200];
+    if (png)
+        snprintf(p, sizeof(p), "%s", png);
+    else
+        sibling(out, ".png", p, sizeof(p));
+    sibling(out, ".json", j, sizeof(j));
+    if (fetch_one(c, job, "exr", out) < 0 || fetch_one(c, job, "png", p) < 0 ||
+        fetch_one(c, job, "report", j) < 0)
+        return -1;
+    printf("wrote %s, %s and %s\n", out, p, j);
+    return 0;
+}
+
+/* ---- the commands --------------------------------------------------------- */
+
+static int parse_resolution(const char *v, uint32_t *w, uint32_t *h)
+{
+    unsigned a, b;
+    char extra;
+    if (sscanf(v, "%ux%u%c", &a, &b, &extra) != 2 || a == 0 || b == 0 || a > 16384 || b > 16384)
+        return -1;
+    *w = a;
+    *h = b;
+    return 0;
+}
+
+static int cmd_submit(struct farm_args *fa, int argc, char **argv)
+{
+    const char *scene = NULL, *out = NULL, *name = NULL;
+    int wait = 0;
+    Metrofarm__V1__JobOptions o = METROFARM__V1__JOB_OPTIONS__INIT;
+    o.algo = "pssmlt";
+    o.p_large = -1;
+    o.max_depth = -1;
+    for (int i = 0; i < argc; i++) {
+        const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
+        if (strcmp(a, "--wait") == 0) {
+            wait = 1;
+            continue;
+        }
+        if (a[0] != '-') {
+            if (scene) {
+                fprintf(stderr, "metrofarm submit: one scene at a time ('%s')\n", a);
+                return MF_EXIT_USAGE;
+            }
+            scene = a;
+            continue;
+        }
+        if (v == NULL) {
+            fprintf(stderr, "metrofarm submit: %s needs a value (or is unknown)\n", a);
+            return MF_EXIT_USAGE;
+        }
+        i++;
+        char *end = NULL;
+        if (strcmp(a, "--algo") == 0) {
+            if (strcmp(v, "pssmlt") != 0 && strcmp(v, "mmlt") != 0) {
+                fprintf(stderr, "metrofarm submit: --algo %s: the farm renders pssmlt or mmlt\n",
+                        v);
+                return MF_EXIT_USAGE;
+            }
+            o.algo = (char *)v;
+        } else if (strcmp(a, "--time") == 0) {
+            o.time_budget = strtod(v, &end);
+        } else if (strcmp(a, "--target-rel-error") == 0) {
+            o.target_rel_error = strtod(v, &end);
+        } else if (strcmp(a, "--mutations-per-pixel") == 0) {
+            o.mutations_per_pixel = strtod(v, &end);
+        } else if (strcmp(a, "--seed") == 0) {
+            o.seed = strtoull(v, &end, 10);
+        } else if (strcmp(a, "--groups") == 0) {
+            o.groups = (uint32_t)strtoul(v, &end, 10);
+        } else if (strcmp(a, "--chains") == 0) {
+            o.chains = (uint32_t)strtoul(v, &end, 10);
+        } else if (strcmp(a, "--max-depth") == 0) {
+            o.max_depth = (int32_t)strtol(v, &end, 10);
+        } else if (strcmp(a, "--pool-size") == 0) {
+            o.pool_size = strtoull(v, &end, 10);
+        } else if (strcmp(a, "--resolution") == 0) {
+            if (parse_resolution(v, &o.width, &o.height) < 0) {
+                fprintf(stderr, "metrofarm submit: --resolution %s: expected WxH\n", v);
+                return MF_EXIT_USAGE;
+            }
+        } else if (strcmp(a, "--name") == 0) {
+            name = v;
+        } else if (strcmp(a, "-o") == 0 || strcmp(a, "--output") == 0) {
+            out = v;
+        } else {
+            fprintf(stderr, "metrofarm submit: unknown option %s\n", a);
+            return MF_EXIT_USAGE;
+        }
+        if (end && *end != '\0') {
+            fprintf(stderr, "metrofarm submit: %s %s: not a number\n", a, v);
+            return MF_EXIT_USAGE;
+        }
+    }
+    if (scene == NULL ||
+        !(o.time_budget > 0 || o.target_rel_error > 0 || o.mutations_per_pixel > 0)) {
+        fprintf(stderr, "metrofarm submit: needs SCENE and one of --time, --target-rel-error, "
+                        "--mutations-per-pixel\n");
+        return MF_EXIT_USAGE;
+    }
+    if (out && !wait) {
+        fprintf(stderr, "metrofarm submit: -o needs --wait (or use 'metrofarm fetch')\n");
+        return MF_EXIT_USAGE;
+    }
+    struct mf_client c;
+    if (connect_farm(fa, &c) < 0)
+        return MF_EXIT_UNREACHABLE;
+    char job[64];
+    int code = submit_scene(&c, scene, &o, name, job, sizeof(job));
+    if (code == MF_EXIT_OK) {
+        printf("%s\n", job);
+        fflush(stdout);
+    }
+    if (code == MF_EXIT_OK && wait) {
+        char state[32] = "";
+        if (watch_job(&c, job, fa->json, !fa->json && isatty(STDOUT_FILENO), state, sizeof(state),
+                      NULL) < 0)
+            code = MF_EXIT_FAILURE;
+        else if (strcmp(state, "done") != 0)
+            code = MF_EXIT_JOB_FAILED;
+        else if (out && fetch_all(&c, job, out, NULL) < 0)
+            code = MF_EXIT_FAILURE;
+    }
+    mf_client_close(&c);
+    return code;
+}
+
+static int cmd_status(struct farm_args *fa, const char *job)
+{
+    struct mf_client c;
+    if (connect_farm(fa, &c) < 0)
+        return MF_EXIT_UNREACHABLE;
+    Metrofarm__V1__JobQuery q = METROFARM__V1__JOB_QUERY__INIT;
+    q.request = ++c.next_request;
+    q.job = (char *)(job ? job : "");
+    mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
+    env.body_case = WIRE(JOB_QUERY);
+    env.job_query = &q;
+    int not_found = 0;
+    mf_envelope_t *in =
+        mf_client_send(&c, &env) == 0 ? await_reply(&c, q.request, 30.0, &not_found) : NULL;
+    int code = in ? MF_EXIT_OK : (not_found ? MF_EXIT_NOT_FOUND : MF_EXIT_FAILURE);
+    if (in) {
+        const Metrofarm__V1__JobStatusList *l = in->job_status;
+        if (!fa->json && job == NULL)
+            printf("%-18s %-10s %6s %9s %11s %10s %8s  %s\n", "JOB", "STATE", "DONE", "SECONDS",
+                   "MUTATIONS/S", "REL.ERROR", "R-HAT", "NAME");
+        for (size_t i = 0; i < l->n_jobs; i++) {
+            const Metrofarm__V1__JobStatus *s = l->jobs[i];
+            if (fa->json)
+                print_json_line(status_json(s));
+            else if (job)
+                draw_status(s, 1);
+            else
+                printf("%-18s %-10s %5.0f%% %9.1f %11.3g %10.4g %8.4f  %s\n", s->job, s->state,
+                       100.0 * s->progress, s->seconds, s->mutations_per_second, s->rel_error,
+                       s->max_rhat, s->name);
+        }
+    }
+    mf_frame_free(in);
+    mf_client_close(&c);
+    return code;
+}
+
+static int cmd_simple(struct farm_args *fa, const char *what, const char *job, const char *out)
+{
+    struct mf_client c;
+    if (connect_farm(fa, &c) < 0)
+        return MF_EXIT_UNREACHABLE;
+    int code = MF_EXIT_OK, not_found = 0;
+    if (strcmp(what, "watch") == 0) {
+        char state[32] = "";
+        if (watch_job(&c, job, fa->json, !fa->json && isatty(STDOUT_FILENO), state, sizeof(state),
+                      &not_found) < 0)
+            code = not_found ? MF_EXIT_NOT_FOUND : MF_EXIT_FAILURE;
+        else if (strcmp(state, "done") != 0)
+            code = MF_EXIT_JOB_FAILED;
+    } else if (strcmp(what, "cancel") == 0) {
+        Metrofarm__V1__Cancel m = METROFARM__V1__CANCEL__INIT;
+        m.request = ++c.next_request;
+        m.job = (char *)job;
+        mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
+        env.body_case = WIRE(CANCEL);
+        env.cancel = &m;
+        mf_envelope_t *in =
+            mf_client_send(&c, &env) == 0 ? await_reply(&c, m.request, 30.0, &not_found) : NULL;
+        if (in)
+            printf("cancelled %s\n", job);
+        else
+            code = not_found ? MF_EXIT_NOT_FOUND : MF_EXIT_FAILURE;
+        mf_frame_free(in);
+    } else if (strcmp(what, "fetch") == 0) {
+        if (fetch_all(&c, job, out, NULL) < 0)
+            code = MF_EXIT_FAILURE;
+    } else {
+        Metrofarm__V1__WorkersQuery m = METROFARM__V1__WORKERS_QUERY__INIT;
+        m.request = ++c.next_request;
+        mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
+        env.body_case = WIRE(WORKERS_QUERY);
+        env.workers_query = &m;
+        mf_envelope_t *in =
+            mf_client_send(&c, &env) == 0 ? await_reply(&c, m.request, 30.0, NULL) : NULL;
+        if (in == NULL)
+            code = MF_EXIT_FAILURE;
+        else if (!fa->json)
+            printf("%-28s %-22s %5s %6s %13s %9s\n", "WORKER", "ADDRESS", "CORES", "LEASES",
+                   "MUTATIONS/S", "SECONDS");
+        for (size_t i = 0; in && i < in->worker_list->n_workers; i++) {
+            const Metrofarm__V1__WorkerInfo *wi = in->worker_list->workers[i];
+            if (fa->json)
+                print_json_line(json_pack("{s:s, s:s, s:i, s:i, s:f, s:f, s:s}", "name", wi->name,
+                                          "address", wi->address, "cores", (int)wi->cores, "leases",
+                                          (int)wi->leases, "mutations_per_second",
+                                          wi->mutations_per_second, "connected_seconds",
+                                          wi->connected_seconds, "build", wi->build));
+            else
+                printf("%-28s %-22s %5u %6u %13.3g %9.0f\n", wi->name, wi->address, wi->cores,
+                       wi->leases, wi->mutations_per_second, wi->connected_seconds);
+        }
+        mf_frame_free(in);
+    }
+    mf_client_close(&c);
+    return code;
+}
+
+int mf_farm_cmd_main(int argc, char **argv)
+{
+    struct farm_args fa = {0};
+    fa.timeout = 30.0;
+    fa.coordinator = getenv("METROFARM_COORDINATOR");
+    fa.token_file = getenv("METROFARM_TOKEN_FILE");
+    if (fa.coordinator == NULL || fa.coordinator[0] == '\0')
+        fa.coordinator = "127.0.0.1:7878";
+    if (fa.token_file && fa.token_file[0] == '\0')
+        fa.token_file = NULL;
+    const char *cmd = argv[0];
+    /* Common flags anywhere; the rest goes to the command. */
+    char **rest = calloc((size_t)argc + 1, sizeof(char *));
+    int nrest = 0;
+    if (rest == NULL)
+        return MF_EXIT_FAILURE;
+    for (int i = 1; i < argc; i++) {
+        if (strcmp(argv[i], "--coordinator") == 0 && i + 1 < argc)
+            fa.coordinator = argv[++i];
+        else if (strcmp(argv[i], "--token-file") == 0 && i + 1 < argc)
+            fa.token_file = argv[++i];
+        else if (strcmp(argv[i], "--json") == 0)
+            fa.json = 1;
+        else if (strcmp(argv[i], "--help") == 0 || strcmp(argv[i], "-h") == 0) {
+            farm_usage(stdout);
+            free(rest);
+            return MF_EXIT_OK;
+        } else
+            rest[nrest++] = argv[i];
+    }
+    int code;
+    const char *job = nrest > 0 && rest[0][0] != '-' ? rest[0] : NULL;
+    if (strcmp(cmd, "submit") == 0) {
+        code = cmd_submit(&fa, nrest, rest);
+    } else if (strcmp(cmd, "status") == 0) {
+        code = nrest > (job ? 1 : 0) ? MF_EXIT_USAGE : cmd_status(&fa, job);
+    } else if (strcmp(cmd, "workers") == 0) {
+        code = nrest ? MF_EXIT_USAGE : cmd_simple(&fa, "workers", NULL, NULL);
+    } else if (strcmp(cmd, "watch") == 0 || strcmp(cmd, "cancel") == 0) {
+        code = job && nrest == 1 ? cmd_simple(&fa, cmd, job, NULL) : MF_EXIT_USAGE;
+    } else if (strcmp(cmd, "fetch") == 0) {
+        const char *out = NULL;
+        for (int i = 1; i + 1 < nrest; i++)
+            if (strcmp(rest[i], "-o") == 0 || strcmp(rest[i], "--output") == 0)
+                out = rest[i + 1];
+        code = job && out && nrest == 3 ? cmd_simple(&fa, "fetch", job, out) : MF_EXIT_USAGE;
+    } else {
+        fprintf(stderr, "metrofarm: unknown command '%s'\n", cmd);
+        code = MF_EXIT_USAGE;
+    }
+    if (code == MF_EXIT_USAGE)
+        farm_usage(stderr);
+    free(rest);
+    return code;
+}
+
+/* ---- the embedded farm ------------------------------------------------------ */
+
+static void *coord_thread(void *arg)
+{
+    mf_coord_run(arg);
+    return NULL;
+}
+
+static void *worker_thread(void *arg)
+{
+    mf_worker_run(arg);
+    return NULL;
+}
+
+static int remove_entry(const char *path, const struct stat *st, int flag, struct FTW *ftw)
+{
+    (void)st;
+    (void)flag;
+    (void)ftw;
+    return remove(path);
+}
+
+int mf_farm_embedded(const char *scene, const struct mf_engine_options *e, int width, int height,
+                     const char *out, const char *png, int quiet)
+{
+    char dir[4096];
+    const char *tmp = getenv("TMPDIR");
+    snprintf(dir, sizeof(dir), "%s/metrofarm-XXXXXX", tmp && tmp[0] ? tmp : "/tmp");
+    if (mkdtemp(dir) == NULL) {
+        fprintf(stderr, "metrofarm render: cannot create a folder in %s: %s\n", tmp ? tmp : "/tmp",
+                strerror(errno));
+        return MF_EXIT_FAILURE;
+    }
+    if (quiet)
+        mf_log_set_level(MF_LOG_WARN);
+    else
+        mf_log_set_level(MF_LOG_WARN); /* the farm's own log stays out of the way */
+    char data[4200], cache[4200], why[600];
+    snprintf(data, sizeof(data), "%s/coordinator", dir);
+    snprintf(cache, sizeof(cache), "%s/worker-cache", dir);
+    struct mf_coord_options co;
+    mf_coord_options_init(&co);
+    co.listen = "127.0.0.1:0";
+    co.data_dir = data;
+    co.pool_threads = e->threads;
+    struct mf_coord *coord = NULL;
+    struct mf_worker *worker = NULL;
+    pthread_t ct, wt;
+    int code = MF_EXIT_FAILURE, have_ct = 0, have_wt = 0;
+    if (mf_coord_create(&coord, &co, why, sizeof(why)) < 0) {
+        fprintf(stderr, "metrofarm render: cannot start the coordinator: %s\n", why);
+        goto done;
+    }
+    have_ct = pthread_create(&ct, NULL, coord_thread, coord) == 0;
+    char addr[64];
+    snprintf(addr, sizeof(addr), "127.0.0.1:%d", mf_coord_port(coord));
+    struct mf_worker_options wo;
+    mf_worker_options_init(&wo);
+    wo.coordinator = addr;
+    wo.threads = e->threads;
+    wo.cache_dir = cache;
+    wo.name = "local";
+    if (mf_worker_create(&worker, &wo, why, sizeof(why)) < 0) {
+        fprintf(stderr, "metrofarm render: cannot start a worker: %s\n", why);
+        goto done;
+    }
+    have_wt = pthread_create(&wt, NULL, worker_thread, worker) == 0;
+    struct farm_args fa = {0};
+    fa.coordinator = addr;
+    fa.timeout = 30.0;
+    struct mf_client c;
+    if (connect_farm(&fa, &c) < 0)
+        goto done;
+    Metrofarm__V1__JobOptions o = METROFARM__V1__JOB_OPTIONS__INIT;
+    o.algo = e->kind == MF_MLT_MMLT ? "mmlt" : "pssmlt";
+    o.time_budget = e->time_budget;
+    o.target_rel_error = e->target_rel_error;
+    o.mutations_per_pixel = e->mutations_per_pixel;
+    o.chains = (uint32_t)e->chains;
+    o.groups = (uint32_t)e->groups;
+    o.seed = e->seed;
+    o.max_depth = e->max_depth;
+    o.width = (uint32_t)width;
+    o.height = (uint32_t)height;
+    o.pool_size = e->pool.size;
+    o.p_large = (double)e->pss.p_large;
+    o.kernel = e->pss.kernel == MF_PSS_GAUSSIAN ? "gaussian" : "kelemen";
+    o.chains_see_emitters = !e->separate_emitters;
+    o.separate_direct = e->separate_direct;
+    o.mis = e->mis == MF_MIS_BALANCE ? "balance" : "power";
+    o.rhat_max = e->rhat_max;
+    char job[64], state[32] = "";
+    code = submit_scene(&c, scene, &o, NULL, job, sizeof(job));
+    if (code == MF_EXIT_OK &&
+        watch_job(&c, job, 0, !quiet && isatty(STDOUT_FILENO), state, sizeof(state), NULL) < 0)
+        code = MF_EXIT_FAILURE;
+    if (code == MF_EXIT_OK && fetch_all(&c, job, out ? out : "render.exr", png) < 0)
+        code = MF_EXIT_FAILURE;
+    if (code == MF_EXIT_OK && strcmp(state, "done") != 0)
+        code = MF_EXIT_JOB_FAILED;
+    if (code == MF_EXIT_OK) {
+        /* The report tells whether light reached the camera. */
+        char rep[4200];
+        sibling(out ? out : "render.exr", ".json", rep, sizeof(rep));
+        json_t *r = json_load_file(rep, 0, NULL);
+        const char *stop = r ? json_string_value(json_object_get(r, "stop")) : NULL;
+        if (stop && strcmp(stop, "no light reaches the camera") == 0) {
+            printf("no light reaches the camera: the seed pool's weights are all zero; the "
+                   "image holds only what the separate pass found\n");
+            code = MF_EXIT_NO_LIGHT;
+        }
+        json_decref(r);
+    }
+    mf_client_close(&c);
+done:
+    if (worker)
+        mf_worker_stop(worker);
+    if (have_wt)
+        pthread_join(wt, NULL);
+    if (coord)
+        mf_coord_stop(coord);
+    if (have_ct)
+        pthread_join(ct, NULL);
+    mf_worker_destroy(worker);
+    mf_coord_destroy(coord);
+    nftw(dir, remove_entry, 16, FTW_DEPTH | FTW_PHYS);
+    return code;
+}

@@ -1,0 +1,27 @@
+/* The JSON report written next to an MCMC render's EXR. Uses jansson. */
+#ifndef MF_ENGINE_REPORT_H
+#define MF_ENGINE_REPORT_H
+
+#include "engine/engine.h"
+
+/* What a farm job adds: who rendered and how the leases went. */
+struct mf_report_worker {
+    const char *name;
+    uint64_t mutations;
+    double mutations_per_second; /* over the job's chain phase */
+};
+
+struct mf_report_farm {
+    const char *job;
+    int worker_count;
+    const struct mf_report_worker *workers;
+    uint64_t leases_issued, leases_reissued;
+    uint64_t deltas_applied, stale_deltas, duplicate_deltas, unknown_deltas, malformed_deltas;
+};
+
+/* Writes the report atomically (temporary file + rename); farm may be
+ * NULL for a render in one process. */
+int mf_report_write(const char *path, const char *scene, const struct mf_engine_options *opt,
+                    const struct mf_engine_result *res, const struct mf_report_farm *farm);
+
+#endif

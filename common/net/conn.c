@@ -1,0 +1,285 @@
+#include "net/conn.h"
+
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "base/error.h"
+
+struct write_req {
+    uv_write_t req;
+    struct mf_conn *conn;
+    uint8_t *buf;
+    size_t len;
+    int close_after;
+};
+
+struct mf_conn *mf_conn_new(uv_loop_t *loop, const struct mf_conn_ops *ops, void *user,
+                            size_t limit)
+{
+    struct mf_conn *c = calloc(1, sizeof(*c));
+    if (c == NULL)
+        return NULL;
+    c->loop = loop;
+    c->ops = ops;
+    c->user = user;
+    c->limit = limit ? limit : MF_FRAME_DEFAULT_LIMIT;
+    mf_frame_reader_init(&c->reader, c->limit);
+    uv_tcp_init(loop, &c->tcp);
+    c->tcp.data = c;
+    snprintf(c->peer, sizeof(c->peer), "?");
+    return c;
+}
+
+static void on_closed(uv_handle_t *h)
+{
+    struct mf_conn *c = h->data;
+    if (c->ops->on_close)
+        c->ops->on_close(c, c->status, c->reason);
+    mf_frame_reader_close(&c->reader);
+    free(c);
+}
+
+void mf_conn_close(struct mf_conn *c, int status, const char *reason)
+{
+    if (c->closing)
+        return;
+    c->closing = 1;
+    c->status = status;
+    if (reason != c->reason)
+        snprintf(c->reason, sizeof(c->reason), "%s", reason ? reason : "closed");
+    uv_read_stop((uv_stream_t *)&c->tcp);
+    uv_close((uv_handle_t *)&c->tcp, on_closed);
+}
+
+static void on_alloc(uv_handle_t *h, size_t suggested, uv_buf_t *buf)
+{
+    (void)h;
+    buf->base = malloc(suggested);
+    buf->len = buf->base ? suggested : 0;
+}
+
+static int deliver(void *user, mf_envelope_t *env)
+{
+    struct mf_conn *c = user;
+    if (c->closing) {
+        mf_frame_free(env);
+        return MF_EIO;
+    }
+    c->frames_in++;
+    int rc = c->ops->on_frame(c, env);
+    if (c->closing)
+        return rc < 0 ? rc : MF_EIO; /* the handler closed it: read no further */
+    return rc;
+}
+
+static void on_read(uv_stream_t *s, ssize_t n, const uv_buf_t *buf)
+{
+    struct mf_conn *c = s->data;
+    if (n > 0 && !c->closing) {
+        c->bytes_in += (uint64_t)n;
+        char why[160];
+        int rc = mf_frame_reader_feed(&c->reader, (const uint8_t *)buf->base, (size_t)n, deliver, c,
+                                      why, sizeof(why));
+        if (rc < 0 && !c->closing)
+            mf_conn_close(c, rc, why);
+    } else if (n < 0 && !c->closing) {
+        if (n == UV_EOF)
+            mf_conn_close(c, c->reader.len > 0 ? MF_EPROTO : 0,
+                          c->reader.len > 0 ? "peer closed in the middle of a frame"
+                                            : "peer closed the connection");
+        else
+            mf_conn_close(c, (int)n, uv_strerror((int)n));
+    }
+    free(buf->base);
+}
+
+int mf_conn_start(struct mf_conn *c)
+{
+    struct sockaddr_storage ss;
+    int len = sizeof(ss);
+    if (uv_tcp_getpeername(&c->tcp, (struct sockaddr *)&ss, &len) == 0)
+        mf_net_format((struct sockaddr *)&ss, c->peer, sizeof(c->peer));
+    uv_tcp_nodelay(&c->tcp, 1);
+    return uv_read_start((uv_stream_t *)&c->tcp, on_alloc, on_read);
+}
+
+static void on_connected(uv_connect_t *req, int status)
+{
+    struct mf_conn *c = req->data;
+    free(req);
+    if (c->closing)
+        return;
+    if (status == 0)
+        status = mf_conn_start(c);
+    if (c->ops->on_connect)
+        c->ops->on_connect(c, status);
+    if (status < 0)
+        mf_conn_close(c, status, uv_strerror(status));
+}
+
+int mf_conn_connect(struct mf_conn *c, const struct sockaddr *addr)
+{
+    uv_connect_t *req = malloc(sizeof(*req));
+    if (req == NULL)
+        return MF_ENOMEM;
+    req->data = c;
+    mf_net_format(addr, c->peer, sizeof(c->peer));
+    int rc = uv_tcp_connect(req, &c->tcp, addr, on_connected);
+    if (rc < 0)
+        free(req);
+    return rc;
+}
+
+static void on_written(uv_write_t *req, int status)
+{
+    struct write_req *w = (struct write_req *)req;
+    struct mf_conn *c = w->conn;
+    c->queued -= w->len;
+    free(w->buf);
+    if (status < 0 && status != UV_ECANCELED)
+        mf_conn_close(c, status, uv_strerror(status));
+    else if (w->close_after)
+        mf_conn_close(c, c->status, c->reason);
+    free(w);
+}
+
+static int send_frame(struct mf_conn *c, const mf_envelope_t *env, int close_after)
+{
+    if (c->closing)
+        return MF_EIO;
+    struct write_req *w = malloc(sizeof(*w));
+    if (w == NULL)
+        return MF_ENOMEM;
+    int rc = mf_frame_pack(env, c->limit, &w->buf, &w->len);
+    if (rc < 0) {
+        free(w);
+        return rc;
+    }
+    w->conn = c;
+    w->close_after = close_after;
+    uv_buf_t b = uv_buf_init((char *)w->buf, (unsigned)w->len);
+    rc = uv_write(&w->req, (uv_stream_t *)&c->tcp, &b, 1, on_written);
+    if (rc < 0) {
+        free(w->buf);
+        free(w);
+        return rc;
+    }
+    c->queued += w->len;
+    c->frames_out++;
+    c->bytes_out += w->len;
+    return 0;
+}
+
+int mf_conn_send(struct mf_conn *c, const mf_envelope_t *env)
+{
+    return send_frame(c, env, 0);
+}
+
+void mf_conn_fail(struct mf_conn *c, uint32_t code, uint64_t request, const char *fmt, ...)
+{
+    char msg[200];
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(msg, sizeof(msg), fmt, ap);
+    va_end(ap);
+    Metrofarm__V1__Error e = METROFARM__V1__ERROR__INIT;
+    e.code = code;
+    e.message = msg;
+    e.request = request;
+    mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
+    env.body_case = METROFARM__V1__ENVELOPE__BODY_ERROR;
+    env.error = &e;
+    c->status = MF_EPROTO;
+    snprintf(c->reason, sizeof(c->reason), "%s", msg);
+    if (send_frame(c, &env, 1) < 0)
+        mf_conn_close(c, MF_EPROTO, msg);
+    else
+        uv_read_stop((uv_stream_t *)&c->tcp);
+}
+
+int mf_net_resolve(const char *host_port, struct sockaddr_storage *out, char *why, size_t why_len)
+{
+    char host[256];
+    const char *colon = strrchr(host_port, ':');
+    if (colon == NULL || colon == host_port || (size_t)(colon - host_port) >= sizeof(host)) {
+        snprintf(why, why_len, "'%s' is not HOST:PORT", host_port);
+        return MF_EINVAL;
+    }
+    size_t hl = (size_t)(colon - host_port);
+    memcpy(host, host_port, hl);
+    host[hl] = '\0';
+    if (hl >= 2 && host[0] == '[' && host[hl - 1] == ']') {
+        memmove(host, host + 1, hl - 2);
+        host[hl - 2] = '\0';
+    }
+    char *end;
+    long port = strtol(colon + 1, &end, 10);
+    if (*end != '\0' || end == colon + 1 || port < 0 || port > 65535) {
+        snprintf(why, why_len, "'%s': port must be 0 to 65535", host_port);
+        return MF_EINVAL;
+    }
+    memset(out, 0, sizeof(*out));
+    struct sockaddr_in *a4 = (struct sockaddr_in *)out;
+    struct sockaddr_in6 *a6 = (struct sockaddr_in6 *)out;
+    if (uv_ip4_addr(host, (int)port, a4) == 0)
+        return 0;
+    if (uv_ip6_addr(host, (int)port, a6) == 0)
+        return 0;
+    uv_loop_t loop;
+    uv_getaddrinfo_t req;
+    struct addrinfo hints = {.ai_family = AF_UNSPEC, .ai_socktype = SOCK_STREAM};
+    int rc = uv_loop_init(&loop);
+    if (rc == 0) {
+        rc = uv_getaddrinfo(&loop, &req, NULL, host, NULL, &hints);
+        if (rc == 0) {
+            memcpy(out, req.addrinfo->ai_addr, req.addrinfo->ai_addrlen);
+            uv_freeaddrinfo(req.addrinfo);
+        }
+        uv_loop_close(&loop);
+    }
+    if (rc != 0) {
+        snprintf(why, why_len, "cannot resolve '%s': %s", host, uv_strerror(rc));
+        return MF_EINVAL;
+    }
+    if (out->ss_family == AF_INET)
+        a4->sin_port = htons((uint16_t)port);
+    else
+        a6->sin6_port = htons((uint16_t)port);
+    return 0;
+}
+
+int mf_net_is_loopback(const struct sockaddr *addr)
+{
+    if (addr->sa_family == AF_INET) {
+        const struct sockaddr_in *a = (const struct sockaddr_in *)addr;
+        return (ntohl(a->sin_addr.s_addr) >> 24) == 127;
+    }
+    if (addr->sa_family == AF_INET6) {
+        const struct sockaddr_in6 *a = (const struct sockaddr_in6 *)addr;
+        return IN6_IS_ADDR_LOOPBACK(&a->sin6_addr);
+    }
+    return 0;
+}
+
+void mf_net_format(const struct sockaddr *addr, char *out, size_t n)
+{
+    char ip[INET6_ADDRSTRLEN] = "?";
+    int port = 0;
+    if (addr->sa_family == AF_INET) {
+        const struct sockaddr_in *a = (const struct sockaddr_in *)addr;
+        uv_ip4_name(a, ip, sizeof(ip));
+        port = ntohs(a->sin_port);
+        snprintf(out, n, "%s:%d", ip, port);
+    } else if (addr->sa_family == AF_INET6) {
+        const struct sockaddr_in6 *a = (const struct sockaddr_in6 *)addr;
+        uv_ip6_name(a, ip, sizeof(ip));
+        port = ntohs(a->sin6_port);
+        snprintf(out, n, "[%s]:%d", ip, port);
+    } else {
+        snprintf(out, n, "?");
+    }
+}

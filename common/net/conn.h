@@ -1,0 +1,63 @@
+/* One framed TCP connection on a libuv loop. Only the loop's thread may
+ * call these. Frames arrive whole through ops->on_frame; a frame that is
+ * malformed, too long or over its allocation budget closes this
+ * connection alone, with its reason passed to ops->on_close. */
+#ifndef MF_NET_CONN_H
+#define MF_NET_CONN_H
+
+#include <stddef.h>
+#include <stdint.h>
+#include <sys/socket.h>
+#include <uv.h>
+
+#include "net/frame.h"
+
+struct mf_conn;
+
+struct mf_conn_ops {
+    /* Takes ownership of env. A negative return closes the connection
+     * (the handler may already have closed it with its own reason). */
+    int (*on_frame)(struct mf_conn *c, mf_envelope_t *env);
+    /* Called once, just before the connection is freed; reason is never
+     * NULL. status < 0 when the connection ended on an error. */
+    void (*on_close)(struct mf_conn *c, int status, const char *reason);
+    /* Optional: outcome of mf_conn_connect (0 or a libuv code). */
+    void (*on_connect)(struct mf_conn *c, int status);
+};
+
+struct mf_conn {
+    uv_tcp_t tcp;
+    uv_loop_t *loop;
+    struct mf_frame_reader reader;
+    const struct mf_conn_ops *ops;
+    void *user;
+    size_t queued; /* bytes handed to libuv and not yet written */
+    size_t limit;  /* frame limit, both directions */
+    int closing, status;
+    uint64_t frames_in, frames_out, bytes_in, bytes_out;
+    char peer[64];
+    char reason[200];
+};
+
+/* A new, unconnected connection (uv_tcp_init done); NULL on no memory. */
+struct mf_conn *mf_conn_new(uv_loop_t *loop, const struct mf_conn_ops *ops, void *user,
+                            size_t limit);
+/* After uv_accept into c->tcp (or a successful connect): starts reading. */
+int mf_conn_start(struct mf_conn *c);
+/* Connects to addr; ops->on_connect reports the outcome, and reading
+ * starts by itself on success. */
+int mf_conn_connect(struct mf_conn *c, const struct sockaddr *addr);
+int mf_conn_send(struct mf_conn *c, const mf_envelope_t *env);
+/* Sends an Error frame, then closes once it is written. */
+void mf_conn_fail(struct mf_conn *c, uint32_t code, uint64_t request, const char *fmt, ...)
+    __attribute__((format(printf, 4, 5)));
+void mf_conn_close(struct mf_conn *c, int status, const char *reason);
+
+/* Parses "HOST:PORT" ("[v6]:PORT" for IPv6); HOST may be a name, resolved
+ * now. Returns 0 or MF_EINVAL with the reason in why. */
+int mf_net_resolve(const char *host_port, struct sockaddr_storage *out, char *why, size_t why_len);
+/* 1 when the address is a loopback address (127/8 or ::1). */
+int mf_net_is_loopback(const struct sockaddr *addr);
+void mf_net_format(const struct sockaddr *addr, char *out, size_t n);
+
+#endif

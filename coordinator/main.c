@@ -1,0 +1,102 @@
+/* metrofarm-coordinator: the daemon clients submit jobs to and workers
+ * connect to (docs/operations.md). */
+#include <signal.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "base/log.h"
+#include "coord.h"
+
+static struct mf_coord *running;
+
+static void usage(FILE *f)
+{
+    fprintf(f, "usage: metrofarm-coordinator [options]\n"
+               "  --listen HOST:PORT       address to serve (default 127.0.0.1:7878; port 0: any)\n"
+               "  --data-dir DIR           job store, scenes and results (default metrofarm-data)\n"
+               "  --token-file F           client token (required unless --listen is loopback)\n"
+               "  --worker-token-file F    separate worker token (default: the client token)\n"
+               "  --port-file F            write the bound port here once listening\n"
+               "  --lease-timeout S        seconds before a silent worker's chains move (10)\n"
+               "  --max-frame-mib N        largest frame accepted (64)\n"
+               "  --pool-threads N         threads for seed pools (default: one per core)\n"
+               "  --max-running N          jobs rendering at once (4)\n"
+               "  --verbose                log debug messages\n");
+}
+
+static void on_signal(int sig)
+{
+    (void)sig;
+    if (running)
+        mf_coord_stop(running);
+}
+
+int main(int argc, char **argv)
+{
+    struct mf_coord_options o;
+    mf_coord_options_init(&o);
+    for (int i = 1; i < argc; i++) {
+        const char *a = argv[i];
+        const char *v = i + 1 < argc ? argv[i + 1] : NULL;
+        int takes = 1;
+        if (strcmp(a, "--help") == 0 || strcmp(a, "-h") == 0) {
+            usage(stdout);
+            return 0;
+        } else if (strcmp(a, "--verbose") == 0) {
+            mf_log_set_level(MF_LOG_DEBUG);
+            takes = 0;
+        } else if (v == NULL) {
+            fprintf(stderr, "metrofarm-coordinator: %s needs a value (or is unknown)\n", a);
+            usage(stderr);
+            return 2;
+        } else if (strcmp(a, "--listen") == 0) {
+            o.listen = v;
+        } else if (strcmp(a, "--data-dir") == 0) {
+            o.data_dir = v;
+        } else if (strcmp(a, "--token-file") == 0) {
+            o.client_token = v;
+        } else if (strcmp(a, "--worker-token-file") == 0) {
+            o.worker_token = v;
+        } else if (strcmp(a, "--port-file") == 0) {
+            o.port_file = v;
+        } else if (strcmp(a, "--lease-timeout") == 0) {
+            o.lease_timeout = atof(v);
+        } else if (strcmp(a, "--max-frame-mib") == 0) {
+            o.frame_limit = (size_t)atol(v) << 20;
+        } else if (strcmp(a, "--pool-threads") == 0) {
+            o.pool_threads = atoi(v);
+        } else if (strcmp(a, "--max-running") == 0) {
+            o.max_running = atoi(v);
+        } else {
+            fprintf(stderr, "metrofarm-coordinator: unknown option %s\n", a);
+            usage(stderr);
+            return 2;
+        }
+        i += takes;
+    }
+    if (!(o.lease_timeout > 0.05 && o.lease_timeout < 3600) || o.frame_limit < (1u << 20) ||
+        o.max_running < 1 || o.pool_threads < 0) {
+        fprintf(stderr, "metrofarm-coordinator: --lease-timeout must be 0.05..3600 s, "
+                        "--max-frame-mib at least 1, --max-running at least 1\n");
+        return 2;
+    }
+    char why[600];
+    struct mf_coord *co;
+    if (mf_coord_create(&co, &o, why, sizeof(why)) < 0) {
+        fprintf(stderr, "metrofarm-coordinator: %s\n", why);
+        return 1;
+    }
+    running = co;
+    /* uv_async_send is async-signal-safe: the handler only asks the loop
+     * to stop. */
+    struct sigaction sa;
+    memset(&sa, 0, sizeof(sa));
+    sa.sa_handler = on_signal;
+    sigaction(SIGINT, &sa, NULL);
+    sigaction(SIGTERM, &sa, NULL);
+    signal(SIGPIPE, SIG_IGN);
+    mf_coord_run(co);
+    mf_coord_destroy(co);
+    return 0;
+}

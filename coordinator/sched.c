@@ -1,0 +1,157 @@
+#include "sched.h"
+
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "base/error.h"
+
+int mf_sched_job_init(struct mf_sched_job *j, int groups, int width, int height,
+                      uint64_t first_lease_id)
+{
+    memset(j, 0, sizeof(*j));
+    j->groups = groups;
+    j->width = width;
+    j->height = height;
+    j->film = calloc((size_t)groups, sizeof(*j->film));
+    j->mutations = calloc((size_t)groups, sizeof(*j->mutations));
+    j->lease = calloc((size_t)groups, sizeof(*j->lease));
+    if (!j->film || !j->mutations || !j->lease) {
+        mf_sched_job_close(j);
+        return MF_ENOMEM;
+    }
+    for (int g = 0; g < groups; g++) {
+        int rc = mf_film_init(&j->film[g], width, height);
+        if (rc < 0) {
+            mf_sched_job_close(j);
+            return rc;
+        }
+        j->lease[g] = (struct mf_lease){first_lease_id + (uint64_t)g, 0, g, -1, 0.0, 0};
+    }
+    return 0;
+}
+
+void mf_sched_job_close(struct mf_sched_job *j)
+{
+    if (j->film)
+        for (int g = 0; g < j->groups; g++)
+            mf_film_close(&j->film[g]);
+    free(j->film);
+    free(j->mutations);
+    free(j->lease);
+    memset(j, 0, sizeof(*j));
+}
+
+struct mf_lease *mf_sched_find(struct mf_sched_job *j, uint64_t lease_id)
+{
+    if (j->groups == 0 || lease_id < j->lease[0].id)
+        return NULL;
+    uint64_t g = lease_id - j->lease[0].id;
+    return g < (uint64_t)j->groups ? &j->lease[g] : NULL;
+}
+
+void mf_sched_issue(struct mf_sched_job *j, struct mf_lease *l, int worker, double now,
+                    double timeout)
+{
+    if (l->epoch > 0)
+        j->counts.reissued++;
+    j->counts.issued++;
+    l->epoch++;
+    l->worker = worker;
+    l->renew_by = now + timeout;
+    l->last_seq = 0;
+}
+
+void mf_sched_revoke(struct mf_sched_job *j, struct mf_lease *l)
+{
+    (void)j;
+    l->worker = -1;
+}
+
+int mf_sched_renew(struct mf_sched_job *j, uint64_t lease_id, uint64_t epoch, int worker,
+                   double now, double timeout)
+{
+    struct mf_lease *l = mf_sched_find(j, lease_id);
+    if (l == NULL || l->epoch != epoch || l->worker != worker)
+        return 0;
+    l->renew_by = now + timeout;
+    return 1;
+}
+
+int mf_sched_expire(struct mf_sched_job *j, double now, int *workers)
+{
+    int n = 0;
+    for (int g = 0; g < j->groups; g++) {
+        struct mf_lease *l = &j->lease[g];
+        if (l->worker >= 0 && now > l->renew_by) {
+            if (workers)
+                workers[n] = l->worker;
+            n++;
+            mf_sched_revoke(j, l);
+        }
+    }
+    return n;
+}
+
+static void add_counts(struct mf_sched_counts *c, const struct mf_delta *d)
+{
+    c->small_proposed += d->small_proposed;
+    c->small_accepted += d->small_accepted;
+    c->large_proposed += d->large_proposed;
+    c->large_accepted += d->large_accepted;
+    c->nonfinite += d->nonfinite;
+    c->replay_mismatches += d->replay_mismatches;
+}
+
+enum mf_merge_result mf_sched_merge(struct mf_sched_job *j, const struct mf_delta *d,
+                                    int from_worker)
+{
+    struct mf_lease *l = mf_sched_find(j, d->lease);
+    if (l == NULL) {
+        j->counts.unknown++;
+        return MF_MERGE_UNKNOWN;
+    }
+    if (d->epoch != l->epoch || l->worker != from_worker) {
+        j->counts.stale++;
+        return MF_MERGE_STALE;
+    }
+    if (d->sequence <= l->last_seq) {
+        j->counts.duplicates++;
+        return MF_MERGE_DUPLICATE;
+    }
+    size_t n = (size_t)j->width * (size_t)j->height * 3;
+    if (d->floats != n) {
+        j->counts.malformed++;
+        return MF_MERGE_MALFORMED;
+    }
+    for (size_t i = 0; i < n; i++)
+        if (!isfinite(d->rgb[i])) {
+            j->counts.malformed++;
+            return MF_MERGE_MALFORMED;
+        }
+    double *rgb = j->film[l->group].rgb;
+    for (size_t i = 0; i < n; i++)
+        rgb[i] += (double)d->rgb[i];
+    j->mutations[l->group] += d->mutations;
+    l->last_seq = d->sequence;
+    add_counts(&j->counts, d);
+    j->counts.applied++;
+    return MF_MERGE_APPLIED;
+}
+
+const char *mf_merge_name(enum mf_merge_result r)
+{
+    switch (r) {
+    case MF_MERGE_APPLIED:
+        return "applied";
+    case MF_MERGE_DUPLICATE:
+        return "duplicate";
+    case MF_MERGE_STALE:
+        return "stale epoch";
+    case MF_MERGE_UNKNOWN:
+        return "unknown lease";
+    case MF_MERGE_MALFORMED:
+        return "malformed film";
+    }
+    return "?";
+}

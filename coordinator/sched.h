@@ -1,0 +1,85 @@
+/* The coordinator's bookkeeping for one running job, without I/O: chain
+ * leases with epochs, the idempotent merge of film deltas into the chain
+ * groups' films, and which worker should get a free lease. Tested without
+ * sockets or threads (tests/unit/test_sched.c). */
+#ifndef MF_COORD_SCHED_H
+#define MF_COORD_SCHED_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "render/film.h"
+
+/* One lease is one chain group's chains. A lease is held by at most one
+ * worker at a time; every (re-)issue gets a new epoch, and a delta is
+ * applied only under the epoch it was rendered for. */
+struct mf_lease {
+    uint64_t id;
+    uint64_t epoch; /* 0: never issued */
+    int group;
+    int worker;        /* the holder's id; -1 when free */
+    double renew_by;   /* seconds on the coordinator's clock */
+    uint64_t last_seq; /* the last sequence applied under this epoch */
+};
+
+struct mf_sched_counts {
+    uint64_t applied, duplicates, stale, unknown, malformed;
+    uint64_t issued, reissued;
+    uint64_t small_proposed, small_accepted, large_proposed, large_accepted;
+    uint64_t nonfinite, replay_mismatches;
+};
+
+struct mf_sched_job {
+    int groups, width, height;
+    struct mf_film *film;   /* per group: the sums S of the chains' splats */
+    uint64_t *mutations;    /* per group */
+    struct mf_lease *lease; /* per group */
+    struct mf_sched_counts counts;
+};
+
+/* first_lease_id numbers the job's leases (ids first .. first + groups - 1). */
+int mf_sched_job_init(struct mf_sched_job *j, int groups, int width, int height,
+                      uint64_t first_lease_id);
+void mf_sched_job_close(struct mf_sched_job *j);
+
+/* The lease with this id, or NULL. */
+struct mf_lease *mf_sched_find(struct mf_sched_job *j, uint64_t lease_id);
+
+/* Hands a free lease to worker: a new epoch, renew_by = now + timeout. */
+void mf_sched_issue(struct mf_sched_job *j, struct mf_lease *l, int worker, double now,
+                    double timeout);
+/* The holder is gone or silent: the lease becomes free for re-issue, and
+ * whatever still arrives under its old epoch will be rejected. */
+void mf_sched_revoke(struct mf_sched_job *j, struct mf_lease *l);
+/* A heartbeat or delta from the holder under the current epoch. */
+int mf_sched_renew(struct mf_sched_job *j, uint64_t lease_id, uint64_t epoch, int worker,
+                   double now, double timeout);
+/* Leases whose holder has not renewed by now are revoked; returns how
+ * many, and writes their previous holders to workers (may be NULL). */
+int mf_sched_expire(struct mf_sched_job *j, double now, int *workers);
+
+struct mf_delta {
+    uint64_t lease, epoch, sequence, mutations;
+    const float *rgb; /* 3 per pixel */
+    size_t floats;
+    uint64_t small_proposed, small_accepted, large_proposed, large_accepted;
+    uint64_t nonfinite, replay_mismatches;
+};
+
+enum mf_merge_result {
+    MF_MERGE_APPLIED,
+    MF_MERGE_DUPLICATE, /* sequence already applied: ignored */
+    MF_MERGE_STALE,     /* an old epoch: the lease was re-issued since */
+    MF_MERGE_UNKNOWN,   /* no such lease in this job */
+    MF_MERGE_MALFORMED, /* wrong film size or non-finite values */
+};
+
+/* Applies d once: keyed by (lease, epoch, sequence), so a re-sent delta
+ * changes nothing and a delta from a lease's earlier holder is rejected.
+ * from_worker must be the current holder. */
+enum mf_merge_result mf_sched_merge(struct mf_sched_job *j, const struct mf_delta *d,
+                                    int from_worker);
+
+const char *mf_merge_name(enum mf_merge_result r);
+
+#endif

@@ -1,0 +1,94 @@
+/* metrofarm-worker: renders leased chains for a coordinator
+ * (docs/operations.md). SIGTERM or SIGINT: last deltas, leases returned,
+ * exit 0. */
+#include <signal.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "base/log.h"
+#include "worker.h"
+
+static struct mf_worker *running;
+
+static void on_signal(int sig)
+{
+    (void)sig;
+    if (running)
+        mf_worker_stop(running);
+}
+
+static void usage(FILE *f)
+{
+    fprintf(f, "usage: metrofarm-worker --coordinator HOST:PORT [options]\n"
+               "  --threads N        render threads (default: one per core)\n"
+               "  --token-file F     worker token (needed when the coordinator has one)\n"
+               "  --name NAME        shown in 'metrofarm workers' (default host-pid)\n"
+               "  --cache-dir DIR    scene cache (default ~/.cache/metrofarm)\n"
+               "  --delta-seconds S  time between film deltas (default 1)\n"
+               "  --verbose          log debug messages\n");
+}
+
+int main(int argc, char **argv)
+{
+    struct mf_worker_options o;
+    mf_worker_options_init(&o);
+    const char *env = getenv("METROFARM_COORDINATOR");
+    if (env && env[0])
+        o.coordinator = env;
+    for (int i = 1; i < argc; i++) {
+        const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
+        if (strcmp(a, "--help") == 0 || strcmp(a, "-h") == 0) {
+            usage(stdout);
+            return 0;
+        }
+        if (strcmp(a, "--verbose") == 0) {
+            mf_log_set_level(MF_LOG_DEBUG);
+            continue;
+        }
+        if (v == NULL) {
+            fprintf(stderr, "metrofarm-worker: %s needs a value (or is unknown)\n", a);
+            return 2;
+        }
+        i++;
+        if (strcmp(a, "--coordinator") == 0)
+            o.coordinator = v;
+        else if (strcmp(a, "--threads") == 0)
+            o.threads = atoi(v);
+        else if (strcmp(a, "--token-file") == 0)
+            o.token_file = v;
+        else if (strcmp(a, "--name") == 0)
+            o.name = v;
+        else if (strcmp(a, "--cache-dir") == 0)
+            o.cache_dir = v;
+        else if (strcmp(a, "--delta-seconds") == 0)
+            o.delta_seconds = atof(v);
+        else {
+            fprintf(stderr, "metrofarm-worker: unknown option %s\n", a);
+            usage(stderr);
+            return 2;
+        }
+    }
+    if (o.threads < 0 || o.threads > 1024 || !(o.delta_seconds >= 0.01 && o.delta_seconds <= 600)) {
+        fprintf(stderr, "metrofarm-worker: --threads must be 0..1024 and --delta-seconds "
+                        "0.01..600\n");
+        return 2;
+    }
+    char why[600];
+    struct mf_worker *w;
+    if (mf_worker_create(&w, &o, why, sizeof(why)) < 0) {
+        fprintf(stderr, "metrofarm-worker: %s\n", why);
+        return 1;
+    }
+    running = w;
+    struct sigaction sa;
+    memset(&sa, 0, sizeof(sa));
+    sa.sa_handler = on_signal;
+    sigaction(SIGINT, &sa, NULL);
+    sigaction(SIGTERM, &sa, NULL);
+    signal(SIGPIPE, SIG_IGN);
+    int rc = mf_worker_run(w);
+    running = NULL;
+    mf_worker_destroy(w);
+    return rc == 0 ? 0 : 1;
+}

@@ -1,0 +1,36 @@
+/* The worker daemon: connects out to a coordinator, fetches each job's
+ * scene once (cached by content hash), runs the chains of its leases on
+ * one thread per core, and streams one film delta per lease about every
+ * second (design section 3). Only the loop thread touches the socket;
+ * render threads hand deltas to it through a queue and uv_async_send. */
+#ifndef MF_WORKER_WORKER_H
+#define MF_WORKER_WORKER_H
+
+#include <stddef.h>
+
+struct mf_worker_options {
+    const char *coordinator; /* HOST:PORT */
+    const char *token_file;  /* NULL: no token (loopback coordinators) */
+    const char *name;        /* NULL: host name and pid */
+    const char *cache_dir;   /* NULL: $XDG_CACHE_HOME/metrofarm or ~/.cache/metrofarm */
+    int threads;             /* 0: one per core */
+    double delta_seconds;    /* target time between deltas (default 1) */
+    size_t queue_cap;        /* bytes of unsent deltas before rendering pauses (256 MiB) */
+    size_t frame_limit;      /* bytes (default 64 MiB) */
+    double backoff_max;      /* seconds between reconnect attempts at most (default 10) */
+    int exit_when_idle;      /* tests: exit once the coordinator has gone away */
+};
+
+struct mf_worker;
+
+void mf_worker_options_init(struct mf_worker_options *opt);
+int mf_worker_create(struct mf_worker **out, const struct mf_worker_options *opt, char *why,
+                     size_t why_len);
+/* Runs until mf_worker_stop (or a fatal error); returns 0 after a clean
+ * shutdown, in which the last deltas were sent and the leases returned. */
+int mf_worker_run(struct mf_worker *w);
+/* Asks for a clean shutdown; async-signal-safe. */
+void mf_worker_stop(struct mf_worker *w);
+void mf_worker_destroy(struct mf_worker *w);
+
+#endif
