@@ -1229,6 +1229,8 @@ static void job_stop(struct job *j, enum mf_engine_stop stop, enum job_state fin
             direct_mean += 0.2126 * (double)d[0] + 0.7152 * (double)d[1] + 0.0722 * (double)d[2];
         }
         r->direct_share = direct_mean / fmax(chain_mean + direct_mean, 1e-300);
+        mf_engine_image_mean(r, films, j->sj.mutations, j->sj.groups, scale, &j->prep.pool,
+                             direct_mean / (double)pixels);
         const struct mf_sched_counts *c = &j->sj.counts;
         r->mutations = job_mutations(j);
         r->small_proposed = c->small_proposed;

@@ -1,6 +1,7 @@
 # One cmocka executable per module, registered with a label and a timeout.
 add_library(mf_test_support STATIC support/tstat.c)
-target_link_libraries(mf_test_support PUBLIC mf_render mf_image mf_stats mf_engine PkgConfig::CMOCKA)
+target_link_libraries(mf_test_support PUBLIC mf_render mf_image mf_stats mf_engine mf_net mf_coord
+  PkgConfig::CMOCKA)
 target_include_directories(mf_test_support PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/support)
 target_compile_definitions(mf_test_support PUBLIC
   MF_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
@@ -23,6 +24,8 @@ mf_test(test_pss unit unit 60)
 mf_test(test_mlt integration integration 1200)
 mf_test(test_pbrt integration integration 900)
 mf_test(test_png unit unit 30)
+mf_test(test_proto unit unit 30)
+mf_test(test_sched unit unit 30)
 mf_test(test_scene_json unit unit 60)
 mf_test(test_cli integration integration 120)
 mf_test(test_estimators integration integration 900)

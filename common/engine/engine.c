@@ -476,6 +476,8 @@ static void finish(struct job *j, const struct mf_pool *pool, const float *direc
     for (size_t i = 0; i < 3 * pixels; i++)
         res->image[i] += direct[i];
     res->direct_share = direct_mean / fmax(chain_mean + direct_mean, 1e-300);
+    mf_engine_image_mean(res, films, j->group_mutations, j->groups, scale, pool,
+                         direct_mean / (double)pixels);
     mf_conv_group_agreement(films, j->group_mutations, j->groups, j->setup.width, j->setup.height,
                             j->opt->tile, scale, res->group_rel_rms);
     for (int k = 0; k < j->chains; k++) {
@@ -509,6 +511,17 @@ static int alloc_result(struct mf_engine_result *res, const struct mf_scene *sce
     res->stderr_rgb = calloc(n, sizeof(float));
     res->group_rel_rms = calloc((size_t)groups, sizeof(double));
     return res->image && res->stderr_rgb && res->group_rel_rms ? 0 : MF_ENOMEM;
+}
+
+void mf_engine_image_mean(struct mf_engine_result *res, const double *const *films,
+                          const uint64_t *mutations, int groups, double scale,
+                          const struct mf_pool *pool, double direct_mean)
+{
+    size_t pixels = (size_t)res->width * (size_t)res->height;
+    double se, m = mf_conv_mean(films, mutations, groups, pixels, scale, &se);
+    double brel = pool->b > 0 ? pool->se / pool->b : 0.0;
+    res->image_mean = m + direct_mean;
+    res->image_mean_se = sqrt(se * se + m * m * brel * brel);
 }
 
 int mf_engine_result_set_pool(struct mf_engine_result *res, const struct mf_pool *pool)

@@ -83,6 +83,10 @@ struct mf_engine_result {
     int conv_valid;
     double est_relmse, rel_error;
     double direct_share; /* share of the image mean from the direct pass */
+    /* The final image's mean luminance and its standard error: between
+     * groups, with se(b*) in quadrature (the separate pass's own noise,
+     * stratified and small, is not included). */
+    double image_mean, image_mean_se;
     struct mf_engine_trace *trace;
     size_t trace_count, trace_cap;
 };
@@ -123,6 +127,12 @@ void mf_engine_prep_close(struct mf_engine_prep *prep);
 int mf_engine_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
                      const struct mf_engine_options *opt, struct mf_engine_result *result);
 void mf_engine_result_close(struct mf_engine_result *result);
+
+/* Fills res->image_mean and image_mean_se from the groups' films and the
+ * separate pass's mean luminance. */
+void mf_engine_image_mean(struct mf_engine_result *res, const double *const *films,
+                          const uint64_t *mutations, int groups, double scale,
+                          const struct mf_pool *pool, double direct_mean);
 
 /* Copies the pool's summary and per-depth b* into res. */
 int mf_engine_result_set_pool(struct mf_engine_result *res, const struct mf_pool *pool);

@@ -59,7 +59,7 @@ static ProtobufCAllocator free_allocator = {plain_alloc, plain_free, NULL};
 
 size_t mf_frame_budget(size_t len)
 {
-    return 64u * 1024u + 16u * len;
+    return 64u * 1024u + 64u * len;
 }
 
 int mf_frame_unpack(const uint8_t *payload, size_t len, size_t budget, mf_envelope_t **out)
@@ -135,7 +135,10 @@ int mf_frame_reader_feed(struct mf_frame_reader *r, const uint8_t *data, size_t 
         if (r->len < want)
             return 0;
         mf_envelope_t *env = NULL;
-        int rc = mf_frame_unpack(r->buf + 4, len, mf_frame_budget(len), &env);
+        size_t budget = mf_frame_budget(len);
+        if (budget > 4 * r->limit + 65536u)
+            budget = 4 * r->limit + 65536u;
+        int rc = mf_frame_unpack(r->buf + 4, len, budget, &env);
         r->len = 0;
         if (rc < 0) {
             snprintf(why, why_len, "%s",

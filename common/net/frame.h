@@ -30,8 +30,10 @@ int mf_frame_pack(const mf_envelope_t *env, size_t limit, uint8_t **out, size_t 
 int mf_frame_unpack(const uint8_t *payload, size_t len, size_t budget, mf_envelope_t **out);
 void mf_frame_free(mf_envelope_t *env);
 
-/* The allocation budget for a payload of len bytes: protobuf-c expands a
- * payload by at most a small factor (lengths become pointers and structs). */
+/* The allocation budget for a payload of len bytes: 64 KiB + 64 len. An
+ * empty repeated sub-message costs 2 bytes on the wire and a struct in
+ * memory (up to ~32x for this protocol's small messages); the reader also
+ * caps the budget at 4x its frame limit. */
 size_t mf_frame_budget(size_t len);
 
 /* Incremental reader: bytes in, whole frames out. */

@@ -242,3 +242,31 @@ int mf_conv_group_agreement(const double *const *films, const uint64_t *mutation
     free(tiles);
     return 0;
 }
+
+double mf_conv_mean(const double *const *films, const uint64_t *mutations, int groups,
+                    size_t pixels, double scale, double *se)
+{
+    double sum = 0.0, sum2 = 0.0, merged = 0.0;
+    uint64_t total = 0;
+    int used = 0;
+    for (int g = 0; g < groups; g++) {
+        double l = 0.0;
+        for (size_t p = 0; p < pixels; p++)
+            l += lum(films[g] + 3 * p);
+        merged += l;
+        total += mutations[g];
+        if (mutations[g] == 0)
+            continue;
+        double m = scale * l / ((double)mutations[g] * (double)pixels);
+        sum += m;
+        sum2 += m * m;
+        used++;
+    }
+    if (used < 2 || total == 0) {
+        *se = HUGE_VAL;
+        return total ? scale * merged / ((double)total * (double)pixels) : 0.0;
+    }
+    double mean = sum / used, var = fmax(sum2 / used - mean * mean, 0.0) * used / (used - 1);
+    *se = sqrt(var / used);
+    return scale * merged / ((double)total * (double)pixels);
+}

@@ -52,6 +52,12 @@ int mf_conv_diagnose(const struct mf_conv *c, struct mf_conv_summary *out);
 double mf_conv_error(const double *const *films, const uint64_t *mutations, int groups,
                      size_t pixels, double scale, float *image, float *se);
 
+/* The merged image's mean luminance, and in *se its standard error from
+ * the spread of the groups' own means (the chains' part only: se(b*) is
+ * a separate, global factor). */
+double mf_conv_mean(const double *const *films, const uint64_t *mutations, int groups,
+                    size_t pixels, double scale, double *se);
+
 /* Per group, the RMS over tiles of (group image - merged image) / (|merged|
  * + 1e-3), with images scale * S / n as in mf_conv_error. Groups that agree
  * give similar values; a group stuck on a feature stands out. rms needs
