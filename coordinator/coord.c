@@ -53,6 +53,7 @@ struct peer {
     uint64_t window_mutations; /* since the last rate update */
     double rate;               /* mutations per second, smoothed */
     double connected_at;
+    int silent; /* its leases expired and it has not been heard from since */
     struct upload up;
 };
 
@@ -941,7 +942,7 @@ static void schedule(struct mf_coord *co)
             struct peer *best = NULL;
             for (struct peer *p = co->peers; p; p = p->next)
                 if (p->role == METROFARM__V1__ROLE__ROLE_WORKER && p->state == PEER_READY &&
-                    !p->conn->closing &&
+                    !p->conn->closing && !p->silent &&
                     (best == NULL ||
                      (double)p->leases / p->cores < (double)best->leases / best->cores))
                     best = p;
@@ -976,6 +977,7 @@ static void expire_leases(struct mf_coord *co)
             if (w) {
                 send_lease_end(w, l, "lease expired");
                 w->leases--;
+                w->silent = 1; /* no new leases until it speaks again */
             }
             mf_sched_revoke(&j->sj, l);
             any = 1;
@@ -1230,7 +1232,7 @@ static void job_stop(struct job *j, enum mf_engine_stop stop, enum job_state fin
         }
         r->direct_share = direct_mean / fmax(chain_mean + direct_mean, 1e-300);
         mf_engine_image_mean(r, films, j->sj.mutations, j->sj.groups, scale, &j->prep.pool,
-                             direct_mean / (double)pixels);
+                             direct_mean / (double)pixels, j->prep.direct_mean_se);
         const struct mf_sched_counts *c = &j->sj.counts;
         r->mutations = job_mutations(j);
         r->small_proposed = c->small_proposed;
@@ -1570,6 +1572,7 @@ static void on_workers_query(struct peer *p, const Metrofarm__V1__WorkersQuery *
 static int on_frame(struct mf_conn *c, mf_envelope_t *env)
 {
     struct peer *p = c->user;
+    p->silent = 0;
     const int worker = p->role == METROFARM__V1__ROLE__ROLE_WORKER;
     switch (p->state) {
     case PEER_HELLO:

@@ -32,4 +32,8 @@ mf_test(test_estimators integration integration 900)
 mf_test(test_bdpt_strategies integration integration 900)
 mf_test(test_scale_invariance stability stability 900)
 mf_test(test_extreme stability stability 1200)
+mf_test(test_farm integration integration 600)
+target_link_libraries(test_farm PRIVATE mf_cli_core PkgConfig::JANSSON)
 set_tests_properties(test_cli PROPERTIES ENVIRONMENT "MF_CLI=$<TARGET_FILE:metrofarm>")
+set_tests_properties(test_farm PROPERTIES ENVIRONMENT
+  "MF_CLI=$<TARGET_FILE:metrofarm>;MF_COORD_BIN=$<TARGET_FILE:metrofarm-coordinator>;MF_WORKER_BIN=$<TARGET_FILE:metrofarm-worker>")

@@ -33,7 +33,8 @@ struct job {
     struct mf_film *film; /* one per group */
     pthread_mutex_t *lock;
     uint64_t *group_mutations;
-    const float *direct;                   /* the direct pass, added to the chains' image */
+    const float *direct; /* the direct pass, added to the chains' image */
+    double direct_mean_se;
     uint64_t pool_rays, pool_embree_ticks; /* worker counters after the pool */
     /* The current round. */
     atomic_int next;
@@ -57,7 +58,7 @@ void mf_engine_options_init(struct mf_engine_options *opt)
     mf_pss_options_init(&opt->pss);
     mf_pool_options_init(&opt->pool);
     opt->separate_emitters = 1;
-    opt->direct_spp = 16;
+    opt->direct_spp = 64;
     opt->rhat_max = 1.01;
     opt->tile = 16;
 }
@@ -113,25 +114,44 @@ static int run_round(struct job *j, uint64_t per_chain)
     return atomic_load(&j->error);
 }
 
-/* The emitters seen directly (and optionally direct light), stratified. */
+/* The emitters seen directly (and optionally direct light), stratified,
+ * in 8 independent batches so that its image mean gets a standard error. */
 static int direct_pass(const struct mf_scene *scene, const struct mf_bvh *bvh,
-                       const struct mf_engine_options *opt, int threads, float *out)
+                       const struct mf_engine_options *opt, int threads, float *out,
+                       double *mean_se)
 {
+    enum { BATCHES = 8 };
     struct mf_film film;
     int rc = mf_film_init(&film, scene->camera.width, scene->camera.height);
     if (rc < 0)
         return rc;
+    size_t n = (size_t)film.width * (size_t)film.height * 3;
     struct mf_runner_options ro;
     mf_runner_options_init(&ro);
     ro.algo = MF_ALGO_PT;
-    ro.spp = opt->direct_spp;
+    ro.spp = opt->direct_spp / BATCHES > 0 ? opt->direct_spp / BATCHES : 1;
     ro.threads = threads;
-    ro.seed = mf_rng_hash3(opt->seed, 0xd1u, 0);
     ro.max_depth = opt->separate_direct ? 1 : 0;
-    struct mf_runner_result res;
-    rc = mf_runner_render(scene, bvh, &ro, &film, &res);
-    if (rc == 0)
-        mf_film_to_float(&film, 1.0 / ro.spp, out);
+    double sum = 0.0, sum2 = 0.0;
+    for (int b = 0; b < BATCHES && rc == 0; b++) {
+        memset(film.rgb, 0, n * sizeof(double));
+        ro.seed = mf_rng_hash3(opt->seed, 0xd1u, (uint64_t)b);
+        struct mf_runner_result res;
+        rc = mf_runner_render(scene, bvh, &ro, &film, &res);
+        double lum = 0.0;
+        for (size_t i = 0; i < n; i += 3) {
+            double w = 1.0 / ((double)ro.spp * BATCHES);
+            lum += 0.2126 * film.rgb[i] + 0.7152 * film.rgb[i + 1] + 0.0722 * film.rgb[i + 2];
+            out[i] += (float)(film.rgb[i] * w);
+            out[i + 1] += (float)(film.rgb[i + 1] * w);
+            out[i + 2] += (float)(film.rgb[i + 2] * w);
+        }
+        lum /= (double)ro.spp * (double)(n / 3);
+        sum += lum;
+        sum2 += lum * lum;
+    }
+    double m = sum / BATCHES;
+    *mean_se = sqrt(fmax(sum2 / BATCHES - m * m, 0.0) * BATCHES / (BATCHES - 1) / BATCHES);
     mf_film_close(&film);
     return rc;
 }
@@ -246,7 +266,7 @@ int mf_engine_prepare(const struct mf_scene *scene, const struct mf_bvh *bvh,
     }
     int rc = 0;
     if (opt->separate_emitters || opt->separate_direct)
-        rc = direct_pass(scene, bvh, opt, threads, prep->direct);
+        rc = direct_pass(scene, bvh, opt, threads, prep->direct, &prep->direct_mean_se);
     prep->direct_seconds = now_seconds() - t0;
     struct mf_mlt_setup setup;
     mf_engine_setup(scene, opt, &setup);
@@ -477,7 +497,7 @@ static void finish(struct job *j, const struct mf_pool *pool, const float *direc
         res->image[i] += direct[i];
     res->direct_share = direct_mean / fmax(chain_mean + direct_mean, 1e-300);
     mf_engine_image_mean(res, films, j->group_mutations, j->groups, scale, pool,
-                         direct_mean / (double)pixels);
+                         direct_mean / (double)pixels, j->direct_mean_se);
     mf_conv_group_agreement(films, j->group_mutations, j->groups, j->setup.width, j->setup.height,
                             j->opt->tile, scale, res->group_rel_rms);
     for (int k = 0; k < j->chains; k++) {
@@ -515,13 +535,13 @@ static int alloc_result(struct mf_engine_result *res, const struct mf_scene *sce
 
 void mf_engine_image_mean(struct mf_engine_result *res, const double *const *films,
                           const uint64_t *mutations, int groups, double scale,
-                          const struct mf_pool *pool, double direct_mean)
+                          const struct mf_pool *pool, double direct_mean, double direct_mean_se)
 {
     size_t pixels = (size_t)res->width * (size_t)res->height;
     double se, m = mf_conv_mean(films, mutations, groups, pixels, scale, &se);
     double brel = pool->b > 0 ? pool->se / pool->b : 0.0;
     res->image_mean = m + direct_mean;
-    res->image_mean_se = sqrt(se * se + m * m * brel * brel);
+    res->image_mean_se = sqrt(se * se + m * m * brel * brel + direct_mean_se * direct_mean_se);
 }
 
 int mf_engine_result_set_pool(struct mf_engine_result *res, const struct mf_pool *pool)
@@ -595,6 +615,7 @@ int mf_engine_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
         rc = start_chains(&j, &prep);
         double c0 = now_seconds();
         j.direct = prep.direct;
+        j.direct_mean_se = prep.direct_mean_se;
         if (rc == 0)
             rc = run_chains(&j, &prep.pool, t0, res);
         res->chain_seconds = now_seconds() - c0;

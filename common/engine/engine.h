@@ -84,8 +84,8 @@ struct mf_engine_result {
     double est_relmse, rel_error;
     double direct_share; /* share of the image mean from the direct pass */
     /* The final image's mean luminance and its standard error: between
-     * groups, with se(b*) in quadrature (the separate pass's own noise,
-     * stratified and small, is not included). */
+     * groups, with se(b*) and the separate pass's own (from its 8 batches)
+     * in quadrature. */
     double image_mean, image_mean_se;
     struct mf_engine_trace *trace;
     size_t trace_count, trace_cap;
@@ -115,6 +115,7 @@ struct mf_engine_prep {
     struct mf_engine_seed *seeds; /* chains entries; unset when pool.b == 0 */
     uint64_t replay_mismatches, reseeded_chains;
     double direct_seconds;
+    double direct_mean_se; /* standard error of the separate pass's mean luminance */
 };
 
 /* workers[0..threads-1] are borrowed scratch spaces for setup's chains. */
@@ -132,7 +133,7 @@ void mf_engine_result_close(struct mf_engine_result *result);
  * separate pass's mean luminance. */
 void mf_engine_image_mean(struct mf_engine_result *res, const double *const *films,
                           const uint64_t *mutations, int groups, double scale,
-                          const struct mf_pool *pool, double direct_mean);
+                          const struct mf_pool *pool, double direct_mean, double direct_mean_se);
 
 /* Copies the pool's summary and per-depth b* into res. */
 int mf_engine_result_set_pool(struct mf_engine_result *res, const struct mf_pool *pool);

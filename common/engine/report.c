@@ -120,10 +120,12 @@ int mf_report_write(const char *path, const char *scene, const struct mf_engine_
                                   r->direct_seconds, "pool_seconds", r->pool_seconds,
                                   "chain_seconds", r->chain_seconds));
     json_object_set_new(root, "groups", groups_json(r));
-    json_object_set_new(root, "image",
-                        json_pack("{s:f, s:f, s:s}", "mean_luminance", r->image_mean,
-                                  "mean_luminance_se", r->image_mean_se, "se_meaning",
-                                  "between chain groups, with se(b*) in quadrature"));
+    json_object_set_new(
+        root, "image",
+        json_pack(
+            "{s:f, s:f, s:s}", "mean_luminance", r->image_mean, "mean_luminance_se",
+            r->image_mean_se, "se_meaning",
+            "between chain groups, with se(b*) and the separate pass's batches in quadrature"));
     if (!r->conv_valid)
         json_object_set_new(root, "convergence",
                             json_pack("{s:s, s:f}", "note",

@@ -48,8 +48,8 @@ static void no_message_contains_itself(void **state)
  * own type. */
 static ProtobufCMessageDescriptor self_desc;
 static const ProtobufCFieldDescriptor self_field = {
-    "child", 1, PROTOBUF_C_LABEL_OPTIONAL, PROTOBUF_C_TYPE_MESSAGE, 0, 0, &self_desc, NULL, 0, 0,
-    NULL, NULL};
+    "child", 1,   PROTOBUF_C_LABEL_OPTIONAL, PROTOBUF_C_TYPE_MESSAGE, 0, 0, &self_desc, NULL, 0, 0,
+    NULL,    NULL};
 
 static void the_cycle_check_finds_a_cycle(void **state)
 {
@@ -125,8 +125,7 @@ static void a_length_over_the_limit_is_refused_before_allocating(void **state)
     mf_frame_reader_init(&r, 1024);
     uint8_t hdr[4] = {0x7f, 0xff, 0xff, 0xff}; /* 2 GiB announced */
     char why[160] = "";
-    assert_int_equal(mf_frame_reader_feed(&r, hdr, 4, never, NULL, why, sizeof(why)),
-                     MF_ETOOBIG);
+    assert_int_equal(mf_frame_reader_feed(&r, hdr, 4, never, NULL, why, sizeof(why)), MF_ETOOBIG);
     assert_non_null(strstr(why, "over the limit"));
     assert_true(r.cap <= 64); /* nothing sized by the announced length */
     mf_frame_reader_close(&r);

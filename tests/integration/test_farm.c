@@ -1,0 +1,445 @@
+/* The farm end to end on loopback: a coordinator and two worker processes
+ * render a job submitted from the CLI; a worker paused past the lease
+ * timeout and later killed loses its chains to the other worker without
+ * double counting; and malformed or unauthorized input closes only its
+ * own connection while the coordinator serves on.
+ *
+ * Correctness is statistical: the farm's image mean against a path-traced
+ * reference, |z| < 4.5 with z from the report's between-group standard
+ * error (with se(b*)) and the reference's own (false alarm ~7e-6 per
+ * check). */
+#include <errno.h>
+#include <jansson.h>
+#include <math.h>
+#include <netinet/in.h>
+#include <setjmp.h>
+#include <signal.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/socket.h>
+#include <sys/stat.h>
+#include <sys/time.h>
+#include <sys/wait.h>
+#include <time.h>
+#include <unistd.h>
+
+#include <cmocka.h>
+
+#include "../../cli/client.h"
+#include "net/auth.h"
+#include "net/frame.h"
+#include "tstat.h"
+
+#define WIRE(name) METROFARM__V1__ENVELOPE__BODY_##name
+
+static char dir[256], addr[64], client_tok[300], worker_tok[300];
+static pid_t coord_pid, workers[2];
+static double ref_mean, ref_se;
+
+static pid_t spawn(char *const argv[], const char *log)
+{
+    pid_t pid = fork();
+    if (pid == 0) {
+        FILE *f = freopen(log, "a", stderr);
+        (void)f;
+        execv(argv[0], argv);
+        _exit(127);
+    }
+    return pid;
+}
+
+/* Runs the CLI with the given arguments; stdout goes to out. */
+static int cli(const char *out, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+static int cli(const char *out, const char *fmt, ...)
+{
+    char args[2048], cmd[4096];
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(args, sizeof(args), fmt, ap);
+    va_end(ap);
+    snprintf(cmd, sizeof(cmd),
+             "timeout 120 %s %s --coordinator %s --token-file %s > %s 2>>%s/cli.log",
+             getenv("MF_CLI"), args, addr, client_tok, out ? out : "/dev/null", dir);
+    int rc = system(cmd);
+    return WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
+}
+
+static void write_token(const char *path, const char *token)
+{
+    FILE *f = fopen(path, "w");
+    assert_non_null(f);
+    fprintf(f, "%s\n", token);
+    fclose(f);
+    chmod(path, 0600);
+}
+
+static pid_t start_worker(const char *name)
+{
+    char log[300], cache[300];
+    snprintf(log, sizeof(log), "%s/%s.log", dir, name);
+    snprintf(cache, sizeof(cache), "%s/cache-%s", dir, name);
+    char *argv[] = {getenv("MF_WORKER_BIN"),
+                    "--coordinator",
+                    addr,
+                    "--threads",
+                    "1",
+                    "--token-file",
+                    worker_tok,
+                    "--name",
+                    (char *)name,
+                    "--cache-dir",
+                    cache,
+                    "--delta-seconds",
+                    "0.25",
+                    NULL};
+    return spawn(argv, log);
+}
+
+static int setup(void **state)
+{
+    (void)state;
+    snprintf(dir, sizeof(dir), "/tmp/mf-farm-XXXXXX");
+    assert_non_null(mkdtemp(dir));
+    snprintf(client_tok, sizeof(client_tok), "%s/client.token", dir);
+    snprintf(worker_tok, sizeof(worker_tok), "%s/worker.token", dir);
+    write_token(client_tok, "client-secret");
+    write_token(worker_tok, "worker-secret");
+    char data[300], port_file[300], log[300];
+    snprintf(data, sizeof(data), "%s/data", dir);
+    snprintf(port_file, sizeof(port_file), "%s/port", dir);
+    snprintf(log, sizeof(log), "%s/coordinator.log", dir);
+    char *argv[] = {getenv("MF_COORD_BIN"),
+                    "--listen",
+                    "127.0.0.1:0",
+                    "--data-dir",
+                    data,
+                    "--port-file",
+                    port_file,
+                    "--token-file",
+                    client_tok,
+                    "--worker-token-file",
+                    worker_tok,
+                    "--lease-timeout",
+                    "0.5",
+                    "--pool-threads",
+                    "2",
+                    NULL};
+    coord_pid = spawn(argv, log);
+    int port = 0;
+    for (int i = 0; i < 200 && port == 0; i++) {
+        FILE *f = fopen(port_file, "r");
+        if (f) {
+            if (fscanf(f, "%d", &port) != 1)
+                port = 0;
+            fclose(f);
+        }
+        if (port == 0)
+            usleep(50 * 1000);
+    }
+    assert_true(port > 0);
+    snprintf(addr, sizeof(addr), "127.0.0.1:%d", port);
+    workers[0] = start_worker("w0");
+    workers[1] = start_worker("w1");
+    /* The reference: path tracing, 8 independent batches. */
+    struct mf_scene *scene;
+    struct mf_bvh *bvh;
+    tstat_load_demo(&scene, &bvh, 32);
+    struct mf_runner_options ro;
+    mf_runner_options_init(&ro);
+    ro.algo = MF_ALGO_PT;
+    ro.spp = 512;
+    ro.seed = 77;
+    struct tstat_tiles t;
+    assert_int_equal(tstat_render(scene, bvh, &ro, 8, 16, &t), 0);
+    ref_mean = t.image_mean;
+    ref_se = t.image_se;
+    tstat_tiles_close(&t);
+    mf_bvh_destroy(bvh);
+    mf_scene_destroy(scene);
+    return 0;
+}
+
+static int teardown(void **state)
+{
+    (void)state;
+    for (int i = 0; i < 2; i++)
+        if (workers[i] > 0) {
+            kill(workers[i], SIGTERM);
+            waitpid(workers[i], NULL, 0);
+        }
+    kill(coord_pid, SIGTERM);
+    waitpid(coord_pid, NULL, 0);
+    char cmd[400];
+    if (getenv("MF_KEEP") == NULL) {
+        snprintf(cmd, sizeof(cmd), "rm -rf %s", dir);
+        assert_int_equal(system(cmd), 0);
+    } else {
+        print_message("kept %s\n", dir);
+    }
+    return 0;
+}
+
+static json_t *load_report(const char *name)
+{
+    char path[400];
+    snprintf(path, sizeof(path), "%s/%s", dir, name);
+    json_error_t e;
+    json_t *r = json_load_file(path, 0, &e);
+    if (r == NULL)
+        fail_msg("cannot read %s: %s", path, e.text);
+    return r;
+}
+
+static double number(json_t *r, const char *obj, const char *key)
+{
+    json_t *o = obj ? json_object_get(r, obj) : r;
+    json_t *v = json_object_get(o, key);
+    if (!json_is_number(v))
+        fail_msg("report has no %s.%s", obj ? obj : "", key);
+    return json_number_value(v);
+}
+
+static void check_mean(json_t *r, const char *what)
+{
+    double m = number(r, "image", "mean_luminance"), se = number(r, "image", "mean_luminance_se");
+    double z = (m - ref_mean) / sqrt(se * se + ref_se * ref_se);
+    print_message("%s: farm mean %.6g +- %.3g, reference %.6g +- %.3g, z = %.2f\n", what, m, se,
+                  ref_mean, ref_se, z);
+    assert_true(se > 0 && se < 0.05 * ref_mean);
+    assert_true(fabs(z) < 4.5);
+}
+
+static void two_workers_render_a_submitted_job(void **state)
+{
+    (void)state;
+    char out[400];
+    snprintf(out, sizeof(out), "%s/workers.txt", dir);
+    /* Both workers are connected (bounded wait). */
+    int seen = 0;
+    for (int i = 0; i < 100 && seen < 2; i++) {
+        assert_int_equal(cli(out, "workers"), 0);
+        FILE *f = fopen(out, "r");
+        char line[512];
+        seen = 0;
+        while (f && fgets(line, sizeof(line), f))
+            seen += strncmp(line, "w0 ", 3) == 0 || strncmp(line, "w1 ", 3) == 0;
+        if (f)
+            fclose(f);
+        if (seen < 2)
+            usleep(100 * 1000);
+    }
+    assert_int_equal(seen, 2);
+    char scene[400];
+    snprintf(scene, sizeof(scene), "%s/scenes/cornell-box.json", MF_SOURCE_DIR);
+    assert_int_equal(
+        cli(NULL, "submit %s --resolution 32x32 --time 5 --seed 3 --wait -o %s/a.exr", scene, dir),
+        0);
+    json_t *r = load_report("a.json");
+    json_t *ws = json_object_get(json_object_get(r, "farm"), "workers");
+    assert_int_equal(json_array_size(ws), 2);
+    for (size_t i = 0; i < 2; i++)
+        assert_true(json_number_value(json_object_get(json_array_get(ws, i), "mutations")) > 0);
+    assert_true(number(r, "counts", "nonfinite_splats") == 0);
+    check_mean(r, "two workers");
+    json_decref(r);
+}
+
+static void a_paused_then_killed_worker_loses_its_chains_cleanly(void **state)
+{
+    (void)state;
+    char scene[400], idfile[400], job[64] = "";
+    snprintf(scene, sizeof(scene), "%s/scenes/cornell-box.json", MF_SOURCE_DIR);
+    snprintf(idfile, sizeof(idfile), "%s/job.txt", dir);
+    assert_int_equal(cli(idfile, "submit %s --resolution 32x32 --time 7 --seed 4", scene), 0);
+    FILE *f = fopen(idfile, "r");
+    assert_non_null(f);
+    assert_int_equal(fscanf(f, "%63s", job), 1);
+    fclose(f);
+    sleep(2);
+    /* Paused past the lease timeout (0.5 s): its leases move. */
+    kill(workers[0], SIGSTOP);
+    usleep(1500 * 1000);
+    kill(workers[0], SIGCONT);
+    sleep(1);
+    kill(workers[0], SIGKILL);
+    waitpid(workers[0], NULL, 0);
+    workers[0] = 0;
+    assert_int_equal(cli(NULL, "watch %s", job), 0);
+    assert_int_equal(cli(NULL, "fetch %s -o %s/b.exr", job, dir), 0);
+    json_t *r = load_report("b.json");
+    double reissued = number(r, "farm", "leases_reissued");
+    double stale = number(r, "farm", "stale_deltas_rejected");
+    print_message("leases re-issued %.0f, stale deltas rejected %.0f\n", reissued, stale);
+    assert_true(reissued >= 1);
+    check_mean(r, "after pause and kill");
+    json_decref(r);
+    /* An unknown job is its own exit code; the daemon still answers. */
+    assert_int_equal(cli(NULL, "status no-such-job"), 7);
+    assert_int_equal(cli(NULL, "status"), 0);
+}
+
+static int raw_connect(void)
+{
+    int fd = socket(AF_INET, SOCK_STREAM, 0);
+    struct sockaddr_in a = {0};
+    a.sin_family = AF_INET;
+    a.sin_port = htons((uint16_t)atoi(strchr(addr, ':') + 1));
+    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    assert_int_equal(connect(fd, (struct sockaddr *)&a, sizeof(a)), 0);
+    struct timeval tv = {5, 0};
+    setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof(tv));
+    return fd;
+}
+
+/* Sends bytes and expects the coordinator to close the connection,
+ * possibly after an Error frame; returns what it sent back. */
+static size_t expect_closed(const void *bytes, size_t n, int close_write, char *back, size_t cap)
+{
+    int fd = raw_connect();
+    assert_int_equal(send(fd, bytes, n, MSG_NOSIGNAL), (ssize_t)n);
+    if (close_write)
+        shutdown(fd, SHUT_WR);
+    size_t got = 0;
+    for (int i = 0; i < 100; i++) {
+        ssize_t k = recv(fd, back + got, cap - got - 1, 0);
+        if (k == 0)
+            break;
+        if (k < 0)
+            fail_msg("the coordinator did not close the connection within 5 s");
+        got += (size_t)k;
+    }
+    back[got] = '\0';
+    close(fd);
+    return got;
+}
+
+static void send_frame(int fd, mf_envelope_t *env)
+{
+    uint8_t *buf;
+    size_t len;
+    assert_int_equal(mf_frame_pack(env, 1 << 20, &buf, &len), 0);
+    assert_int_equal(send(fd, buf, len, MSG_NOSIGNAL), (ssize_t)len);
+    free(buf);
+}
+
+static void bad_input_closes_only_its_connection(void **state)
+{
+    (void)state;
+    char back[4096];
+    /* Garbage bytes. */
+    expect_closed("\x00\x00\x00\x05garbage", 11, 0, back, sizeof(back));
+    /* A length over the 64 MiB limit. */
+    expect_closed("\x7f\xff\xff\xff", 4, 0, back, sizeof(back));
+    /* A frame cut short, then end of stream. */
+    expect_closed("\x00\x00\x01\x00\x0a\x02", 6, 1, back, sizeof(back));
+    /* Wrong protocol major version: an Error frame with a readable reason. */
+    Metrofarm__V1__Hello h = METROFARM__V1__HELLO__INIT;
+    h.role = METROFARM__V1__ROLE__ROLE_CLIENT;
+    h.major = 2;
+    mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
+    env.body_case = WIRE(HELLO);
+    env.hello = &h;
+    uint8_t *buf;
+    size_t len;
+    assert_int_equal(mf_frame_pack(&env, 1 << 20, &buf, &len), 0);
+    size_t got = expect_closed(buf, len, 0, back, sizeof(back));
+    free(buf);
+    assert_true(got > 4);
+    mf_envelope_t *e = NULL;
+    assert_int_equal(mf_frame_unpack((uint8_t *)back + 4, got - 4, 1 << 16, &e), 0);
+    assert_int_equal(e->body_case, WIRE(ERROR));
+    print_message("version refusal: %s\n", e->error->message);
+    assert_non_null(strstr(e->error->message, "not supported"));
+    mf_frame_free(e);
+    /* Wrong tokens: the worker's token does not make a client. */
+    struct mf_client c;
+    char why[600];
+    assert_true(mf_client_connect(&c, addr, "worker-secret", 10, why, sizeof(why)) < 0);
+    print_message("wrong token: %s\n", why);
+    assert_non_null(strstr(why, "authentication failed"));
+    mf_client_close(&c);
+    /* A worker may not submit or cancel. */
+    assert_int_equal(mf_client_connect(&c, addr, "client-secret", 10, why, sizeof(why)), 0);
+    /* A scene that fails to load on the coordinator: the loader's text
+     * comes back to the submitter. */
+    const char *broken = "{\"camera\": {}, \"materials\": {\"m\": {\"type\": \"velvet\"}}}";
+    char path[400];
+    snprintf(path, sizeof(path), "%s/broken.json", dir);
+    FILE *f = fopen(path, "w");
+    fputs(broken, f);
+    fclose(f);
+    uint8_t sha[32];
+    uint64_t size;
+    assert_int_equal(mf_client_upload(&c, path, sha, &size), 0);
+    Metrofarm__V1__FileRef ref = METROFARM__V1__FILE_REF__INIT, *refp = &ref;
+    ref.path = "broken.json";
+    ref.sha256.data = sha;
+    ref.sha256.len = 32;
+    ref.size = size;
+    Metrofarm__V1__JobOptions o = METROFARM__V1__JOB_OPTIONS__INIT;
+    o.time_budget = 1;
+    Metrofarm__V1__Submit s = METROFARM__V1__SUBMIT__INIT;
+    s.request = 42;
+    s.scene = "broken.json";
+    s.n_files = 1;
+    s.files = &refp;
+    s.options = &o;
+    env = (mf_envelope_t)METROFARM__V1__ENVELOPE__INIT;
+    env.body_case = WIRE(SUBMIT);
+    env.submit = &s;
+    assert_int_equal(mf_client_send(&c, &env), 0);
+    assert_int_equal(mf_client_recv(&c, 10, &e, why, sizeof(why)), 0);
+    assert_int_equal(e->body_case, WIRE(ERROR));
+    assert_int_equal(e->error->request, 42);
+    print_message("broken scene: %s\n", e->error->message);
+    assert_non_null(strstr(e->error->message, "scene does not load"));
+    assert_non_null(strstr(e->error->message, "camera.position"));
+    mf_frame_free(e);
+    /* A path that leaves the job folder is refused. */
+    ref.path = "../../escape.json";
+    s.scene = ref.path;
+    s.request = 43;
+    assert_int_equal(mf_client_send(&c, &env), 0);
+    assert_int_equal(mf_client_recv(&c, 10, &e, why, sizeof(why)), 0);
+    assert_int_equal(e->body_case, WIRE(ERROR));
+    assert_non_null(strstr(e->error->message, "relative"));
+    mf_frame_free(e);
+    /* An unknown body kind closes this connection. */
+    send_frame(c.fd, &env); /* still fine */
+    uint8_t unknown[] = {0, 0, 0, 3, 0x9a, 0x06, 0x00};
+    assert_int_equal(send(c.fd, unknown, sizeof(unknown), MSG_NOSIGNAL), 7);
+    int closed = 0;
+    for (int i = 0; i < 50 && !closed; i++) {
+        int rc = mf_client_recv(&c, 0.2, &e, why, sizeof(why));
+        if (rc == 0)
+            mf_frame_free(e);
+        closed = rc < 0;
+    }
+    assert_true(closed);
+    mf_client_close(&c);
+    /* An unauthenticated connection that says nothing is dropped after 5 s
+     * (not waited for here); the daemon serves others meanwhile. */
+    int idle = raw_connect();
+    assert_int_equal(cli(NULL, "workers"), 0);
+    close(idle);
+}
+
+int main(void)
+{
+    if (getenv("MF_CLI") == NULL || getenv("MF_COORD_BIN") == NULL ||
+        getenv("MF_WORKER_BIN") == NULL) {
+        fprintf(stderr, "test_farm: set MF_CLI, MF_COORD_BIN and MF_WORKER_BIN (ctest does)\n");
+        return 1;
+    }
+    signal(SIGPIPE, SIG_IGN);
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test(two_workers_render_a_submitted_job),
+        cmocka_unit_test(a_paused_then_killed_worker_loses_its_chains_cleanly),
+        cmocka_unit_test(bad_input_closes_only_its_connection),
+    };
+    return cmocka_run_group_tests(tests, setup, teardown);
+}
