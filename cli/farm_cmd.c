@@ -629,6 +629,38 @@ int mf_farm_cmd_main(int argc, char **argv)
 
 /* ---- the embedded farm ------------------------------------------------------ */
 
+static double jnum(json_t *o, const char *a, const char *b)
+{
+    json_t *v = json_object_get(o, a);
+    if (b)
+        v = json_object_get(v, b);
+    return json_is_number(v) ? json_number_value(v) : 0.0;
+}
+
+/* The same summary the in-process engine prints, from the job's report. */
+static void print_summary(json_t *r)
+{
+    const char *algo = json_string_value(json_object_get(r, "algorithm"));
+    double b = jnum(r, "pool", "b"), se = jnum(r, "pool", "b_se");
+    printf("%s: pool %.0f samples, b* = %.6g +- %.2g (%.2f %%), weight ESS %.0f, largest share "
+           "%.2g, zero %.1f %%\n",
+           algo ? algo : "?", jnum(r, "pool", "samples"), b, se, b > 0 ? 100.0 * se / b : 0.0,
+           jnum(r, "pool", "weight_ess"), jnum(r, "pool", "max_share"),
+           100.0 * jnum(r, "pool", "zero_fraction"));
+    printf("%.0f chains in %.0f groups: %.4g mutations, %.3g mutations/s, acceptance small %.2f "
+           "large %.2f\n",
+           jnum(r, "chains", NULL),
+           (double)json_array_size(
+               json_object_get(json_object_get(r, "groups"), "tile_rel_rms_per_group")),
+           jnum(r, "mutations", NULL), jnum(r, "mutations_per_second", NULL),
+           jnum(r, "acceptance", "small"), jnum(r, "acceptance", "large"));
+    printf("estimated relative error %.4g, max R-hat %.4f; non-finite dropped: %.0f proposals, "
+           "%.0f splats; replay mismatches %.0f; leases re-issued %.0f\n",
+           jnum(r, "est_rel_error", NULL), jnum(r, "convergence", "max_rhat"),
+           jnum(r, "counts", "nonfinite_proposals"), jnum(r, "counts", "nonfinite_splats"),
+           jnum(r, "counts", "replay_mismatches"), jnum(r, "farm", "leases_reissued"));
+}
+
 static void *coord_thread(void *arg)
 {
     mf_coord_run(arg);
@@ -737,6 +769,8 @@ int mf_farm_embedded(const char *scene, const struct mf_engine_options *e, int w
             printf("no light reaches the camera: the seed pool's weights are all zero; the "
                    "image holds only what the separate pass found\n");
             code = MF_EXIT_NO_LIGHT;
+        } else if (r) {
+            print_summary(r);
         }
         json_decref(r);
     }

@@ -36,7 +36,7 @@ static void print_help(void)
            "\n"
            "SCENE is a metrofarm JSON scene, or a pbrt-v4 file (name ending in .pbrt).\n"
            "\n"
-           "  --algo pt|bdpt|pssmlt|mmlt  estimator (default pt)\n"
+           "  --algo pt|bdpt|pssmlt|mmlt  estimator (default mmlt, through the embedded farm)\n"
            "  --spp N             samples per pixel (default 16)\n"
            "  -o, --output FILE   EXR output (default render.exr)\n"
            "  --png FILE          PNG preview (default: the output name with .png)\n"
@@ -82,7 +82,9 @@ static int parse_args(int argc, char **argv, struct render_args *a, int *quiet)
 {
     mf_runner_options_init(&a->opt);
     mf_engine_options_init(&a->eng);
-    a->mlt = 0;
+    /* The default: multiplexed MLT through the embedded farm. */
+    a->mlt = 1;
+    a->eng.kind = MF_MLT_MMLT;
     a->reference = NULL;
     a->scene = a->out = a->png = NULL;
     a->width = a->height = 0;
@@ -124,6 +126,7 @@ static int parse_args(int argc, char **argv, struct render_args *a, int *quiet)
         }
         i++;
         if (strcmp(f, "--algo") == 0) {
+            a->mlt = 0;
             if (strcmp(v, "pt") == 0)
                 a->opt.algo = MF_ALGO_PT;
             else if (strcmp(v, "bdpt") == 0)

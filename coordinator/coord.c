@@ -1211,7 +1211,9 @@ static void job_stop(struct job *j, enum mf_engine_stop stop, enum job_state fin
         r->image = calloc(3 * pixels, sizeof(float));
         r->stderr_rgb = calloc(3 * pixels, sizeof(float));
     }
-    if (r->image == NULL || r->stderr_rgb == NULL)
+    if (r->group_rel_rms == NULL)
+        r->group_rel_rms = calloc((size_t)r->groups + 1, sizeof(double));
+    if (r->image == NULL || r->stderr_rgb == NULL || r->group_rel_rms == NULL)
         rc = MF_ENOMEM;
     if (rc == 0 && j->sj.groups > 0 && stop != MF_STOP_NO_LIGHT) {
         const double *films[256];

@@ -10,7 +10,7 @@ shift || true
 packages=(
   build-essential cmake pkg-config clang-format
   libembree-dev libopenexr-dev libuv1-dev libprotobuf-c-dev protobuf-c-compiler
-  libjansson-dev libassimp-dev libpng-dev libcmocka-dev libssl-dev libsqlite3-dev
+  libjansson-dev libassimp-dev libpng-dev libcmocka-dev libssl-dev libsqlite3-dev iproute2
 )
 missing=()
 for p in "${packages[@]}"; do
