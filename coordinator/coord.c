@@ -271,6 +271,7 @@ static struct peer *find_worker(struct mf_coord *co, int worker_id)
 }
 
 static void schedule(struct mf_coord *co);
+static void rebalance(struct mf_coord *co);
 static void job_stop(struct job *j, enum mf_engine_stop stop, enum job_state final);
 
 static void send_lease_end(struct peer *w, const struct mf_lease *l, const char *reason)
@@ -413,6 +414,7 @@ static void on_auth(struct peer *p, const Metrofarm__V1__Auth *a)
         mf_log_info("coordinator: worker %s joined from %s with %u cores", p->name, p->conn->peer,
                     p->cores);
         schedule(co);
+        rebalance(co);
     }
 }
 
@@ -956,6 +958,51 @@ static void schedule(struct mf_coord *co)
     }
 }
 
+/* A worker that joins while every lease is held gets some: while moving one
+ * lease from the most to the least loaded worker (per core) lowers the
+ * larger load, it moves. A moved lease restarts its chains from their pool
+ * starts on the new holder; at most the old holder's last second is lost. */
+static void rebalance(struct mf_coord *co)
+{
+    for (int moves = 0; moves < 4096; moves++) {
+        struct peer *hi = NULL, *lo = NULL;
+        for (struct peer *p = co->peers; p; p = p->next) {
+            if (p->role != METROFARM__V1__ROLE__ROLE_WORKER || p->state != PEER_READY ||
+                p->conn->closing || p->silent)
+                continue;
+            double load = (double)p->leases / p->cores;
+            if (hi == NULL || load > (double)hi->leases / hi->cores)
+                hi = p;
+            if (lo == NULL || load < (double)lo->leases / lo->cores)
+                lo = p;
+        }
+        if (hi == NULL || hi == lo ||
+            !((double)(lo->leases + 1) / lo->cores < (double)hi->leases / hi->cores))
+            return;
+        struct mf_lease *l = NULL;
+        struct job *lj = NULL;
+        for (size_t i = 0; i < co->job_count && l == NULL; i++) {
+            struct job *j = co->jobs[i];
+            if (j->state != JOB_RUNNING)
+                continue;
+            for (int g = 0; g < j->sj.groups && l == NULL; g++)
+                if (j->sj.lease[g].worker == hi->worker_id) {
+                    l = &j->sj.lease[g];
+                    lj = j;
+                }
+        }
+        if (l == NULL)
+            return;
+        send_lease_end(hi, l, "moved to a new worker");
+        hi->leases--;
+        mf_sched_revoke(&lj->sj, l);
+        mf_sched_issue(&lj->sj, l, lo->worker_id, now_s(), co->opt.lease_timeout);
+        lj->sj.counts.moved++;
+        lo->leases++;
+        send_lease(co, lj, l, lo);
+    }
+}
+
 /* Lease holders that stopped renewing lose their leases. */
 static void expire_leases(struct mf_coord *co)
 {
@@ -970,6 +1017,9 @@ static void expire_leases(struct mf_coord *co)
             if (l->worker < 0 || now <= l->renew_by)
                 continue;
             struct peer *w = find_worker(co, l->worker);
+            double silent_for = now - (l->renew_by - co->opt.lease_timeout);
+            if (silent_for > j->sj.counts.max_reissue_delay)
+                j->sj.counts.max_reissue_delay = silent_for;
             mf_log_warn("coordinator: job %s lease %llu (group %d) not renewed for %.1f s by "
                         "worker %s: re-issuing",
                         j->id, (unsigned long long)l->id, l->group, co->opt.lease_timeout,
@@ -1173,9 +1223,18 @@ static int write_results(struct job *j)
         ws[i] = (struct mf_report_worker){j->workers[i].name, j->workers[i].mutations,
                                           (double)j->workers[i].mutations / chain_s};
     const struct mf_sched_counts *c = &j->sj.counts;
-    struct mf_report_farm farm = {j->id,       (int)j->worker_count, ws,       c->issued,
-                                  c->reissued, c->applied,           c->stale, c->duplicates,
-                                  c->unknown,  c->malformed};
+    struct mf_report_farm farm = {.job = j->id,
+                                  .worker_count = (int)j->worker_count,
+                                  .workers = ws,
+                                  .leases_issued = c->issued,
+                                  .leases_reissued = c->reissued,
+                                  .leases_moved = c->moved,
+                                  .max_reissue_delay = c->max_reissue_delay,
+                                  .deltas_applied = c->applied,
+                                  .stale_deltas = c->stale,
+                                  .duplicate_deltas = c->duplicates,
+                                  .unknown_deltas = c->unknown,
+                                  .malformed_deltas = c->malformed};
     if (rc == 0)
         rc = mf_report_write(rep, j->scene_rel, &j->opt, r, &farm);
     free(ws);

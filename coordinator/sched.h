@@ -25,6 +25,8 @@ struct mf_lease {
 struct mf_sched_counts {
     uint64_t applied, duplicates, stale, unknown, malformed;
     uint64_t issued, reissued;
+    uint64_t moved;           /* of the re-issues: leases moved to a joining worker */
+    double max_reissue_delay; /* longest silence before an expired lease moved, seconds */
     uint64_t small_proposed, small_accepted, large_proposed, large_accepted;
     uint64_t nonfinite, replay_mismatches;
 };

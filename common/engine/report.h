@@ -15,7 +15,8 @@ struct mf_report_farm {
     const char *job;
     int worker_count;
     const struct mf_report_worker *workers;
-    uint64_t leases_issued, leases_reissued;
+    uint64_t leases_issued, leases_reissued, leases_moved;
+    double max_reissue_delay; /* seconds a silent holder kept a lease before it moved */
     uint64_t deltas_applied, stale_deltas, duplicate_deltas, unknown_deltas, malformed_deltas;
 };
 

@@ -273,8 +273,14 @@ static void a_paused_then_killed_worker_loses_its_chains_cleanly(void **state)
     json_t *r = load_report("b.json");
     double reissued = number(r, "farm", "leases_reissued");
     double stale = number(r, "farm", "stale_deltas_rejected");
-    print_message("leases re-issued %.0f, stale deltas rejected %.0f\n", reissued, stale);
+    double delay = number(r, "farm", "max_reissue_delay_seconds");
+    print_message("leases re-issued %.0f, stale deltas rejected %.0f, longest silence before a "
+                  "lease moved %.3f s\n",
+                  reissued, stale, delay);
     assert_true(reissued >= 1);
+    /* Re-issued within the lease timeout (0.5 s) + 2 heartbeats (0.125 s
+     * each) + one tick of the expiry timer (0.1 s). */
+    assert_true(delay > 0.5 && delay <= 0.5 + 2 * 0.125 + 0.1);
     check_mean(r, "after pause and kill");
     json_decref(r);
     /* An unknown job is its own exit code; the daemon still answers. */
