@@ -1,7 +1,7 @@
 # One cmocka executable per module, registered with a label and a timeout.
-add_library(mf_test_support STATIC support/tstat.c)
+add_library(mf_test_support STATIC support/tstat.c support/farmtest.c)
 target_link_libraries(mf_test_support PUBLIC mf_render mf_image mf_stats mf_engine mf_net mf_coord
-  PkgConfig::CMOCKA)
+  PkgConfig::CMOCKA PkgConfig::JANSSON)
 target_include_directories(mf_test_support PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/support)
 target_compile_definitions(mf_test_support PUBLIC
   MF_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
@@ -35,5 +35,10 @@ mf_test(test_extreme stability stability 1200)
 mf_test(test_farm integration integration 600)
 target_link_libraries(test_farm PRIVATE mf_cli_core PkgConfig::JANSSON)
 set_tests_properties(test_cli PROPERTIES ENVIRONMENT "MF_CLI=$<TARGET_FILE:metrofarm>")
-set_tests_properties(test_farm PROPERTIES ENVIRONMENT
+mf_test(test_netns integration integration 600)
+set(MF_FARM_ENV
   "MF_CLI=$<TARGET_FILE:metrofarm>;MF_COORD_BIN=$<TARGET_FILE:metrofarm-coordinator>;MF_WORKER_BIN=$<TARGET_FILE:metrofarm-worker>")
+set_tests_properties(test_farm PROPERTIES ENVIRONMENT "${MF_FARM_ENV}")
+# Namespaces are shared machine state: never alongside the other farm test.
+set_tests_properties(test_netns PROPERTIES ENVIRONMENT "${MF_FARM_ENV}" SKIP_RETURN_CODE 77
+  RUN_SERIAL TRUE)

@@ -73,11 +73,11 @@ static json_t *farm_json(const struct mf_report_farm *f)
                               json_pack("{s:s, s:I, s:f}", "name", f->workers[i].name, "mutations",
                                         (json_int_t)f->workers[i].mutations, "mutations_per_second",
                                         f->workers[i].mutations_per_second));
-    json_t *o = json_pack("{s:s, s:o, s:I, s:I, s:I, s:f}", "job", f->job, "workers", ws,
-                          "leases_issued", (json_int_t)f->leases_issued, "leases_reissued",
-                          (json_int_t)f->leases_reissued, "leases_moved",
-                          (json_int_t)f->leases_moved, "max_reissue_delay_seconds",
-                          f->max_reissue_delay);
+    json_t *o =
+        json_pack("{s:s, s:o, s:I, s:I, s:I, s:f}", "job", f->job, "workers", ws, "leases_issued",
+                  (json_int_t)f->leases_issued, "leases_reissued", (json_int_t)f->leases_reissued,
+                  "leases_moved", (json_int_t)f->leases_moved, "max_reissue_delay_seconds",
+                  f->max_reissue_delay);
     json_object_set_new(o, "deltas_applied", json_integer((json_int_t)f->deltas_applied));
     json_object_set_new(o, "stale_deltas_rejected", json_integer((json_int_t)f->stale_deltas));
     json_object_set_new(o, "duplicate_deltas_ignored",

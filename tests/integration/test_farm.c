@@ -30,27 +30,15 @@
 #include <cmocka.h>
 
 #include "../../cli/client.h"
+#include "farmtest.h"
 #include "net/auth.h"
 #include "net/frame.h"
-#include "tstat.h"
 
 #define WIRE(name) METROFARM__V1__ENVELOPE__BODY_##name
 
 static char dir[256], addr[64], client_tok[300], worker_tok[300];
 static pid_t coord_pid, workers[2];
 static double ref_mean, ref_se;
-
-static pid_t spawn(char *const argv[], const char *log)
-{
-    pid_t pid = fork();
-    if (pid == 0) {
-        FILE *f = freopen(log, "a", stderr);
-        (void)f;
-        execv(argv[0], argv);
-        _exit(127);
-    }
-    return pid;
-}
 
 /* Runs the CLI with the given arguments; stdout goes to out. */
 static int cli(const char *out, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
@@ -66,15 +54,6 @@ static int cli(const char *out, const char *fmt, ...)
              getenv("MF_CLI"), args, addr, client_tok, out ? out : "/dev/null", dir);
     int rc = system(cmd);
     return WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
-}
-
-static void write_token(const char *path, const char *token)
-{
-    FILE *f = fopen(path, "w");
-    assert_non_null(f);
-    fprintf(f, "%s\n", token);
-    fclose(f);
-    chmod(path, 0600);
 }
 
 static pid_t start_worker(const char *name)
@@ -96,7 +75,7 @@ static pid_t start_worker(const char *name)
                     "--delta-seconds",
                     "0.25",
                     NULL};
-    return spawn(argv, log);
+    return farmtest_spawn(argv, log);
 }
 
 static int setup(void **state)
@@ -106,8 +85,8 @@ static int setup(void **state)
     assert_non_null(mkdtemp(dir));
     snprintf(client_tok, sizeof(client_tok), "%s/client.token", dir);
     snprintf(worker_tok, sizeof(worker_tok), "%s/worker.token", dir);
-    write_token(client_tok, "client-secret");
-    write_token(worker_tok, "worker-secret");
+    farmtest_token(client_tok, "client-secret");
+    farmtest_token(worker_tok, "worker-secret");
     char data[300], port_file[300], log[300];
     snprintf(data, sizeof(data), "%s/data", dir);
     snprintf(port_file, sizeof(port_file), "%s/port", dir);
@@ -128,38 +107,14 @@ static int setup(void **state)
                     "--pool-threads",
                     "2",
                     NULL};
-    coord_pid = spawn(argv, log);
-    int port = 0;
-    for (int i = 0; i < 200 && port == 0; i++) {
-        FILE *f = fopen(port_file, "r");
-        if (f) {
-            if (fscanf(f, "%d", &port) != 1)
-                port = 0;
-            fclose(f);
-        }
-        if (port == 0)
-            usleep(50 * 1000);
-    }
+    coord_pid = farmtest_spawn(argv, log);
+    int port = farmtest_port(port_file);
     assert_true(port > 0);
     snprintf(addr, sizeof(addr), "127.0.0.1:%d", port);
     workers[0] = start_worker("w0");
     workers[1] = start_worker("w1");
     /* The reference: path tracing, 8 independent batches. */
-    struct mf_scene *scene;
-    struct mf_bvh *bvh;
-    tstat_load_demo(&scene, &bvh, 32);
-    struct mf_runner_options ro;
-    mf_runner_options_init(&ro);
-    ro.algo = MF_ALGO_PT;
-    ro.spp = 512;
-    ro.seed = 77;
-    struct tstat_tiles t;
-    assert_int_equal(tstat_render(scene, bvh, &ro, 8, 16, &t), 0);
-    ref_mean = t.image_mean;
-    ref_se = t.image_se;
-    tstat_tiles_close(&t);
-    mf_bvh_destroy(bvh);
-    mf_scene_destroy(scene);
+    farmtest_reference(32, 512, &ref_mean, &ref_se);
     return 0;
 }
 
@@ -187,30 +142,12 @@ static json_t *load_report(const char *name)
 {
     char path[400];
     snprintf(path, sizeof(path), "%s/%s", dir, name);
-    json_error_t e;
-    json_t *r = json_load_file(path, 0, &e);
-    if (r == NULL)
-        fail_msg("cannot read %s: %s", path, e.text);
-    return r;
-}
-
-static double number(json_t *r, const char *obj, const char *key)
-{
-    json_t *o = obj ? json_object_get(r, obj) : r;
-    json_t *v = json_object_get(o, key);
-    if (!json_is_number(v))
-        fail_msg("report has no %s.%s", obj ? obj : "", key);
-    return json_number_value(v);
+    return farmtest_report(path);
 }
 
 static void check_mean(json_t *r, const char *what)
 {
-    double m = number(r, "image", "mean_luminance"), se = number(r, "image", "mean_luminance_se");
-    double z = (m - ref_mean) / sqrt(se * se + ref_se * ref_se);
-    print_message("%s: farm mean %.6g +- %.3g, reference %.6g +- %.3g, z = %.2f\n", what, m, se,
-                  ref_mean, ref_se, z);
-    assert_true(se > 0 && se < 0.05 * ref_mean);
-    assert_true(fabs(z) < 4.5);
+    farmtest_check_mean(r, what, ref_mean, ref_se);
 }
 
 static void two_workers_render_a_submitted_job(void **state)
@@ -243,7 +180,7 @@ static void two_workers_render_a_submitted_job(void **state)
     assert_int_equal(json_array_size(ws), 2);
     for (size_t i = 0; i < 2; i++)
         assert_true(json_number_value(json_object_get(json_array_get(ws, i), "mutations")) > 0);
-    assert_true(number(r, "counts", "nonfinite_splats") == 0);
+    assert_true(farmtest_number(r, "counts", "nonfinite_splats") == 0);
     check_mean(r, "two workers");
     json_decref(r);
 }
@@ -271,9 +208,9 @@ static void a_paused_then_killed_worker_loses_its_chains_cleanly(void **state)
     assert_int_equal(cli(NULL, "watch %s", job), 0);
     assert_int_equal(cli(NULL, "fetch %s -o %s/b.exr", job, dir), 0);
     json_t *r = load_report("b.json");
-    double reissued = number(r, "farm", "leases_reissued");
-    double stale = number(r, "farm", "stale_deltas_rejected");
-    double delay = number(r, "farm", "max_reissue_delay_seconds");
+    double reissued = farmtest_number(r, "farm", "leases_reissued");
+    double stale = farmtest_number(r, "farm", "stale_deltas_rejected");
+    double delay = farmtest_number(r, "farm", "max_reissue_delay_seconds");
     print_message("leases re-issued %.0f, stale deltas rejected %.0f, longest silence before a "
                   "lease moved %.3f s\n",
                   reissued, stale, delay);

@@ -1,0 +1,205 @@
+/* The farm across machines, simulated with three network namespaces joined
+ * by veth pairs: the coordinator in one (listening on all its addresses,
+ * so a token is required), a worker in each of the other two, connecting
+ * to the coordinator's address on their own link. A job submitted inside
+ * the coordinator's namespace runs to its stop rule on both workers and
+ * its image mean agrees with a path-traced reference (|z| < 4.5). All
+ * traffic stays inside the namespaces, which the test removes.
+ *
+ * Skips (exit 77) where namespaces cannot be created (not root, no ip). */
+#include <setjmp.h>
+#include <signal.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <cmocka.h>
+
+#include "farmtest.h"
+
+static char dir[256], ns[3][32];
+static pid_t procs[3];
+
+static int sh(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
+static int sh(const char *fmt, ...)
+{
+    char cmd[2048];
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(cmd, sizeof(cmd), fmt, ap);
+    va_end(ap);
+    char full[2300];
+    /* Quiet unless the command redirects its own output. */
+    snprintf(full, sizeof(full), strchr(cmd, '>') ? "%s 2>/dev/null" : "%s >/dev/null 2>&1", cmd);
+    int rc = system(full);
+    return WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
+}
+
+static void remove_namespaces(void)
+{
+    for (int i = 0; i < 3; i++)
+        if (ns[i][0])
+            sh("ip netns del %s", ns[i]);
+}
+
+/* Coordinator namespace 0 links to 1 over 10.201.1.0/24 and to 2 over
+ * 10.201.2.0/24. */
+static int make_namespaces(void)
+{
+    int pid = (int)getpid();
+    for (int i = 0; i < 3; i++) {
+        snprintf(ns[i], sizeof(ns[i]), "mf%d-%d", i, pid);
+        if (sh("ip netns add %s", ns[i]) != 0) {
+            ns[i][0] = '\0';
+            return -1;
+        }
+        if (sh("ip -n %s link set lo up", ns[i]) != 0)
+            return -1;
+    }
+    for (int k = 1; k <= 2; k++) {
+        char a[16], b[16];
+        snprintf(a, sizeof(a), "mfv%d%da", pid % 100000, k);
+        snprintf(b, sizeof(b), "mfv%d%db", pid % 100000, k);
+        if (sh("ip link add %s type veth peer name %s", a, b) != 0 ||
+            sh("ip link set %s netns %s", a, ns[0]) != 0 ||
+            sh("ip link set %s netns %s", b, ns[k]) != 0 ||
+            sh("ip -n %s addr add 10.201.%d.1/24 dev %s", ns[0], k, a) != 0 ||
+            sh("ip -n %s addr add 10.201.%d.2/24 dev %s", ns[k], k, b) != 0 ||
+            sh("ip -n %s link set %s up", ns[0], a) != 0 ||
+            sh("ip -n %s link set %s up", ns[k], b) != 0)
+            return -1;
+    }
+    return 0;
+}
+
+static void a_job_runs_across_three_namespaces(void **state)
+{
+    (void)state;
+    char tok[300], wtok[300], data[300], port_file[300], log[300];
+    snprintf(tok, sizeof(tok), "%s/client.token", dir);
+    snprintf(wtok, sizeof(wtok), "%s/worker.token", dir);
+    farmtest_token(tok, "netns-client");
+    farmtest_token(wtok, "netns-worker");
+    snprintf(data, sizeof(data), "%s/data", dir);
+    snprintf(port_file, sizeof(port_file), "%s/port", dir);
+    snprintf(log, sizeof(log), "%s/coordinator.log", dir);
+    const char *coord = getenv("MF_COORD_BIN"), *worker = getenv("MF_WORKER_BIN");
+    /* Off loopback, no token: refused at start-up with a reason. */
+    assert_int_equal(
+        sh("ip netns exec %s %s --listen 0.0.0.0:0 --data-dir %s/refused", ns[0], coord, dir), 1);
+    char *cargv[] = {"ip",          "netns",
+                     "exec",        ns[0],
+                     (char *)coord, "--listen",
+                     "0.0.0.0:0",   "--data-dir",
+                     data,          "--port-file",
+                     port_file,     "--token-file",
+                     tok,           "--worker-token-file",
+                     wtok,          NULL};
+    procs[0] = farmtest_spawn(cargv, log);
+    int port = farmtest_port(port_file);
+    assert_true(port > 0);
+    for (int k = 1; k <= 2; k++) {
+        char addr[64], name[16], cache[300];
+        snprintf(addr, sizeof(addr), "10.201.%d.1:%d", k, port);
+        snprintf(name, sizeof(name), "ns%d", k);
+        snprintf(cache, sizeof(cache), "%s/cache%d", dir, k);
+        snprintf(log, sizeof(log), "%s/worker%d.log", dir, k);
+        char *wargv[] = {"ip",
+                         "netns",
+                         "exec",
+                         ns[k],
+                         (char *)worker,
+                         "--coordinator",
+                         addr,
+                         "--threads",
+                         "1",
+                         "--token-file",
+                         wtok,
+                         "--name",
+                         name,
+                         "--cache-dir",
+                         cache,
+                         NULL};
+        procs[k] = farmtest_spawn(wargv, log);
+    }
+    /* Both workers connected (bounded wait), then the job. */
+    int seen = 0;
+    for (int i = 0; i < 100 && seen < 2; i++) {
+        char out[300];
+        snprintf(out, sizeof(out), "%s/workers.txt", dir);
+        sh("ip netns exec %s %s workers --coordinator 127.0.0.1:%d --token-file %s > %s", ns[0],
+           getenv("MF_CLI"), port, tok, out);
+        FILE *f = fopen(out, "r");
+        char line[512];
+        seen = 0;
+        while (f && fgets(line, sizeof(line), f))
+            seen += strncmp(line, "ns1 ", 4) == 0 || strncmp(line, "ns2 ", 4) == 0;
+        if (f)
+            fclose(f);
+        if (seen < 2)
+            usleep(100 * 1000);
+    }
+    assert_int_equal(seen, 2);
+    assert_int_equal(sh("timeout 120 ip netns exec %s %s submit %s/scenes/cornell-box.json "
+                        "--resolution 32x32 --time 5 --seed 9 --wait -o %s/n.exr "
+                        "--coordinator 127.0.0.1:%d --token-file %s",
+                        ns[0], getenv("MF_CLI"), MF_SOURCE_DIR, dir, port, tok),
+                     0);
+    char rep[300];
+    snprintf(rep, sizeof(rep), "%s/n.json", dir);
+    json_t *r = farmtest_report(rep);
+    json_t *ws = json_object_get(json_object_get(r, "farm"), "workers");
+    assert_int_equal(json_array_size(ws), 2);
+    for (size_t i = 0; i < 2; i++)
+        assert_true(json_number_value(json_object_get(json_array_get(ws, i), "mutations")) > 0);
+    double mean, se;
+    farmtest_reference(32, 512, &mean, &se);
+    farmtest_check_mean(r, "three namespaces", mean, se);
+    json_decref(r);
+}
+
+static int teardown(void **state)
+{
+    (void)state;
+    for (int i = 2; i >= 0; i--)
+        if (procs[i] > 0) {
+            kill(procs[i], SIGTERM);
+            waitpid(procs[i], NULL, 0);
+        }
+    remove_namespaces();
+    char cmd[400];
+    if (getenv("MF_KEEP")) {
+        print_message("kept %s\n", dir);
+        return 0;
+    }
+    snprintf(cmd, sizeof(cmd), "rm -rf %s", dir);
+    return system(cmd) == 0 ? 0 : -1;
+}
+
+int main(void)
+{
+    if (getenv("MF_CLI") == NULL || getenv("MF_COORD_BIN") == NULL ||
+        getenv("MF_WORKER_BIN") == NULL) {
+        fprintf(stderr, "test_netns: set MF_CLI, MF_COORD_BIN and MF_WORKER_BIN (ctest does)\n");
+        return 1;
+    }
+    if (geteuid() != 0 || make_namespaces() < 0) {
+        remove_namespaces();
+        fprintf(stderr, "test_netns: skipped: cannot create network namespaces and veth pairs "
+                        "here (needs root and iproute2)\n");
+        return 77;
+    }
+    snprintf(dir, sizeof(dir), "/tmp/mf-netns-XXXXXX");
+    if (mkdtemp(dir) == NULL) {
+        remove_namespaces();
+        return 1;
+    }
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test_teardown(a_job_runs_across_three_namespaces, teardown),
+    };
+    return cmocka_run_group_tests(tests, NULL, NULL);
+}

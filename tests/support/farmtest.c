@@ -1,0 +1,99 @@
+#include "farmtest.h"
+
+#include <math.h>
+#include <setjmp.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <cmocka.h>
+
+#include "tstat.h"
+
+pid_t farmtest_spawn(char *const argv[], const char *log)
+{
+    pid_t pid = fork();
+    if (pid == 0) {
+        if (freopen(log, "a", stderr) == NULL)
+            _exit(126);
+        execvp(argv[0], argv);
+        _exit(127);
+    }
+    return pid;
+}
+
+void farmtest_token(const char *path, const char *token)
+{
+    FILE *f = fopen(path, "w");
+    assert_non_null(f);
+    fprintf(f, "%s\n", token);
+    fclose(f);
+    chmod(path, 0600);
+}
+
+int farmtest_port(const char *port_file)
+{
+    int port = 0;
+    for (int i = 0; i < 200 && port == 0; i++) {
+        FILE *f = fopen(port_file, "r");
+        if (f) {
+            if (fscanf(f, "%d", &port) != 1)
+                port = 0;
+            fclose(f);
+        }
+        if (port == 0)
+            usleep(50 * 1000);
+    }
+    return port;
+}
+
+void farmtest_reference(int res, int spp, double *mean, double *se)
+{
+    struct mf_scene *scene;
+    struct mf_bvh *bvh;
+    tstat_load_demo(&scene, &bvh, res);
+    struct mf_runner_options ro;
+    mf_runner_options_init(&ro);
+    ro.algo = MF_ALGO_PT;
+    ro.spp = spp;
+    ro.seed = 77;
+    struct tstat_tiles t;
+    assert_int_equal(tstat_render(scene, bvh, &ro, 8, 16, &t), 0);
+    *mean = t.image_mean;
+    *se = t.image_se;
+    tstat_tiles_close(&t);
+    mf_bvh_destroy(bvh);
+    mf_scene_destroy(scene);
+}
+
+json_t *farmtest_report(const char *path)
+{
+    json_error_t e;
+    json_t *r = json_load_file(path, 0, &e);
+    if (r == NULL)
+        fail_msg("cannot read %s: %s", path, e.text);
+    return r;
+}
+
+double farmtest_number(json_t *r, const char *obj, const char *key)
+{
+    json_t *o = obj ? json_object_get(r, obj) : r;
+    json_t *v = json_object_get(o, key);
+    if (!json_is_number(v))
+        fail_msg("report has no %s.%s", obj ? obj : "", key);
+    return json_number_value(v);
+}
+
+void farmtest_check_mean(json_t *r, const char *what, double ref_mean, double ref_se)
+{
+    double m = farmtest_number(r, "image", "mean_luminance");
+    double se = farmtest_number(r, "image", "mean_luminance_se");
+    double z = (m - ref_mean) / sqrt(se * se + ref_se * ref_se);
+    print_message("%s: farm mean %.6g +- %.3g, reference %.6g +- %.3g, z = %.2f\n", what, m, se,
+                  ref_mean, ref_se, z);
+    assert_true(se > 0 && se < 0.05 * ref_mean);
+    assert_true(fabs(z) < 4.5);
+}

@@ -1,0 +1,24 @@
+/* Helpers for tests that run the farm's processes: spawning, token files,
+ * the path-traced reference of the demo box, and reading job reports. */
+#ifndef MF_TESTS_FARMTEST_H
+#define MF_TESTS_FARMTEST_H
+
+#include <jansson.h>
+#include <sys/types.h>
+
+/* Starts argv[0] with stderr appended to log. */
+pid_t farmtest_spawn(char *const argv[], const char *log);
+/* Writes a token file with mode 600. */
+void farmtest_token(const char *path, const char *token);
+/* Reads the port a coordinator wrote to port_file (waits up to 10 s). */
+int farmtest_port(const char *port_file);
+/* Mean luminance of the demo box at res x res and its standard error
+ * (path tracing, 8 independent batches of spp samples). */
+void farmtest_reference(int res, int spp, double *mean, double *se);
+json_t *farmtest_report(const char *path);
+double farmtest_number(json_t *r, const char *obj, const char *key);
+/* Fails unless the report's image mean agrees with the reference:
+ * |z| < 4.5 with both standard errors. */
+void farmtest_check_mean(json_t *r, const char *what, double ref_mean, double ref_se);
+
+#endif
