@@ -4,3 +4,7 @@ target_compile_definitions(bench_render PRIVATE MF_SOURCE_DIR="${CMAKE_SOURCE_DI
 add_executable(bench_mlt bench_mlt.c)
 target_link_libraries(bench_mlt PRIVATE mf_engine mf_image)
 target_compile_definitions(bench_mlt PRIVATE MF_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+add_executable(bench_farm bench_farm.c)
+target_link_libraries(bench_farm PRIVATE mf_cli_core PkgConfig::JANSSON)
+target_include_directories(bench_farm PRIVATE ${CMAKE_SOURCE_DIR}/cli)
+target_compile_definitions(bench_farm PRIVATE MF_SOURCE_DIR="${CMAKE_SOURCE_DIR}")

@@ -73,12 +73,14 @@ int mf_client_recv(struct mf_client *c, double timeout, mf_envelope_t **out, cha
                    size_t why_len)
 {
     double end = now_s() + timeout;
+    int polled = 0; /* a zero timeout still looks at the socket once */
     while (c->head == NULL) {
         double left = end - now_s();
-        if (left <= 0)
+        if (left <= 0 && polled)
             return 1;
         struct pollfd p = {c->fd, POLLIN, 0};
-        int r = poll(&p, 1, (int)(left * 1000.0) + 1);
+        int r = poll(&p, 1, left > 0 ? (int)(left * 1000.0) + 1 : 0);
+        polled = 1;
         if (r < 0 && errno == EINTR)
             continue;
         if (r == 0)
@@ -107,6 +109,14 @@ int mf_client_recv(struct mf_client *c, double timeout, mf_envelope_t **out, cha
 int mf_client_connect(struct mf_client *c, const char *host_port, const char *token, double timeout,
                       char *why, size_t why_len)
 {
+    return mf_client_connect_as(c, host_port, token, METROFARM__V1__ROLE__ROLE_CLIENT, "metrofarm",
+                                0, timeout, why, why_len);
+}
+
+int mf_client_connect_as(struct mf_client *c, const char *host_port, const char *token, int role,
+                         const char *name, unsigned cores, double timeout, char *why,
+                         size_t why_len)
+{
     memset(c, 0, sizeof(*c));
     c->fd = -1;
     c->limit = MF_FRAME_DEFAULT_LIMIT;
@@ -126,11 +136,12 @@ int mf_client_connect(struct mf_client *c, const char *host_port, const char *to
     int one = 1;
     setsockopt(c->fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof(one));
     Metrofarm__V1__Hello h = METROFARM__V1__HELLO__INIT;
-    h.role = METROFARM__V1__ROLE__ROLE_CLIENT;
+    h.role = (Metrofarm__V1__Role)role;
     h.major = MF_PROTO_MAJOR;
     h.minor = MF_PROTO_MINOR;
     h.build = (char *)MF_BUILD_ID;
-    h.name = "metrofarm";
+    h.name = (char *)name;
+    h.cores = cores;
     mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
     env.body_case = WIRE(HELLO);
     env.hello = &h;

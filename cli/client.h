@@ -22,6 +22,10 @@ struct mf_client {
  * be NULL (no token). Returns 0, or a negative code with the reason. */
 int mf_client_connect(struct mf_client *c, const char *host_port, const char *token, double timeout,
                       char *why, size_t why_len);
+/* The same in another role (benchmarks speak the worker protocol). */
+int mf_client_connect_as(struct mf_client *c, const char *host_port, const char *token, int role,
+                         const char *name, unsigned cores, double timeout, char *why,
+                         size_t why_len);
 int mf_client_send(struct mf_client *c, const mf_envelope_t *env);
 /* Waits up to timeout seconds for the next frame: 0 with *out set (free
  * with mf_frame_free), 1 on timeout, or a negative code (connection lost,

@@ -123,8 +123,8 @@ static int relative_to(const char *dir, const char *file, char *out, size_t n)
     return 0;
 }
 
-static int submit_scene(struct mf_client *c, const char *scene_path, Metrofarm__V1__JobOptions *o,
-                        const char *name, char *job, size_t job_n)
+int mf_farm_submit(struct mf_client *c, const char *scene_path, Metrofarm__V1__JobOptions *o,
+                   const char *name, char *job, size_t job_n)
 {
     char err[1024];
     struct mf_scene *scene;
@@ -343,7 +343,7 @@ static int fetch_one(struct mf_client *c, const char *job, const char *what, con
     return 0;
 }
 
-static int fetch_all(struct mf_client *c, const char *job, const char *out, const char *png)
+int mf_farm_fetch(struct mf_client *c, const char *job, const char *out, const char *png)
 {
     char p[4200], j[4200];
     if (png)
@@ -454,7 +454,7 @@ static int cmd_submit(struct farm_args *fa, int argc, char **argv)
     if (connect_farm(fa, &c) < 0)
         return MF_EXIT_UNREACHABLE;
     char job[64];
-    int code = submit_scene(&c, scene, &o, name, job, sizeof(job));
+    int code = mf_farm_submit(&c, scene, &o, name, job, sizeof(job));
     if (code == MF_EXIT_OK) {
         printf("%s\n", job);
         fflush(stdout);
@@ -466,7 +466,7 @@ static int cmd_submit(struct farm_args *fa, int argc, char **argv)
             code = MF_EXIT_FAILURE;
         else if (strcmp(state, "done") != 0)
             code = MF_EXIT_JOB_FAILED;
-        else if (out && fetch_all(&c, job, out, NULL) < 0)
+        else if (out && mf_farm_fetch(&c, job, out, NULL) < 0)
             code = MF_EXIT_FAILURE;
     }
     mf_client_close(&c);
@@ -538,7 +538,7 @@ static int cmd_simple(struct farm_args *fa, const char *what, const char *job, c
             code = not_found ? MF_EXIT_NOT_FOUND : MF_EXIT_FAILURE;
         mf_frame_free(in);
     } else if (strcmp(what, "fetch") == 0) {
-        if (fetch_all(&c, job, out, NULL) < 0)
+        if (mf_farm_fetch(&c, job, out, NULL) < 0)
             code = MF_EXIT_FAILURE;
     } else {
         Metrofarm__V1__WorkersQuery m = METROFARM__V1__WORKERS_QUERY__INIT;
@@ -565,6 +565,19 @@ static int cmd_simple(struct farm_args *fa, const char *what, const char *job, c
                 printf("%-28s %-22s %5u %6u %13.3g %9.0f\n", wi->name, wi->address, wi->cores,
                        wi->leases, wi->mutations_per_second, wi->connected_seconds);
         }
+        if (in && !fa->json)
+            printf("coordinator refused so far: %llu bad frames, %llu failed "
+                   "authentications, %llu connections over the cap, %llu bad requests\n",
+                   (unsigned long long)in->worker_list->bad_frames,
+                   (unsigned long long)in->worker_list->auth_failures,
+                   (unsigned long long)in->worker_list->refused_connections,
+                   (unsigned long long)in->worker_list->bad_requests);
+        else if (in)
+            print_json_line(json_pack(
+                "{s:I, s:I, s:I, s:I}", "bad_frames", (json_int_t)in->worker_list->bad_frames,
+                "auth_failures", (json_int_t)in->worker_list->auth_failures, "refused_connections",
+                (json_int_t)in->worker_list->refused_connections, "bad_requests",
+                (json_int_t)in->worker_list->bad_requests));
         mf_frame_free(in);
     }
     mf_client_close(&c);
@@ -681,53 +694,89 @@ static int remove_entry(const char *path, const struct stat *st, int flag, struc
     return remove(path);
 }
 
-int mf_farm_embedded(const char *scene, const struct mf_engine_options *e, int width, int height,
-                     const char *out, const char *png, int quiet)
+int mf_farm_local_start(struct mf_farm_local *f, int workers, int threads, char *why,
+                        size_t why_len)
 {
-    char dir[4096];
+    memset(f, 0, sizeof(*f));
     const char *tmp = getenv("TMPDIR");
-    snprintf(dir, sizeof(dir), "%s/metrofarm-XXXXXX", tmp && tmp[0] ? tmp : "/tmp");
-    if (mkdtemp(dir) == NULL) {
-        fprintf(stderr, "metrofarm render: cannot create a folder in %s: %s\n", tmp ? tmp : "/tmp",
-                strerror(errno));
-        return MF_EXIT_FAILURE;
+    snprintf(f->dir, sizeof(f->dir), "%s/metrofarm-XXXXXX", tmp && tmp[0] ? tmp : "/tmp");
+    if (workers < 1 || workers > MF_FARM_LOCAL_MAX || mkdtemp(f->dir) == NULL) {
+        snprintf(why, why_len, "cannot create a folder for the local farm: %s", strerror(errno));
+        return MF_EIO;
     }
-    if (quiet)
-        mf_log_set_level(MF_LOG_WARN);
-    else
-        mf_log_set_level(MF_LOG_WARN); /* the farm's own log stays out of the way */
-    char data[4200], cache[4200], why[600];
-    snprintf(data, sizeof(data), "%s/coordinator", dir);
-    snprintf(cache, sizeof(cache), "%s/worker-cache", dir);
+    char data[4200];
+    snprintf(data, sizeof(data), "%s/coordinator", f->dir);
     struct mf_coord_options co;
     mf_coord_options_init(&co);
     co.listen = "127.0.0.1:0";
     co.data_dir = data;
-    co.pool_threads = e->threads;
-    struct mf_coord *coord = NULL;
-    struct mf_worker *worker = NULL;
-    pthread_t ct, wt;
-    int code = MF_EXIT_FAILURE, have_ct = 0, have_wt = 0;
-    if (mf_coord_create(&coord, &co, why, sizeof(why)) < 0) {
-        fprintf(stderr, "metrofarm render: cannot start the coordinator: %s\n", why);
+    co.pool_threads = threads * workers;
+    int rc = mf_coord_create(&f->coord, &co, why, why_len);
+    if (rc < 0)
+        return rc;
+    if (pthread_create(&f->coord_thread, NULL, coord_thread, f->coord) != 0) {
+        mf_coord_destroy(f->coord);
+        f->coord = NULL;
+        snprintf(why, why_len, "cannot start the coordinator's thread");
+        return MF_ENOMEM;
+    }
+    snprintf(f->addr, sizeof(f->addr), "127.0.0.1:%d", mf_coord_port(f->coord));
+    for (int i = 0; i < workers; i++) {
+        char cache[4200], name[32];
+        snprintf(cache, sizeof(cache), "%s/worker-cache-%d", f->dir, i);
+        snprintf(name, sizeof(name), workers == 1 ? "local" : "local-%d", i);
+        struct mf_worker_options wo;
+        mf_worker_options_init(&wo);
+        wo.coordinator = f->addr;
+        wo.threads = threads;
+        wo.cache_dir = cache;
+        wo.name = name;
+        if ((rc = mf_worker_create(&f->worker[i], &wo, why, why_len)) < 0)
+            return rc;
+        if (pthread_create(&f->worker_thread[i], NULL, worker_thread, f->worker[i]) != 0) {
+            mf_worker_destroy(f->worker[i]);
+            f->worker[i] = NULL;
+            snprintf(why, why_len, "cannot start a worker's thread");
+            return MF_ENOMEM;
+        }
+        f->workers = i + 1;
+    }
+    return 0;
+}
+
+void mf_farm_local_stop(struct mf_farm_local *f)
+{
+    for (int i = 0; i < f->workers; i++)
+        mf_worker_stop(f->worker[i]);
+    for (int i = 0; i < f->workers; i++) {
+        pthread_join(f->worker_thread[i], NULL);
+        mf_worker_destroy(f->worker[i]);
+    }
+    if (f->coord) {
+        mf_coord_stop(f->coord);
+        pthread_join(f->coord_thread, NULL);
+        mf_coord_destroy(f->coord);
+    }
+    if (f->dir[0])
+        nftw(f->dir, remove_entry, 16, FTW_DEPTH | FTW_PHYS);
+    memset(f, 0, sizeof(*f));
+}
+
+int mf_farm_embedded(const char *scene, const struct mf_engine_options *e, int width, int height,
+                     const char *out, const char *png, int quiet)
+{
+    /* The farm's own log stays out of the way of the command's output. */
+    mf_log_set_level(MF_LOG_WARN);
+    char why[600];
+    struct mf_farm_local farm;
+    int code = MF_EXIT_FAILURE;
+    if (mf_farm_local_start(&farm, 1, e->threads, why, sizeof(why)) < 0) {
+        fprintf(stderr, "metrofarm render: cannot start the embedded farm: %s\n", why);
         goto done;
     }
-    have_ct = pthread_create(&ct, NULL, coord_thread, coord) == 0;
-    char addr[64];
-    snprintf(addr, sizeof(addr), "127.0.0.1:%d", mf_coord_port(coord));
-    struct mf_worker_options wo;
-    mf_worker_options_init(&wo);
-    wo.coordinator = addr;
-    wo.threads = e->threads;
-    wo.cache_dir = cache;
-    wo.name = "local";
-    if (mf_worker_create(&worker, &wo, why, sizeof(why)) < 0) {
-        fprintf(stderr, "metrofarm render: cannot start a worker: %s\n", why);
-        goto done;
-    }
-    have_wt = pthread_create(&wt, NULL, worker_thread, worker) == 0;
+    const char *addr = farm.addr;
     struct farm_args fa = {0};
-    fa.coordinator = addr;
+    fa.coordinator = (char *)addr;
     fa.timeout = 30.0;
     struct mf_client c;
     if (connect_farm(&fa, &c) < 0)
@@ -751,11 +800,11 @@ int mf_farm_embedded(const char *scene, const struct mf_engine_options *e, int w
     o.mis = e->mis == MF_MIS_BALANCE ? "balance" : "power";
     o.rhat_max = e->rhat_max;
     char job[64], state[32] = "";
-    code = submit_scene(&c, scene, &o, NULL, job, sizeof(job));
+    code = mf_farm_submit(&c, scene, &o, NULL, job, sizeof(job));
     if (code == MF_EXIT_OK &&
         watch_job(&c, job, 0, !quiet && isatty(STDOUT_FILENO), state, sizeof(state), NULL) < 0)
         code = MF_EXIT_FAILURE;
-    if (code == MF_EXIT_OK && fetch_all(&c, job, out ? out : "render.exr", png) < 0)
+    if (code == MF_EXIT_OK && mf_farm_fetch(&c, job, out ? out : "render.exr", png) < 0)
         code = MF_EXIT_FAILURE;
     if (code == MF_EXIT_OK && strcmp(state, "done") != 0)
         code = MF_EXIT_JOB_FAILED;
@@ -776,16 +825,6 @@ int mf_farm_embedded(const char *scene, const struct mf_engine_options *e, int w
     }
     mf_client_close(&c);
 done:
-    if (worker)
-        mf_worker_stop(worker);
-    if (have_wt)
-        pthread_join(wt, NULL);
-    if (coord)
-        mf_coord_stop(coord);
-    if (have_ct)
-        pthread_join(ct, NULL);
-    mf_worker_destroy(worker);
-    mf_coord_destroy(coord);
-    nftw(dir, remove_entry, 16, FTW_DEPTH | FTW_PHYS);
+    mf_farm_local_stop(&farm);
     return code;
 }

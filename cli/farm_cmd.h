@@ -3,7 +3,10 @@
 #ifndef MF_CLI_FARM_CMD_H
 #define MF_CLI_FARM_CMD_H
 
+#include <pthread.h>
+
 #include "engine/engine.h"
+#include "net/frame.h"
 
 /* Exit codes of the client commands beyond render's (render_cmd.h). */
 enum {
@@ -13,6 +16,29 @@ enum {
 };
 
 int mf_farm_cmd_main(int argc, char **argv);
+
+/* What the commands are made of, for the embedded farm and benchmarks. */
+struct mf_client;
+int mf_farm_submit(struct mf_client *c, const char *scene, Metrofarm__V1__JobOptions *o,
+                   const char *name, char *job, size_t job_len);
+int mf_farm_fetch(struct mf_client *c, const char *job, const char *out, const char *png);
+
+/* A coordinator and workers in this process, on an ephemeral loopback port,
+ * each on its own thread with its own event loop. */
+#define MF_FARM_LOCAL_MAX 16
+struct mf_coord;
+struct mf_worker;
+struct mf_farm_local {
+    char dir[4096], addr[64];
+    struct mf_coord *coord;
+    pthread_t coord_thread;
+    struct mf_worker *worker[MF_FARM_LOCAL_MAX];
+    pthread_t worker_thread[MF_FARM_LOCAL_MAX];
+    int workers;
+};
+int mf_farm_local_start(struct mf_farm_local *f, int workers, int threads, char *why,
+                        size_t why_len);
+void mf_farm_local_stop(struct mf_farm_local *f);
 
 /* Renders scene through a coordinator and one worker started in this
  * process on an ephemeral loopback port: the same code paths as a farm. */

@@ -53,7 +53,8 @@ struct peer {
     uint64_t window_mutations; /* since the last rate update */
     double rate;               /* mutations per second, smoothed */
     double connected_at;
-    int silent; /* its leases expired and it has not been heard from since */
+    int counted; /* its refusal is already in a counter */
+    int silent;  /* its leases expired and it has not been heard from since */
     struct upload up;
 };
 
@@ -185,16 +186,18 @@ static void request_error(struct peer *p, uint64_t request, const char *fmt, ...
     send_env(p, &env);
 }
 
-/* Closes one connection after telling it why. */
-static void refuse(struct peer *p, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
-static void refuse(struct peer *p, const char *fmt, ...)
+/* Closes one connection after telling it why; counter counts it. */
+static void refuse(struct peer *p, uint64_t *counter, const char *fmt, ...)
+    __attribute__((format(printf, 3, 4)));
+static void refuse(struct peer *p, uint64_t *counter, const char *fmt, ...)
 {
     char msg[300];
     va_list ap;
     va_start(ap, fmt);
     vsnprintf(msg, sizeof(msg), fmt, ap);
     va_end(ap);
-    p->co->bad_frames++;
+    (*counter)++;
+    p->counted = 1;
     mf_log_warn("coordinator: closing %s: %s", p->conn->peer, msg);
     mf_conn_fail(p->conn, 2, 0, "%s", msg);
 }
@@ -312,6 +315,8 @@ static void peer_on_close(struct mf_conn *c, int status, const char *reason)
     struct mf_coord *co = p->co;
     if (status < 0)
         mf_log_info("coordinator: connection %s closed: %s", c->peer, reason);
+    if ((status == MF_EPROTO || status == MF_ETOOBIG) && !p->counted)
+        co->bad_frames++;
     if (p->state != PEER_READY)
         co->unauthenticated--;
     for (struct peer **pp = &co->peers; *pp; pp = &(*pp)->next)
@@ -344,8 +349,8 @@ static void on_auth_timeout(uv_timer_t *t)
 {
     struct peer *p = t->data;
     if (p->state != PEER_READY && !p->conn->closing) {
-        p->co->auth_failures++;
-        refuse(p, "not authenticated within %.1f s", p->co->opt.auth_timeout);
+        refuse(p, &p->co->auth_failures, "not authenticated within %.1f s",
+               p->co->opt.auth_timeout);
     }
 }
 
@@ -359,7 +364,7 @@ static const char *token_for(const struct mf_coord *co, int role)
 static void on_hello(struct peer *p, const Metrofarm__V1__Hello *h)
 {
     if (h->major != MF_PROTO_MAJOR) {
-        refuse(p,
+        refuse(p, &p->co->bad_frames,
                "protocol version %u.%u is not supported: this coordinator speaks %u.x; "
                "run a %s of the same major version",
                h->major, h->minor, MF_PROTO_MAJOR,
@@ -368,7 +373,7 @@ static void on_hello(struct peer *p, const Metrofarm__V1__Hello *h)
     }
     if (h->role != METROFARM__V1__ROLE__ROLE_CLIENT &&
         h->role != METROFARM__V1__ROLE__ROLE_WORKER) {
-        refuse(p, "hello names no role (client or worker)");
+        refuse(p, &p->co->bad_frames, "hello names no role (client or worker)");
         return;
     }
     p->role = h->role;
@@ -376,7 +381,7 @@ static void on_hello(struct peer *p, const Metrofarm__V1__Hello *h)
     snprintf(p->name, sizeof(p->name), "%s", h->name && h->name[0] ? h->name : p->conn->peer);
     snprintf(p->build, sizeof(p->build), "%s", h->build ? h->build : "");
     if (mf_auth_nonce(p->nonce) < 0) {
-        refuse(p, "no random bytes for a challenge");
+        refuse(p, &p->co->bad_frames, "no random bytes for a challenge");
         return;
     }
     Metrofarm__V1__Challenge ch = METROFARM__V1__CHALLENGE__INIT;
@@ -393,8 +398,7 @@ static void on_auth(struct peer *p, const Metrofarm__V1__Auth *a)
 {
     struct mf_coord *co = p->co;
     if (!mf_auth_check(token_for(co, p->role), p->nonce, MF_NONCE_BYTES, a->mac.data, a->mac.len)) {
-        co->auth_failures++;
-        refuse(p, "authentication failed: wrong token for a %s",
+        refuse(p, &co->auth_failures, "authentication failed: wrong token for a %s",
                p->role == METROFARM__V1__ROLE__ROLE_WORKER ? "worker" : "client");
         return;
     }
@@ -1619,6 +1623,10 @@ static void on_workers_query(struct peer *p, const Metrofarm__V1__WorkersQuery *
         list.request = q->request;
         list.n_workers = n;
         list.workers = wp;
+        list.bad_frames = co->bad_frames;
+        list.auth_failures = co->auth_failures;
+        list.refused_connections = co->refused_connections;
+        list.bad_requests = co->bad_requests;
         mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
         env.body_case = WIRE(WORKER_LIST);
         env.worker_list = &list;
@@ -1640,13 +1648,13 @@ static int on_frame(struct mf_conn *c, mf_envelope_t *env)
         if (env->body_case == WIRE(HELLO))
             on_hello(p, env->hello);
         else
-            refuse(p, "expected hello, got %s", mf_frame_kind(env));
+            refuse(p, &p->co->bad_frames, "expected hello, got %s", mf_frame_kind(env));
         break;
     case PEER_CHALLENGED:
         if (env->body_case == WIRE(AUTH))
             on_auth(p, env->auth);
         else
-            refuse(p, "expected auth, got %s", mf_frame_kind(env));
+            refuse(p, &p->co->bad_frames, "expected auth, got %s", mf_frame_kind(env));
         break;
     case PEER_READY:
         switch (env->body_case) {

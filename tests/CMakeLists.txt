@@ -42,3 +42,11 @@ set_tests_properties(test_farm PROPERTIES ENVIRONMENT "${MF_FARM_ENV}")
 # Namespaces are shared machine state: never alongside the other farm test.
 set_tests_properties(test_netns PROPERTIES ENVIRONMENT "${MF_FARM_ENV}" SKIP_RETURN_CODE 77
   RUN_SERIAL TRUE)
+
+# deploy/ files: YAML parses, objects agree, units verify (Debian's python3).
+find_program(MF_PYTHON3 python3 PATHS /usr/bin NO_DEFAULT_PATH)
+if(MF_PYTHON3)
+  add_test(NAME test_deploy COMMAND ${MF_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/deploy/check_deploy.py
+    ${CMAKE_SOURCE_DIR} $<TARGET_FILE:metrofarm-coordinator> $<TARGET_FILE:metrofarm-worker>)
+  set_tests_properties(test_deploy PROPERTIES LABELS unit TIMEOUT 60)
+endif()

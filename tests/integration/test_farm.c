@@ -269,10 +269,34 @@ static void send_frame(int fd, mf_envelope_t *env)
     free(buf);
 }
 
+/* The coordinator's refusal counters. */
+static void counters(double *bad_frames, double *auth_failures, double *bad_requests)
+{
+    struct mf_client c;
+    char why[600];
+    assert_int_equal(mf_client_connect(&c, addr, "client-secret", 10, why, sizeof(why)), 0);
+    Metrofarm__V1__WorkersQuery q = METROFARM__V1__WORKERS_QUERY__INIT;
+    q.request = 5;
+    mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
+    env.body_case = WIRE(WORKERS_QUERY);
+    env.workers_query = &q;
+    assert_int_equal(mf_client_send(&c, &env), 0);
+    mf_envelope_t *e = NULL;
+    assert_int_equal(mf_client_recv(&c, 10, &e, why, sizeof(why)), 0);
+    assert_int_equal(e->body_case, WIRE(WORKER_LIST));
+    *bad_frames = (double)e->worker_list->bad_frames;
+    *auth_failures = (double)e->worker_list->auth_failures;
+    *bad_requests = (double)e->worker_list->bad_requests;
+    mf_frame_free(e);
+    mf_client_close(&c);
+}
+
 static void bad_input_closes_only_its_connection(void **state)
 {
     (void)state;
     char back[4096];
+    double bad0, auth0, req0;
+    counters(&bad0, &auth0, &req0);
     /* Garbage bytes. */
     expect_closed("\x00\x00\x00\x05garbage", 11, 0, back, sizeof(back));
     /* A length over the 64 MiB limit. */
@@ -364,11 +388,36 @@ static void bad_input_closes_only_its_connection(void **state)
     }
     assert_true(closed);
     mf_client_close(&c);
+    /* A client that leaves in the middle of an upload: its partial blob
+     * is dropped, nothing else. */
+    assert_int_equal(mf_client_connect(&c, addr, "client-secret", 10, why, sizeof(why)), 0);
+    uint8_t part[1000] = {0}, fake_sha[32] = {1};
+    Metrofarm__V1__BlobChunk ch = METROFARM__V1__BLOB_CHUNK__INIT;
+    ch.sha256.data = fake_sha;
+    ch.sha256.len = 32;
+    ch.size = 5000;
+    ch.data.data = part;
+    ch.data.len = sizeof(part);
+    env = (mf_envelope_t)METROFARM__V1__ENVELOPE__INIT;
+    env.body_case = WIRE(BLOB);
+    env.blob = &ch;
+    assert_int_equal(mf_client_send(&c, &env), 0);
+    mf_client_close(&c);
     /* An unauthenticated connection that says nothing is dropped after 5 s
      * (not waited for here); the daemon serves others meanwhile. */
     int idle = raw_connect();
     assert_int_equal(cli(NULL, "workers"), 0);
     close(idle);
+    /* Every refusal above was counted: garbage, over the limit, cut short,
+     * wrong version and unknown body as bad frames; the wrong token as an
+     * authentication failure; the two bad submits as failed requests. */
+    double bad1, auth1, req1;
+    counters(&bad1, &auth1, &req1);
+    print_message("counters: bad frames +%.0f, auth failures +%.0f, bad requests +%.0f\n",
+                  bad1 - bad0, auth1 - auth0, req1 - req0);
+    assert_true(bad1 - bad0 >= 5);
+    assert_true(auth1 - auth0 >= 1);
+    assert_true(req1 - req0 >= 2);
 }
 
 int main(void)
