@@ -96,6 +96,10 @@ struct job {
     double t_submit, t_start, t_running, t_end;
     uint64_t segment_cap;
     uint64_t last_batch_mutations;
+    /* Stopping: the holders were asked for their last deltas. */
+    int stopping;
+    enum mf_engine_stop stop_reason;
+    double stop_deadline;
     uv_work_t work;
     int work_rc;
     char work_why[300];
@@ -275,18 +279,26 @@ static struct peer *find_worker(struct mf_coord *co, int worker_id)
 
 static void schedule(struct mf_coord *co);
 static void rebalance(struct mf_coord *co);
+static void job_begin_stop(struct job *j, enum mf_engine_stop stop);
 static void job_stop(struct job *j, enum mf_engine_stop stop, enum job_state final);
 
-static void send_lease_end(struct peer *w, const struct mf_lease *l, const char *reason)
+static void send_lease_end_flush(struct peer *w, const struct mf_lease *l, const char *reason,
+                                 int flush)
 {
     Metrofarm__V1__LeaseEnd e = METROFARM__V1__LEASE_END__INIT;
     e.lease = l->id;
     e.epoch = l->epoch;
     e.reason = (char *)reason;
+    e.flush = flush;
     mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
     env.body_case = WIRE(LEASE_END);
     env.lease_end = &e;
     send_env(w, &env);
+}
+
+static void send_lease_end(struct peer *w, const struct mf_lease *l, const char *reason)
+{
+    send_lease_end_flush(w, l, reason, 0);
 }
 
 /* A worker left: every lease it held becomes free and goes elsewhere. */
@@ -937,7 +949,7 @@ static void schedule(struct mf_coord *co)
         progress = 0;
         for (size_t i = 0; i < co->job_count; i++) {
             struct job *j = co->jobs[i];
-            if (j->state != JOB_RUNNING)
+            if (j->state != JOB_RUNNING || j->stopping)
                 continue;
             struct mf_lease *l = NULL;
             for (int g = 0; g < j->sj.groups && l == NULL; g++)
@@ -987,7 +999,7 @@ static void rebalance(struct mf_coord *co)
         struct job *lj = NULL;
         for (size_t i = 0; i < co->job_count && l == NULL; i++) {
             struct job *j = co->jobs[i];
-            if (j->state != JOB_RUNNING)
+            if (j->state != JOB_RUNNING || j->stopping)
                 continue;
             for (int g = 0; g < j->sj.groups && l == NULL; g++)
                 if (j->sj.lease[g].worker == hi->worker_id) {
@@ -1024,6 +1036,12 @@ static void expire_leases(struct mf_coord *co)
             double silent_for = now - (l->renew_by - co->opt.lease_timeout);
             if (silent_for > j->sj.counts.max_reissue_delay)
                 j->sj.counts.max_reissue_delay = silent_for;
+            if (j->stopping) {
+                if (w)
+                    w->leases--;
+                mf_sched_revoke(&j->sj, l);
+                continue;
+            }
             mf_log_warn("coordinator: job %s lease %llu (group %d) not renewed for %.1f s by "
                         "worker %s: re-issuing",
                         j->id, (unsigned long long)l->id, l->group, co->opt.lease_timeout,
@@ -1042,6 +1060,14 @@ static void expire_leases(struct mf_coord *co)
 }
 
 /* ---- deltas, heartbeats ----------------------------------------------- */
+
+static int leases_held(const struct job *j)
+{
+    int n = 0;
+    for (int g = 0; g < j->sj.groups; g++)
+        n += j->sj.lease[g].worker >= 0;
+    return n;
+}
 
 static struct job *job_of_lease(struct mf_coord *co, uint64_t lease_id)
 {
@@ -1106,10 +1132,14 @@ static void on_delta(struct peer *p, const Metrofarm__V1__FilmDelta *d)
     }
     struct mf_lease *l = mf_sched_find(&j->sj, d->lease);
     if (d->last && l && l->worker == p->worker_id && l->epoch == d->epoch) {
-        /* The worker handed the lease back (it is shutting down). */
+        /* The worker handed the lease back (shutting down, or flushed at
+         * the end of the job). */
         mf_sched_revoke(&j->sj, l);
         p->leases--;
-        schedule(co);
+        if (j->stopping && leases_held(j) == 0)
+            job_stop(j, j->stop_reason, JOB_DONE);
+        else
+            schedule(co);
     }
 }
 
@@ -1141,6 +1171,27 @@ static void group_films(const struct job *j, const double **films)
 }
 
 static void send_status(struct peer *p, struct job *j, uint64_t request);
+
+/* The stop rule fired: every holder is asked for the mutations it made
+ * since its last delta; the job ends when all have answered (or after a
+ * bounded wait), so no rendered work is thrown away. */
+static void job_begin_stop(struct job *j, enum mf_engine_stop stop)
+{
+    j->stopping = 1;
+    j->stop_reason = stop;
+    j->stop_deadline = now_s() + fmax(3.0, 3.0 * j->co->opt.heartbeat);
+    snprintf(j->message, sizeof(j->message), "collecting the last deltas");
+    for (int g = 0; g < j->sj.groups; g++) {
+        struct mf_lease *l = &j->sj.lease[g];
+        struct peer *w = l->worker >= 0 ? find_worker(j->co, l->worker) : NULL;
+        if (w)
+            send_lease_end_flush(w, l, "job finished", 1);
+        else if (l->worker >= 0)
+            mf_sched_revoke(&j->sj, l);
+    }
+    if (leases_held(j) == 0)
+        job_stop(j, stop, JOB_DONE);
+}
 
 static void job_stats(struct job *j)
 {
@@ -1177,7 +1228,7 @@ static void job_stats(struct job *j)
     else if (o->time_budget > 0 && t >= o->time_budget)
         stop = MF_STOP_TIME;
     if (stop >= 0)
-        job_stop(j, (enum mf_engine_stop)stop, JOB_DONE);
+        job_begin_stop(j, (enum mf_engine_stop)stop);
     else
         for (size_t i = 0; i < j->watcher_count; i++)
             send_status(j->watchers[i], j, 0);
@@ -1203,9 +1254,15 @@ static void on_tick(uv_timer_t *t)
         return;
     update_rates(co, now - co->last_stats);
     co->last_stats = now;
-    for (size_t i = 0; i < co->job_count; i++)
-        if (co->jobs[i]->state == JOB_RUNNING)
-            job_stats(co->jobs[i]);
+    for (size_t i = 0; i < co->job_count; i++) {
+        struct job *j = co->jobs[i];
+        if (j->state != JOB_RUNNING)
+            continue;
+        if (!j->stopping)
+            job_stats(j);
+        else if (leases_held(j) == 0 || now > j->stop_deadline)
+            job_stop(j, j->stop_reason, JOB_DONE);
+    }
 }
 
 /* ---- finishing a job ---------------------------------------------------- */

@@ -24,13 +24,19 @@
 
 #define WIRE(name) METROFARM__V1__ENVELOPE__BODY_##name
 
+/* One render thread's scratch space, on its own cache lines (the counters
+ * it bumps on every ray must not share a line with another thread's). */
+struct scratch_slot {
+    _Alignas(64) struct mf_mlt_worker w;
+};
+
 /* A job's scene on this worker: loaded once, shared by its leases. */
 struct wjob {
     char id[40];
     struct mf_scene *scene;
     struct mf_bvh *bvh;
     struct mf_mlt_setup setup;
-    struct mf_mlt_worker *scratch; /* one per render thread */
+    struct scratch_slot *scratch; /* one per render thread */
     int threads;
     int leases; /* active leases using it (under the executor lock) */
     struct wjob *next;
@@ -60,6 +66,7 @@ struct wlease {
     uint64_t mutations;         /* since the last delta */
     uint64_t replay_mismatches; /* since the last delta */
     int ended;                  /* set by the loop: drop without a delta */
+    int flush;                  /* set by the loop: one last delta, then drop */
     struct wlease *next;
 };
 
@@ -167,7 +174,7 @@ static void *round_thread(void *arg)
         if (c >= ls->chain_count)
             continue;
         struct wchain *ch = &ls->chains[c];
-        struct mf_mlt_worker *mw = &ls->job->scratch[ra->thread];
+        struct mf_mlt_worker *mw = &ls->job->scratch[ra->thread].w;
         const struct mf_mlt_setup *s = &ls->job->setup;
         pthread_mutex_lock(&ls->lock);
         int rc = 0;
@@ -196,7 +203,7 @@ static void free_wjob(struct wjob *j)
 {
     if (j->scratch)
         for (int t = 0; t < j->threads; t++)
-            mf_mlt_worker_close(&j->scratch[t]);
+            mf_mlt_worker_close(&j->scratch[t].w);
     free(j->scratch);
     mf_bvh_destroy(j->bvh);
     mf_scene_destroy(j->scene);
@@ -302,6 +309,16 @@ static void *executor_main(void *arg)
     size_t ls_cap = 0;
     while (!atomic_load(&w->quit)) {
         pthread_mutex_lock(&w->lock);
+        /* Leases asked to flush between rounds: their last delta now. */
+        int flushed = 0;
+        for (struct wlease *l = w->leases; l; l = l->next)
+            if (l->flush && !l->ended) {
+                push_out(w, make_delta(l, 0.0, 1));
+                l->ended = 1;
+                flushed = 1;
+            }
+        if (flushed)
+            uv_async_send(&w->wake);
         reap(w);
         size_t n = 0, most = 0;
         uint64_t cap = 0;
@@ -368,8 +385,11 @@ static void *executor_main(void *arg)
             mf_log_error("worker: a chain failed: %s", mf_strerror(atomic_load(&r.error)));
         pthread_mutex_lock(&w->lock);
         for (size_t i = 0; i < n; i++)
-            if (!ls[i]->ended)
-                push_out(w, make_delta(ls[i], dt, 0));
+            if (!ls[i]->ended) {
+                push_out(w, make_delta(ls[i], dt, ls[i]->flush));
+                if (ls[i]->flush)
+                    ls[i]->ended = 1;
+            }
         pthread_mutex_unlock(&w->lock);
         uv_async_send(&w->wake);
         /* Rounds of about delta_seconds. */
@@ -580,9 +600,11 @@ static struct wjob *load_wjob(struct mf_worker *w, const Metrofarm__V1__RenderSe
     s->pss.s2 = (float)rs->s_max;
     s->pss.sigma = (float)rs->sigma;
     j->threads = w->threads;
-    j->scratch = calloc((size_t)w->threads, sizeof(*j->scratch));
+    j->scratch = aligned_alloc(64, (size_t)w->threads * sizeof(*j->scratch));
+    if (j->scratch)
+        memset(j->scratch, 0, (size_t)w->threads * sizeof(*j->scratch));
     for (int t = 0; j->scratch && t < w->threads; t++)
-        if (mf_mlt_worker_init(&j->scratch[t], s, j->scene, j->bvh) < 0) {
+        if (mf_mlt_worker_init(&j->scratch[t].w, s, j->scene, j->bvh) < 0) {
             j->threads = t;
             free_wjob(j);
             snprintf(why, why_len, "out of memory for the render threads");
@@ -621,8 +643,12 @@ static void activate_lease(struct mf_worker *w, const Metrofarm__V1__Lease *m)
 {
     const Metrofarm__V1__RenderSetup *rs = m->setup;
     char why[700] = "";
+    /* The lease holds its job from here on: the executor frees jobs that
+     * no lease holds. */
     pthread_mutex_lock(&w->lock);
     struct wjob *j = find_wjob(w, rs->job);
+    if (j)
+        j->leases++;
     pthread_mutex_unlock(&w->lock);
     if (j == NULL) {
         j = load_wjob(w, rs, why, sizeof(why));
@@ -633,6 +659,7 @@ static void activate_lease(struct mf_worker *w, const Metrofarm__V1__Lease *m)
             return;
         }
         pthread_mutex_lock(&w->lock);
+        j->leases = 1;
         j->next = w->jobs;
         w->jobs = j;
         pthread_mutex_unlock(&w->lock);
@@ -643,6 +670,9 @@ static void activate_lease(struct mf_worker *w, const Metrofarm__V1__Lease *m)
         if (l)
             mf_film_close(&l->film);
         free(l);
+        pthread_mutex_lock(&w->lock);
+        j->leases--;
+        pthread_mutex_unlock(&w->lock);
         send_return(w, m->lease, m->epoch, 1);
         return;
     }
@@ -667,7 +697,6 @@ static void activate_lease(struct mf_worker *w, const Metrofarm__V1__Lease *m)
         uv_timer_start(&w->heartbeat, send_heartbeat, ms, ms);
     }
     pthread_mutex_lock(&w->lock);
-    j->leases++;
     l->next = w->leases;
     w->leases = l;
     pthread_cond_signal(&w->cond);
@@ -832,8 +861,12 @@ static void on_lease_end(struct mf_worker *w, const Metrofarm__V1__LeaseEnd *e)
 {
     pthread_mutex_lock(&w->lock);
     for (struct wlease *l = w->leases; l; l = l->next)
-        if (l->id == e->lease && l->epoch == e->epoch)
-            l->ended = 1;
+        if (l->id == e->lease && l->epoch == e->epoch) {
+            if (e->flush)
+                l->flush = 1;
+            else
+                l->ended = 1;
+        }
     pthread_mutex_unlock(&w->lock);
     mf_log_info("worker: lease %llu epoch %llu ended: %s", (unsigned long long)e->lease,
                 (unsigned long long)e->epoch, e->reason ? e->reason : "");
