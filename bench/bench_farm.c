@@ -98,7 +98,7 @@ static int wait_job(struct mf_client *c, const char *job)
             }
             mf_frame_free(in);
         }
-        usleep(100 * 1000);
+        usleep(1000 * 1000); /* as often as a watching client hears */
     }
     return -1;
 }

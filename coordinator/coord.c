@@ -92,12 +92,14 @@ struct job {
     struct mf_conv conv;
     int conv_ready;
     float *image, *se;
+    double *group_mean; /* per group, from the last statistics update */
     struct mf_engine_result res;
     double t_submit, t_start, t_running, t_end;
     uint64_t segment_cap;
     uint64_t last_batch_mutations;
     /* Stopping: the holders were asked for their last deltas. */
     int stopping;
+    double next_stats; /* when job_stats may run again */
     enum mf_engine_stop stop_reason;
     double stop_deadline;
     uv_work_t work;
@@ -260,6 +262,7 @@ static void job_free(struct job *j)
         mf_conv_close(&j->conv);
     free(j->image);
     free(j->se);
+    free(j->group_mean);
     mf_engine_result_close(&j->res);
     free(j->workers);
     free(j->watchers);
@@ -793,7 +796,8 @@ static int job_begin_chains(struct job *j)
     j->image = calloc(n, sizeof(float));
     j->se = calloc(n, sizeof(float));
     j->res.group_rel_rms = calloc((size_t)j->prep.groups, sizeof(double));
-    if (rc == 0 && (!j->image || !j->se || !j->res.group_rel_rms))
+    j->group_mean = calloc((size_t)j->prep.groups, sizeof(double));
+    if (rc == 0 && (!j->image || !j->se || !j->res.group_rel_rms || !j->group_mean))
         rc = MF_ENOMEM;
     if (j->opt.mutations_per_pixel > 0) {
         /* At least 16 deltas per chain, so that R-hat has batches to use. */
@@ -1111,13 +1115,27 @@ static void on_delta(struct peer *p, const Metrofarm__V1__FilmDelta *d)
                     d->rgb.len);
         return;
     }
-    if (mf_array_reserve((void **)&co->scratch, &co->scratch_cap, floats, sizeof(float)) < 0)
-        return;
-    memcpy(co->scratch, d->rgb.data, d->rgb.len); /* aligned, little-endian on the wire */
-    struct mf_delta md = {d->lease,          d->epoch,          d->sequence,
-                          d->mutations,      co->scratch,       floats,
-                          d->small_proposed, d->small_accepted, d->large_proposed,
-                          d->large_accepted, d->nonfinite,      d->replay_mismatches};
+    /* Little-endian float32 on the wire; unpacked bytes are normally
+     * malloc-aligned, else they are copied to an aligned buffer. */
+    const float *rgb = (const float *)(const void *)d->rgb.data;
+    if (((uintptr_t)d->rgb.data % _Alignof(float)) != 0) {
+        if (mf_array_reserve((void **)&co->scratch, &co->scratch_cap, floats, sizeof(float)) < 0)
+            return;
+        memcpy(co->scratch, d->rgb.data, d->rgb.len);
+        rgb = co->scratch;
+    }
+    struct mf_delta md = {d->lease,
+                          d->epoch,
+                          d->sequence,
+                          d->mutations,
+                          rgb,
+                          floats,
+                          d->small_proposed,
+                          d->small_accepted,
+                          d->large_proposed,
+                          d->large_accepted,
+                          d->nonfinite,
+                          d->replay_mismatches};
     enum mf_merge_result r = mf_sched_merge(&j->sj, &md, p->worker_id);
     if (r == MF_MERGE_APPLIED) {
         mf_sched_renew(&j->sj, d->lease, d->epoch, p->worker_id, now_s(), co->opt.lease_timeout);
@@ -1212,6 +1230,7 @@ static void job_stats(struct job *j)
     r->rel_error = sqrt(r->est_relmse + brel * brel);
     mf_conv_group_agreement(films, j->sj.mutations, j->sj.groups, j->prep.width, j->prep.height,
                             j->opt.tile, scale, r->group_rel_rms);
+    mf_conv_group_means(films, j->sj.mutations, j->sj.groups, pixels, scale, j->group_mean, NULL);
     double t = now_s() - j->t_start;
     struct mf_engine_trace tr = {t,    total, r->est_relmse, r->conv_valid ? r->conv.max_rhat : -1,
                                  brel, -1.0,  -1.0,          -1.0};
@@ -1258,9 +1277,14 @@ static void on_tick(uv_timer_t *t)
         struct job *j = co->jobs[i];
         if (j->state != JOB_RUNNING)
             continue;
-        if (!j->stopping)
+        if (!j->stopping && now >= j->next_stats) {
+            /* About once a second, but never more than ~3 % of the loop's
+             * time: big films with many groups get their statistics less
+             * often. */
             job_stats(j);
-        else if (leases_held(j) == 0 || now > j->stop_deadline)
+            double cost = now_s() - now;
+            j->next_stats = now + fmax(co->opt.stats_interval, 30.0 * cost) - 0.05;
+        } else if (leases_held(j) == 0 || now > j->stop_deadline)
             job_stop(j, j->stop_reason, JOB_DONE);
     }
 }
@@ -1444,18 +1468,12 @@ static void fill_status(struct job *j, Metrofarm__V1__JobStatus *s,
         s->mutations = job_mutations(j);
         double dt = now_s() - j->t_running;
         s->mutations_per_second = dt > 0 ? (double)s->mutations / dt : 0.0;
-        size_t pixels = (size_t)j->prep.width * j->prep.height;
         int n = j->sj.groups > 256 ? 256 : j->sj.groups;
         for (int g = 0; g < n; g++) {
             metrofarm__v1__group_estimate__init(&ge[g]);
             ge[g].group = (uint32_t)g;
             ge[g].mutations = j->sj.mutations[g];
-            double lum = 0;
-            const double *f = j->sj.film[g].rgb;
-            for (size_t i = 0; i < pixels; i++)
-                lum += 0.2126 * f[3 * i] + 0.7152 * f[3 * i + 1] + 0.0722 * f[3 * i + 2];
-            ge[g].mean =
-                j->sj.mutations[g] ? j->prep.pool.b * lum / (double)j->sj.mutations[g] : 0.0;
+            ge[g].mean = j->group_mean ? j->group_mean[g] : 0.0;
             ge[g].rel_rms = j->res.group_rel_rms ? j->res.group_rel_rms[g] : 0.0;
             gp[g] = &ge[g];
         }

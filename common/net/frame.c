@@ -151,8 +151,9 @@ int mf_frame_reader_feed(struct mf_frame_reader *r, const uint8_t *data, size_t 
             snprintf(why, why_len, "frame handler failed: %s", mf_strerror(rc));
             return rc;
         }
-        /* Give a large buffer back once its frame is done. */
-        if (r->cap > (1u << 20)) {
+        /* Keep the buffer for the next frame (deltas come every second),
+         * unless it is larger than deltas of big films need. */
+        if (r->cap > (16u << 20)) {
             free(r->buf);
             r->buf = NULL;
             r->cap = 0;

@@ -155,33 +155,41 @@ double mf_conv_error(const double *const *films, const uint64_t *mutations, int 
                      size_t pixels, double scale, float *image, float *se)
 {
     uint64_t total = 0;
-    for (int g = 0; g < groups; g++)
+    int used = 0;
+    double factor[256]; /* scale / n_g: no division per pixel */
+    const double *film[256];
+    for (int g = 0; g < groups && g < 256; g++) {
         total += mutations[g];
+        if (mutations[g] > 0) {
+            factor[used] = scale / (double)mutations[g];
+            film[used++] = films[g];
+        }
+    }
     if (total == 0)
         return HUGE_VAL;
-    double rel = 0.0;
+    double merged_factor = scale / (double)total, rel = 0.0;
     for (size_t p = 0; p < pixels; p++) {
-        double mean[3] = {0, 0, 0}, m2[3] = {0, 0, 0}, merged[3] = {0, 0, 0};
-        int used = 0;
-        for (int g = 0; g < groups; g++) {
-            const double *d = films[g] + 3 * p;
-            for (int k = 0; k < 3; k++)
-                merged[k] += d[k];
-            if (mutations[g] == 0)
-                continue;
-            used++;
+        double sum[3] = {0, 0, 0}, sum2[3] = {0, 0, 0}, merged[3] = {0, 0, 0};
+        /* Groups without mutations add nothing to the merged sums. */
+        for (int g = 0; g < used; g++) {
+            const double *d = film[g] + 3 * p;
             for (int k = 0; k < 3; k++) {
-                /* Welford's update of the between-group mean and variance. */
-                double v = scale * d[k] / (double)mutations[g];
-                double delta = v - mean[k];
-                mean[k] += delta / used;
-                m2[k] += delta * (v - mean[k]);
+                double v = factor[g] * d[k];
+                merged[k] += d[k];
+                sum[k] += v;
+                sum2[k] += v * v;
             }
         }
         double sev[3], img[3];
         for (int k = 0; k < 3; k++) {
-            img[k] = scale * merged[k] / (double)total;
-            sev[k] = used > 1 ? sqrt(m2[k] / (used - 1) / used) : HUGE_VAL;
+            img[k] = merged_factor * merged[k];
+            if (used > 1) {
+                double mean = sum[k] / used;
+                double var = fmax(sum2[k] - used * mean * mean, 0.0) / (used - 1);
+                sev[k] = sqrt(var / used);
+            } else {
+                sev[k] = HUGE_VAL;
+            }
             if (image)
                 image[3 * p + k] = (float)img[k];
             if (se)
@@ -243,23 +251,35 @@ int mf_conv_group_agreement(const double *const *films, const uint64_t *mutation
     return 0;
 }
 
-double mf_conv_mean(const double *const *films, const uint64_t *mutations, int groups,
-                    size_t pixels, double scale, double *se)
+void mf_conv_group_means(const double *const *films, const uint64_t *mutations, int groups,
+                         size_t pixels, double scale, double *means, double *sums)
 {
-    double sum = 0.0, sum2 = 0.0, merged = 0.0;
-    uint64_t total = 0;
-    int used = 0;
     for (int g = 0; g < groups; g++) {
         double l = 0.0;
         for (size_t p = 0; p < pixels; p++)
             l += lum(films[g] + 3 * p);
-        merged += l;
+        if (sums)
+            sums[g] = l;
+        means[g] = mutations[g] ? scale * l / ((double)mutations[g] * (double)pixels) : 0.0;
+    }
+}
+
+double mf_conv_mean(const double *const *films, const uint64_t *mutations, int groups,
+                    size_t pixels, double scale, double *se)
+{
+    double means[256], sums[256];
+    int n = groups < 256 ? groups : 256;
+    mf_conv_group_means(films, mutations, n, pixels, scale, means, sums);
+    double sum = 0.0, sum2 = 0.0, merged = 0.0;
+    uint64_t total = 0;
+    int used = 0;
+    for (int g = 0; g < n; g++) {
+        merged += sums[g];
         total += mutations[g];
         if (mutations[g] == 0)
             continue;
-        double m = scale * l / ((double)mutations[g] * (double)pixels);
-        sum += m;
-        sum2 += m * m;
+        sum += means[g];
+        sum2 += means[g] * means[g];
         used++;
     }
     if (used < 2 || total == 0) {

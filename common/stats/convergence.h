@@ -52,6 +52,11 @@ int mf_conv_diagnose(const struct mf_conv *c, struct mf_conv_summary *out);
 double mf_conv_error(const double *const *films, const uint64_t *mutations, int groups,
                      size_t pixels, double scale, float *image, float *se);
 
+/* Each group's own image mean luminance (scale S_g / n_g averaged over
+ * pixels) into means, and its raw luminance sum into sums (may be NULL). */
+void mf_conv_group_means(const double *const *films, const uint64_t *mutations, int groups,
+                         size_t pixels, double scale, double *means, double *sums);
+
 /* The merged image's mean luminance, and in *se its standard error from
  * the spread of the groups' own means (the chains' part only: se(b*) is
  * a separate, global factor). */

@@ -225,6 +225,38 @@ static void a_paused_then_killed_worker_loses_its_chains_cleanly(void **state)
     assert_int_equal(cli(NULL, "status"), 0);
 }
 
+static void sigterm_hands_leases_back_and_exits_0(void **state)
+{
+    (void)state;
+    char scene[400], idfile[400], job[64] = "";
+    snprintf(scene, sizeof(scene), "%s/scenes/cornell-box.json", MF_SOURCE_DIR);
+    snprintf(idfile, sizeof(idfile), "%s/job2.txt", dir);
+    assert_int_equal(cli(idfile, "submit %s --resolution 32x32 --time 6 --seed 5", scene), 0);
+    FILE *f = fopen(idfile, "r");
+    assert_non_null(f);
+    assert_int_equal(fscanf(f, "%63s", job), 1);
+    fclose(f);
+    sleep(2);
+    /* The only worker left is told to stop: last deltas, leases back. */
+    kill(workers[1], SIGTERM);
+    int status = -1;
+    assert_int_equal(waitpid(workers[1], &status, 0), workers[1]);
+    workers[1] = 0;
+    assert_true(WIFEXITED(status) && WEXITSTATUS(status) == 0);
+    /* A new worker picks the returned leases up and the job finishes. */
+    workers[0] = start_worker("w2");
+    assert_int_equal(cli(NULL, "watch %s", job), 0);
+    assert_int_equal(cli(NULL, "fetch %s -o %s/c.exr", job, dir), 0);
+    json_t *r = load_report("c.json");
+    double reissued = farmtest_number(r, "farm", "leases_reissued");
+    print_message("after SIGTERM: leases re-issued %.0f\n", reissued);
+    assert_true(reissued >= 1);
+    json_t *ws = json_object_get(json_object_get(r, "farm"), "workers");
+    assert_int_equal(json_array_size(ws), 2); /* w1 before, w2 after */
+    check_mean(r, "after SIGTERM");
+    json_decref(r);
+}
+
 static int raw_connect(void)
 {
     int fd = socket(AF_INET, SOCK_STREAM, 0);
@@ -431,6 +463,7 @@ int main(void)
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(two_workers_render_a_submitted_job),
         cmocka_unit_test(a_paused_then_killed_worker_loses_its_chains_cleanly),
+        cmocka_unit_test(sigterm_hands_leases_back_and_exits_0),
         cmocka_unit_test(bad_input_closes_only_its_connection),
     };
     return cmocka_run_group_tests(tests, setup, teardown);
