@@ -667,11 +667,14 @@ static void print_summary(json_t *r)
                json_object_get(json_object_get(r, "groups"), "tile_rel_rms_per_group")),
            jnum(r, "mutations", NULL), jnum(r, "mutations_per_second", NULL),
            jnum(r, "acceptance", "small"), jnum(r, "acceptance", "large"));
-    printf("estimated relative error %.4g, max R-hat %.4f; non-finite dropped: %.0f proposals, "
+    char rhat[48] = "n/a (fewer than 4 batches)";
+    if (json_is_number(json_object_get(json_object_get(r, "convergence"), "max_rhat")))
+        snprintf(rhat, sizeof(rhat), "%.4f", jnum(r, "convergence", "max_rhat"));
+    printf("estimated relative error %.4g, max R-hat %s; non-finite dropped: %.0f proposals, "
            "%.0f splats; replay mismatches %.0f; leases re-issued %.0f\n",
-           jnum(r, "est_rel_error", NULL), jnum(r, "convergence", "max_rhat"),
-           jnum(r, "counts", "nonfinite_proposals"), jnum(r, "counts", "nonfinite_splats"),
-           jnum(r, "counts", "replay_mismatches"), jnum(r, "farm", "leases_reissued"));
+           jnum(r, "est_rel_error", NULL), rhat, jnum(r, "counts", "nonfinite_proposals"),
+           jnum(r, "counts", "nonfinite_splats"), jnum(r, "counts", "replay_mismatches"),
+           jnum(r, "farm", "leases_reissued"));
 }
 
 static void *coord_thread(void *arg)

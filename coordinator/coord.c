@@ -1277,15 +1277,17 @@ static void on_tick(uv_timer_t *t)
         struct job *j = co->jobs[i];
         if (j->state != JOB_RUNNING)
             continue;
-        if (!j->stopping && now >= j->next_stats) {
+        if (j->stopping) {
+            if (leases_held(j) == 0 || now > j->stop_deadline)
+                job_stop(j, j->stop_reason, JOB_DONE);
+        } else if (now >= j->next_stats) {
             /* About once a second, but never more than ~3 % of the loop's
              * time: big films with many groups get their statistics less
              * often. */
             job_stats(j);
             double cost = now_s() - now;
             j->next_stats = now + fmax(co->opt.stats_interval, 30.0 * cost) - 0.05;
-        } else if (leases_held(j) == 0 || now > j->stop_deadline)
-            job_stop(j, j->stop_reason, JOB_DONE);
+        }
     }
 }
 

@@ -58,7 +58,7 @@ void mf_engine_options_init(struct mf_engine_options *opt)
     mf_pss_options_init(&opt->pss);
     mf_pool_options_init(&opt->pool);
     opt->separate_emitters = 1;
-    opt->direct_spp = 64;
+    opt->direct_spp = 16;
     opt->rhat_max = 1.01;
     opt->tile = 16;
 }

@@ -181,6 +181,9 @@ static void two_workers_render_a_submitted_job(void **state)
     for (size_t i = 0; i < 2; i++)
         assert_true(json_number_value(json_object_get(json_array_get(ws, i), "mutations")) > 0);
     assert_true(farmtest_number(r, "counts", "nonfinite_splats") == 0);
+    /* It stopped on its time budget, not before. */
+    assert_string_equal(json_string_value(json_object_get(r, "stop")), "time budget");
+    assert_true(farmtest_number(r, NULL, "seconds") >= 5.0);
     check_mean(r, "two workers");
     json_decref(r);
 }
