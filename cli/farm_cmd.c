@@ -17,6 +17,7 @@
 #include "client.h"
 #include "coord.h"
 #include "net/auth.h"
+#include "render/runner.h"
 #include "render/scene_file.h"
 #include "render_cmd.h"
 #include "worker.h"
@@ -766,14 +767,16 @@ void mf_farm_local_stop(struct mf_farm_local *f)
 }
 
 int mf_farm_embedded(const char *scene, const struct mf_engine_options *e, int width, int height,
-                     const char *out, const char *png, int quiet)
+                     const char *out, const char *png, int quiet, int workers)
 {
     /* The farm's own log stays out of the way of the command's output. */
     mf_log_set_level(MF_LOG_WARN);
     char why[600];
     struct mf_farm_local farm;
     int code = MF_EXIT_FAILURE;
-    if (mf_farm_local_start(&farm, 1, e->threads, why, sizeof(why)) < 0) {
+    int cores = e->threads > 0 ? e->threads : mf_runner_cpu_count();
+    int per = cores / workers > 0 ? cores / workers : 1;
+    if (mf_farm_local_start(&farm, workers, per, why, sizeof(why)) < 0) {
         fprintf(stderr, "metrofarm render: cannot start the embedded farm: %s\n", why);
         goto done;
     }

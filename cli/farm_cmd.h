@@ -43,6 +43,6 @@ void mf_farm_local_stop(struct mf_farm_local *f);
 /* Renders scene through a coordinator and one worker started in this
  * process on an ephemeral loopback port: the same code paths as a farm. */
 int mf_farm_embedded(const char *scene, const struct mf_engine_options *opt, int width, int height,
-                     const char *out, const char *png, int quiet);
+                     const char *out, const char *png, int quiet, int workers);
 
 #endif

@@ -9,6 +9,7 @@ static void usage(FILE *f)
     fprintf(f, "usage: metrofarm render SCENE [--algo pt|bdpt|pssmlt|mmlt] [-o out.exr] [options]\n"
                "       metrofarm submit|status|watch|cancel|fetch|workers ... (metrofarm "
                "submit --help)\n"
+               "       metrofarm compare IMAGE.exr REFERENCE.exr [--mask-above L] [--ring R]\n"
                "       metrofarm render --help\n");
 }
 
@@ -18,6 +19,8 @@ int main(int argc, char **argv)
         usage(stderr);
         return MF_EXIT_USAGE;
     }
+    if (strcmp(argv[1], "compare") == 0)
+        return mf_compare_cmd_main(argc - 1, argv + 1);
     if (strcmp(argv[1], "render") == 0)
         return mf_render_cmd_main(argc - 1, argv + 1);
     static const char *farm[] = {"submit", "status", "watch", "cancel", "fetch", "workers"};

@@ -26,6 +26,7 @@ struct render_args {
     const char *reference;
     int mlt;        /* --algo pssmlt or mmlt: the MCMC engine */
     int in_process; /* MCMC in this process instead of the embedded farm */
+    int workers;    /* embedded farm: local workers (default 1) */
     struct mf_runner_options opt;
     struct mf_engine_options eng;
 };
@@ -46,6 +47,7 @@ static void print_help(void)
            "  --resolution WxH    override the scene's image size (same vertical fov)\n"
            "  --mis power|balance MIS heuristic for BDPT (default power)\n"
            "  --quiet             no progress bar\n"
+           "  --workers N         embedded farm: N local workers sharing --threads (default 1)\n"
            "  --in-process        MCMC: run the engine in this process instead of the\n"
            "                      embedded farm (also used with --reference)\n"
            "\n"
@@ -85,6 +87,7 @@ static int parse_args(int argc, char **argv, struct render_args *a, int *quiet)
     /* The default: multiplexed MLT through the embedded farm. */
     a->mlt = 1;
     a->eng.kind = MF_MLT_MMLT;
+    a->workers = 1;
     a->reference = NULL;
     a->scene = a->out = a->png = NULL;
     a->width = a->height = 0;
@@ -125,7 +128,13 @@ static int parse_args(int argc, char **argv, struct render_args *a, int *quiet)
             return -1;
         }
         i++;
-        if (strcmp(f, "--algo") == 0) {
+        if (strcmp(f, "--workers") == 0) {
+            a->workers = atoi(v);
+            if (a->workers < 1 || a->workers > 16) {
+                fprintf(stderr, "metrofarm render: --workers must be 1..16\n");
+                return -1;
+            }
+        } else if (strcmp(f, "--algo") == 0) {
             a->mlt = 0;
             if (strcmp(v, "pt") == 0)
                 a->opt.algo = MF_ALGO_PT;
@@ -453,7 +462,7 @@ int mf_render_cmd_main(int argc, char **argv)
         /* The embedded farm: a coordinator and a worker on loopback. */
         mf_bvh_destroy(bvh);
         mf_scene_destroy(scene);
-        return mf_farm_embedded(a.scene, &a.eng, a.width, a.height, a.out, a.png, quiet);
+        return mf_farm_embedded(a.scene, &a.eng, a.width, a.height, a.out, a.png, quiet, a.workers);
     }
     if (a.mlt) {
         int code = run_mlt(&a, scene, bvh, quiet);

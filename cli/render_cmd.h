@@ -14,4 +14,7 @@ enum {
 /* argv[0] is "render". Returns an exit code. */
 int mf_render_cmd_main(int argc, char **argv);
 
+/* metrofarm compare: error metrics of an image against a reference. */
+int mf_compare_cmd_main(int argc, char **argv);
+
 #endif

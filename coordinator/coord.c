@@ -13,6 +13,7 @@
 #include "base/array.h"
 #include "base/error.h"
 #include "base/log.h"
+#include "base/path.h"
 #include "engine/engine.h"
 #include "engine/report.h"
 #include "image/exr.h"
@@ -526,37 +527,6 @@ static void on_blob(struct peer *p, const Metrofarm__V1__BlobChunk *b)
     }
     memset(u, 0, sizeof(*u));
 }
-
-/* A relative path with no "..", no empty part and no leading '/'. */
-static int safe_relative(const char *path)
-{
-    if (path == NULL || path[0] == '\0' || path[0] == '/' || strlen(path) > 1000)
-        return 0;
-    const char *s = path;
-    while (*s) {
-        const char *e = strchr(s, '/');
-        size_t n = e ? (size_t)(e - s) : strlen(s);
-        if (n == 0 || (n == 2 && s[0] == '.' && s[1] == '.') || (n == 1 && s[0] == '.'))
-            return 0;
-        s += n + (e ? 1 : 0);
-    }
-    return 1;
-}
-
-static int make_dirs(const char *path)
-{
-    char tmp[4200];
-    snprintf(tmp, sizeof(tmp), "%s", path);
-    for (char *s = tmp + 1; *s; s++)
-        if (*s == '/') {
-            *s = '\0';
-            if (mkdir(tmp, 0755) != 0 && errno != EEXIST)
-                return MF_EIO;
-            *s = '/';
-        }
-    return mkdir(tmp, 0755) != 0 && errno != EEXIST ? MF_EIO : 0;
-}
-
 static int copy_file(const char *from, const char *to)
 {
     if (link(from, to) == 0)
@@ -644,7 +614,7 @@ static int job_files(struct job *j, const Metrofarm__V1__Submit *s, char *why, s
     int has_main = 0;
     for (size_t i = 0; i < s->n_files; i++) {
         const Metrofarm__V1__FileRef *f = s->files[i];
-        if (!safe_relative(f->path)) {
+        if (!mf_path_is_safe_relative(f->path)) {
             snprintf(why, n, "file path '%s' must be relative, without '..'",
                      f->path ? f->path : "");
             return MF_EINVAL;
@@ -665,7 +635,7 @@ static int job_files(struct job *j, const Metrofarm__V1__Submit *s, char *why, s
         snprintf(to, sizeof(to), "%s/scene/%s", j->dir, f->path);
         char *slash = strrchr(to, '/');
         *slash = '\0';
-        int rc = make_dirs(to);
+        int rc = mf_path_mkdirs(to);
         *slash = '/';
         if (rc == 0)
             rc = copy_file(from, to);
@@ -705,7 +675,7 @@ static void on_submit(struct peer *p, const Metrofarm__V1__Submit *s)
     snprintf(j->dir, sizeof(j->dir), "%s/jobs/%s", co->data_dir, j->id);
     char why[700] = "";
     int rc = job_options(j, s->options, why, sizeof(why));
-    if (rc == 0 && make_dirs(j->dir) < 0) {
+    if (rc == 0 && mf_path_mkdirs(j->dir) < 0) {
         snprintf(why, sizeof(why), "cannot create %s", j->dir);
         rc = MF_EIO;
     }
@@ -1900,7 +1870,7 @@ int mf_coord_create(struct mf_coord **out, const struct mf_coord_options *opt, c
     }
     char sub[4200];
     snprintf(sub, sizeof(sub), "%s/blobs", co->data_dir);
-    if (make_dirs(sub) < 0) {
+    if (mf_path_mkdirs(sub) < 0) {
         snprintf(why, why_len, "cannot create the data folder %s", sub);
         rc = MF_EIO;
         goto fail;

@@ -14,6 +14,7 @@
 #include "base/array.h"
 #include "base/error.h"
 #include "base/log.h"
+#include "base/path.h"
 #include "base/rng.h"
 #include "net/auth.h"
 #include "net/conn.h"
@@ -506,34 +507,6 @@ static int have_cached(const struct mf_worker *w, const Metrofarm__V1__FileRef *
     return stat(path, &st) == 0 && (uint64_t)st.st_size == f->size;
 }
 
-static int make_dirs(const char *path)
-{
-    char tmp[4200];
-    snprintf(tmp, sizeof(tmp), "%s", path);
-    for (char *s = tmp + 1; *s; s++)
-        if (*s == '/') {
-            *s = '\0';
-            if (mkdir(tmp, 0755) != 0 && errno != EEXIST)
-                return MF_EIO;
-            *s = '/';
-        }
-    return mkdir(tmp, 0755) != 0 && errno != EEXIST ? MF_EIO : 0;
-}
-
-static int safe_relative(const char *path)
-{
-    if (path == NULL || path[0] == '\0' || path[0] == '/')
-        return 0;
-    for (const char *s = path; *s;) {
-        const char *e = strchr(s, '/');
-        size_t n = e ? (size_t)(e - s) : strlen(s);
-        if (n == 0 || (n == 2 && s[0] == '.' && s[1] == '.'))
-            return 0;
-        s += n + (e ? 1 : 0);
-    }
-    return 1;
-}
-
 static struct wjob *find_wjob(struct mf_worker *w, const char *id)
 {
     for (struct wjob *j = w->jobs; j; j = j->next)
@@ -550,7 +523,7 @@ static struct wjob *load_wjob(struct mf_worker *w, const Metrofarm__V1__RenderSe
     snprintf(dir, sizeof(dir), "%s/jobs/%s", w->cache, rs->job);
     for (size_t i = 0; i < rs->n_files; i++) {
         const Metrofarm__V1__FileRef *f = rs->files[i];
-        if (!safe_relative(f->path)) {
+        if (!mf_path_is_safe_relative(f->path)) {
             snprintf(why, why_len, "unsafe file path '%s' in a lease", f->path ? f->path : "");
             return NULL;
         }
@@ -559,7 +532,7 @@ static struct wjob *load_wjob(struct mf_worker *w, const Metrofarm__V1__RenderSe
         snprintf(to, sizeof(to), "%s/%s", dir, f->path);
         char *slash = strrchr(to, '/');
         *slash = '\0';
-        make_dirs(to);
+        mf_path_mkdirs(to);
         *slash = '/';
         remove(to);
         if (link(from, to) != 0 && symlink(from, to) != 0) {
@@ -1068,7 +1041,7 @@ int mf_worker_create(struct mf_worker **out, const struct mf_worker_options *opt
         default_cache(w->cache, sizeof(w->cache));
     char blobs[4200];
     snprintf(blobs, sizeof(blobs), "%s/blobs", w->cache);
-    if (make_dirs(blobs) < 0) {
+    if (mf_path_mkdirs(blobs) < 0) {
         snprintf(why, why_len, "cannot create the scene cache %s", blobs);
         free(w);
         return MF_EIO;

@@ -1,4 +1,5 @@
 /* The metrofarm command as a user runs it: exit codes, messages, outputs. */
+#include <math.h>
 #include <setjmp.h>
 #include <stdarg.h>
 #include <stddef.h>
@@ -154,6 +155,40 @@ static void test_cli_mcmc_writes_image_error_layer_and_report(void **state)
     }
 }
 
+/* compare: an image against itself is exact; against a scaled copy the
+ * relMSE is the closed form; masking leaves the bright pixels out. */
+static void test_cli_compare(void **state)
+{
+    (void)state;
+    enum { W = 16, H = 8 };
+    float a[W * H * 3], b[W * H * 3];
+    for (int i = 0; i < W * H * 3; i++) {
+        a[i] = 0.5f;
+        b[i] = 0.55f; /* 10 % brighter */
+    }
+    for (int k = 0; k < 3; k++)
+        a[3 * (4 * W + 8) + k] = b[3 * (4 * W + 8) + k] = 100.0f; /* one bright pixel */
+    char pa[600], pb[600], args[1400], out[4096];
+    snprintf(pa, sizeof(pa), "%s/cmp_a.exr", tmpdir);
+    snprintf(pb, sizeof(pb), "%s/cmp_b.exr", tmpdir);
+    struct mf_exr_layer la = {"", a}, lb = {"", b};
+    assert_int_equal(mf_exr_write(pa, W, H, &la, 1), 0);
+    assert_int_equal(mf_exr_write(pb, W, H, &lb, 1), 0);
+    snprintf(args, sizeof(args), "compare %s %s", pa, pa);
+    assert_int_equal(run(args, out, sizeof(out)), 0);
+    assert_non_null(strstr(out, "\"relmse\": 0,"));
+    snprintf(args, sizeof(args), "compare %s %s --mask-above 10 --ring 1", pb, pa);
+    assert_int_equal(run(args, out, sizeof(out)), 0);
+    double rel = -1;
+    const char *p = strstr(out, "\"relmse\": ");
+    assert_non_null(p);
+    rel = atof(p + 10);
+    /* Every kept pixel: (0.05)^2 / (0.5^2 + 0.01). */
+    double want = 0.05 * 0.05 / (0.25 + 0.01);
+    assert_true(fabs(rel - want) < 1e-3 * want);
+    assert_non_null(strstr(out, "\"pixels_used\": 119")); /* 128 - 3x3 ring */
+}
+
 static void test_cli_mcmc_black_scene_exit_4(void **state)
 {
     (void)state;
@@ -178,6 +213,7 @@ int main(void)
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_cli_mcmc_writes_image_error_layer_and_report),
         cmocka_unit_test(test_cli_mcmc_black_scene_exit_4),
+        cmocka_unit_test(test_cli_compare),
         cmocka_unit_test(test_cli_renders_demo_scene),
         cmocka_unit_test(test_cli_bad_flags_exit_2),
         cmocka_unit_test(test_cli_bad_scene_exit_3),

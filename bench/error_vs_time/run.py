@@ -1,0 +1,191 @@
+#!/usr/bin/env python3
+"""Error against run time for one scene: PT, BDPT, PSSMLT, MMLT and the
+embedded farm (MMLT with 1 and 2 local workers) at doubling time budgets.
+
+  bench/error_vs_time/run.py --scene S --reference REF.exr --out DIR
+      [--budgets 2,4,8,16,32] [--mask-above L] [--name NAME]
+  bench/error_vs_time/run.py --scene S --make-reference REF.exr --algo bdpt --spp N
+  bench/error_vs_time/run.py --scene S --plot-only DIR/NAME.csv
+
+For each run it records the true relMSE (epsilon 0.01), MSE and SMAPE
+against the reference (`metrofarm compare`: non-finite reference pixels and,
+with --mask-above, directly seen emitters plus a 3-pixel ring are left out;
+no other outlier is trimmed), and for MCMC runs the report's own estimated
+relMSE and max R-hat. PT and BDPT have no time budget: their samples per
+pixel are sized from a short calibration run and the measured wall time is
+what is plotted. Writes DIR/NAME.csv and, with python3-matplotlib,
+DIR/NAME-error.png and DIR/NAME-estimate.png.
+
+Needs Debian's python3-numpy and python3-matplotlib for the plots."""
+import argparse
+import csv
+import json
+import math
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(os.path.dirname(HERE))
+CLI = os.environ.get("METROFARM_CLI", os.path.join(ROOT, "build", "cli", "metrofarm"))
+
+
+def run(args):
+    t0 = time.monotonic()
+    r = subprocess.run([CLI] + args, capture_output=True, text=True)
+    dt = time.monotonic() - t0
+    if r.returncode not in (0, 4):
+        sys.exit("metrofarm %s failed (%d):\n%s" % (" ".join(args), r.returncode, r.stderr))
+    return dt
+
+
+def compare(image, reference, mask_above):
+    args = [CLI, "compare", image, reference]
+    if mask_above is not None:
+        args += ["--mask-above", str(mask_above)]
+    r = subprocess.run(args, capture_output=True, text=True, check=True)
+    return json.loads(r.stdout)
+
+
+def report(path):
+    with open(path) as f:
+        r = json.load(f)
+    conv = r.get("convergence", {})
+    return conv.get("est_relmse", float("nan")), conv.get("max_rhat", float("nan"))
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--scene", required=True)
+    ap.add_argument("--reference")
+    ap.add_argument("--make-reference")
+    ap.add_argument("--algo", default="bdpt")
+    ap.add_argument("--spp", type=int, default=4096)
+    ap.add_argument("--out", default=os.path.join(ROOT, "docs", "error-vs-time"))
+    ap.add_argument("--name")
+    ap.add_argument("--budgets", default="2,4,8,16,32")
+    ap.add_argument("--mask-above", type=float)
+    ap.add_argument("--algorithms", default="pt,bdpt,pssmlt,mmlt,farm-1,farm-2")
+    ap.add_argument("--plot-only", help="redraw the plots of an existing CSV")
+    a = ap.parse_args()
+
+    if a.plot_only:
+        with open(a.plot_only) as f:
+            rows = [dict(r) for r in csv.DictReader(f)]
+        for r in rows:
+            for k in ("seconds", "relmse", "mse", "smape", "est_relmse", "max_rhat"):
+                r[k] = float(r[k])
+        plot(rows, os.path.splitext(a.plot_only)[0])
+        return
+
+    if a.make_reference:
+        dt = run(["render", a.scene, "--algo", a.algo, "--spp", str(a.spp), "-o",
+                  a.make_reference, "--quiet"])
+        print("reference %s: %s %d spp in %.0f s" % (a.make_reference, a.algo, a.spp, dt))
+        return
+
+    name = a.name or os.path.splitext(os.path.basename(a.scene))[0]
+    os.makedirs(a.out, exist_ok=True)
+    budgets = [float(b) for b in a.budgets.split(",")]
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        out = os.path.join(tmp, "run.exr")
+        for algo in a.algorithms.split(","):
+            rate = None
+            if algo in ("pt", "bdpt"):
+                spp0 = 2
+                dt0 = run(["render", a.scene, "--algo", algo, "--spp", str(spp0), "-o", out,
+                           "--quiet"])
+                rate = spp0 / max(dt0 - 0.2, 0.05)  # spp per second, minus start-up
+            for budget in budgets:
+                est, rhat = float("nan"), float("nan")
+                if rate is not None:
+                    spp = max(1, int(round(rate * budget)))
+                    dt = run(["render", a.scene, "--algo", algo, "--spp", str(spp), "-o", out,
+                              "--quiet"])
+                else:
+                    kind = "mmlt" if algo.startswith("farm") or algo == "mmlt" else "pssmlt"
+                    args = ["render", a.scene, "--algo", kind, "--time", str(budget), "-o", out,
+                            "--quiet"]
+                    if algo.startswith("farm"):
+                        args += ["--workers", algo.split("-")[1]]
+                    else:
+                        args += ["--in-process"]
+                    dt = run(args)
+                    est, rhat = report(os.path.join(tmp, "run.json"))
+                m = compare(out, a.reference, a.mask_above)
+                row = {"scene": name, "algorithm": algo, "budget_s": budget,
+                       "seconds": round(dt, 3), "relmse": m["relmse"], "mse": m["mse"],
+                       "smape": m["smape"], "est_relmse": est, "max_rhat": rhat,
+                       "pixels_used": m["pixels_used"]}
+                rows.append(row)
+                print(json.dumps(row), flush=True)
+    csv_path = os.path.join(a.out, name + ".csv")
+    with open(csv_path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0].keys()))
+        w.writeheader()
+        w.writerows(rows)
+    print("wrote", csv_path)
+    plot(rows, os.path.join(a.out, name))
+
+
+def plot(rows, base):
+    try:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        print("no matplotlib: plots skipped")
+        return
+    algos = []
+    for r in rows:
+        if r["algorithm"] not in algos:
+            algos.append(r["algorithm"])
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    for algo in algos:
+        pts = [(r["seconds"], r["relmse"]) for r in rows if r["algorithm"] == algo]
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-", label=algo)
+    xs = [r["seconds"] for r in rows]
+    ys = [r["relmse"] for r in rows if r["relmse"] > 0]
+    x0, x1 = min(xs), max(xs)
+    y0 = math.exp(sum(math.log(y) for y in ys) / len(ys))
+    xm = math.exp(0.5 * (math.log(x0) + math.log(x1)))
+    ax.plot([x0, x1], [y0 * xm / x0, y0 * xm / x1], "k--", lw=1, label="slope -1")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("wall seconds (2 cores)")
+    ax.set_ylabel("relMSE vs reference")
+    ax.set_title(os.path.basename(base))
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(base + "-error.png", dpi=110)
+    plt.close(fig)
+
+    mc = [r for r in rows if not math.isnan(r["est_relmse"]) and r["relmse"] > 0]
+    if not mc:
+        return
+    fig, ax = plt.subplots(figsize=(5, 4.5))
+    for algo in algos:
+        pts = [(r["relmse"], r["est_relmse"]) for r in mc if r["algorithm"] == algo]
+        if pts:
+            ax.plot([p[0] for p in pts], [p[1] for p in pts], "o", label=algo)
+    lo = min(min(r["relmse"], r["est_relmse"]) for r in mc)
+    hi = max(max(r["relmse"], r["est_relmse"]) for r in mc)
+    ax.plot([lo, hi], [lo, hi], "k-", lw=1, label="estimate = truth")
+    ax.plot([lo, hi], [2 * lo, 2 * hi], "k:", lw=1, label="factor 2")
+    ax.plot([lo, hi], [lo / 2, hi / 2], "k:", lw=1)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("true relMSE")
+    ax.set_ylabel("estimated relMSE (chain groups)")
+    ax.set_title(os.path.basename(base))
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(base + "-estimate.png", dpi=110)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()
