@@ -53,8 +53,8 @@ int mf_compare_cmd_main(int argc, char **argv)
         return MF_EXIT_FAILURE;
     }
     if (w != rw || h != rh) {
-        fprintf(stderr, "metrofarm compare: %s is %dx%d, %s is %dx%d\n", img_path, w, h,
-                ref_path, rw, rh);
+        fprintf(stderr, "metrofarm compare: %s is %dx%d, %s is %dx%d\n", img_path, w, h, ref_path,
+                rw, rh);
         free(img);
         free(ref);
         return MF_EXIT_USAGE;

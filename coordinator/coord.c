@@ -1070,14 +1070,9 @@ static void credit_worker(struct job *j, struct peer *w, uint64_t mutations)
     jw->mutations = mutations;
 }
 
-static void on_delta(struct peer *p, const Metrofarm__V1__FilmDelta *d)
+static void merge_delta(struct peer *p, struct job *j, const Metrofarm__V1__FilmDelta *d)
 {
     struct mf_coord *co = p->co;
-    struct job *j = job_of_lease(co, d->lease);
-    if (j == NULL) {
-        /* The job has finished (or never had this lease): nothing to add. */
-        return;
-    }
     size_t floats = d->rgb.len / sizeof(float);
     if (d->rgb.len % sizeof(float) != 0) {
         j->sj.counts.malformed++;
@@ -1118,6 +1113,19 @@ static void on_delta(struct peer *p, const Metrofarm__V1__FilmDelta *d)
         mf_log_warn("coordinator: job %s: delta from %s not applied: %s", j->id, p->name,
                     mf_merge_name(r));
     }
+}
+
+static void on_delta(struct peer *p, const Metrofarm__V1__FilmDelta *d)
+{
+    struct mf_coord *co = p->co;
+    struct job *j = job_of_lease(co, d->lease);
+    if (j == NULL) {
+        /* The job has finished (or never had this lease): nothing to add. */
+        return;
+    }
+    /* A lease handed back unrendered carries no film: nothing to merge. */
+    if (d->rgb.len > 0 || d->mutations > 0)
+        merge_delta(p, j, d);
     struct mf_lease *l = mf_sched_find(&j->sj, d->lease);
     if (d->last && l && l->worker == p->worker_id && l->epoch == d->epoch) {
         /* The worker handed the lease back (shutting down, or flushed at
@@ -1247,9 +1255,18 @@ static void on_tick(uv_timer_t *t)
         struct job *j = co->jobs[i];
         if (j->state != JOB_RUNNING)
             continue;
+        const struct mf_engine_options *o = &j->opt;
+        size_t pixels = (size_t)j->prep.width * (size_t)j->prep.height;
         if (j->stopping) {
             if (leases_held(j) == 0 || now > j->stop_deadline)
                 job_stop(j, j->stop_reason, JOB_DONE);
+        } else if (o->time_budget > 0 && now - j->t_start >= o->time_budget) {
+            /* Budgets are checked every tick, whatever the statistics'
+             * cadence (large films update those less often). */
+            job_begin_stop(j, MF_STOP_TIME);
+        } else if (o->mutations_per_pixel > 0 &&
+                   (double)job_mutations(j) >= o->mutations_per_pixel * (double)pixels) {
+            job_begin_stop(j, MF_STOP_MUTATIONS);
         } else if (now >= j->next_stats) {
             /* About once a second, but never more than ~3 % of the loop's
              * time: big films with many groups get their statistics less

@@ -393,8 +393,14 @@ static void *executor_main(void *arg)
             }
         pthread_mutex_unlock(&w->lock);
         uv_async_send(&w->wake);
-        /* Rounds of about delta_seconds. */
-        double f = fmin(fmax(w->opt.delta_seconds / fmax(dt, 1e-6), 0.5), 4.0);
+        /* Rounds of about delta_seconds, longer when the deltas would
+         * otherwise exceed ~32 MiB/s (dense films of a megapixel and more:
+         * every lease sends 12 bytes per pixel per round). */
+        double bytes = 0.0;
+        for (size_t i = 0; i < n; i++)
+            bytes += 12.0 * (double)ls[i]->film.width * (double)ls[i]->film.height;
+        double period = fmax(w->opt.delta_seconds, bytes / (32.0 * 1024.0 * 1024.0));
+        double f = fmin(fmax(period / fmax(dt, 1e-6), 0.5), 4.0);
         per_chain = (uint64_t)fmax(1.0, fmin((double)per_chain * f, 1e7));
     }
     free(ls);
@@ -832,6 +838,18 @@ static void on_blob(struct mf_worker *w, const Metrofarm__V1__BlobChunk *b)
 
 static void on_lease_end(struct mf_worker *w, const Metrofarm__V1__LeaseEnd *e)
 {
+    /* A lease still waiting for its scene files has rendered nothing: it
+     * goes back at once (the coordinator may be waiting for its last delta). */
+    for (struct pending **pp = &w->pending; *pp; pp = &(*pp)->next) {
+        struct pending *p = *pp;
+        if (p->lease->lease == e->lease && p->lease->epoch == e->epoch) {
+            *pp = p->next;
+            send_return(w, e->lease, e->epoch, 1);
+            mf_frame_free(p->env);
+            free(p);
+            break;
+        }
+    }
     pthread_mutex_lock(&w->lock);
     for (struct wlease *l = w->leases; l; l = l->next)
         if (l->id == e->lease && l->epoch == e->epoch) {

@@ -144,13 +144,21 @@ def plot(rows, base):
         if r["algorithm"] not in algos:
             algos.append(r["algorithm"])
     fig, ax = plt.subplots(figsize=(6, 4.5))
+    ys = sorted(r["relmse"] for r in rows if r["relmse"] > 0)
+    median = ys[len(ys) // 2]
+    top = 1e3 * median  # points above are drawn at the top edge and named
     for algo in algos:
         pts = [(r["seconds"], r["relmse"]) for r in rows if r["algorithm"] == algo]
-        ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-", label=algo)
+        line = ax.plot([p[0] for p in pts], [min(p[1], top) for p in pts], "o-", label=algo)
+        for x, y in pts:
+            if y > top:
+                ax.annotate("%s: %.2g (off scale)" % (algo, y), (x, top), fontsize=7,
+                            xytext=(5, -12), textcoords="offset points",
+                            color=line[0].get_color())
     xs = [r["seconds"] for r in rows]
-    ys = [r["relmse"] for r in rows if r["relmse"] > 0]
     x0, x1 = min(xs), max(xs)
-    y0 = math.exp(sum(math.log(y) for y in ys) / len(ys))
+    kept = [y for y in ys if y <= top]
+    y0 = math.exp(sum(math.log(y) for y in kept) / len(kept))
     xm = math.exp(0.5 * (math.log(x0) + math.log(x1)))
     ax.plot([x0, x1], [y0 * xm / x0, y0 * xm / x1], "k--", lw=1, label="slope -1")
     ax.set_xscale("log")
