@@ -161,14 +161,9 @@ int mf_client_connect_as(struct mf_client *c, const char *host_port, const char 
             return rc;
         if (in->body_case == WIRE(CHALLENGE)) {
             uint8_t mac[MF_MAC_BYTES];
-            mf_auth_mac(token ? token : "", in->challenge->nonce.data, in->challenge->nonce.len,
-                        mac);
-            Metrofarm__V1__Auth a = METROFARM__V1__AUTH__INIT;
-            a.mac.data = mac;
-            a.mac.len = MF_MAC_BYTES;
-            mf_envelope_t e = METROFARM__V1__ENVELOPE__INIT;
-            e.body_case = WIRE(AUTH);
-            e.auth = &a;
+            Metrofarm__V1__Auth a;
+            mf_envelope_t e;
+            mf_frame_auth_answer(token, in->challenge, mac, &a, &e);
             rc = mf_client_send(c, &e);
         } else if (in->body_case == WIRE(WELCOME)) {
             mf_frame_free(in);

@@ -891,13 +891,9 @@ static int on_frame(struct mf_conn *c, mf_envelope_t *env)
     switch (env->body_case) {
     case WIRE(CHALLENGE): {
         uint8_t mac[MF_MAC_BYTES];
-        mf_auth_mac(w->token, env->challenge->nonce.data, env->challenge->nonce.len, mac);
-        Metrofarm__V1__Auth a = METROFARM__V1__AUTH__INIT;
-        a.mac.data = mac;
-        a.mac.len = MF_MAC_BYTES;
-        mf_envelope_t e = METROFARM__V1__ENVELOPE__INIT;
-        e.body_case = WIRE(AUTH);
-        e.auth = &a;
+        Metrofarm__V1__Auth a;
+        mf_envelope_t e;
+        mf_frame_auth_answer(w->token, env->challenge, mac, &a, &e);
         send_env(w, &e);
         break;
     }

@@ -55,6 +55,12 @@ int mf_frame_reader_feed(struct mf_frame_reader *r, const uint8_t *data, size_t 
                          int (*on_frame)(void *user, mf_envelope_t *env), void *user, char *why,
                          size_t why_len);
 
+/* The handshake's answer to a Challenge: env becomes an Auth frame whose
+ * mac is HMAC-SHA256(token, nonce). auth and mac (32 bytes) are the
+ * caller's storage and must live until env is sent. */
+void mf_frame_auth_answer(const char *token, const Metrofarm__V1__Challenge *challenge,
+                          uint8_t *mac, Metrofarm__V1__Auth *auth, mf_envelope_t *env);
+
 /* The name of an envelope's body kind ("hello", "film_delta", ...). */
 const char *mf_frame_kind(const mf_envelope_t *env);
 

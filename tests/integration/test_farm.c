@@ -188,17 +188,25 @@ static void two_workers_render_a_submitted_job(void **state)
     json_decref(r);
 }
 
-static void a_paused_then_killed_worker_loses_its_chains_cleanly(void **state)
+/* Submits the demo box at 32x32 without waiting; writes the job id. */
+static void submit_demo(double seconds, int seed, char job[64])
 {
-    (void)state;
-    char scene[400], idfile[400], job[64] = "";
+    char scene[400], idfile[400];
     snprintf(scene, sizeof(scene), "%s/scenes/cornell-box.json", MF_SOURCE_DIR);
-    snprintf(idfile, sizeof(idfile), "%s/job.txt", dir);
-    assert_int_equal(cli(idfile, "submit %s --resolution 32x32 --time 7 --seed 4", scene), 0);
+    snprintf(idfile, sizeof(idfile), "%s/job-%d.txt", dir, seed);
+    assert_int_equal(
+        cli(idfile, "submit %s --resolution 32x32 --time %g --seed %d", scene, seconds, seed), 0);
     FILE *f = fopen(idfile, "r");
     assert_non_null(f);
     assert_int_equal(fscanf(f, "%63s", job), 1);
     fclose(f);
+}
+
+static void a_paused_then_killed_worker_loses_its_chains_cleanly(void **state)
+{
+    (void)state;
+    char job[64];
+    submit_demo(7.0, 4, job);
     sleep(2);
     /* Paused past the lease timeout (0.5 s): its leases move. */
     kill(workers[0], SIGSTOP);
@@ -231,14 +239,8 @@ static void a_paused_then_killed_worker_loses_its_chains_cleanly(void **state)
 static void sigterm_hands_leases_back_and_exits_0(void **state)
 {
     (void)state;
-    char scene[400], idfile[400], job[64] = "";
-    snprintf(scene, sizeof(scene), "%s/scenes/cornell-box.json", MF_SOURCE_DIR);
-    snprintf(idfile, sizeof(idfile), "%s/job2.txt", dir);
-    assert_int_equal(cli(idfile, "submit %s --resolution 32x32 --time 6 --seed 5", scene), 0);
-    FILE *f = fopen(idfile, "r");
-    assert_non_null(f);
-    assert_int_equal(fscanf(f, "%63s", job), 1);
-    fclose(f);
+    char job[64];
+    submit_demo(6.0, 5, job);
     sleep(2);
     /* The only worker left is told to stop: last deltas, leases back. */
     kill(workers[1], SIGTERM);
