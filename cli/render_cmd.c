@@ -401,6 +401,13 @@ static void mlt_summary(const struct render_args *a, const struct mf_engine_resu
            r->rel_error, r->conv_valid ? r->conv.max_rhat : -1.0,
            r->conv_valid ? r->conv.min_ess_bulk : -1.0, (unsigned long long)r->nonfinite,
            (unsigned long long)r->film_nonfinite, (unsigned long long)r->replay_mismatches);
+    if (r->conv_valid && r->conv.flagged > 0) {
+        const struct mf_conv_flag *f = &r->conv.flags[0];
+        printf("warning: %d tile%s not mixing between groups (worst: pixels %d,%d %dx%d, R-hat "
+               "%.3g, bulk ESS %.0f, tail ESS %.0f); their error bars are not yet trustworthy\n",
+               r->conv.flagged, r->conv.flagged == 1 ? "" : "s", f->x, f->y, f->width, f->height,
+               f->rhat, f->ess_bulk, f->ess_tail);
+    }
 }
 
 static int run_mlt(struct render_args *a, const struct mf_scene *scene, const struct mf_bvh *bvh,

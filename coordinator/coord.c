@@ -1338,6 +1338,8 @@ static void job_stop(struct job *j, enum mf_engine_stop stop, enum job_state fin
     r->groups = j->prep.groups;
     r->seconds = j->t_end - j->t_start;
     r->direct_seconds = j->prep.direct_seconds;
+    r->direct_samples = j->prep.direct_samples;
+    r->direct_refined = j->prep.direct_refined;
     r->chain_seconds = j->t_running > 0 ? j->t_end - j->t_running : 0.0;
     int rc = mf_engine_result_set_pool(r, &j->prep.pool);
     if (r->image == NULL) {

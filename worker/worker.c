@@ -231,9 +231,7 @@ static struct outmsg *make_delta(struct wlease *l, double seconds, int last)
         free(m);
         return NULL;
     }
-    for (size_t i = 0; i < n; i++)
-        rgb[i] = (float)l->film.rgb[i];
-    memset(l->film.rgb, 0, n * sizeof(double));
+    mf_film_take(&l->film, rgb);
     metrofarm__v1__film_delta__init(&m->d);
     m->rgb = rgb;
     m->d.lease = l->id;

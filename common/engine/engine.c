@@ -114,44 +114,154 @@ static int run_round(struct job *j, uint64_t per_chain)
     return atomic_load(&j->error);
 }
 
-/* The emitters seen directly (and optionally direct light), stratified,
- * in 8 independent batches so that its image mean gets a standard error. */
-static int direct_pass(const struct mf_scene *scene, const struct mf_bvh *bvh,
-                       const struct mf_engine_options *opt, int threads, float *out,
-                       double *mean_se)
+static double luminance3(const double *c)
 {
-    enum { BATCHES = 8 };
+    return 0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2];
+}
+
+/* Raster position of a point, not clipped to the frame; 0 behind the
+ * pinhole. */
+static int project(const struct mf_camera *cam, struct mf_v3 p, double *rx, double *ry)
+{
+    struct mf_v3 l = mf_frame_to_local(&cam->frame, mf_v3_sub(p, cam->position));
+    if (!(l.z > 1e-6f * (fabsf(l.x) + fabsf(l.y))))
+        return 0;
+    *rx = 0.5 * ((double)l.x / ((double)l.z * (double)cam->tan_half_x) + 1.0) * cam->width;
+    *ry = 0.5 * (1.0 - (double)l.y / ((double)l.z * (double)cam->tan_half_y)) * cam->height;
+    return isfinite(*rx) && isfinite(*ry);
+}
+
+static void mark(const struct mf_camera *cam, double x, double y, double value, double *spread)
+{
+    if (!(x >= 0.0 && x < cam->width && y >= 0.0 && y < cam->height))
+        return;
+    size_t p = (size_t)y * (size_t)cam->width + (size_t)x;
+    spread[p] = fmax(spread[p], value);
+}
+
+/* Where an emitter seen directly can only partly cover a pixel: along the
+ * projected edges of emitting triangles, and over the whole footprint of
+ * an emitter smaller than a few pixels. Each such pixel gets a spread of
+ * half the emitter's luminance (a pixel half covered). This finds lights
+ * far smaller than a pixel, which a few pilot samples would miss. */
+static void mark_emitter_edges(const struct mf_scene *scene, double *spread)
+{
+    const struct mf_camera *cam = &scene->camera;
+    for (size_t i = 0; i < scene->light_count; i++) {
+        const struct mf_light *l = &scene->lights[i];
+        double value = 0.5 * (double)mf_rgb_luminance(l->radiance);
+        if (l->type != MF_LIGHT_TRIANGLE || !(value > 0.0))
+            continue;
+        const uint32_t *tri = scene->indices + 3 * (size_t)l->prim;
+        double x[3], y[3];
+        int ok = 1;
+        for (int k = 0; k < 3 && ok; k++)
+            ok = project(cam, scene->positions[tri[k]], &x[k], &y[k]);
+        if (!ok)
+            continue; /* crosses the pinhole's plane: left to the pilot */
+        double x0 = fmin(fmin(x[0], x[1]), x[2]), x1 = fmax(fmax(x[0], x[1]), x[2]);
+        double y0 = fmin(fmin(y[0], y[1]), y[2]), y1 = fmax(fmax(y[0], y[1]), y[2]);
+        if (x1 < 0.0 || y1 < 0.0 || x0 >= cam->width || y0 >= cam->height)
+            continue;
+        if ((x1 - x0) * (y1 - y0) <= 4.0) {
+            for (double yy = floor(y0); yy <= y1; yy += 1.0)
+                for (double xx = floor(x0); xx <= x1; xx += 1.0)
+                    mark(cam, xx, yy, value, spread);
+            continue;
+        }
+        for (int k = 0; k < 3; k++) {
+            double ax = x[k], ay = y[k], bx = x[(k + 1) % 3], by = y[(k + 1) % 3];
+            /* Steps of half a pixel, clipped to a frame's worth of steps. */
+            double len = fmax(fabs(bx - ax), fabs(by - ay));
+            double steps = fmin(ceil(2.0 * len), 4.0 * (cam->width + cam->height));
+            for (double t = 0.0; t <= steps; t += 1.0) {
+                double f = steps > 0.0 ? t / steps : 0.0;
+                mark(cam, ax + f * (bx - ax), ay + f * (by - ay), value, spread);
+            }
+        }
+    }
+}
+
+/* The emitters seen directly (and optionally direct light).
+ *
+ * A pilot of two independent 2-spp images measures each pixel's spread;
+ * the pass proper then gives every pixel direct_spp / 8 samples per batch
+ * plus, where the pilot saw a spread (an emitter's edge, a light smaller
+ * than a pixel: see mark_emitter_edges), extra samples in proportion to
+ * it (Neyman allocation),
+ * stratified in the pixel, as many extra samples in all as the base. The
+ * pass proper uses fresh samples, so choosing from the pilot biases
+ * nothing; its 8 independent batches give the image mean a standard
+ * error. */
+static int direct_pass(const struct mf_scene *scene, const struct mf_bvh *bvh,
+                       const struct mf_engine_options *opt, int threads,
+                       struct mf_engine_prep *prep)
+{
+    enum { BATCHES = 8, PILOT_SPP = 2, MAX_PIXEL_SPP = 8192 };
     struct mf_film film;
     int rc = mf_film_init(&film, scene->camera.width, scene->camera.height);
     if (rc < 0)
         return rc;
-    size_t n = (size_t)film.width * (size_t)film.height * 3;
+    size_t pixels = (size_t)film.width * (size_t)film.height, n = pixels * 3;
+    double *spread = calloc(pixels, sizeof(double));
+    uint32_t *spp = malloc(pixels * sizeof(uint32_t));
+    if (spread == NULL || spp == NULL) {
+        rc = MF_ENOMEM;
+        goto done;
+    }
     struct mf_runner_options ro;
     mf_runner_options_init(&ro);
     ro.algo = MF_ALGO_PT;
-    ro.spp = opt->direct_spp / BATCHES > 0 ? opt->direct_spp / BATCHES : 1;
     ro.threads = threads;
     ro.max_depth = opt->separate_direct ? 1 : 0;
+    ro.spp = PILOT_SPP;
+    struct mf_runner_result res;
+    for (int b = 0; b < 2 && rc == 0; b++) {
+        memset(film.rgb, 0, n * sizeof(double));
+        ro.seed = mf_rng_hash3(opt->seed, 0xd2u, (uint64_t)b);
+        rc = mf_runner_render(scene, bvh, &ro, &film, &res);
+        for (size_t p = 0; p < pixels && rc == 0; p++)
+            spread[p] = b == 0 ? luminance3(film.rgb + 3 * p)
+                               : fabs(luminance3(film.rgb + 3 * p) - spread[p]);
+        prep->direct_samples += res.samples;
+    }
+    if (rc < 0)
+        goto done;
+    mark_emitter_edges(scene, spread);
+    uint32_t base = opt->direct_spp / BATCHES > 0 ? (uint32_t)(opt->direct_spp / BATCHES) : 1;
+    double total = 0.0;
+    for (size_t p = 0; p < pixels; p++)
+        total += spread[p];
+    double extra = (double)base * (double)pixels / (total > 0.0 ? total : 1.0);
+    for (size_t p = 0; p < pixels; p++) {
+        double e = floor(extra * spread[p] + 0.5);
+        spp[p] = base + (uint32_t)fmin(e, (double)(MAX_PIXEL_SPP - base));
+        prep->direct_refined += spp[p] > base;
+    }
+    ro.pixel_spp = spp;
     double sum = 0.0, sum2 = 0.0;
     for (int b = 0; b < BATCHES && rc == 0; b++) {
         memset(film.rgb, 0, n * sizeof(double));
         ro.seed = mf_rng_hash3(opt->seed, 0xd1u, (uint64_t)b);
-        struct mf_runner_result res;
         rc = mf_runner_render(scene, bvh, &ro, &film, &res);
+        prep->direct_samples += res.samples;
         double lum = 0.0;
-        for (size_t i = 0; i < n; i += 3) {
-            double w = 1.0 / ((double)ro.spp * BATCHES);
-            lum += 0.2126 * film.rgb[i] + 0.7152 * film.rgb[i + 1] + 0.0722 * film.rgb[i + 2];
-            out[i] += (float)(film.rgb[i] * w);
-            out[i + 1] += (float)(film.rgb[i + 1] * w);
-            out[i + 2] += (float)(film.rgb[i + 2] * w);
+        for (size_t p = 0; p < pixels; p++) {
+            double w = 1.0 / (double)spp[p], *c = film.rgb + 3 * p;
+            lum += luminance3(c) * w;
+            for (int k = 0; k < 3; k++)
+                prep->direct[3 * p + (size_t)k] += (float)(c[k] * w / BATCHES);
         }
-        lum /= (double)ro.spp * (double)(n / 3);
+        lum /= (double)pixels;
         sum += lum;
         sum2 += lum * lum;
     }
     double m = sum / BATCHES;
-    *mean_se = sqrt(fmax(sum2 / BATCHES - m * m, 0.0) * BATCHES / (BATCHES - 1) / BATCHES);
+    prep->direct_mean_se =
+        sqrt(fmax(sum2 / BATCHES - m * m, 0.0) * BATCHES / (BATCHES - 1) / BATCHES);
+done:
+    free(spread);
+    free(spp);
     mf_film_close(&film);
     return rc;
 }
@@ -266,7 +376,7 @@ int mf_engine_prepare(const struct mf_scene *scene, const struct mf_bvh *bvh,
     }
     int rc = 0;
     if (opt->separate_emitters || opt->separate_direct)
-        rc = direct_pass(scene, bvh, opt, threads, prep->direct, &prep->direct_mean_se);
+        rc = direct_pass(scene, bvh, opt, threads, prep);
     prep->direct_seconds = now_seconds() - t0;
     struct mf_mlt_setup setup;
     mf_engine_setup(scene, opt, &setup);
@@ -599,6 +709,8 @@ int mf_engine_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
     if (rc == 0)
         rc = mf_engine_prepare(scene, bvh, opt, j.worker_ptrs, j.threads, &prep);
     res->direct_seconds = prep.direct_seconds;
+    res->direct_samples = prep.direct_samples;
+    res->direct_refined = prep.direct_refined;
     if (rc == 0)
         rc = mf_engine_result_set_pool(res, &prep.pool);
     if (rc == 0 && !(prep.pool.b > 0.0)) {

@@ -67,6 +67,7 @@ struct mf_engine_result {
     int *class_depth;
     double *class_b, *class_se;
     double pool_seconds, direct_seconds, chain_seconds, seconds;
+    uint64_t direct_samples, direct_refined; /* see struct mf_engine_prep */
     uint64_t mutations;
     uint64_t small_proposed, small_accepted, large_proposed, large_accepted;
     uint64_t nonfinite;      /* chain proposals dropped */
@@ -115,7 +116,9 @@ struct mf_engine_prep {
     struct mf_engine_seed *seeds; /* chains entries; unset when pool.b == 0 */
     uint64_t replay_mismatches, reseeded_chains;
     double direct_seconds;
-    double direct_mean_se; /* standard error of the separate pass's mean luminance */
+    double direct_mean_se;   /* standard error of the separate pass's mean luminance */
+    uint64_t direct_samples; /* the separate pass's camera samples, pilot included */
+    uint64_t direct_refined; /* pixels given extra samples where the pilot saw a spread */
 };
 
 /* workers[0..threads-1] are borrowed scratch spaces for setup's chains. */

@@ -124,6 +124,10 @@ int mf_report_write(const char *path, const char *scene, const struct mf_engine_
                                   "separate_pass_share", r->direct_share, "separate_pass_seconds",
                                   r->direct_seconds, "pool_seconds", r->pool_seconds,
                                   "chain_seconds", r->chain_seconds));
+    json_t *est = json_object_get(root, "estimators");
+    json_object_set_new(est, "separate_pass_samples", json_integer((json_int_t)r->direct_samples));
+    json_object_set_new(est, "separate_pass_refined_pixels",
+                        json_integer((json_int_t)r->direct_refined));
     json_object_set_new(root, "groups", groups_json(r));
     json_object_set_new(
         root, "image",
@@ -145,6 +149,20 @@ int mf_report_write(const char *path, const char *scene, const struct mf_engine_
                                       r->conv.min_ess_tail, "median_ess_bulk",
                                       r->conv.median_ess_bulk, "worst_tile", r->conv.worst_tile,
                                       "batches", r->conv.batches, "est_relmse", r->est_relmse));
+    if (r->conv_valid) {
+        json_t *conv = json_object_get(root, "convergence");
+        json_t *flags = json_array();
+        for (int i = 0; i < r->conv.flags_kept; i++) {
+            const struct mf_conv_flag *f = &r->conv.flags[i];
+            json_array_append_new(flags, json_pack("{s:i, s:[i, i, i, i], s:f, s:f, s:f}", "tile",
+                                                   f->tile, "pixels", f->x, f->y, f->width,
+                                                   f->height, "rhat", f->rhat, "ess_bulk",
+                                                   f->ess_bulk, "ess_tail", f->ess_tail));
+        }
+        json_object_set_new(conv, "worst_ess_tile", json_integer(r->conv.worst_ess_tile));
+        json_object_set_new(conv, "flagged_tiles", json_integer(r->conv.flagged));
+        json_object_set_new(conv, "flagged", flags);
+    }
     json_object_set_new(root, "counts",
                         json_pack("{s:I, s:I, s:I, s:I}", "nonfinite_proposals",
                                   (json_int_t)r->nonfinite, "nonfinite_splats",

@@ -339,6 +339,12 @@ static float mis_weight(const struct mf_bdpt *b, const struct mf_scene *s, struc
     return (float)(1.0 / (1.0 + sum));
 }
 
+/* How far off its surface's plane rounding can put a vertex. */
+static float err_band(const struct vertex *v)
+{
+    return (fabsf(v->n.x) + fabsf(v->n.y) + fabsf(v->n.z)) * v->err;
+}
+
 /* Geometry term with visibility between two vertices. */
 static float geometry(struct mf_path_ctx *ctx, const struct vertex *a, const struct vertex *c)
 {
@@ -348,6 +354,14 @@ static float geometry(struct mf_path_ctx *ctx, const struct vertex *a, const str
         return 0.0f;
     struct mf_v3 w = mf_v3_scale(d, 1.0f / sqrtf(dist2));
     float g = 1.0f / dist2;
+    /* A vertex inside the other's rounding band lies on its plane: the two
+     * faces of one zero-thickness wall see each other only along it, with
+     * cosines made of rounding error, so nothing is carried (else a light
+     * shut in a box of single walls leaks). */
+    float band = err_band(a) + err_band(c);
+    if ((on_surface(a) && fabsf(mf_v3_dot(a->n, d)) <= band) ||
+        (on_surface(c) && fabsf(mf_v3_dot(c->n, d)) <= band))
+        return 0.0f;
     if (on_surface(a))
         g *= fabsf(mf_v3_dot(a->n, w));
     if (on_surface(c))

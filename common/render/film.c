@@ -61,6 +61,14 @@ void mf_film_add(struct mf_film *dst, const struct mf_film *src)
     dst->nonfinite += src->nonfinite;
 }
 
+void mf_film_take(struct mf_film *film, float *out)
+{
+    size_t n = (size_t)film->width * (size_t)film->height * 3;
+    for (size_t i = 0; i < n; i++)
+        out[i] = (float)film->rgb[i];
+    memset(film->rgb, 0, n * sizeof(double));
+}
+
 void mf_film_to_float(const struct mf_film *film, double scale, float *out)
 {
     size_t n = (size_t)film->width * (size_t)film->height * 3;

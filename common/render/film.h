@@ -43,6 +43,10 @@ void mf_film_splat_all(struct mf_film *film, const struct mf_splats *splats, flo
 /* dst += src; the sizes must match. */
 void mf_film_add(struct mf_film *dst, const struct mf_film *src);
 
+/* Moves the sums into out as float32, the precision a film delta carries
+ * over the network, and zeroes the film for the next delta. */
+void mf_film_take(struct mf_film *film, float *out);
+
 /* Writes scale * sums as interleaved float RGB (3 * width * height). */
 void mf_film_to_float(const struct mf_film *film, double scale, float *out);
 

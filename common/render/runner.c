@@ -1,5 +1,6 @@
 #include "render/runner.h"
 
+#include <math.h>
 #include <pthread.h>
 #include <stdatomic.h>
 #include <stdlib.h>
@@ -47,17 +48,35 @@ int mf_runner_cpu_count(void)
     return n > 0 ? (int)n : 1;
 }
 
+static int isqrt(int n)
+{
+    int k = (int)sqrt((double)n);
+    while (k * k > n)
+        k--;
+    while ((k + 1) * (k + 1) <= n)
+        k++;
+    return k;
+}
+
 static int render_row(struct worker *w, struct mf_bdpt *bdpt, struct mf_splats *splats, int y)
 {
     const struct shared *sh = w->sh;
     const struct mf_camera *cam = &sh->scene->camera;
     for (int x = 0; x < cam->width; x++) {
         uint64_t pixel = (uint64_t)y * (uint64_t)cam->width + (uint64_t)x;
-        for (int i = 0; i < sh->opt->spp; i++) {
+        int n = sh->opt->pixel_spp ? (int)sh->opt->pixel_spp[pixel] : sh->opt->spp;
+        int k = sh->opt->pixel_spp ? isqrt(n) : 0;
+        for (int i = 0; i < n; i++) {
             struct mf_independent_sampler is;
             mf_independent_sampler_init(&is, mf_rng_hash3(sh->opt->seed, pixel, (uint64_t)i));
-            float rx = (float)x + mf_sampler_next(&is.base, MF_STREAM_CAMERA);
-            float ry = (float)y + mf_sampler_next(&is.base, MF_STREAM_CAMERA);
+            float rx = mf_sampler_next(&is.base, MF_STREAM_CAMERA);
+            float ry = mf_sampler_next(&is.base, MF_STREAM_CAMERA);
+            if (i < k * k) {
+                rx = ((float)(i % k) + rx) / (float)k;
+                ry = ((float)(i / k) + ry) / (float)k;
+            }
+            rx += (float)x;
+            ry += (float)y;
             if (bdpt == NULL) {
                 struct mf_rgb l = mf_pt_radiance(&w->ctx, &is.base, rx, ry, &sh->pt);
                 mf_film_splat(&w->film, rx, ry, l);
@@ -144,7 +163,8 @@ int mf_runner_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
                      const struct mf_runner_options *opt, struct mf_film *film,
                      struct mf_runner_result *res)
 {
-    if (opt->spp <= 0 || film->width != scene->camera.width || film->height != scene->camera.height)
+    if ((opt->spp <= 0 && opt->pixel_spp == NULL) || film->width != scene->camera.width ||
+        film->height != scene->camera.height)
         return MF_EINVAL;
     struct shared sh;
     setup(&sh, scene, bvh, opt);

@@ -24,6 +24,11 @@ struct mf_runner_options {
     enum mf_mis mis;
     int only_s, only_t; /* BDPT: a single strategy (both >= 0) */
     int profile;        /* time Embree calls */
+    /* Optional: samples per pixel, row-major (0 leaves a pixel out); spp is
+     * then ignored. The first k*k samples of a pixel (k = floor(sqrt(n)))
+     * are stratified on a k x k grid, the rest uniform: every pixel's sum
+     * / n stays an unbiased estimate of its mean. */
+    const uint32_t *pixel_spp;
     /* Called from the calling thread about 10 times a second. May be NULL. */
     void (*progress)(void *user, double fraction);
     void *user;

@@ -111,6 +111,33 @@ static int cmp_double(const void *a, const void *b)
     return (x > y) - (x < y);
 }
 
+void mf_conv_tile_rect(const struct mf_conv *c, int tile, int *x, int *y, int *w, int *h)
+{
+    *x = (tile % c->tiles_x) * c->tile;
+    *y = (tile / c->tiles_x) * c->tile;
+    *w = c->width - *x < c->tile ? c->width - *x : c->tile;
+    *h = c->height - *y < c->tile ? c->height - *y : c->tile;
+}
+
+/* Counts a flagged tile and keeps the worst MF_CONV_FLAGS_KEPT by R-hat. */
+static void keep_flag(struct mf_conv_summary *s, const struct mf_conv_flag *f)
+{
+    s->flagged++;
+    int at = s->flags_kept;
+    if (at == MF_CONV_FLAGS_KEPT) {
+        if (!(f->rhat > s->flags[at - 1].rhat))
+            return;
+        at--;
+    } else {
+        s->flags_kept++;
+    }
+    while (at > 0 && f->rhat > s->flags[at - 1].rhat) {
+        s->flags[at] = s->flags[at - 1];
+        at--;
+    }
+    s->flags[at] = *f;
+}
+
 int mf_conv_diagnose(const struct mf_conv *c, struct mf_conv_summary *out)
 {
     if (c->batches < 4)
@@ -121,6 +148,7 @@ int mf_conv_diagnose(const struct mf_conv *c, struct mf_conv_summary *out)
                                 .min_ess_bulk = HUGE_VAL,
                                 .min_ess_tail = HUGE_VAL,
                                 .batches = c->batches};
+    double draws = (double)c->groups * (double)c->batches;
     double *ess = malloc((size_t)c->tiles * sizeof(double));
     if (ess == NULL)
         return MF_ENOMEM;
@@ -138,11 +166,19 @@ int mf_conv_diagnose(const struct mf_conv *c, struct mf_conv_summary *out)
             s.max_rhat = r.rhat;
             s.worst_tile = t;
         }
+        if (fmin(r.ess_bulk, r.ess_tail) < fmin(s.min_ess_bulk, s.min_ess_tail))
+            s.worst_ess_tile = t;
         s.max_rhat_bulk = fmax(s.max_rhat_bulk, r.rhat_bulk);
         s.max_rhat_tail = fmax(s.max_rhat_tail, r.rhat_tail);
         s.min_ess_bulk = fmin(s.min_ess_bulk, r.ess_bulk);
         s.min_ess_tail = fmin(s.min_ess_tail, r.ess_tail);
         ess[t] = r.ess_bulk;
+        if (r.rhat > MF_CONV_FLAG_RHAT || fmin(r.ess_bulk, r.ess_tail) < MF_CONV_FLAG_ESS * draws) {
+            struct mf_conv_flag f = {
+                .tile = t, .rhat = r.rhat, .ess_bulk = r.ess_bulk, .ess_tail = r.ess_tail};
+            mf_conv_tile_rect(c, t, &f.x, &f.y, &f.width, &f.height);
+            keep_flag(&s, &f);
+        }
     }
     qsort(ess, (size_t)c->tiles, sizeof(double), cmp_double);
     s.median_ess_bulk = ess[c->tiles / 2];

@@ -25,12 +25,31 @@ struct mf_conv {
     double *scratch;
 };
 
+/* A tile whose groups do not mix: R-hat (bulk or tail) above
+ * MF_CONV_FLAG_RHAT, or bulk or tail ESS below MF_CONV_FLAG_ESS of the
+ * draws (groups x batches). The stop rule's R-hat target (1.01) says when
+ * an image is done; a flag says a tile's error bar cannot be trusted yet,
+ * typically a small bright feature (a light seen through a rare path, a
+ * caustic) that some groups have found and others not. */
+#define MF_CONV_FLAG_RHAT 1.2
+#define MF_CONV_FLAG_ESS 0.1
+#define MF_CONV_FLAGS_KEPT 8
+
+struct mf_conv_flag {
+    int tile, x, y, width, height; /* the tile and its pixels */
+    double rhat, ess_bulk, ess_tail;
+};
+
 struct mf_conv_summary {
     double max_rhat_bulk, max_rhat_tail, max_rhat;
     double min_ess_bulk, min_ess_tail;
     double median_ess_bulk;
-    int worst_tile; /* the tile with the largest R-hat */
+    int worst_tile;     /* the tile with the largest R-hat */
+    int worst_ess_tile; /* the tile with the smallest bulk or tail ESS */
     int batches;
+    int flagged; /* tiles flagged; the worst (by R-hat) kept in flags[] */
+    int flags_kept;
+    struct mf_conv_flag flags[MF_CONV_FLAGS_KEPT];
 };
 
 int mf_conv_init(struct mf_conv *c, int groups, int width, int height, int tile, int max_batches);
@@ -41,7 +60,10 @@ void mf_conv_close(struct mf_conv *c);
  * which some group made no mutation is skipped. */
 void mf_conv_add_batch(struct mf_conv *c, const double *const *films, const uint64_t *mutations);
 
-/* R-hat and ESS over all tiles; needs at least 4 batches (returns
+/* The pixel rectangle of a tile. */
+void mf_conv_tile_rect(const struct mf_conv *c, int tile, int *x, int *y, int *w, int *h);
+
+/* R-hat and ESS over all tiles, and the flagged tiles; needs at least 4 batches (returns
  * MF_EINVAL before that, leaving out untouched). */
 int mf_conv_diagnose(const struct mf_conv *c, struct mf_conv_summary *out);
 
