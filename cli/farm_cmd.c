@@ -38,7 +38,8 @@ static void farm_usage(FILE *f)
                "$METROFARM_COORDINATOR)\n"
                "  submit SCENE [--algo pssmlt|mmlt] [--time S] [--target-rel-error E]\n"
                "         [--mutations-per-pixel N] [--resolution WxH] [--seed N] [--groups G]\n"
-               "         [--chains M] [--max-depth N] [--name NAME] [--wait] [-o out.exr]\n"
+               "         [--chains M] [--max-depth N] [--name NAME] [--keep-all] [--wait]\n"
+               "         [-o out.exr]\n"
                "  status [JOB] [--json]\n"
                "  watch JOB [--json]\n"
                "  cancel JOB\n"
@@ -384,6 +385,10 @@ static int cmd_submit(struct farm_args *fa, int argc, char **argv)
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
         if (strcmp(a, "--wait") == 0) {
             wait = 1;
+            continue;
+        }
+        if (strcmp(a, "--keep-all") == 0) {
+            o.keep_all = 1;
             continue;
         }
         if (a[0] != '-') {
@@ -805,6 +810,7 @@ int mf_farm_embedded(const char *scene, const struct mf_engine_options *e, int w
     o.separate_direct = e->separate_direct;
     o.mis = e->mis == MF_MIS_BALANCE ? "balance" : "power";
     o.rhat_max = e->rhat_max;
+    o.keep_all = e->keep_all;
     char job[64], state[32] = "";
     code = mf_farm_submit(&c, scene, &o, NULL, job, sizeof(job));
     if (code == MF_EXIT_OK &&

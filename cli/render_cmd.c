@@ -63,6 +63,8 @@ static void print_help(void)
            "  --p-large P         probability of a large step (default 0.3)\n"
            "  --separate-direct   also leave direct light to the separate path-traced pass\n"
            "  --chains-see-emitters  let the chains carry emitters seen directly too\n"
+           "  --keep-all          leave nothing out that the scene does not need (see the\n"
+           "                      report's \"techniques\"; for comparisons)\n"
            "Writes the image and a stderr layer to the EXR and a JSON report beside it.\n");
 }
 
@@ -113,6 +115,11 @@ static int parse_args(int argc, char **argv, struct render_args *a, int *quiet)
         }
         if (strcmp(f, "--chains-see-emitters") == 0) {
             a->eng.separate_emitters = 0;
+            continue;
+        }
+        if (strcmp(f, "--keep-all") == 0) {
+            a->eng.keep_all = 1;
+            a->opt.keep_all = 1;
             continue;
         }
         if (f[0] != '-') {

@@ -596,6 +596,7 @@ static int job_options(struct job *j, const Metrofarm__V1__JobOptions *o, char *
     e->separate_direct = o->separate_direct;
     if (o->rhat_max > 1.0)
         e->rhat_max = o->rhat_max;
+    e->keep_all = o->keep_all;
     return 0;
 }
 
@@ -886,6 +887,7 @@ static void send_lease(struct mf_coord *co, struct job *j, struct mf_lease *l, s
     rs.s_min = (double)s->pss.s1;
     rs.s_max = (double)s->pss.s2;
     rs.sigma = (double)s->pss.sigma;
+    rs.skip_s0 = s->skip_s0;
     size_t c = 0;
     for (int k = l->group; k < j->prep.chains; k += j->prep.groups, c++) {
         metrofarm__v1__chain_seed__init(&seeds[c]);
@@ -1340,6 +1342,7 @@ static void job_stop(struct job *j, enum mf_engine_stop stop, enum job_state fin
     r->direct_seconds = j->prep.direct_seconds;
     r->direct_samples = j->prep.direct_samples;
     r->direct_refined = j->prep.direct_refined;
+    r->plan = j->prep.plan;
     r->chain_seconds = j->t_running > 0 ? j->t_end - j->t_running : 0.0;
     int rc = mf_engine_result_set_pool(r, &j->prep.pool);
     if (r->image == NULL) {

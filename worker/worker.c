@@ -576,6 +576,7 @@ static struct wjob *load_wjob(struct mf_worker *w, const Metrofarm__V1__RenderSe
     s->pss.s1 = (float)rs->s_min;
     s->pss.s2 = (float)rs->s_max;
     s->pss.sigma = (float)rs->sigma;
+    s->skip_s0 = rs->skip_s0;
     j->threads = w->threads;
     j->scratch = aligned_alloc(64, (size_t)w->threads * sizeof(*j->scratch));
     if (j->scratch)

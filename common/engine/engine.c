@@ -321,8 +321,9 @@ static int seed_chains(const struct mf_mlt_setup *setup, struct mf_mlt_worker *w
             int cls;
             uint64_t i;
             locate(p, flat, &cls, &i);
-            prep->seeds[k] = (struct mf_engine_seed){i, p->cls[cls].depth, p->cls[cls].w[i]};
-            rc = mf_chain_start(&probe, w, setup, (uint64_t)k, i, p->cls[cls].depth,
+            uint64_t key = p->cls[cls].first + i;
+            prep->seeds[k] = (struct mf_engine_seed){key, p->cls[cls].depth, p->cls[cls].w[i]};
+            rc = mf_chain_start(&probe, w, setup, (uint64_t)k, key, p->cls[cls].depth,
                                 p->cls[cls].w[i]);
             if (rc <= 0)
                 break;
@@ -353,6 +354,7 @@ void mf_engine_setup(const struct mf_scene *scene, const struct mf_engine_option
     s->height = scene->camera.height;
     s->seed = opt->seed;
     s->inject_nonfinite = opt->inject_nonfinite;
+    s->skip_s0 = !opt->keep_all && !mf_scene_has_area_light(scene);
     if (s->min_depth > s->max_depth)
         s->min_depth = s->max_depth;
 }
@@ -375,7 +377,8 @@ int mf_engine_prepare(const struct mf_scene *scene, const struct mf_bvh *bvh,
         return MF_ENOMEM;
     }
     int rc = 0;
-    if (opt->separate_emitters || opt->separate_direct)
+    mf_plan_make(scene, opt, &prep->plan);
+    if (prep->plan.separate_pass)
         rc = direct_pass(scene, bvh, opt, threads, prep);
     prep->direct_seconds = now_seconds() - t0;
     struct mf_mlt_setup setup;
@@ -383,6 +386,11 @@ int mf_engine_prepare(const struct mf_scene *scene, const struct mf_bvh *bvh,
     if (rc == 0) {
         struct mf_pool_options po = opt->pool;
         po.threads = threads;
+        if (!prep->plan.lean_pool) {
+            /* Sizing as it was before the pool stopped at its target. */
+            po.pilot = 8192;
+            po.min = 50000;
+        }
         rc = mf_pool_build(&prep->pool, &setup, workers, &po);
     }
     if (rc == 0 && prep->pool.b > 0.0)
@@ -711,6 +719,7 @@ int mf_engine_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
     res->direct_seconds = prep.direct_seconds;
     res->direct_samples = prep.direct_samples;
     res->direct_refined = prep.direct_refined;
+    res->plan = prep.plan;
     if (rc == 0)
         rc = mf_engine_result_set_pool(res, &prep.pool);
     if (rc == 0 && !(prep.pool.b > 0.0)) {

@@ -10,6 +10,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "engine/plan.h"
 #include "engine/pool.h"
 #include "render/bvh.h"
 #include "stats/convergence.h"
@@ -38,6 +39,7 @@ struct mf_engine_options {
     const float *reference;    /* optional RGB reference for the trace */
     uint64_t inject_nonfinite; /* tests only: see struct mf_mlt_setup */
     int profile;               /* time the Embree calls of the chains */
+    int keep_all;              /* leave nothing out (see engine/plan.h) */
     void (*on_round)(void *user, const struct mf_engine_options *opt, double seconds,
                      uint64_t mutations, double rel_error, double max_rhat);
     void *user;
@@ -68,6 +70,7 @@ struct mf_engine_result {
     double *class_b, *class_se;
     double pool_seconds, direct_seconds, chain_seconds, seconds;
     uint64_t direct_samples, direct_refined; /* see struct mf_engine_prep */
+    struct mf_plan plan;
     uint64_t mutations;
     uint64_t small_proposed, small_accepted, large_proposed, large_accepted;
     uint64_t nonfinite;      /* chain proposals dropped */
@@ -119,6 +122,7 @@ struct mf_engine_prep {
     double direct_mean_se;   /* standard error of the separate pass's mean luminance */
     uint64_t direct_samples; /* the separate pass's camera samples, pilot included */
     uint64_t direct_refined; /* pixels given extra samples where the pilot saw a spread */
+    struct mf_plan plan;     /* what this scene needs, and what was left out */
 };
 
 /* workers[0..threads-1] are borrowed scratch spaces for setup's chains. */

@@ -13,9 +13,9 @@ void mf_pool_options_init(struct mf_pool_options *opt)
 {
     memset(opt, 0, sizeof(*opt));
     opt->rel_error = 0.01;
-    opt->min = 50000;
+    opt->min = 4096;
     opt->max = 4000000;
-    opt->pilot = 8192;
+    opt->pilot = 1024;
     opt->threads = 1;
 }
 
@@ -38,7 +38,8 @@ static void *on_fill_start(void *arg)
             break;
         size_t i1 = i0 + 1024 < j->to ? i0 + 1024 : j->to;
         for (size_t i = i0; i < i1; i++)
-            j->cls->w[i] = mf_mlt_pool_weight(j->worker, j->setup, &pss, j->cls->depth, i);
+            j->cls->w[i] =
+                mf_mlt_pool_weight(j->worker, j->setup, &pss, j->cls->depth, j->cls->first + i);
     }
     return NULL;
 }
@@ -84,7 +85,9 @@ static int grow(struct mf_pool_class *c, size_t n)
 }
 
 /* Pool sizes per class from the pilot: Neyman allocation, N_d proportional
- * to sd_d, with the total set so that se(b*) / b* reaches rel_error. */
+ * to sd_d, with the total set so that se(b*) / b* reaches rel_error, and
+ * at least a quarter of the pilot per class, so that a class the pilot
+ * found empty is still estimated. */
 static void plan_sizes(const struct mf_pool *p, const struct mf_pool_options *opt, size_t *sizes)
 {
     double b = 0.0, sum_sd = 0.0;
@@ -100,8 +103,8 @@ static void plan_sizes(const struct mf_pool *p, const struct mf_pool_options *op
         const struct mf_pool_class *c = &p->cls[k];
         double sd = c->se * sqrt((double)c->count);
         double share = sum_sd > 0.0 ? sd / sum_sd : 1.0 / p->classes;
-        size_t n = (size_t)ceil(total * share);
-        sizes[k] = n > c->count ? n : c->count;
+        size_t n = (size_t)ceil(total * share), floor = opt->pilot / 4 > 0 ? opt->pilot / 4 : 1;
+        sizes[k] = n > floor ? n : floor;
     }
 }
 
@@ -168,14 +171,21 @@ int mf_pool_build(struct mf_pool *p, const struct mf_mlt_setup *setup,
             class_stats(c);
         }
     }
+    /* The pool proper is drawn afresh after the pilot (keys pilot, pilot +
+     * 1, ...). Reusing the pilot would bias b*: a class whose pilot found
+     * nothing would keep its estimate of 0, one whose pilot found light
+     * would be diluted by more samples, and E[b*] would fall short. With
+     * fresh samples every class's mean is unbiased whatever size the pilot
+     * chose. */
     if (rc == 0 && opt->size == 0) {
-        /* The pilot samples are the pool's first samples: nothing is wasted. */
         plan_sizes(p, opt, sizes);
         for (int k = 0; k < p->classes && rc == 0; k++) {
             struct mf_pool_class *c = &p->cls[k];
-            if (sizes[k] > c->count && (rc = grow(c, sizes[k])) == 0) {
-                fill(setup, workers, opt->threads, c, c->count, sizes[k]);
+            c->first = c->count;
+            p->pilot_total += c->count;
+            if ((rc = grow(c, sizes[k])) == 0) {
                 c->count = sizes[k];
+                fill(setup, workers, opt->threads, c, 0, sizes[k]);
             }
         }
     }

@@ -15,6 +15,7 @@
 struct mf_pool_class {
     int depth; /* MMLT: the path depth; PSSMLT: 0 */
     size_t count;
+    uint64_t first; /* the sample key of w[0] (after the pilot) */
     float *w;
     double b, se; /* mean weight and its standard error */
 };
@@ -28,14 +29,15 @@ struct mf_pool {
     double max_share;     /* the largest single weight's share of the sum */
     double zero_fraction; /* weights that are exactly zero */
     size_t total;         /* samples over all classes */
+    size_t pilot_total;   /* pilot samples drawn to size the pool (not in b*) */
     double seconds;
 };
 
 struct mf_pool_options {
     size_t size;      /* samples per class; 0: sized from a pilot */
     double rel_error; /* target se(b*) / b* for the sizing (default 0.01) */
-    size_t min, max;  /* clamp of the sized total (default 50 k, 4 M) */
-    size_t pilot;     /* pilot samples per class (default 8192) */
+    size_t min, max;  /* clamp of the sized total (default 4096, 4 M) */
+    size_t pilot;     /* pilot samples per class (default 1024) */
     int threads;
 };
 

@@ -28,11 +28,11 @@ static double ratio(uint64_t a, uint64_t b)
 
 static json_t *pool_json(const struct mf_pool *p)
 {
-    return json_pack("{s:I, s:f, s:f, s:f, s:f, s:f, s:f, s:f, s:f}", "samples",
-                     (json_int_t)p->total, "b", p->b, "b_se", p->se, "b_rel_se",
-                     p->b > 0 ? p->se / p->b : 0.0, "weight_cov", p->cov, "weight_ess", p->ess,
-                     "max_share", p->max_share, "zero_fraction", p->zero_fraction, "seconds",
-                     p->seconds);
+    return json_pack("{s:I, s:I, s:f, s:f, s:f, s:f, s:f, s:f, s:f, s:f}", "samples",
+                     (json_int_t)p->total, "pilot_samples", (json_int_t)p->pilot_total, "b", p->b,
+                     "b_se", p->se, "b_rel_se", p->b > 0 ? p->se / p->b : 0.0, "weight_cov", p->cov,
+                     "weight_ess", p->ess, "max_share", p->max_share, "zero_fraction",
+                     p->zero_fraction, "seconds", p->seconds);
 }
 
 static json_t *trace_json(const struct mf_engine_result *r)
@@ -128,6 +128,13 @@ int mf_report_write(const char *path, const char *scene, const struct mf_engine_
     json_object_set_new(est, "separate_pass_samples", json_integer((json_int_t)r->direct_samples));
     json_object_set_new(est, "separate_pass_refined_pixels",
                         json_integer((json_int_t)r->direct_refined));
+    json_t *tech = json_array();
+    for (int i = 0; i < r->plan.count; i++) {
+        const struct mf_plan_item *it = &r->plan.item[i];
+        json_array_append_new(
+            tech, json_pack("{s:s, s:b, s:s}", "name", it->name, "used", it->used, "why", it->why));
+    }
+    json_object_set_new(root, "techniques", tech);
     json_object_set_new(root, "groups", groups_json(r));
     json_object_set_new(
         root, "image",

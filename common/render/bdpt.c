@@ -500,7 +500,7 @@ int mf_bdpt_sample(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct mf_sampler
     struct mf_rgb here = mf_rgb(0, 0, 0);
     int rc = 0;
     for (int nt = 1; nt <= nc; nt++) {
-        for (int ns = 0; ns <= nl; ns++) {
+        for (int ns = b->opt.skip_s0 ? 1 : 0; ns <= nl; ns++) {
             int depth = nt + ns - 2;
             if ((ns == 1 && nt == 1) || depth < b->opt.min_depth || depth > b->opt.max_depth)
                 continue;

@@ -28,6 +28,9 @@ struct mf_bdpt_options {
     enum mf_mis mis; /* MF_MIS_NONE: every strategy gets weight 1 */
     /* When both are >= 0, only strategy (only_s, only_t) contributes. */
     int only_s, only_t;
+    /* The scene has no area light: strategies with s = 0 (a camera path
+     * ending on an emitter) are exactly zero and are not evaluated. */
+    int skip_s0;
 };
 
 /* Per-thread scratch space for one options set. */

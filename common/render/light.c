@@ -10,6 +10,11 @@ int mf_light_choose(const struct mf_scene *s, float u, float *pmf)
         *pmf = 0.0f;
         return -1;
     }
+    if (s->light_count == 1) {
+        /* One light: nothing to search (the same answer as the search). */
+        *pmf = s->light_cdf[1] - s->light_cdf[0];
+        return 0;
+    }
     size_t lo = 0, hi = s->light_count;
     /* First i with cdf[i + 1] > u. */
     while (lo < hi) {

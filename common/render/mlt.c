@@ -14,7 +14,8 @@ int mf_mlt_worker_init(struct mf_mlt_worker *w, const struct mf_mlt_setup *setup
                                 .rr_depth = setup->kind == MF_MLT_MMLT ? 1 << 30 : setup->rr_depth,
                                 .mis = setup->mis,
                                 .only_s = -1,
-                                .only_t = -1};
+                                .only_t = -1,
+                                .skip_s0 = setup->skip_s0};
     w->ctx.scene = scene;
     w->ctx.bvh = bvh;
     return mf_bdpt_create(&w->bdpt, &o);
@@ -53,11 +54,12 @@ float mf_mlt_eval(struct mf_mlt_worker *w, const struct mf_mlt_setup *setup, str
     if (setup->kind == MF_MLT_PSSMLT) {
         rc = mf_bdpt_sample(w->bdpt, &w->ctx, smp, rx, ry, out);
     } else {
-        /* The first connection coordinate picks one of depth + 2 strategies;
-         * the chosen one is weighted by that count. */
-        int n = depth + 2;
+        /* The first connection coordinate picks one of depth + 2 strategies
+         * (depth + 1 when s = 0 cannot contribute); the chosen one is
+         * weighted by that count. */
+        int s0 = setup->skip_s0 ? 1 : 0, n = depth + 2 - s0;
         int s = (int)(mf_sampler_next(smp, MF_STREAM_CONNECT) * (float)n);
-        s = s < n ? s : n - 1;
+        s = s0 + (s < n ? s : n - 1);
         int t = depth + 2 - s;
         if (s == 1 && t == 1)
             return 0.0f;

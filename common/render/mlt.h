@@ -23,6 +23,9 @@ struct mf_mlt_setup {
     uint64_t seed; /* the job seed */
     /* Tests only: every n-th proposal of a chain gets a NaN splat (0: off). */
     uint64_t inject_nonfinite;
+    /* No area light in the scene: the strategies with s = 0 are exactly
+     * zero. PSSMLT skips them; MMLT picks among the other depth + 1. */
+    int skip_s0;
 };
 
 struct mf_mlt_worker {

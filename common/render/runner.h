@@ -29,6 +29,7 @@ struct mf_runner_options {
      * are stratified on a k x k grid, the rest uniform: every pixel's sum
      * / n stays an unbiased estimate of its mean. */
     const uint32_t *pixel_spp;
+    int keep_all; /* evaluate BDPT strategies this scene zeroes (s = 0 without area lights) */
     /* Called from the calling thread about 10 times a second. May be NULL. */
     void (*progress)(void *user, double fraction);
     void *user;

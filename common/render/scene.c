@@ -213,3 +213,11 @@ int mf_scene_finalize(struct mf_scene *s, char *err, size_t err_size)
         s->light_cdf[s->light_count] = 1.0f;
     return 0;
 }
+
+int mf_scene_has_area_light(const struct mf_scene *scene)
+{
+    for (size_t i = 0; i < scene->light_count; i++)
+        if (scene->lights[i].type != MF_LIGHT_POINT)
+            return 1;
+    return 0;
+}

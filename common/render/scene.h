@@ -90,6 +90,10 @@ struct mf_scene {
     size_t file_count, file_cap;
 };
 
+/* 1 when some light has area, so that a camera path can end on one (the
+ * BDPT strategies with s = 0); 0 with point lights only. */
+int mf_scene_has_area_light(const struct mf_scene *scene);
+
 /* Allocates an empty scene with a default camera (256x256, fov 45) and
  * integrator (max depth 64, roulette after 5). */
 int mf_scene_create(struct mf_scene **out);
