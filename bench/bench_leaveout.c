@@ -66,7 +66,7 @@ static void load(const char *text, const char *path, struct mf_scene **s, struct
                  int res)
 {
     char err[1024];
-    int rc = text ? mf_scene_json_parse(s, text, "bench", err, sizeof(err))
+    int rc = text ? mf_scene_json_parse(s, text, "bench", NULL, err, sizeof(err))
                   : mf_scene_json_load(s, path, err, sizeof(err));
     if (rc < 0) {
         fprintf(stderr, "%s\n", err);

@@ -49,6 +49,23 @@ static int bind_channels(exr_encode_pipeline_t *enc, int width, const struct mf_
     return 0;
 }
 
+/* OpenEXR 3.1 (Debian 12) keeps a chunk's zlib output when it is exactly
+ * as long as the raw pixels, and its reader, seeing equal sizes, takes it
+ * for raw pixels: one corrupt 16-line band in perhaps one image in ten
+ * thousand. Such chunks are stored raw here, as later releases do
+ * (OpenEXR issue 2306). The library's routine for this compression is
+ * kept per thread, as writers may run on several. */
+static _Thread_local exr_result_t (*library_compress)(exr_encode_pipeline_t *);
+
+static exr_result_t compress_or_store(exr_encode_pipeline_t *enc)
+{
+    exr_result_t r = library_compress(enc);
+    if (r == EXR_ERR_SUCCESS && enc->compressed_bytes == enc->packed_bytes &&
+        enc->compressed_buffer != enc->packed_buffer)
+        memcpy(enc->compressed_buffer, enc->packed_buffer, enc->packed_bytes);
+    return r;
+}
+
 static int write_chunks(exr_context_t ctx, int width, int height, const struct mf_exr_layer *layers,
                         int layer_count)
 {
@@ -73,8 +90,15 @@ static int write_chunks(exr_context_t ctx, int width, int height, const struct m
         initialized = 1;
         if ((rc = bind_channels(&enc, width, layers, layer_count, y)) < 0)
             break;
-        if (exr_encoding_choose_default_routines(ctx, 0, &enc) != EXR_ERR_SUCCESS ||
-            exr_encoding_run(ctx, 0, &enc) != EXR_ERR_SUCCESS) {
+        if (exr_encoding_choose_default_routines(ctx, 0, &enc) != EXR_ERR_SUCCESS) {
+            rc = MF_EEXR;
+            break;
+        }
+        if (enc.compress_fn) {
+            library_compress = enc.compress_fn;
+            enc.compress_fn = compress_or_store;
+        }
+        if (exr_encoding_run(ctx, 0, &enc) != EXR_ERR_SUCCESS) {
             rc = MF_EEXR;
             break;
         }

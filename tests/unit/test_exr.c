@@ -59,6 +59,46 @@ static void test_exr_round_trip_is_exact(void **state)
     free(err_layer);
 }
 
+/* One 16-line ZIP chunk of noise whose compressibility is walked byte by
+ * byte (the low byte of the first k floats zeroed), so that for some k the
+ * zlib output is exactly as long as the raw data: OpenEXR 3.1 then stores
+ * the zlib bytes and its own reader takes them for raw pixels (without
+ * the work-around in exr.c, 52 of these 3072 images read back wrong).
+ * Every k must read back exactly. */
+static void test_exr_round_trip_when_zip_does_not_shrink(void **state)
+{
+    (void)state;
+    enum { W = 64, H = 16, N = W * H * 3 };
+    float *img = malloc(N * sizeof(float));
+    assert_non_null(img);
+    char path[512], msg[512];
+    temp_path(path, sizeof(path), "zip.exr");
+    int bad = 0;
+    for (int k = 0; k < 3072; k++) {
+        uint64_t x = 88172645463325252ull;
+        for (int i = 0; i < N; i++) {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            uint32_t bits = (uint32_t)(x >> 32) & 0x3fffffffu; /* finite, positive */
+            if (i < k)
+                bits &= 0xffffff00u;
+            memcpy(&img[i], &bits, sizeof(bits));
+        }
+        struct mf_exr_layer layer = {"", img};
+        assert_int_equal(mf_exr_write(path, W, H, &layer, 1), 0);
+        int rw, rh;
+        float *back;
+        assert_int_equal(mf_exr_read(path, "", &rw, &rh, &back, msg, sizeof(msg)), 0);
+        bad += memcmp(back, img, N * sizeof(float)) != 0;
+        free(back);
+    }
+    printf("%d of %d chunks did not read back\n", bad, N);
+    assert_int_equal(bad, 0);
+    remove(path);
+    free(img);
+}
+
 static void test_exr_bad_file_is_an_error(void **state)
 {
     (void)state;
@@ -110,6 +150,7 @@ int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_exr_round_trip_is_exact),
+        cmocka_unit_test(test_exr_round_trip_when_zip_does_not_shrink),
         cmocka_unit_test(test_exr_bad_file_is_an_error),
         cmocka_unit_test(test_exr_reads_reference_render),
     };
