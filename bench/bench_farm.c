@@ -70,39 +70,6 @@ static void stats(double *v, int n, double *med, double *lo, double *hi)
     *hi = v[n - 1];
 }
 
-/* Waits for a job to end by polling its status. */
-static int wait_job(struct mf_client *c, const char *job)
-{
-    for (int i = 0; i < 6000; i++) {
-        Metrofarm__V1__JobQuery q = METROFARM__V1__JOB_QUERY__INIT;
-        q.request = ++c->next_request;
-        q.job = (char *)job;
-        mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
-        env.body_case = WIRE(JOB_QUERY);
-        env.job_query = &q;
-        if (mf_client_send(c, &env) < 0)
-            return -1;
-        for (;;) {
-            mf_envelope_t *in = NULL;
-            char why[300];
-            if (mf_client_recv(c, 30.0, &in, why, sizeof(why)) != 0)
-                return -1;
-            if (in->body_case == WIRE(JOB_STATUS) && in->job_status->request == q.request) {
-                const char *st = in->job_status->jobs[0]->state;
-                int done = strcmp(st, "done") == 0 || strcmp(st, "failed") == 0 ||
-                           strcmp(st, "cancelled") == 0;
-                mf_frame_free(in);
-                if (done)
-                    return 0;
-                break;
-            }
-            mf_frame_free(in);
-        }
-        usleep(1000 * 1000); /* as often as a watching client hears */
-    }
-    return -1;
-}
-
 /* One farm job; returns chain-phase mutations/s, and the coordinator loop
  * thread's CPU seconds per wall second over the job in *coord_share. */
 static double farm_rate(int workers, int threads, int res, double seconds, double *coord_share)
@@ -125,10 +92,10 @@ static double farm_rate(int workers, int threads, int res, double seconds, doubl
     o.width = o.height = (uint32_t)res;
     o.max_depth = -1;
     o.p_large = -1;
-    char job[64], out[4200];
+    char job[64], out[4200], state[32];
     double cpu0 = thread_cpu(f.coord_thread), t0 = now_s();
     if (mf_farm_submit(&c, scene_path, &o, "bench", job, sizeof(job)) != 0 ||
-        wait_job(&c, job) < 0) {
+        mf_farm_wait(&c, job, state, sizeof(state)) < 0) {
         fprintf(stderr, "bench_farm: the job did not finish\n");
         exit(1);
     }

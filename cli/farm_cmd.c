@@ -272,8 +272,19 @@ static int draw_status(const Metrofarm__V1__JobStatus *s, int with_groups)
     return lines;
 }
 
+/* How a watch shows the job: not at all, its last status, redrawn in place
+ * on a terminal, or one JSON line per update. */
+enum watch_mode { WATCH_QUIET, WATCH_SUMMARY, WATCH_LIVE, WATCH_JSON };
+
+static enum watch_mode watch_mode_for(int json, int quiet)
+{
+    if (json)
+        return WATCH_JSON;
+    return !quiet && isatty(STDOUT_FILENO) ? WATCH_LIVE : WATCH_SUMMARY;
+}
+
 /* Follows a job until it ends; *final_state gets its last state. */
-static int watch_job(struct mf_client *c, const char *job, int json, int live, char *final_state,
+static int watch_job(struct mf_client *c, const char *job, enum watch_mode mode, char *final_state,
                      size_t n, int *not_found)
 {
     Metrofarm__V1__Watch w = METROFARM__V1__WATCH__INIT;
@@ -293,16 +304,16 @@ static int watch_job(struct mf_client *c, const char *job, int json, int live, c
     for (;;) {
         if (in->body_case == WIRE(JOB_STATUS) && in->job_status->n_jobs == 1) {
             const Metrofarm__V1__JobStatus *s = in->job_status->jobs[0];
-            if (json) {
+            if (mode == WATCH_JSON) {
                 print_json_line(status_json(s));
-            } else if (live) {
+            } else if (mode == WATCH_LIVE) {
                 if (drawn)
                     printf("\033[%dA\033[J", drawn);
                 drawn = draw_status(s, 1);
             }
             if (terminal_state(s->state)) {
                 snprintf(final_state, n, "%s", s->state);
-                if (!json && !live)
+                if (mode == WATCH_SUMMARY)
                     draw_status(s, 0);
                 mf_frame_free(in);
                 return 0;
@@ -343,6 +354,11 @@ static int fetch_one(struct mf_client *c, const char *job, const char *what, con
         return -1;
     }
     return 0;
+}
+
+int mf_farm_wait(struct mf_client *c, const char *job, char *final_state, size_t n)
+{
+    return watch_job(c, job, WATCH_QUIET, final_state, n, NULL);
 }
 
 int mf_farm_fetch(struct mf_client *c, const char *job, const char *out, const char *png)
@@ -467,8 +483,7 @@ static int cmd_submit(struct farm_args *fa, int argc, char **argv)
     }
     if (code == MF_EXIT_OK && wait) {
         char state[32] = "";
-        if (watch_job(&c, job, fa->json, !fa->json && isatty(STDOUT_FILENO), state, sizeof(state),
-                      NULL) < 0)
+        if (watch_job(&c, job, watch_mode_for(fa->json, 0), state, sizeof(state), NULL) < 0)
             code = MF_EXIT_FAILURE;
         else if (strcmp(state, "done") != 0)
             code = MF_EXIT_JOB_FAILED;
@@ -524,8 +539,7 @@ static int cmd_simple(struct farm_args *fa, const char *what, const char *job, c
     int code = MF_EXIT_OK, not_found = 0;
     if (strcmp(what, "watch") == 0) {
         char state[32] = "";
-        if (watch_job(&c, job, fa->json, !fa->json && isatty(STDOUT_FILENO), state, sizeof(state),
-                      &not_found) < 0)
+        if (watch_job(&c, job, watch_mode_for(fa->json, 0), state, sizeof(state), &not_found) < 0)
             code = not_found ? MF_EXIT_NOT_FOUND : MF_EXIT_FAILURE;
         else if (strcmp(state, "done") != 0)
             code = MF_EXIT_JOB_FAILED;
@@ -814,7 +828,7 @@ int mf_farm_embedded(const char *scene, const struct mf_engine_options *e, int w
     char job[64], state[32] = "";
     code = mf_farm_submit(&c, scene, &o, NULL, job, sizeof(job));
     if (code == MF_EXIT_OK &&
-        watch_job(&c, job, 0, !quiet && isatty(STDOUT_FILENO), state, sizeof(state), NULL) < 0)
+        watch_job(&c, job, watch_mode_for(0, quiet), state, sizeof(state), NULL) < 0)
         code = MF_EXIT_FAILURE;
     if (code == MF_EXIT_OK && mf_farm_fetch(&c, job, out ? out : "render.exr", png) < 0)
         code = MF_EXIT_FAILURE;

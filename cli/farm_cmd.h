@@ -22,6 +22,9 @@ struct mf_client;
 int mf_farm_submit(struct mf_client *c, const char *scene, Metrofarm__V1__JobOptions *o,
                    const char *name, char *job, size_t job_len);
 int mf_farm_fetch(struct mf_client *c, const char *job, const char *out, const char *png);
+/* Follows job until it ends, printing nothing; its last state into
+ * final_state. */
+int mf_farm_wait(struct mf_client *c, const char *job, char *final_state, size_t n);
 
 /* A coordinator and workers in this process, on an ephemeral loopback port,
  * each on its own thread with its own event loop. */

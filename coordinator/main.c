@@ -1,11 +1,11 @@
 /* metrofarm-coordinator: the daemon clients submit jobs to and workers
  * connect to (docs/operations.md). */
-#include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
 #include "base/log.h"
+#include "base/stop_signal.h"
 #include "coord.h"
 
 static struct mf_coord *running;
@@ -90,12 +90,7 @@ int main(int argc, char **argv)
     running = co;
     /* uv_async_send is async-signal-safe: the handler only asks the loop
      * to stop. */
-    struct sigaction sa;
-    memset(&sa, 0, sizeof(sa));
-    sa.sa_handler = on_signal;
-    sigaction(SIGINT, &sa, NULL);
-    sigaction(SIGTERM, &sa, NULL);
-    signal(SIGPIPE, SIG_IGN);
+    mf_stop_signal_install(on_signal);
     mf_coord_run(co);
     mf_coord_destroy(co);
     return 0;

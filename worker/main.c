@@ -1,12 +1,12 @@
 /* metrofarm-worker: renders leased chains for a coordinator
  * (docs/operations.md). SIGTERM or SIGINT: last deltas, leases returned,
  * exit 0. */
-#include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
 #include "base/log.h"
+#include "base/stop_signal.h"
 #include "worker.h"
 
 static struct mf_worker *running;
@@ -81,12 +81,7 @@ int main(int argc, char **argv)
         return 1;
     }
     running = w;
-    struct sigaction sa;
-    memset(&sa, 0, sizeof(sa));
-    sa.sa_handler = on_signal;
-    sigaction(SIGINT, &sa, NULL);
-    sigaction(SIGTERM, &sa, NULL);
-    signal(SIGPIPE, SIG_IGN);
+    mf_stop_signal_install(on_signal);
     int rc = mf_worker_run(w);
     running = NULL;
     mf_worker_destroy(w);

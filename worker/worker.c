@@ -54,6 +54,12 @@ struct wchain {
         reported_nonfinite;
 };
 
+/* A lease renders while RUNNING. The loop moves it to FLUSHING when the
+ * coordinator wants its last delta (the executor sends it, then ENDED) or
+ * straight to ENDED when it is revoked or the connection drops (no delta);
+ * ENDED leases are reaped between rounds. */
+enum lease_state { LEASE_RUNNING, LEASE_FLUSHING, LEASE_ENDED };
+
 struct wlease {
     uint64_t id, epoch;
     struct wjob *job;
@@ -66,8 +72,7 @@ struct wlease {
     uint64_t sequence;
     uint64_t mutations;         /* since the last delta */
     uint64_t replay_mismatches; /* since the last delta */
-    int ended;                  /* set by the loop: drop without a delta */
-    int flush;                  /* set by the loop: one last delta, then drop */
+    enum lease_state state;     /* changed under lock */
     struct wlease *next;
 };
 
@@ -281,7 +286,7 @@ static void reap(struct mf_worker *w)
 {
     for (struct wlease **pl = &w->leases; *pl;) {
         struct wlease *l = *pl;
-        if (l->ended) {
+        if (l->state == LEASE_ENDED) {
             *pl = l->next;
             l->job->leases--;
             free_wlease(l);
@@ -311,9 +316,9 @@ static void *executor_main(void *arg)
         /* Leases asked to flush between rounds: their last delta now. */
         int flushed = 0;
         for (struct wlease *l = w->leases; l; l = l->next)
-            if (l->flush && !l->ended) {
+            if (l->state == LEASE_FLUSHING) {
                 push_out(w, make_delta(l, 0.0, 1));
-                l->ended = 1;
+                l->state = LEASE_ENDED;
                 flushed = 1;
             }
         if (flushed)
@@ -335,7 +340,7 @@ static void *executor_main(void *arg)
             /* Last deltas, and every lease handed back. */
             for (size_t i = 0; i < n; i++) {
                 push_out(w, make_delta(ls[i], 0.0, 1));
-                ls[i]->ended = 1;
+                ls[i]->state = LEASE_ENDED;
             }
             reap(w);
             atomic_store(&w->executor_done, 1);
@@ -384,10 +389,11 @@ static void *executor_main(void *arg)
             mf_log_error("worker: a chain failed: %s", mf_strerror(atomic_load(&r.error)));
         pthread_mutex_lock(&w->lock);
         for (size_t i = 0; i < n; i++)
-            if (!ls[i]->ended) {
-                push_out(w, make_delta(ls[i], dt, ls[i]->flush));
-                if (ls[i]->flush)
-                    ls[i]->ended = 1;
+            if (ls[i]->state != LEASE_ENDED) {
+                int last = ls[i]->state == LEASE_FLUSHING;
+                push_out(w, make_delta(ls[i], dt, last));
+                if (last)
+                    ls[i]->state = LEASE_ENDED;
             }
         pthread_mutex_unlock(&w->lock);
         uv_async_send(&w->wake);
@@ -474,7 +480,7 @@ static void send_heartbeat(uv_timer_t *t)
     size_t n = 0;
     pthread_mutex_lock(&w->lock);
     for (struct wlease *l = w->leases; l && n < 256; l = l->next)
-        if (!l->ended) {
+        if (l->state != LEASE_ENDED) {
             ids[n] = l->id;
             epochs[n] = l->epoch;
             n++;
@@ -852,10 +858,10 @@ static void on_lease_end(struct mf_worker *w, const Metrofarm__V1__LeaseEnd *e)
     pthread_mutex_lock(&w->lock);
     for (struct wlease *l = w->leases; l; l = l->next)
         if (l->id == e->lease && l->epoch == e->epoch) {
-            if (e->flush)
-                l->flush = 1;
-            else
-                l->ended = 1;
+            if (!e->flush)
+                l->state = LEASE_ENDED;
+            else if (l->state == LEASE_RUNNING)
+                l->state = LEASE_FLUSHING;
         }
     pthread_mutex_unlock(&w->lock);
     mf_log_info("worker: lease %llu epoch %llu ended: %s", (unsigned long long)e->lease,
@@ -870,7 +876,7 @@ static void drop_all_leases(struct mf_worker *w)
      * these chains did since their last delta is lost, never counted twice. */
     pthread_mutex_lock(&w->lock);
     for (struct wlease *l = w->leases; l; l = l->next)
-        l->ended = 1;
+        l->state = LEASE_ENDED;
     pthread_mutex_unlock(&w->lock);
     while (w->pending) {
         struct pending *p = w->pending;

@@ -156,20 +156,11 @@ static void two_workers_render_a_submitted_job(void **state)
     char out[400];
     snprintf(out, sizeof(out), "%s/workers.txt", dir);
     /* Both workers are connected (bounded wait). */
-    int seen = 0;
-    for (int i = 0; i < 100 && seen < 2; i++) {
-        assert_int_equal(cli(out, "workers"), 0);
-        FILE *f = fopen(out, "r");
-        char line[512];
-        seen = 0;
-        while (f && fgets(line, sizeof(line), f))
-            seen += strncmp(line, "w0 ", 3) == 0 || strncmp(line, "w1 ", 3) == 0;
-        if (f)
-            fclose(f);
-        if (seen < 2)
-            usleep(100 * 1000);
-    }
-    assert_int_equal(seen, 2);
+    char list[2048];
+    snprintf(list, sizeof(list), "timeout 120 %s workers --coordinator %s --token-file %s",
+             getenv("MF_CLI"), addr, client_tok);
+    const char *const names[2] = {"w0", "w1"};
+    assert_int_equal(farmtest_wait_workers(list, out, names, 2), 2);
     char scene[400];
     snprintf(scene, sizeof(scene), "%s/scenes/cornell-box.json", MF_SOURCE_DIR);
     assert_int_equal(

@@ -127,23 +127,13 @@ static void a_job_runs_across_three_namespaces(void **state)
         procs[k] = farmtest_spawn(wargv, log);
     }
     /* Both workers connected (bounded wait), then the job. */
-    int seen = 0;
-    for (int i = 0; i < 100 && seen < 2; i++) {
-        char out[300];
-        snprintf(out, sizeof(out), "%s/workers.txt", dir);
-        sh("ip netns exec %s %s workers --coordinator 127.0.0.1:%d --token-file %s > %s", ns[0],
-           getenv("MF_CLI"), port, tok, out);
-        FILE *f = fopen(out, "r");
-        char line[512];
-        seen = 0;
-        while (f && fgets(line, sizeof(line), f))
-            seen += strncmp(line, "ns1 ", 4) == 0 || strncmp(line, "ns2 ", 4) == 0;
-        if (f)
-            fclose(f);
-        if (seen < 2)
-            usleep(100 * 1000);
-    }
-    assert_int_equal(seen, 2);
+    char out[300], list[1024];
+    snprintf(out, sizeof(out), "%s/workers.txt", dir);
+    snprintf(list, sizeof(list),
+             "ip netns exec %s %s workers --coordinator 127.0.0.1:%d --token-file %s", ns[0],
+             getenv("MF_CLI"), port, tok);
+    const char *const names[2] = {"ns1", "ns2"};
+    assert_int_equal(farmtest_wait_workers(list, out, names, 2), 2);
     assert_int_equal(sh("timeout 120 ip netns exec %s %s submit %s/scenes/cornell-box.json "
                         "--resolution 32x32 --time 5 --seed 9 --wait -o %s/n.exr "
                         "--coordinator 127.0.0.1:%d --token-file %s",

@@ -6,6 +6,7 @@
 #include <stddef.h>
 #include <stdio.h>
 #include <stdlib.h>
+#include <string.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -96,4 +97,28 @@ void farmtest_check_mean(json_t *r, const char *what, double ref_mean, double re
                   ref_mean, ref_se, z);
     assert_true(se > 0 && se < 0.05 * ref_mean);
     assert_true(fabs(z) < 4.5);
+}
+
+int farmtest_wait_workers(const char *list_cmd, const char *out, const char *const *names, int n)
+{
+    int seen = 0;
+    for (int i = 0; i < 100 && seen < n; i++) {
+        char cmd[4096];
+        snprintf(cmd, sizeof(cmd), "%s > %s 2>/dev/null", list_cmd, out);
+        if (system(cmd) != 0)
+            fprintf(stderr, "farmtest: '%s' failed\n", list_cmd);
+        FILE *f = fopen(out, "r");
+        char line[512];
+        seen = 0;
+        while (f && fgets(line, sizeof(line), f))
+            for (int k = 0; k < n; k++) {
+                size_t len = strlen(names[k]);
+                seen += strncmp(line, names[k], len) == 0 && line[len] == ' ';
+            }
+        if (f)
+            fclose(f);
+        if (seen < n)
+            usleep(100 * 1000);
+    }
+    return seen;
 }

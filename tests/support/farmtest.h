@@ -20,5 +20,9 @@ double farmtest_number(json_t *r, const char *obj, const char *key);
 /* Fails unless the report's image mean agrees with the reference:
  * |z| < 4.5 with both standard errors. */
 void farmtest_check_mean(json_t *r, const char *what, double ref_mean, double ref_se);
+/* Runs list_cmd (a `metrofarm workers` command line; its stdout goes to
+ * out) every 100 ms, at most 100 times, until every name in names[0..n-1]
+ * heads a line. Returns how many were seen the last time. */
+int farmtest_wait_workers(const char *list_cmd, const char *out, const char *const *names, int n);
 
 #endif
