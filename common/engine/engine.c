@@ -386,7 +386,14 @@ int mf_engine_prepare(const struct mf_scene *scene, const struct mf_bvh *bvh,
     if (rc == 0) {
         struct mf_pool_options po = opt->pool;
         po.threads = threads;
-        if (!prep->plan.lean_pool) {
+        if (prep->plan.lean_pool) {
+            /* A bigger job deserves a smaller b* error: a share of a time
+             * budget for the pool, and a third of a target error. */
+            if (opt->time_budget > 0)
+                po.seconds = 0.03 * opt->time_budget;
+            if (opt->target_rel_error > 0)
+                po.rel_error = fmin(po.rel_error, opt->target_rel_error / 3.0);
+        } else {
             /* Sizing as it was before the pool stopped at its target. */
             po.pilot = 8192;
             po.min = 50000;

@@ -102,7 +102,9 @@ void mf_plan_make(const struct mf_scene *scene, const struct mf_engine_options *
             opt->pool.size);
     else if (plan->lean_pool)
         add(plan, "pool samples past the se(b*) target", 0,
-            "sized from a pilot of %zu per class for se(b*)/b* = %.3g, no floor above that",
+            "sized from a pilot of %zu per class for se(b*)/b* = %.3g (a third of the target "
+            "error if smaller), no floor above that; doubled while it fits in 3 %% of a time "
+            "budget",
             opt->pool.pilot, opt->pool.rel_error);
     else
         add(plan, "pool samples past the se(b*) target", 1,

@@ -179,6 +179,8 @@ int mf_pool_build(struct mf_pool *p, const struct mf_mlt_setup *setup,
      * chose. */
     if (rc == 0 && opt->size == 0) {
         plan_sizes(p, opt, sizes);
+        double t1 = now_seconds();
+        size_t total = 0;
         for (int k = 0; k < p->classes && rc == 0; k++) {
             struct mf_pool_class *c = &p->cls[k];
             c->first = c->count;
@@ -186,7 +188,26 @@ int mf_pool_build(struct mf_pool *p, const struct mf_mlt_setup *setup,
             if ((rc = grow(c, sizes[k])) == 0) {
                 c->count = sizes[k];
                 fill(setup, workers, opt->threads, c, 0, sizes[k]);
+                total += sizes[k];
             }
+        }
+        /* With time to spare (opt->seconds, a share of a time budget) every
+         * class keeps doubling, in the proportions the pilot chose. When to
+         * stop depends on the clock, never on the weights, so b* stays
+         * unbiased, and a longer job carries a smaller b* error. A doubling
+         * costs about what all the fresh samples so far cost. */
+        while (rc == 0 && opt->seconds > 0 && 2 * total <= opt->max) {
+            double now = now_seconds();
+            if (now + (now - t1) > t0 + opt->seconds)
+                break;
+            for (int k = 0; k < p->classes && rc == 0; k++) {
+                struct mf_pool_class *c = &p->cls[k];
+                if ((rc = grow(c, 2 * c->count)) == 0) {
+                    fill(setup, workers, opt->threads, c, c->count, 2 * c->count);
+                    c->count *= 2;
+                }
+            }
+            total *= 2;
         }
     }
     free(sizes);

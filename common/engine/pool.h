@@ -38,6 +38,7 @@ struct mf_pool_options {
     double rel_error; /* target se(b*) / b* for the sizing (default 0.01) */
     size_t min, max;  /* clamp of the sized total (default 4096, 4 M) */
     size_t pilot;     /* pilot samples per class (default 1024) */
+    double seconds;   /* > 0: keep doubling the pool while it fits in this time */
     int threads;
 };
 
