@@ -164,8 +164,12 @@ static void mark_emitter_edges(const struct mf_scene *scene, double *spread)
         if (x1 < 0.0 || y1 < 0.0 || x0 >= cam->width || y0 >= cam->height)
             continue;
         if ((x1 - x0) * (y1 - y0) <= 4.0) {
-            for (double yy = floor(y0); yy <= y1; yy += 1.0)
-                for (double xx = floor(x0); xx <= x1; xx += 1.0)
+            /* Clipped to the frame: a sliver can be small in area and
+             * still span far more than the image. */
+            double ya = fmax(floor(y0), 0.0), yb = fmin(y1, cam->height - 1.0);
+            double xa = fmax(floor(x0), 0.0), xb = fmin(x1, cam->width - 1.0);
+            for (double yy = ya; yy <= yb; yy += 1.0)
+                for (double xx = xa; xx <= xb; xx += 1.0)
                     mark(cam, xx, yy, value, spread);
             continue;
         }
