@@ -119,18 +119,6 @@ static double luminance3(const double *c)
     return 0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2];
 }
 
-/* Raster position of a point, not clipped to the frame; 0 behind the
- * pinhole. */
-static int project(const struct mf_camera *cam, struct mf_v3 p, double *rx, double *ry)
-{
-    struct mf_v3 l = mf_frame_to_local(&cam->frame, mf_v3_sub(p, cam->position));
-    if (!(l.z > 1e-6f * (fabsf(l.x) + fabsf(l.y))))
-        return 0;
-    *rx = 0.5 * ((double)l.x / ((double)l.z * (double)cam->tan_half_x) + 1.0) * cam->width;
-    *ry = 0.5 * (1.0 - (double)l.y / ((double)l.z * (double)cam->tan_half_y)) * cam->height;
-    return isfinite(*rx) && isfinite(*ry);
-}
-
 static void mark(const struct mf_camera *cam, double x, double y, double value, double *spread)
 {
     if (!(x >= 0.0 && x < cam->width && y >= 0.0 && y < cam->height))
@@ -156,7 +144,7 @@ static void mark_emitter_edges(const struct mf_scene *scene, double *spread)
         double x[3], y[3];
         int ok = 1;
         for (int k = 0; k < 3 && ok; k++)
-            ok = project(cam, scene->positions[tri[k]], &x[k], &y[k]);
+            ok = mf_camera_project(cam, scene->positions[tri[k]], &x[k], &y[k]);
         if (!ok)
             continue; /* crosses the pinhole's plane: left to the pilot */
         double x0 = fmin(fmin(x[0], x[1]), x[2]), x1 = fmax(fmax(x[0], x[1]), x[2]);

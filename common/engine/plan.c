@@ -8,18 +8,6 @@
 #include "engine/engine.h"
 #include "render/bsdf.h"
 
-/* Raster position of p, unclipped; 0 when p is not in front of the
- * pinhole. */
-static int raster_of(const struct mf_camera *cam, struct mf_v3 p, double *x, double *y)
-{
-    struct mf_v3 l = mf_frame_to_local(&cam->frame, mf_v3_sub(p, cam->position));
-    if (!(l.z > 0.0f))
-        return 0;
-    *x = 0.5 * ((double)l.x / ((double)l.z * (double)cam->tan_half_x) + 1.0) * cam->width;
-    *y = 0.5 * (1.0 - (double)l.y / ((double)l.z * (double)cam->tan_half_y)) * cam->height;
-    return isfinite(*x) && isfinite(*y);
-}
-
 static int triangle_in_frame(const struct mf_scene *s, const struct mf_light *l)
 {
     const struct mf_camera *cam = &s->camera;
@@ -33,7 +21,7 @@ static int triangle_in_frame(const struct mf_scene *s, const struct mf_light *l)
     double x[3], y[3];
     const struct mf_v3 v[3] = {a, b, c};
     for (int k = 0; k < 3; k++)
-        if (!raster_of(cam, v[k], &x[k], &y[k]))
+        if (!mf_camera_project(cam, v[k], &x[k], &y[k]))
             return 1; /* reaches behind the pinhole's plane: assume seen */
     double x0 = fmin(fmin(x[0], x[1]), x[2]), x1 = fmax(fmax(x[0], x[1]), x[2]);
     double y0 = fmin(fmin(y[0], y[1]), y[2]), y1 = fmax(fmax(y[0], y[1]), y[2]);

@@ -1,5 +1,7 @@
 #include "render/camera.h"
 
+#include <math.h>
+
 #include "base/error.h"
 
 int mf_camera_init(struct mf_camera *cam, struct mf_v3 position, struct mf_v3 look_at,
@@ -35,6 +37,16 @@ int mf_camera_raster(const struct mf_camera *cam, struct mf_v3 dir, float *rx, f
     *rx = px;
     *ry = py;
     return 1;
+}
+
+int mf_camera_project(const struct mf_camera *cam, struct mf_v3 p, double *rx, double *ry)
+{
+    struct mf_v3 l = mf_frame_to_local(&cam->frame, mf_v3_sub(p, cam->position));
+    if (!(l.z > 1e-6f * (fabsf(l.x) + fabsf(l.y))))
+        return 0;
+    *rx = 0.5 * ((double)l.x / ((double)l.z * (double)cam->tan_half_x) + 1.0) * cam->width;
+    *ry = 0.5 * (1.0 - (double)l.y / ((double)l.z * (double)cam->tan_half_y)) * cam->height;
+    return isfinite(*rx) && isfinite(*ry);
 }
 
 float mf_camera_importance(const struct mf_camera *cam, struct mf_v3 dir)

@@ -41,6 +41,11 @@ struct mf_v3 mf_camera_direction(const struct mf_camera *cam, float rx, float ry
  * it misses the image (behind the camera or outside the frame). */
 int mf_camera_raster(const struct mf_camera *cam, struct mf_v3 dir, float *rx, float *ry);
 
+/* The raster position of a point, not clipped to the frame, in double
+ * precision. Returns 0 when the point is behind the pinhole or so close to
+ * its plane that the position would be meaningless. */
+int mf_camera_project(const struct mf_camera *cam, struct mf_v3 p, double *rx, double *ry);
+
 /* We for a unit direction leaving the pinhole (0 outside the frame). */
 float mf_camera_importance(const struct mf_camera *cam, struct mf_v3 dir);
 

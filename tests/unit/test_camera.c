@@ -26,7 +26,17 @@ static void test_camera_raster_round_trip(void **state)
         float bx, by;
         assert_true(mf_camera_raster(&c, d, &bx, &by));
         assert_true(fabsf(bx - x) < 2e-3f && fabsf(by - y) < 2e-3f);
+        /* A point along the ray projects to the same place, also off the
+         * frame (unclipped) when the ray is pushed sideways. */
+        double px, py;
+        struct mf_v3 p = mf_v3_add(c.position, mf_v3_scale(d, 5.0f));
+        assert_true(mf_camera_project(&c, p, &px, &py));
+        assert_true(fabs(px - (double)x) < 2e-3 && fabs(py - (double)y) < 2e-3);
+        assert_true(mf_camera_project(&c, mf_v3_add(p, mf_v3_scale(c.frame.s, 50.0f)), &px, &py));
+        assert_true(px > 320.0);
     }
+    double qx, qy;
+    assert_false(mf_camera_project(&c, mf_v3_sub(c.position, c.frame.n), &qx, &qy));
     /* Image up is world up; image right is to the right of the view. */
     struct mf_v3 top = mf_camera_direction(&c, 160, 0), bottom = mf_camera_direction(&c, 160, 200);
     assert_true(top.y > bottom.y);
