@@ -16,7 +16,8 @@
     X(PNG, "PNG error")                                                                            \
     X(PROTO, "protocol error")                                                                     \
     X(TOOBIG, "message too large")                                                                 \
-    X(UNSUPPORTED, "unsupported feature")
+    X(UNSUPPORTED, "unsupported feature")                                                          \
+    X(IMAGE, "corrupt or truncated image")
 
 enum {
     MF_ERRNO_BASE = -5000,

@@ -5,6 +5,9 @@
 #define MF_IMAGE_EXR_H
 
 #include <stddef.h>
+#include <stdint.h>
+
+struct mf_teximage;
 
 /* One RGB layer. An empty name gives channels R, G, B; "stderr" gives
  * stderr.R, stderr.G, stderr.B. rgb is borrowed for the call. */
@@ -23,5 +26,15 @@ int mf_exr_write(const char *path, int width, int height, const struct mf_exr_la
  * writes a reason to err. */
 int mf_exr_read(const char *path, const char *name, int *width, int *height, float **rgb, char *err,
                 size_t err_size);
+
+/* Decodes a scanline EXR held in memory (bytes borrowed for the call; name
+ * only labels messages) as a texture for mf_teximage_decode: channels R, G,
+ * B and A give 4 channels, R, G, B give 3, Y and A give 4 (grey copied to
+ * R, G and B), Y alone gives 1; any pixel type becomes float. Refuses more
+ * than MF_TEXIMAGE_MAX_SIDE per side or MF_TEXIMAGE_MAX_PIXELS. On success
+ * fills out, whose pixels the caller owns; on failure writes a reason to
+ * err. */
+int mf_exr_decode_texture(const uint8_t *bytes, size_t len, const char *name,
+                          struct mf_teximage *out, char *err, size_t err_size);
 
 #endif
