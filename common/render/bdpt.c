@@ -7,6 +7,7 @@
 #include "render/bsdf.h"
 #include "render/light.h"
 #include "render/ray.h"
+#include "render/surface.h"
 
 enum vertex_type { V_CAMERA, V_LIGHT, V_SURFACE };
 
@@ -23,8 +24,8 @@ struct vertex {
     struct mf_v3 wo_local; /* wo in that frame */
     struct mf_rgb beta;
     float pdf_fwd, pdf_rev;
-    uint32_t material;
-    int32_t light; /* V_LIGHT: the light; V_SURFACE: the emitter hit, or -1 */
+    int32_t light;          /* V_LIGHT: the light; V_SURFACE: the emitter hit, or -1 */
+    struct mf_material mat; /* surfaces: the material with its textures looked up */
 };
 
 struct mf_bdpt {
@@ -89,13 +90,23 @@ static float convert_density(float pdf, const struct vertex *from, const struct 
     return pdf / dist2;
 }
 
-/* The BSDF at surface vertex v from its wo towards `next`. */
-static struct mf_rgb vertex_f(const struct mf_scene *s, const struct vertex *v,
-                              const struct vertex *next, enum mf_transport mode)
+/* The BSDF at surface vertex v from its wo towards `next`, with the
+ * shading-normal factor that geometry()'s geometric cosine leaves out: a
+ * camera-side vertex carries |w.ns| / |w.ng| (its cosine is the shading
+ * one), a light-side one |wo.ns| / |wo.ng| (the adjoint BSDF's correction,
+ * Veach's thesis, section 5.3). Both are 1 without shading normals. */
+static struct mf_rgb vertex_f(const struct vertex *v, const struct vertex *next,
+                              enum mf_transport mode)
 {
     struct mf_v3 w = mf_v3_normalize(mf_v3_sub(next->p, v->p));
-    return mf_bsdf_eval(&s->materials[v->material], v->wo_local, mf_frame_to_local(&v->frame, w),
-                        mode);
+    struct mf_v3 wl = mf_frame_to_local(&v->frame, w);
+    struct mf_rgb f = mf_bsdf_eval(&v->mat, v->wo_local, wl, mode);
+    struct mf_v3 side = mode == MF_TRANSPORT_RADIANCE ? w : v->wo;
+    float cos_s = mode == MF_TRANSPORT_RADIANCE ? wl.z : v->wo_local.z;
+    float cos_g = fabsf(mf_v3_dot(side, v->n));
+    if (!(cos_g > 0.0f))
+        return mf_rgb(0, 0, 0);
+    return mf_rgb_scale(f, fabsf(cos_s) / cos_g);
 }
 
 /* Area density at `next` of light vertex v emitting towards it. */
@@ -131,7 +142,7 @@ static float vertex_pdf(const struct mf_scene *s, const struct vertex *v, const 
         pdf = mf_camera_pdf_dir(&s->camera, wn);
     } else {
         struct mf_v3 wp = mf_v3_normalize(mf_v3_sub(prev->p, v->p));
-        pdf = mf_bsdf_pdf(&s->materials[v->material], mf_frame_to_local(&v->frame, wp),
+        pdf = mf_bsdf_pdf(&v->mat, mf_frame_to_local(&v->frame, wp),
                           mf_frame_to_local(&v->frame, wn));
     }
     return convert_density(pdf, v, next);
@@ -159,16 +170,18 @@ static int random_walk(struct mf_path_ctx *ctx, struct mf_sampler *sampler, enum
             break;
         struct vertex *v = &path[bounces];
         prev = v - 1;
-        const struct mf_material *mat = &s->materials[hit.material];
+        const struct mf_material *mat = mf_surface_material(s, &hit, &v->mat);
+        if (mat != &v->mat)
+            v->mat = *mat;
+        mat = &v->mat;
         v->type = V_SURFACE;
         v->p = hit.p;
         v->n = hit.n;
         v->err = hit.err;
         v->wo = mf_v3_neg(dir);
-        v->frame = mf_frame_from_normal(v->n);
+        v->frame = mf_surface_frame(s, &hit);
         v->wo_local = mf_frame_to_local(&v->frame, v->wo);
         v->beta = beta;
-        v->material = hit.material;
         v->light = hit.light;
         v->delta = mf_bsdf_is_delta(mat);
         v->pdf_fwd = vertex_pdf(s, prev, bounces > 0 ? prev - 1 : NULL, v);
@@ -186,6 +199,9 @@ static int random_walk(struct mf_path_ctx *ctx, struct mf_sampler *sampler, enum
         if (!mf_bsdf_sample(mat, wo, u[0], u[1], u[2], mode, &bs))
             break;
         struct mf_rgb w = mf_rgb_scale(bs.f, fabsf(bs.wi.z) / bs.pdf);
+        dir = mf_frame_to_world(fr, bs.wi);
+        if (mode == MF_TRANSPORT_IMPORTANCE)
+            w = mf_rgb_scale(w, mf_surface_adjoint(v->wo, dir, fr->n, v->n));
         beta = mf_rgb_mul(beta, w);
         if (mf_rgb_is_black(beta))
             break;
@@ -197,7 +213,6 @@ static int random_walk(struct mf_path_ctx *ctx, struct mf_sampler *sampler, enum
                 break;
             beta = mf_rgb_scale(beta, 1.0f / q);
         }
-        dir = mf_frame_to_world(fr, bs.wi);
         o = mf_ray_offset(v->p, v->n, v->err, dir);
     }
     return bounces;
@@ -404,7 +419,7 @@ static struct mf_rgb connect_light(struct mf_bdpt *b, struct mf_path_ctx *ctx,
     struct mf_rgb le = mf_light_emitted(l, lp.n, mf_v3_neg(w));
     /* Area-measure estimate: Le / (pmf * pdf_area), times f and G. */
     sampled->beta = mf_rgb_scale(le, 1.0f / sampled->pdf_fwd);
-    struct mf_rgb f = vertex_f(s, pt, sampled, MF_TRANSPORT_RADIANCE);
+    struct mf_rgb f = vertex_f(pt, sampled, MF_TRANSPORT_RADIANCE);
     struct mf_rgb c = mf_rgb_mul(mf_rgb_mul(pt->beta, f), sampled->beta);
     if (mf_rgb_is_black(c))
         return c;
@@ -431,7 +446,7 @@ static struct mf_rgb connect_camera(struct mf_bdpt *b, struct mf_path_ctx *ctx, 
     float we = mf_camera_importance(&s->camera, w) * mf_v3_dot(w, s->camera.frame.n);
     sampled->beta = mf_rgb(we, we, we);
     /* s >= 2 here (s = t = 1 is never used), so qs is a surface. */
-    struct mf_rgb f = vertex_f(s, qs, sampled, MF_TRANSPORT_IMPORTANCE);
+    struct mf_rgb f = vertex_f(qs, sampled, MF_TRANSPORT_IMPORTANCE);
     struct mf_rgb c = mf_rgb_mul(mf_rgb_mul(qs->beta, f), sampled->beta);
     if (mf_rgb_is_black(c))
         return c;
@@ -441,12 +456,11 @@ static struct mf_rgb connect_camera(struct mf_bdpt *b, struct mf_path_ctx *ctx, 
 /* General s >= 2, t >= 2 connection. */
 static struct mf_rgb connect_inner(struct mf_bdpt *b, struct mf_path_ctx *ctx, int ns, int nt)
 {
-    const struct mf_scene *s = ctx->scene;
     const struct vertex *qs = &b->light[ns - 1], *pt = &b->camera[nt - 1];
     if (!connectible(qs) || !connectible(pt))
         return mf_rgb(0, 0, 0);
-    struct mf_rgb c = mf_rgb_mul(mf_rgb_mul(qs->beta, vertex_f(s, qs, pt, MF_TRANSPORT_IMPORTANCE)),
-                                 mf_rgb_mul(vertex_f(s, pt, qs, MF_TRANSPORT_RADIANCE), pt->beta));
+    struct mf_rgb c = mf_rgb_mul(mf_rgb_mul(qs->beta, vertex_f(qs, pt, MF_TRANSPORT_IMPORTANCE)),
+                                 mf_rgb_mul(vertex_f(pt, qs, MF_TRANSPORT_RADIANCE), pt->beta));
     if (mf_rgb_is_black(c))
         return c;
     return mf_rgb_scale(c, geometry(ctx, qs, pt));

@@ -2,6 +2,7 @@
 
 #include <complex.h>
 
+#include "render/coated.h"
 #include "render/ggx.h"
 #include "render/warp.h"
 
@@ -18,7 +19,20 @@ static int is_smooth(const struct mf_material *m)
 
 int mf_bsdf_is_delta(const struct mf_material *m)
 {
-    return m->type != MF_MATERIAL_DIFFUSE && is_smooth(m);
+    return (m->type == MF_MATERIAL_CONDUCTOR || m->type == MF_MATERIAL_DIELECTRIC) && is_smooth(m);
+}
+
+void mf_bsdf_prepare(struct mf_material *m)
+{
+    if (m->type == MF_MATERIAL_COATED_DIFFUSE)
+        mf_coated_prepare(m);
+}
+
+/* Diffuse transmission picks reflection by its share of the larger channel. */
+static float reflect_probability(const struct mf_material *m)
+{
+    float r = mf_rgb_max(m->albedo), t = mf_rgb_max(m->transmittance);
+    return r + t > 0.0f ? r / (r + t) : 0.5f;
 }
 
 float mf_fresnel_dielectric(float cos_i, float eta)
@@ -190,6 +204,12 @@ struct mf_rgb mf_bsdf_eval(const struct mf_material *m, struct mf_v3 wo, struct 
         return is_smooth(m) ? mf_rgb(0, 0, 0) : conductor_eval(m, wo, wi);
     case MF_MATERIAL_DIELECTRIC:
         return is_smooth(m) ? mf_rgb(0, 0, 0) : dielectric_eval(m, wo, wi, mode);
+    case MF_MATERIAL_COATED_DIFFUSE:
+        return mf_coated_eval(m, wo, wi);
+    case MF_MATERIAL_DIFFUSE_TRANSMISSION:
+        if (wo.z == 0.0f || wi.z == 0.0f)
+            return mf_rgb(0, 0, 0);
+        return mf_rgb_scale(wo.z * wi.z > 0.0f ? m->albedo : m->transmittance, MF_INV_PI);
     }
     return mf_rgb(0, 0, 0);
 }
@@ -203,6 +223,14 @@ float mf_bsdf_pdf(const struct mf_material *m, struct mf_v3 wo, struct mf_v3 wi)
         return is_smooth(m) ? 0.0f : conductor_pdf(m, wo, wi);
     case MF_MATERIAL_DIELECTRIC:
         return is_smooth(m) ? 0.0f : dielectric_pdf(m, wo, wi);
+    case MF_MATERIAL_COATED_DIFFUSE:
+        return mf_coated_pdf(m, wo, wi);
+    case MF_MATERIAL_DIFFUSE_TRANSMISSION: {
+        if (wo.z == 0.0f || wi.z == 0.0f)
+            return 0.0f;
+        float pr = reflect_probability(m);
+        return (wo.z * wi.z > 0.0f ? pr : 1.0f - pr) * fabsf(wi.z) * MF_INV_PI;
+    }
     }
     return 0.0f;
 }
@@ -220,6 +248,23 @@ static int sample_diffuse(const struct mf_material *m, struct mf_v3 wo, float u1
     out->pdf = fabsf(wi.z) * MF_INV_PI;
     out->delta = 0;
     return 1;
+}
+
+static int sample_diffuse_transmission(const struct mf_material *m, struct mf_v3 wo, float u1,
+                                       float u2, float uc, struct mf_bsdf_sample *out)
+{
+    struct mf_v3 wi = mf_warp_cosine_hemisphere(u1, u2);
+    float pr = reflect_probability(m);
+    int reflected = uc < pr;
+    if ((wo.z < 0.0f) == reflected)
+        wi.z = -wi.z;
+    if (wi.z == 0.0f || wo.z == 0.0f)
+        return 0;
+    out->wi = wi;
+    out->f = mf_rgb_scale(reflected ? m->albedo : m->transmittance, MF_INV_PI);
+    out->pdf = (reflected ? pr : 1.0f - pr) * fabsf(wi.z) * MF_INV_PI;
+    out->delta = 0;
+    return out->pdf > 0.0f && !mf_rgb_is_black(out->f);
 }
 
 static int sample_conductor(const struct mf_material *m, struct mf_v3 wo, float u1, float u2,
@@ -309,6 +354,10 @@ int mf_bsdf_sample(const struct mf_material *m, struct mf_v3 wo, float u1, float
         if (is_smooth(m))
             return sample_smooth_dielectric(m, wo, uc, mode, out);
         return sample_rough_dielectric(m, wo, u1, u2, uc, mode, out);
+    case MF_MATERIAL_COATED_DIFFUSE:
+        return mf_coated_sample(m, wo, u1, u2, uc, out);
+    case MF_MATERIAL_DIFFUSE_TRANSMISSION:
+        return sample_diffuse_transmission(m, wo, u1, u2, uc, out);
     }
     return 0;
 }

@@ -23,6 +23,11 @@ struct mf_bsdf_sample {
 
 int mf_bsdf_is_delta(const struct mf_material *m);
 
+/* Derives a material's constants (the coat's averages) from its
+ * parameters; mf_scene_add_material() calls it. Call it again after
+ * changing a material's parameters by hand. */
+void mf_bsdf_prepare(struct mf_material *m);
+
 struct mf_rgb mf_bsdf_eval(const struct mf_material *m, struct mf_v3 wo, struct mf_v3 wi,
                            enum mf_transport mode);
 

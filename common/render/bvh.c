@@ -145,6 +145,37 @@ static void init_ray(struct RTCRay *r, struct mf_v3 o, struct mf_v3 d, float tma
     r->flags = 0;
 }
 
+/* Interpolates the triangle's vertex normals and UVs at barycentrics
+ * (w, u, v). The shading normal is put on the geometric normal's side: the
+ * loaders already wind each triangle to face its vertex normals (pbrt-v4's
+ * rule), so this only matters where a triangle's own normals disagree. */
+static void shading_attributes(const struct mf_scene *s, unsigned prim, float w, float u, float v,
+                               struct mf_hit *hit)
+{
+    const uint32_t *t = s->indices + 3 * prim;
+    uint8_t flags = s->tri_flags ? s->tri_flags[prim] : 0;
+    hit->ns = hit->n;
+    if (flags & MF_TRI_NORMALS) {
+        struct mf_v3 n =
+            mf_v3_add(mf_v3_add(mf_v3_scale(s->normals[t[0]], w), mf_v3_scale(s->normals[t[1]], u)),
+                      mf_v3_scale(s->normals[t[2]], v));
+        float len = mf_v3_length(n);
+        if (len > 0.0f && isfinite(len)) {
+            n = mf_v3_scale(n, 1.0f / len);
+            hit->ns = mf_v3_dot(n, hit->n) < 0.0f ? mf_v3_neg(n) : n;
+        }
+    }
+    if (flags & MF_TRI_UV) {
+        const float *a = s->uvs + 2 * t[0], *b = s->uvs + 2 * t[1], *c = s->uvs + 2 * t[2];
+        hit->u = w * a[0] + u * b[0] + v * c[0];
+        hit->v = w * a[1] + u * b[1] + v * c[1];
+    } else {
+        /* pbrt's default corners (0,0), (1,0), (1,1). */
+        hit->u = u + v;
+        hit->v = v;
+    }
+}
+
 /* Recomputes the hit point from the primitive rather than o + t d, so its
  * error is bounded by the primitive's own coordinates. */
 static void fill_triangle_hit(const struct mf_scene *s, unsigned prim, float u, float v,
@@ -160,6 +191,9 @@ static void fill_triangle_hit(const struct mf_scene *s, unsigned prim, float u, 
     hit->n = mf_v3_normalize(mf_v3_cross(mf_v3_sub(b, a), mf_v3_sub(c, a)));
     hit->material = s->tri_material[prim];
     hit->light = s->tri_light[prim];
+    hit->prim = prim;
+    hit->sphere = 0;
+    shading_attributes(s, prim, w, u, v, hit);
 }
 
 /* Reprojects onto the sphere so that the point's error is a few ulps of the
@@ -174,6 +208,15 @@ static void fill_sphere_hit(const struct mf_scene *s, unsigned prim, struct mf_v
     hit->err = 32.0f * FLT_EPSILON * (mf_v3_max_component(mf_v3_abs(sp->center)) + sp->radius);
     hit->material = sp->material;
     hit->light = sp->light;
+    hit->ns = n;
+    hit->prim = prim;
+    hit->sphere = 1;
+    /* pbrt's sphere parameterisation, about the world's z axis. */
+    float phi = atan2f(n.y, n.x);
+    if (phi < 0.0f)
+        phi += 2.0f * MF_PI;
+    hit->u = phi / (2.0f * MF_PI);
+    hit->v = 1.0f - acosf(fminf(1.0f, fmaxf(-1.0f, n.z))) / MF_PI;
 }
 
 int mf_bvh_intersect(const struct mf_bvh *bvh, struct mf_v3 o, struct mf_v3 d, float tmax,

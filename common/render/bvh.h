@@ -17,10 +17,14 @@ enum mf_bvh_quality { MF_BVH_LOW, MF_BVH_MEDIUM, MF_BVH_HIGH };
 struct mf_hit {
     float t;
     struct mf_v3 p;
-    struct mf_v3 n; /* unit geometric normal: triangle winding, sphere outward */
-    float err;      /* bound on the rounding error in p; see render/ray.h */
+    struct mf_v3 n;  /* unit geometric normal: triangle winding, sphere outward */
+    struct mf_v3 ns; /* unit shading normal (interpolated vertex normals, else n), n's side */
+    float u, v;      /* texture coordinates */
+    float err;       /* bound on the rounding error in p; see render/ray.h */
     uint32_t material;
     int32_t light; /* index into scene->lights, or -1 */
+    uint32_t prim; /* triangle or sphere index */
+    int sphere;    /* 1 when prim is a sphere */
 };
 
 /* Per-thread counters. profile != 0 also times the Embree calls (with the

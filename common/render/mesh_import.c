@@ -7,26 +7,47 @@
 #include <stdlib.h>
 
 #include "base/error.h"
+#include "render/ply.h"
+
+/* Copies a part's normals and first UV channel, when the file has them. */
+static void copy_attributes(struct mf_mesh *m, const struct aiMesh *a, size_t base)
+{
+    for (unsigned v = 0; m->normals && a->mNormals && v < a->mNumVertices; v++)
+        m->normals[base + v] = mf_v3(a->mNormals[v].x, a->mNormals[v].y, a->mNormals[v].z);
+    for (unsigned v = 0; m->uvs && a->mTextureCoords[0] && v < a->mNumVertices; v++) {
+        m->uvs[2 * (base + v)] = a->mTextureCoords[0][v].x;
+        m->uvs[2 * (base + v) + 1] = a->mTextureCoords[0][v].y;
+    }
+}
 
 static int copy_meshes(struct mf_mesh *m, const struct aiScene *sc)
 {
     size_t nv = 0, nt = 0;
+    int normals = 0, uvs = 0;
     for (unsigned i = 0; i < sc->mNumMeshes; i++) {
         const struct aiMesh *a = sc->mMeshes[i];
         if (!(a->mPrimitiveTypes & aiPrimitiveType_TRIANGLE))
             continue;
         nv += a->mNumVertices;
         nt += a->mNumFaces;
+        normals |= a->mNormals != NULL;
+        uvs |= a->mTextureCoords[0] != NULL;
     }
     m->positions = malloc((nv ? nv : 1) * sizeof(*m->positions));
     m->indices = malloc((nt ? nt : 1) * 3 * sizeof(uint32_t));
-    if (m->positions == NULL || m->indices == NULL)
+    if (normals)
+        m->normals = calloc(nv ? nv : 1, sizeof(*m->normals));
+    if (uvs)
+        m->uvs = calloc(nv ? 2 * nv : 2, sizeof(*m->uvs));
+    if (m->positions == NULL || m->indices == NULL || (normals && m->normals == NULL) ||
+        (uvs && m->uvs == NULL))
         return MF_ENOMEM;
     for (unsigned i = 0; i < sc->mNumMeshes; i++) {
         const struct aiMesh *a = sc->mMeshes[i];
         if (!(a->mPrimitiveTypes & aiPrimitiveType_TRIANGLE))
             continue;
         size_t base = m->vertex_count;
+        copy_attributes(m, a, base);
         for (unsigned v = 0; v < a->mNumVertices; v++)
             m->positions[m->vertex_count++] =
                 mf_v3(a->mVertices[v].x, a->mVertices[v].y, a->mVertices[v].z);
@@ -44,7 +65,8 @@ static int copy_meshes(struct mf_mesh *m, const struct aiScene *sc)
 
 int mf_mesh_import(struct mf_mesh *m, const char *path, char *err, size_t err_size)
 {
-    m->positions = NULL;
+    m->positions = m->normals = NULL;
+    m->uvs = NULL;
     m->indices = NULL;
     m->vertex_count = m->triangle_count = 0;
     FILE *f = fopen(path, "rb");
@@ -53,6 +75,11 @@ int mf_mesh_import(struct mf_mesh *m, const char *path, char *err, size_t err_si
         return MF_EIO;
     }
     fclose(f);
+    /* PLY by our own one-pass reader: assimp's triangulation asserts on
+     * some published PLY files, and its vertex joining is slow on large
+     * ones. */
+    if (mf_ply_is_ply(path))
+        return mf_ply_read(m, path, err, err_size);
     const struct aiScene *sc =
         aiImportFile(path, aiProcess_Triangulate | aiProcess_JoinIdenticalVertices |
                                aiProcess_PreTransformVertices | aiProcess_SortByPType);
@@ -74,7 +101,10 @@ int mf_mesh_import(struct mf_mesh *m, const char *path, char *err, size_t err_si
 void mf_mesh_close(struct mf_mesh *m)
 {
     free(m->positions);
+    free(m->normals);
+    free(m->uvs);
     free(m->indices);
-    m->positions = NULL;
+    m->positions = m->normals = NULL;
+    m->uvs = NULL;
     m->indices = NULL;
 }

@@ -10,6 +10,8 @@
 
 struct mf_mesh {
     struct mf_v3 *positions;
+    struct mf_v3 *normals; /* per vertex (zero where a part has none), or NULL */
+    float *uvs;            /* two per vertex (first UV channel), or NULL */
     size_t vertex_count;
     uint32_t *indices; /* three per triangle */
     size_t triangle_count;

@@ -3,6 +3,7 @@
 #include "render/bsdf.h"
 #include "render/light.h"
 #include "render/ray.h"
+#include "render/surface.h"
 
 static float power_heuristic(float a, float b)
 {
@@ -85,8 +86,9 @@ struct mf_rgb mf_pt_radiance(struct mf_path_ctx *ctx, struct mf_sampler *sampler
         }
         if (depth >= opt->max_depth)
             break;
-        const struct mf_material *mat = &s->materials[hit.material];
-        struct mf_frame fr = mf_frame_from_normal(hit.n);
+        struct mf_material scratch;
+        const struct mf_material *mat = mf_surface_material(s, &hit, &scratch);
+        struct mf_frame fr = mf_surface_frame(s, &hit);
         struct mf_v3 wo = mf_frame_to_local(&fr, mf_v3_neg(dir));
         /* A fixed count of numbers per vertex keeps the sample layout stable. */
         float u[7];

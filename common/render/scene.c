@@ -7,6 +7,7 @@
 
 #include "base/array.h"
 #include "base/error.h"
+#include "render/bsdf.h"
 
 int mf_scene_create(struct mf_scene **out)
 {
@@ -28,6 +29,13 @@ void mf_scene_destroy(struct mf_scene *s)
     free(s->indices);
     free(s->tri_material);
     free(s->tri_light);
+    free(s->normals);
+    free(s->uvs);
+    free(s->tri_flags);
+    free(s->textures);
+    for (size_t i = 0; i < s->image_count; i++)
+        free(s->images[i].pixels);
+    free(s->images);
     free(s->spheres);
     free(s->materials);
     free(s->lights);
@@ -59,6 +67,7 @@ int mf_scene_add_material(struct mf_scene *s, const struct mf_material *m)
     if (rc < 0)
         return rc;
     s->materials[s->material_count] = *m;
+    mf_bsdf_prepare(&s->materials[s->material_count]);
     return (int)s->material_count++;
 }
 
@@ -81,32 +90,75 @@ static float triangle_area(struct mf_v3 a, struct mf_v3 b, struct mf_v3 c)
     return 0.5f * mf_v3_length(mf_v3_cross(mf_v3_sub(b, a), mf_v3_sub(c, a)));
 }
 
-int mf_scene_add_triangles(struct mf_scene *s, const struct mf_v3 *positions, size_t vertex_count,
-                           const uint32_t *indices, size_t triangle_count, uint32_t material,
-                           const struct mf_emission *emission)
+/* Grows an attribute array to the vertex capacity, zero-filling new
+ * entries, so that it stays parallel to positions. */
+static int grow_attribute(void **array, size_t *cap, size_t want, size_t elem)
+{
+    size_t before = *cap;
+    int rc = mf_array_reserve(array, cap, want, elem);
+    if (rc < 0)
+        return rc;
+    if (*cap > before)
+        memset((char *)*array + before * elem, 0, (*cap - before) * elem);
+    return 0;
+}
+
+/* Keeps every allocated attribute array at least as long as positions. */
+static int grow_attributes(struct mf_scene *s, size_t need, const struct mf_scene_mesh *m)
+{
+    int rc;
+    if ((m->normals != NULL || s->normals != NULL) &&
+        (rc = grow_attribute((void **)&s->normals, &s->normal_cap, need, sizeof(*s->normals))) < 0)
+        return rc;
+    if ((m->uvs != NULL || s->uvs != NULL) &&
+        (rc = grow_attribute((void **)&s->uvs, &s->uv_cap, need, 2 * sizeof(float))) < 0)
+        return rc;
+    return 0;
+}
+
+static int add_triangle_light(struct mf_scene *s, const struct mf_emission *emission, float area)
+{
+    struct mf_light l = {.type = MF_LIGHT_TRIANGLE,
+                         .prim = (uint32_t)s->triangle_count,
+                         .radiance = emission->radiance,
+                         .two_sided = emission->two_sided,
+                         .area = area};
+    return add_light(s, &l);
+}
+
+int mf_scene_add_mesh(struct mf_scene *s, const struct mf_scene_mesh *m, uint32_t material,
+                      const struct mf_emission *emission)
 {
     size_t v0 = s->vertex_count, nt = s->triangle_count;
     int rc;
     /* Validate first, so that bad input leaves the scene as it was. */
-    for (size_t i = 0; i < 3 * triangle_count; i++)
-        if (indices[i] >= vertex_count)
+    for (size_t i = 0; i < 3 * m->triangle_count; i++)
+        if (m->indices[i] >= m->vertex_count)
             return MF_EINVAL;
-    if ((rc = mf_array_reserve((void **)&s->positions, &s->vertex_cap, v0 + vertex_count,
-                               sizeof(*s->positions))) < 0)
-        return rc;
-    size_t need = nt + triangle_count;
-    if ((rc = mf_array_reserve((void **)&s->indices, &s->index_cap, need, 3 * sizeof(uint32_t))) <
+    size_t need = nt + m->triangle_count;
+    if ((rc = mf_array_reserve((void **)&s->positions, &s->vertex_cap, v0 + m->vertex_count,
+                               sizeof(*s->positions))) < 0 ||
+        (rc = grow_attributes(s, s->vertex_cap, m)) < 0 ||
+        (rc = mf_array_reserve((void **)&s->indices, &s->index_cap, need, 3 * sizeof(uint32_t))) <
             0 ||
         (rc = mf_array_reserve((void **)&s->tri_material, &s->tri_material_cap, need,
                                sizeof(uint32_t))) < 0 ||
         (rc = mf_array_reserve((void **)&s->tri_light, &s->tri_light_cap, need, sizeof(int32_t))) <
-            0)
+            0 ||
+        (rc = mf_array_reserve((void **)&s->tri_flags, &s->tri_flags_cap, need, 1)) < 0)
         return rc;
-    memcpy(s->positions + v0, positions, vertex_count * sizeof(*positions));
-    s->vertex_count += vertex_count;
-    for (size_t i = 0; i < triangle_count; i++) {
-        const uint32_t *t = indices + 3 * i;
-        float area = triangle_area(positions[t[0]], positions[t[1]], positions[t[2]]);
+    memcpy(s->positions + v0, m->positions, m->vertex_count * sizeof(*m->positions));
+    if (s->normals != NULL && m->normals != NULL)
+        memcpy(s->normals + v0, m->normals, m->vertex_count * sizeof(*m->normals));
+    else if (s->normals != NULL)
+        memset(s->normals + v0, 0, m->vertex_count * sizeof(*s->normals));
+    if (s->uvs != NULL && m->uvs != NULL)
+        memcpy(s->uvs + 2 * v0, m->uvs, m->vertex_count * 2 * sizeof(float));
+    s->vertex_count += m->vertex_count;
+    uint8_t flags = (uint8_t)((m->normals ? MF_TRI_NORMALS : 0u) | (m->uvs ? MF_TRI_UV : 0u));
+    for (size_t i = 0; i < m->triangle_count; i++) {
+        const uint32_t *t = m->indices + 3 * i;
+        float area = triangle_area(m->positions[t[0]], m->positions[t[1]], m->positions[t[2]]);
         if (!(area > 0.0f) || !isfinite(area)) {
             s->degenerate_dropped++;
             continue;
@@ -116,19 +168,59 @@ int mf_scene_add_triangles(struct mf_scene *s, const struct mf_v3 *positions, si
             dst[k] = (uint32_t)v0 + t[k];
         s->tri_material[s->triangle_count] = material;
         s->tri_light[s->triangle_count] = -1;
+        s->tri_flags[s->triangle_count] = flags;
         if (is_emitter(emission)) {
-            struct mf_light l = {.type = MF_LIGHT_TRIANGLE,
-                                 .prim = (uint32_t)s->triangle_count,
-                                 .radiance = emission->radiance,
-                                 .two_sided = emission->two_sided,
-                                 .area = area};
-            if ((rc = add_light(s, &l)) < 0)
+            if ((rc = add_triangle_light(s, emission, area)) < 0)
                 return rc;
             s->tri_light[s->triangle_count] = rc;
         }
         s->triangle_count++;
     }
     return 0;
+}
+
+int mf_scene_add_triangles(struct mf_scene *s, const struct mf_v3 *positions, size_t vertex_count,
+                           const uint32_t *indices, size_t triangle_count, uint32_t material,
+                           const struct mf_emission *emission)
+{
+    struct mf_scene_mesh m = {.positions = positions,
+                              .vertex_count = vertex_count,
+                              .indices = indices,
+                              .triangle_count = triangle_count};
+    return mf_scene_add_mesh(s, &m, material, emission);
+}
+
+int mf_scene_add_texture(struct mf_scene *s, const struct mf_texture *t)
+{
+    int rc =
+        mf_array_reserve((void **)&s->textures, &s->texture_cap, s->texture_count + 1, sizeof(*t));
+    if (rc < 0)
+        return rc;
+    s->textures[s->texture_count] = *t;
+    return (int)s->texture_count++;
+}
+
+int mf_scene_add_image(struct mf_scene *s, struct mf_image *image)
+{
+    int rc =
+        mf_array_reserve((void **)&s->images, &s->image_cap, s->image_count + 1, sizeof(*image));
+    if (rc < 0) {
+        free(image->pixels);
+        image->pixels = NULL;
+        return rc;
+    }
+    s->images[s->image_count] = *image;
+    image->pixels = NULL;
+    return (int)s->image_count++;
+}
+
+void mf_material_init(struct mf_material *m, enum mf_material_type type)
+{
+    memset(m, 0, sizeof(*m));
+    m->type = type;
+    for (int i = 0; i < MF_SLOT_COUNT; i++)
+        m->tex[i] = -1;
+    m->remap_roughness = 1;
 }
 
 int mf_scene_add_sphere(struct mf_scene *s, struct mf_v3 center, float radius, uint32_t material,

@@ -17,17 +17,42 @@ enum mf_material_type {
     MF_MATERIAL_DIFFUSE,
     MF_MATERIAL_CONDUCTOR,
     MF_MATERIAL_DIELECTRIC,
+    MF_MATERIAL_COATED_DIFFUSE,       /* a rough dielectric coat over a diffuse base */
+    MF_MATERIAL_DIFFUSE_TRANSMISSION, /* Lambertian reflection and transmission */
 };
 
 /* Roughness below this GGX alpha is treated as a perfect (delta) surface. */
 #define MF_MATERIAL_SMOOTH_ALPHA 1e-3f
 
+/* The slots of a material that a texture can drive (struct mf_material's
+ * tex[] is indexed by these). */
+enum mf_material_slot {
+    MF_SLOT_ALBEDO,        /* albedo */
+    MF_SLOT_TRANSMITTANCE, /* transmittance */
+    MF_SLOT_ALPHA_U,       /* alpha_u (a roughness; remapped when remap_roughness) */
+    MF_SLOT_ALPHA_V,       /* alpha_v */
+    MF_SLOT_BUMP,          /* a displacement along the normal, in scene units */
+    MF_SLOT_COUNT,
+};
+
 struct mf_material {
     enum mf_material_type type;
-    struct mf_rgb albedo;   /* diffuse: reflectance; conductor: a factor on Fresnel (1) */
-    struct mf_rgb eta, k;   /* conductor: complex index of refraction */
-    float ior;              /* dielectric: interior over exterior index */
-    float alpha_u, alpha_v; /* GGX roughness along the tangent / bitangent */
+    struct mf_rgb albedo;        /* diffuse, coated: reflectance; conductor: a factor on Fresnel */
+    struct mf_rgb transmittance; /* diffuse transmission */
+    struct mf_rgb eta, k;        /* conductor: complex index of refraction */
+    float ior;                   /* dielectric, coat: interior over exterior index */
+    float alpha_u, alpha_v;      /* GGX roughness along the tangent / bitangent */
+    float thickness;             /* coat: optical depth of its (non-scattering) layer */
+    /* Coat constants derived by mf_bsdf_prepare(): the diffuse internal
+     * reflectance of the coat seen from below and the layer's diffuse
+     * one-way transmittance. */
+    float coat_fdr_int, coat_t_diffuse;
+    /* Texture index per slot, or -1 where the constant above holds. A
+     * textured roughness is remapped (pbrt-v4's RoughnessToAlpha) when
+     * remap_roughness is set. */
+    int32_t tex[MF_SLOT_COUNT];
+    int remap_roughness;
+    int textured; /* some tex[] is >= 0 */
 };
 
 struct mf_emission {
@@ -53,6 +78,37 @@ struct mf_sphere {
     int32_t light; /* index into lights, or -1 */
 };
 
+/* Image pixels for textures: linear float, row 0 at the top. */
+struct mf_image {
+    int width, height, channels; /* channels: 1, 3 or 4 */
+    float *pixels;
+};
+
+enum mf_texture_type {
+    MF_TEXTURE_CONSTANT, /* value */
+    MF_TEXTURE_IMAGE,    /* image, looked up bilinearly at the mapped (u, v) */
+    MF_TEXTURE_CHECKER,  /* a where floor(s) + floor(t) is even, else b (textures) */
+    MF_TEXTURE_SCALE,    /* a times b (textures) */
+    MF_TEXTURE_MIX,      /* (1 - amount) a + amount b; amount is texture c */
+};
+
+enum mf_texture_wrap { MF_WRAP_REPEAT, MF_WRAP_CLAMP, MF_WRAP_BLACK };
+
+struct mf_texture {
+    enum mf_texture_type type;
+    struct mf_rgb value;
+    float su, sv, du, dv; /* (s, t) = (su u + du, sv v + dv) */
+    int32_t image;
+    enum mf_texture_wrap wrap;
+    float scale; /* image: a factor on the looked-up value */
+    int invert;  /* image: 1 - value (after scale), clamped at 0 */
+    int32_t a, b, c;
+};
+
+/* Per-triangle flags: which vertex attributes the triangle's mesh brought. */
+#define MF_TRI_NORMALS 1u
+#define MF_TRI_UV 2u
+
 struct mf_integrator_settings {
     int max_depth; /* most scattering vertices on a path; 0 = emitters seen directly */
     int rr_depth;  /* Russian roulette starts after this many vertices */
@@ -70,12 +126,24 @@ struct mf_scene {
     size_t triangle_count;
     size_t index_cap, tri_material_cap, tri_light_cap; /* in triangles */
     size_t degenerate_dropped; /* zero-area triangles left out while loading */
+    /* Vertex attributes parallel to positions, allocated (and kept the same
+     * length) once some mesh brings them; tri_flags says which a triangle
+     * has. A triangle without UVs gets pbrt's (0,0), (1,0), (1,1). */
+    struct mf_v3 *normals;
+    float *uvs; /* two per vertex */
+    uint8_t *tri_flags;
+    size_t normal_cap, uv_cap, tri_flags_cap;
 
     struct mf_sphere *spheres;
     size_t sphere_count, sphere_cap;
 
     struct mf_material *materials;
     size_t material_count, material_cap;
+
+    struct mf_texture *textures;
+    size_t texture_count, texture_cap;
+    struct mf_image *images; /* owned: pixels are freed with the scene */
+    size_t image_count, image_cap;
 
     struct mf_light *lights;
     size_t light_count, light_cap;
@@ -110,6 +178,26 @@ int mf_scene_add_material(struct mf_scene *scene, const struct mf_material *m);
 int mf_scene_add_triangles(struct mf_scene *scene, const struct mf_v3 *positions,
                            size_t vertex_count, const uint32_t *indices, size_t triangle_count,
                            uint32_t material, const struct mf_emission *emission);
+
+/* A triangle mesh with optional per-vertex shading normals (unit, or zero
+ * where a vertex has none) and UVs (two floats a vertex); borrowed. */
+struct mf_scene_mesh {
+    const struct mf_v3 *positions, *normals;
+    const float *uvs;
+    size_t vertex_count;
+    const uint32_t *indices;
+    size_t triangle_count;
+};
+int mf_scene_add_mesh(struct mf_scene *scene, const struct mf_scene_mesh *mesh, uint32_t material,
+                      const struct mf_emission *emission);
+
+/* Returns the new texture's index, or a negative code. */
+int mf_scene_add_texture(struct mf_scene *scene, const struct mf_texture *t);
+/* Takes ownership of image->pixels (also on failure). Returns the index. */
+int mf_scene_add_image(struct mf_scene *scene, struct mf_image *image);
+
+/* A material with every slot untextured and the given type. */
+void mf_material_init(struct mf_material *m, enum mf_material_type type);
 
 int mf_scene_add_sphere(struct mf_scene *scene, struct mf_v3 center, float radius,
                         uint32_t material, const struct mf_emission *emission);

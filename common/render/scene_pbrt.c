@@ -10,7 +10,10 @@
 #include "base/error.h"
 #include "base/log.h"
 #include "base/path.h"
+#include "image/teximage.h"
 #include "render/mesh_import.h"
+#include "render/spectra.h"
+#include "render/texture.h"
 #include "render/transform.h"
 
 enum tok_kind { T_EOF, T_IDENT, T_STRING, T_NUMBER, T_LBRACK, T_RBRACK, T_BAD };
@@ -51,6 +54,20 @@ struct named {
     int material;
 };
 
+/* Textures live in two namespaces, as in pbrt-v4: float and spectrum. */
+struct named_texture {
+    char name[128];
+    int is_float;
+    int32_t texture;
+};
+
+/* Images read once per (file, encoding). */
+struct loaded_image {
+    char path[4096];
+    int encoding;
+    int32_t image;
+};
+
 struct parser {
     const char *file, *base_dir, *p;
     int line;
@@ -64,13 +81,16 @@ struct parser {
     int depth;
     struct named *names;
     size_t name_count, name_cap;
+    struct named_texture *textures;
+    size_t texture_count, texture_cap;
+    struct loaded_image *images;
+    size_t image_count, image_cap;
     /* The camera is built once the whole file is read. */
     int have_camera;
     struct mf_transform world_to_camera;
     double fov;
     int width, height;
     int default_material;
-    int warned_normals;
 };
 
 __attribute__((format(printf, 3, 4))) static int fail(struct parser *p, int line, const char *fmt,
@@ -327,9 +347,12 @@ static int get_rgb(struct parser *p, struct params *ps, const char *name, struct
         *v = mf_rgb((float)pr->nums[0], (float)pr->nums[0], (float)pr->nums[0]);
         return 0;
     }
+    if (strcmp(pr->type, "spectrum") == 0 && pr->nstr == 1 && mf_spectrum_named_rgb(pr->strs[0], v))
+        return 0;
     return fail(p, pr->line,
-                "parameter \"%s %s\": only \"rgb\" values are supported (spectra and "
-                "blackbodies are not)",
+                "parameter \"%s %s\": only \"rgb\" values and the named metal spectra "
+                "(\"metal-Ag-eta\", ...) are supported (sampled spectra and blackbodies are "
+                "not yet)",
                 pr->type, name);
 }
 
@@ -404,66 +427,410 @@ static int do_lookat(struct parser *p, int line)
     return 0;
 }
 
+static int32_t find_texture(const struct parser *p, const char *name, int is_float)
+{
+    for (size_t i = p->texture_count; i-- > 0;)
+        if (p->textures[i].is_float == is_float && strcmp(p->textures[i].name, name) == 0)
+            return p->textures[i].texture;
+    return -1;
+}
+
+/* A parameter that is either a value or a named texture: a texture sets
+ * the material's slot, a value goes to *value (untouched when absent).
+ * Returns 1 when the parameter was given as a texture. */
+static int texture_ref(struct parser *p, struct params *ps, const char *name, int is_float,
+                       struct mf_material *m, enum mf_material_slot slot)
+{
+    struct param *pr = find(ps, name);
+    if (pr == NULL || strcmp(pr->type, "texture") != 0)
+        return 0;
+    if (pr->nstr != 1)
+        return fail(p, pr->line, "parameter \"texture %s\": expected one texture name", name);
+    int32_t t = find_texture(p, pr->strs[0], is_float);
+    if (t < 0)
+        return fail(p, pr->line, "parameter \"texture %s\": no %s texture \"%s\" was made", name,
+                    is_float ? "float" : "spectrum", pr->strs[0]);
+    m->tex[slot] = t;
+    m->textured = 1;
+    return 1;
+}
+
+static int material_rgb(struct parser *p, struct params *ps, const char *name,
+                        struct mf_material *m, enum mf_material_slot slot, struct mf_rgb *value)
+{
+    int rc = texture_ref(p, ps, name, 0, m, slot);
+    return rc != 0 ? (rc < 0 ? rc : 0) : get_rgb(p, ps, name, value);
+}
+
+/* One roughness parameter (a float or a float texture) into alpha slot. */
+static int roughness_param(struct parser *p, struct params *ps, const char *name,
+                           struct mf_material *m, enum mf_material_slot slot, double *value,
+                           int *given)
+{
+    int rc = texture_ref(p, ps, name, 1, m, slot);
+    if (rc != 0)
+        return rc < 0 ? rc : (*given = 1, 0);
+    struct param *pr = find(ps, name);
+    if (pr == NULL)
+        return 0;
+    *given = 1;
+    m->tex[slot] = -1;
+    return get_float(p, ps, name, value);
+}
+
+/* roughness / uroughness / vroughness and remaproughness, as pbrt-v4 reads
+ * them for conductors, dielectrics and coats. */
+static int material_roughness(struct parser *p, struct params *ps, const char *type, int line,
+                              struct mf_material *m)
+{
+    double r = 0.0, ru = 0.0, rv = 0.0;
+    int gr = 0, gu = 0, gv = 0, remap = 1, rc;
+    if ((rc = roughness_param(p, ps, "roughness", m, MF_SLOT_ALPHA_U, &r, &gr)) < 0)
+        return rc;
+    m->tex[MF_SLOT_ALPHA_V] = m->tex[MF_SLOT_ALPHA_U];
+    if ((rc = roughness_param(p, ps, "uroughness", m, MF_SLOT_ALPHA_U, &ru, &gu)) < 0 ||
+        (rc = roughness_param(p, ps, "vroughness", m, MF_SLOT_ALPHA_V, &rv, &gv)) < 0 ||
+        (rc = get_bool(p, ps, "remaproughness", &remap)) < 0)
+        return rc;
+    double au = gu ? ru : r, av = gv ? rv : r;
+    if (remap) {
+        /* pbrt-v4's RoughnessToAlpha. */
+        au = sqrt(fmax(au, 0.0));
+        av = sqrt(fmax(av, 0.0));
+    }
+    if (au < 0 || av < 0 || au > 1 || av > 1)
+        return fail(p, line, "Material \"%s\": roughness must give an alpha in [0, 1]", type);
+    m->alpha_u = (float)au;
+    m->alpha_v = (float)av;
+    m->remap_roughness = remap;
+    (void)gr;
+    return 0;
+}
+
+static int material_conductor(struct parser *p, struct params *ps, int line, struct mf_material *m)
+{
+    m->albedo = mf_rgb(1, 1, 1);
+    /* pbrt-v4's default conductor is copper. */
+    m->eta = mf_rgb(0.200438f, 0.924033f, 1.10221f);
+    m->k = mf_rgb(3.91295f, 2.45285f, 2.14219f);
+    if (find(ps, "reflectance"))
+        return fail(p, line,
+                    "Material \"conductor\": \"reflectance\" is not supported yet; give "
+                    "\"eta\" and \"k\"");
+    int rc;
+    if ((rc = get_rgb(p, ps, "eta", &m->eta)) < 0 || (rc = get_rgb(p, ps, "k", &m->k)) < 0)
+        return rc;
+    return material_roughness(p, ps, "conductor", line, m);
+}
+
+static int material_dielectric(struct parser *p, struct params *ps, int line, struct mf_material *m)
+{
+    double eta = 1.5;
+    int rc;
+    struct param *e = find(ps, "eta");
+    if (e && strcmp(e->type, "spectrum") == 0)
+        return fail(p, line,
+                    "Material \"dielectric\": a dispersive (spectrum) eta is not "
+                    "supported yet; give \"float eta\"");
+    if ((rc = get_float(p, ps, "eta", &eta)) < 0 ||
+        (rc = material_roughness(p, ps, "dielectric", line, m)) < 0)
+        return rc;
+    if (!(eta > 0.0) || eta == 1.0)
+        return fail(p, line, "Material \"dielectric\": eta must be positive and not 1");
+    m->ior = (float)eta;
+    return 0;
+}
+
+static int material_coated(struct parser *p, struct params *ps, int line, struct mf_material *m)
+{
+    double eta = 1.5, thickness = 0.01, g = 0.0, ignored;
+    struct mf_rgb albedo = mf_rgb(0, 0, 0);
+    m->albedo = mf_rgb(0.5f, 0.5f, 0.5f);
+    int rc;
+    if ((rc = material_rgb(p, ps, "reflectance", m, MF_SLOT_ALBEDO, &m->albedo)) < 0 ||
+        (rc = material_roughness(p, ps, "coateddiffuse", line, m)) < 0 ||
+        (rc = get_float(p, ps, "eta", &eta)) < 0 ||
+        (rc = get_float(p, ps, "thickness", &thickness)) < 0 ||
+        (rc = get_rgb(p, ps, "albedo", &albedo)) < 0 || (rc = get_float(p, ps, "g", &g)) < 0 ||
+        (rc = get_float(p, ps, "maxdepth", &ignored)) < 0 ||
+        (rc = get_float(p, ps, "nsamples", &ignored)) < 0)
+        return rc;
+    if (!mf_rgb_is_black(albedo))
+        return fail(p, line,
+                    "Material \"coateddiffuse\": a scattering coat (\"albedo\" > 0) is "
+                    "not supported yet");
+    if (!(eta > 0.0) || eta == 1.0 || !(thickness >= 0.0))
+        return fail(p, line,
+                    "Material \"coateddiffuse\": eta must be positive and not 1, "
+                    "thickness not negative");
+    m->ior = (float)eta;
+    m->thickness = (float)thickness;
+    return 0;
+}
+
+static int material_transmission(struct parser *p, struct params *ps, struct mf_material *m)
+{
+    double scale = 1.0;
+    m->albedo = m->transmittance = mf_rgb(0.25f, 0.25f, 0.25f);
+    int rc;
+    if ((rc = material_rgb(p, ps, "reflectance", m, MF_SLOT_ALBEDO, &m->albedo)) < 0 ||
+        (rc = material_rgb(p, ps, "transmittance", m, MF_SLOT_TRANSMITTANCE, &m->transmittance)) <
+            0 ||
+        (rc = get_float(p, ps, "scale", &scale)) < 0)
+        return rc;
+    m->albedo = mf_rgb_scale(m->albedo, (float)scale);
+    m->transmittance = mf_rgb_scale(m->transmittance, (float)scale);
+    /* A textured slot is scaled by a scale texture over it. */
+    static const enum mf_material_slot slots[] = {MF_SLOT_ALBEDO, MF_SLOT_TRANSMITTANCE};
+    for (int i = 0; i < 2 && scale != 1.0; i++) {
+        if (m->tex[slots[i]] < 0)
+            continue;
+        struct mf_texture k = {.type = MF_TEXTURE_CONSTANT,
+                               .value = {(float)scale, (float)scale, (float)scale}};
+        int c = mf_scene_add_texture(p->scene, &k);
+        struct mf_texture t = {.type = MF_TEXTURE_SCALE, .a = m->tex[slots[i]], .b = c};
+        int idx = c < 0 ? c : mf_scene_add_texture(p->scene, &t);
+        if (idx < 0)
+            return idx;
+        m->tex[slots[i]] = idx;
+    }
+    return 0;
+}
+
 static int add_material(struct parser *p, struct params *ps, const char *type, int line, int *out)
 {
     struct mf_material m;
-    memset(&m, 0, sizeof(m));
     int rc = 0;
     if (strcmp(type, "diffuse") == 0) {
-        m.type = MF_MATERIAL_DIFFUSE;
+        mf_material_init(&m, MF_MATERIAL_DIFFUSE);
         m.albedo = mf_rgb(0.5f, 0.5f, 0.5f);
-        rc = get_rgb(p, ps, "reflectance", &m.albedo);
-    } else if (strcmp(type, "conductor") == 0 || strcmp(type, "dielectric") == 0) {
-        int conductor = type[0] == 'c';
-        m.type = conductor ? MF_MATERIAL_CONDUCTOR : MF_MATERIAL_DIELECTRIC;
-        m.albedo = mf_rgb(1, 1, 1);
-        /* pbrt's default conductor is copper; without spectra, ask for it. */
-        m.eta = mf_rgb(0.2f, 0.92f, 1.1f);
-        m.k = mf_rgb(3.91f, 2.45f, 2.14f);
-        double eta = 1.5, r = 0.0, ru = -1.0, rv = -1.0;
-        int remap = 1;
-        if (conductor) {
-            if (find(ps, "reflectance"))
-                return fail(p, line,
-                            "Material \"conductor\": \"reflectance\" is not supported; "
-                            "give \"rgb eta\" and \"rgb k\"");
-            if ((rc = get_rgb(p, ps, "eta", &m.eta)) < 0 || (rc = get_rgb(p, ps, "k", &m.k)) < 0)
-                return rc;
-        } else if ((rc = get_float(p, ps, "eta", &eta)) < 0) {
-            return rc;
-        }
-        if ((rc = get_float(p, ps, "roughness", &r)) < 0 ||
-            (rc = get_float(p, ps, "uroughness", &ru)) < 0 ||
-            (rc = get_float(p, ps, "vroughness", &rv)) < 0 ||
-            (rc = get_bool(p, ps, "remaproughness", &remap)) < 0)
-            return rc;
-        double au = ru >= 0 ? ru : r, av = rv >= 0 ? rv : r;
-        if (remap) {
-            /* pbrt-v4's RoughnessToAlpha. */
-            au = sqrt(au);
-            av = sqrt(av);
-        }
-        if (au < 0 || av < 0 || au > 1 || av > 1)
-            return fail(p, line, "Material \"%s\": roughness must give an alpha in [0, 1]", type);
-        m.alpha_u = (float)au;
-        m.alpha_v = (float)av;
-        if (!conductor) {
-            if (!(eta > 0.0) || eta == 1.0)
-                return fail(p, line, "Material \"dielectric\": eta must be positive and not 1");
-            m.ior = (float)eta;
-        }
+        rc = material_rgb(p, ps, "reflectance", &m, MF_SLOT_ALBEDO, &m.albedo);
+    } else if (strcmp(type, "conductor") == 0) {
+        mf_material_init(&m, MF_MATERIAL_CONDUCTOR);
+        rc = material_conductor(p, ps, line, &m);
+    } else if (strcmp(type, "dielectric") == 0) {
+        mf_material_init(&m, MF_MATERIAL_DIELECTRIC);
+        rc = material_dielectric(p, ps, line, &m);
+    } else if (strcmp(type, "coateddiffuse") == 0) {
+        mf_material_init(&m, MF_MATERIAL_COATED_DIFFUSE);
+        rc = material_coated(p, ps, line, &m);
+    } else if (strcmp(type, "diffusetransmission") == 0) {
+        mf_material_init(&m, MF_MATERIAL_DIFFUSE_TRANSMISSION);
+        rc = material_transmission(p, ps, &m);
     } else {
         return fail(p, line,
-                    "Material \"%s\" is not supported (diffuse, conductor and dielectric are)",
+                    "Material \"%s\" is not supported yet (diffuse, coateddiffuse, "
+                    "diffusetransmission, conductor and dielectric are)",
                     type);
     }
     if (rc < 0)
         return rc;
+    if ((rc = texture_ref(p, ps, "displacement", 1, &m, MF_SLOT_BUMP)) < 0)
+        return rc;
+    if (rc == 0 && find(ps, "displacement"))
+        return fail(p, line, "Material \"%s\": \"displacement\" must be a float texture", type);
+    if (find(ps, "normalmap"))
+        return fail(p, line, "Material \"%s\": \"normalmap\" is not supported yet", type);
     warn_unused(p, ps, "Material");
     int idx = mf_scene_add_material(p->scene, &m);
     if (idx < 0)
         return idx;
     *out = idx;
+    return 0;
+}
+
+/* The value of a texture's operand parameter as a texture: a named texture
+ * of the same kind, a given value, or the default, made constant. */
+static int operand(struct parser *p, struct params *ps, const char *name, int is_float, float def,
+                   int32_t *out)
+{
+    struct param *pr = find(ps, name);
+    if (pr != NULL && strcmp(pr->type, "texture") == 0) {
+        if (pr->nstr != 1 || (*out = find_texture(p, pr->strs[0], is_float)) < 0)
+            return fail(p, pr->line, "parameter \"texture %s\": no %s texture \"%s\" was made",
+                        name, is_float ? "float" : "spectrum", pr->nstr ? pr->strs[0] : "");
+        return 0;
+    }
+    struct mf_texture t = {.type = MF_TEXTURE_CONSTANT, .value = {def, def, def}};
+    int rc = get_rgb(p, ps, name, &t.value);
+    if (rc < 0)
+        return rc;
+    if ((rc = mf_scene_add_texture(p->scene, &t)) < 0)
+        return rc;
+    *out = rc;
+    return 0;
+}
+
+static int string_param(struct parser *p, struct params *ps, const char *name, char *out, size_t n)
+{
+    struct param *pr = find(ps, name);
+    if (pr == NULL)
+        return 0;
+    if (strcmp(pr->type, "string") || pr->nstr != 1)
+        return fail(p, pr->line, "parameter \"%s\": expected one string", name);
+    snprintf(out, n, "%s", pr->strs[0]);
+    return 0;
+}
+
+/* Reads an image file once per (path, encoding) and adds it to the scene. */
+static int load_image(struct parser *p, int line, const char *file, const char *encoding,
+                      int32_t *out)
+{
+    char full[4096], why[700];
+    if (file[0] == '/' || p->base_dir == NULL)
+        snprintf(full, sizeof(full), "%s", file);
+    else
+        snprintf(full, sizeof(full), "%s/%s", p->base_dir, file);
+    enum mf_teximage_encoding enc = MF_TEXIMAGE_SRGB;
+    float gamma = 1.0f;
+    if (strcmp(encoding, "linear") == 0)
+        enc = MF_TEXIMAGE_LINEAR;
+    else if (strncmp(encoding, "gamma ", 6) == 0 && (gamma = strtof(encoding + 6, NULL)) > 0.0f)
+        enc = MF_TEXIMAGE_GAMMA;
+    else if (strcmp(encoding, "sRGB") != 0)
+        return fail(p, line, "Texture: encoding \"%s\" is not one of sRGB, linear, gamma G",
+                    encoding);
+    for (size_t i = 0; i < p->image_count; i++)
+        if (p->images[i].encoding == (int)enc && strcmp(p->images[i].path, full) == 0) {
+            *out = p->images[i].image;
+            return 0;
+        }
+    struct mf_teximage img;
+    memset(&img, 0, sizeof(img));
+    if (mf_teximage_read(full, enc, gamma, &img, why, sizeof(why)) < 0)
+        return fail(p, line, "Texture: %s", why);
+    struct mf_image im = {img.width, img.height, img.channels, img.pixels};
+    int rc = mf_scene_add_image(p->scene, &im);
+    if (rc < 0 || mf_scene_add_file(p->scene, full) < 0)
+        return MF_ENOMEM;
+    if (mf_array_reserve((void **)&p->images, &p->image_cap, p->image_count + 1,
+                         sizeof(*p->images)) < 0)
+        return MF_ENOMEM;
+    struct loaded_image *li = &p->images[p->image_count++];
+    snprintf(li->path, sizeof(li->path), "%s", full);
+    li->encoding = (int)enc;
+    li->image = rc;
+    *out = rc;
+    return 0;
+}
+
+static int texture_imagemap(struct parser *p, struct params *ps, int line, struct mf_texture *t)
+{
+    char file[2048] = "", encoding[64] = "sRGB", wrap[32] = "repeat";
+    double scale = 1.0;
+    int invert = 0, rc;
+    if ((rc = string_param(p, ps, "filename", file, sizeof(file))) < 0 ||
+        (rc = string_param(p, ps, "encoding", encoding, sizeof(encoding))) < 0 ||
+        (rc = string_param(p, ps, "wrap", wrap, sizeof(wrap))) < 0 ||
+        (rc = get_float(p, ps, "scale", &scale)) < 0 ||
+        (rc = get_bool(p, ps, "invert", &invert)) < 0)
+        return rc;
+    /* Filtering changes only how the image is blurred: bilinear here. */
+    find(ps, "filter");
+    find(ps, "maxanisotropy");
+    if (file[0] == '\0')
+        return fail(p, line, "Texture \"imagemap\": needs \"string filename\"");
+    t->type = MF_TEXTURE_IMAGE;
+    t->scale = (float)scale;
+    t->invert = invert;
+    if (strcmp(wrap, "repeat") == 0)
+        t->wrap = MF_WRAP_REPEAT;
+    else if (strcmp(wrap, "clamp") == 0)
+        t->wrap = MF_WRAP_CLAMP;
+    else if (strcmp(wrap, "black") == 0)
+        t->wrap = MF_WRAP_BLACK;
+    else
+        return fail(p, line, "Texture \"imagemap\": wrap \"%s\" is not supported yet", wrap);
+    return load_image(p, line, file, encoding, &t->image);
+}
+
+static int texture_class(struct parser *p, struct params *ps, const char *cls, int is_float,
+                         int line, struct mf_texture *t)
+{
+    double dim = 2.0;
+    int rc;
+    if (strcmp(cls, "imagemap") == 0)
+        return texture_imagemap(p, ps, line, t);
+    if (strcmp(cls, "checkerboard") == 0) {
+        t->type = MF_TEXTURE_CHECKER;
+        if ((rc = get_float(p, ps, "dimension", &dim)) < 0)
+            return rc;
+        if (dim != 2.0)
+            return fail(p, line, "Texture \"checkerboard\": only \"dimension\" 2 is supported");
+        if ((rc = operand(p, ps, "tex1", is_float, 1.0f, &t->a)) < 0)
+            return rc;
+        return operand(p, ps, "tex2", is_float, 0.0f, &t->b);
+    }
+    if (strcmp(cls, "scale") == 0) {
+        t->type = MF_TEXTURE_SCALE;
+        if ((rc = operand(p, ps, "tex", is_float, 1.0f, &t->a)) < 0)
+            return rc;
+        return operand(p, ps, "scale", 1, 1.0f, &t->b);
+    }
+    if (strcmp(cls, "mix") == 0) {
+        t->type = MF_TEXTURE_MIX;
+        if ((rc = operand(p, ps, "tex1", is_float, 0.0f, &t->a)) < 0 ||
+            (rc = operand(p, ps, "tex2", is_float, 1.0f, &t->b)) < 0)
+            return rc;
+        return operand(p, ps, "amount", 1, 0.5f, &t->c);
+    }
+    if (strcmp(cls, "constant") == 0) {
+        t->type = MF_TEXTURE_CONSTANT;
+        t->value = mf_rgb(1, 1, 1);
+        return get_rgb(p, ps, "value", &t->value);
+    }
+    return fail(p, line,
+                "Texture class \"%s\" is not supported yet (imagemap, checkerboard, scale, mix "
+                "and constant are)",
+                cls);
+}
+
+/* Texture "name" "float"|"spectrum" "class" params... */
+static int do_texture(struct parser *p, int line)
+{
+    char name[128], kind[32], cls[64], mapping[32] = "uv";
+    int rc;
+    if ((rc = expect_string(p, "Texture", name, sizeof(name))) < 0 ||
+        (rc = expect_string(p, "Texture", kind, sizeof(kind))) < 0 ||
+        (rc = expect_string(p, "Texture", cls, sizeof(cls))) < 0)
+        return rc;
+    int is_float = strcmp(kind, "float") == 0;
+    if (!is_float && strcmp(kind, "spectrum") != 0)
+        return fail(p, line, "Texture \"%s\": type \"%s\" is not float or spectrum", name, kind);
+    struct params ps;
+    if ((rc = read_params(p, &ps)) < 0) {
+        params_free(&ps);
+        return rc;
+    }
+    struct mf_texture t = {.su = 1, .sv = 1, .scale = 1, .image = -1, .a = -1, .b = -1, .c = -1};
+    double su = 1, sv = 1, du = 0, dv = 0;
+    if ((rc = string_param(p, &ps, "mapping", mapping, sizeof(mapping))) == 0 &&
+        strcmp(mapping, "uv") != 0)
+        rc = fail(p, line, "Texture \"%s\": mapping \"%s\" is not supported yet (uv is)", name,
+                  mapping);
+    if (rc == 0 && (rc = get_float(p, &ps, "uscale", &su)) == 0 &&
+        (rc = get_float(p, &ps, "vscale", &sv)) == 0 &&
+        (rc = get_float(p, &ps, "udelta", &du)) == 0 &&
+        (rc = get_float(p, &ps, "vdelta", &dv)) == 0)
+        rc = texture_class(p, &ps, cls, is_float, line, &t);
+    if (rc == 0)
+        warn_unused(p, &ps, "Texture");
+    params_free(&ps);
+    if (rc < 0)
+        return rc;
+    t.su = (float)su;
+    t.sv = (float)sv;
+    t.du = (float)du;
+    t.dv = (float)dv;
+    if ((rc = mf_scene_add_texture(p->scene, &t)) < 0)
+        return rc;
+    if (mf_array_reserve((void **)&p->textures, &p->texture_cap, p->texture_count + 1,
+                         sizeof(*p->textures)) < 0)
+        return MF_ENOMEM;
+    struct named_texture *nt = &p->textures[p->texture_count++];
+    snprintf(nt->name, sizeof(nt->name), "%s", name);
+    nt->is_float = is_float;
+    nt->texture = rc;
     return 0;
 }
 
@@ -532,30 +899,22 @@ static const struct mf_emission *current_emission(const struct parser *p)
     return p->gs.has_area ? &p->gs.area : NULL;
 }
 
-/* Orients each triangle as pbrt does for its emission side: facing the
- * shading normals when given, else flipped by ReverseOrientation and by a
- * handedness-swapping transform. */
+/* Orients each triangle as pbrt-v4 does: facing its shading normals when
+ * the mesh has them (then the geometric normal follows the shading one),
+ * else flipped by ReverseOrientation and by a handedness-swapping
+ * transform. Normals are already in world space. */
 static void orient(struct parser *p, const struct mf_v3 *pos, uint32_t *idx, size_t nt,
-                   const double *normals, int line)
+                   const struct mf_v3 *normals)
 {
-    struct mf_transform inv;
-    int have_inv = mf_transform_inverse(&p->gs.ctm, &inv);
     int flip = p->gs.reverse ^ (det3(&p->gs.ctm) < 0.0);
     for (size_t i = 0; i < nt; i++) {
         uint32_t *t = idx + 3 * i;
         int f = flip;
-        if (normals && have_inv) {
+        if (normals) {
             struct mf_v3 ng =
                 mf_v3_cross(mf_v3_sub(pos[t[1]], pos[t[0]]), mf_v3_sub(pos[t[2]], pos[t[0]]));
-            double n[3] = {0, 0, 0};
-            for (int k = 0; k < 3; k++)
-                for (int c = 0; c < 3; c++)
-                    n[c] += normals[3 * t[k] + c];
-            /* Normals transform by the inverse transpose. */
-            double w[3];
-            for (int c = 0; c < 3; c++)
-                w[c] = inv.m[0][c] * n[0] + inv.m[1][c] * n[1] + inv.m[2][c] * n[2];
-            f = (double)ng.x * w[0] + (double)ng.y * w[1] + (double)ng.z * w[2] < 0.0;
+            struct mf_v3 n = mf_v3_add(mf_v3_add(normals[t[0]], normals[t[1]]), normals[t[2]]);
+            f = mf_v3_dot(ng, n) < 0.0f;
         }
         if (f) {
             uint32_t tmp = t[1];
@@ -563,26 +922,49 @@ static void orient(struct parser *p, const struct mf_v3 *pos, uint32_t *idx, siz
             t[2] = tmp;
         }
     }
-    if (normals && !p->warned_normals) {
-        mf_log_warn("%s:%d: shading normals (\"normal N\") orient emission but are not used for "
-                    "shading; surfaces render with their geometric normals",
-                    p->file, line);
-        p->warned_normals = 1;
-    }
 }
 
+/* Object-space normals to world space (by the inverse transpose), unit
+ * length; a zero or non-finite normal stays zero (no shading normal). */
+static int transform_normals(struct parser *p, int line, struct mf_v3 *n, size_t nv)
+{
+    struct mf_transform inv;
+    if (!mf_transform_inverse(&p->gs.ctm, &inv))
+        return fail(p, line, "Shape: the transform is singular");
+    for (size_t i = 0; i < nv; i++) {
+        double w[3];
+        for (int c = 0; c < 3; c++)
+            w[c] = inv.m[0][c] * (double)n[i].x + inv.m[1][c] * (double)n[i].y +
+                   inv.m[2][c] * (double)n[i].z;
+        struct mf_v3 v = mf_v3((float)w[0], (float)w[1], (float)w[2]);
+        float len = mf_v3_length(v);
+        n[i] = len > 0.0f && isfinite(len) ? mf_v3_scale(v, 1.0f / len) : mf_v3(0, 0, 0);
+    }
+    return 0;
+}
+
+/* Adds a mesh in object space; transforms positions and normals (both
+ * changed in place). normals and uvs may be NULL. */
 static int add_mesh(struct parser *p, int line, struct mf_v3 *pos, size_t nv, uint32_t *idx,
-                    size_t nt, const double *normals)
+                    size_t nt, struct mf_v3 *normals, const float *uvs)
 {
     for (size_t i = 0; i < nv; i++) {
         pos[i] = mf_transform_point(&p->gs.ctm, pos[i]);
         if (!mf_v3_is_finite(pos[i]))
             return fail(p, line, "Shape: the transform makes vertex %zu non-finite", i);
     }
-    orient(p, pos, idx, nt, normals, line);
+    int rc;
+    if (normals && (rc = transform_normals(p, line, normals, nv)) < 0)
+        return rc;
+    orient(p, pos, idx, nt, normals);
     size_t before = p->scene->degenerate_dropped;
-    int rc = mf_scene_add_triangles(p->scene, pos, nv, idx, nt, (uint32_t)p->gs.material,
-                                    current_emission(p));
+    struct mf_scene_mesh m = {.positions = pos,
+                              .normals = normals,
+                              .uvs = uvs,
+                              .vertex_count = nv,
+                              .indices = idx,
+                              .triangle_count = nt};
+    rc = mf_scene_add_mesh(p->scene, &m, (uint32_t)p->gs.material, current_emission(p));
     if (rc == MF_EINVAL)
         return fail(p, line, "Shape: a vertex index is out of range");
     if (p->scene->degenerate_dropped > before)
@@ -591,10 +973,34 @@ static int add_mesh(struct parser *p, int line, struct mf_v3 *pos, size_t nv, ui
     return rc;
 }
 
+/* "normal N" and "point2 uv" of a trianglemesh as floats (NULL if absent). */
+static int mesh_attributes(struct parser *p, struct params *ps, int line, size_t nv,
+                           struct mf_v3 **normals, float **uvs)
+{
+    struct param *N = find(ps, "N"), *UV = find(ps, "uv");
+    if (UV == NULL)
+        UV = find(ps, "st");
+    *normals = NULL;
+    *uvs = NULL;
+    if (N && N->count != 3 * nv)
+        return fail(p, line, "Shape \"trianglemesh\": \"normal N\" needs one normal a vertex");
+    if (UV && UV->count != 2 * nv)
+        return fail(p, line, "Shape \"trianglemesh\": \"point2 uv\" needs one pair a vertex");
+    if (N && (*normals = malloc(nv * sizeof(**normals))) == NULL)
+        return MF_ENOMEM;
+    if (UV && (*uvs = malloc(2 * nv * sizeof(**uvs))) == NULL)
+        return MF_ENOMEM;
+    for (size_t i = 0; N && i < nv; i++)
+        (*normals)[i] =
+            mf_v3((float)N->nums[3 * i], (float)N->nums[3 * i + 1], (float)N->nums[3 * i + 2]);
+    for (size_t i = 0; UV && i < 2 * nv; i++)
+        (*uvs)[i] = (float)UV->nums[i];
+    return 0;
+}
+
 static int shape_trianglemesh(struct parser *p, struct params *ps, int line)
 {
-    struct param *P = find(ps, "P"), *I = find(ps, "indices"), *N = find(ps, "N");
-    find(ps, "uv");
+    struct param *P = find(ps, "P"), *I = find(ps, "indices");
     if (P == NULL || P->count == 0 || P->count % 3)
         return fail(p, line, "Shape \"trianglemesh\": needs \"point3 P\" with 3 numbers a vertex");
     size_t nv = P->count / 3;
@@ -603,11 +1009,13 @@ static int shape_trianglemesh(struct parser *p, struct params *ps, int line)
     size_t nt = I ? I->count / 3 : 1;
     if (I && I->count % 3)
         return fail(p, line, "Shape \"trianglemesh\": indices must come in threes");
-    if (N && N->count != P->count)
-        return fail(p, line, "Shape \"trianglemesh\": \"normal N\" needs one normal a vertex");
+    struct mf_v3 *normals = NULL;
+    float *uvs = NULL;
+    int rc = mesh_attributes(p, ps, line, nv, &normals, &uvs);
     struct mf_v3 *pos = malloc(nv * sizeof(*pos));
     uint32_t *idx = malloc(nt * 3 * sizeof(*idx));
-    int rc = (pos && idx) ? 0 : MF_ENOMEM;
+    if (rc == 0 && (pos == NULL || idx == NULL))
+        rc = MF_ENOMEM;
     for (size_t i = 0; rc == 0 && i < nv; i++)
         pos[i] = mf_v3((float)P->nums[3 * i], (float)P->nums[3 * i + 1], (float)P->nums[3 * i + 2]);
     for (size_t i = 0; rc == 0 && i < 3 * nt; i++) {
@@ -618,9 +1026,11 @@ static int shape_trianglemesh(struct parser *p, struct params *ps, int line)
             idx[i] = (uint32_t)v;
     }
     if (rc == 0)
-        rc = add_mesh(p, line, pos, nv, idx, nt, N ? N->nums : NULL);
+        rc = add_mesh(p, line, pos, nv, idx, nt, normals, uvs);
     free(pos);
     free(idx);
+    free(normals);
+    free(uvs);
     return rc;
 }
 
@@ -630,7 +1040,7 @@ static int shape_plymesh(struct parser *p, struct params *ps, int line)
     if (f == NULL || f->nstr != 1)
         return fail(p, line, "Shape \"plymesh\": needs \"string filename\"");
     if (find(ps, "displacement"))
-        return fail(p, line, "Shape \"plymesh\": displacement is not supported");
+        return fail(p, line, "Shape \"plymesh\": displacement is not supported yet");
     char full[4096], why[600];
     if (f->strs[0][0] == '/' || p->base_dir == NULL)
         snprintf(full, sizeof(full), "%s", f->strs[0]);
@@ -643,7 +1053,8 @@ static int shape_plymesh(struct parser *p, struct params *ps, int line)
         mf_mesh_close(&m);
         return fail(p, line, "out of memory");
     }
-    int rc = add_mesh(p, line, m.positions, m.vertex_count, m.indices, m.triangle_count, NULL);
+    int rc = add_mesh(p, line, m.positions, m.vertex_count, m.indices, m.triangle_count, m.normals,
+                      m.uvs);
     mf_mesh_close(&m);
     return rc;
 }
@@ -680,7 +1091,7 @@ static int do_shape(struct parser *p, int line)
     if (rc < 0)
         return rc;
     if (find(&ps, "alpha"))
-        rc = fail(p, line, "Shape: alpha cut-outs are not supported");
+        rc = fail(p, line, "Shape: alpha cut-outs are not supported yet");
     else if (strcmp(type, "trianglemesh") == 0)
         rc = shape_trianglemesh(p, &ps, line);
     else if (strcmp(type, "plymesh") == 0)
@@ -688,8 +1099,8 @@ static int do_shape(struct parser *p, int line)
     else if (strcmp(type, "sphere") == 0)
         rc = shape_sphere(p, &ps, line);
     else
-        rc = fail(p, line, "Shape \"%s\" is not supported (trianglemesh, plymesh and sphere are)",
-                  type);
+        rc = fail(p, line,
+                  "Shape \"%s\" is not supported yet (trianglemesh, plymesh and sphere are)", type);
     if (rc == 0)
         warn_unused(p, &ps, "Shape");
     params_free(&ps);
@@ -705,7 +1116,7 @@ static int do_area_light(struct parser *p, int line)
         return rc;
     if (strcmp(type, "diffuse") != 0) {
         params_free(&ps);
-        return fail(p, line, "AreaLightSource \"%s\" is not supported (\"diffuse\" is)", type);
+        return fail(p, line, "AreaLightSource \"%s\" is not supported yet (\"diffuse\" is)", type);
     }
     struct mf_rgb l = mf_rgb(1, 1, 1);
     double scale = 1.0;
@@ -769,12 +1180,12 @@ static int do_setting(struct parser *p, const char *directive, int line)
     double v;
     if (strcmp(directive, "Camera") == 0) {
         if (strcmp(type, "perspective") != 0)
-            rc = fail(p, line, "Camera \"%s\" is not supported (\"perspective\" is)", type);
+            rc = fail(p, line, "Camera \"%s\" is not supported yet (\"perspective\" is)", type);
         double lens = 0.0;
         p->fov = 90.0;
         if (rc == 0 && (rc = get_float(p, &ps, "fov", &p->fov)) == 0 &&
             (rc = get_float(p, &ps, "lensradius", &lens)) == 0 && lens > 0.0)
-            rc = fail(p, line, "Camera: depth of field (lensradius) is not supported");
+            rc = fail(p, line, "Camera: depth of field (lensradius) is not supported yet");
         if (rc == 0 && (find(&ps, "screenwindow") || find(&ps, "frameaspectratio")))
             rc = fail(p, line, "Camera: screenwindow and frameaspectratio are not supported");
         find(&ps, "focaldistance");
@@ -882,13 +1293,15 @@ static int directive(struct parser *p, const struct token *t)
         return do_material(p, line, name[0] == 'M' && name[1] == 'a' && name[2] == 'k');
     if (strcmp(name, "NamedMaterial") == 0)
         return do_named_material(p, line);
+    if (strcmp(name, "Texture") == 0)
+        return do_texture(p, line);
     if (strcmp(name, "Shape") == 0)
         return do_shape(p, line);
     if (strcmp(name, "AreaLightSource") == 0)
         return do_area_light(p, line);
     if (strcmp(name, "LightSource") == 0)
         return do_light(p, line);
-    return fail(p, line, "directive %s is not supported by this importer", name);
+    return fail(p, line, "directive %s is not supported yet", name);
 }
 
 static int finish_camera(struct parser *p)
@@ -958,10 +1371,14 @@ int mf_scene_pbrt_parse(struct mf_scene **out, const char *text, const char *nam
         return rc;
     p.scene->integrator.max_depth = 5;
     p.gs.ctm = mf_transform_identity();
-    struct mf_material def = {.type = MF_MATERIAL_DIFFUSE, .albedo = {0.5f, 0.5f, 0.5f}};
+    struct mf_material def;
+    mf_material_init(&def, MF_MATERIAL_DIFFUSE);
+    def.albedo = mf_rgb(0.5f, 0.5f, 0.5f);
     p.gs.material = mf_scene_add_material(p.scene, &def);
     rc = p.gs.material < 0 ? p.gs.material : parse_all(&p);
     free(p.names);
+    free(p.textures);
+    free(p.images);
     if (rc < 0) {
         if (rc == MF_ENOMEM)
             snprintf(err, err_size, "%s: out of memory", name);

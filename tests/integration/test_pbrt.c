@@ -42,8 +42,22 @@ static void test_pbrt_errors_name_directive_and_line(void **state)
                  "bad.pbrt:3:", "CoordinateSystem");
     expect_error("WorldBegin\nShape \"disk\" \"float radius\" 1\n", "bad.pbrt:2:", "disk");
     expect_error("WorldBegin\nMaterial \"coatedconductor\"\n", "bad.pbrt:2:", "coatedconductor");
-    expect_error("WorldBegin\nMaterial \"conductor\" \"spectrum eta\" \"metal-Cu-eta\"\n",
+    expect_error("WorldBegin\nMaterial \"conductor\" \"spectrum eta\" [300 0.2 800 0.3]\n",
                  "bad.pbrt:2:", "spectrum eta");
+    expect_error("WorldBegin\nMakeNamedMedium \"fog\" \"string type\" \"homogeneous\"\n",
+                 "bad.pbrt:2:", "MakeNamedMedium is not supported yet");
+    expect_error("WorldBegin\nShape \"curve\" \"point3 P\" [0 0 0 1 0 0 1 1 0 0 1 0]\n",
+                 "bad.pbrt:2:", "not supported yet");
+    expect_error("WorldBegin\nMakeNamedMaterial \"h\" \"string type\" \"hair\"\n",
+                 "bad.pbrt:2:", "\"hair\" is not supported yet");
+    expect_error("WorldBegin\nMaterial \"interface\"\n", "bad.pbrt:2:", "not supported yet");
+    expect_error("WorldBegin\nTexture \"t\" \"spectrum\" \"imagemap\" \"string filename\" "
+                 "\"missing.png\"\n",
+                 "bad.pbrt:2:", "missing.png");
+    expect_error("WorldBegin\nTexture \"t\" \"spectrum\" \"marble\"\n", "bad.pbrt:2:",
+                 "\"marble\" is not supported yet");
+    expect_error("WorldBegin\nMaterial \"diffuse\" \"texture reflectance\" \"none\"\n",
+                 "bad.pbrt:2:", "none");
     expect_error("WorldBegin\nNamedMaterial \"nope\"\n", "bad.pbrt:2:", "nope");
     expect_error("WorldBegin\nAttributeBegin\n" QUAD_LIGHT, "AttributeBegin without", NULL);
     expect_error("WorldBegin\nLightSource \"spot\"\n", "bad.pbrt:2:", "spot");
