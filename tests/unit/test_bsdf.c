@@ -169,6 +169,96 @@ static void test_bsdf_diffuse_sampling_matches_pdf(void **state)
     chi2_check("diffuse, from below", &m, wo_at(120, 0));
 }
 
+static struct mf_material coated(float alpha, float thickness, struct mf_rgb albedo)
+{
+    struct mf_material m;
+    mf_material_init(&m, MF_MATERIAL_COATED_DIFFUSE);
+    m.albedo = albedo;
+    m.ior = 1.5f;
+    m.alpha_u = m.alpha_v = alpha;
+    m.thickness = thickness;
+    mf_bsdf_prepare(&m);
+    return m;
+}
+
+static void test_bsdf_coated_sampling_matches_pdf(void **state)
+{
+    (void)state;
+    struct mf_material c = coated(0.1f, 0.01f, mf_rgb(0.8f, 0.9f, 0.6f));
+    chi2_check("coated 0.1, 0 deg", &c, wo_at(0, 0));
+    chi2_check("coated 0.1, 75 deg", &c, wo_at(75, 40));
+    chi2_check("coated 0.1, from below", &c, wo_at(130, 200));
+    struct mf_material smooth = coated(0.0f, 0.01f, mf_rgb(0.7f, 0.7f, 0.7f));
+    chi2_check("coated smooth (min alpha), 40 deg", &smooth, wo_at(40, 10));
+    struct mf_material rough = coated(0.6f, 0.0f, mf_rgb(0.3f, 0.9f, 0.3f));
+    chi2_check("coated 0.6, 60 deg", &rough, wo_at(60, 300));
+}
+
+/* A white base under a clear coat of zero thickness loses only what the
+ * single-scattering coat lobe does: the directional albedo stays near 1
+ * (the closed form's diffuse part conserves energy to its quadrature, and
+ * the macro-surface Fresnel makes it gain up to ~0.2 %) and falls at
+ * grazing angles, where single-scattering GGX misses the multiply
+ * scattered light (0.87 at 80 degrees with alpha 0.1, 0.74 with 0.3). */
+static void test_bsdf_coated_energy(void **state)
+{
+    (void)state;
+    for (int a = 0; a < 3; a++) {
+        float alpha = a == 0 ? 0.01f : (a == 1 ? 0.1f : 0.3f);
+        struct mf_material c = coated(alpha, 0.0f, mf_rgb(1, 1, 1));
+        for (int t = 0; t <= 80; t += 20) {
+            struct mf_v3 wo = wo_at(t, 0);
+            struct mf_rng rng;
+            mf_rng_seed(&rng, 9, (uint64_t)t);
+            double sum = 0.0, sum2 = 0.0;
+            const int n = 200000;
+            for (int k = 0; k < n; k++) {
+                struct mf_bsdf_sample bs;
+                float u1 = mf_rng_next_float(&rng), u2 = mf_rng_next_float(&rng);
+                float uc = mf_rng_next_float(&rng);
+                if (!mf_bsdf_sample(&c, wo, u1, u2, uc, MF_TRANSPORT_RADIANCE, &bs))
+                    continue;
+                double w = (double)(bs.f.g * fabsf(bs.wi.z) / bs.pdf);
+                sum += w;
+                sum2 += w * w;
+            }
+            double mean = sum / n, se = sqrt((sum2 / n - mean * mean) / n);
+            printf("coated white alpha %.2f, %d deg: albedo %.4f +- %.4f\n", (double)alpha, t, mean,
+                   se);
+            assert_true(mean <= 1.003 + 4.0 * se);
+            assert_true(mean > (t == 80 ? 0.7 : 0.97));
+        }
+    }
+}
+
+/* The closed form is a function of its arguments alone: the same call
+ * gives the same bits, so an MCMC state maps to one contribution. */
+static void test_bsdf_coated_is_deterministic(void **state)
+{
+    (void)state;
+    struct mf_material c = coated(0.2f, 0.01f, mf_rgb(0.5f, 0.6f, 0.7f));
+    struct mf_v3 wo = wo_at(35, 20);
+    struct mf_bsdf_sample a, b;
+    assert_true(mf_bsdf_sample(&c, wo, 0.3f, 0.7f, 0.8f, MF_TRANSPORT_RADIANCE, &a));
+    assert_true(mf_bsdf_sample(&c, wo, 0.3f, 0.7f, 0.8f, MF_TRANSPORT_RADIANCE, &b));
+    assert_memory_equal(&a, &b, sizeof(a));
+    struct mf_rgb f1 = mf_bsdf_eval(&c, wo, a.wi, MF_TRANSPORT_RADIANCE);
+    struct mf_rgb f2 = mf_bsdf_eval(&c, wo, a.wi, MF_TRANSPORT_RADIANCE);
+    assert_memory_equal(&f1, &f2, sizeof(f1));
+    assert_true(mf_bsdf_pdf(&c, wo, a.wi) == mf_bsdf_pdf(&c, wo, a.wi));
+}
+
+static void test_bsdf_diffuse_transmission(void **state)
+{
+    (void)state;
+    struct mf_material m;
+    mf_material_init(&m, MF_MATERIAL_DIFFUSE_TRANSMISSION);
+    m.albedo = mf_rgb(0.3f, 0.5f, 0.3f);
+    m.transmittance = mf_rgb(0.6f, 0.2f, 0.6f);
+    chi2_check("diffuse transmission, 20 deg", &m, wo_at(20, 0));
+    chi2_check("diffuse transmission, from below", &m, wo_at(150, 90));
+}
+
 /* Reflection is symmetric; the importance BSDF is the transpose of the
  * radiance BSDF, transmission included (Veach 1997, ch. 5). */
 static void test_bsdf_reciprocity_and_adjoint(void **state)
@@ -183,6 +273,10 @@ static void test_bsdf_reciprocity_and_adjoint(void **state)
          .alpha_u = 0.2f,
          .alpha_v = 0.4f},
         {.type = MF_MATERIAL_DIELECTRIC, .ior = 1.5f, .alpha_u = 0.25f, .alpha_v = 0.25f},
+        coated(0.15f, 0.01f, mf_rgb(0.5f, 0.5f, 0.5f)),
+        {.type = MF_MATERIAL_DIFFUSE_TRANSMISSION,
+         .albedo = {0.4f, 0.4f, 0.4f},
+         .transmittance = {0.5f, 0.5f, 0.5f}},
     };
     struct mf_rng rng;
     mf_rng_seed(&rng, 3, 3);
@@ -253,6 +347,10 @@ int main(void)
         cmocka_unit_test(test_bsdf_rough_dielectric_sampling_matches_pdf),
         cmocka_unit_test(test_bsdf_reciprocity_and_adjoint),
         cmocka_unit_test(test_bsdf_smooth_dielectric_fresnel),
+        cmocka_unit_test(test_bsdf_coated_sampling_matches_pdf),
+        cmocka_unit_test(test_bsdf_coated_energy),
+        cmocka_unit_test(test_bsdf_coated_is_deterministic),
+        cmocka_unit_test(test_bsdf_diffuse_transmission),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
