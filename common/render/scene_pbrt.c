@@ -1083,6 +1083,71 @@ static int shape_sphere(struct parser *p, struct params *ps, int line)
     return rc == MF_EINVAL ? fail(p, line, "Shape \"sphere\": degenerate after the transform") : rc;
 }
 
+/* A disk (or annulus) in the z = height plane, normal +z, as a fan of
+ * DISK_SEGMENTS triangles: its area is short of the circle's by
+ * (2 pi / N)^2 / 6 = 2.5e-5 (relative), below any render's noise. UVs are
+ * pbrt-v4's: u = phi / phimax, v = (radius - r) / (radius - innerradius). */
+#define DISK_SEGMENTS 512
+
+static int shape_disk(struct parser *p, struct params *ps, int line)
+{
+    double h = 0.0, r = 1.0, ri = 0.0, phimax = 360.0;
+    int rc;
+    if ((rc = get_float(p, ps, "height", &h)) < 0 || (rc = get_float(p, ps, "radius", &r)) < 0 ||
+        (rc = get_float(p, ps, "innerradius", &ri)) < 0 ||
+        (rc = get_float(p, ps, "phimax", &phimax)) < 0)
+        return rc;
+    if (!(r > 0.0) || !(ri >= 0.0) || !(ri < r) || !(phimax > 0.0 && phimax <= 360.0))
+        return fail(p, line,
+                    "Shape \"disk\": needs 0 <= innerradius < radius and 0 < phimax <= 360");
+    int n = (int)ceil(DISK_SEGMENTS * phimax / 360.0);
+    size_t nv = 2 * (size_t)(n + 1), nt = 2 * (size_t)n;
+    struct mf_v3 *pos = malloc(nv * sizeof(*pos)), *nrm = malloc(nv * sizeof(*nrm));
+    float *uv = malloc(2 * nv * sizeof(*uv));
+    uint32_t *idx = malloc(3 * nt * sizeof(*idx));
+    rc = pos && nrm && uv && idx ? 0 : MF_ENOMEM;
+    for (int i = 0; rc == 0 && i <= n; i++) {
+        double phi = phimax * M_PI / 180.0 * i / n;
+        for (int k = 0; k < 2; k++) {
+            double rr = k == 0 ? r : ri;
+            size_t v = 2 * (size_t)i + (size_t)k;
+            pos[v] = mf_v3((float)(rr * cos(phi)), (float)(rr * sin(phi)), (float)h);
+            nrm[v] = mf_v3(0, 0, 1);
+            uv[2 * v] = (float)i / (float)n;
+            uv[2 * v + 1] = (float)((r - rr) / (r - ri));
+        }
+    }
+    /* Each segment is a quad between the rims, counter-clockwise seen from
+     * +z; for a full disk only its outer half (the inner one has no area). */
+    size_t t = 0;
+    for (int i = 0; rc == 0 && i < n; i++) {
+        uint32_t o0 = (uint32_t)(2 * i), i0 = o0 + 1, o1 = o0 + 2, i1 = o0 + 3;
+        uint32_t tri[6] = {o0, o1, i1, o0, i1, i0};
+        int count = ri > 0.0 ? 6 : 3;
+        for (int k = 0; k < count; k++)
+            idx[t++] = tri[k];
+    }
+    if (rc == 0)
+        rc = add_mesh(p, line, pos, nv, idx, t / 3, nrm, uv);
+    free(pos);
+    free(nrm);
+    free(uv);
+    free(idx);
+    return rc;
+}
+
+/* pbrt-v4's "alpha": a constant 1 changes nothing and a constant 0 hides
+ * the shape; a texture would need cut-outs. Returns 1 to skip the shape. */
+static int shape_alpha(struct parser *p, struct params *ps, int line)
+{
+    struct param *a = find(ps, "alpha");
+    if (a == NULL)
+        return 0;
+    if (strcmp(a->type, "float") == 0 && a->count == 1 && (a->nums[0] == 1.0 || a->nums[0] == 0.0))
+        return a->nums[0] == 0.0;
+    return fail(p, line, "Shape: alpha cut-outs (\"%s alpha\") are not supported yet", a->type);
+}
+
 static int do_shape(struct parser *p, int line)
 {
     char type[64];
@@ -1090,17 +1155,23 @@ static int do_shape(struct parser *p, int line)
     int rc = read_typed(p, "Shape", type, sizeof(type), &ps);
     if (rc < 0)
         return rc;
-    if (find(&ps, "alpha"))
-        rc = fail(p, line, "Shape: alpha cut-outs are not supported yet");
-    else if (strcmp(type, "trianglemesh") == 0)
+    if ((rc = shape_alpha(p, &ps, line)) != 0) {
+        params_free(&ps);
+        return rc < 0 ? rc : 0;
+    }
+    if (strcmp(type, "trianglemesh") == 0)
         rc = shape_trianglemesh(p, &ps, line);
     else if (strcmp(type, "plymesh") == 0)
         rc = shape_plymesh(p, &ps, line);
     else if (strcmp(type, "sphere") == 0)
         rc = shape_sphere(p, &ps, line);
+    else if (strcmp(type, "disk") == 0)
+        rc = shape_disk(p, &ps, line);
     else
         rc = fail(p, line,
-                  "Shape \"%s\" is not supported yet (trianglemesh, plymesh and sphere are)", type);
+                  "Shape \"%s\" is not supported yet (trianglemesh, plymesh, sphere and disk "
+                  "are)",
+                  type);
     if (rc == 0)
         warn_unused(p, &ps, "Shape");
     params_free(&ps);

@@ -40,7 +40,10 @@ static void test_pbrt_errors_name_directive_and_line(void **state)
     (void)state;
     expect_error("Camera \"perspective\"\nWorldBegin\nCoordinateSystem \"x\"\n",
                  "bad.pbrt:3:", "CoordinateSystem");
-    expect_error("WorldBegin\nShape \"disk\" \"float radius\" 1\n", "bad.pbrt:2:", "disk");
+    expect_error("WorldBegin\nShape \"disk\" \"float radius\" 1 \"float innerradius\" 2\n",
+                 "bad.pbrt:2:", "disk");
+    expect_error("WorldBegin\nShape \"sphere\" \"texture alpha\" \"a\"\n",
+                 "bad.pbrt:2:", "alpha cut-outs");
     expect_error("WorldBegin\nMaterial \"coatedconductor\"\n", "bad.pbrt:2:", "coatedconductor");
     expect_error("WorldBegin\nMaterial \"conductor\" \"spectrum eta\" [300 0.2 800 0.3]\n",
                  "bad.pbrt:2:", "spectrum eta");
@@ -54,8 +57,8 @@ static void test_pbrt_errors_name_directive_and_line(void **state)
     expect_error("WorldBegin\nTexture \"t\" \"spectrum\" \"imagemap\" \"string filename\" "
                  "\"missing.png\"\n",
                  "bad.pbrt:2:", "missing.png");
-    expect_error("WorldBegin\nTexture \"t\" \"spectrum\" \"marble\"\n", "bad.pbrt:2:",
-                 "\"marble\" is not supported yet");
+    expect_error("WorldBegin\nTexture \"t\" \"spectrum\" \"marble\"\n",
+                 "bad.pbrt:2:", "\"marble\" is not supported yet");
     expect_error("WorldBegin\nMaterial \"diffuse\" \"texture reflectance\" \"none\"\n",
                  "bad.pbrt:2:", "none");
     expect_error("WorldBegin\nNamedMaterial \"nope\"\n", "bad.pbrt:2:", "nope");
@@ -69,6 +72,38 @@ static void test_pbrt_errors_name_directive_and_line(void **state)
                  "\"integer indices\" [0 1 7]\n",
                  "bad.pbrt:2:", "out of range");
     expect_error("WorldBegin\n\"stray\"\n", "bad.pbrt:2:", "directive");
+}
+
+/* A disk light's triangles cover pi r^2 to the stated 1e-4; an annulus
+ * covers pi (r^2 - ri^2); a shape with alpha 0 is left out. */
+static void test_pbrt_disk_and_alpha(void **state)
+{
+    (void)state;
+    const char *text = "WorldBegin\nAttributeBegin\nAreaLightSource \"diffuse\" \"rgb L\" [1 1 1]\n"
+                       "Translate 0 0 2\nShape \"disk\" \"float radius\" 0.5\nAttributeEnd\n"
+                       "Shape \"disk\" \"float radius\" 2 \"float innerradius\" 1\n"
+                       "Shape \"sphere\" \"float alpha\" 0\n";
+    struct mf_scene *s = NULL;
+    char err[512];
+    assert_int_equal(mf_scene_pbrt_parse(&s, text, "disk.pbrt", ".", err, sizeof(err)), 0);
+    double light_area = 0.0, other = 0.0;
+    for (size_t i = 0; i < s->light_count; i++)
+        light_area += (double)s->lights[i].area;
+    for (size_t i = 0; i < s->triangle_count; i++) {
+        if (s->tri_light[i] >= 0)
+            continue;
+        struct mf_v3 a, b, c;
+        mf_scene_triangle(s, i, &a, &b, &c);
+        other += 0.5 * (double)mf_v3_length(mf_v3_cross(mf_v3_sub(b, a), mf_v3_sub(c, a)));
+        assert_true(fabsf(a.z) < 1e-6f);
+    }
+    printf("disk area %.6f (pi r^2 %.6f), annulus %.6f (%.6f)\n", light_area, M_PI * 0.25, other,
+           M_PI * 3.0);
+    assert_true(fabs(light_area / (M_PI * 0.25) - 1.0) < 3e-5);
+    assert_true(fabs(other / (M_PI * 3.0) - 1.0) < 3e-5);
+    assert_int_equal(s->sphere_count, 0);
+    assert_non_null(s->uvs);
+    mf_scene_destroy(s);
 }
 
 static void test_pbrt_subset_loads(void **state)
@@ -227,6 +262,7 @@ int main(void)
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_pbrt_errors_name_directive_and_line),
         cmocka_unit_test(test_pbrt_subset_loads),
+        cmocka_unit_test(test_pbrt_disk_and_alpha),
         cmocka_unit_test(test_pbrt_cornell_box_matches_reference),
         cmocka_unit_test(test_pbrt_veach_mis_matches_reference),
     };
