@@ -17,6 +17,7 @@
 #include "render/bvh.h"
 #include "render/runner.h"
 #include "render/scene_file.h"
+#include "render/sds.h"
 
 struct render_args {
     const char *scene;
@@ -450,6 +451,22 @@ static int run_mlt(struct render_args *a, const struct mf_scene *scene, const st
     return exit_code;
 }
 
+/* Says once, before rendering, when the scene has light that no strategy
+ * of the chosen algorithm can sample (render/sds.h). */
+static void warn_missing_light(const struct mf_scene *scene, const struct mf_bvh *bvh,
+                               const struct render_args *a)
+{
+    struct mf_sds_report r;
+    mf_sds_analyze(scene, bvh, &r);
+    char msg[600];
+    const char *algo = !a->mlt
+                           ? (a->opt.algo == MF_ALGO_PT ? "PT" : "BDPT")
+                           : (a->eng.kind == MF_MLT_MMLT ? "MMLT over BDPT" : "PSSMLT over BDPT");
+    mf_sds_describe(scene, &r, algo, msg, sizeof(msg));
+    if (msg[0])
+        fprintf(stderr, "metrofarm render: warning: %s\n", msg);
+}
+
 int mf_render_cmd_main(int argc, char **argv)
 {
     struct render_args a;
@@ -472,6 +489,7 @@ int mf_render_cmd_main(int argc, char **argv)
         mf_scene_destroy(scene);
         return MF_EXIT_FAILURE;
     }
+    warn_missing_light(scene, bvh, &a);
     if (a.mlt && !a.in_process && a.reference == NULL) {
         /* The embedded farm: a coordinator and a worker on loopback. */
         mf_bvh_destroy(bvh);

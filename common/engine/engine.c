@@ -11,6 +11,7 @@
 #include "base/error.h"
 #include "base/log.h"
 #include "render/runner.h"
+#include "render/sds.h"
 
 /* Each on its own cache lines: the counters a thread bumps on every ray and
  * every mutation must not share a line with another thread's (measured:
@@ -370,6 +371,12 @@ int mf_engine_prepare(const struct mf_scene *scene, const struct mf_bvh *bvh,
     }
     int rc = 0;
     mf_plan_make(scene, opt, &prep->plan);
+    struct mf_sds_report sds;
+    mf_sds_analyze(scene, bvh, &sds);
+    char missing[MF_PLAN_WHY];
+    mf_sds_describe(scene, &sds, opt->kind == MF_MLT_MMLT ? "MMLT over BDPT" : "PSSMLT over BDPT",
+                    missing, sizeof(missing));
+    mf_plan_note_missing(&prep->plan, missing);
     if (prep->plan.separate_pass)
         rc = direct_pass(scene, bvh, opt, threads, prep);
     prep->direct_seconds = now_seconds() - t0;

@@ -125,5 +125,18 @@ void mf_plan_make(const struct mf_scene *scene, const struct mf_engine_options *
 
     add(plan, "per-pixel error layer", 1,
         "the image's error bar (EXR layer stderr); computed once, at the end");
-    add(plan, "textures", 0, "the scene format has none: materials are constants");
+    size_t textured = 0;
+    for (size_t i = 0; i < scene->material_count; i++)
+        textured += scene->materials[i].textured != 0;
+    if (textured)
+        add(plan, "textures", 1, "%zu textured material%s, %zu image%s", textured,
+            textured == 1 ? "" : "s", scene->image_count, scene->image_count == 1 ? "" : "s");
+    else
+        add(plan, "textures", 0, "no material is textured: lookups are never made");
+}
+
+void mf_plan_note_missing(struct mf_plan *plan, const char *sentence)
+{
+    if (sentence[0])
+        add(plan, "specular-diffuse-specular light", 0, "%s", sentence);
 }

@@ -12,7 +12,7 @@
 
 #include "render/scene.h"
 
-enum { MF_PLAN_ITEMS = 10, MF_PLAN_WHY = 200 };
+enum { MF_PLAN_ITEMS = 16, MF_PLAN_WHY = 400 };
 
 struct mf_plan_item {
     const char *name;
@@ -32,6 +32,10 @@ struct mf_engine_options;
 /* Analyses scene for a job with these options. */
 void mf_plan_make(const struct mf_scene *scene, const struct mf_engine_options *opt,
                   struct mf_plan *plan);
+
+/* Records light the job's algorithm cannot sample (render/sds.h) as an
+ * item of the plan: a technique that would be needed and is missing. */
+void mf_plan_note_missing(struct mf_plan *plan, const char *sentence);
 
 /* 1 when a camera ray can hit an emitter: some emitter faces the pinhole
  * (or emits on both sides) and its projection overlaps the frame.

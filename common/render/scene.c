@@ -37,6 +37,9 @@ void mf_scene_destroy(struct mf_scene *s)
         free(s->images[i].pixels);
     free(s->images);
     free(s->spheres);
+    for (size_t i = 0; s->material_names && i < s->material_count; i++)
+        free(s->material_names[i]);
+    free(s->material_names);
     free(s->materials);
     free(s->lights);
     free(s->light_cdf);
@@ -69,6 +72,29 @@ int mf_scene_add_material(struct mf_scene *s, const struct mf_material *m)
     s->materials[s->material_count] = *m;
     mf_bsdf_prepare(&s->materials[s->material_count]);
     return (int)s->material_count++;
+}
+
+int mf_scene_name_material(struct mf_scene *s, size_t m, const char *name)
+{
+    if (m >= s->material_count)
+        return MF_EINVAL;
+    size_t before = s->material_name_cap;
+    if (mf_array_reserve((void **)&s->material_names, &s->material_name_cap, s->material_count,
+                         sizeof(char *)) < 0)
+        return MF_ENOMEM;
+    for (size_t i = before; i < s->material_name_cap; i++)
+        s->material_names[i] = NULL;
+    char *copy = strdup(name);
+    if (copy == NULL)
+        return MF_ENOMEM;
+    free(s->material_names[m]);
+    s->material_names[m] = copy;
+    return 0;
+}
+
+const char *mf_scene_material_name(const struct mf_scene *s, size_t m)
+{
+    return s->material_names && m < s->material_name_cap ? s->material_names[m] : NULL;
 }
 
 static int add_light(struct mf_scene *s, const struct mf_light *l)

@@ -139,6 +139,8 @@ struct mf_scene {
 
     struct mf_material *materials;
     size_t material_count, material_cap;
+    char **material_names; /* parallel to materials (NULL entries: unnamed), or NULL */
+    size_t material_name_cap;
 
     struct mf_texture *textures;
     size_t texture_count, texture_cap;
@@ -172,6 +174,11 @@ int mf_scene_add_file(struct mf_scene *scene, const char *path);
 
 /* Returns the new material's index, or a negative code. */
 int mf_scene_add_material(struct mf_scene *scene, const struct mf_material *m);
+
+/* Names material m (as its scene file does) for messages; copied. */
+int mf_scene_name_material(struct mf_scene *scene, size_t m, const char *name);
+/* The name given, or NULL. */
+const char *mf_scene_material_name(const struct mf_scene *scene, size_t m);
 
 /* Copies the triangles in. Zero-area triangles are skipped and counted in
  * degenerate_dropped. emission may be NULL. Returns 0 or a negative code. */

@@ -869,7 +869,7 @@ static int do_material(struct parser *p, int line, int named)
         return MF_ENOMEM;
     snprintf(p->names[p->name_count].name, sizeof(p->names[0].name), "%s", name);
     p->names[p->name_count++].material = idx;
-    return 0;
+    return mf_scene_name_material(p->scene, (size_t)idx, name);
 }
 
 static int do_named_material(struct parser *p, int line)
