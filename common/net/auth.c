@@ -33,6 +33,29 @@ int mf_auth_check(const char *token, const uint8_t *nonce, size_t nonce_len, con
     return CRYPTO_memcmp(want, mac, MF_MAC_BYTES) == 0;
 }
 
+static const char proof_label[] = "metrofarm/v1 coordinator proof";
+
+void mf_auth_coordinator_proof(const char *token, const uint8_t peer_nonce[MF_NONCE_BYTES],
+                               const uint8_t nonce[MF_NONCE_BYTES], uint8_t mac[MF_MAC_BYTES])
+{
+    uint8_t msg[sizeof(proof_label) - 1 + 2 * MF_NONCE_BYTES];
+    memcpy(msg, proof_label, sizeof(proof_label) - 1);
+    memcpy(msg + sizeof(proof_label) - 1, peer_nonce, MF_NONCE_BYTES);
+    memcpy(msg + sizeof(proof_label) - 1 + MF_NONCE_BYTES, nonce, MF_NONCE_BYTES);
+    mf_auth_mac(token, msg, sizeof(msg), mac);
+}
+
+int mf_auth_check_coordinator_proof(const char *token, const uint8_t peer_nonce[MF_NONCE_BYTES],
+                                    const uint8_t nonce[MF_NONCE_BYTES], const uint8_t *proof,
+                                    size_t proof_len)
+{
+    uint8_t want[MF_MAC_BYTES];
+    if (proof_len != MF_MAC_BYTES)
+        return 0;
+    mf_auth_coordinator_proof(token, peer_nonce, nonce, want);
+    return CRYPTO_memcmp(want, proof, MF_MAC_BYTES) == 0;
+}
+
 int mf_auth_read_token(const char *path, char out[MF_TOKEN_MAX], char *why, size_t why_len)
 {
     FILE *f = fopen(path, "r");

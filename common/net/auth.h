@@ -1,5 +1,5 @@
 /* Authentication and content hashes (OpenSSL libcrypto): the handshake's
- * HMAC-SHA256 over a random nonce, token files, SHA-256 of blobs. */
+ * HMAC-SHA256 proofs over random nonces, token files, SHA-256 of blobs. */
 #ifndef MF_NET_AUTH_H
 #define MF_NET_AUTH_H
 
@@ -17,6 +17,18 @@ void mf_auth_mac(const char *token, const uint8_t *nonce, size_t nonce_len,
 /* 1 when mac is HMAC(token, nonce), compared in constant time. */
 int mf_auth_check(const char *token, const uint8_t *nonce, size_t nonce_len, const uint8_t *mac,
                   size_t mac_len);
+
+/* The coordinator's proof that it knows the token (protocol 1.1):
+ * HMAC-SHA256(token, "metrofarm/v1 coordinator proof" || peer_nonce ||
+ * nonce), peer_nonce from Hello and nonce from Challenge. A peer's Auth is
+ * the HMAC of exactly MF_NONCE_BYTES bytes, this one of 94: neither can be
+ * replayed as the other, as long as a peer answers only 32-byte nonces. */
+void mf_auth_coordinator_proof(const char *token, const uint8_t peer_nonce[MF_NONCE_BYTES],
+                               const uint8_t nonce[MF_NONCE_BYTES], uint8_t mac[MF_MAC_BYTES]);
+/* 1 when proof is that proof, compared in constant time. */
+int mf_auth_check_coordinator_proof(const char *token, const uint8_t peer_nonce[MF_NONCE_BYTES],
+                                    const uint8_t nonce[MF_NONCE_BYTES], const uint8_t *proof,
+                                    size_t proof_len);
 
 /* Reads a token (first line, surrounding white space removed) into out.
  * Refuses, with the reason in why, a file that others can read or write,
