@@ -14,6 +14,7 @@
 #include "base/error.h"
 #include "net/auth.h"
 #include "net/conn.h"
+#include "net/handshake.h"
 
 #define WIRE(name) METROFARM__V1__ENVELOPE__BODY_##name
 
@@ -135,21 +136,18 @@ int mf_client_connect_as(struct mf_client *c, const char *host_port, const char 
     }
     int one = 1;
     setsockopt(c->fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof(one));
-    Metrofarm__V1__Hello h = METROFARM__V1__HELLO__INIT;
-    h.role = (Metrofarm__V1__Role)role;
-    h.major = MF_PROTO_MAJOR;
-    h.minor = MF_PROTO_MINOR;
-    h.build = (char *)MF_BUILD_ID;
-    h.name = (char *)name;
-    h.cores = cores;
-    mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
-    env.body_case = WIRE(HELLO);
-    env.hello = &h;
-    if (mf_client_send(c, &env) < 0) {
-        snprintf(why, why_len, "cannot send to the coordinator at %s", host_port);
+    struct mf_handshake hs;
+    if (mf_handshake_start(&hs, token, role, name, cores) < 0) {
+        snprintf(why, why_len, "no random bytes for the handshake");
         return MF_EIO;
     }
+    /* Hello, then the Auth that answers the Challenge; done at a Welcome
+     * that proves the coordinator knows the token. */
     for (;;) {
+        if (mf_client_send(c, &hs.out) < 0) {
+            snprintf(why, why_len, "cannot send to the coordinator at %s", host_port);
+            return MF_EIO;
+        }
         mf_envelope_t *in = NULL;
         rc = mf_client_recv(c, timeout, &in, why, why_len);
         if (rc == 1) {
@@ -159,26 +157,10 @@ int mf_client_connect_as(struct mf_client *c, const char *host_port, const char 
         }
         if (rc < 0)
             return rc;
-        if (in->body_case == WIRE(CHALLENGE)) {
-            uint8_t mac[MF_MAC_BYTES];
-            Metrofarm__V1__Auth a;
-            mf_envelope_t e;
-            mf_frame_auth_answer(token, in->challenge, mac, &a, &e);
-            rc = mf_client_send(c, &e);
-        } else if (in->body_case == WIRE(WELCOME)) {
-            mf_frame_free(in);
-            return 0;
-        } else if (in->body_case == WIRE(ERROR)) {
-            snprintf(why, why_len, "coordinator refused the connection: %s",
-                     in->error->message ? in->error->message : "?");
-            rc = MF_EPROTO;
-        } else {
-            snprintf(why, why_len, "unexpected %s during the handshake", mf_frame_kind(in));
-            rc = MF_EPROTO;
-        }
+        rc = mf_handshake_step(&hs, in, why, why_len);
         mf_frame_free(in);
-        if (rc < 0)
-            return rc;
+        if (rc != 0)
+            return rc < 0 ? rc : 0;
     }
 }
 
@@ -252,11 +234,18 @@ int mf_client_receive_file(struct mf_client *c, uint64_t request, const char *pa
         if (in->body_case == WIRE(ERROR) && in->error->request == request) {
             snprintf(why, why_len, "%s", in->error->message ? in->error->message : "?");
             rc = MF_EINVAL;
-        } else if (in->body_case == WIRE(FETCH_BEGIN) && in->fetch_begin->request == request) {
+        } else if (in->body_case == WIRE(FETCH_BEGIN) && in->fetch_begin->request == request &&
+                   !begun) {
             begun = 1;
             size = in->fetch_begin->size;
-            if (in->fetch_begin->sha256.len == 32)
-                memcpy(want, in->fetch_begin->sha256.data, 32);
+            if (in->fetch_begin->sha256.len != 32) {
+                /* Nothing to check the bytes against. */
+                snprintf(why, why_len, "the coordinator's transfer has no SHA-256");
+                rc = MF_EPROTO;
+                mf_frame_free(in);
+                break;
+            }
+            memcpy(want, in->fetch_begin->sha256.data, 32);
             f = fopen(tmp, "wb");
             ctx = mf_sha256_begin();
             if (f == NULL || ctx == NULL) {

@@ -44,7 +44,9 @@ struct peer {
     struct peer *next;
     enum peer_state state;
     int role;
-    uint8_t nonce[MF_NONCE_BYTES];
+    uint8_t nonce[MF_NONCE_BYTES];      /* our challenge */
+    uint8_t peer_nonce[MF_NONCE_BYTES]; /* from Hello (1.1): our proof covers it */
+    int wants_proof;
     uv_timer_t auth_timer;
     /* Workers. */
     int worker_id;
@@ -124,7 +126,7 @@ struct mf_coord {
     int unauthenticated;
     struct job **jobs;
     size_t job_count, job_cap;
-    uint64_t next_lease_id, job_serial;
+    uint64_t next_lease_id, job_serial, next_connection;
     int next_worker_id;
     int pool_busy;
     int port;
@@ -392,6 +394,16 @@ static void on_hello(struct peer *p, const Metrofarm__V1__Hello *h)
         refuse(p, &p->co->bad_frames, "hello names no role (client or worker)");
         return;
     }
+    /* A 1.1 peer sends a nonce and accepts us only with a proof over it;
+     * a 1.0 peer sends none and gets none. */
+    if (h->nonce.len != 0 && h->nonce.len != MF_NONCE_BYTES) {
+        refuse(p, &p->co->bad_frames, "hello nonce of %zu bytes, not %d", h->nonce.len,
+               MF_NONCE_BYTES);
+        return;
+    }
+    p->wants_proof = h->nonce.len == MF_NONCE_BYTES;
+    if (p->wants_proof)
+        memcpy(p->peer_nonce, h->nonce.data, MF_NONCE_BYTES);
     p->role = h->role;
     p->cores = h->cores > 0 ? h->cores : 1;
     snprintf(p->name, sizeof(p->name), "%s", h->name && h->name[0] ? h->name : p->conn->peer);
@@ -424,7 +436,15 @@ static void on_auth(struct peer *p, const Metrofarm__V1__Auth *a)
     p->connected_at = now_s();
     Metrofarm__V1__Welcome w = METROFARM__V1__WELCOME__INIT;
     w.build = (char *)MF_BUILD_ID;
-    w.connection = (uint64_t)(uintptr_t)p;
+    w.connection = ++co->next_connection;
+    uint8_t proof[MF_MAC_BYTES];
+    if (p->wants_proof) {
+        /* Only now, to a peer that proved the token: an unauthenticated
+         * peer learns nothing signed. */
+        mf_auth_coordinator_proof(token_for(co, p->role), p->peer_nonce, p->nonce, proof);
+        w.proof.data = proof;
+        w.proof.len = MF_MAC_BYTES;
+    }
     mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
     env.body_case = WIRE(WELCOME);
     env.welcome = &w;

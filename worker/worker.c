@@ -18,6 +18,7 @@
 #include "base/rng.h"
 #include "net/auth.h"
 #include "net/conn.h"
+#include "net/handshake.h"
 #include "render/bvh.h"
 #include "render/mlt.h"
 #include "render/runner.h"
@@ -110,7 +111,8 @@ struct mf_worker {
     uv_timer_t retry, heartbeat, drain_timer;
     uv_async_t wake, stop_async;
     struct mf_conn *conn;
-    int ready;
+    struct mf_handshake hs; /* of conn */
+    int ready;              /* the handshake is done: the coordinator proved the token */
     int attempts;
     double heartbeat_seconds;
     uint64_t next_request;
@@ -602,14 +604,16 @@ static struct wjob *load_wjob(struct mf_worker *w, const Metrofarm__V1__RenderSe
     return j;
 }
 
-static void send_return(struct mf_worker *w, uint64_t lease, uint64_t epoch, uint64_t seq)
+static void send_return(struct mf_worker *w, uint64_t lease, uint64_t epoch, uint64_t seq,
+                        const char *refused)
 {
-    /* A lease this worker cannot run goes straight back. */
+    /* A lease this worker cannot run goes straight back, saying why. */
     Metrofarm__V1__FilmDelta d = METROFARM__V1__FILM_DELTA__INIT;
     d.lease = lease;
     d.epoch = epoch;
     d.sequence = seq;
     d.last = 1;
+    d.refused = (char *)(refused ? refused : "");
     mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
     env.body_case = WIRE(FILM_DELTA);
     env.film_delta = &d;
@@ -639,7 +643,7 @@ static void activate_lease(struct mf_worker *w, const Metrofarm__V1__Lease *m)
         if (j == NULL) {
             mf_log_error("worker: job %s: %s; returning lease %llu", rs->job, why,
                          (unsigned long long)m->lease);
-            send_return(w, m->lease, m->epoch, 1);
+            send_return(w, m->lease, m->epoch, 1, why);
             return;
         }
         pthread_mutex_lock(&w->lock);
@@ -657,7 +661,7 @@ static void activate_lease(struct mf_worker *w, const Metrofarm__V1__Lease *m)
         pthread_mutex_lock(&w->lock);
         j->leases--;
         pthread_mutex_unlock(&w->lock);
-        send_return(w, m->lease, m->epoch, 1);
+        send_return(w, m->lease, m->epoch, 1, "out of memory for the lease");
         return;
     }
     memset(l->chains, 0, (m->n_chains + 1) * sizeof(*l->chains));
@@ -721,14 +725,62 @@ static void try_pending(struct mf_worker *w)
     }
 }
 
+/* Every name in a lease becomes a path under the cache: the job id one
+ * folder, the scene and each file a safe relative path (a coordinator
+ * that could name "../../x" could write anywhere this user can). A file
+ * without a 32-byte hash has no blob to point at. */
+static int check_setup(const Metrofarm__V1__RenderSetup *rs, char *why, size_t why_len)
+{
+    if (rs == NULL) {
+        snprintf(why, why_len, "the lease has no render setup");
+        return MF_EPROTO;
+    }
+    if (!mf_path_is_safe_id(rs->job)) {
+        snprintf(why, why_len, "the job id is not 1 to %d letters, digits, '-' or '_'",
+                 MF_PATH_ID_MAX);
+        return MF_EPROTO;
+    }
+    if (rs->width == 0 || rs->height == 0 || rs->width > 16384 || rs->height > 16384) {
+        snprintf(why, why_len, "resolution %ux%u is not 1..16384 on each axis", rs->width,
+                 rs->height);
+        return MF_EPROTO;
+    }
+    if (rs->n_files == 0 || rs->n_files > 4096) {
+        snprintf(why, why_len, "the lease names %zu files, not 1 to 4096", rs->n_files);
+        return MF_EPROTO;
+    }
+    int has_scene = 0;
+    for (size_t i = 0; i < rs->n_files; i++) {
+        const Metrofarm__V1__FileRef *f = rs->files[i];
+        if (!mf_path_is_safe_relative(f->path)) {
+            snprintf(why, why_len, "file %zu of the lease has an unsafe path", i + 1);
+            return MF_EPROTO;
+        }
+        if (f->sha256.len != MF_SHA256_BYTES) {
+            snprintf(why, why_len, "file %zu of the lease has no SHA-256", i + 1);
+            return MF_EPROTO;
+        }
+        for (size_t k = 0; k < i; k++)
+            if (strcmp(rs->files[k]->path, f->path) == 0) {
+                snprintf(why, why_len, "file %zu of the lease is listed twice", i + 1);
+                return MF_EPROTO;
+            }
+        has_scene |= rs->scene && strcmp(rs->scene, f->path) == 0;
+    }
+    if (!mf_path_is_safe_relative(rs->scene) || !has_scene) {
+        snprintf(why, why_len, "the lease's scene is not one of its files");
+        return MF_EPROTO;
+    }
+    return 0;
+}
+
 static void on_lease(struct mf_worker *w, mf_envelope_t *env)
 {
     const Metrofarm__V1__Lease *m = env->lease;
-    if (m->setup == NULL || m->setup->job == NULL || m->setup->scene == NULL ||
-        m->setup->width == 0 || m->setup->height == 0 || m->setup->width > 16384 ||
-        m->setup->height > 16384) {
-        mf_log_error("worker: malformed lease %llu: returned", (unsigned long long)m->lease);
-        send_return(w, m->lease, m->epoch, 1);
+    char why[200];
+    if (check_setup(m->setup, why, sizeof(why)) < 0) {
+        mf_log_error("worker: refusing lease %llu: %s", (unsigned long long)m->lease, why);
+        send_return(w, m->lease, m->epoch, 1, why);
         mf_frame_free(env);
         return;
     }
@@ -758,7 +810,7 @@ static void on_lease(struct mf_worker *w, mf_envelope_t *env)
     }
     struct pending *p = calloc(1, sizeof(*p));
     if (p == NULL) {
-        send_return(w, m->lease, m->epoch, 1);
+        send_return(w, m->lease, m->epoch, 1, "out of memory for the lease");
         mf_frame_free(env);
         return;
     }
@@ -849,7 +901,7 @@ static void on_lease_end(struct mf_worker *w, const Metrofarm__V1__LeaseEnd *e)
         struct pending *p = *pp;
         if (p->lease->lease == e->lease && p->lease->epoch == e->epoch) {
             *pp = p->next;
-            send_return(w, e->lease, e->epoch, 1);
+            send_return(w, e->lease, e->epoch, 1, NULL);
             mf_frame_free(p->env);
             free(p);
             break;
@@ -890,24 +942,39 @@ static void drop_all_leases(struct mf_worker *w)
 
 static void schedule_reconnect(struct mf_worker *w);
 
+/* Before the coordinator has proved it knows the token, only the
+ * handshake's frames are read; any other frame, a failed proof or an Error
+ * closes the connection (and the back-off tries again). */
+static int on_handshake_frame(struct mf_worker *w, struct mf_conn *c, mf_envelope_t *env)
+{
+    char why[300];
+    int rc = mf_handshake_step(&w->hs, env, why, sizeof(why));
+    const char *build = rc == 1 && env->welcome->build ? env->welcome->build : "?";
+    if (rc == 0) {
+        send_env(w, &w->hs.out);
+    } else if (rc == 1) {
+        w->ready = 1;
+        w->attempts = 0;
+        mf_log_info("worker %s: connected to %s (%s)", w->name, c->peer, build);
+    } else {
+        mf_conn_close(c, rc, why);
+    }
+    mf_frame_free(env);
+    return rc < 0 ? rc : 0;
+}
+
 static int on_frame(struct mf_conn *c, mf_envelope_t *env)
 {
     struct mf_worker *w = c->user;
+    if (!w->ready)
+        return on_handshake_frame(w, c, env);
     switch (env->body_case) {
-    case WIRE(CHALLENGE): {
-        uint8_t mac[MF_MAC_BYTES];
-        Metrofarm__V1__Auth a;
-        mf_envelope_t e;
-        mf_frame_auth_answer(w->token, env->challenge, mac, &a, &e);
-        send_env(w, &e);
-        break;
-    }
+    case WIRE(CHALLENGE):
     case WIRE(WELCOME):
-        w->ready = 1;
-        w->attempts = 0;
-        mf_log_info("worker %s: connected to %s (%s)", w->name, c->peer,
-                    env->welcome->build ? env->welcome->build : "?");
-        break;
+        /* Answering a Challenge now would sign whatever a peer chose. */
+        mf_conn_close(c, MF_EPROTO, "the coordinator sent a handshake frame after the handshake");
+        mf_frame_free(env);
+        return MF_EPROTO;
     case WIRE(ERROR): {
         struct fetch *fe = env->error->request ? find_fetch(w, env->error->request) : NULL;
         mf_log_error("worker: coordinator says: %s",
@@ -917,7 +984,7 @@ static int on_frame(struct mf_conn *c, mf_envelope_t *env)
         break;
     }
     case WIRE(LEASE):
-        if (w->ready && !atomic_load(&w->draining)) {
+        if (!atomic_load(&w->draining)) {
             on_lease(w, env);
             return 0; /* on_lease owns env */
         }
@@ -963,17 +1030,12 @@ static void on_connect(struct mf_conn *c, int status)
     struct mf_worker *w = c->user;
     if (status < 0)
         return; /* on_close follows and schedules the next attempt */
-    Metrofarm__V1__Hello h = METROFARM__V1__HELLO__INIT;
-    h.role = METROFARM__V1__ROLE__ROLE_WORKER;
-    h.major = MF_PROTO_MAJOR;
-    h.minor = MF_PROTO_MINOR;
-    h.build = (char *)MF_BUILD_ID;
-    h.cores = (uint32_t)w->threads;
-    h.name = w->name;
-    mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
-    env.body_case = WIRE(HELLO);
-    env.hello = &h;
-    send_env(w, &env);
+    if (mf_handshake_start(&w->hs, w->token, METROFARM__V1__ROLE__ROLE_WORKER, w->name,
+                           (unsigned)w->threads) < 0) {
+        mf_conn_close(c, MF_EIO, "no random bytes for the handshake");
+        return;
+    }
+    send_env(w, &w->hs.out);
 }
 
 static const struct mf_conn_ops worker_ops = {on_frame, on_close, on_connect};

@@ -34,17 +34,40 @@ int mf_path_mkdirs(const char *path)
     return mkdir(tmp, 0755) != 0 && errno != EEXIST ? MF_EIO : 0;
 }
 
+static int safe_byte(char ch)
+{
+    return (ch >= 'a' && ch <= 'z') || (ch >= 'A' && ch <= 'Z') || (ch >= '0' && ch <= '9') ||
+           strchr(" +,-.=@_", ch) != NULL;
+}
+
 int mf_path_is_safe_relative(const char *path)
 {
-    if (path == NULL || path[0] == '\0' || path[0] == '/' || strlen(path) > 1000)
+    if (path == NULL || path[0] == '\0' || strlen(path) > MF_PATH_REL_MAX)
         return 0;
     const char *s = path;
-    while (*s) {
-        const char *e = strchr(s, '/');
-        size_t n = e ? (size_t)(e - s) : strlen(s);
-        if (n == 0 || (n == 2 && s[0] == '.' && s[1] == '.') || (n == 1 && s[0] == '.'))
-            return 0;
-        s += n + (e ? 1 : 0);
+    for (;;) {
+        size_t n = 0;
+        while (s[n] != '\0' && s[n] != '/') {
+            if (!safe_byte(s[n]))
+                return 0;
+            n++;
+        }
+        if (n == 0 || n > MF_PATH_COMPONENT_MAX || (n == 1 && s[0] == '.') ||
+            (n == 2 && s[0] == '.' && s[1] == '.'))
+            return 0; /* also a leading '/' (absolute), "//" and a trailing '/' */
+        if (s[n] == '\0')
+            return 1;
+        s += n + 1;
     }
-    return 1;
+}
+
+int mf_path_is_safe_id(const char *id)
+{
+    if (id == NULL)
+        return 0;
+    size_t n = 0;
+    for (; id[n] != '\0'; n++)
+        if (n >= MF_PATH_ID_MAX || !(safe_byte(id[n]) && strchr(" +,.=@", id[n]) == NULL))
+            return 0;
+    return n > 0;
 }

@@ -10,8 +10,19 @@ void mf_path_dirname(const char *path, char *out, size_t out_size);
 /* Creates path and its missing parents (mode 0755). Returns 0 or MF_EIO. */
 int mf_path_mkdirs(const char *path);
 
-/* 1 when path is relative, not empty, at most 1000 bytes, and has no empty,
- * "." or ".." component: safe to place under another folder. */
+#define MF_PATH_REL_MAX 1000
+#define MF_PATH_COMPONENT_MAX 255
+#define MF_PATH_ID_MAX 39
+
+/* 1 when path is safe to place under another folder: relative, 1 to
+ * MF_PATH_REL_MAX bytes, '/' only between components of 1 to
+ * MF_PATH_COMPONENT_MAX bytes, no component "." or "..", and no byte but
+ * letters, digits and " +,-.=@_". Every name a daemon takes from the
+ * network to build a path passes this first (docs/security.md). */
 int mf_path_is_safe_relative(const char *path);
+
+/* 1 when id is 1 to MF_PATH_ID_MAX letters, digits, '-' or '_': safe as
+ * one folder name (a job id). */
+int mf_path_is_safe_id(const char *id);
 
 #endif

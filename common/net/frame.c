@@ -6,7 +6,6 @@
 
 #include "base/array.h"
 #include "base/error.h"
-#include "net/auth.h"
 
 int mf_frame_pack(const mf_envelope_t *env, size_t limit, uint8_t **out, size_t *out_len)
 {
@@ -161,18 +160,6 @@ int mf_frame_reader_feed(struct mf_frame_reader *r, const uint8_t *data, size_t 
         }
     }
     return 0;
-}
-
-void mf_frame_auth_answer(const char *token, const Metrofarm__V1__Challenge *challenge,
-                          uint8_t *mac, Metrofarm__V1__Auth *auth, mf_envelope_t *env)
-{
-    mf_auth_mac(token ? token : "", challenge->nonce.data, challenge->nonce.len, mac);
-    metrofarm__v1__auth__init(auth);
-    auth->mac.data = mac;
-    auth->mac.len = MF_MAC_BYTES;
-    metrofarm__v1__envelope__init(env);
-    env->body_case = METROFARM__V1__ENVELOPE__BODY_AUTH;
-    env->auth = auth;
 }
 
 const char *mf_frame_kind(const mf_envelope_t *env)

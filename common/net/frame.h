@@ -15,7 +15,7 @@
 typedef Metrofarm__V1__Envelope mf_envelope_t;
 
 #define MF_PROTO_MAJOR 1u
-#define MF_PROTO_MINOR 0u
+#define MF_PROTO_MINOR 1u
 #define MF_FRAME_DEFAULT_LIMIT (64u << 20)
 #define MF_CHUNK_BYTES (1u << 20)
 
@@ -54,12 +54,6 @@ void mf_frame_reader_close(struct mf_frame_reader *r);
 int mf_frame_reader_feed(struct mf_frame_reader *r, const uint8_t *data, size_t n,
                          int (*on_frame)(void *user, mf_envelope_t *env), void *user, char *why,
                          size_t why_len);
-
-/* The handshake's answer to a Challenge: env becomes an Auth frame whose
- * mac is HMAC-SHA256(token, nonce). auth and mac (32 bytes) are the
- * caller's storage and must live until env is sent. */
-void mf_frame_auth_answer(const char *token, const Metrofarm__V1__Challenge *challenge,
-                          uint8_t *mac, Metrofarm__V1__Auth *auth, mf_envelope_t *env);
 
 /* The name of an envelope's body kind ("hello", "film_delta", ...). */
 const char *mf_frame_kind(const mf_envelope_t *env);
