@@ -3,6 +3,7 @@
 #include <math.h>
 #include <pthread.h>
 #include <stdatomic.h>
+#include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
@@ -77,6 +78,8 @@ static void class_stats(struct mf_pool_class *c)
 
 static int grow(struct mf_pool_class *c, size_t n)
 {
+    if (n == 0 || n > SIZE_MAX / sizeof(float))
+        return MF_ENOMEM; /* n * sizeof(float) would wrap */
     float *w = realloc(c->w, n * sizeof(float));
     if (w == NULL)
         return MF_ENOMEM;

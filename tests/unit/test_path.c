@@ -1,0 +1,86 @@
+/* The names a daemon takes from the network before it builds a path from
+ * them (issue 11, C1): relative, no "." or ".." component, no empty one,
+ * bounded, of a small character set. */
+#include <setjmp.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <string.h>
+
+#include <cmocka.h>
+
+#include "base/path.h"
+
+static void test_path_safe_relative_accepts_scene_files(void **state)
+{
+    (void)state;
+    const char *ok[] = {"scene.json",
+                        "meshes/bunny.ply",
+                        "a/b/c/d.exr",
+                        "wood floor.png",
+                        "tex/albedo-2_v1.0+x@2,y=3.png",
+                        ".hidden",
+                        "a/..b",
+                        "...",
+                        NULL};
+    for (int i = 0; ok[i]; i++)
+        if (!mf_path_is_safe_relative(ok[i]))
+            fail_msg("'%s' was refused", ok[i]);
+}
+
+static void test_path_safe_relative_refuses_escapes(void **state)
+{
+    (void)state;
+    const char *bad[] = {"",      "/etc/passwd", "../x",   "a/../../x", "a/..", "..",
+                         ".",     "./a",         "a/./b",  "a//b",      "a/",   "/",
+                         "a\\b",  "a\nb",        "a:b",    "a*b",       "~/x",  "$HOME",
+                         "a\x7f", "\xc3\xa9",    "a/\t/b", NULL};
+    for (int i = 0; bad[i]; i++)
+        if (mf_path_is_safe_relative(bad[i]))
+            fail_msg("'%s' was accepted", bad[i]);
+    assert_false(mf_path_is_safe_relative(NULL));
+    char longest[MF_PATH_REL_MAX + 2];
+    memset(longest, 'a', sizeof(longest));
+    for (size_t i = 200; i < sizeof(longest); i += 201)
+        longest[i] = '/';
+    longest[MF_PATH_REL_MAX] = '\0';
+    assert_true(mf_path_is_safe_relative(longest));
+    longest[MF_PATH_REL_MAX] = 'a';
+    longest[MF_PATH_REL_MAX + 1] = '\0';
+    assert_false(mf_path_is_safe_relative(longest));
+    char component[MF_PATH_COMPONENT_MAX + 2];
+    memset(component, 'c', sizeof(component));
+    component[MF_PATH_COMPONENT_MAX] = '\0';
+    assert_true(mf_path_is_safe_relative(component));
+    component[MF_PATH_COMPONENT_MAX] = 'c';
+    component[MF_PATH_COMPONENT_MAX + 1] = '\0';
+    assert_false(mf_path_is_safe_relative(component));
+}
+
+static void test_path_safe_id_is_one_plain_name(void **state)
+{
+    (void)state;
+    assert_true(mf_path_is_safe_id("6b20f584-2996e9"));
+    assert_true(mf_path_is_safe_id("job_1"));
+    const char *bad[] = {"", "..", ".", "a/b", "../../x", "a b", "a.b", "j\n6", NULL};
+    for (int i = 0; bad[i]; i++)
+        if (mf_path_is_safe_id(bad[i]))
+            fail_msg("'%s' was accepted", bad[i]);
+    assert_false(mf_path_is_safe_id(NULL));
+    char id[MF_PATH_ID_MAX + 2];
+    memset(id, 'x', sizeof(id));
+    id[MF_PATH_ID_MAX] = '\0';
+    assert_true(mf_path_is_safe_id(id));
+    id[MF_PATH_ID_MAX] = 'x';
+    id[MF_PATH_ID_MAX + 1] = '\0';
+    assert_false(mf_path_is_safe_id(id));
+}
+
+int main(void)
+{
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test(test_path_safe_relative_accepts_scene_files),
+        cmocka_unit_test(test_path_safe_relative_refuses_escapes),
+        cmocka_unit_test(test_path_safe_id_is_one_plain_name),
+    };
+    return cmocka_run_group_tests(tests, NULL, NULL);
+}
