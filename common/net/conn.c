@@ -65,28 +65,29 @@ static void on_alloc(uv_handle_t *h, size_t suggested, uv_buf_t *buf)
 static int deliver(void *user, mf_envelope_t *env)
 {
     struct mf_conn *c = user;
-    if (c->closing) {
+    if (c->closing || c->failed) {
         mf_frame_free(env);
         return MF_EIO;
     }
     c->frames_in++;
     int rc = c->ops->on_frame(c, env);
-    if (c->closing)
-        return rc < 0 ? rc : MF_EIO; /* the handler closed it: read no further */
+    if (c->closing || c->failed)
+        return rc < 0 ? rc : MF_EIO; /* the handler closed or failed it: read no further */
     return rc;
 }
 
 static void on_read(uv_stream_t *s, ssize_t n, const uv_buf_t *buf)
 {
     struct mf_conn *c = s->data;
-    if (n > 0 && !c->closing) {
+    if (n > 0 && !c->closing && !c->failed) {
         c->bytes_in += (uint64_t)n;
         char why[160];
         int rc = mf_frame_reader_feed(&c->reader, (const uint8_t *)buf->base, (size_t)n, deliver, c,
                                       why, sizeof(why));
-        if (rc < 0 && !c->closing)
+        /* A failed connection closes once its Error is written. */
+        if (rc < 0 && !c->closing && !c->failed)
             mf_conn_close(c, rc, why);
-    } else if (n < 0 && !c->closing) {
+    } else if (n < 0 && !c->closing && !c->failed) {
         if (n == UV_EOF)
             mf_conn_close(c, c->reader.len > 0 ? MF_EPROTO : 0,
                           c->reader.len > 0 ? "peer closed in the middle of a frame"
@@ -149,8 +150,8 @@ static void on_written(uv_write_t *req, int status)
 
 static int send_frame(struct mf_conn *c, const mf_envelope_t *env, int close_after)
 {
-    if (c->closing)
-        return MF_EIO;
+    if (c->closing || c->failed)
+        return MF_EIO; /* after mf_conn_fail, its Error is the last frame */
     struct write_req *w = malloc(sizeof(*w));
     if (w == NULL)
         return MF_ENOMEM;
@@ -193,9 +194,18 @@ void mf_conn_fail(struct mf_conn *c, uint32_t code, uint64_t request, const char
     mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
     env.body_case = METROFARM__V1__ENVELOPE__BODY_ERROR;
     env.error = &e;
+    if (c->closing)
+        return;
+    if (c->failed) {
+        /* Failed again (its Error not written yet): close now. */
+        mf_conn_close(c, c->status, c->reason);
+        return;
+    }
     c->status = MF_EPROTO;
     snprintf(c->reason, sizeof(c->reason), "%s", msg);
-    if (send_frame(c, &env, 1) < 0)
+    int rc = send_frame(c, &env, 1);
+    c->failed = 1;
+    if (rc < 0)
         mf_conn_close(c, MF_EPROTO, msg);
     else
         uv_read_stop((uv_stream_t *)&c->tcp);

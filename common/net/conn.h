@@ -34,6 +34,7 @@ struct mf_conn {
     size_t queued; /* bytes handed to libuv and not yet written */
     size_t limit;  /* frame limit, both directions */
     int closing, status;
+    int failed; /* mf_conn_fail ran: nothing more is read or dispatched */
     uint64_t frames_in, frames_out, bytes_in, bytes_out;
     char peer[64];
     char reason[200];
@@ -48,7 +49,8 @@ int mf_conn_start(struct mf_conn *c);
  * starts by itself on success. */
 int mf_conn_connect(struct mf_conn *c, const struct sockaddr *addr);
 int mf_conn_send(struct mf_conn *c, const mf_envelope_t *env);
-/* Sends an Error frame, then closes once it is written. */
+/* Sends an Error frame, then closes once it is written. No frame is
+ * dispatched after it, not even one already read in the same buffer. */
 void mf_conn_fail(struct mf_conn *c, uint32_t code, uint64_t request, const char *fmt, ...)
     __attribute__((format(printf, 4, 5)));
 void mf_conn_close(struct mf_conn *c, int status, const char *reason);
