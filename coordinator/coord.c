@@ -28,15 +28,33 @@
 
 #define WIRE(name) METROFARM__V1__ENVELOPE__BODY_##name
 
+/* Limits of one submitted job (docs/security.md): each bounds what a
+ * Submit can make the coordinator allocate or compute. */
+#define MF_COORD_MAX_SECONDS 1e7 /* time budget, s (~116 days) */
+#define MF_COORD_MAX_MPP 1e9     /* mutations per pixel */
+#define MF_COORD_MAX_DEPTH 1024
+#define MF_COORD_MAX_POOL (1 << 24) /* pool samples over all classes (64 MiB of weights) */
+#define MF_COORD_MAX_FILM_BYTES (4.0 * (1u << 30)) /* the groups' films */
+
 enum peer_state { PEER_HELLO, PEER_CHALLENGED, PEER_READY };
 
+/* A blob being uploaded: its own temporary file in the blob folder (a
+ * unique name from mkstemp), hashed from disk when complete. */
 struct upload {
     FILE *f;
-    struct mf_sha256_ctx *sha;
     uint8_t want[MF_SHA256_BYTES];
     uint64_t size, got;
     char part[4200];
 };
+
+static void upload_drop(struct upload *u)
+{
+    if (u->f) {
+        fclose(u->f);
+        remove(u->part);
+    }
+    memset(u, 0, sizeof(*u));
+}
 
 struct peer {
     struct mf_coord *co;
@@ -352,11 +370,7 @@ static void peer_on_close(struct mf_conn *c, int status, const char *reason)
         mf_log_info("coordinator: worker %s (%s) left; its leases go to others", p->name, c->peer);
         release_worker_leases(co, p->worker_id);
     }
-    if (p->up.f) {
-        fclose(p->up.f);
-        remove(p->up.part);
-        mf_sha256_end(p->up.sha, NULL);
-    }
+    upload_drop(&p->up);
     uv_timer_stop(&p->auth_timer);
     uv_close((uv_handle_t *)&p->auth_timer, on_auth_timer_closed);
     if (p->role == METROFARM__V1__ROLE__ROLE_WORKER && p->state == PEER_READY)
@@ -475,6 +489,39 @@ static int have_blob(const struct mf_coord *co, const uint8_t *sha, uint64_t siz
     return stat(path, &st) == 0 && (uint64_t)st.st_size == size;
 }
 
+static int upload_begin(struct mf_coord *co, struct upload *u, const Metrofarm__V1__BlobChunk *b)
+{
+    memcpy(u->want, b->sha256.data, MF_SHA256_BYTES);
+    u->size = b->size;
+    snprintf(u->part, sizeof(u->part), "%s/blobs/.part-XXXXXX", co->data_dir);
+    int fd = mkstemp(u->part);
+    if (fd >= 0 && (u->f = fdopen(fd, "wb")) == NULL) {
+        close(fd);
+        remove(u->part);
+    }
+    return u->f ? 0 : MF_EIO;
+}
+
+/* The upload is complete: its file is renamed into place only if the bytes
+ * on disk, read back, have the stated hash. */
+static int upload_finish(struct mf_coord *co, struct upload *u)
+{
+    int bad = fclose(u->f) != 0;
+    u->f = NULL;
+    uint8_t got[MF_SHA256_BYTES];
+    uint64_t size = 0;
+    bad = bad || mf_sha256_file(u->part, got, &size) < 0 || size != u->size ||
+          memcmp(got, u->want, MF_SHA256_BYTES) != 0;
+    char final[4200];
+    blob_path(co, u->want, final, sizeof(final));
+    if (bad || rename(u->part, final) != 0) {
+        remove(u->part);
+        bad = 1;
+    }
+    memset(u, 0, sizeof(*u));
+    return bad ? MF_EINVAL : 0;
+}
+
 static void on_blob(struct peer *p, const Metrofarm__V1__BlobChunk *b)
 {
     struct upload *u = &p->up;
@@ -487,13 +534,8 @@ static void on_blob(struct peer *p, const Metrofarm__V1__BlobChunk *b)
                       b->data.len);
         return;
     }
-    if (u->f && (memcmp(u->want, b->sha256.data, MF_SHA256_BYTES) != 0 || b->offset != u->got)) {
-        /* A new blob before the last one finished: drop the partial one. */
-        fclose(u->f);
-        remove(u->part);
-        mf_sha256_end(u->sha, NULL);
-        memset(u, 0, sizeof(*u));
-    }
+    if (u->f && (memcmp(u->want, b->sha256.data, MF_SHA256_BYTES) != 0 || b->offset != u->got))
+        upload_drop(u); /* a new blob before the last one finished */
     if (u->f == NULL) {
         if (b->offset != 0) {
             request_error(p, b->request, "blob chunk at offset %llu without its start",
@@ -502,66 +544,63 @@ static void on_blob(struct peer *p, const Metrofarm__V1__BlobChunk *b)
         }
         if (have_blob(p->co, b->sha256.data, b->size) && b->data.len == b->size)
             return;
-        memcpy(u->want, b->sha256.data, MF_SHA256_BYTES);
-        u->size = b->size;
-        char final[4200];
-        blob_path(p->co, u->want, final, sizeof(final));
-        snprintf(u->part, sizeof(u->part), "%s.part.%llu", final, (unsigned long long)p->nonce[0]);
-        u->f = fopen(u->part, "wb");
-        u->sha = mf_sha256_begin();
-        if (u->f == NULL || u->sha == NULL) {
+        if (upload_begin(p->co, u, b) < 0) {
             request_error(p, b->request, "cannot store the blob: %s", strerror(errno));
-            if (u->f)
-                fclose(u->f);
-            if (u->sha)
-                mf_sha256_end(u->sha, NULL);
-            memset(u, 0, sizeof(*u));
+            upload_drop(u);
             return;
         }
     }
     if (u->got + b->data.len > u->size) {
         request_error(p, b->request, "blob longer than its stated size %llu",
                       (unsigned long long)u->size);
-        fclose(u->f);
-        remove(u->part);
-        mf_sha256_end(u->sha, NULL);
-        memset(u, 0, sizeof(*u));
+        upload_drop(u);
         return;
     }
     if (b->data.len > 0 && fwrite(b->data.data, 1, b->data.len, u->f) != b->data.len) {
         request_error(p, b->request, "cannot write the blob: %s", strerror(errno));
+        upload_drop(u);
         return;
     }
-    mf_sha256_update(u->sha, b->data.data, b->data.len);
     u->got += b->data.len;
-    if (u->got < u->size)
-        return;
-    uint8_t got[MF_SHA256_BYTES];
-    mf_sha256_end(u->sha, got);
-    int bad = fclose(u->f) != 0 || memcmp(got, u->want, MF_SHA256_BYTES) != 0;
-    char final[4200];
-    blob_path(p->co, u->want, final, sizeof(final));
-    if (bad || rename(u->part, final) != 0) {
-        remove(u->part);
+    if (u->got == u->size && upload_finish(p->co, u) < 0)
         request_error(p, b->request, "blob does not match its SHA-256: not stored");
-    }
-    memset(u, 0, sizeof(*u));
 }
+
+static int copy_bytes(FILE *in, FILE *out)
+{
+    char buf[1 << 16];
+    size_t n;
+    while ((n = fread(buf, 1, sizeof(buf), in)) > 0)
+        if (fwrite(buf, 1, n, out) != n)
+            return MF_EIO;
+    return ferror(in) ? MF_EIO : 0;
+}
+
+/* A job's copy of a blob: a hard link when the file system allows one,
+ * else a copy written to a fresh temporary file (mkstemp: never an
+ * existing name) and renamed into place. Neither ever opens an existing
+ * name for writing, which, were it a hard link to a blob, would truncate
+ * the blob of every job that shares it. */
 static int copy_file(const char *from, const char *to)
 {
     if (link(from, to) == 0)
         return 0;
-    FILE *in = fopen(from, "rb"), *out = in ? fopen(to, "wb") : NULL;
-    int rc = in && out ? 0 : MF_EIO;
-    char buf[1 << 16];
-    size_t n;
-    while (rc == 0 && (n = fread(buf, 1, sizeof(buf), in)) > 0)
-        if (fwrite(buf, 1, n, out) != n)
-            rc = MF_EIO;
+    char dir[4200], tmp[4300];
+    mf_path_dirname(to, dir, sizeof(dir));
+    snprintf(tmp, sizeof(tmp), "%s/.part-XXXXXX", dir);
+    int fd = mkstemp(tmp);
+    if (fd < 0)
+        return MF_EIO;
+    FILE *in = fopen(from, "rb"), *out = fdopen(fd, "wb");
+    int rc = in && out ? copy_bytes(in, out) : MF_EIO;
     if (in)
         fclose(in);
-    if (out && fclose(out) != 0)
+    if (out ? fclose(out) != 0 : close(fd) != 0)
         rc = MF_EIO;
+    if (rc == 0 && rename(tmp, to) != 0)
+        rc = MF_EIO;
+    if (rc < 0)
+        remove(tmp);
     return rc;
 }
 
@@ -588,6 +627,19 @@ static int job_options(struct job *j, const Metrofarm__V1__JobOptions *o, char *
         snprintf(why, n, "set a time budget, a target relative error or mutations per pixel");
         return MF_EINVAL;
     }
+    if (o->time_budget > MF_COORD_MAX_SECONDS) {
+        snprintf(why, n, "time budget %g s is over %g s", o->time_budget, MF_COORD_MAX_SECONDS);
+        return MF_EINVAL;
+    }
+    if (o->target_rel_error > 1.0) {
+        snprintf(why, n, "target relative error %g is over 1", o->target_rel_error);
+        return MF_EINVAL;
+    }
+    if (o->mutations_per_pixel > MF_COORD_MAX_MPP) {
+        snprintf(why, n, "%g mutations per pixel is over %g", o->mutations_per_pixel,
+                 MF_COORD_MAX_MPP);
+        return MF_EINVAL;
+    }
     e->time_budget = o->time_budget;
     e->target_rel_error = o->target_rel_error;
     e->mutations_per_pixel = o->mutations_per_pixel;
@@ -601,8 +653,15 @@ static int job_options(struct job *j, const Metrofarm__V1__JobOptions *o, char *
     e->chains = (int)o->chains;
     e->seed = o->seed;
     e->max_depth = o->max_depth > 0 ? o->max_depth : -1;
-    if (o->max_depth > 10000) {
-        snprintf(why, n, "max depth %d is over 10000", o->max_depth);
+    if (o->max_depth > MF_COORD_MAX_DEPTH) {
+        snprintf(why, n, "max depth %d is over %d", o->max_depth, MF_COORD_MAX_DEPTH);
+        return MF_EINVAL;
+    }
+    /* The pool holds pool_size weights per depth class; the product is
+     * checked once the scene's depth is known (job_limits). */
+    if (o->pool_size > MF_COORD_MAX_POOL) {
+        snprintf(why, n, "pool size %llu is over %d samples", (unsigned long long)o->pool_size,
+                 MF_COORD_MAX_POOL);
         return MF_EINVAL;
     }
     e->pool.size = (size_t)o->pool_size;
@@ -614,6 +673,10 @@ static int job_options(struct job *j, const Metrofarm__V1__JobOptions *o, char *
         e->mis = MF_MIS_BALANCE;
     e->separate_emitters = !o->chains_see_emitters;
     e->separate_direct = o->separate_direct;
+    if (!(o->rhat_max <= 1000.0)) {
+        snprintf(why, n, "R-hat limit %g is not a number up to 1000", o->rhat_max);
+        return MF_EINVAL;
+    }
     if (o->rhat_max > 1.0)
         e->rhat_max = o->rhat_max;
     e->keep_all = o->keep_all;
@@ -636,10 +699,17 @@ static int job_files(struct job *j, const Metrofarm__V1__Submit *s, char *why, s
     for (size_t i = 0; i < s->n_files; i++) {
         const Metrofarm__V1__FileRef *f = s->files[i];
         if (!mf_path_is_safe_relative(f->path)) {
-            snprintf(why, n, "file path '%s' must be relative, without '..'",
+            snprintf(why, n,
+                     "file path '%.200s' must be relative, without '..' or empty components, "
+                     "of letters, digits and \" +,-.=@_\"",
                      f->path ? f->path : "");
             return MF_EINVAL;
         }
+        for (size_t k = 0; k < i; k++)
+            if (strcmp(j->file_path[k], f->path) == 0) {
+                snprintf(why, n, "file '%.200s' is listed twice", f->path);
+                return MF_EINVAL;
+            }
         if (f->sha256.len != MF_SHA256_BYTES || !have_blob(co, f->sha256.data, f->size)) {
             snprintf(why, n, "file '%s' was not uploaded (or its SHA-256 does not match)", f->path);
             return MF_EINVAL;
@@ -671,6 +741,32 @@ static int job_files(struct job *j, const Metrofarm__V1__Submit *s, char *why, s
     }
     snprintf(j->scene_rel, sizeof(j->scene_rel), "%s", s->scene);
     snprintf(j->scene_path, sizeof(j->scene_path), "%s/scene/%s", j->dir, s->scene);
+    return 0;
+}
+
+/* What a job costs once its scene is loaded: the pool's weights (one
+ * class per depth for MMLT) and the groups' films (double RGB). */
+static int job_limits(const struct job *j, char *why, size_t n)
+{
+    int depth = j->opt.max_depth >= 0 ? j->opt.max_depth : j->scene->integrator.max_depth;
+    if (j->opt.kind == MF_MLT_MMLT && depth > MF_COORD_MAX_DEPTH) {
+        snprintf(why, n, "the scene's max depth %d is over %d for mmlt", depth, MF_COORD_MAX_DEPTH);
+        return MF_EINVAL;
+    }
+    double classes = j->opt.kind == MF_MLT_MMLT ? depth + 1.0 : 1.0;
+    if ((double)j->opt.pool.size * classes > MF_COORD_MAX_POOL) {
+        snprintf(why, n, "pool size %zu x %.0f depth classes is over %d samples", j->opt.pool.size,
+                 classes, MF_COORD_MAX_POOL);
+        return MF_EINVAL;
+    }
+    double pixels = (double)j->scene->camera.width * (double)j->scene->camera.height;
+    double film = pixels * j->opt.groups * 3.0 * sizeof(double);
+    if (film > MF_COORD_MAX_FILM_BYTES) {
+        snprintf(why, n, "%d groups of %dx%d films need %.1f GiB, over %.0f GiB", j->opt.groups,
+                 j->scene->camera.width, j->scene->camera.height, film / (1u << 30),
+                 MF_COORD_MAX_FILM_BYTES / (1u << 30));
+        return MF_EINVAL;
+    }
     return 0;
 }
 
@@ -716,6 +812,8 @@ static void on_submit(struct peer *p, const Metrofarm__V1__Submit *s)
                  o->height);
         rc = MF_EINVAL;
     }
+    if (rc == 0)
+        rc = job_limits(j, why, sizeof(why));
     if (rc == 0 && mf_array_reserve((void **)&co->jobs, &co->job_cap, co->job_count + 1,
                                     sizeof(*co->jobs)) < 0)
         rc = MF_ENOMEM;
@@ -793,7 +891,9 @@ static int job_begin_chains(struct job *j)
     if (j->opt.mutations_per_pixel > 0) {
         /* At least 16 deltas per chain, so that R-hat has batches to use. */
         double budget = j->opt.mutations_per_pixel * (double)(n / 3);
-        j->segment_cap = (uint64_t)fmax(1.0, floor(budget / (16.0 * j->prep.chains)));
+        /* Clamped below 2^64 before the conversion (which is undefined
+         * above it). */
+        j->segment_cap = (uint64_t)fmin(fmax(1.0, floor(budget / (16.0 * j->prep.chains))), 1e18);
     }
     return rc;
 }
@@ -1149,6 +1249,9 @@ static void on_delta(struct peer *p, const Metrofarm__V1__FilmDelta *d)
     if (d->rgb.len > 0 || d->mutations > 0)
         merge_delta(p, j, d);
     struct mf_lease *l = mf_sched_find(&j->sj, d->lease);
+    if (d->last && d->refused && d->refused[0])
+        mf_log_warn("coordinator: job %s: worker %s refused lease %llu: %.200s", j->id, p->name,
+                    (unsigned long long)d->lease, d->refused);
     if (d->last && l && l->worker == p->worker_id && l->epoch == d->epoch) {
         /* The worker handed the lease back (shutting down, or flushed at
          * the end of the job). */
@@ -1818,17 +1921,17 @@ static void on_connection(uv_stream_t *server, int status)
     p->co = co;
     p->conn = c;
     p->worker_id = -1;
-    if (uv_accept(server, (uv_stream_t *)&c->tcp) != 0) {
-        free(p);
-        mf_conn_close(c, 0, "accept failed");
-        return;
-    }
-    /* The peer is in the list before anything can close it. */
+    /* The peer is in the list, with its timer, before anything can close
+     * it: peer_on_close undoes all of it and frees the peer. */
     p->next = co->peers;
     co->peers = p;
     co->unauthenticated++;
     uv_timer_init(&co->loop, &p->auth_timer);
     p->auth_timer.data = p;
+    if (uv_accept(server, (uv_stream_t *)&c->tcp) != 0) {
+        mf_conn_close(c, 0, "accept failed");
+        return;
+    }
     if (co->unauthenticated > co->opt.max_unauthenticated) {
         co->refused_connections++;
         mf_conn_start(c);
