@@ -1,0 +1,813 @@
+/* Hostile peers on loopback, speaking the wire protocol directly (the
+ * findings of issue 11, docs/security.md):
+ * - a fake coordinator that does not know the token gets no lease run, and
+ *   one that answers a Challenge out of turn loses the connection;
+ * - a coordinator (even one that knows the token) cannot make a worker
+ *   write outside its cache or read a FileRef without a hash;
+ * - absurd job options are refused at submit and the coordinator serves
+ *   on; a file listed twice cannot truncate a stored blob; two uploads of
+ *   one hash cannot mix their bytes; nothing sent after a failed Auth is
+ *   dispatched.
+ *
+ * Every test starts its own daemon on 127.0.0.1 with --port 0; every loop
+ * and wait is bounded. */
+#include <dirent.h>
+#include <errno.h>
+#include <math.h>
+#include <netinet/in.h>
+#include <poll.h>
+#include <setjmp.h>
+#include <signal.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/socket.h>
+#include <sys/stat.h>
+#include <sys/time.h>
+#include <sys/wait.h>
+#include <time.h>
+#include <unistd.h>
+
+#include <cmocka.h>
+
+#include "../../cli/client.h"
+#include "farmtest.h"
+#include "net/auth.h"
+#include "net/frame.h"
+
+#define WIRE(name) METROFARM__V1__ENVELOPE__BODY_##name
+
+static char dir[256], data[300], client_tok[300], worker_tok[300], addr[64];
+static pid_t child;
+
+static double now_s(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+static void make_dir(void)
+{
+    snprintf(dir, sizeof(dir), "/tmp/mf-adversary-XXXXXX");
+    assert_non_null(mkdtemp(dir));
+    snprintf(data, sizeof(data), "%s/data", dir);
+    snprintf(client_tok, sizeof(client_tok), "%s/client.token", dir);
+    snprintf(worker_tok, sizeof(worker_tok), "%s/worker.token", dir);
+    farmtest_token(client_tok, "client-secret");
+    farmtest_token(worker_tok, "worker-secret");
+}
+
+static int start_coordinator(void **state)
+{
+    (void)state;
+    make_dir();
+    char port_file[300], log[300];
+    snprintf(port_file, sizeof(port_file), "%s/port", dir);
+    snprintf(log, sizeof(log), "%s/coordinator.log", dir);
+    char *argv[] = {getenv("MF_COORD_BIN"),
+                    "--listen",
+                    "127.0.0.1:0",
+                    "--data-dir",
+                    data,
+                    "--port-file",
+                    port_file,
+                    "--token-file",
+                    client_tok,
+                    "--worker-token-file",
+                    worker_tok,
+                    "--pool-threads",
+                    "1",
+                    NULL};
+    child = farmtest_spawn(argv, log);
+    int port = farmtest_port(port_file);
+    assert_true(port > 0);
+    snprintf(addr, sizeof(addr), "127.0.0.1:%d", port);
+    return 0;
+}
+
+static int stop_child(void **state)
+{
+    (void)state;
+    if (child > 0) {
+        /* SIGTERM, then SIGKILL after 10 s: a worker fooled into running a
+         * hostile lease need not stop cleanly. */
+        kill(child, SIGTERM);
+        int waited = 0;
+        while (waitpid(child, NULL, WNOHANG) == 0 && waited++ < 100)
+            usleep(100 * 1000);
+        if (waited > 100) {
+            kill(child, SIGKILL);
+            waitpid(child, NULL, 0);
+        }
+        child = 0;
+    }
+    char cmd[400];
+    if (getenv("MF_KEEP") == NULL) {
+        snprintf(cmd, sizeof(cmd), "rm -rf %s", dir);
+        assert_int_equal(system(cmd), 0);
+    } else {
+        print_message("kept %s\n", dir);
+    }
+    return 0;
+}
+
+/* A blocking framed connection over an accepted or connected socket. */
+static void wrap_fd(struct mf_client *c, int fd)
+{
+    memset(c, 0, sizeof(*c));
+    c->fd = fd;
+    c->limit = MF_FRAME_DEFAULT_LIMIT;
+    mf_frame_reader_init(&c->reader, c->limit);
+}
+
+static int tcp_connect(const char *host_port)
+{
+    int fd = socket(AF_INET, SOCK_STREAM, 0);
+    struct sockaddr_in a = {0};
+    a.sin_family = AF_INET;
+    a.sin_port = htons((uint16_t)atoi(strchr(host_port, ':') + 1));
+    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    assert_int_equal(connect(fd, (struct sockaddr *)&a, sizeof(a)), 0);
+    return fd;
+}
+
+/* The next frame within timeout seconds: NULL on timeout or close. */
+static mf_envelope_t *next_frame(struct mf_client *c, double timeout, int *closed)
+{
+    mf_envelope_t *e = NULL;
+    char why[300];
+    int rc = mf_client_recv(c, timeout, &e, why, sizeof(why));
+    if (closed)
+        *closed = rc < 0;
+    return rc == 0 ? e : NULL;
+}
+
+/* Waits for a frame of one kind, freeing the others (heartbeats). */
+static mf_envelope_t *expect_kind(struct mf_client *c, int kind, double timeout)
+{
+    double end = now_s() + timeout;
+    while (now_s() < end) {
+        mf_envelope_t *e = next_frame(c, end - now_s(), NULL);
+        if (e == NULL)
+            break;
+        if ((int)e->body_case == kind)
+            return e;
+        mf_frame_free(e);
+    }
+    fail_msg("no %d frame within %.0f s", kind, timeout);
+    return NULL;
+}
+
+/* A raw handshake as a client; writes the coordinator's nonce. */
+static void raw_handshake(struct mf_client *c, const char *token, uint8_t nonce[MF_NONCE_BYTES])
+{
+    wrap_fd(c, tcp_connect(addr));
+    uint8_t mine[MF_NONCE_BYTES];
+    assert_int_equal(mf_auth_nonce(mine), 0);
+    Metrofarm__V1__Hello h = METROFARM__V1__HELLO__INIT;
+    h.role = METROFARM__V1__ROLE__ROLE_CLIENT;
+    h.major = MF_PROTO_MAJOR;
+    h.minor = MF_PROTO_MINOR;
+    h.nonce.data = mine;
+    h.nonce.len = sizeof(mine);
+    mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
+    env.body_case = WIRE(HELLO);
+    env.hello = &h;
+    assert_int_equal(mf_client_send(c, &env), 0);
+    mf_envelope_t *e = expect_kind(c, WIRE(CHALLENGE), 10);
+    assert_int_equal(e->challenge->nonce.len, MF_NONCE_BYTES);
+    memcpy(nonce, e->challenge->nonce.data, MF_NONCE_BYTES);
+    mf_frame_free(e);
+    if (token == NULL)
+        return;
+    uint8_t mac[MF_MAC_BYTES];
+    mf_auth_mac(token, nonce, MF_NONCE_BYTES, mac);
+    Metrofarm__V1__Auth a = METROFARM__V1__AUTH__INIT;
+    a.mac.data = mac;
+    a.mac.len = sizeof(mac);
+    env = (mf_envelope_t)METROFARM__V1__ENVELOPE__INIT;
+    env.body_case = WIRE(AUTH);
+    env.auth = &a;
+    assert_int_equal(mf_client_send(c, &env), 0);
+    mf_frame_free(expect_kind(c, WIRE(WELCOME), 10));
+}
+
+/* A round trip: every frame sent before it has been handled. */
+static void sync_with(struct mf_client *c)
+{
+    Metrofarm__V1__WorkersQuery q = METROFARM__V1__WORKERS_QUERY__INIT;
+    q.request = 999;
+    mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
+    env.body_case = WIRE(WORKERS_QUERY);
+    env.workers_query = &q;
+    assert_int_equal(mf_client_send(c, &env), 0);
+    mf_frame_free(expect_kind(c, WIRE(WORKER_LIST), 10));
+}
+
+/* Uploads the demo box; its SHA-256 and size. */
+static void upload_demo(struct mf_client *c, uint8_t sha[32], uint64_t *size)
+{
+    char scene[400];
+    snprintf(scene, sizeof(scene), "%s/scenes/cornell-box.json", MF_SOURCE_DIR);
+    assert_int_equal(mf_client_upload(c, scene, sha, size), 0);
+}
+
+/* Submits files (each the given blob) and returns the reply. */
+static mf_envelope_t *submit(struct mf_client *c, uint64_t request, const char *const *paths,
+                             size_t n, const uint8_t sha[32], uint64_t size,
+                             Metrofarm__V1__JobOptions *o)
+{
+    Metrofarm__V1__FileRef refs[4], *refp[4];
+    for (size_t i = 0; i < n; i++) {
+        refs[i] = (Metrofarm__V1__FileRef)METROFARM__V1__FILE_REF__INIT;
+        refs[i].path = (char *)paths[i];
+        refs[i].sha256.data = (uint8_t *)sha;
+        refs[i].sha256.len = 32;
+        refs[i].size = size;
+        refp[i] = &refs[i];
+    }
+    Metrofarm__V1__Submit s = METROFARM__V1__SUBMIT__INIT;
+    s.request = request;
+    s.scene = (char *)paths[0];
+    s.n_files = n;
+    s.files = refp;
+    s.options = o;
+    mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
+    env.body_case = WIRE(SUBMIT);
+    env.submit = &s;
+    assert_int_equal(mf_client_send(c, &env), 0);
+    mf_envelope_t *e = NULL;
+    do {
+        mf_frame_free(e);
+        e = next_frame(c, 20, NULL);
+        assert_non_null(e);
+    } while (e->body_case != WIRE(ERROR) && e->body_case != WIRE(SUBMITTED));
+    return e;
+}
+
+static void small_options(Metrofarm__V1__JobOptions *o)
+{
+    *o = (Metrofarm__V1__JobOptions)METROFARM__V1__JOB_OPTIONS__INIT;
+    o->time_budget = 1;
+    o->width = 8;
+    o->height = 8;
+    o->groups = 2;
+    o->pool_size = 256;
+}
+
+static void cancel(struct mf_client *c, const char *job)
+{
+    Metrofarm__V1__Cancel k = METROFARM__V1__CANCEL__INIT;
+    k.request = 77;
+    k.job = (char *)job;
+    mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
+    env.body_case = WIRE(CANCEL);
+    env.cancel = &k;
+    assert_int_equal(mf_client_send(c, &env), 0);
+    mf_frame_free(expect_kind(c, WIRE(CANCELLED), 10));
+}
+
+/* 1 when the blob stored under sha holds bytes whose SHA-256 is sha. */
+static int blob_intact(const uint8_t sha[32])
+{
+    char hex[65], path[400];
+    mf_sha256_hex(sha, hex);
+    snprintf(path, sizeof(path), "%s/blobs/%s", data, hex);
+    uint8_t got[32];
+    uint64_t size;
+    return mf_sha256_file(path, got, &size) == 0 && memcmp(got, sha, 32) == 0;
+}
+
+/* ---- against a real coordinator ----------------------------------------- */
+
+static void expect_refused(struct mf_client *c, uint64_t request, Metrofarm__V1__JobOptions *o,
+                           const uint8_t sha[32], uint64_t size, const char *words)
+{
+    const char *paths[] = {"box.json"};
+    mf_envelope_t *e = submit(c, request, paths, 1, sha, size, o);
+    if (e->body_case != WIRE(ERROR))
+        fail_msg("request %llu (%s) was accepted", (unsigned long long)request, words);
+    assert_int_equal(e->error->request, request);
+    print_message("refused: %s\n", e->error->message);
+    if (strstr(e->error->message, words) == NULL)
+        fail_msg("'%s' does not mention '%s'", e->error->message, words);
+    mf_frame_free(e);
+}
+
+static void absurd_job_options_are_refused_and_the_coordinator_serves_on(void **state)
+{
+    (void)state;
+    struct mf_client c;
+    char why[600];
+    assert_int_equal(mf_client_connect(&c, addr, "client-secret", 10, why, sizeof(why)), 0);
+    uint8_t sha[32];
+    uint64_t size;
+    upload_demo(&c, sha, &size);
+    Metrofarm__V1__JobOptions o;
+    /* 2^62 samples: n * sizeof(float) wrapped to 0 in the pool's grow. */
+    small_options(&o);
+    o.pool_size = 1ull << 62;
+    expect_refused(&c, 1, &o, sha, size, "pool size");
+    small_options(&o);
+    o.time_budget = INFINITY;
+    expect_refused(&c, 2, &o, sha, size, "time budget");
+    small_options(&o);
+    o.time_budget = 1e12;
+    expect_refused(&c, 3, &o, sha, size, "time budget");
+    small_options(&o);
+    o.mutations_per_pixel = 1e300;
+    expect_refused(&c, 4, &o, sha, size, "mutations per pixel");
+    small_options(&o);
+    o.algo = "mmlt";
+    o.max_depth = 5000;
+    expect_refused(&c, 5, &o, sha, size, "max depth");
+    small_options(&o);
+    o.width = o.height = 16384;
+    o.groups = 256;
+    expect_refused(&c, 6, &o, sha, size, "film");
+    small_options(&o);
+    o.target_rel_error = NAN;
+    expect_refused(&c, 7, &o, sha, size, "target");
+    small_options(&o);
+    o.rhat_max = INFINITY;
+    expect_refused(&c, 8, &o, sha, size, "R-hat");
+    /* Still serving, with no job created by any of them. */
+    sleep(1);
+    Metrofarm__V1__JobQuery q = METROFARM__V1__JOB_QUERY__INIT;
+    q.request = 9;
+    mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
+    env.body_case = WIRE(JOB_QUERY);
+    env.job_query = &q;
+    assert_int_equal(mf_client_send(&c, &env), 0);
+    mf_envelope_t *e = expect_kind(&c, WIRE(JOB_STATUS), 10);
+    assert_int_equal(e->job_status->n_jobs, 0);
+    mf_frame_free(e);
+    mf_client_close(&c);
+    assert_int_equal(waitpid(child, NULL, WNOHANG), 0);
+}
+
+static void a_file_listed_twice_is_refused_and_its_blob_survives(void **state)
+{
+    (void)state;
+    struct mf_client c;
+    char why[600];
+    assert_int_equal(mf_client_connect(&c, addr, "client-secret", 10, why, sizeof(why)), 0);
+    uint8_t sha[32];
+    uint64_t size;
+    upload_demo(&c, sha, &size);
+    sync_with(&c);
+    assert_true(blob_intact(sha));
+    Metrofarm__V1__JobOptions o;
+    small_options(&o);
+    const char *twice[] = {"box.json", "box.json"};
+    mf_envelope_t *e = submit(&c, 1, twice, 2, sha, size, &o);
+    assert_int_equal(e->body_case, WIRE(ERROR));
+    print_message("refused: %s\n", e->error->message);
+    assert_non_null(strstr(e->error->message, "twice"));
+    mf_frame_free(e);
+    assert_true(blob_intact(sha));
+    /* The stored blob still serves a job without being uploaded again. */
+    const char *once[] = {"box.json"};
+    e = submit(&c, 2, once, 1, sha, size, &o);
+    assert_int_equal(e->body_case, WIRE(SUBMITTED));
+    char job[64];
+    snprintf(job, sizeof(job), "%s", e->submitted->job);
+    mf_frame_free(e);
+    cancel(&c, job);
+    assert_true(blob_intact(sha));
+    mf_client_close(&c);
+}
+
+static void blob_chunk(struct mf_client *c, const uint8_t sha[32], uint64_t size, uint64_t offset,
+                       const uint8_t *bytes, size_t n)
+{
+    Metrofarm__V1__BlobChunk ch = METROFARM__V1__BLOB_CHUNK__INIT;
+    ch.sha256.data = (uint8_t *)sha;
+    ch.sha256.len = 32;
+    ch.size = size;
+    ch.offset = offset;
+    ch.data.data = (uint8_t *)bytes;
+    ch.data.len = n;
+    mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
+    env.body_case = WIRE(BLOB);
+    env.blob = &ch;
+    assert_int_equal(mf_client_send(c, &env), 0);
+    sync_with(c);
+}
+
+static int leftover_parts(void)
+{
+    char blobs[400];
+    snprintf(blobs, sizeof(blobs), "%s/blobs", data);
+    DIR *d = opendir(blobs);
+    assert_non_null(d);
+    int n = 0;
+    struct dirent *de;
+    while ((de = readdir(d)) != NULL)
+        n += strcmp(de->d_name, ".") != 0 && strcmp(de->d_name, "..") != 0 &&
+             strlen(de->d_name) != 64;
+    closedir(d);
+    return n;
+}
+
+static void two_uploads_of_one_hash_cannot_mix_their_bytes(void **state)
+{
+    (void)state;
+    /* The old temporary name depended on one byte of the challenge nonce:
+     * find two connections whose nonces share it (60 connections miss a
+     * pair with probability ~1e-3). */
+    enum { MAX = 60 };
+    static struct mf_client cs[MAX];
+    uint8_t first[MAX];
+    int a = -1, b = -1, n = 0;
+    for (; n < MAX && a < 0; n++) {
+        uint8_t nonce[MF_NONCE_BYTES];
+        raw_handshake(&cs[n], "client-secret", nonce);
+        first[n] = nonce[0];
+        for (int k = 0; k < n && a < 0; k++)
+            if (first[k] == first[n]) {
+                a = k;
+                b = n;
+            }
+    }
+    print_message("connections %d and %d share their nonce's first byte\n", a, b);
+    assert_true(a >= 0);
+    uint8_t good[2000], bad[2000], sha[32];
+    for (size_t i = 0; i < sizeof(good); i++) {
+        good[i] = (uint8_t)(i * 7 + 1);
+        bad[i] = (uint8_t)(i * 13 + 5);
+    }
+    mf_sha256(good, sizeof(good), sha);
+    /* a starts the real bytes, b starts garbage under the same hash, a
+     * finishes, then b finishes. */
+    blob_chunk(&cs[a], sha, 2000, 0, good, 1000);
+    blob_chunk(&cs[b], sha, 2000, 0, bad, 1000);
+    blob_chunk(&cs[a], sha, 2000, 1000, good + 1000, 1000);
+    assert_true(blob_intact(sha));
+    blob_chunk(&cs[b], sha, 2000, 1000, bad + 1000, 1000);
+    assert_true(blob_intact(sha));
+    assert_int_equal(leftover_parts(), 0);
+    for (int k = 0; k < n; k++)
+        mf_client_close(&cs[k]);
+}
+
+static void nothing_after_a_failed_auth_is_dispatched(void **state)
+{
+    (void)state;
+    struct mf_client c;
+    uint8_t nonce[MF_NONCE_BYTES], good[MF_MAC_BYTES], bad[MF_MAC_BYTES] = {0};
+    raw_handshake(&c, NULL, nonce);
+    mf_auth_mac("client-secret", nonce, sizeof(nonce), good);
+    /* [bad Auth, bad Auth, good Auth, JobQuery] in one write. */
+    uint8_t all[4096];
+    size_t len = 0;
+    for (int i = 0; i < 4; i++) {
+        Metrofarm__V1__Auth au = METROFARM__V1__AUTH__INIT;
+        au.mac.data = i == 2 ? good : bad;
+        au.mac.len = MF_MAC_BYTES;
+        Metrofarm__V1__JobQuery q = METROFARM__V1__JOB_QUERY__INIT;
+        q.request = 5;
+        mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
+        env.body_case = i == 3 ? WIRE(JOB_QUERY) : WIRE(AUTH);
+        if (i == 3)
+            env.job_query = &q;
+        else
+            env.auth = &au;
+        uint8_t *buf;
+        size_t n;
+        assert_int_equal(mf_frame_pack(&env, 1 << 20, &buf, &n), 0);
+        memcpy(all + len, buf, n);
+        len += n;
+        free(buf);
+    }
+    assert_int_equal(send(c.fd, all, len, MSG_NOSIGNAL), (ssize_t)len);
+    int errors = 0, closed = 0;
+    for (int i = 0; i < 20 && !closed; i++) {
+        mf_envelope_t *e = next_frame(&c, 5, &closed);
+        if (e == NULL)
+            break;
+        print_message("after the bad auth: %s\n", mf_frame_kind(e));
+        assert_int_equal(e->body_case, WIRE(ERROR));
+        errors++;
+        mf_frame_free(e);
+    }
+    assert_true(closed);
+    assert_int_equal(errors, 1);
+    mf_client_close(&c);
+}
+
+/* ---- a fake coordinator and a real worker -------------------------------- */
+
+static int listen_fd;
+
+static int start_worker(void **state)
+{
+    (void)state;
+    make_dir();
+    listen_fd = socket(AF_INET, SOCK_STREAM, 0);
+    struct sockaddr_in a = {0};
+    a.sin_family = AF_INET;
+    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    assert_int_equal(bind(listen_fd, (struct sockaddr *)&a, sizeof(a)), 0);
+    assert_int_equal(listen(listen_fd, 4), 0);
+    socklen_t al = sizeof(a);
+    getsockname(listen_fd, (struct sockaddr *)&a, &al);
+    snprintf(addr, sizeof(addr), "127.0.0.1:%d", ntohs(a.sin_port));
+    char log[300], cache[300];
+    snprintf(log, sizeof(log), "%s/worker.log", dir);
+    snprintf(cache, sizeof(cache), "%s/cache/w", dir);
+    char *argv[] = {getenv("MF_WORKER_BIN"),
+                    "--coordinator",
+                    addr,
+                    "--threads",
+                    "1",
+                    "--token-file",
+                    worker_tok,
+                    "--name",
+                    "victim",
+                    "--cache-dir",
+                    cache,
+                    NULL};
+    child = farmtest_spawn(argv, log);
+    return 0;
+}
+
+static int stop_worker(void **state)
+{
+    close(listen_fd);
+    return stop_child(state);
+}
+
+/* The worker's next connection, within 10 s. */
+static void accept_worker(struct mf_client *c)
+{
+    struct pollfd p = {listen_fd, POLLIN, 0};
+    assert_int_equal(poll(&p, 1, 10000), 1);
+    int fd = accept(listen_fd, NULL, NULL);
+    assert_true(fd >= 0);
+    wrap_fd(c, fd);
+}
+
+/* Hello, Challenge and the worker's Auth; the worker's nonce. */
+static void fake_challenge(struct mf_client *c, uint8_t peer[MF_NONCE_BYTES],
+                           uint8_t nonce[MF_NONCE_BYTES], uint8_t mac[MF_MAC_BYTES])
+{
+    mf_envelope_t *e = expect_kind(c, WIRE(HELLO), 10);
+    memset(peer, 0, MF_NONCE_BYTES);
+    if (e->hello->nonce.len == MF_NONCE_BYTES)
+        memcpy(peer, e->hello->nonce.data, MF_NONCE_BYTES);
+    mf_frame_free(e);
+    assert_int_equal(mf_auth_nonce(nonce), 0);
+    Metrofarm__V1__Challenge ch = METROFARM__V1__CHALLENGE__INIT;
+    ch.nonce.data = nonce;
+    ch.nonce.len = MF_NONCE_BYTES;
+    mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
+    env.body_case = WIRE(CHALLENGE);
+    env.challenge = &ch;
+    assert_int_equal(mf_client_send(c, &env), 0);
+    e = expect_kind(c, WIRE(AUTH), 10);
+    assert_int_equal(e->auth->mac.len, MF_MAC_BYTES);
+    memcpy(mac, e->auth->mac.data, MF_MAC_BYTES);
+    mf_frame_free(e);
+}
+
+static void send_welcome(struct mf_client *c, const uint8_t *proof, size_t proof_len)
+{
+    Metrofarm__V1__Welcome w = METROFARM__V1__WELCOME__INIT;
+    w.build = "fake";
+    w.proof.data = (uint8_t *)proof;
+    w.proof.len = proof_len;
+    mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
+    env.body_case = WIRE(WELCOME);
+    env.welcome = &w;
+    assert_int_equal(mf_client_send(c, &env), 0);
+}
+
+static const char demo_scene[] = "{\"camera\": {\"position\": [0, 0, -3], \"look_at\": [0, 0, 0], "
+                                 "\"up\": [0, 1, 0], \"fov\": 40, \"resolution\": [8, 8]}, "
+                                 "\"materials\": {\"w\": {\"type\": \"diffuse\", \"albedo\": "
+                                 "[0.5, 0.5, 0.5]}}, \"shapes\": [{\"type\": \"quad\", "
+                                 "\"material\": \"w\", \"vertices\": [[-1, -1, 0], [1, -1, 0], "
+                                 "[1, 1, 0], [-1, 1, 0]]}]}";
+
+/* A lease of one chain for job, naming one file path (scene is path). */
+static void send_lease(struct mf_client *c, uint64_t id, const char *job, const char *scene,
+                       const char *path, int with_sha)
+{
+    uint8_t sha[32];
+    mf_sha256(demo_scene, strlen(demo_scene), sha);
+    Metrofarm__V1__FileRef f = METROFARM__V1__FILE_REF__INIT, *fp = &f;
+    f.path = (char *)path;
+    if (with_sha) {
+        f.sha256.data = sha;
+        f.sha256.len = 32;
+    }
+    f.size = strlen(demo_scene);
+    Metrofarm__V1__RenderSetup rs = METROFARM__V1__RENDER_SETUP__INIT;
+    rs.job = (char *)job;
+    rs.scene = (char *)scene;
+    rs.n_files = 1;
+    rs.files = &fp;
+    rs.max_depth = 3;
+    rs.width = 8;
+    rs.height = 8;
+    Metrofarm__V1__ChainSeed seed = METROFARM__V1__CHAIN_SEED__INIT, *sp = &seed;
+    Metrofarm__V1__Lease l = METROFARM__V1__LEASE__INIT;
+    l.lease = id;
+    l.epoch = 1;
+    l.setup = &rs;
+    l.n_chains = 1;
+    l.chains = &sp;
+    l.segment = 1000;
+    mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
+    env.body_case = WIRE(LEASE);
+    env.lease = &l;
+    assert_int_equal(mf_client_send(c, &env), 0);
+}
+
+/* Serves the worker's blob requests until it hands lease id back (or 10 s
+ * pass, or it hangs up). Returns 1 when it returned the lease, writing
+ * why; counts the blobs it asked for. */
+static int await_return(struct mf_client *c, uint64_t id, char *why, size_t why_len, int *asked)
+{
+    double end = now_s() + 10;
+    int closed = 0;
+    why[0] = '\0';
+    while (now_s() < end && !closed) {
+        mf_envelope_t *e = next_frame(c, end - now_s(), &closed);
+        if (e == NULL)
+            continue;
+        if (e->body_case == WIRE(BLOB_REQUEST)) {
+            (*asked)++;
+            uint8_t sha[32];
+            mf_sha256(demo_scene, strlen(demo_scene), sha);
+            Metrofarm__V1__FetchBegin fb = METROFARM__V1__FETCH_BEGIN__INIT;
+            fb.request = e->blob_request->request;
+            fb.sha256.data = sha;
+            fb.sha256.len = 32;
+            fb.size = strlen(demo_scene);
+            mf_envelope_t out = METROFARM__V1__ENVELOPE__INIT;
+            out.body_case = WIRE(FETCH_BEGIN);
+            out.fetch_begin = &fb;
+            assert_int_equal(mf_client_send(c, &out), 0);
+            Metrofarm__V1__BlobChunk ch = METROFARM__V1__BLOB_CHUNK__INIT;
+            ch.sha256 = fb.sha256;
+            ch.size = fb.size;
+            ch.data.data = (uint8_t *)demo_scene;
+            ch.data.len = fb.size;
+            ch.request = fb.request;
+            out = (mf_envelope_t)METROFARM__V1__ENVELOPE__INIT;
+            out.body_case = WIRE(BLOB);
+            out.blob = &ch;
+            assert_int_equal(mf_client_send(c, &out), 0);
+        } else if (e->body_case == WIRE(FILM_DELTA) && e->film_delta->lease == id &&
+                   e->film_delta->last) {
+            snprintf(why, why_len, "%s", e->film_delta->refused ? e->film_delta->refused : "");
+            mf_frame_free(e);
+            return 1;
+        }
+        mf_frame_free(e);
+    }
+    return 0;
+}
+
+static int exists(const char *rel)
+{
+    char path[400];
+    struct stat st;
+    snprintf(path, sizeof(path), "%s/%s", dir, rel);
+    return lstat(path, &st) == 0;
+}
+
+/* The worker hangs up within 5 s, having sent none of the listed kinds. */
+static void expect_hang_up(struct mf_client *c, const char *what)
+{
+    int closed = 0;
+    double end = now_s() + 5;
+    while (!closed && now_s() < end) {
+        mf_envelope_t *e = next_frame(c, end - now_s(), &closed);
+        if (e == NULL)
+            continue;
+        if (e->body_case == WIRE(AUTH) || e->body_case == WIRE(BLOB_REQUEST) ||
+            e->body_case == WIRE(FILM_DELTA))
+            fail_msg("%s: the worker answered with %s", what, mf_frame_kind(e));
+        mf_frame_free(e);
+    }
+    if (!closed)
+        fail_msg("%s: the worker kept the connection", what);
+    print_message("%s: the worker hung up\n", what);
+    mf_client_close(c);
+}
+
+static void a_worker_accepts_only_a_coordinator_that_proves_the_token(void **state)
+{
+    (void)state;
+    struct mf_client c;
+    uint8_t peer[MF_NONCE_BYTES], nonce[MF_NONCE_BYTES], mac[MF_MAC_BYTES];
+    /* 1. Welcome without a proof, then a lease. */
+    accept_worker(&c);
+    fake_challenge(&c, peer, nonce, mac);
+    send_welcome(&c, NULL, 0);
+    send_lease(&c, 1, "j1", "s.json", "s.json", 1);
+    expect_hang_up(&c, "welcome without a proof");
+    /* 2. The worker's own answer reflected as the proof. */
+    accept_worker(&c);
+    fake_challenge(&c, peer, nonce, mac);
+    send_welcome(&c, mac, sizeof(mac));
+    send_lease(&c, 2, "j2", "s.json", "s.json", 1);
+    expect_hang_up(&c, "its own auth as the proof");
+    /* 3. A proof under another token. */
+    accept_worker(&c);
+    fake_challenge(&c, peer, nonce, mac);
+    uint8_t proof[MF_MAC_BYTES];
+    mf_auth_coordinator_proof("client-secret", peer, nonce, proof);
+    send_welcome(&c, proof, sizeof(proof));
+    send_lease(&c, 3, "j3", "s.json", "s.json", 1);
+    expect_hang_up(&c, "a proof under the wrong token");
+    /* 4. The right proof, then a second Challenge: a protocol error, not
+     * an oracle for HMAC(token, anything). */
+    accept_worker(&c);
+    fake_challenge(&c, peer, nonce, mac);
+    mf_auth_coordinator_proof("worker-secret", peer, nonce, proof);
+    send_welcome(&c, proof, sizeof(proof));
+    Metrofarm__V1__Challenge ch = METROFARM__V1__CHALLENGE__INIT;
+    ch.nonce.data = nonce;
+    ch.nonce.len = MF_NONCE_BYTES;
+    mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
+    env.body_case = WIRE(CHALLENGE);
+    env.challenge = &ch;
+    assert_int_equal(mf_client_send(&c, &env), 0);
+    expect_hang_up(&c, "a challenge after the handshake");
+    assert_int_equal(waitpid(child, NULL, WNOHANG), 0);
+}
+
+static void a_worker_refuses_unsafe_names_in_a_lease(void **state)
+{
+    (void)state;
+    struct mf_client c;
+    uint8_t peer[MF_NONCE_BYTES], nonce[MF_NONCE_BYTES], mac[MF_MAC_BYTES], proof[MF_MAC_BYTES];
+    accept_worker(&c);
+    fake_challenge(&c, peer, nonce, mac);
+    /* This coordinator knows the token: the names alone must stop it. */
+    mf_auth_coordinator_proof("worker-secret", peer, nonce, proof);
+    send_welcome(&c, proof, sizeof(proof));
+    static const struct {
+        const char *job, *scene, *path;
+        int with_sha;
+        const char *outside;
+    } cases[] = {
+        {"../../x", "s.json", "s.json", 1, "cache/x"},
+        {"..", "s.json", "s.json", 1, "cache/w/s.json"},
+        {"j2", "../../../y.json", "s.json", 1, NULL},
+        {"j3", "s.json", "../../../../z.json", 1, "z.json"},
+        {"j4", "/etc/passwd", "s.json", 1, NULL},
+        {"j5", "a//s.json", "a//s.json", 1, NULL},
+        {"j\n6", "s.json", "s.json", 1, NULL},
+        {"j7", "s.json", "s.json", 0, NULL}, /* a FileRef without sha256 */
+    };
+    for (size_t i = 0; i < sizeof(cases) / sizeof(cases[0]); i++) {
+        char why[300];
+        int asked = 0;
+        send_lease(&c, 10 + i, cases[i].job, cases[i].scene, cases[i].path, cases[i].with_sha);
+        int returned = await_return(&c, 10 + i, why, sizeof(why), &asked);
+        print_message("lease %zu (job '%s', scene '%s', file '%s'%s): %s%s\n", i, cases[i].job,
+                      cases[i].scene, cases[i].path, cases[i].with_sha ? "" : ", no hash",
+                      returned ? "returned: " : "NOT returned", why);
+        if (cases[i].outside && exists(cases[i].outside))
+            fail_msg("lease %zu wrote %s/%s, outside the cache", i, dir, cases[i].outside);
+        assert_true(returned);
+        assert_int_equal(asked, 0);
+        assert_true(why[0] != '\0');
+    }
+    mf_client_close(&c);
+    assert_int_equal(waitpid(child, NULL, WNOHANG), 0);
+}
+
+int main(void)
+{
+    if (getenv("MF_COORD_BIN") == NULL || getenv("MF_WORKER_BIN") == NULL) {
+        fprintf(stderr, "test_adversary: set MF_COORD_BIN and MF_WORKER_BIN (ctest does)\n");
+        return 1;
+    }
+    signal(SIGPIPE, SIG_IGN);
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test_setup_teardown(a_worker_accepts_only_a_coordinator_that_proves_the_token,
+                                        start_worker, stop_worker),
+        cmocka_unit_test_setup_teardown(a_worker_refuses_unsafe_names_in_a_lease, start_worker,
+                                        stop_worker),
+        cmocka_unit_test_setup_teardown(
+            absurd_job_options_are_refused_and_the_coordinator_serves_on, start_coordinator,
+            stop_child),
+        cmocka_unit_test_setup_teardown(a_file_listed_twice_is_refused_and_its_blob_survives,
+                                        start_coordinator, stop_child),
+        cmocka_unit_test_setup_teardown(two_uploads_of_one_hash_cannot_mix_their_bytes,
+                                        start_coordinator, stop_child),
+        cmocka_unit_test_setup_teardown(nothing_after_a_failed_auth_is_dispatched,
+                                        start_coordinator, stop_child),
+    };
+    return cmocka_run_group_tests(tests, NULL, NULL);
+}
