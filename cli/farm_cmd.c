@@ -111,18 +111,27 @@ static mf_envelope_t *await_reply(struct mf_client *c, uint64_t request, double 
 
 /* ---- submit ------------------------------------------------------------ */
 
-/* The path of file relative to dir, if it lies inside dir. */
+/* 1 when a path has a ".." component anywhere. */
+static int has_dotdot(const char *path)
+{
+    size_t n = strlen(path);
+    return strcmp(path, "..") == 0 || strncmp(path, "../", 3) == 0 || strstr(path, "/../") ||
+           (n >= 3 && strcmp(path + n - 3, "/..") == 0);
+}
+
+/* The path of file relative to dir, if it lies inside dir ("a/../../x"
+ * does not). */
 static int relative_to(const char *dir, const char *file, char *out, size_t n)
 {
     size_t dl = strlen(dir);
-    if (strcmp(dir, ".") == 0 && file[0] != '/' && strncmp(file, "../", 3) != 0) {
+    if (strcmp(dir, ".") == 0 && file[0] != '/') {
         snprintf(out, n, "%s", strncmp(file, "./", 2) == 0 ? file + 2 : file);
-        return 0;
+        return has_dotdot(out) ? -1 : 0;
     }
-    if (strncmp(file, dir, dl) != 0 || file[dl] != '/' || strstr(file + dl, "/../"))
+    if (strncmp(file, dir, dl) != 0 || file[dl] != '/')
         return -1;
     snprintf(out, n, "%s", file + dl + 1);
-    return 0;
+    return has_dotdot(out) ? -1 : 0;
 }
 
 int mf_farm_submit(struct mf_client *c, const char *scene_path, Metrofarm__V1__JobOptions *o,
