@@ -193,7 +193,10 @@ static void raw_handshake(struct mf_client *c, const char *token, uint8_t nonce[
     env.body_case = WIRE(AUTH);
     env.auth = &a;
     assert_int_equal(mf_client_send(c, &env), 0);
-    mf_frame_free(expect_kind(c, WIRE(WELCOME), 10));
+    e = expect_kind(c, WIRE(WELCOME), 10);
+    /* A serial number, not a heap address (L1). */
+    assert_true(e->welcome->connection > 0 && e->welcome->connection < 100000);
+    mf_frame_free(e);
 }
 
 /* A round trip: every frame sent before it has been handled. */
