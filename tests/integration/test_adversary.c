@@ -16,6 +16,7 @@
 #include <math.h>
 #include <netinet/in.h>
 #include <poll.h>
+#include <pthread.h>
 #include <setjmp.h>
 #include <signal.h>
 #include <stdarg.h>
@@ -507,7 +508,7 @@ static void nothing_after_a_failed_auth_is_dispatched(void **state)
 
 static int listen_fd;
 
-static int start_worker(void **state)
+static int start_listener(void **state)
 {
     (void)state;
     make_dir();
@@ -520,6 +521,12 @@ static int start_worker(void **state)
     socklen_t al = sizeof(a);
     getsockname(listen_fd, (struct sockaddr *)&a, &al);
     snprintf(addr, sizeof(addr), "127.0.0.1:%d", ntohs(a.sin_port));
+    return 0;
+}
+
+static int start_worker(void **state)
+{
+    start_listener(state);
     char log[300], cache[300];
     snprintf(log, sizeof(log), "%s/worker.log", dir);
     snprintf(cache, sizeof(cache), "%s/cache/w", dir);
@@ -790,6 +797,57 @@ static void a_worker_refuses_unsafe_names_in_a_lease(void **state)
     assert_int_equal(waitpid(child, NULL, WNOHANG), 0);
 }
 
+/* A fake coordinator on a thread (no cmocka calls there): challenges, then
+ * welcomes without a proof and waits for the client to hang up. */
+static void *welcome_without_proof(void *arg)
+{
+    int *hung_up = arg;
+    struct pollfd p = {listen_fd, POLLIN, 0};
+    int fd = poll(&p, 1, 10000) == 1 ? accept(listen_fd, NULL, NULL) : -1;
+    if (fd < 0)
+        return NULL;
+    struct mf_client c;
+    wrap_fd(&c, fd);
+    mf_envelope_t *e = next_frame(&c, 10, NULL);
+    uint8_t nonce[MF_NONCE_BYTES] = {7};
+    Metrofarm__V1__Challenge ch = METROFARM__V1__CHALLENGE__INIT;
+    ch.nonce.data = nonce;
+    ch.nonce.len = MF_NONCE_BYTES;
+    mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
+    env.body_case = WIRE(CHALLENGE);
+    env.challenge = &ch;
+    if (e && e->body_case == WIRE(HELLO) && mf_client_send(&c, &env) == 0) {
+        mf_frame_free(e);
+        e = next_frame(&c, 10, NULL);
+        if (e && e->body_case == WIRE(AUTH))
+            send_welcome(&c, NULL, 0);
+        mf_frame_free(e);
+        int closed = 0;
+        e = next_frame(&c, 10, &closed);
+        *hung_up = closed;
+    }
+    mf_frame_free(e);
+    mf_client_close(&c);
+    return NULL;
+}
+
+static void the_cli_accepts_only_a_coordinator_that_proves_the_token(void **state)
+{
+    (void)state;
+    int hung_up = 0;
+    pthread_t t;
+    assert_int_equal(pthread_create(&t, NULL, welcome_without_proof, &hung_up), 0);
+    struct mf_client c;
+    char why[600] = "";
+    int rc = mf_client_connect(&c, addr, "client-secret", 10, why, sizeof(why));
+    mf_client_close(&c);
+    pthread_join(t, NULL);
+    print_message("the client: %s\n", rc < 0 ? why : "connected");
+    assert_true(rc < 0);
+    assert_non_null(strstr(why, "did not prove"));
+    assert_true(hung_up);
+}
+
 int main(void)
 {
     if (getenv("MF_COORD_BIN") == NULL || getenv("MF_WORKER_BIN") == NULL) {
@@ -802,6 +860,8 @@ int main(void)
                                         start_worker, stop_worker),
         cmocka_unit_test_setup_teardown(a_worker_refuses_unsafe_names_in_a_lease, start_worker,
                                         stop_worker),
+        cmocka_unit_test_setup_teardown(the_cli_accepts_only_a_coordinator_that_proves_the_token,
+                                        start_listener, stop_worker),
         cmocka_unit_test_setup_teardown(
             absurd_job_options_are_refused_and_the_coordinator_serves_on, start_coordinator,
             stop_child),
