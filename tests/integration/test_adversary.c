@@ -504,6 +504,57 @@ static void nothing_after_a_failed_auth_is_dispatched(void **state)
     mf_client_close(&c);
 }
 
+/* Hello of the given minor version with a nonce of nonce_len bytes. */
+static void send_hello(struct mf_client *c, unsigned minor, size_t nonce_len)
+{
+    uint8_t nonce[64] = {0};
+    Metrofarm__V1__Hello h = METROFARM__V1__HELLO__INIT;
+    h.role = METROFARM__V1__ROLE__ROLE_CLIENT;
+    h.major = MF_PROTO_MAJOR;
+    h.minor = minor;
+    h.nonce.data = nonce;
+    h.nonce.len = nonce_len;
+    mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
+    env.body_case = WIRE(HELLO);
+    env.hello = &h;
+    assert_int_equal(mf_client_send(c, &env), 0);
+}
+
+static void a_protocol_1_0_peer_is_served_without_a_proof(void **state)
+{
+    (void)state;
+    /* 1.0: no nonce in Hello, so no proof in Welcome (compatible). */
+    struct mf_client c;
+    wrap_fd(&c, tcp_connect(addr));
+    send_hello(&c, 0, 0);
+    mf_envelope_t *e = expect_kind(&c, WIRE(CHALLENGE), 10);
+    uint8_t mac[MF_MAC_BYTES];
+    mf_auth_mac("client-secret", e->challenge->nonce.data, e->challenge->nonce.len, mac);
+    mf_frame_free(e);
+    Metrofarm__V1__Auth a = METROFARM__V1__AUTH__INIT;
+    a.mac.data = mac;
+    a.mac.len = sizeof(mac);
+    mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
+    env.body_case = WIRE(AUTH);
+    env.auth = &a;
+    assert_int_equal(mf_client_send(&c, &env), 0);
+    e = expect_kind(&c, WIRE(WELCOME), 10);
+    assert_int_equal(e->welcome->proof.len, 0);
+    mf_frame_free(e);
+    mf_client_close(&c);
+    /* A nonce of any other length than 0 or 32 bytes is refused. */
+    wrap_fd(&c, tcp_connect(addr));
+    send_hello(&c, 1, 5);
+    e = expect_kind(&c, WIRE(ERROR), 10);
+    print_message("short nonce: %s\n", e->error->message);
+    mf_frame_free(e);
+    int closed = 0;
+    e = next_frame(&c, 5, &closed);
+    assert_null(e);
+    assert_true(closed);
+    mf_client_close(&c);
+}
+
 /* ---- a fake coordinator and a real worker -------------------------------- */
 
 static int listen_fd;
@@ -870,6 +921,8 @@ int main(void)
         cmocka_unit_test_setup_teardown(two_uploads_of_one_hash_cannot_mix_their_bytes,
                                         start_coordinator, stop_child),
         cmocka_unit_test_setup_teardown(nothing_after_a_failed_auth_is_dispatched,
+                                        start_coordinator, stop_child),
+        cmocka_unit_test_setup_teardown(a_protocol_1_0_peer_is_served_without_a_proof,
                                         start_coordinator, stop_child),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
