@@ -27,6 +27,8 @@ mf_test(test_pbrt integration integration 900)
 mf_test(test_png unit unit 30)
 mf_test(test_proto unit unit 30)
 mf_test(test_sched unit unit 30)
+mf_test(test_pool unit unit 30)
+mf_test(test_path unit unit 30)
 mf_test(test_scene_json unit unit 60)
 mf_test(test_cli integration integration 120)
 mf_test(test_estimators integration integration 900)
@@ -43,6 +45,9 @@ mf_test(test_netns integration integration 600)
 set(MF_FARM_ENV
   "MF_CLI=$<TARGET_FILE:metrofarm>;MF_COORD_BIN=$<TARGET_FILE:metrofarm-coordinator>;MF_WORKER_BIN=$<TARGET_FILE:metrofarm-worker>")
 set_tests_properties(test_farm PROPERTIES ENVIRONMENT "${MF_FARM_ENV}")
+mf_test(test_adversary integration integration 300)
+target_link_libraries(test_adversary PRIVATE mf_cli_core)
+set_tests_properties(test_adversary PROPERTIES ENVIRONMENT "${MF_FARM_ENV}")
 # Namespaces are shared machine state: never alongside the other farm test.
 set_tests_properties(test_netns PROPERTIES ENVIRONMENT "${MF_FARM_ENV}" SKIP_RETURN_CODE 77
   RUN_SERIAL TRUE)
