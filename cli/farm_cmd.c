@@ -6,9 +6,11 @@
 #include <jansson.h>
 #include <math.h>
 #include <pthread.h>
+#include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/ioctl.h>
 #include <unistd.h>
 
 #include "base/error.h"
@@ -36,7 +38,7 @@ static void farm_usage(FILE *f)
 {
     fprintf(f, "usage: metrofarm COMMAND [options]   (--coordinator HOST:PORT or "
                "$METROFARM_COORDINATOR)\n"
-               "  submit SCENE [--algo pssmlt|mmlt] [--time S] [--target-rel-error E]\n"
+               "  submit SCENE [--algo mmlt|pssmlt] [--time S] [--target-rel-error E]\n"
                "         [--mutations-per-pixel N] [--resolution WxH] [--seed N] [--groups G]\n"
                "         [--chains M] [--max-depth N] [--name NAME] [--keep-all] [--wait]\n"
                "         [-o out.exr]\n"
@@ -240,42 +242,98 @@ static int terminal_state(const char *state)
            strcmp(state, "cancelled") == 0;
 }
 
+/* One figure of a status row, or an en dash where it is not known: a
+ * failed job has no progress, a job without batches no R-hat. */
+static const char *figure(char *buf, size_t n, const char *fmt, double v, int known)
+{
+    if (known && isfinite(v))
+        snprintf(buf, n, fmt, v);
+    else
+        snprintf(buf, n, "%s", "\u2013");
+    return buf;
+}
+
+static void print_status_row(const Metrofarm__V1__JobStatus *s)
+{
+    char done[16], secs[16], rate[16], err[16], rhat[16];
+    int failed = strcmp(s->state, "failed") == 0;
+    printf("%-18s %-10s %6s %9s %11s %10s %8s  %s\n", s->job, s->state,
+           figure(done, sizeof(done), "%.0f%%", 100.0 * s->progress, !failed),
+           figure(secs, sizeof(secs), "%.1f", s->seconds, 1),
+           figure(rate, sizeof(rate), "%.3g", s->mutations_per_second, s->mutations > 0),
+           figure(err, sizeof(err), "%.4g", s->rel_error, s->mutations > 0 && s->rel_error > 0),
+           figure(rhat, sizeof(rhat), "%.4f", s->max_rhat, s->max_rhat > 0), s->name);
+}
+
+/* The terminal's width, or 0 when stdout is not a terminal (no clipping). */
+static int terminal_columns(void)
+{
+    struct winsize ws;
+    if (!isatty(STDOUT_FILENO))
+        return 0;
+    if (ioctl(STDOUT_FILENO, TIOCGWINSZ, &ws) == 0 && ws.ws_col > 0)
+        return ws.ws_col;
+    const char *env = getenv("COLUMNS");
+    return env && atoi(env) > 0 ? atoi(env) : 80;
+}
+
+/* Prints one line clipped to the terminal's width, so that a redraw in
+ * place moves up exactly as many rows as it wrote. */
+__attribute__((format(printf, 2, 3))) static void line(int cols, const char *fmt, ...)
+{
+    char buf[1024];
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(buf, sizeof(buf), fmt, ap);
+    va_end(ap);
+    if (cols > 1 && strlen(buf) > (size_t)cols - 1)
+        buf[cols - 1] = '\0';
+    printf("%s\n", buf);
+}
+
 /* Draws one status block; returns the number of lines written. */
 static int draw_status(const Metrofarm__V1__JobStatus *s, int with_groups)
 {
-    int lines = 0;
+    int cols = terminal_columns(), lines = 0;
+    /* The bar takes what the line's other fields leave, 10 to 40 wide. */
+    int width = cols ? cols - 62 - (int)strlen(s->job) : 40;
+    width = width < 10 ? 10 : (width > 40 ? 40 : width);
     char bar[41];
-    int filled = (int)(40.0 * fmin(fmax(s->progress, 0.0), 1.0));
-    for (int i = 0; i < 40; i++)
-        bar[i] = i < filled ? '#' : '.';
-    bar[40] = '\0';
+    int failed = strcmp(s->state, "failed") == 0;
+    int filled = (int)(width * fmin(fmax(s->progress, 0.0), 1.0));
+    for (int i = 0; i < width; i++)
+        bar[i] = i < filled && !failed ? '#' : '.';
+    bar[width] = '\0';
     double remaining = s->progress > 0.01 ? s->seconds * (1.0 / s->progress - 1.0) : -1.0;
-    printf("job %s (%s): %s  [%s] %3.0f%%  elapsed %.1f s", s->job, s->name, s->state, bar,
-           100.0 * s->progress, s->seconds);
+    char left[48] = "";
     if (remaining >= 0 && !terminal_state(s->state))
-        printf(", about %.0f s left", remaining);
-    printf("\n");
+        snprintf(left, sizeof(left), ", about %.0f s left", remaining);
+    char pct[16] = "  -";
+    if (!failed)
+        snprintf(pct, sizeof(pct), "%3.0f%%", 100.0 * s->progress);
+    line(cols, "job %s (%s): %s  [%s] %s  elapsed %.1f s%s", s->job, s->name, s->state, bar, pct,
+         s->seconds, left);
     lines++;
-    char rhat[32] = "n/a (fewer than 4 batches)";
+    char rhat[32] = "n/a (fewer than 4 batches)", err[64] = "n/a (no chain has run)";
     if (s->max_rhat > 0)
         snprintf(rhat, sizeof(rhat), "%.4f", s->max_rhat);
-    printf("  %.4g mutations (%.3g/s)  est. rel. error %.4g (relMSE %.3g)  b* %.6g +- %.2g  "
-           "max R-hat %s\n",
-           (double)s->mutations, s->mutations_per_second, s->rel_error, s->est_relmse, s->b,
-           s->b_se, rhat);
+    if (s->mutations > 0 && isfinite(s->rel_error))
+        snprintf(err, sizeof(err), "%.4g (relMSE %.3g)", s->rel_error, s->est_relmse);
+    line(cols, "  %.4g mutations (%.3g/s)  est. rel. error %s  b* %.6g +- %.2g  max R-hat %s",
+         (double)s->mutations, s->mutations_per_second, err, s->b, s->b_se, rhat);
     lines++;
-    printf("  leases re-issued %llu, stale deltas rejected %llu; %s\n",
-           (unsigned long long)s->leases_reissued, (unsigned long long)s->stale_deltas, s->message);
+    line(cols, "  leases re-issued %llu, stale deltas rejected %llu; %s",
+         (unsigned long long)s->leases_reissued, (unsigned long long)s->stale_deltas, s->message);
     lines++;
     for (size_t i = 0; i < s->n_workers; i++, lines++)
-        printf("  worker %-24s %10.3g mutations/s  %u leases\n", s->workers[i]->name,
-               s->workers[i]->mutations_per_second, s->workers[i]->leases);
+        line(cols, "  worker %-24s %10.3g mutations/s  %u leases", s->workers[i]->name,
+             s->workers[i]->mutations_per_second, s->workers[i]->leases);
     if (with_groups && s->n_groups > 0) {
-        printf("  group  mutations        mean   rel. RMS vs merged\n");
+        line(cols, "  group  mutations        mean   rel. RMS vs merged");
         lines++;
         for (size_t i = 0; i < s->n_groups; i++, lines++)
-            printf("  %5u  %9.3g  %10.5g   %.4f\n", s->groups[i]->group,
-                   (double)s->groups[i]->mutations, s->groups[i]->mean, s->groups[i]->rel_rms);
+            line(cols, "  %5u  %9.3g  %10.5g   %.4f", s->groups[i]->group,
+                 (double)s->groups[i]->mutations, s->groups[i]->mean, s->groups[i]->rel_rms);
     }
     fflush(stdout);
     return lines;
@@ -403,7 +461,8 @@ static int cmd_submit(struct farm_args *fa, int argc, char **argv)
     const char *scene = NULL, *out = NULL, *name = NULL;
     int wait = 0;
     Metrofarm__V1__JobOptions o = METROFARM__V1__JOB_OPTIONS__INIT;
-    o.algo = "pssmlt";
+    /* The better of the two at equal time (docs/BENCHMARKS.md), as render. */
+    o.algo = "mmlt";
     o.p_large = -1;
     o.max_depth = -1;
     for (int i = 0; i < argc; i++) {
@@ -530,9 +589,7 @@ static int cmd_status(struct farm_args *fa, const char *job)
             else if (job)
                 draw_status(s, 1);
             else
-                printf("%-18s %-10s %5.0f%% %9.1f %11.3g %10.4g %8.4f  %s\n", s->job, s->state,
-                       100.0 * s->progress, s->seconds, s->mutations_per_second, s->rel_error,
-                       s->max_rhat, s->name);
+                print_status_row(s);
         }
     }
     mf_frame_free(in);
@@ -797,8 +854,11 @@ void mf_farm_local_stop(struct mf_farm_local *f)
 int mf_farm_embedded(const char *scene, const struct mf_engine_options *e, int width, int height,
                      const char *out, const char *png, int quiet, int workers)
 {
-    /* The farm's own log stays out of the way of the command's output. */
-    mf_log_set_level(MF_LOG_WARN);
+    /* The farm's own log stays out of the way of the command's output: the
+     * command has already reported the scene's warnings once, naming the
+     * user's file, and the embedded daemons would repeat each (twice, with
+     * their internal paths). Re-issued leases show in the final summary. */
+    mf_log_set_level(MF_LOG_ERROR);
     char why[600];
     struct mf_farm_local farm;
     int code = MF_EXIT_FAILURE;

@@ -7,6 +7,7 @@
 #include "base/log.h"
 #include "base/stop_signal.h"
 #include "coord.h"
+#include "net/frame.h"
 
 static struct mf_coord *running;
 
@@ -22,7 +23,8 @@ static void usage(FILE *f)
                "  --max-frame-mib N        largest frame accepted (64)\n"
                "  --pool-threads N         threads for seed pools (default: one per core)\n"
                "  --max-running N          jobs rendering at once (4)\n"
-               "  --verbose                log debug messages\n");
+               "  --verbose                log debug messages\n  --version                print "
+               "the version and protocol version\n");
 }
 
 static void on_signal(int sig)
@@ -42,6 +44,10 @@ int main(int argc, char **argv)
         int takes = 1;
         if (strcmp(a, "--help") == 0 || strcmp(a, "-h") == 0) {
             usage(stdout);
+            return 0;
+        }
+        if (strcmp(a, "--version") == 0) {
+            printf("%s (protocol %u.%u)\n", MF_BUILD_ID, MF_PROTO_MAJOR, MF_PROTO_MINOR);
             return 0;
         } else if (strcmp(a, "--verbose") == 0) {
             mf_log_set_level(MF_LOG_DEBUG);

@@ -8,7 +8,7 @@ build="${1:-$here/build}"
 shift || true
 
 packages=(
-  build-essential cmake pkg-config clang-format
+  build-essential cmake pkg-config clang-format git
   libembree-dev libopenexr-dev libuv1-dev libprotobuf-c-dev protobuf-c-compiler
   libjansson-dev libassimp-dev libpng-dev libstb-dev libcmocka-dev libssl-dev libsqlite3-dev iproute2
   python3 python3-yaml

@@ -7,6 +7,7 @@
 
 #include "base/log.h"
 #include "base/stop_signal.h"
+#include "net/frame.h"
 #include "worker.h"
 
 static struct mf_worker *running;
@@ -26,7 +27,8 @@ static void usage(FILE *f)
                "  --name NAME        shown in 'metrofarm workers' (default host-pid)\n"
                "  --cache-dir DIR    scene cache (default ~/.cache/metrofarm)\n"
                "  --delta-seconds S  time between film deltas (default 1)\n"
-               "  --verbose          log debug messages\n");
+               "  --verbose          log debug messages\n  --version          print the version "
+               "and protocol version\n");
 }
 
 int main(int argc, char **argv)
@@ -40,6 +42,10 @@ int main(int argc, char **argv)
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
         if (strcmp(a, "--help") == 0 || strcmp(a, "-h") == 0) {
             usage(stdout);
+            return 0;
+        }
+        if (strcmp(a, "--version") == 0) {
+            printf("%s (protocol %u.%u)\n", MF_BUILD_ID, MF_PROTO_MAJOR, MF_PROTO_MINOR);
             return 0;
         }
         if (strcmp(a, "--verbose") == 0) {

@@ -90,6 +90,13 @@ static void test_cli_bad_flags_exit_2(void **state)
     assert_int_equal(run("frobnicate", out, sizeof(out)), 2);
     assert_int_equal(run("render --help", out, sizeof(out)), 0);
     assert_non_null(strstr(out, "--algo"));
+    /* --version names the protocol; global flags may precede the command
+     * (here they reach it: a refused connection, not an unknown command). */
+    assert_int_equal(run("--version", out, sizeof(out)), 0);
+    assert_non_null(strstr(out, "protocol 1."));
+    assert_int_not_equal(run("--coordinator 127.0.0.1:1 status", out, sizeof(out)), 2);
+    assert_null(strstr(out, "unknown command"));
+    assert_non_null(strstr(out, "127.0.0.1:1"));
 }
 
 static void test_cli_bad_scene_exit_3(void **state)
