@@ -346,7 +346,7 @@ void mf_engine_setup(const struct mf_scene *scene, const struct mf_engine_option
     s->height = scene->camera.height;
     s->seed = opt->seed;
     s->inject_nonfinite = opt->inject_nonfinite;
-    s->skip_s0 = !opt->keep_all && !mf_scene_has_area_light(scene);
+    s->skip_s0 = !opt->keep_all && !mf_scene_has_hittable_light(scene);
     if (s->min_depth > s->max_depth)
         s->min_depth = s->max_depth;
 }

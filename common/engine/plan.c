@@ -42,6 +42,10 @@ int mf_plan_emitter_in_frame(const struct mf_scene *scene)
         const struct mf_light *l = &scene->lights[i];
         if (mf_rgb_is_black(l->radiance))
             continue;
+        /* An environment is behind everything: wherever the geometry leaves
+         * a gap, a camera ray sees it (conservative: occlusion aside). */
+        if (l->type == MF_LIGHT_INFINITE)
+            return 1;
         if ((l->type == MF_LIGHT_TRIANGLE && triangle_in_frame(scene, l)) ||
             (l->type == MF_LIGHT_SPHERE && sphere_in_frame(scene, l)))
             return 1;
@@ -76,8 +80,9 @@ void mf_plan_make(const struct mf_scene *scene, const struct mf_engine_options *
     } else if (opt->separate_direct || opt->keep_all || mf_plan_emitter_in_frame(scene)) {
         plan->separate_pass = 1;
         add(plan, "separate pass", 1, "%s%s",
-            opt->separate_direct ? "emitters seen directly and direct light"
-                                 : "an emitter faces the camera inside the frame",
+            opt->separate_direct   ? "emitters seen directly and direct light"
+            : scene->env_count > 0 ? "an environment light: camera rays that leave the scene see it"
+                                   : "an emitter faces the camera inside the frame",
             opt->separate_direct ? "" : keep);
     } else {
         add(plan, "separate pass", 0,
@@ -98,13 +103,16 @@ void mf_plan_make(const struct mf_scene *scene, const struct mf_engine_options *
         add(plan, "pool samples past the se(b*) target", 1,
             "a pilot of 8192 per class and at least 50000 samples%s", keep);
 
-    int area = mf_scene_has_area_light(scene);
-    if (area || opt->keep_all)
+    int area = mf_scene_has_area_light(scene), env = scene->env_count > 0;
+    if (area || env || opt->keep_all)
         add(plan, "BDPT s = 0 (camera paths that hit an emitter)", 1, "%s%s",
-            area ? "the scene has area lights" : "only point lights", area ? "" : keep);
+            env ? (area ? "area lights, and an environment that escaping camera paths collect"
+                        : "an environment light: camera paths that escape collect it")
+                : (area ? "the scene has area lights" : "only point and distant lights"),
+            area || env ? "" : keep);
     else
         add(plan, "BDPT s = 0 (camera paths that hit an emitter)", 0,
-            "only point lights: no camera path can hit an emitter");
+            "only point and distant lights: no camera path can hit an emitter");
     add(plan, "BDPT t = 0 (light paths that hit the lens)", 0,
         "a pinhole camera cannot be hit (never implemented)");
 

@@ -1,5 +1,5 @@
 add_library(mf_render STATIC
-  bdpt.c bsdf.c bvh.c camera.c film.c ggx.c light.c mesh_import.c mlt.c pss.c pt.c runner.c
+  bdpt.c bsdf.c bvh.c camera.c distrib2d.c envmap.c film.c ggx.c light.c mesh_import.c mlt.c pss.c pt.c runner.c
   sampler.c scene.c scene_file.c scene_json.c scene_pbrt.c transform.c)
 target_link_libraries(mf_render PUBLIC mf_base Threads::Threads
   PRIVATE embree PkgConfig::JANSSON PkgConfig::ASSIMP)

@@ -12,11 +12,20 @@ enum vertex_type { V_CAMERA, V_LIGHT, V_SURFACE };
 
 /* One subpath vertex. pdf_fwd is the area density of this vertex as its
  * subpath sampled it; pdf_rev is the area density with which the other
- * direction would have (filled in by the next vertex, or at connection). */
+ * direction would have (filled in by the next vertex, or at connection).
+ *
+ * A vertex at infinity (as in pbrt's BDPT) is a V_LIGHT with at_inf set: a
+ * light path's origin on an environment or distant light, the light of an
+ * s = 1 connection towards one, or where a camera path escaped the scene
+ * (light -1: all the environments). Its densities are per steradian, the
+ * next vertex's density from it is that of the disk its paths start on
+ * (pbrt's pdfPos), and its p is only a ray origin on that disk. */
 struct vertex {
     enum vertex_type type;
     int delta;
-    struct mf_v3 p, n; /* n is zero off surfaces (pinhole, point light) */
+    int at_inf;
+    struct mf_v3 w_inf; /* at_inf: unit direction from the scene towards it */
+    struct mf_v3 p, n;  /* n is zero off surfaces (pinhole, point light) */
     float err;
     struct mf_v3 wo;       /* surfaces: unit direction towards the previous vertex */
     struct mf_frame frame; /* surfaces: the shading frame, built once */
@@ -69,17 +78,31 @@ static int on_surface(const struct vertex *v)
 
 static int is_delta_light(const struct mf_scene *s, const struct vertex *v)
 {
-    return v->type == V_LIGHT && mf_light_is_delta(&s->lights[v->light]);
+    return v->type == V_LIGHT && v->light >= 0 && mf_light_is_delta(&s->lights[v->light]);
 }
 
+/* A vertex at infinity is never a subpath's end to connect from. */
 static int connectible(const struct vertex *v)
 {
-    return v->type != V_SURFACE || !v->delta;
+    return !v->at_inf && (v->type != V_SURFACE || !v->delta);
 }
 
-/* Solid angle to area density at `to`. */
+/* Unit direction from a towards b. */
+static struct mf_v3 toward(const struct vertex *a, const struct vertex *b)
+{
+    if (b->at_inf)
+        return b->w_inf;
+    if (a->at_inf)
+        return mf_v3_neg(a->w_inf);
+    return mf_v3_normalize(mf_v3_sub(b->p, a->p));
+}
+
+/* Solid angle to area density at `to`; a vertex at infinity keeps the
+ * density per steradian. */
 static float convert_density(float pdf, const struct vertex *from, const struct vertex *to)
 {
+    if (to->at_inf)
+        return pdf;
     struct mf_v3 d = mf_v3_sub(to->p, from->p);
     float dist2 = mf_v3_length_sq(d);
     if (dist2 == 0.0f)
@@ -93,14 +116,20 @@ static float convert_density(float pdf, const struct vertex *from, const struct 
 static struct mf_rgb vertex_f(const struct mf_scene *s, const struct vertex *v,
                               const struct vertex *next, enum mf_transport mode)
 {
-    struct mf_v3 w = mf_v3_normalize(mf_v3_sub(next->p, v->p));
+    struct mf_v3 w = toward(v, next);
     return mf_bsdf_eval(&s->materials[v->material], v->wo_local, mf_frame_to_local(&v->frame, w),
                         mode);
 }
 
-/* Area density at `next` of light vertex v emitting towards it. */
+/* Area density at `next` of light vertex v emitting towards it. From
+ * infinity that is the density of the disk the light's paths start on,
+ * projected onto next's surface. */
 static float pdf_light(const struct mf_scene *s, const struct vertex *v, const struct vertex *next)
 {
+    if (v->at_inf) {
+        float pdf = mf_light_pdf_disk(s);
+        return on_surface(next) ? pdf * fabsf(mf_v3_dot(next->n, v->w_inf)) : pdf;
+    }
     struct mf_v3 d = mf_v3_sub(next->p, v->p);
     float dist2 = mf_v3_length_sq(d);
     if (dist2 == 0.0f)
@@ -112,9 +141,17 @@ static float pdf_light(const struct mf_scene *s, const struct vertex *v, const s
     return pdf;
 }
 
-/* Density of choosing v's point as a light subpath origin. */
+/* Density of choosing v's point as a light subpath origin. At infinity,
+ * the density per steradian of its direction: that of all environments
+ * together (a camera path escaping sees their sum), or a distant light's
+ * choice alone (a delta, which no MIS ratio adds). */
 static float pdf_light_origin(const struct mf_scene *s, const struct vertex *v)
 {
+    if (v->at_inf) {
+        if (v->light >= 0 && s->lights[v->light].type == MF_LIGHT_DISTANT)
+            return mf_light_pmf(s, v->light);
+        return mf_light_pdf_escaped(s, v->w_inf);
+    }
     const struct mf_light *l = &s->lights[v->light];
     return mf_light_pmf(s, v->light) * mf_light_pdf_point(l);
 }
@@ -125,12 +162,12 @@ static float vertex_pdf(const struct mf_scene *s, const struct vertex *v, const 
 {
     if (v->type == V_LIGHT)
         return pdf_light(s, v, next);
-    struct mf_v3 wn = mf_v3_normalize(mf_v3_sub(next->p, v->p));
+    struct mf_v3 wn = toward(v, next);
     float pdf;
     if (v->type == V_CAMERA) {
         pdf = mf_camera_pdf_dir(&s->camera, wn);
     } else {
-        struct mf_v3 wp = mf_v3_normalize(mf_v3_sub(prev->p, v->p));
+        struct mf_v3 wp = toward(v, prev);
         pdf = mf_bsdf_pdf(&s->materials[v->material], mf_frame_to_local(&v->frame, wp),
                           mf_frame_to_local(&v->frame, wn));
     }
@@ -145,6 +182,24 @@ static float vertex_pdf(const struct mf_scene *s, const struct vertex *v, const 
  * density ratios use bit-identical factors and the weights of a path sum to
  * one to rounding, even for short edges in corners where a direction
  * rebuilt from two nearby points differs from the sampled one. */
+/* A camera path that left the scene along dir ends on a vertex at infinity
+ * (path[k]), so that the s = 0 strategy collects the environment. */
+static void escape_vertex(const struct mf_scene *s, struct mf_v3 dir, struct mf_rgb beta, int k,
+                          struct vertex *path)
+{
+    struct vertex *v = &path[k], *prev = v - 1;
+    memset(v, 0, sizeof(*v));
+    v->type = V_LIGHT;
+    v->at_inf = 1;
+    v->w_inf = dir;
+    v->p = prev->p;
+    v->light = -1;
+    v->beta = beta;
+    v->pdf_fwd = vertex_pdf(s, prev, k > 0 ? prev - 1 : NULL, v);
+    if (k > 0)
+        (prev - 1)->pdf_rev = vertex_pdf(s, prev, v, prev - 1);
+}
+
 static int random_walk(struct mf_path_ctx *ctx, struct mf_sampler *sampler, enum mf_stream stream,
                        struct mf_v3 dir, struct mf_rgb beta, int max_vertices,
                        enum mf_transport mode, int rr_depth, struct vertex *path)
@@ -155,12 +210,16 @@ static int random_walk(struct mf_path_ctx *ctx, struct mf_sampler *sampler, enum
     struct mf_v3 o = mf_ray_offset(prev->p, prev->n, prev->err, dir);
     while (bounces < max_vertices) {
         struct mf_hit hit;
-        if (!mf_bvh_intersect(ctx->bvh, o, dir, INFINITY, &hit, &ctx->stats))
+        if (!mf_bvh_intersect(ctx->bvh, o, dir, INFINITY, &hit, &ctx->stats)) {
+            if (mode == MF_TRANSPORT_RADIANCE && s->env_count > 0)
+                escape_vertex(s, dir, beta, bounces++, path);
             break;
+        }
         struct vertex *v = &path[bounces];
         prev = v - 1;
         const struct mf_material *mat = &s->materials[hit.material];
         v->type = V_SURFACE;
+        v->at_inf = 0;
         v->p = hit.p;
         v->n = hit.n;
         v->err = hit.err;
@@ -219,6 +278,33 @@ static int camera_subpath(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct mf_
                            MF_TRANSPORT_RADIANCE, b->opt.rr_depth, b->camera + 1);
 }
 
+/* A light path from a light at infinity: a direction from the light, then
+ * a parallel ray from a uniform point of the disk that covers the scene. */
+static int light_subpath_infinite(struct mf_bdpt *b, struct mf_path_ctx *ctx,
+                                  struct mf_sampler *sampler, int li, float pmf, const float u[4],
+                                  int max_vertices)
+{
+    const struct mf_scene *s = ctx->scene;
+    const struct mf_light *l = &s->lights[li];
+    float pdf_dir;
+    struct mf_v3 w = mf_light_sample_infinite(l, u[2], u[3], &pdf_dir);
+    struct mf_rgb le = mf_light_infinite_radiance(l, w);
+    if (!(pdf_dir > 0.0f) || mf_rgb_is_black(le))
+        return 0;
+    struct vertex *v = &b->light[0];
+    memset(v, 0, sizeof(*v));
+    v->type = V_LIGHT;
+    v->at_inf = 1;
+    v->w_inf = w;
+    v->p = mf_light_disk_point(s, w, u[0], u[1]);
+    v->light = li;
+    v->beta = le;
+    v->pdf_fwd = pdf_light_origin(s, v);
+    struct mf_rgb beta = mf_rgb_scale(le, 1.0f / (pmf * mf_light_pdf_disk(s) * pdf_dir));
+    return 1 + random_walk(ctx, sampler, MF_STREAM_LIGHT, mf_v3_neg(w), beta, max_vertices - 1,
+                           MF_TRANSPORT_IMPORTANCE, b->opt.rr_depth, b->light + 1);
+}
+
 /* At most max_vertices vertices, the light included; 0 draws nothing. */
 static int light_subpath(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct mf_sampler *sampler,
                          int max_vertices)
@@ -234,6 +320,8 @@ static int light_subpath(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct mf_s
     if (li < 0 || pmf == 0.0f)
         return 0;
     const struct mf_light *l = &s->lights[li];
+    if (mf_light_at_infinity(l))
+        return light_subpath_infinite(b, ctx, sampler, li, pmf, u + 1, max_vertices);
     struct mf_light_point lp;
     mf_light_sample_point(s, l, u[1], u[2], &lp);
     float pdf_dir;
@@ -345,9 +433,28 @@ static float err_band(const struct vertex *v)
     return (fabsf(v->n.x) + fabsf(v->n.y) + fabsf(v->n.z)) * v->err;
 }
 
+/* Geometry term with visibility from a towards a vertex at infinity along
+ * w: only a's cosine, and the ray must leave the scene. */
+static float geometry_infinite(struct mf_path_ctx *ctx, const struct vertex *a, struct mf_v3 w)
+{
+    float g = 1.0f;
+    if (on_surface(a)) {
+        g = fabsf(mf_v3_dot(a->n, w));
+        /* Along the surface's plane within rounding: nothing is carried. */
+        if (g <= err_band(a))
+            return 0.0f;
+    }
+    struct mf_v3 o = mf_ray_offset(a->p, a->n, a->err, w);
+    if (mf_bvh_occluded(ctx->bvh, o, w, INFINITY, &ctx->stats))
+        return 0.0f;
+    return g;
+}
+
 /* Geometry term with visibility between two vertices. */
 static float geometry(struct mf_path_ctx *ctx, const struct vertex *a, const struct vertex *c)
 {
+    if (c->at_inf)
+        return geometry_infinite(ctx, a, c->w_inf);
     struct mf_v3 d = mf_v3_sub(a->p, c->p);
     float dist2 = mf_v3_length_sq(d);
     if (dist2 == 0.0f)
@@ -375,6 +482,34 @@ static float geometry(struct mf_path_ctx *ctx, const struct vertex *a, const str
     return g;
 }
 
+/* s = 1 towards a light at infinity: a sampled direction, with the
+ * estimate Le / (pmf pdf_dir) in solid angle, times f, the cosine at pt and
+ * visibility out of the scene. */
+static struct mf_rgb connect_infinite(struct mf_path_ctx *ctx, const struct vertex *pt, int li,
+                                      float pmf, const float u[2], struct vertex *sampled)
+{
+    const struct mf_scene *s = ctx->scene;
+    const struct mf_light *l = &s->lights[li];
+    float pdf_dir;
+    struct mf_v3 w = mf_light_sample_infinite(l, u[0], u[1], &pdf_dir);
+    if (!(pdf_dir > 0.0f))
+        return mf_rgb(0, 0, 0);
+    memset(sampled, 0, sizeof(*sampled));
+    sampled->type = V_LIGHT;
+    sampled->at_inf = 1;
+    sampled->w_inf = w;
+    sampled->p = pt->p;
+    sampled->light = li;
+    sampled->pdf_fwd = pdf_light_origin(s, sampled);
+    struct mf_rgb le = mf_light_infinite_radiance(l, w);
+    sampled->beta = mf_rgb_scale(le, 1.0f / (pmf * pdf_dir));
+    struct mf_rgb f = vertex_f(s, pt, sampled, MF_TRANSPORT_RADIANCE);
+    struct mf_rgb c = mf_rgb_mul(mf_rgb_mul(pt->beta, f), sampled->beta);
+    if (mf_rgb_is_black(c))
+        return c;
+    return mf_rgb_scale(c, geometry(ctx, pt, sampled));
+}
+
 /* s = 1: connect camera vertex pt to a freshly sampled light point. */
 static struct mf_rgb connect_light(struct mf_bdpt *b, struct mf_path_ctx *ctx,
                                    struct mf_sampler *sampler, int nt, struct vertex *sampled)
@@ -391,6 +526,8 @@ static struct mf_rgb connect_light(struct mf_bdpt *b, struct mf_path_ctx *ctx,
     if (li < 0 || pmf == 0.0f)
         return mf_rgb(0, 0, 0);
     const struct mf_light *l = &s->lights[li];
+    if (mf_light_at_infinity(l))
+        return connect_infinite(ctx, pt, li, pmf, u + 1, sampled);
     struct mf_light_point lp;
     mf_light_sample_point(s, l, u[1], u[2], &lp);
     memset(sampled, 0, sizeof(*sampled));
@@ -452,10 +589,13 @@ static struct mf_rgb connect_inner(struct mf_bdpt *b, struct mf_path_ctx *ctx, i
     return mf_rgb_scale(c, geometry(ctx, qs, pt));
 }
 
-/* s = 0: the camera subpath's last vertex is on an emitter. */
+/* s = 0: the camera subpath's last vertex is on an emitter, or escaped
+ * into the environment. */
 static struct mf_rgb connect_none(struct mf_bdpt *b, const struct mf_scene *s, int nt)
 {
     const struct vertex *pt = &b->camera[nt - 1];
+    if (pt->at_inf)
+        return mf_rgb_mul(pt->beta, mf_light_escaped(s, pt->w_inf));
     if (pt->type != V_SURFACE || pt->light < 0)
         return mf_rgb(0, 0, 0);
     struct mf_rgb le = mf_light_emitted(&s->lights[pt->light], pt->n, pt->wo);
@@ -569,7 +709,7 @@ int mf_bdpt_path_mis_weights(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct 
     const struct mf_scene *s = ctx->scene;
     int nc = camera_subpath(b, ctx, sampler, rx, ry, b->max_camera);
     int k = 1;
-    while (k < nc && b->camera[k].light < 0)
+    while (k < nc && b->camera[k].light < 0 && !b->camera[k].at_inf)
         k++;
     if (k >= nc || mf_rgb_is_black(connect_none(b, s, k + 1)))
         return 0;
@@ -580,7 +720,9 @@ int mf_bdpt_path_mis_weights(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct 
         if (ns == 1 && nt == 1)
             continue;
         reverse_tail(b, s, n, ns);
-        if (ns > 0 && (!connectible(&b->light[ns - 1]) || !connectible(&b->camera[nt - 1])))
+        /* light[0] is a light, which connects even at infinity. */
+        if (ns > 0 &&
+            ((ns > 1 && !connectible(&b->light[ns - 1])) || !connectible(&b->camera[nt - 1])))
             continue;
         const struct vertex *sampled = ns == 1 ? &b->light[0] : &b->camera[0];
         struct vertex copy = *sampled;

@@ -2,6 +2,7 @@
 
 #include <float.h>
 
+#include "render/envmap.h"
 #include "render/warp.h"
 
 int mf_light_choose(const struct mf_scene *s, float u, float *pmf)
@@ -114,4 +115,69 @@ float mf_light_pdf_dir(const struct mf_light *l, struct mf_v3 n, struct mf_v3 w)
     if (l->two_sided)
         return 0.5f * fabsf(c) * MF_INV_PI;
     return c > 0.0f ? c * MF_INV_PI : 0.0f;
+}
+
+struct mf_rgb mf_light_infinite_radiance(const struct mf_light *l, struct mf_v3 w)
+{
+    if (l->type != MF_LIGHT_INFINITE || l->map == NULL)
+        return l->radiance;
+    return mf_rgb_mul(l->radiance, mf_envmap_eval(l->map, mf_frame_to_local(&l->frame, w)));
+}
+
+struct mf_v3 mf_light_sample_infinite(const struct mf_light *l, float u1, float u2, float *pdf)
+{
+    if (l->type == MF_LIGHT_DISTANT) {
+        *pdf = 1.0f;
+        return l->direction;
+    }
+    if (l->map == NULL) {
+        *pdf = 0.25f * MF_INV_PI;
+        return mf_warp_uniform_sphere(u1, u2);
+    }
+    return mf_frame_to_world(&l->frame, mf_envmap_sample(l->map, u1, u2, pdf));
+}
+
+float mf_light_pdf_infinite(const struct mf_light *l, struct mf_v3 w)
+{
+    if (l->type == MF_LIGHT_DISTANT)
+        return 0.0f;
+    if (l->map == NULL)
+        return 0.25f * MF_INV_PI;
+    return mf_envmap_pdf(l->map, mf_frame_to_local(&l->frame, w));
+}
+
+struct mf_rgb mf_light_escaped(const struct mf_scene *s, struct mf_v3 w)
+{
+    struct mf_rgb sum = mf_rgb(0, 0, 0);
+    for (int i = 0; i < s->env_count; i++)
+        sum = mf_rgb_add(sum, mf_light_infinite_radiance(&s->lights[s->env_light[i]], w));
+    return sum;
+}
+
+float mf_light_pdf_escaped(const struct mf_scene *s, struct mf_v3 w)
+{
+    float pdf = 0.0f;
+    for (int i = 0; i < s->env_count; i++) {
+        int li = s->env_light[i];
+        pdf += mf_light_pmf(s, li) * mf_light_pdf_infinite(&s->lights[li], w);
+    }
+    return pdf;
+}
+
+struct mf_v3 mf_light_disk_point(const struct mf_scene *s, struct mf_v3 w, float u1, float u2)
+{
+    float x, y;
+    mf_warp_disk(u1, u2, &x, &y);
+    struct mf_frame f = mf_frame_from_normal(w);
+    float r = s->sphere_radius;
+    /* Twice the radius out: every point of the sphere lies ahead of the
+     * disk, even with rounding (the rays are parallel, so how far out the
+     * disk sits changes nothing else). */
+    struct mf_v3 local = mf_v3(x * r, y * r, 2.0f * r);
+    return mf_v3_add(s->sphere_center, mf_frame_to_world(&f, local));
+}
+
+float mf_light_pdf_disk(const struct mf_scene *s)
+{
+    return MF_INV_PI / (s->sphere_radius * s->sphere_radius);
 }

@@ -29,9 +29,43 @@ struct mf_v3 mf_light_sample_dir(const struct mf_light *l, struct mf_v3 n, float
                                  float *pdf);
 float mf_light_pdf_dir(const struct mf_light *l, struct mf_v3 n, struct mf_v3 w);
 
+/* Delta in position (point) or in direction (distant): no path can hit it. */
 static inline int mf_light_is_delta(const struct mf_light *l)
 {
-    return l->type == MF_LIGHT_POINT;
+    return l->type == MF_LIGHT_POINT || l->type == MF_LIGHT_DISTANT;
 }
+
+/* Infinite and distant lights: no position, only directions. */
+static inline int mf_light_at_infinity(const struct mf_light *l)
+{
+    return l->type == MF_LIGHT_INFINITE || l->type == MF_LIGHT_DISTANT;
+}
+
+/* Lights at infinity. Directions w are unit, world space, pointing from the
+ * scene towards the light (where a surface looks to see it). */
+
+/* Radiance of an environment arriving from w; a distant light's irradiance
+ * whatever w. */
+struct mf_rgb mf_light_infinite_radiance(const struct mf_light *l, struct mf_v3 w);
+
+/* A direction towards the light with its density per steradian (an
+ * environment's image sampled by luminance, a constant one uniformly); a
+ * distant light returns its direction with *pdf = 1 (a delta). */
+struct mf_v3 mf_light_sample_infinite(const struct mf_light *l, float u1, float u2, float *pdf);
+float mf_light_pdf_infinite(const struct mf_light *l, struct mf_v3 w);
+
+/* What a ray leaving the scene along w sees: the sum of the environments. */
+struct mf_rgb mf_light_escaped(const struct mf_scene *scene, struct mf_v3 w);
+
+/* The density per steradian of choosing an environment and sampling w from
+ * it (sum over the environments of pmf times pdf): the density that MIS
+ * weighs an escaped path's s = 1 strategy with. */
+float mf_light_pdf_escaped(const struct mf_scene *scene, struct mf_v3 w);
+
+/* Where a path from a light at infinity arriving along -w starts: a point
+ * on the disk of the scene's bounding sphere facing w, beyond the sphere,
+ * with uniform density mf_light_pdf_disk() per unit area. */
+struct mf_v3 mf_light_disk_point(const struct mf_scene *scene, struct mf_v3 w, float u1, float u2);
+float mf_light_pdf_disk(const struct mf_scene *scene);
 
 #endif

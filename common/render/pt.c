@@ -11,6 +11,34 @@ static float power_heuristic(float a, float b)
     return a2 + b2 > 0.0f ? a2 / (a2 + b2) : 0.0f;
 }
 
+/* Direct light from a light at infinity: a direction towards it, and a
+ * shadow ray that must leave the scene. An environment's MIS weight uses
+ * the density of all environments together, as escaped() does. */
+static struct mf_rgb next_event_infinite(struct mf_path_ctx *ctx, const struct mf_hit *hit,
+                                         const struct mf_frame *fr, struct mf_v3 wo,
+                                         const struct mf_material *mat, int li, float pmf,
+                                         const float u[2])
+{
+    const struct mf_scene *s = ctx->scene;
+    const struct mf_light *l = &s->lights[li];
+    float pdf_dir;
+    struct mf_v3 w = mf_light_sample_infinite(l, u[0], u[1], &pdf_dir);
+    if (!(pdf_dir > 0.0f))
+        return mf_rgb(0, 0, 0);
+    struct mf_v3 wi = mf_frame_to_local(fr, w);
+    struct mf_rgb le = mf_light_infinite_radiance(l, w);
+    struct mf_rgb f = mf_bsdf_eval(mat, wo, wi, MF_TRANSPORT_RADIANCE);
+    if (mf_rgb_is_black(le) || mf_rgb_is_black(f))
+        return mf_rgb(0, 0, 0);
+    float weight = 1.0f;
+    if (!mf_light_is_delta(l))
+        weight = power_heuristic(mf_light_pdf_escaped(s, w), mf_bsdf_pdf(mat, wo, wi));
+    struct mf_v3 o = mf_ray_offset(hit->p, hit->n, hit->err, w);
+    if (mf_bvh_occluded(ctx->bvh, o, w, INFINITY, &ctx->stats))
+        return mf_rgb(0, 0, 0);
+    return mf_rgb_scale(mf_rgb_mul(f, le), fabsf(wi.z) * weight / (pmf * pdf_dir));
+}
+
 /* Direct light at a non-delta vertex by sampling a light. */
 static struct mf_rgb next_event(struct mf_path_ctx *ctx, const struct mf_hit *hit,
                                 const struct mf_frame *fr, struct mf_v3 wo,
@@ -22,6 +50,8 @@ static struct mf_rgb next_event(struct mf_path_ctx *ctx, const struct mf_hit *hi
     if (li < 0 || pmf == 0.0f)
         return mf_rgb(0, 0, 0);
     const struct mf_light *l = &s->lights[li];
+    if (mf_light_at_infinity(l))
+        return next_event_infinite(ctx, hit, fr, wo, mat, li, pmf, u + 1);
     struct mf_light_point lp;
     mf_light_sample_point(s, l, u[1], u[2], &lp);
     struct mf_v3 d = mf_v3_sub(lp.p, hit->p);
@@ -67,6 +97,17 @@ static struct mf_rgb emitted_hit(const struct mf_scene *s, const struct mf_hit *
     return mf_rgb_scale(le, power_heuristic(bsdf_pdf, pdf_light));
 }
 
+/* The environments seen along an escaping ray, weighted against sampling
+ * them (with the density of all of them, as next_event_infinite does). */
+static struct mf_rgb escaped(const struct mf_scene *s, struct mf_v3 dir, int weighted,
+                             float bsdf_pdf)
+{
+    struct mf_rgb le = mf_light_escaped(s, dir);
+    if (!weighted || mf_rgb_is_black(le))
+        return le;
+    return mf_rgb_scale(le, power_heuristic(bsdf_pdf, mf_light_pdf_escaped(s, dir)));
+}
+
 struct mf_rgb mf_pt_radiance(struct mf_path_ctx *ctx, struct mf_sampler *sampler, float rx,
                              float ry, const struct mf_pt_options *opt)
 {
@@ -77,8 +118,11 @@ struct mf_rgb mf_pt_radiance(struct mf_path_ctx *ctx, struct mf_sampler *sampler
     int prev_delta = 1;
     for (int depth = 0;; depth++) {
         struct mf_hit hit;
-        if (!mf_bvh_intersect(ctx->bvh, o, dir, INFINITY, &hit, &ctx->stats))
+        if (!mf_bvh_intersect(ctx->bvh, o, dir, INFINITY, &hit, &ctx->stats)) {
+            if (s->env_count > 0 && depth >= opt->min_depth)
+                sum = mf_rgb_add(sum, mf_rgb_mul(beta, escaped(s, dir, !prev_delta, prev_pdf)));
             break;
+        }
         if (hit.light >= 0 && depth >= opt->min_depth) {
             struct mf_rgb le = emitted_hit(s, &hit, dir, !prev_delta, prev_pdf);
             sum = mf_rgb_add(sum, mf_rgb_mul(beta, le));

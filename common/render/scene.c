@@ -7,6 +7,7 @@
 
 #include "base/array.h"
 #include "base/error.h"
+#include "render/envmap.h"
 
 int mf_scene_create(struct mf_scene **out)
 {
@@ -30,6 +31,11 @@ void mf_scene_destroy(struct mf_scene *s)
     free(s->tri_light);
     free(s->spheres);
     free(s->materials);
+    for (size_t i = 0; i < s->light_count; i++)
+        if (s->lights[i].map) {
+            mf_envmap_close(s->lights[i].map);
+            free(s->lights[i].map);
+        }
     free(s->lights);
     free(s->light_cdf);
     for (size_t i = 0; i < s->file_count; i++)
@@ -166,13 +172,69 @@ int mf_scene_add_point_light(struct mf_scene *s, struct mf_v3 position, struct m
     return rc < 0 ? rc : 0;
 }
 
-/* Emitted power up to a constant factor pi, in luminance. */
-static float light_power(const struct mf_light *l)
+int mf_scene_add_infinite_light(struct mf_scene *s, struct mf_rgb radiance,
+                                const struct mf_frame *frame, struct mf_envmap *map)
 {
-    float y = fmaxf(mf_rgb_luminance(l->radiance), 1e-3f * mf_rgb_max(l->radiance));
-    if (l->type == MF_LIGHT_POINT)
+    int rc = MF_EINVAL;
+    if (s->env_count < MF_SCENE_MAX_ENV) {
+        struct mf_light l = {
+            .type = MF_LIGHT_INFINITE, .radiance = radiance, .frame = *frame, .map = map};
+        rc = add_light(s, &l);
+    }
+    if (rc < 0) {
+        if (map)
+            mf_envmap_close(map);
+        free(map);
+        return rc;
+    }
+    s->env_light[s->env_count++] = rc;
+    return 0;
+}
+
+int mf_scene_add_distant_light(struct mf_scene *s, struct mf_v3 towards_light,
+                               struct mf_rgb radiance)
+{
+    if (!(mf_v3_length(towards_light) > 0.0f) || !mf_v3_is_finite(towards_light))
+        return MF_EINVAL;
+    struct mf_light l = {.type = MF_LIGHT_DISTANT,
+                         .radiance = radiance,
+                         .direction = mf_v3_normalize(towards_light)};
+    int rc = add_light(s, &l);
+    return rc < 0 ? rc : 0;
+}
+
+/* Emitted power up to a constant factor pi, in luminance. A light at
+ * infinity sends its power into the scene through the disk of the bounding
+ * sphere that faces each direction (area pi r^2): a distant light's power is
+ * pi r^2 E, an environment's the integral of pi r^2 L(w) over the sphere,
+ * pi r^2 4 pi L_avg. */
+static float light_power(const struct mf_scene *s, const struct mf_light *l)
+{
+    struct mf_rgb c = l->radiance;
+    if (l->type == MF_LIGHT_INFINITE && l->map)
+        c = mf_rgb_mul(c, l->map->average);
+    float y = fmaxf(mf_rgb_luminance(c), 1e-3f * mf_rgb_max(c));
+    float r2 = s->sphere_radius * s->sphere_radius;
+    switch (l->type) {
+    case MF_LIGHT_POINT:
         return 4.0f * y;
-    return y * l->area * (l->two_sided ? 2.0f : 1.0f);
+    case MF_LIGHT_DISTANT:
+        return y * r2;
+    case MF_LIGHT_INFINITE:
+        return 4.0f * MF_PI * y * r2;
+    default:
+        return y * l->area * (l->two_sided ? 2.0f : 1.0f);
+    }
+}
+
+/* pbrt's bounding sphere of the bounds: the box's centre and half diagonal
+ * (never zero, so that a scene of one point still has a disk). */
+static void bounding_sphere(struct mf_scene *s)
+{
+    struct mf_v3 c = mf_v3_scale(mf_v3_add(s->bounds_min, s->bounds_max), 0.5f);
+    float r = mf_v3_length(mf_v3_sub(s->bounds_max, c));
+    s->sphere_center = c;
+    s->sphere_radius = r > 0.0f ? r : fmaxf(mf_v3_max_component(mf_v3_abs(c)), 1.0f) * 1e-3f;
 }
 
 static void grow_bounds(struct mf_scene *s, struct mf_v3 p, float r)
@@ -195,6 +257,7 @@ int mf_scene_finalize(struct mf_scene *s, char *err, size_t err_size)
         grow_bounds(s, s->positions[s->indices[i]], 0.0f);
     for (size_t i = 0; i < s->sphere_count; i++)
         grow_bounds(s, s->spheres[i].center, s->spheres[i].radius);
+    bounding_sphere(s);
     free(s->light_cdf);
     s->light_cdf = malloc((s->light_count + 1) * sizeof(float));
     if (s->light_cdf == NULL)
@@ -203,7 +266,7 @@ int mf_scene_finalize(struct mf_scene *s, char *err, size_t err_size)
     double sum = 0.0;
     s->light_cdf[0] = 0.0f;
     for (size_t i = 0; i < s->light_count; i++) {
-        sum += (double)light_power(&s->lights[i]);
+        sum += (double)light_power(s, &s->lights[i]);
         s->light_cdf[i + 1] = (float)sum;
     }
     s->total_power = (float)sum;
@@ -217,7 +280,12 @@ int mf_scene_finalize(struct mf_scene *s, char *err, size_t err_size)
 int mf_scene_has_area_light(const struct mf_scene *scene)
 {
     for (size_t i = 0; i < scene->light_count; i++)
-        if (scene->lights[i].type != MF_LIGHT_POINT)
+        if (scene->lights[i].type == MF_LIGHT_TRIANGLE || scene->lights[i].type == MF_LIGHT_SPHERE)
             return 1;
     return 0;
+}
+
+int mf_scene_has_hittable_light(const struct mf_scene *scene)
+{
+    return scene->env_count > 0 || mf_scene_has_area_light(scene);
 }

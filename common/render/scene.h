@@ -35,16 +35,36 @@ struct mf_emission {
     int two_sided;          /* 0: emits only on the side the normal faces */
 };
 
-enum mf_light_type { MF_LIGHT_TRIANGLE, MF_LIGHT_SPHERE, MF_LIGHT_POINT };
+/* Lights at infinity: MF_LIGHT_INFINITE (an environment, radiance arriving
+ * from every direction, constant or from an image) and MF_LIGHT_DISTANT
+ * (parallel light from one direction, delta like a point light). */
+enum mf_light_type {
+    MF_LIGHT_TRIANGLE,
+    MF_LIGHT_SPHERE,
+    MF_LIGHT_POINT,
+    MF_LIGHT_INFINITE,
+    MF_LIGHT_DISTANT
+};
+
+struct mf_envmap;
 
 struct mf_light {
     enum mf_light_type type;
-    uint32_t prim;          /* triangle or sphere index */
-    struct mf_rgb radiance; /* area lights: emitted radiance; point: intensity */
+    uint32_t prim; /* triangle or sphere index */
+    /* Area lights: emitted radiance; point: intensity; infinite: radiance
+     * (a factor on the image's, with one); distant: the irradiance it gives
+     * a surface facing it. */
+    struct mf_rgb radiance;
     int two_sided;
-    struct mf_v3 position; /* point lights */
-    float area;            /* area lights */
+    struct mf_v3 position;  /* point lights */
+    float area;             /* area lights */
+    struct mf_v3 direction; /* distant: unit, from the scene towards the light */
+    struct mf_frame frame;  /* infinite: the light's axes in world space (+z up) */
+    struct mf_envmap *map;  /* infinite: the image, or NULL; owned by the scene */
 };
+
+/* At most this many environment lights (their radiance adds up). */
+#define MF_SCENE_MAX_ENV 4
 
 struct mf_sphere {
     struct mf_v3 center;
@@ -83,6 +103,12 @@ struct mf_scene {
     float total_power;
 
     struct mf_v3 bounds_min, bounds_max;
+    /* A sphere around all geometry: lights at infinity shoot their light
+     * paths from a disk of this radius (set by mf_scene_finalize). */
+    struct mf_v3 sphere_center;
+    float sphere_radius;
+    int env_light[MF_SCENE_MAX_ENV]; /* indices of the MF_LIGHT_INFINITE lights */
+    int env_count;
 
     /* Every file the loaders read besides the scene file itself (meshes),
      * as they were opened: what a client uploads with the scene. */
@@ -93,6 +119,11 @@ struct mf_scene {
 /* 1 when some light has area, so that a camera path can end on one (the
  * BDPT strategies with s = 0); 0 with point lights only. */
 int mf_scene_has_area_light(const struct mf_scene *scene);
+
+/* 1 when a camera path can end on some light: an area light, or an
+ * environment that paths escaping the scene collect. 0 when every light is
+ * a point or distant light; then the BDPT strategies with s = 0 are zero. */
+int mf_scene_has_hittable_light(const struct mf_scene *scene);
 
 /* Allocates an empty scene with a default camera (256x256, fov 45) and
  * integrator (max depth 64, roulette after 5). */
@@ -116,6 +147,19 @@ int mf_scene_add_sphere(struct mf_scene *scene, struct mf_v3 center, float radiu
 
 int mf_scene_add_point_light(struct mf_scene *scene, struct mf_v3 position,
                              struct mf_rgb intensity);
+
+/* An environment light: radiance L(w) = radiance * map(w) arriving from
+ * world direction w, where map is looked up in the light's space (frame:
+ * its orthonormal axes in world space) and is 1 everywhere when map is NULL.
+ * Takes ownership of map (an initialized mf_envmap from malloc), also on
+ * failure. Fails with MF_EINVAL past MF_SCENE_MAX_ENV environments. */
+int mf_scene_add_infinite_light(struct mf_scene *scene, struct mf_rgb radiance,
+                                const struct mf_frame *frame, struct mf_envmap *map);
+
+/* A distant light: parallel light arriving from unit direction
+ * towards_light, giving irradiance `radiance` to a surface facing it. */
+int mf_scene_add_distant_light(struct mf_scene *scene, struct mf_v3 towards_light,
+                               struct mf_rgb radiance);
 
 /* Builds the light distribution and bounds. Call once, after the last add.
  * Fails with MF_ESCENE (and a message in err) for a scene with nothing in it. */

@@ -621,6 +621,94 @@ static int parse_shapes(struct parser *p, json_t *v, const struct mf_transform *
     return 0;
 }
 
+static int parse_point_light(struct parser *p, const char *path, json_t *l,
+                             const struct mf_transform *world)
+{
+    static const char *const known[] = {"type", "position", "intensity", NULL};
+    check_keys(p, path, l, known);
+    char k[320];
+    json_t *pos, *inten;
+    struct mf_v3 at;
+    struct mf_rgb in;
+    int rc;
+    if ((rc = require(p, path, l, "position", &pos)) < 0 ||
+        (rc = require(p, path, l, "intensity", &inten)) < 0)
+        return rc;
+    join(k, sizeof(k), path, "position");
+    if ((rc = get_vec3(p, k, pos, &at)) < 0)
+        return rc;
+    join(k, sizeof(k), path, "intensity");
+    if ((rc = get_rgb(p, k, inten, &in)) < 0)
+        return rc;
+    if (!(in.r >= 0 && in.g >= 0 && in.b >= 0))
+        return fail(p, k, "intensity must not be negative");
+    at = mf_transform_point(world, at);
+    if (!mf_v3_is_finite(at))
+        return fail(p, path, "the transform makes the position non-finite");
+    return mf_scene_add_point_light(p->scene, at, in);
+}
+
+/* An optional non-negative colour under key (default: def). */
+static int get_colour(struct parser *p, const char *path, json_t *l, const char *key,
+                      struct mf_rgb def, struct mf_rgb *out)
+{
+    char k[320];
+    json_t *v = json_object_get(l, key);
+    *out = def;
+    join(k, sizeof(k), path, key);
+    int rc = v ? get_rgb(p, k, v, out) : 0;
+    if (rc == 0 && !(out->r >= 0 && out->g >= 0 && out->b >= 0))
+        return fail(p, k, "must not be negative");
+    return rc;
+}
+
+static int parse_environment(struct parser *p, const char *path, json_t *l,
+                             const struct mf_transform *world)
+{
+    static const char *const known[] = {"type", "radiance", "file", "transform", NULL};
+    check_keys(p, path, l, known);
+    char k[320];
+    struct mf_rgb radiance;
+    struct mf_transform local, t;
+    struct mf_frame frame;
+    int rc;
+    if ((rc = get_colour(p, path, l, "radiance", mf_rgb(1, 1, 1), &radiance)) < 0)
+        return rc;
+    join(k, sizeof(k), path, "transform");
+    if ((rc = parse_transform(p, k, json_object_get(l, "transform"), &local)) < 0)
+        return rc;
+    t = mf_transform_mul(world, &local);
+    if (!mf_transform_frame(&t, &frame))
+        return fail(p, k, "an environment accepts only rotations and uniform scales");
+    if (json_object_get(l, "file")) {
+        join(k, sizeof(k), path, "file");
+        return fail(p, k, "environment images are not supported yet; give \"radiance\"");
+    }
+    return mf_scene_add_infinite_light(p->scene, radiance, &frame, NULL);
+}
+
+static int parse_distant(struct parser *p, const char *path, json_t *l,
+                         const struct mf_transform *world)
+{
+    static const char *const known[] = {"type", "direction", "irradiance", NULL};
+    check_keys(p, path, l, known);
+    char k[320];
+    json_t *dir;
+    struct mf_v3 d;
+    struct mf_rgb e;
+    int rc;
+    if ((rc = require(p, path, l, "direction", &dir)) < 0 ||
+        (rc = get_colour(p, path, l, "irradiance", mf_rgb(1, 1, 1), &e)) < 0)
+        return rc;
+    join(k, sizeof(k), path, "direction");
+    if ((rc = get_vec3(p, k, dir, &d)) < 0)
+        return rc;
+    d = mf_transform_vector(world, d);
+    if (!(mf_v3_length(d) > 0.0f) || !mf_v3_is_finite(d))
+        return fail(p, k, "expected a non-zero direction (after the transform)");
+    return mf_scene_add_distant_light(p->scene, mf_v3_neg(d), e);
+}
+
 static int parse_lights(struct parser *p, json_t *v, const struct mf_transform *world)
 {
     if (v == NULL)
@@ -630,36 +718,27 @@ static int parse_lights(struct parser *p, json_t *v, const struct mf_transform *
     for (size_t i = 0; i < json_array_size(v); i++) {
         char path[64], k[320];
         snprintf(path, sizeof(path), "lights[%zu]", i);
-        json_t *l = json_array_get(v, i), *type, *pos, *inten;
+        json_t *l = json_array_get(v, i), *type;
         int rc;
         if (!json_is_object(l))
             return fail(p, path, "expected an object");
-        static const char *const known[] = {"type", "position", "intensity", NULL};
-        check_keys(p, path, l, known);
         if ((rc = require(p, path, l, "type", &type)) < 0)
             return rc;
         join(k, sizeof(k), path, "type");
-        if (json_string_value(type) == NULL || strcmp(json_string_value(type), "point") != 0)
+        const char *name = json_string_value(type) ? json_string_value(type) : "";
+        if (strcmp(name, "point") == 0)
+            rc = parse_point_light(p, path, l, world);
+        else if (strcmp(name, "environment") == 0)
+            rc = parse_environment(p, path, l, world);
+        else if (strcmp(name, "distant") == 0)
+            rc = parse_distant(p, path, l, world);
+        else
             return fail(p, k,
-                        "unknown light type (expected \"point\"; area lights are shapes "
-                        "with \"emission\")");
-        struct mf_v3 at;
-        struct mf_rgb in;
-        if ((rc = require(p, path, l, "position", &pos)) < 0 ||
-            (rc = require(p, path, l, "intensity", &inten)) < 0)
-            return rc;
-        join(k, sizeof(k), path, "position");
-        if ((rc = get_vec3(p, k, pos, &at)) < 0)
-            return rc;
-        join(k, sizeof(k), path, "intensity");
-        if ((rc = get_rgb(p, k, inten, &in)) < 0)
-            return rc;
-        if (!(in.r >= 0 && in.g >= 0 && in.b >= 0))
-            return fail(p, k, "intensity must not be negative");
-        at = mf_transform_point(world, at);
-        if (!mf_v3_is_finite(at))
-            return fail(p, path, "the transform makes the position non-finite");
-        if ((rc = mf_scene_add_point_light(p->scene, at, in)) < 0)
+                        "unknown light type (expected \"point\", \"environment\" or "
+                        "\"distant\"; area lights are shapes with \"emission\")");
+        if (rc == MF_EINVAL)
+            return fail(p, path, "at most %d environment lights", MF_SCENE_MAX_ENV);
+        if (rc < 0)
             return rc;
     }
     return 0;

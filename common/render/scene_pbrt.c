@@ -44,6 +44,7 @@ struct gstate {
     int material; /* index into the scene's materials */
     int has_area;
     struct mf_emission area;
+    double area_power; /* pbrt-v4's "power" of each shape's light, or <= 0 */
 };
 
 struct named {
@@ -571,6 +572,38 @@ static void orient(struct parser *p, const struct mf_v3 *pos, uint32_t *idx, siz
     }
 }
 
+/* pbrt-v4's "power" P on an area light: every shape gets its own light
+ * (each triangle of a mesh is one), emitting P: radiance L P / (pi A sides)
+ * for a shape of area A. */
+static struct mf_emission powered(const struct parser *p, double area)
+{
+    struct mf_emission e = p->gs.area;
+    double k = M_PI * area * (e.two_sided ? 2.0 : 1.0);
+    e.radiance = mf_rgb_scale(e.radiance, (float)(p->gs.area_power / k));
+    return e;
+}
+
+/* Triangle by triangle, each with the radiance its area gives it. */
+static int add_powered_triangles(struct parser *p, const struct mf_v3 *pos, size_t nv,
+                                 const uint32_t *idx, size_t nt)
+{
+    for (size_t i = 0; i < nt; i++) {
+        /* Each triangle alone, so that its three corners are all it copies. */
+        const uint32_t *t = idx + 3 * i, corner[3] = {0, 1, 2};
+        if (t[0] >= nv || t[1] >= nv || t[2] >= nv)
+            return MF_EINVAL;
+        struct mf_v3 v[3] = {pos[t[0]], pos[t[1]], pos[t[2]]};
+        double area =
+            0.5 * (double)mf_v3_length(mf_v3_cross(mf_v3_sub(v[1], v[0]), mf_v3_sub(v[2], v[0])));
+        struct mf_emission e = powered(p, area);
+        int rc = mf_scene_add_triangles(p->scene, v, 3, corner, 1, (uint32_t)p->gs.material,
+                                        area > 0.0 ? &e : NULL);
+        if (rc < 0)
+            return rc;
+    }
+    return 0;
+}
+
 static int add_mesh(struct parser *p, int line, struct mf_v3 *pos, size_t nv, uint32_t *idx,
                     size_t nt, const double *normals)
 {
@@ -581,8 +614,10 @@ static int add_mesh(struct parser *p, int line, struct mf_v3 *pos, size_t nv, ui
     }
     orient(p, pos, idx, nt, normals, line);
     size_t before = p->scene->degenerate_dropped;
-    int rc = mf_scene_add_triangles(p->scene, pos, nv, idx, nt, (uint32_t)p->gs.material,
-                                    current_emission(p));
+    int rc = p->gs.has_area && p->gs.area_power > 0.0
+                 ? add_powered_triangles(p, pos, nv, idx, nt)
+                 : mf_scene_add_triangles(p->scene, pos, nv, idx, nt, (uint32_t)p->gs.material,
+                                          current_emission(p));
     if (rc == MF_EINVAL)
         return fail(p, line, "Shape: a vertex index is out of range");
     if (p->scene->degenerate_dropped > before)
@@ -667,8 +702,12 @@ static int shape_sphere(struct parser *p, struct params *ps, int line)
     if (p->gs.has_area && (p->gs.reverse ^ (det3(&p->gs.ctm) < 0.0)))
         return fail(p, line, "Shape \"sphere\": inward-facing sphere lights are not supported");
     struct mf_v3 c = mf_transform_point(&p->gs.ctm, mf_v3(0, 0, 0));
-    rc = mf_scene_add_sphere(p->scene, c, (float)(r * scale), (uint32_t)p->gs.material,
-                             current_emission(p));
+    double radius = r * scale;
+    struct mf_emission e = powered(p, 4.0 * M_PI * radius * radius);
+    const struct mf_emission *em = current_emission(p);
+    if (em && p->gs.area_power > 0.0)
+        em = &e;
+    rc = mf_scene_add_sphere(p->scene, c, (float)radius, (uint32_t)p->gs.material, em);
     return rc == MF_EINVAL ? fail(p, line, "Shape \"sphere\": degenerate after the transform") : rc;
 }
 
@@ -708,12 +747,13 @@ static int do_area_light(struct parser *p, int line)
         return fail(p, line, "AreaLightSource \"%s\" is not supported (\"diffuse\" is)", type);
     }
     struct mf_rgb l = mf_rgb(1, 1, 1);
-    double scale = 1.0;
+    double scale = 1.0, power = -1.0;
     int two = 0;
-    if (find(&ps, "power") || find(&ps, "filename"))
-        rc = fail(p, line, "AreaLightSource: \"power\" and image emission are not supported");
+    if (find(&ps, "filename"))
+        rc = fail(p, line, "AreaLightSource: image emission is not supported");
     if (rc == 0 && (rc = get_rgb(p, &ps, "L", &l)) == 0 &&
         (rc = get_float(p, &ps, "scale", &scale)) == 0 &&
+        (rc = get_float(p, &ps, "power", &power)) == 0 &&
         (rc = get_bool(p, &ps, "twosided", &two)) == 0)
         warn_unused(p, &ps, "AreaLightSource");
     params_free(&ps);
@@ -722,9 +762,114 @@ static int do_area_light(struct parser *p, int line)
     p->gs.has_area = 1;
     p->gs.area.radiance = mf_rgb_scale(l, (float)scale);
     p->gs.area.two_sided = two;
+    p->gs.area_power = power;
     if (!(l.r >= 0 && l.g >= 0 && l.b >= 0 && scale >= 0))
         return fail(p, line, "AreaLightSource: radiance must not be negative");
     return 0;
+}
+
+/* pbrt-v4 scales every light to 1 nit before "scale", "power" and
+ * "illuminance" apply; for an RGB value that normalisation is the colour
+ * space's illuminant alone (pbrt-v4 leaves the RGB multiplier as given), so
+ * in this RGB renderer an "rgb" value is used as it stands. */
+
+/* Refuses what pbrt-v4 does not define for a light at infinity. */
+static int refuse_power(struct parser *p, struct params *ps, const char *type, int line)
+{
+    if (find(ps, "power"))
+        return fail(p, line,
+                    "LightSource \"%s\": pbrt-v4 defines no \"power\" for it; give "
+                    "\"illuminance\" or \"scale\"",
+                    type);
+    return 0;
+}
+
+/* pbrt-v4's point light: intensity I times scale, or, given "power" P,
+ * I scale P / (4 pi). */
+static int light_point(struct parser *p, struct params *ps, int line)
+{
+    struct mf_rgb in = mf_rgb(1, 1, 1);
+    double scale = 1.0, power = -1.0, from[3] = {0, 0, 0};
+    int rc = 0;
+    struct param *f = find(ps, "from");
+    if (f && f->count == 3)
+        memcpy(from, f->nums, sizeof(from));
+    else if (f)
+        return fail(p, line, "LightSource \"point\": \"point3 from\" needs three numbers");
+    if ((rc = get_rgb(p, ps, "I", &in)) < 0 || (rc = get_float(p, ps, "scale", &scale)) < 0 ||
+        (rc = get_float(p, ps, "power", &power)) < 0)
+        return rc;
+    if (power > 0.0)
+        scale *= power / (4.0 * M_PI);
+    struct mf_v3 at =
+        mf_transform_point(&p->gs.ctm, mf_v3((float)from[0], (float)from[1], (float)from[2]));
+    return mf_scene_add_point_light(p->scene, at, mf_rgb_scale(in, (float)scale));
+}
+
+/* pbrt-v4's distant light: light arriving along from - to (in light
+ * space), L times scale; "illuminance" E multiplies the scale by E, so that
+ * a surface facing the light receives E. */
+static int light_distant(struct parser *p, struct params *ps, int line)
+{
+    struct mf_rgb l = mf_rgb(1, 1, 1);
+    double scale = 1.0, e = -1.0, from[3] = {0, 0, 0}, to[3] = {0, 0, 1};
+    int rc = refuse_power(p, ps, "distant", line);
+    struct param *f = find(ps, "from"), *t = find(ps, "to");
+    if (rc == 0 && ((f && f->count != 3) || (t && t->count != 3)))
+        rc = fail(p, line, "LightSource \"distant\": \"from\" and \"to\" need three numbers");
+    if (rc < 0 || (rc = get_rgb(p, ps, "L", &l)) < 0 ||
+        (rc = get_float(p, ps, "scale", &scale)) < 0 ||
+        (rc = get_float(p, ps, "illuminance", &e)) < 0)
+        return rc;
+    if (f)
+        memcpy(from, f->nums, sizeof(from));
+    if (t)
+        memcpy(to, t->nums, sizeof(to));
+    if (e > 0.0)
+        scale *= e;
+    struct mf_v3 w =
+        mf_transform_vector(&p->gs.ctm, mf_v3((float)(from[0] - to[0]), (float)(from[1] - to[1]),
+                                              (float)(from[2] - to[2])));
+    if (!(mf_v3_length(w) > 0.0f) || !mf_v3_is_finite(w))
+        return fail(p, line, "LightSource \"distant\": \"from\" and \"to\" coincide");
+    if (!(l.r >= 0 && l.g >= 0 && l.b >= 0 && scale >= 0))
+        return fail(p, line, "LightSource \"distant\": L must not be negative");
+    return mf_scene_add_distant_light(p->scene, w, mf_rgb_scale(l, (float)scale));
+}
+
+/* pbrt-v4's infinite light: constant L, or an image in the equal-area
+ * square parameterisation, in the light's space (+z up) under the CTM;
+ * "illuminance" E scales it so that an upward-facing (+z) patch receives
+ * E: E / pi for a constant light. */
+static int light_infinite(struct parser *p, struct params *ps, int line)
+{
+    struct mf_rgb l = mf_rgb(1, 1, 1);
+    double scale = 1.0, e = -1.0;
+    struct mf_frame frame;
+    int rc = refuse_power(p, ps, "infinite", line);
+    if (rc == 0 && find(ps, "portal"))
+        rc = fail(p, line, "LightSource \"infinite\": portals are not supported yet");
+    if (rc == 0 && find(ps, "filename") && find(ps, "L"))
+        rc = fail(p, line, "LightSource \"infinite\": give \"L\" or \"filename\", not both");
+    if (rc < 0 || (rc = get_rgb(p, ps, "L", &l)) < 0 ||
+        (rc = get_float(p, ps, "scale", &scale)) < 0 ||
+        (rc = get_float(p, ps, "illuminance", &e)) < 0)
+        return rc;
+    if (!mf_transform_frame(&p->gs.ctm, &frame))
+        return fail(p, line,
+                    "LightSource \"infinite\": the transform must be a rotation (and a "
+                    "uniform scale)");
+    if (!(l.r >= 0 && l.g >= 0 && l.b >= 0 && scale >= 0))
+        return fail(p, line, "LightSource \"infinite\": L must not be negative");
+    if (find(ps, "filename"))
+        return fail(p, line, "LightSource \"infinite\": environment images are not supported yet");
+    if (e > 0.0)
+        scale *= e / M_PI;
+    rc = mf_scene_add_infinite_light(p->scene, mf_rgb_scale(l, (float)scale), &frame, NULL);
+    if (rc == MF_EINVAL)
+        return fail(p, line, "LightSource \"infinite\": at most %d environment lights",
+                    MF_SCENE_MAX_ENV);
+    return rc;
 }
 
 static int do_light(struct parser *p, int line)
@@ -734,28 +879,21 @@ static int do_light(struct parser *p, int line)
     int rc = read_typed(p, "LightSource", type, sizeof(type), &ps);
     if (rc < 0)
         return rc;
-    if (strcmp(type, "point") != 0) {
-        params_free(&ps);
-        return fail(p, line, "LightSource \"%s\" is not supported (\"point\" is)", type);
-    }
-    struct mf_rgb in = mf_rgb(1, 1, 1);
-    double scale = 1.0, from[3] = {0, 0, 0};
-    struct param *f = find(&ps, "from");
-    if (f && f->count == 3)
-        memcpy(from, f->nums, sizeof(from));
-    else if (f)
-        rc = fail(p, line, "LightSource \"point\": \"point3 from\" needs three numbers");
-    if (rc == 0 && find(&ps, "power"))
-        rc = fail(p, line, "LightSource \"point\": \"power\" is not supported; give \"I\"");
-    if (rc == 0 && (rc = get_rgb(p, &ps, "I", &in)) == 0 &&
-        (rc = get_float(p, &ps, "scale", &scale)) == 0)
+    if (strcmp(type, "point") == 0)
+        rc = light_point(p, &ps, line);
+    else if (strcmp(type, "distant") == 0)
+        rc = light_distant(p, &ps, line);
+    else if (strcmp(type, "infinite") == 0)
+        rc = light_infinite(p, &ps, line);
+    else
+        rc = fail(p, line,
+                  "LightSource \"%s\" is not supported (\"point\", \"distant\" and "
+                  "\"infinite\" are)",
+                  type);
+    if (rc == 0)
         warn_unused(p, &ps, "LightSource");
     params_free(&ps);
-    if (rc < 0)
-        return rc;
-    struct mf_v3 at =
-        mf_transform_point(&p->gs.ctm, mf_v3((float)from[0], (float)from[1], (float)from[2]));
-    return mf_scene_add_point_light(p->scene, at, mf_rgb_scale(in, (float)scale));
+    return rc;
 }
 
 /* Camera, Film and Integrator: the settings this renderer has. */

@@ -108,6 +108,17 @@ int mf_transform_uniform_scale(const struct mf_transform *t, double *out)
     return 1;
 }
 
+int mf_transform_frame(const struct mf_transform *t, struct mf_frame *out)
+{
+    double scale;
+    if (!mf_transform_uniform_scale(t, &scale))
+        return 0;
+    out->s = mf_v3_normalize(mf_transform_vector(t, mf_v3(1, 0, 0)));
+    out->t = mf_v3_normalize(mf_transform_vector(t, mf_v3(0, 1, 0)));
+    out->n = mf_v3_normalize(mf_transform_vector(t, mf_v3(0, 0, 1)));
+    return 1;
+}
+
 int mf_transform_inverse(const struct mf_transform *t, struct mf_transform *out)
 {
     /* Gauss-Jordan elimination with partial pivoting on [t | I]. */

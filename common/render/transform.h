@@ -31,4 +31,10 @@ int mf_transform_is_affine(const struct mf_transform *t);
  * relative 1e-4), stores s and returns 1; otherwise returns 0. */
 int mf_transform_uniform_scale(const struct mf_transform *t, double *s);
 
+/* The images of the unit axes under t's linear part, as an orthonormal
+ * frame (s, t, n = x, y, z; mirrored if t mirrors), for a light's own
+ * space. Returns 0 unless the linear part is a rotation (possibly mirrored)
+ * times a uniform scale, so that directions map without distortion. */
+int mf_transform_frame(const struct mf_transform *t, struct mf_frame *out);
+
 #endif

@@ -1,0 +1,38 @@
+/* An environment image in pbrt-v4's equal-area square parameterisation
+ * (render/warp.h): radiance by direction in the light's own space (+z up),
+ * nearest-pixel lookup, and importance sampling by a piecewise-constant
+ * distribution over the pixels weighted by luminance. Pure; an initialized
+ * map is read-only and may be shared by any number of threads. */
+#ifndef MF_RENDER_ENVMAP_H
+#define MF_RENDER_ENVMAP_H
+
+#include "base/v3.h"
+#include "render/distrib2d.h"
+
+struct mf_envmap {
+    int size;              /* size x size pixels */
+    struct mf_rgb *pixels; /* row 0 at the top (v = 0) */
+    struct mf_distrib2d dist;
+    struct mf_rgb average; /* over the pixels: over the sphere, since they have equal areas */
+};
+
+/* Copies rgb (size * size * 3 floats, row 0 at the top). Negative values
+ * are clamped to zero. Fails with MF_EINVAL for size < 1, a non-finite
+ * value or an image that is black everywhere; MF_ENOMEM. */
+int mf_envmap_init(struct mf_envmap *m, const float *rgb, int size);
+void mf_envmap_close(struct mf_envmap *m);
+
+/* Radiance arriving from unit direction w (light space). */
+struct mf_rgb mf_envmap_eval(const struct mf_envmap *m, struct mf_v3 w);
+
+/* A unit direction (light space) with density *pdf per steradian. */
+struct mf_v3 mf_envmap_sample(const struct mf_envmap *m, float u1, float u2, float *pdf);
+
+/* The density per steradian of mf_envmap_sample() at unit direction w. */
+float mf_envmap_pdf(const struct mf_envmap *m, struct mf_v3 w);
+
+/* Illuminance-like integral of the map's luminance times max(0, cos) to +z,
+ * over the sphere: what an upward-facing patch receives. */
+double mf_envmap_upper_irradiance(const struct mf_envmap *m);
+
+#endif
