@@ -9,6 +9,7 @@
 #include <stddef.h>
 #include <stdio.h>
 #include <stdlib.h>
+#include <string.h>
 
 #include <cmocka.h>
 
@@ -262,9 +263,9 @@ static struct mf_envmap *test_image(void)
     return m;
 }
 
-/* A floor, a box and a glossy sphere under a distant light and an
- * environment image, turned so that its +z is the scene's +y. */
-static void load_outdoor(struct mf_scene **scene, struct mf_bvh **bvh)
+/* A floor, a box and a glossy sphere under a distant light (or not) and
+ * an environment image, turned so that its +z is the scene's +y. */
+static void load_outdoor(int distant, struct mf_scene **scene, struct mf_bvh **bvh)
 {
     const char *json =
         "{\"camera\": {\"position\": [0, 1.5, -5], \"look_at\": [0, 0.5, 0], \"fov\": 45,"
@@ -281,8 +282,13 @@ static void load_outdoor(struct mf_scene **scene, struct mf_bvh **bvh)
         "   \"material\": \"metal\"}],"
         " \"lights\": [{\"type\": \"distant\", \"direction\": [0.4, -1, 0.5],"
         "   \"irradiance\": [2, 1.8, 1.5]}]}";
-    char err[1024];
-    int rc = mf_scene_json_parse(scene, json, "outdoor", MF_SOURCE_DIR, err, sizeof(err));
+    char err[1024], text[2048];
+    snprintf(text, sizeof(text), "%s", json);
+    if (!distant)
+        *strstr(text, ", \"lights\"") = '\0';
+    if (!distant)
+        strcat(text, "}");
+    int rc = mf_scene_json_parse(scene, text, "outdoor", MF_SOURCE_DIR, err, sizeof(err));
     if (rc < 0)
         fail_msg("scene: %s", err);
     struct mf_frame frame = {mf_v3(1, 0, 0), mf_v3(0, 0, -1), mf_v3(0, 1, 0)};
@@ -298,7 +304,7 @@ static void test_env_outdoor_pt_matches_bdpt(void **state)
     (void)state;
     struct mf_scene *scene;
     struct mf_bvh *bvh;
-    load_outdoor(&scene, &bvh);
+    load_outdoor(1, &scene, &bvh);
     struct mf_runner_options opt;
     mf_runner_options_init(&opt);
     opt.spp = 16;
@@ -329,6 +335,97 @@ static void test_env_outdoor_pt_matches_bdpt(void **state)
     mf_scene_destroy(scene);
 }
 
+/* Each BDPT strategy alone (no MIS) against PT at depths 1 and 2 under the
+ * environment image alone: s = 0 collects it on escape, s = 1 samples it,
+ * the others start on the disk. Family-wise rate 1e-3 per comparison. */
+static void test_env_strategies_unbiased(void **state)
+{
+    (void)state;
+    struct mf_scene *scene;
+    struct mf_bvh *bvh;
+    load_outdoor(0, &scene, &bvh);
+    int failures = 0;
+    for (int depth = 1; depth <= 2; depth++) {
+        struct mf_runner_options opt;
+        mf_runner_options_init(&opt);
+        opt.max_depth = opt.min_depth = depth;
+        opt.rr_depth = 1000;
+        opt.spp = 16;
+        opt.seed = 40 + (uint64_t)depth;
+        struct tstat_tiles pt;
+        assert_int_equal(tstat_render(scene, bvh, &opt, 16, 8, &pt), 0);
+        for (int s = 0; s <= depth + 1; s++) {
+            int t = depth + 2 - s;
+            if (s == 1 && t == 1)
+                continue;
+            struct mf_runner_options b = opt;
+            b.algo = MF_ALGO_BDPT;
+            b.mis = MF_MIS_NONE;
+            b.only_s = s;
+            b.only_t = t;
+            b.min_depth = 0;
+            b.spp = 16;
+            b.seed = 9 + 31 * (uint64_t)s + 7 * (uint64_t)depth;
+            struct tstat_tiles st;
+            assert_int_equal(tstat_render(scene, bvh, &b, 16, 8, &st), 0);
+            char what[64];
+            snprintf(what, sizeof(what), "env depth %d strategy s=%d t=%d", depth, s, t);
+            failures += !tstat_tiles_agree(what, &pt, &st, 1e-3);
+            tstat_tiles_close(&st);
+        }
+        tstat_tiles_close(&pt);
+    }
+    assert_int_equal(failures, 0);
+    mf_bvh_destroy(bvh);
+    mf_scene_destroy(scene);
+}
+
+/* The MIS weights of every strategy that could make a path that escaped
+ * into the environment sum to one (power and balance heuristics). */
+static void test_env_mis_weights_sum_to_one(void **state)
+{
+    (void)state;
+    struct mf_scene *scene;
+    struct mf_bvh *bvh;
+    load_outdoor(1, &scene, &bvh);
+    for (int mis = MF_MIS_POWER; mis <= MF_MIS_BALANCE; mis++) {
+        struct mf_bdpt_options o = {
+            .max_depth = 5, .rr_depth = 1000, .mis = (enum mf_mis)mis, .only_s = -1, .only_t = -1};
+        struct mf_bdpt *b;
+        assert_int_equal(mf_bdpt_create(&b, &o), 0);
+        struct mf_path_ctx ctx = {.scene = scene, .bvh = bvh};
+        double w[16], worst = 0.0;
+        int paths = 0, multi = 0;
+        for (uint64_t i = 0; i < 20000; i++) {
+            struct mf_independent_sampler is;
+            mf_independent_sampler_init(&is, mf_rng_hash3(8, i, 0));
+            float rx = 48.0f * mf_sampler_next(&is.base, MF_STREAM_CAMERA);
+            float ry = 32.0f * mf_sampler_next(&is.base, MF_STREAM_CAMERA);
+            int n = mf_bdpt_path_mis_weights(b, &ctx, &is.base, rx, ry, w);
+            double sum = 0.0;
+            int nonzero = 0;
+            for (int k = 0; k < n; k++) {
+                assert_true(w[k] >= 0.0 && w[k] <= 1.0 + 1e-6);
+                sum += w[k];
+                nonzero += w[k] > 0.0;
+            }
+            if (n == 0)
+                continue;
+            worst = fmax(worst, fabs(sum - 1.0));
+            paths++;
+            multi += nonzero > 1;
+        }
+        printf("env mis %d: %d escaped paths (%d with several strategies), worst |sum - 1| "
+               "%.3g\n",
+               mis, paths, multi, worst);
+        assert_true(paths >= 5000 && multi >= 1000);
+        assert_true(worst < 1e-5);
+        mf_bdpt_destroy(b);
+    }
+    mf_bvh_destroy(bvh);
+    mf_scene_destroy(scene);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -337,6 +434,8 @@ int main(void)
         cmocka_unit_test(test_env_sphere_mmlt),
         cmocka_unit_test(test_env_sphere_pssmlt),
         cmocka_unit_test(test_env_outdoor_pt_matches_bdpt),
+        cmocka_unit_test(test_env_strategies_unbiased),
+        cmocka_unit_test(test_env_mis_weights_sum_to_one),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
