@@ -784,19 +784,23 @@ static int do_setting(struct parser *p, const char *directive, int line)
         if (find(&ps, "cropwindow") || find(&ps, "pixelbounds"))
             rc = fail(p, line, "Film: crop windows are not supported");
         find(&ps, "filename");
-        if (rc == 0 && (v = p->width, rc = get_float(p, &ps, "xresolution", &v)) == 0)
-            p->width = (int)v;
-        if (rc == 0 && (v = p->height, rc = get_float(p, &ps, "yresolution", &v)) == 0)
-            p->height = (int)v;
-        if (rc == 0 && (p->width <= 0 || p->height <= 0 || p->width > 32768 || p->height > 32768))
+        /* Ranges are checked on the doubles: converting one outside int's
+         * range (or NaN) to int is undefined. */
+        double w = p->width, h = p->height;
+        if (rc == 0 && (rc = get_float(p, &ps, "xresolution", &w)) == 0 &&
+            (rc = get_float(p, &ps, "yresolution", &h)) == 0 &&
+            !(w >= 1 && h >= 1 && w < 32769 && h < 32769))
             rc = fail(p, line, "Film: resolution out of range");
+        if (rc == 0) {
+            p->width = (int)w;
+            p->height = (int)h;
+        }
     } else {
         v = 5;
-        if ((rc = get_float(p, &ps, "maxdepth", &v)) == 0) {
-            if (v < 0 || v > 4096)
-                rc = fail(p, line, "Integrator: maxdepth must be between 0 and 4096");
+        if ((rc = get_float(p, &ps, "maxdepth", &v)) == 0 && !(v >= 0 && v <= 4096))
+            rc = fail(p, line, "Integrator: maxdepth must be between 0 and 4096");
+        if (rc == 0)
             p->scene->integrator.max_depth = (int)v;
-        }
     }
     if (rc == 0)
         warn_unused(p, &ps, directive);

@@ -55,6 +55,11 @@ static void test_pbrt_errors_name_directive_and_line(void **state)
                  "\"integer indices\" [0 1 7]\n",
                  "bad.pbrt:2:", "out of range");
     expect_error("WorldBegin\n\"stray\"\n", "bad.pbrt:2:", "directive");
+    /* Found by fuzzing: a value beyond int's range is refused, not converted. */
+    expect_error("Film \"rgb\" \"integer yresolution\" [ 3e49 ]\nWorldBegin\n",
+                 "bad.pbrt:1:", "resolution");
+    expect_error("Integrator \"path\" \"integer maxdepth\" 1e50\nWorldBegin\n",
+                 "bad.pbrt:1:", "maxdepth");
 }
 
 static void test_pbrt_subset_loads(void **state)
