@@ -12,10 +12,22 @@ option(MF_WERROR "Treat warnings as errors" OFF)
 option(MF_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 
 # snprintf truncation of messages and key paths is intended, not a bug.
-add_compile_options(-Wall -Wextra -Wpedantic -Wshadow -Wdouble-promotion -Wno-format-truncation)
+add_compile_options(-Wall -Wextra -Wpedantic -Wshadow -Wdouble-promotion
+  $<$<C_COMPILER_ID:GNU>:-Wno-format-truncation>)
 add_compile_definitions(_POSIX_C_SOURCE=200809L _DEFAULT_SOURCE)
 if(MF_WERROR)
   add_compile_options(-Werror)
+endif()
+option(MF_FUZZ "Build the libFuzzer targets in tests/fuzz (clang; see scripts/fuzz.sh)" OFF)
+if(MF_FUZZ)
+  if(NOT CMAKE_C_COMPILER_ID MATCHES "Clang")
+    message(FATAL_ERROR "MF_FUZZ needs clang: configure with CC=clang")
+  endif()
+  # Every library gets coverage for libFuzzer and both sanitizers; only the
+  # fuzz targets link libFuzzer's main (tests/fuzz/CMakeLists.txt).
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=undefined
+    -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=address,undefined)
 endif()
 if(MF_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
@@ -52,3 +64,6 @@ add_subdirectory(bench)
 
 enable_testing()
 add_subdirectory(tests)
+if(MF_FUZZ)
+  add_subdirectory(tests/fuzz)
+endif()

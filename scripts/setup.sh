@@ -2,8 +2,17 @@
 # Installs the Debian packages metrofarm needs (when missing), then
 # configures and builds into the given folder.
 #   scripts/setup.sh BUILD_DIR [extra cmake arguments...]
+#   scripts/setup.sh --packages-only [more packages...]   (installs, no build)
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+packages_only=0
+more=()
+if [ "${1:-}" = "--packages-only" ]; then
+  packages_only=1
+  shift
+  more=("$@")
+  set --
+fi
 build="${1:-$here/build}"
 shift || true
 
@@ -12,6 +21,7 @@ packages=(
   libembree-dev libopenexr-dev libuv1-dev libprotobuf-c-dev protobuf-c-compiler
   libjansson-dev libassimp-dev libpng-dev libstb-dev libcmocka-dev libssl-dev libsqlite3-dev iproute2
   python3 python3-yaml
+  ${more[@]+"${more[@]}"}
 )
 missing=()
 for p in "${packages[@]}"; do
@@ -27,6 +37,8 @@ if [ ${#missing[@]} -gt 0 ]; then
   $sudo apt-get update -q
   DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -q --no-install-recommends "${missing[@]}"
 fi
+
+[ "$packages_only" -eq 1 ] && exit 0
 
 cmake -S "$here" -B "$build" -DCMAKE_BUILD_TYPE=RelWithDebInfo "$@" >/dev/null
 cmake --build "$build" -j"$(nproc)"

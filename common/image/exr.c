@@ -221,6 +221,46 @@ static int read_chunks(exr_context_t ctx, const struct channel_map *map, int wid
     return rc;
 }
 
+/* The most one stored byte of a chunk can expand to where the compression
+ * bounds it by construction, or 0. Deflate (ZIP) cannot exceed 1032; PXR24
+ * deflates at most 3 bytes of every 4; EXR's RLE turns two bytes into a
+ * run of at most 128. */
+static uint64_t max_expansion(uint8_t compression)
+{
+    switch (compression) {
+    case EXR_COMPRESSION_NONE:
+        return 1;
+    case EXR_COMPRESSION_RLE:
+        return 64;
+    case EXR_COMPRESSION_ZIPS:
+    case EXR_COMPRESSION_ZIP:
+        return 1032;
+    case EXR_COMPRESSION_PXR24:
+        return 1376;
+    default:
+        return 0;
+    }
+}
+
+/* Reads every chunk's leader before the image is allocated, so a few bytes
+ * claiming a large image are refused: the file must hold a chunk for every
+ * band of lines, none expanding more than its compression can. */
+static int check_chunks(exr_context_t ctx, int y0, int y1)
+{
+    int32_t lines;
+    if (exr_get_scanlines_per_chunk(ctx, 0, &lines) != EXR_ERR_SUCCESS || lines <= 0)
+        return MF_EEXR;
+    for (int64_t y = y0; y <= y1; y += lines) {
+        exr_chunk_info_t ci;
+        if (exr_read_scanline_chunk_info(ctx, 0, (int)y, &ci) != EXR_ERR_SUCCESS)
+            return MF_EEXR;
+        uint64_t k = max_expansion(ci.compression);
+        if (k != 0 && ci.unpacked_size / k > ci.packed_size)
+            return MF_EEXR;
+    }
+    return 0;
+}
+
 /* A channel of part 0 at full resolution, or NULL. Subsampled channels are
  * refused: the decoder would write them with the full image's strides. */
 static const exr_attr_chlist_entry_t *find_channel(exr_context_t ctx, const char *name)
@@ -265,6 +305,10 @@ static int read_part(exr_context_t ctx, const char *name, const struct channel_m
         snprintf(err, err_size, "%s: image too large or empty (%lldx%lld)", name, (long long)w,
                  (long long)h);
         return MF_ETOOBIG;
+    }
+    if (check_chunks(ctx, dw.min.y, dw.max.y) < 0) {
+        snprintf(err, err_size, "%s: corrupt or truncated EXR chunk table", name);
+        return MF_EEXR;
     }
     float *out = calloc((size_t)w * (size_t)h * (size_t)map->stride, sizeof(float));
     if (out == NULL) {
