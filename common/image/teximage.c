@@ -210,8 +210,10 @@ static int tga_data_complete(const uint8_t *b, size_t len, uint64_t pixels)
     size_t bytes_pp = (b[16] + 7u) / 8u;
     size_t pos = TGA_HEADER_SIZE + b[0];
     if (b[1] == 1) {
+        /* stb_image skips `first` bytes, then reads the palette. */
+        size_t first = (size_t)b[3] | (size_t)b[4] << 8;
         size_t entries = (size_t)b[5] | (size_t)b[6] << 8;
-        pos += entries * ((b[7] + 7u) / 8u);
+        pos += first + entries * ((b[7] + 7u) / 8u);
     }
     if (pos > len)
         return 0;

@@ -202,6 +202,27 @@ static void test_teximage_tga_grey_has_one_channel(void **state)
     mf_teximage_close(&img);
 }
 
+static void test_teximage_tga_colour_mapped(void **state)
+{
+    (void)state;
+    struct bytes f;
+    tga_header(&f, 1, 2, 1, 8, 1);
+    f.b[1] = 1; /* a colour map of 2 entries of 24 bits, from entry 0 */
+    f.b[5] = 2;
+    f.b[7] = 24;
+    put_bgr(&f, 128, 0, 0);
+    put_bgr(&f, 0, 0, 255);
+    put_u8(&f, 1);
+    put_u8(&f, 0);
+    struct mf_teximage img;
+    decode_ok(&f, MF_TEXIMAGE_SRGB, 1.0f, &img);
+    assert_int_equal(img.channels, 3);
+    assert_float_equal(img.pixels[2], 1.0f, 0.0f);
+    assert_float_equal(img.pixels[3], SRGB_128, 1e-7);
+    mf_teximage_close(&img);
+    assert_prefixes_refused(&f);
+}
+
 static void test_teximage_png_8_bit(void **state)
 {
     (void)state;
@@ -432,6 +453,7 @@ int main(void)
         cmocka_unit_test(test_teximage_tga_uncompressed_srgb_and_orientation),
         cmocka_unit_test(test_teximage_tga_rle_alpha_is_linear),
         cmocka_unit_test(test_teximage_tga_grey_has_one_channel),
+        cmocka_unit_test(test_teximage_tga_colour_mapped),
         cmocka_unit_test(test_teximage_png_8_bit),
         cmocka_unit_test(test_teximage_png_16_bit_and_grey_alpha),
         cmocka_unit_test(test_teximage_pfm_both_endiannesses_flipped),
