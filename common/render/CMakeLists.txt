@@ -2,5 +2,6 @@ add_library(mf_render STATIC
   bdpt.c bsdf.c bvh.c camera.c distrib2d.c envmap.c film.c ggx.c light.c mesh_import.c mlt.c pss.c pt.c runner.c
   sampler.c scene.c scene_file.c scene_json.c scene_pbrt.c transform.c)
 target_link_libraries(mf_render PUBLIC mf_base Threads::Threads
-  PRIVATE embree PkgConfig::JANSSON PkgConfig::ASSIMP)
-# Embree is private to bvh.c, assimp to mesh_import.c, jansson to scene_json.c.
+  PRIVATE mf_image embree PkgConfig::JANSSON PkgConfig::ASSIMP)
+# Embree is private to bvh.c, assimp to mesh_import.c, jansson to scene_json.c; mf_image
+# (environment images) is used by envmap.c.

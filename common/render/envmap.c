@@ -1,10 +1,12 @@
 #include "render/envmap.h"
 
 #include <math.h>
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
 #include "base/error.h"
+#include "image/teximage.h"
 #include "render/warp.h"
 
 /* The equal-area map's Jacobian: the unit square has area 1, the sphere 4 pi. */
@@ -103,4 +105,77 @@ double mf_envmap_upper_irradiance(const struct mf_envmap *m)
                     (double)w.z;
         }
     return sum * 4.0 * M_PI / ((double)m->size * (double)m->size);
+}
+
+/* RGB of pixel i of img, whatever its channels. */
+static void pixel_rgb(const struct mf_teximage *img, size_t i, float *out)
+{
+    const float *p = img->pixels + i * (size_t)img->channels;
+    for (int c = 0; c < 3; c++)
+        out[c] = img->channels >= 3 ? p[c] : p[0];
+}
+
+/* Copies img to packed RGB; checks every value and whether all are one. */
+static int to_rgb(const struct mf_teximage *img, float *rgb, int *uniform, const char *path,
+                  char *err, size_t err_size)
+{
+    size_t n = (size_t)img->width * (size_t)img->height;
+    *uniform = 1;
+    for (size_t i = 0; i < n; i++) {
+        float *c = rgb + 3 * i;
+        pixel_rgb(img, i, c);
+        for (int k = 0; k < 3; k++) {
+            if (!(c[k] >= 0.0f) || !isfinite(c[k])) {
+                snprintf(err, err_size,
+                         "%s: pixel %zu has a negative or non-finite value; not usable as "
+                         "a light",
+                         path, i);
+                return MF_EINVAL;
+            }
+            if (c[k] != rgb[k])
+                *uniform = 0;
+        }
+    }
+    return 0;
+}
+
+int mf_envmap_read(const char *path, struct mf_envmap **map, struct mf_rgb *constant, int *width,
+                   int *height, char *err, size_t err_size)
+{
+    struct mf_teximage img;
+    *map = NULL;
+    int rc = mf_teximage_read(path, MF_TEXIMAGE_SRGB, 1.0f, &img, err, err_size);
+    if (rc < 0)
+        return rc;
+    *width = img.width;
+    *height = img.height;
+    size_t n = (size_t)img.width * (size_t)img.height;
+    float *rgb = malloc(3 * n * sizeof(float));
+    int uniform = 0;
+    rc = rgb ? to_rgb(&img, rgb, &uniform, path, err, err_size) : MF_ENOMEM;
+    mf_teximage_close(&img);
+    if (rc == 0 && uniform) {
+        *constant = mf_rgb(rgb[0], rgb[1], rgb[2]);
+        rc = 1;
+    } else if (rc == 0 && *width != *height) {
+        snprintf(err, err_size,
+                 "%s: the environment image is %d x %d; pbrt-v4's equal-area square "
+                 "parameterisation needs a square image (convert a lat-long map, e.g. with "
+                 "pbrt-v4's imgtool makeequiarea)",
+                 path, *width, *height);
+        rc = MF_EINVAL;
+    } else if (rc == 0) {
+        struct mf_envmap *m = malloc(sizeof(*m));
+        rc = m ? mf_envmap_init(m, rgb, *width) : MF_ENOMEM;
+        if (rc == MF_EINVAL)
+            snprintf(err, err_size, "%s: the environment image is black everywhere", path);
+        if (rc == 0)
+            *map = m;
+        else
+            free(m);
+    }
+    if (rc == MF_ENOMEM)
+        snprintf(err, err_size, "%s: out of memory", path);
+    free(rgb);
+    return rc;
 }

@@ -6,6 +6,8 @@
 #ifndef MF_RENDER_ENVMAP_H
 #define MF_RENDER_ENVMAP_H
 
+#include <stddef.h>
+
 #include "base/v3.h"
 #include "render/distrib2d.h"
 
@@ -30,6 +32,18 @@ struct mf_v3 mf_envmap_sample(const struct mf_envmap *m, float u1, float u2, flo
 
 /* The density per steradian of mf_envmap_sample() at unit direction w. */
 float mf_envmap_pdf(const struct mf_envmap *m, struct mf_v3 w);
+
+/* Reads an environment image file (any format of image/teximage.h; 8-bit
+ * files are taken as sRGB-encoded, as pbrt-v4 does; alpha is dropped, grey
+ * is grey). Returns 0 with *map set (from malloc, for the caller to close
+ * and free) for a square image; 1 with *map NULL and *constant set when
+ * every pixel is the same, whatever the shape, since the mapping does not
+ * matter then; or a negative code with a reason in err naming the file: an
+ * image that is not square (the equal-area square is square; a lat-long map
+ * must be converted), one with a negative or non-finite pixel, or one that
+ * is black everywhere. *width, *height: the image's size. */
+int mf_envmap_read(const char *path, struct mf_envmap **map, struct mf_rgb *constant, int *width,
+                   int *height, char *err, size_t err_size);
 
 /* Illuminance-like integral of the map's luminance times max(0, cos) to +z,
  * over the sphere: what an upward-facing patch receives. */

@@ -9,6 +9,7 @@
 #include "base/error.h"
 #include "base/log.h"
 #include "base/path.h"
+#include "render/envmap.h"
 #include "render/mesh_import.h"
 #include "render/transform.h"
 
@@ -662,6 +663,39 @@ static int get_colour(struct parser *p, const char *path, json_t *l, const char 
     return rc;
 }
 
+/* An environment's image: *map, or (every pixel the same) *map NULL and
+ * *radiance multiplied by that value. */
+static int read_envmap(struct parser *p, const char *path, json_t *file, struct mf_envmap **map,
+                       struct mf_rgb *radiance)
+{
+    char k[320], full[4096], why[700];
+    join(k, sizeof(k), path, "file");
+    if (json_string_value(file) == NULL)
+        return fail(p, k, "expected a file name");
+    resolve_path(p, json_string_value(file), full, sizeof(full));
+    struct mf_rgb c;
+    int w, h, rc = mf_envmap_read(full, map, &c, &w, &h, why, sizeof(why));
+    if (rc == MF_ENOMEM)
+        return rc;
+    if (rc < 0)
+        return fail(p, k, "%s", why);
+    if (rc == 1) {
+        *radiance = mf_rgb_mul(*radiance, c);
+        if (w != h)
+            mf_log_warn("%s: %s: %s is %d x %d, not square, but every pixel is the same: taken "
+                        "as a constant radiance",
+                        p->file, k, full, w, h);
+    }
+    if (mf_scene_add_file(p->scene, full) < 0) {
+        if (*map)
+            mf_envmap_close(*map);
+        free(*map);
+        *map = NULL;
+        return MF_ENOMEM;
+    }
+    return 0;
+}
+
 static int parse_environment(struct parser *p, const char *path, json_t *l,
                              const struct mf_transform *world)
 {
@@ -680,11 +714,11 @@ static int parse_environment(struct parser *p, const char *path, json_t *l,
     t = mf_transform_mul(world, &local);
     if (!mf_transform_frame(&t, &frame))
         return fail(p, k, "an environment accepts only rotations and uniform scales");
-    if (json_object_get(l, "file")) {
-        join(k, sizeof(k), path, "file");
-        return fail(p, k, "environment images are not supported yet; give \"radiance\"");
-    }
-    return mf_scene_add_infinite_light(p->scene, radiance, &frame, NULL);
+    struct mf_envmap *map = NULL;
+    json_t *file = json_object_get(l, "file");
+    if (file && (rc = read_envmap(p, path, file, &map, &radiance)) < 0)
+        return rc;
+    return mf_scene_add_infinite_light(p->scene, radiance, &frame, map);
 }
 
 static int parse_distant(struct parser *p, const char *path, json_t *l,

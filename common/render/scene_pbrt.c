@@ -10,6 +10,7 @@
 #include "base/error.h"
 #include "base/log.h"
 #include "base/path.h"
+#include "render/envmap.h"
 #include "render/mesh_import.h"
 #include "render/transform.h"
 
@@ -659,6 +660,15 @@ static int shape_trianglemesh(struct parser *p, struct params *ps, int line)
     return rc;
 }
 
+/* The file a parameter names, relative to the scene file's folder. */
+static void resolve(const struct parser *p, const char *name, char *out, size_t n)
+{
+    if (name[0] == '/' || p->base_dir == NULL)
+        snprintf(out, n, "%s", name);
+    else
+        snprintf(out, n, "%s/%s", p->base_dir, name);
+}
+
 static int shape_plymesh(struct parser *p, struct params *ps, int line)
 {
     struct param *f = find(ps, "filename");
@@ -667,10 +677,7 @@ static int shape_plymesh(struct parser *p, struct params *ps, int line)
     if (find(ps, "displacement"))
         return fail(p, line, "Shape \"plymesh\": displacement is not supported");
     char full[4096], why[600];
-    if (f->strs[0][0] == '/' || p->base_dir == NULL)
-        snprintf(full, sizeof(full), "%s", f->strs[0]);
-    else
-        snprintf(full, sizeof(full), "%s/%s", p->base_dir, f->strs[0]);
+    resolve(p, f->strs[0], full, sizeof(full));
     struct mf_mesh m;
     if (mf_mesh_import(&m, full, why, sizeof(why)) < 0)
         return fail(p, line, "Shape \"plymesh\": %s", why);
@@ -837,6 +844,34 @@ static int light_distant(struct parser *p, struct params *ps, int line)
     return mf_scene_add_distant_light(p->scene, w, mf_rgb_scale(l, (float)scale));
 }
 
+/* An environment image: *map, or (every pixel the same) *map NULL and *l
+ * that value. */
+static int read_envmap(struct parser *p, struct param *file, int line, struct mf_envmap **map,
+                       struct mf_rgb *l)
+{
+    if (file->nstr != 1)
+        return fail(p, line, "LightSource \"infinite\": \"string filename\" needs one name");
+    char full[4096], why[700];
+    resolve(p, file->strs[0], full, sizeof(full));
+    int w, h, rc = mf_envmap_read(full, map, l, &w, &h, why, sizeof(why));
+    if (rc == MF_ENOMEM)
+        return rc;
+    if (rc < 0)
+        return fail(p, line, "LightSource \"infinite\": %s", why);
+    if (rc == 1 && w != h)
+        mf_log_warn("%s:%d: %s is %d x %d, not square, but every pixel is the same: taken as "
+                    "a constant L",
+                    p->file, line, full, w, h);
+    if (mf_scene_add_file(p->scene, full) < 0) {
+        if (*map)
+            mf_envmap_close(*map);
+        free(*map);
+        *map = NULL;
+        return MF_ENOMEM;
+    }
+    return 0;
+}
+
 /* pbrt-v4's infinite light: constant L, or an image in the equal-area
  * square parameterisation, in the light's space (+z up) under the CTM;
  * "illuminance" E scales it so that an upward-facing (+z) patch receives
@@ -861,11 +896,17 @@ static int light_infinite(struct parser *p, struct params *ps, int line)
                     "uniform scale)");
     if (!(l.r >= 0 && l.g >= 0 && l.b >= 0 && scale >= 0))
         return fail(p, line, "LightSource \"infinite\": L must not be negative");
-    if (find(ps, "filename"))
-        return fail(p, line, "LightSource \"infinite\": environment images are not supported yet");
-    if (e > 0.0)
-        scale *= e / M_PI;
-    rc = mf_scene_add_infinite_light(p->scene, mf_rgb_scale(l, (float)scale), &frame, NULL);
+    struct mf_envmap *map = NULL;
+    struct param *file = find(ps, "filename");
+    if (file && (rc = read_envmap(p, file, line, &map, &l)) < 0)
+        return rc;
+    if (e > 0.0) {
+        /* An upward-facing patch receives pi L from a constant light. */
+        double upper = map ? mf_envmap_upper_irradiance(map) : M_PI * (double)mf_rgb_luminance(l);
+        if (upper > 0.0)
+            scale *= e / upper;
+    }
+    rc = mf_scene_add_infinite_light(p->scene, mf_rgb_scale(l, (float)scale), &frame, map);
     if (rc == MF_EINVAL)
         return fail(p, line, "LightSource \"infinite\": at most %d environment lights",
                     MF_SCENE_MAX_ENV);
