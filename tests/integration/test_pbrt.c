@@ -14,6 +14,7 @@
 
 #include "base/error.h"
 #include "image/exr.h"
+#include "render/envmap.h"
 #include "render/scene_pbrt.h"
 #include "tstat.h"
 
@@ -105,6 +106,110 @@ static void test_pbrt_subset_loads(void **state)
     assert_true(s->camera.frame.n.z > 0.99f);
     assert_true(s->camera.frame.s.x > 0.99f);
     assert_true(s->camera.frame.t.y > 0.99f);
+    mf_scene_destroy(s);
+}
+
+static struct mf_scene *parse_ok(const char *text)
+{
+    struct mf_scene *s;
+    char err[1024];
+    if (mf_scene_pbrt_parse(&s, text, "ok.pbrt", MF_SHARED_SCENES_DIR, err, sizeof(err)) < 0)
+        fail_msg("%s", err);
+    return s;
+}
+
+static int close_to(struct mf_rgb c, float r, float g, float b)
+{
+    return fabsf(c.r - r) <= 1e-5f * fabsf(r) && fabsf(c.g - g) <= 1e-5f * fabsf(g) &&
+           fabsf(c.b - b) <= 1e-5f * fabsf(b);
+}
+
+/* pbrt-v4's light parameters: distant from/to under the CTM, scale,
+ * illuminance (distant: E on a facing surface; infinite: E on an
+ * upward-facing one, pi L), power (point: I P / 4 pi; area: L P / (pi A)
+ * for each shape, each triangle of a mesh being one) and the refusals. */
+static void test_pbrt_lights(void **state)
+{
+    (void)state;
+    struct mf_scene *s =
+        parse_ok("WorldBegin\n"
+                 "AttributeBegin\n Rotate 90 1 0 0\n"
+                 " LightSource \"distant\" \"rgb L\" [2 2 2] \"float scale\" 1.5 \"point3 "
+                 "from\" [0 1 0]"
+                 " \"point3 to\" [0 0 0]\n"
+                 " LightSource \"infinite\" \"rgb L\" [0.3 0.2 0.1] \"float scale\" 2\n"
+                 "AttributeEnd\n"
+                 "LightSource \"distant\" \"float illuminance\" 4\n"
+                 "LightSource \"infinite\" \"float illuminance\" 6.2831853\n"
+                 "LightSource \"point\" \"rgb I\" [1 2 1] \"float power\" 37.699112\n"
+                 "AttributeBegin\n AreaLightSource \"diffuse\" \"rgb L\" [1 1 1] \"float "
+                 "power\" 3.1415927\n"
+                 " Shape \"trianglemesh\" \"point3 P\" [0 0 0 1 0 0 1 1 0 0 1 0] \"integer "
+                 "indices\" "
+                 "[0 1 2 0 2 3]\n"
+                 " Shape \"sphere\" \"float radius\" 0.5\n"
+                 "AttributeEnd\n");
+    assert_int_equal(s->light_count, 8);
+    const struct mf_light *l = s->lights;
+    assert_int_equal(l[0].type, MF_LIGHT_DISTANT);
+    /* from - to = +y, turned 90 degrees about x: +z. */
+    assert_true(l[0].direction.z > 0.9999f);
+    assert_true(close_to(l[0].radiance, 3, 3, 3));
+    assert_int_equal(l[1].type, MF_LIGHT_INFINITE);
+    assert_true(close_to(l[1].radiance, 0.6f, 0.4f, 0.2f));
+    assert_null(l[1].map);
+    /* Light-space +z (up) is world -y after the rotation. */
+    assert_true(l[1].frame.n.y < -0.9999f);
+    /* Default from (0 0 0) to (0 0 1): light arrives from -z. */
+    assert_true(l[2].direction.z < -0.9999f && close_to(l[2].radiance, 4, 4, 4));
+    assert_true(close_to(l[3].radiance, 2, 2, 2));
+    assert_int_equal(l[4].type, MF_LIGHT_POINT);
+    assert_true(close_to(l[4].radiance, 3, 6, 3));
+    /* Each triangle of area 1/2 emits pi: L = 2; the sphere (area pi)
+     * emits pi too: L = 1 / pi. */
+    assert_true(l[5].type == MF_LIGHT_TRIANGLE && close_to(l[5].radiance, 2, 2, 2));
+    assert_true(l[6].type == MF_LIGHT_TRIANGLE && close_to(l[6].radiance, 2, 2, 2));
+    float ip = (float)(1.0 / M_PI);
+    assert_true(l[7].type == MF_LIGHT_SPHERE && close_to(l[7].radiance, ip, ip, ip));
+    assert_int_equal(s->env_count, 2);
+    mf_scene_destroy(s);
+
+    expect_error("WorldBegin\nLightSource \"infinite\" \"float power\" 3\n",
+                 "bad.pbrt:2:", "illuminance");
+    expect_error("WorldBegin\nLightSource \"distant\" \"float power\" 3\n", "bad.pbrt:2:", "power");
+    expect_error("WorldBegin\nLightSource \"infinite\" \"rgb L\" [1 1 1] \"string filename\" "
+                 "\"a.pfm\"\n",
+                 "bad.pbrt:2:", "not both");
+    expect_error(
+        "WorldBegin\nLightSource \"infinite\" \"point3 portal\" [0 0 0 1 0 0 1 1 0 0 1 0]\n",
+        "bad.pbrt:2:", "portal");
+    expect_error("WorldBegin\nScale 1 2 1\nLightSource \"infinite\"\n", "bad.pbrt:3:", "rotation");
+    expect_error("WorldBegin\nLightSource \"infinite\" \"string filename\" \"none.pfm\"\n",
+                 "bad.pbrt:2:", "none.pfm");
+}
+
+/* The environment images of the shared scenes: material-testball's 64 x 32
+ * constant substitute is taken as a constant L (with a warning), the
+ * classroom's 512 x 512 sky is an image light, and both files go with the
+ * scene. */
+static void test_pbrt_shared_environment_images(void **state)
+{
+    (void)state;
+    if (access(MF_SHARED_SCENES_DIR "/classroom/textures/Skydome.pfm", R_OK) != 0) {
+        printf("skipped: %s is absent\n", MF_SHARED_SCENES_DIR);
+        return;
+    }
+    struct mf_scene *s = parse_ok(
+        "WorldBegin\n"
+        "LightSource \"infinite\" \"string filename\" \"material-testball/textures/envmap.pfm\"\n"
+        "LightSource \"infinite\" \"string filename\" \"classroom/textures/Skydome.pfm\"\n"
+        "Shape \"sphere\"\n");
+    assert_int_equal(s->env_count, 2);
+    assert_null(s->lights[0].map);
+    assert_true(close_to(s->lights[0].radiance, 1, 1, 1));
+    assert_non_null(s->lights[1].map);
+    assert_int_equal(s->lights[1].map->size, 512);
+    assert_int_equal(s->file_count, 2);
     mf_scene_destroy(s);
 }
 
@@ -218,6 +323,8 @@ int main(void)
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_pbrt_errors_name_directive_and_line),
         cmocka_unit_test(test_pbrt_subset_loads),
+        cmocka_unit_test(test_pbrt_lights),
+        cmocka_unit_test(test_pbrt_shared_environment_images),
         cmocka_unit_test(test_pbrt_cornell_box_matches_reference),
         cmocka_unit_test(test_pbrt_veach_mis_matches_reference),
     };
