@@ -196,6 +196,41 @@ static void test_scene_json_sphere_rejects_nonuniform_scale(void **state)
         "shapes[0]", "uniform");
 }
 
+/* Environment and distant lights: the world transform turns both, an
+ * environment's own transform sets its axes (+z up), a distant light's
+ * direction is where its light travels. */
+static void test_scene_json_lights_at_infinity(void **state)
+{
+    (void)state;
+    struct mf_scene *s =
+        expect_ok("{" CAMERA ", " WHITE ", \"shapes\": [" QUAD "],"
+                  " \"lights\": [{\"type\": \"environment\", \"radiance\": [0.5, 1, 2],"
+                  "   \"transform\": {\"rotate\": {\"axis\": [1, 0, 0], \"angle\": -90}}},"
+                  "  {\"type\": \"distant\", \"direction\": [0, 0, 2], \"irradiance\": 3}],"
+                  " \"transform\": {\"rotate\": {\"axis\": [0, 1, 0], \"angle\": 90}}}");
+    assert_int_equal(s->light_count, 2);
+    assert_int_equal(s->env_count, 1);
+    const struct mf_light *env = &s->lights[0], *sun = &s->lights[1];
+    assert_int_equal(env->type, MF_LIGHT_INFINITE);
+    /* -90 degrees about x takes +z to +y; the world turn keeps +y. */
+    assert_true(env->frame.n.y > 0.9999f);
+    assert_true(fabsf(env->radiance.b - 2.0f) < 1e-6f);
+    assert_int_equal(sun->type, MF_LIGHT_DISTANT);
+    /* Light travelling along +z, turned to +x: the light lies towards -x. */
+    assert_true(sun->direction.x < -0.9999f);
+    assert_true(fabsf(sun->radiance.g - 3.0f) < 1e-6f);
+    mf_scene_destroy(s);
+    expect_error("{" CAMERA ", " WHITE ", \"shapes\": [" QUAD "], \"lights\": [{\"type\": "
+                 "\"environment\", \"transform\": {\"scale\": [1, 2, 1]}}]}",
+                 "lights[0].transform", "rotations");
+    expect_error("{" CAMERA ", " WHITE ", \"shapes\": [" QUAD "], \"lights\": [{\"type\": "
+                 "\"distant\", \"direction\": [0, 0, 0]}]}",
+                 "lights[0].direction", "non-zero");
+    expect_error("{" CAMERA ", " WHITE ", \"shapes\": [" QUAD "], \"lights\": [{\"type\": "
+                 "\"environment\", \"file\": \"no-such-sky.pfm\"}]}",
+                 "lights[0].file", "no-such-sky.pfm");
+}
+
 static void test_scene_json_demo_scene_loads(void **state)
 {
     (void)state;
@@ -224,6 +259,7 @@ int main(void)
         cmocka_unit_test(test_scene_json_unknown_key_is_only_a_warning),
         cmocka_unit_test(test_scene_json_shapes_materials_lights),
         cmocka_unit_test(test_scene_json_sphere_rejects_nonuniform_scale),
+        cmocka_unit_test(test_scene_json_lights_at_infinity),
         cmocka_unit_test(test_scene_json_demo_scene_loads),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
