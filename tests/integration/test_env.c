@@ -13,6 +13,7 @@
 
 #include <cmocka.h>
 
+#include "engine/plan.h"
 #include "render/envmap.h"
 #include "render/scene_json.h"
 #include "tstat.h"
@@ -426,6 +427,68 @@ static void test_env_mis_weights_sum_to_one(void **state)
     mf_scene_destroy(scene);
 }
 
+/* The scene analysis: an environment is seen by the camera (the separate
+ * pass is kept) and collected by escaping paths (s = 0 is kept); with a
+ * distant light alone s = 0 is exactly zero, and leaving it out changes no
+ * pixel of a BDPT image. */
+static void test_env_plan(void **state)
+{
+    (void)state;
+    struct mf_scene *scene;
+    struct mf_bvh *bvh;
+    load_outdoor(1, &scene, &bvh);
+    struct mf_engine_options o;
+    mf_engine_options_init(&o);
+    struct mf_plan plan;
+    mf_plan_make(scene, &o, &plan);
+    assert_true(plan.separate_pass);
+    assert_true(mf_plan_emitter_in_frame(scene));
+    assert_true(mf_scene_has_hittable_light(scene));
+    for (int i = 0; i < plan.count; i++) {
+        printf("  %s: %s (%s)\n", plan.item[i].name, plan.item[i].used ? "used" : "left out",
+               plan.item[i].why);
+        if (strncmp(plan.item[i].name, "BDPT s = 0", 10) == 0)
+            assert_true(plan.item[i].used);
+    }
+    mf_bvh_destroy(bvh);
+    mf_scene_destroy(scene);
+
+    const char *sun_only =
+        "{\"camera\": {\"position\": [0, 1.5, -5], \"look_at\": [0, 0.5, 0], \"fov\": 45,"
+        " \"resolution\": [24, 16]},"
+        " \"materials\": {\"m\": {\"type\": \"diffuse\", \"albedo\": 0.5}},"
+        " \"shapes\": [{\"type\": \"quad\", \"material\": \"m\", \"vertices\":"
+        "   [[-4, 0, -4], [-4, 0, 4], [4, 0, 4], [4, 0, -4]]},"
+        "  {\"type\": \"sphere\", \"center\": [0, 0.7, 0], \"radius\": 0.7, \"material\": \"m\"}],"
+        " \"lights\": [{\"type\": \"distant\", \"direction\": [0.4, -1, 0.5]}]}";
+    tstat_load(sun_only, &scene, &bvh);
+    assert_false(mf_scene_has_hittable_light(scene));
+    assert_false(mf_plan_emitter_in_frame(scene));
+    struct mf_runner_options ro;
+    mf_runner_options_init(&ro);
+    ro.algo = MF_ALGO_BDPT;
+    ro.spp = 4;
+    ro.threads = 1;
+    struct mf_film a, b;
+    struct mf_runner_result res;
+    assert_int_equal(mf_film_init(&a, 24, 16), 0);
+    assert_int_equal(mf_film_init(&b, 24, 16), 0);
+    assert_int_equal(mf_runner_render(scene, bvh, &ro, &a, &res), 0);
+    ro.keep_all = 1;
+    assert_int_equal(mf_runner_render(scene, bvh, &ro, &b, &res), 0);
+    double sum = 0.0;
+    for (size_t i = 0; i < 24 * 16 * 3; i++) {
+        assert_true(a.rgb[i] == b.rgb[i]);
+        sum += a.rgb[i];
+    }
+    printf("distant light alone: BDPT image sum %g, the same with and without s = 0\n", sum);
+    assert_true(sum > 0.0);
+    mf_film_close(&a);
+    mf_film_close(&b);
+    mf_bvh_destroy(bvh);
+    mf_scene_destroy(scene);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -436,6 +499,7 @@ int main(void)
         cmocka_unit_test(test_env_outdoor_pt_matches_bdpt),
         cmocka_unit_test(test_env_strategies_unbiased),
         cmocka_unit_test(test_env_mis_weights_sum_to_one),
+        cmocka_unit_test(test_env_plan),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
