@@ -696,7 +696,7 @@ static void reverse_tail(struct mf_bdpt *b, const struct mf_scene *s, int n, int
             v->delta = 0;
             v->pdf_fwd = pdf_light_origin(s, v);
         } else {
-            v->wo = mf_v3_normalize(mf_v3_sub(b->light[j - 1].p, v->p));
+            v->wo = toward(v, &b->light[j - 1]);
             v->wo_local = mf_frame_to_local(&v->frame, v->wo);
             v->pdf_fwd = j == 1 ? pdf_light(s, &b->light[0], v) : c->pdf_rev;
         }
