@@ -253,6 +253,35 @@ static void test_envmap_light_sampling(void **state)
     check_light(&l, "constant environment");
 }
 
+/* What an upward-facing patch receives from a map (pbrt-v4's
+ * "illuminance" normalisation): pi L for a constant one, none from a map
+ * that is black above the horizon. */
+static void test_envmap_upper_irradiance(void **state)
+{
+    (void)state;
+    enum { S = 32 };
+    static float rgb[S * S * 3];
+    for (int i = 0; i < S * S * 3; i++)
+        rgb[i] = 2.0f;
+    struct mf_envmap m;
+    assert_int_equal(mf_envmap_init(&m, rgb, S), 0);
+    double e = mf_envmap_upper_irradiance(&m);
+    printf("constant map L = 2: upper irradiance %.5f, exact 2 pi = %.5f\n", e, 2.0 * M_PI);
+    assert_true(fabs(e / (2.0 * M_PI) - 1.0) < 0.01);
+    mf_envmap_close(&m);
+    /* Only the -z hemisphere (the corners beyond the diamond) lit. */
+    for (int y = 0; y < S; y++)
+        for (int x = 0; x < S; x++) {
+            float u = (x + 0.5f) / S, v = (y + 0.5f) / S;
+            int lower = fabsf(2 * u - 1) + fabsf(2 * v - 1) > 1.0f;
+            for (int c = 0; c < 3; c++)
+                rgb[3 * (y * S + x) + c] = lower ? 1.0f : 0.0f;
+        }
+    assert_int_equal(mf_envmap_init(&m, rgb, S), 0);
+    assert_true(mf_envmap_upper_irradiance(&m) == 0.0);
+    mf_envmap_close(&m);
+}
+
 /* Writes a PFM of w x h colour pixels, row 0 the top (stored last). */
 static void write_pfm(const char *path, int w, int h, const float *rgb)
 {
@@ -308,6 +337,7 @@ int main(void)
         cmocka_unit_test(test_envmap_equal_area_constant_jacobian),
         cmocka_unit_test(test_envmap_distrib2d),
         cmocka_unit_test(test_envmap_light_sampling),
+        cmocka_unit_test(test_envmap_upper_irradiance),
         cmocka_unit_test(test_envmap_read),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
