@@ -437,13 +437,9 @@ static float err_band(const struct vertex *v)
  * w: only a's cosine, and the ray must leave the scene. */
 static float geometry_infinite(struct mf_path_ctx *ctx, const struct vertex *a, struct mf_v3 w)
 {
-    float g = 1.0f;
-    if (on_surface(a)) {
-        g = fabsf(mf_v3_dot(a->n, w));
-        /* Along the surface's plane within rounding: nothing is carried. */
-        if (g <= err_band(a))
-            return 0.0f;
-    }
+    float g = on_surface(a) ? fabsf(mf_v3_dot(a->n, w)) : 1.0f;
+    if (g == 0.0f)
+        return 0.0f;
     struct mf_v3 o = mf_ray_offset(a->p, a->n, a->err, w);
     if (mf_bvh_occluded(ctx->bvh, o, w, INFINITY, &ctx->stats))
         return 0.0f;

@@ -365,7 +365,9 @@ static void test_env_strategies_unbiased(void **state)
             b.only_s = s;
             b.only_t = t;
             b.min_depth = 0;
-            b.spp = 16;
+            /* Escaping onto the sun's pixel by chance (s = 0) is rare: give
+             * it more samples. */
+            b.spp = s == 0 ? 64 : 16;
             b.seed = 9 + 31 * (uint64_t)s + 7 * (uint64_t)depth;
             struct tstat_tiles st;
             assert_int_equal(tstat_render(scene, bvh, &b, 16, 8, &st), 0);
