@@ -11,6 +11,7 @@
 #include "base/log.h"
 #include "base/path.h"
 #include "image/teximage.h"
+#include "render/envmap.h"
 #include "render/mesh_import.h"
 #include "render/spectra.h"
 #include "render/texture.h"
@@ -47,6 +48,7 @@ struct gstate {
     int material; /* index into the scene's materials */
     int has_area;
     struct mf_emission area;
+    double area_power; /* pbrt-v4's "power" of each shape's light, or <= 0 */
 };
 
 struct named {
@@ -943,6 +945,38 @@ static int transform_normals(struct parser *p, int line, struct mf_v3 *n, size_t
     return 0;
 }
 
+/* pbrt-v4's "power" P on an area light: every shape gets its own light
+ * (each triangle of a mesh is one), emitting P: radiance L P / (pi A sides)
+ * for a shape of area A. */
+static struct mf_emission powered(const struct parser *p, double area)
+{
+    struct mf_emission e = p->gs.area;
+    double k = M_PI * area * (e.two_sided ? 2.0 : 1.0);
+    e.radiance = mf_rgb_scale(e.radiance, (float)(p->gs.area_power / k));
+    return e;
+}
+
+/* Triangle by triangle, each with the radiance its area gives it. */
+static int add_powered_triangles(struct parser *p, const struct mf_v3 *pos, size_t nv,
+                                 const uint32_t *idx, size_t nt)
+{
+    for (size_t i = 0; i < nt; i++) {
+        /* Each triangle alone, so that its three corners are all it copies. */
+        const uint32_t *t = idx + 3 * i, corner[3] = {0, 1, 2};
+        if (t[0] >= nv || t[1] >= nv || t[2] >= nv)
+            return MF_EINVAL;
+        struct mf_v3 v[3] = {pos[t[0]], pos[t[1]], pos[t[2]]};
+        double area =
+            0.5 * (double)mf_v3_length(mf_v3_cross(mf_v3_sub(v[1], v[0]), mf_v3_sub(v[2], v[0])));
+        struct mf_emission e = powered(p, area);
+        int rc = mf_scene_add_triangles(p->scene, v, 3, corner, 1, (uint32_t)p->gs.material,
+                                        area > 0.0 ? &e : NULL);
+        if (rc < 0)
+            return rc;
+    }
+    return 0;
+}
+
 /* Adds a mesh in object space; transforms positions and normals (both
  * changed in place). normals and uvs may be NULL. */
 static int add_mesh(struct parser *p, int line, struct mf_v3 *pos, size_t nv, uint32_t *idx,
@@ -964,7 +998,12 @@ static int add_mesh(struct parser *p, int line, struct mf_v3 *pos, size_t nv, ui
                               .vertex_count = nv,
                               .indices = idx,
                               .triangle_count = nt};
-    rc = mf_scene_add_mesh(p->scene, &m, (uint32_t)p->gs.material, current_emission(p));
+    /* A powered light's triangles are added one by one, each with its own
+     * radiance (without shading attributes: emission does not use them). */
+    if (p->gs.has_area && p->gs.area_power > 0.0)
+        rc = add_powered_triangles(p, pos, nv, idx, nt);
+    else
+        rc = mf_scene_add_mesh(p->scene, &m, (uint32_t)p->gs.material, current_emission(p));
     if (rc == MF_EINVAL)
         return fail(p, line, "Shape: a vertex index is out of range");
     if (p->scene->degenerate_dropped > before)
@@ -1034,6 +1073,15 @@ static int shape_trianglemesh(struct parser *p, struct params *ps, int line)
     return rc;
 }
 
+/* The file a parameter names, relative to the scene file's folder. */
+static void resolve(const struct parser *p, const char *name, char *out, size_t n)
+{
+    if (name[0] == '/' || p->base_dir == NULL)
+        snprintf(out, n, "%s", name);
+    else
+        snprintf(out, n, "%s/%s", p->base_dir, name);
+}
+
 static int shape_plymesh(struct parser *p, struct params *ps, int line)
 {
     struct param *f = find(ps, "filename");
@@ -1042,10 +1090,7 @@ static int shape_plymesh(struct parser *p, struct params *ps, int line)
     if (find(ps, "displacement"))
         return fail(p, line, "Shape \"plymesh\": displacement is not supported yet");
     char full[4096], why[600];
-    if (f->strs[0][0] == '/' || p->base_dir == NULL)
-        snprintf(full, sizeof(full), "%s", f->strs[0]);
-    else
-        snprintf(full, sizeof(full), "%s/%s", p->base_dir, f->strs[0]);
+    resolve(p, f->strs[0], full, sizeof(full));
     struct mf_mesh m;
     if (mf_mesh_import(&m, full, why, sizeof(why)) < 0)
         return fail(p, line, "Shape \"plymesh\": %s", why);
@@ -1078,8 +1123,12 @@ static int shape_sphere(struct parser *p, struct params *ps, int line)
     if (p->gs.has_area && (p->gs.reverse ^ (det3(&p->gs.ctm) < 0.0)))
         return fail(p, line, "Shape \"sphere\": inward-facing sphere lights are not supported");
     struct mf_v3 c = mf_transform_point(&p->gs.ctm, mf_v3(0, 0, 0));
-    rc = mf_scene_add_sphere(p->scene, c, (float)(r * scale), (uint32_t)p->gs.material,
-                             current_emission(p));
+    double radius = r * scale;
+    struct mf_emission e = powered(p, 4.0 * M_PI * radius * radius);
+    const struct mf_emission *em = current_emission(p);
+    if (em && p->gs.area_power > 0.0)
+        em = &e;
+    rc = mf_scene_add_sphere(p->scene, c, (float)radius, (uint32_t)p->gs.material, em);
     return rc == MF_EINVAL ? fail(p, line, "Shape \"sphere\": degenerate after the transform") : rc;
 }
 
@@ -1190,12 +1239,13 @@ static int do_area_light(struct parser *p, int line)
         return fail(p, line, "AreaLightSource \"%s\" is not supported yet (\"diffuse\" is)", type);
     }
     struct mf_rgb l = mf_rgb(1, 1, 1);
-    double scale = 1.0;
+    double scale = 1.0, power = -1.0;
     int two = 0;
-    if (find(&ps, "power") || find(&ps, "filename"))
-        rc = fail(p, line, "AreaLightSource: \"power\" and image emission are not supported");
+    if (find(&ps, "filename"))
+        rc = fail(p, line, "AreaLightSource: image emission is not supported");
     if (rc == 0 && (rc = get_rgb(p, &ps, "L", &l)) == 0 &&
         (rc = get_float(p, &ps, "scale", &scale)) == 0 &&
+        (rc = get_float(p, &ps, "power", &power)) == 0 &&
         (rc = get_bool(p, &ps, "twosided", &two)) == 0)
         warn_unused(p, &ps, "AreaLightSource");
     params_free(&ps);
@@ -1204,9 +1254,148 @@ static int do_area_light(struct parser *p, int line)
     p->gs.has_area = 1;
     p->gs.area.radiance = mf_rgb_scale(l, (float)scale);
     p->gs.area.two_sided = two;
+    p->gs.area_power = power;
     if (!(l.r >= 0 && l.g >= 0 && l.b >= 0 && scale >= 0))
         return fail(p, line, "AreaLightSource: radiance must not be negative");
     return 0;
+}
+
+/* pbrt-v4 scales every light to 1 nit before "scale", "power" and
+ * "illuminance" apply; for an RGB value that normalisation is the colour
+ * space's illuminant alone (pbrt-v4 leaves the RGB multiplier as given), so
+ * in this RGB renderer an "rgb" value is used as it stands. */
+
+/* Refuses what pbrt-v4 does not define for a light at infinity. */
+static int refuse_power(struct parser *p, struct params *ps, const char *type, int line)
+{
+    if (find(ps, "power"))
+        return fail(p, line,
+                    "LightSource \"%s\": pbrt-v4 defines no \"power\" for it; give "
+                    "\"illuminance\" or \"scale\"",
+                    type);
+    return 0;
+}
+
+/* pbrt-v4's point light: intensity I times scale, or, given "power" P,
+ * I scale P / (4 pi). */
+static int light_point(struct parser *p, struct params *ps, int line)
+{
+    struct mf_rgb in = mf_rgb(1, 1, 1);
+    double scale = 1.0, power = -1.0, from[3] = {0, 0, 0};
+    int rc = 0;
+    struct param *f = find(ps, "from");
+    if (f && f->count == 3)
+        memcpy(from, f->nums, sizeof(from));
+    else if (f)
+        return fail(p, line, "LightSource \"point\": \"point3 from\" needs three numbers");
+    if ((rc = get_rgb(p, ps, "I", &in)) < 0 || (rc = get_float(p, ps, "scale", &scale)) < 0 ||
+        (rc = get_float(p, ps, "power", &power)) < 0)
+        return rc;
+    if (power > 0.0)
+        scale *= power / (4.0 * M_PI);
+    struct mf_v3 at =
+        mf_transform_point(&p->gs.ctm, mf_v3((float)from[0], (float)from[1], (float)from[2]));
+    return mf_scene_add_point_light(p->scene, at, mf_rgb_scale(in, (float)scale));
+}
+
+/* pbrt-v4's distant light: light arriving along from - to (in light
+ * space), L times scale; "illuminance" E multiplies the scale by E, so that
+ * a surface facing the light receives E. */
+static int light_distant(struct parser *p, struct params *ps, int line)
+{
+    struct mf_rgb l = mf_rgb(1, 1, 1);
+    double scale = 1.0, e = -1.0, from[3] = {0, 0, 0}, to[3] = {0, 0, 1};
+    int rc = refuse_power(p, ps, "distant", line);
+    struct param *f = find(ps, "from"), *t = find(ps, "to");
+    if (rc == 0 && ((f && f->count != 3) || (t && t->count != 3)))
+        rc = fail(p, line, "LightSource \"distant\": \"from\" and \"to\" need three numbers");
+    if (rc < 0 || (rc = get_rgb(p, ps, "L", &l)) < 0 ||
+        (rc = get_float(p, ps, "scale", &scale)) < 0 ||
+        (rc = get_float(p, ps, "illuminance", &e)) < 0)
+        return rc;
+    if (f)
+        memcpy(from, f->nums, sizeof(from));
+    if (t)
+        memcpy(to, t->nums, sizeof(to));
+    if (e > 0.0)
+        scale *= e;
+    struct mf_v3 w =
+        mf_transform_vector(&p->gs.ctm, mf_v3((float)(from[0] - to[0]), (float)(from[1] - to[1]),
+                                              (float)(from[2] - to[2])));
+    if (!(mf_v3_length(w) > 0.0f) || !mf_v3_is_finite(w))
+        return fail(p, line, "LightSource \"distant\": \"from\" and \"to\" coincide");
+    if (!(l.r >= 0 && l.g >= 0 && l.b >= 0 && scale >= 0))
+        return fail(p, line, "LightSource \"distant\": L must not be negative");
+    return mf_scene_add_distant_light(p->scene, w, mf_rgb_scale(l, (float)scale));
+}
+
+/* An environment image: *map, or (every pixel the same) *map NULL and *l
+ * that value. */
+static int read_envmap(struct parser *p, struct param *file, int line, struct mf_envmap **map,
+                       struct mf_rgb *l)
+{
+    if (file->nstr != 1)
+        return fail(p, line, "LightSource \"infinite\": \"string filename\" needs one name");
+    char full[4096], why[700];
+    resolve(p, file->strs[0], full, sizeof(full));
+    int w, h, rc = mf_envmap_read(full, map, l, &w, &h, why, sizeof(why));
+    if (rc == MF_ENOMEM)
+        return rc;
+    if (rc < 0)
+        return fail(p, line, "LightSource \"infinite\": %s", why);
+    if (rc == 1 && w != h)
+        mf_log_warn("%s:%d: %s is %d x %d, not square, but every pixel is the same: taken as "
+                    "a constant L",
+                    p->file, line, full, w, h);
+    if (mf_scene_add_file(p->scene, full) < 0) {
+        if (*map)
+            mf_envmap_close(*map);
+        free(*map);
+        *map = NULL;
+        return MF_ENOMEM;
+    }
+    return 0;
+}
+
+/* pbrt-v4's infinite light: constant L, or an image in the equal-area
+ * square parameterisation, in the light's space (+z up) under the CTM;
+ * "illuminance" E scales it so that an upward-facing (+z) patch receives
+ * E: E / pi for a constant light. */
+static int light_infinite(struct parser *p, struct params *ps, int line)
+{
+    struct mf_rgb l = mf_rgb(1, 1, 1);
+    double scale = 1.0, e = -1.0;
+    struct mf_frame frame;
+    int rc = refuse_power(p, ps, "infinite", line);
+    if (rc == 0 && find(ps, "portal"))
+        rc = fail(p, line, "LightSource \"infinite\": portals are not supported yet");
+    if (rc == 0 && find(ps, "filename") && find(ps, "L"))
+        rc = fail(p, line, "LightSource \"infinite\": give \"L\" or \"filename\", not both");
+    if (rc < 0 || (rc = get_rgb(p, ps, "L", &l)) < 0 ||
+        (rc = get_float(p, ps, "scale", &scale)) < 0 ||
+        (rc = get_float(p, ps, "illuminance", &e)) < 0)
+        return rc;
+    if (!mf_transform_frame(&p->gs.ctm, &frame))
+        return fail(p, line,
+                    "LightSource \"infinite\": the transform must be a rotation (and a "
+                    "uniform scale)");
+    if (!(l.r >= 0 && l.g >= 0 && l.b >= 0 && scale >= 0))
+        return fail(p, line, "LightSource \"infinite\": L must not be negative");
+    struct mf_envmap *map = NULL;
+    struct param *file = find(ps, "filename");
+    if (file && (rc = read_envmap(p, file, line, &map, &l)) < 0)
+        return rc;
+    if (e > 0.0) {
+        /* An upward-facing patch receives pi L from a constant light. */
+        double upper = map ? mf_envmap_upper_irradiance(map) : M_PI * (double)mf_rgb_luminance(l);
+        if (upper > 0.0)
+            scale *= e / upper;
+    }
+    rc = mf_scene_add_infinite_light(p->scene, mf_rgb_scale(l, (float)scale), &frame, map);
+    if (rc == MF_EINVAL)
+        return fail(p, line, "LightSource \"infinite\": at most %d environment lights",
+                    MF_SCENE_MAX_ENV);
+    return rc;
 }
 
 static int do_light(struct parser *p, int line)
@@ -1216,28 +1405,21 @@ static int do_light(struct parser *p, int line)
     int rc = read_typed(p, "LightSource", type, sizeof(type), &ps);
     if (rc < 0)
         return rc;
-    if (strcmp(type, "point") != 0) {
-        params_free(&ps);
-        return fail(p, line, "LightSource \"%s\" is not supported (\"point\" is)", type);
-    }
-    struct mf_rgb in = mf_rgb(1, 1, 1);
-    double scale = 1.0, from[3] = {0, 0, 0};
-    struct param *f = find(&ps, "from");
-    if (f && f->count == 3)
-        memcpy(from, f->nums, sizeof(from));
-    else if (f)
-        rc = fail(p, line, "LightSource \"point\": \"point3 from\" needs three numbers");
-    if (rc == 0 && find(&ps, "power"))
-        rc = fail(p, line, "LightSource \"point\": \"power\" is not supported; give \"I\"");
-    if (rc == 0 && (rc = get_rgb(p, &ps, "I", &in)) == 0 &&
-        (rc = get_float(p, &ps, "scale", &scale)) == 0)
+    if (strcmp(type, "point") == 0)
+        rc = light_point(p, &ps, line);
+    else if (strcmp(type, "distant") == 0)
+        rc = light_distant(p, &ps, line);
+    else if (strcmp(type, "infinite") == 0)
+        rc = light_infinite(p, &ps, line);
+    else
+        rc = fail(p, line,
+                  "LightSource \"%s\" is not supported (\"point\", \"distant\" and "
+                  "\"infinite\" are)",
+                  type);
+    if (rc == 0)
         warn_unused(p, &ps, "LightSource");
     params_free(&ps);
-    if (rc < 0)
-        return rc;
-    struct mf_v3 at =
-        mf_transform_point(&p->gs.ctm, mf_v3((float)from[0], (float)from[1], (float)from[2]));
-    return mf_scene_add_point_light(p->scene, at, mf_rgb_scale(in, (float)scale));
+    return rc;
 }
 
 /* Camera, Film and Integrator: the settings this renderer has. */
@@ -1266,19 +1448,23 @@ static int do_setting(struct parser *p, const char *directive, int line)
         if (find(&ps, "cropwindow") || find(&ps, "pixelbounds"))
             rc = fail(p, line, "Film: crop windows are not supported");
         find(&ps, "filename");
-        if (rc == 0 && (v = p->width, rc = get_float(p, &ps, "xresolution", &v)) == 0)
-            p->width = (int)v;
-        if (rc == 0 && (v = p->height, rc = get_float(p, &ps, "yresolution", &v)) == 0)
-            p->height = (int)v;
-        if (rc == 0 && (p->width <= 0 || p->height <= 0 || p->width > 32768 || p->height > 32768))
+        /* Ranges are checked on the doubles: converting one outside int's
+         * range (or NaN) to int is undefined. */
+        double w = p->width, h = p->height;
+        if (rc == 0 && (rc = get_float(p, &ps, "xresolution", &w)) == 0 &&
+            (rc = get_float(p, &ps, "yresolution", &h)) == 0 &&
+            !(w >= 1 && h >= 1 && w < 32769 && h < 32769))
             rc = fail(p, line, "Film: resolution out of range");
+        if (rc == 0) {
+            p->width = (int)w;
+            p->height = (int)h;
+        }
     } else {
         v = 5;
-        if ((rc = get_float(p, &ps, "maxdepth", &v)) == 0) {
-            if (v < 0 || v > 4096)
-                rc = fail(p, line, "Integrator: maxdepth must be between 0 and 4096");
+        if ((rc = get_float(p, &ps, "maxdepth", &v)) == 0 && !(v >= 0 && v <= 4096))
+            rc = fail(p, line, "Integrator: maxdepth must be between 0 and 4096");
+        if (rc == 0)
             p->scene->integrator.max_depth = (int)v;
-        }
     }
     if (rc == 0)
         warn_unused(p, &ps, directive);
