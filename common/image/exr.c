@@ -11,6 +11,10 @@
 #include "image/teximage.h"
 
 #define MAX_CHANNELS 48
+/* Files from the renderer are at most 32768 pixels a side; anything wider
+ * than this is refused before OpenEXR allocates for its lines. */
+#define MAX_SIDE 65536
+#define MAX_CHUNK_BYTES ((uint64_t)256 << 20)
 
 static void channel_name(char *out, size_t n, const char *layer, int c)
 {
@@ -180,8 +184,32 @@ static void bind_decoding(exr_decode_pipeline_t *dec, const struct channel_map *
     }
 }
 
+/* The image decoded so far. Rows are allocated as chunks decode, so memory
+ * follows the pixel data a file holds rather than the size it claims. */
+struct rows {
+    float *px;
+    size_t row_floats;
+    size_t cap, total;
+};
+
+static int reserve_rows(struct rows *r, size_t n)
+{
+    if (n <= r->cap)
+        return 0;
+    size_t cap = r->cap * 2 > n ? r->cap * 2 : n;
+    if (cap > r->total)
+        cap = r->total;
+    float *px = realloc(r->px, cap * r->row_floats * sizeof(float));
+    if (px == NULL)
+        return MF_ENOMEM;
+    memset(px + r->cap * r->row_floats, 0, (cap - r->cap) * r->row_floats * sizeof(float));
+    r->px = px;
+    r->cap = cap;
+    return 0;
+}
+
 static int read_chunks(exr_context_t ctx, const struct channel_map *map, int width, int y0, int y1,
-                       float *out)
+                       struct rows *out)
 {
     int32_t lines;
     if (exr_get_scanlines_per_chunk(ctx, 0, &lines) != EXR_ERR_SUCCESS || lines <= 0)
@@ -189,7 +217,7 @@ static int read_chunks(exr_context_t ctx, const struct channel_map *map, int wid
     exr_decode_pipeline_t dec;
     memset(&dec, 0, sizeof(dec));
     int initialized = 0, rc = 0;
-    for (int64_t y = y0; y <= y1; y += lines) {
+    for (int64_t y = y0; y <= y1 && rc == 0; y += lines) {
         exr_chunk_info_t ci;
         if (exr_read_scanline_chunk_info(ctx, 0, (int)y, &ci) != EXR_ERR_SUCCESS) {
             rc = MF_EEXR;
@@ -201,6 +229,9 @@ static int read_chunks(exr_context_t ctx, const struct channel_map *map, int wid
             rc = MF_EEXR;
             break;
         }
+        size_t row = (size_t)(ci.start_y - y0);
+        if ((rc = reserve_rows(out, row + (size_t)ci.height)) < 0)
+            break;
         exr_result_t r = initialized ? exr_decoding_update(ctx, 0, &ci, &dec)
                                      : exr_decoding_initialize(ctx, 0, &ci, &dec);
         if (r != EXR_ERR_SUCCESS) {
@@ -208,13 +239,10 @@ static int read_chunks(exr_context_t ctx, const struct channel_map *map, int wid
             break;
         }
         initialized = 1;
-        size_t row = (size_t)(ci.start_y - y0);
-        bind_decoding(&dec, map, width, out + (size_t)map->stride * row * (size_t)width);
+        bind_decoding(&dec, map, width, out->px + row * out->row_floats);
         if (exr_decoding_choose_default_routines(ctx, 0, &dec) != EXR_ERR_SUCCESS ||
-            exr_decoding_run(ctx, 0, &dec) != EXR_ERR_SUCCESS) {
+            exr_decoding_run(ctx, 0, &dec) != EXR_ERR_SUCCESS)
             rc = MF_EEXR;
-            break;
-        }
     }
     if (initialized)
         exr_decoding_destroy(ctx, &dec);
@@ -224,7 +252,7 @@ static int read_chunks(exr_context_t ctx, const struct channel_map *map, int wid
 /* The most one stored byte of a chunk can expand to where the compression
  * bounds it by construction, or 0. Deflate (ZIP) cannot exceed 1032; PXR24
  * deflates at most 3 bytes of every 4; EXR's RLE turns two bytes into a
- * run of at most 128. */
+ * run of at most 128; B44 keeps 4x4 halves (32 bytes) in no fewer than 3. */
 static uint64_t max_expansion(uint8_t compression)
 {
     switch (compression) {
@@ -237,14 +265,18 @@ static uint64_t max_expansion(uint8_t compression)
         return 1032;
     case EXR_COMPRESSION_PXR24:
         return 1376;
+    case EXR_COMPRESSION_B44:
+    case EXR_COMPRESSION_B44A:
+        return 11;
     default:
         return 0;
     }
 }
 
-/* Reads every chunk's leader before the image is allocated, so a few bytes
+/* Reads every chunk's leader before any pixels are decoded, so a few bytes
  * claiming a large image are refused: the file must hold a chunk for every
- * band of lines, none expanding more than its compression can. */
+ * band of lines, none expanding more than its compression can nor to more
+ * than MAX_CHUNK_BYTES (which OpenEXR would allocate for it). */
 static int check_chunks(exr_context_t ctx, int y0, int y1)
 {
     int32_t lines;
@@ -255,7 +287,7 @@ static int check_chunks(exr_context_t ctx, int y0, int y1)
         if (exr_read_scanline_chunk_info(ctx, 0, (int)y, &ci) != EXR_ERR_SUCCESS)
             return MF_EEXR;
         uint64_t k = max_expansion(ci.compression);
-        if (k != 0 && ci.unpacked_size / k > ci.packed_size)
+        if (ci.unpacked_size > MAX_CHUNK_BYTES || (k != 0 && ci.unpacked_size / k > ci.packed_size))
             return MF_EEXR;
     }
     return 0;
@@ -286,9 +318,11 @@ static int has_channels(exr_context_t ctx, const struct channel_map *map)
 
 /* Checks part 0 is a scanline image of at most max_pixels and decodes the
  * mapped channels into a calloc'ed image. */
+/* Checks part 0 is a scanline image within the limits and decodes the
+ * mapped channels into a malloc'ed image. */
 static int read_part(exr_context_t ctx, const char *name, const struct channel_map *map,
-                     size_t max_pixels, int *width, int *height, float **pixels, char *err,
-                     size_t err_size)
+                     int max_side, size_t max_pixels, int *width, int *height, float **pixels,
+                     char *err, size_t err_size)
 {
     exr_storage_t storage;
     if (exr_get_storage(ctx, 0, &storage) != EXR_ERR_SUCCESS || storage != EXR_STORAGE_SCANLINE) {
@@ -301,7 +335,7 @@ static int read_part(exr_context_t ctx, const char *name, const struct channel_m
         return MF_EEXR;
     }
     int64_t w = (int64_t)dw.max.x - dw.min.x + 1, h = (int64_t)dw.max.y - dw.min.y + 1;
-    if (w <= 0 || h <= 0 || w > INT32_MAX || h > INT32_MAX || (uint64_t)(w * h) > max_pixels) {
+    if (w <= 0 || h <= 0 || w > max_side || h > max_side || (uint64_t)(w * h) > max_pixels) {
         snprintf(err, err_size, "%s: image too large or empty (%lldx%lld)", name, (long long)w,
                  (long long)h);
         return MF_ETOOBIG;
@@ -310,21 +344,20 @@ static int read_part(exr_context_t ctx, const char *name, const struct channel_m
         snprintf(err, err_size, "%s: corrupt or truncated EXR chunk table", name);
         return MF_EEXR;
     }
-    float *out = calloc((size_t)w * (size_t)h * (size_t)map->stride, sizeof(float));
-    if (out == NULL) {
-        snprintf(err, err_size, "%s: out of memory for %lldx%lld pixels", name, (long long)w,
-                 (long long)h);
-        return MF_ENOMEM;
-    }
-    int rc = read_chunks(ctx, map, (int)w, dw.min.y, dw.max.y, out);
+    struct rows rows = {NULL, (size_t)map->stride * (size_t)w, 0, (size_t)h};
+    int rc = read_chunks(ctx, map, (int)w, dw.min.y, dw.max.y, &rows);
     if (rc < 0) {
-        snprintf(err, err_size, "%s: corrupt or truncated EXR pixel data", name);
-        free(out);
+        if (rc == MF_ENOMEM)
+            snprintf(err, err_size, "%s: out of memory for %lldx%lld pixels", name, (long long)w,
+                     (long long)h);
+        else
+            snprintf(err, err_size, "%s: corrupt or truncated EXR pixel data", name);
+        free(rows.px);
         return rc;
     }
     *width = (int)w;
     *height = (int)h;
-    *pixels = out;
+    *pixels = rows.px;
     return 0;
 }
 
@@ -356,7 +389,8 @@ int mf_exr_read(const char *path, const char *layer, int *width, int *height, fl
         snprintf(err, err_size, "%s: no %s%sR, G and B channels", path, layer, layer[0] ? "." : "");
         rc = MF_EEXR;
     } else {
-        rc = read_part(ctx, path, &map, (size_t)1 << 28, width, height, rgb, err, err_size);
+        rc = read_part(ctx, path, &map, MAX_SIDE, (size_t)1 << 28, width, height, rgb, err,
+                       err_size);
     }
     exr_finish(&ctx);
     return rc;
@@ -440,7 +474,8 @@ int mf_exr_decode_texture(const uint8_t *bytes, size_t len, const char *name,
     }
     int w, h;
     float *px;
-    rc = read_part(ctx, name, &map, MF_TEXIMAGE_MAX_PIXELS, &w, &h, &px, err, err_size);
+    rc = read_part(ctx, name, &map, MF_TEXIMAGE_MAX_SIDE, MF_TEXIMAGE_MAX_PIXELS, &w, &h, &px, err,
+                   err_size);
     if (rc < 0)
         goto done;
     if (grey && map.stride == 4)

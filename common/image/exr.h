@@ -22,8 +22,9 @@ int mf_exr_write(const char *path, int width, int height, const struct mf_exr_la
                  int layer_count);
 
 /* Reads layer `name` ("" for R, G, B) of a scanline EXR of any pixel type
- * as float RGB. *rgb is malloc'ed and owned by the caller. On failure,
- * writes a reason to err. */
+ * as float RGB. *rgb is malloc'ed and owned by the caller. Refuses more
+ * than 65536 pixels a side or 2^28 pixels, and chunks that claim more than
+ * their compression can expand to. On failure, writes a reason to err. */
 int mf_exr_read(const char *path, const char *name, int *width, int *height, float **rgb, char *err,
                 size_t err_size);
 

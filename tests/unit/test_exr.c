@@ -122,6 +122,43 @@ static void test_exr_bad_file_is_an_error(void **state)
 }
 
 /* The published reference renders (half floats) read as float. */
+/* Found by fuzzing: a header claiming 50331712 x 3 pixels (under 2^28) made
+ * the reader allocate gigabytes before reading a chunk. */
+static void test_exr_refuses_too_wide_before_allocating(void **state)
+{
+    (void)state;
+    float rgb[2 * 3 * 3] = {0};
+    char path[512];
+    temp_path(path, sizeof(path), "wide.exr");
+    struct mf_exr_layer layer = {"", rgb};
+    assert_int_equal(mf_exr_write(path, 2, 3, &layer, 1), 0);
+    unsigned char b[4096];
+    FILE *f = fopen(path, "rb");
+    assert_non_null(f);
+    size_t n = fread(b, 1, sizeof(b), f);
+    fclose(f);
+    /* dataWindow, box2i, its size (16), then xmin, ymin, xmax, ymax. */
+    static const char key[] = "dataWindow\0box2i";
+    size_t at = 0;
+    while (at + sizeof(key) <= n && memcmp(b + at, key, sizeof(key)) != 0)
+        at++;
+    assert_true(at + sizeof(key) + 16 <= n);
+    at += sizeof(key) + 4 + 8;
+    const uint32_t xmax = 50331711;
+    memcpy(b + at, &xmax, 4); /* little-endian, as the file is */
+    f = fopen(path, "wb");
+    assert_non_null(f);
+    assert_int_equal(fwrite(b, 1, n, f), n);
+    fclose(f);
+    int w, h;
+    float *back = NULL;
+    char msg[512];
+    assert_int_equal(mf_exr_read(path, "", &w, &h, &back, msg, sizeof(msg)), MF_ETOOBIG);
+    assert_null(back);
+    assert_non_null(strstr(msg, "too large"));
+    remove(path);
+}
+
 static void test_exr_reads_reference_render(void **state)
 {
     (void)state;
@@ -152,6 +189,7 @@ int main(void)
         cmocka_unit_test(test_exr_round_trip_is_exact),
         cmocka_unit_test(test_exr_round_trip_when_zip_does_not_shrink),
         cmocka_unit_test(test_exr_bad_file_is_an_error),
+        cmocka_unit_test(test_exr_refuses_too_wide_before_allocating),
         cmocka_unit_test(test_exr_reads_reference_render),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
