@@ -132,24 +132,30 @@ static uint32_t read_be32(const uint8_t *p)
     return (uint32_t)p[0] << 24 | (uint32_t)p[1] << 16 | (uint32_t)p[2] << 8 | p[3];
 }
 
+enum png_chunks { PNG_COMPLETE, PNG_TRUNCATED, PNG_EMPTY_FIRST_IDAT };
+
 /* Walks the chunks (length, type, data, CRC) up to a complete IEND, which
- * stb_image does not require, and adds up the IDAT lengths. Returns 0 if the
- * file ends first. */
-static int png_chunks_complete(const uint8_t *b, size_t len, uint64_t *idat_bytes)
+ * stb_image does not require, adding up the IDAT lengths. An empty IDAT
+ * before any pixel data is valid PNG, but stb_image would offset its null
+ * buffer by it (undefined behaviour, found by fuzzing), so it is reported. */
+static enum png_chunks walk_png_chunks(const uint8_t *b, size_t len, uint64_t *idat_bytes)
 {
     size_t pos = sizeof(png_magic);
     *idat_bytes = 0;
     while (len - pos >= 12) {
         uint32_t n = read_be32(b + pos);
         if (n > len - pos - 12)
-            return 0;
-        if (memcmp(b + pos + 4, "IDAT", 4) == 0)
+            return PNG_TRUNCATED;
+        if (memcmp(b + pos + 4, "IDAT", 4) == 0) {
+            if (n == 0 && *idat_bytes == 0)
+                return PNG_EMPTY_FIRST_IDAT;
             *idat_bytes += n;
+        }
         if (memcmp(b + pos + 4, "IEND", 4) == 0)
-            return 1;
+            return PNG_COMPLETE;
         pos += 12 + (size_t)n;
     }
-    return 0;
+    return PNG_TRUNCATED;
 }
 
 /* The IHDR chunk comes first: 8 bytes of magic, length and type, then
@@ -176,8 +182,14 @@ static int decode_png(const uint8_t *bytes, size_t len, const char *name,
         return MF_EIMAGE;
     }
     uint64_t idat;
-    if (!png_chunks_complete(bytes, len, &idat))
+    enum png_chunks chunks = walk_png_chunks(bytes, len, &idat);
+    if (chunks == PNG_TRUNCATED)
         return truncated(name, "PNG (it ends before its IEND chunk)", err, err_size);
+    if (chunks == PNG_EMPTY_FIRST_IDAT) {
+        snprintf(err, err_size, "%s: unsupported PNG: an empty IDAT chunk before the pixel data",
+                 name);
+        return MF_EUNSUPPORTED;
+    }
     uint64_t raw = h * (1 + (w * spp * depth + 7) / 8);
     if (raw / DEFLATE_MAX_RATIO > idat) {
         snprintf(err, err_size, "%s: corrupt PNG: %llu bytes of pixel data cannot hold %llux%llu",

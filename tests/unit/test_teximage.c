@@ -252,6 +252,35 @@ static void test_teximage_png_8_bit(void **state)
     remove(path);
 }
 
+/* Found by fuzzing: stb_image offsets a null pointer for an empty first
+ * IDAT chunk; such a file is refused instead. */
+static void test_teximage_png_empty_first_idat_is_refused(void **state)
+{
+    (void)state;
+    const float rgb[3] = {0.5f, 0.5f, 0.5f};
+    char path[256];
+    temp_path(path, sizeof(path), "idat.png");
+    assert_int_equal(mf_png_write_preview(path, 1, 1, rgb, 0.0f), 0);
+    struct bytes f, g = {.n = 0};
+    read_whole(path, &f);
+    size_t at = 8;
+    while (at + 8 <= f.n && memcmp(f.b + at + 4, "IDAT", 4) != 0)
+        at += 12 + ((size_t)f.b[at] << 24 | (size_t)f.b[at + 1] << 16 | (size_t)f.b[at + 2] << 8 |
+                    f.b[at + 3]);
+    assert_true(at + 8 <= f.n);
+    static const uint8_t empty_idat[12] = {0, 0, 0, 0, 'I', 'D', 'A', 'T', 0x35, 0xaf, 0x06, 0x1e};
+    put(&g, f.b, at);
+    put(&g, empty_idat, sizeof(empty_idat));
+    put(&g, f.b + at, f.n - at);
+    struct mf_teximage img;
+    char err[256];
+    assert_int_equal(
+        mf_teximage_decode(g.b, g.n, "idat.png", MF_TEXIMAGE_SRGB, 1.0f, &img, err, sizeof(err)),
+        MF_EUNSUPPORTED);
+    assert_non_null(strstr(err, "IDAT"));
+    remove(path);
+}
+
 static void write_png(const char *path, int w, int h, png_uint_32 format, const void *px)
 {
     png_image pi;
@@ -456,6 +485,7 @@ int main(void)
         cmocka_unit_test(test_teximage_tga_colour_mapped),
         cmocka_unit_test(test_teximage_png_8_bit),
         cmocka_unit_test(test_teximage_png_16_bit_and_grey_alpha),
+        cmocka_unit_test(test_teximage_png_empty_first_idat_is_refused),
         cmocka_unit_test(test_teximage_pfm_both_endiannesses_flipped),
         cmocka_unit_test(test_teximage_exr_through_mf_exr_write),
         cmocka_unit_test(test_teximage_refuses_huge_before_allocating),
