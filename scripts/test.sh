@@ -17,3 +17,6 @@ scripts/setup.sh "$here/build-asan" -DMF_WERROR=ON -DMF_SANITIZE=ON
 echo "== tests under sanitizers"
 ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1 \
   ctest --test-dir "$here/build-asan" --output-on-failure -j2
+
+echo "== fuzzing (a short, bounded run of each target; longer runs: docs/fuzzing.md)"
+scripts/fuzz.sh 15
