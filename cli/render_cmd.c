@@ -47,6 +47,8 @@ static void print_help(void)
            "  --max-depth N       most scattering events per path (default: the scene's)\n"
            "  --resolution WxH    override the scene's image size (same vertical fov)\n"
            "  --mis power|balance MIS heuristic for BDPT (default power)\n"
+           "  --sampler sobol|independent  PT/BDPT sample numbers: Owen-scrambled Sobol pairs\n"
+           "                    stratified over a pixel's samples (default), or independent\n"
            "  --quiet             no progress bar\n"
            "  --workers N         embedded farm: N local workers sharing --threads (default 1)\n"
            "  --in-process        MCMC: run the engine in this process instead of the\n"
@@ -154,6 +156,17 @@ static int parse_args(int argc, char **argv, struct render_args *a, int *quiet)
             } else {
                 fprintf(stderr,
                         "metrofarm render: --algo: expected pt, bdpt, pssmlt or mmlt, got '%s'\n",
+                        v);
+                return -1;
+            }
+        } else if (strcmp(f, "--sampler") == 0) {
+            if (strcmp(v, "sobol") == 0)
+                a->opt.sampler = MF_SAMPLER_SOBOL;
+            else if (strcmp(v, "independent") == 0)
+                a->opt.sampler = MF_SAMPLER_INDEPENDENT;
+            else {
+                fprintf(stderr,
+                        "metrofarm render: --sampler: expected sobol or independent, got '%s'\n",
                         v);
                 return -1;
             }

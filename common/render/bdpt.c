@@ -277,6 +277,17 @@ static int random_walk(struct mf_path_ctx *ctx, struct mf_sampler *sampler, enum
     return bounces;
 }
 
+/* A light choice u[0] and `pairs` 2D choices u[1..2 pairs], drawn so that
+ * each 2D choice is one of the sampler's stratified pairs (the choice
+ * comes after them, and a pad number keeps the stream even). */
+static void paired_numbers(struct mf_sampler *sampler, enum mf_stream stream, float *u, int pairs)
+{
+    for (int i = 1; i <= 2 * pairs; i++)
+        u[i] = mf_sampler_next(sampler, stream);
+    u[0] = mf_sampler_next(sampler, stream);
+    (void)mf_sampler_next(sampler, stream);
+}
+
 /* At most max_vertices vertices, the camera included. */
 static int camera_subpath(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct mf_sampler *sampler,
                           float rx, float ry, int max_vertices)
@@ -328,8 +339,7 @@ static int light_subpath(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct mf_s
         return 0;
     const struct mf_scene *s = ctx->scene;
     float u[5];
-    for (int i = 0; i < 5; i++)
-        u[i] = mf_sampler_next(sampler, MF_STREAM_LIGHT);
+    paired_numbers(sampler, MF_STREAM_LIGHT, u, 2);
     float pmf;
     int li = mf_light_choose(s, u[0], &pmf);
     if (li < 0 || pmf == 0.0f)
@@ -528,8 +538,7 @@ static struct mf_rgb connect_light(struct mf_bdpt *b, struct mf_path_ctx *ctx,
     const struct mf_scene *s = ctx->scene;
     const struct vertex *pt = &b->camera[nt - 1];
     float u[3];
-    for (int i = 0; i < 3; i++)
-        u[i] = mf_sampler_next(sampler, MF_STREAM_CONNECT);
+    paired_numbers(sampler, MF_STREAM_CONNECT, u, 1);
     if (!connectible(pt))
         return mf_rgb(0, 0, 0);
     float pmf;

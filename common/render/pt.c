@@ -109,6 +109,24 @@ static struct mf_rgb escaped(const struct mf_scene *s, struct mf_v3 dir, int wei
     return mf_rgb_scale(le, power_heuristic(bsdf_pdf, mf_light_pdf_escaped(s, dir)));
 }
 
+/* A fixed count of numbers per vertex (eight) keeps the sample layout
+ * stable, and it is drawn so that the 2D choices are the sampler's pairs:
+ * the light point (u[1], u[2]) and the BSDF direction (u[3], u[4]) each
+ * take one stratified pair, then the light choice, the lobe and roulette. */
+static void vertex_numbers(struct mf_sampler *sampler, float u[7])
+{
+    float r[8];
+    for (int i = 0; i < 8; i++)
+        r[i] = mf_sampler_next(sampler, MF_STREAM_CAMERA);
+    u[1] = r[0];
+    u[2] = r[1];
+    u[3] = r[2];
+    u[4] = r[3];
+    u[0] = r[4];
+    u[5] = r[5];
+    u[6] = r[6];
+}
+
 struct mf_rgb mf_pt_radiance(struct mf_path_ctx *ctx, struct mf_sampler *sampler, float rx,
                              float ry, const struct mf_pt_options *opt)
 {
@@ -134,10 +152,8 @@ struct mf_rgb mf_pt_radiance(struct mf_path_ctx *ctx, struct mf_sampler *sampler
         const struct mf_material *mat = mf_surface_material(s, &hit, &scratch);
         struct mf_frame fr = mf_surface_frame(s, &hit);
         struct mf_v3 wo = mf_frame_to_local(&fr, mf_v3_neg(dir));
-        /* A fixed count of numbers per vertex keeps the sample layout stable. */
         float u[7];
-        for (int i = 0; i < 7; i++)
-            u[i] = mf_sampler_next(sampler, MF_STREAM_CAMERA);
+        vertex_numbers(sampler, u);
         if (!mf_bsdf_is_delta(mat) && depth + 1 >= opt->min_depth) {
             struct mf_rgb ld = next_event(ctx, &hit, &fr, wo, mat, u);
             sum = mf_rgb_add(sum, mf_rgb_mul(beta, ld));

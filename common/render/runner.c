@@ -67,21 +67,33 @@ static int render_row(struct worker *w, struct mf_bdpt *bdpt, struct mf_splats *
         int n = sh->opt->pixel_spp ? (int)sh->opt->pixel_spp[pixel] : sh->opt->spp;
         int k = sh->opt->pixel_spp ? isqrt(n) : 0;
         for (int i = 0; i < n; i++) {
-            struct mf_independent_sampler is;
-            mf_independent_sampler_init(&is, mf_rng_hash3(sh->opt->seed, pixel, (uint64_t)i));
-            float rx = mf_sampler_next(&is.base, MF_STREAM_CAMERA);
-            float ry = mf_sampler_next(&is.base, MF_STREAM_CAMERA);
-            if (i < k * k) {
-                rx = ((float)(i % k) + rx) / (float)k;
-                ry = ((float)(i / k) + ry) / (float)k;
+            union {
+                struct mf_sampler base;
+                struct mf_independent_sampler is;
+                struct mf_sobol_sampler ss;
+            } smp;
+            float rx, ry;
+            if (sh->opt->sampler == MF_SAMPLER_SOBOL) {
+                mf_sobol_sampler_init(&smp.ss, sh->opt->seed, pixel, (uint32_t)i, (uint32_t)n);
+                rx = mf_sampler_next(&smp.base, MF_STREAM_CAMERA);
+                ry = mf_sampler_next(&smp.base, MF_STREAM_CAMERA);
+            } else {
+                mf_independent_sampler_init(&smp.is,
+                                            mf_rng_hash3(sh->opt->seed, pixel, (uint64_t)i));
+                rx = mf_sampler_next(&smp.base, MF_STREAM_CAMERA);
+                ry = mf_sampler_next(&smp.base, MF_STREAM_CAMERA);
+                if (i < k * k) {
+                    rx = ((float)(i % k) + rx) / (float)k;
+                    ry = ((float)(i / k) + ry) / (float)k;
+                }
             }
             rx += (float)x;
             ry += (float)y;
             if (bdpt == NULL) {
-                struct mf_rgb l = mf_pt_radiance(&w->ctx, &is.base, rx, ry, &sh->pt);
+                struct mf_rgb l = mf_pt_radiance(&w->ctx, &smp.base, rx, ry, &sh->pt);
                 mf_film_splat(&w->film, rx, ry, l);
             } else {
-                int rc = mf_bdpt_sample(bdpt, &w->ctx, &is.base, rx, ry, splats);
+                int rc = mf_bdpt_sample(bdpt, &w->ctx, &smp.base, rx, ry, splats);
                 if (rc < 0)
                     return rc;
                 mf_film_splat_all(&w->film, splats, 1.0f);

@@ -13,8 +13,14 @@
 
 enum mf_algo { MF_ALGO_PT, MF_ALGO_BDPT };
 
+/* Where a pixel's samples take their numbers from (render/sampler.h):
+ * Owen-scrambled Sobol pairs, stratified over the pixel's samples, or
+ * independent numbers (for tests that need independent samples). */
+enum mf_sampler_kind { MF_SAMPLER_SOBOL, MF_SAMPLER_INDEPENDENT };
+
 struct mf_runner_options {
     enum mf_algo algo;
+    enum mf_sampler_kind sampler;
     int spp;
     int threads; /* 0: one per core */
     uint64_t seed;
@@ -25,9 +31,10 @@ struct mf_runner_options {
     int only_s, only_t; /* BDPT: a single strategy (both >= 0) */
     int profile;        /* time Embree calls */
     /* Optional: samples per pixel, row-major (0 leaves a pixel out); spp is
-     * then ignored. The first k*k samples of a pixel (k = floor(sqrt(n)))
-     * are stratified on a k x k grid, the rest uniform: every pixel's sum
-     * / n stays an unbiased estimate of its mean. */
+     * then ignored. With the independent sampler the first k*k samples of a
+     * pixel (k = floor(sqrt(n))) are stratified on a k x k grid, the rest
+     * uniform; the Sobol sampler stratifies all n. Either way every pixel's
+     * sum / n stays an unbiased estimate of its mean. */
     const uint32_t *pixel_spp;
     int keep_all; /* evaluate BDPT strategies this scene zeroes (s = 0 without area lights) */
     /* Called from the calling thread about 10 times a second. May be NULL. */
@@ -43,7 +50,8 @@ struct mf_runner_result {
     uint64_t embree_ticks, thread_ticks; /* with profile */
 };
 
-/* The defaults: PT, 16 spp, all cores, power heuristic, scene depths. */
+/* The defaults: PT, the Sobol sampler, 16 spp, all cores, power heuristic,
+ * scene depths. */
 void mf_runner_options_init(struct mf_runner_options *opt);
 
 /* Adds every sample's contribution to film (which must match the camera's

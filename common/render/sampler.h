@@ -34,4 +34,26 @@ struct mf_independent_sampler {
 /* Seeds all streams from one key, e.g. a hash of (job seed, pixel, sample). */
 void mf_independent_sampler_init(struct mf_independent_sampler *s, uint64_t key);
 
+/* Stratified numbers for the n samples of one pixel: each two consecutive
+ * numbers of a stream are a point of an Owen-scrambled Sobol (0, 2)-
+ * sequence over the pixel's samples (render/sobol.h), each pair with its
+ * own scramble and its own random permutation of the sample index, so that
+ * pairs are independent of one another and every sample is uniformly
+ * distributed: sums over the pixel's samples stay unbiased, and their
+ * variance falls faster than 1/n where the integrand is smooth in a pair.
+ * Deterministic in (seed, pixel, index, n). */
+struct mf_sobol_sampler {
+    struct mf_sampler base;
+    uint64_t key; /* (seed, pixel) */
+    uint32_t index, count;
+    uint32_t dim[MF_STREAM_COUNT];
+};
+
+void mf_sobol_sampler_init(struct mf_sobol_sampler *s, uint64_t seed, uint64_t pixel,
+                           uint32_t index, uint32_t count);
+
+/* A bijection of [0, n) chosen by seed (cycle-walking an invertible hash
+ * of the next power of two's bits); exposed for its test. */
+uint32_t mf_sampler_permute(uint32_t i, uint32_t n, uint32_t seed);
+
 #endif

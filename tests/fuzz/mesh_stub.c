@@ -2,6 +2,7 @@
  * file is one triangle, so the parsers' mesh paths run without the file
  * system or assimp. */
 #include <stdlib.h>
+#include <string.h>
 
 #include "base/error.h"
 #include "render/mesh_import.h"
@@ -11,6 +12,7 @@ int mf_mesh_import(struct mf_mesh *mesh, const char *path, char *err, size_t err
     (void)path;
     (void)err;
     (void)err_size;
+    memset(mesh, 0, sizeof(*mesh));
     mesh->positions = calloc(3, sizeof(*mesh->positions));
     mesh->indices = malloc(3 * sizeof(*mesh->indices));
     if (mesh->positions == NULL || mesh->indices == NULL) {
