@@ -24,6 +24,14 @@ int mf_compare_cmd_main(int argc, char **argv)
     double above = -1.0;
     int ring = 3;
     for (int i = 1; i < argc; i++) {
+        if (strcmp(argv[i], "--help") == 0 || strcmp(argv[i], "-h") == 0) {
+            printf("usage: metrofarm compare IMAGE.exr REFERENCE.exr [--mask-above L] [--ring R]\n"
+                   "Prints relMSE (epsilon 0.01), MSE and SMAPE in luminance as one JSON line.\n"
+                   "  --mask-above L  leave out pixels within R of a reference pixel above L\n"
+                   "  --ring R        the radius for --mask-above, 0..64 (default 3)\n"
+                   "  -h, --help      this text\n");
+            return MF_EXIT_OK;
+        }
         if (strcmp(argv[i], "--mask-above") == 0 && i + 1 < argc)
             above = atof(argv[++i]);
         else if (strcmp(argv[i], "--ring") == 0 && i + 1 < argc)

@@ -40,14 +40,15 @@ static void farm_usage(FILE *f)
                "$METROFARM_COORDINATOR)\n"
                "  submit SCENE [--algo mmlt|pssmlt] [--time S] [--target-rel-error E]\n"
                "         [--mutations-per-pixel N] [--resolution WxH] [--seed N] [--groups G]\n"
-               "         [--chains M] [--max-depth N] [--name NAME] [--keep-all] [--wait]\n"
-               "         [-o out.exr]\n"
+               "         [--chains M] [--max-depth N] [--pool-size N] [--name NAME] [--keep-all]\n"
+               "         [--wait] [-o out.exr]\n"
                "  status [JOB] [--json]\n"
                "  watch JOB [--json]\n"
                "  cancel JOB\n"
                "  fetch JOB -o out.exr      (also writes out.png and out.json)\n"
                "  workers [--json]\n"
-               "common: --coordinator HOST:PORT, --token-file F (or $METROFARM_TOKEN_FILE)\n"
+               "common: --coordinator HOST:PORT, --token-file F (or $METROFARM_TOKEN_FILE),\n"
+               "        --json, -h, --help\n"
                "exit: 0 ok, 1 failure, 2 usage, 3 scene rejected, 4 no light, 5 no coordinator,\n"
                "      6 job failed or cancelled, 7 no such job\n");
 }

@@ -14,8 +14,10 @@ static void usage(FILE *f)
                "       metrofarm compare IMAGE.exr REFERENCE.exr [--mask-above L] [--ring R]\n"
                "       metrofarm render --help\n"
                "       metrofarm --version\n"
+               "       metrofarm --help\n"
                "Farm commands take --coordinator HOST:PORT, --token-file F and --json before\n"
-               "or after the command.\n");
+               "or after the command.\n"
+               "environment: $METROFARM_COORDINATOR, $METROFARM_TOKEN_FILE\n");
 }
 
 /* Global flags may come before the command, as git, docker and kubectl

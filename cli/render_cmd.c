@@ -49,6 +49,7 @@ static void print_help(void)
            "  --mis power|balance MIS heuristic for BDPT (default power)\n"
            "  --quiet             no progress bar\n"
            "  --workers N         embedded farm: N local workers sharing --threads (default 1)\n"
+           "  -h, --help          this text\n"
            "  --in-process        MCMC: run the engine in this process instead of the\n"
            "                      embedded farm (also used with --reference)\n"
            "\n"

@@ -23,8 +23,11 @@ static void usage(FILE *f)
                "  --max-frame-mib N        largest frame accepted (64)\n"
                "  --pool-threads N         threads for seed pools (default: one per core)\n"
                "  --max-running N          jobs rendering at once (4)\n"
-               "  --verbose                log debug messages\n  --version                print "
-               "the version and protocol version\n");
+               "  --verbose                log debug messages\n"
+               "  --version                print the version and protocol version\n"
+               "  -h, --help               this text\n"
+               "exit: 0 stopped by SIGTERM or SIGINT, 1 cannot start (address, data folder,\n"
+               "      token), 2 bad flags\n");
 }
 
 static void on_signal(int sig)

@@ -57,5 +57,10 @@ find_program(MF_PYTHON3 python3 PATHS /usr/bin NO_DEFAULT_PATH)
 if(MF_PYTHON3)
   add_test(NAME test_deploy COMMAND ${MF_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/deploy/check_deploy.py
     ${CMAKE_SOURCE_DIR} $<TARGET_FILE:metrofarm-coordinator> $<TARGET_FILE:metrofarm-worker>)
-  set_tests_properties(test_deploy PROPERTIES LABELS unit TIMEOUT 60)
+  set_tests_properties(test_deploy PROPERTIES LABELS "unit;deploy" TIMEOUT 60)
+  # The man pages and the bash completion against each program's --help.
+  add_test(NAME test_man COMMAND ${MF_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/deploy/check_man.py
+    ${CMAKE_SOURCE_DIR} $<TARGET_FILE:metrofarm> $<TARGET_FILE:metrofarm-coordinator>
+    $<TARGET_FILE:metrofarm-worker>)
+  set_tests_properties(test_man PROPERTIES LABELS deploy TIMEOUT 60)
 endif()

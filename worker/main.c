@@ -27,8 +27,12 @@ static void usage(FILE *f)
                "  --name NAME        shown in 'metrofarm workers' (default host-pid)\n"
                "  --cache-dir DIR    scene cache (default ~/.cache/metrofarm)\n"
                "  --delta-seconds S  time between film deltas (default 1)\n"
-               "  --verbose          log debug messages\n  --version          print the version "
-               "and protocol version\n");
+               "  --verbose          log debug messages\n"
+               "  --version          print the version and protocol version\n"
+               "  -h, --help         this text\n"
+               "environment: $METROFARM_COORDINATOR stands in for --coordinator\n"
+               "exit: 0 stopped by SIGTERM or SIGINT, 1 cannot start (address, token), 2 bad "
+               "flags\n");
 }
 
 int main(int argc, char **argv)
