@@ -49,6 +49,7 @@ add_subdirectory(coordinator)
 add_subdirectory(worker)
 add_subdirectory(cli)
 add_subdirectory(bench)
+include(deploy/package.cmake)
 
 enable_testing()
 add_subdirectory(tests)

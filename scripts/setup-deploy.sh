@@ -7,7 +7,7 @@
 set -euo pipefail
 
 packages=(slurmctld slurmd slurm-client munge systemd man-db groff-base bash-completion
-  dpkg-dev util-linux)
+  dpkg-dev file util-linux iproute2)
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

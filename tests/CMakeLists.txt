@@ -64,3 +64,7 @@ if(MF_PYTHON3)
     $<TARGET_FILE:metrofarm-worker>)
   set_tests_properties(test_man PROPERTIES LABELS deploy TIMEOUT 60)
 endif()
+# The Debian package: built, installed with dpkg -i, run, verified, removed.
+add_test(NAME test_package COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/deploy/test_package.sh
+  ${CMAKE_SOURCE_DIR} ${CMAKE_BINARY_DIR})
+set_tests_properties(test_package PROPERTIES LABELS deploy TIMEOUT 150 SKIP_RETURN_CODE 77)
