@@ -1254,7 +1254,11 @@ static void on_delta(struct peer *p, const Metrofarm__V1__FilmDelta *d)
                     (unsigned long long)d->lease, d->refused);
     if (d->last && l && l->worker == p->worker_id && l->epoch == d->epoch) {
         /* The worker handed the lease back (shutting down, or flushed at
-         * the end of the job). */
+         * the end of the job). Only the first is news to an operator: it
+         * is the counterpart of a lease that was not renewed. */
+        if (!j->stopping)
+            mf_log_info("coordinator: job %s: worker %s handed lease %llu (group %d) back", j->id,
+                        p->name, (unsigned long long)l->id, l->group);
         mf_sched_revoke(&j->sj, l);
         p->leases--;
         if (j->stopping && leases_held(j) == 0)

@@ -68,3 +68,13 @@ endif()
 add_test(NAME test_package COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/deploy/test_package.sh
   ${CMAKE_SOURCE_DIR} ${CMAKE_BINARY_DIR})
 set_tests_properties(test_package PROPERTIES LABELS deploy TIMEOUT 150 SKIP_RETURN_CODE 77)
+# The live Slurm run of deploy/slurm/ (munged, slurmctld, slurmd in their own
+# namespaces; refmean gives it the path-traced reference).
+add_executable(refmean deploy/refmean.c)
+target_link_libraries(refmean PRIVATE mf_test_support)
+if(MF_PYTHON3)
+  add_test(NAME test_slurm COMMAND ${MF_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/deploy/test_slurm.py
+    ${CMAKE_SOURCE_DIR} ${CMAKE_BINARY_DIR})
+  set_tests_properties(test_slurm PROPERTIES LABELS deploy TIMEOUT 200 SKIP_RETURN_CODE 77
+    RUN_SERIAL TRUE)
+endif()
