@@ -2,7 +2,9 @@
 # Installs the Debian packages the deploy tests need (when missing): Slurm's
 # controller, node daemon and client commands with munge for the live Slurm
 # test, systemd for systemd-analyze, man-db and groff for the man pages.
-# Installing does not start the daemons: the tests start their own.
+# The tests start daemons of their own. Debian enables the packages' units:
+# munge.service then runs with the key its postinst made, while slurmctld
+# and slurmd stay down without /etc/slurm/slurm.conf; the tests use neither.
 #   scripts/setup-deploy.sh
 set -euo pipefail
 

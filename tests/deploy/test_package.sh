@@ -64,8 +64,13 @@ expect "metrofarm-coordinator --help" eval '/usr/bin/metrofarm-coordinator --hel
 expect "metrofarm-worker --version" eval '/usr/bin/metrofarm-worker --version | grep -q "(protocol "'
 expect "the installed programs find their libraries" eval \
   '! ldd /usr/bin/metrofarm /usr/bin/metrofarm-coordinator /usr/bin/metrofarm-worker | grep -q "not found"'
-expect "man finds metrofarm(1)" test "$(man -w metrofarm)" = /usr/share/man/man1/metrofarm.1.gz
-expect "man renders metrofarm-worker(8)" eval 'MANWIDTH=80 man metrofarm-worker 2>/dev/null | grep -q "SIGTERM"'
+# Minimal images tell dpkg to leave man pages out (path-exclude).
+if grep -qs '^path-exclude=*/usr/share/man' /etc/dpkg/dpkg.cfg.d/*; then
+  echo "skip man: dpkg excludes /usr/share/man on this machine"
+else
+  expect "man finds metrofarm(1)" test "$(man -w metrofarm)" = /usr/share/man/man1/metrofarm.1.gz
+  expect "man renders metrofarm-worker(8)" eval 'MANWIDTH=80 man metrofarm-worker 2>/dev/null | grep -q "SIGTERM"'
+fi
 
 units=/usr/lib/systemd/system
 for u in metrofarm-coordinator.service metrofarm-worker@.service; do
