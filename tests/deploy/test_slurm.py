@@ -77,8 +77,14 @@ def outside(src, build):
     work = os.path.join(build, "deploy-slurm")
     shutil.rmtree(work, ignore_errors=True)
     os.makedirs(work)
-    r = subprocess.run(ns + [sys.executable, os.path.abspath(__file__), "--inside", src, build],
-                       timeout=170)
+    try:
+        r = subprocess.run(ns + [sys.executable, os.path.abspath(__file__), "--inside", src,
+                                 build], timeout=170)
+    except subprocess.TimeoutExpired:
+        # Killing unshare killed the namespace's first process, and with it
+        # every process in the namespace.
+        print("FAIL the Slurm run did not end within 170 s; logs in %s" % work)
+        return 1
     return r.returncode
 
 
