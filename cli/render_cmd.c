@@ -51,6 +51,7 @@ static void print_help(void)
            "                    stratified over a pixel's samples (default), or independent\n"
            "  --quiet             no progress bar\n"
            "  --workers N         embedded farm: N local workers sharing --threads (default 1)\n"
+           "  -h, --help          this text\n"
            "  --in-process        MCMC: run the engine in this process instead of the\n"
            "                      embedded farm (also used with --reference)\n"
            "\n"

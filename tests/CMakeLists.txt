@@ -61,5 +61,24 @@ find_program(MF_PYTHON3 python3 PATHS /usr/bin NO_DEFAULT_PATH)
 if(MF_PYTHON3)
   add_test(NAME test_deploy COMMAND ${MF_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/deploy/check_deploy.py
     ${CMAKE_SOURCE_DIR} $<TARGET_FILE:metrofarm-coordinator> $<TARGET_FILE:metrofarm-worker>)
-  set_tests_properties(test_deploy PROPERTIES LABELS unit TIMEOUT 60)
+  set_tests_properties(test_deploy PROPERTIES LABELS "unit;deploy" TIMEOUT 60)
+  # The man pages and the bash completion against each program's --help.
+  add_test(NAME test_man COMMAND ${MF_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/deploy/check_man.py
+    ${CMAKE_SOURCE_DIR} $<TARGET_FILE:metrofarm> $<TARGET_FILE:metrofarm-coordinator>
+    $<TARGET_FILE:metrofarm-worker>)
+  set_tests_properties(test_man PROPERTIES LABELS deploy TIMEOUT 60)
+endif()
+# The Debian package: built, installed with dpkg -i, run, verified, removed.
+add_test(NAME test_package COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/deploy/test_package.sh
+  ${CMAKE_SOURCE_DIR} ${CMAKE_BINARY_DIR})
+set_tests_properties(test_package PROPERTIES LABELS deploy TIMEOUT 150 SKIP_RETURN_CODE 77)
+# The live Slurm run of deploy/slurm/ (munged, slurmctld, slurmd in their own
+# namespaces; refmean gives it the path-traced reference).
+add_executable(refmean deploy/refmean.c)
+target_link_libraries(refmean PRIVATE mf_test_support)
+if(MF_PYTHON3)
+  add_test(NAME test_slurm COMMAND ${MF_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/deploy/test_slurm.py
+    ${CMAKE_SOURCE_DIR} ${CMAKE_BINARY_DIR})
+  set_tests_properties(test_slurm PROPERTIES LABELS deploy TIMEOUT 200 SKIP_RETURN_CODE 77
+    RUN_SERIAL TRUE)
 endif()
