@@ -87,25 +87,53 @@ static int grow(struct mf_pool_class *c, size_t n)
     return 0;
 }
 
+/* The mean of a class's non-zero weights (0 when it has none). */
+static double nonzero_mean(const struct mf_pool_class *c)
+{
+    double s = 0.0;
+    size_t n = 0;
+    for (size_t i = 0; i < c->count; i++)
+        if (c->w[i] != 0.0f) {
+            s += (double)c->w[i];
+            n++;
+        }
+    return n ? s / (double)n : 0.0;
+}
+
+/* A class's standard deviation for the allocation. A class the pilot found
+ * empty is not known to be empty: deep paths can carry light that a small
+ * pilot misses (measured on the published coffee scene: depths 8 to 17 had
+ * no hit in 1024 samples each and hold 3.4 % of the image), and a class
+ * estimated as 0 gets no chain at all. Its sd is bounded as if it held up
+ * to 3 / n non-zero weights (the rule of three at 95 %) of the size the
+ * nearest shallower non-empty class has, which deeper paths rarely exceed. */
+static double planning_sd(const struct mf_pool *p, int k)
+{
+    const struct mf_pool_class *c = &p->cls[k];
+    if (c->b > 0.0 || c->count == 0)
+        return c->se * sqrt((double)c->count);
+    double w = 0.0;
+    for (int j = k - 1; j >= 0 && w == 0.0; j--)
+        w = nonzero_mean(&p->cls[j]);
+    double q = fmin(3.0 / (double)c->count, 1.0);
+    return w * sqrt(q * (1.0 - q));
+}
+
 /* Pool sizes per class from the pilot: Neyman allocation, N_d proportional
- * to sd_d, with the total set so that se(b*) / b* reaches rel_error, and
- * at least a quarter of the pilot per class, so that a class the pilot
- * found empty is still estimated. */
+ * to sd_d (planning_sd), with the total set so that se(b*) / b* reaches
+ * rel_error, and at least a quarter of the pilot per class. */
 static void plan_sizes(const struct mf_pool *p, const struct mf_pool_options *opt, size_t *sizes)
 {
     double b = 0.0, sum_sd = 0.0;
     for (int k = 0; k < p->classes; k++) {
-        const struct mf_pool_class *c = &p->cls[k];
-        b += c->b;
-        sum_sd += c->se * sqrt((double)c->count);
+        b += p->cls[k].b;
+        sum_sd += planning_sd(p, k);
     }
     double total = b > 0.0 ? (sum_sd / (opt->rel_error * b)) * (sum_sd / (opt->rel_error * b))
                            : (double)opt->min;
     total = fmin(fmax(total, (double)opt->min), (double)opt->max);
     for (int k = 0; k < p->classes; k++) {
-        const struct mf_pool_class *c = &p->cls[k];
-        double sd = c->se * sqrt((double)c->count);
-        double share = sum_sd > 0.0 ? sd / sum_sd : 1.0 / p->classes;
+        double share = sum_sd > 0.0 ? planning_sd(p, k) / sum_sd : 1.0 / p->classes;
         size_t n = (size_t)ceil(total * share), floor = opt->pilot / 4 > 0 ? opt->pilot / 4 : 1;
         sizes[k] = n > floor ? n : floor;
     }
