@@ -4,7 +4,6 @@
  * --mask-above L also every pixel within --ring R pixels (default 3) of a
  * reference pixel brighter than L (directly seen emitters, whose filtered
  * edges differ between renderers). No outlier is trimmed otherwise. */
-#include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -12,11 +11,6 @@
 #include "image/exr.h"
 #include "render_cmd.h"
 #include "stats/convergence.h"
-
-static double lum(const float *p)
-{
-    return 0.2126 * (double)p[0] + 0.7152 * (double)p[1] + 0.0722 * (double)p[2];
-}
 
 int mf_compare_cmd_main(int argc, char **argv)
 {
@@ -66,23 +60,7 @@ int mf_compare_cmd_main(int argc, char **argv)
         fprintf(stderr, "metrofarm compare: out of memory\n");
         return MF_EXIT_FAILURE;
     }
-    for (size_t p = 0; p < n; p++)
-        keep[p] = isfinite(lum(ref + 3 * p)) && isfinite(lum(img + 3 * p));
-    size_t bright = 0;
-    if (above > 0)
-        for (int y = 0; y < h; y++)
-            for (int x = 0; x < w; x++) {
-                double l = lum(ref + 3 * ((size_t)y * w + x));
-                if (!(l > above))
-                    continue;
-                bright++;
-                for (int dy = -ring; dy <= ring; dy++)
-                    for (int dx = -ring; dx <= ring; dx++) {
-                        int xx = x + dx, yy = y + dy;
-                        if (xx >= 0 && yy >= 0 && xx < w && yy < h)
-                            keep[(size_t)yy * w + xx] = 0;
-                    }
-            }
+    size_t bright = mf_conv_mask_bright(ref, img, w, h, above, ring, keep);
     size_t m = 0;
     for (size_t p = 0; p < n; p++)
         if (keep[p]) {

@@ -256,6 +256,38 @@ void mf_conv_compare(const float *image, const float *reference, size_t pixels,
     out->smape = 2.0 * smape / (double)pixels;
 }
 
+static double lum_f(const float *p)
+{
+    return 0.2126 * (double)p[0] + 0.7152 * (double)p[1] + 0.0722 * (double)p[2];
+}
+
+/* Clears keep[] in the (2 ring + 1)^2 square around (x, y), clipped. */
+static void clear_square(unsigned char *keep, int w, int h, int x, int y, int ring)
+{
+    for (int yy = y - ring; yy <= y + ring; yy++)
+        for (int xx = x - ring; xx <= x + ring; xx++)
+            if (xx >= 0 && yy >= 0 && xx < w && yy < h)
+                keep[(size_t)yy * w + xx] = 0;
+}
+
+size_t mf_conv_mask_bright(const float *reference, const float *image, int width, int height,
+                           double above, int ring, unsigned char *keep)
+{
+    size_t n = (size_t)width * (size_t)height, bright = 0;
+    for (size_t p = 0; p < n; p++)
+        keep[p] =
+            isfinite(lum_f(reference + 3 * p)) && (image == NULL || isfinite(lum_f(image + 3 * p)));
+    if (!(above > 0))
+        return 0;
+    for (int y = 0; y < height; y++)
+        for (int x = 0; x < width; x++)
+            if (lum_f(reference + 3 * ((size_t)y * width + x)) > above) {
+                bright++;
+                clear_square(keep, width, height, x, y, ring);
+            }
+    return bright;
+}
+
 int mf_conv_group_agreement(const double *const *films, const uint64_t *mutations, int groups,
                             int width, int height, int tile, double scale, double *rms)
 {

@@ -99,4 +99,13 @@ struct mf_conv_metrics {
 void mf_conv_compare(const float *image, const float *reference, size_t pixels,
                      struct mf_conv_metrics *out);
 
+/* Which pixels a comparison against a reference keeps (keep[p] = 1): not
+ * those where the reference's or the image's luminance is not finite
+ * (image may be NULL), and, with above > 0, none within ring pixels (a
+ * square) of a reference pixel brighter than above: directly seen
+ * emitters, whose filtered edges differ between renderers. Returns the
+ * number of reference pixels brighter than above. */
+size_t mf_conv_mask_bright(const float *reference, const float *image, int width, int height,
+                           double above, int ring, unsigned char *keep);
+
 #endif

@@ -1,6 +1,7 @@
 /* Statistics helpers for render tests: repeated independent renders, tile
  * means with batch standard errors, and the critical values that keep a
- * test over many tiles from raising false alarms. */
+ * test over many tiles from raising false alarms. The statistics are
+ * common/stats/tiles.h's, which the scene benchmark shares. */
 #ifndef MF_TESTS_TSTAT_H
 #define MF_TESTS_TSTAT_H
 
