@@ -11,3 +11,5 @@ target_compile_definitions(bench_farm PRIVATE MF_SOURCE_DIR="${CMAKE_SOURCE_DIR}
 add_executable(bench_leaveout bench_leaveout.c)
 target_link_libraries(bench_leaveout PRIVATE mf_engine)
 target_compile_definitions(bench_leaveout PRIVATE MF_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+add_executable(bench_scenes bench_scenes.c)
+target_link_libraries(bench_scenes PRIVATE mf_engine mf_image mf_stats)
