@@ -1,13 +1,15 @@
 /* How metrofarm does on the published pbrt-v4 scenes (../shared/scenes).
  *
  *   build/bench/bench_scenes scene DIR OUT [--seconds S] [--size N]
- *                            [--batches B] [--runs R]
+ *                            [--batches B] [--runs R] [--max-depth D]
+ *                            [--rr-depth D]
  *       Loads DIR/scene-v4.pbrt (timing the load and the BVH build, and the
  *       process's peak resident memory after each), then renders it at N
  *       pixels on the longer side (default 192, the reference's aspect) at
- *       the scene's own max depth with PT, BDPT and MMLT for S seconds each
+ *       the scene's own max depth (or --max-depth; --rr-depth moves the
+ *       start of Russian roulette) with PT, BDPT and MMLT for S seconds each
  *       (default 20): PT and BDPT in B batches (default 8) of independent
- *       seeds, MMLT in R independent in-process jobs (default 8) of S / R
+ *       seeds, MMLT in R independent in-process jobs (default 5) of S / R
  *       seconds. Writes OUT/NAME/{pt,bdpt,mmlt,ref}.exr (ref: the
  *       reference box-filtered to the render's size), a Markdown table row
  *       to OUT/NAME.row and the details to stdout. One scene per process,
@@ -58,6 +60,7 @@ static const char *const complete_scenes[] = {"cornell-box", "veach-mis", "coffe
 struct options {
     double seconds;
     int size, batches, runs;
+    int max_depth, rr_depth; /* < 0: the scene's */
 };
 
 /* One algorithm's batches: the averaged image, tile means, and the masked
@@ -326,6 +329,33 @@ static double emitter_threshold(const struct mf_scene *scene)
     return isfinite(lo) ? 0.5 * lo : -1.0;
 }
 
+/* Each tile's mean over the reference's, as a grid in the log: where an
+ * image differs from its reference. */
+static void print_ratio_grid(const struct algo_result *r, const float *ref, int w, int h)
+{
+    struct mf_tiles t;
+    double *lum = malloc((size_t)w * h * sizeof(double));
+    if (lum == NULL || mf_tiles_init(&t, w, h, TILE) < 0) {
+        free(lum);
+        return;
+    }
+    for (size_t p = 0; p < (size_t)w * h; p++)
+        lum[p] = lum3(ref + 3 * p);
+    mf_tiles_add(&t, lum);
+    mf_tiles_finish(&t);
+    printf("  %s / reference per %dx%d tile:\n", r->name, TILE, TILE);
+    for (int y = 0; y < t.tiles_y; y++) {
+        printf("   ");
+        for (int x = 0; x < t.tiles_x; x++) {
+            int i = y * t.tiles_x + x;
+            printf(" %5.2f", t.mean[i] > 0 ? r->tiles.mean[i] / t.mean[i] : 0.0);
+        }
+        printf("\n");
+    }
+    mf_tiles_close(&t);
+    free(lum);
+}
+
 static void ratio_cell(char *dst, size_t size, const struct algo_result *r, double ref_mean,
                        int compared)
 {
@@ -464,8 +494,13 @@ static int scene_main(const char *dir, const char *out, const struct options *o)
 {
     struct scene_row s;
     memset(&s, 0, sizeof(s));
+    char clean[4096];
+    snprintf(clean, sizeof(clean), "%s", dir);
+    for (size_t len = strlen(clean); len > 1 && clean[len - 1] == '/'; len--)
+        clean[len - 1] = '\0';
+    dir = clean;
     const char *slash = strrchr(dir, '/');
-    snprintf(s.name, sizeof(s.name), "%s", slash && slash[1] ? slash + 1 : dir);
+    snprintf(s.name, sizeof(s.name), "%s", slash ? slash + 1 : dir);
     char sub[4096], path[4096], err[2048];
     snprintf(sub, sizeof(sub), "%s/%s", out, s.name);
     int w, h;
@@ -504,17 +539,22 @@ static int scene_main(const char *dir, const char *out, const struct options *o)
         snprintf(tmp, sizeof(tmp), "no: %s", s.loads);
         snprintf(s.loads, sizeof(s.loads), "%s", tmp);
         printf("%s: does not load (%.2f s): %s\n", s.name, s.load_s, err);
+        rc = 0; /* a finding, not a failure of the benchmark */
     } else {
         s.triangles = scene->triangle_count;
         s.spheres = scene->sphere_count;
         int sw = scene->camera.width, sh = scene->camera.height;
-        snprintf(s.loads, sizeof(s.loads), "yes (%dx%d, max depth %d)", sw, sh,
-                 scene->integrator.max_depth);
         if (abs(sw * h - sh * w) > sw) /* more than a pixel of aspect at the reduced size */
             fprintf(stderr, "bench_scenes: %s is %dx%d, its reference has another aspect\n", s.name,
                     sw, sh);
         if ((rc = mf_camera_set_resolution(&scene->camera, w, h)) < 0)
             return 1;
+        if (o->max_depth >= 0)
+            scene->integrator.max_depth = o->max_depth;
+        if (o->rr_depth >= 0)
+            scene->integrator.rr_depth = o->rr_depth;
+        snprintf(s.loads, sizeof(s.loads), "yes (%dx%d, max depth %d)", sw, sh,
+                 scene->integrator.max_depth);
         t0 = now_seconds();
         rc = mf_bvh_create(&bvh, scene, MF_BVH_MEDIUM);
         s.bvh_s = now_seconds() - t0;
@@ -544,8 +584,10 @@ static int scene_main(const char *dir, const char *out, const struct options *o)
             if (alg[a].ran)
                 write_exr(sub, files[a], w, h, alg[a].image);
         for (int a = 0; a < 3; a++)
-            if (alg[a].ran)
+            if (alg[a].ran) {
                 mf_tiles_finish(&alg[a].tiles);
+                print_ratio_grid(&alg[a], ref, w, h);
+            }
     }
     write_row(out, &s, alg, ref_mean, is_complete(s.name));
     for (int a = 0; a < 3; a++)
@@ -681,7 +723,7 @@ static int ply_main(char **files, int count)
 static int usage(void)
 {
     fprintf(stderr, "usage: bench_scenes scene DIR OUT [--seconds S] [--size N] [--batches B] "
-                    "[--runs R]\n"
+                    "[--runs R] [--max-depth D] [--rr-depth D]\n"
                     "       bench_scenes sheet OUT.png OUT NAME... [--size N]\n"
                     "       bench_scenes ply FILE...\n");
     return 2;
@@ -707,6 +749,10 @@ static int parse_flags(int *argc, char **argv, struct options *o)
             o->batches = (int)v;
         else if (strcmp(argv[i - 1], "--runs") == 0 && v >= 2 && v <= 1000)
             o->runs = (int)v;
+        else if (strcmp(argv[i - 1], "--max-depth") == 0 && v >= 0 && v <= 4096)
+            o->max_depth = (int)v;
+        else if (strcmp(argv[i - 1], "--rr-depth") == 0 && v >= 0 && v <= 4096)
+            o->rr_depth = (int)v;
         else
             return -1;
     }
@@ -716,7 +762,8 @@ static int parse_flags(int *argc, char **argv, struct options *o)
 
 int main(int argc, char **argv)
 {
-    struct options o = {.seconds = 20.0, .size = 192, .batches = 8, .runs = 8};
+    struct options o = {
+        .seconds = 20.0, .size = 192, .batches = 8, .runs = 5, .max_depth = -1, .rr_depth = -1};
     if (parse_flags(&argc, argv, &o) < 0 || argc < 3)
         return usage();
     setvbuf(stdout, NULL, _IOLBF, 0);

@@ -23,7 +23,8 @@ rm -rf "$out"
 mkdir -p "$out"
 
 names=()
-for dir in "$scenes_dir"/*/; do
+for dir in "$scenes_dir"/*; do
+  [ -d "$dir" ] || continue
   name="$(basename "$dir")"
   [ -f "$dir/scene-v4.pbrt" ] || continue
   names+=("$name")
@@ -33,11 +34,12 @@ for dir in "$scenes_dir"/*/; do
 done
 "$bin" sheet "$here/docs/scenes-contact-sheet.png" "$out" "${names[@]}"
 
-# The PLY reader against reading the same bytes: the three smallest and
-# the three largest files.
+# The PLY reader against reading the same bytes, from the smallest file to
+# the largest: the smallest, the quartiles, and the three largest.
 mapfile -t plys < <(find "$scenes_dir" -name '*.ply' -printf '%s %p\n' | sort -n | awk '{print $2}')
 n=${#plys[@]}
-"$bin" ply "${plys[@]:0:3}" "${plys[@]:n-3:3}" >"$out/ply.md"
+"$bin" ply "${plys[0]}" "${plys[n/4]}" "${plys[n/2]}" "${plys[3*n/4]}" "${plys[@]:n-3:3}" \
+  >"$out/ply.md"
 
 {
   echo "<!-- bench:begin (written by bench/scenes.sh; edit outside the markers) -->"
