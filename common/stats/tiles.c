@@ -121,7 +121,9 @@ void mf_tiles_compare(const struct mf_tiles *a, const struct mf_tiles *b, double
     for (int i = 0; i < a->count; i++) {
         double s = sqrt(a->se[i] * a->se[i] + b->se[i] * b->se[i]);
         if (s == 0.0) {
-            if (a->mean[i] != b->mean[i]) {
+            /* Noise-free on both sides (say, a constant environment seen
+             * directly): equal up to the rounding of float images. */
+            if (fabs(a->mean[i] - b->mean[i]) > 1e-5 * fmax(fabs(a->mean[i]), fabs(b->mean[i]))) {
                 out->worst_tile = i;
                 out->worst_z = a->mean[i] > b->mean[i] ? INFINITY : -INFINITY;
                 return;

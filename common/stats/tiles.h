@@ -53,7 +53,7 @@ struct mf_tiles_verdict {
 
 /* Compares two summaries of the same tiling (mean, se, count and batches
  * are read; both finished). A tile whose standard errors are both 0 must
- * match exactly. */
+ * match to a relative 1e-5 (the rounding of float images). */
 void mf_tiles_compare(const struct mf_tiles *a, const struct mf_tiles *b, double alpha,
                       struct mf_tiles_verdict *out);
 
