@@ -490,37 +490,103 @@ static int render_all(const struct mf_scene *scene, const struct mf_bvh *bvh,
     return rc;
 }
 
+/* The scene folder without trailing slashes (into clean) and its name. */
+static const char *scene_name(const char *dir, char *clean, size_t size, char *name,
+                              size_t name_size)
+{
+    snprintf(clean, size, "%s", dir);
+    for (size_t len = strlen(clean); len > 1 && clean[len - 1] == '/'; len--)
+        clean[len - 1] = '\0';
+    const char *slash = strrchr(clean, '/');
+    snprintf(name, name_size, "%s", slash ? slash + 1 : clean);
+    return clean;
+}
+
+/* The loader's first line, without the file name the row already gives. */
+static void record_refusal(struct scene_row *s, const char *dir, const char *err)
+{
+    size_t dl = strlen(dir);
+    const char *why = strncmp(err, dir, dl) == 0 && err[dl] == '/' ? err + dl + 1 : err;
+    char cell[sizeof(s->loads) - 8];
+    cell_text(cell, sizeof(cell), why);
+    snprintf(s->loads, sizeof(s->loads), "no: %s", cell);
+    printf("%s: does not load (%.2f s): %s\n", s->name, s->load_s, err);
+}
+
+/* Sets the reduced resolution and the overrides, and builds the BVH. */
+static int prepare_scene(struct mf_scene *scene, const struct options *o, int w, int h,
+                         struct scene_row *s, struct mf_bvh **bvh)
+{
+    s->triangles = scene->triangle_count;
+    s->spheres = scene->sphere_count;
+    int sw = scene->camera.width, sh = scene->camera.height;
+    if (abs(sw * h - sh * w) > sw) /* more than a pixel of aspect at the reduced size */
+        fprintf(stderr, "bench_scenes: %s is %dx%d, its reference has another aspect\n", s->name,
+                sw, sh);
+    int rc = mf_camera_set_resolution(&scene->camera, w, h);
+    if (rc < 0)
+        return rc;
+    if (o->max_depth >= 0)
+        scene->integrator.max_depth = o->max_depth;
+    if (o->rr_depth >= 0)
+        scene->integrator.rr_depth = o->rr_depth;
+    snprintf(s->loads, sizeof(s->loads), "yes (%dx%d, max depth %d)", sw, sh,
+             scene->integrator.max_depth);
+    double t0 = now_seconds();
+    rc = mf_bvh_create(bvh, scene, MF_BVH_MEDIUM);
+    s->bvh_s = now_seconds() - t0;
+    s->mib_bvh = peak_mib();
+    if (rc < 0) {
+        fprintf(stderr, "bench_scenes: %s: BVH: %s\n", s->name, mf_strerror(rc));
+        return rc;
+    }
+    printf("%s: loaded in %.2f s (%zu triangles, %zu spheres, %zu lights), BVH %.2f s; "
+           "rendering %dx%d at max depth %d, %.0f s per algorithm\n",
+           s->name, s->load_s, s->triangles, s->spheres, scene->light_count, s->bvh_s, w, h,
+           scene->integrator.max_depth, o->seconds);
+    return 0;
+}
+
+/* The mask of the comparison with the reference, and the reference's mean
+ * over it. */
+static double mask_reference(const float *ref, int w, int h, double above, unsigned char *keep)
+{
+    size_t bright = mf_conv_mask_bright(ref, NULL, w, h, above, MASK_RING, keep), kept = 0;
+    for (size_t p = 0; p < (size_t)w * h; p++)
+        kept += keep[p];
+    printf("  mask: reference luminance above %.4g: %zu pixels, %zu of %d kept\n", above, bright,
+           kept, w * h);
+    return masked_mean(ref, keep, (size_t)w * h);
+}
+
+/* Writes each algorithm's image and finishes its tile statistics. */
+static void finish_renders(struct algo_result *alg, const char *sub, const float *ref, int w, int h)
+{
+    const char *files[3] = {"pt", "bdpt", "mmlt"};
+    for (int a = 0; a < 3; a++)
+        if (alg[a].ran) {
+            write_exr(sub, files[a], w, h, alg[a].image);
+            mf_tiles_finish(&alg[a].tiles);
+            print_ratio_grid(&alg[a], ref, w, h);
+        }
+}
+
 static int scene_main(const char *dir, const char *out, const struct options *o)
 {
     struct scene_row s;
     memset(&s, 0, sizeof(s));
-    char clean[4096];
-    snprintf(clean, sizeof(clean), "%s", dir);
-    for (size_t len = strlen(clean); len > 1 && clean[len - 1] == '/'; len--)
-        clean[len - 1] = '\0';
-    dir = clean;
-    const char *slash = strrchr(dir, '/');
-    snprintf(s.name, sizeof(s.name), "%s", slash ? slash + 1 : dir);
-    char sub[4096], path[4096], err[2048];
+    char clean[4096], sub[4096], path[4096], err[2048];
+    dir = scene_name(dir, clean, sizeof(clean), s.name, sizeof(s.name));
     snprintf(sub, sizeof(sub), "%s/%s", out, s.name);
     int w, h;
     float *ref;
-    int rc = load_reference(dir, o->size, &w, &h, &ref);
-    if (rc < 0)
+    if (load_reference(dir, o->size, &w, &h, &ref) < 0)
         return 1;
     if (mkdir(sub, 0755) < 0 && errno != EEXIST) {
         fprintf(stderr, "bench_scenes: cannot create %s: %s\n", sub, strerror(errno));
         return 1;
     }
     write_exr(sub, "ref", w, h, ref);
-    snprintf(path, sizeof(path), "%s/scene-v4.pbrt", dir);
-    struct mf_scene *scene = NULL;
-    struct mf_bvh *bvh = NULL;
-    double t0 = now_seconds();
-    rc = mf_scene_file_load(&scene, path, err, sizeof(err));
-    s.load_s = now_seconds() - t0;
-    s.mib_load = peak_mib();
-    s.loaded = rc == 0;
     struct algo_result alg[3];
     const char *names[3] = {"PT", "BDPT", "MMLT"};
     for (int a = 0; a < 3; a++)
@@ -529,67 +595,28 @@ static int scene_main(const char *dir, const char *out, const struct options *o)
     unsigned char *keep = malloc((size_t)w * h);
     if (keep == NULL)
         return 1;
-    double above = -1.0;
+    snprintf(path, sizeof(path), "%s/scene-v4.pbrt", dir);
+    struct mf_scene *scene = NULL;
+    struct mf_bvh *bvh = NULL;
+    double t0 = now_seconds();
+    int rc = mf_scene_file_load(&scene, path, err, sizeof(err));
+    s.load_s = now_seconds() - t0;
+    s.mib_load = peak_mib();
+    s.loaded = rc == 0;
     if (rc < 0) {
-        /* The loader names the file; the table's row already does. */
-        size_t dl = strlen(dir);
-        const char *why = strncmp(err, dir, dl) == 0 && err[dl] == '/' ? err + dl + 1 : err;
-        cell_text(s.loads, sizeof(s.loads), why);
-        char tmp[sizeof(s.loads)];
-        snprintf(tmp, sizeof(tmp), "no: %s", s.loads);
-        snprintf(s.loads, sizeof(s.loads), "%s", tmp);
-        printf("%s: does not load (%.2f s): %s\n", s.name, s.load_s, err);
+        record_refusal(&s, dir, err);
         rc = 0; /* a finding, not a failure of the benchmark */
-    } else {
-        s.triangles = scene->triangle_count;
-        s.spheres = scene->sphere_count;
-        int sw = scene->camera.width, sh = scene->camera.height;
-        if (abs(sw * h - sh * w) > sw) /* more than a pixel of aspect at the reduced size */
-            fprintf(stderr, "bench_scenes: %s is %dx%d, its reference has another aspect\n", s.name,
-                    sw, sh);
-        if ((rc = mf_camera_set_resolution(&scene->camera, w, h)) < 0)
-            return 1;
-        if (o->max_depth >= 0)
-            scene->integrator.max_depth = o->max_depth;
-        if (o->rr_depth >= 0)
-            scene->integrator.rr_depth = o->rr_depth;
-        snprintf(s.loads, sizeof(s.loads), "yes (%dx%d, max depth %d)", sw, sh,
-                 scene->integrator.max_depth);
-        t0 = now_seconds();
-        rc = mf_bvh_create(&bvh, scene, MF_BVH_MEDIUM);
-        s.bvh_s = now_seconds() - t0;
-        s.mib_bvh = peak_mib();
-        if (rc < 0) {
-            fprintf(stderr, "bench_scenes: %s: BVH: %s\n", s.name, mf_strerror(rc));
-            return 1;
-        }
-        above = emitter_threshold(scene);
-        printf("%s: loaded in %.2f s (%zu triangles, %zu spheres, %zu lights), BVH %.2f s; "
-               "rendering %dx%d at max depth %d, %.0f s per algorithm\n",
-               s.name, s.load_s, s.triangles, s.spheres, scene->light_count, s.bvh_s, w, h,
-               scene->integrator.max_depth, o->seconds);
-    }
-    size_t bright = mf_conv_mask_bright(ref, NULL, w, h, above, MASK_RING, keep), kept = 0;
-    for (size_t p = 0; p < (size_t)w * h; p++)
-        kept += keep[p];
-    printf("  mask: reference luminance above %.4g: %zu pixels, %zu of %d kept\n", above, bright,
-           kept, w * h);
-    double ref_mean = masked_mean(ref, keep, (size_t)w * h);
-    if (s.loaded) {
+        mask_reference(ref, w, h, -1.0, keep);
+    } else if ((rc = prepare_scene(scene, o, w, h, &s, &bvh)) == 0) {
+        double ref_mean = mask_reference(ref, w, h, emitter_threshold(scene), keep);
         if ((rc = render_all(scene, bvh, o, keep, alg)) < 0)
             fprintf(stderr, "bench_scenes: %s: render: %s\n", s.name, mf_strerror(rc));
         s.mib_end = peak_mib();
-        const char *files[3] = {"pt", "bdpt", "mmlt"};
-        for (int a = 0; a < 3; a++)
-            if (alg[a].ran)
-                write_exr(sub, files[a], w, h, alg[a].image);
-        for (int a = 0; a < 3; a++)
-            if (alg[a].ran) {
-                mf_tiles_finish(&alg[a].tiles);
-                print_ratio_grid(&alg[a], ref, w, h);
-            }
+        finish_renders(alg, sub, ref, w, h);
+        write_row(out, &s, alg, ref_mean, is_complete(s.name));
     }
-    write_row(out, &s, alg, ref_mean, is_complete(s.name));
+    if (!s.loaded)
+        write_row(out, &s, alg, 0.0, 0);
     for (int a = 0; a < 3; a++)
         algo_close(&alg[a]);
     free(keep);
