@@ -77,11 +77,12 @@ static void write_height_pfm(const char *name, int w, int h, float amp)
     unsigned char *b = malloc(n);
     assert_non_null(b);
     memcpy(b, hdr, (size_t)hl);
-    float *px = (float *)(void *)(b + hl);
     for (int y = 0; y < h; y++)
-        for (int x = 0; x < w; x++)
-            px[y * w + x] = amp * sinf(2.0f * (float)M_PI * (float)x / (float)w) *
-                            cosf(2.0f * (float)M_PI * (float)y / (float)h);
+        for (int x = 0; x < w; x++) {
+            float v = amp * sinf(2.0f * (float)M_PI * (float)x / (float)w) *
+                      cosf(2.0f * (float)M_PI * (float)y / (float)h);
+            memcpy(b + hl + sizeof(float) * (size_t)(y * w + x), &v, sizeof(v));
+        }
     write_file(name, b, n);
     free(b);
 }
