@@ -78,17 +78,20 @@ int mf_mesh_import(struct mf_mesh *m, const char *path, char *err, size_t err_si
     /* PLY by our own one-pass reader: assimp's triangulation asserts on
      * some published PLY files, and its vertex joining is slow on large
      * ones. */
-    if (mf_ply_is_ply(path))
-        return mf_ply_read(m, path, err, err_size);
-    const struct aiScene *sc =
-        aiImportFile(path, aiProcess_Triangulate | aiProcess_JoinIdenticalVertices |
-                               aiProcess_PreTransformVertices | aiProcess_SortByPType);
-    if (sc == NULL) {
-        snprintf(err, err_size, "%s: cannot read mesh: %s", path, aiGetErrorString());
-        return MF_ESCENE;
+    int rc;
+    if (mf_ply_is_ply(path)) {
+        rc = mf_ply_read(m, path, err, err_size);
+    } else {
+        const struct aiScene *sc =
+            aiImportFile(path, aiProcess_Triangulate | aiProcess_JoinIdenticalVertices |
+                                   aiProcess_PreTransformVertices | aiProcess_SortByPType);
+        if (sc == NULL) {
+            snprintf(err, err_size, "%s: cannot read mesh: %s", path, aiGetErrorString());
+            return MF_ESCENE;
+        }
+        rc = copy_meshes(m, sc);
+        aiReleaseImport(sc);
     }
-    int rc = copy_meshes(m, sc);
-    aiReleaseImport(sc);
     if (rc == 0 && m->triangle_count == 0) {
         snprintf(err, err_size, "%s: the file holds no triangles", path);
         rc = MF_ESCENE;

@@ -352,10 +352,6 @@ int mf_ply_read(struct mf_mesh *m, const char *path, char *err, size_t err_size)
     free(els);
     free(r.buf);
     fclose(r.f);
-    if (rc == 0 && m->triangle_count == 0) {
-        snprintf(err, err_size, "%s: the file holds no triangles", path);
-        rc = MF_ESCENE;
-    }
     if (rc < 0)
         mf_mesh_close(m);
     return rc;

@@ -11,7 +11,8 @@
 int mf_ply_is_ply(const char *path);
 
 /* Reads path into mesh (arrays owned by the caller, freed by
- * mf_mesh_close). On failure writes a reason naming the file to err. */
+ * mf_mesh_close). On failure writes a reason naming the file to err. A
+ * file without faces reads as an empty mesh (mf_mesh_import refuses it). */
 int mf_ply_read(struct mf_mesh *mesh, const char *path, char *err, size_t err_size);
 
 #endif
