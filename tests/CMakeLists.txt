@@ -46,6 +46,7 @@ set(MF_FARM_ENV
   "MF_CLI=$<TARGET_FILE:metrofarm>;MF_COORD_BIN=$<TARGET_FILE:metrofarm-coordinator>;MF_WORKER_BIN=$<TARGET_FILE:metrofarm-worker>")
 set_tests_properties(test_farm PROPERTIES ENVIRONMENT "${MF_FARM_ENV}")
 mf_test(test_adversary integration integration 300)
+target_sources(test_adversary PRIVATE support/wiretest.c)
 target_link_libraries(test_adversary PRIVATE mf_cli_core)
 set_tests_properties(test_adversary PROPERTIES ENVIRONMENT "${MF_FARM_ENV}")
 # Namespaces are shared machine state: never alongside the other farm test.

@@ -34,22 +34,11 @@
 
 #include <cmocka.h>
 
-#include "../../cli/client.h"
 #include "farmtest.h"
-#include "net/auth.h"
-#include "net/frame.h"
-
-#define WIRE(name) METROFARM__V1__ENVELOPE__BODY_##name
+#include "wiretest.h"
 
 static char dir[256], data[300], client_tok[300], worker_tok[300], addr[64];
 static pid_t child;
-
-static double now_s(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
-}
 
 static void make_dir(void)
 {
@@ -116,163 +105,12 @@ static int stop_child(void **state)
     return 0;
 }
 
-/* A blocking framed connection over an accepted or connected socket. */
-static void wrap_fd(struct mf_client *c, int fd)
-{
-    memset(c, 0, sizeof(*c));
-    c->fd = fd;
-    c->limit = MF_FRAME_DEFAULT_LIMIT;
-    mf_frame_reader_init(&c->reader, c->limit);
-}
-
-static int tcp_connect(const char *host_port)
-{
-    int fd = socket(AF_INET, SOCK_STREAM, 0);
-    struct sockaddr_in a = {0};
-    a.sin_family = AF_INET;
-    a.sin_port = htons((uint16_t)atoi(strchr(host_port, ':') + 1));
-    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-    assert_int_equal(connect(fd, (struct sockaddr *)&a, sizeof(a)), 0);
-    return fd;
-}
-
-/* The next frame within timeout seconds: NULL on timeout or close. */
-static mf_envelope_t *next_frame(struct mf_client *c, double timeout, int *closed)
-{
-    mf_envelope_t *e = NULL;
-    char why[300];
-    int rc = mf_client_recv(c, timeout, &e, why, sizeof(why));
-    if (closed)
-        *closed = rc < 0;
-    return rc == 0 ? e : NULL;
-}
-
-/* Waits for a frame of one kind, freeing the others (heartbeats). */
-static mf_envelope_t *expect_kind(struct mf_client *c, int kind, double timeout)
-{
-    double end = now_s() + timeout;
-    while (now_s() < end) {
-        mf_envelope_t *e = next_frame(c, end - now_s(), NULL);
-        if (e == NULL)
-            break;
-        if ((int)e->body_case == kind)
-            return e;
-        mf_frame_free(e);
-    }
-    fail_msg("no %d frame within %.0f s", kind, timeout);
-    return NULL;
-}
-
-/* A raw handshake as a client; writes the coordinator's nonce. */
-static void raw_handshake(struct mf_client *c, const char *token, uint8_t nonce[MF_NONCE_BYTES])
-{
-    wrap_fd(c, tcp_connect(addr));
-    uint8_t mine[MF_NONCE_BYTES];
-    assert_int_equal(mf_auth_nonce(mine), 0);
-    Metrofarm__V1__Hello h = METROFARM__V1__HELLO__INIT;
-    h.role = METROFARM__V1__ROLE__ROLE_CLIENT;
-    h.major = MF_PROTO_MAJOR;
-    h.minor = MF_PROTO_MINOR;
-    h.nonce.data = mine;
-    h.nonce.len = sizeof(mine);
-    mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
-    env.body_case = WIRE(HELLO);
-    env.hello = &h;
-    assert_int_equal(mf_client_send(c, &env), 0);
-    mf_envelope_t *e = expect_kind(c, WIRE(CHALLENGE), 10);
-    assert_int_equal(e->challenge->nonce.len, MF_NONCE_BYTES);
-    memcpy(nonce, e->challenge->nonce.data, MF_NONCE_BYTES);
-    mf_frame_free(e);
-    if (token == NULL)
-        return;
-    uint8_t mac[MF_MAC_BYTES];
-    mf_auth_mac(token, nonce, MF_NONCE_BYTES, mac);
-    Metrofarm__V1__Auth a = METROFARM__V1__AUTH__INIT;
-    a.mac.data = mac;
-    a.mac.len = sizeof(mac);
-    env = (mf_envelope_t)METROFARM__V1__ENVELOPE__INIT;
-    env.body_case = WIRE(AUTH);
-    env.auth = &a;
-    assert_int_equal(mf_client_send(c, &env), 0);
-    e = expect_kind(c, WIRE(WELCOME), 10);
-    /* A serial number, not a heap address (L1). */
-    assert_true(e->welcome->connection > 0 && e->welcome->connection < 100000);
-    mf_frame_free(e);
-}
-
-/* A round trip: every frame sent before it has been handled. */
-static void sync_with(struct mf_client *c)
-{
-    Metrofarm__V1__WorkersQuery q = METROFARM__V1__WORKERS_QUERY__INIT;
-    q.request = 999;
-    mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
-    env.body_case = WIRE(WORKERS_QUERY);
-    env.workers_query = &q;
-    assert_int_equal(mf_client_send(c, &env), 0);
-    mf_frame_free(expect_kind(c, WIRE(WORKER_LIST), 10));
-}
-
 /* Uploads the demo box; its SHA-256 and size. */
 static void upload_demo(struct mf_client *c, uint8_t sha[32], uint64_t *size)
 {
     char scene[400];
     snprintf(scene, sizeof(scene), "%s/scenes/cornell-box.json", MF_SOURCE_DIR);
     assert_int_equal(mf_client_upload(c, scene, sha, size), 0);
-}
-
-/* Submits files (each the given blob) and returns the reply. */
-static mf_envelope_t *submit(struct mf_client *c, uint64_t request, const char *const *paths,
-                             size_t n, const uint8_t sha[32], uint64_t size,
-                             Metrofarm__V1__JobOptions *o)
-{
-    Metrofarm__V1__FileRef refs[4], *refp[4];
-    for (size_t i = 0; i < n; i++) {
-        refs[i] = (Metrofarm__V1__FileRef)METROFARM__V1__FILE_REF__INIT;
-        refs[i].path = (char *)paths[i];
-        refs[i].sha256.data = (uint8_t *)sha;
-        refs[i].sha256.len = 32;
-        refs[i].size = size;
-        refp[i] = &refs[i];
-    }
-    Metrofarm__V1__Submit s = METROFARM__V1__SUBMIT__INIT;
-    s.request = request;
-    s.scene = (char *)paths[0];
-    s.n_files = n;
-    s.files = refp;
-    s.options = o;
-    mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
-    env.body_case = WIRE(SUBMIT);
-    env.submit = &s;
-    assert_int_equal(mf_client_send(c, &env), 0);
-    mf_envelope_t *e = NULL;
-    do {
-        mf_frame_free(e);
-        e = next_frame(c, 20, NULL);
-        assert_non_null(e);
-    } while (e->body_case != WIRE(ERROR) && e->body_case != WIRE(SUBMITTED));
-    return e;
-}
-
-static void small_options(Metrofarm__V1__JobOptions *o)
-{
-    *o = (Metrofarm__V1__JobOptions)METROFARM__V1__JOB_OPTIONS__INIT;
-    o->time_budget = 1;
-    o->width = 8;
-    o->height = 8;
-    o->groups = 2;
-    o->pool_size = 256;
-}
-
-static void cancel(struct mf_client *c, const char *job)
-{
-    Metrofarm__V1__Cancel k = METROFARM__V1__CANCEL__INIT;
-    k.request = 77;
-    k.job = (char *)job;
-    mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
-    env.body_case = WIRE(CANCEL);
-    env.cancel = &k;
-    assert_int_equal(mf_client_send(c, &env), 0);
-    mf_frame_free(expect_kind(c, WIRE(CANCELLED), 10));
 }
 
 /* 1 when the blob stored under sha holds bytes whose SHA-256 is sha. */
@@ -292,7 +130,7 @@ static void expect_refused(struct mf_client *c, uint64_t request, Metrofarm__V1_
                            const uint8_t sha[32], uint64_t size, const char *words)
 {
     const char *paths[] = {"box.json"};
-    mf_envelope_t *e = submit(c, request, paths, 1, sha, size, o);
+    mf_envelope_t *e = wt_submit(c, request, paths, 1, sha, size, o);
     if (e->body_case != WIRE(ERROR))
         fail_msg("request %llu (%s) was accepted", (unsigned long long)request, words);
     assert_int_equal(e->error->request, request);
@@ -313,30 +151,30 @@ static void absurd_job_options_are_refused_and_the_coordinator_serves_on(void **
     upload_demo(&c, sha, &size);
     Metrofarm__V1__JobOptions o;
     /* 2^62 samples: n * sizeof(float) wrapped to 0 in the pool's grow. */
-    small_options(&o);
+    wt_small_options(&o);
     o.pool_size = 1ull << 62;
     expect_refused(&c, 1, &o, sha, size, "pool size");
-    small_options(&o);
+    wt_small_options(&o);
     o.time_budget = INFINITY;
     expect_refused(&c, 2, &o, sha, size, "time budget");
-    small_options(&o);
+    wt_small_options(&o);
     o.time_budget = 1e12;
     expect_refused(&c, 3, &o, sha, size, "time budget");
-    small_options(&o);
+    wt_small_options(&o);
     o.mutations_per_pixel = 1e300;
     expect_refused(&c, 4, &o, sha, size, "mutations per pixel");
-    small_options(&o);
+    wt_small_options(&o);
     o.algo = "mmlt";
     o.max_depth = 5000;
     expect_refused(&c, 5, &o, sha, size, "max depth");
-    small_options(&o);
+    wt_small_options(&o);
     o.width = o.height = 16384;
     o.groups = 256;
     expect_refused(&c, 6, &o, sha, size, "film");
-    small_options(&o);
+    wt_small_options(&o);
     o.target_rel_error = NAN;
     expect_refused(&c, 7, &o, sha, size, "target");
-    small_options(&o);
+    wt_small_options(&o);
     o.rhat_max = INFINITY;
     expect_refused(&c, 8, &o, sha, size, "R-hat");
     /* Still serving, with no job created by any of them. */
@@ -347,7 +185,7 @@ static void absurd_job_options_are_refused_and_the_coordinator_serves_on(void **
     env.body_case = WIRE(JOB_QUERY);
     env.job_query = &q;
     assert_int_equal(mf_client_send(&c, &env), 0);
-    mf_envelope_t *e = expect_kind(&c, WIRE(JOB_STATUS), 10);
+    mf_envelope_t *e = wt_expect(&c, WIRE(JOB_STATUS), 10);
     assert_int_equal(e->job_status->n_jobs, 0);
     mf_frame_free(e);
     mf_client_close(&c);
@@ -363,12 +201,12 @@ static void a_file_listed_twice_is_refused_and_its_blob_survives(void **state)
     uint8_t sha[32];
     uint64_t size;
     upload_demo(&c, sha, &size);
-    sync_with(&c);
+    wt_sync(&c);
     assert_true(blob_intact(sha));
     Metrofarm__V1__JobOptions o;
-    small_options(&o);
+    wt_small_options(&o);
     const char *twice[] = {"box.json", "box.json"};
-    mf_envelope_t *e = submit(&c, 1, twice, 2, sha, size, &o);
+    mf_envelope_t *e = wt_submit(&c, 1, twice, 2, sha, size, &o);
     assert_int_equal(e->body_case, WIRE(ERROR));
     print_message("refused: %s\n", e->error->message);
     assert_non_null(strstr(e->error->message, "twice"));
@@ -376,12 +214,12 @@ static void a_file_listed_twice_is_refused_and_its_blob_survives(void **state)
     assert_true(blob_intact(sha));
     /* The stored blob still serves a job without being uploaded again. */
     const char *once[] = {"box.json"};
-    e = submit(&c, 2, once, 1, sha, size, &o);
+    e = wt_submit(&c, 2, once, 1, sha, size, &o);
     assert_int_equal(e->body_case, WIRE(SUBMITTED));
     char job[64];
     snprintf(job, sizeof(job), "%s", e->submitted->job);
     mf_frame_free(e);
-    cancel(&c, job);
+    wt_cancel(&c, job);
     assert_true(blob_intact(sha));
     mf_client_close(&c);
 }
@@ -400,7 +238,7 @@ static void blob_chunk(struct mf_client *c, const uint8_t sha[32], uint64_t size
     env.body_case = WIRE(BLOB);
     env.blob = &ch;
     assert_int_equal(mf_client_send(c, &env), 0);
-    sync_with(c);
+    wt_sync(c);
 }
 
 static int leftover_parts(void)
@@ -430,7 +268,7 @@ static void two_uploads_of_one_hash_cannot_mix_their_bytes(void **state)
     int a = -1, b = -1, n = 0;
     for (; n < MAX && a < 0; n++) {
         uint8_t nonce[MF_NONCE_BYTES];
-        raw_handshake(&cs[n], "client-secret", nonce);
+        wt_handshake(&cs[n], addr, METROFARM__V1__ROLE__ROLE_CLIENT, "client-secret", nonce);
         first[n] = nonce[0];
         for (int k = 0; k < n && a < 0; k++)
             if (first[k] == first[n]) {
@@ -464,7 +302,7 @@ static void nothing_after_a_failed_auth_is_dispatched(void **state)
     (void)state;
     struct mf_client c;
     uint8_t nonce[MF_NONCE_BYTES], good[MF_MAC_BYTES], bad[MF_MAC_BYTES] = {0};
-    raw_handshake(&c, NULL, nonce);
+    wt_handshake(&c, addr, METROFARM__V1__ROLE__ROLE_CLIENT, NULL, nonce);
     mf_auth_mac("client-secret", nonce, sizeof(nonce), good);
     /* [bad Auth, bad Auth, good Auth, JobQuery] in one write. */
     uint8_t all[4096];
@@ -491,7 +329,7 @@ static void nothing_after_a_failed_auth_is_dispatched(void **state)
     assert_int_equal(send(c.fd, all, len, MSG_NOSIGNAL), (ssize_t)len);
     int errors = 0, closed = 0;
     for (int i = 0; i < 20 && !closed; i++) {
-        mf_envelope_t *e = next_frame(&c, 5, &closed);
+        mf_envelope_t *e = wt_next(&c, 5, &closed);
         if (e == NULL)
             break;
         print_message("after the bad auth: %s\n", mf_frame_kind(e));
@@ -525,9 +363,9 @@ static void a_protocol_1_0_peer_is_served_without_a_proof(void **state)
     (void)state;
     /* 1.0: no nonce in Hello, so no proof in Welcome (compatible). */
     struct mf_client c;
-    wrap_fd(&c, tcp_connect(addr));
+    wt_wrap_fd(&c, wt_connect(addr));
     send_hello(&c, 0, 0);
-    mf_envelope_t *e = expect_kind(&c, WIRE(CHALLENGE), 10);
+    mf_envelope_t *e = wt_expect(&c, WIRE(CHALLENGE), 10);
     uint8_t mac[MF_MAC_BYTES];
     mf_auth_mac("client-secret", e->challenge->nonce.data, e->challenge->nonce.len, mac);
     mf_frame_free(e);
@@ -538,18 +376,18 @@ static void a_protocol_1_0_peer_is_served_without_a_proof(void **state)
     env.body_case = WIRE(AUTH);
     env.auth = &a;
     assert_int_equal(mf_client_send(&c, &env), 0);
-    e = expect_kind(&c, WIRE(WELCOME), 10);
+    e = wt_expect(&c, WIRE(WELCOME), 10);
     assert_int_equal(e->welcome->proof.len, 0);
     mf_frame_free(e);
     mf_client_close(&c);
     /* A nonce of any other length than 0 or 32 bytes is refused. */
-    wrap_fd(&c, tcp_connect(addr));
+    wt_wrap_fd(&c, wt_connect(addr));
     send_hello(&c, 1, 5);
-    e = expect_kind(&c, WIRE(ERROR), 10);
+    e = wt_expect(&c, WIRE(ERROR), 10);
     print_message("short nonce: %s\n", e->error->message);
     mf_frame_free(e);
     int closed = 0;
-    e = next_frame(&c, 5, &closed);
+    e = wt_next(&c, 5, &closed);
     assert_null(e);
     assert_true(closed);
     mf_client_close(&c);
@@ -610,42 +448,7 @@ static void accept_worker(struct mf_client *c)
     assert_int_equal(poll(&p, 1, 10000), 1);
     int fd = accept(listen_fd, NULL, NULL);
     assert_true(fd >= 0);
-    wrap_fd(c, fd);
-}
-
-/* Hello, Challenge and the worker's Auth; the worker's nonce. */
-static void fake_challenge(struct mf_client *c, uint8_t peer[MF_NONCE_BYTES],
-                           uint8_t nonce[MF_NONCE_BYTES], uint8_t mac[MF_MAC_BYTES])
-{
-    mf_envelope_t *e = expect_kind(c, WIRE(HELLO), 10);
-    memset(peer, 0, MF_NONCE_BYTES);
-    if (e->hello->nonce.len == MF_NONCE_BYTES)
-        memcpy(peer, e->hello->nonce.data, MF_NONCE_BYTES);
-    mf_frame_free(e);
-    assert_int_equal(mf_auth_nonce(nonce), 0);
-    Metrofarm__V1__Challenge ch = METROFARM__V1__CHALLENGE__INIT;
-    ch.nonce.data = nonce;
-    ch.nonce.len = MF_NONCE_BYTES;
-    mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
-    env.body_case = WIRE(CHALLENGE);
-    env.challenge = &ch;
-    assert_int_equal(mf_client_send(c, &env), 0);
-    e = expect_kind(c, WIRE(AUTH), 10);
-    assert_int_equal(e->auth->mac.len, MF_MAC_BYTES);
-    memcpy(mac, e->auth->mac.data, MF_MAC_BYTES);
-    mf_frame_free(e);
-}
-
-static void send_welcome(struct mf_client *c, const uint8_t *proof, size_t proof_len)
-{
-    Metrofarm__V1__Welcome w = METROFARM__V1__WELCOME__INIT;
-    w.build = "fake";
-    w.proof.data = (uint8_t *)proof;
-    w.proof.len = proof_len;
-    mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
-    env.body_case = WIRE(WELCOME);
-    env.welcome = &w;
-    assert_int_equal(mf_client_send(c, &env), 0);
+    wt_wrap_fd(c, fd);
 }
 
 static const char demo_scene[] = "{\"camera\": {\"position\": [0, 0, -3], \"look_at\": [0, 0, 0], "
@@ -695,11 +498,11 @@ static void send_lease(struct mf_client *c, uint64_t id, const char *job, const 
  * why; counts the blobs it asked for. */
 static int await_return(struct mf_client *c, uint64_t id, char *why, size_t why_len, int *asked)
 {
-    double end = now_s() + 10;
+    double end = wt_now() + 10;
     int closed = 0;
     why[0] = '\0';
-    while (now_s() < end && !closed) {
-        mf_envelope_t *e = next_frame(c, end - now_s(), &closed);
+    while (wt_now() < end && !closed) {
+        mf_envelope_t *e = wt_next(c, end - wt_now(), &closed);
         if (e == NULL)
             continue;
         if (e->body_case == WIRE(BLOB_REQUEST)) {
@@ -748,9 +551,9 @@ static int exists(const char *rel)
 static void expect_hang_up(struct mf_client *c, const char *what)
 {
     int closed = 0;
-    double end = now_s() + 5;
-    while (!closed && now_s() < end) {
-        mf_envelope_t *e = next_frame(c, end - now_s(), &closed);
+    double end = wt_now() + 5;
+    while (!closed && wt_now() < end) {
+        mf_envelope_t *e = wt_next(c, end - wt_now(), &closed);
         if (e == NULL)
             continue;
         if (e->body_case == WIRE(AUTH) || e->body_case == WIRE(BLOB_REQUEST) ||
@@ -771,30 +574,30 @@ static void a_worker_accepts_only_a_coordinator_that_proves_the_token(void **sta
     uint8_t peer[MF_NONCE_BYTES], nonce[MF_NONCE_BYTES], mac[MF_MAC_BYTES];
     /* 1. Welcome without a proof, then a lease. */
     accept_worker(&c);
-    fake_challenge(&c, peer, nonce, mac);
-    send_welcome(&c, NULL, 0);
+    wt_fake_challenge(&c, peer, nonce, mac);
+    wt_send_welcome(&c, NULL, 0);
     send_lease(&c, 1, "j1", "s.json", "s.json", 1);
     expect_hang_up(&c, "welcome without a proof");
     /* 2. The worker's own answer reflected as the proof. */
     accept_worker(&c);
-    fake_challenge(&c, peer, nonce, mac);
-    send_welcome(&c, mac, sizeof(mac));
+    wt_fake_challenge(&c, peer, nonce, mac);
+    wt_send_welcome(&c, mac, sizeof(mac));
     send_lease(&c, 2, "j2", "s.json", "s.json", 1);
     expect_hang_up(&c, "its own auth as the proof");
     /* 3. A proof under another token. */
     accept_worker(&c);
-    fake_challenge(&c, peer, nonce, mac);
+    wt_fake_challenge(&c, peer, nonce, mac);
     uint8_t proof[MF_MAC_BYTES];
     mf_auth_coordinator_proof("client-secret", peer, nonce, proof);
-    send_welcome(&c, proof, sizeof(proof));
+    wt_send_welcome(&c, proof, sizeof(proof));
     send_lease(&c, 3, "j3", "s.json", "s.json", 1);
     expect_hang_up(&c, "a proof under the wrong token");
     /* 4. The right proof, then a second Challenge: a protocol error, not
      * an oracle for HMAC(token, anything). */
     accept_worker(&c);
-    fake_challenge(&c, peer, nonce, mac);
+    wt_fake_challenge(&c, peer, nonce, mac);
     mf_auth_coordinator_proof("worker-secret", peer, nonce, proof);
-    send_welcome(&c, proof, sizeof(proof));
+    wt_send_welcome(&c, proof, sizeof(proof));
     Metrofarm__V1__Challenge ch = METROFARM__V1__CHALLENGE__INIT;
     ch.nonce.data = nonce;
     ch.nonce.len = MF_NONCE_BYTES;
@@ -812,10 +615,10 @@ static void a_worker_refuses_unsafe_names_in_a_lease(void **state)
     struct mf_client c;
     uint8_t peer[MF_NONCE_BYTES], nonce[MF_NONCE_BYTES], mac[MF_MAC_BYTES], proof[MF_MAC_BYTES];
     accept_worker(&c);
-    fake_challenge(&c, peer, nonce, mac);
+    wt_fake_challenge(&c, peer, nonce, mac);
     /* This coordinator knows the token: the names alone must stop it. */
     mf_auth_coordinator_proof("worker-secret", peer, nonce, proof);
-    send_welcome(&c, proof, sizeof(proof));
+    wt_send_welcome(&c, proof, sizeof(proof));
     static const struct {
         const char *job, *scene, *path;
         int with_sha;
@@ -858,8 +661,8 @@ static void *welcome_without_proof(void *arg)
     if (fd < 0)
         return NULL;
     struct mf_client c;
-    wrap_fd(&c, fd);
-    mf_envelope_t *e = next_frame(&c, 10, NULL);
+    wt_wrap_fd(&c, fd);
+    mf_envelope_t *e = wt_next(&c, 10, NULL);
     uint8_t nonce[MF_NONCE_BYTES] = {7};
     Metrofarm__V1__Challenge ch = METROFARM__V1__CHALLENGE__INIT;
     ch.nonce.data = nonce;
@@ -869,12 +672,12 @@ static void *welcome_without_proof(void *arg)
     env.challenge = &ch;
     if (e && e->body_case == WIRE(HELLO) && mf_client_send(&c, &env) == 0) {
         mf_frame_free(e);
-        e = next_frame(&c, 10, NULL);
+        e = wt_next(&c, 10, NULL);
         if (e && e->body_case == WIRE(AUTH))
-            send_welcome(&c, NULL, 0);
+            wt_send_welcome(&c, NULL, 0);
         mf_frame_free(e);
         int closed = 0;
-        e = next_frame(&c, 10, &closed);
+        e = wt_next(&c, 10, &closed);
         *hung_up = closed;
     }
     mf_frame_free(e);
