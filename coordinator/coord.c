@@ -3,6 +3,7 @@
 #include <errno.h>
 #include <math.h>
 #include <stdarg.h>
+#include <stdatomic.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -10,6 +11,7 @@
 #include <time.h>
 #include <unistd.h>
 
+#include "admission.h"
 #include "base/array.h"
 #include "base/error.h"
 #include "base/log.h"
@@ -56,6 +58,16 @@ static void upload_drop(struct upload *u)
     memset(u, 0, sizeof(*u));
 }
 
+/* A file being sent as FetchBegin + BlobChunks, one chunk at a time as
+ * the connection's writes complete (so one connection never holds more
+ * than about a chunk of it in memory). */
+struct outfile {
+    FILE *f;
+    uint8_t sha[MF_SHA256_BYTES];
+    uint64_t size, off, request;
+    struct outfile *next;
+};
+
 struct peer {
     struct mf_coord *co;
     struct mf_conn *conn;
@@ -76,7 +88,10 @@ struct peer {
     double connected_at;
     int counted; /* its refusal is already in a counter */
     int silent;  /* its leases expired and it has not been heard from since */
+    double accepted_at;
     struct upload up;
+    struct outfile *sends; /* files waiting to be sent, in order */
+    int send_count;
 };
 
 enum job_state { JOB_QUEUED, JOB_POOL, JOB_RUNNING, JOB_DONE, JOB_FAILED, JOB_CANCELLED };
@@ -98,6 +113,7 @@ struct job {
     char id[40], name[128];
     enum job_state state;
     int cancel_requested;
+    atomic_int cancel_pool; /* read by the seed pool's threads */
     char message[600];
     char dir[4096], scene_path[4200], scene_rel[1024];
     /* The scene's files as the workers fetch them. */
@@ -174,6 +190,7 @@ void mf_coord_options_init(struct mf_coord_options *opt)
     opt->max_unauthenticated = 64;
     opt->frame_limit = MF_FRAME_DEFAULT_LIMIT;
     opt->max_running = 4;
+    opt->max_queued = MF_ADMISSION_DEFAULT_QUEUED;
 }
 
 int mf_coord_port(const struct mf_coord *c)
@@ -183,12 +200,24 @@ int mf_coord_port(const struct mf_coord *c)
 
 /* ---- sending ---------------------------------------------------------- */
 
+/* A peer that lets more than max_queued bytes wait for it (before a new
+ * frame) is not reading:
+ * it is dropped at once (an Error would only wait behind the rest). */
 static void send_env(struct peer *p, mf_envelope_t *env)
 {
+    size_t before = p->conn->queued;
     int rc = mf_conn_send(p->conn, env);
     if (rc < 0 && rc != MF_EIO)
         mf_log_warn("coordinator: cannot send %s to %s: %s", mf_frame_kind(env), p->conn->peer,
                     mf_strerror(rc));
+    if (before > p->co->opt.max_queued && !p->conn->closing) {
+        p->co->refused_connections++;
+        p->counted = 1;
+        mf_log_warn("coordinator: closing %s: %zu bytes wait to be sent to it (limit %zu): it "
+                    "does not read",
+                    p->conn->peer, p->conn->queued, p->co->opt.max_queued);
+        mf_conn_close(p->conn, MF_ETOOBIG, "does not read what it is sent");
+    }
 }
 
 /* Fails one request; the connection stays. */
@@ -305,6 +334,8 @@ static void schedule(struct mf_coord *co);
 static void rebalance(struct mf_coord *co);
 static void job_begin_stop(struct job *j, enum mf_engine_stop stop);
 static void job_stop(struct job *j, enum mf_engine_stop stop, enum job_state final);
+static void job_fail(struct job *j, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+static void tell_watchers(struct job *j);
 
 static void send_lease_end_flush(struct peer *w, const struct mf_lease *l, const char *reason,
                                  int flush)
@@ -371,6 +402,12 @@ static void peer_on_close(struct mf_conn *c, int status, const char *reason)
         release_worker_leases(co, p->worker_id);
     }
     upload_drop(&p->up);
+    while (p->sends) {
+        struct outfile *o = p->sends;
+        p->sends = o->next;
+        fclose(o->f);
+        free(o);
+    }
     uv_timer_stop(&p->auth_timer);
     uv_close((uv_handle_t *)&p->auth_timer, on_auth_timer_closed);
     if (p->role == METROFARM__V1__ROLE__ROLE_WORKER && p->state == PEER_READY)
@@ -447,6 +484,7 @@ static void on_auth(struct peer *p, const Metrofarm__V1__Auth *a)
     p->state = PEER_READY;
     co->unauthenticated--;
     uv_timer_stop(&p->auth_timer);
+    mf_conn_set_limit(p->conn, co->opt.frame_limit);
     p->connected_at = now_s();
     Metrofarm__V1__Welcome w = METROFARM__V1__WELCOME__INIT;
     w.build = (char *)MF_BUILD_ID;
@@ -905,13 +943,22 @@ static void pool_done(uv_work_t *w, int status)
     co->pool_busy = 0;
     mf_scene_destroy(j->scene);
     j->scene = NULL;
-    if (status < 0 || j->work_rc < 0) {
+    if (j->cancel_requested && (status < 0 || j->work_rc < 0)) {
+        /* The pool stopped for the cancel: nothing to write. */
+        j->state = JOB_CANCELLED;
+        j->t_end = now_s();
+        snprintf(j->message, sizeof(j->message), "cancelled during the seed pool");
+        mf_log_info("coordinator: job %s cancelled during the seed pool", j->id);
+        store_job(j);
+        tell_watchers(j);
+    } else if (status < 0 || j->work_rc < 0) {
         j->state = JOB_FAILED;
         j->t_end = now_s();
         snprintf(j->message, sizeof(j->message), "%s",
                  j->work_rc < 0 ? j->work_why : "seed pool cancelled");
         mf_log_warn("coordinator: job %s failed: %s", j->id, j->message);
         store_job(j);
+        tell_watchers(j);
     } else if (j->cancel_requested) {
         job_stop(j, MF_STOP_TIME, JOB_CANCELLED);
     } else if (!(j->prep.pool.b > 0.0)) {
@@ -921,6 +968,7 @@ static void pool_done(uv_work_t *w, int status)
         j->t_end = now_s();
         snprintf(j->message, sizeof(j->message), "out of memory for the chain groups' films");
         store_job(j);
+        tell_watchers(j);
     } else {
         j->state = JOB_RUNNING;
         j->t_running = now_s();
@@ -952,6 +1000,7 @@ static void start_jobs(struct mf_coord *co)
         j->t_start = now_s();
         snprintf(j->message, sizeof(j->message), "computing the seed pool");
         j->work.data = j;
+        j->opt.pool.cancel = &j->cancel_pool;
         co->pool_busy = 1;
         int rc = uv_queue_work(&co->loop, &j->work, pool_work, pool_done);
         if (rc < 0) {
@@ -1222,7 +1271,16 @@ static void merge_delta(struct peer *p, struct job *j, const Metrofarm__V1__Film
                           d->large_proposed,
                           d->large_accepted,
                           d->nonfinite,
-                          d->replay_mismatches};
+                          d->replay_mismatches,
+                          1,
+                          now_s()};
+    const struct mf_lease *l = mf_sched_find(&j->sj, d->lease);
+    if (l) {
+        size_t chains = 0;
+        if (l->group < j->prep.chains)
+            chains = (size_t)((j->prep.chains - l->group + j->prep.groups - 1) / j->prep.groups);
+        md.max_mutations = mf_admission_max_mutations(chains, md.now - l->heard_at);
+    }
     enum mf_merge_result r = mf_sched_merge(&j->sj, &md, p->worker_id);
     if (r == MF_MERGE_APPLIED) {
         mf_sched_renew(&j->sj, d->lease, d->epoch, p->worker_id, now_s(), co->opt.lease_timeout);
@@ -1249,10 +1307,20 @@ static void on_delta(struct peer *p, const Metrofarm__V1__FilmDelta *d)
     if (d->rgb.len > 0 || d->mutations > 0)
         merge_delta(p, j, d);
     struct mf_lease *l = mf_sched_find(&j->sj, d->lease);
-    if (d->last && d->refused && d->refused[0])
+    int refused = d->last && d->refused && d->refused[0];
+    if (refused)
         mf_log_warn("coordinator: job %s: worker %s refused lease %llu: %.200s", j->id, p->name,
                     (unsigned long long)d->lease, d->refused);
-    if (d->last && l && l->worker == p->worker_id && l->epoch == d->epoch) {
+    if (refused && l && l->worker == p->worker_id && l->epoch == d->epoch) {
+        /* A lease no worker can load would bounce between them forever. */
+        p->leases--;
+        if (mf_sched_refuse(&j->sj, l))
+            job_fail(j, "workers cannot render it: %.400s", d->refused);
+        else if (j->stopping && leases_held(j) == 0)
+            job_stop(j, j->stop_reason, JOB_DONE);
+        else
+            schedule(co);
+    } else if (d->last && l && l->worker == p->worker_id && l->epoch == d->epoch) {
         /* The worker handed the lease back (shutting down, or flushed at
          * the end of the job). */
         mf_sched_revoke(&j->sj, l);
@@ -1440,19 +1508,71 @@ static int write_results(struct job *j)
     return rc;
 }
 
-/* Ends a job: leases back, final image (chains + separate pass), files. */
-static void job_stop(struct job *j, enum mf_engine_stop stop, enum job_state final)
+/* Every watcher gets the job's final status, and stops watching it. */
+static void tell_watchers(struct job *j)
 {
-    struct mf_coord *co = j->co;
+    for (size_t i = 0; i < j->watcher_count; i++)
+        send_status(j->watchers[i], j, 0);
+    j->watcher_count = 0;
+}
+
+/* Takes back every lease of a job (telling its holder why). */
+static void end_leases(struct job *j, const char *reason)
+{
     for (int g = 0; g < j->sj.groups; g++) {
         struct mf_lease *l = &j->sj.lease[g];
-        struct peer *w = l->worker >= 0 ? find_worker(co, l->worker) : NULL;
+        struct peer *w = l->worker >= 0 ? find_worker(j->co, l->worker) : NULL;
         if (w) {
-            send_lease_end(w, l, "job finished");
+            send_lease_end(w, l, reason);
             w->leases--;
         }
         mf_sched_revoke(&j->sj, l);
     }
+}
+
+/* A running job fails: no results are written. */
+static void job_fail(struct job *j, const char *fmt, ...)
+{
+    end_leases(j, "job failed");
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(j->message, sizeof(j->message), fmt, ap);
+    va_end(ap);
+    j->state = JOB_FAILED;
+    j->t_end = now_s();
+    j->res.mutations = job_mutations(j);
+    mf_log_warn("coordinator: job %s failed: %s", j->id, j->message);
+    store_job(j);
+    tell_watchers(j);
+    struct mf_sched_counts keep = j->sj.counts;
+    mf_sched_job_close(&j->sj);
+    j->sj.counts = keep;
+    mf_pool_close(&j->prep.pool);
+    schedule(j->co);
+    start_jobs(j->co);
+}
+
+static void direct_only(struct job *j, size_t pixels)
+{
+    struct mf_engine_result *r = &j->res;
+    double mean = 0;
+    for (size_t i = 0; j->prep.direct && i < pixels; i++) {
+        const float *d = j->prep.direct + 3 * i;
+        mean += 0.2126 * (double)d[0] + 0.7152 * (double)d[1] + 0.0722 * (double)d[2];
+    }
+    r->est_relmse = r->rel_error = -1.0;
+    r->conv_valid = 0;
+    r->direct_share = 1.0;
+    r->image_mean = mean / (double)pixels;
+    r->image_mean_se = j->prep.direct_mean_se;
+    r->mutations = 0;
+}
+
+/* Ends a job: leases back, final image (chains + separate pass), files. */
+static void job_stop(struct job *j, enum mf_engine_stop stop, enum job_state final)
+{
+    struct mf_coord *co = j->co;
+    end_leases(j, "job finished");
     j->t_end = now_s();
     struct mf_engine_result *r = &j->res;
     size_t pixels = (size_t)j->prep.width * (size_t)j->prep.height;
@@ -1476,7 +1596,13 @@ static void job_stop(struct job *j, enum mf_engine_stop stop, enum job_state fin
         r->group_rel_rms = calloc((size_t)r->groups + 1, sizeof(double));
     if (r->image == NULL || r->stderr_rgb == NULL || r->group_rel_rms == NULL)
         rc = MF_ENOMEM;
-    if (rc == 0 && j->sj.groups > 0 && stop != MF_STOP_NO_LIGHT) {
+    /* No chain ran (the budget ran out while workers were still loading):
+     * the image is the direct pass alone, and the chains' error is not
+     * measured (-1), rather than 0/0 in every statistic. */
+    int no_chain = j->sj.groups > 0 && stop != MF_STOP_NO_LIGHT && job_mutations(j) == 0;
+    if (rc == 0 && no_chain)
+        direct_only(j, pixels);
+    if (rc == 0 && j->sj.groups > 0 && stop != MF_STOP_NO_LIGHT && !no_chain) {
         const double *films[256];
         group_films(j, films);
         double scale = (double)pixels * j->prep.pool.b;
@@ -1515,8 +1641,9 @@ static void job_stop(struct job *j, enum mf_engine_stop stop, enum job_state fin
     static const char *stops[] = {"mutation budget reached", "time budget reached", "converged",
                                   "no light reaches the camera"};
     if (rc == 0)
-        snprintf(j->message, sizeof(j->message), "%s%s",
-                 final == JOB_CANCELLED ? "cancelled; " : "", stops[stop]);
+        snprintf(j->message, sizeof(j->message), "%s%s%s",
+                 final == JOB_CANCELLED ? "cancelled; " : "", stops[stop],
+                 no_chain ? " before any chain ran: the image is the direct pass only" : "");
     else
         snprintf(j->message, sizeof(j->message), "cannot write the results in %s: %s", j->dir,
                  mf_strerror(rc));
@@ -1525,9 +1652,7 @@ static void job_stop(struct job *j, enum mf_engine_stop stop, enum job_state fin
                 j->id, state_name(j->state), j->message, (double)r->mutations, r->rel_error,
                 (unsigned long long)j->sj.counts.reissued, (unsigned long long)j->sj.counts.stale);
     store_job(j);
-    for (size_t i = 0; i < j->watcher_count; i++)
-        send_status(j->watchers[i], j, 0);
-    j->watcher_count = 0;
+    tell_watchers(j);
     /* Keep what status and fetch need; the films go. */
     struct mf_sched_counts keep = j->sj.counts;
     mf_sched_job_close(&j->sj);
@@ -1663,6 +1788,17 @@ static void on_job_query(struct peer *p, const Metrofarm__V1__JobQuery *q)
     }
 }
 
+static void unwatch(struct peer *p)
+{
+    struct mf_coord *co = p->co;
+    for (size_t i = 0; i < co->job_count; i++) {
+        struct job *j = co->jobs[i];
+        for (size_t k = 0; k < j->watcher_count; k++)
+            if (j->watchers[k] == p)
+                j->watchers[k--] = j->watchers[--j->watcher_count];
+    }
+}
+
 static void on_watch(struct peer *p, const Metrofarm__V1__Watch *w)
 {
     struct job *j = w->job ? find_job(p->co, w->job) : NULL;
@@ -1671,6 +1807,8 @@ static void on_watch(struct peer *p, const Metrofarm__V1__Watch *w)
         return;
     }
     send_status(p, j, w->request);
+    /* One watch per connection: a new Watch replaces the last one. */
+    unwatch(p);
     if (j->state >= JOB_DONE)
         return;
     if (mf_array_reserve((void **)&j->watchers, &j->watcher_cap, j->watcher_count + 1,
@@ -1690,8 +1828,11 @@ static void on_cancel(struct peer *p, const Metrofarm__V1__Cancel *c)
         j->t_end = now_s();
         snprintf(j->message, sizeof(j->message), "cancelled before it started");
         store_job(j);
+        tell_watchers(j);
     } else if (j->state == JOB_POOL) {
+        /* The pool's threads check the flag every 1024 samples. */
         j->cancel_requested = 1;
+        atomic_store(&j->cancel_pool, 1);
     } else if (j->state == JOB_RUNNING) {
         job_stop(j, MF_STOP_TIME, JOB_CANCELLED);
     }
@@ -1704,51 +1845,77 @@ static void on_cancel(struct peer *p, const Metrofarm__V1__Cancel *c)
     send_env(p, &env);
 }
 
-/* Streams a file as FetchBegin + chunks tagged with the request. */
+/* Sends the next chunks of the peer's files while less than two chunks
+ * wait to be written; called again as writes complete. */
+static void pump_sends(struct peer *p)
+{
+    uint8_t *buf = NULL;
+    while (p->sends && !p->conn->closing && p->conn->queued < 2 * MF_CHUNK_BYTES) {
+        struct outfile *o = p->sends;
+        if (buf == NULL && (buf = malloc(MF_CHUNK_BYTES)) == NULL)
+            break;
+        size_t n = fread(buf, 1, MF_CHUNK_BYTES, o->f);
+        Metrofarm__V1__BlobChunk ch = METROFARM__V1__BLOB_CHUNK__INIT;
+        ch.sha256.data = o->sha;
+        ch.sha256.len = MF_SHA256_BYTES;
+        ch.size = o->size;
+        ch.offset = o->off;
+        ch.data.data = buf;
+        ch.data.len = n;
+        ch.request = o->request;
+        mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
+        env.body_case = WIRE(BLOB);
+        env.blob = &ch;
+        o->off += n;
+        send_env(p, &env);
+        /* A file that shrank ends short: the receiver's hash check says so. */
+        if (n == 0 || o->off >= o->size) {
+            p->sends = o->next;
+            p->send_count--;
+            fclose(o->f);
+            free(o);
+        }
+    }
+    free(buf);
+}
+
+static void peer_on_written(struct mf_conn *c)
+{
+    pump_sends(c->user);
+}
+
+/* Streams a file as FetchBegin + chunks tagged with the request: the
+ * chunks follow as the connection drains (pump_sends). */
 static int send_file(struct peer *p, const char *path, uint64_t request)
 {
-    FILE *f = fopen(path, "rb");
-    if (f == NULL)
-        return MF_EIO;
-    uint8_t sha[MF_SHA256_BYTES];
-    uint64_t size = 0;
-    if (mf_sha256_file(path, sha, &size) < 0) {
-        fclose(f);
+    if (p->send_count >= MF_ADMISSION_MAX_SENDS)
+        return UV_EBUSY;
+    struct outfile *o = calloc(1, sizeof(*o));
+    if (o == NULL)
+        return MF_ENOMEM;
+    o->request = request;
+    if ((o->f = fopen(path, "rb")) == NULL || mf_sha256_file(path, o->sha, &o->size) < 0) {
+        if (o->f)
+            fclose(o->f);
+        free(o);
         return MF_EIO;
     }
     Metrofarm__V1__FetchBegin fb = METROFARM__V1__FETCH_BEGIN__INIT;
     fb.request = request;
-    fb.sha256.data = sha;
+    fb.sha256.data = o->sha;
     fb.sha256.len = MF_SHA256_BYTES;
-    fb.size = size;
+    fb.size = o->size;
     mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
     env.body_case = WIRE(FETCH_BEGIN);
     env.fetch_begin = &fb;
     send_env(p, &env);
-    uint8_t *buf = malloc(MF_CHUNK_BYTES);
-    int rc = buf ? 0 : MF_ENOMEM;
-    uint64_t off = 0;
-    do {
-        size_t n = buf ? fread(buf, 1, MF_CHUNK_BYTES, f) : 0;
-        Metrofarm__V1__BlobChunk ch = METROFARM__V1__BLOB_CHUNK__INIT;
-        ch.sha256.data = sha;
-        ch.sha256.len = MF_SHA256_BYTES;
-        ch.size = size;
-        ch.offset = off;
-        ch.data.data = buf;
-        ch.data.len = n;
-        ch.request = request;
-        mf_envelope_t e2 = METROFARM__V1__ENVELOPE__INIT;
-        e2.body_case = WIRE(BLOB);
-        e2.blob = &ch;
-        send_env(p, &e2);
-        off += n;
-        if (n == 0)
-            break;
-    } while (rc == 0 && off < size);
-    free(buf);
-    fclose(f);
-    return rc;
+    struct outfile **tail = &p->sends;
+    while (*tail)
+        tail = &(*tail)->next;
+    *tail = o;
+    p->send_count++;
+    pump_sends(p);
+    return 0;
 }
 
 static void on_fetch(struct peer *p, const Metrofarm__V1__Fetch *f)
@@ -1770,8 +1937,28 @@ static void on_fetch(struct peer *p, const Metrofarm__V1__Fetch *f)
     }
     char path[4200];
     job_result_path(j, what, path, sizeof(path));
-    if (send_file(p, path, f->request) < 0)
-        request_error(p, f->request, "cannot read %s", path);
+    int rc = send_file(p, path, f->request);
+    if (rc == UV_EBUSY)
+        request_error(p, f->request, "%d fetches are already being sent on this connection",
+                      MF_ADMISSION_MAX_SENDS);
+    else if (rc < 0)
+        request_error(p, f->request, "cannot read the %s of job %s", what, j->id);
+}
+
+/* A worker fetches only the files of jobs in which it holds a lease. */
+static int worker_may_fetch(const struct peer *p, const uint8_t *sha)
+{
+    const struct mf_coord *co = p->co;
+    for (size_t i = 0; i < co->job_count; i++) {
+        const struct job *j = co->jobs[i];
+        int holds = 0;
+        for (int g = 0; j->state == JOB_RUNNING && g < j->sj.groups && !holds; g++)
+            holds = j->sj.lease[g].worker == p->worker_id;
+        for (size_t f = 0; holds && f < j->file_count; f++)
+            if (memcmp(j->file_sha[f], sha, MF_SHA256_BYTES) == 0)
+                return 1;
+    }
+    return 0;
 }
 
 static void on_blob_request(struct peer *p, const Metrofarm__V1__BlobRequest *b)
@@ -1781,8 +1968,16 @@ static void on_blob_request(struct peer *p, const Metrofarm__V1__BlobRequest *b)
         request_error(p, b->request, "blob request without a SHA-256");
         return;
     }
+    if (!worker_may_fetch(p, b->sha256.data)) {
+        request_error(p, b->request, "no lease of this worker names that blob");
+        return;
+    }
     blob_path(p->co, b->sha256.data, path, sizeof(path));
-    if (send_file(p, path, b->request) < 0)
+    int rc = send_file(p, path, b->request);
+    if (rc == UV_EBUSY)
+        request_error(p, b->request, "%d blobs are already being sent on this connection",
+                      MF_ADMISSION_MAX_SENDS);
+    else if (rc < 0)
         request_error(p, b->request, "no such blob");
 }
 
@@ -1849,29 +2044,26 @@ static int on_frame(struct mf_conn *c, mf_envelope_t *env)
             refuse(p, &p->co->bad_frames, "expected auth, got %s", mf_frame_kind(env));
         break;
     case PEER_READY:
+        if (!mf_admission_may_send(p->role, (int)env->body_case)) {
+            refuse(p, &p->co->bad_frames, "a %s may not send %s", worker ? "worker" : "client",
+                   mf_frame_kind(env));
+            break;
+        }
         switch (env->body_case) {
         case WIRE(FILM_DELTA):
-            if (worker)
-                on_delta(p, env->film_delta);
+            on_delta(p, env->film_delta);
             break;
         case WIRE(HEARTBEAT):
-            if (worker)
-                on_heartbeat(p, env->heartbeat);
+            on_heartbeat(p, env->heartbeat);
             break;
         case WIRE(BLOB_REQUEST):
             on_blob_request(p, env->blob_request);
             break;
         case WIRE(BLOB):
-            if (worker)
-                request_error(p, env->blob->request, "workers do not upload blobs");
-            else
-                on_blob(p, env->blob);
+            on_blob(p, env->blob);
             break;
         case WIRE(SUBMIT):
-            if (worker)
-                request_error(p, env->submit->request, "a worker may not submit jobs");
-            else
-                on_submit(p, env->submit);
+            on_submit(p, env->submit);
             break;
         case WIRE(JOB_QUERY):
             on_job_query(p, env->job_query);
@@ -1880,10 +2072,7 @@ static int on_frame(struct mf_conn *c, mf_envelope_t *env)
             on_watch(p, env->watch);
             break;
         case WIRE(CANCEL):
-            if (worker)
-                request_error(p, env->cancel->request, "a worker may not cancel jobs");
-            else
-                on_cancel(p, env->cancel);
+            on_cancel(p, env->cancel);
             break;
         case WIRE(FETCH):
             on_fetch(p, env->fetch);
@@ -1903,7 +2092,27 @@ static int on_frame(struct mf_conn *c, mf_envelope_t *env)
     return 0;
 }
 
-static const struct mf_conn_ops peer_ops = {on_frame, peer_on_close, NULL};
+static const struct mf_conn_ops peer_ops = {on_frame, peer_on_close, NULL, peer_on_written};
+
+/* Too many connections are authenticating: the one that has waited
+ * longest goes, so idle connections cannot lock a real peer out (a real
+ * handshake takes two round trips; an idle one is always the oldest). */
+static void drop_oldest_pending(struct mf_coord *co)
+{
+    struct peer *oldest = NULL;
+    for (struct peer *q = co->peers; q; q = q->next)
+        if (q->state != PEER_READY && !q->conn->closing && !q->conn->failed &&
+            (oldest == NULL || q->accepted_at <= oldest->accepted_at))
+            oldest = q;
+    if (oldest == NULL)
+        return;
+    co->refused_connections++;
+    oldest->counted = 1;
+    mf_log_warn("coordinator: closing %s: %d connections are authenticating and it waited "
+                "longest",
+                oldest->conn->peer, co->opt.max_unauthenticated);
+    mf_conn_close(oldest->conn, 0, "too many unauthenticated connections");
+}
 
 static void on_connection(uv_stream_t *server, int status)
 {
@@ -1913,7 +2122,8 @@ static void on_connection(uv_stream_t *server, int status)
         return;
     }
     struct peer *p = calloc(1, sizeof(*p));
-    struct mf_conn *c = p ? mf_conn_new(&co->loop, &peer_ops, p, co->opt.frame_limit) : NULL;
+    /* Small frames only until the peer has authenticated (on_auth). */
+    struct mf_conn *c = p ? mf_conn_new(&co->loop, &peer_ops, p, MF_ADMISSION_PREAUTH_FRAME) : NULL;
     if (c == NULL) {
         free(p);
         return;
@@ -1932,15 +2142,10 @@ static void on_connection(uv_stream_t *server, int status)
         mf_conn_close(c, 0, "accept failed");
         return;
     }
-    if (co->unauthenticated > co->opt.max_unauthenticated) {
-        co->refused_connections++;
-        mf_conn_start(c);
-        mf_log_warn("coordinator: refusing %s: %d connections are already authenticating", c->peer,
-                    co->opt.max_unauthenticated);
-        mf_conn_fail(c, 3, 0, "too many unauthenticated connections; try again later");
-        return;
-    }
+    p->accepted_at = now_s();
     mf_conn_start(c);
+    if (co->unauthenticated > co->opt.max_unauthenticated)
+        drop_oldest_pending(co);
     uv_timer_start(&p->auth_timer, on_auth_timeout, (uint64_t)(co->opt.auth_timeout * 1000.0), 0);
 }
 

@@ -22,6 +22,7 @@ struct mf_coord_options {
     size_t frame_limit;       /* bytes (default 64 MiB) */
     int pool_threads;         /* 0: one per core */
     int max_running;          /* jobs rendering at once (default 4) */
+    size_t max_queued;        /* bytes waiting for one connection before it is dropped (64 MiB) */
 };
 
 struct mf_coord;

@@ -26,7 +26,7 @@ int mf_sched_job_init(struct mf_sched_job *j, int groups, int width, int height,
             mf_sched_job_close(j);
             return rc;
         }
-        j->lease[g] = (struct mf_lease){first_lease_id + (uint64_t)g, 0, g, -1, 0.0, 0};
+        j->lease[g] = (struct mf_lease){first_lease_id + (uint64_t)g, 0, g, -1, 0.0, 0, 0.0, 0.0, 0};
     }
     return 0;
 }
@@ -60,12 +60,20 @@ void mf_sched_issue(struct mf_sched_job *j, struct mf_lease *l, int worker, doub
     l->worker = worker;
     l->renew_by = now + timeout;
     l->last_seq = 0;
+    l->issued_at = l->heard_at = now;
 }
 
 void mf_sched_revoke(struct mf_sched_job *j, struct mf_lease *l)
 {
     (void)j;
     l->worker = -1;
+}
+
+int mf_sched_refuse(struct mf_sched_job *j, struct mf_lease *l)
+{
+    j->counts.refused++;
+    l->worker = -1;
+    return ++l->refusals >= MF_SCHED_MAX_REFUSALS;
 }
 
 int mf_sched_renew(struct mf_sched_job *j, uint64_t lease_id, uint64_t epoch, int worker,
@@ -129,11 +137,21 @@ enum mf_merge_result mf_sched_merge(struct mf_sched_job *j, const struct mf_delt
             j->counts.malformed++;
             return MF_MERGE_MALFORMED;
         }
+    /* Deltas are numbered 1, 2, 3, ... under each epoch (one TCP stream
+     * carries them in order): a jump would make every later delta, and
+     * all the real ones, look like duplicates. */
+    if (d->sequence != l->last_seq + 1 ||
+        (d->max_mutations > 0 && d->mutations > d->max_mutations)) {
+        j->counts.implausible++;
+        return MF_MERGE_IMPLAUSIBLE;
+    }
     double *rgb = j->film[l->group].rgb;
     for (size_t i = 0; i < n; i++)
         rgb[i] += (double)d->rgb[i];
     j->mutations[l->group] += d->mutations;
     l->last_seq = d->sequence;
+    l->heard_at = d->now;
+    l->refusals = 0;
     add_counts(&j->counts, d);
     j->counts.applied++;
     return MF_MERGE_APPLIED;
@@ -152,6 +170,8 @@ const char *mf_merge_name(enum mf_merge_result r)
         return "unknown lease";
     case MF_MERGE_MALFORMED:
         return "malformed film";
+    case MF_MERGE_IMPLAUSIBLE:
+        return "implausible sequence or mutation count";
     }
     return "?";
 }

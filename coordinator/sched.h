@@ -20,7 +20,14 @@ struct mf_lease {
     int worker;        /* the holder's id; -1 when free */
     double renew_by;   /* seconds on the coordinator's clock */
     uint64_t last_seq; /* the last sequence applied under this epoch */
+    double issued_at;  /* when this epoch was issued */
+    double heard_at;   /* when its last delta was applied (or issued_at) */
+    int refusals;      /* workers that returned it unrendered since it last rendered */
 };
+
+/* A group whose lease comes back unrendered this many times in a row (from
+ * one worker or several) fails its job: no worker can load it. */
+#define MF_SCHED_MAX_REFUSALS 3
 
 struct mf_sched_counts {
     uint64_t applied, duplicates, stale, unknown, malformed;
@@ -29,6 +36,8 @@ struct mf_sched_counts {
     double max_reissue_delay; /* longest silence before an expired lease moved, seconds */
     uint64_t small_proposed, small_accepted, large_proposed, large_accepted;
     uint64_t nonfinite, replay_mismatches;
+    uint64_t refused;     /* leases returned unrendered, with a reason */
+    uint64_t implausible; /* deltas refused for a sequence jump or too many mutations */
 };
 
 struct mf_sched_job {
@@ -53,6 +62,10 @@ void mf_sched_issue(struct mf_sched_job *j, struct mf_lease *l, int worker, doub
 /* The holder is gone or silent: the lease becomes free for re-issue, and
  * whatever still arrives under its old epoch will be rejected. */
 void mf_sched_revoke(struct mf_sched_job *j, struct mf_lease *l);
+/* The holder returned l unrendered (it cannot load the scene, or refuses
+ * the lease): l becomes free. Returns 1 when the job should fail, after
+ * MF_SCHED_MAX_REFUSALS refusals of l with no delta applied in between. */
+int mf_sched_refuse(struct mf_sched_job *j, struct mf_lease *l);
 /* A heartbeat or delta from the holder under the current epoch. */
 int mf_sched_renew(struct mf_sched_job *j, uint64_t lease_id, uint64_t epoch, int worker,
                    double now, double timeout);
@@ -66,19 +79,24 @@ struct mf_delta {
     size_t floats;
     uint64_t small_proposed, small_accepted, large_proposed, large_accepted;
     uint64_t nonfinite, replay_mismatches;
+    uint64_t
+        max_mutations; /* what the lease's chains can have made since its last delta; 0: no bound */
+    double now;        /* the coordinator's clock: becomes the lease's heard_at */
 };
 
 enum mf_merge_result {
     MF_MERGE_APPLIED,
-    MF_MERGE_DUPLICATE, /* sequence already applied: ignored */
-    MF_MERGE_STALE,     /* an old epoch: the lease was re-issued since */
-    MF_MERGE_UNKNOWN,   /* no such lease in this job */
-    MF_MERGE_MALFORMED, /* wrong film size or non-finite values */
+    MF_MERGE_DUPLICATE,   /* sequence already applied: ignored */
+    MF_MERGE_STALE,       /* an old epoch: the lease was re-issued since */
+    MF_MERGE_UNKNOWN,     /* no such lease in this job */
+    MF_MERGE_MALFORMED,   /* wrong film size or non-finite values */
+    MF_MERGE_IMPLAUSIBLE, /* a sequence jump, or more mutations than its chains can make */
 };
 
 /* Applies d once: keyed by (lease, epoch, sequence), so a re-sent delta
  * changes nothing and a delta from a lease's earlier holder is rejected.
- * from_worker must be the current holder. */
+ * from_worker must be the current holder. A sequence that skips ahead, or
+ * more mutations than d->max_mutations, is refused as implausible. */
 enum mf_merge_result mf_sched_merge(struct mf_sched_job *j, const struct mf_delta *d,
                                     int from_worker);
 

@@ -1038,7 +1038,7 @@ static void on_connect(struct mf_conn *c, int status)
     send_env(w, &w->hs.out);
 }
 
-static const struct mf_conn_ops worker_ops = {on_frame, on_close, on_connect};
+static const struct mf_conn_ops worker_ops = {on_frame, on_close, on_connect, NULL};
 
 static void do_connect(uv_timer_t *t)
 {

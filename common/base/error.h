@@ -17,7 +17,8 @@
     X(PROTO, "protocol error")                                                                     \
     X(TOOBIG, "message too large")                                                                 \
     X(UNSUPPORTED, "unsupported feature")                                                          \
-    X(IMAGE, "corrupt or truncated image")
+    X(IMAGE, "corrupt or truncated image")                                                         \
+    X(CANCELLED, "cancelled")
 
 enum {
     MF_ERRNO_BASE = -5000,

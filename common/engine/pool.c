@@ -26,6 +26,7 @@ struct fill_job {
     struct mf_pool_class *cls;
     size_t from, to; /* sample indices to evaluate */
     atomic_size_t *next;
+    const atomic_int *cancel;
 };
 
 static void *on_fill_start(void *arg)
@@ -35,7 +36,7 @@ static void *on_fill_start(void *arg)
     memset(&pss, 0, sizeof(pss));
     for (;;) {
         size_t i0 = atomic_fetch_add(j->next, 1024);
-        if (i0 >= j->to)
+        if (i0 >= j->to || (j->cancel && atomic_load(j->cancel)))
             break;
         size_t i1 = i0 + 1024 < j->to ? i0 + 1024 : j->to;
         for (size_t i = i0; i < i1; i++)
@@ -45,22 +46,24 @@ static void *on_fill_start(void *arg)
     return NULL;
 }
 
-/* Evaluates samples [from, to) of a class on all threads. */
-static void fill(const struct mf_mlt_setup *setup, struct mf_mlt_worker *const *workers,
-                 int threads, struct mf_pool_class *cls, size_t from, size_t to)
+/* Evaluates samples [from, to) of a class on all threads; MF_ECANCELLED
+ * when cancel was set meanwhile. */
+static int fill(const struct mf_mlt_setup *setup, struct mf_mlt_worker *const *workers, int threads,
+                const atomic_int *cancel, struct mf_pool_class *cls, size_t from, size_t to)
 {
     atomic_size_t next = from;
     struct fill_job jobs[64];
     pthread_t tids[64];
     int n = threads < 64 ? threads : 64, started = 0;
     for (int t = 0; t < n; t++) {
-        jobs[t] = (struct fill_job){setup, workers[t], cls, from, to, &next};
+        jobs[t] = (struct fill_job){setup, workers[t], cls, from, to, &next, cancel};
         if (t > 0 && pthread_create(&tids[t], NULL, on_fill_start, &jobs[t]) == 0)
             started++;
     }
     on_fill_start(&jobs[0]);
     for (int t = 1; t <= started; t++)
         pthread_join(tids[t], NULL);
+    return cancel && atomic_load(cancel) ? MF_ECANCELLED : 0;
 }
 
 static void class_stats(struct mf_pool_class *c)
@@ -169,7 +172,7 @@ int mf_pool_build(struct mf_pool *p, const struct mf_mlt_setup *setup,
         struct mf_pool_class *c = &p->cls[k];
         c->depth = setup->kind == MF_MLT_MMLT ? lo + k : 0;
         if ((rc = grow(c, first)) == 0) {
-            fill(setup, workers, opt->threads, c, 0, first);
+            rc = fill(setup, workers, opt->threads, opt->cancel, c, 0, first);
             c->count = first;
             class_stats(c);
         }
@@ -190,7 +193,7 @@ int mf_pool_build(struct mf_pool *p, const struct mf_mlt_setup *setup,
             p->pilot_total += c->count;
             if ((rc = grow(c, sizes[k])) == 0) {
                 c->count = sizes[k];
-                fill(setup, workers, opt->threads, c, 0, sizes[k]);
+                rc = fill(setup, workers, opt->threads, opt->cancel, c, 0, sizes[k]);
                 total += sizes[k];
             }
         }
@@ -206,7 +209,7 @@ int mf_pool_build(struct mf_pool *p, const struct mf_mlt_setup *setup,
             for (int k = 0; k < p->classes && rc == 0; k++) {
                 struct mf_pool_class *c = &p->cls[k];
                 if ((rc = grow(c, 2 * c->count)) == 0) {
-                    fill(setup, workers, opt->threads, c, c->count, 2 * c->count);
+                    rc = fill(setup, workers, opt->threads, opt->cancel, c, c->count, 2 * c->count);
                     c->count *= 2;
                 }
             }

@@ -7,6 +7,7 @@
 #ifndef MF_ENGINE_POOL_H
 #define MF_ENGINE_POOL_H
 
+#include <stdatomic.h>
 #include <stddef.h>
 #include <stdint.h>
 
@@ -40,6 +41,9 @@ struct mf_pool_options {
     size_t pilot;     /* pilot samples per class (default 1024) */
     double seconds;   /* > 0: keep doubling the pool while it fits in this time */
     int threads;
+    /* Optional (borrowed): once another thread sets it, the build stops
+     * within about 1024 samples per thread and returns MF_ECANCELLED. */
+    const atomic_int *cancel;
 };
 
 void mf_pool_options_init(struct mf_pool_options *opt);

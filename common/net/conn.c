@@ -145,6 +145,8 @@ static void on_written(uv_write_t *req, int status)
         mf_conn_close(c, status, uv_strerror(status));
     else if (w->close_after)
         mf_conn_close(c, c->status, c->reason);
+    else if (status == 0 && !c->closing && c->ops->on_written)
+        c->ops->on_written(c);
     free(w);
 }
 
@@ -178,6 +180,12 @@ static int send_frame(struct mf_conn *c, const mf_envelope_t *env, int close_aft
 int mf_conn_send(struct mf_conn *c, const mf_envelope_t *env)
 {
     return send_frame(c, env, 0);
+}
+
+void mf_conn_set_limit(struct mf_conn *c, size_t limit)
+{
+    c->limit = limit ? limit : MF_FRAME_DEFAULT_LIMIT;
+    c->reader.limit = c->limit;
 }
 
 void mf_conn_fail(struct mf_conn *c, uint32_t code, uint64_t request, const char *fmt, ...)

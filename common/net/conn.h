@@ -23,6 +23,9 @@ struct mf_conn_ops {
     void (*on_close)(struct mf_conn *c, int status, const char *reason);
     /* Optional: outcome of mf_conn_connect (0 or a libuv code). */
     void (*on_connect)(struct mf_conn *c, int status);
+    /* Optional: a queued frame was written (c->queued has fallen), so a
+     * sender that paces itself on c->queued may send more. */
+    void (*on_written)(struct mf_conn *c);
 };
 
 struct mf_conn {
@@ -49,6 +52,9 @@ int mf_conn_start(struct mf_conn *c);
  * starts by itself on success. */
 int mf_conn_connect(struct mf_conn *c, const struct sockaddr *addr);
 int mf_conn_send(struct mf_conn *c, const mf_envelope_t *env);
+/* Changes the frame limit of both directions from the next frame on, even
+ * for bytes already read (the coordinator raises it after a good Auth). */
+void mf_conn_set_limit(struct mf_conn *c, size_t limit);
 /* Sends an Error frame, then closes once it is written. No frame is
  * dispatched after it, not even one already read in the same buffer. */
 void mf_conn_fail(struct mf_conn *c, uint32_t code, uint64_t request, const char *fmt, ...)

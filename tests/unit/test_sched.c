@@ -92,11 +92,68 @@ static void renewals_keep_a_lease(void **state)
     mf_sched_job_close(&j);
 }
 
+/* Issue 11, L3: a worker cannot skip its sequence to UINT64_MAX (every
+ * later delta would look like a duplicate) nor claim more mutations than
+ * its chains can make. */
+static void sequence_jumps_and_implausible_mutations_are_refused(void **state)
+{
+    (void)state;
+    struct mf_sched_job j;
+    assert_int_equal(mf_sched_job_init(&j, 2, 2, 2, 1), 0);
+    float rgb[12] = {0};
+    struct mf_lease *l = &j.lease[0];
+    mf_sched_issue(&j, l, 3, 0.0, 1.0);
+    struct mf_delta jump = delta(l, l->epoch, UINT64_MAX, rgb, 12);
+    assert_int_equal(mf_sched_merge(&j, &jump, 3), MF_MERGE_IMPLAUSIBLE);
+    struct mf_delta two = delta(l, l->epoch, 2, rgb, 12);
+    assert_int_equal(mf_sched_merge(&j, &two, 3), MF_MERGE_IMPLAUSIBLE);
+    struct mf_delta many = delta(l, l->epoch, 1, rgb, 12);
+    many.mutations = UINT64_MAX;
+    many.max_mutations = 1000;
+    assert_int_equal(mf_sched_merge(&j, &many, 3), MF_MERGE_IMPLAUSIBLE);
+    struct mf_delta one = delta(l, l->epoch, 1, rgb, 12);
+    one.max_mutations = 1000;
+    one.now = 4.0;
+    assert_int_equal(mf_sched_merge(&j, &one, 3), MF_MERGE_APPLIED);
+    assert_int_equal(j.mutations[0], 10);
+    assert_true(l->heard_at == 4.0);
+    assert_int_equal(j.counts.implausible, 3);
+    mf_sched_job_close(&j);
+}
+
+/* Issue 11, H6: a lease that keeps coming back unrendered fails its job
+ * after MF_SCHED_MAX_REFUSALS refusals in a row; a delta in between
+ * starts the count again. */
+static void a_lease_refused_again_and_again_fails_the_job(void **state)
+{
+    (void)state;
+    struct mf_sched_job j;
+    assert_int_equal(mf_sched_job_init(&j, 2, 2, 2, 1), 0);
+    float rgb[12] = {0};
+    struct mf_lease *l = &j.lease[1];
+    mf_sched_issue(&j, l, 1, 0.0, 1.0);
+    assert_int_equal(mf_sched_refuse(&j, l), 0);
+    assert_int_equal(l->worker, -1);
+    mf_sched_issue(&j, l, 2, 0.0, 1.0);
+    struct mf_delta d = delta(l, l->epoch, 1, rgb, 12);
+    assert_int_equal(mf_sched_merge(&j, &d, 2), MF_MERGE_APPLIED);
+    for (int k = 1; k < MF_SCHED_MAX_REFUSALS; k++) {
+        mf_sched_issue(&j, l, k, 0.0, 1.0);
+        assert_int_equal(mf_sched_refuse(&j, l), 0);
+    }
+    mf_sched_issue(&j, l, 1, 0.0, 1.0);
+    assert_int_equal(mf_sched_refuse(&j, l), 1);
+    assert_int_equal(j.counts.refused, MF_SCHED_MAX_REFUSALS + 1);
+    mf_sched_job_close(&j);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(deltas_apply_once_and_old_epochs_are_rejected),
         cmocka_unit_test(renewals_keep_a_lease),
+        cmocka_unit_test(sequence_jumps_and_implausible_mutations_are_refused),
+        cmocka_unit_test(a_lease_refused_again_and_again_fails_the_job),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

@@ -1,0 +1,33 @@
+/* What the coordinator accepts from a peer, without I/O (design section 7,
+ * docs/security.md): which kinds of frame each role may send, how large a
+ * frame may be before authentication, how many bytes may wait to be sent
+ * to one connection, and how many mutations a worker's delta can
+ * plausibly carry. */
+#ifndef MF_COORD_ADMISSION_H
+#define MF_COORD_ADMISSION_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+/* Before a good Auth a peer sends only Hello and Auth: a few hundred
+ * bytes. */
+#define MF_ADMISSION_PREAUTH_FRAME 4096
+/* Bytes queued for one connection and not yet written, by default: past
+ * it the peer is not reading, and it is dropped. */
+#define MF_ADMISSION_DEFAULT_QUEUED (64u << 20)
+/* Files (results, blobs) one connection may have waiting to be sent. */
+#define MF_ADMISSION_MAX_SENDS 16
+/* The fastest a chain can mutate, per second of wall time: a mutation
+ * traces at least one path (about a microsecond at best), so 10^7 is far
+ * above any real chain. */
+#define MF_ADMISSION_CHAIN_RATE 1e7
+
+/* The kinds of frame each role may send once authenticated. role and
+ * body_case are the wire's enum values. */
+int mf_admission_may_send(int role, int body_case);
+
+/* The most mutations a delta may carry: chains running for seconds since
+ * the lease's previous delta (or its issue), plus one second's slack. */
+uint64_t mf_admission_max_mutations(size_t chains, double seconds);
+
+#endif
