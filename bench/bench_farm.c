@@ -81,7 +81,7 @@ static double farm_rate(int workers, int threads, int res, double seconds, doubl
         exit(1);
     }
     struct mf_client c;
-    if (mf_client_connect(&c, f.addr, NULL, 30.0, why, sizeof(why)) < 0) {
+    if (mf_client_connect(&c, f.addr, f.token, 30.0, why, sizeof(why)) < 0) {
         fprintf(stderr, "bench_farm: %s\n", why);
         exit(1);
     }
@@ -228,14 +228,14 @@ static void headroom(int workers, double seconds)
     for (int i = 0; i < workers; i++) {
         char name[32];
         snprintf(name, sizeof(name), "load-%d", i);
-        if (mf_client_connect_as(&w[i].c, f.addr, NULL, METROFARM__V1__ROLE__ROLE_WORKER, name, 1,
-                                 30.0, why, sizeof(why)) < 0) {
+        if (mf_client_connect_as(&w[i].c, f.addr, f.token, METROFARM__V1__ROLE__ROLE_WORKER, name,
+                                 1, 30.0, why, sizeof(why)) < 0) {
             fprintf(stderr, "bench_farm: %s\n", why);
             exit(1);
         }
     }
     struct mf_client c;
-    mf_client_connect(&c, f.addr, NULL, 30.0, why, sizeof(why));
+    mf_client_connect(&c, f.addr, f.token, 30.0, why, sizeof(why));
     Metrofarm__V1__JobOptions o = METROFARM__V1__JOB_OPTIONS__INIT;
     o.algo = "pssmlt";
     o.time_budget = seconds + 600;

@@ -2,6 +2,7 @@
 #include "farm_cmd.h"
 
 #include <errno.h>
+#include <fcntl.h>
 #include <ftw.h>
 #include <jansson.h>
 #include <math.h>
@@ -330,9 +331,27 @@ static int watch_job(struct mf_client *c, const char *job, enum watch_mode mode,
         }
         mf_frame_free(in);
         in = NULL;
-        int rc = mf_client_recv(c, 600.0, &in, why, sizeof(why));
+        int rc = mf_client_recv(c, 60.0, &in, why, sizeof(why));
+        if (rc == 1) {
+            /* A queued job has no news for as long as it waits: ask how it
+             * is (its answer goes through this loop), however long that
+             * takes. A coordinator that is gone fails the send or the
+             * next receive. */
+            Metrofarm__V1__JobQuery q = METROFARM__V1__JOB_QUERY__INIT;
+            q.request = ++c->next_request;
+            q.job = (char *)job;
+            mf_envelope_t qe = METROFARM__V1__ENVELOPE__INIT;
+            qe.body_case = WIRE(JOB_QUERY);
+            qe.job_query = &q;
+            if (mf_client_send(c, &qe) < 0) {
+                fprintf(stderr, "metrofarm watch: the coordinator is gone\n");
+                return -1;
+            }
+            rc = mf_client_recv(c, 60.0, &in, why, sizeof(why));
+        }
         if (rc != 0) {
-            fprintf(stderr, "metrofarm watch: %s\n", rc == 1 ? "no news for 10 minutes" : why);
+            fprintf(stderr, "metrofarm watch: %s\n",
+                    rc == 1 ? "the coordinator does not answer" : why);
             return -1;
         }
     }
@@ -726,6 +745,26 @@ static int remove_entry(const char *path, const struct stat *st, int flag, struc
     return remove(path);
 }
 
+/* 32 random bytes in hex, written to a file only this user can read. */
+static int make_token(struct mf_farm_local *f, char *why, size_t why_len)
+{
+    uint8_t rnd[MF_NONCE_BYTES];
+    snprintf(f->token_path, sizeof(f->token_path), "%s/token", f->dir);
+    int fd = -1;
+    if (mf_auth_nonce(rnd) == 0) {
+        mf_sha256_hex(rnd, f->token);
+        fd = open(f->token_path, O_WRONLY | O_CREAT | O_EXCL, 0600);
+    }
+    int ok = fd >= 0 && write(fd, f->token, strlen(f->token)) == (ssize_t)strlen(f->token);
+    if (fd >= 0 && close(fd) != 0)
+        ok = 0;
+    if (!ok) {
+        snprintf(why, why_len, "cannot make a token for the local farm: %s", strerror(errno));
+        return MF_EIO;
+    }
+    return 0;
+}
+
 int mf_farm_local_start(struct mf_farm_local *f, int workers, int threads, char *why,
                         size_t why_len)
 {
@@ -738,12 +777,16 @@ int mf_farm_local_start(struct mf_farm_local *f, int workers, int threads, char 
     }
     char data[4200];
     snprintf(data, sizeof(data), "%s/coordinator", f->dir);
+    int rc = make_token(f, why, why_len);
+    if (rc < 0)
+        return rc;
     struct mf_coord_options co;
     mf_coord_options_init(&co);
     co.listen = "127.0.0.1:0";
     co.data_dir = data;
+    co.client_token = f->token_path;
     co.pool_threads = threads * workers;
-    int rc = mf_coord_create(&f->coord, &co, why, why_len);
+    rc = mf_coord_create(&f->coord, &co, why, why_len);
     if (rc < 0)
         return rc;
     if (pthread_create(&f->coord_thread, NULL, coord_thread, f->coord) != 0) {
@@ -763,6 +806,7 @@ int mf_farm_local_start(struct mf_farm_local *f, int workers, int threads, char 
         wo.threads = threads;
         wo.cache_dir = cache;
         wo.name = name;
+        wo.token_file = f->token_path;
         if ((rc = mf_worker_create(&f->worker[i], &wo, why, why_len)) < 0)
             return rc;
         if (pthread_create(&f->worker_thread[i], NULL, worker_thread, f->worker[i]) != 0) {
@@ -811,6 +855,7 @@ int mf_farm_embedded(const char *scene, const struct mf_engine_options *e, int w
     const char *addr = farm.addr;
     struct farm_args fa = {0};
     fa.coordinator = (char *)addr;
+    fa.token_file = farm.token_path;
     fa.timeout = 30.0;
     struct mf_client c;
     if (connect_farm(&fa, &c) < 0)

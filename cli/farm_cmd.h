@@ -27,12 +27,15 @@ int mf_farm_fetch(struct mf_client *c, const char *job, const char *out, const c
 int mf_farm_wait(struct mf_client *c, const char *job, char *final_state, size_t n);
 
 /* A coordinator and workers in this process, on an ephemeral loopback port,
- * each on its own thread with its own event loop. */
+ * each on its own thread with its own event loop. Both roles use one
+ * random token, made for this farm (in token, and in the file token_path
+ * with mode 600): other local users cannot join it or submit to it. */
 #define MF_FARM_LOCAL_MAX 16
 struct mf_coord;
 struct mf_worker;
 struct mf_farm_local {
     char dir[4096], addr[64];
+    char token[72], token_path[4200];
     struct mf_coord *coord;
     pthread_t coord_thread;
     struct mf_worker *worker[MF_FARM_LOCAL_MAX];

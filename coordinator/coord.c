@@ -2218,6 +2218,9 @@ int mf_coord_create(struct mf_coord **out, const struct mf_coord_options *opt, c
         rc = MF_EINVAL;
         goto fail;
     }
+    if (co->client_token[0] == '\0')
+        mf_log_warn("coordinator: no --token-file: any local user can submit, cancel and fetch "
+                    "jobs, and join as a worker");
     char sub[4200];
     snprintf(sub, sizeof(sub), "%s/blobs", co->data_dir);
     if (mf_path_mkdirs(sub) < 0) {

@@ -25,6 +25,7 @@
 
 #include <cmocka.h>
 
+#include "../../cli/farm_cmd.h"
 #include "farmtest.h"
 #include "wiretest.h"
 
@@ -482,6 +483,29 @@ static void watchers_hear_of_a_cancel_while_queued_and_the_pool_stops(void **sta
     mf_client_close(&c);
 }
 
+/* ---- M6: the embedded farm's token ---------------------------------------- */
+
+static void the_embedded_farm_admits_only_its_own_random_token(void **state)
+{
+    (void)state;
+    /* Before, its coordinator had no token: any local user was a client
+     * (and a worker). */
+    struct mf_farm_local f, g;
+    char why[600];
+    assert_int_equal(mf_farm_local_start(&f, 1, 1, why, sizeof(why)), 0);
+    assert_int_equal(mf_farm_local_start(&g, 1, 1, why, sizeof(why)), 0);
+    assert_int_equal(strlen(f.token), 64);
+    assert_string_not_equal(f.token, g.token);
+    struct mf_client c;
+    assert_true(mf_client_connect(&c, f.addr, NULL, 10, why, sizeof(why)) < 0);
+    print_message("without the token: %s\n", why);
+    assert_true(mf_client_connect(&c, f.addr, g.token, 10, why, sizeof(why)) < 0);
+    assert_int_equal(mf_client_connect(&c, f.addr, f.token, 10, why, sizeof(why)), 0);
+    mf_client_close(&c);
+    mf_farm_local_stop(&g);
+    mf_farm_local_stop(&f);
+}
+
 int main(void)
 {
     if (getenv("MF_COORD_BIN") == NULL) {
@@ -490,6 +514,7 @@ int main(void)
     }
     signal(SIGPIPE, SIG_IGN);
     const struct CMUnitTest tests[] = {
+        cmocka_unit_test(the_embedded_farm_admits_only_its_own_random_token),
         cmocka_unit_test_setup_teardown(a_job_whose_budget_ends_before_any_chain_is_done,
                                         start_coordinator, stop_child),
         cmocka_unit_test_setup_teardown(a_lease_no_worker_can_load_fails_its_job, start_coordinator,
