@@ -191,6 +191,7 @@ void mf_coord_options_init(struct mf_coord_options *opt)
     opt->frame_limit = MF_FRAME_DEFAULT_LIMIT;
     opt->max_running = 4;
     opt->max_queued = MF_ADMISSION_DEFAULT_QUEUED;
+    opt->load_timeout = 300.0;
 }
 
 int mf_coord_port(const struct mf_coord *c)
@@ -769,7 +770,7 @@ static int job_files(struct job *j, const Metrofarm__V1__Submit *s, char *why, s
         if (rc == 0)
             rc = copy_file(from, to);
         if (rc < 0) {
-            snprintf(why, n, "cannot place file '%s' in %s", f->path, j->dir);
+            snprintf(why, n, "cannot place file '%s' in the job's folder", f->path);
             return rc;
         }
     }
@@ -810,6 +811,18 @@ static int job_limits(const struct job *j, char *why, size_t n)
 
 static void start_jobs(struct mf_coord *co);
 
+/* Removes every "dir/" from text: the paths in a loader's message are the
+ * job folder's copies, and the user knows the files by their own names
+ * (the coordinator's folders are none of a client's business). */
+static void strip_prefix(char *text, const char *dir)
+{
+    char pre[4300];
+    snprintf(pre, sizeof(pre), "%s/", dir);
+    size_t k = strlen(pre);
+    for (char *at = strstr(text, pre); at; at = strstr(at, pre))
+        memmove(at, at + k, strlen(at + k) + 1);
+}
+
 static void on_submit(struct peer *p, const Metrofarm__V1__Submit *s)
 {
     struct mf_coord *co = p->co;
@@ -831,15 +844,17 @@ static void on_submit(struct peer *p, const Metrofarm__V1__Submit *s)
     char why[700] = "";
     int rc = job_options(j, s->options, why, sizeof(why));
     if (rc == 0 && mf_path_mkdirs(j->dir) < 0) {
-        snprintf(why, sizeof(why), "cannot create %s", j->dir);
+        snprintf(why, sizeof(why), "cannot create the job's folder");
         rc = MF_EIO;
     }
     if (rc == 0)
         rc = job_files(j, s, why, sizeof(why));
-    char err[600];
-    if (rc == 0 && mf_scene_file_load(&j->scene, j->scene_path, err, sizeof(err)) < 0) {
-        /* The path in the error is the job folder's copy: name the user's file. */
+    char err[600], root[4200];
+    snprintf(root, sizeof(root), "%s/scene", j->dir);
+    /* The scene may name only its submitted files (all in root). */
+    if (rc == 0 && mf_scene_file_load_in(&j->scene, j->scene_path, root, err, sizeof(err)) < 0) {
         snprintf(why, sizeof(why), "scene does not load: %s", err);
+        strip_prefix(why, root);
         rc = MF_ESCENE;
     }
     const Metrofarm__V1__JobOptions *o = s->options;
@@ -1332,12 +1347,19 @@ static void on_delta(struct peer *p, const Metrofarm__V1__FilmDelta *d)
     }
 }
 
+/* Heartbeats renew the leases they name, also while the worker is still
+ * fetching or loading the scene; but a lease that has sent no delta
+ * load_timeout after its issue is left to expire: a worker that never
+ * finishes loading is as good as dead. */
 static void on_heartbeat(struct peer *p, const Metrofarm__V1__Heartbeat *h)
 {
     double now = now_s();
     for (size_t i = 0; i < h->n_leases && i < h->n_epochs; i++) {
         struct job *j = job_of_lease(p->co, h->leases[i]);
-        if (j)
+        const struct mf_lease *l = j ? mf_sched_find(&j->sj, h->leases[i]) : NULL;
+        if (l && l->last_seq == 0 && now - l->issued_at > p->co->opt.load_timeout)
+            continue;
+        if (l)
             mf_sched_renew(&j->sj, h->leases[i], h->epochs[i], p->worker_id, now,
                            p->co->opt.lease_timeout);
     }
@@ -1645,8 +1667,7 @@ static void job_stop(struct job *j, enum mf_engine_stop stop, enum job_state fin
                  final == JOB_CANCELLED ? "cancelled; " : "", stops[stop],
                  no_chain ? " before any chain ran: the image is the direct pass only" : "");
     else
-        snprintf(j->message, sizeof(j->message), "cannot write the results in %s: %s", j->dir,
-                 mf_strerror(rc));
+        snprintf(j->message, sizeof(j->message), "cannot write the results: %s", mf_strerror(rc));
     mf_log_info("coordinator: job %s %s: %s (%.4g mutations, est. rel. error %.3g, %llu leases "
                 "re-issued, %llu stale deltas)",
                 j->id, state_name(j->state), j->message, (double)r->mutations, r->rel_error,

@@ -23,6 +23,7 @@ struct mf_coord_options {
     int pool_threads;         /* 0: one per core */
     int max_running;          /* jobs rendering at once (default 4) */
     size_t max_queued;        /* bytes waiting for one connection before it is dropped (64 MiB) */
+    double load_timeout;      /* seconds heartbeats keep a lease that sent no delta yet (300) */
 };
 
 struct mf_coord;

@@ -26,7 +26,8 @@ int mf_sched_job_init(struct mf_sched_job *j, int groups, int width, int height,
             mf_sched_job_close(j);
             return rc;
         }
-        j->lease[g] = (struct mf_lease){first_lease_id + (uint64_t)g, 0, g, -1, 0.0, 0, 0.0, 0.0, 0};
+        j->lease[g] =
+            (struct mf_lease){first_lease_id + (uint64_t)g, 0, g, -1, 0.0, 0, 0.0, 0.0, 0};
     }
     return 0;
 }

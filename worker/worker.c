@@ -77,11 +77,27 @@ struct wlease {
     struct wlease *next;
 };
 
-/* A lease waiting for its scene's files. */
+/* A lease waiting for its scene's files, or for its job's scene to load.
+ * Heartbeats name it all the while, so a slow fetch or load is not taken
+ * for a dead worker (the coordinator bounds how long: --load-timeout). */
 struct pending {
     Metrofarm__V1__Lease *lease; /* owned (unpacked) */
     mf_envelope_t *env;
+    int loading; /* its files are here; its job is loading off the loop */
     struct pending *next;
+};
+
+/* A job's scene loading on the loop's thread pool: the scene parse, the
+ * BVH build and the render threads' scratch take seconds to minutes for a
+ * big scene, and the loop must keep sending heartbeats meanwhile. */
+struct load {
+    uv_work_t req;
+    struct mf_worker *w;
+    uint8_t *setup; /* the lease's RenderSetup, packed: the load's own copy */
+    size_t setup_len;
+    char job[40];
+    struct wjob *done;
+    char why[700];
 };
 
 struct fetch {
@@ -480,6 +496,11 @@ static void send_heartbeat(uv_timer_t *t)
         return;
     uint64_t ids[256], epochs[256];
     size_t n = 0;
+    for (struct pending *p = w->pending; p && n < 256; p = p->next) {
+        ids[n] = p->lease->lease;
+        epochs[n] = p->lease->epoch;
+        n++;
+    }
     pthread_mutex_lock(&w->lock);
     for (struct wlease *l = w->leases; l && n < 256; l = l->next)
         if (l->state != LEASE_ENDED) {
@@ -558,7 +579,7 @@ static struct wjob *load_wjob(struct mf_worker *w, const Metrofarm__V1__RenderSe
     snprintf(j->id, sizeof(j->id), "%s", rs->job);
     char path[8400], err[600];
     snprintf(path, sizeof(path), "%s/%s", dir, rs->scene);
-    if (mf_scene_file_load(&j->scene, path, err, sizeof(err)) < 0) {
+    if (mf_scene_file_load_in(&j->scene, path, dir, err, sizeof(err)) < 0) {
         snprintf(why, why_len, "scene does not load: %s", err);
         free(j);
         return NULL;
@@ -627,31 +648,22 @@ static uint64_t chain_key(uint64_t id, uint64_t epoch)
     return epoch <= 1 ? id : mf_rng_hash3(id, epoch, 0xe90cu);
 }
 
-static void activate_lease(struct mf_worker *w, const Metrofarm__V1__Lease *m)
+/* The loaded job, held for one more lease (the executor frees jobs that
+ * no lease holds), or NULL. */
+static struct wjob *hold_job(struct mf_worker *w, const char *job)
 {
-    const Metrofarm__V1__RenderSetup *rs = m->setup;
-    char why[700] = "";
-    /* The lease holds its job from here on: the executor frees jobs that
-     * no lease holds. */
     pthread_mutex_lock(&w->lock);
-    struct wjob *j = find_wjob(w, rs->job);
+    struct wjob *j = find_wjob(w, job);
     if (j)
         j->leases++;
     pthread_mutex_unlock(&w->lock);
-    if (j == NULL) {
-        j = load_wjob(w, rs, why, sizeof(why));
-        if (j == NULL) {
-            mf_log_error("worker: job %s: %s; returning lease %llu", rs->job, why,
-                         (unsigned long long)m->lease);
-            send_return(w, m->lease, m->epoch, 1, why);
-            return;
-        }
-        pthread_mutex_lock(&w->lock);
-        j->leases = 1;
-        j->next = w->jobs;
-        w->jobs = j;
-        pthread_mutex_unlock(&w->lock);
-    }
+    return j;
+}
+
+/* Starts a lease on its job j, which the caller holds for it (hold_job). */
+static void activate_lease(struct mf_worker *w, const Metrofarm__V1__Lease *m, struct wjob *j)
+{
+    const Metrofarm__V1__RenderSetup *rs = m->setup;
     struct wlease *l = calloc(1, sizeof(*l));
     if (l == NULL || mf_film_init(&l->film, (int)rs->width, (int)rs->height) < 0 ||
         (l->chains = aligned_alloc(64, (m->n_chains + 1) * sizeof(*l->chains))) == NULL) {
@@ -679,11 +691,6 @@ static void activate_lease(struct mf_worker *w, const Metrofarm__V1__Lease *m)
         l->chains[i].depth = c->depth;
         l->chains[i].weight = c->weight;
     }
-    if (m->heartbeat_seconds > 0.01 && fabs(m->heartbeat_seconds - w->heartbeat_seconds) > 1e-3) {
-        w->heartbeat_seconds = m->heartbeat_seconds;
-        uint64_t ms = (uint64_t)(w->heartbeat_seconds * 1000.0);
-        uv_timer_start(&w->heartbeat, send_heartbeat, ms, ms);
-    }
     pthread_mutex_lock(&w->lock);
     l->next = w->leases;
     w->leases = l;
@@ -710,17 +717,122 @@ static int fetching(const struct mf_worker *w, const uint8_t *sha)
     return 0;
 }
 
+static int job_loading(const struct mf_worker *w, const char *job)
+{
+    for (const struct pending *p = w->pending; p; p = p->next)
+        if (p->loading && strcmp(p->lease->setup->job, job) == 0)
+            return 1;
+    return 0;
+}
+
+static void on_load_work(uv_work_t *req)
+{
+    struct load *ld = req->data;
+    Metrofarm__V1__RenderSetup *rs =
+        metrofarm__v1__render_setup__unpack(NULL, ld->setup_len, ld->setup);
+    if (rs == NULL) {
+        snprintf(ld->why, sizeof(ld->why), "out of memory for the lease's setup");
+        return;
+    }
+    ld->done = load_wjob(ld->w, rs, ld->why, sizeof(ld->why));
+    metrofarm__v1__render_setup__free_unpacked(rs, NULL);
+}
+
+static void try_pending(struct mf_worker *w);
+
+/* The job is loaded (or failed to): its waiting leases start (or go back
+ * with the reason). */
+static void on_load_done(uv_work_t *req, int status)
+{
+    struct load *ld = req->data;
+    struct mf_worker *w = ld->w;
+    struct wjob *j = ld->done;
+    if (status < 0 && j == NULL)
+        snprintf(ld->why, sizeof(ld->why), "the scene load was cancelled");
+    pthread_mutex_lock(&w->lock);
+    struct wjob *dup = j ? find_wjob(w, ld->job) : NULL;
+    if (j && dup == NULL) {
+        j->leases = 1; /* held until its leases are running */
+        j->next = w->jobs;
+        w->jobs = j;
+    }
+    pthread_mutex_unlock(&w->lock);
+    if (dup)
+        free_wjob(j);
+    for (struct pending **pp = &w->pending; *pp;) {
+        struct pending *p = *pp;
+        if (!p->loading || strcmp(p->lease->setup->job, ld->job) != 0) {
+            pp = &p->next;
+            continue;
+        }
+        *pp = p->next;
+        struct wjob *held = j ? hold_job(w, ld->job) : NULL;
+        if (held) {
+            activate_lease(w, p->lease, held);
+        } else {
+            mf_log_error("worker: job %s: %s; returning lease %llu", ld->job, ld->why,
+                         (unsigned long long)p->lease->lease);
+            send_return(w, p->lease->lease, p->lease->epoch, 1, ld->why);
+        }
+        mf_frame_free(p->env);
+        free(p);
+    }
+    if (j && dup == NULL) {
+        pthread_mutex_lock(&w->lock);
+        j->leases--;
+        pthread_cond_signal(&w->cond);
+        pthread_mutex_unlock(&w->lock);
+    }
+    free(ld->setup);
+    free(ld);
+    try_pending(w);
+}
+
+static int start_load(struct mf_worker *w, const Metrofarm__V1__RenderSetup *rs)
+{
+    struct load *ld = calloc(1, sizeof(*ld));
+    if (ld == NULL)
+        return MF_ENOMEM;
+    ld->w = w;
+    ld->req.data = ld;
+    snprintf(ld->job, sizeof(ld->job), "%s", rs->job);
+    ld->setup_len = metrofarm__v1__render_setup__get_packed_size(rs);
+    ld->setup = malloc(ld->setup_len + 1);
+    int rc = ld->setup ? 0 : MF_ENOMEM;
+    if (rc == 0) {
+        metrofarm__v1__render_setup__pack(rs, ld->setup);
+        rc = uv_queue_work(&w->loop, &ld->req, on_load_work, on_load_done);
+    }
+    if (rc < 0) {
+        free(ld->setup);
+        free(ld);
+    }
+    return rc;
+}
+
+/* Leases whose files are all cached start once their job is loaded; the
+ * first of a job starts its load. */
 static void try_pending(struct mf_worker *w)
 {
     for (struct pending **pp = &w->pending; *pp;) {
         struct pending *p = *pp;
-        if (lease_ready(w, p->lease)) {
+        const char *job = p->lease->setup->job;
+        struct wjob *held = NULL;
+        if (p->loading || !lease_ready(w, p->lease)) {
+            pp = &p->next;
+        } else if ((held = hold_job(w, job)) != NULL) {
             *pp = p->next;
-            activate_lease(w, p->lease);
+            activate_lease(w, p->lease, held);
             mf_frame_free(p->env);
             free(p);
-        } else {
+        } else if (job_loading(w, job) || start_load(w, p->lease->setup) == 0) {
+            p->loading = 1;
             pp = &p->next;
+        } else {
+            *pp = p->next;
+            send_return(w, p->lease->lease, p->lease->epoch, 1, "cannot start the scene load");
+            mf_frame_free(p->env);
+            free(p);
         }
     }
 }
@@ -784,10 +896,10 @@ static void on_lease(struct mf_worker *w, mf_envelope_t *env)
         mf_frame_free(env);
         return;
     }
-    if (lease_ready(w, m)) {
-        activate_lease(w, m);
-        mf_frame_free(env);
-        return;
+    if (m->heartbeat_seconds > 0.01 && fabs(m->heartbeat_seconds - w->heartbeat_seconds) > 1e-3) {
+        w->heartbeat_seconds = m->heartbeat_seconds;
+        uint64_t ms = (uint64_t)(w->heartbeat_seconds * 1000.0);
+        uv_timer_start(&w->heartbeat, send_heartbeat, ms, ms);
     }
     for (size_t i = 0; i < m->setup->n_files; i++) {
         const Metrofarm__V1__FileRef *f = m->setup->files[i];
@@ -818,6 +930,7 @@ static void on_lease(struct mf_worker *w, mf_envelope_t *env)
     p->env = env;
     p->next = w->pending;
     w->pending = p;
+    try_pending(w);
 }
 
 static struct fetch *find_fetch(struct mf_worker *w, uint64_t request)

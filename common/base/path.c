@@ -61,6 +61,66 @@ int mf_path_is_safe_relative(const char *path)
     }
 }
 
+/* "." and ".." resolved by name, repeated and trailing '/' dropped; MF_EINVAL
+ * when ".." would climb above the path's start. */
+static int normalize(const char *in, char *out, size_t n)
+{
+    size_t len = 0;
+    int absolute = in[0] == '/';
+    if (absolute && n > 1)
+        out[len++] = '/';
+    for (const char *s = in; *s;) {
+        while (*s == '/')
+            s++;
+        const char *e = s;
+        while (*e && *e != '/')
+            e++;
+        size_t k = (size_t)(e - s);
+        if (k == 0 || (k == 1 && s[0] == '.')) {
+            /* nothing */
+        } else if (k == 2 && s[0] == '.' && s[1] == '.') {
+            if (len <= (size_t)absolute)
+                return MF_EINVAL;
+            while (len > (size_t)absolute && out[len - 1] != '/')
+                len--;
+            if (len > (size_t)absolute)
+                len--; /* the '/' before the dropped component */
+        } else {
+            if (len + k + 2 > n)
+                return MF_EINVAL;
+            if (len > (size_t)absolute)
+                out[len++] = '/';
+            memcpy(out + len, s, k);
+            len += k;
+        }
+        s = e;
+    }
+    if (len >= n)
+        return MF_EINVAL;
+    out[len] = '\0';
+    return 0;
+}
+
+int mf_path_resolve_inside(const char *base_dir, const char *ref, const char *root, char *out,
+                           size_t out_size)
+{
+    if (root == NULL) {
+        if (ref[0] == '/' || base_dir == NULL || base_dir[0] == '\0')
+            snprintf(out, out_size, "%s", ref);
+        else
+            snprintf(out, out_size, "%s/%s", base_dir, ref);
+        return 0;
+    }
+    if (ref[0] == '/' || ref[0] == '\0' || base_dir == NULL)
+        return MF_EINVAL;
+    char joined[8400], top[4200];
+    snprintf(joined, sizeof(joined), "%s/%s", base_dir, ref);
+    if (normalize(joined, out, out_size) < 0 || normalize(root, top, sizeof(top)) < 0)
+        return MF_EINVAL;
+    size_t k = strlen(top);
+    return strncmp(out, top, k) == 0 && out[k] == '/' && out[k + 1] != '\0' ? 0 : MF_EINVAL;
+}
+
 int mf_path_is_safe_id(const char *id)
 {
     if (id == NULL)

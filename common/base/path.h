@@ -21,6 +21,14 @@ int mf_path_mkdirs(const char *path);
  * network to build a path passes this first (docs/security.md). */
 int mf_path_is_safe_relative(const char *path);
 
+/* The file a scene names as ref, from a scene in base_dir, into out.
+ * With root NULL: ref itself when absolute, else base_dir/ref. With a
+ * root (the folder holding exactly a job's submitted files): ref must be
+ * relative and, with "." and ".." resolved by name (no link is
+ * followed), lie inside root; else MF_EINVAL. */
+int mf_path_resolve_inside(const char *base_dir, const char *ref, const char *root, char *out,
+                           size_t out_size);
+
 /* 1 when id is 1 to MF_PATH_ID_MAX letters, digits, '-' or '_': safe as
  * one folder name (a job id). */
 int mf_path_is_safe_id(const char *id);

@@ -8,5 +8,10 @@
 #include "render/scene.h"
 
 int mf_scene_file_load(struct mf_scene **out, const char *path, char *err, size_t err_size);
+/* The same, for a scene whose files are exactly those in the folder root
+ * (a job's submitted files): any file it names outside root is refused,
+ * with a message naming the file as the scene wrote it. */
+int mf_scene_file_load_in(struct mf_scene **out, const char *path, const char *root, char *err,
+                          size_t err_size);
 
 #endif

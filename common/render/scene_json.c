@@ -15,6 +15,7 @@
 struct parser {
     const char *file;
     const char *base_dir;
+    const char *root; /* NULL, or the folder every named file must lie in */
     char *err;
     size_t err_size;
     struct mf_scene *scene;
@@ -491,14 +492,6 @@ static int parse_triangle_list(struct parser *p, const char *path, json_t *s, st
     return 0;
 }
 
-static void resolve_path(const struct parser *p, const char *rel, char *out, size_t n)
-{
-    if (rel[0] == '/' || p->base_dir == NULL || p->base_dir[0] == '\0')
-        snprintf(out, n, "%s", rel);
-    else
-        snprintf(out, n, "%s/%s", p->base_dir, rel);
-}
-
 static int parse_sphere(struct parser *p, const char *path, json_t *s, const struct mf_transform *t,
                         uint32_t material, const struct mf_emission *e)
 {
@@ -583,7 +576,9 @@ static int parse_shape(struct parser *p, size_t index, json_t *s, const struct m
         if (json_string_value(f) == NULL)
             return fail(p, k, "expected a file name");
         char full[4096], why[600];
-        resolve_path(p, json_string_value(f), full, sizeof(full));
+        if (mf_path_resolve_inside(p->base_dir, json_string_value(f), p->root, full, sizeof(full)) <
+            0)
+            return fail(p, k, "\"%.300s\" is not one of the scene's files", json_string_value(f));
         if ((rc = mf_mesh_import(&mesh, full, why, sizeof(why))) < 0)
             return fail(p, k, "%s", why);
         if (mf_scene_add_file(p->scene, full) < 0) {
@@ -756,9 +751,10 @@ static int parse_root(struct parser *p, json_t *root)
 }
 
 static int parse_json(struct mf_scene **out, json_t *root, const char *name, const char *base_dir,
-                      char *err, size_t err_size)
+                      const char *confine, char *err, size_t err_size)
 {
-    struct parser p = {.file = name, .base_dir = base_dir, .err = err, .err_size = err_size};
+    struct parser p = {
+        .file = name, .base_dir = base_dir, .root = confine, .err = err, .err_size = err_size};
     int rc = mf_scene_create(&p.scene);
     if (rc < 0)
         return rc;
@@ -788,12 +784,18 @@ int mf_scene_json_parse(struct mf_scene **out, const char *text, const char *nam
         snprintf(err, err_size, "%s:%d:%d: %s", name, je.line, je.column, je.text);
         return MF_ESCENE;
     }
-    int rc = parse_json(out, root, name, base_dir, err, err_size);
+    int rc = parse_json(out, root, name, base_dir, NULL, err, err_size);
     json_decref(root);
     return rc;
 }
 
 int mf_scene_json_load(struct mf_scene **out, const char *path, char *err, size_t err_size)
+{
+    return mf_scene_json_load_in(out, path, NULL, err, err_size);
+}
+
+int mf_scene_json_load_in(struct mf_scene **out, const char *path, const char *confine, char *err,
+                          size_t err_size)
 {
     json_error_t je;
     json_t *root = json_load_file(path, JSON_REJECT_DUPLICATES, &je);
@@ -806,7 +808,7 @@ int mf_scene_json_load(struct mf_scene **out, const char *path, char *err, size_
     }
     char dir[4096];
     mf_path_dirname(path, dir, sizeof(dir));
-    int rc = parse_json(out, root, path, dir, err, err_size);
+    int rc = parse_json(out, root, path, dir, confine, err, err_size);
     json_decref(root);
     return rc;
 }

@@ -14,6 +14,10 @@
 /* Loads and finalizes a scene. On failure *out is untouched and err holds
  * one line naming what was wrong. */
 int mf_scene_json_load(struct mf_scene **out, const char *path, char *err, size_t err_size);
+/* The same, refusing any mesh file that does not lie inside the folder
+ * root (see mf_path_resolve_inside). */
+int mf_scene_json_load_in(struct mf_scene **out, const char *path, const char *root, char *err,
+                          size_t err_size);
 
 /* The same from a string; name stands for the file in messages and base_dir
  * resolves relative mesh paths (NULL: the current directory). */

@@ -70,6 +70,7 @@ struct loaded_image {
 
 struct parser {
     const char *file, *base_dir, *p;
+    const char *root; /* NULL, or the folder every named file must lie in */
     int line;
     struct token look; /* one token of lookahead */
     int have_look;
@@ -677,10 +678,8 @@ static int load_image(struct parser *p, int line, const char *file, const char *
                       int32_t *out)
 {
     char full[4096], why[700];
-    if (file[0] == '/' || p->base_dir == NULL)
-        snprintf(full, sizeof(full), "%s", file);
-    else
-        snprintf(full, sizeof(full), "%s/%s", p->base_dir, file);
+    if (mf_path_resolve_inside(p->base_dir, file, p->root, full, sizeof(full)) < 0)
+        return fail(p, line, "Texture: image \"%.300s\" is not one of the scene's files", file);
     enum mf_teximage_encoding enc = MF_TEXIMAGE_SRGB;
     float gamma = 1.0f;
     if (strcmp(encoding, "linear") == 0)
@@ -1042,10 +1041,9 @@ static int shape_plymesh(struct parser *p, struct params *ps, int line)
     if (find(ps, "displacement"))
         return fail(p, line, "Shape \"plymesh\": displacement is not supported yet");
     char full[4096], why[600];
-    if (f->strs[0][0] == '/' || p->base_dir == NULL)
-        snprintf(full, sizeof(full), "%s", f->strs[0]);
-    else
-        snprintf(full, sizeof(full), "%s/%s", p->base_dir, f->strs[0]);
+    if (mf_path_resolve_inside(p->base_dir, f->strs[0], p->root, full, sizeof(full)) < 0)
+        return fail(p, line, "Shape \"plymesh\": \"%.300s\" is not one of the scene's files",
+                    f->strs[0]);
     struct mf_mesh m;
     if (mf_mesh_import(&m, full, why, sizeof(why)) < 0)
         return fail(p, line, "Shape \"plymesh\": %s", why);
@@ -1424,13 +1422,14 @@ static int parse_all(struct parser *p)
     return 0;
 }
 
-int mf_scene_pbrt_parse(struct mf_scene **out, const char *text, const char *name,
-                        const char *base_dir, char *err, size_t err_size)
+static int parse_text(struct mf_scene **out, const char *text, const char *name,
+                      const char *base_dir, const char *root, char *err, size_t err_size)
 {
     struct parser p;
     memset(&p, 0, sizeof(p));
     p.file = name;
     p.base_dir = base_dir;
+    p.root = root;
     p.p = text;
     p.line = 1;
     p.err = err;
@@ -1460,7 +1459,19 @@ int mf_scene_pbrt_parse(struct mf_scene **out, const char *text, const char *nam
     return 0;
 }
 
+int mf_scene_pbrt_parse(struct mf_scene **out, const char *text, const char *name,
+                        const char *base_dir, char *err, size_t err_size)
+{
+    return parse_text(out, text, name, base_dir, NULL, err, err_size);
+}
+
 int mf_scene_pbrt_load(struct mf_scene **out, const char *path, char *err, size_t err_size)
+{
+    return mf_scene_pbrt_load_in(out, path, NULL, err, err_size);
+}
+
+int mf_scene_pbrt_load_in(struct mf_scene **out, const char *path, const char *root, char *err,
+                          size_t err_size)
 {
     FILE *f = fopen(path, "rb");
     if (f == NULL) {
@@ -1490,7 +1501,7 @@ int mf_scene_pbrt_load(struct mf_scene **out, const char *path, char *err, size_
     }
     char dir[4096];
     mf_path_dirname(path, dir, sizeof(dir));
-    int rc = mf_scene_pbrt_parse(out, text, path, dir, err, err_size);
+    int rc = parse_text(out, text, path, dir, root, err, err_size);
     free(text);
     return rc;
 }

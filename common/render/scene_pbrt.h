@@ -17,6 +17,10 @@
 /* Loads and finalizes a scene. On failure *out is untouched and err holds
  * one line naming the file, the line and what was wrong. */
 int mf_scene_pbrt_load(struct mf_scene **out, const char *path, char *err, size_t err_size);
+/* The same, refusing any file the scene names (mesh, image) that does not
+ * lie inside the folder root (see mf_path_resolve_inside). */
+int mf_scene_pbrt_load_in(struct mf_scene **out, const char *path, const char *root, char *err,
+                          size_t err_size);
 
 /* The same from a string; name stands for the file, base_dir resolves
  * relative file names (NULL: the current directory). */

@@ -651,6 +651,61 @@ static void a_worker_refuses_unsafe_names_in_a_lease(void **state)
     assert_int_equal(waitpid(child, NULL, WNOHANG), 0);
 }
 
+/* A worker still fetching a lease's scene names the lease in its
+ * heartbeats, so a slow fetch or load does not look like a dead worker.
+ * Before, heartbeats named only running leases. */
+static void a_worker_heartbeats_a_lease_it_is_still_fetching(void **state)
+{
+    (void)state;
+    struct mf_client c;
+    uint8_t peer[MF_NONCE_BYTES], nonce[MF_NONCE_BYTES], mac[MF_MAC_BYTES], proof[MF_MAC_BYTES];
+    accept_worker(&c);
+    wt_fake_challenge(&c, peer, nonce, mac);
+    mf_auth_coordinator_proof("worker-secret", peer, nonce, proof);
+    wt_send_welcome(&c, proof, sizeof(proof));
+    uint8_t sha[32];
+    mf_sha256(demo_scene, strlen(demo_scene), sha);
+    Metrofarm__V1__FileRef f = METROFARM__V1__FILE_REF__INIT, *fp = &f;
+    f.path = "s.json";
+    f.sha256.data = sha;
+    f.sha256.len = 32;
+    f.size = strlen(demo_scene);
+    Metrofarm__V1__RenderSetup rs = METROFARM__V1__RENDER_SETUP__INIT;
+    rs.job = "slow";
+    rs.scene = "s.json";
+    rs.n_files = 1;
+    rs.files = &fp;
+    rs.max_depth = 3;
+    rs.width = 8;
+    rs.height = 8;
+    Metrofarm__V1__ChainSeed seed = METROFARM__V1__CHAIN_SEED__INIT, *sp = &seed;
+    Metrofarm__V1__Lease l = METROFARM__V1__LEASE__INIT;
+    l.lease = 41;
+    l.epoch = 3;
+    l.setup = &rs;
+    l.n_chains = 1;
+    l.chains = &sp;
+    l.segment = 1000;
+    l.heartbeat_seconds = 0.2;
+    wt_send(&c, WIRE(LEASE), &l);
+    /* The blob request goes unanswered for 2 s. */
+    int named = 0, asked = 0;
+    double end = wt_now() + 2;
+    while (wt_now() < end) {
+        mf_envelope_t *e = wt_next(&c, end - wt_now(), NULL);
+        asked += e && e->body_case == WIRE(BLOB_REQUEST);
+        if (e && e->body_case == WIRE(HEARTBEAT))
+            for (size_t i = 0; i < e->heartbeat->n_leases && i < e->heartbeat->n_epochs; i++)
+                named += e->heartbeat->leases[i] == 41 && e->heartbeat->epochs[i] == 3;
+        mf_frame_free(e);
+    }
+    print_message("heartbeats naming the fetching lease in 2 s: %d\n", named);
+    assert_int_equal(asked, 1);
+    assert_true(named >= 4);
+    mf_client_close(&c);
+    assert_int_equal(waitpid(child, NULL, WNOHANG), 0);
+}
+
 /* A fake coordinator on a thread (no cmocka calls there): challenges, then
  * welcomes without a proof and waits for the client to hang up. */
 static void *welcome_without_proof(void *arg)
@@ -714,6 +769,8 @@ int main(void)
                                         start_worker, stop_worker),
         cmocka_unit_test_setup_teardown(a_worker_refuses_unsafe_names_in_a_lease, start_worker,
                                         stop_worker),
+        cmocka_unit_test_setup_teardown(a_worker_heartbeats_a_lease_it_is_still_fetching,
+                                        start_worker, stop_worker),
         cmocka_unit_test_setup_teardown(the_cli_accepts_only_a_coordinator_that_proves_the_token,
                                         start_listener, stop_worker),
         cmocka_unit_test_setup_teardown(

@@ -90,6 +90,14 @@ static int start_one_running(void **state)
     return 0;
 }
 
+static int start_short_leases(void **state)
+{
+    (void)state;
+    static const char *const extra[] = {"--lease-timeout", "1", "--load-timeout", "4", NULL};
+    start_with(extra);
+    return 0;
+}
+
 static int stop_child(void **state)
 {
     (void)state;
@@ -483,6 +491,104 @@ static void watchers_hear_of_a_cancel_while_queued_and_the_pool_stops(void **sta
     mf_client_close(&c);
 }
 
+/* ---- a slow load is not a dead worker, up to --load-timeout -------------- */
+
+static void heartbeats_keep_a_loading_lease_until_the_load_timeout(void **state)
+{
+    (void)state;
+    /* --lease-timeout 1, --load-timeout 4: a worker that only heartbeats
+     * its lease (still loading) keeps it past the lease timeout, and loses
+     * it once the load timeout has passed with no delta. Before, the
+     * heartbeats kept it forever. */
+    struct mf_client c, w;
+    client(&c);
+    fake_worker(&w);
+    Metrofarm__V1__JobOptions o;
+    wt_small_options(&o);
+    o.time_budget = 60;
+    char job[64];
+    submit_demo(&c, &o, job);
+    mf_envelope_t *l = wt_expect(&w, WIRE(LEASE), 30);
+    uint64_t id = l->lease->lease, epoch = l->lease->epoch;
+    mf_frame_free(l);
+    double t0 = wt_now(), ended = -1;
+    while (ended < 0 && wt_now() < t0 + 15) {
+        Metrofarm__V1__Heartbeat h = METROFARM__V1__HEARTBEAT__INIT;
+        h.n_leases = h.n_epochs = 1;
+        h.leases = &id;
+        h.epochs = &epoch;
+        wt_send(&w, WIRE(HEARTBEAT), &h);
+        mf_envelope_t *e = wt_next(&w, 0.25, NULL);
+        if (e && e->body_case == WIRE(LEASE_END) && e->lease_end->lease == id &&
+            e->lease_end->epoch == epoch)
+            ended = wt_now() - t0;
+        mf_frame_free(e);
+    }
+    print_message("the loading lease ended after %.1f s\n", ended);
+    assert_true(ended > 3.0);
+    assert_true(ended < 8.0);
+    mf_client_close(&w);
+    mf_client_close(&c);
+}
+
+/* ---- M1: a scene names only its submitted files -------------------------- */
+
+/* Submits a one-file pbrt scene whose world is body; returns the Error's
+ * text (or fails when it is accepted). */
+static void submit_pbrt(struct mf_client *c, const char *body, char *msg, size_t n)
+{
+    char path[400];
+    snprintf(path, sizeof(path), "%s/evil.pbrt", dir);
+    FILE *f = fopen(path, "w");
+    assert_non_null(f);
+    fprintf(f,
+            "Film \"rgb\" \"integer xresolution\" [8] \"integer yresolution\" [8]\n"
+            "Camera \"perspective\" \"float fov\" [40]\nWorldBegin\n%s\n",
+            body);
+    fclose(f);
+    uint8_t sha[32];
+    uint64_t size;
+    assert_int_equal(mf_client_upload(c, path, sha, &size), 0);
+    Metrofarm__V1__JobOptions o;
+    wt_small_options(&o);
+    const char *paths[] = {"a/evil.pbrt"};
+    mf_envelope_t *e = wt_submit(c, 2, paths, 1, sha, size, &o);
+    if (e->body_case != WIRE(ERROR))
+        fail_msg("the scene '%s' was accepted", body);
+    snprintf(msg, n, "%s", e->error->message);
+    mf_frame_free(e);
+}
+
+static void a_scene_names_only_its_submitted_files(void **state)
+{
+    (void)state;
+    /* Before, "/etc/passwd" was opened ("no suitable reader", against
+     * "cannot open" for a missing file: an oracle for the coordinator's
+     * files), and errors named the coordinator's data folder. */
+    static const char *const refs[] = {
+        "Shape \"plymesh\" \"string filename\" \"/etc/passwd\"",
+        "Shape \"plymesh\" \"string filename\" \"../../../../../../etc/passwd\"",
+        "Shape \"plymesh\" \"string filename\" \"../../../../scene/x.ply\"",
+        "Texture \"t\" \"spectrum\" \"imagemap\" \"string filename\" \"/etc/hostname\"",
+    };
+    struct mf_client c;
+    client(&c);
+    char msg[700];
+    for (size_t i = 0; i < sizeof(refs) / sizeof(refs[0]); i++) {
+        submit_pbrt(&c, refs[i], msg, sizeof(msg));
+        print_message("%s\n  -> %s\n", refs[i], msg);
+        assert_non_null(strstr(msg, "not one of the scene's files"));
+        assert_null(strstr(msg, dir));
+    }
+    /* A file inside the folder but not submitted: an error, without the
+     * coordinator's paths. */
+    submit_pbrt(&c, "Shape \"plymesh\" \"string filename\" \"../m.ply\"", msg, sizeof(msg));
+    print_message("missing ../m.ply -> %s\n", msg);
+    assert_null(strstr(msg, dir));
+    assert_non_null(strstr(msg, "a/evil.pbrt"));
+    mf_client_close(&c);
+}
+
 /* ---- M6: the embedded farm's token ---------------------------------------- */
 
 static void the_embedded_farm_admits_only_its_own_random_token(void **state)
@@ -528,6 +634,10 @@ int main(void)
             stop_child),
         cmocka_unit_test_setup_teardown(watchers_hear_of_a_cancel_while_queued_and_the_pool_stops,
                                         start_one_running, stop_child),
+        cmocka_unit_test_setup_teardown(heartbeats_keep_a_loading_lease_until_the_load_timeout,
+                                        start_short_leases, stop_child),
+        cmocka_unit_test_setup_teardown(a_scene_names_only_its_submitted_files, start_coordinator,
+                                        stop_child),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

@@ -75,12 +75,39 @@ static void test_path_safe_id_is_one_plain_name(void **state)
     assert_false(mf_path_is_safe_id(id));
 }
 
+/* Issue 11, M1: a scene inside a job's folder names only files inside it. */
+static void test_path_resolve_inside_stays_in_its_root(void **state)
+{
+    (void)state;
+    char out[4096];
+    const char *root = "/d/jobs/j/scene", *base = "/d/jobs/j/scene/a";
+    assert_int_equal(mf_path_resolve_inside(base, "m.ply", root, out, sizeof(out)), 0);
+    assert_string_equal(out, "/d/jobs/j/scene/a/m.ply");
+    assert_int_equal(mf_path_resolve_inside(base, "../t/./x.png", root, out, sizeof(out)), 0);
+    assert_string_equal(out, "/d/jobs/j/scene/t/x.png");
+    assert_int_equal(mf_path_resolve_inside("d/s", "x//y.ply", "d/s", out, sizeof(out)), 0);
+    assert_string_equal(out, "d/s/x/y.ply");
+    static const char *const bad[] = {"/etc/passwd",
+                                      "../../x.ply",
+                                      "../../scene2/x.ply",
+                                      "..",
+                                      "../..",
+                                      "",
+                                      "../../../../../../../../etc/passwd"};
+    for (size_t i = 0; i < sizeof(bad) / sizeof(bad[0]); i++)
+        assert_true(mf_path_resolve_inside(base, bad[i], root, out, sizeof(out)) < 0);
+    /* Without a root: the old rule (absolute as it is, else below base). */
+    assert_int_equal(mf_path_resolve_inside(base, "/etc/x", NULL, out, sizeof(out)), 0);
+    assert_string_equal(out, "/etc/x");
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_path_safe_relative_accepts_scene_files),
         cmocka_unit_test(test_path_safe_relative_refuses_escapes),
         cmocka_unit_test(test_path_safe_id_is_one_plain_name),
+        cmocka_unit_test(test_path_resolve_inside_stays_in_its_root),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
