@@ -192,6 +192,7 @@ void mf_coord_options_init(struct mf_coord_options *opt)
     opt->max_running = 4;
     opt->max_queued = MF_ADMISSION_DEFAULT_QUEUED;
     opt->load_timeout = 300.0;
+    opt->max_film_bytes = 8.0 * (1u << 30);
 }
 
 int mf_coord_port(const struct mf_coord *c)
@@ -998,19 +999,40 @@ static void pool_done(uv_work_t *w, int status)
     start_jobs(co);
 }
 
+/* What a job holds while it renders: the groups' double films, and its
+ * float image, error and direct pass. */
+static double job_bytes(const struct job *j)
+{
+    double pixels = (double)j->prep.width * (double)j->prep.height;
+    return pixels * ((double)j->opt.groups * 3.0 * sizeof(double) + 9.0 * sizeof(float));
+}
+
+/* Jobs start in order while fewer than max_running render and their
+ * films fit in max_film_bytes with those of the jobs already started
+ * (M4); a job alone always starts (each is bounded at submit). */
 static void start_jobs(struct mf_coord *co)
 {
     if (co->pool_busy)
         return;
     int running = 0;
-    for (size_t i = 0; i < co->job_count; i++)
+    double held = 0;
+    for (size_t i = 0; i < co->job_count; i++) {
         running += co->jobs[i]->state == JOB_RUNNING;
+        if (co->jobs[i]->state == JOB_RUNNING || co->jobs[i]->state == JOB_POOL)
+            held += job_bytes(co->jobs[i]);
+    }
     if (running >= co->opt.max_running)
         return;
     for (size_t i = 0; i < co->job_count; i++) {
         struct job *j = co->jobs[i];
         if (j->state != JOB_QUEUED)
             continue;
+        if (held > 0 && held + job_bytes(j) > co->opt.max_film_bytes) {
+            snprintf(j->message, sizeof(j->message),
+                     "queued: the running jobs' films hold %.1f of %.1f MiB", held / (1u << 20),
+                     co->opt.max_film_bytes / (1u << 20));
+            return;
+        }
         j->state = JOB_POOL;
         j->t_start = now_s();
         snprintf(j->message, sizeof(j->message), "computing the seed pool");

@@ -20,6 +20,7 @@ static void usage(FILE *f)
                "  --port-file F            write the bound port here once listening\n"
                "  --lease-timeout S        seconds before a silent worker's chains move (10)\n"
                "  --max-frame-mib N        largest frame accepted (64)\n"
+               "  --max-film-mib N         memory for the running jobs' films together (8192)\n"
                "  --load-timeout S         seconds a worker may fetch and load a scene (300)\n"
                "  --max-queued-mib N       bytes waiting for one connection before it is dropped "
                "(64)\n"
@@ -67,6 +68,8 @@ int main(int argc, char **argv)
             o.lease_timeout = atof(v);
         } else if (strcmp(a, "--max-frame-mib") == 0) {
             o.frame_limit = (size_t)atol(v) << 20;
+        } else if (strcmp(a, "--max-film-mib") == 0) {
+            o.max_film_bytes = atof(v) * (1u << 20);
         } else if (strcmp(a, "--load-timeout") == 0) {
             o.load_timeout = atof(v);
         } else if (strcmp(a, "--max-queued-mib") == 0) {
@@ -83,11 +86,11 @@ int main(int argc, char **argv)
         i += takes;
     }
     if (!(o.lease_timeout > 0.05 && o.lease_timeout < 3600) || !(o.load_timeout > 0) ||
-        o.frame_limit < (1u << 20) || o.max_queued < (1u << 20) || o.max_running < 1 ||
-        o.pool_threads < 0) {
+        !(o.max_film_bytes >= (1u << 20)) || o.frame_limit < (1u << 20) ||
+        o.max_queued < (1u << 20) || o.max_running < 1 || o.pool_threads < 0) {
         fprintf(stderr,
                 "metrofarm-coordinator: --lease-timeout must be 0.05..3600 s, --load-timeout "
-                "above 0, "
+                "above 0, --max-film-mib at least 1, "
                 "--max-frame-mib and --max-queued-mib at least 1, --max-running at least 1\n");
         return 2;
     }

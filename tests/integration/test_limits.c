@@ -98,6 +98,14 @@ static int start_short_leases(void **state)
     return 0;
 }
 
+static int start_small_films(void **state)
+{
+    (void)state;
+    static const char *const extra[] = {"--max-film-mib", "1", NULL};
+    start_with(extra);
+    return 0;
+}
+
 static int stop_child(void **state)
 {
     (void)state;
@@ -589,6 +597,42 @@ static void a_scene_names_only_its_submitted_files(void **state)
     mf_client_close(&c);
 }
 
+/* ---- M4: memory admission across jobs ------------------------------------ */
+
+static void a_job_waits_while_running_films_fill_the_budget(void **state)
+{
+    (void)state;
+    /* --max-film-mib 1: a 128x128 job with 4 groups holds about 2 MiB, so
+     * a second job waits for it (each alone is bounded at submit: 4 GiB).
+     * Before, any 4 jobs ran at once whatever their films. */
+    struct mf_client c;
+    client(&c);
+    Metrofarm__V1__JobOptions o;
+    wt_small_options(&o);
+    o.time_budget = 60;
+    o.width = o.height = 128;
+    o.groups = 4;
+    char big[64], small[64], st[32], msg[600];
+    submit_demo(&c, &o, big);
+    double end = wt_now() + 20;
+    do {
+        wt_job_state(&c, big, st, sizeof(st), msg, sizeof(msg));
+        usleep(100 * 1000);
+    } while (strcmp(st, "running") != 0 && wt_now() < end);
+    assert_string_equal(st, "running");
+    wt_small_options(&o);
+    submit_demo(&c, &o, small);
+    sleep(1);
+    wt_job_state(&c, small, st, sizeof(st), msg, sizeof(msg));
+    print_message("the second job: %s: %s\n", st, msg);
+    assert_string_equal(st, "queued");
+    assert_non_null(strstr(msg, "films hold"));
+    wt_cancel(&c, big);
+    assert_true(wt_await_end(&c, small, 30, st, sizeof(st), msg, sizeof(msg)));
+    assert_string_equal(st, "done");
+    mf_client_close(&c);
+}
+
 /* ---- M6: the embedded farm's token ---------------------------------------- */
 
 static void the_embedded_farm_admits_only_its_own_random_token(void **state)
@@ -638,6 +682,8 @@ int main(void)
                                         start_short_leases, stop_child),
         cmocka_unit_test_setup_teardown(a_scene_names_only_its_submitted_files, start_coordinator,
                                         stop_child),
+        cmocka_unit_test_setup_teardown(a_job_waits_while_running_films_fill_the_budget,
+                                        start_small_films, stop_child),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
