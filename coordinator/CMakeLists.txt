@@ -1,4 +1,4 @@
-add_library(mf_coord STATIC coord.c admission.c sched.c store.c)
+add_library(mf_coord STATIC coord.c admission.c retention.c sched.c store.c)
 target_link_libraries(mf_coord PUBLIC mf_engine mf_image mf_net PRIVATE PkgConfig::SQLITE)
 target_include_directories(mf_coord PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 add_executable(metrofarm-coordinator main.c)

@@ -1,6 +1,7 @@
 #include "coord.h"
 
 #include <errno.h>
+#include <fcntl.h>
 #include <math.h>
 #include <stdarg.h>
 #include <stdatomic.h>
@@ -25,6 +26,7 @@
 #include "render/bvh.h"
 #include "render/runner.h"
 #include "render/scene_file.h"
+#include "retention.h"
 #include "sched.h"
 #include "store.h"
 
@@ -132,6 +134,7 @@ struct job {
     double *group_mean; /* per group, from the last statistics update */
     struct mf_engine_result res;
     double t_submit, t_start, t_running, t_end;
+    double finished_wall; /* seconds since the epoch when it ended; 0 until then */
     uint64_t segment_cap;
     uint64_t last_batch_mutations;
     /* Stopping: the holders were asked for their last deltas. */
@@ -165,7 +168,8 @@ struct mf_coord {
     int pool_busy;
     int port;
     double last_stats;
-    float *scratch; /* a delta's floats, aligned */
+    double next_retention; /* when the next retention sweep runs */
+    float *scratch;        /* a delta's floats, aligned */
     size_t scratch_cap;
     struct mf_store store;
     /* Counters of what was refused, each with one logged reason. */
@@ -277,16 +281,13 @@ static double wall_clock(void)
 
 static void store_job(struct job *j)
 {
-    struct mf_store_job row = {j->id,
-                               j->name,
-                               state_name(j->state),
-                               j->message,
-                               j->scene_rel,
-                               j->opt.kind == MF_MLT_MMLT ? "mmlt" : "pssmlt",
-                               j->t_submit,
-                               j->t_end > 0 ? wall_clock() : 0.0,
-                               j->prep.width,
-                               j->prep.height};
+    if (j->t_end > 0 && j->finished_wall == 0)
+        j->finished_wall = wall_clock();
+    struct mf_store_job row = {
+        j->id,         j->name,          state_name(j->state),
+        j->message,    j->scene_rel,     j->opt.kind == MF_MLT_MMLT ? "mmlt" : "pssmlt",
+        j->t_submit,   j->finished_wall, j->prep.width,
+        j->prep.height};
     mf_store_put(&j->co->store, &row);
 }
 
@@ -526,7 +527,11 @@ static int have_blob(const struct mf_coord *co, const uint8_t *sha, uint64_t siz
     char path[4200];
     blob_path(co, sha, path, sizeof(path));
     struct stat st;
-    return stat(path, &st) == 0 && (uint64_t)st.st_size == size;
+    if (stat(path, &st) != 0 || (uint64_t)st.st_size != size)
+        return 0;
+    /* A blob in use again is young again: retention goes by its last use. */
+    utimensat(AT_FDCWD, path, NULL, 0);
+    return 1;
 }
 
 static int upload_begin(struct mf_coord *co, struct upload *u, const Metrofarm__V1__BlobChunk *b)
@@ -872,6 +877,7 @@ static void on_submit(struct peer *p, const Metrofarm__V1__Submit *s)
                                     sizeof(*co->jobs)) < 0)
         rc = MF_ENOMEM;
     if (rc < 0) {
+        mf_retention_remove_tree(j->dir); /* what job_files placed */
         request_error(p, s->request, "%s", why[0] ? why : mf_strerror(rc));
         job_free(j);
         return;
@@ -1479,11 +1485,60 @@ static void update_rates(struct mf_coord *co, double dt)
     }
 }
 
+/* A blob that a job not yet finished names stays. */
+static int blob_in_use(void *user, const char *name)
+{
+    struct mf_coord *co = user;
+    for (size_t i = 0; i < co->job_count; i++) {
+        const struct job *j = co->jobs[i];
+        for (size_t f = 0; j->state < JOB_DONE && f < j->file_count; f++) {
+            char hex[65];
+            mf_sha256_hex(j->file_sha[f], hex);
+            if (strcmp(hex, name) == 0)
+                return 1;
+        }
+    }
+    return 0;
+}
+
+/* --keep-days: finished jobs (their rows, folders and results) and blobs
+ * no unfinished job names go once they are older than that. */
+static void retention(struct mf_coord *co)
+{
+    double keep = co->opt.keep_days * 86400.0, cutoff = wall_clock() - keep;
+    if (!(keep > 0))
+        return;
+    size_t kept = 0, gone = 0;
+    for (size_t i = 0; i < co->job_count; i++) {
+        struct job *j = co->jobs[i];
+        if (j->state >= JOB_DONE && j->finished_wall > 0 && j->finished_wall < cutoff) {
+            mf_retention_remove_tree(j->dir);
+            mf_store_delete(&co->store, j->id);
+            job_free(j);
+            gone++;
+        } else {
+            co->jobs[kept++] = j;
+        }
+    }
+    co->job_count = kept;
+    char blobs[4200];
+    snprintf(blobs, sizeof(blobs), "%s/blobs", co->data_dir);
+    int swept = mf_retention_sweep_blobs(blobs, cutoff, blob_in_use, co);
+    if (gone || swept)
+        mf_log_info("coordinator: retention (%g days): removed %zu jobs and %d blobs",
+                    co->opt.keep_days, gone, swept);
+}
+
 static void on_tick(uv_timer_t *t)
 {
     struct mf_coord *co = t->data;
     expire_leases(co);
     double now = now_s();
+    if (now >= co->next_retention) {
+        retention(co);
+        /* Hourly, or more often for a retention shorter than a day. */
+        co->next_retention = now + fmin(3600.0, fmax(0.5, co->opt.keep_days * 86400.0 / 8));
+    }
     if (now - co->last_stats < co->opt.stats_interval)
         return;
     update_rates(co, now - co->last_stats);
@@ -2227,6 +2282,7 @@ static void restore_job(void *user, const struct mf_store_job *row)
     else
         snprintf(j->message, sizeof(j->message), "%s", row->message);
     j->t_end = 1.0;
+    j->finished_wall = row->finished > 0 ? row->finished : row->created;
     co->jobs[co->job_count++] = j;
     if (strcmp(row->state, state_name(j->state)) != 0)
         store_job(j);

@@ -24,6 +24,7 @@ struct mf_coord_options {
     int max_running;          /* jobs rendering at once (default 4) */
     size_t max_queued;        /* bytes waiting for one connection before it is dropped (64 MiB) */
     double load_timeout;      /* seconds heartbeats keep a lease that sent no delta yet (300) */
+    double keep_days;         /* > 0: finished jobs and unused blobs go after this many days */
     double max_film_bytes;    /* the running jobs' films together (8 GiB; one job always runs) */
 };
 

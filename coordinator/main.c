@@ -20,6 +20,8 @@ static void usage(FILE *f)
                "  --port-file F            write the bound port here once listening\n"
                "  --lease-timeout S        seconds before a silent worker's chains move (10)\n"
                "  --max-frame-mib N        largest frame accepted (64)\n"
+               "  --keep-days N            remove finished jobs and unused blobs after N days "
+               "(0: keep)\n"
                "  --max-film-mib N         memory for the running jobs' films together (8192)\n"
                "  --load-timeout S         seconds a worker may fetch and load a scene (300)\n"
                "  --max-queued-mib N       bytes waiting for one connection before it is dropped "
@@ -68,6 +70,8 @@ int main(int argc, char **argv)
             o.lease_timeout = atof(v);
         } else if (strcmp(a, "--max-frame-mib") == 0) {
             o.frame_limit = (size_t)atol(v) << 20;
+        } else if (strcmp(a, "--keep-days") == 0) {
+            o.keep_days = atof(v);
         } else if (strcmp(a, "--max-film-mib") == 0) {
             o.max_film_bytes = atof(v) * (1u << 20);
         } else if (strcmp(a, "--load-timeout") == 0) {
@@ -86,11 +90,11 @@ int main(int argc, char **argv)
         i += takes;
     }
     if (!(o.lease_timeout > 0.05 && o.lease_timeout < 3600) || !(o.load_timeout > 0) ||
-        !(o.max_film_bytes >= (1u << 20)) || o.frame_limit < (1u << 20) ||
+        !(o.max_film_bytes >= (1u << 20)) || !(o.keep_days >= 0) || o.frame_limit < (1u << 20) ||
         o.max_queued < (1u << 20) || o.max_running < 1 || o.pool_threads < 0) {
         fprintf(stderr,
                 "metrofarm-coordinator: --lease-timeout must be 0.05..3600 s, --load-timeout "
-                "above 0, --max-film-mib at least 1, "
+                "above 0, --max-film-mib at least 1, --keep-days at least 0, "
                 "--max-frame-mib and --max-queued-mib at least 1, --max-running at least 1\n");
         return 2;
     }

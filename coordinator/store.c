@@ -64,6 +64,21 @@ int mf_store_put(struct mf_store *s, const struct mf_store_job *j)
     return rc;
 }
 
+int mf_store_delete(struct mf_store *s, const char *id)
+{
+    if (s->db == NULL)
+        return 0;
+    sqlite3_stmt *st = NULL;
+    if (sqlite3_prepare_v2(s->db, "DELETE FROM jobs WHERE id = ?;", -1, &st, NULL) != SQLITE_OK)
+        return MF_EIO;
+    sqlite3_bind_text(st, 1, id, -1, SQLITE_TRANSIENT);
+    int rc = sqlite3_step(st) == SQLITE_DONE ? 0 : MF_EIO;
+    if (rc < 0)
+        mf_log_warn("job store: cannot delete job %s: %s", id, sqlite3_errmsg(s->db));
+    sqlite3_finalize(st);
+    return rc;
+}
+
 static const char *text(sqlite3_stmt *st, int col)
 {
     const unsigned char *t = sqlite3_column_text(st, col);

@@ -22,6 +22,8 @@ int mf_store_open(struct mf_store *s, const char *path, char *why, size_t why_le
 void mf_store_close(struct mf_store *s);
 /* Inserts or replaces the job's row. */
 int mf_store_put(struct mf_store *s, const struct mf_store_job *job);
+/* Removes the job's row (retention). */
+int mf_store_delete(struct mf_store *s, const char *id);
 /* Calls fn for every row, oldest first. */
 int mf_store_each(struct mf_store *s, void (*fn)(void *user, const struct mf_store_job *job),
                   void *user);

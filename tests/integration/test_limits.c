@@ -9,6 +9,7 @@
  * Every test starts its own coordinator on 127.0.0.1 with --port 0 (with
  * the extra options it needs); fake workers and clients speak the wire
  * protocol from the test. Every loop and wait is bounded. */
+#include <dirent.h>
 #include <errno.h>
 #include <netinet/in.h>
 #include <setjmp.h>
@@ -102,6 +103,15 @@ static int start_small_films(void **state)
 {
     (void)state;
     static const char *const extra[] = {"--max-film-mib", "1", NULL};
+    start_with(extra);
+    return 0;
+}
+
+static int start_short_retention(void **state)
+{
+    (void)state;
+    /* About 1.7 s. */
+    static const char *const extra[] = {"--keep-days", "0.00002", NULL};
     start_with(extra);
     return 0;
 }
@@ -633,6 +643,70 @@ static void a_job_waits_while_running_films_fill_the_budget(void **state)
     mf_client_close(&c);
 }
 
+/* ---- L6: retention --------------------------------------------------------- */
+
+static int entries(const char *sub)
+{
+    char path[400];
+    snprintf(path, sizeof(path), "%s/%s", data, sub);
+    DIR *d = opendir(path);
+    if (d == NULL)
+        return -1;
+    int n = 0;
+    struct dirent *de;
+    while ((de = readdir(d)) != NULL)
+        n += de->d_name[0] != '.';
+    closedir(d);
+    return n;
+}
+
+static void finished_jobs_and_unused_blobs_go_after_the_retention_time(void **state)
+{
+    (void)state;
+    /* --keep-days 0.00002 (1.7 s). Before, nothing was ever removed, and
+     * a failed submit left its folder. */
+    struct mf_client c;
+    client(&c);
+    Metrofarm__V1__JobOptions o;
+    wt_small_options(&o);
+    char job[64], st[32], msg[600];
+    submit_demo(&c, &o, job);
+    assert_true(wt_await_end(&c, job, 60, st, sizeof(st), msg, sizeof(msg)));
+    assert_int_equal(entries("jobs"), 1);
+    /* A submit that fails after its files were placed leaves nothing. */
+    o.width = 0;
+    o.height = 5;
+    char scene[400];
+    snprintf(scene, sizeof(scene), "%s/scenes/cornell-box.json", MF_SOURCE_DIR);
+    uint8_t sha[32];
+    uint64_t size;
+    assert_int_equal(mf_client_upload(&c, scene, sha, &size), 0);
+    const char *paths[] = {"box.json"};
+    mf_envelope_t *e = wt_submit(&c, 3, paths, 1, sha, size, &o);
+    assert_int_equal(e->body_case, WIRE(ERROR));
+    mf_frame_free(e);
+    assert_true(entries("jobs") <= 1);
+    int gone = 0;
+    double end = wt_now() + 15;
+    while (!gone && wt_now() < end) {
+        usleep(250 * 1000);
+        Metrofarm__V1__JobQuery q = METROFARM__V1__JOB_QUERY__INIT;
+        q.request = 8;
+        wt_send(&c, WIRE(JOB_QUERY), &q);
+        e = wt_expect(&c, WIRE(JOB_STATUS), 10);
+        gone = e->job_status->n_jobs == 0;
+        mf_frame_free(e);
+    }
+    print_message("jobs left: %d folders, %d blobs\n", entries("jobs"), entries("blobs"));
+    assert_true(gone);
+    assert_int_equal(entries("jobs"), 0);
+    end = wt_now() + 10;
+    while (entries("blobs") > 0 && wt_now() < end)
+        usleep(250 * 1000);
+    assert_int_equal(entries("blobs"), 0);
+    mf_client_close(&c);
+}
+
 /* ---- M6: the embedded farm's token ---------------------------------------- */
 
 static void the_embedded_farm_admits_only_its_own_random_token(void **state)
@@ -684,6 +758,8 @@ int main(void)
                                         stop_child),
         cmocka_unit_test_setup_teardown(a_job_waits_while_running_films_fill_the_budget,
                                         start_small_films, stop_child),
+        cmocka_unit_test_setup_teardown(finished_jobs_and_unused_blobs_go_after_the_retention_time,
+                                        start_short_retention, stop_child),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
