@@ -25,6 +25,7 @@ static void usage(FILE *f)
                "  --token-file F     worker token (needed when the coordinator has one)\n"
                "  --name NAME        shown in 'metrofarm workers' (default host-pid)\n"
                "  --cache-dir DIR    scene cache (default ~/.cache/metrofarm)\n"
+               "  --cache-max-mib N  keep the cached scene files under N MiB (0: no limit)\n"
                "  --delta-seconds S  time between film deltas (default 1)\n"
                "  --verbose          log debug messages\n");
 }
@@ -61,6 +62,8 @@ int main(int argc, char **argv)
             o.name = v;
         else if (strcmp(a, "--cache-dir") == 0)
             o.cache_dir = v;
+        else if (strcmp(a, "--cache-max-mib") == 0)
+            o.cache_max = (uint64_t)strtoull(v, NULL, 10) << 20;
         else if (strcmp(a, "--delta-seconds") == 0)
             o.delta_seconds = atof(v);
         else {

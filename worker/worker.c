@@ -16,6 +16,7 @@
 #include "base/log.h"
 #include "base/path.h"
 #include "base/rng.h"
+#include "cache.h"
 #include "net/auth.h"
 #include "net/conn.h"
 #include "net/handshake.h"
@@ -537,7 +538,10 @@ static int have_cached(const struct mf_worker *w, const Metrofarm__V1__FileRef *
         return 0;
     cached_blob(w, f->sha256.data, path, sizeof(path));
     struct stat st;
-    return stat(path, &st) == 0 && (uint64_t)st.st_size == f->size;
+    if (stat(path, &st) != 0 || (uint64_t)st.st_size != f->size)
+        return 0;
+    mf_cache_touch(path); /* its last use, for --cache-max-mib */
+    return 1;
 }
 
 static struct wjob *find_wjob(struct mf_worker *w, const char *id)
@@ -975,6 +979,50 @@ static void on_fetch_begin(struct mf_worker *w, const Metrofarm__V1__FetchBegin 
     }
 }
 
+/* A blob that a lease waiting here names stays in the cache. */
+static int blob_wanted(void *user, const char *name)
+{
+    const struct mf_worker *w = user;
+    for (const struct pending *p = w->pending; p; p = p->next)
+        for (size_t i = 0; i < p->lease->setup->n_files; i++) {
+            char hex[65];
+            mf_sha256_hex(p->lease->setup->files[i]->sha256.data, hex);
+            if (strcmp(hex, name) == 0)
+                return 1;
+        }
+    return 0;
+}
+
+/* A job folder stays while its job is loaded or a lease waits for it. */
+static int job_wanted(void *user, const char *job)
+{
+    struct mf_worker *w = user;
+    for (const struct pending *p = w->pending; p; p = p->next)
+        if (strcmp(p->lease->setup->job, job) == 0)
+            return 1;
+    pthread_mutex_lock(&w->lock);
+    int loaded = find_wjob(w, job) != NULL;
+    pthread_mutex_unlock(&w->lock);
+    return loaded;
+}
+
+/* --cache-max-mib: the folders of jobs no longer here go (their hard links
+ * hold bytes), then the least recently used blobs. A loaded job's scene is
+ * in memory; a reload links its files again. */
+static void trim_cache(struct mf_worker *w)
+{
+    if (w->opt.cache_max == 0)
+        return;
+    char dir[4200];
+    snprintf(dir, sizeof(dir), "%s/jobs", w->cache);
+    mf_cache_sweep_jobs(dir, job_wanted, w);
+    snprintf(dir, sizeof(dir), "%s/blobs", w->cache);
+    int n = mf_cache_trim(dir, w->opt.cache_max, blob_wanted, w);
+    if (n > 0)
+        mf_log_info("worker: removed %d cached scene files (over %llu MiB)", n,
+                    (unsigned long long)(w->opt.cache_max >> 20));
+}
+
 static void on_blob(struct mf_worker *w, const Metrofarm__V1__BlobChunk *b)
 {
     struct fetch *fe = find_fetch(w, b->request);
@@ -1003,6 +1051,7 @@ static void on_blob(struct mf_worker *w, const Metrofarm__V1__BlobChunk *b)
         remove(fe->part);
     }
     drop_fetch(w, fe);
+    trim_cache(w);
     try_pending(w);
 }
 

@@ -7,6 +7,7 @@
 #define MF_WORKER_WORKER_H
 
 #include <stddef.h>
+#include <stdint.h>
 
 struct mf_worker_options {
     const char *coordinator; /* HOST:PORT */
@@ -19,6 +20,7 @@ struct mf_worker_options {
     size_t frame_limit;      /* bytes (default 64 MiB) */
     double backoff_max;      /* seconds between reconnect attempts at most (default 10) */
     int exit_when_idle;      /* tests: exit once the coordinator has gone away */
+    uint64_t cache_max;      /* > 0: bytes the cached blobs may take (least recently used go) */
 };
 
 struct mf_worker;

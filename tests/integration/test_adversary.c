@@ -435,6 +435,30 @@ static int start_worker(void **state)
     return 0;
 }
 
+static int start_small_cache_worker(void **state)
+{
+    start_listener(state);
+    char log[300], cache[300];
+    snprintf(log, sizeof(log), "%s/worker.log", dir);
+    snprintf(cache, sizeof(cache), "%s/cache/w", dir);
+    char *argv[] = {getenv("MF_WORKER_BIN"),
+                    "--coordinator",
+                    addr,
+                    "--threads",
+                    "1",
+                    "--token-file",
+                    worker_tok,
+                    "--name",
+                    "small-cache",
+                    "--cache-dir",
+                    cache,
+                    "--cache-max-mib",
+                    "1",
+                    NULL};
+    child = farmtest_spawn(argv, log);
+    return 0;
+}
+
 static int stop_worker(void **state)
 {
     close(listen_fd);
@@ -706,6 +730,117 @@ static void a_worker_heartbeats_a_lease_it_is_still_fetching(void **state)
     assert_int_equal(waitpid(child, NULL, WNOHANG), 0);
 }
 
+/* Bytes of the worker's cached blobs, and whether the blob sha is one. */
+static uint64_t cached_bytes(const uint8_t sha[32], int *has)
+{
+    char blobs[400], hex[65];
+    snprintf(blobs, sizeof(blobs), "%s/cache/w/blobs", dir);
+    mf_sha256_hex(sha, hex);
+    *has = 0;
+    DIR *d = opendir(blobs);
+    assert_non_null(d);
+    uint64_t total = 0;
+    struct dirent *de;
+    while ((de = readdir(d)) != NULL) {
+        char path[800];
+        struct stat st;
+        snprintf(path, sizeof(path), "%s/%s", blobs, de->d_name);
+        if (de->d_name[0] == '.' || stat(path, &st) != 0)
+            continue;
+        total += (uint64_t)st.st_size;
+        *has |= strcmp(de->d_name, hex) == 0;
+    }
+    closedir(d);
+    return total;
+}
+
+/* L6: with --cache-max-mib 1, three scenes of 700 kB each leave at most
+ * 1 MiB of blobs, the newest among them. Before, the cache only grew. */
+static void a_worker_keeps_its_cache_under_its_cap(void **state)
+{
+    (void)state;
+    struct mf_client c;
+    uint8_t peer[MF_NONCE_BYTES], nonce[MF_NONCE_BYTES], mac[MF_MAC_BYTES], proof[MF_MAC_BYTES];
+    accept_worker(&c);
+    wt_fake_challenge(&c, peer, nonce, mac);
+    mf_auth_coordinator_proof("worker-secret", peer, nonce, proof);
+    wt_send_welcome(&c, proof, sizeof(proof));
+    enum { BIG = 700 * 1000 };
+    static char scene[BIG + 1];
+    uint8_t sha[32];
+    for (int k = 0; k < 3; k++) {
+        /* The demo box, padded with spaces to 700 kB, and one different
+         * byte per job. */
+        memset(scene, ' ', BIG);
+        memcpy(scene, demo_scene, strlen(demo_scene));
+        scene[BIG - 1] = (char)('\n' + (k == 1) * ('\t' - '\n') + (k == 2) * ('\r' - '\n'));
+        mf_sha256(scene, BIG, sha);
+        Metrofarm__V1__FileRef f = METROFARM__V1__FILE_REF__INIT, *fp = &f;
+        f.path = "s.json";
+        f.sha256.data = sha;
+        f.sha256.len = 32;
+        f.size = BIG;
+        char job[8];
+        snprintf(job, sizeof(job), "c%d", k);
+        Metrofarm__V1__RenderSetup rs = METROFARM__V1__RENDER_SETUP__INIT;
+        rs.job = job;
+        rs.scene = "s.json";
+        rs.n_files = 1;
+        rs.files = &fp;
+        rs.max_depth = 3;
+        rs.width = 8;
+        rs.height = 8;
+        Metrofarm__V1__ChainSeed seed = METROFARM__V1__CHAIN_SEED__INIT, *sp = &seed;
+        Metrofarm__V1__Lease l = METROFARM__V1__LEASE__INIT;
+        l.lease = 50 + (uint64_t)k;
+        l.epoch = 1;
+        l.setup = &rs;
+        l.n_chains = 1;
+        l.chains = &sp;
+        l.segment = 1000;
+        wt_send(&c, WIRE(LEASE), &l);
+        mf_envelope_t *e = wt_expect(&c, WIRE(BLOB_REQUEST), 10);
+        Metrofarm__V1__FetchBegin fb = METROFARM__V1__FETCH_BEGIN__INIT;
+        fb.request = e->blob_request->request;
+        fb.sha256.data = sha;
+        fb.sha256.len = 32;
+        fb.size = BIG;
+        mf_frame_free(e);
+        wt_send(&c, WIRE(FETCH_BEGIN), &fb);
+        Metrofarm__V1__BlobChunk ch = METROFARM__V1__BLOB_CHUNK__INIT;
+        ch.sha256 = fb.sha256;
+        ch.size = BIG;
+        ch.data.data = (uint8_t *)scene;
+        ch.data.len = BIG;
+        ch.request = fb.request;
+        wt_send(&c, WIRE(BLOB), &ch);
+        /* Its first delta: the lease ran, so its blob is no longer
+         * waited for. */
+        double end = wt_now() + 20;
+        int ran = 0;
+        while (!ran && wt_now() < end) {
+            e = wt_next(&c, end - wt_now(), NULL);
+            ran = e && e->body_case == WIRE(FILM_DELTA) && e->film_delta->lease == l.lease;
+            mf_frame_free(e);
+        }
+        assert_true(ran);
+        /* Its chains see no light and flood deltas: end it. */
+        Metrofarm__V1__LeaseEnd le = METROFARM__V1__LEASE_END__INIT;
+        le.lease = l.lease;
+        le.epoch = 1;
+        le.reason = "enough";
+        wt_send(&c, WIRE(LEASE_END), &le);
+    }
+    int has = 0;
+    uint64_t total = cached_bytes(sha, &has);
+    print_message("cached blobs after three 700 kB scenes: %llu bytes\n",
+                  (unsigned long long)total);
+    assert_true(has);
+    assert_true(total <= (1u << 20));
+    mf_client_close(&c);
+    assert_int_equal(waitpid(child, NULL, WNOHANG), 0);
+}
+
 /* A fake coordinator on a thread (no cmocka calls there): challenges, then
  * welcomes without a proof and waits for the client to hang up. */
 static void *welcome_without_proof(void *arg)
@@ -771,6 +906,8 @@ int main(void)
                                         stop_worker),
         cmocka_unit_test_setup_teardown(a_worker_heartbeats_a_lease_it_is_still_fetching,
                                         start_worker, stop_worker),
+        cmocka_unit_test_setup_teardown(a_worker_keeps_its_cache_under_its_cap,
+                                        start_small_cache_worker, stop_worker),
         cmocka_unit_test_setup_teardown(the_cli_accepts_only_a_coordinator_that_proves_the_token,
                                         start_listener, stop_worker),
         cmocka_unit_test_setup_teardown(
