@@ -149,6 +149,11 @@ struct job {
     size_t worker_count, worker_cap;
     struct peer **watchers;
     size_t watcher_count, watcher_cap;
+    /* While its scene loads at submit (on_load_work): who to answer. */
+    struct peer *submitter; /* NULL once it hung up */
+    uint64_t submit_request;
+    unsigned want_width, want_height;
+    struct job *next_loading;
 };
 
 struct mf_coord {
@@ -163,6 +168,7 @@ struct mf_coord {
     int unauthenticated;
     struct job **jobs;
     size_t job_count, job_cap;
+    struct job *loading; /* submits whose scene is loading, not yet in jobs */
     uint64_t next_lease_id, job_serial, next_connection;
     int next_worker_id;
     int pool_busy;
@@ -400,6 +406,9 @@ static void peer_on_close(struct mf_conn *c, int status, const char *reason)
             if (j->watchers[k] == p)
                 j->watchers[k--] = j->watchers[--j->watcher_count];
     }
+    for (struct job *j = co->loading; j; j = j->next_loading)
+        if (j->submitter == p)
+            j->submitter = NULL;
     if (p->role == METROFARM__V1__ROLE__ROLE_WORKER && p->state == PEER_READY) {
         mf_log_info("coordinator: worker %s (%s) left; its leases go to others", p->name, c->peer);
         release_worker_leases(co, p->worker_id);
@@ -829,6 +838,80 @@ static void strip_prefix(char *text, const char *dir)
         memmove(at, at + k, strlen(at + k) + 1);
 }
 
+/* Loads a submitted scene off the loop (a big one takes seconds to
+ * minutes): the scene, confined to the job's files, its resolution and
+ * what it would cost. */
+static void on_load_work(uv_work_t *w)
+{
+    struct job *j = w->data;
+    char err[600], root[4200];
+    snprintf(root, sizeof(root), "%s/scene", j->dir);
+    j->work_rc = 0;
+    /* The scene may name only its submitted files (all in root). */
+    if (mf_scene_file_load_in(&j->scene, j->scene_path, root, err, sizeof(err)) < 0) {
+        snprintf(j->work_why, sizeof(j->work_why), "scene does not load: %s", err);
+        strip_prefix(j->work_why, root);
+        j->work_rc = MF_ESCENE;
+    } else if (j->want_width && mf_camera_set_resolution(&j->scene->camera, (int)j->want_width,
+                                                         (int)j->want_height) < 0) {
+        snprintf(j->work_why, sizeof(j->work_why), "resolution %ux%u is not 1..16384 on each axis",
+                 j->want_width, j->want_height);
+        j->work_rc = MF_EINVAL;
+    } else {
+        j->work_rc = job_limits(j, j->work_why, sizeof(j->work_why));
+    }
+}
+
+static void unlist_loading(struct job *j)
+{
+    for (struct job **pj = &j->co->loading; *pj; pj = &(*pj)->next_loading)
+        if (*pj == j) {
+            *pj = j->next_loading;
+            break;
+        }
+}
+
+/* The scene loaded (or not): the job is queued and the submitter told,
+ * unless it hung up meanwhile (then the job is dropped). */
+static void on_load_done(uv_work_t *w, int status)
+{
+    struct job *j = w->data;
+    struct mf_coord *co = j->co;
+    struct peer *p = j->submitter;
+    unlist_loading(j);
+    int rc = status < 0 ? status : j->work_rc;
+    if (rc == 0 && p == NULL)
+        rc = MF_EIO;
+    if (rc == 0 && mf_array_reserve((void **)&co->jobs, &co->job_cap, co->job_count + 1,
+                                    sizeof(*co->jobs)) < 0)
+        rc = MF_ENOMEM;
+    if (rc < 0) {
+        mf_retention_remove_tree(j->dir);
+        if (p)
+            request_error(p, j->submit_request, "%s",
+                          j->work_why[0] ? j->work_why : mf_strerror(rc));
+        job_free(j);
+        return;
+    }
+    j->work_why[0] = '\0';
+    j->prep.width = j->scene->camera.width;
+    j->prep.height = j->scene->camera.height;
+    co->jobs[co->job_count++] = j;
+    j->state = JOB_QUEUED;
+    snprintf(j->message, sizeof(j->message), "queued");
+    store_job(j);
+    mf_log_info("coordinator: job %s (%s) queued: %dx%d %s", j->id, j->name, j->prep.width,
+                j->prep.height, j->opt.kind == MF_MLT_MMLT ? "mmlt" : "pssmlt");
+    Metrofarm__V1__Submitted ok = METROFARM__V1__SUBMITTED__INIT;
+    ok.request = j->submit_request;
+    ok.job = j->id;
+    mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
+    env.body_case = WIRE(SUBMITTED);
+    env.submitted = &ok;
+    send_env(p, &env);
+    start_jobs(co);
+}
+
 static void on_submit(struct peer *p, const Metrofarm__V1__Submit *s)
 {
     struct mf_coord *co = p->co;
@@ -849,55 +932,35 @@ static void on_submit(struct peer *p, const Metrofarm__V1__Submit *s)
     snprintf(j->dir, sizeof(j->dir), "%s/jobs/%s", co->data_dir, j->id);
     char why[700] = "";
     int rc = job_options(j, s->options, why, sizeof(why));
+    const Metrofarm__V1__JobOptions *o = s->options;
+    if (rc == 0 && o && (o->width || o->height)) {
+        if (o->width == 0 || o->height == 0 || o->width > 16384 || o->height > 16384) {
+            snprintf(why, sizeof(why), "resolution %ux%u is not 1..16384 on each axis", o->width,
+                     o->height);
+            rc = MF_EINVAL;
+        }
+        j->want_width = o->width;
+        j->want_height = o->height;
+    }
     if (rc == 0 && mf_path_mkdirs(j->dir) < 0) {
         snprintf(why, sizeof(why), "cannot create the job's folder");
         rc = MF_EIO;
     }
     if (rc == 0)
         rc = job_files(j, s, why, sizeof(why));
-    char err[600], root[4200];
-    snprintf(root, sizeof(root), "%s/scene", j->dir);
-    /* The scene may name only its submitted files (all in root). */
-    if (rc == 0 && mf_scene_file_load_in(&j->scene, j->scene_path, root, err, sizeof(err)) < 0) {
-        snprintf(why, sizeof(why), "scene does not load: %s", err);
-        strip_prefix(why, root);
-        rc = MF_ESCENE;
-    }
-    const Metrofarm__V1__JobOptions *o = s->options;
-    if (rc == 0 && o && (o->width || o->height) &&
-        (o->width == 0 || o->height == 0 || o->width > 16384 || o->height > 16384 ||
-         mf_camera_set_resolution(&j->scene->camera, (int)o->width, (int)o->height) < 0)) {
-        snprintf(why, sizeof(why), "resolution %ux%u is not 1..16384 on each axis", o->width,
-                 o->height);
-        rc = MF_EINVAL;
-    }
+    j->submitter = p;
+    j->submit_request = s->request;
+    j->work.data = j;
     if (rc == 0)
-        rc = job_limits(j, why, sizeof(why));
-    if (rc == 0 && mf_array_reserve((void **)&co->jobs, &co->job_cap, co->job_count + 1,
-                                    sizeof(*co->jobs)) < 0)
-        rc = MF_ENOMEM;
+        rc = uv_queue_work(&co->loop, &j->work, on_load_work, on_load_done);
     if (rc < 0) {
         mf_retention_remove_tree(j->dir); /* what job_files placed */
         request_error(p, s->request, "%s", why[0] ? why : mf_strerror(rc));
         job_free(j);
         return;
     }
-    j->prep.width = j->scene->camera.width;
-    j->prep.height = j->scene->camera.height;
-    co->jobs[co->job_count++] = j;
-    j->state = JOB_QUEUED;
-    snprintf(j->message, sizeof(j->message), "queued");
-    store_job(j);
-    mf_log_info("coordinator: job %s (%s) queued: %dx%d %s", j->id, j->name, j->prep.width,
-                j->prep.height, j->opt.kind == MF_MLT_MMLT ? "mmlt" : "pssmlt");
-    Metrofarm__V1__Submitted ok = METROFARM__V1__SUBMITTED__INIT;
-    ok.request = s->request;
-    ok.job = j->id;
-    mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
-    env.body_case = WIRE(SUBMITTED);
-    env.submitted = &ok;
-    send_env(p, &env);
-    start_jobs(co);
+    j->next_loading = co->loading;
+    co->loading = j;
 }
 
 /* ---- the seed pool, off the loop -------------------------------------- */
