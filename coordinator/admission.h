@@ -9,6 +9,11 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "engine/engine.h"
+#include "net/frame.h"
+
+struct mf_scene;
+
 /* Before a good Auth a peer sends only Hello and Auth: a few hundred
  * bytes. */
 #define MF_ADMISSION_PREAUTH_FRAME 4096
@@ -29,5 +34,14 @@ int mf_admission_may_send(int role, int body_case);
 /* The most mutations a delta may carry: chains running for seconds since
  * the lease's previous delta (or its issue), plus one second's slack. */
 uint64_t mf_admission_max_mutations(size_t chains, double seconds);
+
+/* A Submit's options into e (defaults first): MF_EINVAL with the option
+ * and its bound in why when one is out of bounds (docs/protocol.md). */
+int mf_admission_job_options(struct mf_engine_options *e, const Metrofarm__V1__JobOptions *o,
+                             char *why, size_t n);
+/* What the job costs once its scene is loaded: the pool's weights (one
+ * class per depth for MMLT) and the groups' films; MF_EINVAL with why. */
+int mf_admission_job_limits(const struct mf_engine_options *opt, const struct mf_scene *scene,
+                            char *why, size_t n);
 
 #endif
