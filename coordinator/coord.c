@@ -23,6 +23,7 @@
 #include "image/png.h"
 #include "net/auth.h"
 #include "net/conn.h"
+#include "net/sendfile.h"
 #include "render/bvh.h"
 #include "render/runner.h"
 #include "render/scene_file.h"
@@ -52,16 +53,6 @@ static void upload_drop(struct upload *u)
     memset(u, 0, sizeof(*u));
 }
 
-/* A file being sent as FetchBegin + BlobChunks, one chunk at a time as
- * the connection's writes complete (so one connection never holds more
- * than about a chunk of it in memory). */
-struct outfile {
-    FILE *f;
-    uint8_t sha[MF_SHA256_BYTES];
-    uint64_t size, off, request;
-    struct outfile *next;
-};
-
 struct peer {
     struct mf_coord *co;
     struct mf_conn *conn;
@@ -84,8 +75,7 @@ struct peer {
     int silent;  /* its leases expired and it has not been heard from since */
     double accepted_at;
     struct upload up;
-    struct outfile *sends; /* files waiting to be sent, in order */
-    int send_count;
+    struct mf_sendfile_queue sends; /* results and blobs being sent */
 };
 
 enum job_state { JOB_QUEUED, JOB_POOL, JOB_RUNNING, JOB_DONE, JOB_FAILED, JOB_CANCELLED };
@@ -406,12 +396,7 @@ static void peer_on_close(struct mf_conn *c, int status, const char *reason)
         release_worker_leases(co, p->worker_id);
     }
     upload_drop(&p->up);
-    while (p->sends) {
-        struct outfile *o = p->sends;
-        p->sends = o->next;
-        fclose(o->f);
-        free(o);
-    }
+    mf_sendfile_close(&p->sends);
     uv_timer_stop(&p->auth_timer);
     uv_close((uv_handle_t *)&p->auth_timer, on_auth_timer_closed);
     if (p->role == METROFARM__V1__ROLE__ROLE_WORKER && p->state == PEER_READY)
@@ -1895,77 +1880,19 @@ static void on_cancel(struct peer *p, const Metrofarm__V1__Cancel *c)
     send_env(p, &env);
 }
 
-/* Sends the next chunks of the peer's files while less than two chunks
- * wait to be written; called again as writes complete. */
-static void pump_sends(struct peer *p)
-{
-    uint8_t *buf = NULL;
-    while (p->sends && !p->conn->closing && p->conn->queued < 2 * MF_CHUNK_BYTES) {
-        struct outfile *o = p->sends;
-        if (buf == NULL && (buf = malloc(MF_CHUNK_BYTES)) == NULL)
-            break;
-        size_t n = fread(buf, 1, MF_CHUNK_BYTES, o->f);
-        Metrofarm__V1__BlobChunk ch = METROFARM__V1__BLOB_CHUNK__INIT;
-        ch.sha256.data = o->sha;
-        ch.sha256.len = MF_SHA256_BYTES;
-        ch.size = o->size;
-        ch.offset = o->off;
-        ch.data.data = buf;
-        ch.data.len = n;
-        ch.request = o->request;
-        mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
-        env.body_case = WIRE(BLOB);
-        env.blob = &ch;
-        o->off += n;
-        send_env(p, &env);
-        /* A file that shrank ends short: the receiver's hash check says so. */
-        if (n == 0 || o->off >= o->size) {
-            p->sends = o->next;
-            p->send_count--;
-            fclose(o->f);
-            free(o);
-        }
-    }
-    free(buf);
-}
-
 static void peer_on_written(struct mf_conn *c)
 {
-    pump_sends(c->user);
+    struct peer *p = c->user;
+    mf_sendfile_pump(&p->sends, c);
 }
 
-/* Streams a file as FetchBegin + chunks tagged with the request: the
- * chunks follow as the connection drains (pump_sends). */
+/* Streams a file as FetchBegin + chunks tagged with the request, at most
+ * MF_ADMISSION_MAX_SENDS at once per connection. */
 static int send_file(struct peer *p, const char *path, uint64_t request)
 {
-    if (p->send_count >= MF_ADMISSION_MAX_SENDS)
+    if (p->sends.count >= MF_ADMISSION_MAX_SENDS)
         return UV_EBUSY;
-    struct outfile *o = calloc(1, sizeof(*o));
-    if (o == NULL)
-        return MF_ENOMEM;
-    o->request = request;
-    if ((o->f = fopen(path, "rb")) == NULL || mf_sha256_file(path, o->sha, &o->size) < 0) {
-        if (o->f)
-            fclose(o->f);
-        free(o);
-        return MF_EIO;
-    }
-    Metrofarm__V1__FetchBegin fb = METROFARM__V1__FETCH_BEGIN__INIT;
-    fb.request = request;
-    fb.sha256.data = o->sha;
-    fb.sha256.len = MF_SHA256_BYTES;
-    fb.size = o->size;
-    mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
-    env.body_case = WIRE(FETCH_BEGIN);
-    env.fetch_begin = &fb;
-    send_env(p, &env);
-    struct outfile **tail = &p->sends;
-    while (*tail)
-        tail = &(*tail)->next;
-    *tail = o;
-    p->send_count++;
-    pump_sends(p);
-    return 0;
+    return mf_sendfile_start(&p->sends, p->conn, path, request);
 }
 
 static void on_fetch(struct peer *p, const Metrofarm__V1__Fetch *f)
