@@ -114,9 +114,8 @@ int mf_client_connect(struct mf_client *c, const char *host_port, const char *to
                                 0, timeout, why, why_len);
 }
 
-int mf_client_connect_as(struct mf_client *c, const char *host_port, const char *token, int role,
-                         const char *name, unsigned cores, double timeout, char *why,
-                         size_t why_len)
+static int connect_as(struct mf_client *c, const char *host_port, const char *token, int role,
+                      const char *name, unsigned cores, double timeout, char *why, size_t why_len)
 {
     memset(c, 0, sizeof(*c));
     c->fd = -1;
@@ -162,6 +161,16 @@ int mf_client_connect_as(struct mf_client *c, const char *host_port, const char 
         if (rc != 0)
             return rc < 0 ? rc : 0;
     }
+}
+
+int mf_client_connect_as(struct mf_client *c, const char *host_port, const char *token, int role,
+                         const char *name, unsigned cores, double timeout, char *why,
+                         size_t why_len)
+{
+    int rc = connect_as(c, host_port, token, role, name, cores, timeout, why, why_len);
+    if (rc < 0)
+        mf_client_close(c); /* the socket and what was read of a refusal */
+    return rc;
 }
 
 void mf_client_close(struct mf_client *c)

@@ -19,7 +19,8 @@ struct mf_client {
 };
 
 /* Connects to HOST:PORT and completes the handshake as a client. token may
- * be NULL (no token). Returns 0, or a negative code with the reason. */
+ * be NULL (no token). Returns 0, or a negative code with the reason (then
+ * nothing is left to close; closing again is harmless). */
 int mf_client_connect(struct mf_client *c, const char *host_port, const char *token, double timeout,
                       char *why, size_t why_len);
 /* The same in another role (benchmarks speak the worker protocol). */
