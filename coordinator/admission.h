@@ -20,6 +20,8 @@ struct mf_scene;
 /* Bytes queued for one connection and not yet written, by default: past
  * it the peer is not reading, and it is dropped. */
 #define MF_ADMISSION_DEFAULT_QUEUED (64u << 20)
+/* Handshakes one address may have pending at once. */
+#define MF_ADMISSION_PENDING_PER_HOST 16
 /* Files (results, blobs) one connection may have waiting to be sent. */
 #define MF_ADMISSION_MAX_SENDS 16
 /* The fastest a chain can mutate, per second of wall time: a mutation

@@ -2074,21 +2074,50 @@ static const struct mf_conn_ops peer_ops = {on_frame, peer_on_close, NULL, peer_
 /* Too many connections are authenticating: the one that has waited
  * longest goes, so idle connections cannot lock a real peer out (a real
  * handshake takes two round trips; an idle one is always the oldest). */
-static void drop_oldest_pending(struct mf_coord *co)
+static int same_host(const struct peer *a, const struct peer *b)
+{
+    const char *ca = strrchr(a->conn->peer, ':'), *cb = strrchr(b->conn->peer, ':');
+    size_t na = ca ? (size_t)(ca - a->conn->peer) : strlen(a->conn->peer);
+    size_t nb = cb ? (size_t)(cb - b->conn->peer) : strlen(b->conn->peer);
+    return na == nb && memcmp(a->conn->peer, b->conn->peer, na) == 0;
+}
+
+/* The authenticating connection that waited longest, among those from
+ * host's address when host is not NULL; *count says how many there are. */
+static struct peer *oldest_pending(struct mf_coord *co, const struct peer *host, int *count)
 {
     struct peer *oldest = NULL;
-    for (struct peer *q = co->peers; q; q = q->next)
-        if (q->state != PEER_READY && !q->conn->closing && !q->conn->failed &&
-            (oldest == NULL || q->accepted_at <= oldest->accepted_at))
+    *count = 0;
+    for (struct peer *q = co->peers; q; q = q->next) {
+        if (q->state == PEER_READY || q->conn->closing || q->conn->failed ||
+            (host && !same_host(q, host)))
+            continue;
+        (*count)++;
+        if (oldest == NULL || q->accepted_at <= oldest->accepted_at)
             oldest = q;
-    if (oldest == NULL)
-        return;
+    }
+    return oldest;
+}
+
+/* Fairness before authentication: one address may have at most
+ * MF_ADMISSION_PENDING_PER_HOST handshakes pending (its oldest goes), so a
+ * flood from one address cannot push out others' handshakes; past
+ * max_unauthenticated in all, the one that waited longest goes. */
+static void admit_pending(struct mf_coord *co, struct peer *p)
+{
+    int n = 0;
+    struct peer *drop = oldest_pending(co, p, &n);
+    if (n <= MF_ADMISSION_PENDING_PER_HOST) {
+        drop = oldest_pending(co, NULL, &n);
+        if (n <= co->opt.max_unauthenticated)
+            return;
+    }
     co->refused_connections++;
-    oldest->counted = 1;
-    mf_log_warn("coordinator: closing %s: %d connections are authenticating and it waited "
-                "longest",
-                oldest->conn->peer, co->opt.max_unauthenticated);
-    mf_conn_close(oldest->conn, 0, "too many unauthenticated connections");
+    drop->counted = 1;
+    mf_log_warn("coordinator: closing %s: too many connections are authenticating (%d from its "
+                "address at most, %d in all) and it waited longest",
+                drop->conn->peer, MF_ADMISSION_PENDING_PER_HOST, co->opt.max_unauthenticated);
+    mf_conn_close(drop->conn, 0, "too many unauthenticated connections");
 }
 
 static void on_connection(uv_stream_t *server, int status)
@@ -2121,8 +2150,7 @@ static void on_connection(uv_stream_t *server, int status)
     }
     p->accepted_at = now_s();
     mf_conn_start(c);
-    if (co->unauthenticated > co->opt.max_unauthenticated)
-        drop_oldest_pending(co);
+    admit_pending(co, p);
     uv_timer_start(&p->auth_timer, on_auth_timeout, (uint64_t)(co->opt.auth_timeout * 1000.0), 0);
 }
 

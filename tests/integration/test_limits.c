@@ -9,6 +9,7 @@
  * Every test starts its own coordinator on 127.0.0.1 with --port 0 (with
  * the extra options it needs); fake workers and clients speak the wire
  * protocol from the test. Every loop and wait is bounded. */
+#include <arpa/inet.h>
 #include <dirent.h>
 #include <errno.h>
 #include <netinet/in.h>
@@ -388,6 +389,52 @@ static void before_authentication_frames_are_small_and_idle_peers_yield(void **s
         close(fds[i]);
 }
 
+/* A TCP connection to the coordinator from the loopback address src. */
+static int connect_from(const char *src)
+{
+    int fd = socket(AF_INET, SOCK_STREAM, 0);
+    struct sockaddr_in a = {0};
+    a.sin_family = AF_INET;
+    inet_pton(AF_INET, src, &a.sin_addr);
+    assert_int_equal(bind(fd, (struct sockaddr *)&a, sizeof(a)), 0);
+    a.sin_port = htons((uint16_t)atoi(strchr(addr, ':') + 1));
+    inet_pton(AF_INET, "127.0.0.1", &a.sin_addr);
+    assert_int_equal(connect(fd, (struct sockaddr *)&a, sizeof(a)), 0);
+    return fd;
+}
+
+static void a_flood_from_one_address_cannot_push_out_another_handshake(void **state)
+{
+    (void)state;
+    /* 40 idle connections from 127.0.0.2, a handshake from 127.0.0.1 that
+     * has its Challenge, then 80 more idle ones from 127.0.0.2: the
+     * handshake still completes. With only the oldest-goes rule (64 in
+     * all) it was the oldest by then, and went. */
+    enum { FIRST = 40, THEN = 80 };
+    int fds[FIRST + THEN];
+    for (int i = 0; i < FIRST; i++)
+        fds[i] = connect_from("127.0.0.2");
+    struct mf_client c;
+    uint8_t nonce[MF_NONCE_BYTES];
+    wt_handshake(&c, addr, METROFARM__V1__ROLE__ROLE_CLIENT, NULL, nonce);
+    for (int i = FIRST; i < FIRST + THEN; i++)
+        fds[i] = connect_from("127.0.0.2");
+    usleep(300 * 1000);
+    uint8_t mac[MF_MAC_BYTES];
+    mf_auth_mac("client-secret", nonce, MF_NONCE_BYTES, mac);
+    Metrofarm__V1__Auth a = METROFARM__V1__AUTH__INIT;
+    a.mac.data = mac;
+    a.mac.len = sizeof(mac);
+    wt_send(&c, WIRE(AUTH), &a);
+    mf_envelope_t *e = wt_expect(&c, WIRE(WELCOME), 10);
+    mf_frame_free(e);
+    print_message("refused while the flood came: %llu\n",
+                  (unsigned long long)refused_connections(&c));
+    mf_client_close(&c);
+    for (int i = 0; i < FIRST + THEN; i++)
+        close(fds[i]);
+}
+
 /* ---- H7: one watch per connection, and a peer that does not read ---------- */
 
 static void a_watch_flood_gets_one_watch_and_a_reader_that_stops_is_dropped(void **state)
@@ -746,6 +793,8 @@ int main(void)
         cmocka_unit_test_setup_teardown(a_worker_sends_only_worker_frames_and_plausible_deltas,
                                         start_coordinator, stop_child),
         cmocka_unit_test_setup_teardown(before_authentication_frames_are_small_and_idle_peers_yield,
+                                        start_coordinator, stop_child),
+        cmocka_unit_test_setup_teardown(a_flood_from_one_address_cannot_push_out_another_handshake,
                                         start_coordinator, stop_child),
         cmocka_unit_test_setup_teardown(
             a_watch_flood_gets_one_watch_and_a_reader_that_stops_is_dropped, start_small_queue,
