@@ -1,8 +1,10 @@
 #include "coord.h"
 
 #include <errno.h>
+#include <fcntl.h>
 #include <math.h>
 #include <stdarg.h>
+#include <stdatomic.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -10,6 +12,7 @@
 #include <time.h>
 #include <unistd.h>
 
+#include "admission.h"
 #include "base/array.h"
 #include "base/error.h"
 #include "base/log.h"
@@ -20,21 +23,15 @@
 #include "image/png.h"
 #include "net/auth.h"
 #include "net/conn.h"
+#include "net/sendfile.h"
 #include "render/bvh.h"
 #include "render/runner.h"
 #include "render/scene_file.h"
+#include "retention.h"
 #include "sched.h"
 #include "store.h"
 
 #define WIRE(name) METROFARM__V1__ENVELOPE__BODY_##name
-
-/* Limits of one submitted job (docs/security.md): each bounds what a
- * Submit can make the coordinator allocate or compute. */
-#define MF_COORD_MAX_SECONDS 1e7 /* time budget, s (~116 days) */
-#define MF_COORD_MAX_MPP 1e9     /* mutations per pixel */
-#define MF_COORD_MAX_DEPTH 1024
-#define MF_COORD_MAX_POOL (1 << 24) /* pool samples over all classes (64 MiB of weights) */
-#define MF_COORD_MAX_FILM_BYTES (4.0 * (1u << 30)) /* the groups' films */
 
 enum peer_state { PEER_HELLO, PEER_CHALLENGED, PEER_READY };
 
@@ -76,7 +73,9 @@ struct peer {
     double connected_at;
     int counted; /* its refusal is already in a counter */
     int silent;  /* its leases expired and it has not been heard from since */
+    double accepted_at;
     struct upload up;
+    struct mf_sendfile_queue sends; /* results and blobs being sent */
 };
 
 enum job_state { JOB_QUEUED, JOB_POOL, JOB_RUNNING, JOB_DONE, JOB_FAILED, JOB_CANCELLED };
@@ -98,6 +97,7 @@ struct job {
     char id[40], name[128];
     enum job_state state;
     int cancel_requested;
+    atomic_int cancel_pool; /* read by the seed pool's threads */
     char message[600];
     char dir[4096], scene_path[4200], scene_rel[1024];
     /* The scene's files as the workers fetch them. */
@@ -116,6 +116,7 @@ struct job {
     double *group_mean; /* per group, from the last statistics update */
     struct mf_engine_result res;
     double t_submit, t_start, t_running, t_end;
+    double finished_wall; /* seconds since the epoch when it ended; 0 until then */
     uint64_t segment_cap;
     uint64_t last_batch_mutations;
     /* Stopping: the holders were asked for their last deltas. */
@@ -130,6 +131,11 @@ struct job {
     size_t worker_count, worker_cap;
     struct peer **watchers;
     size_t watcher_count, watcher_cap;
+    /* While its scene loads at submit (on_load_work): who to answer. */
+    struct peer *submitter; /* NULL once it hung up */
+    uint64_t submit_request;
+    unsigned want_width, want_height;
+    struct job *next_loading;
 };
 
 struct mf_coord {
@@ -144,12 +150,14 @@ struct mf_coord {
     int unauthenticated;
     struct job **jobs;
     size_t job_count, job_cap;
+    struct job *loading; /* submits whose scene is loading, not yet in jobs */
     uint64_t next_lease_id, job_serial, next_connection;
     int next_worker_id;
     int pool_busy;
     int port;
     double last_stats;
-    float *scratch; /* a delta's floats, aligned */
+    double next_retention; /* when the next retention sweep runs */
+    float *scratch;        /* a delta's floats, aligned */
     size_t scratch_cap;
     struct mf_store store;
     /* Counters of what was refused, each with one logged reason. */
@@ -174,6 +182,9 @@ void mf_coord_options_init(struct mf_coord_options *opt)
     opt->max_unauthenticated = 64;
     opt->frame_limit = MF_FRAME_DEFAULT_LIMIT;
     opt->max_running = 4;
+    opt->max_queued = MF_ADMISSION_DEFAULT_QUEUED;
+    opt->load_timeout = 300.0;
+    opt->max_film_bytes = 8.0 * (1u << 30);
 }
 
 int mf_coord_port(const struct mf_coord *c)
@@ -183,12 +194,24 @@ int mf_coord_port(const struct mf_coord *c)
 
 /* ---- sending ---------------------------------------------------------- */
 
+/* A peer that lets more than max_queued bytes wait for it (before a new
+ * frame) is not reading:
+ * it is dropped at once (an Error would only wait behind the rest). */
 static void send_env(struct peer *p, mf_envelope_t *env)
 {
+    size_t before = p->conn->queued;
     int rc = mf_conn_send(p->conn, env);
     if (rc < 0 && rc != MF_EIO)
         mf_log_warn("coordinator: cannot send %s to %s: %s", mf_frame_kind(env), p->conn->peer,
                     mf_strerror(rc));
+    if (before > p->co->opt.max_queued && !p->conn->closing) {
+        p->co->refused_connections++;
+        p->counted = 1;
+        mf_log_warn("coordinator: closing %s: %zu bytes wait to be sent to it (limit %zu): it "
+                    "does not read",
+                    p->conn->peer, p->conn->queued, p->co->opt.max_queued);
+        mf_conn_close(p->conn, MF_ETOOBIG, "does not read what it is sent");
+    }
 }
 
 /* Fails one request; the connection stays. */
@@ -246,16 +269,13 @@ static double wall_clock(void)
 
 static void store_job(struct job *j)
 {
-    struct mf_store_job row = {j->id,
-                               j->name,
-                               state_name(j->state),
-                               j->message,
-                               j->scene_rel,
-                               j->opt.kind == MF_MLT_MMLT ? "mmlt" : "pssmlt",
-                               j->t_submit,
-                               j->t_end > 0 ? wall_clock() : 0.0,
-                               j->prep.width,
-                               j->prep.height};
+    if (j->t_end > 0 && j->finished_wall == 0)
+        j->finished_wall = wall_clock();
+    struct mf_store_job row = {
+        j->id,         j->name,          state_name(j->state),
+        j->message,    j->scene_rel,     j->opt.kind == MF_MLT_MMLT ? "mmlt" : "pssmlt",
+        j->t_submit,   j->finished_wall, j->prep.width,
+        j->prep.height};
     mf_store_put(&j->co->store, &row);
 }
 
@@ -305,6 +325,8 @@ static void schedule(struct mf_coord *co);
 static void rebalance(struct mf_coord *co);
 static void job_begin_stop(struct job *j, enum mf_engine_stop stop);
 static void job_stop(struct job *j, enum mf_engine_stop stop, enum job_state final);
+static void job_fail(struct job *j, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+static void tell_watchers(struct job *j);
 
 static void send_lease_end_flush(struct peer *w, const struct mf_lease *l, const char *reason,
                                  int flush)
@@ -366,11 +388,15 @@ static void peer_on_close(struct mf_conn *c, int status, const char *reason)
             if (j->watchers[k] == p)
                 j->watchers[k--] = j->watchers[--j->watcher_count];
     }
+    for (struct job *j = co->loading; j; j = j->next_loading)
+        if (j->submitter == p)
+            j->submitter = NULL;
     if (p->role == METROFARM__V1__ROLE__ROLE_WORKER && p->state == PEER_READY) {
         mf_log_info("coordinator: worker %s (%s) left; its leases go to others", p->name, c->peer);
         release_worker_leases(co, p->worker_id);
     }
     upload_drop(&p->up);
+    mf_sendfile_close(&p->sends);
     uv_timer_stop(&p->auth_timer);
     uv_close((uv_handle_t *)&p->auth_timer, on_auth_timer_closed);
     if (p->role == METROFARM__V1__ROLE__ROLE_WORKER && p->state == PEER_READY)
@@ -447,6 +473,7 @@ static void on_auth(struct peer *p, const Metrofarm__V1__Auth *a)
     p->state = PEER_READY;
     co->unauthenticated--;
     uv_timer_stop(&p->auth_timer);
+    mf_conn_set_limit(p->conn, co->opt.frame_limit);
     p->connected_at = now_s();
     Metrofarm__V1__Welcome w = METROFARM__V1__WELCOME__INIT;
     w.build = (char *)MF_BUILD_ID;
@@ -486,7 +513,11 @@ static int have_blob(const struct mf_coord *co, const uint8_t *sha, uint64_t siz
     char path[4200];
     blob_path(co, sha, path, sizeof(path));
     struct stat st;
-    return stat(path, &st) == 0 && (uint64_t)st.st_size == size;
+    if (stat(path, &st) != 0 || (uint64_t)st.st_size != size)
+        return 0;
+    /* A blob in use again is young again: retention goes by its last use. */
+    utimensat(AT_FDCWD, path, NULL, 0);
+    return 1;
 }
 
 static int upload_begin(struct mf_coord *co, struct upload *u, const Metrofarm__V1__BlobChunk *b)
@@ -606,83 +637,6 @@ static int copy_file(const char *from, const char *to)
 
 /* ---- submit ----------------------------------------------------------- */
 
-static int job_options(struct job *j, const Metrofarm__V1__JobOptions *o, char *why, size_t n)
-{
-    struct mf_engine_options *e = &j->opt;
-    mf_engine_options_init(e);
-    if (o == NULL) {
-        snprintf(why, n, "submit without options");
-        return MF_EINVAL;
-    }
-    if (o->algo == NULL || strcmp(o->algo, "pssmlt") == 0 || o->algo[0] == '\0')
-        e->kind = MF_MLT_PSSMLT;
-    else if (strcmp(o->algo, "mmlt") == 0)
-        e->kind = MF_MLT_MMLT;
-    else {
-        snprintf(why, n, "algo '%s': the farm renders pssmlt or mmlt", o->algo);
-        return MF_EINVAL;
-    }
-    if (!(o->time_budget >= 0 && o->target_rel_error >= 0 && o->mutations_per_pixel >= 0) ||
-        !(o->time_budget > 0 || o->target_rel_error > 0 || o->mutations_per_pixel > 0)) {
-        snprintf(why, n, "set a time budget, a target relative error or mutations per pixel");
-        return MF_EINVAL;
-    }
-    if (o->time_budget > MF_COORD_MAX_SECONDS) {
-        snprintf(why, n, "time budget %g s is over %g s", o->time_budget, MF_COORD_MAX_SECONDS);
-        return MF_EINVAL;
-    }
-    if (o->target_rel_error > 1.0) {
-        snprintf(why, n, "target relative error %g is over 1", o->target_rel_error);
-        return MF_EINVAL;
-    }
-    if (o->mutations_per_pixel > MF_COORD_MAX_MPP) {
-        snprintf(why, n, "%g mutations per pixel is over %g", o->mutations_per_pixel,
-                 MF_COORD_MAX_MPP);
-        return MF_EINVAL;
-    }
-    e->time_budget = o->time_budget;
-    e->target_rel_error = o->target_rel_error;
-    e->mutations_per_pixel = o->mutations_per_pixel;
-    if (o->groups)
-        e->groups = (int)o->groups;
-    if (e->groups < 2 || e->groups > 256 || o->chains > 1u << 20 ||
-        (o->chains > 0 && o->chains < (unsigned)e->groups)) {
-        snprintf(why, n, "groups must be 2..256 and chains at least the number of groups");
-        return MF_EINVAL;
-    }
-    e->chains = (int)o->chains;
-    e->seed = o->seed;
-    e->max_depth = o->max_depth > 0 ? o->max_depth : -1;
-    if (o->max_depth > MF_COORD_MAX_DEPTH) {
-        snprintf(why, n, "max depth %d is over %d", o->max_depth, MF_COORD_MAX_DEPTH);
-        return MF_EINVAL;
-    }
-    /* The pool holds pool_size weights per depth class; the product is
-     * checked once the scene's depth is known (job_limits). */
-    if (o->pool_size > MF_COORD_MAX_POOL) {
-        snprintf(why, n, "pool size %llu is over %d samples", (unsigned long long)o->pool_size,
-                 MF_COORD_MAX_POOL);
-        return MF_EINVAL;
-    }
-    e->pool.size = (size_t)o->pool_size;
-    if (o->p_large > 0 && o->p_large <= 1)
-        e->pss.p_large = (float)o->p_large;
-    if (o->kernel && strcmp(o->kernel, "gaussian") == 0)
-        e->pss.kernel = MF_PSS_GAUSSIAN;
-    if (o->mis && strcmp(o->mis, "balance") == 0)
-        e->mis = MF_MIS_BALANCE;
-    e->separate_emitters = !o->chains_see_emitters;
-    e->separate_direct = o->separate_direct;
-    if (!(o->rhat_max <= 1000.0)) {
-        snprintf(why, n, "R-hat limit %g is not a number up to 1000", o->rhat_max);
-        return MF_EINVAL;
-    }
-    if (o->rhat_max > 1.0)
-        e->rhat_max = o->rhat_max;
-    e->keep_all = o->keep_all;
-    return 0;
-}
-
 static int job_files(struct job *j, const Metrofarm__V1__Submit *s, char *why, size_t n)
 {
     struct mf_coord *co = j->co;
@@ -731,7 +685,7 @@ static int job_files(struct job *j, const Metrofarm__V1__Submit *s, char *why, s
         if (rc == 0)
             rc = copy_file(from, to);
         if (rc < 0) {
-            snprintf(why, n, "cannot place file '%s' in %s", f->path, j->dir);
+            snprintf(why, n, "cannot place file '%s' in the job's folder", f->path);
             return rc;
         }
     }
@@ -744,33 +698,93 @@ static int job_files(struct job *j, const Metrofarm__V1__Submit *s, char *why, s
     return 0;
 }
 
-/* What a job costs once its scene is loaded: the pool's weights (one
- * class per depth for MMLT) and the groups' films (double RGB). */
-static int job_limits(const struct job *j, char *why, size_t n)
+static void start_jobs(struct mf_coord *co);
+
+/* Removes every "dir/" from text: the paths in a loader's message are the
+ * job folder's copies, and the user knows the files by their own names
+ * (the coordinator's folders are none of a client's business). */
+static void strip_prefix(char *text, const char *dir)
 {
-    int depth = j->opt.max_depth >= 0 ? j->opt.max_depth : j->scene->integrator.max_depth;
-    if (j->opt.kind == MF_MLT_MMLT && depth > MF_COORD_MAX_DEPTH) {
-        snprintf(why, n, "the scene's max depth %d is over %d for mmlt", depth, MF_COORD_MAX_DEPTH);
-        return MF_EINVAL;
-    }
-    double classes = j->opt.kind == MF_MLT_MMLT ? depth + 1.0 : 1.0;
-    if ((double)j->opt.pool.size * classes > MF_COORD_MAX_POOL) {
-        snprintf(why, n, "pool size %zu x %.0f depth classes is over %d samples", j->opt.pool.size,
-                 classes, MF_COORD_MAX_POOL);
-        return MF_EINVAL;
-    }
-    double pixels = (double)j->scene->camera.width * (double)j->scene->camera.height;
-    double film = pixels * j->opt.groups * 3.0 * sizeof(double);
-    if (film > MF_COORD_MAX_FILM_BYTES) {
-        snprintf(why, n, "%d groups of %dx%d films need %.1f GiB, over %.0f GiB", j->opt.groups,
-                 j->scene->camera.width, j->scene->camera.height, film / (1u << 30),
-                 MF_COORD_MAX_FILM_BYTES / (1u << 30));
-        return MF_EINVAL;
-    }
-    return 0;
+    char pre[4300];
+    snprintf(pre, sizeof(pre), "%s/", dir);
+    size_t k = strlen(pre);
+    for (char *at = strstr(text, pre); at; at = strstr(at, pre))
+        memmove(at, at + k, strlen(at + k) + 1);
 }
 
-static void start_jobs(struct mf_coord *co);
+/* Loads a submitted scene off the loop (a big one takes seconds to
+ * minutes): the scene, confined to the job's files, its resolution and
+ * what it would cost. */
+static void on_load_work(uv_work_t *w)
+{
+    struct job *j = w->data;
+    char err[600], root[4200];
+    snprintf(root, sizeof(root), "%s/scene", j->dir);
+    j->work_rc = 0;
+    /* The scene may name only its submitted files (all in root). */
+    if (mf_scene_file_load_in(&j->scene, j->scene_path, root, err, sizeof(err)) < 0) {
+        snprintf(j->work_why, sizeof(j->work_why), "scene does not load: %s", err);
+        strip_prefix(j->work_why, root);
+        j->work_rc = MF_ESCENE;
+    } else if (j->want_width && mf_camera_set_resolution(&j->scene->camera, (int)j->want_width,
+                                                         (int)j->want_height) < 0) {
+        snprintf(j->work_why, sizeof(j->work_why), "resolution %ux%u is not 1..16384 on each axis",
+                 j->want_width, j->want_height);
+        j->work_rc = MF_EINVAL;
+    } else {
+        j->work_rc = mf_admission_job_limits(&j->opt, j->scene, j->work_why, sizeof(j->work_why));
+    }
+}
+
+static void unlist_loading(struct job *j)
+{
+    for (struct job **pj = &j->co->loading; *pj; pj = &(*pj)->next_loading)
+        if (*pj == j) {
+            *pj = j->next_loading;
+            break;
+        }
+}
+
+/* The scene loaded (or not): the job is queued and the submitter told,
+ * unless it hung up meanwhile (then the job is dropped). */
+static void on_load_done(uv_work_t *w, int status)
+{
+    struct job *j = w->data;
+    struct mf_coord *co = j->co;
+    struct peer *p = j->submitter;
+    unlist_loading(j);
+    int rc = status < 0 ? status : j->work_rc;
+    if (rc == 0 && p == NULL)
+        rc = MF_EIO;
+    if (rc == 0 && mf_array_reserve((void **)&co->jobs, &co->job_cap, co->job_count + 1,
+                                    sizeof(*co->jobs)) < 0)
+        rc = MF_ENOMEM;
+    if (rc < 0) {
+        mf_retention_remove_tree(j->dir);
+        if (p)
+            request_error(p, j->submit_request, "%s",
+                          j->work_why[0] ? j->work_why : mf_strerror(rc));
+        job_free(j);
+        return;
+    }
+    j->work_why[0] = '\0';
+    j->prep.width = j->scene->camera.width;
+    j->prep.height = j->scene->camera.height;
+    co->jobs[co->job_count++] = j;
+    j->state = JOB_QUEUED;
+    snprintf(j->message, sizeof(j->message), "queued");
+    store_job(j);
+    mf_log_info("coordinator: job %s (%s) queued: %dx%d %s", j->id, j->name, j->prep.width,
+                j->prep.height, j->opt.kind == MF_MLT_MMLT ? "mmlt" : "pssmlt");
+    Metrofarm__V1__Submitted ok = METROFARM__V1__SUBMITTED__INIT;
+    ok.request = j->submit_request;
+    ok.job = j->id;
+    mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
+    env.body_case = WIRE(SUBMITTED);
+    env.submitted = &ok;
+    send_env(p, &env);
+    start_jobs(co);
+}
 
 static void on_submit(struct peer *p, const Metrofarm__V1__Submit *s)
 {
@@ -791,53 +805,36 @@ static void on_submit(struct peer *p, const Metrofarm__V1__Submit *s)
     snprintf(j->name, sizeof(j->name), "%s", s->name && s->name[0] ? s->name : s->scene);
     snprintf(j->dir, sizeof(j->dir), "%s/jobs/%s", co->data_dir, j->id);
     char why[700] = "";
-    int rc = job_options(j, s->options, why, sizeof(why));
+    int rc = mf_admission_job_options(&j->opt, s->options, why, sizeof(why));
+    const Metrofarm__V1__JobOptions *o = s->options;
+    if (rc == 0 && o && (o->width || o->height)) {
+        if (o->width == 0 || o->height == 0 || o->width > 16384 || o->height > 16384) {
+            snprintf(why, sizeof(why), "resolution %ux%u is not 1..16384 on each axis", o->width,
+                     o->height);
+            rc = MF_EINVAL;
+        }
+        j->want_width = o->width;
+        j->want_height = o->height;
+    }
     if (rc == 0 && mf_path_mkdirs(j->dir) < 0) {
-        snprintf(why, sizeof(why), "cannot create %s", j->dir);
+        snprintf(why, sizeof(why), "cannot create the job's folder");
         rc = MF_EIO;
     }
     if (rc == 0)
         rc = job_files(j, s, why, sizeof(why));
-    char err[600];
-    if (rc == 0 && mf_scene_file_load(&j->scene, j->scene_path, err, sizeof(err)) < 0) {
-        /* The path in the error is the job folder's copy: name the user's file. */
-        snprintf(why, sizeof(why), "scene does not load: %s", err);
-        rc = MF_ESCENE;
-    }
-    const Metrofarm__V1__JobOptions *o = s->options;
-    if (rc == 0 && o && (o->width || o->height) &&
-        (o->width == 0 || o->height == 0 || o->width > 16384 || o->height > 16384 ||
-         mf_camera_set_resolution(&j->scene->camera, (int)o->width, (int)o->height) < 0)) {
-        snprintf(why, sizeof(why), "resolution %ux%u is not 1..16384 on each axis", o->width,
-                 o->height);
-        rc = MF_EINVAL;
-    }
+    j->submitter = p;
+    j->submit_request = s->request;
+    j->work.data = j;
     if (rc == 0)
-        rc = job_limits(j, why, sizeof(why));
-    if (rc == 0 && mf_array_reserve((void **)&co->jobs, &co->job_cap, co->job_count + 1,
-                                    sizeof(*co->jobs)) < 0)
-        rc = MF_ENOMEM;
+        rc = uv_queue_work(&co->loop, &j->work, on_load_work, on_load_done);
     if (rc < 0) {
+        mf_retention_remove_tree(j->dir); /* what job_files placed */
         request_error(p, s->request, "%s", why[0] ? why : mf_strerror(rc));
         job_free(j);
         return;
     }
-    j->prep.width = j->scene->camera.width;
-    j->prep.height = j->scene->camera.height;
-    co->jobs[co->job_count++] = j;
-    j->state = JOB_QUEUED;
-    snprintf(j->message, sizeof(j->message), "queued");
-    store_job(j);
-    mf_log_info("coordinator: job %s (%s) queued: %dx%d %s", j->id, j->name, j->prep.width,
-                j->prep.height, j->opt.kind == MF_MLT_MMLT ? "mmlt" : "pssmlt");
-    Metrofarm__V1__Submitted ok = METROFARM__V1__SUBMITTED__INIT;
-    ok.request = s->request;
-    ok.job = j->id;
-    mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
-    env.body_case = WIRE(SUBMITTED);
-    env.submitted = &ok;
-    send_env(p, &env);
-    start_jobs(co);
+    j->next_loading = co->loading;
+    co->loading = j;
 }
 
 /* ---- the seed pool, off the loop -------------------------------------- */
@@ -905,13 +902,22 @@ static void pool_done(uv_work_t *w, int status)
     co->pool_busy = 0;
     mf_scene_destroy(j->scene);
     j->scene = NULL;
-    if (status < 0 || j->work_rc < 0) {
+    if (j->cancel_requested && (status < 0 || j->work_rc < 0)) {
+        /* The pool stopped for the cancel: nothing to write. */
+        j->state = JOB_CANCELLED;
+        j->t_end = now_s();
+        snprintf(j->message, sizeof(j->message), "cancelled during the seed pool");
+        mf_log_info("coordinator: job %s cancelled during the seed pool", j->id);
+        store_job(j);
+        tell_watchers(j);
+    } else if (status < 0 || j->work_rc < 0) {
         j->state = JOB_FAILED;
         j->t_end = now_s();
         snprintf(j->message, sizeof(j->message), "%s",
                  j->work_rc < 0 ? j->work_why : "seed pool cancelled");
         mf_log_warn("coordinator: job %s failed: %s", j->id, j->message);
         store_job(j);
+        tell_watchers(j);
     } else if (j->cancel_requested) {
         job_stop(j, MF_STOP_TIME, JOB_CANCELLED);
     } else if (!(j->prep.pool.b > 0.0)) {
@@ -921,6 +927,7 @@ static void pool_done(uv_work_t *w, int status)
         j->t_end = now_s();
         snprintf(j->message, sizeof(j->message), "out of memory for the chain groups' films");
         store_job(j);
+        tell_watchers(j);
     } else {
         j->state = JOB_RUNNING;
         j->t_running = now_s();
@@ -935,23 +942,45 @@ static void pool_done(uv_work_t *w, int status)
     start_jobs(co);
 }
 
+/* What a job holds while it renders: the groups' double films, and its
+ * float image, error and direct pass. */
+static double job_bytes(const struct job *j)
+{
+    double pixels = (double)j->prep.width * (double)j->prep.height;
+    return pixels * ((double)j->opt.groups * 3.0 * sizeof(double) + 9.0 * sizeof(float));
+}
+
+/* Jobs start in order while fewer than max_running render and their
+ * films fit in max_film_bytes with those of the jobs already started
+ * (M4); a job alone always starts (each is bounded at submit). */
 static void start_jobs(struct mf_coord *co)
 {
     if (co->pool_busy)
         return;
     int running = 0;
-    for (size_t i = 0; i < co->job_count; i++)
+    double held = 0;
+    for (size_t i = 0; i < co->job_count; i++) {
         running += co->jobs[i]->state == JOB_RUNNING;
+        if (co->jobs[i]->state == JOB_RUNNING || co->jobs[i]->state == JOB_POOL)
+            held += job_bytes(co->jobs[i]);
+    }
     if (running >= co->opt.max_running)
         return;
     for (size_t i = 0; i < co->job_count; i++) {
         struct job *j = co->jobs[i];
         if (j->state != JOB_QUEUED)
             continue;
+        if (held > 0 && held + job_bytes(j) > co->opt.max_film_bytes) {
+            snprintf(j->message, sizeof(j->message),
+                     "queued: the running jobs' films hold %.1f of %.1f MiB", held / (1u << 20),
+                     co->opt.max_film_bytes / (1u << 20));
+            return;
+        }
         j->state = JOB_POOL;
         j->t_start = now_s();
         snprintf(j->message, sizeof(j->message), "computing the seed pool");
         j->work.data = j;
+        j->opt.pool.cancel = &j->cancel_pool;
         co->pool_busy = 1;
         int rc = uv_queue_work(&co->loop, &j->work, pool_work, pool_done);
         if (rc < 0) {
@@ -1222,7 +1251,16 @@ static void merge_delta(struct peer *p, struct job *j, const Metrofarm__V1__Film
                           d->large_proposed,
                           d->large_accepted,
                           d->nonfinite,
-                          d->replay_mismatches};
+                          d->replay_mismatches,
+                          1,
+                          now_s()};
+    const struct mf_lease *l = mf_sched_find(&j->sj, d->lease);
+    if (l) {
+        size_t chains = 0;
+        if (l->group < j->prep.chains)
+            chains = (size_t)((j->prep.chains - l->group + j->prep.groups - 1) / j->prep.groups);
+        md.max_mutations = mf_admission_max_mutations(chains, md.now - l->heard_at);
+    }
     enum mf_merge_result r = mf_sched_merge(&j->sj, &md, p->worker_id);
     if (r == MF_MERGE_APPLIED) {
         mf_sched_renew(&j->sj, d->lease, d->epoch, p->worker_id, now_s(), co->opt.lease_timeout);
@@ -1249,10 +1287,20 @@ static void on_delta(struct peer *p, const Metrofarm__V1__FilmDelta *d)
     if (d->rgb.len > 0 || d->mutations > 0)
         merge_delta(p, j, d);
     struct mf_lease *l = mf_sched_find(&j->sj, d->lease);
-    if (d->last && d->refused && d->refused[0])
+    int refused = d->last && d->refused && d->refused[0];
+    if (refused)
         mf_log_warn("coordinator: job %s: worker %s refused lease %llu: %.200s", j->id, p->name,
                     (unsigned long long)d->lease, d->refused);
-    if (d->last && l && l->worker == p->worker_id && l->epoch == d->epoch) {
+    if (refused && l && l->worker == p->worker_id && l->epoch == d->epoch) {
+        /* A lease no worker can load would bounce between them forever. */
+        p->leases--;
+        if (mf_sched_refuse(&j->sj, l))
+            job_fail(j, "workers cannot render it: %.400s", d->refused);
+        else if (j->stopping && leases_held(j) == 0)
+            job_stop(j, j->stop_reason, JOB_DONE);
+        else
+            schedule(co);
+    } else if (d->last && l && l->worker == p->worker_id && l->epoch == d->epoch) {
         /* The worker handed the lease back (shutting down, or flushed at
          * the end of the job). Only the first is news to an operator: it
          * is the counterpart of a lease that was not renewed. */
@@ -1268,12 +1316,19 @@ static void on_delta(struct peer *p, const Metrofarm__V1__FilmDelta *d)
     }
 }
 
+/* Heartbeats renew the leases they name, also while the worker is still
+ * fetching or loading the scene; but a lease that has sent no delta
+ * load_timeout after its issue is left to expire: a worker that never
+ * finishes loading is as good as dead. */
 static void on_heartbeat(struct peer *p, const Metrofarm__V1__Heartbeat *h)
 {
     double now = now_s();
     for (size_t i = 0; i < h->n_leases && i < h->n_epochs; i++) {
         struct job *j = job_of_lease(p->co, h->leases[i]);
-        if (j)
+        const struct mf_lease *l = j ? mf_sched_find(&j->sj, h->leases[i]) : NULL;
+        if (l && l->last_seq == 0 && now - l->issued_at > p->co->opt.load_timeout)
+            continue;
+        if (l)
             mf_sched_renew(&j->sj, h->leases[i], h->epochs[i], p->worker_id, now,
                            p->co->opt.lease_timeout);
     }
@@ -1371,11 +1426,60 @@ static void update_rates(struct mf_coord *co, double dt)
     }
 }
 
+/* A blob that a job not yet finished names stays. */
+static int blob_in_use(void *user, const char *name)
+{
+    struct mf_coord *co = user;
+    for (size_t i = 0; i < co->job_count; i++) {
+        const struct job *j = co->jobs[i];
+        for (size_t f = 0; j->state < JOB_DONE && f < j->file_count; f++) {
+            char hex[65];
+            mf_sha256_hex(j->file_sha[f], hex);
+            if (strcmp(hex, name) == 0)
+                return 1;
+        }
+    }
+    return 0;
+}
+
+/* --keep-days: finished jobs (their rows, folders and results) and blobs
+ * no unfinished job names go once they are older than that. */
+static void retention(struct mf_coord *co)
+{
+    double keep = co->opt.keep_days * 86400.0, cutoff = wall_clock() - keep;
+    if (!(keep > 0))
+        return;
+    size_t kept = 0, gone = 0;
+    for (size_t i = 0; i < co->job_count; i++) {
+        struct job *j = co->jobs[i];
+        if (j->state >= JOB_DONE && j->finished_wall > 0 && j->finished_wall < cutoff) {
+            mf_retention_remove_tree(j->dir);
+            mf_store_delete(&co->store, j->id);
+            job_free(j);
+            gone++;
+        } else {
+            co->jobs[kept++] = j;
+        }
+    }
+    co->job_count = kept;
+    char blobs[4200];
+    snprintf(blobs, sizeof(blobs), "%s/blobs", co->data_dir);
+    int swept = mf_retention_sweep_blobs(blobs, cutoff, blob_in_use, co);
+    if (gone || swept)
+        mf_log_info("coordinator: retention (%g days): removed %zu jobs and %d blobs",
+                    co->opt.keep_days, gone, swept);
+}
+
 static void on_tick(uv_timer_t *t)
 {
     struct mf_coord *co = t->data;
     expire_leases(co);
     double now = now_s();
+    if (now >= co->next_retention) {
+        retention(co);
+        /* Hourly, or more often for a retention shorter than a day. */
+        co->next_retention = now + fmin(3600.0, fmax(0.5, co->opt.keep_days * 86400.0 / 8));
+    }
     if (now - co->last_stats < co->opt.stats_interval)
         return;
     update_rates(co, now - co->last_stats);
@@ -1444,19 +1548,71 @@ static int write_results(struct job *j)
     return rc;
 }
 
-/* Ends a job: leases back, final image (chains + separate pass), files. */
-static void job_stop(struct job *j, enum mf_engine_stop stop, enum job_state final)
+/* Every watcher gets the job's final status, and stops watching it. */
+static void tell_watchers(struct job *j)
 {
-    struct mf_coord *co = j->co;
+    for (size_t i = 0; i < j->watcher_count; i++)
+        send_status(j->watchers[i], j, 0);
+    j->watcher_count = 0;
+}
+
+/* Takes back every lease of a job (telling its holder why). */
+static void end_leases(struct job *j, const char *reason)
+{
     for (int g = 0; g < j->sj.groups; g++) {
         struct mf_lease *l = &j->sj.lease[g];
-        struct peer *w = l->worker >= 0 ? find_worker(co, l->worker) : NULL;
+        struct peer *w = l->worker >= 0 ? find_worker(j->co, l->worker) : NULL;
         if (w) {
-            send_lease_end(w, l, "job finished");
+            send_lease_end(w, l, reason);
             w->leases--;
         }
         mf_sched_revoke(&j->sj, l);
     }
+}
+
+/* A running job fails: no results are written. */
+static void job_fail(struct job *j, const char *fmt, ...)
+{
+    end_leases(j, "job failed");
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(j->message, sizeof(j->message), fmt, ap);
+    va_end(ap);
+    j->state = JOB_FAILED;
+    j->t_end = now_s();
+    j->res.mutations = job_mutations(j);
+    mf_log_warn("coordinator: job %s failed: %s", j->id, j->message);
+    store_job(j);
+    tell_watchers(j);
+    struct mf_sched_counts keep = j->sj.counts;
+    mf_sched_job_close(&j->sj);
+    j->sj.counts = keep;
+    mf_pool_close(&j->prep.pool);
+    schedule(j->co);
+    start_jobs(j->co);
+}
+
+static void direct_only(struct job *j, size_t pixels)
+{
+    struct mf_engine_result *r = &j->res;
+    double mean = 0;
+    for (size_t i = 0; j->prep.direct && i < pixels; i++) {
+        const float *d = j->prep.direct + 3 * i;
+        mean += 0.2126 * (double)d[0] + 0.7152 * (double)d[1] + 0.0722 * (double)d[2];
+    }
+    r->est_relmse = r->rel_error = -1.0;
+    r->conv_valid = 0;
+    r->direct_share = 1.0;
+    r->image_mean = mean / (double)pixels;
+    r->image_mean_se = j->prep.direct_mean_se;
+    r->mutations = 0;
+}
+
+/* Ends a job: leases back, final image (chains + separate pass), files. */
+static void job_stop(struct job *j, enum mf_engine_stop stop, enum job_state final)
+{
+    struct mf_coord *co = j->co;
+    end_leases(j, "job finished");
     j->t_end = now_s();
     struct mf_engine_result *r = &j->res;
     size_t pixels = (size_t)j->prep.width * (size_t)j->prep.height;
@@ -1480,7 +1636,13 @@ static void job_stop(struct job *j, enum mf_engine_stop stop, enum job_state fin
         r->group_rel_rms = calloc((size_t)r->groups + 1, sizeof(double));
     if (r->image == NULL || r->stderr_rgb == NULL || r->group_rel_rms == NULL)
         rc = MF_ENOMEM;
-    if (rc == 0 && j->sj.groups > 0 && stop != MF_STOP_NO_LIGHT) {
+    /* No chain ran (the budget ran out while workers were still loading):
+     * the image is the direct pass alone, and the chains' error is not
+     * measured (-1), rather than 0/0 in every statistic. */
+    int no_chain = j->sj.groups > 0 && stop != MF_STOP_NO_LIGHT && job_mutations(j) == 0;
+    if (rc == 0 && no_chain)
+        direct_only(j, pixels);
+    if (rc == 0 && j->sj.groups > 0 && stop != MF_STOP_NO_LIGHT && !no_chain) {
         const double *films[256];
         group_films(j, films);
         double scale = (double)pixels * j->prep.pool.b;
@@ -1519,19 +1681,17 @@ static void job_stop(struct job *j, enum mf_engine_stop stop, enum job_state fin
     static const char *stops[] = {"mutation budget reached", "time budget reached", "converged",
                                   "no light reaches the camera"};
     if (rc == 0)
-        snprintf(j->message, sizeof(j->message), "%s%s",
-                 final == JOB_CANCELLED ? "cancelled; " : "", stops[stop]);
+        snprintf(j->message, sizeof(j->message), "%s%s%s",
+                 final == JOB_CANCELLED ? "cancelled; " : "", stops[stop],
+                 no_chain ? " before any chain ran: the image is the direct pass only" : "");
     else
-        snprintf(j->message, sizeof(j->message), "cannot write the results in %s: %s", j->dir,
-                 mf_strerror(rc));
+        snprintf(j->message, sizeof(j->message), "cannot write the results: %s", mf_strerror(rc));
     mf_log_info("coordinator: job %s %s: %s (%.4g mutations, est. rel. error %.3g, %llu leases "
                 "re-issued, %llu stale deltas)",
                 j->id, state_name(j->state), j->message, (double)r->mutations, r->rel_error,
                 (unsigned long long)j->sj.counts.reissued, (unsigned long long)j->sj.counts.stale);
     store_job(j);
-    for (size_t i = 0; i < j->watcher_count; i++)
-        send_status(j->watchers[i], j, 0);
-    j->watcher_count = 0;
+    tell_watchers(j);
     /* Keep what status and fetch need; the films go. */
     struct mf_sched_counts keep = j->sj.counts;
     mf_sched_job_close(&j->sj);
@@ -1667,6 +1827,17 @@ static void on_job_query(struct peer *p, const Metrofarm__V1__JobQuery *q)
     }
 }
 
+static void unwatch(struct peer *p)
+{
+    struct mf_coord *co = p->co;
+    for (size_t i = 0; i < co->job_count; i++) {
+        struct job *j = co->jobs[i];
+        for (size_t k = 0; k < j->watcher_count; k++)
+            if (j->watchers[k] == p)
+                j->watchers[k--] = j->watchers[--j->watcher_count];
+    }
+}
+
 static void on_watch(struct peer *p, const Metrofarm__V1__Watch *w)
 {
     struct job *j = w->job ? find_job(p->co, w->job) : NULL;
@@ -1675,6 +1846,8 @@ static void on_watch(struct peer *p, const Metrofarm__V1__Watch *w)
         return;
     }
     send_status(p, j, w->request);
+    /* One watch per connection: a new Watch replaces the last one. */
+    unwatch(p);
     if (j->state >= JOB_DONE)
         return;
     if (mf_array_reserve((void **)&j->watchers, &j->watcher_cap, j->watcher_count + 1,
@@ -1694,8 +1867,11 @@ static void on_cancel(struct peer *p, const Metrofarm__V1__Cancel *c)
         j->t_end = now_s();
         snprintf(j->message, sizeof(j->message), "cancelled before it started");
         store_job(j);
+        tell_watchers(j);
     } else if (j->state == JOB_POOL) {
+        /* The pool's threads check the flag every 1024 samples. */
         j->cancel_requested = 1;
+        atomic_store(&j->cancel_pool, 1);
     } else if (j->state == JOB_RUNNING) {
         job_stop(j, MF_STOP_TIME, JOB_CANCELLED);
     }
@@ -1708,51 +1884,19 @@ static void on_cancel(struct peer *p, const Metrofarm__V1__Cancel *c)
     send_env(p, &env);
 }
 
-/* Streams a file as FetchBegin + chunks tagged with the request. */
+static void peer_on_written(struct mf_conn *c)
+{
+    struct peer *p = c->user;
+    mf_sendfile_pump(&p->sends, c);
+}
+
+/* Streams a file as FetchBegin + chunks tagged with the request, at most
+ * MF_ADMISSION_MAX_SENDS at once per connection. */
 static int send_file(struct peer *p, const char *path, uint64_t request)
 {
-    FILE *f = fopen(path, "rb");
-    if (f == NULL)
-        return MF_EIO;
-    uint8_t sha[MF_SHA256_BYTES];
-    uint64_t size = 0;
-    if (mf_sha256_file(path, sha, &size) < 0) {
-        fclose(f);
-        return MF_EIO;
-    }
-    Metrofarm__V1__FetchBegin fb = METROFARM__V1__FETCH_BEGIN__INIT;
-    fb.request = request;
-    fb.sha256.data = sha;
-    fb.sha256.len = MF_SHA256_BYTES;
-    fb.size = size;
-    mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
-    env.body_case = WIRE(FETCH_BEGIN);
-    env.fetch_begin = &fb;
-    send_env(p, &env);
-    uint8_t *buf = malloc(MF_CHUNK_BYTES);
-    int rc = buf ? 0 : MF_ENOMEM;
-    uint64_t off = 0;
-    do {
-        size_t n = buf ? fread(buf, 1, MF_CHUNK_BYTES, f) : 0;
-        Metrofarm__V1__BlobChunk ch = METROFARM__V1__BLOB_CHUNK__INIT;
-        ch.sha256.data = sha;
-        ch.sha256.len = MF_SHA256_BYTES;
-        ch.size = size;
-        ch.offset = off;
-        ch.data.data = buf;
-        ch.data.len = n;
-        ch.request = request;
-        mf_envelope_t e2 = METROFARM__V1__ENVELOPE__INIT;
-        e2.body_case = WIRE(BLOB);
-        e2.blob = &ch;
-        send_env(p, &e2);
-        off += n;
-        if (n == 0)
-            break;
-    } while (rc == 0 && off < size);
-    free(buf);
-    fclose(f);
-    return rc;
+    if (p->sends.count >= MF_ADMISSION_MAX_SENDS)
+        return UV_EBUSY;
+    return mf_sendfile_start(&p->sends, p->conn, path, request);
 }
 
 static void on_fetch(struct peer *p, const Metrofarm__V1__Fetch *f)
@@ -1774,8 +1918,28 @@ static void on_fetch(struct peer *p, const Metrofarm__V1__Fetch *f)
     }
     char path[4200];
     job_result_path(j, what, path, sizeof(path));
-    if (send_file(p, path, f->request) < 0)
-        request_error(p, f->request, "cannot read %s", path);
+    int rc = send_file(p, path, f->request);
+    if (rc == UV_EBUSY)
+        request_error(p, f->request, "%d fetches are already being sent on this connection",
+                      MF_ADMISSION_MAX_SENDS);
+    else if (rc < 0)
+        request_error(p, f->request, "cannot read the %s of job %s", what, j->id);
+}
+
+/* A worker fetches only the files of jobs in which it holds a lease. */
+static int worker_may_fetch(const struct peer *p, const uint8_t *sha)
+{
+    const struct mf_coord *co = p->co;
+    for (size_t i = 0; i < co->job_count; i++) {
+        const struct job *j = co->jobs[i];
+        int holds = 0;
+        for (int g = 0; j->state == JOB_RUNNING && g < j->sj.groups && !holds; g++)
+            holds = j->sj.lease[g].worker == p->worker_id;
+        for (size_t f = 0; holds && f < j->file_count; f++)
+            if (memcmp(j->file_sha[f], sha, MF_SHA256_BYTES) == 0)
+                return 1;
+    }
+    return 0;
 }
 
 static void on_blob_request(struct peer *p, const Metrofarm__V1__BlobRequest *b)
@@ -1785,8 +1949,16 @@ static void on_blob_request(struct peer *p, const Metrofarm__V1__BlobRequest *b)
         request_error(p, b->request, "blob request without a SHA-256");
         return;
     }
+    if (!worker_may_fetch(p, b->sha256.data)) {
+        request_error(p, b->request, "no lease of this worker names that blob");
+        return;
+    }
     blob_path(p->co, b->sha256.data, path, sizeof(path));
-    if (send_file(p, path, b->request) < 0)
+    int rc = send_file(p, path, b->request);
+    if (rc == UV_EBUSY)
+        request_error(p, b->request, "%d blobs are already being sent on this connection",
+                      MF_ADMISSION_MAX_SENDS);
+    else if (rc < 0)
         request_error(p, b->request, "no such blob");
 }
 
@@ -1853,29 +2025,26 @@ static int on_frame(struct mf_conn *c, mf_envelope_t *env)
             refuse(p, &p->co->bad_frames, "expected auth, got %s", mf_frame_kind(env));
         break;
     case PEER_READY:
+        if (!mf_admission_may_send(p->role, (int)env->body_case)) {
+            refuse(p, &p->co->bad_frames, "a %s may not send %s", worker ? "worker" : "client",
+                   mf_frame_kind(env));
+            break;
+        }
         switch (env->body_case) {
         case WIRE(FILM_DELTA):
-            if (worker)
-                on_delta(p, env->film_delta);
+            on_delta(p, env->film_delta);
             break;
         case WIRE(HEARTBEAT):
-            if (worker)
-                on_heartbeat(p, env->heartbeat);
+            on_heartbeat(p, env->heartbeat);
             break;
         case WIRE(BLOB_REQUEST):
             on_blob_request(p, env->blob_request);
             break;
         case WIRE(BLOB):
-            if (worker)
-                request_error(p, env->blob->request, "workers do not upload blobs");
-            else
-                on_blob(p, env->blob);
+            on_blob(p, env->blob);
             break;
         case WIRE(SUBMIT):
-            if (worker)
-                request_error(p, env->submit->request, "a worker may not submit jobs");
-            else
-                on_submit(p, env->submit);
+            on_submit(p, env->submit);
             break;
         case WIRE(JOB_QUERY):
             on_job_query(p, env->job_query);
@@ -1884,10 +2053,7 @@ static int on_frame(struct mf_conn *c, mf_envelope_t *env)
             on_watch(p, env->watch);
             break;
         case WIRE(CANCEL):
-            if (worker)
-                request_error(p, env->cancel->request, "a worker may not cancel jobs");
-            else
-                on_cancel(p, env->cancel);
+            on_cancel(p, env->cancel);
             break;
         case WIRE(FETCH):
             on_fetch(p, env->fetch);
@@ -1907,7 +2073,56 @@ static int on_frame(struct mf_conn *c, mf_envelope_t *env)
     return 0;
 }
 
-static const struct mf_conn_ops peer_ops = {on_frame, peer_on_close, NULL};
+static const struct mf_conn_ops peer_ops = {on_frame, peer_on_close, NULL, peer_on_written};
+
+/* Too many connections are authenticating: the one that has waited
+ * longest goes, so idle connections cannot lock a real peer out (a real
+ * handshake takes two round trips; an idle one is always the oldest). */
+static int same_host(const struct peer *a, const struct peer *b)
+{
+    const char *ca = strrchr(a->conn->peer, ':'), *cb = strrchr(b->conn->peer, ':');
+    size_t na = ca ? (size_t)(ca - a->conn->peer) : strlen(a->conn->peer);
+    size_t nb = cb ? (size_t)(cb - b->conn->peer) : strlen(b->conn->peer);
+    return na == nb && memcmp(a->conn->peer, b->conn->peer, na) == 0;
+}
+
+/* The authenticating connection that waited longest, among those from
+ * host's address when host is not NULL; *count says how many there are. */
+static struct peer *oldest_pending(struct mf_coord *co, const struct peer *host, int *count)
+{
+    struct peer *oldest = NULL;
+    *count = 0;
+    for (struct peer *q = co->peers; q; q = q->next) {
+        if (q->state == PEER_READY || q->conn->closing || q->conn->failed ||
+            (host && !same_host(q, host)))
+            continue;
+        (*count)++;
+        if (oldest == NULL || q->accepted_at <= oldest->accepted_at)
+            oldest = q;
+    }
+    return oldest;
+}
+
+/* Fairness before authentication: one address may have at most
+ * MF_ADMISSION_PENDING_PER_HOST handshakes pending (its oldest goes), so a
+ * flood from one address cannot push out others' handshakes; past
+ * max_unauthenticated in all, the one that waited longest goes. */
+static void admit_pending(struct mf_coord *co, struct peer *p)
+{
+    int n = 0;
+    struct peer *drop = oldest_pending(co, p, &n);
+    if (n <= MF_ADMISSION_PENDING_PER_HOST) {
+        drop = oldest_pending(co, NULL, &n);
+        if (n <= co->opt.max_unauthenticated)
+            return;
+    }
+    co->refused_connections++;
+    drop->counted = 1;
+    mf_log_warn("coordinator: closing %s: too many connections are authenticating (%d from its "
+                "address at most, %d in all) and it waited longest",
+                drop->conn->peer, MF_ADMISSION_PENDING_PER_HOST, co->opt.max_unauthenticated);
+    mf_conn_close(drop->conn, 0, "too many unauthenticated connections");
+}
 
 static void on_connection(uv_stream_t *server, int status)
 {
@@ -1917,7 +2132,8 @@ static void on_connection(uv_stream_t *server, int status)
         return;
     }
     struct peer *p = calloc(1, sizeof(*p));
-    struct mf_conn *c = p ? mf_conn_new(&co->loop, &peer_ops, p, co->opt.frame_limit) : NULL;
+    /* Small frames only until the peer has authenticated (on_auth). */
+    struct mf_conn *c = p ? mf_conn_new(&co->loop, &peer_ops, p, MF_ADMISSION_PREAUTH_FRAME) : NULL;
     if (c == NULL) {
         free(p);
         return;
@@ -1936,15 +2152,9 @@ static void on_connection(uv_stream_t *server, int status)
         mf_conn_close(c, 0, "accept failed");
         return;
     }
-    if (co->unauthenticated > co->opt.max_unauthenticated) {
-        co->refused_connections++;
-        mf_conn_start(c);
-        mf_log_warn("coordinator: refusing %s: %d connections are already authenticating", c->peer,
-                    co->opt.max_unauthenticated);
-        mf_conn_fail(c, 3, 0, "too many unauthenticated connections; try again later");
-        return;
-    }
+    p->accepted_at = now_s();
     mf_conn_start(c);
+    admit_pending(co, p);
     uv_timer_start(&p->auth_timer, on_auth_timeout, (uint64_t)(co->opt.auth_timeout * 1000.0), 0);
 }
 
@@ -1983,6 +2193,7 @@ static void restore_job(void *user, const struct mf_store_job *row)
     else
         snprintf(j->message, sizeof(j->message), "%s", row->message);
     j->t_end = 1.0;
+    j->finished_wall = row->finished > 0 ? row->finished : row->created;
     co->jobs[co->job_count++] = j;
     if (strcmp(row->state, state_name(j->state)) != 0)
         store_job(j);
@@ -2017,6 +2228,9 @@ int mf_coord_create(struct mf_coord **out, const struct mf_coord_options *opt, c
         rc = MF_EINVAL;
         goto fail;
     }
+    if (co->client_token[0] == '\0')
+        mf_log_warn("coordinator: no --token-file: any local user can submit, cancel and fetch "
+                    "jobs, and join as a worker");
     char sub[4200];
     snprintf(sub, sizeof(sub), "%s/blobs", co->data_dir);
     if (mf_path_mkdirs(sub) < 0) {

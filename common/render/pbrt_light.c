@@ -86,7 +86,11 @@ static int read_envmap(struct mf_pbrt_parser *p, struct mf_pbrt_param *file, int
         return mf_pbrt_fail(p, line,
                             "LightSource \"infinite\": \"string filename\" needs one name");
     char full[4096], why[700];
-    mf_pbrt_resolve(p, file->strs[0], full, sizeof(full));
+    if (mf_pbrt_resolve(p, file->strs[0], full, sizeof(full)) < 0)
+        return mf_pbrt_fail(p, line,
+                            "LightSource \"infinite\": image \"%.300s\" is not one of the "
+                            "scene's files",
+                            file->strs[0]);
     int w, h, rc = mf_envmap_read(full, map, l, &w, &h, why, sizeof(why));
     if (rc == MF_ENOMEM)
         return rc;

@@ -261,10 +261,9 @@ static int load_image(struct mf_pbrt_parser *p, int line, const char *file, cons
                       int32_t *out)
 {
     char full[4096], why[700];
-    if (file[0] == '/' || p->base_dir == NULL)
-        snprintf(full, sizeof(full), "%s", file);
-    else
-        snprintf(full, sizeof(full), "%s/%s", p->base_dir, file);
+    if (mf_pbrt_resolve(p, file, full, sizeof(full)) < 0)
+        return mf_pbrt_fail(p, line, "Texture: image \"%.300s\" is not one of the scene's files",
+                            file);
     enum mf_teximage_encoding enc = MF_TEXIMAGE_SRGB;
     float gamma = 1.0f;
     if (strcmp(encoding, "linear") == 0)

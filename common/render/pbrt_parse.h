@@ -76,6 +76,7 @@ struct mf_pbrt_image {
 
 struct mf_pbrt_parser {
     const char *file, *base_dir, *p;
+    const char *root; /* NULL, or the folder every named file must lie in */
     int line;
     struct mf_pbrt_token look; /* one token of lookahead */
     int have_look;
@@ -123,8 +124,10 @@ int mf_pbrt_string(struct mf_pbrt_parser *p, struct mf_pbrt_params *ps, const ch
 /* Warns about parameters nothing read. */
 void mf_pbrt_warn_unused(struct mf_pbrt_parser *p, struct mf_pbrt_params *ps,
                          const char *directive);
-/* A file named in the scene, relative to the scene's folder. */
-void mf_pbrt_resolve(const struct mf_pbrt_parser *p, const char *name, char *out, size_t n);
+/* A file named in the scene, relative to the scene's folder, into out.
+ * Returns a negative code (and no path) for one outside p->root when the
+ * parser has one (mf_path_resolve_inside): a scene names only its files. */
+int mf_pbrt_resolve(const struct mf_pbrt_parser *p, const char *name, char *out, size_t n);
 
 /* The directives each file handles (line: the directive's). */
 int mf_pbrt_texture(struct mf_pbrt_parser *p, int line);             /* pbrt_material.c */

@@ -207,7 +207,9 @@ static int shape_plymesh(struct mf_pbrt_parser *p, struct mf_pbrt_params *ps, in
     if (mf_pbrt_find(ps, "displacement"))
         return mf_pbrt_fail(p, line, "Shape \"plymesh\": displacement is not supported yet");
     char full[4096], why[600];
-    mf_pbrt_resolve(p, f->strs[0], full, sizeof(full));
+    if (mf_pbrt_resolve(p, f->strs[0], full, sizeof(full)) < 0)
+        return mf_pbrt_fail(
+            p, line, "Shape \"plymesh\": \"%.300s\" is not one of the scene's files", f->strs[0]);
     struct mf_mesh m;
     if (mf_mesh_import(&m, full, why, sizeof(why)) < 0)
         return mf_pbrt_fail(p, line, "Shape \"plymesh\": %s", why);

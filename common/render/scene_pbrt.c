@@ -362,13 +362,9 @@ int mf_pbrt_string(struct mf_pbrt_parser *p, struct mf_pbrt_params *ps, const ch
     return 0;
 }
 
-/* The file a parameter names, relative to the scene file's folder. */
-void mf_pbrt_resolve(const struct mf_pbrt_parser *p, const char *name, char *out, size_t n)
+int mf_pbrt_resolve(const struct mf_pbrt_parser *p, const char *name, char *out, size_t n)
 {
-    if (name[0] == '/' || p->base_dir == NULL)
-        snprintf(out, n, "%s", name);
-    else
-        snprintf(out, n, "%s/%s", p->base_dir, name);
+    return mf_path_resolve_inside(p->base_dir, name, p->root, out, n);
 }
 
 /* Camera, Film and Integrator: the settings this renderer has. */
@@ -562,13 +558,14 @@ static int parse_all(struct mf_pbrt_parser *p)
     return 0;
 }
 
-int mf_scene_pbrt_parse(struct mf_scene **out, const char *text, const char *name,
-                        const char *base_dir, char *err, size_t err_size)
+static int parse_text(struct mf_scene **out, const char *text, const char *name,
+                      const char *base_dir, const char *root, char *err, size_t err_size)
 {
     struct mf_pbrt_parser p;
     memset(&p, 0, sizeof(p));
     p.file = name;
     p.base_dir = base_dir;
+    p.root = root;
     p.p = text;
     p.line = 1;
     p.err = err;
@@ -598,7 +595,19 @@ int mf_scene_pbrt_parse(struct mf_scene **out, const char *text, const char *nam
     return 0;
 }
 
+int mf_scene_pbrt_parse(struct mf_scene **out, const char *text, const char *name,
+                        const char *base_dir, char *err, size_t err_size)
+{
+    return parse_text(out, text, name, base_dir, NULL, err, err_size);
+}
+
 int mf_scene_pbrt_load(struct mf_scene **out, const char *path, char *err, size_t err_size)
+{
+    return mf_scene_pbrt_load_in(out, path, NULL, err, err_size);
+}
+
+int mf_scene_pbrt_load_in(struct mf_scene **out, const char *path, const char *root, char *err,
+                          size_t err_size)
 {
     FILE *f = fopen(path, "rb");
     if (f == NULL) {
@@ -628,7 +637,7 @@ int mf_scene_pbrt_load(struct mf_scene **out, const char *path, char *err, size_
     }
     char dir[4096];
     mf_path_dirname(path, dir, sizeof(dir));
-    int rc = mf_scene_pbrt_parse(out, text, path, dir, err, err_size);
+    int rc = parse_text(out, text, path, dir, root, err, err_size);
     free(text);
     return rc;
 }
