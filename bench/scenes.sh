@@ -44,7 +44,7 @@ n=${#plys[@]}
 {
   echo "<!-- bench:begin (written by bench/scenes.sh; edit outside the markers) -->"
   echo
-  echo "Run of $(date -u +%Y-%m-%d): \`bench/scenes.sh $build $seconds\` on $(nproc) cores"
+  echo "Run of $(date -u +%Y-%m-%d): \`bench/scenes.sh $(realpath --relative-to="$here" "$build") $seconds\` on $(nproc) cores"
   echo "($(lscpu | sed -n 's/^Model name: *//p')), commit $(git -C "$here" rev-parse --short HEAD)."
   echo
   echo "| scene | loads | load s | BVH s | peak MiB (load / BVH / end) | triangles |" \
