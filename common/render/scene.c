@@ -38,7 +38,9 @@ void mf_scene_destroy(struct mf_scene *s)
         free(s->images[i].pixels);
     free(s->images);
     free(s->spheres);
-    for (size_t i = 0; s->material_names && i < s->material_count; i++)
+    /* The names array is as long as the materials were when one was last
+     * named (material_name_cap), not as material_count. */
+    for (size_t i = 0; s->material_names && i < s->material_name_cap; i++)
         free(s->material_names[i]);
     free(s->material_names);
     free(s->materials);

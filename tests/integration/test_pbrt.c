@@ -112,6 +112,27 @@ static void test_pbrt_disk_and_alpha(void **state)
     mf_scene_destroy(s);
 }
 
+/* A named material followed by many unnamed ones: the names array is
+ * shorter than the materials, and destroying the scene must not read past
+ * it (found by fuzzing; ASan sees it). */
+static void test_pbrt_names_then_more_materials(void **state)
+{
+    (void)state;
+    char text[4096];
+    int n = snprintf(text, sizeof(text),
+                     "WorldBegin\nMakeNamedMaterial \"a\" \"string type\" "
+                     "\"diffuse\"\n");
+    for (int i = 0; i < 40; i++)
+        n += snprintf(text + n, sizeof(text) - (size_t)n, "Material \"diffuse\"\n");
+    snprintf(text + n, sizeof(text) - (size_t)n, "Shape \"sphere\"\n");
+    struct mf_scene *s = NULL;
+    char err[512];
+    assert_int_equal(mf_scene_pbrt_parse(&s, text, "names.pbrt", ".", err, sizeof(err)), 0);
+    assert_string_equal(mf_scene_material_name(s, 1), "a");
+    assert_null(mf_scene_material_name(s, 30));
+    mf_scene_destroy(s);
+}
+
 static void test_pbrt_subset_loads(void **state)
 {
     (void)state;
@@ -373,6 +394,7 @@ int main(void)
         cmocka_unit_test(test_pbrt_errors_name_directive_and_line),
         cmocka_unit_test(test_pbrt_subset_loads),
         cmocka_unit_test(test_pbrt_disk_and_alpha),
+        cmocka_unit_test(test_pbrt_names_then_more_materials),
         cmocka_unit_test(test_pbrt_lights),
         cmocka_unit_test(test_pbrt_shared_environment_images),
         cmocka_unit_test(test_pbrt_cornell_box_matches_reference),
