@@ -426,9 +426,10 @@ static void mlt_summary(const struct render_args *a, const struct mf_engine_resu
     if (r->conv_valid && r->conv.flagged > 0) {
         const struct mf_conv_flag *f = &r->conv.flags[0];
         printf("warning: %d tile%s not mixing between groups (worst: pixels %d,%d %dx%d, R-hat "
-               "%.3g, bulk ESS %.0f, tail ESS %.0f); their error bars are not yet trustworthy\n",
+               "%.3g against a bound of %.3g, bulk ESS %.0f, tail ESS %.0f); their error bars are "
+               "not yet trustworthy\n",
                r->conv.flagged, r->conv.flagged == 1 ? "" : "s", f->x, f->y, f->width, f->height,
-               f->rhat, f->ess_bulk, f->ess_tail);
+               f->rhat, r->conv.rhat_bound, f->ess_bulk, f->ess_tail);
     }
 }
 

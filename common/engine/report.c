@@ -161,12 +161,17 @@ int mf_report_write(const char *path, const char *scene, const struct mf_engine_
         json_t *flags = json_array();
         for (int i = 0; i < r->conv.flags_kept; i++) {
             const struct mf_conv_flag *f = &r->conv.flags[i];
-            json_array_append_new(flags, json_pack("{s:i, s:[i, i, i, i], s:f, s:f, s:f}", "tile",
-                                                   f->tile, "pixels", f->x, f->y, f->width,
-                                                   f->height, "rhat", f->rhat, "ess_bulk",
-                                                   f->ess_bulk, "ess_tail", f->ess_tail));
+            const char *why = f->by_rhat && f->by_ess ? "rhat and ess"
+                              : f->by_rhat            ? "rhat"
+                                                      : "ess";
+            json_array_append_new(
+                flags, json_pack("{s:i, s:[i, i, i, i], s:f, s:f, s:f, s:s}", "tile", f->tile,
+                                 "pixels", f->x, f->y, f->width, f->height, "rhat", f->rhat,
+                                 "ess_bulk", f->ess_bulk, "ess_tail", f->ess_tail, "why", why));
         }
         json_object_set_new(conv, "worst_ess_tile", json_integer(r->conv.worst_ess_tile));
+        json_object_set_new(conv, "flag_rhat_bound", json_real(r->conv.rhat_bound));
+        json_object_set_new(conv, "flag_alpha", json_real(MF_CONV_FLAG_ALPHA));
         json_object_set_new(conv, "flagged_tiles", json_integer(r->conv.flagged));
         json_object_set_new(conv, "flagged", flags);
     }

@@ -149,6 +149,7 @@ int mf_conv_diagnose(const struct mf_conv *c, struct mf_conv_summary *out)
                                 .min_ess_tail = HUGE_VAL,
                                 .batches = c->batches};
     double draws = (double)c->groups * (double)c->batches;
+    s.rhat_bound = mf_rhat_null_bound(c->groups, c->batches, MF_CONV_FLAG_ALPHA / (2.0 * c->tiles));
     double *ess = malloc((size_t)c->tiles * sizeof(double));
     if (ess == NULL)
         return MF_ENOMEM;
@@ -173,9 +174,15 @@ int mf_conv_diagnose(const struct mf_conv *c, struct mf_conv_summary *out)
         s.min_ess_bulk = fmin(s.min_ess_bulk, r.ess_bulk);
         s.min_ess_tail = fmin(s.min_ess_tail, r.ess_tail);
         ess[t] = r.ess_bulk;
-        if (r.rhat > MF_CONV_FLAG_RHAT || fmin(r.ess_bulk, r.ess_tail) < MF_CONV_FLAG_ESS * draws) {
-            struct mf_conv_flag f = {
-                .tile = t, .rhat = r.rhat, .ess_bulk = r.ess_bulk, .ess_tail = r.ess_tail};
+        int by_rhat = r.rhat > s.rhat_bound;
+        int by_ess = fmin(r.ess_bulk, r.ess_tail) < MF_CONV_FLAG_ESS * draws;
+        if (by_rhat || by_ess) {
+            struct mf_conv_flag f = {.tile = t,
+                                     .rhat = r.rhat,
+                                     .ess_bulk = r.ess_bulk,
+                                     .ess_tail = r.ess_tail,
+                                     .by_rhat = by_rhat,
+                                     .by_ess = by_ess};
             mf_conv_tile_rect(c, t, &f.x, &f.y, &f.width, &f.height);
             keep_flag(&s, &f);
         }

@@ -25,19 +25,24 @@ struct mf_conv {
     double *scratch;
 };
 
-/* A tile whose groups do not mix: R-hat (bulk or tail) above
- * MF_CONV_FLAG_RHAT, or bulk or tail ESS below MF_CONV_FLAG_ESS of the
- * draws (groups x batches). The stop rule's R-hat target (1.01) says when
- * an image is done; a flag says a tile's error bar cannot be trusted yet,
- * typically a small bright feature (a light seen through a rare path, a
- * caustic) that some groups have found and others not. */
-#define MF_CONV_FLAG_RHAT 1.2
+/* A tile whose groups do not mix: bulk or tail R-hat above what chains
+ * that do mix reach with probability MF_CONV_FLAG_ALPHA over the whole
+ * image (Bonferroni over the tiles and the two R-hats, each bound from
+ * mf_rhat_null_bound for the job's groups and batches), or bulk or tail
+ * ESS below MF_CONV_FLAG_ESS of the draws (groups x batches; bench/rhat_null
+ * measures how rarely mixing chains fall there). The stop rule's R-hat
+ * target (1.01) says when an image is done; a flag says a tile's error bar
+ * cannot be trusted yet, typically a small bright feature (a light seen
+ * through a rare path, a caustic) that some groups have found and others
+ * not. */
+#define MF_CONV_FLAG_ALPHA 1e-3
 #define MF_CONV_FLAG_ESS 0.1
 #define MF_CONV_FLAGS_KEPT 8
 
 struct mf_conv_flag {
     int tile, x, y, width, height; /* the tile and its pixels */
     double rhat, ess_bulk, ess_tail;
+    int by_rhat, by_ess; /* which test flagged it: R-hat above the bound, ESS below its share */
 };
 
 struct mf_conv_summary {
@@ -47,7 +52,8 @@ struct mf_conv_summary {
     int worst_tile;     /* the tile with the largest R-hat */
     int worst_ess_tile; /* the tile with the smallest bulk or tail ESS */
     int batches;
-    int flagged; /* tiles flagged; the worst (by R-hat) kept in flags[] */
+    double rhat_bound; /* the flag's R-hat bound for these groups, batches and tiles */
+    int flagged;       /* tiles flagged; the worst (by R-hat) kept in flags[] */
     int flags_kept;
     struct mf_conv_flag flags[MF_CONV_FLAGS_KEPT];
 };

@@ -5,6 +5,7 @@
 #include <string.h>
 
 #include "base/error.h"
+#include "stats/dist.h"
 
 struct ranked {
     double v;
@@ -231,4 +232,13 @@ double mf_rhat_split_raw(const double *draws, int m, int n)
     double r = rhat_of(z, 2 * m, h, NULL, NULL);
     free(z);
     return r;
+}
+
+double mf_rhat_null_bound(int m, int n, double p)
+{
+    int h = n / 2, m2 = 2 * m;
+    if (m < 1 || h < 2)
+        return NAN;
+    double f = mf_dist_f_upper_quantile(p, m2 - 1.0, (double)m2 * (h - 1.0));
+    return sqrt((h - 1.0) / h + f / h);
 }

@@ -14,6 +14,15 @@ struct mf_rhat {
  * R-hat 1 and ESS m * n. Returns 0, or MF_EINVAL / MF_ENOMEM. */
 int mf_rhat_compute(const double *draws, int m, int n, struct mf_rhat *out);
 
+/* The R-hat that mf_rhat_compute's bulk (or tail) R-hat of m chains of n
+ * draws exceeds with probability p when all draws are independent and
+ * identically distributed (chains that mix). Rank normalization makes the
+ * statistic nearly distribution-free, and for normal scores split into
+ * 2m chains of h = n / 2 draws, R-hat^2 = (h - 1) / h + F / h with
+ * F ~ F(2m - 1, 2m (h - 1)): this returns that F quantile's R-hat.
+ * bench/rhat_null checks it against simulation (docs/BENCHMARKS.md). */
+double mf_rhat_null_bound(int m, int n, double p);
+
 /* The classic split-R-hat of the raw draws (no rank normalization). */
 double mf_rhat_split_raw(const double *draws, int m, int n);
 

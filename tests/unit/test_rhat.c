@@ -8,11 +8,14 @@
 #include <stddef.h>
 #include <stdio.h>
 #include <stdlib.h>
+#include <string.h>
 
 #include <cmocka.h>
 
 #include "base/rng.h"
 #include "stats/convergence.h"
+#include "stats/dist.h"
+#include "stats/rhat.h"
 
 static double gauss(struct mf_rng *r)
 {
@@ -182,6 +185,143 @@ static void test_rhat_group_error_and_tiles(void **state)
     mf_conv_close(&c);
 }
 
+/* The incomplete beta function at closed forms, and F quantiles against
+ * tabulated values. */
+static void test_dist_known_values(void **state)
+{
+    (void)state;
+    for (double x = 0.05; x < 1.0; x += 0.1) {
+        assert_true(fabs(mf_dist_beta_inc(1.0, 1.0, x) - x) < 1e-12);
+        assert_true(fabs(mf_dist_beta_inc(3.0, 1.0, x) - x * x * x) < 1e-12);
+        assert_true(fabs(mf_dist_beta_inc(1.0, 2.5, x) - (1.0 - pow(1.0 - x, 2.5))) < 1e-12);
+        double a = mf_dist_beta_inc(2.5, 7.0, x), b = mf_dist_beta_inc(7.0, 2.5, 1.0 - x);
+        assert_true(fabs(a + b - 1.0) < 1e-12);
+    }
+    assert_true(isnan(mf_dist_beta_inc(1.0, 1.0, 1.5)));
+    /* Upper 5 % and 1 % points of F tables. */
+    assert_true(fabs(mf_dist_f_upper_quantile(0.05, 5, 10) - 3.3258) < 1e-4);
+    assert_true(fabs(mf_dist_f_upper_quantile(0.01, 2, 20) - 5.8489) < 1e-4);
+    assert_true(fabs(mf_dist_f_upper_quantile(0.05, 4, 30) - 2.6896) < 1e-4);
+    /* F(1, d) is the square of Student's t: t(0.025, 10) = 2.2281. */
+    assert_true(fabs(mf_dist_f_upper_quantile(0.05, 1, 10) - 2.2281 * 2.2281) < 1e-3);
+    /* The tail inverts: P(F > quantile(p)) = p, deep in the tail too. */
+    for (double p = 1e-2; p > 1e-12; p /= 100.0) {
+        double f = mf_dist_f_upper_quantile(p, 31, 96);
+        assert_true(fabs(mf_dist_f_upper(f, 31, 96) / p - 1.0) < 1e-6);
+    }
+    assert_true(isnan(mf_dist_f_upper_quantile(0.0, 3, 3)));
+}
+
+/* Chains that mix exceed the null bound at the rate it promises: for
+ * independent normal draws, the share of R-hats above mf_rhat_null_bound(p)
+ * is p, within 5 binomial standard errors plus the F model's own error
+ * (bench/rhat_null measures it finer; it is a few percent of p). */
+static void test_rhat_null_bound_matches_simulation(void **state)
+{
+    (void)state;
+    const int shape[2][2] = {{16, 8}, {4, 16}};
+    enum { REPS = 20000 };
+    struct mf_rng rng;
+    mf_rng_seed(&rng, 11, 11);
+    for (int k = 0; k < 2; k++) {
+        int m = shape[k][0], n = shape[k][1];
+        double *d = malloc(sizeof(double) * m * n);
+        assert_non_null(d);
+        const double p[2] = {1e-2, 1e-3};
+        double bound[2] = {mf_rhat_null_bound(m, n, p[0]), mf_rhat_null_bound(m, n, p[1])};
+        int over[2][2] = {{0, 0}, {0, 0}}; /* [p][bulk, tail] */
+        for (int r = 0; r < REPS; r++) {
+            for (int i = 0; i < m * n; i++)
+                d[i] = gauss(&rng);
+            struct mf_rhat h;
+            assert_int_equal(mf_rhat_compute(d, m, n, &h), 0);
+            for (int j = 0; j < 2; j++) {
+                over[j][0] += h.rhat_bulk > bound[j];
+                over[j][1] += h.rhat_tail > bound[j];
+            }
+        }
+        for (int j = 0; j < 2; j++) {
+            double expect = p[j] * REPS, sd = sqrt(expect * (1.0 - p[j]));
+            printf("%d groups x %d batches, p %g: bound %.4f, bulk %d tail %d over, expected "
+                   "%.0f\n",
+                   m, n, p[j], bound[j], over[j][0], over[j][1], expect);
+            for (int t = 0; t < 2; t++)
+                assert_true(fabs(over[j][t] - expect) < 5.0 * sd + 0.15 * expect);
+        }
+        free(d);
+    }
+}
+
+/* A whole image of tiles whose groups mix is flagged at most at the stated
+ * family-wise rate, even with only 6 batches (where R-hat 1.2, the old
+ * fixed bound, is passed by several percent of healthy tiles); a tile that
+ * a quarter of the groups see 4 standard deviations brighter (a feature
+ * they found and the others did not) is flagged. One group apart of 16 is
+ * not detectable at this rate with 6 batches: with ranks its draws can at
+ * most be the top 6, which mixing groups also reach now and then. */
+static void test_conv_flags_null_and_stuck(void **state)
+{
+    (void)state;
+    enum { G = 16, W = 8, H = 8, JOBS = 20, BATCHES = 6 };
+    struct mf_rng rng;
+    mf_rng_seed(&rng, 12, 12);
+    double acc[G][3 * W * H];
+    uint64_t n[G];
+    int flagged = 0, over_old = 0, stuck_flagged = 0;
+    for (int job = 0; job < 2 * JOBS; job++) {
+        int stuck = job >= JOBS; /* the second half: pixel 0 is 4 sd brighter in 4 groups */
+        struct mf_conv c;
+        assert_int_equal(mf_conv_init(&c, G, W, H, 1, 64), 0);
+        memset(acc, 0, sizeof(acc));
+        memset(n, 0, sizeof(n));
+        for (int b = 0; b < BATCHES; b++) {
+            for (int g = 0; g < G; g++) {
+                for (int k = 0; k < W * H; k++) {
+                    double v =
+                        100.0 + 10.0 * gauss(&rng) + (stuck && k == 0 && g < G / 4 ? 40.0 : 0);
+                    for (int ch = 0; ch < 3; ch++)
+                        acc[g][3 * k + ch] += v;
+                }
+                n[g] += 100;
+            }
+            const double *fs[G];
+            for (int g = 0; g < G; g++)
+                fs[g] = acc[g];
+            mf_conv_add_batch(&c, fs, n);
+        }
+        struct mf_conv_summary s;
+        assert_int_equal(mf_conv_diagnose(&c, &s), 0);
+        assert_int_equal(s.batches, BATCHES);
+        assert_true(fabs(s.rhat_bound -
+                         mf_rhat_null_bound(G, BATCHES, MF_CONV_FLAG_ALPHA / (2.0 * W * H))) <
+                    1e-12);
+        if (!stuck) {
+            flagged += s.flagged;
+            for (int t = 0; t < W * H; t++) {
+                /* Count what the fixed bound would have flagged. */
+                for (int g = 0; g < G; g++)
+                    memcpy(c.scratch + (size_t)g * BATCHES, c.series + ((size_t)t * G + g) * 64,
+                           BATCHES * sizeof(double));
+                struct mf_rhat h;
+                assert_int_equal(mf_rhat_compute(c.scratch, G, BATCHES, &h), 0);
+                over_old += h.rhat > 1.2;
+            }
+        } else {
+            stuck_flagged += s.flagged >= 1 && s.flags[0].tile == 0;
+            flagged += s.flagged - (s.flagged >= 1 && s.flags[0].tile == 0);
+        }
+        mf_conv_close(&c);
+    }
+    printf("bound %.3f: %d healthy tiles flagged of %d (R-hat 1.2 would flag %d of %d); the stuck "
+           "tile flagged in %d of %d images\n",
+           mf_rhat_null_bound(G, BATCHES, MF_CONV_FLAG_ALPHA / (2.0 * W * H)), flagged,
+           2 * JOBS * W * H - JOBS, over_old, JOBS * W * H, stuck_flagged, JOBS);
+    /* Expected healthy flags: at most 1e-3 x 40 images = 0.04; 3 or more
+     * would need the bound to be off by far more than the F model's error. */
+    assert_true(flagged <= 2);
+    assert_int_equal(stuck_flagged, JOBS);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -189,6 +329,9 @@ int main(void)
         cmocka_unit_test(test_rhat_toy_mixed_mutation_converges),
         cmocka_unit_test(test_rhat_iid_and_shifted),
         cmocka_unit_test(test_rhat_group_error_and_tiles),
+        cmocka_unit_test(test_dist_known_values),
+        cmocka_unit_test(test_rhat_null_bound_matches_simulation),
+        cmocka_unit_test(test_conv_flags_null_and_stuck),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
