@@ -185,76 +185,154 @@ static void mark_emitter_edges(const struct mf_scene *scene, double *spread)
  * stratified in the pixel, as many extra samples in all as the base. The
  * pass proper uses fresh samples, so choosing from the pilot biases
  * nothing; its 8 independent batches give the image mean a standard
- * error. */
+ * error.
+ *
+ * A pixel that was black in every pilot sample and lies on no emitter
+ * edge almost surely sees no emitter; it is still sampled, so that one
+ * that does is not lost, but only in a share q of the batches (chosen by
+ * a hash of the seed, the batch and the pixel) and weighted by 1 / q:
+ * Russian roulette keeps its estimate unbiased at q of the cost. Without
+ * it a megapixel frame spent seconds of an 8-s budget here (36 camera rays
+ * per pixel). With a time budget, the pass proper is also held to about
+ * DIRECT_SHARE of it at the pilot's speed, by lowering q, then the
+ * samples per batch (never below one). */
+enum { DIRECT_BATCHES = 8, DIRECT_PILOT_SPP = 2, DIRECT_MAX_PIXEL_SPP = 8192 };
+#define DIRECT_SHARE 0.1
+#define DIRECT_MIN_Q (1.0 / 64.0)
+
+/* Whether a dark pixel takes part in batch b (probability q). */
+static int dark_pixel_sampled(uint64_t seed, int b, size_t p, double q)
+{
+    return (double)(mf_rng_hash3(seed, 0xd3u + (uint64_t)b, p) >> 11) * 0x1.0p-53 < q;
+}
+
+/* Samples per batch (base), the dark pixels' share q, and the pixels'
+ * spp for a batch in which every dark pixel is sampled. The extra samples
+ * for spread pixels number base x pixels in all (the pilot's Neyman
+ * allocation), fewer only when the time budget binds. */
+static void direct_plan(const struct mf_engine_options *opt, const double *spread,
+                        const unsigned char *dark, size_t pixels, double rate, uint32_t *spp,
+                        uint32_t *base_out, double *q_out)
+{
+    uint32_t base =
+        opt->direct_spp / DIRECT_BATCHES > 0 ? (uint32_t)(opt->direct_spp / DIRECT_BATCHES) : 1;
+    size_t n_dark = 0;
+    double total = 0.0;
+    for (size_t p = 0; p < pixels; p++) {
+        total += spread[p];
+        n_dark += dark[p];
+    }
+    double q = 1.0 / DIRECT_BATCHES, lit = (double)(pixels - n_dark);
+    double extra = (double)base * (double)pixels; /* extra camera rays per batch */
+    if (opt->time_budget > 0.0 && rate > 0.0) {
+        /* Camera rays per batch: base on the lit pixels, q base on the dark
+         * ones, and the extra. */
+        double allowed = DIRECT_SHARE * opt->time_budget * rate / DIRECT_BATCHES;
+        double spent = base * (lit + q * (double)n_dark);
+        while (q > DIRECT_MIN_Q && spent + extra > allowed) {
+            q /= 2.0;
+            spent = base * (lit + q * (double)n_dark);
+        }
+        while (spent + extra > allowed) {
+            extra = fmin(fmax(allowed - spent, spent), (double)base * (double)pixels);
+            if (spent + extra <= allowed || base == 1)
+                break;
+            base /= 2;
+            spent = base * (lit + q * (double)n_dark);
+        }
+    }
+    double per_spread = extra / (total > 0.0 ? total : 1.0);
+    for (size_t p = 0; p < pixels; p++) {
+        double e = floor(per_spread * spread[p] + 0.5);
+        spp[p] = base + (uint32_t)fmin(e, (double)(DIRECT_MAX_PIXEL_SPP - base));
+    }
+    *base_out = base;
+    *q_out = q;
+}
+
 static int direct_pass(const struct mf_scene *scene, const struct mf_bvh *bvh,
                        const struct mf_engine_options *opt, int threads,
                        struct mf_engine_prep *prep)
 {
-    enum { BATCHES = 8, PILOT_SPP = 2, MAX_PIXEL_SPP = 8192 };
     struct mf_film film;
     int rc = mf_film_init(&film, scene->camera.width, scene->camera.height);
     if (rc < 0)
         return rc;
     size_t pixels = (size_t)film.width * (size_t)film.height, n = pixels * 3;
     double *spread = calloc(pixels, sizeof(double));
-    uint32_t *spp = malloc(pixels * sizeof(uint32_t));
-    if (spread == NULL || spp == NULL) {
+    uint32_t *spp = malloc(pixels * sizeof(uint32_t) * 2);
+    unsigned char *dark = malloc(pixels);
+    if (spread == NULL || spp == NULL || dark == NULL) {
         rc = MF_ENOMEM;
         goto done;
     }
+    uint32_t *batch_spp = spp + pixels;
     struct mf_runner_options ro;
     mf_runner_options_init(&ro);
     ro.algo = MF_ALGO_PT;
     ro.threads = threads;
     ro.max_depth = opt->separate_direct ? 1 : 0;
-    ro.spp = PILOT_SPP;
+    ro.spp = DIRECT_PILOT_SPP;
     struct mf_runner_result res;
+    double t0 = now_seconds();
+    uint64_t pilot_samples = 0;
     for (int b = 0; b < 2 && rc == 0; b++) {
         memset(film.rgb, 0, n * sizeof(double));
         ro.seed = mf_rng_hash3(opt->seed, 0xd2u, (uint64_t)b);
         rc = mf_runner_render(scene, bvh, &ro, &film, &res);
-        for (size_t p = 0; p < pixels && rc == 0; p++)
-            spread[p] = b == 0 ? luminance3(film.rgb + 3 * p)
-                               : fabs(luminance3(film.rgb + 3 * p) - spread[p]);
-        prep->direct_samples += res.samples;
+        for (size_t p = 0; p < pixels && rc == 0; p++) {
+            double l = luminance3(film.rgb + 3 * p);
+            if (b == 0) {
+                spread[p] = l;
+                dark[p] = !(l > 0.0);
+            } else {
+                spread[p] = fabs(l - spread[p]);
+                dark[p] = dark[p] && !(l > 0.0);
+            }
+        }
+        pilot_samples += res.samples;
     }
     if (rc < 0)
         goto done;
+    prep->direct_samples += pilot_samples;
+    double rate = (double)pilot_samples / fmax(now_seconds() - t0, 1e-6);
     mark_emitter_edges(scene, spread);
-    uint32_t base = opt->direct_spp / BATCHES > 0 ? (uint32_t)(opt->direct_spp / BATCHES) : 1;
-    double total = 0.0;
     for (size_t p = 0; p < pixels; p++)
-        total += spread[p];
-    double extra = (double)base * (double)pixels / (total > 0.0 ? total : 1.0);
-    for (size_t p = 0; p < pixels; p++) {
-        double e = floor(extra * spread[p] + 0.5);
-        spp[p] = base + (uint32_t)fmin(e, (double)(MAX_PIXEL_SPP - base));
+        dark[p] = dark[p] && spread[p] == 0.0;
+    uint32_t base;
+    double q;
+    direct_plan(opt, spread, dark, pixels, rate, spp, &base, &q);
+    for (size_t p = 0; p < pixels; p++)
         prep->direct_refined += spp[p] > base;
-    }
-    ro.pixel_spp = spp;
+    ro.pixel_spp = batch_spp;
     double sum = 0.0, sum2 = 0.0;
-    for (int b = 0; b < BATCHES && rc == 0; b++) {
+    for (int b = 0; b < DIRECT_BATCHES && rc == 0; b++) {
+        for (size_t p = 0; p < pixels; p++)
+            batch_spp[p] = !dark[p] || dark_pixel_sampled(opt->seed, b, p, q) ? spp[p] : 0;
         memset(film.rgb, 0, n * sizeof(double));
         ro.seed = mf_rng_hash3(opt->seed, 0xd1u, (uint64_t)b);
         rc = mf_runner_render(scene, bvh, &ro, &film, &res);
         prep->direct_samples += res.samples;
         double lum = 0.0;
         for (size_t p = 0; p < pixels; p++) {
-            double w = 1.0 / (double)spp[p], *c = film.rgb + 3 * p;
+            if (batch_spp[p] == 0)
+                continue; /* a dark pixel left out of this batch: it adds 0 */
+            double w = 1.0 / ((double)spp[p] * (dark[p] ? q : 1.0)), *c = film.rgb + 3 * p;
             lum += luminance3(c) * w;
             for (int k = 0; k < 3; k++)
-                prep->direct[3 * p + (size_t)k] += (float)(c[k] * w / BATCHES);
+                prep->direct[3 * p + (size_t)k] += (float)(c[k] * w / DIRECT_BATCHES);
         }
         lum /= (double)pixels;
         sum += lum;
         sum2 += lum * lum;
     }
-    double m = sum / BATCHES;
-    prep->direct_mean_se =
-        sqrt(fmax(sum2 / BATCHES - m * m, 0.0) * BATCHES / (BATCHES - 1) / BATCHES);
+    double m = sum / DIRECT_BATCHES;
+    prep->direct_mean_se = sqrt(fmax(sum2 / DIRECT_BATCHES - m * m, 0.0) * DIRECT_BATCHES /
+                                (DIRECT_BATCHES - 1) / DIRECT_BATCHES);
 done:
     free(spread);
     free(spp);
+    free(dark);
     mf_film_close(&film);
     return rc;
 }
