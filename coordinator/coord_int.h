@@ -1,0 +1,221 @@
+/* The coordinator's private state and the functions its files call in one
+ * another. Everything here runs on the loop's thread, except where a
+ * comment says a thread-pool callback reads a field.
+ *
+ * Who owns what: struct mf_coord owns its peers (a peer is freed in its
+ * connection's close callback, server.c) and its jobs (coord_job_free);
+ * a job owns its file lists, scene, films and result. A peer's pointer in
+ * a job's watchers or submitter is borrowed and dropped when the peer
+ * closes. */
+#ifndef MF_COORD_COORD_INT_H
+#define MF_COORD_COORD_INT_H
+
+#include <stdatomic.h>
+#include <stdint.h>
+#include <stdio.h>
+
+#include <uv.h>
+
+#include "coord.h"
+#include "engine/engine.h"
+#include "net/auth.h"
+#include "net/conn.h"
+#include "net/sendfile.h"
+#include "sched.h"
+#include "store.h"
+
+#define WIRE(name) METROFARM__V1__ENVELOPE__BODY_##name
+
+enum peer_state { PEER_HELLO, PEER_CHALLENGED, PEER_READY };
+
+/* A blob being uploaded: its own temporary file in the blob folder (a
+ * unique name from mkstemp), hashed from disk when complete. */
+struct upload {
+    FILE *f;
+    uint8_t want[MF_SHA256_BYTES];
+    uint64_t size, got;
+    char part[4200];
+};
+
+struct peer {
+    struct mf_coord *co;
+    struct mf_conn *conn;
+    struct peer *next;
+    enum peer_state state;
+    int role;
+    uint8_t nonce[MF_NONCE_BYTES];      /* our challenge */
+    uint8_t peer_nonce[MF_NONCE_BYTES]; /* from Hello (1.1): our proof covers it */
+    int wants_proof;
+    uv_timer_t auth_timer;
+    /* Workers. */
+    int worker_id;
+    char name[64], build[64];
+    unsigned cores;
+    int leases;
+    uint64_t window_mutations; /* since the last rate update */
+    double rate;               /* mutations per second, smoothed */
+    double connected_at;
+    int counted; /* its refusal is already in a counter */
+    int silent;  /* its leases expired and it has not been heard from since */
+    double accepted_at;
+    struct upload up;
+    struct mf_sendfile_queue sends; /* results and blobs being sent */
+};
+
+enum job_state { JOB_QUEUED, JOB_POOL, JOB_RUNNING, JOB_DONE, JOB_FAILED, JOB_CANCELLED };
+
+struct job_worker {
+    int worker_id;
+    char name[64];
+    uint64_t mutations;
+};
+
+struct job {
+    struct mf_coord *co;
+    char id[40], name[128];
+    enum job_state state;
+    int cancel_requested;
+    atomic_int cancel_pool; /* read by the seed pool's threads */
+    char message[600];
+    char dir[4096], scene_path[4200], scene_rel[1024];
+    /* The scene's files as the workers fetch them. */
+    size_t file_count;
+    char **file_path;
+    uint8_t (*file_sha)[MF_SHA256_BYTES];
+    uint64_t *file_size;
+    struct mf_engine_options opt;
+    struct mf_scene *scene; /* until the pool is done */
+    struct mf_mlt_setup setup;
+    struct mf_engine_prep prep;
+    struct mf_sched_job sj;
+    struct mf_conv conv;
+    int conv_ready;
+    float *image, *se;
+    double *group_mean; /* per group, from the last statistics update */
+    struct mf_engine_result res;
+    double t_submit, t_start, t_running, t_end;
+    double finished_wall; /* seconds since the epoch when it ended; 0 until then */
+    uint64_t segment_cap;
+    uint64_t last_batch_mutations;
+    /* Stopping: the holders were asked for their last deltas. */
+    int stopping;
+    double next_stats; /* when job_stats may run again */
+    enum mf_engine_stop stop_reason;
+    double stop_deadline;
+    uv_work_t work;
+    int work_rc;
+    char work_why[300];
+    struct job_worker *workers;
+    size_t worker_count, worker_cap;
+    struct peer **watchers;
+    size_t watcher_count, watcher_cap;
+    /* While its scene loads at submit (on_load_work): who to answer. */
+    struct peer *submitter; /* NULL once it hung up */
+    uint64_t submit_request;
+    unsigned want_width, want_height;
+    struct job *next_loading;
+};
+
+struct mf_coord {
+    uv_loop_t loop;
+    uv_tcp_t server;
+    uv_timer_t tick;
+    uv_async_t stop_async;
+    struct mf_coord_options opt;
+    char data_dir[4096];
+    char client_token[MF_TOKEN_MAX], worker_token[MF_TOKEN_MAX];
+    struct peer *peers;
+    int unauthenticated;
+    struct job **jobs;
+    size_t job_count, job_cap;
+    struct job *loading; /* submits whose scene is loading, not yet in jobs */
+    uint64_t next_lease_id, job_serial, next_connection;
+    int next_worker_id;
+    int pool_busy;
+    int port;
+    double last_stats;
+    double next_retention; /* when the next retention sweep runs */
+    float *scratch;        /* a delta's floats, aligned */
+    size_t scratch_cap;
+    struct mf_store store;
+    /* Counters of what was refused, each with one logged reason. */
+    uint64_t bad_frames, auth_failures, refused_connections, bad_requests;
+};
+
+/* coord.c: the life cycle, the job rows and the tick. */
+const char *coord_state_name(enum job_state s);
+double coord_wall_clock(void);
+/* Writes the job's row to the store (stamping its end time once). */
+void coord_store_job(struct job *j);
+/* what is "exr", "png" or "report". */
+void coord_result_path(const struct job *j, const char *what, char *out, size_t n);
+/* Frees j and all it owns; NULL is a no-op. */
+void coord_job_free(struct job *j);
+
+/* server.c: connections, the handshake, admission before it, sending,
+ * and the dispatch of frames by type. */
+void server_on_connection(uv_stream_t *server, int status);
+/* A peer that does not read what it is sent is closed here. */
+void server_send(struct peer *p, mf_envelope_t *env);
+/* Fails one request with an Error; the connection stays. */
+void server_request_error(struct peer *p, uint64_t request, const char *fmt, ...)
+    __attribute__((format(printf, 3, 4)));
+/* Returns UV_EBUSY while MF_ADMISSION_MAX_SENDS files are being sent. */
+int server_send_file(struct peer *p, const char *path, uint64_t request);
+/* The ready, open worker with that id, or NULL. */
+struct peer *server_find_worker(struct mf_coord *co, int worker_id);
+
+/* blobs.c: the content-addressed blob store. */
+void blobs_path(const struct mf_coord *co, const uint8_t *sha, char *out, size_t n);
+/* 1 when the blob is stored with that size (and touches it for retention). */
+int blobs_have(const struct mf_coord *co, const uint8_t *sha, uint64_t size);
+/* Places a blob's bytes at a new name: never opens an existing one. */
+int blobs_copy_file(const char *from, const char *to);
+void blobs_upload_drop(struct upload *u);
+void blobs_on_chunk(struct peer *p, const Metrofarm__V1__BlobChunk *b);
+void blobs_on_request(struct peer *p, const Metrofarm__V1__BlobRequest *b);
+/* For mf_retention_sweep_blobs: user is the struct mf_coord. */
+int blobs_in_use(void *user, const char *name);
+
+/* intake.c: Submit, the job's files, the scene load off the loop, and
+ * the start of queued jobs. */
+void intake_on_submit(struct peer *p, const Metrofarm__V1__Submit *s);
+void intake_start_jobs(struct mf_coord *co);
+
+/* seedpool.c: the seed pool on the thread pool, and the job's chains. */
+void seedpool_work(uv_work_t *w);
+void seedpool_done(uv_work_t *w, int status);
+
+/* lease.c: issuing, moving, ending and expiring leases (the policy's
+ * bookkeeping is sched.c). */
+void lease_schedule(struct mf_coord *co);
+void lease_rebalance(struct mf_coord *co);
+void lease_expire(struct mf_coord *co);
+void lease_release_worker(struct mf_coord *co, int worker_id);
+void lease_send_end(struct peer *w, const struct mf_lease *l, const char *reason, int flush);
+/* Takes back every lease of a job (telling its holder why). */
+void lease_end_all(struct job *j, const char *reason);
+int lease_held(const struct job *j);
+
+/* delta.c: film deltas, heartbeats and the workers' credit. */
+void delta_on_film(struct peer *p, const Metrofarm__V1__FilmDelta *d);
+void delta_on_heartbeat(struct peer *p, const Metrofarm__V1__Heartbeat *h);
+
+/* finish.c: statistics, the stop rule, results, and a job's end. */
+uint64_t finish_mutations(const struct job *j);
+/* Runs every stats_interval from the tick: rates, budgets, statistics. */
+void finish_tick(struct mf_coord *co, double now);
+void finish_tell_watchers(struct job *j);
+void finish_fail(struct job *j, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+void finish_stop(struct job *j, enum mf_engine_stop stop, enum job_state final);
+
+/* query.c: what clients ask: status, watch, cancel, fetch, workers. */
+void query_send_status(struct peer *p, struct job *only, uint64_t request);
+void query_unwatch(struct peer *p);
+void query_on_job_query(struct peer *p, const Metrofarm__V1__JobQuery *q);
+void query_on_watch(struct peer *p, const Metrofarm__V1__Watch *w);
+void query_on_cancel(struct peer *p, const Metrofarm__V1__Cancel *c);
+void query_on_fetch(struct peer *p, const Metrofarm__V1__Fetch *f);
+void query_on_workers(struct peer *p, const Metrofarm__V1__WorkersQuery *q);
+
+#endif

@@ -1,0 +1,315 @@
+/* A running job's statistics about once a second, the stop rule
+ * (engine/stop.c, the same as a local render's), the wait for the last
+ * deltas, and the end of a job: the final image, its results on disk, or
+ * its failure. */
+#include "coord_int.h"
+
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "base/array.h"
+#include "base/clock.h"
+#include "base/error.h"
+#include "base/log.h"
+#include "engine/report.h"
+#include "image/exr.h"
+#include "image/png.h"
+
+uint64_t finish_mutations(const struct job *j)
+{
+    uint64_t n = 0;
+    for (int g = 0; g < j->sj.groups; g++)
+        n += j->sj.mutations[g];
+    return n;
+}
+
+static void group_films(const struct job *j, const double **films)
+{
+    for (int g = 0; g < j->sj.groups; g++)
+        films[g] = j->sj.film[g].rgb;
+}
+
+/* The stop rule fired: every holder is asked for the mutations it made
+ * since its last delta; the job ends when all have answered (or after a
+ * bounded wait), so no rendered work is thrown away. */
+static void job_begin_stop(struct job *j, enum mf_engine_stop stop)
+{
+    j->stopping = 1;
+    j->stop_reason = stop;
+    j->stop_deadline = mf_clock_now() + fmax(3.0, 3.0 * j->co->opt.heartbeat);
+    snprintf(j->message, sizeof(j->message), "collecting the last deltas");
+    for (int g = 0; g < j->sj.groups; g++) {
+        struct mf_lease *l = &j->sj.lease[g];
+        struct peer *w = l->worker >= 0 ? server_find_worker(j->co, l->worker) : NULL;
+        if (w)
+            lease_send_end(w, l, "job finished", 1);
+        else if (l->worker >= 0)
+            mf_sched_revoke(&j->sj, l);
+    }
+    if (lease_held(j) == 0)
+        finish_stop(j, stop, JOB_DONE);
+}
+
+static void job_stats(struct job *j)
+{
+    size_t pixels = (size_t)j->prep.width * (size_t)j->prep.height;
+    uint64_t total = finish_mutations(j);
+    const double *films[256];
+    group_films(j, films);
+    double scale = (double)pixels * j->prep.pool.b;
+    if (total > j->last_batch_mutations) {
+        mf_conv_add_batch(&j->conv, films, j->sj.mutations);
+        j->last_batch_mutations = total;
+    }
+    struct mf_engine_result *r = &j->res;
+    r->conv_valid = mf_conv_diagnose(&j->conv, &r->conv) == 0;
+    r->est_relmse =
+        mf_conv_error(films, j->sj.mutations, j->sj.groups, pixels, scale, j->image, NULL);
+    double brel = j->prep.pool.b > 0 ? j->prep.pool.se / j->prep.pool.b : 0.0;
+    r->rel_error = sqrt(r->est_relmse + brel * brel);
+    mf_conv_group_agreement(films, j->sj.mutations, j->sj.groups, j->prep.width, j->prep.height,
+                            j->opt.tile, scale, r->group_rel_rms);
+    mf_conv_group_means(films, j->sj.mutations, j->sj.groups, pixels, scale, j->group_mean, NULL);
+    double t = mf_clock_now() - j->t_start;
+    struct mf_engine_trace tr = {t,    total, r->est_relmse, r->conv_valid ? r->conv.max_rhat : -1,
+                                 brel, -1.0,  -1.0,          -1.0};
+    if (mf_array_reserve((void **)&r->trace, &r->trace_cap, r->trace_count + 1,
+                         sizeof(*r->trace)) == 0)
+        r->trace[r->trace_count++] = tr;
+    const struct mf_engine_options *o = &j->opt;
+    int stop = -1;
+    if (o->mutations_per_pixel > 0 && (double)total >= o->mutations_per_pixel * (double)pixels)
+        stop = MF_STOP_MUTATIONS;
+    else if (o->target_rel_error > 0 && r->conv_valid && r->rel_error <= o->target_rel_error &&
+             r->conv.max_rhat <= o->rhat_max)
+        stop = MF_STOP_CONVERGED;
+    else if (o->time_budget > 0 && t >= o->time_budget)
+        stop = MF_STOP_TIME;
+    if (stop >= 0)
+        job_begin_stop(j, (enum mf_engine_stop)stop);
+    else
+        for (size_t i = 0; i < j->watcher_count; i++)
+            query_send_status(j->watchers[i], j, 0);
+}
+
+static void update_rates(struct mf_coord *co, double dt)
+{
+    for (struct peer *p = co->peers; p; p = p->next) {
+        if (p->role != METROFARM__V1__ROLE__ROLE_WORKER)
+            continue;
+        double r = (double)p->window_mutations / dt;
+        p->rate = p->rate > 0 ? 0.5 * p->rate + 0.5 * r : r;
+        p->window_mutations = 0;
+    }
+}
+
+static int write_results(struct job *j)
+{
+    struct mf_engine_result *r = &j->res;
+    char exr[4200], png[4200], rep[4200];
+    coord_result_path(j, "exr", exr, sizeof(exr));
+    coord_result_path(j, "png", png, sizeof(png));
+    coord_result_path(j, "report", rep, sizeof(rep));
+    struct mf_exr_layer layers[2] = {{"", r->image}, {"stderr", r->stderr_rgb}};
+    int rc = mf_exr_write(exr, r->width, r->height, layers, 2);
+    if (rc == 0)
+        rc = mf_png_write_preview(png, r->width, r->height, r->image, 0.0f);
+    struct mf_report_worker *ws = calloc(j->worker_count + 1, sizeof(*ws));
+    double chain_s = r->chain_seconds > 0 ? r->chain_seconds : 1e-9;
+    for (size_t i = 0; ws && i < j->worker_count; i++)
+        ws[i] = (struct mf_report_worker){j->workers[i].name, j->workers[i].mutations,
+                                          (double)j->workers[i].mutations / chain_s};
+    const struct mf_sched_counts *c = &j->sj.counts;
+    struct mf_report_farm farm = {.job = j->id,
+                                  .worker_count = (int)j->worker_count,
+                                  .workers = ws,
+                                  .leases_issued = c->issued,
+                                  .leases_reissued = c->reissued,
+                                  .leases_moved = c->moved,
+                                  .max_reissue_delay = c->max_reissue_delay,
+                                  .deltas_applied = c->applied,
+                                  .stale_deltas = c->stale,
+                                  .duplicate_deltas = c->duplicates,
+                                  .unknown_deltas = c->unknown,
+                                  .malformed_deltas = c->malformed};
+    if (rc == 0)
+        rc = mf_report_write(rep, j->scene_rel, &j->opt, r, &farm);
+    free(ws);
+    return rc;
+}
+
+/* Every watcher gets the job's final status, and stops watching it. */
+void finish_tell_watchers(struct job *j)
+{
+    for (size_t i = 0; i < j->watcher_count; i++)
+        query_send_status(j->watchers[i], j, 0);
+    j->watcher_count = 0;
+}
+
+/* A running job fails: no results are written. */
+void finish_fail(struct job *j, const char *fmt, ...)
+{
+    lease_end_all(j, "job failed");
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(j->message, sizeof(j->message), fmt, ap);
+    va_end(ap);
+    j->state = JOB_FAILED;
+    j->t_end = mf_clock_now();
+    j->res.mutations = finish_mutations(j);
+    mf_log_warn("coordinator: job %s failed: %s", j->id, j->message);
+    coord_store_job(j);
+    finish_tell_watchers(j);
+    struct mf_sched_counts keep = j->sj.counts;
+    mf_sched_job_close(&j->sj);
+    j->sj.counts = keep;
+    mf_pool_close(&j->prep.pool);
+    lease_schedule(j->co);
+    intake_start_jobs(j->co);
+}
+
+static void direct_only(struct job *j, size_t pixels)
+{
+    struct mf_engine_result *r = &j->res;
+    double mean = 0;
+    for (size_t i = 0; j->prep.direct && i < pixels; i++) {
+        const float *d = j->prep.direct + 3 * i;
+        mean += 0.2126 * (double)d[0] + 0.7152 * (double)d[1] + 0.0722 * (double)d[2];
+    }
+    r->est_relmse = r->rel_error = -1.0;
+    r->conv_valid = 0;
+    r->direct_share = 1.0;
+    r->image_mean = mean / (double)pixels;
+    r->image_mean_se = j->prep.direct_mean_se;
+    r->mutations = 0;
+}
+
+/* Ends a job: leases back, final image (chains + separate pass), files. */
+void finish_stop(struct job *j, enum mf_engine_stop stop, enum job_state final)
+{
+    struct mf_coord *co = j->co;
+    lease_end_all(j, "job finished");
+    j->t_end = mf_clock_now();
+    struct mf_engine_result *r = &j->res;
+    size_t pixels = (size_t)j->prep.width * (size_t)j->prep.height;
+    r->width = j->prep.width;
+    r->height = j->prep.height;
+    r->stop = stop;
+    r->chains = j->prep.chains;
+    r->groups = j->prep.groups;
+    r->seconds = j->t_end - j->t_start;
+    r->direct_seconds = j->prep.direct_seconds;
+    r->direct_samples = j->prep.direct_samples;
+    r->direct_refined = j->prep.direct_refined;
+    r->plan = j->prep.plan;
+    r->chain_seconds = j->t_running > 0 ? j->t_end - j->t_running : 0.0;
+    int rc = mf_engine_result_set_pool(r, &j->prep.pool);
+    if (r->image == NULL) {
+        r->image = calloc(3 * pixels, sizeof(float));
+        r->stderr_rgb = calloc(3 * pixels, sizeof(float));
+    }
+    if (r->group_rel_rms == NULL)
+        r->group_rel_rms = calloc((size_t)r->groups + 1, sizeof(double));
+    if (r->image == NULL || r->stderr_rgb == NULL || r->group_rel_rms == NULL)
+        rc = MF_ENOMEM;
+    /* No chain ran (the budget ran out while workers were still loading):
+     * the image is the direct pass alone, and the chains' error is not
+     * measured (-1), rather than 0/0 in every statistic. */
+    int no_chain = j->sj.groups > 0 && stop != MF_STOP_NO_LIGHT && finish_mutations(j) == 0;
+    if (rc == 0 && no_chain)
+        direct_only(j, pixels);
+    if (rc == 0 && j->sj.groups > 0 && stop != MF_STOP_NO_LIGHT && !no_chain) {
+        const double *films[256];
+        group_films(j, films);
+        double scale = (double)pixels * j->prep.pool.b;
+        r->est_relmse = mf_conv_error(films, j->sj.mutations, j->sj.groups, pixels, scale, r->image,
+                                      r->stderr_rgb);
+        double brel = j->prep.pool.b > 0 ? j->prep.pool.se / j->prep.pool.b : 0.0;
+        r->rel_error = sqrt(r->est_relmse + brel * brel);
+        r->conv_valid = mf_conv_diagnose(&j->conv, &r->conv) == 0;
+        mf_conv_group_agreement(films, j->sj.mutations, j->sj.groups, j->prep.width, j->prep.height,
+                                j->opt.tile, scale, r->group_rel_rms);
+        double chain_mean = 0, direct_mean = 0;
+        for (size_t i = 0; i < pixels; i++) {
+            const float *a = r->image + 3 * i, *d = j->prep.direct + 3 * i;
+            chain_mean += 0.2126 * (double)a[0] + 0.7152 * (double)a[1] + 0.0722 * (double)a[2];
+            direct_mean += 0.2126 * (double)d[0] + 0.7152 * (double)d[1] + 0.0722 * (double)d[2];
+        }
+        r->direct_share = direct_mean / fmax(chain_mean + direct_mean, 1e-300);
+        mf_engine_image_mean(r, films, j->sj.mutations, j->sj.groups, scale, &j->prep.pool,
+                             direct_mean / (double)pixels, j->prep.direct_mean_se);
+        const struct mf_sched_counts *c = &j->sj.counts;
+        r->mutations = finish_mutations(j);
+        r->small_proposed = c->small_proposed;
+        r->small_accepted = c->small_accepted;
+        r->large_proposed = c->large_proposed;
+        r->large_accepted = c->large_accepted;
+        r->nonfinite = c->nonfinite;
+        r->replay_mismatches = j->prep.replay_mismatches + c->replay_mismatches;
+        r->reseeded_chains = j->prep.reseeded_chains;
+    }
+    if (rc == 0 && j->prep.direct)
+        for (size_t i = 0; i < 3 * pixels; i++)
+            r->image[i] += j->prep.direct[i];
+    if (rc == 0)
+        rc = write_results(j);
+    j->state = rc == 0 ? final : JOB_FAILED;
+    static const char *stops[] = {"mutation budget reached", "time budget reached", "converged",
+                                  "no light reaches the camera"};
+    if (rc == 0)
+        snprintf(j->message, sizeof(j->message), "%s%s%s",
+                 final == JOB_CANCELLED ? "cancelled; " : "", stops[stop],
+                 no_chain ? " before any chain ran: the image is the direct pass only" : "");
+    else
+        snprintf(j->message, sizeof(j->message), "cannot write the results: %s", mf_strerror(rc));
+    mf_log_info("coordinator: job %s %s: %s (%.4g mutations, est. rel. error %.3g, %llu leases "
+                "re-issued, %llu stale deltas)",
+                j->id, coord_state_name(j->state), j->message, (double)r->mutations, r->rel_error,
+                (unsigned long long)j->sj.counts.reissued, (unsigned long long)j->sj.counts.stale);
+    coord_store_job(j);
+    finish_tell_watchers(j);
+    /* Keep what status and fetch need; the films go. */
+    struct mf_sched_counts keep = j->sj.counts;
+    mf_sched_job_close(&j->sj);
+    j->sj.counts = keep;
+    mf_pool_close(&j->prep.pool);
+    lease_schedule(co);
+    intake_start_jobs(co);
+}
+
+/* Once per stats_interval, from the tick: the workers' rates, then for
+ * each running job the end of its stop, a budget reached, or its
+ * statistics. */
+void finish_tick(struct mf_coord *co, double now)
+{
+    update_rates(co, now - co->last_stats);
+    co->last_stats = now;
+    for (size_t i = 0; i < co->job_count; i++) {
+        struct job *j = co->jobs[i];
+        if (j->state != JOB_RUNNING)
+            continue;
+        const struct mf_engine_options *o = &j->opt;
+        size_t pixels = (size_t)j->prep.width * (size_t)j->prep.height;
+        if (j->stopping) {
+            if (lease_held(j) == 0 || now > j->stop_deadline)
+                finish_stop(j, j->stop_reason, JOB_DONE);
+        } else if (o->time_budget > 0 && now - j->t_start >= o->time_budget) {
+            /* Budgets are checked every tick, whatever the statistics'
+             * cadence (large films update those less often). */
+            job_begin_stop(j, MF_STOP_TIME);
+        } else if (o->mutations_per_pixel > 0 &&
+                   (double)finish_mutations(j) >= o->mutations_per_pixel * (double)pixels) {
+            job_begin_stop(j, MF_STOP_MUTATIONS);
+        } else if (now >= j->next_stats) {
+            /* About once a second, but never more than ~3 % of the loop's
+             * time: big films with many groups get their statistics less
+             * often. */
+            job_stats(j);
+            double cost = mf_clock_now() - now;
+            j->next_stats = now + fmax(co->opt.stats_interval, 30.0 * cost) - 0.05;
+        }
+    }
+}
