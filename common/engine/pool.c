@@ -6,8 +6,8 @@
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
-#include <time.h>
 
+#include "base/clock.h"
 #include "base/error.h"
 
 void mf_pool_options_init(struct mf_pool_options *opt)
@@ -171,17 +171,10 @@ static void summarize(struct mf_pool *p)
     p->cov = p->ess > 0.0 ? sqrt(fmax((double)total / p->ess - 1.0, 0.0)) : 0.0;
 }
 
-static double now_seconds(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
-}
-
 int mf_pool_build(struct mf_pool *p, const struct mf_mlt_setup *setup,
                   struct mf_mlt_worker *const *workers, const struct mf_pool_options *opt)
 {
-    double t0 = now_seconds();
+    double t0 = mf_clock_now();
     memset(p, 0, sizeof(*p));
     int lo = setup->kind == MF_MLT_MMLT ? setup->min_depth : 0;
     p->classes = setup->kind == MF_MLT_MMLT ? setup->max_depth - setup->min_depth + 1 : 1;
@@ -213,7 +206,7 @@ int mf_pool_build(struct mf_pool *p, const struct mf_mlt_setup *setup,
      * chose. */
     if (rc == 0 && opt->size == 0) {
         plan_sizes(p, opt, sizes);
-        double t1 = now_seconds();
+        double t1 = mf_clock_now();
         size_t total = 0;
         for (int k = 0; k < p->classes && rc == 0; k++) {
             struct mf_pool_class *c = &p->cls[k];
@@ -231,7 +224,7 @@ int mf_pool_build(struct mf_pool *p, const struct mf_mlt_setup *setup,
          * unbiased, and a longer job carries a smaller b* error. A doubling
          * costs about what all the fresh samples so far cost. */
         while (rc == 0 && opt->seconds > 0 && 2 * total <= opt->max) {
-            double now = now_seconds();
+            double now = mf_clock_now();
             if (now + (now - t1) > t0 + opt->seconds)
                 break;
             for (int k = 0; k < p->classes && rc == 0; k++) {
@@ -250,7 +243,7 @@ int mf_pool_build(struct mf_pool *p, const struct mf_mlt_setup *setup,
         return rc;
     }
     summarize(p);
-    p->seconds = now_seconds() - t0;
+    p->seconds = mf_clock_now() - t0;
     return 0;
 }
 
