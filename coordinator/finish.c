@@ -15,6 +15,7 @@
 #include "base/error.h"
 #include "base/log.h"
 #include "engine/report.h"
+#include "engine/stop.h"
 #include "image/exr.h"
 #include "image/png.h"
 
@@ -66,30 +67,25 @@ static void job_stats(struct job *j)
     }
     struct mf_engine_result *r = &j->res;
     r->conv_valid = mf_conv_diagnose(&j->conv, &r->conv) == 0;
-    r->est_relmse =
-        mf_conv_error(films, j->sj.mutations, j->sj.groups, pixels, scale, j->image, NULL);
-    double brel = j->prep.pool.b > 0 ? j->prep.pool.se / j->prep.pool.b : 0.0;
-    r->rel_error = sqrt(r->est_relmse + brel * brel);
+    struct mf_stop_error e;
+    mf_stop_measure(films, j->sj.mutations, j->sj.groups, pixels, &j->prep.pool, j->image, NULL,
+                    &e);
+    r->est_relmse = e.est_relmse;
+    r->rel_error = e.rel_error;
     mf_conv_group_agreement(films, j->sj.mutations, j->sj.groups, j->prep.width, j->prep.height,
                             j->opt.tile, scale, r->group_rel_rms);
     mf_conv_group_means(films, j->sj.mutations, j->sj.groups, pixels, scale, j->group_mean, NULL);
     double t = mf_clock_now() - j->t_start;
-    struct mf_engine_trace tr = {t,    total, r->est_relmse, r->conv_valid ? r->conv.max_rhat : -1,
-                                 brel, -1.0,  -1.0,          -1.0};
+    struct mf_engine_trace tr = {
+        t,          total, r->est_relmse, r->conv_valid ? r->conv.max_rhat : -1,
+        e.b_rel_se, -1.0,  -1.0,          -1.0};
     if (mf_array_reserve((void **)&r->trace, &r->trace_cap, r->trace_count + 1,
                          sizeof(*r->trace)) == 0)
         r->trace[r->trace_count++] = tr;
-    const struct mf_engine_options *o = &j->opt;
-    int stop = -1;
-    if (o->mutations_per_pixel > 0 && (double)total >= o->mutations_per_pixel * (double)pixels)
-        stop = MF_STOP_MUTATIONS;
-    else if (o->target_rel_error > 0 && r->conv_valid && r->rel_error <= o->target_rel_error &&
-             r->conv.max_rhat <= o->rhat_max)
-        stop = MF_STOP_CONVERGED;
-    else if (o->time_budget > 0 && t >= o->time_budget)
-        stop = MF_STOP_TIME;
-    if (stop >= 0)
-        job_begin_stop(j, (enum mf_engine_stop)stop);
+    struct mf_stop_state st = {t, total, pixels, r->conv_valid, r->rel_error, r->conv.max_rhat};
+    enum mf_engine_stop why;
+    if (mf_stop_check(&j->opt, &st, &why))
+        job_begin_stop(j, why);
     else
         for (size_t i = 0; i < j->watcher_count; i++)
             query_send_status(j->watchers[i], j, 0);
@@ -224,23 +220,9 @@ void finish_stop(struct job *j, enum mf_engine_stop stop, enum job_state final)
     if (rc == 0 && j->sj.groups > 0 && stop != MF_STOP_NO_LIGHT && !no_chain) {
         const double *films[256];
         group_films(j, films);
-        double scale = (double)pixels * j->prep.pool.b;
-        r->est_relmse = mf_conv_error(films, j->sj.mutations, j->sj.groups, pixels, scale, r->image,
-                                      r->stderr_rgb);
-        double brel = j->prep.pool.b > 0 ? j->prep.pool.se / j->prep.pool.b : 0.0;
-        r->rel_error = sqrt(r->est_relmse + brel * brel);
+        mf_engine_chain_image(r, films, j->sj.mutations, j->sj.groups, j->opt.tile, &j->prep.pool,
+                              j->prep.direct, j->prep.direct_mean_se);
         r->conv_valid = mf_conv_diagnose(&j->conv, &r->conv) == 0;
-        mf_conv_group_agreement(films, j->sj.mutations, j->sj.groups, j->prep.width, j->prep.height,
-                                j->opt.tile, scale, r->group_rel_rms);
-        double chain_mean = 0, direct_mean = 0;
-        for (size_t i = 0; i < pixels; i++) {
-            const float *a = r->image + 3 * i, *d = j->prep.direct + 3 * i;
-            chain_mean += 0.2126 * (double)a[0] + 0.7152 * (double)a[1] + 0.0722 * (double)a[2];
-            direct_mean += 0.2126 * (double)d[0] + 0.7152 * (double)d[1] + 0.0722 * (double)d[2];
-        }
-        r->direct_share = direct_mean / fmax(chain_mean + direct_mean, 1e-300);
-        mf_engine_image_mean(r, films, j->sj.mutations, j->sj.groups, scale, &j->prep.pool,
-                             direct_mean / (double)pixels, j->prep.direct_mean_se);
         const struct mf_sched_counts *c = &j->sj.counts;
         r->mutations = finish_mutations(j);
         r->small_proposed = c->small_proposed;
@@ -291,18 +273,18 @@ void finish_tick(struct mf_coord *co, double now)
         struct job *j = co->jobs[i];
         if (j->state != JOB_RUNNING)
             continue;
-        const struct mf_engine_options *o = &j->opt;
-        size_t pixels = (size_t)j->prep.width * (size_t)j->prep.height;
+        /* The budgets alone (no new estimate) are checked every time,
+         * whatever the statistics' cadence (large films update those less
+         * often). */
+        struct mf_stop_state budgets = {.seconds = now - j->t_start,
+                                        .mutations = finish_mutations(j),
+                                        .pixels = (size_t)j->prep.width * (size_t)j->prep.height};
+        enum mf_engine_stop why;
         if (j->stopping) {
             if (lease_held(j) == 0 || now > j->stop_deadline)
                 finish_stop(j, j->stop_reason, JOB_DONE);
-        } else if (o->time_budget > 0 && now - j->t_start >= o->time_budget) {
-            /* Budgets are checked every tick, whatever the statistics'
-             * cadence (large films update those less often). */
-            job_begin_stop(j, MF_STOP_TIME);
-        } else if (o->mutations_per_pixel > 0 &&
-                   (double)finish_mutations(j) >= o->mutations_per_pixel * (double)pixels) {
-            job_begin_stop(j, MF_STOP_MUTATIONS);
+        } else if (mf_stop_check(&j->opt, &budgets, &why)) {
+            job_begin_stop(j, why);
         } else if (now >= j->next_stats) {
             /* About once a second, but never more than ~3 % of the loop's
              * time: big films with many groups get their statistics less

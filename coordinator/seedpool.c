@@ -11,6 +11,7 @@
 #include "base/clock.h"
 #include "base/error.h"
 #include "base/log.h"
+#include "engine/stop.h"
 #include "render/bvh.h"
 #include "render/runner.h"
 
@@ -60,13 +61,8 @@ static int job_begin_chains(struct job *j)
     j->group_mean = calloc((size_t)j->prep.groups, sizeof(double));
     if (rc == 0 && (!j->image || !j->se || !j->res.group_rel_rms || !j->group_mean))
         rc = MF_ENOMEM;
-    if (j->opt.mutations_per_pixel > 0) {
-        /* At least 16 deltas per chain, so that R-hat has batches to use. */
-        double budget = j->opt.mutations_per_pixel * (double)(n / 3);
-        /* Clamped below 2^64 before the conversion (which is undefined
-         * above it). */
-        j->segment_cap = (uint64_t)fmin(fmax(1.0, floor(budget / (16.0 * j->prep.chains))), 1e18);
-    }
+    /* At least 16 deltas per chain, so that R-hat has batches to use. */
+    j->segment_cap = mf_stop_segment_cap(&j->opt, n / 3, j->prep.chains);
     return rc;
 }
 

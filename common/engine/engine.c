@@ -5,11 +5,12 @@
 #include <stdatomic.h>
 #include <stdlib.h>
 #include <string.h>
-#include <time.h>
 
 #include "base/array.h"
+#include "base/clock.h"
 #include "base/error.h"
 #include "base/log.h"
+#include "engine/stop.h"
 #include "render/runner.h"
 #include "render/sds.h"
 
@@ -62,13 +63,6 @@ void mf_engine_options_init(struct mf_engine_options *opt)
     opt->direct_spp = 16;
     opt->rhat_max = 1.01;
     opt->tile = 16;
-}
-
-static double now_seconds(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
 }
 
 static void *on_round_start(void *arg)
@@ -356,7 +350,7 @@ int mf_engine_prepare(const struct mf_scene *scene, const struct mf_bvh *bvh,
                       const struct mf_engine_options *opt, struct mf_mlt_worker *const *workers,
                       int threads, struct mf_engine_prep *prep)
 {
-    double t0 = now_seconds();
+    double t0 = mf_clock_now();
     memset(prep, 0, sizeof(*prep));
     prep->width = scene->camera.width;
     prep->height = scene->camera.height;
@@ -379,7 +373,7 @@ int mf_engine_prepare(const struct mf_scene *scene, const struct mf_bvh *bvh,
     mf_plan_note_missing(&prep->plan, missing);
     if (prep->plan.separate_pass)
         rc = direct_pass(scene, bvh, opt, threads, prep);
-    prep->direct_seconds = now_seconds() - t0;
+    prep->direct_seconds = mf_clock_now() - t0;
     struct mf_mlt_setup setup;
     mf_engine_setup(scene, opt, &setup);
     if (rc == 0) {
@@ -509,16 +503,15 @@ static int after_round(struct job *j, struct mf_conv *conv, const struct mf_pool
     group_films(j, films);
     mf_conv_add_batch(conv, films, j->group_mutations);
     res->conv_valid = mf_conv_diagnose(conv, &res->conv) == 0;
-    double scale = (double)pixels * pool->b;
-    res->est_relmse =
-        mf_conv_error(films, j->group_mutations, j->groups, pixels, scale, res->image, NULL);
-    double brel = pool->b > 0.0 ? pool->se / pool->b : 0.0;
-    res->rel_error = sqrt(res->est_relmse + brel * brel);
-    struct mf_engine_trace t = {.seconds = now_seconds() - t0,
+    struct mf_stop_error e;
+    mf_stop_measure(films, j->group_mutations, j->groups, pixels, pool, res->image, NULL, &e);
+    res->est_relmse = e.est_relmse;
+    res->rel_error = e.rel_error;
+    struct mf_engine_trace t = {.seconds = mf_clock_now() - t0,
                                 .mutations = total_mutations(j),
                                 .est_relmse = res->est_relmse,
                                 .max_rhat = res->conv_valid ? res->conv.max_rhat : -1.0,
-                                .b_rel_se = brel,
+                                .b_rel_se = e.b_rel_se,
                                 .true_relmse = -1.0,
                                 .true_mse = -1.0,
                                 .true_smape = -1.0};
@@ -535,21 +528,9 @@ static int after_round(struct job *j, struct mf_conv *conv, const struct mf_pool
         return -1;
     if (opt->on_round)
         opt->on_round(opt->user, opt, t.seconds, t.mutations, res->rel_error, t.max_rhat);
-    if (opt->mutations_per_pixel > 0 &&
-        (double)t.mutations >= opt->mutations_per_pixel * (double)pixels) {
-        res->stop = MF_STOP_MUTATIONS;
-        return 1;
-    }
-    if (opt->target_rel_error > 0 && res->conv_valid && res->rel_error <= opt->target_rel_error &&
-        res->conv.max_rhat <= opt->rhat_max) {
-        res->stop = MF_STOP_CONVERGED;
-        return 1;
-    }
-    if (opt->time_budget > 0 && t.seconds >= opt->time_budget) {
-        res->stop = MF_STOP_TIME;
-        return 1;
-    }
-    return 0;
+    struct mf_stop_state st = {t.seconds,       t.mutations,    pixels,
+                               res->conv_valid, res->rel_error, res->conv.max_rhat};
+    return mf_stop_check(opt, &st, &res->stop);
 }
 
 /* Mutations per chain for the next round: rounds of about a second (one
@@ -564,10 +545,9 @@ static uint64_t next_segment(const struct job *j, uint64_t per, double render_se
         per = (uint64_t)fmax(
             1.0, fmin((double)per * fmin(fmax(1.0 / fmax(render_seconds, 1e-6), 0.5), 4.0), 1e7));
     if (opt->mutations_per_pixel > 0) {
-        double pixels = (double)j->setup.width * (double)j->setup.height;
-        /* At least 16 rounds, so that R-hat has batches to work with. */
-        double budget = opt->mutations_per_pixel * pixels;
-        uint64_t cap = (uint64_t)fmax(1.0, floor(budget / (16.0 * j->chains)));
+        size_t pixels = (size_t)j->setup.width * (size_t)j->setup.height;
+        double budget = opt->mutations_per_pixel * (double)pixels;
+        uint64_t cap = mf_stop_segment_cap(opt, pixels, j->chains);
         if (opt->segment == 0 && per > cap)
             per = cap;
         double left = budget - (double)total_mutations(j);
@@ -587,10 +567,10 @@ static int run_chains(struct job *j, const struct mf_pool *pool, double t0,
         return rc;
     uint64_t segment = next_segment(j, 32, 1.0);
     for (;;) {
-        double r0 = now_seconds();
+        double r0 = mf_clock_now();
         if ((rc = run_round(j, segment)) < 0)
             break;
-        double rendered = now_seconds() - r0;
+        double rendered = mf_clock_now() - r0;
         int stop = after_round(j, &conv, pool, t0, res);
         if (stop != 0) {
             rc = stop < 0 ? MF_ENOMEM : 0;
@@ -608,22 +588,10 @@ static void finish(struct job *j, const struct mf_pool *pool, const float *direc
     size_t pixels = (size_t)j->setup.width * (size_t)j->setup.height;
     const double *films[256];
     group_films(j, films);
-    double scale = (double)pixels * pool->b;
-    res->est_relmse = mf_conv_error(films, j->group_mutations, j->groups, pixels, scale, res->image,
-                                    res->stderr_rgb);
-    double chain_mean = 0.0, direct_mean = 0.0;
-    for (size_t i = 0; i < pixels; i++) {
-        const float *a = res->image + 3 * i, *d = direct + 3 * i;
-        chain_mean += 0.2126 * (double)a[0] + 0.7152 * (double)a[1] + 0.0722 * (double)a[2];
-        direct_mean += 0.2126 * (double)d[0] + 0.7152 * (double)d[1] + 0.0722 * (double)d[2];
-    }
+    mf_engine_chain_image(res, films, j->group_mutations, j->groups, j->opt->tile, pool, direct,
+                          j->direct_mean_se);
     for (size_t i = 0; i < 3 * pixels; i++)
         res->image[i] += direct[i];
-    res->direct_share = direct_mean / fmax(chain_mean + direct_mean, 1e-300);
-    mf_engine_image_mean(res, films, j->group_mutations, j->groups, scale, pool,
-                         direct_mean / (double)pixels, j->direct_mean_se);
-    mf_conv_group_agreement(films, j->group_mutations, j->groups, j->setup.width, j->setup.height,
-                            j->opt->tile, scale, res->group_rel_rms);
     for (int k = 0; k < j->chains; k++) {
         const struct mf_chain *c = &j->chain[k].c;
         res->small_proposed += c->small_proposed;
@@ -668,6 +636,29 @@ void mf_engine_image_mean(struct mf_engine_result *res, const double *const *fil
     res->image_mean_se = sqrt(se * se + m * m * brel * brel + direct_mean_se * direct_mean_se);
 }
 
+void mf_engine_chain_image(struct mf_engine_result *res, const double *const *films,
+                           const uint64_t *mutations, int groups, int tile,
+                           const struct mf_pool *pool, const float *direct, double direct_mean_se)
+{
+    size_t pixels = (size_t)res->width * (size_t)res->height;
+    double scale = (double)pixels * pool->b;
+    struct mf_stop_error e;
+    mf_stop_measure(films, mutations, groups, pixels, pool, res->image, res->stderr_rgb, &e);
+    res->est_relmse = e.est_relmse;
+    res->rel_error = e.rel_error;
+    double chain_mean = 0.0, direct_mean = 0.0;
+    for (size_t i = 0; i < pixels; i++) {
+        const float *a = res->image + 3 * i, *d = direct + 3 * i;
+        chain_mean += 0.2126 * (double)a[0] + 0.7152 * (double)a[1] + 0.0722 * (double)a[2];
+        direct_mean += 0.2126 * (double)d[0] + 0.7152 * (double)d[1] + 0.0722 * (double)d[2];
+    }
+    res->direct_share = direct_mean / fmax(chain_mean + direct_mean, 1e-300);
+    mf_engine_image_mean(res, films, mutations, groups, scale, pool, direct_mean / (double)pixels,
+                         direct_mean_se);
+    mf_conv_group_agreement(films, mutations, groups, res->width, res->height, tile, scale,
+                            res->group_rel_rms);
+}
+
 int mf_engine_result_set_pool(struct mf_engine_result *res, const struct mf_pool *pool)
 {
     struct mf_pool summary = *pool;
@@ -710,7 +701,7 @@ int mf_engine_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
         (opt->chains > 0 && opt->chains < opt->groups) ||
         !(opt->mutations_per_pixel > 0 || opt->time_budget > 0 || opt->target_rel_error > 0))
         return MF_EINVAL;
-    double t0 = now_seconds();
+    double t0 = mf_clock_now();
     struct job j;
     int rc = job_init(&j, scene, bvh, opt);
     if (rc == 0)
@@ -740,18 +731,18 @@ int mf_engine_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
         res->replay_mismatches = prep.replay_mismatches;
         res->reseeded_chains = prep.reseeded_chains;
         rc = start_chains(&j, &prep);
-        double c0 = now_seconds();
+        double c0 = mf_clock_now();
         j.direct = prep.direct;
         j.direct_mean_se = prep.direct_mean_se;
         if (rc == 0)
             rc = run_chains(&j, &prep.pool, t0, res);
-        res->chain_seconds = now_seconds() - c0;
+        res->chain_seconds = mf_clock_now() - c0;
         if (rc == 0)
             finish(&j, &prep.pool, prep.direct, res);
     }
     mf_engine_prep_close(&prep);
     job_close(&j);
-    res->seconds = now_seconds() - t0;
+    res->seconds = mf_clock_now() - t0;
     if (rc < 0)
         mf_engine_result_close(res);
     return rc;

@@ -142,6 +142,15 @@ void mf_engine_image_mean(struct mf_engine_result *res, const double *const *fil
                           const uint64_t *mutations, int groups, double scale,
                           const struct mf_pool *pool, double direct_mean, double direct_mean_se);
 
+/* The chains' part of the final image and its statistics, from the
+ * groups' films (as mf_stop_measure takes them): res->image and
+ * res->stderr_rgb (allocated by the caller for res->width x height),
+ * est_relmse, rel_error, direct_share, image_mean and image_mean_se, and
+ * group_rel_rms. direct, the separate pass, is read and not added. */
+void mf_engine_chain_image(struct mf_engine_result *res, const double *const *films,
+                           const uint64_t *mutations, int groups, int tile,
+                           const struct mf_pool *pool, const float *direct, double direct_mean_se);
+
 /* Copies the pool's summary and per-depth b* into res. */
 int mf_engine_result_set_pool(struct mf_engine_result *res, const struct mf_pool *pool);
 

@@ -1,0 +1,39 @@
+#include "engine/stop.h"
+
+#include <math.h>
+
+#include "stats/convergence.h"
+
+int mf_stop_check(const struct mf_engine_options *opt, const struct mf_stop_state *s,
+                  enum mf_engine_stop *why)
+{
+    if (opt->mutations_per_pixel > 0 &&
+        (double)s->mutations >= opt->mutations_per_pixel * (double)s->pixels)
+        *why = MF_STOP_MUTATIONS;
+    else if (opt->target_rel_error > 0 && s->estimate_valid &&
+             s->rel_error <= opt->target_rel_error && s->max_rhat <= opt->rhat_max)
+        *why = MF_STOP_CONVERGED;
+    else if (opt->time_budget > 0 && s->seconds >= opt->time_budget)
+        *why = MF_STOP_TIME;
+    else
+        return 0;
+    return 1;
+}
+
+uint64_t mf_stop_segment_cap(const struct mf_engine_options *opt, size_t pixels, int chains)
+{
+    if (!(opt->mutations_per_pixel > 0))
+        return 0;
+    double budget = opt->mutations_per_pixel * (double)pixels;
+    return (uint64_t)fmin(fmax(1.0, floor(budget / (16.0 * chains))), 1e18);
+}
+
+void mf_stop_measure(const double *const *films, const uint64_t *mutations, int groups,
+                     size_t pixels, const struct mf_pool *pool, float *image, float *stderr_rgb,
+                     struct mf_stop_error *out)
+{
+    double scale = (double)pixels * pool->b;
+    out->est_relmse = mf_conv_error(films, mutations, groups, pixels, scale, image, stderr_rgb);
+    out->b_rel_se = pool->b > 0.0 ? pool->se / pool->b : 0.0;
+    out->rel_error = sqrt(out->est_relmse + out->b_rel_se * out->b_rel_se);
+}

@@ -1,0 +1,53 @@
+/* The stop rule and the chains' error estimate, one of each for a render
+ * in one process (engine.c) and for the farm (the coordinator's
+ * finish.c), so that a job stops for the same reason at the same point
+ * wherever it runs. Pure: no clock, no I/O; the caller says how long the
+ * job has run. */
+#ifndef MF_ENGINE_STOP_H
+#define MF_ENGINE_STOP_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "engine/engine.h"
+
+/* Where a job stands at one check. */
+struct mf_stop_state {
+    double seconds;     /* since the job started (the pool included) */
+    uint64_t mutations; /* all chains together */
+    size_t pixels;
+    /* rel_error and max_rhat are from a convergence diagnosis; 0 when the
+     * check has none (budgets only). */
+    int estimate_valid;
+    double rel_error, max_rhat;
+};
+
+/* Returns 1 and sets *why when the job stops, 0 when it goes on. The
+ * first that holds decides: the mutation budget (mutations_per_pixel per
+ * pixel), the target error (rel_error <= target_rel_error with max_rhat
+ * <= rhat_max), the time budget. An unset budget (0) never holds. */
+int mf_stop_check(const struct mf_engine_options *opt, const struct mf_stop_state *s,
+                  enum mf_engine_stop *why);
+
+/* Mutations per chain per segment that a mutation budget allows, so that
+ * each chain reports at least 16 batches (R-hat needs them); 0 without a
+ * mutation budget. Clamped to 1..10^18 before the conversion, which is
+ * undefined past 2^64. */
+uint64_t mf_stop_segment_cap(const struct mf_engine_options *opt, size_t pixels, int chains);
+
+/* The chains' error, from the groups' films. */
+struct mf_stop_error {
+    double est_relmse; /* of the merged image, from the spread between groups */
+    double b_rel_se;   /* se(b*) / b*; 0 when b* is 0 */
+    double rel_error;  /* sqrt(est_relmse + b_rel_se^2) */
+};
+
+/* films[g] holds group g's film sums over mutations[g] mutations, scaled
+ * by pixels * b*. The merged image (the chains' part) is written to image
+ * and its per-pixel standard error to stderr_rgb unless that is NULL;
+ * both are 3 * pixels floats. */
+void mf_stop_measure(const double *const *films, const uint64_t *mutations, int groups,
+                     size_t pixels, const struct mf_pool *pool, float *image, float *stderr_rgb,
+                     struct mf_stop_error *out);
+
+#endif
