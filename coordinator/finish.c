@@ -145,6 +145,21 @@ void finish_tell_watchers(struct job *j)
     j->watcher_count = 0;
 }
 
+/* A job has ended (its state and message set): its row is written, its
+ * watchers told, and its films go (status and fetch need only the
+ * counts); its workers and its films' room go to the other jobs. */
+static void job_ended(struct job *j)
+{
+    coord_store_job(j);
+    finish_tell_watchers(j);
+    struct mf_sched_counts keep = j->sj.counts;
+    mf_sched_job_close(&j->sj);
+    j->sj.counts = keep;
+    mf_pool_close(&j->prep.pool);
+    lease_schedule(j->co);
+    intake_start_jobs(j->co);
+}
+
 /* A running job fails: no results are written. */
 void finish_fail(struct job *j, const char *fmt, ...)
 {
@@ -157,14 +172,7 @@ void finish_fail(struct job *j, const char *fmt, ...)
     j->t_end = mf_clock_now();
     j->res.mutations = finish_mutations(j);
     mf_log_warn("coordinator: job %s failed: %s", j->id, j->message);
-    coord_store_job(j);
-    finish_tell_watchers(j);
-    struct mf_sched_counts keep = j->sj.counts;
-    mf_sched_job_close(&j->sj);
-    j->sj.counts = keep;
-    mf_pool_close(&j->prep.pool);
-    lease_schedule(j->co);
-    intake_start_jobs(j->co);
+    job_ended(j);
 }
 
 static void direct_only(struct job *j, size_t pixels)
@@ -186,7 +194,6 @@ static void direct_only(struct job *j, size_t pixels)
 /* Ends a job: leases back, final image (chains + separate pass), files. */
 void finish_stop(struct job *j, enum mf_engine_stop stop, enum job_state final)
 {
-    struct mf_coord *co = j->co;
     lease_end_all(j, "job finished");
     j->t_end = mf_clock_now();
     struct mf_engine_result *r = &j->res;
@@ -251,15 +258,7 @@ void finish_stop(struct job *j, enum mf_engine_stop stop, enum job_state final)
                 "re-issued, %llu stale deltas)",
                 j->id, coord_state_name(j->state), j->message, (double)r->mutations, r->rel_error,
                 (unsigned long long)j->sj.counts.reissued, (unsigned long long)j->sj.counts.stale);
-    coord_store_job(j);
-    finish_tell_watchers(j);
-    /* Keep what status and fetch need; the films go. */
-    struct mf_sched_counts keep = j->sj.counts;
-    mf_sched_job_close(&j->sj);
-    j->sj.counts = keep;
-    mf_pool_close(&j->prep.pool);
-    lease_schedule(co);
-    intake_start_jobs(co);
+    job_ended(j);
 }
 
 /* Once per stats_interval, from the tick: the workers' rates, then for
