@@ -1,0 +1,260 @@
+/* Owns the executor thread and the round threads it starts, and frees the
+ * leases and jobs that have ended (reap). */
+#include "executor.h"
+
+#include <math.h>
+#include <stdlib.h>
+#include <time.h>
+
+#include "base/array.h"
+#include "base/error.h"
+#include "base/log.h"
+#include "wdelta.h"
+#include "wjob.h"
+#include "wlease.h"
+
+struct round {
+    struct mf_worker *w;
+    struct wlease **leases;
+    size_t lease_count;
+    size_t items;
+    atomic_size_t next;
+    uint64_t per_chain;
+    atomic_int error;
+};
+
+struct round_arg {
+    struct round *r;
+    int thread;
+};
+
+static double now_s(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+static void *on_round_thread(void *arg)
+{
+    struct round_arg *ra = arg;
+    struct round *r = ra->r;
+    for (;;) {
+        size_t k = atomic_fetch_add(&r->next, 1);
+        if (k >= r->items || atomic_load(&r->error))
+            break;
+        /* Item k: chain k / n of lease k % n, so that consecutive items
+         * belong to different leases and threads rarely wait for one
+         * lease's film. */
+        size_t l = k % r->lease_count, c = k / r->lease_count;
+        struct wlease *ls = r->leases[l];
+        if (c >= ls->chain_count)
+            continue;
+        struct wchain *ch = &ls->chains[c];
+        struct mf_mlt_worker *mw = &ls->job->scratch[ra->thread].w;
+        const struct mf_mlt_setup *s = &ls->job->setup;
+        pthread_mutex_lock(&ls->lock);
+        int rc = 0;
+        if (!ch->started) {
+            rc = mf_chain_start(&ch->c, mw, s, ch->key, ch->pool_index, ch->depth, ch->weight);
+            if (rc == 1) {
+                /* The replay disagrees with the pool (a different build or
+                 * CPU): counted, and the chain runs from what it replayed. */
+                ls->replay_mismatches++;
+                rc = 0;
+            }
+            ch->started = rc == 0;
+        }
+        if (rc == 0 && ch->started && ch->c.c_cur > 0.0f) {
+            rc = mf_chain_run(&ch->c, mw, s, r->per_chain, &ls->film);
+            ls->mutations += r->per_chain;
+        }
+        pthread_mutex_unlock(&ls->lock);
+        if (rc < 0)
+            atomic_store(&r->error, rc);
+    }
+    return NULL;
+}
+
+/* Under w->lock: drops ended leases and jobs nobody uses. */
+static void reap(struct mf_worker *w)
+{
+    for (struct wlease **pl = &w->leases; *pl;) {
+        struct wlease *l = *pl;
+        if (l->state == LEASE_ENDED) {
+            *pl = l->next;
+            l->job->leases--;
+            mf_wlease_destroy(l);
+        } else {
+            pl = &l->next;
+        }
+    }
+    for (struct wjob **pj = &w->jobs; *pj;) {
+        struct wjob *j = *pj;
+        if (j->leases == 0) {
+            *pj = j->next;
+            mf_wjob_destroy(j);
+        } else {
+            pj = &j->next;
+        }
+    }
+}
+
+/* Under w->lock: leases asked to flush between rounds send their last
+ * delta now. */
+static void flush_leases(struct mf_worker *w)
+{
+    int flushed = 0;
+    for (struct wlease *l = w->leases; l; l = l->next)
+        if (l->state == LEASE_FLUSHING) {
+            mf_wdelta_push(w, mf_wdelta_take(l, 0.0, 1));
+            l->state = LEASE_ENDED;
+            flushed = 1;
+        }
+    if (flushed)
+        uv_async_send(&w->wake);
+}
+
+/* Under w->lock, while draining: last deltas, and every lease handed back. */
+static void drain(struct mf_worker *w, struct wlease **ls, size_t n)
+{
+    for (size_t i = 0; i < n; i++) {
+        mf_wdelta_push(w, mf_wdelta_take(ls[i], 0.0, 1));
+        ls[i]->state = LEASE_ENDED;
+    }
+    reap(w);
+    atomic_store(&w->executor_done, 1);
+}
+
+/* Under w->lock: nothing to do, or the socket is behind: wait rather than
+ * pile up deltas. */
+static void idle(struct mf_worker *w)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_REALTIME, &ts);
+    ts.tv_nsec += 50 * 1000 * 1000;
+    if (ts.tv_nsec >= 1000000000L) {
+        ts.tv_sec++;
+        ts.tv_nsec -= 1000000000L;
+    }
+    pthread_cond_timedwait(&w->cond, &w->lock, &ts);
+}
+
+/* One round: per_chain mutations of every chain of the n leases, spread
+ * over the render threads. Returns its wall time. */
+static double run_round(struct mf_worker *w, struct wlease **ls, size_t n, size_t most,
+                        uint64_t per_chain)
+{
+    struct round r = {
+        .w = w, .leases = ls, .lease_count = n, .items = n * most, .per_chain = per_chain};
+    atomic_init(&r.next, 0);
+    atomic_init(&r.error, 0);
+    struct round_arg args[64];
+    pthread_t tids[64];
+    int threads = w->threads < 64 ? w->threads : 64, started = 1;
+    double t0 = now_s();
+    for (int t = 0; t < threads; t++)
+        args[t] = (struct round_arg){&r, t};
+    for (int t = 1; t < threads; t++) {
+        if (pthread_create(&tids[t], NULL, on_round_thread, &args[t]) != 0)
+            break;
+        started++;
+    }
+    on_round_thread(&args[0]);
+    for (int t = 1; t < started; t++)
+        pthread_join(tids[t], NULL);
+    double dt = now_s() - t0;
+    if (atomic_load(&r.error))
+        mf_log_error("worker: a chain failed: %s", mf_strerror(atomic_load(&r.error)));
+    return dt;
+}
+
+/* Rounds of about delta_seconds, longer when the deltas would otherwise
+ * exceed ~32 MiB/s (dense films of a megapixel and more: every lease sends
+ * 12 bytes per pixel per round). */
+static uint64_t next_per_chain(const struct mf_worker *w, struct wlease **ls, size_t n,
+                               uint64_t per_chain, double dt)
+{
+    double bytes = 0.0;
+    for (size_t i = 0; i < n; i++)
+        bytes += 12.0 * (double)ls[i]->film.width * (double)ls[i]->film.height;
+    double period = fmax(w->opt.delta_seconds, bytes / (32.0 * 1024.0 * 1024.0));
+    double f = fmin(fmax(period / fmax(dt, 1e-6), 0.5), 4.0);
+    return (uint64_t)fmax(1.0, fmin((double)per_chain * f, 1e7));
+}
+
+static void *on_executor_thread(void *arg)
+{
+    struct mf_worker *w = arg;
+    uint64_t per_chain = 16;
+    struct wlease **ls = NULL;
+    size_t ls_cap = 0;
+    while (!atomic_load(&w->quit)) {
+        pthread_mutex_lock(&w->lock);
+        flush_leases(w);
+        reap(w);
+        size_t n = 0, most = 0;
+        uint64_t cap = 0;
+        for (struct wlease *l = w->leases; l; l = l->next) {
+            if (mf_array_reserve((void **)&ls, &ls_cap, n + 1, sizeof(*ls)) < 0)
+                break;
+            ls[n++] = l;
+            if (l->chain_count > most)
+                most = l->chain_count;
+            if (l->segment_cap && (cap == 0 || l->segment_cap < cap))
+                cap = l->segment_cap;
+        }
+        if (atomic_load(&w->draining)) {
+            drain(w, ls, n);
+            pthread_mutex_unlock(&w->lock);
+            uv_async_send(&w->wake);
+            break;
+        }
+        if (n == 0 || atomic_load(&w->queued_bytes) > w->opt.queue_cap) {
+            idle(w);
+            pthread_mutex_unlock(&w->lock);
+            continue;
+        }
+        pthread_mutex_unlock(&w->lock);
+        if (cap && per_chain > cap)
+            per_chain = cap;
+        double dt = run_round(w, ls, n, most, per_chain);
+        pthread_mutex_lock(&w->lock);
+        for (size_t i = 0; i < n; i++)
+            if (ls[i]->state != LEASE_ENDED) {
+                int last = ls[i]->state == LEASE_FLUSHING;
+                mf_wdelta_push(w, mf_wdelta_take(ls[i], dt, last));
+                if (last)
+                    ls[i]->state = LEASE_ENDED;
+            }
+        pthread_mutex_unlock(&w->lock);
+        uv_async_send(&w->wake);
+        per_chain = next_per_chain(w, ls, n, per_chain, dt);
+    }
+    free(ls);
+    return NULL;
+}
+
+int mf_executor_start(struct mf_worker *w)
+{
+    if (pthread_create(&w->executor, NULL, on_executor_thread, w) != 0)
+        return MF_ENOMEM;
+    w->executor_started = 1;
+    return 0;
+}
+
+void mf_executor_wake(struct mf_worker *w)
+{
+    pthread_mutex_lock(&w->lock);
+    pthread_cond_signal(&w->cond);
+    pthread_mutex_unlock(&w->lock);
+}
+
+void mf_executor_stop(struct mf_worker *w)
+{
+    atomic_store(&w->quit, 1);
+    mf_executor_wake(w);
+    if (w->executor_started)
+        pthread_join(w->executor, NULL);
+    w->executor_started = 0;
+}

@@ -1,0 +1,208 @@
+/* Owns w->fetches and w->next_request: the worker's blob requests and the
+ * files they are written to, and keeping the cache under --cache-max-mib. */
+#include "fetch.h"
+
+#include <errno.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+
+#include "base/log.h"
+#include "cache.h"
+#include "session.h"
+#include "wjob.h"
+#include "wlease.h"
+
+struct fetch {
+    uint64_t request;
+    uint8_t sha[MF_SHA256_BYTES];
+    FILE *f;
+    struct mf_sha256_ctx *ctx;
+    uint64_t size, got;
+    int begun;
+    char part[4200];
+    struct fetch *next;
+};
+
+void mf_fetch_blob_path(const struct mf_worker *w, const uint8_t *sha, char *out, size_t n)
+{
+    char hex[65];
+    mf_sha256_hex(sha, hex);
+    snprintf(out, n, "%s/blobs/%s", w->cache, hex);
+}
+
+int mf_fetch_have(const struct mf_worker *w, const Metrofarm__V1__FileRef *f)
+{
+    char path[4200];
+    if (f->sha256.len != MF_SHA256_BYTES)
+        return 0;
+    mf_fetch_blob_path(w, f->sha256.data, path, sizeof(path));
+    struct stat st;
+    if (stat(path, &st) != 0 || (uint64_t)st.st_size != f->size)
+        return 0;
+    mf_cache_touch(path); /* its last use, for --cache-max-mib */
+    return 1;
+}
+
+static int fetching(const struct mf_worker *w, const uint8_t *sha)
+{
+    for (const struct fetch *f = w->fetches; f; f = f->next)
+        if (memcmp(f->sha, sha, MF_SHA256_BYTES) == 0)
+            return 1;
+    return 0;
+}
+
+void mf_fetch_request_missing(struct mf_worker *w, const Metrofarm__V1__RenderSetup *rs)
+{
+    for (size_t i = 0; i < rs->n_files; i++) {
+        const Metrofarm__V1__FileRef *f = rs->files[i];
+        if (mf_fetch_have(w, f) || fetching(w, f->sha256.data))
+            continue;
+        struct fetch *fe = calloc(1, sizeof(*fe));
+        if (fe == NULL)
+            continue;
+        fe->request = ++w->next_request;
+        memcpy(fe->sha, f->sha256.data, MF_SHA256_BYTES);
+        fe->next = w->fetches;
+        w->fetches = fe;
+        Metrofarm__V1__BlobRequest br = METROFARM__V1__BLOB_REQUEST__INIT;
+        br.sha256 = f->sha256;
+        br.request = fe->request;
+        mf_envelope_t e = METROFARM__V1__ENVELOPE__INIT;
+        e.body_case = WIRE(BLOB_REQUEST);
+        e.blob_request = &br;
+        mf_session_send(w, &e);
+    }
+}
+
+static struct fetch *find_fetch(struct mf_worker *w, uint64_t request)
+{
+    for (struct fetch *f = w->fetches; f; f = f->next)
+        if (f->request == request)
+            return f;
+    return NULL;
+}
+
+static void drop_fetch(struct mf_worker *w, struct fetch *fe)
+{
+    for (struct fetch **pf = &w->fetches; *pf; pf = &(*pf)->next)
+        if (*pf == fe) {
+            *pf = fe->next;
+            break;
+        }
+    if (fe->f) {
+        fclose(fe->f);
+        remove(fe->part);
+    }
+    if (fe->ctx)
+        mf_sha256_end(fe->ctx, NULL);
+    free(fe);
+}
+
+void mf_fetch_on_error(struct mf_worker *w, uint64_t request)
+{
+    struct fetch *fe = request ? find_fetch(w, request) : NULL;
+    if (fe)
+        drop_fetch(w, fe);
+}
+
+void mf_fetch_drop_all(struct mf_worker *w)
+{
+    while (w->fetches)
+        drop_fetch(w, w->fetches);
+}
+
+void mf_fetch_on_begin(struct mf_worker *w, const Metrofarm__V1__FetchBegin *b)
+{
+    struct fetch *fe = find_fetch(w, b->request);
+    if (fe == NULL || fe->begun)
+        return;
+    char final[4200];
+    mf_fetch_blob_path(w, fe->sha, final, sizeof(final));
+    snprintf(fe->part, sizeof(fe->part), "%s.part", final);
+    fe->f = fopen(fe->part, "wb");
+    fe->ctx = mf_sha256_begin();
+    fe->size = b->size;
+    fe->begun = 1;
+    if (fe->f == NULL || fe->ctx == NULL) {
+        mf_log_error("worker: cannot write %s: %s", fe->part, strerror(errno));
+        drop_fetch(w, fe);
+    }
+}
+
+/* A blob that a lease waiting here names stays in the cache. */
+static int blob_wanted(void *user, const char *name)
+{
+    const struct mf_worker *w = user;
+    for (const struct pending *p = w->pending; p; p = p->next)
+        for (size_t i = 0; i < p->lease->setup->n_files; i++) {
+            char hex[65];
+            mf_sha256_hex(p->lease->setup->files[i]->sha256.data, hex);
+            if (strcmp(hex, name) == 0)
+                return 1;
+        }
+    return 0;
+}
+
+/* A job folder stays while its job is loaded or a lease waits for it. */
+static int job_wanted(void *user, const char *job)
+{
+    struct mf_worker *w = user;
+    for (const struct pending *p = w->pending; p; p = p->next)
+        if (strcmp(p->lease->setup->job, job) == 0)
+            return 1;
+    pthread_mutex_lock(&w->lock);
+    int loaded = mf_wjob_find(w, job) != NULL;
+    pthread_mutex_unlock(&w->lock);
+    return loaded;
+}
+
+/* --cache-max-mib: the folders of jobs no longer here go (their hard links
+ * hold bytes), then the least recently used blobs. A loaded job's scene is
+ * in memory; a reload links its files again. */
+static void trim_cache(struct mf_worker *w)
+{
+    if (w->opt.cache_max == 0)
+        return;
+    char dir[4200];
+    snprintf(dir, sizeof(dir), "%s/jobs", w->cache);
+    mf_cache_sweep_jobs(dir, job_wanted, w);
+    snprintf(dir, sizeof(dir), "%s/blobs", w->cache);
+    int n = mf_cache_trim(dir, w->opt.cache_max, blob_wanted, w);
+    if (n > 0)
+        mf_log_info("worker: removed %d cached scene files (over %llu MiB)", n,
+                    (unsigned long long)(w->opt.cache_max >> 20));
+}
+
+void mf_fetch_on_chunk(struct mf_worker *w, const Metrofarm__V1__BlobChunk *b)
+{
+    struct fetch *fe = find_fetch(w, b->request);
+    if (fe == NULL || !fe->begun)
+        return;
+    if (b->offset != fe->got || fe->got + b->data.len > fe->size ||
+        fwrite(b->data.data, 1, b->data.len, fe->f) != b->data.len) {
+        mf_log_error("worker: scene file transfer broke at offset %llu",
+                     (unsigned long long)fe->got);
+        drop_fetch(w, fe);
+        return;
+    }
+    mf_sha256_update(fe->ctx, b->data.data, b->data.len);
+    fe->got += b->data.len;
+    if (fe->got < fe->size)
+        return;
+    uint8_t got[MF_SHA256_BYTES];
+    mf_sha256_end(fe->ctx, got);
+    fe->ctx = NULL;
+    int bad = fclose(fe->f) != 0 || memcmp(got, fe->sha, MF_SHA256_BYTES) != 0;
+    fe->f = NULL;
+    char final[4200];
+    mf_fetch_blob_path(w, fe->sha, final, sizeof(final));
+    if (bad || rename(fe->part, final) != 0) {
+        mf_log_error("worker: fetched scene file does not match its SHA-256");
+        remove(fe->part);
+    }
+    drop_fetch(w, fe);
+    trim_cache(w);
+    mf_wlease_try_pending(w);
+}

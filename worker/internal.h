@@ -1,0 +1,63 @@
+/* The worker's state, private to worker/. Each module owns some of these
+ * fields and says so in its own top comment; this struct only gathers
+ * them, so that every module reaches the others through one pointer.
+ * Threads: the loop thread owns everything above `lock`; the executor and
+ * the loop share what is below it, under lock (or atomics). */
+#ifndef MF_WORKER_INTERNAL_H
+#define MF_WORKER_INTERNAL_H
+
+#include <pthread.h>
+#include <stdatomic.h>
+#include <stddef.h>
+#include <stdint.h>
+#include <sys/socket.h>
+#include <uv.h>
+
+#include "net/auth.h"
+#include "net/conn.h"
+#include "net/handshake.h"
+#include "worker.h"
+
+#define WIRE(name) METROFARM__V1__ENVELOPE__BODY_##name
+
+struct fetch;
+struct pending;
+struct wdelta;
+struct wjob;
+struct wlease;
+
+struct mf_worker {
+    struct mf_worker_options opt;
+    char name[128], cache[4096];
+    char token[MF_TOKEN_MAX];
+    struct sockaddr_storage addr;
+    uv_loop_t loop;
+    /* session.c */
+    uv_timer_t retry, heartbeat, drain_timer;
+    uv_async_t wake, stop_async;
+    struct mf_conn *conn;
+    struct mf_handshake hs; /* of conn */
+    int ready;              /* the handshake is done: the coordinator proved the token */
+    int attempts;
+    double heartbeat_seconds;
+    /* fetch.c */
+    uint64_t next_request;
+    struct fetch *fetches;
+    /* wlease.c: leases waiting for their files or their job's load */
+    struct pending *pending;
+    /* Shared with the executor, under lock. */
+    pthread_mutex_t lock;
+    pthread_cond_t cond;
+    struct wlease *leases;              /* wlease.c */
+    struct wjob *jobs;                  /* wjob.c */
+    struct wdelta *out_head, *out_tail; /* wdelta.c */
+    atomic_size_t queued_bytes;         /* unsent delta bytes, ours plus the socket's */
+    atomic_int draining, executor_done, quit;
+    /* executor.c */
+    pthread_t executor;
+    int executor_started;
+    int threads;
+    int exit_code;
+};
+
+#endif

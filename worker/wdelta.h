@@ -1,0 +1,34 @@
+/* Film deltas: the executor takes a lease's film since its last delta and
+ * the chains' counters into a FilmDelta (under w->lock), queues it, and
+ * wakes the loop, which alone sends it. w->queued_bytes covers a delta
+ * from its queueing until the socket has written it, so that the executor
+ * can pause while the connection is behind. */
+#ifndef MF_WORKER_WDELTA_H
+#define MF_WORKER_WDELTA_H
+
+#include "internal.h"
+
+struct wlease;
+
+struct wdelta {
+    mf_envelope_t env;
+    Metrofarm__V1__FilmDelta d;
+    float *rgb;
+    struct wdelta *next;
+};
+
+/* The film and counters of l since its last delta, or NULL when out of
+ * memory (the film is then kept for the next one). Under w->lock. */
+struct wdelta *mf_wdelta_take(struct wlease *l, double seconds, int last);
+/* Queues m (NULL: nothing) for the loop; takes ownership. Under w->lock. */
+void mf_wdelta_push(struct mf_worker *w, struct wdelta *m);
+/* Loop thread: sends what the executor queued (while the handshake is
+ * done; otherwise drops it). Takes w->lock. */
+void mf_wdelta_flush(struct mf_worker *w);
+void mf_wdelta_free(struct wdelta *m);
+/* Loop thread: hands a lease back at once, with the reason it cannot run
+ * (refused may be NULL: it ended before it rendered anything). */
+void mf_wdelta_send_refusal(struct mf_worker *w, uint64_t lease, uint64_t epoch, uint64_t seq,
+                            const char *refused);
+
+#endif
