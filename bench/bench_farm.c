@@ -33,6 +33,7 @@
 #include "coord.h"
 #include "engine/engine.h"
 #include "farm_cmd.h"
+#include "farm_local.h"
 #include "render/scene_file.h"
 #include "worker.h"
 

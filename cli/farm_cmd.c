@@ -1,29 +1,20 @@
-#define _XOPEN_SOURCE 700
+/* Owns the client commands (submit, status, watch, cancel, fetch,
+ * workers): their flags, their requests and how they wait for replies. */
 #include "farm_cmd.h"
 
-#include <errno.h>
-#include <fcntl.h>
-#include <ftw.h>
 #include <jansson.h>
-#include <math.h>
-#include <pthread.h>
-#include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <sys/ioctl.h>
 #include <unistd.h>
 
 #include "base/error.h"
-#include "base/log.h"
 #include "base/path.h"
 #include "client.h"
-#include "coord.h"
 #include "net/auth.h"
-#include "render/runner.h"
 #include "render/scene_file.h"
 #include "render_cmd.h"
-#include "worker.h"
+#include "status_view.h"
 
 #define WIRE(name) METROFARM__V1__ENVELOPE__BODY_##name
 
@@ -204,145 +195,6 @@ int mf_farm_submit(struct mf_client *c, const char *scene_path, Metrofarm__V1__J
 
 /* ---- status and watch ---------------------------------------------------- */
 
-static json_t *status_json(const Metrofarm__V1__JobStatus *s)
-{
-    json_t *groups = json_array(), *workers = json_array();
-    for (size_t i = 0; i < s->n_groups; i++)
-        json_array_append_new(groups,
-                              json_pack("{s:i, s:I, s:f, s:f}", "group", (int)s->groups[i]->group,
-                                        "mutations", (json_int_t)s->groups[i]->mutations, "mean",
-                                        s->groups[i]->mean, "rel_rms", s->groups[i]->rel_rms));
-    for (size_t i = 0; i < s->n_workers; i++)
-        json_array_append_new(workers,
-                              json_pack("{s:s, s:f, s:i}", "name", s->workers[i]->name,
-                                        "mutations_per_second", s->workers[i]->mutations_per_second,
-                                        "leases", (int)s->workers[i]->leases));
-    return json_pack("{s:s, s:s, s:s, s:s, s:f, s:f, s:I, s:f, s:f, s:f, s:f, s:f, s:f, s:s, "
-                     "s:I, s:I, s:o, s:o}",
-                     "job", s->job, "name", s->name, "state", s->state, "message", s->message,
-                     "seconds", s->seconds, "progress", s->progress, "mutations",
-                     (json_int_t)s->mutations, "mutations_per_second", s->mutations_per_second,
-                     "est_relmse", s->est_relmse, "rel_error", s->rel_error, "b", s->b, "b_se",
-                     s->b_se, "max_rhat", s->max_rhat, "stop", s->stop, "leases_reissued",
-                     (json_int_t)s->leases_reissued, "stale_deltas", (json_int_t)s->stale_deltas,
-                     "groups", groups, "workers", workers);
-}
-
-static void print_json_line(json_t *o)
-{
-    char *t = json_dumps(o, JSON_COMPACT | JSON_REAL_PRECISION(8));
-    if (t)
-        printf("%s\n", t);
-    free(t);
-    json_decref(o);
-    fflush(stdout);
-}
-
-static int terminal_state(const char *state)
-{
-    return strcmp(state, "done") == 0 || strcmp(state, "failed") == 0 ||
-           strcmp(state, "cancelled") == 0;
-}
-
-/* One figure of a status row, or an en dash where it is not known: a
- * failed job has no progress, a job without batches no R-hat. */
-static const char *figure(char *buf, size_t n, const char *fmt, double v, int known)
-{
-    if (known && isfinite(v))
-        snprintf(buf, n, fmt, v);
-    else
-        snprintf(buf, n, "%s", "\u2013");
-    return buf;
-}
-
-static void print_status_row(const Metrofarm__V1__JobStatus *s)
-{
-    char done[16], secs[16], rate[16], err[16], rhat[16];
-    int failed = strcmp(s->state, "failed") == 0;
-    printf("%-18s %-10s %6s %9s %11s %10s %8s  %s\n", s->job, s->state,
-           figure(done, sizeof(done), "%.0f%%", 100.0 * s->progress, !failed),
-           figure(secs, sizeof(secs), "%.1f", s->seconds, 1),
-           figure(rate, sizeof(rate), "%.3g", s->mutations_per_second, s->mutations > 0),
-           figure(err, sizeof(err), "%.4g", s->rel_error, s->mutations > 0 && s->rel_error > 0),
-           figure(rhat, sizeof(rhat), "%.4f", s->max_rhat, s->max_rhat > 0), s->name);
-}
-
-/* The terminal's width, or 0 when stdout is not a terminal (no clipping). */
-static int terminal_columns(void)
-{
-    struct winsize ws;
-    if (!isatty(STDOUT_FILENO))
-        return 0;
-    if (ioctl(STDOUT_FILENO, TIOCGWINSZ, &ws) == 0 && ws.ws_col > 0)
-        return ws.ws_col;
-    const char *env = getenv("COLUMNS");
-    return env && atoi(env) > 0 ? atoi(env) : 80;
-}
-
-/* Prints one line clipped to the terminal's width, so that a redraw in
- * place moves up exactly as many rows as it wrote. */
-__attribute__((format(printf, 2, 3))) static void line(int cols, const char *fmt, ...)
-{
-    char buf[1024];
-    va_list ap;
-    va_start(ap, fmt);
-    vsnprintf(buf, sizeof(buf), fmt, ap);
-    va_end(ap);
-    if (cols > 1 && strlen(buf) > (size_t)cols - 1)
-        buf[cols - 1] = '\0';
-    printf("%s\n", buf);
-}
-
-/* Draws one status block; returns the number of lines written. */
-static int draw_status(const Metrofarm__V1__JobStatus *s, int with_groups)
-{
-    int cols = terminal_columns(), lines = 0;
-    /* The bar takes what the line's other fields leave, 10 to 40 wide. */
-    int width = cols ? cols - 62 - (int)strlen(s->job) : 40;
-    width = width < 10 ? 10 : (width > 40 ? 40 : width);
-    char bar[41];
-    int failed = strcmp(s->state, "failed") == 0;
-    int filled = (int)(width * fmin(fmax(s->progress, 0.0), 1.0));
-    for (int i = 0; i < width; i++)
-        bar[i] = i < filled && !failed ? '#' : '.';
-    bar[width] = '\0';
-    double remaining = s->progress > 0.01 ? s->seconds * (1.0 / s->progress - 1.0) : -1.0;
-    char left[48] = "";
-    if (remaining >= 0 && !terminal_state(s->state))
-        snprintf(left, sizeof(left), ", about %.0f s left", remaining);
-    char pct[16] = "  -";
-    if (!failed)
-        snprintf(pct, sizeof(pct), "%3.0f%%", 100.0 * s->progress);
-    line(cols, "job %s (%s): %s  [%s] %s  elapsed %.1f s%s", s->job, s->name, s->state, bar, pct,
-         s->seconds, left);
-    lines++;
-    char rhat[32] = "n/a (fewer than 4 batches)", err[64] = "n/a (no chain has run)";
-    if (s->max_rhat > 0)
-        snprintf(rhat, sizeof(rhat), "%.4f", s->max_rhat);
-    if (s->mutations > 0 && isfinite(s->rel_error))
-        snprintf(err, sizeof(err), "%.4g (relMSE %.3g)", s->rel_error, s->est_relmse);
-    line(cols, "  %.4g mutations (%.3g/s)  est. rel. error %s  b* %.6g +- %.2g  max R-hat %s",
-         (double)s->mutations, s->mutations_per_second, err, s->b, s->b_se, rhat);
-    lines++;
-    line(cols, "  leases re-issued %llu, stale deltas rejected %llu; %s",
-         (unsigned long long)s->leases_reissued, (unsigned long long)s->stale_deltas, s->message);
-    lines++;
-    for (size_t i = 0; i < s->n_workers; i++, lines++)
-        line(cols, "  worker %-24s %10.3g mutations/s  %u leases", s->workers[i]->name,
-             s->workers[i]->mutations_per_second, s->workers[i]->leases);
-    if (with_groups && s->n_groups > 0) {
-        line(cols, "  group  mutations        mean   rel. RMS vs merged");
-        lines++;
-        for (size_t i = 0; i < s->n_groups; i++, lines++)
-            line(cols, "  %5u  %9.3g  %10.5g   %.4f", s->groups[i]->group,
-                 (double)s->groups[i]->mutations, s->groups[i]->mean, s->groups[i]->rel_rms);
-    }
-    fflush(stdout);
-    return lines;
-}
-
-/* How a watch shows the job: not at all, its last status, redrawn in place
- * on a terminal, or one JSON line per update. */
 enum watch_mode { WATCH_QUIET, WATCH_SUMMARY, WATCH_LIVE, WATCH_JSON };
 
 static enum watch_mode watch_mode_for(int json, int quiet)
@@ -374,16 +226,16 @@ static int watch_job(struct mf_client *c, const char *job, enum watch_mode mode,
         if (in->body_case == WIRE(JOB_STATUS) && in->job_status->n_jobs == 1) {
             const Metrofarm__V1__JobStatus *s = in->job_status->jobs[0];
             if (mode == WATCH_JSON) {
-                print_json_line(status_json(s));
+                mf_status_view_print_json(mf_status_view_json(s));
             } else if (mode == WATCH_LIVE) {
                 if (drawn)
                     printf("\033[%dA\033[J", drawn);
-                drawn = draw_status(s, 1);
+                drawn = mf_status_view_draw(s, 1);
             }
-            if (terminal_state(s->state)) {
+            if (mf_status_view_ended(s->state)) {
                 snprintf(final_state, n, "%s", s->state);
                 if (mode == WATCH_SUMMARY)
-                    draw_status(s, 0);
+                    mf_status_view_draw(s, 0);
                 mf_frame_free(in);
                 return 0;
             }
@@ -416,15 +268,6 @@ static int watch_job(struct mf_client *c, const char *job, enum watch_mode mode,
     }
 }
 
-static void sibling(const char *path, const char *ext, char *out, size_t n)
-{
-    snprintf(out, n, "%s", path);
-    char *dot = strrchr(out, '.'), *slash = strrchr(out, '/');
-    if (dot && (!slash || dot > slash))
-        *dot = '\0';
-    strncat(out, ext, n - strlen(out) - 1);
-}
-
 static int fetch_one(struct mf_client *c, const char *job, const char *what, const char *path)
 {
     Metrofarm__V1__Fetch f = METROFARM__V1__FETCH__INIT;
@@ -448,14 +291,19 @@ int mf_farm_wait(struct mf_client *c, const char *job, char *final_state, size_t
     return watch_job(c, job, WATCH_QUIET, final_state, n, NULL);
 }
 
+int mf_farm_watch(struct mf_client *c, const char *job, int quiet, char *final_state, size_t n)
+{
+    return watch_job(c, job, watch_mode_for(0, quiet), final_state, n, NULL);
+}
+
 int mf_farm_fetch(struct mf_client *c, const char *job, const char *out, const char *png)
 {
     char p[4200], j[4200];
     if (png)
         snprintf(p, sizeof(p), "%s", png);
     else
-        sibling(out, ".png", p, sizeof(p));
-    sibling(out, ".json", j, sizeof(j));
+        mf_path_with_ext(out, ".png", p, sizeof(p));
+    mf_path_with_ext(out, ".json", j, sizeof(j));
     if (fetch_one(c, job, "exr", out) < 0 || fetch_one(c, job, "png", p) < 0 ||
         fetch_one(c, job, "report", j) < 0)
         return -1;
@@ -600,16 +448,15 @@ static int cmd_status(struct farm_args *fa, const char *job)
     if (in) {
         const Metrofarm__V1__JobStatusList *l = in->job_status;
         if (!fa->json && job == NULL)
-            printf("%-18s %-10s %6s %9s %11s %10s %8s  %s\n", "JOB", "STATE", "DONE", "SECONDS",
-                   "MUTATIONS/S", "REL.ERROR", "R-HAT", "NAME");
+            mf_status_view_header();
         for (size_t i = 0; i < l->n_jobs; i++) {
             const Metrofarm__V1__JobStatus *s = l->jobs[i];
             if (fa->json)
-                print_json_line(status_json(s));
+                mf_status_view_print_json(mf_status_view_json(s));
             else if (job)
-                draw_status(s, 1);
+                mf_status_view_draw(s, 1);
             else
-                print_status_row(s);
+                mf_status_view_row(s);
         }
     }
     mf_frame_free(in);
@@ -662,11 +509,11 @@ static int cmd_simple(struct farm_args *fa, const char *what, const char *job, c
         for (size_t i = 0; in && i < in->worker_list->n_workers; i++) {
             const Metrofarm__V1__WorkerInfo *wi = in->worker_list->workers[i];
             if (fa->json)
-                print_json_line(json_pack("{s:s, s:s, s:i, s:i, s:f, s:f, s:s}", "name", wi->name,
-                                          "address", wi->address, "cores", (int)wi->cores, "leases",
-                                          (int)wi->leases, "mutations_per_second",
-                                          wi->mutations_per_second, "connected_seconds",
-                                          wi->connected_seconds, "build", wi->build));
+                mf_status_view_print_json(
+                    json_pack("{s:s, s:s, s:i, s:i, s:f, s:f, s:s}", "name", wi->name, "address",
+                              wi->address, "cores", (int)wi->cores, "leases", (int)wi->leases,
+                              "mutations_per_second", wi->mutations_per_second, "connected_seconds",
+                              wi->connected_seconds, "build", wi->build));
             else
                 printf("%-28s %-22s %5u %6u %13.3g %9.0f\n", wi->name, wi->address, wi->cores,
                        wi->leases, wi->mutations_per_second, wi->connected_seconds);
@@ -679,7 +526,7 @@ static int cmd_simple(struct farm_args *fa, const char *what, const char *job, c
                    (unsigned long long)in->worker_list->refused_connections,
                    (unsigned long long)in->worker_list->bad_requests);
         else if (in)
-            print_json_line(json_pack(
+            mf_status_view_print_json(json_pack(
                 "{s:I, s:I, s:I, s:I}", "bad_frames", (json_int_t)in->worker_list->bad_frames,
                 "auth_failures", (json_int_t)in->worker_list->auth_failures, "refused_connections",
                 (json_int_t)in->worker_list->refused_connections, "bad_requests",
@@ -743,229 +590,5 @@ int mf_farm_cmd_main(int argc, char **argv)
     if (code == MF_EXIT_USAGE)
         farm_usage(stderr);
     free(rest);
-    return code;
-}
-
-/* ---- the embedded farm ------------------------------------------------------ */
-
-static double jnum(json_t *o, const char *a, const char *b)
-{
-    json_t *v = json_object_get(o, a);
-    if (b)
-        v = json_object_get(v, b);
-    return json_is_number(v) ? json_number_value(v) : 0.0;
-}
-
-/* The same summary the in-process engine prints, from the job's report. */
-static void print_summary(json_t *r)
-{
-    const char *algo = json_string_value(json_object_get(r, "algorithm"));
-    double b = jnum(r, "pool", "b"), se = jnum(r, "pool", "b_se");
-    printf("%s: pool %.0f samples, b* = %.6g +- %.2g (%.2f %%), weight ESS %.0f, largest share "
-           "%.2g, zero %.1f %%\n",
-           algo ? algo : "?", jnum(r, "pool", "samples"), b, se, b > 0 ? 100.0 * se / b : 0.0,
-           jnum(r, "pool", "weight_ess"), jnum(r, "pool", "max_share"),
-           100.0 * jnum(r, "pool", "zero_fraction"));
-    printf("%.0f chains in %.0f groups: %.4g mutations, %.3g mutations/s, acceptance small %.2f "
-           "large %.2f\n",
-           jnum(r, "chains", NULL),
-           (double)json_array_size(
-               json_object_get(json_object_get(r, "groups"), "tile_rel_rms_per_group")),
-           jnum(r, "mutations", NULL), jnum(r, "mutations_per_second", NULL),
-           jnum(r, "acceptance", "small"), jnum(r, "acceptance", "large"));
-    char rhat[48] = "n/a (fewer than 4 batches)";
-    if (json_is_number(json_object_get(json_object_get(r, "convergence"), "max_rhat")))
-        snprintf(rhat, sizeof(rhat), "%.4f", jnum(r, "convergence", "max_rhat"));
-    printf("estimated relative error %.4g, max R-hat %s; non-finite dropped: %.0f proposals, "
-           "%.0f splats; replay mismatches %.0f; leases re-issued %.0f\n",
-           jnum(r, "est_rel_error", NULL), rhat, jnum(r, "counts", "nonfinite_proposals"),
-           jnum(r, "counts", "nonfinite_splats"), jnum(r, "counts", "replay_mismatches"),
-           jnum(r, "farm", "leases_reissued"));
-}
-
-static void *coord_thread(void *arg)
-{
-    mf_coord_run(arg);
-    return NULL;
-}
-
-static void *worker_thread(void *arg)
-{
-    mf_worker_run(arg);
-    return NULL;
-}
-
-static int remove_entry(const char *path, const struct stat *st, int flag, struct FTW *ftw)
-{
-    (void)st;
-    (void)flag;
-    (void)ftw;
-    return remove(path);
-}
-
-/* 32 random bytes in hex, written to a file only this user can read. */
-static int make_token(struct mf_farm_local *f, char *why, size_t why_len)
-{
-    uint8_t rnd[MF_NONCE_BYTES];
-    snprintf(f->token_path, sizeof(f->token_path), "%s/token", f->dir);
-    int fd = -1;
-    if (mf_auth_nonce(rnd) == 0) {
-        mf_sha256_hex(rnd, f->token);
-        fd = open(f->token_path, O_WRONLY | O_CREAT | O_EXCL, 0600);
-    }
-    int ok = fd >= 0 && write(fd, f->token, strlen(f->token)) == (ssize_t)strlen(f->token);
-    if (fd >= 0 && close(fd) != 0)
-        ok = 0;
-    if (!ok) {
-        snprintf(why, why_len, "cannot make a token for the local farm: %s", strerror(errno));
-        return MF_EIO;
-    }
-    return 0;
-}
-
-int mf_farm_local_start(struct mf_farm_local *f, int workers, int threads, char *why,
-                        size_t why_len)
-{
-    memset(f, 0, sizeof(*f));
-    const char *tmp = getenv("TMPDIR");
-    snprintf(f->dir, sizeof(f->dir), "%s/metrofarm-XXXXXX", tmp && tmp[0] ? tmp : "/tmp");
-    if (workers < 1 || workers > MF_FARM_LOCAL_MAX || mkdtemp(f->dir) == NULL) {
-        snprintf(why, why_len, "cannot create a folder for the local farm: %s", strerror(errno));
-        return MF_EIO;
-    }
-    char data[4200];
-    snprintf(data, sizeof(data), "%s/coordinator", f->dir);
-    int rc = make_token(f, why, why_len);
-    if (rc < 0)
-        return rc;
-    struct mf_coord_options co;
-    mf_coord_options_init(&co);
-    co.listen = "127.0.0.1:0";
-    co.data_dir = data;
-    co.client_token = f->token_path;
-    co.pool_threads = threads * workers;
-    rc = mf_coord_create(&f->coord, &co, why, why_len);
-    if (rc < 0)
-        return rc;
-    if (pthread_create(&f->coord_thread, NULL, coord_thread, f->coord) != 0) {
-        mf_coord_destroy(f->coord);
-        f->coord = NULL;
-        snprintf(why, why_len, "cannot start the coordinator's thread");
-        return MF_ENOMEM;
-    }
-    snprintf(f->addr, sizeof(f->addr), "127.0.0.1:%d", mf_coord_port(f->coord));
-    for (int i = 0; i < workers; i++) {
-        char cache[4200], name[32];
-        snprintf(cache, sizeof(cache), "%s/worker-cache-%d", f->dir, i);
-        snprintf(name, sizeof(name), workers == 1 ? "local" : "local-%d", i);
-        struct mf_worker_options wo;
-        mf_worker_options_init(&wo);
-        wo.coordinator = f->addr;
-        wo.threads = threads;
-        wo.cache_dir = cache;
-        wo.name = name;
-        wo.token_file = f->token_path;
-        if ((rc = mf_worker_create(&f->worker[i], &wo, why, why_len)) < 0)
-            return rc;
-        if (pthread_create(&f->worker_thread[i], NULL, worker_thread, f->worker[i]) != 0) {
-            mf_worker_destroy(f->worker[i]);
-            f->worker[i] = NULL;
-            snprintf(why, why_len, "cannot start a worker's thread");
-            return MF_ENOMEM;
-        }
-        f->workers = i + 1;
-    }
-    return 0;
-}
-
-void mf_farm_local_stop(struct mf_farm_local *f)
-{
-    for (int i = 0; i < f->workers; i++)
-        mf_worker_stop(f->worker[i]);
-    for (int i = 0; i < f->workers; i++) {
-        pthread_join(f->worker_thread[i], NULL);
-        mf_worker_destroy(f->worker[i]);
-    }
-    if (f->coord) {
-        mf_coord_stop(f->coord);
-        pthread_join(f->coord_thread, NULL);
-        mf_coord_destroy(f->coord);
-    }
-    if (f->dir[0])
-        nftw(f->dir, remove_entry, 16, FTW_DEPTH | FTW_PHYS);
-    memset(f, 0, sizeof(*f));
-}
-
-int mf_farm_embedded(const char *scene, const struct mf_engine_options *e, int width, int height,
-                     const char *out, const char *png, int quiet, int workers)
-{
-    /* The farm's own log stays out of the way of the command's output: the
-     * command has already reported the scene's warnings once, naming the
-     * user's file, and the embedded daemons would repeat each (twice, with
-     * their internal paths). Re-issued leases show in the final summary. */
-    mf_log_set_level(MF_LOG_ERROR);
-    char why[600];
-    struct mf_farm_local farm;
-    int code = MF_EXIT_FAILURE;
-    int cores = e->threads > 0 ? e->threads : mf_runner_cpu_count();
-    int per = cores / workers > 0 ? cores / workers : 1;
-    if (mf_farm_local_start(&farm, workers, per, why, sizeof(why)) < 0) {
-        fprintf(stderr, "metrofarm render: cannot start the embedded farm: %s\n", why);
-        goto done;
-    }
-    const char *addr = farm.addr;
-    struct farm_args fa = {0};
-    fa.coordinator = (char *)addr;
-    fa.token_file = farm.token_path;
-    fa.timeout = 30.0;
-    struct mf_client c;
-    if (connect_farm(&fa, &c) < 0)
-        goto done;
-    Metrofarm__V1__JobOptions o = METROFARM__V1__JOB_OPTIONS__INIT;
-    o.algo = e->kind == MF_MLT_MMLT ? "mmlt" : "pssmlt";
-    o.time_budget = e->time_budget;
-    o.target_rel_error = e->target_rel_error;
-    o.mutations_per_pixel = e->mutations_per_pixel;
-    o.chains = (uint32_t)e->chains;
-    o.groups = (uint32_t)e->groups;
-    o.seed = e->seed;
-    o.max_depth = e->max_depth;
-    o.width = (uint32_t)width;
-    o.height = (uint32_t)height;
-    o.pool_size = e->pool.size;
-    o.p_large = (double)e->pss.p_large;
-    o.kernel = e->pss.kernel == MF_PSS_GAUSSIAN ? "gaussian" : "kelemen";
-    o.chains_see_emitters = !e->separate_emitters;
-    o.separate_direct = e->separate_direct;
-    o.mis = e->mis == MF_MIS_BALANCE ? "balance" : "power";
-    o.rhat_max = e->rhat_max;
-    o.keep_all = e->keep_all;
-    char job[64], state[32] = "";
-    code = mf_farm_submit(&c, scene, &o, NULL, job, sizeof(job));
-    if (code == MF_EXIT_OK &&
-        watch_job(&c, job, watch_mode_for(0, quiet), state, sizeof(state), NULL) < 0)
-        code = MF_EXIT_FAILURE;
-    if (code == MF_EXIT_OK && mf_farm_fetch(&c, job, out ? out : "render.exr", png) < 0)
-        code = MF_EXIT_FAILURE;
-    if (code == MF_EXIT_OK && strcmp(state, "done") != 0)
-        code = MF_EXIT_JOB_FAILED;
-    if (code == MF_EXIT_OK) {
-        /* The report tells whether light reached the camera. */
-        char rep[4200];
-        sibling(out ? out : "render.exr", ".json", rep, sizeof(rep));
-        json_t *r = json_load_file(rep, 0, NULL);
-        const char *stop = r ? json_string_value(json_object_get(r, "stop")) : NULL;
-        if (stop && strcmp(stop, "no light reaches the camera") == 0) {
-            printf("no light reaches the camera: the seed pool's weights are all zero; the "
-                   "image holds only what the separate pass found\n");
-            code = MF_EXIT_NO_LIGHT;
-        } else if (r) {
-            print_summary(r);
-        }
-        json_decref(r);
-    }
-    mf_client_close(&c);
-done:
-    mf_farm_local_stop(&farm);
     return code;
 }

@@ -10,8 +10,9 @@
 
 #include "base/error.h"
 #include "base/log.h"
+#include "base/path.h"
 #include "engine/report.h"
-#include "farm_cmd.h"
+#include "farm_local.h"
 #include "image/exr.h"
 #include "image/png.h"
 #include "render/bvh.h"
@@ -298,17 +299,6 @@ static void on_progress(void *user, double fraction)
     fflush(stderr);
 }
 
-static void sibling_name(const char *exr, const char *ext, char *out, size_t n)
-{
-    snprintf(out, n, "%s", exr);
-    char *dot = strrchr(out, '.');
-    char *slash = strrchr(out, '/');
-    if (dot && (!slash || dot > slash))
-        *dot = '\0';
-    size_t len = strlen(out);
-    snprintf(out + len, n - len, "%s", ext);
-}
-
 static int write_outputs(const struct render_args *a, const struct mf_film *film)
 {
     size_t n = (size_t)film->width * (size_t)film->height * 3;
@@ -326,7 +316,7 @@ static int write_outputs(const struct render_args *a, const struct mf_film *film
         if (a->png)
             snprintf(png, sizeof(png), "%s", a->png);
         else
-            sibling_name(out, ".png", png, sizeof(png));
+            mf_path_with_ext(out, ".png", png, sizeof(png));
         rc = mf_png_write_preview(png, film->width, film->height, rgb, 0.0f);
         if (rc < 0)
             mf_log_error("cannot write %s: %s", png, mf_strerror(rc));
@@ -392,8 +382,8 @@ static int write_mlt_outputs(const struct render_args *a, const struct mf_engine
     if (a->png)
         snprintf(png, sizeof(png), "%s", a->png);
     else
-        sibling_name(out, ".png", png, sizeof(png));
-    sibling_name(out, ".json", json, sizeof(json));
+        mf_path_with_ext(out, ".png", png, sizeof(png));
+    mf_path_with_ext(out, ".json", json, sizeof(json));
     if ((rc = mf_png_write_preview(png, r->width, r->height, r->image, 0.0f)) < 0)
         mf_log_error("cannot write %s: %s", png, mf_strerror(rc));
     else if ((rc = mf_report_write(json, a->scene, &a->eng, r, NULL)) < 0)
@@ -508,7 +498,8 @@ int mf_render_cmd_main(int argc, char **argv)
         /* The embedded farm: a coordinator and a worker on loopback. */
         mf_bvh_destroy(bvh);
         mf_scene_destroy(scene);
-        return mf_farm_embedded(a.scene, &a.eng, a.width, a.height, a.out, a.png, quiet, a.workers);
+        return mf_farm_local_render(a.scene, &a.eng, a.width, a.height, a.out, a.png, quiet,
+                                    a.workers);
     }
     if (a.mlt) {
         int code = run_mlt(&a, scene, bvh, quiet);

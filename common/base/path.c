@@ -18,6 +18,16 @@ void mf_path_dirname(const char *path, char *out, size_t out_size)
         snprintf(out, out_size, "%.*s", (int)(slash - path), path);
 }
 
+void mf_path_with_ext(const char *path, const char *ext, char *out, size_t out_size)
+{
+    snprintf(out, out_size, "%s", path);
+    char *dot = strrchr(out, '.'), *slash = strrchr(out, '/');
+    if (dot && (!slash || dot > slash))
+        *dot = '\0';
+    size_t len = strlen(out);
+    snprintf(out + len, out_size - len, "%s", ext);
+}
+
 int mf_path_mkdirs(const char *path)
 {
     char tmp[4200];

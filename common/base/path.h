@@ -7,6 +7,10 @@
 /* The folder part of path ("." when it has none), into out. */
 void mf_path_dirname(const char *path, char *out, size_t out_size);
 
+/* path with the extension of its last component (from its last '.') replaced
+ * by ext, or ext appended when it has none ("out.exr", ".png": "out.png"). */
+void mf_path_with_ext(const char *path, const char *ext, char *out, size_t out_size);
+
 /* Creates path and its missing parents (mode 0755). Returns 0 or MF_EIO. */
 int mf_path_mkdirs(const char *path);
 

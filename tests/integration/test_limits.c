@@ -27,7 +27,7 @@
 
 #include <cmocka.h>
 
-#include "../../cli/farm_cmd.h"
+#include "../../cli/farm_local.h"
 #include "farmtest.h"
 #include "wiretest.h"
 

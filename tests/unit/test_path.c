@@ -101,6 +101,20 @@ static void test_path_resolve_inside_stays_in_its_root(void **state)
     assert_string_equal(out, "/etc/x");
 }
 
+static void test_path_with_ext_replaces_only_the_last_components_extension(void **state)
+{
+    (void)state;
+    char out[64];
+    mf_path_with_ext("out.exr", ".png", out, sizeof(out));
+    assert_string_equal(out, "out.png");
+    mf_path_with_ext("a.b/render", ".json", out, sizeof(out));
+    assert_string_equal(out, "a.b/render.json");
+    mf_path_with_ext("dir/x.tar.exr", ".png", out, sizeof(out));
+    assert_string_equal(out, "dir/x.tar.png");
+    mf_path_with_ext("long-name.exr", ".json", out, 8);
+    assert_string_equal(out, "long-na");
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -108,6 +122,7 @@ int main(void)
         cmocka_unit_test(test_path_safe_relative_refuses_escapes),
         cmocka_unit_test(test_path_safe_id_is_one_plain_name),
         cmocka_unit_test(test_path_resolve_inside_stays_in_its_root),
+        cmocka_unit_test(test_path_with_ext_replaces_only_the_last_components_extension),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

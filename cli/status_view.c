@@ -1,0 +1,157 @@
+/* Owns the status table's columns, the status block's layout and the
+ * JSON forms of a status. */
+#include "status_view.h"
+
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/ioctl.h>
+#include <unistd.h>
+
+json_t *mf_status_view_json(const Metrofarm__V1__JobStatus *s)
+{
+    json_t *groups = json_array(), *workers = json_array();
+    for (size_t i = 0; i < s->n_groups; i++)
+        json_array_append_new(groups,
+                              json_pack("{s:i, s:I, s:f, s:f}", "group", (int)s->groups[i]->group,
+                                        "mutations", (json_int_t)s->groups[i]->mutations, "mean",
+                                        s->groups[i]->mean, "rel_rms", s->groups[i]->rel_rms));
+    for (size_t i = 0; i < s->n_workers; i++)
+        json_array_append_new(workers,
+                              json_pack("{s:s, s:f, s:i}", "name", s->workers[i]->name,
+                                        "mutations_per_second", s->workers[i]->mutations_per_second,
+                                        "leases", (int)s->workers[i]->leases));
+    return json_pack("{s:s, s:s, s:s, s:s, s:f, s:f, s:I, s:f, s:f, s:f, s:f, s:f, s:f, s:s, "
+                     "s:I, s:I, s:o, s:o}",
+                     "job", s->job, "name", s->name, "state", s->state, "message", s->message,
+                     "seconds", s->seconds, "progress", s->progress, "mutations",
+                     (json_int_t)s->mutations, "mutations_per_second", s->mutations_per_second,
+                     "est_relmse", s->est_relmse, "rel_error", s->rel_error, "b", s->b, "b_se",
+                     s->b_se, "max_rhat", s->max_rhat, "stop", s->stop, "leases_reissued",
+                     (json_int_t)s->leases_reissued, "stale_deltas", (json_int_t)s->stale_deltas,
+                     "groups", groups, "workers", workers);
+}
+
+void mf_status_view_print_json(json_t *o)
+{
+    char *t = json_dumps(o, JSON_COMPACT | JSON_REAL_PRECISION(8));
+    if (t)
+        printf("%s\n", t);
+    free(t);
+    json_decref(o);
+    fflush(stdout);
+}
+
+int mf_status_view_ended(const char *state)
+{
+    return strcmp(state, "done") == 0 || strcmp(state, "failed") == 0 ||
+           strcmp(state, "cancelled") == 0;
+}
+
+/* One figure of a status row, or an en dash where it is not known: a
+ * failed job has no progress, a job without batches no R-hat. */
+static const char *figure(char *buf, size_t n, const char *fmt, double v, int known)
+{
+    if (known && isfinite(v))
+        snprintf(buf, n, fmt, v);
+    else
+        snprintf(buf, n, "%s", "\u2013");
+    return buf;
+}
+
+void mf_status_view_header(void)
+{
+    printf("%-18s %-10s %6s %9s %11s %10s %8s  %s\n", "JOB", "STATE", "DONE", "SECONDS",
+           "MUTATIONS/S", "REL.ERROR", "R-HAT", "NAME");
+}
+
+void mf_status_view_row(const Metrofarm__V1__JobStatus *s)
+{
+    char done[16], secs[16], rate[16], err[16], rhat[16];
+    int failed = strcmp(s->state, "failed") == 0;
+    printf("%-18s %-10s %6s %9s %11s %10s %8s  %s\n", s->job, s->state,
+           figure(done, sizeof(done), "%.0f%%", 100.0 * s->progress, !failed),
+           figure(secs, sizeof(secs), "%.1f", s->seconds, 1),
+           figure(rate, sizeof(rate), "%.3g", s->mutations_per_second, s->mutations > 0),
+           figure(err, sizeof(err), "%.4g", s->rel_error, s->mutations > 0 && s->rel_error > 0),
+           figure(rhat, sizeof(rhat), "%.4f", s->max_rhat, s->max_rhat > 0), s->name);
+}
+
+/* The terminal's width, or 0 when stdout is not a terminal (no clipping). */
+static int terminal_columns(void)
+{
+    struct winsize ws;
+    if (!isatty(STDOUT_FILENO))
+        return 0;
+    if (ioctl(STDOUT_FILENO, TIOCGWINSZ, &ws) == 0 && ws.ws_col > 0)
+        return ws.ws_col;
+    const char *env = getenv("COLUMNS");
+    return env && atoi(env) > 0 ? atoi(env) : 80;
+}
+
+/* Prints one line clipped to the terminal's width, so that a redraw in
+ * place moves up exactly as many rows as it wrote. */
+__attribute__((format(printf, 2, 3))) static void line(int cols, const char *fmt, ...)
+{
+    char buf[1024];
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(buf, sizeof(buf), fmt, ap);
+    va_end(ap);
+    if (cols > 1 && strlen(buf) > (size_t)cols - 1)
+        buf[cols - 1] = '\0';
+    printf("%s\n", buf);
+}
+
+/* Draws one status block; returns the number of lines written. */
+int mf_status_view_draw(const Metrofarm__V1__JobStatus *s, int with_groups)
+{
+    int cols = terminal_columns(), lines = 0;
+    /* The bar takes what the line's other fields leave, 10 to 40 wide. */
+    int width = cols ? cols - 62 - (int)strlen(s->job) : 40;
+    width = width < 10 ? 10 : (width > 40 ? 40 : width);
+    char bar[41];
+    int failed = strcmp(s->state, "failed") == 0;
+    int filled = (int)(width * fmin(fmax(s->progress, 0.0), 1.0));
+    for (int i = 0; i < width; i++)
+        bar[i] = i < filled && !failed ? '#' : '.';
+    bar[width] = '\0';
+    double remaining = s->progress > 0.01 ? s->seconds * (1.0 / s->progress - 1.0) : -1.0;
+    char left[48] = "";
+    if (remaining >= 0 && !mf_status_view_ended(s->state))
+        snprintf(left, sizeof(left), ", about %.0f s left", remaining);
+    char pct[16] = "  -";
+    if (!failed)
+        snprintf(pct, sizeof(pct), "%3.0f%%", 100.0 * s->progress);
+    line(cols, "job %s (%s): %s  [%s] %s  elapsed %.1f s%s", s->job, s->name, s->state, bar, pct,
+         s->seconds, left);
+    lines++;
+    char rhat[32] = "n/a (fewer than 4 batches)", err[64] = "n/a (no chain has run)";
+    if (s->max_rhat > 0)
+        snprintf(rhat, sizeof(rhat), "%.4f", s->max_rhat);
+    if (s->mutations > 0 && isfinite(s->rel_error))
+        snprintf(err, sizeof(err), "%.4g (relMSE %.3g)", s->rel_error, s->est_relmse);
+    line(cols, "  %.4g mutations (%.3g/s)  est. rel. error %s  b* %.6g +- %.2g  max R-hat %s",
+         (double)s->mutations, s->mutations_per_second, err, s->b, s->b_se, rhat);
+    lines++;
+    line(cols, "  leases re-issued %llu, stale deltas rejected %llu; %s",
+         (unsigned long long)s->leases_reissued, (unsigned long long)s->stale_deltas, s->message);
+    lines++;
+    for (size_t i = 0; i < s->n_workers; i++, lines++)
+        line(cols, "  worker %-24s %10.3g mutations/s  %u leases", s->workers[i]->name,
+             s->workers[i]->mutations_per_second, s->workers[i]->leases);
+    if (with_groups && s->n_groups > 0) {
+        line(cols, "  group  mutations        mean   rel. RMS vs merged");
+        lines++;
+        for (size_t i = 0; i < s->n_groups; i++, lines++)
+            line(cols, "  %5u  %9.3g  %10.5g   %.4f", s->groups[i]->group,
+                 (double)s->groups[i]->mutations, s->groups[i]->mean, s->groups[i]->rel_rms);
+    }
+    fflush(stdout);
+    return lines;
+}
+
+/* How a watch shows the job: not at all, its last status, redrawn in place
+ * on a terminal, or one JSON line per update. */
