@@ -13,6 +13,7 @@
 
 #include "base/error.h"
 #include "net/auth.h"
+#include "net/blob.h"
 #include "net/conn.h"
 #include "net/handshake.h"
 
@@ -221,17 +222,46 @@ int mf_client_upload(struct mf_client *c, const char *path, uint8_t sha[32], uin
     return rc;
 }
 
+/* What one frame of a transfer for request does to it: 0 while more is
+ * due, 1 when the file is in place, or a negative code with why. */
+static int receive_step(struct mf_blob *b, int *begun, uint64_t request, const char *path,
+                        const mf_envelope_t *in, char *why, size_t why_len)
+{
+    if (in->body_case == WIRE(ERROR) && in->error->request == request) {
+        snprintf(why, why_len, "%s", in->error->message ? in->error->message : "?");
+        return MF_EINVAL;
+    }
+    if (in->body_case == WIRE(FETCH_BEGIN) && in->fetch_begin->request == request && !*begun) {
+        *begun = 1;
+        if (in->fetch_begin->sha256.len != MF_SHA256_BYTES) {
+            /* Nothing to check the bytes against. */
+            snprintf(why, why_len, "the coordinator's transfer has no SHA-256");
+            return MF_EPROTO;
+        }
+        if (mf_blob_init(b, path, in->fetch_begin->sha256.data, in->fetch_begin->size, 0666) < 0) {
+            snprintf(why, why_len, "cannot write next to %s: %s", path, strerror(errno));
+            return MF_EIO;
+        }
+        /* An empty file is complete at once. */
+        return in->fetch_begin->size == 0 ? mf_blob_write(b, 0, NULL, 0) : 0;
+    }
+    if (in->body_case != WIRE(BLOB) || !*begun || in->blob->request != request)
+        return 0;
+    uint64_t at = b->got;
+    int rc = mf_blob_write(b, in->blob->offset, in->blob->data.data, in->blob->data.len);
+    if (rc == MF_EINVAL)
+        snprintf(why, why_len, "the received file does not match its SHA-256");
+    else if (rc < 0)
+        snprintf(why, why_len, "the transfer broke at byte %llu", (unsigned long long)at);
+    return rc;
+}
+
 int mf_client_receive_file(struct mf_client *c, uint64_t request, const char *path, double timeout,
                            char *why, size_t why_len)
 {
-    char tmp[4200];
-    snprintf(tmp, sizeof(tmp), "%s.part", path);
-    FILE *f = NULL;
-    struct mf_sha256_ctx *ctx = NULL;
-    uint8_t want[32];
-    uint64_t size = 0, got = 0;
+    struct mf_blob b = {0};
     int rc = 0, begun = 0;
-    while (rc == 0 && (!begun || got < size)) {
+    while (rc == 0) {
         mf_envelope_t *in = NULL;
         rc = mf_client_recv(c, timeout, &in, why, why_len);
         if (rc == 1) {
@@ -240,54 +270,9 @@ int mf_client_receive_file(struct mf_client *c, uint64_t request, const char *pa
         }
         if (rc < 0)
             break;
-        if (in->body_case == WIRE(ERROR) && in->error->request == request) {
-            snprintf(why, why_len, "%s", in->error->message ? in->error->message : "?");
-            rc = MF_EINVAL;
-        } else if (in->body_case == WIRE(FETCH_BEGIN) && in->fetch_begin->request == request &&
-                   !begun) {
-            begun = 1;
-            size = in->fetch_begin->size;
-            if (in->fetch_begin->sha256.len != 32) {
-                /* Nothing to check the bytes against. */
-                snprintf(why, why_len, "the coordinator's transfer has no SHA-256");
-                rc = MF_EPROTO;
-                mf_frame_free(in);
-                break;
-            }
-            memcpy(want, in->fetch_begin->sha256.data, 32);
-            f = fopen(tmp, "wb");
-            ctx = mf_sha256_begin();
-            if (f == NULL || ctx == NULL) {
-                snprintf(why, why_len, "cannot write %s: %s", tmp, strerror(errno));
-                rc = MF_EIO;
-            }
-        } else if (in->body_case == WIRE(BLOB) && begun && in->blob->request == request) {
-            const ProtobufCBinaryData *d = &in->blob->data;
-            if (in->blob->offset != got || got + d->len > size ||
-                fwrite(d->data, 1, d->len, f) != d->len) {
-                snprintf(why, why_len, "the transfer broke at byte %llu", (unsigned long long)got);
-                rc = MF_EIO;
-            } else {
-                mf_sha256_update(ctx, d->data, d->len);
-                got += d->len;
-            }
-        }
+        rc = receive_step(&b, &begun, request, path, in, why, why_len);
         mf_frame_free(in);
     }
-    uint8_t sha[32];
-    if (ctx)
-        mf_sha256_end(ctx, sha);
-    if (f && fclose(f) != 0 && rc == 0)
-        rc = MF_EIO;
-    if (rc == 0 && memcmp(sha, want, 32) != 0) {
-        snprintf(why, why_len, "the received file does not match its SHA-256");
-        rc = MF_EIO;
-    }
-    if (rc == 0 && rename(tmp, path) != 0) {
-        snprintf(why, why_len, "cannot rename %s to %s", tmp, path);
-        rc = MF_EIO;
-    }
-    if (rc < 0)
-        remove(tmp);
-    return rc;
+    mf_blob_close(&b);
+    return rc < 0 ? rc : 0;
 }

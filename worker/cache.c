@@ -97,8 +97,3 @@ int mf_cache_sweep_jobs(const char *jobs_dir, int (*in_use)(void *user, const ch
     closedir(d);
     return removed;
 }
-
-void mf_cache_touch(const char *path)
-{
-    utimensat(AT_FDCWD, path, NULL, 0);
-}

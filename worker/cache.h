@@ -1,6 +1,6 @@
 /* The worker's scene cache kept under a size (issue 11, L6): blobs named
  * by their SHA-256, least recently used first out. A blob's modification
- * time is its last use (the worker touches it whenever a lease names it).
+ * time is its last use (mf_blob_have touches it whenever a lease names it).
  * File system work only; what is in use is the caller's to say. */
 #ifndef MF_WORKER_CACHE_H
 #define MF_WORKER_CACHE_H
@@ -17,8 +17,5 @@ int mf_cache_trim(const char *blob_dir, uint64_t max_bytes,
  * otherwise keep their bytes) for which in_use(user, job) returns 0. */
 int mf_cache_sweep_jobs(const char *jobs_dir, int (*in_use)(void *user, const char *job),
                         void *user);
-
-/* Marks a cached blob as just used. */
-void mf_cache_touch(const char *path);
 
 #endif

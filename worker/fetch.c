@@ -1,15 +1,17 @@
-/* Owns w->fetches and w->next_request: the worker's blob requests and the
- * files they are written to, and keeping the cache under --cache-max-mib. */
+/* Owns w->fetches and w->next_request: the worker's blob requests, each
+ * received through net/blob.h, and keeping the cache under
+ * --cache-max-mib. */
 #include "fetch.h"
 
 #include <errno.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <sys/stat.h>
 
+#include "base/error.h"
 #include "base/log.h"
 #include "cache.h"
+#include "net/blob.h"
 #include "session.h"
 #include "wjob.h"
 #include "wlease.h"
@@ -17,32 +19,15 @@
 struct fetch {
     uint64_t request;
     uint8_t sha[MF_SHA256_BYTES];
-    FILE *f;
-    struct mf_sha256_ctx *ctx;
-    uint64_t size, got;
+    struct mf_blob blob; /* open from its FetchBegin to its last chunk */
     int begun;
-    char part[4200];
     struct fetch *next;
 };
 
-void mf_fetch_blob_path(const struct mf_worker *w, const uint8_t *sha, char *out, size_t n)
-{
-    char hex[65];
-    mf_sha256_hex(sha, hex);
-    snprintf(out, n, "%s/blobs/%s", w->cache, hex);
-}
-
 int mf_fetch_have(const struct mf_worker *w, const Metrofarm__V1__FileRef *f)
 {
-    char path[4200];
-    if (f->sha256.len != MF_SHA256_BYTES)
-        return 0;
-    mf_fetch_blob_path(w, f->sha256.data, path, sizeof(path));
-    struct stat st;
-    if (stat(path, &st) != 0 || (uint64_t)st.st_size != f->size)
-        return 0;
-    mf_cache_touch(path); /* its last use, for --cache-max-mib */
-    return 1;
+    /* A hit marks the blob used, for --cache-max-mib. */
+    return f->sha256.len == MF_SHA256_BYTES && mf_blob_have(w->blob_dir, f->sha256.data, f->size);
 }
 
 static int fetching(const struct mf_worker *w, const uint8_t *sha)
@@ -91,12 +76,7 @@ static void drop_fetch(struct mf_worker *w, struct fetch *fe)
             *pf = fe->next;
             break;
         }
-    if (fe->f) {
-        fclose(fe->f);
-        remove(fe->part);
-    }
-    if (fe->ctx)
-        mf_sha256_end(fe->ctx, NULL);
+    mf_blob_close(&fe->blob);
     free(fe);
 }
 
@@ -118,15 +98,11 @@ void mf_fetch_on_begin(struct mf_worker *w, const Metrofarm__V1__FetchBegin *b)
     struct fetch *fe = find_fetch(w, b->request);
     if (fe == NULL || fe->begun)
         return;
-    char final[4200];
-    mf_fetch_blob_path(w, fe->sha, final, sizeof(final));
-    snprintf(fe->part, sizeof(fe->part), "%s.part", final);
-    fe->f = fopen(fe->part, "wb");
-    fe->ctx = mf_sha256_begin();
-    fe->size = b->size;
+    char final[MF_BLOB_PATH_MAX];
+    mf_blob_path(w->blob_dir, fe->sha, final, sizeof(final));
     fe->begun = 1;
-    if (fe->f == NULL || fe->ctx == NULL) {
-        mf_log_error("worker: cannot write %s: %s", fe->part, strerror(errno));
+    if (mf_blob_init(&fe->blob, final, fe->sha, b->size, 0666) < 0) {
+        mf_log_error("worker: cannot write into %s: %s", w->blob_dir, strerror(errno));
         drop_fetch(w, fe);
     }
 }
@@ -180,28 +156,17 @@ void mf_fetch_on_chunk(struct mf_worker *w, const Metrofarm__V1__BlobChunk *b)
     struct fetch *fe = find_fetch(w, b->request);
     if (fe == NULL || !fe->begun)
         return;
-    if (b->offset != fe->got || fe->got + b->data.len > fe->size ||
-        fwrite(b->data.data, 1, b->data.len, fe->f) != b->data.len) {
-        mf_log_error("worker: scene file transfer broke at offset %llu",
-                     (unsigned long long)fe->got);
+    uint64_t at = fe->blob.got;
+    int rc = mf_blob_write(&fe->blob, b->offset, b->data.data, b->data.len);
+    if (rc == 0)
+        return;
+    if (rc < 0 && rc != MF_EINVAL) {
+        mf_log_error("worker: scene file transfer broke at offset %llu", (unsigned long long)at);
         drop_fetch(w, fe);
         return;
     }
-    mf_sha256_update(fe->ctx, b->data.data, b->data.len);
-    fe->got += b->data.len;
-    if (fe->got < fe->size)
-        return;
-    uint8_t got[MF_SHA256_BYTES];
-    mf_sha256_end(fe->ctx, got);
-    fe->ctx = NULL;
-    int bad = fclose(fe->f) != 0 || memcmp(got, fe->sha, MF_SHA256_BYTES) != 0;
-    fe->f = NULL;
-    char final[4200];
-    mf_fetch_blob_path(w, fe->sha, final, sizeof(final));
-    if (bad || rename(fe->part, final) != 0) {
+    if (rc == MF_EINVAL)
         mf_log_error("worker: fetched scene file does not match its SHA-256");
-        remove(fe->part);
-    }
     drop_fetch(w, fe);
     trim_cache(w);
     mf_wlease_try_pending(w);

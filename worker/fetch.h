@@ -1,14 +1,12 @@
 /* Scene files fetched from the coordinator into the cache: a blob named by
- * its SHA-256 under <cache>/blobs, requested once however many leases
- * name it, written to a temporary file and renamed into place only when
- * its hash matches. Loop thread only. */
+ * its SHA-256 in w->blob_dir (<cache>/blobs), requested once however many
+ * leases name it, and in place only once its bytes have its hash
+ * (net/blob.h). Loop thread only. */
 #ifndef MF_WORKER_FETCH_H
 #define MF_WORKER_FETCH_H
 
 #include "internal.h"
 
-/* The cache's path of the blob with hash sha. */
-void mf_fetch_blob_path(const struct mf_worker *w, const uint8_t *sha, char *out, size_t n);
 /* 1 when f is in the cache with its size (and marks it used). */
 int mf_fetch_have(const struct mf_worker *w, const Metrofarm__V1__FileRef *f);
 /* Requests every file of rs that is neither cached nor already asked for. */

@@ -29,6 +29,7 @@ struct wlease;
 struct mf_worker {
     struct mf_worker_options opt;
     char name[128], cache[4096];
+    char blob_dir[4200]; /* <cache>/blobs: the blobs by their SHA-256 */
     char token[MF_TOKEN_MAX];
     struct sockaddr_storage addr;
     uv_loop_t loop;

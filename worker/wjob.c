@@ -11,7 +11,7 @@
 #include "base/error.h"
 #include "base/path.h"
 #include "executor.h"
-#include "fetch.h"
+#include "net/blob.h"
 #include "render/bvh.h"
 #include "render/scene_file.h"
 #include "wlease.h"
@@ -77,8 +77,8 @@ static int place_files(struct mf_worker *w, const Metrofarm__V1__RenderSetup *rs
             snprintf(why, why_len, "unsafe file path '%s' in a lease", f->path ? f->path : "");
             return MF_EPROTO;
         }
-        char from[4200], to[8400];
-        mf_fetch_blob_path(w, f->sha256.data, from, sizeof(from));
+        char from[MF_BLOB_PATH_MAX], to[8400];
+        mf_blob_path(w->blob_dir, f->sha256.data, from, sizeof(from));
         snprintf(to, sizeof(to), "%s/%s", dir, f->path);
         char *slash = strrchr(to, '/');
         *slash = '\0';

@@ -65,10 +65,9 @@ int mf_worker_create(struct mf_worker **out, const struct mf_worker_options *opt
         snprintf(w->cache, sizeof(w->cache), "%s", opt->cache_dir);
     else
         default_cache(w->cache, sizeof(w->cache));
-    char blobs[4200];
-    snprintf(blobs, sizeof(blobs), "%s/blobs", w->cache);
-    if (mf_path_mkdirs(blobs) < 0) {
-        snprintf(why, why_len, "cannot create the scene cache %s", blobs);
+    snprintf(w->blob_dir, sizeof(w->blob_dir), "%s/blobs", w->cache);
+    if (mf_path_mkdirs(w->blob_dir) < 0) {
+        snprintf(why, why_len, "cannot create the scene cache %s", w->blob_dir);
         free(w);
         return MF_EIO;
     }
