@@ -12,6 +12,7 @@
 #include "base/path.h"
 #include "client.h"
 #include "net/auth.h"
+#include "net/wire.h"
 #include "render/scene_file.h"
 #include "render_cmd.h"
 #include "status_view.h"
@@ -232,7 +233,7 @@ static int watch_job(struct mf_client *c, const char *job, enum watch_mode mode,
                     printf("\033[%dA\033[J", drawn);
                 drawn = mf_status_view_draw(s, 1);
             }
-            if (mf_status_view_ended(s->state)) {
+            if (mf_wire_job_state_ended(s->state)) {
                 snprintf(final_state, n, "%s", s->state);
                 if (mode == WATCH_SUMMARY)
                     mf_status_view_draw(s, 0);
@@ -330,7 +331,7 @@ static int cmd_submit(struct farm_args *fa, int argc, char **argv)
     int wait = 0;
     Metrofarm__V1__JobOptions o = METROFARM__V1__JOB_OPTIONS__INIT;
     /* The better of the two at equal time (docs/BENCHMARKS.md), as render. */
-    o.algo = "mmlt";
+    o.algo = (char *)mf_wire_kind_name(MF_MLT_MMLT);
     o.p_large = -1;
     o.max_depth = -1;
     for (int i = 0; i < argc; i++) {
@@ -358,12 +359,13 @@ static int cmd_submit(struct farm_args *fa, int argc, char **argv)
         i++;
         char *end = NULL;
         if (strcmp(a, "--algo") == 0) {
-            if (strcmp(v, "pssmlt") != 0 && strcmp(v, "mmlt") != 0) {
+            enum mf_mlt_kind kind;
+            if (mf_wire_kind_parse(v, &kind) < 0) {
                 fprintf(stderr, "metrofarm submit: --algo %s: the farm renders pssmlt or mmlt\n",
                         v);
                 return MF_EXIT_USAGE;
             }
-            o.algo = (char *)v;
+            o.algo = (char *)mf_wire_kind_name(kind);
         } else if (strcmp(a, "--time") == 0) {
             o.time_budget = strtod(v, &end);
         } else if (strcmp(a, "--target-rel-error") == 0) {
@@ -421,7 +423,7 @@ static int cmd_submit(struct farm_args *fa, int argc, char **argv)
         char state[32] = "";
         if (watch_job(&c, job, watch_mode_for(fa->json, 0), state, sizeof(state), NULL) < 0)
             code = MF_EXIT_FAILURE;
-        else if (strcmp(state, "done") != 0)
+        else if (!mf_wire_job_state_is(state, MF_WIRE_JOB_DONE))
             code = MF_EXIT_JOB_FAILED;
         else if (out && mf_farm_fetch(&c, job, out, NULL) < 0)
             code = MF_EXIT_FAILURE;
@@ -474,7 +476,7 @@ static int cmd_simple(struct farm_args *fa, const char *what, const char *job, c
         char state[32] = "";
         if (watch_job(&c, job, watch_mode_for(fa->json, 0), state, sizeof(state), &not_found) < 0)
             code = not_found ? MF_EXIT_NOT_FOUND : MF_EXIT_FAILURE;
-        else if (strcmp(state, "done") != 0)
+        else if (!mf_wire_job_state_is(state, MF_WIRE_JOB_DONE))
             code = MF_EXIT_JOB_FAILED;
     } else if (strcmp(what, "cancel") == 0) {
         Metrofarm__V1__Cancel m = METROFARM__V1__CANCEL__INIT;

@@ -17,8 +17,10 @@
 #include "base/path.h"
 #include "client.h"
 #include "coord.h"
+#include "engine/report.h"
 #include "farm_cmd.h"
 #include "net/auth.h"
+#include "net/wire.h"
 #include "render/runner.h"
 #include "render_cmd.h"
 #include "worker.h"
@@ -194,31 +196,14 @@ int mf_farm_local_render(const char *scene, const struct mf_engine_options *e, i
         goto done;
     }
     Metrofarm__V1__JobOptions o = METROFARM__V1__JOB_OPTIONS__INIT;
-    o.algo = e->kind == MF_MLT_MMLT ? "mmlt" : "pssmlt";
-    o.time_budget = e->time_budget;
-    o.target_rel_error = e->target_rel_error;
-    o.mutations_per_pixel = e->mutations_per_pixel;
-    o.chains = (uint32_t)e->chains;
-    o.groups = (uint32_t)e->groups;
-    o.seed = e->seed;
-    o.max_depth = e->max_depth;
-    o.width = (uint32_t)width;
-    o.height = (uint32_t)height;
-    o.pool_size = e->pool.size;
-    o.p_large = (double)e->pss.p_large;
-    o.kernel = e->pss.kernel == MF_PSS_GAUSSIAN ? "gaussian" : "kelemen";
-    o.chains_see_emitters = !e->separate_emitters;
-    o.separate_direct = e->separate_direct;
-    o.mis = e->mis == MF_MIS_BALANCE ? "balance" : "power";
-    o.rhat_max = e->rhat_max;
-    o.keep_all = e->keep_all;
+    mf_wire_options_to_msg(&o, e, width, height);
     char job[64], state[32] = "";
     code = mf_farm_submit(&c, scene, &o, NULL, job, sizeof(job));
     if (code == MF_EXIT_OK && mf_farm_watch(&c, job, quiet, state, sizeof(state)) < 0)
         code = MF_EXIT_FAILURE;
     if (code == MF_EXIT_OK && mf_farm_fetch(&c, job, out ? out : "render.exr", png) < 0)
         code = MF_EXIT_FAILURE;
-    if (code == MF_EXIT_OK && strcmp(state, "done") != 0)
+    if (code == MF_EXIT_OK && !mf_wire_job_state_is(state, MF_WIRE_JOB_DONE))
         code = MF_EXIT_JOB_FAILED;
     if (code == MF_EXIT_OK) {
         /* The report tells whether light reached the camera. */
@@ -226,7 +211,7 @@ int mf_farm_local_render(const char *scene, const struct mf_engine_options *e, i
         mf_path_with_ext(out ? out : "render.exr", ".json", rep, sizeof(rep));
         json_t *r = json_load_file(rep, 0, NULL);
         const char *stop = r ? json_string_value(json_object_get(r, "stop")) : NULL;
-        if (stop && strcmp(stop, "no light reaches the camera") == 0) {
+        if (stop && strcmp(stop, mf_report_stop_name(MF_STOP_NO_LIGHT)) == 0) {
             printf("no light reaches the camera: the seed pool's weights are all zero; the "
                    "image holds only what the separate pass found\n");
             code = MF_EXIT_NO_LIGHT;

@@ -15,6 +15,7 @@
 #include "farm_local.h"
 #include "image/exr.h"
 #include "image/png.h"
+#include "net/wire.h"
 #include "render/bvh.h"
 #include "render/runner.h"
 #include "render/scene_file.h"
@@ -147,37 +148,22 @@ static int parse_args(int argc, char **argv, struct render_args *a, int *quiet)
                 return -1;
             }
         } else if (strcmp(f, "--algo") == 0) {
-            a->mlt = 0;
-            if (strcmp(v, "pt") == 0)
-                a->opt.algo = MF_ALGO_PT;
-            else if (strcmp(v, "bdpt") == 0)
-                a->opt.algo = MF_ALGO_BDPT;
-            else if (strcmp(v, "pssmlt") == 0 || strcmp(v, "mmlt") == 0) {
-                a->mlt = 1;
-                a->eng.kind = v[0] == 'p' ? MF_MLT_PSSMLT : MF_MLT_MMLT;
-            } else {
+            a->mlt = mf_wire_kind_parse(v, &a->eng.kind) == 0;
+            if (!a->mlt && mf_wire_algo_parse(v, &a->opt.algo) < 0) {
                 fprintf(stderr,
                         "metrofarm render: --algo: expected pt, bdpt, pssmlt or mmlt, got '%s'\n",
                         v);
                 return -1;
             }
         } else if (strcmp(f, "--sampler") == 0) {
-            if (strcmp(v, "sobol") == 0)
-                a->opt.sampler = MF_SAMPLER_SOBOL;
-            else if (strcmp(v, "independent") == 0)
-                a->opt.sampler = MF_SAMPLER_INDEPENDENT;
-            else {
+            if (mf_wire_sampler_parse(v, &a->opt.sampler) < 0) {
                 fprintf(stderr,
                         "metrofarm render: --sampler: expected sobol or independent, got '%s'\n",
                         v);
                 return -1;
             }
         } else if (strcmp(f, "--mis") == 0) {
-            if (strcmp(v, "power") == 0)
-                a->opt.mis = MF_MIS_POWER;
-            else if (strcmp(v, "balance") == 0)
-                a->opt.mis = MF_MIS_BALANCE;
-            else {
+            if (mf_wire_mis_parse(v, &a->opt.mis) < 0) {
                 fprintf(stderr, "metrofarm render: --mis: expected power or balance, got '%s'\n",
                         v);
                 return -1;
@@ -228,11 +214,7 @@ static int parse_args(int argc, char **argv, struct render_args *a, int *quiet)
                 return -1;
             a->eng.pool.size = (size_t)n;
         } else if (strcmp(f, "--kernel") == 0) {
-            if (strcmp(v, "kelemen") == 0)
-                a->eng.pss.kernel = MF_PSS_KELEMEN;
-            else if (strcmp(v, "gaussian") == 0)
-                a->eng.pss.kernel = MF_PSS_GAUSSIAN;
-            else {
+            if (mf_wire_kernel_parse(v, &a->eng.pss.kernel) < 0) {
                 fprintf(stderr,
                         "metrofarm render: --kernel: expected kelemen or gaussian, got '%s'\n", v);
                 return -1;
@@ -400,7 +382,7 @@ static void mlt_summary(const struct render_args *a, const struct mf_engine_resu
     int threads = a->eng.threads > 0 ? a->eng.threads : mf_runner_cpu_count();
     printf("%s: pool %zu samples, b* = %.6g +- %.2g (%.2f %%), weight ESS %.0f, largest share "
            "%.2g, zero %.1f %%\n",
-           a->eng.kind == MF_MLT_MMLT ? "mmlt" : "pssmlt", p->total, p->b, p->se,
+           mf_wire_kind_name(a->eng.kind), p->total, p->b, p->se,
            p->b > 0 ? 100.0 * p->se / p->b : 0.0, p->ess, p->max_share, 100.0 * p->zero_fraction);
     printf("%d chains in %d groups: %.4g mutations in %.2f s, %.3g mutations/s (%.3g per "
            "thread), acceptance small %.2f large %.2f\n",

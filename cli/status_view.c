@@ -10,6 +10,8 @@
 #include <sys/ioctl.h>
 #include <unistd.h>
 
+#include "net/wire.h"
+
 json_t *mf_status_view_json(const Metrofarm__V1__JobStatus *s)
 {
     json_t *groups = json_array(), *workers = json_array();
@@ -44,12 +46,6 @@ void mf_status_view_print_json(json_t *o)
     fflush(stdout);
 }
 
-int mf_status_view_ended(const char *state)
-{
-    return strcmp(state, "done") == 0 || strcmp(state, "failed") == 0 ||
-           strcmp(state, "cancelled") == 0;
-}
-
 /* One figure of a status row, or an en dash where it is not known: a
  * failed job has no progress, a job without batches no R-hat. */
 static const char *figure(char *buf, size_t n, const char *fmt, double v, int known)
@@ -70,7 +66,7 @@ void mf_status_view_header(void)
 void mf_status_view_row(const Metrofarm__V1__JobStatus *s)
 {
     char done[16], secs[16], rate[16], err[16], rhat[16];
-    int failed = strcmp(s->state, "failed") == 0;
+    int failed = mf_wire_job_state_is(s->state, MF_WIRE_JOB_FAILED);
     printf("%-18s %-10s %6s %9s %11s %10s %8s  %s\n", s->job, s->state,
            figure(done, sizeof(done), "%.0f%%", 100.0 * s->progress, !failed),
            figure(secs, sizeof(secs), "%.1f", s->seconds, 1),
@@ -113,14 +109,14 @@ int mf_status_view_draw(const Metrofarm__V1__JobStatus *s, int with_groups)
     int width = cols ? cols - 62 - (int)strlen(s->job) : 40;
     width = width < 10 ? 10 : (width > 40 ? 40 : width);
     char bar[41];
-    int failed = strcmp(s->state, "failed") == 0;
+    int failed = mf_wire_job_state_is(s->state, MF_WIRE_JOB_FAILED);
     int filled = (int)(width * fmin(fmax(s->progress, 0.0), 1.0));
     for (int i = 0; i < width; i++)
         bar[i] = i < filled && !failed ? '#' : '.';
     bar[width] = '\0';
     double remaining = s->progress > 0.01 ? s->seconds * (1.0 / s->progress - 1.0) : -1.0;
     char left[48] = "";
-    if (remaining >= 0 && !mf_status_view_ended(s->state))
+    if (remaining >= 0 && !mf_wire_job_state_ended(s->state))
         snprintf(left, sizeof(left), ", about %.0f s left", remaining);
     char pct[16] = "  -";
     if (!failed)

@@ -18,7 +18,5 @@ void mf_status_view_row(const Metrofarm__V1__JobStatus *s);
 /* One status block, each line clipped to the terminal; with_groups adds
  * the per-group table. Returns the number of lines written. */
 int mf_status_view_draw(const Metrofarm__V1__JobStatus *s, int with_groups);
-/* 1 when a job in state has ended (done, failed or cancelled). */
-int mf_status_view_ended(const char *state);
 
 #endif

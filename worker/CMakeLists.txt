@@ -1,5 +1,5 @@
 add_library(mf_worker STATIC worker.c session.c wlease.c wjob.c fetch.c executor.c wdelta.c cache.c)
-target_link_libraries(mf_worker PUBLIC mf_render mf_net Threads::Threads)
+target_link_libraries(mf_worker PUBLIC mf_render mf_net mf_wire Threads::Threads)
 target_include_directories(mf_worker PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 add_executable(metrofarm-worker main.c)
 target_link_libraries(metrofarm-worker PRIVATE mf_worker)

@@ -12,6 +12,7 @@
 #include "base/path.h"
 #include "executor.h"
 #include "net/blob.h"
+#include "net/wire.h"
 #include "render/bvh.h"
 #include "render/scene_file.h"
 #include "wlease.h"
@@ -137,22 +138,7 @@ static struct wjob *load_wjob(struct mf_worker *w, const Metrofarm__V1__RenderSe
         mf_wjob_destroy(j);
         return NULL;
     }
-    struct mf_mlt_setup *s = &j->setup;
-    s->kind = rs->kind == 1 ? MF_MLT_MMLT : MF_MLT_PSSMLT;
-    s->max_depth = rs->max_depth;
-    s->min_depth = rs->min_depth;
-    s->rr_depth = rs->rr_depth;
-    s->mis = (enum mf_mis)(rs->mis <= 2 ? rs->mis : 0);
-    s->width = (int)rs->width;
-    s->height = (int)rs->height;
-    s->seed = rs->seed;
-    mf_pss_options_init(&s->pss);
-    s->pss.p_large = (float)rs->p_large;
-    s->pss.kernel = (enum mf_pss_kernel)rs->kernel;
-    s->pss.s1 = (float)rs->s_min;
-    s->pss.s2 = (float)rs->s_max;
-    s->pss.sigma = (float)rs->sigma;
-    s->skip_s0 = rs->skip_s0;
+    mf_wire_setup_from_msg(&j->setup, rs);
     if (make_scratch(w, j, why, why_len) < 0) {
         mf_wjob_destroy(j);
         return NULL;

@@ -6,7 +6,7 @@
 
 #include "base/error.h"
 
-static const char *stop_name(enum mf_engine_stop s)
+const char *mf_report_stop_name(enum mf_engine_stop s)
 {
     switch (s) {
     case MF_STOP_MUTATIONS:
@@ -93,7 +93,7 @@ int mf_report_write(const char *path, const char *scene, const struct mf_engine_
     double cs = r->chain_seconds > 0 ? r->chain_seconds : 1e-9;
     json_t *root = json_pack(
         "{s:s, s:s, s:s, s:I, s:i, s:i, s:f, s:I, s:f, s:f, s:f}", "scene", scene, "algorithm",
-        opt->kind == MF_MLT_MMLT ? "mmlt" : "pssmlt", "stop", stop_name(r->stop), "seed",
+        opt->kind == MF_MLT_MMLT ? "mmlt" : "pssmlt", "stop", mf_report_stop_name(r->stop), "seed",
         (json_int_t)opt->seed, "chains", r->chains, "groups", r->groups, "seconds", r->seconds,
         "mutations", (json_int_t)r->mutations, "mutations_per_second", (double)r->mutations / cs,
         "mutations_per_pixel", (double)r->mutations / ((double)r->width * r->height),

@@ -22,6 +22,10 @@ struct mf_report_farm {
 
 /* Writes the report atomically (temporary file + rename); farm may be
  * NULL for a render in one process. */
+/* The report's name of a stop reason (its "stop" field), which readers of
+ * a report compare with. */
+const char *mf_report_stop_name(enum mf_engine_stop s);
+
 int mf_report_write(const char *path, const char *scene, const struct mf_engine_options *opt,
                     const struct mf_engine_result *res, const struct mf_report_farm *farm);
 

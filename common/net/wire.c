@@ -1,0 +1,165 @@
+/* Owns the name tables' lookups and the two conversions each way. */
+#include "net/wire.h"
+
+#include <stdio.h>
+#include <string.h>
+
+#include "base/error.h"
+
+struct name_row {
+    int value;
+    const char *name;
+};
+
+static const char *name_of(const struct name_row *t, size_t n, int value)
+{
+    for (size_t i = 0; i < n; i++)
+        if (t[i].value == value)
+            return t[i].name;
+    return NULL;
+}
+
+static int value_of(const struct name_row *t, size_t n, const char *name, int *value)
+{
+    for (size_t i = 0; name && i < n; i++)
+        if (strcmp(t[i].name, name) == 0) {
+            *value = t[i].value;
+            return 0;
+        }
+    return MF_EINVAL;
+}
+
+#define MF_WIRE_ROW(value, name) {(int)(value), name},
+#define MF_WIRE_STOP_ROW(value, name, message) {(int)(value), name},
+#define MF_WIRE_LOOKUPS(kind, type, rows)                                                          \
+    static const struct name_row kind##_rows[] = {rows};                                           \
+    const char *mf_wire_##kind##_name(type v)                                                      \
+    {                                                                                              \
+        return name_of(kind##_rows, sizeof(kind##_rows) / sizeof(kind##_rows[0]), (int)v);         \
+    }                                                                                              \
+    int mf_wire_##kind##_parse(const char *name, type *out)                                        \
+    {                                                                                              \
+        int v = 0;                                                                                 \
+        int rc = value_of(kind##_rows, sizeof(kind##_rows) / sizeof(kind##_rows[0]), name, &v);    \
+        if (rc == 0)                                                                               \
+            *out = (type)v;                                                                        \
+        return rc;                                                                                 \
+    }
+
+MF_WIRE_LOOKUPS(algo, enum mf_algo, MF_WIRE_ALGOS(MF_WIRE_ROW))
+MF_WIRE_LOOKUPS(kind, enum mf_mlt_kind, MF_WIRE_KINDS(MF_WIRE_ROW))
+MF_WIRE_LOOKUPS(kernel, enum mf_pss_kernel, MF_WIRE_KERNELS(MF_WIRE_ROW))
+MF_WIRE_LOOKUPS(mis, enum mf_mis, MF_WIRE_MIS(MF_WIRE_ROW))
+MF_WIRE_LOOKUPS(sampler, enum mf_sampler_kind, MF_WIRE_SAMPLERS(MF_WIRE_ROW))
+MF_WIRE_LOOKUPS(job_state, enum mf_wire_job_state, MF_WIRE_JOB_STATES(MF_WIRE_ROW))
+MF_WIRE_LOOKUPS(stop, enum mf_engine_stop, MF_WIRE_STOPS(MF_WIRE_STOP_ROW))
+
+const char *mf_wire_stop_message(enum mf_engine_stop v)
+{
+#define MF_WIRE_MESSAGE_ROW(value, name, message) {(int)(value), message},
+    static const struct name_row rows[] = {MF_WIRE_STOPS(MF_WIRE_MESSAGE_ROW)};
+#undef MF_WIRE_MESSAGE_ROW
+    return name_of(rows, sizeof(rows) / sizeof(rows[0]), (int)v);
+}
+
+int mf_wire_job_state_ended(const char *name)
+{
+    enum mf_wire_job_state s = MF_WIRE_JOB_QUEUED;
+    return mf_wire_job_state_parse(name, &s) == 0 && s >= MF_WIRE_JOB_DONE;
+}
+
+int mf_wire_job_state_is(const char *name, enum mf_wire_job_state s)
+{
+    enum mf_wire_job_state got = MF_WIRE_JOB_QUEUED;
+    return mf_wire_job_state_parse(name, &got) == 0 && got == s;
+}
+
+void mf_wire_setup_to_msg(Metrofarm__V1__RenderSetup *rs, const struct mf_mlt_setup *s)
+{
+    rs->kind = (uint32_t)s->kind;
+    rs->max_depth = s->max_depth;
+    rs->min_depth = s->min_depth;
+    rs->rr_depth = s->rr_depth;
+    rs->mis = (uint32_t)s->mis;
+    rs->width = (uint32_t)s->width;
+    rs->height = (uint32_t)s->height;
+    rs->seed = s->seed;
+    rs->p_large = (double)s->pss.p_large;
+    rs->kernel = (uint32_t)s->pss.kernel;
+    rs->s_min = (double)s->pss.s1;
+    rs->s_max = (double)s->pss.s2;
+    rs->sigma = (double)s->pss.sigma;
+    rs->skip_s0 = s->skip_s0;
+}
+
+void mf_wire_setup_from_msg(struct mf_mlt_setup *s, const Metrofarm__V1__RenderSetup *rs)
+{
+    s->kind = rs->kind == 1 ? MF_MLT_MMLT : MF_MLT_PSSMLT;
+    s->max_depth = rs->max_depth;
+    s->min_depth = rs->min_depth;
+    s->rr_depth = rs->rr_depth;
+    s->mis = (enum mf_mis)(rs->mis <= 2 ? rs->mis : 0);
+    s->width = (int)rs->width;
+    s->height = (int)rs->height;
+    s->seed = rs->seed;
+    mf_pss_options_init(&s->pss);
+    s->pss.p_large = (float)rs->p_large;
+    s->pss.kernel = (enum mf_pss_kernel)rs->kernel;
+    s->pss.s1 = (float)rs->s_min;
+    s->pss.s2 = (float)rs->s_max;
+    s->pss.sigma = (float)rs->sigma;
+    s->skip_s0 = rs->skip_s0;
+}
+
+void mf_wire_options_to_msg(Metrofarm__V1__JobOptions *o, const struct mf_engine_options *e,
+                            int width, int height)
+{
+    o->algo = (char *)mf_wire_kind_name(e->kind);
+    o->time_budget = e->time_budget;
+    o->target_rel_error = e->target_rel_error;
+    o->mutations_per_pixel = e->mutations_per_pixel;
+    o->chains = (uint32_t)e->chains;
+    o->groups = (uint32_t)e->groups;
+    o->seed = e->seed;
+    o->max_depth = e->max_depth;
+    o->width = (uint32_t)width;
+    o->height = (uint32_t)height;
+    o->pool_size = e->pool.size;
+    o->p_large = (double)e->pss.p_large;
+    o->kernel = (char *)mf_wire_kernel_name(e->pss.kernel);
+    o->chains_see_emitters = !e->separate_emitters;
+    o->separate_direct = e->separate_direct;
+    o->mis = (char *)mf_wire_mis_name(e->mis == MF_MIS_BALANCE ? MF_MIS_BALANCE : MF_MIS_POWER);
+    o->rhat_max = e->rhat_max;
+    o->keep_all = e->keep_all;
+}
+
+int mf_wire_options_from_msg(struct mf_engine_options *e, const Metrofarm__V1__JobOptions *o,
+                             char *why, size_t n)
+{
+    mf_engine_options_init(e);
+    e->kind = MF_MLT_PSSMLT; /* no name, or an empty one */
+    if (o->algo != NULL && o->algo[0] != '\0' && mf_wire_kind_parse(o->algo, &e->kind) < 0) {
+        snprintf(why, n, "algo '%s': the farm renders pssmlt or mmlt", o->algo);
+        return MF_EINVAL;
+    }
+    e->time_budget = o->time_budget;
+    e->target_rel_error = o->target_rel_error;
+    e->mutations_per_pixel = o->mutations_per_pixel;
+    if (o->groups)
+        e->groups = (int)o->groups;
+    e->chains = (int)o->chains;
+    e->seed = o->seed;
+    e->max_depth = o->max_depth > 0 ? o->max_depth : -1;
+    e->pool.size = (size_t)o->pool_size;
+    if (o->p_large > 0 && o->p_large <= 1)
+        e->pss.p_large = (float)o->p_large;
+    mf_wire_kernel_parse(o->kernel, &e->pss.kernel);
+    mf_wire_mis_parse(o->mis, &e->mis);
+    e->separate_emitters = !o->chains_see_emitters;
+    e->separate_direct = o->separate_direct;
+    if (o->rhat_max > 1.0)
+        e->rhat_max = o->rhat_max;
+    e->keep_all = o->keep_all;
+    return 0;
+}
