@@ -1,11 +1,9 @@
 /* Owns the embedded farm: its folder, its token, the coordinator's and
  * the workers' threads, and `metrofarm render`'s use of it. */
-#define _XOPEN_SOURCE 700
 #include "farm_local.h"
 
 #include <errno.h>
 #include <fcntl.h>
-#include <ftw.h>
 #include <jansson.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -70,14 +68,6 @@ static void *on_worker_thread(void *arg)
 {
     mf_worker_run(arg);
     return NULL;
-}
-
-static int remove_entry(const char *path, const struct stat *st, int flag, struct FTW *ftw)
-{
-    (void)st;
-    (void)flag;
-    (void)ftw;
-    return remove(path);
 }
 
 /* 32 random bytes in hex, written to a file only this user can read. */
@@ -169,7 +159,7 @@ void mf_farm_local_stop(struct mf_farm_local *f)
         mf_coord_destroy(f->coord);
     }
     if (f->dir[0])
-        nftw(f->dir, remove_entry, 16, FTW_DEPTH | FTW_PHYS);
+        mf_path_remove_tree(f->dir);
     memset(f, 0, sizeof(*f));
 }
 

@@ -1,15 +1,13 @@
-#define _XOPEN_SOURCE 700
 #include "cache.h"
 
 #include <dirent.h>
-#include <fcntl.h>
-#include <ftw.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <sys/stat.h>
 
 #include "base/array.h"
+#include "base/path.h"
 
 struct entry {
     char name[65];
@@ -71,14 +69,6 @@ int mf_cache_trim(const char *blob_dir, uint64_t max_bytes,
     return removed;
 }
 
-static int remove_entry(const char *path, const struct stat *st, int flag, struct FTW *ftw)
-{
-    (void)st;
-    (void)flag;
-    (void)ftw;
-    return remove(path);
-}
-
 int mf_cache_sweep_jobs(const char *jobs_dir, int (*in_use)(void *user, const char *job),
                         void *user)
 {
@@ -92,7 +82,7 @@ int mf_cache_sweep_jobs(const char *jobs_dir, int (*in_use)(void *user, const ch
             continue;
         char path[4400];
         snprintf(path, sizeof(path), "%s/%s", jobs_dir, de->d_name);
-        removed += nftw(path, remove_entry, 16, FTW_DEPTH | FTW_PHYS) == 0;
+        removed += mf_path_remove_tree(path) == 0;
     }
     closedir(d);
     return removed;

@@ -1,6 +1,8 @@
+#define _XOPEN_SOURCE 700
 #include "base/path.h"
 
 #include <errno.h>
+#include <ftw.h>
 #include <stdio.h>
 #include <string.h>
 #include <sys/stat.h>
@@ -26,6 +28,23 @@ void mf_path_with_ext(const char *path, const char *ext, char *out, size_t out_s
         *dot = '\0';
     size_t len = strlen(out);
     snprintf(out + len, out_size - len, "%s", ext);
+}
+
+static int remove_entry(const char *path, const struct stat *st, int flag, struct FTW *ftw)
+{
+    (void)st;
+    (void)flag;
+    (void)ftw;
+    /* Something else removing the same tree at once is no failure. */
+    return remove(path) == 0 || errno == ENOENT ? 0 : -1;
+}
+
+int mf_path_remove_tree(const char *path)
+{
+    struct stat st;
+    if (lstat(path, &st) != 0)
+        return errno == ENOENT ? 0 : MF_EIO;
+    return nftw(path, remove_entry, 16, FTW_DEPTH | FTW_PHYS) == 0 ? 0 : MF_EIO;
 }
 
 int mf_path_mkdirs(const char *path)

@@ -14,6 +14,11 @@ void mf_path_with_ext(const char *path, const char *ext, char *out, size_t out_s
 /* Creates path and its missing parents (mode 0755). Returns 0 or MF_EIO. */
 int mf_path_mkdirs(const char *path);
 
+/* Removes path and, when it is a folder, everything under it, following
+ * no symbolic link. A path that is not there is no failure. Returns 0 or
+ * MF_EIO. */
+int mf_path_remove_tree(const char *path);
+
 #define MF_PATH_REL_MAX 1000
 #define MF_PATH_COMPONENT_MAX 255
 #define MF_PATH_ID_MAX 39

@@ -4,7 +4,10 @@
 #include <setjmp.h>
 #include <stdarg.h>
 #include <stddef.h>
+#include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
 
 #include <cmocka.h>
 
@@ -115,6 +118,36 @@ static void test_path_with_ext_replaces_only_the_last_components_extension(void 
     assert_string_equal(out, "long-na");
 }
 
+static void test_path_remove_tree_follows_no_link(void **state)
+{
+    (void)state;
+    char root[256], path[400];
+    const char *tmp = getenv("TMPDIR");
+    snprintf(root, sizeof(root), "%s/test-path-XXXXXX", tmp && tmp[0] ? tmp : "/tmp");
+    assert_non_null(mkdtemp(root));
+    snprintf(path, sizeof(path), "%s/keep", root);
+    FILE *f = fopen(path, "w");
+    assert_non_null(f);
+    fclose(f);
+    snprintf(path, sizeof(path), "%s/tree/a/b", root);
+    assert_int_equal(mf_path_mkdirs(path), 0);
+    snprintf(path, sizeof(path), "%s/tree/a/b/file", root);
+    f = fopen(path, "w");
+    assert_non_null(f);
+    fclose(f);
+    char link_to[400], link_at[400];
+    snprintf(link_to, sizeof(link_to), "%s/keep", root);
+    snprintf(link_at, sizeof(link_at), "%s/tree/link", root);
+    assert_int_equal(symlink(link_to, link_at), 0);
+    snprintf(path, sizeof(path), "%s/tree", root);
+    assert_int_equal(mf_path_remove_tree(path), 0);
+    assert_int_equal(access(path, F_OK), -1);
+    assert_int_equal(access(link_to, F_OK), 0);
+    assert_int_equal(mf_path_remove_tree(path), 0); /* not there: no failure */
+    assert_int_equal(mf_path_remove_tree(root), 0);
+    assert_int_equal(access(root, F_OK), -1);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -123,6 +156,7 @@ int main(void)
         cmocka_unit_test(test_path_safe_id_is_one_plain_name),
         cmocka_unit_test(test_path_resolve_inside_stays_in_its_root),
         cmocka_unit_test(test_path_with_ext_replaces_only_the_last_components_extension),
+        cmocka_unit_test(test_path_remove_tree_follows_no_link),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
