@@ -2,7 +2,6 @@
  * workers): their flags, their requests and how they wait for replies. */
 #include "farm_cmd.h"
 
-#include <jansson.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -196,6 +195,8 @@ int mf_farm_submit(struct mf_client *c, const char *scene_path, Metrofarm__V1__J
 
 /* ---- status and watch ---------------------------------------------------- */
 
+/* How a watch shows the job: not at all, its last status, redrawn in place
+ * on a terminal, or one JSON line per update. */
 enum watch_mode { WATCH_QUIET, WATCH_SUMMARY, WATCH_LIVE, WATCH_JSON };
 
 static enum watch_mode watch_mode_for(int json, int quiet)
@@ -505,34 +506,8 @@ static int cmd_simple(struct farm_args *fa, const char *what, const char *job, c
             mf_client_send(&c, &env) == 0 ? await_reply(&c, m.request, 30.0, NULL) : NULL;
         if (in == NULL)
             code = MF_EXIT_FAILURE;
-        else if (!fa->json)
-            printf("%-28s %-22s %5s %6s %13s %9s\n", "WORKER", "ADDRESS", "CORES", "LEASES",
-                   "MUTATIONS/S", "SECONDS");
-        for (size_t i = 0; in && i < in->worker_list->n_workers; i++) {
-            const Metrofarm__V1__WorkerInfo *wi = in->worker_list->workers[i];
-            if (fa->json)
-                mf_status_view_print_json(
-                    json_pack("{s:s, s:s, s:i, s:i, s:f, s:f, s:s}", "name", wi->name, "address",
-                              wi->address, "cores", (int)wi->cores, "leases", (int)wi->leases,
-                              "mutations_per_second", wi->mutations_per_second, "connected_seconds",
-                              wi->connected_seconds, "build", wi->build));
-            else
-                printf("%-28s %-22s %5u %6u %13.3g %9.0f\n", wi->name, wi->address, wi->cores,
-                       wi->leases, wi->mutations_per_second, wi->connected_seconds);
-        }
-        if (in && !fa->json)
-            printf("coordinator refused so far: %llu bad frames, %llu failed "
-                   "authentications, %llu connections over the cap, %llu bad requests\n",
-                   (unsigned long long)in->worker_list->bad_frames,
-                   (unsigned long long)in->worker_list->auth_failures,
-                   (unsigned long long)in->worker_list->refused_connections,
-                   (unsigned long long)in->worker_list->bad_requests);
-        else if (in)
-            mf_status_view_print_json(json_pack(
-                "{s:I, s:I, s:I, s:I}", "bad_frames", (json_int_t)in->worker_list->bad_frames,
-                "auth_failures", (json_int_t)in->worker_list->auth_failures, "refused_connections",
-                (json_int_t)in->worker_list->refused_connections, "bad_requests",
-                (json_int_t)in->worker_list->bad_requests));
+        else
+            mf_status_view_workers(in->worker_list, fa->json);
         mf_frame_free(in);
     }
     mf_client_close(&c);

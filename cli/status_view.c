@@ -1,5 +1,5 @@
-/* Owns the status table's columns, the status block's layout and the
- * JSON forms of a status. */
+/* Owns the layout of what the client commands print: the status table and
+ * block, the workers table, and the JSON form of each. */
 #include "status_view.h"
 
 #include <math.h>
@@ -149,5 +149,31 @@ int mf_status_view_draw(const Metrofarm__V1__JobStatus *s, int with_groups)
     return lines;
 }
 
-/* How a watch shows the job: not at all, its last status, redrawn in place
- * on a terminal, or one JSON line per update. */
+void mf_status_view_workers(const Metrofarm__V1__WorkerList *l, int json)
+{
+    if (!json)
+        printf("%-28s %-22s %5s %6s %13s %9s\n", "WORKER", "ADDRESS", "CORES", "LEASES",
+               "MUTATIONS/S", "SECONDS");
+    for (size_t i = 0; i < l->n_workers; i++) {
+        const Metrofarm__V1__WorkerInfo *wi = l->workers[i];
+        if (json)
+            mf_status_view_print_json(
+                json_pack("{s:s, s:s, s:i, s:i, s:f, s:f, s:s}", "name", wi->name, "address",
+                          wi->address, "cores", (int)wi->cores, "leases", (int)wi->leases,
+                          "mutations_per_second", wi->mutations_per_second, "connected_seconds",
+                          wi->connected_seconds, "build", wi->build));
+        else
+            printf("%-28s %-22s %5u %6u %13.3g %9.0f\n", wi->name, wi->address, wi->cores,
+                   wi->leases, wi->mutations_per_second, wi->connected_seconds);
+    }
+    if (!json)
+        printf("coordinator refused so far: %llu bad frames, %llu failed "
+               "authentications, %llu connections over the cap, %llu bad requests\n",
+               (unsigned long long)l->bad_frames, (unsigned long long)l->auth_failures,
+               (unsigned long long)l->refused_connections, (unsigned long long)l->bad_requests);
+    else
+        mf_status_view_print_json(json_pack(
+            "{s:I, s:I, s:I, s:I}", "bad_frames", (json_int_t)l->bad_frames, "auth_failures",
+            (json_int_t)l->auth_failures, "refused_connections", (json_int_t)l->refused_connections,
+            "bad_requests", (json_int_t)l->bad_requests));
+}

@@ -18,5 +18,8 @@ void mf_status_view_row(const Metrofarm__V1__JobStatus *s);
 /* One status block, each line clipped to the terminal; with_groups adds
  * the per-group table. Returns the number of lines written. */
 int mf_status_view_draw(const Metrofarm__V1__JobStatus *s, int with_groups);
+/* The workers table and the coordinator's refusal counters, or each
+ * worker and then the counters as one JSON line each. */
+void mf_status_view_workers(const Metrofarm__V1__WorkerList *l, int json);
 
 #endif
