@@ -1,8 +1,10 @@
 /* The worker's state, private to worker/. Each module owns some of these
  * fields and says so in its own top comment; this struct only gathers
  * them, so that every module reaches the others through one pointer.
- * Threads: the loop thread owns everything above `lock`; the executor and
- * the loop share what is below it, under lock (or atomics). */
+ * Threads: the first fields are set at creation and only read after; the
+ * loop thread owns the session's, the fetches and the pending leases; the
+ * executor and the loop share what follows `lock`, under it (or atomic).
+ * Scene loads on the thread pool read only the first fields. */
 #ifndef MF_WORKER_INTERNAL_H
 #define MF_WORKER_INTERNAL_H
 
@@ -32,7 +34,9 @@ struct mf_worker {
     char blob_dir[4200]; /* <cache>/blobs: the blobs by their SHA-256 */
     char token[MF_TOKEN_MAX];
     struct sockaddr_storage addr;
+    int threads; /* render threads */
     uv_loop_t loop;
+    int exit_code; /* mf_worker_run's */
     /* session.c */
     uv_timer_t retry, heartbeat, drain_timer;
     uv_async_t wake, stop_async;
@@ -57,8 +61,6 @@ struct mf_worker {
     /* executor.c */
     pthread_t executor;
     int executor_started;
-    int threads;
-    int exit_code;
 };
 
 #endif

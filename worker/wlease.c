@@ -2,7 +2,6 @@
  * the cache, waiting for its files and its job, its chains, and its end. */
 #include "wlease.h"
 
-#include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
