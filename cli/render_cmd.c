@@ -10,10 +10,12 @@
 
 #include "base/error.h"
 #include "base/log.h"
+#include "base/path.h"
 #include "engine/report.h"
-#include "farm_cmd.h"
+#include "farm_local.h"
 #include "image/exr.h"
 #include "image/png.h"
+#include "net/wire.h"
 #include "render/bvh.h"
 #include "render/runner.h"
 #include "render/scene_file.h"
@@ -146,37 +148,22 @@ static int parse_args(int argc, char **argv, struct render_args *a, int *quiet)
                 return -1;
             }
         } else if (strcmp(f, "--algo") == 0) {
-            a->mlt = 0;
-            if (strcmp(v, "pt") == 0)
-                a->opt.algo = MF_ALGO_PT;
-            else if (strcmp(v, "bdpt") == 0)
-                a->opt.algo = MF_ALGO_BDPT;
-            else if (strcmp(v, "pssmlt") == 0 || strcmp(v, "mmlt") == 0) {
-                a->mlt = 1;
-                a->eng.kind = v[0] == 'p' ? MF_MLT_PSSMLT : MF_MLT_MMLT;
-            } else {
+            a->mlt = mf_wire_kind_parse(v, &a->eng.kind) == 0;
+            if (!a->mlt && mf_wire_algo_parse(v, &a->opt.algo) < 0) {
                 fprintf(stderr,
                         "metrofarm render: --algo: expected pt, bdpt, pssmlt or mmlt, got '%s'\n",
                         v);
                 return -1;
             }
         } else if (strcmp(f, "--sampler") == 0) {
-            if (strcmp(v, "sobol") == 0)
-                a->opt.sampler = MF_SAMPLER_SOBOL;
-            else if (strcmp(v, "independent") == 0)
-                a->opt.sampler = MF_SAMPLER_INDEPENDENT;
-            else {
+            if (mf_wire_sampler_parse(v, &a->opt.sampler) < 0) {
                 fprintf(stderr,
                         "metrofarm render: --sampler: expected sobol or independent, got '%s'\n",
                         v);
                 return -1;
             }
         } else if (strcmp(f, "--mis") == 0) {
-            if (strcmp(v, "power") == 0)
-                a->opt.mis = MF_MIS_POWER;
-            else if (strcmp(v, "balance") == 0)
-                a->opt.mis = MF_MIS_BALANCE;
-            else {
+            if (mf_wire_mis_parse(v, &a->opt.mis) < 0) {
                 fprintf(stderr, "metrofarm render: --mis: expected power or balance, got '%s'\n",
                         v);
                 return -1;
@@ -227,11 +214,7 @@ static int parse_args(int argc, char **argv, struct render_args *a, int *quiet)
                 return -1;
             a->eng.pool.size = (size_t)n;
         } else if (strcmp(f, "--kernel") == 0) {
-            if (strcmp(v, "kelemen") == 0)
-                a->eng.pss.kernel = MF_PSS_KELEMEN;
-            else if (strcmp(v, "gaussian") == 0)
-                a->eng.pss.kernel = MF_PSS_GAUSSIAN;
-            else {
+            if (mf_wire_kernel_parse(v, &a->eng.pss.kernel) < 0) {
                 fprintf(stderr,
                         "metrofarm render: --kernel: expected kelemen or gaussian, got '%s'\n", v);
                 return -1;
@@ -298,17 +281,6 @@ static void on_progress(void *user, double fraction)
     fflush(stderr);
 }
 
-static void sibling_name(const char *exr, const char *ext, char *out, size_t n)
-{
-    snprintf(out, n, "%s", exr);
-    char *dot = strrchr(out, '.');
-    char *slash = strrchr(out, '/');
-    if (dot && (!slash || dot > slash))
-        *dot = '\0';
-    size_t len = strlen(out);
-    snprintf(out + len, n - len, "%s", ext);
-}
-
 static int write_outputs(const struct render_args *a, const struct mf_film *film)
 {
     size_t n = (size_t)film->width * (size_t)film->height * 3;
@@ -326,7 +298,7 @@ static int write_outputs(const struct render_args *a, const struct mf_film *film
         if (a->png)
             snprintf(png, sizeof(png), "%s", a->png);
         else
-            sibling_name(out, ".png", png, sizeof(png));
+            mf_path_with_ext(out, ".png", png, sizeof(png));
         rc = mf_png_write_preview(png, film->width, film->height, rgb, 0.0f);
         if (rc < 0)
             mf_log_error("cannot write %s: %s", png, mf_strerror(rc));
@@ -392,8 +364,8 @@ static int write_mlt_outputs(const struct render_args *a, const struct mf_engine
     if (a->png)
         snprintf(png, sizeof(png), "%s", a->png);
     else
-        sibling_name(out, ".png", png, sizeof(png));
-    sibling_name(out, ".json", json, sizeof(json));
+        mf_path_with_ext(out, ".png", png, sizeof(png));
+    mf_path_with_ext(out, ".json", json, sizeof(json));
     if ((rc = mf_png_write_preview(png, r->width, r->height, r->image, 0.0f)) < 0)
         mf_log_error("cannot write %s: %s", png, mf_strerror(rc));
     else if ((rc = mf_report_write(json, a->scene, &a->eng, r, NULL)) < 0)
@@ -410,7 +382,7 @@ static void mlt_summary(const struct render_args *a, const struct mf_engine_resu
     int threads = a->eng.threads > 0 ? a->eng.threads : mf_runner_cpu_count();
     printf("%s: pool %zu samples, b* = %.6g +- %.2g (%.2f %%), weight ESS %.0f, largest share "
            "%.2g, zero %.1f %%\n",
-           a->eng.kind == MF_MLT_MMLT ? "mmlt" : "pssmlt", p->total, p->b, p->se,
+           mf_wire_kind_name(a->eng.kind), p->total, p->b, p->se,
            p->b > 0 ? 100.0 * p->se / p->b : 0.0, p->ess, p->max_share, 100.0 * p->zero_fraction);
     printf("%d chains in %d groups: %.4g mutations in %.2f s, %.3g mutations/s (%.3g per "
            "thread), acceptance small %.2f large %.2f\n",
@@ -509,7 +481,8 @@ int mf_render_cmd_main(int argc, char **argv)
         /* The embedded farm: a coordinator and a worker on loopback. */
         mf_bvh_destroy(bvh);
         mf_scene_destroy(scene);
-        return mf_farm_embedded(a.scene, &a.eng, a.width, a.height, a.out, a.png, quiet, a.workers);
+        return mf_farm_local_render(a.scene, &a.eng, a.width, a.height, a.out, a.png, quiet,
+                                    a.workers);
     }
     if (a.mlt) {
         int code = run_mlt(&a, scene, bvh, quiet);

@@ -7,8 +7,17 @@
 /* The folder part of path ("." when it has none), into out. */
 void mf_path_dirname(const char *path, char *out, size_t out_size);
 
+/* path with the extension of its last component (from its last '.') replaced
+ * by ext, or ext appended when it has none ("out.exr", ".png": "out.png"). */
+void mf_path_with_ext(const char *path, const char *ext, char *out, size_t out_size);
+
 /* Creates path and its missing parents (mode 0755). Returns 0 or MF_EIO. */
 int mf_path_mkdirs(const char *path);
+
+/* Removes path and, when it is a folder, everything under it, following
+ * no symbolic link. A path that is not there is no failure. Returns 0 or
+ * MF_EIO. */
+int mf_path_remove_tree(const char *path);
 
 #define MF_PATH_REL_MAX 1000
 #define MF_PATH_COMPONENT_MAX 255
