@@ -268,7 +268,7 @@ static int direct_pass(const struct mf_scene *scene, const struct mf_bvh *bvh,
     ro.max_depth = opt->separate_direct ? 1 : 0;
     ro.spp = DIRECT_PILOT_SPP;
     struct mf_runner_result res;
-    double t0 = now_seconds();
+    double t0 = mf_clock_now();
     uint64_t pilot_samples = 0;
     for (int b = 0; b < 2 && rc == 0; b++) {
         memset(film.rgb, 0, n * sizeof(double));
@@ -289,7 +289,7 @@ static int direct_pass(const struct mf_scene *scene, const struct mf_bvh *bvh,
     if (rc < 0)
         goto done;
     prep->direct_samples += pilot_samples;
-    double rate = (double)pilot_samples / fmax(now_seconds() - t0, 1e-6);
+    double rate = (double)pilot_samples / fmax(mf_clock_now() - t0, 1e-6);
     mark_emitter_edges(scene, spread);
     for (size_t p = 0; p < pixels; p++)
         dark[p] = dark[p] && spread[p] == 0.0;
