@@ -582,7 +582,8 @@ static int after_round(struct job *j, struct mf_conv *conv, const struct mf_pool
     mf_conv_add_batch(conv, films, j->group_mutations);
     res->conv_valid = mf_conv_diagnose(conv, &res->conv) == 0;
     struct mf_stop_error e;
-    mf_stop_measure(films, j->group_mutations, j->groups, pixels, pool, res->image, NULL, &e);
+    mf_stop_measure(films, j->group_mutations, j->groups, j->setup.width, j->setup.height, pool,
+                    res->image, NULL, &e);
     res->est_relmse = e.est_relmse;
     res->rel_error = e.rel_error;
     struct mf_engine_trace t = {.seconds = mf_clock_now() - t0,
@@ -721,7 +722,8 @@ void mf_engine_chain_image(struct mf_engine_result *res, const double *const *fi
     size_t pixels = (size_t)res->width * (size_t)res->height;
     double scale = (double)pixels * pool->b;
     struct mf_stop_error e;
-    mf_stop_measure(films, mutations, groups, pixels, pool, res->image, res->stderr_rgb, &e);
+    mf_stop_measure(films, mutations, groups, res->width, res->height, pool, res->image,
+                    res->stderr_rgb, &e);
     res->est_relmse = e.est_relmse;
     res->rel_error = e.rel_error;
     double chain_mean = 0.0, direct_mean = 0.0;

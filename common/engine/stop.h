@@ -43,11 +43,11 @@ struct mf_stop_error {
 };
 
 /* films[g] holds group g's film sums over mutations[g] mutations, scaled
- * by pixels * b*. The merged image (the chains' part) is written to image
+ * by width * height * b*. The merged image (the chains' part) is written to image
  * and its per-pixel standard error to stderr_rgb unless that is NULL;
- * both are 3 * pixels floats. */
-void mf_stop_measure(const double *const *films, const uint64_t *mutations, int groups,
-                     size_t pixels, const struct mf_pool *pool, float *image, float *stderr_rgb,
+ * both are 3 * width * height floats. */
+void mf_stop_measure(const double *const *films, const uint64_t *mutations, int groups, int width,
+                     int height, const struct mf_pool *pool, float *image, float *stderr_rgb,
                      struct mf_stop_error *out);
 
 #endif

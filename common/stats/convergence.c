@@ -194,9 +194,75 @@ int mf_conv_diagnose(const struct mf_conv *c, struct mf_conv_summary *out)
     return 0;
 }
 
-double mf_conv_error(const double *const *films, const uint64_t *mutations, int groups,
-                     size_t pixels, double scale, float *image, float *se)
+/* Summed-area table of v (width x height) into t ((width + 1) x
+ * (height + 1), a zero first row and column). */
+static void integrate(const double *v, int width, int height, double *t)
 {
+    size_t w1 = (size_t)width + 1;
+    memset(t, 0, w1 * sizeof(double));
+    for (int y = 0; y < height; y++) {
+        double row = 0.0;
+        double *out = t + (size_t)(y + 1) * w1, *above = t + (size_t)y * w1;
+        out[0] = 0.0;
+        for (int x = 0; x < width; x++) {
+            row += v[(size_t)y * width + (size_t)x];
+            out[x + 1] = above[x + 1] + row;
+        }
+    }
+}
+
+static double window_sum(const double *t, int width, int x0, int y0, int x1, int y1)
+{
+    size_t w1 = (size_t)width + 1;
+    return t[(size_t)y1 * w1 + (size_t)x1] - t[(size_t)y0 * w1 + (size_t)x1] -
+           t[(size_t)y1 * w1 + (size_t)x0] + t[(size_t)y0 * w1 + (size_t)x0];
+}
+
+/* The mean over pixels of var[p] / (D^2 + 0.01), D as mf_conv_error says. */
+static double relmse_with_windows(const double *l, const double *var, int width, int height)
+{
+    size_t pixels = (size_t)width * (size_t)height, cells = ((size_t)width + 1) * (height + 1);
+    double *tl = malloc(cells * sizeof(double)), *tv = malloc(cells * sizeof(double));
+    double rel = 0.0;
+    if (tl == NULL || tv == NULL) {
+        for (size_t p = 0; p < pixels; p++)
+            rel += var[p] / (l[p] * l[p] + 0.01);
+        free(tl);
+        free(tv);
+        return rel / (double)pixels;
+    }
+    integrate(l, width, height, tl);
+    integrate(var, width, height, tv);
+    const double tau2 = MF_CONV_DENOM_REL_SE * MF_CONV_DENOM_REL_SE;
+    for (int y = 0; y < height; y++)
+        for (int x = 0; x < width; x++) {
+            size_t p = (size_t)y * width + (size_t)x;
+            double d = l[p];
+            if (var[p] > tau2 * d * d) {
+                for (int r = 1; r <= 16; r *= 2) {
+                    int x0 = x - r < 0 ? 0 : x - r, y0 = y - r < 0 ? 0 : y - r;
+                    int x1 = x + r + 1 > width ? width : x + r + 1;
+                    int y1 = y + r + 1 > height ? height : y + r + 1;
+                    double n = (double)(x1 - x0) * (double)(y1 - y0);
+                    d = window_sum(tl, width, x0, y0, x1, y1) / n;
+                    /* The window mean's variance: its pixels' errors are
+                     * independent (each splat lands in one pixel). */
+                    double v = window_sum(tv, width, x0, y0, x1, y1) / (n * n);
+                    if (v <= tau2 * d * d)
+                        break;
+                }
+            }
+            rel += var[p] / (d * d + 0.01);
+        }
+    free(tl);
+    free(tv);
+    return rel / (double)pixels;
+}
+
+double mf_conv_error(const double *const *films, const uint64_t *mutations, int groups, int width,
+                     int height, double scale, float *image, float *se)
+{
+    size_t pixels = (size_t)width * (size_t)height;
     uint64_t total = 0;
     int used = 0;
     double factor[256]; /* scale / n_g: no division per pixel */
@@ -210,26 +276,32 @@ double mf_conv_error(const double *const *films, const uint64_t *mutations, int 
     }
     if (total == 0)
         return HUGE_VAL;
+    double *l = malloc(2 * pixels * sizeof(double)), *var = l ? l + pixels : NULL;
     double merged_factor = scale / (double)total, rel = 0.0;
     for (size_t p = 0; p < pixels; p++) {
         double sum[3] = {0, 0, 0}, sum2[3] = {0, 0, 0}, merged[3] = {0, 0, 0};
+        double lsum = 0.0, lsum2 = 0.0;
         /* Groups without mutations add nothing to the merged sums. */
         for (int g = 0; g < used; g++) {
             const double *d = film[g] + 3 * p;
+            double v[3];
             for (int k = 0; k < 3; k++) {
-                double v = factor[g] * d[k];
+                v[k] = factor[g] * d[k];
                 merged[k] += d[k];
-                sum[k] += v;
-                sum2[k] += v * v;
+                sum[k] += v[k];
+                sum2[k] += v[k] * v[k];
             }
+            double lv = lum(v);
+            lsum += lv;
+            lsum2 += lv * lv;
         }
         double sev[3], img[3];
         for (int k = 0; k < 3; k++) {
             img[k] = merged_factor * merged[k];
             if (used > 1) {
                 double mean = sum[k] / used;
-                double var = fmax(sum2[k] - used * mean * mean, 0.0) / (used - 1);
-                sev[k] = sqrt(var / used);
+                double var_k = fmax(sum2[k] - used * mean * mean, 0.0) / (used - 1);
+                sev[k] = sqrt(var_k / used);
             } else {
                 sev[k] = HUGE_VAL;
             }
@@ -238,10 +310,24 @@ double mf_conv_error(const double *const *films, const uint64_t *mutations, int 
             if (se)
                 se[3 * p + k] = (float)sev[k];
         }
-        double l = lum(img), sl = lum(sev);
-        rel += sl * sl / (l * l + 0.01);
+        /* The variance of the luminance's mean over groups (not the
+         * luminance of the channels' standard errors, which adds them as if
+         * the channels' errors were one). */
+        double lmean = lsum / (used > 0 ? used : 1);
+        double lvar =
+            used > 1 ? fmax(lsum2 - used * lmean * lmean, 0.0) / (used - 1) / used : HUGE_VAL;
+        if (l) {
+            l[p] = lum(img);
+            var[p] = lvar;
+        } else {
+            rel += lvar / (lum(img) * lum(img) + 0.01);
+        }
     }
-    return rel / (double)pixels;
+    if (l == NULL)
+        return rel / (double)pixels;
+    rel = relmse_with_windows(l, var, width, height);
+    free(l);
+    return rel;
 }
 
 void mf_conv_compare(const float *image, const float *reference, size_t pixels,

@@ -74,11 +74,21 @@ void mf_conv_tile_rect(const struct mf_conv *c, int tile, int *x, int *y, int *w
 int mf_conv_diagnose(const struct mf_conv *c, struct mf_conv_summary *out);
 
 /* Per-pixel standard error between groups, written as RGB into se (may be
- * NULL); merged into image (may be NULL). Returns the estimated relMSE of
- * the merged image: the mean over pixels of SE^2 / (I^2 + 0.01), in
- * luminance. */
-double mf_conv_error(const double *const *films, const uint64_t *mutations, int groups,
-                     size_t pixels, double scale, float *image, float *se);
+ * NULL); merged into image (may be NULL); both width x height. Returns the
+ * estimated relMSE of the merged image in luminance: the mean over pixels
+ * of SE^2 / (D^2 + 0.01), SE the standard error of the pixel's luminance
+ * between groups and D an estimate of its true luminance: the pixel's own
+ * where that is known to MF_CONV_DENOM_REL_SE, else the mean of the
+ * smallest square window around it (radius 1, 2, 4, ... 16) that is. The
+ * pixel's own noisy value in D would bias the estimate low when few
+ * mutations have landed: a pixel that one group's splat made bright has a
+ * large SE and a large I^2 together (measured on the Cornell box at
+ * 1024^2 with 0.07 mutations per pixel: estimate 0.034 of the true error
+ * with D = I, 0.97 with the window). Returns HUGE_VAL before any mutation;
+ * MF_ENOMEM is not reported: without scratch memory D = I. */
+#define MF_CONV_DENOM_REL_SE 0.1
+double mf_conv_error(const double *const *films, const uint64_t *mutations, int groups, int width,
+                     int height, double scale, float *image, float *se);
 
 /* Each group's own image mean luminance (scale S_g / n_g averaged over
  * pixels) into means, and its raw luminance sum into sums (may be NULL). */

@@ -152,7 +152,7 @@ static void test_rhat_group_error_and_tiles(void **state)
     const double *films[4] = {f0, f1, f2, f3};
     uint64_t muts[4] = {1, 1, 1, 1};
     float img[6], se[6];
-    double rel = mf_conv_error(films, muts, 4, 2, 1.0, img, se);
+    double rel = mf_conv_error(films, muts, 4, 2, 1, 1.0, img, se);
     /* Pixel 0: values 1, 3, 1, 3 -> mean 2, sd 1.1547, se 0.57735. */
     assert_true(fabsf(img[0] - 2.0f) < 1e-6f);
     assert_true(fabsf(se[0] - 0.57735f) < 1e-5f);
@@ -322,6 +322,45 @@ static void test_conv_flags_null_and_stuck(void **state)
     assert_int_equal(stuck_flagged, JOBS);
 }
 
+/* The error estimate's denominator: on a flat image of true luminance 1,
+ * the estimate matches the true relMSE, (a) with Gaussian group noise that
+ * makes every pixel's own value uncertain (D = I was 12 % high here: E[1 /
+ * I^2] > 1), (b) with sparse splats, one in 16 groups per pixel on average
+ * (D = I was about half the truth: a bright pixel's SE and I^2 are large
+ * together, a dark one has SE 0). */
+static void test_conv_error_denominator_is_not_the_noisy_pixel(void **state)
+{
+    (void)state;
+    enum { G = 16, W = 64, H = 64 };
+    static double f[G][3 * W * H];
+    const double *films[G];
+    uint64_t muts[G];
+    struct mf_rng rng;
+    mf_rng_seed(&rng, 13, 13);
+    for (int sparse = 0; sparse < 2; sparse++) {
+        double truth = 0.0;
+        for (int g = 0; g < G; g++) {
+            for (int p = 0; p < W * H; p++) {
+                double v = sparse ? (mf_rng_next_double(&rng) < 1.0 / G ? (double)G : 0.0)
+                                  : 1.0 + 0.8 * gauss(&rng);
+                for (int k = 0; k < 3; k++)
+                    f[g][3 * p + k] = v;
+            }
+            films[g] = f[g];
+            muts[g] = 1;
+        }
+        /* scale 1 with one mutation per group: group images are the films. */
+        static float img[3 * W * H];
+        double est = mf_conv_error(films, muts, G, W, H, 1.0, img, NULL);
+        for (int p = 0; p < W * H; p++)
+            truth += ((double)img[3 * p + 1] - 1.0) * ((double)img[3 * p + 1] - 1.0) / 1.01;
+        truth /= W * H;
+        printf("%s: estimated relMSE %.4f, true %.4f (ratio %.3f)\n",
+               sparse ? "sparse splats" : "gaussian noise", est, truth, est / truth);
+        assert_true(fabs(est / truth - 1.0) < (sparse ? 0.1 : 0.04));
+    }
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -332,6 +371,7 @@ int main(void)
         cmocka_unit_test(test_dist_known_values),
         cmocka_unit_test(test_rhat_null_bound_matches_simulation),
         cmocka_unit_test(test_conv_flags_null_and_stuck),
+        cmocka_unit_test(test_conv_error_denominator_is_not_the_noisy_pixel),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
