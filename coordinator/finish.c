@@ -69,7 +69,7 @@ static void job_stats(struct job *j)
     r->conv_valid = mf_conv_diagnose(&j->conv, &r->conv) == 0;
     struct mf_stop_error e;
     mf_stop_measure(films, j->sj.mutations, j->sj.groups, j->prep.width, j->prep.height,
-                    &j->prep.pool, j->image, NULL, &e);
+                    &j->prep.pool, j->prep.direct, j->image, NULL, &e);
     r->est_relmse = e.est_relmse;
     r->rel_error = e.rel_error;
     mf_conv_group_agreement(films, j->sj.mutations, j->sj.groups, j->prep.width, j->prep.height,

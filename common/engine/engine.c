@@ -583,7 +583,7 @@ static int after_round(struct job *j, struct mf_conv *conv, const struct mf_pool
     res->conv_valid = mf_conv_diagnose(conv, &res->conv) == 0;
     struct mf_stop_error e;
     mf_stop_measure(films, j->group_mutations, j->groups, j->setup.width, j->setup.height, pool,
-                    res->image, NULL, &e);
+                    j->direct, res->image, NULL, &e);
     res->est_relmse = e.est_relmse;
     res->rel_error = e.rel_error;
     struct mf_engine_trace t = {.seconds = mf_clock_now() - t0,
@@ -722,7 +722,7 @@ void mf_engine_chain_image(struct mf_engine_result *res, const double *const *fi
     size_t pixels = (size_t)res->width * (size_t)res->height;
     double scale = (double)pixels * pool->b;
     struct mf_stop_error e;
-    mf_stop_measure(films, mutations, groups, res->width, res->height, pool, res->image,
+    mf_stop_measure(films, mutations, groups, res->width, res->height, pool, direct, res->image,
                     res->stderr_rgb, &e);
     res->est_relmse = e.est_relmse;
     res->rel_error = e.rel_error;

@@ -29,12 +29,12 @@ uint64_t mf_stop_segment_cap(const struct mf_engine_options *opt, size_t pixels,
 }
 
 void mf_stop_measure(const double *const *films, const uint64_t *mutations, int groups, int width,
-                     int height, const struct mf_pool *pool, float *image, float *stderr_rgb,
-                     struct mf_stop_error *out)
+                     int height, const struct mf_pool *pool, const float *direct, float *image,
+                     float *stderr_rgb, struct mf_stop_error *out)
 {
     double scale = (double)width * (double)height * pool->b;
     out->est_relmse =
-        mf_conv_error(films, mutations, groups, width, height, scale, image, stderr_rgb);
+        mf_conv_error(films, mutations, groups, width, height, scale, direct, image, stderr_rgb);
     out->b_rel_se = pool->b > 0.0 ? pool->se / pool->b : 0.0;
     out->rel_error = sqrt(out->est_relmse + out->b_rel_se * out->b_rel_se);
 }

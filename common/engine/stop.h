@@ -45,9 +45,10 @@ struct mf_stop_error {
 /* films[g] holds group g's film sums over mutations[g] mutations, scaled
  * by width * height * b*. The merged image (the chains' part) is written to image
  * and its per-pixel standard error to stderr_rgb unless that is NULL;
- * both are 3 * width * height floats. */
+ * both are 3 * width * height floats. direct (may be NULL) is the separate
+ * pass's image: the error is relative to the final image, chains plus it. */
 void mf_stop_measure(const double *const *films, const uint64_t *mutations, int groups, int width,
-                     int height, const struct mf_pool *pool, float *image, float *stderr_rgb,
-                     struct mf_stop_error *out);
+                     int height, const struct mf_pool *pool, const float *direct, float *image,
+                     float *stderr_rgb, struct mf_stop_error *out);
 
 #endif

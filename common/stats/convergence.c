@@ -260,7 +260,7 @@ static double relmse_with_windows(const double *l, const double *var, int width,
 }
 
 double mf_conv_error(const double *const *films, const uint64_t *mutations, int groups, int width,
-                     int height, double scale, float *image, float *se)
+                     int height, double scale, const float *direct, float *image, float *se)
 {
     size_t pixels = (size_t)width * (size_t)height;
     uint64_t total = 0;
@@ -316,6 +316,12 @@ double mf_conv_error(const double *const *films, const uint64_t *mutations, int 
         double lmean = lsum / (used > 0 ? used : 1);
         double lvar =
             used > 1 ? fmax(lsum2 - used * lmean * lmean, 0.0) / (used - 1) / used : HUGE_VAL;
+        /* The relative error is of the final image: the separate pass's
+         * part is in the denominator (its own error, from 8 batches of
+         * stratified samples, is small and left out). */
+        if (direct)
+            for (int k = 0; k < 3; k++)
+                img[k] += (double)direct[3 * p + k];
         if (l) {
             l[p] = lum(img);
             var[p] = lvar;

@@ -75,10 +75,12 @@ int mf_conv_diagnose(const struct mf_conv *c, struct mf_conv_summary *out);
 
 /* Per-pixel standard error between groups, written as RGB into se (may be
  * NULL); merged into image (may be NULL); both width x height. Returns the
- * estimated relMSE of the merged image in luminance: the mean over pixels
- * of SE^2 / (D^2 + 0.01), SE the standard error of the pixel's luminance
- * between groups and D an estimate of its true luminance: the pixel's own
- * where that is known to MF_CONV_DENOM_REL_SE, else the mean of the
+ * estimated relMSE of the final image (the merged chains plus direct, the
+ * separate pass's RGB image, which may be NULL) in luminance: the mean over
+ * pixels of SE^2 / (D^2 + 0.01), SE the standard error of the pixel's
+ * luminance between groups and D an estimate of the final image's true
+ * luminance: the pixel's own where that is known to MF_CONV_DENOM_REL_SE,
+ * else the mean of the
  * smallest square window around it (radius 1, 2, 4, ... 16) that is. The
  * pixel's own noisy value in D would bias the estimate low when few
  * mutations have landed: a pixel that one group's splat made bright has a
@@ -88,7 +90,7 @@ int mf_conv_diagnose(const struct mf_conv *c, struct mf_conv_summary *out);
  * MF_ENOMEM is not reported: without scratch memory D = I. */
 #define MF_CONV_DENOM_REL_SE 0.1
 double mf_conv_error(const double *const *films, const uint64_t *mutations, int groups, int width,
-                     int height, double scale, float *image, float *se);
+                     int height, double scale, const float *direct, float *image, float *se);
 
 /* Each group's own image mean luminance (scale S_g / n_g averaged over
  * pixels) into means, and its raw luminance sum into sums (may be NULL). */

@@ -230,14 +230,72 @@ static void test_mlt_pool_stable_across_seeds(void **state)
     mf_scene_destroy(scene);
 }
 
+/* The reference-free error estimate against the truth, where the truth is
+ * exact: the furnace's every pixel is (1 - 0.5^7) / 0.5. From 1 mutation per
+ * pixel (most pixels have a few splats, many groups none) to 64, for both
+ * kinds and two seeds, the estimated relMSE (with se(b*)^2, which the true
+ * error also holds) is within 0.75-1.33 of the true relMSE of the same
+ * image (measured: 0.91-1.13); both are means over 1024 pixels and noisy
+ * by several percent. The walls are seen directly, so the separate pass
+ * carries half of every pixel: an estimate relative to the chains' part
+ * alone was 3.6-4.5 times the truth. */
+static void test_mlt_error_estimate_matches_the_truth(void **state)
+{
+    (void)state;
+    const char *json =
+        "{\"camera\": {\"position\": [0.1, -0.2, 0.05], \"look_at\": [0.3, 0.1, 1],"
+        " \"fov\": 70, \"resolution\": [32, 32]}, \"integrator\": {\"max_depth\": 6},"
+        " \"materials\": {\"wall\": {\"type\": \"diffuse\", \"albedo\": 0.5}},"
+        " \"shapes\": [{\"type\": \"box\", \"min\": [-1, -1, -1], \"max\": [1, 1, 1],"
+        " \"inward\": true, \"material\": \"wall\", \"emission\": 1.0}]}";
+    struct mf_scene *scene;
+    struct mf_bvh *bvh;
+    tstat_load(json, &scene, &bvh);
+    double exact = (1.0 - pow(0.5, 7)) / 0.5;
+    const double mpp[3] = {1, 8, 64};
+    for (int k = 0; k < 2; k++)
+        for (int m = 0; m < 3; m++)
+            for (int seed = 0; seed < 2; seed++) {
+                struct mf_engine_options o;
+                engine_defaults(&o, k ? MF_MLT_MMLT : MF_MLT_PSSMLT);
+                o.groups = 16;
+                o.chains = 64;
+                o.max_depth = 6;
+                o.seed = 77 + (uint64_t)seed;
+                o.mutations_per_pixel = mpp[m];
+                struct mf_engine_result r;
+                assert_int_equal(mf_engine_render(scene, bvh, &o, &r), 0);
+                double truth = 0.0;
+                for (int p = 0; p < 32 * 32; p++) {
+                    const float *c = r.image + 3 * p;
+                    double l =
+                        0.2126 * (double)c[0] + 0.7152 * (double)c[1] + 0.0722 * (double)c[2];
+                    truth += (l - exact) * (l - exact) / (exact * exact + 0.01);
+                }
+                truth /= 32 * 32;
+                double b_rel = r.pool_stats.se / r.pool_stats.b;
+                double est = r.est_relmse + b_rel * b_rel;
+                printf("%s, %g mutations per pixel, seed %d: estimated relMSE %.4g, true %.4g "
+                       "(ratio %.3f)\n",
+                       k ? "mmlt" : "pssmlt", mpp[m], seed, est, truth, est / truth);
+                assert_true(est / truth > 0.75 && est / truth < 1.33);
+                mf_engine_result_close(&r);
+            }
+    mf_bvh_destroy(bvh);
+    mf_scene_destroy(scene);
+}
+
 int main(void)
 {
+    if (getenv("F"))
+        cmocka_set_test_filter(getenv("F"));
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_mlt_same_result_on_1_and_2_threads),
         cmocka_unit_test(test_mlt_nonfinite_is_dropped),
         cmocka_unit_test(test_mlt_black_scene),
         cmocka_unit_test(test_mlt_pool_stable_across_seeds),
         cmocka_unit_test(test_mlt_furnace),
+        cmocka_unit_test(test_mlt_error_estimate_matches_the_truth),
         cmocka_unit_test(test_mlt_pssmlt_unbiased),
         cmocka_unit_test(test_mlt_mmlt_unbiased),
     };
