@@ -395,6 +395,12 @@ static void mlt_summary(const struct render_args *a, const struct mf_engine_resu
            r->rel_error, r->conv_valid ? r->conv.max_rhat : -1.0,
            r->conv_valid ? r->conv.min_ess_bulk : -1.0, (unsigned long long)r->nonfinite,
            (unsigned long long)r->film_nonfinite, (unsigned long long)r->replay_mismatches);
+    if (isfinite(r->est_relmse_se) && r->est_relmse > 0.0)
+        printf("estimated relMSE %.4g +- %.2g (jackknife over groups)\n", r->est_relmse,
+               r->est_relmse_se);
+    const char *note = mf_report_estimate_note(r);
+    if (note)
+        printf("note: the error estimate is not yet reliable (%s)\n", note);
     if (r->conv_valid && r->conv.flagged > 0) {
         const struct mf_conv_flag *f = &r->conv.flags[0];
         printf("warning: %d tile%s not mixing between groups (worst: pixels %d,%d %dx%d, R-hat "

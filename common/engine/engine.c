@@ -725,6 +725,7 @@ void mf_engine_chain_image(struct mf_engine_result *res, const double *const *fi
     mf_stop_measure(films, mutations, groups, res->width, res->height, pool, direct, res->image,
                     res->stderr_rgb, &e);
     res->est_relmse = e.est_relmse;
+    res->est_relmse_se = e.est_relmse_se;
     res->rel_error = e.rel_error;
     double chain_mean = 0.0, direct_mean = 0.0;
     for (size_t i = 0; i < pixels; i++) {

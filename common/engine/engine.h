@@ -86,7 +86,8 @@ struct mf_engine_result {
     struct mf_conv_summary conv;
     int conv_valid;
     double est_relmse, rel_error;
-    double direct_share; /* share of the image mean from the direct pass */
+    double est_relmse_se; /* est_relmse's jackknife standard error over groups (final only) */
+    double direct_share;  /* share of the image mean from the direct pass */
     /* The final image's mean luminance and its standard error: between
      * groups, with se(b*) and the separate pass's own (from its 8 batches)
      * in quadrature. */

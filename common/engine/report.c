@@ -21,6 +21,17 @@ const char *mf_report_stop_name(enum mf_engine_stop s)
     return "unknown";
 }
 
+const char *mf_report_estimate_note(const struct mf_engine_result *r)
+{
+    if (!r->conv_valid)
+        return "fewer than 4 batches: no R-hat or ESS yet";
+    if (r->conv.batches < MF_REPORT_MATURE_BATCHES)
+        return "fewer than 8 batches: R-hat and ESS cannot yet catch groups that do not mix";
+    if (r->conv.flagged > 0)
+        return "tiles are flagged: their groups do not mix";
+    return NULL;
+}
+
 static double ratio(uint64_t a, uint64_t b)
 {
     return b ? (double)a / (double)b : 0.0;
@@ -156,6 +167,19 @@ int mf_report_write(const char *path, const char *scene, const struct mf_engine_
                                       r->conv.min_ess_tail, "median_ess_bulk",
                                       r->conv.median_ess_bulk, "worst_tile", r->conv.worst_tile,
                                       "batches", r->conv.batches, "est_relmse", r->est_relmse));
+    {
+        /* The estimate's own standard error, and whether it can be trusted
+         * yet: R-hat and ESS have had enough batches (8) to catch groups
+         * that do not mix, and no tile was flagged. Below that the number
+         * is printed, but said to be not yet reliable. */
+        json_t *conv = json_object_get(root, "convergence");
+        json_object_set_new(conv, "est_relmse_se",
+                            isfinite(r->est_relmse_se) ? json_real(r->est_relmse_se) : json_null());
+        const char *note = mf_report_estimate_note(r);
+        json_object_set_new(conv, "estimate_mature", json_boolean(note == NULL));
+        if (note)
+            json_object_set_new(conv, "estimate_not_reliable", json_string(note));
+    }
     if (r->conv_valid) {
         json_t *conv = json_object_get(root, "convergence");
         json_t *flags = json_array();

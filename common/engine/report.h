@@ -20,12 +20,20 @@ struct mf_report_farm {
     uint64_t deltas_applied, stale_deltas, duplicate_deltas, unknown_deltas, malformed_deltas;
 };
 
-/* Writes the report atomically (temporary file + rename); farm may be
- * NULL for a render in one process. */
 /* The report's name of a stop reason (its "stop" field), which readers of
  * a report compare with. */
 const char *mf_report_stop_name(enum mf_engine_stop s);
 
+/* Batches the diagnostics need before the error estimate counts as mature. */
+#define MF_REPORT_MATURE_BATCHES 8
+
+/* Why the error estimate is not yet reliable (a static string), or NULL
+ * when it is: the diagnostics have MF_REPORT_MATURE_BATCHES batches and
+ * no tile is flagged. */
+const char *mf_report_estimate_note(const struct mf_engine_result *r);
+
+/* Writes the report atomically (temporary file + rename); farm may be
+ * NULL for a render in one process. */
 int mf_report_write(const char *path, const char *scene, const struct mf_engine_options *opt,
                     const struct mf_engine_result *res, const struct mf_report_farm *farm);
 

@@ -33,8 +33,10 @@ void mf_stop_measure(const double *const *films, const uint64_t *mutations, int 
                      float *stderr_rgb, struct mf_stop_error *out)
 {
     double scale = (double)width * (double)height * pool->b;
-    out->est_relmse =
-        mf_conv_error(films, mutations, groups, width, height, scale, direct, image, stderr_rgb);
+    out->est_relmse = mf_conv_error(films, mutations, groups, width, height, scale, direct, image,
+                                    stderr_rgb, stderr_rgb ? &out->est_relmse_se : NULL);
+    if (stderr_rgb == NULL)
+        out->est_relmse_se = NAN;
     out->b_rel_se = pool->b > 0.0 ? pool->se / pool->b : 0.0;
     out->rel_error = sqrt(out->est_relmse + out->b_rel_se * out->b_rel_se);
 }

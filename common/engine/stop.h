@@ -38,8 +38,11 @@ uint64_t mf_stop_segment_cap(const struct mf_engine_options *opt, size_t pixels,
 /* The chains' error, from the groups' films. */
 struct mf_stop_error {
     double est_relmse; /* of the merged image, from the spread between groups */
-    double b_rel_se;   /* se(b*) / b*; 0 when b* is 0 */
-    double rel_error;  /* sqrt(est_relmse + b_rel_se^2) */
+    /* est_relmse's own standard error (jackknife over groups); only from
+     * the final measure (stderr_rgb given), NAN otherwise */
+    double est_relmse_se;
+    double b_rel_se;  /* se(b*) / b*; 0 when b* is 0 */
+    double rel_error; /* sqrt(est_relmse + b_rel_se^2) */
 };
 
 /* films[g] holds group g's film sums over mutations[g] mutations, scaled

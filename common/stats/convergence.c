@@ -259,8 +259,63 @@ static double relmse_with_windows(const double *l, const double *var, int width,
     return rel / (double)pixels;
 }
 
+/* The jackknife standard error over groups of the relMSE estimate: the
+ * whole estimate (denominators included: their noise is part of the
+ * estimate's) without group g, for every g. film, factor and mutations are
+ * the used groups'; direct may be NULL. NAN without memory. */
+static double jackknife_se(const double *const *film, const double *factor, const uint64_t *n,
+                           int used, int width, int height, double scale, const float *direct)
+{
+    size_t pixels = (size_t)width * (size_t)height;
+    double *s1 = malloc(5 * pixels * sizeof(double)), *est = malloc((size_t)used * sizeof(double));
+    if (s1 == NULL || est == NULL) {
+        free(s1);
+        free(est);
+        return NAN;
+    }
+    /* Per pixel: the sum and the sum of squares of the groups' luminances,
+     * the raw merged luminance sum, and the separate pass's luminance. */
+    double *s2 = s1 + pixels, *raw = s2 + pixels, *l = raw + pixels, *var = l + pixels;
+    uint64_t total = 0;
+    for (int g = 0; g < used; g++)
+        total += n[g];
+    for (size_t p = 0; p < pixels; p++) {
+        s1[p] = s2[p] = raw[p] = 0.0;
+        for (int g = 0; g < used; g++) {
+            double r = lum(film[g] + 3 * p), v = factor[g] * r;
+            s1[p] += v;
+            s2[p] += v * v;
+            raw[p] += r;
+        }
+    }
+    double m = used - 1.0;
+    for (int g = 0; g < used; g++) {
+        double merged_factor = scale / (double)(total - n[g]);
+        for (size_t p = 0; p < pixels; p++) {
+            double r = lum(film[g] + 3 * p), v = factor[g] * r;
+            double a = s1[p] - v, b = s2[p] - v * v;
+            var[p] = fmax(b - a * a / m, 0.0) / (m - 1.0) / m;
+            l[p] = merged_factor * (raw[p] - r);
+            if (direct) {
+                double d[3] = {direct[3 * p], direct[3 * p + 1], direct[3 * p + 2]};
+                l[p] += lum(d);
+            }
+        }
+        est[g] = relmse_with_windows(l, var, width, height);
+    }
+    double mean = 0.0, ss = 0.0;
+    for (int g = 0; g < used; g++)
+        mean += est[g] / used;
+    for (int g = 0; g < used; g++)
+        ss += (est[g] - mean) * (est[g] - mean);
+    free(s1);
+    free(est);
+    return sqrt(ss * m / used);
+}
+
 double mf_conv_error(const double *const *films, const uint64_t *mutations, int groups, int width,
-                     int height, double scale, const float *direct, float *image, float *se)
+                     int height, double scale, const float *direct, float *image, float *se,
+                     double *jack_se)
 {
     size_t pixels = (size_t)width * (size_t)height;
     uint64_t total = 0;
@@ -329,10 +384,19 @@ double mf_conv_error(const double *const *films, const uint64_t *mutations, int 
             rel += lvar / (lum(img) * lum(img) + 0.01);
         }
     }
+    if (jack_se)
+        *jack_se = NAN;
     if (l == NULL)
         return rel / (double)pixels;
     rel = relmse_with_windows(l, var, width, height);
     free(l);
+    if (jack_se && used >= 3) {
+        uint64_t n[256];
+        for (int g = 0, u = 0; g < groups && g < 256; g++)
+            if (mutations[g] > 0)
+                n[u++] = mutations[g];
+        *jack_se = jackknife_se(film, factor, n, used, width, height, scale, direct);
+    }
     return rel;
 }
 

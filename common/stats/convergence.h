@@ -87,10 +87,16 @@ int mf_conv_diagnose(const struct mf_conv *c, struct mf_conv_summary *out);
  * large SE and a large I^2 together (measured on the Cornell box at
  * 1024^2 with 0.07 mutations per pixel: estimate 0.034 of the true error
  * with D = I, 0.97 with the window). Returns HUGE_VAL before any mutation;
- * MF_ENOMEM is not reported: without scratch memory D = I. */
+ * MF_ENOMEM is not reported: without scratch memory D = I. jack_se (may
+ * be NULL) receives the estimate's own standard error, by the jackknife
+ * over groups (NAN with fewer than 3 groups), the whole estimate redone
+ * without each group in turn, denominators included: about as costly as
+ * the estimate itself times the number of groups, so only a job's final
+ * measure asks for it. */
 #define MF_CONV_DENOM_REL_SE 0.1
 double mf_conv_error(const double *const *films, const uint64_t *mutations, int groups, int width,
-                     int height, double scale, const float *direct, float *image, float *se);
+                     int height, double scale, const float *direct, float *image, float *se,
+                     double *jack_se);
 
 /* Each group's own image mean luminance (scale S_g / n_g averaged over
  * pixels) into means, and its raw luminance sum into sums (may be NULL). */

@@ -152,7 +152,7 @@ static void test_rhat_group_error_and_tiles(void **state)
     const double *films[4] = {f0, f1, f2, f3};
     uint64_t muts[4] = {1, 1, 1, 1};
     float img[6], se[6];
-    double rel = mf_conv_error(films, muts, 4, 2, 1, 1.0, NULL, img, se);
+    double rel = mf_conv_error(films, muts, 4, 2, 1, 1.0, NULL, img, se, NULL);
     /* Pixel 0: values 1, 3, 1, 3 -> mean 2, sd 1.1547, se 0.57735. */
     assert_true(fabsf(img[0] - 2.0f) < 1e-6f);
     assert_true(fabsf(se[0] - 0.57735f) < 1e-5f);
@@ -351,7 +351,7 @@ static void test_conv_error_denominator_is_not_the_noisy_pixel(void **state)
         }
         /* scale 1 with one mutation per group: group images are the films. */
         static float img[3 * W * H];
-        double est = mf_conv_error(films, muts, G, W, H, 1.0, NULL, img, NULL);
+        double est = mf_conv_error(films, muts, G, W, H, 1.0, NULL, img, NULL, NULL);
         for (int p = 0; p < W * H; p++)
             truth += ((double)img[3 * p + 1] - 1.0) * ((double)img[3 * p + 1] - 1.0) / 1.01;
         truth /= W * H;
@@ -359,6 +359,42 @@ static void test_conv_error_denominator_is_not_the_noisy_pixel(void **state)
                sparse ? "sparse splats" : "gaussian noise", est, truth, est / truth);
         assert_true(fabs(est / truth - 1.0) < (sparse ? 0.1 : 0.04));
     }
+}
+
+/* The estimate's jackknife standard error over groups matches the spread of
+ * the estimate itself over independent replicates (flat image, Gaussian
+ * group noise; 200 replicates: the spread is known to about 5 %). */
+static void test_conv_error_jackknife_matches_the_spread(void **state)
+{
+    (void)state;
+    enum { G = 16, W = 16, H = 16, REPS = 200 };
+    static double f[G][3 * W * H];
+    const double *films[G];
+    uint64_t muts[G];
+    struct mf_rng rng;
+    mf_rng_seed(&rng, 14, 14);
+    double sum = 0.0, sum2 = 0.0, se_sum = 0.0;
+    for (int r = 0; r < REPS; r++) {
+        for (int g = 0; g < G; g++) {
+            for (int p = 0; p < W * H; p++) {
+                double v = 1.0 + 0.8 * gauss(&rng);
+                for (int k = 0; k < 3; k++)
+                    f[g][3 * p + k] = v;
+            }
+            films[g] = f[g];
+            muts[g] = 1;
+        }
+        double se = 0.0;
+        double est = mf_conv_error(films, muts, G, W, H, 1.0, NULL, NULL, NULL, &se);
+        assert_true(isfinite(se) && se > 0.0);
+        sum += est;
+        sum2 += est * est;
+        se_sum += se;
+    }
+    double mean = sum / REPS, sd = sqrt((sum2 / REPS - mean * mean) * REPS / (REPS - 1));
+    printf("estimate %.4f: spread over replicates %.5f, mean jackknife se %.5f (ratio %.3f)\n",
+           mean, sd, se_sum / REPS, se_sum / REPS / sd);
+    assert_true(se_sum / REPS > 0.75 * sd && se_sum / REPS < 1.33 * sd);
 }
 
 int main(void)
@@ -372,6 +408,7 @@ int main(void)
         cmocka_unit_test(test_rhat_null_bound_matches_simulation),
         cmocka_unit_test(test_conv_flags_null_and_stuck),
         cmocka_unit_test(test_conv_error_denominator_is_not_the_noisy_pixel),
+        cmocka_unit_test(test_conv_error_jackknife_matches_the_spread),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
