@@ -1,6 +1,6 @@
 /* The blob store: scene files by SHA-256 in the data folder's blobs/.
- * An upload is written to its own temporary file and renamed into place
- * only when the bytes on disk have the stated hash; a job's copy of a blob
+ * An upload is received by common/net/blob.c (its own temporary file,
+ * renamed into place only when the bytes on disk have the stated hash); a job's copy of a blob
  * is a hard link or a fresh file, never an existing name opened for
  * writing. Workers fetch only the blobs their leases name. */
 #include "coord_int.h"
@@ -16,71 +16,11 @@
 #include "admission.h"
 #include "base/error.h"
 #include "base/path.h"
-
-void blobs_upload_drop(struct upload *u)
-{
-    if (u->f) {
-        fclose(u->f);
-        remove(u->part);
-    }
-    memset(u, 0, sizeof(*u));
-}
-
-void blobs_path(const struct mf_coord *co, const uint8_t *sha, char *out, size_t n)
-{
-    char hex[65];
-    mf_sha256_hex(sha, hex);
-    snprintf(out, n, "%s/blobs/%s", co->data_dir, hex);
-}
-
-int blobs_have(const struct mf_coord *co, const uint8_t *sha, uint64_t size)
-{
-    char path[4200];
-    blobs_path(co, sha, path, sizeof(path));
-    struct stat st;
-    if (stat(path, &st) != 0 || (uint64_t)st.st_size != size)
-        return 0;
-    /* A blob in use again is young again: retention goes by its last use. */
-    utimensat(AT_FDCWD, path, NULL, 0);
-    return 1;
-}
-
-static int upload_begin(struct mf_coord *co, struct upload *u, const Metrofarm__V1__BlobChunk *b)
-{
-    memcpy(u->want, b->sha256.data, MF_SHA256_BYTES);
-    u->size = b->size;
-    snprintf(u->part, sizeof(u->part), "%s/blobs/.part-XXXXXX", co->data_dir);
-    int fd = mkstemp(u->part);
-    if (fd >= 0 && (u->f = fdopen(fd, "wb")) == NULL) {
-        close(fd);
-        remove(u->part);
-    }
-    return u->f ? 0 : MF_EIO;
-}
-
-/* The upload is complete: its file is renamed into place only if the bytes
- * on disk, read back, have the stated hash. */
-static int upload_finish(struct mf_coord *co, struct upload *u)
-{
-    int bad = fclose(u->f) != 0;
-    u->f = NULL;
-    uint8_t got[MF_SHA256_BYTES];
-    uint64_t size = 0;
-    bad = bad || mf_sha256_file(u->part, got, &size) < 0 || size != u->size ||
-          memcmp(got, u->want, MF_SHA256_BYTES) != 0;
-    char final[4200];
-    blobs_path(co, u->want, final, sizeof(final));
-    if (bad || rename(u->part, final) != 0) {
-        remove(u->part);
-        bad = 1;
-    }
-    memset(u, 0, sizeof(*u));
-    return bad ? MF_EINVAL : 0;
-}
+#include "net/blob.h"
 
 void blobs_on_chunk(struct peer *p, const Metrofarm__V1__BlobChunk *b)
 {
-    struct upload *u = &p->up;
+    struct mf_coord *co = p->co;
     if (b->sha256.len != MF_SHA256_BYTES) {
         server_request_error(p, b->request, "blob chunk without a SHA-256");
         return;
@@ -90,35 +30,32 @@ void blobs_on_chunk(struct peer *p, const Metrofarm__V1__BlobChunk *b)
                              b->data.len);
         return;
     }
-    if (u->f && (memcmp(u->want, b->sha256.data, MF_SHA256_BYTES) != 0 || b->offset != u->got))
-        blobs_upload_drop(u); /* a new blob before the last one finished */
-    if (u->f == NULL) {
+    if (mf_blob_is_open(&p->up) &&
+        (memcmp(p->up.want, b->sha256.data, MF_SHA256_BYTES) != 0 || b->offset != p->up.got))
+        mf_blob_close(&p->up); /* a new blob before the last one finished */
+    if (!mf_blob_is_open(&p->up)) {
         if (b->offset != 0) {
             server_request_error(p, b->request, "blob chunk at offset %llu without its start",
                                  (unsigned long long)b->offset);
             return;
         }
-        if (blobs_have(p->co, b->sha256.data, b->size) && b->data.len == b->size)
+        if (mf_blob_have(co->blob_dir, b->sha256.data, b->size) && b->data.len == b->size)
             return;
-        if (upload_begin(p->co, u, b) < 0) {
+        char final[MF_BLOB_PATH_MAX];
+        mf_blob_path(co->blob_dir, b->sha256.data, final, sizeof(final));
+        if (mf_blob_init(&p->up, final, b->sha256.data, b->size, 0600) < 0) {
             server_request_error(p, b->request, "cannot store the blob: %s", strerror(errno));
-            blobs_upload_drop(u);
             return;
         }
     }
-    if (u->got + b->data.len > u->size) {
+    uint64_t size = p->up.size;
+    int rc = mf_blob_write(&p->up, b->offset, b->data.data, b->data.len);
+    if (rc == MF_EPROTO)
         server_request_error(p, b->request, "blob longer than its stated size %llu",
-                             (unsigned long long)u->size);
-        blobs_upload_drop(u);
-        return;
-    }
-    if (b->data.len > 0 && fwrite(b->data.data, 1, b->data.len, u->f) != b->data.len) {
+                             (unsigned long long)size);
+    else if (rc == MF_EIO)
         server_request_error(p, b->request, "cannot write the blob: %s", strerror(errno));
-        blobs_upload_drop(u);
-        return;
-    }
-    u->got += b->data.len;
-    if (u->got == u->size && upload_finish(p->co, u) < 0)
+    else if (rc == MF_EINVAL)
         server_request_error(p, b->request, "blob does not match its SHA-256: not stored");
 }
 
@@ -187,7 +124,7 @@ void blobs_on_request(struct peer *p, const Metrofarm__V1__BlobRequest *b)
         server_request_error(p, b->request, "no lease of this worker names that blob");
         return;
     }
-    blobs_path(p->co, b->sha256.data, path, sizeof(path));
+    mf_blob_path(p->co->blob_dir, b->sha256.data, path, sizeof(path));
     int rc = server_send_file(p, path, b->request);
     if (rc == UV_EBUSY)
         server_request_error(p, b->request, "%d blobs are already being sent on this connection",

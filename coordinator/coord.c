@@ -104,7 +104,7 @@ static void retention(struct mf_coord *co)
     for (size_t i = 0; i < co->job_count; i++) {
         struct job *j = co->jobs[i];
         if (j->state >= JOB_DONE && j->finished_wall > 0 && j->finished_wall < cutoff) {
-            mf_retention_remove_tree(j->dir);
+            mf_path_remove_tree(j->dir);
             mf_store_delete(&co->store, j->id);
             coord_job_free(j);
             gone++;
@@ -113,9 +113,7 @@ static void retention(struct mf_coord *co)
         }
     }
     co->job_count = kept;
-    char blobs[4200];
-    snprintf(blobs, sizeof(blobs), "%s/blobs", co->data_dir);
-    int swept = mf_retention_sweep_blobs(blobs, cutoff, blobs_in_use, co);
+    int swept = mf_retention_sweep_blobs(co->blob_dir, cutoff, blobs_in_use, co);
     if (gone || swept)
         mf_log_info("coordinator: retention (%g days): removed %zu jobs and %d blobs",
                     co->opt.keep_days, gone, swept);
@@ -186,6 +184,7 @@ int mf_coord_create(struct mf_coord **out, const struct mf_coord_options *opt, c
     co->next_lease_id = 1;
     co->next_worker_id = 1;
     snprintf(co->data_dir, sizeof(co->data_dir), "%s", opt->data_dir);
+    snprintf(co->blob_dir, sizeof(co->blob_dir), "%s/blobs", co->data_dir);
     struct sockaddr_storage addr;
     int rc = mf_net_resolve(opt->listen, &addr, why, why_len);
     if (rc < 0)
@@ -206,13 +205,12 @@ int mf_coord_create(struct mf_coord **out, const struct mf_coord_options *opt, c
     if (co->client_token[0] == '\0')
         mf_log_warn("coordinator: no --token-file: any local user can submit, cancel and fetch "
                     "jobs, and join as a worker");
-    char sub[4200];
-    snprintf(sub, sizeof(sub), "%s/blobs", co->data_dir);
-    if (mf_path_mkdirs(sub) < 0) {
-        snprintf(why, why_len, "cannot create the data folder %s", sub);
+    if (mf_path_mkdirs(co->blob_dir) < 0) {
+        snprintf(why, why_len, "cannot create the data folder %s", co->blob_dir);
         rc = MF_EIO;
         goto fail;
     }
+    char sub[4200];
     snprintf(sub, sizeof(sub), "%s/jobs.sqlite", co->data_dir);
     if ((rc = mf_store_open(&co->store, sub, why, why_len)) < 0)
         goto fail;

@@ -19,6 +19,7 @@
 #include "coord.h"
 #include "engine/engine.h"
 #include "net/auth.h"
+#include "net/blob.h"
 #include "net/conn.h"
 #include "net/sendfile.h"
 #include "sched.h"
@@ -27,15 +28,6 @@
 #define WIRE(name) METROFARM__V1__ENVELOPE__BODY_##name
 
 enum peer_state { PEER_HELLO, PEER_CHALLENGED, PEER_READY };
-
-/* A blob being uploaded: its own temporary file in the blob folder (a
- * unique name from mkstemp), hashed from disk when complete. */
-struct upload {
-    FILE *f;
-    uint8_t want[MF_SHA256_BYTES];
-    uint64_t size, got;
-    char part[4200];
-};
 
 struct peer {
     struct mf_coord *co;
@@ -58,7 +50,7 @@ struct peer {
     int counted; /* its refusal is already in a counter */
     int silent;  /* its leases expired and it has not been heard from since */
     double accepted_at;
-    struct upload up;
+    struct mf_blob up;              /* the blob being uploaded */
     struct mf_sendfile_queue sends; /* results and blobs being sent */
 };
 
@@ -123,6 +115,7 @@ struct mf_coord {
     uv_async_t stop_async;
     struct mf_coord_options opt;
     char data_dir[4096];
+    char blob_dir[4200]; /* <data_dir>/blobs */
     char client_token[MF_TOKEN_MAX], worker_token[MF_TOKEN_MAX];
     struct peer *peers;
     int unauthenticated;
@@ -166,12 +159,8 @@ int server_send_file(struct peer *p, const char *path, uint64_t request);
 struct peer *server_find_worker(struct mf_coord *co, int worker_id);
 
 /* blobs.c: the content-addressed blob store. */
-void blobs_path(const struct mf_coord *co, const uint8_t *sha, char *out, size_t n);
-/* 1 when the blob is stored with that size (and touches it for retention). */
-int blobs_have(const struct mf_coord *co, const uint8_t *sha, uint64_t size);
 /* Places a blob's bytes at a new name: never opens an existing one. */
 int blobs_copy_file(const char *from, const char *to);
-void blobs_upload_drop(struct upload *u);
 void blobs_on_chunk(struct peer *p, const Metrofarm__V1__BlobChunk *b);
 void blobs_on_request(struct peer *p, const Metrofarm__V1__BlobRequest *b);
 /* For mf_retention_sweep_blobs: user is the struct mf_coord. */

@@ -16,7 +16,6 @@
 #include "base/log.h"
 #include "base/path.h"
 #include "render/scene_file.h"
-#include "retention.h"
 
 static int job_files(struct job *j, const Metrofarm__V1__Submit *s, char *why, size_t n)
 {
@@ -45,7 +44,8 @@ static int job_files(struct job *j, const Metrofarm__V1__Submit *s, char *why, s
                 snprintf(why, n, "file '%.200s' is listed twice", f->path);
                 return MF_EINVAL;
             }
-        if (f->sha256.len != MF_SHA256_BYTES || !blobs_have(co, f->sha256.data, f->size)) {
+        if (f->sha256.len != MF_SHA256_BYTES ||
+            !mf_blob_have(co->blob_dir, f->sha256.data, f->size)) {
             snprintf(why, n, "file '%s' was not uploaded (or its SHA-256 does not match)", f->path);
             return MF_EINVAL;
         }
@@ -57,7 +57,7 @@ static int job_files(struct job *j, const Metrofarm__V1__Submit *s, char *why, s
         j->file_size[i] = f->size;
         has_main |= s->scene && strcmp(s->scene, f->path) == 0;
         char from[4200], to[4200 + 1024];
-        blobs_path(co, f->sha256.data, from, sizeof(from));
+        mf_blob_path(co->blob_dir, f->sha256.data, from, sizeof(from));
         snprintf(to, sizeof(to), "%s/scene/%s", j->dir, f->path);
         char *slash = strrchr(to, '/');
         *slash = '\0';
@@ -139,7 +139,7 @@ static void on_load_done(uv_work_t *w, int status)
                                     sizeof(*co->jobs)) < 0)
         rc = MF_ENOMEM;
     if (rc < 0) {
-        mf_retention_remove_tree(j->dir);
+        mf_path_remove_tree(j->dir);
         if (p)
             server_request_error(p, j->submit_request, "%s",
                                  j->work_why[0] ? j->work_why : mf_strerror(rc));
@@ -207,7 +207,7 @@ void intake_on_submit(struct peer *p, const Metrofarm__V1__Submit *s)
     if (rc == 0)
         rc = uv_queue_work(&co->loop, &j->work, on_load_work, on_load_done);
     if (rc < 0) {
-        mf_retention_remove_tree(j->dir); /* what job_files placed */
+        mf_path_remove_tree(j->dir); /* what job_files placed */
         server_request_error(p, s->request, "%s", why[0] ? why : mf_strerror(rc));
         coord_job_free(j);
         return;

@@ -2,13 +2,9 @@
  * folders of finished jobs past the retention time, the folders failed
  * submits leave behind, and blobs that no unfinished job names. The
  * decisions (which job, which blob) are the caller's; this module does the
- * file system work. */
+ * file system work (a folder goes with base/path.c's mf_path_remove_tree). */
 #ifndef MF_COORD_RETENTION_H
 #define MF_COORD_RETENTION_H
-
-/* Removes path and everything below it, without following links. Returns
- * 0 (also when path does not exist) or MF_EIO. */
-int mf_retention_remove_tree(const char *path);
 
 /* Removes from blob_dir every blob (a 64-hex-digit name) and every upload
  * left behind (".part-*") last modified before cutoff (seconds since the

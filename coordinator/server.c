@@ -105,7 +105,7 @@ static void peer_on_close(struct mf_conn *c, int status, const char *reason)
         mf_log_info("coordinator: worker %s (%s) left; its leases go to others", p->name, c->peer);
         lease_release_worker(co, p->worker_id);
     }
-    blobs_upload_drop(&p->up);
+    mf_blob_close(&p->up);
     mf_sendfile_close(&p->sends);
     uv_timer_stop(&p->auth_timer);
     uv_close((uv_handle_t *)&p->auth_timer, on_auth_timer_closed);
