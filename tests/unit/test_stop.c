@@ -1,0 +1,260 @@
+/* engine/stop: each reason a job stops for, which one wins when two hold
+ * at one check, the segment cap a mutation budget allows (clamped, never
+ * an out-of-range conversion), and the error of small group films worked
+ * out by hand. */
+#include <setjmp.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdint.h>
+#include <string.h>
+
+#include <cmocka.h>
+#include <math.h>
+
+#include "engine/stop.h"
+
+/* Options with no budget set: mf_stop_check never holds for them. */
+static struct mf_engine_options no_budget(void)
+{
+    struct mf_engine_options o;
+    mf_engine_options_init(&o);
+    o.mutations_per_pixel = 0;
+    o.time_budget = 0;
+    o.target_rel_error = 0;
+    return o;
+}
+
+/* 100 pixels, 2 s, 50 mutations, no estimate: no budget is near. */
+static struct mf_stop_state early(void)
+{
+    struct mf_stop_state s = {2.0, 50, 100, 0, 0.0, 0.0};
+    return s;
+}
+
+/* |got - want| <= tol, in double; names both on failure. */
+static void assert_near(double got, double want, double tol)
+{
+    if (!(fabs(got - want) <= tol))
+        fail_msg("%.17g is not within %g of %.17g", got, tol, want);
+}
+
+/* Sentinel for "*why was left alone". */
+#define UNTOUCHED ((enum mf_engine_stop)99)
+
+static void test_stop_mutation_budget(void **state)
+{
+    (void)state;
+    struct mf_engine_options o = no_budget();
+    o.mutations_per_pixel = 10; /* 1000 mutations over 100 pixels */
+    struct mf_stop_state s = early();
+    enum mf_engine_stop why = UNTOUCHED;
+    s.mutations = 999;
+    assert_int_equal(mf_stop_check(&o, &s, &why), 0);
+    assert_int_equal(why, UNTOUCHED);
+    s.mutations = 1000;
+    assert_int_equal(mf_stop_check(&o, &s, &why), 1);
+    assert_int_equal(why, MF_STOP_MUTATIONS);
+}
+
+static void test_stop_target_error_needs_rhat_and_an_estimate(void **state)
+{
+    (void)state;
+    struct mf_engine_options o = no_budget();
+    o.target_rel_error = 0.05;
+    o.rhat_max = 1.01;
+    struct mf_stop_state s = early();
+    s.rel_error = 0.04;
+    s.max_rhat = 1.005;
+    enum mf_engine_stop why = UNTOUCHED;
+    /* Without a diagnosis the numbers do not count. */
+    assert_int_equal(mf_stop_check(&o, &s, &why), 0);
+    s.estimate_valid = 1;
+    assert_int_equal(mf_stop_check(&o, &s, &why), 1);
+    assert_int_equal(why, MF_STOP_CONVERGED);
+    /* Small enough an error, but chains that have not mixed. */
+    why = UNTOUCHED;
+    s.max_rhat = 1.02;
+    assert_int_equal(mf_stop_check(&o, &s, &why), 0);
+    assert_int_equal(why, UNTOUCHED);
+    /* Mixed chains, an error above the target. */
+    s.max_rhat = 1.005;
+    s.rel_error = 0.06;
+    assert_int_equal(mf_stop_check(&o, &s, &why), 0);
+    /* The bounds themselves are met. */
+    s.rel_error = 0.05;
+    s.max_rhat = 1.01;
+    assert_int_equal(mf_stop_check(&o, &s, &why), 1);
+    assert_int_equal(why, MF_STOP_CONVERGED);
+}
+
+static void test_stop_time_budget(void **state)
+{
+    (void)state;
+    struct mf_engine_options o = no_budget();
+    o.time_budget = 10.0;
+    struct mf_stop_state s = early();
+    enum mf_engine_stop why = UNTOUCHED;
+    s.seconds = 9.99;
+    assert_int_equal(mf_stop_check(&o, &s, &why), 0);
+    s.seconds = 10.0;
+    assert_int_equal(mf_stop_check(&o, &s, &why), 1);
+    assert_int_equal(why, MF_STOP_TIME);
+}
+
+static void test_stop_none_without_a_budget(void **state)
+{
+    (void)state;
+    struct mf_engine_options o = no_budget();
+    /* Far past anything a budget would allow, and a perfect estimate. */
+    struct mf_stop_state s = {1e9, UINT64_MAX, 1, 1, 0.0, 1.0};
+    enum mf_engine_stop why = UNTOUCHED;
+    assert_int_equal(mf_stop_check(&o, &s, &why), 0);
+    assert_int_equal(why, UNTOUCHED);
+}
+
+/* Where two budgets are reached at one check, the engine's order
+ * decides: mutations, then the target error, then time. */
+static void test_stop_precedence_when_two_hold(void **state)
+{
+    (void)state;
+    struct mf_engine_options o = no_budget();
+    o.mutations_per_pixel = 10;
+    o.time_budget = 10.0;
+    struct mf_stop_state s = {10.0, 1000, 100, 0, 0.0, 0.0};
+    enum mf_engine_stop why = UNTOUCHED;
+    assert_int_equal(mf_stop_check(&o, &s, &why), 1);
+    assert_int_equal(why, MF_STOP_MUTATIONS);
+
+    o.mutations_per_pixel = 0;
+    o.target_rel_error = 0.1;
+    s.estimate_valid = 1;
+    s.rel_error = 0.01;
+    s.max_rhat = 1.0;
+    assert_int_equal(mf_stop_check(&o, &s, &why), 1);
+    assert_int_equal(why, MF_STOP_CONVERGED);
+
+    o.mutations_per_pixel = 10;
+    assert_int_equal(mf_stop_check(&o, &s, &why), 1);
+    assert_int_equal(why, MF_STOP_MUTATIONS);
+}
+
+static void test_stop_segment_cap_gives_each_chain_16_batches(void **state)
+{
+    (void)state;
+    struct mf_engine_options o = no_budget();
+    assert_int_equal(mf_stop_segment_cap(&o, 1000, 4), 0); /* no mutation budget */
+    o.mutations_per_pixel = 10;
+    /* 10 * 100 mutations over 4 chains, 16 segments each: floor(15.6). */
+    assert_int_equal(mf_stop_segment_cap(&o, 100, 4), 15);
+    assert_int_equal(mf_stop_segment_cap(&o, 6400, 4), 1000);
+    /* A budget smaller than one mutation per segment still gives one. */
+    o.mutations_per_pixel = 0.001;
+    assert_int_equal(mf_stop_segment_cap(&o, 1, 64), 1);
+}
+
+static void test_stop_segment_cap_is_clamped_for_huge_budgets(void **state)
+{
+    (void)state;
+    struct mf_engine_options o = no_budget();
+    const uint64_t cap = 1000000000000000000ull;
+    /* 1e300 per pixel overflows every integer type: clamped, not cast. */
+    o.mutations_per_pixel = 1e300;
+    assert_int_equal(mf_stop_segment_cap(&o, SIZE_MAX, 1), cap);
+    o.mutations_per_pixel = HUGE_VAL;
+    assert_int_equal(mf_stop_segment_cap(&o, 1, 1), cap);
+    /* Just under the clamp stays what it is. */
+    o.mutations_per_pixel = 16e17;
+    assert_int_equal(mf_stop_segment_cap(&o, 1, 2), 5 * 10000000000000000ull);
+    /* NaN is no budget at all. */
+    o.mutations_per_pixel = NAN;
+    assert_int_equal(mf_stop_segment_cap(&o, 100, 4), 0);
+}
+
+/* One pixel, two groups with grey films: group values 2 and 4 (film sum
+ * over mutations, times width * height * b* = 1). The merged pixel is 3;
+ * the groups' spread gives a variance of the mean of 2 / 2 = 1 (se 1).
+ * The pixel is not known to 10 %, but with one pixel every window is the
+ * pixel itself, so the relMSE is 1 / (3^2 + 0.01); se(b*) / b* = 0.1
+ * adds 0.01. */
+static void test_stop_measure_two_groups_one_pixel(void **state)
+{
+    (void)state;
+    const double g0[3] = {2, 2, 2}, g1[3] = {4, 4, 4};
+    const double *films[2] = {g0, g1};
+    const uint64_t mutations[2] = {1, 1};
+    struct mf_pool pool;
+    memset(&pool, 0, sizeof(pool));
+    pool.b = 1.0;
+    pool.se = 0.1;
+    float image[3], se[3];
+    struct mf_stop_error e;
+    mf_stop_measure(films, mutations, 2, 1, 1, &pool, NULL, image, se, &e);
+    for (int k = 0; k < 3; k++) {
+        assert_near((double)image[k], 3.0, 1e-6);
+        assert_near((double)se[k], 1.0, 1e-6);
+    }
+    assert_near(e.est_relmse, 1.0 / 9.01, 1e-12);
+    assert_near(e.b_rel_se, 0.1, 1e-12);
+    assert_near(e.rel_error, sqrt(1.0 / 9.01 + 0.01), 1e-12);
+
+    /* With a separate pass of 7 the final pixel is 10: the error is
+     * relative to it (1 / (10^2 + 0.01)), the image stays the chains'. */
+    const float direct[3] = {7, 7, 7};
+    mf_stop_measure(films, mutations, 2, 1, 1, &pool, direct, image, se, &e);
+    assert_near((double)image[0], 3.0, 1e-6);
+    assert_near(e.est_relmse, 1.0 / 100.01, 1e-12);
+}
+
+/* Groups weigh by their mutations in the merged image: 60 over 3 and 22
+ * over 1 merge to 82 / 4 = 20.5 per mutation, while the groups' own
+ * values (20 and 22) give a variance of the mean of 1, small enough
+ * (under 0.1^2 * 20.5^2) for the pixel's own value to be the
+ * denominator. A group without mutations is left out whatever its film
+ * holds. The second pixel of the 2x1 image is black in both groups: no
+ * variance, no relMSE there, so the image's relMSE is half the first
+ * pixel's. b* = 0 gives no se(b*) term. */
+static void test_stop_measure_weights_groups_by_mutations(void **state)
+{
+    (void)state;
+    const double g0[6] = {60, 60, 60, 0, 0, 0}, g1[6] = {22, 22, 22, 0, 0, 0};
+    const double g2[6] = {1e9, 1e9, 1e9, 1e9, 1e9, 1e9};
+    const double *films[3] = {g0, g1, g2};
+    const uint64_t mutations[3] = {3, 1, 0};
+    struct mf_pool pool;
+    memset(&pool, 0, sizeof(pool));
+    pool.b = 0.5; /* scale = width * height * b* = 1 */
+    pool.se = 0.0;
+    float image[6], se[6];
+    struct mf_stop_error e;
+    mf_stop_measure(films, mutations, 3, 2, 1, &pool, NULL, image, se, &e);
+    for (int k = 0; k < 3; k++) {
+        assert_near((double)image[k], 20.5, 1e-5);
+        assert_near((double)se[k], 1.0, 1e-6);
+        assert_near((double)image[3 + k], 0.0, 0.0);
+        assert_near((double)se[3 + k], 0.0, 0.0);
+    }
+    assert_near(e.est_relmse, 0.5 / (20.5 * 20.5 + 0.01), 1e-12);
+    assert_near(e.b_rel_se, 0.0, 0.0);
+    assert_near(e.rel_error, sqrt(0.5 / (20.5 * 20.5 + 0.01)), 1e-12);
+
+    pool.b = 0.0;
+    pool.se = 1.0;
+    mf_stop_measure(films, mutations, 3, 2, 1, &pool, NULL, image, NULL, &e);
+    assert_near(e.b_rel_se, 0.0, 0.0);
+}
+
+int main(void)
+{
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test(test_stop_mutation_budget),
+        cmocka_unit_test(test_stop_target_error_needs_rhat_and_an_estimate),
+        cmocka_unit_test(test_stop_time_budget),
+        cmocka_unit_test(test_stop_none_without_a_budget),
+        cmocka_unit_test(test_stop_precedence_when_two_hold),
+        cmocka_unit_test(test_stop_segment_cap_gives_each_chain_16_batches),
+        cmocka_unit_test(test_stop_segment_cap_is_clamped_for_huge_budgets),
+        cmocka_unit_test(test_stop_measure_two_groups_one_pixel),
+        cmocka_unit_test(test_stop_measure_weights_groups_by_mutations),
+    };
+    return cmocka_run_group_tests(tests, NULL, NULL);
+}
