@@ -2,11 +2,11 @@
 
 #include <math.h>
 #include <stdio.h>
-#include <string.h>
 
 #include "base/error.h"
 
 #include "net/frame.h"
+#include "net/wire.h"
 
 #define WIRE(name) METROFARM__V1__ENVELOPE__BODY_##name
 
@@ -60,14 +60,9 @@ int mf_admission_job_options(struct mf_engine_options *e, const Metrofarm__V1__J
         snprintf(why, n, "submit without options");
         return MF_EINVAL;
     }
-    if (o->algo == NULL || strcmp(o->algo, "pssmlt") == 0 || o->algo[0] == '\0')
-        e->kind = MF_MLT_PSSMLT;
-    else if (strcmp(o->algo, "mmlt") == 0)
-        e->kind = MF_MLT_MMLT;
-    else {
-        snprintf(why, n, "algo '%s': the farm renders pssmlt or mmlt", o->algo);
-        return MF_EINVAL;
-    }
+    int rc = mf_wire_options_from_msg(e, o, why, n);
+    if (rc < 0)
+        return rc;
     if (!(o->time_budget >= 0 && o->target_rel_error >= 0 && o->mutations_per_pixel >= 0) ||
         !(o->time_budget > 0 || o->target_rel_error > 0 || o->mutations_per_pixel > 0)) {
         snprintf(why, n, "set a time budget, a target relative error or mutations per pixel");
@@ -86,19 +81,11 @@ int mf_admission_job_options(struct mf_engine_options *e, const Metrofarm__V1__J
                  MF_ADMISSION_MAX_MPP);
         return MF_EINVAL;
     }
-    e->time_budget = o->time_budget;
-    e->target_rel_error = o->target_rel_error;
-    e->mutations_per_pixel = o->mutations_per_pixel;
-    if (o->groups)
-        e->groups = (int)o->groups;
     if (e->groups < 2 || e->groups > 256 || o->chains > 1u << 20 ||
         (o->chains > 0 && o->chains < (unsigned)e->groups)) {
         snprintf(why, n, "groups must be 2..256 and chains at least the number of groups");
         return MF_EINVAL;
     }
-    e->chains = (int)o->chains;
-    e->seed = o->seed;
-    e->max_depth = o->max_depth > 0 ? o->max_depth : -1;
     if (o->max_depth > MF_ADMISSION_MAX_DEPTH) {
         snprintf(why, n, "max depth %d is over %d", o->max_depth, MF_ADMISSION_MAX_DEPTH);
         return MF_EINVAL;
@@ -110,22 +97,10 @@ int mf_admission_job_options(struct mf_engine_options *e, const Metrofarm__V1__J
                  MF_ADMISSION_MAX_POOL);
         return MF_EINVAL;
     }
-    e->pool.size = (size_t)o->pool_size;
-    if (o->p_large > 0 && o->p_large <= 1)
-        e->pss.p_large = (float)o->p_large;
-    if (o->kernel && strcmp(o->kernel, "gaussian") == 0)
-        e->pss.kernel = MF_PSS_GAUSSIAN;
-    if (o->mis && strcmp(o->mis, "balance") == 0)
-        e->mis = MF_MIS_BALANCE;
-    e->separate_emitters = !o->chains_see_emitters;
-    e->separate_direct = o->separate_direct;
     if (!(o->rhat_max <= 1000.0)) {
         snprintf(why, n, "R-hat limit %g is not a number up to 1000", o->rhat_max);
         return MF_EINVAL;
     }
-    if (o->rhat_max > 1.0)
-        e->rhat_max = o->rhat_max;
-    e->keep_all = o->keep_all;
     return 0;
 }
 

@@ -37,8 +37,9 @@ int mf_admission_may_send(int role, int body_case);
  * the lease's previous delta (or its issue), plus one second's slack. */
 uint64_t mf_admission_max_mutations(size_t chains, double seconds);
 
-/* A Submit's options into e (defaults first): MF_EINVAL with the option
- * and its bound in why when one is out of bounds (docs/protocol.md). */
+/* A Submit's options into e (defaults first, converted by net/wire.c):
+ * MF_EINVAL with the option and its bound in why when one is out of
+ * bounds (docs/protocol.md). */
 int mf_admission_job_options(struct mf_engine_options *e, const Metrofarm__V1__JobOptions *o,
                              char *why, size_t n);
 /* What the job costs once its scene is loaded: the pool's weights (one

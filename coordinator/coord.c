@@ -39,12 +39,6 @@ int mf_coord_port(const struct mf_coord *c)
     return c->port;
 }
 
-const char *coord_state_name(enum job_state s)
-{
-    static const char *names[] = {"queued", "pool", "running", "done", "failed", "cancelled"};
-    return names[s];
-}
-
 double coord_wall_clock(void)
 {
     return (double)time(NULL);
@@ -54,11 +48,10 @@ void coord_store_job(struct job *j)
 {
     if (j->t_end > 0 && j->finished_wall == 0)
         j->finished_wall = coord_wall_clock();
-    struct mf_store_job row = {
-        j->id,         j->name,          coord_state_name(j->state),
-        j->message,    j->scene_rel,     j->opt.kind == MF_MLT_MMLT ? "mmlt" : "pssmlt",
-        j->t_submit,   j->finished_wall, j->prep.width,
-        j->prep.height};
+    struct mf_store_job row = {j->id,         j->name,          mf_wire_job_state_name(j->state),
+                               j->message,    j->scene_rel,     mf_wire_kind_name(j->opt.kind),
+                               j->t_submit,   j->finished_wall, j->prep.width,
+                               j->prep.height};
     mf_store_put(&j->co->store, &row);
 }
 
@@ -154,21 +147,22 @@ static void restore_job(void *user, const struct mf_store_job *row)
     snprintf(j->scene_rel, sizeof(j->scene_rel), "%s", row->scene);
     snprintf(j->dir, sizeof(j->dir), "%s/jobs/%s", co->data_dir, row->id);
     mf_engine_options_init(&j->opt);
-    j->opt.kind = strcmp(row->algo, "mmlt") == 0 ? MF_MLT_MMLT : MF_MLT_PSSMLT;
+    mf_wire_kind_parse(row->algo, &j->opt.kind); /* anything else stays pssmlt */
     j->prep.width = row->width;
     j->prep.height = row->height;
     j->t_submit = row->created;
-    j->state = strcmp(row->state, "done") == 0        ? JOB_DONE
-               : strcmp(row->state, "cancelled") == 0 ? JOB_CANCELLED
-                                                      : JOB_FAILED;
-    if (j->state == JOB_FAILED && strcmp(row->state, "failed") != 0)
+    /* A job that had not ended when the coordinator stopped has failed. */
+    enum mf_wire_job_state s = JOB_FAILED;
+    mf_wire_job_state_parse(row->state, &s);
+    j->state = s == JOB_DONE || s == JOB_CANCELLED ? s : JOB_FAILED;
+    if (j->state == JOB_FAILED && !mf_wire_job_state_is(row->state, JOB_FAILED))
         snprintf(j->message, sizeof(j->message), "interrupted by a coordinator restart");
     else
         snprintf(j->message, sizeof(j->message), "%s", row->message);
     j->t_end = 1.0;
     j->finished_wall = row->finished > 0 ? row->finished : row->created;
     co->jobs[co->job_count++] = j;
-    if (strcmp(row->state, coord_state_name(j->state)) != 0)
+    if (!mf_wire_job_state_is(row->state, j->state))
         coord_store_job(j);
 }
 

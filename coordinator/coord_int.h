@@ -22,6 +22,7 @@
 #include "net/blob.h"
 #include "net/conn.h"
 #include "net/sendfile.h"
+#include "net/wire.h"
 #include "sched.h"
 #include "store.h"
 
@@ -54,7 +55,14 @@ struct peer {
     struct mf_sendfile_queue sends; /* results and blobs being sent */
 };
 
-enum job_state { JOB_QUEUED, JOB_POOL, JOB_RUNNING, JOB_DONE, JOB_FAILED, JOB_CANCELLED };
+/* A job's state is the protocol's (net/wire.h names them); these are its
+ * values' shorter spellings in the coordinator's files. */
+#define JOB_QUEUED MF_WIRE_JOB_QUEUED
+#define JOB_POOL MF_WIRE_JOB_POOL
+#define JOB_RUNNING MF_WIRE_JOB_RUNNING
+#define JOB_DONE MF_WIRE_JOB_DONE
+#define JOB_FAILED MF_WIRE_JOB_FAILED
+#define JOB_CANCELLED MF_WIRE_JOB_CANCELLED
 
 struct job_worker {
     int worker_id;
@@ -65,7 +73,7 @@ struct job_worker {
 struct job {
     struct mf_coord *co;
     char id[40], name[128];
-    enum job_state state;
+    enum mf_wire_job_state state;
     int cancel_requested;
     atomic_int cancel_pool; /* read by the seed pool's threads */
     char message[600];
@@ -136,7 +144,6 @@ struct mf_coord {
 };
 
 /* coord.c: the life cycle, the job rows and the tick. */
-const char *coord_state_name(enum job_state s);
 double coord_wall_clock(void);
 /* Writes the job's row to the store (stamping its end time once). */
 void coord_store_job(struct job *j);
@@ -196,7 +203,7 @@ uint64_t finish_mutations(const struct job *j);
 void finish_tick(struct mf_coord *co, double now);
 void finish_tell_watchers(struct job *j);
 void finish_fail(struct job *j, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
-void finish_stop(struct job *j, enum mf_engine_stop stop, enum job_state final);
+void finish_stop(struct job *j, enum mf_engine_stop stop, enum mf_wire_job_state final);
 
 /* query.c: what clients ask: status, watch, cancel, fetch, workers. */
 void query_send_status(struct peer *p, struct job *only, uint64_t request);

@@ -192,7 +192,7 @@ static void direct_only(struct job *j, size_t pixels)
 }
 
 /* Ends a job: leases back, final image (chains + separate pass), files. */
-void finish_stop(struct job *j, enum mf_engine_stop stop, enum job_state final)
+void finish_stop(struct job *j, enum mf_engine_stop stop, enum mf_wire_job_state final)
 {
     lease_end_all(j, "job finished");
     j->t_end = mf_clock_now();
@@ -246,18 +246,17 @@ void finish_stop(struct job *j, enum mf_engine_stop stop, enum job_state final)
     if (rc == 0)
         rc = write_results(j);
     j->state = rc == 0 ? final : JOB_FAILED;
-    static const char *stops[] = {"mutation budget reached", "time budget reached", "converged",
-                                  "no light reaches the camera"};
     if (rc == 0)
         snprintf(j->message, sizeof(j->message), "%s%s%s",
-                 final == JOB_CANCELLED ? "cancelled; " : "", stops[stop],
+                 final == JOB_CANCELLED ? "cancelled; " : "", mf_wire_stop_message(stop),
                  no_chain ? " before any chain ran: the image is the direct pass only" : "");
     else
         snprintf(j->message, sizeof(j->message), "cannot write the results: %s", mf_strerror(rc));
     mf_log_info("coordinator: job %s %s: %s (%.4g mutations, est. rel. error %.3g, %llu leases "
                 "re-issued, %llu stale deltas)",
-                j->id, coord_state_name(j->state), j->message, (double)r->mutations, r->rel_error,
-                (unsigned long long)j->sj.counts.reissued, (unsigned long long)j->sj.counts.stale);
+                j->id, mf_wire_job_state_name(j->state), j->message, (double)r->mutations,
+                r->rel_error, (unsigned long long)j->sj.counts.reissued,
+                (unsigned long long)j->sj.counts.stale);
     job_ended(j);
 }
 

@@ -154,7 +154,7 @@ static void on_load_done(uv_work_t *w, int status)
     snprintf(j->message, sizeof(j->message), "queued");
     coord_store_job(j);
     mf_log_info("coordinator: job %s (%s) queued: %dx%d %s", j->id, j->name, j->prep.width,
-                j->prep.height, j->opt.kind == MF_MLT_MMLT ? "mmlt" : "pssmlt");
+                j->prep.height, mf_wire_kind_name(j->opt.kind));
     Metrofarm__V1__Submitted ok = METROFARM__V1__SUBMITTED__INIT;
     ok.request = j->submit_request;
     ok.job = j->id;

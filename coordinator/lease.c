@@ -61,21 +61,7 @@ static void send_lease(struct mf_coord *co, struct job *j, struct mf_lease *l, s
     }
     rs.n_files = j->file_count;
     rs.files = refp;
-    const struct mf_mlt_setup *s = &j->setup;
-    rs.kind = (uint32_t)s->kind;
-    rs.max_depth = s->max_depth;
-    rs.min_depth = s->min_depth;
-    rs.rr_depth = s->rr_depth;
-    rs.mis = (uint32_t)s->mis;
-    rs.width = (uint32_t)s->width;
-    rs.height = (uint32_t)s->height;
-    rs.seed = s->seed;
-    rs.p_large = (double)s->pss.p_large;
-    rs.kernel = (uint32_t)s->pss.kernel;
-    rs.s_min = (double)s->pss.s1;
-    rs.s_max = (double)s->pss.s2;
-    rs.sigma = (double)s->pss.sigma;
-    rs.skip_s0 = s->skip_s0;
+    mf_wire_setup_to_msg(&rs, &j->setup);
     size_t c = 0;
     for (int k = l->group; k < j->prep.chains; k += j->prep.groups, c++) {
         metrofarm__v1__chain_seed__init(&seeds[c]);

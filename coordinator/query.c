@@ -42,11 +42,10 @@ static void fill_status(struct job *j, Metrofarm__V1__JobStatus *s,
                         Metrofarm__V1__GroupEstimate *ge, Metrofarm__V1__GroupEstimate **gp,
                         Metrofarm__V1__WorkerRate *wr, Metrofarm__V1__WorkerRate **wp)
 {
-    static const char *stops[] = {"mutations", "time", "converged", "no_light"};
     metrofarm__v1__job_status__init(s);
     s->job = j->id;
     s->name = j->name;
-    s->state = (char *)coord_state_name(j->state);
+    s->state = (char *)mf_wire_job_state_name(j->state);
     s->message = j->message;
     s->seconds = j->t_start > 0 ? (j->t_end > 0 ? j->t_end : mf_clock_now()) - j->t_start : 0.0;
     s->time_budget = j->opt.time_budget;
@@ -61,7 +60,9 @@ static void fill_status(struct job *j, Metrofarm__V1__JobStatus *s,
     s->max_rhat = j->res.conv_valid ? j->res.conv.max_rhat : -1.0;
     s->leases_reissued = j->sj.counts.reissued;
     s->stale_deltas = j->sj.counts.stale;
-    s->stop = j->state >= JOB_DONE && j->state != JOB_FAILED ? (char *)stops[j->res.stop] : "";
+    s->stop = j->state >= JOB_DONE && j->state != JOB_FAILED
+                  ? (char *)mf_wire_stop_name(j->res.stop)
+                  : "";
     if (j->state == JOB_RUNNING) {
         s->mutations = finish_mutations(j);
         double dt = mf_clock_now() - j->t_running;
@@ -215,7 +216,7 @@ void query_on_fetch(struct peer *p, const Metrofarm__V1__Fetch *f)
     }
     if (j->state != JOB_DONE && j->state != JOB_CANCELLED) {
         server_request_error(p, f->request, "job %s is %s: results are written when it stops",
-                             j->id, coord_state_name(j->state));
+                             j->id, mf_wire_job_state_name(j->state));
         return;
     }
     char path[4200];
