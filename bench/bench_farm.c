@@ -27,6 +27,7 @@
 
 #include <jansson.h>
 
+#include "base/clock.h"
 #include "base/error.h"
 #include "base/log.h"
 #include "client.h"
@@ -40,13 +41,6 @@
 #define WIRE(name) METROFARM__V1__ENVELOPE__BODY_##name
 
 static const char *scene_path = MF_SOURCE_DIR "/scenes/cornell-box.json";
-
-static double now_s(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
-}
 
 static double thread_cpu(pthread_t t)
 {
@@ -94,13 +88,13 @@ static double farm_rate(int workers, int threads, int res, double seconds, doubl
     o.max_depth = -1;
     o.p_large = -1;
     char job[64], out[4200], state[32];
-    double cpu0 = thread_cpu(f.coord_thread), t0 = now_s();
+    double cpu0 = thread_cpu(f.coord_thread), t0 = mf_clock_now();
     if (mf_farm_submit(&c, scene_path, &o, "bench", job, sizeof(job)) != 0 ||
         mf_farm_wait(&c, job, state, sizeof(state)) < 0) {
         fprintf(stderr, "bench_farm: the job did not finish\n");
         exit(1);
     }
-    double cpu = thread_cpu(f.coord_thread) - cpu0, wall = now_s() - t0;
+    double cpu = thread_cpu(f.coord_thread) - cpu0, wall = mf_clock_now() - t0;
     snprintf(out, sizeof(out), "%s/bench.exr", f.dir);
     mf_farm_fetch(&c, job, out, NULL);
     snprintf(out, sizeof(out), "%s/bench.json", f.dir);
@@ -265,12 +259,12 @@ static void headroom(int workers, double seconds)
     float *rgb = calloc(n, sizeof(float));
     for (size_t i = 0; i < n; i++)
         rgb[i] = 1e-3f;
-    double t0 = now_s(), cpu0 = thread_cpu(f.coord_thread);
+    double t0 = mf_clock_now(), cpu0 = thread_cpu(f.coord_thread);
     uint64_t sent = 0;
     double lat[4096];
     int nlat = 0;
-    for (double next = t0; now_s() - t0 < seconds; next += 1.0) {
-        while (now_s() < next)
+    for (double next = t0; mf_clock_now() - t0 < seconds; next += 1.0) {
+        while (mf_clock_now() < next)
             usleep(1000);
         for (int i = 0; i < workers; i++) {
             take_frames(&w[i]);
@@ -303,7 +297,7 @@ static void headroom(int workers, double seconds)
         mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
         env.body_case = WIRE(WORKERS_QUERY);
         env.workers_query = &q;
-        double q0 = now_s();
+        double q0 = mf_clock_now();
         mf_client_send(&w[workers - 1].c, &env);
         for (;;) {
             mf_envelope_t *in = NULL;
@@ -313,12 +307,12 @@ static void headroom(int workers, double seconds)
             mf_frame_free(in);
             if (done) {
                 if (nlat < 4096)
-                    lat[nlat++] = now_s() - q0;
+                    lat[nlat++] = mf_clock_now() - q0;
                 break;
             }
         }
     }
-    double wall = now_s() - t0, cpu = thread_cpu(f.coord_thread) - cpu0;
+    double wall = mf_clock_now() - t0, cpu = thread_cpu(f.coord_thread) - cpu0;
     /* What the coordinator merged, from its status. */
     Metrofarm__V1__JobQuery jq = METROFARM__V1__JOB_QUERY__INIT;
     jq.request = 9;

@@ -33,9 +33,9 @@
 #include <string.h>
 #include <sys/resource.h>
 #include <sys/stat.h>
-#include <time.h>
 #include <unistd.h>
 
+#include "base/clock.h"
 #include "base/error.h"
 #include "engine/engine.h"
 #include "image/exr.h"
@@ -77,13 +77,6 @@ struct algo_result {
     uint64_t nonfinite;
     char note[256];
 };
-
-static double now_seconds(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
-}
 
 /* Peak resident memory of this process so far, in MiB. */
 static double peak_mib(void)
@@ -532,9 +525,9 @@ static int prepare_scene(struct mf_scene *scene, const struct options *o, int w,
         scene->integrator.rr_depth = o->rr_depth;
     snprintf(s->loads, sizeof(s->loads), "yes (%dx%d, max depth %d)", sw, sh,
              scene->integrator.max_depth);
-    double t0 = now_seconds();
+    double t0 = mf_clock_now();
     rc = mf_bvh_create(bvh, scene, MF_BVH_MEDIUM);
-    s->bvh_s = now_seconds() - t0;
+    s->bvh_s = mf_clock_now() - t0;
     s->mib_bvh = peak_mib();
     if (rc < 0) {
         fprintf(stderr, "bench_scenes: %s: BVH: %s\n", s->name, mf_strerror(rc));
@@ -598,9 +591,9 @@ static int scene_main(const char *dir, const char *out, const struct options *o)
     snprintf(path, sizeof(path), "%s/scene-v4.pbrt", dir);
     struct mf_scene *scene = NULL;
     struct mf_bvh *bvh = NULL;
-    double t0 = now_seconds();
+    double t0 = mf_clock_now();
     int rc = mf_scene_file_load(&scene, path, err, sizeof(err));
-    s.load_s = now_seconds() - t0;
+    s.load_s = mf_clock_now() - t0;
     s.mib_load = peak_mib();
     s.loaded = rc == 0;
     if (rc < 0) {
@@ -708,11 +701,11 @@ static double read_bytes(const char *path, double *mb)
     if (f == NULL)
         return -1.0;
     static char buf[1 << 20];
-    double t0 = now_seconds();
+    double t0 = mf_clock_now();
     size_t n, total = 0;
     while ((n = fread(buf, 1, sizeof(buf), f)) > 0)
         total += n;
-    double t = now_seconds() - t0;
+    double t = mf_clock_now() - t0;
     fclose(f);
     *mb = (double)total / (1024.0 * 1024.0);
     return t;
@@ -732,12 +725,12 @@ static int ply_main(char **files, int count)
         }
         struct mf_mesh mesh;
         char err[1024];
-        double t0 = now_seconds();
+        double t0 = mf_clock_now();
         if (mf_ply_read(&mesh, files[i], err, sizeof(err)) < 0) {
             fprintf(stderr, "bench_scenes: %s\n", err);
             return 1;
         }
-        double t_ply = now_seconds() - t0;
+        double t_ply = mf_clock_now() - t0;
         const char *shown = strstr(files[i], "scenes/");
         printf("| %s | %.2f | %zu | %.2f | %.2f | %.2f | %.1f |\n", shown ? shown + 7 : files[i],
                mb, mesh.triangle_count, 1e3 * t_read, 1e3 * t_ply, 1e3 * t_ply / mb,

@@ -8,9 +8,9 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/socket.h>
-#include <time.h>
 #include <unistd.h>
 
+#include "base/clock.h"
 #include "base/error.h"
 #include "net/auth.h"
 #include "net/blob.h"
@@ -23,13 +23,6 @@ struct mf_client_frame {
     mf_envelope_t *env;
     struct mf_client_frame *next;
 };
-
-static double now_s(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
-}
 
 static int queue_frame(void *user, mf_envelope_t *env)
 {
@@ -74,10 +67,10 @@ int mf_client_send(struct mf_client *c, const mf_envelope_t *env)
 int mf_client_recv(struct mf_client *c, double timeout, mf_envelope_t **out, char *why,
                    size_t why_len)
 {
-    double end = now_s() + timeout;
+    double end = mf_clock_now() + timeout;
     int polled = 0; /* a zero timeout still looks at the socket once */
     while (c->head == NULL) {
-        double left = end - now_s();
+        double left = end - mf_clock_now();
         if (left <= 0 && polled)
             return 1;
         struct pollfd p = {c->fd, POLLIN, 0};

@@ -7,6 +7,7 @@
 #include <time.h>
 
 #include "base/array.h"
+#include "base/clock.h"
 #include "base/error.h"
 #include "base/log.h"
 #include "wdelta.h"
@@ -27,13 +28,6 @@ struct round_arg {
     struct round *r;
     int thread;
 };
-
-static double now_s(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
-}
 
 static void *on_round_thread(void *arg)
 {
@@ -152,7 +146,7 @@ static double run_round(struct mf_worker *w, struct wlease **ls, size_t n, size_
     struct round_arg args[64];
     pthread_t tids[64];
     int threads = w->threads < 64 ? w->threads : 64, started = 1;
-    double t0 = now_s();
+    double t0 = mf_clock_now();
     for (int t = 0; t < threads; t++)
         args[t] = (struct round_arg){&r, t};
     for (int t = 1; t < threads; t++) {
@@ -163,7 +157,7 @@ static double run_round(struct mf_worker *w, struct wlease **ls, size_t n, size_
     on_round_thread(&args[0]);
     for (int t = 1; t < started; t++)
         pthread_join(tids[t], NULL);
-    double dt = now_s() - t0;
+    double dt = mf_clock_now() - t0;
     if (atomic_load(&r.error))
         mf_log_error("worker: a chain failed: %s", mf_strerror(atomic_load(&r.error)));
     return dt;

@@ -8,6 +8,7 @@
 #include <time.h>
 #include <unistd.h>
 
+#include "base/clock.h"
 #include "base/error.h"
 
 struct shared {
@@ -132,13 +133,6 @@ static void *on_worker_start(void *arg)
     return NULL;
 }
 
-static double now_seconds(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
-}
-
 static void setup(struct shared *sh, const struct mf_scene *scene, const struct mf_bvh *bvh,
                   const struct mf_runner_options *opt)
 {
@@ -186,7 +180,7 @@ int mf_runner_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
     if (ws == NULL)
         return MF_ENOMEM;
     memset(ws, 0, (size_t)n * sizeof(*ws));
-    double t0 = now_seconds();
+    double t0 = mf_clock_now();
     int started = 0, rc = 0;
     for (; started < n; started++) {
         struct worker *w = &ws[started];
@@ -216,7 +210,7 @@ int mf_runner_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
         res->embree_ticks += ws[i].ctx.stats.embree_ticks;
         res->thread_ticks += ws[i].ticks;
     }
-    res->seconds = now_seconds() - t0;
+    res->seconds = mf_clock_now() - t0;
     res->nonfinite = film->nonfinite;
     free(ws);
     return rc < 0 ? rc : atomic_load(&sh.error);

@@ -29,11 +29,11 @@
 #include <sys/stat.h>
 #include <sys/time.h>
 #include <sys/wait.h>
-#include <time.h>
 #include <unistd.h>
 
 #include <cmocka.h>
 
+#include "base/clock.h"
 #include "farmtest.h"
 #include "wiretest.h"
 
@@ -522,11 +522,11 @@ static void send_lease(struct mf_client *c, uint64_t id, const char *job, const 
  * why; counts the blobs it asked for. */
 static int await_return(struct mf_client *c, uint64_t id, char *why, size_t why_len, int *asked)
 {
-    double end = wt_now() + 10;
+    double end = mf_clock_now() + 10;
     int closed = 0;
     why[0] = '\0';
-    while (wt_now() < end && !closed) {
-        mf_envelope_t *e = wt_next(c, end - wt_now(), &closed);
+    while (mf_clock_now() < end && !closed) {
+        mf_envelope_t *e = wt_next(c, end - mf_clock_now(), &closed);
         if (e == NULL)
             continue;
         if (e->body_case == WIRE(BLOB_REQUEST)) {
@@ -575,9 +575,9 @@ static int exists(const char *rel)
 static void expect_hang_up(struct mf_client *c, const char *what)
 {
     int closed = 0;
-    double end = wt_now() + 5;
-    while (!closed && wt_now() < end) {
-        mf_envelope_t *e = wt_next(c, end - wt_now(), &closed);
+    double end = mf_clock_now() + 5;
+    while (!closed && mf_clock_now() < end) {
+        mf_envelope_t *e = wt_next(c, end - mf_clock_now(), &closed);
         if (e == NULL)
             continue;
         if (e->body_case == WIRE(AUTH) || e->body_case == WIRE(BLOB_REQUEST) ||
@@ -714,9 +714,9 @@ static void a_worker_heartbeats_a_lease_it_is_still_fetching(void **state)
     wt_send(&c, WIRE(LEASE), &l);
     /* The blob request goes unanswered for 2 s. */
     int named = 0, asked = 0;
-    double end = wt_now() + 2;
-    while (wt_now() < end) {
-        mf_envelope_t *e = wt_next(&c, end - wt_now(), NULL);
+    double end = mf_clock_now() + 2;
+    while (mf_clock_now() < end) {
+        mf_envelope_t *e = wt_next(&c, end - mf_clock_now(), NULL);
         asked += e && e->body_case == WIRE(BLOB_REQUEST);
         if (e && e->body_case == WIRE(HEARTBEAT))
             for (size_t i = 0; i < e->heartbeat->n_leases && i < e->heartbeat->n_epochs; i++)
@@ -816,10 +816,10 @@ static void a_worker_keeps_its_cache_under_its_cap(void **state)
         wt_send(&c, WIRE(BLOB), &ch);
         /* Its first delta: the lease ran, so its blob is no longer
          * waited for. */
-        double end = wt_now() + 20;
+        double end = mf_clock_now() + 20;
         int ran = 0;
-        while (!ran && wt_now() < end) {
-            e = wt_next(&c, end - wt_now(), NULL);
+        while (!ran && mf_clock_now() < end) {
+            e = wt_next(&c, end - mf_clock_now(), NULL);
             ran = e && e->body_case == WIRE(FILM_DELTA) && e->film_delta->lease == l.lease;
             mf_frame_free(e);
         }

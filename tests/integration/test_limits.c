@@ -28,6 +28,7 @@
 #include <cmocka.h>
 
 #include "../../cli/farm_local.h"
+#include "base/clock.h"
 #include "farmtest.h"
 #include "wiretest.h"
 
@@ -203,10 +204,10 @@ static uint64_t refused_connections(struct mf_client *c)
  * (frames still arriving are read and dropped). */
 static int closed_within(struct mf_client *c, double timeout)
 {
-    double end = wt_now() + timeout;
+    double end = mf_clock_now() + timeout;
     int closed = 0;
-    while (!closed && wt_now() < end)
-        mf_frame_free(wt_next(c, end - wt_now(), &closed));
+    while (!closed && mf_clock_now() < end)
+        mf_frame_free(wt_next(c, end - mf_clock_now(), &closed));
     return closed;
 }
 
@@ -247,8 +248,8 @@ static void a_lease_no_worker_can_load_fails_its_job(void **state)
     /* Every lease comes straight back refused. Before, they bounced until
      * the time budget ran out. */
     int leases = 0, ended = 0;
-    double end = wt_now() + 30;
-    while (!ended && wt_now() < end) {
+    double end = mf_clock_now() + 30;
+    while (!ended && mf_clock_now() < end) {
         mf_envelope_t *e = wt_next(&w, 0.2, NULL);
         if (e && e->body_case == WIRE(LEASE)) {
             leases++;
@@ -318,9 +319,9 @@ static void a_worker_sends_only_worker_frames_and_plausible_deltas(void **state)
     q.request = 5;
     wt_send(&w, WIRE(JOB_QUERY), &q);
     int closed = 0, statuses = 0;
-    double end = wt_now() + 10;
-    while (!closed && wt_now() < end) {
-        mf_envelope_t *e = wt_next(&w, end - wt_now(), &closed);
+    double end = mf_clock_now() + 10;
+    while (!closed && mf_clock_now() < end) {
+        mf_envelope_t *e = wt_next(&w, end - mf_clock_now(), &closed);
         statuses += e && e->body_case == WIRE(JOB_STATUS);
         mf_frame_free(e);
     }
@@ -362,9 +363,9 @@ static void before_authentication_frames_are_small_and_idle_peers_yield(void **s
     h.name = name;
     wt_send(&c, WIRE(HELLO), &h);
     int closed = 0, challenged = 0;
-    double end = wt_now() + 10;
-    while (!closed && wt_now() < end) {
-        mf_envelope_t *e = wt_next(&c, end - wt_now(), &closed);
+    double end = mf_clock_now() + 10;
+    while (!closed && mf_clock_now() < end) {
+        mf_envelope_t *e = wt_next(&c, end - mf_clock_now(), &closed);
         challenged += e && e->body_case == WIRE(CHALLENGE);
         mf_frame_free(e);
     }
@@ -457,9 +458,9 @@ static void a_watch_flood_gets_one_watch_and_a_reader_that_stops_is_dropped(void
     }
     wt_sync(&c);
     int updates = 0;
-    double end = wt_now() + 3;
-    while (wt_now() < end) {
-        mf_envelope_t *e = wt_next(&c, end - wt_now(), NULL);
+    double end = mf_clock_now() + 3;
+    while (mf_clock_now() < end) {
+        mf_envelope_t *e = wt_next(&c, end - mf_clock_now(), NULL);
         updates += e && e->body_case == WIRE(JOB_STATUS) && e->job_status->request == 0;
         mf_frame_free(e);
     }
@@ -526,9 +527,9 @@ static void watchers_hear_of_a_cancel_while_queued_and_the_pool_stops(void **sta
     wt_send(&c, WIRE(CANCEL), &k);
     /* Before, the watcher heard nothing more. */
     int told = 0;
-    double end = wt_now() + 5;
-    while (!told && wt_now() < end) {
-        mf_envelope_t *e = wt_next(&c, end - wt_now(), NULL);
+    double end = mf_clock_now() + 5;
+    while (!told && mf_clock_now() < end) {
+        mf_envelope_t *e = wt_next(&c, end - mf_clock_now(), NULL);
         told = e && e->body_case == WIRE(JOB_STATUS) && e->job_status->request == 0 &&
                strcmp(e->job_status->jobs[0]->state, "cancelled") == 0;
         mf_frame_free(e);
@@ -541,18 +542,18 @@ static void watchers_hear_of_a_cancel_while_queued_and_the_pool_stops(void **sta
     o.pool_size = 1u << 24;
     char big[64];
     submit_demo(&c, &o, big);
-    double t0 = wt_now();
+    double t0 = mf_clock_now();
     do {
         wt_job_state(&c, big, st, sizeof(st), msg, sizeof(msg));
         usleep(100 * 1000);
-    } while (strcmp(st, "pool") != 0 && wt_now() < t0 + 10);
+    } while (strcmp(st, "pool") != 0 && mf_clock_now() < t0 + 10);
     assert_string_equal(st, "pool");
     wt_cancel(&c, big);
-    double t1 = wt_now();
+    double t1 = mf_clock_now();
     assert_true(wt_await_end(&c, big, 30, st, sizeof(st), msg, sizeof(msg)));
-    print_message("pool cancelled after %.1f s: %s: %s\n", wt_now() - t1, st, msg);
+    print_message("pool cancelled after %.1f s: %s: %s\n", mf_clock_now() - t1, st, msg);
     assert_string_equal(st, "cancelled");
-    assert_true(wt_now() - t1 < 5);
+    assert_true(mf_clock_now() - t1 < 5);
     mf_client_close(&c);
 }
 
@@ -576,8 +577,8 @@ static void heartbeats_keep_a_loading_lease_until_the_load_timeout(void **state)
     mf_envelope_t *l = wt_expect(&w, WIRE(LEASE), 30);
     uint64_t id = l->lease->lease, epoch = l->lease->epoch;
     mf_frame_free(l);
-    double t0 = wt_now(), ended = -1;
-    while (ended < 0 && wt_now() < t0 + 15) {
+    double t0 = mf_clock_now(), ended = -1;
+    while (ended < 0 && mf_clock_now() < t0 + 15) {
         Metrofarm__V1__Heartbeat h = METROFARM__V1__HEARTBEAT__INIT;
         h.n_leases = h.n_epochs = 1;
         h.leases = &id;
@@ -586,7 +587,7 @@ static void heartbeats_keep_a_loading_lease_until_the_load_timeout(void **state)
         mf_envelope_t *e = wt_next(&w, 0.25, NULL);
         if (e && e->body_case == WIRE(LEASE_END) && e->lease_end->lease == id &&
             e->lease_end->epoch == epoch)
-            ended = wt_now() - t0;
+            ended = mf_clock_now() - t0;
         mf_frame_free(e);
     }
     print_message("the loading lease ended after %.1f s\n", ended);
@@ -671,11 +672,11 @@ static void a_job_waits_while_running_films_fill_the_budget(void **state)
     o.groups = 4;
     char big[64], small[64], st[32], msg[600];
     submit_demo(&c, &o, big);
-    double end = wt_now() + 20;
+    double end = mf_clock_now() + 20;
     do {
         wt_job_state(&c, big, st, sizeof(st), msg, sizeof(msg));
         usleep(100 * 1000);
-    } while (strcmp(st, "running") != 0 && wt_now() < end);
+    } while (strcmp(st, "running") != 0 && mf_clock_now() < end);
     assert_string_equal(st, "running");
     wt_small_options(&o);
     submit_demo(&c, &o, small);
@@ -734,8 +735,8 @@ static void finished_jobs_and_unused_blobs_go_after_the_retention_time(void **st
     mf_frame_free(e);
     assert_true(entries("jobs") <= 1);
     int gone = 0;
-    double end = wt_now() + 15;
-    while (!gone && wt_now() < end) {
+    double end = mf_clock_now() + 15;
+    while (!gone && mf_clock_now() < end) {
         usleep(250 * 1000);
         Metrofarm__V1__JobQuery q = METROFARM__V1__JOB_QUERY__INIT;
         q.request = 8;
@@ -747,8 +748,8 @@ static void finished_jobs_and_unused_blobs_go_after_the_retention_time(void **st
     print_message("jobs left: %d folders, %d blobs\n", entries("jobs"), entries("blobs"));
     assert_true(gone);
     assert_int_equal(entries("jobs"), 0);
-    end = wt_now() + 10;
-    while (entries("blobs") > 0 && wt_now() < end)
+    end = mf_clock_now() + 10;
+    while (entries("blobs") > 0 && mf_clock_now() < end)
         usleep(250 * 1000);
     assert_int_equal(entries("blobs"), 0);
     mf_client_close(&c);

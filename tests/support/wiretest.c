@@ -7,17 +7,11 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/socket.h>
-#include <time.h>
 #include <unistd.h>
 
 #include <cmocka.h>
 
-double wt_now(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
-}
+#include "base/clock.h"
 
 void wt_wrap_fd(struct mf_client *c, int fd)
 {
@@ -50,9 +44,9 @@ mf_envelope_t *wt_next(struct mf_client *c, double timeout, int *closed)
 
 mf_envelope_t *wt_expect(struct mf_client *c, int kind, double timeout)
 {
-    double end = wt_now() + timeout;
-    while (wt_now() < end) {
-        mf_envelope_t *e = wt_next(c, end - wt_now(), NULL);
+    double end = mf_clock_now() + timeout;
+    while (mf_clock_now() < end) {
+        mf_envelope_t *e = wt_next(c, end - mf_clock_now(), NULL);
         if (e == NULL)
             break;
         if ((int)e->body_case == kind)
@@ -181,14 +175,14 @@ void wt_job_state(struct mf_client *c, const char *job, char *state, size_t stat
 int wt_await_end(struct mf_client *c, const char *job, double timeout, char *state,
                  size_t state_len, char *message, size_t message_len)
 {
-    double end = wt_now() + timeout;
+    double end = mf_clock_now() + timeout;
     do {
         wt_job_state(c, job, state, state_len, message, message_len);
         if (strcmp(state, "done") == 0 || strcmp(state, "failed") == 0 ||
             strcmp(state, "cancelled") == 0)
             return 1;
         usleep(200 * 1000);
-    } while (wt_now() < end);
+    } while (mf_clock_now() < end);
     return 0;
 }
 

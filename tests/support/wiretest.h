@@ -15,7 +15,6 @@
 
 #define WIRE(name) METROFARM__V1__ENVELOPE__BODY_##name
 
-double wt_now(void);
 /* A blocking framed connection over an accepted or connected socket. */
 void wt_wrap_fd(struct mf_client *c, int fd);
 /* A TCP connection to 127.0.0.1:PORT of host_port. */
