@@ -80,7 +80,7 @@ int blobs_copy_file(const char *from, const char *to)
         return 0;
     char dir[4200], tmp[4300];
     mf_path_dirname(to, dir, sizeof(dir));
-    snprintf(tmp, sizeof(tmp), "%s/.part-XXXXXX", dir);
+    snprintf(tmp, sizeof(tmp), "%s/" MF_BLOB_PART_PREFIX "XXXXXX", dir);
     int fd = mkstemp(tmp);
     if (fd < 0)
         return MF_EIO;

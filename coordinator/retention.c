@@ -5,11 +5,7 @@
 #include <string.h>
 #include <sys/stat.h>
 
-static int is_blob_name(const char *name)
-{
-    size_t n = strspn(name, "0123456789abcdef");
-    return n == 64 && name[n] == '\0';
-}
+#include "net/blob.h"
 
 int mf_retention_sweep_blobs(const char *blob_dir, double cutoff,
                              int (*in_use)(void *user, const char *name), void *user)
@@ -20,8 +16,8 @@ int mf_retention_sweep_blobs(const char *blob_dir, double cutoff,
     int removed = 0;
     struct dirent *de;
     while ((de = readdir(d)) != NULL) {
-        int blob = is_blob_name(de->d_name);
-        if (!blob && strncmp(de->d_name, ".part-", 6) != 0)
+        int blob = mf_blob_is_name(de->d_name);
+        if (!blob && strncmp(de->d_name, MF_BLOB_PART_PREFIX, strlen(MF_BLOB_PART_PREFIX)) != 0)
             continue;
         char path[4400];
         snprintf(path, sizeof(path), "%s/%s", blob_dir, de->d_name);

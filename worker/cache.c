@@ -8,6 +8,7 @@
 
 #include "base/array.h"
 #include "base/path.h"
+#include "net/blob.h"
 
 struct entry {
     char name[65];
@@ -19,12 +20,6 @@ static int by_use(const void *a, const void *b)
 {
     const struct entry *x = a, *y = b;
     return x->used < y->used ? -1 : x->used > y->used;
-}
-
-static int is_blob_name(const char *name)
-{
-    size_t n = strspn(name, "0123456789abcdef");
-    return n == 64 && name[n] == '\0';
 }
 
 int mf_cache_trim(const char *blob_dir, uint64_t max_bytes,
@@ -41,7 +36,7 @@ int mf_cache_trim(const char *blob_dir, uint64_t max_bytes,
         char path[4400];
         struct stat st;
         snprintf(path, sizeof(path), "%s/%s", blob_dir, de->d_name);
-        if (!is_blob_name(de->d_name) || lstat(path, &st) != 0 || !S_ISREG(st.st_mode))
+        if (!mf_blob_is_name(de->d_name) || lstat(path, &st) != 0 || !S_ISREG(st.st_mode))
             continue;
         if (mf_array_reserve((void **)&e, &cap, n + 1, sizeof(*e)) < 0)
             break;

@@ -28,7 +28,7 @@ static int create_part(struct mf_blob *b, const char *final_path, int mode)
         if (mf_auth_nonce(r) < 0)
             return MF_EIO;
         mf_sha256_hex(r, hex);
-        snprintf(b->part, sizeof(b->part), "%s/.part-%.64s-%.12s", dir, base, hex);
+        snprintf(b->part, sizeof(b->part), "%s/" MF_BLOB_PART_PREFIX "%.64s-%.12s", dir, base, hex);
         int fd = open(b->part, O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, mode);
         if (fd >= 0)
             return fd;
@@ -124,4 +124,10 @@ int mf_blob_have(const char *dir, const uint8_t sha[MF_SHA256_BYTES], uint64_t s
         return 0;
     utimensat(AT_FDCWD, path, NULL, 0);
     return 1;
+}
+
+int mf_blob_is_name(const char *name)
+{
+    size_t n = strspn(name, "0123456789abcdef");
+    return n == 2 * MF_SHA256_BYTES && name[n] == '\0';
 }

@@ -9,8 +9,9 @@
  * for writing.
  *
  * A content-addressed folder names each blob by its hash in hex
- * (mf_blob_path); temporary files there start with ".part-" and are never
- * taken for blobs. File system work only: no sockets, no threads. */
+ * (mf_blob_path); temporary files there start with MF_BLOB_PART_PREFIX
+ * and are never taken for blobs (mf_blob_is_name). File system work only: no sockets, no threads.
+ */
 #ifndef MF_NET_BLOB_H
 #define MF_NET_BLOB_H
 
@@ -21,6 +22,8 @@
 #include "net/auth.h"
 
 #define MF_BLOB_PATH_MAX 4400
+/* How every temporary file a transfer creates is named: ".part-..." */
+#define MF_BLOB_PART_PREFIX ".part-"
 
 /* One transfer. The caller owns the memory (embed it where the transfer
  * lives); fields are read-only for the caller: want and size as begun,
@@ -59,5 +62,8 @@ void mf_blob_path(const char *dir, const uint8_t sha[MF_SHA256_BYTES], char *out
 /* 1 when dir holds the blob sha with the given size; its modification
  * time becomes now (its last use, for retention and cache trimming). */
 int mf_blob_have(const char *dir, const uint8_t sha[MF_SHA256_BYTES], uint64_t size);
+/* 1 when name (a file name, no folder) names a blob in a content-addressed
+ * folder: 64 lowercase hex digits, as mf_blob_path writes them. */
+int mf_blob_is_name(const char *name);
 
 #endif

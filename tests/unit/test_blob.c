@@ -177,6 +177,24 @@ static void test_blob_close_removes_a_partial_file(void **state)
     assert_int_equal(empty_dir(), 0);
 }
 
+static void test_blob_names_are_64_hex_digits(void **state)
+{
+    (void)state;
+    uint8_t sha[MF_SHA256_BYTES];
+    mf_sha256("x", 1, sha);
+    char path[MF_BLOB_PATH_MAX];
+    mf_blob_path("store", sha, path, sizeof(path));
+    assert_true(mf_blob_is_name(path + strlen("store/")));
+    char part[MF_BLOB_PATH_MAX];
+    snprintf(part, sizeof(part), MF_BLOB_PART_PREFIX "%s-0123456789ab", path + strlen("store/"));
+    assert_false(mf_blob_is_name(part));
+    path[strlen(path) - 1] = '\0'; /* 63 digits */
+    assert_false(mf_blob_is_name(path + strlen("store/")));
+    assert_false(
+        mf_blob_is_name("ABCDEF0123456789abcdef0123456789abcdef0123456789abcdef0123456789"));
+    assert_false(mf_blob_is_name(""));
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -186,6 +204,7 @@ int main(void)
         cmocka_unit_test(test_blob_two_transfers_of_one_file_cannot_mix),
         cmocka_unit_test(test_blob_of_no_bytes_completes_on_its_first_write),
         cmocka_unit_test(test_blob_close_removes_a_partial_file),
+        cmocka_unit_test(test_blob_names_are_64_hex_digits),
     };
     return cmocka_run_group_tests(tests, setup, teardown);
 }
