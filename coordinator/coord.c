@@ -39,12 +39,6 @@ int mf_coord_port(const struct mf_coord *c)
     return c->port;
 }
 
-const char *coord_state_name(enum job_state s)
-{
-    static const char *names[] = {"queued", "pool", "running", "done", "failed", "cancelled"};
-    return names[s];
-}
-
 double coord_wall_clock(void)
 {
     return (double)time(NULL);
@@ -54,11 +48,10 @@ void coord_store_job(struct job *j)
 {
     if (j->t_end > 0 && j->finished_wall == 0)
         j->finished_wall = coord_wall_clock();
-    struct mf_store_job row = {
-        j->id,         j->name,          coord_state_name(j->state),
-        j->message,    j->scene_rel,     j->opt.kind == MF_MLT_MMLT ? "mmlt" : "pssmlt",
-        j->t_submit,   j->finished_wall, j->prep.width,
-        j->prep.height};
+    struct mf_store_job row = {j->id,         j->name,          mf_wire_job_state_name(j->state),
+                               j->message,    j->scene_rel,     mf_wire_kind_name(j->opt.kind),
+                               j->t_submit,   j->finished_wall, j->prep.width,
+                               j->prep.height};
     mf_store_put(&j->co->store, &row);
 }
 
@@ -104,7 +97,7 @@ static void retention(struct mf_coord *co)
     for (size_t i = 0; i < co->job_count; i++) {
         struct job *j = co->jobs[i];
         if (j->state >= JOB_DONE && j->finished_wall > 0 && j->finished_wall < cutoff) {
-            mf_retention_remove_tree(j->dir);
+            mf_path_remove_tree(j->dir);
             mf_store_delete(&co->store, j->id);
             coord_job_free(j);
             gone++;
@@ -113,9 +106,7 @@ static void retention(struct mf_coord *co)
         }
     }
     co->job_count = kept;
-    char blobs[4200];
-    snprintf(blobs, sizeof(blobs), "%s/blobs", co->data_dir);
-    int swept = mf_retention_sweep_blobs(blobs, cutoff, blobs_in_use, co);
+    int swept = mf_retention_sweep_blobs(co->blob_dir, cutoff, blobs_in_use, co);
     if (gone || swept)
         mf_log_info("coordinator: retention (%g days): removed %zu jobs and %d blobs",
                     co->opt.keep_days, gone, swept);
@@ -156,21 +147,22 @@ static void restore_job(void *user, const struct mf_store_job *row)
     snprintf(j->scene_rel, sizeof(j->scene_rel), "%s", row->scene);
     snprintf(j->dir, sizeof(j->dir), "%s/jobs/%s", co->data_dir, row->id);
     mf_engine_options_init(&j->opt);
-    j->opt.kind = strcmp(row->algo, "mmlt") == 0 ? MF_MLT_MMLT : MF_MLT_PSSMLT;
+    mf_wire_kind_parse(row->algo, &j->opt.kind); /* anything else stays pssmlt */
     j->prep.width = row->width;
     j->prep.height = row->height;
     j->t_submit = row->created;
-    j->state = strcmp(row->state, "done") == 0        ? JOB_DONE
-               : strcmp(row->state, "cancelled") == 0 ? JOB_CANCELLED
-                                                      : JOB_FAILED;
-    if (j->state == JOB_FAILED && strcmp(row->state, "failed") != 0)
+    /* A job that had not ended when the coordinator stopped has failed. */
+    enum mf_wire_job_state s = JOB_FAILED;
+    mf_wire_job_state_parse(row->state, &s);
+    j->state = s == JOB_DONE || s == JOB_CANCELLED ? s : JOB_FAILED;
+    if (j->state == JOB_FAILED && !mf_wire_job_state_is(row->state, JOB_FAILED))
         snprintf(j->message, sizeof(j->message), "interrupted by a coordinator restart");
     else
         snprintf(j->message, sizeof(j->message), "%s", row->message);
     j->t_end = 1.0;
     j->finished_wall = row->finished > 0 ? row->finished : row->created;
     co->jobs[co->job_count++] = j;
-    if (strcmp(row->state, coord_state_name(j->state)) != 0)
+    if (!mf_wire_job_state_is(row->state, j->state))
         coord_store_job(j);
 }
 
@@ -186,6 +178,7 @@ int mf_coord_create(struct mf_coord **out, const struct mf_coord_options *opt, c
     co->next_lease_id = 1;
     co->next_worker_id = 1;
     snprintf(co->data_dir, sizeof(co->data_dir), "%s", opt->data_dir);
+    snprintf(co->blob_dir, sizeof(co->blob_dir), "%s/blobs", co->data_dir);
     struct sockaddr_storage addr;
     int rc = mf_net_resolve(opt->listen, &addr, why, why_len);
     if (rc < 0)
@@ -206,13 +199,12 @@ int mf_coord_create(struct mf_coord **out, const struct mf_coord_options *opt, c
     if (co->client_token[0] == '\0')
         mf_log_warn("coordinator: no --token-file: any local user can submit, cancel and fetch "
                     "jobs, and join as a worker");
-    char sub[4200];
-    snprintf(sub, sizeof(sub), "%s/blobs", co->data_dir);
-    if (mf_path_mkdirs(sub) < 0) {
-        snprintf(why, why_len, "cannot create the data folder %s", sub);
+    if (mf_path_mkdirs(co->blob_dir) < 0) {
+        snprintf(why, why_len, "cannot create the data folder %s", co->blob_dir);
         rc = MF_EIO;
         goto fail;
     }
+    char sub[4200];
     snprintf(sub, sizeof(sub), "%s/jobs.sqlite", co->data_dir);
     if ((rc = mf_store_open(&co->store, sub, why, why_len)) < 0)
         goto fail;

@@ -19,23 +19,16 @@
 #include "coord.h"
 #include "engine/engine.h"
 #include "net/auth.h"
+#include "net/blob.h"
 #include "net/conn.h"
 #include "net/sendfile.h"
+#include "net/wire.h"
 #include "sched.h"
 #include "store.h"
 
 #define WIRE(name) METROFARM__V1__ENVELOPE__BODY_##name
 
 enum peer_state { PEER_HELLO, PEER_CHALLENGED, PEER_READY };
-
-/* A blob being uploaded: its own temporary file in the blob folder (a
- * unique name from mkstemp), hashed from disk when complete. */
-struct upload {
-    FILE *f;
-    uint8_t want[MF_SHA256_BYTES];
-    uint64_t size, got;
-    char part[4200];
-};
 
 struct peer {
     struct mf_coord *co;
@@ -58,11 +51,18 @@ struct peer {
     int counted; /* its refusal is already in a counter */
     int silent;  /* its leases expired and it has not been heard from since */
     double accepted_at;
-    struct upload up;
+    struct mf_blob up;              /* the blob being uploaded */
     struct mf_sendfile_queue sends; /* results and blobs being sent */
 };
 
-enum job_state { JOB_QUEUED, JOB_POOL, JOB_RUNNING, JOB_DONE, JOB_FAILED, JOB_CANCELLED };
+/* A job's state is the protocol's (net/wire.h names them); these are its
+ * values' shorter spellings in the coordinator's files. */
+#define JOB_QUEUED MF_WIRE_JOB_QUEUED
+#define JOB_POOL MF_WIRE_JOB_POOL
+#define JOB_RUNNING MF_WIRE_JOB_RUNNING
+#define JOB_DONE MF_WIRE_JOB_DONE
+#define JOB_FAILED MF_WIRE_JOB_FAILED
+#define JOB_CANCELLED MF_WIRE_JOB_CANCELLED
 
 struct job_worker {
     int worker_id;
@@ -73,7 +73,7 @@ struct job_worker {
 struct job {
     struct mf_coord *co;
     char id[40], name[128];
-    enum job_state state;
+    enum mf_wire_job_state state;
     int cancel_requested;
     atomic_int cancel_pool; /* read by the seed pool's threads */
     char message[600];
@@ -123,6 +123,7 @@ struct mf_coord {
     uv_async_t stop_async;
     struct mf_coord_options opt;
     char data_dir[4096];
+    char blob_dir[4200]; /* <data_dir>/blobs */
     char client_token[MF_TOKEN_MAX], worker_token[MF_TOKEN_MAX];
     struct peer *peers;
     int unauthenticated;
@@ -143,7 +144,6 @@ struct mf_coord {
 };
 
 /* coord.c: the life cycle, the job rows and the tick. */
-const char *coord_state_name(enum job_state s);
 double coord_wall_clock(void);
 /* Writes the job's row to the store (stamping its end time once). */
 void coord_store_job(struct job *j);
@@ -166,12 +166,8 @@ int server_send_file(struct peer *p, const char *path, uint64_t request);
 struct peer *server_find_worker(struct mf_coord *co, int worker_id);
 
 /* blobs.c: the content-addressed blob store. */
-void blobs_path(const struct mf_coord *co, const uint8_t *sha, char *out, size_t n);
-/* 1 when the blob is stored with that size (and touches it for retention). */
-int blobs_have(const struct mf_coord *co, const uint8_t *sha, uint64_t size);
 /* Places a blob's bytes at a new name: never opens an existing one. */
 int blobs_copy_file(const char *from, const char *to);
-void blobs_upload_drop(struct upload *u);
 void blobs_on_chunk(struct peer *p, const Metrofarm__V1__BlobChunk *b);
 void blobs_on_request(struct peer *p, const Metrofarm__V1__BlobRequest *b);
 /* For mf_retention_sweep_blobs: user is the struct mf_coord. */
@@ -207,7 +203,7 @@ uint64_t finish_mutations(const struct job *j);
 void finish_tick(struct mf_coord *co, double now);
 void finish_tell_watchers(struct job *j);
 void finish_fail(struct job *j, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
-void finish_stop(struct job *j, enum mf_engine_stop stop, enum job_state final);
+void finish_stop(struct job *j, enum mf_engine_stop stop, enum mf_wire_job_state final);
 
 /* query.c: what clients ask: status, watch, cancel, fetch, workers. */
 void query_send_status(struct peer *p, struct job *only, uint64_t request);
