@@ -18,7 +18,8 @@
     X(TOOBIG, "message too large")                                                                 \
     X(UNSUPPORTED, "unsupported feature")                                                          \
     X(IMAGE, "corrupt or truncated image")                                                         \
-    X(CANCELLED, "cancelled")
+    X(CANCELLED, "cancelled")                                                                      \
+    X(TLS, "TLS failure")
 
 enum {
     MF_ERRNO_BASE = -5000,

@@ -8,6 +8,7 @@
 #include <string.h>
 
 #include "base/error.h"
+#include "net/tls.h"
 
 struct write_req {
     uv_write_t req;
@@ -40,6 +41,7 @@ static void on_closed(uv_handle_t *h)
     if (c->ops->on_close)
         c->ops->on_close(c, c->status, c->reason);
     mf_frame_reader_close(&c->reader);
+    mf_tls_destroy(c->tls);
     free(c);
 }
 
@@ -76,34 +78,134 @@ static int deliver(void *user, mf_envelope_t *env)
     return rc;
 }
 
+struct plain_feed {
+    struct mf_conn *c;
+    char *why;
+    size_t why_len;
+};
+
+/* Plaintext out of the TLS session, into the frame reader. */
+static int on_plain(void *user, const uint8_t *data, size_t len)
+{
+    struct plain_feed *f = user;
+    return mf_frame_reader_feed(&f->c->reader, data, len, deliver, f->c, f->why, f->why_len);
+}
+
+static int write_raw(struct mf_conn *c, uint8_t *buf, size_t len, int close_after);
+
+/* Writes whatever ciphertext the session has for the peer. Returns 1 when
+ * a write was queued, 0 when there was none, or a negative code. */
+static int flush_tls(struct mf_conn *c, int close_after)
+{
+    uint8_t *buf;
+    size_t len;
+    int rc = mf_tls_take_out(c->tls, &buf, &len);
+    if (rc < 0 || len == 0)
+        return rc;
+    rc = write_raw(c, buf, len, close_after);
+    return rc < 0 ? rc : 1;
+}
+
+static void on_established(struct mf_conn *c)
+{
+    if (!mf_tls_ctx_is_server(c->tls_ctx) && c->ops->on_connect)
+        c->ops->on_connect(c, 0);
+}
+
+static int feed_tls(struct mf_conn *c, const uint8_t *data, size_t n, char *why, size_t why_len)
+{
+    struct plain_feed f = {c, why, why_len};
+    int was = mf_tls_established(c->tls);
+    int rc = mf_tls_feed(c->tls, data, n, on_plain, &f, why, why_len);
+    if (!c->closing && flush_tls(c, 0) < 0 && rc >= 0) {
+        snprintf(why, why_len, "cannot write to the peer");
+        rc = MF_EIO;
+    }
+    if (rc == 1) {
+        snprintf(why, why_len, "peer ended the TLS session");
+        return c->reader.len > 0 ? MF_EPROTO : 1;
+    }
+    if (rc >= 0 && !was && mf_tls_established(c->tls) && !c->closing)
+        on_established(c);
+    return rc;
+}
+
+/* The coordinator's side: a TLS handshake record starts TLS; plaintext is
+ * taken only from a loopback peer. Returns 0, or MF_EPROTO once the
+ * connection has been failed. */
+static int choose_transport(struct mf_conn *c, uint8_t first)
+{
+    c->undecided = 0;
+    if (first == MF_TLS_RECORD_HANDSHAKE) {
+        int rc = mf_tls_create(&c->tls, c->tls_ctx);
+        if (rc < 0)
+            mf_conn_close(c, rc, "cannot start a TLS session");
+        return rc;
+    }
+    if (c->peer_loopback)
+        return 0;
+    mf_conn_fail(c, 2, 0,
+                 "plaintext is accepted only from loopback: connect with TLS (protocol 1.2) "
+                 "and the token");
+    return MF_EPROTO;
+}
+
+static void receive(struct mf_conn *c, const uint8_t *data, size_t n)
+{
+    char why[200];
+    int rc = 0;
+    if (c->undecided && (rc = choose_transport(c, data[0])) < 0)
+        return;
+    if (c->tls)
+        rc = feed_tls(c, data, n, why, sizeof(why));
+    else
+        rc = mf_frame_reader_feed(&c->reader, data, n, deliver, c, why, sizeof(why));
+    /* A failed connection closes once its Error is written. */
+    if (rc == 1 && !c->closing && !c->failed)
+        mf_conn_close(c, 0, why);
+    else if (rc < 0 && !c->closing && !c->failed)
+        mf_conn_close(c, rc, why);
+}
+
 static void on_read(uv_stream_t *s, ssize_t n, const uv_buf_t *buf)
 {
     struct mf_conn *c = s->data;
     if (n > 0 && !c->closing && !c->failed) {
         c->bytes_in += (uint64_t)n;
-        char why[160];
-        int rc = mf_frame_reader_feed(&c->reader, (const uint8_t *)buf->base, (size_t)n, deliver, c,
-                                      why, sizeof(why));
-        /* A failed connection closes once its Error is written. */
-        if (rc < 0 && !c->closing && !c->failed)
-            mf_conn_close(c, rc, why);
+        receive(c, (const uint8_t *)buf->base, (size_t)n);
     } else if (n < 0 && !c->closing && !c->failed) {
         if (n == UV_EOF)
             mf_conn_close(c, c->reader.len > 0 ? MF_EPROTO : 0,
                           c->reader.len > 0 ? "peer closed in the middle of a frame"
-                                            : "peer closed the connection");
+                          : c->tls && !mf_tls_established(c->tls)
+                              ? "peer closed the connection during the TLS handshake"
+                              : "peer closed the connection");
         else
             mf_conn_close(c, (int)n, uv_strerror((int)n));
     }
     free(buf->base);
 }
 
+int mf_conn_use_tls(struct mf_conn *c, struct mf_tls_ctx *ctx)
+{
+    c->tls_ctx = ctx;
+    c->undecided = ctx != NULL && mf_tls_ctx_is_server(ctx);
+    return 0;
+}
+
+const char *mf_conn_tls_identity(const struct mf_conn *c)
+{
+    return c->tls ? mf_tls_identity(c->tls) : NULL;
+}
+
 int mf_conn_start(struct mf_conn *c)
 {
     struct sockaddr_storage ss;
     int len = sizeof(ss);
-    if (uv_tcp_getpeername(&c->tcp, (struct sockaddr *)&ss, &len) == 0)
+    if (uv_tcp_getpeername(&c->tcp, (struct sockaddr *)&ss, &len) == 0) {
         mf_net_format((struct sockaddr *)&ss, c->peer, sizeof(c->peer));
+        c->peer_loopback = mf_net_is_loopback((struct sockaddr *)&ss);
+    }
     uv_tcp_nodelay(&c->tcp, 1);
     return uv_read_start((uv_stream_t *)&c->tcp, on_alloc, on_read);
 }
@@ -116,10 +218,16 @@ static void on_connected(uv_connect_t *req, int status)
         return;
     if (status == 0)
         status = mf_conn_start(c);
+    /* With TLS, on_connect waits for the TLS handshake (on_established). */
+    if (status == 0 && c->tls_ctx && (status = mf_tls_create(&c->tls, c->tls_ctx)) == 0) {
+        if (flush_tls(c, 0) < 0)
+            mf_conn_close(c, MF_EIO, "cannot write to the coordinator");
+        return;
+    }
     if (c->ops->on_connect)
         c->ops->on_connect(c, status);
     if (status < 0)
-        mf_conn_close(c, status, uv_strerror(status));
+        mf_conn_close(c, status, mf_strerror(status));
 }
 
 int mf_conn_connect(struct mf_conn *c, const struct sockaddr *addr)
@@ -150,31 +258,51 @@ static void on_written(uv_write_t *req, int status)
     free(w);
 }
 
-static int send_frame(struct mf_conn *c, const mf_envelope_t *env, int close_after)
+/* Takes ownership of buf. */
+static int write_raw(struct mf_conn *c, uint8_t *buf, size_t len, int close_after)
 {
-    if (c->closing || c->failed)
-        return MF_EIO; /* after mf_conn_fail, its Error is the last frame */
     struct write_req *w = malloc(sizeof(*w));
-    if (w == NULL)
+    if (w == NULL) {
+        free(buf);
         return MF_ENOMEM;
-    int rc = mf_frame_pack(env, c->limit, &w->buf, &w->len);
-    if (rc < 0) {
-        free(w);
-        return rc;
     }
     w->conn = c;
+    w->buf = buf;
+    w->len = len;
     w->close_after = close_after;
     uv_buf_t b = uv_buf_init((char *)w->buf, (unsigned)w->len);
-    rc = uv_write(&w->req, (uv_stream_t *)&c->tcp, &b, 1, on_written);
+    int rc = uv_write(&w->req, (uv_stream_t *)&c->tcp, &b, 1, on_written);
     if (rc < 0) {
         free(w->buf);
         free(w);
         return rc;
     }
     c->queued += w->len;
-    c->frames_out++;
     c->bytes_out += w->len;
     return 0;
+}
+
+static int send_frame(struct mf_conn *c, const mf_envelope_t *env, int close_after)
+{
+    if (c->closing || c->failed)
+        return MF_EIO; /* after mf_conn_fail, its Error is the last frame */
+    if (c->undecided)
+        return MF_EIO; /* nothing is sent before the peer has chosen TLS or not */
+    uint8_t *buf;
+    size_t len;
+    int rc = mf_frame_pack(env, c->limit, &buf, &len);
+    if (rc < 0)
+        return rc;
+    c->frames_out++;
+    if (c->tls == NULL)
+        return write_raw(c, buf, len, close_after);
+    rc = mf_tls_write(c->tls, buf, len);
+    free(buf);
+    if (rc == 0)
+        rc = flush_tls(c, close_after);
+    /* Nothing written yet (the handshake is not done): close_after cannot
+     * wait for a write, and the caller closes. */
+    return rc == 0 && close_after ? MF_EIO : rc < 0 ? rc : 0;
 }
 
 int mf_conn_send(struct mf_conn *c, const mf_envelope_t *env)

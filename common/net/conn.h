@@ -1,7 +1,10 @@
 /* One framed TCP connection on a libuv loop. Only the loop's thread may
  * call these. Frames arrive whole through ops->on_frame; a frame that is
  * malformed, too long or over its allocation budget closes this
- * connection alone, with its reason passed to ops->on_close. */
+ * connection alone, with its reason passed to ops->on_close. With TLS
+ * (mf_conn_use_tls) the frames travel inside a TLS 1.3 session keyed by
+ * the token (net/tls.h); a record that fails closes the connection with
+ * a reason that starts "TLS". */
 #ifndef MF_NET_CONN_H
 #define MF_NET_CONN_H
 
@@ -13,6 +16,8 @@
 #include "net/frame.h"
 
 struct mf_conn;
+struct mf_tls;
+struct mf_tls_ctx;
 
 struct mf_conn_ops {
     /* Takes ownership of env. A negative return closes the connection
@@ -21,7 +26,9 @@ struct mf_conn_ops {
     /* Called once, just before the connection is freed; reason is never
      * NULL. status < 0 when the connection ended on an error. */
     void (*on_close)(struct mf_conn *c, int status, const char *reason);
-    /* Optional: outcome of mf_conn_connect (0 or a libuv code). */
+    /* Optional: outcome of mf_conn_connect (0 or a libuv code). With TLS,
+     * 0 comes once the TLS handshake is done; a failed TLS handshake
+     * closes the connection with its reason instead. */
     void (*on_connect)(struct mf_conn *c, int status);
     /* Optional: a queued frame was written (c->queued has fallen), so a
      * sender that paces itself on c->queued may send more. */
@@ -34,10 +41,14 @@ struct mf_conn {
     struct mf_frame_reader reader;
     const struct mf_conn_ops *ops;
     void *user;
-    size_t queued; /* bytes handed to libuv and not yet written */
+    size_t queued; /* bytes handed to libuv and not yet written (ciphertext with TLS) */
     size_t limit;  /* frame limit, both directions */
     int closing, status;
-    int failed; /* mf_conn_fail ran: nothing more is read or dispatched */
+    int failed;                 /* mf_conn_fail ran: nothing more is read or dispatched */
+    struct mf_tls_ctx *tls_ctx; /* borrowed; NULL: plaintext */
+    struct mf_tls *tls;         /* this connection's session, once it is TLS */
+    int undecided;              /* accepting with TLS: the first byte decides */
+    int peer_loopback;          /* the peer's address is a loopback address */
     uint64_t frames_in, frames_out, bytes_in, bytes_out;
     char peer[64];
     char reason[200];
@@ -46,6 +57,18 @@ struct mf_conn {
 /* A new, unconnected connection (uv_tcp_init done); NULL on no memory. */
 struct mf_conn *mf_conn_new(uv_loop_t *loop, const struct mf_conn_ops *ops, void *user,
                             size_t limit);
+/* TLS for this connection, before mf_conn_start or mf_conn_connect; ctx is
+ * borrowed for the connection's life. With a peer's context
+ * (mf_tls_ctx_create_client) mf_conn_connect starts a TLS handshake and
+ * frames sent before it completes wait for it. With the coordinator's
+ * (mf_tls_ctx_create_server) the first byte the peer sends decides: a TLS
+ * handshake record starts TLS; anything else is taken as plaintext
+ * frames from a loopback peer only, and from any other peer gets an
+ * Error and the connection closes. Returns 0. */
+int mf_conn_use_tls(struct mf_conn *c, struct mf_tls_ctx *ctx);
+/* The TLS identity ("client" or "worker") the peer's key was chosen by on
+ * an accepted TLS connection; NULL on plaintext or before the handshake. */
+const char *mf_conn_tls_identity(const struct mf_conn *c);
 /* After uv_accept into c->tcp (or a successful connect): starts reading. */
 int mf_conn_start(struct mf_conn *c);
 /* Connects to addr; ops->on_connect reports the outcome, and reading
