@@ -16,6 +16,7 @@
 #include "net/blob.h"
 #include "net/conn.h"
 #include "net/handshake.h"
+#include "net/tls.h"
 
 #define WIRE(name) METROFARM__V1__ENVELOPE__BODY_##name
 
@@ -49,6 +50,39 @@ static int queue_frame(void *user, mf_envelope_t *env)
     return 0;
 }
 
+static int send_all(int fd, const uint8_t *buf, size_t len)
+{
+    size_t off = 0;
+    while (off < len) {
+        ssize_t n = send(fd, buf + off, len - off, MSG_NOSIGNAL);
+        if (n < 0 && errno == EINTR)
+            continue;
+        if (n <= 0)
+            return MF_EIO;
+        off += (size_t)n;
+    }
+    return 0;
+}
+
+/* Sends the ciphertext the TLS session has for the coordinator. */
+static int flush_tls(struct mf_client *c)
+{
+    uint8_t *buf;
+    size_t len;
+    int rc = mf_tls_take_out(c->tls, &buf, &len);
+    if (rc == 0 && len > 0)
+        rc = send_all(c->fd, buf, len);
+    free(buf);
+    return rc;
+}
+
+int mf_client_use_tls(struct mf_client *c, struct mf_tls_ctx *ctx)
+{
+    c->tls_ctx = ctx;
+    int rc = mf_tls_create(&c->tls, ctx);
+    return rc < 0 ? rc : flush_tls(c);
+}
+
 int mf_client_send(struct mf_client *c, const mf_envelope_t *env)
 {
     uint8_t *buf;
@@ -56,19 +90,44 @@ int mf_client_send(struct mf_client *c, const mf_envelope_t *env)
     int rc = mf_frame_pack(env, c->limit, &buf, &len);
     if (rc < 0)
         return rc;
-    size_t off = 0;
-    while (off < len) {
-        ssize_t n = send(c->fd, buf + off, len - off, MSG_NOSIGNAL);
-        if (n < 0 && errno == EINTR)
-            continue;
-        if (n <= 0) {
-            free(buf);
-            return MF_EIO;
-        }
-        off += (size_t)n;
+    if (c->tls == NULL) {
+        rc = send_all(c->fd, buf, len);
+    } else if ((rc = mf_tls_write(c->tls, buf, len)) == 0) {
+        rc = flush_tls(c);
     }
     free(buf);
-    return 0;
+    return rc;
+}
+
+struct plain_feed {
+    struct mf_client *c;
+    char *why;
+    size_t why_len;
+};
+
+static int on_plain(void *user, const uint8_t *data, size_t len)
+{
+    struct plain_feed *f = user;
+    return mf_frame_reader_feed(&f->c->reader, data, len, queue_frame, f->c, f->why, f->why_len);
+}
+
+/* Bytes from the socket: frames, or TLS records holding them. */
+static int feed(struct mf_client *c, const uint8_t *buf, size_t n, char *why, size_t why_len)
+{
+    if (c->tls == NULL)
+        return mf_frame_reader_feed(&c->reader, buf, n, queue_frame, c, why, why_len);
+    struct plain_feed f = {c, why, why_len};
+    int rc = mf_tls_feed(c->tls, buf, n, on_plain, &f, why, why_len);
+    /* Also after a failure: OpenSSL's alert tells the peer why. */
+    if (flush_tls(c) < 0 && rc >= 0) {
+        snprintf(why, why_len, "cannot send to the coordinator");
+        return MF_EIO;
+    }
+    if (rc == 1) {
+        snprintf(why, why_len, "the coordinator ended the TLS session");
+        return MF_EIO;
+    }
+    return rc;
 }
 
 int mf_client_recv(struct mf_client *c, double timeout, mf_envelope_t **out, char *why,
@@ -92,10 +151,11 @@ int mf_client_recv(struct mf_client *c, double timeout, mf_envelope_t **out, cha
         if (n < 0 && errno == EINTR)
             continue;
         if (n <= 0) {
-            snprintf(why, why_len, "the coordinator closed the connection");
+            snprintf(why, why_len, "the coordinator closed the connection%s",
+                     c->tls && !mf_tls_established(c->tls) ? " during the TLS handshake" : "");
             return MF_EIO;
         }
-        int rc = mf_frame_reader_feed(&c->reader, buf, (size_t)n, queue_frame, c, why, why_len);
+        int rc = feed(c, buf, (size_t)n, why, why_len);
         if (rc < 0)
             return rc;
     }
@@ -116,7 +176,8 @@ int mf_client_connect(struct mf_client *c, const char *host_port, const char *to
 }
 
 static int connect_as(struct mf_client *c, const char *host_port, const char *token, int role,
-                      const char *name, unsigned cores, double timeout, char *why, size_t why_len)
+                      const char *name, unsigned cores, int force_tls, double timeout, char *why,
+                      size_t why_len)
 {
     memset(c, 0, sizeof(*c));
     c->fd = -1;
@@ -136,6 +197,16 @@ static int connect_as(struct mf_client *c, const char *host_port, const char *to
     }
     int one = 1;
     setsockopt(c->fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof(one));
+    const char *identity = role == METROFARM__V1__ROLE__ROLE_WORKER ? "worker" : "client";
+    struct mf_tls_ctx *ctx;
+    if ((rc = mf_tls_ctx_for_coordinator(&ctx, (struct sockaddr *)&addr, force_tls, token, identity,
+                                         why, why_len)) < 0)
+        return rc;
+    c->owns_ctx = 1;
+    if (ctx && (rc = mf_client_use_tls(c, ctx)) < 0) {
+        snprintf(why, why_len, "cannot start TLS with the coordinator at %s", host_port);
+        return rc;
+    }
     struct mf_handshake hs;
     if (mf_handshake_start(&hs, token, role, name, cores) < 0) {
         snprintf(why, why_len, "no random bytes for the handshake");
@@ -168,9 +239,19 @@ int mf_client_connect_as(struct mf_client *c, const char *host_port, const char 
                          const char *name, unsigned cores, double timeout, char *why,
                          size_t why_len)
 {
-    int rc = connect_as(c, host_port, token, role, name, cores, timeout, why, why_len);
+    int rc = connect_as(c, host_port, token, role, name, cores, 0, timeout, why, why_len);
     if (rc < 0)
         mf_client_close(c); /* the socket and what was read of a refusal */
+    return rc;
+}
+
+int mf_client_connect_tls(struct mf_client *c, const char *host_port, const char *token,
+                          int force_tls, double timeout, char *why, size_t why_len)
+{
+    int rc = connect_as(c, host_port, token, METROFARM__V1__ROLE__ROLE_CLIENT, "metrofarm", 0,
+                        force_tls, timeout, why, why_len);
+    if (rc < 0)
+        mf_client_close(c);
     return rc;
 }
 
@@ -187,6 +268,11 @@ void mf_client_close(struct mf_client *c)
     }
     c->tail = NULL;
     mf_frame_reader_close(&c->reader);
+    mf_tls_destroy(c->tls);
+    c->tls = NULL;
+    if (c->owns_ctx)
+        mf_tls_ctx_destroy(c->tls_ctx);
+    c->tls_ctx = NULL;
 }
 
 int mf_client_upload(struct mf_client *c, const char *path, uint8_t sha[32], uint64_t *size)

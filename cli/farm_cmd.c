@@ -23,6 +23,7 @@ struct farm_args {
     const char *token_file;
     char token[MF_TOKEN_MAX];
     int json;
+    int tls; /* --tls: TLS even to a loopback coordinator */
     double timeout;
 };
 
@@ -40,7 +41,7 @@ static void farm_usage(FILE *f)
                "  fetch JOB -o out.exr      (also writes out.png and out.json)\n"
                "  workers [--json]\n"
                "common: --coordinator HOST:PORT, --token-file F (or $METROFARM_TOKEN_FILE),\n"
-               "        --json, -h, --help\n"
+               "        --tls (TLS on loopback too; always off loopback), --json, -h, --help\n"
                "exit: 0 ok, 1 failure, 2 usage, 3 scene rejected, 4 no light, 5 no coordinator,\n"
                "      6 job failed or cancelled, 7 no such job\n");
 }
@@ -52,8 +53,8 @@ static int connect_farm(struct farm_args *fa, struct mf_client *c)
         fprintf(stderr, "metrofarm: %s\n", why);
         return -1;
     }
-    if (mf_client_connect(c, fa->coordinator, fa->token_file ? fa->token : NULL, fa->timeout, why,
-                          sizeof(why)) < 0) {
+    if (mf_client_connect_tls(c, fa->coordinator, fa->token_file ? fa->token : NULL, fa->tls,
+                              fa->timeout, why, sizeof(why)) < 0) {
         fprintf(stderr, "metrofarm: %s\n", why);
         mf_client_close(c);
         return -1;
@@ -537,6 +538,8 @@ int mf_farm_cmd_main(int argc, char **argv)
             fa.token_file = argv[++i];
         else if (strcmp(argv[i], "--json") == 0)
             fa.json = 1;
+        else if (strcmp(argv[i], "--tls") == 0)
+            fa.tls = 1;
         else if (strcmp(argv[i], "--help") == 0 || strcmp(argv[i], "-h") == 0) {
             farm_usage(stdout);
             free(rest);

@@ -15,8 +15,8 @@ static void usage(FILE *f)
                "       metrofarm render --help\n"
                "       metrofarm --version\n"
                "       metrofarm --help\n"
-               "Farm commands take --coordinator HOST:PORT, --token-file F and --json before\n"
-               "or after the command.\n"
+               "Farm commands take --coordinator HOST:PORT, --token-file F, --tls and --json\n"
+               "before or after the command.\n"
                "environment: $METROFARM_COORDINATOR, $METROFARM_TOKEN_FILE\n");
 }
 
@@ -31,7 +31,7 @@ static int hoist_globals(int argc, char **argv, char **out)
     while (i < argc && argv[i][0] == '-' && g < 6) {
         int with_value =
             strcmp(argv[i], "--coordinator") == 0 || strcmp(argv[i], "--token-file") == 0;
-        if (!with_value && strcmp(argv[i], "--json") != 0)
+        if (!with_value && strcmp(argv[i], "--json") != 0 && strcmp(argv[i], "--tls") != 0)
             break;
         globals[g++] = argv[i++];
         if (with_value && i < argc)

@@ -16,6 +16,7 @@
 #include "base/error.h"
 #include "base/log.h"
 #include "base/path.h"
+#include "net/tls.h"
 #include "retention.h"
 
 void mf_coord_options_init(struct mf_coord_options *opt)
@@ -203,6 +204,10 @@ int mf_coord_create(struct mf_coord **out, const struct mf_coord_options *opt, c
         rc = MF_EINVAL;
         goto fail;
     }
+    if ((co->client_token[0] || co->worker_token[0]) &&
+        (rc = mf_tls_ctx_create_server(&co->tls, co->client_token, co->worker_token, why,
+                                       why_len)) < 0)
+        goto fail;
     if (co->client_token[0] == '\0')
         mf_log_warn("coordinator: no --token-file: any local user can submit, cancel and fetch "
                     "jobs, and join as a worker");
@@ -252,6 +257,7 @@ int mf_coord_create(struct mf_coord **out, const struct mf_coord_options *opt, c
     *out = co;
     return 0;
 fail:
+    mf_tls_ctx_destroy(co->tls);
     mf_store_close(&co->store);
     for (size_t i = 0; i < co->job_count; i++)
         coord_job_free(co->jobs[i]);
@@ -288,5 +294,6 @@ void mf_coord_destroy(struct mf_coord *co)
         coord_job_free(co->jobs[i]);
     free(co->jobs);
     free(co->scratch);
+    mf_tls_ctx_destroy(co->tls);
     free(co);
 }

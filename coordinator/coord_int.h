@@ -124,6 +124,7 @@ struct mf_coord {
     struct mf_coord_options opt;
     char data_dir[4096];
     char client_token[MF_TOKEN_MAX], worker_token[MF_TOKEN_MAX];
+    struct mf_tls_ctx *tls; /* TLS keyed by the tokens; NULL without a token */
     struct peer *peers;
     int unauthenticated;
     struct job **jobs;

@@ -144,6 +144,13 @@ static void on_hello(struct peer *p, const Metrofarm__V1__Hello *h)
         refuse(p, &p->co->bad_frames, "hello names no role (client or worker)");
         return;
     }
+    /* Over TLS, the role is the one whose key the peer used. */
+    const char *role = h->role == METROFARM__V1__ROLE__ROLE_WORKER ? "worker" : "client";
+    const char *tls_role = mf_conn_tls_identity(p->conn);
+    if (tls_role && strcmp(tls_role, role) != 0) {
+        refuse(p, &p->co->auth_failures, "hello as a %s over TLS keyed for a %s", role, tls_role);
+        return;
+    }
     /* A 1.1 peer sends a nonce and accepts us only with a proof over it;
      * a 1.0 peer sends none and gets none. */
     if (h->nonce.len != 0 && h->nonce.len != MF_NONCE_BYTES) {
@@ -202,8 +209,8 @@ static void on_auth(struct peer *p, const Metrofarm__V1__Auth *a)
     server_send(p, &env);
     if (p->role == METROFARM__V1__ROLE__ROLE_WORKER) {
         p->worker_id = co->next_worker_id++;
-        mf_log_info("coordinator: worker %s joined from %s with %u cores", p->name, p->conn->peer,
-                    p->cores);
+        mf_log_info("coordinator: worker %s joined from %s with %u cores%s", p->name, p->conn->peer,
+                    p->cores, p->conn->tls ? " over TLS" : "");
         lease_schedule(co);
         lease_rebalance(co);
     }
@@ -356,6 +363,7 @@ void server_on_connection(uv_stream_t *server, int status)
         free(p);
         return;
     }
+    mf_conn_use_tls(c, co->tls); /* TLS, or plaintext from loopback only */
     p->co = co;
     p->conn = c;
     p->worker_id = -1;

@@ -33,6 +33,7 @@ struct mf_worker {
     char name[128], cache[4096];
     char blob_dir[4200]; /* <cache>/blobs: the blobs by their SHA-256 */
     char token[MF_TOKEN_MAX];
+    struct mf_tls_ctx *tls; /* NULL: plaintext to a loopback coordinator */
     struct sockaddr_storage addr;
     int threads; /* render threads */
     uv_loop_t loop;

@@ -24,6 +24,8 @@ static void usage(FILE *f)
     fprintf(f, "usage: metrofarm-worker --coordinator HOST:PORT [options]\n"
                "  --threads N        render threads (default: one per core)\n"
                "  --token-file F     worker token (needed when the coordinator has one)\n"
+               "  --tls              TLS even to a loopback coordinator (always used off "
+               "loopback)\n"
                "  --name NAME        shown in 'metrofarm workers' (default host-pid)\n"
                "  --cache-dir DIR    scene cache (default ~/.cache/metrofarm)\n"
                "  --cache-max-mib N  keep the cached scene files under N MiB (0: no limit)\n"
@@ -55,6 +57,10 @@ int main(int argc, char **argv)
         }
         if (strcmp(a, "--verbose") == 0) {
             mf_log_set_level(MF_LOG_DEBUG);
+            continue;
+        }
+        if (strcmp(a, "--tls") == 0) {
+            o.tls = 1;
             continue;
         }
         if (v == NULL) {

@@ -181,6 +181,7 @@ static void on_retry(uv_timer_t *t)
         schedule_reconnect(w);
         return;
     }
+    mf_conn_use_tls(w->conn, w->tls);
     int rc = mf_conn_connect(w->conn, (struct sockaddr *)&w->addr);
     if (rc < 0)
         mf_conn_close(w->conn, rc, uv_strerror(rc));

@@ -12,6 +12,7 @@
 #include "executor.h"
 #include "fetch.h"
 #include "internal.h"
+#include "net/tls.h"
 #include "render/runner.h"
 #include "session.h"
 #include "wdelta.h"
@@ -49,6 +50,9 @@ int mf_worker_create(struct mf_worker **out, const struct mf_worker_options *opt
     int rc = mf_net_resolve(opt->coordinator, &w->addr, why, why_len);
     if (rc == 0 && opt->token_file)
         rc = mf_auth_read_token(opt->token_file, w->token, why, why_len);
+    if (rc == 0)
+        rc = mf_tls_ctx_for_coordinator(&w->tls, (struct sockaddr *)&w->addr, opt->tls, w->token,
+                                        "worker", why, why_len);
     if (rc < 0) {
         free(w);
         return rc;
@@ -68,6 +72,7 @@ int mf_worker_create(struct mf_worker **out, const struct mf_worker_options *opt
     snprintf(w->blob_dir, sizeof(w->blob_dir), "%s/blobs", w->cache);
     if (mf_path_mkdirs(w->blob_dir) < 0) {
         snprintf(why, why_len, "cannot create the scene cache %s", w->blob_dir);
+        mf_tls_ctx_destroy(w->tls);
         free(w);
         return MF_EIO;
     }
@@ -122,5 +127,6 @@ void mf_worker_destroy(struct mf_worker *w)
     }
     pthread_mutex_destroy(&w->lock);
     pthread_cond_destroy(&w->cond);
+    mf_tls_ctx_destroy(w->tls);
     free(w);
 }

@@ -21,6 +21,7 @@ struct mf_worker_options {
     double backoff_max;      /* seconds between reconnect attempts at most (default 10) */
     int exit_when_idle;      /* tests: exit once the coordinator has gone away */
     uint64_t cache_max;      /* > 0: bytes the cached blobs may take (least recently used go) */
+    int tls;                 /* TLS even to a loopback coordinator (always off loopback) */
 };
 
 struct mf_worker;
