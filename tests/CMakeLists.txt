@@ -50,6 +50,8 @@ mf_test(test_farm integration integration 600)
 target_link_libraries(test_farm PRIVATE mf_cli_core PkgConfig::JANSSON)
 set_tests_properties(test_cli PROPERTIES ENVIRONMENT "MF_CLI=$<TARGET_FILE:metrofarm>")
 mf_test(test_netns integration integration 600)
+target_sources(test_netns PRIVATE support/wiretest.c)
+target_link_libraries(test_netns PRIVATE mf_cli_core)
 set(MF_FARM_ENV
   "MF_CLI=$<TARGET_FILE:metrofarm>;MF_COORD_BIN=$<TARGET_FILE:metrofarm-coordinator>;MF_WORKER_BIN=$<TARGET_FILE:metrofarm-worker>")
 set_tests_properties(test_farm PROPERTIES ENVIRONMENT "${MF_FARM_ENV}")

@@ -3,10 +3,17 @@
  * so a token is required), a worker in each of the other two, connecting
  * to the coordinator's address on their own link. A job submitted inside
  * the coordinator's namespace runs to its stop rule on both workers and
- * its image mean agrees with a path-traced reference (|z| < 4.5). All
- * traffic stays inside the namespaces, which the test removes.
+ * its image mean agrees with a path-traced reference (|z| < 4.5). The
+ * workers and a client off loopback speak TLS (the coordinator's log says
+ * so); a plaintext Hello from another namespace gets an Error and no
+ * Challenge, while the same Hello from the coordinator's loopback is
+ * challenged. All traffic stays inside the namespaces, which the test
+ * removes.
  *
  * Skips (exit 77) where namespaces cannot be created (not root, no ip). */
+#include <arpa/inet.h>
+#include <fcntl.h>
+#include <linux/sched.h>
 #include <setjmp.h>
 #include <signal.h>
 #include <stdarg.h>
@@ -14,12 +21,14 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/syscall.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
 #include <cmocka.h>
 
 #include "farmtest.h"
+#include "wiretest.h"
 
 static char dir[256], ns[3][32];
 static pid_t procs[3];
@@ -76,6 +85,67 @@ static int make_namespaces(void)
     return 0;
 }
 
+/* A TCP connection from namespace ns_name to ip:port. Sockets belong to
+ * the namespace they were made in, so the test enters it only for
+ * socket(). (setns through syscall: coordinator/sched.h, on the include
+ * path, hides the C library's <sched.h>.) */
+static int connect_from(const char *ns_name, const char *ip, int port)
+{
+    char path[128];
+    snprintf(path, sizeof(path), "/var/run/netns/%s", ns_name);
+    int self = open("/proc/self/ns/net", O_RDONLY), target = open(path, O_RDONLY);
+    assert_true(self >= 0 && target >= 0);
+    assert_int_equal(syscall(SYS_setns, target, CLONE_NEWNET), 0);
+    int fd = socket(AF_INET, SOCK_STREAM, 0);
+    assert_int_equal(syscall(SYS_setns, self, CLONE_NEWNET), 0);
+    close(self);
+    close(target);
+    struct sockaddr_in a = {0};
+    a.sin_family = AF_INET;
+    a.sin_port = htons((uint16_t)port);
+    inet_pton(AF_INET, ip, &a.sin_addr);
+    assert_int_equal(connect(fd, (struct sockaddr *)&a, sizeof(a)), 0);
+    return fd;
+}
+
+/* Sends a plaintext Hello from ns_name and returns the first frame back
+ * (NULL when the connection closed without one). */
+static mf_envelope_t *plaintext_hello(const char *ns_name, const char *ip, int port)
+{
+    struct mf_client c;
+    wt_wrap_fd(&c, connect_from(ns_name, ip, port));
+    uint8_t nonce[MF_NONCE_BYTES] = {1};
+    Metrofarm__V1__Hello h = METROFARM__V1__HELLO__INIT;
+    h.role = METROFARM__V1__ROLE__ROLE_WORKER;
+    h.major = MF_PROTO_MAJOR;
+    h.minor = MF_PROTO_MINOR;
+    h.cores = 1;
+    h.nonce.data = nonce;
+    h.nonce.len = sizeof(nonce);
+    wt_send(&c, WIRE(HELLO), &h);
+    mf_envelope_t *e = wt_next(&c, 10, NULL);
+    if (e && e->body_case == WIRE(ERROR)) {
+        int closed = 0;
+        mf_envelope_t *more = wt_next(&c, 10, &closed);
+        assert_null(more); /* the Error is the last frame */
+        assert_true(closed);
+    }
+    mf_client_close(&c);
+    return e;
+}
+
+static int log_count(const char *path, const char *needle)
+{
+    FILE *f = fopen(path, "r");
+    assert_non_null(f);
+    char line[2048];
+    int n = 0;
+    while (fgets(line, sizeof(line), f))
+        n += strstr(line, needle) != NULL;
+    fclose(f);
+    return n;
+}
+
 static void a_job_runs_across_three_namespaces(void **state)
 {
     (void)state;
@@ -87,6 +157,8 @@ static void a_job_runs_across_three_namespaces(void **state)
     snprintf(data, sizeof(data), "%s/data", dir);
     snprintf(port_file, sizeof(port_file), "%s/port", dir);
     snprintf(log, sizeof(log), "%s/coordinator.log", dir);
+    char coord_log[300];
+    snprintf(coord_log, sizeof(coord_log), "%s", log);
     const char *coord = getenv("MF_COORD_BIN"), *worker = getenv("MF_WORKER_BIN");
     /* Off loopback, no token: refused at start-up with a reason. */
     assert_int_equal(
@@ -134,6 +206,26 @@ static void a_job_runs_across_three_namespaces(void **state)
              getenv("MF_CLI"), port, tok);
     const char *const names[2] = {"ns1", "ns2"};
     assert_int_equal(farmtest_wait_workers(list, out, names, 2), 2);
+    /* Both joined over TLS, from off loopback. */
+    assert_int_equal(log_count(coord_log, "cores over TLS"), 2);
+    assert_int_equal(log_count(coord_log, "joined from 10.201."), 2);
+    /* A client off loopback uses TLS by itself. */
+    snprintf(list, sizeof(list),
+             "ip netns exec %s %s workers --coordinator 10.201.1.1:%d --token-file %s", ns[1],
+             getenv("MF_CLI"), port, tok);
+    assert_int_equal(farmtest_wait_workers(list, out, names, 2), 2);
+    /* Plaintext off loopback: an Error that says why, then the close. */
+    mf_envelope_t *e = plaintext_hello(ns[1], "10.201.1.1", port);
+    assert_non_null(e);
+    assert_int_equal(e->body_case, WIRE(ERROR));
+    print_message("plaintext from %s: %s\n", ns[1], e->error->message);
+    assert_non_null(strstr(e->error->message, "plaintext is accepted only from loopback"));
+    mf_frame_free(e);
+    /* The same Hello on the coordinator's loopback is challenged. */
+    e = plaintext_hello(ns[0], "127.0.0.1", port);
+    assert_non_null(e);
+    assert_int_equal(e->body_case, WIRE(CHALLENGE));
+    mf_frame_free(e);
     assert_int_equal(sh("timeout 120 ip netns exec %s %s submit %s/scenes/cornell-box.json "
                         "--resolution 32x32 --time 5 --seed 9 --wait -o %s/n.exr "
                         "--coordinator 127.0.0.1:%d --token-file %s",
