@@ -253,8 +253,9 @@ static void on_written(uv_write_t *req, int status)
         mf_conn_close(c, status, uv_strerror(status));
     else if (w->close_after)
         mf_conn_close(c, c->status, c->reason);
-    else if (status == 0 && !c->closing && c->ops->on_written)
-        c->ops->on_written(c);
+    else if (status == 0 && !c->closing && c->ops->on_written &&
+             (c->tls == NULL || mf_tls_established(c->tls)))
+        c->ops->on_written(c); /* not for the TLS handshake's own writes */
     free(w);
 }
 

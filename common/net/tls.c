@@ -37,7 +37,14 @@ struct mf_tls {
     const char *identity; /* the coordinator's: which key the peer used */
     uint8_t *held;        /* plaintext written before the handshake was done */
     size_t held_len, held_cap;
+    uint8_t *out; /* ciphertext taken from wbio, not yet taken by the caller */
+    size_t out_len, out_cap;
 };
+
+/* What a TLS 1.3 record adds to at most 16 KiB of plaintext: a 5-byte
+ * header, the content type and a 16-byte tag (with room to spare). */
+#define RECORD_PLAIN 16384u
+#define RECORD_OVERHEAD 64u
 
 int mf_tls_derive_psk(const char *token, const char *role, uint8_t psk[MF_TLS_PSK_BYTES])
 {
@@ -275,6 +282,7 @@ void mf_tls_destroy(struct mf_tls *t)
         return;
     SSL_free(t->ssl);
     free(t->held);
+    free(t->out);
     free(t);
 }
 
@@ -293,15 +301,51 @@ static int failure(struct mf_tls *t, int ssl_error, char *why, size_t why_len)
     return MF_ETLS;
 }
 
+static int reserve_out(struct mf_tls *t, size_t more)
+{
+    if (t->out_len + more <= t->out_cap)
+        return 0;
+    size_t cap = t->out_cap ? 2 * t->out_cap : 65536;
+    while (cap < t->out_len + more)
+        cap *= 2;
+    uint8_t *p = realloc(t->out, cap);
+    if (p == NULL)
+        return MF_ENOMEM;
+    t->out = p;
+    t->out_cap = cap;
+    return 0;
+}
+
+/* Moves the ciphertext OpenSSL wrote to wbio into out. Taken a record at
+ * a time, the memory BIO stays one record long, and out, reserved for the
+ * whole write at once, is the one copy of the ciphertext. */
+static int drain_wbio(struct mf_tls *t)
+{
+    size_t n;
+    while ((n = BIO_ctrl_pending(t->wbio)) > 0) {
+        if (reserve_out(t, n) < 0)
+            return MF_ENOMEM;
+        int got = BIO_read(t->wbio, t->out + t->out_len, (int)n);
+        if (got <= 0)
+            break;
+        t->out_len += (size_t)got;
+    }
+    return 0;
+}
+
 static int write_all(struct mf_tls *t, const uint8_t *data, size_t n)
 {
+    if (reserve_out(t, n + (n / RECORD_PLAIN + 1) * RECORD_OVERHEAD) < 0)
+        return MF_ENOMEM;
     while (n > 0) {
-        size_t done = 0;
+        size_t done = 0, piece = n < RECORD_PLAIN ? n : RECORD_PLAIN;
         ERR_clear_error();
-        if (SSL_write_ex(t->ssl, data, n, &done) != 1) {
+        if (SSL_write_ex(t->ssl, data, piece, &done) != 1) {
             t->dead = 1;
             return MF_ETLS;
         }
+        if (drain_wbio(t) < 0)
+            return MF_ENOMEM;
         data += done;
         n -= done;
     }
@@ -386,19 +430,14 @@ int mf_tls_take_out(struct mf_tls *t, uint8_t **buf, size_t *len)
 {
     *buf = NULL;
     *len = 0;
-    size_t n = BIO_ctrl_pending(t->wbio);
-    if (n == 0)
-        return 0;
-    uint8_t *p = malloc(n);
-    if (p == NULL)
+    if (drain_wbio(t) < 0)
         return MF_ENOMEM;
-    int got = BIO_read(t->wbio, p, (int)n);
-    if (got <= 0) {
-        free(p);
+    if (t->out_len == 0)
         return 0;
-    }
-    *buf = p;
-    *len = (size_t)got;
+    *buf = t->out;
+    *len = t->out_len;
+    t->out = NULL;
+    t->out_len = t->out_cap = 0;
     return 0;
 }
 

@@ -300,9 +300,14 @@ static void on_connect(struct mf_conn *c, int status)
     send_ping(c);
 }
 
+/* Only for frames: a sender pacing itself on this must not be told of
+ * the TLS handshake's writes, or it sends before the session can carry
+ * anything. */
 static void on_written(struct mf_conn *c)
 {
     struct loop_test *t = c->user;
+    if (c->tls)
+        assert_true(mf_tls_established(c->tls));
     t->written++;
 }
 
