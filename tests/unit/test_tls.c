@@ -1,7 +1,7 @@
 /* TLS keyed by the tokens (common/net/tls.c): the engine in memory (a
  * handshake, a wrong key, a flipped byte, a replayed record, a replayed
  * handshake) and mf_conn over TLS on 127.0.0.1 (frames both ways, the
- * write accounting, plaintext from loopback). */
+ * write accounting, plaintext from loopback, a wrong token). */
 #include <setjmp.h>
 #include <stdarg.h>
 #include <stddef.h>
@@ -250,7 +250,7 @@ struct loop_test {
     struct mf_tls_ctx *sctx, *cctx;
     struct mf_conn *accepted, *client;
     int connected, written, frames_at_server, frames_at_client, closed;
-    char last_reason[200];
+    char first_reason[200];
 };
 
 static int on_frame(struct mf_conn *c, mf_envelope_t *env)
@@ -273,10 +273,13 @@ static void on_close(struct mf_conn *c, int status, const char *reason)
 {
     struct loop_test *t = c->user;
     (void)status;
-    snprintf(t->last_reason, sizeof(t->last_reason), "%s", reason);
+    if (t->closed == 0)
+        snprintf(t->first_reason, sizeof(t->first_reason), "%s", reason);
     if (++t->closed == 2)
         uv_close((uv_handle_t *)&t->server, NULL);
-    if (c == t->client && t->accepted && !t->accepted->closing)
+    if (c == t->accepted)
+        t->accepted = NULL; /* freed after this returns */
+    else if (t->accepted && !t->accepted->closing)
         mf_conn_close(t->accepted, 0, "client gone");
 }
 
@@ -330,16 +333,17 @@ static void on_deadline(uv_timer_t *timer)
     (void)timer;
 }
 
-static void run_conn(int with_tls, struct loop_test *t)
+/* client_token NULL: plaintext. */
+static void run_conn(const char *client_token, struct loop_test *t)
 {
     char why[200];
     memset(t, 0, sizeof(*t));
     assert_int_equal(uv_loop_init(&t->loop), 0);
     assert_int_equal(mf_tls_ctx_create_server(&t->sctx, "client-secret", NULL, why, sizeof(why)),
                      0);
-    if (with_tls)
+    if (client_token)
         assert_int_equal(
-            mf_tls_ctx_create_client(&t->cctx, "client-secret", "client", why, sizeof(why)), 0);
+            mf_tls_ctx_create_client(&t->cctx, client_token, "client", why, sizeof(why)), 0);
     uv_tcp_init(&t->loop, &t->server);
     t->server.data = t;
     struct sockaddr_in a;
@@ -367,7 +371,7 @@ static void test_conn_frames_travel_in_tls(void **state)
 {
     (void)state;
     struct loop_test t;
-    run_conn(1, &t);
+    run_conn("client-secret", &t);
     assert_int_equal(t.connected, 1);
     assert_int_equal(t.frames_at_server, 1);
     assert_int_equal(t.frames_at_client, 1);
@@ -379,9 +383,20 @@ static void test_conn_takes_plaintext_from_loopback(void **state)
 {
     (void)state;
     struct loop_test t;
-    run_conn(0, &t);
+    run_conn(NULL, &t);
     assert_int_equal(t.frames_at_server, 1);
     assert_int_equal(t.frames_at_client, 1);
+}
+
+static void test_conn_a_wrong_token_closes_both_ends(void **state)
+{
+    (void)state;
+    struct loop_test t;
+    run_conn("guessed", &t);
+    assert_int_equal(t.connected, 0); /* on_connect never said 0 */
+    assert_int_equal(t.frames_at_server, 0);
+    assert_int_equal(t.closed, 2);
+    assert_non_null(strstr(t.first_reason, "TLS handshake"));
 }
 
 int main(void)
@@ -396,6 +411,7 @@ int main(void)
         cmocka_unit_test(test_tls_plaintext_is_not_tls),
         cmocka_unit_test(test_conn_frames_travel_in_tls),
         cmocka_unit_test(test_conn_takes_plaintext_from_loopback),
+        cmocka_unit_test(test_conn_a_wrong_token_closes_both_ends),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
