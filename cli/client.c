@@ -187,6 +187,12 @@ static int connect_as(struct mf_client *c, const char *host_port, const char *to
     int rc = mf_net_resolve(host_port, &addr, why, why_len);
     if (rc < 0)
         return rc;
+    /* TLS or not, decided (and a missing token refused) before connecting. */
+    const char *identity = role == METROFARM__V1__ROLE__ROLE_WORKER ? "worker" : "client";
+    if ((rc = mf_tls_ctx_for_coordinator(&c->tls_ctx, (struct sockaddr *)&addr, force_tls, token,
+                                         identity, why, why_len)) < 0)
+        return rc;
+    c->owns_ctx = 1;
     c->fd = socket(addr.ss_family, SOCK_STREAM | SOCK_CLOEXEC, 0);
     socklen_t alen =
         addr.ss_family == AF_INET ? sizeof(struct sockaddr_in) : sizeof(struct sockaddr_in6);
@@ -197,13 +203,7 @@ static int connect_as(struct mf_client *c, const char *host_port, const char *to
     }
     int one = 1;
     setsockopt(c->fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof(one));
-    const char *identity = role == METROFARM__V1__ROLE__ROLE_WORKER ? "worker" : "client";
-    struct mf_tls_ctx *ctx;
-    if ((rc = mf_tls_ctx_for_coordinator(&ctx, (struct sockaddr *)&addr, force_tls, token, identity,
-                                         why, why_len)) < 0)
-        return rc;
-    c->owns_ctx = 1;
-    if (ctx && (rc = mf_client_use_tls(c, ctx)) < 0) {
+    if (c->tls_ctx && (rc = mf_client_use_tls(c, c->tls_ctx)) < 0) {
         snprintf(why, why_len, "cannot start TLS with the coordinator at %s", host_port);
         return rc;
     }

@@ -156,6 +156,12 @@ static void receive(struct mf_conn *c, const uint8_t *data, size_t n)
     int rc = 0;
     if (c->undecided && (rc = choose_transport(c, data[0])) < 0)
         return;
+    /* A ClientHello where no TLS is set up (a coordinator without a token)
+     * would read as a frame of 369 MB: say what it is. */
+    if (c->tls_ctx == NULL && c->bytes_in == n && data[0] == MF_TLS_RECORD_HANDSHAKE) {
+        mf_conn_close(c, MF_ETLS, "the peer speaks TLS, and this end has no token to key it");
+        return;
+    }
     if (c->tls)
         rc = feed_tls(c, data, n, why, sizeof(why));
     else
@@ -167,6 +173,18 @@ static void receive(struct mf_conn *c, const uint8_t *data, size_t n)
         mf_conn_close(c, rc, why);
 }
 
+/* The peer hung up: a failure when it left a frame or a TLS handshake
+ * unfinished. */
+static void on_eof(struct mf_conn *c)
+{
+    if (c->reader.len > 0)
+        mf_conn_close(c, MF_EPROTO, "peer closed in the middle of a frame");
+    else if (c->tls && !mf_tls_established(c->tls))
+        mf_conn_close(c, MF_ETLS, "peer closed the connection during the TLS handshake");
+    else
+        mf_conn_close(c, 0, "peer closed the connection");
+}
+
 static void on_read(uv_stream_t *s, ssize_t n, const uv_buf_t *buf)
 {
     struct mf_conn *c = s->data;
@@ -175,11 +193,7 @@ static void on_read(uv_stream_t *s, ssize_t n, const uv_buf_t *buf)
         receive(c, (const uint8_t *)buf->base, (size_t)n);
     } else if (n < 0 && !c->closing && !c->failed) {
         if (n == UV_EOF)
-            mf_conn_close(c, c->reader.len > 0 ? MF_EPROTO : 0,
-                          c->reader.len > 0 ? "peer closed in the middle of a frame"
-                          : c->tls && !mf_tls_established(c->tls)
-                              ? "peer closed the connection during the TLS handshake"
-                              : "peer closed the connection");
+            on_eof(c);
         else
             mf_conn_close(c, (int)n, uv_strerror((int)n));
     }
