@@ -99,25 +99,12 @@ int mf_client_send(struct mf_client *c, const mf_envelope_t *env)
     return rc;
 }
 
-struct plain_feed {
-    struct mf_client *c;
-    char *why;
-    size_t why_len;
-};
-
-static int on_plain(void *user, const uint8_t *data, size_t len)
-{
-    struct plain_feed *f = user;
-    return mf_frame_reader_feed(&f->c->reader, data, len, queue_frame, f->c, f->why, f->why_len);
-}
-
 /* Bytes from the socket: frames, or TLS records holding them. */
 static int feed(struct mf_client *c, const uint8_t *buf, size_t n, char *why, size_t why_len)
 {
     if (c->tls == NULL)
         return mf_frame_reader_feed(&c->reader, buf, n, queue_frame, c, why, why_len);
-    struct plain_feed f = {c, why, why_len};
-    int rc = mf_tls_feed(c->tls, buf, n, on_plain, &f, why, why_len);
+    int rc = mf_tls_feed_frames(c->tls, buf, n, &c->reader, queue_frame, c, why, why_len);
     /* Also after a failure: OpenSSL's alert tells the peer why. */
     if (flush_tls(c) < 0 && rc >= 0) {
         snprintf(why, why_len, "cannot send to the coordinator");

@@ -78,19 +78,6 @@ static int deliver(void *user, mf_envelope_t *env)
     return rc;
 }
 
-struct plain_feed {
-    struct mf_conn *c;
-    char *why;
-    size_t why_len;
-};
-
-/* Plaintext out of the TLS session, into the frame reader. */
-static int on_plain(void *user, const uint8_t *data, size_t len)
-{
-    struct plain_feed *f = user;
-    return mf_frame_reader_feed(&f->c->reader, data, len, deliver, f->c, f->why, f->why_len);
-}
-
 static int write_raw(struct mf_conn *c, uint8_t *buf, size_t len, int close_after);
 
 /* Writes whatever ciphertext the session has for the peer. Returns 1 when
@@ -114,9 +101,8 @@ static void on_established(struct mf_conn *c)
 
 static int feed_tls(struct mf_conn *c, const uint8_t *data, size_t n, char *why, size_t why_len)
 {
-    struct plain_feed f = {c, why, why_len};
     int was = mf_tls_established(c->tls);
-    int rc = mf_tls_feed(c->tls, data, n, on_plain, &f, why, why_len);
+    int rc = mf_tls_feed_frames(c->tls, data, n, &c->reader, deliver, c, why, why_len);
     if (!c->closing && flush_tls(c, 0) < 0 && rc >= 0) {
         snprintf(why, why_len, "cannot write to the peer");
         rc = MF_EIO;

@@ -405,6 +405,28 @@ int mf_tls_feed(struct mf_tls *t, const uint8_t *in, size_t n, mf_tls_plain_fn p
     }
 }
 
+struct frame_feed {
+    struct mf_frame_reader *r;
+    int (*on_frame)(void *user, mf_envelope_t *env);
+    void *user;
+    char *why;
+    size_t why_len;
+};
+
+static int on_plain(void *user, const uint8_t *data, size_t len)
+{
+    struct frame_feed *f = user;
+    return mf_frame_reader_feed(f->r, data, len, f->on_frame, f->user, f->why, f->why_len);
+}
+
+int mf_tls_feed_frames(struct mf_tls *t, const uint8_t *in, size_t n, struct mf_frame_reader *r,
+                       int (*on_frame)(void *user, mf_envelope_t *env), void *user, char *why,
+                       size_t why_len)
+{
+    struct frame_feed f = {r, on_frame, user, why, why_len};
+    return mf_tls_feed(t, in, n, on_plain, &f, why, why_len);
+}
+
 int mf_tls_write(struct mf_tls *t, const uint8_t *data, size_t n)
 {
     if (t->dead)

@@ -20,6 +20,8 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "net/frame.h"
+
 #define MF_TLS_PSK_BYTES 32
 /* The first byte of a TLS handshake record. A frame cannot start with it
  * before authentication (its length would be 0x16xxxxxx, far over the
@@ -72,6 +74,12 @@ typedef int (*mf_tls_plain_fn)(void *user, const uint8_t *data, size_t len);
  * failure the session is dead: feed no more. */
 int mf_tls_feed(struct mf_tls *t, const uint8_t *in, size_t n, mf_tls_plain_fn plain, void *user,
                 char *why, size_t why_len);
+/* mf_tls_feed with the plaintext going into the frame reader r: each
+ * whole frame goes to on_frame(user, env), as with mf_frame_reader_feed,
+ * whose negative codes (and why) it returns too. */
+int mf_tls_feed_frames(struct mf_tls *t, const uint8_t *in, size_t n, struct mf_frame_reader *r,
+                       int (*on_frame)(void *user, mf_envelope_t *env), void *user, char *why,
+                       size_t why_len);
 /* Encrypts n bytes of plaintext. Before the handshake is done they are
  * held and encrypted when it completes. Returns 0 or MF_ENOMEM/MF_ETLS. */
 int mf_tls_write(struct mf_tls *t, const uint8_t *data, size_t n);
