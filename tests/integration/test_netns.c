@@ -134,18 +134,6 @@ static mf_envelope_t *plaintext_hello(const char *ns_name, const char *ip, int p
     return e;
 }
 
-static int log_count(const char *path, const char *needle)
-{
-    FILE *f = fopen(path, "r");
-    assert_non_null(f);
-    char line[2048];
-    int n = 0;
-    while (fgets(line, sizeof(line), f))
-        n += strstr(line, needle) != NULL;
-    fclose(f);
-    return n;
-}
-
 static void a_job_runs_across_three_namespaces(void **state)
 {
     (void)state;
@@ -207,8 +195,8 @@ static void a_job_runs_across_three_namespaces(void **state)
     const char *const names[2] = {"ns1", "ns2"};
     assert_int_equal(farmtest_wait_workers(list, out, names, 2), 2);
     /* Both joined over TLS, from off loopback. */
-    assert_int_equal(log_count(coord_log, "cores over TLS"), 2);
-    assert_int_equal(log_count(coord_log, "joined from 10.201."), 2);
+    assert_int_equal(farmtest_log_count(coord_log, "cores over TLS"), 2);
+    assert_int_equal(farmtest_log_count(coord_log, "joined from 10.201."), 2);
     /* A client off loopback uses TLS by itself. */
     snprintf(list, sizeof(list),
              "ip netns exec %s %s workers --coordinator 10.201.1.1:%d --token-file %s", ns[1],

@@ -303,25 +303,11 @@ static void start_worker(const char *to, const char *token_file, const char *nam
     worker_pid = farmtest_spawn(argv, worker_log);
 }
 
-/* How many times needle occurs in the file. */
-static int log_count(const char *path, const char *needle)
-{
-    FILE *f = fopen(path, "r");
-    if (f == NULL)
-        return 0;
-    char line[2048];
-    int n = 0;
-    while (fgets(line, sizeof(line), f))
-        n += strstr(line, needle) != NULL;
-    fclose(f);
-    return n;
-}
-
 /* Waits up to 20 s until needle occurs at least times times. */
 static void await_log(const char *path, const char *needle, int times)
 {
     for (int i = 0; i < 200; i++) {
-        if (log_count(path, needle) >= times)
+        if (farmtest_log_count(path, needle) >= times)
             return;
         usleep(100 * 1000);
     }
@@ -343,12 +329,12 @@ static void a_worker_with_a_wrong_token_is_refused_in_the_tls_handshake(void **s
     start_worker(coord_addr, wrong_tok, "wrong");
     await_log(coord_log, "closed: TLS handshake: ", 1);
     await_log(worker_log, "connection to the coordinator ended: TLS handshake", 1);
-    assert_int_equal(log_count(coord_log, joined("wrong")), 0);
+    assert_int_equal(farmtest_log_count(coord_log, joined("wrong")), 0);
     /* The right token from the same kind of worker joins over TLS. */
     stop_pid(&worker_pid);
     start_worker(coord_addr, worker_tok, "right");
     await_log(coord_log, "worker right joined", 1);
-    assert_int_equal(log_count(coord_log, "cores over TLS"), 1);
+    assert_int_equal(farmtest_log_count(coord_log, "cores over TLS"), 1);
 }
 
 static void upstream_closed(char *out, size_t n, const char *what)
@@ -420,7 +406,7 @@ static void a_replayed_session_does_not_authenticate(void **state)
     char closed[200];
     snprintf(closed, sizeof(closed), "connection 127.0.0.1:%d closed: TLS handshake: ", local);
     await_log(coord_log, closed, 1);
-    assert_int_equal(log_count(coord_log, joined("recorded")), 1);
+    assert_int_equal(farmtest_log_count(coord_log, joined("recorded")), 1);
 }
 
 /* ---- fake coordinators -------------------------------------------------- */

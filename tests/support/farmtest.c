@@ -26,6 +26,19 @@ pid_t farmtest_spawn(char *const argv[], const char *log)
     return pid;
 }
 
+int farmtest_log_count(const char *path, const char *needle)
+{
+    FILE *f = fopen(path, "r");
+    if (f == NULL)
+        return 0;
+    char line[2048];
+    int n = 0;
+    while (fgets(line, sizeof(line), f))
+        n += strstr(line, needle) != NULL;
+    fclose(f);
+    return n;
+}
+
 void farmtest_token(const char *path, const char *token)
 {
     FILE *f = fopen(path, "w");
