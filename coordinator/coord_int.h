@@ -125,6 +125,7 @@ struct mf_coord {
     char data_dir[4096];
     char blob_dir[4200]; /* <data_dir>/blobs */
     char client_token[MF_TOKEN_MAX], worker_token[MF_TOKEN_MAX];
+    struct mf_tls_ctx *tls; /* TLS keyed by the tokens; NULL without a token */
     struct peer *peers;
     int unauthenticated;
     struct job **jobs;
