@@ -11,8 +11,9 @@ For each run it records the true relMSE (epsilon 0.01), MSE and SMAPE
 against the reference (`metrofarm compare`: non-finite reference pixels and,
 with --mask-above, directly seen emitters plus a 3-pixel ring are left out;
 no other outlier is trimmed), and for MCMC runs the report's own estimated
-relMSE and max R-hat. PT and BDPT have no time budget: their samples per
-pixel are sized from a short calibration run and the measured wall time is
+relMSE, its jackknife standard error, the ratio estimated / true,
+whether the report called the estimate mature, and max R-hat. PT and BDPT
+have no time budget: their samples per pixel are sized from a short calibration run and the measured wall time is
 what is plotted. Writes DIR/NAME.csv and, with python3-matplotlib,
 DIR/NAME-error.png and DIR/NAME-estimate.png.
 
@@ -53,7 +54,9 @@ def report(path):
     with open(path) as f:
         r = json.load(f)
     conv = r.get("convergence", {})
-    return conv.get("est_relmse", float("nan")), conv.get("max_rhat", float("nan"))
+    se = conv.get("est_relmse_se")
+    return (conv.get("est_relmse", float("nan")), conv.get("max_rhat", float("nan")),
+            float("nan") if se is None else se, conv.get("estimate_mature", False))
 
 
 def main():
@@ -77,6 +80,8 @@ def main():
         for r in rows:
             for k in ("seconds", "relmse", "mse", "smape", "est_relmse", "max_rhat"):
                 r[k] = float(r[k])
+            for k in ("est_relmse_se", "ratio"):
+                r[k] = float(r.get(k, "nan") or "nan")
         plot(rows, os.path.splitext(a.plot_only)[0])
         return
 
@@ -100,7 +105,7 @@ def main():
                            "--quiet"])
                 rate = spp0 / max(dt0 - 0.2, 0.05)  # spp per second, minus start-up
             for budget in budgets:
-                est, rhat = float("nan"), float("nan")
+                est, rhat, est_se, mature = float("nan"), float("nan"), float("nan"), ""
                 if rate is not None:
                     spp = max(1, int(round(rate * budget)))
                     dt = run(["render", a.scene, "--algo", algo, "--spp", str(spp), "-o", out,
@@ -114,12 +119,14 @@ def main():
                     else:
                         args += ["--in-process"]
                     dt = run(args)
-                    est, rhat = report(os.path.join(tmp, "run.json"))
+                    est, rhat, est_se, mature = report(os.path.join(tmp, "run.json"))
                 m = compare(out, a.reference, a.mask_above)
                 row = {"scene": name, "algorithm": algo, "budget_s": budget,
                        "seconds": round(dt, 3), "relmse": m["relmse"], "mse": m["mse"],
                        "smape": m["smape"], "est_relmse": est, "max_rhat": rhat,
-                       "pixels_used": m["pixels_used"]}
+                       "pixels_used": m["pixels_used"], "est_relmse_se": est_se,
+                       "ratio": est / m["relmse"] if m["relmse"] > 0 else float("nan"),
+                       "estimate_mature": mature}
                 rows.append(row)
                 print(json.dumps(row), flush=True)
     csv_path = os.path.join(a.out, name + ".csv")
