@@ -167,8 +167,8 @@ static int worker_may_fetch(const struct peer *p, const uint8_t *sha)
     for (size_t i = 0; i < co->job_count; i++) {
         const struct job *j = co->jobs[i];
         int holds = 0;
-        for (int g = 0; j->state == JOB_RUNNING && g < j->sj.groups && !holds; g++)
-            holds = j->sj.lease[g].worker == p->worker_id;
+        for (size_t k = 0; j->state == JOB_RUNNING && k < j->sj.lease_count && !holds; k++)
+            holds = j->sj.lease[k].worker == p->worker_id;
         for (size_t f = 0; holds && f < j->file_count; f++)
             if (memcmp(j->file_sha[f], sha, MF_SHA256_BYTES) == 0)
                 return 1;

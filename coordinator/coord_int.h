@@ -191,6 +191,8 @@ void seedpool_done(uv_work_t *w, int status);
 void lease_schedule(struct mf_coord *co);
 void lease_rebalance(struct mf_coord *co);
 void lease_expire(struct mf_coord *co);
+/* The cores of the ready workers that may take leases (Hello.cores). */
+unsigned lease_connected_cores(const struct mf_coord *co);
 void lease_release_worker(struct mf_coord *co, int worker_id);
 void lease_send_end(struct peer *w, const struct mf_lease *l, const char *reason, int flush);
 /* Takes back every lease of a job (telling its holder why). */

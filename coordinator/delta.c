@@ -73,12 +73,8 @@ static void merge_delta(struct peer *p, struct job *j, const Metrofarm__V1__Film
                           1,
                           mf_clock_now()};
     const struct mf_lease *l = mf_sched_find(&j->sj, d->lease);
-    if (l) {
-        size_t chains = 0;
-        if (l->group < j->prep.chains)
-            chains = (size_t)((j->prep.chains - l->group + j->prep.groups - 1) / j->prep.groups);
-        md.max_mutations = mf_admission_max_mutations(chains, md.now - l->heard_at);
-    }
+    if (l)
+        md.max_mutations = mf_admission_max_mutations((size_t)l->count, md.now - l->heard_at);
     enum mf_merge_result r = mf_sched_merge(&j->sj, &md, p->worker_id);
     if (r == MF_MERGE_APPLIED) {
         mf_sched_renew(&j->sj, d->lease, d->epoch, p->worker_id, mf_clock_now(),

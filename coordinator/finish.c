@@ -42,8 +42,9 @@ static void job_begin_stop(struct job *j, enum mf_engine_stop stop)
     j->stop_reason = stop;
     j->stop_deadline = mf_clock_now() + fmax(3.0, 3.0 * j->co->opt.heartbeat);
     snprintf(j->message, sizeof(j->message), "collecting the last deltas");
-    for (int g = 0; g < j->sj.groups; g++) {
-        struct mf_lease *l = &j->sj.lease[g];
+    j->sj.frozen = 1;
+    for (size_t k = 0; k < j->sj.lease_count; k++) {
+        struct mf_lease *l = &j->sj.lease[k];
         struct peer *w = l->worker >= 0 ? server_find_worker(j->co, l->worker) : NULL;
         if (w)
             lease_send_end(w, l, "job finished", 1);
@@ -102,6 +103,14 @@ static void update_rates(struct mf_coord *co, double dt)
     }
 }
 
+static uint64_t live_leases(const struct mf_sched_job *sj)
+{
+    uint64_t n = 0;
+    for (size_t k = 0; k < sj->lease_count; k++)
+        n += !sj->lease[k].retired;
+    return n;
+}
+
 static int write_results(struct job *j)
 {
     struct mf_engine_result *r = &j->res;
@@ -125,6 +134,8 @@ static int write_results(struct job *j)
                                   .leases_issued = c->issued,
                                   .leases_reissued = c->reissued,
                                   .leases_moved = c->moved,
+                                  .leases_split = c->split,
+                                  .leases = live_leases(&j->sj),
                                   .max_reissue_delay = c->max_reissue_delay,
                                   .deltas_applied = c->applied,
                                   .stale_deltas = c->stale,

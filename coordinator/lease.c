@@ -1,12 +1,15 @@
-/* Leases on the wire: issuing a group's lease to the least loaded worker,
- * moving leases to a worker that joins, taking them back, and expiring
- * those not renewed. The bookkeeping (epochs, revoke, refuse) is
- * sched.c's. */
+/* Leases on the wire: issuing a free lease (a slice of a group's chains)
+ * to the least loaded worker, moving or splitting leases for a worker
+ * that joins, taking them back, and expiring those not renewed. The
+ * bookkeeping (epochs, revoke, refuse, split) and the policy (which
+ * worker, which lease) are sched.c's. */
 #include "coord_int.h"
 
 #include <stdlib.h>
+#include <string.h>
 
 #include "base/clock.h"
+#include "base/error.h"
 #include "base/log.h"
 
 void lease_send_end(struct peer *w, const struct mf_lease *l, const char *reason, int flush)
@@ -29,10 +32,72 @@ void lease_release_worker(struct mf_coord *co, int worker_id)
         struct job *j = co->jobs[i];
         if (j->state != JOB_RUNNING)
             continue;
-        for (int g = 0; g < j->sj.groups; g++)
-            if (j->sj.lease[g].worker == worker_id)
-                mf_sched_revoke(&j->sj, &j->sj.lease[g]);
+        for (size_t k = 0; k < j->sj.lease_count; k++)
+            if (j->sj.lease[k].worker == worker_id)
+                mf_sched_revoke(&j->sj, &j->sj.lease[k]);
     }
+}
+
+/* The load table of the ready workers that may take leases, and the
+ * running jobs' schedules; both arrays are the caller's to free. */
+struct farm_view {
+    struct mf_sched_load *w;
+    struct peer **peer;
+    size_t n;
+    struct mf_sched_job **sj;
+    struct job **job;
+    size_t jobs;
+};
+
+static int takes_leases(const struct peer *p)
+{
+    return p->role == METROFARM__V1__ROLE__ROLE_WORKER && p->state == PEER_READY &&
+           !p->conn->closing && !p->silent;
+}
+
+static int view_build(struct mf_coord *co, struct farm_view *v)
+{
+    memset(v, 0, sizeof(*v));
+    size_t peers = 0;
+    for (struct peer *p = co->peers; p; p = p->next)
+        peers++;
+    v->w = calloc(peers + 1, sizeof(*v->w));
+    v->peer = calloc(peers + 1, sizeof(*v->peer));
+    v->sj = calloc(co->job_count + 1, sizeof(*v->sj));
+    v->job = calloc(co->job_count + 1, sizeof(*v->job));
+    if (!v->w || !v->peer || !v->sj || !v->job) {
+        mf_log_error("coordinator: out of memory for the lease schedule");
+        return MF_ENOMEM;
+    }
+    for (struct peer *p = co->peers; p; p = p->next)
+        if (takes_leases(p)) {
+            v->w[v->n] = (struct mf_sched_load){p->worker_id, p->cores > 0 ? p->cores : 1, 0, 0};
+            v->peer[v->n++] = p;
+        }
+    for (size_t i = 0; i < co->job_count; i++)
+        if (co->jobs[i]->state == JOB_RUNNING) {
+            v->job[v->jobs] = co->jobs[i];
+            v->sj[v->jobs++] = &co->jobs[i]->sj;
+        }
+    mf_sched_count_load(v->w, v->n, v->sj, v->jobs);
+    return 0;
+}
+
+static void view_free(struct farm_view *v)
+{
+    free(v->w);
+    free(v->peer);
+    free(v->sj);
+    free(v->job);
+}
+
+unsigned lease_connected_cores(const struct mf_coord *co)
+{
+    unsigned cores = 0;
+    for (const struct peer *p = co->peers; p; p = p->next)
+        if (takes_leases(p))
+            cores += p->cores > 0 ? p->cores : 1;
+    return cores;
 }
 
 static void send_lease(struct mf_coord *co, struct job *j, struct mf_lease *l, struct peer *w)
@@ -42,9 +107,7 @@ static void send_lease(struct mf_coord *co, struct job *j, struct mf_lease *l, s
     rs.scene = j->scene_rel;
     Metrofarm__V1__FileRef *refs = calloc(j->file_count, sizeof(*refs));
     Metrofarm__V1__FileRef **refp = calloc(j->file_count, sizeof(*refp));
-    size_t nchains = 0;
-    for (int k = l->group; k < j->prep.chains; k += j->prep.groups)
-        nchains++;
+    size_t nchains = (size_t)l->count;
     Metrofarm__V1__ChainSeed *seeds = calloc(nchains, sizeof(*seeds));
     Metrofarm__V1__ChainSeed **seedp = calloc(nchains, sizeof(*seedp));
     if (!refs || !refp || !seeds || !seedp) {
@@ -76,8 +139,8 @@ static void send_lease(struct mf_coord *co, struct job *j, struct mf_lease *l, s
     rs.s_max = (double)s->pss.s2;
     rs.sigma = (double)s->pss.sigma;
     rs.skip_s0 = s->skip_s0;
-    size_t c = 0;
-    for (int k = l->group; k < j->prep.chains; k += j->prep.groups, c++) {
+    for (size_t c = 0; c < nchains; c++) {
+        int k = mf_sched_chain(&j->sj, l, (int)c);
         metrofarm__v1__chain_seed__init(&seeds[c]);
         seeds[c].id = (uint64_t)k;
         seeds[c].pool_index = j->prep.seeds[k].pool_index;
@@ -105,82 +168,105 @@ done:
     free(seedp);
 }
 
-/* Free leases go to the ready worker with the fewest leases per core; the
+/* Issues l to the least loaded worker of the view; 0 when there is none. */
+static int issue_least_loaded(struct mf_coord *co, struct farm_view *v, struct job *j,
+                              struct mf_lease *l)
+{
+    int e = mf_sched_least_loaded(v->w, v->n);
+    if (e < 0)
+        return 0;
+    struct peer *best = v->peer[e];
+    mf_sched_issue(&j->sj, l, best->worker_id, mf_clock_now(), co->opt.lease_timeout);
+    best->leases++;
+    v->w[e].leases++;
+    v->w[e].chains += l->count;
+    send_lease(co, j, l, best);
+    return 1;
+}
+
+/* Free leases go to the ready worker with the fewest chains per core; the
  * running jobs take turns, so that they share the workers. */
 void lease_schedule(struct mf_coord *co)
 {
-    for (int progress = 1; progress;) {
-        progress = 0;
-        for (size_t i = 0; i < co->job_count; i++) {
-            struct job *j = co->jobs[i];
-            if (j->state != JOB_RUNNING || j->stopping)
-                continue;
-            struct mf_lease *l = NULL;
-            for (int g = 0; g < j->sj.groups && l == NULL; g++)
-                if (j->sj.lease[g].worker < 0)
-                    l = &j->sj.lease[g];
-            if (l == NULL)
-                continue;
-            struct peer *best = NULL;
-            for (struct peer *p = co->peers; p; p = p->next)
-                if (p->role == METROFARM__V1__ROLE__ROLE_WORKER && p->state == PEER_READY &&
-                    !p->conn->closing && !p->silent &&
-                    (best == NULL ||
-                     (double)p->leases / p->cores < (double)best->leases / best->cores))
-                    best = p;
-            if (best == NULL)
-                return;
-            mf_sched_issue(&j->sj, l, best->worker_id, mf_clock_now(), co->opt.lease_timeout);
-            best->leases++;
-            send_lease(co, j, l, best);
-            progress = 1;
+    struct farm_view v;
+    if (view_build(co, &v) == 0)
+        for (int progress = 1; progress && v.n > 0;) {
+            progress = 0;
+            for (size_t i = 0; i < v.jobs; i++) {
+                struct job *j = v.job[i];
+                struct mf_lease *l = j->stopping ? NULL : mf_sched_next_free(&j->sj);
+                if (l != NULL && issue_least_loaded(co, &v, j, l))
+                    progress = 1;
+            }
         }
-    }
+    view_free(&v);
 }
 
-/* A worker that joins while every lease is held gets some: while moving one
- * lease from the most to the least loaded worker (per core) lowers the
- * larger load, it moves. A moved lease restarts its chains from their pool
- * starts on the new holder; at most the old holder's last second is lost. */
+/* A split lease's holder loses it; its two halves go to the least loaded
+ * workers, the idle one first. What the holder rendered since its last
+ * delta is lost (its chains restart from their pool starts under the
+ * halves' new epochs); what it delivered stays in the group's film. */
+static void split_lease(struct mf_coord *co, struct farm_view *v, const struct mf_sched_step *st)
+{
+    struct job *j = v->job[st->job];
+    struct mf_lease *l = &j->sj.lease[st->lease];
+    struct peer *from = v->peer[st->from];
+    mf_log_info("coordinator: job %s: splitting lease %llu (group %d, %d chains) of worker %s "
+                "for worker %s",
+                j->id, (unsigned long long)l->id, l->group, l->count, from->name,
+                v->peer[st->to]->name);
+    lease_send_end(from, l, "split for a new worker", 0);
+    from->leases--;
+    v->w[st->from].leases--;
+    v->w[st->from].chains -= l->count;
+    mf_sched_revoke(&j->sj, l);
+    if (mf_sched_split(&j->sj, l) < 0) {
+        mf_log_error("coordinator: out of memory splitting a lease");
+        return;
+    }
+    struct mf_lease *a = &j->sj.lease[j->sj.lease_count - 2];
+    issue_least_loaded(co, v, j, a);
+    issue_least_loaded(co, v, j, a + 1);
+}
+
+/* A worker that joins gets work: while moving a lease from the most to the
+ * least loaded worker (chains per core) lowers the larger load, it moves;
+ * when no move helps and a worker holds nothing, a lease of two chains or
+ * more is split (mf_sched_rebalance_step). A moved lease restarts its
+ * chains from their pool starts on the new holder; at most the old
+ * holder's last second is lost. */
 void lease_rebalance(struct mf_coord *co)
 {
+    struct farm_view v;
+    if (view_build(co, &v) < 0) {
+        view_free(&v);
+        return;
+    }
     for (int moves = 0; moves < 4096; moves++) {
-        struct peer *hi = NULL, *lo = NULL;
-        for (struct peer *p = co->peers; p; p = p->next) {
-            if (p->role != METROFARM__V1__ROLE__ROLE_WORKER || p->state != PEER_READY ||
-                p->conn->closing || p->silent)
-                continue;
-            double load = (double)p->leases / p->cores;
-            if (hi == NULL || load > (double)hi->leases / hi->cores)
-                hi = p;
-            if (lo == NULL || load < (double)lo->leases / lo->cores)
-                lo = p;
+        struct mf_sched_step st;
+        enum mf_sched_action a = mf_sched_rebalance_step(v.w, v.n, v.sj, v.jobs, &st);
+        if (a == MF_SCHED_NONE)
+            break;
+        if (a == MF_SCHED_SPLIT) {
+            split_lease(co, &v, &st);
+            continue;
         }
-        if (hi == NULL || hi == lo ||
-            !((double)(lo->leases + 1) / lo->cores < (double)hi->leases / hi->cores))
-            return;
-        struct mf_lease *l = NULL;
-        struct job *lj = NULL;
-        for (size_t i = 0; i < co->job_count && l == NULL; i++) {
-            struct job *j = co->jobs[i];
-            if (j->state != JOB_RUNNING || j->stopping)
-                continue;
-            for (int g = 0; g < j->sj.groups && l == NULL; g++)
-                if (j->sj.lease[g].worker == hi->worker_id) {
-                    l = &j->sj.lease[g];
-                    lj = j;
-                }
-        }
-        if (l == NULL)
-            return;
+        struct job *lj = v.job[st.job];
+        struct mf_lease *l = &lj->sj.lease[st.lease];
+        struct peer *hi = v.peer[st.from], *lo = v.peer[st.to];
         lease_send_end(hi, l, "moved to a new worker", 0);
         hi->leases--;
+        v.w[st.from].leases--;
+        v.w[st.from].chains -= l->count;
         mf_sched_revoke(&lj->sj, l);
         mf_sched_issue(&lj->sj, l, lo->worker_id, mf_clock_now(), co->opt.lease_timeout);
         lj->sj.counts.moved++;
         lo->leases++;
+        v.w[st.to].leases++;
+        v.w[st.to].chains += l->count;
         send_lease(co, lj, l, lo);
     }
+    view_free(&v);
 }
 
 /* Lease holders that stopped renewing lose their leases. */
@@ -192,8 +278,8 @@ void lease_expire(struct mf_coord *co)
         struct job *j = co->jobs[i];
         if (j->state != JOB_RUNNING)
             continue;
-        for (int g = 0; g < j->sj.groups; g++) {
-            struct mf_lease *l = &j->sj.lease[g];
+        for (size_t k = 0; k < j->sj.lease_count; k++) {
+            struct mf_lease *l = &j->sj.lease[k];
             if (l->worker < 0 || now <= l->renew_by)
                 continue;
             struct peer *w = server_find_worker(co, l->worker);
@@ -226,16 +312,16 @@ void lease_expire(struct mf_coord *co)
 int lease_held(const struct job *j)
 {
     int n = 0;
-    for (int g = 0; g < j->sj.groups; g++)
-        n += j->sj.lease[g].worker >= 0;
+    for (size_t k = 0; k < j->sj.lease_count; k++)
+        n += j->sj.lease[k].worker >= 0;
     return n;
 }
 
 /* Takes back every lease of a job (telling its holder why). */
 void lease_end_all(struct job *j, const char *reason)
 {
-    for (int g = 0; g < j->sj.groups; g++) {
-        struct mf_lease *l = &j->sj.lease[g];
+    for (size_t k = 0; k < j->sj.lease_count; k++) {
+        struct mf_lease *l = &j->sj.lease[k];
         struct peer *w = l->worker >= 0 ? server_find_worker(j->co, l->worker) : NULL;
         if (w) {
             lease_send_end(w, l, reason, 0);

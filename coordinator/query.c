@@ -89,8 +89,8 @@ static void fill_status(struct job *j, Metrofarm__V1__JobStatus *s,
         struct peer *p = server_find_worker(j->co, j->workers[i].worker_id);
         wr[i].mutations_per_second = p ? p->rate : 0.0;
         int leases = 0;
-        for (int g = 0; g < j->sj.groups; g++)
-            leases += j->sj.lease[g].worker == j->workers[i].worker_id;
+        for (size_t k = 0; k < j->sj.lease_count; k++)
+            leases += j->sj.lease[k].worker == j->workers[i].worker_id;
         wr[i].leases = (uint32_t)leases;
         wp[i] = &wr[i];
     }

@@ -4,19 +4,57 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "base/array.h"
 #include "base/error.h"
 
-int mf_sched_job_init(struct mf_sched_job *j, int groups, int width, int height,
-                      uint64_t first_lease_id)
+int mf_sched_slices(int groups, int chains, unsigned cores)
+{
+    int most = groups > 0 ? (chains + groups - 1) / groups : 1;
+    int k = 1;
+    while (k < most && (uint64_t)groups * (uint64_t)k < 2 * (uint64_t)cores)
+        k *= 2;
+    return k < most ? k : (most > 0 ? most : 1);
+}
+
+uint64_t mf_sched_id_span(int chains)
+{
+    return chains > 0 ? 2 * (uint64_t)chains : 1;
+}
+
+static struct mf_lease new_lease(const struct mf_sched_job *j, int group, int first, int count,
+                                 uint64_t epoch)
+{
+    return (struct mf_lease){.id = j->first_id + j->lease_count,
+                             .epoch = epoch,
+                             .group = group,
+                             .first = first,
+                             .count = count,
+                             .fresh = 1,
+                             .worker = -1};
+}
+
+/* Group g's chains in order are g, g + groups, ...: there are this many. */
+static int group_chains(const struct mf_sched_job *j, int g)
+{
+    return j->chains / j->groups + (g < j->chains % j->groups);
+}
+
+int mf_sched_job_init(struct mf_sched_job *j, int groups, int chains, int width, int height,
+                      int slices, uint64_t first_lease_id)
 {
     memset(j, 0, sizeof(*j));
+    if (groups < 1 || chains < groups || slices < 1)
+        return MF_EINVAL;
     j->groups = groups;
+    j->chains = chains;
     j->width = width;
     j->height = height;
+    j->first_id = first_lease_id;
     j->film = calloc((size_t)groups, sizeof(*j->film));
     j->mutations = calloc((size_t)groups, sizeof(*j->mutations));
-    j->lease = calloc((size_t)groups, sizeof(*j->lease));
-    if (!j->film || !j->mutations || !j->lease) {
+    size_t want = (size_t)groups * (size_t)slices;
+    if (!j->film || !j->mutations ||
+        mf_array_reserve((void **)&j->lease, &j->lease_cap, want, sizeof(*j->lease)) < 0) {
         mf_sched_job_close(j);
         return MF_ENOMEM;
     }
@@ -26,8 +64,12 @@ int mf_sched_job_init(struct mf_sched_job *j, int groups, int width, int height,
             mf_sched_job_close(j);
             return rc;
         }
-        j->lease[g] =
-            (struct mf_lease){first_lease_id + (uint64_t)g, 0, g, -1, 0.0, 0, 0.0, 0.0, 0};
+        int n = group_chains(j, g), k = slices < n ? slices : n;
+        for (int s = 0; s < k; s++) {
+            int first = (int)((int64_t)n * s / k), next = (int)((int64_t)n * (s + 1) / k);
+            j->lease[j->lease_count] = new_lease(j, g, first, next - first, 0);
+            j->lease_count++;
+        }
     }
     return 0;
 }
@@ -45,17 +87,51 @@ void mf_sched_job_close(struct mf_sched_job *j)
 
 struct mf_lease *mf_sched_find(struct mf_sched_job *j, uint64_t lease_id)
 {
-    if (j->groups == 0 || lease_id < j->lease[0].id)
+    if (lease_id < j->first_id || lease_id - j->first_id >= j->lease_count)
         return NULL;
-    uint64_t g = lease_id - j->lease[0].id;
-    return g < (uint64_t)j->groups ? &j->lease[g] : NULL;
+    return &j->lease[lease_id - j->first_id];
+}
+
+int mf_sched_chain(const struct mf_sched_job *j, const struct mf_lease *l, int i)
+{
+    return l->group + j->groups * (l->first + i);
+}
+
+struct mf_lease *mf_sched_next_free(struct mf_sched_job *j)
+{
+    if (j->frozen)
+        return NULL;
+    for (size_t i = 0; i < j->lease_count; i++)
+        if (j->lease[i].worker < 0 && !j->lease[i].retired)
+            return &j->lease[i];
+    return NULL;
+}
+
+int mf_sched_split(struct mf_sched_job *j, struct mf_lease *l)
+{
+    if (l->worker >= 0 || l->retired || l->count < 2)
+        return MF_EINVAL;
+    size_t at = (size_t)(l - j->lease);
+    if (mf_array_reserve((void **)&j->lease, &j->lease_cap, j->lease_count + 2, sizeof(*j->lease)) <
+        0)
+        return MF_ENOMEM;
+    l = &j->lease[at];
+    l->retired = 1;
+    int half = l->count / 2;
+    struct mf_lease a = new_lease(j, l->group, l->first, half, l->epoch);
+    j->lease[j->lease_count++] = a;
+    struct mf_lease b = new_lease(j, l->group, l->first + half, l->count - half, l->epoch);
+    j->lease[j->lease_count++] = b;
+    j->counts.split++;
+    return 0;
 }
 
 void mf_sched_issue(struct mf_sched_job *j, struct mf_lease *l, int worker, double now,
                     double timeout)
 {
-    if (l->epoch > 0)
+    if (!l->fresh)
         j->counts.reissued++;
+    l->fresh = 0;
     j->counts.issued++;
     l->epoch++;
     l->worker = worker;
@@ -90,8 +166,8 @@ int mf_sched_renew(struct mf_sched_job *j, uint64_t lease_id, uint64_t epoch, in
 int mf_sched_expire(struct mf_sched_job *j, double now, int *workers)
 {
     int n = 0;
-    for (int g = 0; g < j->groups; g++) {
-        struct mf_lease *l = &j->lease[g];
+    for (size_t i = 0; i < j->lease_count; i++) {
+        struct mf_lease *l = &j->lease[i];
         if (l->worker >= 0 && now > l->renew_by) {
             if (workers)
                 workers[n] = l->worker;
@@ -175,4 +251,109 @@ const char *mf_merge_name(enum mf_merge_result r)
         return "implausible sequence or mutation count";
     }
     return "?";
+}
+
+void mf_sched_count_load(struct mf_sched_load *w, size_t n, struct mf_sched_job *const *jobs,
+                         size_t njobs)
+{
+    for (size_t i = 0; i < n; i++)
+        w[i].leases = w[i].chains = 0;
+    for (size_t k = 0; k < njobs; k++)
+        for (size_t i = 0; i < jobs[k]->lease_count; i++) {
+            const struct mf_lease *l = &jobs[k]->lease[i];
+            for (size_t e = 0; l->worker >= 0 && e < n; e++)
+                if (w[e].worker == l->worker) {
+                    w[e].leases++;
+                    w[e].chains += l->count;
+                    break;
+                }
+        }
+}
+
+static double load_of(const struct mf_sched_load *w, int extra_chains)
+{
+    return (double)(w->chains + extra_chains) / (w->cores > 0 ? w->cores : 1);
+}
+
+/* Orders by chains per core, then leases per core: -1, 0 or 1. */
+static int compare_load(const struct mf_sched_load *a, const struct mf_sched_load *b)
+{
+    double la = load_of(a, 0), lb = load_of(b, 0);
+    if (la != lb)
+        return la < lb ? -1 : 1;
+    double ka = (double)a->leases / (a->cores > 0 ? a->cores : 1);
+    double kb = (double)b->leases / (b->cores > 0 ? b->cores : 1);
+    return ka < kb ? -1 : ka > kb;
+}
+
+int mf_sched_least_loaded(const struct mf_sched_load *w, size_t n)
+{
+    int best = -1;
+    for (size_t i = 0; i < n; i++)
+        if (best < 0 || compare_load(&w[i], &w[best]) < 0)
+            best = (int)i;
+    return best;
+}
+
+static int entry_of(const struct mf_sched_load *w, size_t n, int worker)
+{
+    for (size_t i = 0; i < n; i++)
+        if (w[i].worker == worker)
+            return (int)i;
+    return -1;
+}
+
+/* hi's largest lease that lowers the larger load when it moves to lo. */
+static int find_move(const struct mf_sched_load *w, int hi, int lo,
+                     struct mf_sched_job *const *jobs, size_t njobs, struct mf_sched_step *step)
+{
+    int best = 0;
+    for (size_t k = 0; k < njobs; k++)
+        for (size_t i = 0; !jobs[k]->frozen && i < jobs[k]->lease_count; i++) {
+            const struct mf_lease *l = &jobs[k]->lease[i];
+            if (l->worker != w[hi].worker || l->count <= best ||
+                !(load_of(&w[lo], l->count) < load_of(&w[hi], 0)))
+                continue;
+            best = l->count;
+            *step = (struct mf_sched_step){MF_SCHED_MOVE, hi, lo, k, i};
+        }
+    return best > 0;
+}
+
+/* The largest held lease of two chains or more, from the most loaded holder. */
+static int find_split(const struct mf_sched_load *w, size_t n, int lo,
+                      struct mf_sched_job *const *jobs, size_t njobs, struct mf_sched_step *step)
+{
+    int best = 1, from = -1;
+    for (size_t k = 0; k < njobs; k++)
+        for (size_t i = 0; !jobs[k]->frozen && i < jobs[k]->lease_count; i++) {
+            const struct mf_lease *l = &jobs[k]->lease[i];
+            int e = l->worker >= 0 ? entry_of(w, n, l->worker) : -1;
+            if (e < 0 || e == lo || l->count < best ||
+                (l->count == best && from >= 0 && compare_load(&w[e], &w[from]) <= 0))
+                continue;
+            best = l->count;
+            from = e;
+            *step = (struct mf_sched_step){MF_SCHED_SPLIT, e, lo, k, i};
+        }
+    return from >= 0;
+}
+
+enum mf_sched_action mf_sched_rebalance_step(const struct mf_sched_load *w, size_t n,
+                                             struct mf_sched_job *const *jobs, size_t njobs,
+                                             struct mf_sched_step *step)
+{
+    int hi = -1, lo = mf_sched_least_loaded(w, n);
+    for (size_t i = 0; i < n; i++)
+        if (hi < 0 || compare_load(&w[i], &w[hi]) > 0)
+            hi = (int)i;
+    step->action = MF_SCHED_NONE;
+    if (n < 2 || hi == lo)
+        return MF_SCHED_NONE;
+    if (find_move(w, hi, lo, jobs, njobs, step))
+        return MF_SCHED_MOVE;
+    if (w[lo].leases == 0 && find_split(w, n, lo, jobs, njobs, step))
+        return MF_SCHED_SPLIT;
+    step->action = MF_SCHED_NONE;
+    return MF_SCHED_NONE;
 }

@@ -1,6 +1,7 @@
 /* The coordinator's bookkeeping for one running job, without I/O: chain
  * leases with epochs, the idempotent merge of film deltas into the chain
- * groups' films, and which worker should get a free lease. Tested without
+ * groups' films, and the policy that decides how finely a job is sliced
+ * and which worker gets, gives up or splits a lease. Tested without
  * sockets or threads (tests/unit/test_sched.c). */
 #ifndef MF_COORD_SCHED_H
 #define MF_COORD_SCHED_H
@@ -10,13 +11,21 @@
 
 #include "render/film.h"
 
-/* One lease is one chain group's chains. A lease is held by at most one
- * worker at a time; every (re-)issue gets a new epoch, and a delta is
- * applied only under the epoch it was rendered for. */
+/* One lease is a slice of one chain group's chains: chain k belongs to
+ * group k mod groups, so the group's chains in order are g, g + groups,
+ * g + 2 groups, ..., and a slice is positions first .. first + count - 1
+ * of that list (mf_sched_chain). A lease is held by at most one worker at
+ * a time; every (re-)issue gets a new epoch, and a delta is applied only
+ * under the epoch it was rendered for. A split lease is retired: its two
+ * halves are new leases whose epochs continue from its own, so that a
+ * chain's (chain, epoch) random-number key never repeats. */
 struct mf_lease {
     uint64_t id;
-    uint64_t epoch; /* 0: never issued */
+    uint64_t epoch; /* the last issued; 0: never issued */
     int group;
+    int first, count;  /* the slice of the group's chains */
+    int retired;       /* split in two: never issued again */
+    int fresh;         /* not issued yet (its first issue is not a re-issue) */
     int worker;        /* the holder's id; -1 when free */
     double renew_by;   /* seconds on the coordinator's clock */
     uint64_t last_seq; /* the last sequence applied under this epoch */
@@ -33,6 +42,7 @@ struct mf_sched_counts {
     uint64_t applied, duplicates, stale, unknown, malformed;
     uint64_t issued, reissued;
     uint64_t moved;           /* of the re-issues: leases moved to a joining worker */
+    uint64_t split;           /* leases split in two for a worker with none */
     double max_reissue_delay; /* longest silence before an expired lease moved, seconds */
     uint64_t small_proposed, small_accepted, large_proposed, large_accepted;
     uint64_t nonfinite, replay_mismatches;
@@ -41,20 +51,50 @@ struct mf_sched_counts {
 };
 
 struct mf_sched_job {
-    int groups, width, height;
-    struct mf_film *film;   /* per group: the sums S of the chains' splats */
-    uint64_t *mutations;    /* per group */
-    struct mf_lease *lease; /* per group */
+    int groups, chains, width, height;
+    struct mf_film *film; /* per group: the sums S of its slices' splats */
+    uint64_t *mutations;  /* per group: the sum over its slices */
+    /* Every lease the job has had, retired ones included; lease i has id
+     * first_id + i. The array grows when a lease splits: pointers into
+     * it are valid until the next mf_sched_split. */
+    struct mf_lease *lease;
+    size_t lease_count, lease_cap;
+    uint64_t first_id;
+    int frozen; /* the job is stopping: no lease of it is issued, moved or split */
     struct mf_sched_counts counts;
 };
 
-/* first_lease_id numbers the job's leases (ids first .. first + groups - 1). */
-int mf_sched_job_init(struct mf_sched_job *j, int groups, int width, int height,
-                      uint64_t first_lease_id);
+/* How many slices each group starts with: the smallest power of two k
+ * with groups * k >= 2 * cores (every connected core gets about two
+ * leases), at most the most chains a group has (a group with fewer
+ * chains gets one slice per chain), at least 1. */
+int mf_sched_slices(int groups, int chains, unsigned cores);
+
+/* How many lease ids a job of this many chains may use, retired ones
+ * included: a group of n chains can be split into at most 2n - 1 leases
+ * over the job's life (halves are never merged again). The job's ids are
+ * first_lease_id .. first_lease_id + mf_sched_id_span(chains) - 1. */
+uint64_t mf_sched_id_span(int chains);
+
+/* chains >= groups >= 1; each group starts as mf_sched_slices-like
+ * slices (at most slices, at most its chains), lease ids from
+ * first_lease_id in group order. */
+int mf_sched_job_init(struct mf_sched_job *j, int groups, int chains, int width, int height,
+                      int slices, uint64_t first_lease_id);
 void mf_sched_job_close(struct mf_sched_job *j);
 
-/* The lease with this id, or NULL. */
+/* The lease with this id (also a retired one), or NULL. */
 struct mf_lease *mf_sched_find(struct mf_sched_job *j, uint64_t lease_id);
+/* The identity k of chain i (0 <= i < l->count) of lease l. */
+int mf_sched_chain(const struct mf_sched_job *j, const struct mf_lease *l, int i);
+/* A free lease that is neither retired nor of a frozen job, or NULL. */
+struct mf_lease *mf_sched_next_free(struct mf_sched_job *j);
+
+/* Retires the free lease l (worker -1, count >= 2) and adds its two
+ * halves, free, with l's epoch, so that their first issue has the next
+ * one. Returns 0, MF_EINVAL (held, retired or a single chain) or
+ * MF_ENOMEM. Invalidates pointers into j->lease. */
+int mf_sched_split(struct mf_sched_job *j, struct mf_lease *l);
 
 /* Hands a free lease to worker: a new epoch, renew_by = now + timeout. */
 void mf_sched_issue(struct mf_sched_job *j, struct mf_lease *l, int worker, double now,
@@ -101,5 +141,39 @@ enum mf_merge_result mf_sched_merge(struct mf_sched_job *j, const struct mf_delt
                                     int from_worker);
 
 const char *mf_merge_name(enum mf_merge_result r);
+
+/* The policy across workers and jobs. A worker's load is the chains it
+ * holds per core (a worker runs one lease's chains on all its threads). */
+struct mf_sched_load {
+    int worker; /* its id, as in mf_lease.worker */
+    unsigned cores;
+    int leases, chains; /* what it holds in the jobs counted */
+};
+
+/* Sets every entry's leases and chains from what the jobs' leases hold. */
+void mf_sched_count_load(struct mf_sched_load *w, size_t n, struct mf_sched_job *const *jobs,
+                         size_t njobs);
+/* The entry with the fewest chains per core (then the fewest leases per
+ * core), or -1 when n is 0. */
+int mf_sched_least_loaded(const struct mf_sched_load *w, size_t n);
+
+enum mf_sched_action { MF_SCHED_NONE, MF_SCHED_MOVE, MF_SCHED_SPLIT };
+
+/* One step of rebalancing, decided from the loads: the most loaded
+ * worker (per core) gives one of its leases in a job that is not frozen
+ * to the least loaded, when that strictly lowers the larger load (MOVE);
+ * failing that, when the least loaded holds nothing, the most loaded
+ * worker's largest lease of two chains or more is split in two (SPLIT).
+ * Writes the lease's job and index; returns MF_SCHED_NONE when neither
+ * applies. */
+struct mf_sched_step {
+    enum mf_sched_action action;
+    int from, to; /* entries of the load table */
+    size_t job;   /* index into jobs */
+    size_t lease; /* index into that job's lease array */
+};
+enum mf_sched_action mf_sched_rebalance_step(const struct mf_sched_load *w, size_t n,
+                                             struct mf_sched_job *const *jobs, size_t njobs,
+                                             struct mf_sched_step *step);
 
 #endif

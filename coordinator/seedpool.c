@@ -49,9 +49,13 @@ void seedpool_work(uv_work_t *w)
 static int job_begin_chains(struct job *j)
 {
     size_t n = (size_t)j->prep.width * (size_t)j->prep.height * 3;
-    int rc = mf_sched_job_init(&j->sj, j->prep.groups, j->prep.width, j->prep.height,
-                               j->co->next_lease_id);
-    j->co->next_lease_id += (uint64_t)j->prep.groups;
+    /* Enough slices that every connected core gets about two leases
+     * (docs/operations.md, "Leases"); workers that join later get moved
+     * or split ones (lease_rebalance). */
+    int slices = mf_sched_slices(j->prep.groups, j->prep.chains, lease_connected_cores(j->co));
+    int rc = mf_sched_job_init(&j->sj, j->prep.groups, j->prep.chains, j->prep.width,
+                               j->prep.height, slices, j->co->next_lease_id);
+    j->co->next_lease_id += mf_sched_id_span(j->prep.chains);
     if (rc == 0)
         rc = mf_conv_init(&j->conv, j->prep.groups, j->prep.width, j->prep.height, j->opt.tile, 64);
     j->conv_ready = rc == 0;
@@ -104,9 +108,9 @@ void seedpool_done(uv_work_t *w, int status)
         j->t_running = mf_clock_now();
         snprintf(j->message, sizeof(j->message), "rendering");
         mf_log_info("coordinator: job %s: pool of %zu, b* = %.6g +- %.2g; %d chains in %d "
-                    "groups",
+                    "groups, %zu leases",
                     j->id, j->prep.pool.total, j->prep.pool.b, j->prep.pool.se, j->prep.chains,
-                    j->prep.groups);
+                    j->prep.groups, j->sj.lease_count);
         coord_store_job(j);
         lease_schedule(co);
     }

@@ -78,6 +78,8 @@ static json_t *farm_json(const struct mf_report_farm *f)
                   (json_int_t)f->leases_issued, "leases_reissued", (json_int_t)f->leases_reissued,
                   "leases_moved", (json_int_t)f->leases_moved, "max_reissue_delay_seconds",
                   f->max_reissue_delay);
+    json_object_set_new(o, "leases_split", json_integer((json_int_t)f->leases_split));
+    json_object_set_new(o, "leases", json_integer((json_int_t)f->leases));
     json_object_set_new(o, "deltas_applied", json_integer((json_int_t)f->deltas_applied));
     json_object_set_new(o, "stale_deltas_rejected", json_integer((json_int_t)f->stale_deltas));
     json_object_set_new(o, "duplicate_deltas_ignored",

@@ -16,6 +16,8 @@ struct mf_report_farm {
     int worker_count;
     const struct mf_report_worker *workers;
     uint64_t leases_issued, leases_reissued, leases_moved;
+    uint64_t leases_split;    /* split in two for a worker that held none */
+    uint64_t leases;          /* slices of the groups' chains at the end */
     double max_reissue_delay; /* seconds a silent holder kept a lease before it moved */
     uint64_t deltas_applied, stale_deltas, duplicate_deltas, unknown_deltas, malformed_deltas;
 };

@@ -278,7 +278,7 @@ static void test_extreme_billion_splats(void **state)
     for (int t = 0; t < 2; t++)
         pthread_join(tid[t], NULL);
     struct mf_sched_job sj;
-    assert_int_equal(mf_sched_job_init(&sj, 2, 2, 2, 1), 0);
+    assert_int_equal(mf_sched_job_init(&sj, 2, 2, 2, 2, 1, 1), 0);
     for (int t = 0; t < 2; t++)
         mf_sched_issue(&sj, &sj.lease[t], t, 0.0, 1e9);
     for (int d = 0; d < SPLAT_DELTAS; d++)

@@ -1,14 +1,19 @@
 /* Leases and the merge, without sockets: a delta is applied once, a delta
  * from a lease's earlier holder (an old epoch) is rejected, and a lease
- * whose holder stops renewing is freed for re-issue. */
+ * whose holder stops renewing is freed for re-issue. Leases are slices of
+ * a group's chains: the slices cover each group's chains once, a group's
+ * film is the sum of its slices', and the policy gives every worker a
+ * lease while there are chains for them. */
 #include <setjmp.h>
 #include <stdarg.h>
 #include <stddef.h>
 #include <stdint.h>
 #include <stdlib.h>
+#include <string.h>
 
 #include <cmocka.h>
 
+#include "base/error.h"
 #include "sched.h"
 
 static struct mf_delta delta(const struct mf_lease *l, uint64_t epoch, uint64_t seq,
@@ -28,7 +33,7 @@ static void deltas_apply_once_and_old_epochs_are_rejected(void **state)
 {
     (void)state;
     struct mf_sched_job j;
-    assert_int_equal(mf_sched_job_init(&j, 4, 2, 2, 100), 0);
+    assert_int_equal(mf_sched_job_init(&j, 4, 4, 2, 2, 1, 100), 0);
     float rgb[12];
     for (int i = 0; i < 12; i++)
         rgb[i] = 0.5f;
@@ -82,7 +87,7 @@ static void renewals_keep_a_lease(void **state)
 {
     (void)state;
     struct mf_sched_job j;
-    assert_int_equal(mf_sched_job_init(&j, 2, 1, 1, 1), 0);
+    assert_int_equal(mf_sched_job_init(&j, 2, 2, 1, 1, 1, 1), 0);
     mf_sched_issue(&j, &j.lease[0], 3, 0.0, 1.0);
     for (int k = 1; k <= 10; k++)
         assert_int_equal(mf_sched_renew(&j, 1, j.lease[0].epoch, 3, 0.5 * k, 1.0), 1);
@@ -99,7 +104,7 @@ static void sequence_jumps_and_implausible_mutations_are_refused(void **state)
 {
     (void)state;
     struct mf_sched_job j;
-    assert_int_equal(mf_sched_job_init(&j, 2, 2, 2, 1), 0);
+    assert_int_equal(mf_sched_job_init(&j, 2, 2, 2, 2, 1, 1), 0);
     float rgb[12] = {0};
     struct mf_lease *l = &j.lease[0];
     mf_sched_issue(&j, l, 3, 0.0, 1.0);
@@ -128,7 +133,7 @@ static void a_lease_refused_again_and_again_fails_the_job(void **state)
 {
     (void)state;
     struct mf_sched_job j;
-    assert_int_equal(mf_sched_job_init(&j, 2, 2, 2, 1), 0);
+    assert_int_equal(mf_sched_job_init(&j, 2, 2, 2, 2, 1, 1), 0);
     float rgb[12] = {0};
     struct mf_lease *l = &j.lease[1];
     mf_sched_issue(&j, l, 1, 0.0, 1.0);
@@ -147,6 +152,255 @@ static void a_lease_refused_again_and_again_fails_the_job(void **state)
     mf_sched_job_close(&j);
 }
 
+/* Every chain of the job is in exactly one live (not retired) lease, of
+ * the group k mod groups. */
+static void assert_cover(struct mf_sched_job *j)
+{
+    int *seen = calloc((size_t)j->chains, sizeof(*seen));
+    assert_non_null(seen);
+    for (size_t i = 0; i < j->lease_count; i++) {
+        const struct mf_lease *l = &j->lease[i];
+        assert_true(l->id == j->first_id + i);
+        if (l->retired)
+            continue;
+        assert_true(l->count >= 1);
+        for (int c = 0; c < l->count; c++) {
+            int k = mf_sched_chain(j, l, c);
+            assert_true(k >= 0 && k < j->chains);
+            assert_int_equal(k % j->groups, l->group);
+            seen[k]++;
+        }
+    }
+    for (int k = 0; k < j->chains; k++)
+        assert_int_equal(seen[k], 1);
+    assert_true(j->lease_count <= mf_sched_id_span(j->chains));
+    free(seen);
+}
+
+static void slices_follow_the_connected_cores(void **state)
+{
+    (void)state;
+    assert_int_equal(mf_sched_slices(16, 256, 0), 1);
+    assert_int_equal(mf_sched_slices(16, 256, 8), 1);
+    assert_int_equal(mf_sched_slices(16, 256, 9), 2);
+    assert_int_equal(mf_sched_slices(16, 256, 24), 4);
+    assert_int_equal(mf_sched_slices(8, 256, 24), 8);
+    assert_int_equal(mf_sched_slices(8, 256, 48), 16);
+    /* Never more slices than a group has chains. */
+    assert_int_equal(mf_sched_slices(8, 16, 1000), 2);
+    assert_int_equal(mf_sched_slices(8, 20, 1000), 3);
+}
+
+static void slices_cover_each_groups_chains_once(void **state)
+{
+    (void)state;
+    const int chains[] = {8, 100, 256, 257};
+    for (size_t t = 0; t < sizeof(chains) / sizeof(chains[0]); t++)
+        for (unsigned cores = 1; cores <= 300; cores += 37) {
+            struct mf_sched_job j;
+            int k = mf_sched_slices(8, chains[t], cores);
+            assert_int_equal(mf_sched_job_init(&j, 8, chains[t], 1, 1, k, 1000), 0);
+            assert_cover(&j);
+            /* Splitting, again and again, keeps the cover. */
+            for (int round = 0; round < 40; round++) {
+                size_t i = (size_t)(round * 7919) % j.lease_count;
+                if (!j.lease[i].retired && j.lease[i].count >= 2)
+                    assert_int_equal(mf_sched_split(&j, &j.lease[i]), 0);
+            }
+            assert_cover(&j);
+            mf_sched_job_close(&j);
+        }
+}
+
+static void a_groups_film_is_the_sum_of_its_slices(void **state)
+{
+    (void)state;
+    struct mf_sched_job j;
+    /* 2 groups of 4 chains, 4 slices each: 8 leases of one chain. */
+    assert_int_equal(mf_sched_job_init(&j, 2, 8, 2, 2, 4, 1), 0);
+    assert_int_equal(j.lease_count, 8);
+    float rgb[12];
+    double want[2] = {0, 0};
+    uint64_t muts[2] = {0, 0};
+    for (size_t i = 0; i < j.lease_count; i++) {
+        struct mf_lease *l = &j.lease[i];
+        mf_sched_issue(&j, l, (int)i, 0.0, 1.0);
+        for (int p = 0; p < 12; p++)
+            rgb[p] = 0.25f * (float)(i + 1);
+        struct mf_delta d = delta(l, l->epoch, 1, rgb, 12);
+        d.mutations = i + 1;
+        assert_int_equal(mf_sched_merge(&j, &d, (int)i), MF_MERGE_APPLIED);
+        want[l->group] += 0.25 * (double)(i + 1);
+        muts[l->group] += i + 1;
+    }
+    for (int g = 0; g < 2; g++) {
+        for (int p = 0; p < 12; p++)
+            assert_true(j.film[g].rgb[p] == want[g]);
+        assert_int_equal(j.mutations[g], muts[g]);
+    }
+    /* One slice's delta leaves the other group alone. */
+    struct mf_lease *l = &j.lease[0];
+    struct mf_delta d = delta(l, l->epoch, 2, rgb, 12);
+    assert_int_equal(mf_sched_merge(&j, &d, 0), MF_MERGE_APPLIED);
+    assert_true(j.film[1].rgb[0] == want[1]);
+    mf_sched_job_close(&j);
+}
+
+static void a_refused_expired_or_split_slice_is_issued_again(void **state)
+{
+    (void)state;
+    struct mf_sched_job j;
+    assert_int_equal(mf_sched_job_init(&j, 2, 8, 1, 1, 1, 1), 0);
+    assert_int_equal(j.lease_count, 2);
+    float rgb[3] = {1, 1, 1};
+    struct mf_lease *l = mf_sched_next_free(&j);
+    assert_ptr_equal(l, &j.lease[0]);
+    mf_sched_issue(&j, l, 1, 0.0, 1.0);
+    mf_sched_issue(&j, &j.lease[1], 2, 0.0, 1.0);
+    assert_null(mf_sched_next_free(&j));
+    /* Refused: free again, and its next issue has a new epoch. */
+    assert_int_equal(mf_sched_refuse(&j, l), 0);
+    assert_ptr_equal(mf_sched_next_free(&j), l);
+    mf_sched_issue(&j, l, 3, 0.0, 1.0);
+    assert_int_equal(l->epoch, 2);
+    /* Expired: the same. */
+    assert_int_equal(mf_sched_renew(&j, j.lease[1].id, j.lease[1].epoch, 2, 5.0, 1.0), 1);
+    int prev[2];
+    assert_int_equal(mf_sched_expire(&j, 2.0, prev), 1);
+    assert_int_equal(prev[0], 3);
+    assert_ptr_equal(mf_sched_next_free(&j), l);
+    mf_sched_issue(&j, l, 4, 2.0, 1.0);
+    uint64_t parent_epoch = l->epoch, parent_id = l->id;
+    struct mf_delta d = delta(l, l->epoch, 1, rgb, 3);
+    assert_int_equal(mf_sched_merge(&j, &d, 4), MF_MERGE_APPLIED);
+    /* Split: the held lease cannot be; once revoked it retires, and its
+     * halves are free, with epochs that continue its own. */
+    assert_int_equal(mf_sched_split(&j, l), MF_EINVAL);
+    mf_sched_revoke(&j, l);
+    assert_int_equal(mf_sched_split(&j, l), 0);
+    l = mf_sched_find(&j, parent_id);
+    assert_true(l->retired);
+    assert_int_equal(j.lease_count, 4);
+    assert_int_equal(j.lease[2].count + j.lease[3].count, 4);
+    assert_cover(&j);
+    /* A late delta of the split lease is stale; its film stays. */
+    struct mf_delta late = delta(l, parent_epoch, 2, rgb, 3);
+    assert_int_equal(mf_sched_merge(&j, &late, 4), MF_MERGE_STALE);
+    assert_true(j.film[0].rgb[0] == 1.0);
+    struct mf_lease *a = mf_sched_next_free(&j);
+    assert_ptr_equal(a, &j.lease[2]);
+    mf_sched_issue(&j, a, 5, 3.0, 1.0);
+    assert_int_equal(a->epoch, parent_epoch + 1);
+    mf_sched_issue(&j, &j.lease[3], 6, 3.0, 1.0);
+    assert_null(mf_sched_next_free(&j));
+    /* A frozen (stopping) job issues nothing. */
+    mf_sched_revoke(&j, &j.lease[3]);
+    j.frozen = 1;
+    assert_null(mf_sched_next_free(&j));
+    assert_int_equal(j.counts.split, 1);
+    assert_int_equal(j.counts.issued, 6);
+    assert_int_equal(j.counts.reissued, 2);
+    mf_sched_job_close(&j);
+}
+
+/* What lease.c does with the policy, without sockets: free leases to the
+ * least loaded, then rebalancing steps (move, or split for an idle one). */
+static void sim_schedule(struct mf_sched_job *j, struct mf_sched_load *w, size_t n)
+{
+    struct mf_lease *l;
+    while (n > 0 && (l = mf_sched_next_free(j)) != NULL) {
+        int e = mf_sched_least_loaded(w, n);
+        mf_sched_issue(j, l, w[e].worker, 0.0, 1.0);
+        w[e].leases++;
+        w[e].chains += l->count;
+    }
+}
+
+static void sim_rebalance(struct mf_sched_job *j, struct mf_sched_load *w, size_t n)
+{
+    struct mf_sched_job *jobs[1] = {j};
+    struct mf_sched_step st;
+    for (int steps = 0; steps < 4096; steps++) {
+        enum mf_sched_action a = mf_sched_rebalance_step(w, n, jobs, 1, &st);
+        if (a == MF_SCHED_NONE)
+            break;
+        struct mf_lease *l = &j->lease[st.lease];
+        w[st.from].leases--;
+        w[st.from].chains -= l->count;
+        mf_sched_revoke(j, l);
+        if (a == MF_SCHED_SPLIT)
+            assert_int_equal(mf_sched_split(j, l), 0);
+        sim_schedule(j, w, n);
+    }
+    /* The load table agrees with what the leases say. */
+    struct mf_sched_load *check = calloc(n, sizeof(*check));
+    assert_non_null(check);
+    memcpy(check, w, n * sizeof(*w));
+    mf_sched_count_load(check, n, jobs, 1);
+    for (size_t i = 0; i < n; i++) {
+        assert_int_equal(check[i].leases, w[i].leases);
+        assert_int_equal(check[i].chains, w[i].chains);
+    }
+    free(check);
+}
+
+static void every_worker_gets_a_lease(void **state)
+{
+    (void)state;
+    const int groups = 8, chains = 128;
+    const size_t ns[] = {1, 2, 3, 7, 16, 24, 48, 100, 127, 128};
+    for (size_t t = 0; t < sizeof(ns) / sizeof(ns[0]); t++) {
+        size_t n = ns[t];
+        for (int joining = 0; joining < 2; joining++) {
+            struct mf_sched_load *w = calloc(n, sizeof(*w));
+            assert_non_null(w);
+            for (size_t i = 0; i < n; i++)
+                w[i] = (struct mf_sched_load){(int)i + 1, 1, 0, 0};
+            /* All connected at the start, or one at first and the others
+             * joining one by one. */
+            size_t at_start = joining ? 1 : n;
+            struct mf_sched_job j;
+            int k = mf_sched_slices(groups, chains, (unsigned)at_start);
+            assert_int_equal(mf_sched_job_init(&j, groups, chains, 1, 1, k, 1), 0);
+            sim_schedule(&j, w, at_start);
+            for (size_t m = at_start; m <= n; m++)
+                sim_rebalance(&j, w, m);
+            for (size_t i = 0; i < n; i++)
+                assert_true(w[i].leases >= 1);
+            assert_cover(&j);
+            /* Nobody holds more than about its share plus one lease's worth. */
+            for (size_t i = 0; i < n; i++)
+                assert_true(w[i].chains <= 2 * (chains / (int)n) + 2);
+            mf_sched_job_close(&j);
+            free(w);
+        }
+    }
+}
+
+/* A worker with more cores takes proportionally more chains, and one that
+ * leaves has its leases go to the others. */
+static void loads_are_weighted_by_cores_and_survive_a_leaver(void **state)
+{
+    (void)state;
+    struct mf_sched_load w[3] = {{1, 1, 0, 0}, {2, 1, 0, 0}, {3, 4, 0, 0}};
+    struct mf_sched_job j;
+    int k = mf_sched_slices(8, 192, 6);
+    assert_int_equal(mf_sched_job_init(&j, 8, 192, 1, 1, k, 1), 0);
+    sim_schedule(&j, w, 3);
+    sim_rebalance(&j, w, 3);
+    assert_true(w[2].chains >= 3 * w[0].chains);
+    assert_true(w[2].chains >= 3 * w[1].chains);
+    /* Worker 3 leaves: its leases are free and go to the other two. */
+    for (size_t i = 0; i < j.lease_count; i++)
+        if (j.lease[i].worker == 3)
+            mf_sched_revoke(&j, &j.lease[i]);
+    w[2].leases = w[2].chains = 0;
+    sim_schedule(&j, w, 2);
+    assert_int_equal(w[0].chains + w[1].chains, 192);
+    assert_true(abs(w[0].chains - w[1].chains) <= 192 / (8 * k) + 1);
+    mf_sched_job_close(&j);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -154,6 +408,12 @@ int main(void)
         cmocka_unit_test(renewals_keep_a_lease),
         cmocka_unit_test(sequence_jumps_and_implausible_mutations_are_refused),
         cmocka_unit_test(a_lease_refused_again_and_again_fails_the_job),
+        cmocka_unit_test(slices_follow_the_connected_cores),
+        cmocka_unit_test(slices_cover_each_groups_chains_once),
+        cmocka_unit_test(a_groups_film_is_the_sum_of_its_slices),
+        cmocka_unit_test(a_refused_expired_or_split_slice_is_issued_again),
+        cmocka_unit_test(every_worker_gets_a_lease),
+        cmocka_unit_test(loads_are_weighted_by_cores_and_survive_a_leaver),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
