@@ -242,6 +242,9 @@ static void headroom(int workers, double seconds)
     o.time_budget = seconds + 600;
     o.width = o.height = 512;
     o.groups = (uint32_t)workers;
+    /* One chain per group: one lease per group, so each fake worker holds
+     * exactly the one lease it renews. */
+    o.chains = (uint32_t)workers;
     o.max_depth = -1;
     o.p_large = -1;
     o.pool_size = 50000;
