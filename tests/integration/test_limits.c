@@ -36,37 +36,19 @@ static pid_t child;
 
 static void start_with(const char *const *extra)
 {
-    snprintf(dir, sizeof(dir), "/tmp/mf-limits-XXXXXX");
-    assert_non_null(mkdtemp(dir));
+    const char *flags[32] = {"--pool-threads", "1"};
+    int n = 2;
+    for (int i = 0; extra && extra[i] && n < 31; i++)
+        flags[n++] = extra[i];
+    flags[n] = NULL;
+    struct farmtest_farm f;
+    farmtest_farm_start(&f, "/tmp/mf-limits-XXXXXX", flags);
+    snprintf(dir, sizeof(dir), "%s", f.dir);
     snprintf(data, sizeof(data), "%s/data", dir);
-    snprintf(client_tok, sizeof(client_tok), "%s/client.token", dir);
-    snprintf(worker_tok, sizeof(worker_tok), "%s/worker.token", dir);
-    farmtest_token(client_tok, "client-secret");
-    farmtest_token(worker_tok, "worker-secret");
-    char port_file[300], log[300];
-    snprintf(port_file, sizeof(port_file), "%s/port", dir);
-    snprintf(log, sizeof(log), "%s/coordinator.log", dir);
-    char *argv[32] = {getenv("MF_COORD_BIN"),
-                      "--listen",
-                      "127.0.0.1:0",
-                      "--data-dir",
-                      data,
-                      "--port-file",
-                      port_file,
-                      "--token-file",
-                      client_tok,
-                      "--worker-token-file",
-                      worker_tok,
-                      "--pool-threads",
-                      "1"};
-    int n = 13;
-    for (int i = 0; extra && extra[i]; i++)
-        argv[n++] = (char *)extra[i];
-    argv[n] = NULL;
-    child = farmtest_spawn(argv, log);
-    int port = farmtest_port(port_file);
-    assert_true(port > 0);
-    snprintf(addr, sizeof(addr), "127.0.0.1:%d", port);
+    snprintf(client_tok, sizeof(client_tok), "%s", f.client_tok);
+    snprintf(worker_tok, sizeof(worker_tok), "%s", f.worker_tok);
+    snprintf(addr, sizeof(addr), "%s", f.addr);
+    child = f.coordinator;
 }
 
 static int start_coordinator(void **state)

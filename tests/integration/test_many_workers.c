@@ -27,41 +27,19 @@
 
 #define MAX_WORKERS 128
 
-static char dir[256], addr[64], client_tok[300], worker_tok[300];
-static pid_t coord_pid, workers[MAX_WORKERS];
+static struct farmtest_farm farm;
+static pid_t workers[MAX_WORKERS];
 static char names[MAX_WORKERS][16];
 static int worker_count;
 static double ref_mean, ref_se;
-
-static pid_t start_worker(const char *name)
-{
-    char log[300], cache[300];
-    snprintf(log, sizeof(log), "%s/%s.log", dir, name);
-    snprintf(cache, sizeof(cache), "%s/cache-%s", dir, name);
-    char *argv[] = {getenv("MF_WORKER_BIN"),
-                    "--coordinator",
-                    addr,
-                    "--threads",
-                    "1",
-                    "--token-file",
-                    worker_tok,
-                    "--name",
-                    (char *)name,
-                    "--cache-dir",
-                    cache,
-                    "--delta-seconds",
-                    "0.5",
-                    NULL};
-    return farmtest_spawn(argv, log);
-}
 
 /* Waits (bounded) until workers [0, n) are listed by `metrofarm workers`. */
 static int wait_workers(int n)
 {
     char out[400], list[2048];
-    snprintf(out, sizeof(out), "%s/workers.txt", dir);
+    snprintf(out, sizeof(out), "%s/workers.txt", farm.dir);
     snprintf(list, sizeof(list), "timeout 120 %s workers --coordinator %s --token-file %s",
-             getenv("MF_CLI"), addr, client_tok);
+             getenv("MF_CLI"), farm.addr, farm.client_tok);
     const char *ns[MAX_WORKERS];
     for (int i = 0; i < n; i++)
         ns[i] = names[i];
@@ -75,34 +53,8 @@ static int setup(void **state)
     worker_count = env ? atoi(env) : 48;
     if (worker_count < 2 || worker_count > MAX_WORKERS)
         worker_count = 48;
-    snprintf(dir, sizeof(dir), "/tmp/mf-many-XXXXXX");
-    assert_non_null(mkdtemp(dir));
-    snprintf(client_tok, sizeof(client_tok), "%s/client.token", dir);
-    snprintf(worker_tok, sizeof(worker_tok), "%s/worker.token", dir);
-    farmtest_token(client_tok, "client-secret");
-    farmtest_token(worker_tok, "worker-secret");
-    char data[300], port_file[300], log[300];
-    snprintf(data, sizeof(data), "%s/data", dir);
-    snprintf(port_file, sizeof(port_file), "%s/port", dir);
-    snprintf(log, sizeof(log), "%s/coordinator.log", dir);
-    char *argv[] = {getenv("MF_COORD_BIN"),
-                    "--listen",
-                    "127.0.0.1:0",
-                    "--data-dir",
-                    data,
-                    "--port-file",
-                    port_file,
-                    "--token-file",
-                    client_tok,
-                    "--worker-token-file",
-                    worker_tok,
-                    "--pool-threads",
-                    "2",
-                    NULL};
-    coord_pid = farmtest_spawn(argv, log);
-    int port = farmtest_port(port_file);
-    assert_true(port > 0);
-    snprintf(addr, sizeof(addr), "127.0.0.1:%d", port);
+    static const char *const flags[] = {"--pool-threads", "2", NULL};
+    farmtest_farm_start(&farm, "/tmp/mf-many-XXXXXX", flags);
     for (int i = 0; i < worker_count; i++)
         snprintf(names[i], sizeof(names[i]), "m%02d", i);
     farmtest_reference(64, 128, &ref_mean, &ref_se);
@@ -118,16 +70,13 @@ static int teardown(void **state)
     for (int i = 0; i < worker_count; i++)
         if (workers[i] > 0)
             waitpid(workers[i], NULL, 0);
-    kill(coord_pid, SIGTERM);
-    waitpid(coord_pid, NULL, 0);
-    if (getenv("MF_KEEP") == NULL) {
-        char cmd[400];
-        snprintf(cmd, sizeof(cmd), "rm -rf %s", dir);
-        assert_int_equal(system(cmd), 0);
-    } else {
-        print_message("kept %s\n", dir);
-    }
+    farmtest_farm_stop(&farm);
     return 0;
+}
+
+static pid_t start_worker(const char *name)
+{
+    return farmtest_farm_worker(&farm, name, "1", "0.5");
 }
 
 /* Waits (bounded) until one of the first two workers runs a lease. */
@@ -136,7 +85,7 @@ static int wait_rendering(void)
     for (int t = 0; t < 1200; t++) {
         for (int i = 0; i < 2; i++) {
             char log[300], line[512];
-            snprintf(log, sizeof(log), "%s/%s.log", dir, names[i]);
+            snprintf(log, sizeof(log), "%s/%s.log", farm.dir, names[i]);
             FILE *f = fopen(log, "r");
             int found = 0;
             while (f && !found && fgets(line, sizeof(line), f))
@@ -175,7 +124,7 @@ static void every_worker_of_more_than_the_groups_renders(void **state)
     snprintf(cmd, sizeof(cmd),
              "timeout 300 %s submit %s --resolution 64x64 --groups 8 --time 12 --seed 7 --wait "
              "-o %s/a.exr --coordinator %s --token-file %s > /dev/null 2>>%s/cli.log &",
-             getenv("MF_CLI"), scene, dir, addr, client_tok, dir);
+             getenv("MF_CLI"), scene, farm.dir, farm.addr, farm.client_tok, farm.dir);
     assert_int_equal(system(cmd), 0);
     /* The others join while the job runs. */
     assert_true(wait_rendering());
@@ -183,14 +132,14 @@ static void every_worker_of_more_than_the_groups_renders(void **state)
         workers[i] = start_worker(names[i]);
     assert_int_equal(wait_workers(worker_count), worker_count);
     char report[400];
-    snprintf(report, sizeof(report), "%s/a.json", dir);
+    snprintf(report, sizeof(report), "%s/a.json", farm.dir);
     struct stat st;
     for (int i = 0; i < 3000 && stat(report, &st) != 0; i++)
         usleep(100 * 1000);
     usleep(500 * 1000); /* the CLI writes the report last; let it close */
     json_t *r = farmtest_report(report);
-    json_t *farm = json_object_get(r, "farm");
-    json_t *ws = json_object_get(farm, "workers");
+    json_t *fs = json_object_get(r, "farm");
+    json_t *ws = json_object_get(fs, "workers");
     int held = 0;
     for (int i = 0; i < worker_count; i++) {
         double m = credited(ws, names[i]);

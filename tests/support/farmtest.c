@@ -2,12 +2,14 @@
 
 #include <math.h>
 #include <setjmp.h>
+#include <signal.h>
 #include <stdarg.h>
 #include <stddef.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <sys/stat.h>
+#include <sys/wait.h>
 #include <unistd.h>
 
 #include <cmocka.h>
@@ -121,4 +123,70 @@ int farmtest_wait_workers(const char *list_cmd, const char *out, const char *con
             usleep(100 * 1000);
     }
     return seen;
+}
+
+void farmtest_farm_start(struct farmtest_farm *f, const char *tmpl, const char *const *extra)
+{
+    memset(f, 0, sizeof(*f));
+    snprintf(f->dir, sizeof(f->dir), "%s", tmpl);
+    assert_non_null(mkdtemp(f->dir));
+    snprintf(f->client_tok, sizeof(f->client_tok), "%s/client.token", f->dir);
+    snprintf(f->worker_tok, sizeof(f->worker_tok), "%s/worker.token", f->dir);
+    farmtest_token(f->client_tok, "client-secret");
+    farmtest_token(f->worker_tok, "worker-secret");
+    char data[300], port_file[300], log[300];
+    snprintf(data, sizeof(data), "%s/data", f->dir);
+    snprintf(port_file, sizeof(port_file), "%s/port", f->dir);
+    snprintf(log, sizeof(log), "%s/coordinator.log", f->dir);
+    char *argv[48] = {
+        getenv("MF_COORD_BIN"), "--listen", "127.0.0.1:0",  "--data-dir",  data,
+        "--port-file",          port_file,  "--token-file", f->client_tok, "--worker-token-file",
+        f->worker_tok};
+    int n = 11;
+    for (int i = 0; extra && extra[i] && n < 47; i++)
+        argv[n++] = (char *)extra[i];
+    argv[n] = NULL;
+    f->coordinator = farmtest_spawn(argv, log);
+    int port = farmtest_port(port_file);
+    assert_true(port > 0);
+    snprintf(f->addr, sizeof(f->addr), "127.0.0.1:%d", port);
+}
+
+pid_t farmtest_farm_worker(const struct farmtest_farm *f, const char *name, const char *threads,
+                           const char *delta_seconds)
+{
+    char log[300], cache[300];
+    snprintf(log, sizeof(log), "%s/%s.log", f->dir, name);
+    snprintf(cache, sizeof(cache), "%s/cache-%s", f->dir, name);
+    char *argv[] = {getenv("MF_WORKER_BIN"),
+                    "--coordinator",
+                    (char *)f->addr,
+                    "--threads",
+                    (char *)threads,
+                    "--token-file",
+                    (char *)f->worker_tok,
+                    "--name",
+                    (char *)name,
+                    "--cache-dir",
+                    cache,
+                    "--delta-seconds",
+                    (char *)delta_seconds,
+                    NULL};
+    return farmtest_spawn(argv, log);
+}
+
+void farmtest_farm_stop(struct farmtest_farm *f)
+{
+    if (f->coordinator > 0) {
+        kill(f->coordinator, SIGTERM);
+        waitpid(f->coordinator, NULL, 0);
+        f->coordinator = 0;
+    }
+    if (getenv("MF_KEEP") == NULL) {
+        char cmd[400];
+        snprintf(cmd, sizeof(cmd), "rm -rf %s", f->dir);
+        assert_int_equal(system(cmd), 0);
+    } else {
+        print_message("kept %s\n", f->dir);
+    }
 }

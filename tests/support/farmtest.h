@@ -25,4 +25,22 @@ void farmtest_check_mean(json_t *r, const char *what, double ref_mean, double re
  * heads a line. Returns how many were seen the last time. */
 int farmtest_wait_workers(const char *list_cmd, const char *out, const char *const *names, int n);
 
+/* A coordinator on 127.0.0.1 (port 0, its port file) in a fresh folder
+ * made from a mkdtemp template, with client and worker tokens
+ * ("client-secret", "worker-secret") in dir/client.token and
+ * dir/worker.token and its log in dir/coordinator.log. */
+struct farmtest_farm {
+    char dir[256], addr[64], client_tok[300], worker_tok[300];
+    pid_t coordinator;
+};
+/* extra: more flags for the coordinator, NULL-terminated (may be NULL). */
+void farmtest_farm_start(struct farmtest_farm *f, const char *tmpl, const char *const *extra);
+/* A worker of the farm called name, its log dir/NAME.log, its cache
+ * dir/cache-NAME. */
+pid_t farmtest_farm_worker(const struct farmtest_farm *f, const char *name, const char *threads,
+                           const char *delta_seconds);
+/* Stops the coordinator (SIGTERM) and removes the folder unless MF_KEEP
+ * is set; the caller stops its workers first. */
+void farmtest_farm_stop(struct farmtest_farm *f);
+
 #endif
