@@ -109,7 +109,10 @@ struct mf_lease *mf_sched_next_free(struct mf_sched_job *j)
 
 int mf_sched_split(struct mf_sched_job *j, struct mf_lease *l)
 {
-    if (l->worker >= 0 || l->retired || l->count < 2)
+    /* The span cannot be reached (see mf_sched_id_span); checked so that a
+     * job never takes the next job's ids. */
+    if (l->worker >= 0 || l->retired || l->count < 2 ||
+        j->lease_count + 2 > mf_sched_id_span(j->chains))
         return MF_EINVAL;
     size_t at = (size_t)(l - j->lease);
     if (mf_array_reserve((void **)&j->lease, &j->lease_cap, j->lease_count + 2, sizeof(*j->lease)) <

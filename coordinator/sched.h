@@ -76,8 +76,8 @@ int mf_sched_slices(int groups, int chains, unsigned cores);
  * first_lease_id .. first_lease_id + mf_sched_id_span(chains) - 1. */
 uint64_t mf_sched_id_span(int chains);
 
-/* chains >= groups >= 1; each group starts as mf_sched_slices-like
- * slices (at most slices, at most its chains), lease ids from
+/* chains >= groups >= 1. Each group's chains are cut into min(slices,
+ * its chains) slices of sizes that differ by at most one, numbered from
  * first_lease_id in group order. */
 int mf_sched_job_init(struct mf_sched_job *j, int groups, int chains, int width, int height,
                       int slices, uint64_t first_lease_id);
