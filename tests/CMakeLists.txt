@@ -60,11 +60,11 @@ mf_test(test_limits integration integration 300)
 target_sources(test_limits PRIVATE support/wiretest.c)
 target_link_libraries(test_limits PRIVATE mf_cli_core)
 set_tests_properties(test_limits PROPERTIES ENVIRONMENT "${MF_FARM_ENV}")
-mf_test(test_many_workers integration integration 600)
-set_tests_properties(test_many_workers PROPERTIES ENVIRONMENT "${MF_FARM_ENV}")
 # Namespaces are shared machine state: never alongside the other farm test.
 set_tests_properties(test_netns PROPERTIES ENVIRONMENT "${MF_FARM_ENV}" SKIP_RETURN_CODE 77
   RUN_SERIAL TRUE)
+mf_test(test_many_workers integration integration 600)
+set_tests_properties(test_many_workers PROPERTIES ENVIRONMENT "${MF_FARM_ENV}")
 
 # deploy/ files: YAML parses, objects agree, units verify (Debian's python3).
 find_program(MF_PYTHON3 python3 PATHS /usr/bin NO_DEFAULT_PATH)
