@@ -139,8 +139,9 @@ static void send_lease(struct mf_coord *co, struct job *j, struct mf_lease *l, s
     rs.s_max = (double)s->pss.s2;
     rs.sigma = (double)s->pss.sigma;
     rs.skip_s0 = s->skip_s0;
-    for (size_t c = 0; c < nchains; c++) {
-        int k = mf_sched_chain(&j->sj, l, (int)c);
+    size_t c = 0;
+    for (int i = 0; i < l->count; i++, c++) {
+        int k = mf_sched_chain(&j->sj, l, i);
         metrofarm__v1__chain_seed__init(&seeds[c]);
         seeds[c].id = (uint64_t)k;
         seeds[c].pool_index = j->prep.seeds[k].pool_index;
