@@ -64,7 +64,8 @@ set_tests_properties(test_limits PROPERTIES ENVIRONMENT "${MF_FARM_ENV}")
 set_tests_properties(test_netns PROPERTIES ENVIRONMENT "${MF_FARM_ENV}" SKIP_RETURN_CODE 77
   RUN_SERIAL TRUE)
 mf_test(test_many_workers integration integration 600)
-set_tests_properties(test_many_workers PROPERTIES ENVIRONMENT "${MF_FARM_ENV}")
+# 48 worker processes take both cores: alone, so that neighbours' 10-s waits hold.
+set_tests_properties(test_many_workers PROPERTIES ENVIRONMENT "${MF_FARM_ENV}" RUN_SERIAL TRUE)
 
 # deploy/ files: YAML parses, objects agree, units verify (Debian's python3).
 find_program(MF_PYTHON3 python3 PATHS /usr/bin NO_DEFAULT_PATH)
