@@ -31,6 +31,7 @@ void mf_pss_init(struct mf_pss *pss, const struct mf_pss_options *opt, uint64_t 
     memset(pss, 0, sizeof(*pss));
     pss->base.next = on_next_pss;
     pss->opt = *opt;
+    pss->log_s_ratio = logf(opt->s2 / opt->s1);
     mf_rng_seed(&pss->rng, key, 0x9e55u);
 }
 
@@ -84,7 +85,8 @@ int mf_pss_preset(struct mf_pss *pss, enum mf_stream stream, size_t idx, float v
 
 static int remember(struct mf_pss *pss, enum mf_stream stream, size_t idx)
 {
-    if (mf_array_reserve((void **)&pss->touched, &pss->touched_cap, pss->touched_count + 1,
+    if (pss->touched_count == pss->touched_cap &&
+        mf_array_reserve((void **)&pss->touched, &pss->touched_cap, pss->touched_count + 1,
                          sizeof(*pss->touched)) < 0)
         return MF_ENOMEM;
     pss->touched[pss->touched_count++] = ((uint32_t)stream << 28) | (uint32_t)idx;
@@ -101,7 +103,7 @@ static float small_step(struct mf_pss *pss, float v)
         return wrap01(v + pss->opt.sigma * g);
     }
     float w = mf_rng_next_float(&pss->rng);
-    float d = pss->opt.s2 * expf(-logf(pss->opt.s2 / pss->opt.s1) * w);
+    float d = pss->opt.s2 * expf(-pss->log_s_ratio * w);
     return wrap01(u < 0.5f ? v + d : v - d);
 }
 
@@ -112,12 +114,14 @@ static float small_step(struct mf_pss *pss, float v)
 static float on_next_pss(struct mf_sampler *self, enum mf_stream stream)
 {
     struct mf_pss *pss = (struct mf_pss *)self;
-    size_t idx = pss->s[stream].next++;
+    struct mf_pss_stream *st = &pss->s[stream];
+    size_t idx = st->next++;
     if (idx >= (1u << 28)) {
         pss->oom = 1;
         return 0.5f;
     }
-    struct mf_pss_coord *c = coord_at(pss, stream, idx);
+    /* Only a new coordinate takes the call that grows the stream. */
+    struct mf_pss_coord *c = idx < st->size ? &st->x[idx] : coord_at(pss, stream, idx);
     if (c == NULL) {
         pss->oom = 1;
         return 0.5f;

@@ -41,6 +41,7 @@ struct mf_pss_stream {
 struct mf_pss {
     struct mf_sampler base; /* first: a struct mf_pss is a struct mf_sampler */
     struct mf_pss_options opt;
+    float log_s_ratio; /* log(s2 / s1), the Kelemen kernel's, computed once */
     struct mf_pss_stream s[MF_STREAM_COUNT];
     struct mf_rng rng;
     uint64_t iteration, last_large;
