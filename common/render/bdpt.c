@@ -33,13 +33,19 @@ struct vertex {
     struct mf_v3 wo_local; /* wo in that frame */
     struct mf_rgb beta;
     float pdf_fwd, pdf_rev;
-    int32_t light;          /* V_LIGHT: the light; V_SURFACE: the emitter hit, or -1 */
-    struct mf_material mat; /* surfaces: the material with its textures looked up */
+    int32_t light; /* V_LIGHT: the light; V_SURFACE: the emitter hit, or -1 */
+    /* Surfaces: the material with its textures looked up, borrowed from the
+     * scene or, when textured, from the subpath's scratch entry for this
+     * vertex (a pointer, so that building and copying a vertex copies no
+     * material). */
+    const struct mf_material *mat;
 };
 
 struct mf_bdpt {
     struct mf_bdpt_options opt;
     struct vertex *camera, *light;
+    /* Textured materials evaluated at camera[i] and light[i]. */
+    struct mf_material *camera_mat, *light_mat;
     int max_camera, max_light;
 };
 
@@ -55,7 +61,9 @@ int mf_bdpt_create(struct mf_bdpt **out, const struct mf_bdpt_options *opt)
     b->max_light = opt->max_depth + 1;
     b->camera = calloc((size_t)b->max_camera, sizeof(struct vertex));
     b->light = calloc((size_t)b->max_light, sizeof(struct vertex));
-    if (b->camera == NULL || b->light == NULL) {
+    b->camera_mat = calloc((size_t)b->max_camera, sizeof(struct mf_material));
+    b->light_mat = calloc((size_t)b->max_light, sizeof(struct mf_material));
+    if (b->camera == NULL || b->light == NULL || b->camera_mat == NULL || b->light_mat == NULL) {
         mf_bdpt_destroy(b);
         return MF_ENOMEM;
     }
@@ -69,6 +77,8 @@ void mf_bdpt_destroy(struct mf_bdpt *b)
         return;
     free(b->camera);
     free(b->light);
+    free(b->camera_mat);
+    free(b->light_mat);
     free(b);
 }
 
@@ -123,7 +133,7 @@ static struct mf_rgb vertex_f(const struct vertex *v, const struct vertex *next,
 {
     struct mf_v3 w = toward(v, next);
     struct mf_v3 wl = mf_frame_to_local(&v->frame, w);
-    struct mf_rgb f = mf_bsdf_eval(&v->mat, v->wo_local, wl, mode);
+    struct mf_rgb f = mf_bsdf_eval(v->mat, v->wo_local, wl, mode);
     struct mf_v3 side = mode == MF_TRANSPORT_RADIANCE ? w : v->wo;
     float cos_s = mode == MF_TRANSPORT_RADIANCE ? wl.z : v->wo_local.z;
     float cos_g = fabsf(mf_v3_dot(side, v->n));
@@ -179,13 +189,14 @@ static float vertex_pdf(const struct mf_scene *s, const struct vertex *v, const 
         pdf = mf_camera_pdf_dir(&s->camera, wn);
     } else {
         struct mf_v3 wp = toward(v, prev);
-        pdf = mf_bsdf_pdf(&v->mat, mf_frame_to_local(&v->frame, wp),
-                          mf_frame_to_local(&v->frame, wn));
+        pdf =
+            mf_bsdf_pdf(v->mat, mf_frame_to_local(&v->frame, wp), mf_frame_to_local(&v->frame, wn));
     }
     return convert_density(pdf, v, next);
 }
 
 /* Extends a subpath from path[-1] along dir; returns the vertices added.
+ * scratch[i] receives path[i]'s material when it is textured.
  *
  * The densities stored for MIS are evaluated from the vertex positions with
  * vertex_pdf(), exactly as mis_weight() re-evaluates them at connections,
@@ -213,7 +224,8 @@ static void escape_vertex(const struct mf_scene *s, struct mf_v3 dir, struct mf_
 
 static int random_walk(struct mf_path_ctx *ctx, struct mf_sampler *sampler, enum mf_stream stream,
                        struct mf_v3 dir, struct mf_rgb beta, int max_vertices,
-                       enum mf_transport mode, int rr_depth, struct vertex *path)
+                       enum mf_transport mode, int rr_depth, struct vertex *path,
+                       struct mf_material *scratch)
 {
     const struct mf_scene *s = ctx->scene;
     int bounces = 0;
@@ -228,10 +240,8 @@ static int random_walk(struct mf_path_ctx *ctx, struct mf_sampler *sampler, enum
         }
         struct vertex *v = &path[bounces];
         prev = v - 1;
-        const struct mf_material *mat = mf_surface_material(s, &hit, &v->mat);
-        if (mat != &v->mat)
-            v->mat = *mat;
-        mat = &v->mat;
+        const struct mf_material *mat = mf_surface_material(s, &hit, &scratch[bounces]);
+        v->mat = mat;
         v->type = V_SURFACE;
         v->at_inf = 0;
         v->p = hit.p;
@@ -301,7 +311,8 @@ static int camera_subpath(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct mf_
     v->light = -1;
     struct mf_v3 dir = mf_camera_direction(cam, rx, ry);
     return 1 + random_walk(ctx, sampler, MF_STREAM_CAMERA, dir, v->beta, max_vertices - 1,
-                           MF_TRANSPORT_RADIANCE, b->opt.rr_depth, b->camera + 1);
+                           MF_TRANSPORT_RADIANCE, b->opt.rr_depth, b->camera + 1,
+                           b->camera_mat + 1);
 }
 
 /* A light path from a light at infinity: a direction from the light, then
@@ -328,7 +339,8 @@ static int light_subpath_infinite(struct mf_bdpt *b, struct mf_path_ctx *ctx,
     v->pdf_fwd = pdf_light_origin(s, v);
     struct mf_rgb beta = mf_rgb_scale(le, 1.0f / (pmf * mf_light_pdf_disk(s) * pdf_dir));
     return 1 + random_walk(ctx, sampler, MF_STREAM_LIGHT, mf_v3_neg(w), beta, max_vertices - 1,
-                           MF_TRANSPORT_IMPORTANCE, b->opt.rr_depth, b->light + 1);
+                           MF_TRANSPORT_IMPORTANCE, b->opt.rr_depth, b->light + 1,
+                           b->light_mat + 1);
 }
 
 /* At most max_vertices vertices, the light included; 0 draws nothing. */
@@ -366,7 +378,8 @@ static int light_subpath(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct mf_s
     float cos_l = on_surface(v) ? fabsf(mf_v3_dot(lp.n, dir)) : 1.0f;
     struct mf_rgb beta = mf_rgb_scale(le, cos_l / (v->pdf_fwd * pdf_dir));
     return 1 + random_walk(ctx, sampler, MF_STREAM_LIGHT, dir, beta, max_vertices - 1,
-                           MF_TRANSPORT_IMPORTANCE, b->opt.rr_depth, b->light + 1);
+                           MF_TRANSPORT_IMPORTANCE, b->opt.rr_depth, b->light + 1,
+                           b->light_mat + 1);
 }
 
 static double mis_power(const struct mf_bdpt *b, double r)
