@@ -11,10 +11,32 @@ struct ranked {
     int i;
 };
 
-static int cmp_ranked(const void *a, const void *b)
+/* Sorts r[0..n-1] by v, stably, using tmp[0..n-1]: a bottom-up merge sort
+ * with the comparison inline (through qsort's callback the sorts cost more
+ * than the rest of a diagnosis). For finite values the sorted values are
+ * those of any sort, and tied values share one averaged rank, so the ranks
+ * are qsort's. */
+static void sort_ranked(struct ranked *r, struct ranked *tmp, int n)
 {
-    double x = ((const struct ranked *)a)->v, y = ((const struct ranked *)b)->v;
-    return (x > y) - (x < y);
+    struct ranked *src = r, *dst = tmp;
+    for (int width = 1; width < n; width *= 2) {
+        for (int lo = 0; lo < n; lo += 2 * width) {
+            int mid = n - lo > width ? lo + width : n;
+            int hi = n - mid > width ? mid + width : n;
+            int i = lo, j = mid, k = lo;
+            while (i < mid && j < hi)
+                dst[k++] = src[j].v < src[i].v ? src[j++] : src[i++];
+            while (i < mid)
+                dst[k++] = src[i++];
+            while (j < hi)
+                dst[k++] = src[j++];
+        }
+        struct ranked *t = src;
+        src = dst;
+        dst = t;
+    }
+    if (src != r)
+        memcpy(r, src, (size_t)n * sizeof(*r));
 }
 
 /* Inverse of the standard normal CDF: Acklam's rational approximation,
@@ -49,17 +71,27 @@ static double normal_quantile(double p)
            (((((b[0] * r + b[1]) * r + b[2]) * r + b[3]) * r + b[4]) * r + 1);
 }
 
-/* Replaces x[0..s-1] by normal scores of their ranks, ties averaged. */
-static int rank_normalize(double *x, int s)
+/* x[0..s-1] with their indices, sorted by value; the caller frees it.
+ * NULL when out of memory. */
+static struct ranked *sorted_with_indices(const double *x, int s)
 {
-    struct ranked *r = malloc((size_t)s * sizeof(*r));
+    struct ranked *r = malloc(2 * (size_t)s * sizeof(*r));
     if (r == NULL)
-        return MF_ENOMEM;
+        return NULL;
     for (int i = 0; i < s; i++) {
         r[i].v = x[i];
         r[i].i = i;
     }
-    qsort(r, (size_t)s, sizeof(*r), cmp_ranked);
+    sort_ranked(r, r + s, s);
+    return r;
+}
+
+/* Replaces x[0..s-1] by normal scores of their ranks, ties averaged. */
+static int rank_normalize(double *x, int s)
+{
+    struct ranked *r = sorted_with_indices(x, s);
+    if (r == NULL)
+        return MF_ENOMEM;
     for (int i = 0; i < s;) {
         int j = i;
         while (j + 1 < s && r[j + 1].v == r[i].v)
@@ -169,10 +201,16 @@ static void split(const double *src, int m, int n, double *dst)
     }
 }
 
-static int cmp_double(const void *a, const void *b)
+/* Sorts x[0..s-1] in place. */
+static int sort_values(double *x, int s)
 {
-    double x = *(const double *)a, y = *(const double *)b;
-    return (x > y) - (x < y);
+    struct ranked *r = sorted_with_indices(x, s);
+    if (r == NULL)
+        return MF_ENOMEM;
+    for (int i = 0; i < s; i++)
+        x[i] = r[i].v;
+    free(r);
+    return 0;
 }
 
 /* Quantile q of already sorted values. */
@@ -195,7 +233,10 @@ int mf_rhat_compute(const double *draws, int m, int n, struct mf_rhat *out)
     double *fold = z + s, *tmp = z + 2 * s;
     split(draws, m, n, z);
     memcpy(tmp, z, (size_t)s * sizeof(double));
-    qsort(tmp, (size_t)s, sizeof(double), cmp_double);
+    if (sort_values(tmp, s) < 0) {
+        free(z);
+        return MF_ENOMEM;
+    }
     double med = quantile_sorted(tmp, s, 0.5);
     double q05 = quantile_sorted(tmp, s, 0.05), q95 = quantile_sorted(tmp, s, 0.95);
     for (int i = 0; i < s; i++)
