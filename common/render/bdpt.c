@@ -195,6 +195,25 @@ static float vertex_pdf(const struct mf_scene *s, const struct vertex *v, const 
     return convert_density(pdf, v, next);
 }
 
+/* vertex_pdf(s, v, a, b) into *to_b and vertex_pdf(s, v, b, a) into *to_a.
+ * At a surface the two share their directions and those directions' local
+ * forms, which are computed once here (the same operations, so the same
+ * bits as two calls). */
+static void vertex_pdf_both(const struct mf_scene *s, const struct vertex *v,
+                            const struct vertex *a, const struct vertex *b, float *to_b,
+                            float *to_a)
+{
+    if (v->type != V_SURFACE) {
+        *to_b = vertex_pdf(s, v, a, b);
+        *to_a = vertex_pdf(s, v, b, a);
+        return;
+    }
+    struct mf_v3 la = mf_frame_to_local(&v->frame, toward(v, a));
+    struct mf_v3 lb = mf_frame_to_local(&v->frame, toward(v, b));
+    *to_b = convert_density(mf_bsdf_pdf(v->mat, la, lb), v, b);
+    *to_a = convert_density(mf_bsdf_pdf(v->mat, lb, la), v, a);
+}
+
 /* Extends a subpath from path[-1] along dir; returns the vertices added.
  * scratch[i] receives path[i]'s material when it is textured.
  *
@@ -217,9 +236,10 @@ static void escape_vertex(const struct mf_scene *s, struct mf_v3 dir, struct mf_
     v->p = prev->p;
     v->light = -1;
     v->beta = beta;
-    v->pdf_fwd = vertex_pdf(s, prev, k > 0 ? prev - 1 : NULL, v);
     if (k > 0)
-        (prev - 1)->pdf_rev = vertex_pdf(s, prev, v, prev - 1);
+        vertex_pdf_both(s, prev, prev - 1, v, &v->pdf_fwd, &(prev - 1)->pdf_rev);
+    else
+        v->pdf_fwd = vertex_pdf(s, prev, NULL, v);
 }
 
 static int random_walk(struct mf_path_ctx *ctx, struct mf_sampler *sampler, enum mf_stream stream,
@@ -253,10 +273,11 @@ static int random_walk(struct mf_path_ctx *ctx, struct mf_sampler *sampler, enum
         v->beta = beta;
         v->light = hit.light;
         v->delta = mf_bsdf_is_delta(mat);
-        v->pdf_fwd = vertex_pdf(s, prev, bounces > 0 ? prev - 1 : NULL, v);
         v->pdf_rev = 0.0f;
         if (bounces > 0)
-            (prev - 1)->pdf_rev = vertex_pdf(s, prev, v, prev - 1);
+            vertex_pdf_both(s, prev, prev - 1, v, &v->pdf_fwd, &(prev - 1)->pdf_rev);
+        else
+            v->pdf_fwd = vertex_pdf(s, prev, NULL, v);
         if (++bounces >= max_vertices)
             break;
         float u[4];
@@ -423,14 +444,22 @@ static float mis_weight(const struct mf_bdpt *b, const struct mf_scene *s, struc
         pt->delta = 0;
     if (qs)
         qs->delta = 0;
-    if (pt)
-        pt->pdf_rev = ns > 0 ? vertex_pdf(s, qs, qs_minus, pt) : pdf_light_origin(s, pt);
-    if (pt_minus)
-        pt_minus->pdf_rev = ns > 0 ? vertex_pdf(s, pt, qs, pt_minus) : pdf_light(s, pt, pt_minus);
-    if (qs)
-        qs->pdf_rev = vertex_pdf(s, pt, pt_minus, qs);
-    if (qs_minus)
-        qs_minus->pdf_rev = vertex_pdf(s, qs, pt, qs_minus);
+    if (ns == 0) {
+        if (pt)
+            pt->pdf_rev = pdf_light_origin(s, pt);
+        if (pt_minus)
+            pt_minus->pdf_rev = pdf_light(s, pt, pt_minus);
+    } else if (pt) {
+        /* Each endpoint's densities towards its two neighbours, in pairs. */
+        if (qs_minus)
+            vertex_pdf_both(s, qs, qs_minus, pt, &pt->pdf_rev, &qs_minus->pdf_rev);
+        else
+            pt->pdf_rev = vertex_pdf(s, qs, NULL, pt);
+        if (pt_minus)
+            vertex_pdf_both(s, pt, pt_minus, qs, &qs->pdf_rev, &pt_minus->pdf_rev);
+        else
+            qs->pdf_rev = vertex_pdf(s, pt, NULL, qs);
+    }
 
     /* Walk outwards from the connection, multiplying density ratios.
      * Accumulated in double: a long glossy path can take ratios far from 1. */
