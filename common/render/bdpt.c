@@ -33,13 +33,19 @@ struct vertex {
     struct mf_v3 wo_local; /* wo in that frame */
     struct mf_rgb beta;
     float pdf_fwd, pdf_rev;
-    int32_t light;          /* V_LIGHT: the light; V_SURFACE: the emitter hit, or -1 */
-    struct mf_material mat; /* surfaces: the material with its textures looked up */
+    int32_t light; /* V_LIGHT: the light; V_SURFACE: the emitter hit, or -1 */
+    /* Surfaces: the material with its textures looked up, borrowed from the
+     * scene or, when textured, from the subpath's scratch entry for this
+     * vertex (a pointer, so that building and copying a vertex copies no
+     * material). */
+    const struct mf_material *mat;
 };
 
 struct mf_bdpt {
     struct mf_bdpt_options opt;
     struct vertex *camera, *light;
+    /* Textured materials evaluated at camera[i] and light[i]. */
+    struct mf_material *camera_mat, *light_mat;
     int max_camera, max_light;
 };
 
@@ -55,7 +61,9 @@ int mf_bdpt_create(struct mf_bdpt **out, const struct mf_bdpt_options *opt)
     b->max_light = opt->max_depth + 1;
     b->camera = calloc((size_t)b->max_camera, sizeof(struct vertex));
     b->light = calloc((size_t)b->max_light, sizeof(struct vertex));
-    if (b->camera == NULL || b->light == NULL) {
+    b->camera_mat = calloc((size_t)b->max_camera, sizeof(struct mf_material));
+    b->light_mat = calloc((size_t)b->max_light, sizeof(struct mf_material));
+    if (b->camera == NULL || b->light == NULL || b->camera_mat == NULL || b->light_mat == NULL) {
         mf_bdpt_destroy(b);
         return MF_ENOMEM;
     }
@@ -69,6 +77,8 @@ void mf_bdpt_destroy(struct mf_bdpt *b)
         return;
     free(b->camera);
     free(b->light);
+    free(b->camera_mat);
+    free(b->light_mat);
     free(b);
 }
 
@@ -123,7 +133,7 @@ static struct mf_rgb vertex_f(const struct vertex *v, const struct vertex *next,
 {
     struct mf_v3 w = toward(v, next);
     struct mf_v3 wl = mf_frame_to_local(&v->frame, w);
-    struct mf_rgb f = mf_bsdf_eval(&v->mat, v->wo_local, wl, mode);
+    struct mf_rgb f = mf_bsdf_eval(v->mat, v->wo_local, wl, mode);
     struct mf_v3 side = mode == MF_TRANSPORT_RADIANCE ? w : v->wo;
     float cos_s = mode == MF_TRANSPORT_RADIANCE ? wl.z : v->wo_local.z;
     float cos_g = fabsf(mf_v3_dot(side, v->n));
@@ -179,13 +189,33 @@ static float vertex_pdf(const struct mf_scene *s, const struct vertex *v, const 
         pdf = mf_camera_pdf_dir(&s->camera, wn);
     } else {
         struct mf_v3 wp = toward(v, prev);
-        pdf = mf_bsdf_pdf(&v->mat, mf_frame_to_local(&v->frame, wp),
-                          mf_frame_to_local(&v->frame, wn));
+        pdf =
+            mf_bsdf_pdf(v->mat, mf_frame_to_local(&v->frame, wp), mf_frame_to_local(&v->frame, wn));
     }
     return convert_density(pdf, v, next);
 }
 
+/* vertex_pdf(s, v, a, b) into *to_b and vertex_pdf(s, v, b, a) into *to_a.
+ * At a surface the two share their directions and those directions' local
+ * forms, which are computed once here (the same operations, so the same
+ * bits as two calls). */
+static void vertex_pdf_both(const struct mf_scene *s, const struct vertex *v,
+                            const struct vertex *a, const struct vertex *b, float *to_b,
+                            float *to_a)
+{
+    if (v->type != V_SURFACE) {
+        *to_b = vertex_pdf(s, v, a, b);
+        *to_a = vertex_pdf(s, v, b, a);
+        return;
+    }
+    struct mf_v3 la = mf_frame_to_local(&v->frame, toward(v, a));
+    struct mf_v3 lb = mf_frame_to_local(&v->frame, toward(v, b));
+    *to_b = convert_density(mf_bsdf_pdf(v->mat, la, lb), v, b);
+    *to_a = convert_density(mf_bsdf_pdf(v->mat, lb, la), v, a);
+}
+
 /* Extends a subpath from path[-1] along dir; returns the vertices added.
+ * scratch[i] receives path[i]'s material when it is textured.
  *
  * The densities stored for MIS are evaluated from the vertex positions with
  * vertex_pdf(), exactly as mis_weight() re-evaluates them at connections,
@@ -206,14 +236,16 @@ static void escape_vertex(const struct mf_scene *s, struct mf_v3 dir, struct mf_
     v->p = prev->p;
     v->light = -1;
     v->beta = beta;
-    v->pdf_fwd = vertex_pdf(s, prev, k > 0 ? prev - 1 : NULL, v);
     if (k > 0)
-        (prev - 1)->pdf_rev = vertex_pdf(s, prev, v, prev - 1);
+        vertex_pdf_both(s, prev, prev - 1, v, &v->pdf_fwd, &(prev - 1)->pdf_rev);
+    else
+        v->pdf_fwd = vertex_pdf(s, prev, NULL, v);
 }
 
 static int random_walk(struct mf_path_ctx *ctx, struct mf_sampler *sampler, enum mf_stream stream,
                        struct mf_v3 dir, struct mf_rgb beta, int max_vertices,
-                       enum mf_transport mode, int rr_depth, struct vertex *path)
+                       enum mf_transport mode, int rr_depth, struct vertex *path,
+                       struct mf_material *scratch)
 {
     const struct mf_scene *s = ctx->scene;
     int bounces = 0;
@@ -228,10 +260,8 @@ static int random_walk(struct mf_path_ctx *ctx, struct mf_sampler *sampler, enum
         }
         struct vertex *v = &path[bounces];
         prev = v - 1;
-        const struct mf_material *mat = mf_surface_material(s, &hit, &v->mat);
-        if (mat != &v->mat)
-            v->mat = *mat;
-        mat = &v->mat;
+        const struct mf_material *mat = mf_surface_material(s, &hit, &scratch[bounces]);
+        v->mat = mat;
         v->type = V_SURFACE;
         v->at_inf = 0;
         v->p = hit.p;
@@ -243,10 +273,11 @@ static int random_walk(struct mf_path_ctx *ctx, struct mf_sampler *sampler, enum
         v->beta = beta;
         v->light = hit.light;
         v->delta = mf_bsdf_is_delta(mat);
-        v->pdf_fwd = vertex_pdf(s, prev, bounces > 0 ? prev - 1 : NULL, v);
         v->pdf_rev = 0.0f;
         if (bounces > 0)
-            (prev - 1)->pdf_rev = vertex_pdf(s, prev, v, prev - 1);
+            vertex_pdf_both(s, prev, prev - 1, v, &v->pdf_fwd, &(prev - 1)->pdf_rev);
+        else
+            v->pdf_fwd = vertex_pdf(s, prev, NULL, v);
         if (++bounces >= max_vertices)
             break;
         float u[4];
@@ -301,7 +332,8 @@ static int camera_subpath(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct mf_
     v->light = -1;
     struct mf_v3 dir = mf_camera_direction(cam, rx, ry);
     return 1 + random_walk(ctx, sampler, MF_STREAM_CAMERA, dir, v->beta, max_vertices - 1,
-                           MF_TRANSPORT_RADIANCE, b->opt.rr_depth, b->camera + 1);
+                           MF_TRANSPORT_RADIANCE, b->opt.rr_depth, b->camera + 1,
+                           b->camera_mat + 1);
 }
 
 /* A light path from a light at infinity: a direction from the light, then
@@ -328,7 +360,8 @@ static int light_subpath_infinite(struct mf_bdpt *b, struct mf_path_ctx *ctx,
     v->pdf_fwd = pdf_light_origin(s, v);
     struct mf_rgb beta = mf_rgb_scale(le, 1.0f / (pmf * mf_light_pdf_disk(s) * pdf_dir));
     return 1 + random_walk(ctx, sampler, MF_STREAM_LIGHT, mf_v3_neg(w), beta, max_vertices - 1,
-                           MF_TRANSPORT_IMPORTANCE, b->opt.rr_depth, b->light + 1);
+                           MF_TRANSPORT_IMPORTANCE, b->opt.rr_depth, b->light + 1,
+                           b->light_mat + 1);
 }
 
 /* At most max_vertices vertices, the light included; 0 draws nothing. */
@@ -366,7 +399,8 @@ static int light_subpath(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct mf_s
     float cos_l = on_surface(v) ? fabsf(mf_v3_dot(lp.n, dir)) : 1.0f;
     struct mf_rgb beta = mf_rgb_scale(le, cos_l / (v->pdf_fwd * pdf_dir));
     return 1 + random_walk(ctx, sampler, MF_STREAM_LIGHT, dir, beta, max_vertices - 1,
-                           MF_TRANSPORT_IMPORTANCE, b->opt.rr_depth, b->light + 1);
+                           MF_TRANSPORT_IMPORTANCE, b->opt.rr_depth, b->light + 1,
+                           b->light_mat + 1);
 }
 
 static double mis_power(const struct mf_bdpt *b, double r)
@@ -410,14 +444,22 @@ static float mis_weight(const struct mf_bdpt *b, const struct mf_scene *s, struc
         pt->delta = 0;
     if (qs)
         qs->delta = 0;
-    if (pt)
-        pt->pdf_rev = ns > 0 ? vertex_pdf(s, qs, qs_minus, pt) : pdf_light_origin(s, pt);
-    if (pt_minus)
-        pt_minus->pdf_rev = ns > 0 ? vertex_pdf(s, pt, qs, pt_minus) : pdf_light(s, pt, pt_minus);
-    if (qs)
-        qs->pdf_rev = vertex_pdf(s, pt, pt_minus, qs);
-    if (qs_minus)
-        qs_minus->pdf_rev = vertex_pdf(s, qs, pt, qs_minus);
+    if (ns == 0) {
+        if (pt)
+            pt->pdf_rev = pdf_light_origin(s, pt);
+        if (pt_minus)
+            pt_minus->pdf_rev = pdf_light(s, pt, pt_minus);
+    } else if (pt) {
+        /* Each endpoint's densities towards its two neighbours, in pairs. */
+        if (qs_minus)
+            vertex_pdf_both(s, qs, qs_minus, pt, &pt->pdf_rev, &qs_minus->pdf_rev);
+        else
+            pt->pdf_rev = vertex_pdf(s, qs, NULL, pt);
+        if (pt_minus)
+            vertex_pdf_both(s, pt, pt_minus, qs, &qs->pdf_rev, &pt_minus->pdf_rev);
+        else
+            qs->pdf_rev = vertex_pdf(s, pt, NULL, qs);
+    }
 
     /* Walk outwards from the connection, multiplying density ratios.
      * Accumulated in double: a long glossy path can take ratios far from 1. */
