@@ -614,15 +614,30 @@ static int after_round(struct job *j, struct mf_conv *conv, const struct mf_pool
 
 /* Mutations per chain for the next round: rounds of about a second (one
  * statistics update each), adjusted every round from the last one's
- * rendering time, and trimmed to what a mutation budget has left. */
-static uint64_t next_segment(const struct job *j, uint64_t per, double render_seconds)
+ * rendering time, and trimmed to what a mutation budget has left. On a
+ * large film the statistics cost more than a second's rendering (R-hat
+ * per tile, the error estimate: at 1024x1024 they took several times the
+ * round), so a round is made at least 9 times as long as its statistics
+ * took (they stay near a tenth of the time), growing up to 64-fold a round
+ * while they dominate, and never longer than what a time budget has
+ * left, since a round is not interrupted. */
+static uint64_t next_segment(const struct job *j, uint64_t per, double render_seconds,
+                             double stats_seconds, double elapsed)
 {
     const struct mf_engine_options *opt = j->opt;
-    if (opt->segment)
+    if (opt->segment) {
         per = opt->segment;
-    else
-        per = (uint64_t)fmax(
-            1.0, fmin((double)per * fmin(fmax(1.0 / fmax(render_seconds, 1e-6), 0.5), 4.0), 1e7));
+    } else {
+        double rate = (double)per / fmax(render_seconds, 1e-6); /* per chain per second */
+        double target = fmax(1.0, 9.0 * stats_seconds);
+        double grow = stats_seconds > render_seconds ? 64.0 : 4.0;
+        double next = (double)per * fmin(fmax(target / fmax(render_seconds, 1e-6), 0.5), grow);
+        if (opt->time_budget > 0.0) {
+            double left = opt->time_budget - elapsed - stats_seconds;
+            next = fmin(next, fmax(rate * left, 1.0));
+        }
+        per = (uint64_t)fmax(1.0, fmin(next, 1e7));
+    }
     if (opt->mutations_per_pixel > 0) {
         size_t pixels = (size_t)j->setup.width * (size_t)j->setup.height;
         double budget = opt->mutations_per_pixel * (double)pixels;
@@ -644,18 +659,19 @@ static int run_chains(struct job *j, const struct mf_pool *pool, double t0,
     int rc = mf_conv_init(&conv, j->groups, j->setup.width, j->setup.height, j->opt->tile, 64);
     if (rc < 0)
         return rc;
-    uint64_t segment = next_segment(j, 32, 1.0);
+    uint64_t segment = next_segment(j, 32, 1.0, 0.0, 0.0);
     for (;;) {
         double r0 = mf_clock_now();
         if ((rc = run_round(j, segment)) < 0)
             break;
-        double rendered = mf_clock_now() - r0;
+        double r1 = mf_clock_now();
         int stop = after_round(j, &conv, pool, t0, res);
         if (stop != 0) {
             rc = stop < 0 ? MF_ENOMEM : 0;
             break;
         }
-        segment = next_segment(j, segment, rendered);
+        double r2 = mf_clock_now();
+        segment = next_segment(j, segment, r1 - r0, r2 - r1, r2 - t0);
     }
     mf_conv_close(&conv);
     return rc;
