@@ -20,6 +20,7 @@
 #include "engine/engine.h"
 #include "net/auth.h"
 #include "net/conn.h"
+#include "net/delta_codec.h"
 #include "net/sendfile.h"
 #include "sched.h"
 #include "store.h"
@@ -27,6 +28,20 @@
 #define WIRE(name) METROFARM__V1__ENVELOPE__BODY_##name
 
 enum peer_state { PEER_HELLO, PEER_CHALLENGED, PEER_READY };
+
+/* A tiled delta being assembled from its parts (delta_stage.c). Its parts
+ * come in order on the worker's one connection, so a peer has one. */
+struct delta_stage {
+    int active, skip; /* skip: not decoded, the merge will refuse it anyway */
+    uint64_t lease, epoch, sequence;
+    uint32_t parts, next;
+    struct mf_delta_decoder dec;
+    float *rgb; /* the decoded tiles, one after another */
+    size_t floats, floats_cap;
+    struct mf_delta_patch *patches; /* their rgb pointers are set once complete */
+    size_t *offsets;                /* where each patch's floats start in rgb */
+    size_t patch_count, patch_cap, offsets_cap;
+};
 
 /* A blob being uploaded: its own temporary file in the blob folder (a
  * unique name from mkstemp), hashed from disk when complete. */
@@ -60,6 +75,7 @@ struct peer {
     double accepted_at;
     struct upload up;
     struct mf_sendfile_queue sends; /* results and blobs being sent */
+    struct delta_stage stage;
 };
 
 enum job_state { JOB_QUEUED, JOB_POOL, JOB_RUNNING, JOB_DONE, JOB_FAILED, JOB_CANCELLED };
@@ -200,6 +216,17 @@ int lease_held(const struct job *j);
 /* delta.c: film deltas, heartbeats and the workers' credit. */
 void delta_on_film(struct peer *p, const Metrofarm__V1__FilmDelta *d);
 void delta_on_heartbeat(struct peer *p, const Metrofarm__V1__Heartbeat *h);
+
+/* delta_stage.c: a tiled delta's parts into one sparse delta. Returns 1
+ * when d completes its delta (p->stage.patches and patch_count hold it
+ * until delta_stage_release; none when skip says it was not decoded), 0
+ * when more parts are to come, or MF_EPROTO when d was refused (logged and
+ * counted as malformed; the parts so far are dropped). */
+int delta_stage_add(struct peer *p, struct job *j, const Metrofarm__V1__FilmDelta *d);
+/* After the merge: the stage is empty; large buffers are freed. */
+void delta_stage_release(struct delta_stage *s);
+/* Frees what the stage holds (the peer is closing). */
+void delta_stage_close(struct delta_stage *s);
 
 /* finish.c: statistics, the stop rule, results, and a job's end. */
 uint64_t finish_mutations(const struct job *j);

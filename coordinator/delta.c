@@ -39,39 +39,48 @@ static void credit_worker(struct job *j, struct peer *w, uint64_t mutations)
     jw->mutations = mutations;
 }
 
-static void merge_delta(struct peer *p, struct job *j, const Metrofarm__V1__FilmDelta *d)
+/* Dense deltas (a 1.1 worker): little-endian float32 on the wire;
+ * unpacked bytes are normally malloc-aligned, else they are copied to an
+ * aligned buffer. Returns NULL when the bytes are not whole floats. */
+static const float *dense_floats(struct peer *p, struct job *j, const Metrofarm__V1__FilmDelta *d,
+                                 size_t *floats)
 {
     struct mf_coord *co = p->co;
-    size_t floats = d->rgb.len / sizeof(float);
+    *floats = d->rgb.len / sizeof(float);
     if (d->rgb.len % sizeof(float) != 0) {
         j->sj.counts.malformed++;
         mf_log_warn("coordinator: delta from %s has %zu bytes, not whole floats", p->name,
                     d->rgb.len);
-        return;
+        return NULL;
     }
-    /* Little-endian float32 on the wire; unpacked bytes are normally
-     * malloc-aligned, else they are copied to an aligned buffer. */
     const float *rgb = (const float *)(const void *)d->rgb.data;
     if (((uintptr_t)d->rgb.data % _Alignof(float)) != 0) {
-        if (mf_array_reserve((void **)&co->scratch, &co->scratch_cap, floats, sizeof(float)) < 0)
-            return;
+        if (mf_array_reserve((void **)&co->scratch, &co->scratch_cap, *floats, sizeof(float)) < 0)
+            return NULL;
         memcpy(co->scratch, d->rgb.data, d->rgb.len);
         rgb = co->scratch;
     }
-    struct mf_delta md = {d->lease,
-                          d->epoch,
-                          d->sequence,
-                          d->mutations,
-                          rgb,
-                          floats,
-                          d->small_proposed,
-                          d->small_accepted,
-                          d->large_proposed,
-                          d->large_accepted,
-                          d->nonfinite,
-                          d->replay_mismatches,
-                          1,
-                          mf_clock_now()};
+    return rgb;
+}
+
+/* d is the delta's final part: its counters; md holds the film, dense or
+ * sparse. */
+static void merge_delta(struct peer *p, struct job *j, const Metrofarm__V1__FilmDelta *d,
+                        struct mf_delta md)
+{
+    struct mf_coord *co = p->co;
+    md.lease = d->lease;
+    md.epoch = d->epoch;
+    md.sequence = d->sequence;
+    md.mutations = d->mutations;
+    md.small_proposed = d->small_proposed;
+    md.small_accepted = d->small_accepted;
+    md.large_proposed = d->large_proposed;
+    md.large_accepted = d->large_accepted;
+    md.nonfinite = d->nonfinite;
+    md.replay_mismatches = d->replay_mismatches;
+    md.max_mutations = 1;
+    md.now = mf_clock_now();
     const struct mf_lease *l = mf_sched_find(&j->sj, d->lease);
     if (l) {
         size_t chains = 0;
@@ -102,9 +111,27 @@ void delta_on_film(struct peer *p, const Metrofarm__V1__FilmDelta *d)
         /* The job has finished (or never had this lease): nothing to add. */
         return;
     }
-    /* A lease handed back unrendered carries no film: nothing to merge. */
-    if (d->rgb.len > 0 || d->mutations > 0)
-        merge_delta(p, j, d);
+    if (d->tile_size > 0) {
+        /* Protocol 1.2: tiles, maybe in parts; only the final part goes
+         * on to the lease's hand-back below. */
+        static const struct mf_delta_patch none;
+        int rc = delta_stage_add(p, j, d);
+        if (rc == 0)
+            return;
+        if (rc == 1) {
+            struct delta_stage *s = &p->stage;
+            merge_delta(p, j, d,
+                        (struct mf_delta){.patches = s->patch_count ? s->patches : &none,
+                                          .patch_count = s->patch_count});
+            delta_stage_release(s);
+        }
+    } else if (d->rgb.len > 0 || d->mutations > 0) {
+        /* A lease handed back unrendered carries no film: nothing to merge. */
+        size_t floats;
+        const float *rgb = dense_floats(p, j, d, &floats);
+        if (rgb)
+            merge_delta(p, j, d, (struct mf_delta){.rgb = rgb, .floats = floats});
+    }
     struct mf_lease *l = mf_sched_find(&j->sj, d->lease);
     int refused = d->last && d->refused && d->refused[0];
     if (refused)

@@ -112,6 +112,54 @@ static void add_counts(struct mf_sched_counts *c, const struct mf_delta *d)
     c->replay_mismatches += d->replay_mismatches;
 }
 
+static int all_finite(const float *v, size_t n)
+{
+    for (size_t i = 0; i < n; i++)
+        if (!isfinite(v[i]))
+            return 0;
+    return 1;
+}
+
+static int dense_fits(const struct mf_sched_job *j, const struct mf_delta *d)
+{
+    size_t n = (size_t)j->width * (size_t)j->height * 3;
+    return d->floats == n && all_finite(d->rgb, n);
+}
+
+/* Overlap is the codec's to refuse (tiles in increasing order); here each
+ * rectangle must be inside the film and finite. */
+static int patches_fit(const struct mf_sched_job *j, const struct mf_delta *d)
+{
+    for (size_t i = 0; i < d->patch_count; i++) {
+        const struct mf_delta_patch *p = &d->patches[i];
+        if (p->x < 0 || p->y < 0 || p->w < 1 || p->h < 1 || p->w > j->width - p->x ||
+            p->h > j->height - p->y || p->rgb == NULL ||
+            !all_finite(p->rgb, (size_t)p->w * (size_t)p->h * 3))
+            return 0;
+    }
+    return 1;
+}
+
+static void add_delta(struct mf_film *film, const struct mf_delta *d)
+{
+    if (d->patches == NULL) {
+        size_t n = (size_t)film->width * (size_t)film->height * 3;
+        for (size_t i = 0; i < n; i++)
+            film->rgb[i] += (double)d->rgb[i];
+        return;
+    }
+    for (size_t i = 0; i < d->patch_count; i++) {
+        const struct mf_delta_patch *p = &d->patches[i];
+        size_t row = (size_t)p->w * 3;
+        for (int y = 0; y < p->h; y++) {
+            double *dst = film->rgb + ((size_t)(p->y + y) * (size_t)film->width + (size_t)p->x) * 3;
+            const float *src = p->rgb + (size_t)y * row;
+            for (size_t k = 0; k < row; k++)
+                dst[k] += (double)src[k];
+        }
+    }
+}
+
 enum mf_merge_result mf_sched_merge(struct mf_sched_job *j, const struct mf_delta *d,
                                     int from_worker)
 {
@@ -128,16 +176,10 @@ enum mf_merge_result mf_sched_merge(struct mf_sched_job *j, const struct mf_delt
         j->counts.duplicates++;
         return MF_MERGE_DUPLICATE;
     }
-    size_t n = (size_t)j->width * (size_t)j->height * 3;
-    if (d->floats != n) {
+    if (!(d->patches ? patches_fit(j, d) : dense_fits(j, d))) {
         j->counts.malformed++;
         return MF_MERGE_MALFORMED;
     }
-    for (size_t i = 0; i < n; i++)
-        if (!isfinite(d->rgb[i])) {
-            j->counts.malformed++;
-            return MF_MERGE_MALFORMED;
-        }
     /* Deltas are numbered 1, 2, 3, ... under each epoch (one TCP stream
      * carries them in order): a jump would make every later delta, and
      * all the real ones, look like duplicates. */
@@ -146,9 +188,7 @@ enum mf_merge_result mf_sched_merge(struct mf_sched_job *j, const struct mf_delt
         j->counts.implausible++;
         return MF_MERGE_IMPLAUSIBLE;
     }
-    double *rgb = j->film[l->group].rgb;
-    for (size_t i = 0; i < n; i++)
-        rgb[i] += (double)d->rgb[i];
+    add_delta(&j->film[l->group], d);
     j->mutations[l->group] += d->mutations;
     l->last_seq = d->sequence;
     l->heard_at = d->now;

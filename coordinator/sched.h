@@ -73,15 +73,25 @@ int mf_sched_renew(struct mf_sched_job *j, uint64_t lease_id, uint64_t epoch, in
  * many, and writes their previous holders to workers (may be NULL). */
 int mf_sched_expire(struct mf_sched_job *j, double now, int *workers);
 
+/* A rectangle of a sparse delta: 3 * w * h floats, row by row. */
+struct mf_delta_patch {
+    int x, y, w, h;
+    const float *rgb;
+};
+
 struct mf_delta {
     uint64_t lease, epoch, sequence, mutations;
-    const float *rgb; /* 3 per pixel */
+    const float *rgb; /* 3 per pixel; unused when patches is set */
     size_t floats;
     uint64_t small_proposed, small_accepted, large_proposed, large_accepted;
     uint64_t nonfinite, replay_mismatches;
     uint64_t
         max_mutations; /* what the lease's chains can have made since its last delta; 0: no bound */
     double now;        /* the coordinator's clock: becomes the lease's heard_at */
+    /* A sparse (tiled) delta: the film is zero outside these rectangles,
+     * which must lie inside the film and not overlap (the codec's tiles). */
+    const struct mf_delta_patch *patches;
+    size_t patch_count;
 };
 
 enum mf_merge_result {
@@ -93,7 +103,8 @@ enum mf_merge_result {
     MF_MERGE_IMPLAUSIBLE, /* a sequence jump, or more mutations than its chains can make */
 };
 
-/* Applies d once: keyed by (lease, epoch, sequence), so a re-sent delta
+/* Applies d once, dense or sparse, whole or not at all: keyed by (lease,
+ * epoch, sequence), so a re-sent delta
  * changes nothing and a delta from a lease's earlier holder is rejected.
  * from_worker must be the current holder. A sequence that skips ahead, or
  * more mutations than d->max_mutations, is refused as implausible. */

@@ -106,6 +106,7 @@ static void peer_on_close(struct mf_conn *c, int status, const char *reason)
         lease_release_worker(co, p->worker_id);
     }
     blobs_upload_drop(&p->up);
+    delta_stage_close(&p->stage);
     mf_sendfile_close(&p->sends);
     uv_timer_stop(&p->auth_timer);
     uv_close((uv_handle_t *)&p->auth_timer, on_auth_timer_closed);
@@ -188,6 +189,7 @@ static void on_auth(struct peer *p, const Metrofarm__V1__Auth *a)
     Metrofarm__V1__Welcome w = METROFARM__V1__WELCOME__INIT;
     w.build = (char *)MF_BUILD_ID;
     w.connection = ++co->next_connection;
+    w.minor = MF_PROTO_MINOR;
     uint8_t proof[MF_MAC_BYTES];
     if (p->wants_proof) {
         /* Only now, to a peer that proved the token: an unauthenticated

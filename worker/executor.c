@@ -107,7 +107,7 @@ static void flush_leases(struct mf_worker *w)
     int flushed = 0;
     for (struct wlease *l = w->leases; l; l = l->next)
         if (l->state == LEASE_FLUSHING) {
-            mf_wdelta_push(w, mf_wdelta_take(l, 0.0, 1));
+            mf_wdelta_push(w, mf_wdelta_take(w, l, 0.0, 1));
             l->state = LEASE_ENDED;
             flushed = 1;
         }
@@ -119,7 +119,7 @@ static void flush_leases(struct mf_worker *w)
 static void drain(struct mf_worker *w, struct wlease **ls, size_t n)
 {
     for (size_t i = 0; i < n; i++) {
-        mf_wdelta_push(w, mf_wdelta_take(ls[i], 0.0, 1));
+        mf_wdelta_push(w, mf_wdelta_take(w, ls[i], 0.0, 1));
         ls[i]->state = LEASE_ENDED;
     }
     reap(w);
@@ -223,7 +223,7 @@ static void *on_executor_thread(void *arg)
         for (size_t i = 0; i < n; i++)
             if (ls[i]->state != LEASE_ENDED) {
                 int last = ls[i]->state == LEASE_FLUSHING;
-                mf_wdelta_push(w, mf_wdelta_take(ls[i], dt, last));
+                mf_wdelta_push(w, mf_wdelta_take(w, ls[i], dt, last));
                 if (last)
                     ls[i]->state = LEASE_ENDED;
             }

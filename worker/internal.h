@@ -58,6 +58,7 @@ struct mf_worker {
     struct wdelta *out_head, *out_tail; /* wdelta.c */
     atomic_size_t queued_bytes;         /* unsent delta bytes, ours plus the socket's */
     atomic_int draining, executor_done, quit;
+    atomic_int tiled; /* session.c: the coordinator takes tiled deltas (1.2) */
     /* executor.c */
     pthread_t executor;
     int executor_started;

@@ -28,6 +28,8 @@ static void usage(FILE *f)
                "  --cache-dir DIR    scene cache (default ~/.cache/metrofarm)\n"
                "  --cache-max-mib N  keep the cached scene files under N MiB (0: no limit)\n"
                "  --delta-seconds S  time between film deltas (default 1)\n"
+               "  --delta-part-kib N a film delta's tiles per frame (default: a quarter of the "
+               "frame limit)\n"
                "  --verbose          log debug messages\n"
                "  --version          print the version and protocol version\n"
                "  -h, --help         this text\n"
@@ -76,6 +78,8 @@ int main(int argc, char **argv)
             o.cache_max = (uint64_t)strtoull(v, NULL, 10) << 20;
         else if (strcmp(a, "--delta-seconds") == 0)
             o.delta_seconds = atof(v);
+        else if (strcmp(a, "--delta-part-kib") == 0)
+            o.delta_part_bytes = (size_t)strtoull(v, NULL, 10) << 10;
         else {
             fprintf(stderr, "metrofarm-worker: unknown option %s\n", a);
             usage(stderr);

@@ -88,6 +88,7 @@ static int on_handshake_frame(struct mf_worker *w, struct mf_conn *c, mf_envelop
     } else if (rc == 1) {
         w->ready = 1;
         w->attempts = 0;
+        atomic_store(&w->tiled, w->hs.coordinator_minor >= 2);
         mf_log_info("worker %s: connected to %s (%s)", w->name, c->peer, build);
     } else {
         mf_conn_close(c, rc, why);

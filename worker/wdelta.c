@@ -4,37 +4,23 @@
 
 #include <stdlib.h>
 
+#include "base/error.h"
+
 #include "session.h"
 #include "wlease.h"
 
-struct wdelta *mf_wdelta_take(struct wlease *l, double seconds, int last)
+/* The chains' counters since the last delta, into the final part. */
+static void take_counters(struct wlease *l, Metrofarm__V1__FilmDelta *d)
 {
-    size_t n = (size_t)l->film.width * (size_t)l->film.height * 3;
-    struct wdelta *m = calloc(1, sizeof(*m));
-    float *rgb = m ? malloc(n * sizeof(float)) : NULL;
-    if (rgb == NULL) {
-        free(m);
-        return NULL;
-    }
-    mf_film_take(&l->film, rgb);
-    metrofarm__v1__film_delta__init(&m->d);
-    m->rgb = rgb;
-    m->d.lease = l->id;
-    m->d.epoch = l->epoch;
-    m->d.sequence = ++l->sequence;
-    m->d.mutations = l->mutations;
-    m->d.rgb.data = (uint8_t *)rgb;
-    m->d.rgb.len = n * sizeof(float);
-    m->d.render_seconds = seconds;
-    m->d.last = last;
-    m->d.replay_mismatches = l->replay_mismatches;
+    d->mutations = l->mutations;
+    d->replay_mismatches = l->replay_mismatches;
     for (size_t i = 0; i < l->chain_count; i++) {
         struct wchain *c = &l->chains[i];
-        m->d.small_proposed += c->c.small_proposed - c->reported_small_p;
-        m->d.small_accepted += c->c.small_accepted - c->reported_small_a;
-        m->d.large_proposed += c->c.large_proposed - c->reported_large_p;
-        m->d.large_accepted += c->c.large_accepted - c->reported_large_a;
-        m->d.nonfinite += c->c.nonfinite - c->reported_nonfinite;
+        d->small_proposed += c->c.small_proposed - c->reported_small_p;
+        d->small_accepted += c->c.small_accepted - c->reported_small_a;
+        d->large_proposed += c->c.large_proposed - c->reported_large_p;
+        d->large_accepted += c->c.large_accepted - c->reported_large_a;
+        d->nonfinite += c->c.nonfinite - c->reported_nonfinite;
         c->reported_small_p = c->c.small_proposed;
         c->reported_small_a = c->c.small_accepted;
         c->reported_large_p = c->c.large_proposed;
@@ -43,9 +29,104 @@ struct wdelta *mf_wdelta_take(struct wlease *l, double seconds, int last)
     }
     l->mutations = 0;
     l->replay_mismatches = 0;
-    metrofarm__v1__envelope__init(&m->env);
-    m->env.body_case = WIRE(FILM_DELTA);
-    m->env.film_delta = &m->d;
+}
+
+static int alloc_parts(struct wdelta *m, size_t parts)
+{
+    m->parts = parts;
+    m->env = calloc(parts, sizeof(*m->env));
+    m->d = calloc(parts, sizeof(*m->d));
+    if (m->env == NULL || m->d == NULL)
+        return MF_ENOMEM;
+    for (size_t p = 0; p < parts; p++) {
+        metrofarm__v1__film_delta__init(&m->d[p]);
+        metrofarm__v1__envelope__init(&m->env[p]);
+        m->env[p].body_case = WIRE(FILM_DELTA);
+        m->env[p].film_delta = &m->d[p];
+    }
+    return 0;
+}
+
+/* The film's non-zero tiles, compressed, a part per frame budget. */
+static int encode_tiles(struct mf_worker *w, struct wdelta *m, int width, int height)
+{
+    struct mf_delta_encoding *e = &m->enc;
+    int rc =
+        mf_delta_codec_encode(e, m->rgb, width, height, MF_DELTA_TILE, MF_DELTA_CODEC_SHUFFLE_ZSTD);
+    size_t *starts = rc == 0 ? malloc((e->count + 1) * sizeof(*starts)) : NULL;
+    m->tiles = calloc(e->count + 1, sizeof(*m->tiles));
+    m->tile_ptrs = calloc(e->count + 1, sizeof(*m->tile_ptrs));
+    if (rc == 0 && (starts == NULL || m->tiles == NULL || m->tile_ptrs == NULL))
+        rc = MF_ENOMEM;
+    size_t budget = w->opt.delta_part_bytes ? w->opt.delta_part_bytes : w->opt.frame_limit / 4;
+    if (rc == 0)
+        rc = alloc_parts(m, mf_delta_codec_split(e, budget, starts));
+    for (size_t i = 0; rc == 0 && i < e->count; i++) {
+        metrofarm__v1__film_tile__init(&m->tiles[i]);
+        m->tiles[i].index = e->tiles[i].index;
+        m->tiles[i].data.data = (uint8_t *)e->tiles[i].data;
+        m->tiles[i].data.len = e->tiles[i].len;
+        m->tile_ptrs[i] = &m->tiles[i];
+    }
+    for (size_t p = 0; rc == 0 && p < m->parts; p++) {
+        m->d[p].tile_size = MF_DELTA_TILE;
+        m->d[p].tile_codec = (uint32_t)e->codec;
+        m->d[p].part = (uint32_t)p;
+        m->d[p].parts = (uint32_t)m->parts;
+        m->d[p].n_tiles = starts[p + 1] - starts[p];
+        m->d[p].tiles = m->tile_ptrs + starts[p];
+    }
+    free(starts);
+    /* The frames' own fields are a few bytes a tile and a part. */
+    m->bytes = e->bytes + 16 * e->count + 128 * m->parts;
+    return rc;
+}
+
+/* What take zeroed goes back into the film when it cannot be sent. */
+static void give_back(struct mf_film *film, const float *rgb)
+{
+    size_t n = (size_t)film->width * (size_t)film->height * 3;
+    for (size_t i = 0; i < n; i++)
+        film->rgb[i] += (double)rgb[i];
+}
+
+struct wdelta *mf_wdelta_take(struct mf_worker *w, struct wlease *l, double seconds, int last)
+{
+    size_t n = (size_t)l->film.width * (size_t)l->film.height * 3;
+    struct wdelta *m = calloc(1, sizeof(*m));
+    if (m == NULL || (m->rgb = malloc(n * sizeof(float))) == NULL) {
+        free(m);
+        return NULL;
+    }
+    mf_film_take(&l->film, m->rgb);
+    int rc;
+    if (atomic_load(&w->tiled)) {
+        rc = encode_tiles(w, m, l->film.width, l->film.height);
+    } else {
+        rc = alloc_parts(m, 1);
+        m->d[0].rgb.data = (uint8_t *)m->rgb;
+        m->d[0].rgb.len = n * sizeof(float);
+        m->bytes = n * sizeof(float);
+    }
+    if (rc < 0) {
+        give_back(&l->film, m->rgb);
+        mf_wdelta_free(m);
+        return NULL;
+    }
+    if (m->d[0].rgb.len == 0) {
+        free(m->rgb);
+        m->rgb = NULL;
+    }
+    l->sequence++;
+    for (size_t p = 0; p < m->parts; p++) {
+        m->d[p].lease = l->id;
+        m->d[p].epoch = l->epoch;
+        m->d[p].sequence = l->sequence;
+    }
+    Metrofarm__V1__FilmDelta *fin = &m->d[m->parts - 1];
+    fin->render_seconds = seconds;
+    fin->last = last;
+    take_counters(l, fin);
     return m;
 }
 
@@ -53,7 +134,7 @@ void mf_wdelta_push(struct mf_worker *w, struct wdelta *m)
 {
     if (m == NULL)
         return;
-    atomic_fetch_add(&w->queued_bytes, m->d.rgb.len);
+    atomic_fetch_add(&w->queued_bytes, m->bytes);
     if (w->out_tail)
         w->out_tail->next = m;
     else
@@ -63,6 +144,11 @@ void mf_wdelta_push(struct mf_worker *w, struct wdelta *m)
 
 void mf_wdelta_free(struct wdelta *m)
 {
+    free(m->env);
+    free(m->d);
+    free(m->tiles);
+    free(m->tile_ptrs);
+    mf_delta_codec_encoding_close(&m->enc);
     free(m->rgb);
     free(m);
 }
@@ -75,9 +161,9 @@ void mf_wdelta_flush(struct mf_worker *w)
     pthread_mutex_unlock(&w->lock);
     while (m) {
         struct wdelta *next = m->next;
-        atomic_fetch_sub(&w->queued_bytes, m->d.rgb.len);
-        if (w->ready)
-            mf_session_send(w, &m->env);
+        atomic_fetch_sub(&w->queued_bytes, m->bytes);
+        for (size_t p = 0; p < m->parts && w->ready; p++)
+            mf_session_send(w, &m->env[p]);
         mf_wdelta_free(m);
         m = next;
     }

@@ -7,19 +7,27 @@
 #define MF_WORKER_WDELTA_H
 
 #include "internal.h"
+#include "net/delta_codec.h"
 
 struct wlease;
 
+/* One delta, in parts frames: one dense FilmDelta to a 1.1 coordinator;
+ * to a 1.2 one its non-zero tiles, compressed (common/net/delta_codec.h),
+ * a range of them per frame. The counters are in the final part. */
 struct wdelta {
-    mf_envelope_t env;
-    Metrofarm__V1__FilmDelta d;
-    float *rgb;
+    size_t parts;
+    mf_envelope_t *env;          /* parts */
+    Metrofarm__V1__FilmDelta *d; /* parts */
+    Metrofarm__V1__FilmTile *tiles, **tile_ptrs;
+    struct mf_delta_encoding enc;
+    float *rgb;   /* a dense delta's floats */
+    size_t bytes; /* what it holds of w->queued_bytes */
     struct wdelta *next;
 };
 
 /* The film and counters of l since its last delta, or NULL when out of
  * memory (the film is then kept for the next one). Under w->lock. */
-struct wdelta *mf_wdelta_take(struct wlease *l, double seconds, int last);
+struct wdelta *mf_wdelta_take(struct mf_worker *w, struct wlease *l, double seconds, int last);
 /* Queues m (NULL: nothing) for the loop; takes ownership. Under w->lock. */
 void mf_wdelta_push(struct mf_worker *w, struct wdelta *m);
 /* Loop thread: sends what the executor queued (while the handshake is

@@ -74,6 +74,7 @@ int mf_worker_create(struct mf_worker **out, const struct mf_worker_options *opt
     pthread_mutex_init(&w->lock, NULL);
     pthread_cond_init(&w->cond, NULL);
     atomic_init(&w->queued_bytes, 0);
+    atomic_init(&w->tiled, 0);
     uv_loop_init(&w->loop);
     mf_session_init(w);
     *out = w;

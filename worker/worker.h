@@ -18,6 +18,7 @@ struct mf_worker_options {
     double delta_seconds;    /* target time between deltas (default 1) */
     size_t queue_cap;        /* bytes of unsent deltas before rendering pauses (256 MiB) */
     size_t frame_limit;      /* bytes (default 64 MiB) */
+    size_t delta_part_bytes; /* a tiled delta's compressed tiles per frame (0: frame_limit / 4) */
     double backoff_max;      /* seconds between reconnect attempts at most (default 10) */
     int exit_when_idle;      /* tests: exit once the coordinator has gone away */
     uint64_t cache_max;      /* > 0: bytes the cached blobs may take (least recently used go) */

@@ -76,6 +76,7 @@ static int on_welcome(struct mf_handshake *h, const Metrofarm__V1__Welcome *w, c
         snprintf(why, why_len, "the coordinator's proof does not match our token");
         return MF_EPROTO;
     }
+    h->coordinator_minor = w->minor > 0 ? w->minor : 1;
     h->state = MF_HANDSHAKE_DONE;
     return 1;
 }

@@ -25,6 +25,7 @@ struct mf_handshake {
     Metrofarm__V1__Hello hello;
     Metrofarm__V1__Auth auth;
     mf_envelope_t out; /* the frame to send after _start, or after a step that returned 0 */
+    unsigned coordinator_minor; /* from Welcome once done: 1.2 says it; 1 before */
 };
 
 /* Draws our nonce and makes h->out the Hello. token (NULL: no token) and

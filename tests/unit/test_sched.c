@@ -147,6 +147,51 @@ static void a_lease_refused_again_and_again_fails_the_job(void **state)
     mf_sched_job_close(&j);
 }
 
+/* A sparse delta adds its rectangles only, once; one rectangle outside
+ * the film or with a non-finite value refuses the whole delta. */
+static void sparse_deltas_apply_whole_or_not_at_all(void **state)
+{
+    (void)state;
+    struct mf_sched_job j;
+    assert_int_equal(mf_sched_job_init(&j, 1, 5, 3, 1), 0);
+    struct mf_lease *l = mf_sched_find(&j, 1);
+    mf_sched_issue(&j, l, 3, 0.0, 1.0);
+    float a[2 * 2 * 3], b[1 * 3 * 3];
+    for (int i = 0; i < 12; i++)
+        a[i] = 1.0f;
+    for (int i = 0; i < 9; i++)
+        b[i] = 2.0f;
+    struct mf_delta_patch ok[] = {{0, 0, 2, 2, a}, {4, 0, 1, 3, b}};
+    struct mf_delta d = delta(l, l->epoch, 1, NULL, 0);
+    d.patches = ok;
+    d.patch_count = 2;
+    assert_int_equal(mf_sched_merge(&j, &d, 3), MF_MERGE_APPLIED);
+    assert_int_equal(mf_sched_merge(&j, &d, 3), MF_MERGE_DUPLICATE);
+    const double *rgb = j.film[0].rgb;
+    assert_true(rgb[0] == 1.0 && rgb[(1 * 5 + 1) * 3 + 2] == 1.0);
+    assert_true(rgb[(2 * 5 + 4) * 3] == 2.0 && rgb[2 * 3] == 0.0 && rgb[(2 * 5 + 0) * 3] == 0.0);
+    assert_int_equal(j.mutations[0], 10);
+
+    struct mf_delta_patch outside[] = {{0, 0, 2, 2, a}, {4, 1, 1, 3, b}};
+    d = delta(l, l->epoch, 2, NULL, 0);
+    d.patches = outside;
+    d.patch_count = 2;
+    assert_int_equal(mf_sched_merge(&j, &d, 3), MF_MERGE_MALFORMED);
+    outside[1] = (struct mf_delta_patch){-1, 0, 1, 3, b};
+    assert_int_equal(mf_sched_merge(&j, &d, 3), MF_MERGE_MALFORMED);
+    b[4] = 1.0f / 0.0f;
+    d.patches = ok;
+    assert_int_equal(mf_sched_merge(&j, &d, 3), MF_MERGE_MALFORMED);
+    assert_true(rgb[0] == 1.0);
+    assert_int_equal(j.mutations[0], 10);
+    /* No rectangles at all: only the mutations. */
+    d.patch_count = 0;
+    assert_int_equal(mf_sched_merge(&j, &d, 3), MF_MERGE_APPLIED);
+    assert_true(rgb[0] == 1.0);
+    assert_int_equal(j.mutations[0], 20);
+    mf_sched_job_close(&j);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -154,6 +199,7 @@ int main(void)
         cmocka_unit_test(renewals_keep_a_lease),
         cmocka_unit_test(sequence_jumps_and_implausible_mutations_are_refused),
         cmocka_unit_test(a_lease_refused_again_and_again_fails_the_job),
+        cmocka_unit_test(sparse_deltas_apply_whole_or_not_at_all),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
