@@ -12,6 +12,8 @@ endfunction()
 add_custom_target(fuzz)
 mf_fuzz(fuzz_frame)
 target_link_libraries(fuzz_frame PRIVATE mf_net)
+mf_fuzz(fuzz_delta)
+target_link_libraries(fuzz_delta PRIVATE mf_net mf_coord)
 # One source for both scene targets (MF_FUZZ_JSON picks the loader).
 add_executable(fuzz_scene_json fuzz_scene_pbrt.c mesh_stub.c)
 target_compile_definitions(fuzz_scene_json PRIVATE MF_FUZZ_JSON)

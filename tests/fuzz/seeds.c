@@ -9,6 +9,7 @@
 
 #include "image/exr.h"
 #include "image/png.h"
+#include "net/delta_codec.h"
 #include "net/frame.h"
 
 static void write_bytes(const char *dir, const char *target, const char *name, const void *b,
@@ -55,6 +56,44 @@ static void write_frames(const char *dir, const char *name, const mf_envelope_t 
         free(buf);
     }
     fclose(f);
+}
+
+/* fuzz_delta: tiled film deltas of a 100 x 70 film, one payload each
+ * (no length prefix), in both codecs and two tile sizes. */
+static void write_tiled_delta(const char *dir, const char *name, int tile, int codec)
+{
+    static float rgb[100 * 70 * 3];
+    for (size_t i = 0; i < sizeof(rgb) / sizeof(rgb[0]); i += 37)
+        rgb[i] = (float)i * 0.25f;
+    struct mf_delta_encoding e;
+    if (mf_delta_codec_encode(&e, rgb, 100, 70, tile, codec) < 0)
+        exit(1);
+    Metrofarm__V1__FilmTile tiles[64], *ptrs[64];
+    Metrofarm__V1__FilmDelta d = METROFARM__V1__FILM_DELTA__INIT;
+    d.lease = d.epoch = d.sequence = 1;
+    d.mutations = 100;
+    d.tile_size = (uint32_t)tile;
+    d.tile_codec = (uint32_t)codec;
+    d.parts = 1;
+    for (size_t i = 0; i < e.count && i < 64; i++) {
+        metrofarm__v1__film_tile__init(&tiles[i]);
+        tiles[i].index = e.tiles[i].index;
+        tiles[i].data.data = (uint8_t *)e.tiles[i].data;
+        tiles[i].data.len = e.tiles[i].len;
+        ptrs[i] = &tiles[i];
+        d.n_tiles = i + 1;
+    }
+    d.tiles = ptrs;
+    mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
+    env.body_case = METROFARM__V1__ENVELOPE__BODY_FILM_DELTA;
+    env.film_delta = &d;
+    uint8_t *buf;
+    size_t len;
+    if (mf_frame_pack(&env, MF_FRAME_DEFAULT_LIMIT, &buf, &len) < 0)
+        exit(1);
+    write_bytes(dir, "fuzz_delta", name, buf + 4, len - 4);
+    free(buf);
+    mf_delta_codec_encoding_close(&e);
 }
 
 static void write_images(const char *dir)
@@ -193,5 +232,7 @@ int main(int argc, char **argv)
     write_frames(argv[1], "lease", one, 1);
     const mf_envelope_t *two[2] = {&e_hello, &e_hb};
     write_frames(argv[1], "hello_heartbeat", two, 2);
+    write_tiled_delta(argv[1], "tiled_shuffle_64", 64, MF_DELTA_CODEC_SHUFFLE_ZSTD);
+    write_tiled_delta(argv[1], "tiled_zstd_16", 16, MF_DELTA_CODEC_ZSTD);
     return 0;
 }
