@@ -13,6 +13,12 @@
  *       job of WORKERS chain groups; reports deltas merged per second, the
  *       coordinator's CPU share and the latency of a request queued behind
  *       the deltas.
+ *   build/bench/bench_farm deltas [repeats] [seconds]
+ *       film delta bytes per worker per second, tiled and compressed (as
+ *       sent) against dense float32 (12 bytes a pixel for the same
+ *       deltas), for MMLT jobs at 256x256, 1024x1024 and 3840x2160 on 2
+ *       workers x 1 thread, 8 groups, paths of at most 5 bounces,
+ *       1-second deltas.
  *
  * Repeats alternate the configurations so that drift on a shared machine
  * hits them alike; medians and ranges are printed as Markdown. */
@@ -71,22 +77,28 @@ static void stats(double *v, int n, double *med, double *lo, double *hi)
     *hi = v[n - 1];
 }
 
+/* A farm in this process and a client connected to it; exits on failure. */
+static void start_farm(struct mf_farm_local *f, struct mf_client *c, int workers, int threads)
+{
+    char why[600];
+    if (mf_farm_local_start(f, workers, threads, why, sizeof(why)) < 0) {
+        fprintf(stderr, "bench_farm: %s\n", why);
+        exit(1);
+    }
+    if (mf_client_connect(c, f->addr, f->token, 30.0, why, sizeof(why)) < 0) {
+        fprintf(stderr, "bench_farm: %s\n", why);
+        exit(1);
+    }
+    usleep(200 * 1000); /* the workers connect */
+}
+
 /* One farm job; returns chain-phase mutations/s, and the coordinator loop
  * thread's CPU seconds per wall second over the job in *coord_share. */
 static double farm_rate(int workers, int threads, int res, double seconds, double *coord_share)
 {
     struct mf_farm_local f;
-    char why[600];
-    if (mf_farm_local_start(&f, workers, threads, why, sizeof(why)) < 0) {
-        fprintf(stderr, "bench_farm: %s\n", why);
-        exit(1);
-    }
     struct mf_client c;
-    if (mf_client_connect(&c, f.addr, f.token, 30.0, why, sizeof(why)) < 0) {
-        fprintf(stderr, "bench_farm: %s\n", why);
-        exit(1);
-    }
-    usleep(200 * 1000); /* the workers connect */
+    start_farm(&f, &c, workers, threads);
     Metrofarm__V1__JobOptions o = METROFARM__V1__JOB_OPTIONS__INIT;
     o.algo = "pssmlt";
     o.time_budget = seconds;
@@ -352,6 +364,64 @@ static void headroom(int workers, double seconds)
     mf_farm_local_stop(&f);
 }
 
+/* One job at w x h; per worker, bytes/s as sent and as dense, averaged
+ * over the two workers, between each one's first and last delta. */
+static void delta_rates(int w, int h, double seconds, double *sent, double *dense, double *frames)
+{
+    struct mf_farm_local f;
+    struct mf_client c;
+    start_farm(&f, &c, 2, 1);
+    Metrofarm__V1__JobOptions o = METROFARM__V1__JOB_OPTIONS__INIT;
+    o.algo = "mmlt";
+    o.time_budget = seconds;
+    o.width = (uint32_t)w;
+    o.height = (uint32_t)h;
+    o.groups = 8;
+    o.max_depth = 5;
+    o.p_large = -1;
+    char job[64], state[32];
+    if (mf_farm_submit(&c, scene_path, &o, "bench", job, sizeof(job)) != 0 ||
+        mf_farm_wait(&c, job, state, sizeof(state)) < 0) {
+        fprintf(stderr, "bench_farm: the job did not finish\n");
+        exit(1);
+    }
+    *sent = *dense = *frames = 0.0;
+    for (int i = 0; i < f.workers; i++) {
+        struct mf_worker_delta_counts k;
+        mf_worker_get_delta_counts(f.worker[i], &k);
+        double span = k.deltas > 1 ? 1e-3 * (double)(k.last_ms - k.first_ms) : 1.0;
+        *sent += (double)k.bytes / span / f.workers;
+        *dense += (double)k.dense_bytes / span / f.workers;
+        *frames += k.deltas ? (double)k.frames / (double)k.deltas / f.workers : 0.0;
+    }
+    mf_client_close(&c);
+    mf_farm_local_stop(&f);
+}
+
+static void delta_bytes(int repeats, double seconds)
+{
+    static const int sizes[][2] = {{256, 256}, {1024, 1024}, {3840, 2160}};
+    enum { NS = 3 };
+    double sent[NS][32], dense[NS][32], frames[NS][32];
+    for (int r = 0; r < repeats; r++)
+        for (int k = 0; k < NS; k++)
+            delta_rates(sizes[k][0], sizes[k][1], seconds, &sent[k][r], &dense[k][r],
+                        &frames[k][r]);
+    printf("| film | dense B/s per worker, median (range) | tiled+zstd B/s per worker, median "
+           "(range) | ratio | frames per delta |\n|---|---|---|---|---|\n");
+    for (int k = 0; k < NS; k++) {
+        double ratio[32], sm, sl, sh, dm, dl, dh, rm, rl, rh, fm, fl, fh;
+        for (int r = 0; r < repeats; r++)
+            ratio[r] = dense[k][r] / (sent[k][r] > 0 ? sent[k][r] : 1.0);
+        stats(sent[k], repeats, &sm, &sl, &sh);
+        stats(dense[k], repeats, &dm, &dl, &dh);
+        stats(ratio, repeats, &rm, &rl, &rh);
+        stats(frames[k], repeats, &fm, &fl, &fh);
+        printf("| %dx%d | %.3g (%.3g … %.3g) | %.3g (%.3g … %.3g) | %.0f× (%.0f … %.0f) | %.2g |\n",
+               sizes[k][0], sizes[k][1], dm, dl, dh, sm, sl, sh, rm, rl, rh, fm);
+    }
+}
+
 int main(int argc, char **argv)
 {
     mf_log_set_level(MF_LOG_WARN);
@@ -373,7 +443,14 @@ int main(int argc, char **argv)
         headroom(atoi(argv[2]), argc > 3 ? atof(argv[3]) : 10.0);
         return 0;
     }
+    if (argc >= 2 && strcmp(argv[1], "deltas") == 0) {
+        int repeats = argc > 2 ? atoi(argv[2]) : 3;
+        if (repeats < 1 || repeats > 32)
+            repeats = 3;
+        delta_bytes(repeats, argc > 3 ? atof(argv[3]) : 10.0);
+        return 0;
+    }
     fprintf(stderr, "usage: bench_farm scaling [repeats] [seconds] | coordinator [seconds] | "
-                    "headroom WORKERS [seconds]\n");
+                    "headroom WORKERS [seconds] | deltas [repeats] [seconds]\n");
     return 2;
 }

@@ -4,6 +4,7 @@
 
 #include <stdlib.h>
 
+#include "base/clock.h"
 #include "base/error.h"
 
 #include "session.h"
@@ -99,6 +100,7 @@ struct wdelta *mf_wdelta_take(struct mf_worker *w, struct wlease *l, double seco
         return NULL;
     }
     mf_film_take(&l->film, m->rgb);
+    m->dense_bytes = n * sizeof(float);
     int rc;
     if (atomic_load(&w->tiled)) {
         rc = encode_tiles(w, m, l->film.width, l->film.height);
@@ -153,6 +155,25 @@ void mf_wdelta_free(struct wdelta *m)
     free(m);
 }
 
+static void send_delta(struct mf_worker *w, struct wdelta *m)
+{
+    size_t bytes = 0;
+    for (size_t p = 0; p < m->parts; p++) {
+        bytes += 4 + metrofarm__v1__envelope__get_packed_size(&m->env[p]);
+        mf_session_send(w, &m->env[p]);
+    }
+    uint64_t ms = (uint64_t)(mf_clock_now() * 1e3);
+    pthread_mutex_lock(&w->lock);
+    struct mf_worker_delta_counts *c = &w->sent;
+    if (c->deltas++ == 0)
+        c->first_ms = ms;
+    c->last_ms = ms;
+    c->frames += m->parts;
+    c->bytes += bytes;
+    c->dense_bytes += m->dense_bytes;
+    pthread_mutex_unlock(&w->lock);
+}
+
 void mf_wdelta_flush(struct mf_worker *w)
 {
     pthread_mutex_lock(&w->lock);
@@ -162,11 +183,18 @@ void mf_wdelta_flush(struct mf_worker *w)
     while (m) {
         struct wdelta *next = m->next;
         atomic_fetch_sub(&w->queued_bytes, m->bytes);
-        for (size_t p = 0; p < m->parts && w->ready; p++)
-            mf_session_send(w, &m->env[p]);
+        if (w->ready)
+            send_delta(w, m);
         mf_wdelta_free(m);
         m = next;
     }
+}
+
+void mf_worker_get_delta_counts(struct mf_worker *w, struct mf_worker_delta_counts *out)
+{
+    pthread_mutex_lock(&w->lock);
+    *out = w->sent;
+    pthread_mutex_unlock(&w->lock);
 }
 
 void mf_wdelta_send_refusal(struct mf_worker *w, uint64_t lease, uint64_t epoch, uint64_t seq,

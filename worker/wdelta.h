@@ -20,8 +20,9 @@ struct wdelta {
     Metrofarm__V1__FilmDelta *d; /* parts */
     Metrofarm__V1__FilmTile *tiles, **tile_ptrs;
     struct mf_delta_encoding enc;
-    float *rgb;   /* a dense delta's floats */
-    size_t bytes; /* what it holds of w->queued_bytes */
+    float *rgb;         /* a dense delta's floats */
+    size_t bytes;       /* what it holds of w->queued_bytes */
+    size_t dense_bytes; /* its film as dense floats (benchmarks) */
     struct wdelta *next;
 };
 

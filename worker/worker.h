@@ -36,4 +36,13 @@ int mf_worker_run(struct mf_worker *w);
 void mf_worker_stop(struct mf_worker *w);
 void mf_worker_destroy(struct mf_worker *w);
 
+/* What the worker has sent of film deltas (benchmarks): deltas, frames
+ * and their bytes on the wire, and the bytes the same deltas would take
+ * dense (12 a pixel); first and last are when (mf_clock_now, ms) the
+ * first and the last were sent. Any thread; a snapshot. */
+struct mf_worker_delta_counts {
+    uint64_t deltas, frames, bytes, dense_bytes, first_ms, last_ms;
+};
+void mf_worker_get_delta_counts(struct mf_worker *w, struct mf_worker_delta_counts *out);
+
 #endif
