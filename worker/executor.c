@@ -100,6 +100,51 @@ static void reap(struct mf_worker *w)
     }
 }
 
+/* Under w->lock: a lease's last delta, encoded at once (it ends). */
+static void take_now(struct mf_worker *w, struct wlease *l)
+{
+    struct wdelta *m = mf_wdelta_take(w, l, 0.0, 1);
+    if (mf_wdelta_encode(w, m) < 0) {
+        mf_wdelta_free(m);
+        return;
+    }
+    mf_wdelta_push(w, m);
+}
+
+/* The round's deltas, taken under w->lock, are encoded outside it (the
+ * loop thread's heartbeats need the lock), then queued. */
+static void send_round(struct mf_worker *w, struct wlease **ls, size_t n, double dt)
+{
+    struct wdelta *taken = NULL, **tail = &taken;
+    pthread_mutex_lock(&w->lock);
+    for (size_t i = 0; i < n; i++)
+        if (ls[i]->state != LEASE_ENDED) {
+            int last = ls[i]->state == LEASE_FLUSHING;
+            struct wdelta *m = mf_wdelta_take(w, ls[i], dt, last);
+            if (m) {
+                *tail = m;
+                tail = &m->next;
+            }
+            if (last)
+                ls[i]->state = LEASE_ENDED;
+        }
+    pthread_mutex_unlock(&w->lock);
+    for (struct wdelta *m = taken; m; m = m->next)
+        if (mf_wdelta_encode(w, m) < 0)
+            m->parts = 0; /* nothing to send; freed below */
+    pthread_mutex_lock(&w->lock);
+    while (taken) {
+        struct wdelta *next = taken->next;
+        taken->next = NULL;
+        if (taken->parts > 0)
+            mf_wdelta_push(w, taken);
+        else
+            mf_wdelta_free(taken);
+        taken = next;
+    }
+    pthread_mutex_unlock(&w->lock);
+}
+
 /* Under w->lock: leases asked to flush between rounds send their last
  * delta now. */
 static void flush_leases(struct mf_worker *w)
@@ -107,7 +152,7 @@ static void flush_leases(struct mf_worker *w)
     int flushed = 0;
     for (struct wlease *l = w->leases; l; l = l->next)
         if (l->state == LEASE_FLUSHING) {
-            mf_wdelta_push(w, mf_wdelta_take(w, l, 0.0, 1));
+            take_now(w, l);
             l->state = LEASE_ENDED;
             flushed = 1;
         }
@@ -119,7 +164,7 @@ static void flush_leases(struct mf_worker *w)
 static void drain(struct mf_worker *w, struct wlease **ls, size_t n)
 {
     for (size_t i = 0; i < n; i++) {
-        mf_wdelta_push(w, mf_wdelta_take(w, ls[i], 0.0, 1));
+        take_now(w, ls[i]);
         ls[i]->state = LEASE_ENDED;
     }
     reap(w);
@@ -219,15 +264,7 @@ static void *on_executor_thread(void *arg)
         if (cap && per_chain > cap)
             per_chain = cap;
         double dt = run_round(w, ls, n, most, per_chain);
-        pthread_mutex_lock(&w->lock);
-        for (size_t i = 0; i < n; i++)
-            if (ls[i]->state != LEASE_ENDED) {
-                int last = ls[i]->state == LEASE_FLUSHING;
-                mf_wdelta_push(w, mf_wdelta_take(w, ls[i], dt, last));
-                if (last)
-                    ls[i]->state = LEASE_ENDED;
-            }
-        pthread_mutex_unlock(&w->lock);
+        send_round(w, ls, n, dt);
         uv_async_send(&w->wake);
         per_chain = next_per_chain(w, ls, n, per_chain, dt);
     }

@@ -83,14 +83,6 @@ static int encode_tiles(struct mf_worker *w, struct wdelta *m, int width, int he
     return rc;
 }
 
-/* What take zeroed goes back into the film when it cannot be sent. */
-static void give_back(struct mf_film *film, const float *rgb)
-{
-    size_t n = (size_t)film->width * (size_t)film->height * 3;
-    for (size_t i = 0; i < n; i++)
-        film->rgb[i] += (double)rgb[i];
-}
-
 struct wdelta *mf_wdelta_take(struct mf_worker *w, struct wlease *l, double seconds, int last)
 {
     size_t n = (size_t)l->film.width * (size_t)l->film.height * 3;
@@ -100,36 +92,65 @@ struct wdelta *mf_wdelta_take(struct mf_worker *w, struct wlease *l, double seco
         return NULL;
     }
     mf_film_take(&l->film, m->rgb);
+    m->width = l->film.width;
+    m->height = l->film.height;
     m->dense_bytes = n * sizeof(float);
-    int rc;
-    if (atomic_load(&w->tiled)) {
-        rc = encode_tiles(w, m, l->film.width, l->film.height);
+    m->tiled = atomic_load(&w->tiled);
+    metrofarm__v1__film_delta__init(&m->head);
+    m->head.lease = l->id;
+    m->head.epoch = l->epoch;
+    m->head.sequence = ++l->sequence;
+    m->head.render_seconds = seconds;
+    m->head.last = last;
+    take_counters(l, &m->head);
+    return m;
+}
+
+/* The one frame of a dense delta (a 1.1 coordinator's, or when the tiles
+ * cannot be allocated: then a film past the frame limit is lost, as it
+ * was before 1.2). */
+static int dense_part(struct wdelta *m)
+{
+    if (alloc_parts(m, 1) < 0)
+        return MF_ENOMEM;
+    m->d[0].rgb.data = (uint8_t *)m->rgb;
+    m->d[0].rgb.len = m->dense_bytes;
+    m->bytes = m->dense_bytes;
+    return 0;
+}
+
+int mf_wdelta_encode(struct mf_worker *w, struct wdelta *m)
+{
+    if (m == NULL)
+        return 0;
+    if (!m->tiled || encode_tiles(w, m, m->width, m->height) < 0) {
+        free(m->env);
+        free(m->d);
+        m->env = NULL;
+        m->d = NULL;
+        if (dense_part(m) < 0)
+            return MF_ENOMEM;
     } else {
-        rc = alloc_parts(m, 1);
-        m->d[0].rgb.data = (uint8_t *)m->rgb;
-        m->d[0].rgb.len = n * sizeof(float);
-        m->bytes = n * sizeof(float);
-    }
-    if (rc < 0) {
-        give_back(&l->film, m->rgb);
-        mf_wdelta_free(m);
-        return NULL;
-    }
-    if (m->d[0].rgb.len == 0) {
         free(m->rgb);
         m->rgb = NULL;
     }
-    l->sequence++;
     for (size_t p = 0; p < m->parts; p++) {
-        m->d[p].lease = l->id;
-        m->d[p].epoch = l->epoch;
-        m->d[p].sequence = l->sequence;
+        Metrofarm__V1__FilmDelta *d = &m->d[p];
+        d->lease = m->head.lease;
+        d->epoch = m->head.epoch;
+        d->sequence = m->head.sequence;
     }
-    Metrofarm__V1__FilmDelta *fin = &m->d[m->parts - 1];
-    fin->render_seconds = seconds;
-    fin->last = last;
-    take_counters(l, fin);
-    return m;
+    /* The counters, the mutations and last go in the final part. */
+    Metrofarm__V1__FilmDelta *fin = &m->d[m->parts - 1], keep = *fin;
+    *fin = m->head;
+    fin->rgb = keep.rgb;
+    fin->tile_size = keep.tile_size;
+    fin->tile_codec = keep.tile_codec;
+    fin->n_tiles = keep.n_tiles;
+    fin->tiles = keep.tiles;
+    fin->part = keep.part;
+    fin->parts = keep.parts;
+    return 0;
 }
 
 void mf_wdelta_push(struct mf_worker *w, struct wdelta *m)

@@ -15,6 +15,8 @@ struct wlease;
  * to a 1.2 one its non-zero tiles, compressed (common/net/delta_codec.h),
  * a range of them per frame. The counters are in the final part. */
 struct wdelta {
+    Metrofarm__V1__FilmDelta head; /* taken under the lock: lease, sequence, counters */
+    int width, height, tiled;
     size_t parts;
     mf_envelope_t *env;          /* parts */
     Metrofarm__V1__FilmDelta *d; /* parts */
@@ -29,7 +31,13 @@ struct wdelta {
 /* The film and counters of l since its last delta, or NULL when out of
  * memory (the film is then kept for the next one). Under w->lock. */
 struct wdelta *mf_wdelta_take(struct mf_worker *w, struct wlease *l, double seconds, int last);
-/* Queues m (NULL: nothing) for the loop; takes ownership. Under w->lock. */
+/* Makes m's frames (m NULL: nothing): tiles compressed, or one dense
+ * frame. The executor calls it outside w->lock, before pushing m, so that
+ * a 4K film's compression does not hold up the loop thread's heartbeats.
+ * Returns 0 or MF_ENOMEM (m must then be freed, not pushed). */
+int mf_wdelta_encode(struct mf_worker *w, struct wdelta *m);
+/* Queues m (NULL: nothing), encoded, for the loop; takes ownership. Under
+ * w->lock. */
 void mf_wdelta_push(struct mf_worker *w, struct wdelta *m);
 /* Loop thread: sends what the executor queued (while the handshake is
  * done; otherwise drops it). Takes w->lock. */
