@@ -1,5 +1,6 @@
 /* The farm end to end on loopback: a coordinator and two worker processes
- * render a job submitted from the CLI; a worker paused past the lease
+ * render a job submitted from the CLI, and a 3840x2160 one whose deltas
+ * are tiled and (from k1) sent in several parts; a worker paused past the lease
  * timeout and later killed loses its chains to the other worker without
  * double counting; and malformed or unauthorized input closes only its
  * own connection while the coordinator serves on.
@@ -37,6 +38,7 @@
 #define WIRE(name) METROFARM__V1__ENVELOPE__BODY_##name
 
 static char dir[256], addr[64], client_tok[300], worker_tok[300];
+static int cli_timeout = 120; /* seconds a CLI command may take */
 static pid_t coord_pid, workers[2];
 static double ref_mean, ref_se;
 
@@ -50,7 +52,7 @@ static int cli(const char *out, const char *fmt, ...)
     vsnprintf(args, sizeof(args), fmt, ap);
     va_end(ap);
     snprintf(cmd, sizeof(cmd),
-             "timeout 120 %s %s --coordinator %s --token-file %s > %s 2>>%s/cli.log",
+             "timeout %d %s %s --coordinator %s --token-file %s > %s 2>>%s/cli.log", cli_timeout,
              getenv("MF_CLI"), args, addr, client_tok, out ? out : "/dev/null", dir);
     int rc = system(cmd);
     return WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
@@ -61,36 +63,22 @@ static pid_t start_worker(const char *name)
     char log[300], cache[300];
     snprintf(log, sizeof(log), "%s/%s.log", dir, name);
     snprintf(cache, sizeof(cache), "%s/cache-%s", dir, name);
-    char *argv[] = {getenv("MF_WORKER_BIN"),
-                    "--coordinator",
-                    addr,
-                    "--threads",
-                    "1",
-                    "--token-file",
-                    worker_tok,
-                    "--name",
-                    (char *)name,
-                    "--cache-dir",
-                    cache,
-                    "--delta-seconds",
-                    "0.25",
-                    NULL};
+    char *argv[] = {getenv("MF_WORKER_BIN"), "--coordinator", addr, "--threads", "1",
+                    "--token-file", worker_tok, "--name", (char *)name, "--cache-dir", cache,
+                    "--delta-seconds", "0.25",
+                    /* k1 sends a large delta in parts of <= 512 KiB. */
+                    strcmp(name, "k1") == 0 ? "--delta-part-kib" : NULL, "512", NULL};
     return farmtest_spawn(argv, log);
 }
 
-static int setup(void **state)
+/* Starts a coordinator with its data, port file and log named with
+ * suffix, and writes its address. */
+static pid_t start_coordinator(const char *suffix, const char *lease_timeout, char where[64])
 {
-    (void)state;
-    snprintf(dir, sizeof(dir), "/tmp/mf-farm-XXXXXX");
-    assert_non_null(mkdtemp(dir));
-    snprintf(client_tok, sizeof(client_tok), "%s/client.token", dir);
-    snprintf(worker_tok, sizeof(worker_tok), "%s/worker.token", dir);
-    farmtest_token(client_tok, "client-secret");
-    farmtest_token(worker_tok, "worker-secret");
     char data[300], port_file[300], log[300];
-    snprintf(data, sizeof(data), "%s/data", dir);
-    snprintf(port_file, sizeof(port_file), "%s/port", dir);
-    snprintf(log, sizeof(log), "%s/coordinator.log", dir);
+    snprintf(data, sizeof(data), "%s/data%s", dir, suffix);
+    snprintf(port_file, sizeof(port_file), "%s/port%s", dir, suffix);
+    snprintf(log, sizeof(log), "%s/coordinator%s.log", dir, suffix);
     char *argv[] = {getenv("MF_COORD_BIN"),
                     "--listen",
                     "127.0.0.1:0",
@@ -103,14 +91,27 @@ static int setup(void **state)
                     "--worker-token-file",
                     worker_tok,
                     "--lease-timeout",
-                    "0.5",
+                    (char *)lease_timeout,
                     "--pool-threads",
                     "2",
                     NULL};
-    coord_pid = farmtest_spawn(argv, log);
+    pid_t pid = farmtest_spawn(argv, log);
     int port = farmtest_port(port_file);
     assert_true(port > 0);
-    snprintf(addr, sizeof(addr), "127.0.0.1:%d", port);
+    snprintf(where, 64, "127.0.0.1:%d", port);
+    return pid;
+}
+
+static int setup(void **state)
+{
+    (void)state;
+    snprintf(dir, sizeof(dir), "/tmp/mf-farm-XXXXXX");
+    assert_non_null(mkdtemp(dir));
+    snprintf(client_tok, sizeof(client_tok), "%s/client.token", dir);
+    snprintf(worker_tok, sizeof(worker_tok), "%s/worker.token", dir);
+    farmtest_token(client_tok, "client-secret");
+    farmtest_token(worker_tok, "worker-secret");
+    coord_pid = start_coordinator("", "0.5", addr);
     workers[0] = start_worker("w0");
     workers[1] = start_worker("w1");
     /* The reference: path tracing, 8 independent batches. */
@@ -176,6 +177,68 @@ static void two_workers_render_a_submitted_job(void **state)
     assert_string_equal(json_string_value(json_object_get(r, "stop")), "time budget");
     assert_true(farmtest_number(r, NULL, "seconds") >= 5.0);
     check_mean(r, "two workers");
+    json_decref(r);
+}
+
+/* 3840x2160: 99.5 MB a dense delta, more than a frame may hold (64 MiB).
+ * Tiled, the job finishes on both workers, and its image mean agrees with
+ * an in-process render of the same options and seed: |z| < 4.5 with both
+ * reports' standard errors (4 groups each: the z is a t with few degrees
+ * of freedom, so this bound is looser than its nominal 7e-6). */
+static void a_4k_job_is_delivered_in_tiles_and_matches_an_in_process_render(void **state)
+{
+    (void)state;
+    char scene[400], cmd[2048];
+    snprintf(scene, sizeof(scene), "%s/scenes/cornell-box.json", MF_SOURCE_DIR);
+    /* Short paths and a small pool: the film's size is what is tested. */
+    const char *opts = "--resolution 3840x2160 --mutations-per-pixel 0.02 --seed 9 --groups 4 "
+                       "--max-depth 3 --pool-size 4000";
+    /* Its own coordinator and workers: the first delta holds the whole
+     * film (the separate pass), and merging it on a loaded machine can
+     * take longer than the 0.5 s lease timeout of the others. */
+    char main_addr[64];
+    snprintf(main_addr, sizeof(main_addr), "%s", addr);
+    pid_t coord = start_coordinator("-4k", "10", addr);
+    pid_t k[2] = {start_worker("k0"), start_worker("k1")};
+    char out[400], list[2048];
+    snprintf(out, sizeof(out), "%s/workers-4k.txt", dir);
+    snprintf(list, sizeof(list), "timeout 120 %s workers --coordinator %s --token-file %s",
+             getenv("MF_CLI"), addr, client_tok);
+    const char *const names[2] = {"k0", "k1"};
+    int joined = farmtest_wait_workers(list, out, names, 2);
+    cli_timeout = 900;
+    int rc = cli(NULL, "submit %s %s --wait -o %s/k.exr", scene, opts, dir);
+    cli_timeout = 120;
+    for (int i = 0; i < 2; i++) {
+        kill(k[i], SIGTERM);
+        waitpid(k[i], NULL, 0);
+    }
+    kill(coord, SIGTERM);
+    waitpid(coord, NULL, 0);
+    snprintf(addr, sizeof(addr), "%s", main_addr);
+    assert_int_equal(joined, 2);
+    assert_int_equal(rc, 0);
+    json_t *r = load_report("k.json");
+    assert_string_equal(json_string_value(json_object_get(r, "stop")), "mutation budget");
+    json_t *ws = json_object_get(json_object_get(r, "farm"), "workers");
+    assert_int_equal(json_array_size(ws), 2);
+    for (size_t i = 0; i < 2; i++)
+        assert_true(json_number_value(json_object_get(json_array_get(ws, i), "mutations")) > 0);
+    snprintf(cmd, sizeof(cmd),
+             "timeout 900 %s render %s %s --in-process --threads 2 --quiet -o %s/kref.exr "
+             "2>>%s/cli.log",
+             getenv("MF_CLI"), scene, opts, dir, dir);
+    assert_int_equal(system(cmd), 0);
+    json_t *ref = load_report("kref.json");
+    double m = farmtest_number(r, "image", "mean_luminance");
+    double se = farmtest_number(r, "image", "mean_luminance_se");
+    double rm = farmtest_number(ref, "image", "mean_luminance");
+    double rse = farmtest_number(ref, "image", "mean_luminance_se");
+    double z = (m - rm) / sqrt(se * se + rse * rse);
+    print_message("4K: farm %.5g +- %.2g, in process %.5g +- %.2g, z = %.2f\n", m, se, rm, rse, z);
+    assert_true(m > 0.0 && se > 0.0 && rse > 0.0);
+    assert_true(fabs(z) < 4.5);
+    json_decref(ref);
     json_decref(r);
 }
 
@@ -458,6 +521,7 @@ int main(void)
     signal(SIGPIPE, SIG_IGN);
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(two_workers_render_a_submitted_job),
+        cmocka_unit_test(a_4k_job_is_delivered_in_tiles_and_matches_an_in_process_render),
         cmocka_unit_test(a_paused_then_killed_worker_loses_its_chains_cleanly),
         cmocka_unit_test(sigterm_hands_leases_back_and_exits_0),
         cmocka_unit_test(bad_input_closes_only_its_connection),
