@@ -364,8 +364,8 @@ static void headroom(int workers, double seconds)
     mf_farm_local_stop(&f);
 }
 
-/* One job at w x h; per worker, bytes/s as sent and as dense, averaged
- * over the two workers, between each one's first and last delta. */
+/* One job at w x h; per worker, bytes/s as sent and as dense: the two
+ * workers' bytes over the job's wall time (submit to done), halved. */
 static void delta_rates(int w, int h, double seconds, double *sent, double *dense, double *frames)
 {
     struct mf_farm_local f;
@@ -380,20 +380,23 @@ static void delta_rates(int w, int h, double seconds, double *sent, double *dens
     o.max_depth = 5;
     o.p_large = -1;
     char job[64], state[32];
+    double t0 = now_s();
     if (mf_farm_submit(&c, scene_path, &o, "bench", job, sizeof(job)) != 0 ||
         mf_farm_wait(&c, job, state, sizeof(state)) < 0) {
         fprintf(stderr, "bench_farm: the job did not finish\n");
         exit(1);
     }
-    *sent = *dense = *frames = 0.0;
+    double wall = now_s() - t0, deltas = 0.0, parts = 0.0;
+    *sent = *dense = 0.0;
     for (int i = 0; i < f.workers; i++) {
         struct mf_worker_delta_counts k;
         mf_worker_get_delta_counts(f.worker[i], &k);
-        double span = k.deltas > 1 ? 1e-3 * (double)(k.last_ms - k.first_ms) : 1.0;
-        *sent += (double)k.bytes / span / f.workers;
-        *dense += (double)k.dense_bytes / span / f.workers;
-        *frames += k.deltas ? (double)k.frames / (double)k.deltas / f.workers : 0.0;
+        *sent += (double)k.bytes / wall / f.workers;
+        *dense += (double)k.dense_bytes / wall / f.workers;
+        deltas += (double)k.deltas;
+        parts += (double)k.frames;
     }
+    *frames = deltas > 0 ? parts / deltas : 0.0;
     mf_client_close(&c);
     mf_farm_local_stop(&f);
 }
@@ -412,13 +415,14 @@ static void delta_bytes(int repeats, double seconds)
     for (int k = 0; k < NS; k++) {
         double ratio[32], sm, sl, sh, dm, dl, dh, rm, rl, rh, fm, fl, fh;
         for (int r = 0; r < repeats; r++)
-            ratio[r] = dense[k][r] / (sent[k][r] > 0 ? sent[k][r] : 1.0);
+            ratio[r] = sent[k][r] > 0 ? dense[k][r] / sent[k][r] : 0.0;
         stats(sent[k], repeats, &sm, &sl, &sh);
         stats(dense[k], repeats, &dm, &dl, &dh);
         stats(ratio, repeats, &rm, &rl, &rh);
         stats(frames[k], repeats, &fm, &fl, &fh);
-        printf("| %dx%d | %.3g (%.3g … %.3g) | %.3g (%.3g … %.3g) | %.0f× (%.0f … %.0f) | %.2g |\n",
-               sizes[k][0], sizes[k][1], dm, dl, dh, sm, sl, sh, rm, rl, rh, fm);
+        printf("| %dx%d | %.3g (%.3g … %.3g) | %.3g (%.3g … %.3g) | %.0f× (%.0f … %.0f) | %.2g "
+               "(%.2g … %.2g) |\n",
+               sizes[k][0], sizes[k][1], dm, dl, dh, sm, sl, sh, rm, rl, rh, fm, fl, fh);
     }
 }
 

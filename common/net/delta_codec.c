@@ -8,9 +8,8 @@
 #include "base/array.h"
 #include "base/error.h"
 
-/* Level 1: a delta is compressed once per lease per second on a render
- * thread, where higher levels cost more time than the bytes they save
- * (docs/BENCHMARKS.md). */
+/* Level 1, zstd's fastest standard level: a delta is compressed once per
+ * lease per second on a render thread. */
 #define ZSTD_LEVEL 1
 
 int mf_delta_codec_grid(struct mf_delta_grid *g, int width, int height, int tile)
