@@ -18,6 +18,7 @@ struct mf_worker_options {
     double delta_seconds;    /* target time between deltas (default 1) */
     size_t queue_cap;        /* bytes of unsent deltas before rendering pauses (256 MiB) */
     size_t frame_limit;      /* bytes (default 64 MiB) */
+    size_t delta_part_bytes; /* a tiled delta's compressed tiles per frame (0: frame_limit / 4) */
     double backoff_max;      /* seconds between reconnect attempts at most (default 10) */
     int exit_when_idle;      /* tests: exit once the coordinator has gone away */
     uint64_t cache_max;      /* > 0: bytes the cached blobs may take (least recently used go) */
@@ -35,5 +36,14 @@ int mf_worker_run(struct mf_worker *w);
 /* Asks for a clean shutdown; async-signal-safe. */
 void mf_worker_stop(struct mf_worker *w);
 void mf_worker_destroy(struct mf_worker *w);
+
+/* What the worker has sent of film deltas (benchmarks): deltas, frames
+ * and their bytes on the wire, and the bytes the same deltas would take
+ * dense (12 a pixel); first and last are when (mf_clock_now, ms) the
+ * first and the last were sent. Any thread; a snapshot. */
+struct mf_worker_delta_counts {
+    uint64_t deltas, frames, bytes, dense_bytes, first_ms, last_ms;
+};
+void mf_worker_get_delta_counts(struct mf_worker *w, struct mf_worker_delta_counts *out);
 
 #endif
