@@ -75,7 +75,11 @@ set_tests_properties(test_netns PROPERTIES ENVIRONMENT "${MF_FARM_ENV}" SKIP_RET
   RUN_SERIAL TRUE)
 mf_test(test_many_workers integration integration 600)
 # 48 worker processes take both cores: alone, so that neighbours' 10-s waits hold.
-set_tests_properties(test_many_workers PROPERTIES ENVIRONMENT "${MF_FARM_ENV}" RUN_SERIAL TRUE)
+# Label scale: under the sanitizers 48 processes start too slowly for a 12-s
+# job to reach them all, so scripts/test.sh leaves it out of that pass (the
+# lease code it drives runs there in test_sched and test_farm).
+set_tests_properties(test_many_workers PROPERTIES ENVIRONMENT "${MF_FARM_ENV}" RUN_SERIAL TRUE
+                     LABELS "integration;scale")
 
 # deploy/ files: YAML parses, objects agree, units verify (Debian's python3).
 find_program(MF_PYTHON3 python3 PATHS /usr/bin NO_DEFAULT_PATH)

@@ -54,7 +54,7 @@ static int encode_tiles(struct mf_worker *w, struct wdelta *m, int width, int he
     struct mf_delta_encoding *e = &m->enc;
     int rc =
         mf_delta_codec_encode(e, m->rgb, width, height, MF_DELTA_TILE, MF_DELTA_CODEC_SHUFFLE_ZSTD);
-    size_t *starts = rc == 0 ? malloc((e->count + 1) * sizeof(*starts)) : NULL;
+    size_t *starts = rc == 0 ? malloc((e->count + 2) * sizeof(*starts)) : NULL;
     m->tiles = calloc(e->count + 1, sizeof(*m->tiles));
     m->tile_ptrs = calloc(e->count + 1, sizeof(*m->tile_ptrs));
     if (rc == 0 && (starts == NULL || m->tiles == NULL || m->tile_ptrs == NULL))

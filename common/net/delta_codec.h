@@ -76,9 +76,9 @@ void mf_delta_codec_encoding_close(struct mf_delta_encoding *e);
 
 /* Splits e's tiles into parts of at most budget compressed bytes each (a
  * tile larger than budget is a part of its own). Writes the first tile of
- * each part to starts (room for e->count + 1 entries; starts[parts] =
- * e->count) and returns the number of parts, at least 1 (an empty delta is
- * one part without tiles). */
+ * each part to starts and starts[parts] = e->count, so starts needs room
+ * for e->count + 2 entries (an empty delta is one part without tiles:
+ * starts = {0, 0}). Returns the number of parts, at least 1. */
 size_t mf_delta_codec_split(const struct mf_delta_encoding *e, size_t budget, size_t *starts);
 
 /* A delta's decoder: the grid and codec it was sent with, and the last

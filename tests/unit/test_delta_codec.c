@@ -109,8 +109,9 @@ static void test_delta_codec_empty_film_is_one_empty_part(void **state)
     assert_int_equal(mf_delta_codec_encode(&e, rgb, 300, 200, 64, MF_DELTA_CODEC_SHUFFLE_ZSTD), 0);
     assert_int_equal(e.count, 0);
     assert_int_equal(e.bytes, 0);
-    size_t starts[1];
+    size_t starts[2] = {7, 7};
     assert_int_equal(mf_delta_codec_split(&e, 1000, starts), 1);
+    assert_true(starts[0] == 0 && starts[1] == 0);
     mf_delta_codec_encoding_close(&e);
     free(rgb);
 }
@@ -122,7 +123,7 @@ static void test_delta_codec_split_respects_the_budget(void **state)
     struct mf_delta_encoding e;
     assert_int_equal(mf_delta_codec_encode(&e, rgb, 640, 480, 64, MF_DELTA_CODEC_SHUFFLE_ZSTD), 0);
     assert_int_equal(e.count, 80);
-    size_t *starts = malloc((e.count + 1) * sizeof(*starts));
+    size_t *starts = malloc((e.count + 2) * sizeof(*starts));
     size_t budget = e.bytes / 7;
     size_t parts = mf_delta_codec_split(&e, budget, starts);
     assert_true(parts >= 7 && parts <= e.count);
