@@ -42,7 +42,7 @@ static void merge(const Metrofarm__V1__FilmDelta *d)
         used += k;
     }
     struct mf_sched_job job;
-    if (mf_sched_job_init(&job, 1, W, H, 1) == 0) {
+    if (mf_sched_job_init(&job, 1, 1, W, H, 1, 1) == 0) {
         mf_sched_issue(&job, &job.lease[0], 0, 0.0, 1.0);
         struct mf_delta md = {0};
         md.lease = 1;
