@@ -83,19 +83,28 @@ static void test_mlt_mmlt_unbiased(void **state)
     check_unbiased(MF_MLT_MMLT);
 }
 
+/* The furnace at res x res: a closed box whose every wall emits 1 and
+ * reflects half, paths up to depth 6; returns its exact radiance. */
+static double load_furnace(int res, struct mf_scene **scene, struct mf_bvh **bvh)
+{
+    char json[1024];
+    snprintf(json, sizeof(json),
+             "{\"camera\": {\"position\": [0.1, -0.2, 0.05], \"look_at\": [0.3, 0.1, 1],"
+             " \"fov\": 70, \"resolution\": [%d, %d]}, \"integrator\": {\"max_depth\": 6},"
+             " \"materials\": {\"wall\": {\"type\": \"diffuse\", \"albedo\": 0.5}},"
+             " \"shapes\": [{\"type\": \"box\", \"min\": [-1, -1, -1], \"max\": [1, 1, 1],"
+             " \"inward\": true, \"material\": \"wall\", \"emission\": 1.0}]}",
+             res, res);
+    tstat_load(json, scene, bvh);
+    return (1.0 - pow(0.5, 7)) / 0.5;
+}
+
 static void test_mlt_furnace(void **state)
 {
     (void)state;
-    const char *json =
-        "{\"camera\": {\"position\": [0.1, -0.2, 0.05], \"look_at\": [0.3, 0.1, 1],"
-        " \"fov\": 70, \"resolution\": [16, 16]}, \"integrator\": {\"max_depth\": 6},"
-        " \"materials\": {\"wall\": {\"type\": \"diffuse\", \"albedo\": 0.5}},"
-        " \"shapes\": [{\"type\": \"box\", \"min\": [-1, -1, -1], \"max\": [1, 1, 1],"
-        " \"inward\": true, \"material\": \"wall\", \"emission\": 1.0}]}";
     struct mf_scene *scene;
     struct mf_bvh *bvh;
-    tstat_load(json, &scene, &bvh);
-    double exact = (1.0 - pow(0.5, 7)) / 0.5;
+    double exact = load_furnace(16, &scene, &bvh);
     for (int k = 0; k < 2; k++) {
         struct mf_engine_options o;
         engine_defaults(&o, k ? MF_MLT_MMLT : MF_MLT_PSSMLT);
@@ -242,16 +251,9 @@ static void test_mlt_pool_stable_across_seeds(void **state)
 static void test_mlt_error_estimate_matches_the_truth(void **state)
 {
     (void)state;
-    const char *json =
-        "{\"camera\": {\"position\": [0.1, -0.2, 0.05], \"look_at\": [0.3, 0.1, 1],"
-        " \"fov\": 70, \"resolution\": [32, 32]}, \"integrator\": {\"max_depth\": 6},"
-        " \"materials\": {\"wall\": {\"type\": \"diffuse\", \"albedo\": 0.5}},"
-        " \"shapes\": [{\"type\": \"box\", \"min\": [-1, -1, -1], \"max\": [1, 1, 1],"
-        " \"inward\": true, \"material\": \"wall\", \"emission\": 1.0}]}";
     struct mf_scene *scene;
     struct mf_bvh *bvh;
-    tstat_load(json, &scene, &bvh);
-    double exact = (1.0 - pow(0.5, 7)) / 0.5;
+    double exact = load_furnace(32, &scene, &bvh);
     const double mpp[3] = {1, 8, 64};
     for (int k = 0; k < 2; k++)
         for (int m = 0; m < 3; m++)
