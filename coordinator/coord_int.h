@@ -60,6 +60,7 @@ struct peer {
     char name[64], build[64];
     unsigned cores;
     int leases;
+    int leaving;               /* handed a lease back on its own: shutting down, it gets no more */
     uint64_t window_mutations; /* since the last rate update */
     double rate;               /* mutations per second, smoothed */
     double connected_at;

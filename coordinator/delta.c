@@ -146,9 +146,14 @@ void delta_on_film(struct peer *p, const Metrofarm__V1__FilmDelta *d)
         /* The worker handed the lease back (shutting down, or flushed at
          * the end of the job). Only the first is news to an operator: it
          * is the counterpart of a lease that was not renewed. */
-        if (!j->stopping)
+        if (!j->stopping) {
             mf_log_info("coordinator: job %s: worker %s handed lease %llu (group %d) back", j->id,
                         p->name, (unsigned long long)l->id, l->group);
+            /* It is shutting down: a lease issued to it now would come back
+             * at once, and frames sent to a closing socket can make it reset
+             * the connection before its other last deltas are read. */
+            p->leaving = 1;
+        }
         mf_sched_revoke(&j->sj, l);
         p->leases--;
         if (j->stopping && lease_held(j) == 0)

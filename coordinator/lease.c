@@ -52,7 +52,7 @@ struct farm_view {
 static int takes_leases(const struct peer *p)
 {
     return p->role == METROFARM__V1__ROLE__ROLE_WORKER && p->state == PEER_READY &&
-           !p->conn->closing && !p->silent;
+           !p->conn->closing && !p->silent && !p->leaving;
 }
 
 static int view_build(struct mf_coord *co, struct farm_view *v)
