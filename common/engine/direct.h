@@ -1,0 +1,17 @@
+/* The separate pass: emitters seen directly (and, with separate_direct,
+ * direct light), rendered by stratified path tracing before the chains
+ * start and added to their image (design section 2). How it spends its
+ * samples (a pilot, Neyman allocation, Russian roulette for dark pixels,
+ * a share of the time budget) is written above DIRECT_BATCHES in
+ * direct.c. */
+#ifndef MF_ENGINE_DIRECT_H
+#define MF_ENGINE_DIRECT_H
+
+#include "engine/engine.h"
+
+/* Fills prep->direct (RGB, normalized), direct_mean_se, direct_samples and
+ * direct_refined. Returns 0 or a negative MF_E* code. */
+int mf_direct_pass(const struct mf_scene *scene, const struct mf_bvh *bvh,
+                   const struct mf_engine_options *opt, int threads, struct mf_engine_prep *prep);
+
+#endif
