@@ -6,7 +6,9 @@
 #include <string.h>
 
 #include "base/error.h"
+#include "base/log.h"
 #include "image/teximage.h"
+#include "render/scene.h"
 #include "render/warp.h"
 
 /* The equal-area map's Jacobian: the unit square has area 1, the sphere 4 pi. */
@@ -177,5 +179,26 @@ int mf_envmap_read(const char *path, struct mf_envmap **map, struct mf_rgb *cons
     if (rc == MF_ENOMEM)
         snprintf(err, err_size, "%s: out of memory", path);
     free(rgb);
+    return rc;
+}
+
+int mf_envmap_read_for_scene(struct mf_scene *scene, const char *full, const char *where,
+                             struct mf_envmap **map, struct mf_rgb *constant, char *err,
+                             size_t err_size)
+{
+    int w, h, rc = mf_envmap_read(full, map, constant, &w, &h, err, err_size);
+    if (rc < 0)
+        return rc;
+    if (rc == 1 && w != h)
+        mf_log_warn("%s: %s is %d x %d, not square, but every pixel is the same: taken as a "
+                    "constant radiance",
+                    where, full, w, h);
+    if (mf_scene_add_file(scene, full) < 0) {
+        if (*map)
+            mf_envmap_close(*map);
+        free(*map);
+        *map = NULL;
+        return MF_ENOMEM;
+    }
     return rc;
 }

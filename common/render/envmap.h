@@ -45,6 +45,17 @@ float mf_envmap_pdf(const struct mf_envmap *m, struct mf_v3 w);
 int mf_envmap_read(const char *path, struct mf_envmap **map, struct mf_rgb *constant, int *width,
                    int *height, char *err, size_t err_size);
 
+struct mf_scene;
+
+/* mf_envmap_read for an image a scene file names (full: its resolved
+ * path), with what both scene formats do around it: a non-square image
+ * taken as a constant is warned about (where: the scene file and line or
+ * key, for the message), and the file is added to the scene's files.
+ * Returns as mf_envmap_read; on MF_ENOMEM nothing is kept. */
+int mf_envmap_read_for_scene(struct mf_scene *scene, const char *full, const char *where,
+                             struct mf_envmap **map, struct mf_rgb *constant, char *err,
+                             size_t err_size);
+
 /* Illuminance-like integral of the map's luminance times max(0, cos) to +z,
  * over the sphere: what an upward-facing patch receives. */
 double mf_envmap_upper_irradiance(const struct mf_envmap *m);

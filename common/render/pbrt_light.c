@@ -91,22 +91,13 @@ static int read_envmap(struct mf_pbrt_parser *p, struct mf_pbrt_param *file, int
                             "LightSource \"infinite\": image \"%.300s\" is not one of the "
                             "scene's files",
                             file->strs[0]);
-    int w, h, rc = mf_envmap_read(full, map, l, &w, &h, why, sizeof(why));
+    char where[4400];
+    snprintf(where, sizeof(where), "%s:%d", p->file, line);
+    int rc = mf_envmap_read_for_scene(p->scene, full, where, map, l, why, sizeof(why));
     if (rc == MF_ENOMEM)
         return rc;
     if (rc < 0)
         return mf_pbrt_fail(p, line, "LightSource \"infinite\": %s", why);
-    if (rc == 1 && w != h)
-        mf_log_warn("%s:%d: %s is %d x %d, not square, but every pixel is the same: taken as "
-                    "a constant L",
-                    p->file, line, full, w, h);
-    if (mf_scene_add_file(p->scene, full) < 0) {
-        if (*map)
-            mf_envmap_close(*map);
-        free(*map);
-        *map = NULL;
-        return MF_ENOMEM;
-    }
     return 0;
 }
 

@@ -670,26 +670,16 @@ static int read_envmap(struct parser *p, const char *path, json_t *file, struct 
     if (mf_path_resolve_inside(p->base_dir, json_string_value(file), p->root, full, sizeof(full)) <
         0)
         return fail(p, k, "\"%.300s\" is not one of the scene's files", json_string_value(file));
+    char where[4400];
+    snprintf(where, sizeof(where), "%s: %s", p->file, k);
     struct mf_rgb c;
-    int w, h, rc = mf_envmap_read(full, map, &c, &w, &h, why, sizeof(why));
+    int rc = mf_envmap_read_for_scene(p->scene, full, where, map, &c, why, sizeof(why));
     if (rc == MF_ENOMEM)
         return rc;
     if (rc < 0)
         return fail(p, k, "%s", why);
-    if (rc == 1) {
+    if (rc == 1)
         *radiance = mf_rgb_mul(*radiance, c);
-        if (w != h)
-            mf_log_warn("%s: %s: %s is %d x %d, not square, but every pixel is the same: taken "
-                        "as a constant radiance",
-                        p->file, k, full, w, h);
-    }
-    if (mf_scene_add_file(p->scene, full) < 0) {
-        if (*map)
-            mf_envmap_close(*map);
-        free(*map);
-        *map = NULL;
-        return MF_ENOMEM;
-    }
     return 0;
 }
 
