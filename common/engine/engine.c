@@ -46,6 +46,11 @@ struct job {
     uint64_t per_chain;
 };
 
+/* The most of a time budget the seed pool (pilot and pool proper) takes;
+ * on deep scenes (max depth 65, classroom) an unbounded pilot and pool
+ * took 4-17 s of a 4-s job. */
+#define POOL_SHARE 0.15
+
 struct round_arg {
     struct job *job;
     int worker;
@@ -239,8 +244,10 @@ int mf_engine_prepare(const struct mf_scene *scene, const struct mf_bvh *bvh,
         if (prep->plan.lean_pool) {
             /* A bigger job deserves a smaller b* error: a share of a time
              * budget for the pool, and a third of a target error. */
-            if (opt->time_budget > 0)
+            if (opt->time_budget > 0) {
                 po.seconds = 0.03 * opt->time_budget;
+                po.budget = POOL_SHARE * opt->time_budget;
+            }
             if (opt->target_rel_error > 0)
                 po.rel_error = fmin(po.rel_error, opt->target_rel_error / 3.0);
         } else {

@@ -20,6 +20,10 @@ void mf_pool_options_init(struct mf_pool_options *opt)
     opt->threads = 1;
 }
 
+/* With a budget: the pilot's first samples per class, and the fewest any
+ * class keeps when the pool proper is cut to fit. */
+enum { POOL_PILOT_START = 64, POOL_MIN_CLASS = 16 };
+
 struct fill_job {
     const struct mf_mlt_setup *setup;
     struct mf_mlt_worker *worker;
@@ -142,6 +146,25 @@ static void plan_sizes(const struct mf_pool *p, const struct mf_pool_options *op
     }
 }
 
+/* Scales the planned sizes down, in proportion, to about `fits` samples in
+ * all (what the rest of a budget allows at the pilot's speed), never below
+ * POOL_MIN_CLASS per class. The sizes depend on the clock and the pilot,
+ * never on the pool proper's own weights, so b* stays unbiased; a smaller
+ * pool only widens its se(b*), which the report carries. */
+static void fit_sizes(int classes, size_t *sizes, double fits)
+{
+    double total = 0.0;
+    for (int k = 0; k < classes; k++)
+        total += (double)sizes[k];
+    if (!(total > fits))
+        return;
+    double f = fmax(fits, 0.0) / total;
+    for (int k = 0; k < classes; k++) {
+        size_t n = (size_t)floor((double)sizes[k] * f);
+        sizes[k] = n > POOL_MIN_CLASS ? n : POOL_MIN_CLASS;
+    }
+}
+
 static void summarize(struct mf_pool *p)
 {
     double sum = 0.0, sum2 = 0.0, biggest = 0.0, var_b = 0.0;
@@ -189,15 +212,35 @@ int mf_pool_build(struct mf_pool *p, const struct mf_mlt_setup *setup,
     }
     int rc = 0;
     size_t first = opt->size ? opt->size : opt->pilot;
+    if (opt->size == 0 && opt->budget > 0 && first > POOL_PILOT_START)
+        first = POOL_PILOT_START;
     for (int k = 0; k < p->classes && rc == 0; k++) {
         struct mf_pool_class *c = &p->cls[k];
         c->depth = setup->kind == MF_MLT_MMLT ? lo + k : 0;
         if ((rc = grow(c, first)) == 0) {
             rc = fill(setup, workers, opt->threads, opt->cancel, c, 0, first);
             c->count = first;
-            class_stats(c);
         }
     }
+    /* With a budget the pilot starts small and grows to opt->pilot only
+     * while it fits in a third of the budget at the speed measured. */
+    double cost = (mf_clock_now() - t0) / ((double)first * (double)p->classes);
+    if (rc == 0 && opt->size == 0 && first < opt->pilot) {
+        double room = opt->budget / 3.0 - (mf_clock_now() - t0);
+        double fit = cost > 0.0 ? room / (cost * (double)p->classes) : (double)opt->pilot;
+        size_t more = (size_t)fmin(fmax(fit, 0.0), (double)opt->pilot);
+        size_t to = first + more < opt->pilot ? first + more : opt->pilot;
+        for (int k = 0; k < p->classes && rc == 0 && to > first; k++) {
+            struct mf_pool_class *c = &p->cls[k];
+            if ((rc = grow(c, to)) == 0) {
+                rc = fill(setup, workers, opt->threads, opt->cancel, c, first, to);
+                c->count = to;
+            }
+        }
+        cost = (mf_clock_now() - t0) / ((double)to * (double)p->classes);
+    }
+    for (int k = 0; k < p->classes; k++)
+        class_stats(&p->cls[k]);
     /* The pool proper is drawn afresh after the pilot (keys pilot, pilot +
      * 1, ...). Reusing the pilot would bias b*: a class whose pilot found
      * nothing would keep its estimate of 0, one whose pilot found light
@@ -206,6 +249,8 @@ int mf_pool_build(struct mf_pool *p, const struct mf_mlt_setup *setup,
      * chose. */
     if (rc == 0 && opt->size == 0) {
         plan_sizes(p, opt, sizes);
+        if (opt->budget > 0 && cost > 0.0)
+            fit_sizes(p->classes, sizes, (opt->budget - (mf_clock_now() - t0)) / cost);
         double t1 = mf_clock_now();
         size_t total = 0;
         for (int k = 0; k < p->classes && rc == 0; k++) {

@@ -40,6 +40,11 @@ struct mf_pool_options {
     size_t min, max;  /* clamp of the sized total (default 4096, 4 M) */
     size_t pilot;     /* pilot samples per class (default 1024) */
     double seconds;   /* > 0: keep doubling the pool while it fits in this time */
+    /* > 0: pilot and pool proper are cut to fit in about this many seconds
+     * (a share of a time budget): the pilot grows from 64 per class to
+     * `pilot` only while it fits in a third of it, and the planned sizes
+     * are scaled down to what the rest allows, never below 16 per class. */
+    double budget;
     int threads;
     /* Optional (borrowed): once another thread sets it, the build stops
      * within about 1024 samples per thread and returns MF_ECANCELLED. */
