@@ -229,4 +229,3 @@ done:
     mf_film_close(&film);
     return rc;
 }
-
