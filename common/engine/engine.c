@@ -46,10 +46,14 @@ struct job {
     uint64_t per_chain;
 };
 
-/* The most of a time budget the seed pool (pilot and pool proper) takes;
- * on deep scenes (max depth 65, classroom) an unbounded pilot and pool
- * took 4-17 s of a 4-s job. */
-#define POOL_SHARE 0.15
+/* The most of a time budget the seed pool (pilot and pool proper) takes,
+ * so that the chains get at least the rest; its error target usually stops
+ * it far sooner. Unbounded, the pool took 4-17 s of a 4-s job on deep
+ * scenes (max depth 65, classroom). A smaller share (0.15 was tried) suits
+ * large films, whose error is the chains', but leaves small ones with a b*
+ * error of ~9 % at 5 s (the farm test's 32x32 box under load), where the
+ * pool's error is most of the total. */
+#define POOL_SHARE 0.5
 
 struct round_arg {
     struct job *job;

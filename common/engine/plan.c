@@ -96,7 +96,7 @@ void mf_plan_make(const struct mf_scene *scene, const struct mf_engine_options *
     else if (plan->lean_pool)
         add(plan, "pool samples past the se(b*) target", 0,
             "sized from a pilot of %zu per class for se(b*)/b* = %.3g (a third of the target "
-            "error if smaller), no floor above that; with a time budget cut to fit 15 %% of it, "
+            "error if smaller), no floor above that; with a time budget cut to fit half of it, "
             "and doubled while it fits in 3 %%",
             opt->pool.pilot, opt->pool.rel_error);
     else

@@ -124,6 +124,46 @@ static void test_mlt_furnace(void **state)
     mf_scene_destroy(scene);
 }
 
+/* With a time budget the pool fits in a share of it: on a budget far too
+ * small for any pilot, every class keeps the first 64 pilot samples and
+ * the pool proper's floor of 16, whatever the machine's speed; with one
+ * far larger than the job (which stops on its mutations) the pilot has
+ * its full 1024 per class. Counts, not times: the clock only decides
+ * which side of the budget the build is on, and both are extreme. */
+static void test_mlt_pool_fits_the_time_budget(void **state)
+{
+    (void)state;
+    struct mf_scene *scene;
+    struct mf_bvh *bvh;
+    load_furnace(8, &scene, &bvh);
+    struct mf_engine_options o;
+    engine_defaults(&o, MF_MLT_MMLT);
+    o.max_depth = 6;
+    o.mutations_per_pixel = 1;
+    const double budgets[2] = {1e-6, 1e6};
+    for (int k = 0; k < 2; k++) {
+        o.time_budget = budgets[k];
+        struct mf_engine_result r;
+        assert_int_equal(mf_engine_render(scene, bvh, &o, &r), 0);
+        printf("time budget %g s: pilot %zu, pool %zu samples over %d classes, b* %.4f +- %.4f\n",
+               budgets[k], r.pool_stats.pilot_total, r.pool_stats.total, r.classes, r.pool_stats.b,
+               r.pool_stats.se);
+        int classes = r.classes; /* one per depth the chains carry */
+        assert_true(classes >= o.max_depth - 1);
+        if (k == 0) {
+            assert_int_equal(r.pool_stats.pilot_total, (size_t)(64 * classes));
+            assert_int_equal(r.pool_stats.total, (size_t)(16 * classes));
+        } else {
+            assert_int_equal(r.pool_stats.pilot_total, (size_t)(1024 * classes));
+            assert_true(r.pool_stats.total >= (size_t)(256 * classes));
+        }
+        assert_true(r.pool_stats.b > 0.0 && isfinite(r.pool_stats.se));
+        mf_engine_result_close(&r);
+    }
+    mf_bvh_destroy(bvh);
+    mf_scene_destroy(scene);
+}
+
 /* One chain per group: a group's film is its chain's film. */
 static void test_mlt_same_result_on_1_and_2_threads(void **state)
 {
@@ -297,6 +337,7 @@ int main(void)
         cmocka_unit_test(test_mlt_black_scene),
         cmocka_unit_test(test_mlt_pool_stable_across_seeds),
         cmocka_unit_test(test_mlt_furnace),
+        cmocka_unit_test(test_mlt_pool_fits_the_time_budget),
         cmocka_unit_test(test_mlt_error_estimate_matches_the_truth),
         cmocka_unit_test(test_mlt_pssmlt_unbiased),
         cmocka_unit_test(test_mlt_mmlt_unbiased),
