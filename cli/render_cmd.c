@@ -401,14 +401,9 @@ static void mlt_summary(const struct render_args *a, const struct mf_engine_resu
     const char *note = mf_report_estimate_note(r);
     if (note)
         printf("note: the error estimate is not yet reliable (%s)\n", note);
-    if (r->conv_valid && r->conv.flagged > 0) {
-        const struct mf_conv_flag *f = &r->conv.flags[0];
-        printf("warning: %d tile%s not mixing between groups (worst: pixels %d,%d %dx%d, R-hat "
-               "%.3g against a bound of %.3g, bulk ESS %.0f, tail ESS %.0f); their error bars are "
-               "not yet trustworthy\n",
-               r->conv.flagged, r->conv.flagged == 1 ? "" : "s", f->x, f->y, f->width, f->height,
-               f->rhat, r->conv.rhat_bound, f->ess_bulk, f->ess_tail);
-    }
+    char flags[512];
+    if (mf_report_flag_sentence(r, flags, sizeof(flags)) > 0)
+        printf("warning: %s\n", flags);
 }
 
 static int run_mlt(struct render_args *a, const struct mf_scene *scene, const struct mf_bvh *bvh,

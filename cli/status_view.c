@@ -26,14 +26,16 @@ json_t *mf_status_view_json(const Metrofarm__V1__JobStatus *s)
                                         "mutations_per_second", s->workers[i]->mutations_per_second,
                                         "leases", (int)s->workers[i]->leases));
     return json_pack("{s:s, s:s, s:s, s:s, s:f, s:f, s:I, s:f, s:f, s:f, s:f, s:f, s:f, s:s, "
-                     "s:I, s:I, s:o, s:o}",
+                     "s:I, s:I, s:o, s:o, s:f, s:s, s:s}",
                      "job", s->job, "name", s->name, "state", s->state, "message", s->message,
                      "seconds", s->seconds, "progress", s->progress, "mutations",
                      (json_int_t)s->mutations, "mutations_per_second", s->mutations_per_second,
                      "est_relmse", s->est_relmse, "rel_error", s->rel_error, "b", s->b, "b_se",
                      s->b_se, "max_rhat", s->max_rhat, "stop", s->stop, "leases_reissued",
                      (json_int_t)s->leases_reissued, "stale_deltas", (json_int_t)s->stale_deltas,
-                     "groups", groups, "workers", workers);
+                     "groups", groups, "workers", workers, "est_relmse_se", s->est_relmse_se,
+                     "estimate_note", s->estimate_note ? s->estimate_note : "", "flags",
+                     s->flags ? s->flags : "");
 }
 
 void mf_status_view_print_json(json_t *o)
@@ -127,11 +129,22 @@ int mf_status_view_draw(const Metrofarm__V1__JobStatus *s, int with_groups)
     char rhat[32] = "n/a (fewer than 4 batches)", err[64] = "n/a (no chain has run)";
     if (s->max_rhat > 0)
         snprintf(rhat, sizeof(rhat), "%.4f", s->max_rhat);
-    if (s->mutations > 0 && isfinite(s->rel_error))
+    if (s->mutations > 0 && isfinite(s->rel_error) && s->est_relmse_se >= 0)
+        snprintf(err, sizeof(err), "%.4g (relMSE %.3g +- %.2g)", s->rel_error, s->est_relmse,
+                 s->est_relmse_se);
+    else if (s->mutations > 0 && isfinite(s->rel_error))
         snprintf(err, sizeof(err), "%.4g (relMSE %.3g)", s->rel_error, s->est_relmse);
     line(cols, "  %.4g mutations (%.3g/s)  est. rel. error %s  b* %.6g +- %.2g  max R-hat %s",
          (double)s->mutations, s->mutations_per_second, err, s->b, s->b_se, rhat);
     lines++;
+    if (s->mutations > 0 && s->estimate_note && s->estimate_note[0]) {
+        line(cols, "  the error estimate is not yet reliable: %s", s->estimate_note);
+        lines++;
+    }
+    if (s->flags && s->flags[0]) {
+        line(cols, "  %s", s->flags);
+        lines++;
+    }
     line(cols, "  leases re-issued %llu, stale deltas rejected %llu; %s",
          (unsigned long long)s->leases_reissued, (unsigned long long)s->stale_deltas, s->message);
     lines++;

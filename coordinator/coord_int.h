@@ -94,6 +94,7 @@ struct job {
     int cancel_requested;
     atomic_int cancel_pool; /* read by the seed pool's threads */
     char message[600];
+    char flags[512]; /* which tiles are flagged and why, after the last statistics */
     char dir[4096], scene_path[4200], scene_rel[1024];
     /* The scene's files as the workers fetch them. */
     size_t file_count;

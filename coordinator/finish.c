@@ -68,6 +68,7 @@ static void job_stats(struct job *j)
     }
     struct mf_engine_result *r = &j->res;
     r->conv_valid = mf_conv_diagnose(&j->conv, &r->conv) == 0;
+    mf_report_flag_sentence(r, j->flags, sizeof(j->flags));
     struct mf_stop_error e;
     mf_stop_measure(films, j->sj.mutations, j->sj.groups, j->prep.width, j->prep.height,
                     &j->prep.pool, j->prep.direct, j->image, NULL, &e);
@@ -241,6 +242,7 @@ void finish_stop(struct job *j, enum mf_engine_stop stop, enum mf_wire_job_state
         mf_engine_chain_image(r, films, j->sj.mutations, j->sj.groups, j->opt.tile, &j->prep.pool,
                               j->prep.direct, j->prep.direct_mean_se);
         r->conv_valid = mf_conv_diagnose(&j->conv, &r->conv) == 0;
+        mf_report_flag_sentence(r, j->flags, sizeof(j->flags));
         const struct mf_sched_counts *c = &j->sj.counts;
         r->mutations = finish_mutations(j);
         r->small_proposed = c->small_proposed;

@@ -11,6 +11,7 @@
 #include "admission.h"
 #include "base/array.h"
 #include "base/clock.h"
+#include "engine/report.h"
 
 static struct job *find_job(struct mf_coord *co, const char *id)
 {
@@ -58,6 +59,11 @@ static void fill_status(struct job *j, Metrofarm__V1__JobStatus *s,
     s->est_relmse = j->res.est_relmse;
     s->rel_error = j->res.rel_error;
     s->max_rhat = j->res.conv_valid ? j->res.conv.max_rhat : -1.0;
+    const char *note = mf_report_estimate_note(&j->res);
+    s->estimate_note = note ? (char *)note : "";
+    s->flags = j->flags;
+    int final = j->state == JOB_DONE && j->res.mutations > 0 && isfinite(j->res.est_relmse_se);
+    s->est_relmse_se = final ? j->res.est_relmse_se : -1.0;
     s->leases_reissued = j->sj.counts.reissued;
     s->stale_deltas = j->sj.counts.stale;
     s->stop = j->state >= JOB_DONE && j->state != JOB_FAILED

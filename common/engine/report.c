@@ -32,6 +32,23 @@ const char *mf_report_estimate_note(const struct mf_engine_result *r)
     return NULL;
 }
 
+int mf_report_flag_sentence(const struct mf_engine_result *r, char *out, size_t n)
+{
+    if (n > 0)
+        out[0] = '\0';
+    if (!r->conv_valid || r->conv.flagged <= 0 || r->conv.flags_kept <= 0)
+        return 0;
+    const struct mf_conv_flag *f = &r->conv.flags[0];
+    const char *why = f->by_rhat && f->by_ess ? "R-hat and ESS" : f->by_rhat ? "R-hat" : "ESS";
+    snprintf(out, n,
+             "%d tile%s not mixing between groups (worst: pixels %d,%d %dx%d, flagged by %s: "
+             "R-hat %.3g against a bound of %.3g, bulk ESS %.0f, tail ESS %.0f); their error bars "
+             "are not yet trustworthy",
+             r->conv.flagged, r->conv.flagged == 1 ? "" : "s", f->x, f->y, f->width, f->height, why,
+             f->rhat, r->conv.rhat_bound, f->ess_bulk, f->ess_tail);
+    return r->conv.flagged;
+}
+
 static double ratio(uint64_t a, uint64_t b)
 {
     return b ? (double)a / (double)b : 0.0;

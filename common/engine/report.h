@@ -34,6 +34,11 @@ const char *mf_report_stop_name(enum mf_engine_stop s);
  * no tile is flagged. */
 const char *mf_report_estimate_note(const struct mf_engine_result *r);
 
+/* Which tiles are flagged and why, in one sentence ("3 tiles not mixing
+ * between groups (worst: pixels ...)"), into out; returns 0 and writes ""
+ * when none is. Used by render's summary and the farm's JobStatus. */
+int mf_report_flag_sentence(const struct mf_engine_result *r, char *out, size_t n);
+
 /* Writes the report atomically (temporary file + rename); farm may be
  * NULL for a render in one process. */
 int mf_report_write(const char *path, const char *scene, const struct mf_engine_options *opt,

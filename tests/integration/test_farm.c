@@ -285,6 +285,21 @@ static void a_paused_then_killed_worker_loses_its_chains_cleanly(void **state)
     assert_true(delay > 0.5 && delay <= 0.5 + 2 * 0.125 + 0.1);
     check_mean(r, "after pause and kill");
     json_decref(r);
+    /* A finished job's status carries the estimate's own standard error
+     * (the jackknife over groups, the report's est_relmse_se) and says
+     * whether the estimate is mature. */
+    char status[400];
+    snprintf(status, sizeof(status), "%s/status.json", dir);
+    assert_int_equal(cli(status, "status %s --json", job), 0);
+    json_t *st = json_load_file(status, 0, NULL);
+    assert_non_null(st);
+    double se = json_number_value(json_object_get(st, "est_relmse_se"));
+    print_message("status: est_relmse %.3g +- %.2g, note \"%s\"\n",
+                  json_number_value(json_object_get(st, "est_relmse")), se,
+                  json_string_value(json_object_get(st, "estimate_note")));
+    assert_true(se > 0.0);
+    assert_non_null(json_string_value(json_object_get(st, "estimate_note")));
+    json_decref(st);
     /* An unknown job is its own exit code; the daemon still answers. */
     assert_int_equal(cli(NULL, "status no-such-job"), 7);
     assert_int_equal(cli(NULL, "status"), 0);
