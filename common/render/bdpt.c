@@ -413,84 +413,73 @@ static float remap0(float f)
     return f != 0.0f ? f : 1.0f;
 }
 
-/* The weight of strategy (s, t) for the path formed by light[0..s-1] and
- * camera[0..t-1], where `sampled` replaces light[0] (s = 1) or camera[0]
- * (t = 1). Temporarily edits the vertices next to the connection and puts
- * them back before returning. */
-static float mis_weight(const struct mf_bdpt *b, const struct mf_scene *s, struct vertex *light,
-                        struct vertex *camera, const struct vertex *sampled, int ns, int nt)
+/* The reverse densities that one connection changes: the two vertices on
+ * each side of it, at the end (end) and the one before (before). */
+struct mis_rev {
+    float cam_end, cam_before, light_end, light_before;
+};
+
+/* Fills in the (up to four) reverse densities next to connection (ns, nt);
+ * qs and pt are the connection's ends as the strategy sees them (the
+ * sampled vertex for s = 1 or t = 1). */
+static void mis_connection(const struct mf_scene *s, const struct vertex *qs,
+                           const struct vertex *qs_minus, const struct vertex *pt,
+                           const struct vertex *pt_minus, struct mis_rev *r)
 {
-    if (ns + nt == 2)
-        return 1.0f;
-    if (b->opt.mis == MF_MIS_NONE)
-        return 1.0f;
-    struct vertex *pt = nt > 0 ? &camera[nt - 1] : NULL;
-    struct vertex *qs = ns > 0 ? &light[ns - 1] : NULL;
-    struct vertex *pt_minus = nt > 1 ? &camera[nt - 2] : NULL;
-    struct vertex *qs_minus = ns > 1 ? &light[ns - 2] : NULL;
-    /* Save what we touch: the replaced endpoint (s = 1 or t = 1 only) whole,
-     * elsewhere two fields. */
-    struct vertex *replaced = ns == 1 ? &light[0] : (nt == 1 ? &camera[0] : NULL);
-    struct vertex saved_end;
-    int pt_delta = pt ? pt->delta : 0, qs_delta = qs ? qs->delta : 0;
-    float pt_rev = pt ? pt->pdf_rev : 0.0f, qs_rev = qs ? qs->pdf_rev : 0.0f;
-    float saved_ptm = pt_minus ? pt_minus->pdf_rev : 0.0f;
-    float saved_qsm = qs_minus ? qs_minus->pdf_rev : 0.0f;
-    if (replaced) {
-        saved_end = *replaced;
-        *replaced = *sampled;
-    }
-    if (pt)
-        pt->delta = 0;
-    if (qs)
-        qs->delta = 0;
-    if (ns == 0) {
-        if (pt)
-            pt->pdf_rev = pdf_light_origin(s, pt);
+    if (qs == NULL) {
+        r->cam_end = pdf_light_origin(s, pt);
         if (pt_minus)
-            pt_minus->pdf_rev = pdf_light(s, pt, pt_minus);
-    } else if (pt) {
-        /* Each endpoint's densities towards its two neighbours, in pairs. */
-        if (qs_minus)
-            vertex_pdf_both(s, qs, qs_minus, pt, &pt->pdf_rev, &qs_minus->pdf_rev);
-        else
-            pt->pdf_rev = vertex_pdf(s, qs, NULL, pt);
-        if (pt_minus)
-            vertex_pdf_both(s, pt, pt_minus, qs, &qs->pdf_rev, &pt_minus->pdf_rev);
-        else
-            qs->pdf_rev = vertex_pdf(s, pt, NULL, qs);
+            r->cam_before = pdf_light(s, pt, pt_minus);
+        return;
     }
+    /* Each end's densities towards its two neighbours, in pairs. */
+    if (qs_minus)
+        vertex_pdf_both(s, qs, qs_minus, pt, &r->cam_end, &r->light_before);
+    else
+        r->cam_end = vertex_pdf(s, qs, NULL, pt);
+    if (pt_minus)
+        vertex_pdf_both(s, pt, pt_minus, qs, &r->light_end, &r->cam_before);
+    else
+        r->light_end = vertex_pdf(s, pt, NULL, qs);
+}
+
+/* The weight of strategy (s, t) for the path formed by light[0..s-1] and
+ * camera[0..t-1], where `sampled` stands for light[0] (s = 1) or camera[0]
+ * (t = 1). Every vertex keeps the forward and reverse densities its
+ * subpath gave it; only the four reverse densities next to the connection
+ * differ for this strategy, and the connection's ends count as non-delta.
+ * Those are overrides read by the ratio walk: no vertex is written. */
+static float mis_weight(const struct mf_bdpt *b, const struct mf_scene *s,
+                        const struct vertex *light, const struct vertex *camera,
+                        const struct vertex *sampled, int ns, int nt)
+{
+    if (ns + nt == 2 || b->opt.mis == MF_MIS_NONE)
+        return 1.0f;
+    const struct vertex *l0 = ns == 1 ? sampled : light;
+    const struct vertex *pt = nt == 1 ? sampled : &camera[nt - 1];
+    const struct vertex *qs = ns == 1 ? sampled : (ns > 1 ? &light[ns - 1] : NULL);
+    struct mis_rev rev = {0};
+    mis_connection(s, qs, ns > 1 ? &light[ns - 2] : NULL, pt, nt > 1 ? &camera[nt - 2] : NULL,
+                   &rev);
 
     /* Walk outwards from the connection, multiplying density ratios.
      * Accumulated in double: a long glossy path can take ratios far from 1. */
     double sum = 0.0, r = 1.0;
     for (int i = nt - 1; i > 0; i--) {
-        r *= mis_power(b, (double)remap0(camera[i].pdf_rev) / (double)remap0(camera[i].pdf_fwd));
-        if (!camera[i].delta && !camera[i - 1].delta)
+        float pr = i == nt - 1 ? rev.cam_end : (i == nt - 2 ? rev.cam_before : camera[i].pdf_rev);
+        r *= mis_power(b, (double)remap0(pr) / (double)remap0(camera[i].pdf_fwd));
+        if ((i == nt - 1 || !camera[i].delta) && !camera[i - 1].delta)
             sum += r;
     }
     r = 1.0;
     for (int i = ns - 1; i >= 0; i--) {
-        r *= mis_power(b, (double)remap0(light[i].pdf_rev) / (double)remap0(light[i].pdf_fwd));
-        int delta_before = i > 0 ? light[i - 1].delta : is_delta_light(s, &light[0]);
-        if (!light[i].delta && !delta_before)
+        const struct vertex *v = i == 0 ? l0 : &light[i];
+        float pr = i == ns - 1 ? rev.light_end : (i == ns - 2 ? rev.light_before : v->pdf_rev);
+        r *= mis_power(b, (double)remap0(pr) / (double)remap0(v->pdf_fwd));
+        int delta_before = i > 0 ? light[i - 1].delta : is_delta_light(s, l0);
+        if ((i == ns - 1 || !v->delta) && !delta_before)
             sum += r;
     }
-
-    if (qs_minus)
-        qs_minus->pdf_rev = saved_qsm;
-    if (pt_minus)
-        pt_minus->pdf_rev = saved_ptm;
-    if (qs) {
-        qs->delta = qs_delta;
-        qs->pdf_rev = qs_rev;
-    }
-    if (pt) {
-        pt->delta = pt_delta;
-        pt->pdf_rev = pt_rev;
-    }
-    if (replaced)
-        *replaced = saved_end;
     return (float)(1.0 / (1.0 + sum));
 }
 
@@ -786,8 +775,7 @@ int mf_bdpt_path_mis_weights(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct 
             ((ns > 1 && !connectible(&b->light[ns - 1])) || !connectible(&b->camera[nt - 1])))
             continue;
         const struct vertex *sampled = ns == 1 ? &b->light[0] : &b->camera[0];
-        struct vertex copy = *sampled;
-        weights[ns] = mis_weight(b, s, b->light, b->camera, &copy, ns, nt);
+        weights[ns] = mis_weight(b, s, b->light, b->camera, sampled, ns, nt);
     }
     return n;
 }
