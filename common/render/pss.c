@@ -31,7 +31,9 @@ void mf_pss_init(struct mf_pss *pss, const struct mf_pss_options *opt, uint64_t 
     memset(pss, 0, sizeof(*pss));
     pss->base.next = on_next_pss;
     pss->opt = *opt;
-    pss->log_s_ratio = logf(opt->s2 / opt->s1);
+    pss->log2_s_ratio = log2f(opt->s2 / opt->s1);
+    pss->fast_kelemen = opt->s1 > 0.0f && opt->s1 < 1.0f && opt->s2 > 0.0f && opt->s2 < 1.0f &&
+                        fabsf(pss->log2_s_ratio) < 100.0f;
     mf_rng_seed(&pss->rng, key, 0x9e55u);
 }
 
@@ -39,7 +41,6 @@ void mf_pss_close(struct mf_pss *pss)
 {
     for (int i = 0; i < MF_STREAM_COUNT; i++)
         free(pss->s[i].x);
-    free(pss->touched);
     memset(pss, 0, sizeof(*pss));
 }
 
@@ -50,8 +51,12 @@ void mf_pss_reseed(struct mf_pss *pss, uint64_t key)
 
 void mf_pss_rewind(struct mf_pss *pss)
 {
-    for (int i = 0; i < MF_STREAM_COUNT; i++)
-        pss->s[i].next = 0;
+    for (int i = 0; i < MF_STREAM_COUNT; i++) {
+        struct mf_pss_stream *st = &pss->s[i];
+        if (st->next > st->high)
+            st->high = st->next;
+        st->next = 0;
+    }
 }
 
 static struct mf_pss_coord *coord_at(struct mf_pss *pss, enum mf_stream stream, size_t idx)
@@ -83,43 +88,75 @@ int mf_pss_preset(struct mf_pss *pss, enum mf_stream stream, size_t idx, float v
     return 0;
 }
 
-static int remember(struct mf_pss *pss, enum mf_stream stream, size_t idx)
+/* 2^x for |x| < 126 from its bits: the integer part of x becomes the
+ * exponent field, the fraction goes through a degree-6 polynomial
+ * (interpolating 2^f at Chebyshev nodes of [0, 1]; relative error below
+ * 8e-8, about one float rounding), so no library call is made. */
+static float exp2_bits(float x)
 {
-    if (pss->touched_count == pss->touched_cap &&
-        mf_array_reserve((void **)&pss->touched, &pss->touched_cap, pss->touched_count + 1,
-                         sizeof(*pss->touched)) < 0)
-        return MF_ENOMEM;
-    pss->touched[pss->touched_count++] = ((uint32_t)stream << 28) | (uint32_t)idx;
-    return 0;
+    int n = (int)x;
+    if ((float)n > x)
+        n--;
+    float f = x - (float)n;
+    float p = 0.000218657849f;
+    p = p * f + 0.00123913318f;
+    p = p * f + 0.00968418643f;
+    p = p * f + 0.0554806292f;
+    p = p * f + 0.240230456f;
+    p = p * f + 0.693146944f;
+    p = p * f + 1.0f;
+    uint32_t bits = (uint32_t)(n + 127) << 23;
+    float scale;
+    memcpy(&scale, &bits, sizeof(scale));
+    return p * scale;
+}
+
+/* Kelemen's step: a size d = s2 (s1 / s2)^w with w uniform (log-uniform
+ * between s1 and s2) in a direction chosen with probability 1/2. One 32-bit
+ * draw gives both: its top bit the direction, its low 24 bits w. The two are
+ * independent, so a step and its reverse (the same size, the other way) are
+ * equally likely from any point of the circle: the kernel is symmetric and
+ * needs no correction in the acceptance. */
+static float kelemen_step(struct mf_pss *pss, float v)
+{
+    uint32_t bits = mf_rng_next_u32(&pss->rng);
+    float w = (float)(bits & 0xffffffu) * 0x1p-24f;
+    int up = (int)(bits >> 31);
+    if (!pss->fast_kelemen) {
+        float d = pss->opt.s2 * exp2f(-pss->log2_s_ratio * w);
+        return wrap01(up ? v + d : v - d);
+    }
+    float d = pss->opt.s2 * exp2_bits(-pss->log2_s_ratio * w);
+    /* 0 < d < 1, so one wrap at most; v - d + 1 can round up to 1. */
+    float r = up ? v + d : v - d;
+    if (r >= 1.0f)
+        r -= 1.0f;
+    else if (r < 0.0f)
+        r += 1.0f;
+    return r < 1.0f ? r : 0.0f;
 }
 
 static float small_step(struct mf_pss *pss, float v)
 {
+    if (pss->opt.kernel != MF_PSS_GAUSSIAN)
+        return kelemen_step(pss, v);
+    /* Box-Muller; u2 in (0, 1] keeps the log finite. */
     float u = mf_rng_next_float(&pss->rng);
-    if (pss->opt.kernel == MF_PSS_GAUSSIAN) {
-        /* Box-Muller; u2 in (0, 1] keeps the log finite. */
-        float u2 = 1.0f - mf_rng_next_float(&pss->rng);
-        float g = sqrtf(-2.0f * logf(u2)) * cosf(2.0f * MF_PI * u);
-        return wrap01(v + pss->opt.sigma * g);
-    }
-    float w = mf_rng_next_float(&pss->rng);
-    float d = pss->opt.s2 * expf(-pss->log_s_ratio * w);
-    return wrap01(u < 0.5f ? v + d : v - d);
+    float u2 = 1.0f - mf_rng_next_float(&pss->rng);
+    float g = sqrtf(-2.0f * logf(u2)) * cosf(2.0f * MF_PI * u);
+    return wrap01(v + pss->opt.sigma * g);
 }
 
 /* Brings a coordinate up to the current iteration before the path reads it.
  * A coordinate skipped by several small steps gets one step: each step is
  * symmetric, so the proposal stays symmetric, and coordinates the path does
- * not read cannot change the target. */
+ * not read cannot change the target. The stamp set here is what a
+ * rejection looks for (mf_pss_reject). */
 static float on_next_pss(struct mf_sampler *self, enum mf_stream stream)
 {
     struct mf_pss *pss = (struct mf_pss *)self;
     struct mf_pss_stream *st = &pss->s[stream];
     size_t idx = st->next++;
-    if (idx >= (1u << 28)) {
-        pss->oom = 1;
-        return 0.5f;
-    }
     /* Only a new coordinate takes the call that grows the stream. */
     struct mf_pss_coord *c = idx < st->size ? &st->x[idx] : coord_at(pss, stream, idx);
     if (c == NULL) {
@@ -134,10 +171,8 @@ static float on_next_pss(struct mf_sampler *self, enum mf_stream stream)
     }
     c->backup = c->value;
     c->backup_modified = c->modified;
-    if (remember(pss, stream, idx) < 0)
-        pss->oom = 1;
-    c->value = pss->large ? mf_rng_next_float(&pss->rng) : small_step(pss, c->value);
     c->modified = pss->iteration;
+    c->value = pss->large ? mf_rng_next_float(&pss->rng) : small_step(pss, c->value);
     return c->value;
 }
 
@@ -145,8 +180,8 @@ int mf_pss_start_iteration(struct mf_pss *pss)
 {
     pss->iteration++;
     pss->large = mf_rng_next_float(&pss->rng) < pss->opt.p_large;
-    pss->touched_count = 0;
-    mf_pss_rewind(pss);
+    for (int i = 0; i < MF_STREAM_COUNT; i++)
+        pss->s[i].high = pss->s[i].next = 0;
     return pss->large;
 }
 
@@ -154,17 +189,26 @@ void mf_pss_accept(struct mf_pss *pss)
 {
     if (pss->large)
         pss->last_large = pss->iteration;
-    pss->touched_count = 0;
 }
 
+/* The coordinates this iteration changed are exactly those stamped with it
+ * (a stamp only takes the iteration's number when read in it, and a
+ * rejected iteration's number is reused only after its stamps were put
+ * back), all below the furthest any of its evaluations read. */
 void mf_pss_reject(struct mf_pss *pss)
 {
-    for (size_t i = 0; i < pss->touched_count; i++) {
-        uint32_t t = pss->touched[i];
-        struct mf_pss_coord *c = &pss->s[t >> 28].x[t & ((1u << 28) - 1)];
-        c->value = c->backup;
-        c->modified = c->backup_modified;
+    for (int i = 0; i < MF_STREAM_COUNT; i++) {
+        struct mf_pss_stream *st = &pss->s[i];
+        size_t n = st->high > st->next ? st->high : st->next;
+        if (n > st->size)
+            n = st->size;
+        for (size_t j = 0; j < n; j++) {
+            struct mf_pss_coord *c = &st->x[j];
+            if (c->modified == pss->iteration) {
+                c->value = c->backup;
+                c->modified = c->backup_modified;
+            }
+        }
     }
-    pss->touched_count = 0;
     pss->iteration--;
 }

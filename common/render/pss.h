@@ -3,8 +3,9 @@
  *
  * Mutations are lazy (Kelemen et al. 2002, as in pbrt's MLT sampler): a
  * coordinate is perturbed only when the path reads it, using its
- * "last modified" stamp, and only the coordinates touched in an iteration
- * are backed up, so a rejection restores them without copying the state.
+ * "last modified" stamp, and only the coordinates read in an iteration are
+ * backed up; a rejection restores those stamped with the iteration, among
+ * the ones the iteration's evaluations reached, without copying the state.
  *
  * Not thread-safe; a chain belongs to one thread at a time. */
 #ifndef MF_RENDER_PSS_H
@@ -36,18 +37,18 @@ struct mf_pss_stream {
     struct mf_pss_coord *x;
     size_t size, cap;
     size_t next; /* the next index the path will read */
+    size_t high; /* this iteration's earlier evaluations read up to here */
 };
 
 struct mf_pss {
     struct mf_sampler base; /* first: a struct mf_pss is a struct mf_sampler */
     struct mf_pss_options opt;
-    float log_s_ratio; /* log(s2 / s1), the Kelemen kernel's, computed once */
+    float log2_s_ratio; /* log2(s2 / s1), the Kelemen kernel's, computed once */
+    int fast_kelemen;   /* s1 and s2 in (0, 1), ratio within 2^100: see small_step */
     struct mf_pss_stream s[MF_STREAM_COUNT];
     struct mf_rng rng;
     uint64_t iteration, last_large;
     int large;
-    uint32_t *touched; /* (stream << 28 | index) of coordinates backed up this iteration */
-    size_t touched_count, touched_cap;
     int oom; /* an allocation failed: the current path is invalid */
 };
 

@@ -82,6 +82,56 @@ static void test_pss_accepted_large_step_refreshes_unread(void **state)
     mf_pss_close(&a);
 }
 
+/* Small steps of one coordinate, each rejected so that all start from the
+ * same point: the direction is up or down with probability 1/2, and the
+ * size is log-uniform between s1 and s2 (checked in 8 bins of log size,
+ * each within 5 sigma of n / 8), for the default sizes and other ones. With
+ * s2 = 1 (outside the fast exponential's range) a step and its reverse land
+ * on the same wrapped displacement, so only the direction is checked. */
+static void check_kelemen_steps(float s1, float s2, int sizes)
+{
+    enum { N = 40000, BINS = 8 };
+    struct mf_pss_options o;
+    mf_pss_options_init(&o);
+    o.p_large = 0.0f;
+    o.s1 = s1;
+    o.s2 = s2;
+    struct mf_pss a;
+    mf_pss_init(&a, &o, 11);
+    float v0 = next(&a, MF_STREAM_CAMERA);
+    int up = 0, bins[BINS] = {0};
+    double span = log((double)s2 / (double)s1);
+    for (int i = 0; i < N; i++) {
+        assert_int_equal(mf_pss_start_iteration(&a), 0);
+        float v = next(&a, MF_STREAM_CAMERA);
+        assert_true(v >= 0.0f && v < 1.0f);
+        double d = (double)v - (double)v0;
+        d = d > 0.5 ? d - 1.0 : (d < -0.5 ? d + 1.0 : d);
+        up += d > 0.0;
+        if (sizes) {
+            /* Rounding of v0 + d moves the size by ulps of v0. */
+            double x = log(fabs(d) / (double)s1) / span;
+            assert_true(x > -1e-3 && x < 1.0 + 1e-3);
+            int k = (int)(x * BINS);
+            bins[k < 0 ? 0 : (k >= BINS ? BINS - 1 : k)]++;
+        }
+        mf_pss_reject(&a);
+    }
+    assert_true(fabs(up - N / 2.0) < 5.0 * sqrt(N / 4.0));
+    double e = (double)N / BINS, sd = sqrt(e * (1.0 - 1.0 / BINS));
+    for (int k = 0; k < BINS && sizes; k++)
+        assert_true(fabs(bins[k] - e) < 5.0 * sd);
+    mf_pss_close(&a);
+}
+
+static void test_pss_kelemen_step_is_symmetric_and_log_uniform(void **state)
+{
+    (void)state;
+    check_kelemen_steps(1.0f / 1024.0f, 1.0f / 64.0f, 1);
+    check_kelemen_steps(0.003f, 0.4f, 1);
+    check_kelemen_steps(0.001f, 1.0f, 0);
+}
+
 /* Over many xi, each index gets M w / sum w chains on average, and zero
  * weights never get one. */
 static void test_pss_systematic_resampling_counts(void **state)
@@ -125,6 +175,7 @@ int main(void)
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_pss_replays_start_and_restores_on_reject),
         cmocka_unit_test(test_pss_accepted_large_step_refreshes_unread),
+        cmocka_unit_test(test_pss_kelemen_step_is_symmetric_and_log_uniform),
         cmocka_unit_test(test_pss_systematic_resampling_counts),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
