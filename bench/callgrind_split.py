@@ -10,11 +10,12 @@ CATS = [
     ("Embree traversal", lambda f, o: "libembree3" in o),
     ("per-round statistics", lambda f, o: re.match(r"(mf_conv_|tile_sums|merge_pairs|mf_rhat|rank_normalize|"
                                                    r"sort_ranked|sort_values|normal_quantile|rhat_of|ess_of|acov_at|"
-                                                   r"split|quantile_sorted|cmp_|keep_flag|series_at|msort|qsort)", f)),
+                                                   r"split|quantile_sorted|cmp_|keep_flag|series_at|msort|qsort|sorted_with_indices|"
+                                                   r"relmse_with_windows)", f)),
     ("hit reconstruction", lambda f, o: re.match(r"(mf_bvh_intersect|fill_triangle_hit|fill_sphere_hit|"
                                                  r"shading_attributes|init_ray|mf_surface_frame|mf_surface_material|"
                                                  r"mf_scene_triangle)$", f)),
-    ("PSS bookkeeping", lambda f, o: re.match(r"(on_next_pss|coord_at|remember|small_step|wrap01|mf_pss_|"
+    ("PSS bookkeeping", lambda f, o: re.match(r"(on_next_pss|on_next_n_pss|read_coord|coord_at|remember|small_step|kelemen_step|exp2_neg|wrap01|mf_pss_|"
                                               r"__logf|__expf|mf_array_reserve|mf_rng)", f)),
     ("splatting", lambda f, o: re.match(r"(mf_film_splat|mf_splats_push)", f)),
     ("connection and MIS", lambda f, o: re.match(r"(connect|geometry|vertex_f|mis_weight|vertex_pdf|pdf_light|"

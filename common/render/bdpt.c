@@ -281,8 +281,7 @@ static int random_walk(struct mf_path_ctx *ctx, struct mf_sampler *sampler, enum
         if (++bounces >= max_vertices)
             break;
         float u[4];
-        for (int i = 0; i < 4; i++)
-            u[i] = mf_sampler_next(sampler, stream);
+        mf_sampler_next_n(sampler, stream, u, 4);
         const struct mf_frame *fr = &v->frame;
         struct mf_v3 wo = v->wo_local;
         struct mf_bsdf_sample bs;
@@ -310,13 +309,14 @@ static int random_walk(struct mf_path_ctx *ctx, struct mf_sampler *sampler, enum
 
 /* A light choice u[0] and `pairs` 2D choices u[1..2 pairs], drawn so that
  * each 2D choice is one of the sampler's stratified pairs (the choice
- * comes after them, and a pad number keeps the stream even). */
+ * comes after them, and a pad number keeps the stream even); pairs <= 2. */
 static void paired_numbers(struct mf_sampler *sampler, enum mf_stream stream, float *u, int pairs)
 {
+    float r[6];
+    mf_sampler_next_n(sampler, stream, r, 2 * pairs + 2);
     for (int i = 1; i <= 2 * pairs; i++)
-        u[i] = mf_sampler_next(sampler, stream);
-    u[0] = mf_sampler_next(sampler, stream);
-    (void)mf_sampler_next(sampler, stream);
+        u[i] = r[i - 1];
+    u[0] = r[2 * pairs];
 }
 
 /* At most max_vertices vertices, the camera included. */

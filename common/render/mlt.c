@@ -47,8 +47,9 @@ float mf_mlt_eval(struct mf_mlt_worker *w, const struct mf_mlt_setup *setup, str
 {
     mf_pss_rewind(pss);
     struct mf_sampler *smp = &pss->base;
-    float rx = mf_sampler_next(smp, MF_STREAM_CAMERA) * (float)setup->width;
-    float ry = mf_sampler_next(smp, MF_STREAM_CAMERA) * (float)setup->height;
+    float r[2];
+    mf_sampler_next_n(smp, MF_STREAM_CAMERA, r, 2);
+    float rx = r[0] * (float)setup->width, ry = r[1] * (float)setup->height;
     int rc;
     out->count = 0;
     if (setup->kind == MF_MLT_PSSMLT) {

@@ -25,15 +25,18 @@ static float wrap01(float v)
 }
 
 static float on_next_pss(struct mf_sampler *self, enum mf_stream stream);
+static void on_next_n_pss(struct mf_sampler *self, enum mf_stream stream, float *u, int n);
 
 void mf_pss_init(struct mf_pss *pss, const struct mf_pss_options *opt, uint64_t key)
 {
     memset(pss, 0, sizeof(*pss));
     pss->base.next = on_next_pss;
+    pss->base.next_n = on_next_n_pss;
     pss->opt = *opt;
-    pss->log2_s_ratio = log2f(opt->s2 / opt->s1);
+    float ratio = log2f(opt->s2 / opt->s1);
+    pss->step_scale = ratio * 0x1p-24f;
     pss->fast_kelemen = opt->s1 > 0.0f && opt->s1 < 1.0f && opt->s2 > 0.0f && opt->s2 < 1.0f &&
-                        fabsf(pss->log2_s_ratio) < 100.0f;
+                        ratio >= 0.0f && ratio < 100.0f;
     mf_rng_seed(&pss->rng, key, 0x9e55u);
 }
 
@@ -88,47 +91,50 @@ int mf_pss_preset(struct mf_pss *pss, enum mf_stream stream, size_t idx, float v
     return 0;
 }
 
-/* 2^x for |x| < 126 from its bits: the integer part of x becomes the
- * exponent field, the fraction goes through a degree-6 polynomial
- * (interpolating 2^f at Chebyshev nodes of [0, 1]; relative error below
- * 8e-8, about one float rounding), so no library call is made. */
-static float exp2_bits(float x)
+/* 2^-y for 0 <= y < 125 from its bits: with n the integer part of y and
+ * g = 1 - (y - n) in (0, 1], 2^-y = 2^-(n + 1) 2^g; the power of two goes
+ * into the exponent field, 2^g through a degree-6 polynomial (interpolating
+ * at Chebyshev nodes of [0, 1]; relative error below 1e-7, about one float
+ * rounding), so no library call is made. */
+static float exp2_neg(float y)
 {
-    int n = (int)x;
-    if ((float)n > x)
-        n--;
-    float f = x - (float)n;
+    int n = (int)y;
+    float g = 1.0f - (y - (float)n);
     float p = 0.000218657849f;
-    p = p * f + 0.00123913318f;
-    p = p * f + 0.00968418643f;
-    p = p * f + 0.0554806292f;
-    p = p * f + 0.240230456f;
-    p = p * f + 0.693146944f;
-    p = p * f + 1.0f;
-    uint32_t bits = (uint32_t)(n + 127) << 23;
+    p = p * g + 0.00123913318f;
+    p = p * g + 0.00968418643f;
+    p = p * g + 0.0554806292f;
+    p = p * g + 0.240230456f;
+    p = p * g + 0.693146944f;
+    p = p * g + 1.0f;
+    uint32_t bits = (uint32_t)(126 - n) << 23;
     float scale;
     memcpy(&scale, &bits, sizeof(scale));
     return p * scale;
 }
 
-/* Kelemen's step: a size d = s2 (s1 / s2)^w with w uniform (log-uniform
- * between s1 and s2) in a direction chosen with probability 1/2. One 32-bit
- * draw gives both: its top bit the direction, its low 24 bits w. The two are
- * independent, so a step and its reverse (the same size, the other way) are
- * equally likely from any point of the circle: the kernel is symmetric and
- * needs no correction in the acceptance. */
-static float kelemen_step(struct mf_pss *pss, float v)
+/* Kelemen's step: a size d = s2 (s1 / s2)^w = s2 2^-(w log2(s2 / s1)) with
+ * w uniform (log-uniform between s1 and s2), in a direction chosen with
+ * probability 1/2. One 32-bit draw gives both: its top bit the direction,
+ * its low 24 bits w. The two are independent, so a step and its reverse
+ * (the same size, the other way) are equally likely from any point of the
+ * circle: the kernel is symmetric and needs no correction in the
+ * acceptance. */
+static inline float kelemen_step(struct mf_pss *pss, float v)
 {
     uint32_t bits = mf_rng_next_u32(&pss->rng);
-    float w = (float)(bits & 0xffffffu) * 0x1p-24f;
-    int up = (int)(bits >> 31);
+    float y = (float)(bits & 0xffffffu) * pss->step_scale;
     if (!pss->fast_kelemen) {
-        float d = pss->opt.s2 * exp2f(-pss->log2_s_ratio * w);
-        return wrap01(up ? v + d : v - d);
+        float d = pss->opt.s2 * exp2f(-y);
+        return wrap01(bits >> 31 ? v + d : v - d);
     }
-    float d = pss->opt.s2 * exp2_bits(-pss->log2_s_ratio * w);
-    /* 0 < d < 1, so one wrap at most; v - d + 1 can round up to 1. */
-    float r = up ? v + d : v - d;
+    float d = pss->opt.s2 * exp2_neg(y);
+    uint32_t db;
+    memcpy(&db, &d, sizeof(db));
+    db ^= bits & 0x80000000u;
+    memcpy(&d, &db, sizeof(d));
+    /* |d| < 1, so one wrap at most; v - |d| + 1 can round up to 1. */
+    float r = v + d;
     if (r >= 1.0f)
         r -= 1.0f;
     else if (r < 0.0f)
@@ -136,7 +142,7 @@ static float kelemen_step(struct mf_pss *pss, float v)
     return r < 1.0f ? r : 0.0f;
 }
 
-static float small_step(struct mf_pss *pss, float v)
+static inline float small_step(struct mf_pss *pss, float v)
 {
     if (pss->opt.kernel != MF_PSS_GAUSSIAN)
         return kelemen_step(pss, v);
@@ -152,9 +158,8 @@ static float small_step(struct mf_pss *pss, float v)
  * symmetric, so the proposal stays symmetric, and coordinates the path does
  * not read cannot change the target. The stamp set here is what a
  * rejection looks for (mf_pss_reject). */
-static float on_next_pss(struct mf_sampler *self, enum mf_stream stream)
+static inline float read_coord(struct mf_pss *pss, enum mf_stream stream)
 {
-    struct mf_pss *pss = (struct mf_pss *)self;
     struct mf_pss_stream *st = &pss->s[stream];
     size_t idx = st->next++;
     /* Only a new coordinate takes the call that grows the stream. */
@@ -174,6 +179,20 @@ static float on_next_pss(struct mf_sampler *self, enum mf_stream stream)
     c->modified = pss->iteration;
     c->value = pss->large ? mf_rng_next_float(&pss->rng) : small_step(pss, c->value);
     return c->value;
+}
+
+static void on_next_n_pss(struct mf_sampler *self, enum mf_stream stream, float *u, int n)
+{
+    for (int i = 0; i < n; i++)
+        u[i] = read_coord((struct mf_pss *)self, stream);
+}
+
+/* Through the loop above, so that the coordinate code is inlined once. */
+static float on_next_pss(struct mf_sampler *self, enum mf_stream stream)
+{
+    float u;
+    on_next_n_pss(self, stream, &u, 1);
+    return u;
 }
 
 int mf_pss_start_iteration(struct mf_pss *pss)

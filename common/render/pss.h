@@ -43,8 +43,8 @@ struct mf_pss_stream {
 struct mf_pss {
     struct mf_sampler base; /* first: a struct mf_pss is a struct mf_sampler */
     struct mf_pss_options opt;
-    float log2_s_ratio; /* log2(s2 / s1), the Kelemen kernel's, computed once */
-    int fast_kelemen;   /* s1 and s2 in (0, 1), ratio within 2^100: see small_step */
+    float step_scale; /* log2(s2 / s1) / 2^24, the Kelemen kernel's, computed once */
+    int fast_kelemen; /* s1 <= s2, both in (0, 1), ratio below 2^100: see kelemen_step */
     struct mf_pss_stream s[MF_STREAM_COUNT];
     struct mf_rng rng;
     uint64_t iteration, last_large;

@@ -11,6 +11,7 @@ static float on_next_independent(struct mf_sampler *self, enum mf_stream stream)
 void mf_independent_sampler_init(struct mf_independent_sampler *s, uint64_t key)
 {
     s->base.next = on_next_independent;
+    s->base.next_n = NULL;
     for (int i = 0; i < MF_STREAM_COUNT; i++)
         mf_rng_seed(&s->rng[i], key, (uint64_t)i);
 }
@@ -57,6 +58,7 @@ void mf_sobol_sampler_init(struct mf_sobol_sampler *s, uint64_t seed, uint64_t p
                            uint32_t index, uint32_t count)
 {
     s->base.next = on_next_sobol;
+    s->base.next_n = NULL;
     s->key = mf_rng_hash3(seed, pixel, 0x50b01);
     s->index = index;
     s->count = count;

@@ -9,6 +9,7 @@
 #ifndef MF_RENDER_SAMPLER_H
 #define MF_RENDER_SAMPLER_H
 
+#include <stddef.h>
 #include <stdint.h>
 
 #include "base/rng.h"
@@ -18,11 +19,24 @@ enum mf_stream { MF_STREAM_CAMERA, MF_STREAM_LIGHT, MF_STREAM_CONNECT, MF_STREAM
 struct mf_sampler {
     /* Returns the next number in [0, 1) of the stream. */
     float (*next)(struct mf_sampler *self, enum mf_stream stream);
+    /* Optional (NULL: n calls of next): writes the stream's next n numbers
+     * to u, the same numbers as n calls of next, in one call. */
+    void (*next_n)(struct mf_sampler *self, enum mf_stream stream, float *u, int n);
 };
 
 static inline float mf_sampler_next(struct mf_sampler *s, enum mf_stream stream)
 {
     return s->next(s, stream);
+}
+
+static inline void mf_sampler_next_n(struct mf_sampler *s, enum mf_stream stream, float *u, int n)
+{
+    if (s->next_n != NULL) {
+        s->next_n(s, stream, u, n);
+        return;
+    }
+    for (int i = 0; i < n; i++)
+        u[i] = s->next(s, stream);
 }
 
 /* Independent uniform numbers, one PCG32 sequence per stream. */
