@@ -22,7 +22,8 @@ CATS = [
                                                  r"convert_density|toward|mf_bsdf_pdf|mf_bsdf_eval|mf_camera_pdf_dir|"
                                                  r"mf_camera_raster|mf_camera_importance|mf_light_choose|"
                                                  r"mf_light_emitted|mf_light_pmf|mf_light_pdf|mf_bvh_occluded|"
-                                                 r"nextafterf|err_band|on_surface|remap0|mis_power|is_delta_light)", f)),
+                                                 r"nextafterf|mf_ray_offset|next_float_away|err_band|on_surface|remap0|mis_power|is_delta_light|"
+                                                 r"mis_connection)", f)),
     ("subpath sampling", lambda f, o: re.match(r"(random_walk|camera_subpath|light_subpath|escape_vertex|"
                                                r"paired_numbers|mf_bsdf_sample|sample_|mf_light_sample|"
                                                r"mf_camera_direction|__sincosf|mf_surface_adjoint|mf_bsdf_is_delta|"

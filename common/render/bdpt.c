@@ -664,7 +664,7 @@ static struct mf_rgb connect(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct 
                              int ns, int nt, float *px, float *py)
 {
     const struct mf_scene *s = ctx->scene;
-    struct vertex sampled = {.type = V_CAMERA};
+    struct vertex sampled; /* filled in by connect_light and connect_camera */
     struct mf_rgb c;
     if (ns == 0)
         c = connect_none(b, s, nt);

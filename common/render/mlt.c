@@ -37,9 +37,14 @@ float mf_mlt_target(const struct mf_splats *s)
         if (!mf_rgb_is_finite(v))
             return NAN;
         sum = mf_rgb_add(sum, v);
-        biggest = fmaxf(biggest, fmaxf(fabsf(v.r), fmaxf(fabsf(v.g), fabsf(v.b))));
+        /* Finite values here, so plain comparisons give fmaxf's results
+         * without its calls. */
+        float m = fabsf(v.r) > fabsf(v.g) ? fabsf(v.r) : fabsf(v.g);
+        m = m > fabsf(v.b) ? m : fabsf(v.b);
+        biggest = biggest > m ? biggest : m;
     }
-    return fmaxf(mf_rgb_luminance(sum), 1e-3f * biggest);
+    float lum = mf_rgb_luminance(sum), floor_lum = 1e-3f * biggest;
+    return lum > floor_lum ? lum : floor_lum;
 }
 
 float mf_mlt_eval(struct mf_mlt_worker *w, const struct mf_mlt_setup *setup, struct mf_pss *pss,

@@ -9,18 +9,33 @@
 #ifndef MF_RENDER_RAY_H
 #define MF_RENDER_RAY_H
 
+#include <stdint.h>
+#include <string.h>
+
 #include "base/v3.h"
 
 /* The fraction of a shadow segment left unchecked at its far end. Relative to
  * the segment, so scale-free. */
 #define MF_RAY_SHADOW_END (1.0f - 1e-4f)
 
+/* nextafterf(v, copysign(INFINITY, dir)), or v when dir is 0 or NaN, by
+ * stepping v's bit pattern (the same results, without the library call):
+ * away from zero the magnitude's bits grow by one (infinity stays), towards
+ * zero they shrink by one, and a zero steps to the smallest denormal. */
 static inline float next_float_away(float v, float dir)
 {
-    if (dir > 0.0f)
-        return nextafterf(v, INFINITY);
-    if (dir < 0.0f)
-        return nextafterf(v, -INFINITY);
+    if (!(dir > 0.0f || dir < 0.0f) || v != v)
+        return v;
+    uint32_t b;
+    memcpy(&b, &v, sizeof(b));
+    uint32_t up = dir > 0.0f;
+    if ((b & 0x7fffffffu) == 0)
+        b = up ? 1u : 0x80000001u;
+    else if ((b >> 31) != up)
+        b += (b & 0x7fffffffu) != 0x7f800000u;
+    else
+        b--;
+    memcpy(&v, &b, sizeof(v));
     return v;
 }
 
