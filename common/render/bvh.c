@@ -16,6 +16,9 @@ struct mf_bvh {
     RTCScene scene;
     const struct mf_scene *src;
     unsigned triangle_geom, sphere_geom;
+    /* Each triangle's unit geometric normal, computed once here by the
+     * expression a hit would otherwise evaluate (so the same bits). */
+    struct mf_v3 *tri_n;
 };
 
 static void on_embree_error(void *user, enum RTCError code, const char *str)
@@ -46,6 +49,16 @@ static int add_triangles(struct mf_bvh *bvh, enum RTCBuildQuality q)
         v[3 * i + 2] = s->positions[i].z;
     }
     memcpy(idx, s->indices, 3 * sizeof(unsigned) * s->triangle_count);
+    bvh->tri_n = malloc(s->triangle_count * sizeof(*bvh->tri_n));
+    if (bvh->tri_n == NULL) {
+        rtcReleaseGeometry(g);
+        return MF_ENOMEM;
+    }
+    for (size_t i = 0; i < s->triangle_count; i++) {
+        struct mf_v3 a, b, c;
+        mf_scene_triangle(s, i, &a, &b, &c);
+        bvh->tri_n[i] = mf_v3_normalize(mf_v3_cross(mf_v3_sub(b, a), mf_v3_sub(c, a)));
+    }
     rtcCommitGeometry(g);
     bvh->triangle_geom = rtcAttachGeometry(bvh->scene, g);
     rtcReleaseGeometry(g);
@@ -107,6 +120,7 @@ int mf_bvh_create(struct mf_bvh **out, const struct mf_scene *scene, enum mf_bvh
     *out = bvh;
     return 0;
 fail_geometry:
+    free(bvh->tri_n);
     rtcReleaseScene(bvh->scene);
 fail_scene:
     rtcReleaseDevice(bvh->device);
@@ -121,6 +135,7 @@ void mf_bvh_destroy(struct mf_bvh *bvh)
         return;
     rtcReleaseScene(bvh->scene);
     rtcReleaseDevice(bvh->device);
+    free(bvh->tri_n);
     free(bvh);
 }
 
@@ -178,9 +193,10 @@ static void shading_attributes(const struct mf_scene *s, unsigned prim, float w,
 
 /* Recomputes the hit point from the primitive rather than o + t d, so its
  * error is bounded by the primitive's own coordinates. */
-static void fill_triangle_hit(const struct mf_scene *s, unsigned prim, float u, float v,
+static void fill_triangle_hit(const struct mf_bvh *bvh, unsigned prim, float u, float v,
                               struct mf_hit *hit)
 {
+    const struct mf_scene *s = bvh->src;
     struct mf_v3 a, b, c;
     mf_scene_triangle(s, prim, &a, &b, &c);
     float w = 1.0f - u - v;
@@ -188,7 +204,7 @@ static void fill_triangle_hit(const struct mf_scene *s, unsigned prim, float u, 
     hit->p = mf_v3_add(mf_v3_add(pa, pb), pc);
     struct mf_v3 mag = mf_v3_add(mf_v3_add(mf_v3_abs(pa), mf_v3_abs(pb)), mf_v3_abs(pc));
     hit->err = 32.0f * FLT_EPSILON * mf_v3_max_component(mag);
-    hit->n = mf_v3_normalize(mf_v3_cross(mf_v3_sub(b, a), mf_v3_sub(c, a)));
+    hit->n = bvh->tri_n[prim];
     hit->material = s->tri_material[prim];
     hit->light = s->tri_light[prim];
     hit->prim = prim;
@@ -240,7 +256,7 @@ int mf_bvh_intersect(const struct mf_bvh *bvh, struct mf_v3 o, struct mf_v3 d, f
         return 0;
     hit->t = rh.ray.tfar;
     if (rh.hit.geomID == bvh->triangle_geom) {
-        fill_triangle_hit(bvh->src, rh.hit.primID, rh.hit.u, rh.hit.v, hit);
+        fill_triangle_hit(bvh, rh.hit.primID, rh.hit.u, rh.hit.v, hit);
     } else {
         struct mf_v3 p = mf_v3_add(o, mf_v3_scale(d, rh.ray.tfar));
         fill_sphere_hit(bvh->src, rh.hit.primID, p, hit);
