@@ -218,7 +218,7 @@ static void vertex_pdf_both(const struct mf_scene *s, const struct vertex *v,
  * scratch[i] receives path[i]'s material when it is textured.
  *
  * The densities stored for MIS are evaluated from the vertex positions with
- * vertex_pdf(), exactly as mis_weight() re-evaluates them at connections,
+ * vertex_pdf(), exactly as mis_connection() re-evaluates them at connections,
  * rather than taken from the sampled directions: then every strategy's
  * density ratios use bit-identical factors and the weights of a path sum to
  * one to rounding, even for short edges in corners where a direction
