@@ -4,11 +4,13 @@
  * helpers (its row, its result paths, freeing it). */
 #include "coord_int.h"
 
+#include <fcntl.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
+#include <unistd.h>
 
 #include "admission.h"
 #include "base/array.h"
@@ -33,6 +35,7 @@ void mf_coord_options_init(struct mf_coord_options *opt)
     opt->max_queued = MF_ADMISSION_DEFAULT_QUEUED;
     opt->load_timeout = 300.0;
     opt->max_film_bytes = 8.0 * (1u << 30);
+    opt->checkpoint_interval = 5.0;
 }
 
 int mf_coord_port(const struct mf_coord *c)
@@ -125,6 +128,7 @@ static void on_tick(uv_timer_t *t)
     }
     if (now - co->last_stats >= co->opt.stats_interval)
         finish_tick(co, now);
+    checkpoint_tick(co, now);
 }
 
 static void on_stop(uv_async_t *a)
@@ -152,19 +156,22 @@ static void restore_job(void *user, const struct mf_store_job *row)
     j->prep.width = row->width;
     j->prep.height = row->height;
     j->t_submit = row->created;
-    /* A job that had not ended when the coordinator stopped has failed. */
+    /* A job that had not ended when the coordinator stopped continues
+     * (checkpoint_resume_all, once the loop is up): a running one from its
+     * last checkpoint, a queued one (or one in its pool) from its queue. */
     enum mf_wire_job_state s = JOB_FAILED;
-    mf_wire_job_state_parse(row->state, &s);
-    j->state = s == JOB_DONE || s == JOB_CANCELLED ? s : JOB_FAILED;
-    if (j->state == JOB_FAILED && !mf_wire_job_state_is(row->state, JOB_FAILED))
-        snprintf(j->message, sizeof(j->message), "interrupted by a coordinator restart");
-    else
-        snprintf(j->message, sizeof(j->message), "%s", row->message);
-    j->t_end = 1.0;
-    j->finished_wall = row->finished > 0 ? row->finished : row->created;
+    int known = mf_wire_job_state_parse(row->state, &s) == 0;
+    j->state = known ? s : JOB_FAILED;
+    snprintf(j->message, sizeof(j->message), "%s", row->message);
+    if (known && s < JOB_DONE) {
+        j->resume = s == JOB_RUNNING ? COORD_RESUME_RUN : COORD_RESUME_QUEUE;
+        j->state = JOB_QUEUED;
+        snprintf(j->message, sizeof(j->message), "resuming after a coordinator restart");
+    } else {
+        j->t_end = 1.0;
+        j->finished_wall = row->finished > 0 ? row->finished : row->created;
+    }
     co->jobs[co->job_count++] = j;
-    if (!mf_wire_job_state_is(row->state, j->state))
-        coord_store_job(j);
 }
 
 int mf_coord_create(struct mf_coord **out, const struct mf_coord_options *opt, char *why,
@@ -214,7 +221,12 @@ int mf_coord_create(struct mf_coord **out, const struct mf_coord_options *opt, c
     if ((rc = mf_store_open(&co->store, sub, why, why_len)) < 0)
         goto fail;
     mf_store_each(&co->store, restore_job, co);
+    co->apply_log = -1;
+    if (opt->apply_log &&
+        (co->apply_log = open(opt->apply_log, O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644)) < 0)
+        mf_log_warn("coordinator: cannot open the apply log %s", opt->apply_log);
     uv_loop_init(&co->loop);
+    checkpoint_resume_all(co);
     uv_tcp_init(&co->loop, &co->server);
     co->server.data = co;
     rc = uv_tcp_bind(&co->server, (struct sockaddr *)&addr, 0);
@@ -280,8 +292,13 @@ void mf_coord_destroy(struct mf_coord *co)
     uv_close((uv_handle_t *)&co->tick, NULL);
     uv_close((uv_handle_t *)&co->stop_async, NULL);
     uv_run(&co->loop, UV_RUN_DEFAULT);
+    /* The checkpoints being written have been recorded; the last ones
+     * are written now (SIGTERM loses nothing merged). */
+    checkpoint_all_now(co);
     uv_loop_close(&co->loop);
     mf_store_close(&co->store);
+    if (co->apply_log >= 0)
+        close(co->apply_log);
     for (size_t i = 0; i < co->job_count; i++)
         coord_job_free(co->jobs[i]);
     free(co->jobs);

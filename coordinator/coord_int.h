@@ -81,6 +81,9 @@ struct peer {
 #define JOB_FAILED MF_WIRE_JOB_FAILED
 #define JOB_CANCELLED MF_WIRE_JOB_CANCELLED
 
+/* What a job restored from the store still has to do (checkpoint.c). */
+enum coord_resume { COORD_RESUME_NONE, COORD_RESUME_QUEUE, COORD_RESUME_RUN };
+
 struct job_worker {
     int worker_id;
     char name[64];
@@ -131,6 +134,17 @@ struct job {
     uint64_t submit_request;
     unsigned want_width, want_height;
     struct job *next_loading;
+    /* Crash safety (checkpoint.c). */
+    enum coord_resume resume;
+    int reloading;              /* queued, its scene loading again after a restart */
+    int ck_busy;                /* a checkpoint is being written on the thread pool */
+    uint64_t ck_serial;         /* the last one snapshotted */
+    double ck_next;             /* when the next one is due */
+    uint64_t ck_prev_mutations; /* at the last snapshot, for the rate */
+    double ck_prev_elapsed;
+    int restarts;          /* times the job was resumed after a coordinator restart */
+    double lost_mutations; /* merged after a checkpoint and lost to restarts (estimated) */
+    char plan_name[MF_PLAN_ITEMS][64]; /* a restored plan's item names */
 };
 
 struct mf_coord {
@@ -157,6 +171,7 @@ struct mf_coord {
     float *scratch;        /* a delta's floats, aligned */
     size_t scratch_cap;
     struct mf_store store;
+    int apply_log; /* --apply-log: a line per applied delta and checkpoint; -1: none */
     /* Counters of what was refused, each with one logged reason. */
     uint64_t bad_frames, auth_failures, refused_connections, bad_requests;
 };
@@ -195,10 +210,15 @@ int blobs_in_use(void *user, const char *name);
  * the start of queued jobs. */
 void intake_on_submit(struct peer *p, const Metrofarm__V1__Submit *s);
 void intake_start_jobs(struct mf_coord *co);
+/* A job restored from the store loads its scene again and queues. */
+void intake_reload(struct job *j);
 
 /* seedpool.c: the seed pool on the thread pool, and the job's chains. */
 void seedpool_work(uv_work_t *w);
 void seedpool_done(uv_work_t *w, int status);
+/* A job's buffers beside its schedule: convergence, image, error, group
+ * means, segment length. */
+int seedpool_job_buffers(struct job *j);
 
 /* lease.c: issuing, moving, ending and expiring leases (the policy's
  * bookkeeping is sched.c). */
@@ -227,6 +247,19 @@ int delta_stage_add(struct peer *p, struct job *j, const Metrofarm__V1__FilmDelt
 void delta_stage_release(struct delta_stage *s);
 /* Frees what the stage holds (the peer is closing). */
 void delta_stage_close(struct delta_stage *s);
+
+/* checkpoint.c: film checkpoints and resuming jobs after a restart. */
+/* From the tick: starts the checkpoints that are due. */
+void checkpoint_tick(struct mf_coord *co, double now);
+/* At shutdown, after the loop drained: every running job, synchronously. */
+void checkpoint_all_now(struct mf_coord *co);
+/* The job ended: its film checkpoint and rows go. */
+void checkpoint_job_ended(struct job *j);
+/* After the loop is up: restored jobs resume (running) or queue again. */
+void checkpoint_resume_all(struct mf_coord *co);
+/* A line for the apply log (tests count applications from it). */
+void checkpoint_note(struct mf_coord *co, const char *fmt, ...)
+    __attribute__((format(printf, 2, 3)));
 
 /* finish.c: statistics, the stop rule, results, and a job's end. */
 uint64_t finish_mutations(const struct job *j);

@@ -89,6 +89,9 @@ static void merge_delta(struct peer *p, struct job *j, const Metrofarm__V1__Film
         mf_sched_renew(&j->sj, d->lease, d->epoch, p->worker_id, mf_clock_now(),
                        co->opt.lease_timeout);
         credit_worker(j, p, d->mutations);
+        checkpoint_note(co, "apply %s %llu %llu %llu %llu\n", j->id, (unsigned long long)d->lease,
+                        (unsigned long long)d->epoch, (unsigned long long)d->sequence,
+                        (unsigned long long)d->mutations);
     } else if (r == MF_MERGE_STALE) {
         mf_log_info("coordinator: job %s: rejected a delta of lease %llu epoch %llu from %s: "
                     "the lease was re-issued",

@@ -141,7 +141,9 @@ static int write_results(struct job *j)
                                   .stale_deltas = c->stale,
                                   .duplicate_deltas = c->duplicates,
                                   .unknown_deltas = c->unknown,
-                                  .malformed_deltas = c->malformed};
+                                  .malformed_deltas = c->malformed,
+                                  .restarts = j->restarts,
+                                  .lost_mutations = j->lost_mutations};
     if (rc == 0)
         rc = mf_report_write(rep, j->scene_rel, &j->opt, r, &farm);
     free(ws);
@@ -162,6 +164,7 @@ void finish_tell_watchers(struct job *j)
 static void job_ended(struct job *j)
 {
     coord_store_job(j);
+    checkpoint_job_ended(j);
     finish_tell_watchers(j);
     struct mf_sched_counts keep = j->sj.counts;
     mf_sched_job_close(&j->sj);

@@ -15,6 +15,7 @@
 #include "base/error.h"
 #include "base/log.h"
 #include "base/path.h"
+#include "record.h"
 #include "render/scene_file.h"
 
 static int job_files(struct job *j, const Metrofarm__V1__Submit *s, char *why, size_t n)
@@ -152,6 +153,16 @@ static void on_load_done(uv_work_t *w, int status)
     co->jobs[co->job_count++] = j;
     j->state = JOB_QUEUED;
     snprintf(j->message, sizeof(j->message), "queued");
+    /* On disk before it is acknowledged: its record, then its row. */
+    if (record_job_save(j) < 0) {
+        co->job_count--;
+        mf_path_remove_tree(j->dir);
+        server_request_error(p, j->submit_request,
+                             "cannot write the job's record to the data "
+                             "folder");
+        coord_job_free(j);
+        return;
+    }
     coord_store_job(j);
     mf_log_info("coordinator: job %s (%s) queued: %dx%d %s", j->id, j->name, j->prep.width,
                 j->prep.height, mf_wire_kind_name(j->opt.kind));
@@ -163,6 +174,50 @@ static void on_load_done(uv_work_t *w, int status)
     env.submitted = &ok;
     server_send(p, &env);
     intake_start_jobs(co);
+}
+
+/* A job the store had as queued (or in its pool) when the coordinator
+ * stopped: its scene has loaded again, and it queues. */
+static void on_reload_done(uv_work_t *w, int status)
+{
+    struct job *j = w->data;
+    int rc = status < 0 ? status : j->work_rc;
+    j->reloading = 0;
+    if (j->state == JOB_CANCELLED)
+        return; /* cancelled while it loaded */
+    if (rc < 0) {
+        j->state = JOB_FAILED;
+        j->t_end = 1.0;
+        snprintf(j->message, sizeof(j->message), "after a coordinator restart: %.500s",
+                 j->work_why[0] ? j->work_why : mf_strerror(rc));
+        mf_log_warn("coordinator: job %s: %s", j->id, j->message);
+        coord_store_job(j);
+        return;
+    }
+    j->work_why[0] = '\0';
+    j->prep.width = j->scene->camera.width;
+    j->prep.height = j->scene->camera.height;
+    j->state = JOB_QUEUED;
+    snprintf(j->message, sizeof(j->message), "queued (again after a coordinator restart)");
+    coord_store_job(j);
+    mf_log_info("coordinator: job %s (%s) queued again after a restart", j->id, j->name);
+    intake_start_jobs(j->co);
+}
+
+void intake_reload(struct job *j)
+{
+    j->state = JOB_QUEUED;
+    j->t_end = 0;
+    j->finished_wall = 0;
+    j->reloading = 1;
+    snprintf(j->message, sizeof(j->message), "loading its scene again after a restart");
+    j->work.data = j;
+    if (uv_queue_work(&j->co->loop, &j->work, on_load_work, on_reload_done) < 0) {
+        j->state = JOB_FAILED;
+        j->t_end = 1.0;
+        snprintf(j->message, sizeof(j->message), "cannot load its scene after a restart");
+        coord_store_job(j);
+    }
 }
 
 void intake_on_submit(struct peer *p, const Metrofarm__V1__Submit *s)
@@ -242,7 +297,7 @@ void intake_start_jobs(struct mf_coord *co)
         return;
     for (size_t i = 0; i < co->job_count; i++) {
         struct job *j = co->jobs[i];
-        if (j->state != JOB_QUEUED)
+        if (j->state != JOB_QUEUED || j->reloading)
             continue;
         if (held > 0 && held + job_bytes(j) > co->opt.max_film_bytes) {
             snprintf(j->message, sizeof(j->message),

@@ -29,6 +29,10 @@ static void usage(FILE *f)
                "(64)\n"
                "  --pool-threads N         threads for seed pools (default: one per core)\n"
                "  --max-running N          jobs rendering at once (4)\n"
+               "  --checkpoint-interval S  seconds between a running job's film checkpoints "
+               "(5; 0: none)\n"
+               "  --apply-log F            tests: append a line per applied delta and "
+               "checkpoint\n"
                "  --verbose                log debug messages\n"
                "  --version                print the version and protocol version\n"
                "  -h, --help               this text\n"
@@ -91,6 +95,10 @@ int main(int argc, char **argv)
             o.pool_threads = atoi(v);
         } else if (strcmp(a, "--max-running") == 0) {
             o.max_running = atoi(v);
+        } else if (strcmp(a, "--checkpoint-interval") == 0) {
+            o.checkpoint_interval = atof(v);
+        } else if (strcmp(a, "--apply-log") == 0) {
+            o.apply_log = v;
         } else {
             fprintf(stderr, "metrofarm-coordinator: unknown option %s\n", a);
             usage(stderr);
@@ -100,11 +108,14 @@ int main(int argc, char **argv)
     }
     if (!(o.lease_timeout > 0.05 && o.lease_timeout < 3600) || !(o.load_timeout > 0) ||
         !(o.max_film_bytes >= (1u << 20)) || !(o.keep_days >= 0) || o.frame_limit < (1u << 20) ||
-        o.max_queued < (1u << 20) || o.max_running < 1 || o.pool_threads < 0) {
+        o.max_queued < (1u << 20) || o.max_running < 1 || o.pool_threads < 0 ||
+        !(o.checkpoint_interval == 0 ||
+          (o.checkpoint_interval >= 0.1 && o.checkpoint_interval <= 86400))) {
         fprintf(stderr,
                 "metrofarm-coordinator: --lease-timeout must be 0.05..3600 s, --load-timeout "
                 "above 0, --max-film-mib at least 1, --keep-days at least 0, "
-                "--max-frame-mib and --max-queued-mib at least 1, --max-running at least 1\n");
+                "--max-frame-mib and --max-queued-mib at least 1, --max-running at least 1, "
+                "--checkpoint-interval 0 or 0.1..86400 s\n");
         return 2;
     }
     char why[600];

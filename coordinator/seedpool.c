@@ -12,6 +12,7 @@
 #include "base/error.h"
 #include "base/log.h"
 #include "engine/stop.h"
+#include "record.h"
 #include "render/bvh.h"
 #include "render/runner.h"
 
@@ -41,23 +42,20 @@ void seedpool_work(uv_work_t *w)
     free(ws);
     free(wp);
     mf_bvh_destroy(bvh);
+    /* What the job needs to continue after a restart is on disk before
+     * it starts leasing (record.h); a job that cannot write it renders
+     * on, and a restart would run its pool again. */
+    if (rc == 0 && j->prep.pool.b > 0.0)
+        record_prep_save(j);
     j->work_rc = rc;
     if (rc < 0)
         snprintf(j->work_why, sizeof(j->work_why), "seed pool failed: %s", mf_strerror(rc));
 }
 
-static int job_begin_chains(struct job *j)
+int seedpool_job_buffers(struct job *j)
 {
     size_t n = (size_t)j->prep.width * (size_t)j->prep.height * 3;
-    /* Enough slices that every connected core gets about two leases
-     * (docs/operations.md, "Leases"); workers that join later get moved
-     * or split ones (lease_rebalance). */
-    int slices = mf_sched_slices(j->prep.groups, j->prep.chains, lease_connected_cores(j->co));
-    int rc = mf_sched_job_init(&j->sj, j->prep.groups, j->prep.chains, j->prep.width,
-                               j->prep.height, slices, j->co->next_lease_id);
-    j->co->next_lease_id += mf_sched_id_span(j->prep.chains);
-    if (rc == 0)
-        rc = mf_conv_init(&j->conv, j->prep.groups, j->prep.width, j->prep.height, j->opt.tile, 64);
+    int rc = mf_conv_init(&j->conv, j->prep.groups, j->prep.width, j->prep.height, j->opt.tile, 64);
     j->conv_ready = rc == 0;
     j->image = calloc(n, sizeof(float));
     j->se = calloc(n, sizeof(float));
@@ -68,6 +66,18 @@ static int job_begin_chains(struct job *j)
     /* At least 16 deltas per chain, so that R-hat has batches to use. */
     j->segment_cap = mf_stop_segment_cap(&j->opt, n / 3, j->prep.chains);
     return rc;
+}
+
+static int job_begin_chains(struct job *j)
+{
+    /* Enough slices that every connected core gets about two leases
+     * (docs/operations.md, "Leases"); workers that join later get moved
+     * or split ones (lease_rebalance). */
+    int slices = mf_sched_slices(j->prep.groups, j->prep.chains, lease_connected_cores(j->co));
+    int rc = mf_sched_job_init(&j->sj, j->prep.groups, j->prep.chains, j->prep.width,
+                               j->prep.height, slices, j->co->next_lease_id);
+    j->co->next_lease_id += mf_sched_id_span(j->prep.chains);
+    return rc == 0 ? seedpool_job_buffers(j) : rc;
 }
 
 void seedpool_done(uv_work_t *w, int status)

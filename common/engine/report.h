@@ -20,6 +20,8 @@ struct mf_report_farm {
     uint64_t leases;          /* slices of the groups' chains at the end */
     double max_reissue_delay; /* seconds a silent holder kept a lease before it moved */
     uint64_t deltas_applied, stale_deltas, duplicate_deltas, unknown_deltas, malformed_deltas;
+    int restarts;          /* coordinator restarts the job was resumed after */
+    double lost_mutations; /* merged after a checkpoint and lost to those restarts (estimated) */
 };
 
 /* The report's name of a stop reason (its "stop" field), which readers of
