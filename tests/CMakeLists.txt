@@ -73,6 +73,8 @@ set_tests_properties(test_transport PROPERTIES ENVIRONMENT "${MF_FARM_ENV}")
 # Namespaces are shared machine state: never alongside the other farm test.
 set_tests_properties(test_netns PROPERTIES ENVIRONMENT "${MF_FARM_ENV}" SKIP_RETURN_CODE 77
   RUN_SERIAL TRUE)
+mf_test(test_crash integration integration 300)
+set_tests_properties(test_crash PROPERTIES ENVIRONMENT "${MF_FARM_ENV}")
 mf_test(test_many_workers integration integration 600)
 # 48 worker processes take both cores: alone, so that neighbours' 10-s waits hold.
 # Label scale: under the sanitizers 48 processes start too slowly for a 12-s
