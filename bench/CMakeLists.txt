@@ -17,3 +17,8 @@ add_executable(bench_rhat_null bench_rhat_null.c)
 target_link_libraries(bench_rhat_null PRIVATE mf_stats)
 add_executable(bench_tls bench_tls.c)
 target_link_libraries(bench_tls PRIVATE mf_net)
+add_executable(bench_resume bench_resume.c)
+target_link_libraries(bench_resume PRIVATE PkgConfig::JANSSON)
+target_compile_definitions(bench_resume PRIVATE MF_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
+  MF_COORD_BIN="$<TARGET_FILE:metrofarm-coordinator>" MF_WORKER_BIN="$<TARGET_FILE:metrofarm-worker>"
+  MF_CLI_BIN="$<TARGET_FILE:metrofarm>")

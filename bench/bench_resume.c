@@ -1,0 +1,225 @@
+/* The cost of a coordinator crash: a job on 2 worker processes (1 thread
+ * each, 0.25-s deltas), the coordinator killed with -9 a while after its
+ * first film checkpoint, restarted at once on the same folder and port.
+ *
+ *   build/bench/bench_resume [repeats] [interval...]
+ *
+ * For each checkpoint interval (default 5 and 1 s), repeats (default 3)
+ * kills at a different phase of the interval. Printed as Markdown, per
+ * run: the work lost (mutations applied before the kill but after the
+ * checkpoint, exactly, from the coordinator's --apply-log; and the
+ * report's estimate), that loss in seconds of the farm's rate, and the
+ * seconds from the restart to the port file (listening, jobs restored)
+ * and to the first merged delta (workers reconnected, leases re-issued,
+ * first delta in). The demo box at 64x64 (its default MMLT), 30-s budget. */
+#include <jansson.h>
+#include <signal.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+#include <sys/wait.h>
+#include <time.h>
+#include <unistd.h>
+
+static char dir[256];
+
+static double now(void)
+{
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
+}
+
+static pid_t spawn(char *const argv[], const char *log)
+{
+    pid_t pid = fork();
+    if (pid == 0) {
+        if (freopen(log, "a", stderr) == NULL)
+            _exit(127);
+        execv(argv[0], argv);
+        _exit(127);
+    }
+    return pid;
+}
+
+static int read_port(const char *path)
+{
+    FILE *f = fopen(path, "r");
+    int port = 0;
+    if (f) {
+        if (fscanf(f, "%d", &port) != 1)
+            port = 0;
+        fclose(f);
+    }
+    return port;
+}
+
+static pid_t coordinator(const char *listen, const char *interval)
+{
+    char data[300], port[300], log[300], alog[300];
+    snprintf(data, sizeof(data), "%s/data", dir);
+    snprintf(port, sizeof(port), "%s/port", dir);
+    snprintf(log, sizeof(log), "%s/coordinator.log", dir);
+    snprintf(alog, sizeof(alog), "%s/apply.log", dir);
+    unlink(port);
+    char *argv[] = {MF_COORD_BIN,
+                    "--listen",
+                    (char *)listen,
+                    "--data-dir",
+                    data,
+                    "--port-file",
+                    port,
+                    "--checkpoint-interval",
+                    (char *)interval,
+                    "--lease-timeout",
+                    "2",
+                    "--pool-threads",
+                    "2",
+                    "--apply-log",
+                    alog,
+                    NULL};
+    return spawn(argv, log);
+}
+
+static pid_t worker(const char *addr, const char *name)
+{
+    char log[300], cache[300];
+    snprintf(log, sizeof(log), "%s/%s.log", dir, name);
+    snprintf(cache, sizeof(cache), "%s/cache-%s", dir, name);
+    char *argv[] = {MF_WORKER_BIN, "--coordinator",   (char *)addr, "--threads",
+                    "1",           "--name",          (char *)name, "--cache-dir",
+                    cache,         "--delta-seconds", "0.25",       NULL};
+    return spawn(argv, log);
+}
+
+/* Counts of the apply log: checkpoint lines, whether a restore is there,
+ * and applies after it. */
+struct alog {
+    int checkpoints, restored, applies_after;
+    unsigned long long run1, restored_mutations;
+};
+
+static void read_alog(struct alog *a)
+{
+    memset(a, 0, sizeof(*a));
+    char path[300], line[512];
+    snprintf(path, sizeof(path), "%s/apply.log", dir);
+    FILE *f = fopen(path, "r");
+    while (f && fgets(line, sizeof(line), f)) {
+        unsigned long long s, m, x, y, z;
+        if (strncmp(line, "checkpoint ", 11) == 0)
+            a->checkpoints++;
+        else if (sscanf(line, "restore %*s %llu %llu", &s, &m) == 2) {
+            a->restored = 1;
+            a->restored_mutations = m;
+        } else if (sscanf(line, "apply %*s %llu %llu %llu %llu", &x, &y, &z, &m) == 4) {
+            if (a->restored)
+                a->applies_after++;
+            else
+                a->run1 += m;
+        }
+    }
+    if (f)
+        fclose(f);
+}
+
+static int run(const char *cmd)
+{
+    int rc = system(cmd);
+    return WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
+}
+
+/* One crash and resume; returns 0 when the job finished done. */
+static int one(const char *interval, double phase, double out[5])
+{
+    snprintf(dir, sizeof(dir), "/tmp/mf-resume-XXXXXX");
+    if (mkdtemp(dir) == NULL)
+        return -1;
+    char port_file[300], addr[64], cmd[2048];
+    snprintf(port_file, sizeof(port_file), "%s/port", dir);
+    pid_t c = coordinator("127.0.0.1:0", interval);
+    int port = 0;
+    for (int i = 0; i < 200 && (port = read_port(port_file)) == 0; i++)
+        usleep(50 * 1000);
+    snprintf(addr, sizeof(addr), "127.0.0.1:%d", port);
+    pid_t w[2] = {worker(addr, "r0"), worker(addr, "r1")};
+    snprintf(cmd, sizeof(cmd),
+             "timeout 60 %s submit %s/scenes/cornell-box.json --resolution 64x64 "
+             "--time 30 --seed 11 --coordinator %s > %s/job.txt 2>>%s/cli.log",
+             MF_CLI_BIN, MF_SOURCE_DIR, addr, dir, dir);
+    int rc = run(cmd);
+    struct alog a;
+    for (int i = 0; rc == 0 && i < 1200; i++) {
+        read_alog(&a);
+        if (a.checkpoints >= 2)
+            break;
+        usleep(50 * 1000);
+    }
+    /* Kill at a phase of the interval past the second checkpoint. */
+    usleep((useconds_t)(phase * atof(interval) * 1e6));
+    kill(c, SIGKILL);
+    waitpid(c, NULL, 0);
+    double t0 = now(), t_port = -1, t_first = -1;
+    c = coordinator(addr, interval);
+    for (int i = 0; i < 6000 && t_first < 0; i++) {
+        if (t_port < 0 && read_port(port_file) > 0)
+            t_port = now() - t0;
+        read_alog(&a);
+        if (a.applies_after > 0)
+            t_first = now() - t0;
+        else
+            usleep(5 * 1000);
+    }
+    snprintf(cmd, sizeof(cmd),
+             "timeout 120 %s watch $(cat %s/job.txt) --coordinator %s > /dev/null 2>>%s/cli.log "
+             "&& timeout 60 %s fetch $(cat %s/job.txt) -o %s/r.exr --coordinator %s > /dev/null "
+             "2>>%s/cli.log",
+             MF_CLI_BIN, dir, addr, dir, MF_CLI_BIN, dir, dir, addr, dir);
+    if (rc == 0)
+        rc = run(cmd);
+    char rep[300];
+    snprintf(rep, sizeof(rep), "%s/r.json", dir);
+    json_t *r = rc == 0 ? json_load_file(rep, 0, NULL) : NULL;
+    json_t *farm = r ? json_object_get(r, "farm") : NULL;
+    double mutations = r ? json_number_value(json_object_get(r, "mutations")) : 0;
+    double seconds = r ? json_number_value(json_object_get(r, "seconds")) : 1;
+    out[0] = (double)(a.run1 - a.restored_mutations);
+    out[1] = farm ? json_number_value(json_object_get(farm, "lost_mutations_estimate")) : -1;
+    out[2] = out[0] / (mutations / (seconds > 0 ? seconds : 1));
+    out[3] = t_port;
+    out[4] = t_first;
+    if (r == NULL || json_integer_value(json_object_get(farm, "restarts")) != 1)
+        rc = -1;
+    json_decref(r);
+    for (int i = 0; i < 2; i++) {
+        kill(w[i], SIGTERM);
+        waitpid(w[i], NULL, 0);
+    }
+    kill(c, SIGTERM);
+    waitpid(c, NULL, 0);
+    snprintf(cmd, sizeof(cmd), "rm -rf %s", dir);
+    if (getenv("MF_KEEP") == NULL && run(cmd) != 0)
+        fprintf(stderr, "cannot remove %s\n", dir);
+    return rc;
+}
+
+int main(int argc, char **argv)
+{
+    int repeats = argc > 1 ? atoi(argv[1]) : 3;
+    const char *defaults[] = {"5", "1"};
+    const char *const *intervals = argc > 2 ? (const char *const *)argv + 2 : defaults;
+    int n = argc > 2 ? argc - 2 : 2;
+    printf("| interval s | kill phase | lost mutations | estimated | lost s of farm work | "
+           "restart to listening s | restart to first merged delta s |\n"
+           "|---|---|---|---|---|---|---|\n");
+    for (int k = 0; k < n; k++)
+        for (int r = 0; r < repeats; r++) {
+            double phase = (r + 0.5) / repeats, o[5];
+            int rc = one(intervals[k], phase, o);
+            printf("| %s | %.2f | %.0f | %.0f | %.2f | %.3f | %.3f |%s\n", intervals[k], phase,
+                   o[0], o[1], o[2], o[3], o[4], rc == 0 ? "" : " (job did not finish done)");
+            fflush(stdout);
+        }
+    return 0;
+}
