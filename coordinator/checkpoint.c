@@ -168,8 +168,10 @@ static void ck_record(struct ck_work *w, struct job *j)
                     (unsigned long long)w->row.serial, mf_strerror(w->rc));
         return;
     }
-    if (j == NULL || j->state != JOB_RUNNING)
-        return; /* it ended meanwhile: its checkpoint is of no use */
+    if (j == NULL || j->state != JOB_RUNNING) {
+        unlink(w->path); /* it ended meanwhile: its checkpoint is of no use */
+        return;
+    }
     if (mf_store_checkpoint_put(&w->co->store, w->id, &w->row, w->marks, w->mark_count) == 0)
         checkpoint_note(w->co, "checkpoint %s %llu %llu\n", w->id,
                         (unsigned long long)w->row.serial, (unsigned long long)w->row.mutations);
@@ -286,6 +288,10 @@ static int load_films(struct job *j, const struct mf_store_checkpoint *row, char
         mf_array_reserve((void **)&j->workers, &j->worker_cap, workers, sizeof(*j->workers)) == 0) {
         record_get(&r, j->workers, workers * sizeof(*j->workers));
         j->worker_count = workers;
+        /* Worker ids start again at a restart: the credits before it keep
+         * their names and match no new worker. */
+        for (size_t i = 0; i < j->worker_count; i++)
+            j->workers[i].worker_id = -1 - (int)i;
     } else if (workers > 0) {
         r.failed = 1;
     }
@@ -397,6 +403,7 @@ static void unresume(struct job *j)
     if (j->conv_ready)
         mf_conv_close(&j->conv);
     j->conv_ready = 0;
+    checkpoint_job_ended(j); /* of the pool that is thrown away */
 }
 
 void checkpoint_resume_all(struct mf_coord *co)

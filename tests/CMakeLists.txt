@@ -75,6 +75,13 @@ set_tests_properties(test_netns PROPERTIES ENVIRONMENT "${MF_FARM_ENV}" SKIP_RET
   RUN_SERIAL TRUE)
 mf_test(test_crash integration integration 300)
 set_tests_properties(test_crash PROPERTIES ENVIRONMENT "${MF_FARM_ENV}")
+# The same file with worker SIGKILLs and a coordinator kill -9 on one job.
+add_executable(test_chaos integration/test_crash.c)
+target_link_libraries(test_chaos PRIVATE mf_test_support)
+target_compile_definitions(test_chaos PRIVATE MF_CHAOS=1)
+add_test(NAME test_chaos COMMAND test_chaos)
+set_tests_properties(test_chaos PROPERTIES LABELS "integration;chaos" TIMEOUT 180
+                     ENVIRONMENT "${MF_FARM_ENV}")
 mf_test(test_many_workers integration integration 600)
 # 48 worker processes take both cores: alone, so that neighbours' 10-s waits hold.
 # Label scale: under the sanitizers 48 processes start too slowly for a 12-s

@@ -11,7 +11,12 @@
  * epoch, sequence) is applied twice across both runs; the restored
  * mutations are exactly those applied before the recorded checkpoint's
  * snapshot; and the report's mutations are the restored ones plus those
- * applied after the restart. After SIGTERM nothing merged is lost. */
+ * applied after the restart. After SIGTERM nothing merged is lost.
+ *
+ * Built with MF_CHAOS it is test_chaos (label chaos, about a minute): one
+ * 40-s job on two workers that are SIGKILLed and restarted six times at
+ * random (fixed seed) moments, and one coordinator kill -9 among them,
+ * with the same checks. */
 #include <jansson.h>
 #include <setjmp.h>
 #include <signal.h>
@@ -259,6 +264,7 @@ static void wait_checkpoint(const char *job, int at_least)
     assert_true(count_lines("checkpoint", job) >= at_least);
 }
 
+#ifndef MF_CHAOS
 static void kill_9_resumes_from_the_last_checkpoint(void **state)
 {
     (void)state;
@@ -288,11 +294,50 @@ static void sigterm_checkpoints_exits_0_and_resumes(void **state)
     check_resumed(job, "sigterm", 1);
 }
 
+#else
+/* Kills worker i and starts it again under its name. */
+static void kill_worker(int i)
+{
+    kill(workers[i], SIGKILL);
+    waitpid(workers[i], NULL, 0);
+    workers[i] = farmtest_farm_worker(&farm, i ? "c1" : "c0", "1", "0.25");
+}
+
+static void chaos_of_worker_kills_and_a_coordinator_kill(void **state)
+{
+    (void)state;
+    char job[64];
+    submit(40.0, 9, job);
+    wait_checkpoint(job, 1);
+    /* Six worker kills 1.5 to 5 s apart; the coordinator dies after the
+     * third, once the job has a newer checkpoint. */
+    srand(12);
+    for (int k = 0; k < 6; k++) {
+        usleep((useconds_t)(1500 + rand() % 3500) * 1000);
+        kill_worker(rand() % 2);
+        if (k == 2) {
+            wait_checkpoint(job, count_lines("checkpoint", job) + 1);
+            usleep((useconds_t)(rand() % 1000) * 1000);
+            kill(farm.coordinator, SIGKILL);
+            waitpid(farm.coordinator, NULL, 0);
+            restart_coordinator();
+        }
+    }
+    check_resumed(job, "chaos", 0);
+}
+#endif
+
 int main(void)
 {
+#ifdef MF_CHAOS
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test(chaos_of_worker_kills_and_a_coordinator_kill),
+    };
+#else
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(kill_9_resumes_from_the_last_checkpoint),
         cmocka_unit_test(sigterm_checkpoints_exits_0_and_resumes),
     };
+#endif
     return cmocka_run_group_tests(tests, setup, teardown);
 }
