@@ -38,6 +38,7 @@ struct ck_work {
     struct mf_store_lease_mark *marks;
     size_t mark_count;
     int rc;
+    double snapshot_seconds, write_seconds; /* on the loop, on the thread pool */
 };
 
 void checkpoint_note(struct mf_coord *co, const char *fmt, ...)
@@ -52,6 +53,15 @@ void checkpoint_note(struct mf_coord *co, const char *fmt, ...)
     /* One write per line with O_APPEND: what was written survives kill -9. */
     if (n > 0 && (size_t)n < sizeof(line) && write(co->apply_log, line, (size_t)n) != n)
         mf_log_warn("coordinator: cannot write the apply log");
+}
+
+/* The calling thread's CPU seconds: what a copy costs the loop, apart
+ * from the waits of a busy machine. */
+static double thread_cpu(void)
+{
+    struct timespec t;
+    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
+    return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
 }
 
 /* Seconds since the epoch, finer than coord_wall_clock's. */
@@ -88,7 +98,11 @@ static struct ck_work *snapshot(struct job *j, double now)
     snprintf(w->id, sizeof(w->id), "%s", j->id);
     film_path(j, w->path, sizeof(w->path));
     w->film_doubles = pixels3 * (size_t)sj->groups;
-    w->films = malloc(w->film_doubles * sizeof(double));
+    /* The last checkpoint's buffer again: its pages are mapped already. */
+    w->films = j->ck_films;
+    j->ck_films = NULL;
+    if (w->films == NULL)
+        w->films = malloc(w->film_doubles * sizeof(double));
     w->marks = calloc(sj->lease_count + 1, sizeof(*w->marks));
     if (w->films == NULL || w->marks == NULL) {
         ck_free(w);
@@ -144,7 +158,9 @@ static void ck_write(struct ck_work *w)
 {
     struct record_part parts[2] = {{w->head.data, w->head.len},
                                    {w->films, w->film_doubles * sizeof(double)}};
+    double t0 = mf_clock_now();
     w->rc = record_write_atomic(w->path, parts, 2);
+    w->write_seconds = mf_clock_now() - t0;
 }
 
 static void ck_work(uv_work_t *u)
@@ -172,7 +188,15 @@ static void ck_record(struct ck_work *w, struct job *j)
         unlink(w->path); /* it ended meanwhile: its checkpoint is of no use */
         return;
     }
-    if (mf_store_checkpoint_put(&w->co->store, w->id, &w->row, w->marks, w->mark_count) == 0)
+    double t0 = mf_clock_now();
+    int rc = mf_store_checkpoint_put(&w->co->store, w->id, &w->row, w->marks, w->mark_count);
+    mf_log(MF_LOG_DEBUG,
+           "coordinator: job %s: checkpoint %llu of %.1f MiB: copy %.1f ms of loop CPU, "
+           "write %.1f ms on the thread pool, record %.1f ms",
+           w->id, (unsigned long long)w->row.serial,
+           (double)(w->head.len + w->film_doubles * sizeof(double)) / (1u << 20),
+           1e3 * w->snapshot_seconds, 1e3 * w->write_seconds, 1e3 * (mf_clock_now() - t0));
+    if (rc == 0)
         checkpoint_note(w->co, "checkpoint %s %llu %llu\n", w->id,
                         (unsigned long long)w->row.serial, (unsigned long long)w->row.mutations);
 }
@@ -186,6 +210,10 @@ static void ck_done(uv_work_t *u, int status)
     if (j)
         j->ck_busy = 0;
     ck_record(w, j);
+    if (j && j->state == JOB_RUNNING && j->ck_films == NULL) {
+        j->ck_films = w->films;
+        w->films = NULL;
+    }
     ck_free(w);
 }
 
@@ -203,11 +231,13 @@ void checkpoint_tick(struct mf_coord *co, double now)
         if (now < j->ck_next)
             continue;
         j->ck_next = now + every;
+        double t0 = thread_cpu();
         struct ck_work *w = snapshot(j, now);
         if (w == NULL) {
             mf_log_warn("coordinator: job %s: out of memory for a checkpoint", j->id);
             continue;
         }
+        w->snapshot_seconds = thread_cpu() - t0;
         w->work.data = w;
         if (uv_queue_work(&co->loop, &w->work, ck_work, ck_done) < 0) {
             ck_free(w);
@@ -239,6 +269,8 @@ void checkpoint_all_now(struct mf_coord *co)
 
 void checkpoint_job_ended(struct job *j)
 {
+    free(j->ck_films);
+    j->ck_films = NULL;
     char path[4300];
     film_path(j, path, sizeof(path));
     unlink(path);

@@ -84,6 +84,7 @@ void coord_job_free(struct job *j)
     free(j->image);
     free(j->se);
     free(j->group_mean);
+    free(j->ck_films);
     mf_engine_result_close(&j->res);
     free(j->workers);
     free(j->watchers);

@@ -142,6 +142,7 @@ struct job {
     double ck_next;             /* when the next one is due */
     uint64_t ck_prev_mutations; /* at the last snapshot, for the rate */
     double ck_prev_elapsed;
+    double *ck_films;      /* the last snapshot's buffer, kept for the next */
     int restarts;          /* times the job was resumed after a coordinator restart */
     double lost_mutations; /* merged after a checkpoint and lost to restarts (estimated) */
     char plan_name[MF_PLAN_ITEMS][64]; /* a restored plan's item names */
