@@ -309,6 +309,16 @@ static int load_films(struct job *j, const struct mf_store_checkpoint *row, char
         sj->lease_count = leases;
     sj->first_id = first_id;
     record_get(&r, sj->lease, sj->lease_count * sizeof(*sj->lease));
+    /* Slices inside their group's chains, numbered in order. */
+    for (size_t i = 0; !r.failed && i < sj->lease_count; i++) {
+        const struct mf_lease *l = &sj->lease[i];
+        int g = l->group, chains = g >= 0 && g < sj->groups
+                                       ? sj->chains / sj->groups + (g < sj->chains % sj->groups)
+                                       : 0;
+        if (l->id != first_id + i || chains == 0 || l->first < 0 || l->count < 1 ||
+            l->count > chains - l->first)
+            r.failed = 1;
+    }
     record_expect(&r, sizeof(sj->counts));
     record_get(&r, &sj->counts, sizeof(sj->counts));
     record_get(&r, sj->mutations, (size_t)sj->groups * sizeof(uint64_t));
