@@ -1,0 +1,109 @@
+/* The job store's checkpoint and restart rows (coordinator/store.c) and
+ * the atomic record write (coordinator/record.c): what is recorded comes
+ * back exactly, a newer checkpoint replaces the older one and its lease
+ * marks, a deleted job leaves no rows, the store survives a reopen, and
+ * an atomic write leaves no temporary file. (A checkpoint whose lease
+ * marks were not replaced would fail: the marks are keyed by job and lease.) */
+#include <setjmp.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <cmocka.h>
+
+#include "record.h"
+#include "store.h"
+
+static char dir[64], db[128];
+
+static int setup(void **state)
+{
+    (void)state;
+    snprintf(dir, sizeof(dir), "/tmp/mf-store-XXXXXX");
+    assert_non_null(mkdtemp(dir));
+    snprintf(db, sizeof(db), "%s/jobs.sqlite", dir);
+    return 0;
+}
+
+static int teardown(void **state)
+{
+    (void)state;
+    char cmd[128];
+    snprintf(cmd, sizeof(cmd), "rm -rf %s", dir);
+    return system(cmd) == 0 ? 0 : -1;
+}
+
+static void checkpoint_rows_round_trip_and_replace(void **state)
+{
+    (void)state;
+    struct mf_store s;
+    char why[300];
+    assert_int_equal(mf_store_open(&s, db, why, sizeof(why)), 0);
+    struct mf_store_checkpoint c = {1, 1000, 2.5, 1.7e9, 400.0, 0}, got;
+    struct mf_store_lease_mark m[2] = {{5, 1, 3}, {6, 2, 7}};
+    assert_int_equal(mf_store_checkpoint_get(&s, "j1", &got), 0);
+    assert_int_equal(mf_store_checkpoint_put(&s, "j1", &c, m, 2), 0);
+    c = (struct mf_store_checkpoint){2, 2500, 5.0, 1.7e9 + 2.5, 600.0, 1};
+    assert_int_equal(mf_store_checkpoint_put(&s, "j1", &c, m, 1), 0);
+    assert_int_equal(mf_store_restarts_put(&s, "j1", 2, 1234.5), 0);
+    mf_store_close(&s);
+    /* Reopened: the newer checkpoint, exactly. */
+    assert_int_equal(mf_store_open(&s, db, why, sizeof(why)), 0);
+    assert_int_equal(mf_store_checkpoint_get(&s, "j1", &got), 1);
+    assert_true(got.serial == 2 && got.mutations == 2500 && got.elapsed == 5.0 &&
+                got.wall == 1.7e9 + 2.5 && got.rate == 600.0 && got.clean == 1);
+    int restarts;
+    double lost;
+    assert_int_equal(mf_store_restarts_get(&s, "j1", &restarts, &lost), 0);
+    assert_int_equal(restarts, 2);
+    assert_true(lost == 1234.5);
+    assert_int_equal(mf_store_checkpoint_get(&s, "j2", &got), 0);
+    /* Retention removes every row of the job. */
+    assert_int_equal(mf_store_delete(&s, "j1"), 0);
+    assert_int_equal(mf_store_checkpoint_get(&s, "j1", &got), 0);
+    assert_int_equal(mf_store_restarts_get(&s, "j1", &restarts, &lost), 0);
+    assert_int_equal(restarts, 0);
+    mf_store_close(&s);
+}
+
+static void atomic_write_leaves_the_whole_file_only(void **state)
+{
+    (void)state;
+    char path[160], tmp[170];
+    snprintf(path, sizeof(path), "%s/films.ckpt", dir);
+    snprintf(tmp, sizeof(tmp), "%s.tmp", path);
+    const char a[] = "head", b[] = "films";
+    struct record_part parts[2] = {{a, 4}, {b, 5}};
+    assert_int_equal(record_write_atomic(path, parts, 2), 0);
+    struct stat st;
+    assert_int_equal(stat(path, &st), 0);
+    assert_int_equal(st.st_size, 9);
+    assert_int_not_equal(stat(tmp, &st), 0);
+    FILE *f = fopen(path, "rb");
+    assert_non_null(f);
+    struct record_in r = {f, 0};
+    char got[10] = "";
+    record_get(&r, got, 9);
+    assert_false(r.failed);
+    assert_memory_equal(got, "headfilms", 9);
+    record_get(&r, got, 1); /* past the end: fails, reads zeros */
+    assert_true(r.failed && got[0] == 0);
+    fclose(f);
+    /* A folder that does not exist: an error, no file. */
+    snprintf(path, sizeof(path), "%s/missing/films.ckpt", dir);
+    assert_int_not_equal(record_write_atomic(path, parts, 2), 0);
+}
+
+int main(void)
+{
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test(checkpoint_rows_round_trip_and_replace),
+        cmocka_unit_test(atomic_write_leaves_the_whole_file_only),
+    };
+    return cmocka_run_group_tests(tests, setup, teardown);
+}
