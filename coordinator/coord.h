@@ -9,25 +9,28 @@
 #include <stddef.h>
 
 struct mf_coord_options {
-    const char *listen;         /* HOST:PORT; port 0 picks a free one */
-    const char *data_dir;       /* created if missing */
-    const char *client_token;   /* NULL: none; required unless listen is loopback */
-    const char *worker_token;   /* NULL: the client token */
-    const char *port_file;      /* optional: the bound port is written here */
-    double lease_timeout;       /* seconds (default 10) */
-    double heartbeat;           /* seconds workers are asked to use (default timeout / 4) */
-    double stats_interval;      /* seconds between convergence updates (default 1) */
-    double auth_timeout;        /* seconds an unauthenticated connection may stay (5) */
-    int max_unauthenticated;    /* connections (default 64) */
-    size_t frame_limit;         /* bytes (default 64 MiB) */
-    int pool_threads;           /* 0: one per core */
-    int max_running;            /* jobs rendering at once (default 4) */
-    size_t max_queued;          /* bytes waiting for one connection before it is dropped (64 MiB) */
-    double load_timeout;        /* seconds heartbeats keep a lease that sent no delta yet (300) */
-    double keep_days;           /* > 0: finished jobs and unused blobs go after this many days */
-    double max_film_bytes;      /* the running jobs' films together (8 GiB; one job always runs) */
-    double checkpoint_interval; /* seconds between a running job's film checkpoints (5; 0: none) */
-    const char *apply_log;      /* tests: append a line per applied delta and checkpoint (NULL) */
+    const char *listen;       /* HOST:PORT; port 0 picks a free one */
+    const char *data_dir;     /* created if missing */
+    const char *client_token; /* NULL: none; required unless listen is loopback */
+    const char *worker_token; /* NULL: the client token */
+    const char *port_file;    /* optional: the bound port is written here */
+    double lease_timeout;     /* seconds (default 10) */
+    double heartbeat;         /* seconds workers are asked to use (default timeout / 4) */
+    double stats_interval;    /* seconds between convergence updates (default 1) */
+    double auth_timeout;      /* seconds an unauthenticated connection may stay (5) */
+    int max_unauthenticated;  /* connections (default 64) */
+    size_t frame_limit;       /* bytes (default 64 MiB) */
+    int pool_threads;         /* 0: one per core */
+    int max_running;          /* jobs rendering at once (default 4) */
+    size_t max_queued;        /* bytes waiting for one connection before it is dropped (64 MiB) */
+    double load_timeout;      /* seconds heartbeats keep a lease that sent no delta yet (300) */
+    double keep_days;         /* > 0: finished jobs and unused blobs go after this many days */
+    double max_film_bytes;    /* the running jobs' films together (8 GiB; one job always runs) */
+
+    /* Seconds between a running job's film checkpoints (5; 0: none). */
+    double checkpoint_interval;
+    /* Tests: append a line per applied delta and checkpoint (NULL: none). */
+    const char *apply_log;
 };
 
 struct mf_coord;
