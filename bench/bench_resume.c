@@ -11,7 +11,18 @@
  * report's estimate), that loss in seconds of the farm's rate, and the
  * seconds from the restart to the port file (listening, jobs restored)
  * and to the first merged delta (workers reconnected, leases re-issued,
- * first delta in). The demo box at 64x64 (its default MMLT), 30-s budget. */
+ * first delta in). The demo box at 64x64 (its default MMLT), 30-s budget.
+ *
+ *   build/bench/bench_resume chaos [seconds] [worker-kills] [coordinator-kills]
+ *
+ * The long chaos run (test_chaos is its short version): one job of
+ * seconds (120) on 4 workers, worker-kills (20) SIGKILLs of random
+ * workers (restarted at once) and coordinator-kills (2) kill -9 and
+ * restarts spread over the job; then the checks, from the report and the
+ * apply log: the job is done, restarts match, no (lease, epoch, sequence)
+ * was applied twice, every restore brought back exactly what was applied
+ * before its checkpoint's snapshot, and the report's mutations are the
+ * last restore's plus what was applied after it. */
 #include <jansson.h>
 #include <signal.h>
 #include <stdio.h>
@@ -204,8 +215,148 @@ static int one(const char *interval, double phase, double out[5])
     return rc;
 }
 
+/* Replays the apply log of a run with several restores; returns the
+ * number of failed checks (printed). */
+static int chaos_checks(double report_mutations, int *restores, int *applies)
+{
+    char path[300], line[512];
+    snprintf(path, sizeof(path), "%s/apply.log", dir);
+    FILE *f = fopen(path, "r");
+    if (f == NULL)
+        return 1;
+    size_t n = 0, cap = 1 << 14;
+    unsigned long long(*keys)[3] = malloc(cap * sizeof(*keys));
+    unsigned long long base = 0, acc = 0, snap[4096] = {0};
+    int bad = 0, dups = 0;
+    *restores = 0;
+    while (keys && fgets(line, sizeof(line), f)) {
+        unsigned long long a, b, c, m;
+        if (sscanf(line, "apply %*s %llu %llu %llu %llu", &a, &b, &c, &m) == 4) {
+            for (size_t i = 0; i < n; i++)
+                dups += keys[i][0] == a && keys[i][1] == b && keys[i][2] == c;
+            if (n == cap && (keys = realloc(keys, (cap *= 2) * sizeof(*keys))) == NULL)
+                break;
+            keys[n][0] = a;
+            keys[n][1] = b;
+            keys[n++][2] = c;
+            acc += m;
+        } else if (sscanf(line, "snapshot %*s %llu %llu", &a, &m) == 2 && a < 4096) {
+            snap[a] = base + acc;
+            bad += m != base + acc;
+        } else if (sscanf(line, "restore %*s %llu %llu", &a, &m) == 2) {
+            (*restores)++;
+            if (a >= 4096 || m != snap[a]) {
+                printf("restore %d: %llu mutations, the snapshot had %llu\n", *restores, m,
+                       a < 4096 ? snap[a] : 0);
+                bad++;
+            }
+            base = m;
+            acc = 0;
+        }
+    }
+    fclose(f);
+    free(keys);
+    *applies = (int)n;
+    if (dups)
+        printf("%d deltas applied twice\n", dups);
+    if (report_mutations != (double)(base + acc))
+        printf("report: %.0f mutations, the log %llu\n", report_mutations, base + acc);
+    return bad + dups + (report_mutations != (double)(base + acc));
+}
+
+static int chaos(double seconds, int worker_kills, int coord_kills)
+{
+    snprintf(dir, sizeof(dir), "/tmp/mf-chaos-XXXXXX");
+    if (mkdtemp(dir) == NULL)
+        return 1;
+    char port_file[300], addr[64], cmd[2048], name[4][8];
+    snprintf(port_file, sizeof(port_file), "%s/port", dir);
+    pid_t c = coordinator("127.0.0.1:0", "2");
+    int port = 0;
+    for (int i = 0; i < 200 && (port = read_port(port_file)) == 0; i++)
+        usleep(50 * 1000);
+    snprintf(addr, sizeof(addr), "127.0.0.1:%d", port);
+    pid_t w[4];
+    for (int i = 0; i < 4; i++) {
+        snprintf(name[i], sizeof(name[i]), "x%d", i);
+        w[i] = worker(addr, name[i]);
+    }
+    snprintf(cmd, sizeof(cmd),
+             "timeout 60 %s submit %s/scenes/cornell-box.json --resolution 64x64 --time %g "
+             "--seed 13 --coordinator %s > %s/job.txt 2>>%s/cli.log",
+             MF_CLI_BIN, MF_SOURCE_DIR, seconds, addr, dir, dir);
+    int rc = run(cmd);
+    struct alog a;
+    for (int i = 0; rc == 0 && i < 1200; i++) {
+        read_alog(&a);
+        if (a.checkpoints >= 1)
+            break;
+        usleep(50 * 1000);
+    }
+    /* The kills spread over 80 % of the budget, the coordinator's among
+     * the workers'. */
+    srand(13);
+    int events = worker_kills + coord_kills, coord_done = 0;
+    double gap = 0.8 * seconds / (events > 0 ? events : 1), t0 = now();
+    for (int e = 0; rc == 0 && e < events; e++) {
+        usleep((useconds_t)(gap * (0.5 + (double)rand() / RAND_MAX) * 1e6));
+        if (coord_done < coord_kills && e == (coord_done + 1) * events / (coord_kills + 1)) {
+            kill(c, SIGKILL);
+            waitpid(c, NULL, 0);
+            c = coordinator(addr, "2");
+            coord_done++;
+        } else {
+            int k = rand() % 4;
+            kill(w[k], SIGKILL);
+            waitpid(w[k], NULL, 0);
+            w[k] = worker(addr, name[k]);
+        }
+    }
+    snprintf(cmd, sizeof(cmd),
+             "timeout 600 %s watch $(cat %s/job.txt) --coordinator %s > /dev/null 2>>%s/cli.log "
+             "&& timeout 60 %s fetch $(cat %s/job.txt) -o %s/r.exr --coordinator %s > /dev/null "
+             "2>>%s/cli.log",
+             MF_CLI_BIN, dir, addr, dir, MF_CLI_BIN, dir, dir, addr, dir);
+    if (rc == 0)
+        rc = run(cmd);
+    char rep[300];
+    snprintf(rep, sizeof(rep), "%s/r.json", dir);
+    json_t *r = rc == 0 ? json_load_file(rep, 0, NULL) : NULL;
+    json_t *farm = r ? json_object_get(r, "farm") : NULL;
+    json_t *image = r ? json_object_get(r, "image") : NULL;
+    int restores = 0, applies = 0;
+    int bad =
+        r ? chaos_checks(json_number_value(json_object_get(r, "mutations")), &restores, &applies)
+          : 1;
+    printf("| %g s, %d worker kills, %d coordinator kills | %s | restarts %lld (log %d) | %d "
+           "deltas | re-issued %lld, stale %lld | lost (est.) %.3g | mean %.6g +- %.3g | %.0f s "
+           "wall | %s |\n",
+           seconds, worker_kills, coord_done, r ? "done" : "not done",
+           farm ? json_integer_value(json_object_get(farm, "restarts")) : -1, restores, applies,
+           farm ? json_integer_value(json_object_get(farm, "leases_reissued")) : -1,
+           farm ? json_integer_value(json_object_get(farm, "stale_deltas_rejected")) : -1,
+           farm ? json_number_value(json_object_get(farm, "lost_mutations_estimate")) : -1,
+           image ? json_number_value(json_object_get(image, "mean_luminance")) : 0,
+           image ? json_number_value(json_object_get(image, "mean_luminance_se")) : 0, now() - t0,
+           bad == 0 && restores == coord_done ? "checks hold" : "CHECKS FAILED");
+    json_decref(r);
+    for (int i = 0; i < 4; i++) {
+        kill(w[i], SIGTERM);
+        waitpid(w[i], NULL, 0);
+    }
+    kill(c, SIGTERM);
+    waitpid(c, NULL, 0);
+    snprintf(cmd, sizeof(cmd), "rm -rf %s", dir);
+    if (getenv("MF_KEEP") == NULL && run(cmd) != 0)
+        fprintf(stderr, "cannot remove %s\n", dir);
+    return bad == 0 && restores == coord_done ? 0 : 1;
+}
+
 int main(int argc, char **argv)
 {
+    if (argc > 1 && strcmp(argv[1], "chaos") == 0)
+        return chaos(argc > 2 ? atof(argv[2]) : 120, argc > 3 ? atoi(argv[3]) : 20,
+                     argc > 4 ? atoi(argv[4]) : 2);
     int repeats = argc > 1 ? atoi(argv[1]) : 3;
     const char *defaults[] = {"5", "1"};
     const char *const *intervals = argc > 2 ? (const char *const *)argv + 2 : defaults;
