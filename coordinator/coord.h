@@ -26,6 +26,11 @@ struct mf_coord_options {
     double load_timeout;      /* seconds heartbeats keep a lease that sent no delta yet (300) */
     double keep_days;         /* > 0: finished jobs and unused blobs go after this many days */
     double max_film_bytes;    /* the running jobs' films together (8 GiB; one job always runs) */
+
+    /* Seconds between a running job's film checkpoints (5; 0: none). */
+    double checkpoint_interval;
+    /* Tests: append a line per applied delta and checkpoint (NULL: none). */
+    const char *apply_log;
 };
 
 struct mf_coord;

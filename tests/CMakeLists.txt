@@ -33,6 +33,7 @@ mf_test(test_blob unit unit 30)
 mf_test(test_wire unit unit 30)
 target_link_libraries(test_wire PRIVATE mf_wire)
 mf_test(test_sched unit unit 30)
+mf_test(test_store unit unit 30)
 mf_test(test_stop unit unit 30)
 mf_test(test_pool unit unit 30)
 mf_test(test_path unit unit 30)
@@ -73,6 +74,15 @@ set_tests_properties(test_transport PROPERTIES ENVIRONMENT "${MF_FARM_ENV}")
 # Namespaces are shared machine state: never alongside the other farm test.
 set_tests_properties(test_netns PROPERTIES ENVIRONMENT "${MF_FARM_ENV}" SKIP_RETURN_CODE 77
   RUN_SERIAL TRUE)
+mf_test(test_crash integration integration 300)
+set_tests_properties(test_crash PROPERTIES ENVIRONMENT "${MF_FARM_ENV}")
+# The same file with worker SIGKILLs and a coordinator kill -9 on one job.
+add_executable(test_chaos integration/test_crash.c)
+target_link_libraries(test_chaos PRIVATE mf_test_support)
+target_compile_definitions(test_chaos PRIVATE MF_CHAOS=1)
+add_test(NAME test_chaos COMMAND test_chaos)
+set_tests_properties(test_chaos PROPERTIES LABELS "integration;chaos" TIMEOUT 180
+                     ENVIRONMENT "${MF_FARM_ENV}")
 mf_test(test_many_workers integration integration 600)
 # 48 worker processes take both cores: alone, so that neighbours' 10-s waits hold.
 # Label scale: under the sanitizers 48 processes start too slowly for a 12-s
