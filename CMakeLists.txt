@@ -50,6 +50,7 @@ pkg_check_modules(CRYPTO REQUIRED IMPORTED_TARGET libcrypto)
 pkg_check_modules(SSL REQUIRED IMPORTED_TARGET libssl)
 pkg_check_modules(SQLITE REQUIRED IMPORTED_TARGET sqlite3)
 pkg_check_modules(ZSTD REQUIRED IMPORTED_TARGET libzstd)
+pkg_check_modules(MHD REQUIRED IMPORTED_TARGET libmicrohttpd)
 add_compile_definitions(MF_BUILD_ID="metrofarm ${PROJECT_VERSION}")
 
 add_subdirectory(common/base)

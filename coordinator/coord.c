@@ -3,6 +3,7 @@
  * retention, statistics), and shutdown. Also the job record's own
  * helpers (its row, its result paths, freeing it). */
 #include "coord_int.h"
+#include "http.h"
 
 #include <math.h>
 #include <stdio.h>
@@ -246,6 +247,10 @@ int mf_coord_create(struct mf_coord **out, const struct mf_coord_options *opt, c
     uv_async_init(&co->loop, &co->stop_async, on_stop);
     co->stop_async.data = co;
     co->last_stats = mf_clock_now();
+    if (opt->http && (rc = http_start(co, why, why_len)) < 0) {
+        mf_coord_destroy(co);
+        return rc;
+    }
     *out = co;
     return 0;
 fail:
@@ -273,6 +278,7 @@ void mf_coord_destroy(struct mf_coord *co)
 {
     if (co == NULL)
         return;
+    http_stop(co); /* its threads read nothing of ours once it returns */
     /* Connections first: closing one frees its peer and its timer. */
     for (struct peer *p = co->peers; p; p = p->next)
         mf_conn_close(p->conn, 0, "coordinator shutting down");

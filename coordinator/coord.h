@@ -26,6 +26,10 @@ struct mf_coord_options {
     double load_timeout;      /* seconds heartbeats keep a lease that sent no delta yet (300) */
     double keep_days;         /* > 0: finished jobs and unused blobs go after this many days */
     double max_film_bytes;    /* the running jobs' films together (8 GiB; one job always runs) */
+
+    /* HOST:PORT of the dashboard, the JSON API and /metrics; NULL: none
+     * (http.c). http_port_file (optional) gets the bound HTTP port. */
+    const char *http, *http_port_file;
 };
 
 struct mf_coord;

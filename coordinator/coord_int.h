@@ -133,6 +133,21 @@ struct job {
     struct job *next_loading;
 };
 
+/* Counters that only the metrics read (/metrics, http_metrics.c). The
+ * loop's lag: how late the HTTP layer's 100-ms timer fires, in buckets
+ * whose upper bounds are http_metrics.c's. */
+#define COORD_LAG_BUCKETS 8
+struct coord_counters {
+    uint64_t bytes_in, bytes_out;               /* of closed connections; open ones add their own */
+    uint64_t lag_bucket[COORD_LAG_BUCKETS + 1]; /* the last: above every bound */
+    uint64_t lag_count;
+    double lag_sum;
+    /* Counted on the HTTP server's threads. */
+    atomic_uint_fast64_t http_requests, http_auth_failures, http_bad_requests;
+};
+
+struct mf_http;
+
 struct mf_coord {
     uv_loop_t loop;
     uv_tcp_t server;
@@ -159,6 +174,8 @@ struct mf_coord {
     struct mf_store store;
     /* Counters of what was refused, each with one logged reason. */
     uint64_t bad_frames, auth_failures, refused_connections, bad_requests;
+    struct coord_counters counters;
+    struct mf_http *http; /* NULL without --http */
 };
 
 /* coord.c: the life cycle, the job rows and the tick. */
@@ -242,6 +259,11 @@ void query_unwatch(struct peer *p);
 void query_on_job_query(struct peer *p, const Metrofarm__V1__JobQuery *q);
 void query_on_watch(struct peer *p, const Metrofarm__V1__Watch *w);
 void query_on_cancel(struct peer *p, const Metrofarm__V1__Cancel *c);
+/* Cancels j whatever its state (an ended job is left as it is). */
+void query_cancel_job(struct job *j);
+struct job *query_find_job(struct mf_coord *co, const char *id);
+/* 0..1: the largest share of its budgets (time, mutations, error) used. */
+double query_progress(const struct job *j);
 void query_on_fetch(struct peer *p, const Metrofarm__V1__Fetch *f);
 void query_on_workers(struct peer *p, const Metrofarm__V1__WorkersQuery *q);
 

@@ -29,6 +29,10 @@ static void usage(FILE *f)
                "(64)\n"
                "  --pool-threads N         threads for seed pools (default: one per core)\n"
                "  --max-running N          jobs rendering at once (4)\n"
+               "  --http HOST:PORT         serve the dashboard, JSON API and /metrics here "
+               "(off;\n"
+               "                           not loopback: needs --token-file)\n"
+               "  --http-port-file F       write the bound HTTP port here once listening\n"
                "  --verbose                log debug messages\n"
                "  --version                print the version and protocol version\n"
                "  -h, --help               this text\n"
@@ -89,6 +93,10 @@ int main(int argc, char **argv)
             o.max_queued = (size_t)atol(v) << 20;
         } else if (strcmp(a, "--pool-threads") == 0) {
             o.pool_threads = atoi(v);
+        } else if (strcmp(a, "--http") == 0) {
+            o.http = v;
+        } else if (strcmp(a, "--http-port-file") == 0) {
+            o.http_port_file = v;
         } else if (strcmp(a, "--max-running") == 0) {
             o.max_running = atoi(v);
         } else {

@@ -12,7 +12,7 @@
 #include "base/array.h"
 #include "base/clock.h"
 
-static struct job *find_job(struct mf_coord *co, const char *id)
+struct job *query_find_job(struct mf_coord *co, const char *id)
 {
     for (size_t i = 0; i < co->job_count; i++)
         if (strcmp(co->jobs[i]->id, id) == 0)
@@ -20,7 +20,7 @@ static struct job *find_job(struct mf_coord *co, const char *id)
     return NULL;
 }
 
-static double job_progress(const struct job *j)
+double query_progress(const struct job *j)
 {
     if (j->state >= JOB_DONE)
         return 1.0;
@@ -50,7 +50,7 @@ static void fill_status(struct job *j, Metrofarm__V1__JobStatus *s,
     s->seconds = j->t_start > 0 ? (j->t_end > 0 ? j->t_end : mf_clock_now()) - j->t_start : 0.0;
     s->time_budget = j->opt.time_budget;
     s->target_rel_error = j->opt.target_rel_error;
-    s->progress = job_progress(j);
+    s->progress = query_progress(j);
     s->width = (uint32_t)j->prep.width;
     s->height = (uint32_t)j->prep.height;
     s->b = j->prep.pool.b > 0 ? j->prep.pool.b : j->res.pool_stats.b;
@@ -135,7 +135,7 @@ void query_send_status(struct peer *p, struct job *only, uint64_t request)
 void query_on_job_query(struct peer *p, const Metrofarm__V1__JobQuery *q)
 {
     if (q->job && q->job[0]) {
-        struct job *j = find_job(p->co, q->job);
+        struct job *j = query_find_job(p->co, q->job);
         if (j == NULL)
             server_request_error(p, q->request, "no job '%s'", q->job);
         else
@@ -158,7 +158,7 @@ void query_unwatch(struct peer *p)
 
 void query_on_watch(struct peer *p, const Metrofarm__V1__Watch *w)
 {
-    struct job *j = w->job ? find_job(p->co, w->job) : NULL;
+    struct job *j = w->job ? query_find_job(p->co, w->job) : NULL;
     if (j == NULL) {
         server_request_error(p, w->request, "no job '%s'", w->job ? w->job : "");
         return;
@@ -175,11 +175,23 @@ void query_on_watch(struct peer *p, const Metrofarm__V1__Watch *w)
 
 void query_on_cancel(struct peer *p, const Metrofarm__V1__Cancel *c)
 {
-    struct job *j = c->job ? find_job(p->co, c->job) : NULL;
+    struct job *j = c->job ? query_find_job(p->co, c->job) : NULL;
     if (j == NULL) {
         server_request_error(p, c->request, "no job '%s'", c->job ? c->job : "");
         return;
     }
+    query_cancel_job(j);
+    Metrofarm__V1__Cancelled ok = METROFARM__V1__CANCELLED__INIT;
+    ok.request = c->request;
+    ok.job = j->id;
+    mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
+    env.body_case = WIRE(CANCELLED);
+    env.cancelled = &ok;
+    server_send(p, &env);
+}
+
+void query_cancel_job(struct job *j)
+{
     if (j->state == JOB_QUEUED) {
         j->state = JOB_CANCELLED;
         j->t_end = mf_clock_now();
@@ -193,18 +205,11 @@ void query_on_cancel(struct peer *p, const Metrofarm__V1__Cancel *c)
     } else if (j->state == JOB_RUNNING) {
         finish_stop(j, MF_STOP_TIME, JOB_CANCELLED);
     }
-    Metrofarm__V1__Cancelled ok = METROFARM__V1__CANCELLED__INIT;
-    ok.request = c->request;
-    ok.job = j->id;
-    mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
-    env.body_case = WIRE(CANCELLED);
-    env.cancelled = &ok;
-    server_send(p, &env);
 }
 
 void query_on_fetch(struct peer *p, const Metrofarm__V1__Fetch *f)
 {
-    struct job *j = f->job ? find_job(p->co, f->job) : NULL;
+    struct job *j = f->job ? query_find_job(p->co, f->job) : NULL;
     if (j == NULL) {
         server_request_error(p, f->request, "no job '%s'", f->job ? f->job : "");
         return;

@@ -92,6 +92,8 @@ static void peer_on_close(struct mf_conn *c, int status, const char *reason)
         co->bad_frames++;
     if (p->state != PEER_READY)
         co->unauthenticated--;
+    co->counters.bytes_in += c->bytes_in;
+    co->counters.bytes_out += c->bytes_out;
     for (struct peer **pp = &co->peers; *pp; pp = &(*pp)->next)
         if (*pp == p) {
             *pp = p->next;

@@ -138,6 +138,45 @@ static void keep_flag(struct mf_conv_summary *s, const struct mf_conv_flag *f)
     s->flags[at] = *f;
 }
 
+/* R-hat and ESS of one tile's series (c->scratch is scratch). */
+static int tile_rhat(const struct mf_conv *c, int t, struct mf_rhat *r)
+{
+    for (int g = 0; g < c->groups; g++)
+        memcpy(c->scratch + (size_t)g * c->batches, series_at(c, t, g),
+               (size_t)c->batches * sizeof(double));
+    return mf_rhat_compute(c->scratch, c->groups, c->batches, r);
+}
+
+static double flag_bound(const struct mf_conv *c)
+{
+    return mf_rhat_null_bound(c->groups, c->batches, MF_CONV_FLAG_ALPHA / (2.0 * c->tiles));
+}
+
+/* The flag's rule (convergence.h, MF_CONV_FLAG_ALPHA). */
+static int tile_flagged(const struct mf_conv *c, const struct mf_rhat *r, double bound,
+                        int *by_rhat, int *by_ess)
+{
+    double draws = (double)c->groups * (double)c->batches;
+    *by_rhat = r->rhat > bound;
+    *by_ess = fmin(r->ess_bulk, r->ess_tail) < MF_CONV_FLAG_ESS * draws;
+    return *by_rhat || *by_ess;
+}
+
+int mf_conv_diagnose_tiles(const struct mf_conv *c, struct mf_rhat *per_tile,
+                           unsigned char *flagged)
+{
+    if (c->batches < 4)
+        return MF_EINVAL;
+    double bound = flag_bound(c);
+    for (int t = 0; t < c->tiles; t++) {
+        int rc = tile_rhat(c, t, &per_tile[t]), by_rhat, by_ess;
+        if (rc < 0)
+            return rc;
+        flagged[t] = (unsigned char)tile_flagged(c, &per_tile[t], bound, &by_rhat, &by_ess);
+    }
+    return 0;
+}
+
 int mf_conv_diagnose(const struct mf_conv *c, struct mf_conv_summary *out)
 {
     if (c->batches < 4)
@@ -148,17 +187,13 @@ int mf_conv_diagnose(const struct mf_conv *c, struct mf_conv_summary *out)
                                 .min_ess_bulk = HUGE_VAL,
                                 .min_ess_tail = HUGE_VAL,
                                 .batches = c->batches};
-    double draws = (double)c->groups * (double)c->batches;
-    s.rhat_bound = mf_rhat_null_bound(c->groups, c->batches, MF_CONV_FLAG_ALPHA / (2.0 * c->tiles));
+    s.rhat_bound = flag_bound(c);
     double *ess = malloc((size_t)c->tiles * sizeof(double));
     if (ess == NULL)
         return MF_ENOMEM;
     for (int t = 0; t < c->tiles; t++) {
-        for (int g = 0; g < c->groups; g++)
-            memcpy(c->scratch + (size_t)g * c->batches, series_at(c, t, g),
-                   (size_t)c->batches * sizeof(double));
         struct mf_rhat r;
-        int rc = mf_rhat_compute(c->scratch, c->groups, c->batches, &r);
+        int rc = tile_rhat(c, t, &r);
         if (rc < 0) {
             free(ess);
             return rc;
@@ -174,9 +209,8 @@ int mf_conv_diagnose(const struct mf_conv *c, struct mf_conv_summary *out)
         s.min_ess_bulk = fmin(s.min_ess_bulk, r.ess_bulk);
         s.min_ess_tail = fmin(s.min_ess_tail, r.ess_tail);
         ess[t] = r.ess_bulk;
-        int by_rhat = r.rhat > s.rhat_bound;
-        int by_ess = fmin(r.ess_bulk, r.ess_tail) < MF_CONV_FLAG_ESS * draws;
-        if (by_rhat || by_ess) {
+        int by_rhat, by_ess;
+        if (tile_flagged(c, &r, s.rhat_bound, &by_rhat, &by_ess)) {
             struct mf_conv_flag f = {.tile = t,
                                      .rhat = r.rhat,
                                      .ess_bulk = r.ess_bulk,
