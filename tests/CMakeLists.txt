@@ -69,6 +69,12 @@ set_tests_properties(test_limits PROPERTIES ENVIRONMENT "${MF_FARM_ENV}")
 mf_test(test_http integration integration 300)
 target_sources(test_http PRIVATE support/httptest.c)
 set_tests_properties(test_http PROPERTIES ENVIRONMENT "${MF_FARM_ENV}")
+# Headless Chromium against the dashboard; skips (77) where it cannot start.
+mf_test(test_dashboard integration integration 600)
+target_sources(test_dashboard PRIVATE support/httptest.c)
+set_tests_properties(test_dashboard PROPERTIES
+  ENVIRONMENT "${MF_FARM_ENV};MF_SCREENSHOT=${CMAKE_BINARY_DIR}/dashboard.png"
+  SKIP_RETURN_CODE 77)
 mf_test(test_transport integration integration 300)
 target_sources(test_transport PRIVATE support/wiretest.c)
 target_link_libraries(test_transport PRIVATE mf_cli_core)

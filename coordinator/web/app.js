@@ -1,10 +1,13 @@
 // The metrofarm dashboard: plain JavaScript over the coordinator's JSON API
 // (docs/http.md). Pages: #/ (jobs), #/job/ID, #/workers. Live data comes
 // from the job's event stream, or from polling every 1.5 s when a token is
-// needed (an EventSource cannot send the bearer header).
+// needed (an EventSource cannot send the bearer header) or when the page's
+// address asks for it with ?poll (a headless browser's virtual time does
+// not advance while a stream is open).
 "use strict";
 
 const POLL_MS = 1500;
+const FORCE_POLL = new URLSearchParams(location.search).has("poll");
 let timer = null, source = null, page = 0, selRegion = 5;
 
 function token() { return sessionStorage.getItem("metrofarm-token") || ""; }
@@ -236,7 +239,27 @@ function heat(tiles, key, lo, hi, label, invert) {
 }
 
 function stat(dl, name, value, title) {
-  dl.append(el("dt", { text: name, title }), el("dd", { text: value, title }));
+  dl.append(el("dt", { text: name, title }),
+    el("dd", { id: "stat-" + name.replace(/[^a-z]+/gi, "-"), text: value, title }));
+}
+
+// What the image holds once decoded: its size and the share of pixels that
+// are not black, kept on the element (data-lit) for a quick look, and for
+// the end-to-end test.
+function measureImage(img) {
+  const c = document.createElement("canvas");
+  c.width = img.naturalWidth;
+  c.height = img.naturalHeight;
+  if (!c.width || !c.height) return;
+  const g = c.getContext("2d");
+  g.drawImage(img, 0, 0);
+  const px = g.getImageData(0, 0, c.width, c.height).data;
+  let lit = 0;
+  for (let i = 0; i < px.length; i += 4) lit += px[i] + px[i + 1] + px[i + 2] > 24 ? 1 : 0;
+  img.dataset.size = c.width + "x" + c.height;
+  img.dataset.lit = (lit / (px.length / 4)).toFixed(3);
+  img.title = `The merged image, tone-mapped (sRGB, exposure 0), ${img.dataset.size}, ` +
+    `${(100 * img.dataset.lit).toFixed(0)} % of pixels lit; refreshed with the statistics`;
 }
 
 function jobView(j) {
@@ -262,7 +285,8 @@ function jobView(j) {
 }
 
 function jobPage(main, id) {
-  const img = el("img", { id: "image", alt: "the job's image", title: "The merged image, tone-mapped (sRGB, exposure 0), refreshed every 1.5 s" });
+  const img = el("img", { id: "image", alt: "the job's image", title: "The merged image, tone-mapped (sRGB, exposure 0), refreshed with the statistics" });
+  img.addEventListener("load", () => measureImage(img));
   const cancel = el("button", { id: "cancel", text: "cancel", title: "Stop the job now; its results so far are written" });
   const parts = { info: el("div"), curve: el("div"), regions: el("div"), bars: el("div"),
     rhat: el("div"), ess: el("div"), workers: el("div") };
@@ -312,7 +336,7 @@ function jobPage(main, id) {
     }
     setStatus("updated " + new Date().toLocaleTimeString());
   };
-  if (!token() && window.EventSource) {
+  if (!token() && !FORCE_POLL && window.EventSource) {
     const mine = page;
     source = new EventSource(`/api/v1/jobs/${id}/events`);
     source.onmessage = (ev) => { if (mine === page) show(JSON.parse(ev.data)); };
