@@ -15,7 +15,7 @@ add_custom_command(OUTPUT ${CMAKE_CURRENT_BINARY_DIR}/http_web.c
 
 add_library(mf_coord STATIC
   coord.c server.c blobs.c intake.c seedpool.c lease.c delta.c delta_stage.c finish.c query.c
-  admission.c retention.c sched.c store.c http.c http_snapshot.c http_metrics.c
+  admission.c retention.c sched.c store.c http.c http_events.c http_snapshot.c http_metrics.c
   ${CMAKE_CURRENT_BINARY_DIR}/http_web.c)
 target_link_libraries(mf_coord PUBLIC mf_engine mf_image mf_net mf_wire
   PRIVATE PkgConfig::SQLITE PkgConfig::MHD PkgConfig::JANSSON)

@@ -17,7 +17,6 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <time.h>
 
 #include "base/clock.h"
 #include "base/error.h"
@@ -29,8 +28,7 @@
 #define HTTP_TIMEOUT 10
 #define HTTP_MEMORY (32 * 1024)
 #define HTTP_TICK_MS 100
-#define HTTP_PUBLISH 0.5      /* seconds between snapshots, at the least */
-#define HTTP_SSE_KEEPALIVE 10 /* seconds an event stream waits before a comment */
+#define HTTP_PUBLISH 0.5 /* seconds between snapshots, at the least */
 
 static enum MHD_Result send_blob(struct MHD_Connection *c, unsigned status, struct http_blob *b,
                                  const char *type)
@@ -144,93 +142,6 @@ static struct http_blob *read_png(const char *path)
     return b;
 }
 
-/* Server-Sent Events: the job's JSON as an event each time the loop
- * publishes, a comment every HTTP_SSE_KEEPALIVE seconds otherwise, and
- * the end of the stream once the job has ended (after its last state). */
-struct sse {
-    struct mf_http *h;
-    char id[40];
-    uint64_t generation;
-    int ended;
-    char *pending;
-    size_t len, sent;
-};
-
-static void sse_next(struct sse *s)
-{
-    struct mf_http *h = s->h;
-    struct timespec until;
-    clock_gettime(CLOCK_REALTIME, &until);
-    until.tv_sec += HTTP_SSE_KEEPALIVE;
-    pthread_mutex_lock(&h->lock);
-    int rc = 0;
-    while (!h->stopping && h->snap.generation == s->generation && rc != ETIMEDOUT)
-        rc = pthread_cond_timedwait(&h->published, &h->lock, &until);
-    const char *json = NULL;
-    if (h->stopping) {
-        s->ended = 1;
-    } else if (h->snap.generation != s->generation) {
-        s->generation = h->snap.generation;
-        s->ended = 1; /* unless the job is still there */
-        for (size_t i = 0; i < h->snap.job_count; i++)
-            if (strcmp(h->snap.job[i].id, s->id) == 0) {
-                json = h->snap.job[i].json ? h->snap.job[i].json->data : "{}";
-                s->ended = h->snap.job[i].ended;
-            }
-    }
-    free(s->pending);
-    s->pending = NULL;
-    s->sent = s->len = 0;
-    size_t n = json ? strlen(json) + 16 : 32;
-    if (!h->stopping && (s->pending = malloc(n)) != NULL)
-        s->len = (size_t)snprintf(s->pending, n, json ? "data: %s\n\n" : ": waiting\n\n", json);
-    pthread_mutex_unlock(&h->lock);
-}
-
-static ssize_t on_sse_read(void *cls, uint64_t pos, char *buf, size_t max)
-{
-    (void)pos;
-    struct sse *s = cls;
-    if (s->sent == s->len) {
-        if (s->ended)
-            return MHD_CONTENT_READER_END_OF_STREAM;
-        sse_next(s);
-        if (s->pending == NULL)
-            return MHD_CONTENT_READER_END_OF_STREAM;
-    }
-    size_t n = s->len - s->sent < max ? s->len - s->sent : max;
-    memcpy(buf, s->pending + s->sent, n);
-    s->sent += n;
-    return (ssize_t)n;
-}
-
-static void on_sse_free(void *cls)
-{
-    struct sse *s = cls;
-    free(s->pending);
-    free(s);
-}
-
-static enum MHD_Result send_events(struct mf_http *h, struct MHD_Connection *c, const char *id)
-{
-    struct sse *s = calloc(1, sizeof(*s));
-    if (s == NULL)
-        return MHD_NO;
-    s->h = h;
-    snprintf(s->id, sizeof(s->id), "%s", id);
-    struct MHD_Response *r =
-        MHD_create_response_from_callback(MHD_SIZE_UNKNOWN, 64 * 1024, on_sse_read, s, on_sse_free);
-    if (r == NULL) {
-        free(s);
-        return MHD_NO;
-    }
-    MHD_add_response_header(r, "Content-Type", "text/event-stream");
-    MHD_add_response_header(r, "Cache-Control", "no-store");
-    enum MHD_Result rc = MHD_queue_response(c, MHD_HTTP_OK, r);
-    MHD_destroy_response(r);
-    return rc;
-}
-
 /* Queues a cancel for the loop; 202, as the loop does it a moment later. */
 static enum MHD_Result post_cancel(struct mf_http *h, struct MHD_Connection *c, const char *id)
 {
@@ -299,7 +210,7 @@ static enum MHD_Result route_job(struct mf_http *h, struct MHD_Connection *c, co
         int ended;
         if (!job_known(h, id, &ended))
             return send_error(h, c, MHD_HTTP_NOT_FOUND, "no job '%s'", id);
-        return send_events(h, c, id);
+        return (enum MHD_Result)http_events_send(h, c, id);
     }
     return send_error(h, c, MHD_HTTP_NOT_FOUND,
                       "no route %s under a job: its JSON, image.png, events or cancel", what);

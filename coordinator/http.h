@@ -111,6 +111,11 @@ void http_snapshot_clear(struct http_snapshot *s);
 /* Frees the cache. */
 void http_cache_clear(struct mf_http *h);
 
+/* http_events.c, on an HTTP thread: answers c with job id's event
+ * stream (a struct MHD_Connection; the result is an enum MHD_Result). */
+struct MHD_Connection;
+int http_events_send(struct mf_http *h, struct MHD_Connection *c, const char *id);
+
 /* http_metrics.c, on the loop: the Prometheus text (format 0.0.4). */
 char *http_metrics_text(struct mf_coord *co);
 /* The loop's lag: the timer was due at due and fired at now (seconds). */
