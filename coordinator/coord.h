@@ -28,8 +28,9 @@ struct mf_coord_options {
     double max_film_bytes;    /* the running jobs' films together (8 GiB; one job always runs) */
 
     /* HOST:PORT of the dashboard, the JSON API and /metrics; NULL: none
-     * (http.c). http_port_file (optional) gets the bound HTTP port. */
-    const char *http, *http_port_file;
+     * (http.c). http_port_file (optional) gets the bound HTTP port;
+     * http_cert and http_key (PEM files, both or neither) make it HTTPS. */
+    const char *http, *http_port_file, *http_cert, *http_key;
 };
 
 struct mf_coord;

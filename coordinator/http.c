@@ -345,6 +345,54 @@ static void write_port_file(const char *path, int port)
         mf_log_warn("coordinator: cannot write the HTTP port file %s", path);
 }
 
+/* A PEM file's text (malloc'd), or NULL with a reason in why. */
+static char *read_pem(const char *path, const char *what, char *why, size_t why_len)
+{
+    FILE *f = fopen(path, "rb");
+    char *text = NULL;
+    long n = -1;
+    if (f && fseek(f, 0, SEEK_END) == 0 && (n = ftell(f)) > 0 && n < (1L << 20) &&
+        fseek(f, 0, SEEK_SET) == 0 && (text = calloc(1, (size_t)n + 1)) != NULL &&
+        fread(text, 1, (size_t)n, f) != (size_t)n) {
+        free(text);
+        text = NULL;
+    }
+    if (f)
+        fclose(f);
+    if (text == NULL || strstr(text, "-----BEGIN") == NULL) {
+        snprintf(why, why_len, "%s %s: cannot read a PEM file of under 1 MiB", what, path);
+        free(text);
+        return NULL;
+    }
+    return text;
+}
+
+/* --http-cert and --http-key: both or neither. */
+static int load_tls(struct mf_http *h, const struct mf_coord_options *o, char *why, size_t why_len)
+{
+    if (!o->http_cert != !o->http_key) {
+        snprintf(why, why_len, "--http-cert and --http-key go together");
+        return MF_EINVAL;
+    }
+    if (!o->http_cert)
+        return 0;
+    if ((h->tls_cert = read_pem(o->http_cert, "--http-cert", why, why_len)) == NULL ||
+        (h->tls_key = read_pem(o->http_key, "--http-key", why, why_len)) == NULL)
+        return MF_EINVAL;
+    return 0;
+}
+
+static void http_free(struct mf_http *h)
+{
+    http_snapshot_clear(&h->snap);
+    http_cache_clear(h);
+    pthread_cond_destroy(&h->published);
+    pthread_mutex_destroy(&h->lock);
+    free(h->tls_cert);
+    free(h->tls_key);
+    free(h);
+}
+
 int http_start(struct mf_coord *co, char *why, size_t why_len)
 {
     struct sockaddr_storage addr;
@@ -364,20 +412,31 @@ int http_start(struct mf_coord *co, char *why, size_t why_len)
     snprintf(h->token, sizeof(h->token), "%s", co->client_token);
     pthread_mutex_init(&h->lock, NULL);
     pthread_cond_init(&h->published, NULL);
+    if ((rc = load_tls(h, &co->opt, why, why_len)) < 0) {
+        http_free(h);
+        return rc;
+    }
     unsigned flags = MHD_USE_THREAD_PER_CONNECTION | MHD_USE_INTERNAL_POLLING_THREAD |
                      MHD_USE_POLL | MHD_USE_ERROR_LOG | MHD_USE_ITC;
     if (addr.ss_family == AF_INET6)
         flags |= MHD_USE_IPv6;
+    struct MHD_OptionItem tls[3] = {{MHD_OPTION_END, 0, NULL}};
+    if (h->tls_cert) {
+        flags |= MHD_USE_TLS;
+        tls[0] = (struct MHD_OptionItem){MHD_OPTION_HTTPS_MEM_CERT, 0, h->tls_cert};
+        tls[1] = (struct MHD_OptionItem){MHD_OPTION_HTTPS_MEM_KEY, 0, h->tls_key};
+        tls[2] = (struct MHD_OptionItem){MHD_OPTION_END, 0, NULL};
+    }
     h->mhd = MHD_start_daemon(
-        flags, 0, NULL, NULL, on_request, h, MHD_OPTION_SOCK_ADDR, (struct sockaddr *)&addr,
-        MHD_OPTION_CONNECTION_LIMIT, (unsigned)HTTP_CONNECTIONS, MHD_OPTION_PER_IP_CONNECTION_LIMIT,
-        (unsigned)HTTP_PER_IP, MHD_OPTION_CONNECTION_TIMEOUT, (unsigned)HTTP_TIMEOUT,
-        MHD_OPTION_CONNECTION_MEMORY_LIMIT, (size_t)HTTP_MEMORY, MHD_OPTION_END);
+        flags, 0, NULL, NULL, on_request, h, MHD_OPTION_ARRAY, tls, MHD_OPTION_SOCK_ADDR,
+        (struct sockaddr *)&addr, MHD_OPTION_CONNECTION_LIMIT, (unsigned)HTTP_CONNECTIONS,
+        MHD_OPTION_PER_IP_CONNECTION_LIMIT, (unsigned)HTTP_PER_IP, MHD_OPTION_CONNECTION_TIMEOUT,
+        (unsigned)HTTP_TIMEOUT, MHD_OPTION_CONNECTION_MEMORY_LIMIT, (size_t)HTTP_MEMORY,
+        MHD_OPTION_END);
     if (h->mhd == NULL) {
-        snprintf(why, why_len, "cannot serve HTTP on %s: %s", co->opt.http, strerror(errno));
-        pthread_cond_destroy(&h->published);
-        pthread_mutex_destroy(&h->lock);
-        free(h);
+        snprintf(why, why_len, "cannot serve HTTP%s on %s: %s", h->tls_cert ? "S" : "",
+                 co->opt.http, h->tls_cert ? "is the key the certificate's?" : strerror(errno));
+        http_free(h);
         return MF_EIO;
     }
     const union MHD_DaemonInfo *info = MHD_get_daemon_info(h->mhd, MHD_DAEMON_INFO_BIND_PORT);
@@ -392,8 +451,13 @@ int http_start(struct mf_coord *co, char *why, size_t why_len)
     publish(h);
     if (co->opt.http_port_file)
         write_port_file(co->opt.http_port_file, h->port);
-    mf_log_info("coordinator: dashboard and API on http://%s (port %d)%s", co->opt.http, h->port,
-                h->token[0] ? ", bearer token required" : "");
+    mf_log_info("coordinator: dashboard and API on http%s://%s (port %d)%s", h->tls_cert ? "s" : "",
+                co->opt.http, h->port, h->token[0] ? ", bearer token required" : "");
+    if (!loopback && !h->tls_cert)
+        mf_log_warn("coordinator: --http %s is plain HTTP off loopback: the bearer token crosses "
+                    "the network in clear; pass --http-cert and --http-key, or put a TLS proxy "
+                    "in front",
+                    co->opt.http);
     return 0;
 }
 
@@ -401,13 +465,8 @@ static void on_http_closed(uv_handle_t *handle)
 {
     struct mf_http *h = handle->data;
     /* The timer closes first, then the wake-up: the second frees. */
-    if (handle != (uv_handle_t *)&h->wake)
-        return;
-    http_snapshot_clear(&h->snap);
-    http_cache_clear(h);
-    pthread_cond_destroy(&h->published);
-    pthread_mutex_destroy(&h->lock);
-    free(h);
+    if (handle == (uv_handle_t *)&h->wake)
+        http_free(h);
 }
 
 void http_stop(struct mf_coord *co)

@@ -79,6 +79,7 @@ struct mf_http {
     struct MHD_Daemon *mhd;
     int port;
     char token[MF_TOKEN_MAX]; /* "" on loopback without a client token: open */
+    char *tls_cert, *tls_key; /* PEM text with --http-cert and --http-key; NULL: plain HTTP */
     /* Under lock: the published snapshot, the stop flag, the cancels. */
     pthread_mutex_t lock;
     pthread_cond_t published;

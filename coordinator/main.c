@@ -33,6 +33,8 @@ static void usage(FILE *f)
                "(off;\n"
                "                           not loopback: needs --token-file)\n"
                "  --http-port-file F       write the bound HTTP port here once listening\n"
+               "  --http-cert F            PEM certificate: serve HTTPS (with --http-key)\n"
+               "  --http-key F             PEM private key of --http-cert\n"
                "  --verbose                log debug messages\n"
                "  --version                print the version and protocol version\n"
                "  -h, --help               this text\n"
@@ -97,6 +99,10 @@ int main(int argc, char **argv)
             o.http = v;
         } else if (strcmp(a, "--http-port-file") == 0) {
             o.http_port_file = v;
+        } else if (strcmp(a, "--http-cert") == 0) {
+            o.http_cert = v;
+        } else if (strcmp(a, "--http-key") == 0) {
+            o.http_key = v;
         } else if (strcmp(a, "--max-running") == 0) {
             o.max_running = atoi(v);
         } else {

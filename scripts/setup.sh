@@ -20,7 +20,7 @@ packages=(
   build-essential cmake pkg-config clang-format git
   libembree-dev libopenexr-dev libuv1-dev libprotobuf-c-dev protobuf-c-compiler
   libjansson-dev libassimp-dev libpng-dev libstb-dev libcmocka-dev libssl-dev libsqlite3-dev libzstd-dev iproute2
-  libmicrohttpd-dev chromium
+  libmicrohttpd-dev chromium openssl curl
   python3 python3-yaml
   ${more[@]+"${more[@]}"}
 )

@@ -173,8 +173,11 @@ static void test_http_routes_answer_json_and_png(void **state)
     for (int i = 0; i < 100; i++) {
         json_decref(j);
         j = get_job();
-        if (json_is_object(json_object_get(j, "regions")) &&
-            json_array_size(json_object_get(j, "trace")) >= 1)
+        /* The regions are redone at most once a second: until the first
+         * deltas are merged, their means are unknown (null). */
+        json_t *rg = json_object_get(j, "regions");
+        if (json_is_object(rg) && json_array_size(json_object_get(j, "trace")) >= 1 &&
+            json_is_real(json_array_get(json_object_get(rg, "merged"), 5)))
             break;
         usleep(100000);
     }
@@ -425,6 +428,71 @@ static void test_http_open_on_loopback_refused_elsewhere(void **state)
     assert_int_equal(system(cmd), 0);
 }
 
+/* With --http-cert and --http-key the port speaks HTTPS (curl checks the
+ * certificate); plain HTTP to it gets no answer; one of the two flags
+ * alone is refused at start. */
+static void test_http_serves_https_with_a_certificate(void **state)
+{
+    (void)state;
+    if (system("command -v openssl > /dev/null && command -v curl > /dev/null") != 0) {
+        print_message("skipped: needs the openssl and curl commands (scripts/setup.sh)\n");
+        skip();
+    }
+    char dir[] = "/tmp/mf-https-XXXXXX";
+    assert_non_null(mkdtemp(dir));
+    char cmd[1600];
+    snprintf(cmd, sizeof(cmd),
+             "cd %s && openssl req -x509 -newkey rsa:2048 -nodes -keyout key.pem -out cert.pem "
+             "-days 1 -subj /CN=127.0.0.1 -addext subjectAltName=IP:127.0.0.1 2> openssl.log",
+             dir);
+    assert_int_equal(system(cmd), 0);
+    char data[300], hport[300], log[300], cert[300], key[300];
+    snprintf(data, sizeof(data), "%s/data", dir);
+    snprintf(hport, sizeof(hport), "%s/http.port", dir);
+    snprintf(log, sizeof(log), "%s/coordinator.log", dir);
+    snprintf(cert, sizeof(cert), "%s/cert.pem", dir);
+    snprintf(key, sizeof(key), "%s/key.pem", dir);
+    char *argv[] = {getenv("MF_COORD_BIN"),
+                    "--listen",
+                    "127.0.0.1:0",
+                    "--data-dir",
+                    data,
+                    "--http",
+                    "127.0.0.1:0",
+                    "--http-port-file",
+                    hport,
+                    "--http-cert",
+                    cert,
+                    "--http-key",
+                    key,
+                    NULL};
+    pid_t pid = farmtest_spawn(argv, log);
+    int port = farmtest_port(hport);
+    assert_true(port > 0);
+    snprintf(cmd, sizeof(cmd),
+             "timeout 30 curl -s --cacert %s https://127.0.0.1:%d/api/v1/jobs > %s/out.json", cert,
+             port, dir);
+    assert_int_equal(system(cmd), 0);
+    snprintf(cmd, sizeof(cmd), "grep -qx '{\"jobs\":\\[\\]}' %s/out.json", dir);
+    assert_int_equal(system(cmd), 0);
+    struct httptest_response r;
+    assert_int_equal(httptest_request(port, "GET", "/api/v1/jobs", NULL, &r), 0);
+    assert_int_not_equal(r.status, 200);
+    httptest_free(&r);
+    kill(pid, SIGTERM);
+    int status;
+    waitpid(pid, &status, 0);
+    assert_true(WIFEXITED(status) && WEXITSTATUS(status) == 0);
+
+    argv[11] = NULL; /* --http-cert without --http-key */
+    pid = farmtest_spawn(argv, log);
+    waitpid(pid, &status, 0);
+    assert_true(WIFEXITED(status) && WEXITSTATUS(status) == 1);
+    assert_int_equal(farmtest_log_count(log, "--http-cert and --http-key go together"), 1);
+    snprintf(cmd, sizeof(cmd), "rm -rf %s", dir);
+    assert_int_equal(system(cmd), 0);
+}
+
 int main(void)
 {
     const struct CMUnitTest farm_tests[] = {
@@ -437,6 +505,7 @@ int main(void)
     };
     const struct CMUnitTest alone[] = {
         cmocka_unit_test(test_http_open_on_loopback_refused_elsewhere),
+        cmocka_unit_test(test_http_serves_https_with_a_certificate),
     };
     int failed = cmocka_run_group_tests_name("http", farm_tests, start_farm, stop_farm);
     return failed + cmocka_run_group_tests_name("http_open", alone, NULL, NULL);
