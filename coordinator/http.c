@@ -464,8 +464,9 @@ int http_start(struct mf_coord *co, char *why, size_t why_len)
 static void on_http_closed(uv_handle_t *handle)
 {
     struct mf_http *h = handle->data;
-    /* The timer closes first, then the wake-up: the second frees. */
-    if (handle == (uv_handle_t *)&h->wake)
+    /* Two handles close, in an order libuv does not promise: the last
+     * one's callback frees. */
+    if (--h->open_handles == 0)
         http_free(h);
 }
 
@@ -480,6 +481,7 @@ void http_stop(struct mf_coord *co)
     pthread_mutex_unlock(&h->lock);
     MHD_stop_daemon(h->mhd); /* joins every connection's thread */
     co->http = NULL;
+    h->open_handles = 2;
     uv_close((uv_handle_t *)&h->timer, on_http_closed);
     uv_close((uv_handle_t *)&h->wake, on_http_closed);
 }

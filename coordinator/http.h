@@ -91,6 +91,7 @@ struct mf_http {
     uv_async_t wake;
     uv_timer_t timer;
     double timer_due, next_publish;
+    int open_handles; /* while closing: the timer and the wake-up */
     struct http_cache *cache;
     size_t cache_count, cache_cap;
 };
