@@ -30,6 +30,19 @@ static struct farmtest_farm farm;
 static pid_t worker;
 static int http_port;
 static char job[64];
+static pid_t alone; /* the coordinator a test of its own started, until it stops it */
+
+/* A failed assertion leaves no coordinator behind. */
+static int stop_alone(void **state)
+{
+    (void)state;
+    if (alone > 0) {
+        kill(alone, SIGKILL);
+        waitpid(alone, NULL, 0);
+        alone = 0;
+    }
+    return 0;
+}
 
 static int cli(const char *out, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
 static int cli(const char *out, const char *fmt, ...)
@@ -397,7 +410,7 @@ static void test_http_open_on_loopback_refused_elsewhere(void **state)
                          "--http-port-file",
                          hport,
                          NULL};
-    pid_t pid = farmtest_spawn(open_argv, log);
+    pid_t pid = alone = farmtest_spawn(open_argv, log);
     int port = farmtest_port(hport);
     assert_true(port > 0);
     struct httptest_response r;
@@ -408,6 +421,7 @@ static void test_http_open_on_loopback_refused_elsewhere(void **state)
     kill(pid, SIGTERM);
     int status;
     waitpid(pid, &status, 0);
+    alone = 0;
     assert_true(WIFEXITED(status) && WEXITSTATUS(status) == 0);
 
     /* The address is checked before anything binds it. */
@@ -466,7 +480,7 @@ static void test_http_serves_https_with_a_certificate(void **state)
                     "--http-key",
                     key,
                     NULL};
-    pid_t pid = farmtest_spawn(argv, log);
+    pid_t pid = alone = farmtest_spawn(argv, log);
     int port = farmtest_port(hport);
     assert_true(port > 0);
     snprintf(cmd, sizeof(cmd),
@@ -482,6 +496,7 @@ static void test_http_serves_https_with_a_certificate(void **state)
     kill(pid, SIGTERM);
     int status;
     waitpid(pid, &status, 0);
+    alone = 0;
     assert_true(WIFEXITED(status) && WEXITSTATUS(status) == 0);
 
     argv[11] = NULL; /* --http-cert without --http-key */
@@ -503,10 +518,10 @@ int main(void)
         cmocka_unit_test(test_http_metrics_parse_and_move),
         cmocka_unit_test(test_http_events_and_cancel),
     };
-    const struct CMUnitTest alone[] = {
-        cmocka_unit_test(test_http_open_on_loopback_refused_elsewhere),
-        cmocka_unit_test(test_http_serves_https_with_a_certificate),
+    const struct CMUnitTest own[] = {
+        cmocka_unit_test_teardown(test_http_open_on_loopback_refused_elsewhere, stop_alone),
+        cmocka_unit_test_teardown(test_http_serves_https_with_a_certificate, stop_alone),
     };
     int failed = cmocka_run_group_tests_name("http", farm_tests, start_farm, stop_farm);
-    return failed + cmocka_run_group_tests_name("http_open", alone, NULL, NULL);
+    return failed + cmocka_run_group_tests_name("http_open", own, NULL, NULL);
 }
