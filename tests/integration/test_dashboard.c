@@ -48,7 +48,7 @@ static char *chromium(const char *url, int budget_ms, const char *screenshot)
     char out[400], shot[600] = "";
     snprintf(out, sizeof(out), "%s/dom.html", dir);
     if (screenshot)
-        snprintf(shot, sizeof(shot), "--screenshot=%s --window-size=1400,1900", screenshot);
+        snprintf(shot, sizeof(shot), "--screenshot=%s --window-size=1400,1400", screenshot);
     int rc =
         run("cd %s && timeout 90 chromium --headless --disable-gpu --no-sandbox "
             "--user-data-dir=%s/chrome --virtual-time-budget=%d %s '%s' > %s 2>>%s/chromium.log",
