@@ -182,6 +182,14 @@ static void test_rhat_group_error_and_tiles(void **state)
     printf("tiles: max rhat %.3f at tile %d\n", s.max_rhat, s.worst_tile);
     assert_int_equal(s.worst_tile, 0);
     assert_true(s.max_rhat > 1.5);
+    /* Per tile (the dashboard's heat maps): the same R-hat and flags. */
+    struct mf_rhat per[2];
+    unsigned char flagged[2];
+    assert_int_equal(mf_conv_diagnose_tiles(&c, per, flagged), 0);
+    assert_true(per[0].rhat == s.max_rhat);
+    assert_true(per[1].rhat < per[0].rhat);
+    assert_int_equal(flagged[0] + flagged[1], s.flagged);
+    assert_int_equal(flagged[0], 1);
     mf_conv_close(&c);
 }
 
