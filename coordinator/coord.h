@@ -31,6 +31,10 @@ struct mf_coord_options {
     double checkpoint_interval;
     /* Tests: append a line per applied delta and checkpoint (NULL: none). */
     const char *apply_log;
+    /* HOST:PORT of the dashboard, the JSON API and /metrics; NULL: none
+     * (http.c). http_port_file (optional) gets the bound HTTP port;
+     * http_cert and http_key (PEM files, both or neither) make it HTTPS. */
+    const char *http, *http_port_file, *http_cert, *http_key;
 };
 
 struct mf_coord;

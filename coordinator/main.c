@@ -33,6 +33,12 @@ static void usage(FILE *f)
                "(5; 0: none)\n"
                "  --apply-log F            tests: append a line per applied delta and "
                "checkpoint\n"
+               "  --http HOST:PORT         serve the dashboard, JSON API and /metrics here "
+               "(off;\n"
+               "                           not loopback: needs --token-file)\n"
+               "  --http-port-file F       write the bound HTTP port here once listening\n"
+               "  --http-cert F            PEM certificate: serve HTTPS (with --http-key)\n"
+               "  --http-key F             PEM private key of --http-cert\n"
                "  --verbose                log debug messages\n"
                "  --version                print the version and protocol version\n"
                "  -h, --help               this text\n"
@@ -93,6 +99,14 @@ int main(int argc, char **argv)
             o.max_queued = (size_t)atol(v) << 20;
         } else if (strcmp(a, "--pool-threads") == 0) {
             o.pool_threads = atoi(v);
+        } else if (strcmp(a, "--http") == 0) {
+            o.http = v;
+        } else if (strcmp(a, "--http-port-file") == 0) {
+            o.http_port_file = v;
+        } else if (strcmp(a, "--http-cert") == 0) {
+            o.http_cert = v;
+        } else if (strcmp(a, "--http-key") == 0) {
+            o.http_key = v;
         } else if (strcmp(a, "--max-running") == 0) {
             o.max_running = atoi(v);
         } else if (strcmp(a, "--checkpoint-interval") == 0) {
