@@ -12,14 +12,25 @@
 
 #include "net/wire.h"
 
+/* A group's region deviations, null where unknown (JSON has no NaN). */
+static json_t *region_z_json(const Metrofarm__V1__GroupEstimate *g)
+{
+    json_t *a = json_array();
+    for (size_t r = 0; r < g->n_region_z; r++)
+        json_array_append_new(a,
+                              isfinite(g->region_z[r]) ? json_real(g->region_z[r]) : json_null());
+    return a;
+}
+
 json_t *mf_status_view_json(const Metrofarm__V1__JobStatus *s)
 {
     json_t *groups = json_array(), *workers = json_array();
     for (size_t i = 0; i < s->n_groups; i++)
-        json_array_append_new(groups,
-                              json_pack("{s:i, s:I, s:f, s:f}", "group", (int)s->groups[i]->group,
-                                        "mutations", (json_int_t)s->groups[i]->mutations, "mean",
-                                        s->groups[i]->mean, "rel_rms", s->groups[i]->rel_rms));
+        json_array_append_new(
+            groups,
+            json_pack("{s:i, s:I, s:f, s:f, s:o}", "group", (int)s->groups[i]->group, "mutations",
+                      (json_int_t)s->groups[i]->mutations, "mean", s->groups[i]->mean, "rel_rms",
+                      s->groups[i]->rel_rms, "region_z", region_z_json(s->groups[i])));
     for (size_t i = 0; i < s->n_workers; i++)
         json_array_append_new(workers,
                               json_pack("{s:s, s:f, s:i}", "name", s->workers[i]->name,
@@ -103,6 +114,23 @@ __attribute__((format(printf, 2, 3))) static void line(int cols, const char *fmt
     printf("%s\n", buf);
 }
 
+/* The region where a group's estimate is farthest from the merge, as
+ * "(x, y) z +2.31" (z in units of the groups' spread there), or "-". */
+static void farthest_region(const Metrofarm__V1__JobStatus *s,
+                            const Metrofarm__V1__GroupEstimate *g, char *out, size_t n)
+{
+    int best = -1;
+    for (size_t r = 0; r < g->n_region_z; r++)
+        if (isfinite(g->region_z[r]) &&
+            (best < 0 || fabs(g->region_z[r]) > fabs(g->region_z[best])))
+            best = (int)r;
+    if (best < 0 || s->region_nx == 0)
+        snprintf(out, n, "-");
+    else
+        snprintf(out, n, "(%u, %u) z %+.2f", (unsigned)best % s->region_nx,
+                 (unsigned)best / s->region_nx, g->region_z[best]);
+}
+
 /* Draws one status block; returns the number of lines written. */
 int mf_status_view_draw(const Metrofarm__V1__JobStatus *s, int with_groups)
 {
@@ -152,11 +180,17 @@ int mf_status_view_draw(const Metrofarm__V1__JobStatus *s, int with_groups)
         line(cols, "  worker %-24s %10.3g mutations/s  %u leases", s->workers[i]->name,
              s->workers[i]->mutations_per_second, s->workers[i]->leases);
     if (with_groups && s->n_groups > 0) {
-        line(cols, "  group  mutations        mean   rel. RMS vs merged");
+        line(cols,
+             "  group  mutations  rel. RMS vs merged  farthest region from the merge "
+             "(%ux%u grid)",
+             s->region_nx, s->region_ny);
         lines++;
-        for (size_t i = 0; i < s->n_groups; i++, lines++)
-            line(cols, "  %5u  %9.3g  %10.5g   %.4f", s->groups[i]->group,
-                 (double)s->groups[i]->mutations, s->groups[i]->mean, s->groups[i]->rel_rms);
+        for (size_t i = 0; i < s->n_groups; i++, lines++) {
+            char far[48];
+            farthest_region(s, s->groups[i], far, sizeof(far));
+            line(cols, "  %5u  %9.3g  %18.4f  %s", s->groups[i]->group,
+                 (double)s->groups[i]->mutations, s->groups[i]->rel_rms, far);
+        }
     }
     fflush(stdout);
     return lines;

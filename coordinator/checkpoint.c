@@ -438,7 +438,7 @@ static void unresume(struct job *j)
     free(j->group_mean);
     free(j->res.group_rel_rms);
     j->image = j->se = NULL;
-    j->group_mean = j->res.group_rel_rms = NULL;
+    j->group_mean = j->group_region_z = j->res.group_rel_rms = NULL;
     free(j->workers);
     j->workers = NULL;
     j->worker_count = j->worker_cap = 0;

@@ -77,6 +77,10 @@ struct peer {
 #define JOB_QUEUED MF_WIRE_JOB_QUEUED
 #define JOB_POOL MF_WIRE_JOB_POOL
 #define JOB_RUNNING MF_WIRE_JOB_RUNNING
+/* The grid of regions that per-group estimates are given over (watch, the
+ * dashboard). */
+#define JOB_REGIONS_X 4
+#define JOB_REGIONS_Y 4
 #define JOB_DONE MF_WIRE_JOB_DONE
 #define JOB_FAILED MF_WIRE_JOB_FAILED
 #define JOB_CANCELLED MF_WIRE_JOB_CANCELLED
@@ -112,7 +116,12 @@ struct job {
     struct mf_conv conv;
     int conv_ready;
     float *image, *se;
-    double *group_mean; /* per group, from the last statistics update */
+    /* Per group, from the last statistics update: the image mean (b* in
+     * every group by construction), then, in the same block from
+     * group_mean + groups, each group's deviation from the merge over the
+     * JOB_REGIONS_X x JOB_REGIONS_Y regions, in units of the groups'
+     * spread there (NaN while unknown): figures that can disagree. */
+    double *group_mean, *group_region_z;
     struct mf_engine_result res;
     double t_submit, t_start, t_running, t_end;
     double finished_wall; /* seconds since the epoch when it ended; 0 until then */

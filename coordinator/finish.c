@@ -55,6 +55,24 @@ static void job_begin_stop(struct job *j, enum mf_engine_stop stop)
         finish_stop(j, stop, JOB_DONE);
 }
 
+/* j->group_region_z: each group's region means against the merge's, in
+ * units of the groups' spread (mf_conv_region_means). */
+static void region_deviations(struct job *j, const double *const *films, double scale)
+{
+    enum { R = JOB_REGIONS_X * JOB_REGIONS_Y };
+    int G = j->sj.groups;
+    double merged[R], sd[R];
+    double *z = j->group_region_z;
+    if (z == NULL || mf_conv_region_means(films, j->sj.mutations, G, j->prep.width, j->prep.height,
+                                          scale, JOB_REGIONS_X, JOB_REGIONS_Y, z, merged, sd) < 0)
+        return;
+    for (int g = 0; g < G; g++)
+        for (int r = 0; r < R; r++) {
+            double *v = &z[(size_t)g * R + r];
+            *v = sd[r] > 0.0 ? (*v - merged[r]) / sd[r] : (double)NAN;
+        }
+}
+
 static void job_stats(struct job *j)
 {
     size_t pixels = (size_t)j->prep.width * (size_t)j->prep.height;
@@ -77,6 +95,7 @@ static void job_stats(struct job *j)
     mf_conv_group_agreement(films, j->sj.mutations, j->sj.groups, j->prep.width, j->prep.height,
                             j->opt.tile, scale, r->group_rel_rms);
     mf_conv_group_means(films, j->sj.mutations, j->sj.groups, pixels, scale, j->group_mean, NULL);
+    region_deviations(j, films, scale);
     double t = mf_clock_now() - j->t_start;
     struct mf_engine_trace tr = {
         t,          total, r->est_relmse, r->conv_valid ? r->conv.max_rhat : -1,

@@ -15,13 +15,14 @@
 #include "base/array.h"
 #include "base/clock.h"
 #include "image/png.h"
+#include "stats/convergence.h"
 #include "stats/rhat.h"
 
 /* The regions each group's estimate is given over: a coarse grid, so that
  * groups that disagree somewhere show it (the whole image's mean is b* in
  * every group by construction). */
-#define REGIONS_X 4
-#define REGIONS_Y 4
+#define REGIONS_X JOB_REGIONS_X
+#define REGIONS_Y JOB_REGIONS_Y
 #define TRACE_POINTS 400
 #define UNKNOWN ((double)NAN)
 
@@ -110,11 +111,6 @@ static json_t *num(double v)
     return isfinite(v) ? json_real(v) : json_null();
 }
 
-static double lum3(const double *p)
-{
-    return 0.2126 * p[0] + 0.7152 * p[1] + 0.0722 * p[2];
-}
-
 /* Each group's estimate of the mean luminance of each region (the chains'
  * part of the image: P b* S / N over the region's pixels), the merge's,
  * the between-group standard error of the merge, and each group's
@@ -123,59 +119,38 @@ static json_t *regions_json(const struct job *j)
 {
     int w = j->prep.width, h = j->prep.height, G = j->sj.groups;
     enum { R = REGIONS_X * REGIONS_Y };
-    double *sum = calloc((size_t)G * R, sizeof(double));
-    if (sum == NULL || G < 2 || j->sj.film == NULL) {
-        free(sum);
+    if (G < 2 || G > 256 || j->sj.film == NULL)
+        return json_null();
+    double *gm = malloc((size_t)G * R * sizeof(double)), mean[R], sd[R];
+    const double *films[256];
+    for (int g = 0; g < G; g++)
+        films[g] = j->sj.film[g].rgb;
+    double scale = (double)w * h * j->prep.pool.b;
+    if (gm == NULL || mf_conv_region_means(films, j->sj.mutations, G, w, h, scale, REGIONS_X,
+                                           REGIONS_Y, gm, mean, sd) < 0) {
+        free(gm);
         return json_null();
     }
-    size_t count[R] = {0};
-    for (int y = 0; y < h; y++)
-        for (int x = 0; x < w; x++)
-            count[(y * REGIONS_Y / h) * REGIONS_X + x * REGIONS_X / w]++;
-    uint64_t total = 0;
-    for (int g = 0; g < G; g++) {
-        const double *f = j->sj.film[g].rgb;
-        total += j->sj.mutations[g];
-        for (int y = 0; y < h; y++) {
-            double *row = sum + (size_t)g * R + (size_t)(y * REGIONS_Y / h) * REGIONS_X;
-            for (int x = 0; x < w; x++)
-                row[x * REGIONS_X / w] += lum3(f + 3 * ((size_t)y * w + x));
-        }
-    }
-    double scale = (double)w * h * j->prep.pool.b;
     json_t *out = json_pack("{s:i, s:i}", "nx", REGIONS_X, "ny", REGIONS_Y);
     json_t *merged = json_array(), *se = json_array(), *groups = json_array();
-    double mean[R], sd[R];
     for (int r = 0; r < R; r++) {
-        double all = 0, s1 = 0, s2 = 0;
         int n = 0;
-        for (int g = 0; g < G; g++) {
-            all += sum[(size_t)g * R + r];
-            if (j->sj.mutations[g] == 0 || count[r] == 0)
-                continue;
-            double m = scale * sum[(size_t)g * R + r] / (double)j->sj.mutations[g] / count[r];
-            s1 += m;
-            s2 += m * m;
-            n++;
-        }
-        mean[r] = total && count[r] ? scale * all / (double)total / count[r] : UNKNOWN;
-        sd[r] = n > 1 ? sqrt(fmax(0.0, (s2 - s1 * s1 / n) / (n - 1))) : UNKNOWN;
+        for (int g = 0; g < G; g++)
+            n += isfinite(gm[(size_t)g * R + r]);
         json_array_append_new(merged, num(mean[r]));
         json_array_append_new(se, num(sd[r] / sqrt((double)(n > 0 ? n : 1))));
     }
     for (int g = 0; g < G; g++) {
         json_t *m = json_array(), *z = json_array();
         for (int r = 0; r < R; r++) {
-            double v = j->sj.mutations[g] && count[r]
-                           ? scale * sum[(size_t)g * R + r] / (double)j->sj.mutations[g] / count[r]
-                           : UNKNOWN;
+            double v = gm[(size_t)g * R + r];
             json_array_append_new(m, num(v));
             json_array_append_new(z, num(sd[r] > 0 ? (v - mean[r]) / sd[r] : UNKNOWN));
         }
         json_array_append_new(groups, json_pack("{s:i, s:I, s:o, s:o}", "group", g, "mutations",
                                                 (json_int_t)j->sj.mutations[g], "mean", m, "z", z));
     }
-    free(sum);
+    free(gm);
     json_object_set_new(out, "merged", merged);
     json_object_set_new(out, "se", se);
     json_object_set_new(out, "groups", groups);

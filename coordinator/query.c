@@ -80,9 +80,15 @@ static void fill_status(struct job *j, Metrofarm__V1__JobStatus *s,
             ge[g].mutations = j->sj.mutations[g];
             ge[g].mean = j->group_mean ? j->group_mean[g] : 0.0;
             ge[g].rel_rms = j->res.group_rel_rms ? j->res.group_rel_rms[g] : 0.0;
+            if (j->group_region_z) {
+                ge[g].n_region_z = JOB_REGIONS_X * JOB_REGIONS_Y;
+                ge[g].region_z = j->group_region_z + (size_t)g * ge[g].n_region_z;
+            }
             gp[g] = &ge[g];
         }
         s->n_groups = (size_t)n;
+        s->region_nx = JOB_REGIONS_X;
+        s->region_ny = JOB_REGIONS_Y;
         s->groups = gp;
     } else {
         s->mutations = j->res.mutations;

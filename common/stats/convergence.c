@@ -529,6 +529,56 @@ void mf_conv_group_means(const double *const *films, const uint64_t *mutations, 
     }
 }
 
+int mf_conv_region_means(const double *const *films, const uint64_t *mutations, int groups,
+                         int width, int height, double scale, int nx, int ny, double *group_means,
+                         double *merged, double *sd)
+{
+    int regions = nx * ny;
+    size_t *count = calloc((size_t)regions, sizeof(size_t));
+    double *sum = calloc((size_t)groups * (size_t)regions, sizeof(double));
+    if (count == NULL || sum == NULL) {
+        free(count);
+        free(sum);
+        return MF_ENOMEM;
+    }
+    for (int y = 0; y < height; y++)
+        for (int x = 0; x < width; x++)
+            count[(y * ny / height) * nx + x * nx / width]++;
+    uint64_t total = 0;
+    for (int g = 0; g < groups; g++) {
+        total += mutations[g];
+        for (int y = 0; y < height; y++) {
+            double *row = sum + (size_t)g * regions + (size_t)(y * ny / height) * nx;
+            const double *f = films[g] + 3 * (size_t)y * (size_t)width;
+            for (int x = 0; x < width; x++)
+                row[x * nx / width] += lum(f + 3 * (size_t)x);
+        }
+    }
+    for (int r = 0; r < regions; r++) {
+        double all = 0.0, s1 = 0.0, s2 = 0.0;
+        int n = 0;
+        for (int g = 0; g < groups; g++) {
+            double v = sum[(size_t)g * regions + r];
+            all += v;
+            double m = mutations[g] && count[r]
+                           ? scale * v / ((double)mutations[g] * (double)count[r])
+                           : (double)NAN;
+            group_means[(size_t)g * regions + r] = m;
+            if (isfinite(m)) {
+                s1 += m;
+                s2 += m * m;
+                n++;
+            }
+        }
+        merged[r] =
+            total && count[r] ? scale * all / ((double)total * (double)count[r]) : (double)NAN;
+        sd[r] = n > 1 ? sqrt(fmax(0.0, (s2 - s1 * s1 / n) / (n - 1))) : (double)NAN;
+    }
+    free(count);
+    free(sum);
+    return 0;
+}
+
 double mf_conv_mean(const double *const *films, const uint64_t *mutations, int groups,
                     size_t pixels, double scale, double *se)
 {

@@ -108,6 +108,17 @@ double mf_conv_error(const double *const *films, const uint64_t *mutations, int 
 void mf_conv_group_means(const double *const *films, const uint64_t *mutations, int groups,
                          size_t pixels, double scale, double *means, double *sums);
 
+/* Region estimates that can disagree (a whole image's mean is b* in every
+ * group by construction): over an nx x ny grid of regions, each group's
+ * mean luminance per region (scale S_g / n_g, as mf_conv_group_means)
+ * into group_means[g * nx * ny + r], the merge's (all groups' sums over
+ * all mutations) into merged[r], and the spread (sd) of the groups' means
+ * into sd[r]; NaN where a region or group has nothing yet. Returns 0, or
+ * MF_ENOMEM. */
+int mf_conv_region_means(const double *const *films, const uint64_t *mutations, int groups,
+                         int width, int height, double scale, int nx, int ny, double *group_means,
+                         double *merged, double *sd);
+
 /* The merged image's mean luminance, and in *se its standard error from
  * the spread of the groups' own means (the chains' part only: se(b*) is
  * a separate, global factor). */

@@ -405,6 +405,42 @@ static void test_conv_error_jackknife_matches_the_spread(void **state)
     assert_true(se_sum / REPS > 0.75 * sd && se_sum / REPS < 1.33 * sd);
 }
 
+/* Region means: four groups agree everywhere except one region, where
+ * one group is twice as bright; only that region has a spread, and the
+ * merge there is the mutation-weighted mean of the groups. */
+static void test_conv_region_means_show_where_groups_disagree(void **state)
+{
+    (void)state;
+    enum { G = 4, W = 8, H = 8, NX = 4, NY = 4, R = NX * NY };
+    static double film[G][W * H * 3];
+    const double *films[G];
+    uint64_t muts[G] = {100, 100, 100, 100};
+    for (int g = 0; g < G; g++) {
+        for (int p = 0; p < W * H; p++)
+            for (int c = 0; c < 3; c++)
+                film[g][3 * p + c] = 1.0; /* luminance 1 */
+        films[g] = film[g];
+    }
+    /* Region (1, 0) is pixels x 2..3, y 0..1. */
+    for (int y = 0; y < 2; y++)
+        for (int x = 2; x < 4; x++)
+            for (int c = 0; c < 3; c++)
+                film[2][3 * (y * W + x) + c] = 2.0;
+    double gm[G * R], merged[R], sd[R];
+    assert_int_equal(mf_conv_region_means(films, muts, G, W, H, 1.0, NX, NY, gm, merged, sd), 0);
+    for (int r = 0; r < R; r++) {
+        int odd = r == 1;
+        assert_true(fabs(merged[r] - (odd ? 0.0125 : 0.01)) < 1e-12);
+        assert_true(fabs(sd[r] - (odd ? 0.005 : 0.0)) < 1e-12);
+        for (int g = 0; g < G; g++)
+            assert_true(fabs(gm[g * R + r] - (odd && g == 2 ? 0.02 : 0.01)) < 1e-12);
+    }
+    /* A group without mutations has no estimate anywhere. */
+    muts[3] = 0;
+    assert_int_equal(mf_conv_region_means(films, muts, G, W, H, 1.0, NX, NY, gm, merged, sd), 0);
+    assert_true(isnan(gm[3 * R]) && isfinite(gm[0]));
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -417,6 +453,7 @@ int main(void)
         cmocka_unit_test(test_conv_flags_null_and_stuck),
         cmocka_unit_test(test_conv_error_denominator_is_not_the_noisy_pixel),
         cmocka_unit_test(test_conv_error_jackknife_matches_the_spread),
+        cmocka_unit_test(test_conv_region_means_show_where_groups_disagree),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
