@@ -182,6 +182,10 @@ void server_request_error(struct peer *p, uint64_t request, const char *fmt, ...
 int server_send_file(struct peer *p, const char *path, uint64_t request);
 /* The ready, open worker with that id, or NULL. */
 struct peer *server_find_worker(struct mf_coord *co, int worker_id);
+/* Harnesses: a peer on a connection with no socket (net/conn.h,
+ * mf_conn_new_detached), before its Hello when role is 0, else
+ * authenticated as that role (the wire's enum). NULL on no memory. */
+struct peer *server_peer_detached(struct mf_coord *co, int role);
 
 /* blobs.c: the content-addressed blob store. */
 /* Places a blob's bytes at a new name: never opens an existing one. */

@@ -180,6 +180,8 @@ static void on_hello(struct peer *p, const Metrofarm__V1__Hello *h)
     p->state = PEER_CHALLENGED;
 }
 
+static void admit_ready(struct peer *p);
+
 static void on_auth(struct peer *p, const Metrofarm__V1__Auth *a)
 {
     struct mf_coord *co = p->co;
@@ -188,6 +190,14 @@ static void on_auth(struct peer *p, const Metrofarm__V1__Auth *a)
                p->role == METROFARM__V1__ROLE__ROLE_WORKER ? "worker" : "client");
         return;
     }
+    admit_ready(p);
+}
+
+/* The peer proved its role's token (or is a harness's, server_peer_detached):
+ * welcomed, and a worker gets leases. */
+static void admit_ready(struct peer *p)
+{
+    struct mf_coord *co = p->co;
     p->state = PEER_READY;
     co->unauthenticated--;
     uv_timer_stop(&p->auth_timer);
@@ -351,6 +361,22 @@ static void admit_pending(struct mf_coord *co, struct peer *p)
     mf_conn_close(drop->conn, 0, "too many unauthenticated connections");
 }
 
+/* A new peer on c, in the list with its auth timer (not started) before
+ * anything can close it: peer_on_close undoes all of it and frees it. */
+static struct peer *peer_new(struct mf_coord *co, struct mf_conn *c, struct peer *p)
+{
+    p->co = co;
+    p->conn = c;
+    p->worker_id = -1;
+    p->next = co->peers;
+    co->peers = p;
+    co->unauthenticated++;
+    uv_timer_init(&co->loop, &p->auth_timer);
+    p->auth_timer.data = p;
+    p->accepted_at = mf_clock_now();
+    return p;
+}
+
 void server_on_connection(uv_stream_t *server, int status)
 {
     struct mf_coord *co = server->data;
@@ -366,22 +392,35 @@ void server_on_connection(uv_stream_t *server, int status)
         return;
     }
     mf_conn_use_tls(c, co->tls); /* TLS, or plaintext from loopback only */
-    p->co = co;
-    p->conn = c;
-    p->worker_id = -1;
-    /* The peer is in the list, with its timer, before anything can close
-     * it: peer_on_close undoes all of it and frees the peer. */
-    p->next = co->peers;
-    co->peers = p;
-    co->unauthenticated++;
-    uv_timer_init(&co->loop, &p->auth_timer);
-    p->auth_timer.data = p;
+    peer_new(co, c, p);
     if (uv_accept(server, (uv_stream_t *)&c->tcp) != 0) {
         mf_conn_close(c, 0, "accept failed");
         return;
     }
-    p->accepted_at = mf_clock_now();
     mf_conn_start(c);
     admit_pending(co, p);
     uv_timer_start(&p->auth_timer, on_auth_timeout, (uint64_t)(co->opt.auth_timeout * 1000.0), 0);
+}
+
+/* The seam for in-process harnesses (tests/fuzz/fuzz_coord_dispatch.c):
+ * the same peer and dispatch as an accepted connection's, on a detached
+ * connection (net/conn.h: mf_conn_feed in, a counting sink out). A role
+ * skips the handshake as a good Auth would end it; no auth timer runs. */
+struct peer *server_peer_detached(struct mf_coord *co, int role)
+{
+    struct peer *p = calloc(1, sizeof(*p));
+    struct mf_conn *c =
+        p ? mf_conn_new_detached(&co->loop, &peer_ops, p, MF_ADMISSION_PREAUTH_FRAME) : NULL;
+    if (c == NULL) {
+        free(p);
+        return NULL;
+    }
+    peer_new(co, c, p);
+    if (role == METROFARM__V1__ROLE__ROLE_CLIENT || role == METROFARM__V1__ROLE__ROLE_WORKER) {
+        p->role = role;
+        p->cores = 1;
+        snprintf(p->name, sizeof(p->name), "detached");
+        admit_ready(p);
+    }
+    return p;
 }

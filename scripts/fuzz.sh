@@ -10,7 +10,8 @@ here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 seconds="${1:?usage: scripts/fuzz.sh SECONDS [TARGET...]}"
 shift
 targets=("$@")
-[ ${#targets[@]} -gt 0 ] || targets=(fuzz_frame fuzz_delta fuzz_scene_json fuzz_scene_pbrt fuzz_exr fuzz_teximage)
+[ ${#targets[@]} -gt 0 ] || targets=(fuzz_frame fuzz_delta fuzz_coord_dispatch fuzz_worker_frames fuzz_scene_json
+  fuzz_scene_pbrt fuzz_exr fuzz_teximage)
 build="$here/build-fuzz"
 
 "$here/scripts/setup.sh" --packages-only clang libclang-rt-14-dev

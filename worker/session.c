@@ -214,6 +214,20 @@ static void on_stop(uv_async_t *a)
     uv_timer_start(&w->drain_timer, on_drain_timer, 5000, 100);
 }
 
+int mf_session_attach_detached(struct mf_worker *w, int ready)
+{
+    w->conn = mf_conn_new_detached(&w->loop, &worker_ops, w, w->opt.frame_limit);
+    if (w->conn == NULL)
+        return MF_ENOMEM;
+    if (ready) {
+        w->ready = 1;
+        atomic_store(&w->tiled, 1);
+    } else {
+        on_connect(w->conn, 0);
+    }
+    return 0;
+}
+
 void mf_session_init(struct mf_worker *w)
 {
     uv_timer_init(&w->loop, &w->retry);

@@ -15,6 +15,12 @@ void mf_session_start(struct mf_worker *w);
 /* Closes the connection and the session's handles; the caller runs the
  * loop until they are closed. */
 void mf_session_close(struct mf_worker *w);
+/* The seam for in-process harnesses (tests/fuzz/fuzz_worker_frames.c):
+ * the session on a detached connection (net/conn.h: mf_conn_feed in, a
+ * counting sink out) instead of a socket to the coordinator; with ready,
+ * as if a 1.3 coordinator had proved the token, else its Hello is sent
+ * and the handshake awaits a Challenge. 0 or MF_ENOMEM. */
+int mf_session_attach_detached(struct mf_worker *w, int ready);
 /* Sends env on the connection, if there is one (env is borrowed). */
 void mf_session_send(struct mf_worker *w, mf_envelope_t *env);
 /* The coordinator's heartbeat period (seconds; ignored when not positive

@@ -35,6 +35,18 @@ struct mf_conn *mf_conn_new(uv_loop_t *loop, const struct mf_conn_ops *ops, void
     return c;
 }
 
+struct mf_conn *mf_conn_new_detached(uv_loop_t *loop, const struct mf_conn_ops *ops, void *user,
+                                     size_t limit)
+{
+    struct mf_conn *c = mf_conn_new(loop, ops, user, limit);
+    if (c) {
+        c->detached = 1;
+        c->peer_loopback = 1;
+        snprintf(c->peer, sizeof(c->peer), "detached");
+    }
+    return c;
+}
+
 static void on_closed(uv_handle_t *h)
 {
     struct mf_conn *c = h->data;
@@ -171,6 +183,25 @@ static void on_eof(struct mf_conn *c)
         mf_conn_close(c, 0, "peer closed the connection");
 }
 
+void mf_conn_feed(struct mf_conn *c, const uint8_t *data, size_t n)
+{
+    if (n > 0 && !c->closing && !c->failed) {
+        c->bytes_in += (uint64_t)n;
+        receive(c, data, n);
+    }
+}
+
+void mf_conn_detached_written(struct mf_conn *c)
+{
+    if (!c->detached || c->closing)
+        return;
+    c->queued = 0;
+    if (c->close_when_written)
+        mf_conn_close(c, c->status, c->reason);
+    else if (c->ops->on_written)
+        c->ops->on_written(c);
+}
+
 static void on_read(uv_stream_t *s, ssize_t n, const uv_buf_t *buf)
 {
     struct mf_conn *c = s->data;
@@ -271,6 +302,15 @@ static int write_raw(struct mf_conn *c, uint8_t *buf, size_t len, int close_afte
     w->buf = buf;
     w->len = len;
     w->close_after = close_after;
+    if (c->detached) {
+        /* No socket: counted as queued until mf_conn_detached_written. */
+        c->queued += len;
+        c->bytes_out += len;
+        c->close_when_written |= close_after;
+        free(buf);
+        free(w);
+        return 0;
+    }
     uv_buf_t b = uv_buf_init((char *)w->buf, (unsigned)w->len);
     int rc = uv_write(&w->req, (uv_stream_t *)&c->tcp, &b, 1, on_written);
     if (rc < 0) {

@@ -49,6 +49,8 @@ struct mf_conn {
     struct mf_tls *tls;         /* this connection's session, once it is TLS */
     int undecided;              /* accepting with TLS: the first byte decides */
     int peer_loopback;          /* the peer's address is a loopback address */
+    int detached;               /* no socket (mf_conn_new_detached) */
+    int close_when_written;     /* detached: mf_conn_fail's Error waits to be "written" */
     uint64_t frames_in, frames_out, bytes_in, bytes_out;
     char peer[64];
     char reason[200];
@@ -57,6 +59,20 @@ struct mf_conn {
 /* A new, unconnected connection (uv_tcp_init done); NULL on no memory. */
 struct mf_conn *mf_conn_new(uv_loop_t *loop, const struct mf_conn_ops *ops, void *user,
                             size_t limit);
+/* A connection with no socket, for in-process harnesses (tests/fuzz): what
+ * it is sent is counted (frames_out, bytes_out, queued) and dropped, what
+ * mf_conn_feed gives it is read as if from a loopback peer in plaintext,
+ * and mf_conn_detached_written stands for libuv finishing the writes.
+ * Closing it closes its unopened handle as usual. */
+struct mf_conn *mf_conn_new_detached(uv_loop_t *loop, const struct mf_conn_ops *ops, void *user,
+                                     size_t limit);
+/* Bytes "read" by a detached connection: framed, dispatched and refused
+ * exactly as bytes from its socket would be. */
+void mf_conn_feed(struct mf_conn *c, const uint8_t *data, size_t n);
+/* A detached connection's queued bytes count as written: queued falls to
+ * 0, then ops->on_written runs (or the connection closes, after
+ * mf_conn_fail). */
+void mf_conn_detached_written(struct mf_conn *c);
 /* TLS for this connection, before mf_conn_start or mf_conn_connect; ctx is
  * borrowed for the connection's life. With a peer's context
  * (mf_tls_ctx_create_client) mf_conn_connect starts a TLS handshake and

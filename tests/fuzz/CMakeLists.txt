@@ -26,8 +26,14 @@ mf_fuzz(fuzz_exr)
 target_link_libraries(fuzz_exr PRIVATE mf_image)
 mf_fuzz(fuzz_teximage)
 target_link_libraries(fuzz_teximage PRIVATE mf_image)
+# The daemons' frame handling in process, on detached connections
+# (net/conn.h): the coordinator's dispatch and the worker's session.
+mf_fuzz(fuzz_coord_dispatch)
+target_link_libraries(fuzz_coord_dispatch PRIVATE mf_coord)
+mf_fuzz(fuzz_worker_frames)
+target_link_libraries(fuzz_worker_frames PRIVATE mf_worker)
 
 # Writes the binary seeds of tests/fuzz/corpus from real messages and
 # images (once, by hand: the seeds are committed).
-add_executable(fuzz_seeds seeds.c)
+add_executable(fuzz_seeds seeds.c seeds_daemons.c)
 target_link_libraries(fuzz_seeds PRIVATE mf_net mf_image)

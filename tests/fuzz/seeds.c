@@ -1,8 +1,8 @@
 /* Writes the binary seed corpora into CORPUS/<target>/: for fuzz_frame a
  * few real frames (length prefix and Envelope), one file each, and one
  * file holding two frames back to back; for fuzz_exr and fuzz_teximage
- * small images of every format. The JSON and pbrt seeds are text, kept by
- * hand. */
+ * small images of every format; for the daemon harnesses conversations
+ * (seeds_daemons.c). The JSON and pbrt seeds are text, kept by hand. */
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -11,6 +11,8 @@
 #include "image/png.h"
 #include "net/delta_codec.h"
 #include "net/frame.h"
+
+void write_daemon_seeds(const char *dir);
 
 static void write_bytes(const char *dir, const char *target, const char *name, const void *b,
                         size_t n)
@@ -234,5 +236,6 @@ int main(int argc, char **argv)
     write_frames(argv[1], "hello_heartbeat", two, 2);
     write_tiled_delta(argv[1], "tiled_shuffle_64", 64, MF_DELTA_CODEC_SHUFFLE_ZSTD);
     write_tiled_delta(argv[1], "tiled_zstd_16", 16, MF_DELTA_CODEC_ZSTD);
+    write_daemon_seeds(argv[1]);
     return 0;
 }
