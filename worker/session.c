@@ -64,8 +64,17 @@ static void on_heartbeat(uv_timer_t *t)
     mf_session_send(w, &env);
 }
 
+/* A coordinator asks for heartbeats every lease timeout / 4: an hour is
+ * far past any real one (and the period's milliseconds must fit). */
+#define MAX_HEARTBEAT_SECONDS 3600.0
+
 void mf_session_set_heartbeat(struct mf_worker *w, double seconds)
 {
+    if (seconds > MAX_HEARTBEAT_SECONDS) {
+        mf_log_warn("worker: ignoring a heartbeat period of %g s from the coordinator (over %g s)",
+                    seconds, MAX_HEARTBEAT_SECONDS);
+        return;
+    }
     if (seconds > 0.01 && fabs(seconds - w->heartbeat_seconds) > 1e-3) {
         w->heartbeat_seconds = seconds;
         uint64_t ms = (uint64_t)(w->heartbeat_seconds * 1000.0);

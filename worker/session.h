@@ -23,7 +23,7 @@ void mf_session_close(struct mf_worker *w);
 int mf_session_attach_detached(struct mf_worker *w, int ready);
 /* Sends env on the connection, if there is one (env is borrowed). */
 void mf_session_send(struct mf_worker *w, mf_envelope_t *env);
-/* The coordinator's heartbeat period (seconds; ignored when not positive
+/* The coordinator's heartbeat period (seconds; ignored when not positive, over an hour
  * or unchanged). */
 void mf_session_set_heartbeat(struct mf_worker *w, double seconds);
 
