@@ -1,8 +1,8 @@
 /* What the coordinator accepts from a peer, without I/O (design section 7,
- * docs/security.md): which kinds of frame each role may send, how large a
- * frame may be before authentication, how many bytes may wait to be sent
- * to one connection, and how many mutations a worker's delta can
- * plausibly carry. */
+ * docs/security.md): how large a frame may be before authentication, how
+ * many bytes may wait to be sent to one connection, and how many mutations
+ * a worker's delta can plausibly carry. Which role may send which frame in
+ * which state is dispatch.c's table. */
 #ifndef MF_COORD_ADMISSION_H
 #define MF_COORD_ADMISSION_H
 
@@ -28,10 +28,6 @@ struct mf_scene;
  * traces at least one path (about a microsecond at best), so 10^7 is far
  * above any real chain. */
 #define MF_ADMISSION_CHAIN_RATE 1e7
-
-/* The kinds of frame each role may send once authenticated. role and
- * body_case are the wire's enum values. */
-int mf_admission_may_send(int role, int body_case);
 
 /* The most mutations a delta may carry: chains running for seconds since
  * the lease's previous delta (or its issue), plus one second's slack. */

@@ -173,6 +173,12 @@ void coord_job_free(struct job *j);
 /* server.c: connections, the handshake, admission before it, sending,
  * and the dispatch of frames by type. */
 void server_on_connection(uv_stream_t *server, int status);
+/* The handshake's two frames from a peer (dispatch.c routes them). */
+void server_on_hello(struct peer *p, const Metrofarm__V1__Hello *h);
+void server_on_auth(struct peer *p, const Metrofarm__V1__Auth *a);
+/* Closes p's connection with an Error saying why, counted in *counter. */
+void server_refuse(struct peer *p, uint64_t *counter, const char *fmt, ...)
+    __attribute__((format(printf, 3, 4)));
 /* A peer that does not read what it is sent is closed here. */
 void server_send(struct peer *p, mf_envelope_t *env);
 /* Fails one request with an Error; the connection stays. */
@@ -186,6 +192,11 @@ struct peer *server_find_worker(struct mf_coord *co, int worker_id);
  * mf_conn_new_detached), before its Hello when role is 0, else
  * authenticated as that role (the wire's enum). NULL on no memory. */
 struct peer *server_peer_detached(struct mf_coord *co, int role);
+
+/* dispatch.c: the table of which role may send which frame in which
+ * state, and the file that handles it; anything else closes the
+ * connection with one message naming the frame and the role. */
+void dispatch_frame(struct peer *p, const mf_envelope_t *env);
 
 /* blobs.c: the content-addressed blob store. */
 /* Places a blob's bytes at a new name: never opens an existing one. */

@@ -55,7 +55,7 @@ void server_request_error(struct peer *p, uint64_t request, const char *fmt, ...
     server_send(p, &env);
 }
 
-static void refuse(struct peer *p, uint64_t *counter, const char *fmt, ...)
+void server_refuse(struct peer *p, uint64_t *counter, const char *fmt, ...)
 {
     char msg[300];
     va_list ap;
@@ -118,8 +118,8 @@ static void on_auth_timeout(uv_timer_t *t)
 {
     struct peer *p = t->data;
     if (p->state != PEER_READY && !p->conn->closing) {
-        refuse(p, &p->co->auth_failures, "not authenticated within %.1f s",
-               p->co->opt.auth_timeout);
+        server_refuse(p, &p->co->auth_failures, "not authenticated within %.1f s",
+                      p->co->opt.auth_timeout);
     }
 }
 
@@ -130,33 +130,34 @@ static const char *token_for(const struct mf_coord *co, int role)
     return co->client_token;
 }
 
-static void on_hello(struct peer *p, const Metrofarm__V1__Hello *h)
+void server_on_hello(struct peer *p, const Metrofarm__V1__Hello *h)
 {
     if (h->major != MF_PROTO_MAJOR) {
-        refuse(p, &p->co->bad_frames,
-               "protocol version %u.%u is not supported: this coordinator speaks %u.x; "
-               "run a %s of the same major version",
-               h->major, h->minor, MF_PROTO_MAJOR,
-               h->role == METROFARM__V1__ROLE__ROLE_WORKER ? "worker" : "client");
+        server_refuse(p, &p->co->bad_frames,
+                      "protocol version %u.%u is not supported: this coordinator speaks %u.x; "
+                      "run a %s of the same major version",
+                      h->major, h->minor, MF_PROTO_MAJOR,
+                      h->role == METROFARM__V1__ROLE__ROLE_WORKER ? "worker" : "client");
         return;
     }
     if (h->role != METROFARM__V1__ROLE__ROLE_CLIENT &&
         h->role != METROFARM__V1__ROLE__ROLE_WORKER) {
-        refuse(p, &p->co->bad_frames, "hello names no role (client or worker)");
+        server_refuse(p, &p->co->bad_frames, "hello names no role (client or worker)");
         return;
     }
     /* Over TLS, the role is the one whose key the peer used. */
     const char *role = h->role == METROFARM__V1__ROLE__ROLE_WORKER ? "worker" : "client";
     const char *tls_role = mf_conn_tls_identity(p->conn);
     if (tls_role && strcmp(tls_role, role) != 0) {
-        refuse(p, &p->co->auth_failures, "hello as a %s over TLS keyed for a %s", role, tls_role);
+        server_refuse(p, &p->co->auth_failures, "hello as a %s over TLS keyed for a %s", role,
+                      tls_role);
         return;
     }
     /* A 1.1 peer sends a nonce and accepts us only with a proof over it;
      * a 1.0 peer sends none and gets none. */
     if (h->nonce.len != 0 && h->nonce.len != MF_NONCE_BYTES) {
-        refuse(p, &p->co->bad_frames, "hello nonce of %zu bytes, not %d", h->nonce.len,
-               MF_NONCE_BYTES);
+        server_refuse(p, &p->co->bad_frames, "hello nonce of %zu bytes, not %d", h->nonce.len,
+                      MF_NONCE_BYTES);
         return;
     }
     p->wants_proof = h->nonce.len == MF_NONCE_BYTES;
@@ -167,7 +168,7 @@ static void on_hello(struct peer *p, const Metrofarm__V1__Hello *h)
     snprintf(p->name, sizeof(p->name), "%s", h->name && h->name[0] ? h->name : p->conn->peer);
     snprintf(p->build, sizeof(p->build), "%s", h->build ? h->build : "");
     if (mf_auth_nonce(p->nonce) < 0) {
-        refuse(p, &p->co->bad_frames, "no random bytes for a challenge");
+        server_refuse(p, &p->co->bad_frames, "no random bytes for a challenge");
         return;
     }
     Metrofarm__V1__Challenge ch = METROFARM__V1__CHALLENGE__INIT;
@@ -182,12 +183,12 @@ static void on_hello(struct peer *p, const Metrofarm__V1__Hello *h)
 
 static void admit_ready(struct peer *p);
 
-static void on_auth(struct peer *p, const Metrofarm__V1__Auth *a)
+void server_on_auth(struct peer *p, const Metrofarm__V1__Auth *a)
 {
     struct mf_coord *co = p->co;
     if (!mf_auth_check(token_for(co, p->role), p->nonce, MF_NONCE_BYTES, a->mac.data, a->mac.len)) {
-        refuse(p, &co->auth_failures, "authentication failed: wrong token for a %s",
-               p->role == METROFARM__V1__ROLE__ROLE_WORKER ? "worker" : "client");
+        server_refuse(p, &co->auth_failures, "authentication failed: wrong token for a %s",
+                      p->role == METROFARM__V1__ROLE__ROLE_WORKER ? "worker" : "client");
         return;
     }
     admit_ready(p);
@@ -243,69 +244,13 @@ int server_send_file(struct peer *p, const char *path, uint64_t request)
     return mf_sendfile_start(&p->sends, p->conn, path, request);
 }
 
+/* Every frame of every peer: dispatch.c's table says who may send it and
+ * which file handles it. */
 static int on_frame(struct mf_conn *c, mf_envelope_t *env)
 {
     struct peer *p = c->user;
     p->silent = 0;
-    const int worker = p->role == METROFARM__V1__ROLE__ROLE_WORKER;
-    switch (p->state) {
-    case PEER_HELLO:
-        if (env->body_case == WIRE(HELLO))
-            on_hello(p, env->hello);
-        else
-            refuse(p, &p->co->bad_frames, "expected hello, got %s", mf_frame_kind(env));
-        break;
-    case PEER_CHALLENGED:
-        if (env->body_case == WIRE(AUTH))
-            on_auth(p, env->auth);
-        else
-            refuse(p, &p->co->bad_frames, "expected auth, got %s", mf_frame_kind(env));
-        break;
-    case PEER_READY:
-        if (!mf_admission_may_send(p->role, (int)env->body_case)) {
-            refuse(p, &p->co->bad_frames, "a %s may not send %s", worker ? "worker" : "client",
-                   mf_frame_kind(env));
-            break;
-        }
-        switch (env->body_case) {
-        case WIRE(FILM_DELTA):
-            delta_on_film(p, env->film_delta);
-            break;
-        case WIRE(HEARTBEAT):
-            delta_on_heartbeat(p, env->heartbeat);
-            break;
-        case WIRE(BLOB_REQUEST):
-            blobs_on_request(p, env->blob_request);
-            break;
-        case WIRE(BLOB):
-            blobs_on_chunk(p, env->blob);
-            break;
-        case WIRE(SUBMIT):
-            intake_on_submit(p, env->submit);
-            break;
-        case WIRE(JOB_QUERY):
-            query_on_job_query(p, env->job_query);
-            break;
-        case WIRE(WATCH):
-            query_on_watch(p, env->watch);
-            break;
-        case WIRE(CANCEL):
-            query_on_cancel(p, env->cancel);
-            break;
-        case WIRE(FETCH):
-            query_on_fetch(p, env->fetch);
-            break;
-        case WIRE(WORKERS_QUERY):
-            query_on_workers(p, env->workers_query);
-            break;
-        default:
-            p->co->bad_frames++;
-            mf_log_warn("coordinator: %s sent an unexpected %s frame: ignored", c->peer,
-                        mf_frame_kind(env));
-            break;
-        }
-        break;
-    }
+    dispatch_frame(p, env);
     mf_frame_free(env);
     return 0;
 }
