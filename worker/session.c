@@ -27,22 +27,39 @@ static void on_drain_timer(uv_timer_t *t)
     uv_async_send(&w->wake);
 }
 
+/* How long a shutting-down worker waits for the coordinator to close
+ * after its own last frame. */
+#define LINGER_MS 5000
+
+static void on_linger_timeout(uv_timer_t *t)
+{
+    struct mf_worker *w = t->data;
+    mf_log_warn("worker %s: the coordinator did not close within %d s of our last frame", w->name,
+                LINGER_MS / 1000);
+    if (w->conn)
+        mf_conn_close(w->conn, 0, "worker shutting down");
+    uv_stop(&w->loop);
+}
+
 /* The executor queued deltas, or has ended. */
 static void on_wake(uv_async_t *a)
 {
     struct mf_worker *w = a->data;
     mf_wdelta_flush(w);
-    if (atomic_load(&w->executor_done)) {
-        /* Clean shutdown: once the socket has written everything, close. */
-        uv_timer_stop(&w->drain_timer);
-        if (w->conn == NULL || w->conn->queued == 0 || !w->ready) {
-            if (w->conn)
-                mf_conn_close(w->conn, 0, "worker shutting down");
-            uv_stop(&w->loop);
-        } else {
-            uv_timer_again(&w->drain_timer);
-        }
+    if (!atomic_load(&w->executor_done) || (w->conn && w->conn->shut))
+        return;
+    /* Clean shutdown: the last deltas and hand-backs are queued. The write
+     * side is shut after them, and what the coordinator still sends is
+     * read and dropped until it closes (on_close), so that no unread frame
+     * makes the kernel reset the connection under our last deltas. */
+    uv_timer_stop(&w->drain_timer);
+    if (w->conn == NULL || !w->ready || mf_conn_shutdown(w->conn) < 0) {
+        if (w->conn)
+            mf_conn_close(w->conn, 0, "worker shutting down");
+        uv_stop(&w->loop);
+        return;
     }
+    uv_timer_start(&w->drain_timer, on_linger_timeout, LINGER_MS, 0);
 }
 
 static void on_heartbeat(uv_timer_t *t)
@@ -155,8 +172,16 @@ static void on_close(struct mf_conn *c, int status, const char *reason)
     w->ready = 0;
     mf_wlease_drop_all(w);
     mf_fetch_drop_all(w);
-    if (atomic_load(&w->executor_done) || atomic_load(&w->quit))
+    if (atomic_load(&w->executor_done) || atomic_load(&w->quit)) {
+        /* A clean shutdown ends here: the coordinator closed after our
+         * last frame (not so in mf_worker_destroy, whose loop runs on until
+         * every handle is closed). */
+        if (c->shut && !atomic_load(&w->quit)) {
+            uv_timer_stop(&w->drain_timer);
+            uv_stop(&w->loop);
+        }
         return;
+    }
     if (was_ready || status < 0)
         mf_log_warn("worker %s: connection to the coordinator ended: %s", w->name, reason);
     if (w->opt.exit_when_idle && was_ready) {

@@ -83,6 +83,12 @@ static int deliver(void *user, mf_envelope_t *env)
         mf_frame_free(env);
         return MF_EIO;
     }
+    if (c->shut) {
+        /* Read, so the kernel does not reset the connection, and dropped. */
+        c->frames_in++;
+        mf_frame_free(env);
+        return 0;
+    }
     c->frames_in++;
     int rc = c->ops->on_frame(c, env);
     if (c->closing || c->failed)
@@ -175,7 +181,9 @@ static void receive(struct mf_conn *c, const uint8_t *data, size_t n)
  * unfinished. */
 static void on_eof(struct mf_conn *c)
 {
-    if (c->reader.len > 0)
+    if (c->shut)
+        mf_conn_close(c, 0, "peer closed the connection after our shutdown");
+    else if (c->reader.len > 0)
         mf_conn_close(c, MF_EPROTO, "peer closed in the middle of a frame");
     else if (c->tls && !mf_tls_established(c->tls))
         mf_conn_close(c, MF_ETLS, "peer closed the connection during the TLS handshake");
@@ -325,7 +333,7 @@ static int write_raw(struct mf_conn *c, uint8_t *buf, size_t len, int close_afte
 
 static int send_frame(struct mf_conn *c, const mf_envelope_t *env, int close_after)
 {
-    if (c->closing || c->failed)
+    if (c->closing || c->failed || c->shut)
         return MF_EIO; /* after mf_conn_fail, its Error is the last frame */
     if (c->undecided)
         return MF_EIO; /* nothing is sent before the peer has chosen TLS or not */
@@ -349,6 +357,32 @@ static int send_frame(struct mf_conn *c, const mf_envelope_t *env, int close_aft
 int mf_conn_send(struct mf_conn *c, const mf_envelope_t *env)
 {
     return send_frame(c, env, 0);
+}
+
+static void on_shutdown(uv_shutdown_t *req, int status)
+{
+    struct mf_conn *c = req->data;
+    free(req);
+    if (status < 0 && status != UV_ECANCELED && !c->closing)
+        mf_conn_close(c, status, uv_strerror(status));
+}
+
+int mf_conn_shutdown(struct mf_conn *c)
+{
+    if (c->closing || c->shut)
+        return MF_EIO;
+    c->shut = 1;
+    if (c->detached)
+        return 0;
+    uv_shutdown_t *req = malloc(sizeof(*req));
+    if (req == NULL)
+        return MF_ENOMEM;
+    req->data = c;
+    /* libuv shuts the write side once the writes queued before it are done. */
+    int rc = uv_shutdown(req, (uv_stream_t *)&c->tcp, on_shutdown);
+    if (rc < 0)
+        free(req);
+    return rc;
 }
 
 void mf_conn_set_limit(struct mf_conn *c, size_t limit)

@@ -49,6 +49,7 @@ struct mf_conn {
     struct mf_tls *tls;         /* this connection's session, once it is TLS */
     int undecided;              /* accepting with TLS: the first byte decides */
     int peer_loopback;          /* the peer's address is a loopback address */
+    int shut;                   /* mf_conn_shutdown ran: nothing more is sent or dispatched */
     int detached;               /* no socket (mf_conn_new_detached) */
     int close_when_written;     /* detached: mf_conn_fail's Error waits to be "written" */
     uint64_t frames_in, frames_out, bytes_in, bytes_out;
@@ -99,6 +100,15 @@ void mf_conn_set_limit(struct mf_conn *c, size_t limit);
 void mf_conn_fail(struct mf_conn *c, uint32_t code, uint64_t request, const char *fmt, ...)
     __attribute__((format(printf, 4, 5)));
 void mf_conn_close(struct mf_conn *c, int status, const char *reason);
+/* A clean end from this side: once every frame queued so far is written,
+ * the write side is shut, so the peer reads our last frame and then the
+ * end of the stream (closing at once instead, with the peer's frames
+ * unread, makes the kernel reset the connection, and the peer may lose
+ * what we sent last). Nothing more can be sent; frames still read are
+ * dropped unread; the connection closes (ops->on_close, status 0) when the
+ * peer closes its side. The caller bounds the wait with mf_conn_close.
+ * Returns 0, MF_EIO when already closing or shut, or a libuv code. */
+int mf_conn_shutdown(struct mf_conn *c);
 
 /* Parses "HOST:PORT" ("[v6]:PORT" for IPv6); HOST may be a name, resolved
  * now. Returns 0 or MF_EINVAL with the reason in why. */
