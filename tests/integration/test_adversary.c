@@ -11,7 +11,6 @@
  *
  * Every test starts its own daemon on 127.0.0.1 with --port 0; every loop
  * and wait is bounded. */
-#include <dirent.h>
 #include <errno.h>
 #include <math.h>
 #include <netinet/in.h>
@@ -51,31 +50,17 @@ static void make_dir(void)
     farmtest_token(worker_tok, "worker-secret");
 }
 
+/* farmtest's coordinator (its tokens are the ones make_dir writes). */
 static int start_coordinator(void **state)
 {
     (void)state;
-    make_dir();
-    char port_file[300], log[300];
-    snprintf(port_file, sizeof(port_file), "%s/port", dir);
-    snprintf(log, sizeof(log), "%s/coordinator.log", dir);
-    char *argv[] = {getenv("MF_COORD_BIN"),
-                    "--listen",
-                    "127.0.0.1:0",
-                    "--data-dir",
-                    data,
-                    "--port-file",
-                    port_file,
-                    "--token-file",
-                    client_tok,
-                    "--worker-token-file",
-                    worker_tok,
-                    "--pool-threads",
-                    "1",
-                    NULL};
-    child = farmtest_spawn(argv, log);
-    int port = farmtest_port(port_file);
-    assert_true(port > 0);
-    snprintf(addr, sizeof(addr), "127.0.0.1:%d", port);
+    static struct farmtest_farm farm;
+    static const char *const extra[] = {"--pool-threads", "1", NULL};
+    farmtest_farm_start(&farm, "/tmp/mf-adversary-XXXXXX", extra);
+    snprintf(dir, sizeof(dir), "%s", farm.dir);
+    snprintf(data, sizeof(data), "%s/data", dir);
+    snprintf(addr, sizeof(addr), "%s", farm.addr);
+    child = farm.coordinator;
     return 0;
 }
 
@@ -95,13 +80,9 @@ static int stop_child(void **state)
         }
         child = 0;
     }
-    char cmd[400];
-    if (getenv("MF_KEEP") == NULL) {
-        snprintf(cmd, sizeof(cmd), "rm -rf %s", dir);
-        assert_int_equal(system(cmd), 0);
-    } else {
-        print_message("kept %s\n", dir);
-    }
+    struct farmtest_farm f = {.coordinator = 0};
+    snprintf(f.dir, sizeof(f.dir), "%s", dir);
+    farmtest_farm_stop(&f); /* the folder only */
     return 0;
 }
 
@@ -181,10 +162,7 @@ static void absurd_job_options_are_refused_and_the_coordinator_serves_on(void **
     sleep(1);
     Metrofarm__V1__JobQuery q = METROFARM__V1__JOB_QUERY__INIT;
     q.request = 9;
-    mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
-    env.body_case = WIRE(JOB_QUERY);
-    env.job_query = &q;
-    assert_int_equal(mf_client_send(&c, &env), 0);
+    wt_send(&c, WIRE(JOB_QUERY), &q);
     mf_envelope_t *e = wt_expect(&c, WIRE(JOB_STATUS), 10);
     assert_int_equal(e->job_status->n_jobs, 0);
     mf_frame_free(e);
@@ -234,26 +212,17 @@ static void blob_chunk(struct mf_client *c, const uint8_t sha[32], uint64_t size
     ch.offset = offset;
     ch.data.data = (uint8_t *)bytes;
     ch.data.len = n;
-    mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
-    env.body_case = WIRE(BLOB);
-    env.blob = &ch;
-    assert_int_equal(mf_client_send(c, &env), 0);
+    wt_send(c, WIRE(BLOB), &ch);
     wt_sync(c);
 }
 
 static int leftover_parts(void)
 {
     char blobs[400];
+    int has, odd;
     snprintf(blobs, sizeof(blobs), "%s/blobs", data);
-    DIR *d = opendir(blobs);
-    assert_non_null(d);
-    int n = 0;
-    struct dirent *de;
-    while ((de = readdir(d)) != NULL)
-        n += strcmp(de->d_name, ".") != 0 && strcmp(de->d_name, "..") != 0 &&
-             strlen(de->d_name) != 64;
-    closedir(d);
-    return n;
+    farmtest_scan(blobs, NULL, &has, &odd);
+    return odd;
 }
 
 static void two_uploads_of_one_hash_cannot_mix_their_bytes(void **state)
@@ -352,10 +321,7 @@ static void send_hello(struct mf_client *c, unsigned minor, size_t nonce_len)
     h.minor = minor;
     h.nonce.data = nonce;
     h.nonce.len = nonce_len;
-    mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
-    env.body_case = WIRE(HELLO);
-    env.hello = &h;
-    assert_int_equal(mf_client_send(c, &env), 0);
+    wt_send(c, WIRE(HELLO), &h);
 }
 
 static void a_protocol_1_0_peer_is_served_without_a_proof(void **state)
@@ -372,10 +338,7 @@ static void a_protocol_1_0_peer_is_served_without_a_proof(void **state)
     Metrofarm__V1__Auth a = METROFARM__V1__AUTH__INIT;
     a.mac.data = mac;
     a.mac.len = sizeof(mac);
-    mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
-    env.body_case = WIRE(AUTH);
-    env.auth = &a;
-    assert_int_equal(mf_client_send(&c, &env), 0);
+    wt_send(&c, WIRE(AUTH), &a);
     e = wt_expect(&c, WIRE(WELCOME), 10);
     assert_int_equal(e->welcome->proof.len, 0);
     mf_frame_free(e);
@@ -413,7 +376,9 @@ static int start_listener(void **state)
     return 0;
 }
 
-static int start_worker(void **state)
+/* A real worker of ours on the fake coordinator's port; cache_mib NULL:
+ * no cap. */
+static int spawn_worker(void **state, const char *name, const char *cache_mib)
 {
     start_listener(state);
     char log[300], cache[300];
@@ -427,36 +392,26 @@ static int start_worker(void **state)
                     "--token-file",
                     worker_tok,
                     "--name",
-                    "victim",
+                    (char *)name,
                     "--cache-dir",
                     cache,
+                    "--cache-max-mib",
+                    (char *)cache_mib,
                     NULL};
+    if (cache_mib == NULL)
+        argv[11] = NULL;
     child = farmtest_spawn(argv, log);
     return 0;
 }
 
+static int start_worker(void **state)
+{
+    return spawn_worker(state, "victim", NULL);
+}
+
 static int start_small_cache_worker(void **state)
 {
-    start_listener(state);
-    char log[300], cache[300];
-    snprintf(log, sizeof(log), "%s/worker.log", dir);
-    snprintf(cache, sizeof(cache), "%s/cache/w", dir);
-    char *argv[] = {getenv("MF_WORKER_BIN"),
-                    "--coordinator",
-                    addr,
-                    "--threads",
-                    "1",
-                    "--token-file",
-                    worker_tok,
-                    "--name",
-                    "small-cache",
-                    "--cache-dir",
-                    cache,
-                    "--cache-max-mib",
-                    "1",
-                    NULL};
-    child = farmtest_spawn(argv, log);
-    return 0;
+    return spawn_worker(state, "small-cache", "1");
 }
 
 static int stop_worker(void **state)
@@ -482,19 +437,17 @@ static const char demo_scene[] = "{\"camera\": {\"position\": [0, 0, -3], \"look
                                  "\"material\": \"w\", \"vertices\": [[-1, -1, 0], [1, -1, 0], "
                                  "[1, 1, 0], [-1, 1, 0]]}]}";
 
-/* A lease of one chain for job, naming one file path (scene is path). */
-static void send_lease(struct mf_client *c, uint64_t id, const char *job, const char *scene,
-                       const char *path, int with_sha)
+/* A lease of one chain of an 8 x 8 job, naming one file path (of size
+ * bytes and SHA-256 sha; none when sha is NULL) and its scene. */
+static void send_lease_of(struct mf_client *c, uint64_t id, uint64_t epoch, const char *job,
+                          const char *scene, const char *path, const uint8_t *sha, uint64_t size,
+                          double heartbeat)
 {
-    uint8_t sha[32];
-    mf_sha256(demo_scene, strlen(demo_scene), sha);
     Metrofarm__V1__FileRef f = METROFARM__V1__FILE_REF__INIT, *fp = &f;
     f.path = (char *)path;
-    if (with_sha) {
-        f.sha256.data = sha;
-        f.sha256.len = 32;
-    }
-    f.size = strlen(demo_scene);
+    f.sha256.data = (uint8_t *)sha;
+    f.sha256.len = sha ? 32 : 0;
+    f.size = size;
     Metrofarm__V1__RenderSetup rs = METROFARM__V1__RENDER_SETUP__INIT;
     rs.job = (char *)job;
     rs.scene = (char *)scene;
@@ -506,15 +459,30 @@ static void send_lease(struct mf_client *c, uint64_t id, const char *job, const 
     Metrofarm__V1__ChainSeed seed = METROFARM__V1__CHAIN_SEED__INIT, *sp = &seed;
     Metrofarm__V1__Lease l = METROFARM__V1__LEASE__INIT;
     l.lease = id;
-    l.epoch = 1;
+    l.epoch = epoch;
     l.setup = &rs;
     l.n_chains = 1;
     l.chains = &sp;
     l.segment = 1000;
-    mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
-    env.body_case = WIRE(LEASE);
-    env.lease = &l;
-    assert_int_equal(mf_client_send(c, &env), 0);
+    l.heartbeat_seconds = heartbeat;
+    wt_send(c, WIRE(LEASE), &l);
+}
+
+/* The demo box's lease (scene is path). */
+static void send_lease(struct mf_client *c, uint64_t id, const char *job, const char *scene,
+                       const char *path, int with_sha)
+{
+    uint8_t sha[32];
+    mf_sha256(demo_scene, strlen(demo_scene), sha);
+    send_lease_of(c, id, 1, job, scene, path, with_sha ? sha : NULL, strlen(demo_scene), 0);
+}
+
+/* The worker's next connection, its handshake answered with the proof of
+ * the right token. */
+static void accept_proven(struct mf_client *c)
+{
+    accept_worker(c);
+    wt_welcome_proven(c, "worker-secret");
 }
 
 /* Serves the worker's blob requests until it hands lease id back (or 10 s
@@ -533,25 +501,7 @@ static int await_return(struct mf_client *c, uint64_t id, char *why, size_t why_
             (*asked)++;
             uint8_t sha[32];
             mf_sha256(demo_scene, strlen(demo_scene), sha);
-            Metrofarm__V1__FetchBegin fb = METROFARM__V1__FETCH_BEGIN__INIT;
-            fb.request = e->blob_request->request;
-            fb.sha256.data = sha;
-            fb.sha256.len = 32;
-            fb.size = strlen(demo_scene);
-            mf_envelope_t out = METROFARM__V1__ENVELOPE__INIT;
-            out.body_case = WIRE(FETCH_BEGIN);
-            out.fetch_begin = &fb;
-            assert_int_equal(mf_client_send(c, &out), 0);
-            Metrofarm__V1__BlobChunk ch = METROFARM__V1__BLOB_CHUNK__INIT;
-            ch.sha256 = fb.sha256;
-            ch.size = fb.size;
-            ch.data.data = (uint8_t *)demo_scene;
-            ch.data.len = fb.size;
-            ch.request = fb.request;
-            out = (mf_envelope_t)METROFARM__V1__ENVELOPE__INIT;
-            out.body_case = WIRE(BLOB);
-            out.blob = &ch;
-            assert_int_equal(mf_client_send(c, &out), 0);
+            wt_serve_blob(c, e->blob_request->request, sha, demo_scene, strlen(demo_scene));
         } else if (e->body_case == WIRE(FILM_DELTA) && e->film_delta->lease == id &&
                    e->film_delta->last) {
             snprintf(why, why_len, "%s", e->film_delta->refused ? e->film_delta->refused : "");
@@ -595,40 +545,27 @@ static void a_worker_accepts_only_a_coordinator_that_proves_the_token(void **sta
 {
     (void)state;
     struct mf_client c;
-    uint8_t peer[MF_NONCE_BYTES], nonce[MF_NONCE_BYTES], mac[MF_MAC_BYTES];
-    /* 1. Welcome without a proof, then a lease. */
-    accept_worker(&c);
-    wt_fake_challenge(&c, peer, nonce, mac);
-    wt_send_welcome(&c, NULL, 0);
-    send_lease(&c, 1, "j1", "s.json", "s.json", 1);
-    expect_hang_up(&c, "welcome without a proof");
-    /* 2. The worker's own answer reflected as the proof. */
-    accept_worker(&c);
-    wt_fake_challenge(&c, peer, nonce, mac);
-    wt_send_welcome(&c, mac, sizeof(mac));
-    send_lease(&c, 2, "j2", "s.json", "s.json", 1);
-    expect_hang_up(&c, "its own auth as the proof");
-    /* 3. A proof under another token. */
-    accept_worker(&c);
-    wt_fake_challenge(&c, peer, nonce, mac);
-    uint8_t proof[MF_MAC_BYTES];
-    mf_auth_coordinator_proof("client-secret", peer, nonce, proof);
-    wt_send_welcome(&c, proof, sizeof(proof));
-    send_lease(&c, 3, "j3", "s.json", "s.json", 1);
-    expect_hang_up(&c, "a proof under the wrong token");
+    uint8_t peer[MF_NONCE_BYTES], nonce[MF_NONCE_BYTES], mac[MF_MAC_BYTES], proof[MF_MAC_BYTES];
+    /* 1. Welcome without a proof, 2. with the worker's own answer
+     * reflected as the proof, 3. with a proof under another token; then
+     * a lease each time. */
+    static const char *const what[] = {"welcome without a proof", "its own auth as the proof",
+                                       "a proof under the wrong token"};
+    for (int i = 0; i < 3; i++) {
+        accept_worker(&c);
+        wt_fake_challenge(&c, peer, nonce, mac);
+        mf_auth_coordinator_proof("client-secret", peer, nonce, proof);
+        wt_send_welcome(&c, i == 1 ? mac : proof, i == 0 ? 0 : MF_MAC_BYTES);
+        send_lease(&c, (uint64_t)i + 1, "j1", "s.json", "s.json", 1);
+        expect_hang_up(&c, what[i]);
+    }
     /* 4. The right proof, then a second Challenge: a protocol error, not
      * an oracle for HMAC(token, anything). */
-    accept_worker(&c);
-    wt_fake_challenge(&c, peer, nonce, mac);
-    mf_auth_coordinator_proof("worker-secret", peer, nonce, proof);
-    wt_send_welcome(&c, proof, sizeof(proof));
+    accept_proven(&c);
     Metrofarm__V1__Challenge ch = METROFARM__V1__CHALLENGE__INIT;
     ch.nonce.data = nonce;
     ch.nonce.len = MF_NONCE_BYTES;
-    mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
-    env.body_case = WIRE(CHALLENGE);
-    env.challenge = &ch;
-    assert_int_equal(mf_client_send(&c, &env), 0);
+    wt_send(&c, WIRE(CHALLENGE), &ch);
     expect_hang_up(&c, "a challenge after the handshake");
     assert_int_equal(waitpid(child, NULL, WNOHANG), 0);
 }
@@ -637,12 +574,7 @@ static void a_worker_refuses_unsafe_names_in_a_lease(void **state)
 {
     (void)state;
     struct mf_client c;
-    uint8_t peer[MF_NONCE_BYTES], nonce[MF_NONCE_BYTES], mac[MF_MAC_BYTES], proof[MF_MAC_BYTES];
-    accept_worker(&c);
-    wt_fake_challenge(&c, peer, nonce, mac);
-    /* This coordinator knows the token: the names alone must stop it. */
-    mf_auth_coordinator_proof("worker-secret", peer, nonce, proof);
-    wt_send_welcome(&c, proof, sizeof(proof));
+    accept_proven(&c); /* this coordinator knows the token: the names alone must stop it */
     static const struct {
         const char *job, *scene, *path;
         int with_sha;
@@ -682,36 +614,10 @@ static void a_worker_heartbeats_a_lease_it_is_still_fetching(void **state)
 {
     (void)state;
     struct mf_client c;
-    uint8_t peer[MF_NONCE_BYTES], nonce[MF_NONCE_BYTES], mac[MF_MAC_BYTES], proof[MF_MAC_BYTES];
-    accept_worker(&c);
-    wt_fake_challenge(&c, peer, nonce, mac);
-    mf_auth_coordinator_proof("worker-secret", peer, nonce, proof);
-    wt_send_welcome(&c, proof, sizeof(proof));
+    accept_proven(&c);
     uint8_t sha[32];
     mf_sha256(demo_scene, strlen(demo_scene), sha);
-    Metrofarm__V1__FileRef f = METROFARM__V1__FILE_REF__INIT, *fp = &f;
-    f.path = "s.json";
-    f.sha256.data = sha;
-    f.sha256.len = 32;
-    f.size = strlen(demo_scene);
-    Metrofarm__V1__RenderSetup rs = METROFARM__V1__RENDER_SETUP__INIT;
-    rs.job = "slow";
-    rs.scene = "s.json";
-    rs.n_files = 1;
-    rs.files = &fp;
-    rs.max_depth = 3;
-    rs.width = 8;
-    rs.height = 8;
-    Metrofarm__V1__ChainSeed seed = METROFARM__V1__CHAIN_SEED__INIT, *sp = &seed;
-    Metrofarm__V1__Lease l = METROFARM__V1__LEASE__INIT;
-    l.lease = 41;
-    l.epoch = 3;
-    l.setup = &rs;
-    l.n_chains = 1;
-    l.chains = &sp;
-    l.segment = 1000;
-    l.heartbeat_seconds = 0.2;
-    wt_send(&c, WIRE(LEASE), &l);
+    send_lease_of(&c, 41, 3, "slow", "s.json", "s.json", sha, strlen(demo_scene), 0.2);
     /* The blob request goes unanswered for 2 s. */
     int named = 0, asked = 0;
     double end = mf_clock_now() + 2;
@@ -734,24 +640,10 @@ static void a_worker_heartbeats_a_lease_it_is_still_fetching(void **state)
 static uint64_t cached_bytes(const uint8_t sha[32], int *has)
 {
     char blobs[400], hex[65];
+    int odd;
     snprintf(blobs, sizeof(blobs), "%s/cache/w/blobs", dir);
     mf_sha256_hex(sha, hex);
-    *has = 0;
-    DIR *d = opendir(blobs);
-    assert_non_null(d);
-    uint64_t total = 0;
-    struct dirent *de;
-    while ((de = readdir(d)) != NULL) {
-        char path[800];
-        struct stat st;
-        snprintf(path, sizeof(path), "%s/%s", blobs, de->d_name);
-        if (de->d_name[0] == '.' || stat(path, &st) != 0)
-            continue;
-        total += (uint64_t)st.st_size;
-        *has |= strcmp(de->d_name, hex) == 0;
-    }
-    closedir(d);
-    return total;
+    return farmtest_scan(blobs, hex, has, &odd);
 }
 
 /* L6: with --cache-max-mib 1, three scenes of 700 kB each leave at most
@@ -760,11 +652,7 @@ static void a_worker_keeps_its_cache_under_its_cap(void **state)
 {
     (void)state;
     struct mf_client c;
-    uint8_t peer[MF_NONCE_BYTES], nonce[MF_NONCE_BYTES], mac[MF_MAC_BYTES], proof[MF_MAC_BYTES];
-    accept_worker(&c);
-    wt_fake_challenge(&c, peer, nonce, mac);
-    mf_auth_coordinator_proof("worker-secret", peer, nonce, proof);
-    wt_send_welcome(&c, proof, sizeof(proof));
+    accept_proven(&c);
     enum { BIG = 700 * 1000 };
     static char scene[BIG + 1];
     uint8_t sha[32];
@@ -775,58 +663,26 @@ static void a_worker_keeps_its_cache_under_its_cap(void **state)
         memcpy(scene, demo_scene, strlen(demo_scene));
         scene[BIG - 1] = (char)('\n' + (k == 1) * ('\t' - '\n') + (k == 2) * ('\r' - '\n'));
         mf_sha256(scene, BIG, sha);
-        Metrofarm__V1__FileRef f = METROFARM__V1__FILE_REF__INIT, *fp = &f;
-        f.path = "s.json";
-        f.sha256.data = sha;
-        f.sha256.len = 32;
-        f.size = BIG;
         char job[8];
         snprintf(job, sizeof(job), "c%d", k);
-        Metrofarm__V1__RenderSetup rs = METROFARM__V1__RENDER_SETUP__INIT;
-        rs.job = job;
-        rs.scene = "s.json";
-        rs.n_files = 1;
-        rs.files = &fp;
-        rs.max_depth = 3;
-        rs.width = 8;
-        rs.height = 8;
-        Metrofarm__V1__ChainSeed seed = METROFARM__V1__CHAIN_SEED__INIT, *sp = &seed;
-        Metrofarm__V1__Lease l = METROFARM__V1__LEASE__INIT;
-        l.lease = 50 + (uint64_t)k;
-        l.epoch = 1;
-        l.setup = &rs;
-        l.n_chains = 1;
-        l.chains = &sp;
-        l.segment = 1000;
-        wt_send(&c, WIRE(LEASE), &l);
+        uint64_t id = 50 + (uint64_t)k;
+        send_lease_of(&c, id, 1, job, "s.json", "s.json", sha, BIG, 0);
         mf_envelope_t *e = wt_expect(&c, WIRE(BLOB_REQUEST), 10);
-        Metrofarm__V1__FetchBegin fb = METROFARM__V1__FETCH_BEGIN__INIT;
-        fb.request = e->blob_request->request;
-        fb.sha256.data = sha;
-        fb.sha256.len = 32;
-        fb.size = BIG;
+        wt_serve_blob(&c, e->blob_request->request, sha, scene, BIG);
         mf_frame_free(e);
-        wt_send(&c, WIRE(FETCH_BEGIN), &fb);
-        Metrofarm__V1__BlobChunk ch = METROFARM__V1__BLOB_CHUNK__INIT;
-        ch.sha256 = fb.sha256;
-        ch.size = BIG;
-        ch.data.data = (uint8_t *)scene;
-        ch.data.len = BIG;
-        ch.request = fb.request;
-        wt_send(&c, WIRE(BLOB), &ch);
         /* Its first delta: the lease ran, so its blob is no longer
          * waited for. */
         double end = mf_clock_now() + 20;
         int ran = 0;
         while (!ran && mf_clock_now() < end) {
             e = wt_next(&c, end - mf_clock_now(), NULL);
-            ran = e && e->body_case == WIRE(FILM_DELTA) && e->film_delta->lease == l.lease;
+            ran = e && e->body_case == WIRE(FILM_DELTA) && e->film_delta->lease == id;
             mf_frame_free(e);
         }
         assert_true(ran);
         /* Its chains see no light and flood deltas: end it. */
         Metrofarm__V1__LeaseEnd le = METROFARM__V1__LEASE_END__INIT;
-        le.lease = l.lease;
+        le.lease = id;
         le.epoch = 1;
         le.reason = "enough";
         wt_send(&c, WIRE(LEASE_END), &le);

@@ -73,23 +73,6 @@ static void send_lease(struct mf_client *c, const uint8_t sha[32])
     wt_send(c, WIRE(LEASE), &l);
 }
 
-static void send_scene(struct mf_client *c, uint64_t request, const uint8_t sha[32])
-{
-    Metrofarm__V1__FetchBegin fb = METROFARM__V1__FETCH_BEGIN__INIT;
-    fb.request = request;
-    fb.sha256.data = (uint8_t *)sha;
-    fb.sha256.len = 32;
-    fb.size = strlen(scene);
-    wt_send(c, WIRE(FETCH_BEGIN), &fb);
-    Metrofarm__V1__BlobChunk ch = METROFARM__V1__BLOB_CHUNK__INIT;
-    ch.sha256 = fb.sha256;
-    ch.size = fb.size;
-    ch.data.data = (uint8_t *)scene;
-    ch.data.len = fb.size;
-    ch.request = request;
-    wt_send(c, WIRE(BLOB), &ch);
-}
-
 struct flood {
     int fd;
     atomic_int stop;
@@ -164,17 +147,14 @@ static void the_last_delta_survives_a_coordinator_that_keeps_sending(void **stat
     assert_true(fd >= 0);
     struct mf_client c;
     wt_wrap_fd(&c, fd);
-    uint8_t peer[MF_NONCE_BYTES], nonce[MF_NONCE_BYTES], mac[MF_MAC_BYTES], proof[MF_MAC_BYTES];
-    wt_fake_challenge(&c, peer, nonce, mac);
-    mf_auth_coordinator_proof("worker-secret", peer, nonce, proof);
-    wt_send_welcome(&c, proof, sizeof(proof));
+    wt_welcome_proven(&c, "worker-secret");
     uint8_t sha[32];
     mf_sha256(scene, strlen(scene), sha);
     send_lease(&c, sha);
     /* Its files, then its first delta: the chain renders. */
     mf_envelope_t *e = wt_expect(&c, WIRE(BLOB_REQUEST), 10);
     assert_non_null(e);
-    send_scene(&c, e->blob_request->request, sha);
+    wt_serve_blob(&c, e->blob_request->request, sha, scene, strlen(scene));
     mf_frame_free(e);
     e = wt_expect(&c, WIRE(FILM_DELTA), 20);
     assert_non_null(e);

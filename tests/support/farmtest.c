@@ -1,5 +1,6 @@
 #include "farmtest.h"
 
+#include <dirent.h>
 #include <math.h>
 #include <setjmp.h>
 #include <signal.h>
@@ -202,4 +203,27 @@ void farmtest_farm_stop(struct farmtest_farm *f)
     } else {
         print_message("kept %s\n", f->dir);
     }
+}
+
+uint64_t farmtest_scan(const char *folder, const char *hex, int *has, int *odd)
+{
+    DIR *d = opendir(folder);
+    assert_non_null(d);
+    uint64_t total = 0;
+    *has = *odd = 0;
+    struct dirent *de;
+    while ((de = readdir(d)) != NULL) {
+        char path[800];
+        struct stat st;
+        if (strcmp(de->d_name, ".") == 0 || strcmp(de->d_name, "..") == 0)
+            continue;
+        *odd += strlen(de->d_name) != 64;
+        snprintf(path, sizeof(path), "%s/%s", folder, de->d_name);
+        if (de->d_name[0] == '.' || stat(path, &st) != 0)
+            continue; /* a temporary part's bytes are not the blobs' */
+        total += (uint64_t)st.st_size;
+        *has |= hex && strcmp(de->d_name, hex) == 0;
+    }
+    closedir(d);
+    return total;
 }

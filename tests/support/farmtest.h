@@ -4,6 +4,7 @@
 #define MF_TESTS_FARMTEST_H
 
 #include <jansson.h>
+#include <stdint.h>
 #include <sys/types.h>
 
 /* Starts argv[0] with stderr appended to log. */
@@ -27,6 +28,12 @@ void farmtest_check_mean(json_t *r, const char *what, double ref_mean, double re
  * out) every 100 ms, at most 100 times, until every name in names[0..n-1]
  * heads a line. Returns how many were seen the last time. */
 int farmtest_wait_workers(const char *list_cmd, const char *out, const char *const *names, int n);
+
+/* A blob folder: the bytes of its blobs (temporary parts, named with a
+ * leading dot, aside), how many entries are not named by a SHA-256 (64 hex
+ * digits: the parts) in *odd, and whether one is named hex in *has (hex
+ * may be NULL). */
+uint64_t farmtest_scan(const char *folder, const char *hex, int *has, int *odd);
 
 /* A coordinator on 127.0.0.1 (port 0, its port file) in a fresh folder
  * made from a mkdtemp template, with client and worker tokens

@@ -213,3 +213,29 @@ void wt_send_welcome(struct mf_client *c, const uint8_t *proof, size_t proof_len
     w.proof.len = proof_len;
     wt_send(c, WIRE(WELCOME), &w);
 }
+
+void wt_welcome_proven(struct mf_client *c, const char *token)
+{
+    uint8_t peer[MF_NONCE_BYTES], nonce[MF_NONCE_BYTES], mac[MF_MAC_BYTES], proof[MF_MAC_BYTES];
+    wt_fake_challenge(c, peer, nonce, mac);
+    mf_auth_coordinator_proof(token, peer, nonce, proof);
+    wt_send_welcome(c, proof, sizeof(proof));
+}
+
+void wt_serve_blob(struct mf_client *c, uint64_t request, const uint8_t sha[32], const void *bytes,
+                   size_t n)
+{
+    Metrofarm__V1__FetchBegin fb = METROFARM__V1__FETCH_BEGIN__INIT;
+    fb.request = request;
+    fb.sha256.data = (uint8_t *)sha;
+    fb.sha256.len = 32;
+    fb.size = n;
+    wt_send(c, WIRE(FETCH_BEGIN), &fb);
+    Metrofarm__V1__BlobChunk ch = METROFARM__V1__BLOB_CHUNK__INIT;
+    ch.sha256 = fb.sha256;
+    ch.size = n;
+    ch.data.data = (uint8_t *)bytes;
+    ch.data.len = n;
+    ch.request = request;
+    wt_send(c, WIRE(BLOB), &ch);
+}

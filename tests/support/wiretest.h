@@ -53,5 +53,10 @@ int wt_await_end(struct mf_client *c, const char *job, double timeout, char *sta
 void wt_fake_challenge(struct mf_client *c, uint8_t peer[MF_NONCE_BYTES],
                        uint8_t nonce[MF_NONCE_BYTES], uint8_t mac[MF_MAC_BYTES]);
 void wt_send_welcome(struct mf_client *c, const uint8_t *proof, size_t proof_len);
+/* The fake coordinator's whole handshake, proving token. */
+void wt_welcome_proven(struct mf_client *c, const char *token);
+/* A blob the worker asked for (request): its FetchBegin and one chunk. */
+void wt_serve_blob(struct mf_client *c, uint64_t request, const uint8_t sha[32], const void *bytes,
+                   size_t n);
 
 #endif
