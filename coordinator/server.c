@@ -55,7 +55,7 @@ void server_request_error(struct peer *p, uint64_t request, const char *fmt, ...
     server_send(p, &env);
 }
 
-static void refuse(struct peer *p, uint64_t *counter, const char *fmt, ...)
+void server_refuse(struct peer *p, uint64_t *counter, const char *fmt, ...)
 {
     char msg[300];
     va_list ap;
@@ -120,8 +120,8 @@ static void on_auth_timeout(uv_timer_t *t)
 {
     struct peer *p = t->data;
     if (p->state != PEER_READY && !p->conn->closing) {
-        refuse(p, &p->co->auth_failures, "not authenticated within %.1f s",
-               p->co->opt.auth_timeout);
+        server_refuse(p, &p->co->auth_failures, "not authenticated within %.1f s",
+                      p->co->opt.auth_timeout);
     }
 }
 
@@ -132,33 +132,34 @@ static const char *token_for(const struct mf_coord *co, int role)
     return co->client_token;
 }
 
-static void on_hello(struct peer *p, const Metrofarm__V1__Hello *h)
+void server_on_hello(struct peer *p, const Metrofarm__V1__Hello *h)
 {
     if (h->major != MF_PROTO_MAJOR) {
-        refuse(p, &p->co->bad_frames,
-               "protocol version %u.%u is not supported: this coordinator speaks %u.x; "
-               "run a %s of the same major version",
-               h->major, h->minor, MF_PROTO_MAJOR,
-               h->role == METROFARM__V1__ROLE__ROLE_WORKER ? "worker" : "client");
+        server_refuse(p, &p->co->bad_frames,
+                      "protocol version %u.%u is not supported: this coordinator speaks %u.x; "
+                      "run a %s of the same major version",
+                      h->major, h->minor, MF_PROTO_MAJOR,
+                      h->role == METROFARM__V1__ROLE__ROLE_WORKER ? "worker" : "client");
         return;
     }
     if (h->role != METROFARM__V1__ROLE__ROLE_CLIENT &&
         h->role != METROFARM__V1__ROLE__ROLE_WORKER) {
-        refuse(p, &p->co->bad_frames, "hello names no role (client or worker)");
+        server_refuse(p, &p->co->bad_frames, "hello names no role (client or worker)");
         return;
     }
     /* Over TLS, the role is the one whose key the peer used. */
     const char *role = h->role == METROFARM__V1__ROLE__ROLE_WORKER ? "worker" : "client";
     const char *tls_role = mf_conn_tls_identity(p->conn);
     if (tls_role && strcmp(tls_role, role) != 0) {
-        refuse(p, &p->co->auth_failures, "hello as a %s over TLS keyed for a %s", role, tls_role);
+        server_refuse(p, &p->co->auth_failures, "hello as a %s over TLS keyed for a %s", role,
+                      tls_role);
         return;
     }
     /* A 1.1 peer sends a nonce and accepts us only with a proof over it;
      * a 1.0 peer sends none and gets none. */
     if (h->nonce.len != 0 && h->nonce.len != MF_NONCE_BYTES) {
-        refuse(p, &p->co->bad_frames, "hello nonce of %zu bytes, not %d", h->nonce.len,
-               MF_NONCE_BYTES);
+        server_refuse(p, &p->co->bad_frames, "hello nonce of %zu bytes, not %d", h->nonce.len,
+                      MF_NONCE_BYTES);
         return;
     }
     p->wants_proof = h->nonce.len == MF_NONCE_BYTES;
@@ -169,7 +170,7 @@ static void on_hello(struct peer *p, const Metrofarm__V1__Hello *h)
     snprintf(p->name, sizeof(p->name), "%s", h->name && h->name[0] ? h->name : p->conn->peer);
     snprintf(p->build, sizeof(p->build), "%s", h->build ? h->build : "");
     if (mf_auth_nonce(p->nonce) < 0) {
-        refuse(p, &p->co->bad_frames, "no random bytes for a challenge");
+        server_refuse(p, &p->co->bad_frames, "no random bytes for a challenge");
         return;
     }
     Metrofarm__V1__Challenge ch = METROFARM__V1__CHALLENGE__INIT;
@@ -182,14 +183,24 @@ static void on_hello(struct peer *p, const Metrofarm__V1__Hello *h)
     p->state = PEER_CHALLENGED;
 }
 
-static void on_auth(struct peer *p, const Metrofarm__V1__Auth *a)
+static void admit_ready(struct peer *p);
+
+void server_on_auth(struct peer *p, const Metrofarm__V1__Auth *a)
 {
     struct mf_coord *co = p->co;
     if (!mf_auth_check(token_for(co, p->role), p->nonce, MF_NONCE_BYTES, a->mac.data, a->mac.len)) {
-        refuse(p, &co->auth_failures, "authentication failed: wrong token for a %s",
-               p->role == METROFARM__V1__ROLE__ROLE_WORKER ? "worker" : "client");
+        server_refuse(p, &co->auth_failures, "authentication failed: wrong token for a %s",
+                      p->role == METROFARM__V1__ROLE__ROLE_WORKER ? "worker" : "client");
         return;
     }
+    admit_ready(p);
+}
+
+/* The peer proved its role's token (or is a harness's, server_peer_detached):
+ * welcomed, and a worker gets leases. */
+static void admit_ready(struct peer *p)
+{
+    struct mf_coord *co = p->co;
     p->state = PEER_READY;
     co->unauthenticated--;
     uv_timer_stop(&p->auth_timer);
@@ -235,69 +246,13 @@ int server_send_file(struct peer *p, const char *path, uint64_t request)
     return mf_sendfile_start(&p->sends, p->conn, path, request);
 }
 
+/* Every frame of every peer: dispatch.c's table says who may send it and
+ * which file handles it. */
 static int on_frame(struct mf_conn *c, mf_envelope_t *env)
 {
     struct peer *p = c->user;
     p->silent = 0;
-    const int worker = p->role == METROFARM__V1__ROLE__ROLE_WORKER;
-    switch (p->state) {
-    case PEER_HELLO:
-        if (env->body_case == WIRE(HELLO))
-            on_hello(p, env->hello);
-        else
-            refuse(p, &p->co->bad_frames, "expected hello, got %s", mf_frame_kind(env));
-        break;
-    case PEER_CHALLENGED:
-        if (env->body_case == WIRE(AUTH))
-            on_auth(p, env->auth);
-        else
-            refuse(p, &p->co->bad_frames, "expected auth, got %s", mf_frame_kind(env));
-        break;
-    case PEER_READY:
-        if (!mf_admission_may_send(p->role, (int)env->body_case)) {
-            refuse(p, &p->co->bad_frames, "a %s may not send %s", worker ? "worker" : "client",
-                   mf_frame_kind(env));
-            break;
-        }
-        switch (env->body_case) {
-        case WIRE(FILM_DELTA):
-            delta_on_film(p, env->film_delta);
-            break;
-        case WIRE(HEARTBEAT):
-            delta_on_heartbeat(p, env->heartbeat);
-            break;
-        case WIRE(BLOB_REQUEST):
-            blobs_on_request(p, env->blob_request);
-            break;
-        case WIRE(BLOB):
-            blobs_on_chunk(p, env->blob);
-            break;
-        case WIRE(SUBMIT):
-            intake_on_submit(p, env->submit);
-            break;
-        case WIRE(JOB_QUERY):
-            query_on_job_query(p, env->job_query);
-            break;
-        case WIRE(WATCH):
-            query_on_watch(p, env->watch);
-            break;
-        case WIRE(CANCEL):
-            query_on_cancel(p, env->cancel);
-            break;
-        case WIRE(FETCH):
-            query_on_fetch(p, env->fetch);
-            break;
-        case WIRE(WORKERS_QUERY):
-            query_on_workers(p, env->workers_query);
-            break;
-        default:
-            p->co->bad_frames++;
-            mf_log_warn("coordinator: %s sent an unexpected %s frame: ignored", c->peer,
-                        mf_frame_kind(env));
-            break;
-        }
-        break;
-    }
+    dispatch_frame(p, env);
     mf_frame_free(env);
     return 0;
 }
@@ -353,6 +308,22 @@ static void admit_pending(struct mf_coord *co, struct peer *p)
     mf_conn_close(drop->conn, 0, "too many unauthenticated connections");
 }
 
+/* A new peer on c, in the list with its auth timer (not started) before
+ * anything can close it: peer_on_close undoes all of it and frees it. */
+static struct peer *peer_new(struct mf_coord *co, struct mf_conn *c, struct peer *p)
+{
+    p->co = co;
+    p->conn = c;
+    p->worker_id = -1;
+    p->next = co->peers;
+    co->peers = p;
+    co->unauthenticated++;
+    uv_timer_init(&co->loop, &p->auth_timer);
+    p->auth_timer.data = p;
+    p->accepted_at = mf_clock_now();
+    return p;
+}
+
 void server_on_connection(uv_stream_t *server, int status)
 {
     struct mf_coord *co = server->data;
@@ -368,22 +339,35 @@ void server_on_connection(uv_stream_t *server, int status)
         return;
     }
     mf_conn_use_tls(c, co->tls); /* TLS, or plaintext from loopback only */
-    p->co = co;
-    p->conn = c;
-    p->worker_id = -1;
-    /* The peer is in the list, with its timer, before anything can close
-     * it: peer_on_close undoes all of it and frees the peer. */
-    p->next = co->peers;
-    co->peers = p;
-    co->unauthenticated++;
-    uv_timer_init(&co->loop, &p->auth_timer);
-    p->auth_timer.data = p;
+    peer_new(co, c, p);
     if (uv_accept(server, (uv_stream_t *)&c->tcp) != 0) {
         mf_conn_close(c, 0, "accept failed");
         return;
     }
-    p->accepted_at = mf_clock_now();
     mf_conn_start(c);
     admit_pending(co, p);
     uv_timer_start(&p->auth_timer, on_auth_timeout, (uint64_t)(co->opt.auth_timeout * 1000.0), 0);
+}
+
+/* The seam for in-process harnesses (tests/fuzz/fuzz_coord_dispatch.c):
+ * the same peer and dispatch as an accepted connection's, on a detached
+ * connection (net/conn.h: mf_conn_feed in, a counting sink out). A role
+ * skips the handshake as a good Auth would end it; no auth timer runs. */
+struct peer *server_peer_detached(struct mf_coord *co, int role)
+{
+    struct peer *p = calloc(1, sizeof(*p));
+    struct mf_conn *c =
+        p ? mf_conn_new_detached(&co->loop, &peer_ops, p, MF_ADMISSION_PREAUTH_FRAME) : NULL;
+    if (c == NULL) {
+        free(p);
+        return NULL;
+    }
+    peer_new(co, c, p);
+    if (role == METROFARM__V1__ROLE__ROLE_CLIENT || role == METROFARM__V1__ROLE__ROLE_WORKER) {
+        p->role = role;
+        p->cores = 1;
+        snprintf(p->name, sizeof(p->name), "detached");
+        admit_ready(p);
+    }
+    return p;
 }

@@ -35,6 +35,18 @@ struct mf_conn *mf_conn_new(uv_loop_t *loop, const struct mf_conn_ops *ops, void
     return c;
 }
 
+struct mf_conn *mf_conn_new_detached(uv_loop_t *loop, const struct mf_conn_ops *ops, void *user,
+                                     size_t limit)
+{
+    struct mf_conn *c = mf_conn_new(loop, ops, user, limit);
+    if (c) {
+        c->detached = 1;
+        c->peer_loopback = 1;
+        snprintf(c->peer, sizeof(c->peer), "detached");
+    }
+    return c;
+}
+
 static void on_closed(uv_handle_t *h)
 {
     struct mf_conn *c = h->data;
@@ -70,6 +82,12 @@ static int deliver(void *user, mf_envelope_t *env)
     if (c->closing || c->failed) {
         mf_frame_free(env);
         return MF_EIO;
+    }
+    if (c->shut) {
+        /* Read, so the kernel does not reset the connection, and dropped. */
+        c->frames_in++;
+        mf_frame_free(env);
+        return 0;
     }
     c->frames_in++;
     int rc = c->ops->on_frame(c, env);
@@ -163,12 +181,33 @@ static void receive(struct mf_conn *c, const uint8_t *data, size_t n)
  * unfinished. */
 static void on_eof(struct mf_conn *c)
 {
-    if (c->reader.len > 0)
+    if (c->shut)
+        mf_conn_close(c, 0, "peer closed the connection after our shutdown");
+    else if (c->reader.len > 0)
         mf_conn_close(c, MF_EPROTO, "peer closed in the middle of a frame");
     else if (c->tls && !mf_tls_established(c->tls))
         mf_conn_close(c, MF_ETLS, "peer closed the connection during the TLS handshake");
     else
         mf_conn_close(c, 0, "peer closed the connection");
+}
+
+void mf_conn_feed(struct mf_conn *c, const uint8_t *data, size_t n)
+{
+    if (n > 0 && !c->closing && !c->failed) {
+        c->bytes_in += (uint64_t)n;
+        receive(c, data, n);
+    }
+}
+
+void mf_conn_detached_written(struct mf_conn *c)
+{
+    if (!c->detached || c->closing)
+        return;
+    c->queued = 0;
+    if (c->close_when_written)
+        mf_conn_close(c, c->status, c->reason);
+    else if (c->ops->on_written)
+        c->ops->on_written(c);
 }
 
 static void on_read(uv_stream_t *s, ssize_t n, const uv_buf_t *buf)
@@ -271,6 +310,15 @@ static int write_raw(struct mf_conn *c, uint8_t *buf, size_t len, int close_afte
     w->buf = buf;
     w->len = len;
     w->close_after = close_after;
+    if (c->detached) {
+        /* No socket: counted as queued until mf_conn_detached_written. */
+        c->queued += len;
+        c->bytes_out += len;
+        c->close_when_written |= close_after;
+        free(buf);
+        free(w);
+        return 0;
+    }
     uv_buf_t b = uv_buf_init((char *)w->buf, (unsigned)w->len);
     int rc = uv_write(&w->req, (uv_stream_t *)&c->tcp, &b, 1, on_written);
     if (rc < 0) {
@@ -285,7 +333,7 @@ static int write_raw(struct mf_conn *c, uint8_t *buf, size_t len, int close_afte
 
 static int send_frame(struct mf_conn *c, const mf_envelope_t *env, int close_after)
 {
-    if (c->closing || c->failed)
+    if (c->closing || c->failed || c->shut)
         return MF_EIO; /* after mf_conn_fail, its Error is the last frame */
     if (c->undecided)
         return MF_EIO; /* nothing is sent before the peer has chosen TLS or not */
@@ -309,6 +357,32 @@ static int send_frame(struct mf_conn *c, const mf_envelope_t *env, int close_aft
 int mf_conn_send(struct mf_conn *c, const mf_envelope_t *env)
 {
     return send_frame(c, env, 0);
+}
+
+static void on_shutdown(uv_shutdown_t *req, int status)
+{
+    struct mf_conn *c = req->data;
+    free(req);
+    if (status < 0 && status != UV_ECANCELED && !c->closing)
+        mf_conn_close(c, status, uv_strerror(status));
+}
+
+int mf_conn_shutdown(struct mf_conn *c)
+{
+    if (c->closing || c->shut)
+        return MF_EIO;
+    c->shut = 1;
+    if (c->detached)
+        return 0;
+    uv_shutdown_t *req = malloc(sizeof(*req));
+    if (req == NULL)
+        return MF_ENOMEM;
+    req->data = c;
+    /* libuv shuts the write side once the writes queued before it are done. */
+    int rc = uv_shutdown(req, (uv_stream_t *)&c->tcp, on_shutdown);
+    if (rc < 0)
+        free(req);
+    return rc;
 }
 
 void mf_conn_set_limit(struct mf_conn *c, size_t limit)
