@@ -111,6 +111,10 @@ int mf_farm_local_start(struct mf_farm_local *f, int workers, int threads, char 
     co.data_dir = data;
     co.client_token = f->token_path;
     co.pool_threads = threads * workers;
+    /* Its data folder goes with the process, so no restart could ever read
+     * a checkpoint: writing one (a copy of every group's film on the loop,
+     * then the file) would be work for nothing. */
+    co.checkpoint_interval = 0;
     rc = mf_coord_create(&f->coord, &co, why, why_len);
     if (rc < 0)
         return rc;
