@@ -400,8 +400,12 @@ int http_start(struct mf_coord *co, char *why, size_t why_len)
     if (rc < 0)
         return rc;
     int loopback = mf_net_is_loopback((struct sockaddr *)&addr);
-    if (!loopback && co->client_token[0] == '\0') {
-        snprintf(why, why_len, "--http %s (not loopback) needs a client token: pass --token-file",
+    /* Off loopback the bearer token must not cross the network in clear:
+     * HTTPS and a token, or loopback behind a TLS proxy. */
+    if (!loopback && (co->client_token[0] == '\0' || co->opt.http_cert == NULL)) {
+        snprintf(why, why_len,
+                 "--http %s (not loopback) needs a client token (--token-file) and HTTPS "
+                 "(--http-cert and --http-key); or serve loopback behind a TLS proxy",
                  co->opt.http);
         return MF_EINVAL;
     }
@@ -453,11 +457,6 @@ int http_start(struct mf_coord *co, char *why, size_t why_len)
         write_port_file(co->opt.http_port_file, h->port);
     mf_log_info("coordinator: dashboard and API on http%s://%s (port %d)%s", h->tls_cert ? "s" : "",
                 co->opt.http, h->port, h->token[0] ? ", bearer token required" : "");
-    if (!loopback && !h->tls_cert)
-        mf_log_warn("coordinator: --http %s is plain HTTP off loopback: the bearer token crosses "
-                    "the network in clear; pass --http-cert and --http-key, or put a TLS proxy "
-                    "in front",
-                    co->opt.http);
     return 0;
 }
 

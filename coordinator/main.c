@@ -35,7 +35,7 @@ static void usage(FILE *f)
                "checkpoint\n"
                "  --http HOST:PORT         serve the dashboard, JSON API and /metrics here "
                "(off;\n"
-               "                           not loopback: needs --token-file)\n"
+               "                           not loopback: needs --token-file and HTTPS)\n"
                "  --http-port-file F       write the bound HTTP port here once listening\n"
                "  --http-cert F            PEM certificate: serve HTTPS (with --http-key)\n"
                "  --http-key F             PEM private key of --http-cert\n"

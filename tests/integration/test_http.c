@@ -387,7 +387,7 @@ static void test_http_events_and_cancel(void **state)
 }
 
 /* Without a client token on loopback the API is open; off loopback the
- * coordinator refuses to start its HTTP server without one. */
+ * coordinator refuses to start its HTTP server without a token and HTTPS. */
 static void test_http_open_on_loopback_refused_elsewhere(void **state)
 {
     (void)state;
@@ -437,6 +437,19 @@ static void test_http_open_on_loopback_refused_elsewhere(void **state)
     waitpid(pid, &status, 0);
     assert_true(WIFEXITED(status) && WEXITSTATUS(status) == 1);
     assert_int_equal(farmtest_log_count(log, "needs a client token"), 1);
+    /* A token alone is not enough off loopback: it would cross in clear. */
+    char token[300];
+    snprintf(token, sizeof(token), "%s/token", dir);
+    FILE *tf = fopen(token, "w");
+    assert_non_null(tf);
+    fputs("0123456789abcdef0123456789abcdef\n", tf);
+    fclose(tf);
+    char *token_argv[] = {getenv("MF_COORD_BIN"), "--listen", "127.0.0.1:0", "--data-dir", data,
+                          "--token-file",         token,      "--http",      "0.0.0.0:0",  NULL};
+    pid = farmtest_spawn(token_argv, log);
+    waitpid(pid, &status, 0);
+    assert_true(WIFEXITED(status) && WEXITSTATUS(status) == 1);
+    assert_int_equal(farmtest_log_count(log, "and HTTPS (--http-cert and --http-key)"), 1);
     char cmd[400];
     snprintf(cmd, sizeof(cmd), "rm -rf %s", dir);
     assert_int_equal(system(cmd), 0);
