@@ -15,7 +15,7 @@ CATS = [
     ("hit reconstruction", lambda f, o: re.match(r"(mf_bvh_intersect|fill_triangle_hit|fill_sphere_hit|"
                                                  r"shading_attributes|init_ray|mf_surface_frame|mf_surface_material|"
                                                  r"mf_scene_triangle)$", f)),
-    ("PSS bookkeeping", lambda f, o: re.match(r"(on_next_pss|on_next_n_pss|read_coord|coord_at|remember|small_step|kelemen_step|exp2_neg|wrap01|mf_pss_|"
+    ("PSS bookkeeping", lambda f, o: re.match(r"(on_next_pss|on_next_n_pss|on_next_used_pss|pass_coord|read_coord|coord_at|remember|small_step|kelemen_step|exp2_neg|wrap01|mf_pss_|"
                                               r"__logf|__expf|mf_array_reserve|mf_rng)", f)),
     ("splatting", lambda f, o: re.match(r"(mf_film_splat|mf_splats_push)", f)),
     ("connection and MIS", lambda f, o: re.match(r"(connect|geometry|vertex_f|mis_weight|vertex_pdf|pdf_light|"

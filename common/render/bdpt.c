@@ -280,8 +280,11 @@ static int random_walk(struct mf_path_ctx *ctx, struct mf_sampler *sampler, enum
             v->pdf_fwd = vertex_pdf(s, prev, NULL, v);
         if (++bounces >= max_vertices)
             break;
+        /* Four numbers a vertex, used or not (the layout stays fixed); the
+         * roulette's only where it can stop the walk. */
         float u[4];
-        mf_sampler_next_n(sampler, stream, u, 4);
+        unsigned used = mf_bsdf_sample_used(mat) | (bounces >= rr_depth ? 8u : 0u);
+        mf_sampler_next_used(sampler, stream, u, 4, used);
         const struct mf_frame *fr = &v->frame;
         struct mf_v3 wo = v->wo_local;
         struct mf_bsdf_sample bs;
@@ -309,11 +312,16 @@ static int random_walk(struct mf_path_ctx *ctx, struct mf_sampler *sampler, enum
 
 /* A light choice u[0] and `pairs` 2D choices u[1..2 pairs], drawn so that
  * each 2D choice is one of the sampler's stratified pairs (the choice
- * comes after them, and a pad number keeps the stream even); pairs <= 2. */
-static void paired_numbers(struct mf_sampler *sampler, enum mf_stream stream, float *u, int pairs)
+ * comes after them, and a pad number keeps the stream even); pairs <= 2.
+ * With one light the choice is not looked at, and the pad never is. */
+static void paired_numbers(const struct mf_scene *s, struct mf_sampler *sampler,
+                           enum mf_stream stream, float *u, int pairs)
 {
     float r[6];
-    mf_sampler_next_n(sampler, stream, r, 2 * pairs + 2);
+    unsigned used = (1u << (2 * pairs)) - 1u;
+    if (s->light_count > 1)
+        used |= 1u << (2 * pairs);
+    mf_sampler_next_used(sampler, stream, r, 2 * pairs + 2, used);
     for (int i = 1; i <= 2 * pairs; i++)
         u[i] = r[i - 1];
     u[0] = r[2 * pairs];
@@ -372,7 +380,7 @@ static int light_subpath(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct mf_s
         return 0;
     const struct mf_scene *s = ctx->scene;
     float u[5];
-    paired_numbers(sampler, MF_STREAM_LIGHT, u, 2);
+    paired_numbers(s, sampler, MF_STREAM_LIGHT, u, 2);
     float pmf;
     int li = mf_light_choose(s, u[0], &pmf);
     if (li < 0 || pmf == 0.0f)
@@ -569,7 +577,7 @@ static struct mf_rgb connect_light(struct mf_bdpt *b, struct mf_path_ctx *ctx,
     const struct mf_scene *s = ctx->scene;
     const struct vertex *pt = &b->camera[nt - 1];
     float u[3];
-    paired_numbers(sampler, MF_STREAM_CONNECT, u, 1);
+    paired_numbers(s, sampler, MF_STREAM_CONNECT, u, 1);
     if (!connectible(pt))
         return mf_rgb(0, 0, 0);
     float pmf;

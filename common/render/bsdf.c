@@ -361,3 +361,19 @@ int mf_bsdf_sample(const struct mf_material *m, struct mf_v3 wo, float u1, float
     }
     return 0;
 }
+
+unsigned mf_bsdf_sample_used(const struct mf_material *m)
+{
+    switch (m->type) {
+    case MF_MATERIAL_DIFFUSE:
+        return 3u;
+    case MF_MATERIAL_CONDUCTOR:
+        return is_smooth(m) ? 0u : 3u; /* a mirror reflects without a number */
+    case MF_MATERIAL_DIELECTRIC:
+        return is_smooth(m) ? 4u : 7u;
+    case MF_MATERIAL_COATED_DIFFUSE:
+    case MF_MATERIAL_DIFFUSE_TRANSMISSION:
+        break;
+    }
+    return 7u;
+}

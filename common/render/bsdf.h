@@ -39,6 +39,11 @@ float mf_bsdf_pdf(const struct mf_material *m, struct mf_v3 wo, struct mf_v3 wi)
 int mf_bsdf_sample(const struct mf_material *m, struct mf_v3 wo, float u1, float u2, float uc,
                    enum mf_transport mode, struct mf_bsdf_sample *out);
 
+/* Which of those three numbers mf_bsdf_sample reads for this material: bit
+ * 0 for u1, 1 for u2, 2 for uc (a sampler may pass over the others, see
+ * mf_sampler_next_used). */
+unsigned mf_bsdf_sample_used(const struct mf_material *m);
+
 /* Unpolarized Fresnel reflectance of a dielectric; cos_i may be negative
  * (inside), eta is inside / outside. */
 float mf_fresnel_dielectric(float cos_i, float eta);

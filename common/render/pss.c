@@ -26,12 +26,15 @@ static float wrap01(float v)
 
 static float on_next_pss(struct mf_sampler *self, enum mf_stream stream);
 static void on_next_n_pss(struct mf_sampler *self, enum mf_stream stream, float *u, int n);
+static void on_next_used_pss(struct mf_sampler *self, enum mf_stream stream, float *u, int n,
+                             unsigned used);
 
 void mf_pss_init(struct mf_pss *pss, const struct mf_pss_options *opt, uint64_t key)
 {
     memset(pss, 0, sizeof(*pss));
     pss->base.next = on_next_pss;
     pss->base.next_n = on_next_n_pss;
+    pss->base.next_used = on_next_used_pss;
     pss->opt = *opt;
     float ratio = log2f(opt->s2 / opt->s1);
     pss->step_scale = ratio * 0x1p-24f;
@@ -181,17 +184,43 @@ static inline float read_coord(struct mf_pss *pss, enum mf_stream stream)
     return c->value;
 }
 
-static void on_next_n_pss(struct mf_sampler *self, enum mf_stream stream, float *u, int n)
+/* A coordinate the path does not use this time is neither mutated nor
+ * backed up, as if the path had not reached it (which the lazy mutation
+ * already allows for). It is still created in its turn, so that a new
+ * state's coordinates are drawn in the same order whatever the path uses:
+ * a pool sample replays the same numbers. */
+static inline void pass_coord(struct mf_pss *pss, enum mf_stream stream)
 {
-    for (int i = 0; i < n; i++)
-        u[i] = read_coord((struct mf_pss *)self, stream);
+    struct mf_pss_stream *st = &pss->s[stream];
+    size_t idx = st->next++;
+    if (idx >= st->size && coord_at(pss, stream, idx) == NULL)
+        pss->oom = 1;
+}
+
+static void on_next_used_pss(struct mf_sampler *self, enum mf_stream stream, float *u, int n,
+                             unsigned used)
+{
+    struct mf_pss *pss = (struct mf_pss *)self;
+    for (int i = 0; i < n; i++) {
+        if (used >> i & 1u) {
+            u[i] = read_coord(pss, stream);
+        } else {
+            pass_coord(pss, stream);
+            u[i] = 0.5f;
+        }
+    }
 }
 
 /* Through the loop above, so that the coordinate code is inlined once. */
+static void on_next_n_pss(struct mf_sampler *self, enum mf_stream stream, float *u, int n)
+{
+    on_next_used_pss(self, stream, u, n, ~0u);
+}
+
 static float on_next_pss(struct mf_sampler *self, enum mf_stream stream)
 {
     float u;
-    on_next_n_pss(self, stream, &u, 1);
+    on_next_used_pss(self, stream, &u, 1, 1u);
     return u;
 }
 

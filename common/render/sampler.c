@@ -12,6 +12,7 @@ void mf_independent_sampler_init(struct mf_independent_sampler *s, uint64_t key)
 {
     s->base.next = on_next_independent;
     s->base.next_n = NULL;
+    s->base.next_used = NULL;
     for (int i = 0; i < MF_STREAM_COUNT; i++)
         mf_rng_seed(&s->rng[i], key, (uint64_t)i);
 }
@@ -59,6 +60,7 @@ void mf_sobol_sampler_init(struct mf_sobol_sampler *s, uint64_t seed, uint64_t p
 {
     s->base.next = on_next_sobol;
     s->base.next_n = NULL;
+    s->base.next_used = NULL;
     s->key = mf_rng_hash3(seed, pixel, 0x50b01);
     s->index = index;
     s->count = count;

@@ -22,6 +22,12 @@ struct mf_sampler {
     /* Optional (NULL: n calls of next): writes the stream's next n numbers
      * to u, the same numbers as n calls of next, in one call. */
     void (*next_n)(struct mf_sampler *self, enum mf_stream stream, float *u, int n);
+    /* Optional (NULL: n calls of next, all kept): the stream's next n
+     * numbers, of which the caller uses only those whose bit is set in
+     * used (bit i for u[i]). A sampler may pass over the others without
+     * making them (they are then 0.5); the stream still moves on by n. */
+    void (*next_used)(struct mf_sampler *self, enum mf_stream stream, float *u, int n,
+                      unsigned used);
 };
 
 static inline float mf_sampler_next(struct mf_sampler *s, enum mf_stream stream)
@@ -37,6 +43,19 @@ static inline void mf_sampler_next_n(struct mf_sampler *s, enum mf_stream stream
     }
     for (int i = 0; i < n; i++)
         u[i] = s->next(s, stream);
+}
+
+/* The next n numbers, of which only those flagged in used matter (see
+ * next_used); samplers without next_used make them all, so their streams
+ * do not depend on what the caller uses. */
+static inline void mf_sampler_next_used(struct mf_sampler *s, enum mf_stream stream, float *u,
+                                        int n, unsigned used)
+{
+    if (s->next_used != NULL) {
+        s->next_used(s, stream, u, n, used);
+        return;
+    }
+    mf_sampler_next_n(s, stream, u, n);
 }
 
 /* Independent uniform numbers, one PCG32 sequence per stream. */

@@ -59,6 +59,48 @@ static void test_pss_replays_start_and_restores_on_reject(void **state)
     mf_pss_close(&b);
 }
 
+/* Numbers the path does not use are passed over: a new state draws them in
+ * their turn all the same (a pool sample replays whatever the path uses),
+ * and a step leaves them as they were. */
+static void test_pss_unused_numbers_are_passed_over(void **state)
+{
+    (void)state;
+    struct mf_pss_options o;
+    mf_pss_options_init(&o);
+    o.p_large = 0.0f;
+    struct mf_pss a, b;
+    mf_pss_init(&a, &o, 91);
+    mf_pss_init(&b, &o, 91);
+    float all[4], some[4], again[4];
+    mf_sampler_next_n(&a.base, MF_STREAM_CAMERA, all, 4);
+    mf_sampler_next_used(&b.base, MF_STREAM_CAMERA, some, 4, 0x5u);
+    assert_true(some[0] == all[0] && some[2] == all[2]);
+    assert_true(some[1] == 0.5f && some[3] == 0.5f);
+    for (int it = 0; it < 20; it++) {
+        assert_int_equal(mf_pss_start_iteration(&b), 0);
+        mf_sampler_next_used(&b.base, MF_STREAM_CAMERA, some, 4, 0x5u);
+        mf_pss_accept(&b);
+    }
+    /* Coordinates 1 and 3 were never stepped: an iteration that does not
+     * read them and is rejected leaves them at their start values. */
+    mf_pss_start_iteration(&b);
+    mf_sampler_next_used(&b.base, MF_STREAM_CAMERA, some, 4, 0x5u);
+    mf_pss_reject(&b);
+    const struct mf_pss_coord *x = b.s[MF_STREAM_CAMERA].x;
+    assert_true(x[1].value == all[1] && x[3].value == all[3]);
+    assert_true(x[0].value != all[0] && x[2].value != all[2]);
+    /* Read at last, each takes one step from there. */
+    mf_pss_start_iteration(&b);
+    mf_sampler_next_n(&b.base, MF_STREAM_CAMERA, again, 4);
+    for (int i = 1; i < 4; i += 2) {
+        float d = fabsf(again[i] - all[i]);
+        d = fminf(d, 1.0f - d);
+        assert_true(d > 0.0f && d <= 1.0f / 64.0f + 1e-6f);
+    }
+    mf_pss_close(&a);
+    mf_pss_close(&b);
+}
+
 static void test_pss_accepted_large_step_refreshes_unread(void **state)
 {
     (void)state;
@@ -174,6 +216,7 @@ int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_pss_replays_start_and_restores_on_reject),
+        cmocka_unit_test(test_pss_unused_numbers_are_passed_over),
         cmocka_unit_test(test_pss_accepted_large_step_refreshes_unread),
         cmocka_unit_test(test_pss_kelemen_step_is_symmetric_and_log_uniform),
         cmocka_unit_test(test_pss_systematic_resampling_counts),
