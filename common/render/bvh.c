@@ -180,7 +180,10 @@ static void shading_attributes(const struct mf_scene *s, unsigned prim, float w,
             hit->ns = mf_v3_dot(n, hit->n) < 0.0f ? mf_v3_neg(n) : n;
         }
     }
-    if (flags & MF_TRI_UV) {
+    if (!s->materials[hit->material].textured) {
+        /* Nothing looks them up (render/surface.c). */
+        hit->u = hit->v = 0.0f;
+    } else if (flags & MF_TRI_UV) {
         const float *a = s->uvs + 2 * t[0], *b = s->uvs + 2 * t[1], *c = s->uvs + 2 * t[2];
         hit->u = w * a[0] + u * b[0] + v * c[0];
         hit->v = w * a[1] + u * b[1] + v * c[1];
@@ -227,6 +230,10 @@ static void fill_sphere_hit(const struct mf_scene *s, unsigned prim, struct mf_v
     hit->ns = n;
     hit->prim = prim;
     hit->sphere = 1;
+    if (!s->materials[hit->material].textured) {
+        hit->u = hit->v = 0.0f;
+        return;
+    }
     /* pbrt's sphere parameterisation, about the world's z axis. */
     float phi = atan2f(n.y, n.x);
     if (phi < 0.0f)

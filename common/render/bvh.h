@@ -19,7 +19,7 @@ struct mf_hit {
     struct mf_v3 p;
     struct mf_v3 n;  /* unit geometric normal: triangle winding, sphere outward */
     struct mf_v3 ns; /* unit shading normal (interpolated vertex normals, else n), n's side */
-    float u, v;      /* texture coordinates */
+    float u, v;      /* texture coordinates; 0 when the material has no textures */
     float err;       /* bound on the rounding error in p; see render/ray.h */
     uint32_t material;
     int32_t light; /* index into scene->lights, or -1 */
