@@ -310,21 +310,17 @@ static int random_walk(struct mf_path_ctx *ctx, struct mf_sampler *sampler, enum
     return bounces;
 }
 
-/* A light choice u[0] and `pairs` 2D choices u[1..2 pairs], drawn so that
- * each 2D choice is one of the sampler's stratified pairs (the choice
- * comes after them, and a pad number keeps the stream even); pairs <= 2.
- * With one light the choice is not looked at, and the pad never is. */
+/* `pairs` 2D choices u[0..2 pairs - 1], then a light choice u[2 pairs] and
+ * a pad number u[2 pairs + 1], so that each 2D choice is one of the
+ * sampler's stratified pairs and the stream stays even; pairs <= 2. With
+ * one light the choice is not looked at, and the pad never is. */
 static void paired_numbers(const struct mf_scene *s, struct mf_sampler *sampler,
                            enum mf_stream stream, float *u, int pairs)
 {
-    float r[6];
     unsigned used = (1u << (2 * pairs)) - 1u;
     if (s->light_count > 1)
         used |= 1u << (2 * pairs);
-    mf_sampler_next_used(sampler, stream, r, 2 * pairs + 2, used);
-    for (int i = 1; i <= 2 * pairs; i++)
-        u[i] = r[i - 1];
-    u[0] = r[2 * pairs];
+    mf_sampler_next_used(sampler, stream, u, 2 * pairs + 2, used);
 }
 
 /* At most max_vertices vertices, the camera included. */
@@ -379,19 +375,19 @@ static int light_subpath(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct mf_s
     if (max_vertices <= 0)
         return 0;
     const struct mf_scene *s = ctx->scene;
-    float u[5];
+    float u[6];
     paired_numbers(s, sampler, MF_STREAM_LIGHT, u, 2);
     float pmf;
-    int li = mf_light_choose(s, u[0], &pmf);
+    int li = mf_light_choose(s, u[4], &pmf);
     if (li < 0 || pmf == 0.0f)
         return 0;
     const struct mf_light *l = &s->lights[li];
     if (mf_light_at_infinity(l))
-        return light_subpath_infinite(b, ctx, sampler, li, pmf, u + 1, max_vertices);
+        return light_subpath_infinite(b, ctx, sampler, li, pmf, u, max_vertices);
     struct mf_light_point lp;
-    mf_light_sample_point(s, l, u[1], u[2], &lp);
+    mf_light_sample_point(s, l, u[0], u[1], &lp);
     float pdf_dir;
-    struct mf_v3 dir = mf_light_sample_dir(l, lp.n, u[3], u[4], &pdf_dir);
+    struct mf_v3 dir = mf_light_sample_dir(l, lp.n, u[2], u[3], &pdf_dir);
     struct mf_rgb le = mf_light_emitted(l, lp.n, dir);
     if (pdf_dir == 0.0f || mf_rgb_is_black(le))
         return 0;
@@ -576,19 +572,19 @@ static struct mf_rgb connect_light(struct mf_bdpt *b, struct mf_path_ctx *ctx,
 {
     const struct mf_scene *s = ctx->scene;
     const struct vertex *pt = &b->camera[nt - 1];
-    float u[3];
+    float u[4];
     paired_numbers(s, sampler, MF_STREAM_CONNECT, u, 1);
     if (!connectible(pt))
         return mf_rgb(0, 0, 0);
     float pmf;
-    int li = mf_light_choose(s, u[0], &pmf);
+    int li = mf_light_choose(s, u[2], &pmf);
     if (li < 0 || pmf == 0.0f)
         return mf_rgb(0, 0, 0);
     const struct mf_light *l = &s->lights[li];
     if (mf_light_at_infinity(l))
-        return connect_infinite(ctx, pt, li, pmf, u + 1, sampled);
+        return connect_infinite(ctx, pt, li, pmf, u, sampled);
     struct mf_light_point lp;
-    mf_light_sample_point(s, l, u[1], u[2], &lp);
+    mf_light_sample_point(s, l, u[0], u[1], &lp);
     memset(sampled, 0, sizeof(*sampled));
     sampled->type = V_LIGHT;
     sampled->p = lp.p;
