@@ -1,5 +1,5 @@
 add_library(mf_render STATIC
-  bdpt.c bsdf.c bvh.c camera.c coated.c distrib2d.c envmap.c film.c ggx.c light.c mesh_import.c
+  bdpt.c bsdf.c bvh.c camera.c caustic.c coated.c distrib2d.c envmap.c film.c ggx.c light.c mesh_import.c
   mlt.c pbrt_light.c pbrt_material.c pbrt_shape.c ply.c pss.c pt.c runner.c sds.c sobol.c spectra.c surface.c texture.c
   sampler.c scene.c scene_file.c scene_json.c scene_pbrt.c transform.c)
 target_link_libraries(mf_render PUBLIC mf_base mf_image Threads::Threads

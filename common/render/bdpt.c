@@ -652,6 +652,24 @@ static struct mf_rgb connect_none(struct mf_bdpt *b, const struct mf_scene *s, i
     return mf_rgb_mul(pt->beta, le);
 }
 
+/* Whether the path of strategy (ns, nt) belongs to the caustic pass
+ * (render/caustic.h): its scattering vertices are camera[1 .. nt-1] and
+ * then light[ns-1 .. 1] (camera[0] and light[0], or the emitter a camera
+ * path ended on for ns = 0, are its ends). */
+static int path_delta(const struct mf_bdpt *b, int ns, int nt, int x)
+{
+    const struct vertex *v = x < nt ? &b->camera[x] : &b->light[ns - 1 - (x - nt)];
+    return v->type == V_SURFACE && v->delta;
+}
+
+static int owned_by_caustic_pass(const struct mf_bdpt *b, int ns, int nt)
+{
+    int last = ns + nt - 2, x = 1; /* x_1 .. x_last scatter */
+    while (x <= last && path_delta(b, ns, nt, x))
+        x++;
+    return x >= 2 && x + 1 <= last && path_delta(b, ns, nt, x + 1);
+}
+
 static int wanted(const struct mf_bdpt *b, int ns, int nt)
 {
     return b->opt.only_s < 0 || b->opt.only_t < 0 || (ns == b->opt.only_s && nt == b->opt.only_t);
@@ -677,6 +695,8 @@ static struct mf_rgb connect(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct 
     else
         c = connect_inner(b, ctx, ns, nt);
     if (mf_rgb_is_black(c) || !wanted(b, ns, nt))
+        return mf_rgb(0, 0, 0);
+    if (b->opt.caustic_pass && owned_by_caustic_pass(b, ns, nt))
         return mf_rgb(0, 0, 0);
     return mf_rgb_scale(c, mis_weight(b, s, b->light, b->camera, &sampled, ns, nt));
 }

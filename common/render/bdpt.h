@@ -31,6 +31,9 @@ struct mf_bdpt_options {
     /* The scene has no area light: strategies with s = 0 (a camera path
      * ending on an emitter) are exactly zero and are not evaluated. */
     int skip_s0;
+    /* The caustic pass (render/caustic.h) carries the paths it owns: every
+     * strategy gives them zero. */
+    int caustic_pass;
 };
 
 /* Per-thread scratch space for one options set. */

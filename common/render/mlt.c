@@ -15,7 +15,8 @@ int mf_mlt_worker_init(struct mf_mlt_worker *w, const struct mf_mlt_setup *setup
                                 .mis = setup->mis,
                                 .only_s = -1,
                                 .only_t = -1,
-                                .skip_s0 = setup->skip_s0};
+                                .skip_s0 = setup->skip_s0,
+                                .caustic_pass = setup->caustic_pass};
     w->ctx.scene = scene;
     w->ctx.bvh = bvh;
     return mf_bdpt_create(&w->bdpt, &o);

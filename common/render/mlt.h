@@ -26,6 +26,9 @@ struct mf_mlt_setup {
     /* No area light in the scene: the strategies with s = 0 are exactly
      * zero. PSSMLT skips them; MMLT picks among the other depth + 1. */
     int skip_s0;
+    /* The caustic pass (render/caustic.h) carries the paths it owns: the
+     * chains, the pool and b* leave them out. */
+    int caustic_pass;
 };
 
 struct mf_mlt_worker {

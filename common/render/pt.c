@@ -135,6 +135,7 @@ struct mf_rgb mf_pt_radiance(struct mf_path_ctx *ctx, struct mf_sampler *sampler
     struct mf_v3 o = s->camera.position, dir = mf_camera_direction(&s->camera, rx, ry);
     float prev_pdf = 0.0f;
     int prev_delta = 1;
+    int first_diffuse = 0; /* index of the first non-delta vertex (x_1 is 1), 0: none yet */
     for (int depth = 0;; depth++) {
         struct mf_hit hit;
         if (!mf_bvh_intersect(ctx->bvh, o, dir, INFINITY, &hit, &ctx->stats)) {
@@ -152,6 +153,11 @@ struct mf_rgb mf_pt_radiance(struct mf_path_ctx *ctx, struct mf_sampler *sampler
         const struct mf_material *mat = mf_surface_material(s, &hit, &scratch);
         struct mf_frame fr = mf_surface_frame(s, &hit);
         struct mf_v3 wo = mf_frame_to_local(&fr, mf_v3_neg(dir));
+        int delta = mf_bsdf_is_delta(mat);
+        if (first_diffuse == 0 && !delta)
+            first_diffuse = depth + 1;
+        else if (opt->caustic_pass && first_diffuse >= 2 && depth == first_diffuse && delta)
+            break; /* every longer path is the caustic pass's (render/caustic.h) */
         float u[7];
         vertex_numbers(sampler, u);
         if (!mf_bsdf_is_delta(mat) && depth + 1 >= opt->min_depth) {

@@ -17,6 +17,9 @@ struct mf_pt_options {
     int max_depth; /* paths with more scattering vertices are not counted */
     int min_depth; /* paths with fewer are not counted (0: all) */
     int rr_depth;  /* Russian roulette after this many vertices */
+    /* The caustic pass (render/caustic.h) carries the paths it owns: they
+     * are left out here. */
+    int caustic_pass;
 };
 
 /* Radiance arriving through raster point (rx, ry). Takes its numbers from

@@ -152,6 +152,7 @@ static void setup(struct shared *sh, const struct mf_scene *scene, const struct 
     sh->bdpt.only_s = opt->only_s;
     sh->bdpt.only_t = opt->only_t;
     sh->bdpt.skip_s0 = !opt->keep_all && !mf_scene_has_hittable_light(scene);
+    sh->pt.caustic_pass = sh->bdpt.caustic_pass = opt->caustic_pass;
 }
 
 static void wait_for_rows(struct shared *sh, const struct mf_runner_options *opt, int height)

@@ -36,6 +36,9 @@ struct mf_runner_options {
      * uniform; the Sobol sampler stratifies all n. Either way every pixel's
      * sum / n stays an unbiased estimate of its mean. */
     const uint32_t *pixel_spp;
+    /* Leave out the paths the caustic pass owns (render/caustic.h), for an
+     * image that the pass's is added to. */
+    int caustic_pass;
     int keep_all; /* evaluate BDPT strategies this scene zeroes (s = 0 without area lights) */
     /* Called from the calling thread about 10 times a second. May be NULL. */
     void (*progress)(void *user, double fraction);
