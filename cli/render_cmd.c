@@ -71,6 +71,9 @@ static void print_help(void)
            "  --chains-see-emitters  let the chains carry emitters seen directly too\n"
            "  --keep-all          leave nothing out that the scene does not need (see the\n"
            "                      report's \"techniques\"; for comparisons)\n"
+           "  --caustics auto|on|off  the caustic pass (progressive photon mapping) for light\n"
+           "                      seen and lit through smooth surfaces; auto (default): when\n"
+           "                      the scene analysis finds such light (also for pt and bdpt)\n"
            "Writes the image and a stderr layer to the EXR and a JSON report beside it.\n");
 }
 
@@ -145,6 +148,18 @@ static int parse_args(int argc, char **argv, struct render_args *a, int *quiet)
             a->workers = atoi(v);
             if (a->workers < 1 || a->workers > 16) {
                 fprintf(stderr, "metrofarm render: --workers must be 1..16\n");
+                return -1;
+            }
+        } else if (strcmp(f, "--caustics") == 0) {
+            if (strcmp(v, "auto") == 0) {
+                a->eng.caustics = MF_CAUSTICS_AUTO;
+            } else if (strcmp(v, "on") == 0) {
+                a->eng.caustics = MF_CAUSTICS_ON;
+            } else if (strcmp(v, "off") == 0) {
+                a->eng.caustics = MF_CAUSTICS_OFF;
+            } else {
+                fprintf(stderr,
+                        "metrofarm render: --caustics: expected auto, on or off, got '%s'\n", v);
                 return -1;
             }
         } else if (strcmp(f, "--algo") == 0) {
@@ -427,9 +442,14 @@ static int run_mlt(struct render_args *a, const struct mf_scene *scene, const st
     }
     int exit_code = MF_EXIT_OK;
     if (r.stop == MF_STOP_NO_LIGHT) {
-        printf("no light reaches the camera: the seed pool's weights are all zero; the image "
-               "holds only what the separate pass found\n");
-        exit_code = MF_EXIT_NO_LIGHT;
+        if (r.caustic_on && r.caustic.mean > 0.0) {
+            printf("the chains have no light of their own (the seed pool's weights are all "
+                   "zero): the image is the separate passes', the caustic pass's included\n");
+        } else {
+            printf("no light reaches the camera: the seed pool's weights are all zero; the image "
+                   "holds only what the separate pass found\n");
+            exit_code = MF_EXIT_NO_LIGHT;
+        }
     } else {
         mlt_summary(a, &r);
     }
@@ -439,11 +459,43 @@ static int run_mlt(struct render_args *a, const struct mf_scene *scene, const st
     return exit_code;
 }
 
+/* PT or BDPT with the caustic pass: the runner left out the paths it owns
+ * (render/caustic.h); its image, scaled to the film's sums, is added. */
+static int add_caustic_pass(const struct mf_scene *scene, const struct mf_bvh *bvh,
+                            const struct render_args *a, struct mf_film *film)
+{
+    struct mf_caustic_options co;
+    mf_caustic_options_init(&co);
+    co.max_depth = a->opt.max_depth >= 0 ? a->opt.max_depth : scene->integrator.max_depth;
+    co.min_depth = a->opt.min_depth;
+    co.rr_depth = a->opt.rr_depth >= 0 ? a->opt.rr_depth : scene->integrator.rr_depth;
+    co.seed = a->opt.seed;
+    co.threads = a->opt.threads > 0 ? a->opt.threads : mf_runner_cpu_count();
+    size_t n = (size_t)film->width * (size_t)film->height * 3;
+    float *image = malloc(n * sizeof(float));
+    if (image == NULL)
+        return MF_ENOMEM;
+    struct mf_caustic_result r;
+    int rc = mf_caustic_render(scene, bvh, &co, NULL, image, NULL, NULL, &r);
+    if (rc == 0) {
+        for (size_t i = 0; i < n; i++)
+            film->rgb[i] += (double)image[i] * a->opt.spp;
+        printf("caustic pass: %d iterations of %llu photons x %d groups in %.2f s, radius %.3g -> "
+               "%.3g; relative error: noise %.3g, bias bound %.3g\n",
+               r.iterations, (unsigned long long)co.photons, co.groups, r.seconds, r.radius0,
+               r.radius_last, sqrt(r.noise_relmse), sqrt(r.bias_relmse));
+    }
+    free(image);
+    return rc;
+}
+
 /* Says once, before rendering, when the scene has light that no strategy
  * of the chosen algorithm can sample (render/sds.h). */
 static void warn_missing_light(const struct mf_scene *scene, const struct mf_bvh *bvh,
                                const struct render_args *a)
 {
+    if (mf_engine_caustics_resolve(scene, bvh, &a->eng) == MF_CAUSTICS_ON)
+        return; /* the caustic pass carries it */
     struct mf_sds_report r;
     mf_sds_analyze(scene, bvh, &r);
     char msg[600];
@@ -496,7 +548,10 @@ int mf_render_cmd_main(int argc, char **argv)
         if (!quiet && isatty(STDERR_FILENO))
             a.opt.progress = on_progress;
         struct mf_runner_result res;
+        a.opt.caustic_pass = mf_engine_caustics_resolve(scene, bvh, &a.eng) == MF_CAUSTICS_ON;
         rc = mf_runner_render(scene, bvh, &a.opt, &film, &res);
+        if (rc == 0 && a.opt.caustic_pass)
+            rc = add_caustic_pass(scene, bvh, &a, &film);
         if (rc == 0) {
             report(&a, &res, a.opt.threads > 0 ? a.opt.threads : mf_runner_cpu_count());
             rc = write_outputs(&a, &film);

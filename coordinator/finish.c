@@ -90,6 +90,7 @@ static void job_stats(struct job *j)
     struct mf_stop_error e;
     mf_stop_measure(films, j->sj.mutations, j->sj.groups, j->prep.width, j->prep.height,
                     &j->prep.pool, j->prep.direct, j->image, NULL, &e);
+    e.rel_error = mf_stop_with_pass_error(e.rel_error, j->prep.caustic_relmse);
     r->est_relmse = e.est_relmse;
     r->rel_error = e.rel_error;
     mf_conv_group_agreement(films, j->sj.mutations, j->sj.groups, j->prep.width, j->prep.height,
@@ -242,6 +243,8 @@ void finish_stop(struct job *j, enum mf_engine_stop stop, enum mf_wire_job_state
     r->direct_samples = j->prep.direct_samples;
     r->direct_refined = j->prep.direct_refined;
     r->plan = j->prep.plan;
+    r->caustic_on = j->prep.caustic_on;
+    r->caustic = j->prep.caustic;
     r->chain_seconds = j->t_running > 0 ? j->t_end - j->t_running : 0.0;
     int rc = mf_engine_result_set_pool(r, &j->prep.pool);
     if (r->image == NULL) {
@@ -263,6 +266,7 @@ void finish_stop(struct job *j, enum mf_engine_stop stop, enum mf_wire_job_state
         group_films(j, films);
         mf_engine_chain_image(r, films, j->sj.mutations, j->sj.groups, j->opt.tile, &j->prep.pool,
                               j->prep.direct, j->prep.direct_mean_se);
+        r->rel_error = mf_stop_with_pass_error(r->rel_error, j->prep.caustic_relmse);
         r->conv_valid = mf_conv_diagnose(&j->conv, &r->conv) == 0;
         mf_report_flag_sentence(r, j->flags, sizeof(j->flags));
         const struct mf_sched_counts *c = &j->sj.counts;

@@ -15,7 +15,7 @@
 #include "coord_int.h"
 
 #define JOB_MAGIC 0x314f4a464dULL  /* "MFJO1" */
-#define PREP_MAGIC 0x315250464dULL /* "MFPR1" */
+#define PREP_MAGIC 0x325250464dULL /* "MFPR2": with the caustic pass */
 
 void record_put(struct record_buf *b, const void *data, size_t n)
 {
@@ -236,6 +236,9 @@ int record_prep_save(const struct job *j)
     record_put(&b, counts, sizeof(counts));
     double times[2] = {p->direct_seconds, p->direct_mean_se};
     record_put(&b, times, sizeof(times));
+    record_put(&b, &p->caustic_on, sizeof(p->caustic_on));
+    record_put(&b, &p->caustic, sizeof(p->caustic));
+    record_put(&b, &p->caustic_relmse, sizeof(p->caustic_relmse));
     /* The plan, its item names as text (they are static strings). */
     record_put_u64(&b, sizeof(p->plan));
     record_put(&b, &p->plan, sizeof(p->plan));
@@ -294,6 +297,9 @@ int record_prep_load(struct job *j, char *why, size_t why_len)
     record_get(&r, times, sizeof(times));
     p->direct_seconds = times[0];
     p->direct_mean_se = times[1];
+    record_get(&r, &p->caustic_on, sizeof(p->caustic_on));
+    record_get(&r, &p->caustic, sizeof(p->caustic));
+    record_get(&r, &p->caustic_relmse, sizeof(p->caustic_relmse));
     record_expect(&r, sizeof(p->plan));
     record_get(&r, &p->plan, sizeof(p->plan));
     if (p->plan.count < 0 || p->plan.count > MF_PLAN_ITEMS)

@@ -10,6 +10,7 @@
 #include "base/clock.h"
 #include "base/error.h"
 #include "base/log.h"
+#include "base/rng.h"
 #include "engine/direct.h"
 #include "engine/stop.h"
 #include "render/runner.h"
@@ -38,6 +39,7 @@ struct job {
     uint64_t *group_mutations;
     const float *direct; /* the direct pass, added to the chains' image */
     double direct_mean_se;
+    double pass_relmse;                    /* the caustic pass's, for the stop rule */
     uint64_t pool_rays, pool_embree_ticks; /* worker counters after the pool */
     /* The current round. */
     atomic_int next;
@@ -208,8 +210,73 @@ void mf_engine_setup(const struct mf_scene *scene, const struct mf_engine_option
     s->seed = opt->seed;
     s->inject_nonfinite = opt->inject_nonfinite;
     s->skip_s0 = !opt->keep_all && !mf_scene_has_hittable_light(scene);
+    s->caustic_pass = opt->caustics == MF_CAUSTICS_ON;
     if (s->min_depth > s->max_depth)
         s->min_depth = s->max_depth;
+}
+
+enum mf_caustics mf_engine_caustics_resolve(const struct mf_scene *scene, const struct mf_bvh *bvh,
+                                            const struct mf_engine_options *opt)
+{
+    if (opt->caustics != MF_CAUSTICS_AUTO)
+        return opt->caustics;
+    struct mf_sds_report r;
+    mf_sds_analyze(scene, bvh, &r);
+    return r.hits > 0 ? MF_CAUSTICS_ON : MF_CAUSTICS_OFF;
+}
+
+/* The caustic pass's share of a time budget, and its iterations without
+ * one (each: one camera ray per pixel and one photon per pixel, within
+ * [CAUSTIC_MIN_PHOTONS, CAUSTIC_MAX_PHOTONS], per group: many cheap
+ * iterations shrink the radius, and so the bias, faster than few large
+ * ones). With only a target error it runs until its own error is below
+ * half the target, or CAUSTIC_MAX_ITERATIONS. */
+#define CAUSTIC_SHARE 0.25
+enum {
+    CAUSTIC_ITERATIONS = 64,
+    CAUSTIC_MAX_ITERATIONS = 4096,
+    CAUSTIC_MIN_PHOTONS = 10000,
+    CAUSTIC_MAX_PHOTONS = 100000
+};
+
+static int caustic_pass(const struct mf_scene *scene, const struct mf_bvh *bvh,
+                        const struct mf_engine_options *opt, const struct mf_mlt_setup *setup,
+                        int threads, struct mf_engine_prep *prep)
+{
+    struct mf_caustic_options co;
+    mf_caustic_options_init(&co);
+    co.max_depth = setup->max_depth;
+    co.min_depth = setup->min_depth;
+    co.rr_depth = setup->rr_depth;
+    co.seed = mf_rng_hash3(opt->seed, 0xca0u, 0);
+    co.threads = threads;
+    uint64_t pixels = (uint64_t)prep->width * (uint64_t)prep->height;
+    co.photons = pixels < CAUSTIC_MIN_PHOTONS   ? CAUSTIC_MIN_PHOTONS
+                 : pixels > CAUSTIC_MAX_PHOTONS ? CAUSTIC_MAX_PHOTONS
+                                                : pixels;
+    co.iterations = CAUSTIC_ITERATIONS;
+    if (opt->time_budget > 0.0) {
+        co.seconds = CAUSTIC_SHARE * opt->time_budget;
+        co.iterations = CAUSTIC_MAX_ITERATIONS;
+    } else if (opt->target_rel_error > 0.0 && !(opt->mutations_per_pixel > 0.0)) {
+        co.target_rel = 0.5 * opt->target_rel_error;
+        co.iterations = CAUSTIC_MAX_ITERATIONS;
+    }
+    size_t n = (size_t)prep->width * (size_t)prep->height * 3;
+    float *image = malloc(n * sizeof(float));
+    if (image == NULL)
+        return MF_ENOMEM;
+    int rc = mf_caustic_render(scene, bvh, &co, prep->direct, image, NULL, NULL, &prep->caustic);
+    if (rc == 0) {
+        for (size_t i = 0; i < n; i++)
+            prep->direct[i] += image[i];
+        prep->direct_mean_se = sqrt(prep->direct_mean_se * prep->direct_mean_se +
+                                    prep->caustic.mean_se * prep->caustic.mean_se);
+        prep->caustic_relmse = prep->caustic.noise_relmse + prep->caustic.bias_relmse;
+        prep->caustic_on = 1;
+    }
+    free(image);
+    return rc;
 }
 
 int mf_engine_prepare(const struct mf_scene *scene, const struct mf_bvh *bvh,
@@ -234,14 +301,22 @@ int mf_engine_prepare(const struct mf_scene *scene, const struct mf_bvh *bvh,
     struct mf_sds_report sds;
     mf_sds_analyze(scene, bvh, &sds);
     char missing[MF_PLAN_WHY];
-    mf_sds_describe(scene, &sds, opt->kind == MF_MLT_MMLT ? "MMLT over BDPT" : "PSSMLT over BDPT",
-                    missing, sizeof(missing));
+    int caustics = opt->caustics == MF_CAUSTICS_ON;
+    if (!caustics)
+        mf_sds_describe(scene, &sds,
+                        opt->kind == MF_MLT_MMLT ? "MMLT over BDPT" : "PSSMLT over BDPT", missing,
+                        sizeof(missing));
+    else
+        missing[0] = '\0';
     mf_plan_note_missing(&prep->plan, missing);
+    mf_plan_note_caustics(&prep->plan, caustics, sds.hits > 0);
     if (prep->plan.separate_pass)
         rc = mf_direct_pass(scene, bvh, opt, threads, prep);
-    prep->direct_seconds = mf_clock_now() - t0;
     struct mf_mlt_setup setup;
     mf_engine_setup(scene, opt, &setup);
+    if (rc == 0 && caustics)
+        rc = caustic_pass(scene, bvh, opt, &setup, threads, prep);
+    prep->direct_seconds = mf_clock_now() - t0;
     if (rc == 0) {
         struct mf_pool_options po = opt->pool;
         po.threads = threads;
@@ -374,6 +449,7 @@ static int after_round(struct job *j, struct mf_conv *conv, const struct mf_pool
     struct mf_stop_error e;
     mf_stop_measure(films, j->group_mutations, j->groups, j->setup.width, j->setup.height, pool,
                     j->direct, res->image, NULL, &e);
+    e.rel_error = mf_stop_with_pass_error(e.rel_error, j->pass_relmse);
     res->est_relmse = e.est_relmse;
     res->rel_error = e.rel_error;
     struct mf_engine_trace t = {.seconds = mf_clock_now() - t0,
@@ -475,6 +551,7 @@ static void finish(struct job *j, const struct mf_pool *pool, const float *direc
     group_films(j, films);
     mf_engine_chain_image(res, films, j->group_mutations, j->groups, j->opt->tile, pool, direct,
                           j->direct_mean_se);
+    res->rel_error = mf_stop_with_pass_error(res->rel_error, j->pass_relmse);
     for (size_t i = 0; i < 3 * pixels; i++)
         res->image[i] += direct[i];
     for (int k = 0; k < j->chains; k++) {
@@ -589,6 +666,9 @@ int mf_engine_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
         !(opt->mutations_per_pixel > 0 || opt->time_budget > 0 || opt->target_rel_error > 0))
         return MF_EINVAL;
     double t0 = mf_clock_now();
+    struct mf_engine_options resolved = *opt;
+    resolved.caustics = mf_engine_caustics_resolve(scene, bvh, opt);
+    opt = &resolved;
     struct job j;
     int rc = job_init(&j, scene, bvh, opt);
     if (rc == 0)
@@ -604,12 +684,21 @@ int mf_engine_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
     res->direct_samples = prep.direct_samples;
     res->direct_refined = prep.direct_refined;
     res->plan = prep.plan;
+    res->caustic_on = prep.caustic_on;
+    res->caustic = prep.caustic;
     if (rc == 0)
         rc = mf_engine_result_set_pool(res, &prep.pool);
     if (rc == 0 && !(prep.pool.b > 0.0)) {
         /* Nothing for the chains: the image is the direct pass alone. */
         res->stop = MF_STOP_NO_LIGHT;
         memcpy(res->image, prep.direct, n * sizeof(float));
+        double sum = 0.0;
+        for (size_t i = 0; i < n; i += 3)
+            sum += 0.2126 * (double)prep.direct[i] + 0.7152 * (double)prep.direct[i + 1] +
+                   0.0722 * (double)prep.direct[i + 2];
+        res->image_mean = sum / (double)(n / 3);
+        res->image_mean_se = prep.direct_mean_se;
+        res->rel_error = prep.caustic_on ? sqrt(prep.caustic_relmse) : 0.0;
     } else if (rc == 0) {
         for (int t = 0; t < j.threads; t++) {
             j.pool_rays += j.workers[t].w.ctx.stats.rays;
@@ -621,6 +710,7 @@ int mf_engine_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
         double c0 = mf_clock_now();
         j.direct = prep.direct;
         j.direct_mean_se = prep.direct_mean_se;
+        j.pass_relmse = prep.caustic_relmse;
         if (rc == 0)
             rc = run_chains(&j, &prep.pool, t0, res);
         res->chain_seconds = mf_clock_now() - c0;

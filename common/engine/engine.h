@@ -13,7 +13,13 @@
 #include "engine/plan.h"
 #include "engine/pool.h"
 #include "render/bvh.h"
+#include "render/caustic.h"
 #include "stats/convergence.h"
+
+/* The caustic pass (render/caustic.h): AUTO runs it when the scene
+ * analysis (render/sds.h) finds a surface seen and lit only through delta
+ * surfaces. */
+enum mf_caustics { MF_CAUSTICS_AUTO, MF_CAUSTICS_ON, MF_CAUSTICS_OFF };
 
 struct mf_engine_options {
     enum mf_mlt_kind kind;
@@ -40,6 +46,10 @@ struct mf_engine_options {
     uint64_t inject_nonfinite; /* tests only: see struct mf_mlt_setup */
     int profile;               /* time the Embree calls of the chains */
     int keep_all;              /* leave nothing out (see engine/plan.h) */
+    /* The caustic pass. mf_engine_setup() and mf_engine_prepare() read
+     * only ON (a pass) or anything else (none): resolve AUTO first with
+     * mf_engine_caustics_resolve(). */
+    enum mf_caustics caustics;
     void (*on_round)(void *user, const struct mf_engine_options *opt, double seconds,
                      uint64_t mutations, double rel_error, double max_rhat);
     void *user;
@@ -70,6 +80,8 @@ struct mf_engine_result {
     double *class_b, *class_se;
     double pool_seconds, direct_seconds, chain_seconds, seconds;
     uint64_t direct_samples, direct_refined; /* see struct mf_engine_prep */
+    int caustic_on;                          /* see struct mf_engine_prep */
+    struct mf_caustic_result caustic;
     struct mf_plan plan;
     uint64_t mutations;
     uint64_t small_proposed, small_accepted, large_proposed, large_accepted;
@@ -124,7 +136,19 @@ struct mf_engine_prep {
     uint64_t direct_samples; /* the separate pass's camera samples, pilot included */
     uint64_t direct_refined; /* pixels given extra samples where the pilot saw a spread */
     struct mf_plan plan;     /* what this scene needs, and what was left out */
+    /* The caustic pass, when it ran: its image is in direct (and its
+     * mean's SE in direct_mean_se); caustic_relmse (its noise plus the
+     * square of its bias bound, relative to the image) joins the stop
+     * rule's error. */
+    int caustic_on;
+    struct mf_caustic_result caustic;
+    double caustic_relmse;
 };
+
+/* MF_CAUSTICS_ON or _OFF for opt->caustics on this scene: AUTO is ON when
+ * the scene analysis finds specular-diffuse-specular light. */
+enum mf_caustics mf_engine_caustics_resolve(const struct mf_scene *scene, const struct mf_bvh *bvh,
+                                            const struct mf_engine_options *opt);
 
 /* workers[0..threads-1] are borrowed scratch spaces for setup's chains. */
 int mf_engine_prepare(const struct mf_scene *scene, const struct mf_bvh *bvh,

@@ -148,3 +148,17 @@ void mf_plan_note_missing(struct mf_plan *plan, const char *sentence)
     if (sentence[0])
         add(plan, "specular-diffuse-specular light", 0, "%s", sentence);
 }
+
+void mf_plan_note_caustics(struct mf_plan *plan, int used, int found)
+{
+    if (used)
+        add(plan, "caustic pass", 1,
+            found ? "progressive photon mapping carries the light seen and lit through smooth "
+                    "surfaces (specular-diffuse-specular), which the chains leave to it"
+                  : "asked for: progressive photon mapping carries the light seen and lit "
+                    "through smooth surfaces, which the chains leave to it");
+    else
+        add(plan, "caustic pass", 0,
+            found ? "turned off: the specular-diffuse-specular light above is missing"
+                  : "no surface seen and lit only through smooth surfaces");
+}

@@ -37,6 +37,10 @@ void mf_plan_make(const struct mf_scene *scene, const struct mf_engine_options *
  * item of the plan: a technique that would be needed and is missing. */
 void mf_plan_note_missing(struct mf_plan *plan, const char *sentence);
 
+/* Records whether the caustic pass (render/caustic.h) runs, and why:
+ * found is whether the scene analysis found light that needs it. */
+void mf_plan_note_caustics(struct mf_plan *plan, int used, int found);
+
 /* 1 when a camera ray can hit an emitter: some emitter faces the pinhole
  * (or emits on both sides) and its projection overlaps the frame.
  * Conservative: occlusion is not considered, and an emitter reaching

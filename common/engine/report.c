@@ -160,6 +160,23 @@ int mf_report_write(const char *path, const char *scene, const struct mf_engine_
     json_object_set_new(est, "separate_pass_samples", json_integer((json_int_t)r->direct_samples));
     json_object_set_new(est, "separate_pass_refined_pixels",
                         json_integer((json_int_t)r->direct_refined));
+    if (r->caustic_on) {
+        const struct mf_caustic_result *c = &r->caustic;
+        json_t *cp =
+            json_pack("{s:i, s:I, s:I, s:f, s:f, s:f, s:f, s:f}", "iterations", c->iterations,
+                      "photons", (json_int_t)c->photons, "stored", (json_int_t)c->stored,
+                      "radius_first", c->radius0, "radius_last", c->radius_last, "seconds",
+                      c->seconds, "mean_luminance", c->mean, "mean_luminance_se", c->mean_se);
+        json_object_set_new(cp, "noise_rel_error", json_real(sqrt(c->noise_relmse)));
+        json_object_set_new(cp, "bias_bound_rel_error", json_real(sqrt(c->bias_relmse)));
+        json_object_set_new(cp, "meaning",
+                            json_string("progressive photon mapping of the paths seen and lit "
+                                        "through smooth surfaces, added to the image; noise "
+                                        "from its 8 groups, the bias bound per tile from its "
+                                        "estimates at r and r / sqrt(2); both, in quadrature, "
+                                        "are in est_rel_error and the stop rule"));
+        json_object_set_new(est, "caustic_pass", cp);
+    }
     json_t *tech = json_array();
     for (int i = 0; i < r->plan.count; i++) {
         const struct mf_plan_item *it = &r->plan.item[i];

@@ -40,3 +40,8 @@ void mf_stop_measure(const double *const *films, const uint64_t *mutations, int 
     out->b_rel_se = pool->b > 0.0 ? pool->se / pool->b : 0.0;
     out->rel_error = sqrt(out->est_relmse + out->b_rel_se * out->b_rel_se);
 }
+
+double mf_stop_with_pass_error(double rel_error, double relmse)
+{
+    return relmse > 0.0 ? sqrt(rel_error * rel_error + relmse) : rel_error;
+}

@@ -50,6 +50,11 @@ struct mf_stop_error {
  * and its per-pixel standard error to stderr_rgb unless that is NULL;
  * both are 3 * width * height floats. direct (may be NULL) is the separate
  * pass's image: the error is relative to the final image, chains plus it. */
+/* rel_error with a separate pass's relative MSE (its noise plus the
+ * square of its bias bound: the caustic pass's) added in quadrature, so
+ * that the stop rule waits for both. */
+double mf_stop_with_pass_error(double rel_error, double relmse);
+
 void mf_stop_measure(const double *const *films, const uint64_t *mutations, int groups, int width,
                      int height, const struct mf_pool *pool, const float *direct, float *image,
                      float *stderr_rgb, struct mf_stop_error *out);

@@ -90,6 +90,7 @@ void mf_wire_setup_to_msg(Metrofarm__V1__RenderSetup *rs, const struct mf_mlt_se
     rs->s_max = (double)s->pss.s2;
     rs->sigma = (double)s->pss.sigma;
     rs->skip_s0 = s->skip_s0;
+    rs->caustic_pass = s->caustic_pass;
 }
 
 void mf_wire_setup_from_msg(struct mf_mlt_setup *s, const Metrofarm__V1__RenderSetup *rs)
@@ -109,6 +110,7 @@ void mf_wire_setup_from_msg(struct mf_mlt_setup *s, const Metrofarm__V1__RenderS
     s->pss.s2 = (float)rs->s_max;
     s->pss.sigma = (float)rs->sigma;
     s->skip_s0 = rs->skip_s0;
+    s->caustic_pass = rs->caustic_pass;
 }
 
 void mf_wire_options_to_msg(Metrofarm__V1__JobOptions *o, const struct mf_engine_options *e,
@@ -132,6 +134,7 @@ void mf_wire_options_to_msg(Metrofarm__V1__JobOptions *o, const struct mf_engine
     o->mis = (char *)mf_wire_mis_name(e->mis == MF_MIS_BALANCE ? MF_MIS_BALANCE : MF_MIS_POWER);
     o->rhat_max = e->rhat_max;
     o->keep_all = e->keep_all;
+    o->caustics = (uint32_t)e->caustics;
 }
 
 int mf_wire_options_from_msg(struct mf_engine_options *e, const Metrofarm__V1__JobOptions *o,
@@ -161,5 +164,10 @@ int mf_wire_options_from_msg(struct mf_engine_options *e, const Metrofarm__V1__J
     if (o->rhat_max > 1.0)
         e->rhat_max = o->rhat_max;
     e->keep_all = o->keep_all;
+    if (o->caustics > MF_CAUSTICS_OFF) {
+        snprintf(why, n, "caustics %u: expected 0 (auto), 1 (on) or 2 (off)", o->caustics);
+        return MF_EINVAL;
+    }
+    e->caustics = (enum mf_caustics)o->caustics;
     return 0;
 }
