@@ -21,7 +21,8 @@
  * at all; the pass agrees with the answer within z * SE (from its groups,
  * Student-t, false-alarm rate 1e-3 per comparison) plus its own bias bound;
  * with a light large enough for PT, PT agrees with the answer and with the
- * pass; and PT and BDPT with the pass on leave the whole image to it. */
+ * pass; PT and BDPT with the pass on leave the whole image to it; and the
+ * engine turns the pass on by itself and adds its image once. */
 #include <math.h>
 #include <setjmp.h>
 #include <stdarg.h>
@@ -35,132 +36,21 @@
 #include "render/caustic.h"
 #include "render/film.h"
 #include "tstat.h"
+#include "water.h"
 
-#define RHO 0.6
-#define IOR 1.33
-#define H_WATER 0.5
-#define H_LIGHT 3.0
 #define RES 32
 #define GROUPS 8
 
-/* Unpolarized Fresnel transmittance through an interface of relative
- * index n, from the air side at cos_i (the same from the other side at
- * the refracted angle). */
-static double transmit(double cos_i, double n)
-{
-    double sin2 = (1.0 - cos_i * cos_i) / (n * n);
-    double cos_t = sqrt(1.0 - sin2);
-    double rs = (cos_i - n * cos_t) / (cos_i + n * cos_t);
-    double rp = (n * cos_i - cos_t) / (n * cos_i + cos_t);
-    return 1.0 - 0.5 * (rs * rs + rp * rp);
-}
-
-/* Horizontal distance travelled from the light to the floor by a ray
- * leaving the light at angle ta from the vertical, and its derivative. */
-static double reach(double ta, double *d_reach)
-{
-    double tw = asin(sin(ta) / IOR), up = H_LIGHT - H_WATER;
-    double dtw = cos(ta) / (IOR * cos(tw));
-    *d_reach = up / (cos(ta) * cos(ta)) + H_WATER / (cos(tw) * cos(tw)) * dtw;
-    return up * tan(ta) + H_WATER * tan(tw);
-}
-
-/* Irradiance at the floor at horizontal distance r from a point source of
- * intensity i_of(ta) (per steradian, towards angle ta): flux into the cone
- * sin(ta) dta dphi lands on the ring r dr dphi. */
-static double irradiance_point(double r, double intensity_cos_power)
-{
-    /* Newton's method from the paraxial guess: reach() is increasing and
-     * convex in ta, so the iterates approach the root from above. */
-    double d, ta = atan(r / (H_LIGHT - H_WATER + H_WATER / IOR));
-    for (int it = 0; it < 12; it++) {
-        double step = (reach(ta, &d) - r) / d;
-        ta = fmin(fmax(ta - step, 0.0), 1.5707);
-        if (fabs(step) < 1e-13)
-            break;
-    }
-    reach(ta, &d);
-    double emit = pow(cos(ta), intensity_cos_power), t = transmit(cos(ta), IOR);
-    if (r < 1e-9)
-        return emit * t / (d * d);
-    return emit * t * sin(ta) / (r * d);
-}
-
-/* Irradiance at floor point (x, z): a point light of intensity le at
- * (0, H_LIGHT, 0) for half == 0, else a downward one-sided quad of
- * radiance le and half-side `half` (midpoint rule, 32 x 32). */
-static double irradiance(double x, double z, double half, double le)
-{
-    if (half == 0.0)
-        return le * irradiance_point(hypot(x, z), 0.0);
-    enum { Q = 32 };
-    double h = 2.0 * half / Q, sum = 0.0;
-    for (int i = 0; i < Q; i++)
-        for (int j = 0; j < Q; j++) {
-            double lx = -half + (i + 0.5) * h, lz = -half + (j + 0.5) * h;
-            sum += irradiance_point(hypot(x - lx, z - lz), 1.0);
-        }
-    return le * sum * h * h;
-}
-
-/* The image's mean, averaged over 2 x 2 positions in every pixel. */
-static double reference_mean(const struct mf_scene *s, double half, double le)
-{
-    double sum = 0.0;
-    for (int py = 0; py < RES; py++)
-        for (int px = 0; px < RES; px++)
-            for (int k = 0; k < 4; k++) {
-                float rx = (float)px + ((float)(k % 2) + 0.5f) / 2.0f;
-                float ry = (float)py + ((float)(k / 2) + 0.5f) / 2.0f;
-                struct mf_v3 d = mf_v3_normalize(mf_camera_direction(&s->camera, rx, ry));
-                struct mf_v3 o = s->camera.position;
-                double t = (H_WATER - (double)o.y) / (double)d.y;
-                double wx = (double)o.x + t * (double)d.x, wz = (double)o.z + t * (double)d.z;
-                double cos_i = -(double)d.y, sin_i = sqrt(1.0 - cos_i * cos_i);
-                double sin_t = sin_i / IOR, tan_t = sin_t / sqrt(1.0 - sin_t * sin_t);
-                double hl = hypot((double)d.x, (double)d.z);
-                double fx = wx + H_WATER * tan_t * (double)d.x / hl;
-                double fz = wz + H_WATER * tan_t * (double)d.z / hl;
-                double l =
-                    transmit(cos_i, IOR) / (IOR * IOR) * RHO / M_PI * irradiance(fx, fz, half, le);
-                sum += l / 4.0;
-            }
-    return sum / (RES * RES);
-}
-
 static void water_scene(double half, double le, struct mf_scene **scene, struct mf_bvh **bvh)
 {
-    char light[512], json[4096];
-    if (half == 0.0)
-        snprintf(light, sizeof(light),
-                 "\"lights\": [{\"type\": \"point\", \"position\": [0, %g, 0],"
-                 " \"intensity\": [%g, %g, %g]}],",
-                 H_LIGHT, le, le, le);
-    snprintf(json, sizeof(json),
-             "{\"camera\": {\"position\": [0, 2.4, -2.6], \"look_at\": [0, 0, 0],"
-             " \"fov\": 30, \"resolution\": [%d, %d]},"
-             " \"integrator\": {\"max_depth\": 3, \"rr_depth\": 64},"
-             " \"materials\": {\"sand\": {\"type\": \"diffuse\", \"albedo\": %g},"
-             "  \"water\": {\"type\": \"dielectric\", \"ior\": %g},"
-             "  \"black\": {\"type\": \"diffuse\", \"albedo\": 0}},"
-             " %s"
-             " \"shapes\": ["
-             "  {\"type\": \"quad\", \"material\": \"sand\","
-             "   \"vertices\": [[-4, 0, -4], [-4, 0, 4], [4, 0, 4], [4, 0, -4]]},"
-             "  {\"type\": \"quad\", \"material\": \"water\","
-             "   \"vertices\": [[-4, %g, -4], [-4, %g, 4], [4, %g, 4], [4, %g, -4]]}]}",
-             RES, RES, RHO, IOR, half == 0.0 ? light : "", H_WATER, H_WATER, H_WATER, H_WATER);
-    if (half > 0.0) {
-        /* The area light: a quad facing down. */
-        char *end = json + strlen(json) - 2; /* before "]}" */
-        snprintf(end, sizeof(json) - (size_t)(end - json),
-                 ", {\"type\": \"quad\", \"material\": \"black\","
-                 " \"emission\": [%g, %g, %g],"
-                 " \"vertices\": [[%g, %g, %g], [%g, %g, %g], [%g, %g, %g], [%g, %g, %g]]}]}",
-                 le, le, le, -half, H_LIGHT, -half, half, H_LIGHT, -half, half, H_LIGHT, half,
-                 -half, H_LIGHT, half);
-    }
+    char json[4096];
+    water_scene_json(half, le, RES, json, sizeof(json));
     tstat_load(json, scene, bvh);
+}
+
+static double reference_mean(const struct mf_scene *s, double half, double le)
+{
+    return water_reference_mean(&s->camera, half, le);
 }
 
 struct estimate {
@@ -304,11 +194,61 @@ static void test_caustic_large_light_agrees_with_pt(void **state)
     mf_scene_destroy(s);
 }
 
+static int plan_has(const struct mf_plan *p, const char *name, int used)
+{
+    for (int i = 0; i < p->count; i++)
+        if (strcmp(p->item[i].name, name) == 0 && p->item[i].used == used)
+            return 1;
+    return 0;
+}
+
+/* The engine (MMLT) on the point-lit scene: with the default (auto) the
+ * scene analysis turns the pass on, the plan names it, and the image has
+ * the light (within 5 %: the pass's accuracy is checked above; this checks
+ * that its image is added once); turned off, the plan says the light is
+ * missing and the image has none. */
+static void test_caustic_engine_auto_and_off(void **state)
+{
+    (void)state;
+    struct mf_scene *s;
+    struct mf_bvh *bvh;
+    water_scene(0.0, 20.0, &s, &bvh);
+    double exact = reference_mean(s, 0.0, 20.0);
+    struct mf_engine_options opt;
+    mf_engine_options_init(&opt);
+    opt.kind = MF_MLT_MMLT;
+    opt.groups = 4;
+    opt.threads = 2;
+    opt.seed = 3;
+    opt.mutations_per_pixel = 2;
+    struct mf_engine_result r;
+    assert_int_equal(mf_engine_render(s, bvh, &opt, &r), 0);
+    printf("engine, auto: caustic pass %d, image mean %.6f +- %.6f, exact %.6f, rel. error %.3f\n",
+           r.caustic_on, r.image_mean, r.image_mean_se, exact, r.rel_error);
+    assert_true(r.caustic_on);
+    assert_true(plan_has(&r.plan, "caustic pass", 1));
+    assert_false(plan_has(&r.plan, "specular-diffuse-specular light", 0));
+    assert_true(fabs(r.image_mean - exact) < 0.05 * exact);
+    assert_true(r.rel_error > 0.0);
+    mf_engine_result_close(&r);
+    opt.caustics = MF_CAUSTICS_OFF;
+    assert_int_equal(mf_engine_render(s, bvh, &opt, &r), 0);
+    printf("engine, off: image mean %.6f\n", r.image_mean);
+    assert_false(r.caustic_on);
+    assert_true(plan_has(&r.plan, "caustic pass", 0));
+    assert_true(plan_has(&r.plan, "specular-diffuse-specular light", 0));
+    assert_true(r.image_mean < 0.01 * exact);
+    mf_engine_result_close(&r);
+    mf_bvh_destroy(bvh);
+    mf_scene_destroy(s);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_caustic_point_light_under_water),
         cmocka_unit_test(test_caustic_large_light_agrees_with_pt),
+        cmocka_unit_test(test_caustic_engine_auto_and_off),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
