@@ -22,3 +22,6 @@ target_link_libraries(bench_resume PRIVATE PkgConfig::JANSSON)
 target_compile_definitions(bench_resume PRIVATE MF_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
   MF_COORD_BIN="$<TARGET_FILE:metrofarm-coordinator>" MF_WORKER_BIN="$<TARGET_FILE:metrofarm-worker>"
   MF_CLI_BIN="$<TARGET_FILE:metrofarm>")
+add_executable(bench_caustic bench_caustic.c ${CMAKE_SOURCE_DIR}/tests/support/water.c)
+target_link_libraries(bench_caustic PRIVATE mf_engine mf_stats)
+target_include_directories(bench_caustic PRIVATE ${CMAKE_SOURCE_DIR}/tests/support)

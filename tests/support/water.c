@@ -56,15 +56,17 @@ static double irradiance_point(double r, double intensity_cos_power)
 
 /* Irradiance at floor point (x, z): a point light of intensity le at
  * (0, H_LIGHT, 0) for half == 0, else a downward one-sided quad of
- * radiance le and half-side `half` (midpoint rule, 32 x 32). */
+ * radiance le and half-side `half` (midpoint rule). */
 double water_irradiance(double x, double z, double half, double le)
 {
     if (half == 0.0)
         return le * irradiance_point(hypot(x, z), 0.0);
-    enum { Q = 32 };
-    double h = 2.0 * half / Q, sum = 0.0;
-    for (int i = 0; i < Q; i++)
-        for (int j = 0; j < Q; j++) {
+    /* Midpoint rule: the integrand varies on the scale of the light's
+     * height, so a light much smaller than that needs few points. */
+    int q = half <= 0.25 ? 8 : 32;
+    double h = 2.0 * half / q, sum = 0.0;
+    for (int i = 0; i < q; i++)
+        for (int j = 0; j < q; j++) {
             double lx = -half + (i + 0.5) * h, lz = -half + (j + 0.5) * h;
             sum += irradiance_point(hypot(x - lx, z - lz), 1.0);
         }
