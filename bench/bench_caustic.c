@@ -3,7 +3,7 @@
  * answer is computed per pixel without the renderer), for BDPT and MMLT
  * without the caustic pass and with it.
  *
- *   build/bench/bench_caustic [OUT.csv] [budgets, default 4,8,16]
+ *   build/bench/bench_caustic [OUT.csv] [budgets, default 4,8,16] [algorithms]
  *
  * 128 x 128 pixels, a quad light of half-side 0.15 (small enough that a
  * diffuse bounce rarely finds it through the water), 2 threads. Writes
@@ -152,6 +152,18 @@ static int measure(const struct mf_scene *s, const struct mf_bvh *bvh, const flo
     return rc;
 }
 
+/* Whether name is one of the comma-separated list's entries (NULL: all). */
+static int listed(const char *list, const char *name)
+{
+    if (list == NULL)
+        return 1;
+    size_t n = strlen(name);
+    for (const char *p = list; p; p = strchr(p, ',') ? strchr(p, ',') + 1 : NULL)
+        if (strncmp(p, name, n) == 0 && (p[n] == ',' || p[n] == '\0'))
+            return 1;
+    return 0;
+}
+
 int main(int argc, char **argv)
 {
     const char *out = argc > 1 ? argv[1] : "water-caustic.csv";
@@ -185,8 +197,9 @@ int main(int argc, char **argv)
     fprintf(f, "scene,algorithm,budget_s,seconds,relmse,smape,mean_ratio,est_relmse,"
                "caustic_noise_relmse,caustic_bias_relmse\n");
     const char *algos[] = {"bdpt", "bdpt+caustics", "mmlt", "mmlt+caustics"};
+    const char *only = argc > 3 ? argv[3] : NULL; /* a comma list, else all */
     for (size_t a = 0; a < sizeof(algos) / sizeof(algos[0]); a++)
-        for (char *tok = budgets, *next; tok && *tok; tok = next) {
+        for (char *tok = listed(only, algos[a]) ? budgets : NULL, *next; tok && *tok; tok = next) {
             next = strchr(tok, ',');
             double budget = atof(tok);
             struct row r;

@@ -225,7 +225,7 @@ enum mf_caustics mf_engine_caustics_resolve(const struct mf_scene *scene, const 
     return r.hits > 0 ? MF_CAUSTICS_ON : MF_CAUSTICS_OFF;
 }
 
-/* The caustic pass's share of a time budget, and its iterations without
+/* After the pool: the caustic pass's share of a time budget, and its iterations without
  * one (each: one camera ray per pixel and one photon per pixel, within
  * [CAUSTIC_MIN_PHOTONS, CAUSTIC_MAX_PHOTONS], per group: many cheap
  * iterations shrink the radius, and so the bias, faster than few large
@@ -241,7 +241,7 @@ enum {
 
 static int caustic_pass(const struct mf_scene *scene, const struct mf_bvh *bvh,
                         const struct mf_engine_options *opt, const struct mf_mlt_setup *setup,
-                        int threads, struct mf_engine_prep *prep)
+                        int threads, double elapsed, struct mf_engine_prep *prep)
 {
     struct mf_caustic_options co;
     mf_caustic_options_init(&co);
@@ -256,7 +256,10 @@ static int caustic_pass(const struct mf_scene *scene, const struct mf_bvh *bvh,
                                                 : pixels;
     co.iterations = CAUSTIC_ITERATIONS;
     if (opt->time_budget > 0.0) {
-        co.seconds = CAUSTIC_SHARE * opt->time_budget;
+        /* Chains with no light of their own (everything the camera sees
+         * is the pass's) leave it the whole budget. */
+        co.seconds = prep->pool.b > 0.0 ? CAUSTIC_SHARE * opt->time_budget
+                                        : fmax(opt->time_budget - elapsed, 0.0);
         co.iterations = CAUSTIC_MAX_ITERATIONS;
     } else if (opt->target_rel_error > 0.0 && !(opt->mutations_per_pixel > 0.0)) {
         co.target_rel = 0.5 * opt->target_rel_error;
@@ -314,8 +317,6 @@ int mf_engine_prepare(const struct mf_scene *scene, const struct mf_bvh *bvh,
         rc = mf_direct_pass(scene, bvh, opt, threads, prep);
     struct mf_mlt_setup setup;
     mf_engine_setup(scene, opt, &setup);
-    if (rc == 0 && caustics)
-        rc = caustic_pass(scene, bvh, opt, &setup, threads, prep);
     prep->direct_seconds = mf_clock_now() - t0;
     if (rc == 0) {
         struct mf_pool_options po = opt->pool;
@@ -336,6 +337,8 @@ int mf_engine_prepare(const struct mf_scene *scene, const struct mf_bvh *bvh,
         }
         rc = mf_pool_build(&prep->pool, &setup, workers, &po);
     }
+    if (rc == 0 && caustics)
+        rc = caustic_pass(scene, bvh, opt, &setup, threads, mf_clock_now() - t0, prep);
     if (rc == 0 && prep->pool.b > 0.0)
         rc = seed_chains(&setup, workers[0], opt->seed, prep);
     if (rc < 0)

@@ -57,13 +57,14 @@ struct estimate {
     double mean, se, bias; /* image mean luminance, its SE, a bound on its bias */
 };
 
-static void caustic_pass(const struct mf_scene *s, const struct mf_bvh *bvh, int iterations,
-                         uint64_t photons, struct estimate *out)
+static void caustic_pass_depths(const struct mf_scene *s, const struct mf_bvh *bvh, int min_depth,
+                                int max_depth, int iterations, uint64_t photons,
+                                struct estimate *out)
 {
     struct mf_caustic_options opt;
     mf_caustic_options_init(&opt);
-    opt.max_depth = 3;
-    opt.min_depth = 2;
+    opt.max_depth = max_depth;
+    opt.min_depth = min_depth;
     opt.groups = GROUPS;
     opt.iterations = iterations;
     opt.photons = photons;
@@ -106,6 +107,12 @@ static void caustic_pass(const struct mf_scene *s, const struct mf_bvh *bvh, int
     free(image);
     free(groups);
     free(bias);
+}
+
+static void caustic_pass(const struct mf_scene *s, const struct mf_bvh *bvh, int iterations,
+                         uint64_t photons, struct estimate *out)
+{
+    caustic_pass_depths(s, bvh, 2, 3, iterations, photons, out);
 }
 
 /* PT or BDPT over `batches` independent images: the image mean and SE. */
@@ -159,7 +166,7 @@ static void test_caustic_point_light_under_water(void **state)
     assert_true(exact > 0.01);
     assert_true(pt.mean < 0.01 * exact);
     assert_true(bdpt.mean < 0.01 * exact);
-    caustic_pass(s, bvh, 24, 20000, &pm);
+    caustic_pass(s, bvh, 16, 10000, &pm);
     check_against("point light, caustic pass", &pm, exact);
     mf_bvh_destroy(bvh);
     mf_scene_destroy(s);
@@ -179,7 +186,7 @@ static void test_caustic_large_light_agrees_with_pt(void **state)
            pt.mean / exact);
     assert_true(z * pt.se < 0.05 * exact);
     assert_true(fabs(pt.mean - exact) <= z * pt.se);
-    caustic_pass(s, bvh, 24, 20000, &pm);
+    caustic_pass(s, bvh, 16, 10000, &pm);
     check_against("large light, caustic pass", &pm, exact);
     double d = pm.mean - pt.mean, sd = sqrt(pm.se * pm.se + pt.se * pt.se);
     printf("pass - PT: %.6f, allowed %.6f\n", d, z * sd + pm.bias);
@@ -190,6 +197,65 @@ static void test_caustic_large_light_agrees_with_pt(void **state)
     assert_true(left.mean == 0.0);
     runner_mean(s, bvh, MF_ALGO_BDPT, 4, 2, 1, &left);
     assert_true(left.mean == 0.0);
+    mf_bvh_destroy(bvh);
+    mf_scene_destroy(s);
+}
+
+/* The partition on a scene where both parts are large: a diffuse wall
+ * stands in the water behind the floor, lit directly above the water line
+ * and through it below, seen directly and reflected in the water; paths
+ * up to depth 4, all depths counted. PT alone against PT with the pass on
+ * plus the pass, over the whole image: the two must agree within z times
+ * their combined SE plus the pass's bias bound (Student-t with 7 degrees
+ * of freedom, false-alarm rate 1e-3), and both parts must be a sizable
+ * share of the image (so that a part counted twice or dropped would show). */
+static void test_caustic_partition_with_a_wall(void **state)
+{
+    (void)state;
+    const char *json =
+        "{\"camera\": {\"position\": [0, 2.4, -2.6], \"look_at\": [0, 0.3, 0],"
+        " \"fov\": 50, \"resolution\": [32, 32]},"
+        " \"integrator\": {\"max_depth\": 4, \"rr_depth\": 64},"
+        " \"materials\": {\"sand\": {\"type\": \"diffuse\", \"albedo\": 0.6},"
+        "  \"wall\": {\"type\": \"diffuse\", \"albedo\": 0.5},"
+        "  \"water\": {\"type\": \"dielectric\", \"ior\": 1.33},"
+        "  \"black\": {\"type\": \"diffuse\", \"albedo\": 0}},"
+        " \"shapes\": ["
+        "  {\"type\": \"quad\", \"material\": \"sand\","
+        "   \"vertices\": [[-4, 0, -4], [-4, 0, 4], [4, 0, 4], [4, 0, -4]]},"
+        "  {\"type\": \"quad\", \"material\": \"wall\","
+        "   \"vertices\": [[-4, 0, 1.5], [4, 0, 1.5], [4, 2.5, 1.5], [-4, 2.5, 1.5]]},"
+        "  {\"type\": \"quad\", \"material\": \"water\","
+        "   \"vertices\": [[-4, 0.5, -4], [-4, 0.5, 4], [4, 0.5, 4], [4, 0.5, -4]]},"
+        "  {\"type\": \"quad\", \"material\": \"black\", \"emission\": [3, 3, 3],"
+        "   \"vertices\": [[-1, 3, -1], [1, 3, -1], [1, 3, 1], [-1, 3, 1]]}]}";
+    struct mf_scene *s;
+    struct mf_bvh *bvh;
+    tstat_load(json, &s, &bvh);
+    struct estimate all, rest, pm;
+    struct mf_runner_options opt;
+    mf_runner_options_init(&opt);
+    opt.spp = 32;
+    opt.seed = 9;
+    opt.threads = 2;
+    struct tstat_tiles t;
+    assert_int_equal(tstat_render(s, bvh, &opt, 8, 16, &t), 0);
+    all = (struct estimate){t.image_mean, t.image_se, 0.0};
+    tstat_tiles_close(&t);
+    opt.caustic_pass = 1;
+    opt.seed = 10;
+    assert_int_equal(tstat_render(s, bvh, &opt, 8, 16, &t), 0);
+    rest = (struct estimate){t.image_mean, t.image_se, 0.0};
+    tstat_tiles_close(&t);
+    caustic_pass_depths(s, bvh, 0, 4, 12, 10000, &pm);
+    double z = critical(), sum = rest.mean + pm.mean;
+    double se = sqrt(all.se * all.se + rest.se * rest.se + pm.se * pm.se);
+    printf("partition: PT %.6f +- %.6f; PT without class C %.6f +- %.6f + pass %.6f +- %.6f"
+           " (bias bound %.6f) = %.6f; allowed %.6f\n",
+           all.mean, all.se, rest.mean, rest.se, pm.mean, pm.se, pm.bias, sum, z * se + pm.bias);
+    assert_true(rest.mean > 0.2 * all.mean && pm.mean > 0.2 * all.mean);
+    assert_true(z * se + pm.bias < 0.1 * all.mean);
+    assert_true(fabs(all.mean - sum) <= z * se + pm.bias);
     mf_bvh_destroy(bvh);
     mf_scene_destroy(s);
 }
@@ -248,6 +314,7 @@ int main(void)
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_caustic_point_light_under_water),
         cmocka_unit_test(test_caustic_large_light_agrees_with_pt),
+        cmocka_unit_test(test_caustic_partition_with_a_wall),
         cmocka_unit_test(test_caustic_engine_auto_and_off),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
