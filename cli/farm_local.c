@@ -205,7 +205,12 @@ int mf_farm_local_render(const char *scene, const struct mf_engine_options *e, i
         mf_path_with_ext(out ? out : "render.exr", ".json", rep, sizeof(rep));
         json_t *r = json_load_file(rep, 0, NULL);
         const char *stop = r ? json_string_value(json_object_get(r, "stop")) : NULL;
-        if (stop && strcmp(stop, mf_report_stop_name(MF_STOP_NO_LIGHT)) == 0) {
+        json_t *cp = json_object_get(json_object_get(r, "estimators"), "caustic_pass");
+        double caustic = json_number_value(json_object_get(cp, "mean_luminance"));
+        if (stop && strcmp(stop, mf_report_stop_name(MF_STOP_NO_LIGHT)) == 0 && caustic > 0.0) {
+            printf("the chains have no light of their own (the seed pool's weights are all "
+                   "zero): the image is the separate passes', the caustic pass's included\n");
+        } else if (stop && strcmp(stop, mf_report_stop_name(MF_STOP_NO_LIGHT)) == 0) {
             printf("no light reaches the camera: the seed pool's weights are all zero; the "
                    "image holds only what the separate pass found\n");
             code = MF_EXIT_NO_LIGHT;

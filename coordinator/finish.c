@@ -219,6 +219,8 @@ static void direct_only(struct job *j, size_t pixels)
         mean += 0.2126 * (double)d[0] + 0.7152 * (double)d[1] + 0.0722 * (double)d[2];
     }
     r->est_relmse = r->rel_error = -1.0;
+    if (j->prep.caustic_on)
+        r->rel_error = sqrt(j->prep.caustic_relmse); /* the caustic pass's alone */
     r->conv_valid = 0;
     r->direct_share = 1.0;
     r->image_mean = mean / (double)pixels;
@@ -259,7 +261,7 @@ void finish_stop(struct job *j, enum mf_engine_stop stop, enum mf_wire_job_state
      * the image is the direct pass alone, and the chains' error is not
      * measured (-1), rather than 0/0 in every statistic. */
     int no_chain = j->sj.groups > 0 && stop != MF_STOP_NO_LIGHT && finish_mutations(j) == 0;
-    if (rc == 0 && no_chain)
+    if (rc == 0 && (no_chain || (stop == MF_STOP_NO_LIGHT && j->prep.caustic_on)))
         direct_only(j, pixels);
     if (rc == 0 && j->sj.groups > 0 && stop != MF_STOP_NO_LIGHT && !no_chain) {
         const double *films[256];

@@ -295,7 +295,7 @@ static struct mf_rgb gather(const struct scratch *sc, const struct visible *v, d
     int x0 = cell_of(v->p.x - (float)r, cell), x1 = cell_of(v->p.x + (float)r, cell);
     int y0 = cell_of(v->p.y - (float)r, cell), y1 = cell_of(v->p.y + (float)r, cell);
     int z0 = cell_of(v->p.z - (float)r, cell), z1 = cell_of(v->p.z + (float)r, cell);
-    size_t seen[8];
+    size_t seen[27];
     int nseen = 0;
     for (int z = z0; z <= z1; z++)
         for (int y = y0; y <= y1; y++)
@@ -304,7 +304,7 @@ static struct mf_rgb gather(const struct scratch *sc, const struct visible *v, d
                 int dup = 0;
                 for (int i = 0; i < nseen; i++)
                     dup |= seen[i] == b;
-                if (dup || nseen == 8)
+                if (dup)
                     continue; /* two cells in one bucket: visit it once */
                 seen[nseen++] = b;
                 for (uint32_t i = sc->start[b]; i < sc->start[b + 1]; i++) {
