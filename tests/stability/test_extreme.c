@@ -209,6 +209,10 @@ static void test_extreme_point_light_caustic(void **state)
     e.groups = 8;
     e.chains = 64;
     e.seed = 100;
+    /* BDPT against the chains over the same paths: the caustic pass (which
+     * the scene analysis would turn on for the floor seen through the
+     * sphere) is test_caustic's. */
+    e.caustics = MF_CAUSTICS_OFF;
     struct tstat_tiles ml;
     double b, b_se;
     tstat_mlt(s, bvh, &e, 8, 8, &ml, &b, &b_se);
