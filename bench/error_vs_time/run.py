@@ -7,6 +7,10 @@ embedded farm (MMLT with 1 and 2 local workers) at doubling time budgets.
   bench/error_vs_time/run.py --scene S --make-reference REF.exr --algo bdpt --spp N
   bench/error_vs_time/run.py --scene S --plot-only DIR/NAME.csv
 
+An algorithm name may end in "+caustics" or "-caustics" (e.g.
+bdpt+caustics, mmlt-caustics): the run then passes --caustics on or off
+(docs/mcmc.md, "The caustic pass"); without either the default (auto).
+
 For each run it records the true relMSE (epsilon 0.01), MSE and SMAPE
 against the reference (`metrofarm compare`: non-finite reference pixels and,
 with --mask-above, directly seen emitters plus a 3-pixel ring are left out;
@@ -97,23 +101,27 @@ def main():
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         out = os.path.join(tmp, "run.exr")
-        for algo in a.algorithms.split(","):
+        for name_algo in a.algorithms.split(","):
+            algo, extra = name_algo, []
+            for suffix, mode in (("+caustics", "on"), ("-caustics", "off")):
+                if name_algo.endswith(suffix):
+                    algo, extra = name_algo[:-len(suffix)], ["--caustics", mode]
             rate = None
             if algo in ("pt", "bdpt"):
                 spp0 = 2
                 dt0 = run(["render", a.scene, "--algo", algo, "--spp", str(spp0), "-o", out,
-                           "--quiet"])
+                           "--quiet"] + extra)
                 rate = spp0 / max(dt0 - 0.2, 0.05)  # spp per second, minus start-up
             for budget in budgets:
                 est, rhat, est_se, mature = float("nan"), float("nan"), float("nan"), ""
                 if rate is not None:
                     spp = max(1, int(round(rate * budget)))
                     dt = run(["render", a.scene, "--algo", algo, "--spp", str(spp), "-o", out,
-                              "--quiet"])
+                              "--quiet"] + extra)
                 else:
                     kind = "mmlt" if algo.startswith("farm") or algo == "mmlt" else "pssmlt"
                     args = ["render", a.scene, "--algo", kind, "--time", str(budget), "-o", out,
-                            "--quiet"]
+                            "--quiet"] + extra
                     if algo.startswith("farm"):
                         args += ["--workers", algo.split("-")[1]]
                     else:
@@ -121,7 +129,7 @@ def main():
                     dt = run(args)
                     est, rhat, est_se, mature = report(os.path.join(tmp, "run.json"))
                 m = compare(out, a.reference, a.mask_above)
-                row = {"scene": name, "algorithm": algo, "budget_s": budget,
+                row = {"scene": name, "algorithm": name_algo, "budget_s": budget,
                        "seconds": round(dt, 3), "relmse": m["relmse"], "mse": m["mse"],
                        "smape": m["smape"], "est_relmse": est, "max_rhat": rhat,
                        "pixels_used": m["pixels_used"], "est_relmse_se": est_se,
