@@ -471,6 +471,8 @@ static int add_caustic_pass(const struct mf_scene *scene, const struct mf_bvh *b
     co.rr_depth = a->opt.rr_depth >= 0 ? a->opt.rr_depth : scene->integrator.rr_depth;
     co.seed = a->opt.seed;
     co.threads = a->opt.threads > 0 ? a->opt.threads : mf_runner_cpu_count();
+    co.photons = mf_caustic_photons_for((uint64_t)film->width * (uint64_t)film->height);
+    co.iterations = 32;
     size_t n = (size_t)film->width * (size_t)film->height * 3;
     float *image = malloc(n * sizeof(float));
     if (image == NULL)

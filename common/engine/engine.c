@@ -225,19 +225,13 @@ enum mf_caustics mf_engine_caustics_resolve(const struct mf_scene *scene, const 
     return r.hits > 0 ? MF_CAUSTICS_ON : MF_CAUSTICS_OFF;
 }
 
-/* After the pool: the caustic pass's share of a time budget, and its iterations without
- * one (each: one camera ray per pixel and one photon per pixel, within
- * [CAUSTIC_MIN_PHOTONS, CAUSTIC_MAX_PHOTONS], per group: many cheap
- * iterations shrink the radius, and so the bias, faster than few large
- * ones). With only a target error it runs until its own error is below
- * half the target, or CAUSTIC_MAX_ITERATIONS. */
+/* After the pool: the caustic pass's share of a time budget, and its
+ * iterations without one (each: one camera ray per pixel and
+ * mf_caustic_photons_for() photons, per group). With only a target error
+ * it runs until its own error is below half the target, or
+ * CAUSTIC_MAX_ITERATIONS. */
 #define CAUSTIC_SHARE 0.25
-enum {
-    CAUSTIC_ITERATIONS = 64,
-    CAUSTIC_MAX_ITERATIONS = 4096,
-    CAUSTIC_MIN_PHOTONS = 10000,
-    CAUSTIC_MAX_PHOTONS = 100000
-};
+enum { CAUSTIC_ITERATIONS = 64, CAUSTIC_MAX_ITERATIONS = 4096 };
 
 static int caustic_pass(const struct mf_scene *scene, const struct mf_bvh *bvh,
                         const struct mf_engine_options *opt, const struct mf_mlt_setup *setup,
@@ -250,10 +244,7 @@ static int caustic_pass(const struct mf_scene *scene, const struct mf_bvh *bvh,
     co.rr_depth = setup->rr_depth;
     co.seed = mf_rng_hash3(opt->seed, 0xca0u, 0);
     co.threads = threads;
-    uint64_t pixels = (uint64_t)prep->width * (uint64_t)prep->height;
-    co.photons = pixels < CAUSTIC_MIN_PHOTONS   ? CAUSTIC_MIN_PHOTONS
-                 : pixels > CAUSTIC_MAX_PHOTONS ? CAUSTIC_MAX_PHOTONS
-                                                : pixels;
+    co.photons = mf_caustic_photons_for((uint64_t)prep->width * (uint64_t)prep->height);
     co.iterations = CAUSTIC_ITERATIONS;
     if (opt->time_budget > 0.0) {
         /* Chains with no light of their own (everything the camera sees

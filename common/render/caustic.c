@@ -83,6 +83,11 @@ void mf_caustic_options_init(struct mf_caustic_options *opt)
     opt->threads = 1;
 }
 
+uint64_t mf_caustic_photons_for(uint64_t pixels)
+{
+    return pixels < 10000 ? 10000 : pixels > 100000 ? 100000 : pixels;
+}
+
 static int push_photon(struct scratch *s, const struct photon *ph)
 {
     if (s->count == s->cap) {

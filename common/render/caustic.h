@@ -47,6 +47,11 @@ struct mf_caustic_options {
 
 void mf_caustic_options_init(struct mf_caustic_options *opt);
 
+/* Photons per iteration for an image of `pixels`: one per pixel, within
+ * [10 000, 100 000] (many cheap iterations shrink the radius, and so the
+ * bias, faster than few large ones). */
+uint64_t mf_caustic_photons_for(uint64_t pixels);
+
 struct mf_caustic_result {
     int iterations;     /* done by every group */
     uint64_t photons;   /* traced, all groups */
