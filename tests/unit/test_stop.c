@@ -87,6 +87,27 @@ static void test_stop_target_error_needs_rhat_and_an_estimate(void **state)
     assert_int_equal(why, MF_STOP_CONVERGED);
 }
 
+/* A separate pass's error (the caustic pass's noise plus its bias bound
+ * squared) joins the chains' in quadrature: chains at 0.03 with a pass at
+ * 0.04 make 0.05, which a target of 0.045 does not accept and 0.05 does. */
+static void test_stop_target_waits_for_the_pass_error(void **state)
+{
+    (void)state;
+    assert_true(fabs(mf_stop_with_pass_error(0.03, 0.04 * 0.04) - 0.05) < 1e-12);
+    assert_true(mf_stop_with_pass_error(0.03, 0.0) == 0.03);
+    struct mf_engine_options o = no_budget();
+    o.target_rel_error = 0.045;
+    struct mf_stop_state s = early();
+    s.estimate_valid = 1;
+    s.max_rhat = 1.0;
+    s.rel_error = mf_stop_with_pass_error(0.03, 0.04 * 0.04);
+    enum mf_engine_stop why = UNTOUCHED;
+    assert_int_equal(mf_stop_check(&o, &s, &why), 0);
+    o.target_rel_error = 0.0500001;
+    assert_int_equal(mf_stop_check(&o, &s, &why), 1);
+    assert_int_equal(why, MF_STOP_CONVERGED);
+}
+
 static void test_stop_time_budget(void **state)
 {
     (void)state;
@@ -248,6 +269,7 @@ int main(void)
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_stop_mutation_budget),
         cmocka_unit_test(test_stop_target_error_needs_rhat_and_an_estimate),
+        cmocka_unit_test(test_stop_target_waits_for_the_pass_error),
         cmocka_unit_test(test_stop_time_budget),
         cmocka_unit_test(test_stop_none_without_a_budget),
         cmocka_unit_test(test_stop_precedence_when_two_hold),
