@@ -34,7 +34,7 @@ static void farm_usage(FILE *f)
                "  submit SCENE [--algo mmlt|pssmlt] [--time S] [--target-rel-error E]\n"
                "         [--mutations-per-pixel N] [--resolution WxH] [--seed N] [--groups G]\n"
                "         [--chains M] [--max-depth N] [--pool-size N] [--name NAME] [--keep-all]\n"
-               "         [--wait] [-o out.exr]\n"
+               "         [--caustics auto|on|off] [--wait] [-o out.exr]\n"
                "  status [JOB] [--json]\n"
                "  watch JOB [--json]\n"
                "  cancel JOB\n"
@@ -389,6 +389,13 @@ static int cmd_submit(struct farm_args *fa, int argc, char **argv)
                 fprintf(stderr, "metrofarm submit: --resolution %s: expected WxH\n", v);
                 return MF_EXIT_USAGE;
             }
+        } else if (strcmp(a, "--caustics") == 0) {
+            enum mf_caustics c;
+            if (mf_wire_caustics_parse(v, &c) < 0) {
+                fprintf(stderr, "metrofarm submit: --caustics %s: expected auto, on or off\n", v);
+                return MF_EXIT_USAGE;
+            }
+            o.caustics = (uint32_t)c;
         } else if (strcmp(a, "--name") == 0) {
             name = v;
         } else if (strcmp(a, "-o") == 0 || strcmp(a, "--output") == 0) {

@@ -151,13 +151,7 @@ static int parse_args(int argc, char **argv, struct render_args *a, int *quiet)
                 return -1;
             }
         } else if (strcmp(f, "--caustics") == 0) {
-            if (strcmp(v, "auto") == 0) {
-                a->eng.caustics = MF_CAUSTICS_AUTO;
-            } else if (strcmp(v, "on") == 0) {
-                a->eng.caustics = MF_CAUSTICS_ON;
-            } else if (strcmp(v, "off") == 0) {
-                a->eng.caustics = MF_CAUSTICS_OFF;
-            } else {
+            if (mf_wire_caustics_parse(v, &a->eng.caustics) < 0) {
                 fprintf(stderr,
                         "metrofarm render: --caustics: expected auto, on or off, got '%s'\n", v);
                 return -1;

@@ -51,6 +51,7 @@ MF_WIRE_LOOKUPS(kind, enum mf_mlt_kind, MF_WIRE_KINDS(MF_WIRE_ROW))
 MF_WIRE_LOOKUPS(kernel, enum mf_pss_kernel, MF_WIRE_KERNELS(MF_WIRE_ROW))
 MF_WIRE_LOOKUPS(mis, enum mf_mis, MF_WIRE_MIS(MF_WIRE_ROW))
 MF_WIRE_LOOKUPS(sampler, enum mf_sampler_kind, MF_WIRE_SAMPLERS(MF_WIRE_ROW))
+MF_WIRE_LOOKUPS(caustics, enum mf_caustics, MF_WIRE_CAUSTICS(MF_WIRE_ROW))
 MF_WIRE_LOOKUPS(job_state, enum mf_wire_job_state, MF_WIRE_JOB_STATES(MF_WIRE_ROW))
 MF_WIRE_LOOKUPS(stop, enum mf_engine_stop, MF_WIRE_STOPS(MF_WIRE_STOP_ROW))
 

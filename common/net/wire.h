@@ -20,6 +20,8 @@
 #define MF_WIRE_KERNELS(X) X(MF_PSS_KELEMEN, "kelemen") X(MF_PSS_GAUSSIAN, "gaussian")
 #define MF_WIRE_MIS(X) X(MF_MIS_POWER, "power") X(MF_MIS_BALANCE, "balance")
 #define MF_WIRE_SAMPLERS(X) X(MF_SAMPLER_SOBOL, "sobol") X(MF_SAMPLER_INDEPENDENT, "independent")
+#define MF_WIRE_CAUSTICS(X)                                                                        \
+    X(MF_CAUSTICS_AUTO, "auto") X(MF_CAUSTICS_ON, "on") X(MF_CAUSTICS_OFF, "off")
 
 /* A job's state in JobStatus.state, in the order of its life (a state at
  * or past DONE has ended). */
@@ -53,6 +55,8 @@ const char *mf_wire_kernel_name(enum mf_pss_kernel v);
 int mf_wire_kernel_parse(const char *name, enum mf_pss_kernel *out);
 const char *mf_wire_mis_name(enum mf_mis v);
 int mf_wire_mis_parse(const char *name, enum mf_mis *out);
+const char *mf_wire_caustics_name(enum mf_caustics v);
+int mf_wire_caustics_parse(const char *name, enum mf_caustics *out);
 const char *mf_wire_sampler_name(enum mf_sampler_kind v);
 int mf_wire_sampler_parse(const char *name, enum mf_sampler_kind *out);
 const char *mf_wire_job_state_name(enum mf_wire_job_state v);
