@@ -215,16 +215,6 @@ void mf_engine_setup(const struct mf_scene *scene, const struct mf_engine_option
         s->min_depth = s->max_depth;
 }
 
-enum mf_caustics mf_engine_caustics_resolve(const struct mf_scene *scene, const struct mf_bvh *bvh,
-                                            const struct mf_engine_options *opt)
-{
-    if (opt->caustics != MF_CAUSTICS_AUTO)
-        return opt->caustics;
-    struct mf_sds_report r;
-    mf_sds_analyze(scene, bvh, &r);
-    return r.hits > 0 ? MF_CAUSTICS_ON : MF_CAUSTICS_OFF;
-}
-
 /* After the pool: the caustic pass's share of a time budget, and its
  * iterations without one (each: one camera ray per pixel and
  * mf_caustic_photons_for() photons, per group). With only a target error
@@ -232,6 +222,33 @@ enum mf_caustics mf_engine_caustics_resolve(const struct mf_scene *scene, const 
  * CAUSTIC_MAX_ITERATIONS. */
 #define CAUSTIC_SHARE 0.25
 enum { CAUSTIC_ITERATIONS = 64, CAUSTIC_MAX_ITERATIONS = 4096 };
+
+enum mf_caustics mf_engine_caustics_resolve(const struct mf_scene *scene, const struct mf_bvh *bvh,
+                                            const struct mf_engine_options *opt)
+{
+    if (opt->caustics != MF_CAUSTICS_AUTO)
+        return opt->caustics;
+    struct mf_sds_report r;
+    mf_sds_analyze(scene, bvh, &r);
+    if (r.hits == 0)
+        return MF_CAUSTICS_OFF;
+    if (opt->time_budget > 0.0) {
+        /* Not when one round's camera rays alone would take its share of
+         * the budget (a frame too large for it): the chains would be left
+         * without time. The plan then says the light is missing. */
+        struct mf_caustic_options co;
+        mf_caustic_options_init(&co);
+        co.threads = opt->threads > 0 ? opt->threads : mf_runner_cpu_count();
+        co.max_depth = opt->max_depth >= 0 ? opt->max_depth : scene->integrator.max_depth;
+        co.photons =
+            mf_caustic_photons_for((uint64_t)scene->camera.width * (uint64_t)scene->camera.height);
+        double cam, ph;
+        mf_caustic_round_seconds(scene, bvh, &co, &cam, &ph);
+        if (cam > CAUSTIC_SHARE * opt->time_budget)
+            return MF_CAUSTICS_OFF;
+    }
+    return MF_CAUSTICS_ON;
+}
 
 static int caustic_pass(const struct mf_scene *scene, const struct mf_bvh *bvh,
                         const struct mf_engine_options *opt, const struct mf_mlt_setup *setup,
@@ -248,10 +265,18 @@ static int caustic_pass(const struct mf_scene *scene, const struct mf_bvh *bvh,
     co.iterations = CAUSTIC_ITERATIONS;
     if (opt->time_budget > 0.0) {
         /* Chains with no light of their own (everything the camera sees
-         * is the pass's) leave it the whole budget. */
+         * is the pass's) leave it the whole budget. A round is never cut
+         * short, so on a large image or a deep scene the photons per
+         * iteration are cut until a round fits in a fifth of the share
+         * (at least 1000). */
         co.seconds = prep->pool.b > 0.0 ? CAUSTIC_SHARE * opt->time_budget
                                         : fmax(opt->time_budget - elapsed, 0.0);
         co.iterations = CAUSTIC_MAX_ITERATIONS;
+        double cam, ph;
+        mf_caustic_round_seconds(scene, bvh, &co, &cam, &ph);
+        double room = 0.2 * co.seconds - cam;
+        if (ph > room && ph > 0.0)
+            co.photons = (uint64_t)fmax(1000.0, (double)co.photons * fmax(room, 0.0) / ph);
     } else if (opt->target_rel_error > 0.0 && !(opt->mutations_per_pixel > 0.0)) {
         co.target_rel = 0.5 * opt->target_rel_error;
         co.iterations = CAUSTIC_MAX_ITERATIONS;

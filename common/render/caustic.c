@@ -457,6 +457,31 @@ static double auto_radius(const struct mf_scene *s, const struct mf_bvh *bvh, in
     return 2.0 * footprint * sum / n;
 }
 
+void mf_caustic_round_seconds(const struct mf_scene *scene, const struct mf_bvh *bvh,
+                              const struct mf_caustic_options *opt, double *camera, double *photons)
+{
+    struct scratch sc;
+    memset(&sc, 0, sizeof(sc));
+    sc.ctx = (struct mf_path_ctx){.scene = scene, .bvh = bvh};
+    int hits, nx = scene->camera.width < 64 ? scene->camera.width : 64;
+    int ny = scene->camera.height < 64 ? scene->camera.height : 64;
+    double t0 = mf_clock_now();
+    auto_radius(scene, bvh, opt->max_depth, &sc.ctx.stats, &hits);
+    double t1 = mf_clock_now();
+    struct mf_rng rng;
+    mf_rng_seed(&rng, opt->seed, 0xc0u);
+    for (int i = 0; i < 1024; i++)
+        if (trace_photon(&sc, scene, bvh, opt, &rng) < 0)
+            break;
+    double t2 = mf_clock_now();
+    free(sc.photons);
+    int threads = opt->threads > 0 ? opt->threads : 1;
+    double per_thread = (double)opt->groups / (threads < opt->groups ? threads : opt->groups);
+    double pixels = (double)scene->camera.width * (double)scene->camera.height;
+    *camera = per_thread * pixels * (t1 - t0) / (double)(nx * ny);
+    *photons = per_thread * (double)opt->photons * (t2 - t1) / 1024.0;
+}
+
 int mf_caustic_has_target(const struct mf_scene *scene, const struct mf_bvh *bvh, int max_depth)
 {
     struct mf_trace_stats stats = {0};

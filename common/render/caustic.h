@@ -76,6 +76,14 @@ int mf_caustic_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
                       const struct mf_caustic_options *opt, const float *base, float *image,
                       float *group_images, float *bias, struct mf_caustic_result *res);
 
+/* The seconds one round (an iteration of every group) would take on
+ * opt->threads threads, split into its camera rays and its photons (the
+ * gather left out), from timing a 64 x 64 grid of camera rays and 1024
+ * photons on this thread. */
+void mf_caustic_round_seconds(const struct mf_scene *scene, const struct mf_bvh *bvh,
+                              const struct mf_caustic_options *opt, double *camera,
+                              double *photons);
+
 /* Whether the camera sees some non-delta surface through a delta one at
  * all (a cheap deterministic probe on a grid of camera rays): without
  * such a surface the pass has nothing to gather. */
