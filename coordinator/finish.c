@@ -90,6 +90,7 @@ static void job_stats(struct job *j)
     struct mf_stop_error e;
     mf_stop_measure(films, j->sj.mutations, j->sj.groups, j->prep.width, j->prep.height,
                     &j->prep.pool, j->prep.direct, j->image, NULL, &e);
+    e.rel_error = mf_stop_with_pass_error(e.rel_error, j->prep.caustic_relmse);
     r->est_relmse = e.est_relmse;
     r->rel_error = e.rel_error;
     mf_conv_group_agreement(films, j->sj.mutations, j->sj.groups, j->prep.width, j->prep.height,
@@ -218,6 +219,8 @@ static void direct_only(struct job *j, size_t pixels)
         mean += 0.2126 * (double)d[0] + 0.7152 * (double)d[1] + 0.0722 * (double)d[2];
     }
     r->est_relmse = r->rel_error = -1.0;
+    if (j->prep.caustic_on)
+        r->rel_error = sqrt(j->prep.caustic_relmse); /* the caustic pass's alone */
     r->conv_valid = 0;
     r->direct_share = 1.0;
     r->image_mean = mean / (double)pixels;
@@ -242,6 +245,8 @@ void finish_stop(struct job *j, enum mf_engine_stop stop, enum mf_wire_job_state
     r->direct_samples = j->prep.direct_samples;
     r->direct_refined = j->prep.direct_refined;
     r->plan = j->prep.plan;
+    r->caustic_on = j->prep.caustic_on;
+    r->caustic = j->prep.caustic;
     r->chain_seconds = j->t_running > 0 ? j->t_end - j->t_running : 0.0;
     int rc = mf_engine_result_set_pool(r, &j->prep.pool);
     if (r->image == NULL) {
@@ -256,13 +261,14 @@ void finish_stop(struct job *j, enum mf_engine_stop stop, enum mf_wire_job_state
      * the image is the direct pass alone, and the chains' error is not
      * measured (-1), rather than 0/0 in every statistic. */
     int no_chain = j->sj.groups > 0 && stop != MF_STOP_NO_LIGHT && finish_mutations(j) == 0;
-    if (rc == 0 && no_chain)
+    if (rc == 0 && (no_chain || (stop == MF_STOP_NO_LIGHT && j->prep.caustic_on)))
         direct_only(j, pixels);
     if (rc == 0 && j->sj.groups > 0 && stop != MF_STOP_NO_LIGHT && !no_chain) {
         const double *films[256];
         group_films(j, films);
         mf_engine_chain_image(r, films, j->sj.mutations, j->sj.groups, j->opt.tile, &j->prep.pool,
                               j->prep.direct, j->prep.direct_mean_se);
+        r->rel_error = mf_stop_with_pass_error(r->rel_error, j->prep.caustic_relmse);
         r->conv_valid = mf_conv_diagnose(&j->conv, &r->conv) == 0;
         mf_report_flag_sentence(r, j->flags, sizeof(j->flags));
         const struct mf_sched_counts *c = &j->sj.counts;
