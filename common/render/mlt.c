@@ -1,6 +1,8 @@
 #include "render/mlt.h"
 
 #include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
 
 #include "base/error.h"
@@ -188,5 +190,137 @@ int mf_chain_run(struct mf_chain *c, struct mf_mlt_worker *w, const struct mf_ml
         }
         c->mutations++;
     }
+    return 0;
+}
+
+void mf_chain_state_close(struct mf_chain_state *s)
+{
+    for (int i = 0; i < MF_STREAM_COUNT; i++) {
+        free(s->value[i]);
+        free(s->modified[i]);
+    }
+    memset(s, 0, sizeof(*s));
+}
+
+/* Allocates s's vectors for the counts it holds. */
+static int alloc_streams(struct mf_chain_state *s)
+{
+    for (int i = 0; i < MF_STREAM_COUNT; i++) {
+        size_t n = s->count[i] > 0 ? s->count[i] : 1;
+        s->value[i] = malloc(n * sizeof(float));
+        s->modified[i] = malloc(n * sizeof(uint64_t));
+        if (s->value[i] == NULL || s->modified[i] == NULL)
+            return MF_ENOMEM;
+    }
+    return 0;
+}
+
+int mf_chain_save(const struct mf_chain *c, struct mf_chain_state *s)
+{
+    memset(s, 0, sizeof(*s));
+    s->id = c->id;
+    s->rng_state = c->pss.rng.state;
+    s->rng_inc = c->pss.rng.inc;
+    s->iteration = c->pss.iteration;
+    s->last_large = c->pss.last_large;
+    s->mutations = c->mutations;
+    s->target = c->c_cur;
+    for (int i = 0; i < MF_STREAM_COUNT; i++)
+        s->count[i] = c->pss.s[i].size;
+    if (alloc_streams(s) < 0) {
+        mf_chain_state_close(s);
+        return MF_ENOMEM;
+    }
+    for (int i = 0; i < MF_STREAM_COUNT; i++)
+        for (size_t k = 0; k < s->count[i]; k++) {
+            s->value[i][k] = c->pss.s[i].x[k].value;
+            s->modified[i][k] = c->pss.s[i].x[k].modified;
+        }
+    return 0;
+}
+
+int mf_chain_state_copy(struct mf_chain_state *dst, const struct mf_chain_state *src)
+{
+    *dst = *src;
+    for (int i = 0; i < MF_STREAM_COUNT; i++)
+        dst->value[i] = NULL, dst->modified[i] = NULL;
+    if (alloc_streams(dst) < 0) {
+        mf_chain_state_close(dst);
+        return MF_ENOMEM;
+    }
+    for (int i = 0; i < MF_STREAM_COUNT; i++)
+        if (src->count[i] > 0) {
+            memcpy(dst->value[i], src->value[i], src->count[i] * sizeof(float));
+            memcpy(dst->modified[i], src->modified[i], src->count[i] * sizeof(uint64_t));
+        }
+    return 0;
+}
+
+int mf_chain_state_check(const struct mf_chain_state *s, char *why, size_t why_len)
+{
+    if (!isfinite(s->target) || !(s->target > 0.0f)) {
+        snprintf(why, why_len, "its C* is not a positive number");
+        return MF_EPROTO;
+    }
+    if (s->last_large > s->iteration || (s->rng_inc & 1u) == 0) {
+        snprintf(why, why_len, "its iteration counters or random number state are impossible");
+        return MF_EPROTO;
+    }
+    for (int i = 0; i < MF_STREAM_COUNT; i++) {
+        if (s->count[i] > MF_CHAIN_STATE_MAX_COORDS) {
+            snprintf(why, why_len, "stream %d holds %zu coordinates, more than %d", i, s->count[i],
+                     MF_CHAIN_STATE_MAX_COORDS);
+            return MF_EPROTO;
+        }
+        for (size_t k = 0; k < s->count[i]; k++) {
+            float v = s->value[i][k];
+            if (!(v >= 0.0f && v < 1.0f)) {
+                snprintf(why, why_len, "coordinate %zu of stream %d is not in [0, 1)", k, i);
+                return MF_EPROTO;
+            }
+            if (s->modified[i][k] > s->iteration) {
+                snprintf(why, why_len,
+                         "coordinate %zu of stream %d was modified after the last "
+                         "iteration",
+                         k, i);
+                return MF_EPROTO;
+            }
+        }
+    }
+    return 0;
+}
+
+int mf_chain_resume(struct mf_chain *c, struct mf_mlt_worker *w, const struct mf_mlt_setup *setup,
+                    uint64_t pool_index, int depth, const struct mf_chain_state *s, int reseed,
+                    uint64_t key)
+{
+    mf_pss_close(&c->pss);
+    struct mf_splats keep = c->cur;
+    memset(c, 0, sizeof(*c));
+    c->cur = keep;
+    c->cur.count = 0;
+    c->id = s->id;
+    c->pool_index = pool_index;
+    c->depth = depth;
+    c->mutations = s->mutations;
+    mf_pss_init(&c->pss, &setup->pss, 0);
+    for (int i = 0; i < MF_STREAM_COUNT; i++) {
+        int rc = mf_pss_load_stream(&c->pss, (enum mf_stream)i, s->value[i], s->modified[i],
+                                    s->count[i]);
+        if (rc < 0)
+            return rc;
+    }
+    c->pss.iteration = s->iteration;
+    c->pss.last_large = s->last_large;
+    c->pss.rng.state = s->rng_state;
+    c->pss.rng.inc = s->rng_inc;
+    c->c_cur = mf_mlt_eval(w, setup, &c->pss, depth, &w->prop);
+    int rc = copy_splats(&c->cur, &w->prop);
+    if (rc < 0)
+        return rc;
+    if (reseed)
+        mf_pss_reseed(&c->pss, key);
+    if (!(fabsf(c->c_cur - s->target) <= 1e-4f * s->target) || !(c->c_cur > 0.0f))
+        return 1;
     return 0;
 }

@@ -85,4 +85,52 @@ void mf_chain_close(struct mf_chain *c);
 int mf_chain_run(struct mf_chain *c, struct mf_mlt_worker *w, const struct mf_mlt_setup *setup,
                  uint64_t n, struct mf_film *film);
 
+/* A chain between two mutations, as one holder hands it to the next
+ * (design section 7): the primary sample vectors with each coordinate's
+ * "last modified" stamp, the iteration counters the lazy mutations
+ * compare those stamps with, the mutation RNG and C* of the current
+ * sample. The current sample's splats are not kept: replaying the
+ * vectors gives them again (every coordinate the current path reads is
+ * stamped with the current iteration, so the replay reads them as they
+ * are and draws no random number). */
+struct mf_chain_state {
+    uint64_t id;
+    uint64_t rng_state, rng_inc;
+    uint64_t iteration, last_large;
+    uint64_t mutations;
+    float target;
+    size_t count[MF_STREAM_COUNT];
+    float *value[MF_STREAM_COUNT];
+    uint64_t *modified[MF_STREAM_COUNT];
+};
+
+/* Coordinates a stream of a handed-back state may hold: far more than a
+ * path of MF_ADMISSION_MAX_DEPTH bounces reads, and a bound on what a peer
+ * can make either end keep. */
+#define MF_CHAIN_STATE_MAX_COORDS 4096
+
+/* Copies c's state into s, allocating its vectors (s is then the caller's
+ * to close). Returns 0 or MF_ENOMEM. */
+int mf_chain_save(const struct mf_chain *c, struct mf_chain_state *s);
+/* A deep copy of src into dst (dst's own vectors are allocated). */
+int mf_chain_state_copy(struct mf_chain_state *dst, const struct mf_chain_state *src);
+/* Frees the vectors; s is left empty. */
+void mf_chain_state_close(struct mf_chain_state *s);
+/* Whether a state from a peer can be continued: at most
+ * MF_CHAIN_STATE_MAX_COORDS per stream, every value finite in [0, 1),
+ * every stamp and last_large at most iteration, C* finite and positive,
+ * an odd RNG increment. Returns 0, or MF_EPROTO with the first reason in
+ * why. Borrowed vectors are fine (nothing is freed). */
+int mf_chain_state_check(const struct mf_chain_state *s, char *why, size_t why_len);
+/* Continues chain s->id from s (checked), with its pool identity kept for
+ * reports. reseed: the state was issued before, so the chain goes on with
+ * fresh random numbers keyed by key; otherwise s's own RNG continues, and
+ * the chain makes exactly the mutations its previous holder would have.
+ * Returns 0, 1 when the replayed C* differs from s->target (relative
+ * 1e-4) or is not positive (the caller starts the chain from its pool
+ * sample instead), or a negative code. */
+int mf_chain_resume(struct mf_chain *c, struct mf_mlt_worker *w, const struct mf_mlt_setup *setup,
+                    uint64_t pool_index, int depth, const struct mf_chain_state *s, int reseed,
+                    uint64_t key);
+
 #endif

@@ -47,6 +47,19 @@ void mf_pss_close(struct mf_pss *pss)
     memset(pss, 0, sizeof(*pss));
 }
 
+int mf_pss_load_stream(struct mf_pss *pss, enum mf_stream stream, const float *value,
+                       const uint64_t *modified, size_t n)
+{
+    struct mf_pss_stream *st = &pss->s[stream];
+    if (mf_array_reserve((void **)&st->x, &st->cap, n, sizeof(*st->x)) < 0)
+        return MF_ENOMEM;
+    for (size_t i = 0; i < n; i++)
+        st->x[i] = (struct mf_pss_coord){value[i], value[i], modified[i], modified[i]};
+    st->size = n;
+    st->next = st->high = 0;
+    return 0;
+}
+
 void mf_pss_reseed(struct mf_pss *pss, uint64_t key)
 {
     mf_rng_seed(&pss->rng, key, 0x9e56u);

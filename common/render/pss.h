@@ -64,6 +64,12 @@ void mf_pss_close(struct mf_pss *pss);
  * the stratified image position of pool samples). Returns 0 or MF_ENOMEM. */
 int mf_pss_preset(struct mf_pss *pss, enum mf_stream stream, size_t idx, float value);
 
+/* Sets stream's coordinates to value[0..n-1], each stamped as modified
+ * in iteration modified[i], replacing what the stream held (a chain
+ * handed over between holders, mlt.h). Returns 0 or MF_ENOMEM. */
+int mf_pss_load_stream(struct mf_pss *pss, enum mf_stream stream, const float *value,
+                       const uint64_t *modified, size_t n);
+
 /* Reseeds the mutation RNG, e.g. with the chain's own key after the start
  * state was replayed from its pool sample's key. */
 void mf_pss_reseed(struct mf_pss *pss, uint64_t key);
