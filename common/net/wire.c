@@ -163,3 +163,54 @@ int mf_wire_options_from_msg(struct mf_engine_options *e, const Metrofarm__V1__J
     e->keep_all = o->keep_all;
     return 0;
 }
+
+void mf_wire_chain_state_to_msg(Metrofarm__V1__ChainState *m, Metrofarm__V1__PssStream *streams,
+                                Metrofarm__V1__PssStream **ptrs, const struct mf_chain_state *s)
+{
+    metrofarm__v1__chain_state__init(m);
+    m->id = s->id;
+    m->rng_state = s->rng_state;
+    m->rng_inc = s->rng_inc;
+    m->iteration = s->iteration;
+    m->last_large = s->last_large;
+    m->mutations = s->mutations;
+    m->target = s->target;
+    for (int i = 0; i < MF_STREAM_COUNT; i++) {
+        metrofarm__v1__pss_stream__init(&streams[i]);
+        streams[i].n_value = streams[i].n_modified = s->count[i];
+        streams[i].value = s->value[i];
+        streams[i].modified = s->modified[i];
+        ptrs[i] = &streams[i];
+    }
+    m->n_streams = MF_STREAM_COUNT;
+    m->streams = ptrs;
+}
+
+int mf_wire_chain_state_from_msg(struct mf_chain_state *s, const Metrofarm__V1__ChainState *m,
+                                 char *why, size_t n)
+{
+    memset(s, 0, sizeof(*s));
+    if (m->n_streams != MF_STREAM_COUNT) {
+        snprintf(why, n, "it has %zu sample streams, not %d", m->n_streams, MF_STREAM_COUNT);
+        return MF_EPROTO;
+    }
+    for (int i = 0; i < MF_STREAM_COUNT; i++) {
+        const Metrofarm__V1__PssStream *st = m->streams[i];
+        if (st->n_value != st->n_modified) {
+            snprintf(why, n, "stream %d has %zu coordinates but %zu stamps", i, st->n_value,
+                     st->n_modified);
+            return MF_EPROTO;
+        }
+        s->count[i] = st->n_value;
+        s->value[i] = st->value;
+        s->modified[i] = st->modified;
+    }
+    s->id = m->id;
+    s->rng_state = m->rng_state;
+    s->rng_inc = m->rng_inc;
+    s->iteration = m->iteration;
+    s->last_large = m->last_large;
+    s->mutations = m->mutations;
+    s->target = m->target;
+    return mf_chain_state_check(s, why, n);
+}

@@ -85,4 +85,15 @@ void mf_wire_options_to_msg(Metrofarm__V1__JobOptions *o, const struct mf_engine
 int mf_wire_options_from_msg(struct mf_engine_options *e, const Metrofarm__V1__JobOptions *o,
                              char *why, size_t n);
 
+/* A chain's handed-back state (1.4) and its message. to_msg points m, its
+ * streams (an array of MF_STREAM_COUNT the caller provides, with ptrs for
+ * the message's list) at s's vectors: m borrows them. from_msg makes s a
+ * view of m's vectors (s borrows them: do not close it; copy it with
+ * mf_chain_state_copy to keep it) and checks it (mf_chain_state_check):
+ * 0, or MF_EPROTO with the reason in why. */
+void mf_wire_chain_state_to_msg(Metrofarm__V1__ChainState *m, Metrofarm__V1__PssStream *streams,
+                                Metrofarm__V1__PssStream **ptrs, const struct mf_chain_state *s);
+int mf_wire_chain_state_from_msg(struct mf_chain_state *s, const Metrofarm__V1__ChainState *m,
+                                 char *why, size_t n);
+
 #endif
