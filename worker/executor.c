@@ -29,6 +29,39 @@ struct round_arg {
     int thread;
 };
 
+/* A chain's first mutations: from the state a previous holder handed back
+ * when it replays (the same C* as it had there), else from its pool
+ * sample. Under the lease's lock. */
+static int start_chain(struct wlease *ls, struct wchain *ch, struct mf_mlt_worker *mw,
+                       const struct mf_mlt_setup *s)
+{
+    int rc = 1;
+    if (ch->has_handed) {
+        rc = mf_chain_resume(&ch->c, mw, s, ch->pool_index, ch->depth, &ch->handed, ch->reseed,
+                             ch->key);
+        /* A state that does not replay here (another build or CPU) is
+         * counted like a pool sample that does not. */
+        ls->replay_mismatches += rc == 1;
+        mf_chain_state_close(&ch->handed);
+        ch->has_handed = 0;
+        if (rc == 0) {
+            ls->continued++;
+            ch->started = 1;
+            return 0;
+        }
+    }
+    rc = mf_chain_start(&ch->c, mw, s, ch->key, ch->pool_index, ch->depth, ch->weight);
+    if (rc == 1) {
+        /* The replay disagrees with the pool (a different build or
+         * CPU): counted, and the chain runs from what it replayed. */
+        ls->replay_mismatches++;
+        rc = 0;
+    }
+    ls->from_pool += rc == 0;
+    ch->started = rc == 0;
+    return rc;
+}
+
 static void *on_round_thread(void *arg)
 {
     struct round_arg *ra = arg;
@@ -49,16 +82,8 @@ static void *on_round_thread(void *arg)
         const struct mf_mlt_setup *s = &ls->job->setup;
         pthread_mutex_lock(&ls->lock);
         int rc = 0;
-        if (!ch->started) {
-            rc = mf_chain_start(&ch->c, mw, s, ch->key, ch->pool_index, ch->depth, ch->weight);
-            if (rc == 1) {
-                /* The replay disagrees with the pool (a different build or
-                 * CPU): counted, and the chain runs from what it replayed. */
-                ls->replay_mismatches++;
-                rc = 0;
-            }
-            ch->started = rc == 0;
-        }
+        if (!ch->started)
+            rc = start_chain(ls, ch, mw, s);
         if (rc == 0 && ch->started && ch->c.c_cur > 0.0f) {
             rc = mf_chain_run(&ch->c, mw, s, r->per_chain, &ls->film);
             ls->mutations += r->per_chain;

@@ -59,7 +59,8 @@ struct mf_worker {
     struct wdelta *out_head, *out_tail; /* wdelta.c */
     atomic_size_t queued_bytes;         /* unsent delta bytes, ours plus the socket's */
     atomic_int draining, executor_done, quit;
-    atomic_int tiled;                   /* session.c: the coordinator takes tiled deltas (1.2) */
+    atomic_int tiled;    /* session.c: the coordinator takes tiled deltas (1.2) */
+    atomic_int handback; /* session.c: the coordinator takes the chains' states back (1.4) */
     struct mf_worker_delta_counts sent; /* wdelta.c, under lock */
     /* executor.c */
     pthread_t executor;

@@ -115,6 +115,7 @@ static int on_handshake_frame(struct mf_worker *w, struct mf_conn *c, mf_envelop
         w->ready = 1;
         w->attempts = 0;
         atomic_store(&w->tiled, w->hs.coordinator_minor >= 3);
+        atomic_store(&w->handback, w->hs.coordinator_minor >= 4);
         mf_log_info("worker %s: connected to %s (%s)", w->name, c->peer, build);
     } else {
         mf_conn_close(c, rc, why);
@@ -256,6 +257,7 @@ int mf_session_attach_detached(struct mf_worker *w, int ready)
     if (ready) {
         w->ready = 1;
         atomic_store(&w->tiled, 1);
+        atomic_store(&w->handback, 1);
     } else {
         on_connect(w->conn, 0);
     }

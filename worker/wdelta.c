@@ -3,9 +3,11 @@
 #include "wdelta.h"
 
 #include <stdlib.h>
+#include <string.h>
 
 #include "base/clock.h"
 #include "base/error.h"
+#include "net/wire.h"
 
 #include "session.h"
 #include "wlease.h"
@@ -28,8 +30,59 @@ static void take_counters(struct wlease *l, Metrofarm__V1__FilmDelta *d)
         c->reported_large_a = c->c.large_accepted;
         c->reported_nonfinite = c->c.nonfinite;
     }
+    d->chains_continued = l->continued;
+    d->chains_from_pool = l->from_pool;
     l->mutations = 0;
     l->replay_mismatches = 0;
+    l->continued = l->from_pool = 0;
+}
+
+/* A chain's state for its next holder: where it is, or, not started yet,
+ * the state it was issued with (kept for the one after). 0: it has none
+ * (never started, or stuck at C* = 0: its pool start is as good). */
+static int chain_state(struct wchain *c, struct mf_chain_state *s)
+{
+    if (c->started && c->c.c_cur > 0.0f) {
+        if (mf_chain_save(&c->c, s) < 0)
+            return 0;
+        s->id = c->id;
+        return 1;
+    }
+    if (!c->started && c->has_handed) {
+        *s = c->handed;
+        memset(&c->handed, 0, sizeof(c->handed));
+        c->has_handed = 0;
+        return 1;
+    }
+    return 0;
+}
+
+/* The lease goes back: its chains' states into m's final part. Out of
+ * memory, they are left out and the chains restart from their pool
+ * samples. */
+static void take_states(struct wdelta *m, struct wlease *l)
+{
+    size_t n = l->chain_count;
+    m->states = calloc(n + 1, sizeof(*m->states));
+    m->state_msgs = calloc(n + 1, sizeof(*m->state_msgs));
+    m->state_ptrs = calloc(n + 1, sizeof(*m->state_ptrs));
+    m->streams = calloc((n + 1) * MF_STREAM_COUNT, sizeof(*m->streams));
+    m->stream_ptrs = calloc((n + 1) * MF_STREAM_COUNT, sizeof(*m->stream_ptrs));
+    if (!m->states || !m->state_msgs || !m->state_ptrs || !m->streams || !m->stream_ptrs)
+        return;
+    for (size_t i = 0; i < n; i++) {
+        struct mf_chain_state *s = &m->states[m->state_count];
+        if (!chain_state(&l->chains[i], s))
+            continue;
+        size_t k = m->state_count++;
+        mf_wire_chain_state_to_msg(&m->state_msgs[k], &m->streams[k * MF_STREAM_COUNT],
+                                   &m->stream_ptrs[k * MF_STREAM_COUNT], s);
+        m->state_ptrs[k] = &m->state_msgs[k];
+        for (int st = 0; st < MF_STREAM_COUNT; st++)
+            m->bytes_states += s->count[st] * 10 + 8;
+    }
+    m->head.n_chains = m->state_count;
+    m->head.chains = m->state_ptrs;
 }
 
 static int alloc_parts(struct wdelta *m, size_t parts)
@@ -103,6 +156,8 @@ struct wdelta *mf_wdelta_take(struct mf_worker *w, struct wlease *l, double seco
     m->head.render_seconds = seconds;
     m->head.last = last;
     take_counters(l, &m->head);
+    if (last && atomic_load(&w->handback))
+        take_states(m, l);
     return m;
 }
 
@@ -150,6 +205,7 @@ int mf_wdelta_encode(struct mf_worker *w, struct wdelta *m)
     fin->tiles = keep.tiles;
     fin->part = keep.part;
     fin->parts = keep.parts;
+    m->bytes += m->bytes_states;
     return 0;
 }
 
@@ -173,6 +229,13 @@ void mf_wdelta_free(struct wdelta *m)
     free(m->tile_ptrs);
     mf_delta_codec_encoding_close(&m->enc);
     free(m->rgb);
+    for (size_t i = 0; i < m->state_count; i++)
+        mf_chain_state_close(&m->states[i]);
+    free(m->states);
+    free(m->state_msgs);
+    free(m->state_ptrs);
+    free(m->streams);
+    free(m->stream_ptrs);
     free(m);
 }
 

@@ -8,6 +8,7 @@
 
 #include "internal.h"
 #include "net/delta_codec.h"
+#include "render/mlt.h"
 
 struct wlease;
 
@@ -25,6 +26,12 @@ struct wdelta {
     float *rgb;         /* a dense delta's floats */
     size_t bytes;       /* what it holds of w->queued_bytes */
     size_t dense_bytes; /* its film as dense floats (benchmarks) */
+    /* A lease handed back (1.4): its chains' states, owned, and their
+     * messages in head, borrowing them. */
+    struct mf_chain_state *states;
+    size_t state_count, bytes_states;
+    Metrofarm__V1__ChainState *state_msgs, **state_ptrs;
+    Metrofarm__V1__PssStream *streams, **stream_ptrs;
     struct wdelta *next;
 };
 

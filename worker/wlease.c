@@ -11,14 +11,17 @@
 #include "base/path.h"
 #include "base/rng.h"
 #include "fetch.h"
+#include "net/wire.h"
 #include "session.h"
 #include "wdelta.h"
 #include "wjob.h"
 
 void mf_wlease_destroy(struct wlease *l)
 {
-    for (size_t i = 0; i < l->chain_count; i++)
+    for (size_t i = 0; i < l->chain_count; i++) {
         mf_chain_close(&l->chains[i].c);
+        mf_chain_state_close(&l->chains[i].handed);
+    }
     free(l->chains);
     mf_film_close(&l->film);
     pthread_mutex_destroy(&l->lock);
@@ -30,6 +33,30 @@ static uint64_t chain_key(uint64_t id, uint64_t epoch)
     /* The first issue runs exactly the chain the engine would; a re-issue
      * continues with fresh random numbers from the same start. */
     return epoch <= 1 ? id : mf_rng_hash3(id, epoch, 0xe90cu);
+}
+
+/* A chain's handed-back state, checked and copied; a state that does not
+ * pass leaves the chain to start from its pool sample. */
+static void take_handed(struct wchain *ch, const Metrofarm__V1__ChainSeed *c, uint64_t lease)
+{
+    struct mf_chain_state view;
+    char why[200] = "";
+    if (c->state == NULL)
+        return;
+    if (mf_wire_chain_state_from_msg(&view, c->state, why, sizeof(why)) < 0)
+        ; /* why says it */
+    else if (view.id != c->id)
+        snprintf(why, sizeof(why), "it is chain %llu's", (unsigned long long)view.id);
+    else if (mf_chain_state_copy(&ch->handed, &view) < 0)
+        snprintf(why, sizeof(why), "out of memory");
+    if (why[0]) {
+        mf_log_warn("worker: lease %llu: chain %llu's handed-back state is refused (%s); it "
+                    "starts from its pool sample",
+                    (unsigned long long)lease, (unsigned long long)c->id, why);
+        return;
+    }
+    ch->has_handed = 1;
+    ch->reseed = !c->continue_rng;
 }
 
 /* Starts a lease on its job j, which the caller holds for it (mf_wjob_hold). */
@@ -54,8 +81,12 @@ static void activate_lease(struct mf_worker *w, const Metrofarm__V1__Lease *m, s
     l->group = (int)m->group;
     l->segment_cap = m->segment;
     l->chain_count = m->n_chains;
+    size_t handed = 0;
     for (size_t i = 0; i < m->n_chains; i++) {
         const Metrofarm__V1__ChainSeed *c = m->chains[i];
+        l->chains[i].id = c->id;
+        take_handed(&l->chains[i], c, m->lease);
+        handed += l->chains[i].has_handed;
         l->chains[i].key = chain_key(c->id, m->epoch);
         l->chains[i].pool_index = c->pool_index;
         l->chains[i].depth = c->depth;
@@ -66,9 +97,12 @@ static void activate_lease(struct mf_worker *w, const Metrofarm__V1__Lease *m, s
     w->leases = l;
     pthread_cond_signal(&w->cond);
     pthread_mutex_unlock(&w->lock);
-    mf_log_info("worker: lease %llu epoch %llu: job %s group %u, %zu chains",
+    char from[64] = "";
+    if (handed > 0)
+        snprintf(from, sizeof(from), ", %zu from handed-back states", handed);
+    mf_log_info("worker: lease %llu epoch %llu: job %s group %u, %zu chains%s",
                 (unsigned long long)m->lease, (unsigned long long)m->epoch, rs->job, m->group,
-                m->n_chains);
+                m->n_chains, from);
 }
 
 static int lease_ready(struct mf_worker *w, const Metrofarm__V1__Lease *m)

@@ -12,11 +12,16 @@
 
 struct wchain {
     _Alignas(64) struct mf_chain c;
-    uint64_t key;
+    uint64_t id;  /* the chain's identity k */
+    uint64_t key; /* its random numbers' (c.id is this key) */
     uint64_t pool_index;
     int depth;
     float weight;
     int started;
+    /* The state it was issued with (1.4; owned), until it starts from it:
+     * continued with its own random numbers unless reseed. */
+    struct mf_chain_state handed;
+    int has_handed, reseed;
     uint64_t reported_small_p, reported_small_a, reported_large_p, reported_large_a,
         reported_nonfinite;
 };
@@ -37,9 +42,10 @@ struct wlease {
     struct mf_film film;
     pthread_mutex_t lock;
     uint64_t sequence;
-    uint64_t mutations;         /* since the last delta */
-    uint64_t replay_mismatches; /* since the last delta */
-    enum lease_state state;     /* changed under lock */
+    uint64_t mutations;            /* since the last delta */
+    uint64_t replay_mismatches;    /* since the last delta */
+    uint32_t continued, from_pool; /* chains started since the last delta, by where from */
+    enum lease_state state;        /* changed under lock */
     struct wlease *next;
 };
 
