@@ -25,7 +25,7 @@
 #include "coord_int.h"
 #include "record.h"
 
-#define FILM_MAGIC 0x314d4c49464dULL /* "MFILM1" */
+#define FILM_MAGIC 0x324d4c49464dULL /* "MFILM2" */
 
 struct ck_work {
     uv_work_t work;
@@ -400,6 +400,7 @@ static int resume_running(struct job *j, char *why, size_t n)
     for (size_t i = 0; i < j->sj.lease_count; i++) {
         struct mf_lease *l = &j->sj.lease[i];
         l->worker = -1;
+        l->returning = 0;
         l->fresh = 0;
         l->last_seq = 0;
         l->refusals = 0;
@@ -432,6 +433,7 @@ static void resume_fail(struct job *j, const char *why)
 static void unresume(struct job *j)
 {
     mf_engine_prep_close(&j->prep);
+    handback_free(j);
     mf_sched_job_close(&j->sj);
     free(j->image);
     free(j->se);

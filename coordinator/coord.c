@@ -79,6 +79,7 @@ void coord_job_free(struct job *j)
     free(j->file_size);
     mf_scene_destroy(j->scene);
     mf_engine_prep_close(&j->prep);
+    handback_free(j);
     mf_sched_job_close(&j->sj);
     if (j->conv_ready)
         mf_conv_close(&j->conv);

@@ -88,6 +88,13 @@ struct peer {
 /* What a job restored from the store still has to do (checkpoint.c). */
 enum coord_resume { COORD_RESUME_NONE, COORD_RESUME_QUEUE, COORD_RESUME_RUN };
 
+/* A chain's state as its last holder handed it back (handback.c). */
+struct handback {
+    struct mf_chain_state s;
+    int present; /* s holds a state */
+    int issued;  /* s went out with a lease since it was handed back */
+};
+
 struct job_worker {
     int worker_id;
     char name[64];
@@ -156,6 +163,10 @@ struct job {
     int restarts;          /* times the job was resumed after a coordinator restart */
     double lost_mutations; /* merged after a checkpoint and lost to restarts (estimated) */
     char plan_name[MF_PLAN_ITEMS][64]; /* a restored plan's item names */
+    /* Per chain k, the state handed back with its last lease (handback.c);
+     * NULL until the first hand-back. Not checkpointed: after a restart
+     * the chains start from their pool samples. */
+    struct handback *handback;
 };
 
 /* Counters that only the metrics read (/metrics, http_metrics.c). The
@@ -274,11 +285,27 @@ void lease_release_worker(struct mf_coord *co, int worker_id);
 void lease_send_end(struct peer *w, const struct mf_lease *l, const char *reason, int flush);
 /* Takes back every lease of a job (telling its holder why). */
 void lease_end_all(struct job *j, const char *reason);
+/* The last delta of lease_id, asked back for a move or a split (how:
+ * MF_SCHED_RETURN_*), has come: the lease (now free) goes to worker to,
+ * or is split and its first half goes there. */
+void lease_returned(struct mf_coord *co, struct job *j, uint64_t lease_id, int how, int to);
 int lease_held(const struct job *j);
 
 /* delta.c: film deltas, heartbeats and the workers' credit. */
 void delta_on_film(struct peer *p, const Metrofarm__V1__FilmDelta *d);
 void delta_on_heartbeat(struct peer *p, const Metrofarm__V1__Heartbeat *h);
+
+/* handback.c: chains' states handed back with their leases. */
+/* d (the final part of l's last delta, from its holder p) hands back the
+ * chains' states: each is checked and kept, or refused (logged, counted). */
+void handback_take(struct peer *p, struct job *j, const struct mf_lease *l,
+                   const Metrofarm__V1__FilmDelta *d);
+/* Chain k's kept state into seed, through msg, streams and ptrs
+ * (MF_STREAM_COUNT each), which borrow it; nothing when it has none. */
+void handback_seed(struct job *j, int k, Metrofarm__V1__ChainSeed *seed,
+                   Metrofarm__V1__ChainState *msg, Metrofarm__V1__PssStream *streams,
+                   Metrofarm__V1__PssStream **ptrs);
+void handback_free(struct job *j);
 
 /* delta_stage.c: a tiled delta's parts into one sparse delta. Returns 1
  * when d completes its delta (p->stage.patches and patch_count hold it

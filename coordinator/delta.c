@@ -79,6 +79,8 @@ static void merge_delta(struct peer *p, struct job *j, const Metrofarm__V1__Film
     md.large_accepted = d->large_accepted;
     md.nonfinite = d->nonfinite;
     md.replay_mismatches = d->replay_mismatches;
+    md.chains_continued = d->chains_continued;
+    md.chains_from_pool = d->chains_from_pool;
     md.max_mutations = 1;
     md.now = mf_clock_now();
     const struct mf_lease *l = mf_sched_find(&j->sj, d->lease);
@@ -146,21 +148,32 @@ void delta_on_film(struct peer *p, const Metrofarm__V1__FilmDelta *d)
         else
             lease_schedule(co);
     } else if (d->last && l && l->worker == p->worker_id && l->epoch == d->epoch) {
-        /* The worker handed the lease back (shutting down, or flushed at
-         * the end of the job). Only the first is news to an operator: it
-         * is the counterpart of a lease that was not renewed. */
+        /* The worker handed the lease back: asked to (a move or a split),
+         * shutting down, or flushed at the end of the job. Its chains'
+         * states go with it to their next holder. */
+        int asked = l->returning, to = l->return_to;
+        uint64_t id = l->id;
         if (!j->stopping) {
-            mf_log_info("coordinator: job %s: worker %s handed lease %llu (group %d) back", j->id,
-                        p->name, (unsigned long long)l->id, l->group);
-            /* It is shutting down: a lease issued to it now would come back
-             * at once, and frames sent to a closing socket can make it reset
-             * the connection before its other last deltas are read. */
-            p->leaving = 1;
+            handback_take(p, j, l, d);
+            if (!asked) {
+                /* Only this is news to an operator: it is the counterpart
+                 * of a lease that was not renewed. */
+                mf_log_info("coordinator: job %s: worker %s handed lease %llu (group %d) back "
+                            "with %zu chain states",
+                            j->id, p->name, (unsigned long long)l->id, l->group, d->n_chains);
+                /* It is shutting down: a lease issued to it now would come
+                 * back at once, and frames sent to a closing socket can
+                 * make it reset the connection before its other last
+                 * deltas are read. */
+                p->leaving = 1;
+            }
         }
         mf_sched_revoke(&j->sj, l);
         p->leases--;
         if (j->stopping && lease_held(j) == 0)
             finish_stop(j, j->stop_reason, JOB_DONE);
+        else if (asked && !j->stopping)
+            lease_returned(co, j, id, asked, to);
         else
             lease_schedule(co);
     }

@@ -163,7 +163,11 @@ static int write_results(struct job *j)
                                   .unknown_deltas = c->unknown,
                                   .malformed_deltas = c->malformed,
                                   .restarts = j->restarts,
-                                  .lost_mutations = j->lost_mutations};
+                                  .lost_mutations = j->lost_mutations,
+                                  .chains_handed_back = c->chains_handed_back,
+                                  .handbacks_refused = c->handbacks_refused,
+                                  .chains_continued = c->chains_continued,
+                                  .chains_from_pool = c->chains_from_pool};
     if (rc == 0)
         rc = mf_report_write(rep, j->scene_rel, &j->opt, r, &farm);
     free(ws);
@@ -187,6 +191,7 @@ static void job_ended(struct job *j)
     checkpoint_job_ended(j);
     finish_tell_watchers(j);
     struct mf_sched_counts keep = j->sj.counts;
+    handback_free(j);
     mf_sched_job_close(&j->sj);
     j->sj.counts = keep;
     mf_pool_close(&j->prep.pool);

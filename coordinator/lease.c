@@ -110,7 +110,11 @@ static void send_lease(struct mf_coord *co, struct job *j, struct mf_lease *l, s
     size_t nchains = (size_t)l->count;
     Metrofarm__V1__ChainSeed *seeds = calloc(nchains, sizeof(*seeds));
     Metrofarm__V1__ChainSeed **seedp = calloc(nchains, sizeof(*seedp));
-    if (!refs || !refp || !seeds || !seedp) {
+    /* Handed-back states, borrowed from the job by these messages. */
+    Metrofarm__V1__ChainState *states = calloc(nchains, sizeof(*states));
+    Metrofarm__V1__PssStream *streams = calloc(nchains * MF_STREAM_COUNT, sizeof(*streams));
+    Metrofarm__V1__PssStream **streamp = calloc(nchains * MF_STREAM_COUNT, sizeof(*streamp));
+    if (!refs || !refp || !seeds || !seedp || !states || !streams || !streamp) {
         mf_log_error("coordinator: out of memory for a lease");
         goto done;
     }
@@ -133,6 +137,8 @@ static void send_lease(struct mf_coord *co, struct job *j, struct mf_lease *l, s
         seeds[c].pool_index = j->prep.seeds[k].pool_index;
         seeds[c].depth = j->prep.seeds[k].depth;
         seeds[c].weight = j->prep.seeds[k].weight;
+        handback_seed(j, k, &seeds[c], &states[c], &streams[c * MF_STREAM_COUNT],
+                      &streamp[c * MF_STREAM_COUNT]);
         seedp[c] = &seeds[c];
     }
     Metrofarm__V1__Lease m = METROFARM__V1__LEASE__INIT;
@@ -153,6 +159,9 @@ done:
     free(refp);
     free(seeds);
     free(seedp);
+    free(states);
+    free(streams);
+    free(streamp);
 }
 
 /* Issues l to the least loaded worker of the view; 0 when there is none. */
@@ -189,39 +198,66 @@ void lease_schedule(struct mf_coord *co)
     view_free(&v);
 }
 
-/* A split lease's holder loses it; its two halves go to the least loaded
- * workers, the idle one first. What the holder rendered since its last
- * delta is lost (its chains restart from their pool starts under the
- * halves' new epochs); what it delivered stays in the group's film. */
-static void split_lease(struct mf_coord *co, struct farm_view *v, const struct mf_sched_step *st)
+/* A lease to move or split is asked back: its holder sends its last delta
+ * with the chains' states (LeaseEnd with flush), and only then does it
+ * go on (lease_returned), so that its chains continue on their next
+ * holders and nothing the holder rendered is lost. The view counts it as
+ * the receiving worker's already. */
+static void ask_back(struct farm_view *v, const struct mf_sched_step *st, int how)
 {
     struct job *j = v->job[st->job];
     struct mf_lease *l = &j->sj.lease[st->lease];
-    struct peer *from = v->peer[st->from];
-    mf_log_info("coordinator: job %s: splitting lease %llu (group %d, %d chains) of worker %s "
-                "for worker %s",
-                j->id, (unsigned long long)l->id, l->group, l->count, from->name,
-                v->peer[st->to]->name);
-    lease_send_end(from, l, "split for a new worker", 0);
-    from->leases--;
+    struct peer *from = v->peer[st->from], *to = v->peer[st->to];
+    mf_log_info("coordinator: job %s: asking worker %s for lease %llu (group %d, %d chains) back "
+                "to %s it for worker %s",
+                j->id, from->name, (unsigned long long)l->id, l->group, l->count,
+                how == MF_SCHED_RETURN_SPLIT ? "split" : "move", to->name);
+    lease_send_end(
+        from, l, how == MF_SCHED_RETURN_SPLIT ? "split for a new worker" : "moved to a new worker",
+        1);
+    mf_sched_ask_back(&j->sj, l, how, to->worker_id, mf_clock_now());
     v->w[st->from].leases--;
     v->w[st->from].chains -= l->count;
-    mf_sched_revoke(&j->sj, l);
-    if (mf_sched_split(&j->sj, l) < 0) {
-        mf_log_error("coordinator: out of memory splitting a lease");
-        return;
+    v->w[st->to].leases++;
+    v->w[st->to].chains += l->count;
+}
+
+/* Issues l to worker `to` when it still takes leases; 0 when not. */
+static int issue_to(struct mf_coord *co, struct job *j, struct mf_lease *l, int to)
+{
+    struct peer *w = server_find_worker(co, to);
+    if (w == NULL || !takes_leases(w))
+        return 0;
+    mf_sched_issue(&j->sj, l, w->worker_id, mf_clock_now(), co->opt.lease_timeout);
+    w->leases++;
+    send_lease(co, j, l, w);
+    return 1;
+}
+
+void lease_returned(struct mf_coord *co, struct job *j, uint64_t lease_id, int how, int to)
+{
+    struct mf_lease *l = mf_sched_find(&j->sj, lease_id);
+    if (l != NULL && l->worker < 0 && !l->retired && !j->sj.frozen) {
+        if (how == MF_SCHED_RETURN_MOVE) {
+            if (issue_to(co, j, l, to))
+                j->sj.counts.moved++;
+        } else if (mf_sched_split(&j->sj, l) < 0) {
+            mf_log_error("coordinator: out of memory splitting a lease");
+        } else {
+            /* The first half to the worker it was split for, the other
+             * to the least loaded. */
+            issue_to(co, j, &j->sj.lease[j->sj.lease_count - 2], to);
+        }
     }
-    struct mf_lease *a = &j->sj.lease[j->sj.lease_count - 2];
-    issue_least_loaded(co, v, j, a);
-    issue_least_loaded(co, v, j, a + 1);
+    lease_schedule(co);
 }
 
 /* A worker that joins gets work: while moving a lease from the most to the
  * least loaded worker (chains per core) lowers the larger load, it moves;
  * when no move helps and a worker holds nothing, a lease of two chains or
- * more is split (mf_sched_rebalance_step). A moved lease restarts its
- * chains from their pool starts on the new holder; at most the old
- * holder's last second is lost. */
+ * more is split (mf_sched_rebalance_step). Either way the lease is asked
+ * back first (ask_back): its chains continue on the new holder from where
+ * the old one left them. */
 void lease_rebalance(struct mf_coord *co)
 {
     struct farm_view v;
@@ -234,24 +270,7 @@ void lease_rebalance(struct mf_coord *co)
         enum mf_sched_action a = mf_sched_rebalance_step(v.w, v.n, v.sj, v.jobs, &st);
         if (a == MF_SCHED_NONE)
             break;
-        if (a == MF_SCHED_SPLIT) {
-            split_lease(co, &v, &st);
-            continue;
-        }
-        struct job *lj = v.job[st.job];
-        struct mf_lease *l = &lj->sj.lease[st.lease];
-        struct peer *hi = v.peer[st.from], *lo = v.peer[st.to];
-        lease_send_end(hi, l, "moved to a new worker", 0);
-        hi->leases--;
-        v.w[st.from].leases--;
-        v.w[st.from].chains -= l->count;
-        mf_sched_revoke(&lj->sj, l);
-        mf_sched_issue(&lj->sj, l, lo->worker_id, mf_clock_now(), co->opt.lease_timeout);
-        lj->sj.counts.moved++;
-        lo->leases++;
-        v.w[st.to].leases++;
-        v.w[st.to].chains += l->count;
-        send_lease(co, lj, l, lo);
+        ask_back(&v, &st, a == MF_SCHED_SPLIT ? MF_SCHED_RETURN_SPLIT : MF_SCHED_RETURN_MOVE);
     }
     view_free(&v);
 }
@@ -267,6 +286,11 @@ void lease_expire(struct mf_coord *co)
             continue;
         for (size_t k = 0; k < j->sj.lease_count; k++) {
             struct mf_lease *l = &j->sj.lease[k];
+            /* A holder asked for a lease back that keeps it beyond a lease
+             * timeout loses it as if silent: the worker waiting for it
+             * should not wait longer. */
+            if (l->worker >= 0 && l->returning && now - l->asked_at > co->opt.lease_timeout)
+                l->renew_by = now - 1e-9;
             if (l->worker < 0 || now <= l->renew_by)
                 continue;
             struct peer *w = server_find_worker(co, l->worker);

@@ -143,16 +143,26 @@ void mf_sched_issue(struct mf_sched_job *j, struct mf_lease *l, int worker, doub
     l->issued_at = l->heard_at = now;
 }
 
+void mf_sched_ask_back(struct mf_sched_job *j, struct mf_lease *l, int how, int to, double now)
+{
+    (void)j;
+    l->returning = how;
+    l->return_to = to;
+    l->asked_at = now;
+}
+
 void mf_sched_revoke(struct mf_sched_job *j, struct mf_lease *l)
 {
     (void)j;
     l->worker = -1;
+    l->returning = 0;
 }
 
 int mf_sched_refuse(struct mf_sched_job *j, struct mf_lease *l)
 {
     j->counts.refused++;
     l->worker = -1;
+    l->returning = 0;
     return ++l->refusals >= MF_SCHED_MAX_REFUSALS;
 }
 
@@ -189,6 +199,8 @@ static void add_counts(struct mf_sched_counts *c, const struct mf_delta *d)
     c->large_accepted += d->large_accepted;
     c->nonfinite += d->nonfinite;
     c->replay_mismatches += d->replay_mismatches;
+    c->chains_continued += d->chains_continued;
+    c->chains_from_pool += d->chains_from_pool;
 }
 
 static int all_finite(const float *v, size_t n)
@@ -304,8 +316,9 @@ void mf_sched_count_load(struct mf_sched_load *w, size_t n, struct mf_sched_job 
     for (size_t k = 0; k < njobs; k++)
         for (size_t i = 0; i < jobs[k]->lease_count; i++) {
             const struct mf_lease *l = &jobs[k]->lease[i];
+            int holder = l->worker >= 0 && l->returning ? l->return_to : l->worker;
             for (size_t e = 0; l->worker >= 0 && e < n; e++)
-                if (w[e].worker == l->worker) {
+                if (w[e].worker == holder) {
                     w[e].leases++;
                     w[e].chains += l->count;
                     break;
@@ -354,7 +367,7 @@ static int find_move(const struct mf_sched_load *w, int hi, int lo,
     for (size_t k = 0; k < njobs; k++)
         for (size_t i = 0; !jobs[k]->frozen && i < jobs[k]->lease_count; i++) {
             const struct mf_lease *l = &jobs[k]->lease[i];
-            if (l->worker != w[hi].worker || l->count <= best ||
+            if (l->worker != w[hi].worker || l->returning || l->count <= best ||
                 !(load_of(&w[lo], l->count) < load_of(&w[hi], 0)))
                 continue;
             best = l->count;
@@ -372,7 +385,7 @@ static int find_split(const struct mf_sched_load *w, size_t n, int lo,
         for (size_t i = 0; !jobs[k]->frozen && i < jobs[k]->lease_count; i++) {
             const struct mf_lease *l = &jobs[k]->lease[i];
             int e = l->worker >= 0 ? entry_of(w, n, l->worker) : -1;
-            if (e < 0 || e == lo || l->count < best ||
+            if (e < 0 || e == lo || l->returning || l->count < best ||
                 (l->count == best && from >= 0 && compare_load(&w[e], &w[from]) <= 0))
                 continue;
             best = l->count;

@@ -32,7 +32,17 @@ struct mf_lease {
     double issued_at;  /* when this epoch was issued */
     double heard_at;   /* when its last delta was applied (or issued_at) */
     int refusals;      /* workers that returned it unrendered since it last rendered */
+    /* Asked back from its holder (mf_sched_ask_back) for a move or a
+     * split: it stays the holder's until its last delta, which brings the
+     * chains' states, and then goes to return_to (a move) or is split
+     * (the first half to return_to). */
+    int returning;   /* 0, MF_SCHED_RETURN_MOVE or MF_SCHED_RETURN_SPLIT */
+    int return_to;   /* a worker id */
+    double asked_at; /* when it was asked back */
 };
+
+#define MF_SCHED_RETURN_MOVE 1
+#define MF_SCHED_RETURN_SPLIT 2
 
 /* A group whose lease comes back unrendered this many times in a row (from
  * one worker or several) fails its job: no worker can load it. */
@@ -48,6 +58,11 @@ struct mf_sched_counts {
     uint64_t nonfinite, replay_mismatches;
     uint64_t refused;     /* leases returned unrendered, with a reason */
     uint64_t implausible; /* deltas refused for a sequence jump or too many mutations */
+    /* Chain states handed back with leases (kept, or refused as not
+     * valid), and chains first run by a holder: from a handed-back
+     * state, or from their pool start. */
+    uint64_t chains_handed_back, handbacks_refused;
+    uint64_t chains_continued, chains_from_pool;
 };
 
 struct mf_sched_job {
@@ -99,8 +114,12 @@ int mf_sched_split(struct mf_sched_job *j, struct mf_lease *l);
 /* Hands a free lease to worker: a new epoch, renew_by = now + timeout. */
 void mf_sched_issue(struct mf_sched_job *j, struct mf_lease *l, int worker, double now,
                     double timeout);
-/* The holder is gone or silent: the lease becomes free for re-issue, and
- * whatever still arrives under its old epoch will be rejected. */
+/* Asks the held lease l back for a move (to worker `to`) or a split
+ * (MF_SCHED_RETURN_*): the holder keeps it until its last delta. */
+void mf_sched_ask_back(struct mf_sched_job *j, struct mf_lease *l, int how, int to, double now);
+/* The holder is gone or silent: the lease becomes free for re-issue (and
+ * is no longer being asked back), and whatever still arrives under its
+ * old epoch will be rejected. */
 void mf_sched_revoke(struct mf_sched_job *j, struct mf_lease *l);
 /* The holder returned l unrendered (it cannot load the scene, or refuses
  * the lease): l becomes free. Returns 1 when the job should fail, after
@@ -125,6 +144,7 @@ struct mf_delta {
     size_t floats;
     uint64_t small_proposed, small_accepted, large_proposed, large_accepted;
     uint64_t nonfinite, replay_mismatches;
+    uint64_t chains_continued, chains_from_pool;
     uint64_t
         max_mutations; /* what the lease's chains can have made since its last delta; 0: no bound */
     double now;        /* the coordinator's clock: becomes the lease's heard_at */
@@ -161,7 +181,8 @@ struct mf_sched_load {
     int leases, chains; /* what it holds in the jobs counted */
 };
 
-/* Sets every entry's leases and chains from what the jobs' leases hold. */
+/* Sets every entry's leases and chains from what the jobs' leases hold; a
+ * lease being asked back counts for the worker it goes to. */
 void mf_sched_count_load(struct mf_sched_load *w, size_t n, struct mf_sched_job *const *jobs,
                          size_t njobs);
 /* The entry with the fewest chains per core (then the fewest leases per
@@ -175,6 +196,7 @@ enum mf_sched_action { MF_SCHED_NONE, MF_SCHED_MOVE, MF_SCHED_SPLIT };
  * to the least loaded, when that strictly lowers the larger load (MOVE);
  * failing that, when the least loaded holds nothing, the most loaded
  * worker's largest lease of two chains or more is split in two (SPLIT).
+ * A lease being asked back is neither moved nor split again.
  * Writes the lease's job and index; returns MF_SCHED_NONE when neither
  * applies. */
 struct mf_sched_step {

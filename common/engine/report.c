@@ -116,6 +116,11 @@ static json_t *farm_json(const struct mf_report_farm *f)
     json_object_set_new(o, "malformed_deltas", json_integer((json_int_t)f->malformed_deltas));
     json_object_set_new(o, "restarts", json_integer(f->restarts));
     json_object_set_new(o, "lost_mutations_estimate", json_real(f->lost_mutations));
+    json_object_set_new(
+        o, "chains",
+        json_pack("{s:I, s:I, s:I, s:I}", "handed_back", (json_int_t)f->chains_handed_back,
+                  "handbacks_refused", (json_int_t)f->handbacks_refused, "continued",
+                  (json_int_t)f->chains_continued, "from_pool", (json_int_t)f->chains_from_pool));
     return o;
 }
 

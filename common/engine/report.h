@@ -22,6 +22,10 @@ struct mf_report_farm {
     uint64_t deltas_applied, stale_deltas, duplicate_deltas, unknown_deltas, malformed_deltas;
     int restarts;          /* coordinator restarts the job was resumed after */
     double lost_mutations; /* merged after a checkpoint and lost to those restarts (estimated) */
+    /* Chains' states handed back with leases (kept, refused), and chains
+     * first run by a holder from a handed-back state or from their pool
+     * start ("chains" in the report). */
+    uint64_t chains_handed_back, handbacks_refused, chains_continued, chains_from_pool;
 };
 
 /* The report's name of a stop reason (its "stop" field), which readers of

@@ -317,17 +317,43 @@ static void sigterm_hands_leases_back_and_exits_0(void **state)
     assert_int_equal(waitpid(workers[1], &status, 0), workers[1]);
     workers[1] = 0;
     assert_true(WIFEXITED(status) && WEXITSTATUS(status) == 0);
-    /* A new worker picks the returned leases up and the job finishes. */
+    /* A new worker picks the returned leases up, and their chains go on
+     * from the states w1 handed back. */
     workers[0] = start_worker("w2");
+    char log[400];
+    snprintf(log, sizeof(log), "%s/w2.log", dir);
+    for (int i = 0; i < 100 && farmtest_log_count(log, "from handed-back states") == 0; i++)
+        usleep(50 * 1000);
+    /* A third joins: leases are asked back from w2 and moved or split,
+     * their chains' states with them. */
+    sleep(1);
+    workers[1] = start_worker("w3");
     assert_int_equal(cli(NULL, "watch %s", job), 0);
     assert_int_equal(cli(NULL, "fetch %s -o %s/c.exr", job, dir), 0);
     json_t *r = load_report("c.json");
     double reissued = farmtest_number(r, "farm", "leases_reissued");
-    print_message("after SIGTERM: leases re-issued %.0f\n", reissued);
+    double moved = farmtest_number(r, "farm", "leases_moved");
+    double split = farmtest_number(r, "farm", "leases_split");
+    json_t *ch = json_object_get(json_object_get(r, "farm"), "chains");
+    double back = json_number_value(json_object_get(ch, "handed_back"));
+    double refused = json_number_value(json_object_get(ch, "handbacks_refused"));
+    double continued = json_number_value(json_object_get(ch, "continued"));
+    double from_pool = json_number_value(json_object_get(ch, "from_pool"));
+    print_message("after SIGTERM and a join: leases re-issued %.0f, moved %.0f, split %.0f; "
+                  "chains handed back %.0f (refused %.0f), continued %.0f, from their pool "
+                  "starts %.0f\n",
+                  reissued, moved, split, back, refused, continued, from_pool);
     assert_true(reissued >= 1);
+    /* Every state handed back was continued by the next holder (the same
+     * build replays it exactly): none restarted from the pool. */
+    assert_true(back >= 1);
+    assert_true(refused == 0);
+    assert_true(continued == back);
+    assert_true(moved + split >= 1);
+    assert_true(farmtest_log_count(log, "from handed-back states") >= 1);
     json_t *ws = json_object_get(json_object_get(r, "farm"), "workers");
-    assert_int_equal(json_array_size(ws), 2); /* w1 before, w2 after */
-    check_mean(r, "after SIGTERM");
+    assert_true(json_array_size(ws) >= 2); /* w1 before, w2 (and w3) after */
+    check_mean(r, "after SIGTERM and a join");
     json_decref(r);
 }
 
