@@ -326,6 +326,117 @@ static void a_worker_sends_only_worker_frames_and_plausible_deltas(void **state)
     mf_client_close(&c);
 }
 
+/* ---- chain states handed back --------------------------------------------- */
+
+/* A state of chain id: two coordinates a stream at 0.5, iteration 5. */
+struct fake_state {
+    Metrofarm__V1__ChainState m;
+    Metrofarm__V1__PssStream s[3], *ps[3];
+    float value[2];
+    uint64_t modified[2];
+};
+
+static void fake_state(struct fake_state *f, uint64_t id)
+{
+    metrofarm__v1__chain_state__init(&f->m);
+    f->value[0] = f->value[1] = 0.5f;
+    f->modified[0] = f->modified[1] = 0;
+    for (int i = 0; i < 3; i++) {
+        metrofarm__v1__pss_stream__init(&f->s[i]);
+        f->s[i].n_value = f->s[i].n_modified = 2;
+        f->s[i].value = f->value;
+        f->s[i].modified = f->modified;
+        f->ps[i] = &f->s[i];
+    }
+    f->m.id = id;
+    f->m.rng_inc = 1;
+    f->m.iteration = 5;
+    f->m.target = 1.0f;
+    f->m.n_streams = 3;
+    f->m.streams = f->ps;
+}
+
+static const Metrofarm__V1__ChainSeed *seed_of(const Metrofarm__V1__Lease *l, uint64_t id)
+{
+    for (size_t i = 0; i < l->n_chains; i++)
+        if (l->chains[i]->id == id)
+            return l->chains[i];
+    return NULL;
+}
+
+/* A worker hands a lease back with one good state and three bad ones
+ * (another group's chain, a NaN coordinate, a chain given twice): the bad
+ * ones are refused in one logged line, the coordinator serves on, and the
+ * lease's next holder gets the good state (its random numbers to
+ * continue) and nothing for the others. */
+static void handed_back_states_are_checked_and_go_to_the_next_holder(void **state)
+{
+    (void)state;
+    struct mf_client c, w1, w2;
+    client(&c);
+    fake_worker(&w1);
+    Metrofarm__V1__JobOptions o;
+    wt_small_options(&o);
+    o.time_budget = 60;
+    char job[64];
+    submit_demo(&c, &o, job);
+    mf_envelope_t *le = wt_expect(&w1, WIRE(LEASE), 30);
+    const Metrofarm__V1__Lease *l = le->lease;
+    assert_true(l->n_chains >= 2);
+    uint64_t k0 = l->chains[0]->id, k1 = l->chains[1]->id;
+    struct fake_state good, other, nan, twice;
+    fake_state(&good, k0);
+    fake_state(&other, k0 + 1); /* group (k0 + 1) mod 2: not this lease's */
+    fake_state(&nan, k1);
+    float bad_value[2] = {0.5f, NAN};
+    nan.s[1].value = bad_value;
+    fake_state(&twice, k0);
+    Metrofarm__V1__ChainState *states[] = {&good.m, &other.m, &nan.m, &twice.m};
+    static float rgb[8 * 8 * 3];
+    Metrofarm__V1__FilmDelta d = METROFARM__V1__FILM_DELTA__INIT;
+    d.lease = l->lease;
+    d.epoch = l->epoch;
+    d.sequence = 1;
+    d.mutations = 10;
+    d.rgb.data = (uint8_t *)rgb;
+    d.rgb.len = sizeof(rgb);
+    d.last = 1;
+    d.n_chains = 4;
+    d.chains = states;
+    wt_send(&w1, WIRE(FILM_DELTA), &d);
+    /* The next holder gets the lease with the one good state. */
+    fake_worker(&w2);
+    mf_envelope_t *again = NULL;
+    for (int i = 0; i < 4 && again == NULL; i++) {
+        mf_envelope_t *e = wt_expect(&w2, WIRE(LEASE), 30);
+        if (e->lease->lease == l->lease)
+            again = e;
+        else
+            mf_frame_free(e);
+    }
+    assert_non_null(again);
+    assert_true(again->lease->epoch > l->epoch);
+    const Metrofarm__V1__ChainSeed *s0 = seed_of(again->lease, k0), *s1 = seed_of(again->lease, k1);
+    assert_non_null(s0);
+    assert_non_null(s1);
+    assert_non_null(s0->state);
+    assert_true(s0->continue_rng);
+    assert_int_equal(s0->state->iteration, 5);
+    assert_int_equal(s0->state->n_streams, 3);
+    assert_null(s1->state);
+    char log[400];
+    snprintf(log, sizeof(log), "%s/coordinator.log", dir);
+    assert_int_equal(farmtest_log_count(log, "refused 3 of the 4 chain states"), 1);
+    print_message("hand-back: 1 of 4 states kept and carried to lease %llu epoch %llu\n",
+                  (unsigned long long)again->lease->lease, (unsigned long long)again->lease->epoch);
+    mf_frame_free(again);
+    mf_frame_free(le);
+    wt_cancel(&c, job);
+    mf_client_close(&w2);
+    mf_client_close(&w1);
+    mf_client_close(&c);
+}
+
 /* ---- M2: before authentication ------------------------------------------- */
 
 static void before_authentication_frames_are_small_and_idle_peers_yield(void **state)
@@ -774,6 +885,8 @@ int main(void)
         cmocka_unit_test_setup_teardown(a_lease_no_worker_can_load_fails_its_job, start_coordinator,
                                         stop_child),
         cmocka_unit_test_setup_teardown(a_worker_sends_only_worker_frames_and_plausible_deltas,
+                                        start_coordinator, stop_child),
+        cmocka_unit_test_setup_teardown(handed_back_states_are_checked_and_go_to_the_next_holder,
                                         start_coordinator, stop_child),
         cmocka_unit_test_setup_teardown(before_authentication_frames_are_small_and_idle_peers_yield,
                                         start_coordinator, stop_child),
