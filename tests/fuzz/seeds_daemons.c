@@ -58,6 +58,32 @@ static void scene_chunk(Metrofarm__V1__BlobChunk *b, mf_envelope_t *env, int hal
     env->blob = b;
 }
 
+/* A chain's handed-back state (1.4): two coordinates a stream. */
+static float state_value[2] = {0.25f, 0.75f};
+static uint64_t state_modified[2] = {0, 3};
+static Metrofarm__V1__PssStream state_streams[3], *state_stream_ptrs[3];
+
+static void chain_state(Metrofarm__V1__ChainState *m, uint64_t id)
+{
+    metrofarm__v1__chain_state__init(m);
+    for (int i = 0; i < 3; i++) {
+        metrofarm__v1__pss_stream__init(&state_streams[i]);
+        state_streams[i].n_value = state_streams[i].n_modified = 2;
+        state_streams[i].value = state_value;
+        state_streams[i].modified = state_modified;
+        state_stream_ptrs[i] = &state_streams[i];
+    }
+    m->id = id;
+    m->rng_state = 12345;
+    m->rng_inc = 7;
+    m->iteration = 4;
+    m->last_large = 2;
+    m->mutations = 40;
+    m->target = 0.5f;
+    m->n_streams = 3;
+    m->streams = state_stream_ptrs;
+}
+
 static void coordinator_seeds(const char *dir)
 {
     const char *t = "fuzz_coord_dispatch";
@@ -204,6 +230,12 @@ static void coordinator_seeds(const char *dir)
     Metrofarm__V1__FilmDelta last = dense;
     last.sequence = 2;
     last.last = 1;
+    /* Handed back with its chains' states (1.4). */
+    Metrofarm__V1__ChainState st0, st1, *states[2] = {&st0, &st1};
+    chain_state(&st0, 0);
+    chain_state(&st1, 2);
+    last.n_chains = 2;
+    last.chains = states;
     mf_envelope_t e_last = METROFARM__V1__ENVELOPE__INIT;
     e_last.body_case = E(FILM_DELTA);
     e_last.film_delta = &last;
@@ -253,6 +285,11 @@ static void worker_seeds(const char *dir)
     cs.id = 1;
     cs.pool_index = 5;
     cs.weight = 0.01f;
+    /* A chain that continues from a handed-back state (1.4). */
+    Metrofarm__V1__ChainState handed;
+    chain_state(&handed, 1);
+    cs.state = &handed;
+    cs.continue_rng = 1;
     Metrofarm__V1__RenderSetup rs = METROFARM__V1__RENDER_SETUP__INIT;
     rs.job = "j1";
     rs.scene = "scene.json";
