@@ -377,6 +377,63 @@ static void every_worker_gets_a_lease(void **state)
     }
 }
 
+/* lease.c's rebalancing with hand-back: a lease to move or split is asked
+ * back and stays its holder's until its last delta; meanwhile it counts
+ * for the worker it goes to and is not picked again, so the steps end
+ * with every lease asked back at most once; delivered, the moves and
+ * splits leave both workers with work. */
+static void leases_asked_back_are_not_moved_twice(void **state)
+{
+    (void)state;
+    struct mf_sched_load w[2] = {{1, 1, 0, 0}, {2, 1, 0, 0}};
+    struct mf_sched_job j;
+    assert_int_equal(mf_sched_job_init(&j, 4, 64, 1, 1, mf_sched_slices(4, 64, 1), 1), 0);
+    sim_schedule(&j, w, 1);
+    struct mf_sched_job *jobs[1] = {&j};
+    struct mf_sched_step st;
+    int steps = 0;
+    while (mf_sched_rebalance_step(w, 2, jobs, 1, &st) != MF_SCHED_NONE && steps < 100) {
+        struct mf_lease *l = &j.lease[st.lease];
+        assert_int_equal(l->returning, 0);
+        mf_sched_ask_back(
+            &j, l, st.action == MF_SCHED_SPLIT ? MF_SCHED_RETURN_SPLIT : MF_SCHED_RETURN_MOVE,
+            w[st.to].worker, 0.0);
+        w[st.from].leases--;
+        w[st.from].chains -= l->count;
+        w[st.to].leases++;
+        w[st.to].chains += l->count;
+        steps++;
+    }
+    assert_true(steps >= 1 && steps < 100);
+    struct mf_sched_load check[2] = {w[0], w[1]};
+    mf_sched_count_load(check, 2, jobs, 1);
+    for (int i = 0; i < 2; i++) {
+        assert_int_equal(check[i].leases, w[i].leases);
+        assert_int_equal(check[i].chains, w[i].chains);
+    }
+    /* The last deltas come: each lease goes where it was asked for. */
+    for (size_t i = 0; i < j.lease_count; i++) {
+        struct mf_lease *l = &j.lease[i];
+        if (!l->returning)
+            continue;
+        int how = l->returning, to = l->return_to;
+        mf_sched_revoke(&j, l);
+        assert_int_equal(l->returning, 0);
+        if (how == MF_SCHED_RETURN_SPLIT) {
+            assert_int_equal(mf_sched_split(&j, l), 0);
+            l = &j.lease[j.lease_count - 2];
+        }
+        mf_sched_issue(&j, l, to, 0.0, 1.0);
+    }
+    w[0].leases = w[0].chains = w[1].leases = w[1].chains = 0;
+    sim_schedule(&j, w, 2);
+    mf_sched_count_load(w, 2, jobs, 1);
+    assert_true(w[0].leases >= 1 && w[1].leases >= 1);
+    assert_int_equal(w[0].chains + w[1].chains, 64);
+    assert_cover(&j);
+    mf_sched_job_close(&j);
+}
+
 /* A worker with more cores takes proportionally more chains, and one that
  * leaves has its leases go to the others. */
 static void loads_are_weighted_by_cores_and_survive_a_leaver(void **state)
@@ -459,6 +516,7 @@ int main(void)
         cmocka_unit_test(a_refused_expired_or_split_slice_is_issued_again),
         cmocka_unit_test(every_worker_gets_a_lease),
         cmocka_unit_test(loads_are_weighted_by_cores_and_survive_a_leaver),
+        cmocka_unit_test(leases_asked_back_are_not_moved_twice),
         cmocka_unit_test(sparse_deltas_apply_whole_or_not_at_all),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
