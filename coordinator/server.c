@@ -251,9 +251,18 @@ int server_send_file(struct peer *p, const char *path, uint64_t request)
 static int on_frame(struct mf_conn *c, mf_envelope_t *env)
 {
     struct peer *p = c->user;
+    int was_silent = p->silent;
     p->silent = 0;
     dispatch_frame(p, env);
     mf_frame_free(env);
+    /* A worker whose leases expired speaks again (its link came back):
+     * it gets work as a joining one does. */
+    if (was_silent && p->role == METROFARM__V1__ROLE__ROLE_WORKER && p->state == PEER_READY &&
+        !c->closing) {
+        mf_log_info("coordinator: worker %s speaks again", p->name);
+        lease_schedule(p->co);
+        lease_rebalance(p->co);
+    }
     return 0;
 }
 
