@@ -124,17 +124,24 @@ static json_t *farm_json(const struct mf_report_farm *f)
     return o;
 }
 
+/* JSON has no infinity: an error that cannot be estimated (a group that
+ * never delivered, in a job whose budget ended first) is null. */
+static json_t *finite_or_null(double v)
+{
+    return isfinite(v) ? json_real(v) : json_null();
+}
+
 int mf_report_write(const char *path, const char *scene, const struct mf_engine_options *opt,
                     const struct mf_engine_result *r, const struct mf_report_farm *farm)
 {
     double cs = r->chain_seconds > 0 ? r->chain_seconds : 1e-9;
     json_t *root = json_pack(
-        "{s:s, s:s, s:s, s:I, s:i, s:i, s:f, s:I, s:f, s:f, s:f}", "scene", scene, "algorithm",
+        "{s:s, s:s, s:s, s:I, s:i, s:i, s:f, s:I, s:f, s:f, s:o}", "scene", scene, "algorithm",
         opt->kind == MF_MLT_MMLT ? "mmlt" : "pssmlt", "stop", mf_report_stop_name(r->stop), "seed",
         (json_int_t)opt->seed, "chains", r->chains, "groups", r->groups, "seconds", r->seconds,
         "mutations", (json_int_t)r->mutations, "mutations_per_second", (double)r->mutations / cs,
         "mutations_per_pixel", (double)r->mutations / ((double)r->width * r->height),
-        "est_rel_error", r->rel_error);
+        "est_rel_error", finite_or_null(r->rel_error));
     if (root == NULL)
         return MF_ENOMEM;
     json_t *pool = pool_json(&r->pool_stats);
@@ -181,18 +188,18 @@ int mf_report_write(const char *path, const char *scene, const struct mf_engine_
             "between chain groups, with se(b*) and the separate pass's batches in quadrature"));
     if (!r->conv_valid)
         json_object_set_new(root, "convergence",
-                            json_pack("{s:s, s:f}", "note",
+                            json_pack("{s:s, s:o}", "note",
                                       "fewer than 4 rounds: no R-hat or ESS yet", "est_relmse",
-                                      r->est_relmse));
+                                      finite_or_null(r->est_relmse)));
     else
-        json_object_set_new(root, "convergence",
-                            json_pack("{s:f, s:f, s:f, s:f, s:f, s:f, s:i, s:i, s:f}",
-                                      "max_rhat_bulk", r->conv.max_rhat_bulk, "max_rhat_tail",
-                                      r->conv.max_rhat_tail, "max_rhat", r->conv.max_rhat,
-                                      "min_ess_bulk", r->conv.min_ess_bulk, "min_ess_tail",
-                                      r->conv.min_ess_tail, "median_ess_bulk",
-                                      r->conv.median_ess_bulk, "worst_tile", r->conv.worst_tile,
-                                      "batches", r->conv.batches, "est_relmse", r->est_relmse));
+        json_object_set_new(
+            root, "convergence",
+            json_pack("{s:f, s:f, s:f, s:f, s:f, s:f, s:i, s:i, s:o}", "max_rhat_bulk",
+                      r->conv.max_rhat_bulk, "max_rhat_tail", r->conv.max_rhat_tail, "max_rhat",
+                      r->conv.max_rhat, "min_ess_bulk", r->conv.min_ess_bulk, "min_ess_tail",
+                      r->conv.min_ess_tail, "median_ess_bulk", r->conv.median_ess_bulk,
+                      "worst_tile", r->conv.worst_tile, "batches", r->conv.batches, "est_relmse",
+                      finite_or_null(r->est_relmse)));
     {
         /* The estimate's own standard error, and whether it can be trusted
          * yet: R-hat and ESS have had enough batches (8) to catch groups
