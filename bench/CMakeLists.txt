@@ -22,3 +22,7 @@ target_link_libraries(bench_resume PRIVATE PkgConfig::JANSSON)
 target_compile_definitions(bench_resume PRIVATE MF_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
   MF_COORD_BIN="$<TARGET_FILE:metrofarm-coordinator>" MF_WORKER_BIN="$<TARGET_FILE:metrofarm-worker>"
   MF_CLI_BIN="$<TARGET_FILE:metrofarm>")
+add_executable(bench_soak bench_soak.c)
+target_compile_definitions(bench_soak PRIVATE MF_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
+  MF_COORD_BIN="$<TARGET_FILE:metrofarm-coordinator>" MF_WORKER_BIN="$<TARGET_FILE:metrofarm-worker>"
+  MF_CLI_BIN="$<TARGET_FILE:metrofarm>")

@@ -99,6 +99,11 @@ target_compile_definitions(test_chaos PRIVATE MF_CHAOS=1)
 add_test(NAME test_chaos COMMAND test_chaos)
 set_tests_properties(test_chaos PROPERTIES LABELS "integration;chaos" TIMEOUT 180
                      ENVIRONMENT "${MF_FARM_ENV}")
+# The soak's short version (bench/bench_soak.c): 12 small jobs from 2
+# concurrent clients all end done, and the coordinator's open descriptors
+# come back to their idle count (its memory is reported, not checked).
+add_test(NAME test_soak COMMAND bench_soak 12 2 --check)
+set_tests_properties(test_soak PROPERTIES LABELS "integration" TIMEOUT 300)
 mf_test(test_many_workers integration integration 600)
 # 48 worker processes take both cores: alone, so that neighbours' 10-s waits hold.
 # Label scale: under the sanitizers 48 processes start too slowly for a 12-s
