@@ -371,7 +371,7 @@ static void a_worker_cut_off_past_the_lease_timeout(void **state)
     char idfile[300], job[64];
     snprintf(idfile, sizeof(idfile), "%s/job-cut.txt", dir);
     assert_int_equal(sh("timeout 60 ip netns exec %s %s submit %s/scenes/cornell-box.json "
-                        "--resolution 32x32 --time 14 --seed 11 --coordinator 127.0.0.1:%d "
+                        "--resolution 32x32 --time 25 --seed 11 --coordinator 127.0.0.1:%d "
                         "--token-file %s/client.token > %s",
                         ns[0], getenv("MF_CLI"), MF_SOURCE_DIR, port, dir, idfile),
                      0);
@@ -380,14 +380,14 @@ static void a_worker_cut_off_past_the_lease_timeout(void **state)
     assert_int_equal(fscanf(f, "%63s", job), 1);
     fclose(f);
     /* Both render (bounded wait), then ns1 is cut off past the lease
-     * timeout: 3.5 s against 1 s. */
+     * timeout: 3.5 s against 1 s, well before the budget ends (under the
+     * sanitizers the pool alone can take half of it). */
     int held = 0;
     for (int i = 0; i < 100 && (held < 1 || leases_of(port, "ns2") < 1); i++) {
         usleep(200 * 1000);
         held = leases_of(port, "ns1");
     }
     assert_true(held >= 1);
-    sleep(1);
     held = leases_of(port, "ns1");
     assert_int_equal(sh("ip -n %s link set %s down", ns[1], veth[1]), 0);
     usleep(3500 * 1000);
