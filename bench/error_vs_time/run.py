@@ -3,8 +3,9 @@
 embedded farm (MMLT with 1 and 2 local workers) at doubling time budgets.
 
   bench/error_vs_time/run.py --scene S --reference REF.exr --out DIR
-      [--budgets 2,4,8,16,32] [--mask-above L] [--name NAME]
+      [--budgets 2,4,8,16,32] [--mask-above L] [--name NAME] [--resolution WxH]
   bench/error_vs_time/run.py --scene S --make-reference REF.exr --algo bdpt --spp N
+      [--resolution WxH] [--seed K]
   bench/error_vs_time/run.py --scene S --plot-only DIR/NAME.csv
 
 An algorithm name may end in "+caustics" or "-caustics" (e.g.
@@ -76,7 +77,10 @@ def main():
     ap.add_argument("--mask-above", type=float)
     ap.add_argument("--algorithms", default="pt,bdpt,pssmlt,mmlt,farm-1,farm-2")
     ap.add_argument("--plot-only", help="redraw the plots of an existing CSV")
+    ap.add_argument("--resolution", help="WxH for every render (the scene's when absent)")
+    ap.add_argument("--seed", type=int, default=0, help="--make-reference only")
     a = ap.parse_args()
+    size = ["--resolution", a.resolution] if a.resolution else []
 
     if a.plot_only:
         with open(a.plot_only) as f:
@@ -91,7 +95,7 @@ def main():
 
     if a.make_reference:
         dt = run(["render", a.scene, "--algo", a.algo, "--spp", str(a.spp), "-o",
-                  a.make_reference, "--quiet"])
+                  a.make_reference, "--quiet", "--seed", str(a.seed)] + size)
         print("reference %s: %s %d spp in %.0f s" % (a.make_reference, a.algo, a.spp, dt))
         return
 
@@ -102,10 +106,10 @@ def main():
     with tempfile.TemporaryDirectory() as tmp:
         out = os.path.join(tmp, "run.exr")
         for name_algo in a.algorithms.split(","):
-            algo, extra = name_algo, []
+            algo, extra = name_algo, list(size)
             for suffix, mode in (("+caustics", "on"), ("-caustics", "off")):
                 if name_algo.endswith(suffix):
-                    algo, extra = name_algo[:-len(suffix)], ["--caustics", mode]
+                    algo, extra = name_algo[:-len(suffix)], ["--caustics", mode] + size
             rate = None
             if algo in ("pt", "bdpt"):
                 spp0 = 2
