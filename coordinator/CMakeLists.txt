@@ -14,7 +14,7 @@ add_custom_command(OUTPUT ${CMAKE_CURRENT_BINARY_DIR}/http_web.c
   DEPENDS ${MF_WEB_DEPS} ${CMAKE_CURRENT_SOURCE_DIR}/web/embed.cmake VERBATIM)
 
 add_library(mf_coord STATIC
-  coord.c server.c dispatch.c blobs.c intake.c seedpool.c lease.c delta.c delta_stage.c finish.c query.c
+  coord.c server.c dispatch.c blobs.c intake.c seedpool.c lease.c delta.c delta_stage.c merge.c finish.c query.c
   admission.c retention.c sched.c store.c record.c checkpoint.c http.c http_events.c http_snapshot.c http_metrics.c
   ${CMAKE_CURRENT_BINARY_DIR}/http_web.c)
 target_link_libraries(mf_coord PUBLIC mf_engine mf_image mf_net mf_wire

@@ -145,6 +145,7 @@ static struct ck_work *snapshot(struct job *j, double now)
         const struct mf_lease *l = &sj->lease[i];
         w->marks[w->mark_count++] = (struct mf_store_lease_mark){l->id, l->epoch, l->last_seq};
     }
+    merge_unapplied_marks(j, w->marks, w->mark_count);
     if (b->failed) {
         ck_free(w);
         return NULL;
@@ -217,6 +218,28 @@ static void ck_done(uv_work_t *u, int status)
     ck_free(w);
 }
 
+void checkpoint_start(struct job *j)
+{
+    struct mf_coord *co = j->co;
+    if (j->state != JOB_RUNNING || j->ck_busy || j->stopping)
+        return;
+    double t0 = thread_cpu();
+    struct ck_work *w = snapshot(j, mf_clock_now());
+    if (w == NULL) {
+        mf_log_warn("coordinator: job %s: out of memory for a checkpoint", j->id);
+        return;
+    }
+    w->snapshot_seconds = thread_cpu() - t0;
+    w->work.data = w;
+    if (uv_queue_work(&co->loop, &w->work, ck_work, ck_done) < 0) {
+        ck_free(w);
+        return;
+    }
+    j->ck_busy = 1;
+}
+
+/* A checkpoint copies the films: once none of the job's merges is on the
+ * thread pool (merge.c), now or when the last one is done. */
 void checkpoint_tick(struct mf_coord *co, double now)
 {
     double every = co->opt.checkpoint_interval;
@@ -231,19 +254,8 @@ void checkpoint_tick(struct mf_coord *co, double now)
         if (now < j->ck_next)
             continue;
         j->ck_next = now + every;
-        double t0 = thread_cpu();
-        struct ck_work *w = snapshot(j, now);
-        if (w == NULL) {
-            mf_log_warn("coordinator: job %s: out of memory for a checkpoint", j->id);
-            continue;
-        }
-        w->snapshot_seconds = thread_cpu() - t0;
-        w->work.data = w;
-        if (uv_queue_work(&co->loop, &w->work, ck_work, ck_done) < 0) {
-            ck_free(w);
-            continue;
-        }
-        j->ck_busy = 1;
+        if (merge_quiet(j, MERGE_WANT_CHECKPOINT))
+            checkpoint_start(j);
     }
 }
 
@@ -438,7 +450,7 @@ static void unresume(struct job *j)
     free(j->group_mean);
     free(j->res.group_rel_rms);
     j->image = j->se = NULL;
-    j->group_mean = j->group_region_z = j->res.group_rel_rms = NULL;
+    j->group_mean = j->group_region_z = j->group_region_mean = j->res.group_rel_rms = NULL;
     free(j->workers);
     j->workers = NULL;
     j->worker_count = j->worker_cap = 0;

@@ -82,6 +82,7 @@ void coord_job_free(struct job *j)
     mf_sched_job_close(&j->sj);
     if (j->conv_ready)
         mf_conv_close(&j->conv);
+    mf_conv_sums_close(&j->sums);
     free(j->image);
     free(j->se);
     free(j->group_mean);
@@ -309,7 +310,6 @@ void mf_coord_destroy(struct mf_coord *co)
     for (size_t i = 0; i < co->job_count; i++)
         coord_job_free(co->jobs[i]);
     free(co->jobs);
-    free(co->scratch);
     mf_tls_ctx_destroy(co->tls);
     free(co);
 }

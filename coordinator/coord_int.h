@@ -32,17 +32,72 @@
 enum peer_state { PEER_HELLO, PEER_CHALLENGED, PEER_READY };
 
 /* A tiled delta being assembled from its parts (delta_stage.c). Its parts
- * come in order on the worker's one connection, so a peer has one. */
+ * come in order on the worker's one connection, so a peer has one. The
+ * tiles are checked on the loop as they come (index order, sizes, zstd
+ * frame headers) and kept compressed: they are decompressed on the
+ * thread pool (merge.c). */
 struct delta_stage {
-    int active, skip; /* skip: not decoded, the merge will refuse it anyway */
+    int active, skip; /* skip: not kept, the merge will refuse it anyway */
     uint64_t lease, epoch, sequence;
     uint32_t parts, next;
-    struct mf_delta_decoder dec;
-    float *rgb; /* the decoded tiles, one after another */
-    size_t floats, floats_cap;
-    struct mf_delta_patch *patches; /* their rgb pointers are set once complete */
-    size_t *offsets;                /* where each patch's floats start in rgb */
-    size_t patch_count, patch_cap, offsets_cap;
+    struct mf_delta_grid grid;
+    int codec;
+    uint32_t prev;  /* the last tile's index; UINT32_MAX before the first */
+    uint8_t *bytes; /* the tiles' compressed bytes, one after another */
+    size_t byte_count, byte_cap;
+    uint32_t *index; /* per tile: its index, and where its bytes start */
+    size_t *start;
+    size_t tile_count, index_cap, start_cap;
+};
+
+/* A delta admitted for merging (merge.c): what it adds to one group of
+ * one job, held until the thread pool has added its film. Tiled, it
+ * holds the stage's compressed tiles, decoded on the pool; dense, the
+ * floats. The job outlives it: a job ends only once no item of it is
+ * left. */
+struct merge_item {
+    uv_work_t work;
+    struct merge_item *next;
+    struct job *job;
+    int group, worker_id;
+    char worker_name[64];
+    struct mf_delta d; /* the counters; its film is set on the pool */
+    struct mf_delta_grid grid;
+    int codec;
+    uint8_t *bytes;
+    size_t byte_count;
+    uint32_t *index;
+    size_t *start;
+    size_t tile_count;
+    float *rgb; /* dense: the floats; tiled: decoded on the pool */
+    size_t floats;
+    struct mf_delta_patch *patches;
+    size_t held; /* bytes counted in the coordinator's merge_bytes */
+    int rc;      /* the pool's: MF_MERGE_APPLIED or MF_MERGE_MALFORMED */
+    char why[200];
+};
+
+/* What waits for a job's merges (merge.c): nothing on the pool may be
+ * adding to its films while the loop reads them. */
+enum merge_want {
+    MERGE_WANT_STATS = 1,      /* finish_stats_now */
+    MERGE_WANT_CHECKPOINT = 2, /* checkpoint_start */
+    MERGE_WANT_END = 4,        /* finish_end_now, once nothing is left */
+};
+
+#define MERGE_MAX_GROUPS 256
+
+/* A job's merges: per group a queue of admitted items, at most one of
+ * them on the thread pool, so that a group's film has one writer. */
+struct merge_state {
+    struct merge_item *head[MERGE_MAX_GROUPS], *tail[MERGE_MAX_GROUPS];
+    uint8_t busy[MERGE_MAX_GROUPS];
+    int in_flight;                   /* items on the thread pool */
+    size_t waiting;                  /* items queued behind them */
+    int hold;                        /* a reader waits: nothing more goes to the pool */
+    unsigned wants;                  /* enum merge_want */
+    uint64_t merged;                 /* items done, applied or not */
+    double latency_sum, latency_max; /* receipt to applied, seconds */
 };
 
 struct peer {
@@ -70,6 +125,7 @@ struct peer {
     struct mf_blob up;              /* the blob being uploaded */
     struct mf_sendfile_queue sends; /* results and blobs being sent */
     struct delta_stage stage;
+    double stage_at; /* when the stage's first part came */
 };
 
 /* A job's state is the protocol's (net/wire.h names them); these are its
@@ -115,6 +171,7 @@ struct job {
     struct mf_sched_job sj;
     struct mf_conv conv;
     int conv_ready;
+    struct mf_conv_sums sums; /* the statistics' per-tile and per-region sums (finish.c) */
     float *image, *se;
     /* Per group, from the last statistics update: the image mean (b* in
      * every group by construction), then, in the same block from
@@ -122,6 +179,7 @@ struct job {
      * JOB_REGIONS_X x JOB_REGIONS_Y regions, in units of the groups'
      * spread there (NaN while unknown): figures that can disagree. */
     double *group_mean, *group_region_z;
+    double *group_region_mean; /* the same block again: each group's region means as they are */
     struct mf_engine_result res;
     double t_submit, t_start, t_running, t_end;
     double finished_wall; /* seconds since the epoch when it ended; 0 until then */
@@ -156,6 +214,15 @@ struct job {
     int restarts;          /* times the job was resumed after a coordinator restart */
     double lost_mutations; /* merged after a checkpoint and lost to restarts (estimated) */
     char plan_name[MF_PLAN_ITEMS][64]; /* a restored plan's item names */
+    struct merge_state merge;
+    /* The job's end, waiting for its merges (finish_stop). */
+    enum mf_engine_stop end_stop;
+    enum mf_wire_job_state end_final;
+    int end_failed; /* finish_fail: no results */
+    /* The regions' merged means and between-group spread, from the last
+     * statistics (beside group_region_z; NaN while unknown). */
+    double region_mean[JOB_REGIONS_X * JOB_REGIONS_Y], region_sd[JOB_REGIONS_X * JOB_REGIONS_Y];
+    int regions_valid;
 };
 
 /* Counters that only the metrics read (/metrics, http_metrics.c). The
@@ -194,8 +261,8 @@ struct mf_coord {
     int port;
     double last_stats;
     double next_retention; /* when the next retention sweep runs */
-    float *scratch;        /* a delta's floats, aligned */
-    size_t scratch_cap;
+    size_t merge_bytes;    /* held by the merge items of all jobs */
+    int merge_paused;      /* the workers are not read until merge_bytes drops */
     struct mf_store store;
     int apply_log; /* --apply-log: a line per applied delta and checkpoint; -1: none */
     /* Counters of what was refused, each with one logged reason. */
@@ -281,19 +348,42 @@ void delta_on_film(struct peer *p, const Metrofarm__V1__FilmDelta *d);
 void delta_on_heartbeat(struct peer *p, const Metrofarm__V1__Heartbeat *h);
 
 /* delta_stage.c: a tiled delta's parts into one sparse delta. Returns 1
- * when d completes its delta (p->stage.patches and patch_count hold it
- * until delta_stage_release; none when skip says it was not decoded), 0
- * when more parts are to come, or MF_EPROTO when d was refused (logged and
- * counted as malformed; the parts so far are dropped). */
+ * when d completes its delta (delta_stage_take moves its tiles to a merge
+ * item; none when skip says they were not kept), 0 when more parts are to
+ * come, or MF_EPROTO when d was refused (logged and counted as malformed;
+ * the parts so far are dropped). */
 int delta_stage_add(struct peer *p, struct job *j, const Metrofarm__V1__FilmDelta *d);
-/* After the merge: the stage is empty; large buffers are freed. */
-void delta_stage_release(struct delta_stage *s);
+/* The complete stage's tiles go to m (which owns them from then on); the
+ * stage is empty. */
+void delta_stage_take(struct delta_stage *s, struct merge_item *m);
 /* Frees what the stage holds (the peer is closing). */
 void delta_stage_close(struct delta_stage *s);
+
+/* merge.c: admitted deltas merged into their group's film on the thread
+ * pool, one at a time per group, with back-pressure on the workers. */
+/* A new item for group g of j, from worker p; NULL on no memory. */
+struct merge_item *merge_item_new(struct job *j, int group, const struct peer *p);
+void merge_item_free(struct merge_item *m);
+/* Takes m (admitted by mf_sched_admit) and queues it. */
+void merge_submit(struct merge_item *m);
+/* Whether j has merges on the pool or queued. */
+int merge_busy(const struct job *j);
+/* Returns 1 when no merge of j is on the pool (the caller may read its
+ * films now); else holds j's queue and returns 0: what is done once the
+ * pool is idle (merge_want) runs it. */
+int merge_quiet(struct job *j, enum merge_want want);
+/* For the end: 1 when j has nothing on the pool or queued, else the end
+ * runs (finish_end_now) once it has. */
+int merge_drained(struct job *j);
+/* A checkpoint's marks (n of them) lowered below the deltas admitted but
+ * still queued, which its films do not hold. */
+void merge_unapplied_marks(const struct job *j, struct mf_store_lease_mark *marks, size_t n);
 
 /* checkpoint.c: film checkpoints and resuming jobs after a restart. */
 /* From the tick: starts the checkpoints that are due. */
 void checkpoint_tick(struct mf_coord *co, double now);
+/* A due checkpoint of j, now (no merge of j is on the pool). */
+void checkpoint_start(struct job *j);
 /* At shutdown, after the loop drained: every running job, synchronously. */
 void checkpoint_all_now(struct mf_coord *co);
 /* The job ended: its film checkpoint and rows go. */
@@ -305,6 +395,10 @@ void checkpoint_note(struct mf_coord *co, const char *fmt, ...)
     __attribute__((format(printf, 2, 3)));
 
 /* finish.c: statistics, the stop rule, results, and a job's end. */
+/* The statistics, now (no merge of j is on the pool). */
+void finish_stats_now(struct job *j);
+/* The end finish_stop or finish_fail put off while merges ran. */
+void finish_end_now(struct job *j);
 uint64_t finish_mutations(const struct job *j);
 /* Runs every stats_interval from the tick: rates, budgets, statistics. */
 void finish_tick(struct mf_coord *co, double now);

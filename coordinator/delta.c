@@ -5,6 +5,7 @@
 
 #include <stdint.h>
 #include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
 
 #include "admission.h"
@@ -22,77 +23,69 @@ static struct job *job_of_lease(struct mf_coord *co, uint64_t lease_id)
     return NULL;
 }
 
-static void credit_worker(struct job *j, struct peer *w, uint64_t mutations)
+/* Dense deltas (a 1.1 worker): little-endian float32 on the wire, copied
+ * for the thread pool (the frame is freed when this handler returns).
+ * Returns 0, or -1 when the bytes are not whole floats or there is no
+ * memory. */
+static int dense_copy(struct peer *p, struct job *j, const Metrofarm__V1__FilmDelta *d,
+                      struct merge_item *m)
 {
-    w->window_mutations += mutations;
-    for (size_t i = 0; i < j->worker_count; i++)
-        if (j->workers[i].worker_id == w->worker_id) {
-            j->workers[i].mutations += mutations;
-            return;
-        }
-    if (mf_array_reserve((void **)&j->workers, &j->worker_cap, j->worker_count + 1,
-                         sizeof(*j->workers)) < 0)
-        return;
-    struct job_worker *jw = &j->workers[j->worker_count++];
-    jw->worker_id = w->worker_id;
-    snprintf(jw->name, sizeof(jw->name), "%s", w->name);
-    jw->mutations = mutations;
-}
-
-/* Dense deltas (a 1.1 worker): little-endian float32 on the wire;
- * unpacked bytes are normally malloc-aligned, else they are copied to an
- * aligned buffer. Returns NULL when the bytes are not whole floats. */
-static const float *dense_floats(struct peer *p, struct job *j, const Metrofarm__V1__FilmDelta *d,
-                                 size_t *floats)
-{
-    struct mf_coord *co = p->co;
-    *floats = d->rgb.len / sizeof(float);
     if (d->rgb.len % sizeof(float) != 0) {
         j->sj.counts.malformed++;
         mf_log_warn("coordinator: delta from %s has %zu bytes, not whole floats", p->name,
                     d->rgb.len);
-        return NULL;
+        return -1;
     }
-    const float *rgb = (const float *)(const void *)d->rgb.data;
-    if (((uintptr_t)d->rgb.data % _Alignof(float)) != 0) {
-        if (mf_array_reserve((void **)&co->scratch, &co->scratch_cap, *floats, sizeof(float)) < 0)
-            return NULL;
-        memcpy(co->scratch, d->rgb.data, d->rgb.len);
-        rgb = co->scratch;
-    }
-    return rgb;
+    m->floats = d->rgb.len / sizeof(float);
+    m->rgb = malloc(d->rgb.len ? d->rgb.len : 1);
+    if (m->rgb == NULL)
+        return -1;
+    memcpy(m->rgb, d->rgb.data, d->rgb.len);
+    return 0;
 }
 
-/* d is the delta's final part: its counters; md holds the film, dense or
- * sparse. */
-static void merge_delta(struct peer *p, struct job *j, const Metrofarm__V1__FilmDelta *d,
-                        struct mf_delta md)
+/* d is the delta's final part: its counters. The (lease, epoch, sequence)
+ * checks run here, on the loop; the film goes to the thread pool
+ * (merge.c), and is counted (and logged) once added. */
+static void admit_delta(struct peer *p, struct job *j, const Metrofarm__V1__FilmDelta *d, int tiled)
 {
     struct mf_coord *co = p->co;
-    md.lease = d->lease;
-    md.epoch = d->epoch;
-    md.sequence = d->sequence;
-    md.mutations = d->mutations;
-    md.small_proposed = d->small_proposed;
-    md.small_accepted = d->small_accepted;
-    md.large_proposed = d->large_proposed;
-    md.large_accepted = d->large_accepted;
-    md.nonfinite = d->nonfinite;
-    md.replay_mismatches = d->replay_mismatches;
-    md.max_mutations = 1;
-    md.now = mf_clock_now();
+    struct mf_delta md = {.lease = d->lease,
+                          .epoch = d->epoch,
+                          .sequence = d->sequence,
+                          .mutations = d->mutations,
+                          .small_proposed = d->small_proposed,
+                          .small_accepted = d->small_accepted,
+                          .large_proposed = d->large_proposed,
+                          .large_accepted = d->large_accepted,
+                          .nonfinite = d->nonfinite,
+                          .replay_mismatches = d->replay_mismatches,
+                          .max_mutations = 1,
+                          .now = mf_clock_now()};
     const struct mf_lease *l = mf_sched_find(&j->sj, d->lease);
     if (l)
         md.max_mutations = mf_admission_max_mutations((size_t)l->count, md.now - l->heard_at);
-    enum mf_merge_result r = mf_sched_merge(&j->sj, &md, p->worker_id);
+    /* Receipt: when the delta's first part came. */
+    double received = tiled ? p->stage_at : md.now;
+    struct merge_item *m = l ? merge_item_new(j, l->group, p) : NULL;
+    if (l &&
+        (m == NULL || (tiled ? (delta_stage_take(&p->stage, m), 0) : dense_copy(p, j, d, m)) < 0)) {
+        merge_item_free(m);
+        mf_log_warn("coordinator: job %s: delta from %s not applied: out of memory or not "
+                    "whole floats",
+                    j->id, p->name);
+        return;
+    }
+    enum mf_merge_result r = mf_sched_admit(&j->sj, &md, p->worker_id);
     if (r == MF_MERGE_APPLIED) {
-        mf_sched_renew(&j->sj, d->lease, d->epoch, p->worker_id, mf_clock_now(),
-                       co->opt.lease_timeout);
-        credit_worker(j, p, d->mutations);
-        checkpoint_note(co, "apply %s %llu %llu %llu %llu\n", j->id, (unsigned long long)d->lease,
-                        (unsigned long long)d->epoch, (unsigned long long)d->sequence,
-                        (unsigned long long)d->mutations);
-    } else if (r == MF_MERGE_STALE) {
+        mf_sched_renew(&j->sj, d->lease, d->epoch, p->worker_id, md.now, co->opt.lease_timeout);
+        m->d = md;
+        m->d.now = received;
+        merge_submit(m);
+        return;
+    }
+    merge_item_free(m);
+    if (r == MF_MERGE_STALE) {
         mf_log_info("coordinator: job %s: rejected a delta of lease %llu epoch %llu from %s: "
                     "the lease was re-issued",
                     j->id, (unsigned long long)d->lease, (unsigned long long)d->epoch, p->name);
@@ -112,24 +105,17 @@ void delta_on_film(struct peer *p, const Metrofarm__V1__FilmDelta *d)
     }
     if (d->tile_size > 0) {
         /* Protocol 1.2: tiles, maybe in parts; only the final part goes
-         * on to the lease's hand-back below. */
-        static const struct mf_delta_patch none;
+         * on to the lease's hand-back below. A stage that was not kept
+         * (skip) is still admitted, so that the merge counts and logs why
+         * it is refused. */
         int rc = delta_stage_add(p, j, d);
         if (rc == 0)
             return;
-        if (rc == 1) {
-            struct delta_stage *s = &p->stage;
-            merge_delta(p, j, d,
-                        (struct mf_delta){.patches = s->patch_count ? s->patches : &none,
-                                          .patch_count = s->patch_count});
-            delta_stage_release(s);
-        }
+        if (rc == 1)
+            admit_delta(p, j, d, 1);
     } else if (d->rgb.len > 0 || d->mutations > 0) {
         /* A lease handed back unrendered carries no film: nothing to merge. */
-        size_t floats;
-        const float *rgb = dense_floats(p, j, d, &floats);
-        if (rgb)
-            merge_delta(p, j, d, (struct mf_delta){.rgb = rgb, .floats = floats});
+        admit_delta(p, j, d, 0);
     }
     struct mf_lease *l = mf_sched_find(&j->sj, d->lease);
     int refused = d->last && d->refused && d->refused[0];

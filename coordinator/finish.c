@@ -56,16 +56,20 @@ static void job_begin_stop(struct job *j, enum mf_engine_stop stop)
 }
 
 /* j->group_region_z: each group's region means against the merge's, in
- * units of the groups' spread (mf_conv_region_means). */
-static void region_deviations(struct job *j, const double *const *films, double scale)
+ * units of the groups' spread (as mf_conv_region_means). */
+static void region_deviations(struct job *j, double scale)
 {
     enum { R = JOB_REGIONS_X * JOB_REGIONS_Y };
     int G = j->sj.groups;
-    double merged[R], sd[R];
+    double *merged = j->region_mean, *sd = j->region_sd;
     double *z = j->group_region_z;
-    if (z == NULL || mf_conv_region_means(films, j->sj.mutations, G, j->prep.width, j->prep.height,
-                                          scale, JOB_REGIONS_X, JOB_REGIONS_Y, z, merged, sd) < 0)
+    j->regions_valid = 0;
+    if (z == NULL)
         return;
+    mf_conv_region_means_sums(&j->sums, j->sj.mutations, scale, z, merged, sd);
+    j->regions_valid = 1;
+    if (j->group_region_mean)
+        memcpy(j->group_region_mean, z, (size_t)G * R * sizeof(double));
     for (int g = 0; g < G; g++)
         for (int r = 0; r < R; r++) {
             double *v = &z[(size_t)g * R + r];
@@ -73,15 +77,24 @@ static void region_deviations(struct job *j, const double *const *films, double 
         }
 }
 
+/* The statistics read the group films: no merge of j is on the pool.
+ * Each film is read twice: once for its luminance sums per tile and per
+ * region (R-hat's batches, the groups' agreement, means and regions all
+ * come from those), once by mf_stop_measure for the image and its error. */
 static void job_stats(struct job *j)
 {
     size_t pixels = (size_t)j->prep.width * (size_t)j->prep.height;
     uint64_t total = finish_mutations(j);
-    const double *films[256];
+    const double *films[256] = {NULL};
     group_films(j, films);
     double scale = (double)pixels * j->prep.pool.b;
-    if (total > j->last_batch_mutations) {
-        mf_conv_add_batch(&j->conv, films, j->sj.mutations);
+    int sums = j->sums.tile_sum != NULL ||
+               mf_conv_sums_init(&j->sums, j->sj.groups, j->prep.width, j->prep.height, j->opt.tile,
+                                 JOB_REGIONS_X, JOB_REGIONS_Y) == 0;
+    if (sums)
+        mf_conv_sums_update(&j->sums, films);
+    if (sums && total > j->last_batch_mutations) {
+        mf_conv_add_batch_sums(&j->conv, &j->sums, j->sj.mutations);
         j->last_batch_mutations = total;
     }
     struct mf_engine_result *r = &j->res;
@@ -92,10 +105,11 @@ static void job_stats(struct job *j)
                     &j->prep.pool, j->prep.direct, j->image, NULL, &e);
     r->est_relmse = e.est_relmse;
     r->rel_error = e.rel_error;
-    mf_conv_group_agreement(films, j->sj.mutations, j->sj.groups, j->prep.width, j->prep.height,
-                            j->opt.tile, scale, r->group_rel_rms);
-    mf_conv_group_means(films, j->sj.mutations, j->sj.groups, pixels, scale, j->group_mean, NULL);
-    region_deviations(j, films, scale);
+    if (sums) {
+        mf_conv_group_agreement_sums(&j->sums, j->sj.mutations, scale, r->group_rel_rms);
+        mf_conv_group_means_sums(&j->sums, j->sj.mutations, scale, j->group_mean);
+        region_deviations(j, scale);
+    }
     double t = mf_clock_now() - j->t_start;
     struct mf_engine_trace tr = {
         t,          total, r->est_relmse, r->conv_valid ? r->conv.max_rhat : -1,
@@ -187,6 +201,7 @@ static void job_ended(struct job *j)
     checkpoint_job_ended(j);
     finish_tell_watchers(j);
     struct mf_sched_counts keep = j->sj.counts;
+    mf_conv_sums_close(&j->sums);
     mf_sched_job_close(&j->sj);
     j->sj.counts = keep;
     mf_pool_close(&j->prep.pool);
@@ -204,10 +219,16 @@ void finish_fail(struct job *j, const char *fmt, ...)
     va_end(ap);
     j->state = JOB_FAILED;
     j->t_end = mf_clock_now();
-    j->res.mutations = finish_mutations(j);
     mf_log_warn("coordinator: job %s failed: %s", j->id, j->message);
-    job_ended(j);
+    j->end_failed = 1;
+    /* Its films are freed at the end: after its merges. */
+    if (merge_drained(j)) {
+        j->res.mutations = finish_mutations(j);
+        job_ended(j);
+    }
 }
+
+static void end_job(struct job *j, enum mf_engine_stop stop, enum mf_wire_job_state final);
 
 static void direct_only(struct job *j, size_t pixels)
 {
@@ -225,10 +246,33 @@ static void direct_only(struct job *j, size_t pixels)
     r->mutations = 0;
 }
 
-/* Ends a job: leases back, final image (chains + separate pass), files. */
+/* Ends a job: leases back, final image (chains + separate pass), files.
+ * With merges on the pool or queued, the leases go back now (nothing
+ * more is admitted) and the rest runs once the merges are done. */
 void finish_stop(struct job *j, enum mf_engine_stop stop, enum mf_wire_job_state final)
 {
     lease_end_all(j, "job finished");
+    if (j->end_failed)
+        return;
+    j->end_stop = stop;
+    j->end_final = final;
+    if (!merge_drained(j))
+        return;
+    end_job(j, stop, final);
+}
+
+void finish_end_now(struct job *j)
+{
+    if (j->end_failed) {
+        j->res.mutations = finish_mutations(j);
+        job_ended(j);
+    } else if (j->state == JOB_RUNNING) {
+        end_job(j, j->end_stop, j->end_final);
+    }
+}
+
+static void end_job(struct job *j, enum mf_engine_stop stop, enum mf_wire_job_state final)
+{
     j->t_end = mf_clock_now();
     struct mf_engine_result *r = &j->res;
     size_t pixels = (size_t)j->prep.width * (size_t)j->prep.height;
@@ -295,6 +339,24 @@ void finish_stop(struct job *j, enum mf_engine_stop stop, enum mf_wire_job_state
     job_ended(j);
 }
 
+/* A job whose end waits for its merges gets no more statistics. */
+static int merge_busy_ending(const struct job *j)
+{
+    return (j->merge.wants & MERGE_WANT_END) != 0;
+}
+
+/* Never more than ~3 % of the loop's time: big films with many groups get
+ * their statistics less often. */
+void finish_stats_now(struct job *j)
+{
+    if (j->state != JOB_RUNNING || j->stopping)
+        return;
+    double t0 = mf_clock_now();
+    job_stats(j);
+    double cost = mf_clock_now() - t0;
+    j->next_stats = t0 + fmax(j->co->opt.stats_interval, 30.0 * cost) - 0.05;
+}
+
 /* Once per stats_interval, from the tick: the workers' rates, then for
  * each running job the end of its stop, a budget reached, or its
  * statistics. */
@@ -318,13 +380,12 @@ void finish_tick(struct mf_coord *co, double now)
                 finish_stop(j, j->stop_reason, JOB_DONE);
         } else if (mf_stop_check(&j->opt, &budgets, &why)) {
             job_begin_stop(j, why);
-        } else if (now >= j->next_stats) {
-            /* About once a second, but never more than ~3 % of the loop's
-             * time: big films with many groups get their statistics less
-             * often. */
-            job_stats(j);
-            double cost = mf_clock_now() - now;
-            j->next_stats = now + fmax(co->opt.stats_interval, 30.0 * cost) - 0.05;
+        } else if (now >= j->next_stats && !merge_busy_ending(j)) {
+            /* About once a second; once the job's merges on the thread
+             * pool are done (the statistics read the films). */
+            j->next_stats = now + co->opt.stats_interval - 0.05;
+            if (merge_quiet(j, MERGE_WANT_STATS))
+                finish_stats_now(j);
         }
     }
 }

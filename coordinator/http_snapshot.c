@@ -117,20 +117,13 @@ static json_t *num(double v)
  * deviation from the merge in units of one group's spread. */
 static json_t *regions_json(const struct job *j)
 {
-    int w = j->prep.width, h = j->prep.height, G = j->sj.groups;
+    int G = j->sj.groups;
     enum { R = REGIONS_X * REGIONS_Y };
-    if (G < 2 || G > 256 || j->sj.film == NULL)
+    /* The last statistics' figures (finish.c): the films are not read
+     * here, they may be being merged into on the thread pool. */
+    if (G < 2 || G > 256 || !j->regions_valid || j->group_region_mean == NULL)
         return json_null();
-    double *gm = malloc((size_t)G * R * sizeof(double)), mean[R], sd[R];
-    const double *films[256];
-    for (int g = 0; g < G; g++)
-        films[g] = j->sj.film[g].rgb;
-    double scale = (double)w * h * j->prep.pool.b;
-    if (gm == NULL || mf_conv_region_means(films, j->sj.mutations, G, w, h, scale, REGIONS_X,
-                                           REGIONS_Y, gm, mean, sd) < 0) {
-        free(gm);
-        return json_null();
-    }
+    const double *gm = j->group_region_mean, *mean = j->region_mean, *sd = j->region_sd;
     json_t *out = json_pack("{s:i, s:i}", "nx", REGIONS_X, "ny", REGIONS_Y);
     json_t *merged = json_array(), *se = json_array(), *groups = json_array();
     for (int r = 0; r < R; r++) {
@@ -150,7 +143,6 @@ static json_t *regions_json(const struct job *j)
         json_array_append_new(groups, json_pack("{s:i, s:I, s:o, s:o}", "group", g, "mutations",
                                                 (json_int_t)j->sj.mutations[g], "mean", m, "z", z));
     }
-    free(gm);
     json_object_set_new(out, "merged", merged);
     json_object_set_new(out, "se", se);
     json_object_set_new(out, "groups", groups);

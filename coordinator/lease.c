@@ -261,6 +261,9 @@ void lease_expire(struct mf_coord *co)
 {
     double now = mf_clock_now();
     int any = 0;
+    /* The workers are not being read (merge.c): their silence is ours. */
+    if (co->merge_paused)
+        return;
     for (size_t i = 0; i < co->job_count; i++) {
         struct job *j = co->jobs[i];
         if (j->state != JOB_RUNNING)

@@ -239,7 +239,7 @@ static void add_delta(struct mf_film *film, const struct mf_delta *d)
     }
 }
 
-enum mf_merge_result mf_sched_merge(struct mf_sched_job *j, const struct mf_delta *d,
+enum mf_merge_result mf_sched_admit(struct mf_sched_job *j, const struct mf_delta *d,
                                     int from_worker)
 {
     struct mf_lease *l = mf_sched_find(j, d->lease);
@@ -255,10 +255,6 @@ enum mf_merge_result mf_sched_merge(struct mf_sched_job *j, const struct mf_delt
         j->counts.duplicates++;
         return MF_MERGE_DUPLICATE;
     }
-    if (!(d->patches ? patches_fit(j, d) : dense_fits(j, d))) {
-        j->counts.malformed++;
-        return MF_MERGE_MALFORMED;
-    }
     /* Deltas are numbered 1, 2, 3, ... under each epoch (one TCP stream
      * carries them in order): a jump would make every later delta, and
      * all the real ones, look like duplicates. */
@@ -267,13 +263,43 @@ enum mf_merge_result mf_sched_merge(struct mf_sched_job *j, const struct mf_delt
         j->counts.implausible++;
         return MF_MERGE_IMPLAUSIBLE;
     }
-    add_delta(&j->film[l->group], d);
-    j->mutations[l->group] += d->mutations;
     l->last_seq = d->sequence;
     l->heard_at = d->now;
     l->refusals = 0;
+    return MF_MERGE_APPLIED;
+}
+
+int mf_sched_add_film(struct mf_film *film, const struct mf_delta *d)
+{
+    struct mf_sched_job shape = {.width = film->width, .height = film->height};
+    if (!(d->patches ? patches_fit(&shape, d) : dense_fits(&shape, d)))
+        return MF_MERGE_MALFORMED;
+    add_delta(film, d);
+    return MF_MERGE_APPLIED;
+}
+
+void mf_sched_commit(struct mf_sched_job *j, int group, const struct mf_delta *d)
+{
+    j->mutations[group] += d->mutations;
     add_counts(&j->counts, d);
     j->counts.applied++;
+}
+
+enum mf_merge_result mf_sched_merge(struct mf_sched_job *j, const struct mf_delta *d,
+                                    int from_worker)
+{
+    struct mf_lease *l = mf_sched_find(j, d->lease);
+    if (l && d->epoch == l->epoch && l->worker == from_worker && d->sequence > l->last_seq &&
+        !(d->patches ? patches_fit(j, d) : dense_fits(j, d))) {
+        j->counts.malformed++;
+        return MF_MERGE_MALFORMED;
+    }
+    enum mf_merge_result r = mf_sched_admit(j, d, from_worker);
+    if (r != MF_MERGE_APPLIED)
+        return r;
+    int group = mf_sched_find(j, d->lease)->group;
+    add_delta(&j->film[group], d);
+    mf_sched_commit(j, group, d);
     return MF_MERGE_APPLIED;
 }
 

@@ -151,6 +151,22 @@ enum mf_merge_result {
 enum mf_merge_result mf_sched_merge(struct mf_sched_job *j, const struct mf_delta *d,
                                     int from_worker);
 
+/* mf_sched_merge in three steps, for a merge whose film addition runs on
+ * another thread. mf_sched_admit makes the checks of (lease, epoch,
+ * sequence), the holder and the mutation bound, and on success
+ * (MF_MERGE_APPLIED) moves the lease's sequence on, so that the same
+ * delta is never admitted twice; the film is not looked at.
+ * mf_sched_add_film checks d's film against film's size and values and
+ * adds it (MF_MERGE_APPLIED) or changes nothing (MF_MERGE_MALFORMED); it
+ * touches film alone, so it may run off the job's thread while nothing
+ * else reads or writes that film. mf_sched_commit then adds d's mutations
+ * and counters to group's. A delta admitted but malformed adds nothing:
+ * its mutations are not counted, as its film is not. */
+enum mf_merge_result mf_sched_admit(struct mf_sched_job *j, const struct mf_delta *d,
+                                    int from_worker);
+int mf_sched_add_film(struct mf_film *film, const struct mf_delta *d);
+void mf_sched_commit(struct mf_sched_job *j, int group, const struct mf_delta *d);
+
 const char *mf_merge_name(enum mf_merge_result r);
 
 /* The policy across workers and jobs. A worker's load is the chains it

@@ -61,8 +61,10 @@ int seedpool_job_buffers(struct job *j)
     j->se = calloc(n, sizeof(float));
     j->res.group_rel_rms = calloc((size_t)j->prep.groups, sizeof(double));
     size_t regions = JOB_REGIONS_X * JOB_REGIONS_Y;
-    j->group_mean = calloc((size_t)j->prep.groups * (1 + regions), sizeof(double));
+    j->group_mean = calloc((size_t)j->prep.groups * (1 + 2 * regions), sizeof(double));
     j->group_region_z = j->group_mean ? j->group_mean + j->prep.groups : NULL;
+    j->group_region_mean =
+        j->group_mean ? j->group_region_z + (size_t)j->prep.groups * regions : NULL;
     if (rc == 0 && (!j->image || !j->se || !j->res.group_rel_rms || !j->group_mean))
         rc = MF_ENOMEM;
     /* At least 16 deltas per chain, so that R-hat has batches to use. */

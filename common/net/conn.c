@@ -69,6 +69,21 @@ void mf_conn_close(struct mf_conn *c, int status, const char *reason)
     uv_close((uv_handle_t *)&c->tcp, on_closed);
 }
 
+static void on_alloc(uv_handle_t *h, size_t suggested, uv_buf_t *buf);
+static void on_read(uv_stream_t *s, ssize_t nread, const uv_buf_t *buf);
+
+void mf_conn_pause(struct mf_conn *c, int pause)
+{
+    pause = pause != 0;
+    if (c->detached || c->closing || c->failed || c->paused == pause)
+        return;
+    c->paused = pause;
+    if (pause)
+        uv_read_stop((uv_stream_t *)&c->tcp);
+    else
+        uv_read_start((uv_stream_t *)&c->tcp, on_alloc, on_read);
+}
+
 static void on_alloc(uv_handle_t *h, size_t suggested, uv_buf_t *buf)
 {
     (void)h;

@@ -52,6 +52,7 @@ struct mf_conn {
     int shut;                   /* mf_conn_shutdown ran: nothing more is sent or dispatched */
     int detached;               /* no socket (mf_conn_new_detached) */
     int close_when_written;     /* detached: mf_conn_fail's Error waits to be "written" */
+    int paused;                 /* mf_conn_pause: the socket is not read */
     uint64_t frames_in, frames_out, bytes_in, bytes_out;
     char peer[64];
     char reason[200];
@@ -100,6 +101,10 @@ void mf_conn_set_limit(struct mf_conn *c, size_t limit);
 void mf_conn_fail(struct mf_conn *c, uint32_t code, uint64_t request, const char *fmt, ...)
     __attribute__((format(printf, 4, 5)));
 void mf_conn_close(struct mf_conn *c, int status, const char *reason);
+/* Back-pressure: with pause set, nothing more is read from the socket
+ * (frames already read are still dispatched) until it is called again
+ * with pause 0. A no-op on a closing, failed or detached connection. */
+void mf_conn_pause(struct mf_conn *c, int pause);
 /* A clean end from this side: once every frame queued so far is written,
  * the write side is shut, so the peer reads our last frame and then the
  * end of the stream (closing at once instead, with the peer's frames

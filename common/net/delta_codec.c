@@ -148,12 +148,10 @@ size_t mf_delta_codec_split(const struct mf_delta_encoding *e, size_t budget, si
     return parts;
 }
 
-int mf_delta_codec_decoder_init(struct mf_delta_decoder *d, int width, int height, int tile,
-                                int codec, char *why, size_t why_len)
+int mf_delta_codec_check_kind(struct mf_delta_grid *g, int width, int height, int tile, int codec,
+                              char *why, size_t why_len)
 {
-    memset(d, 0, sizeof(*d));
-    d->prev = UINT32_MAX;
-    if (mf_delta_codec_grid(&d->grid, width, height, tile) < 0) {
+    if (mf_delta_codec_grid(g, width, height, tile) < 0) {
         snprintf(why, why_len, "tile size %d for a %dx%d film (expected %d to %d)", tile, width,
                  height, MF_DELTA_TILE_MIN, MF_DELTA_TILE_MAX);
         return MF_EPROTO;
@@ -162,6 +160,16 @@ int mf_delta_codec_decoder_init(struct mf_delta_decoder *d, int width, int heigh
         snprintf(why, why_len, "unknown tile codec %d", codec);
         return MF_EPROTO;
     }
+    return 0;
+}
+
+int mf_delta_codec_decoder_init(struct mf_delta_decoder *d, int width, int height, int tile,
+                                int codec, char *why, size_t why_len)
+{
+    memset(d, 0, sizeof(*d));
+    d->prev = UINT32_MAX;
+    if (mf_delta_codec_check_kind(&d->grid, width, height, tile, codec, why, why_len) < 0)
+        return MF_EPROTO;
     d->codec = codec;
     d->dctx = ZSTD_createDCtx();
     d->planes = malloc((size_t)tile * (size_t)tile * 3 * sizeof(float));
@@ -175,18 +183,18 @@ void mf_delta_codec_decoder_close(struct mf_delta_decoder *d)
     memset(d, 0, sizeof(*d));
 }
 
-int mf_delta_codec_decode_tile(struct mf_delta_decoder *d, uint32_t index, const uint8_t *data,
-                               size_t len, float *out, struct mf_delta_rect *r, char *why,
-                               size_t why_len)
+int mf_delta_codec_check_tile(const struct mf_delta_grid *g, uint32_t prev, uint32_t index,
+                              const uint8_t *data, size_t len, struct mf_delta_rect *r, char *why,
+                              size_t why_len)
 {
-    uint64_t total = (uint64_t)d->grid.cols * d->grid.rows;
-    if (index >= total || (d->prev != UINT32_MAX && index <= d->prev)) {
+    uint64_t total = (uint64_t)g->cols * g->rows;
+    if (index >= total || (prev != UINT32_MAX && index <= prev)) {
         snprintf(why, why_len, "tile %u out of range or not after tile %lld (%llu tiles)", index,
-                 d->prev == UINT32_MAX ? -1LL : (long long)d->prev, (unsigned long long)total);
+                 prev == UINT32_MAX ? -1LL : (long long)prev, (unsigned long long)total);
         return MF_EPROTO;
     }
-    *r = mf_delta_codec_rect(&d->grid, index);
-    size_t n = (size_t)r->w * (size_t)r->h * 3, want = n * sizeof(float);
+    *r = mf_delta_codec_rect(g, index);
+    size_t want = (size_t)r->w * (size_t)r->h * 3 * sizeof(float);
     /* Exactly one frame, declaring the tile's exact size, before any work:
      * a frame that claims more cannot make this process allocate it. */
     if (data == NULL || len == 0 || ZSTD_findFrameCompressedSize(data, len) != len ||
@@ -194,6 +202,17 @@ int mf_delta_codec_decode_tile(struct mf_delta_decoder *d, uint32_t index, const
         snprintf(why, why_len, "tile %u is not one zstd frame of %zu bytes", index, want);
         return MF_EPROTO;
     }
+    return 0;
+}
+
+int mf_delta_codec_decode_tile(struct mf_delta_decoder *d, uint32_t index, const uint8_t *data,
+                               size_t len, float *out, struct mf_delta_rect *r, char *why,
+                               size_t why_len)
+{
+    int rc = mf_delta_codec_check_tile(&d->grid, d->prev, index, data, len, r, why, why_len);
+    if (rc < 0)
+        return rc;
+    size_t n = (size_t)r->w * (size_t)r->h * 3, want = n * sizeof(float);
     void *dst = d->codec == MF_DELTA_CODEC_SHUFFLE_ZSTD ? (void *)d->planes : (void *)out;
     size_t got = ZSTD_decompressDCtx(d->dctx, dst, want, data, len);
     if (ZSTD_isError(got) || got != want) {

@@ -98,6 +98,18 @@ struct mf_delta_decoder {
 int mf_delta_codec_decoder_init(struct mf_delta_decoder *d, int width, int height, int tile,
                                 int codec, char *why, size_t why_len);
 void mf_delta_codec_decoder_close(struct mf_delta_decoder *d);
+/* The checks of mf_delta_codec_decoder_init alone, with no allocation:
+ * fills g, or returns MF_EPROTO (reason in why). */
+int mf_delta_codec_check_kind(struct mf_delta_grid *g, int width, int height, int tile, int codec,
+                              char *why, size_t why_len);
+/* The checks of mf_delta_codec_decode_tile that need no decompression
+ * (prev is the last index taken, UINT32_MAX before the first): writes the
+ * tile's rectangle to r and returns 0, or MF_EPROTO (reason in why). A
+ * tile that passes them decodes to exactly its rectangle's floats, or the
+ * decoder refuses it. */
+int mf_delta_codec_check_tile(const struct mf_delta_grid *g, uint32_t prev, uint32_t index,
+                              const uint8_t *data, size_t len, struct mf_delta_rect *r, char *why,
+                              size_t why_len);
 
 /* Decodes the next tile: index must be below the tile count and above the
  * last one decoded. Writes the tile's 3 * w * h floats to out, which has

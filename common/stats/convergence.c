@@ -82,7 +82,10 @@ static void merge_pairs(struct mf_conv *c)
     c->batches = half;
 }
 
-void mf_conv_add_batch(struct mf_conv *c, const double *const *films, const uint64_t *mutations)
+/* this: groups x tiles luminance sums, or NULL to compute them into the
+ * scratch half of prev_sum. */
+static void add_batch(struct mf_conv *c, const double *const *films, const double *this,
+                      const uint64_t *mutations)
 {
     for (int g = 0; g < c->groups; g++)
         if (mutations[g] <= c->prev_mut[g])
@@ -92,7 +95,10 @@ void mf_conv_add_batch(struct mf_conv *c, const double *const *films, const uint
     double *sums = c->prev_sum + (size_t)c->groups * c->tiles; /* second half: this batch */
     for (int g = 0; g < c->groups; g++) {
         double *ts = sums + (size_t)g * c->tiles;
-        tile_sums(films[g], c->width, c->height, c->tile, ts);
+        if (this)
+            memcpy(ts, this + (size_t)g * c->tiles, (size_t)c->tiles * sizeof(double));
+        else
+            tile_sums(films[g], c->width, c->height, c->tile, ts);
         double dn = (double)(mutations[g] - c->prev_mut[g]);
         double *prev = c->prev_sum + (size_t)g * c->tiles;
         for (int t = 0; t < c->tiles; t++) {
@@ -103,6 +109,72 @@ void mf_conv_add_batch(struct mf_conv *c, const double *const *films, const uint
         c->prev_mut[g] = mutations[g];
     }
     c->batches++;
+}
+
+void mf_conv_add_batch(struct mf_conv *c, const double *const *films, const uint64_t *mutations)
+{
+    add_batch(c, films, NULL, mutations);
+}
+
+void mf_conv_add_batch_sums(struct mf_conv *c, const struct mf_conv_sums *s,
+                            const uint64_t *mutations)
+{
+    add_batch(c, NULL, s->tile_sum, mutations);
+}
+
+int mf_conv_sums_init(struct mf_conv_sums *s, int groups, int width, int height, int tile, int nx,
+                      int ny)
+{
+    memset(s, 0, sizeof(*s));
+    s->groups = groups;
+    s->width = width;
+    s->height = height;
+    s->tile = tile;
+    s->tiles_x = (width + tile - 1) / tile;
+    s->tiles = s->tiles_x * ((height + tile - 1) / tile);
+    s->nx = nx;
+    s->ny = ny;
+    s->tile_sum = calloc((size_t)groups * (size_t)s->tiles, sizeof(double));
+    s->region_sum = calloc((size_t)groups * (size_t)(nx * ny), sizeof(double));
+    s->region_count = calloc((size_t)(nx * ny), sizeof(size_t));
+    if (s->tile_sum == NULL || s->region_sum == NULL || s->region_count == NULL) {
+        mf_conv_sums_close(s);
+        return MF_ENOMEM;
+    }
+    for (int y = 0; y < height; y++)
+        for (int x = 0; x < width; x++)
+            s->region_count[(y * ny / height) * nx + x * nx / width]++;
+    return 0;
+}
+
+void mf_conv_sums_close(struct mf_conv_sums *s)
+{
+    free(s->tile_sum);
+    free(s->region_sum);
+    free(s->region_count);
+    memset(s, 0, sizeof(*s));
+}
+
+/* Each pixel's luminance once, into its tile's and its region's sums. */
+void mf_conv_sums_update(struct mf_conv_sums *s, const double *const *films)
+{
+    int regions = s->nx * s->ny, w = s->width, h = s->height;
+    for (int g = 0; g < s->groups; g++) {
+        double *ts = s->tile_sum + (size_t)g * s->tiles;
+        double *rs = s->region_sum + (size_t)g * regions;
+        memset(ts, 0, (size_t)s->tiles * sizeof(double));
+        memset(rs, 0, (size_t)regions * sizeof(double));
+        for (int y = 0; y < h; y++) {
+            const double *f = films[g] + 3 * (size_t)y * (size_t)w;
+            double *trow = ts + (size_t)(y / s->tile) * s->tiles_x;
+            double *rrow = rs + (size_t)(y * s->ny / h) * s->nx;
+            for (int x = 0; x < w; x++) {
+                double l = lum(f + 3 * (size_t)x);
+                trow[x / s->tile] += l;
+                rrow[x * s->nx / w] += l;
+            }
+        }
+    }
 }
 
 static int cmp_double(const void *a, const void *b)
@@ -485,20 +557,16 @@ size_t mf_conv_mask_bright(const float *reference, const float *image, int width
     return bright;
 }
 
-int mf_conv_group_agreement(const double *const *films, const uint64_t *mutations, int groups,
-                            int width, int height, int tile, double scale, double *rms)
+/* tiles: groups x nt luminance sums, then merged[nt], scaled in place. */
+static void agreement(double *tiles, const uint64_t *mutations, int groups, int nt, double scale,
+                      double *rms)
 {
-    int nt = ((width + tile - 1) / tile) * ((height + tile - 1) / tile);
-    double *tiles = calloc((size_t)nt * (size_t)(groups + 1), sizeof(double));
-    if (tiles == NULL)
-        return MF_ENOMEM;
     double *merged = tiles + (size_t)groups * nt;
     uint64_t total = 0;
     for (int g = 0; g < groups; g++)
         total += mutations[g];
     for (int g = 0; g < groups; g++) {
         double *tg = tiles + (size_t)g * nt;
-        tile_sums(films[g], width, height, tile, tg);
         for (int t = 0; t < nt; t++) {
             merged[t] += total ? scale * tg[t] / (double)total : 0.0;
             tg[t] = mutations[g] ? scale * tg[t] / (double)mutations[g] : 0.0;
@@ -512,8 +580,45 @@ int mf_conv_group_agreement(const double *const *films, const uint64_t *mutation
         }
         rms[g] = sqrt(sum / nt);
     }
+}
+
+int mf_conv_group_agreement(const double *const *films, const uint64_t *mutations, int groups,
+                            int width, int height, int tile, double scale, double *rms)
+{
+    int nt = ((width + tile - 1) / tile) * ((height + tile - 1) / tile);
+    double *tiles = calloc((size_t)nt * (size_t)(groups + 1), sizeof(double));
+    if (tiles == NULL)
+        return MF_ENOMEM;
+    for (int g = 0; g < groups; g++)
+        tile_sums(films[g], width, height, tile, tiles + (size_t)g * nt);
+    agreement(tiles, mutations, groups, nt, scale, rms);
     free(tiles);
     return 0;
+}
+
+int mf_conv_group_agreement_sums(const struct mf_conv_sums *s, const uint64_t *mutations,
+                                 double scale, double *rms)
+{
+    size_t gt = (size_t)s->groups * (size_t)s->tiles;
+    double *tiles = calloc(gt + (size_t)s->tiles, sizeof(double));
+    if (tiles == NULL)
+        return MF_ENOMEM;
+    memcpy(tiles, s->tile_sum, gt * sizeof(double));
+    agreement(tiles, mutations, s->groups, s->tiles, scale, rms);
+    free(tiles);
+    return 0;
+}
+
+void mf_conv_group_means_sums(const struct mf_conv_sums *s, const uint64_t *mutations, double scale,
+                              double *means)
+{
+    size_t pixels = (size_t)s->width * (size_t)s->height;
+    for (int g = 0; g < s->groups; g++) {
+        double l = 0.0;
+        for (int t = 0; t < s->tiles; t++)
+            l += s->tile_sum[(size_t)g * s->tiles + t];
+        means[g] = mutations[g] ? scale * l / ((double)mutations[g] * (double)pixels) : 0.0;
+    }
 }
 
 void mf_conv_group_means(const double *const *films, const uint64_t *mutations, int groups,
@@ -529,41 +634,23 @@ void mf_conv_group_means(const double *const *films, const uint64_t *mutations, 
     }
 }
 
-int mf_conv_region_means(const double *const *films, const uint64_t *mutations, int groups,
-                         int width, int height, double scale, int nx, int ny, double *group_means,
-                         double *merged, double *sd)
+/* sum: groups x regions luminance sums; count: pixels per region. */
+static void regions(const double *sum, const size_t *count, const uint64_t *mutations, int groups,
+                    int regions_n, double scale, double *group_means, double *merged, double *sd)
 {
-    int regions = nx * ny;
-    size_t *count = calloc((size_t)regions, sizeof(size_t));
-    double *sum = calloc((size_t)groups * (size_t)regions, sizeof(double));
-    if (count == NULL || sum == NULL) {
-        free(count);
-        free(sum);
-        return MF_ENOMEM;
-    }
-    for (int y = 0; y < height; y++)
-        for (int x = 0; x < width; x++)
-            count[(y * ny / height) * nx + x * nx / width]++;
     uint64_t total = 0;
-    for (int g = 0; g < groups; g++) {
+    for (int g = 0; g < groups; g++)
         total += mutations[g];
-        for (int y = 0; y < height; y++) {
-            double *row = sum + (size_t)g * regions + (size_t)(y * ny / height) * nx;
-            const double *f = films[g] + 3 * (size_t)y * (size_t)width;
-            for (int x = 0; x < width; x++)
-                row[x * nx / width] += lum(f + 3 * (size_t)x);
-        }
-    }
-    for (int r = 0; r < regions; r++) {
+    for (int r = 0; r < regions_n; r++) {
         double all = 0.0, s1 = 0.0, s2 = 0.0;
         int n = 0;
         for (int g = 0; g < groups; g++) {
-            double v = sum[(size_t)g * regions + r];
+            double v = sum[(size_t)g * regions_n + r];
             all += v;
             double m = mutations[g] && count[r]
                            ? scale * v / ((double)mutations[g] * (double)count[r])
                            : (double)NAN;
-            group_means[(size_t)g * regions + r] = m;
+            group_means[(size_t)g * regions_n + r] = m;
             if (isfinite(m)) {
                 s1 += m;
                 s2 += m * m;
@@ -574,9 +661,41 @@ int mf_conv_region_means(const double *const *films, const uint64_t *mutations, 
             total && count[r] ? scale * all / ((double)total * (double)count[r]) : (double)NAN;
         sd[r] = n > 1 ? sqrt(fmax(0.0, (s2 - s1 * s1 / n) / (n - 1))) : (double)NAN;
     }
+}
+
+int mf_conv_region_means(const double *const *films, const uint64_t *mutations, int groups,
+                         int width, int height, double scale, int nx, int ny, double *group_means,
+                         double *merged, double *sd)
+{
+    int regions_n = nx * ny;
+    size_t *count = calloc((size_t)regions_n, sizeof(size_t));
+    double *sum = calloc((size_t)groups * (size_t)regions_n, sizeof(double));
+    if (count == NULL || sum == NULL) {
+        free(count);
+        free(sum);
+        return MF_ENOMEM;
+    }
+    for (int y = 0; y < height; y++)
+        for (int x = 0; x < width; x++)
+            count[(y * ny / height) * nx + x * nx / width]++;
+    for (int g = 0; g < groups; g++)
+        for (int y = 0; y < height; y++) {
+            double *row = sum + (size_t)g * regions_n + (size_t)(y * ny / height) * nx;
+            const double *f = films[g] + 3 * (size_t)y * (size_t)width;
+            for (int x = 0; x < width; x++)
+                row[x * nx / width] += lum(f + 3 * (size_t)x);
+        }
+    regions(sum, count, mutations, groups, regions_n, scale, group_means, merged, sd);
     free(count);
     free(sum);
     return 0;
+}
+
+void mf_conv_region_means_sums(const struct mf_conv_sums *s, const uint64_t *mutations,
+                               double scale, double *group_means, double *merged, double *sd)
+{
+    regions(s->region_sum, s->region_count, mutations, s->groups, s->nx * s->ny, scale, group_means,
+            merged, sd);
 }
 
 double mf_conv_mean(const double *const *films, const uint64_t *mutations, int groups,

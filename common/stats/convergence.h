@@ -132,6 +132,33 @@ double mf_conv_mean(const double *const *films, const uint64_t *mutations, int g
 int mf_conv_group_agreement(const double *const *films, const uint64_t *mutations, int groups,
                             int width, int height, int tile, double scale, double *rms);
 
+/* The per-group figures above from one pass over the films: each group's
+ * luminance summed per tile (tile x tile pixels, as struct mf_conv's) and
+ * per region (an nx x ny grid, as mf_conv_region_means). The statistics
+ * of a round read each film once for these (mf_conv_sums_update), then
+ * mf_conv_add_batch_sums, mf_conv_group_agreement_sums,
+ * mf_conv_group_means_sums and mf_conv_region_means_sums give what their
+ * film-reading counterparts give, up to the order of the sums. */
+struct mf_conv_sums {
+    int groups, width, height, tile, tiles_x, tiles, nx, ny;
+    double *tile_sum;     /* groups x tiles */
+    double *region_sum;   /* groups x nx * ny */
+    size_t *region_count; /* pixels per region */
+};
+int mf_conv_sums_init(struct mf_conv_sums *s, int groups, int width, int height, int tile, int nx,
+                      int ny);
+void mf_conv_sums_close(struct mf_conv_sums *s);
+void mf_conv_sums_update(struct mf_conv_sums *s, const double *const *films);
+/* s's tile size must be c's. */
+void mf_conv_add_batch_sums(struct mf_conv *c, const struct mf_conv_sums *s,
+                            const uint64_t *mutations);
+int mf_conv_group_agreement_sums(const struct mf_conv_sums *s, const uint64_t *mutations,
+                                 double scale, double *rms);
+void mf_conv_group_means_sums(const struct mf_conv_sums *s, const uint64_t *mutations, double scale,
+                              double *means);
+void mf_conv_region_means_sums(const struct mf_conv_sums *s, const uint64_t *mutations,
+                               double scale, double *group_means, double *merged, double *sd);
+
 /* relMSE, MSE and SMAPE of an image against a reference (luminance). */
 struct mf_conv_metrics {
     double relmse, mse, smape;
