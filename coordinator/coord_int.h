@@ -187,7 +187,8 @@ struct job {
     uint64_t last_batch_mutations;
     /* Stopping: the holders were asked for their last deltas. */
     int stopping;
-    double next_stats; /* when job_stats may run again */
+    double next_stats; /* when the statistics may run again */
+    int stats_busy;    /* they are being measured on the thread pool */
     enum mf_engine_stop stop_reason;
     double stop_deadline;
     uv_work_t work;
@@ -375,6 +376,11 @@ int merge_quiet(struct job *j, enum merge_want want);
 /* For the end: 1 when j has nothing on the pool or queued, else the end
  * runs (finish_end_now) once it has. */
 int merge_drained(struct job *j);
+/* A reader on the thread pool (the statistics): while held, j's merges
+ * wait and j does not end; called when none is on the pool (merge_quiet
+ * said so). merge_hold_end, on the loop, lets them go on. */
+void merge_hold_begin(struct job *j);
+void merge_hold_end(struct job *j);
 /* A checkpoint's marks (n of them) lowered below the deltas admitted but
  * still queued, which its films do not hold. */
 void merge_unapplied_marks(const struct job *j, struct mf_store_lease_mark *marks, size_t n);
@@ -395,7 +401,7 @@ void checkpoint_note(struct mf_coord *co, const char *fmt, ...)
     __attribute__((format(printf, 2, 3)));
 
 /* finish.c: statistics, the stop rule, results, and a job's end. */
-/* The statistics, now (no merge of j is on the pool). */
+/* The statistics, started now on the thread pool (no merge of j is on it). */
 void finish_stats_now(struct job *j);
 /* The end finish_stop or finish_fail put off while merges ran. */
 void finish_end_now(struct job *j);

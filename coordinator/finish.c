@@ -55,65 +55,105 @@ static void job_begin_stop(struct job *j, enum mf_engine_stop stop)
         finish_stop(j, stop, JOB_DONE);
 }
 
+/* A round of statistics, measured on the thread pool while the job's
+ * merges are held (merge_hold_begin), so that the films stand still; the
+ * figures are written to this work's own buffers and taken over on the
+ * loop (stats_done), where the loop's readers (status, the dashboard)
+ * find them. */
+struct stats_work {
+    uv_work_t work;
+    struct job *job;
+    const double *films[256];
+    uint64_t mutations[256];
+    float *image; /* the loop's previous image, swapped in when done */
+    struct mf_stop_error e;
+    double *rms, *means, *gm; /* groups, groups, groups x regions */
+    double region_mean[JOB_REGIONS_X * JOB_REGIONS_Y], region_sd[JOB_REGIONS_X * JOB_REGIONS_Y];
+    int sums;
+    double started, seconds;
+};
+
+static void stats_free(struct stats_work *w)
+{
+    if (w == NULL)
+        return;
+    free(w->image);
+    free(w->rms);
+    free(w);
+}
+
+/* On the thread pool: reads the films and the job's setup, which nothing
+ * changes meanwhile; writes only w and j->sums (which only this reads). */
+static void on_stats_work(uv_work_t *u)
+{
+    struct stats_work *w = u->data;
+    struct job *j = w->job;
+    int G = j->sj.groups;
+    double t0 = mf_clock_now();
+    double scale = (double)j->prep.width * (double)j->prep.height * j->prep.pool.b;
+    if (w->sums) {
+        mf_conv_sums_update(&j->sums, w->films);
+        mf_conv_group_agreement_sums(&j->sums, w->mutations, scale, w->rms);
+        mf_conv_group_means_sums(&j->sums, w->mutations, scale, w->means);
+        mf_conv_region_means_sums(&j->sums, w->mutations, scale, w->gm, w->region_mean,
+                                  w->region_sd);
+    }
+    mf_stop_measure(w->films, w->mutations, G, j->prep.width, j->prep.height, &j->prep.pool,
+                    j->prep.direct, w->image, NULL, &w->e);
+    w->seconds = mf_clock_now() - t0;
+}
+
 /* j->group_region_z: each group's region means against the merge's, in
  * units of the groups' spread (as mf_conv_region_means). */
-static void region_deviations(struct job *j, double scale)
+static void take_regions(struct job *j, const struct stats_work *w)
 {
     enum { R = JOB_REGIONS_X * JOB_REGIONS_Y };
     int G = j->sj.groups;
-    double *merged = j->region_mean, *sd = j->region_sd;
     double *z = j->group_region_z;
-    j->regions_valid = 0;
-    if (z == NULL)
+    if (z == NULL || !w->sums)
         return;
-    mf_conv_region_means_sums(&j->sums, j->sj.mutations, scale, z, merged, sd);
-    j->regions_valid = 1;
+    memcpy(j->region_mean, w->region_mean, sizeof(j->region_mean));
+    memcpy(j->region_sd, w->region_sd, sizeof(j->region_sd));
     if (j->group_region_mean)
-        memcpy(j->group_region_mean, z, (size_t)G * R * sizeof(double));
+        memcpy(j->group_region_mean, w->gm, (size_t)G * R * sizeof(double));
     for (int g = 0; g < G; g++)
         for (int r = 0; r < R; r++) {
-            double *v = &z[(size_t)g * R + r];
-            *v = sd[r] > 0.0 ? (*v - merged[r]) / sd[r] : (double)NAN;
+            double v = w->gm[(size_t)g * R + r], sd = w->region_sd[r];
+            z[(size_t)g * R + r] = sd > 0.0 ? (v - w->region_mean[r]) / sd : (double)NAN;
         }
+    j->regions_valid = 1;
 }
 
-/* The statistics read the group films: no merge of j is on the pool.
- * Each film is read twice: once for its luminance sums per tile and per
- * region (R-hat's batches, the groups' agreement, means and regions all
- * come from those), once by mf_stop_measure for the image and its error. */
-static void job_stats(struct job *j)
+/* Back on the loop: R-hat's batch, the figures, the trace and the stop
+ * rule. */
+static void stats_apply(struct job *j, struct stats_work *w)
 {
     size_t pixels = (size_t)j->prep.width * (size_t)j->prep.height;
-    uint64_t total = finish_mutations(j);
-    const double *films[256] = {NULL};
-    group_films(j, films);
-    double scale = (double)pixels * j->prep.pool.b;
-    int sums = j->sums.tile_sum != NULL ||
-               mf_conv_sums_init(&j->sums, j->sj.groups, j->prep.width, j->prep.height, j->opt.tile,
-                                 JOB_REGIONS_X, JOB_REGIONS_Y) == 0;
-    if (sums)
-        mf_conv_sums_update(&j->sums, films);
-    if (sums && total > j->last_batch_mutations) {
-        mf_conv_add_batch_sums(&j->conv, &j->sums, j->sj.mutations);
+    int G = j->sj.groups;
+    uint64_t total = 0;
+    for (int g = 0; g < G; g++)
+        total += w->mutations[g];
+    if (w->sums && total > j->last_batch_mutations) {
+        mf_conv_add_batch_sums(&j->conv, &j->sums, w->mutations);
         j->last_batch_mutations = total;
     }
     struct mf_engine_result *r = &j->res;
     r->conv_valid = mf_conv_diagnose(&j->conv, &r->conv) == 0;
     mf_report_flag_sentence(r, j->flags, sizeof(j->flags));
-    struct mf_stop_error e;
-    mf_stop_measure(films, j->sj.mutations, j->sj.groups, j->prep.width, j->prep.height,
-                    &j->prep.pool, j->prep.direct, j->image, NULL, &e);
-    r->est_relmse = e.est_relmse;
-    r->rel_error = e.rel_error;
-    if (sums) {
-        mf_conv_group_agreement_sums(&j->sums, j->sj.mutations, scale, r->group_rel_rms);
-        mf_conv_group_means_sums(&j->sums, j->sj.mutations, scale, j->group_mean);
-        region_deviations(j, scale);
+    float *image = j->image;
+    j->image = w->image;
+    w->image = image;
+    r->est_relmse = w->e.est_relmse;
+    r->rel_error = w->e.rel_error;
+    if (w->sums) {
+        memcpy(r->group_rel_rms, w->rms, (size_t)G * sizeof(double));
+        memcpy(j->group_mean, w->means, (size_t)G * sizeof(double));
+        take_regions(j, w);
     }
     double t = mf_clock_now() - j->t_start;
     struct mf_engine_trace tr = {
-        t,          total, r->est_relmse, r->conv_valid ? r->conv.max_rhat : -1,
-        e.b_rel_se, -1.0,  -1.0,          -1.0};
+        t,    total, r->est_relmse, r->conv_valid ? r->conv.max_rhat : -1, w->e.b_rel_se,
+        -1.0, -1.0,  -1.0};
     if (mf_array_reserve((void **)&r->trace, &r->trace_cap, r->trace_count + 1,
                          sizeof(*r->trace)) == 0)
         r->trace[r->trace_count++] = tr;
@@ -124,6 +164,59 @@ static void job_stats(struct job *j)
     else
         for (size_t i = 0; i < j->watcher_count; i++)
             query_send_status(j->watchers[i], j, 0);
+}
+
+static void on_stats_done(uv_work_t *u, int status)
+{
+    struct stats_work *w = u->data;
+    struct job *j = w->job;
+    j->stats_busy = 0;
+    /* Never more than ~3 % of the pool's time: big films with many groups
+     * get their statistics less often. */
+    j->next_stats = w->started + fmax(j->co->opt.stats_interval, 30.0 * w->seconds) - 0.05;
+    if (status == 0 && j->state == JOB_RUNNING && !j->stopping)
+        stats_apply(j, w);
+    stats_free(w);
+    merge_hold_end(j);
+}
+
+/* The statistics read the group films: no merge of j is on the pool, and
+ * none goes there until they are done. Each film is read twice: once for
+ * its luminance sums per tile and per region (R-hat's batches, the
+ * groups' agreement, means and regions all come from those), once by
+ * mf_stop_measure for the image and its error. */
+void finish_stats_now(struct job *j)
+{
+    if (j->state != JOB_RUNNING || j->stopping || j->stats_busy)
+        return;
+    int G = j->sj.groups;
+    size_t pixels = (size_t)j->prep.width * (size_t)j->prep.height;
+    enum { R = JOB_REGIONS_X * JOB_REGIONS_Y };
+    struct stats_work *w = calloc(1, sizeof(*w));
+    if (w == NULL || G > 256)
+        goto fail;
+    w->work.data = w;
+    w->job = j;
+    w->started = mf_clock_now();
+    group_films(j, w->films);
+    memcpy(w->mutations, j->sj.mutations, (size_t)G * sizeof(uint64_t));
+    w->image = malloc(3 * pixels * sizeof(float));
+    w->rms = calloc((size_t)G * (2 + R), sizeof(double));
+    if (w->image == NULL || w->rms == NULL)
+        goto fail;
+    w->means = w->rms + G;
+    w->gm = w->means + G;
+    w->sums = j->sums.tile_sum != NULL ||
+              mf_conv_sums_init(&j->sums, G, j->prep.width, j->prep.height, j->opt.tile,
+                                JOB_REGIONS_X, JOB_REGIONS_Y) == 0;
+    if (uv_queue_work(&j->co->loop, &w->work, on_stats_work, on_stats_done) < 0)
+        goto fail;
+    j->stats_busy = 1;
+    merge_hold_begin(j);
+    return;
+fail:
+    stats_free(w);
+    mf_log_warn("coordinator: job %s: out of memory for its statistics", j->id);
 }
 
 static void update_rates(struct mf_coord *co, double dt)
@@ -343,18 +436,6 @@ static void end_job(struct job *j, enum mf_engine_stop stop, enum mf_wire_job_st
 static int merge_busy_ending(const struct job *j)
 {
     return (j->merge.wants & MERGE_WANT_END) != 0;
-}
-
-/* Never more than ~3 % of the loop's time: big films with many groups get
- * their statistics less often. */
-void finish_stats_now(struct job *j)
-{
-    if (j->state != JOB_RUNNING || j->stopping)
-        return;
-    double t0 = mf_clock_now();
-    job_stats(j);
-    double cost = mf_clock_now() - t0;
-    j->next_stats = t0 + fmax(j->co->opt.stats_interval, 30.0 * cost) - 0.05;
 }
 
 /* Once per stats_interval, from the tick: the workers' rates, then for

@@ -264,6 +264,18 @@ void merge_submit(struct merge_item *m)
     }
 }
 
+void merge_hold_begin(struct job *j)
+{
+    j->merge.in_flight++;
+    j->merge.hold = 1;
+}
+
+void merge_hold_end(struct job *j)
+{
+    if (--j->merge.in_flight == 0)
+        on_idle(j);
+}
+
 int merge_quiet(struct job *j, enum merge_want want)
 {
     struct merge_state *s = &j->merge;
