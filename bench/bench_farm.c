@@ -13,6 +13,15 @@
  *       job of WORKERS chain groups; reports deltas merged per second, the
  *       coordinator's CPU share and the latency of a request queued behind
  *       the deltas.
+ *   build/bench/bench_farm scale WORKERS [seconds] [size]
+ *       WORKERS simulated workers (the load generator's protocol, no
+ *       rendering) on one job of 16 groups at size x size (1024), each
+ *       sending a tiled, compressed delta per lease per second (spread
+ *       over the second) whose film has a share MF_BENCH_FILL (0.02) of
+ *       its pixels set, across every tile; reports deltas sent and
+ *       applied per second, bytes per second into the coordinator, the
+ *       loop thread's and the thread pool's CPU, and the latency from a
+ *       delta's sending to its line in the apply log (applied).
  *   build/bench/bench_farm deltas [repeats] [seconds]
  *       film delta bytes per worker per second, tiled and compressed (as
  *       sent) against dense float32 (12 bytes a pixel for the same
@@ -22,6 +31,7 @@
  *
  * Repeats alternate the configurations so that drift on a shared machine
  * hits them alike; medians and ranges are printed as Markdown. */
+#include <fcntl.h>
 #include <math.h>
 #include <poll.h>
 #include <pthread.h>
@@ -41,6 +51,7 @@
 #include "engine/engine.h"
 #include "farm_cmd.h"
 #include "farm_local.h"
+#include "net/delta_codec.h"
 #include "render/scene_file.h"
 #include "worker.h"
 
@@ -361,6 +372,298 @@ static void headroom(int workers, double seconds)
     mf_farm_local_stop(&f);
 }
 
+/* ---- many simulated workers on a large film ---------------------------- */
+
+#define SIM_LEASES 4
+#define SIM_SEQS 64
+
+struct sim {
+    struct mf_client c;
+    uint64_t lease[SIM_LEASES], epoch[SIM_LEASES], seq[SIM_LEASES];
+    int n;
+};
+
+/* Leases in and out (a move or split sends a LeaseEnd). */
+static void sim_take(struct sim *w)
+{
+    for (;;) {
+        mf_envelope_t *in = NULL;
+        char why[300];
+        if (mf_client_recv(&w->c, 0.0, &in, why, sizeof(why)) != 0)
+            return;
+        if (in->body_case == WIRE(LEASE) && w->n < SIM_LEASES) {
+            w->lease[w->n] = in->lease->lease;
+            w->epoch[w->n] = in->lease->epoch;
+            w->seq[w->n++] = 0;
+        } else if (in->body_case == WIRE(LEASE_END)) {
+            for (int k = 0; k < w->n; k++)
+                if (w->lease[k] == in->lease_end->lease) {
+                    w->n--;
+                    w->lease[k] = w->lease[w->n];
+                    w->epoch[k] = w->epoch[w->n];
+                    w->seq[k] = w->seq[w->n];
+                    break;
+                }
+        }
+        mf_frame_free(in);
+    }
+}
+
+/* A film of size^2 pixels of which a share fill (spread over the whole
+ * film, so every tile is sent) holds small positive values: the splats of
+ * one lease's chains in a second. Encoded once, sent by every simulated
+ * worker. */
+static int sim_encode(struct mf_delta_encoding *e, int size, double fill)
+{
+    size_t n = (size_t)size * (size_t)size;
+    float *rgb = calloc(3 * n, sizeof(float));
+    if (rgb == NULL)
+        return -1;
+    uint64_t x = 88172645463325252ULL;
+    for (size_t i = 0; i < n; i++) {
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        if ((double)(x >> 11) * 0x1.0p-53 < fill)
+            for (int k = 0; k < 3; k++)
+                rgb[3 * i + k] = 1e-3f * (float)(1 + ((x >> (8 * k)) & 255));
+    }
+    int rc = mf_delta_codec_encode(e, rgb, size, size, MF_DELTA_TILE, MF_DELTA_CODEC_SHUFFLE_ZSTD);
+    free(rgb);
+    return rc;
+}
+
+static void sim_send(struct sim *w, int k, const struct mf_delta_encoding *e,
+                     Metrofarm__V1__FilmTile **tiles, uint64_t *bytes)
+{
+    Metrofarm__V1__FilmDelta d = METROFARM__V1__FILM_DELTA__INIT;
+    d.lease = w->lease[k];
+    d.epoch = w->epoch[k];
+    d.sequence = ++w->seq[k];
+    d.mutations = 1000;
+    d.tile_size = (uint32_t)e->grid.tile;
+    d.tile_codec = (uint32_t)e->codec;
+    d.parts = 1;
+    d.n_tiles = e->count;
+    d.tiles = tiles;
+    mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
+    env.body_case = WIRE(FILM_DELTA);
+    env.film_delta = &d;
+    if (mf_client_send(&w->c, &env) == 0)
+        *bytes += metrofarm__v1__envelope__get_packed_size(&env) + 4;
+    Metrofarm__V1__Heartbeat h = METROFARM__V1__HEARTBEAT__INIT;
+    h.n_leases = h.n_epochs = (size_t)w->n;
+    h.leases = w->lease;
+    h.epochs = w->epoch;
+    env.body_case = WIRE(HEARTBEAT);
+    env.heartbeat = &h;
+    mf_client_send(&w->c, &env);
+}
+
+/* The apply log's new lines: each applied (lease, sequence) against when
+ * it was sent. sent[lease - first][sequence % SIM_SEQS]. */
+static void sim_applied(FILE *log, double (*sent)[SIM_SEQS], uint64_t first, size_t span,
+                        double *lat, int *nlat, int cap, uint64_t *applied)
+{
+    char line[400];
+    while (fgets(line, sizeof(line), log)) {
+        unsigned long long lease, epoch, seq, mut;
+        if (sscanf(line, "apply %*s %llu %llu %llu %llu", &lease, &epoch, &seq, &mut) != 4)
+            continue;
+        (*applied)++;
+        if (lease < first || lease - first >= span)
+            continue;
+        double t = sent[lease - first][seq % SIM_SEQS];
+        if (t > 0 && *nlat < cap)
+            lat[(*nlat)++] = mf_clock_now() - t;
+    }
+    clearerr(log);
+}
+
+static double process_cpu(void)
+{
+    struct timespec t;
+    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &t);
+    return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
+}
+
+static void *on_sim_coord(void *arg)
+{
+    mf_coord_run(arg);
+    return NULL;
+}
+
+/* WORKERS simulated workers, each sending a tiled delta of a size^2 film
+ * per lease per second, spread over the second, on one job of 16 groups
+ * and one chain per worker (16 leases a group: one a worker). The
+ * coordinator runs in this process without checkpoints; the apply log
+ * says when each delta was applied. */
+static void scale(int workers, double seconds, int size, double fill)
+{
+    char dir[4096], why[600], token_path[4200], log_path[4200], data[4200];
+    const char *tmp = getenv("TMPDIR");
+    snprintf(dir, sizeof(dir), "%s/metrofarm-scale-XXXXXX", tmp && tmp[0] ? tmp : "/tmp");
+    if (mkdtemp(dir) == NULL) {
+        perror("bench_farm: mkdtemp");
+        exit(1);
+    }
+    char token[72];
+    uint64_t x = (uint64_t)time(NULL) ^ ((uint64_t)getpid() << 32);
+    for (int i = 0; i < 64; i++) {
+        x = x * 6364136223846793005ULL + 1442695040888963407ULL;
+        token[i] = "0123456789abcdef"[(x >> 60) & 15];
+    }
+    token[64] = '\0';
+    snprintf(token_path, sizeof(token_path), "%s/token", dir);
+    snprintf(log_path, sizeof(log_path), "%s/apply.log", dir);
+    snprintf(data, sizeof(data), "%s/data", dir);
+    int tfd = open(token_path, O_WRONLY | O_CREAT | O_EXCL, 0600);
+    FILE *tf = tfd >= 0 ? fdopen(tfd, "w") : NULL;
+    if (tf == NULL || fprintf(tf, "%s\n", token) < 0 || fclose(tf) != 0) {
+        fprintf(stderr, "bench_farm: cannot write %s\n", token_path);
+        exit(1);
+    }
+    struct mf_coord_options co;
+    mf_coord_options_init(&co);
+    co.listen = "127.0.0.1:0";
+    co.data_dir = data;
+    co.client_token = token_path;
+    co.checkpoint_interval = 0;
+    co.apply_log = log_path;
+    struct mf_coord *coord;
+    pthread_t coord_thread;
+    if (mf_coord_create(&coord, &co, why, sizeof(why)) < 0 ||
+        pthread_create(&coord_thread, NULL, on_sim_coord, coord) != 0) {
+        fprintf(stderr, "bench_farm: %s\n", why);
+        exit(1);
+    }
+    char addr[64];
+    snprintf(addr, sizeof(addr), "127.0.0.1:%d", mf_coord_port(coord));
+    struct sim *w = calloc((size_t)workers, sizeof(*w));
+    for (int i = 0; i < workers; i++) {
+        char name[32];
+        snprintf(name, sizeof(name), "sim-%d", i);
+        if (mf_client_connect_as(&w[i].c, addr, token, METROFARM__V1__ROLE__ROLE_WORKER, name, 1,
+                                 30.0, why, sizeof(why)) < 0) {
+            fprintf(stderr, "bench_farm: worker %d: %s\n", i, why);
+            exit(1);
+        }
+    }
+    struct mf_client c;
+    if (mf_client_connect(&c, addr, token, 30.0, why, sizeof(why)) < 0) {
+        fprintf(stderr, "bench_farm: %s\n", why);
+        exit(1);
+    }
+    Metrofarm__V1__JobOptions o = METROFARM__V1__JOB_OPTIONS__INIT;
+    o.algo = "pssmlt";
+    o.time_budget = seconds + 600;
+    o.width = o.height = (uint32_t)size;
+    o.groups = 16;
+    o.chains = (uint32_t)(workers > 16 ? workers : 16);
+    o.max_depth = -1;
+    o.p_large = -1;
+    o.pool_size = 50000;
+    char job[64];
+    if (mf_farm_submit(&c, scene_path, &o, "scale", job, sizeof(job)) != 0) {
+        fprintf(stderr, "bench_farm: submit failed\n");
+        exit(1);
+    }
+    int have = 0;
+    for (int t = 0; t < 3000 && have < workers; t++) {
+        have = 0;
+        for (int i = 0; i < workers; i++) {
+            sim_take(&w[i]);
+            have += w[i].n > 0;
+        }
+        usleep(100 * 1000);
+    }
+    struct mf_delta_encoding e;
+    if (sim_encode(&e, size, fill) < 0) {
+        fprintf(stderr, "bench_farm: cannot encode the delta\n");
+        exit(1);
+    }
+    Metrofarm__V1__FilmTile *tile = calloc(e.count + 1, sizeof(*tile));
+    Metrofarm__V1__FilmTile **tiles = calloc(e.count + 1, sizeof(*tiles));
+    for (size_t i = 0; i < e.count; i++) {
+        metrofarm__v1__film_tile__init(&tile[i]);
+        tile[i].index = e.tiles[i].index;
+        tile[i].data.data = (uint8_t *)e.tiles[i].data;
+        tile[i].data.len = e.tiles[i].len;
+        tiles[i] = &tile[i];
+    }
+    uint64_t first = UINT64_MAX, last = 0;
+    for (int i = 0; i < workers; i++)
+        for (int k = 0; k < w[i].n; k++) {
+            first = w[i].lease[k] < first ? w[i].lease[k] : first;
+            last = w[i].lease[k] > last ? w[i].lease[k] : last;
+        }
+    size_t span = first <= last ? (size_t)(last - first + 1) + 1024 : 1;
+    double(*sent)[SIM_SEQS] = calloc(span, sizeof(*sent));
+    int cap = (int)(seconds * workers * SIM_LEASES) + 1024, nlat = 0;
+    double *lat = calloc((size_t)cap, sizeof(double));
+    FILE *log = fopen(log_path, "r");
+    uint64_t bytes = 0, deltas = 0, applied = 0, applied0 = 0;
+    double t0 = mf_clock_now(), cpu0 = thread_cpu(coord_thread), gen0 = thread_cpu(pthread_self());
+    double proc0 = process_cpu();
+    if (log)
+        sim_applied(log, sent, first, span, lat, &nlat, 0, &applied0);
+    for (int second = 0; mf_clock_now() - t0 < seconds; second++) {
+        for (int i = 0; i < workers; i++) {
+            double at = t0 + second + (double)i / workers;
+            while (mf_clock_now() < at) {
+                if (log)
+                    sim_applied(log, sent, first, span, lat, &nlat, cap, &applied);
+                usleep(500);
+            }
+            sim_take(&w[i]);
+            for (int k = 0; k < w[i].n; k++) {
+                if (w[i].lease[k] >= first && w[i].lease[k] - first < span)
+                    sent[w[i].lease[k] - first][(w[i].seq[k] + 1) % SIM_SEQS] = mf_clock_now();
+                sim_send(&w[i], k, &e, tiles, &bytes);
+                deltas++;
+            }
+        }
+    }
+    /* What was sent drains (bounded): the last deltas' latency counts too. */
+    for (double end = mf_clock_now() + 30.0; log && applied < deltas && mf_clock_now() < end;) {
+        for (int i = 0; i < workers; i++)
+            sim_take(&w[i]);
+        sim_applied(log, sent, first, span, lat, &nlat, cap, &applied);
+        usleep(1000);
+    }
+    double wall = mf_clock_now() - t0;
+    double loop = thread_cpu(coord_thread) - cpu0, gen = thread_cpu(pthread_self()) - gen0;
+    double pool = process_cpu() - proc0 - loop - gen;
+    double m = 0, lo = 0, hi = 0, p90 = 0;
+    if (nlat > 0) {
+        stats(lat, nlat, &m, &lo, &hi);
+        p90 = lat[(int)(0.9 * (nlat - 1))];
+    }
+    printf("| %d | %dx%d | %d | %.1f | %.1f | %.3g | %.1f %% | %.0f %% | %.0f ms | %.0f ms | %.0f "
+           "ms | %.1f s |\n",
+           workers, size, size, have, (double)deltas / wall, (double)applied / wall,
+           (double)bytes / wall, 100.0 * loop / wall, 100.0 * pool / wall, 1e3 * m, 1e3 * p90,
+           1e3 * hi, wall);
+    if (log)
+        fclose(log);
+    for (int i = 0; i < workers; i++)
+        mf_client_close(&w[i].c);
+    mf_client_close(&c);
+    mf_coord_stop(coord);
+    pthread_join(coord_thread, NULL);
+    mf_coord_destroy(coord);
+    mf_delta_codec_encoding_close(&e);
+    free(tile);
+    free(tiles);
+    free(sent);
+    free(lat);
+    free(w);
+    char cmd[4300];
+    snprintf(cmd, sizeof(cmd), "rm -rf '%s'", dir);
+    if (system(cmd) != 0)
+        fprintf(stderr, "bench_farm: cannot remove %s\n", dir);
+}
+
 /* One job at w x h; per worker, bytes/s as sent and as dense: the two
  * workers' bytes over the job's wall time (submit to done), halved. */
 static void delta_rates(int w, int h, double seconds, double *sent, double *dense, double *frames)
@@ -444,6 +747,15 @@ int main(int argc, char **argv)
         headroom(atoi(argv[2]), argc > 3 ? atof(argv[3]) : 10.0);
         return 0;
     }
+    if (argc >= 3 && strcmp(argv[1], "scale") == 0) {
+        const char *fill = getenv("MF_BENCH_FILL");
+        printf("| simulated workers | film | holding a lease | deltas sent/s | deltas applied/s | "
+               "bytes/s in | loop CPU | pool threads CPU | receipt-to-applied median | p90 | max "
+               "| wall |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+        scale(atoi(argv[2]), argc > 3 ? atof(argv[3]) : 10.0, argc > 4 ? atoi(argv[4]) : 1024,
+              fill ? atof(fill) : 0.02);
+        return 0;
+    }
     if (argc >= 2 && strcmp(argv[1], "deltas") == 0) {
         int repeats = argc > 2 ? atoi(argv[2]) : 3;
         if (repeats < 1 || repeats > 32)
@@ -451,7 +763,9 @@ int main(int argc, char **argv)
         delta_bytes(repeats, argc > 3 ? atof(argv[3]) : 10.0);
         return 0;
     }
-    fprintf(stderr, "usage: bench_farm scaling [repeats] [seconds] | coordinator [seconds] | "
-                    "headroom WORKERS [seconds] | deltas [repeats] [seconds]\n");
+    fprintf(stderr,
+            "usage: bench_farm scaling [repeats] [seconds] | coordinator [seconds] | "
+            "headroom WORKERS [seconds] | scale WORKERS [seconds] [size] | deltas [repeats] "
+            "[seconds]\n");
     return 2;
 }
