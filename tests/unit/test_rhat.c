@@ -441,6 +441,58 @@ static void test_conv_region_means_show_where_groups_disagree(void **state)
     assert_true(isnan(gm[3 * R]) && isfinite(gm[0]));
 }
 
+/* One pass of sums gives what the film-reading functions give: R-hat's
+ * batches, the groups' agreement, their means and their regions, on a
+ * film whose size is not a multiple of the tile or of the regions. */
+static void test_conv_sums_match_the_film_passes(void **state)
+{
+    (void)state;
+    enum { G = 3, W = 37, H = 23, T = 8, NX = 4, NY = 4, R = NX * NY };
+    static double film[G][W * H * 3];
+    const double *films[G];
+    uint64_t muts[G] = {50, 70, 90};
+    uint64_t x = 12345;
+    for (int g = 0; g < G; g++) {
+        for (int i = 0; i < W * H * 3; i++) {
+            x = x * 6364136223846793005ULL + 1442695040888963407ULL;
+            film[g][i] = (double)(x >> 40) / (double)(1u << 24);
+        }
+        films[g] = film[g];
+    }
+    struct mf_conv_sums s;
+    assert_int_equal(mf_conv_sums_init(&s, G, W, H, T, NX, NY), 0);
+    mf_conv_sums_update(&s, films);
+    double a[G], b[G], gm[G * R], merged[R], sd[R], gm2[G * R], merged2[R], sd2[R];
+    assert_int_equal(mf_conv_group_agreement(films, muts, G, W, H, T, 2.0, a), 0);
+    assert_int_equal(mf_conv_group_agreement_sums(&s, muts, 2.0, b), 0);
+    for (int g = 0; g < G; g++)
+        assert_true(fabs(a[g] - b[g]) <= 1e-9 * fabs(a[g]));
+    mf_conv_group_means(films, muts, G, (size_t)W * H, 2.0, a, NULL);
+    mf_conv_group_means_sums(&s, muts, 2.0, b);
+    for (int g = 0; g < G; g++)
+        assert_true(fabs(a[g] - b[g]) <= 1e-9 * fabs(a[g]));
+    assert_int_equal(mf_conv_region_means(films, muts, G, W, H, 2.0, NX, NY, gm, merged, sd), 0);
+    mf_conv_region_means_sums(&s, muts, 2.0, gm2, merged2, sd2);
+    for (int r = 0; r < R; r++) {
+        assert_true(fabs(merged[r] - merged2[r]) <= 1e-9 * fabs(merged[r]));
+        assert_true(fabs(sd[r] - sd2[r]) <= 1e-9 * fabs(sd[r]) + 1e-15);
+        for (int g = 0; g < G; g++)
+            assert_true(fabs(gm[g * R + r] - gm2[g * R + r]) <= 1e-9 * fabs(gm[g * R + r]));
+    }
+    struct mf_conv c1, c2;
+    assert_int_equal(mf_conv_init(&c1, G, W, H, T, 8), 0);
+    assert_int_equal(mf_conv_init(&c2, G, W, H, T, 8), 0);
+    mf_conv_add_batch(&c1, films, muts);
+    mf_conv_add_batch_sums(&c2, &s, muts);
+    assert_int_equal(c1.batches, 1);
+    assert_int_equal(c2.batches, 1);
+    for (size_t i = 0; i < (size_t)G * (size_t)c1.tiles * 8; i++)
+        assert_true(fabs(c1.series[i] - c2.series[i]) <= 1e-12 * fabs(c1.series[i]) + 1e-300);
+    mf_conv_close(&c1);
+    mf_conv_close(&c2);
+    mf_conv_sums_close(&s);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -454,6 +506,7 @@ int main(void)
         cmocka_unit_test(test_conv_error_denominator_is_not_the_noisy_pixel),
         cmocka_unit_test(test_conv_error_jackknife_matches_the_spread),
         cmocka_unit_test(test_conv_region_means_show_where_groups_disagree),
+        cmocka_unit_test(test_conv_sums_match_the_film_passes),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

@@ -446,6 +446,49 @@ static void sparse_deltas_apply_whole_or_not_at_all(void **state)
     mf_sched_job_close(&j);
 }
 
+/* The merge in three steps (the coordinator adds films on its thread
+ * pool): admission moves the sequence on at once, so the same delta is
+ * never admitted twice while its film is being added; a malformed film
+ * adds nothing, and nothing is counted until the commit. */
+static void admitted_deltas_are_counted_only_when_committed(void **state)
+{
+    (void)state;
+    struct mf_sched_job j;
+    assert_int_equal(mf_sched_job_init(&j, 1, 1, 5, 3, 1, 1), 0);
+    struct mf_lease *l = mf_sched_find(&j, 1);
+    mf_sched_issue(&j, l, 3, 0.0, 1.0);
+    float a[2 * 2 * 3];
+    for (int i = 0; i < 12; i++)
+        a[i] = 1.0f;
+    struct mf_delta_patch ok[] = {{0, 0, 2, 2, a}};
+    struct mf_delta d = delta(l, l->epoch, 1, NULL, 0);
+    d.patches = ok;
+    d.patch_count = 1;
+    assert_int_equal(mf_sched_admit(&j, &d, 3), MF_MERGE_APPLIED);
+    assert_int_equal(mf_sched_admit(&j, &d, 3), MF_MERGE_DUPLICATE);
+    assert_int_equal(mf_sched_admit(&j, &d, 4), MF_MERGE_STALE);
+    assert_int_equal(j.mutations[0], 0);
+    assert_int_equal(j.counts.applied, 0);
+    assert_int_equal(mf_sched_add_film(&j.film[0], &d), MF_MERGE_APPLIED);
+    mf_sched_commit(&j, 0, &d);
+    assert_true(j.film[0].rgb[0] == 1.0);
+    assert_int_equal(j.mutations[0], 10);
+    assert_int_equal(j.counts.applied, 1);
+    /* The next one is admitted, but its film does not fit: nothing added. */
+    struct mf_delta_patch outside[] = {{4, 0, 2, 2, a}};
+    d = delta(l, l->epoch, 2, NULL, 0);
+    d.patches = outside;
+    d.patch_count = 1;
+    assert_int_equal(mf_sched_admit(&j, &d, 3), MF_MERGE_APPLIED);
+    assert_int_equal(mf_sched_add_film(&j.film[0], &d), MF_MERGE_MALFORMED);
+    assert_true(j.film[0].rgb[0] == 1.0 && j.film[0].rgb[4 * 3] == 0.0);
+    assert_int_equal(j.mutations[0], 10);
+    /* A sequence that skips one is still refused. */
+    d = delta(l, l->epoch, 4, NULL, 0);
+    assert_int_equal(mf_sched_admit(&j, &d, 3), MF_MERGE_IMPLAUSIBLE);
+    mf_sched_job_close(&j);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -460,6 +503,7 @@ int main(void)
         cmocka_unit_test(every_worker_gets_a_lease),
         cmocka_unit_test(loads_are_weighted_by_cores_and_survive_a_leaver),
         cmocka_unit_test(sparse_deltas_apply_whole_or_not_at_all),
+        cmocka_unit_test(admitted_deltas_are_counted_only_when_committed),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
