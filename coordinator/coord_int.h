@@ -264,6 +264,7 @@ struct mf_coord {
     double next_retention; /* when the next retention sweep runs */
     size_t merge_bytes;    /* held by the merge items of all jobs */
     int merge_paused;      /* the workers are not read until merge_bytes drops */
+    double expire_checked; /* when lease_expire last ran (lease.c) */
     struct mf_store store;
     int apply_log; /* --apply-log: a line per applied delta and checkpoint; -1: none */
     /* Counters of what was refused, each with one logged reason. */

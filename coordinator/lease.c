@@ -261,9 +261,21 @@ void lease_expire(struct mf_coord *co)
 {
     double now = mf_clock_now();
     int any = 0;
-    /* The workers are not being read (merge.c): their silence is ours. */
+    /* The loop itself was held up (a checkpoint's copy of a large film on
+     * a loaded machine): the renewals sent meanwhile are still unread in
+     * the sockets, and are read right after this timer. Every lease gets
+     * the time the loop lost. While the workers are not being read at all
+     * (merge.c), their silence is ours: nothing expires. */
+    double stall = co->expire_checked > 0 ? now - co->expire_checked - 0.5 : 0.0;
+    co->expire_checked = now;
     if (co->merge_paused)
         return;
+    if (stall > 0.0)
+        for (size_t i = 0; i < co->job_count; i++)
+            for (size_t k = 0; co->jobs[i]->state == JOB_RUNNING && k < co->jobs[i]->sj.lease_count;
+                 k++)
+                if (co->jobs[i]->sj.lease[k].worker >= 0)
+                    co->jobs[i]->sj.lease[k].renew_by += stall;
     for (size_t i = 0; i < co->job_count; i++) {
         struct job *j = co->jobs[i];
         if (j->state != JOB_RUNNING)
