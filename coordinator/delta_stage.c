@@ -138,6 +138,12 @@ int delta_stage_add(struct peer *p, struct job *j, const Metrofarm__V1__FilmDelt
     for (size_t i = 0; i < d->n_tiles && !s->skip; i++)
         if (add_tile(s, d->tiles[i], why, sizeof(why)) < 0)
             return refuse(p, j, why);
+    /* A part from the holder is a sign of life: a large delta's parts can
+     * take longer than the lease timeout to come, with the worker's
+     * heartbeats queued behind them on the same stream. */
+    if (!s->skip)
+        mf_sched_renew(&j->sj, d->lease, d->epoch, p->worker_id, mf_clock_now(),
+                       p->co->opt.lease_timeout);
     if (++s->next < parts)
         return 0;
     s->active = 0;
