@@ -9,6 +9,7 @@
 #include "base/array.h"
 #include "base/clock.h"
 #include "base/error.h"
+#include "base/fanout.h"
 #include "base/log.h"
 #include "base/rng.h"
 #include "engine/direct.h"
@@ -105,19 +106,11 @@ static int run_round(struct job *j, uint64_t per_chain)
 {
     atomic_store(&j->next, 0);
     j->per_chain = per_chain;
-    struct round_arg args[64];
-    pthread_t tids[64];
-    int n = j->threads < 64 ? j->threads : 64, started = 1;
+    struct round_arg args[MF_FANOUT_MAX];
+    int n = j->threads < MF_FANOUT_MAX ? j->threads : MF_FANOUT_MAX;
     for (int t = 0; t < n; t++)
         args[t] = (struct round_arg){j, t};
-    for (int t = 1; t < n; t++)
-        if (pthread_create(&tids[t], NULL, on_round_start, &args[t]) == 0)
-            started++;
-        else
-            break;
-    on_round_start(&args[0]);
-    for (int t = 1; t < started; t++)
-        pthread_join(tids[t], NULL);
+    mf_fan_out(n, on_round_start, args, sizeof(args[0]));
     return atomic_load(&j->error);
 }
 

@@ -1,7 +1,6 @@
 #include "engine/pool.h"
 
 #include <math.h>
-#include <pthread.h>
 #include <stdatomic.h>
 #include <stdint.h>
 #include <stdlib.h>
@@ -9,6 +8,7 @@
 
 #include "base/clock.h"
 #include "base/error.h"
+#include "base/fanout.h"
 
 void mf_pool_options_init(struct mf_pool_options *opt)
 {
@@ -56,17 +56,11 @@ static int fill(const struct mf_mlt_setup *setup, struct mf_mlt_worker *const *w
                 const atomic_int *cancel, struct mf_pool_class *cls, size_t from, size_t to)
 {
     atomic_size_t next = from;
-    struct fill_job jobs[64];
-    pthread_t tids[64];
-    int n = threads < 64 ? threads : 64, started = 0;
-    for (int t = 0; t < n; t++) {
+    struct fill_job jobs[MF_FANOUT_MAX];
+    int n = threads < MF_FANOUT_MAX ? threads : MF_FANOUT_MAX;
+    for (int t = 0; t < n; t++)
         jobs[t] = (struct fill_job){setup, workers[t], cls, from, to, &next, cancel};
-        if (t > 0 && pthread_create(&tids[t], NULL, on_fill_start, &jobs[t]) == 0)
-            started++;
-    }
-    on_fill_start(&jobs[0]);
-    for (int t = 1; t <= started; t++)
-        pthread_join(tids[t], NULL);
+    mf_fan_out(n, on_fill_start, jobs, sizeof(jobs[0]));
     return cancel && atomic_load(cancel) ? MF_ECANCELLED : 0;
 }
 

@@ -1,13 +1,13 @@
 #include "render/caustic.h"
 
 #include <math.h>
-#include <pthread.h>
 #include <stdatomic.h>
 #include <stdlib.h>
 #include <string.h>
 
 #include "base/clock.h"
 #include "base/error.h"
+#include "base/fanout.h"
 #include "base/rng.h"
 #include "render/bsdf.h"
 #include "render/light.h"
@@ -412,19 +412,11 @@ static void *on_round_start(void *arg)
 static int run_round(struct pass *ps, int threads)
 {
     atomic_store(&ps->next, 0);
-    struct worker_arg args[64];
-    pthread_t tids[64];
-    int n = threads < 64 ? threads : 64, started = 1;
+    struct worker_arg args[MF_FANOUT_MAX];
+    int n = threads < MF_FANOUT_MAX ? threads : MF_FANOUT_MAX;
     for (int t = 0; t < n; t++)
         args[t] = (struct worker_arg){ps, &ps->scratch[t]};
-    for (int t = 1; t < n; t++)
-        if (pthread_create(&tids[t], NULL, on_round_start, &args[t]) == 0)
-            started++;
-        else
-            break;
-    on_round_start(&args[0]);
-    for (int t = 1; t < started; t++)
-        pthread_join(tids[t], NULL);
+    mf_fan_out(n, on_round_start, args, sizeof(args[0]));
     return atomic_load(&ps->error);
 }
 
