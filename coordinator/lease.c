@@ -248,6 +248,12 @@ void lease_returned(struct mf_coord *co, struct job *j, uint64_t lease_id, int h
              * to the least loaded. */
             issue_to(co, j, &j->sj.lease[j->sj.lease_count - 2], to);
         }
+        lease_schedule(co);
+        /* Workers that joined while this lease was on its way back found
+         * nothing to take then (a lease asked back is neither moved nor
+         * split again): they get their turn now. */
+        lease_rebalance(co);
+        return;
     }
     lease_schedule(co);
 }
