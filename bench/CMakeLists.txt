@@ -17,7 +17,8 @@ add_executable(bench_rhat_null bench_rhat_null.c)
 target_link_libraries(bench_rhat_null PRIVATE mf_stats)
 add_executable(bench_tls bench_tls.c)
 target_link_libraries(bench_tls PRIVATE mf_net)
-add_executable(bench_resume bench_resume.c)
+add_executable(bench_resume bench_resume.c ${CMAKE_SOURCE_DIR}/tests/support/farmproc.c)
+target_include_directories(bench_resume PRIVATE ${CMAKE_SOURCE_DIR}/tests/support)
 target_link_libraries(bench_resume PRIVATE PkgConfig::JANSSON)
 target_compile_definitions(bench_resume PRIVATE MF_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
   MF_COORD_BIN="$<TARGET_FILE:metrofarm-coordinator>" MF_WORKER_BIN="$<TARGET_FILE:metrofarm-worker>"
@@ -25,7 +26,8 @@ target_compile_definitions(bench_resume PRIVATE MF_SOURCE_DIR="${CMAKE_SOURCE_DI
 add_executable(bench_caustic bench_caustic.c ${CMAKE_SOURCE_DIR}/tests/support/water.c)
 target_link_libraries(bench_caustic PRIVATE mf_engine mf_stats)
 target_include_directories(bench_caustic PRIVATE ${CMAKE_SOURCE_DIR}/tests/support)
-add_executable(bench_soak bench_soak.c)
+add_executable(bench_soak bench_soak.c ${CMAKE_SOURCE_DIR}/tests/support/farmproc.c)
+target_include_directories(bench_soak PRIVATE ${CMAKE_SOURCE_DIR}/tests/support)
 target_compile_definitions(bench_soak PRIVATE MF_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
   MF_COORD_BIN="$<TARGET_FILE:metrofarm-coordinator>" MF_WORKER_BIN="$<TARGET_FILE:metrofarm-worker>"
   MF_CLI_BIN="$<TARGET_FILE:metrofarm>")

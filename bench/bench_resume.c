@@ -33,38 +33,9 @@
 #include <time.h>
 #include <unistd.h>
 
+#include "farmproc.h"
+
 static char dir[256];
-
-static double now(void)
-{
-    struct timespec t;
-    clock_gettime(CLOCK_MONOTONIC, &t);
-    return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
-}
-
-static pid_t spawn(char *const argv[], const char *log)
-{
-    pid_t pid = fork();
-    if (pid == 0) {
-        if (freopen(log, "a", stderr) == NULL)
-            _exit(127);
-        execv(argv[0], argv);
-        _exit(127);
-    }
-    return pid;
-}
-
-static int read_port(const char *path)
-{
-    FILE *f = fopen(path, "r");
-    int port = 0;
-    if (f) {
-        if (fscanf(f, "%d", &port) != 1)
-            port = 0;
-        fclose(f);
-    }
-    return port;
-}
 
 static pid_t coordinator(const char *listen, const char *interval)
 {
@@ -90,7 +61,7 @@ static pid_t coordinator(const char *listen, const char *interval)
                     "--apply-log",
                     alog,
                     NULL};
-    return spawn(argv, log);
+    return farmtest_spawn(argv, log);
 }
 
 static pid_t worker(const char *addr, const char *name)
@@ -101,7 +72,7 @@ static pid_t worker(const char *addr, const char *name)
     char *argv[] = {MF_WORKER_BIN, "--coordinator",   (char *)addr, "--threads",
                     "1",           "--name",          (char *)name, "--cache-dir",
                     cache,         "--delta-seconds", "0.25",       NULL};
-    return spawn(argv, log);
+    return farmtest_spawn(argv, log);
 }
 
 /* Counts of the apply log: checkpoint lines, whether a restore is there,
@@ -150,9 +121,7 @@ static int one(const char *interval, double phase, double out[5])
     char port_file[300], addr[64], cmd[2048];
     snprintf(port_file, sizeof(port_file), "%s/port", dir);
     pid_t c = coordinator("127.0.0.1:0", interval);
-    int port = 0;
-    for (int i = 0; i < 200 && (port = read_port(port_file)) == 0; i++)
-        usleep(50 * 1000);
+    int port = farmtest_port(port_file);
     snprintf(addr, sizeof(addr), "127.0.0.1:%d", port);
     pid_t w[2] = {worker(addr, "r0"), worker(addr, "r1")};
     snprintf(cmd, sizeof(cmd),
@@ -171,14 +140,14 @@ static int one(const char *interval, double phase, double out[5])
     usleep((useconds_t)(phase * atof(interval) * 1e6));
     kill(c, SIGKILL);
     waitpid(c, NULL, 0);
-    double t0 = now(), t_port = -1, t_first = -1;
+    double t0 = farmtest_now(), t_port = -1, t_first = -1;
     c = coordinator(addr, interval);
     for (int i = 0; i < 6000 && t_first < 0; i++) {
-        if (t_port < 0 && read_port(port_file) > 0)
-            t_port = now() - t0;
+        if (t_port < 0 && farmtest_port_now(port_file) > 0)
+            t_port = farmtest_now() - t0;
         read_alog(&a);
         if (a.applies_after > 0)
-            t_first = now() - t0;
+            t_first = farmtest_now() - t0;
         else
             usleep(5 * 1000);
     }
@@ -272,9 +241,7 @@ static int chaos(double seconds, int worker_kills, int coord_kills)
     char port_file[300], addr[64], cmd[2048], name[4][8];
     snprintf(port_file, sizeof(port_file), "%s/port", dir);
     pid_t c = coordinator("127.0.0.1:0", "2");
-    int port = 0;
-    for (int i = 0; i < 200 && (port = read_port(port_file)) == 0; i++)
-        usleep(50 * 1000);
+    int port = farmtest_port(port_file);
     snprintf(addr, sizeof(addr), "127.0.0.1:%d", port);
     pid_t w[4];
     for (int i = 0; i < 4; i++) {
@@ -297,7 +264,7 @@ static int chaos(double seconds, int worker_kills, int coord_kills)
      * the workers'. */
     srand(13);
     int events = worker_kills + coord_kills, coord_done = 0;
-    double gap = 0.8 * seconds / (events > 0 ? events : 1), t0 = now();
+    double gap = 0.8 * seconds / (events > 0 ? events : 1), t0 = farmtest_now();
     for (int e = 0; rc == 0 && e < events; e++) {
         usleep((useconds_t)(gap * (0.5 + (double)rand() / RAND_MAX) * 1e6));
         if (coord_done < coord_kills && e == (coord_done + 1) * events / (coord_kills + 1)) {
@@ -337,7 +304,8 @@ static int chaos(double seconds, int worker_kills, int coord_kills)
            farm ? json_integer_value(json_object_get(farm, "stale_deltas_rejected")) : -1,
            farm ? json_number_value(json_object_get(farm, "lost_mutations_estimate")) : -1,
            image ? json_number_value(json_object_get(image, "mean_luminance")) : 0,
-           image ? json_number_value(json_object_get(image, "mean_luminance_se")) : 0, now() - t0,
+           image ? json_number_value(json_object_get(image, "mean_luminance_se")) : 0,
+           farmtest_now() - t0,
            bad == 0 && restores == coord_done ? "checks hold" : "CHECKS FAILED");
     json_decref(r);
     for (int i = 0; i < 4; i++) {

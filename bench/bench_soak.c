@@ -25,33 +25,10 @@
 #include <time.h>
 #include <unistd.h>
 
+#include "farmproc.h"
+
 static char dir[256], addr[64];
 static pid_t coord, workers[2];
-
-static double now(void)
-{
-    struct timespec t;
-    clock_gettime(CLOCK_MONOTONIC, &t);
-    return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
-}
-
-static void sleep_ms(long ms)
-{
-    struct timespec t = {ms / 1000, (ms % 1000) * 1000000L};
-    nanosleep(&t, NULL);
-}
-
-static pid_t spawn(char *const argv[], const char *log)
-{
-    pid_t pid = fork();
-    if (pid == 0) {
-        if (freopen(log, "a", stderr) == NULL)
-            _exit(127);
-        execv(argv[0], argv);
-        _exit(127);
-    }
-    return pid;
-}
 
 /* The process's resident kB and open descriptors; -1 when unreadable. */
 static long rss_kb(pid_t pid)
@@ -103,17 +80,8 @@ static int start_farm(void)
                      tok,           "--worker-token-file",
                      tok,           "--pool-threads",
                      "1",           NULL};
-    coord = spawn(cargv, log);
-    int port = 0;
-    for (int i = 0; i < 100 && port <= 0; i++) {
-        sleep_ms(100);
-        f = fopen(port_file, "r");
-        if (f) {
-            if (fscanf(f, "%d", &port) != 1)
-                port = 0;
-            fclose(f);
-        }
-    }
+    coord = farmtest_spawn(cargv, log);
+    int port = farmtest_port(port_file);
     if (port <= 0)
         return -1;
     snprintf(addr, sizeof(addr), "127.0.0.1:%d", port);
@@ -124,7 +92,7 @@ static int start_farm(void)
         snprintf(wlog, sizeof(wlog), "%s/%s.log", dir, name);
         char *wargv[] = {MF_WORKER_BIN, "--coordinator", addr, "--threads",   "1",   "--token-file",
                          tok,           "--name",        name, "--cache-dir", cache, NULL};
-        workers[k] = spawn(wargv, wlog);
+        workers[k] = farmtest_spawn(wargv, wlog);
     }
     /* Both joined: the coordinator's log says so (bounded wait). */
     for (int i = 0; i < 100; i++) {
@@ -132,7 +100,7 @@ static int start_farm(void)
         snprintf(cmd, sizeof(cmd), "test $(grep -c ' joined from ' %s) -ge 2", log);
         if (system(cmd) == 0)
             return 0;
-        sleep_ms(100);
+        farmtest_sleep_ms(100);
     }
     return -1;
 }
@@ -192,16 +160,16 @@ int main(int argc, char **argv)
         stop_farm();
         return 1;
     }
-    sleep_ms(500);
+    farmtest_sleep_ms(500);
     long idle_rss = rss_kb(coord), idle_fds = fds(coord);
     long peak_rss = idle_rss, peak_fds = idle_fds;
     pid_t kids[64];
-    double t0 = now();
+    double t0 = farmtest_now();
     for (int c = 0; c < clients; c++)
         kids[c] = client(c, jobs / clients + (c < jobs % clients));
     int running = clients, failed = 0;
     while (running > 0) {
-        sleep_ms(50);
+        farmtest_sleep_ms(50);
         long r = rss_kb(coord), n = fds(coord);
         peak_rss = r > peak_rss ? r : peak_rss;
         peak_fds = n > peak_fds ? n : peak_fds;
@@ -214,12 +182,12 @@ int main(int argc, char **argv)
             }
         }
     }
-    double seconds = now() - t0;
+    double seconds = farmtest_now() - t0;
     /* The clients' connections close on the coordinator's loop shortly
      * after they exit. */
     long after_fds = fds(coord);
     for (int i = 0; i < 100 && after_fds != idle_fds; i++) {
-        sleep_ms(100);
+        farmtest_sleep_ms(100);
         after_fds = fds(coord);
     }
     long after_rss = rss_kb(coord);

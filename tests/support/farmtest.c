@@ -17,18 +17,6 @@
 
 #include "tstat.h"
 
-pid_t farmtest_spawn(char *const argv[], const char *log)
-{
-    pid_t pid = fork();
-    if (pid == 0) {
-        if (freopen(log, "a", stderr) == NULL)
-            _exit(126);
-        execvp(argv[0], argv);
-        _exit(127);
-    }
-    return pid;
-}
-
 int farmtest_log_count(const char *path, const char *needle)
 {
     FILE *f = fopen(path, "r");
@@ -49,22 +37,6 @@ void farmtest_token(const char *path, const char *token)
     fprintf(f, "%s\n", token);
     fclose(f);
     chmod(path, 0600);
-}
-
-int farmtest_port(const char *port_file)
-{
-    int port = 0;
-    for (int i = 0; i < 200 && port == 0; i++) {
-        FILE *f = fopen(port_file, "r");
-        if (f) {
-            if (fscanf(f, "%d", &port) != 1)
-                port = 0;
-            fclose(f);
-        }
-        if (port == 0)
-            usleep(50 * 1000);
-    }
-    return port;
 }
 
 void farmtest_reference(int res, int spp, double *mean, double *se)

@@ -7,15 +7,13 @@
 #include <stdint.h>
 #include <sys/types.h>
 
-/* Starts argv[0] with stderr appended to log. */
-pid_t farmtest_spawn(char *const argv[], const char *log);
+#include "farmproc.h"
+
 /* How many lines of the file (a daemon's log) hold needle; 0 when it
  * cannot be read. */
 int farmtest_log_count(const char *path, const char *needle);
 /* Writes a token file with mode 600. */
 void farmtest_token(const char *path, const char *token);
-/* Reads the port a coordinator wrote to port_file (waits up to 10 s). */
-int farmtest_port(const char *port_file);
 /* Mean luminance of the demo box at res x res and its standard error
  * (path tracing, 8 independent batches of spp samples). */
 void farmtest_reference(int res, int spp, double *mean, double *se);
