@@ -145,107 +145,10 @@ static mf_envelope_t *plaintext_hello(const char *ns_name, const char *ip, int p
     return e;
 }
 
-static void a_job_runs_across_three_namespaces(void **state)
-{
-    (void)state;
-    char tok[300], wtok[300], data[300], port_file[300], log[300];
-    snprintf(tok, sizeof(tok), "%s/client.token", dir);
-    snprintf(wtok, sizeof(wtok), "%s/worker.token", dir);
-    farmtest_token(tok, "netns-client");
-    farmtest_token(wtok, "netns-worker");
-    snprintf(data, sizeof(data), "%s/data", dir);
-    snprintf(port_file, sizeof(port_file), "%s/port", dir);
-    snprintf(log, sizeof(log), "%s/coordinator.log", dir);
-    char coord_log[300];
-    snprintf(coord_log, sizeof(coord_log), "%s", log);
-    const char *coord = getenv("MF_COORD_BIN"), *worker = getenv("MF_WORKER_BIN");
-    /* Off loopback, no token: refused at start-up with a reason. */
-    assert_int_equal(
-        sh("ip netns exec %s %s --listen 0.0.0.0:0 --data-dir %s/refused", ns[0], coord, dir), 1);
-    char *cargv[] = {"ip",          "netns",
-                     "exec",        ns[0],
-                     (char *)coord, "--listen",
-                     "0.0.0.0:0",   "--data-dir",
-                     data,          "--port-file",
-                     port_file,     "--token-file",
-                     tok,           "--worker-token-file",
-                     wtok,          NULL};
-    procs[0] = farmtest_spawn(cargv, log);
-    int port = farmtest_port(port_file);
-    assert_true(port > 0);
-    for (int k = 1; k <= 2; k++) {
-        char addr[64], name[16], cache[300];
-        snprintf(addr, sizeof(addr), "10.201.%d.1:%d", k, port);
-        snprintf(name, sizeof(name), "ns%d", k);
-        snprintf(cache, sizeof(cache), "%s/cache%d", dir, k);
-        snprintf(log, sizeof(log), "%s/worker%d.log", dir, k);
-        char *wargv[] = {"ip",
-                         "netns",
-                         "exec",
-                         ns[k],
-                         (char *)worker,
-                         "--coordinator",
-                         addr,
-                         "--threads",
-                         "1",
-                         "--token-file",
-                         wtok,
-                         "--name",
-                         name,
-                         "--cache-dir",
-                         cache,
-                         NULL};
-        procs[k] = farmtest_spawn(wargv, log);
-    }
-    /* Both workers connected (bounded wait), then the job. */
-    char out[300], list[1024];
-    snprintf(out, sizeof(out), "%s/workers.txt", dir);
-    snprintf(list, sizeof(list),
-             "ip netns exec %s %s workers --coordinator 127.0.0.1:%d --token-file %s", ns[0],
-             getenv("MF_CLI"), port, tok);
-    const char *const names[2] = {"ns1", "ns2"};
-    assert_int_equal(farmtest_wait_workers(list, out, names, 2), 2);
-    /* Both joined over TLS, from off loopback. */
-    assert_int_equal(farmtest_log_count(coord_log, "cores over TLS"), 2);
-    assert_int_equal(farmtest_log_count(coord_log, "joined from 10.201."), 2);
-    /* A client off loopback uses TLS by itself. */
-    snprintf(list, sizeof(list),
-             "ip netns exec %s %s workers --coordinator 10.201.1.1:%d --token-file %s", ns[1],
-             getenv("MF_CLI"), port, tok);
-    assert_int_equal(farmtest_wait_workers(list, out, names, 2), 2);
-    /* Plaintext off loopback: an Error that says why, then the close. */
-    mf_envelope_t *e = plaintext_hello(ns[1], "10.201.1.1", port);
-    assert_non_null(e);
-    assert_int_equal(e->body_case, WIRE(ERROR));
-    print_message("plaintext from %s: %s\n", ns[1], e->error->message);
-    assert_non_null(strstr(e->error->message, "plaintext is accepted only from loopback"));
-    mf_frame_free(e);
-    /* The same Hello on the coordinator's loopback is challenged. */
-    e = plaintext_hello(ns[0], "127.0.0.1", port);
-    assert_non_null(e);
-    assert_int_equal(e->body_case, WIRE(CHALLENGE));
-    mf_frame_free(e);
-    assert_int_equal(sh("timeout 120 ip netns exec %s %s submit %s/scenes/cornell-box.json "
-                        "--resolution 32x32 --time 5 --seed 9 --wait -o %s/n.exr "
-                        "--coordinator 127.0.0.1:%d --token-file %s",
-                        ns[0], getenv("MF_CLI"), MF_SOURCE_DIR, dir, port, tok),
-                     0);
-    char rep[300];
-    snprintf(rep, sizeof(rep), "%s/n.json", dir);
-    json_t *r = farmtest_report(rep);
-    json_t *ws = json_object_get(json_object_get(r, "farm"), "workers");
-    assert_int_equal(json_array_size(ws), 2);
-    for (size_t i = 0; i < 2; i++)
-        assert_true(json_number_value(json_object_get(json_array_get(ws, i), "mutations")) > 0);
-    double mean, se;
-    farmtest_reference(32, 512, &mean, &se);
-    farmtest_check_mean(r, "three namespaces", mean, se);
-    json_decref(r);
-}
-
 /* Starts a coordinator in namespace 0 (data folder, port file and log
  * named with tag, more flags in extra) and a worker in each of the
- * others, and waits for both; returns the port. */
+ * others (with --delta-seconds unless NULL), and waits for both; returns
+ * the port. */
 static int start_farm(const char *tag, const char *const *extra, const char *delta_seconds)
 {
     char tok[300], wtok[300], data[300], port_file[300], log[300];
@@ -293,7 +196,7 @@ static int start_farm(const char *tag, const char *const *extra, const char *del
                          name,
                          "--cache-dir",
                          cache,
-                         "--delta-seconds",
+                         delta_seconds ? "--delta-seconds" : NULL,
                          (char *)delta_seconds,
                          NULL};
         procs[k] = farmtest_spawn(wargv, log);
@@ -306,6 +209,57 @@ static int start_farm(const char *tag, const char *const *extra, const char *del
     const char *const names[2] = {"ns1", "ns2"};
     assert_int_equal(farmtest_wait_workers(list, out, names, 2), 2);
     return port;
+}
+
+static void a_job_runs_across_three_namespaces(void **state)
+{
+    (void)state;
+    /* Off loopback, no token: refused at start-up with a reason. */
+    assert_int_equal(sh("ip netns exec %s %s --listen 0.0.0.0:0 --data-dir %s/refused", ns[0],
+                        getenv("MF_COORD_BIN"), dir),
+                     1);
+    int port = start_farm("tls", NULL, NULL);
+    char tok[300], coord_log[300], out[300], list[1024];
+    snprintf(tok, sizeof(tok), "%s/client.token", dir);
+    snprintf(coord_log, sizeof(coord_log), "%s/coordinator-tls.log", dir);
+    snprintf(out, sizeof(out), "%s/workers.txt", dir);
+    const char *const names[2] = {"ns1", "ns2"};
+    /* Both joined over TLS, from off loopback. */
+    assert_int_equal(farmtest_log_count(coord_log, "cores over TLS"), 2);
+    assert_int_equal(farmtest_log_count(coord_log, "joined from 10.201."), 2);
+    /* A client off loopback uses TLS by itself. */
+    snprintf(list, sizeof(list),
+             "ip netns exec %s %s workers --coordinator 10.201.1.1:%d --token-file %s", ns[1],
+             getenv("MF_CLI"), port, tok);
+    assert_int_equal(farmtest_wait_workers(list, out, names, 2), 2);
+    /* Plaintext off loopback: an Error that says why, then the close. */
+    mf_envelope_t *e = plaintext_hello(ns[1], "10.201.1.1", port);
+    assert_non_null(e);
+    assert_int_equal(e->body_case, WIRE(ERROR));
+    print_message("plaintext from %s: %s\n", ns[1], e->error->message);
+    assert_non_null(strstr(e->error->message, "plaintext is accepted only from loopback"));
+    mf_frame_free(e);
+    /* The same Hello on the coordinator's loopback is challenged. */
+    e = plaintext_hello(ns[0], "127.0.0.1", port);
+    assert_non_null(e);
+    assert_int_equal(e->body_case, WIRE(CHALLENGE));
+    mf_frame_free(e);
+    assert_int_equal(sh("timeout 120 ip netns exec %s %s submit %s/scenes/cornell-box.json "
+                        "--resolution 32x32 --time 5 --seed 9 --wait -o %s/n.exr "
+                        "--coordinator 127.0.0.1:%d --token-file %s",
+                        ns[0], getenv("MF_CLI"), MF_SOURCE_DIR, dir, port, tok),
+                     0);
+    char rep[300];
+    snprintf(rep, sizeof(rep), "%s/n.json", dir);
+    json_t *r = farmtest_report(rep);
+    json_t *ws = json_object_get(json_object_get(r, "farm"), "workers");
+    assert_int_equal(json_array_size(ws), 2);
+    for (size_t i = 0; i < 2; i++)
+        assert_true(json_number_value(json_object_get(json_array_get(ws, i), "mutations")) > 0);
+    double mean, se;
+    farmtest_reference(32, 512, &mean, &se);
+    farmtest_check_mean(r, "three namespaces", mean, se);
+    json_decref(r);
 }
 
 /* The leases the coordinator says worker `name` holds (-1: not listed). */
