@@ -509,9 +509,13 @@ double mf_conv_error(const double *const *films, const uint64_t *mutations, int 
 void mf_conv_compare(const float *image, const float *reference, size_t pixels,
                      struct mf_conv_metrics *out)
 {
-    double rel = 0.0, mse = 0.0, smape = 0.0;
+    double rel = 0.0, mse = 0.0, smape = 0.0, rel_rgb = 0.0;
     for (size_t p = 0; p < pixels; p++) {
         const float *a = image + 3 * p, *b = reference + 3 * p;
+        for (int k = 0; k < 3; k++) {
+            double dk = (double)a[k] - (double)b[k];
+            rel_rgb += dk * dk / ((double)b[k] * (double)b[k] + 0.01);
+        }
         double la = 0.2126 * (double)a[0] + 0.7152 * (double)a[1] + 0.0722 * (double)a[2];
         double lb = 0.2126 * (double)b[0] + 0.7152 * (double)b[1] + 0.0722 * (double)b[2];
         double d = la - lb;
@@ -523,6 +527,7 @@ void mf_conv_compare(const float *image, const float *reference, size_t pixels,
     out->relmse = rel / (double)pixels;
     out->mse = mse / (double)pixels;
     out->smape = 2.0 * smape / (double)pixels;
+    out->relmse_rgb = rel_rgb / (3.0 * (double)pixels);
 }
 
 static double lum_f(const float *p)

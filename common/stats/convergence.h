@@ -159,9 +159,11 @@ void mf_conv_group_means_sums(const struct mf_conv_sums *s, const uint64_t *muta
 void mf_conv_region_means_sums(const struct mf_conv_sums *s, const uint64_t *mutations,
                                double scale, double *group_means, double *merged, double *sd);
 
-/* relMSE, MSE and SMAPE of an image against a reference (luminance). */
+/* relMSE, MSE and SMAPE of an image against a reference (luminance), and
+ * relMSE per colour channel (the mean over pixels and channels of
+ * d^2 / (ref^2 + 0.01), as renderer comparisons often quote it). */
 struct mf_conv_metrics {
-    double relmse, mse, smape;
+    double relmse, mse, smape, relmse_rgb;
 };
 void mf_conv_compare(const float *image, const float *reference, size_t pixels,
                      struct mf_conv_metrics *out);

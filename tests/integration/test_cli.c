@@ -196,6 +196,59 @@ static void test_cli_compare(void **state)
     assert_non_null(strstr(out, "\"pixels_used\": 119")); /* 128 - 3x3 ring */
 }
 
+/* compare reads another renderer's PFM (rows bottom to top) and box-filters
+ * a reference twice the image's size down to it; relmse_rgb is the
+ * per-channel closed form. */
+static void test_cli_compare_pfm_and_a_larger_reference(void **state)
+{
+    (void)state;
+    enum { W = 4, H = 2 };
+    /* The reference, 8x4: each 2x2 block holds two values in turn in red,
+     * averaging 0.55 in the image's top row and 0.5 in its bottom row;
+     * green and blue are 0.5 throughout. */
+    float ref[2 * W * 2 * H * 3];
+    for (int y = 0; y < 2 * H; y++)
+        for (int x = 0; x < 2 * W; x++) {
+            float *p = ref + 3 * (y * 2 * W + x);
+            p[0] = (x + y) % 2 ? 0.6f : 0.4f;
+            if (y < 2)
+                p[0] += 0.05f;
+            p[1] = p[2] = 0.5f;
+        }
+    char pr[600], pi[600], args[1400], out[4096];
+    snprintf(pr, sizeof(pr), "%s/cmp_ref.exr", tmpdir);
+    snprintf(pi, sizeof(pi), "%s/cmp_img.pfm", tmpdir);
+    struct mf_exr_layer lr = {"", ref};
+    assert_int_equal(mf_exr_write(pr, 2 * W, 2 * H, &lr, 1), 0);
+    /* The image: red 0.55 in the top row, 0.6 in the bottom row; green and
+     * blue 0.5. PFM stores the bottom row first; a negative scale means
+     * little-endian. Read upside down, both rows would differ. */
+    FILE *f = fopen(pi, "wb");
+    assert_non_null(f);
+    fprintf(f, "PF\n%d %d\n-1.0\n", W, H);
+    for (int y = H - 1; y >= 0; y--)
+        for (int x = 0; x < W; x++) {
+            float px[3] = {y == 0 ? 0.55f : 0.6f, 0.5f, 0.5f};
+            assert_int_equal(fwrite(px, sizeof(float), 3, f), 3);
+        }
+    fclose(f);
+    snprintf(args, sizeof(args), "compare %s %s", pi, pr);
+    assert_int_equal(run(args, out, sizeof(out)), 0);
+    assert_non_null(strstr(out, "\"reference_box\": 2"));
+    const char *p = strstr(out, "\"relmse_rgb\": ");
+    assert_non_null(p);
+    /* The bottom row's pixels, half of them, differ by 0.1 in one channel
+     * of three. */
+    double want = 0.5 * (0.1 * 0.1 / (0.25 + 0.01)) / 3.0;
+    double got = atof(p + 14);
+    if (fabs(got - want) > 1e-4 * want)
+        fail_msg("relmse_rgb %.9g, expected %.9g", got, want);
+    /* A reference smaller than the image is refused, naming both sizes. */
+    snprintf(args, sizeof(args), "compare %s %s", pr, pi);
+    assert_int_equal(run(args, out, sizeof(out)), 2);
+    assert_non_null(strstr(out, "is 8x4"));
+}
+
 static void test_cli_mcmc_black_scene_exit_4(void **state)
 {
     (void)state;
@@ -221,6 +274,7 @@ int main(void)
         cmocka_unit_test(test_cli_mcmc_writes_image_error_layer_and_report),
         cmocka_unit_test(test_cli_mcmc_black_scene_exit_4),
         cmocka_unit_test(test_cli_compare),
+        cmocka_unit_test(test_cli_compare_pfm_and_a_larger_reference),
         cmocka_unit_test(test_cli_renders_demo_scene),
         cmocka_unit_test(test_cli_bad_flags_exit_2),
         cmocka_unit_test(test_cli_bad_scene_exit_3),
