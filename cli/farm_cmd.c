@@ -34,7 +34,7 @@ static void farm_usage(FILE *f)
                "  submit SCENE [--algo mmlt|pssmlt] [--time S] [--target-rel-error E]\n"
                "         [--mutations-per-pixel N] [--resolution WxH] [--seed N] [--groups G]\n"
                "         [--chains M] [--max-depth N] [--pool-size N] [--name NAME] [--keep-all]\n"
-               "         [--caustics auto|on|off] [--wait] [-o out.exr]\n"
+               "         [--caustics auto|on|off] [--step-scale K] [--wait] [-o out.exr]\n"
                "  status [JOB] [--json]\n"
                "  watch JOB [--json]\n"
                "  cancel JOB\n"
@@ -384,6 +384,13 @@ static int cmd_submit(struct farm_args *fa, int argc, char **argv)
             o.max_depth = (int32_t)strtol(v, &end, 10);
         } else if (strcmp(a, "--pool-size") == 0) {
             o.pool_size = strtoull(v, &end, 10);
+        } else if (strcmp(a, "--step-scale") == 0) {
+            o.step_scale = strtod(v, &end);
+            if (!(o.step_scale > 0.0 && o.step_scale <= 32.0)) {
+                fprintf(stderr, "metrofarm submit: --step-scale %s: expected a number in (0, 32]\n",
+                        v);
+                return MF_EXIT_USAGE;
+            }
         } else if (strcmp(a, "--resolution") == 0) {
             if (parse_resolution(v, &o.width, &o.height) < 0) {
                 fprintf(stderr, "metrofarm submit: --resolution %s: expected WxH\n", v);

@@ -67,6 +67,7 @@ static void print_help(void)
            "  --reference FILE    an EXR to report the true error against in the trace\n"
            "  --kernel kelemen|gaussian  small-step kernel (default kelemen, 1/1024..1/64)\n"
            "  --p-large P         probability of a large step (default 0.3)\n"
+           "  --step-scale K      small steps K times the kernel's default size (default 1)\n"
            "  --separate-direct   also leave direct light to the separate path-traced pass\n"
            "  --chains-see-emitters  let the chains carry emitters seen directly too\n"
            "  --keep-all          leave nothing out that the scene does not need (see the\n"
@@ -237,6 +238,16 @@ static int parse_args(int argc, char **argv, struct render_args *a, int *quiet)
                 return -1;
             }
             a->eng.pss.p_large = (float)d;
+        } else if (strcmp(f, "--step-scale") == 0) {
+            char *end;
+            double d = strtod(v, &end);
+            if (*end != '\0' || end == v || !(d > 0.0 && d <= 32.0)) {
+                fprintf(stderr,
+                        "metrofarm render: --step-scale: expected a number in (0, 32], got '%s'\n",
+                        v);
+                return -1;
+            }
+            mf_pss_scale_steps(&a->eng.pss, (float)d);
         } else if (strcmp(f, "--reference") == 0) {
             a->reference = v;
         } else if (strcmp(f, "--resolution") == 0) {

@@ -159,6 +159,15 @@ int mf_report_write(const char *path, const char *scene, const struct mf_engine_
                                   ratio(r->large_accepted, r->large_proposed), "all",
                                   ratio(r->small_accepted + r->large_accepted,
                                         r->small_proposed + r->large_proposed)));
+    struct mf_pss_options def;
+    mf_pss_options_init(&def);
+    int gauss = opt->pss.kernel == MF_PSS_GAUSSIAN;
+    json_object_set_new(
+        root, "small_steps",
+        json_pack("{s:s, s:f, s:f, s:f, s:f}", "kernel", gauss ? "gaussian" : "kelemen", "scale",
+                  gauss ? (double)(opt->pss.sigma / def.sigma) : (double)(opt->pss.s2 / def.s2),
+                  "s1", (double)opt->pss.s1, "s2", (double)opt->pss.s2, "p_large",
+                  (double)opt->pss.p_large));
     json_object_set_new(root, "estimators",
                         json_pack("{s:s, s:f, s:f, s:f, s:f}", "separate_pass",
                                   opt->separate_direct

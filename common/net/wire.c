@@ -136,6 +136,10 @@ void mf_wire_options_to_msg(Metrofarm__V1__JobOptions *o, const struct mf_engine
     o->rhat_max = e->rhat_max;
     o->keep_all = e->keep_all;
     o->caustics = (uint32_t)e->caustics;
+    struct mf_pss_options def;
+    mf_pss_options_init(&def);
+    o->step_scale = e->pss.kernel == MF_PSS_GAUSSIAN ? (double)(e->pss.sigma / def.sigma)
+                                                     : (double)(e->pss.s2 / def.s2);
 }
 
 int mf_wire_options_from_msg(struct mf_engine_options *e, const Metrofarm__V1__JobOptions *o,
@@ -170,6 +174,11 @@ int mf_wire_options_from_msg(struct mf_engine_options *e, const Metrofarm__V1__J
         return MF_EINVAL;
     }
     e->caustics = (enum mf_caustics)o->caustics;
+    if (o->step_scale != 0.0 && !(o->step_scale > 0.0 && o->step_scale <= 32.0)) {
+        snprintf(why, n, "step_scale %g: expected a number in (0, 32]", o->step_scale);
+        return MF_EINVAL;
+    }
+    mf_pss_scale_steps(&e->pss, o->step_scale > 0.0 ? (float)o->step_scale : 1.0f);
     return 0;
 }
 

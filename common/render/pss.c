@@ -17,6 +17,15 @@ void mf_pss_options_init(struct mf_pss_options *opt)
     opt->sigma = 0.01f;
 }
 
+void mf_pss_scale_steps(struct mf_pss_options *opt, float k)
+{
+    struct mf_pss_options def;
+    mf_pss_options_init(&def);
+    opt->s1 = def.s1 * k;
+    opt->s2 = def.s2 * k;
+    opt->sigma = def.sigma * k;
+}
+
 static float wrap01(float v)
 {
     v -= floorf(v);

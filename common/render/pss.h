@@ -53,6 +53,9 @@ struct mf_pss {
 };
 
 void mf_pss_options_init(struct mf_pss_options *opt);
+/* Small steps k times the defaults' size (s1, s2 and sigma; the kernel
+ * and p_large are kept). */
+void mf_pss_scale_steps(struct mf_pss_options *opt, float k);
 
 /* A fresh state whose coordinates are drawn from the RNG keyed by key, in
  * the order the path reads them: evaluating a path right after init

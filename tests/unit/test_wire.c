@@ -66,6 +66,7 @@ static void test_wire_options_survive_the_round_trip(void **state)
     e.pool.size = 50000;
     e.pss.p_large = 0.5f;
     e.pss.kernel = MF_PSS_GAUSSIAN;
+    mf_pss_scale_steps(&e.pss, 2.0f);
     e.separate_emitters = 0;
     e.separate_direct = 1;
     e.mis = MF_MIS_BALANCE;
@@ -91,6 +92,9 @@ static void test_wire_options_survive_the_round_trip(void **state)
     assert_int_equal(back.pool.size, e.pool.size);
     assert_true(back.pss.p_large == e.pss.p_large);
     assert_int_equal(back.pss.kernel, e.pss.kernel);
+    assert_true(o.step_scale == 2.0);
+    assert_true(back.pss.sigma == e.pss.sigma && back.pss.s1 == e.pss.s1 &&
+                back.pss.s2 == e.pss.s2);
     assert_int_equal(back.separate_emitters, e.separate_emitters);
     assert_int_equal(back.separate_direct, e.separate_direct);
     assert_int_equal(back.mis, e.mis);
@@ -116,6 +120,11 @@ static void test_wire_options_unset_are_the_defaults(void **state)
     assert_int_equal(e.pss.kernel, def.pss.kernel);
     assert_int_equal(e.mis, def.mis);
     assert_true(e.rhat_max == def.rhat_max);
+    assert_true(e.pss.s1 == def.pss.s1 && e.pss.s2 == def.pss.s2 && e.pss.sigma == def.pss.sigma);
+    o.step_scale = 64;
+    assert_int_equal(mf_wire_options_from_msg(&e, &o, why, sizeof(why)), MF_EINVAL);
+    assert_non_null(strstr(why, "step_scale 64"));
+    o.step_scale = 0;
     o.algo = "bdpt";
     assert_int_equal(mf_wire_options_from_msg(&e, &o, why, sizeof(why)), MF_EINVAL);
     assert_non_null(strstr(why, "bdpt"));
