@@ -317,11 +317,6 @@ static void heartbeats_keep_a_loading_lease_until_the_load_timeout(void **state)
 
 int main(void)
 {
-    if (getenv("MF_COORD_BIN") == NULL) {
-        fprintf(stderr, "test_lease_limits: set MF_COORD_BIN (ctest does)\n");
-        return 1;
-    }
-    signal(SIGPIPE, SIG_IGN);
     const struct CMUnitTest tests[] = {
         cmocka_unit_test_setup_teardown(a_job_whose_budget_ends_before_any_chain_is_done,
                                         lt_start_coordinator, lt_stop),
@@ -334,5 +329,5 @@ int main(void)
         cmocka_unit_test_setup_teardown(heartbeats_keep_a_loading_lease_until_the_load_timeout,
                                         lt_start_short_leases, lt_stop),
     };
-    return cmocka_run_group_tests(tests, NULL, NULL);
+    return lt_main("test_lease_limits", tests, sizeof(tests) / sizeof(tests[0]));
 }

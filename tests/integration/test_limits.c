@@ -429,11 +429,6 @@ static void the_embedded_farm_admits_only_its_own_random_token(void **state)
 
 int main(void)
 {
-    if (getenv("MF_COORD_BIN") == NULL) {
-        fprintf(stderr, "test_limits: set MF_COORD_BIN (ctest does)\n");
-        return 1;
-    }
-    signal(SIGPIPE, SIG_IGN);
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(the_embedded_farm_admits_only_its_own_random_token),
         cmocka_unit_test_setup_teardown(before_authentication_frames_are_small_and_idle_peers_yield,
@@ -452,5 +447,5 @@ int main(void)
         cmocka_unit_test_setup_teardown(finished_jobs_and_unused_blobs_go_after_the_retention_time,
                                         lt_start_short_retention, lt_stop),
     };
-    return cmocka_run_group_tests(tests, NULL, NULL);
+    return lt_main("test_limits", tests, sizeof(tests) / sizeof(tests[0]));
 }

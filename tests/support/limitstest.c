@@ -169,3 +169,13 @@ int lt_closed_within(struct mf_client *c, double timeout)
         mf_frame_free(wt_next(c, end - mf_clock_now(), &closed));
     return closed;
 }
+
+int lt_main(const char *name, const struct CMUnitTest *tests, size_t n)
+{
+    if (getenv("MF_COORD_BIN") == NULL) {
+        fprintf(stderr, "%s: set MF_COORD_BIN (ctest does)\n", name);
+        return 1;
+    }
+    signal(SIGPIPE, SIG_IGN);
+    return _cmocka_run_group_tests(name, tests, n, NULL, NULL);
+}

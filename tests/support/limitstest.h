@@ -5,6 +5,7 @@
 #ifndef MF_TESTS_LIMITSTEST_H
 #define MF_TESTS_LIMITSTEST_H
 
+#include <stddef.h>
 #include <stdint.h>
 #include <sys/types.h>
 
@@ -40,5 +41,10 @@ uint64_t lt_refused_connections(struct mf_client *c);
 /* The connection is closed by the other end within timeout seconds
  * (frames still arriving are read and dropped). */
 int lt_closed_within(struct mf_client *c, double timeout);
+
+/* Runs the tests (cmocka's group) once MF_COORD_BIN is set, with SIGPIPE
+ * ignored; name labels the messages. */
+struct CMUnitTest;
+int lt_main(const char *name, const struct CMUnitTest *tests, size_t n);
 
 #endif
