@@ -170,10 +170,18 @@ static inline float small_step(struct mf_pss *pss, float v)
 }
 
 /* Brings a coordinate up to the current iteration before the path reads it.
- * A coordinate skipped by several small steps gets one step: each step is
- * symmetric, so the proposal stays symmetric, and coordinates the path does
- * not read cannot change the target. The stamp set here is what a
- * rejection looks for (mf_pss_reject). */
+ * The current state is the one made in the iteration before this one (a
+ * rejection takes its iteration back), and the coordinates its path used
+ * are exactly those stamped with that iteration. Those take one small step.
+ * Any other coordinate is drawn afresh: the target does not depend on a
+ * coordinate the current path does not use, so given the used ones it is
+ * uniform, and a Gibbs step may redraw it before the symmetric step. Giving
+ * it a small step from where an earlier path left it instead would carry
+ * that path's memory back (an image position left behind while the chain
+ * ran t = 1 strategies, which read none) and the chain would no longer
+ * leave the target invariant. After an accepted large step this is also
+ * what refreshes the coordinates it did not read. The stamp set here is
+ * what a rejection looks for (mf_pss_reject). */
 static inline float read_coord(struct mf_pss *pss, enum mf_stream stream)
 {
     struct mf_pss_stream *st = &pss->s[stream];
@@ -186,14 +194,11 @@ static inline float read_coord(struct mf_pss *pss, enum mf_stream stream)
     }
     if (c->modified == pss->iteration)
         return c->value;
-    if (c->modified < pss->last_large) {
-        c->value = mf_rng_next_float(&pss->rng);
-        c->modified = pss->last_large;
-    }
     c->backup = c->value;
     c->backup_modified = c->modified;
+    int fresh = pss->large || c->modified + 1 < pss->iteration;
     c->modified = pss->iteration;
-    c->value = pss->large ? mf_rng_next_float(&pss->rng) : small_step(pss, c->value);
+    c->value = fresh ? mf_rng_next_float(&pss->rng) : small_step(pss, c->value);
     return c->value;
 }
 

@@ -47,6 +47,8 @@ struct mf_pss {
     int fast_kelemen; /* s1 <= s2, both in (0, 1), ratio below 2^100: see kelemen_step */
     struct mf_pss_stream s[MF_STREAM_COUNT];
     struct mf_rng rng;
+    /* last_large: the last accepted large step's iteration, kept with the
+     * chain's state (read_coord's rule needs only the stamps). */
     uint64_t iteration, last_large;
     int large;
     int oom; /* an allocation failed: the current path is invalid */

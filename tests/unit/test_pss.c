@@ -8,6 +8,7 @@
 
 #include <cmocka.h>
 
+#include "base/rng.h"
 #include "engine/pool.h"
 #include "render/pss.h"
 
@@ -89,16 +90,102 @@ static void test_pss_unused_numbers_are_passed_over(void **state)
     const struct mf_pss_coord *x = b.s[MF_STREAM_CAMERA].x;
     assert_true(x[1].value == all[1] && x[3].value == all[3]);
     assert_true(x[0].value != all[0] && x[2].value != all[2]);
-    /* Read at last, each takes one step from there. */
-    mf_pss_start_iteration(&b);
-    mf_sampler_next_n(&b.base, MF_STREAM_CAMERA, again, 4);
-    for (int i = 1; i < 4; i += 2) {
-        float d = fabsf(again[i] - all[i]);
-        d = fminf(d, 1.0f - d);
-        assert_true(d > 0.0f && d <= 1.0f / 64.0f + 1e-6f);
+    /* Read at last, each is drawn afresh: the current state's path does not
+     * use them. Over many such reads (each rejected, so that all start from
+     * the same state) they land anywhere, not within a small step of where
+     * they were left: about 2/64 of them within 1/64. */
+    enum { N = 4000 };
+    int near = 0;
+    for (int it = 0; it < N; it++) {
+        assert_int_equal(mf_pss_start_iteration(&b), 0);
+        mf_pss_rewind(&b);
+        mf_sampler_next_n(&b.base, MF_STREAM_CAMERA, again, 4);
+        for (int i = 1; i < 4; i += 2) {
+            float d = fabsf(again[i] - all[i]);
+            near += fminf(d, 1.0f - d) <= 1.0f / 64.0f;
+        }
+        mf_pss_reject(&b);
     }
+    double e = 2.0 * N * (2.0 / 64.0);
+    assert_true(fabs(near - e) < 5.0 * sqrt(e));
     mf_pss_close(&a);
     mf_pss_close(&b);
+}
+
+/* A two-number path whose first number u picks a branch among 16 strips:
+ * on an even strip (A) the path ends with f = 1 and passes over its second
+ * number v; on an odd one (B) it reads v, and f = 4 on v's even strips and
+ * 1/4 on its odd ones. *in_b and *v_even describe the evaluated path. */
+static double toy_eval(struct mf_pss *p, int *in_b, int *v_even)
+{
+    mf_pss_rewind(p);
+    float u = next(p, MF_STREAM_CAMERA), v;
+    *in_b = (int)(u * 16.0f) & 1;
+    mf_sampler_next_used(&p->base, MF_STREAM_CAMERA, &v, 1, *in_b ? 1u : 0u);
+    *v_even = !((int)(v * 16.0f) & 1);
+    return *in_b ? (*v_even ? 4.0 : 0.25) : 1.0;
+}
+
+/* Metropolis on the toy path with the PSS's mutations: the time spent on A
+ * must be its share of the integral of f, 0.5 / (0.5 + 0.5 * 2.125), and
+ * in B the share of v's even strips 2 / 2.125. A chain that left B with v
+ * in a bright strip more often than not (the exit is accepted with 1 / f)
+ * and came back with a small step from there would spend 0.85 / 0.625 as
+ * long in B as it should: v must be drawn afresh on the way in. Batch
+ * means of 64 batches, each within 5 standard errors. */
+static void check_toy_chain(float p_large, uint64_t key)
+{
+    enum { BATCHES = 64, PER = 1 << 16 };
+    struct mf_pss_options o;
+    mf_pss_options_init(&o);
+    o.p_large = p_large;
+    struct mf_pss a;
+    mf_pss_init(&a, &o, key);
+    struct mf_rng rng;
+    mf_rng_seed(&rng, key, 7u);
+    int in_b, v_even, cur_b, cur_even;
+    double cur = toy_eval(&a, &cur_b, &cur_even);
+    double frac_a[BATCHES], frac_even[BATCHES];
+    for (int k = 0; k < BATCHES; k++) {
+        long n_a = 0, n_even = 0;
+        for (int i = 0; i < PER; i++) {
+            mf_pss_start_iteration(&a);
+            double f = toy_eval(&a, &in_b, &v_even);
+            if ((double)mf_rng_next_float(&rng) < f / cur) {
+                mf_pss_accept(&a);
+                cur = f;
+                cur_b = in_b;
+                cur_even = v_even;
+            } else {
+                mf_pss_reject(&a);
+            }
+            n_a += !cur_b;
+            n_even += cur_b && cur_even;
+        }
+        frac_a[k] = (double)n_a / PER;
+        frac_even[k] = (double)n_even / (double)(PER - n_a);
+    }
+    const double want[2] = {0.5 / 1.5625, 2.0 / 2.125};
+    const double *got[2] = {frac_a, frac_even};
+    for (int j = 0; j < 2; j++) {
+        double m = 0.0, v = 0.0;
+        for (int k = 0; k < BATCHES; k++)
+            m += got[j][k] / BATCHES;
+        for (int k = 0; k < BATCHES; k++)
+            v += (got[j][k] - m) * (got[j][k] - m) / (BATCHES - 1);
+        double se = sqrt(v / BATCHES);
+        printf("p_large %.2f: %s %.5f +- %.5f (want %.5f)\n", (double)p_large,
+               j == 0 ? "time on A" : "even v in B", m, se, want[j]);
+        assert_true(fabs(m - want[j]) < 5.0 * se);
+    }
+    mf_pss_close(&a);
+}
+
+static void test_pss_chain_keeps_its_target_when_a_number_goes_unused(void **state)
+{
+    (void)state;
+    check_toy_chain(0.0f, 21);
+    check_toy_chain(0.3f, 22);
 }
 
 static void test_pss_accepted_large_step_refreshes_unread(void **state)
@@ -218,6 +305,7 @@ int main(void)
         cmocka_unit_test(test_pss_replays_start_and_restores_on_reject),
         cmocka_unit_test(test_pss_unused_numbers_are_passed_over),
         cmocka_unit_test(test_pss_accepted_large_step_refreshes_unread),
+        cmocka_unit_test(test_pss_chain_keeps_its_target_when_a_number_goes_unused),
         cmocka_unit_test(test_pss_kelemen_step_is_symmetric_and_log_uniform),
         cmocka_unit_test(test_pss_systematic_resampling_counts),
     };
