@@ -740,8 +740,12 @@ int mf_bdpt_sample_strategy(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct m
     if (nt < 1 || ns < 0 || (ns == 1 && nt == 1) || nt > b->max_camera || ns > b->max_light ||
         ns + nt - 2 > b->opt.max_depth)
         return MF_EINVAL;
-    int nc = camera_subpath(b, ctx, sampler, rx, ry, nt);
-    int nl = light_subpath(b, ctx, sampler, ns);
+    /* For s = 1 (t = 1) the connection samples its own light (camera)
+     * vertex and reads nothing of light[0] (camera[0]), so that subpath is
+     * not sampled: its numbers are not read, and a light subpath that
+     * could not start does not take the strategy down with it. */
+    int nc = nt > 1 ? camera_subpath(b, ctx, sampler, rx, ry, nt) : 1;
+    int nl = ns > 1 ? light_subpath(b, ctx, sampler, ns) : ns;
     if (nc < nt || nl < ns)
         return 0;
     float px = rx, py = ry;

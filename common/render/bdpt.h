@@ -50,7 +50,8 @@ int mf_bdpt_sample(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct mf_sampler
                    float ry, struct mf_splats *out);
 
 /* Traces only what strategy (ns, nt) needs (a camera subpath of nt
- * vertices, a light subpath of ns) and appends its MIS-weighted value, if
+ * vertices, a light subpath of ns; neither for t = 1 or s = 1, whose
+ * connection samples that end itself) and appends its MIS-weighted value, if
  * non-zero, as one splat. For multiplexed MLT. Returns 0, MF_EINVAL for a
  * strategy outside the options' depth, or MF_ENOMEM. */
 int mf_bdpt_sample_strategy(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct mf_sampler *sampler,
