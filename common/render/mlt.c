@@ -56,11 +56,11 @@ float mf_mlt_eval(struct mf_mlt_worker *w, const struct mf_mlt_setup *setup, str
     mf_pss_rewind(pss);
     struct mf_sampler *smp = &pss->base;
     float r[2];
-    mf_sampler_next_n(smp, MF_STREAM_CAMERA, r, 2);
-    float rx = r[0] * (float)setup->width, ry = r[1] * (float)setup->height;
     int rc;
     out->count = 0;
     if (setup->kind == MF_MLT_PSSMLT) {
+        mf_sampler_next_n(smp, MF_STREAM_CAMERA, r, 2);
+        float rx = r[0] * (float)setup->width, ry = r[1] * (float)setup->height;
         rc = mf_bdpt_sample(w->bdpt, &w->ctx, smp, rx, ry, out);
     } else {
         /* The first connection coordinate picks one of depth + 2 strategies
@@ -72,6 +72,9 @@ float mf_mlt_eval(struct mf_mlt_worker *w, const struct mf_mlt_setup *setup, str
         int t = depth + 2 - s;
         if (s == 1 && t == 1)
             return 0.0f;
+        /* With t = 1 the connection puts the point on the image itself. */
+        mf_sampler_next_used(smp, MF_STREAM_CAMERA, r, 2, t > 1 ? 3u : 0u);
+        float rx = r[0] * (float)setup->width, ry = r[1] * (float)setup->height;
         rc = mf_bdpt_sample_strategy(w->bdpt, &w->ctx, smp, rx, ry, s, t, out);
         if (rc == 0 && out->count == 1)
             out->items[0].value = mf_rgb_scale(out->items[0].value, (float)n);
