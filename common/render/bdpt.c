@@ -681,13 +681,22 @@ static int wanted(const struct mf_bdpt *b, int ns, int nt)
 
 /* Strategy (ns, nt), MIS-weighted; *px, *py is where it lands. The s = 1
  * strategy draws from the connection stream even when its result is not
- * wanted, so that every strategy sees the same numbers. */
+ * wanted, so that every strategy sees the same numbers. Whether the caustic
+ * pass owns the path depends on the subpaths' inner vertices alone, so it
+ * is asked before the connection traces a shadow ray. */
 static struct mf_rgb connect(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct mf_sampler *sampler,
                              int ns, int nt, float *px, float *py)
 {
     const struct mf_scene *s = ctx->scene;
     struct vertex sampled; /* filled in by connect_light and connect_camera */
     struct mf_rgb c;
+    if (b->opt.caustic_pass && owned_by_caustic_pass(b, ns, nt)) {
+        if (ns == 1) {
+            float u[4];
+            paired_numbers(s, sampler, MF_STREAM_CONNECT, u, 1);
+        }
+        return mf_rgb(0, 0, 0);
+    }
     if (ns == 0)
         c = connect_none(b, s, nt);
     else if (ns == 1)
@@ -699,8 +708,6 @@ static struct mf_rgb connect(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct 
     else
         c = connect_inner(b, ctx, ns, nt);
     if (mf_rgb_is_black(c) || !wanted(b, ns, nt))
-        return mf_rgb(0, 0, 0);
-    if (b->opt.caustic_pass && owned_by_caustic_pass(b, ns, nt))
         return mf_rgb(0, 0, 0);
     return mf_rgb_scale(c, mis_weight(b, s, b->light, b->camera, &sampled, ns, nt));
 }
