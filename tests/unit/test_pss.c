@@ -129,9 +129,10 @@ static double toy_eval(struct mf_pss *p, int *in_b, int *v_even)
 /* Metropolis on the toy path with the PSS's mutations: the time spent on A
  * must be its share of the integral of f, 0.5 / (0.5 + 0.5 * 2.125), and
  * in B the share of v's even strips 2 / 2.125. A chain that left B with v
- * in a bright strip more often than not (the exit is accepted with 1 / f)
- * and came back with a small step from there would spend 0.85 / 0.625 as
- * long in B as it should: v must be drawn afresh on the way in. Batch
+ * in a bright strip more often than not (4 times in 5: the exit is
+ * accepted with min(1, 1 / f)) and came back with a small step from there
+ * would have its way back in accepted 0.85 of the time instead of 0.625,
+ * and stay in B too long: v must be drawn afresh on the way in. Batch
  * means of 64 batches, each within 5 standard errors. */
 static void check_toy_chain(float p_large, uint64_t key)
 {
