@@ -65,7 +65,7 @@ void mf_light_sample_point(const struct mf_scene *s, const struct mf_light *l, f
     float b0 = 1.0f - b1 - b2;
     struct mf_v3 pa = mf_v3_scale(a, b0), pb = mf_v3_scale(b, b1), pc = mf_v3_scale(c, b2);
     out->p = mf_v3_add(mf_v3_add(pa, pb), pc);
-    out->n = mf_v3_normalize(mf_v3_cross(mf_v3_sub(b, a), mf_v3_sub(c, a)));
+    out->n = l->normal;
     struct mf_v3 mag = mf_v3_add(mf_v3_add(mf_v3_abs(pa), mf_v3_abs(pb)), mf_v3_abs(pc));
     out->err = 32.0f * FLT_EPSILON * mf_v3_max_component(mag);
     out->pdf_area = 1.0f / l->area;

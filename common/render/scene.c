@@ -150,13 +150,18 @@ static int grow_attributes(struct mf_scene *s, size_t need, const struct mf_scen
     return 0;
 }
 
-static int add_triangle_light(struct mf_scene *s, const struct mf_emission *emission, float area)
+/* The unit normal is the one mf_light_sample_point used to compute per
+ * sample, from the same corners in the same order, so the same bits. */
+static int add_triangle_light(struct mf_scene *s, const struct mf_emission *emission, float area,
+                              const struct mf_v3 *p, const uint32_t *t)
 {
+    struct mf_v3 a = p[t[0]], b = p[t[1]], c = p[t[2]];
     struct mf_light l = {.type = MF_LIGHT_TRIANGLE,
                          .prim = (uint32_t)s->triangle_count,
                          .radiance = emission->radiance,
                          .two_sided = emission->two_sided,
-                         .area = area};
+                         .area = area,
+                         .normal = mf_v3_normalize(mf_v3_cross(mf_v3_sub(b, a), mf_v3_sub(c, a)))};
     return add_light(s, &l);
 }
 
@@ -204,7 +209,7 @@ int mf_scene_add_mesh(struct mf_scene *s, const struct mf_scene_mesh *m, uint32_
         s->tri_light[s->triangle_count] = -1;
         s->tri_flags[s->triangle_count] = flags;
         if (is_emitter(emission)) {
-            if ((rc = add_triangle_light(s, emission, area)) < 0)
+            if ((rc = add_triangle_light(s, emission, area, m->positions, t)) < 0)
                 return rc;
             s->tri_light[s->triangle_count] = rc;
         }

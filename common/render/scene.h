@@ -83,6 +83,7 @@ struct mf_light {
     int two_sided;
     struct mf_v3 position;  /* point lights */
     float area;             /* area lights */
+    struct mf_v3 normal;    /* triangle lights: the unit geometric normal */
     struct mf_v3 direction; /* distant: unit, from the scene towards the light */
     struct mf_frame frame;  /* infinite: the light's axes in world space (+z up) */
     struct mf_envmap *map;  /* infinite: the image, or NULL; owned by the scene */
