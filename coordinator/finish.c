@@ -98,9 +98,7 @@ static void on_stats_work(uv_work_t *u)
         mf_conv_region_means_sums(&j->sums, w->mutations, scale, w->gm, w->region_mean,
                                   w->region_sd);
     }
-    mf_stop_measure(w->films, w->mutations, G, j->prep.width, j->prep.height, &j->prep.pool,
-                    j->prep.direct, w->image, NULL, &w->e);
-    w->e.rel_error = mf_stop_with_pass_error(w->e.rel_error, j->prep.caustic_relmse);
+    mf_stop_measure(w->films, w->mutations, G, &j->prep, w->image, NULL, &w->e);
     w->seconds = mf_clock_now() - t0;
 }
 
@@ -337,9 +335,10 @@ static void direct_only(struct job *j, size_t pixels)
         const float *d = j->prep.direct + 3 * i;
         mean += 0.2126 * (double)d[0] + 0.7152 * (double)d[1] + 0.0722 * (double)d[2];
     }
-    r->est_relmse = r->rel_error = -1.0;
-    if (j->prep.caustic_on)
-        r->rel_error = sqrt(j->prep.caustic_relmse); /* the caustic pass's alone */
+    struct mf_stop_error e;
+    mf_stop_measure(NULL, NULL, 0, &j->prep, NULL, NULL, &e);
+    r->est_relmse = e.est_relmse;
+    r->rel_error = e.rel_error;
     r->conv_valid = 0;
     r->direct_share = 1.0;
     r->image_mean = mean / (double)pixels;
@@ -408,9 +407,7 @@ static void end_job(struct job *j, enum mf_engine_stop stop, enum mf_wire_job_st
     if (rc == 0 && j->sj.groups > 0 && stop != MF_STOP_NO_LIGHT && !no_chain) {
         const double *films[256];
         group_films(j, films);
-        mf_engine_chain_image(r, films, j->sj.mutations, j->sj.groups, j->opt.tile, &j->prep.pool,
-                              j->prep.direct, j->prep.direct_mean_se);
-        r->rel_error = mf_stop_with_pass_error(r->rel_error, j->prep.caustic_relmse);
+        mf_engine_chain_image(r, films, j->sj.mutations, j->sj.groups, j->opt.tile, &j->prep);
         r->conv_valid = mf_conv_diagnose(&j->conv, &r->conv) == 0;
         mf_report_flag_sentence(r, j->flags, sizeof(j->flags));
         const struct mf_sched_counts *c = &j->sj.counts;

@@ -38,9 +38,9 @@ struct job {
     struct mf_film *film; /* one per group */
     pthread_mutex_t *lock;
     uint64_t *group_mutations;
-    const float *direct; /* the direct pass, added to the chains' image */
-    double direct_mean_se;
-    double pass_relmse;                    /* the caustic pass's, for the stop rule */
+    /* The separate pass (added to the chains' image), the pool and the
+     * caustic pass's error, borrowed while the chains run. */
+    const struct mf_engine_prep *prep;
     uint64_t pool_rays, pool_embree_ticks; /* worker counters after the pool */
     /* The current round. */
     atomic_int next;
@@ -449,8 +449,7 @@ static int add_trace(struct mf_engine_result *res, const struct mf_engine_trace 
 
 /* After a round: statistics, the trace point and the stop decision.
  * Returns 1 to stop. */
-static int after_round(struct job *j, struct mf_conv *conv, const struct mf_pool *pool, double t0,
-                       struct mf_engine_result *res)
+static int after_round(struct job *j, struct mf_conv *conv, double t0, struct mf_engine_result *res)
 {
     const struct mf_engine_options *opt = j->opt;
     size_t pixels = (size_t)j->setup.width * (size_t)j->setup.height;
@@ -459,9 +458,7 @@ static int after_round(struct job *j, struct mf_conv *conv, const struct mf_pool
     mf_conv_add_batch(conv, films, j->group_mutations);
     res->conv_valid = mf_conv_diagnose(conv, &res->conv) == 0;
     struct mf_stop_error e;
-    mf_stop_measure(films, j->group_mutations, j->groups, j->setup.width, j->setup.height, pool,
-                    j->direct, res->image, NULL, &e);
-    e.rel_error = mf_stop_with_pass_error(e.rel_error, j->pass_relmse);
+    mf_stop_measure(films, j->group_mutations, j->groups, j->prep, res->image, NULL, &e);
     res->est_relmse = e.est_relmse;
     res->rel_error = e.rel_error;
     struct mf_engine_trace t = {.seconds = mf_clock_now() - t0,
@@ -475,7 +472,7 @@ static int after_round(struct job *j, struct mf_conv *conv, const struct mf_pool
     if (opt->reference) {
         struct mf_conv_metrics m;
         for (size_t i = 0; i < 3 * pixels; i++)
-            res->image[i] += j->direct[i];
+            res->image[i] += j->prep->direct[i];
         mf_conv_compare(res->image, opt->reference, pixels, &m);
         t.true_relmse = m.relmse;
         t.true_mse = m.mse;
@@ -530,8 +527,7 @@ static uint64_t next_segment(const struct job *j, uint64_t per, double render_se
     return per;
 }
 
-static int run_chains(struct job *j, const struct mf_pool *pool, double t0,
-                      struct mf_engine_result *res)
+static int run_chains(struct job *j, double t0, struct mf_engine_result *res)
 {
     struct mf_conv conv;
     int rc = mf_conv_init(&conv, j->groups, j->setup.width, j->setup.height, j->opt->tile, 64);
@@ -543,7 +539,7 @@ static int run_chains(struct job *j, const struct mf_pool *pool, double t0,
         if ((rc = run_round(j, segment)) < 0)
             break;
         double r1 = mf_clock_now();
-        int stop = after_round(j, &conv, pool, t0, res);
+        int stop = after_round(j, &conv, t0, res);
         if (stop != 0) {
             rc = stop < 0 ? MF_ENOMEM : 0;
             break;
@@ -555,17 +551,14 @@ static int run_chains(struct job *j, const struct mf_pool *pool, double t0,
     return rc;
 }
 
-static void finish(struct job *j, const struct mf_pool *pool, const float *direct,
-                   struct mf_engine_result *res)
+static void finish(struct job *j, struct mf_engine_result *res)
 {
     size_t pixels = (size_t)j->setup.width * (size_t)j->setup.height;
     const double *films[256];
     group_films(j, films);
-    mf_engine_chain_image(res, films, j->group_mutations, j->groups, j->opt->tile, pool, direct,
-                          j->direct_mean_se);
-    res->rel_error = mf_stop_with_pass_error(res->rel_error, j->pass_relmse);
+    mf_engine_chain_image(res, films, j->group_mutations, j->groups, j->opt->tile, j->prep);
     for (size_t i = 0; i < 3 * pixels; i++)
-        res->image[i] += direct[i];
+        res->image[i] += j->prep->direct[i];
     for (int k = 0; k < j->chains; k++) {
         const struct mf_chain *c = &j->chain[k].c;
         res->small_proposed += c->small_proposed;
@@ -612,13 +605,14 @@ void mf_engine_image_mean(struct mf_engine_result *res, const double *const *fil
 
 void mf_engine_chain_image(struct mf_engine_result *res, const double *const *films,
                            const uint64_t *mutations, int groups, int tile,
-                           const struct mf_pool *pool, const float *direct, double direct_mean_se)
+                           const struct mf_engine_prep *prep)
 {
     size_t pixels = (size_t)res->width * (size_t)res->height;
+    const struct mf_pool *pool = &prep->pool;
+    const float *direct = prep->direct;
     double scale = (double)pixels * pool->b;
     struct mf_stop_error e;
-    mf_stop_measure(films, mutations, groups, res->width, res->height, pool, direct, res->image,
-                    res->stderr_rgb, &e);
+    mf_stop_measure(films, mutations, groups, prep, res->image, res->stderr_rgb, &e);
     res->est_relmse = e.est_relmse;
     res->est_relmse_se = e.est_relmse_se;
     res->rel_error = e.rel_error;
@@ -630,7 +624,7 @@ void mf_engine_chain_image(struct mf_engine_result *res, const double *const *fi
     }
     res->direct_share = direct_mean / fmax(chain_mean + direct_mean, 1e-300);
     mf_engine_image_mean(res, films, mutations, groups, scale, pool, direct_mean / (double)pixels,
-                         direct_mean_se);
+                         prep->direct_mean_se);
     mf_conv_group_agreement(films, mutations, groups, res->width, res->height, tile, scale,
                             res->group_rel_rms);
 }
@@ -710,7 +704,10 @@ int mf_engine_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
                    0.0722 * (double)prep.direct[i + 2];
         res->image_mean = sum / (double)(n / 3);
         res->image_mean_se = prep.direct_mean_se;
-        res->rel_error = prep.caustic_on ? sqrt(prep.caustic_relmse) : 0.0;
+        struct mf_stop_error e;
+        mf_stop_measure(NULL, NULL, 0, &prep, NULL, NULL, &e);
+        res->est_relmse = e.est_relmse;
+        res->rel_error = e.rel_error;
     } else if (rc == 0) {
         for (int t = 0; t < j.threads; t++) {
             j.pool_rays += j.workers[t].w.ctx.stats.rays;
@@ -720,14 +717,12 @@ int mf_engine_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
         res->reseeded_chains = prep.reseeded_chains;
         rc = start_chains(&j, &prep);
         double c0 = mf_clock_now();
-        j.direct = prep.direct;
-        j.direct_mean_se = prep.direct_mean_se;
-        j.pass_relmse = prep.caustic_relmse;
+        j.prep = &prep;
         if (rc == 0)
-            rc = run_chains(&j, &prep.pool, t0, res);
+            rc = run_chains(&j, t0, res);
         res->chain_seconds = mf_clock_now() - c0;
         if (rc == 0)
-            finish(&j, &prep.pool, prep.direct, res);
+            finish(&j, res);
     }
     mf_engine_prep_close(&prep);
     job_close(&j);

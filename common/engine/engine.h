@@ -138,8 +138,8 @@ struct mf_engine_prep {
     struct mf_plan plan;     /* what this scene needs, and what was left out */
     /* The caustic pass, when it ran: its image is in direct (and its
      * mean's SE in direct_mean_se); caustic_relmse (its noise plus the
-     * square of its bias bound, relative to the image) joins the stop
-     * rule's error. */
+     * square of its bias bound, relative to the image) joins the job's
+     * error in mf_stop_measure. */
     int caustic_on;
     struct mf_caustic_result caustic;
     double caustic_relmse;
@@ -168,13 +168,14 @@ void mf_engine_image_mean(struct mf_engine_result *res, const double *const *fil
                           const struct mf_pool *pool, double direct_mean, double direct_mean_se);
 
 /* The chains' part of the final image and its statistics, from the
- * groups' films (as mf_stop_measure takes them): res->image and
- * res->stderr_rgb (allocated by the caller for res->width x height),
- * est_relmse, rel_error, direct_share, image_mean and image_mean_se, and
- * group_rel_rms. direct, the separate pass, is read and not added. */
+ * groups' films (as mf_stop_measure takes them, with prep's pool and
+ * separate pass): res->image and res->stderr_rgb (allocated by the caller
+ * for res->width x height), est_relmse, rel_error (the job's, the caustic
+ * pass's included), direct_share, image_mean and image_mean_se, and
+ * group_rel_rms. prep->direct, the separate pass, is read and not added. */
 void mf_engine_chain_image(struct mf_engine_result *res, const double *const *films,
                            const uint64_t *mutations, int groups, int tile,
-                           const struct mf_pool *pool, const float *direct, double direct_mean_se);
+                           const struct mf_engine_prep *prep);
 
 /* Copies the pool's summary and per-depth b* into res. */
 int mf_engine_result_set_pool(struct mf_engine_result *res, const struct mf_pool *pool);

@@ -28,20 +28,22 @@ uint64_t mf_stop_segment_cap(const struct mf_engine_options *opt, size_t pixels,
     return (uint64_t)fmin(fmax(1.0, floor(budget / (16.0 * chains))), 1e18);
 }
 
-void mf_stop_measure(const double *const *films, const uint64_t *mutations, int groups, int width,
-                     int height, const struct mf_pool *pool, const float *direct, float *image,
-                     float *stderr_rgb, struct mf_stop_error *out)
+void mf_stop_measure(const double *const *films, const uint64_t *mutations, int groups,
+                     const struct mf_engine_prep *prep, float *image, float *stderr_rgb,
+                     struct mf_stop_error *out)
 {
-    double scale = (double)width * (double)height * pool->b;
-    out->est_relmse = mf_conv_error(films, mutations, groups, width, height, scale, direct, image,
-                                    stderr_rgb, stderr_rgb ? &out->est_relmse_se : NULL);
-    if (stderr_rgb == NULL)
-        out->est_relmse_se = NAN;
+    const struct mf_pool *pool = &prep->pool;
+    out->est_relmse_se = NAN;
     out->b_rel_se = pool->b > 0.0 ? pool->se / pool->b : 0.0;
-    out->rel_error = sqrt(out->est_relmse + out->b_rel_se * out->b_rel_se);
-}
-
-double mf_stop_with_pass_error(double rel_error, double relmse)
-{
-    return relmse > 0.0 ? sqrt(rel_error * rel_error + relmse) : rel_error;
+    out->pass_relmse = prep->caustic_on ? prep->caustic_relmse : 0.0;
+    if (groups == 0) {
+        out->est_relmse = pool->b > 0.0 ? -1.0 : 0.0;
+        out->rel_error = pool->b > 0.0 ? -1.0 : sqrt(out->pass_relmse);
+        return;
+    }
+    double scale = (double)prep->width * (double)prep->height * pool->b;
+    out->est_relmse =
+        mf_conv_error(films, mutations, groups, prep->width, prep->height, scale, prep->direct,
+                      image, stderr_rgb, stderr_rgb ? &out->est_relmse_se : NULL);
+    out->rel_error = sqrt(out->est_relmse + out->b_rel_se * out->b_rel_se + out->pass_relmse);
 }

@@ -35,28 +35,34 @@ int mf_stop_check(const struct mf_engine_options *opt, const struct mf_stop_stat
  * undefined past 2^64. */
 uint64_t mf_stop_segment_cap(const struct mf_engine_options *opt, size_t pixels, int chains);
 
-/* The chains' error, from the groups' films. */
+/* The job's error: the chains', b*'s and the separate pass's. */
 struct mf_stop_error {
     double est_relmse; /* of the merged image, from the spread between groups */
     /* est_relmse's own standard error (jackknife over groups); only from
      * the final measure (stderr_rgb given), NAN otherwise */
     double est_relmse_se;
-    double b_rel_se;  /* se(b*) / b*; 0 when b* is 0 */
-    double rel_error; /* sqrt(est_relmse + b_rel_se^2) */
+    double b_rel_se;    /* se(b*) / b*; 0 when b* is 0 */
+    double pass_relmse; /* the caustic pass's noise plus its bias bound squared; 0 without it */
+    double rel_error;   /* sqrt(est_relmse + b_rel_se^2 + pass_relmse) */
 };
 
-/* films[g] holds group g's film sums over mutations[g] mutations, scaled
- * by width * height * b*. The merged image (the chains' part) is written to image
- * and its per-pixel standard error to stderr_rgb unless that is NULL;
- * both are 3 * width * height floats. direct (may be NULL) is the separate
- * pass's image: the error is relative to the final image, chains plus it. */
-/* rel_error with a separate pass's relative MSE (its noise plus the
- * square of its bias bound: the caustic pass's) added in quadrature, so
- * that the stop rule waits for both. */
-double mf_stop_with_pass_error(double rel_error, double relmse);
-
-void mf_stop_measure(const double *const *films, const uint64_t *mutations, int groups, int width,
-                     int height, const struct mf_pool *pool, const float *direct, float *image,
-                     float *stderr_rgb, struct mf_stop_error *out);
+/* The one place where a job's error is put together, for every stop
+ * check and every report, in one process and on the farm, so that no
+ * caller can leave a part out. films[g] holds group g's film sums over
+ * mutations[g] mutations, scaled by width * height * b* (prep's). The
+ * merged image (the chains' part) is written to image and its per-pixel
+ * standard error to stderr_rgb unless that is NULL; both are 3 * width *
+ * height floats. The error is relative to the final image, chains plus
+ * prep->direct (the separate pass, the caustic pass's image included),
+ * and the caustic pass's relative MSE joins it in quadrature, so that the
+ * stop rule waits for both.
+ *
+ * groups == 0 (films, mutations and image unused): no chain ran. With
+ * b* = 0 the chains have nothing to carry, their error is 0 and
+ * rel_error is the pass's alone; with b* > 0 the image lacks their light
+ * and est_relmse and rel_error are -1 (not measured). */
+void mf_stop_measure(const double *const *films, const uint64_t *mutations, int groups,
+                     const struct mf_engine_prep *prep, float *image, float *stderr_rgb,
+                     struct mf_stop_error *out);
 
 #endif

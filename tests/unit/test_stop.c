@@ -1,7 +1,7 @@
 /* engine/stop: each reason a job stops for, which one wins when two hold
  * at one check, the segment cap a mutation budget allows (clamped, never
  * an out-of-range conversion), and the error of small group films worked
- * out by hand. */
+ * out by hand, with the caustic pass's error and without chains. */
 #include <setjmp.h>
 #include <stdarg.h>
 #include <stddef.h>
@@ -87,25 +87,72 @@ static void test_stop_target_error_needs_rhat_and_an_estimate(void **state)
     assert_int_equal(why, MF_STOP_CONVERGED);
 }
 
-/* A separate pass's error (the caustic pass's noise plus its bias bound
- * squared) joins the chains' in quadrature: chains at 0.03 with a pass at
- * 0.04 make 0.05, which a target of 0.045 does not accept and 0.05 does. */
+/* A prep for a width x height image with b* and se(b*), no separate
+ * pass and no caustic pass. */
+static struct mf_engine_prep prep_for(int width, int height, double b, double b_se)
+{
+    struct mf_engine_prep p;
+    memset(&p, 0, sizeof(p));
+    p.width = width;
+    p.height = height;
+    p.pool.b = b;
+    p.pool.se = b_se;
+    return p;
+}
+
+/* The caustic pass's error (its noise plus its bias bound squared) joins
+ * the chains' in quadrature inside mf_stop_measure: two groups that agree
+ * exactly (no spread) with se(b*) / b* = 0.03 and a pass at 0.04 make
+ * 0.05, which a target of 0.045 does not accept and 0.05 does. A pass that
+ * did not run counts nothing, whatever its field holds. */
 static void test_stop_target_waits_for_the_pass_error(void **state)
 {
     (void)state;
-    assert_true(fabs(mf_stop_with_pass_error(0.03, 0.04 * 0.04) - 0.05) < 1e-12);
-    assert_true(mf_stop_with_pass_error(0.03, 0.0) == 0.03);
+    const double g[3] = {5, 5, 5};
+    const double *films[2] = {g, g};
+    const uint64_t mutations[2] = {1, 1};
+    struct mf_engine_prep p = prep_for(1, 1, 1.0, 0.03);
+    p.caustic_relmse = 0.04 * 0.04;
+    float image[3];
+    struct mf_stop_error e;
+    mf_stop_measure(films, mutations, 2, &p, image, NULL, &e);
+    assert_true(fabs(e.rel_error - 0.03) < 1e-12);
+    assert_true(e.pass_relmse == 0.0);
+    p.caustic_on = 1;
+    mf_stop_measure(films, mutations, 2, &p, image, NULL, &e);
+    assert_true(fabs(e.rel_error - 0.05) < 1e-12);
+    assert_true(e.pass_relmse == 0.04 * 0.04);
     struct mf_engine_options o = no_budget();
     o.target_rel_error = 0.045;
     struct mf_stop_state s = early();
     s.estimate_valid = 1;
     s.max_rhat = 1.0;
-    s.rel_error = mf_stop_with_pass_error(0.03, 0.04 * 0.04);
+    s.rel_error = e.rel_error;
     enum mf_engine_stop why = UNTOUCHED;
     assert_int_equal(mf_stop_check(&o, &s, &why), 0);
     o.target_rel_error = 0.0500001;
     assert_int_equal(mf_stop_check(&o, &s, &why), 1);
     assert_int_equal(why, MF_STOP_CONVERGED);
+}
+
+/* No chain ran (groups == 0). With b* = 0 there was nothing for them: the
+ * error is the caustic pass's alone (0 without it). With b* > 0 their
+ * light is missing from the image: not measured (-1), pass or not. */
+static void test_stop_measure_without_chains(void **state)
+{
+    (void)state;
+    struct mf_engine_prep p = prep_for(4, 4, 0.0, 0.0);
+    struct mf_stop_error e;
+    mf_stop_measure(NULL, NULL, 0, &p, NULL, NULL, &e);
+    assert_true(e.est_relmse == 0.0 && e.rel_error == 0.0);
+    p.caustic_on = 1;
+    p.caustic_relmse = 0.02 * 0.02;
+    mf_stop_measure(NULL, NULL, 0, &p, NULL, NULL, &e);
+    assert_true(e.est_relmse == 0.0);
+    assert_true(fabs(e.rel_error - 0.02) < 1e-12);
+    p.pool.b = 1.0;
+    mf_stop_measure(NULL, NULL, 0, &p, NULL, NULL, &e);
+    assert_true(e.est_relmse == -1.0 && e.rel_error == -1.0);
 }
 
 static void test_stop_time_budget(void **state)
@@ -203,13 +250,10 @@ static void test_stop_measure_two_groups_one_pixel(void **state)
     const double g0[3] = {2, 2, 2}, g1[3] = {4, 4, 4};
     const double *films[2] = {g0, g1};
     const uint64_t mutations[2] = {1, 1};
-    struct mf_pool pool;
-    memset(&pool, 0, sizeof(pool));
-    pool.b = 1.0;
-    pool.se = 0.1;
+    struct mf_engine_prep p = prep_for(1, 1, 1.0, 0.1);
     float image[3], se[3];
     struct mf_stop_error e;
-    mf_stop_measure(films, mutations, 2, 1, 1, &pool, NULL, image, se, &e);
+    mf_stop_measure(films, mutations, 2, &p, image, se, &e);
     for (int k = 0; k < 3; k++) {
         assert_near((double)image[k], 3.0, 1e-6);
         assert_near((double)se[k], 1.0, 1e-6);
@@ -220,8 +264,9 @@ static void test_stop_measure_two_groups_one_pixel(void **state)
 
     /* With a separate pass of 7 the final pixel is 10: the error is
      * relative to it (1 / (10^2 + 0.01)), the image stays the chains'. */
-    const float direct[3] = {7, 7, 7};
-    mf_stop_measure(films, mutations, 2, 1, 1, &pool, direct, image, se, &e);
+    float direct[3] = {7, 7, 7};
+    p.direct = direct;
+    mf_stop_measure(films, mutations, 2, &p, image, se, &e);
     assert_near((double)image[0], 3.0, 1e-6);
     assert_near(e.est_relmse, 1.0 / 100.01, 1e-12);
 }
@@ -241,13 +286,10 @@ static void test_stop_measure_weights_groups_by_mutations(void **state)
     const double g2[6] = {1e9, 1e9, 1e9, 1e9, 1e9, 1e9};
     const double *films[3] = {g0, g1, g2};
     const uint64_t mutations[3] = {3, 1, 0};
-    struct mf_pool pool;
-    memset(&pool, 0, sizeof(pool));
-    pool.b = 0.5; /* scale = width * height * b* = 1 */
-    pool.se = 0.0;
+    struct mf_engine_prep p = prep_for(2, 1, 0.5, 0.0); /* scale = width * height * b* = 1 */
     float image[6], se[6];
     struct mf_stop_error e;
-    mf_stop_measure(films, mutations, 3, 2, 1, &pool, NULL, image, se, &e);
+    mf_stop_measure(films, mutations, 3, &p, image, se, &e);
     for (int k = 0; k < 3; k++) {
         assert_near((double)image[k], 20.5, 1e-5);
         assert_near((double)se[k], 1.0, 1e-6);
@@ -258,9 +300,9 @@ static void test_stop_measure_weights_groups_by_mutations(void **state)
     assert_near(e.b_rel_se, 0.0, 0.0);
     assert_near(e.rel_error, sqrt(0.5 / (20.5 * 20.5 + 0.01)), 1e-12);
 
-    pool.b = 0.0;
-    pool.se = 1.0;
-    mf_stop_measure(films, mutations, 3, 2, 1, &pool, NULL, image, NULL, &e);
+    p.pool.b = 0.0;
+    p.pool.se = 1.0;
+    mf_stop_measure(films, mutations, 3, &p, image, NULL, &e);
     assert_near(e.b_rel_se, 0.0, 0.0);
 }
 
@@ -277,6 +319,7 @@ int main(void)
         cmocka_unit_test(test_stop_segment_cap_is_clamped_for_huge_budgets),
         cmocka_unit_test(test_stop_measure_two_groups_one_pixel),
         cmocka_unit_test(test_stop_measure_weights_groups_by_mutations),
+        cmocka_unit_test(test_stop_measure_without_chains),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
