@@ -27,9 +27,10 @@ struct render_args {
     const char *png;
     int width, height; /* 0: the scene's */
     const char *reference;
-    int mlt;        /* --algo pssmlt or mmlt: the MCMC engine */
-    int in_process; /* MCMC in this process instead of the embedded farm */
-    int workers;    /* embedded farm: local workers (default 1) */
+    int mlt;                /* --algo pssmlt or mmlt: the MCMC engine */
+    int in_process;         /* MCMC in this process instead of the embedded farm */
+    int workers;            /* embedded farm: local workers (default 1) */
+    int caustic_iterations; /* pt, bdpt: the caustic pass's iterations per group */
     struct mf_runner_options opt;
     struct mf_engine_options eng;
 };
@@ -75,6 +76,8 @@ static void print_help(void)
            "  --caustics auto|on|off  the caustic pass (progressive photon mapping) for light\n"
            "                      seen and lit through smooth surfaces; auto (default): when\n"
            "                      the scene analysis finds such light (also for pt and bdpt)\n"
+           "  --caustic-iterations N  pt, bdpt: the caustic pass's iterations (default 32;\n"
+           "                      more shrink its radius, and so its bias, further)\n"
            "Writes the image and a stderr layer to the EXR and a JSON report beside it.\n");
 }
 
@@ -100,6 +103,7 @@ static int parse_args(int argc, char **argv, struct render_args *a, int *quiet)
     a->mlt = 1;
     a->eng.kind = MF_MLT_MMLT;
     a->workers = 1;
+    a->caustic_iterations = 32;
     a->reference = NULL;
     a->scene = a->out = a->png = NULL;
     a->width = a->height = 0;
@@ -157,6 +161,10 @@ static int parse_args(int argc, char **argv, struct render_args *a, int *quiet)
                         "metrofarm render: --caustics: expected auto, on or off, got '%s'\n", v);
                 return -1;
             }
+        } else if (strcmp(f, "--caustic-iterations") == 0) {
+            if (parse_int(f, v, 1, 1 << 20, &n) < 0)
+                return -1;
+            a->caustic_iterations = (int)n;
         } else if (strcmp(f, "--algo") == 0) {
             a->mlt = mf_wire_kind_parse(v, &a->eng.kind) == 0;
             if (!a->mlt && mf_wire_algo_parse(v, &a->opt.algo) < 0) {
@@ -477,7 +485,7 @@ static int add_caustic_pass(const struct mf_scene *scene, const struct mf_bvh *b
     co.seed = a->opt.seed;
     co.threads = a->opt.threads > 0 ? a->opt.threads : mf_runner_cpu_count();
     co.photons = mf_caustic_photons_for((uint64_t)film->width * (uint64_t)film->height);
-    co.iterations = 32;
+    co.iterations = a->caustic_iterations;
     size_t n = (size_t)film->width * (size_t)film->height * 3;
     float *image = malloc(n * sizeof(float));
     if (image == NULL)
