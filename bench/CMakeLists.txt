@@ -26,6 +26,8 @@ target_compile_definitions(bench_resume PRIVATE MF_SOURCE_DIR="${CMAKE_SOURCE_DI
 add_executable(bench_caustic bench_caustic.c ${CMAKE_SOURCE_DIR}/tests/support/water.c)
 target_link_libraries(bench_caustic PRIVATE mf_engine mf_stats)
 target_include_directories(bench_caustic PRIVATE ${CMAKE_SOURCE_DIR}/tests/support)
+add_executable(bench_tiles bench_tiles.c)
+target_link_libraries(bench_tiles PRIVATE mf_image)
 add_executable(bench_soak bench_soak.c ${CMAKE_SOURCE_DIR}/tests/support/farmproc.c)
 target_include_directories(bench_soak PRIVATE ${CMAKE_SOURCE_DIR}/tests/support)
 target_compile_definitions(bench_soak PRIVATE MF_SOURCE_DIR="${CMAKE_SOURCE_DIR}"

@@ -11,6 +11,9 @@ embedded farm (MMLT with 1 and 2 local workers) at doubling time budgets.
 An algorithm name may end in "+caustics" or "-caustics" (e.g.
 bdpt+caustics, mmlt-caustics): the run then passes --caustics on or off
 (docs/mcmc.md, "The caustic pass"); without either the default (auto).
+PT or BDPT with the pass give half the budget to each: spp and the
+pass's iterations are sized from calibration runs of each (two for the
+spp, so that the start-up cancels).
 
 For each run it records the true relMSE (epsilon 0.01), MSE and SMAPE
 against the reference (`metrofarm compare`: non-finite reference pixels and,
@@ -110,18 +113,32 @@ def main():
             for suffix, mode in (("+caustics", "on"), ("-caustics", "off")):
                 if name_algo.endswith(suffix):
                     algo, extra = name_algo[:-len(suffix)], ["--caustics", mode] + size
-            rate = None
+            rate, it_rate = None, None
+            with_pass = algo in ("pt", "bdpt") and name_algo.endswith("+caustics")
             if algo in ("pt", "bdpt"):
-                spp0 = 2
-                dt0 = run(["render", a.scene, "--algo", algo, "--spp", str(spp0), "-o", out,
-                           "--quiet"] + extra)
-                rate = spp0 / max(dt0 - 0.2, 0.05)  # spp per second, minus start-up
+                # Two runs, so that the start-up (loading the scene, the BVH:
+                # seconds on a large scene) cancels out of the rate.
+                calib = ["--caustics", "off"] + size if with_pass else extra
+                dts = [run(["render", a.scene, "--algo", algo, "--spp", str(spp), "-o", out,
+                            "--quiet"] + calib) for spp in (2, 6)]
+                rate = 4 / max(dts[1] - dts[0], 0.05)  # spp per second
+                startup = max(dts[0] - 2 / rate, 0.0)
+            if with_pass:
+                it0 = 4
+                dt1 = run(["render", a.scene, "--algo", algo, "--spp", "1", "-o", out, "--quiet",
+                           "--caustic-iterations", str(it0)] + extra)
+                it_rate = it0 / max(dt1 - startup - 1.0 / rate, 0.05)  # iterations per second
             for budget in budgets:
                 est, rhat, est_se, mature = float("nan"), float("nan"), float("nan"), ""
                 if rate is not None:
-                    spp = max(1, int(round(rate * budget)))
+                    share = 0.5 if with_pass else 1.0
+                    spp = max(1, int(round(rate * share * budget)))
+                    its = []
+                    if with_pass:
+                        its = ["--caustic-iterations", str(max(1, int(round(it_rate * share *
+                                                                              budget))))]
                     dt = run(["render", a.scene, "--algo", algo, "--spp", str(spp), "-o", out,
-                              "--quiet"] + extra)
+                              "--quiet"] + extra + its)
                 else:
                     kind = "mmlt" if algo.startswith("farm") or algo == "mmlt" else "pssmlt"
                     args = ["render", a.scene, "--algo", kind, "--time", str(budget), "-o", out,
