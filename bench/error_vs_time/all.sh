@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# The four scenes of docs/error-vs-time: references (made once, kept in
-# build/references) and the runs. About 85 minutes on 2 cores.
+# The scenes of docs/error-vs-time: references (made once, kept in
+# build/references) and the runs. About two and a half hours on 2 cores.
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 run="$here/bench/error_vs_time/run.py"
@@ -15,6 +15,14 @@ python3 "$run" --scene "$here/scenes/cornell-box.json" --reference "$refs/cornel
   --name demo-cornell-box --mask-above 5
 python3 "$run" --scene "$here/scenes/door-ajar.json" --reference "$refs/door-ajar.exr" \
   --name door-ajar --mask-above 5
+# The estimate against the truth: MCMC only, against PT references whose
+# own noise is measured by an independent quarter-spp render (REF.json) and
+# subtracted (run.py).
+[ -f "$refs/door-ajar-pt.json" ] ||
+  python3 "$run" --scene "$here/scenes/door-ajar.json" --make-reference "$refs/door-ajar-pt.exr" \
+    --algo pt --spp 2048 --check-spp 512 --mask-above 5
+python3 "$run" --scene "$here/scenes/door-ajar.json" --reference "$refs/door-ajar-pt.exr" \
+  --name door-ajar-mcmc --mask-above 5 --budgets 8,16,32 --algorithms pssmlt,mmlt,farm-2
 if [ -d "$shared" ]; then
   python3 "$run" --scene "$shared/cornell-box/scene-v4.pbrt" --reference "$shared/cornell-box/TungstenRender.exr" \
     --name shared-cornell-box --mask-above 5 --budgets 8,16,32
@@ -27,4 +35,16 @@ if [ -d "$shared" ]; then
       --algo bdpt --spp 4096 --resolution 320x180 --seed 3
   python3 "$run" --scene "$shared/veach-mis/scene-v4.pbrt" --reference "$refs/veach-mis-320x180.exr" \
     --name veach-mis-mcmc --mask-above 5 --budgets 8,16,32 --resolution 320x180 --algorithms pssmlt,mmlt,farm-2
+  # The real scenes at reduced resolution (docs/scenes.md), each against a
+  # PT reference of its own with the noise check.
+  for s in coffee:80x100:2048 living-room:160x90:1024 classroom:160x90:1024 staircase:90x160:1024; do
+    IFS=: read -r name res spp <<<"$s"
+    [ -d "$shared/$name" ] || continue
+    ref="$refs/$name-$res.exr"
+    [ -f "${ref%.exr}.json" ] ||
+      python3 "$run" --scene "$shared/$name/scene-v4.pbrt" --make-reference "$ref" --algo pt \
+        --spp "$spp" --check-spp $((spp / 4)) --resolution "$res" --mask-above 5
+    python3 "$run" --scene "$shared/$name/scene-v4.pbrt" --reference "$ref" --name "$name-$res-mcmc" \
+      --mask-above 5 --budgets 8,16,32 --resolution "$res" --algorithms pssmlt,mmlt,farm-2
+  done
 fi

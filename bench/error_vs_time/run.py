@@ -5,7 +5,7 @@ embedded farm (MMLT with 1 and 2 local workers) at doubling time budgets.
   bench/error_vs_time/run.py --scene S --reference REF.exr --out DIR
       [--budgets 2,4,8,16,32] [--mask-above L] [--name NAME] [--resolution WxH]
   bench/error_vs_time/run.py --scene S --make-reference REF.exr --algo bdpt --spp N
-      [--resolution WxH] [--seed K]
+      [--resolution WxH] [--seed K] [--check-spp M] [--mask-above L]
   bench/error_vs_time/run.py --scene S --plot-only DIR/NAME.csv
 
 An algorithm name may end in "+caustics" or "-caustics" (e.g.
@@ -20,10 +20,24 @@ against the reference (`metrofarm compare`: non-finite reference pixels and,
 with --mask-above, directly seen emitters plus a 3-pixel ring are left out;
 no other outlier is trimmed), and for MCMC runs the report's own estimated
 relMSE, its jackknife standard error, the ratio estimated / true,
-whether the report called the estimate mature, and max R-hat. PT and BDPT
+the report's whole estimate (est_relmse_total: est_rel_error squared, with
+se(b*)/b* and any pass's error in quadrature),
+whether the report called the estimate mature, and max R-hat. The same
+relMSE over all pixels (no mask) is recorded too: the estimate is a mean
+over every pixel of the film, so only the unmasked truth measures the same
+quantity (with a metrofarm reference, which renders the emitters as the
+runs do). PT and BDPT
 have no time budget: their samples per pixel are sized from a short calibration run and the measured wall time is
 what is plotted. Writes DIR/NAME.csv and, with python3-matplotlib,
 DIR/NAME-error.png and DIR/NAME-estimate.png.
+
+The reference is noisy too: a run's measured relMSE is its own plus the
+reference's (their errors are independent). --check-spp M renders a second,
+independent reference at M spp (seed + 1) and compares the two: with
+relMSE proportional to 1 / spp, the first one's own relMSE is the measured
+one over (1 + N / M). It is written to REF.json beside the reference, and
+the runs subtract it from their measured relMSE (the columns relmse_ref and
+ratio_corrected; ratio stays estimated / measured).
 
 Needs Debian's python3-numpy and python3-matplotlib for the plots."""
 import argparse
@@ -63,8 +77,43 @@ def report(path):
         r = json.load(f)
     conv = r.get("convergence", {})
     se = conv.get("est_relmse_se")
+    total = r.get("est_rel_error")
     return (conv.get("est_relmse", float("nan")), conv.get("max_rhat", float("nan")),
-            float("nan") if se is None else se, conv.get("estimate_mature", False))
+            float("nan") if se is None else se, conv.get("estimate_mature", False),
+            float("nan") if total is None else total * total)
+
+
+def check_reference(a, size, seconds):
+    """Measures the reference's own relMSE against an independent render at
+    --check-spp and writes it to REF.json."""
+    with tempfile.TemporaryDirectory() as tmp:
+        other = os.path.join(tmp, "check.exr")
+        dt = run(["render", a.scene, "--algo", a.algo, "--spp", str(a.check_spp), "-o", other,
+                  "--quiet", "--seed", str(a.seed + 1)] + size)
+        share = 1.0 + a.spp / a.check_spp
+        info = {"algo": a.algo, "spp": a.spp, "seed": a.seed, "seconds": round(seconds, 1),
+                "check_spp": a.check_spp, "check_seconds": round(dt, 1), "mask_above": a.mask_above}
+        for key, mask in (("relmse_self", a.mask_above), ("relmse_self_all", None)):
+            m = compare(other, a.make_reference, mask)
+            info[key] = m["relmse"] / share
+            info[key.replace("relmse", "pixels")] = m["pixels_used"]
+    with open(os.path.splitext(a.make_reference)[0] + ".json", "w") as f:
+        json.dump(info, f, indent=2)
+    print("reference's own relMSE: %.3g (masked), %.3g (all pixels)" %
+          (info["relmse_self"], info["relmse_self_all"]))
+
+
+def reference_noise(reference, mask_above):
+    """The reference's own relMSE (masked, all pixels) from its REF.json, or zeros."""
+    path = os.path.splitext(reference)[0] + ".json"
+    if not os.path.exists(path):
+        return 0.0, 0.0
+    with open(path) as f:
+        info = json.load(f)
+    if info.get("mask_above") != mask_above:
+        sys.exit("%s was measured with --mask-above %s, the runs use %s" %
+                 (path, info.get("mask_above"), mask_above))
+    return info["relmse_self"], info["relmse_self_all"]
 
 
 def main():
@@ -82,6 +131,7 @@ def main():
     ap.add_argument("--plot-only", help="redraw the plots of an existing CSV")
     ap.add_argument("--resolution", help="WxH for every render (the scene's when absent)")
     ap.add_argument("--seed", type=int, default=0, help="--make-reference only")
+    ap.add_argument("--check-spp", type=int, help="--make-reference only: the noise check's spp")
     a = ap.parse_args()
     size = ["--resolution", a.resolution] if a.resolution else []
 
@@ -100,11 +150,14 @@ def main():
         dt = run(["render", a.scene, "--algo", a.algo, "--spp", str(a.spp), "-o",
                   a.make_reference, "--quiet", "--seed", str(a.seed)] + size)
         print("reference %s: %s %d spp in %.0f s" % (a.make_reference, a.algo, a.spp, dt))
+        if a.check_spp:
+            check_reference(a, size, dt)
         return
 
     name = a.name or os.path.splitext(os.path.basename(a.scene))[0]
     os.makedirs(a.out, exist_ok=True)
     budgets = [float(b) for b in a.budgets.split(",")]
+    ref_noise, ref_noise_all = reference_noise(a.reference, a.mask_above)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         out = os.path.join(tmp, "run.exr")
@@ -130,6 +183,7 @@ def main():
                 it_rate = it0 / max(dt1 - startup - 1.0 / rate, 0.05)  # iterations per second
             for budget in budgets:
                 est, rhat, est_se, mature = float("nan"), float("nan"), float("nan"), ""
+                est_total = float("nan")
                 if rate is not None:
                     share = 0.5 if with_pass else 1.0
                     spp = max(1, int(round(rate * share * budget)))
@@ -148,14 +202,21 @@ def main():
                     else:
                         args += ["--in-process"]
                     dt = run(args)
-                    est, rhat, est_se, mature = report(os.path.join(tmp, "run.json"))
+                    est, rhat, est_se, mature, est_total = report(os.path.join(tmp, "run.json"))
                 m = compare(out, a.reference, a.mask_above)
+                m_all = compare(out, a.reference, None)
+                true = m["relmse"] - ref_noise
+                true_all = m_all["relmse"] - ref_noise_all
                 row = {"scene": name, "algorithm": name_algo, "budget_s": budget,
                        "seconds": round(dt, 3), "relmse": m["relmse"], "mse": m["mse"],
                        "smape": m["smape"], "est_relmse": est, "max_rhat": rhat,
                        "pixels_used": m["pixels_used"], "est_relmse_se": est_se,
                        "ratio": est / m["relmse"] if m["relmse"] > 0 else float("nan"),
-                       "estimate_mature": mature}
+                       "estimate_mature": mature, "relmse_ref": ref_noise,
+                       "ratio_corrected": est / true if true > 0 else float("nan"),
+                       "relmse_all": m_all["relmse"], "relmse_ref_all": ref_noise_all,
+                       "ratio_all_corrected": est / true_all if true_all > 0 else float("nan"),
+                       "est_relmse_total": est_total}
                 rows.append(row)
                 print(json.dumps(row), flush=True)
     csv_path = os.path.join(a.out, name + ".csv")
