@@ -35,6 +35,13 @@ if [ -d "$shared" ]; then
       --algo bdpt --spp 4096 --resolution 320x180 --seed 3
   python3 "$run" --scene "$shared/veach-mis/scene-v4.pbrt" --reference "$refs/veach-mis-320x180.exr" \
     --name veach-mis-mcmc --mask-above 5 --budgets 8,16,32 --resolution 320x180 --algorithms pssmlt,mmlt,farm-2
+  # The same against a reference with the noise check, for the unmasked
+  # comparison (relmse_all): the estimate covers every pixel.
+  [ -f "$refs/veach-mis-320x180-b512.json" ] ||
+    python3 "$run" --scene "$shared/veach-mis/scene-v4.pbrt" --make-reference "$refs/veach-mis-320x180-b512.exr" \
+      --algo bdpt --spp 512 --check-spp 128 --resolution 320x180 --seed 3 --mask-above 5
+  python3 "$run" --scene "$shared/veach-mis/scene-v4.pbrt" --reference "$refs/veach-mis-320x180-b512.exr" \
+    --name veach-mis-320x180-mcmc --mask-above 5 --budgets 8,16,32 --resolution 320x180 --algorithms pssmlt,mmlt
   # The real scenes at reduced resolution (docs/scenes.md), each against a
   # PT reference of its own with the noise check.
   for s in coffee:80x100:4096 living-room:160x90:512; do
