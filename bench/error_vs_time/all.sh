@@ -44,7 +44,7 @@ if [ -d "$shared" ]; then
     --name veach-mis-320x180-mcmc --mask-above 5 --budgets 8,16,32 --resolution 320x180 --algorithms pssmlt,mmlt
   # The real scenes at reduced resolution (docs/scenes.md), each against a
   # PT reference of its own with the noise check.
-  for s in coffee:80x100:4096 living-room:160x90:512; do
+  for s in coffee:80x100:4096 living-room:160x90:512 classroom:160x90:512 staircase:90x160:512; do
     IFS=: read -r name res spp <<<"$s"
     [ -d "$shared/$name" ] || continue
     ref="$refs/$name-$res.exr"
