@@ -43,7 +43,9 @@ if [ -d "$shared" ]; then
   python3 "$run" --scene "$shared/veach-mis/scene-v4.pbrt" --reference "$refs/veach-mis-320x180-b512.exr" \
     --name veach-mis-320x180-mcmc --mask-above 5 --budgets 8,16,32 --resolution 320x180 --algorithms pssmlt,mmlt
   # The real scenes at reduced resolution (docs/scenes.md), each against a
-  # PT reference of its own with the noise check.
+  # PT reference of its own with the noise check. No farm rows yet: its
+  # workers ask for all of a scene's files at once, and the coordinator
+  # refuses more than 16 at a time on one connection.
   for s in coffee:80x100:4096 living-room:160x90:512 classroom:160x90:512 staircase:90x160:512; do
     IFS=: read -r name res spp <<<"$s"
     [ -d "$shared/$name" ] || continue
@@ -52,6 +54,6 @@ if [ -d "$shared" ]; then
       python3 "$run" --scene "$shared/$name/scene-v4.pbrt" --make-reference "$ref" --algo pt \
         --spp "$spp" --check-spp $((spp / 4)) --resolution "$res" --mask-above 5
     python3 "$run" --scene "$shared/$name/scene-v4.pbrt" --reference "$ref" --name "$name-$res-mcmc" \
-      --mask-above 5 --budgets 8,16,32 --resolution "$res" --algorithms pssmlt,mmlt,farm-2
+      --mask-above 5 --budgets 8,16,32 --resolution "$res" --algorithms pssmlt,mmlt
   done
 fi
