@@ -10,6 +10,7 @@
 #include <stdint.h>
 
 #include "engine/engine.h"
+#include "net/blob.h"
 #include "net/frame.h"
 
 struct mf_scene;
@@ -23,7 +24,7 @@ struct mf_scene;
 /* Handshakes one address may have pending at once. */
 #define MF_ADMISSION_PENDING_PER_HOST 16
 /* Files (results, blobs) one connection may have waiting to be sent. */
-#define MF_ADMISSION_MAX_SENDS 16
+#define MF_ADMISSION_MAX_SENDS MF_BLOB_MAX_SENDS
 /* The fastest a chain can mutate, per second of wall time: a mutation
  * traces at least one path (about a microsecond at best), so 10^7 is far
  * above any real chain. */

@@ -38,12 +38,25 @@ static int fetching(const struct mf_worker *w, const uint8_t *sha)
     return 0;
 }
 
+static size_t in_flight(const struct mf_worker *w)
+{
+    size_t n = 0;
+    for (const struct fetch *f = w->fetches; f; f = f->next)
+        n++;
+    return n;
+}
+
+/* At most MF_BLOB_MAX_SENDS requests are in flight, as many as the
+ * coordinator sends at once (it refuses the rest); the others follow as
+ * fetches complete (request_more). */
 void mf_fetch_request_missing(struct mf_worker *w, const Metrofarm__V1__RenderSetup *rs)
 {
-    for (size_t i = 0; i < rs->n_files; i++) {
+    size_t n = in_flight(w);
+    for (size_t i = 0; i < rs->n_files && n < MF_BLOB_MAX_SENDS; i++) {
         const Metrofarm__V1__FileRef *f = rs->files[i];
         if (mf_fetch_have(w, f) || fetching(w, f->sha256.data))
             continue;
+        n++;
         struct fetch *fe = calloc(1, sizeof(*fe));
         if (fe == NULL)
             continue;
@@ -151,6 +164,12 @@ static void trim_cache(struct mf_worker *w)
                     (unsigned long long)(w->opt.cache_max >> 20));
 }
 
+static void request_more(struct mf_worker *w)
+{
+    for (const struct pending *p = w->pending; p; p = p->next)
+        mf_fetch_request_missing(w, p->lease->setup);
+}
+
 void mf_fetch_on_chunk(struct mf_worker *w, const Metrofarm__V1__BlobChunk *b)
 {
     struct fetch *fe = find_fetch(w, b->request);
@@ -169,5 +188,10 @@ void mf_fetch_on_chunk(struct mf_worker *w, const Metrofarm__V1__BlobChunk *b)
         mf_log_error("worker: fetched scene file does not match its SHA-256");
     drop_fetch(w, fe);
     trim_cache(w);
+    /* A slot is free: the files the waiting leases still miss. (Not after
+     * an Error, which would ask again for a blob the coordinator cannot
+     * send.) */
+    if (rc > 0)
+        request_more(w);
     mf_wlease_try_pending(w);
 }

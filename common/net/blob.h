@@ -24,6 +24,9 @@
 #define MF_BLOB_PATH_MAX 4400
 /* How every temporary file a transfer creates is named: ".part-..." */
 #define MF_BLOB_PART_PREFIX ".part-"
+/* Blobs a coordinator sends at once on one connection; it refuses further
+ * requests until one is done, so a worker keeps no more in flight. */
+#define MF_BLOB_MAX_SENDS 16
 
 /* One transfer. The caller owns the memory (embed it where the transfer
  * lives); fields are read-only for the caller: want and size as begun,

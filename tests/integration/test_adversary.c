@@ -34,6 +34,7 @@
 
 #include "base/clock.h"
 #include "farmtest.h"
+#include "net/blob.h"
 #include "wiretest.h"
 
 static char dir[256], data[300], client_tok[300], worker_tok[300], addr[64];
@@ -697,6 +698,98 @@ static void a_worker_keeps_its_cache_under_its_cap(void **state)
     assert_int_equal(waitpid(child, NULL, WNOHANG), 0);
 }
 
+/* A lease naming more files than a coordinator sends at once: the worker
+ * keeps at most MF_BLOB_MAX_SENDS requests in flight (the coordinator
+ * refuses the rest, and before this the worker then never asked again),
+ * asks for the next as each arrives, and runs the lease once all are in. */
+static void a_worker_fetches_many_files_a_few_at_a_time(void **state)
+{
+    (void)state;
+    struct mf_client c;
+    accept_proven(&c);
+    enum { FILES = 40 };
+    static char body[FILES][32];
+    static uint8_t sha[FILES][32];
+    Metrofarm__V1__FileRef refs[FILES], *refp[FILES];
+    static char paths[FILES][16];
+    for (int i = 0; i < FILES; i++) {
+        metrofarm__v1__file_ref__init(&refs[i]);
+        const char *bytes = body[i];
+        size_t len;
+        if (i == 0) {
+            snprintf(paths[i], sizeof(paths[i]), "s.json");
+            bytes = demo_scene;
+            len = strlen(demo_scene);
+        } else {
+            snprintf(paths[i], sizeof(paths[i]), "f%02d.bin", i);
+            len = (size_t)snprintf(body[i], sizeof(body[i]), "file %d of the lease\n", i);
+        }
+        mf_sha256(bytes, len, sha[i]);
+        refs[i].path = paths[i];
+        refs[i].sha256.data = sha[i];
+        refs[i].sha256.len = 32;
+        refs[i].size = len;
+        refp[i] = &refs[i];
+    }
+    Metrofarm__V1__RenderSetup rs = METROFARM__V1__RENDER_SETUP__INIT;
+    rs.job = "many";
+    rs.scene = "s.json";
+    rs.n_files = FILES;
+    rs.files = refp;
+    rs.max_depth = 3;
+    rs.width = 8;
+    rs.height = 8;
+    Metrofarm__V1__ChainSeed seed = METROFARM__V1__CHAIN_SEED__INIT, *sp = &seed;
+    Metrofarm__V1__Lease l = METROFARM__V1__LEASE__INIT;
+    l.lease = 70;
+    l.epoch = 1;
+    l.setup = &rs;
+    l.n_chains = 1;
+    l.chains = &sp;
+    l.segment = 1000;
+    wt_send(&c, WIRE(LEASE), &l);
+    /* Requests arrive; each is answered only after a pause, so that a
+     * worker asking for everything at once shows it. */
+    int served = 0, outstanding = 0, most = 0, ran = 0;
+    uint64_t waiting[FILES];
+    double end = mf_clock_now() + 60;
+    while (!ran && mf_clock_now() < end) {
+        mf_envelope_t *e = wt_next(&c, 0.3, NULL);
+        if (e && e->body_case == WIRE(BLOB_REQUEST)) {
+            int k = -1;
+            for (int i = 0; i < FILES; i++)
+                if (memcmp(e->blob_request->sha256.data, sha[i], 32) == 0)
+                    k = i;
+            assert_true(k >= 0);
+            assert_true(outstanding < FILES);
+            waiting[outstanding++] = e->blob_request->request * FILES + (uint64_t)k;
+            most = outstanding > most ? outstanding : most;
+        } else if (e == NULL && outstanding > 0) {
+            /* Quiet for 0.3 s: answer the oldest request. */
+            uint64_t w = waiting[0];
+            memmove(waiting, waiting + 1, (size_t)(--outstanding) * sizeof(waiting[0]));
+            int k = (int)(w % FILES);
+            const char *bytes = k == 0 ? demo_scene : body[k];
+            wt_serve_blob(&c, w / FILES, sha[k], bytes, (size_t)refs[k].size);
+            served++;
+        } else if (e && e->body_case == WIRE(FILM_DELTA) && e->film_delta->lease == 70) {
+            ran = 1;
+        }
+        mf_frame_free(e);
+    }
+    print_message("served %d files, at most %d requests in flight\n", served, most);
+    assert_true(ran);
+    assert_int_equal(served, FILES);
+    assert_int_equal(most, MF_BLOB_MAX_SENDS);
+    Metrofarm__V1__LeaseEnd le = METROFARM__V1__LEASE_END__INIT;
+    le.lease = 70;
+    le.epoch = 1;
+    le.reason = "enough";
+    wt_send(&c, WIRE(LEASE_END), &le);
+    mf_client_close(&c);
+    assert_int_equal(waitpid(child, NULL, WNOHANG), 0);
+}
+
 /* A fake coordinator on a thread (no cmocka calls there): challenges, then
  * welcomes without a proof and waits for the client to hang up. */
 static void *welcome_without_proof(void *arg)
@@ -764,6 +857,8 @@ int main(void)
                                         start_worker, stop_worker),
         cmocka_unit_test_setup_teardown(a_worker_keeps_its_cache_under_its_cap,
                                         start_small_cache_worker, stop_worker),
+        cmocka_unit_test_setup_teardown(a_worker_fetches_many_files_a_few_at_a_time, start_worker,
+                                        stop_worker),
         cmocka_unit_test_setup_teardown(the_cli_accepts_only_a_coordinator_that_proves_the_token,
                                         start_listener, stop_worker),
         cmocka_unit_test_setup_teardown(
