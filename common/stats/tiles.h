@@ -38,6 +38,9 @@ double mf_tiles_normal_quantile(double alpha);
  * false-alarm rate alpha, for z statistics whose standard errors were
  * estimated with dof degrees of freedom (a Student-t correction). */
 double mf_tiles_bonferroni(double alpha, int tests, double dof);
+/* Two-sided tail P(|T| > |t|) of Student's t with dof degrees of freedom
+ * (the normal's for an infinite or non-positive dof). */
+double mf_tiles_t_tail(double t, double dof);
 /* Upper alpha quantile of chi-square with k degrees of freedom
  * (Wilson-Hilferty). */
 double mf_tiles_chi2_quantile(double alpha, double k);
@@ -52,8 +55,14 @@ struct mf_tiles_verdict {
 };
 
 /* Compares two summaries of the same tiling (mean, se, count and batches
- * are read; both finished). A tile whose standard errors are both 0 must
- * match to a relative 1e-5 (the rounding of float images). */
+ * are read; both finished). Each tile's difference over its combined
+ * standard error is a Student t whose degrees of freedom are Welch's
+ * (from both sides' variances and batch counts); z is the standard normal
+ * value of the same tail probability, so that every |z| is held to the
+ * normal Bonferroni bound and the z^2 sum to chi-square with `used`
+ * degrees of freedom. Tiles are taken as independent. A tile whose
+ * standard errors are both 0 must match to a relative 1e-5 (the rounding
+ * of float images). */
 void mf_tiles_compare(const struct mf_tiles *a, const struct mf_tiles *b, double alpha,
                       struct mf_tiles_verdict *out);
 
