@@ -2,28 +2,35 @@
  *
  *   build/bench/bench_scenes scene DIR OUT [--seconds S] [--size N]
  *                            [--batches B] [--runs R] [--max-depth D]
- *                            [--rr-depth D]
+ *                            [--rr-depth D] [--seed K]
  *       Loads DIR/scene-v4.pbrt (timing the load and the BVH build, and the
  *       process's peak resident memory after each), then renders it at N
  *       pixels on the longer side (default 192, the reference's aspect) at
  *       the scene's own max depth (or --max-depth; --rr-depth moves the
  *       start of Russian roulette) with PT, BDPT and MMLT for S seconds each
  *       (default 20): PT and BDPT in B batches (default 8) of independent
- *       seeds, MMLT in R independent in-process jobs (default 5) of S / R
- *       seconds. Writes OUT/NAME/{pt,bdpt,mmlt,ref}.exr (ref: the
- *       reference box-filtered to the render's size), a Markdown table row
- *       to OUT/NAME.row and the details to stdout. One scene per process,
- *       so the peak memory is that scene's alone.
+ *       seeds, MMLT in R independent in-process jobs (default 8) of S / R
+ *       seconds; --seed K moves every batch's and job's seed (default 0).
+ *       Writes OUT/NAME/{pt,bdpt,mmlt,ref}.exr (ref: the reference
+ *       box-filtered to the render's size), every batch's tile means to
+ *       OUT/NAME/tiles-{pt,bdpt,mmlt}.txt, a Markdown table row to
+ *       OUT/NAME.row and the details to stdout. One scene per process, so
+ *       the peak memory is that scene's alone.
  *   build/bench/bench_scenes sheet OUT.png OUT NAME...
  *       The contact sheet: one row per scene, PT | BDPT | MMLT | reference,
  *       tone-mapped as the previews are (exposure 0). A missing image is a
  *       dark red cell.
+ *   build/bench/bench_scenes judge OUT/NAME
+ *       Judges a scene's renders again from the per-batch tile means that
+ *       `scene` wrote to OUT/NAME/tiles-{pt,bdpt,mmlt}.txt.
  *   build/bench/bench_scenes ply FILE...
  *       Per PLY file: the time to read its bytes once and the time
  *       mf_ply_read takes, per MB (a Markdown table).
  *
  * Agreement is judged per 16x16 tile by mf_tiles_compare at family-wise
- * rate 1e-3, as the render tests judge it. The mean against the reference
+ * rate 1e-3, as the render tests judge it; against MMLT, whose jobs each
+ * carry their own normalisation error, the image means and the tiles of
+ * each image over its mean are judged apart (verdict_cell_scaled). The mean against the reference
  * leaves out pixels near emitters (mf_conv_mask_bright, as `metrofarm
  * compare --mask-above` does). */
 #include <errno.h>
@@ -61,6 +68,7 @@ struct options {
     double seconds;
     int size, batches, runs;
     int max_depth, rr_depth; /* < 0: the scene's */
+    uint64_t seed;           /* offsets every batch's and job's seed */
 };
 
 /* One algorithm's batches: the averaged image, tile means, and the masked
@@ -70,7 +78,9 @@ struct algo_result {
     int ran;
     float *image;
     struct mf_tiles tiles;
-    double *masked; /* per batch */
+    struct mf_tiles shape; /* the same of each batch's image over its own mean */
+    double *masked;        /* per batch */
+    double *batch_tiles;   /* per batch, every tile's mean (batches x tile count) */
     int batches;
     double seconds, work; /* work: samples or mutations */
     double per_pixel;     /* spp, or mutations per pixel */
@@ -134,16 +144,21 @@ static int algo_init(struct algo_result *r, const char *name, int w, int h, int 
     r->name = name;
     r->image = calloc(3 * (size_t)w * h, sizeof(float));
     r->masked = calloc((size_t)batches, sizeof(double));
-    if (r->image == NULL || r->masked == NULL)
+    size_t tiles = (size_t)((w + TILE - 1) / TILE) * ((h + TILE - 1) / TILE);
+    r->batch_tiles = calloc((size_t)batches * tiles, sizeof(double));
+    if (r->image == NULL || r->masked == NULL || r->batch_tiles == NULL)
         return MF_ENOMEM;
-    return mf_tiles_init(&r->tiles, w, h, TILE);
+    int rc = mf_tiles_init(&r->tiles, w, h, TILE);
+    return rc < 0 ? rc : mf_tiles_init(&r->shape, w, h, TILE);
 }
 
 static void algo_close(struct algo_result *r)
 {
     free(r->image);
     free(r->masked);
+    free(r->batch_tiles);
     mf_tiles_close(&r->tiles);
+    mf_tiles_close(&r->shape);
 }
 
 /* Adds one batch's image (weight 1 / batches in the average). */
@@ -160,7 +175,18 @@ static int algo_add(struct algo_result *r, const float *rgb, const unsigned char
             r->image[3 * p + c] += rgb[3 * p + c] / (float)batches;
     }
     mf_tiles_add(&r->tiles, lum);
+    /* mf_tiles_add leaves this batch's tile sums in cur. */
+    double *bt = r->batch_tiles + (size_t)r->batches * r->tiles.count;
+    for (int i = 0; i < r->tiles.count; i++)
+        bt[i] = r->tiles.cur[i] / ((double)TILE * TILE);
     r->masked[r->batches++] = masked_mean(rgb, keep, n);
+    double img = 0.0;
+    for (size_t p = 0; p < n; p++)
+        img += lum[p];
+    img /= (double)n;
+    for (size_t p = 0; p < n; p++)
+        lum[p] = img > 0.0 ? lum[p] / img : 0.0;
+    mf_tiles_add(&r->shape, lum);
     free(lum);
     return 0;
 }
@@ -190,7 +216,7 @@ static int run_runner(const struct mf_scene *scene, const struct mf_bvh *bvh, en
     ro.spp = (int)fmax(1.0, fmin(floor(per_batch / fmax(res.seconds, 1e-6)), 1 << 20));
     for (int b = 0; b < o->batches && rc == 0; b++) {
         mf_film_clear(&film);
-        ro.seed = 1000u + 1000u * (uint64_t)b;
+        ro.seed = 1000u + 1000u * (uint64_t)b + 1000003u * o->seed;
         if ((rc = mf_runner_render(scene, bvh, &ro, &film, &res)) < 0)
             break;
         r->seconds += res.seconds;
@@ -232,7 +258,7 @@ static int run_mmlt(const struct mf_scene *scene, const struct mf_bvh *bvh, cons
         struct mf_engine_options eo;
         mf_engine_options_init(&eo);
         eo.kind = MF_MLT_MMLT;
-        eo.seed = 1 + (uint64_t)k;
+        eo.seed = 1 + (uint64_t)k + 1000003u * o->seed;
         eo.time_budget = o->seconds / o->runs;
         struct mf_engine_result res;
         int rc = mf_engine_render(scene, bvh, &eo, &res);
@@ -377,6 +403,36 @@ static void rate_cell(char *dst, size_t size, const struct algo_result *r, const
              per);
 }
 
+/* Each tile's z, a minus b over the combined standard error, as a grid in
+ * the log: whether the tiles that stand out cluster (a region, a material)
+ * or scatter. */
+static void print_z_grid(const char *what, const struct mf_tiles *a, const struct mf_tiles *b)
+{
+    printf("  %s: t per %dx%d tile:\n", what, TILE, TILE);
+    for (int y = 0; y < a->tiles_y; y++) {
+        printf("   ");
+        for (int x = 0; x < a->tiles_x; x++) {
+            int i = y * a->tiles_x + x;
+            double s = hypot(a->se[i], b->se[i]);
+            printf(" %5.1f", s > 0 ? (a->mean[i] - b->mean[i]) / s : 0.0);
+        }
+        printf("\n");
+    }
+}
+
+static void print_verdict(const char *what, const struct mf_tiles *a, const struct mf_tiles *b,
+                          const struct mf_tiles_verdict *v)
+{
+    int tx = v->worst_tile % a->tiles_x, ty = v->worst_tile / a->tiles_x;
+    printf("  %s: %d tiles, worst z %.2f at tile (%d, %d) (%.5g +- %.2g vs %.5g +- %.2g), "
+           "bound %.2f; sum z^2 %.1f, bound %.1f; image %.5g +- %.2g vs %.5g +- %.2g\n",
+           what, v->used, v->worst_z, tx, ty, a->mean[v->worst_tile], a->se[v->worst_tile],
+           b->mean[v->worst_tile], b->se[v->worst_tile], v->bound, v->chi2, v->chi2_bound,
+           a->image_mean, a->image_se, b->image_mean, b->image_se);
+    print_z_grid(what, a, b);
+}
+
+/* PT against BDPT: their batches are independent in every pixel. */
 static void verdict_cell(char *dst, size_t size, const struct algo_result *a,
                          const struct algo_result *b)
 {
@@ -386,16 +442,49 @@ static void verdict_cell(char *dst, size_t size, const struct algo_result *a,
     }
     struct mf_tiles_verdict v;
     mf_tiles_compare(&a->tiles, &b->tiles, ALPHA, &v);
+    char what[64];
+    snprintf(what, sizeof(what), "%s vs %s", a->name, b->name);
+    print_verdict(what, &a->tiles, &b->tiles, &v);
     int tx = v.worst_tile % a->tiles.tiles_x, ty = v.worst_tile / a->tiles.tiles_x;
-    printf("  %s vs %s: %d tiles, worst z %.2f at tile (%d, %d) (%.5g +- %.2g vs %.5g +- %.2g), "
-           "bound %.2f; sum z^2 %.1f, bound %.1f; image %.5g +- %.2g vs %.5g +- %.2g\n",
-           a->name, b->name, v.used, v.worst_z, tx, ty, a->tiles.mean[v.worst_tile],
-           a->tiles.se[v.worst_tile], b->tiles.mean[v.worst_tile], b->tiles.se[v.worst_tile],
-           v.bound, v.chi2, v.chi2_bound, a->tiles.image_mean, a->tiles.image_se,
-           b->tiles.image_mean, b->tiles.image_se);
     snprintf(dst, size, "%s: worst z %.1f at (%d, %d) (bound %.1f), Σz² %.0f (bound %.0f) of %d",
              v.agree ? "agree" : "**differ**", v.worst_z, tx, ty, v.bound, v.chi2, v.chi2_bound,
              v.used);
+}
+
+/* Against MMLT, in two parts at half the rate each. An MMLT job's whole
+ * image carries the error of its own b* (the normalisation from its seed
+ * pool, 1-30 % a job on these scenes), so its tiles err together and a
+ * sum of z^2 that takes them as independent raises false alarms. The
+ * image means are compared on their own (a t with the smaller side's
+ * batches - 1 degrees of freedom), and the tiles of every batch's image
+ * divided by its own mean, where that common factor cancels. */
+static void verdict_cell_scaled(char *dst, size_t size, const struct algo_result *a,
+                                const struct algo_result *b)
+{
+    if (!a->ran || !b->ran) {
+        snprintf(dst, size, "–");
+        return;
+    }
+    const struct mf_tiles *ia = &a->tiles, *ib = &b->tiles;
+    double t = (ia->image_mean - ib->image_mean) / hypot(ia->image_se, ib->image_se);
+    int n = a->batches < b->batches ? a->batches : b->batches;
+    double p = mf_tiles_t_tail(t, n - 1.0);
+    int image_ok = !(p < 0.5 * ALPHA);
+    printf(
+        "  %s vs %s: image %.5g +- %.2g vs %.5g +- %.2g: t %.2f, two-sided p %.3g (bound %.2g)\n",
+        a->name, b->name, ia->image_mean, ia->image_se, ib->image_mean, ib->image_se, t, p,
+        0.5 * ALPHA);
+    struct mf_tiles_verdict v;
+    mf_tiles_compare(&a->shape, &b->shape, 0.5 * ALPHA, &v);
+    char what[96];
+    snprintf(what, sizeof(what), "%s vs %s, each image over its mean", a->name, b->name);
+    print_verdict(what, &a->shape, &b->shape, &v);
+    int tx = v.worst_tile % a->shape.tiles_x, ty = v.worst_tile / a->shape.tiles_x;
+    snprintf(dst, size,
+             "%s: image t %.1f (p %.2g); over the mean: worst z %.1f at (%d, %d) (bound %.1f), "
+             "Σz² %.0f (bound %.0f) of %d",
+             image_ok && v.agree ? "agree" : "**differ**", t, p, v.worst_z, tx, ty, v.bound, v.chi2,
+             v.chi2_bound, v.used);
 }
 
 struct scene_row {
@@ -422,7 +511,7 @@ static void write_row(const char *out, const struct scene_row *s, struct algo_re
         if (alg[a].note[0])
             snprintf(notes + len, sizeof(notes) - len, "%s: %s. ", alg[a].name, alg[a].note);
     }
-    verdict_cell(tiles[0], sizeof(tiles[0]), &alg[0], &alg[2]);
+    verdict_cell_scaled(tiles[0], sizeof(tiles[0]), &alg[0], &alg[2]);
     verdict_cell(tiles[1], sizeof(tiles[1]), &alg[0], &alg[1]);
     char mem[128], tri[64], bvh[32];
     if (s->loaded) {
@@ -552,6 +641,26 @@ static double mask_reference(const float *ref, int w, int h, double above, unsig
     return masked_mean(ref, keep, (size_t)w * h);
 }
 
+/* Every batch's tile means, one batch a line, tiles row-major (so that
+ * another test of agreement can be run on a render without repeating it). */
+static void write_batch_tiles(const char *dir, const char *name, const struct algo_result *r)
+{
+    char path[4096];
+    snprintf(path, sizeof(path), "%s/tiles-%s.txt", dir, name);
+    FILE *f = fopen(path, "w");
+    if (f == NULL) {
+        fprintf(stderr, "bench_scenes: cannot write %s\n", path);
+        return;
+    }
+    fprintf(f, "# %s: %d batches of %dx%d tiles\n", r->name, r->batches, r->tiles.tiles_x,
+            r->tiles.tiles_y);
+    for (int b = 0; b < r->batches; b++)
+        for (int i = 0; i < r->tiles.count; i++)
+            fprintf(f, "%.9g%c", r->batch_tiles[(size_t)b * r->tiles.count + i],
+                    i + 1 < r->tiles.count ? ' ' : '\n');
+    fclose(f);
+}
+
 /* Writes each algorithm's image and finishes its tile statistics. */
 static void finish_renders(struct algo_result *alg, const char *sub, const float *ref, int w, int h)
 {
@@ -559,7 +668,9 @@ static void finish_renders(struct algo_result *alg, const char *sub, const float
     for (int a = 0; a < 3; a++)
         if (alg[a].ran) {
             write_exr(sub, files[a], w, h, alg[a].image);
+            write_batch_tiles(sub, files[a], &alg[a]);
             mf_tiles_finish(&alg[a].tiles);
+            mf_tiles_finish(&alg[a].shape);
             print_ratio_grid(&alg[a], ref, w, h);
         }
 }
@@ -740,12 +851,86 @@ static int ply_main(char **files, int count)
     return 0;
 }
 
+/* Reads OUT/NAME/tiles-WHAT.txt back as batches of a pixel image in which
+ * every tile is its mean (the partial tiles filled out: every mean and
+ * standard error stays as written, the image mean changes by a factor the
+ * comparisons cancel). */
+static int read_batch_tiles(const char *dir, const char *what, const char *name,
+                            struct algo_result *r)
+{
+    char path[4096];
+    snprintf(path, sizeof(path), "%s/tiles-%s.txt", dir, what);
+    FILE *f = fopen(path, "r");
+    int batches, tx, ty, rc = MF_EIO;
+    if (f == NULL || fscanf(f, "# %*s %d batches of %dx%d tiles", &batches, &tx, &ty) != 3 ||
+        batches < 2 || tx <= 0 || ty <= 0 || tx > 4096 || ty > 4096 || batches > 100000) {
+        fprintf(stderr, "bench_scenes: cannot read %s\n", path);
+        goto done;
+    }
+    int w = tx * TILE, h = ty * TILE;
+    unsigned char *keep = calloc((size_t)w * h, 1);
+    float *rgb = malloc(3 * (size_t)w * h * sizeof(float));
+    if (keep == NULL || rgb == NULL || (rc = algo_init(r, name, w, h, batches)) < 0)
+        goto free_images;
+    for (int b = 0; b < batches && rc == 0; b++) {
+        for (int i = 0; i < tx * ty; i++) {
+            double m;
+            if (fscanf(f, "%lf", &m) != 1) {
+                fprintf(stderr, "bench_scenes: %s: batch %d is short\n", path, b);
+                rc = MF_EIO;
+                break;
+            }
+            for (int y = 0; y < TILE; y++)
+                for (int x = 0; x < TILE; x++)
+                    for (int c = 0; c < 3; c++)
+                        rgb[3 * ((size_t)((i / tx) * TILE + y) * w + (i % tx) * TILE + x) + c] =
+                            (float)m;
+        }
+        if (rc == 0)
+            rc = algo_add(r, rgb, keep, w, h, batches);
+    }
+    if (rc == 0) {
+        mf_tiles_finish(&r->tiles);
+        mf_tiles_finish(&r->shape);
+        r->ran = 1;
+    }
+free_images:
+    free(keep);
+    free(rgb);
+done:
+    if (f)
+        fclose(f);
+    return rc;
+}
+
+/* Judges a finished render again from its tile files, without rendering. */
+static int judge_main(const char *dir)
+{
+    struct algo_result alg[3];
+    memset(alg, 0, sizeof(alg));
+    const char *files[3] = {"pt", "bdpt", "mmlt"}, *names[3] = {"PT", "BDPT", "MMLT"};
+    int rc = 0;
+    for (int a = 0; a < 3 && rc == 0; a++)
+        rc = read_batch_tiles(dir, files[a], names[a], &alg[a]);
+    if (rc == 0) {
+        char cell[512];
+        verdict_cell_scaled(cell, sizeof(cell), &alg[0], &alg[2]);
+        printf("PT vs MMLT: %s\n", cell);
+        verdict_cell(cell, sizeof(cell), &alg[0], &alg[1]);
+        printf("PT vs BDPT: %s\n", cell);
+    }
+    for (int a = 0; a < 3; a++)
+        algo_close(&alg[a]);
+    return rc < 0;
+}
+
 static int usage(void)
 {
     fprintf(stderr, "usage: bench_scenes scene DIR OUT [--seconds S] [--size N] [--batches B] "
-                    "[--runs R] [--max-depth D] [--rr-depth D]\n"
+                    "[--runs R] [--max-depth D] [--rr-depth D] [--seed K]\n"
                     "       bench_scenes sheet OUT.png OUT NAME... [--size N]\n"
-                    "       bench_scenes ply FILE...\n");
+                    "       bench_scenes ply FILE...\n"
+                    "       bench_scenes judge OUT/NAME\n");
     return 2;
 }
 
@@ -773,6 +958,8 @@ static int parse_flags(int *argc, char **argv, struct options *o)
             o->max_depth = (int)v;
         else if (strcmp(argv[i - 1], "--rr-depth") == 0 && v >= 0 && v <= 4096)
             o->rr_depth = (int)v;
+        else if (strcmp(argv[i - 1], "--seed") == 0 && v >= 0 && v <= 1e9)
+            o->seed = (uint64_t)v;
         else
             return -1;
     }
@@ -783,7 +970,7 @@ static int parse_flags(int *argc, char **argv, struct options *o)
 int main(int argc, char **argv)
 {
     struct options o = {
-        .seconds = 20.0, .size = 192, .batches = 8, .runs = 5, .max_depth = -1, .rr_depth = -1};
+        .seconds = 20.0, .size = 192, .batches = 8, .runs = 8, .max_depth = -1, .rr_depth = -1};
     if (parse_flags(&argc, argv, &o) < 0 || argc < 3)
         return usage();
     setvbuf(stdout, NULL, _IOLBF, 0);
@@ -791,6 +978,8 @@ int main(int argc, char **argv)
         return scene_main(argv[2], argv[3], &o);
     if (strcmp(argv[1], "sheet") == 0 && argc >= 5)
         return sheet_main(argv[2], argv[3], argv + 4, argc - 4, o.size);
+    if (strcmp(argv[1], "judge") == 0 && argc == 3)
+        return judge_main(argv[2]);
     if (strcmp(argv[1], "ply") == 0)
         return ply_main(argv + 2, argc - 2);
     return usage();
