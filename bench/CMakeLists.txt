@@ -11,7 +11,7 @@ target_compile_definitions(bench_farm PRIVATE MF_SOURCE_DIR="${CMAKE_SOURCE_DIR}
 add_executable(bench_leaveout bench_leaveout.c)
 target_link_libraries(bench_leaveout PRIVATE mf_engine)
 target_compile_definitions(bench_leaveout PRIVATE MF_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
-add_executable(bench_scenes bench_scenes.c)
+add_executable(bench_scenes bench_scenes.c scenes_verdict.c scenes_sheet.c)
 target_link_libraries(bench_scenes PRIVATE mf_engine mf_image mf_stats)
 add_executable(bench_rhat_null bench_rhat_null.c)
 target_link_libraries(bench_rhat_null PRIVATE mf_stats)

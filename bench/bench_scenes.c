@@ -30,9 +30,9 @@
  * Agreement is judged per 16x16 tile by mf_tiles_compare at family-wise
  * rate 1e-3, as the render tests judge it; against MMLT, whose jobs each
  * carry their own normalisation error, the image means and the tiles of
- * each image over its mean are judged apart (verdict_cell_scaled). The mean against the reference
- * leaves out pixels near emitters (mf_conv_mask_bright, as `metrofarm
- * compare --mask-above` does). */
+ * each image over its mean are judged apart (scenes_verdict.c). The mean
+ * against the reference leaves out pixels near emitters
+ * (mf_conv_mask_bright, as `metrofarm compare --mask-above` does). */
 #include <errno.h>
 #include <math.h>
 #include <stdio.h>
@@ -46,15 +46,12 @@
 #include "base/error.h"
 #include "engine/engine.h"
 #include "image/exr.h"
-#include "image/png.h"
-#include "render/ply.h"
 #include "render/runner.h"
 #include "render/scene_file.h"
+#include "scenes.h"
 #include "stats/convergence.h"
 #include "stats/tiles.h"
 
-#define TILE 16
-#define ALPHA 1e-3
 /* Mask ring at the reduced size: the reference's filtered emitter edges
  * shrink to about a pixel when box-filtered 5-7 times. */
 #define MASK_RING 1
@@ -71,34 +68,12 @@ struct options {
     uint64_t seed;           /* offsets every batch's and job's seed */
 };
 
-/* One algorithm's batches: the averaged image, tile means, and the masked
- * image mean per batch. */
-struct algo_result {
-    const char *name;
-    int ran;
-    float *image;
-    struct mf_tiles tiles;
-    struct mf_tiles shape; /* the same of each batch's image over its own mean */
-    double *masked;        /* per batch */
-    double *batch_tiles;   /* per batch, every tile's mean (batches x tile count) */
-    int batches;
-    double seconds, work; /* work: samples or mutations */
-    double per_pixel;     /* spp, or mutations per pixel */
-    uint64_t nonfinite;
-    char note[256];
-};
-
 /* Peak resident memory of this process so far, in MiB. */
 static double peak_mib(void)
 {
     struct rusage ru;
     getrusage(RUSAGE_SELF, &ru);
     return (double)ru.ru_maxrss / 1024.0; /* kB on Linux */
-}
-
-static double lum3(const float *p)
-{
-    return 0.2126 * (double)p[0] + 0.7152 * (double)p[1] + 0.0722 * (double)p[2];
 }
 
 /* Area-weighted box filter of a sw x sh RGB image onto dw x dh, for any
@@ -126,75 +101,10 @@ static void box_downsample(const float *src, int sw, int sh, float *dst, int dw,
         }
 }
 
-static double masked_mean(const float *rgb, const unsigned char *keep, size_t n)
-{
-    double sum = 0.0;
-    size_t used = 0;
-    for (size_t p = 0; p < n; p++)
-        if (keep[p]) {
-            sum += lum3(rgb + 3 * p);
-            used++;
-        }
-    return used ? sum / (double)used : 0.0;
-}
-
-static int algo_init(struct algo_result *r, const char *name, int w, int h, int batches)
-{
-    memset(r, 0, sizeof(*r));
-    r->name = name;
-    r->image = calloc(3 * (size_t)w * h, sizeof(float));
-    r->masked = calloc((size_t)batches, sizeof(double));
-    size_t tiles = (size_t)((w + TILE - 1) / TILE) * ((h + TILE - 1) / TILE);
-    r->batch_tiles = calloc((size_t)batches * tiles, sizeof(double));
-    if (r->image == NULL || r->masked == NULL || r->batch_tiles == NULL)
-        return MF_ENOMEM;
-    int rc = mf_tiles_init(&r->tiles, w, h, TILE);
-    return rc < 0 ? rc : mf_tiles_init(&r->shape, w, h, TILE);
-}
-
-static void algo_close(struct algo_result *r)
-{
-    free(r->image);
-    free(r->masked);
-    free(r->batch_tiles);
-    mf_tiles_close(&r->tiles);
-    mf_tiles_close(&r->shape);
-}
-
-/* Adds one batch's image (weight 1 / batches in the average). */
-static int algo_add(struct algo_result *r, const float *rgb, const unsigned char *keep, int w,
-                    int h, int batches)
-{
-    size_t n = (size_t)w * h;
-    double *lum = malloc(n * sizeof(double));
-    if (lum == NULL)
-        return MF_ENOMEM;
-    for (size_t p = 0; p < n; p++) {
-        lum[p] = lum3(rgb + 3 * p);
-        for (int c = 0; c < 3; c++)
-            r->image[3 * p + c] += rgb[3 * p + c] / (float)batches;
-    }
-    mf_tiles_add(&r->tiles, lum);
-    /* mf_tiles_add leaves this batch's tile sums in cur. */
-    double *bt = r->batch_tiles + (size_t)r->batches * r->tiles.count;
-    for (int i = 0; i < r->tiles.count; i++)
-        bt[i] = r->tiles.cur[i] / ((double)TILE * TILE);
-    r->masked[r->batches++] = masked_mean(rgb, keep, n);
-    double img = 0.0;
-    for (size_t p = 0; p < n; p++)
-        img += lum[p];
-    img /= (double)n;
-    for (size_t p = 0; p < n; p++)
-        lum[p] = img > 0.0 ? lum[p] / img : 0.0;
-    mf_tiles_add(&r->shape, lum);
-    free(lum);
-    return 0;
-}
-
 /* PT or BDPT: a one-spp batch to measure the speed, then `batches`
  * batches of as many spp as fill the time. */
 static int run_runner(const struct mf_scene *scene, const struct mf_bvh *bvh, enum mf_algo algo,
-                      const struct options *o, const unsigned char *keep, struct algo_result *r)
+                      const struct options *o, const unsigned char *keep, struct scenes_result *r)
 {
     int w = scene->camera.width, h = scene->camera.height;
     struct mf_runner_options ro;
@@ -223,7 +133,7 @@ static int run_runner(const struct mf_scene *scene, const struct mf_bvh *bvh, en
         r->work += (double)res.samples;
         r->nonfinite += res.nonfinite + film.nonfinite;
         mf_film_to_float(&film, 1.0 / ro.spp, rgb);
-        rc = algo_add(r, rgb, keep, w, h, o->batches);
+        rc = scenes_result_add(r, rgb, keep, w, h, o->batches);
     }
     r->per_pixel = (double)ro.spp * o->batches;
     r->ran = rc == 0;
@@ -250,7 +160,7 @@ static const char *stop_name(enum mf_engine_stop s)
 
 /* MMLT: `runs` independent jobs of seconds / runs each. */
 static int run_mmlt(const struct mf_scene *scene, const struct mf_bvh *bvh, const struct options *o,
-                    const unsigned char *keep, struct algo_result *r)
+                    const unsigned char *keep, struct scenes_result *r)
 {
     int w = scene->camera.width, h = scene->camera.height;
     uint64_t mismatches = 0, no_light = 0;
@@ -274,7 +184,7 @@ static int run_mmlt(const struct mf_scene *scene, const struct mf_bvh *bvh, cons
         r->nonfinite += res.nonfinite + res.film_nonfinite;
         mismatches += res.replay_mismatches;
         no_light += res.stop == MF_STOP_NO_LIGHT;
-        rc = algo_add(r, res.image, keep, w, h, o->runs);
+        rc = scenes_result_add(r, res.image, keep, w, h, o->runs);
         mf_engine_result_close(&res);
         if (rc < 0)
             return rc;
@@ -350,7 +260,7 @@ static double emitter_threshold(const struct mf_scene *scene)
 
 /* Each tile's mean over the reference's, as a grid in the log: where an
  * image differs from its reference. */
-static void print_ratio_grid(const struct algo_result *r, const float *ref, int w, int h)
+static void print_ratio_grid(const struct scenes_result *r, const float *ref, int w, int h)
 {
     struct mf_tiles t;
     double *lum = malloc((size_t)w * h * sizeof(double));
@@ -359,7 +269,7 @@ static void print_ratio_grid(const struct algo_result *r, const float *ref, int 
         return;
     }
     for (size_t p = 0; p < (size_t)w * h; p++)
-        lum[p] = lum3(ref + 3 * p);
+        lum[p] = scenes_lum(ref + 3 * p);
     mf_tiles_add(&t, lum);
     mf_tiles_finish(&t);
     printf("  %s / reference per %dx%d tile:\n", r->name, TILE, TILE);
@@ -375,7 +285,7 @@ static void print_ratio_grid(const struct algo_result *r, const float *ref, int 
     free(lum);
 }
 
-static void ratio_cell(char *dst, size_t size, const struct algo_result *r, double ref_mean,
+static void ratio_cell(char *dst, size_t size, const struct scenes_result *r, double ref_mean,
                        int compared)
 {
     if (!r->ran) {
@@ -392,7 +302,7 @@ static void ratio_cell(char *dst, size_t size, const struct algo_result *r, doub
         snprintf(dst, size, "not compared");
 }
 
-static void rate_cell(char *dst, size_t size, const struct algo_result *r, const char *unit,
+static void rate_cell(char *dst, size_t size, const struct scenes_result *r, const char *unit,
                       const char *per)
 {
     if (!r->ran) {
@@ -403,90 +313,6 @@ static void rate_cell(char *dst, size_t size, const struct algo_result *r, const
              per);
 }
 
-/* Each tile's z, a minus b over the combined standard error, as a grid in
- * the log: whether the tiles that stand out cluster (a region, a material)
- * or scatter. */
-static void print_z_grid(const char *what, const struct mf_tiles *a, const struct mf_tiles *b)
-{
-    printf("  %s: t per %dx%d tile:\n", what, TILE, TILE);
-    for (int y = 0; y < a->tiles_y; y++) {
-        printf("   ");
-        for (int x = 0; x < a->tiles_x; x++) {
-            int i = y * a->tiles_x + x;
-            double s = hypot(a->se[i], b->se[i]);
-            printf(" %5.1f", s > 0 ? (a->mean[i] - b->mean[i]) / s : 0.0);
-        }
-        printf("\n");
-    }
-}
-
-static void print_verdict(const char *what, const struct mf_tiles *a, const struct mf_tiles *b,
-                          const struct mf_tiles_verdict *v)
-{
-    int tx = v->worst_tile % a->tiles_x, ty = v->worst_tile / a->tiles_x;
-    printf("  %s: %d tiles, worst z %.2f at tile (%d, %d) (%.5g +- %.2g vs %.5g +- %.2g), "
-           "bound %.2f; sum z^2 %.1f, bound %.1f; image %.5g +- %.2g vs %.5g +- %.2g\n",
-           what, v->used, v->worst_z, tx, ty, a->mean[v->worst_tile], a->se[v->worst_tile],
-           b->mean[v->worst_tile], b->se[v->worst_tile], v->bound, v->chi2, v->chi2_bound,
-           a->image_mean, a->image_se, b->image_mean, b->image_se);
-    print_z_grid(what, a, b);
-}
-
-/* PT against BDPT: their batches are independent in every pixel. */
-static void verdict_cell(char *dst, size_t size, const struct algo_result *a,
-                         const struct algo_result *b)
-{
-    if (!a->ran || !b->ran) {
-        snprintf(dst, size, "–");
-        return;
-    }
-    struct mf_tiles_verdict v;
-    mf_tiles_compare(&a->tiles, &b->tiles, ALPHA, &v);
-    char what[64];
-    snprintf(what, sizeof(what), "%s vs %s", a->name, b->name);
-    print_verdict(what, &a->tiles, &b->tiles, &v);
-    int tx = v.worst_tile % a->tiles.tiles_x, ty = v.worst_tile / a->tiles.tiles_x;
-    snprintf(dst, size, "%s: worst z %.1f at (%d, %d) (bound %.1f), Σz² %.0f (bound %.0f) of %d",
-             v.agree ? "agree" : "**differ**", v.worst_z, tx, ty, v.bound, v.chi2, v.chi2_bound,
-             v.used);
-}
-
-/* Against MMLT, in two parts at half the rate each. An MMLT job's whole
- * image carries the error of its own b* (the normalisation from its seed
- * pool, 1-30 % a job on these scenes), so its tiles err together and a
- * sum of z^2 that takes them as independent raises false alarms. The
- * image means are compared on their own (a t with the smaller side's
- * batches - 1 degrees of freedom), and the tiles of every batch's image
- * divided by its own mean, where that common factor cancels. */
-static void verdict_cell_scaled(char *dst, size_t size, const struct algo_result *a,
-                                const struct algo_result *b)
-{
-    if (!a->ran || !b->ran) {
-        snprintf(dst, size, "–");
-        return;
-    }
-    const struct mf_tiles *ia = &a->tiles, *ib = &b->tiles;
-    double t = (ia->image_mean - ib->image_mean) / hypot(ia->image_se, ib->image_se);
-    int n = a->batches < b->batches ? a->batches : b->batches;
-    double p = mf_tiles_t_tail(t, n - 1.0);
-    int image_ok = !(p < 0.5 * ALPHA);
-    printf(
-        "  %s vs %s: image %.5g +- %.2g vs %.5g +- %.2g: t %.2f, two-sided p %.3g (bound %.2g)\n",
-        a->name, b->name, ia->image_mean, ia->image_se, ib->image_mean, ib->image_se, t, p,
-        0.5 * ALPHA);
-    struct mf_tiles_verdict v;
-    mf_tiles_compare(&a->shape, &b->shape, 0.5 * ALPHA, &v);
-    char what[96];
-    snprintf(what, sizeof(what), "%s vs %s, each image over its mean", a->name, b->name);
-    print_verdict(what, &a->shape, &b->shape, &v);
-    int tx = v.worst_tile % a->shape.tiles_x, ty = v.worst_tile / a->shape.tiles_x;
-    snprintf(dst, size,
-             "%s: image t %.1f (p %.2g); over the mean: worst z %.1f at (%d, %d) (bound %.1f), "
-             "Σz² %.0f (bound %.0f) of %d",
-             image_ok && v.agree ? "agree" : "**differ**", t, p, v.worst_z, tx, ty, v.bound, v.chi2,
-             v.chi2_bound, v.used);
-}
-
 struct scene_row {
     char name[256], loads[512];
     double load_s, bvh_s, mib_load, mib_bvh, mib_end;
@@ -494,7 +320,7 @@ struct scene_row {
     int loaded;
 };
 
-static void write_row(const char *out, const struct scene_row *s, struct algo_result *alg,
+static void write_row(const char *out, const struct scene_row *s, struct scenes_result *alg,
                       double ref_mean, int compared)
 {
     char rate[3][128], ratio[3][128], tiles[2][256], notes[1024] = "";
@@ -511,8 +337,8 @@ static void write_row(const char *out, const struct scene_row *s, struct algo_re
         if (alg[a].note[0])
             snprintf(notes + len, sizeof(notes) - len, "%s: %s. ", alg[a].name, alg[a].note);
     }
-    verdict_cell_scaled(tiles[0], sizeof(tiles[0]), &alg[0], &alg[2]);
-    verdict_cell(tiles[1], sizeof(tiles[1]), &alg[0], &alg[1]);
+    scenes_verdict_scaled(tiles[0], sizeof(tiles[0]), &alg[0], &alg[2]);
+    scenes_verdict(tiles[1], sizeof(tiles[1]), &alg[0], &alg[1]);
     char mem[128], tri[64], bvh[32];
     if (s->loaded) {
         snprintf(mem, sizeof(mem), "%.0f / %.0f / %.0f", s->mib_load, s->mib_bvh, s->mib_end);
@@ -562,7 +388,7 @@ static int load_reference(const char *dir, int size, int *w, int *h, float **sma
 }
 
 static int render_all(const struct mf_scene *scene, const struct mf_bvh *bvh,
-                      const struct options *o, const unsigned char *keep, struct algo_result *alg)
+                      const struct options *o, const unsigned char *keep, struct scenes_result *alg)
 {
     int rc = run_runner(scene, bvh, MF_ALGO_PT, o, keep, &alg[0]);
     if (rc == 0)
@@ -638,37 +464,18 @@ static double mask_reference(const float *ref, int w, int h, double above, unsig
         kept += keep[p];
     printf("  mask: reference luminance above %.4g: %zu pixels, %zu of %d kept\n", above, bright,
            kept, w * h);
-    return masked_mean(ref, keep, (size_t)w * h);
-}
-
-/* Every batch's tile means, one batch a line, tiles row-major (so that
- * another test of agreement can be run on a render without repeating it). */
-static void write_batch_tiles(const char *dir, const char *name, const struct algo_result *r)
-{
-    char path[4096];
-    snprintf(path, sizeof(path), "%s/tiles-%s.txt", dir, name);
-    FILE *f = fopen(path, "w");
-    if (f == NULL) {
-        fprintf(stderr, "bench_scenes: cannot write %s\n", path);
-        return;
-    }
-    fprintf(f, "# %s: %d batches of %dx%d tiles\n", r->name, r->batches, r->tiles.tiles_x,
-            r->tiles.tiles_y);
-    for (int b = 0; b < r->batches; b++)
-        for (int i = 0; i < r->tiles.count; i++)
-            fprintf(f, "%.9g%c", r->batch_tiles[(size_t)b * r->tiles.count + i],
-                    i + 1 < r->tiles.count ? ' ' : '\n');
-    fclose(f);
+    return scenes_masked_mean(ref, keep, (size_t)w * h);
 }
 
 /* Writes each algorithm's image and finishes its tile statistics. */
-static void finish_renders(struct algo_result *alg, const char *sub, const float *ref, int w, int h)
+static void finish_renders(struct scenes_result *alg, const char *sub, const float *ref, int w,
+                           int h)
 {
     const char *files[3] = {"pt", "bdpt", "mmlt"};
     for (int a = 0; a < 3; a++)
         if (alg[a].ran) {
             write_exr(sub, files[a], w, h, alg[a].image);
-            write_batch_tiles(sub, files[a], &alg[a]);
+            scenes_write_tiles(sub, files[a], &alg[a]);
             mf_tiles_finish(&alg[a].tiles);
             mf_tiles_finish(&alg[a].shape);
             print_ratio_grid(&alg[a], ref, w, h);
@@ -691,10 +498,10 @@ static int scene_main(const char *dir, const char *out, const struct options *o)
         return 1;
     }
     write_exr(sub, "ref", w, h, ref);
-    struct algo_result alg[3];
+    struct scenes_result alg[3];
     const char *names[3] = {"PT", "BDPT", "MMLT"};
     for (int a = 0; a < 3; a++)
-        if (algo_init(&alg[a], names[a], w, h, a == 2 ? o->runs : o->batches) < 0)
+        if (scenes_result_init(&alg[a], names[a], w, h, a == 2 ? o->runs : o->batches) < 0)
             return 1;
     unsigned char *keep = malloc((size_t)w * h);
     if (keep == NULL)
@@ -722,205 +529,11 @@ static int scene_main(const char *dir, const char *out, const struct options *o)
     if (!s.loaded)
         write_row(out, &s, alg, 0.0, 0);
     for (int a = 0; a < 3; a++)
-        algo_close(&alg[a]);
+        scenes_result_close(&alg[a]);
     free(keep);
     free(ref);
     mf_bvh_destroy(bvh);
     mf_scene_destroy(scene);
-    return rc < 0;
-}
-
-#define SHEET_COLS 4
-#define SHEET_GAP 4
-
-/* Copies a w x h image into the sheet at (x0, y0), centred in a cell
- * `cell` pixels wide. */
-static void blit(float *sheet, int sheet_w, const float *img, int w, int h, int x0, int y0,
-                 int cell)
-{
-    x0 += (cell - w) / 2;
-    for (int y = 0; y < h; y++)
-        memcpy(sheet + 3 * ((size_t)(y0 + y) * sheet_w + x0), img + 3 * (size_t)y * w,
-               3 * (size_t)w * sizeof(float));
-}
-
-static float *read_cell(const char *out, const char *scene, const char *what, int *w, int *h)
-{
-    char path[4096], err[1024];
-    snprintf(path, sizeof(path), "%s/%s/%s.exr", out, scene, what);
-    float *rgb = NULL;
-    if (access(path, R_OK) != 0) /* not rendered: quietly a placeholder */
-        return NULL;
-    if (mf_exr_read(path, "", w, h, &rgb, err, sizeof(err)) < 0)
-        return NULL;
-    return rgb;
-}
-
-/* One row per scene: PT | BDPT | MMLT | reference; rows as tall as the
- * scene's reference at its reduced size. */
-static int sheet_main(const char *png, const char *out, char **scenes, int count, int cell)
-{
-    const char *what[SHEET_COLS] = {"pt", "bdpt", "mmlt", "ref"};
-    int sheet_w = SHEET_COLS * cell + (SHEET_COLS + 1) * SHEET_GAP, sheet_h = SHEET_GAP;
-    int *heights = calloc((size_t)count, sizeof(int));
-    if (heights == NULL)
-        return 1;
-    for (int i = 0; i < count; i++) {
-        int w, h;
-        float *ref = read_cell(out, scenes[i], "ref", &w, &h);
-        heights[i] = ref ? h : cell / 2;
-        sheet_h += heights[i] + SHEET_GAP;
-        free(ref);
-    }
-    float *sheet = malloc(3 * (size_t)sheet_w * sheet_h * sizeof(float));
-    if (sheet == NULL)
-        return 1;
-    for (size_t p = 0; p < 3 * (size_t)sheet_w * sheet_h; p++)
-        sheet[p] = 0.02f;
-    int y0 = SHEET_GAP;
-    for (int i = 0; i < count; i++) {
-        for (int c = 0; c < SHEET_COLS; c++) {
-            int x0 = SHEET_GAP + c * (cell + SHEET_GAP), w, h;
-            float *img = read_cell(out, scenes[i], what[c], &w, &h);
-            if (img && w <= cell && h == heights[i]) {
-                blit(sheet, sheet_w, img, w, h, x0, y0, cell);
-            } else {
-                /* Not rendered (the scene did not load): dark red. */
-                for (int y = 0; y < heights[i]; y++)
-                    for (int x = 0; x < cell; x++) {
-                        float *p = sheet + 3 * ((size_t)(y0 + y) * sheet_w + x0 + x);
-                        p[0] = 0.05f;
-                        p[1] = p[2] = 0.0f;
-                    }
-            }
-            free(img);
-        }
-        y0 += heights[i] + SHEET_GAP;
-    }
-    int rc = mf_png_write_preview(png, sheet_w, sheet_h, sheet, 0.0f);
-    if (rc < 0)
-        fprintf(stderr, "bench_scenes: cannot write %s: %s\n", png, mf_strerror(rc));
-    free(sheet);
-    free(heights);
-    return rc < 0;
-}
-
-/* Reads the whole file once (the floor any loader has to pay). */
-static double read_bytes(const char *path, double *mb)
-{
-    FILE *f = fopen(path, "rb");
-    if (f == NULL)
-        return -1.0;
-    static char buf[1 << 20];
-    double t0 = mf_clock_now();
-    size_t n, total = 0;
-    while ((n = fread(buf, 1, sizeof(buf), f)) > 0)
-        total += n;
-    double t = mf_clock_now() - t0;
-    fclose(f);
-    *mb = (double)total / (1024.0 * 1024.0);
-    return t;
-}
-
-static int ply_main(char **files, int count)
-{
-    printf("| file | MB | triangles | read bytes once, ms | mf_ply_read, ms | mf_ply_read, ms "
-           "per MB | ratio to reading |\n|---|---|---|---|---|---|---|\n");
-    for (int i = 0; i < count; i++) {
-        double mb;
-        read_bytes(files[i], &mb); /* warm the page cache, so both timings read from memory */
-        double t_read = read_bytes(files[i], &mb);
-        if (t_read < 0) {
-            fprintf(stderr, "bench_scenes: cannot read %s\n", files[i]);
-            return 1;
-        }
-        struct mf_mesh mesh;
-        char err[1024];
-        double t0 = mf_clock_now();
-        if (mf_ply_read(&mesh, files[i], err, sizeof(err)) < 0) {
-            fprintf(stderr, "bench_scenes: %s\n", err);
-            return 1;
-        }
-        double t_ply = mf_clock_now() - t0;
-        const char *shown = strstr(files[i], "scenes/");
-        printf("| %s | %.2f | %zu | %.2f | %.2f | %.2f | %.1f |\n", shown ? shown + 7 : files[i],
-               mb, mesh.triangle_count, 1e3 * t_read, 1e3 * t_ply, 1e3 * t_ply / mb,
-               t_ply / fmax(t_read, 1e-9));
-        mf_mesh_close(&mesh);
-    }
-    return 0;
-}
-
-/* Reads OUT/NAME/tiles-WHAT.txt back as batches of a pixel image in which
- * every tile is its mean (the partial tiles filled out: every mean and
- * standard error stays as written, the image mean changes by a factor the
- * comparisons cancel). */
-static int read_batch_tiles(const char *dir, const char *what, const char *name,
-                            struct algo_result *r)
-{
-    char path[4096];
-    snprintf(path, sizeof(path), "%s/tiles-%s.txt", dir, what);
-    FILE *f = fopen(path, "r");
-    int batches, tx, ty, rc = MF_EIO;
-    if (f == NULL || fscanf(f, "# %*s %d batches of %dx%d tiles", &batches, &tx, &ty) != 3 ||
-        batches < 2 || tx <= 0 || ty <= 0 || tx > 4096 || ty > 4096 || batches > 100000) {
-        fprintf(stderr, "bench_scenes: cannot read %s\n", path);
-        goto done;
-    }
-    int w = tx * TILE, h = ty * TILE;
-    unsigned char *keep = calloc((size_t)w * h, 1);
-    float *rgb = malloc(3 * (size_t)w * h * sizeof(float));
-    if (keep == NULL || rgb == NULL || (rc = algo_init(r, name, w, h, batches)) < 0)
-        goto free_images;
-    for (int b = 0; b < batches && rc == 0; b++) {
-        for (int i = 0; i < tx * ty; i++) {
-            double m;
-            if (fscanf(f, "%lf", &m) != 1) {
-                fprintf(stderr, "bench_scenes: %s: batch %d is short\n", path, b);
-                rc = MF_EIO;
-                break;
-            }
-            for (int y = 0; y < TILE; y++)
-                for (int x = 0; x < TILE; x++)
-                    for (int c = 0; c < 3; c++)
-                        rgb[3 * ((size_t)((i / tx) * TILE + y) * w + (i % tx) * TILE + x) + c] =
-                            (float)m;
-        }
-        if (rc == 0)
-            rc = algo_add(r, rgb, keep, w, h, batches);
-    }
-    if (rc == 0) {
-        mf_tiles_finish(&r->tiles);
-        mf_tiles_finish(&r->shape);
-        r->ran = 1;
-    }
-free_images:
-    free(keep);
-    free(rgb);
-done:
-    if (f)
-        fclose(f);
-    return rc;
-}
-
-/* Judges a finished render again from its tile files, without rendering. */
-static int judge_main(const char *dir)
-{
-    struct algo_result alg[3];
-    memset(alg, 0, sizeof(alg));
-    const char *files[3] = {"pt", "bdpt", "mmlt"}, *names[3] = {"PT", "BDPT", "MMLT"};
-    int rc = 0;
-    for (int a = 0; a < 3 && rc == 0; a++)
-        rc = read_batch_tiles(dir, files[a], names[a], &alg[a]);
-    if (rc == 0) {
-        char cell[512];
-        verdict_cell_scaled(cell, sizeof(cell), &alg[0], &alg[2]);
-        printf("PT vs MMLT: %s\n", cell);
-        verdict_cell(cell, sizeof(cell), &alg[0], &alg[1]);
-        printf("PT vs BDPT: %s\n", cell);
-    }
-    for (int a = 0; a < 3; a++)
-        algo_close(&alg[a]);
     return rc < 0;
 }
 
@@ -977,10 +590,10 @@ int main(int argc, char **argv)
     if (strcmp(argv[1], "scene") == 0 && argc == 4)
         return scene_main(argv[2], argv[3], &o);
     if (strcmp(argv[1], "sheet") == 0 && argc >= 5)
-        return sheet_main(argv[2], argv[3], argv + 4, argc - 4, o.size);
+        return scenes_sheet_main(argv[2], argv[3], argv + 4, argc - 4, o.size);
     if (strcmp(argv[1], "judge") == 0 && argc == 3)
-        return judge_main(argv[2]);
+        return scenes_judge_main(argv[2]);
     if (strcmp(argv[1], "ply") == 0)
-        return ply_main(argv + 2, argc - 2);
+        return scenes_ply_main(argv + 2, argc - 2);
     return usage();
 }
