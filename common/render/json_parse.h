@@ -1,8 +1,8 @@
 /* The JSON scene format's internals, shared by its files and nothing else:
  * scene_json.c (entry points, camera, integrator, the top level),
- * json_read.c (values, errors and transforms), json_material.c (materials
- * and textures), json_shape.c (shapes and their emission) and json_light.c
- * (light sources). The parser is single-threaded; jansson values are
+ * json_read.c (values, errors and transforms), json_texture.c
+ * (textures), json_material.c (materials), json_shape.c (shapes and their
+ * emission) and json_light.c (light sources). The parser is single-threaded; jansson values are
  * borrowed from the document for the call. */
 #ifndef MF_RENDER_JSON_PARSE_H
 #define MF_RENDER_JSON_PARSE_H
@@ -10,6 +10,7 @@
 #include <jansson.h>
 #include <stddef.h>
 
+#include "render/loader.h"
 #include "render/scene.h"
 #include "render/transform.h"
 
@@ -21,6 +22,10 @@ struct mf_json_parser {
     size_t err_size;
     struct mf_scene *scene;
     json_t *material_names; /* name -> index */
+    json_t *textures;       /* the "textures" section (borrowed), or NULL */
+    json_t *texture_names;  /* name -> index, or -1 while it is being read */
+    int texture_depth;      /* textures being read, one inside the other */
+    struct mf_loader_images images;
 };
 
 /* Reports a failure at key (a path such as shapes[2].material) into
@@ -48,7 +53,12 @@ int mf_json_colour(struct mf_json_parser *p, const char *path, json_t *l, const 
 int mf_json_transform(struct mf_json_parser *p, const char *key, json_t *v,
                       struct mf_transform *out);
 
+/* The texture textures.NAME, read the first time it is named (key: where
+ * it is named, for messages). */
+int mf_json_texture(struct mf_json_parser *p, const char *key, const char *name, int32_t *out);
+
 /* The top-level sections each file reads (v NULL: the section is absent). */
+int mf_json_textures(struct mf_json_parser *p, json_t *v);  /* json_texture.c */
 int mf_json_materials(struct mf_json_parser *p, json_t *v); /* json_material.c */
 int mf_json_shapes(struct mf_json_parser *p, json_t *v,
                    const struct mf_transform *world); /* json_shape.c */

@@ -70,18 +70,57 @@ static int lookup_material(struct mf_json_parser *p, const char *path, json_t *s
     return 0;
 }
 
-/* Transforms positions in place and adds them; checks they stay finite. */
-static int add_transformed(struct mf_json_parser *p, const char *path, struct mf_v3 *pos, size_t nv,
-                           const uint32_t *idx, size_t nt, const struct mf_transform *t,
-                           uint32_t material, const struct mf_emission *e)
+/* A shape's triangles as they are read: fixed arrays for quads and boxes,
+ * allocated ones for triangle lists, a mesh file's own. */
+struct geometry {
+    struct mf_v3 *pos, *normals;
+    float *uvs;
+    uint32_t *idx;
+    size_t nv, nt;
+    struct mf_v3 fixed_pos[8];
+    uint32_t fixed_idx[36];
+    float fixed_uvs[8];
+    struct mf_mesh mesh; /* a mesh file's arrays, owned */
+};
+
+static void geometry_close(struct geometry *g)
 {
-    for (size_t i = 0; i < nv; i++) {
-        pos[i] = mf_transform_point(t, pos[i]);
-        if (!mf_v3_is_finite(pos[i]))
+    if (g->pos != g->fixed_pos && g->pos != g->mesh.positions)
+        free(g->pos);
+    if (g->idx != g->fixed_idx && g->idx != g->mesh.indices)
+        free(g->idx);
+    if (g->normals != g->mesh.normals)
+        free(g->normals);
+    if (g->uvs != g->fixed_uvs && g->uvs != g->mesh.uvs)
+        free(g->uvs);
+    mf_mesh_close(&g->mesh);
+}
+
+/* Transforms positions and normals in place, winds the triangles to face
+ * their normals when there are any (pbrt-v4's rule, so that a mesh file
+ * means the same here as in a pbrt-v4 scene), and adds them; checks that
+ * the positions stay finite. */
+static int add_transformed(struct mf_json_parser *p, const char *path, struct geometry *g,
+                           const struct mf_transform *t, uint32_t material,
+                           const struct mf_emission *e)
+{
+    for (size_t i = 0; i < g->nv; i++) {
+        g->pos[i] = mf_transform_point(t, g->pos[i]);
+        if (!mf_v3_is_finite(g->pos[i]))
             return mf_json_fail(p, path, "the transform makes vertex %zu non-finite", i);
     }
+    if (g->normals && mf_loader_normals(t, g->normals, g->nv) < 0)
+        return mf_json_fail(p, path, "the transform is singular");
+    if (g->normals)
+        mf_loader_orient(g->pos, g->nv, g->idx, g->nt, g->normals, 0);
     size_t before = p->scene->degenerate_dropped;
-    int rc = mf_scene_add_triangles(p->scene, pos, nv, idx, nt, material, e);
+    struct mf_scene_mesh m = {.positions = g->pos,
+                              .normals = g->normals,
+                              .uvs = g->uvs,
+                              .vertex_count = g->nv,
+                              .indices = g->idx,
+                              .triangle_count = g->nt};
+    int rc = mf_scene_add_mesh(p->scene, &m, material, e);
     if (rc == MF_EINVAL)
         return mf_json_fail(p, path, "a triangle index is out of range");
     if (rc < 0)
@@ -93,8 +132,10 @@ static int add_transformed(struct mf_json_parser *p, const char *path, struct mf
     return 0;
 }
 
+/* Four corners; (u, v) runs from (0, 0) at the first to (1, 1) at the
+ * third. */
 static int parse_quad(struct mf_json_parser *p, const char *path, json_t *s, struct mf_v3 *pos,
-                      uint32_t *idx)
+                      uint32_t *idx, float *uvs)
 {
     json_t *v;
     char k[320];
@@ -112,7 +153,9 @@ static int parse_quad(struct mf_json_parser *p, const char *path, json_t *s, str
             return rc;
     }
     static const uint32_t q[6] = {0, 1, 2, 0, 2, 3};
+    static const float uv[8] = {0, 0, 1, 0, 1, 1, 0, 1};
     memcpy(idx, q, sizeof(q));
+    memcpy(uvs, uv, sizeof(uv));
     return 0;
 }
 
@@ -197,6 +240,78 @@ static int parse_triangle_list(struct mf_json_parser *p, const char *path, json_
     return 0;
 }
 
+/* An optional list of one value a vertex, each `width` numbers ([x, y, z]
+ * or [u, v]), into a new array (NULL when the key is absent). */
+static int vertex_values(struct mf_json_parser *p, const char *path, json_t *s, const char *key,
+                         size_t nv, size_t width, float **out)
+{
+    json_t *v = json_object_get(s, key);
+    char k[320];
+    mf_json_join(k, sizeof(k), path, key);
+    *out = NULL;
+    if (v == NULL)
+        return 0;
+    if (!json_is_array(v) || json_array_size(v) != nv)
+        return mf_json_fail(p, k, "expected one %s a position (%zu)",
+                            width == 3 ? "[x, y, z]" : "[u, v]", nv);
+    if ((*out = malloc(nv * width * sizeof(float))) == NULL)
+        return MF_ENOMEM;
+    for (size_t i = 0; i < nv; i++) {
+        json_t *e = json_array_get(v, i);
+        char ki[340];
+        snprintf(ki, sizeof(ki), "%s[%zu]", k, i);
+        if (!json_is_array(e) || json_array_size(e) != width)
+            return mf_json_fail(p, ki, "expected %zu numbers", width);
+        for (size_t c = 0; c < width; c++) {
+            double d;
+            int rc = mf_json_number(p, ki, json_array_get(e, c), &d);
+            if (rc < 0)
+                return rc;
+            if (fabs(d) > 1e30)
+                return mf_json_fail(p, ki, "number out of range for single precision");
+            (*out)[width * i + c] = (float)d;
+        }
+    }
+    return 0;
+}
+
+/* A triangle list's optional shading normals and UVs. */
+static int parse_attributes(struct mf_json_parser *p, const char *path, json_t *s,
+                            struct geometry *g)
+{
+    float *n;
+    int rc = vertex_values(p, path, s, "normals", g->nv, 3, &n);
+    g->normals = (struct mf_v3 *)n;
+    return rc < 0 ? rc : vertex_values(p, path, s, "uvs", g->nv, 2, &g->uvs);
+}
+
+static int parse_mesh_file(struct mf_json_parser *p, const char *path, json_t *s,
+                           struct geometry *g)
+{
+    json_t *f;
+    char k[320], full[4096], why[600];
+    int rc;
+    if ((rc = mf_json_require(p, path, s, "file", &f)) < 0)
+        return rc;
+    mf_json_join(k, sizeof(k), path, "file");
+    if (json_string_value(f) == NULL)
+        return mf_json_fail(p, k, "expected a file name");
+    if (mf_path_resolve_inside(p->base_dir, json_string_value(f), p->root, full, sizeof(full)) < 0)
+        return mf_json_fail(p, k, "\"%.300s\" is not one of the scene's files",
+                            json_string_value(f));
+    if ((rc = mf_mesh_import(&g->mesh, full, why, sizeof(why))) < 0)
+        return mf_json_fail(p, k, "%s", why);
+    if (mf_scene_add_file(p->scene, full) < 0)
+        return mf_json_fail(p, k, "out of memory");
+    g->pos = g->mesh.positions;
+    g->idx = g->mesh.indices;
+    g->normals = g->mesh.normals;
+    g->uvs = g->mesh.uvs;
+    g->nv = g->mesh.vertex_count;
+    g->nt = g->mesh.triangle_count;
+    return 0;
+}
+
 static int parse_sphere(struct mf_json_parser *p, const char *path, json_t *s,
                         const struct mf_transform *t, uint32_t material,
                         const struct mf_emission *e)
@@ -234,9 +349,9 @@ static int parse_shape(struct mf_json_parser *p, size_t index, json_t *s,
     snprintf(path, sizeof(path), "shapes[%zu]", index);
     if (!json_is_object(s))
         return mf_json_fail(p, path, "expected an object");
-    static const char *const known[] = {"type", "material", "emission", "transform", "vertices",
-                                        "min",  "max",      "inward",   "positions", "indices",
-                                        "file", "center",   "radius",   NULL};
+    static const char *const known[] = {
+        "type",      "material", "emission", "transform", "vertices", "min",    "max",    "inward",
+        "positions", "indices",  "normals",  "uvs",       "file",     "center", "radius", NULL};
     mf_json_check_keys(p, path, s, known);
     json_t *type;
     int rc;
@@ -260,54 +375,34 @@ static int parse_shape(struct mf_json_parser *p, size_t index, json_t *s,
         return mf_json_fail(p, k, "expected a string");
     if (strcmp(ty, "sphere") == 0)
         return parse_sphere(p, path, s, &t, mat, &e);
-    struct mf_v3 fixed_pos[8], *pos = fixed_pos;
-    uint32_t fixed_idx[36], *idx = fixed_idx;
-    size_t nv = 0, nt = 0;
-    struct mf_mesh mesh = {0};
+    struct geometry g;
+    memset(&g, 0, sizeof(g));
+    g.pos = g.fixed_pos;
+    g.idx = g.fixed_idx;
     if (strcmp(ty, "quad") == 0) {
-        rc = parse_quad(p, path, s, pos, idx);
-        nv = 4;
-        nt = 2;
+        g.uvs = g.fixed_uvs;
+        rc = parse_quad(p, path, s, g.pos, g.idx, g.uvs);
+        g.nv = 4;
+        g.nt = 2;
     } else if (strcmp(ty, "box") == 0) {
-        rc = parse_box(p, path, s, pos, idx);
-        nv = 8;
-        nt = 12;
+        rc = parse_box(p, path, s, g.pos, g.idx);
+        g.nv = 8;
+        g.nt = 12;
     } else if (strcmp(ty, "triangles") == 0) {
-        pos = NULL;
-        idx = NULL;
-        rc = parse_triangle_list(p, path, s, &pos, &nv, &idx, &nt);
+        g.pos = NULL;
+        g.idx = NULL;
+        rc = parse_triangle_list(p, path, s, &g.pos, &g.nv, &g.idx, &g.nt);
+        if (rc == 0)
+            rc = parse_attributes(p, path, s, &g);
     } else if (strcmp(ty, "mesh") == 0) {
-        json_t *f;
-        if ((rc = mf_json_require(p, path, s, "file", &f)) < 0)
-            return rc;
-        mf_json_join(k, sizeof(k), path, "file");
-        if (json_string_value(f) == NULL)
-            return mf_json_fail(p, k, "expected a file name");
-        char full[4096], why[600];
-        if (mf_path_resolve_inside(p->base_dir, json_string_value(f), p->root, full, sizeof(full)) <
-            0)
-            return mf_json_fail(p, k, "\"%.300s\" is not one of the scene's files",
-                                json_string_value(f));
-        if ((rc = mf_mesh_import(&mesh, full, why, sizeof(why))) < 0)
-            return mf_json_fail(p, k, "%s", why);
-        if (mf_scene_add_file(p->scene, full) < 0) {
-            mf_mesh_close(&mesh);
-            return mf_json_fail(p, k, "out of memory");
-        }
-        pos = mesh.positions;
-        idx = mesh.indices;
-        nv = mesh.vertex_count;
-        nt = mesh.triangle_count;
+        rc = parse_mesh_file(p, path, s, &g);
     } else {
         return mf_json_fail(
             p, k, "unknown shape type \"%s\" (expected quad, box, triangles, mesh or sphere)", ty);
     }
     if (rc == 0)
-        rc = add_transformed(p, path, pos, nv, idx, nt, &t, mat, &e);
-    if (pos != fixed_pos)
-        free(pos);
-    if (idx != fixed_idx)
-        free(idx);
+        rc = add_transformed(p, path, &g, &t, mat, &e);
+    geometry_close(&g);
     return rc;
 }
 

@@ -8,7 +8,6 @@
 #include "base/array.h"
 #include "base/error.h"
 #include "base/log.h"
-#include "image/teximage.h"
 #include "render/pbrt_parse.h"
 #include "render/texture.h"
 
@@ -264,37 +263,15 @@ static int load_image(struct mf_pbrt_parser *p, int line, const char *file, cons
     if (mf_pbrt_resolve(p, file, full, sizeof(full)) < 0)
         return mf_pbrt_fail(p, line, "Texture: image \"%.300s\" is not one of the scene's files",
                             file);
-    enum mf_teximage_encoding enc = MF_TEXIMAGE_SRGB;
-    float gamma = 1.0f;
-    if (strcmp(encoding, "linear") == 0)
-        enc = MF_TEXIMAGE_LINEAR;
-    else if (strncmp(encoding, "gamma ", 6) == 0 && (gamma = strtof(encoding + 6, NULL)) > 0.0f)
-        enc = MF_TEXIMAGE_GAMMA;
-    else if (strcmp(encoding, "sRGB") != 0)
+    enum mf_teximage_encoding enc;
+    float gamma;
+    if (mf_loader_encoding(encoding, &enc, &gamma) < 0)
         return mf_pbrt_fail(p, line, "Texture: encoding \"%s\" is not one of sRGB, linear, gamma G",
                             encoding);
-    for (size_t i = 0; i < p->image_count; i++)
-        if (p->images[i].encoding == (int)enc && strcmp(p->images[i].path, full) == 0) {
-            *out = p->images[i].image;
-            return 0;
-        }
-    struct mf_teximage img;
-    memset(&img, 0, sizeof(img));
-    if (mf_teximage_read(full, enc, gamma, &img, why, sizeof(why)) < 0)
-        return mf_pbrt_fail(p, line, "Texture: %s", why);
-    struct mf_image im = {img.width, img.height, img.channels, img.pixels};
-    int rc = mf_scene_add_image(p->scene, &im);
-    if (rc < 0 || mf_scene_add_file(p->scene, full) < 0)
-        return MF_ENOMEM;
-    if (mf_array_reserve((void **)&p->images, &p->image_cap, p->image_count + 1,
-                         sizeof(*p->images)) < 0)
-        return MF_ENOMEM;
-    struct mf_pbrt_image *li = &p->images[p->image_count++];
-    snprintf(li->path, sizeof(li->path), "%s", full);
-    li->encoding = (int)enc;
-    li->image = rc;
-    *out = rc;
-    return 0;
+    int rc = mf_loader_image(&p->images, p->scene, full, enc, gamma, out, why, sizeof(why));
+    if (rc == MF_ENOMEM)
+        return rc;
+    return rc < 0 ? mf_pbrt_fail(p, line, "Texture: %s", why) : 0;
 }
 
 static int texture_imagemap(struct mf_pbrt_parser *p, struct mf_pbrt_params *ps, int line,
@@ -317,13 +294,7 @@ static int texture_imagemap(struct mf_pbrt_parser *p, struct mf_pbrt_params *ps,
     t->type = MF_TEXTURE_IMAGE;
     t->scale = (float)scale;
     t->invert = invert;
-    if (strcmp(wrap, "repeat") == 0)
-        t->wrap = MF_WRAP_REPEAT;
-    else if (strcmp(wrap, "clamp") == 0)
-        t->wrap = MF_WRAP_CLAMP;
-    else if (strcmp(wrap, "black") == 0)
-        t->wrap = MF_WRAP_BLACK;
-    else
+    if (mf_loader_wrap(wrap, &t->wrap) < 0)
         return mf_pbrt_fail(p, line, "Texture \"imagemap\": wrap \"%s\" is not supported yet",
                             wrap);
     return load_image(p, line, file, encoding, &t->image);

@@ -10,6 +10,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "render/loader.h"
 #include "render/scene.h"
 #include "render/transform.h"
 
@@ -67,13 +68,6 @@ struct mf_pbrt_named_texture {
     int32_t texture;
 };
 
-/* Images read once per (file, encoding). */
-struct mf_pbrt_image {
-    char path[4096];
-    int encoding;
-    int32_t image;
-};
-
 struct mf_pbrt_parser {
     const char *file, *base_dir, *p;
     const char *root; /* NULL, or the folder every named file must lie in */
@@ -90,8 +84,7 @@ struct mf_pbrt_parser {
     size_t name_count, name_cap;
     struct mf_pbrt_named_texture *textures;
     size_t texture_count, texture_cap;
-    struct mf_pbrt_image *images;
-    size_t image_count, image_cap;
+    struct mf_loader_images images;
     /* The camera is built once the whole file is read. */
     int have_camera;
     struct mf_transform world_to_camera;

@@ -24,50 +24,6 @@ static const struct mf_emission *current_emission(const struct mf_pbrt_parser *p
     return p->gs.has_area ? &p->gs.area : NULL;
 }
 
-/* Orients each triangle as pbrt-v4 does: facing its shading normals when
- * the mesh has them (then the geometric normal follows the shading one),
- * else flipped by ReverseOrientation and by a handedness-swapping
- * transform. Normals are already in world space. */
-static void orient(struct mf_pbrt_parser *p, const struct mf_v3 *pos, uint32_t *idx, size_t nt,
-                   const struct mf_v3 *normals)
-{
-    int flip = p->gs.reverse ^ (det3(&p->gs.ctm) < 0.0);
-    for (size_t i = 0; i < nt; i++) {
-        uint32_t *t = idx + 3 * i;
-        int f = flip;
-        if (normals) {
-            struct mf_v3 ng =
-                mf_v3_cross(mf_v3_sub(pos[t[1]], pos[t[0]]), mf_v3_sub(pos[t[2]], pos[t[0]]));
-            struct mf_v3 n = mf_v3_add(mf_v3_add(normals[t[0]], normals[t[1]]), normals[t[2]]);
-            f = mf_v3_dot(ng, n) < 0.0f;
-        }
-        if (f) {
-            uint32_t tmp = t[1];
-            t[1] = t[2];
-            t[2] = tmp;
-        }
-    }
-}
-
-/* Object-space normals to world space (by the inverse transpose), unit
- * length; a zero or non-finite normal stays zero (no shading normal). */
-static int transform_normals(struct mf_pbrt_parser *p, int line, struct mf_v3 *n, size_t nv)
-{
-    struct mf_transform inv;
-    if (!mf_transform_inverse(&p->gs.ctm, &inv))
-        return mf_pbrt_fail(p, line, "Shape: the transform is singular");
-    for (size_t i = 0; i < nv; i++) {
-        double w[3];
-        for (int c = 0; c < 3; c++)
-            w[c] = inv.m[0][c] * (double)n[i].x + inv.m[1][c] * (double)n[i].y +
-                   inv.m[2][c] * (double)n[i].z;
-        struct mf_v3 v = mf_v3((float)w[0], (float)w[1], (float)w[2]);
-        float len = mf_v3_length(v);
-        n[i] = len > 0.0f && isfinite(len) ? mf_v3_scale(v, 1.0f / len) : mf_v3(0, 0, 0);
-    }
-    return 0;
-}
-
 /* pbrt-v4's "power" P on an area light: every shape gets its own light
  * (each triangle of a mesh is one), emitting P: radiance L P / (pi A sides)
  * for a shape of area A. */
@@ -110,10 +66,12 @@ static int add_mesh(struct mf_pbrt_parser *p, int line, struct mf_v3 *pos, size_
         if (!mf_v3_is_finite(pos[i]))
             return mf_pbrt_fail(p, line, "Shape: the transform makes vertex %zu non-finite", i);
     }
+    if (normals && mf_loader_normals(&p->gs.ctm, normals, nv) < 0)
+        return mf_pbrt_fail(p, line, "Shape: the transform is singular");
+    /* Facing the shading normals when the mesh has them, else flipped by
+     * ReverseOrientation and by a handedness-swapping transform. */
+    mf_loader_orient(pos, nv, idx, nt, normals, p->gs.reverse ^ (det3(&p->gs.ctm) < 0.0));
     int rc;
-    if (normals && (rc = transform_normals(p, line, normals, nv)) < 0)
-        return rc;
-    orient(p, pos, idx, nt, normals);
     size_t before = p->scene->degenerate_dropped;
     struct mf_scene_mesh m = {.positions = pos,
                               .normals = normals,

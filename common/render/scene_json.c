@@ -1,7 +1,8 @@
 /* The JSON scene format's entry points, camera, integrator settings and the
  * order in which the top level is read (docs/scene-format.md). The parts
- * live in json_read.c (values and transforms), json_material.c,
- * json_shape.c and json_light.c, sharing render/json_parse.h. */
+ * live in json_read.c (values and transforms), json_texture.c,
+ * json_material.c, json_shape.c and json_light.c, sharing
+ * render/json_parse.h. */
 #include "render/scene_json.h"
 
 #include <jansson.h>
@@ -85,14 +86,15 @@ static int parse_root(struct mf_json_parser *p, json_t *root)
 {
     if (!json_is_object(root))
         return mf_json_fail(p, "(top level)", "expected an object");
-    static const char *const known[] = {"camera", "integrator", "materials", "shapes",
-                                        "lights", "transform",  NULL};
+    static const char *const known[] = {"camera", "integrator", "textures",  "materials",
+                                        "shapes", "lights",     "transform", NULL};
     mf_json_check_keys(p, "", root, known);
     struct mf_transform world;
     int rc;
     if ((rc = mf_json_transform(p, "transform", json_object_get(root, "transform"), &world)) < 0 ||
         (rc = parse_camera(p, json_object_get(root, "camera"), &world)) < 0 ||
         (rc = parse_integrator(p, json_object_get(root, "integrator"))) < 0 ||
+        (rc = mf_json_textures(p, json_object_get(root, "textures"))) < 0 ||
         (rc = mf_json_materials(p, json_object_get(root, "materials"))) < 0 ||
         (rc = mf_json_shapes(p, json_object_get(root, "shapes"), &world)) < 0 ||
         (rc = mf_json_lights(p, json_object_get(root, "lights"), &world)) < 0)
@@ -114,12 +116,11 @@ static int parse_json(struct mf_scene **out, json_t *root, const char *name, con
     if (rc < 0)
         return rc;
     p.material_names = json_object();
-    if (p.material_names == NULL) {
-        mf_scene_destroy(p.scene);
-        return MF_ENOMEM;
-    }
-    rc = parse_root(&p, root);
+    p.texture_names = json_object();
+    rc = p.material_names && p.texture_names ? parse_root(&p, root) : MF_ENOMEM;
     json_decref(p.material_names);
+    json_decref(p.texture_names);
+    mf_loader_images_close(&p.images);
     if (rc < 0) {
         if (rc == MF_ENOMEM)
             snprintf(err, err_size, "%s: out of memory", name);

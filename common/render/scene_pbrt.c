@@ -584,7 +584,7 @@ static int parse_text(struct mf_scene **out, const char *text, const char *name,
     rc = p.gs.material < 0 ? p.gs.material : parse_all(&p);
     free(p.names);
     free(p.textures);
-    free(p.images);
+    mf_loader_images_close(&p.images);
     if (rc < 0) {
         if (rc == MF_ENOMEM)
             snprintf(err, err_size, "%s: out of memory", name);

@@ -1,9 +1,10 @@
 /* Surfaces of real scenes, tested against closed forms and between
  * estimators: a textured furnace (an sRGB image texture drives the
- * albedo), a bump-mapped furnace, and PT against BDPT per tile on a scene
- * of smooth-normal meshes (glass, rough metal, a coat, a checkerboard, and
- * a mesh wound against its normals). Scenes are pbrt-v4 text written by
- * the test, with their images in a temporary folder. */
+ * albedo), in the pbrt-v4 and in the JSON format, a bump-mapped furnace,
+ * and PT against BDPT per tile on a scene of smooth-normal meshes (glass,
+ * rough metal, a coat, a checkerboard, and a mesh wound against its
+ * normals). Scenes are text written by the test, with their images and
+ * meshes in a temporary folder. */
 #include <math.h>
 #include <setjmp.h>
 #include <stdarg.h>
@@ -15,6 +16,7 @@
 
 #include <cmocka.h>
 
+#include "render/scene_json.h"
 #include "render/scene_pbrt.h"
 #include "tstat.h"
 
@@ -195,6 +197,59 @@ static void test_surfaces_textured_furnace(void **state)
     free(t.s);
 }
 
+/* A PLY box of half-side r with a UV per corner (its faces' UVs are
+ * skewed, which a uniform texture does not see). */
+static void write_box_ply(const char *name, double r)
+{
+    struct text t = {0};
+    put(&t, "ply\nformat ascii 1.0\nelement vertex 8\nproperty float x\nproperty float y\n"
+            "property float z\nproperty float u\nproperty float v\nelement face 12\n"
+            "property list uchar int vertex_indices\nend_header\n");
+    for (int i = 0; i < 8; i++)
+        put(&t, "%g %g %g %g %g\n", i & 1 ? r : -r, i & 2 ? r : -r, i & 4 ? r : -r,
+            (i & 1) * 0.7 + (i & 4) * 0.05, (i & 2) * 0.4);
+    static const int faces[36] = {0, 1, 3, 0, 3, 2, 4, 6, 7, 4, 7, 5, 0, 4, 5, 0, 5, 1,
+                                  2, 3, 7, 2, 7, 6, 0, 2, 6, 0, 6, 4, 1, 5, 7, 1, 7, 3};
+    for (int f = 0; f < 12; f++)
+        put(&t, "3 %d %d %d\n", faces[3 * f], faces[3 * f + 1], faces[3 * f + 2]);
+    write_file(name, t.s, t.len);
+    free(t.s);
+}
+
+/* The textured furnace in the JSON format: the walls' albedo is a
+ * checkerboard of an sRGB image texture (scaled by 0.8) and the same value
+ * as a linear number, on a PLY mesh with UVs: L = 1 / (1 - rho). */
+static void test_surfaces_json_textured_furnace(void **state)
+{
+    (void)state;
+    write_tga("grey.tga", 4, 4, 180);
+    write_box_ply("box.ply", 1.0);
+    double rho = 0.8 * srgb_to_linear(180.0 / 255.0);
+    struct text t = {0};
+    put(&t,
+        "{\"camera\": {\"position\": [0.1, -0.2, 0.05], \"look_at\": [0.3, 0.1, 1], "
+        "\"fov\": 70, \"resolution\": [16, 16]}, \"integrator\": {\"max_depth\": 4096},"
+        "\"textures\": {\"grey\": {\"type\": \"image\", \"file\": \"grey.tga\", "
+        "\"scale\": 0.8}, \"walls\": {\"type\": \"checkerboard\", \"tex1\": \"grey\", "
+        "\"tex2\": %.9f, \"uscale\": 4, \"vscale\": 4}},"
+        "\"materials\": {\"walls\": {\"type\": \"diffuse\", \"albedo\": \"walls\"}},"
+        "\"shapes\": [{\"type\": \"mesh\", \"file\": \"box.ply\", \"material\": "
+        "\"walls\", \"emission\": {\"radiance\": 1, \"two_sided\": true}}]}",
+        rho);
+    struct mf_scene *scene;
+    struct mf_bvh *bvh;
+    char err[1024];
+    if (mf_scene_json_parse(&scene, t.s, "test.json", folder, err, sizeof(err)) < 0)
+        fail_msg("scene: %s", err);
+    assert_non_null(scene->uvs);
+    assert_int_equal(mf_bvh_create(&bvh, scene, MF_BVH_MEDIUM), 0);
+    expect_mean("json textured furnace", scene, bvh, MF_ALGO_PT, 1.0 / (1.0 - rho));
+    expect_mean("json textured furnace", scene, bvh, MF_ALGO_BDPT, 1.0 / (1.0 - rho));
+    mf_bvh_destroy(bvh);
+    mf_scene_destroy(scene);
+    free(t.s);
+}
+
 /* The same furnace with a bumpy inner box: bump mapping tilts the shading
  * normals, so some scattered rays leave the inner box through its walls;
  * an outer box that emits and reflects alike catches them, and the closed
@@ -290,9 +345,9 @@ static int setup(void **state)
 static int teardown(void **state)
 {
     (void)state;
-    const char *names[] = {"grey.tga", "height.pfm"};
+    const char *names[] = {"grey.tga", "height.pfm", "box.ply"};
     char path[256];
-    for (size_t i = 0; i < 2; i++) {
+    for (size_t i = 0; i < 3; i++) {
         snprintf(path, sizeof(path), "%s/%s", folder, names[i]);
         remove(path);
     }
@@ -303,6 +358,7 @@ int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_surfaces_textured_furnace),
+        cmocka_unit_test(test_surfaces_json_textured_furnace),
         cmocka_unit_test(test_surfaces_bump_furnace),
         cmocka_unit_test(test_surfaces_smooth_normals_pt_matches_bdpt),
     };

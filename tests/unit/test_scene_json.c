@@ -1,6 +1,7 @@
 /* The JSON scene loader: good scenes load with what they say, bad ones get
  * one clear message that names the file, the place and what was expected,
  * and never crash. */
+#include <math.h>
 #include <setjmp.h>
 #include <stdarg.h>
 #include <stddef.h>
@@ -231,6 +232,105 @@ static void test_scene_json_lights_at_infinity(void **state)
                  "lights[0].file", "no-such-sky.pfm");
 }
 
+static void test_scene_json_missing_texture_file(void **state)
+{
+    (void)state;
+    expect_error("{" CAMERA ", \"textures\": {\"wood\": {\"type\": \"image\", \"file\": "
+                 "\"no-such-texture.png\"}}, \"materials\": {\"m\": {\"type\": \"diffuse\", "
+                 "\"albedo\": \"wood\"}}, \"shapes\": []}",
+                 "textures.wood.file", "no-such-texture.png");
+}
+
+static void test_scene_json_bad_texture_references(void **state)
+{
+    (void)state;
+    expect_error("{" CAMERA ", \"materials\": {\"m\": {\"type\": \"diffuse\", \"albedo\": "
+                 "\"oak\"}}, \"shapes\": []}",
+                 "materials.m.albedo", "unknown texture \"oak\"");
+    expect_error("{" CAMERA ", \"textures\": {\"a\": {\"type\": \"checkerboard\", \"tex1\": "
+                 "\"b\"}, \"b\": {\"type\": \"checkerboard\", \"tex2\": \"a\"}}, "
+                 "\"shapes\": []}",
+                 "textures.b.tex2", "made of itself");
+    expect_error("{" CAMERA ", \"textures\": {\"a\": {\"type\": \"noise\"}}, \"shapes\": []}",
+                 "textures.a.type", "checkerboard");
+    expect_error("{" CAMERA ", \"textures\": {\"a\": {\"type\": \"image\", \"file\": "
+                 "\"x.png\", \"encoding\": \"log\"}}, \"shapes\": []}",
+                 "textures.a.encoding", "sRGB");
+    expect_error("{" CAMERA ", " WHITE ", \"shapes\": [{\"type\": \"triangles\", \"material\": "
+                 "\"white\", \"positions\": [[0,0,0],[1,0,0],[0,1,0]], \"indices\": [[0,1,2]], "
+                 "\"uvs\": [[0,0],[1,0]]}]}",
+                 "shapes[0].uvs", "one [u, v] a position");
+}
+
+/* A chain of textures, each a checkerboard of the next, is refused past
+ * its depth limit (rather than recursing as deep as the file goes). */
+static void test_scene_json_texture_chain_is_bounded(void **state)
+{
+    (void)state;
+    char *text = malloc(1 << 16);
+    assert_non_null(text);
+    int n = snprintf(text, 1 << 16, "{" CAMERA ", \"textures\": {");
+    for (int i = 0; i < 100; i++)
+        n += snprintf(text + n, (size_t)((1 << 16) - n),
+                      "\"t%d\": {\"type\": \"checkerboard\", \"tex1\": \"t%d\"}, ", i, i + 1);
+    snprintf(text + n, (size_t)((1 << 16) - n),
+             "\"t100\": {\"type\": \"constant\", \"value\": 1}}, \"shapes\": []}");
+    expect_error(text, "textures nest deeper than 64", NULL);
+    free(text);
+}
+
+/* Textures drive the slots pbrt-v4's do (albedo, roughness, bump), a
+ * triangle list brings its normals (moved by the inverse transpose and
+ * unit) and UVs, its triangles are wound to face their normals, and a
+ * quad has UVs. */
+static void test_scene_json_textures_normals_uvs(void **state)
+{
+    (void)state;
+    struct mf_scene *s = expect_ok(
+        "{" CAMERA ", \"textures\": {"
+        "  \"check\": {\"type\": \"checkerboard\", \"tex1\": [0.8, 0.2, 0.2], \"tex2\": 0.1, "
+        "            \"uscale\": 4, \"vscale\": 2},"
+        "  \"rough\": {\"type\": \"constant\", \"value\": 0.3}},"
+        " \"materials\": {"
+        "  \"floor\": {\"type\": \"diffuse\", \"albedo\": \"check\", \"bump\": \"rough\"},"
+        "  \"metal\": {\"type\": \"conductor\", \"roughness\": [\"rough\", 0.2]}},"
+        " \"shapes\": ["
+        "  {\"type\": \"quad\", \"material\": \"floor\", \"vertices\": "
+        "   [[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]]},"
+        "  {\"type\": \"triangles\", \"material\": \"metal\", \"transform\": "
+        "   {\"scale\": [2, 1, 1]},"
+        "   \"positions\": [[0, 0, 1], [1, 0, 1], [0, 1, 1]], \"indices\": [[0, 1, 2]],"
+        "   \"normals\": [[1, 0, -1], [1, 0, -1], [1, 0, -1]],"
+        "   \"uvs\": [[0, 0], [1, 0], [0, 1]]}]}");
+    assert_int_equal(s->material_count, 2);
+    const struct mf_material *floor = &s->materials[0], *metal = &s->materials[1];
+    assert_true(floor->textured && metal->textured);
+    assert_true(floor->tex[MF_SLOT_ALBEDO] >= 0 && floor->tex[MF_SLOT_BUMP] >= 0);
+    assert_int_equal(floor->tex[MF_SLOT_ALPHA_U], -1);
+    const struct mf_texture *check = &s->textures[floor->tex[MF_SLOT_ALBEDO]];
+    assert_int_equal(check->type, MF_TEXTURE_CHECKER);
+    assert_true(check->su == 4.0f && check->sv == 2.0f);
+    assert_true(metal->tex[MF_SLOT_ALPHA_U] >= 0);
+    assert_int_equal(metal->tex[MF_SLOT_ALPHA_V], -1);
+    assert_true(metal->alpha_v == 0.2f);
+    assert_int_equal(metal->remap_roughness, 0);
+    assert_int_equal(s->triangle_count, 3);
+    assert_non_null(s->uvs);
+    assert_non_null(s->normals);
+    /* The quad's first corner has (u, v) = (0, 0), its third (1, 1). */
+    assert_true(s->uvs[0] == 0.0f && s->uvs[1] == 0.0f && s->uvs[4] == 1.0f && s->uvs[5] == 1.0f);
+    /* Normal (1, 0, -1) under scale (2, 1, 1): (1/2, 0, -1), made unit. */
+    struct mf_v3 n = s->normals[4];
+    float len = sqrtf(1.25f);
+    assert_true(fabsf(n.x - 0.5f / len) < 1e-5f && fabsf(n.z + 1.0f / len) < 1e-5f);
+    /* Wound as given the triangle faces +z, its normals -z: turned. */
+    const uint32_t *t = s->indices + 3 * 2;
+    struct mf_v3 a = s->positions[t[0]], b = s->positions[t[1]], c = s->positions[t[2]];
+    struct mf_v3 ng = mf_v3_cross(mf_v3_sub(b, a), mf_v3_sub(c, a));
+    assert_true(ng.z < 0.0f);
+    mf_scene_destroy(s);
+}
+
 static void test_scene_json_demo_scene_loads(void **state)
 {
     (void)state;
@@ -260,6 +360,10 @@ int main(void)
         cmocka_unit_test(test_scene_json_shapes_materials_lights),
         cmocka_unit_test(test_scene_json_sphere_rejects_nonuniform_scale),
         cmocka_unit_test(test_scene_json_lights_at_infinity),
+        cmocka_unit_test(test_scene_json_missing_texture_file),
+        cmocka_unit_test(test_scene_json_bad_texture_references),
+        cmocka_unit_test(test_scene_json_texture_chain_is_bounded),
+        cmocka_unit_test(test_scene_json_textures_normals_uvs),
         cmocka_unit_test(test_scene_json_demo_scene_loads),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
