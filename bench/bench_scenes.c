@@ -2,30 +2,37 @@
  *
  *   build/bench/bench_scenes scene DIR OUT [--seconds S] [--size N]
  *                            [--batches B] [--runs R] [--max-depth D]
- *                            [--rr-depth D]
+ *                            [--rr-depth D] [--seed K]
  *       Loads DIR/scene-v4.pbrt (timing the load and the BVH build, and the
  *       process's peak resident memory after each), then renders it at N
  *       pixels on the longer side (default 192, the reference's aspect) at
  *       the scene's own max depth (or --max-depth; --rr-depth moves the
  *       start of Russian roulette) with PT, BDPT and MMLT for S seconds each
  *       (default 20): PT and BDPT in B batches (default 8) of independent
- *       seeds, MMLT in R independent in-process jobs (default 5) of S / R
- *       seconds. Writes OUT/NAME/{pt,bdpt,mmlt,ref}.exr (ref: the
- *       reference box-filtered to the render's size), a Markdown table row
- *       to OUT/NAME.row and the details to stdout. One scene per process,
- *       so the peak memory is that scene's alone.
+ *       seeds, MMLT in R independent in-process jobs (default 8) of S / R
+ *       seconds; --seed K moves every batch's and job's seed (default 0).
+ *       Writes OUT/NAME/{pt,bdpt,mmlt,ref}.exr (ref: the reference
+ *       box-filtered to the render's size), every batch's tile means to
+ *       OUT/NAME/tiles-{pt,bdpt,mmlt}.txt, a Markdown table row to
+ *       OUT/NAME.row and the details to stdout. One scene per process, so
+ *       the peak memory is that scene's alone.
  *   build/bench/bench_scenes sheet OUT.png OUT NAME...
  *       The contact sheet: one row per scene, PT | BDPT | MMLT | reference,
  *       tone-mapped as the previews are (exposure 0). A missing image is a
  *       dark red cell.
+ *   build/bench/bench_scenes judge OUT/NAME
+ *       Judges a scene's renders again from the per-batch tile means that
+ *       `scene` wrote to OUT/NAME/tiles-{pt,bdpt,mmlt}.txt.
  *   build/bench/bench_scenes ply FILE...
  *       Per PLY file: the time to read its bytes once and the time
  *       mf_ply_read takes, per MB (a Markdown table).
  *
  * Agreement is judged per 16x16 tile by mf_tiles_compare at family-wise
- * rate 1e-3, as the render tests judge it. The mean against the reference
- * leaves out pixels near emitters (mf_conv_mask_bright, as `metrofarm
- * compare --mask-above` does). */
+ * rate 1e-3, as the render tests judge it; against MMLT, whose jobs each
+ * carry their own normalisation error, the image means and the tiles of
+ * each image over its mean are judged apart (scenes_verdict.c). The mean
+ * against the reference leaves out pixels near emitters
+ * (mf_conv_mask_bright, as `metrofarm compare --mask-above` does). */
 #include <errno.h>
 #include <math.h>
 #include <stdio.h>
@@ -39,15 +46,12 @@
 #include "base/error.h"
 #include "engine/engine.h"
 #include "image/exr.h"
-#include "image/png.h"
-#include "render/ply.h"
 #include "render/runner.h"
 #include "render/scene_file.h"
+#include "scenes.h"
 #include "stats/convergence.h"
 #include "stats/tiles.h"
 
-#define TILE 16
-#define ALPHA 1e-3
 /* Mask ring at the reduced size: the reference's filtered emitter edges
  * shrink to about a pixel when box-filtered 5-7 times. */
 #define MASK_RING 1
@@ -61,21 +65,7 @@ struct options {
     double seconds;
     int size, batches, runs;
     int max_depth, rr_depth; /* < 0: the scene's */
-};
-
-/* One algorithm's batches: the averaged image, tile means, and the masked
- * image mean per batch. */
-struct algo_result {
-    const char *name;
-    int ran;
-    float *image;
-    struct mf_tiles tiles;
-    double *masked; /* per batch */
-    int batches;
-    double seconds, work; /* work: samples or mutations */
-    double per_pixel;     /* spp, or mutations per pixel */
-    uint64_t nonfinite;
-    char note[256];
+    uint64_t seed;           /* offsets every batch's and job's seed */
 };
 
 /* Peak resident memory of this process so far, in MiB. */
@@ -84,11 +74,6 @@ static double peak_mib(void)
     struct rusage ru;
     getrusage(RUSAGE_SELF, &ru);
     return (double)ru.ru_maxrss / 1024.0; /* kB on Linux */
-}
-
-static double lum3(const float *p)
-{
-    return 0.2126 * (double)p[0] + 0.7152 * (double)p[1] + 0.0722 * (double)p[2];
 }
 
 /* Area-weighted box filter of a sw x sh RGB image onto dw x dh, for any
@@ -116,59 +101,10 @@ static void box_downsample(const float *src, int sw, int sh, float *dst, int dw,
         }
 }
 
-static double masked_mean(const float *rgb, const unsigned char *keep, size_t n)
-{
-    double sum = 0.0;
-    size_t used = 0;
-    for (size_t p = 0; p < n; p++)
-        if (keep[p]) {
-            sum += lum3(rgb + 3 * p);
-            used++;
-        }
-    return used ? sum / (double)used : 0.0;
-}
-
-static int algo_init(struct algo_result *r, const char *name, int w, int h, int batches)
-{
-    memset(r, 0, sizeof(*r));
-    r->name = name;
-    r->image = calloc(3 * (size_t)w * h, sizeof(float));
-    r->masked = calloc((size_t)batches, sizeof(double));
-    if (r->image == NULL || r->masked == NULL)
-        return MF_ENOMEM;
-    return mf_tiles_init(&r->tiles, w, h, TILE);
-}
-
-static void algo_close(struct algo_result *r)
-{
-    free(r->image);
-    free(r->masked);
-    mf_tiles_close(&r->tiles);
-}
-
-/* Adds one batch's image (weight 1 / batches in the average). */
-static int algo_add(struct algo_result *r, const float *rgb, const unsigned char *keep, int w,
-                    int h, int batches)
-{
-    size_t n = (size_t)w * h;
-    double *lum = malloc(n * sizeof(double));
-    if (lum == NULL)
-        return MF_ENOMEM;
-    for (size_t p = 0; p < n; p++) {
-        lum[p] = lum3(rgb + 3 * p);
-        for (int c = 0; c < 3; c++)
-            r->image[3 * p + c] += rgb[3 * p + c] / (float)batches;
-    }
-    mf_tiles_add(&r->tiles, lum);
-    r->masked[r->batches++] = masked_mean(rgb, keep, n);
-    free(lum);
-    return 0;
-}
-
 /* PT or BDPT: a one-spp batch to measure the speed, then `batches`
  * batches of as many spp as fill the time. */
 static int run_runner(const struct mf_scene *scene, const struct mf_bvh *bvh, enum mf_algo algo,
-                      const struct options *o, const unsigned char *keep, struct algo_result *r)
+                      const struct options *o, const unsigned char *keep, struct scenes_result *r)
 {
     int w = scene->camera.width, h = scene->camera.height;
     struct mf_runner_options ro;
@@ -190,14 +126,14 @@ static int run_runner(const struct mf_scene *scene, const struct mf_bvh *bvh, en
     ro.spp = (int)fmax(1.0, fmin(floor(per_batch / fmax(res.seconds, 1e-6)), 1 << 20));
     for (int b = 0; b < o->batches && rc == 0; b++) {
         mf_film_clear(&film);
-        ro.seed = 1000u + 1000u * (uint64_t)b;
+        ro.seed = 1000u + 1000u * (uint64_t)b + 1000003u * o->seed;
         if ((rc = mf_runner_render(scene, bvh, &ro, &film, &res)) < 0)
             break;
         r->seconds += res.seconds;
         r->work += (double)res.samples;
         r->nonfinite += res.nonfinite + film.nonfinite;
         mf_film_to_float(&film, 1.0 / ro.spp, rgb);
-        rc = algo_add(r, rgb, keep, w, h, o->batches);
+        rc = scenes_result_add(r, rgb, keep, w, h, o->batches);
     }
     r->per_pixel = (double)ro.spp * o->batches;
     r->ran = rc == 0;
@@ -224,7 +160,7 @@ static const char *stop_name(enum mf_engine_stop s)
 
 /* MMLT: `runs` independent jobs of seconds / runs each. */
 static int run_mmlt(const struct mf_scene *scene, const struct mf_bvh *bvh, const struct options *o,
-                    const unsigned char *keep, struct algo_result *r)
+                    const unsigned char *keep, struct scenes_result *r)
 {
     int w = scene->camera.width, h = scene->camera.height;
     uint64_t mismatches = 0, no_light = 0;
@@ -232,7 +168,7 @@ static int run_mmlt(const struct mf_scene *scene, const struct mf_bvh *bvh, cons
         struct mf_engine_options eo;
         mf_engine_options_init(&eo);
         eo.kind = MF_MLT_MMLT;
-        eo.seed = 1 + (uint64_t)k;
+        eo.seed = 1 + (uint64_t)k + 1000003u * o->seed;
         eo.time_budget = o->seconds / o->runs;
         struct mf_engine_result res;
         int rc = mf_engine_render(scene, bvh, &eo, &res);
@@ -248,7 +184,7 @@ static int run_mmlt(const struct mf_scene *scene, const struct mf_bvh *bvh, cons
         r->nonfinite += res.nonfinite + res.film_nonfinite;
         mismatches += res.replay_mismatches;
         no_light += res.stop == MF_STOP_NO_LIGHT;
-        rc = algo_add(r, res.image, keep, w, h, o->runs);
+        rc = scenes_result_add(r, res.image, keep, w, h, o->runs);
         mf_engine_result_close(&res);
         if (rc < 0)
             return rc;
@@ -324,7 +260,7 @@ static double emitter_threshold(const struct mf_scene *scene)
 
 /* Each tile's mean over the reference's, as a grid in the log: where an
  * image differs from its reference. */
-static void print_ratio_grid(const struct algo_result *r, const float *ref, int w, int h)
+static void print_ratio_grid(const struct scenes_result *r, const float *ref, int w, int h)
 {
     struct mf_tiles t;
     double *lum = malloc((size_t)w * h * sizeof(double));
@@ -333,7 +269,7 @@ static void print_ratio_grid(const struct algo_result *r, const float *ref, int 
         return;
     }
     for (size_t p = 0; p < (size_t)w * h; p++)
-        lum[p] = lum3(ref + 3 * p);
+        lum[p] = scenes_lum(ref + 3 * p);
     mf_tiles_add(&t, lum);
     mf_tiles_finish(&t);
     printf("  %s / reference per %dx%d tile:\n", r->name, TILE, TILE);
@@ -349,7 +285,7 @@ static void print_ratio_grid(const struct algo_result *r, const float *ref, int 
     free(lum);
 }
 
-static void ratio_cell(char *dst, size_t size, const struct algo_result *r, double ref_mean,
+static void ratio_cell(char *dst, size_t size, const struct scenes_result *r, double ref_mean,
                        int compared)
 {
     if (!r->ran) {
@@ -366,7 +302,7 @@ static void ratio_cell(char *dst, size_t size, const struct algo_result *r, doub
         snprintf(dst, size, "not compared");
 }
 
-static void rate_cell(char *dst, size_t size, const struct algo_result *r, const char *unit,
+static void rate_cell(char *dst, size_t size, const struct scenes_result *r, const char *unit,
                       const char *per)
 {
     if (!r->ran) {
@@ -377,27 +313,6 @@ static void rate_cell(char *dst, size_t size, const struct algo_result *r, const
              per);
 }
 
-static void verdict_cell(char *dst, size_t size, const struct algo_result *a,
-                         const struct algo_result *b)
-{
-    if (!a->ran || !b->ran) {
-        snprintf(dst, size, "–");
-        return;
-    }
-    struct mf_tiles_verdict v;
-    mf_tiles_compare(&a->tiles, &b->tiles, ALPHA, &v);
-    int tx = v.worst_tile % a->tiles.tiles_x, ty = v.worst_tile / a->tiles.tiles_x;
-    printf("  %s vs %s: %d tiles, worst z %.2f at tile (%d, %d) (%.5g +- %.2g vs %.5g +- %.2g), "
-           "bound %.2f; sum z^2 %.1f, bound %.1f; image %.5g +- %.2g vs %.5g +- %.2g\n",
-           a->name, b->name, v.used, v.worst_z, tx, ty, a->tiles.mean[v.worst_tile],
-           a->tiles.se[v.worst_tile], b->tiles.mean[v.worst_tile], b->tiles.se[v.worst_tile],
-           v.bound, v.chi2, v.chi2_bound, a->tiles.image_mean, a->tiles.image_se,
-           b->tiles.image_mean, b->tiles.image_se);
-    snprintf(dst, size, "%s: worst z %.1f at (%d, %d) (bound %.1f), Σz² %.0f (bound %.0f) of %d",
-             v.agree ? "agree" : "**differ**", v.worst_z, tx, ty, v.bound, v.chi2, v.chi2_bound,
-             v.used);
-}
-
 struct scene_row {
     char name[256], loads[512];
     double load_s, bvh_s, mib_load, mib_bvh, mib_end;
@@ -405,7 +320,7 @@ struct scene_row {
     int loaded;
 };
 
-static void write_row(const char *out, const struct scene_row *s, struct algo_result *alg,
+static void write_row(const char *out, const struct scene_row *s, struct scenes_result *alg,
                       double ref_mean, int compared)
 {
     char rate[3][128], ratio[3][128], tiles[2][256], notes[1024] = "";
@@ -422,8 +337,8 @@ static void write_row(const char *out, const struct scene_row *s, struct algo_re
         if (alg[a].note[0])
             snprintf(notes + len, sizeof(notes) - len, "%s: %s. ", alg[a].name, alg[a].note);
     }
-    verdict_cell(tiles[0], sizeof(tiles[0]), &alg[0], &alg[2]);
-    verdict_cell(tiles[1], sizeof(tiles[1]), &alg[0], &alg[1]);
+    scenes_verdict_scaled(tiles[0], sizeof(tiles[0]), &alg[0], &alg[2]);
+    scenes_verdict(tiles[1], sizeof(tiles[1]), &alg[0], &alg[1]);
     char mem[128], tri[64], bvh[32];
     if (s->loaded) {
         snprintf(mem, sizeof(mem), "%.0f / %.0f / %.0f", s->mib_load, s->mib_bvh, s->mib_end);
@@ -473,7 +388,7 @@ static int load_reference(const char *dir, int size, int *w, int *h, float **sma
 }
 
 static int render_all(const struct mf_scene *scene, const struct mf_bvh *bvh,
-                      const struct options *o, const unsigned char *keep, struct algo_result *alg)
+                      const struct options *o, const unsigned char *keep, struct scenes_result *alg)
 {
     int rc = run_runner(scene, bvh, MF_ALGO_PT, o, keep, &alg[0]);
     if (rc == 0)
@@ -549,17 +464,20 @@ static double mask_reference(const float *ref, int w, int h, double above, unsig
         kept += keep[p];
     printf("  mask: reference luminance above %.4g: %zu pixels, %zu of %d kept\n", above, bright,
            kept, w * h);
-    return masked_mean(ref, keep, (size_t)w * h);
+    return scenes_masked_mean(ref, keep, (size_t)w * h);
 }
 
 /* Writes each algorithm's image and finishes its tile statistics. */
-static void finish_renders(struct algo_result *alg, const char *sub, const float *ref, int w, int h)
+static void finish_renders(struct scenes_result *alg, const char *sub, const float *ref, int w,
+                           int h)
 {
     const char *files[3] = {"pt", "bdpt", "mmlt"};
     for (int a = 0; a < 3; a++)
         if (alg[a].ran) {
             write_exr(sub, files[a], w, h, alg[a].image);
+            scenes_write_tiles(sub, files[a], &alg[a]);
             mf_tiles_finish(&alg[a].tiles);
+            mf_tiles_finish(&alg[a].shape);
             print_ratio_grid(&alg[a], ref, w, h);
         }
 }
@@ -580,10 +498,10 @@ static int scene_main(const char *dir, const char *out, const struct options *o)
         return 1;
     }
     write_exr(sub, "ref", w, h, ref);
-    struct algo_result alg[3];
+    struct scenes_result alg[3];
     const char *names[3] = {"PT", "BDPT", "MMLT"};
     for (int a = 0; a < 3; a++)
-        if (algo_init(&alg[a], names[a], w, h, a == 2 ? o->runs : o->batches) < 0)
+        if (scenes_result_init(&alg[a], names[a], w, h, a == 2 ? o->runs : o->batches) < 0)
             return 1;
     unsigned char *keep = malloc((size_t)w * h);
     if (keep == NULL)
@@ -611,7 +529,7 @@ static int scene_main(const char *dir, const char *out, const struct options *o)
     if (!s.loaded)
         write_row(out, &s, alg, 0.0, 0);
     for (int a = 0; a < 3; a++)
-        algo_close(&alg[a]);
+        scenes_result_close(&alg[a]);
     free(keep);
     free(ref);
     mf_bvh_destroy(bvh);
@@ -619,133 +537,13 @@ static int scene_main(const char *dir, const char *out, const struct options *o)
     return rc < 0;
 }
 
-#define SHEET_COLS 4
-#define SHEET_GAP 4
-
-/* Copies a w x h image into the sheet at (x0, y0), centred in a cell
- * `cell` pixels wide. */
-static void blit(float *sheet, int sheet_w, const float *img, int w, int h, int x0, int y0,
-                 int cell)
-{
-    x0 += (cell - w) / 2;
-    for (int y = 0; y < h; y++)
-        memcpy(sheet + 3 * ((size_t)(y0 + y) * sheet_w + x0), img + 3 * (size_t)y * w,
-               3 * (size_t)w * sizeof(float));
-}
-
-static float *read_cell(const char *out, const char *scene, const char *what, int *w, int *h)
-{
-    char path[4096], err[1024];
-    snprintf(path, sizeof(path), "%s/%s/%s.exr", out, scene, what);
-    float *rgb = NULL;
-    if (access(path, R_OK) != 0) /* not rendered: quietly a placeholder */
-        return NULL;
-    if (mf_exr_read(path, "", w, h, &rgb, err, sizeof(err)) < 0)
-        return NULL;
-    return rgb;
-}
-
-/* One row per scene: PT | BDPT | MMLT | reference; rows as tall as the
- * scene's reference at its reduced size. */
-static int sheet_main(const char *png, const char *out, char **scenes, int count, int cell)
-{
-    const char *what[SHEET_COLS] = {"pt", "bdpt", "mmlt", "ref"};
-    int sheet_w = SHEET_COLS * cell + (SHEET_COLS + 1) * SHEET_GAP, sheet_h = SHEET_GAP;
-    int *heights = calloc((size_t)count, sizeof(int));
-    if (heights == NULL)
-        return 1;
-    for (int i = 0; i < count; i++) {
-        int w, h;
-        float *ref = read_cell(out, scenes[i], "ref", &w, &h);
-        heights[i] = ref ? h : cell / 2;
-        sheet_h += heights[i] + SHEET_GAP;
-        free(ref);
-    }
-    float *sheet = malloc(3 * (size_t)sheet_w * sheet_h * sizeof(float));
-    if (sheet == NULL)
-        return 1;
-    for (size_t p = 0; p < 3 * (size_t)sheet_w * sheet_h; p++)
-        sheet[p] = 0.02f;
-    int y0 = SHEET_GAP;
-    for (int i = 0; i < count; i++) {
-        for (int c = 0; c < SHEET_COLS; c++) {
-            int x0 = SHEET_GAP + c * (cell + SHEET_GAP), w, h;
-            float *img = read_cell(out, scenes[i], what[c], &w, &h);
-            if (img && w <= cell && h == heights[i]) {
-                blit(sheet, sheet_w, img, w, h, x0, y0, cell);
-            } else {
-                /* Not rendered (the scene did not load): dark red. */
-                for (int y = 0; y < heights[i]; y++)
-                    for (int x = 0; x < cell; x++) {
-                        float *p = sheet + 3 * ((size_t)(y0 + y) * sheet_w + x0 + x);
-                        p[0] = 0.05f;
-                        p[1] = p[2] = 0.0f;
-                    }
-            }
-            free(img);
-        }
-        y0 += heights[i] + SHEET_GAP;
-    }
-    int rc = mf_png_write_preview(png, sheet_w, sheet_h, sheet, 0.0f);
-    if (rc < 0)
-        fprintf(stderr, "bench_scenes: cannot write %s: %s\n", png, mf_strerror(rc));
-    free(sheet);
-    free(heights);
-    return rc < 0;
-}
-
-/* Reads the whole file once (the floor any loader has to pay). */
-static double read_bytes(const char *path, double *mb)
-{
-    FILE *f = fopen(path, "rb");
-    if (f == NULL)
-        return -1.0;
-    static char buf[1 << 20];
-    double t0 = mf_clock_now();
-    size_t n, total = 0;
-    while ((n = fread(buf, 1, sizeof(buf), f)) > 0)
-        total += n;
-    double t = mf_clock_now() - t0;
-    fclose(f);
-    *mb = (double)total / (1024.0 * 1024.0);
-    return t;
-}
-
-static int ply_main(char **files, int count)
-{
-    printf("| file | MB | triangles | read bytes once, ms | mf_ply_read, ms | mf_ply_read, ms "
-           "per MB | ratio to reading |\n|---|---|---|---|---|---|---|\n");
-    for (int i = 0; i < count; i++) {
-        double mb;
-        read_bytes(files[i], &mb); /* warm the page cache, so both timings read from memory */
-        double t_read = read_bytes(files[i], &mb);
-        if (t_read < 0) {
-            fprintf(stderr, "bench_scenes: cannot read %s\n", files[i]);
-            return 1;
-        }
-        struct mf_mesh mesh;
-        char err[1024];
-        double t0 = mf_clock_now();
-        if (mf_ply_read(&mesh, files[i], err, sizeof(err)) < 0) {
-            fprintf(stderr, "bench_scenes: %s\n", err);
-            return 1;
-        }
-        double t_ply = mf_clock_now() - t0;
-        const char *shown = strstr(files[i], "scenes/");
-        printf("| %s | %.2f | %zu | %.2f | %.2f | %.2f | %.1f |\n", shown ? shown + 7 : files[i],
-               mb, mesh.triangle_count, 1e3 * t_read, 1e3 * t_ply, 1e3 * t_ply / mb,
-               t_ply / fmax(t_read, 1e-9));
-        mf_mesh_close(&mesh);
-    }
-    return 0;
-}
-
 static int usage(void)
 {
     fprintf(stderr, "usage: bench_scenes scene DIR OUT [--seconds S] [--size N] [--batches B] "
-                    "[--runs R] [--max-depth D] [--rr-depth D]\n"
+                    "[--runs R] [--max-depth D] [--rr-depth D] [--seed K]\n"
                     "       bench_scenes sheet OUT.png OUT NAME... [--size N]\n"
-                    "       bench_scenes ply FILE...\n");
+                    "       bench_scenes ply FILE...\n"
+                    "       bench_scenes judge OUT/NAME\n");
     return 2;
 }
 
@@ -773,6 +571,8 @@ static int parse_flags(int *argc, char **argv, struct options *o)
             o->max_depth = (int)v;
         else if (strcmp(argv[i - 1], "--rr-depth") == 0 && v >= 0 && v <= 4096)
             o->rr_depth = (int)v;
+        else if (strcmp(argv[i - 1], "--seed") == 0 && v >= 0 && v <= 1e9)
+            o->seed = (uint64_t)v;
         else
             return -1;
     }
@@ -783,15 +583,17 @@ static int parse_flags(int *argc, char **argv, struct options *o)
 int main(int argc, char **argv)
 {
     struct options o = {
-        .seconds = 20.0, .size = 192, .batches = 8, .runs = 5, .max_depth = -1, .rr_depth = -1};
+        .seconds = 20.0, .size = 192, .batches = 8, .runs = 8, .max_depth = -1, .rr_depth = -1};
     if (parse_flags(&argc, argv, &o) < 0 || argc < 3)
         return usage();
     setvbuf(stdout, NULL, _IOLBF, 0);
     if (strcmp(argv[1], "scene") == 0 && argc == 4)
         return scene_main(argv[2], argv[3], &o);
     if (strcmp(argv[1], "sheet") == 0 && argc >= 5)
-        return sheet_main(argv[2], argv[3], argv + 4, argc - 4, o.size);
+        return scenes_sheet_main(argv[2], argv[3], argv + 4, argc - 4, o.size);
+    if (strcmp(argv[1], "judge") == 0 && argc == 3)
+        return scenes_judge_main(argv[2]);
     if (strcmp(argv[1], "ply") == 0)
-        return ply_main(argv + 2, argc - 2);
+        return scenes_ply_main(argv + 2, argc - 2);
     return usage();
 }
