@@ -386,9 +386,12 @@ static int cmd_submit(struct farm_args *fa, int argc, char **argv)
             o.pool_size = strtoull(v, &end, 10);
         } else if (strcmp(a, "--step-scale") == 0) {
             o.step_scale = strtod(v, &end);
-            if (!(o.step_scale > 0.0 && o.step_scale <= 32.0)) {
-                fprintf(stderr, "metrofarm submit: --step-scale %s: expected a number in (0, 32]\n",
-                        v);
+            if (!(o.step_scale >= MF_PSS_STEP_SCALE_MIN && o.step_scale <= MF_PSS_STEP_SCALE_MAX)) {
+                fprintf(
+                    stderr,
+                    "metrofarm submit: --step-scale %s: expected a number " MF_PSS_STEP_SCALE_RANGE
+                    "\n",
+                    v);
                 return MF_EXIT_USAGE;
             }
         } else if (strcmp(a, "--resolution") == 0) {

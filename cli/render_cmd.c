@@ -76,8 +76,9 @@ static void print_help(void)
            "  --caustics auto|on|off  the caustic pass (progressive photon mapping) for light\n"
            "                      seen and lit through smooth surfaces; auto (default): when\n"
            "                      the scene analysis finds such light (also for pt and bdpt)\n"
-           "  --caustic-iterations N  pt, bdpt: the caustic pass's iterations (default 32;\n"
-           "                      more shrink its radius, and so its bias, further)\n"
+           "  --caustic-iterations N  with --algo pt or bdpt only: the caustic pass's\n"
+           "                      iterations, 1..2^20 (default 32; more shrink its radius,\n"
+           "                      and so its bias, further; MCMC sizes the pass by its budget)\n"
            "Writes the image and a stderr layer to the EXR and a JSON report beside it.\n");
 }
 
@@ -249,9 +250,11 @@ static int parse_args(int argc, char **argv, struct render_args *a, int *quiet)
         } else if (strcmp(f, "--step-scale") == 0) {
             char *end;
             double d = strtod(v, &end);
-            if (*end != '\0' || end == v || !(d > 0.0 && d <= 32.0)) {
+            if (*end != '\0' || end == v ||
+                !(d >= MF_PSS_STEP_SCALE_MIN && d <= MF_PSS_STEP_SCALE_MAX)) {
                 fprintf(stderr,
-                        "metrofarm render: --step-scale: expected a number in (0, 32], got '%s'\n",
+                        "metrofarm render: --step-scale: expected a number " MF_PSS_STEP_SCALE_RANGE
+                        ", got '%s'\n",
                         v);
                 return -1;
             }

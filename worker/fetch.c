@@ -56,10 +56,10 @@ void mf_fetch_request_missing(struct mf_worker *w, const Metrofarm__V1__RenderSe
         const Metrofarm__V1__FileRef *f = rs->files[i];
         if (mf_fetch_have(w, f) || fetching(w, f->sha256.data))
             continue;
-        n++;
         struct fetch *fe = calloc(1, sizeof(*fe));
         if (fe == NULL)
             continue;
+        n++;
         fe->request = ++w->next_request;
         memcpy(fe->sha, f->sha256.data, MF_SHA256_BYTES);
         fe->next = w->fetches;
@@ -188,9 +188,11 @@ void mf_fetch_on_chunk(struct mf_worker *w, const Metrofarm__V1__BlobChunk *b)
         mf_log_error("worker: fetched scene file does not match its SHA-256");
     drop_fetch(w, fe);
     trim_cache(w);
-    /* A slot is free: the files the waiting leases still miss. (Not after
-     * an Error, which would ask again for a blob the coordinator cannot
-     * send.) */
+    /* A slot is free: the files the waiting leases still miss. Only after
+     * a good blob, so that a failure cannot turn into a loop of requests
+     * for a blob the coordinator cannot send; a failed blob is asked for
+     * again at the next completion, and when every request in flight
+     * fails, the rest wait for the lease's next offer. */
     if (rc > 0)
         request_more(w);
     mf_wlease_try_pending(w);

@@ -174,8 +174,11 @@ int mf_wire_options_from_msg(struct mf_engine_options *e, const Metrofarm__V1__J
         return MF_EINVAL;
     }
     e->caustics = (enum mf_caustics)o->caustics;
-    if (o->step_scale != 0.0 && !(o->step_scale > 0.0 && o->step_scale <= 32.0)) {
-        snprintf(why, n, "step_scale %g: expected a number in (0, 32]", o->step_scale);
+    if (o->step_scale != 0.0 &&
+        !(o->step_scale >= MF_PSS_STEP_SCALE_MIN && o->step_scale <= MF_PSS_STEP_SCALE_MAX)) {
+        snprintf(why, n,
+                 "step_scale %g: expected 0 (the default) or a number " MF_PSS_STEP_SCALE_RANGE,
+                 o->step_scale);
         return MF_EINVAL;
     }
     mf_pss_scale_steps(&e->pss, o->step_scale > 0.0 ? (float)o->step_scale : 1.0f);

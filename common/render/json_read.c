@@ -78,6 +78,8 @@ int mf_json_rgb(struct mf_json_parser *p, const char *key, json_t *v, struct mf_
         int rc = mf_json_number(p, key, v, &d);
         if (rc < 0)
             return rc;
+        if (fabs(d) > 1e30)
+            return mf_json_fail(p, key, "number out of range for single precision");
         *out = mf_rgb((float)d, (float)d, (float)d);
         return 0;
     }

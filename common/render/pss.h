@@ -55,6 +55,12 @@ struct mf_pss {
 };
 
 void mf_pss_options_init(struct mf_pss_options *opt);
+/* The range of a step scale users may ask for: far enough either way for
+ * any scene (docs/BENCHMARKS.md, "Small-step size"), and never so small
+ * that the float step sizes underflow to 0. */
+#define MF_PSS_STEP_SCALE_MIN (1.0 / 64.0)
+#define MF_PSS_STEP_SCALE_MAX 32.0
+#define MF_PSS_STEP_SCALE_RANGE "from 1/64 to 32"
 /* Small steps k times the defaults' size (s1, s2 and sigma; the kernel
  * and p_large are kept). */
 void mf_pss_scale_steps(struct mf_pss_options *opt, float k);

@@ -56,8 +56,10 @@ struct mf_tiles_verdict {
 
 /* Compares two summaries of the same tiling (mean, se, count and batches
  * are read; both finished). Each tile's difference over its combined
- * standard error is a Student t whose degrees of freedom are Welch's
- * (from both sides' variances and batch counts); z is the standard normal
+ * standard error is a Student t. Its degrees of freedom, one value for
+ * all tiles, are Welch-Satterthwaite's from the batch counts and the median
+ * over the tiles of a's share of the variance (the smaller side's when
+ * out of memory); z is the standard normal
  * value of the same tail probability, so that every |z| is held to the
  * normal Bonferroni bound and the z^2 sum to chi-square with `used`
  * degrees of freedom. Tiles are taken as independent. A tile whose

@@ -86,10 +86,10 @@ static void test_cli_bad_flags_exit_2(void **state)
     assert_non_null(strstr(out, "--spp"));
     assert_int_equal(run("render scene.json --resolution 12", out, sizeof(out)), 2);
     assert_non_null(strstr(out, "--resolution"));
-    assert_int_equal(run("render scene.json --step-scale 0", out, sizeof(out)), 2);
-    assert_non_null(strstr(out, "--step-scale"));
+    assert_int_equal(run("render scene.json --step-scale 0.001", out, sizeof(out)), 2);
+    assert_non_null(strstr(out, "--step-scale: expected a number from 1/64 to 32"));
     assert_int_equal(run("submit scene.json --time 1 --step-scale 33", out, sizeof(out)), 2);
-    assert_non_null(strstr(out, "--step-scale"));
+    assert_non_null(strstr(out, "--step-scale 33: expected a number from 1/64 to 32"));
     assert_int_equal(run("render", out, sizeof(out)), 2);
     assert_int_equal(run("frobnicate", out, sizeof(out)), 2);
     assert_int_equal(run("render --help", out, sizeof(out)), 0);

@@ -93,6 +93,10 @@ static void test_scene_json_nan_in_transform(void **state)
     expect_error("{" CAMERA ", " WHITE ", \"shapes\": [" QUAD "], \"transform\": "
                  "{\"matrix\": [1,0,0,0, 0,1,0,0, 0,0,1,0, 0,0,1,1]}}",
                  "transform.matrix", "affine");
+    /* One number for grey is held to single precision as a triple is. */
+    expect_error("{" CAMERA ", \"materials\": {\"white\": {\"type\": \"diffuse\", "
+                 "\"albedo\": 1e300}}, \"shapes\": [" QUAD "]}",
+                 "albedo", "single precision");
 }
 
 static void test_scene_json_missing_required_key(void **state)

@@ -124,6 +124,9 @@ static void test_wire_options_unset_are_the_defaults(void **state)
     o.step_scale = 64;
     assert_int_equal(mf_wire_options_from_msg(&e, &o, why, sizeof(why)), MF_EINVAL);
     assert_non_null(strstr(why, "step_scale 64"));
+    /* So small that the float step sizes would underflow to 0. */
+    o.step_scale = 1e-44;
+    assert_int_equal(mf_wire_options_from_msg(&e, &o, why, sizeof(why)), MF_EINVAL);
     o.step_scale = 0;
     o.algo = "bdpt";
     assert_int_equal(mf_wire_options_from_msg(&e, &o, why, sizeof(why)), MF_EINVAL);
