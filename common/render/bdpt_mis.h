@@ -1,0 +1,268 @@
+/* BDPT's path vertices, their densities, and the MIS weight of a strategy,
+ * for bdpt.c alone (the subpaths and connections are there). Everything
+ * here is static inline and included by that one file, so the hot path
+ * inlines it exactly as before it was split out. */
+#ifndef MF_RENDER_BDPT_MIS_H
+#define MF_RENDER_BDPT_MIS_H
+
+#include <math.h>
+
+#include "render/bdpt.h"
+#include "render/bsdf.h"
+#include "render/light.h"
+#include "render/surface.h"
+
+enum vertex_type { V_CAMERA, V_LIGHT, V_SURFACE };
+
+/* One subpath vertex. pdf_fwd is the area density of this vertex as its
+ * subpath sampled it; pdf_rev is the area density with which the other
+ * direction would have (filled in by the next vertex, or at connection).
+ *
+ * A vertex at infinity (as in pbrt's BDPT) is a V_LIGHT with at_inf set: a
+ * light path's origin on an environment or distant light, the light of an
+ * s = 1 connection towards one, or where a camera path escaped the scene
+ * (light -1: all the environments). Its densities are per steradian, the
+ * next vertex's density from it is that of the disk its paths start on
+ * (pbrt's pdfPos), and its p is only a ray origin on that disk. */
+struct vertex {
+    enum vertex_type type;
+    int delta;
+    int at_inf;
+    struct mf_v3 w_inf; /* at_inf: unit direction from the scene towards it */
+    struct mf_v3 p, n;  /* n is zero off surfaces (pinhole, point light) */
+    float err;
+    struct mf_v3 wo;       /* surfaces: unit direction towards the previous vertex */
+    struct mf_frame frame; /* surfaces: the shading frame, built once */
+    struct mf_v3 wo_local; /* wo in that frame */
+    struct mf_rgb beta;
+    float pdf_fwd, pdf_rev;
+    int32_t light; /* V_LIGHT: the light; V_SURFACE: the emitter hit, or -1 */
+    /* Surfaces: the material with its textures looked up, borrowed from the
+     * scene or, when textured, from the subpath's scratch entry for this
+     * vertex (a pointer, so that building and copying a vertex copies no
+     * material). */
+    const struct mf_material *mat;
+};
+
+struct mf_bdpt {
+    struct mf_bdpt_options opt;
+    struct vertex *camera, *light;
+    /* Textured materials evaluated at camera[i] and light[i]. */
+    struct mf_material *camera_mat, *light_mat;
+    int max_camera, max_light;
+};
+
+static inline int on_surface(const struct vertex *v)
+{
+    return v->n.x != 0.0f || v->n.y != 0.0f || v->n.z != 0.0f;
+}
+
+static inline int is_delta_light(const struct mf_scene *s, const struct vertex *v)
+{
+    return v->type == V_LIGHT && v->light >= 0 && mf_light_is_delta(&s->lights[v->light]);
+}
+
+/* A vertex at infinity is never a subpath's end to connect from. */
+static inline int connectible(const struct vertex *v)
+{
+    return !v->at_inf && (v->type != V_SURFACE || !v->delta);
+}
+
+/* Unit direction from a towards b. */
+static inline struct mf_v3 toward(const struct vertex *a, const struct vertex *b)
+{
+    if (b->at_inf)
+        return b->w_inf;
+    if (a->at_inf)
+        return mf_v3_neg(a->w_inf);
+    return mf_v3_normalize(mf_v3_sub(b->p, a->p));
+}
+
+/* Solid angle to area density at `to`; a vertex at infinity keeps the
+ * density per steradian. */
+static inline float convert_density(float pdf, const struct vertex *from, const struct vertex *to)
+{
+    if (to->at_inf)
+        return pdf;
+    struct mf_v3 d = mf_v3_sub(to->p, from->p);
+    float dist2 = mf_v3_length_sq(d);
+    if (dist2 == 0.0f)
+        return 0.0f;
+    if (on_surface(to))
+        pdf *= fabsf(mf_v3_dot(to->n, d)) / sqrtf(dist2);
+    return pdf / dist2;
+}
+
+/* The BSDF at surface vertex v from its wo towards `next`, with the
+ * shading-normal factor that geometry()'s geometric cosine leaves out: a
+ * camera-side vertex carries |w.ns| / |w.ng| (its cosine is the shading
+ * one), a light-side one |wo.ns| / |wo.ng| (the adjoint BSDF's correction,
+ * Veach's thesis, section 5.3). Both are 1 without shading normals. */
+static inline struct mf_rgb vertex_f(const struct vertex *v, const struct vertex *next,
+                                     enum mf_transport mode)
+{
+    struct mf_v3 w = toward(v, next);
+    struct mf_v3 wl = mf_frame_to_local(&v->frame, w);
+    struct mf_rgb f = mf_bsdf_eval(v->mat, v->wo_local, wl, mode);
+    struct mf_v3 side = mode == MF_TRANSPORT_RADIANCE ? w : v->wo;
+    float cos_s = mode == MF_TRANSPORT_RADIANCE ? wl.z : v->wo_local.z;
+    float cos_g = fabsf(mf_v3_dot(side, v->n));
+    if (!(cos_g > 0.0f))
+        return mf_rgb(0, 0, 0);
+    return mf_rgb_scale(f, fabsf(cos_s) / cos_g);
+}
+
+/* Area density at `next` of light vertex v emitting towards it. From
+ * infinity that is the density of the disk the light's paths start on,
+ * projected onto next's surface. */
+static inline float pdf_light(const struct mf_scene *s, const struct vertex *v,
+                              const struct vertex *next)
+{
+    if (v->at_inf) {
+        float pdf = mf_light_pdf_disk(s);
+        return on_surface(next) ? pdf * fabsf(mf_v3_dot(next->n, v->w_inf)) : pdf;
+    }
+    struct mf_v3 d = mf_v3_sub(next->p, v->p);
+    float dist2 = mf_v3_length_sq(d);
+    if (dist2 == 0.0f)
+        return 0.0f;
+    struct mf_v3 w = mf_v3_scale(d, 1.0f / sqrtf(dist2));
+    float pdf = mf_light_pdf_dir(&s->lights[v->light], v->n, w) / dist2;
+    if (on_surface(next))
+        pdf *= fabsf(mf_v3_dot(next->n, w));
+    return pdf;
+}
+
+/* Density of choosing v's point as a light subpath origin. At infinity,
+ * the density per steradian of its direction: that of all environments
+ * together (a camera path escaping sees their sum), or a distant light's
+ * choice alone (a delta, which no MIS ratio adds). */
+static inline float pdf_light_origin(const struct mf_scene *s, const struct vertex *v)
+{
+    if (v->at_inf) {
+        if (v->light >= 0 && s->lights[v->light].type == MF_LIGHT_DISTANT)
+            return mf_light_pmf(s, v->light);
+        return mf_light_pdf_escaped(s, v->w_inf);
+    }
+    const struct mf_light *l = &s->lights[v->light];
+    return mf_light_pmf(s, v->light) * mf_light_pdf_point(l);
+}
+
+/* Area density at `next` of v sampling it, having arrived from prev. */
+static inline float vertex_pdf(const struct mf_scene *s, const struct vertex *v,
+                               const struct vertex *prev, const struct vertex *next)
+{
+    if (v->type == V_LIGHT)
+        return pdf_light(s, v, next);
+    struct mf_v3 wn = toward(v, next);
+    float pdf;
+    if (v->type == V_CAMERA) {
+        pdf = mf_camera_pdf_dir(&s->camera, wn);
+    } else {
+        struct mf_v3 wp = toward(v, prev);
+        pdf =
+            mf_bsdf_pdf(v->mat, mf_frame_to_local(&v->frame, wp), mf_frame_to_local(&v->frame, wn));
+    }
+    return convert_density(pdf, v, next);
+}
+
+/* vertex_pdf(s, v, a, b) into *to_b and vertex_pdf(s, v, b, a) into *to_a.
+ * At a surface the two share their directions and those directions' local
+ * forms, which are computed once here (the same operations, so the same
+ * bits as two calls). */
+static inline void vertex_pdf_both(const struct mf_scene *s, const struct vertex *v,
+                                   const struct vertex *a, const struct vertex *b, float *to_b,
+                                   float *to_a)
+{
+    if (v->type != V_SURFACE) {
+        *to_b = vertex_pdf(s, v, a, b);
+        *to_a = vertex_pdf(s, v, b, a);
+        return;
+    }
+    struct mf_v3 la = mf_frame_to_local(&v->frame, toward(v, a));
+    struct mf_v3 lb = mf_frame_to_local(&v->frame, toward(v, b));
+    *to_b = convert_density(mf_bsdf_pdf(v->mat, la, lb), v, b);
+    *to_a = convert_density(mf_bsdf_pdf(v->mat, lb, la), v, a);
+}
+
+static inline double mis_power(const struct mf_bdpt *b, double r)
+{
+    return b->opt.mis == MF_MIS_POWER ? r * r : r;
+}
+
+static inline float remap0(float f)
+{
+    return f != 0.0f ? f : 1.0f;
+}
+
+/* The reverse densities that one connection changes: the two vertices on
+ * each side of it, at the end (end) and the one before (before). */
+struct mis_rev {
+    float cam_end, cam_before, light_end, light_before;
+};
+
+/* Fills in the (up to four) reverse densities next to connection (ns, nt);
+ * qs and pt are the connection's ends as the strategy sees them (the
+ * sampled vertex for s = 1 or t = 1). */
+static inline void mis_connection(const struct mf_scene *s, const struct vertex *qs,
+                                  const struct vertex *qs_minus, const struct vertex *pt,
+                                  const struct vertex *pt_minus, struct mis_rev *r)
+{
+    if (qs == NULL) {
+        r->cam_end = pdf_light_origin(s, pt);
+        if (pt_minus)
+            r->cam_before = pdf_light(s, pt, pt_minus);
+        return;
+    }
+    /* Each end's densities towards its two neighbours, in pairs. */
+    if (qs_minus)
+        vertex_pdf_both(s, qs, qs_minus, pt, &r->cam_end, &r->light_before);
+    else
+        r->cam_end = vertex_pdf(s, qs, NULL, pt);
+    if (pt_minus)
+        vertex_pdf_both(s, pt, pt_minus, qs, &r->light_end, &r->cam_before);
+    else
+        r->light_end = vertex_pdf(s, pt, NULL, qs);
+}
+
+/* The weight of strategy (s, t) for the path formed by light[0..s-1] and
+ * camera[0..t-1], where `sampled` stands for light[0] (s = 1) or camera[0]
+ * (t = 1). Every vertex keeps the forward and reverse densities its
+ * subpath gave it; only the four reverse densities next to the connection
+ * differ for this strategy, and the connection's ends count as non-delta.
+ * Those are overrides read by the ratio walk: no vertex is written. */
+static inline float mis_weight(const struct mf_bdpt *b, const struct mf_scene *s,
+                               const struct vertex *light, const struct vertex *camera,
+                               const struct vertex *sampled, int ns, int nt)
+{
+    if (ns + nt == 2 || b->opt.mis == MF_MIS_NONE)
+        return 1.0f;
+    const struct vertex *l0 = ns == 1 ? sampled : light;
+    const struct vertex *pt = nt == 1 ? sampled : &camera[nt - 1];
+    const struct vertex *qs = ns == 1 ? sampled : (ns > 1 ? &light[ns - 1] : NULL);
+    struct mis_rev rev = {0};
+    mis_connection(s, qs, ns > 1 ? &light[ns - 2] : NULL, pt, nt > 1 ? &camera[nt - 2] : NULL,
+                   &rev);
+
+    /* Walk outwards from the connection, multiplying density ratios.
+     * Accumulated in double: a long glossy path can take ratios far from 1. */
+    double sum = 0.0, r = 1.0;
+    for (int i = nt - 1; i > 0; i--) {
+        float pr = i == nt - 1 ? rev.cam_end : (i == nt - 2 ? rev.cam_before : camera[i].pdf_rev);
+        r *= mis_power(b, (double)remap0(pr) / (double)remap0(camera[i].pdf_fwd));
+        if ((i == nt - 1 || !camera[i].delta) && !camera[i - 1].delta)
+            sum += r;
+    }
+    r = 1.0;
+    for (int i = ns - 1; i >= 0; i--) {
+        const struct vertex *v = i == 0 ? l0 : &light[i];
+        float pr = i == ns - 1 ? rev.light_end : (i == ns - 2 ? rev.light_before : v->pdf_rev);
+        r *= mis_power(b, (double)remap0(pr) / (double)remap0(v->pdf_fwd));
+        int delta_before = i > 0 ? light[i - 1].delta : is_delta_light(s, l0);
+        if ((i == ns - 1 || !v->delta) && !delta_before)
+            sum += r;
+    }
+    return (float)(1.0 / (1.0 + sum));
+}
+
+#endif
