@@ -1,6 +1,8 @@
 #include "farmproc.h"
 
+#include <signal.h>
 #include <stdio.h>
+#include <sys/wait.h>
 #include <time.h>
 #include <unistd.h>
 
@@ -47,4 +49,18 @@ void farmtest_sleep_ms(long ms)
 {
     struct timespec t = {ms / 1000, (ms % 1000) * 1000000L};
     nanosleep(&t, NULL);
+}
+
+void farmtest_terminate(pid_t pid)
+{
+    if (pid <= 0)
+        return;
+    kill(pid, SIGTERM);
+    int waited = 0;
+    while (waitpid(pid, NULL, WNOHANG) == 0 && waited++ < 100)
+        farmtest_sleep_ms(100);
+    if (waited > 100) {
+        kill(pid, SIGKILL);
+        waitpid(pid, NULL, 0);
+    }
 }

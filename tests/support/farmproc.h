@@ -12,6 +12,9 @@ pid_t farmtest_spawn(char *const argv[], const char *log);
 int farmtest_port_now(const char *port_file);
 /* The same, waiting up to 10 s for the file. */
 int farmtest_port(const char *port_file);
+/* SIGTERM, then SIGKILL after 10 s, and the exit collected; a daemon
+ * fooled by a hostile peer need not stop cleanly. Nothing when pid <= 0. */
+void farmtest_terminate(pid_t pid);
 /* Seconds of the monotonic clock. */
 double farmtest_now(void);
 void farmtest_sleep_ms(long ms);

@@ -83,17 +83,8 @@ int lt_start_short_retention(void **state)
 int lt_stop(void **state)
 {
     (void)state;
-    if (lt.child > 0) {
-        kill(lt.child, SIGTERM);
-        int waited = 0;
-        while (waitpid(lt.child, NULL, WNOHANG) == 0 && waited++ < 100)
-            usleep(100 * 1000);
-        if (waited > 100) {
-            kill(lt.child, SIGKILL);
-            waitpid(lt.child, NULL, 0);
-        }
-        lt.child = 0;
-    }
+    farmtest_terminate(lt.child);
+    lt.child = 0;
     char cmd[400];
     if (getenv("MF_KEEP") == NULL) {
         snprintf(cmd, sizeof(cmd), "rm -rf %s", lt.dir);
