@@ -40,7 +40,8 @@ static int dense_copy(struct peer *p, struct job *j, const Metrofarm__V1__FilmDe
     m->rgb = malloc(d->rgb.len ? d->rgb.len : 1);
     if (m->rgb == NULL)
         return -1;
-    memcpy(m->rgb, d->rgb.data, d->rgb.len);
+    if (d->rgb.len > 0) /* an empty field has no data pointer */
+        memcpy(m->rgb, d->rgb.data, d->rgb.len);
     return 0;
 }
 
