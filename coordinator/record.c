@@ -156,6 +156,17 @@ static int open_in(const struct job *j, const char *name, struct record_in *r, u
     return 0;
 }
 
+/* Whether nothing is left to read (a record of an older layout ends
+ * where a newer one goes on). */
+static int at_end(struct record_in *r)
+{
+    int c = fgetc(r->f);
+    if (c == EOF)
+        return 1;
+    ungetc(c, r->f);
+    return 0;
+}
+
 static int close_in(struct record_in *r, const char *name, char *why, size_t why_len)
 {
     fclose(r->f);
@@ -266,6 +277,11 @@ int record_prep_save(const struct job *j)
     record_put_u64(&b, p->direct != NULL);
     if (p->direct)
         record_put(&b, p->direct, floats * sizeof(float));
+    /* Appended last, so that a record written before it was kept still
+     * loads (record_prep_load then leaves it NULL). */
+    record_put_u64(&b, p->scale_rel2 != NULL);
+    if (p->scale_rel2)
+        record_put(&b, p->scale_rel2, floats / 3 * sizeof(float));
     return save(j, "prep.rec", &b);
 }
 
@@ -346,6 +362,14 @@ int record_prep_load(struct job *j, char *why, size_t why_len)
         p->direct = malloc(floats * sizeof(float));
         if (p->direct)
             record_get(&r, p->direct, floats * sizeof(float));
+        else
+            r.failed = 1;
+    }
+    if (!r.failed && !at_end(&r) && record_get_u64(&r)) {
+        size_t pixels = (size_t)p->width * (size_t)p->height;
+        p->scale_rel2 = malloc(pixels * sizeof(float));
+        if (p->scale_rel2)
+            record_get(&r, p->scale_rel2, pixels * sizeof(float));
         else
             r.failed = 1;
     }

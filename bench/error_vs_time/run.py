@@ -132,6 +132,9 @@ def main():
     ap.add_argument("--resolution", help="WxH for every render (the scene's when absent)")
     ap.add_argument("--seed", type=int, default=0, help="--make-reference only")
     ap.add_argument("--check-spp", type=int, help="--make-reference only: the noise check's spp")
+    ap.add_argument("--run-seed", type=int,
+                    help="the MCMC runs' --seed (the renderer's default when absent), so that "
+                         "repeated runs are independent")
     a = ap.parse_args()
     size = ["--resolution", a.resolution] if a.resolution else []
 
@@ -197,6 +200,8 @@ def main():
                     kind = "mmlt" if algo.startswith("farm") or algo == "mmlt" else "pssmlt"
                     args = ["render", a.scene, "--algo", kind, "--time", str(budget), "-o", out,
                             "--quiet"] + extra
+                    if a.run_seed is not None:
+                        args += ["--seed", str(a.run_seed)]
                     if algo.startswith("farm"):
                         args += ["--workers", algo.split("-")[1]]
                     else:

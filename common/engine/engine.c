@@ -346,6 +346,13 @@ int mf_engine_prepare(const struct mf_scene *scene, const struct mf_bvh *bvh,
         }
         rc = mf_pool_build(&prep->pool, &setup, workers, &po);
     }
+    if (rc == 0 && prep->pool.b > 0.0) {
+        prep->scale_rel2 = malloc((size_t)prep->width * (size_t)prep->height * sizeof(float));
+        if (prep->scale_rel2 == NULL)
+            rc = MF_ENOMEM;
+        else
+            mf_pool_scale_rel2(&prep->pool, prep->width, prep->height, prep->scale_rel2);
+    }
     if (rc == 0 && caustics)
         rc = caustic_pass(scene, bvh, opt, &setup, threads, mf_clock_now() - t0, prep);
     if (rc == 0 && prep->pool.b > 0.0)
@@ -358,6 +365,7 @@ int mf_engine_prepare(const struct mf_scene *scene, const struct mf_bvh *bvh,
 void mf_engine_prep_close(struct mf_engine_prep *prep)
 {
     free(prep->direct);
+    free(prep->scale_rel2);
     free(prep->seeds);
     mf_pool_close(&prep->pool);
     memset(prep, 0, sizeof(*prep));

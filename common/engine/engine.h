@@ -129,6 +129,10 @@ struct mf_engine_prep {
     int width, height, chains, groups;
     float *direct; /* the separate pass, RGB, already normalized */
     struct mf_pool pool;
+    /* Per pixel, the chains' relative variance from the pool's b* errors
+     * (mf_pool_scale_rel2), or NULL (a record from before it was kept):
+     * then se(b*) / b* joins the error as one global term. */
+    float *scale_rel2;
     struct mf_engine_seed *seeds; /* chains entries; unset when pool.b == 0 */
     uint64_t replay_mismatches, reseeded_chains;
     double direct_seconds;

@@ -33,6 +33,18 @@ struct fill_job {
     const atomic_int *cancel;
 };
 
+/* The pixel of a pool sample's splat (an MMLT sample has one), or
+ * UINT32_MAX when it has none. */
+static uint32_t splat_pixel(const struct mf_mlt_setup *setup, const struct mf_splats *s, float w)
+{
+    if (!(w > 0.0f) || s->count == 0)
+        return UINT32_MAX;
+    int x = (int)s->items[0].x, y = (int)s->items[0].y;
+    if (x < 0 || y < 0 || x >= setup->width || y >= setup->height)
+        return UINT32_MAX;
+    return (uint32_t)y * (uint32_t)setup->width + (uint32_t)x;
+}
+
 static void *on_fill_start(void *arg)
 {
     struct fill_job *j = arg;
@@ -43,9 +55,12 @@ static void *on_fill_start(void *arg)
         if (i0 >= j->to || (j->cancel && atomic_load(j->cancel)))
             break;
         size_t i1 = i0 + 1024 < j->to ? i0 + 1024 : j->to;
-        for (size_t i = i0; i < i1; i++)
+        for (size_t i = i0; i < i1; i++) {
             j->cls->w[i] =
                 mf_mlt_pool_weight(j->worker, j->setup, &pss, j->cls->depth, j->cls->first + i);
+            if (j->cls->pixel)
+                j->cls->pixel[i] = splat_pixel(j->setup, &j->worker->prop, j->cls->w[i]);
+        }
     }
     return NULL;
 }
@@ -77,7 +92,8 @@ static void class_stats(struct mf_pool_class *c)
     c->se = sqrt(fmax(var, 0.0) / n);
 }
 
-static int grow(struct mf_pool_class *c, size_t n)
+/* Room for n samples; with_pixels also keeps each sample's pixel. */
+static int grow(struct mf_pool_class *c, size_t n, int with_pixels)
 {
     if (n == 0 || n > SIZE_MAX / sizeof(float))
         return MF_ENOMEM; /* n * sizeof(float) would wrap */
@@ -85,6 +101,12 @@ static int grow(struct mf_pool_class *c, size_t n)
     if (w == NULL)
         return MF_ENOMEM;
     c->w = w;
+    if (with_pixels) {
+        uint32_t *px = realloc(c->pixel, n * sizeof(uint32_t));
+        if (px == NULL)
+            return MF_ENOMEM;
+        c->pixel = px;
+    }
     return 0;
 }
 
@@ -211,7 +233,7 @@ int mf_pool_build(struct mf_pool *p, const struct mf_mlt_setup *setup,
     for (int k = 0; k < p->classes && rc == 0; k++) {
         struct mf_pool_class *c = &p->cls[k];
         c->depth = setup->kind == MF_MLT_MMLT ? lo + k : 0;
-        if ((rc = grow(c, first)) == 0) {
+        if ((rc = grow(c, first, p->classes > 1)) == 0) {
             rc = fill(setup, workers, opt->threads, opt->cancel, c, 0, first);
             c->count = first;
         }
@@ -226,7 +248,7 @@ int mf_pool_build(struct mf_pool *p, const struct mf_mlt_setup *setup,
         size_t to = first + more < opt->pilot ? first + more : opt->pilot;
         for (int k = 0; k < p->classes && rc == 0 && to > first; k++) {
             struct mf_pool_class *c = &p->cls[k];
-            if ((rc = grow(c, to)) == 0) {
+            if ((rc = grow(c, to, p->classes > 1)) == 0) {
                 rc = fill(setup, workers, opt->threads, opt->cancel, c, first, to);
                 c->count = to;
             }
@@ -251,7 +273,7 @@ int mf_pool_build(struct mf_pool *p, const struct mf_mlt_setup *setup,
             struct mf_pool_class *c = &p->cls[k];
             c->first = c->count;
             p->pilot_total += c->count;
-            if ((rc = grow(c, sizes[k])) == 0) {
+            if ((rc = grow(c, sizes[k], p->classes > 1)) == 0) {
                 c->count = sizes[k];
                 rc = fill(setup, workers, opt->threads, opt->cancel, c, 0, sizes[k]);
                 total += sizes[k];
@@ -268,7 +290,7 @@ int mf_pool_build(struct mf_pool *p, const struct mf_mlt_setup *setup,
                 break;
             for (int k = 0; k < p->classes && rc == 0; k++) {
                 struct mf_pool_class *c = &p->cls[k];
-                if ((rc = grow(c, 2 * c->count)) == 0) {
+                if ((rc = grow(c, 2 * c->count, p->classes > 1)) == 0) {
                     rc = fill(setup, workers, opt->threads, opt->cancel, c, c->count, 2 * c->count);
                     c->count *= 2;
                 }
@@ -289,10 +311,63 @@ int mf_pool_build(struct mf_pool *p, const struct mf_mlt_setup *setup,
 void mf_pool_close(struct mf_pool *p)
 {
     if (p->cls)
-        for (int k = 0; k < p->classes; k++)
+        for (int k = 0; k < p->classes; k++) {
             free(p->cls[k].w);
+            free(p->cls[k].pixel);
+        }
     free(p->cls);
     memset(p, 0, sizeof(*p));
+}
+
+/* The side of the square regions mf_pool_scale_rel2 counts shares in:
+ * about 256 samples to a region on average, never under 16 pixels. */
+static int share_region_side(const struct mf_pool *p, int width, int height)
+{
+    double per = 256.0 * (double)width * (double)height / fmax((double)p->total, 1.0);
+    int side = (int)ceil(sqrt(per));
+    return side > 16 ? side : 16;
+}
+
+void mf_pool_scale_rel2(const struct mf_pool *p, int width, int height, float *rel2)
+{
+    size_t pixels = (size_t)width * (size_t)height;
+    double whole = p->b > 0.0 ? (p->se / p->b) * (p->se / p->b) : 0.0;
+    int side = share_region_side(p, width, height);
+    int rx = (width + side - 1) / side, ry = (height + side - 1) / side;
+    size_t regions = (size_t)rx * (size_t)ry;
+    /* Per region: each class's light (its weights over its count) and the
+     * sum over classes of (se_d / b_d)^2 times the square of that light. */
+    double *light =
+        p->classes > 1 ? calloc(regions * (size_t)(p->classes + 2), sizeof(double)) : NULL;
+    if (light == NULL) {
+        for (size_t q = 0; q < pixels; q++)
+            rel2[q] = (float)whole;
+        return;
+    }
+    double *total = light + regions * (size_t)p->classes, *weighted = total + regions;
+    for (int k = 0; k < p->classes; k++) {
+        const struct mf_pool_class *c = &p->cls[k];
+        double *lk = light + regions * (size_t)k;
+        for (size_t i = 0; c->pixel && i < c->count; i++) {
+            if (c->pixel[i] == UINT32_MAX || c->pixel[i] >= pixels)
+                continue;
+            int x = (int)(c->pixel[i] % (uint32_t)width), y = (int)(c->pixel[i] / (uint32_t)width);
+            lk[(size_t)(y / side) * (size_t)rx + (size_t)(x / side)] +=
+                (double)c->w[i] / (double)c->count;
+        }
+        double r2 = c->b > 0.0 ? (c->se / c->b) * (c->se / c->b) : 0.0;
+        for (size_t q = 0; q < regions; q++) {
+            total[q] += lk[q];
+            weighted[q] += r2 * lk[q] * lk[q];
+        }
+    }
+    for (int y = 0; y < height; y++)
+        for (int x = 0; x < width; x++) {
+            size_t q = (size_t)(y / side) * (size_t)rx + (size_t)(x / side);
+            double v = total[q] > 0.0 ? weighted[q] / (total[q] * total[q]) : whole;
+            rel2[(size_t)y * (size_t)width + (size_t)x] = (float)v;
+        }
+    free(light);
 }
 
 int mf_pool_resample(const double *w, size_t n, size_t m, double xi, uint64_t *out)

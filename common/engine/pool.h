@@ -18,6 +18,9 @@ struct mf_pool_class {
     size_t count;
     uint64_t first; /* the sample key of w[0] (after the pilot) */
     float *w;
+    /* MMLT (more than one class): the pixel each sample splats into (y *
+     * width + x; UINT32_MAX for none), for mf_pool_scale_rel2. */
+    uint32_t *pixel;
     double b, se; /* mean weight and its standard error */
 };
 
@@ -57,6 +60,19 @@ void mf_pool_options_init(struct mf_pool_options *opt);
 int mf_pool_build(struct mf_pool *pool, const struct mf_mlt_setup *setup,
                   struct mf_mlt_worker *const *workers, const struct mf_pool_options *opt);
 void mf_pool_close(struct mf_pool *pool);
+
+/* Each pixel's relative variance of the chains' image from the classes'
+ * b* errors, which every group shares, so the spread between groups cannot
+ * see it. A depth class's light is b_d times a shape the chains measure,
+ * so an error d_b in b_d moves that light by d_b / b_d in every pixel it
+ * reaches: rel2[p] = sum over classes of (se_d / b_d)^2 share_d(p)^2,
+ * share_d the class's part of the pixel's chain light. With one class
+ * (PSSMLT) that is (se / b*)^2 everywhere; with depth classes the shares
+ * come from the pool's own samples, counted per square region of the
+ * image big enough to hold about 256 of them on average (16 pixels at the
+ * least), and a region the pool never reached takes the whole image's
+ * (se(b*) / b*)^2. rel2 holds width * height entries. */
+void mf_pool_scale_rel2(const struct mf_pool *pool, int width, int height, float *rel2);
 
 /* Systematic resampling: with one uniform xi in [0, 1), slot k takes the
  * first index whose cumulative normalized weight exceeds (k + xi) / m, so

@@ -37,13 +37,17 @@ uint64_t mf_stop_segment_cap(const struct mf_engine_options *opt, size_t pixels,
 
 /* The job's error: the chains', b*'s and the separate pass's. */
 struct mf_stop_error {
-    double est_relmse; /* of the merged image, from the spread between groups */
+    /* of the merged image: the spread between groups, and, per pixel, the
+     * pool's b* errors (prep->scale_rel2) that every group shares */
+    double est_relmse;
     /* est_relmse's own standard error (jackknife over groups); only from
      * the final measure (stderr_rgb given), NAN otherwise */
     double est_relmse_se;
     double b_rel_se;    /* se(b*) / b*; 0 when b* is 0 */
     double pass_relmse; /* the caustic pass's noise plus its bias bound squared; 0 without it */
-    double rel_error;   /* sqrt(est_relmse + b_rel_se^2 + pass_relmse) */
+    /* sqrt(est_relmse + pass_relmse), and b_rel_se^2 inside the root
+     * when prep has no scale_rel2 */
+    double rel_error;
 };
 
 /* The one place where a job's error is put together, for every stop

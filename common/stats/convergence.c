@@ -370,7 +370,8 @@ static double relmse_with_windows(const double *l, const double *var, int width,
  * estimate's) without group g, for every g. film, factor and mutations are
  * the used groups'; direct may be NULL. NAN without memory. */
 static double jackknife_se(const double *const *film, const double *factor, const uint64_t *n,
-                           int used, int width, int height, double scale, const float *direct)
+                           int used, int width, int height, double scale, const float *direct,
+                           const float *scale_rel2)
 {
     size_t pixels = (size_t)width * (size_t)height;
     double *s1 = malloc(5 * pixels * sizeof(double)), *est = malloc((size_t)used * sizeof(double));
@@ -402,6 +403,8 @@ static double jackknife_se(const double *const *film, const double *factor, cons
             double a = s1[p] - v, b = s2[p] - v * v;
             var[p] = fmax(b - a * a / m, 0.0) / (m - 1.0) / m;
             l[p] = merged_factor * (raw[p] - r);
+            if (scale_rel2)
+                var[p] += (double)scale_rel2[p] * l[p] * l[p];
             if (direct) {
                 double d[3] = {direct[3 * p], direct[3 * p + 1], direct[3 * p + 2]};
                 l[p] += lum(d);
@@ -420,8 +423,8 @@ static double jackknife_se(const double *const *film, const double *factor, cons
 }
 
 double mf_conv_error(const double *const *films, const uint64_t *mutations, int groups, int width,
-                     int height, double scale, const float *direct, float *image, float *se,
-                     double *jack_se)
+                     int height, double scale, const float *direct, const float *scale_rel2,
+                     float *image, float *se, double *jack_se)
 {
     size_t pixels = (size_t)width * (size_t)height;
     uint64_t total = 0;
@@ -477,6 +480,8 @@ double mf_conv_error(const double *const *films, const uint64_t *mutations, int 
         double lmean = lsum / (used > 0 ? used : 1);
         double lvar =
             used > 1 ? fmax(lsum2 - used * lmean * lmean, 0.0) / (used - 1) / used : HUGE_VAL;
+        if (scale_rel2)
+            lvar += (double)scale_rel2[p] * lum(img) * lum(img);
         /* The relative error is of the final image: the separate pass's
          * part is in the denominator (its own error, from 8 batches of
          * stratified samples, is small and left out). */
@@ -501,7 +506,7 @@ double mf_conv_error(const double *const *films, const uint64_t *mutations, int 
         for (int g = 0, u = 0; g < groups && g < 256; g++)
             if (mutations[g] > 0)
                 n[u++] = mutations[g];
-        *jack_se = jackknife_se(film, factor, n, used, width, height, scale, direct);
+        *jack_se = jackknife_se(film, factor, n, used, width, height, scale, direct, scale_rel2);
     }
     return rel;
 }

@@ -97,11 +97,15 @@ int mf_conv_diagnose_tiles(const struct mf_conv *c, struct mf_rhat *per_tile,
  * over groups (NAN with fewer than 3 groups), the whole estimate redone
  * without each group in turn, denominators included: about as costly as
  * the estimate itself times the number of groups, so only a job's final
- * measure asks for it. */
+ * measure asks for it. scale_rel2 (may be NULL) is each pixel's relative
+ * variance of the chains' part from an error of scale that every group
+ * shares (the pool's b*, mf_pool_scale_rel2): the spread cannot see it, so
+ * scale_rel2[p] times the chains' luminance squared joins the pixel's
+ * variance. */
 #define MF_CONV_DENOM_REL_SE 0.1
 double mf_conv_error(const double *const *films, const uint64_t *mutations, int groups, int width,
-                     int height, double scale, const float *direct, float *image, float *se,
-                     double *jack_se);
+                     int height, double scale, const float *direct, const float *scale_rel2,
+                     float *image, float *se, double *jack_se);
 
 /* Each group's own image mean luminance (scale S_g / n_g averaged over
  * pixels) into means, and its raw luminance sum into sums (may be NULL). */
