@@ -435,6 +435,13 @@ static void mlt_summary(const struct render_args *a, const struct mf_engine_resu
     char flags[512];
     if (mf_report_flag_sentence(r, flags, sizeof(flags)) > 0)
         printf("warning: %s\n", flags);
+    int thin = mf_report_thin_class(r);
+    if (thin >= 0)
+        printf("warning: depth %d's b* (%.2g %% of the total) rests on about %.0f effective pool "
+               "samples, so the brightness of its light is not yet known; a longer job or "
+               "--pool-size gives its class more samples\n",
+               r->class_depth[thin], 100.0 * r->class_b[thin] / fmax(r->pool_stats.b, 1e-300),
+               r->class_ess[thin]);
 }
 
 static int run_mlt(struct render_args *a, const struct mf_scene *scene, const struct mf_bvh *bvh,

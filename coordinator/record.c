@@ -282,6 +282,9 @@ int record_prep_save(const struct job *j)
     record_put_u64(&b, p->scale_rel2 != NULL);
     if (p->scale_rel2)
         record_put(&b, p->scale_rel2, floats / 3 * sizeof(float));
+    for (int c = 0; c < pool->classes; c++) {
+        record_put(&b, &pool->cls[c].ess, sizeof(double));
+    }
     return save(j, "prep.rec", &b);
 }
 
@@ -372,6 +375,9 @@ int record_prep_load(struct job *j, char *why, size_t why_len)
             record_get(&r, p->scale_rel2, pixels * sizeof(float));
         else
             r.failed = 1;
+    }
+    for (int c = 0; !r.failed && !at_end(&r) && c < pool->classes; c++) {
+        record_get(&r, &pool->cls[c].ess, sizeof(double));
     }
     return close_in(&r, "prep.rec", why, why_len);
 }

@@ -649,13 +649,15 @@ int mf_engine_result_set_pool(struct mf_engine_result *res, const struct mf_pool
     res->class_depth = calloc((size_t)pool->classes, sizeof(int));
     res->class_b = calloc((size_t)pool->classes, sizeof(double));
     res->class_se = calloc((size_t)pool->classes, sizeof(double));
-    if (!res->class_depth || !res->class_b || !res->class_se)
+    res->class_ess = calloc((size_t)pool->classes, sizeof(double));
+    if (!res->class_depth || !res->class_b || !res->class_se || !res->class_ess)
         return MF_ENOMEM;
     res->classes = pool->classes;
     for (int k = 0; k < pool->classes; k++) {
         res->class_depth[k] = pool->cls[k].depth;
         res->class_b[k] = pool->cls[k].b;
         res->class_se[k] = pool->cls[k].se;
+        res->class_ess[k] = pool->cls[k].ess;
     }
     return 0;
 }
@@ -748,6 +750,7 @@ void mf_engine_result_close(struct mf_engine_result *res)
     free(res->class_depth);
     free(res->class_b);
     free(res->class_se);
+    free(res->class_ess);
     free(res->trace);
     memset(res, 0, sizeof(*res));
 }

@@ -77,7 +77,7 @@ struct mf_engine_result {
     struct mf_pool pool_stats; /* pool summary (weights freed) */
     int classes;               /* MMLT: one b* per depth */
     int *class_depth;
-    double *class_b, *class_se;
+    double *class_b, *class_se, *class_ess;
     double pool_seconds, direct_seconds, chain_seconds, seconds;
     uint64_t direct_samples, direct_refined; /* see struct mf_engine_prep */
     int caustic_on;                          /* see struct mf_engine_prep */

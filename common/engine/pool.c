@@ -90,6 +90,7 @@ static void class_stats(struct mf_pool_class *c)
     c->b = s / n;
     double var = n > 1 ? (s2 - s * s / n) / (n - 1) : 0.0;
     c->se = sqrt(fmax(var, 0.0) / n);
+    c->ess = s2 > 0.0 ? s * s / s2 : 0.0;
 }
 
 /* Room for n samples; with_pixels also keeps each sample's pixel. */

@@ -22,6 +22,9 @@ struct mf_pool_class {
      * width + x; UINT32_MAX for none), for mf_pool_scale_rel2. */
     uint32_t *pixel;
     double b, se; /* mean weight and its standard error */
+    /* Its weights' effective sample size, (sum w)^2 / sum w^2: how many
+     * samples b really rests on (0 when all are zero). */
+    double ess;
 };
 
 struct mf_pool {

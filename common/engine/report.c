@@ -21,6 +21,20 @@ const char *mf_report_stop_name(enum mf_engine_stop s)
     return "unknown";
 }
 
+int mf_report_thin_class(const struct mf_engine_result *r)
+{
+    double total = 0.0;
+    for (int k = 0; k < r->classes; k++)
+        total += r->class_b[k];
+    int worst = -1;
+    for (int k = 0; k < r->classes && total > 0.0; k++)
+        if (r->class_b[k] >= MF_REPORT_THIN_SHARE * total && r->class_ess[k] > 0.0 &&
+            r->class_ess[k] < MF_REPORT_THIN_ESS &&
+            (worst < 0 || r->class_ess[k] < r->class_ess[worst]))
+            worst = k;
+    return worst;
+}
+
 const char *mf_report_estimate_note(const struct mf_engine_result *r)
 {
     if (!r->conv_valid)
@@ -29,6 +43,9 @@ const char *mf_report_estimate_note(const struct mf_engine_result *r)
         return "fewer than 8 batches: R-hat and ESS cannot yet catch groups that do not mix";
     if (r->conv.flagged > 0)
         return "tiles are flagged: their groups do not mix";
+    if (mf_report_thin_class(r) >= 0)
+        return "a depth class's b* rests on too few pool samples: where its light is, the "
+               "image's scale is not yet known";
     return NULL;
 }
 
@@ -148,8 +165,9 @@ int mf_report_write(const char *path, const char *scene, const struct mf_engine_
     if (opt->kind == MF_MLT_MMLT && r->classes > 0) {
         json_t *per = json_array();
         for (int k = 0; k < r->classes; k++)
-            json_array_append_new(per, json_pack("{s:i, s:f, s:f}", "depth", r->class_depth[k], "b",
-                                                 r->class_b[k], "b_se", r->class_se[k]));
+            json_array_append_new(per, json_pack("{s:i, s:f, s:f, s:f}", "depth", r->class_depth[k],
+                                                 "b", r->class_b[k], "b_se", r->class_se[k], "ess",
+                                                 r->class_ess[k]));
         json_object_set_new(pool, "per_depth", per);
     }
     json_object_set_new(root, "pool", pool);

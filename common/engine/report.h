@@ -35,9 +35,20 @@ const char *mf_report_stop_name(enum mf_engine_stop s);
 /* Batches the diagnostics need before the error estimate counts as mature. */
 #define MF_REPORT_MATURE_BATCHES 8
 
+/* A depth class holding at least MF_REPORT_THIN_SHARE of b* whose pool
+ * weights have an effective sample size below MF_REPORT_THIN_ESS: its se
+ * is then no guide to its error (measured on ../shared/scenes/coffee at
+ * 80x100, seed 3, 8 s: depth 10's b* was 0.036 +- 100 % from one sample,
+ * 25 times the 0.0014 of a 3.4 M-sample pool). Returns the class with the
+ * smallest such ESS, or -1. An ESS of 0 with b* > 0 is unknown (a prep
+ * record from before it was kept), not thin. */
+#define MF_REPORT_THIN_SHARE 0.01
+#define MF_REPORT_THIN_ESS 10.0
+int mf_report_thin_class(const struct mf_engine_result *r);
+
 /* Why the error estimate is not yet reliable (a static string), or NULL
- * when it is: the diagnostics have MF_REPORT_MATURE_BATCHES batches and
- * no tile is flagged. */
+ * when it is: the diagnostics have MF_REPORT_MATURE_BATCHES batches, no
+ * tile is flagged and no depth class is thin (mf_report_thin_class). */
 const char *mf_report_estimate_note(const struct mf_engine_result *r);
 
 /* Which tiles are flagged and why, in one sentence ("3 tiles not mixing

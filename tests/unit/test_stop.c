@@ -11,6 +11,7 @@
 #include <cmocka.h>
 #include <math.h>
 
+#include "engine/report.h"
 #include "engine/stop.h"
 
 /* Options with no budget set: mf_stop_check never holds for them. */
@@ -133,6 +134,58 @@ static void test_stop_target_waits_for_the_pass_error(void **state)
     o.target_rel_error = 0.0500001;
     assert_int_equal(mf_stop_check(&o, &s, &why), 1);
     assert_int_equal(why, MF_STOP_CONVERGED);
+}
+
+/* The pool's per-pixel scale errors (prep.scale_rel2) join each pixel's
+ * variance, times the chains' luminance squared, and then replace the
+ * global se(b*) / b* term: two groups that agree exactly on a 2 x 1 image
+ * (luminance 10 in both pixels) with rel2 0.04 and 0 give (0.04 * 100 /
+ * (100 + 0.01) + 0) / 2; without scale_rel2, se(b*) / b* = 0.03 is the
+ * error. */
+static void test_stop_measure_takes_per_pixel_scale_errors(void **state)
+{
+    (void)state;
+    const double g[6] = {5, 5, 5, 5, 5, 5};
+    const double *films[2] = {g, g};
+    const uint64_t mutations[2] = {1, 1};
+    struct mf_engine_prep p = prep_for(2, 1, 1.0, 0.03);
+    float image[6];
+    struct mf_stop_error e;
+    mf_stop_measure(films, mutations, 2, &p, image, NULL, &e);
+    assert_true(fabs(e.rel_error - 0.03) < 1e-12);
+    float rel2[2] = {0.04f, 0.0f};
+    p.scale_rel2 = rel2;
+    mf_stop_measure(films, mutations, 2, &p, image, NULL, &e);
+    double want = 0.5 * (double)rel2[0] * 100.0 / 100.01;
+    assert_true(fabs(e.est_relmse - want) < 1e-9);
+    assert_true(fabs(e.rel_error - sqrt(want)) < 1e-9);
+    assert_true(fabs(e.b_rel_se - 0.03) < 1e-12); /* still reported */
+}
+
+/* A depth class with at least 1 % of b* whose weights' effective sample
+ * size is below 10 makes the estimate not mature; a smaller class, a
+ * class with enough samples, and a class whose ESS is unknown (0) do not. */
+static void test_thin_depth_class_makes_the_estimate_immature(void **state)
+{
+    (void)state;
+    int depth[3] = {1, 2, 3};
+    double b[3] = {0.9, 0.095, 0.005}, se[3] = {0.01, 0.05, 0.005}, ess[3] = {5000, 40, 1};
+    struct mf_engine_result r;
+    memset(&r, 0, sizeof(r));
+    r.classes = 3;
+    r.class_depth = depth;
+    r.class_b = b;
+    r.class_se = se;
+    r.class_ess = ess;
+    r.conv_valid = 1;
+    r.conv.batches = MF_REPORT_MATURE_BATCHES;
+    assert_int_equal(mf_report_thin_class(&r), -1); /* depth 3 holds 0.5 % */
+    assert_null(mf_report_estimate_note(&r));
+    ess[1] = 9.0;
+    assert_int_equal(mf_report_thin_class(&r), 1);
+    assert_non_null(mf_report_estimate_note(&r));
+    ess[1] = 0.0;
+    assert_int_equal(mf_report_thin_class(&r), -1);
 }
 
 /* No chain ran (groups == 0). With b* = 0 there was nothing for them: the
@@ -320,6 +373,8 @@ int main(void)
         cmocka_unit_test(test_stop_measure_two_groups_one_pixel),
         cmocka_unit_test(test_stop_measure_weights_groups_by_mutations),
         cmocka_unit_test(test_stop_measure_without_chains),
+        cmocka_unit_test(test_stop_measure_takes_per_pixel_scale_errors),
+        cmocka_unit_test(test_thin_depth_class_makes_the_estimate_immature),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
