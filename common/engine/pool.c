@@ -131,36 +131,219 @@ static double nonzero_mean(const struct mf_pool_class *c)
  * estimated as 0 gets no chain at all. Its sd is bounded as if it held up
  * to 3 / n non-zero weights (the rule of three at 95 %) of the size the
  * nearest shallower non-empty class has, which deeper paths rarely exceed. */
-static double planning_sd(const struct mf_pool *p, int k)
+static double planning_sd(const struct mf_pool *p, int k, double *b)
 {
     const struct mf_pool_class *c = &p->cls[k];
+    *b = c->b;
     if (c->b > 0.0 || c->count == 0)
         return c->se * sqrt((double)c->count);
     double w = 0.0;
     for (int j = k - 1; j >= 0 && w == 0.0; j--)
         w = nonzero_mean(&p->cls[j]);
     double q = fmin(3.0 / (double)c->count, 1.0);
+    *b = w * q; /* the same bound on its mean */
     return w * sqrt(q * (1.0 - q));
 }
 
-/* Pool sizes per class from the pilot: Neyman allocation, N_d proportional
- * to sd_d (planning_sd), with the total set so that se(b*) / b* reaches
- * rel_error, and at least a quarter of the pilot per class. */
-static void plan_sizes(const struct mf_pool *p, const struct mf_pool_options *opt, size_t *sizes)
+/* The side of the square regions shares are counted in: about 256
+ * samples to a region on average, never under 16 pixels. */
+static int share_region_side(size_t samples, int width, int height)
 {
-    double b = 0.0, sum_sd = 0.0;
-    for (int k = 0; k < p->classes; k++) {
-        b += p->cls[k].b;
-        sum_sd += planning_sd(p, k);
+    double per = 256.0 * (double)width * (double)height / fmax((double)samples, 1.0);
+    int side = (int)ceil(sqrt(per));
+    return side > 16 ? side : 16;
+}
+
+/* Each class's light per region (its weights over its count, by the
+ * pixels its samples splat into) in light[k * regions + q], regions of
+ * side pixels, rx across; NULL without memory or with one class. */
+static double *region_light(const struct mf_pool *p, int width, int height, int side, int rx,
+                            size_t regions)
+{
+    size_t pixels = (size_t)width * (size_t)height;
+    double *light = p->classes > 1 ? calloc(regions * (size_t)p->classes, sizeof(double)) : NULL;
+    for (int k = 0; light && k < p->classes; k++) {
+        const struct mf_pool_class *c = &p->cls[k];
+        double *lk = light + regions * (size_t)k;
+        for (size_t i = 0; c->pixel && i < c->count; i++) {
+            if (c->pixel[i] == UINT32_MAX || c->pixel[i] >= pixels)
+                continue;
+            int x = (int)(c->pixel[i] % (uint32_t)width), y = (int)(c->pixel[i] / (uint32_t)width);
+            lk[(size_t)(y / side) * (size_t)rx + (size_t)(x / side)] +=
+                (double)c->w[i] / (double)c->count;
+        }
     }
-    double total = b > 0.0 ? (sum_sd / (opt->rel_error * b)) * (sum_sd / (opt->rel_error * b))
-                           : (double)opt->min;
+    return light;
+}
+
+void mf_pool_scale_rel2(const struct mf_pool *p, int width, int height, float *rel2)
+{
+    size_t pixels = (size_t)width * (size_t)height;
+    double whole = p->b > 0.0 ? (p->se / p->b) * (p->se / p->b) : 0.0;
+    int side = share_region_side(p->total, width, height);
+    int rx = (width + side - 1) / side, ry = (height + side - 1) / side;
+    size_t regions = (size_t)rx * (size_t)ry;
+    double *light = region_light(p, width, height, side, rx, regions);
+    /* Per region: the classes' light, and the sum over classes of
+     * (se_d / b_d)^2 times the square of that light. */
+    double *total = light ? calloc(2 * regions, sizeof(double)) : NULL;
+    if (total == NULL) {
+        for (size_t q = 0; q < pixels; q++)
+            rel2[q] = (float)whole;
+        free(light);
+        return;
+    }
+    double *weighted = total + regions;
+    for (int k = 0; k < p->classes; k++) {
+        const struct mf_pool_class *c = &p->cls[k];
+        const double *lk = light + regions * (size_t)k;
+        double r2 = c->b > 0.0 ? (c->se / c->b) * (c->se / c->b) : 0.0;
+        for (size_t q = 0; q < regions; q++) {
+            total[q] += lk[q];
+            weighted[q] += r2 * lk[q] * lk[q];
+        }
+    }
+    for (int y = 0; y < height; y++)
+        for (int x = 0; x < width; x++) {
+            size_t q = (size_t)(y / side) * (size_t)rx + (size_t)(x / side);
+            double v = total[q] > 0.0 ? weighted[q] / (total[q] * total[q]) : whole;
+            rel2[(size_t)y * (size_t)width + (size_t)x] = (float)v;
+        }
+    free(total);
+    free(light);
+}
+
+/* Each class's concentration c_d from the pilot: the mean over the image
+ * of the square of its share of the light, sum over regions of (area /
+ * pixels) share^2. A class spread like the whole image has c_d = (b_d /
+ * b*)^2; one that makes all the light of a tenth of the image and none
+ * elsewhere, 0.1. A class with no pilot light is taken as spread (b is
+ * its planning bound, planning_sd). */
+static void concentration(const struct mf_pool *p, int width, int height, const double *b,
+                          double *c)
+{
+    double bsum = 0.0;
+    size_t samples = 0;
+    for (int k = 0; k < p->classes; k++) {
+        bsum += b[k];
+        samples += p->cls[k].count;
+        c[k] = 0.0;
+    }
+    int side = share_region_side(samples, width, height);
+    int rx = (width + side - 1) / side, ry = (height + side - 1) / side;
+    size_t regions = (size_t)rx * (size_t)ry;
+    double *light = region_light(p, width, height, side, rx, regions);
+    double *total = light ? calloc(regions, sizeof(double)) : NULL;
+    for (int k = 0; total && k < p->classes; k++)
+        for (size_t q = 0; q < regions; q++)
+            total[q] += light[regions * (size_t)k + q];
+    for (int k = 0; k < p->classes; k++) {
+        double spread = bsum > 0.0 ? (b[k] / bsum) * (b[k] / bsum) : 0.0;
+        if (total == NULL || p->cls[k].b <= 0.0) {
+            c[k] = p->classes == 1 ? 1.0 : spread;
+            continue;
+        }
+        for (int ry0 = 0; ry0 < ry; ry0++)
+            for (int rx0 = 0; rx0 < rx; rx0++) {
+                size_t q = (size_t)ry0 * (size_t)rx + (size_t)rx0;
+                if (!(total[q] > 0.0))
+                    continue;
+                int w = width - rx0 * side < side ? width - rx0 * side : side;
+                int h = height - ry0 * side < side ? height - ry0 * side : side;
+                double share = light[regions * (size_t)k + q] / total[q];
+                c[k] += (double)w * (double)h / ((double)width * (double)height) * share * share;
+            }
+    }
+    free(total);
+    free(light);
+}
+
+/* Pool sizes per class from the pilot, for the image rather than for b*
+ * alone. A class's b* error moves its light in every pixel it reaches by
+ * the same relative amount (mf_pool_scale_rel2), so the image's relMSE
+ * from the pool is about sum_d (sd_d / b_d)^2 c_d / N_d (c_d as
+ * concentration says). N_d proportional to (sd_d / b_d) sqrt(c_d)
+ * minimises it, and the total is set so that it reaches rel_error^2, with
+ * at least a quarter of the pilot per class. With one class, or classes
+ * spread like the image, that is Neyman allocation for se(b*) / b* =
+ * rel_error, the rule before; a class that carries most of a small part
+ * of the image (measured on ../shared/scenes/coffee: the carafe's deep
+ * paths) gets more than Neyman gave it. */
+static void plan_sizes(const struct mf_pool *p, const struct mf_pool_options *opt, int width,
+                       int height, size_t *sizes)
+{
+    int n = p->classes;
+    double *sd = calloc(4 * (size_t)n, sizeof(double)), *b = sd ? sd + n : NULL;
+    double *c = b ? b + n : NULL, *root = c ? c + n : NULL;
+    size_t floor = opt->pilot / 4 > 0 ? opt->pilot / 4 : 1;
+    if (sd == NULL) {
+        for (int k = 0; k < n; k++)
+            sizes[k] = floor > opt->min / (size_t)n ? floor : opt->min / (size_t)n;
+        return;
+    }
+    for (int k = 0; k < n; k++)
+        sd[k] = planning_sd(p, k, &b[k]);
+    concentration(p, width, height, b, c);
+    double sum = 0.0;
+    for (int k = 0; k < n; k++) {
+        root[k] = b[k] > 0.0 ? sd[k] / b[k] * sqrt(c[k]) : 0.0;
+        sum += root[k];
+    }
+    double total = sum > 0.0 ? (sum / opt->rel_error) * (sum / opt->rel_error) : (double)opt->min;
     total = fmin(fmax(total, (double)opt->min), (double)opt->max);
-    for (int k = 0; k < p->classes; k++) {
-        double share = sum_sd > 0.0 ? planning_sd(p, k) / sum_sd : 1.0 / p->classes;
-        size_t n = (size_t)ceil(total * share), floor = opt->pilot / 4 > 0 ? opt->pilot / 4 : 1;
-        sizes[k] = n > floor ? n : floor;
+    for (int k = 0; k < n; k++) {
+        double share = sum > 0.0 ? root[k] / sum : 1.0 / n;
+        size_t m = (size_t)ceil(total * share);
+        sizes[k] = m > floor ? m : floor;
     }
+    free(sd);
+}
+
+static size_t nonzero_count(const struct mf_pool_class *c)
+{
+    size_t n = 0;
+    for (size_t i = 0; i < c->count; i++)
+        n += c->w[i] != 0.0f;
+    return n;
+}
+
+/* A depth class whose pilot found fewer than PILOT_MIN_HITS non-zero
+ * weights is planned from a bound, not from its light, and where that
+ * light falls is unknown. Such classes double their pilot, up to
+ * PILOT_GROWTH times opt->pilot, while the pilot's time stays within a
+ * third of the budget (without one, within 4 times what the pilot took so
+ * far). The pilot is drawn afresh from and never enters b*,
+ * so a size chosen from its weights biases nothing. */
+enum { PILOT_MIN_HITS = 4, PILOT_GROWTH = 16 };
+
+static int grow_thin_pilots(struct mf_pool *p, const struct mf_mlt_setup *setup,
+                            struct mf_mlt_worker *const *workers, const struct mf_pool_options *opt,
+                            double t0)
+{
+    double limit = opt->budget > 0 ? opt->budget / 3.0 : 4.0 * (mf_clock_now() - t0);
+    size_t cap = PILOT_GROWTH * (opt->pilot > 0 ? opt->pilot : 1);
+    int rc = 0, grown = 1;
+    while (rc == 0 && grown) {
+        grown = 0;
+        for (int k = 0; k < p->classes && rc == 0; k++) {
+            struct mf_pool_class *c = &p->cls[k];
+            size_t drawn = 0;
+            for (int j = 0; j < p->classes; j++)
+                drawn += p->cls[j].count;
+            /* A doubling costs its count at the mean cost so far. */
+            double now = mf_clock_now(), cost = (now - t0) / (double)drawn;
+            if (c->count >= cap || nonzero_count(c) >= PILOT_MIN_HITS ||
+                now - t0 + cost * (double)c->count > limit)
+                continue;
+            size_t to = 2 * c->count < cap ? 2 * c->count : cap;
+            if ((rc = grow(c, to, 1)) == 0) {
+                rc = fill(setup, workers, opt->threads, opt->cancel, c, c->count, to);
+                c->count = to;
+                grown = 1;
+            }
+        }
+    }
+    return rc;
 }
 
 /* Scales the planned sizes down, in proportion, to about `fits` samples in
@@ -256,6 +439,8 @@ int mf_pool_build(struct mf_pool *p, const struct mf_mlt_setup *setup,
         }
         cost = (mf_clock_now() - t0) / ((double)to * (double)p->classes);
     }
+    if (rc == 0 && opt->size == 0 && p->classes > 1)
+        rc = grow_thin_pilots(p, setup, workers, opt, t0);
     for (int k = 0; k < p->classes; k++)
         class_stats(&p->cls[k]);
     /* The pool proper is drawn afresh after the pilot (keys pilot, pilot +
@@ -265,7 +450,7 @@ int mf_pool_build(struct mf_pool *p, const struct mf_mlt_setup *setup,
      * fresh samples every class's mean is unbiased whatever size the pilot
      * chose. */
     if (rc == 0 && opt->size == 0) {
-        plan_sizes(p, opt, sizes);
+        plan_sizes(p, opt, setup->width, setup->height, sizes);
         if (opt->budget > 0 && cost > 0.0)
             fit_sizes(p->classes, sizes, (opt->budget - (mf_clock_now() - t0)) / cost);
         double t1 = mf_clock_now();
@@ -318,57 +503,6 @@ void mf_pool_close(struct mf_pool *p)
         }
     free(p->cls);
     memset(p, 0, sizeof(*p));
-}
-
-/* The side of the square regions mf_pool_scale_rel2 counts shares in:
- * about 256 samples to a region on average, never under 16 pixels. */
-static int share_region_side(const struct mf_pool *p, int width, int height)
-{
-    double per = 256.0 * (double)width * (double)height / fmax((double)p->total, 1.0);
-    int side = (int)ceil(sqrt(per));
-    return side > 16 ? side : 16;
-}
-
-void mf_pool_scale_rel2(const struct mf_pool *p, int width, int height, float *rel2)
-{
-    size_t pixels = (size_t)width * (size_t)height;
-    double whole = p->b > 0.0 ? (p->se / p->b) * (p->se / p->b) : 0.0;
-    int side = share_region_side(p, width, height);
-    int rx = (width + side - 1) / side, ry = (height + side - 1) / side;
-    size_t regions = (size_t)rx * (size_t)ry;
-    /* Per region: each class's light (its weights over its count) and the
-     * sum over classes of (se_d / b_d)^2 times the square of that light. */
-    double *light =
-        p->classes > 1 ? calloc(regions * (size_t)(p->classes + 2), sizeof(double)) : NULL;
-    if (light == NULL) {
-        for (size_t q = 0; q < pixels; q++)
-            rel2[q] = (float)whole;
-        return;
-    }
-    double *total = light + regions * (size_t)p->classes, *weighted = total + regions;
-    for (int k = 0; k < p->classes; k++) {
-        const struct mf_pool_class *c = &p->cls[k];
-        double *lk = light + regions * (size_t)k;
-        for (size_t i = 0; c->pixel && i < c->count; i++) {
-            if (c->pixel[i] == UINT32_MAX || c->pixel[i] >= pixels)
-                continue;
-            int x = (int)(c->pixel[i] % (uint32_t)width), y = (int)(c->pixel[i] / (uint32_t)width);
-            lk[(size_t)(y / side) * (size_t)rx + (size_t)(x / side)] +=
-                (double)c->w[i] / (double)c->count;
-        }
-        double r2 = c->b > 0.0 ? (c->se / c->b) * (c->se / c->b) : 0.0;
-        for (size_t q = 0; q < regions; q++) {
-            total[q] += lk[q];
-            weighted[q] += r2 * lk[q] * lk[q];
-        }
-    }
-    for (int y = 0; y < height; y++)
-        for (int x = 0; x < width; x++) {
-            size_t q = (size_t)(y / side) * (size_t)rx + (size_t)(x / side);
-            double v = total[q] > 0.0 ? weighted[q] / (total[q] * total[q]) : whole;
-            rel2[(size_t)y * (size_t)width + (size_t)x] = (float)v;
-        }
-    free(light);
 }
 
 int mf_pool_resample(const double *w, size_t n, size_t m, double xi, uint64_t *out)
