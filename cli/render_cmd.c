@@ -512,7 +512,8 @@ static int add_caustic_pass(const struct mf_scene *scene, const struct mf_bvh *b
 static void warn_missing_light(const struct mf_scene *scene, const struct mf_bvh *bvh,
                                const struct render_args *a)
 {
-    if (mf_engine_caustics_resolve(scene, bvh, &a->eng) == MF_CAUSTICS_ON)
+    struct mf_engine_options eng = a->eng;
+    if (mf_engine_caustics_resolve(scene, bvh, &eng) == MF_CAUSTICS_ON)
         return; /* the caustic pass carries it */
     struct mf_sds_report r;
     mf_sds_analyze(scene, bvh, &r);
@@ -566,7 +567,8 @@ int mf_render_cmd_main(int argc, char **argv)
         if (!quiet && isatty(STDERR_FILENO))
             a.opt.progress = on_progress;
         struct mf_runner_result res;
-        a.opt.caustic_pass = mf_engine_caustics_resolve(scene, bvh, &a.eng) == MF_CAUSTICS_ON;
+        struct mf_engine_options eng = a.eng;
+        a.opt.caustic_pass = mf_engine_caustics_resolve(scene, bvh, &eng) == MF_CAUSTICS_ON;
         rc = mf_runner_render(scene, bvh, &a.opt, &film, &res);
         if (rc == 0 && a.opt.caustic_pass)
             rc = add_caustic_pass(scene, bvh, &a, &film);

@@ -15,7 +15,7 @@
 #include "coord_int.h"
 
 #define JOB_MAGIC 0x314f4a464dULL  /* "MFJO1" */
-#define PREP_MAGIC 0x325250464dULL /* "MFPR2": with the caustic pass */
+#define PREP_MAGIC 0x335250464dULL /* "MFPR3": the caustic pass with its plan */
 
 void record_put(struct record_buf *b, const void *data, size_t n)
 {

@@ -29,7 +29,7 @@ void seedpool_work(uv_work_t *w)
     }
     /* Resolved once, here: the setup the workers get and the prep record
      * carry the decision, so a restart does not take it again. */
-    j->opt.caustics = mf_engine_caustics_resolve(j->scene, bvh, &j->opt);
+    mf_engine_caustics_resolve(j->scene, bvh, &j->opt);
     mf_engine_setup(j->scene, &j->opt, &j->setup);
     struct mf_mlt_worker *ws = calloc((size_t)threads, sizeof(*ws));
     struct mf_mlt_worker **wp = calloc((size_t)threads, sizeof(*wp));

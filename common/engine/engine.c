@@ -12,6 +12,7 @@
 #include "base/fanout.h"
 #include "base/log.h"
 #include "base/rng.h"
+#include "engine/caustics.h"
 #include "engine/direct.h"
 #include "engine/stop.h"
 #include "render/runner.h"
@@ -208,89 +209,6 @@ void mf_engine_setup(const struct mf_scene *scene, const struct mf_engine_option
         s->min_depth = s->max_depth;
 }
 
-/* After the pool: the caustic pass's share of a time budget, and its
- * iterations without one (each: one camera ray per pixel and
- * mf_caustic_photons_for() photons, per group). With only a target error
- * it runs until its own error is below half the target, or
- * CAUSTIC_MAX_ITERATIONS. */
-#define CAUSTIC_SHARE 0.25
-enum { CAUSTIC_ITERATIONS = 64, CAUSTIC_MAX_ITERATIONS = 4096 };
-
-enum mf_caustics mf_engine_caustics_resolve(const struct mf_scene *scene, const struct mf_bvh *bvh,
-                                            const struct mf_engine_options *opt)
-{
-    if (opt->caustics != MF_CAUSTICS_AUTO)
-        return opt->caustics;
-    struct mf_sds_report r;
-    mf_sds_analyze(scene, bvh, &r);
-    if (r.hits == 0)
-        return MF_CAUSTICS_OFF;
-    if (opt->time_budget > 0.0) {
-        /* Not when one round's camera rays alone would take its share of
-         * the budget (a frame too large for it): the chains would be left
-         * without time. The plan then says the light is missing. */
-        struct mf_caustic_options co;
-        mf_caustic_options_init(&co);
-        co.threads = opt->threads > 0 ? opt->threads : mf_runner_cpu_count();
-        co.max_depth = opt->max_depth >= 0 ? opt->max_depth : scene->integrator.max_depth;
-        co.photons =
-            mf_caustic_photons_for((uint64_t)scene->camera.width * (uint64_t)scene->camera.height);
-        double cam, ph;
-        mf_caustic_round_seconds(scene, bvh, &co, &cam, &ph);
-        if (cam > CAUSTIC_SHARE * opt->time_budget)
-            return MF_CAUSTICS_OFF;
-    }
-    return MF_CAUSTICS_ON;
-}
-
-static int caustic_pass(const struct mf_scene *scene, const struct mf_bvh *bvh,
-                        const struct mf_engine_options *opt, const struct mf_mlt_setup *setup,
-                        int threads, double elapsed, struct mf_engine_prep *prep)
-{
-    struct mf_caustic_options co;
-    mf_caustic_options_init(&co);
-    co.max_depth = setup->max_depth;
-    co.min_depth = setup->min_depth;
-    co.rr_depth = setup->rr_depth;
-    co.seed = mf_rng_hash3(opt->seed, 0xca0u, 0);
-    co.threads = threads;
-    co.photons = mf_caustic_photons_for((uint64_t)prep->width * (uint64_t)prep->height);
-    co.iterations = CAUSTIC_ITERATIONS;
-    if (opt->time_budget > 0.0) {
-        /* Chains with no light of their own (everything the camera sees
-         * is the pass's) leave it the whole budget. A round is never cut
-         * short, so on a large image or a deep scene the photons per
-         * iteration are cut until a round fits in a fifth of the share
-         * (at least 1000). */
-        co.seconds = prep->pool.b > 0.0 ? CAUSTIC_SHARE * opt->time_budget
-                                        : fmax(opt->time_budget - elapsed, 0.0);
-        co.iterations = CAUSTIC_MAX_ITERATIONS;
-        double cam, ph;
-        mf_caustic_round_seconds(scene, bvh, &co, &cam, &ph);
-        double room = 0.2 * co.seconds - cam;
-        if (ph > room && ph > 0.0)
-            co.photons = (uint64_t)fmax(1000.0, (double)co.photons * fmax(room, 0.0) / ph);
-    } else if (opt->target_rel_error > 0.0 && !(opt->mutations_per_pixel > 0.0)) {
-        co.target_rel = 0.5 * opt->target_rel_error;
-        co.iterations = CAUSTIC_MAX_ITERATIONS;
-    }
-    size_t n = (size_t)prep->width * (size_t)prep->height * 3;
-    float *image = malloc(n * sizeof(float));
-    if (image == NULL)
-        return MF_ENOMEM;
-    int rc = mf_caustic_render(scene, bvh, &co, prep->direct, image, NULL, NULL, &prep->caustic);
-    if (rc == 0) {
-        for (size_t i = 0; i < n; i++)
-            prep->direct[i] += image[i];
-        prep->direct_mean_se = sqrt(prep->direct_mean_se * prep->direct_mean_se +
-                                    prep->caustic.mean_se * prep->caustic.mean_se);
-        prep->caustic_relmse = prep->caustic.noise_relmse + prep->caustic.bias_relmse;
-        prep->caustic_on = 1;
-    }
-    free(image);
-    return rc;
-}
-
 int mf_engine_prepare(const struct mf_scene *scene, const struct mf_bvh *bvh,
                       const struct mf_engine_options *opt, struct mf_mlt_worker *const *workers,
                       int threads, struct mf_engine_prep *prep)
@@ -321,7 +239,7 @@ int mf_engine_prepare(const struct mf_scene *scene, const struct mf_bvh *bvh,
     else
         missing[0] = '\0';
     mf_plan_note_missing(&prep->plan, missing);
-    mf_plan_note_caustics(&prep->plan, caustics, sds.hits > 0);
+    mf_caustics_note(&prep->plan, opt, &sds);
     if (prep->plan.separate_pass)
         rc = mf_direct_pass(scene, bvh, opt, threads, prep);
     struct mf_mlt_setup setup;
@@ -347,7 +265,7 @@ int mf_engine_prepare(const struct mf_scene *scene, const struct mf_bvh *bvh,
         rc = mf_pool_build(&prep->pool, &setup, workers, &po);
     }
     if (rc == 0 && caustics)
-        rc = caustic_pass(scene, bvh, opt, &setup, threads, mf_clock_now() - t0, prep);
+        rc = mf_caustics_pass(scene, bvh, opt, &setup, threads, mf_clock_now() - t0, prep);
     if (rc == 0 && prep->pool.b > 0.0)
         rc = seed_chains(&setup, workers[0], opt->seed, prep);
     if (rc < 0)
@@ -673,7 +591,7 @@ int mf_engine_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
         return MF_EINVAL;
     double t0 = mf_clock_now();
     struct mf_engine_options resolved = *opt;
-    resolved.caustics = mf_engine_caustics_resolve(scene, bvh, opt);
+    mf_engine_caustics_resolve(scene, bvh, &resolved);
     opt = &resolved;
     struct job j;
     int rc = job_init(&j, scene, bvh, opt);

@@ -50,6 +50,13 @@ struct mf_engine_options {
      * only ON (a pass) or anything else (none): resolve AUTO first with
      * mf_engine_caustics_resolve(). */
     enum mf_caustics caustics;
+    /* Set by mf_engine_caustics_resolve() with a time budget and the pass
+     * on: a measured round of it (render/caustic.h), which
+     * mf_engine_prepare() sizes the pass from (all zero: not measured,
+     * prepare measures). caustic_left_out: AUTO left the pass out because
+     * that round's camera side would take more than its share. */
+    struct mf_caustic_cost caustic_cost;
+    int caustic_left_out;
     void (*on_round)(void *user, const struct mf_engine_options *opt, double seconds,
                      uint64_t mutations, double rel_error, double max_rhat);
     void *user;
@@ -145,10 +152,14 @@ struct mf_engine_prep {
     double caustic_relmse;
 };
 
-/* MF_CAUSTICS_ON or _OFF for opt->caustics on this scene: AUTO is ON when
- * the scene analysis finds specular-diffuse-specular light. */
+/* Resolves opt->caustics in place to MF_CAUSTICS_ON or _OFF for this
+ * scene, and returns it: AUTO is ON when the scene analysis finds
+ * specular-diffuse-specular light, unless with a time budget one round's
+ * camera side (a measured round, render/caustic.h) would take more than
+ * the pass's share of it (opt->caustic_left_out). With a time budget and
+ * the pass on, the measurement is kept in opt->caustic_cost. */
 enum mf_caustics mf_engine_caustics_resolve(const struct mf_scene *scene, const struct mf_bvh *bvh,
-                                            const struct mf_engine_options *opt);
+                                            struct mf_engine_options *opt);
 
 /* workers[0..threads-1] are borrowed scratch spaces for setup's chains. */
 int mf_engine_prepare(const struct mf_scene *scene, const struct mf_bvh *bvh,

@@ -7,6 +7,7 @@
 
 #include "engine/engine.h"
 #include "render/bsdf.h"
+#include "render/caustic.h"
 
 static int triangle_in_frame(const struct mf_scene *s, const struct mf_light *l)
 {
@@ -161,4 +162,69 @@ void mf_plan_note_caustics(struct mf_plan *plan, int used, int found)
         add(plan, "caustic pass", 0,
             found ? "turned off: the specular-diffuse-specular light above is missing"
                   : "no surface seen and lit only through smooth surfaces");
+}
+
+void mf_plan_note_caustics_left_out(struct mf_plan *plan, double camera, double share)
+{
+    add(plan, "caustic pass", 0,
+        "left out: one round's camera rays would take %.3g s (measured), more than the pass's "
+        "share of the time budget (%.3g s); the specular-diffuse-specular light above is missing",
+        camera, share);
+}
+
+/* The photons depend on the measured costs (clock readings) and the
+ * budget alone, never on the pass's image or its error estimates: a size
+ * or a stop chosen from the estimate it is making would make the number
+ * of iterations averaged depend on their own noise, and so bias the
+ * average. */
+void mf_plan_caustic_photons(double camera, double photon, double setup, double seconds,
+                             uint64_t most, int max_iterations, struct mf_plan_caustic *out)
+{
+    double n0 = (double)most, n = n0;
+    double fit = photon > 0.0 ? (MF_PLAN_ROUND_PART * seconds - camera) / photon : n0;
+    double least = photon > 0.0 ? fmin(fmax(camera / photon, MF_PLAN_MIN_PHOTONS), n0) : n0;
+    if (fit >= n0) {
+        out->why = MF_PLAN_PHOTONS_FIT;
+    } else if (least >= n0) {
+        out->why = MF_PLAN_PHOTONS_KEPT;
+    } else {
+        /* Whole photons: down to fit, up to the floor (the floor wins). */
+        n = fit > least ? fmax(floor(fit), ceil(least)) : ceil(least);
+        out->why = fit > least ? MF_PLAN_PHOTONS_CUT : MF_PLAN_PHOTONS_FLOOR;
+    }
+    out->photons = n >= 1.0 ? (uint64_t)n : 1;
+    out->round = camera + photon * (double)out->photons;
+    /* The pass starts rounds until its time is up, so it does the first
+     * round that reaches it; the first also pays the set-up. */
+    double k = out->round > 0.0 ? ceil((seconds - setup) / out->round) : (double)max_iterations;
+    out->iterations = k < 1.0 ? 1 : k > max_iterations ? max_iterations : (int)k;
+}
+
+static const char *photons_why(enum mf_plan_photons why)
+{
+    switch (why) {
+    case MF_PLAN_PHOTONS_FIT:
+        return "all kept: a round fits in a fifth of the pass's time";
+    case MF_PLAN_PHOTONS_KEPT:
+        return "all kept: they cost no more than the camera side, so cutting them would save "
+               "little time and cost the estimate its density";
+    case MF_PLAN_PHOTONS_CUT:
+        return "cut until a round fits in a fifth of the pass's time";
+    default:
+        return "cut only to where they cost what the camera side does: a round is still longer "
+               "than a fifth of the pass's time";
+    }
+}
+
+void mf_plan_note_caustic_size(struct mf_plan *plan, const struct mf_caustic_cost *cost,
+                               const struct mf_plan_caustic *pc, double seconds, uint64_t most)
+{
+    add(plan, "caustic pass size", 1,
+        "a measured round (%llu camera rays, %llu photons, %.3g s of CPU at %.2f of a core) "
+        "puts one at %.3g s: camera side %.3g s, photons %.3g s (the first round %.3g s more); "
+        "%llu photons per group (of %llu), %s; about %d rounds in %.3g s",
+        (unsigned long long)cost->rays, (unsigned long long)cost->photons, cost->cpu, cost->share,
+        pc->round, cost->camera, cost->photon * (double)pc->photons, cost->setup,
+        (unsigned long long)pc->photons, (unsigned long long)most, photons_why(pc->why),
+        pc->iterations, seconds);
 }

@@ -41,6 +41,47 @@ void mf_plan_note_missing(struct mf_plan *plan, const char *sentence);
  * found is whether the scene analysis found light that needs it. */
 void mf_plan_note_caustics(struct mf_plan *plan, int used, int found);
 
+/* Records that AUTO left the caustic pass out for its cost: one round's
+ * camera side (measured, seconds) is more than its share of the time
+ * budget. */
+void mf_plan_note_caustics_left_out(struct mf_plan *plan, double camera, double share);
+
+/* The caustic pass's photons per iteration under a time budget: a round
+ * costs camera + photon * N seconds for N photons per group, and the
+ * first one setup seconds more (measured: render/caustic.h,
+ * mf_caustic_measure). N is `most` when a round fits in
+ * a fifth of the pass's `seconds`; otherwise it is cut until it fits, but
+ * never below the count whose cost equals the camera side's (nor below
+ * MF_PLAN_MIN_PHOTONS): there a round is mostly camera rays, so fewer
+ * photons save little time and cost the estimate its density (its bias
+ * bound grows). */
+#define MF_PLAN_ROUND_PART 0.2
+#define MF_PLAN_MIN_PHOTONS 1000.0
+
+enum mf_plan_photons {
+    MF_PLAN_PHOTONS_FIT,  /* all of them: a round fits */
+    MF_PLAN_PHOTONS_KEPT, /* all of them: they cost no more than the camera side */
+    MF_PLAN_PHOTONS_CUT,  /* cut until a round fits */
+    MF_PLAN_PHOTONS_FLOOR /* cut to the camera side's cost; a round still does not fit */
+};
+
+struct mf_plan_caustic {
+    uint64_t photons; /* per group and iteration */
+    double round;     /* a round's estimated seconds with them */
+    int iterations;   /* rounds expected: ceil((seconds - setup) / round), 1 ... max_iterations */
+    enum mf_plan_photons why;
+};
+
+void mf_plan_caustic_photons(double camera, double photon, double setup, double seconds,
+                             uint64_t most, int max_iterations, struct mf_plan_caustic *out);
+
+struct mf_caustic_cost;
+
+/* Records how the caustic pass was sized for a time budget: the measured
+ * round, the photons chosen and why, and the rounds expected. */
+void mf_plan_note_caustic_size(struct mf_plan *plan, const struct mf_caustic_cost *cost,
+                               const struct mf_plan_caustic *pc, double seconds, uint64_t most);
+
 /* 1 when a camera ray can hit an emitter: some emitter faces the pinhole
  * (or emits on both sides) and its projection overlaps the frame.
  * Conservative: occlusion is not considered, and an emitter reaching

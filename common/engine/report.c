@@ -188,6 +188,16 @@ int mf_report_write(const char *path, const char *scene, const struct mf_engine_
                       "photons", (json_int_t)c->photons, "stored", (json_int_t)c->stored,
                       "radius_first", c->radius0, "radius_last", c->radius_last, "seconds",
                       c->seconds, "mean_luminance", c->mean, "mean_luminance_se", c->mean_se);
+        json_object_set_new(cp, "round_seconds", json_real(c->round_seconds));
+        json_object_set_new(cp, "first_round_seconds", json_real(c->first_round_seconds));
+        json_object_set_new(cp, "round_cpu_seconds", json_real(c->round_cpu_seconds));
+        if (c->planned_round_seconds > 0.0)
+            json_object_set_new(
+                cp, "plan",
+                json_pack("{s:f, s:f, s:f, s:f, s:i}", "seconds", c->planned_seconds,
+                          "round_seconds", c->planned_round_seconds, "round_cpu_seconds",
+                          c->planned_round_cpu_seconds, "first_round_extra_seconds",
+                          c->planned_setup_seconds, "iterations", c->planned_iterations));
         json_object_set_new(cp, "noise_rel_error", json_real(sqrt(c->noise_relmse)));
         json_object_set_new(cp, "bias_bound_rel_error", json_real(sqrt(c->bias_relmse)));
         json_object_set_new(cp, "meaning",

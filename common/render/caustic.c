@@ -10,6 +10,7 @@
 #include "base/fanout.h"
 #include "base/rng.h"
 #include "render/bsdf.h"
+#include "render/caustic_map.h"
 #include "render/light.h"
 #include "render/pt.h"
 #include "render/ray.h"
@@ -23,32 +24,10 @@ enum { TILE = 16 };
  * 1 - 2^(-1/2), the p = 1 case. */
 #define BIAS_FACTOR (1.0 / (1.0 - 0.70710678118654752))
 
-struct photon {
-    struct mf_v3 p;
-    struct mf_v3 wi; /* unit, towards the vertex the photon came from */
-    struct mf_rgb beta;
-    int depth; /* scattering vertices from the light up to and including this one */
-};
-
-/* A camera ray's first non-delta hit behind at least one delta vertex. */
-struct visible {
-    struct mf_v3 p, n;
-    struct mf_frame frame;
-    struct mf_v3 wo_local;
-    struct mf_rgb beta;
-    struct mf_material mat;
-    int depth;  /* k: its index on the path (the camera is 0) */
-    float dist; /* the camera path's length up to here */
-    uint32_t pixel;
-};
-
 /* One thread's scratch for one iteration. */
 struct scratch {
-    struct photon *photons, *sorted;
-    size_t count, cap;
-    uint32_t *start; /* hash table: bucket b holds sorted[start[b] .. start[b + 1]) */
-    size_t buckets;
-    struct visible *vis;
+    struct caustic_map map;
+    struct caustic_visible *vis;
     size_t vis_count;
     struct mf_path_ctx ctx;
 };
@@ -68,6 +47,7 @@ struct pass {
     double radius; /* this round's */
     int iteration;
     atomic_int next, error;
+    double cpu; /* CPU seconds of the rounds so far, all threads */
     struct scratch *scratch;
 };
 
@@ -88,111 +68,11 @@ uint64_t mf_caustic_photons_for(uint64_t pixels)
     return pixels < 10000 ? 10000 : pixels > 100000 ? 100000 : pixels;
 }
 
-static int push_photon(struct scratch *s, const struct photon *ph)
-{
-    if (s->count == s->cap) {
-        size_t cap = s->cap ? 2 * s->cap : 4096;
-        struct photon *p = realloc(s->photons, cap * sizeof(*p));
-        if (p == NULL)
-            return MF_ENOMEM;
-        s->photons = p;
-        s->cap = cap;
-    }
-    s->photons[s->count++] = *ph;
-    return 0;
-}
-
-/* The photon's start: a light point (or a point on the disk that covers
- * the scene, for lights at infinity), a direction and the weight Le cos /
- * (pmf pdf_pos pdf_dir). Returns 0 when the light gives nothing. */
-static int emit(const struct mf_scene *s, struct mf_rng *rng, struct mf_v3 *o, struct mf_v3 *dir,
-                struct mf_rgb *beta)
-{
-    float u[5];
-    for (int i = 0; i < 5; i++)
-        u[i] = mf_rng_next_float(rng);
-    float pmf, pdf_dir;
-    int li = mf_light_choose(s, u[0], &pmf);
-    if (li < 0 || !(pmf > 0.0f))
-        return 0;
-    const struct mf_light *l = &s->lights[li];
-    if (mf_light_at_infinity(l)) {
-        struct mf_v3 w = mf_light_sample_infinite(l, u[1], u[2], &pdf_dir);
-        if (!(pdf_dir > 0.0f))
-            return 0;
-        *o = mf_light_disk_point(s, w, u[3], u[4]);
-        *dir = mf_v3_neg(w);
-        *beta = mf_rgb_scale(mf_light_infinite_radiance(l, w),
-                             1.0f / (pmf * mf_light_pdf_disk(s) * pdf_dir));
-        return 1;
-    }
-    struct mf_light_point lp;
-    mf_light_sample_point(s, l, u[1], u[2], &lp);
-    *dir = mf_light_sample_dir(l, lp.n, u[3], u[4], &pdf_dir);
-    if (!(pdf_dir > 0.0f) || !(lp.pdf_area > 0.0f))
-        return 0;
-    float cos_l = mf_v3_length_sq(lp.n) > 0.0f ? fabsf(mf_v3_dot(lp.n, *dir)) : 1.0f;
-    *beta = mf_rgb_scale(mf_light_emitted(l, lp.n, *dir), cos_l / (pmf * lp.pdf_area * pdf_dir));
-    *o = mf_ray_offset(lp.p, lp.n, lp.err, *dir);
-    return 1;
-}
-
-/* One photon path, carried in importance transport; stores the photon
- * at every non-delta hit right after a delta surface. Deeper than
- * max_depth - 1 no stored photon could make a path the job counts (the
- * camera side adds at least two vertices). */
-static int trace_photon(struct scratch *sc, const struct mf_scene *s, const struct mf_bvh *bvh,
-                        const struct mf_caustic_options *opt, struct mf_rng *rng)
-{
-    struct mf_v3 o, dir;
-    struct mf_rgb beta;
-    if (!emit(s, rng, &o, &dir, &beta) || mf_rgb_is_black(beta))
-        return 0;
-    int prev_delta = 0;
-    for (int j = 1; j < opt->max_depth; j++) {
-        struct mf_hit hit;
-        if (!mf_bvh_intersect(bvh, o, dir, INFINITY, &hit, &sc->ctx.stats))
-            return 0;
-        struct mf_material scratch;
-        const struct mf_material *mat = mf_surface_material(s, &hit, &scratch);
-        int delta = mf_bsdf_is_delta(mat);
-        struct mf_v3 wo = mf_v3_neg(dir);
-        if (!delta && prev_delta) {
-            struct photon ph = {hit.p, wo, beta, j};
-            if (push_photon(sc, &ph) < 0)
-                return MF_ENOMEM;
-        }
-        struct mf_frame fr = mf_surface_frame(s, &hit);
-        struct mf_bsdf_sample bs;
-        float u1 = mf_rng_next_float(rng), u2 = mf_rng_next_float(rng);
-        float uc = mf_rng_next_float(rng), ur = mf_rng_next_float(rng);
-        if (!mf_bsdf_sample(mat, mf_frame_to_local(&fr, wo), u1, u2, uc, MF_TRANSPORT_IMPORTANCE,
-                            &bs) ||
-            !(bs.pdf > 0.0f))
-            return 0;
-        dir = mf_frame_to_world(&fr, bs.wi);
-        struct mf_rgb w =
-            mf_rgb_scale(bs.f, fabsf(bs.wi.z) / bs.pdf * mf_surface_adjoint(wo, dir, fr.n, hit.n));
-        beta = mf_rgb_mul(beta, w);
-        if (mf_rgb_is_black(beta))
-            return 0;
-        if (j >= opt->rr_depth) {
-            float q = fminf(1.0f, mf_rgb_max(w));
-            if (!(ur < q))
-                return 0;
-            beta = mf_rgb_scale(beta, 1.0f / q);
-        }
-        prev_delta = delta;
-        o = mf_ray_offset(hit.p, hit.n, hit.err, dir);
-    }
-    return 0;
-}
-
 /* Follows a camera ray through delta vertices; fills *v and returns 1 at
  * the first non-delta hit behind at least one of them. */
 static int trace_camera(const struct mf_scene *s, const struct mf_bvh *bvh, int max_depth, float rx,
                         float ry, struct mf_rng *rng, struct mf_trace_stats *stats,
-                        struct visible *v)
+                        struct caustic_visible *v)
 {
     struct mf_v3 o = s->camera.position, dir = mf_camera_direction(&s->camera, rx, ry);
     struct mf_rgb beta = mf_rgb(1, 1, 1);
@@ -209,14 +89,14 @@ static int trace_camera(const struct mf_scene *s, const struct mf_bvh *bvh, int 
         if (!mf_bsdf_is_delta(mat)) {
             if (k < 2)
                 return 0;
-            *v = (struct visible){.p = hit.p,
-                                  .n = hit.n,
-                                  .frame = fr,
-                                  .wo_local = wo,
-                                  .beta = beta,
-                                  .mat = *mat,
-                                  .depth = k,
-                                  .dist = dist};
+            *v = (struct caustic_visible){.p = hit.p,
+                                          .n = hit.n,
+                                          .frame = fr,
+                                          .wo_local = wo,
+                                          .beta = beta,
+                                          .mat = *mat,
+                                          .depth = k,
+                                          .dist = dist};
             return 1;
         }
         struct mf_bsdf_sample bs;
@@ -233,141 +113,51 @@ static int trace_camera(const struct mf_scene *s, const struct mf_bvh *bvh, int 
     return 0;
 }
 
-static int cell_of(float x, double cell)
-{
-    return (int)floor((double)x / cell);
-}
-
-static size_t bucket_of(int x, int y, int z, size_t buckets)
-{
-    uint64_t h = mf_rng_hash3((uint64_t)(uint32_t)x, (uint64_t)(uint32_t)y, (uint64_t)(uint32_t)z);
-    return (size_t)(h & (buckets - 1));
-}
-
-/* Sorts the stored photons into hash buckets of cells 2r wide, so that a
- * gather ball of radius r touches at most 2 x 2 x 2 cells. */
-static int build_grid(struct scratch *sc, double radius)
-{
-    size_t buckets = 1024;
-    while (buckets < sc->count)
-        buckets *= 2;
-    if (buckets != sc->buckets) {
-        uint32_t *st = realloc(sc->start, (buckets + 1) * sizeof(uint32_t));
-        if (st == NULL)
-            return MF_ENOMEM;
-        sc->start = st;
-        sc->buckets = buckets;
-    }
-    struct photon *sorted = realloc(sc->sorted, (sc->count ? sc->count : 1) * sizeof(*sorted));
-    if (sorted == NULL)
-        return MF_ENOMEM;
-    sc->sorted = sorted;
-    memset(sc->start, 0, (buckets + 1) * sizeof(uint32_t));
-    double cell = 2.0 * radius;
-    size_t *bucket = malloc((sc->count ? sc->count : 1) * sizeof(size_t));
-    if (bucket == NULL)
-        return MF_ENOMEM;
-    for (size_t i = 0; i < sc->count; i++) {
-        struct mf_v3 p = sc->photons[i].p;
-        bucket[i] = bucket_of(cell_of(p.x, cell), cell_of(p.y, cell), cell_of(p.z, cell), buckets);
-        sc->start[bucket[i] + 1]++;
-    }
-    for (size_t b = 0; b < buckets; b++)
-        sc->start[b + 1] += sc->start[b];
-    for (size_t i = 0; i < sc->count; i++)
-        sc->sorted[sc->start[bucket[i]]++] = sc->photons[i];
-    /* start[b] now holds the end of bucket b: shift back by one bucket. */
-    memmove(sc->start + 1, sc->start, buckets * sizeof(uint32_t));
-    sc->start[0] = 0;
-    free(bucket);
-    return 0;
-}
-
 static double luminance(struct mf_rgb c)
 {
     return 0.2126 * (double)c.r + 0.7152 * (double)c.g + 0.0722 * (double)c.b;
 }
 
-/* The photons within r of v, with v's BSDF (radiance transport, with the
- * shading-normal factor |wi.ns| / |wi.ng| that BDPT's camera side
- * carries), unnormalized; inner gets the sum over those within r_inner. */
-static struct mf_rgb gather(const struct scratch *sc, const struct visible *v, double r,
-                            double r_inner, const struct mf_caustic_options *opt,
-                            struct mf_rgb *inner)
-{
-    struct mf_rgb sum = mf_rgb(0, 0, 0), in = mf_rgb(0, 0, 0);
-    double cell = 2.0 * r, r2 = r * r, ri2 = r_inner * r_inner;
-    int x0 = cell_of(v->p.x - (float)r, cell), x1 = cell_of(v->p.x + (float)r, cell);
-    int y0 = cell_of(v->p.y - (float)r, cell), y1 = cell_of(v->p.y + (float)r, cell);
-    int z0 = cell_of(v->p.z - (float)r, cell), z1 = cell_of(v->p.z + (float)r, cell);
-    size_t seen[27];
-    int nseen = 0;
-    for (int z = z0; z <= z1; z++)
-        for (int y = y0; y <= y1; y++)
-            for (int x = x0; x <= x1; x++) {
-                size_t b = bucket_of(x, y, z, sc->buckets);
-                int dup = 0;
-                for (int i = 0; i < nseen; i++)
-                    dup |= seen[i] == b;
-                if (dup)
-                    continue; /* two cells in one bucket: visit it once */
-                seen[nseen++] = b;
-                for (uint32_t i = sc->start[b]; i < sc->start[b + 1]; i++) {
-                    const struct photon *ph = &sc->sorted[i];
-                    double d2 = (double)mf_v3_length_sq(mf_v3_sub(ph->p, v->p));
-                    int depth = v->depth + ph->depth - 1;
-                    if (d2 > r2 || depth > opt->max_depth || depth < opt->min_depth)
-                        continue;
-                    struct mf_v3 wl = mf_frame_to_local(&v->frame, ph->wi);
-                    float cos_g = fabsf(mf_v3_dot(ph->wi, v->n));
-                    if (!(cos_g > 0.0f))
-                        continue;
-                    struct mf_rgb f = mf_bsdf_eval(&v->mat, v->wo_local, wl, MF_TRANSPORT_RADIANCE);
-                    struct mf_rgb c = mf_rgb_mul(f, mf_rgb_scale(ph->beta, fabsf(wl.z) / cos_g));
-                    sum = mf_rgb_add(sum, c);
-                    if (d2 <= ri2)
-                        in = mf_rgb_add(in, c);
-                }
-            }
-    *inner = in;
-    return sum;
-}
-
-/* One iteration of group g: camera rays (one per pixel, jittered), the
- * photons, and the gather into the group's film and tile differences. */
-static int run_iteration(struct pass *ps, struct scratch *sc, int g)
+/* Camera rays through rows row0, row0 + step, ... (every row in a pass;
+ * a subset of them when a round is measured), one jittered ray per pixel;
+ * fills sc->vis with those that reach a surface to gather on. */
+static void camera_rays(const struct pass *ps, struct scratch *sc, struct mf_rng *rng, int row0,
+                        int step)
 {
     const struct mf_scene *s = ps->scene;
-    const struct mf_caustic_options *opt = ps->opt;
-    struct group *gr = &ps->groups[g];
-    struct mf_rng rng;
-    mf_rng_seed(&rng, mf_rng_hash3(opt->seed, 0xca5u, (uint64_t)g), (uint64_t)ps->iteration);
     sc->vis_count = 0;
-    for (int y = 0; y < ps->height; y++)
+    for (int y = row0; y < ps->height; y += step)
         for (int x = 0; x < ps->width; x++) {
-            struct visible *v = &sc->vis[sc->vis_count];
-            float rx = (float)x + mf_rng_next_float(&rng), ry = (float)y + mf_rng_next_float(&rng);
-            if (trace_camera(s, sc->ctx.bvh, opt->max_depth, rx, ry, &rng, &sc->ctx.stats, v)) {
+            struct caustic_visible *v = &sc->vis[sc->vis_count];
+            float rx = (float)x + mf_rng_next_float(rng), ry = (float)y + mf_rng_next_float(rng);
+            if (trace_camera(s, sc->ctx.bvh, ps->opt->max_depth, rx, ry, rng, &sc->ctx.stats, v)) {
                 v->pixel = (uint32_t)(y * ps->width + x);
                 sc->vis_count++;
             }
         }
-    sc->count = 0;
-    if (sc->vis_count == 0)
-        return 0;
-    for (uint64_t i = 0; i < opt->photons; i++) {
-        int rc = trace_photon(sc, s, sc->ctx.bvh, opt, &rng);
+}
+
+static int trace_photons(const struct pass *ps, struct scratch *sc, struct mf_rng *rng)
+{
+    sc->map.count = 0;
+    for (uint64_t i = 0; i < ps->opt->photons; i++) {
+        int rc = caustic_map_trace(&sc->map, ps->scene, sc->ctx.bvh, ps->opt, rng, &sc->ctx.stats);
         if (rc < 0)
             return rc;
     }
-    int rc = build_grid(sc, ps->radius);
-    if (rc < 0)
-        return rc;
-    double r = ps->radius, norm = 1.0 / (M_PI * r * r * (double)opt->photons);
+    return 0;
+}
+
+/* The gather at every visible point, into gr's film and tile differences
+ * (the photons' grid built for ps->radius). */
+static void gather_all(const struct pass *ps, const struct scratch *sc, struct group *gr)
+{
+    double r = ps->radius, norm = 1.0 / (M_PI * r * r * (double)ps->opt->photons);
     double norm_in = 2.0 * norm; /* the kernel at r / sqrt(2) */
     for (size_t i = 0; i < sc->vis_count; i++) {
-        const struct visible *v = &sc->vis[i];
-        struct mf_rgb in, c = gather(sc, v, r, r * 0.70710678118654752, opt, &in);
+        const struct caustic_visible *v = &sc->vis[i];
+        struct mf_rgb in,
+            c = caustic_map_gather(&sc->map, v, r, r * 0.70710678118654752, ps->opt, &in);
         c = mf_rgb_mul(c, v->beta);
         in = mf_rgb_mul(in, v->beta);
         if (!mf_rgb_is_finite(c) || !mf_rgb_is_finite(in)) {
@@ -382,7 +172,26 @@ static int run_iteration(struct pass *ps, struct scratch *sc, int g)
         int ty = (int)(v->pixel / (uint32_t)ps->width) / TILE;
         gr->diff[ty * ps->tiles_x + tx] += luminance(c) * norm - luminance(in) * norm_in;
     }
-    gr->stored += sc->count;
+}
+
+/* One iteration of group g: camera rays (one per pixel, jittered), the
+ * photons, and the gather into the group's film and tile differences. */
+static int run_iteration(struct pass *ps, struct scratch *sc, int g)
+{
+    struct group *gr = &ps->groups[g];
+    struct mf_rng rng;
+    mf_rng_seed(&rng, mf_rng_hash3(ps->opt->seed, 0xca5u, (uint64_t)g), (uint64_t)ps->iteration);
+    camera_rays(ps, sc, &rng, 0, 1);
+    sc->map.count = 0;
+    if (sc->vis_count == 0)
+        return 0;
+    int rc = trace_photons(ps, sc, &rng);
+    if (rc == 0)
+        rc = caustic_map_build(&sc->map, ps->radius);
+    if (rc < 0)
+        return rc;
+    gather_all(ps, sc, gr);
+    gr->stored += sc->map.count;
     gr->visible += sc->vis_count;
     gr->iterations++;
     return 0;
@@ -391,12 +200,14 @@ static int run_iteration(struct pass *ps, struct scratch *sc, int g)
 struct worker_arg {
     struct pass *pass;
     struct scratch *sc;
+    double cpu; /* seconds this thread ran in the round */
 };
 
 static void *on_round_start(void *arg)
 {
     struct worker_arg *wa = arg;
     struct pass *ps = wa->pass;
+    double t0 = mf_clock_thread_cpu();
     for (;;) {
         int g = atomic_fetch_add(&ps->next, 1);
         if (g >= ps->opt->groups || atomic_load(&ps->error) != 0)
@@ -405,6 +216,7 @@ static void *on_round_start(void *arg)
         if (rc < 0)
             atomic_store(&ps->error, rc);
     }
+    wa->cpu = mf_clock_thread_cpu() - t0;
     return NULL;
 }
 
@@ -415,8 +227,10 @@ static int run_round(struct pass *ps, int threads)
     struct worker_arg args[MF_FANOUT_MAX];
     int n = threads < MF_FANOUT_MAX ? threads : MF_FANOUT_MAX;
     for (int t = 0; t < n; t++)
-        args[t] = (struct worker_arg){ps, &ps->scratch[t]};
-    mf_fan_out(n, on_round_start, args, sizeof(args[0]));
+        args[t] = (struct worker_arg){ps, &ps->scratch[t], 0.0};
+    int ran = mf_fan_out(n, on_round_start, args, sizeof(args[0]));
+    for (int t = 0; t < ran; t++)
+        ps->cpu += args[t].cpu;
     return atomic_load(&ps->error);
 }
 
@@ -434,7 +248,7 @@ static double auto_radius(const struct mf_scene *s, const struct mf_bvh *bvh, in
     int n = 0;
     for (int y = 0; y < ny; y++)
         for (int x = 0; x < nx; x++) {
-            struct visible v;
+            struct caustic_visible v;
             float rx = ((float)x + 0.5f) * (float)cam->width / (float)nx;
             float ry = ((float)y + 0.5f) * (float)cam->height / (float)ny;
             if (trace_camera(s, bvh, max_depth, rx, ry, &rng, stats, &v)) {
@@ -447,31 +261,6 @@ static double auto_radius(const struct mf_scene *s, const struct mf_bvh *bvh, in
         return 0.0;
     double footprint = 2.0 * (double)cam->tan_half_y / (double)cam->height;
     return 2.0 * footprint * sum / n;
-}
-
-void mf_caustic_round_seconds(const struct mf_scene *scene, const struct mf_bvh *bvh,
-                              const struct mf_caustic_options *opt, double *camera, double *photons)
-{
-    struct scratch sc;
-    memset(&sc, 0, sizeof(sc));
-    sc.ctx = (struct mf_path_ctx){.scene = scene, .bvh = bvh};
-    int hits, nx = scene->camera.width < 64 ? scene->camera.width : 64;
-    int ny = scene->camera.height < 64 ? scene->camera.height : 64;
-    double t0 = mf_clock_now();
-    auto_radius(scene, bvh, opt->max_depth, &sc.ctx.stats, &hits);
-    double t1 = mf_clock_now();
-    struct mf_rng rng;
-    mf_rng_seed(&rng, opt->seed, 0xc0u);
-    for (int i = 0; i < 1024; i++)
-        if (trace_photon(&sc, scene, bvh, opt, &rng) < 0)
-            break;
-    double t2 = mf_clock_now();
-    free(sc.photons);
-    int threads = opt->threads > 0 ? opt->threads : 1;
-    double per_thread = (double)opt->groups / (threads < opt->groups ? threads : opt->groups);
-    double pixels = (double)scene->camera.width * (double)scene->camera.height;
-    *camera = per_thread * pixels * (t1 - t0) / (double)(nx * ny);
-    *photons = per_thread * (double)opt->photons * (t2 - t1) / 1024.0;
 }
 
 int mf_caustic_has_target(const struct mf_scene *scene, const struct mf_bvh *bvh, int max_depth)
@@ -563,9 +352,7 @@ static void pass_close(struct pass *ps, int threads)
         }
     if (ps->scratch)
         for (int t = 0; t < threads; t++) {
-            free(ps->scratch[t].photons);
-            free(ps->scratch[t].sorted);
-            free(ps->scratch[t].start);
+            caustic_map_close(&ps->scratch[t].map);
             free(ps->scratch[t].vis);
         }
     free(ps->groups);
@@ -595,12 +382,175 @@ static int pass_init(struct pass *ps, const struct mf_scene *scene, const struct
             return MF_ENOMEM;
     }
     for (int t = 0; t < threads; t++) {
-        ps->scratch[t].vis = malloc(pixels * sizeof(struct visible));
+        ps->scratch[t].vis = malloc(pixels * sizeof(struct caustic_visible));
         ps->scratch[t].ctx = (struct mf_path_ctx){.scene = scene, .bvh = bvh};
         if (ps->scratch[t].vis == NULL)
             return MF_ENOMEM;
     }
     return 0;
+}
+
+/* The measured round (mf_caustic_measure): every thread runs sub-rounds
+ * of a group of its own, the camera rays on every step-th row and all the
+ * photons, and times each part on its own CPU clock, so that the machine's
+ * load moves only the share of a core, measured once over the whole
+ * window, and not the split between the parts. Each thread first touches
+ * the memory its sub-rounds use: a fresh page costs microseconds the
+ * first time (the first round pays it for the whole frame), which would
+ * otherwise be counted as the camera rays'. */
+enum { MEASURE_RAYS = 65536, MEASURE_REPS = 16 };
+#define MEASURE_CPU 0.05 /* seconds per thread, unless MEASURE_REPS come first */
+
+struct measure_arg {
+    struct pass *pass;
+    struct scratch *sc;
+    int group, step;
+    /* CPU seconds, summed over the sub-rounds: camera rays, photons,
+     * their grid, the gather with all of them and with a quarter. */
+    double camera, photons, grid, gather, gather_quarter, cpu, wall;
+    uint64_t rays, traced;
+    double touch, touched; /* the first touch: CPU seconds, bytes */
+    int rc;
+};
+
+static int measure_rep(struct measure_arg *m, int rep)
+{
+    const struct pass *ps = m->pass;
+    struct scratch *sc = m->sc;
+    struct group *gr = &ps->groups[m->group];
+    struct mf_rng rng;
+    mf_rng_seed(&rng, mf_rng_hash3(ps->opt->seed, 0xc057u, (uint64_t)m->group), (uint64_t)rep);
+    int row0 = rep % m->step;
+    double t0 = mf_clock_thread_cpu();
+    camera_rays(ps, sc, &rng, row0, m->step);
+    double t1 = mf_clock_thread_cpu();
+    int rc = trace_photons(ps, sc, &rng);
+    double t1b = mf_clock_thread_cpu();
+    /* The first quarter of the stored photons is a quarter of the density:
+     * the gather's cost at two densities splits it into a part per visible
+     * point and a part per photon. The quarter goes first, so that the
+     * film's first touch is not counted as the photons'. */
+    size_t stored = sc->map.count;
+    sc->map.count = stored / 4;
+    if (rc == 0)
+        rc = caustic_map_build(&sc->map, ps->radius);
+    if (rc < 0)
+        return rc;
+    double t2 = mf_clock_thread_cpu();
+    gather_all(ps, sc, gr);
+    double t3 = mf_clock_thread_cpu();
+    sc->map.count = stored;
+    if ((rc = caustic_map_build(&sc->map, ps->radius)) < 0)
+        return rc;
+    double t4 = mf_clock_thread_cpu();
+    gather_all(ps, sc, gr);
+    double t5 = mf_clock_thread_cpu();
+    m->camera += t1 - t0;
+    m->photons += t1b - t1;
+    m->gather_quarter += t3 - t2;
+    m->grid += t4 - t3;
+    m->gather += t5 - t4;
+    m->rays += (uint64_t)ps->width * (uint64_t)((ps->height - row0 + m->step - 1) / m->step);
+    m->traced += ps->opt->photons;
+    return 0;
+}
+
+static void touch_memory(struct measure_arg *m)
+{
+    const struct pass *ps = m->pass;
+    size_t rows = (size_t)((ps->height + m->step - 1) / m->step);
+    size_t vis = rows * (size_t)ps->width * sizeof(struct caustic_visible);
+    size_t film = (size_t)ps->width * (size_t)ps->height * 3 * sizeof(double);
+    double t0 = mf_clock_thread_cpu();
+    memset(m->sc->vis, 0, vis);
+    memset(ps->groups[m->group].film, 0, film);
+    m->touch = mf_clock_thread_cpu() - t0;
+    m->touched = (double)(vis + film);
+}
+
+static void *on_measure_start(void *arg)
+{
+    struct measure_arg *m = arg;
+    touch_memory(m);
+    double t0 = mf_clock_thread_cpu(), w0 = mf_clock_now();
+    for (int rep = 0; rep < MEASURE_REPS && m->rc == 0; rep++) {
+        m->rc = measure_rep(m, rep);
+        if (mf_clock_thread_cpu() - t0 >= MEASURE_CPU)
+            break;
+    }
+    m->cpu = mf_clock_thread_cpu() - t0;
+    m->wall = mf_clock_now() - w0;
+    return NULL;
+}
+
+/* From the threads' sub-rounds to a whole round of opt->groups groups
+ * on `threads` threads, at the share of a core they had; and the first
+ * touch of the pass's films and visible points. */
+static void measure_scale(const struct measure_arg *a, int ran, const struct pass *ps, int groups,
+                          int threads, struct mf_caustic_cost *c)
+{
+    double pixels = (double)ps->width * (double)ps->height, n = (double)ps->opt->photons;
+    double camera = 0.0, photon = 0.0, wall = 0.0, touch = 0.0, touched = 0.0;
+    for (int t = 0; t < ran; t++) {
+        const struct measure_arg *m = &a[t];
+        double frame = pixels / (double)m->rays; /* sub-frames per frame */
+        /* gather = fixed + per photon x photons: 4/3 of the difference
+         * between the densities is the photons' part at the full one. */
+        double by_photons = fmin(fmax(m->gather - m->gather_quarter, 0.0) / 0.75, m->gather);
+        camera += (m->camera + m->gather - by_photons) * frame;
+        photon += (m->photons + m->grid) / (double)m->traced + by_photons * frame / n;
+        c->cpu += m->cpu;
+        c->rays += m->rays;
+        c->photons += m->traced;
+        wall += m->wall;
+        touch += m->touch;
+        touched += m->touched;
+    }
+    c->share = wall > 0.0 ? fmin(fmax(c->cpu / wall, 1e-3), 1.0) : 1.0;
+    c->threads = threads;
+    c->groups = groups;
+    double waves = (double)((groups + threads - 1) / threads);
+    c->camera = waves * camera / ran / c->share;
+    c->photon = waves * photon / ran / c->share;
+    c->cpu_camera = groups * camera / ran;
+    c->cpu_photon = groups * photon / ran;
+    double bytes =
+        pixels * (3.0 * sizeof(double) * groups + sizeof(struct caustic_visible) * threads);
+    c->setup = touched > 0.0 ? bytes * touch / touched / (threads * c->share) : 0.0;
+}
+
+int mf_caustic_measure(const struct mf_scene *scene, const struct mf_bvh *bvh,
+                       const struct mf_caustic_options *opt, struct mf_caustic_cost *cost)
+{
+    memset(cost, 0, sizeof(*cost));
+    if (opt->groups < 2 || opt->groups > 256 || opt->photons == 0)
+        return MF_EINVAL;
+    int threads = opt->threads > 0 ? (opt->threads < 64 ? opt->threads : 64) : 1;
+    if (threads > opt->groups)
+        threads = opt->groups;
+    struct mf_caustic_options mo = *opt;
+    mo.groups = threads; /* one group of its own per thread */
+    struct pass ps;
+    int rc = pass_init(&ps, scene, bvh, &mo, threads), hits = 0;
+    if (rc == 0)
+        ps.radius = opt->radius > 0.0
+                        ? opt->radius
+                        : auto_radius(scene, bvh, opt->max_depth, &ps.scratch[0].ctx.stats, &hits);
+    if (rc == 0 && ps.radius > 0.0) {
+        int rows = (MEASURE_RAYS + ps.width - 1) / ps.width;
+        int step = ps.height / rows > 1 ? ps.height / rows : 1;
+        struct measure_arg args[MF_FANOUT_MAX];
+        for (int t = 0; t < threads; t++)
+            args[t] =
+                (struct measure_arg){.pass = &ps, .sc = &ps.scratch[t], .group = t, .step = step};
+        int ran = mf_fan_out(threads, on_measure_start, args, sizeof(args[0]));
+        for (int t = 0; t < ran && rc == 0; t++)
+            rc = args[t].rc;
+        if (rc == 0)
+            measure_scale(args, ran, &ps, opt->groups, threads, cost);
+    }
+    pass_close(&ps, threads);
+    return rc;
 }
 
 int mf_caustic_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
@@ -618,14 +568,18 @@ int mf_caustic_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
     struct pass ps;
     int rc = pass_init(&ps, scene, bvh, opt, threads);
     int hits = 0;
-    double r = opt->radius;
+    double r = opt->radius, rounds = 0.0;
     if (rc == 0 && !(r > 0.0))
         r = auto_radius(scene, bvh, opt->max_depth, &ps.scratch[0].ctx.stats, &hits);
     res->radius0 = r;
     for (int i = 1; rc == 0 && r > 0.0 && i <= opt->iterations; i++) {
         ps.radius = r;
         ps.iteration = i;
+        double t_round = mf_clock_now();
         rc = run_round(&ps, threads);
+        rounds += mf_clock_now() - t_round;
+        if (i == 1)
+            res->first_round_seconds = rounds;
         res->radius_last = r;
         r *= sqrt((i + opt->alpha) / (i + 1.0));
         if (opt->seconds > 0.0 && mf_clock_now() - t0 >= opt->seconds)
@@ -642,5 +596,7 @@ int mf_caustic_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
     pass_close(&ps, threads);
     res->radius0 = res->radius0 > 0.0 ? res->radius0 : 0.0;
     res->seconds = mf_clock_now() - t0;
+    res->round_seconds = res->iterations > 0 ? rounds / res->iterations : 0.0;
+    res->round_cpu_seconds = res->iterations > 0 ? ps.cpu / res->iterations : 0.0;
     return rc;
 }

@@ -59,7 +59,14 @@ struct mf_caustic_result {
     uint64_t visible;   /* camera rays that gathered (all groups and iterations) */
     uint64_t nonfinite; /* contributions dropped */
     double radius0, radius_last;
-    double seconds;
+    double seconds;             /* the whole pass: its set-up, rounds and summary */
+    double round_seconds;       /* a round's, the mean over the pass's rounds */
+    double first_round_seconds; /* the first round's (it also touches the films first) */
+    double round_cpu_seconds;   /* CPU seconds of a round, all threads, the mean */
+    /* What the plan expected (engine/plan.h), set by the caller that sized
+     * the pass with a time budget; 0 otherwise. */
+    double planned_seconds, planned_round_seconds, planned_round_cpu_seconds, planned_setup_seconds;
+    int planned_iterations;
     double mean, mean_se; /* the image's mean luminance and its between-group SE */
     /* Against the image (base + this pass): mean over pixels of SE^2 /
      * (I^2 + 0.01) from the groups, and the same of the bias bound. */
@@ -76,13 +83,38 @@ int mf_caustic_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
                       const struct mf_caustic_options *opt, const float *base, float *image,
                       float *group_images, float *bias, struct mf_caustic_result *res);
 
-/* The seconds one round (an iteration of every group) would take on
- * opt->threads threads, split into its camera rays and its photons (the
- * gather left out), from timing a 64 x 64 grid of camera rays and 1024
- * photons on this thread. */
-void mf_caustic_round_seconds(const struct mf_scene *scene, const struct mf_bvh *bvh,
-                              const struct mf_caustic_options *opt, double *camera,
-                              double *photons);
+/* What one round of the pass (an iteration of every group) costs with
+ * these options, in wall seconds on opt->threads threads at the share of
+ * a core they had while it was measured: round(N) = camera + photon * N
+ * for N photons per group. */
+struct mf_caustic_cost {
+    /* The part that does not depend on the photons: the camera rays, the
+     * gather's fixed cost per visible point, the films. */
+    double camera;
+    /* Per photon of a group's iteration: tracing it, the grid, and the
+     * gather's cost that grows with the photons' density. */
+    double photon;
+    /* The same in CPU seconds, all threads: what the round's work is,
+     * whatever the machine's load. */
+    double cpu_camera, cpu_photon;
+    /* The pass's first touch of its films and visible points (paid in
+     * its first round), wall seconds. */
+    double setup;
+    double share;           /* of a core each thread had (CPU over wall seconds), in (0, 1] */
+    double cpu;             /* CPU seconds the measurement took, all threads */
+    uint64_t rays, photons; /* camera rays and photons it traced, all threads */
+    int threads, groups;    /* the round's (opt->threads, at most opt->groups; opt->groups) */
+};
+
+/* Measures a real, small round: each of opt->threads threads runs whole
+ * iterations (camera rays, photons, grid, gather) of a group of its own
+ * on a subset of the rows (about 65 536 camera rays) with all
+ * opt->photons photons, and repeats them until it has used 50 ms of CPU
+ * (at most 16 times); the parts are timed on the threads' CPU clocks and
+ * scaled to the frame. Zero costs when the camera sees nothing to gather
+ * on. Returns 0 or a negative code. */
+int mf_caustic_measure(const struct mf_scene *scene, const struct mf_bvh *bvh,
+                       const struct mf_caustic_options *opt, struct mf_caustic_cost *cost);
 
 /* Whether the camera sees some non-delta surface through a delta one at
  * all (a cheap deterministic probe on a grid of camera rays): without
