@@ -309,6 +309,63 @@ static void test_caustic_engine_auto_and_off(void **state)
     mf_scene_destroy(s);
 }
 
+/* The pass sized by a time budget: the measured round did real work (a
+ * sub-frame of camera rays and all of a group's photons on each thread),
+ * the plan says how the pass was sized, its photons obey the plan's rule
+ * (engine/plan.h: test_plan checks the rule itself) and the pass did at
+ * least one round. Nothing here depends on how long anything took. */
+static void test_caustic_engine_sized_by_a_measured_round(void **state)
+{
+    (void)state;
+    struct mf_scene *s;
+    struct mf_bvh *bvh;
+    water_scene(0.0, 20.0, &s, &bvh);
+    struct mf_caustic_options co;
+    mf_caustic_options_init(&co);
+    co.max_depth = 3;
+    co.threads = 2;
+    co.photons = 10000;
+    struct mf_caustic_cost cost;
+    assert_int_equal(mf_caustic_measure(s, bvh, &co, &cost), 0);
+    printf("measured: %llu rays, %llu photons, %.3f s CPU at %.2f of a core: camera %.4f s, "
+           "%.3g s per photon, first round %.4f s more\n",
+           (unsigned long long)cost.rays, (unsigned long long)cost.photons, cost.cpu, cost.share,
+           cost.camera, cost.photon, cost.setup);
+    assert_int_equal(cost.threads, 2);
+    assert_int_equal(cost.groups, 8);
+    assert_true(cost.rays >= 2 * RES * RES);     /* the whole 32 x 32 frame, per thread */
+    assert_true(cost.photons % co.photons == 0); /* whole sub-rounds */
+    assert_true(cost.camera > 0.0 && cost.photon > 0.0 && cost.cpu > 0.0);
+    assert_true(cost.share > 0.0 && cost.share <= 1.0);
+
+    struct mf_engine_options opt;
+    mf_engine_options_init(&opt);
+    opt.kind = MF_MLT_MMLT;
+    opt.groups = 4;
+    opt.threads = 2;
+    opt.seed = 3;
+    opt.time_budget = 2.0;
+    struct mf_engine_result r;
+    assert_int_equal(mf_engine_render(s, bvh, &opt, &r), 0);
+    const struct mf_caustic_result *c = &r.caustic;
+    uint64_t photons = c->photons / ((uint64_t)c->iterations * 8);
+    printf("engine, 2 s: %d iterations of %llu photons (plan: %d rounds of %.3f s in %.3f s; "
+           "done: %.3f s each)\n",
+           c->iterations, (unsigned long long)photons, c->planned_iterations,
+           c->planned_round_seconds, c->planned_seconds, c->round_seconds);
+    assert_true(r.caustic_on);
+    assert_true(plan_has(&r.plan, "caustic pass", 1));
+    assert_true(plan_has(&r.plan, "caustic pass size", 1));
+    assert_true(c->iterations >= 1);
+    assert_true(photons >= 1000 && photons <= mf_caustic_photons_for(RES * RES));
+    assert_true(c->planned_iterations >= 1 && c->planned_round_seconds > 0.0);
+    assert_true(c->planned_seconds > 0.0 && c->planned_seconds <= opt.time_budget);
+    assert_true(c->round_seconds > 0.0 && c->round_cpu_seconds > 0.0);
+    mf_engine_result_close(&r);
+    mf_bvh_destroy(bvh);
+    mf_scene_destroy(s);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -316,6 +373,7 @@ int main(void)
         cmocka_unit_test(test_caustic_large_light_agrees_with_pt),
         cmocka_unit_test(test_caustic_partition_with_a_wall),
         cmocka_unit_test(test_caustic_engine_auto_and_off),
+        cmocka_unit_test(test_caustic_engine_sized_by_a_measured_round),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
