@@ -49,12 +49,13 @@ void mf_plan_note_caustics_left_out(struct mf_plan *plan, double camera, double 
 /* The caustic pass's photons per iteration under a time budget: a round
  * costs camera + photon * N seconds for N photons per group, and the
  * first one setup seconds more (measured: render/caustic.h,
- * mf_caustic_measure). N is `most` when a round fits in
- * a fifth of the pass's `seconds`; otherwise it is cut until it fits, but
- * never below the count whose cost equals the camera side's (nor below
- * MF_PLAN_MIN_PHOTONS): there a round is mostly camera rays, so fewer
- * photons save little time and cost the estimate its density (its bias
- * bound grows). */
+ * mf_caustic_measure). N is `most` when a round fits in a fifth of the
+ * pass's `seconds`; otherwise it is cut (down to a whole photon) until it
+ * fits, but never below the count whose cost equals the camera side's
+ * (up to a whole photon; nor below MF_PLAN_MIN_PHOTONS): below it a round
+ * is mostly camera rays, so fewer photons save little time and cost the
+ * estimate its density (its bias bound grows). Pure: the same costs give
+ * the same answer. */
 #define MF_PLAN_ROUND_PART 0.2
 #define MF_PLAN_MIN_PHOTONS 1000.0
 
