@@ -4,6 +4,7 @@
 
 #include <errno.h>
 #include <fcntl.h>
+#include <stddef.h>
 #include <stdlib.h>
 #include <string.h>
 #include <unistd.h>
@@ -15,7 +16,11 @@
 #include "coord_int.h"
 
 #define JOB_MAGIC 0x314f4a464dULL  /* "MFJO1" */
-#define PREP_MAGIC 0x335250464dULL /* "MFPR3": the caustic pass with its plan */
+#define PREP_MAGIC 0x325250464dULL /* "MFPR2": with the caustic pass */
+/* The caustic pass's result up to its timing and the plan's estimates,
+ * which only the report of the run that made them needs: the record's
+ * layout stays as it was, and a restart reports the pass without them. */
+#define CAUSTIC_RECORD_BYTES offsetof(struct mf_caustic_result, round_seconds)
 
 void record_put(struct record_buf *b, const void *data, size_t n)
 {
@@ -237,7 +242,7 @@ int record_prep_save(const struct job *j)
     double times[2] = {p->direct_seconds, p->direct_mean_se};
     record_put(&b, times, sizeof(times));
     record_put(&b, &p->caustic_on, sizeof(p->caustic_on));
-    record_put(&b, &p->caustic, sizeof(p->caustic));
+    record_put(&b, &p->caustic, CAUSTIC_RECORD_BYTES);
     record_put(&b, &p->caustic_relmse, sizeof(p->caustic_relmse));
     /* The plan, its item names as text (they are static strings). */
     record_put_u64(&b, sizeof(p->plan));
@@ -298,7 +303,7 @@ int record_prep_load(struct job *j, char *why, size_t why_len)
     p->direct_seconds = times[0];
     p->direct_mean_se = times[1];
     record_get(&r, &p->caustic_on, sizeof(p->caustic_on));
-    record_get(&r, &p->caustic, sizeof(p->caustic));
+    record_get(&r, &p->caustic, CAUSTIC_RECORD_BYTES);
     record_get(&r, &p->caustic_relmse, sizeof(p->caustic_relmse));
     record_expect(&r, sizeof(p->plan));
     record_get(&r, &p->plan, sizeof(p->plan));

@@ -59,7 +59,14 @@ struct mf_caustic_result {
     uint64_t visible;   /* camera rays that gathered (all groups and iterations) */
     uint64_t nonfinite; /* contributions dropped */
     double radius0, radius_last;
-    double seconds;             /* the whole pass: its set-up, rounds and summary */
+    double seconds;       /* the whole pass: its set-up, rounds and summary */
+    double mean, mean_se; /* the image's mean luminance and its between-group SE */
+    /* Against the image (base + this pass): mean over pixels of SE^2 /
+     * (I^2 + 0.01) from the groups, and the same of the bias bound. */
+    double noise_relmse, bias_relmse;
+    /* From here on, the pass's timing and the plan's: for the report of
+     * the run that made them (the coordinator's prep record keeps the
+     * fields above only). */
     double round_seconds;       /* a round's, the mean over the pass's rounds */
     double first_round_seconds; /* the first round's (it also touches the films first) */
     double round_cpu_seconds;   /* CPU seconds of a round, all threads, the mean */
@@ -67,10 +74,6 @@ struct mf_caustic_result {
      * the pass with a time budget; 0 otherwise. */
     double planned_seconds, planned_round_seconds, planned_round_cpu_seconds, planned_setup_seconds;
     int planned_iterations;
-    double mean, mean_se; /* the image's mean luminance and its between-group SE */
-    /* Against the image (base + this pass): mean over pixels of SE^2 /
-     * (I^2 + 0.01) from the groups, and the same of the bias bound. */
-    double noise_relmse, bias_relmse;
 };
 
 /* Renders the pass into image (RGB, camera resolution, normalized: add it
