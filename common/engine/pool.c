@@ -307,14 +307,16 @@ static size_t nonzero_count(const struct mf_pool_class *c)
     return n;
 }
 
-/* A depth class whose pilot found fewer than PILOT_MIN_HITS non-zero
- * weights is planned from a bound, not from its light, and where that
- * light falls is unknown. Such classes double their pilot, up to
- * PILOT_GROWTH times opt->pilot, while the pilot's time stays within a
- * third of the budget (without one, within 4 times what the pilot took so
- * far). The pilot is drawn afresh from and never enters b*,
- * so a size chosen from its weights biases nothing. */
-enum { PILOT_MIN_HITS = 4, PILOT_GROWTH = 16 };
+/* A depth class whose pilot found no light at all is planned from a
+ * bound, not from its light, and where that light falls is unknown. Such
+ * classes double their pilot, up to PILOT_GROWTH times opt->pilot, while
+ * the pilot's time stays within a third of the budget (without one,
+ * within 4 times what the pilot took so far). Classes with a few hits are
+ * left as they are: on ../shared/scenes/cornell-box (256^2, 8 s) growing
+ * every class with fewer than 4 took the pilot from 67 k to 330 k samples
+ * and 9 % of the chains' mutations, for nothing. The pilot never enters
+ * b*, so a size chosen from its weights biases nothing. */
+enum { PILOT_MIN_HITS = 1, PILOT_GROWTH = 16 };
 
 static int grow_thin_pilots(struct mf_pool *p, const struct mf_mlt_setup *setup,
                             struct mf_mlt_worker *const *workers, const struct mf_pool_options *opt,
