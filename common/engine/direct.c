@@ -79,7 +79,7 @@ static void mark_emitter_edges(const struct mf_scene *scene, double *spread)
  * stratified in the pixel, as many extra samples in all as the base. The
  * pass proper uses fresh samples, so choosing from the pilot biases
  * nothing; its 8 independent batches give the image mean a standard
- * error.
+ * error and each pixel a variance (mf_direct_batch_variance).
  *
  * A pixel that was black in every pilot sample and lies on no emitter
  * edge almost surely sees no emitter; it is still sampled, so that one
@@ -90,7 +90,7 @@ static void mark_emitter_edges(const struct mf_scene *scene, double *spread)
  * per pixel). With a time budget, the pass proper is also held to about
  * DIRECT_SHARE of it at the pilot's speed, by lowering q, then the
  * samples per batch (never below one). */
-enum { DIRECT_BATCHES = 8, DIRECT_PILOT_SPP = 2, DIRECT_MAX_PIXEL_SPP = 8192 };
+enum { DIRECT_BATCHES = MF_DIRECT_BATCHES, DIRECT_PILOT_SPP = 2, DIRECT_MAX_PIXEL_SPP = 8192 };
 #define DIRECT_SHARE 0.1
 #define DIRECT_MIN_Q (1.0 / 64.0)
 
@@ -144,6 +144,19 @@ static void direct_plan(const struct mf_engine_options *opt, const double *sprea
     *q_out = q;
 }
 
+/* A dark pixel left out of a batch counts as 0 there and 1 / q times its
+ * value where sampled, so its batches stay independent, identically
+ * distributed and unbiased, and the variance of their mean is still the
+ * sample variance over 8. */
+void mf_direct_batch_variance(const double *s1, const double *s2, size_t pixels, float *var)
+{
+    const double n = DIRECT_BATCHES;
+    for (size_t p = 0; p < pixels; p++) {
+        double mean = s1[p] / n;
+        var[p] = (float)(fmax(s2[p] - n * mean * mean, 0.0) / (n - 1.0) / n);
+    }
+}
+
 int mf_direct_pass(const struct mf_scene *scene, const struct mf_bvh *bvh,
                    const struct mf_engine_options *opt, int threads, struct mf_engine_prep *prep)
 {
@@ -152,7 +165,9 @@ int mf_direct_pass(const struct mf_scene *scene, const struct mf_bvh *bvh,
     if (rc < 0)
         return rc;
     size_t pixels = (size_t)film.width * (size_t)film.height, n = pixels * 3;
-    double *spread = calloc(pixels, sizeof(double));
+    /* Per pixel: the pilot's spread, then the sum and the sum of squares of
+     * the batches' luminances. */
+    double *spread = calloc(3 * pixels, sizeof(double));
     uint32_t *spp = malloc(pixels * sizeof(uint32_t) * 2);
     unsigned char *dark = malloc(pixels);
     if (spread == NULL || spp == NULL || dark == NULL) {
@@ -160,6 +175,7 @@ int mf_direct_pass(const struct mf_scene *scene, const struct mf_bvh *bvh,
         goto done;
     }
     uint32_t *batch_spp = spp + pixels;
+    double *lsum = spread + pixels, *lsum2 = lsum + pixels;
     struct mf_runner_options ro;
     mf_runner_options_init(&ro);
     ro.algo = MF_ALGO_PT;
@@ -211,7 +227,10 @@ int mf_direct_pass(const struct mf_scene *scene, const struct mf_bvh *bvh,
             if (batch_spp[p] == 0)
                 continue; /* a dark pixel left out of this batch: it adds 0 */
             double w = 1.0 / ((double)spp[p] * (dark[p] ? q : 1.0)), *c = film.rgb + 3 * p;
-            lum += luminance3(c) * w;
+            double l = luminance3(c) * w;
+            lum += l;
+            lsum[p] += l;
+            lsum2[p] += l * l;
             for (int k = 0; k < 3; k++)
                 prep->direct[3 * p + (size_t)k] += (float)(c[k] * w / DIRECT_BATCHES);
         }
@@ -222,6 +241,8 @@ int mf_direct_pass(const struct mf_scene *scene, const struct mf_bvh *bvh,
     double m = sum / DIRECT_BATCHES;
     prep->direct_mean_se = sqrt(fmax(sum2 / DIRECT_BATCHES - m * m, 0.0) * DIRECT_BATCHES /
                                 (DIRECT_BATCHES - 1) / DIRECT_BATCHES);
+    if (rc == 0 && prep->direct_var)
+        mf_direct_batch_variance(lsum, lsum2, pixels, prep->direct_var);
 done:
     free(spread);
     free(spp);

@@ -9,9 +9,19 @@
 
 #include "engine/engine.h"
 
-/* Fills prep->direct (RGB, normalized), direct_mean_se, direct_samples and
- * direct_refined. Returns 0 or a negative MF_E* code. */
+/* Fills prep->direct (RGB, normalized), direct_var (per pixel, the
+ * variance of the pass's luminance, when prep has it), direct_mean_se,
+ * direct_samples and direct_refined. Returns 0 or a negative MF_E* code. */
 int mf_direct_pass(const struct mf_scene *scene, const struct mf_bvh *bvh,
                    const struct mf_engine_options *opt, int threads, struct mf_engine_prep *prep);
+
+/* Independent batches of the pass proper; the image is their mean. */
+#define MF_DIRECT_BATCHES 8
+
+/* Per pixel, the variance of the mean of MF_DIRECT_BATCHES independent
+ * batch values from their sums s1 and sums of squares s2: the sample
+ * variance over the batches divided by their number (0 for a negative
+ * difference that rounding left). var gets pixels floats. */
+void mf_direct_batch_variance(const double *s1, const double *s2, size_t pixels, float *var);
 
 #endif

@@ -303,8 +303,9 @@ int mf_engine_prepare(const struct mf_scene *scene, const struct mf_bvh *bvh,
     prep->chains = opt->chains > 0 ? opt->chains : 16 * opt->groups;
     size_t n = (size_t)prep->width * (size_t)prep->height * 3;
     prep->direct = calloc(n, sizeof(float));
+    prep->direct_var = calloc(n / 3, sizeof(float));
     prep->seeds = calloc((size_t)prep->chains, sizeof(*prep->seeds));
-    if (prep->direct == NULL || prep->seeds == NULL) {
+    if (prep->direct == NULL || prep->direct_var == NULL || prep->seeds == NULL) {
         mf_engine_prep_close(prep);
         return MF_ENOMEM;
     }
@@ -358,6 +359,7 @@ int mf_engine_prepare(const struct mf_scene *scene, const struct mf_bvh *bvh,
 void mf_engine_prep_close(struct mf_engine_prep *prep)
 {
     free(prep->direct);
+    free(prep->direct_var);
     free(prep->seeds);
     mf_pool_close(&prep->pool);
     memset(prep, 0, sizeof(*prep));

@@ -128,6 +128,12 @@ struct mf_engine_seed {
 struct mf_engine_prep {
     int width, height, chains, groups;
     float *direct; /* the separate pass, RGB, already normalized */
+    /* Per pixel, the variance of the separate pass's luminance (of the
+     * mean of its 8 batches); joins the chains' in every error estimate
+     * (mf_stop_measure). NULL when unknown (a checkpoint from before it
+     * was kept), counted as 0. The caustic pass's noise is not in it: that
+     * is caustic_relmse. */
+    float *direct_var;
     struct mf_pool pool;
     struct mf_engine_seed *seeds; /* chains entries; unset when pool.b == 0 */
     uint64_t replay_mismatches, reseeded_chains;

@@ -37,13 +37,15 @@ void mf_stop_measure(const double *const *films, const uint64_t *mutations, int 
     out->b_rel_se = pool->b > 0.0 ? pool->se / pool->b : 0.0;
     out->pass_relmse = prep->caustic_on ? prep->caustic_relmse : 0.0;
     if (groups == 0) {
-        out->est_relmse = pool->b > 0.0 ? -1.0 : 0.0;
-        out->rel_error = pool->b > 0.0 ? -1.0 : sqrt(out->pass_relmse);
+        out->est_relmse = pool->b > 0.0 ? -1.0
+                                        : mf_conv_pass_error(prep->direct, prep->direct_var,
+                                                             prep->width, prep->height);
+        out->rel_error = pool->b > 0.0 ? -1.0 : sqrt(out->est_relmse + out->pass_relmse);
         return;
     }
     double scale = (double)prep->width * (double)prep->height * pool->b;
     out->est_relmse =
         mf_conv_error(films, mutations, groups, prep->width, prep->height, scale, prep->direct,
-                      image, stderr_rgb, stderr_rgb ? &out->est_relmse_se : NULL);
+                      prep->direct_var, image, stderr_rgb, stderr_rgb ? &out->est_relmse_se : NULL);
     out->rel_error = sqrt(out->est_relmse + out->b_rel_se * out->b_rel_se + out->pass_relmse);
 }

@@ -37,7 +37,9 @@ uint64_t mf_stop_segment_cap(const struct mf_engine_options *opt, size_t pixels,
 
 /* The job's error: the chains', b*'s and the separate pass's. */
 struct mf_stop_error {
-    double est_relmse; /* of the merged image, from the spread between groups */
+    /* of the final image: the spread between groups and the separate
+     * pass's per-pixel variance (prep->direct_var) */
+    double est_relmse;
     /* est_relmse's own standard error (jackknife over groups); only from
      * the final measure (stderr_rgb given), NAN otherwise */
     double est_relmse_se;
@@ -58,9 +60,10 @@ struct mf_stop_error {
  * stop rule waits for both.
  *
  * groups == 0 (films, mutations and image unused): no chain ran. With
- * b* = 0 the chains have nothing to carry, their error is 0 and
- * rel_error is the pass's alone; with b* > 0 the image lacks their light
- * and est_relmse and rel_error are -1 (not measured). */
+ * b* = 0 the chains have nothing to carry: est_relmse is the separate
+ * pass's alone (from its per-pixel variance; 0 when that is unknown) and
+ * rel_error adds the caustic pass's; with b* > 0 the image lacks their
+ * light and est_relmse and rel_error are -1 (not measured). */
 void mf_stop_measure(const double *const *films, const uint64_t *mutations, int groups,
                      const struct mf_engine_prep *prep, float *image, float *stderr_rgb,
                      struct mf_stop_error *out);

@@ -365,12 +365,21 @@ static double relmse_with_windows(const double *l, const double *var, int width,
     return rel / (double)pixels;
 }
 
+/* The separate pass's variance of pixel p's luminance; 0 where unknown. */
+static double pass_var(const float *direct_var, size_t p)
+{
+    return direct_var ? (double)direct_var[p] : 0.0;
+}
+
 /* The jackknife standard error over groups of the relMSE estimate: the
  * whole estimate (denominators included: their noise is part of the
  * estimate's) without group g, for every g. film, factor and mutations are
- * the used groups'; direct may be NULL. NAN without memory. */
+ * the used groups'; direct and direct_var may be NULL. The pass's variance
+ * is the same in every replicate: its own noise (from 8 batches) is not in
+ * this standard error. NAN without memory. */
 static double jackknife_se(const double *const *film, const double *factor, const uint64_t *n,
-                           int used, int width, int height, double scale, const float *direct)
+                           int used, int width, int height, double scale, const float *direct,
+                           const float *direct_var)
 {
     size_t pixels = (size_t)width * (size_t)height;
     double *s1 = malloc(5 * pixels * sizeof(double)), *est = malloc((size_t)used * sizeof(double));
@@ -400,7 +409,7 @@ static double jackknife_se(const double *const *film, const double *factor, cons
         for (size_t p = 0; p < pixels; p++) {
             double r = lum(film[g] + 3 * p), v = factor[g] * r;
             double a = s1[p] - v, b = s2[p] - v * v;
-            var[p] = fmax(b - a * a / m, 0.0) / (m - 1.0) / m;
+            var[p] = fmax(b - a * a / m, 0.0) / (m - 1.0) / m + pass_var(direct_var, p);
             l[p] = merged_factor * (raw[p] - r);
             if (direct) {
                 double d[3] = {direct[3 * p], direct[3 * p + 1], direct[3 * p + 2]};
@@ -420,8 +429,8 @@ static double jackknife_se(const double *const *film, const double *factor, cons
 }
 
 double mf_conv_error(const double *const *films, const uint64_t *mutations, int groups, int width,
-                     int height, double scale, const float *direct, float *image, float *se,
-                     double *jack_se)
+                     int height, double scale, const float *direct, const float *direct_var,
+                     float *image, float *se, double *jack_se)
 {
     size_t pixels = (size_t)width * (size_t)height;
     uint64_t total = 0;
@@ -478,11 +487,14 @@ double mf_conv_error(const double *const *films, const uint64_t *mutations, int 
         double lvar =
             used > 1 ? fmax(lsum2 - used * lmean * lmean, 0.0) / (used - 1) / used : HUGE_VAL;
         /* The relative error is of the final image: the separate pass's
-         * part is in the denominator (its own error, from 8 batches of
-         * stratified samples, is small and left out). */
+         * part is in the denominator, and its own variance (independent of
+         * the chains') in the numerator. Where the pass carries most of a
+         * pixel (a sky seen through a window) its error is most of the
+         * pixel's. */
         if (direct)
             for (int k = 0; k < 3; k++)
                 img[k] += (double)direct[3 * p + k];
+        lvar += pass_var(direct_var, p);
         if (l) {
             l[p] = lum(img);
             var[p] = lvar;
@@ -501,8 +513,30 @@ double mf_conv_error(const double *const *films, const uint64_t *mutations, int 
         for (int g = 0, u = 0; g < groups && g < 256; g++)
             if (mutations[g] > 0)
                 n[u++] = mutations[g];
-        *jack_se = jackknife_se(film, factor, n, used, width, height, scale, direct);
+        *jack_se = jackknife_se(film, factor, n, used, width, height, scale, direct, direct_var);
     }
+    return rel;
+}
+
+double mf_conv_pass_error(const float *direct, const float *direct_var, int width, int height)
+{
+    size_t pixels = (size_t)width * (size_t)height;
+    if (direct == NULL || direct_var == NULL)
+        return 0.0;
+    double *l = malloc(2 * pixels * sizeof(double)), *var = l ? l + pixels : NULL, rel = 0.0;
+    for (size_t p = 0; p < pixels; p++) {
+        double d[3] = {direct[3 * p], direct[3 * p + 1], direct[3 * p + 2]};
+        if (l) {
+            l[p] = lum(d);
+            var[p] = direct_var[p];
+        } else {
+            rel += (double)direct_var[p] / (lum(d) * lum(d) + 0.01);
+        }
+    }
+    if (l == NULL)
+        return rel / (double)pixels;
+    rel = relmse_with_windows(l, var, width, height);
+    free(l);
     return rel;
 }
 

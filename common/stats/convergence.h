@@ -82,10 +82,12 @@ int mf_conv_diagnose_tiles(const struct mf_conv *c, struct mf_rhat *per_tile,
  * NULL); merged into image (may be NULL); both width x height. Returns the
  * estimated relMSE of the final image (the merged chains plus direct, the
  * separate pass's RGB image, which may be NULL) in luminance: the mean over
- * pixels of SE^2 / (D^2 + 0.01), SE the standard error of the pixel's
- * luminance between groups and D an estimate of the final image's true
- * luminance: the pixel's own where that is known to MF_CONV_DENOM_REL_SE,
- * else the mean of the
+ * pixels of (SE^2 + V) / (D^2 + 0.01), SE the standard error of the
+ * pixel's luminance between groups, V the variance of the separate pass's
+ * luminance there (direct_var, one float per pixel; NULL is V = 0, as for
+ * a pass whose variance is unknown), and D an estimate of the final
+ * image's true luminance: the pixel's own where that is known to
+ * MF_CONV_DENOM_REL_SE (SE^2 + V against D^2), else the mean of the
  * smallest square window around it (radius 1, 2, 4, ... 16) that is. The
  * pixel's own noisy value in D would bias the estimate low when few
  * mutations have landed: a pixel that one group's splat made bright has a
@@ -100,8 +102,13 @@ int mf_conv_diagnose_tiles(const struct mf_conv *c, struct mf_rhat *per_tile,
  * measure asks for it. */
 #define MF_CONV_DENOM_REL_SE 0.1
 double mf_conv_error(const double *const *films, const uint64_t *mutations, int groups, int width,
-                     int height, double scale, const float *direct, float *image, float *se,
-                     double *jack_se);
+                     int height, double scale, const float *direct, const float *direct_var,
+                     float *image, float *se, double *jack_se);
+
+/* The same estimate for an image that is the separate pass alone (no
+ * chain ran): the mean over pixels of V / (D^2 + 0.01), with the same
+ * rule for D. 0 when direct or direct_var is NULL. */
+double mf_conv_pass_error(const float *direct, const float *direct_var, int width, int height);
 
 /* Each group's own image mean luminance (scale S_g / n_g averaged over
  * pixels) into means, and its raw luminance sum into sums (may be NULL). */

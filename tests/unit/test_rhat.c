@@ -152,7 +152,7 @@ static void test_rhat_group_error_and_tiles(void **state)
     const double *films[4] = {f0, f1, f2, f3};
     uint64_t muts[4] = {1, 1, 1, 1};
     float img[6], se[6];
-    double rel = mf_conv_error(films, muts, 4, 2, 1, 1.0, NULL, img, se, NULL);
+    double rel = mf_conv_error(films, muts, 4, 2, 1, 1.0, NULL, NULL, img, se, NULL);
     /* Pixel 0: values 1, 3, 1, 3 -> mean 2, sd 1.1547, se 0.57735. */
     assert_true(fabsf(img[0] - 2.0f) < 1e-6f);
     assert_true(fabsf(se[0] - 0.57735f) < 1e-5f);
@@ -359,7 +359,7 @@ static void test_conv_error_denominator_is_not_the_noisy_pixel(void **state)
         }
         /* scale 1 with one mutation per group: group images are the films. */
         static float img[3 * W * H];
-        double est = mf_conv_error(films, muts, G, W, H, 1.0, NULL, img, NULL, NULL);
+        double est = mf_conv_error(films, muts, G, W, H, 1.0, NULL, NULL, img, NULL, NULL);
         for (int p = 0; p < W * H; p++)
             truth += ((double)img[3 * p + 1] - 1.0) * ((double)img[3 * p + 1] - 1.0) / 1.01;
         truth /= W * H;
@@ -393,7 +393,7 @@ static void test_conv_error_jackknife_matches_the_spread(void **state)
             muts[g] = 1;
         }
         double se = 0.0;
-        double est = mf_conv_error(films, muts, G, W, H, 1.0, NULL, NULL, NULL, &se);
+        double est = mf_conv_error(films, muts, G, W, H, 1.0, NULL, NULL, NULL, NULL, &se);
         assert_true(isfinite(se) && se > 0.0);
         sum += est;
         sum2 += est * est;

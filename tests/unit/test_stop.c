@@ -1,7 +1,9 @@
 /* engine/stop: each reason a job stops for, which one wins when two hold
  * at one check, the segment cap a mutation budget allows (clamped, never
  * an out-of-range conversion), and the error of small group films worked
- * out by hand, with the caustic pass's error and without chains. */
+ * out by hand, with the caustic pass's error, the separate pass's
+ * per-pixel variance (by hand, and against the true error of a synthetic
+ * pass of 8 batches) and without chains. */
 #include <setjmp.h>
 #include <stdarg.h>
 #include <stddef.h>
@@ -11,6 +13,8 @@
 #include <cmocka.h>
 #include <math.h>
 
+#include "base/rng.h"
+#include "engine/direct.h"
 #include "engine/stop.h"
 
 /* Options with no budget set: mf_stop_check never holds for them. */
@@ -153,6 +157,116 @@ static void test_stop_measure_without_chains(void **state)
     p.pool.b = 1.0;
     mf_stop_measure(NULL, NULL, 0, &p, NULL, NULL, &e);
     assert_true(e.est_relmse == -1.0 && e.rel_error == -1.0);
+}
+
+/* The separate pass's per-pixel variance joins the chains' in each
+ * pixel's term: (var_chains + var_pass) / (D^2 + 0.01). One pixel, grey,
+ * so every luminance is the channel value. */
+static void test_stop_measure_adds_the_pass_variance(void **state)
+{
+    (void)state;
+    const double same[3] = {5, 5, 5}, g0[3] = {2, 2, 2}, g1[3] = {4, 4, 4};
+    const double *agree[2] = {same, same}, *spread[2] = {g0, g1};
+    const uint64_t mutations[2] = {1, 1};
+    struct mf_engine_prep p = prep_for(1, 1, 1.0, 0.1);
+    float direct[3] = {7, 7, 7}, var[1] = {1.0f}, image[3];
+    p.direct = direct;
+    p.direct_var = var;
+    struct mf_stop_error e;
+    /* Groups that agree exactly: the pass's variance alone, over the final
+     * pixel 5 + 7 = 12 (known to 10 %: 1 <= 0.01 * 144); b* in quadrature. */
+    mf_stop_measure(agree, mutations, 2, &p, image, NULL, &e);
+    assert_near(e.est_relmse, 1.0 / 144.01, 1e-12);
+    assert_near(e.rel_error, sqrt(1.0 / 144.01 + 0.01), 1e-12);
+    /* Groups 2 and 4 (variance of their mean 1) and a pass variance of
+     * 0.5: they add, over (3 + 7)^2 + 0.01. */
+    var[0] = 0.5f;
+    mf_stop_measure(spread, mutations, 2, &p, image, NULL, &e);
+    assert_near(e.est_relmse, 1.5 / 100.01, 1e-12);
+    /* Unknown (a prep from before the variance was kept): counted as 0. */
+    p.direct_var = NULL;
+    mf_stop_measure(spread, mutations, 2, &p, image, NULL, &e);
+    assert_near(e.est_relmse, 1.0 / 100.01, 1e-12);
+    /* No chain and nothing for them (b* = 0): the pass's error alone. */
+    p.direct_var = var;
+    p.pool.b = 0.0;
+    mf_stop_measure(NULL, NULL, 0, &p, NULL, NULL, &e);
+    assert_near(e.est_relmse, 0.5 / 49.01, 1e-12);
+    assert_near(e.rel_error, sqrt(0.5 / 49.01), 1e-12);
+}
+
+/* One batch value of a synthetic pass pixel with true mean mu: lit pixels
+ * mu plus uniform noise of standard deviation 2; dark ones by Russian
+ * roulette as direct.c samples them, an exponential sample of mean mu in a
+ * share q = 1/8 of the batches, weighted 1 / q, else 0. */
+static double synthetic_batch(struct mf_rng *r, int dark, double mu)
+{
+    double u = mf_rng_next_double(r);
+    if (!dark)
+        return mu + 2.0 * sqrt(3.0) * (2.0 * u - 1.0);
+    const double q = 1.0 / 8.0;
+    if (u >= q)
+        return 0.0;
+    return -mu * log1p(-mf_rng_next_double(r)) / q;
+}
+
+/* The estimate's scale against the truth: a synthetic pass of 8 batches
+ * per pixel (half the pixels lit, mu = 5, half dark by roulette, mu = 0.5)
+ * under chains that agree exactly (500 in every pixel, so that the
+ * denominator is known to 0.1 %: with 50 the ratio read 0.976, a dark
+ * pixel's large variance coming with a large mean and so a large D).
+ * Over 2000 trials the mean estimated relMSE must match the mean true
+ * relMSE of the pass's mean, (mean - mu)^2 / ((500 + mu)^2 + 0.01),
+ * within 4 standard errors of their mean difference (measured: 1.002,
+ * 0.4 %; seeds 1-3 gave 0.997-1.001); a variance left undivided by the 8
+ * batches would read 8 times the truth, one divided twice an eighth. */
+static void test_stop_pass_variance_matches_the_pass_error(void **state)
+{
+    (void)state;
+    enum { W = 8, H = 8, PIX = W * H, TRIALS = 2000 };
+    static double chains[3 * PIX];
+    for (int i = 0; i < 3 * PIX; i++)
+        chains[i] = 500.0;
+    const double *films[2] = {chains, chains};
+    const uint64_t mutations[2] = {1, 1};
+    struct mf_engine_prep p = prep_for(W, H, 1.0 / PIX, 0.0); /* scale 1 */
+    float direct[3 * PIX], var[PIX], image[3 * PIX];
+    double s1[PIX], s2[PIX], sum_d = 0.0, sum_d2 = 0.0, sum_true = 0.0;
+    p.direct = direct;
+    p.direct_var = var;
+    struct mf_rng r;
+    mf_rng_seed(&r, 15, 8);
+    for (int t = 0; t < TRIALS; t++) {
+        double truth = 0.0;
+        for (int i = 0; i < PIX; i++) {
+            int dark = i % 2;
+            double mu = dark ? 0.5 : 5.0;
+            s1[i] = s2[i] = 0.0;
+            for (int b = 0; b < MF_DIRECT_BATCHES; b++) {
+                double v = synthetic_batch(&r, dark, mu);
+                s1[i] += v;
+                s2[i] += v * v;
+            }
+            double m = s1[i] / MF_DIRECT_BATCHES;
+            direct[3 * i] = direct[3 * i + 1] = direct[3 * i + 2] = (float)m;
+            truth += (m - mu) * (m - mu) / ((500.0 + mu) * (500.0 + mu) + 0.01);
+        }
+        truth /= PIX;
+        mf_direct_batch_variance(s1, s2, PIX, var);
+        struct mf_stop_error e;
+        mf_stop_measure(films, mutations, 2, &p, image, NULL, &e);
+        double d = e.est_relmse - truth;
+        sum_d += d;
+        sum_d2 += d * d;
+        sum_true += truth;
+    }
+    double mean_d = sum_d / TRIALS, mean_true = sum_true / TRIALS;
+    double se_d = sqrt((sum_d2 / TRIALS - mean_d * mean_d) / (TRIALS - 1));
+    print_message("pass variance: mean estimate / mean truth %.4f (truth %.4g, difference "
+                  "%.3g +- %.3g)\n",
+                  (mean_true + mean_d) / mean_true, mean_true, mean_d, se_d);
+    assert_true(fabs(mean_d) <= 4.0 * se_d);
+    assert_true(4.0 * se_d < 0.1 * mean_true); /* the test can tell 10 % apart */
 }
 
 static void test_stop_time_budget(void **state)
@@ -320,6 +434,8 @@ int main(void)
         cmocka_unit_test(test_stop_measure_two_groups_one_pixel),
         cmocka_unit_test(test_stop_measure_weights_groups_by_mutations),
         cmocka_unit_test(test_stop_measure_without_chains),
+        cmocka_unit_test(test_stop_measure_adds_the_pass_variance),
+        cmocka_unit_test(test_stop_pass_variance_matches_the_pass_error),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
