@@ -15,7 +15,9 @@
 #include "coord_int.h"
 
 #define JOB_MAGIC 0x314f4a464dULL  /* "MFJO1" */
-#define PREP_MAGIC 0x325250464dULL /* "MFPR2": with the caustic pass */
+#define PREP_MAGIC 0x335250464dULL /* "MFPR3": with the separate pass's variance */
+/* The layout before it ("MFPR2"): loads, the variance unknown. */
+#define PREP_MAGIC_NO_VAR 0x325250464dULL
 
 void record_put(struct record_buf *b, const void *data, size_t n)
 {
@@ -137,8 +139,10 @@ static int save(const struct job *j, const char *name, struct record_buf *b)
     return rc;
 }
 
-static int open_in(const struct job *j, const char *name, struct record_in *r, uint64_t magic,
-                   char *why, size_t why_len)
+/* Opens a record whose magic is magic or, when older is not 0, older;
+ * returns 1 for older, 0 for magic, or a negative code. */
+static int open_in_either(const struct job *j, const char *name, struct record_in *r,
+                          uint64_t magic, uint64_t older, char *why, size_t why_len)
 {
     char path[4300];
     path_of(j, name, path, sizeof(path));
@@ -148,12 +152,21 @@ static int open_in(const struct job *j, const char *name, struct record_in *r, u
         snprintf(why, why_len, "%s is missing", name);
         return MF_EIO;
     }
-    if (record_get_u64(r) != magic) {
+    uint64_t got = record_get_u64(r);
+    if (older != 0 && got == older)
+        return 1;
+    if (got != magic) {
         snprintf(why, why_len, "%s is not a record of this coordinator's layout", name);
         fclose(r->f);
         return MF_EINVAL;
     }
     return 0;
+}
+
+static int open_in(const struct job *j, const char *name, struct record_in *r, uint64_t magic,
+                   char *why, size_t why_len)
+{
+    return open_in_either(j, name, r, magic, 0, why, why_len);
 }
 
 static int close_in(struct record_in *r, const char *name, char *why, size_t why_len)
@@ -222,6 +235,16 @@ int record_job_load(struct job *j, char *why, size_t why_len)
     return close_in(&r, "job.rec", why, why_len);
 }
 
+/* Reads n floats into a new array at *out; returns 1 on failure. */
+static int load_floats(struct record_in *r, float **out, size_t n)
+{
+    *out = malloc(n * sizeof(float));
+    if (*out == NULL)
+        return 1;
+    record_get(r, *out, n * sizeof(float));
+    return r->failed;
+}
+
 int record_prep_save(const struct job *j)
 {
     const struct mf_engine_prep *p = &j->prep;
@@ -266,6 +289,9 @@ int record_prep_save(const struct job *j)
     record_put_u64(&b, p->direct != NULL);
     if (p->direct)
         record_put(&b, p->direct, floats * sizeof(float));
+    record_put_u64(&b, p->direct_var != NULL);
+    if (p->direct_var)
+        record_put(&b, p->direct_var, floats / 3 * sizeof(float));
     return save(j, "prep.rec", &b);
 }
 
@@ -273,9 +299,10 @@ int record_prep_load(struct job *j, char *why, size_t why_len)
 {
     struct mf_engine_prep *p = &j->prep;
     struct record_in r;
-    int rc = open_in(j, "prep.rec", &r, PREP_MAGIC, why, why_len);
+    int rc = open_in_either(j, "prep.rec", &r, PREP_MAGIC, PREP_MAGIC_NO_VAR, why, why_len);
     if (rc < 0)
         return rc;
+    int older = rc == 1;
     record_expect(&r, sizeof(j->setup));
     record_get(&r, &j->setup, sizeof(j->setup));
     int dims[4];
@@ -349,5 +376,11 @@ int record_prep_load(struct job *j, char *why, size_t why_len)
         else
             r.failed = 1;
     }
+    if (!older && !r.failed && record_get_u64(&r))
+        r.failed = load_floats(&r, &p->direct_var, (size_t)p->width * (size_t)p->height);
+    if (older && !r.failed)
+        mf_log_warn("coordinator: job %s: prep.rec predates the separate pass's per-pixel "
+                    "variance; the job's error estimate counts it as 0 (unknown)",
+                    j->id);
     return close_in(&r, "prep.rec", why, why_len);
 }

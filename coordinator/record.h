@@ -57,7 +57,10 @@ int record_job_save(const struct job *j);
 /* Fills j's options, files, scene and name from its job.rec. */
 int record_job_load(struct job *j, char *why, size_t why_len);
 /* prep.rec: the job's chains' setup and the pool's result (j->setup,
- * j->prep). Called on the pool's thread. */
+ * j->prep), the separate pass's image and per-pixel variance included.
+ * Called on the pool's thread. A prep.rec of the layout before the
+ * variance loads with j->prep.direct_var NULL (unknown, counted as 0 in
+ * the job's error), and the load logs that once. */
 int record_prep_save(const struct job *j);
 int record_prep_load(struct job *j, char *why, size_t why_len);
 

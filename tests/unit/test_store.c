@@ -3,7 +3,9 @@
  * back exactly, a newer checkpoint replaces the older one and its lease
  * marks, a deleted job leaves no rows, the store survives a reopen, and
  * an atomic write leaves no temporary file. (A checkpoint whose lease
- * marks were not replaced would fail: the marks are keyed by job and lease.) */
+ * marks were not replaced would fail: the marks are keyed by job and lease.)
+ * prep.rec keeps the separate pass's per-pixel variance, and one of the
+ * layout before it still loads. */
 #include <setjmp.h>
 #include <stdarg.h>
 #include <stddef.h>
@@ -16,6 +18,7 @@
 
 #include <cmocka.h>
 
+#include "coord_int.h"
 #include "record.h"
 #include "store.h"
 
@@ -99,11 +102,94 @@ static void atomic_write_leaves_the_whole_file_only(void **state)
     assert_int_not_equal(record_write_atomic(path, parts, 2), 0);
 }
 
+/* A job with a 4 x 2 prep: one pool class, two chains, the separate
+ * pass's image and per-pixel variance; its records go to dir. */
+static struct job *prep_job(void)
+{
+    struct job *j = calloc(1, sizeof(*j));
+    assert_non_null(j);
+    snprintf(j->dir, sizeof(j->dir), "%s", dir);
+    snprintf(j->id, sizeof(j->id), "j1");
+    struct mf_engine_prep *p = &j->prep;
+    p->width = 4;
+    p->height = 2;
+    p->chains = 2;
+    p->groups = 1;
+    p->pool.classes = 1;
+    p->pool.cls = calloc(1, sizeof(*p->pool.cls));
+    p->seeds = calloc(2, sizeof(*p->seeds));
+    p->direct = calloc(24, sizeof(float));
+    p->direct_var = calloc(8, sizeof(float));
+    assert_true(p->pool.cls && p->seeds && p->direct && p->direct_var);
+    p->pool.b = 0.25;
+    for (int i = 0; i < 8; i++) {
+        p->direct[3 * i] = p->direct[3 * i + 1] = p->direct[3 * i + 2] = (float)i;
+        p->direct_var[i] = 0.5f * (float)i;
+    }
+    return j;
+}
+
+static void free_job(struct job *j)
+{
+    mf_engine_prep_close(&j->prep);
+    free(j);
+}
+
+/* prep.rec keeps the separate pass's per-pixel variance across a restart;
+ * one of the layout before it (magic MFPR2, no variance at its end) still
+ * loads, with the variance unknown (NULL, counted as 0); one cut inside
+ * the variance does not. */
+static void prep_record_keeps_the_pass_variance(void **state)
+{
+    (void)state;
+    struct job *j = prep_job(), *k = calloc(1, sizeof(*k));
+    assert_non_null(k);
+    assert_int_equal(record_prep_save(j), 0);
+    snprintf(k->dir, sizeof(k->dir), "%s", dir);
+    char why[200];
+    assert_int_equal(record_prep_load(k, why, sizeof(why)), 0);
+    assert_non_null(k->prep.direct_var);
+    assert_memory_equal(k->prep.direct_var, j->prep.direct_var, 8 * sizeof(float));
+    assert_memory_equal(k->prep.direct, j->prep.direct, 24 * sizeof(float));
+    free_job(k);
+
+    char path[160];
+    snprintf(path, sizeof(path), "%s/prep.rec", dir);
+    FILE *f = fopen(path, "r+b");
+    assert_non_null(f);
+    assert_int_equal(fseek(f, 0, SEEK_END), 0);
+    long size = ftell(f);
+    const uint64_t old_magic = 0x325250464dULL; /* "MFPR2" */
+    assert_int_equal(fseek(f, 0, SEEK_SET), 0);
+    assert_int_equal(fwrite(&old_magic, sizeof(old_magic), 1, f), 1);
+    fclose(f);
+    /* The older layout ends after the image: without the flag and floats. */
+    assert_int_equal(truncate(path, size - 8 - 8 * (long)sizeof(float)), 0);
+    k = calloc(1, sizeof(*k));
+    assert_non_null(k);
+    snprintf(k->dir, sizeof(k->dir), "%s", dir);
+    assert_int_equal(record_prep_load(k, why, sizeof(why)), 0);
+    assert_null(k->prep.direct_var);
+    assert_memory_equal(k->prep.direct, j->prep.direct, 24 * sizeof(float));
+    free_job(k);
+
+    /* The current layout cut inside the variance: refused. */
+    assert_int_equal(record_prep_save(j), 0);
+    assert_int_equal(truncate(path, size - 4), 0);
+    k = calloc(1, sizeof(*k));
+    assert_non_null(k);
+    snprintf(k->dir, sizeof(k->dir), "%s", dir);
+    assert_int_not_equal(record_prep_load(k, why, sizeof(why)), 0);
+    free_job(k);
+    free_job(j);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(checkpoint_rows_round_trip_and_replace),
         cmocka_unit_test(atomic_write_leaves_the_whole_file_only),
+        cmocka_unit_test(prep_record_keeps_the_pass_variance),
     };
     return cmocka_run_group_tests(tests, setup, teardown);
 }
