@@ -385,6 +385,7 @@ static void end_job(struct job *j, enum mf_engine_stop stop, enum mf_wire_job_st
     r->direct_seconds = j->prep.direct_seconds;
     r->direct_samples = j->prep.direct_samples;
     r->direct_refined = j->prep.direct_refined;
+    r->direct_var_unknown = j->prep.direct_var == NULL;
     r->plan = j->prep.plan;
     r->caustic_on = j->prep.caustic_on;
     r->caustic = j->prep.caustic;

@@ -691,6 +691,7 @@ int mf_engine_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
     res->direct_seconds = prep.direct_seconds;
     res->direct_samples = prep.direct_samples;
     res->direct_refined = prep.direct_refined;
+    res->direct_var_unknown = prep.direct_var == NULL;
     res->plan = prep.plan;
     res->caustic_on = prep.caustic_on;
     res->caustic = prep.caustic;

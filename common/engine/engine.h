@@ -80,7 +80,10 @@ struct mf_engine_result {
     double *class_b, *class_se;
     double pool_seconds, direct_seconds, chain_seconds, seconds;
     uint64_t direct_samples, direct_refined; /* see struct mf_engine_prep */
-    int caustic_on;                          /* see struct mf_engine_prep */
+    /* 1 when the separate pass's per-pixel variance is not in the estimate
+     * (a farm job restored from a prep record that predates it) */
+    int direct_var_unknown;
+    int caustic_on; /* see struct mf_engine_prep */
     struct mf_caustic_result caustic;
     struct mf_plan plan;
     uint64_t mutations;

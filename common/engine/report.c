@@ -181,6 +181,8 @@ int mf_report_write(const char *path, const char *scene, const struct mf_engine_
     json_object_set_new(est, "separate_pass_samples", json_integer((json_int_t)r->direct_samples));
     json_object_set_new(est, "separate_pass_refined_pixels",
                         json_integer((json_int_t)r->direct_refined));
+    json_object_set_new(est, "separate_pass_variance_in_estimate",
+                        json_boolean(!r->direct_var_unknown));
     if (r->caustic_on) {
         const struct mf_caustic_result *c = &r->caustic;
         json_t *cp =
