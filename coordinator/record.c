@@ -16,7 +16,10 @@
 #include "coord_int.h"
 
 #define JOB_MAGIC 0x314f4a464dULL  /* "MFJO1" */
-#define PREP_MAGIC 0x325250464dULL /* "MFPR2": with the caustic pass */
+#define PREP_MAGIC 0x335250464dULL /* "MFPR3": the pass's variance, the pool's per-pixel errors */
+/* The layout before it ("MFPR2"): loads, the variance and the per-pixel
+ * errors unknown. */
+#define PREP_MAGIC_NO_VAR 0x325250464dULL
 /* The caustic pass's result up to its timing and the plan's estimates,
  * which only the report of the run that made them needs: the record's
  * layout stays as it was, and a restart reports the pass without them. */
@@ -142,8 +145,10 @@ static int save(const struct job *j, const char *name, struct record_buf *b)
     return rc;
 }
 
-static int open_in(const struct job *j, const char *name, struct record_in *r, uint64_t magic,
-                   char *why, size_t why_len)
+/* Opens a record whose magic is magic or, when older is not 0, older;
+ * returns 1 for older, 0 for magic, or a negative code. */
+static int open_in_either(const struct job *j, const char *name, struct record_in *r,
+                          uint64_t magic, uint64_t older, char *why, size_t why_len)
 {
     char path[4300];
     path_of(j, name, path, sizeof(path));
@@ -153,7 +158,10 @@ static int open_in(const struct job *j, const char *name, struct record_in *r, u
         snprintf(why, why_len, "%s is missing", name);
         return MF_EIO;
     }
-    if (record_get_u64(r) != magic) {
+    uint64_t got = record_get_u64(r);
+    if (older != 0 && got == older)
+        return 1;
+    if (got != magic) {
         snprintf(why, why_len, "%s is not a record of this coordinator's layout", name);
         fclose(r->f);
         return MF_EINVAL;
@@ -161,15 +169,10 @@ static int open_in(const struct job *j, const char *name, struct record_in *r, u
     return 0;
 }
 
-/* Whether nothing is left to read (a record of an older layout ends
- * where a newer one goes on). */
-static int at_end(struct record_in *r)
+static int open_in(const struct job *j, const char *name, struct record_in *r, uint64_t magic,
+                   char *why, size_t why_len)
 {
-    int c = fgetc(r->f);
-    if (c == EOF)
-        return 1;
-    ungetc(c, r->f);
-    return 0;
+    return open_in_either(j, name, r, magic, 0, why, why_len);
 }
 
 static int close_in(struct record_in *r, const char *name, char *why, size_t why_len)
@@ -238,6 +241,16 @@ int record_job_load(struct job *j, char *why, size_t why_len)
     return close_in(&r, "job.rec", why, why_len);
 }
 
+/* Reads n floats into a new array at *out; returns 1 on failure. */
+static int load_floats(struct record_in *r, float **out, size_t n)
+{
+    *out = malloc(n * sizeof(float));
+    if (*out == NULL)
+        return 1;
+    record_get(r, *out, n * sizeof(float));
+    return r->failed;
+}
+
 int record_prep_save(const struct job *j)
 {
     const struct mf_engine_prep *p = &j->prep;
@@ -282,14 +295,14 @@ int record_prep_save(const struct job *j)
     record_put_u64(&b, p->direct != NULL);
     if (p->direct)
         record_put(&b, p->direct, floats * sizeof(float));
-    /* Appended last, so that a record written before it was kept still
-     * loads (record_prep_load then leaves it NULL). */
+    record_put_u64(&b, p->direct_var != NULL);
+    if (p->direct_var)
+        record_put(&b, p->direct_var, floats / 3 * sizeof(float));
     record_put_u64(&b, p->scale_rel2 != NULL);
     if (p->scale_rel2)
         record_put(&b, p->scale_rel2, floats / 3 * sizeof(float));
-    for (int c = 0; c < pool->classes; c++) {
+    for (int c = 0; c < pool->classes; c++)
         record_put(&b, &pool->cls[c].ess, sizeof(double));
-    }
     return save(j, "prep.rec", &b);
 }
 
@@ -297,9 +310,10 @@ int record_prep_load(struct job *j, char *why, size_t why_len)
 {
     struct mf_engine_prep *p = &j->prep;
     struct record_in r;
-    int rc = open_in(j, "prep.rec", &r, PREP_MAGIC, why, why_len);
+    int rc = open_in_either(j, "prep.rec", &r, PREP_MAGIC, PREP_MAGIC_NO_VAR, why, why_len);
     if (rc < 0)
         return rc;
+    int older = rc == 1;
     record_expect(&r, sizeof(j->setup));
     record_get(&r, &j->setup, sizeof(j->setup));
     int dims[4];
@@ -373,16 +387,16 @@ int record_prep_load(struct job *j, char *why, size_t why_len)
         else
             r.failed = 1;
     }
-    if (!r.failed && !at_end(&r) && record_get_u64(&r)) {
-        size_t pixels = (size_t)p->width * (size_t)p->height;
-        p->scale_rel2 = malloc(pixels * sizeof(float));
-        if (p->scale_rel2)
-            record_get(&r, p->scale_rel2, pixels * sizeof(float));
-        else
-            r.failed = 1;
-    }
-    for (int c = 0; !r.failed && !at_end(&r) && c < pool->classes; c++) {
+    if (!older && !r.failed && record_get_u64(&r))
+        r.failed = load_floats(&r, &p->direct_var, (size_t)p->width * (size_t)p->height);
+    if (!older && !r.failed && record_get_u64(&r))
+        r.failed = load_floats(&r, &p->scale_rel2, (size_t)p->width * (size_t)p->height);
+    for (int c = 0; !older && !r.failed && c < pool->classes; c++)
         record_get(&r, &pool->cls[c].ess, sizeof(double));
-    }
+    if (older && !r.failed)
+        mf_log_warn("coordinator: job %s: prep.rec predates the separate pass's per-pixel "
+                    "variance and the pool's per-pixel errors; the job's error estimate counts "
+                    "the first as 0 (unknown) and the second as one global se(b*) / b*",
+                    j->id);
     return close_in(&r, "prep.rec", why, why_len);
 }

@@ -87,7 +87,10 @@ struct mf_engine_result {
     double *class_b, *class_se, *class_ess;
     double pool_seconds, direct_seconds, chain_seconds, seconds;
     uint64_t direct_samples, direct_refined; /* see struct mf_engine_prep */
-    int caustic_on;                          /* see struct mf_engine_prep */
+    /* 1 when the separate pass's per-pixel variance is not in the estimate
+     * (a farm job restored from a prep record that predates it) */
+    int direct_var_unknown;
+    int caustic_on; /* see struct mf_engine_prep */
     struct mf_caustic_result caustic;
     struct mf_plan plan;
     uint64_t mutations;
@@ -135,6 +138,12 @@ struct mf_engine_seed {
 struct mf_engine_prep {
     int width, height, chains, groups;
     float *direct; /* the separate pass, RGB, already normalized */
+    /* Per pixel, the variance of the separate pass's luminance (of the
+     * mean of its 8 batches); joins the chains' in every error estimate
+     * (mf_stop_measure). NULL when unknown (a checkpoint from before it
+     * was kept), counted as 0. The caustic pass's noise is not in it: that
+     * is caustic_relmse. */
+    float *direct_var;
     struct mf_pool pool;
     /* Per pixel, the chains' relative variance from the pool's b* errors
      * (mf_pool_scale_rel2), or NULL (a record from before it was kept):
