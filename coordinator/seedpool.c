@@ -70,6 +70,10 @@ int seedpool_job_buffers(struct job *j)
         j->group_mean ? j->group_region_z + (size_t)j->prep.groups * regions : NULL;
     if (rc == 0 && (!j->image || !j->se || !j->res.group_rel_rms || !j->group_mean))
         rc = MF_ENOMEM;
+    /* The pool's per-depth figures, so that the job's status can say
+     * while it runs that a depth class is too thin to trust. */
+    if (rc == 0)
+        rc = mf_engine_result_set_pool(&j->res, &j->prep.pool);
     /* At least 16 deltas per chain, so that R-hat has batches to use. */
     j->segment_cap = mf_stop_segment_cap(&j->opt, n / 3, j->prep.chains);
     return rc;

@@ -564,6 +564,15 @@ int mf_engine_result_set_pool(struct mf_engine_result *res, const struct mf_pool
     summary.classes = 0;
     res->pool_stats = summary;
     res->pool_seconds = pool->seconds;
+    /* Called again (the farm sets it when chains start and when the job
+     * ends): the earlier copy goes. */
+    free(res->class_depth);
+    free(res->class_b);
+    free(res->class_se);
+    free(res->class_ess);
+    res->class_depth = NULL;
+    res->class_b = res->class_se = res->class_ess = NULL;
+    res->classes = 0;
     if (pool->classes == 0)
         return 0;
     res->class_depth = calloc((size_t)pool->classes, sizeof(int));
