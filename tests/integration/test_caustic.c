@@ -268,6 +268,16 @@ static int plan_has(const struct mf_plan *p, const char *name, int used)
     return 0;
 }
 
+/* The engine's options for the water scene's MMLT jobs. */
+static void engine_options(struct mf_engine_options *opt)
+{
+    mf_engine_options_init(opt);
+    opt->kind = MF_MLT_MMLT;
+    opt->groups = 4;
+    opt->threads = 2;
+    opt->seed = 3;
+}
+
 /* The engine (MMLT) on the point-lit scene: with the default (auto) the
  * scene analysis turns the pass on, the plan names it, and the image has
  * the light (within 5 %: the pass's accuracy is checked above; this checks
@@ -281,11 +291,7 @@ static void test_caustic_engine_auto_and_off(void **state)
     water_scene(0.0, 20.0, &s, &bvh);
     double exact = reference_mean(s, 0.0, 20.0);
     struct mf_engine_options opt;
-    mf_engine_options_init(&opt);
-    opt.kind = MF_MLT_MMLT;
-    opt.groups = 4;
-    opt.threads = 2;
-    opt.seed = 3;
+    engine_options(&opt);
     opt.mutations_per_pixel = 2;
     struct mf_engine_result r;
     assert_int_equal(mf_engine_render(s, bvh, &opt, &r), 0);
@@ -339,11 +345,7 @@ static void test_caustic_engine_sized_by_a_measured_round(void **state)
     assert_true(cost.share > 0.0 && cost.share <= 1.0);
 
     struct mf_engine_options opt;
-    mf_engine_options_init(&opt);
-    opt.kind = MF_MLT_MMLT;
-    opt.groups = 4;
-    opt.threads = 2;
-    opt.seed = 3;
+    engine_options(&opt);
     opt.time_budget = 2.0;
     struct mf_engine_result r;
     assert_int_equal(mf_engine_render(s, bvh, &opt, &r), 0);
