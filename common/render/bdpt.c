@@ -292,7 +292,8 @@ static float geometry(struct mf_path_ctx *ctx, const struct vertex *a, const str
  * estimate Le / (pmf pdf_dir) in solid angle, times f, the cosine at pt and
  * visibility out of the scene. */
 static struct mf_rgb connect_infinite(struct mf_path_ctx *ctx, const struct vertex *pt, int li,
-                                      float pmf, const float u[2], struct vertex *sampled)
+                                      float pmf, const float u[2], struct vertex *sampled,
+                                      struct mis_ends *ends)
 {
     const struct mf_scene *s = ctx->scene;
     const struct mf_light *l = &s->lights[li];
@@ -309,7 +310,8 @@ static struct mf_rgb connect_infinite(struct mf_path_ctx *ctx, const struct vert
     sampled->pdf_fwd = pdf_light_origin(s, sampled);
     struct mf_rgb le = mf_light_infinite_radiance(l, w);
     sampled->beta = mf_rgb_scale(le, 1.0f / (pmf * pdf_dir));
-    struct mf_rgb f = vertex_f(pt, sampled, MF_TRANSPORT_RADIANCE);
+    struct mf_rgb f = vertex_f(pt, sampled, MF_TRANSPORT_RADIANCE, &ends->p_to_q);
+    ends->has_p = 1;
     struct mf_rgb c = mf_rgb_mul(mf_rgb_mul(pt->beta, f), sampled->beta);
     if (mf_rgb_is_black(c))
         return c;
@@ -318,7 +320,8 @@ static struct mf_rgb connect_infinite(struct mf_path_ctx *ctx, const struct vert
 
 /* s = 1: connect camera vertex pt to a freshly sampled light point. */
 static struct mf_rgb connect_light(struct mf_bdpt *b, struct mf_path_ctx *ctx,
-                                   struct mf_sampler *sampler, int nt, struct vertex *sampled)
+                                   struct mf_sampler *sampler, int nt, struct vertex *sampled,
+                                   struct mis_ends *ends)
 {
     const struct mf_scene *s = ctx->scene;
     const struct vertex *pt = &b->camera[nt - 1];
@@ -332,7 +335,7 @@ static struct mf_rgb connect_light(struct mf_bdpt *b, struct mf_path_ctx *ctx,
         return mf_rgb(0, 0, 0);
     const struct mf_light *l = &s->lights[li];
     if (mf_light_at_infinity(l))
-        return connect_infinite(ctx, pt, li, pmf, u, sampled);
+        return connect_infinite(ctx, pt, li, pmf, u, sampled, ends);
     struct mf_light_point lp;
     mf_light_sample_point(s, l, u[0], u[1], &lp);
     memset(sampled, 0, sizeof(*sampled));
@@ -346,7 +349,8 @@ static struct mf_rgb connect_light(struct mf_bdpt *b, struct mf_path_ctx *ctx,
     struct mf_rgb le = mf_light_emitted(l, lp.n, mf_v3_neg(w));
     /* Area-measure estimate: Le / (pmf * pdf_area), times f and G. */
     sampled->beta = mf_rgb_scale(le, 1.0f / sampled->pdf_fwd);
-    struct mf_rgb f = vertex_f(pt, sampled, MF_TRANSPORT_RADIANCE);
+    struct mf_rgb f = vertex_f(pt, sampled, MF_TRANSPORT_RADIANCE, &ends->p_to_q);
+    ends->has_p = 1;
     struct mf_rgb c = mf_rgb_mul(mf_rgb_mul(pt->beta, f), sampled->beta);
     if (mf_rgb_is_black(c))
         return c;
@@ -355,7 +359,8 @@ static struct mf_rgb connect_light(struct mf_bdpt *b, struct mf_path_ctx *ctx,
 
 /* t = 1: connect light vertex qs to the pinhole; sets the raster point. */
 static struct mf_rgb connect_camera(struct mf_bdpt *b, struct mf_path_ctx *ctx, int ns,
-                                    struct vertex *sampled, float *rx, float *ry)
+                                    struct vertex *sampled, struct mis_ends *ends, float *rx,
+                                    float *ry)
 {
     const struct mf_scene *s = ctx->scene;
     const struct vertex *qs = &b->light[ns - 1];
@@ -373,7 +378,8 @@ static struct mf_rgb connect_camera(struct mf_bdpt *b, struct mf_path_ctx *ctx, 
     float we = mf_camera_importance(&s->camera, w) * mf_v3_dot(w, s->camera.frame.n);
     sampled->beta = mf_rgb(we, we, we);
     /* s >= 2 here (s = t = 1 is never used), so qs is a surface. */
-    struct mf_rgb f = vertex_f(qs, sampled, MF_TRANSPORT_IMPORTANCE);
+    struct mf_rgb f = vertex_f(qs, sampled, MF_TRANSPORT_IMPORTANCE, &ends->q_to_p);
+    ends->has_q = 1;
     struct mf_rgb c = mf_rgb_mul(mf_rgb_mul(qs->beta, f), sampled->beta);
     if (mf_rgb_is_black(c))
         return c;
@@ -381,13 +387,21 @@ static struct mf_rgb connect_camera(struct mf_bdpt *b, struct mf_path_ctx *ctx, 
 }
 
 /* General s >= 2, t >= 2 connection. */
-static struct mf_rgb connect_inner(struct mf_bdpt *b, struct mf_path_ctx *ctx, int ns, int nt)
+static struct mf_rgb connect_inner(struct mf_bdpt *b, struct mf_path_ctx *ctx, int ns, int nt,
+                                   struct mis_ends *ends)
 {
     const struct vertex *qs = &b->light[ns - 1], *pt = &b->camera[nt - 1];
     if (!connectible(qs) || !connectible(pt))
         return mf_rgb(0, 0, 0);
-    struct mf_rgb c = mf_rgb_mul(mf_rgb_mul(qs->beta, vertex_f(qs, pt, MF_TRANSPORT_IMPORTANCE)),
-                                 mf_rgb_mul(vertex_f(pt, qs, MF_TRANSPORT_RADIANCE), pt->beta));
+    /* toward(pt, qs) is toward(qs, pt) negated, to the bit: the difference
+     * of the two points and its length are the same either way. */
+    struct mf_v3 w = toward(qs, pt);
+    ends->q_to_p = mf_frame_to_local(&qs->frame, w);
+    ends->p_to_q = mf_frame_to_local(&pt->frame, mf_v3_neg(w));
+    ends->has_q = ends->has_p = 1;
+    struct mf_rgb fq = vertex_f_dir(qs, w, ends->q_to_p, MF_TRANSPORT_IMPORTANCE);
+    struct mf_rgb fp = vertex_f_dir(pt, mf_v3_neg(w), ends->p_to_q, MF_TRANSPORT_RADIANCE);
+    struct mf_rgb c = mf_rgb_mul(mf_rgb_mul(qs->beta, fq), mf_rgb_mul(fp, pt->beta));
     if (mf_rgb_is_black(c))
         return c;
     return mf_rgb_scale(c, geometry(ctx, qs, pt));
@@ -439,6 +453,7 @@ static struct mf_rgb connect(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct 
 {
     const struct mf_scene *s = ctx->scene;
     struct vertex sampled; /* filled in by connect_light and connect_camera */
+    struct mis_ends ends = {.has_q = 0, .has_p = 0};
     struct mf_rgb c;
     if (b->opt.caustic_pass && owned_by_caustic_pass(b, ns, nt)) {
         if (ns == 1) {
@@ -450,16 +465,16 @@ static struct mf_rgb connect(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct 
     if (ns == 0)
         c = connect_none(b, s, nt);
     else if (ns == 1)
-        c = connect_light(b, ctx, sampler, nt, &sampled);
+        c = connect_light(b, ctx, sampler, nt, &sampled, &ends);
     else if (!wanted(b, ns, nt))
         return mf_rgb(0, 0, 0);
     else if (nt == 1)
-        c = connect_camera(b, ctx, ns, &sampled, px, py);
+        c = connect_camera(b, ctx, ns, &sampled, &ends, px, py);
     else
-        c = connect_inner(b, ctx, ns, nt);
+        c = connect_inner(b, ctx, ns, nt, &ends);
     if (mf_rgb_is_black(c) || !wanted(b, ns, nt))
         return mf_rgb(0, 0, 0);
-    return mf_rgb_scale(c, mis_weight(b, s, b->light, b->camera, &sampled, ns, nt));
+    return mf_rgb_scale(c, mis_weight(b, s, b->light, b->camera, &sampled, &ends, ns, nt));
 }
 
 int mf_bdpt_sample(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct mf_sampler *sampler, float rx,
@@ -560,7 +575,8 @@ int mf_bdpt_path_mis_weights(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct 
             ((ns > 1 && !connectible(&b->light[ns - 1])) || !connectible(&b->camera[nt - 1])))
             continue;
         const struct vertex *sampled = ns == 1 ? &b->light[0] : &b->camera[0];
-        weights[ns] = mis_weight(b, s, b->light, b->camera, sampled, ns, nt);
+        struct mis_ends none = {.has_q = 0, .has_p = 0};
+        weights[ns] = mis_weight(b, s, b->light, b->camera, sampled, &none, ns, nt);
     }
     return n;
 }

@@ -98,11 +98,9 @@ static inline float convert_density(float pdf, const struct vertex *from, const 
  * camera-side vertex carries |w.ns| / |w.ng| (its cosine is the shading
  * one), a light-side one |wo.ns| / |wo.ng| (the adjoint BSDF's correction,
  * Veach's thesis, section 5.3). Both are 1 without shading normals. */
-static inline struct mf_rgb vertex_f(const struct vertex *v, const struct vertex *next,
-                                     enum mf_transport mode)
+static inline struct mf_rgb vertex_f_dir(const struct vertex *v, struct mf_v3 w, struct mf_v3 wl,
+                                         enum mf_transport mode)
 {
-    struct mf_v3 w = toward(v, next);
-    struct mf_v3 wl = mf_frame_to_local(&v->frame, w);
     struct mf_rgb f = mf_bsdf_eval(v->mat, v->wo_local, wl, mode);
     struct mf_v3 side = mode == MF_TRANSPORT_RADIANCE ? w : v->wo;
     float cos_s = mode == MF_TRANSPORT_RADIANCE ? wl.z : v->wo_local.z;
@@ -110,6 +108,16 @@ static inline struct mf_rgb vertex_f(const struct vertex *v, const struct vertex
     if (!(cos_g > 0.0f))
         return mf_rgb(0, 0, 0);
     return mf_rgb_scale(f, fabsf(cos_s) / cos_g);
+}
+
+/* vertex_f_dir with w = toward(v, next) in world and local form: a
+ * connection computes them once and hands the local one to mis_weight. */
+static inline struct mf_rgb vertex_f(const struct vertex *v, const struct vertex *next,
+                                     enum mf_transport mode, struct mf_v3 *wl_out)
+{
+    struct mf_v3 w = toward(v, next);
+    *wl_out = mf_frame_to_local(&v->frame, w);
+    return vertex_f_dir(v, w, *wl_out, mode);
 }
 
 /* Area density at `next` of light vertex v emitting towards it. From
@@ -166,6 +174,17 @@ static inline float vertex_pdf(const struct mf_scene *s, const struct vertex *v,
     return convert_density(pdf, v, next);
 }
 
+/* vertex_pdf_both at a surface v whose direction towards b is known in
+ * v's frame (lb, computed from toward(v, b) as below). */
+static inline void surface_pdf_both(const struct vertex *v, const struct vertex *a,
+                                    const struct vertex *b, struct mf_v3 lb, float *to_b,
+                                    float *to_a)
+{
+    struct mf_v3 la = mf_frame_to_local(&v->frame, toward(v, a));
+    *to_b = convert_density(mf_bsdf_pdf(v->mat, la, lb), v, b);
+    *to_a = convert_density(mf_bsdf_pdf(v->mat, lb, la), v, a);
+}
+
 /* vertex_pdf(s, v, a, b) into *to_b and vertex_pdf(s, v, b, a) into *to_a.
  * At a surface the two share their directions and those directions' local
  * forms, which are computed once here (the same operations, so the same
@@ -179,10 +198,7 @@ static inline void vertex_pdf_both(const struct mf_scene *s, const struct vertex
         *to_a = vertex_pdf(s, v, b, a);
         return;
     }
-    struct mf_v3 la = mf_frame_to_local(&v->frame, toward(v, a));
-    struct mf_v3 lb = mf_frame_to_local(&v->frame, toward(v, b));
-    *to_b = convert_density(mf_bsdf_pdf(v->mat, la, lb), v, b);
-    *to_a = convert_density(mf_bsdf_pdf(v->mat, lb, la), v, a);
+    surface_pdf_both(v, a, b, mf_frame_to_local(&v->frame, toward(v, b)), to_b, to_a);
 }
 
 static inline double mis_power(const struct mf_bdpt *b, double r)
@@ -201,12 +217,34 @@ struct mis_rev {
     float cam_end, cam_before, light_end, light_before;
 };
 
+/* The connection's direction at each end towards the other, in that end's
+ * shading frame, as the connection's BSDF evaluation there computed it
+ * (from toward(), so the same bits); has_q, has_p say which ends have one
+ * (surfaces whose BSDF the connection evaluated). */
+struct mis_ends {
+    struct mf_v3 q_to_p, p_to_q;
+    int has_q, has_p;
+};
+
+/* vertex_pdf_both(s, v, a, b, ...), with v's direction towards b in its
+ * frame taken from *lb when has_lb. */
+static inline void end_pdf_both(const struct mf_scene *s, const struct vertex *v,
+                                const struct vertex *a, const struct vertex *b, int has_lb,
+                                const struct mf_v3 *lb, float *to_b, float *to_a)
+{
+    if (has_lb)
+        surface_pdf_both(v, a, b, *lb, to_b, to_a);
+    else
+        vertex_pdf_both(s, v, a, b, to_b, to_a);
+}
+
 /* Fills in the (up to four) reverse densities next to connection (ns, nt);
  * qs and pt are the connection's ends as the strategy sees them (the
  * sampled vertex for s = 1 or t = 1). */
 static inline void mis_connection(const struct mf_scene *s, const struct vertex *qs,
                                   const struct vertex *qs_minus, const struct vertex *pt,
-                                  const struct vertex *pt_minus, struct mis_rev *r)
+                                  const struct vertex *pt_minus, const struct mis_ends *ends,
+                                  struct mis_rev *r)
 {
     if (qs == NULL) {
         r->cam_end = pdf_light_origin(s, pt);
@@ -216,11 +254,13 @@ static inline void mis_connection(const struct mf_scene *s, const struct vertex 
     }
     /* Each end's densities towards its two neighbours, in pairs. */
     if (qs_minus)
-        vertex_pdf_both(s, qs, qs_minus, pt, &r->cam_end, &r->light_before);
+        end_pdf_both(s, qs, qs_minus, pt, ends->has_q, &ends->q_to_p, &r->cam_end,
+                     &r->light_before);
     else
         r->cam_end = vertex_pdf(s, qs, NULL, pt);
     if (pt_minus)
-        vertex_pdf_both(s, pt, pt_minus, qs, &r->light_end, &r->cam_before);
+        end_pdf_both(s, pt, pt_minus, qs, ends->has_p, &ends->p_to_q, &r->light_end,
+                     &r->cam_before);
     else
         r->light_end = vertex_pdf(s, pt, NULL, qs);
 }
@@ -233,7 +273,8 @@ static inline void mis_connection(const struct mf_scene *s, const struct vertex 
  * Those are overrides read by the ratio walk: no vertex is written. */
 static inline float mis_weight(const struct mf_bdpt *b, const struct mf_scene *s,
                                const struct vertex *light, const struct vertex *camera,
-                               const struct vertex *sampled, int ns, int nt)
+                               const struct vertex *sampled, const struct mis_ends *ends, int ns,
+                               int nt)
 {
     if (ns + nt == 2 || b->opt.mis == MF_MIS_NONE)
         return 1.0f;
@@ -241,7 +282,7 @@ static inline float mis_weight(const struct mf_bdpt *b, const struct mf_scene *s
     const struct vertex *pt = nt == 1 ? sampled : &camera[nt - 1];
     const struct vertex *qs = ns == 1 ? sampled : (ns > 1 ? &light[ns - 1] : NULL);
     struct mis_rev rev = {0};
-    mis_connection(s, qs, ns > 1 ? &light[ns - 2] : NULL, pt, nt > 1 ? &camera[nt - 2] : NULL,
+    mis_connection(s, qs, ns > 1 ? &light[ns - 2] : NULL, pt, nt > 1 ? &camera[nt - 2] : NULL, ends,
                    &rev);
 
     /* Walk outwards from the connection, multiplying density ratios.
