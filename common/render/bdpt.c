@@ -375,7 +375,10 @@ static struct mf_rgb connect_camera(struct mf_bdpt *b, struct mf_path_ctx *ctx, 
     sampled->light = -1;
     /* The pinhole is not a surface, so geometry() leaves out its cosine:
      * fold it in here, with We. */
-    float we = mf_camera_importance(&s->camera, w) * mf_v3_dot(w, s->camera.frame.n);
+    float we;
+    mf_camera_on_image(&s->camera, w, &we, &ends->camera_pdf);
+    ends->has_camera = 1;
+    we *= mf_v3_dot(w, s->camera.frame.n);
     sampled->beta = mf_rgb(we, we, we);
     /* s >= 2 here (s = t = 1 is never used), so qs is a surface. */
     struct mf_rgb f = vertex_f(qs, sampled, MF_TRANSPORT_IMPORTANCE, &ends->q_to_p);
@@ -453,7 +456,7 @@ static struct mf_rgb connect(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct 
 {
     const struct mf_scene *s = ctx->scene;
     struct vertex sampled; /* filled in by connect_light and connect_camera */
-    struct mis_ends ends = {.has_q = 0, .has_p = 0};
+    struct mis_ends ends = {.has_q = 0, .has_p = 0, .has_camera = 0};
     struct mf_rgb c;
     if (b->opt.caustic_pass && owned_by_caustic_pass(b, ns, nt)) {
         if (ns == 1) {
@@ -575,7 +578,7 @@ int mf_bdpt_path_mis_weights(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct 
             ((ns > 1 && !connectible(&b->light[ns - 1])) || !connectible(&b->camera[nt - 1])))
             continue;
         const struct vertex *sampled = ns == 1 ? &b->light[0] : &b->camera[0];
-        struct mis_ends none = {.has_q = 0, .has_p = 0};
+        struct mis_ends none = {.has_q = 0, .has_p = 0, .has_camera = 0};
         weights[ns] = mis_weight(b, s, b->light, b->camera, sampled, &none, ns, nt);
     }
     return n;

@@ -220,10 +220,13 @@ struct mis_rev {
 /* The connection's direction at each end towards the other, in that end's
  * shading frame, as the connection's BSDF evaluation there computed it
  * (from toward(), so the same bits); has_q, has_p say which ends have one
- * (surfaces whose BSDF the connection evaluated). */
+ * (surfaces whose BSDF the connection evaluated). For t = 1, has_camera
+ * says camera_pdf holds the sampled pinhole's solid-angle density towards
+ * qs, computed with its importance from the same direction. */
 struct mis_ends {
     struct mf_v3 q_to_p, p_to_q;
-    int has_q, has_p;
+    int has_q, has_p, has_camera;
+    float camera_pdf;
 };
 
 /* vertex_pdf_both(s, v, a, b, ...), with v's direction towards b in its
@@ -262,7 +265,8 @@ static inline void mis_connection(const struct mf_scene *s, const struct vertex 
         end_pdf_both(s, pt, pt_minus, qs, ends->has_p, &ends->p_to_q, &r->light_end,
                      &r->cam_before);
     else
-        r->light_end = vertex_pdf(s, pt, NULL, qs);
+        r->light_end = ends->has_camera ? convert_density(ends->camera_pdf, pt, qs)
+                                        : vertex_pdf(s, pt, NULL, qs);
 }
 
 /* The weight of strategy (s, t) for the path formed by light[0..s-1] and

@@ -49,21 +49,38 @@ int mf_camera_project(const struct mf_camera *cam, struct mf_v3 p, double *rx, d
     return isfinite(*rx) && isfinite(*ry);
 }
 
-float mf_camera_importance(const struct mf_camera *cam, struct mf_v3 dir)
+static float importance_of(const struct mf_camera *cam, float c)
 {
-    float c = mf_v3_dot(dir, cam->frame.n), rx, ry;
-    if (!mf_camera_raster(cam, dir, &rx, &ry))
-        return 0.0f;
     float c2 = c * c;
     return 1.0f / (cam->image_area * c2 * c2);
 }
 
-float mf_camera_pdf_dir(const struct mf_camera *cam, struct mf_v3 dir)
+static float pdf_dir_of(const struct mf_camera *cam, float c)
 {
-    float c = mf_v3_dot(dir, cam->frame.n), rx, ry;
+    return 1.0f / (cam->image_area * c * c * c);
+}
+
+float mf_camera_importance(const struct mf_camera *cam, struct mf_v3 dir)
+{
+    float rx, ry;
     if (!mf_camera_raster(cam, dir, &rx, &ry))
         return 0.0f;
-    return 1.0f / (cam->image_area * c * c * c);
+    return importance_of(cam, mf_v3_dot(dir, cam->frame.n));
+}
+
+float mf_camera_pdf_dir(const struct mf_camera *cam, struct mf_v3 dir)
+{
+    float rx, ry;
+    if (!mf_camera_raster(cam, dir, &rx, &ry))
+        return 0.0f;
+    return pdf_dir_of(cam, mf_v3_dot(dir, cam->frame.n));
+}
+
+void mf_camera_on_image(const struct mf_camera *cam, struct mf_v3 dir, float *we, float *pdf_dir)
+{
+    float c = mf_v3_dot(dir, cam->frame.n);
+    *we = importance_of(cam, c);
+    *pdf_dir = pdf_dir_of(cam, c);
 }
 
 int mf_camera_set_resolution(struct mf_camera *cam, int width, int height)

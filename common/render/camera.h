@@ -53,4 +53,8 @@ float mf_camera_importance(const struct mf_camera *cam, struct mf_v3 dir);
  * point: 1 / (A cos^3 theta); 0 outside the frame. */
 float mf_camera_pdf_dir(const struct mf_camera *cam, struct mf_v3 dir);
 
+/* Both of the above for a unit direction that mf_camera_raster() has put
+ * on the image (the same values, without projecting it again). */
+void mf_camera_on_image(const struct mf_camera *cam, struct mf_v3 dir, float *we, float *pdf_dir);
+
 #endif

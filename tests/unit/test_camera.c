@@ -66,6 +66,11 @@ static void test_camera_importance_normalized(void **state)
             sum += (double)(we * z) * 4.0 * M_PI;
             float pdf = mf_camera_pdf_dir(&c, w);
             assert_true(fabsf(pdf - we * z) < 1e-4f * pdf);
+            /* BDPT's t = 1 connections take both from one call: the
+             * same bits. */
+            float we2, pdf2;
+            mf_camera_on_image(&c, w, &we2, &pdf2);
+            assert_true(we2 == we && pdf2 == pdf);
         }
     }
     double est = sum / n;
