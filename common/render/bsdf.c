@@ -192,8 +192,8 @@ static float dielectric_pdf(const struct mf_material *m, struct mf_v3 wo, struct
     return pv * fabsf(mf_v3_dot(wi, wm)) / (a * a) * (1.0f - fr);
 }
 
-struct mf_rgb mf_bsdf_eval(const struct mf_material *m, struct mf_v3 wo, struct mf_v3 wi,
-                           enum mf_transport mode)
+struct mf_rgb mf_bsdf_eval_any(const struct mf_material *m, struct mf_v3 wo, struct mf_v3 wi,
+                               enum mf_transport mode)
 {
     switch (m->type) {
     case MF_MATERIAL_DIFFUSE:
@@ -214,7 +214,7 @@ struct mf_rgb mf_bsdf_eval(const struct mf_material *m, struct mf_v3 wo, struct 
     return mf_rgb(0, 0, 0);
 }
 
-float mf_bsdf_pdf(const struct mf_material *m, struct mf_v3 wo, struct mf_v3 wi)
+float mf_bsdf_pdf_any(const struct mf_material *m, struct mf_v3 wo, struct mf_v3 wi)
 {
     switch (m->type) {
     case MF_MATERIAL_DIFFUSE:

@@ -10,6 +10,8 @@
 #ifndef MF_RENDER_BSDF_H
 #define MF_RENDER_BSDF_H
 
+#include <math.h>
+
 #include "render/scene.h"
 
 enum mf_transport { MF_TRANSPORT_RADIANCE, MF_TRANSPORT_IMPORTANCE };
@@ -28,10 +30,28 @@ int mf_bsdf_is_delta(const struct mf_material *m);
  * changing a material's parameters by hand. */
 void mf_bsdf_prepare(struct mf_material *m);
 
-struct mf_rgb mf_bsdf_eval(const struct mf_material *m, struct mf_v3 wo, struct mf_v3 wi,
-                           enum mf_transport mode);
+/* Any material; mf_bsdf_eval and mf_bsdf_pdf below are the same
+ * functions with the diffuse case inline, since BDPT's densities and
+ * connections call them for every vertex and diffuse is the common case
+ * (the same expressions, so the same bits). */
+struct mf_rgb mf_bsdf_eval_any(const struct mf_material *m, struct mf_v3 wo, struct mf_v3 wi,
+                               enum mf_transport mode);
+float mf_bsdf_pdf_any(const struct mf_material *m, struct mf_v3 wo, struct mf_v3 wi);
 
-float mf_bsdf_pdf(const struct mf_material *m, struct mf_v3 wo, struct mf_v3 wi);
+static inline struct mf_rgb mf_bsdf_eval(const struct mf_material *m, struct mf_v3 wo,
+                                         struct mf_v3 wi, enum mf_transport mode)
+{
+    if (m->type != MF_MATERIAL_DIFFUSE)
+        return mf_bsdf_eval_any(m, wo, wi, mode);
+    return wo.z * wi.z > 0.0f ? mf_rgb_scale(m->albedo, MF_INV_PI) : mf_rgb(0, 0, 0);
+}
+
+static inline float mf_bsdf_pdf(const struct mf_material *m, struct mf_v3 wo, struct mf_v3 wi)
+{
+    if (m->type != MF_MATERIAL_DIFFUSE)
+        return mf_bsdf_pdf_any(m, wo, wi);
+    return wo.z * wi.z > 0.0f ? fabsf(wi.z) * MF_INV_PI : 0.0f;
+}
 
 /* Consumes exactly three numbers (u1, u2 for the direction, uc for the lobe)
  * whatever the material, so a path's sample layout does not depend on what
