@@ -17,11 +17,6 @@ static int is_smooth(const struct mf_material *m)
     return fmaxf(m->alpha_u, m->alpha_v) < MF_MATERIAL_SMOOTH_ALPHA;
 }
 
-int mf_bsdf_is_delta(const struct mf_material *m)
-{
-    return (m->type == MF_MATERIAL_CONDUCTOR || m->type == MF_MATERIAL_DIELECTRIC) && is_smooth(m);
-}
-
 void mf_bsdf_prepare(struct mf_material *m)
 {
     if (m->type == MF_MATERIAL_COATED_DIFFUSE)
@@ -362,7 +357,7 @@ int mf_bsdf_sample(const struct mf_material *m, struct mf_v3 wo, float u1, float
     return 0;
 }
 
-unsigned mf_bsdf_sample_used(const struct mf_material *m)
+unsigned mf_bsdf_sample_used_any(const struct mf_material *m)
 {
     switch (m->type) {
     case MF_MATERIAL_DIFFUSE:

@@ -23,7 +23,13 @@ struct mf_bsdf_sample {
     int delta;
 };
 
-int mf_bsdf_is_delta(const struct mf_material *m);
+/* Whether the material scatters only in delta directions (smooth
+ * conductors and dielectrics). Inline: every vertex asks. */
+static inline int mf_bsdf_is_delta(const struct mf_material *m)
+{
+    return (m->type == MF_MATERIAL_CONDUCTOR || m->type == MF_MATERIAL_DIELECTRIC) &&
+           fmaxf(m->alpha_u, m->alpha_v) < MF_MATERIAL_SMOOTH_ALPHA;
+}
 
 /* Derives a material's constants (the coat's averages) from its
  * parameters; mf_scene_add_material() calls it. Call it again after
@@ -62,7 +68,13 @@ int mf_bsdf_sample(const struct mf_material *m, struct mf_v3 wo, float u1, float
 /* Which of those three numbers mf_bsdf_sample reads for this material: bit
  * 0 for u1, 1 for u2, 2 for uc (a sampler may pass over the others, see
  * mf_sampler_next_used). */
-unsigned mf_bsdf_sample_used(const struct mf_material *m);
+unsigned mf_bsdf_sample_used_any(const struct mf_material *m);
+
+/* Inline for diffuse, which reads u1 and u2 only. */
+static inline unsigned mf_bsdf_sample_used(const struct mf_material *m)
+{
+    return m->type == MF_MATERIAL_DIFFUSE ? 3u : mf_bsdf_sample_used_any(m);
+}
 
 /* Unpolarized Fresnel reflectance of a dielectric; cos_i may be negative
  * (inside), eta is inside / outside. */

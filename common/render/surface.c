@@ -20,12 +20,11 @@ static struct mf_rgb clamp01(struct mf_rgb c)
                   fminf(fmaxf(c.b, 0.0f), 1.0f));
 }
 
-const struct mf_material *mf_surface_material(const struct mf_scene *s, const struct mf_hit *hit,
-                                              struct mf_material *m)
+const struct mf_material *mf_surface_material_textured(const struct mf_scene *s,
+                                                       const struct mf_hit *hit,
+                                                       struct mf_material *m)
 {
     const struct mf_material *src = &s->materials[hit->material];
-    if (!src->textured)
-        return src;
     *m = *src;
     const int32_t *tex = src->tex;
     if (tex[MF_SLOT_ALBEDO] >= 0)
@@ -101,12 +100,10 @@ static struct mf_v3 bumped_normal(const struct mf_scene *s, const struct mf_hit 
     return mf_v3_dot(n, ns) < 0.0f ? mf_v3_neg(n) : n;
 }
 
-struct mf_frame mf_surface_frame(const struct mf_scene *s, const struct mf_hit *hit)
+struct mf_frame mf_surface_frame_bumped(const struct mf_scene *s, const struct mf_hit *hit)
 {
     const struct mf_material *m = &s->materials[hit->material];
-    if (m->textured && m->tex[MF_SLOT_BUMP] >= 0)
-        return mf_frame_from_normal(bumped_normal(s, hit, m->tex[MF_SLOT_BUMP]));
-    return mf_frame_from_normal(hit->ns);
+    return mf_frame_from_normal(bumped_normal(s, hit, m->tex[MF_SLOT_BUMP]));
 }
 
 float mf_surface_adjoint(struct mf_v3 wo, struct mf_v3 wi, struct mf_v3 ns, struct mf_v3 ng)
