@@ -16,6 +16,7 @@ endfunction()
 
 mf_test(test_error unit unit 30)
 mf_test(test_camera unit unit 30)
+mf_test(test_v3 unit unit 30)
 mf_test(test_film unit unit 60)
 mf_test(test_bsdf unit unit 120)
 mf_test(test_envmap unit unit 60)

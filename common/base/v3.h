@@ -8,6 +8,18 @@
 #define MF_PI 3.14159265358979323846f
 #define MF_INV_PI 0.31830988618379067154f
 
+/* fmaxf and fminf exactly as glibc's (a NaN loses to a number; of two
+ * equal numbers, b), inline: without leave to ignore NaNs the compiler
+ * calls the library for them, and a call spills every live float. */
+static inline float mf_maxf(float a, float b)
+{
+    return a > b || b != b ? a : b;
+}
+static inline float mf_minf(float a, float b)
+{
+    return a < b || b != b ? a : b;
+}
+
 struct mf_v3 {
     float x, y, z;
 };
@@ -65,7 +77,7 @@ static inline struct mf_v3 mf_v3_abs(struct mf_v3 a)
 }
 static inline float mf_v3_max_component(struct mf_v3 a)
 {
-    return fmaxf(a.x, fmaxf(a.y, a.z));
+    return mf_maxf(a.x, mf_maxf(a.y, a.z));
 }
 static inline float mf_v3_get(struct mf_v3 a, int i)
 {
@@ -135,7 +147,7 @@ static inline int mf_rgb_is_black(struct mf_rgb a)
 }
 static inline float mf_rgb_max(struct mf_rgb a)
 {
-    return fmaxf(a.r, fmaxf(a.g, a.b));
+    return mf_maxf(a.r, mf_maxf(a.g, a.b));
 }
 /* Rec. 709 luminance. */
 static inline float mf_rgb_luminance(struct mf_rgb a)

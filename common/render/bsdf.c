@@ -14,7 +14,7 @@ static struct mf_ggx ggx_of(const struct mf_material *m)
 
 static int is_smooth(const struct mf_material *m)
 {
-    return fmaxf(m->alpha_u, m->alpha_v) < MF_MATERIAL_SMOOTH_ALPHA;
+    return mf_maxf(m->alpha_u, m->alpha_v) < MF_MATERIAL_SMOOTH_ALPHA;
 }
 
 void mf_bsdf_prepare(struct mf_material *m)

@@ -28,7 +28,7 @@ struct mf_bsdf_sample {
 static inline int mf_bsdf_is_delta(const struct mf_material *m)
 {
     return (m->type == MF_MATERIAL_CONDUCTOR || m->type == MF_MATERIAL_DIELECTRIC) &&
-           fmaxf(m->alpha_u, m->alpha_v) < MF_MATERIAL_SMOOTH_ALPHA;
+           mf_maxf(m->alpha_u, m->alpha_v) < MF_MATERIAL_SMOOTH_ALPHA;
 }
 
 /* Derives a material's constants (the coat's averages) from its

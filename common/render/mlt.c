@@ -170,7 +170,7 @@ int mf_chain_run(struct mf_chain *c, struct mf_mlt_worker *w, const struct mf_ml
             cp = 0.0f;
             w->prop.count = 0;
         }
-        float a = c->c_cur > 0.0f ? fminf(1.0f, cp / c->c_cur) : 1.0f;
+        float a = c->c_cur > 0.0f ? mf_minf(1.0f, cp / c->c_cur) : 1.0f;
         if (a > 0.0f && cp > 0.0f)
             mf_film_splat_all(film, &w->prop, a / cp);
         if (a < 1.0f && c->c_cur > 0.0f)

@@ -31,14 +31,14 @@ static inline struct mf_v3 mf_warp_cosine_hemisphere(float u1, float u2)
 {
     float x, y;
     mf_warp_disk(u1, u2, &x, &y);
-    return mf_v3(x, y, sqrtf(fmaxf(0.0f, 1.0f - x * x - y * y)));
+    return mf_v3(x, y, sqrtf(mf_maxf(0.0f, 1.0f - x * x - y * y)));
 }
 
 /* Uniform direction on the unit sphere; density 1 / (4 pi). */
 static inline struct mf_v3 mf_warp_uniform_sphere(float u1, float u2)
 {
     float z = 1.0f - 2.0f * u1;
-    float r = sqrtf(fmaxf(0.0f, 1.0f - z * z));
+    float r = sqrtf(mf_maxf(0.0f, 1.0f - z * z));
     float phi = 2.0f * MF_PI * u2;
     return mf_v3(r * cosf(phi), r * sinf(phi), z);
 }
@@ -67,7 +67,7 @@ static inline struct mf_v3 mf_warp_equal_area_sphere(float u, float v)
     /* Within a quadrant phi runs from the x axis (av = 0) to the y axis. */
     float phi = (r == 0.0f ? 1.0f : (av - au) / r + 1.0f) * (MF_PI / 4.0f);
     float z = copysignf(1.0f - r * r, sd);
-    float s = r * sqrtf(fmaxf(0.0f, 2.0f - r * r));
+    float s = r * sqrtf(mf_maxf(0.0f, 2.0f - r * r));
     return mf_v3(copysignf(cosf(phi), a) * s, copysignf(sinf(phi), b) * s, z);
 }
 
@@ -75,7 +75,7 @@ static inline struct mf_v3 mf_warp_equal_area_sphere(float u, float v)
 static inline void mf_warp_equal_area_square(struct mf_v3 w, float *u, float *v)
 {
     float ax = fabsf(w.x), ay = fabsf(w.y);
-    float r = sqrtf(fmaxf(0.0f, 1.0f - fabsf(w.z)));
+    float r = sqrtf(mf_maxf(0.0f, 1.0f - fabsf(w.z)));
     /* The angle in the quadrant as a fraction of a right angle. */
     float phi = (ax == 0.0f && ay == 0.0f) ? 0.0f : atan2f(ay, ax) * (2.0f / MF_PI);
     float b = phi * r, a = r - b;
