@@ -39,8 +39,10 @@ static inline float next_float_away(float v, float dir)
     return v;
 }
 
-/* p offset along n (unit) by err onto the side of w. */
-static inline struct mf_v3 mf_ray_offset(struct mf_v3 p, struct mf_v3 n, float err, struct mf_v3 w)
+/* p offset along n (unit) by err onto the side of w. Always inlined: the
+ * compiler left it a call, and the call spilled the caller's floats. */
+__attribute__((always_inline)) static inline struct mf_v3
+mf_ray_offset(struct mf_v3 p, struct mf_v3 n, float err, struct mf_v3 w)
 {
     if (err == 0.0f)
         return p;
