@@ -14,13 +14,14 @@ CATS = [
                                                    r"relmse_with_windows)", f)),
     ("hit reconstruction", lambda f, o: re.match(r"(mf_bvh_intersect|fill_triangle_hit|fill_sphere_hit|"
                                                  r"shading_attributes|init_ray|mf_surface_frame|mf_surface_material|"
+                                                 r"mf_surface_frame_bumped|mf_surface_material_textured|"
                                                  r"mf_scene_triangle)$", f)),
     ("PSS bookkeeping", lambda f, o: re.match(r"(on_next_pss|on_next_n_pss|on_next_used_pss|pass_coord|read_coord|coord_at|remember|small_step|kelemen_step|exp2_neg|wrap01|mf_pss_|"
                                               r"__logf|__expf|mf_array_reserve|mf_rng)", f)),
     ("splatting", lambda f, o: re.match(r"(mf_film_splat|mf_splats_push)", f)),
     ("connection and MIS", lambda f, o: re.match(r"(connect|geometry|vertex_f|mis_weight|vertex_pdf|pdf_light|"
                                                  r"convert_density|toward|mf_bsdf_pdf|mf_bsdf_eval|mf_camera_pdf_dir|"
-                                                 r"mf_camera_raster|mf_camera_importance|mf_light_choose|"
+                                                 r"mf_camera_raster|mf_camera_importance|mf_camera_on_image|mf_light_choose|"
                                                  r"mf_light_emitted|mf_light_pmf|mf_light_pdf|mf_bvh_occluded|"
                                                  r"nextafterf|mf_ray_offset|next_float_away|err_band|on_surface|remap0|mis_power|is_delta_light|"
                                                  r"mis_connection)", f)),
