@@ -14,12 +14,7 @@ static struct mf_ggx ggx_of(const struct mf_material *m)
 
 static int is_smooth(const struct mf_material *m)
 {
-    return fmaxf(m->alpha_u, m->alpha_v) < MF_MATERIAL_SMOOTH_ALPHA;
-}
-
-int mf_bsdf_is_delta(const struct mf_material *m)
-{
-    return (m->type == MF_MATERIAL_CONDUCTOR || m->type == MF_MATERIAL_DIELECTRIC) && is_smooth(m);
+    return mf_maxf(m->alpha_u, m->alpha_v) < MF_MATERIAL_SMOOTH_ALPHA;
 }
 
 void mf_bsdf_prepare(struct mf_material *m)
@@ -192,8 +187,8 @@ static float dielectric_pdf(const struct mf_material *m, struct mf_v3 wo, struct
     return pv * fabsf(mf_v3_dot(wi, wm)) / (a * a) * (1.0f - fr);
 }
 
-struct mf_rgb mf_bsdf_eval(const struct mf_material *m, struct mf_v3 wo, struct mf_v3 wi,
-                           enum mf_transport mode)
+struct mf_rgb mf_bsdf_eval_any(const struct mf_material *m, struct mf_v3 wo, struct mf_v3 wi,
+                               enum mf_transport mode)
 {
     switch (m->type) {
     case MF_MATERIAL_DIFFUSE:
@@ -214,7 +209,7 @@ struct mf_rgb mf_bsdf_eval(const struct mf_material *m, struct mf_v3 wo, struct 
     return mf_rgb(0, 0, 0);
 }
 
-float mf_bsdf_pdf(const struct mf_material *m, struct mf_v3 wo, struct mf_v3 wi)
+float mf_bsdf_pdf_any(const struct mf_material *m, struct mf_v3 wo, struct mf_v3 wi)
 {
     switch (m->type) {
     case MF_MATERIAL_DIFFUSE:
@@ -362,7 +357,7 @@ int mf_bsdf_sample(const struct mf_material *m, struct mf_v3 wo, float u1, float
     return 0;
 }
 
-unsigned mf_bsdf_sample_used(const struct mf_material *m)
+unsigned mf_bsdf_sample_used_any(const struct mf_material *m)
 {
     switch (m->type) {
     case MF_MATERIAL_DIFFUSE:

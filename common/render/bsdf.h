@@ -10,6 +10,8 @@
 #ifndef MF_RENDER_BSDF_H
 #define MF_RENDER_BSDF_H
 
+#include <math.h>
+
 #include "render/scene.h"
 
 enum mf_transport { MF_TRANSPORT_RADIANCE, MF_TRANSPORT_IMPORTANCE };
@@ -21,17 +23,41 @@ struct mf_bsdf_sample {
     int delta;
 };
 
-int mf_bsdf_is_delta(const struct mf_material *m);
+/* Whether the material scatters only in delta directions (smooth
+ * conductors and dielectrics). Inline: every vertex asks. */
+static inline int mf_bsdf_is_delta(const struct mf_material *m)
+{
+    return (m->type == MF_MATERIAL_CONDUCTOR || m->type == MF_MATERIAL_DIELECTRIC) &&
+           mf_maxf(m->alpha_u, m->alpha_v) < MF_MATERIAL_SMOOTH_ALPHA;
+}
 
 /* Derives a material's constants (the coat's averages) from its
  * parameters; mf_scene_add_material() calls it. Call it again after
  * changing a material's parameters by hand. */
 void mf_bsdf_prepare(struct mf_material *m);
 
-struct mf_rgb mf_bsdf_eval(const struct mf_material *m, struct mf_v3 wo, struct mf_v3 wi,
-                           enum mf_transport mode);
+/* Any material; mf_bsdf_eval and mf_bsdf_pdf below are the same
+ * functions with the diffuse case inline, since BDPT's densities and
+ * connections call them for every vertex and diffuse is the common case
+ * (the same expressions, so the same bits). */
+struct mf_rgb mf_bsdf_eval_any(const struct mf_material *m, struct mf_v3 wo, struct mf_v3 wi,
+                               enum mf_transport mode);
+float mf_bsdf_pdf_any(const struct mf_material *m, struct mf_v3 wo, struct mf_v3 wi);
 
-float mf_bsdf_pdf(const struct mf_material *m, struct mf_v3 wo, struct mf_v3 wi);
+static inline struct mf_rgb mf_bsdf_eval(const struct mf_material *m, struct mf_v3 wo,
+                                         struct mf_v3 wi, enum mf_transport mode)
+{
+    if (m->type != MF_MATERIAL_DIFFUSE)
+        return mf_bsdf_eval_any(m, wo, wi, mode);
+    return wo.z * wi.z > 0.0f ? mf_rgb_scale(m->albedo, MF_INV_PI) : mf_rgb(0, 0, 0);
+}
+
+static inline float mf_bsdf_pdf(const struct mf_material *m, struct mf_v3 wo, struct mf_v3 wi)
+{
+    if (m->type != MF_MATERIAL_DIFFUSE)
+        return mf_bsdf_pdf_any(m, wo, wi);
+    return wo.z * wi.z > 0.0f ? fabsf(wi.z) * MF_INV_PI : 0.0f;
+}
 
 /* Consumes exactly three numbers (u1, u2 for the direction, uc for the lobe)
  * whatever the material, so a path's sample layout does not depend on what
@@ -42,7 +68,13 @@ int mf_bsdf_sample(const struct mf_material *m, struct mf_v3 wo, float u1, float
 /* Which of those three numbers mf_bsdf_sample reads for this material: bit
  * 0 for u1, 1 for u2, 2 for uc (a sampler may pass over the others, see
  * mf_sampler_next_used). */
-unsigned mf_bsdf_sample_used(const struct mf_material *m);
+unsigned mf_bsdf_sample_used_any(const struct mf_material *m);
+
+/* Inline for diffuse, which reads u1 and u2 only. */
+static inline unsigned mf_bsdf_sample_used(const struct mf_material *m)
+{
+    return m->type == MF_MATERIAL_DIFFUSE ? 3u : mf_bsdf_sample_used_any(m);
+}
 
 /* Unpolarized Fresnel reflectance of a dielectric; cos_i may be negative
  * (inside), eta is inside / outside. */
