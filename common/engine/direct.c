@@ -69,6 +69,43 @@ static void mark_emitter_edges(const struct mf_scene *scene, double *spread)
     }
 }
 
+/* Where the pilot's black meets its light: every pixel in a 3 x 3 block
+ * that holds both a pixel black in the pilot and one that was not gets a
+ * spread of half the block's brightest pilot luminance, as an emitter's
+ * edge does. This is the edge of what mark_emitter_edges cannot project:
+ * an infinite light (the sky through a window) and any emitter the
+ * pilot saw. A pixel black in the pilot beside a lit one may see the
+ * light over a sliver of its area; left to roulette, it is sampled in a
+ * share q of the batches, and its rare hit at weight 1 / q leaves a
+ * variance that 8 batches cannot estimate (mostly 0, once large). Both
+ * sides of the edge get extra samples (Neyman allocation); the dark side
+ * is no longer dark, so it is sampled in every batch. Only for a scene
+ * with an environment: triangle lights' edges are projected exactly, and
+ * on the demo box marking their pilot edges too (a ring of pixels fully
+ * lit or fully dark) spread the extra samples thinner and raised the
+ * pass's variance from 0.012 to 0.020 (test_direct). */
+static void mark_pilot_edges(int width, int height, const double *pilot, const unsigned char *dark,
+                             double *spread)
+{
+    for (int y = 0; y < height; y++) {
+        for (int x = 0; x < width; x++) {
+            int n_dark = 0, n_lit = 0;
+            double hi = 0.0;
+            for (int yy = y > 0 ? y - 1 : 0; yy <= y + 1 && yy < height; yy++) {
+                for (int xx = x > 0 ? x - 1 : 0; xx <= x + 1 && xx < width; xx++) {
+                    size_t r = (size_t)yy * (size_t)width + (size_t)xx;
+                    n_dark += dark[r];
+                    n_lit += !dark[r];
+                    hi = fmax(hi, pilot[r]);
+                }
+            }
+            size_t p = (size_t)y * (size_t)width + (size_t)x;
+            if (n_dark > 0 && n_lit > 0)
+                spread[p] = fmax(spread[p], 0.5 * hi);
+        }
+    }
+}
+
 /* The emitters seen directly (and optionally direct light).
  *
  * A pilot of two independent 2-spp images measures each pixel's spread;
@@ -81,8 +118,9 @@ static void mark_emitter_edges(const struct mf_scene *scene, double *spread)
  * nothing; its 8 independent batches give the image mean a standard
  * error and each pixel a variance (mf_direct_batch_variance).
  *
- * A pixel that was black in every pilot sample and lies on no emitter
- * edge almost surely sees no emitter; it is still sampled, so that one
+ * A pixel that was black in every pilot sample and lies on no edge (an
+ * emitter's, or where the pilot's black meets its light: mark_pilot_edges)
+ * almost surely sees no emitter; it is still sampled, so that one
  * that does is not lost, but only in a share q of the batches (chosen by
  * a hash of the seed, the batch and the pixel) and weighted by 1 / q:
  * Russian roulette keeps its estimate unbiased at q of the cost. Without
@@ -166,8 +204,8 @@ int mf_direct_pass(const struct mf_scene *scene, const struct mf_bvh *bvh,
         return rc;
     size_t pixels = (size_t)film.width * (size_t)film.height, n = pixels * 3;
     /* Per pixel: the pilot's spread, then the sum and the sum of squares of
-     * the batches' luminances. */
-    double *spread = calloc(3 * pixels, sizeof(double));
+     * the batches' luminances, then the pilot's mean luminance. */
+    double *spread = calloc(4 * pixels, sizeof(double));
     uint32_t *spp = malloc(pixels * sizeof(uint32_t) * 2);
     unsigned char *dark = malloc(pixels);
     if (spread == NULL || spp == NULL || dark == NULL) {
@@ -175,7 +213,7 @@ int mf_direct_pass(const struct mf_scene *scene, const struct mf_bvh *bvh,
         goto done;
     }
     uint32_t *batch_spp = spp + pixels;
-    double *lsum = spread + pixels, *lsum2 = lsum + pixels;
+    double *lsum = spread + pixels, *lsum2 = lsum + pixels, *pilot = lsum2 + pixels;
     struct mf_runner_options ro;
     mf_runner_options_init(&ro);
     ro.algo = MF_ALGO_PT;
@@ -195,6 +233,7 @@ int mf_direct_pass(const struct mf_scene *scene, const struct mf_bvh *bvh,
                 spread[p] = l;
                 dark[p] = !(l > 0.0);
             } else {
+                pilot[p] = 0.5 * (l + spread[p]);
                 spread[p] = fabs(l - spread[p]);
                 dark[p] = dark[p] && !(l > 0.0);
             }
@@ -206,6 +245,8 @@ int mf_direct_pass(const struct mf_scene *scene, const struct mf_bvh *bvh,
     prep->direct_samples += pilot_samples;
     double rate = (double)pilot_samples / fmax(mf_clock_now() - t0, 1e-6);
     mark_emitter_edges(scene, spread);
+    if (scene->env_count > 0)
+        mark_pilot_edges(film.width, film.height, pilot, dark, spread);
     for (size_t p = 0; p < pixels; p++)
         dark[p] = dark[p] && spread[p] == 0.0;
     uint32_t base;
