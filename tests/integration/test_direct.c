@@ -2,7 +2,9 @@
  * its 8 batches) against the spread of the pass's image over independent
  * passes, on the demo box: the emitters seen directly (the light's edges
  * carry the variance), and with direct light too (the walls lit, and the
- * pixels black in the pilot sampled by Russian roulette, weighted 1/q).
+ * pixels black in the pilot sampled by Russian roulette, weighted 1/q);
+ * and on a wall with a window onto a constant sky (an infinite light,
+ * whose edge the pilot finds, not the emitters' projection).
  * The variance is what the error estimate adds per pixel, so a wrong
  * scale here is a wrong estimate there. */
 #include <math.h>
@@ -17,13 +19,49 @@
 #include <cmocka.h>
 
 #include "engine/direct.h"
+#include "render/scene_json.h"
 #include "tstat.h"
 
 enum { RES = 32, PIXELS = RES * RES, PASSES = 256 };
+#define MEDIAN_MIN 0.75
 
 static double luminance(const float *c)
 {
     return 0.2126 * (double)c[0] + 0.7152 * (double)c[1] + 0.0722 * (double)c[2];
+}
+
+/* A wall facing the camera with a window of about 10 x 8 pixels (edges
+ * off the pixel grid, so its edge pixels are partly sky) and a constant
+ * environment behind it: the only light is an infinite one, which no
+ * emitter's projected edge marks. */
+static void load_window(struct mf_scene **scene, struct mf_bvh **bvh)
+{
+    const char *json =
+        "{\"camera\": {\"position\": [0, 0, -5], \"look_at\": [0, 0, 0], \"fov\": 45,"
+        " \"resolution\": [32, 32]},"
+        " \"materials\": {\"wall\": {\"type\": \"diffuse\", \"albedo\": 0.5}},"
+        " \"shapes\": ["
+        "  {\"type\": \"quad\", \"material\": \"wall\", \"vertices\":"
+        "   [[-9, -9, 0], [-9, -0.57, 0], [9, -0.57, 0], [9, -9, 0]]},"
+        "  {\"type\": \"quad\", \"material\": \"wall\", \"vertices\":"
+        "   [[-9, 0.49, 0], [-9, 9, 0], [9, 9, 0], [9, 0.49, 0]]},"
+        "  {\"type\": \"quad\", \"material\": \"wall\", \"vertices\":"
+        "   [[-9, -0.57, 0], [-9, 0.49, 0], [-0.73, 0.49, 0], [-0.73, -0.57, 0]]},"
+        "  {\"type\": \"quad\", \"material\": \"wall\", \"vertices\":"
+        "   [[0.61, -0.57, 0], [0.61, 0.49, 0], [9, 0.49, 0], [9, -0.57, 0]]}],"
+        " \"lights\": [{\"type\": \"environment\", \"radiance\": [2, 2, 2]}]}";
+    char err[1024];
+    int rc = mf_scene_json_parse(scene, json, "window", MF_SOURCE_DIR, err, sizeof(err));
+    if (rc < 0)
+        fail_msg("scene: %s", err);
+    assert_int_equal(mf_scene_finalize(*scene, err, sizeof(err)), 0);
+    assert_int_equal(mf_bvh_create(bvh, *scene, MF_BVH_MEDIUM), 0);
+}
+
+static int cmp_double(const void *x, const void *y)
+{
+    double a = *(const double *)x, b = *(const double *)y;
+    return (a > b) - (a < b);
 }
 
 /* One pass with job seed `seed`: each pixel's luminance into lum and its
@@ -55,13 +93,24 @@ static void one_pass(const struct mf_scene *scene, const struct mf_bvh *bvh,
  * both get a standard error from their spread over the passes; they must
  * agree within 4 of the combined one, and that bound must be tighter than
  * 25 % of B, so that a variance off by the 8 batches (or by 7/8, the
- * sample variance's divisor) fails. Measured: ratios 1.026 and 0.997,
- * bounds 12 % and 9 % of B. */
-static void check_variance(const struct mf_engine_options *o, const char *what)
+ * sample variance's divisor) fails. Measured: ratios 1.026, 0.997 and
+ * 0.988 (the window), bounds 12 %, 9 % and 20 % of B.
+ *
+ * A variance right on average can still be wrong in almost every pass:
+ * one that is mostly 0 and once huge (a window's edge pixel left to
+ * roulette, its rare sky hit weighted 1 / q). So one pass's reported sum
+ * over B must also have a median above MEDIAN_MIN. Measured: 1.006, 0.952
+ * and 1.084 (standard error from the order statistics about 0.02); before
+ * the window's edge was marked the window read 0.529 (and the bound was
+ * 36 % of B, its variance 200 times today's), so both checks failed. */
+static void check_variance(const struct mf_engine_options *o, const char *what, int window)
 {
     struct mf_scene *scene;
     struct mf_bvh *bvh;
-    tstat_load_demo(&scene, &bvh, RES);
+    if (window)
+        load_window(&scene, &bvh);
+    else
+        tstat_load_demo(&scene, &bvh, RES);
     double *lum = malloc(PASSES * PIXELS * sizeof(double)), var[PIXELS], mean[PIXELS] = {0};
     double a[PASSES] = {0}, d[PASSES] = {0};
     assert_non_null(lum);
@@ -87,11 +136,19 @@ static void check_variance(const struct mf_engine_options *o, const char *what)
         sb += (d[k] - mb) * (d[k] - mb) / (PASSES - 1.0);
     }
     double se = sqrt((sa + sb) / PASSES);
-    printf("%s: reported variance %.4g, spread over %d passes %.4g (ratio %.3f, bound +-%.3g)\n",
-           what, ma, PASSES, mb, ma / mb, 4.0 * se);
+    qsort(a, PASSES, sizeof(double), cmp_double);
+    double median = 0.5 * (a[PASSES / 2 - 1] + a[PASSES / 2]) / mb;
+    /* The order statistics 1.96 sqrt(n) / 2 either side of the median
+     * bound its 95 % interval. */
+    int h = (int)ceil(0.98 * sqrt((double)PASSES));
+    double se_median = (a[PASSES / 2 + h] - a[PASSES / 2 - h]) / (2.0 * 1.96) / mb;
+    printf("%s: reported variance %.4g, spread over %d passes %.4g (ratio %.3f, bound +-%.3g; "
+           "one pass's median %.3f +- %.3f, 5th percentile %.3f)\n",
+           what, ma, PASSES, mb, ma / mb, 4.0 * se, median, se_median, a[PASSES / 20] / mb);
     assert_true(mb > 0.0);
     assert_true(fabs(ma - mb) <= 4.0 * se);
     assert_true(4.0 * se < 0.25 * mb);
+    assert_true(median > MEDIAN_MIN);
     free(lum);
     mf_bvh_destroy(bvh);
     mf_scene_destroy(scene);
@@ -102,7 +159,7 @@ static void test_direct_variance_matches_the_spread_of_emitters(void **state)
     (void)state;
     struct mf_engine_options o;
     mf_engine_options_init(&o);
-    check_variance(&o, "emitters seen directly");
+    check_variance(&o, "emitters seen directly", 0);
 }
 
 static void test_direct_variance_matches_the_spread_with_direct_light(void **state)
@@ -111,7 +168,15 @@ static void test_direct_variance_matches_the_spread_with_direct_light(void **sta
     struct mf_engine_options o;
     mf_engine_options_init(&o);
     o.separate_direct = 1;
-    check_variance(&o, "with direct light");
+    check_variance(&o, "with direct light", 0);
+}
+
+static void test_direct_variance_matches_the_spread_of_a_sky_window(void **state)
+{
+    (void)state;
+    struct mf_engine_options o;
+    mf_engine_options_init(&o);
+    check_variance(&o, "sky through a window", 1);
 }
 
 int main(void)
@@ -119,6 +184,7 @@ int main(void)
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_direct_variance_matches_the_spread_of_emitters),
         cmocka_unit_test(test_direct_variance_matches_the_spread_with_direct_light),
+        cmocka_unit_test(test_direct_variance_matches_the_spread_of_a_sky_window),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
