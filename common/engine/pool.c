@@ -39,8 +39,12 @@ static uint32_t splat_pixel(const struct mf_mlt_setup *setup, const struct mf_sp
 {
     if (!(w > 0.0f) || s->count == 0)
         return UINT32_MAX;
-    int x = (int)s->items[0].x, y = (int)s->items[0].y;
-    if (x < 0 || y < 0 || x >= setup->width || y >= setup->height)
+    /* Compared as floats first: a NaN or huge position cannot be cast. */
+    float fx = s->items[0].x, fy = s->items[0].y;
+    if (!(fx >= 0.0f && fy >= 0.0f && fx < (float)setup->width && fy < (float)setup->height))
+        return UINT32_MAX;
+    int x = (int)fx, y = (int)fy;
+    if (x >= setup->width || y >= setup->height)
         return UINT32_MAX;
     return (uint32_t)y * (uint32_t)setup->width + (uint32_t)x;
 }
