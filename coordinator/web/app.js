@@ -101,7 +101,7 @@ function jobsPage(main) {
       el("th", { text: "scene" }),
       el("th", { text: "state", title: "queued, pool (seed pool being built), running, done, failed or cancelled" }),
       el("th", { text: "progress", title: "The largest share used of the job's budgets: time, mutations, or error target" }),
-      el("th", { text: "est. rel. error", title: "Estimated relative error of the merged image: sqrt(estimated relMSE + (se(b*)/b*)^2), from how much the chain groups disagree" }),
+      el("th", { text: "est. rel. error", title: "Estimated relative error of the merged image: sqrt(estimated relMSE), from how much the chain groups disagree, with the separate pass's variance and the seed pool's b* errors per pixel" }),
       el("th", { text: "mutations", title: "Mutations (Metropolis steps) made by all chains so far" }),
       el("th", { text: "time left", title: "The time budget's rest, or the progress so far extrapolated" }))),
     body));
