@@ -158,63 +158,84 @@ static int share_region_side(size_t samples, int width, int height)
     return side > 16 ? side : 16;
 }
 
-/* Each class's light per region (its weights over its count, by the
- * pixels its samples splat into) in light[k * regions + q], regions of
- * side pixels, rx across; NULL without memory or with one class. */
-static double *region_light(const struct mf_pool *p, int width, int height, int side, int rx,
-                            size_t regions)
+/* The square regions shares are counted in, and each class's light in
+ * them (its weights over its count, by the pixels its samples splat into):
+ * light[k * count + q] for class k and region q (rx across), total[q] the
+ * classes' sum. */
+struct regions {
+    int side, rx, ry;
+    size_t count;
+    double *light, *total;
+};
+
+static void regions_free(struct regions *g)
+{
+    free(g->light);
+    g->light = g->total = NULL;
+}
+
+/* The regions for `samples` pool samples over the image; -1 without memory
+ * or with one class (nothing to share). */
+static int regions_build(const struct mf_pool *p, int width, int height, size_t samples,
+                         struct regions *g)
 {
     size_t pixels = (size_t)width * (size_t)height;
-    double *light = p->classes > 1 ? calloc(regions * (size_t)p->classes, sizeof(double)) : NULL;
-    for (int k = 0; light && k < p->classes; k++) {
+    g->side = share_region_side(samples, width, height);
+    g->rx = (width + g->side - 1) / g->side;
+    g->ry = (height + g->side - 1) / g->side;
+    g->count = (size_t)g->rx * (size_t)g->ry;
+    g->light = p->classes > 1 ? calloc(g->count * ((size_t)p->classes + 1), sizeof(double)) : NULL;
+    g->total = g->light ? g->light + g->count * (size_t)p->classes : NULL;
+    if (g->light == NULL)
+        return -1;
+    for (int k = 0; k < p->classes; k++) {
         const struct mf_pool_class *c = &p->cls[k];
-        double *lk = light + regions * (size_t)k;
+        double *lk = g->light + g->count * (size_t)k;
         for (size_t i = 0; c->pixel && i < c->count; i++) {
             if (c->pixel[i] == UINT32_MAX || c->pixel[i] >= pixels)
                 continue;
             int x = (int)(c->pixel[i] % (uint32_t)width), y = (int)(c->pixel[i] / (uint32_t)width);
-            lk[(size_t)(y / side) * (size_t)rx + (size_t)(x / side)] +=
-                (double)c->w[i] / (double)c->count;
+            size_t q = (size_t)(y / g->side) * (size_t)g->rx + (size_t)(x / g->side);
+            lk[q] += (double)c->w[i] / (double)c->count;
         }
+        for (size_t q = 0; q < g->count; q++)
+            g->total[q] += lk[q];
     }
-    return light;
+    return 0;
 }
 
 void mf_pool_scale_rel2(const struct mf_pool *p, int width, int height, float *rel2)
 {
     size_t pixels = (size_t)width * (size_t)height;
     double whole = p->b > 0.0 ? (p->se / p->b) * (p->se / p->b) : 0.0;
-    int side = share_region_side(p->total, width, height);
-    int rx = (width + side - 1) / side, ry = (height + side - 1) / side;
-    size_t regions = (size_t)rx * (size_t)ry;
-    double *light = region_light(p, width, height, side, rx, regions);
-    /* Per region: the classes' light, and the sum over classes of
-     * (se_d / b_d)^2 times the square of that light. */
-    double *total = light ? calloc(2 * regions, sizeof(double)) : NULL;
-    if (total == NULL) {
+    struct regions g;
+    /* Per region: the sum over classes of (se_d / b_d)^2 times the square
+     * of the class's light there. */
+    double *weighted = NULL;
+    if (regions_build(p, width, height, p->total, &g) == 0)
+        weighted = calloc(g.count, sizeof(double));
+    if (weighted == NULL) {
         for (size_t q = 0; q < pixels; q++)
             rel2[q] = (float)whole;
-        free(light);
+        regions_free(&g);
         return;
     }
-    double *weighted = total + regions;
     for (int k = 0; k < p->classes; k++) {
         const struct mf_pool_class *c = &p->cls[k];
-        const double *lk = light + regions * (size_t)k;
+        const double *lk = g.light + g.count * (size_t)k;
         double r2 = c->b > 0.0 ? (c->se / c->b) * (c->se / c->b) : 0.0;
-        for (size_t q = 0; q < regions; q++) {
-            total[q] += lk[q];
+        for (size_t q = 0; q < g.count; q++)
             weighted[q] += r2 * lk[q] * lk[q];
-        }
     }
     for (int y = 0; y < height; y++)
         for (int x = 0; x < width; x++) {
-            size_t q = (size_t)(y / side) * (size_t)rx + (size_t)(x / side);
-            double v = total[q] > 0.0 ? weighted[q] / (total[q] * total[q]) : whole;
+            size_t q = (size_t)(y / g.side) * (size_t)g.rx + (size_t)(x / g.side);
+            double t = g.total[q];
+            double v = t > 0.0 ? weighted[q] / (t * t) : whole;
             rel2[(size_t)y * (size_t)width + (size_t)x] = (float)v;
         }
-    free(total);
-    free(light);
+    free(weighted);
+    regions_free(&g);
 }
 
 /* Each class's concentration c_d from the pilot: the mean over the image
@@ -233,33 +254,26 @@ static void concentration(const struct mf_pool *p, int width, int height, const 
         samples += p->cls[k].count;
         c[k] = 0.0;
     }
-    int side = share_region_side(samples, width, height);
-    int rx = (width + side - 1) / side, ry = (height + side - 1) / side;
-    size_t regions = (size_t)rx * (size_t)ry;
-    double *light = region_light(p, width, height, side, rx, regions);
-    double *total = light ? calloc(regions, sizeof(double)) : NULL;
-    for (int k = 0; total && k < p->classes; k++)
-        for (size_t q = 0; q < regions; q++)
-            total[q] += light[regions * (size_t)k + q];
+    struct regions g;
+    int have = regions_build(p, width, height, samples, &g) == 0;
     for (int k = 0; k < p->classes; k++) {
         double spread = bsum > 0.0 ? (b[k] / bsum) * (b[k] / bsum) : 0.0;
-        if (total == NULL || p->cls[k].b <= 0.0) {
+        if (!have || p->cls[k].b <= 0.0) {
             c[k] = p->classes == 1 ? 1.0 : spread;
             continue;
         }
-        for (int ry0 = 0; ry0 < ry; ry0++)
-            for (int rx0 = 0; rx0 < rx; rx0++) {
-                size_t q = (size_t)ry0 * (size_t)rx + (size_t)rx0;
-                if (!(total[q] > 0.0))
+        for (int ry0 = 0; ry0 < g.ry; ry0++)
+            for (int rx0 = 0; rx0 < g.rx; rx0++) {
+                size_t q = (size_t)ry0 * (size_t)g.rx + (size_t)rx0;
+                if (!(g.total[q] > 0.0))
                     continue;
-                int w = width - rx0 * side < side ? width - rx0 * side : side;
-                int h = height - ry0 * side < side ? height - ry0 * side : side;
-                double share = light[regions * (size_t)k + q] / total[q];
+                int w = width - rx0 * g.side < g.side ? width - rx0 * g.side : g.side;
+                int h = height - ry0 * g.side < g.side ? height - ry0 * g.side : g.side;
+                double share = g.light[g.count * (size_t)k + q] / g.total[q];
                 c[k] += (double)w * (double)h / ((double)width * (double)height) * share * share;
             }
     }
-    free(total);
-    free(light);
+    regions_free(&g);
 }
 
 /* Pool sizes per class from the pilot, for the image rather than for b*
@@ -303,14 +317,6 @@ static void plan_sizes(const struct mf_pool *p, const struct mf_pool_options *op
     free(sd);
 }
 
-static size_t nonzero_count(const struct mf_pool_class *c)
-{
-    size_t n = 0;
-    for (size_t i = 0; i < c->count; i++)
-        n += c->w[i] != 0.0f;
-    return n;
-}
-
 /* A depth class whose pilot found no light at all is planned from a
  * bound, not from its light, and where that light falls is unknown. Such
  * classes double their pilot, up to PILOT_GROWTH times opt->pilot, while
@@ -320,31 +326,33 @@ static size_t nonzero_count(const struct mf_pool_class *c)
  * every class with fewer than 4 took the pilot from 67 k to 330 k samples
  * and 9 % of the chains' mutations, for nothing. The pilot never enters
  * b*, so a size chosen from its weights biases nothing. */
-enum { PILOT_MIN_HITS = 1, PILOT_GROWTH = 16 };
+enum { PILOT_GROWTH = 16 };
 
 static int grow_thin_pilots(struct mf_pool *p, const struct mf_mlt_setup *setup,
                             struct mf_mlt_worker *const *workers, const struct mf_pool_options *opt,
                             double t0)
 {
     double limit = opt->budget > 0 ? opt->budget / 3.0 : 4.0 * (mf_clock_now() - t0);
-    size_t cap = PILOT_GROWTH * (opt->pilot > 0 ? opt->pilot : 1);
+    size_t cap = PILOT_GROWTH * (opt->pilot > 0 ? opt->pilot : 1), drawn = 0;
+    for (int k = 0; k < p->classes; k++) {
+        class_stats(&p->cls[k]);
+        drawn += p->cls[k].count;
+    }
     int rc = 0, grown = 1;
     while (rc == 0 && grown) {
         grown = 0;
         for (int k = 0; k < p->classes && rc == 0; k++) {
             struct mf_pool_class *c = &p->cls[k];
-            size_t drawn = 0;
-            for (int j = 0; j < p->classes; j++)
-                drawn += p->cls[j].count;
             /* A doubling costs its count at the mean cost so far. */
             double now = mf_clock_now(), cost = (now - t0) / (double)drawn;
-            if (c->count >= cap || nonzero_count(c) >= PILOT_MIN_HITS ||
-                now - t0 + cost * (double)c->count > limit)
+            if (c->count >= cap || c->b > 0.0 || now - t0 + cost * (double)c->count > limit)
                 continue;
             size_t to = 2 * c->count < cap ? 2 * c->count : cap;
             if ((rc = grow(c, to, 1)) == 0) {
                 rc = fill(setup, workers, opt->threads, opt->cancel, c, c->count, to);
+                drawn += to - c->count;
                 c->count = to;
+                class_stats(c);
                 grown = 1;
             }
         }

@@ -23,9 +23,7 @@ const char *mf_report_stop_name(enum mf_engine_stop s)
 
 int mf_report_thin_class(const struct mf_engine_result *r)
 {
-    double total = 0.0;
-    for (int k = 0; k < r->classes; k++)
-        total += r->class_b[k];
+    double total = r->pool_stats.b;
     int worst = -1;
     for (int k = 0; k < r->classes && total > 0.0; k++)
         if (r->class_b[k] >= MF_REPORT_THIN_SHARE * total && r->class_ess[k] > 0.0 &&

@@ -181,6 +181,7 @@ static void test_thin_depth_class_makes_the_estimate_immature(void **state)
     r.class_b = b;
     r.class_se = se;
     r.class_ess = ess;
+    r.pool_stats.b = 1.0;
     r.conv_valid = 1;
     r.conv.batches = MF_REPORT_MATURE_BATCHES;
     assert_int_equal(mf_report_thin_class(&r), -1); /* depth 3 holds 0.5 % */
