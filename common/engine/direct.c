@@ -22,49 +22,99 @@ static void mark(const struct mf_camera *cam, double x, double y, double value, 
     spread[p] = fmax(spread[p], value);
 }
 
+/* Marks the pixels an emitter's projected outline (n points x, y in
+ * raster space, closed) passes through, at half-pixel steps; or, when its
+ * bounding box covers at most 4 pixels, every pixel of the box. */
+static void mark_outline(const struct mf_camera *cam, const double *x, const double *y, int n,
+                         double value, double *spread)
+{
+    double x0 = x[0], x1 = x[0], y0 = y[0], y1 = y[0];
+    for (int k = 1; k < n; k++) {
+        x0 = fmin(x0, x[k]);
+        x1 = fmax(x1, x[k]);
+        y0 = fmin(y0, y[k]);
+        y1 = fmax(y1, y[k]);
+    }
+    if (x1 < 0.0 || y1 < 0.0 || x0 >= cam->width || y0 >= cam->height)
+        return;
+    if ((x1 - x0) * (y1 - y0) <= 4.0) {
+        /* Clipped to the frame: a sliver can be small in area and still
+         * span far more than the image. */
+        double ya = fmax(floor(y0), 0.0), yb = fmin(y1, cam->height - 1.0);
+        double xa = fmax(floor(x0), 0.0), xb = fmin(x1, cam->width - 1.0);
+        for (double yy = ya; yy <= yb; yy += 1.0)
+            for (double xx = xa; xx <= xb; xx += 1.0)
+                mark(cam, xx, yy, value, spread);
+        return;
+    }
+    for (int k = 0; k < n; k++) {
+        double ax = x[k], ay = y[k], bx = x[(k + 1) % n], by = y[(k + 1) % n];
+        /* Steps of half a pixel, clipped to a frame's worth of steps. */
+        double len = fmax(fabs(bx - ax), fabs(by - ay));
+        double steps = fmin(ceil(2.0 * len), 4.0 * (cam->width + cam->height));
+        for (double t = 0.0; t <= steps; t += 1.0) {
+            double f = steps > 0.0 ? t / steps : 0.0;
+            mark(cam, ax + f * (bx - ax), ay + f * (by - ay), value, spread);
+        }
+    }
+}
+
+enum { SPHERE_OUTLINE = 64 };
+
+/* A sphere's silhouette from the camera, projected: the circle where the
+ * rays from the pinhole touch it, as SPHERE_OUTLINE points (the chords
+ * stay within a pixel of the curve up to a radius of about 800 pixels).
+ * 0 when the pinhole is inside the sphere or the circle crosses the
+ * pinhole's plane. */
+static int sphere_outline(const struct mf_camera *cam, const struct mf_sphere *sp, double *x,
+                          double *y)
+{
+    struct mf_v3 to_eye = mf_v3_sub(cam->position, sp->center);
+    double d = (double)mf_v3_length(to_eye), r = (double)sp->radius;
+    if (!(d > r) || !(r > 0.0))
+        return 0;
+    struct mf_frame f = mf_frame_from_normal(mf_v3_scale(to_eye, (float)(1.0 / d)));
+    struct mf_v3 c = mf_v3_add(sp->center, mf_v3_scale(f.n, (float)(r * r / d)));
+    double rho = r * sqrt(1.0 - (r / d) * (r / d));
+    for (int k = 0; k < SPHERE_OUTLINE; k++) {
+        double a = 2.0 * M_PI * k / SPHERE_OUTLINE;
+        struct mf_v3 q = mf_v3_add(c, mf_v3_add(mf_v3_scale(f.s, (float)(rho * cos(a))),
+                                                mf_v3_scale(f.t, (float)(rho * sin(a)))));
+        if (!mf_camera_project(cam, q, &x[k], &y[k]))
+            return 0;
+    }
+    return 1;
+}
+
 /* Where an emitter seen directly can only partly cover a pixel: along the
- * projected edges of emitting triangles, and over the whole footprint of
- * an emitter smaller than a few pixels. Each such pixel gets a spread of
- * half the emitter's luminance (a pixel half covered). This finds lights
- * far smaller than a pixel, which a few pilot samples would miss. */
+ * projected edges of emitting triangles and the silhouettes of emitting
+ * spheres, and over the whole footprint of an emitter smaller than a few
+ * pixels. Each such pixel gets a spread of half the emitter's luminance
+ * (a pixel half covered). This finds lights far smaller than a pixel,
+ * which a few pilot samples would miss: on ../shared/scenes/veach-mis at
+ * 192x108 the smallest sphere light covers parts of four pixels, and
+ * left to the pilot two of them were dark there, so roulette sampled them
+ * in one batch of eight and they read 0 in most runs (the emitters' pixels
+ * 4.6 % short of BDPT's). */
 static void mark_emitter_edges(const struct mf_scene *scene, double *spread)
 {
     const struct mf_camera *cam = &scene->camera;
+    double x[SPHERE_OUTLINE], y[SPHERE_OUTLINE];
     for (size_t i = 0; i < scene->light_count; i++) {
         const struct mf_light *l = &scene->lights[i];
         double value = 0.5 * (double)mf_rgb_luminance(l->radiance);
-        if (l->type != MF_LIGHT_TRIANGLE || !(value > 0.0))
+        if (!(value > 0.0))
             continue;
-        const uint32_t *tri = scene->indices + 3 * (size_t)l->prim;
-        double x[3], y[3];
-        int ok = 1;
-        for (int k = 0; k < 3 && ok; k++)
-            ok = mf_camera_project(cam, scene->positions[tri[k]], &x[k], &y[k]);
-        if (!ok)
-            continue; /* crosses the pinhole's plane: left to the pilot */
-        double x0 = fmin(fmin(x[0], x[1]), x[2]), x1 = fmax(fmax(x[0], x[1]), x[2]);
-        double y0 = fmin(fmin(y[0], y[1]), y[2]), y1 = fmax(fmax(y[0], y[1]), y[2]);
-        if (x1 < 0.0 || y1 < 0.0 || x0 >= cam->width || y0 >= cam->height)
-            continue;
-        if ((x1 - x0) * (y1 - y0) <= 4.0) {
-            /* Clipped to the frame: a sliver can be small in area and
-             * still span far more than the image. */
-            double ya = fmax(floor(y0), 0.0), yb = fmin(y1, cam->height - 1.0);
-            double xa = fmax(floor(x0), 0.0), xb = fmin(x1, cam->width - 1.0);
-            for (double yy = ya; yy <= yb; yy += 1.0)
-                for (double xx = xa; xx <= xb; xx += 1.0)
-                    mark(cam, xx, yy, value, spread);
-            continue;
-        }
-        for (int k = 0; k < 3; k++) {
-            double ax = x[k], ay = y[k], bx = x[(k + 1) % 3], by = y[(k + 1) % 3];
-            /* Steps of half a pixel, clipped to a frame's worth of steps. */
-            double len = fmax(fabs(bx - ax), fabs(by - ay));
-            double steps = fmin(ceil(2.0 * len), 4.0 * (cam->width + cam->height));
-            for (double t = 0.0; t <= steps; t += 1.0) {
-                double f = steps > 0.0 ? t / steps : 0.0;
-                mark(cam, ax + f * (bx - ax), ay + f * (by - ay), value, spread);
-            }
+        if (l->type == MF_LIGHT_TRIANGLE) {
+            const uint32_t *tri = scene->indices + 3 * (size_t)l->prim;
+            int ok = 1;
+            for (int k = 0; k < 3 && ok; k++)
+                ok = mf_camera_project(cam, scene->positions[tri[k]], &x[k], &y[k]);
+            if (ok) /* else it crosses the pinhole's plane: left to the pilot */
+                mark_outline(cam, x, y, 3, value, spread);
+        } else if (l->type == MF_LIGHT_SPHERE && l->prim < scene->sphere_count) {
+            if (sphere_outline(cam, &scene->spheres[l->prim], x, y))
+                mark_outline(cam, x, y, SPHERE_OUTLINE, value, spread);
         }
     }
 }

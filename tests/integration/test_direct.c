@@ -4,7 +4,9 @@
  * carry the variance), and with direct light too (the walls lit, and the
  * pixels black in the pilot sampled by Russian roulette, weighted 1/q);
  * and on a wall with a window onto a constant sky (an infinite light,
- * whose edge the pilot finds, not the emitters' projection).
+ * whose edge the pilot finds, not the emitters' projection); and a
+ * sphere light a third of a pixel across on a pixel corner, which the
+ * pilot misses in most of the pixels it touches.
  * The variance is what the error estimate adds per pixel, so a wrong
  * scale here is a wrong estimate there. */
 #include <math.h>
@@ -58,6 +60,32 @@ static void load_window(struct mf_scene **scene, struct mf_bvh **bvh)
     assert_int_equal(mf_bvh_create(bvh, *scene, MF_BVH_MEDIUM), 0);
 }
 
+/* A sphere light 0.3 pixels across, seen directly, over the corner where
+ * four pixels meet (raster 16, 16 is the view's centre), in front of a
+ * dark wall. Unmarked, a pilot of 4 samples a pixel misses it in most of
+ * them, and roulette then samples those in one batch of eight.
+ * Measured: ratio 1.072, one pass's median 0.989; with the pilot alone
+ * to find it (before sphere lights were marked) the reported variance was
+ * 3869 against 0.138 and one pass's median 0, and the bound check failed. */
+static void load_tiny_sphere(struct mf_scene **scene, struct mf_bvh **bvh)
+{
+    const char *json =
+        "{\"camera\": {\"position\": [0, 0, -5], \"look_at\": [0, 0, 0], \"fov\": 45,"
+        " \"resolution\": [32, 32]},"
+        " \"materials\": {\"wall\": {\"type\": \"diffuse\", \"albedo\": 0.5}},"
+        " \"shapes\": ["
+        "  {\"type\": \"quad\", \"material\": \"wall\", \"vertices\":"
+        "   [[-9, -9, 2], [-9, 9, 2], [9, 9, 2], [9, -9, 2]]},"
+        "  {\"type\": \"sphere\", \"material\": \"wall\", \"center\": [0.006, -0.004, 0],"
+        "   \"radius\": 0.02, \"emission\": [300, 300, 300]}]}";
+    char err[1024];
+    int rc = mf_scene_json_parse(scene, json, "tiny", MF_SOURCE_DIR, err, sizeof(err));
+    if (rc < 0)
+        fail_msg("scene: %s", err);
+    assert_int_equal(mf_scene_finalize(*scene, err, sizeof(err)), 0);
+    assert_int_equal(mf_bvh_create(bvh, *scene, MF_BVH_MEDIUM), 0);
+}
+
 static int cmp_double(const void *x, const void *y)
 {
     double a = *(const double *)x, b = *(const double *)y;
@@ -103,12 +131,17 @@ static void one_pass(const struct mf_scene *scene, const struct mf_bvh *bvh,
  * and 1.084 (standard error from the order statistics about 0.02); before
  * the window's edge was marked the window read 0.529 (and the bound was
  * 36 % of B, its variance 200 times today's), so both checks failed. */
-static void check_variance(const struct mf_engine_options *o, const char *what, int window)
+enum scene_kind { DEMO, WINDOW, TINY_SPHERE };
+
+static void check_variance(const struct mf_engine_options *o, const char *what,
+                           enum scene_kind kind)
 {
     struct mf_scene *scene;
     struct mf_bvh *bvh;
-    if (window)
+    if (kind == WINDOW)
         load_window(&scene, &bvh);
+    else if (kind == TINY_SPHERE)
+        load_tiny_sphere(&scene, &bvh);
     else
         tstat_load_demo(&scene, &bvh, RES);
     double *lum = malloc(PASSES * PIXELS * sizeof(double)), var[PIXELS], mean[PIXELS] = {0};
@@ -159,7 +192,7 @@ static void test_direct_variance_matches_the_spread_of_emitters(void **state)
     (void)state;
     struct mf_engine_options o;
     mf_engine_options_init(&o);
-    check_variance(&o, "emitters seen directly", 0);
+    check_variance(&o, "emitters seen directly", DEMO);
 }
 
 static void test_direct_variance_matches_the_spread_with_direct_light(void **state)
@@ -168,7 +201,7 @@ static void test_direct_variance_matches_the_spread_with_direct_light(void **sta
     struct mf_engine_options o;
     mf_engine_options_init(&o);
     o.separate_direct = 1;
-    check_variance(&o, "with direct light", 0);
+    check_variance(&o, "with direct light", DEMO);
 }
 
 static void test_direct_variance_matches_the_spread_of_a_sky_window(void **state)
@@ -176,7 +209,15 @@ static void test_direct_variance_matches_the_spread_of_a_sky_window(void **state
     (void)state;
     struct mf_engine_options o;
     mf_engine_options_init(&o);
-    check_variance(&o, "sky through a window", 1);
+    check_variance(&o, "sky through a window", WINDOW);
+}
+
+static void test_direct_variance_matches_the_spread_of_a_tiny_sphere_light(void **state)
+{
+    (void)state;
+    struct mf_engine_options o;
+    mf_engine_options_init(&o);
+    check_variance(&o, "a sphere light smaller than a pixel", TINY_SPHERE);
 }
 
 int main(void)
@@ -185,6 +226,7 @@ int main(void)
         cmocka_unit_test(test_direct_variance_matches_the_spread_of_emitters),
         cmocka_unit_test(test_direct_variance_matches_the_spread_with_direct_light),
         cmocka_unit_test(test_direct_variance_matches_the_spread_of_a_sky_window),
+        cmocka_unit_test(test_direct_variance_matches_the_spread_of_a_tiny_sphere_light),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
