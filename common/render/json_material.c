@@ -168,7 +168,7 @@ static int parse_material(struct mf_json_parser *p, const char *name, json_t *v)
         (rc = mf_scene_add_material(p->scene, &m)) < 0)
         return rc;
     json_object_set_new(p->material_names, name, json_integer(rc));
-    return 0;
+    return mf_scene_name_material(p->scene, (size_t)rc, name);
 }
 
 int mf_json_materials(struct mf_json_parser *p, json_t *v)

@@ -188,6 +188,10 @@ static void test_scene_json_shapes_materials_lights(void **state)
     assert_int_equal(s->light_count, 6);
     assert_true(s->lights[1].two_sided);
     assert_true(fabsf(s->materials[1].alpha_v - 0.3f) < 1e-6f);
+    /* Materials keep their names (the scene analysis quotes them). */
+    assert_string_equal(mf_scene_material_name(s, 0), "white");
+    assert_string_equal(mf_scene_material_name(s, 1), "gold");
+    assert_string_equal(mf_scene_material_name(s, 2), "glass");
     assert_true(fabsf(s->light_cdf[s->light_count] - 1.0f) < 1e-6f);
     mf_scene_destroy(s);
 }
