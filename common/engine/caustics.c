@@ -149,5 +149,8 @@ void mf_caustics_note(struct mf_plan *plan, const struct mf_engine_options *opt,
     if (!on && opt->caustic_left_out)
         mf_plan_note_caustics_left_out(plan, opt->caustic_cost.camera, auto_share(opt, sds));
     else
-        mf_plan_note_caustics(plan, on, sds->hits > 0);
+        mf_plan_note_caustics(plan, on,
+                              sds->hits > 0                                  ? MF_PLAN_SDS_ONLY
+                              : sds->partial_fraction >= MF_SDS_MIN_FRACTION ? MF_PLAN_SDS_PARTIAL
+                                                                             : MF_PLAN_SDS_NONE);
 }

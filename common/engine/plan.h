@@ -37,9 +37,13 @@ void mf_plan_make(const struct mf_scene *scene, const struct mf_engine_options *
  * item of the plan: a technique that would be needed and is missing. */
 void mf_plan_note_missing(struct mf_plan *plan, const char *sentence);
 
-/* Records whether the caustic pass (render/caustic.h) runs, and why:
- * found is whether the scene analysis found light that needs it. */
-void mf_plan_note_caustics(struct mf_plan *plan, int used, int found);
+/* What the scene analysis (render/sds.h) found that the caustic pass
+ * carries: nothing, surfaces lit only through smooth surfaces, or only
+ * surfaces lit directly and in part through them. */
+enum mf_plan_sds { MF_PLAN_SDS_NONE, MF_PLAN_SDS_ONLY, MF_PLAN_SDS_PARTIAL };
+
+/* Records whether the caustic pass (render/caustic.h) runs, and why. */
+void mf_plan_note_caustics(struct mf_plan *plan, int used, enum mf_plan_sds found);
 
 /* Records that AUTO left the caustic pass out for its cost: one round's
  * camera side (measured, seconds) is more than its share of the time

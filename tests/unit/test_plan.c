@@ -6,7 +6,8 @@
  * MF_PLAN_MIN_PHOTONS, or all of them when fewer); all of them when a
  * round with all of them fits in MF_PLAN_ROUND_PART of the budget; a cut
  * that stops above that floor makes the round fit; and the rounds
- * expected are the ones the pass starts before its time is up. */
+ * expected are the ones the pass starts before its time is up. The
+ * caustic pass's item follows what the scene analysis found. */
 #include <setjmp.h>
 #include <stdarg.h>
 #include <stddef.h>
@@ -14,7 +15,9 @@
 
 #include <cmocka.h>
 #include <math.h>
+#include <string.h>
 
+#include "engine/caustics.h"
 #include "engine/plan.h"
 
 enum { MAX_ITERATIONS = 4096 };
@@ -138,6 +141,52 @@ static void test_plan_rule_holds_over_a_sweep(void **state)
     assert_int_equal(cases, 7 * 5 * 5 * 3);
 }
 
+/* The plan's caustic-pass item for an analysis, the pass on or off. */
+static const struct mf_plan_item *caustic_item(const struct mf_sds_report *sds, int on)
+{
+    static struct mf_plan p;
+    struct mf_engine_options opt;
+    mf_engine_options_init(&opt);
+    opt.caustics = on ? MF_CAUSTICS_ON : MF_CAUSTICS_OFF;
+    memset(&p, 0, sizeof(p));
+    mf_caustics_note(&p, &opt, sds);
+    assert_int_equal(p.count, 1);
+    assert_string_equal(p.item[0].name, "caustic pass");
+    return &p.item[0];
+}
+
+/* The caustic pass's item from the scene analysis (engine/caustics.h):
+ * surfaces lit only through smooth ones with the pass off say the light
+ * is missing; surfaces lit in part through them (which do not turn it on
+ * under auto) say that part is missing and how to run the pass; with the
+ * pass on it is used. */
+static void test_plan_caustic_pass_item_follows_the_analysis(void **state)
+{
+    (void)state;
+    struct mf_sds_report sds = {.probes = 2304};
+    const struct mf_plan_item *it = caustic_item(&sds, 0);
+    assert_false(it->used);
+    assert_non_null(strstr(it->why, "no surface seen and lit only through smooth surfaces"));
+    sds.partial = 63;
+    sds.partial_fraction = 63.0 / 2304.0;
+    it = caustic_item(&sds, 0);
+    assert_false(it->used);
+    assert_non_null(strstr(it->why, "part of the light above"));
+    assert_non_null(strstr(it->why, "--caustics auto"));
+    it = caustic_item(&sds, 1);
+    assert_true(it->used);
+    assert_non_null(strstr(it->why, "asked for"));
+    /* Below MF_SDS_MIN_FRACTION the partial finding is not reported. */
+    sds.partial = 2;
+    sds.partial_fraction = 2.0 / 2304.0;
+    it = caustic_item(&sds, 0);
+    assert_non_null(strstr(it->why, "no surface seen"));
+    sds.hits = 2304;
+    sds.fraction = 1.0;
+    it = caustic_item(&sds, 0);
+    assert_non_null(strstr(it->why, "turned off"));
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -147,6 +196,7 @@ int main(void)
         cmocka_unit_test(test_plan_stops_the_cut_at_the_camera_side),
         cmocka_unit_test(test_plan_without_costs),
         cmocka_unit_test(test_plan_rule_holds_over_a_sweep),
+        cmocka_unit_test(test_plan_caustic_pass_item_follows_the_analysis),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
