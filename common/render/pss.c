@@ -144,16 +144,13 @@ static float exp2_neg(float y)
  * its low 24 bits w. The two are independent, so a step and its reverse
  * (the same size, the other way) are equally likely from any point of the
  * circle: the kernel is symmetric and needs no correction in the
- * acceptance. */
-static inline float kelemen_step(struct mf_pss *pss, float v)
+ * acceptance. This is the fast case (see fast_kelemen), from rng, with
+ * step_scale and s2 as the state holds them. */
+static inline float kelemen_step_fast(struct mf_rng *rng, float step_scale, float s2, float v)
 {
-    uint32_t bits = mf_rng_next_u32(&pss->rng);
-    float y = (float)(bits & 0xffffffu) * pss->step_scale;
-    if (!pss->fast_kelemen) {
-        float d = pss->opt.s2 * exp2f(-y);
-        return wrap01(bits >> 31 ? v + d : v - d);
-    }
-    float d = pss->opt.s2 * exp2_neg(y);
+    uint32_t bits = mf_rng_next_u32(rng);
+    float y = (float)(bits & 0xffffffu) * step_scale;
+    float d = s2 * exp2_neg(y);
     uint32_t db;
     memcpy(&db, &d, sizeof(db));
     db ^= bits & 0x80000000u;
@@ -165,6 +162,16 @@ static inline float kelemen_step(struct mf_pss *pss, float v)
     else if (r < 0.0f)
         r += 1.0f;
     return r < 1.0f ? r : 0.0f;
+}
+
+static inline float kelemen_step(struct mf_pss *pss, float v)
+{
+    if (pss->fast_kelemen)
+        return kelemen_step_fast(&pss->rng, pss->step_scale, pss->opt.s2, v);
+    uint32_t bits = mf_rng_next_u32(&pss->rng);
+    float y = (float)(bits & 0xffffffu) * pss->step_scale;
+    float d = pss->opt.s2 * exp2f(-y);
+    return wrap01(bits >> 31 ? v + d : v - d);
 }
 
 static inline float small_step(struct mf_pss *pss, float v)
@@ -224,10 +231,9 @@ static inline void pass_coord(struct mf_pss *pss, enum mf_stream stream)
         pss->oom = 1;
 }
 
-static void on_next_used_pss(struct mf_sampler *self, enum mf_stream stream, float *u, int n,
-                             unsigned used)
+/* Every case: coordinates created as the path reaches them, either kernel. */
+static void next_used_any(struct mf_pss *pss, enum mf_stream stream, float *u, int n, unsigned used)
 {
-    struct mf_pss *pss = (struct mf_pss *)self;
     for (int i = 0; i < n; i++) {
         if (used >> i & 1u) {
             u[i] = read_coord(pss, stream);
@@ -236,6 +242,46 @@ static void on_next_used_pss(struct mf_sampler *self, enum mf_stream stream, flo
             u[i] = 0.5f;
         }
     }
+}
+
+/* The common case: all n coordinates exist and small steps are the fast
+ * Kelemen kernel. The same rule as read_coord and the same draws in the
+ * same order, with the iteration, the step's constants and the RNG held in
+ * locals across the loop (stores to the coordinates would otherwise make
+ * the compiler reload them for every coordinate). */
+static void on_next_used_pss(struct mf_sampler *self, enum mf_stream stream, float *u, int n,
+                             unsigned used)
+{
+    struct mf_pss *pss = (struct mf_pss *)self;
+    struct mf_pss_stream *st = &pss->s[stream];
+    if (n > 0 && (st->next + (size_t)n > st->size || !pss->fast_kelemen ||
+                  pss->opt.kernel == MF_PSS_GAUSSIAN)) {
+        next_used_any(pss, stream, u, n, used);
+        return;
+    }
+    struct mf_pss_coord *x = st->x + st->next;
+    st->next += (size_t)n;
+    const uint64_t it = pss->iteration;
+    const int large = pss->large;
+    const float step_scale = pss->step_scale, s2 = pss->opt.s2;
+    struct mf_rng rng = pss->rng;
+    for (int i = 0; i < n; i++) {
+        struct mf_pss_coord *c = &x[i];
+        if (!(used >> i & 1u)) {
+            u[i] = 0.5f;
+        } else if (c->modified == it) {
+            u[i] = c->value;
+        } else {
+            c->backup = c->value;
+            c->backup_modified = c->modified;
+            int fresh = large || c->modified + 1 < it;
+            c->modified = it;
+            c->value =
+                fresh ? mf_rng_next_float(&rng) : kelemen_step_fast(&rng, step_scale, s2, c->value);
+            u[i] = c->value;
+        }
+    }
+    pss->rng = rng;
 }
 
 /* Through the loop above, so that the coordinate code is inlined once. */
