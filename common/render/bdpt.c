@@ -104,10 +104,17 @@ static int random_walk(struct mf_path_ctx *ctx, struct mf_sampler *sampler, enum
         v->light = hit.light;
         v->delta = mf_bsdf_is_delta(mat);
         v->pdf_rev = 0.0f;
-        if (bounces > 0)
-            vertex_pdf_both(s, prev, prev - 1, v, &v->pdf_fwd, &(prev - 1)->pdf_rev);
-        else
+        struct link e = link_back(v, prev);
+        if (bounces > 0) {
+            struct mf_v3 lb = mf_frame_to_local(&prev->frame, e.w);
+            v->pdf_fwd = convert_link(mf_bsdf_pdf(prev->mat, prev->back_local, lb), &e);
+            (prev - 1)->pdf_rev =
+                convert_back(mf_bsdf_pdf(prev->mat, lb, prev->back_local), prev, prev - 1);
+        } else if (prev->type == V_CAMERA) {
+            v->pdf_fwd = convert_link(mf_camera_pdf_dir(&s->camera, e.w), &e);
+        } else {
             v->pdf_fwd = vertex_pdf(s, prev, NULL, v);
+        }
         if (++bounces >= max_vertices)
             break;
         /* Four numbers a vertex, used or not (the layout stays fixed); the
@@ -551,6 +558,7 @@ static void reverse_tail(struct mf_bdpt *b, const struct mf_scene *s, int n, int
         } else {
             v->wo = toward(v, &b->light[j - 1]);
             v->wo_local = mf_frame_to_local(&v->frame, v->wo);
+            link_back(v, &b->light[j - 1]);
             v->pdf_fwd = j == 1 ? pdf_light(s, &b->light[0], v) : c->pdf_rev;
         }
     }

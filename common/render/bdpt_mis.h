@@ -34,6 +34,12 @@ struct vertex {
     struct mf_v3 wo;       /* surfaces: unit direction towards the previous vertex */
     struct mf_frame frame; /* surfaces: the shading frame, built once */
     struct mf_v3 wo_local; /* wo in that frame */
+    /* Surfaces: the edge back to the vertex before this one on its subpath
+     * (link_back), as toward() and convert_density() would rebuild it from
+     * the two points: toward(this, before) in this frame, and the factors
+     * convert_density(pdf, this, before) applies. */
+    struct mf_v3 back_local;
+    float back_cos, back_dist2;
     struct mf_rgb beta;
     float pdf_fwd, pdf_rev;
     int32_t light; /* V_LIGHT: the light; V_SURFACE: the emitter hit, or -1 */
@@ -91,6 +97,64 @@ static inline float convert_density(float pdf, const struct vertex *from, const 
     if (on_surface(to))
         pdf *= fabsf(mf_v3_dot(to->n, d)) / sqrtf(dist2);
     return pdf / dist2;
+}
+
+/* The edge from a vertex to the next one on its subpath, as toward() and
+ * convert_density() see it: w = toward(before, next), and convert_density
+ * of a density at before towards next multiplies by cos_next and divides
+ * by dist2 (when dist2 is not 0 and next is on a surface). */
+struct link {
+    struct mf_v3 w;
+    float dist2, cos_next;
+};
+
+/* Links surface vertex v to the vertex before it on its subpath: keeps
+ * v's back_local, back_cos and back_dist2 and returns the edge towards v.
+ * Each is computed with the operations toward() and convert_density() use
+ * on the same points (the reverse difference negates the forward one
+ * exactly, so its squared length is the same), so the same bits. */
+static inline struct link link_back(struct vertex *v, const struct vertex *before)
+{
+    struct link e;
+    if (before->at_inf) {
+        e.w = mf_v3_neg(before->w_inf);
+        e.dist2 = 1.0f;
+        e.cos_next = fabsf(mf_v3_dot(v->n, e.w));
+        v->back_local = mf_frame_to_local(&v->frame, before->w_inf);
+        v->back_cos = v->back_dist2 = 1.0f; /* not read: a density towards infinity stays */
+        return e;
+    }
+    struct mf_v3 d = mf_v3_sub(v->p, before->p), back = mf_v3_sub(before->p, v->p);
+    float dist2 = mf_v3_length_sq(d), l = sqrtf(dist2);
+    e.w = l > 0.0f ? mf_v3_scale(d, 1.0f / l) : d;
+    e.dist2 = dist2;
+    e.cos_next = fabsf(mf_v3_dot(v->n, d)) / l;
+    v->back_local = mf_frame_to_local(&v->frame, l > 0.0f ? mf_v3_scale(back, 1.0f / l) : back);
+    v->back_cos = fabsf(mf_v3_dot(before->n, back)) / l;
+    v->back_dist2 = dist2;
+    return e;
+}
+
+/* convert_density(pdf, before, next) along the edge e from before to the
+ * surface vertex next that link_back linked. */
+static inline float convert_link(float pdf, const struct link *e)
+{
+    if (e->dist2 == 0.0f)
+        return 0.0f;
+    return pdf * e->cos_next / e->dist2;
+}
+
+/* convert_density(pdf, v, before) for surface vertex v and the vertex
+ * before it, from what link_back kept. */
+static inline float convert_back(float pdf, const struct vertex *v, const struct vertex *before)
+{
+    if (before->at_inf)
+        return pdf;
+    if (v->back_dist2 == 0.0f)
+        return 0.0f;
+    if (on_surface(before))
+        pdf *= v->back_cos;
+    return pdf / v->back_dist2;
 }
 
 /* The BSDF at surface vertex v from its wo towards `next`, with the
@@ -175,19 +239,20 @@ static inline float vertex_pdf(const struct mf_scene *s, const struct vertex *v,
 }
 
 /* vertex_pdf_both at a surface v whose direction towards b is known in
- * v's frame (lb, computed from toward(v, b) as below). */
+ * v's frame (lb, computed from toward(v, b) as below); a is the vertex
+ * before v on its subpath, whose edge to v link_back kept. */
 static inline void surface_pdf_both(const struct vertex *v, const struct vertex *a,
                                     const struct vertex *b, struct mf_v3 lb, float *to_b,
                                     float *to_a)
 {
-    struct mf_v3 la = mf_frame_to_local(&v->frame, toward(v, a));
+    struct mf_v3 la = v->back_local;
     *to_b = convert_density(mf_bsdf_pdf(v->mat, la, lb), v, b);
-    *to_a = convert_density(mf_bsdf_pdf(v->mat, lb, la), v, a);
+    *to_a = convert_back(mf_bsdf_pdf(v->mat, lb, la), v, a);
 }
 
-/* vertex_pdf(s, v, a, b) into *to_b and vertex_pdf(s, v, b, a) into *to_a.
- * At a surface the two share their directions and those directions' local
- * forms, which are computed once here (the same operations, so the same
+/* vertex_pdf(s, v, a, b) into *to_b and vertex_pdf(s, v, b, a) into *to_a,
+ * where a is the vertex before v on its subpath. At a surface the two share their directions and
+ * those directions' local forms, which are computed once here (the same operations, so the same
  * bits as two calls). */
 static inline void vertex_pdf_both(const struct mf_scene *s, const struct vertex *v,
                                    const struct vertex *a, const struct vertex *b, float *to_b,
