@@ -113,7 +113,7 @@ static int random_walk(struct mf_path_ctx *ctx, struct mf_sampler *sampler, enum
         } else if (prev->type == V_CAMERA) {
             v->pdf_fwd = convert_link(mf_camera_pdf_dir(&s->camera, e.w), &e);
         } else {
-            v->pdf_fwd = vertex_pdf(s, prev, NULL, v);
+            v->pdf_fwd = pdf_light_link(s, prev, v, &e);
         }
         if (++bounces >= max_vertices)
             break;

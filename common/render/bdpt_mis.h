@@ -205,6 +205,22 @@ static inline float pdf_light(const struct mf_scene *s, const struct vertex *v,
     return pdf;
 }
 
+/* pdf_light(s, v, next) with the edge from v to next that link_back
+ * computed (its w is pdf_light's direction, from the same difference and
+ * length). */
+static inline float pdf_light_link(const struct mf_scene *s, const struct vertex *v,
+                                   const struct vertex *next, const struct link *e)
+{
+    if (v->at_inf)
+        return pdf_light(s, v, next);
+    if (e->dist2 == 0.0f)
+        return 0.0f;
+    float pdf = mf_light_pdf_dir(&s->lights[v->light], v->n, e->w) / e->dist2;
+    if (on_surface(next))
+        pdf *= fabsf(mf_v3_dot(next->n, e->w));
+    return pdf;
+}
+
 /* Density of choosing v's point as a light subpath origin. At infinity,
  * the density per steradian of its direction: that of all environments
  * together (a camera path escaping sees their sum), or a distant light's
