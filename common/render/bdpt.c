@@ -263,8 +263,11 @@ static float geometry_infinite(struct mf_path_ctx *ctx, const struct vertex *a, 
     return g;
 }
 
-/* Geometry term with visibility between two vertices. */
-static float geometry(struct mf_path_ctx *ctx, const struct vertex *a, const struct vertex *c)
+/* Geometry term with visibility between two vertices. When edge is not
+ * NULL and the term is not 0, it receives the edge from c to a (its
+ * direction and squared length), as link_back would compute it. */
+static float geometry(struct mf_path_ctx *ctx, const struct vertex *a, const struct vertex *c,
+                      struct link *edge)
 {
     if (c->at_inf)
         return geometry_infinite(ctx, a, c->w_inf);
@@ -273,6 +276,10 @@ static float geometry(struct mf_path_ctx *ctx, const struct vertex *a, const str
     if (dist2 == 0.0f)
         return 0.0f;
     struct mf_v3 w = mf_v3_scale(d, 1.0f / sqrtf(dist2));
+    if (edge != NULL) {
+        edge->w = w;
+        edge->dist2 = dist2;
+    }
     float g = 1.0f / dist2;
     /* A vertex inside the other's rounding band lies on its plane: the two
      * faces of one zero-thickness wall see each other only along it, with
@@ -322,7 +329,7 @@ static struct mf_rgb connect_infinite(struct mf_path_ctx *ctx, const struct vert
     struct mf_rgb c = mf_rgb_mul(mf_rgb_mul(pt->beta, f), sampled->beta);
     if (mf_rgb_is_black(c))
         return c;
-    return mf_rgb_scale(c, geometry(ctx, pt, sampled));
+    return mf_rgb_scale(c, geometry(ctx, pt, sampled, NULL));
 }
 
 /* s = 1: connect camera vertex pt to a freshly sampled light point. */
@@ -361,7 +368,8 @@ static struct mf_rgb connect_light(struct mf_bdpt *b, struct mf_path_ctx *ctx,
     struct mf_rgb c = mf_rgb_mul(mf_rgb_mul(pt->beta, f), sampled->beta);
     if (mf_rgb_is_black(c))
         return c;
-    return mf_rgb_scale(c, geometry(ctx, pt, sampled));
+    ends->has_light_edge = 1;
+    return mf_rgb_scale(c, geometry(ctx, pt, sampled, &ends->light_edge));
 }
 
 /* t = 1: connect light vertex qs to the pinhole; sets the raster point. */
@@ -393,7 +401,7 @@ static struct mf_rgb connect_camera(struct mf_bdpt *b, struct mf_path_ctx *ctx, 
     struct mf_rgb c = mf_rgb_mul(mf_rgb_mul(qs->beta, f), sampled->beta);
     if (mf_rgb_is_black(c))
         return c;
-    return mf_rgb_scale(c, geometry(ctx, qs, sampled));
+    return mf_rgb_scale(c, geometry(ctx, qs, sampled, NULL));
 }
 
 /* General s >= 2, t >= 2 connection. */
@@ -414,7 +422,7 @@ static struct mf_rgb connect_inner(struct mf_bdpt *b, struct mf_path_ctx *ctx, i
     struct mf_rgb c = mf_rgb_mul(mf_rgb_mul(qs->beta, fq), mf_rgb_mul(fp, pt->beta));
     if (mf_rgb_is_black(c))
         return c;
-    return mf_rgb_scale(c, geometry(ctx, qs, pt));
+    return mf_rgb_scale(c, geometry(ctx, qs, pt, NULL));
 }
 
 /* s = 0: the camera subpath's last vertex is on an emitter, or escaped
@@ -463,7 +471,7 @@ static struct mf_rgb connect(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct 
 {
     const struct mf_scene *s = ctx->scene;
     struct vertex sampled; /* filled in by connect_light and connect_camera */
-    struct mis_ends ends = {.has_q = 0, .has_p = 0, .has_camera = 0};
+    struct mis_ends ends = {.has_q = 0, .has_p = 0, .has_camera = 0, .has_light_edge = 0};
     struct mf_rgb c;
     if (b->opt.caustic_pass && owned_by_caustic_pass(b, ns, nt)) {
         if (ns == 1) {
@@ -586,7 +594,7 @@ int mf_bdpt_path_mis_weights(struct mf_bdpt *b, struct mf_path_ctx *ctx, struct 
             ((ns > 1 && !connectible(&b->light[ns - 1])) || !connectible(&b->camera[nt - 1])))
             continue;
         const struct vertex *sampled = ns == 1 ? &b->light[0] : &b->camera[0];
-        struct mis_ends none = {.has_q = 0, .has_p = 0, .has_camera = 0};
+        struct mis_ends none = {.has_q = 0, .has_p = 0, .has_camera = 0, .has_light_edge = 0};
         weights[ns] = mis_weight(b, s, b->light, b->camera, sampled, &none, ns, nt);
     }
     return n;

@@ -308,6 +308,11 @@ struct mis_ends {
     struct mf_v3 q_to_p, p_to_q;
     int has_q, has_p, has_camera;
     float camera_pdf;
+    /* s = 1 towards a light point: has_light_edge says light_edge holds
+     * the edge from the sampled light vertex to pt, as the shadow ray's
+     * geometry() computed it (pdf_light's direction and length). */
+    int has_light_edge;
+    struct link light_edge;
 };
 
 /* vertex_pdf_both(s, v, a, b, ...), with v's direction towards b in its
@@ -341,7 +346,8 @@ static inline void mis_connection(const struct mf_scene *s, const struct vertex 
         end_pdf_both(s, qs, qs_minus, pt, ends->has_q, &ends->q_to_p, &r->cam_end,
                      &r->light_before);
     else
-        r->cam_end = vertex_pdf(s, qs, NULL, pt);
+        r->cam_end = ends->has_light_edge ? pdf_light_link(s, qs, pt, &ends->light_edge)
+                                          : vertex_pdf(s, qs, NULL, pt);
     if (pt_minus)
         end_pdf_both(s, pt, pt_minus, qs, ends->has_p, &ends->p_to_q, &r->light_end,
                      &r->cam_before);
