@@ -117,11 +117,13 @@ static inline struct link link_back(struct vertex *v, const struct vertex *befor
 {
     struct link e;
     if (before->at_inf) {
+        /* dist2 and the factors are not read: a density towards infinity
+         * stays per steradian, and the one from it is pdf_light's. */
         e.w = mf_v3_neg(before->w_inf);
         e.dist2 = 1.0f;
         e.cos_next = fabsf(mf_v3_dot(v->n, e.w));
         v->back_local = mf_frame_to_local(&v->frame, before->w_inf);
-        v->back_cos = v->back_dist2 = 1.0f; /* not read: a density towards infinity stays */
+        v->back_cos = v->back_dist2 = 1.0f;
         return e;
     }
     struct mf_v3 d = mf_v3_sub(v->p, before->p), back = mf_v3_sub(before->p, v->p);
@@ -267,9 +269,9 @@ static inline void surface_pdf_both(const struct vertex *v, const struct vertex 
 }
 
 /* vertex_pdf(s, v, a, b) into *to_b and vertex_pdf(s, v, b, a) into *to_a,
- * where a is the vertex before v on its subpath. At a surface the two share their directions and
- * those directions' local forms, which are computed once here (the same operations, so the same
- * bits as two calls). */
+ * where a is the vertex before v on its subpath. At a surface the two
+ * share their directions and those directions' local forms, which are
+ * computed once (the same operations, so the same bits as two calls). */
 static inline void vertex_pdf_both(const struct mf_scene *s, const struct vertex *v,
                                    const struct vertex *a, const struct vertex *b, float *to_b,
                                    float *to_a)
