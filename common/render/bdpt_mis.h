@@ -34,6 +34,12 @@ struct vertex {
     struct mf_v3 wo;       /* surfaces: unit direction towards the previous vertex */
     struct mf_frame frame; /* surfaces: the shading frame, built once */
     struct mf_v3 wo_local; /* wo in that frame */
+    /* Surfaces: the edge back to the vertex before this one on its subpath
+     * (link_back), as toward() and convert_density() would rebuild it from
+     * the two points: toward(this, before) in this frame, and the factors
+     * convert_density(pdf, this, before) applies. */
+    struct mf_v3 back_local;
+    float back_cos, back_dist2;
     struct mf_rgb beta;
     float pdf_fwd, pdf_rev;
     int32_t light; /* V_LIGHT: the light; V_SURFACE: the emitter hit, or -1 */
@@ -93,6 +99,66 @@ static inline float convert_density(float pdf, const struct vertex *from, const 
     return pdf / dist2;
 }
 
+/* The edge from a vertex to the next one on its subpath, as toward() and
+ * convert_density() see it: w = toward(before, next), and convert_density
+ * of a density at before towards next multiplies by cos_next and divides
+ * by dist2 (when dist2 is not 0 and next is on a surface). */
+struct link {
+    struct mf_v3 w;
+    float dist2, cos_next;
+};
+
+/* Links surface vertex v to the vertex before it on its subpath: keeps
+ * v's back_local, back_cos and back_dist2 and returns the edge towards v.
+ * Each is computed with the operations toward() and convert_density() use
+ * on the same points (the reverse difference negates the forward one
+ * exactly, so its squared length is the same), so the same bits. */
+static inline struct link link_back(struct vertex *v, const struct vertex *before)
+{
+    struct link e;
+    if (before->at_inf) {
+        /* dist2 and the factors are not read: a density towards infinity
+         * stays per steradian, and the one from it is pdf_light's. */
+        e.w = mf_v3_neg(before->w_inf);
+        e.dist2 = 1.0f;
+        e.cos_next = fabsf(mf_v3_dot(v->n, e.w));
+        v->back_local = mf_frame_to_local(&v->frame, before->w_inf);
+        v->back_cos = v->back_dist2 = 1.0f;
+        return e;
+    }
+    struct mf_v3 d = mf_v3_sub(v->p, before->p), back = mf_v3_sub(before->p, v->p);
+    float dist2 = mf_v3_length_sq(d), l = sqrtf(dist2);
+    e.w = l > 0.0f ? mf_v3_scale(d, 1.0f / l) : d;
+    e.dist2 = dist2;
+    e.cos_next = fabsf(mf_v3_dot(v->n, d)) / l;
+    v->back_local = mf_frame_to_local(&v->frame, l > 0.0f ? mf_v3_scale(back, 1.0f / l) : back);
+    v->back_cos = fabsf(mf_v3_dot(before->n, back)) / l;
+    v->back_dist2 = dist2;
+    return e;
+}
+
+/* convert_density(pdf, before, next) along the edge e from before to the
+ * surface vertex next that link_back linked. */
+static inline float convert_link(float pdf, const struct link *e)
+{
+    if (e->dist2 == 0.0f)
+        return 0.0f;
+    return pdf * e->cos_next / e->dist2;
+}
+
+/* convert_density(pdf, v, before) for surface vertex v and the vertex
+ * before it, from what link_back kept. */
+static inline float convert_back(float pdf, const struct vertex *v, const struct vertex *before)
+{
+    if (before->at_inf)
+        return pdf;
+    if (v->back_dist2 == 0.0f)
+        return 0.0f;
+    if (on_surface(before))
+        pdf *= v->back_cos;
+    return pdf / v->back_dist2;
+}
+
 /* The BSDF at surface vertex v from its wo towards `next`, with the
  * shading-normal factor that geometry()'s geometric cosine leaves out: a
  * camera-side vertex carries |w.ns| / |w.ng| (its cosine is the shading
@@ -141,6 +207,22 @@ static inline float pdf_light(const struct mf_scene *s, const struct vertex *v,
     return pdf;
 }
 
+/* pdf_light(s, v, next) with the edge from v to next that link_back
+ * computed (its w is pdf_light's direction, from the same difference and
+ * length). */
+static inline float pdf_light_link(const struct mf_scene *s, const struct vertex *v,
+                                   const struct vertex *next, const struct link *e)
+{
+    if (v->at_inf)
+        return pdf_light(s, v, next);
+    if (e->dist2 == 0.0f)
+        return 0.0f;
+    float pdf = mf_light_pdf_dir(&s->lights[v->light], v->n, e->w) / e->dist2;
+    if (on_surface(next))
+        pdf *= fabsf(mf_v3_dot(next->n, e->w));
+    return pdf;
+}
+
 /* Density of choosing v's point as a light subpath origin. At infinity,
  * the density per steradian of its direction: that of all environments
  * together (a camera path escaping sees their sum), or a distant light's
@@ -175,20 +257,21 @@ static inline float vertex_pdf(const struct mf_scene *s, const struct vertex *v,
 }
 
 /* vertex_pdf_both at a surface v whose direction towards b is known in
- * v's frame (lb, computed from toward(v, b) as below). */
+ * v's frame (lb, computed from toward(v, b) as below); a is the vertex
+ * before v on its subpath, whose edge to v link_back kept. */
 static inline void surface_pdf_both(const struct vertex *v, const struct vertex *a,
                                     const struct vertex *b, struct mf_v3 lb, float *to_b,
                                     float *to_a)
 {
-    struct mf_v3 la = mf_frame_to_local(&v->frame, toward(v, a));
+    struct mf_v3 la = v->back_local;
     *to_b = convert_density(mf_bsdf_pdf(v->mat, la, lb), v, b);
-    *to_a = convert_density(mf_bsdf_pdf(v->mat, lb, la), v, a);
+    *to_a = convert_back(mf_bsdf_pdf(v->mat, lb, la), v, a);
 }
 
-/* vertex_pdf(s, v, a, b) into *to_b and vertex_pdf(s, v, b, a) into *to_a.
- * At a surface the two share their directions and those directions' local
- * forms, which are computed once here (the same operations, so the same
- * bits as two calls). */
+/* vertex_pdf(s, v, a, b) into *to_b and vertex_pdf(s, v, b, a) into *to_a,
+ * where a is the vertex before v on its subpath. At a surface the two
+ * share their directions and those directions' local forms, which are
+ * computed once (the same operations, so the same bits as two calls). */
 static inline void vertex_pdf_both(const struct mf_scene *s, const struct vertex *v,
                                    const struct vertex *a, const struct vertex *b, float *to_b,
                                    float *to_a)
@@ -227,6 +310,11 @@ struct mis_ends {
     struct mf_v3 q_to_p, p_to_q;
     int has_q, has_p, has_camera;
     float camera_pdf;
+    /* s = 1 towards a light point: has_light_edge says light_edge holds
+     * the edge from the sampled light vertex to pt, as the shadow ray's
+     * geometry() computed it (pdf_light's direction and length). */
+    int has_light_edge;
+    struct link light_edge;
 };
 
 /* vertex_pdf_both(s, v, a, b, ...), with v's direction towards b in its
@@ -260,7 +348,8 @@ static inline void mis_connection(const struct mf_scene *s, const struct vertex 
         end_pdf_both(s, qs, qs_minus, pt, ends->has_q, &ends->q_to_p, &r->cam_end,
                      &r->light_before);
     else
-        r->cam_end = vertex_pdf(s, qs, NULL, pt);
+        r->cam_end = ends->has_light_edge ? pdf_light_link(s, qs, pt, &ends->light_edge)
+                                          : vertex_pdf(s, qs, NULL, pt);
     if (pt_minus)
         end_pdf_both(s, pt, pt_minus, qs, ends->has_p, &ends->p_to_q, &r->light_end,
                      &r->cam_before);
