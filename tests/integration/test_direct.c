@@ -32,6 +32,25 @@ static double luminance(const float *c)
     return 0.2126 * (double)c[0] + 0.7152 * (double)c[1] + 0.0722 * (double)c[2];
 }
 
+/* The camera, 32 x 32 pixels, and a diffuse material, before the shapes. */
+#define SCENE_HEAD                                                                                 \
+    "{\"camera\": {\"position\": [0, 0, -5], \"look_at\": [0, 0, 0], \"fov\": 45,"                 \
+    " \"resolution\": [32, 32]},"                                                                  \
+    " \"materials\": {\"wall\": {\"type\": \"diffuse\", \"albedo\": 0.5}},"                        \
+    " \"shapes\": ["
+
+/* A JSON scene, finalized, and its BVH. */
+static void load_json(const char *json, const char *name, struct mf_scene **scene,
+                      struct mf_bvh **bvh)
+{
+    char err[1024];
+    int rc = mf_scene_json_parse(scene, json, name, MF_SOURCE_DIR, err, sizeof(err));
+    if (rc < 0)
+        fail_msg("scene: %s", err);
+    assert_int_equal(mf_scene_finalize(*scene, err, sizeof(err)), 0);
+    assert_int_equal(mf_bvh_create(bvh, *scene, MF_BVH_MEDIUM), 0);
+}
+
 /* A wall facing the camera with a window of about 10 x 8 pixels (edges
  * off the pixel grid, so its edge pixels are partly sky) and a constant
  * environment behind it: the only light is an infinite one, which no
@@ -39,25 +58,16 @@ static double luminance(const float *c)
 static void load_window(struct mf_scene **scene, struct mf_bvh **bvh)
 {
     const char *json =
-        "{\"camera\": {\"position\": [0, 0, -5], \"look_at\": [0, 0, 0], \"fov\": 45,"
-        " \"resolution\": [32, 32]},"
-        " \"materials\": {\"wall\": {\"type\": \"diffuse\", \"albedo\": 0.5}},"
-        " \"shapes\": ["
-        "  {\"type\": \"quad\", \"material\": \"wall\", \"vertices\":"
-        "   [[-9, -9, 0], [-9, -0.57, 0], [9, -0.57, 0], [9, -9, 0]]},"
-        "  {\"type\": \"quad\", \"material\": \"wall\", \"vertices\":"
-        "   [[-9, 0.49, 0], [-9, 9, 0], [9, 9, 0], [9, 0.49, 0]]},"
-        "  {\"type\": \"quad\", \"material\": \"wall\", \"vertices\":"
-        "   [[-9, -0.57, 0], [-9, 0.49, 0], [-0.73, 0.49, 0], [-0.73, -0.57, 0]]},"
-        "  {\"type\": \"quad\", \"material\": \"wall\", \"vertices\":"
-        "   [[0.61, -0.57, 0], [0.61, 0.49, 0], [9, 0.49, 0], [9, -0.57, 0]]}],"
-        " \"lights\": [{\"type\": \"environment\", \"radiance\": [2, 2, 2]}]}";
-    char err[1024];
-    int rc = mf_scene_json_parse(scene, json, "window", MF_SOURCE_DIR, err, sizeof(err));
-    if (rc < 0)
-        fail_msg("scene: %s", err);
-    assert_int_equal(mf_scene_finalize(*scene, err, sizeof(err)), 0);
-    assert_int_equal(mf_bvh_create(bvh, *scene, MF_BVH_MEDIUM), 0);
+        SCENE_HEAD "  {\"type\": \"quad\", \"material\": \"wall\", \"vertices\":"
+                   "   [[-9, -9, 0], [-9, -0.57, 0], [9, -0.57, 0], [9, -9, 0]]},"
+                   "  {\"type\": \"quad\", \"material\": \"wall\", \"vertices\":"
+                   "   [[-9, 0.49, 0], [-9, 9, 0], [9, 9, 0], [9, 0.49, 0]]},"
+                   "  {\"type\": \"quad\", \"material\": \"wall\", \"vertices\":"
+                   "   [[-9, -0.57, 0], [-9, 0.49, 0], [-0.73, 0.49, 0], [-0.73, -0.57, 0]]},"
+                   "  {\"type\": \"quad\", \"material\": \"wall\", \"vertices\":"
+                   "   [[0.61, -0.57, 0], [0.61, 0.49, 0], [9, 0.49, 0], [9, -0.57, 0]]}],"
+                   " \"lights\": [{\"type\": \"environment\", \"radiance\": [2, 2, 2]}]}";
+    load_json(json, "window", scene, bvh);
 }
 
 /* A sphere light 0.3 pixels across, seen directly, over the corner where
@@ -69,21 +79,12 @@ static void load_window(struct mf_scene **scene, struct mf_bvh **bvh)
  * 3869 against 0.138 and one pass's median 0, and the bound check failed. */
 static void load_tiny_sphere(struct mf_scene **scene, struct mf_bvh **bvh)
 {
-    const char *json =
-        "{\"camera\": {\"position\": [0, 0, -5], \"look_at\": [0, 0, 0], \"fov\": 45,"
-        " \"resolution\": [32, 32]},"
-        " \"materials\": {\"wall\": {\"type\": \"diffuse\", \"albedo\": 0.5}},"
-        " \"shapes\": ["
+    const char *json = SCENE_HEAD
         "  {\"type\": \"quad\", \"material\": \"wall\", \"vertices\":"
         "   [[-9, -9, 2], [-9, 9, 2], [9, 9, 2], [9, -9, 2]]},"
         "  {\"type\": \"sphere\", \"material\": \"wall\", \"center\": [0.006, -0.004, 0],"
         "   \"radius\": 0.02, \"emission\": [300, 300, 300]}]}";
-    char err[1024];
-    int rc = mf_scene_json_parse(scene, json, "tiny", MF_SOURCE_DIR, err, sizeof(err));
-    if (rc < 0)
-        fail_msg("scene: %s", err);
-    assert_int_equal(mf_scene_finalize(*scene, err, sizeof(err)), 0);
-    assert_int_equal(mf_bvh_create(bvh, *scene, MF_BVH_MEDIUM), 0);
+    load_json(json, "tiny", scene, bvh);
 }
 
 static int cmp_double(const void *x, const void *y)
