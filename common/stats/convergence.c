@@ -371,6 +371,29 @@ static double pass_var(const float *direct_var, size_t p)
     return direct_var ? (double)direct_var[p] : 0.0;
 }
 
+/* A pixel's whole standard error per channel, as the EXR's stderr layer
+ * holds it: the groups' spread (sev), the shared scale's error (rel2 times
+ * the chains' value squared, img) and the separate pass's variance.
+ * The pass's variance is known in luminance only (v); each channel takes
+ * it in proportion to the square of its share of the pass's colour
+ * (d_k / lum(d)), exact where the pass's noise is a multiple of one
+ * colour (an emitter, direct light on one surface), and v itself where
+ * the pass is black. */
+static void pixel_se(const double *sev, const double *img, double rel2, const float *direct,
+                     double v, float *out)
+{
+    double d[3] = {0, 0, 0};
+    if (direct)
+        for (int k = 0; k < 3; k++)
+            d[k] = (double)direct[k];
+    double ld = lum(d);
+    for (int k = 0; k < 3; k++) {
+        double share = ld > 0.0 ? d[k] / ld : 1.0;
+        double var = sev[k] * sev[k] + rel2 * img[k] * img[k] + v * share * share;
+        out[k] = (float)sqrt(var);
+    }
+}
+
 /* The jackknife standard error over groups of the relMSE estimate: the
  * whole estimate (denominators included: their noise is part of the
  * estimate's) without group g, for every g. film, factor and mutations are
@@ -479,9 +502,10 @@ double mf_conv_error(const double *const *films, const uint64_t *mutations, int 
             }
             if (image)
                 image[3 * p + k] = (float)img[k];
-            if (se)
-                se[3 * p + k] = (float)sev[k];
         }
+        if (se)
+            pixel_se(sev, img, scale_rel2 ? (double)scale_rel2[p] : 0.0,
+                     direct ? direct + 3 * p : NULL, pass_var(direct_var, p), se + 3 * p);
         /* The variance of the luminance's mean over groups (not the
          * luminance of the channels' standard errors, which adds them as if
          * the channels' errors were one). */

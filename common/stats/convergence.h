@@ -78,8 +78,11 @@ int mf_conv_diagnose(const struct mf_conv *c, struct mf_conv_summary *out);
 int mf_conv_diagnose_tiles(const struct mf_conv *c, struct mf_rhat *per_tile,
                            unsigned char *flagged);
 
-/* Per-pixel standard error between groups, written as RGB into se (may be
- * NULL); merged into image (may be NULL); both width x height. Returns the
+/* Per-pixel standard error, written as RGB into se (may be NULL): between
+ * groups, with the shared scale's error (scale_rel2) and the separate
+ * pass's variance (direct_var, spread over the channels by the pass's
+ * colour) added, so that it is the error of the final pixel; merged into
+ * image (may be NULL); both width x height. Returns the
  * estimated relMSE of the final image (the merged chains plus direct, the
  * separate pass's RGB image, which may be NULL) in luminance: the mean over
  * pixels of (SE^2 + V) / (D^2 + 0.01), SE the standard error of the

@@ -159,6 +159,18 @@ static void test_rhat_group_error_and_tiles(void **state)
     assert_true(se[3] == 0.0f);
     double expect = (0.57735 * 0.57735 / (4.0 + 0.01)) / 2.0;
     assert_true(fabs(rel - expect) < 1e-6);
+    /* The whole error per channel: a shared scale error of 10 % in pixel 0
+     * (0.01 times the chains' value 2 squared) and a separate pass of
+     * colour (0.5, 1, 0) with luminance variance 0.04 in pixel 1, which
+     * each channel takes by the square of its share of the pass's
+     * luminance (0.5 / 0.8216 and 1 / 0.8216; none for blue). */
+    float direct[6] = {0, 0, 0, 0.5f, 1.0f, 0.0f}, dvar[2] = {0.0f, 0.04f}, rel2[2] = {0.01f, 0};
+    mf_conv_error(films, muts, 4, 2, 1, 1.0, direct, dvar, rel2, img, se, NULL);
+    double ld = 0.2126 * 0.5 + 0.7152;
+    assert_true(fabsf(se[0] - (float)sqrt(0.57735 * 0.57735 + 0.01 * 4.0)) < 1e-5f);
+    assert_true(fabsf(se[3] - (float)(0.2 * 0.5 / ld)) < 1e-5f);
+    assert_true(fabsf(se[4] - (float)(0.2 * 1.0 / ld)) < 1e-5f);
+    assert_true(se[5] == 0.0f);
 
     /* Tile series: identical groups give R-hat 1; a stuck group is caught. */
     struct mf_conv c;
