@@ -146,11 +146,16 @@ void mf_caustics_note(struct mf_plan *plan, const struct mf_engine_options *opt,
                       const struct mf_sds_report *sds)
 {
     int on = opt->caustics == MF_CAUSTICS_ON;
-    if (!on && opt->caustic_left_out)
+    if (!on && opt->caustic_left_out) {
         mf_plan_note_caustics_left_out(plan, opt->caustic_cost.camera, auto_share(opt, sds));
-    else
-        mf_plan_note_caustics(plan, on,
-                              sds->hits > 0                                  ? MF_PLAN_SDS_ONLY
-                              : sds->partial_fraction >= MF_SDS_MIN_FRACTION ? MF_PLAN_SDS_PARTIAL
-                                                                             : MF_PLAN_SDS_NONE);
+        return;
+    }
+    /* Run: auto runs it for any surface lit only through smooth ones. Not
+     * run: what the warning says is missing (mf_sds_finding). */
+    enum mf_sds_finding f = mf_sds_finding(sds);
+    enum mf_plan_sds found = on ? (sds->hits > 0 ? MF_PLAN_SDS_ONLY : MF_PLAN_SDS_NONE)
+                             : f == MF_SDS_FOUND_ONLY    ? MF_PLAN_SDS_ONLY
+                             : f == MF_SDS_FOUND_PARTIAL ? MF_PLAN_SDS_PARTIAL
+                                                         : MF_PLAN_SDS_NONE;
+    mf_plan_note_caustics(plan, on, found);
 }

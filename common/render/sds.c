@@ -290,12 +290,22 @@ static void material_label(const struct mf_scene *s, uint32_t m, char *out, size
         snprintf(out, n, "a %s material (#%u)", types[s->materials[m].type], m);
 }
 
+enum mf_sds_finding mf_sds_finding(const struct mf_sds_report *r)
+{
+    if (r->hits > 0 && r->fraction >= MF_SDS_MIN_FRACTION)
+        return MF_SDS_FOUND_ONLY;
+    if (r->partial > 0 && r->partial_fraction >= MF_SDS_MIN_FRACTION)
+        return MF_SDS_FOUND_PARTIAL;
+    return MF_SDS_FOUND_NONE;
+}
+
 void mf_sds_describe(const struct mf_scene *s, const struct mf_sds_report *r, const char *algo,
                      char *out, size_t n)
 {
     out[0] = '\0';
     char mat[160], via[160], light[160];
-    if (r->hits > 0 && r->fraction >= MF_SDS_MIN_FRACTION) {
+    enum mf_sds_finding found = mf_sds_finding(r);
+    if (found == MF_SDS_FOUND_ONLY) {
         material_label(s, r->material, mat, sizeof(mat));
         material_label(s, r->through, via, sizeof(via));
         snprintf(out, n,
@@ -305,7 +315,7 @@ void mf_sds_describe(const struct mf_scene *s, const struct mf_sds_report *r, co
                  100.0 * r->fraction, mat, via, algo);
         return;
     }
-    if (r->partial == 0 || r->partial_fraction < MF_SDS_MIN_FRACTION)
+    if (found != MF_SDS_FOUND_PARTIAL)
         return;
     material_label(s, r->partial_material, mat, sizeof(mat));
     material_label(s, r->partial_through, via, sizeof(via));

@@ -64,6 +64,13 @@ struct mf_sds_report {
 void mf_sds_analyze(const struct mf_scene *scene, const struct mf_bvh *bvh,
                     struct mf_sds_report *out);
 
+/* What the probe found, as the warning says it: light seen and lit only
+ * through smooth surfaces on at least MF_SDS_MIN_FRACTION of the probes;
+ * else light lit in part through them on that share; else nothing. The
+ * warning and the plan's caustic-pass item both go by it. */
+enum mf_sds_finding { MF_SDS_FOUND_NONE, MF_SDS_FOUND_ONLY, MF_SDS_FOUND_PARTIAL };
+enum mf_sds_finding mf_sds_finding(const struct mf_sds_report *r);
+
 /* One sentence for the report and the user: what is missing, where, and
  * which materials; empty when nothing was found. A finding counts
  * from MF_SDS_MIN_FRACTION of the probes up; surfaces lit only through

@@ -185,6 +185,17 @@ static void test_plan_caustic_pass_item_follows_the_analysis(void **state)
     sds.fraction = 1.0;
     it = caustic_item(&sds, 0);
     assert_non_null(strstr(it->why, "turned off"));
+    /* A few surfaces lit only through smooth ones (under the threshold)
+     * and many lit in part: the item says what the warning says. */
+    sds.hits = 5;
+    sds.fraction = 5.0 / 2304.0;
+    sds.partial = 63;
+    sds.partial_fraction = 63.0 / 2304.0;
+    assert_int_equal(mf_sds_finding(&sds), MF_SDS_FOUND_PARTIAL);
+    it = caustic_item(&sds, 0);
+    assert_non_null(strstr(it->why, "part of the light above"));
+    it = caustic_item(&sds, 1);
+    assert_non_null(strstr(it->why, "carries the light seen and lit through smooth"));
 }
 
 int main(void)
