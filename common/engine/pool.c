@@ -168,16 +168,17 @@ struct regions {
     double *light, *total;
 };
 
-static void regions_free(struct regions *g)
+static void regions_close(struct regions *g)
 {
     free(g->light);
     g->light = g->total = NULL;
 }
 
-/* The regions for `samples` pool samples over the image; -1 without memory
- * or with one class (nothing to share). */
-static int regions_build(const struct mf_pool *p, int width, int height, size_t samples,
-                         struct regions *g)
+/* The regions for `samples` pool samples over the image: 0, or MF_EINVAL
+ * with one class (nothing to share) and MF_ENOMEM without memory; g's
+ * arrays are NULL then, and regions_close is still safe. */
+static int regions_init(const struct mf_pool *p, int width, int height, size_t samples,
+                        struct regions *g)
 {
     size_t pixels = (size_t)width * (size_t)height;
     g->side = share_region_side(samples, width, height);
@@ -187,7 +188,7 @@ static int regions_build(const struct mf_pool *p, int width, int height, size_t 
     g->light = p->classes > 1 ? calloc(g->count * ((size_t)p->classes + 1), sizeof(double)) : NULL;
     g->total = g->light ? g->light + g->count * (size_t)p->classes : NULL;
     if (g->light == NULL)
-        return -1;
+        return p->classes > 1 ? MF_ENOMEM : MF_EINVAL;
     for (int k = 0; k < p->classes; k++) {
         const struct mf_pool_class *c = &p->cls[k];
         double *lk = g->light + g->count * (size_t)k;
@@ -212,12 +213,12 @@ void mf_pool_scale_rel2(const struct mf_pool *p, int width, int height, float *r
     /* Per region: the sum over classes of (se_d / b_d)^2 times the square
      * of the class's light there. */
     double *weighted = NULL;
-    if (regions_build(p, width, height, p->total, &g) == 0)
+    if (regions_init(p, width, height, p->total, &g) == 0)
         weighted = calloc(g.count, sizeof(double));
     if (weighted == NULL) {
         for (size_t q = 0; q < pixels; q++)
             rel2[q] = (float)whole;
-        regions_free(&g);
+        regions_close(&g);
         return;
     }
     for (int k = 0; k < p->classes; k++) {
@@ -235,7 +236,7 @@ void mf_pool_scale_rel2(const struct mf_pool *p, int width, int height, float *r
             rel2[(size_t)y * (size_t)width + (size_t)x] = (float)v;
         }
     free(weighted);
-    regions_free(&g);
+    regions_close(&g);
 }
 
 /* Each class's concentration c_d from the pilot: the mean over the image
@@ -255,7 +256,7 @@ static void concentration(const struct mf_pool *p, int width, int height, const 
         c[k] = 0.0;
     }
     struct regions g;
-    int have = regions_build(p, width, height, samples, &g) == 0;
+    int have = regions_init(p, width, height, samples, &g) == 0;
     for (int k = 0; k < p->classes; k++) {
         double spread = bsum > 0.0 ? (b[k] / bsum) * (b[k] / bsum) : 0.0;
         if (!have || p->cls[k].b <= 0.0) {
@@ -273,7 +274,7 @@ static void concentration(const struct mf_pool *p, int width, int height, const 
                 c[k] += (double)w * (double)h / ((double)width * (double)height) * share * share;
             }
     }
-    regions_free(&g);
+    regions_close(&g);
 }
 
 /* Pool sizes per class from the pilot, for the image rather than for b*
@@ -352,7 +353,8 @@ static int grow_thin_pilots(struct mf_pool *p, const struct mf_mlt_setup *setup,
                 rc = fill(setup, workers, opt->threads, opt->cancel, c, c->count, to);
                 drawn += to - c->count;
                 c->count = to;
-                class_stats(c);
+                if (rc == 0) /* a cancelled fill leaves weights unwritten */
+                    class_stats(c);
                 grown = 1;
             }
         }
@@ -455,7 +457,7 @@ int mf_pool_build(struct mf_pool *p, const struct mf_mlt_setup *setup,
     }
     if (rc == 0 && opt->size == 0 && p->classes > 1)
         rc = grow_thin_pilots(p, setup, workers, opt, t0);
-    for (int k = 0; k < p->classes; k++)
+    for (int k = 0; k < p->classes && rc == 0; k++)
         class_stats(&p->cls[k]);
     /* The pool proper is drawn afresh after the pilot (keys pilot, pilot +
      * 1, ...). Reusing the pilot would bias b*: a class whose pilot found
