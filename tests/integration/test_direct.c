@@ -74,9 +74,10 @@ static void load_window(struct mf_scene **scene, struct mf_bvh **bvh)
  * four pixels meet (raster 16, 16 is the view's centre), in front of a
  * dark wall. Unmarked, a pilot of 4 samples a pixel misses it in most of
  * them, and roulette then samples those in one batch of eight.
- * Measured: ratio 1.072, one pass's median 0.989; with the pilot alone
- * to find it (before sphere lights were marked) the reported variance was
- * 3869 against 0.138 and one pass's median 0, and the bound check failed. */
+ * Measured: reported 0.138 against a spread of 0.129 (ratio 1.072), one
+ * pass's median 0.989. With the pilot alone to find it (before sphere
+ * lights were marked) the passes reported 3869 against a spread of 3672,
+ * one pass's median was 0, and the bound check failed. */
 static void load_tiny_sphere(struct mf_scene **scene, struct mf_bvh **bvh)
 {
     const char *json = SCENE_HEAD
