@@ -130,8 +130,9 @@ static inline struct link link_back(struct vertex *v, const struct vertex *befor
     float dist2 = mf_v3_length_sq(d), l = sqrtf(dist2);
     e.w = l > 0.0f ? mf_v3_scale(d, 1.0f / l) : d;
     e.dist2 = dist2;
-    /* v is a hit, whose normal is never zero (on_surface), so the cosine
-     * that convert_density() applies there is always applied. Testing
+    /* v is a hit: a triangle's normal is zero only when its edges' cross
+     * product is (no area, which Embree does not hit), so the cosine that
+     * convert_density() applies where on_surface holds is applied. Testing
      * on_surface here as well cost 43 instructions a mutation (measured). */
     e.cos_next = fabsf(mf_v3_dot(v->n, d)) / l;
     v->back_local = mf_frame_to_local(&v->frame, l > 0.0f ? mf_v3_scale(back, 1.0f / l) : back);
