@@ -152,10 +152,7 @@ void mf_caustics_note(struct mf_plan *plan, const struct mf_engine_options *opt,
     }
     /* Run: auto runs it for any surface lit only through smooth ones. Not
      * run: what the warning says is missing (mf_sds_finding). */
-    enum mf_sds_finding f = mf_sds_finding(sds);
-    enum mf_plan_sds found = on ? (sds->hits > 0 ? MF_PLAN_SDS_ONLY : MF_PLAN_SDS_NONE)
-                             : f == MF_SDS_FOUND_ONLY    ? MF_PLAN_SDS_ONLY
-                             : f == MF_SDS_FOUND_PARTIAL ? MF_PLAN_SDS_PARTIAL
-                                                         : MF_PLAN_SDS_NONE;
+    enum mf_sds_finding found =
+        on ? (sds->hits > 0 ? MF_SDS_FOUND_ONLY : MF_SDS_FOUND_NONE) : mf_sds_finding(sds);
     mf_plan_note_caustics(plan, on, found);
 }

@@ -150,23 +150,23 @@ void mf_plan_note_missing(struct mf_plan *plan, const char *sentence)
         add(plan, "specular-diffuse-specular light", 0, "%s", sentence);
 }
 
-void mf_plan_note_caustics(struct mf_plan *plan, int used, enum mf_plan_sds found)
+void mf_plan_note_caustics(struct mf_plan *plan, int used, enum mf_sds_finding found)
 {
     if (used)
         add(plan, "caustic pass", 1,
-            found == MF_PLAN_SDS_ONLY
+            found == MF_SDS_FOUND_ONLY
                 ? "progressive photon mapping carries the light seen and lit through smooth "
                   "surfaces (specular-diffuse-specular), which the chains leave to it"
                 : "asked for: progressive photon mapping carries the light seen and lit "
                   "through smooth surfaces, which the chains leave to it");
-    else if (found == MF_PLAN_SDS_PARTIAL)
+    else if (found == MF_SDS_FOUND_PARTIAL)
         add(plan, "caustic pass", 0,
             "not run: --caustics auto runs it only for surfaces lit only through smooth "
             "surfaces (on runs it for any); the part of the light above that comes by way of "
             "smooth surfaces is missing");
     else
         add(plan, "caustic pass", 0,
-            found == MF_PLAN_SDS_ONLY
+            found == MF_SDS_FOUND_ONLY
                 ? "turned off: the specular-diffuse-specular light above is missing"
                 : "no surface seen and lit only through smooth surfaces");
 }

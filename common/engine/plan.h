@@ -11,6 +11,7 @@
 #define MF_ENGINE_PLAN_H
 
 #include "render/scene.h"
+#include "render/sds.h"
 
 enum { MF_PLAN_ITEMS = 16, MF_PLAN_WHY = 400 };
 
@@ -37,13 +38,9 @@ void mf_plan_make(const struct mf_scene *scene, const struct mf_engine_options *
  * item of the plan: a technique that would be needed and is missing. */
 void mf_plan_note_missing(struct mf_plan *plan, const char *sentence);
 
-/* What the scene analysis (render/sds.h) found that the caustic pass
- * carries: nothing, surfaces lit only through smooth surfaces, or only
- * surfaces lit directly and in part through them. */
-enum mf_plan_sds { MF_PLAN_SDS_NONE, MF_PLAN_SDS_ONLY, MF_PLAN_SDS_PARTIAL };
-
-/* Records whether the caustic pass (render/caustic.h) runs, and why. */
-void mf_plan_note_caustics(struct mf_plan *plan, int used, enum mf_plan_sds found);
+/* Records whether the caustic pass (render/caustic.h) runs, and why, with
+ * what the scene analysis found that it carries (render/sds.h). */
+void mf_plan_note_caustics(struct mf_plan *plan, int used, enum mf_sds_finding found);
 
 /* Records that AUTO left the caustic pass out for its cost: one round's
  * camera side (measured, seconds) is more than its share of the time
