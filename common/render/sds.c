@@ -64,25 +64,43 @@ struct light_view {
     uint32_t via;
 };
 
-static void probe_lights(struct probe_ctx *c, const struct mf_hit *hit, struct light_view *v)
+/* A light point drawn as BDPT draws one (choice by the lights' pmf, then
+ * a point), three numbers from the probe's stream; NULL without lights. */
+static const struct mf_light *sample_light(struct probe_ctx *c, struct mf_light_point *lp)
 {
     const struct mf_scene *s = c->scene;
+    float pmf;
+    int li = mf_light_choose(s, mf_rng_next_float(&c->rng), &pmf);
+    if (li < 0)
+        return NULL;
+    const struct mf_light *l = &s->lights[li];
+    mf_light_sample_point(s, l, mf_rng_next_float(&c->rng), mf_rng_next_float(&c->rng), lp);
+    return l;
+}
+
+/* Whether the shadow ray from hit to light point lp (d = lp - hit) is
+ * clear. */
+static int reaches(struct probe_ctx *c, const struct mf_hit *hit, const struct mf_light_point *lp,
+                   struct mf_v3 d)
+{
+    struct mf_v3 o = mf_ray_offset(hit->p, hit->n, hit->err, d);
+    struct mf_v3 t = mf_ray_offset(lp->p, lp->n, lp->err, mf_v3_sub(o, lp->p));
+    return !mf_bvh_occluded(c->bvh, o, mf_v3_sub(t, o), MF_RAY_SHADOW_END, &c->stats);
+}
+
+static void probe_lights(struct probe_ctx *c, const struct mf_hit *hit, struct light_view *v)
+{
     memset(v, 0, sizeof(*v));
     for (int k = 0; k < LIGHT_PROBES; k++) {
-        float pmf;
-        int li = mf_light_choose(s, mf_rng_next_float(&c->rng), &pmf);
-        if (li < 0)
-            return;
-        const struct mf_light *l = &s->lights[li];
         struct mf_light_point lp;
-        mf_light_sample_point(s, l, mf_rng_next_float(&c->rng), mf_rng_next_float(&c->rng), &lp);
+        const struct mf_light *l = sample_light(c, &lp);
+        if (l == NULL)
+            return;
         struct mf_v3 d = mf_v3_sub(lp.p, hit->p);
         float dist2 = mf_v3_length_sq(d);
         if (!(dist2 > 0.0f))
             continue;
-        struct mf_v3 o = mf_ray_offset(hit->p, hit->n, hit->err, d);
-        struct mf_v3 t = mf_ray_offset(lp.p, lp.n, lp.err, mf_v3_sub(o, lp.p));
-        if (!mf_bvh_occluded(c->bvh, o, mf_v3_sub(t, o), MF_RAY_SHADOW_END, &c->stats)) {
+        if (reaches(c, hit, &lp, d)) {
             v->visible++; /* a connection exists: BDPT can carry this part */
             continue;
         }
@@ -100,22 +118,15 @@ static void probe_lights(struct probe_ctx *c, const struct mf_hit *hit, struct l
  * light's solid angle seen from x over the unfolded path x, q, light. */
 static int delta_is_lit(struct probe_ctx *c, const struct mf_hit *q, struct mf_v3 x, double *sa)
 {
-    const struct mf_scene *s = c->scene;
-    float pmf;
-    int li = mf_light_choose(s, mf_rng_next_float(&c->rng), &pmf);
-    if (li < 0)
-        return 0;
-    const struct mf_light *l = &s->lights[li];
     struct mf_light_point lp;
-    mf_light_sample_point(s, l, mf_rng_next_float(&c->rng), mf_rng_next_float(&c->rng), &lp);
+    const struct mf_light *l = sample_light(c, &lp);
+    if (l == NULL)
+        return 0;
     struct mf_v3 d = mf_v3_sub(lp.p, q->p);
     if (!(mf_v3_length_sq(d) > 0.0f))
         return 0;
-    struct mf_v3 o = mf_ray_offset(q->p, q->n, q->err, d);
-    struct mf_v3 t = mf_ray_offset(lp.p, lp.n, lp.err, mf_v3_sub(o, lp.p));
     uint32_t m;
-    if (mf_bvh_occluded(c->bvh, o, mf_v3_sub(t, o), MF_RAY_SHADOW_END, &c->stats) &&
-        !blocked_by_delta(c, q, lp.p, &m))
+    if (!reaches(c, q, &lp, d) && !blocked_by_delta(c, q, lp.p, &m))
         return 0;
     double len =
         sqrt((double)mf_v3_length_sq(mf_v3_sub(q->p, x))) + sqrt((double)mf_v3_length_sq(d));
