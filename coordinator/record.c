@@ -371,6 +371,9 @@ int record_prep_load(struct job *j, char *why, size_t why_len)
         k->first = record_get_u64(&r);
         record_get(&r, &k->b, sizeof(double));
         record_get(&r, &k->se, sizeof(double));
+        /* Only the tail pass's classes hold no samples (engine/tail.h). */
+        if (k->count == 0 && pool->tail_depth == 0)
+            pool->tail_depth = k->depth;
     }
     record_expect(&r, sizeof(*p->seeds));
     if (!r.failed)

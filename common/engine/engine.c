@@ -15,6 +15,7 @@
 #include "engine/caustics.h"
 #include "engine/direct.h"
 #include "engine/stop.h"
+#include "engine/tail.h"
 #include "render/runner.h"
 #include "render/sds.h"
 
@@ -258,6 +259,7 @@ int mf_engine_prepare(const struct mf_scene *scene, const struct mf_bvh *bvh,
             }
             if (opt->target_rel_error > 0)
                 po.rel_error = fmin(po.rel_error, opt->target_rel_error / 3.0);
+            po.tail = opt->kind == MF_MLT_MMLT && po.size == 0;
         } else {
             /* Sizing as it was before the pool stopped at its target. */
             po.pilot = 8192;
@@ -265,6 +267,8 @@ int mf_engine_prepare(const struct mf_scene *scene, const struct mf_bvh *bvh,
         }
         rc = mf_pool_build(&prep->pool, &setup, workers, &po);
     }
+    if (rc == 0 && prep->pool.tail_depth > 0)
+        rc = mf_tail_pass(scene, bvh, opt, &setup, threads, prep);
     if (rc == 0 && prep->pool.b > 0.0) {
         prep->scale_rel2 = malloc((size_t)prep->width * (size_t)prep->height * sizeof(float));
         if (prep->scale_rel2 == NULL)

@@ -150,6 +150,17 @@ void mf_plan_note_missing(struct mf_plan *plan, const char *sentence)
         add(plan, "specular-diffuse-specular light", 0, "%s", sentence);
 }
 
+void mf_plan_note_tail(struct mf_plan *plan, int from, int to, double share, int spp, double mean,
+                       double se, double seconds, uint64_t samples)
+{
+    add(plan, "tail pass", 1,
+        "depths %d to %d are path traced (%d samples a pixel, %llu in all, %.2f s; mean "
+        "luminance %.4g +- %.2g) instead of by chains: the pool's pilot expected each of "
+        "them to rest on fewer than 10 effective samples, too few for its b* (they held "
+        "%.2g %% of the pilot's light)",
+        from, to, spp, (unsigned long long)samples, seconds, mean, se, 100.0 * share);
+}
+
 void mf_plan_note_caustics(struct mf_plan *plan, int used, enum mf_sds_finding found)
 {
     if (used)

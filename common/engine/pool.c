@@ -91,6 +91,10 @@ static void class_stats(struct mf_pool_class *c)
         s2 += (double)c->w[i] * (double)c->w[i];
     }
     double n = (double)c->count;
+    if (c->count == 0) { /* a class left to the tail pass */
+        c->b = c->se = c->ess = 0.0;
+        return;
+    }
     c->b = s / n;
     double var = n > 1 ? (s2 - s * s / n) / (n - 1) : 0.0;
     c->se = sqrt(fmax(var, 0.0) / n);
@@ -381,6 +385,47 @@ static void fit_sizes(int classes, size_t *sizes, double fits)
     }
 }
 
+/* The first depth class left to the tail pass (render/pt.h with a
+ * minimum depth, engine/tail.h), or p->classes for none. From the deepest
+ * class down, a class goes to the tail while its pool proper is expected
+ * to rest on fewer than TAIL_MIN_ESS effective samples (the pilot's ESS
+ * per sample times its planned size; a pilot with fewer than
+ * TAIL_PILOT_ESS effective samples says nothing of that rate, since one
+ * hit is one hit whatever the rate, and counts as none) and the tail's
+ * pilot light stays under TAIL_MAX_SHARE of the pilot's. Such a class's b
+ * rests on a few rare weights: unbiased, but so skewed that a typical job
+ * holds less than its mean, and no chain carries light its class's b
+ * does not (measured on ../shared/scenes/coffee at 154x192 in 7.5 s:
+ * depths 7 to 17 rested on 0 to 5 effective samples each and held 0.0022
+ * of b* on average over 12 jobs, against 0.0048 in one pool of 1 M
+ * samples a class; the carafe came out dark). Path tracing reaches every
+ * depth with every camera sample, so it carries such light with an
+ * honest per-pixel variance. The rule reads the pilot only, never the
+ * pool proper's weights, so b* stays unbiased for the classes that stay.
+ * At least one class always stays. */
+#define TAIL_MIN_ESS 10.0
+#define TAIL_PILOT_ESS 4.0
+#define TAIL_MAX_SHARE 0.1
+
+static int tail_from(struct mf_pool *p, const size_t *sizes)
+{
+    double all = 0.0, tail = 0.0;
+    for (int k = 0; k < p->classes; k++)
+        all += p->cls[k].b;
+    int k = p->classes;
+    while (k > 1) {
+        const struct mf_pool_class *c = &p->cls[k - 1];
+        double rate = c->ess >= TAIL_PILOT_ESS ? c->ess / (double)c->count : 0.0;
+        double expected = rate * (double)sizes[k - 1];
+        if (expected >= TAIL_MIN_ESS || tail + c->b > TAIL_MAX_SHARE * all)
+            break;
+        tail += c->b;
+        k--;
+    }
+    p->tail_share = all > 0.0 ? tail / all : 0.0;
+    return k;
+}
+
 static void summarize(struct mf_pool *p)
 {
     double sum = 0.0, sum2 = 0.0, biggest = 0.0, var_b = 0.0;
@@ -469,12 +514,22 @@ int mf_pool_build(struct mf_pool *p, const struct mf_mlt_setup *setup,
         plan_sizes(p, opt, setup->width, setup->height, sizes);
         if (opt->budget > 0 && cost > 0.0)
             fit_sizes(p->classes, sizes, (opt->budget - (mf_clock_now() - t0)) / cost);
+        int tail = opt->tail && p->classes > 1 ? tail_from(p, sizes) : p->classes;
+        p->tail_depth = tail < p->classes ? p->cls[tail].depth : 0;
         double t1 = mf_clock_now();
         size_t total = 0;
         for (int k = 0; k < p->classes && rc == 0; k++) {
             struct mf_pool_class *c = &p->cls[k];
             c->first = c->count;
             p->pilot_total += c->count;
+            if (k >= tail) { /* left to the tail pass: no samples, b = 0 */
+                free(c->w);
+                free(c->pixel);
+                c->w = NULL;
+                c->pixel = NULL;
+                c->count = 0;
+                continue;
+            }
             if ((rc = grow(c, sizes[k], p->classes > 1)) == 0) {
                 c->count = sizes[k];
                 rc = fill(setup, workers, opt->threads, opt->cancel, c, 0, sizes[k]);
@@ -490,7 +545,7 @@ int mf_pool_build(struct mf_pool *p, const struct mf_mlt_setup *setup,
             double now = mf_clock_now();
             if (now + (now - t1) > t0 + opt->seconds)
                 break;
-            for (int k = 0; k < p->classes && rc == 0; k++) {
+            for (int k = 0; k < tail && rc == 0; k++) {
                 struct mf_pool_class *c = &p->cls[k];
                 if ((rc = grow(c, 2 * c->count, p->classes > 1)) == 0) {
                     rc = fill(setup, workers, opt->threads, opt->cancel, c, c->count, 2 * c->count);

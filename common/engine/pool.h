@@ -38,6 +38,12 @@ struct mf_pool {
     size_t total;         /* samples over all classes */
     size_t pilot_total;   /* pilot samples drawn to size the pool (not in b*) */
     double seconds;
+    /* With opt->tail: the first depth whose class the pilot left to the
+     * tail pass (engine/tail.h); that class and every deeper one hold no
+     * samples and b = 0. 0: none. tail_share: those classes' part of
+     * the pilot's light (a guide for the pass's time, not an estimate). */
+    int tail_depth;
+    double tail_share;
 };
 
 struct mf_pool_options {
@@ -51,6 +57,10 @@ struct mf_pool_options {
      * `pilot` only while it fits in a third of it, and the planned sizes
      * are scaled down to what the rest allows, never below 16 per class. */
     double budget;
+    /* MMLT: deep classes whose pool the pilot expects to rest on a few
+     * effective samples may be left to a path-traced tail pass (pool.c,
+     * tail_from; the caller renders it). */
+    int tail;
     int threads;
     /* Optional (borrowed): once another thread sets it, the build stops
      * within about 1024 samples per thread and returns MF_ECANCELLED. */

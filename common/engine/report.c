@@ -71,11 +71,11 @@ static double ratio(uint64_t a, uint64_t b)
 
 static json_t *pool_json(const struct mf_pool *p)
 {
-    return json_pack("{s:I, s:I, s:f, s:f, s:f, s:f, s:f, s:f, s:f, s:f}", "samples",
+    return json_pack("{s:I, s:I, s:f, s:f, s:f, s:f, s:f, s:f, s:f, s:f, s:i}", "samples",
                      (json_int_t)p->total, "pilot_samples", (json_int_t)p->pilot_total, "b", p->b,
                      "b_se", p->se, "b_rel_se", p->b > 0 ? p->se / p->b : 0.0, "weight_cov", p->cov,
                      "weight_ess", p->ess, "max_share", p->max_share, "zero_fraction",
-                     p->zero_fraction, "seconds", p->seconds);
+                     p->zero_fraction, "seconds", p->seconds, "tail_depth", p->tail_depth);
 }
 
 static json_t *trace_json(const struct mf_engine_result *r)

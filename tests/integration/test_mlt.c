@@ -83,6 +83,44 @@ static void test_mlt_mmlt_unbiased(void **state)
     check_unbiased(MF_MLT_MMLT);
 }
 
+/* MMLT's deepest classes left to the tail pass (engine/tail.h): with a
+ * pilot of 16 samples a class the pilot cannot vouch for the demo box's
+ * deep classes, so path tracing carries them, and the image still agrees
+ * with BDPT per tile. Without the pass (a pool of fixed size: no tail)
+ * the same classes' b would rest on the pool's few effective samples. */
+static void test_mlt_tail_pass_unbiased(void **state)
+{
+    (void)state;
+    struct mf_scene *scene;
+    struct mf_bvh *bvh;
+    tstat_load_demo(&scene, &bvh, 64);
+    struct mf_engine_options o;
+    engine_defaults(&o, MF_MLT_MMLT);
+    o.pool.pilot = 16;
+    struct mf_engine_result r;
+    assert_int_equal(mf_engine_render(scene, bvh, &o, &r), 0);
+    int tail = r.pool_stats.tail_depth, noted = 0;
+    for (int i = 0; i < r.plan.count; i++)
+        noted += strcmp(r.plan.item[i].name, "tail pass") == 0 && r.plan.item[i].used;
+    printf("tail pass from depth %d of %d (pilot's share %.3g)\n", tail, o.max_depth,
+           r.pool_stats.tail_share);
+    assert_true(tail > 1 && tail <= o.max_depth);
+    assert_int_equal(noted, 1);
+    for (int k = 0; k < r.classes; k++)
+        if (r.class_depth[k] >= tail)
+            assert_true(r.class_b[k] == 0.0);
+    mf_engine_result_close(&r);
+    struct tstat_tiles ref, mlt;
+    bdpt_reference(scene, bvh, 0, &ref);
+    double b, b_se;
+    tstat_mlt(scene, bvh, &o, 12, 16, &mlt, &b, &b_se);
+    assert_true(tstat_tiles_agree("mmlt with a tail pass vs bdpt", &mlt, &ref, 1e-3));
+    tstat_tiles_close(&ref);
+    tstat_tiles_close(&mlt);
+    mf_bvh_destroy(bvh);
+    mf_scene_destroy(scene);
+}
+
 /* The furnace at res x res: a closed box whose every wall emits 1 and
  * reflects half, paths up to depth 6; returns its exact radiance. */
 static double load_furnace(int res, struct mf_scene **scene, struct mf_bvh **bvh)
@@ -126,7 +164,8 @@ static void test_mlt_furnace(void **state)
 
 /* With a time budget the pool fits in a share of it: on a budget far too
  * small for any pilot, every class keeps the first 64 pilot samples and
- * the pool proper's floor of 16, whatever the machine's speed; with one
+ * the pool proper's floor of 16 (but the classes the pilot left to the
+ * tail pass, which hold none), whatever the machine's speed; with one
  * far larger than the job (which stops on its mutations) the pilot has
  * its full 1024 per class. Counts, not times: the clock only decides
  * which side of the budget the build is on, and both are extreme. */
@@ -145,17 +184,23 @@ static void test_mlt_pool_fits_the_time_budget(void **state)
         o.time_budget = budgets[k];
         struct mf_engine_result r;
         assert_int_equal(mf_engine_render(scene, bvh, &o, &r), 0);
-        printf("time budget %g s: pilot %zu, pool %zu samples over %d classes, b* %.4f +- %.4f\n",
-               budgets[k], r.pool_stats.pilot_total, r.pool_stats.total, r.classes, r.pool_stats.b,
-               r.pool_stats.se);
+        printf("time budget %g s: pilot %zu, pool %zu samples over %d classes (tail pass from "
+               "depth %d), b* %.4f +- %.4f\n",
+               budgets[k], r.pool_stats.pilot_total, r.pool_stats.total, r.classes,
+               r.pool_stats.tail_depth, r.pool_stats.b, r.pool_stats.se);
         int classes = r.classes; /* one per depth the chains carry */
         assert_true(classes >= o.max_depth - 1);
+        /* Classes left to the tail pass (engine/tail.h) hold no samples. */
+        int kept = 0;
+        for (int c = 0; c < classes; c++)
+            kept += r.pool_stats.tail_depth == 0 || r.class_depth[c] < r.pool_stats.tail_depth;
+        assert_true(kept >= 1);
         if (k == 0) {
             assert_int_equal(r.pool_stats.pilot_total, (size_t)(64 * classes));
-            assert_int_equal(r.pool_stats.total, (size_t)(16 * classes));
+            assert_int_equal(r.pool_stats.total, (size_t)(16 * kept));
         } else {
             assert_int_equal(r.pool_stats.pilot_total, (size_t)(1024 * classes));
-            assert_true(r.pool_stats.total >= (size_t)(256 * classes));
+            assert_true(r.pool_stats.total >= (size_t)(256 * kept));
         }
         assert_true(r.pool_stats.b > 0.0 && isfinite(r.pool_stats.se));
         mf_engine_result_close(&r);
@@ -341,6 +386,7 @@ int main(void)
         cmocka_unit_test(test_mlt_error_estimate_matches_the_truth),
         cmocka_unit_test(test_mlt_pssmlt_unbiased),
         cmocka_unit_test(test_mlt_mmlt_unbiased),
+        cmocka_unit_test(test_mlt_tail_pass_unbiased),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
