@@ -1,6 +1,7 @@
 #include "render/pss.h"
 
 #include <math.h>
+#include <pthread.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -38,6 +39,27 @@ static void on_next_n_pss(struct mf_sampler *self, enum mf_stream stream, float 
 static void on_next_used_pss(struct mf_sampler *self, enum mf_stream stream, float *u, int n,
                              unsigned used);
 
+static float exp2_neg(float y);
+
+/* The default kernel's step sizes over s2: 2^-(4 (i + 1/2) / n) for i < n
+ * = MF_PSS_KELEMEN_SIZES, log-uniform between s1 = s2 / 16 and s2 (each
+ * the middle of its n-th of the log range, so the sizes' log is uniform
+ * over the range to within 1/(2n) of it). A step takes one of them from
+ * its draw's low bits, independent of the point, as the computed size
+ * was, so the kernel stays symmetric; looking the size up takes a load
+ * and a multiply where the polynomial took about 25 instructions (a small
+ * step reads it once for every coordinate it moves). Filled once, from
+ * exp2_neg (no library call, so every machine of a farm has the same
+ * sizes). */
+static float kelemen_sizes[MF_PSS_KELEMEN_SIZES];
+static pthread_once_t kelemen_once = PTHREAD_ONCE_INIT;
+
+static void fill_kelemen_sizes(void)
+{
+    for (int i = 0; i < MF_PSS_KELEMEN_SIZES; i++)
+        kelemen_sizes[i] = exp2_neg(4.0f * ((float)i + 0.5f) / (float)MF_PSS_KELEMEN_SIZES);
+}
+
 void mf_pss_init(struct mf_pss *pss, const struct mf_pss_options *opt, uint64_t key)
 {
     memset(pss, 0, sizeof(*pss));
@@ -49,6 +71,10 @@ void mf_pss_init(struct mf_pss *pss, const struct mf_pss_options *opt, uint64_t 
     pss->step_scale = ratio * 0x1p-24f;
     pss->fast_kelemen = opt->s1 > 0.0f && opt->s1 < 1.0f && opt->s2 > 0.0f && opt->s2 < 1.0f &&
                         ratio >= 0.0f && ratio < 100.0f;
+    if (pss->fast_kelemen && fabsf(ratio - 4.0f) < 1e-6f) {
+        pthread_once(&kelemen_once, fill_kelemen_sizes);
+        pss->kelemen_sizes = kelemen_sizes;
+    }
     mf_rng_seed(&pss->rng, key, 0x9e55u);
 }
 
@@ -141,16 +167,19 @@ static float exp2_neg(float y)
 /* Kelemen's step: a size d = s2 (s1 / s2)^w = s2 2^-(w log2(s2 / s1)) with
  * w uniform (log-uniform between s1 and s2), in a direction chosen with
  * probability 1/2. One 32-bit draw gives both: its top bit the direction,
- * its low 24 bits w. The two are independent, so a step and its reverse
- * (the same size, the other way) are equally likely from any point of the
- * circle: the kernel is symmetric and needs no correction in the
- * acceptance. This is the fast case (see fast_kelemen), from rng, with
- * step_scale and s2 as the state holds them. */
-static inline float kelemen_step_fast(struct mf_rng *rng, float step_scale, float s2, float v)
+ * its low 24 bits w, or with the default ratio (sizes, kelemen_sizes) its
+ * low 10 bits one of 1024 log-uniform sizes. Size and direction are
+ * independent, so a step and its reverse (the same size, the other way)
+ * are equally likely from any point of the circle: the kernel is
+ * symmetric and needs no correction in the acceptance. This is the fast
+ * case (see fast_kelemen), from rng, with step_scale, s2 and sizes as the
+ * state holds them. */
+static inline float kelemen_step_fast(struct mf_rng *rng, float step_scale, float s2,
+                                      const float *sizes, float v)
 {
     uint32_t bits = mf_rng_next_u32(rng);
-    float y = (float)(bits & 0xffffffu) * step_scale;
-    float d = s2 * exp2_neg(y);
+    float d = sizes ? s2 * sizes[bits & (MF_PSS_KELEMEN_SIZES - 1)]
+                    : s2 * exp2_neg((float)(bits & 0xffffffu) * step_scale);
     uint32_t db;
     memcpy(&db, &d, sizeof(db));
     db ^= bits & 0x80000000u;
@@ -167,7 +196,7 @@ static inline float kelemen_step_fast(struct mf_rng *rng, float step_scale, floa
 static inline float kelemen_step(struct mf_pss *pss, float v)
 {
     if (pss->fast_kelemen)
-        return kelemen_step_fast(&pss->rng, pss->step_scale, pss->opt.s2, v);
+        return kelemen_step_fast(&pss->rng, pss->step_scale, pss->opt.s2, pss->kelemen_sizes, v);
     uint32_t bits = mf_rng_next_u32(&pss->rng);
     float y = (float)(bits & 0xffffffu) * pss->step_scale;
     float d = pss->opt.s2 * exp2f(-y);
@@ -264,6 +293,7 @@ static void on_next_used_pss(struct mf_sampler *self, enum mf_stream stream, flo
     const uint64_t it = pss->iteration;
     const int large = pss->large;
     const float step_scale = pss->step_scale, s2 = pss->opt.s2;
+    const float *sizes = pss->kelemen_sizes;
     struct mf_rng rng = pss->rng;
     for (int i = 0; i < n; i++) {
         struct mf_pss_coord *c = &x[i];
@@ -276,8 +306,8 @@ static void on_next_used_pss(struct mf_sampler *self, enum mf_stream stream, flo
             c->backup_modified = c->modified;
             int fresh = large || c->modified + 1 < it;
             c->modified = it;
-            c->value =
-                fresh ? mf_rng_next_float(&rng) : kelemen_step_fast(&rng, step_scale, s2, c->value);
+            c->value = fresh ? mf_rng_next_float(&rng)
+                             : kelemen_step_fast(&rng, step_scale, s2, sizes, c->value);
             u[i] = c->value;
         }
     }

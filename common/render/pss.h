@@ -28,6 +28,8 @@ struct mf_pss_options {
     float sigma;  /* Gaussian */
 };
 
+enum { MF_PSS_KELEMEN_SIZES = 1024 };
+
 struct mf_pss_coord {
     float value, backup;
     uint64_t modified, backup_modified;
@@ -45,6 +47,10 @@ struct mf_pss {
     struct mf_pss_options opt;
     float step_scale; /* log2(s2 / s1) / 2^24, the Kelemen kernel's, computed once */
     int fast_kelemen; /* s1 <= s2, both in (0, 1), ratio below 2^100: see kelemen_step */
+    /* With the default s2 / s1 = 16 (at any step scale): the step sizes
+     * over s2, MF_PSS_KELEMEN_SIZES of them (pss.c, kelemen_sizes); NULL
+     * for other ratios, which compute the size. */
+    const float *kelemen_sizes;
     struct mf_pss_stream s[MF_STREAM_COUNT];
     struct mf_rng rng;
     /* last_large: the last accepted large step's iteration, kept with the

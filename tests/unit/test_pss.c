@@ -257,7 +257,24 @@ static void check_kelemen_steps(float s1, float s2, int sizes)
 static void test_pss_kelemen_step_is_symmetric_and_log_uniform(void **state)
 {
     (void)state;
+    /* The default ratio, at any step scale, takes its sizes from the
+     * table; another ratio computes them. Both are checked below. */
+    struct mf_pss_options o;
+    mf_pss_options_init(&o);
+    struct mf_pss a;
+    for (int k = 0; k < 3; k++) {
+        mf_pss_scale_steps(&o, k == 0 ? 1.0f : (k == 1 ? 0.25f : 3.0f));
+        mf_pss_init(&a, &o, 1);
+        assert_non_null(a.kelemen_sizes);
+        mf_pss_close(&a);
+    }
+    o.s1 = 0.003f;
+    o.s2 = 0.4f;
+    mf_pss_init(&a, &o, 1);
+    assert_null(a.kelemen_sizes);
+    mf_pss_close(&a);
     check_kelemen_steps(1.0f / 1024.0f, 1.0f / 64.0f, 1);
+    check_kelemen_steps(4.0f / 1024.0f, 4.0f / 64.0f, 1);
     check_kelemen_steps(0.003f, 0.4f, 1);
     check_kelemen_steps(0.001f, 1.0f, 0);
 }
