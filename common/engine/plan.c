@@ -150,15 +150,19 @@ void mf_plan_note_missing(struct mf_plan *plan, const char *sentence)
         add(plan, "specular-diffuse-specular light", 0, "%s", sentence);
 }
 
-void mf_plan_note_tail(struct mf_plan *plan, int from, int to, double share, int spp, double mean,
-                       double se, double seconds, uint64_t samples)
+void mf_plan_note_tail(struct mf_plan *plan, int from, int to, double pilot_share,
+                       double budget_share, int spp, double mean, double se, double seconds,
+                       uint64_t samples)
 {
+    char budget[64] = "";
+    if (budget_share > 0.0)
+        snprintf(budget, sizeof(budget), ", %.0f %% of the time budget", 100.0 * budget_share);
     add(plan, "tail pass", 1,
-        "depths %d to %d are path traced (%d samples a pixel, %llu in all, %.2f s; mean "
+        "depths %d to %d are path traced (%d samples a pixel, %llu in all, %.2f s%s; mean "
         "luminance %.4g +- %.2g) instead of by chains: the pool's pilot expected each of "
         "them to rest on fewer than 10 effective samples, too few for its b* (they held "
         "%.2g %% of the pilot's light)",
-        from, to, spp, (unsigned long long)samples, seconds, mean, se, 100.0 * share);
+        from, to, spp, (unsigned long long)samples, seconds, budget, mean, se, 100.0 * pilot_share);
 }
 
 void mf_plan_note_caustics(struct mf_plan *plan, int used, enum mf_sds_finding found)

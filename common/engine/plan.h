@@ -49,10 +49,12 @@ void mf_plan_note_caustics_left_out(struct mf_plan *plan, double camera, double 
 
 /* Records the tail pass (engine/tail.h): the depths from..to it path
  * traced because the pool's pilot found them too thin (their part of the
- * pilot's light: share), its samples a pixel, its mean luminance with its
- * standard error, its seconds and its camera samples in all. */
-void mf_plan_note_tail(struct mf_plan *plan, int from, int to, double share, int spp, double mean,
-                       double se, double seconds, uint64_t samples);
+ * pilot's light: pilot_share), its share of a time budget (0: none), its
+ * samples a pixel, its mean luminance with its standard error, its
+ * seconds and its camera samples in all. */
+void mf_plan_note_tail(struct mf_plan *plan, int from, int to, double pilot_share,
+                       double budget_share, int spp, double mean, double se, double seconds,
+                       uint64_t samples);
 /* The caustic pass's photons per iteration under a time budget: a round
  * costs camera + photon * N seconds for N photons per group, and the
  * first one setup seconds more (measured: render/caustic.h,

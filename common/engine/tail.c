@@ -11,9 +11,9 @@
 
 enum { TAIL_MAX_SPP = 1 << 16 }; /* per batch */
 
-double mf_tail_share(double pilot_share)
+double mf_tail_share(double light_share)
 {
-    return fmin(fmax(2.0 * pilot_share, MF_TAIL_MIN_SHARE), MF_TAIL_MAX_SHARE);
+    return fmin(fmax(10.0 * light_share, MF_TAIL_MIN_SHARE), MF_TAIL_MAX_SHARE);
 }
 
 static double luminance3(const double *c)
@@ -57,27 +57,29 @@ int mf_tail_pass(const struct mf_scene *scene, const struct mf_bvh *bvh,
     ro.caustic_pass = setup->caustic_pass;
     ro.keep_all = opt->keep_all;
     struct mf_runner_result res;
-    double share = mf_tail_share(prep->pool.tail_share), t0 = mf_clock_now(), pilot = 0.0;
+    double t0 = mf_clock_now(), pilot = 0.0, share = 0.0;
     uint64_t samples = 0;
     if (opt->time_budget > 0.0) {
-        /* The pilot is batch 0 with one sample a pixel: kept as that batch
-         * when the budget allows no more. */
+        /* A pilot of one sample a pixel (its own numbers, not kept: its
+         * light sets the pass's share, so keeping it would tie a batch's
+         * value to the pass's size) measures the tail's speed and light. */
         ro.spp = 1;
-        ro.seed = mf_rng_hash3(opt->seed, 0x7a1u, 0);
+        ro.seed = mf_rng_hash3(opt->seed, 0x7a0u, 0);
         rc = mf_runner_render(scene, bvh, &ro, &film, &res);
         pilot = mf_clock_now() - t0;
         samples += res.samples;
+        double tail = 0.0;
+        for (size_t p = 0; p < pixels && rc == 0; p++)
+            tail += luminance3(film.rgb + 3 * p) / (double)pixels;
+        share = mf_tail_share(tail + prep->pool.b > 0.0 ? tail / (tail + prep->pool.b) : 0.0);
     }
-    int keep = pilot > 0.0 && batch_spp(opt, share, pilot) == 1;
     ro.spp = batch_spp(opt, share, pilot);
     double sum = 0.0, sum2 = 0.0;
     for (int b = 0; b < MF_TAIL_BATCHES && rc == 0; b++) {
-        if (b > 0 || !keep) {
-            memset(film.rgb, 0, n * sizeof(double));
-            ro.seed = mf_rng_hash3(opt->seed, 0x7a1u, (uint64_t)b);
-            rc = mf_runner_render(scene, bvh, &ro, &film, &res);
-            samples += res.samples;
-        }
+        memset(film.rgb, 0, n * sizeof(double));
+        ro.seed = mf_rng_hash3(opt->seed, 0x7a1u, (uint64_t)b);
+        rc = mf_runner_render(scene, bvh, &ro, &film, &res);
+        samples += res.samples;
         double lum = 0.0, w = 1.0 / ro.spp;
         for (size_t p = 0; p < pixels && rc == 0; p++) {
             const double *c = film.rgb + 3 * p;
@@ -101,7 +103,7 @@ int mf_tail_pass(const struct mf_scene *scene, const struct mf_bvh *bvh,
     for (size_t p = 0; prep->direct_var && p < pixels; p++)
         prep->direct_var[p] += var[p];
     mf_plan_note_tail(&prep->plan, prep->pool.tail_depth, setup->max_depth, prep->pool.tail_share,
-                      MF_TAIL_BATCHES * ro.spp, m, sqrt(se2), mf_clock_now() - t0, samples);
+                      share, MF_TAIL_BATCHES * ro.spp, m, sqrt(se2), mf_clock_now() - t0, samples);
 done:
     free(sums);
     free(var);
