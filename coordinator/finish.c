@@ -403,7 +403,8 @@ static void end_job(struct job *j, enum mf_engine_stop stop, enum mf_wire_job_st
      * the image is the direct pass alone, and the chains' error is not
      * measured (-1), rather than 0/0 in every statistic. */
     int no_chain = j->sj.groups > 0 && stop != MF_STOP_NO_LIGHT && finish_mutations(j) == 0;
-    if (rc == 0 && (no_chain || (stop == MF_STOP_NO_LIGHT && j->prep.caustic_on)))
+    int passes = j->prep.caustic_on || j->prep.pool.tail_depth > 0; /* light of their own */
+    if (rc == 0 && (no_chain || (stop == MF_STOP_NO_LIGHT && passes)))
         direct_only(j, pixels);
     if (rc == 0 && j->sj.groups > 0 && stop != MF_STOP_NO_LIGHT && !no_chain) {
         const double *films[256];

@@ -9,7 +9,7 @@
 #include "base/rng.h"
 #include "render/runner.h"
 
-static double luminance3(const double *c)
+double mf_direct_luminance(const double *c)
 {
     return 0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2];
 }
@@ -278,7 +278,7 @@ int mf_direct_pass(const struct mf_scene *scene, const struct mf_bvh *bvh,
         ro.seed = mf_rng_hash3(opt->seed, 0xd2u, (uint64_t)b);
         rc = mf_runner_render(scene, bvh, &ro, &film, &res);
         for (size_t p = 0; p < pixels && rc == 0; p++) {
-            double l = luminance3(film.rgb + 3 * p);
+            double l = mf_direct_luminance(film.rgb + 3 * p);
             if (b == 0) {
                 spread[p] = l;
                 dark[p] = !(l > 0.0);
@@ -318,7 +318,7 @@ int mf_direct_pass(const struct mf_scene *scene, const struct mf_bvh *bvh,
             if (batch_spp[p] == 0)
                 continue; /* a dark pixel left out of this batch: it adds 0 */
             double w = 1.0 / ((double)spp[p] * (dark[p] ? q : 1.0)), *c = film.rgb + 3 * p;
-            double l = luminance3(c) * w;
+            double l = mf_direct_luminance(c) * w;
             lum += l;
             lsum[p] += l;
             lsum2[p] += l * l;

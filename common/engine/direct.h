@@ -15,6 +15,9 @@
 int mf_direct_pass(const struct mf_scene *scene, const struct mf_bvh *bvh,
                    const struct mf_engine_options *opt, int threads, struct mf_engine_prep *prep);
 
+/* The luminance of a film's RGB (Rec. 709 weights), in double. */
+double mf_direct_luminance(const double *rgb);
+
 /* Independent batches of the pass proper; the image is their mean. */
 #define MF_DIRECT_BATCHES 8
 

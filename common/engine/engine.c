@@ -259,7 +259,11 @@ int mf_engine_prepare(const struct mf_scene *scene, const struct mf_bvh *bvh,
             }
             if (opt->target_rel_error > 0)
                 po.rel_error = fmin(po.rel_error, opt->target_rel_error / 3.0);
-            po.tail = opt->kind == MF_MLT_MMLT && po.size == 0;
+            /* Not for a job with only a target error: the tail pass's
+             * variance is fixed once it has run, and the chains could not
+             * take the job's error below it. */
+            po.tail = opt->kind == MF_MLT_MMLT && po.size == 0 &&
+                      (opt->time_budget > 0 || opt->mutations_per_pixel > 0);
         } else {
             /* Sizing as it was before the pool stopped at its target. */
             po.pilot = 8192;

@@ -413,7 +413,9 @@ static int tail_from(struct mf_pool *p, const size_t *sizes)
     for (int k = 0; k < p->classes; k++)
         all += p->cls[k].b;
     int k = p->classes;
-    while (k > 1) {
+    /* A pilot without light says nothing of where the light is: the
+     * chains keep every class (planning_sd bounds the empty ones). */
+    while (k > 1 && all > 0.0) {
         const struct mf_pool_class *c = &p->cls[k - 1];
         double rate = c->ess >= TAIL_PILOT_ESS ? c->ess / (double)c->count : 0.0;
         double expected = rate * (double)sizes[k - 1];
@@ -424,6 +426,16 @@ static int tail_from(struct mf_pool *p, const size_t *sizes)
     }
     p->tail_share = all > 0.0 ? tail / all : 0.0;
     return k;
+}
+
+/* A class left to the tail pass: no samples, so b = 0 and no chain. */
+static void empty_class(struct mf_pool_class *c)
+{
+    free(c->w);
+    free(c->pixel);
+    c->w = NULL;
+    c->pixel = NULL;
+    c->count = 0;
 }
 
 static void summarize(struct mf_pool *p)
@@ -522,12 +534,8 @@ int mf_pool_build(struct mf_pool *p, const struct mf_mlt_setup *setup,
             struct mf_pool_class *c = &p->cls[k];
             c->first = c->count;
             p->pilot_total += c->count;
-            if (k >= tail) { /* left to the tail pass: no samples, b = 0 */
-                free(c->w);
-                free(c->pixel);
-                c->w = NULL;
-                c->pixel = NULL;
-                c->count = 0;
+            if (k >= tail) {
+                empty_class(c);
                 continue;
             }
             if ((rc = grow(c, sizes[k], p->classes > 1)) == 0) {

@@ -162,10 +162,12 @@ int mf_report_write(const char *path, const char *scene, const struct mf_engine_
     json_t *pool = pool_json(&r->pool_stats);
     if (opt->kind == MF_MLT_MMLT && r->classes > 0) {
         json_t *per = json_array();
-        for (int k = 0; k < r->classes; k++)
-            json_array_append_new(per, json_pack("{s:i, s:f, s:f, s:f}", "depth", r->class_depth[k],
-                                                 "b", r->class_b[k], "b_se", r->class_se[k], "ess",
-                                                 r->class_ess[k]));
+        int tail = r->pool_stats.tail_depth;
+        for (int k = 0; k < r->classes; k++) /* a tail class's b = 0 is not "no light" */
+            json_array_append_new(per, json_pack("{s:i, s:f, s:f, s:f, s:b}", "depth",
+                                                 r->class_depth[k], "b", r->class_b[k], "b_se",
+                                                 r->class_se[k], "ess", r->class_ess[k], "tail",
+                                                 tail > 0 && r->class_depth[k] >= tail));
         json_object_set_new(pool, "per_depth", per);
     }
     json_object_set_new(root, "pool", pool);

@@ -16,11 +16,6 @@ double mf_tail_share(double light_share)
     return fmin(fmax(10.0 * light_share, MF_TAIL_MIN_SHARE), MF_TAIL_MAX_SHARE);
 }
 
-static double luminance3(const double *c)
-{
-    return 0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2];
-}
-
 /* Samples a pixel per batch: what the share of the budget allows at the
  * pilot's speed (seconds for one sample a pixel), or direct_spp over the
  * batches without a budget; at least one. */
@@ -30,6 +25,49 @@ static int batch_spp(const struct mf_engine_options *opt, double share, double p
     if (opt->time_budget > 0.0 && pilot_seconds > 0.0)
         n = share * opt->time_budget / MF_TAIL_BATCHES / pilot_seconds;
     return (int)fmin(fmax(floor(n), 1.0), TAIL_MAX_SPP);
+}
+
+/* Adds a batch's film of spp samples a pixel to the pass's image (1 /
+ * MF_TAIL_BATCHES of it) and each pixel's luminance to sums and sums2;
+ * returns the batch's mean luminance. */
+static double add_batch(const struct mf_film *film, int spp, double *sums, double *sums2,
+                        float *image)
+{
+    size_t pixels = (size_t)film->width * (size_t)film->height;
+    double lum = 0.0, w = 1.0 / spp;
+    for (size_t p = 0; p < pixels; p++) {
+        const double *c = film->rgb + 3 * p;
+        double l = mf_direct_luminance(c) * w;
+        lum += l;
+        sums[p] += l;
+        sums2[p] += l * l;
+        for (int k = 0; k < 3; k++)
+            image[3 * p + (size_t)k] += (float)(c[k] * w / MF_TAIL_BATCHES);
+    }
+    return lum / (double)pixels;
+}
+
+/* A pilot of one sample a pixel (its own numbers, not kept: its light
+ * sets the pass's share, so keeping it would tie a batch's value to the
+ * pass's size): its seconds, the pass's share of the budget from the
+ * tail's part of the light, and its camera samples. film is left dirty. */
+static int pilot_share(const struct mf_scene *scene, const struct mf_bvh *bvh,
+                       const struct mf_engine_options *opt, const struct mf_engine_prep *prep,
+                       struct mf_runner_options *ro, struct mf_film *film, double *seconds,
+                       double *share, uint64_t *samples)
+{
+    size_t pixels = (size_t)film->width * (size_t)film->height;
+    struct mf_runner_result res;
+    double t0 = mf_clock_now(), tail = 0.0;
+    ro->spp = 1;
+    ro->seed = mf_rng_hash3(opt->seed, 0x7a0u, 0);
+    int rc = mf_runner_render(scene, bvh, ro, film, &res);
+    *seconds = mf_clock_now() - t0;
+    *samples += res.samples;
+    for (size_t p = 0; p < pixels && rc == 0; p++)
+        tail += mf_direct_luminance(film->rgb + 3 * p) / (double)pixels;
+    *share = mf_tail_share(tail + prep->pool.b > 0.0 ? tail / (tail + prep->pool.b) : 0.0);
+    return rc;
 }
 
 int mf_tail_pass(const struct mf_scene *scene, const struct mf_bvh *bvh,
@@ -59,20 +97,8 @@ int mf_tail_pass(const struct mf_scene *scene, const struct mf_bvh *bvh,
     struct mf_runner_result res;
     double t0 = mf_clock_now(), pilot = 0.0, share = 0.0;
     uint64_t samples = 0;
-    if (opt->time_budget > 0.0) {
-        /* A pilot of one sample a pixel (its own numbers, not kept: its
-         * light sets the pass's share, so keeping it would tie a batch's
-         * value to the pass's size) measures the tail's speed and light. */
-        ro.spp = 1;
-        ro.seed = mf_rng_hash3(opt->seed, 0x7a0u, 0);
-        rc = mf_runner_render(scene, bvh, &ro, &film, &res);
-        pilot = mf_clock_now() - t0;
-        samples += res.samples;
-        double tail = 0.0;
-        for (size_t p = 0; p < pixels && rc == 0; p++)
-            tail += luminance3(film.rgb + 3 * p) / (double)pixels;
-        share = mf_tail_share(tail + prep->pool.b > 0.0 ? tail / (tail + prep->pool.b) : 0.0);
-    }
+    if (opt->time_budget > 0.0)
+        rc = pilot_share(scene, bvh, opt, prep, &ro, &film, &pilot, &share, &samples);
     ro.spp = batch_spp(opt, share, pilot);
     double sum = 0.0, sum2 = 0.0;
     for (int b = 0; b < MF_TAIL_BATCHES && rc == 0; b++) {
@@ -80,17 +106,7 @@ int mf_tail_pass(const struct mf_scene *scene, const struct mf_bvh *bvh,
         ro.seed = mf_rng_hash3(opt->seed, 0x7a1u, (uint64_t)b);
         rc = mf_runner_render(scene, bvh, &ro, &film, &res);
         samples += res.samples;
-        double lum = 0.0, w = 1.0 / ro.spp;
-        for (size_t p = 0; p < pixels && rc == 0; p++) {
-            const double *c = film.rgb + 3 * p;
-            double l = luminance3(c) * w;
-            lum += l;
-            sums[p] += l;
-            sums2[p] += l * l;
-            for (int k = 0; k < 3; k++)
-                prep->direct[3 * p + (size_t)k] += (float)(c[k] * w / MF_TAIL_BATCHES);
-        }
-        lum /= (double)pixels;
+        double lum = rc == 0 ? add_batch(&film, ro.spp, sums, sums2, prep->direct) : 0.0;
         sum += lum;
         sum2 += lum * lum;
     }

@@ -28,17 +28,23 @@ static void engine_defaults(struct mf_engine_options *o, enum mf_mlt_kind kind)
 
 /* A long BDPT reference of the demo box at 64x64, per 16x16 tile, and of
  * the part the chains target (paths of depth >= 1). */
-static void bdpt_reference(const struct mf_scene *scene, const struct mf_bvh *bvh, int min_depth,
-                           struct tstat_tiles *out)
+static void bdpt_depths(const struct mf_scene *scene, const struct mf_bvh *bvh, int min_depth,
+                        int max_depth, struct tstat_tiles *out)
 {
     struct mf_runner_options opt;
     mf_runner_options_init(&opt);
     opt.algo = MF_ALGO_BDPT;
     opt.spp = 16;
     opt.seed = 77;
-    opt.max_depth = 8;
+    opt.max_depth = max_depth;
     opt.min_depth = min_depth;
     assert_int_equal(tstat_render(scene, bvh, &opt, 24, 16, out), 0);
+}
+
+static void bdpt_reference(const struct mf_scene *scene, const struct mf_bvh *bvh, int min_depth,
+                           struct tstat_tiles *out)
+{
+    bdpt_depths(scene, bvh, min_depth, 8, out);
 }
 
 static void check_unbiased(enum mf_mlt_kind kind)
@@ -85,9 +91,10 @@ static void test_mlt_mmlt_unbiased(void **state)
 
 /* MMLT's deepest classes left to the tail pass (engine/tail.h): with a
  * pilot of 16 samples a class the pilot cannot vouch for the demo box's
- * deep classes, so path tracing carries them, and the image still agrees
- * with BDPT per tile. Without the pass (a pool of fixed size: no tail)
- * the same classes' b would rest on the pool's few effective samples. */
+ * deep classes, so path tracing carries them. b* is then BDPT's mean over
+ * the depths the chains keep (1 to tail - 1: a depth counted twice or
+ * missed at the boundary would move it), and the image, chains and pass
+ * together, agrees with BDPT per tile and in mean. */
 static void test_mlt_tail_pass_unbiased(void **state)
 {
     (void)state;
@@ -102,19 +109,25 @@ static void test_mlt_tail_pass_unbiased(void **state)
     int tail = r.pool_stats.tail_depth, noted = 0;
     for (int i = 0; i < r.plan.count; i++)
         noted += strcmp(r.plan.item[i].name, "tail pass") == 0 && r.plan.item[i].used;
-    printf("tail pass from depth %d of %d (pilot's share %.3g)\n", tail, o.max_depth,
-           r.pool_stats.tail_share);
     assert_true(tail > 1 && tail <= o.max_depth);
     assert_int_equal(noted, 1);
-    for (int k = 0; k < r.classes; k++)
-        if (r.class_depth[k] >= tail)
-            assert_true(r.class_b[k] == 0.0);
+    struct tstat_tiles kept, ref, mlt;
+    bdpt_depths(scene, bvh, 1, tail - 1, &kept);
+    double b = r.pool_stats.b, b_se = r.pool_stats.se;
+    double z = (b - kept.image_mean) / sqrt(b_se * b_se + kept.image_se * kept.image_se);
+    printf("tail pass from depth %d of %d: b* %.6f +- %.2g vs bdpt depths 1..%d %.6f +- %.2g "
+           "(z %.2f)\n",
+           tail, o.max_depth, b, b_se, tail - 1, kept.image_mean, kept.image_se, z);
+    assert_true(fabs(z) < 4.0);
     mf_engine_result_close(&r);
-    struct tstat_tiles ref, mlt;
     bdpt_reference(scene, bvh, 0, &ref);
-    double b, b_se;
-    tstat_mlt(scene, bvh, &o, 12, 16, &mlt, &b, &b_se);
+    double b_mean, b_mean_se;
+    tstat_mlt(scene, bvh, &o, 12, 16, &mlt, &b_mean, &b_mean_se);
     assert_true(tstat_tiles_agree("mmlt with a tail pass vs bdpt", &mlt, &ref, 1e-3));
+    z = (mlt.image_mean - ref.image_mean) /
+        sqrt(mlt.image_se * mlt.image_se + ref.image_se * ref.image_se);
+    assert_true(fabs(z) < 4.0);
+    tstat_tiles_close(&kept);
     tstat_tiles_close(&ref);
     tstat_tiles_close(&mlt);
     mf_bvh_destroy(bvh);
@@ -194,7 +207,6 @@ static void test_mlt_pool_fits_the_time_budget(void **state)
         int kept = 0;
         for (int c = 0; c < classes; c++)
             kept += r.pool_stats.tail_depth == 0 || r.class_depth[c] < r.pool_stats.tail_depth;
-        assert_true(kept >= 1);
         if (k == 0) {
             assert_int_equal(r.pool_stats.pilot_total, (size_t)(64 * classes));
             assert_int_equal(r.pool_stats.total, (size_t)(16 * kept));

@@ -214,8 +214,9 @@ static void test_pss_accepted_large_step_refreshes_unread(void **state)
 
 /* Small steps of one coordinate, each rejected so that all start from the
  * same point: the direction is up or down with probability 1/2, and the
- * size is log-uniform between s1 and s2 (checked in 8 bins of log size,
- * each within 5 sigma of n / 8), for the default sizes and other ones. With
+ * size is log-uniform between s1 and s2 in each direction (checked in 8
+ * bins of log size a direction, each within 5 sigma of n / 16), for the
+ * default sizes and other ones. With
  * s2 = 1 (outside the fast exponential's range) a step and its reverse land
  * on the same wrapped displacement, so only the direction is checked. */
 static void check_kelemen_steps(float s1, float s2, int sizes)
@@ -229,7 +230,7 @@ static void check_kelemen_steps(float s1, float s2, int sizes)
     struct mf_pss a;
     mf_pss_init(&a, &o, 11);
     float v0 = next(&a, MF_STREAM_CAMERA);
-    int up = 0, bins[BINS] = {0};
+    int up = 0, bins[2][BINS] = {{0}}; /* per direction: down, up */
     double span = log((double)s2 / (double)s1);
     for (int i = 0; i < N; i++) {
         assert_int_equal(mf_pss_start_iteration(&a), 0);
@@ -243,14 +244,18 @@ static void check_kelemen_steps(float s1, float s2, int sizes)
             double x = log(fabs(d) / (double)s1) / span;
             assert_true(x > -1e-3 && x < 1.0 + 1e-3);
             int k = (int)(x * BINS);
-            bins[k < 0 ? 0 : (k >= BINS ? BINS - 1 : k)]++;
+            bins[d > 0.0][k < 0 ? 0 : (k >= BINS ? BINS - 1 : k)]++;
         }
         mf_pss_reject(&a);
     }
     assert_true(fabs(up - N / 2.0) < 5.0 * sqrt(N / 4.0));
-    double e = (double)N / BINS, sd = sqrt(e * (1.0 - 1.0 / BINS));
+    /* Sizes log-uniform in each direction alike: size and direction are
+     * independent (a size that depended on the direction would make the
+     * kernel asymmetric although both marginals looked right). */
+    double e = (double)N / (2 * BINS), sd = sqrt(e * (1.0 - 1.0 / (2 * BINS)));
     for (int k = 0; k < BINS && sizes; k++)
-        assert_true(fabs(bins[k] - e) < 5.0 * sd);
+        for (int dir = 0; dir < 2; dir++)
+            assert_true(fabs(bins[dir][k] - e) < 5.0 * sd);
     mf_pss_close(&a);
 }
 
