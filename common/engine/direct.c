@@ -236,13 +236,17 @@ static void direct_plan(const struct mf_engine_options *opt, const double *sprea
  * value where sampled, so its batches stay independent, identically
  * distributed and unbiased, and the variance of their mean is still the
  * sample variance over 8. */
+
+double mf_direct_mean_variance(double sum, double sum2)
+{
+    const double n = DIRECT_BATCHES, mean = sum / n;
+    return fmax(sum2 - n * mean * mean, 0.0) / (n - 1.0) / n;
+}
+
 void mf_direct_batch_variance(const double *s1, const double *s2, size_t pixels, float *var)
 {
-    const double n = DIRECT_BATCHES;
-    for (size_t p = 0; p < pixels; p++) {
-        double mean = s1[p] / n;
-        var[p] = (float)(fmax(s2[p] - n * mean * mean, 0.0) / (n - 1.0) / n);
-    }
+    for (size_t p = 0; p < pixels; p++)
+        var[p] = (float)mf_direct_mean_variance(s1[p], s2[p]);
 }
 
 int mf_direct_pass(const struct mf_scene *scene, const struct mf_bvh *bvh,
@@ -329,9 +333,7 @@ int mf_direct_pass(const struct mf_scene *scene, const struct mf_bvh *bvh,
         sum += lum;
         sum2 += lum * lum;
     }
-    double m = sum / DIRECT_BATCHES;
-    prep->direct_mean_se = sqrt(fmax(sum2 / DIRECT_BATCHES - m * m, 0.0) * DIRECT_BATCHES /
-                                (DIRECT_BATCHES - 1) / DIRECT_BATCHES);
+    prep->direct_mean_se = sqrt(mf_direct_mean_variance(sum, sum2));
     if (rc == 0 && prep->direct_var)
         mf_direct_batch_variance(lsum, lsum2, pixels, prep->direct_var);
 done:

@@ -27,4 +27,9 @@ double mf_direct_luminance(const double *rgb);
  * difference that rounding left). var gets pixels floats. */
 void mf_direct_batch_variance(const double *s1, const double *s2, size_t pixels, float *var);
 
+/* The variance of the mean of MF_DIRECT_BATCHES batch values from their
+ * sum and sum of squares (0 where rounding leaves a negative difference);
+ * mf_direct_batch_variance applies it to every pixel. */
+double mf_direct_mean_variance(double sum, double sum2);
+
 #endif

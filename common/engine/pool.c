@@ -85,16 +85,16 @@ static int fill(const struct mf_mlt_setup *setup, struct mf_mlt_worker *const *w
 
 static void class_stats(struct mf_pool_class *c)
 {
+    if (c->count == 0) { /* a class left to the tail pass */
+        c->b = c->se = c->ess = 0.0;
+        return;
+    }
     double s = 0.0, s2 = 0.0;
     for (size_t i = 0; i < c->count; i++) {
         s += (double)c->w[i];
         s2 += (double)c->w[i] * (double)c->w[i];
     }
     double n = (double)c->count;
-    if (c->count == 0) { /* a class left to the tail pass */
-        c->b = c->se = c->ess = 0.0;
-        return;
-    }
     c->b = s / n;
     double var = n > 1 ? (s2 - s * s / n) / (n - 1) : 0.0;
     c->se = sqrt(fmax(var, 0.0) / n);

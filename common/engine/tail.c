@@ -112,8 +112,7 @@ int mf_tail_pass(const struct mf_scene *scene, const struct mf_bvh *bvh,
     }
     if (rc < 0)
         goto done;
-    double m = sum / MF_TAIL_BATCHES;
-    double se2 = fmax(sum2 / MF_TAIL_BATCHES - m * m, 0.0) / (MF_TAIL_BATCHES - 1);
+    double m = sum / MF_TAIL_BATCHES, se2 = mf_direct_mean_variance(sum, sum2);
     prep->direct_mean_se = sqrt(prep->direct_mean_se * prep->direct_mean_se + se2);
     mf_direct_batch_variance(sums, sums2, pixels, var);
     for (size_t p = 0; prep->direct_var && p < pixels; p++)
