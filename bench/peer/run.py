@@ -16,7 +16,7 @@ Error: relMSE with epsilon 0.01 against REF (by default the published
 reference of the scene, 1024x1024, box-filtered to 256x256 by `metrofarm
 compare`), per colour channel as the issue quotes it and in luminance,
 emitters masked (--mask-above 5, a 3-pixel ring). PT and BDPT have no time
-budget: their samples per pixel are sized from a 2-spp calibration run, and
+budget: their samples per pixel are sized from calibration runs of 2 and 10 spp, and
 the wall time they took is printed. MCMC rows give the report's chain-phase
 mutations per second (the pool and the separate pass excluded), and MMLT
 runs through the embedded farm, as `render` does by default."""
@@ -70,8 +70,13 @@ def compare(image, reference):
 def ours(algo, seconds, tmp, reference):
     out = os.path.join(tmp, "mf-%s.exr" % algo)
     if algo in ("pt", "bdpt"):
-        dt0 = metrofarm(["render", SCENE, "--algo", algo, "--spp", "2", "-o", out, "--quiet"] + SIZE)
-        spp = max(1, int(round(seconds * 2 / max(dt0 - 0.2, 0.05))))
+        # Two calibration runs: their difference is the time of 8 spp
+        # without the start-up (scene load, BVH build, EXR write).
+        dt2 = metrofarm(["render", SCENE, "--algo", algo, "--spp", "2", "-o", out, "--quiet"] + SIZE)
+        dt10 = metrofarm(["render", SCENE, "--algo", algo, "--spp", "10", "-o", out,
+                          "--quiet"] + SIZE)
+        per = max((dt10 - dt2) / 8.0, 1e-4)
+        spp = max(1, int(round((seconds - max(dt2 - 2.0 * per, 0.0)) / per)))
         dt = metrofarm(["render", SCENE, "--algo", algo, "--spp", str(spp), "-o", out,
                         "--quiet"] + SIZE)
         work = "%d spp in %.1f s" % (spp, dt)

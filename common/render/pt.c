@@ -116,8 +116,7 @@ static struct mf_rgb escaped(const struct mf_scene *s, struct mf_v3 dir, int wei
 static void vertex_numbers(struct mf_sampler *sampler, float u[7])
 {
     float r[8];
-    for (int i = 0; i < 8; i++)
-        r[i] = mf_sampler_next(sampler, MF_STREAM_CAMERA);
+    mf_sampler_next_n(sampler, MF_STREAM_CAMERA, r, 8);
     u[1] = r[0];
     u[2] = r[1];
     u[3] = r[2];

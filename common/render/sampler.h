@@ -79,7 +79,9 @@ struct mf_sobol_sampler {
     struct mf_sampler base;
     uint64_t key; /* (seed, pixel) */
     uint32_t index, count;
+    uint32_t mask, shift; /* the index permutation's shape, from count */
     uint32_t dim[MF_STREAM_COUNT];
+    float spare[MF_STREAM_COUNT]; /* a pair's second number, while dim is odd */
 };
 
 void mf_sobol_sampler_init(struct mf_sobol_sampler *s, uint64_t seed, uint64_t pixel,

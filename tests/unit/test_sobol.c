@@ -2,8 +2,9 @@
  * render/sampler.h): the generator matrix follows its recurrence, every
  * scrambled prefix of 2^m points is a (0, m, 2)-net, index permutations
  * are bijections, numbers of different pairs are uncorrelated and
- * uniform, and a smooth 2D integral's variance falls well below the
- * independent sampler's. */
+ * uniform, a smooth 2D integral's variance falls well below the
+ * independent sampler's, every pair of the sampler is a net over a
+ * pixel's samples, and its three ways of drawing agree. */
 #include <math.h>
 #include <setjmp.h>
 #include <stdarg.h>
@@ -155,6 +156,67 @@ static void test_sobol_beats_independent_on_a_smooth_integrand(void **state)
     assert_true(var[0] < 0.1 * var[1]);
 }
 
+/* The sampler's pairs over one pixel's 2^m samples are scrambled nets:
+ * for every pair of the path, each elementary interval of area 2^-m holds
+ * exactly one sample's point (24-bit floats keep the leading 6 bits). */
+static void test_sobol_sampler_pairs_are_nets_over_a_pixel(void **state)
+{
+    (void)state;
+    enum { M = 6, N = 1 << M, PAIRS = 5 };
+    float u[N][2 * PAIRS];
+    for (uint64_t pixel = 0; pixel < 8; pixel++) {
+        for (int i = 0; i < N; i++) {
+            struct mf_sobol_sampler ss;
+            mf_sobol_sampler_init(&ss, 11, pixel, (uint32_t)i, N);
+            mf_sampler_next_n(&ss.base, MF_STREAM_LIGHT, u[i], 2 * PAIRS);
+        }
+        for (int k = 0; k < PAIRS; k++)
+            for (int j = 0; j <= M; j++) {
+                int count[N] = {0};
+                for (int i = 0; i < N; i++) {
+                    int a = (int)(u[i][2 * k] * (float)(1 << j));
+                    int b = (int)(u[i][2 * k + 1] * (float)(1 << (M - j)));
+                    count[(a << (M - j)) | b]++;
+                }
+                for (int c = 0; c < N; c++)
+                    assert_int_equal(count[c], 1);
+            }
+    }
+}
+
+/* One number at a time, in runs of any length, or only the used ones: a
+ * stream gives the same numbers; a pair none of whose numbers is used may
+ * be left at 0.5; another stream's draws change nothing. */
+static void test_sobol_sampler_calls_agree(void **state)
+{
+    (void)state;
+    enum { N = 14 };
+    struct mf_sobol_sampler a, b, c;
+    mf_sobol_sampler_init(&a, 5, 77, 3, 10);
+    mf_sobol_sampler_init(&b, 5, 77, 3, 10);
+    mf_sobol_sampler_init(&c, 5, 77, 3, 10);
+    float ua[N], ub[N], uc[N];
+    for (int i = 0; i < N; i++) {
+        ua[i] = mf_sampler_next(&a.base, MF_STREAM_CAMERA);
+        mf_sampler_next(&a.base, MF_STREAM_LIGHT);
+    }
+    const int runs[] = {3, 4, 1, 6};
+    const unsigned used[] = {0x4u, 0x0u, 0x1u, 0x30u};
+    for (int r = 0, o = 0; r < 4; o += runs[r], r++) {
+        mf_sampler_next_n(&b.base, MF_STREAM_CAMERA, ub + o, runs[r]);
+        mf_sampler_next_used(&c.base, MF_STREAM_CAMERA, uc + o, runs[r], used[r]);
+    }
+    for (int i = 0; i < N; i++)
+        assert_true(ua[i] == ub[i]);
+    /* Used: 2 (run 0), 7 (run 2), 12 and 13 (run 3); the pairs (4, 5) of
+     * run 1 and (8, 9) of run 3 are whole inside their runs and unused. */
+    const int want[] = {2, 7, 12, 13};
+    for (int k = 0; k < 4; k++)
+        assert_true(uc[want[k]] == ua[want[k]]);
+    for (int i = 4; i < 6; i++)
+        assert_true(uc[i] == 0.5f && uc[i + 4] == 0.5f);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -163,6 +225,8 @@ int main(void)
         cmocka_unit_test(test_sobol_permutations_are_bijections),
         cmocka_unit_test(test_sobol_pairs_are_independent),
         cmocka_unit_test(test_sobol_beats_independent_on_a_smooth_integrand),
+        cmocka_unit_test(test_sobol_sampler_pairs_are_nets_over_a_pixel),
+        cmocka_unit_test(test_sobol_sampler_calls_agree),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
