@@ -53,6 +53,64 @@ void mf_film_splat_all(struct mf_film *film, const struct mf_splats *s, float sc
         mf_film_splat(film, s->items[i].x, s->items[i].y, mf_rgb_scale(s->items[i].value, scale));
 }
 
+void mf_splat_queue_init(struct mf_splat_queue *q, struct mf_film *film)
+{
+    q->film = film;
+    q->head = q->count = 0;
+}
+
+static void queue_apply(const struct mf_splat_queue *q, unsigned slot)
+{
+    double *d = q->at[slot];
+    d[0] += (double)q->value[slot][0];
+    d[1] += (double)q->value[slot][1];
+    d[2] += (double)q->value[slot][2];
+}
+
+/* The checks of mf_film_splat, then the slot: when the queue is full its
+ * oldest splat is added first, and the new one takes its place. */
+static void queue_push(struct mf_splat_queue *q, float x, float y, struct mf_rgb v)
+{
+    struct mf_film *film = q->film;
+    if (!mf_rgb_is_finite(v)) {
+        film->nonfinite++;
+        return;
+    }
+    if (!(x >= 0.0f && y >= 0.0f))
+        return;
+    int px = (int)x, py = (int)y;
+    if (px >= film->width || py >= film->height)
+        return;
+    double *d = film->rgb + 3 * ((size_t)py * (size_t)film->width + (size_t)px);
+    /* The three sums may straddle two cache lines. */
+    __builtin_prefetch(d, 1, 3);
+    __builtin_prefetch(d + 2, 1, 3);
+    unsigned slot = q->head;
+    if (q->count == MF_SPLAT_QUEUE)
+        queue_apply(q, slot);
+    else
+        q->count++;
+    q->at[slot] = d;
+    q->value[slot][0] = v.r;
+    q->value[slot][1] = v.g;
+    q->value[slot][2] = v.b;
+    q->head = (slot + 1) % MF_SPLAT_QUEUE;
+}
+
+void mf_splat_queue_all(struct mf_splat_queue *q, const struct mf_splats *s, float scale)
+{
+    for (size_t i = 0; i < s->count; i++)
+        queue_push(q, s->items[i].x, s->items[i].y, mf_rgb_scale(s->items[i].value, scale));
+}
+
+void mf_splat_queue_flush(struct mf_splat_queue *q)
+{
+    unsigned first = (q->head + MF_SPLAT_QUEUE - q->count) % MF_SPLAT_QUEUE;
+    for (unsigned i = 0; i < q->count; i++)
+        queue_apply(q, (first + i) % MF_SPLAT_QUEUE);
+    q->head = q->count = 0;
+}
+
 void mf_film_add(struct mf_film *dst, const struct mf_film *src)
 {
     size_t n = (size_t)dst->width * (size_t)dst->height * 3;

@@ -40,6 +40,31 @@ int mf_film_splat(struct mf_film *film, float x, float y, struct mf_rgb value);
 /* Adds value (already scaled) to every splat's pixel. */
 void mf_film_splat_all(struct mf_film *film, const struct mf_splats *splats, float scale);
 
+/* Splats on their way to one film: each is checked and its pixel
+ * prefetched when queued, and added once MF_SPLAT_QUEUE later ones have
+ * been queued, or at mf_splat_queue_flush, so that the pixel's cache miss
+ * overlaps the path work in between (a chain's large steps and light
+ * subpaths splat anywhere on a film of megabytes). A pixel receives its
+ * adds in the order they were queued, so the sums are those of
+ * mf_film_splat_all, bit for bit. Until the flush the film must not be
+ * read or written otherwise. */
+#define MF_SPLAT_QUEUE 16
+
+struct mf_splat_queue {
+    struct mf_film *film;
+    unsigned head, count;
+    double *at[MF_SPLAT_QUEUE];
+    float value[MF_SPLAT_QUEUE][3];
+};
+
+void mf_splat_queue_init(struct mf_splat_queue *q, struct mf_film *film);
+
+/* mf_film_splat_all through the queue. */
+void mf_splat_queue_all(struct mf_splat_queue *q, const struct mf_splats *splats, float scale);
+
+/* Adds what is queued; the queue is then empty. */
+void mf_splat_queue_flush(struct mf_splat_queue *q);
+
 /* dst += src; the sizes must match. */
 void mf_film_add(struct mf_film *dst, const struct mf_film *src);
 

@@ -154,11 +154,15 @@ void mf_chain_close(struct mf_chain *c)
 int mf_chain_run(struct mf_chain *c, struct mf_mlt_worker *w, const struct mf_mlt_setup *setup,
                  uint64_t n, struct mf_film *film)
 {
+    struct mf_splat_queue q;
+    mf_splat_queue_init(&q, film);
     for (uint64_t i = 0; i < n; i++) {
         int large = mf_pss_start_iteration(&c->pss);
         float cp = mf_mlt_eval(w, setup, &c->pss, c->depth, &w->prop);
-        if (c->pss.oom)
+        if (c->pss.oom) {
+            mf_splat_queue_flush(&q);
             return MF_ENOMEM;
+        }
         if (setup->inject_nonfinite && (c->mutations + 1) % setup->inject_nonfinite == 0 &&
             w->prop.count > 0) {
             w->prop.items[0].value.g = NAN;
@@ -172,9 +176,9 @@ int mf_chain_run(struct mf_chain *c, struct mf_mlt_worker *w, const struct mf_ml
         }
         float a = c->c_cur > 0.0f ? mf_minf(1.0f, cp / c->c_cur) : 1.0f;
         if (a > 0.0f && cp > 0.0f)
-            mf_film_splat_all(film, &w->prop, a / cp);
+            mf_splat_queue_all(&q, &w->prop, a / cp);
         if (a < 1.0f && c->c_cur > 0.0f)
-            mf_film_splat_all(film, &c->cur, (1.0f - a) / c->c_cur);
+            mf_splat_queue_all(&q, &c->cur, (1.0f - a) / c->c_cur);
         if (large)
             c->large_proposed++;
         else
@@ -194,6 +198,7 @@ int mf_chain_run(struct mf_chain *c, struct mf_mlt_worker *w, const struct mf_ml
         }
         c->mutations++;
     }
+    mf_splat_queue_flush(&q);
     return 0;
 }
 
