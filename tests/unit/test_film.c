@@ -1,5 +1,6 @@
 /* The film: double accumulation, non-finite splats counted and dropped,
- * splats outside the image ignored, merging. */
+ * splats outside the image ignored, merging, and the splat queue adding
+ * the same sums. */
 #include <math.h>
 #include <setjmp.h>
 #include <stdarg.h>
@@ -66,12 +67,61 @@ static void test_film_merge_and_convert(void **state)
     mf_film_close(&b);
 }
 
+/* The queue adds what mf_film_splat_all adds, bit for bit, in runs
+ * shorter and longer than the queue, with repeated pixels (whose adds must
+ * keep their order), points outside the film and non-finite values; until
+ * the flush the oldest splats are already in the film. */
+static void test_film_splat_queue_matches_direct_splats(void **state)
+{
+    (void)state;
+    struct mf_film a, b;
+    assert_int_equal(mf_film_init(&a, 7, 5), 0);
+    assert_int_equal(mf_film_init(&b, 7, 5), 0);
+    struct mf_splats s = {0};
+    struct mf_splat_queue q;
+    mf_splat_queue_init(&q, &b);
+    unsigned x = 12345u;
+    for (int run = 0; run < 40; run++) {
+        s.count = 0;
+        int n = (run * 7) % 37;
+        for (int i = 0; i < n; i++) {
+            x = x * 1664525u + 1013904223u;
+            float px = (float)(x >> 8 & 7u) - 0.5f, py = (float)(x >> 12 & 7u) * 0.75f;
+            float v = (float)(x >> 16 & 1023u) * 1e-3f + 1e-7f;
+            if ((x >> 26) == 0)
+                v = INFINITY;
+            assert_int_equal(mf_splats_push(&s, px, py, mf_rgb(v, 3.0f * v, v / 7.0f)), 0);
+        }
+        mf_film_splat_all(&a, &s, 0.37f);
+        mf_splat_queue_all(&q, &s, 0.37f);
+    }
+    assert_true(q.count == MF_SPLAT_QUEUE);
+    double queued = 0.0, film_a = 0.0, film_b = 0.0;
+    for (int i = 0; i < 3 * 7 * 5; i++) {
+        film_a += a.rgb[i];
+        film_b += b.rgb[i];
+    }
+    for (unsigned i = 0; i < q.count; i++)
+        queued += (double)q.value[i][0] + (double)q.value[i][1] + (double)q.value[i][2];
+    assert_true(fabs(film_a - (film_b + queued)) < 1e-9 * film_a);
+    mf_splat_queue_flush(&q);
+    assert_int_equal(q.count, 0);
+    for (int i = 0; i < 3 * 7 * 5; i++)
+        assert_true(a.rgb[i] == b.rgb[i]);
+    assert_true(a.nonfinite > 0);
+    assert_true(a.nonfinite == b.nonfinite);
+    mf_splats_close(&s);
+    mf_film_close(&a);
+    mf_film_close(&b);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_film_accumulates_in_double),
         cmocka_unit_test(test_film_drops_nonfinite),
         cmocka_unit_test(test_film_merge_and_convert),
+        cmocka_unit_test(test_film_splat_queue_matches_direct_splats),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
