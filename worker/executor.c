@@ -9,6 +9,7 @@
 #include "base/array.h"
 #include "base/clock.h"
 #include "base/error.h"
+#include "base/fanout.h"
 #include "base/log.h"
 #include "wdelta.h"
 #include "wjob.h"
@@ -130,6 +131,59 @@ static void take_now(struct mf_worker *w, struct wlease *l)
     mf_wdelta_push(w, m);
 }
 
+/* The deltas a round took, encoded by all render threads together: one
+ * thread alone would leave the others waiting (a film a lease a round; 16
+ * leases of 256x256 take about 50 ms, 5 % of a one-second round on two
+ * threads). Encodings touch only their own delta and w's options. */
+struct encode_work {
+    struct mf_worker *w;
+    struct wdelta **items;
+    size_t count;
+    atomic_size_t next;
+};
+
+struct encode_arg {
+    struct encode_work *work;
+};
+
+static void *on_encode_thread(void *arg)
+{
+    struct encode_work *e = ((struct encode_arg *)arg)->work;
+    for (;;) {
+        size_t k = atomic_fetch_add(&e->next, 1);
+        if (k >= e->count)
+            break;
+        if (mf_wdelta_encode(e->w, e->items[k]) < 0)
+            e->items[k]->parts = 0; /* nothing to send; freed by the caller */
+    }
+    return NULL;
+}
+
+static void encode_all(struct mf_worker *w, struct wdelta *taken)
+{
+    size_t n = 0;
+    for (struct wdelta *m = taken; m; m = m->next)
+        n++;
+    struct wdelta **items = n > 1 && w->threads > 1 ? malloc(n * sizeof(*items)) : NULL;
+    if (items == NULL) { /* one delta, one thread, or no memory for the list */
+        for (struct wdelta *m = taken; m; m = m->next)
+            if (mf_wdelta_encode(w, m) < 0)
+                m->parts = 0;
+        return;
+    }
+    struct encode_work e = {.w = w, .items = items, .count = n};
+    atomic_init(&e.next, 0);
+    size_t i = 0;
+    for (struct wdelta *m = taken; m; m = m->next)
+        items[i++] = m;
+    struct encode_arg args[MF_FANOUT_MAX];
+    int threads = w->threads < MF_FANOUT_MAX ? w->threads : MF_FANOUT_MAX;
+    for (int t = 0; t < threads; t++)
+        args[t].work = &e;
+    mf_fan_out(threads, on_encode_thread, args, sizeof(args[0]));
+    free(items);
+}
+
 /* The round's deltas, taken under w->lock, are encoded outside it (the
  * loop thread's heartbeats need the lock), then queued. */
 static void send_round(struct mf_worker *w, struct wlease **ls, size_t n, double dt)
@@ -148,9 +202,7 @@ static void send_round(struct mf_worker *w, struct wlease **ls, size_t n, double
                 ls[i]->state = LEASE_ENDED;
         }
     pthread_mutex_unlock(&w->lock);
-    for (struct wdelta *m = taken; m; m = m->next)
-        if (mf_wdelta_encode(w, m) < 0)
-            m->parts = 0; /* nothing to send; freed below */
+    encode_all(w, taken);
     pthread_mutex_lock(&w->lock);
     while (taken) {
         struct wdelta *next = taken->next;
