@@ -173,6 +173,8 @@ static void on_stats_done(uv_work_t *u, int status)
     /* Never more than ~3 % of the pool's time: big films with many groups
      * get their statistics less often. */
     j->next_stats = w->started + fmax(j->co->opt.stats_interval, 30.0 * w->seconds) - 0.05;
+    if (status == 0)
+        j->res.stats_seconds += w->seconds;
     if (status == 0 && j->state == JOB_RUNNING && !j->stopping)
         stats_apply(j, w);
     stats_free(w);

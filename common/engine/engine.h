@@ -86,6 +86,10 @@ struct mf_engine_result {
     int *class_depth;
     double *class_b, *class_se, *class_ess;
     double pool_seconds, direct_seconds, chain_seconds, seconds;
+    /* Of chain_seconds, the per-round statistics' (in one process the
+     * render threads wait meanwhile; in a farm they run on the
+     * coordinator's thread pool beside the loop). */
+    double stats_seconds;
     uint64_t direct_samples, direct_refined; /* see struct mf_engine_prep */
     /* 1 when the separate pass's per-pixel variance is not in the estimate
      * (a farm job restored from a prep record that predates it) */
@@ -163,6 +167,11 @@ struct mf_engine_prep {
     int caustic_on;
     struct mf_caustic_result caustic;
     double caustic_relmse;
+    /* Threads the statistics of mf_stop_measure may use: 1 from
+     * mf_engine_prepare (a coordinator's statistics share the machine with
+     * its workers); the in-process engine, whose render threads wait for
+     * them, raises it to its thread count. */
+    int stats_threads;
 };
 
 /* Resolves opt->caustics in place to MF_CAUSTICS_ON or _OFF for this

@@ -196,6 +196,7 @@ int mf_report_write(const char *path, const char *scene, const struct mf_engine_
                                   r->direct_seconds, "pool_seconds", r->pool_seconds,
                                   "chain_seconds", r->chain_seconds));
     json_t *est = json_object_get(root, "estimators");
+    json_object_set_new(est, "statistics_seconds", json_real(r->stats_seconds));
     json_object_set_new(est, "separate_pass_samples", json_integer((json_int_t)r->direct_samples));
     json_object_set_new(est, "separate_pass_refined_pixels",
                         json_integer((json_int_t)r->direct_refined));

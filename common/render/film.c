@@ -1,5 +1,6 @@
 #include "render/film.h"
 
+#include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -13,8 +14,21 @@ int mf_film_init(struct mf_film *film, int width, int height)
     film->width = width;
     film->height = height;
     film->nonfinite = 0;
-    film->rgb = calloc((size_t)width * (size_t)height * 3, sizeof(double));
-    return film->rgb == NULL ? MF_ENOMEM : 0;
+    size_t n = (size_t)width * (size_t)height * 3;
+    if (n > SIZE_MAX / sizeof(double))
+        return MF_ENOMEM;
+    /* Written, not calloc'd: a fresh mapping's pages are the shared zero
+     * page until written, and a splat reads its pixel before it writes, so
+     * every page's first splat would fault twice and the second fault's
+     * copy-on-write flushes the page from every thread's TLB (an IPI per
+     * page: 10 % of a 1024x1024 job's time in a profile). aligned_alloc
+     * (cache lines), because compilers turn malloc and memset into calloc. */
+    size_t bytes = (n * sizeof(double) + 63) / 64 * 64;
+    film->rgb = aligned_alloc(64, bytes);
+    if (film->rgb == NULL)
+        return MF_ENOMEM;
+    memset(film->rgb, 0, bytes);
+    return 0;
 }
 
 void mf_film_close(struct mf_film *film)

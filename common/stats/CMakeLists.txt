@@ -1,2 +1,2 @@
-add_library(mf_stats STATIC dist.c rhat.c convergence.c tiles.c)
+add_library(mf_stats STATIC dist.c rhat.c convergence.c conv_error.c tiles.c)
 target_link_libraries(mf_stats PUBLIC mf_base)

@@ -1,0 +1,348 @@
+/* The reference-free error estimate (convergence.h, mf_conv_error and
+ * mf_conv_pass_error): per pixel the variance of the merged image from
+ * the groups' spread, over a denominator from a window of neighbours. */
+#include <math.h>
+#include <stdatomic.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "base/fanout.h"
+#include "stats/convergence.h"
+
+static double lum(const double *d)
+{
+    return mf_conv_luminance(d);
+}
+
+/* Summed-area table of v (width x height) into t ((width + 1) x
+ * (height + 1), a zero first row and column). */
+static void integrate(const double *v, int width, int height, double *t)
+{
+    size_t w1 = (size_t)width + 1;
+    memset(t, 0, w1 * sizeof(double));
+    for (int y = 0; y < height; y++) {
+        double row = 0.0;
+        double *out = t + (size_t)(y + 1) * w1, *above = t + (size_t)y * w1;
+        out[0] = 0.0;
+        for (int x = 0; x < width; x++) {
+            row += v[(size_t)y * width + (size_t)x];
+            out[x + 1] = above[x + 1] + row;
+        }
+    }
+}
+
+static double window_sum(const double *t, int width, int x0, int y0, int x1, int y1)
+{
+    size_t w1 = (size_t)width + 1;
+    return t[(size_t)y1 * w1 + (size_t)x1] - t[(size_t)y0 * w1 + (size_t)x1] -
+           t[(size_t)y1 * w1 + (size_t)x0] + t[(size_t)y0 * w1 + (size_t)x0];
+}
+
+/* The mean over pixels of var[p] / (D^2 + 0.01), D as mf_conv_error says. */
+static double relmse_with_windows(const double *l, const double *var, int width, int height)
+{
+    size_t pixels = (size_t)width * (size_t)height, cells = ((size_t)width + 1) * (height + 1);
+    double *tl = malloc(cells * sizeof(double)), *tv = malloc(cells * sizeof(double));
+    double rel = 0.0;
+    if (tl == NULL || tv == NULL) {
+        for (size_t p = 0; p < pixels; p++)
+            rel += var[p] / (l[p] * l[p] + 0.01);
+        free(tl);
+        free(tv);
+        return rel / (double)pixels;
+    }
+    integrate(l, width, height, tl);
+    integrate(var, width, height, tv);
+    const double tau2 = MF_CONV_DENOM_REL_SE * MF_CONV_DENOM_REL_SE;
+    for (int y = 0; y < height; y++)
+        for (int x = 0; x < width; x++) {
+            size_t p = (size_t)y * width + (size_t)x;
+            double d = l[p];
+            if (var[p] > tau2 * d * d) {
+                for (int r = 1; r <= 16; r *= 2) {
+                    int x0 = x - r < 0 ? 0 : x - r, y0 = y - r < 0 ? 0 : y - r;
+                    int x1 = x + r + 1 > width ? width : x + r + 1;
+                    int y1 = y + r + 1 > height ? height : y + r + 1;
+                    double n = (double)(x1 - x0) * (double)(y1 - y0);
+                    d = window_sum(tl, width, x0, y0, x1, y1) / n;
+                    /* The window mean's variance: its pixels' errors are
+                     * independent (each splat lands in one pixel). */
+                    double v = window_sum(tv, width, x0, y0, x1, y1) / (n * n);
+                    if (v <= tau2 * d * d)
+                        break;
+                }
+            }
+            rel += var[p] / (d * d + 0.01);
+        }
+    free(tl);
+    free(tv);
+    return rel / (double)pixels;
+}
+
+/* The separate pass's variance of pixel p's luminance; 0 where unknown. */
+static double pass_var(const float *direct_var, size_t p)
+{
+    return direct_var ? (double)direct_var[p] : 0.0;
+}
+
+/* A pixel's whole standard error per channel, as the EXR's stderr layer
+ * holds it: the groups' spread (sev), the shared scale's error (rel2 times
+ * the chains' value squared, img) and the separate pass's variance.
+ * The pass's variance is known in luminance only (v); each channel takes
+ * it in proportion to the square of its share of the pass's colour
+ * (d_k / lum(d)), exact where the pass's noise is a multiple of one
+ * colour (an emitter, direct light on one surface), and v itself where
+ * the pass is black. */
+static void pixel_se(const double *sev, const double *img, double rel2, const float *direct,
+                     double v, float *out)
+{
+    double d[3] = {0, 0, 0};
+    if (direct)
+        for (int k = 0; k < 3; k++)
+            d[k] = (double)direct[k];
+    double ld = lum(d);
+    for (int k = 0; k < 3; k++) {
+        double share = ld > 0.0 ? d[k] / ld : 1.0;
+        double var = sev[k] * sev[k] + rel2 * img[k] * img[k] + v * share * share;
+        out[k] = (float)sqrt(var);
+    }
+}
+
+/* The jackknife standard error over groups of the relMSE estimate: the
+ * whole estimate (denominators included: their noise is part of the
+ * estimate's) without group g, for every g. film, factor and mutations are
+ * the used groups'; direct and direct_var may be NULL. The pass's variance
+ * is the same in every replicate: its own noise (from 8 batches) is not in
+ * this standard error. NAN without memory. */
+static double jackknife_se(const double *const *film, const double *factor, const uint64_t *n,
+                           int used, int width, int height, double scale, const float *direct,
+                           const float *direct_var, const float *scale_rel2)
+{
+    size_t pixels = (size_t)width * (size_t)height;
+    double *s1 = malloc(5 * pixels * sizeof(double)), *est = malloc((size_t)used * sizeof(double));
+    if (s1 == NULL || est == NULL) {
+        free(s1);
+        free(est);
+        return NAN;
+    }
+    /* Per pixel: the sum and the sum of squares of the groups' luminances,
+     * the raw merged luminance sum, and the separate pass's luminance. */
+    double *s2 = s1 + pixels, *raw = s2 + pixels, *l = raw + pixels, *var = l + pixels;
+    uint64_t total = 0;
+    for (int g = 0; g < used; g++)
+        total += n[g];
+    for (size_t p = 0; p < pixels; p++) {
+        s1[p] = s2[p] = raw[p] = 0.0;
+        for (int g = 0; g < used; g++) {
+            double r = lum(film[g] + 3 * p), v = factor[g] * r;
+            s1[p] += v;
+            s2[p] += v * v;
+            raw[p] += r;
+        }
+    }
+    double m = used - 1.0;
+    for (int g = 0; g < used; g++) {
+        double merged_factor = scale / (double)(total - n[g]);
+        for (size_t p = 0; p < pixels; p++) {
+            double r = lum(film[g] + 3 * p), v = factor[g] * r;
+            double a = s1[p] - v, b = s2[p] - v * v;
+            var[p] = fmax(b - a * a / m, 0.0) / (m - 1.0) / m + pass_var(direct_var, p);
+            l[p] = merged_factor * (raw[p] - r);
+            if (scale_rel2)
+                var[p] += (double)scale_rel2[p] * l[p] * l[p];
+            if (direct) {
+                double d[3] = {direct[3 * p], direct[3 * p + 1], direct[3 * p + 2]};
+                l[p] += lum(d);
+            }
+        }
+        est[g] = relmse_with_windows(l, var, width, height);
+    }
+    double mean = 0.0, ss = 0.0;
+    for (int g = 0; g < used; g++)
+        mean += est[g] / used;
+    for (int g = 0; g < used; g++)
+        ss += (est[g] - mean) * (est[g] - mean);
+    free(s1);
+    free(est);
+    return sqrt(ss * m / used);
+}
+
+/* What mf_conv_error's pixel loop reads and writes. */
+struct error_in {
+    const double *const *film; /* the used groups' films */
+    const double *factor;      /* scale / n_g of each */
+    int used;
+    double merged_factor;
+    const float *direct, *direct_var, *scale_rel2;
+    float *image, *se;
+    double *l, *var; /* per pixel; NULL: the terms are summed instead */
+};
+
+/* Pixels [p0, p1) of mf_conv_error: image, se, and l and var; without l
+ * returns the sum of the pixels' terms over the own-value denominator
+ * (the estimate without memory for windows), else 0. */
+static double error_pixels(const struct error_in *in, size_t p0, size_t p1)
+{
+    const double *const *film = in->film;
+    const double *factor = in->factor;
+    const float *direct = in->direct, *direct_var = in->direct_var, *scale_rel2 = in->scale_rel2;
+    float *image = in->image, *se = in->se;
+    double *l = in->l, *var = in->var, merged_factor = in->merged_factor, rel = 0.0;
+    int used = in->used;
+    for (size_t p = p0; p < p1; p++) {
+        double sum[3] = {0, 0, 0}, sum2[3] = {0, 0, 0}, merged[3] = {0, 0, 0};
+        double lsum = 0.0, lsum2 = 0.0;
+        /* Groups without mutations add nothing to the merged sums. */
+        for (int g = 0; g < used; g++) {
+            const double *d = film[g] + 3 * p;
+            double v[3];
+            for (int k = 0; k < 3; k++) {
+                v[k] = factor[g] * d[k];
+                merged[k] += d[k];
+                sum[k] += v[k];
+                sum2[k] += v[k] * v[k];
+            }
+            double lv = lum(v);
+            lsum += lv;
+            lsum2 += lv * lv;
+        }
+        double sev[3], img[3];
+        for (int k = 0; k < 3; k++) {
+            img[k] = merged_factor * merged[k];
+            if (used > 1) {
+                double mean = sum[k] / used;
+                double var_k = fmax(sum2[k] - used * mean * mean, 0.0) / (used - 1);
+                sev[k] = sqrt(var_k / used);
+            } else {
+                sev[k] = HUGE_VAL;
+            }
+            if (image)
+                image[3 * p + k] = (float)img[k];
+        }
+        if (se)
+            pixel_se(sev, img, scale_rel2 ? (double)scale_rel2[p] : 0.0,
+                     direct ? direct + 3 * p : NULL, pass_var(direct_var, p), se + 3 * p);
+        /* The variance of the luminance's mean over groups (not the
+         * luminance of the channels' standard errors, which adds them as if
+         * the channels' errors were one). */
+        double lmean = lsum / (used > 0 ? used : 1);
+        double lvar =
+            used > 1 ? fmax(lsum2 - used * lmean * lmean, 0.0) / (used - 1) / used : HUGE_VAL;
+        if (scale_rel2)
+            lvar += (double)scale_rel2[p] * lum(img) * lum(img);
+        /* The relative error is of the final image: the separate pass's
+         * part is in the denominator, and its own variance (independent of
+         * the chains') in the numerator. Where the pass carries most of a
+         * pixel (a sky seen through a window) its error is most of the
+         * pixel's. */
+        if (direct)
+            for (int k = 0; k < 3; k++)
+                img[k] += (double)direct[3 * p + k];
+        lvar += pass_var(direct_var, p);
+        if (l) {
+            l[p] = lum(img);
+            var[p] = lvar;
+        } else {
+            rel += lvar / (lum(img) * lum(img) + 0.01);
+        }
+    }
+    return rel;
+}
+
+/* The pixel loop on threads threads, in chunks drawn from one counter:
+ * each pixel's figures are its own, so the count changes nothing. */
+struct error_work {
+    const struct error_in *in;
+    size_t pixels;
+    atomic_size_t next;
+};
+
+struct error_arg {
+    struct error_work *work;
+};
+
+#define ERROR_CHUNK 4096
+
+static void *on_error_thread(void *arg)
+{
+    struct error_work *w = ((struct error_arg *)arg)->work;
+    for (size_t p; (p = atomic_fetch_add(&w->next, ERROR_CHUNK)) < w->pixels;)
+        error_pixels(w->in, p, p + ERROR_CHUNK < w->pixels ? p + ERROR_CHUNK : w->pixels);
+    return NULL;
+}
+
+static void error_all_pixels(const struct error_in *in, size_t pixels, int threads)
+{
+    struct error_work w = {.in = in, .pixels = pixels};
+    atomic_init(&w.next, 0);
+    struct error_arg args[MF_FANOUT_MAX];
+    int n = threads < 1 ? 1 : threads < MF_FANOUT_MAX ? threads : MF_FANOUT_MAX;
+    for (int t = 0; t < n; t++)
+        args[t].work = &w;
+    mf_fan_out(n, on_error_thread, args, sizeof(args[0]));
+}
+
+double mf_conv_error(const double *const *films, const uint64_t *mutations, int groups, int width,
+                     int height, double scale, const float *direct, const float *direct_var,
+                     const float *scale_rel2, float *image, float *se, double *jack_se, int threads)
+{
+    size_t pixels = (size_t)width * (size_t)height;
+    uint64_t total = 0;
+    int used = 0;
+    double factor[256]; /* scale / n_g: no division per pixel */
+    const double *film[256];
+    for (int g = 0; g < groups && g < 256; g++) {
+        total += mutations[g];
+        if (mutations[g] > 0) {
+            factor[used] = scale / (double)mutations[g];
+            film[used++] = films[g];
+        }
+    }
+    if (total == 0)
+        return HUGE_VAL;
+    double *l = malloc(2 * pixels * sizeof(double)), *var = l ? l + pixels : NULL;
+    double merged_factor = scale / (double)total, rel = 0.0;
+    struct error_in in = {film, factor, used, merged_factor, direct, direct_var, scale_rel2, image,
+                          se,   l,      var};
+    if (l == NULL)
+        rel = error_pixels(&in, 0, pixels);
+    else
+        error_all_pixels(&in, pixels, threads);
+    if (jack_se)
+        *jack_se = NAN;
+    if (l == NULL)
+        return rel / (double)pixels;
+    rel = relmse_with_windows(l, var, width, height);
+    free(l);
+    if (jack_se && used >= 3) {
+        uint64_t n[256];
+        for (int g = 0, u = 0; g < groups && g < 256; g++)
+            if (mutations[g] > 0)
+                n[u++] = mutations[g];
+        *jack_se = jackknife_se(film, factor, n, used, width, height, scale, direct, direct_var,
+                                scale_rel2);
+    }
+    return rel;
+}
+
+double mf_conv_pass_error(const float *direct, const float *direct_var, int width, int height)
+{
+    size_t pixels = (size_t)width * (size_t)height;
+    if (direct == NULL || direct_var == NULL)
+        return 0.0;
+    double *l = malloc(2 * pixels * sizeof(double)), *var = l ? l + pixels : NULL, rel = 0.0;
+    for (size_t p = 0; p < pixels; p++) {
+        double d[3] = {direct[3 * p], direct[3 * p + 1], direct[3 * p + 2]};
+        if (l) {
+            l[p] = lum(d);
+            var[p] = direct_var[p];
+        } else {
+            rel += (double)direct_var[p] / (lum(d) * lum(d) + 0.01);
+        }
+    }
+    if (l == NULL)
+        return rel / (double)pixels;
+    rel = relmse_with_windows(l, var, width, height);
+    free(l);
+    return rel;
+}
