@@ -219,7 +219,6 @@ int mf_engine_prepare(const struct mf_scene *scene, const struct mf_bvh *bvh,
     prep->width = scene->camera.width;
     prep->height = scene->camera.height;
     prep->groups = opt->groups;
-    prep->stats_threads = 1;
     prep->chains = opt->chains > 0 ? opt->chains : 16 * opt->groups;
     size_t n = (size_t)prep->width * (size_t)prep->height * 3;
     prep->direct = calloc(n, sizeof(float));
@@ -470,7 +469,6 @@ static int run_chains(struct job *j, double t0, struct mf_engine_result *res)
     int rc = mf_conv_init(&conv, j->groups, j->setup.width, j->setup.height, j->opt->tile, 64);
     if (rc < 0)
         return rc;
-    conv.threads = j->threads; /* the render threads wait for the statistics */
     uint64_t segment = next_segment(j, 32, 1.0, 0.0, 0.0);
     for (;;) {
         double r0 = mf_clock_now();
@@ -636,7 +634,6 @@ int mf_engine_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
     memset(&prep, 0, sizeof(prep));
     if (rc == 0)
         rc = mf_engine_prepare(scene, bvh, opt, j.worker_ptrs, j.threads, &prep);
-    prep.stats_threads = j.threads;
     res->direct_seconds = prep.direct_seconds;
     res->direct_samples = prep.direct_samples;
     res->direct_refined = prep.direct_refined;

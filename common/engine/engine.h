@@ -167,11 +167,6 @@ struct mf_engine_prep {
     int caustic_on;
     struct mf_caustic_result caustic;
     double caustic_relmse;
-    /* Threads the statistics of mf_stop_measure may use: 1 from
-     * mf_engine_prepare (a coordinator's statistics share the machine with
-     * its workers); the in-process engine, whose render threads wait for
-     * them, raises it to its thread count. */
-    int stats_threads;
 };
 
 /* Resolves opt->caustics in place to MF_CAUSTICS_ON or _OFF for this

@@ -44,10 +44,9 @@ void mf_stop_measure(const double *const *films, const uint64_t *mutations, int 
         return;
     }
     double scale = (double)prep->width * (double)prep->height * pool->b;
-    out->est_relmse =
-        mf_conv_error(films, mutations, groups, prep->width, prep->height, scale, prep->direct,
-                      prep->direct_var, prep->scale_rel2, image, stderr_rgb,
-                      stderr_rgb ? &out->est_relmse_se : NULL, prep->stats_threads);
+    out->est_relmse = mf_conv_error(films, mutations, groups, prep->width, prep->height, scale,
+                                    prep->direct, prep->direct_var, prep->scale_rel2, image,
+                                    stderr_rgb, stderr_rgb ? &out->est_relmse_se : NULL);
     /* With per-pixel scale errors the estimate has them already. */
     double b2 = prep->scale_rel2 ? 0.0 : out->b_rel_se * out->b_rel_se;
     out->rel_error = sqrt(out->est_relmse + b2 + out->pass_relmse);

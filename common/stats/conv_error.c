@@ -2,11 +2,9 @@
  * mf_conv_pass_error): per pixel the variance of the merged image from
  * the groups' spread, over a denominator from a window of neighbours. */
 #include <math.h>
-#include <stdatomic.h>
 #include <stdlib.h>
 #include <string.h>
 
-#include "base/fanout.h"
 #include "stats/convergence.h"
 
 static double lum(const double *d)
@@ -167,29 +165,27 @@ static double jackknife_se(const double *const *film, const double *factor, cons
     return sqrt(ss * m / used);
 }
 
-/* What mf_conv_error's pixel loop reads and writes. */
-struct error_in {
-    const double *const *film; /* the used groups' films */
-    const double *factor;      /* scale / n_g of each */
-    int used;
-    double merged_factor;
-    const float *direct, *direct_var, *scale_rel2;
-    float *image, *se;
-    double *l, *var; /* per pixel; NULL: the terms are summed instead */
-};
-
-/* Pixels [p0, p1) of mf_conv_error: image, se, and l and var; without l
- * returns the sum of the pixels' terms over the own-value denominator
- * (the estimate without memory for windows), else 0. */
-static double error_pixels(const struct error_in *in, size_t p0, size_t p1)
+double mf_conv_error(const double *const *films, const uint64_t *mutations, int groups, int width,
+                     int height, double scale, const float *direct, const float *direct_var,
+                     const float *scale_rel2, float *image, float *se, double *jack_se)
 {
-    const double *const *film = in->film;
-    const double *factor = in->factor;
-    const float *direct = in->direct, *direct_var = in->direct_var, *scale_rel2 = in->scale_rel2;
-    float *image = in->image, *se = in->se;
-    double *l = in->l, *var = in->var, merged_factor = in->merged_factor, rel = 0.0;
-    int used = in->used;
-    for (size_t p = p0; p < p1; p++) {
+    size_t pixels = (size_t)width * (size_t)height;
+    uint64_t total = 0;
+    int used = 0;
+    double factor[256]; /* scale / n_g: no division per pixel */
+    const double *film[256];
+    for (int g = 0; g < groups && g < 256; g++) {
+        total += mutations[g];
+        if (mutations[g] > 0) {
+            factor[used] = scale / (double)mutations[g];
+            film[used++] = films[g];
+        }
+    }
+    if (total == 0)
+        return HUGE_VAL;
+    double *l = malloc(2 * pixels * sizeof(double)), *var = l ? l + pixels : NULL;
+    double merged_factor = scale / (double)total, rel = 0.0;
+    for (size_t p = 0; p < pixels; p++) {
         double sum[3] = {0, 0, 0}, sum2[3] = {0, 0, 0}, merged[3] = {0, 0, 0};
         double lsum = 0.0, lsum2 = 0.0;
         /* Groups without mutations add nothing to the merged sums. */
@@ -246,68 +242,6 @@ static double error_pixels(const struct error_in *in, size_t p0, size_t p1)
             rel += lvar / (lum(img) * lum(img) + 0.01);
         }
     }
-    return rel;
-}
-
-/* The pixel loop on threads threads, in chunks drawn from one counter:
- * each pixel's figures are its own, so the count changes nothing. */
-struct error_work {
-    const struct error_in *in;
-    size_t pixels;
-    atomic_size_t next;
-};
-
-struct error_arg {
-    struct error_work *work;
-};
-
-#define ERROR_CHUNK 4096
-
-static void *on_error_thread(void *arg)
-{
-    struct error_work *w = ((struct error_arg *)arg)->work;
-    for (size_t p; (p = atomic_fetch_add(&w->next, ERROR_CHUNK)) < w->pixels;)
-        error_pixels(w->in, p, p + ERROR_CHUNK < w->pixels ? p + ERROR_CHUNK : w->pixels);
-    return NULL;
-}
-
-static void error_all_pixels(const struct error_in *in, size_t pixels, int threads)
-{
-    struct error_work w = {.in = in, .pixels = pixels};
-    atomic_init(&w.next, 0);
-    struct error_arg args[MF_FANOUT_MAX];
-    int n = threads < 1 ? 1 : threads < MF_FANOUT_MAX ? threads : MF_FANOUT_MAX;
-    for (int t = 0; t < n; t++)
-        args[t].work = &w;
-    mf_fan_out(n, on_error_thread, args, sizeof(args[0]));
-}
-
-double mf_conv_error(const double *const *films, const uint64_t *mutations, int groups, int width,
-                     int height, double scale, const float *direct, const float *direct_var,
-                     const float *scale_rel2, float *image, float *se, double *jack_se, int threads)
-{
-    size_t pixels = (size_t)width * (size_t)height;
-    uint64_t total = 0;
-    int used = 0;
-    double factor[256]; /* scale / n_g: no division per pixel */
-    const double *film[256];
-    for (int g = 0; g < groups && g < 256; g++) {
-        total += mutations[g];
-        if (mutations[g] > 0) {
-            factor[used] = scale / (double)mutations[g];
-            film[used++] = films[g];
-        }
-    }
-    if (total == 0)
-        return HUGE_VAL;
-    double *l = malloc(2 * pixels * sizeof(double)), *var = l ? l + pixels : NULL;
-    double merged_factor = scale / (double)total, rel = 0.0;
-    struct error_in in = {film, factor, used, merged_factor, direct, direct_var, scale_rel2, image,
-                          se,   l,      var};
-    if (l == NULL)
-        rel = error_pixels(&in, 0, pixels);
-    else
-        error_all_pixels(&in, pixels, threads);
     if (jack_se)
         *jack_se = NAN;
     if (l == NULL)

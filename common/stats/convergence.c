@@ -1,12 +1,10 @@
 #include "stats/convergence.h"
 
 #include <math.h>
-#include <stdatomic.h>
 #include <stdlib.h>
 #include <string.h>
 
 #include "base/error.h"
-#include "base/fanout.h"
 
 static double lum(const double *d)
 {
@@ -37,7 +35,6 @@ int mf_conv_init(struct mf_conv *c, int groups, int width, int height, int tile,
     c->tiles_y = (height + tile - 1) / tile;
     c->tiles = c->tiles_x * c->tiles_y;
     c->max_batches = max_batches;
-    c->threads = 1;
     size_t gt = (size_t)groups * (size_t)c->tiles;
     c->series = calloc(gt * (size_t)max_batches, sizeof(double));
     c->lengths = calloc((size_t)groups * (size_t)max_batches, sizeof(uint64_t));
@@ -213,59 +210,13 @@ static void keep_flag(struct mf_conv_summary *s, const struct mf_conv_flag *f)
     s->flags[at] = *f;
 }
 
-/* R-hat and ESS of one tile's series (scratch: groups x max_batches). */
-static int tile_rhat(const struct mf_conv *c, int t, double *scratch, struct mf_rhat *r)
+/* R-hat and ESS of one tile's series (c->scratch is scratch). */
+static int tile_rhat(const struct mf_conv *c, int t, struct mf_rhat *r)
 {
     for (int g = 0; g < c->groups; g++)
-        memcpy(scratch + (size_t)g * c->batches, series_at(c, t, g),
+        memcpy(c->scratch + (size_t)g * c->batches, series_at(c, t, g),
                (size_t)c->batches * sizeof(double));
-    return mf_rhat_compute(scratch, c->groups, c->batches, r);
-}
-
-/* Every tile's R-hat and ESS into r[c->tiles], the tiles drawn from one
- * counter by c->threads threads (the first on c->scratch, the others on
- * their own): the numbers do not depend on the count. */
-struct tiles_work {
-    const struct mf_conv *c;
-    struct mf_rhat *r;
-    atomic_int next, rc;
-};
-
-struct tiles_arg {
-    struct tiles_work *work;
-    int first;
-};
-
-static void *on_tiles_thread(void *arg)
-{
-    const struct tiles_arg *a = arg;
-    struct tiles_work *w = a->work;
-    const struct mf_conv *c = w->c;
-    double *scratch =
-        a->first ? c->scratch : malloc((size_t)c->groups * (size_t)c->max_batches * sizeof(double));
-    if (scratch == NULL)
-        return NULL; /* the others take its tiles */
-    for (int t; (t = atomic_fetch_add(&w->next, 1)) < c->tiles;) {
-        int rc = tile_rhat(c, t, scratch, &w->r[t]);
-        if (rc < 0)
-            atomic_store(&w->rc, rc);
-    }
-    if (!a->first)
-        free(scratch);
-    return NULL;
-}
-
-static int all_tiles_rhat(const struct mf_conv *c, struct mf_rhat *r)
-{
-    struct tiles_work w = {.c = c, .r = r};
-    atomic_init(&w.next, 0);
-    atomic_init(&w.rc, 0);
-    struct tiles_arg args[MF_FANOUT_MAX];
-    int n = c->threads < 1 ? 1 : c->threads < MF_FANOUT_MAX ? c->threads : MF_FANOUT_MAX;
-    for (int t = 0; t < n; t++)
-        args[t] = (struct tiles_arg){&w, t == 0};
-    mf_fan_out(n, on_tiles_thread, args, sizeof(args[0]));
-    return atomic_load(&w.rc);
+    return mf_rhat_compute(c->scratch, c->groups, c->batches, r);
 }
 
 static double flag_bound(const struct mf_conv *c)
@@ -289,11 +240,10 @@ int mf_conv_diagnose_tiles(const struct mf_conv *c, struct mf_rhat *per_tile,
     if (c->batches < 4)
         return MF_EINVAL;
     double bound = flag_bound(c);
-    int rc = all_tiles_rhat(c, per_tile);
-    if (rc < 0)
-        return rc;
     for (int t = 0; t < c->tiles; t++) {
-        int by_rhat, by_ess;
+        int rc = tile_rhat(c, t, &per_tile[t]), by_rhat, by_ess;
+        if (rc < 0)
+            return rc;
         flagged[t] = (unsigned char)tile_flagged(c, &per_tile[t], bound, &by_rhat, &by_ess);
     }
     return 0;
@@ -311,15 +261,15 @@ int mf_conv_diagnose(const struct mf_conv *c, struct mf_conv_summary *out)
                                 .batches = c->batches};
     s.rhat_bound = flag_bound(c);
     double *ess = malloc((size_t)c->tiles * sizeof(double));
-    struct mf_rhat *all = malloc((size_t)c->tiles * sizeof(*all));
-    int rc = ess && all ? all_tiles_rhat(c, all) : MF_ENOMEM;
-    if (rc < 0) {
-        free(ess);
-        free(all);
-        return rc;
-    }
+    if (ess == NULL)
+        return MF_ENOMEM;
     for (int t = 0; t < c->tiles; t++) {
-        struct mf_rhat r = all[t];
+        struct mf_rhat r;
+        int rc = tile_rhat(c, t, &r);
+        if (rc < 0) {
+            free(ess);
+            return rc;
+        }
         if (r.rhat > s.max_rhat) {
             s.max_rhat = r.rhat;
             s.worst_tile = t;
@@ -346,7 +296,6 @@ int mf_conv_diagnose(const struct mf_conv *c, struct mf_conv_summary *out)
     qsort(ess, (size_t)c->tiles, sizeof(double), cmp_double);
     s.median_ess_bulk = ess[c->tiles / 2];
     free(ess);
-    free(all);
     *out = s;
     return 0;
 }

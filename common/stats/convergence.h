@@ -1,7 +1,5 @@
 /* Reference-free error and convergence measures for an image rendered by G
- * independent chain groups (design section 2). Pure: no I/O; the tile
- * diagnosis and the error estimate may fan out over threads the caller
- * names, with results that do not depend on their number.
+ * independent chain groups (design section 2). Pure: no I/O, no threads.
  *
  * Every group g has its own accumulated film S_g (double RGB per pixel)
  * and mutation count n_g; its image is scale * S_g / n_g, and the merged
@@ -25,7 +23,6 @@ struct mf_conv {
     double *prev_sum;   /* [group][tile]: tile sums at the last batch */
     uint64_t *prev_mut; /* [group] */
     double *scratch;
-    int threads; /* for mf_conv_diagnose and _tiles: 1 after init, the caller may raise it */
 };
 
 /* Rec. 709 luminance of linear RGB. */
@@ -115,13 +112,11 @@ int mf_conv_diagnose_tiles(const struct mf_conv *c, struct mf_rhat *per_tile,
  * variance of the chains' part from an error of scale that every group
  * shares (the pool's b*, mf_pool_scale_rel2): the spread cannot see it, so
  * scale_rel2[p] times the chains' luminance squared joins the pixel's
- * variance. The per-pixel part runs on threads threads (1: the caller's
- * alone). */
+ * variance. */
 #define MF_CONV_DENOM_REL_SE 0.1
 double mf_conv_error(const double *const *films, const uint64_t *mutations, int groups, int width,
                      int height, double scale, const float *direct, const float *direct_var,
-                     const float *scale_rel2, float *image, float *se, double *jack_se,
-                     int threads);
+                     const float *scale_rel2, float *image, float *se, double *jack_se);
 
 /* The same estimate for an image that is the separate pass alone (no
  * chain ran): the mean over pixels of V / (D^2 + 0.01), with the same

@@ -152,7 +152,7 @@ static void test_rhat_group_error_and_tiles(void **state)
     const double *films[4] = {f0, f1, f2, f3};
     uint64_t muts[4] = {1, 1, 1, 1};
     float img[6], se[6];
-    double rel = mf_conv_error(films, muts, 4, 2, 1, 1.0, NULL, NULL, NULL, img, se, NULL, 1);
+    double rel = mf_conv_error(films, muts, 4, 2, 1, 1.0, NULL, NULL, NULL, img, se, NULL);
     /* Pixel 0: values 1, 3, 1, 3 -> mean 2, sd 1.1547, se 0.57735. */
     assert_true(fabsf(img[0] - 2.0f) < 1e-6f);
     assert_true(fabsf(se[0] - 0.57735f) < 1e-5f);
@@ -165,7 +165,7 @@ static void test_rhat_group_error_and_tiles(void **state)
      * each channel takes by the square of its share of the pass's
      * luminance (0.5 / 0.8216 and 1 / 0.8216; none for blue). */
     float direct[6] = {0, 0, 0, 0.5f, 1.0f, 0.0f}, dvar[2] = {0.0f, 0.04f}, rel2[2] = {0.01f, 0};
-    mf_conv_error(films, muts, 4, 2, 1, 1.0, direct, dvar, rel2, img, se, NULL, 1);
+    mf_conv_error(films, muts, 4, 2, 1, 1.0, direct, dvar, rel2, img, se, NULL);
     double ld = 0.2126 * 0.5 + 0.7152;
     assert_true(fabsf(se[0] - (float)sqrt(0.57735 * 0.57735 + 0.01 * 4.0)) < 1e-5f);
     assert_true(fabsf(se[3] - (float)(0.2 * 0.5 / ld)) < 1e-5f);
@@ -371,7 +371,7 @@ static void test_conv_error_denominator_is_not_the_noisy_pixel(void **state)
         }
         /* scale 1 with one mutation per group: group images are the films. */
         static float img[3 * W * H];
-        double est = mf_conv_error(films, muts, G, W, H, 1.0, NULL, NULL, NULL, img, NULL, NULL, 1);
+        double est = mf_conv_error(films, muts, G, W, H, 1.0, NULL, NULL, NULL, img, NULL, NULL);
         for (int p = 0; p < W * H; p++)
             truth += ((double)img[3 * p + 1] - 1.0) * ((double)img[3 * p + 1] - 1.0) / 1.01;
         truth /= W * H;
@@ -405,7 +405,7 @@ static void test_conv_error_jackknife_matches_the_spread(void **state)
             muts[g] = 1;
         }
         double se = 0.0;
-        double est = mf_conv_error(films, muts, G, W, H, 1.0, NULL, NULL, NULL, NULL, NULL, &se, 1);
+        double est = mf_conv_error(films, muts, G, W, H, 1.0, NULL, NULL, NULL, NULL, NULL, &se);
         assert_true(isfinite(se) && se > 0.0);
         sum += est;
         sum2 += est * est;
@@ -505,62 +505,6 @@ static void test_conv_sums_match_the_film_passes(void **state)
     mf_conv_sums_close(&s);
 }
 
-/* The diagnosis and the error estimate give the same numbers on any count
- * of threads: a film of more pixels than one chunk of the estimate's
- * loop, tiles for several threads, and a pixel of one group's splat. */
-static void test_conv_threads_change_nothing(void **state)
-{
-    (void)state;
-    enum { G = 6, W = 97, H = 61, P = W * H, BATCHES = 9 };
-    struct mf_rng rng;
-    mf_rng_seed(&rng, 31, 7);
-    static double acc[G][3 * P];
-    static float img[2][3 * P], se[2][3 * P], direct[3 * P], dvar[P];
-    uint64_t n[G] = {0};
-    memset(acc, 0, sizeof(acc));
-    for (int p = 0; p < P; p++) {
-        dvar[p] = (float)(0.001 * (p % 7));
-        for (int k = 0; k < 3; k++)
-            direct[3 * p + k] = (float)(0.05 * (p % 5));
-    }
-    struct mf_conv c[2];
-    for (int i = 0; i < 2; i++) {
-        assert_int_equal(mf_conv_init(&c[i], G, W, H, 8, 64), 0);
-        c[i].threads = i == 0 ? 1 : 3;
-    }
-    const double *fs[G];
-    for (int b = 0; b < BATCHES; b++) {
-        for (int g = 0; g < G; g++) {
-            for (int p = 0; p < P; p++) {
-                double v = 1.0 + 0.3 * gauss(&rng) + (p == 1234 && g == 2 ? 500.0 : 0.0);
-                for (int k = 0; k < 3; k++)
-                    acc[g][3 * p + k] += v * (1.0 + 0.1 * k);
-            }
-            n[g] += 10;
-            fs[g] = acc[g];
-        }
-        for (int i = 0; i < 2; i++)
-            mf_conv_add_batch(&c[i], fs, n);
-    }
-    struct mf_conv_summary s[2];
-    double est[2], jack[2];
-    for (int i = 0; i < 2; i++) {
-        assert_int_equal(mf_conv_diagnose(&c[i], &s[i]), 0);
-        est[i] = mf_conv_error(fs, n, G, W, H, 2.0, direct, dvar, NULL, img[i], se[i], &jack[i],
-                               i == 0 ? 1 : 3);
-    }
-    assert_true(s[0].max_rhat == s[1].max_rhat && s[0].worst_tile == s[1].worst_tile);
-    assert_true(s[0].min_ess_bulk == s[1].min_ess_bulk);
-    assert_true(s[0].median_ess_bulk == s[1].median_ess_bulk);
-    assert_int_equal(s[0].flagged, s[1].flagged);
-    assert_true(isfinite(est[0]) && est[0] > 0.0);
-    assert_true(est[0] == est[1] && jack[0] == jack[1]);
-    assert_memory_equal(img[0], img[1], sizeof(img[0]));
-    assert_memory_equal(se[0], se[1], sizeof(se[0]));
-    for (int i = 0; i < 2; i++)
-        mf_conv_close(&c[i]);
-}
-
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -575,7 +519,6 @@ int main(void)
         cmocka_unit_test(test_conv_error_jackknife_matches_the_spread),
         cmocka_unit_test(test_conv_region_means_show_where_groups_disagree),
         cmocka_unit_test(test_conv_sums_match_the_film_passes),
-        cmocka_unit_test(test_conv_threads_change_nothing),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
