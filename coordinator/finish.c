@@ -143,6 +143,7 @@ static void stats_apply(struct job *j, struct stats_work *w)
     j->image = w->image;
     w->image = image;
     r->est_relmse = w->e.est_relmse;
+    r->est_top_share = w->e.est_top_share;
     r->rel_error = w->e.rel_error;
     if (w->sums) {
         memcpy(r->group_rel_rms, w->rms, (size_t)G * sizeof(double));

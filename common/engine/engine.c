@@ -396,6 +396,7 @@ static int after_round(struct job *j, struct mf_conv *conv, double t0, struct mf
     struct mf_stop_error e;
     mf_stop_measure(films, j->group_mutations, j->groups, j->prep, res->image, NULL, &e);
     res->est_relmse = e.est_relmse;
+    res->est_top_share = e.est_top_share;
     res->rel_error = e.rel_error;
     struct mf_engine_trace t = {.seconds = mf_clock_now() - t0,
                                 .mutations = total_mutations(j),
@@ -476,12 +477,12 @@ static int run_chains(struct job *j, double t0, struct mf_engine_result *res)
             break;
         double r1 = mf_clock_now();
         int stop = after_round(j, &conv, t0, res);
+        double r2 = mf_clock_now();
+        res->stats_seconds += r2 - r1;
         if (stop != 0) {
             rc = stop < 0 ? MF_ENOMEM : 0;
             break;
         }
-        double r2 = mf_clock_now();
-        res->stats_seconds += r2 - r1;
         segment = next_segment(j, segment, r1 - r0, r2 - r1, r2 - t0);
     }
     mf_conv_close(&conv);
@@ -552,6 +553,7 @@ void mf_engine_chain_image(struct mf_engine_result *res, const double *const *fi
     mf_stop_measure(films, mutations, groups, prep, res->image, res->stderr_rgb, &e);
     res->est_relmse = e.est_relmse;
     res->est_relmse_se = e.est_relmse_se;
+    res->est_top_share = e.est_top_share;
     res->rel_error = e.rel_error;
     double chain_mean = 0.0, direct_mean = 0.0;
     for (size_t i = 0; i < pixels; i++) {

@@ -113,6 +113,7 @@ struct mf_engine_result {
     int conv_valid;
     double est_relmse, rel_error;
     double est_relmse_se; /* est_relmse's jackknife standard error over groups (final only) */
+    double est_top_share; /* the largest single pixel's part of est_relmse (struct mf_stop_error) */
     double direct_share;  /* share of the image mean from the direct pass */
     /* The final image's mean luminance and its standard error: between
      * groups, with se(b*) and the separate pass's own (from its 8 batches)

@@ -44,6 +44,9 @@ const char *mf_report_estimate_note(const struct mf_engine_result *r)
     if (mf_report_thin_class(r) >= 0)
         return "a depth class's b* rests on too few pool samples: where its light is, the "
                "image's scale is not yet known";
+    if (r->est_top_share > MF_REPORT_TOP_SHARE)
+        return "one pixel holds most of the estimate: its true value is not yet known from its "
+               "neighbours, so the estimate may be far off (mostly too high)";
     return NULL;
 }
 
@@ -265,6 +268,7 @@ int mf_report_write(const char *path, const char *scene, const struct mf_engine_
         json_t *conv = json_object_get(root, "convergence");
         json_object_set_new(conv, "est_relmse_se",
                             isfinite(r->est_relmse_se) ? json_real(r->est_relmse_se) : json_null());
+        json_object_set_new(conv, "est_top_pixel_share", json_real(r->est_top_share));
         const char *note = mf_report_estimate_note(r);
         json_object_set_new(conv, "estimate_mature", json_boolean(note == NULL));
         if (note)

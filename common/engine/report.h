@@ -46,9 +46,17 @@ const char *mf_report_stop_name(enum mf_engine_stop s);
 #define MF_REPORT_THIN_ESS 10.0
 int mf_report_thin_class(const struct mf_engine_result *r);
 
+/* An estimate of which one pixel holds more than MF_REPORT_TOP_SHARE is
+ * that pixel's term alone: its denominator comes from neighbours that
+ * need not resemble it (measured on ../shared/scenes/staircase at 90x160,
+ * 16 s of MMLT: one pixel of a one-pixel highlight held 71 % of an
+ * estimate 3 times the true error). */
+#define MF_REPORT_TOP_SHARE 0.5
+
 /* Why the error estimate is not yet reliable (a static string), or NULL
  * when it is: the diagnostics have MF_REPORT_MATURE_BATCHES batches, no
- * tile is flagged and no depth class is thin (mf_report_thin_class). */
+ * tile is flagged, no depth class is thin (mf_report_thin_class) and no
+ * single pixel holds more than MF_REPORT_TOP_SHARE of the estimate. */
 const char *mf_report_estimate_note(const struct mf_engine_result *r);
 
 /* Which tiles are flagged and why, in one sentence ("3 tiles not mixing

@@ -34,6 +34,7 @@ void mf_stop_measure(const double *const *films, const uint64_t *mutations, int 
 {
     const struct mf_pool *pool = &prep->pool;
     out->est_relmse_se = NAN;
+    out->est_top_share = 0.0;
     out->b_rel_se = pool->b > 0.0 ? pool->se / pool->b : 0.0;
     out->pass_relmse = prep->caustic_on ? prep->caustic_relmse : 0.0;
     if (groups == 0) {
@@ -44,9 +45,10 @@ void mf_stop_measure(const double *const *films, const uint64_t *mutations, int 
         return;
     }
     double scale = (double)prep->width * (double)prep->height * pool->b;
-    out->est_relmse = mf_conv_error(films, mutations, groups, prep->width, prep->height, scale,
-                                    prep->direct, prep->direct_var, prep->scale_rel2, image,
-                                    stderr_rgb, stderr_rgb ? &out->est_relmse_se : NULL);
+    out->est_relmse =
+        mf_conv_error(films, mutations, groups, prep->width, prep->height, scale, prep->direct,
+                      prep->direct_var, prep->scale_rel2, image, stderr_rgb,
+                      stderr_rgb ? &out->est_relmse_se : NULL, &out->est_top_share);
     /* With per-pixel scale errors the estimate has them already. */
     double b2 = prep->scale_rel2 ? 0.0 : out->b_rel_se * out->b_rel_se;
     out->rel_error = sqrt(out->est_relmse + b2 + out->pass_relmse);

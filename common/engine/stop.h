@@ -44,6 +44,9 @@ struct mf_stop_error {
     /* est_relmse's own standard error (jackknife over groups); only from
      * the final measure (stderr_rgb given), NAN otherwise */
     double est_relmse_se;
+    /* the largest single pixel's part of est_relmse (mf_conv_error's
+     * top_share); 0 without chains */
+    double est_top_share;
     double b_rel_se;    /* se(b*) / b*; 0 when b* is 0 */
     double pass_relmse; /* the caustic pass's noise plus its bias bound squared; 0 without it */
     /* sqrt(est_relmse + pass_relmse), and b_rel_se^2 inside the root

@@ -9,13 +9,14 @@
 
 int mf_film_init(struct mf_film *film, int width, int height)
 {
+    film->rgb = NULL;
     if (width <= 0 || height <= 0)
         return MF_EINVAL;
     film->width = width;
     film->height = height;
     film->nonfinite = 0;
     size_t n = (size_t)width * (size_t)height * 3;
-    if (n > SIZE_MAX / sizeof(double))
+    if (n > (SIZE_MAX - 63) / sizeof(double))
         return MF_ENOMEM;
     /* Written, not calloc'd: a fresh mapping's pages are the shared zero
      * page until written, and a splat reads its pixel before it writes, so

@@ -36,17 +36,31 @@ static double window_sum(const double *t, int width, int x0, int y0, int x1, int
            t[(size_t)y1 * w1 + (size_t)x0] + t[(size_t)y0 * w1 + (size_t)x0];
 }
 
-/* The mean over pixels of var[p] / (D^2 + 0.01), D as mf_conv_error says. */
-static double relmse_with_windows(const double *l, const double *var, int width, int height)
+/* The largest single term's part of a sum of terms (0 for an empty or
+ * zero sum). */
+static double share_of(double top, double sum)
+{
+    return sum > 0.0 && isfinite(sum) ? top / sum : 0.0;
+}
+
+/* The mean over pixels of var[p] / (D^2 + 0.01), D as mf_conv_error says;
+ * *top (may be NULL) receives the largest pixel's part of it. */
+static double relmse_with_windows(const double *l, const double *var, int width, int height,
+                                  double *top)
 {
     size_t pixels = (size_t)width * (size_t)height, cells = ((size_t)width + 1) * (height + 1);
     double *tl = malloc(cells * sizeof(double)), *tv = malloc(cells * sizeof(double));
-    double rel = 0.0;
+    double rel = 0.0, most = 0.0;
     if (tl == NULL || tv == NULL) {
-        for (size_t p = 0; p < pixels; p++)
-            rel += var[p] / (l[p] * l[p] + 0.01);
+        for (size_t p = 0; p < pixels; p++) {
+            double term = var[p] / (l[p] * l[p] + 0.01);
+            rel += term;
+            most = fmax(most, term);
+        }
         free(tl);
         free(tv);
+        if (top)
+            *top = share_of(most, rel);
         return rel / (double)pixels;
     }
     integrate(l, width, height, tl);
@@ -70,10 +84,14 @@ static double relmse_with_windows(const double *l, const double *var, int width,
                         break;
                 }
             }
-            rel += var[p] / (d * d + 0.01);
+            double term = var[p] / (d * d + 0.01);
+            rel += term;
+            most = fmax(most, term);
         }
     free(tl);
     free(tv);
+    if (top)
+        *top = share_of(most, rel);
     return rel / (double)pixels;
 }
 
@@ -153,7 +171,7 @@ static double jackknife_se(const double *const *film, const double *factor, cons
                 l[p] += lum(d);
             }
         }
-        est[g] = relmse_with_windows(l, var, width, height);
+        est[g] = relmse_with_windows(l, var, width, height, NULL);
     }
     double mean = 0.0, ss = 0.0;
     for (int g = 0; g < used; g++)
@@ -167,7 +185,8 @@ static double jackknife_se(const double *const *film, const double *factor, cons
 
 double mf_conv_error(const double *const *films, const uint64_t *mutations, int groups, int width,
                      int height, double scale, const float *direct, const float *direct_var,
-                     const float *scale_rel2, float *image, float *se, double *jack_se)
+                     const float *scale_rel2, float *image, float *se, double *jack_se,
+                     double *top_share)
 {
     size_t pixels = (size_t)width * (size_t)height;
     uint64_t total = 0;
@@ -181,10 +200,12 @@ double mf_conv_error(const double *const *films, const uint64_t *mutations, int 
             film[used++] = films[g];
         }
     }
+    if (top_share)
+        *top_share = 0.0;
     if (total == 0)
         return HUGE_VAL;
     double *l = malloc(2 * pixels * sizeof(double)), *var = l ? l + pixels : NULL;
-    double merged_factor = scale / (double)total, rel = 0.0;
+    double merged_factor = scale / (double)total, rel = 0.0, most = 0.0;
     for (size_t p = 0; p < pixels; p++) {
         double sum[3] = {0, 0, 0}, sum2[3] = {0, 0, 0}, merged[3] = {0, 0, 0};
         double lsum = 0.0, lsum2 = 0.0;
@@ -239,14 +260,19 @@ double mf_conv_error(const double *const *films, const uint64_t *mutations, int 
             l[p] = lum(img);
             var[p] = lvar;
         } else {
-            rel += lvar / (lum(img) * lum(img) + 0.01);
+            double term = lvar / (lum(img) * lum(img) + 0.01);
+            rel += term;
+            most = fmax(most, term);
         }
     }
     if (jack_se)
         *jack_se = NAN;
-    if (l == NULL)
+    if (l == NULL) {
+        if (top_share)
+            *top_share = share_of(most, rel);
         return rel / (double)pixels;
-    rel = relmse_with_windows(l, var, width, height);
+    }
+    rel = relmse_with_windows(l, var, width, height, top_share);
     free(l);
     if (jack_se && used >= 3) {
         uint64_t n[256];
@@ -276,7 +302,7 @@ double mf_conv_pass_error(const float *direct, const float *direct_var, int widt
     }
     if (l == NULL)
         return rel / (double)pixels;
-    rel = relmse_with_windows(l, var, width, height);
+    rel = relmse_with_windows(l, var, width, height, NULL);
     free(l);
     return rel;
 }

@@ -112,11 +112,16 @@ int mf_conv_diagnose_tiles(const struct mf_conv *c, struct mf_rhat *per_tile,
  * variance of the chains' part from an error of scale that every group
  * shares (the pool's b*, mf_pool_scale_rel2): the spread cannot see it, so
  * scale_rel2[p] times the chains' luminance squared joins the pixel's
- * variance. */
+ * variance. top_share (may be NULL) receives the largest single pixel's
+ * part of the estimate (0 to 1): near 1, the estimate is that pixel's
+ * term, whose denominator a window of unlike neighbours can be far from
+ * (a one-pixel highlight; docs/BENCHMARKS.md, "The denominators, per
+ * pixel"). */
 #define MF_CONV_DENOM_REL_SE 0.1
 double mf_conv_error(const double *const *films, const uint64_t *mutations, int groups, int width,
                      int height, double scale, const float *direct, const float *direct_var,
-                     const float *scale_rel2, float *image, float *se, double *jack_se);
+                     const float *scale_rel2, float *image, float *se, double *jack_se,
+                     double *top_share);
 
 /* The same estimate for an image that is the separate pass alone (no
  * chain ran): the mean over pixels of V / (D^2 + 0.01), with the same

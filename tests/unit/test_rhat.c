@@ -152,7 +152,7 @@ static void test_rhat_group_error_and_tiles(void **state)
     const double *films[4] = {f0, f1, f2, f3};
     uint64_t muts[4] = {1, 1, 1, 1};
     float img[6], se[6];
-    double rel = mf_conv_error(films, muts, 4, 2, 1, 1.0, NULL, NULL, NULL, img, se, NULL);
+    double rel = mf_conv_error(films, muts, 4, 2, 1, 1.0, NULL, NULL, NULL, img, se, NULL, NULL);
     /* Pixel 0: values 1, 3, 1, 3 -> mean 2, sd 1.1547, se 0.57735. */
     assert_true(fabsf(img[0] - 2.0f) < 1e-6f);
     assert_true(fabsf(se[0] - 0.57735f) < 1e-5f);
@@ -165,7 +165,7 @@ static void test_rhat_group_error_and_tiles(void **state)
      * each channel takes by the square of its share of the pass's
      * luminance (0.5 / 0.8216 and 1 / 0.8216; none for blue). */
     float direct[6] = {0, 0, 0, 0.5f, 1.0f, 0.0f}, dvar[2] = {0.0f, 0.04f}, rel2[2] = {0.01f, 0};
-    mf_conv_error(films, muts, 4, 2, 1, 1.0, direct, dvar, rel2, img, se, NULL);
+    mf_conv_error(films, muts, 4, 2, 1, 1.0, direct, dvar, rel2, img, se, NULL, NULL);
     double ld = 0.2126 * 0.5 + 0.7152;
     assert_true(fabsf(se[0] - (float)sqrt(0.57735 * 0.57735 + 0.01 * 4.0)) < 1e-5f);
     assert_true(fabsf(se[3] - (float)(0.2 * 0.5 / ld)) < 1e-5f);
@@ -371,7 +371,8 @@ static void test_conv_error_denominator_is_not_the_noisy_pixel(void **state)
         }
         /* scale 1 with one mutation per group: group images are the films. */
         static float img[3 * W * H];
-        double est = mf_conv_error(films, muts, G, W, H, 1.0, NULL, NULL, NULL, img, NULL, NULL);
+        double est =
+            mf_conv_error(films, muts, G, W, H, 1.0, NULL, NULL, NULL, img, NULL, NULL, NULL);
         for (int p = 0; p < W * H; p++)
             truth += ((double)img[3 * p + 1] - 1.0) * ((double)img[3 * p + 1] - 1.0) / 1.01;
         truth /= W * H;
@@ -405,7 +406,8 @@ static void test_conv_error_jackknife_matches_the_spread(void **state)
             muts[g] = 1;
         }
         double se = 0.0;
-        double est = mf_conv_error(films, muts, G, W, H, 1.0, NULL, NULL, NULL, NULL, NULL, &se);
+        double est =
+            mf_conv_error(films, muts, G, W, H, 1.0, NULL, NULL, NULL, NULL, NULL, &se, NULL);
         assert_true(isfinite(se) && se > 0.0);
         sum += est;
         sum2 += est * est;
@@ -505,6 +507,44 @@ static void test_conv_sums_match_the_film_passes(void **state)
     mf_conv_sums_close(&s);
 }
 
+/* The largest pixel's part of the estimate: tiny on a flat noisy image,
+ * most of it when one group's splat lit one pixel of a dark image far
+ * above its neighbours (the one-pixel highlight whose denominator the
+ * window cannot know). */
+static void test_conv_error_top_share_finds_a_lone_pixel(void **state)
+{
+    (void)state;
+    enum { G = 16, W = 32, H = 32 };
+    static double f[G][3 * W * H];
+    const double *films[G];
+    uint64_t muts[G];
+    struct mf_rng rng;
+    mf_rng_seed(&rng, 15, 15);
+    for (int lone = 0; lone < 2; lone++) {
+        for (int g = 0; g < G; g++) {
+            for (int p = 0; p < W * H; p++) {
+                double v = lone ? 0.03 * (1.0 + 0.1 * gauss(&rng)) : 1.0 + 0.8 * gauss(&rng);
+                if (lone && g == 5 && p == 17 * W + 9)
+                    v = 16.0 * 2.7;
+                for (int k = 0; k < 3; k++)
+                    f[g][3 * p + k] = v;
+            }
+            films[g] = f[g];
+            muts[g] = 1;
+        }
+        double top = -1.0;
+        double est =
+            mf_conv_error(films, muts, G, W, H, 1.0, NULL, NULL, NULL, NULL, NULL, NULL, &top);
+        printf("%s: estimate %.4g, largest pixel's share %.4f\n", lone ? "lone pixel" : "flat", est,
+               top);
+        assert_true(est > 0.0 && top >= 0.0 && top <= 1.0);
+        if (lone)
+            assert_true(top > 0.9);
+        else
+            assert_true(top < 0.01);
+    }
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -519,6 +559,7 @@ int main(void)
         cmocka_unit_test(test_conv_error_jackknife_matches_the_spread),
         cmocka_unit_test(test_conv_region_means_show_where_groups_disagree),
         cmocka_unit_test(test_conv_sums_match_the_film_passes),
+        cmocka_unit_test(test_conv_error_top_share_finds_a_lone_pixel),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

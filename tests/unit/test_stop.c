@@ -191,6 +191,11 @@ static void test_thin_depth_class_makes_the_estimate_immature(void **state)
     assert_non_null(mf_report_estimate_note(&r));
     ess[1] = 0.0;
     assert_int_equal(mf_report_thin_class(&r), -1);
+    /* One pixel holding most of the estimate makes it not mature either. */
+    r.est_top_share = MF_REPORT_TOP_SHARE;
+    assert_null(mf_report_estimate_note(&r));
+    r.est_top_share = 0.71;
+    assert_non_null(mf_report_estimate_note(&r));
 }
 
 /* No chain ran (groups == 0). With b* = 0 there was nothing for them: the
