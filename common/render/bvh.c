@@ -144,14 +144,14 @@ uint64_t mf_bvh_ticks(void)
     return __rdtsc();
 }
 
-static void init_ray(struct RTCRay *r, struct mf_v3 o, struct mf_v3 d, float tmax)
+static void init_ray(struct RTCRay *r, const struct mf_v3 *o, const struct mf_v3 *d, float tmax)
 {
-    r->org_x = o.x;
-    r->org_y = o.y;
-    r->org_z = o.z;
-    r->dir_x = d.x;
-    r->dir_y = d.y;
-    r->dir_z = d.z;
+    r->org_x = o->x;
+    r->org_y = o->y;
+    r->org_z = o->z;
+    r->dir_x = d->x;
+    r->dir_y = d->y;
+    r->dir_z = d->z;
     r->tnear = 0.0f;
     r->tfar = tmax;
     r->time = 0.0f;
@@ -242,8 +242,8 @@ static void fill_sphere_hit(const struct mf_scene *s, unsigned prim, struct mf_v
     hit->v = 1.0f - acosf(fminf(1.0f, fmaxf(-1.0f, n.z))) / MF_PI;
 }
 
-int mf_bvh_intersect(const struct mf_bvh *bvh, struct mf_v3 o, struct mf_v3 d, float tmax,
-                     struct mf_hit *hit, struct mf_trace_stats *stats)
+int mf_bvh_intersect_at(const struct mf_bvh *bvh, const struct mf_v3 *o, const struct mf_v3 *d,
+                        float tmax, struct mf_hit *hit, struct mf_trace_stats *stats)
 {
     struct RTCIntersectContext ctx;
     rtcInitIntersectContext(&ctx);
@@ -265,14 +265,14 @@ int mf_bvh_intersect(const struct mf_bvh *bvh, struct mf_v3 o, struct mf_v3 d, f
     if (rh.hit.geomID == bvh->triangle_geom) {
         fill_triangle_hit(bvh, rh.hit.primID, rh.hit.u, rh.hit.v, hit);
     } else {
-        struct mf_v3 p = mf_v3_add(o, mf_v3_scale(d, rh.ray.tfar));
+        struct mf_v3 p = mf_v3_add(*o, mf_v3_scale(*d, rh.ray.tfar));
         fill_sphere_hit(bvh->src, rh.hit.primID, p, hit);
     }
     return 1;
 }
 
-int mf_bvh_occluded(const struct mf_bvh *bvh, struct mf_v3 o, struct mf_v3 d, float tmax,
-                    struct mf_trace_stats *stats)
+int mf_bvh_occluded_at(const struct mf_bvh *bvh, const struct mf_v3 *o, const struct mf_v3 *d,
+                       float tmax, struct mf_trace_stats *stats)
 {
     struct RTCIntersectContext ctx;
     rtcInitIntersectContext(&ctx);

@@ -38,14 +38,30 @@ struct mf_trace_stats {
 int mf_bvh_create(struct mf_bvh **out, const struct mf_scene *scene, enum mf_bvh_quality quality);
 void mf_bvh_destroy(struct mf_bvh *bvh);
 
+/* mf_bvh_intersect and mf_bvh_occluded with o and d by address. The
+ * by-value forms below are inline wrappers: a 12-byte vector passed by
+ * value arrives in two SSE registers, and the callee's own copy of it was
+ * read back across two stores (a stalled store-to-load forward on every
+ * ray); the caller's copy for the address is read a float at a time. */
+int mf_bvh_intersect_at(const struct mf_bvh *bvh, const struct mf_v3 *o, const struct mf_v3 *d,
+                        float tmax, struct mf_hit *hit, struct mf_trace_stats *stats);
+int mf_bvh_occluded_at(const struct mf_bvh *bvh, const struct mf_v3 *o, const struct mf_v3 *d,
+                       float tmax, struct mf_trace_stats *stats);
+
 /* Closest hit along o + t d for t in (0, tmax). Returns 1 on a hit. d need not
  * be unit length; hit->t is in units of d. */
-int mf_bvh_intersect(const struct mf_bvh *bvh, struct mf_v3 o, struct mf_v3 d, float tmax,
-                     struct mf_hit *hit, struct mf_trace_stats *stats);
+static inline int mf_bvh_intersect(const struct mf_bvh *bvh, struct mf_v3 o, struct mf_v3 d,
+                                   float tmax, struct mf_hit *hit, struct mf_trace_stats *stats)
+{
+    return mf_bvh_intersect_at(bvh, &o, &d, tmax, hit, stats);
+}
 
 /* Returns 1 if anything lies on o + t d for t in (0, tmax). */
-int mf_bvh_occluded(const struct mf_bvh *bvh, struct mf_v3 o, struct mf_v3 d, float tmax,
-                    struct mf_trace_stats *stats);
+static inline int mf_bvh_occluded(const struct mf_bvh *bvh, struct mf_v3 o, struct mf_v3 d,
+                                  float tmax, struct mf_trace_stats *stats)
+{
+    return mf_bvh_occluded_at(bvh, &o, &d, tmax, stats);
+}
 
 /* Reads the time-stamp counter the profile mode uses. */
 uint64_t mf_bvh_ticks(void);
