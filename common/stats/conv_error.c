@@ -43,47 +43,49 @@ static double share_of(double top, double sum)
     return sum > 0.0 && isfinite(sum) ? top / sum : 0.0;
 }
 
-/* The mean over pixels of var[p] / (D^2 + 0.01), D as mf_conv_error says;
+/* D for pixel (x, y) whose own value is not known well enough: the mean
+ * of the smallest square window around it that is (tl and tv are the
+ * summed-area tables of l and var). */
+static double window_mean(const double *tl, const double *tv, int width, int height, int x, int y)
+{
+    const double tau2 = MF_CONV_DENOM_REL_SE * MF_CONV_DENOM_REL_SE;
+    double d = 0.0;
+    for (int r = 1; r <= 16; r *= 2) {
+        int x0 = x - r < 0 ? 0 : x - r, y0 = y - r < 0 ? 0 : y - r;
+        int x1 = x + r + 1 > width ? width : x + r + 1;
+        int y1 = y + r + 1 > height ? height : y + r + 1;
+        double n = (double)(x1 - x0) * (double)(y1 - y0);
+        d = window_sum(tl, width, x0, y0, x1, y1) / n;
+        /* The window mean's variance: its pixels' errors are independent
+         * (each splat lands in one pixel). */
+        double v = window_sum(tv, width, x0, y0, x1, y1) / (n * n);
+        if (v <= tau2 * d * d)
+            break;
+    }
+    return d;
+}
+
+/* The mean over pixels of var[p] / (D^2 + 0.01), D as mf_conv_error says
+ * (the pixel's own value throughout when the tables cannot be allocated);
  * *top (may be NULL) receives the largest pixel's part of it. */
 static double relmse_with_windows(const double *l, const double *var, int width, int height,
                                   double *top)
 {
     size_t pixels = (size_t)width * (size_t)height, cells = ((size_t)width + 1) * (height + 1);
     double *tl = malloc(cells * sizeof(double)), *tv = malloc(cells * sizeof(double));
-    double rel = 0.0, most = 0.0;
-    if (tl == NULL || tv == NULL) {
-        for (size_t p = 0; p < pixels; p++) {
-            double term = var[p] / (l[p] * l[p] + 0.01);
-            rel += term;
-            most = fmax(most, term);
-        }
-        free(tl);
-        free(tv);
-        if (top)
-            *top = share_of(most, rel);
-        return rel / (double)pixels;
+    int windows = tl != NULL && tv != NULL;
+    if (windows) {
+        integrate(l, width, height, tl);
+        integrate(var, width, height, tv);
     }
-    integrate(l, width, height, tl);
-    integrate(var, width, height, tv);
     const double tau2 = MF_CONV_DENOM_REL_SE * MF_CONV_DENOM_REL_SE;
+    double rel = 0.0, most = 0.0;
     for (int y = 0; y < height; y++)
         for (int x = 0; x < width; x++) {
             size_t p = (size_t)y * width + (size_t)x;
             double d = l[p];
-            if (var[p] > tau2 * d * d) {
-                for (int r = 1; r <= 16; r *= 2) {
-                    int x0 = x - r < 0 ? 0 : x - r, y0 = y - r < 0 ? 0 : y - r;
-                    int x1 = x + r + 1 > width ? width : x + r + 1;
-                    int y1 = y + r + 1 > height ? height : y + r + 1;
-                    double n = (double)(x1 - x0) * (double)(y1 - y0);
-                    d = window_sum(tl, width, x0, y0, x1, y1) / n;
-                    /* The window mean's variance: its pixels' errors are
-                     * independent (each splat lands in one pixel). */
-                    double v = window_sum(tv, width, x0, y0, x1, y1) / (n * n);
-                    if (v <= tau2 * d * d)
-                        break;
-                }
-            }
+            if (windows && var[p] > tau2 * d * d)
+                d = window_mean(tl, tv, width, height, x, y);
             double term = var[p] / (d * d + 0.01);
             rel += term;
             most = fmax(most, term);
