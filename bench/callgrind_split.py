@@ -11,8 +11,8 @@ CATS = [
     ("per-round statistics", lambda f, o: re.match(r"(mf_conv_|tile_sums|merge_pairs|mf_rhat|rank_normalize|"
                                                    r"sort_ranked|sort_values|normal_quantile|rhat_of|ess_of|acov_at|"
                                                    r"split|quantile_sorted|cmp_|keep_flag|series_at|msort|qsort|sorted_with_indices|"
-                                                   r"relmse_with_windows)", f)),
-    ("hit reconstruction", lambda f, o: re.match(r"(mf_bvh_intersect|fill_triangle_hit|fill_sphere_hit|"
+                                                   r"relmse_with_windows|window_mean|share_of)", f)),
+    ("hit reconstruction", lambda f, o: re.match(r"(mf_bvh_intersect|mf_bvh_intersect_at|fill_triangle_hit|fill_sphere_hit|"
                                                  r"shading_attributes|init_ray|mf_surface_frame|mf_surface_material|"
                                                  r"mf_surface_frame_bumped|mf_surface_material_textured|"
                                                  r"mf_scene_triangle)$", f)),

@@ -341,6 +341,7 @@ static void direct_only(struct job *j, size_t pixels)
     struct mf_stop_error e;
     mf_stop_measure(NULL, NULL, 0, &j->prep, NULL, NULL, &e);
     r->est_relmse = e.est_relmse;
+    r->est_top_share = e.est_top_share;
     r->rel_error = e.rel_error;
     r->conv_valid = 0;
     r->direct_share = 1.0;

@@ -658,6 +658,7 @@ int mf_engine_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
         struct mf_stop_error e;
         mf_stop_measure(NULL, NULL, 0, &prep, NULL, NULL, &e);
         res->est_relmse = e.est_relmse;
+        res->est_top_share = e.est_top_share;
         res->rel_error = e.rel_error;
     } else if (rc == 0) {
         for (int t = 0; t < j.threads; t++) {

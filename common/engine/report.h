@@ -49,8 +49,8 @@ int mf_report_thin_class(const struct mf_engine_result *r);
 /* An estimate of which one pixel holds more than MF_REPORT_TOP_SHARE is
  * that pixel's term alone: its denominator comes from neighbours that
  * need not resemble it (measured on ../shared/scenes/staircase at 90x160,
- * 16 s of MMLT: one pixel of a one-pixel highlight held 71 % of an
- * estimate 3 times the true error). */
+ * 8 s of MMLT: one pixel of a one-pixel highlight held 70 % of an
+ * estimate 3.3 times the true error). */
 #define MF_REPORT_TOP_SHARE 0.5
 
 /* Why the error estimate is not yet reliable (a static string), or NULL

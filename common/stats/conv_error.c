@@ -36,10 +36,12 @@ static double window_sum(const double *t, int width, int x0, int y0, int x1, int
            t[(size_t)y1 * w1 + (size_t)x0] + t[(size_t)y0 * w1 + (size_t)x0];
 }
 
-/* The largest single term's part of a sum of terms (0 for an empty or
- * zero sum). */
+/* The largest single term's part of a sum of terms: 0 for an empty or
+ * zero sum, 1 when the largest is infinite (it holds all of it). */
 static double share_of(double top, double sum)
 {
+    if (isinf(top))
+        return 1.0;
     return sum > 0.0 && isfinite(sum) ? top / sum : 0.0;
 }
 

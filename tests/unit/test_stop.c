@@ -208,6 +208,7 @@ static void test_stop_measure_without_chains(void **state)
     struct mf_stop_error e;
     mf_stop_measure(NULL, NULL, 0, &p, NULL, NULL, &e);
     assert_true(e.est_relmse == 0.0 && e.rel_error == 0.0);
+    assert_true(e.est_top_share == 0.0);
     p.caustic_on = 1;
     p.caustic_relmse = 0.02 * 0.02;
     mf_stop_measure(NULL, NULL, 0, &p, NULL, NULL, &e);
@@ -479,6 +480,26 @@ static void test_stop_measure_weights_groups_by_mutations(void **state)
     assert_near(e.b_rel_se, 0.0, 0.0);
 }
 
+/* The largest pixel's share reaches mf_stop_measure's caller: of two
+ * pixels, only the first differs between the groups, so it holds all of
+ * the estimate; with both differing alike (and, that noisy, both taking
+ * the two-pixel window's mean as denominator), each holds half. */
+static void test_stop_measure_gives_the_top_share(void **state)
+{
+    (void)state;
+    const double a[6] = {1, 1, 1, 5, 5, 5}, b[6] = {3, 3, 3, 5, 5, 5}, c[6] = {3, 3, 3, 7, 7, 7};
+    const double *lone[2] = {a, b}, *both[2] = {a, c};
+    const uint64_t mutations[2] = {1, 1};
+    struct mf_engine_prep p = prep_for(2, 1, 1.0, 0.0);
+    float image[6];
+    struct mf_stop_error e;
+    mf_stop_measure(lone, mutations, 2, &p, image, NULL, &e);
+    assert_true(e.est_relmse > 0.0);
+    assert_true(fabs(e.est_top_share - 1.0) < 1e-12);
+    mf_stop_measure(both, mutations, 2, &p, image, NULL, &e);
+    assert_true(e.est_top_share > 0.5 - 1e-9 && e.est_top_share < 0.51);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -493,6 +514,7 @@ int main(void)
         cmocka_unit_test(test_stop_measure_two_groups_one_pixel),
         cmocka_unit_test(test_stop_measure_weights_groups_by_mutations),
         cmocka_unit_test(test_stop_measure_without_chains),
+        cmocka_unit_test(test_stop_measure_gives_the_top_share),
         cmocka_unit_test(test_stop_measure_takes_per_pixel_scale_errors),
         cmocka_unit_test(test_thin_depth_class_makes_the_estimate_immature),
         cmocka_unit_test(test_stop_measure_adds_the_pass_variance),
