@@ -14,6 +14,7 @@
 #include "base/rng.h"
 #include "engine/caustics.h"
 #include "engine/direct.h"
+#include "engine/look.h"
 #include "engine/stop.h"
 #include "engine/tail.h"
 #include "render/runner.h"
@@ -293,6 +294,8 @@ void mf_engine_prep_close(struct mf_engine_prep *prep)
 {
     free(prep->direct);
     free(prep->scale_rel2);
+    free(prep->look_mean);
+    free(prep->look_var);
     free(prep->direct_var);
     free(prep->seeds);
     mf_pool_close(&prep->pool);
@@ -489,6 +492,27 @@ static int run_chains(struct job *j, double t0, struct mf_engine_result *res)
     return rc;
 }
 
+/* The second look (engine/look.h) at the pixels whose error terms rest
+ * most on a window of neighbours, for the final measure. */
+static int second_look(struct job *j, const struct mf_bvh *bvh, struct mf_engine_prep *prep,
+                       struct mf_engine_result *res)
+{
+    const double *films[256];
+    uint32_t pixels[MF_CONV_LOOK_MAX];
+    group_films(j, films);
+    int count =
+        mf_stop_window_pixels(films, j->group_mutations, j->groups, prep, MF_CONV_LOOK_MAX, pixels);
+    if (count == 0)
+        return 0;
+    struct mf_look_result look;
+    int rc =
+        mf_look_render(j->scene, bvh, j->opt, &j->setup, j->threads, pixels, count, prep, &look);
+    res->look_pixels = look.pixels;
+    res->look_known = look.known;
+    res->look_seconds = look.seconds;
+    return rc;
+}
+
 static void finish(struct job *j, struct mf_engine_result *res)
 {
     size_t pixels = (size_t)j->setup.width * (size_t)j->setup.height;
@@ -673,6 +697,8 @@ int mf_engine_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
         if (rc == 0)
             rc = run_chains(&j, t0, res);
         res->chain_seconds = mf_clock_now() - c0;
+        if (rc == 0)
+            rc = second_look(&j, bvh, &prep, res);
         if (rc == 0)
             finish(&j, res);
     }

@@ -90,6 +90,11 @@ struct mf_engine_result {
      * render threads wait meanwhile; in a farm they run on the
      * coordinator's thread pool beside the loop). */
     double stats_seconds;
+    /* The second look (engine/look.h): pixels looked at, how many of them
+     * it knew well enough to give their denominators, and its seconds
+     * (after chain_seconds; 0 in a farm, whose coordinator takes none). */
+    int look_pixels, look_known;
+    double look_seconds;
     uint64_t direct_samples, direct_refined; /* see struct mf_engine_prep */
     /* 1 when the separate pass's per-pixel variance is not in the estimate
      * (a farm job restored from a prep record that predates it) */
@@ -154,6 +159,10 @@ struct mf_engine_prep {
      * (mf_pool_scale_rel2), or NULL (a record from before it was kept):
      * then se(b*) / b* joins the error as one global term. */
     float *scale_rel2;
+    /* Per pixel, a second look's luminance and its variance, NAN where it
+     * did not look (engine/look.h); NULL when no look was taken (a farm's
+     * coordinator takes none). */
+    float *look_mean, *look_var;
     struct mf_engine_seed *seeds; /* chains entries; unset when pool.b == 0 */
     uint64_t replay_mismatches, reseeded_chains;
     double direct_seconds;

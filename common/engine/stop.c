@@ -45,11 +45,26 @@ void mf_stop_measure(const double *const *films, const uint64_t *mutations, int 
         return;
     }
     double scale = (double)prep->width * (double)prep->height * pool->b;
-    out->est_relmse =
-        mf_conv_error(films, mutations, groups, prep->width, prep->height, scale, prep->direct,
-                      prep->direct_var, prep->scale_rel2, image, stderr_rgb,
-                      stderr_rgb ? &out->est_relmse_se : NULL, &out->est_top_share);
+    struct mf_conv_look look = {.mean = prep->look_mean, .var = prep->look_var};
+    out->est_relmse = mf_conv_error(films, mutations, groups, prep->width, prep->height, scale,
+                                    prep->direct, prep->direct_var, prep->scale_rel2, image,
+                                    stderr_rgb, stderr_rgb ? &out->est_relmse_se : NULL, &look);
+    out->est_top_share = look.top_share;
     /* With per-pixel scale errors the estimate has them already. */
     double b2 = prep->scale_rel2 ? 0.0 : out->b_rel_se * out->b_rel_se;
     out->rel_error = sqrt(out->est_relmse + b2 + out->pass_relmse);
+}
+
+int mf_stop_window_pixels(const double *const *films, const uint64_t *mutations, int groups,
+                          const struct mf_engine_prep *prep, int want, uint32_t *pixels)
+{
+    if (groups == 0 || !(prep->pool.b > 0.0) || want < 1)
+        return 0;
+    double scale = (double)prep->width * (double)prep->height * prep->pool.b;
+    struct mf_conv_look look = {.mean = prep->look_mean, .var = prep->look_var, .want = want};
+    mf_conv_error(films, mutations, groups, prep->width, prep->height, scale, prep->direct,
+                  prep->direct_var, prep->scale_rel2, NULL, NULL, NULL, &look);
+    for (int i = 0; i < look.found; i++)
+        pixels[i] = look.pixels[i];
+    return look.found;
 }

@@ -44,8 +44,8 @@ struct mf_stop_error {
     /* est_relmse's own standard error (jackknife over groups); only from
      * the final measure (stderr_rgb given), NAN otherwise */
     double est_relmse_se;
-    /* the largest single pixel's part of est_relmse (mf_conv_error's
-     * top_share); 0 without chains */
+    /* the largest single pixel's part of est_relmse (struct
+     * mf_conv_look's top_share); 0 without chains */
     double est_top_share;
     double b_rel_se;    /* se(b*) / b*; 0 when b* is 0 */
     double pass_relmse; /* the caustic pass's noise plus its bias bound squared; 0 without it */
@@ -73,5 +73,13 @@ struct mf_stop_error {
 void mf_stop_measure(const double *const *films, const uint64_t *mutations, int groups,
                      const struct mf_engine_prep *prep, float *image, float *stderr_rgb,
                      struct mf_stop_error *out);
+
+/* The pixels (at most want, up to MF_CONV_LOOK_MAX, largest first) whose
+ * terms in mf_stop_measure's estimate are the largest among those whose
+ * denominator came from a window of neighbours (struct mf_conv_look):
+ * where a second look at the pixel would do most. Returns how many were
+ * written to pixels (row-major indices); 0 without chains. */
+int mf_stop_window_pixels(const double *const *films, const uint64_t *mutations, int groups,
+                          const struct mf_engine_prep *prep, int want, uint32_t *pixels);
 
 #endif

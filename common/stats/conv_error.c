@@ -67,11 +67,42 @@ static double window_mean(const double *tl, const double *tv, int width, int hei
     return d;
 }
 
+/* D^2 from the look at pixel p where it knows the pixel to
+ * MF_CONV_LOOK_REL_SE (its mean squared less its variance), else -1. */
+static double look_d2(const struct mf_conv_look *look, size_t p)
+{
+    if (look == NULL || look->mean == NULL || look->var == NULL)
+        return -1.0;
+    double m = (double)look->mean[p], v = (double)look->var[p];
+    if (!(m > 0.0) || !(v <= MF_CONV_LOOK_REL_SE * MF_CONV_LOOK_REL_SE * m * m))
+        return -1.0;
+    return m * m - v;
+}
+
+/* Keeps look->pixels the look->want largest terms seen (terms alongside),
+ * largest first. */
+static void keep_largest(struct mf_conv_look *look, double *terms, double term, size_t p)
+{
+    int n = look->found;
+    if (n == look->want && !(term > terms[n - 1]))
+        return;
+    int i = n < look->want ? n++ : n - 1;
+    for (; i > 0 && terms[i - 1] < term; i--) {
+        terms[i] = terms[i - 1];
+        look->pixels[i] = look->pixels[i - 1];
+    }
+    terms[i] = term;
+    look->pixels[i] = (uint32_t)p;
+    look->found = n;
+}
+
 /* The mean over pixels of var[p] / (D^2 + 0.01), D as mf_conv_error says
  * (the pixel's own value throughout when the tables cannot be allocated);
- * *top (may be NULL) receives the largest pixel's part of it. */
+ * look (may be NULL) gives its pixels' D where the own value is too
+ * noisy, and with collect receives the largest pixel's part of the
+ * estimate and the pixels whose D still came from a window. */
 static double relmse_with_windows(const double *l, const double *var, int width, int height,
-                                  double *top)
+                                  struct mf_conv_look *look, int collect)
 {
     size_t pixels = (size_t)width * (size_t)height, cells = ((size_t)width + 1) * (height + 1);
     double *tl = malloc(cells * sizeof(double)), *tv = malloc(cells * sizeof(double));
@@ -81,21 +112,35 @@ static double relmse_with_windows(const double *l, const double *var, int width,
         integrate(var, width, height, tv);
     }
     const double tau2 = MF_CONV_DENOM_REL_SE * MF_CONV_DENOM_REL_SE;
-    double rel = 0.0, most = 0.0;
+    double rel = 0.0, most = 0.0, terms[MF_CONV_LOOK_MAX];
+    int name = collect && look && look->want > 0;
+    if (name) {
+        look->want = look->want < MF_CONV_LOOK_MAX ? look->want : MF_CONV_LOOK_MAX;
+        look->found = 0;
+    }
     for (int y = 0; y < height; y++)
         for (int x = 0; x < width; x++) {
             size_t p = (size_t)y * width + (size_t)x;
-            double d = l[p];
-            if (windows && var[p] > tau2 * d * d)
-                d = window_mean(tl, tv, width, height, x, y);
-            double term = var[p] / (d * d + 0.01);
+            double d2 = l[p] * l[p];
+            int from_window = 0;
+            if (windows && var[p] > tau2 * d2) {
+                d2 = look_d2(look, p);
+                if (d2 < 0.0) {
+                    double d = window_mean(tl, tv, width, height, x, y);
+                    d2 = d * d;
+                    from_window = 1;
+                }
+            }
+            double term = var[p] / (d2 + 0.01);
             rel += term;
             most = fmax(most, term);
+            if (name && from_window)
+                keep_largest(look, terms, term, p);
         }
     free(tl);
     free(tv);
-    if (top)
-        *top = share_of(most, rel);
+    if (collect && look)
+        look->top_share = share_of(most, rel);
     return rel / (double)pixels;
 }
 
@@ -133,10 +178,12 @@ static void pixel_se(const double *sev, const double *img, double rel2, const fl
  * estimate's) without group g, for every g. film, factor and mutations are
  * the used groups'; direct and direct_var may be NULL. The pass's variance
  * is the same in every replicate: its own noise (from 8 batches) is not in
- * this standard error. NAN without memory. */
+ * this standard error, nor is the look's (look may be NULL: its means
+ * and variances only are read). NAN without memory. */
 static double jackknife_se(const double *const *film, const double *factor, const uint64_t *n,
                            int used, int width, int height, double scale, const float *direct,
-                           const float *direct_var, const float *scale_rel2)
+                           const float *direct_var, const float *scale_rel2,
+                           struct mf_conv_look *look)
 {
     size_t pixels = (size_t)width * (size_t)height;
     double *s1 = malloc(5 * pixels * sizeof(double)), *est = malloc((size_t)used * sizeof(double));
@@ -175,7 +222,7 @@ static double jackknife_se(const double *const *film, const double *factor, cons
                 l[p] += lum(d);
             }
         }
-        est[g] = relmse_with_windows(l, var, width, height, NULL);
+        est[g] = relmse_with_windows(l, var, width, height, look, 0);
     }
     double mean = 0.0, ss = 0.0;
     for (int g = 0; g < used; g++)
@@ -190,7 +237,7 @@ static double jackknife_se(const double *const *film, const double *factor, cons
 double mf_conv_error(const double *const *films, const uint64_t *mutations, int groups, int width,
                      int height, double scale, const float *direct, const float *direct_var,
                      const float *scale_rel2, float *image, float *se, double *jack_se,
-                     double *top_share)
+                     struct mf_conv_look *look)
 {
     size_t pixels = (size_t)width * (size_t)height;
     uint64_t total = 0;
@@ -204,8 +251,10 @@ double mf_conv_error(const double *const *films, const uint64_t *mutations, int 
             film[used++] = films[g];
         }
     }
-    if (top_share)
-        *top_share = 0.0;
+    if (look) {
+        look->top_share = 0.0;
+        look->found = 0;
+    }
     if (total == 0)
         return HUGE_VAL;
     double *l = malloc(2 * pixels * sizeof(double)), *var = l ? l + pixels : NULL;
@@ -272,11 +321,11 @@ double mf_conv_error(const double *const *films, const uint64_t *mutations, int 
     if (jack_se)
         *jack_se = NAN;
     if (l == NULL) {
-        if (top_share)
-            *top_share = share_of(most, rel);
+        if (look)
+            look->top_share = share_of(most, rel);
         return rel / (double)pixels;
     }
-    rel = relmse_with_windows(l, var, width, height, top_share);
+    rel = relmse_with_windows(l, var, width, height, look, 1);
     free(l);
     if (jack_se && used >= 3) {
         uint64_t n[256];
@@ -284,7 +333,7 @@ double mf_conv_error(const double *const *films, const uint64_t *mutations, int 
             if (mutations[g] > 0)
                 n[u++] = mutations[g];
         *jack_se = jackknife_se(film, factor, n, used, width, height, scale, direct, direct_var,
-                                scale_rel2);
+                                scale_rel2, look);
     }
     return rel;
 }
@@ -306,7 +355,7 @@ double mf_conv_pass_error(const float *direct, const float *direct_var, int widt
     }
     if (l == NULL)
         return rel / (double)pixels;
-    rel = relmse_with_windows(l, var, width, height, NULL);
+    rel = relmse_with_windows(l, var, width, height, NULL, 0);
     free(l);
     return rel;
 }

@@ -84,6 +84,35 @@ int mf_conv_diagnose(const struct mf_conv *c, struct mf_conv_summary *out);
 int mf_conv_diagnose_tiles(const struct mf_conv *c, struct mf_rhat *per_tile,
                            unsigned char *flagged);
 
+/* A second look at the pixels whose own value is too noisy to be the
+ * error estimate's denominator, and the estimate's largest terms.
+ *
+ * A window of neighbours (mf_conv_error) cannot know a one-pixel feature:
+ * a highlight one group's splat found reads a ninth of its true value in
+ * the dark window around it, and its term eleven times the true one
+ * (docs/BENCHMARKS.md, "The denominators, per pixel"). An estimate of the
+ * pixel independent of the chains (engine/look.h: path-traced batches
+ * aimed at those pixels) bounds it where the neighbours cannot. */
+struct mf_conv_look {
+    /* In, both may be NULL: per pixel, an independent estimate of the
+     * final image's luminance and that estimate's variance; NAN where the
+     * pixel was not looked at. Where the pixel's own value is not known
+     * to MF_CONV_DENOM_REL_SE and the look's is known to
+     * MF_CONV_LOOK_REL_SE, D^2 is the look's mean squared less its
+     * variance (unbiased for the true square) instead of a window's. */
+    const float *mean, *var;
+    /* Out: the largest single pixel's part of the estimate (0 to 1; near
+     * 1, the estimate is that pixel's term). */
+    double top_share;
+    /* In: how many pixels to name (at most MF_CONV_LOOK_MAX); out: the
+     * pixels, largest term first, whose D came from a window and which
+     * the look has not measured, found of them. */
+    int want, found;
+    uint32_t pixels[64];
+};
+#define MF_CONV_LOOK_MAX 64
+#define MF_CONV_LOOK_REL_SE 0.5
+
 /* Per-pixel standard error, written as RGB into se (may be NULL): between
  * groups, with the shared scale's error (scale_rel2) and the separate
  * pass's variance (direct_var, spread over the channels by the pass's
@@ -96,8 +125,9 @@ int mf_conv_diagnose_tiles(const struct mf_conv *c, struct mf_rhat *per_tile,
  * luminance there (direct_var, one float per pixel; NULL is V = 0, as for
  * a pass whose variance is unknown), and D an estimate of the final
  * image's true luminance: the pixel's own where that is known to
- * MF_CONV_DENOM_REL_SE (SE^2 + V against D^2), else the mean of the
- * smallest square window around it (radius 1, 2, 4, ... 16) that is. The
+ * MF_CONV_DENOM_REL_SE (SE^2 + V against D^2), else the look's (struct
+ * mf_conv_look) where it has one, else the mean of the smallest square
+ * window around it (radius 1, 2, 4, ... 16) that is known so. The
  * pixel's own noisy value in D would bias the estimate low when few
  * mutations have landed: a pixel that one group's splat made bright has a
  * large SE and a large I^2 together (measured on the Cornell box at
@@ -112,16 +142,13 @@ int mf_conv_diagnose_tiles(const struct mf_conv *c, struct mf_rhat *per_tile,
  * variance of the chains' part from an error of scale that every group
  * shares (the pool's b*, mf_pool_scale_rel2): the spread cannot see it, so
  * scale_rel2[p] times the chains' luminance squared joins the pixel's
- * variance. top_share (may be NULL) receives the largest single pixel's
- * part of the estimate (0 to 1): near 1, the estimate is that pixel's
- * term, whose denominator a window of unlike neighbours can be far from
- * (a one-pixel highlight; docs/BENCHMARKS.md, "The denominators, per
- * pixel"). */
+ * variance. look (may be NULL) carries a second look at some pixels in
+ * and the largest terms out (struct mf_conv_look). */
 #define MF_CONV_DENOM_REL_SE 0.1
 double mf_conv_error(const double *const *films, const uint64_t *mutations, int groups, int width,
                      int height, double scale, const float *direct, const float *direct_var,
                      const float *scale_rel2, float *image, float *se, double *jack_se,
-                     double *top_share);
+                     struct mf_conv_look *look);
 
 /* The same estimate for an image that is the separate pass alone (no
  * chain ran): the mean over pixels of V / (D^2 + 0.01), with the same

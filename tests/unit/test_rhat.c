@@ -532,17 +532,72 @@ static void test_conv_error_top_share_finds_a_lone_pixel(void **state)
             films[g] = f[g];
             muts[g] = 1;
         }
-        double top = -1.0;
+        struct mf_conv_look look = {.want = 4};
         double est =
-            mf_conv_error(films, muts, G, W, H, 1.0, NULL, NULL, NULL, NULL, NULL, NULL, &top);
+            mf_conv_error(films, muts, G, W, H, 1.0, NULL, NULL, NULL, NULL, NULL, NULL, &look);
+        double top = look.top_share;
         printf("%s: estimate %.4g, largest pixel's share %.4f\n", lone ? "lone pixel" : "flat", est,
                top);
         assert_true(est > 0.0 && top >= 0.0 && top <= 1.0);
-        if (lone)
+        if (lone) {
             assert_true(top > 0.9);
-        else
+            /* Only the lone pixel's own value is too noisy for its D. */
+            assert_int_equal(look.found, 1);
+            assert_int_equal(look.pixels[0], 17 * W + 9);
+        } else {
             assert_true(top < 0.01);
+        }
     }
+}
+
+/* A second look at the lone pixel of the test above: known to 10 %, it
+ * replaces the window's denominator there and nowhere else (the estimate
+ * moves by exactly that pixel's two terms); known only to 60 %, it is
+ * not used (the estimate is unchanged). */
+static void test_conv_error_second_look_sets_the_denominator(void **state)
+{
+    (void)state;
+    enum { G = 16, W = 32, H = 32, P = W * H, LONE = 17 * W + 9 };
+    static double f[G][3 * P];
+    static float mean[P], var[P];
+    const double *films[G];
+    uint64_t muts[G];
+    struct mf_rng rng;
+    mf_rng_seed(&rng, 16, 16);
+    double s1 = 0.0, s2 = 0.0;
+    for (int g = 0; g < G; g++) {
+        for (int p = 0; p < P; p++) {
+            double v = p == LONE && g == 5 ? 16.0 * 2.7 : 0.03 * (1.0 + 0.1 * gauss(&rng));
+            for (int k = 0; k < 3; k++)
+                f[g][3 * p + k] = v;
+            if (p == LONE) {
+                s1 += v;
+                s2 += v * v;
+            }
+        }
+        films[g] = f[g];
+        muts[g] = 1;
+    }
+    for (int p = 0; p < P; p++)
+        mean[p] = var[p] = NAN;
+    struct mf_conv_look none = {0}, look = {.mean = mean, .var = var};
+    double est0 =
+        mf_conv_error(films, muts, G, W, H, 1.0, NULL, NULL, NULL, NULL, NULL, NULL, &none);
+    double lone_var = (s2 - s1 * s1 / G) / (G - 1) / G; /* the pixel's SE^2 */
+    mean[LONE] = 2.7f;
+    var[LONE] = (float)(0.6 * 0.6 * 2.7 * 2.7);
+    double vague =
+        mf_conv_error(films, muts, G, W, H, 1.0, NULL, NULL, NULL, NULL, NULL, NULL, &look);
+    assert_true(vague == est0);
+    var[LONE] = (float)(0.1 * 0.1 * 2.7 * 2.7);
+    double est1 =
+        mf_conv_error(films, muts, G, W, H, 1.0, NULL, NULL, NULL, NULL, NULL, NULL, &look);
+    double d2 = (double)mean[LONE] * (double)mean[LONE] - (double)var[LONE];
+    double with_look = lone_var / (d2 + 0.01), with_window = none.top_share * est0 * P;
+    printf("estimate %.5g without the look, %.5g with it; the pixel's term %.4g -> %.4g\n", est0,
+           est1, with_window, with_look);
+    assert_true(with_window > 10.0 * with_look);
+    assert_true(fabs((est0 - est1) * P - (with_window - with_look)) < 1e-9 * est0 * P);
 }
 
 int main(void)
@@ -560,6 +615,7 @@ int main(void)
         cmocka_unit_test(test_conv_region_means_show_where_groups_disagree),
         cmocka_unit_test(test_conv_sums_match_the_film_passes),
         cmocka_unit_test(test_conv_error_top_share_finds_a_lone_pixel),
+        cmocka_unit_test(test_conv_error_second_look_sets_the_denominator),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

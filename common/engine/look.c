@@ -1,0 +1,85 @@
+#include "engine/look.h"
+
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "base/clock.h"
+#include "base/error.h"
+#include "base/rng.h"
+#include "render/runner.h"
+#include "stats/convergence.h"
+
+/* Adds each looked-at pixel's luminance in a batch of MF_LOOK_SPP samples
+ * to its sum and sum of squares. */
+static void add_batch(const struct mf_film *film, const uint32_t *pixels, int count, double *sums,
+                      double *sums2)
+{
+    for (int i = 0; i < count; i++) {
+        double l = mf_direct_luminance(film->rgb + 3 * (size_t)pixels[i]) / MF_LOOK_SPP;
+        sums[i] += l;
+        sums2[i] += l * l;
+    }
+}
+
+/* The look's per-pixel arrays, NAN where it does not look. */
+static int alloc_look(struct mf_engine_prep *prep, size_t n)
+{
+    free(prep->look_mean);
+    free(prep->look_var);
+    prep->look_mean = malloc(n * sizeof(float));
+    prep->look_var = malloc(n * sizeof(float));
+    if (prep->look_mean == NULL || prep->look_var == NULL)
+        return MF_ENOMEM;
+    for (size_t p = 0; p < n; p++)
+        prep->look_mean[p] = prep->look_var[p] = NAN;
+    return 0;
+}
+
+int mf_look_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
+                   const struct mf_engine_options *opt, const struct mf_mlt_setup *setup,
+                   int threads, const uint32_t *pixels, int count, struct mf_engine_prep *prep,
+                   struct mf_look_result *out)
+{
+    double t0 = mf_clock_now();
+    memset(out, 0, sizeof(*out));
+    size_t n = (size_t)prep->width * (size_t)prep->height;
+    struct mf_film film;
+    int rc = mf_film_init(&film, prep->width, prep->height);
+    if (rc < 0)
+        return rc;
+    uint32_t *spp = calloc(n, sizeof(uint32_t));
+    double *sums = calloc(2 * (size_t)count, sizeof(double));
+    rc = spp && sums ? alloc_look(prep, n) : MF_ENOMEM;
+    struct mf_runner_options ro;
+    mf_runner_options_init(&ro);
+    ro.algo = MF_ALGO_PT;
+    ro.threads = threads;
+    ro.max_depth = setup->max_depth;
+    ro.rr_depth = setup->rr_depth;
+    ro.keep_all = opt->keep_all;
+    ro.pixel_spp = spp;
+    for (int i = 0; i < count && rc == 0; i++)
+        spp[pixels[i]] = MF_LOOK_SPP;
+    for (int b = 0; b < MF_LOOK_BATCHES && rc == 0; b++) {
+        struct mf_runner_result res;
+        memset(film.rgb, 0, 3 * n * sizeof(double));
+        ro.seed = mf_rng_hash3(opt->seed, 0x10cu, (uint64_t)b);
+        rc = mf_runner_render(scene, bvh, &ro, &film, &res);
+        out->samples += res.samples;
+        if (rc == 0)
+            add_batch(&film, pixels, count, sums, sums + count);
+    }
+    for (int i = 0; i < count && rc == 0; i++) {
+        double m = sums[i] / MF_LOOK_BATCHES, v = mf_direct_mean_variance(sums[i], sums[count + i]);
+        prep->look_mean[pixels[i]] = (float)m;
+        prep->look_var[pixels[i]] = (float)v;
+        out->known += m > 0.0 && v <= MF_CONV_LOOK_REL_SE * MF_CONV_LOOK_REL_SE * m * m;
+    }
+    out->pixels = rc == 0 ? count : 0;
+    out->seconds = mf_clock_now() - t0;
+    free(spp);
+    free(sums);
+    mf_film_close(&film);
+    return rc;
+}

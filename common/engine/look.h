@@ -1,0 +1,36 @@
+/* The second look (struct mf_conv_look in stats/convergence.h): after the
+ * chains, path-traced batches aimed at the pixels whose term in the error
+ * estimate is largest among those whose denominator a window of
+ * neighbours had to give. Their mean and variance become those pixels'
+ * denominators in the final estimate; the image is not touched. */
+#ifndef MF_ENGINE_LOOK_H
+#define MF_ENGINE_LOOK_H
+
+#include "engine/direct.h"
+#include "engine/engine.h"
+
+/* Independent batches; a pixel's look is their mean and its variance
+ * their spread (mf_direct_mean_variance). */
+#define MF_LOOK_BATCHES MF_DIRECT_BATCHES
+/* Camera samples a looked-at pixel gets in each batch: 2048 in all, 131 k
+ * paths for a look at MF_CONV_LOOK_MAX pixels. */
+#define MF_LOOK_SPP 256
+
+struct mf_look_result {
+    int pixels;     /* looked at */
+    int known;      /* of them, known to MF_CONV_LOOK_REL_SE */
+    double seconds; /* the look's wall time */
+    uint64_t samples;
+};
+
+/* Looks at pixels[0..count-1] (row-major indices) with full path tracing
+ * (every depth up to setup's max_depth, the separate and caustic passes'
+ * paths included: the look estimates the final pixel) and stores the
+ * results in prep->look_mean and look_var (allocated here, NAN elsewhere).
+ * Returns 0 or a negative MF_E* code. */
+int mf_look_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
+                   const struct mf_engine_options *opt, const struct mf_mlt_setup *setup,
+                   int threads, const uint32_t *pixels, int count, struct mf_engine_prep *prep,
+                   struct mf_look_result *out);
+
+#endif
