@@ -500,13 +500,13 @@ static int second_look(struct job *j, const struct mf_bvh *bvh, struct mf_engine
     const double *films[256];
     uint32_t pixels[MF_CONV_LOOK_MAX];
     group_films(j, films);
-    int count =
-        mf_stop_window_pixels(films, j->group_mutations, j->groups, prep, MF_CONV_LOOK_MAX, pixels);
+    int count = mf_stop_window_pixels(films, j->group_mutations, j->groups, prep, MF_CONV_LOOK_MAX,
+                                      pixels, &res->est_relmse_unlooked);
     if (count == 0)
         return 0;
     struct mf_look_result look;
-    int rc =
-        mf_look_render(j->scene, bvh, j->opt, &j->setup, j->threads, pixels, count, prep, &look);
+    int rc = mf_look_render(j->scene, bvh, j->opt, &j->setup, j->threads, pixels, count,
+                            MF_LOOK_SHARE * res->chain_seconds, prep, &look);
     res->look_pixels = look.pixels;
     res->look_known = look.known;
     res->look_seconds = look.seconds;
@@ -545,6 +545,7 @@ static void finish(struct job *j, struct mf_engine_result *res)
 static int alloc_result(struct mf_engine_result *res, const struct mf_scene *scene, int groups)
 {
     memset(res, 0, sizeof(*res));
+    res->est_relmse_unlooked = NAN;
     res->width = scene->camera.width;
     res->height = scene->camera.height;
     size_t n = (size_t)res->width * (size_t)res->height * 3;

@@ -95,6 +95,9 @@ struct mf_engine_result {
      * (after chain_seconds; 0 in a farm, whose coordinator takes none). */
     int look_pixels, look_known;
     double look_seconds;
+    /* est_relmse before the look changed any denominator (NAN when no
+     * look was taken; the report writes it only when look_pixels > 0) */
+    double est_relmse_unlooked;
     uint64_t direct_samples, direct_refined; /* see struct mf_engine_prep */
     /* 1 when the separate pass's per-pixel variance is not in the estimate
      * (a farm job restored from a prep record that predates it) */

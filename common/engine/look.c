@@ -22,6 +22,22 @@ static void add_batch(const struct mf_film *film, const uint32_t *pixels, int co
     }
 }
 
+/* How many of pixels (largest term first) the look can keep when its
+ * first batch took first seconds of budget; the dropped ones get no
+ * more samples. */
+static int within_budget(const uint32_t *pixels, int count, double first, double budget,
+                         uint32_t *spp)
+{
+    double whole = first * MF_LOOK_BATCHES;
+    if (!(whole > budget))
+        return count;
+    int keep = (int)((double)count * budget / whole);
+    keep = keep < 1 ? 1 : keep;
+    for (int i = keep; i < count; i++)
+        spp[pixels[i]] = 0;
+    return keep;
+}
+
 /* The look's per-pixel arrays, NAN where it does not look. */
 static int alloc_look(struct mf_engine_prep *prep, size_t n)
 {
@@ -38,8 +54,8 @@ static int alloc_look(struct mf_engine_prep *prep, size_t n)
 
 int mf_look_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
                    const struct mf_engine_options *opt, const struct mf_mlt_setup *setup,
-                   int threads, const uint32_t *pixels, int count, struct mf_engine_prep *prep,
-                   struct mf_look_result *out)
+                   int threads, const uint32_t *pixels, int count, double budget,
+                   struct mf_engine_prep *prep, struct mf_look_result *out)
 {
     double t0 = mf_clock_now();
     memset(out, 0, sizeof(*out));
@@ -48,6 +64,7 @@ int mf_look_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
     int rc = mf_film_init(&film, prep->width, prep->height);
     if (rc < 0)
         return rc;
+    const int full = count; /* the sums' layout */
     uint32_t *spp = calloc(n, sizeof(uint32_t));
     double *sums = calloc(2 * (size_t)count, sizeof(double));
     rc = spp && sums ? alloc_look(prep, n) : MF_ENOMEM;
@@ -68,10 +85,12 @@ int mf_look_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
         rc = mf_runner_render(scene, bvh, &ro, &film, &res);
         out->samples += res.samples;
         if (rc == 0)
-            add_batch(&film, pixels, count, sums, sums + count);
+            add_batch(&film, pixels, count, sums, sums + full);
+        if (b == 0 && rc == 0)
+            count = within_budget(pixels, count, mf_clock_now() - t0, budget, spp);
     }
     for (int i = 0; i < count && rc == 0; i++) {
-        double m = sums[i] / MF_LOOK_BATCHES, v = mf_direct_mean_variance(sums[i], sums[count + i]);
+        double m = sums[i] / MF_LOOK_BATCHES, v = mf_direct_mean_variance(sums[i], sums[full + i]);
         prep->look_mean[pixels[i]] = (float)m;
         prep->look_var[pixels[i]] = (float)v;
         out->known += m > 0.0 && v <= MF_CONV_LOOK_REL_SE * MF_CONV_LOOK_REL_SE * m * m;

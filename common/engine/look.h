@@ -15,6 +15,10 @@
 /* Camera samples a looked-at pixel gets in each batch: 2048 in all, 131 k
  * paths for a look at MF_CONV_LOOK_MAX pixels. */
 #define MF_LOOK_SPP 256
+/* The look's share of the chains' wall time: when its first batch shows
+ * the whole would take longer, it keeps fewer pixels (the largest terms
+ * first). */
+#define MF_LOOK_SHARE 0.05
 
 struct mf_look_result {
     int pixels;     /* looked at */
@@ -23,14 +27,15 @@ struct mf_look_result {
     uint64_t samples;
 };
 
-/* Looks at pixels[0..count-1] (row-major indices) with full path tracing
+/* Looks at pixels[0..count-1] (row-major indices, largest term first;
+ * as many as fit in budget seconds, at least one) with full path tracing
  * (every depth up to setup's max_depth, the separate and caustic passes'
  * paths included: the look estimates the final pixel) and stores the
  * results in prep->look_mean and look_var (allocated here, NAN elsewhere).
  * Returns 0 or a negative MF_E* code. */
 int mf_look_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
                    const struct mf_engine_options *opt, const struct mf_mlt_setup *setup,
-                   int threads, const uint32_t *pixels, int count, struct mf_engine_prep *prep,
-                   struct mf_look_result *out);
+                   int threads, const uint32_t *pixels, int count, double budget,
+                   struct mf_engine_prep *prep, struct mf_look_result *out);
 
 #endif

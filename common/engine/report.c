@@ -269,9 +269,13 @@ int mf_report_write(const char *path, const char *scene, const struct mf_engine_
         json_object_set_new(conv, "est_relmse_se",
                             isfinite(r->est_relmse_se) ? json_real(r->est_relmse_se) : json_null());
         json_object_set_new(conv, "est_top_pixel_share", json_real(r->est_top_share));
+        json_t *before = r->look_pixels > 0 && isfinite(r->est_relmse_unlooked)
+                             ? json_real(r->est_relmse_unlooked)
+                             : json_null();
         json_object_set_new(conv, "second_look",
-                            json_pack("{s:i, s:i, s:f}", "pixels", r->look_pixels, "known",
-                                      r->look_known, "seconds", r->look_seconds));
+                            json_pack("{s:i, s:i, s:f, s:o}", "pixels", r->look_pixels, "known",
+                                      r->look_known, "seconds", r->look_seconds,
+                                      "est_relmse_before", before));
         const char *note = mf_report_estimate_note(r);
         json_object_set_new(conv, "estimate_mature", json_boolean(note == NULL));
         if (note)

@@ -56,14 +56,17 @@ void mf_stop_measure(const double *const *films, const uint64_t *mutations, int 
 }
 
 int mf_stop_window_pixels(const double *const *films, const uint64_t *mutations, int groups,
-                          const struct mf_engine_prep *prep, int want, uint32_t *pixels)
+                          const struct mf_engine_prep *prep, int want, uint32_t *pixels,
+                          double *est_relmse)
 {
+    *est_relmse = NAN;
     if (groups == 0 || !(prep->pool.b > 0.0) || want < 1)
         return 0;
     double scale = (double)prep->width * (double)prep->height * prep->pool.b;
     struct mf_conv_look look = {.mean = prep->look_mean, .var = prep->look_var, .want = want};
-    mf_conv_error(films, mutations, groups, prep->width, prep->height, scale, prep->direct,
-                  prep->direct_var, prep->scale_rel2, NULL, NULL, NULL, &look);
+    *est_relmse =
+        mf_conv_error(films, mutations, groups, prep->width, prep->height, scale, prep->direct,
+                      prep->direct_var, prep->scale_rel2, NULL, NULL, NULL, &look);
     for (int i = 0; i < look.found; i++)
         pixels[i] = look.pixels[i];
     return look.found;

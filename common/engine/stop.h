@@ -78,8 +78,11 @@ void mf_stop_measure(const double *const *films, const uint64_t *mutations, int 
  * terms in mf_stop_measure's estimate are the largest among those whose
  * denominator came from a window of neighbours (struct mf_conv_look):
  * where a second look at the pixel would do most. Returns how many were
- * written to pixels (row-major indices); 0 without chains. */
+ * written to pixels (row-major indices); 0 without chains.
+ * *est_relmse receives the estimate as it stands (prep's look, if any,
+ * used), NAN without chains. */
 int mf_stop_window_pixels(const double *const *films, const uint64_t *mutations, int groups,
-                          const struct mf_engine_prep *prep, int want, uint32_t *pixels);
+                          const struct mf_engine_prep *prep, int want, uint32_t *pixels,
+                          double *est_relmse);
 
 #endif

@@ -13,6 +13,7 @@
 #include <cmocka.h>
 
 #include "engine/engine.h"
+#include "engine/look.h"
 #include "tstat.h"
 
 static void engine_defaults(struct mf_engine_options *o, enum mf_mlt_kind kind)
@@ -171,6 +172,45 @@ static void test_mlt_furnace(void **state)
         assert_true(t.image_se < 0.005 * exact);
         tstat_tiles_close(&t);
     }
+    mf_bvh_destroy(bvh);
+    mf_scene_destroy(scene);
+}
+
+/* The second look path-traces the pixels it is given: on the furnace each
+ * looked-at pixel's mean is the closed form within 4 of its standard
+ * errors and known to MF_CONV_LOOK_REL_SE, every other pixel is NAN; with
+ * no time to spare it keeps the first pixel only (the largest term). */
+static void test_mlt_second_look_sees_the_furnace(void **state)
+{
+    (void)state;
+    struct mf_scene *scene;
+    struct mf_bvh *bvh;
+    double exact = load_furnace(16, &scene, &bvh);
+    struct mf_engine_options o;
+    engine_defaults(&o, MF_MLT_MMLT);
+    struct mf_mlt_setup setup = {.max_depth = 6, .rr_depth = 3, .width = 16, .height = 16};
+    struct mf_engine_prep prep;
+    memset(&prep, 0, sizeof(prep));
+    prep.width = prep.height = 16;
+    const uint32_t pixels[3] = {17, 0, 255};
+    struct mf_look_result look;
+    assert_int_equal(mf_look_render(scene, bvh, &o, &setup, 2, pixels, 3, 1e9, &prep, &look), 0);
+    assert_int_equal(look.pixels, 3);
+    assert_int_equal(look.known, 3);
+    assert_true(look.samples >= 3u * MF_LOOK_BATCHES * MF_LOOK_SPP);
+    for (int i = 0; i < 3; i++) {
+        double m = prep.look_mean[pixels[i]], se = sqrt(prep.look_var[pixels[i]]);
+        printf("look at pixel %u: %.5f +- %.5f, exact %.5f\n", pixels[i], m, se, exact);
+        assert_true(se > 0.0 && se < 0.05 * exact);
+        assert_true(fabs(m - exact) < 4.0 * se);
+    }
+    assert_true(isnan(prep.look_mean[1]) && isnan(prep.look_var[254]));
+    assert_int_equal(mf_look_render(scene, bvh, &o, &setup, 2, pixels, 3, 0.0, &prep, &look), 0);
+    assert_int_equal(look.pixels, 1);
+    assert_false(isnan(prep.look_mean[17]));
+    assert_true(isnan(prep.look_mean[0]) && isnan(prep.look_mean[255]));
+    free(prep.look_mean);
+    free(prep.look_var);
     mf_bvh_destroy(bvh);
     mf_scene_destroy(scene);
 }
@@ -394,6 +434,7 @@ int main(void)
         cmocka_unit_test(test_mlt_black_scene),
         cmocka_unit_test(test_mlt_pool_stable_across_seeds),
         cmocka_unit_test(test_mlt_furnace),
+        cmocka_unit_test(test_mlt_second_look_sees_the_furnace),
         cmocka_unit_test(test_mlt_pool_fits_the_time_budget),
         cmocka_unit_test(test_mlt_error_estimate_matches_the_truth),
         cmocka_unit_test(test_mlt_pssmlt_unbiased),
