@@ -79,6 +79,17 @@ static double look_d2(const struct mf_conv_look *look, size_t p)
     return m * m - v;
 }
 
+/* The final pixel's squared error as the look sees it, where look_d2
+ * knows the pixel: (L - m)^2 - var(m), L the image's luminance and m the
+ * look's independent mean, unbiased for E[(L - I)^2] whatever the groups'
+ * spread says (groups that do not mix, or fireflies none of them holds,
+ * leave that spread short). */
+static double look_error2(const struct mf_conv_look *look, size_t p, double lum)
+{
+    double dm = lum - (double)look->mean[p];
+    return dm * dm - (double)look->var[p];
+}
+
 /* Keeps look->pixels the look->want largest terms seen (terms alongside),
  * largest first. */
 static void keep_largest(struct mf_conv_look *look, double *terms, double term, size_t p)
@@ -121,17 +132,19 @@ static double relmse_with_windows(const double *l, const double *var, int width,
     for (int y = 0; y < height; y++)
         for (int x = 0; x < width; x++) {
             size_t p = (size_t)y * width + (size_t)x;
-            double d2 = l[p] * l[p];
+            double d2 = l[p] * l[p], num = var[p];
             int from_window = 0;
             if (windows && var[p] > tau2 * d2) {
                 d2 = look_d2(look, p);
-                if (d2 < 0.0) {
+                if (d2 >= 0.0) {
+                    num = fmax(num, look_error2(look, p, l[p]));
+                } else {
                     double d = window_mean(tl, tv, width, height, x, y);
                     d2 = d * d;
                     from_window = 1;
                 }
             }
-            double term = var[p] / (d2 + 0.01);
+            double term = num / (d2 + 0.01);
             rel += term;
             most = fmax(most, term);
             if (name && from_window)

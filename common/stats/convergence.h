@@ -99,7 +99,11 @@ struct mf_conv_look {
      * pixel was not looked at. Where the pixel's own value is not known
      * to MF_CONV_DENOM_REL_SE and the look's is known to
      * MF_CONV_LOOK_REL_SE, D^2 is the look's mean squared less its
-     * variance (unbiased for the true square) instead of a window's. */
+     * variance (unbiased for the true square) instead of a window's,
+     * and the pixel's numerator is the larger of SE^2 + V and the look's
+     * own view of the squared error, (L - mean)^2 - var, L the image's
+     * luminance: where the groups' spread falls short of the error (they
+     * do not mix, or a firefly none of them holds), the look sees it. */
     const float *mean, *var;
     /* Out: the largest single pixel's part of the estimate (0 to 1; near
      * 1, the estimate is that pixel's term). */

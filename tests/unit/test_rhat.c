@@ -553,8 +553,9 @@ static void test_conv_error_top_share_finds_a_lone_pixel(void **state)
 /* A second look at the lone pixel of the test above: known to 10 %, it
  * replaces the window's denominator there and nowhere else (the estimate
  * moves by exactly that pixel's two terms); known only to 60 %, it is
- * not used (the estimate is unchanged). */
-static void test_conv_error_second_look_sets_the_denominator(void **state)
+ * not used (the estimate is unchanged); far from the image, its view of
+ * the pixel's squared error replaces the groups' spread there. */
+static void test_conv_error_second_look_gives_the_pixels_term(void **state)
 {
     (void)state;
     enum { G = 16, W = 32, H = 32, P = W * H, LONE = 17 * W + 9 };
@@ -598,6 +599,18 @@ static void test_conv_error_second_look_sets_the_denominator(void **state)
            est1, with_window, with_look);
     assert_true(with_window > 10.0 * with_look);
     assert_true(fabs((est0 - est1) * P - (with_window - with_look)) < 1e-9 * est0 * P);
+    /* A look far from the image: its view of the squared error, larger
+     * than the groups' spread, becomes the numerator. */
+    mean[LONE] = 8.0f;
+    var[LONE] = (float)(0.1 * 0.1 * 8.0 * 8.0);
+    double est2 =
+        mf_conv_error(films, muts, G, W, H, 1.0, NULL, NULL, NULL, NULL, NULL, NULL, &look);
+    double lum = s1 / G, dm = lum - 8.0, seen = dm * dm - (double)var[LONE];
+    d2 = 64.0 - (double)var[LONE];
+    printf("a look at 8 against the image's %.4g: error^2 %.4g seen, %.4g from the spread\n", lum,
+           seen, lone_var);
+    assert_true(seen > 2.0 * lone_var);
+    assert_true(fabs((est0 - est2) * P - (with_window - seen / (d2 + 0.01))) < 1e-9 * est0 * P);
 }
 
 int main(void)
@@ -615,7 +628,7 @@ int main(void)
         cmocka_unit_test(test_conv_region_means_show_where_groups_disagree),
         cmocka_unit_test(test_conv_sums_match_the_film_passes),
         cmocka_unit_test(test_conv_error_top_share_finds_a_lone_pixel),
-        cmocka_unit_test(test_conv_error_second_look_sets_the_denominator),
+        cmocka_unit_test(test_conv_error_second_look_gives_the_pixels_term),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
