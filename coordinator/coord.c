@@ -20,6 +20,7 @@
 #include "base/log.h"
 #include "base/path.h"
 #include "net/tls.h"
+#include "render/bvh.h"
 #include "retention.h"
 
 void mf_coord_options_init(struct mf_coord_options *opt)
@@ -68,6 +69,14 @@ void coord_result_path(const struct job *j, const char *what, char *out, size_t 
     snprintf(out, n, "%s/%s", j->dir, file);
 }
 
+void coord_job_drop_scene(struct job *j)
+{
+    mf_bvh_destroy(j->bvh);
+    j->bvh = NULL;
+    mf_scene_destroy(j->scene);
+    j->scene = NULL;
+}
+
 void coord_job_free(struct job *j)
 {
     if (j == NULL)
@@ -77,7 +86,7 @@ void coord_job_free(struct job *j)
     free(j->file_path);
     free(j->file_sha);
     free(j->file_size);
-    mf_scene_destroy(j->scene);
+    coord_job_drop_scene(j);
     mf_engine_prep_close(&j->prep);
     handback_free(j);
     mf_sched_job_close(&j->sj);

@@ -172,7 +172,12 @@ struct job {
     uint8_t (*file_sha)[MF_SHA256_BYTES];
     uint64_t *file_size;
     struct mf_engine_options opt;
-    struct mf_scene *scene; /* until the pool is done */
+    /* Loaded at submit; with the BVH the pool built, kept while the
+     * chains run for the second look at the end (finish.c), then freed.
+     * NULL for a job restored from its prep record (it takes no look). */
+    struct mf_scene *scene;
+    struct mf_bvh *bvh;
+    int looked; /* the second look has run (or was left out) */
     struct mf_mlt_setup setup;
     struct mf_engine_prep prep;
     struct mf_sched_job sj;
@@ -290,6 +295,8 @@ double coord_wall_clock(void);
 void coord_store_job(struct job *j);
 /* what is "exr", "png" or "report". */
 void coord_result_path(const struct job *j, const char *what, char *out, size_t n);
+/* Frees j's scene and BVH (the job needs them no more). */
+void coord_job_drop_scene(struct job *j);
 /* Frees j and all it owns; NULL is a no-op. */
 void coord_job_free(struct job *j);
 

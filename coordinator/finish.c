@@ -14,10 +14,12 @@
 #include "base/clock.h"
 #include "base/error.h"
 #include "base/log.h"
+#include "engine/look.h"
 #include "engine/report.h"
 #include "engine/stop.h"
 #include "image/exr.h"
 #include "image/png.h"
+#include "render/runner.h"
 
 uint64_t finish_mutations(const struct job *j)
 {
@@ -296,6 +298,7 @@ void finish_tell_watchers(struct job *j)
  * counts); its workers and its films' room go to the other jobs. */
 static void job_ended(struct job *j)
 {
+    coord_job_drop_scene(j);
     coord_store_job(j);
     checkpoint_job_ended(j);
     finish_tell_watchers(j);
@@ -375,8 +378,92 @@ void finish_end_now(struct job *j)
     }
 }
 
+/* The second look (engine/look.h) on the thread pool, after the last
+ * deltas and before the final measure: the merges are held, so the films
+ * stand still; it writes only w and j->prep's look arrays, which nothing
+ * on the loop reads until end_job. */
+struct look_work {
+    uv_work_t work;
+    struct job *job;
+    const double *films[256];
+    uint64_t mutations[256];
+    double budget, before;
+    struct mf_look_result look;
+    int rc;
+};
+
+static void on_look_work(uv_work_t *u)
+{
+    struct look_work *w = u->data;
+    struct job *j = w->job;
+    uint32_t pixels[MF_CONV_LOOK_MAX];
+    int count = mf_stop_window_pixels(w->films, w->mutations, j->sj.groups, &j->prep,
+                                      MF_CONV_LOOK_MAX, pixels, &w->before);
+    int threads = j->co->opt.pool_threads > 0 ? j->co->opt.pool_threads : mf_runner_cpu_count();
+    if (count > 0)
+        w->rc = mf_look_render(j->scene, j->bvh, &j->opt, &j->setup, threads, pixels, count,
+                               w->budget, &j->prep, &w->look);
+}
+
+static void on_look_done(uv_work_t *u, int status)
+{
+    struct look_work *w = u->data;
+    struct job *j = w->job;
+    if (status < 0 || w->rc < 0) {
+        mf_log_warn("coordinator: job %s: the second look failed (%s); the error estimate "
+                    "keeps its window denominators",
+                    j->id, status < 0 ? uv_strerror(status) : mf_strerror(w->rc));
+        free(j->prep.look_mean);
+        free(j->prep.look_var);
+        j->prep.look_mean = j->prep.look_var = NULL;
+    } else if (w->look.pixels > 0) {
+        j->res.look_pixels = w->look.pixels;
+        j->res.look_known = w->look.known;
+        j->res.look_seconds = w->look.seconds;
+        j->res.est_relmse_unlooked = w->before;
+    }
+    free(w);
+    /* A cancel or a failure meanwhile waited for this (merge_drained):
+     * the hold's end runs it; else the job ends now, once drained. */
+    merge_hold_end(j);
+    if (j->state == JOB_RUNNING && !j->end_failed && merge_drained(j))
+        end_job(j, j->end_stop, j->end_final);
+}
+
+/* Starts the second look when the job has chains' light and its scene;
+ * 1 when started (end_job runs again when it is done), 0 when the job
+ * ends without one. */
+static int look_start(struct job *j, enum mf_engine_stop stop, enum mf_wire_job_state final)
+{
+    int G = j->sj.groups;
+    if (j->looked || j->scene == NULL || j->bvh == NULL || G == 0 || G > 256 ||
+        stop == MF_STOP_NO_LIGHT || finish_mutations(j) == 0)
+        return 0;
+    j->looked = 1;
+    struct look_work *w = calloc(1, sizeof(*w));
+    if (w == NULL)
+        return 0;
+    w->work.data = w;
+    w->job = j;
+    group_films(j, w->films);
+    memcpy(w->mutations, j->sj.mutations, (size_t)G * sizeof(uint64_t));
+    double chains = j->t_running > 0 ? mf_clock_now() - j->t_running : 0.0;
+    w->budget = MF_LOOK_SHARE * chains;
+    if (uv_queue_work(&j->co->loop, &w->work, on_look_work, on_look_done) < 0) {
+        free(w);
+        return 0;
+    }
+    j->end_stop = stop;
+    j->end_final = final;
+    snprintf(j->message, sizeof(j->message), "a second look at the error's largest pixels");
+    merge_hold_begin(j);
+    return 1;
+}
+
 static void end_job(struct job *j, enum mf_engine_stop stop, enum mf_wire_job_state final)
 {
+    if (look_start(j, stop, final))
+        return;
     j->t_end = mf_clock_now();
     struct mf_engine_result *r = &j->res;
     size_t pixels = (size_t)j->prep.width * (size_t)j->prep.height;
@@ -393,7 +480,7 @@ static void end_job(struct job *j, enum mf_engine_stop stop, enum mf_wire_job_st
     r->plan = j->prep.plan;
     r->caustic_on = j->prep.caustic_on;
     r->caustic = j->prep.caustic;
-    r->chain_seconds = j->t_running > 0 ? j->t_end - j->t_running : 0.0;
+    r->chain_seconds = j->t_running > 0 ? j->t_end - j->t_running - r->look_seconds : 0.0;
     int rc = mf_engine_result_set_pool(r, &j->prep.pool);
     if (r->image == NULL) {
         r->image = calloc(3 * pixels, sizeof(float));

@@ -44,7 +44,7 @@ void seedpool_work(uv_work_t *w)
         mf_mlt_worker_close(&ws[t]);
     free(ws);
     free(wp);
-    mf_bvh_destroy(bvh);
+    j->bvh = bvh; /* for the second look; freed in seedpool_done when no chain will run */
     /* What the job needs to continue after a restart is on disk before
      * it starts leasing (record.h); a job that cannot write it renders
      * on, and a restart would run its pool again. */
@@ -96,8 +96,8 @@ void seedpool_done(uv_work_t *w, int status)
     struct job *j = w->data;
     struct mf_coord *co = j->co;
     co->pool_busy = 0;
-    mf_scene_destroy(j->scene);
-    j->scene = NULL;
+    if (status < 0 || j->work_rc < 0 || j->cancel_requested || !(j->prep.pool.b > 0.0))
+        coord_job_drop_scene(j);
     if (j->cancel_requested && (status < 0 || j->work_rc < 0)) {
         /* The pool stopped for the cancel: nothing to write. */
         j->state = JOB_CANCELLED;

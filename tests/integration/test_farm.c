@@ -178,6 +178,26 @@ static void two_workers_render_a_submitted_job(void **state)
     assert_true(farmtest_number(r, NULL, "seconds") >= 5.0);
     check_mean(r, "two workers");
     json_decref(r);
+    /* Two mutations per pixel leave most lit pixels known to no one but
+     * their neighbours: the coordinator takes its second look at them. */
+    assert_int_equal(cli(NULL,
+                         "submit %s --resolution 32x32 --mutations-per-pixel 2 --seed 5 "
+                         "--wait -o %s/look.exr",
+                         scene, dir),
+                     0);
+    r = load_report("look.json");
+    json_t *look = json_object_get(json_object_get(r, "convergence"), "second_look");
+    double pixels = json_number_value(json_object_get(look, "pixels"));
+    double known = json_number_value(json_object_get(look, "known"));
+    json_t *before = json_object_get(look, "est_relmse_before");
+    print_message(
+        "second look: %.0f pixels, %.0f known, %.3f s, estimate %.4g before, %.4g after\n", pixels,
+        known, json_number_value(json_object_get(look, "seconds")), json_number_value(before),
+        farmtest_number(r, "convergence", "est_relmse"));
+    assert_true(pixels >= 1 && pixels <= 64 && known <= pixels);
+    assert_true(json_number_value(json_object_get(look, "seconds")) > 0.0);
+    assert_true(json_is_number(before) && json_number_value(before) > 0.0);
+    json_decref(r);
 }
 
 /* 3840x2160: 99.5 MB a dense delta, more than a frame may hold (64 MiB).
