@@ -92,7 +92,9 @@ struct mf_engine_result {
     double stats_seconds;
     /* The second look (engine/look.h): pixels looked at, how many of them
      * it knew well enough to give their denominators, and its seconds
-     * (after chain_seconds; 0 in a farm, whose coordinator takes none). */
+     * (after chain_seconds; in a farm, on the coordinator's thread pool
+     * after the last deltas; 0 for a job restored from its prep record,
+     * whose coordinator holds no BVH). */
     int look_pixels, look_known;
     double look_seconds;
     /* est_relmse before the look changed any denominator (NAN when no
@@ -163,8 +165,7 @@ struct mf_engine_prep {
      * then se(b*) / b* joins the error as one global term. */
     float *scale_rel2;
     /* Per pixel, a second look's luminance and its variance, NAN where it
-     * did not look (engine/look.h); NULL when no look was taken (a farm's
-     * coordinator takes none). */
+     * did not look (engine/look.h); NULL when no look was taken. */
     float *look_mean, *look_var;
     struct mf_engine_seed *seeds; /* chains entries; unset when pool.b == 0 */
     uint64_t replay_mismatches, reseeded_chains;
