@@ -173,11 +173,13 @@ struct job {
     uint64_t *file_size;
     struct mf_engine_options opt;
     /* Loaded at submit; with the BVH the pool built, kept while the
-     * chains run for the second look at the end (finish.c), then freed.
-     * NULL for a job restored from its prep record (it takes no look). */
+     * chains run for the second look at the end (finish.c), then freed
+     * (coord_job_drop_scene; at once when no chain will run). NULL for a
+     * job restored from its prep record (it takes no look). */
     struct mf_scene *scene;
     struct mf_bvh *bvh;
-    int looked; /* the second look has run (or was left out) */
+    int looked;  /* the second look has run (or was left out) */
+    int looking; /* it is on the thread pool: finish_stop waits for it */
     struct mf_mlt_setup setup;
     struct mf_engine_prep prep;
     struct mf_sched_job sj;

@@ -299,6 +299,9 @@ void finish_tell_watchers(struct job *j)
 static void job_ended(struct job *j)
 {
     coord_job_drop_scene(j);
+    free(j->prep.look_mean);
+    free(j->prep.look_var);
+    j->prep.look_mean = j->prep.look_var = NULL;
     coord_store_job(j);
     checkpoint_job_ended(j);
     finish_tell_watchers(j);
@@ -358,6 +361,15 @@ static void direct_only(struct job *j, size_t pixels)
  * more is admitted) and the rest runs once the merges are done. */
 void finish_stop(struct job *j, enum mf_engine_stop stop, enum mf_wire_job_state final)
 {
+    if (j->looking) {
+        /* The job ends when the look is done; a cancel meanwhile still
+         * ends it as cancelled. */
+        if (final == JOB_CANCELLED) {
+            j->end_stop = stop;
+            j->end_final = final;
+        }
+        return;
+    }
     lease_end_all(j, "job finished");
     if (j->end_failed)
         return;
@@ -409,6 +421,7 @@ static void on_look_done(uv_work_t *u, int status)
 {
     struct look_work *w = u->data;
     struct job *j = w->job;
+    j->looking = 0;
     if (status < 0 || w->rc < 0) {
         mf_log_warn("coordinator: job %s: the second look failed (%s); the error estimate "
                     "keeps its window denominators",
@@ -437,7 +450,7 @@ static int look_start(struct job *j, enum mf_engine_stop stop, enum mf_wire_job_
 {
     int G = j->sj.groups;
     if (j->looked || j->scene == NULL || j->bvh == NULL || G == 0 || G > 256 ||
-        stop == MF_STOP_NO_LIGHT || finish_mutations(j) == 0)
+        final == JOB_CANCELLED || stop == MF_STOP_NO_LIGHT || finish_mutations(j) == 0)
         return 0;
     j->looked = 1;
     struct look_work *w = calloc(1, sizeof(*w));
@@ -455,6 +468,11 @@ static int look_start(struct job *j, enum mf_engine_stop stop, enum mf_wire_job_
     }
     j->end_stop = stop;
     j->end_final = final;
+    /* No lease goes out again (all have ended) and the loop's statistics
+     * and stop rule leave the job alone until the look is done. */
+    j->looking = 1;
+    j->stopping = 1;
+    j->sj.frozen = 1;
     snprintf(j->message, sizeof(j->message), "a second look at the error's largest pixels");
     merge_hold_begin(j);
     return 1;

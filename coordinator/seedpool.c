@@ -119,6 +119,7 @@ void seedpool_done(uv_work_t *w, int status)
     } else if (!(j->prep.pool.b > 0.0)) {
         finish_stop(j, MF_STOP_NO_LIGHT, JOB_DONE);
     } else if (job_begin_chains(j) < 0) {
+        coord_job_drop_scene(j);
         j->state = JOB_FAILED;
         j->t_end = mf_clock_now();
         snprintf(j->message, sizeof(j->message), "out of memory for the chain groups' films");

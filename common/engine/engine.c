@@ -493,9 +493,10 @@ static int run_chains(struct job *j, double t0, struct mf_engine_result *res)
 }
 
 /* The second look (engine/look.h) at the pixels whose error terms rest
- * most on a window of neighbours, for the final measure. */
-static int second_look(struct job *j, const struct mf_bvh *bvh, struct mf_engine_prep *prep,
-                       struct mf_engine_result *res)
+ * most on a window of neighbours, for the final measure. One that fails
+ * costs the estimate its help, not the render its chains. */
+static void second_look(struct job *j, const struct mf_bvh *bvh, struct mf_engine_prep *prep,
+                        struct mf_engine_result *res)
 {
     const double *films[256];
     uint32_t pixels[MF_CONV_LOOK_MAX];
@@ -503,14 +504,23 @@ static int second_look(struct job *j, const struct mf_bvh *bvh, struct mf_engine
     int count = mf_stop_window_pixels(films, j->group_mutations, j->groups, prep, MF_CONV_LOOK_MAX,
                                       pixels, &res->est_relmse_unlooked);
     if (count == 0)
-        return 0;
+        return;
     struct mf_look_result look;
     int rc = mf_look_render(j->scene, bvh, j->opt, &j->setup, j->threads, pixels, count,
                             MF_LOOK_SHARE * res->chain_seconds, prep, &look);
+    if (rc < 0) {
+        mf_log_warn("the second look failed (%s); the error estimate keeps its window "
+                    "denominators",
+                    mf_strerror(rc));
+        free(prep->look_mean);
+        free(prep->look_var);
+        prep->look_mean = prep->look_var = NULL;
+        res->est_relmse_unlooked = NAN;
+        return;
+    }
     res->look_pixels = look.pixels;
     res->look_known = look.known;
     res->look_seconds = look.seconds;
-    return rc;
 }
 
 static void finish(struct job *j, struct mf_engine_result *res)
@@ -699,7 +709,7 @@ int mf_engine_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
             rc = run_chains(&j, t0, res);
         res->chain_seconds = mf_clock_now() - c0;
         if (rc == 0)
-            rc = second_look(&j, bvh, &prep, res);
+            second_look(&j, bvh, &prep, res);
         if (rc == 0)
             finish(&j, res);
     }

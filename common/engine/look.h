@@ -30,7 +30,8 @@ struct mf_look_result {
 /* Looks at pixels[0..count-1] (row-major indices, largest term first;
  * as many as fit in budget seconds, at least one) with full path tracing
  * (every depth up to setup's max_depth, the separate and caustic passes'
- * paths included: the look estimates the final pixel) and stores the
+ * paths included: the look aims at the final pixel, less the light path
+ * tracing cannot reach, such as a point light's caustic) and stores the
  * results in prep->look_mean and look_var (allocated here, NAN elsewhere).
  * Returns 0 or a negative MF_E* code. */
 int mf_look_render(const struct mf_scene *scene, const struct mf_bvh *bvh,

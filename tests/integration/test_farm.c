@@ -194,7 +194,10 @@ static void two_workers_render_a_submitted_job(void **state)
         "second look: %.0f pixels, %.0f known, %.3f s, estimate %.4g before, %.4g after\n", pixels,
         known, json_number_value(json_object_get(look, "seconds")), json_number_value(before),
         farmtest_number(r, "convergence", "est_relmse"));
-    assert_true(pixels >= 1 && pixels <= 64 && known <= pixels);
+    assert_true(pixels >= 1 && pixels <= 64 && known >= 1 && known <= pixels);
+    /* The known pixels' terms changed: the final estimate is not the one
+     * before the look. */
+    assert_true(json_number_value(before) != farmtest_number(r, "convergence", "est_relmse"));
     assert_true(json_number_value(json_object_get(look, "seconds")) > 0.0);
     assert_true(json_is_number(before) && json_number_value(before) > 0.0);
     json_decref(r);

@@ -554,7 +554,8 @@ static void test_conv_error_top_share_finds_a_lone_pixel(void **state)
  * replaces the window's denominator there and nowhere else (the estimate
  * moves by exactly that pixel's two terms); known only to 60 %, it is
  * not used (the estimate is unchanged); far from the image, its view of
- * the pixel's squared error replaces the groups' spread there. */
+ * the pixel's squared error replaces the groups' spread there; at a pixel
+ * whose own value is known it is not used. */
 static void test_conv_error_second_look_gives_the_pixels_term(void **state)
 {
     (void)state;
@@ -611,6 +612,11 @@ static void test_conv_error_second_look_gives_the_pixels_term(void **state)
            seen, lone_var);
     assert_true(seen > 2.0 * lone_var);
     assert_true(fabs((est0 - est2) * P - (with_window - seen / (d2 + 0.01))) < 1e-9 * est0 * P);
+    /* A look at a pixel the chains know to 10 % changes nothing. */
+    mean[0] = 5.0f;
+    var[0] = 0.01f;
+    assert_true(mf_conv_error(films, muts, G, W, H, 1.0, NULL, NULL, NULL, NULL, NULL, NULL,
+                              &look) == est2);
 }
 
 int main(void)
