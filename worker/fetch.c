@@ -49,10 +49,11 @@ static size_t in_flight(const struct mf_worker *w)
 /* At most MF_BLOB_MAX_SENDS requests are in flight, as many as the
  * coordinator sends at once (it refuses the rest); the others follow as
  * fetches complete (request_more). */
-void mf_fetch_request_missing(struct mf_worker *w, const Metrofarm__V1__RenderSetup *rs)
+void mf_fetch_request_missing(struct mf_worker *w, const Metrofarm__V1__RenderSetup *rs,
+                              size_t from)
 {
     size_t n = in_flight(w);
-    for (size_t i = 0; i < rs->n_files && n < MF_BLOB_MAX_SENDS; i++) {
+    for (size_t i = from; i < rs->n_files && n < MF_BLOB_MAX_SENDS; i++) {
         const Metrofarm__V1__FileRef *f = rs->files[i];
         if (mf_fetch_have(w, f) || fetching(w, f->sha256.data))
             continue;
@@ -167,7 +168,7 @@ static void trim_cache(struct mf_worker *w)
 static void request_more(struct mf_worker *w)
 {
     for (const struct pending *p = w->pending; p; p = p->next)
-        mf_fetch_request_missing(w, p->lease->setup);
+        mf_fetch_request_missing(w, p->lease->setup, p->present);
 }
 
 void mf_fetch_on_chunk(struct mf_worker *w, const Metrofarm__V1__BlobChunk *b)

@@ -9,8 +9,10 @@
 
 /* 1 when f is in the cache with its size (and marks it used). */
 int mf_fetch_have(const struct mf_worker *w, const Metrofarm__V1__FileRef *f);
-/* Requests every file of rs that is neither cached nor already asked for. */
-void mf_fetch_request_missing(struct mf_worker *w, const Metrofarm__V1__RenderSetup *rs);
+/* Requests every file of rs from index from on (those before it are
+ * cached) that is neither cached nor already asked for. */
+void mf_fetch_request_missing(struct mf_worker *w, const Metrofarm__V1__RenderSetup *rs,
+                              size_t from);
 /* A FetchBegin and the Blob chunks that follow it; a complete, verified
  * blob lets waiting leases start. */
 void mf_fetch_on_begin(struct mf_worker *w, const Metrofarm__V1__FetchBegin *b);

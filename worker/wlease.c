@@ -105,12 +105,15 @@ static void activate_lease(struct mf_worker *w, const Metrofarm__V1__Lease *m, s
                 m->n_chains, from);
 }
 
-static int lease_ready(struct mf_worker *w, const Metrofarm__V1__Lease *m)
+/* Its files are all cached. The count of leading ones already seen only
+ * grows (the cache keeps what a waiting lease names), so a scene of many
+ * files costs each lease one look at each, not one at every fetch. */
+static int lease_ready(struct mf_worker *w, struct pending *p)
 {
-    for (size_t i = 0; i < m->setup->n_files; i++)
-        if (!mf_fetch_have(w, m->setup->files[i]))
-            return 0;
-    return 1;
+    const Metrofarm__V1__RenderSetup *rs = p->lease->setup;
+    while (p->present < rs->n_files && mf_fetch_have(w, rs->files[p->present]))
+        p->present++;
+    return p->present == rs->n_files;
 }
 
 static int job_loading(const struct mf_worker *w, const char *job)
@@ -154,7 +157,7 @@ void mf_wlease_try_pending(struct mf_worker *w)
         struct pending *p = *pp;
         const char *job = p->lease->setup->job;
         struct wjob *held = NULL;
-        if (p->loading || !lease_ready(w, p->lease)) {
+        if (p->loading || !lease_ready(w, p)) {
             pp = &p->next;
         } else if ((held = mf_wjob_hold(w, job)) != NULL) {
             *pp = p->next;
@@ -232,7 +235,7 @@ void mf_wlease_offer(struct mf_worker *w, mf_envelope_t *env)
         return;
     }
     mf_session_set_heartbeat(w, m->heartbeat_seconds);
-    mf_fetch_request_missing(w, m->setup);
+    mf_fetch_request_missing(w, m->setup, 0);
     struct pending *p = calloc(1, sizeof(*p));
     if (p == NULL) {
         mf_wdelta_send_refusal(w, m->lease, m->epoch, 1, "out of memory for the lease");

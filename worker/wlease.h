@@ -55,7 +55,8 @@ struct wlease {
 struct pending {
     Metrofarm__V1__Lease *lease; /* owned (unpacked) */
     mf_envelope_t *env;
-    int loading; /* its files are here; its job is loading off the loop */
+    int loading;    /* its files are here; its job is loading off the loop */
+    size_t present; /* its first this many files are cached (lease_ready) */
     struct pending *next;
 };
 
