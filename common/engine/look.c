@@ -91,9 +91,11 @@ int mf_look_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
     }
     for (int i = 0; i < count && rc == 0; i++) {
         double m = sums[i] / MF_LOOK_BATCHES, v = mf_direct_mean_variance(sums[i], sums[full + i]);
-        prep->look_mean[pixels[i]] = (float)m;
-        prep->look_var[pixels[i]] = (float)v;
-        out->known += m > 0.0 && v <= MF_CONV_LOOK_REL_SE * MF_CONV_LOOK_REL_SE * m * m;
+        float fm = (float)m, fv = (float)v;
+        prep->look_mean[pixels[i]] = fm;
+        prep->look_var[pixels[i]] = fv;
+        /* from the stored floats, as mf_conv_error reads them */
+        out->known += mf_conv_look_knows(fm, fv);
     }
     out->pixels = rc == 0 ? count : 0;
     out->seconds = mf_clock_now() - t0;

@@ -73,10 +73,16 @@ static double look_d2(const struct mf_conv_look *look, size_t p)
 {
     if (look == NULL || look->mean == NULL || look->var == NULL)
         return -1.0;
-    double m = (double)look->mean[p], v = (double)look->var[p];
-    if (!(m > 0.0) || !(v <= MF_CONV_LOOK_REL_SE * MF_CONV_LOOK_REL_SE * m * m))
+    if (!mf_conv_look_knows(look->mean[p], look->var[p]))
         return -1.0;
+    double m = (double)look->mean[p], v = (double)look->var[p];
     return m * m - v;
+}
+
+int mf_conv_look_knows(float mean, float var)
+{
+    double m = (double)mean, v = (double)var;
+    return m > 0.0 && v <= MF_CONV_LOOK_REL_SE * MF_CONV_LOOK_REL_SE * m * m;
 }
 
 /* The final pixel's squared error as the look sees it, where look_d2

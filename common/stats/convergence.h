@@ -116,6 +116,9 @@ struct mf_conv_look {
 };
 #define MF_CONV_LOOK_MAX 64
 #define MF_CONV_LOOK_REL_SE 0.5
+/* 1 when a look's mean and variance know the pixel to MF_CONV_LOOK_REL_SE
+ * (a positive mean; NAN is not known). */
+int mf_conv_look_knows(float mean, float var);
 
 /* Per-pixel standard error, written as RGB into se (may be NULL): between
  * groups, with the shared scale's error (scale_rel2) and the separate
