@@ -347,6 +347,7 @@ static void direct_only(struct job *j, size_t pixels)
     struct mf_stop_error e;
     mf_stop_measure(NULL, NULL, 0, &j->prep, NULL, NULL, &e);
     r->est_relmse = e.est_relmse;
+    r->est_relmse_se = e.est_relmse_se; /* NAN: the report writes null */
     r->est_top_share = e.est_top_share;
     r->rel_error = e.rel_error;
     r->conv_valid = 0;

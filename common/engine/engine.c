@@ -693,6 +693,7 @@ int mf_engine_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
         struct mf_stop_error e;
         mf_stop_measure(NULL, NULL, 0, &prep, NULL, NULL, &e);
         res->est_relmse = e.est_relmse;
+        res->est_relmse_se = e.est_relmse_se; /* NAN: the report writes null */
         res->est_top_share = e.est_top_share;
         res->rel_error = e.rel_error;
     } else if (rc == 0) {
