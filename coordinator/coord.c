@@ -21,6 +21,7 @@
 #include "base/path.h"
 #include "net/tls.h"
 #include "render/bvh.h"
+#include "render/runner.h"
 #include "retention.h"
 
 void mf_coord_options_init(struct mf_coord_options *opt)
@@ -67,6 +68,11 @@ void coord_result_path(const struct job *j, const char *what, char *out, size_t 
                        : strcmp(what, "report") == 0 ? "report.json"
                                                      : "result.exr";
     snprintf(out, n, "%s/%s", j->dir, file);
+}
+
+int coord_pool_threads(const struct mf_coord *co)
+{
+    return co->opt.pool_threads > 0 ? co->opt.pool_threads : mf_runner_cpu_count();
 }
 
 void coord_job_drop_scene(struct job *j)

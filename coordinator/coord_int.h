@@ -297,6 +297,9 @@ double coord_wall_clock(void);
 void coord_store_job(struct job *j);
 /* what is "exr", "png" or "report". */
 void coord_result_path(const struct job *j, const char *what, char *out, size_t n);
+/* Threads for a seed pool or a second look: --pool-threads, else one per
+ * core. */
+int coord_pool_threads(const struct mf_coord *co);
 /* Frees j's scene and BVH (the job needs them no more). */
 void coord_job_drop_scene(struct job *j);
 /* Frees j and all it owns; NULL is a no-op. */

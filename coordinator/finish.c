@@ -19,7 +19,6 @@
 #include "engine/stop.h"
 #include "image/exr.h"
 #include "image/png.h"
-#include "render/runner.h"
 
 uint64_t finish_mutations(const struct job *j)
 {
@@ -400,7 +399,7 @@ struct look_work {
     struct job *job;
     const double *films[256];
     uint64_t mutations[256];
-    double budget, before;
+    double budget;
     struct mf_look_result look;
     int rc;
 };
@@ -409,13 +408,8 @@ static void on_look_work(uv_work_t *u)
 {
     struct look_work *w = u->data;
     struct job *j = w->job;
-    uint32_t pixels[MF_CONV_LOOK_MAX];
-    int count = mf_stop_window_pixels(w->films, w->mutations, j->sj.groups, &j->prep,
-                                      MF_CONV_LOOK_MAX, pixels, &w->before);
-    int threads = j->co->opt.pool_threads > 0 ? j->co->opt.pool_threads : mf_runner_cpu_count();
-    if (count > 0)
-        w->rc = mf_look_render(j->scene, j->bvh, &j->opt, &j->setup, threads, pixels, count,
-                               w->budget, &j->prep, &w->look);
+    w->rc = mf_look_take(w->films, w->mutations, j->sj.groups, j->scene, j->bvh, &j->opt, &j->setup,
+                         coord_pool_threads(j->co), w->budget, &j->prep, &w->look);
 }
 
 static void on_look_done(uv_work_t *u, int status)
@@ -423,19 +417,12 @@ static void on_look_done(uv_work_t *u, int status)
     struct look_work *w = u->data;
     struct job *j = w->job;
     j->looking = 0;
-    if (status < 0 || w->rc < 0) {
+    if (status < 0 || w->rc < 0) /* mf_look_take left no look in prep */
         mf_log_warn("coordinator: job %s: the second look failed (%s); the error estimate "
                     "keeps its window denominators",
                     j->id, status < 0 ? uv_strerror(status) : mf_strerror(w->rc));
-        free(j->prep.look_mean);
-        free(j->prep.look_var);
-        j->prep.look_mean = j->prep.look_var = NULL;
-    } else if (w->look.pixels > 0) {
-        j->res.look_pixels = w->look.pixels;
-        j->res.look_known = w->look.known;
-        j->res.look_seconds = w->look.seconds;
-        j->res.est_relmse_unlooked = w->before;
-    }
+    else
+        mf_look_report(&w->look, &j->res);
     free(w);
     /* A cancel or a failure meanwhile waited for this (merge_drained):
      * the hold's end runs it; else the job ends now, once drained. */

@@ -14,12 +14,11 @@
 #include "engine/stop.h"
 #include "record.h"
 #include "render/bvh.h"
-#include "render/runner.h"
 
 void seedpool_work(uv_work_t *w)
 {
     struct job *j = w->data;
-    int threads = j->co->opt.pool_threads > 0 ? j->co->opt.pool_threads : mf_runner_cpu_count();
+    int threads = coord_pool_threads(j->co);
     struct mf_bvh *bvh = NULL;
     j->work_rc = mf_bvh_create(&bvh, j->scene, MF_BVH_MEDIUM);
     if (j->work_rc < 0) {

@@ -499,28 +499,15 @@ static void second_look(struct job *j, const struct mf_bvh *bvh, struct mf_engin
                         struct mf_engine_result *res)
 {
     const double *films[256];
-    uint32_t pixels[MF_CONV_LOOK_MAX];
     group_films(j, films);
-    int count = mf_stop_window_pixels(films, j->group_mutations, j->groups, prep, MF_CONV_LOOK_MAX,
-                                      pixels, &res->est_relmse_unlooked);
-    if (count == 0)
-        return;
     struct mf_look_result look;
-    int rc = mf_look_render(j->scene, bvh, j->opt, &j->setup, j->threads, pixels, count,
-                            MF_LOOK_SHARE * res->chain_seconds, prep, &look);
-    if (rc < 0) {
+    int rc = mf_look_take(films, j->group_mutations, j->groups, j->scene, bvh, j->opt, &j->setup,
+                          j->threads, MF_LOOK_SHARE * res->chain_seconds, prep, &look);
+    if (rc < 0)
         mf_log_warn("the second look failed (%s); the error estimate keeps its window "
                     "denominators",
                     mf_strerror(rc));
-        free(prep->look_mean);
-        free(prep->look_var);
-        prep->look_mean = prep->look_var = NULL;
-        res->est_relmse_unlooked = NAN;
-        return;
-    }
-    res->look_pixels = look.pixels;
-    res->look_known = look.known;
-    res->look_seconds = look.seconds;
+    mf_look_report(&look, res);
 }
 
 static void finish(struct job *j, struct mf_engine_result *res)

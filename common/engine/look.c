@@ -7,6 +7,7 @@
 #include "base/clock.h"
 #include "base/error.h"
 #include "base/rng.h"
+#include "engine/stop.h"
 #include "render/runner.h"
 #include "stats/convergence.h"
 
@@ -103,4 +104,37 @@ int mf_look_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
     free(sums);
     mf_film_close(&film);
     return rc;
+}
+
+int mf_look_take(const double *const *films, const uint64_t *mutations, int groups,
+                 const struct mf_scene *scene, const struct mf_bvh *bvh,
+                 const struct mf_engine_options *opt, const struct mf_mlt_setup *setup, int threads,
+                 double budget, struct mf_engine_prep *prep, struct mf_look_result *out)
+{
+    memset(out, 0, sizeof(*out));
+    uint32_t pixels[MF_CONV_LOOK_MAX];
+    double before;
+    int count =
+        mf_stop_window_pixels(films, mutations, groups, prep, MF_CONV_LOOK_MAX, pixels, &before);
+    if (count == 0)
+        return 0;
+    int rc = mf_look_render(scene, bvh, opt, setup, threads, pixels, count, budget, prep, out);
+    out->est_relmse_before = before;
+    if (rc < 0) {
+        free(prep->look_mean);
+        free(prep->look_var);
+        prep->look_mean = prep->look_var = NULL;
+        out->pixels = 0;
+    }
+    return rc;
+}
+
+void mf_look_report(const struct mf_look_result *look, struct mf_engine_result *res)
+{
+    if (look->pixels == 0)
+        return;
+    res->look_pixels = look->pixels;
+    res->look_known = look->known;
+    res->look_seconds = look->seconds;
+    res->est_relmse_unlooked = look->est_relmse_before;
 }

@@ -25,6 +25,7 @@ struct mf_look_result {
     int known;      /* of them, known to MF_CONV_LOOK_REL_SE */
     double seconds; /* the look's wall time */
     uint64_t samples;
+    double est_relmse_before; /* mf_look_take: the estimate the look started from */
 };
 
 /* Looks at pixels[0..count-1] (row-major indices, largest term first;
@@ -38,5 +39,18 @@ int mf_look_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
                    const struct mf_engine_options *opt, const struct mf_mlt_setup *setup,
                    int threads, const uint32_t *pixels, int count, double budget,
                    struct mf_engine_prep *prep, struct mf_look_result *out);
+
+/* The whole second look after the chains (films, mutations, groups as
+ * mf_stop_measure takes them): picks the pixels (mf_stop_window_pixels)
+ * and looks at them within budget seconds. 0 with out->pixels 0 when no
+ * pixel's denominator came from a window. On failure (a negative MF_E*
+ * code) prep keeps no look, so the final estimate is the one before it. */
+int mf_look_take(const double *const *films, const uint64_t *mutations, int groups,
+                 const struct mf_scene *scene, const struct mf_bvh *bvh,
+                 const struct mf_engine_options *opt, const struct mf_mlt_setup *setup, int threads,
+                 double budget, struct mf_engine_prep *prep, struct mf_look_result *out);
+
+/* The report's figures of a look taken (nothing when it looked at none). */
+void mf_look_report(const struct mf_look_result *look, struct mf_engine_result *res);
 
 #endif
