@@ -12,14 +12,18 @@
 #include "stats/convergence.h"
 
 /* Adds each looked-at pixel's luminance in a batch of MF_LOOK_SPP samples
- * to its sum and sum of squares. */
-static void add_batch(const struct mf_film *film, const uint32_t *pixels, int count, double *sums,
-                      double *sums2)
+ * to its sum and sum of squares, and clears the pixel for the next batch:
+ * only these pixels get samples, so the film need not be cleared whole
+ * (a 4K film is 200 MB a batch). */
+static void take_batch(struct mf_film *film, const uint32_t *pixels, int count, double *sums,
+                       double *sums2)
 {
     for (int i = 0; i < count; i++) {
-        double l = mf_direct_luminance(film->rgb + 3 * (size_t)pixels[i]) / MF_LOOK_SPP;
+        double *c = film->rgb + 3 * (size_t)pixels[i];
+        double l = mf_direct_luminance(c) / MF_LOOK_SPP;
         sums[i] += l;
         sums2[i] += l * l;
+        c[0] = c[1] = c[2] = 0.0;
     }
 }
 
@@ -81,12 +85,11 @@ int mf_look_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
         spp[pixels[i]] = MF_LOOK_SPP;
     for (int b = 0; b < MF_LOOK_BATCHES && rc == 0; b++) {
         struct mf_runner_result res;
-        memset(film.rgb, 0, 3 * n * sizeof(double));
         ro.seed = mf_rng_hash3(opt->seed, 0x10cu, (uint64_t)b);
         rc = mf_runner_render(scene, bvh, &ro, &film, &res);
         out->samples += res.samples;
         if (rc == 0)
-            add_batch(&film, pixels, count, sums, sums + full);
+            take_batch(&film, pixels, count, sums, sums + full);
         if (b == 0 && rc == 0)
             count = within_budget(pixels, count, mf_clock_now() - t0, budget, spp);
     }
