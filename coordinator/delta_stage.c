@@ -99,8 +99,8 @@ static int add_tile(struct delta_stage *s, const Metrofarm__V1__FilmTile *t, cha
                     size_t why_len)
 {
     struct mf_delta_rect r;
-    int rc = mf_delta_codec_check_tile(&s->grid, s->prev, t->index, t->data.data, t->data.len, &r,
-                                       why, why_len);
+    int rc = mf_delta_codec_check_tile(&s->grid, s->codec, s->prev, t->index, t->data.data,
+                                       t->data.len, &r, why, why_len);
     if (rc < 0)
         return rc;
     if (mf_array_reserve((void **)&s->bytes, &s->byte_cap, s->byte_count + t->data.len, 1) < 0 ||

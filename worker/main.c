@@ -32,6 +32,9 @@ static void usage(FILE *f)
                "  --delta-seconds S  time between film deltas (default 1)\n"
                "  --delta-part-kib N a film delta's tiles per frame (default: a quarter of the "
                "frame limit)\n"
+               "  --delta-compression auto|on|off\n"
+               "                     zstd on the film deltas (default auto: off to a loopback "
+               "coordinator)\n"
                "  --verbose          log debug messages\n"
                "  --version          print the version and protocol version\n"
                "  -h, --help         this text\n"
@@ -86,7 +89,20 @@ int main(int argc, char **argv)
             o.delta_seconds = atof(v);
         else if (strcmp(a, "--delta-part-kib") == 0)
             o.delta_part_bytes = (size_t)strtoull(v, NULL, 10) << 10;
-        else {
+        else if (strcmp(a, "--delta-compression") == 0) {
+            static const char *const modes[] = {"auto", "on", "off"};
+            int k = 0;
+            while (k < 3 && strcmp(v, modes[k]) != 0)
+                k++;
+            if (k == 3) {
+                fprintf(stderr,
+                        "metrofarm-worker: --delta-compression: expected auto, on or "
+                        "off, got '%s'\n",
+                        v);
+                return 2;
+            }
+            o.delta_compression = k;
+        } else {
             fprintf(stderr, "metrofarm-worker: unknown option %s\n", a);
             usage(stderr);
             return 2;

@@ -116,7 +116,13 @@ static int on_handshake_frame(struct mf_worker *w, struct mf_conn *c, mf_envelop
         w->attempts = 0;
         atomic_store(&w->tiled, w->hs.coordinator_minor >= 3);
         atomic_store(&w->handback, w->hs.coordinator_minor >= 4);
-        mf_log_info("worker %s: connected to %s (%s)", w->name, c->peer, build);
+        /* Over loopback the bytes cost a copy in the kernel, and zstd more
+         * of the render threads' time than that (docs/BENCHMARKS.md). */
+        int raw = w->opt.delta_compression == MF_DELTA_COMPRESSION_OFF ||
+                  (w->opt.delta_compression == MF_DELTA_COMPRESSION_AUTO && c->peer_loopback);
+        atomic_store(&w->raw, raw && w->hs.coordinator_minor >= 5);
+        mf_log_info("worker %s: connected to %s (%s), film deltas %s", w->name, c->peer, build,
+                    atomic_load(&w->raw) ? "uncompressed" : "compressed");
     } else {
         mf_conn_close(c, rc, why);
     }

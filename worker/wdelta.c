@@ -105,8 +105,7 @@ static int alloc_parts(struct wdelta *m, size_t parts)
 static int encode_tiles(struct mf_worker *w, struct wdelta *m, int width, int height)
 {
     struct mf_delta_encoding *e = &m->enc;
-    int rc =
-        mf_delta_codec_encode(e, m->rgb, width, height, MF_DELTA_TILE, MF_DELTA_CODEC_SHUFFLE_ZSTD);
+    int rc = mf_delta_codec_encode(e, m->rgb, width, height, MF_DELTA_TILE, m->codec);
     size_t *starts = rc == 0 ? malloc((e->count + 2) * sizeof(*starts)) : NULL;
     m->tiles = calloc(e->count + 1, sizeof(*m->tiles));
     m->tile_ptrs = calloc(e->count + 1, sizeof(*m->tile_ptrs));
@@ -149,6 +148,7 @@ struct wdelta *mf_wdelta_take(struct mf_worker *w, struct wlease *l, double seco
     m->height = l->film.height;
     m->dense_bytes = n * sizeof(float);
     m->tiled = atomic_load(&w->tiled);
+    m->codec = atomic_load(&w->raw) ? MF_DELTA_CODEC_RAW : MF_DELTA_CODEC_SHUFFLE_ZSTD;
     metrofarm__v1__film_delta__init(&m->head);
     m->head.lease = l->id;
     m->head.epoch = l->epoch;

@@ -13,11 +13,12 @@
 struct wlease;
 
 /* One delta, in parts frames: one dense FilmDelta to a 1.1 coordinator;
- * to a 1.2 one its non-zero tiles, compressed (common/net/delta_codec.h),
- * a range of them per frame. The counters are in the final part. */
+ * to a 1.2 one its non-zero tiles, compressed (common/net/delta_codec.h;
+ * raw to a loopback 1.5 one), a range of them per frame. The counters are
+ * in the final part. */
 struct wdelta {
     Metrofarm__V1__FilmDelta head; /* taken under the lock: lease, sequence, counters */
-    int width, height, tiled;
+    int width, height, tiled, codec;
     size_t parts;
     mf_envelope_t *env;          /* parts */
     Metrofarm__V1__FilmDelta *d; /* parts */

@@ -23,6 +23,13 @@ struct mf_worker_options {
     int exit_when_idle;      /* tests: exit once the coordinator has gone away */
     uint64_t cache_max;      /* > 0: bytes the cached blobs may take (least recently used go) */
     int tls;                 /* TLS even to a loopback coordinator (always off loopback) */
+    int delta_compression;   /* MF_DELTA_COMPRESSION_*: AUTO leaves it out on loopback */
+};
+
+enum {
+    MF_DELTA_COMPRESSION_AUTO = 0,
+    MF_DELTA_COMPRESSION_ON,
+    MF_DELTA_COMPRESSION_OFF,
 };
 
 struct mf_worker;

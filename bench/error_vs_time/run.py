@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
 """Error against run time for one scene: PT, BDPT, PSSMLT, MMLT and the
-embedded farm (MMLT with 1 and 2 local workers) at doubling time budgets.
+embedded farm (MMLT with 1 and 2 local workers: farm-1, farm-2; PSSMLT with
+farm-pssmlt-N) at doubling time budgets.
 
   bench/error_vs_time/run.py --scene S --reference REF.exr --out DIR
       [--budgets 2,4,8,16,32] [--mask-above L] [--name NAME] [--resolution WxH]
@@ -197,13 +198,15 @@ def main():
                     dt = run(["render", a.scene, "--algo", algo, "--spp", str(spp), "-o", out,
                               "--quiet"] + extra + its)
                 else:
-                    kind = "mmlt" if algo.startswith("farm") or algo == "mmlt" else "pssmlt"
+                    # farm-N is MMLT on N local workers, farm-pssmlt-N PSSMLT on them.
+                    kind = "pssmlt" if algo.startswith("pssmlt") or algo.startswith(
+                        "farm-pssmlt") else "mmlt"
                     args = ["render", a.scene, "--algo", kind, "--time", str(budget), "-o", out,
                             "--quiet"] + extra
                     if a.run_seed is not None:
                         args += ["--seed", str(a.run_seed)]
                     if algo.startswith("farm"):
-                        args += ["--workers", algo.split("-")[1]]
+                        args += ["--workers", algo.split("-")[-1]]
                     else:
                         args += ["--in-process"]
                     dt = run(args)

@@ -72,23 +72,33 @@ struct scratch {
     size_t bound;
 };
 
-/* Compresses one gathered tile of n floats onto the end of e's arena. */
+static int known_codec(int codec)
+{
+    return codec == MF_DELTA_CODEC_ZSTD || codec == MF_DELTA_CODEC_SHUFFLE_ZSTD ||
+           codec == MF_DELTA_CODEC_RAW;
+}
+
+/* Compresses one gathered tile of n floats onto the end of e's arena (a
+ * raw tile is copied as it is). */
 static int append_tile(struct mf_delta_encoding *e, size_t *arena_cap, struct scratch *s, size_t n,
                        uint32_t index, size_t *tiles_cap)
 {
     const void *src = s->tile;
+    size_t len = n * sizeof(float);
     if (e->codec == MF_DELTA_CODEC_SHUFFLE_ZSTD) {
         shuffle((const uint8_t *)s->tile, n, s->plane);
         src = s->plane;
     }
-    size_t len =
-        ZSTD_compressCCtx(s->cctx, s->packed, s->bound, src, n * sizeof(float), ZSTD_LEVEL);
-    if (ZSTD_isError(len))
-        return MF_ENOMEM;
+    if (e->codec != MF_DELTA_CODEC_RAW) {
+        len = ZSTD_compressCCtx(s->cctx, s->packed, s->bound, src, len, ZSTD_LEVEL);
+        if (ZSTD_isError(len))
+            return MF_ENOMEM;
+        src = s->packed;
+    }
     if (mf_array_reserve((void **)&e->arena, arena_cap, e->bytes + len, 1) < 0 ||
         mf_array_reserve((void **)&e->tiles, tiles_cap, e->count + 1, sizeof(*e->tiles)) < 0)
         return MF_ENOMEM;
-    memcpy(e->arena + e->bytes, s->packed, len);
+    memcpy(e->arena + e->bytes, src, len);
     /* data holds the offset until the arena stops moving. */
     e->tiles[e->count++] = (struct mf_delta_tile){index, (const uint8_t *)(uintptr_t)e->bytes, len};
     e->bytes += len;
@@ -102,7 +112,7 @@ int mf_delta_codec_encode(struct mf_delta_encoding *e, const float *rgb, int wid
     int rc = mf_delta_codec_grid(&e->grid, width, height, tile);
     if (rc < 0)
         return rc;
-    if (codec != MF_DELTA_CODEC_ZSTD && codec != MF_DELTA_CODEC_SHUFFLE_ZSTD)
+    if (!known_codec(codec))
         return MF_EPROTO;
     e->codec = codec;
     size_t most = (size_t)tile * (size_t)tile * 3;
@@ -156,7 +166,7 @@ int mf_delta_codec_check_kind(struct mf_delta_grid *g, int width, int height, in
                  height, MF_DELTA_TILE_MIN, MF_DELTA_TILE_MAX);
         return MF_EPROTO;
     }
-    if (codec != MF_DELTA_CODEC_ZSTD && codec != MF_DELTA_CODEC_SHUFFLE_ZSTD) {
+    if (!known_codec(codec)) {
         snprintf(why, why_len, "unknown tile codec %d", codec);
         return MF_EPROTO;
     }
@@ -183,9 +193,9 @@ void mf_delta_codec_decoder_close(struct mf_delta_decoder *d)
     memset(d, 0, sizeof(*d));
 }
 
-int mf_delta_codec_check_tile(const struct mf_delta_grid *g, uint32_t prev, uint32_t index,
-                              const uint8_t *data, size_t len, struct mf_delta_rect *r, char *why,
-                              size_t why_len)
+int mf_delta_codec_check_tile(const struct mf_delta_grid *g, int codec, uint32_t prev,
+                              uint32_t index, const uint8_t *data, size_t len,
+                              struct mf_delta_rect *r, char *why, size_t why_len)
 {
     uint64_t total = (uint64_t)g->cols * g->rows;
     if (index >= total || (prev != UINT32_MAX && index <= prev)) {
@@ -195,6 +205,12 @@ int mf_delta_codec_check_tile(const struct mf_delta_grid *g, uint32_t prev, uint
     }
     *r = mf_delta_codec_rect(g, index);
     size_t want = (size_t)r->w * (size_t)r->h * 3 * sizeof(float);
+    if (codec == MF_DELTA_CODEC_RAW) {
+        if (data != NULL && len == want)
+            return 0;
+        snprintf(why, why_len, "raw tile %u has %zu bytes, not %zu", index, len, want);
+        return MF_EPROTO;
+    }
     /* Exactly one frame, declaring the tile's exact size, before any work:
      * a frame that claims more cannot make this process allocate it. */
     if (data == NULL || len == 0 || ZSTD_findFrameCompressedSize(data, len) != len ||
@@ -209,10 +225,16 @@ int mf_delta_codec_decode_tile(struct mf_delta_decoder *d, uint32_t index, const
                                size_t len, float *out, struct mf_delta_rect *r, char *why,
                                size_t why_len)
 {
-    int rc = mf_delta_codec_check_tile(&d->grid, d->prev, index, data, len, r, why, why_len);
+    int rc =
+        mf_delta_codec_check_tile(&d->grid, d->codec, d->prev, index, data, len, r, why, why_len);
     if (rc < 0)
         return rc;
     size_t n = (size_t)r->w * (size_t)r->h * 3, want = n * sizeof(float);
+    if (d->codec == MF_DELTA_CODEC_RAW) {
+        memcpy(out, data, want);
+        d->prev = index;
+        return 0;
+    }
     void *dst = d->codec == MF_DELTA_CODEC_SHUFFLE_ZSTD ? (void *)d->planes : (void *)out;
     size_t got = ZSTD_decompressDCtx(d->dctx, dst, want, data, len);
     if (ZSTD_isError(got) || got != want) {

@@ -5,9 +5,10 @@
  * narrower when the size is not a multiple. Only tiles with a value other
  * than zero are kept; each is compressed on its own with zstd, after a
  * byte shuffle (all first bytes of the floats, then all second bytes, ...)
- * that puts the slowly varying sign and exponent bytes together. Both steps
- * are lossless: a decoded tile is bit-identical to the encoded one, and a
- * skipped tile adds nothing to a sum. A delta whose tiles do not fit one
+ * that puts the slowly varying sign and exponent bytes together; or, where
+ * bandwidth costs nothing (a loopback coordinator), sent as its bytes are.
+ * Every codec is lossless: a decoded tile is bit-identical to the encoded
+ * one, and a skipped tile adds nothing to a sum. A delta whose tiles do not fit one
  * frame is sent as several parts, each a range of tiles.
  *
  * Pure: no I/O, no protobuf. The decoder takes every argument from the
@@ -15,7 +16,8 @@
  * decoded for: an unknown codec, a tile size out of bounds, a tile index
  * out of range or not after the previous one (so no tile twice), a
  * compressed frame that is not exactly one zstd frame, or one that does not
- * declare and decompress to exactly the tile's size. */
+ * declare and decompress to exactly the tile's size, or a raw tile of any
+ * other length than the tile's. */
 #ifndef MF_NET_DELTA_CODEC_H
 #define MF_NET_DELTA_CODEC_H
 
@@ -30,6 +32,7 @@
 enum mf_delta_codec_kind {
     MF_DELTA_CODEC_ZSTD = 1,         /* zstd of the float32 bytes as they are */
     MF_DELTA_CODEC_SHUFFLE_ZSTD = 2, /* zstd of the byte planes (the default) */
+    MF_DELTA_CODEC_RAW = 3,          /* the float32 bytes as they are (loopback) */
 };
 
 /* The tiles of a width x height film. */
@@ -103,13 +106,13 @@ void mf_delta_codec_decoder_close(struct mf_delta_decoder *d);
 int mf_delta_codec_check_kind(struct mf_delta_grid *g, int width, int height, int tile, int codec,
                               char *why, size_t why_len);
 /* The checks of mf_delta_codec_decode_tile that need no decompression
- * (prev is the last index taken, UINT32_MAX before the first): writes the
- * tile's rectangle to r and returns 0, or MF_EPROTO (reason in why). A
- * tile that passes them decodes to exactly its rectangle's floats, or the
- * decoder refuses it. */
-int mf_delta_codec_check_tile(const struct mf_delta_grid *g, uint32_t prev, uint32_t index,
-                              const uint8_t *data, size_t len, struct mf_delta_rect *r, char *why,
-                              size_t why_len);
+ * (prev is the last index taken, UINT32_MAX before the first; codec one
+ * mf_delta_codec_check_kind took): writes the tile's rectangle to r and
+ * returns 0, or MF_EPROTO (reason in why). A tile that passes them decodes
+ * to exactly its rectangle's floats, or the decoder refuses it. */
+int mf_delta_codec_check_tile(const struct mf_delta_grid *g, int codec, uint32_t prev,
+                              uint32_t index, const uint8_t *data, size_t len,
+                              struct mf_delta_rect *r, char *why, size_t why_len);
 
 /* Decodes the next tile: index must be below the tile count and above the
  * last one decoded. Writes the tile's 3 * w * h floats to out, which has

@@ -61,7 +61,7 @@ static void write_frames(const char *dir, const char *name, const mf_envelope_t 
 }
 
 /* fuzz_delta: tiled film deltas of a 100 x 70 film, one payload each
- * (no length prefix), in both codecs and two tile sizes. */
+ * (no length prefix), in all three codecs and two tile sizes. */
 static void write_tiled_delta(const char *dir, const char *name, int tile, int codec)
 {
     static float rgb[100 * 70 * 3];
@@ -236,6 +236,7 @@ int main(int argc, char **argv)
     write_frames(argv[1], "hello_heartbeat", two, 2);
     write_tiled_delta(argv[1], "tiled_shuffle_64", 64, MF_DELTA_CODEC_SHUFFLE_ZSTD);
     write_tiled_delta(argv[1], "tiled_zstd_16", 16, MF_DELTA_CODEC_ZSTD);
+    write_tiled_delta(argv[1], "tiled_raw_16", 16, MF_DELTA_CODEC_RAW);
     write_daemon_seeds(argv[1]);
     return 0;
 }

@@ -1,6 +1,7 @@
 /* The farm end to end on loopback: a coordinator and two worker processes
  * render a job submitted from the CLI, and a 3840x2160 one whose deltas
- * are tiled and (from k1) sent in several parts; a worker paused past the lease
+ * are tiled, compressed from k0 and raw from k1, which sends them in several
+ * parts; a worker paused past the lease
  * timeout and later killed loses its chains to the other worker without
  * double counting; and malformed or unauthorized input closes only its
  * own connection while the coordinator serves on.
@@ -66,8 +67,13 @@ static pid_t start_worker(const char *name)
     char *argv[] = {getenv("MF_WORKER_BIN"), "--coordinator", addr, "--threads", "1",
                     "--token-file", worker_tok, "--name", (char *)name, "--cache-dir", cache,
                     "--delta-seconds", "0.25",
-                    /* k1 sends a large delta in parts of <= 512 KiB. */
-                    strcmp(name, "k1") == 0 ? "--delta-part-kib" : NULL, "512", NULL};
+                    /* k1 sends a large delta in parts of <= 512 KiB,
+                     * uncompressed (the default to a loopback
+                     * coordinator); k0 compresses its tiles. */
+                    strcmp(name, "k1") == 0   ? "--delta-part-kib"
+                    : strcmp(name, "k0") == 0 ? "--delta-compression"
+                                              : NULL,
+                    strcmp(name, "k1") == 0 ? "512" : "on", NULL};
     return farmtest_spawn(argv, log);
 }
 
@@ -247,6 +253,14 @@ static void a_4k_job_is_delivered_in_tiles_and_matches_an_in_process_render(void
     assert_int_equal(json_array_size(ws), 2);
     for (size_t i = 0; i < 2; i++)
         assert_true(json_number_value(json_object_get(json_array_get(ws, i), "mutations")) > 0);
+    /* One worker's deltas came compressed, the other's raw (protocol 1.5),
+     * and both were merged into the mean checked below. */
+    char log[400];
+    snprintf(log, sizeof(log), "%s/k0.log", dir);
+    assert_true(farmtest_log_count(log, "film deltas compressed") >= 1);
+    assert_int_equal(farmtest_log_count(log, "film deltas uncompressed"), 0);
+    snprintf(log, sizeof(log), "%s/k1.log", dir);
+    assert_true(farmtest_log_count(log, "film deltas uncompressed") >= 1);
     snprintf(cmd, sizeof(cmd),
              "timeout 900 %s render %s %s --in-process --threads 2 --quiet -o %s/kref.exr "
              "2>>%s/cli.log",

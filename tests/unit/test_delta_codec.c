@@ -1,6 +1,6 @@
 /* The tiled delta codec: encoding then decoding gives back the film bit for
  * bit (sparse and dense films, sizes that are not multiples of the tile,
- * special floats, both codecs), an empty film is one part without tiles,
+ * special floats, all three codecs), an empty film is one part without tiles,
  * parts respect their byte budget, and every malformed input is refused
  * with MF_EPROTO rather than read past or trusted. */
 #include <setjmp.h>
@@ -71,6 +71,7 @@ static void test_delta_codec_round_trip_sparse_odd_size(void **state)
     check_round_trip(rgb, 131, 77, MF_DELTA_TILE, MF_DELTA_CODEC_SHUFFLE_ZSTD);
     check_round_trip(rgb, 131, 77, MF_DELTA_TILE, MF_DELTA_CODEC_ZSTD);
     check_round_trip(rgb, 131, 77, 8, MF_DELTA_CODEC_SHUFFLE_ZSTD);
+    check_round_trip(rgb, 131, 77, MF_DELTA_TILE, MF_DELTA_CODEC_RAW);
     free(rgb);
 }
 
@@ -80,6 +81,7 @@ static void test_delta_codec_round_trip_dense(void **state)
     float *rgb = random_film(257, 129, 1.0, 2);
     check_round_trip(rgb, 257, 129, MF_DELTA_TILE, MF_DELTA_CODEC_SHUFFLE_ZSTD);
     check_round_trip(rgb, 257, 129, 100, MF_DELTA_CODEC_ZSTD);
+    check_round_trip(rgb, 257, 129, 100, MF_DELTA_CODEC_RAW);
     struct mf_delta_encoding e;
     assert_int_equal(mf_delta_codec_encode(&e, rgb, 257, 129, 64, MF_DELTA_CODEC_SHUFFLE_ZSTD), 0);
     assert_int_equal(e.count, 5 * 3);
@@ -97,6 +99,7 @@ static void test_delta_codec_keeps_special_floats(void **state)
         memcpy(&rgb[i * 37 % (70 * 9 * 3)], &bits[i], sizeof(float));
     check_round_trip(rgb, 70, 9, 16, MF_DELTA_CODEC_SHUFFLE_ZSTD);
     check_round_trip(rgb, 70, 9, 16, MF_DELTA_CODEC_ZSTD);
+    check_round_trip(rgb, 70, 9, 16, MF_DELTA_CODEC_RAW);
     free(rgb);
 }
 
@@ -221,6 +224,18 @@ static void test_delta_codec_refuses_malformed_input(void **state)
     assert_int_equal(decode(&d, 1, a, alen), MF_EPROTO);
     assert_int_equal(decode(&d, 0, a, alen), MF_EPROTO);
     assert_int_equal(decode(&d, 5, b, blen), 0);
+    mf_delta_codec_decoder_close(&d);
+
+    /* Raw tiles: exactly the tile's bytes, or refused. */
+    assert_int_equal(
+        mf_delta_codec_decoder_init(&d, 40, 20, 16, MF_DELTA_CODEC_RAW, why, sizeof(why)), 0);
+    assert_int_equal(decode(&d, 0, full, sizeof(full) - 1), MF_EPROTO); /* short */
+    assert_int_equal(decode(&d, 0, a, alen), MF_EPROTO);                /* zstd, not raw */
+    assert_int_equal(decode(&d, 5, full, sizeof(full)), MF_EPROTO);     /* the last is 8 x 4 */
+    assert_int_equal(decode(&d, 0, NULL, sizeof(full)), MF_EPROTO);     /* no data */
+    assert_int_equal(decode(&d, 0, full, sizeof(full)), 0);
+    assert_int_equal(decode(&d, 0, full, sizeof(full)), MF_EPROTO); /* twice */
+    assert_int_equal(decode(&d, 5, part, sizeof(part)), 0);
     mf_delta_codec_decoder_close(&d);
 }
 
