@@ -86,7 +86,9 @@ static void stats(double *v, int n, double *med, double *lo, double *hi)
 static void start_farm(struct mf_farm_local *f, struct mf_client *c, int workers, int threads)
 {
     char why[600];
-    if (mf_farm_local_start(f, workers, threads, why, sizeof(why)) < 0) {
+    /* Compressed, as a worker on another machine sends its deltas (the
+     * bytes are what the deltas mode measures). */
+    if (mf_farm_local_start(f, workers, threads, MF_DELTA_COMPRESSION_ON, why, sizeof(why)) < 0) {
         fprintf(stderr, "bench_farm: %s\n", why);
         exit(1);
     }
@@ -234,7 +236,7 @@ static void headroom(int workers, double seconds)
     struct mf_farm_local f;
     /* The local farm's own worker renders nothing here: it is stopped as
      * soon as the coordinator runs. */
-    if (mf_farm_local_start(&f, 1, 1, why, sizeof(why)) < 0) {
+    if (mf_farm_local_start(&f, 1, 1, MF_DELTA_COMPRESSION_ON, why, sizeof(why)) < 0) {
         fprintf(stderr, "bench_farm: %s\n", why);
         exit(1);
     }

@@ -90,8 +90,8 @@ static int make_token(struct mf_farm_local *f, char *why, size_t why_len)
     return 0;
 }
 
-int mf_farm_local_start(struct mf_farm_local *f, int workers, int threads, char *why,
-                        size_t why_len)
+int mf_farm_local_start(struct mf_farm_local *f, int workers, int threads, int delta_compression,
+                        char *why, size_t why_len)
 {
     memset(f, 0, sizeof(*f));
     const char *tmp = getenv("TMPDIR");
@@ -136,6 +136,7 @@ int mf_farm_local_start(struct mf_farm_local *f, int workers, int threads, char 
         wo.cache_dir = cache;
         wo.name = name;
         wo.token_file = f->token_path;
+        wo.delta_compression = delta_compression;
         if ((rc = mf_worker_create(&f->worker[i], &wo, why, why_len)) < 0)
             return rc;
         if (pthread_create(&f->worker_thread[i], NULL, on_worker_thread, f->worker[i]) != 0) {
@@ -180,7 +181,7 @@ int mf_farm_local_render(const char *scene, const struct mf_engine_options *e, i
     int code = MF_EXIT_FAILURE;
     int cores = e->threads > 0 ? e->threads : mf_runner_cpu_count();
     int per = cores / workers > 0 ? cores / workers : 1;
-    if (mf_farm_local_start(&farm, workers, per, why, sizeof(why)) < 0) {
+    if (mf_farm_local_start(&farm, workers, per, MF_DELTA_COMPRESSION_AUTO, why, sizeof(why)) < 0) {
         fprintf(stderr, "metrofarm render: cannot start the embedded farm: %s\n", why);
         goto done;
     }

@@ -23,8 +23,10 @@ struct mf_farm_local {
     pthread_t worker_thread[MF_FARM_LOCAL_MAX];
     int workers;
 };
-int mf_farm_local_start(struct mf_farm_local *f, int workers, int threads, char *why,
-                        size_t why_len);
+/* delta_compression: the workers' (MF_DELTA_COMPRESSION_*, worker.h;
+ * AUTO leaves it out, since they reach the coordinator on loopback). */
+int mf_farm_local_start(struct mf_farm_local *f, int workers, int threads, int delta_compression,
+                        char *why, size_t why_len);
 void mf_farm_local_stop(struct mf_farm_local *f);
 
 /* Renders scene through a local farm of workers: submits it, watches it

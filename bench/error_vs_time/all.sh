@@ -15,17 +15,27 @@ python3 "$run" --scene "$here/scenes/cornell-box.json" --reference "$refs/cornel
   --name demo-cornell-box --mask-above 5
 python3 "$run" --scene "$here/scenes/door-ajar.json" --reference "$refs/door-ajar.exr" \
   --name door-ajar --mask-above 5
-# The estimate against the truth: MCMC only, against PT references whose
-# own noise is measured by an independent quarter-spp render (REF.json) and
+# The estimate against the truth: MCMC only (in-process and through the
+# embedded farm on 2 local workers), against PT references whose own noise
+# is measured by an independent quarter-spp render (REF.json) and
 # subtracted (run.py).
+mcmc="pssmlt,mmlt,farm-2,farm-pssmlt-2"
+evt=(--mask-above 5 --budgets 8,16,32 --run-seed 1 --algorithms "$mcmc")
+[ -f "$refs/demo-cornell-box-pt.json" ] ||
+  python3 "$run" --scene "$here/scenes/cornell-box.json" --make-reference "$refs/demo-cornell-box-pt.exr" \
+    --algo pt --spp 4096 --check-spp 1024 --seed 3 --mask-above 5
+python3 "$run" --scene "$here/scenes/cornell-box.json" --reference "$refs/demo-cornell-box-pt.exr" \
+  --name demo-cornell-box-mcmc "${evt[@]}"
 [ -f "$refs/door-ajar-pt.json" ] ||
   python3 "$run" --scene "$here/scenes/door-ajar.json" --make-reference "$refs/door-ajar-pt.exr" \
-    --algo pt --spp 2048 --check-spp 512 --mask-above 5
+    --algo pt --spp 8192 --check-spp 2048 --seed 5 --mask-above 5
 python3 "$run" --scene "$here/scenes/door-ajar.json" --reference "$refs/door-ajar-pt.exr" \
-  --name door-ajar-mcmc --mask-above 5 --budgets 8,16,32 --algorithms pssmlt,mmlt,farm-2
+  --name door-ajar-mcmc "${evt[@]}"
 if [ -d "$shared" ]; then
   python3 "$run" --scene "$shared/cornell-box/scene-v4.pbrt" --reference "$shared/cornell-box/TungstenRender.exr" \
     --name shared-cornell-box --mask-above 5 --budgets 8,16,32
+  python3 "$run" --scene "$shared/cornell-box/scene-v4.pbrt" --reference "$shared/cornell-box/TungstenRender.exr" \
+    --name shared-cornell-box-mcmc "${evt[@]}"
   python3 "$run" --scene "$shared/veach-mis/scene-v4.pbrt" --reference "$shared/veach-mis/TungstenRender.exr" \
     --name veach-mis --mask-above 5 --budgets 8,16,32
   # The published reference differs by the model (docs/scenes.md): the
@@ -37,23 +47,21 @@ if [ -d "$shared" ]; then
     --name veach-mis-mcmc --mask-above 5 --budgets 8,16,32 --resolution 320x180 --algorithms pssmlt,mmlt,farm-2
   # The same against a reference with the noise check, for the unmasked
   # comparison (relmse_all): the estimate covers every pixel.
-  [ -f "$refs/veach-mis-320x180-b512.json" ] ||
-    python3 "$run" --scene "$shared/veach-mis/scene-v4.pbrt" --make-reference "$refs/veach-mis-320x180-b512.exr" \
-      --algo bdpt --spp 512 --check-spp 128 --resolution 320x180 --seed 3 --mask-above 5
-  python3 "$run" --scene "$shared/veach-mis/scene-v4.pbrt" --reference "$refs/veach-mis-320x180-b512.exr" \
-    --name veach-mis-320x180-mcmc --mask-above 5 --budgets 8,16,32 --resolution 320x180 --algorithms pssmlt,mmlt
+  [ -f "$refs/veach-mis-320x180.json" ] ||
+    python3 "$run" --scene "$shared/veach-mis/scene-v4.pbrt" --make-reference "$refs/veach-mis-320x180.exr" \
+      --algo bdpt --spp 4096 --check-spp 1024 --resolution 320x180 --seed 3 --mask-above 5
+  python3 "$run" --scene "$shared/veach-mis/scene-v4.pbrt" --reference "$refs/veach-mis-320x180.exr" \
+    --name veach-mis-320x180-mcmc --resolution 320x180 "${evt[@]}"
   # The real scenes at reduced resolution (docs/scenes.md), each against a
-  # PT reference of its own with the noise check. No farm rows yet: its
-  # workers ask for all of a scene's files at once, and the coordinator
-  # refuses more than 16 at a time on one connection.
-  for s in coffee:80x100:4096 living-room:160x90:512 classroom:160x90:512 staircase:90x160:512; do
-    IFS=: read -r name res spp <<<"$s"
+  # PT reference of its own at 4096 spp with the noise check.
+  for s in coffee:80x100 living-room:160x90 classroom:160x90 staircase:90x160; do
+    IFS=: read -r name res <<<"$s"
     [ -d "$shared/$name" ] || continue
     ref="$refs/$name-$res.exr"
     [ -f "${ref%.exr}.json" ] ||
       python3 "$run" --scene "$shared/$name/scene-v4.pbrt" --make-reference "$ref" --algo pt \
-        --spp "$spp" --check-spp $((spp / 4)) --resolution "$res" --mask-above 5
+        --spp 4096 --check-spp 1024 --seed 3 --resolution "$res" --mask-above 5
     python3 "$run" --scene "$shared/$name/scene-v4.pbrt" --reference "$ref" --name "$name-$res-mcmc" \
-      --mask-above 5 --budgets 8,16,32 --resolution "$res" --algorithms pssmlt,mmlt
+      --resolution "$res" "${evt[@]}"
   done
 fi

@@ -32,6 +32,7 @@
 #include "farmtest.h"
 #include "limitstest.h"
 #include "wiretest.h"
+#include "worker.h"
 
 /* ---- M2: before authentication ------------------------------------------- */
 
@@ -413,8 +414,8 @@ static void the_embedded_farm_admits_only_its_own_random_token(void **state)
      * (and a worker). */
     struct mf_farm_local f, g;
     char why[600];
-    assert_int_equal(mf_farm_local_start(&f, 1, 1, why, sizeof(why)), 0);
-    assert_int_equal(mf_farm_local_start(&g, 1, 1, why, sizeof(why)), 0);
+    assert_int_equal(mf_farm_local_start(&f, 1, 1, MF_DELTA_COMPRESSION_AUTO, why, sizeof(why)), 0);
+    assert_int_equal(mf_farm_local_start(&g, 1, 1, MF_DELTA_COMPRESSION_AUTO, why, sizeof(why)), 0);
     assert_int_equal(strlen(f.token), 64);
     assert_string_not_equal(f.token, g.token);
     struct mf_client c;
