@@ -151,14 +151,14 @@ void mf_plan_note_missing(struct mf_plan *plan, const char *sentence)
 }
 
 void mf_plan_note_tail(struct mf_plan *plan, int from, int to, double pilot_share,
-                       double budget_share, int spp, double mean, double se, double seconds,
+                       double budget_share, double spp, double mean, double se, double seconds,
                        uint64_t samples)
 {
     char budget[64] = "";
     if (budget_share > 0.0)
         snprintf(budget, sizeof(budget), ", %.0f %% of the time budget", 100.0 * budget_share);
     add(plan, "tail pass", 1,
-        "depths %d to %d are path traced (%d samples a pixel, %llu in all, %.2f s%s; mean "
+        "depths %d to %d are path traced (%.3g samples a pixel, %llu in all, %.2f s%s; mean "
         "luminance %.4g +- %.2g) instead of by chains: the pool's pilot expected each of "
         "them to rest on fewer than 10 effective samples, too few for its b* (they held "
         "%.2g %% of the pilot's light)",

@@ -53,7 +53,7 @@ void mf_plan_note_caustics_left_out(struct mf_plan *plan, double camera, double 
  * samples a pixel, its mean luminance with its standard error, its
  * seconds and its camera samples in all. */
 void mf_plan_note_tail(struct mf_plan *plan, int from, int to, double pilot_share,
-                       double budget_share, int spp, double mean, double se, double seconds,
+                       double budget_share, double spp, double mean, double se, double seconds,
                        uint64_t samples);
 /* The caustic pass's photons per iteration under a time budget: a round
  * costs camera + photon * N seconds for N photons per group, and the

@@ -62,6 +62,19 @@ int mf_film_splat(struct mf_film *film, float x, float y, struct mf_rgb v)
     return 0;
 }
 
+int mf_film_splat_pixel(struct mf_film *film, int px, int py, struct mf_rgb v)
+{
+    if (!mf_rgb_is_finite(v)) {
+        film->nonfinite++;
+        return 1;
+    }
+    double *d = film->rgb + 3 * ((size_t)py * (size_t)film->width + (size_t)px);
+    d[0] += (double)v.r;
+    d[1] += (double)v.g;
+    d[2] += (double)v.b;
+    return 0;
+}
+
 void mf_film_splat_all(struct mf_film *film, const struct mf_splats *s, float scale)
 {
     for (size_t i = 0; i < s->count; i++)

@@ -36,6 +36,9 @@ void mf_film_clear(struct mf_film *film);
 /* Adds value to the pixel containing raster point (x, y); points outside
  * the image are ignored. Returns 0, or 1 if the splat was non-finite. */
 int mf_film_splat(struct mf_film *film, float x, float y, struct mf_rgb value);
+/* Adds value to pixel (px, py), which must be inside the image. Returns 0,
+ * or 1 if the value was non-finite (counted, not added). */
+int mf_film_splat_pixel(struct mf_film *film, int px, int py, struct mf_rgb value);
 
 /* Adds value (already scaled) to every splat's pixel. */
 void mf_film_splat_all(struct mf_film *film, const struct mf_splats *splats, float scale);

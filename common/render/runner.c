@@ -91,8 +91,10 @@ static int render_row(struct worker *w, struct mf_bdpt *bdpt, struct mf_splats *
             rx += (float)x;
             ry += (float)y;
             if (bdpt == NULL) {
+                /* Into the pixel itself (rx may round up to x + 1): the
+                 * row is this thread's alone. */
                 struct mf_rgb l = mf_pt_radiance(&w->ctx, &smp.base, rx, ry, &sh->pt);
-                mf_film_splat(&w->film, rx, ry, l);
+                mf_film_splat_pixel(&w->film, x, y, l);
             } else {
                 int rc = mf_bdpt_sample(bdpt, &w->ctx, &smp.base, rx, ry, splats);
                 if (rc < 0)
@@ -189,10 +191,18 @@ int mf_runner_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
         w->ctx.scene = scene;
         w->ctx.bvh = bvh;
         w->ctx.stats.profile = opt->profile;
-        if ((rc = mf_film_init(&w->film, film->width, film->height)) < 0)
+        /* A path-traced sample adds to its own pixel only, and each row is
+         * one thread's, so PT threads share the film (a view with a
+         * nonfinite count of its own): no film of the whole image per
+         * thread to clear and add, which cost more than a sparse pass's
+         * samples on a large film. BDPT's light paths splat anywhere. */
+        if (opt->algo == MF_ALGO_PT)
+            w->film = (struct mf_film){film->width, film->height, film->rgb, 0};
+        else if ((rc = mf_film_init(&w->film, film->width, film->height)) < 0)
             break;
         if (pthread_create(&w->thread, NULL, on_worker_start, w) != 0) {
-            mf_film_close(&w->film);
+            if (opt->algo != MF_ALGO_PT)
+                mf_film_close(&w->film);
             rc = MF_ENOMEM;
             break;
         }
@@ -204,8 +214,12 @@ int mf_runner_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
     memset(res, 0, sizeof(*res));
     for (int i = 0; i < started; i++) {
         pthread_join(ws[i].thread, NULL);
-        mf_film_add(film, &ws[i].film);
-        mf_film_close(&ws[i].film);
+        if (opt->algo == MF_ALGO_PT) {
+            film->nonfinite += ws[i].film.nonfinite;
+        } else {
+            mf_film_add(film, &ws[i].film);
+            mf_film_close(&ws[i].film);
+        }
         res->samples += ws[i].samples;
         res->rays += ws[i].ctx.stats.rays;
         res->embree_ticks += ws[i].ctx.stats.embree_ticks;
