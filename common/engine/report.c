@@ -35,6 +35,8 @@ int mf_report_thin_class(const struct mf_engine_result *r)
 
 const char *mf_report_estimate_note(const struct mf_engine_result *r)
 {
+    if (r->est_relmse < 0.0)
+        return "no chain group delivered before the budget ended: no estimate";
     if (!r->conv_valid)
         return "fewer than 4 batches: no R-hat or ESS yet";
     if (r->conv.batches < MF_REPORT_MATURE_BATCHES)
@@ -149,6 +151,13 @@ static json_t *finite_or_null(double v)
     return isfinite(v) ? json_real(v) : json_null();
 }
 
+/* An error estimate: null also where none was made (-1: no chain
+ * delivered before the budget ended). */
+static json_t *estimate_or_null(double v)
+{
+    return v >= 0.0 ? finite_or_null(v) : json_null();
+}
+
 int mf_report_write(const char *path, const char *scene, const struct mf_engine_options *opt,
                     const struct mf_engine_result *r, const struct mf_report_farm *farm)
 {
@@ -159,7 +168,7 @@ int mf_report_write(const char *path, const char *scene, const struct mf_engine_
         (json_int_t)opt->seed, "chains", r->chains, "groups", r->groups, "seconds", r->seconds,
         "mutations", (json_int_t)r->mutations, "mutations_per_second", (double)r->mutations / cs,
         "mutations_per_pixel", (double)r->mutations / ((double)r->width * r->height),
-        "est_rel_error", finite_or_null(r->rel_error));
+        "est_rel_error", estimate_or_null(r->rel_error));
     if (root == NULL)
         return MF_ENOMEM;
     json_t *pool = pool_json(&r->pool_stats);
@@ -250,7 +259,7 @@ int mf_report_write(const char *path, const char *scene, const struct mf_engine_
         json_object_set_new(root, "convergence",
                             json_pack("{s:s, s:o}", "note",
                                       "fewer than 4 rounds: no R-hat or ESS yet", "est_relmse",
-                                      finite_or_null(r->est_relmse)));
+                                      estimate_or_null(r->est_relmse)));
     else
         json_object_set_new(
             root, "convergence",
@@ -259,7 +268,7 @@ int mf_report_write(const char *path, const char *scene, const struct mf_engine_
                       r->conv.max_rhat, "min_ess_bulk", r->conv.min_ess_bulk, "min_ess_tail",
                       r->conv.min_ess_tail, "median_ess_bulk", r->conv.median_ess_bulk,
                       "worst_tile", r->conv.worst_tile, "batches", r->conv.batches, "est_relmse",
-                      finite_or_null(r->est_relmse)));
+                      estimate_or_null(r->est_relmse)));
     {
         /* The estimate's own standard error, and whether it can be trusted
          * yet: R-hat and ESS have had enough batches (8) to catch groups
