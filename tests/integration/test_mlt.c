@@ -14,6 +14,7 @@
 
 #include "engine/engine.h"
 #include "engine/look.h"
+#include "engine/tail.h"
 #include "tstat.h"
 
 static void engine_defaults(struct mf_engine_options *o, enum mf_mlt_kind kind)
@@ -211,6 +212,73 @@ static void test_mlt_second_look_sees_the_furnace(void **state)
     assert_true(isnan(prep.look_mean[0]) && isnan(prep.look_mean[255]));
     free(prep.look_mean);
     free(prep.look_var);
+    mf_bvh_destroy(bvh);
+    mf_scene_destroy(scene);
+}
+
+/* The tail pass with pixel roulette (fewer samples a batch than pixels:
+ * here 2 samples a pixel over 8 batches, so each batch samples a quarter
+ * of the pixels, each weighing 4) agrees in mean with the same pass at 32
+ * samples a pixel a batch, within 4 of their joint standard error, and
+ * both with the closed form, on the furnace's depths 3 to 6; the plan
+ * notes the 2 samples a pixel. */
+static void tail_pass_mean(const struct mf_scene *scene, const struct mf_bvh *bvh, int spp,
+                           uint64_t seed, double *mean, double *se, char *note, size_t note_len)
+{
+    struct mf_engine_options o;
+    engine_defaults(&o, MF_MLT_MMLT);
+    o.direct_spp = spp;
+    o.seed = seed;
+    struct mf_mlt_setup setup = {.max_depth = 6, .rr_depth = 3, .width = 16, .height = 16};
+    struct mf_engine_prep prep;
+    memset(&prep, 0, sizeof(prep));
+    prep.width = prep.height = 16;
+    prep.pool.tail_depth = 3;
+    prep.direct = calloc(3 * 256, sizeof(float));
+    prep.direct_var = calloc(256, sizeof(float));
+    assert_non_null(prep.direct);
+    assert_non_null(prep.direct_var);
+    assert_int_equal(mf_tail_pass(scene, bvh, &o, &setup, 2, &prep), 0);
+    double sum = 0.0;
+    for (int p = 0; p < 256; p++)
+        for (int k = 0; k < 3; k++)
+            sum += (double)prep.direct[3 * p + k] / 3.0;
+    *mean = sum / 256.0;
+    *se = prep.direct_mean_se;
+    assert_true(prep.plan.count >= 1);
+    snprintf(note, note_len, "%s", prep.plan.item[prep.plan.count - 1].why);
+    free(prep.direct);
+    free(prep.direct_var);
+}
+
+static void test_mlt_tail_pass_roulette_unbiased(void **state)
+{
+    (void)state;
+    struct mf_scene *scene;
+    struct mf_bvh *bvh;
+    load_furnace(16, &scene, &bvh);
+    char note[MF_PLAN_WHY];
+    double m_full, se_full, m = 0.0, var = 0.0;
+    tail_pass_mean(scene, bvh, 256, 1, &m_full, &se_full, note, sizeof(note));
+    /* Four roulette passes of independent seeds, pooled. */
+    for (uint64_t seed = 2; seed < 6; seed++) {
+        double mk, sek;
+        tail_pass_mean(scene, bvh, 2, seed, &mk, &sek, note, sizeof(note));
+        assert_non_null(strstr(note, "(2 samples a pixel"));
+        assert_true(sek > 0.0);
+        m += mk / 4.0;
+        var += sek * sek / 16.0;
+    }
+    double z = (m - m_full) / sqrt(var + se_full * se_full);
+    printf("tail pass, depths 3..6: roulette %.5f +- %.2g, full %.5f +- %.2g, z %.2f\n", m,
+           sqrt(var), m_full, se_full, z);
+    assert_true(m_full > 0.0 && se_full < 0.02 * m_full);
+    assert_true(fabs(z) < 4.0);
+    /* Both against the closed form: emission 1 and albedo 1/2 at every
+     * bounce, so depths 3 to 6 carry 1/8 + 1/16 + 1/32 + 1/64. */
+    const double exact = 0.234375;
+    assert_true(fabs(m_full - exact) < 4.0 * se_full);
+    assert_true(fabs(m - exact) < 4.0 * sqrt(var));
     mf_bvh_destroy(bvh);
     mf_scene_destroy(scene);
 }
@@ -435,6 +503,7 @@ int main(void)
         cmocka_unit_test(test_mlt_pool_stable_across_seeds),
         cmocka_unit_test(test_mlt_furnace),
         cmocka_unit_test(test_mlt_second_look_sees_the_furnace),
+        cmocka_unit_test(test_mlt_tail_pass_roulette_unbiased),
         cmocka_unit_test(test_mlt_pool_fits_the_time_budget),
         cmocka_unit_test(test_mlt_error_estimate_matches_the_truth),
         cmocka_unit_test(test_mlt_pssmlt_unbiased),
