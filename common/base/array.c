@@ -2,6 +2,7 @@
 
 #include <stdint.h>
 #include <stdlib.h>
+#include <string.h>
 
 #include "base/error.h"
 
@@ -20,6 +21,41 @@ int mf_array_reserve(void **items, size_t *cap, size_t need, size_t elem_size)
     void *p = realloc(*items, n * elem_size);
     if (p == NULL)
         return MF_ENOMEM;
+    *items = p;
+    *cap = n;
+    return 0;
+}
+
+void *mf_alloc_lines(size_t n)
+{
+    size_t bytes = n > 0 ? n : 1;
+    if (bytes > SIZE_MAX - MF_CACHE_LINE)
+        return NULL;
+    bytes = (bytes + MF_CACHE_LINE - 1) / MF_CACHE_LINE * MF_CACHE_LINE;
+    void *p = aligned_alloc(MF_CACHE_LINE, bytes);
+    if (p)
+        memset(p, 0, bytes);
+    return p;
+}
+
+int mf_array_reserve_lines(void **items, size_t *cap, size_t need, size_t elem_size)
+{
+    if (need <= *cap)
+        return 0;
+    size_t n = *cap ? *cap : 16;
+    while (n < need) {
+        if (n > SIZE_MAX / 2)
+            return MF_ENOMEM;
+        n *= 2;
+    }
+    if (elem_size != 0 && n > SIZE_MAX / elem_size)
+        return MF_ENOMEM;
+    void *p = mf_alloc_lines(n * elem_size);
+    if (p == NULL)
+        return MF_ENOMEM;
+    if (*items)
+        memcpy(p, *items, *cap * elem_size);
+    free(*items);
     *items = p;
     *cap = n;
     return 0;

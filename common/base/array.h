@@ -8,5 +8,14 @@
  * least need elements; capacity doubles from 16. On failure returns
  * MF_ENOMEM and leaves *items and *cap as they were. */
 int mf_array_reserve(void **items, size_t *cap, size_t need, size_t elem_size);
+/* The same for an array one thread writes while others run beside it: the
+ * block starts on a cache line and ends on one (MF_CACHE_LINE), so no
+ * other allocation shares a line with it. Free with free(). */
+int mf_array_reserve_lines(void **items, size_t *cap, size_t need, size_t elem_size);
+/* n zeroed bytes in whole cache lines of their own (NULL when out of
+ * memory); free with free(). */
+void *mf_alloc_lines(size_t n);
+
+#define MF_CACHE_LINE 64
 
 #endif

@@ -3,6 +3,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "base/array.h"
 #include "base/error.h"
 #include "render/bsdf.h"
 #include "render/light.h"
@@ -15,16 +16,21 @@ int mf_bdpt_create(struct mf_bdpt **out, const struct mf_bdpt_options *opt)
 {
     if (opt->max_depth < 0)
         return MF_EINVAL;
-    struct mf_bdpt *b = calloc(1, sizeof(*b));
+    /* Each render thread has one, read and written every sample: in cache
+     * lines of its own, or another thread's writes to a neighbouring
+     * allocation stall this one's reads (in a profile of the embedded farm,
+     * a tenth of the chains' time in this function's first loads, in some
+     * runs and not others, as the heap's layout fell). */
+    struct mf_bdpt *b = mf_alloc_lines(sizeof(*b));
     if (b == NULL)
         return MF_ENOMEM;
     b->opt = *opt;
     b->max_camera = opt->max_depth + 2;
     b->max_light = opt->max_depth + 1;
-    b->camera = calloc((size_t)b->max_camera, sizeof(struct vertex));
-    b->light = calloc((size_t)b->max_light, sizeof(struct vertex));
-    b->camera_mat = calloc((size_t)b->max_camera, sizeof(struct mf_material));
-    b->light_mat = calloc((size_t)b->max_light, sizeof(struct mf_material));
+    b->camera = mf_alloc_lines((size_t)b->max_camera * sizeof(struct vertex));
+    b->light = mf_alloc_lines((size_t)b->max_light * sizeof(struct vertex));
+    b->camera_mat = mf_alloc_lines((size_t)b->max_camera * sizeof(struct mf_material));
+    b->light_mat = mf_alloc_lines((size_t)b->max_light * sizeof(struct mf_material));
     if (b->camera == NULL || b->light == NULL || b->camera_mat == NULL || b->light_mat == NULL) {
         mf_bdpt_destroy(b);
         return MF_ENOMEM;

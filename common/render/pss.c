@@ -89,7 +89,7 @@ int mf_pss_load_stream(struct mf_pss *pss, enum mf_stream stream, const float *v
                        const uint64_t *modified, size_t n)
 {
     struct mf_pss_stream *st = &pss->s[stream];
-    if (mf_array_reserve((void **)&st->x, &st->cap, n, sizeof(*st->x)) < 0)
+    if (mf_array_reserve_lines((void **)&st->x, &st->cap, n, sizeof(*st->x)) < 0)
         return MF_ENOMEM;
     for (size_t i = 0; i < n; i++)
         st->x[i] = (struct mf_pss_coord){value[i], value[i], modified[i], modified[i]};
@@ -117,7 +117,7 @@ static struct mf_pss_coord *coord_at(struct mf_pss *pss, enum mf_stream stream, 
 {
     struct mf_pss_stream *st = &pss->s[stream];
     if (idx >= st->size) {
-        if (mf_array_reserve((void **)&st->x, &st->cap, idx + 1, sizeof(*st->x)) < 0)
+        if (mf_array_reserve_lines((void **)&st->x, &st->cap, idx + 1, sizeof(*st->x)) < 0)
             return NULL;
         /* A new coordinate is a uniform number stamped 0, as if set by the
          * start state: read in iteration 0 it is returned as is (replaying
