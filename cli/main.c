@@ -2,6 +2,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "base/heap.h"
 #include "farm_cmd.h"
 #include "net/frame.h"
 #include "render_cmd.h"
@@ -77,6 +78,7 @@ static int run(int argc, char **argv)
 
 int main(int argc, char **argv)
 {
+    mf_heap_tune();
     char **args = calloc((size_t)argc + 1, sizeof(char *));
     if (args == NULL)
         return MF_EXIT_FAILURE;

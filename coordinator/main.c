@@ -4,6 +4,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "base/heap.h"
 #include "base/log.h"
 #include "base/stop_signal.h"
 #include "coord.h"
@@ -56,6 +57,7 @@ static void on_signal(int sig)
 
 int main(int argc, char **argv)
 {
+    mf_heap_tune();
     struct mf_coord_options o;
     mf_coord_options_init(&o);
     for (int i = 1; i < argc; i++) {

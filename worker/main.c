@@ -5,6 +5,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "base/heap.h"
 #include "base/log.h"
 #include "base/stop_signal.h"
 #include "net/frame.h"
@@ -45,6 +46,7 @@ static void usage(FILE *f)
 
 int main(int argc, char **argv)
 {
+    mf_heap_tune();
     struct mf_worker_options o;
     mf_worker_options_init(&o);
     const char *env = getenv("METROFARM_COORDINATOR");

@@ -1,3 +1,3 @@
-add_library(mf_base STATIC array.c clock.c error.c fanout.c log.c path.c stop_signal.c)
+add_library(mf_base STATIC array.c clock.c error.c fanout.c heap.c log.c path.c stop_signal.c)
 target_include_directories(mf_base PUBLIC ${CMAKE_SOURCE_DIR}/common)
 target_link_libraries(mf_base PUBLIC m Threads::Threads)
