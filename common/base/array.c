@@ -6,17 +6,25 @@
 
 #include "base/error.h"
 
+/* The doubling capacity (from 16) that holds need elements of elem_size
+ * bytes: 0 with *n set, or MF_ENOMEM when its bytes would overflow. */
+static int grown(size_t cap, size_t need, size_t elem_size, size_t *n)
+{
+    *n = cap ? cap : 16;
+    while (*n < need) {
+        if (*n > SIZE_MAX / 2)
+            return MF_ENOMEM;
+        *n *= 2;
+    }
+    return elem_size != 0 && *n > SIZE_MAX / elem_size ? MF_ENOMEM : 0;
+}
+
 int mf_array_reserve(void **items, size_t *cap, size_t need, size_t elem_size)
 {
+    size_t n;
     if (need <= *cap)
         return 0;
-    size_t n = *cap ? *cap : 16;
-    while (n < need) {
-        if (n > SIZE_MAX / 2)
-            return MF_ENOMEM;
-        n *= 2;
-    }
-    if (elem_size != 0 && n > SIZE_MAX / elem_size)
+    if (grown(*cap, need, elem_size, &n) < 0)
         return MF_ENOMEM;
     void *p = realloc(*items, n * elem_size);
     if (p == NULL)
@@ -40,15 +48,10 @@ void *mf_alloc_lines(size_t n)
 
 int mf_array_reserve_lines(void **items, size_t *cap, size_t need, size_t elem_size)
 {
+    size_t n;
     if (need <= *cap)
         return 0;
-    size_t n = *cap ? *cap : 16;
-    while (n < need) {
-        if (n > SIZE_MAX / 2)
-            return MF_ENOMEM;
-        n *= 2;
-    }
-    if (elem_size != 0 && n > SIZE_MAX / elem_size)
+    if (grown(*cap, need, elem_size, &n) < 0)
         return MF_ENOMEM;
     void *p = mf_alloc_lines(n * elem_size);
     if (p == NULL)

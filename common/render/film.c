@@ -44,24 +44,6 @@ void mf_film_clear(struct mf_film *film)
     film->nonfinite = 0;
 }
 
-int mf_film_splat(struct mf_film *film, float x, float y, struct mf_rgb v)
-{
-    if (!mf_rgb_is_finite(v)) {
-        film->nonfinite++;
-        return 1;
-    }
-    if (!(x >= 0.0f && y >= 0.0f))
-        return 0;
-    int px = (int)x, py = (int)y;
-    if (px >= film->width || py >= film->height)
-        return 0;
-    double *d = film->rgb + 3 * ((size_t)py * (size_t)film->width + (size_t)px);
-    d[0] += (double)v.r;
-    d[1] += (double)v.g;
-    d[2] += (double)v.b;
-    return 0;
-}
-
 int mf_film_splat_pixel(struct mf_film *film, int px, int py, struct mf_rgb v)
 {
     if (!mf_rgb_is_finite(v)) {
@@ -73,6 +55,20 @@ int mf_film_splat_pixel(struct mf_film *film, int px, int py, struct mf_rgb v)
     d[1] += (double)v.g;
     d[2] += (double)v.b;
     return 0;
+}
+
+int mf_film_splat(struct mf_film *film, float x, float y, struct mf_rgb v)
+{
+    if (!mf_rgb_is_finite(v)) {
+        film->nonfinite++;
+        return 1;
+    }
+    if (!(x >= 0.0f && y >= 0.0f))
+        return 0;
+    int px = (int)x, py = (int)y;
+    if (px >= film->width || py >= film->height)
+        return 0;
+    return mf_film_splat_pixel(film, px, py, v);
 }
 
 void mf_film_splat_all(struct mf_film *film, const struct mf_splats *s, float scale)
