@@ -25,6 +25,13 @@ static inline uint64_t mf_rng_hash3(uint64_t a, uint64_t b, uint64_t c)
     return mf_rng_mix64(mf_rng_mix64(mf_rng_mix64(a) ^ b) ^ c);
 }
 
+/* A uniform double in [0, 1) with 53 bits of mf_rng_hash3(a, b, c): the
+ * same draw for the same keys in every run (per-pixel roulettes). */
+static inline double mf_rng_hash_unit(uint64_t a, uint64_t b, uint64_t c)
+{
+    return (double)(mf_rng_hash3(a, b, c) >> 11) * 0x1.0p-53;
+}
+
 static inline uint32_t mf_rng_next_u32(struct mf_rng *r)
 {
     uint64_t old = r->state;

@@ -185,7 +185,7 @@ enum { DIRECT_BATCHES = MF_DIRECT_BATCHES, DIRECT_PILOT_SPP = 2, DIRECT_MAX_PIXE
 /* Whether a dark pixel takes part in batch b (probability q). */
 static int dark_pixel_sampled(uint64_t seed, int b, size_t p, double q)
 {
-    return (double)(mf_rng_hash3(seed, 0xd3u + (uint64_t)b, p) >> 11) * 0x1.0p-53 < q;
+    return mf_rng_hash_unit(seed, 0xd3u + (uint64_t)b, p) < q;
 }
 
 /* Samples per batch (base), the dark pixels' share q, and the pixels'

@@ -44,7 +44,7 @@ static int batch_spp(const struct mf_engine_options *opt, double share, double p
 static void roulette(uint32_t *pixel_spp, size_t pixels, uint64_t seed, uint64_t key, double q)
 {
     for (size_t p = 0; p < pixels; p++)
-        pixel_spp[p] = (double)(mf_rng_hash3(seed, key, p) >> 11) * 0x1.0p-53 < q;
+        pixel_spp[p] = mf_rng_hash_unit(seed, key, p) < q;
 }
 
 /* Adds a batch's film of spp samples a pixel (with roulette, pixel_spp

@@ -115,12 +115,16 @@ int mf_delta_codec_encode(struct mf_delta_encoding *e, const float *rgb, int wid
     if (!known_codec(codec))
         return MF_EPROTO;
     e->codec = codec;
+    /* A raw tile needs only its gathered floats: no zstd context, planes
+     * or output buffer for each delta. */
     size_t most = (size_t)tile * (size_t)tile * 3;
-    struct scratch s = {ZSTD_createCCtx(), malloc(most * sizeof(float)), malloc(most * 4), NULL,
+    int zstd = codec != MF_DELTA_CODEC_RAW;
+    struct scratch s = {zstd ? ZSTD_createCCtx() : NULL, malloc(most * sizeof(float)),
+                        zstd ? malloc(most * 4) : NULL, NULL,
                         ZSTD_compressBound(most * sizeof(float))};
-    s.packed = malloc(s.bound);
+    s.packed = zstd ? malloc(s.bound) : NULL;
     size_t arena_cap = 0, tiles_cap = 0;
-    rc = s.cctx && s.tile && s.plane && s.packed ? 0 : MF_ENOMEM;
+    rc = s.tile && (!zstd || (s.cctx && s.plane && s.packed)) ? 0 : MF_ENOMEM;
     uint32_t total = e->grid.cols * e->grid.rows;
     for (uint32_t i = 0; i < total && rc == 0; i++) {
         struct mf_delta_rect r = mf_delta_codec_rect(&e->grid, i);
@@ -181,6 +185,8 @@ int mf_delta_codec_decoder_init(struct mf_delta_decoder *d, int width, int heigh
     if (mf_delta_codec_check_kind(&d->grid, width, height, tile, codec, why, why_len) < 0)
         return MF_EPROTO;
     d->codec = codec;
+    if (codec == MF_DELTA_CODEC_RAW)
+        return 0; /* decoded by a copy: no zstd context or planes */
     d->dctx = ZSTD_createDCtx();
     d->planes = malloc((size_t)tile * (size_t)tile * 3 * sizeof(float));
     return d->dctx && d->planes ? 0 : MF_ENOMEM;

@@ -44,16 +44,21 @@ void mf_film_clear(struct mf_film *film)
     film->nonfinite = 0;
 }
 
+static void add_at(struct mf_film *film, int px, int py, struct mf_rgb v)
+{
+    double *d = film->rgb + 3 * ((size_t)py * (size_t)film->width + (size_t)px);
+    d[0] += (double)v.r;
+    d[1] += (double)v.g;
+    d[2] += (double)v.b;
+}
+
 int mf_film_splat_pixel(struct mf_film *film, int px, int py, struct mf_rgb v)
 {
     if (!mf_rgb_is_finite(v)) {
         film->nonfinite++;
         return 1;
     }
-    double *d = film->rgb + 3 * ((size_t)py * (size_t)film->width + (size_t)px);
-    d[0] += (double)v.r;
-    d[1] += (double)v.g;
-    d[2] += (double)v.b;
+    add_at(film, px, py, v);
     return 0;
 }
 
@@ -66,9 +71,9 @@ int mf_film_splat(struct mf_film *film, float x, float y, struct mf_rgb v)
     if (!(x >= 0.0f && y >= 0.0f))
         return 0;
     int px = (int)x, py = (int)y;
-    if (px >= film->width || py >= film->height)
-        return 0;
-    return mf_film_splat_pixel(film, px, py, v);
+    if (px < film->width && py < film->height)
+        add_at(film, px, py, v);
+    return 0;
 }
 
 void mf_film_splat_all(struct mf_film *film, const struct mf_splats *s, float scale)

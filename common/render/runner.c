@@ -184,7 +184,7 @@ int mf_runner_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
         return MF_ENOMEM;
     memset(ws, 0, (size_t)n * sizeof(*ws));
     double t0 = mf_clock_now();
-    int started = 0, rc = 0;
+    int started = 0, rc = 0, in_place = opt->algo == MF_ALGO_PT;
     for (; started < n; started++) {
         struct worker *w = &ws[started];
         w->sh = &sh;
@@ -196,12 +196,12 @@ int mf_runner_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
          * nonfinite count of its own): no film of the whole image per
          * thread to clear and add, which cost more than a sparse pass's
          * samples on a large film. BDPT's light paths splat anywhere. */
-        if (opt->algo == MF_ALGO_PT)
+        if (in_place)
             w->film = (struct mf_film){film->width, film->height, film->rgb, 0};
         else if ((rc = mf_film_init(&w->film, film->width, film->height)) < 0)
             break;
         if (pthread_create(&w->thread, NULL, on_worker_start, w) != 0) {
-            if (opt->algo != MF_ALGO_PT)
+            if (!in_place)
                 mf_film_close(&w->film);
             rc = MF_ENOMEM;
             break;
@@ -214,7 +214,7 @@ int mf_runner_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
     memset(res, 0, sizeof(*res));
     for (int i = 0; i < started; i++) {
         pthread_join(ws[i].thread, NULL);
-        if (opt->algo == MF_ALGO_PT) {
+        if (in_place) {
             film->nonfinite += ws[i].film.nonfinite;
         } else {
             mf_film_add(film, &ws[i].film);
