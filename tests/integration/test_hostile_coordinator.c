@@ -371,9 +371,8 @@ static void a_worker_keeps_its_cache_under_its_cap(void **state)
         /* Its first delta: the lease ran, so its blob is no longer
          * waited for. The previous lease's flood of deltas may still be
          * queued ahead of it: on a loaded machine (the whole suite on 2
-         * cores) reading past it took more than 20 s once, and more than
-         * 60 s once (2026-12-25, alone it takes under 10 s). */
-        double end = mf_clock_now() + 120;
+         * cores) reading past it took more than 20 s once. */
+        double end = mf_clock_now() + 60;
         int ran = 0;
         while (!ran && mf_clock_now() < end) {
             e = wt_next(&c, end - mf_clock_now(), NULL);
