@@ -23,6 +23,7 @@ struct round {
     atomic_size_t next;
     uint64_t per_chain;
     atomic_int error;
+    atomic_int advanced; /* some chain made mutations */
 };
 
 struct round_arg {
@@ -88,6 +89,7 @@ static void *on_round_thread(void *arg)
         if (rc == 0 && ch->started && ch->c.c_cur > 0.0f) {
             rc = mf_chain_run(&ch->c, mw, s, r->per_chain, &ls->film);
             ls->mutations += r->per_chain;
+            atomic_store_explicit(&r->advanced, 1, memory_order_relaxed);
         }
         pthread_mutex_unlock(&ls->lock);
         if (rc < 0)
@@ -256,15 +258,36 @@ static void idle(struct mf_worker *w)
     pthread_cond_timedwait(&w->cond, &w->lock, &ts);
 }
 
+/* A round in which no chain moved (every chain stuck at C* = 0, or none
+ * started) took no time: the next one waits out a delta period, or until
+ * a lease comes, ends or the worker stops. Without the wait such a lease
+ * sent a delta a round, as fast as the worker could make them (a spinning
+ * core, and up to the queue cap of deltas ahead of any other lease's). */
+static void pause_after_idle_round(struct mf_worker *w)
+{
+    pthread_mutex_lock(&w->lock);
+    if (!atomic_load(&w->quit) && !atomic_load(&w->draining)) {
+        struct timespec ts;
+        clock_gettime(CLOCK_REALTIME, &ts);
+        double s = (double)ts.tv_sec + ts.tv_nsec * 1e-9 + w->opt.delta_seconds;
+        ts.tv_sec = (time_t)s;
+        ts.tv_nsec = (long)((s - (double)ts.tv_sec) * 1e9);
+        pthread_cond_timedwait(&w->cond, &w->lock, &ts);
+    }
+    pthread_mutex_unlock(&w->lock);
+}
+
 /* One round: per_chain mutations of every chain of the n leases, spread
- * over the render threads. Returns its wall time. */
+ * over the render threads. Returns its wall time; *advanced says whether
+ * any chain made mutations. */
 static double run_round(struct mf_worker *w, struct wlease **ls, size_t n, size_t most,
-                        uint64_t per_chain)
+                        uint64_t per_chain, int *advanced)
 {
     struct round r = {
         .w = w, .leases = ls, .lease_count = n, .items = n * most, .per_chain = per_chain};
     atomic_init(&r.next, 0);
     atomic_init(&r.error, 0);
+    atomic_init(&r.advanced, 0);
     struct round_arg args[64];
     pthread_t tids[64];
     int threads = w->threads < 64 ? w->threads : 64, started = 1;
@@ -282,6 +305,7 @@ static double run_round(struct mf_worker *w, struct wlease **ls, size_t n, size_
     double dt = mf_clock_now() - t0;
     if (atomic_load(&r.error))
         mf_log_error("worker: a chain failed: %s", mf_strerror(atomic_load(&r.error)));
+    *advanced = atomic_load(&r.advanced);
     return dt;
 }
 
@@ -334,9 +358,14 @@ static void *on_executor_thread(void *arg)
         pthread_mutex_unlock(&w->lock);
         if (cap && per_chain > cap)
             per_chain = cap;
-        double dt = run_round(w, ls, n, most, per_chain);
+        int advanced = 0;
+        double dt = run_round(w, ls, n, most, per_chain, &advanced);
         send_round(w, ls, n, dt);
         uv_async_send(&w->wake);
+        if (!advanced) {
+            pause_after_idle_round(w);
+            continue;
+        }
         per_chain = next_per_chain(w, ls, n, per_chain, dt);
     }
     free(ls);

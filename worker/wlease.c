@@ -270,6 +270,9 @@ void mf_wlease_end(struct mf_worker *w, const Metrofarm__V1__LeaseEnd *e)
             else if (l->state == LEASE_RUNNING)
                 l->state = LEASE_FLUSHING;
         }
+    /* An executor waiting out an idle round sends a flushed lease's last
+     * delta now. */
+    pthread_cond_signal(&w->cond);
     pthread_mutex_unlock(&w->lock);
     mf_log_info("worker: lease %llu epoch %llu ended: %s", (unsigned long long)e->lease,
                 (unsigned long long)e->epoch, e->reason ? e->reason : "");

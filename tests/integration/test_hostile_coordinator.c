@@ -369,9 +369,11 @@ static void a_worker_keeps_its_cache_under_its_cap(void **state)
         wt_serve_blob(&c, e->blob_request->request, sha, scene, BIG);
         mf_frame_free(e);
         /* Its first delta: the lease ran, so its blob is no longer
-         * waited for. The previous lease's flood of deltas may still be
-         * queued ahead of it: on a loaded machine (the whole suite on 2
-         * cores) reading past it took more than 20 s once. */
+         * waited for. The previous lease's deltas may be queued ahead of
+         * it: a delta a second now (see the pacing case below); before,
+         * a lease that made no mutation sent them as fast as they could be
+         * made, up to 256 MiB queued, and reading past them under load took
+         * longer than this wait. */
         double end = mf_clock_now() + 60;
         int ran = 0;
         while (!ran && mf_clock_now() < end) {
@@ -393,6 +395,49 @@ static void a_worker_keeps_its_cache_under_its_cap(void **state)
                   (unsigned long long)total);
     assert_true(has);
     assert_true(total <= (1u << 20));
+    mf_client_close(&c);
+    assert_int_equal(waitpid(child, NULL, WNOHANG), 0);
+}
+
+/* A lease whose only chain sees no light (the demo box has no emitter)
+ * makes no mutation: its rounds take no time. It still sends a delta a
+ * period (--delta-seconds, 1 s), not one a round: before, it sent deltas
+ * as fast as the worker could make them, about 256 MiB of them queued
+ * ahead of any other lease's, and a core spun on nothing. */
+static void a_worker_paces_a_lease_that_makes_no_mutation(void **state)
+{
+    (void)state;
+    struct mf_client c;
+    accept_proven(&c);
+    uint8_t sha[32];
+    mf_sha256(demo_scene, strlen(demo_scene), sha);
+    send_lease_of(&c, 61, 1, "dark", "s.json", "s.json", sha, strlen(demo_scene), 0);
+    mf_envelope_t *e = wt_expect(&c, WIRE(BLOB_REQUEST), 10);
+    wt_serve_blob(&c, e->blob_request->request, sha, demo_scene, strlen(demo_scene));
+    mf_frame_free(e);
+    /* From its first delta on, 2.5 s of frames. */
+    double first = 0.0, end = mf_clock_now() + 20;
+    int deltas = 0;
+    uint64_t mutations = 0;
+    while (mf_clock_now() < end) {
+        e = wt_next(&c, end - mf_clock_now(), NULL);
+        if (e && e->body_case == WIRE(FILM_DELTA) && e->film_delta->lease == 61) {
+            if (deltas++ == 0) {
+                first = mf_clock_now();
+                end = first + 2.5;
+            }
+            mutations += e->film_delta->mutations;
+        }
+        mf_frame_free(e);
+    }
+    print_message("deltas of a lease without mutations in 2.5 s after its first: %d (%llu "
+                  "mutations)\n",
+                  deltas, (unsigned long long)mutations);
+    assert_true(first > 0.0);
+    assert_int_equal(mutations, 0);
+    /* The first, then one a second; a little slack for a slow machine. */
+    assert_true(deltas >= 2);
+    assert_true(deltas <= 6);
     mf_client_close(&c);
     assert_int_equal(waitpid(child, NULL, WNOHANG), 0);
 }
@@ -557,6 +602,8 @@ int main(void)
         cmocka_unit_test_setup_teardown(a_worker_keeps_its_cache_under_its_cap,
                                         start_small_cache_worker, stop_worker),
         cmocka_unit_test_setup_teardown(a_worker_fetches_many_files_a_few_at_a_time, start_worker,
+                                        stop_worker),
+        cmocka_unit_test_setup_teardown(a_worker_paces_a_lease_that_makes_no_mutation, start_worker,
                                         stop_worker),
         cmocka_unit_test_setup_teardown(the_cli_accepts_only_a_coordinator_that_proves_the_token,
                                         start_listener, stop_worker),
