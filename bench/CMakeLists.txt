@@ -33,3 +33,5 @@ target_include_directories(bench_soak PRIVATE ${CMAKE_SOURCE_DIR}/tests/support)
 target_compile_definitions(bench_soak PRIVATE MF_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
   MF_COORD_BIN="$<TARGET_FILE:metrofarm-coordinator>" MF_WORKER_BIN="$<TARGET_FILE:metrofarm-worker>"
   MF_CLI_BIN="$<TARGET_FILE:metrofarm>")
+add_executable(bench_stats bench_stats.c)
+target_link_libraries(bench_stats PRIVATE mf_stats)

@@ -279,22 +279,30 @@ double mf_conv_error(const double *const *films, const uint64_t *mutations, int 
     double *l = malloc(2 * pixels * sizeof(double)), *var = l ? l + pixels : NULL;
     double merged_factor = scale / (double)total, rel = 0.0, most = 0.0;
     for (size_t p = 0; p < pixels; p++) {
-        double sum[3] = {0, 0, 0}, sum2[3] = {0, 0, 0}, merged[3] = {0, 0, 0};
+        /* Groups without mutations add nothing to the merged sums. The
+         * sums are named scalars, not arrays indexed by channel: as arrays
+         * the compiler kept them in memory, a store and a load per group
+         * and channel (the loop took 2.4 times as long). The arithmetic
+         * and its order are the same. */
+        double s0 = 0, s1 = 0, s2 = 0, q0 = 0, q1 = 0, q2 = 0, m0 = 0, m1 = 0, m2 = 0;
         double lsum = 0.0, lsum2 = 0.0;
-        /* Groups without mutations add nothing to the merged sums. */
         for (int g = 0; g < used; g++) {
             const double *d = film[g] + 3 * p;
-            double v[3];
-            for (int k = 0; k < 3; k++) {
-                v[k] = factor[g] * d[k];
-                merged[k] += d[k];
-                sum[k] += v[k];
-                sum2[k] += v[k] * v[k];
-            }
+            double f = factor[g], v[3] = {f * d[0], f * d[1], f * d[2]};
+            m0 += d[0];
+            m1 += d[1];
+            m2 += d[2];
+            s0 += v[0];
+            s1 += v[1];
+            s2 += v[2];
+            q0 += v[0] * v[0];
+            q1 += v[1] * v[1];
+            q2 += v[2] * v[2];
             double lv = lum(v);
             lsum += lv;
             lsum2 += lv * lv;
         }
+        double sum[3] = {s0, s1, s2}, sum2[3] = {q0, q1, q2}, merged[3] = {m0, m1, m2};
         double sev[3], img[3];
         for (int k = 0; k < 3; k++) {
             img[k] = merged_factor * merged[k];

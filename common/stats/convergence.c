@@ -211,12 +211,12 @@ static void keep_flag(struct mf_conv_summary *s, const struct mf_conv_flag *f)
 }
 
 /* R-hat and ESS of one tile's series (c->scratch is scratch). */
-static int tile_rhat(const struct mf_conv *c, int t, struct mf_rhat *r)
+static int tile_rhat(const struct mf_conv *c, struct mf_rhat_work *w, int t, struct mf_rhat *r)
 {
     for (int g = 0; g < c->groups; g++)
         memcpy(c->scratch + (size_t)g * c->batches, series_at(c, t, g),
                (size_t)c->batches * sizeof(double));
-    return mf_rhat_compute(c->scratch, c->groups, c->batches, r);
+    return mf_rhat_compute_in(w, c->scratch, r);
 }
 
 static double flag_bound(const struct mf_conv *c)
@@ -240,13 +240,15 @@ int mf_conv_diagnose_tiles(const struct mf_conv *c, struct mf_rhat *per_tile,
     if (c->batches < 4)
         return MF_EINVAL;
     double bound = flag_bound(c);
-    for (int t = 0; t < c->tiles; t++) {
-        int rc = tile_rhat(c, t, &per_tile[t]), by_rhat, by_ess;
-        if (rc < 0)
-            return rc;
+    struct mf_rhat_work w;
+    int rc = mf_rhat_work_init(&w, c->groups, c->batches);
+    for (int t = 0; rc == 0 && t < c->tiles; t++) {
+        int by_rhat, by_ess;
+        rc = tile_rhat(c, &w, t, &per_tile[t]);
         flagged[t] = (unsigned char)tile_flagged(c, &per_tile[t], bound, &by_rhat, &by_ess);
     }
-    return 0;
+    mf_rhat_work_close(&w);
+    return rc;
 }
 
 int mf_conv_diagnose(const struct mf_conv *c, struct mf_conv_summary *out)
@@ -261,12 +263,16 @@ int mf_conv_diagnose(const struct mf_conv *c, struct mf_conv_summary *out)
                                 .batches = c->batches};
     s.rhat_bound = flag_bound(c);
     double *ess = malloc((size_t)c->tiles * sizeof(double));
-    if (ess == NULL)
+    struct mf_rhat_work w;
+    if (ess == NULL || mf_rhat_work_init(&w, c->groups, c->batches) < 0) {
+        free(ess);
         return MF_ENOMEM;
+    }
     for (int t = 0; t < c->tiles; t++) {
         struct mf_rhat r;
-        int rc = tile_rhat(c, t, &r);
+        int rc = tile_rhat(c, &w, t, &r);
         if (rc < 0) {
+            mf_rhat_work_close(&w);
             free(ess);
             return rc;
         }
@@ -293,6 +299,7 @@ int mf_conv_diagnose(const struct mf_conv *c, struct mf_conv_summary *out)
             keep_flag(&s, &f);
         }
     }
+    mf_rhat_work_close(&w);
     qsort(ess, (size_t)c->tiles, sizeof(double), cmp_double);
     s.median_ess_bulk = ess[c->tiles / 2];
     free(ess);

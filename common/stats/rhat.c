@@ -72,39 +72,36 @@ static double normal_quantile(double p)
            (((((b[0] * r + b[1]) * r + b[2]) * r + b[3]) * r + b[4]) * r + 1);
 }
 
-/* x[0..s-1] with their indices, sorted by value; the caller frees it.
- * NULL when out of memory. */
-static struct ranked *sorted_with_indices(const double *x, int s)
+/* r[0..s-1] := x[0..s-1] with their indices, sorted by value (tmp: s
+ * more entries of scratch). */
+static void sort_with_indices(const double *x, int s, struct ranked *r, struct ranked *tmp)
 {
-    struct ranked *r = malloc(2 * (size_t)s * sizeof(*r));
-    if (r == NULL)
-        return NULL;
     for (int i = 0; i < s; i++) {
         r[i].v = x[i];
         r[i].i = i;
     }
-    sort_ranked(r, r + s, s);
-    return r;
+    sort_ranked(r, tmp, s);
 }
 
-/* Replaces x[0..s-1] by normal scores of their ranks, ties averaged. */
-static int rank_normalize(double *x, int s)
+/* The normal score of 1-based rank among s draws. */
+static double normal_score(double rank, int s)
 {
-    struct ranked *r = sorted_with_indices(x, s);
-    if (r == NULL)
-        return MF_ENOMEM;
+    return normal_quantile((rank - 0.375) / (s + 0.25));
+}
+
+/* Replaces x[0..s-1], sorted in r, by normal scores of their ranks, ties
+ * averaged; scores[i] is rank i + 1's (an untied draw's). */
+static void rank_normalize_sorted(double *x, const struct ranked *r, int s, const double *scores)
+{
     for (int i = 0; i < s;) {
         int j = i;
         while (j + 1 < s && r[j + 1].v == r[i].v)
             j++;
-        double rank = 0.5 * (i + j) + 1.0; /* 1-based average rank */
-        double z = normal_quantile((rank - 0.375) / (s + 0.25));
+        double z = j == i ? scores[i] : normal_score(0.5 * (i + j) + 1.0, s);
         for (int k = i; k <= j; k++)
             x[r[k].i] = z;
         i = j + 1;
     }
-    free(r);
-    return 0;
 }
 
 /* Split-R-hat of m chains of n draws (n >= 2). */
@@ -202,18 +199,6 @@ static void split(const double *src, int m, int n, double *dst)
     }
 }
 
-/* Sorts x[0..s-1] in place. */
-static int sort_values(double *x, int s)
-{
-    struct ranked *r = sorted_with_indices(x, s);
-    if (r == NULL)
-        return MF_ENOMEM;
-    for (int i = 0; i < s; i++)
-        x[i] = r[i].v;
-    free(r);
-    return 0;
-}
-
 /* Quantile q of already sorted values. */
 static double quantile_sorted(const double *sorted, int s, double q)
 {
@@ -223,21 +208,66 @@ static double quantile_sorted(const double *sorted, int s, double q)
     return i + 1 < s ? sorted[i] * (1 - f) + sorted[i + 1] * f : sorted[s - 1];
 }
 
-int mf_rhat_compute(const double *draws, int m, int n, struct mf_rhat *out)
+int mf_rhat_work_init(struct mf_rhat_work *w, int m, int n)
 {
+    memset(w, 0, sizeof(*w));
     if (m < 1 || n < 4)
         return MF_EINVAL;
-    int h = n / 2, m2 = 2 * m, s = m2 * h;
-    double *z = malloc((size_t)s * sizeof(double) * 3);
-    if (z == NULL)
-        return MF_ENOMEM;
-    double *fold = z + s, *tmp = z + 2 * s;
-    split(draws, m, n, z);
-    memcpy(tmp, z, (size_t)s * sizeof(double));
-    if (sort_values(tmp, s) < 0) {
-        free(z);
+    int s = 2 * m * (n / 2);
+    w->m = m;
+    w->n = n;
+    w->z = malloc((size_t)s * 4 * sizeof(double));
+    w->ranked = malloc((size_t)s * 2 * sizeof(struct ranked));
+    if (w->z == NULL || w->ranked == NULL) {
+        mf_rhat_work_close(w);
         return MF_ENOMEM;
     }
+    w->scores = w->z + 3 * (size_t)s;
+    for (int i = 0; i < s; i++)
+        w->scores[i] = normal_score(i + 1.0, s);
+    return 0;
+}
+
+void mf_rhat_work_close(struct mf_rhat_work *w)
+{
+    free(w->z);
+    free(w->ranked);
+    memset(w, 0, sizeof(*w));
+}
+
+/* out[0..s-1] := the folded draws |z - med| with their indices, sorted,
+ * from r, the draws sorted: below the median they run down from it, at
+ * and above it up, so the sort is one merge of the two runs (rounding is
+ * monotonic, so each run is in order), not a second sort. */
+static void fold_sorted(const struct ranked *r, int s, double med, struct ranked *out)
+{
+    int k = 0;
+    while (k < s && r[k].v < med)
+        k++;
+    int lo = k - 1, hi = k, o = 0;
+    while (lo >= 0 || hi < s) {
+        double a = lo >= 0 ? fabs(r[lo].v - med) : HUGE_VAL;
+        double b = hi < s ? fabs(r[hi].v - med) : HUGE_VAL;
+        if (hi >= s || (lo >= 0 && a < b)) {
+            out[o++] = (struct ranked){a, r[lo--].i};
+        } else {
+            out[o++] = (struct ranked){b, r[hi++].i};
+        }
+    }
+}
+
+/* The split draws are sorted once: the sort gives the quantiles for the
+ * folding and the tail indicators, the bulk ranks and the folded draws'
+ * order. */
+int mf_rhat_compute_in(struct mf_rhat_work *w, const double *draws, struct mf_rhat *out)
+{
+    int m = w->m, n = w->n, h = n / 2, m2 = 2 * m, s = m2 * h;
+    double *z = w->z, *fold = z + s, *tmp = z + 2 * s;
+    struct ranked *r = w->ranked, *rtmp = r + s;
+    split(draws, m, n, z);
+    sort_with_indices(z, s, r, rtmp);
+    for (int i = 0; i < s; i++)
+        tmp[i] = r[i].v;
     double med = quantile_sorted(tmp, s, 0.5);
     double q05 = quantile_sorted(tmp, s, 0.05), q95 = quantile_sorted(tmp, s, 0.95);
     for (int i = 0; i < s; i++)
@@ -249,17 +279,24 @@ int mf_rhat_compute(const double *draws, int m, int n, struct mf_rhat *out)
     for (int i = 0; i < s; i++)
         tmp[i] = z[i] >= q95 ? 1.0 : 0.0;
     double ess_hi = ess_of(tmp, m2, h);
-    int rc = rank_normalize(z, s);
+    fold_sorted(r, s, med, rtmp);
+    rank_normalize_sorted(z, r, s, w->scores);
+    rank_normalize_sorted(fold, rtmp, s, w->scores);
+    out->rhat_bulk = rhat_of(z, m2, h, NULL, NULL);
+    out->rhat_tail = rhat_of(fold, m2, h, NULL, NULL);
+    out->rhat = fmax(out->rhat_bulk, out->rhat_tail);
+    out->ess_bulk = ess_of(z, m2, h);
+    out->ess_tail = fmin(ess_lo, ess_hi);
+    return 0;
+}
+
+int mf_rhat_compute(const double *draws, int m, int n, struct mf_rhat *out)
+{
+    struct mf_rhat_work w;
+    int rc = mf_rhat_work_init(&w, m, n);
     if (rc == 0)
-        rc = rank_normalize(fold, s);
-    if (rc == 0) {
-        out->rhat_bulk = rhat_of(z, m2, h, NULL, NULL);
-        out->rhat_tail = rhat_of(fold, m2, h, NULL, NULL);
-        out->rhat = fmax(out->rhat_bulk, out->rhat_tail);
-        out->ess_bulk = ess_of(z, m2, h);
-        out->ess_tail = fmin(ess_lo, ess_hi);
-    }
-    free(z);
+        rc = mf_rhat_compute_in(&w, draws, out);
+    mf_rhat_work_close(&w);
     return rc;
 }
 

@@ -14,6 +14,19 @@ struct mf_rhat {
  * R-hat 1 and ESS m * n. Returns 0, or MF_EINVAL / MF_ENOMEM. */
 int mf_rhat_compute(const double *draws, int m, int n, struct mf_rhat *out);
 
+/* Scratch for many computations of one shape (m chains of n draws): the
+ * normal scores of the ranks and the buffers, made once instead of every
+ * call (a diagnosis computes one per tile). mf_rhat_compute_in gives
+ * mf_rhat_compute's numbers, bit for bit. */
+struct mf_rhat_work {
+    int m, n;
+    double *z, *scores;
+    void *ranked;
+};
+int mf_rhat_work_init(struct mf_rhat_work *w, int m, int n);
+void mf_rhat_work_close(struct mf_rhat_work *w);
+int mf_rhat_compute_in(struct mf_rhat_work *w, const double *draws, struct mf_rhat *out);
+
 /* The R-hat that mf_rhat_compute's bulk (or tail) R-hat of m chains of n
  * draws exceeds with probability p when all draws are independent and
  * identically distributed (chains that mix). Rank normalization makes the
