@@ -70,7 +70,7 @@ static void *on_round_thread(void *arg)
     struct round *r = ra->r;
     for (;;) {
         size_t k = atomic_fetch_add(&r->next, 1);
-        if (k >= r->items || atomic_load(&r->error))
+        if (k >= r->items || atomic_load(&r->error) || atomic_load(&r->w->cut))
             break;
         /* Item k: chain k / n of lease k % n, so that consecutive items
          * belong to different leases and threads rarely wait for one
@@ -331,6 +331,9 @@ static void *on_executor_thread(void *arg)
     size_t ls_cap = 0;
     while (!atomic_load(&w->quit)) {
         pthread_mutex_lock(&w->lock);
+        /* Ends from here on cut the coming round; those before are
+         * flushed and reaped now. */
+        atomic_store(&w->cut, 0);
         flush_leases(w);
         reap(w);
         size_t n = 0, most = 0;
@@ -366,7 +369,9 @@ static void *on_executor_thread(void *arg)
             pause_after_idle_round(w);
             continue;
         }
-        per_chain = next_per_chain(w, ls, n, per_chain, dt);
+        /* A cut round's time says nothing of a whole one's. */
+        if (!atomic_load(&w->cut))
+            per_chain = next_per_chain(w, ls, n, per_chain, dt);
     }
     free(ls);
     return NULL;
@@ -390,6 +395,7 @@ void mf_executor_wake(struct mf_worker *w)
 void mf_executor_stop(struct mf_worker *w)
 {
     atomic_store(&w->quit, 1);
+    atomic_store(&w->cut, 1);
     mf_executor_wake(w);
     if (w->executor_started)
         pthread_join(w->executor, NULL);

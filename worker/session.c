@@ -250,6 +250,7 @@ static void on_stop(uv_async_t *a)
         return;
     mf_log_info("worker %s: stopping: sending the last deltas and returning the leases", w->name);
     uv_timer_stop(&w->retry);
+    atomic_store(&w->cut, 1);
     mf_executor_wake(w);
     /* Give up on an unresponsive socket after 5 s. */
     uv_timer_start(&w->drain_timer, on_drain_timer, 5000, 100);

@@ -270,8 +270,11 @@ void mf_wlease_end(struct mf_worker *w, const Metrofarm__V1__LeaseEnd *e)
             else if (l->state == LEASE_RUNNING)
                 l->state = LEASE_FLUSHING;
         }
-    /* An executor waiting out an idle round sends a flushed lease's last
-     * delta now. */
+    /* The round under way stops after its chain segments, and an
+     * executor waiting out an idle round wakes: a flushed lease's last
+     * delta goes now, not after a round (rounds of a megapixel film's
+     * leases last seconds: the job's end waited for them). */
+    atomic_store(&w->cut, 1);
     pthread_cond_signal(&w->cond);
     pthread_mutex_unlock(&w->lock);
     mf_log_info("worker: lease %llu epoch %llu ended: %s", (unsigned long long)e->lease,
@@ -285,6 +288,7 @@ void mf_wlease_drop_all(struct mf_worker *w)
     pthread_mutex_lock(&w->lock);
     for (struct wlease *l = w->leases; l; l = l->next)
         l->state = LEASE_ENDED;
+    atomic_store(&w->cut, 1);
     pthread_mutex_unlock(&w->lock);
     while (w->pending) {
         struct pending *p = w->pending;
