@@ -145,8 +145,7 @@ static void on_tick(uv_timer_t *t)
         /* Hourly, or more often for a retention shorter than a day. */
         co->next_retention = now + fmin(3600.0, fmax(0.5, co->opt.keep_days * 86400.0 / 8));
     }
-    if (now - co->last_stats >= co->opt.stats_interval)
-        finish_tick(co, now);
+    finish_tick(co, now, now - co->last_stats >= co->opt.stats_interval);
     checkpoint_tick(co, now);
 }
 

@@ -180,6 +180,7 @@ struct job {
     struct mf_bvh *bvh;
     int looked;  /* the second look has run (or was left out) */
     int looking; /* it is on the thread pool: finish_stop waits for it */
+    int ending;  /* the final measure and the result files are on the thread pool */
     struct mf_mlt_setup setup;
     struct mf_engine_prep prep;
     struct mf_sched_job sj;
@@ -446,8 +447,9 @@ void finish_stats_now(struct job *j);
 /* The end finish_stop or finish_fail put off while merges ran. */
 void finish_end_now(struct job *j);
 uint64_t finish_mutations(const struct job *j);
-/* Runs every stats_interval from the tick: rates, budgets, statistics. */
-void finish_tick(struct mf_coord *co, double now);
+/* Runs from every tick: budgets and stops; with stats_due (every
+ * stats_interval) also rates and statistics. */
+void finish_tick(struct mf_coord *co, double now, int stats_due);
 void finish_tell_watchers(struct job *j);
 void finish_fail(struct job *j, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
 void finish_stop(struct job *j, enum mf_engine_stop stop, enum mf_wire_job_state final);

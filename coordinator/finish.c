@@ -241,17 +241,14 @@ static uint64_t live_leases(const struct mf_sched_job *sj)
     return n;
 }
 
-static int write_results(struct job *j)
+/* The report, on the loop (it reads the job's counters and workers); the
+ * image files were written on the thread pool before it. */
+static int write_report(struct job *j)
 {
     struct mf_engine_result *r = &j->res;
-    char exr[4200], png[4200], rep[4200];
-    coord_result_path(j, "exr", exr, sizeof(exr));
-    coord_result_path(j, "png", png, sizeof(png));
+    char rep[4200];
     coord_result_path(j, "report", rep, sizeof(rep));
-    struct mf_exr_layer layers[2] = {{"", r->image}, {"stderr", r->stderr_rgb}};
-    int rc = mf_exr_write(exr, r->width, r->height, layers, 2);
-    if (rc == 0)
-        rc = mf_png_write_preview(png, r->width, r->height, r->image, 0.0f);
+    int rc = 0;
     struct mf_report_worker *ws = calloc(j->worker_count + 1, sizeof(*ws));
     double chain_s = r->chain_seconds > 0 ? r->chain_seconds : 1e-9;
     for (size_t i = 0; ws && i < j->worker_count; i++)
@@ -361,9 +358,9 @@ static void direct_only(struct job *j, size_t pixels)
  * more is admitted) and the rest runs once the merges are done. */
 void finish_stop(struct job *j, enum mf_engine_stop stop, enum mf_wire_job_state final)
 {
-    if (j->looking) {
-        /* The job ends when the look is done; a cancel meanwhile still
-         * ends it as cancelled. */
+    if (j->looking || j->ending) {
+        /* The job ends when the look (or the final measure) is done; a
+         * cancel meanwhile still ends it as cancelled. */
         if (final == JOB_CANCELLED) {
             j->end_stop = stop;
             j->end_final = final;
@@ -466,9 +463,131 @@ static int look_start(struct job *j, enum mf_engine_stop stop, enum mf_wire_job_
     return 1;
 }
 
+/* The final measure and the image files on the thread pool: at a
+ * megapixel the measure (its jackknife over the groups) and the EXR's
+ * compression take seconds, which held the loop (every other job's
+ * deltas and heartbeats) before. The merges are held and every lease
+ * has ended, so the films, the diagnosis's series and j->prep stand
+ * still; the work writes only its own result buffers, which the loop
+ * takes over when it is done (until then its readers see the last
+ * statistics' image). */
+struct final_work {
+    uv_work_t work;
+    struct job *job;
+    const double *films[256];
+    uint64_t mutations[256];
+    int chains;   /* the chains' light is measured; else the image is the direct pass */
+    int no_chain; /* because none ran before the budget ended */
+    struct mf_engine_result r;
+    struct mf_conv_summary conv;
+    int conv_valid;
+    int rc;
+    char exr[4200], png[4200];
+};
+
+static void final_free(struct final_work *w)
+{
+    free(w->r.image);
+    free(w->r.stderr_rgb);
+    free(w->r.group_rel_rms);
+    free(w);
+}
+
+static void on_final_work(uv_work_t *u)
+{
+    struct final_work *w = u->data;
+    struct job *j = w->job;
+    struct mf_engine_result *r = &w->r;
+    size_t pixels = (size_t)r->width * (size_t)r->height;
+    if (w->chains) {
+        mf_engine_chain_image(r, w->films, w->mutations, j->sj.groups, j->opt.tile, &j->prep);
+        w->conv_valid = mf_conv_diagnose(&j->conv, &w->conv) == 0;
+    }
+    if (j->prep.direct)
+        for (size_t i = 0; i < 3 * pixels; i++)
+            r->image[i] += j->prep.direct[i];
+    struct mf_exr_layer layers[2] = {{"", r->image}, {"stderr", r->stderr_rgb}};
+    w->rc = mf_exr_write(w->exr, r->width, r->height, layers, 2);
+    if (w->rc == 0)
+        w->rc = mf_png_write_preview(w->png, r->width, r->height, r->image, 0.0f);
+}
+
+/* Moves what the final measure found into the job's result. */
+static void take_final(struct job *j, struct final_work *w)
+{
+    struct mf_engine_result *r = &j->res, *f = &w->r;
+    free(r->image);
+    free(r->stderr_rgb);
+    free(r->group_rel_rms);
+    r->image = f->image;
+    r->stderr_rgb = f->stderr_rgb;
+    r->group_rel_rms = f->group_rel_rms;
+    f->image = f->stderr_rgb = NULL;
+    f->group_rel_rms = NULL;
+    if (!w->chains)
+        return;
+    r->est_relmse = f->est_relmse;
+    r->est_relmse_se = f->est_relmse_se;
+    r->est_top_share = f->est_top_share;
+    r->rel_error = f->rel_error;
+    r->direct_share = f->direct_share;
+    r->image_mean = f->image_mean;
+    r->image_mean_se = f->image_mean_se;
+    r->conv_valid = w->conv_valid;
+    r->conv = w->conv;
+    mf_report_flag_sentence(r, j->flags, sizeof(j->flags));
+    const struct mf_sched_counts *c = &j->sj.counts;
+    r->mutations = finish_mutations(j);
+    r->small_proposed = c->small_proposed;
+    r->small_accepted = c->small_accepted;
+    r->large_proposed = c->large_proposed;
+    r->large_accepted = c->large_accepted;
+    r->nonfinite = c->nonfinite;
+    r->replay_mismatches = j->prep.replay_mismatches + c->replay_mismatches;
+    r->reseeded_chains = j->prep.reseeded_chains;
+}
+
+static void on_final_done(uv_work_t *u, int status)
+{
+    struct final_work *w = u->data;
+    struct job *j = w->job;
+    j->ending = 0;
+    int rc = status < 0 ? MF_EIO : w->rc, no_chain = w->no_chain;
+    take_final(j, w);
+    final_free(w);
+    if (rc == 0)
+        rc = write_report(j);
+    enum mf_engine_stop stop = j->end_stop;
+    enum mf_wire_job_state final = j->end_final;
+    j->state = rc == 0 ? final : JOB_FAILED;
+    struct mf_engine_result *r = &j->res;
+    if (rc == 0)
+        snprintf(j->message, sizeof(j->message), "%s%s%s",
+                 final == JOB_CANCELLED ? "cancelled; " : "", mf_wire_stop_message(stop),
+                 no_chain ? " before any chain ran: the image is the direct pass only" : "");
+    else
+        snprintf(j->message, sizeof(j->message), "cannot write the results: %s", mf_strerror(rc));
+    mf_log_info("coordinator: job %s %s: %s (%.4g mutations, est. rel. error %.3g, %llu leases "
+                "re-issued, %llu stale deltas)",
+                j->id, mf_wire_job_state_name(j->state), j->message, (double)r->mutations,
+                r->rel_error, (unsigned long long)j->sj.counts.reissued,
+                (unsigned long long)j->sj.counts.stale);
+    merge_hold_end(j); /* the job no longer runs: nothing waits on the hold */
+    job_ended(j);
+}
+
+/* The job fails without results: why says what stood in the way. */
+static void end_unwritten(struct job *j, const char *why)
+{
+    j->state = JOB_FAILED;
+    snprintf(j->message, sizeof(j->message), "cannot write the results: %s", why);
+    mf_log_warn("coordinator: job %s failed: %s", j->id, j->message);
+    job_ended(j);
+}
+
 static void end_job(struct job *j, enum mf_engine_stop stop, enum mf_wire_job_state final)
 {
-    if (look_start(j, stop, final))
+    if (j->ending || look_start(j, stop, final))
         return;
     j->t_end = mf_clock_now();
     struct mf_engine_result *r = &j->res;
@@ -488,55 +607,50 @@ static void end_job(struct job *j, enum mf_engine_stop stop, enum mf_wire_job_st
     r->caustic = j->prep.caustic;
     r->chain_seconds = j->t_running > 0 ? j->t_end - j->t_running - r->look_seconds : 0.0;
     int rc = mf_engine_result_set_pool(r, &j->prep.pool);
-    if (r->image == NULL) {
-        r->image = calloc(3 * pixels, sizeof(float));
-        r->stderr_rgb = calloc(3 * pixels, sizeof(float));
+    struct final_work *w = rc == 0 ? calloc(1, sizeof(*w)) : NULL;
+    if (w) {
+        w->work.data = w;
+        w->job = j;
+        w->r.width = r->width;
+        w->r.height = r->height;
+        w->r.groups = r->groups;
+        w->r.image = calloc(3 * pixels, sizeof(float));
+        w->r.stderr_rgb = calloc(3 * pixels, sizeof(float));
+        w->r.group_rel_rms = calloc((size_t)r->groups + 1, sizeof(double));
+        coord_result_path(j, "exr", w->exr, sizeof(w->exr));
+        coord_result_path(j, "png", w->png, sizeof(w->png));
     }
-    if (r->group_rel_rms == NULL)
-        r->group_rel_rms = calloc((size_t)r->groups + 1, sizeof(double));
-    if (r->image == NULL || r->stderr_rgb == NULL || r->group_rel_rms == NULL)
-        rc = MF_ENOMEM;
+    if (w == NULL || w->r.image == NULL || w->r.stderr_rgb == NULL || w->r.group_rel_rms == NULL) {
+        if (w)
+            final_free(w);
+        end_unwritten(j, mf_strerror(MF_ENOMEM));
+        return;
+    }
     /* No chain ran (the budget ran out while workers were still loading):
      * the image is the direct pass alone, and the chains' error is not
      * measured (-1), rather than 0/0 in every statistic. */
     int no_chain = j->sj.groups > 0 && stop != MF_STOP_NO_LIGHT && finish_mutations(j) == 0;
     int passes = j->prep.caustic_on || j->prep.pool.tail_depth > 0; /* light of their own */
-    if (rc == 0 && (no_chain || (stop == MF_STOP_NO_LIGHT && passes)))
+    if (no_chain || (stop == MF_STOP_NO_LIGHT && passes))
         direct_only(j, pixels);
-    if (rc == 0 && j->sj.groups > 0 && stop != MF_STOP_NO_LIGHT && !no_chain) {
-        const double *films[256];
-        group_films(j, films);
-        mf_engine_chain_image(r, films, j->sj.mutations, j->sj.groups, j->opt.tile, &j->prep);
-        r->conv_valid = mf_conv_diagnose(&j->conv, &r->conv) == 0;
-        mf_report_flag_sentence(r, j->flags, sizeof(j->flags));
-        const struct mf_sched_counts *c = &j->sj.counts;
-        r->mutations = finish_mutations(j);
-        r->small_proposed = c->small_proposed;
-        r->small_accepted = c->small_accepted;
-        r->large_proposed = c->large_proposed;
-        r->large_accepted = c->large_accepted;
-        r->nonfinite = c->nonfinite;
-        r->replay_mismatches = j->prep.replay_mismatches + c->replay_mismatches;
-        r->reseeded_chains = j->prep.reseeded_chains;
+    w->no_chain = no_chain;
+    w->chains = j->sj.groups > 0 && stop != MF_STOP_NO_LIGHT && !no_chain;
+    if (w->chains) {
+        group_films(j, w->films);
+        memcpy(w->mutations, j->sj.mutations, (size_t)j->sj.groups * sizeof(uint64_t));
     }
-    if (rc == 0 && j->prep.direct)
-        for (size_t i = 0; i < 3 * pixels; i++)
-            r->image[i] += j->prep.direct[i];
-    if (rc == 0)
-        rc = write_results(j);
-    j->state = rc == 0 ? final : JOB_FAILED;
-    if (rc == 0)
-        snprintf(j->message, sizeof(j->message), "%s%s%s",
-                 final == JOB_CANCELLED ? "cancelled; " : "", mf_wire_stop_message(stop),
-                 no_chain ? " before any chain ran: the image is the direct pass only" : "");
-    else
-        snprintf(j->message, sizeof(j->message), "cannot write the results: %s", mf_strerror(rc));
-    mf_log_info("coordinator: job %s %s: %s (%.4g mutations, est. rel. error %.3g, %llu leases "
-                "re-issued, %llu stale deltas)",
-                j->id, mf_wire_job_state_name(j->state), j->message, (double)r->mutations,
-                r->rel_error, (unsigned long long)j->sj.counts.reissued,
-                (unsigned long long)j->sj.counts.stale);
-    job_ended(j);
+    j->end_stop = stop;
+    j->end_final = final;
+    if (uv_queue_work(&j->co->loop, &w->work, on_final_work, on_final_done) < 0) {
+        final_free(w);
+        end_unwritten(j, "the thread pool refused the work");
+        return;
+    }
+    j->ending = 1;
+    j->stopping = 1;
+    j->sj.frozen = 1;
+    snprintf(j->message, sizeof(j->message), "the final measure and the result files");
+    merge_hold_begin(j);
 }
 
 /* A job whose end waits for its merges gets no more statistics. */
@@ -545,13 +659,17 @@ static int merge_busy_ending(const struct job *j)
     return (j->merge.wants & MERGE_WANT_END) != 0;
 }
 
-/* Once per stats_interval, from the tick: the workers' rates, then for
- * each running job the end of its stop, a budget reached, or its
- * statistics. */
-void finish_tick(struct mf_coord *co, double now)
+/* From every tick (100 ms): for each running job the end of its stop or
+ * a budget reached; once per stats_interval (stats_due) also the
+ * workers' rates and the jobs' statistics. Before, budgets were checked
+ * at the statistics' cadence, so a job could run a second past its time
+ * budget. */
+void finish_tick(struct mf_coord *co, double now, int stats_due)
 {
-    update_rates(co, now - co->last_stats);
-    co->last_stats = now;
+    if (stats_due) {
+        update_rates(co, now - co->last_stats);
+        co->last_stats = now;
+    }
     for (size_t i = 0; i < co->job_count; i++) {
         struct job *j = co->jobs[i];
         if (j->state != JOB_RUNNING)
@@ -568,7 +686,7 @@ void finish_tick(struct mf_coord *co, double now)
                 finish_stop(j, j->stop_reason, JOB_DONE);
         } else if (mf_stop_check(&j->opt, &budgets, &why)) {
             job_begin_stop(j, why);
-        } else if (now >= j->next_stats && !merge_busy_ending(j)) {
+        } else if (stats_due && now >= j->next_stats && !merge_busy_ending(j)) {
             /* About once a second; once the job's merges on the thread
              * pool are done (the statistics read the films). */
             j->next_stats = now + co->opt.stats_interval - 0.05;

@@ -148,7 +148,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         off += take;
         settle(co);
     }
-    finish_tick(co, mf_clock_now());
+    finish_tick(co, mf_clock_now(), 1);
     lease_expire(co);
     settle(co);
     mf_coord_destroy(co);
