@@ -103,9 +103,15 @@ static int random_walk(struct mf_path_ctx *ctx, struct mf_sampler *sampler, enum
         v->p = hit.p;
         v->n = hit.n;
         v->err = hit.err;
-        v->wo = mf_v3_neg(dir);
-        v->frame = mf_surface_frame(s, &hit);
-        v->wo_local = mf_frame_to_local(&v->frame, v->wo);
+        /* The frame and wo_local from locals, then stored: reading them
+         * back from the vertex just written made the loads wait on the
+         * stores (partly overlapping, so not forwarded). */
+        struct mf_v3 wo_world = mf_v3_neg(dir);
+        struct mf_frame frame = mf_surface_frame(s, &hit);
+        struct mf_v3 wo_local = mf_frame_to_local(&frame, wo_world);
+        v->wo = wo_world;
+        v->frame = frame;
+        v->wo_local = wo_local;
         v->beta = beta;
         v->light = hit.light;
         v->delta = mf_bsdf_is_delta(mat);
