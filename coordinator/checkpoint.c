@@ -459,6 +459,10 @@ static void unresume(struct job *j)
     if (j->conv_ready)
         mf_conv_close(&j->conv);
     j->conv_ready = 0;
+    free(j->tile_rhat);
+    free(j->tile_flag);
+    j->tile_rhat = NULL;
+    j->tile_flag = NULL;
     checkpoint_job_ended(j); /* of the pool that is thrown away */
 }
 

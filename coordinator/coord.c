@@ -98,6 +98,8 @@ void coord_job_free(struct job *j)
     mf_sched_job_close(&j->sj);
     if (j->conv_ready)
         mf_conv_close(&j->conv);
+    free(j->tile_rhat);
+    free(j->tile_flag);
     mf_conv_sums_close(&j->sums);
     free(j->image);
     free(j->se);

@@ -186,6 +186,11 @@ struct job {
     struct mf_sched_job sj;
     struct mf_conv conv;
     int conv_ready;
+    /* The last statistics' diagnosis of every tile (conv.tiles entries;
+     * NULL before the first with 4 batches), for the dashboard: the
+     * diagnosis runs on the thread pool, which adds conv's batches. */
+    struct mf_rhat *tile_rhat;
+    unsigned char *tile_flag;
     struct mf_conv_sums sums; /* the statistics' per-tile and per-region sums (finish.c) */
     float *image, *se;
     /* Per group, from the last statistics update: the image mean (b* in

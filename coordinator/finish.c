@@ -68,6 +68,13 @@ struct stats_work {
     uint64_t mutations[256];
     float *image; /* the loop's previous image, swapped in when done */
     struct mf_stop_error e;
+    /* R-hat's batch and the diagnosis, on the pool: at a megapixel and
+     * 64 batches the diagnosis of 4096 tiles takes about 0.2 s, which
+     * held the loop every round before. */
+    struct mf_conv_summary conv;
+    int conv_valid;
+    struct mf_rhat *tile_rhat;
+    unsigned char *tile_flag;
     double *rms, *means, *gm; /* groups, groups, groups x regions */
     double region_mean[JOB_REGIONS_X * JOB_REGIONS_Y], region_sd[JOB_REGIONS_X * JOB_REGIONS_Y];
     int sums;
@@ -80,11 +87,15 @@ static void stats_free(struct stats_work *w)
         return;
     free(w->image);
     free(w->rms);
+    free(w->tile_rhat);
+    free(w->tile_flag);
     free(w);
 }
 
 /* On the thread pool: reads the films and the job's setup, which nothing
- * changes meanwhile; writes only w and j->sums (which only this reads). */
+ * changes meanwhile; writes only w, j->sums, j->conv and
+ * j->last_batch_mutations (which only the statistics use, one at a time;
+ * the loop's readers take the diagnosis from w once it is done). */
 static void on_stats_work(uv_work_t *u)
 {
     struct stats_work *w = u->data;
@@ -100,6 +111,14 @@ static void on_stats_work(uv_work_t *u)
                                   w->region_sd);
     }
     mf_stop_measure(w->films, w->mutations, G, &j->prep, w->image, NULL, &w->e);
+    uint64_t total = 0;
+    for (int g = 0; g < G; g++)
+        total += w->mutations[g];
+    if (w->sums && total > j->last_batch_mutations) {
+        mf_conv_add_batch_sums(&j->conv, &j->sums, w->mutations);
+        j->last_batch_mutations = total;
+    }
+    w->conv_valid = mf_conv_diagnose_all(&j->conv, &w->conv, w->tile_rhat, w->tile_flag) == 0;
     w->seconds = mf_clock_now() - t0;
 }
 
@@ -133,12 +152,17 @@ static void stats_apply(struct job *j, struct stats_work *w)
     uint64_t total = 0;
     for (int g = 0; g < G; g++)
         total += w->mutations[g];
-    if (w->sums && total > j->last_batch_mutations) {
-        mf_conv_add_batch_sums(&j->conv, &j->sums, w->mutations);
-        j->last_batch_mutations = total;
-    }
     struct mf_engine_result *r = &j->res;
-    r->conv_valid = mf_conv_diagnose(&j->conv, &r->conv) == 0;
+    r->conv_valid = w->conv_valid;
+    if (w->conv_valid) {
+        r->conv = w->conv;
+        struct mf_rhat *tr = j->tile_rhat;
+        unsigned char *tf = j->tile_flag;
+        j->tile_rhat = w->tile_rhat;
+        j->tile_flag = w->tile_flag;
+        w->tile_rhat = tr;
+        w->tile_flag = tf;
+    }
     mf_report_flag_sentence(r, j->flags, sizeof(j->flags));
     float *image = j->image;
     j->image = w->image;
@@ -209,6 +233,10 @@ void finish_stats_now(struct job *j)
         goto fail;
     w->means = w->rms + G;
     w->gm = w->means + G;
+    w->tile_rhat = malloc((size_t)j->conv.tiles * sizeof(*w->tile_rhat));
+    w->tile_flag = malloc((size_t)j->conv.tiles);
+    if (w->tile_rhat == NULL || w->tile_flag == NULL)
+        goto fail;
     w->sums = j->sums.tile_sum != NULL ||
               mf_conv_sums_init(&j->sums, G, j->prep.width, j->prep.height, j->opt.tile,
                                 JOB_REGIONS_X, JOB_REGIONS_Y) == 0;

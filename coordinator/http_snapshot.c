@@ -149,19 +149,15 @@ static json_t *regions_json(const struct job *j)
     return out;
 }
 
-/* R-hat and bulk and tail ESS of every tile, and which are flagged. */
+/* R-hat and bulk and tail ESS of every tile, and which are flagged, from
+ * the last statistics (the diagnosis is theirs, on the thread pool). */
 static json_t *tiles_json(const struct job *j)
 {
     const struct mf_conv *c = &j->conv;
-    if (!j->conv_ready || c->batches < 4)
+    const struct mf_rhat *r = j->tile_rhat;
+    const unsigned char *flag = j->tile_flag;
+    if (!j->conv_ready || r == NULL || flag == NULL)
         return json_null();
-    struct mf_rhat *r = calloc((size_t)c->tiles, sizeof(*r));
-    unsigned char *flag = calloc((size_t)c->tiles, 1);
-    if (r == NULL || flag == NULL || mf_conv_diagnose_tiles(c, r, flag) < 0) {
-        free(r);
-        free(flag);
-        return json_null();
-    }
     json_t *rhat = json_array(), *bulk = json_array(), *tail = json_array(), *fl = json_array();
     for (int t = 0; t < c->tiles; t++) {
         json_array_append_new(rhat, num(r[t].rhat));
@@ -170,12 +166,11 @@ static json_t *tiles_json(const struct job *j)
         if (flag[t])
             json_array_append_new(fl, json_integer(t));
     }
-    free(r);
-    free(flag);
+    int batches = j->res.conv.batches; /* the diagnosis's, not conv's now */
     return json_pack("{s:i, s:i, s:i, s:i, s:f, s:o, s:o, s:o, s:o}", "tile", c->tile, "tiles_x",
-                     c->tiles_x, "tiles_y", c->tiles_y, "batches", c->batches, "draws",
-                     (double)c->groups * c->batches, "rhat", rhat, "ess_bulk", bulk, "ess_tail",
-                     tail, "flagged", fl);
+                     c->tiles_x, "tiles_y", c->tiles_y, "batches", batches, "draws",
+                     (double)c->groups * batches, "rhat", rhat, "ess_bulk", bulk, "ess_tail", tail,
+                     "flagged", fl);
 }
 
 /* The image shown: the merged chains plus the direct pass while running,

@@ -40,8 +40,7 @@ int mf_conv_init(struct mf_conv *c, int groups, int width, int height, int tile,
     c->lengths = calloc((size_t)groups * (size_t)max_batches, sizeof(uint64_t));
     c->prev_sum = calloc(gt * 2, sizeof(double));
     c->prev_mut = calloc((size_t)groups, sizeof(uint64_t));
-    c->scratch = calloc((size_t)groups * (size_t)max_batches, sizeof(double));
-    if (!c->series || !c->lengths || !c->prev_sum || !c->prev_mut || !c->scratch) {
+    if (!c->series || !c->lengths || !c->prev_sum || !c->prev_mut) {
         mf_conv_close(c);
         return MF_ENOMEM;
     }
@@ -54,7 +53,6 @@ void mf_conv_close(struct mf_conv *c)
     free(c->lengths);
     free(c->prev_sum);
     free(c->prev_mut);
-    free(c->scratch);
     memset(c, 0, sizeof(*c));
 }
 
@@ -210,13 +208,16 @@ static void keep_flag(struct mf_conv_summary *s, const struct mf_conv_flag *f)
     s->flags[at] = *f;
 }
 
-/* R-hat and ESS of one tile's series (c->scratch is scratch). */
-static int tile_rhat(const struct mf_conv *c, struct mf_rhat_work *w, int t, struct mf_rhat *r)
+/* R-hat and ESS of one tile's series, gathered into draws (groups x
+ * batches of the caller's: c is only read, so diagnoses may run side by
+ * side). */
+static int tile_rhat(const struct mf_conv *c, struct mf_rhat_work *w, double *draws, int t,
+                     struct mf_rhat *r)
 {
     for (int g = 0; g < c->groups; g++)
-        memcpy(c->scratch + (size_t)g * c->batches, series_at(c, t, g),
+        memcpy(draws + (size_t)g * c->batches, series_at(c, t, g),
                (size_t)c->batches * sizeof(double));
-    return mf_rhat_compute_in(w, c->scratch, r);
+    return mf_rhat_compute_in(w, draws, r);
 }
 
 static double flag_bound(const struct mf_conv *c)
@@ -234,24 +235,8 @@ static int tile_flagged(const struct mf_conv *c, const struct mf_rhat *r, double
     return *by_rhat || *by_ess;
 }
 
-int mf_conv_diagnose_tiles(const struct mf_conv *c, struct mf_rhat *per_tile,
-                           unsigned char *flagged)
-{
-    if (c->batches < 4)
-        return MF_EINVAL;
-    double bound = flag_bound(c);
-    struct mf_rhat_work w;
-    int rc = mf_rhat_work_init(&w, c->groups, c->batches);
-    for (int t = 0; rc == 0 && t < c->tiles; t++) {
-        int by_rhat, by_ess;
-        rc = tile_rhat(c, &w, t, &per_tile[t]);
-        flagged[t] = (unsigned char)tile_flagged(c, &per_tile[t], bound, &by_rhat, &by_ess);
-    }
-    mf_rhat_work_close(&w);
-    return rc;
-}
-
-int mf_conv_diagnose(const struct mf_conv *c, struct mf_conv_summary *out)
+int mf_conv_diagnose_all(const struct mf_conv *c, struct mf_conv_summary *out,
+                         struct mf_rhat *per_tile, unsigned char *flagged)
 {
     if (c->batches < 4)
         return MF_EINVAL;
@@ -263,19 +248,18 @@ int mf_conv_diagnose(const struct mf_conv *c, struct mf_conv_summary *out)
                                 .batches = c->batches};
     s.rhat_bound = flag_bound(c);
     double *ess = malloc((size_t)c->tiles * sizeof(double));
+    double *draws = malloc((size_t)c->groups * (size_t)c->batches * sizeof(double));
     struct mf_rhat_work w;
-    if (ess == NULL || mf_rhat_work_init(&w, c->groups, c->batches) < 0) {
+    if (ess == NULL || draws == NULL || mf_rhat_work_init(&w, c->groups, c->batches) < 0) {
         free(ess);
+        free(draws);
         return MF_ENOMEM;
     }
-    for (int t = 0; t < c->tiles; t++) {
+    int rc = 0;
+    for (int t = 0; t < c->tiles && rc == 0; t++) {
         struct mf_rhat r;
-        int rc = tile_rhat(c, &w, t, &r);
-        if (rc < 0) {
-            mf_rhat_work_close(&w);
-            free(ess);
-            return rc;
-        }
+        if ((rc = tile_rhat(c, &w, draws, t, &r)) < 0)
+            break;
         if (r.rhat > s.max_rhat) {
             s.max_rhat = r.rhat;
             s.worst_tile = t;
@@ -287,8 +271,12 @@ int mf_conv_diagnose(const struct mf_conv *c, struct mf_conv_summary *out)
         s.min_ess_bulk = fmin(s.min_ess_bulk, r.ess_bulk);
         s.min_ess_tail = fmin(s.min_ess_tail, r.ess_tail);
         ess[t] = r.ess_bulk;
-        int by_rhat, by_ess;
-        if (tile_flagged(c, &r, s.rhat_bound, &by_rhat, &by_ess)) {
+        int by_rhat, by_ess, flag = tile_flagged(c, &r, s.rhat_bound, &by_rhat, &by_ess);
+        if (per_tile)
+            per_tile[t] = r;
+        if (flagged)
+            flagged[t] = (unsigned char)flag;
+        if (flag) {
             struct mf_conv_flag f = {.tile = t,
                                      .rhat = r.rhat,
                                      .ess_bulk = r.ess_bulk,
@@ -300,11 +288,26 @@ int mf_conv_diagnose(const struct mf_conv *c, struct mf_conv_summary *out)
         }
     }
     mf_rhat_work_close(&w);
-    qsort(ess, (size_t)c->tiles, sizeof(double), cmp_double);
-    s.median_ess_bulk = ess[c->tiles / 2];
+    free(draws);
+    if (rc == 0) {
+        qsort(ess, (size_t)c->tiles, sizeof(double), cmp_double);
+        s.median_ess_bulk = ess[c->tiles / 2];
+        if (out)
+            *out = s;
+    }
     free(ess);
-    *out = s;
-    return 0;
+    return rc;
+}
+
+int mf_conv_diagnose(const struct mf_conv *c, struct mf_conv_summary *out)
+{
+    return mf_conv_diagnose_all(c, out, NULL, NULL);
+}
+
+int mf_conv_diagnose_tiles(const struct mf_conv *c, struct mf_rhat *per_tile,
+                           unsigned char *flagged)
+{
+    return mf_conv_diagnose_all(c, NULL, per_tile, flagged);
 }
 
 void mf_conv_compare(const float *image, const float *reference, size_t pixels,

@@ -22,7 +22,6 @@ struct mf_conv {
     uint64_t *lengths;  /* [group][batch]: mutations in the batch */
     double *prev_sum;   /* [group][tile]: tile sums at the last batch */
     uint64_t *prev_mut; /* [group] */
-    double *scratch;
 };
 
 /* Rec. 709 luminance of linear RGB. */
@@ -83,6 +82,11 @@ int mf_conv_diagnose(const struct mf_conv *c, struct mf_conv_summary *out);
  * batches. */
 int mf_conv_diagnose_tiles(const struct mf_conv *c, struct mf_rhat *per_tile,
                            unsigned char *flagged);
+/* Both in one pass (out, per_tile and flagged may each be NULL). These
+ * only read c: diagnoses of one mf_conv may run on several threads while
+ * no batch is added. */
+int mf_conv_diagnose_all(const struct mf_conv *c, struct mf_conv_summary *out,
+                         struct mf_rhat *per_tile, unsigned char *flagged);
 
 /* A second look at the pixels whose own value is too noisy to be the
  * error estimate's denominator, and the estimate's largest terms.

@@ -206,6 +206,28 @@ static void test_http_routes_answer_json_and_png(void **state)
         assert_int_equal(json_array_size(json_object_get(json_array_get(groups, g), "mean")),
                          cells);
     assert_true(json_real_value(json_array_get(json_object_get(regions, "merged"), 5)) > 0);
+
+    /* Every tile's R-hat, from the statistics' own diagnosis (4 batches
+     * and more): 32x32 in tiles of 16 is 2 x 2 of them, each R-hat at
+     * least about 1 and each ESS positive. */
+    json_t *tiles = NULL;
+    for (int i = 0; i < 150 && !json_is_object(tiles); i++) {
+        json_decref(j);
+        j = get_job();
+        tiles = json_object_get(j, "tiles");
+        if (!json_is_object(tiles))
+            usleep(100000);
+    }
+    assert_true(json_is_object(tiles));
+    json_t *rh = json_object_get(tiles, "rhat"), *eb = json_object_get(tiles, "ess_bulk");
+    assert_int_equal(json_integer_value(json_object_get(tiles, "tiles_x")), 2);
+    assert_int_equal(json_array_size(rh), 4);
+    assert_int_equal(json_array_size(eb), 4);
+    assert_true(json_integer_value(json_object_get(tiles, "batches")) >= 4);
+    for (size_t t = 0; t < 4; t++) {
+        assert_true(json_number_value(json_array_get(rh, t)) > 0.9);
+        assert_true(json_number_value(json_array_get(eb, t)) > 0.0);
+    }
     assert_true(json_number_value(json_object_get(j, "b")) > 0);
     assert_true(json_array_size(json_object_get(j, "trace")) >= 1);
     json_decref(j);

@@ -319,11 +319,12 @@ static void test_conv_flags_null_and_stuck(void **state)
             flagged += s.flagged;
             for (int t = 0; t < W * H; t++) {
                 /* Count what the fixed bound would have flagged. */
+                double draws[G * BATCHES];
                 for (int g = 0; g < G; g++)
-                    memcpy(c.scratch + (size_t)g * BATCHES, c.series + ((size_t)t * G + g) * 64,
+                    memcpy(draws + (size_t)g * BATCHES, c.series + ((size_t)t * G + g) * 64,
                            BATCHES * sizeof(double));
                 struct mf_rhat h;
-                assert_int_equal(mf_rhat_compute(c.scratch, G, BATCHES, &h), 0);
+                assert_int_equal(mf_rhat_compute(draws, G, BATCHES, &h), 0);
                 over_old += h.rhat > 1.2;
             }
         } else {
