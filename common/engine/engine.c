@@ -386,16 +386,68 @@ static int add_trace(struct mf_engine_result *res, const struct mf_engine_trace 
     return 0;
 }
 
-/* After a round: statistics, the trace point and the stop decision.
+/* The R-hat diagnosis of a round's batch, on a thread of its own while the
+ * next round renders: it reads only the tile series (no film), and with
+ * many batches it is most of the statistics (64 batches at 1024x1024:
+ * about 0.2 s for 4096 tiles), time in which the other render threads
+ * waited. The stop rule meanwhile takes the diagnosis of the round before
+ * (a target error is met one round later at worst); the trace's R-hat is
+ * each round's own, filled in when its diagnosis is done. */
+struct diag_async {
+    const struct mf_conv *conv;
+    struct mf_conv_summary s;
+    int rc;
+    int pending;     /* a diagnosis not yet taken */
+    int threaded;    /* on d->thread (else it ran at once: no thread to be had) */
+    size_t trace_at; /* the trace point it belongs to */
+    pthread_t thread;
+};
+
+static void *on_diagnose(void *arg)
+{
+    struct diag_async *d = arg;
+    d->rc = mf_conv_diagnose(d->conv, &d->s);
+    return NULL;
+}
+
+/* Waits for the diagnosis under way and takes it into res. */
+static void diag_join(struct diag_async *d, struct mf_engine_result *res)
+{
+    if (!d->pending)
+        return;
+    if (d->threaded)
+        pthread_join(d->thread, NULL);
+    d->pending = 0;
+    res->conv_valid = d->rc == 0;
+    if (res->conv_valid)
+        res->conv = d->s;
+    if (d->trace_at < res->trace_count)
+        res->trace[d->trace_at].max_rhat = res->conv_valid ? res->conv.max_rhat : -1.0;
+}
+
+static void diag_start(struct diag_async *d, const struct mf_conv *conv,
+                       const struct mf_engine_result *res)
+{
+    d->conv = conv;
+    d->trace_at = res->trace_count - 1;
+    d->pending = 1;
+    d->threaded = pthread_create(&d->thread, NULL, on_diagnose, d) == 0;
+    if (!d->threaded)
+        on_diagnose(d);
+}
+
+/* After a round: the batch, the error estimate, the trace point and the
+ * stop decision; the batch's diagnosis starts on its own thread (d).
  * Returns 1 to stop. */
-static int after_round(struct job *j, struct mf_conv *conv, double t0, struct mf_engine_result *res)
+static int after_round(struct job *j, struct mf_conv *conv, double t0, struct mf_engine_result *res,
+                       struct diag_async *d)
 {
     const struct mf_engine_options *opt = j->opt;
     size_t pixels = (size_t)j->setup.width * (size_t)j->setup.height;
     const double *films[256];
     group_films(j, films);
+    diag_join(d, res); /* the batch below changes the series it reads */
     mf_conv_add_batch(conv, films, j->group_mutations);
-    res->conv_valid = mf_conv_diagnose(conv, &res->conv) == 0;
     struct mf_stop_error e;
     mf_stop_measure(films, j->group_mutations, j->groups, j->prep, res->image, NULL, &e);
     res->est_relmse = e.est_relmse;
@@ -404,7 +456,7 @@ static int after_round(struct job *j, struct mf_conv *conv, double t0, struct mf
     struct mf_engine_trace t = {.seconds = mf_clock_now() - t0,
                                 .mutations = total_mutations(j),
                                 .est_relmse = res->est_relmse,
-                                .max_rhat = res->conv_valid ? res->conv.max_rhat : -1.0,
+                                .max_rhat = -1.0, /* this batch's, once diagnosed */
                                 .b_rel_se = e.b_rel_se,
                                 .true_relmse = -1.0,
                                 .true_mse = -1.0,
@@ -420,11 +472,14 @@ static int after_round(struct job *j, struct mf_conv *conv, double t0, struct mf
     }
     if (add_trace(res, &t) < 0)
         return -1;
+    double rhat = res->conv_valid ? res->conv.max_rhat : -1.0; /* the round before's */
     if (opt->on_round)
-        opt->on_round(opt->user, opt, t.seconds, t.mutations, res->rel_error, t.max_rhat);
+        opt->on_round(opt->user, opt, t.seconds, t.mutations, res->rel_error, rhat);
     struct mf_stop_state st = {t.seconds,       t.mutations,    pixels,
                                res->conv_valid, res->rel_error, res->conv.max_rhat};
-    return mf_stop_check(opt, &st, &res->stop);
+    int stop = mf_stop_check(opt, &st, &res->stop);
+    diag_start(d, conv, res);
+    return stop;
 }
 
 /* Mutations per chain for the next round: rounds of about a second (one
@@ -432,10 +487,13 @@ static int after_round(struct job *j, struct mf_conv *conv, double t0, struct mf
  * rendering time, and trimmed to what a mutation budget has left. On a
  * large film the statistics cost more than a second's rendering (R-hat
  * per tile, the error estimate: at 1024x1024 they took several times the
- * round), so a round is made at least 9 times as long as its statistics
- * took (they stay near a tenth of the time), growing up to 64-fold a round
- * while they dominate, and never longer than what a time budget has
- * left, since a round is not interrupted. */
+ * round), so a round is made at least 30 times as long as the statistics'
+ * wait took (about 3 % of the time, the farm's rule: finish.c), but no
+ * longer than an eighth of a time budget (a run keeps about 8 batches for
+ * R-hat), growing up to 64-fold a round while they dominate, and never
+ * longer than what a time budget has left, since a round is not
+ * interrupted. Rounds of 9 times the wait (about 10 %) were the rule
+ * before; the waits' share stayed there however cheap the statistics got. */
 static uint64_t next_segment(const struct job *j, uint64_t per, double render_seconds,
                              double stats_seconds, double elapsed)
 {
@@ -444,7 +502,9 @@ static uint64_t next_segment(const struct job *j, uint64_t per, double render_se
         per = opt->segment;
     } else {
         double rate = (double)per / fmax(render_seconds, 1e-6); /* per chain per second */
-        double target = fmax(1.0, 9.0 * stats_seconds);
+        double target = fmax(1.0, 30.0 * stats_seconds);
+        if (opt->time_budget > 0.0)
+            target = fmin(target, fmax(1.0, opt->time_budget / 8.0));
         double grow = stats_seconds > render_seconds ? 64.0 : 4.0;
         double next = (double)per * fmin(fmax(target / fmax(render_seconds, 1e-6), 0.5), grow);
         if (opt->time_budget > 0.0) {
@@ -474,12 +534,13 @@ static int run_chains(struct job *j, double t0, struct mf_engine_result *res)
     if (rc < 0)
         return rc;
     uint64_t segment = next_segment(j, 32, 1.0, 0.0, 0.0);
+    struct diag_async diag = {.pending = 0};
     for (;;) {
         double r0 = mf_clock_now();
         if ((rc = run_round(j, segment)) < 0)
             break;
         double r1 = mf_clock_now();
-        int stop = after_round(j, &conv, t0, res);
+        int stop = after_round(j, &conv, t0, res, &diag);
         double r2 = mf_clock_now();
         res->stats_seconds += r2 - r1;
         if (stop != 0) {
@@ -488,6 +549,10 @@ static int run_chains(struct job *j, double t0, struct mf_engine_result *res)
         }
         segment = next_segment(j, segment, r1 - r0, r2 - r1, r2 - t0);
     }
+    /* The last batch's diagnosis is the result's. */
+    double r3 = mf_clock_now();
+    diag_join(&diag, res);
+    res->stats_seconds += mf_clock_now() - r3;
     mf_conv_close(&conv);
     return rc;
 }
