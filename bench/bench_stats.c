@@ -5,7 +5,10 @@
  * render's do. Prints each part's median and range over the rounds, in
  * milliseconds.
  *
- *   bench_stats [WIDTH HEIGHT [GROUPS [ROUNDS]]]     (default 1024 1024 16 12)
+ *   bench_stats [WIDTH HEIGHT [GROUPS [ROUNDS [THREADS]]]]   (default 1024 1024 16 12 1)
+ *
+ * THREADS: the error estimate's pass over the groups on that many threads
+ * (mf_conv_error_threads), as the in-process engine runs it.
  */
 #include <stdio.h>
 #include <stdlib.h>
@@ -32,8 +35,11 @@ int main(int argc, char **argv)
 {
     int width = argc > 2 ? atoi(argv[1]) : 1024, height = argc > 2 ? atoi(argv[2]) : 1024;
     int groups = argc > 3 ? atoi(argv[3]) : 16, rounds = argc > 4 ? atoi(argv[4]) : 12;
-    if (width < 16 || height < 16 || groups < 2 || groups > 256 || rounds < 5 || rounds > 64) {
-        fprintf(stderr, "bench_stats: WIDTH, HEIGHT >= 16, GROUPS 2..256, ROUNDS 5..64\n");
+    int threads = argc > 5 ? atoi(argv[5]) : 1;
+    if (width < 16 || height < 16 || groups < 2 || groups > 256 || rounds < 5 || rounds > 64 ||
+        threads < 1 || threads > 64) {
+        fprintf(stderr,
+                "bench_stats: WIDTH, HEIGHT >= 16, GROUPS 2..256, ROUNDS 5..64, THREADS 1..64\n");
         return 2;
     }
     mf_heap_tune(); /* as the programs do: the estimate's buffers come from the heap */
@@ -70,8 +76,8 @@ int main(int argc, char **argv)
         struct mf_conv_summary s;
         int ok = mf_conv_diagnose(&conv, &s) == 0;
         double t2 = mf_clock_now();
-        double e = mf_conv_error(f, mutations, groups, width, height, (double)pixels, NULL, NULL,
-                                 NULL, NULL, NULL, NULL, NULL);
+        double e = mf_conv_error_threads(f, mutations, groups, width, height, (double)pixels, NULL,
+                                         NULL, NULL, NULL, NULL, NULL, NULL, threads);
         double t3 = mf_clock_now();
         if (!ok) /* fewer than 4 batches: no diagnosis yet */
             continue;
@@ -82,7 +88,8 @@ int main(int argc, char **argv)
         if (r == rounds - 1)
             printf("last round: max R-hat %.4f, estimated relMSE %.3g\n", s.max_rhat, e);
     }
-    printf("%dx%d, %d groups, %d rounds with a diagnosis:\n", width, height, groups, kept);
+    printf("%dx%d, %d groups, %d rounds with a diagnosis, the estimate on %d thread%s:\n", width,
+           height, groups, kept, threads, threads > 1 ? "s" : "");
     print_part("batch", ms[0], kept);
     print_part("diagnosis", ms[1], kept);
     print_part("error", ms[2], kept);

@@ -110,7 +110,8 @@ static void on_stats_work(uv_work_t *u)
         mf_conv_region_means_sums(&j->sums, w->mutations, scale, w->gm, w->region_mean,
                                   w->region_sd);
     }
-    mf_stop_measure(w->films, w->mutations, G, &j->prep, w->image, NULL, &w->e);
+    mf_stop_measure(w->films, w->mutations, G, &j->prep, w->image, NULL, coord_pool_threads(j->co),
+                    &w->e);
     uint64_t total = 0;
     for (int g = 0; g < G; g++)
         total += w->mutations[g];
@@ -369,7 +370,7 @@ static void direct_only(struct job *j, size_t pixels)
         mean += 0.2126 * (double)d[0] + 0.7152 * (double)d[1] + 0.0722 * (double)d[2];
     }
     struct mf_stop_error e;
-    mf_stop_measure(NULL, NULL, 0, &j->prep, NULL, NULL, &e);
+    mf_stop_measure(NULL, NULL, 0, &j->prep, NULL, NULL, 1, &e);
     r->est_relmse = e.est_relmse;
     r->est_relmse_se = e.est_relmse_se; /* NAN: the report writes null */
     r->est_top_share = e.est_top_share;

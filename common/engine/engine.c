@@ -449,7 +449,8 @@ static int after_round(struct job *j, struct mf_conv *conv, double t0, struct mf
     diag_join(d, res); /* the batch below changes the series it reads */
     mf_conv_add_batch(conv, films, j->group_mutations);
     struct mf_stop_error e;
-    mf_stop_measure(films, j->group_mutations, j->groups, j->prep, res->image, NULL, &e);
+    mf_stop_measure(films, j->group_mutations, j->groups, j->prep, res->image, NULL, j->threads,
+                    &e);
     res->est_relmse = e.est_relmse;
     res->est_top_share = e.est_top_share;
     res->rel_error = e.rel_error;
@@ -637,7 +638,7 @@ void mf_engine_chain_image(struct mf_engine_result *res, const double *const *fi
     const float *direct = prep->direct;
     double scale = (double)pixels * pool->b;
     struct mf_stop_error e;
-    mf_stop_measure(films, mutations, groups, prep, res->image, res->stderr_rgb, &e);
+    mf_stop_measure(films, mutations, groups, prep, res->image, res->stderr_rgb, 1, &e);
     res->est_relmse = e.est_relmse;
     res->est_relmse_se = e.est_relmse_se;
     res->est_top_share = e.est_top_share;
@@ -743,7 +744,7 @@ int mf_engine_render(const struct mf_scene *scene, const struct mf_bvh *bvh,
         res->image_mean = sum / (double)(n / 3);
         res->image_mean_se = prep.direct_mean_se;
         struct mf_stop_error e;
-        mf_stop_measure(NULL, NULL, 0, &prep, NULL, NULL, &e);
+        mf_stop_measure(NULL, NULL, 0, &prep, NULL, NULL, 1, &e);
         res->est_relmse = e.est_relmse;
         res->est_relmse_se = e.est_relmse_se; /* NAN: the report writes null */
         res->est_top_share = e.est_top_share;

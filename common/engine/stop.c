@@ -30,7 +30,7 @@ uint64_t mf_stop_segment_cap(const struct mf_engine_options *opt, size_t pixels,
 
 void mf_stop_measure(const double *const *films, const uint64_t *mutations, int groups,
                      const struct mf_engine_prep *prep, float *image, float *stderr_rgb,
-                     struct mf_stop_error *out)
+                     int threads, struct mf_stop_error *out)
 {
     const struct mf_pool *pool = &prep->pool;
     out->est_relmse_se = NAN;
@@ -46,9 +46,10 @@ void mf_stop_measure(const double *const *films, const uint64_t *mutations, int 
     }
     double scale = (double)prep->width * (double)prep->height * pool->b;
     struct mf_conv_look look = {.mean = prep->look_mean, .var = prep->look_var};
-    out->est_relmse = mf_conv_error(films, mutations, groups, prep->width, prep->height, scale,
-                                    prep->direct, prep->direct_var, prep->scale_rel2, image,
-                                    stderr_rgb, stderr_rgb ? &out->est_relmse_se : NULL, &look);
+    out->est_relmse =
+        mf_conv_error_threads(films, mutations, groups, prep->width, prep->height, scale,
+                              prep->direct, prep->direct_var, prep->scale_rel2, image, stderr_rgb,
+                              stderr_rgb ? &out->est_relmse_se : NULL, &look, threads);
     out->est_top_share = look.top_share;
     /* With per-pixel scale errors the estimate has them already. */
     double b2 = prep->scale_rel2 ? 0.0 : out->b_rel_se * out->b_rel_se;

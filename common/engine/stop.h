@@ -69,10 +69,11 @@ struct mf_stop_error {
  * b* = 0 the chains have nothing to carry: est_relmse is the separate
  * pass's alone (from its per-pixel variance; 0 when that is unknown) and
  * rel_error adds the caustic pass's; with b* > 0 the image lacks their
- * light and est_relmse and rel_error are -1 (not measured). */
+ * light and est_relmse and rel_error are -1 (not measured). The pass over
+ * the group films runs on threads threads (mf_conv_error_threads). */
 void mf_stop_measure(const double *const *films, const uint64_t *mutations, int groups,
                      const struct mf_engine_prep *prep, float *image, float *stderr_rgb,
-                     struct mf_stop_error *out);
+                     int threads, struct mf_stop_error *out);
 
 /* The pixels (at most want, up to MF_CONV_LOOK_MAX, largest first) whose
  * terms in mf_stop_measure's estimate are the largest among those whose

@@ -2,9 +2,11 @@
  * mf_conv_pass_error): per pixel the variance of the merged image from
  * the groups' spread, over a denominator from a window of neighbours. */
 #include <math.h>
+#include <stdatomic.h>
 #include <stdlib.h>
 #include <string.h>
 
+#include "base/fanout.h"
 #include "stats/convergence.h"
 
 static double lum(const double *d)
@@ -253,10 +255,123 @@ static double jackknife_se(const double *const *film, const double *factor, cons
     return sqrt(ss * m / used);
 }
 
+/* One pass over the pixels' groups: what every pixel's term needs. */
+struct pixel_pass {
+    const double *const *film;
+    const double *factor;
+    int used;
+    double merged_factor;
+    const float *direct, *direct_var, *scale_rel2;
+    float *image, *se;
+    double *l, *var; /* out: the final image's luminance and its variance */
+    size_t pixels;
+    atomic_size_t next;
+};
+
+/* Pixel p's luminance (of the final image) into *lum_out and its
+ * variance into *var_out; its image and standard error when asked.
+ * Inlined into both loops: as a call per pixel the pass took 1.17 times
+ * as long (bench_stats, 1024x1024). */
+static inline __attribute__((always_inline)) void pixel_term(const struct pixel_pass *pp, size_t p,
+                                                             double *lum_out, double *var_out)
+{
+    const double *const *film = pp->film;
+    const double *factor = pp->factor;
+    const float *direct = pp->direct, *direct_var = pp->direct_var, *scale_rel2 = pp->scale_rel2;
+    float *image = pp->image, *se = pp->se;
+    int used = pp->used;
+    double merged_factor = pp->merged_factor;
+    /* Groups without mutations add nothing to the merged sums. The
+     * sums are named scalars, not arrays indexed by channel: as arrays
+     * the compiler kept them in memory, a store and a load per group
+     * and channel (the loop took 2.4 times as long). The arithmetic
+     * and its order are the same. */
+    double s0 = 0, s1 = 0, s2 = 0, q0 = 0, q1 = 0, q2 = 0, m0 = 0, m1 = 0, m2 = 0;
+    double lsum = 0.0, lsum2 = 0.0;
+    for (int g = 0; g < used; g++) {
+        const double *d = film[g] + 3 * p;
+        double f = factor[g], v[3] = {f * d[0], f * d[1], f * d[2]};
+        m0 += d[0];
+        m1 += d[1];
+        m2 += d[2];
+        s0 += v[0];
+        s1 += v[1];
+        s2 += v[2];
+        q0 += v[0] * v[0];
+        q1 += v[1] * v[1];
+        q2 += v[2] * v[2];
+        double lv = lum(v);
+        lsum += lv;
+        lsum2 += lv * lv;
+    }
+    double sum[3] = {s0, s1, s2}, sum2[3] = {q0, q1, q2}, merged[3] = {m0, m1, m2};
+    double sev[3], img[3];
+    for (int k = 0; k < 3; k++) {
+        img[k] = merged_factor * merged[k];
+        if (used > 1) {
+            double mean = sum[k] / used;
+            double var_k = fmax(sum2[k] - used * mean * mean, 0.0) / (used - 1);
+            sev[k] = sqrt(var_k / used);
+        } else {
+            sev[k] = HUGE_VAL;
+        }
+        if (image)
+            image[3 * p + k] = (float)img[k];
+    }
+    if (se)
+        pixel_se(sev, img, scale_rel2 ? (double)scale_rel2[p] : 0.0, direct ? direct + 3 * p : NULL,
+                 pass_var(direct_var, p), se + 3 * p);
+    /* The variance of the luminance's mean over groups (not the
+     * luminance of the channels' standard errors, which adds them as if
+     * the channels' errors were one). */
+    double lmean = lsum / (used > 0 ? used : 1);
+    double lvar = used > 1 ? fmax(lsum2 - used * lmean * lmean, 0.0) / (used - 1) / used : HUGE_VAL;
+    if (scale_rel2)
+        lvar += (double)scale_rel2[p] * lum(img) * lum(img);
+    /* The relative error is of the final image: the separate pass's
+     * part is in the denominator, and its own variance (independent of
+     * the chains') in the numerator. Where the pass carries most of a
+     * pixel (a sky seen through a window) its error is most of the
+     * pixel's. */
+    if (direct)
+        for (int k = 0; k < 3; k++)
+            img[k] += (double)direct[3 * p + k];
+    lvar += pass_var(direct_var, p);
+    *lum_out = lum(img);
+    *var_out = lvar;
+}
+
+/* Pixels in blocks drawn from a shared counter: a film of megapixels over
+ * the threads that would otherwise wait for the statistics. */
+#define PIXEL_BLOCK 16384
+
+static void *on_pixel_blocks(void *arg)
+{
+    struct pixel_pass *pp = *(struct pixel_pass **)arg;
+    for (;;) {
+        size_t b = atomic_fetch_add(&pp->next, PIXEL_BLOCK);
+        if (b >= pp->pixels)
+            break;
+        size_t e = b + PIXEL_BLOCK < pp->pixels ? b + PIXEL_BLOCK : pp->pixels;
+        for (size_t p = b; p < e; p++)
+            pixel_term(pp, p, &pp->l[p], &pp->var[p]);
+    }
+    return NULL;
+}
+
 double mf_conv_error(const double *const *films, const uint64_t *mutations, int groups, int width,
                      int height, double scale, const float *direct, const float *direct_var,
                      const float *scale_rel2, float *image, float *se, double *jack_se,
                      struct mf_conv_look *look)
+{
+    return mf_conv_error_threads(films, mutations, groups, width, height, scale, direct, direct_var,
+                                 scale_rel2, image, se, jack_se, look, 1);
+}
+
+double mf_conv_error_threads(const double *const *films, const uint64_t *mutations, int groups,
+                             int width, int height, double scale, const float *direct,
+                             const float *direct_var, const float *scale_rel2, float *image,
+                             float *se, double *jack_se, struct mf_conv_look *look, int threads)
 {
     size_t pixels = (size_t)width * (size_t)height;
     uint64_t total = 0;
@@ -277,70 +392,34 @@ double mf_conv_error(const double *const *films, const uint64_t *mutations, int 
     if (total == 0)
         return HUGE_VAL;
     double *l = malloc(2 * pixels * sizeof(double)), *var = l ? l + pixels : NULL;
-    double merged_factor = scale / (double)total, rel = 0.0, most = 0.0;
-    for (size_t p = 0; p < pixels; p++) {
-        /* Groups without mutations add nothing to the merged sums. The
-         * sums are named scalars, not arrays indexed by channel: as arrays
-         * the compiler kept them in memory, a store and a load per group
-         * and channel (the loop took 2.4 times as long). The arithmetic
-         * and its order are the same. */
-        double s0 = 0, s1 = 0, s2 = 0, q0 = 0, q1 = 0, q2 = 0, m0 = 0, m1 = 0, m2 = 0;
-        double lsum = 0.0, lsum2 = 0.0;
-        for (int g = 0; g < used; g++) {
-            const double *d = film[g] + 3 * p;
-            double f = factor[g], v[3] = {f * d[0], f * d[1], f * d[2]};
-            m0 += d[0];
-            m1 += d[1];
-            m2 += d[2];
-            s0 += v[0];
-            s1 += v[1];
-            s2 += v[2];
-            q0 += v[0] * v[0];
-            q1 += v[1] * v[1];
-            q2 += v[2] * v[2];
-            double lv = lum(v);
-            lsum += lv;
-            lsum2 += lv * lv;
-        }
-        double sum[3] = {s0, s1, s2}, sum2[3] = {q0, q1, q2}, merged[3] = {m0, m1, m2};
-        double sev[3], img[3];
-        for (int k = 0; k < 3; k++) {
-            img[k] = merged_factor * merged[k];
-            if (used > 1) {
-                double mean = sum[k] / used;
-                double var_k = fmax(sum2[k] - used * mean * mean, 0.0) / (used - 1);
-                sev[k] = sqrt(var_k / used);
-            } else {
-                sev[k] = HUGE_VAL;
-            }
-            if (image)
-                image[3 * p + k] = (float)img[k];
-        }
-        if (se)
-            pixel_se(sev, img, scale_rel2 ? (double)scale_rel2[p] : 0.0,
-                     direct ? direct + 3 * p : NULL, pass_var(direct_var, p), se + 3 * p);
-        /* The variance of the luminance's mean over groups (not the
-         * luminance of the channels' standard errors, which adds them as if
-         * the channels' errors were one). */
-        double lmean = lsum / (used > 0 ? used : 1);
-        double lvar =
-            used > 1 ? fmax(lsum2 - used * lmean * lmean, 0.0) / (used - 1) / used : HUGE_VAL;
-        if (scale_rel2)
-            lvar += (double)scale_rel2[p] * lum(img) * lum(img);
-        /* The relative error is of the final image: the separate pass's
-         * part is in the denominator, and its own variance (independent of
-         * the chains') in the numerator. Where the pass carries most of a
-         * pixel (a sky seen through a window) its error is most of the
-         * pixel's. */
-        if (direct)
-            for (int k = 0; k < 3; k++)
-                img[k] += (double)direct[3 * p + k];
-        lvar += pass_var(direct_var, p);
-        if (l) {
-            l[p] = lum(img);
-            var[p] = lvar;
-        } else {
-            double term = lvar / (lum(img) * lum(img) + 0.01);
+    struct pixel_pass pp = {.film = film,
+                            .factor = factor,
+                            .used = used,
+                            .merged_factor = scale / (double)total,
+                            .direct = direct,
+                            .direct_var = direct_var,
+                            .scale_rel2 = scale_rel2,
+                            .image = image,
+                            .se = se,
+                            .l = l,
+                            .var = var,
+                            .pixels = pixels};
+    atomic_init(&pp.next, 0);
+    double rel = 0.0, most = 0.0;
+    if (l) {
+        struct pixel_pass *arg[MF_FANOUT_MAX];
+        int n = threads < 1 ? 1 : threads > MF_FANOUT_MAX ? MF_FANOUT_MAX : threads;
+        if ((size_t)n * PIXEL_BLOCK > pixels)
+            n = (int)((pixels + PIXEL_BLOCK - 1) / PIXEL_BLOCK);
+        for (int t = 0; t < n; t++)
+            arg[t] = &pp;
+        mf_fan_out(n, on_pixel_blocks, arg, sizeof(arg[0]));
+    } else {
+        /* Without memory for the windows: every denominator the pixel's own. */
+        for (size_t p = 0; p < pixels; p++) {
+            double lp, vp;
+            pixel_term(&pp, p, &lp, &vp);
+            double term = vp / (lp * lp + 0.01);
             rel += term;
             most = fmax(most, term);
         }

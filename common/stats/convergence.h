@@ -160,6 +160,13 @@ double mf_conv_error(const double *const *films, const uint64_t *mutations, int 
                      int height, double scale, const float *direct, const float *direct_var,
                      const float *scale_rel2, float *image, float *se, double *jack_se,
                      struct mf_conv_look *look);
+/* The same, its pass over the pixels' groups (the costly part: every
+ * group film read once) spread over threads (1: the caller's alone); the
+ * numbers are the same whatever threads is. */
+double mf_conv_error_threads(const double *const *films, const uint64_t *mutations, int groups,
+                             int width, int height, double scale, const float *direct,
+                             const float *direct_var, const float *scale_rel2, float *image,
+                             float *se, double *jack_se, struct mf_conv_look *look, int threads);
 
 /* The same estimate for an image that is the separate pass alone (no
  * chain ran): the mean over pixels of V / (D^2 + 0.01), with the same

@@ -143,6 +143,49 @@ static void test_rhat_iid_and_shifted(void **state)
     free(ar);
 }
 
+/* The estimate's pass over the groups spread over threads gives the
+ * numbers of one thread, bit for bit: a film of several of its blocks of
+ * pixels (16384), odd in size, with a separate pass, its variance, a
+ * shared scale error and the jackknife. */
+static void test_conv_error_threads_give_the_same_numbers(void **state)
+{
+    (void)state;
+    enum { G = 5, W = 301, H = 157, P = W * H };
+    static double f[G][3 * P];
+    static float direct[3 * P], dvar[P], rel2[P], img1[3 * P], img3[3 * P], se1[3 * P], se3[3 * P];
+    const double *films[G];
+    uint64_t muts[G];
+    uint64_t x = 9;
+    for (int g = 0; g < G; g++) {
+        films[g] = f[g];
+        muts[g] = 1000 + 17 * (uint64_t)g;
+        for (int i = 0; i < 3 * P; i++) {
+            x = x * 6364136223846793005ull + 1442695040888963407ull;
+            f[g][i] = (double)(x >> 40) * 1e-4 * (1 + (i / 3) % 7);
+        }
+    }
+    for (int i = 0; i < 3 * P; i++)
+        direct[i] = (float)(i % 5) * 0.01f;
+    for (int i = 0; i < P; i++) {
+        dvar[i] = 1e-5f * (float)(i % 3);
+        rel2[i] = 1e-4f;
+    }
+    double j1, j3;
+    struct mf_conv_look l1 = {.want = 8}, l3 = {.want = 8};
+    double e1 = mf_conv_error_threads(films, muts, G, W, H, 2.0, direct, dvar, rel2, img1, se1, &j1,
+                                      &l1, 1);
+    double e3 = mf_conv_error_threads(films, muts, G, W, H, 2.0, direct, dvar, rel2, img3, se3, &j3,
+                                      &l3, 3);
+    printf("estimate %.17g on 1 thread, %.17g on 3\n", e1, e3);
+    assert_true(e1 > 0.0 && isfinite(e1));
+    assert_memory_equal(&e1, &e3, sizeof(e1));
+    assert_memory_equal(&j1, &j3, sizeof(j1));
+    assert_memory_equal(img1, img3, sizeof(img1));
+    assert_memory_equal(se1, se3, sizeof(se1));
+    assert_int_equal(l1.found, l3.found);
+    assert_memory_equal(l1.pixels, l3.pixels, sizeof(l1.pixels[0]) * (size_t)l1.found);
+}
+
 static void test_rhat_group_error_and_tiles(void **state)
 {
     (void)state;
@@ -636,6 +679,7 @@ int main(void)
         cmocka_unit_test(test_conv_sums_match_the_film_passes),
         cmocka_unit_test(test_conv_error_top_share_finds_a_lone_pixel),
         cmocka_unit_test(test_conv_error_second_look_gives_the_pixels_term),
+        cmocka_unit_test(test_conv_error_threads_give_the_same_numbers),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

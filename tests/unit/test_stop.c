@@ -120,11 +120,11 @@ static void test_stop_target_waits_for_the_pass_error(void **state)
     p.caustic_relmse = 0.04 * 0.04;
     float image[3];
     struct mf_stop_error e;
-    mf_stop_measure(films, mutations, 2, &p, image, NULL, &e);
+    mf_stop_measure(films, mutations, 2, &p, image, NULL, 1, &e);
     assert_true(fabs(e.rel_error - 0.03) < 1e-12);
     assert_true(e.pass_relmse == 0.0);
     p.caustic_on = 1;
-    mf_stop_measure(films, mutations, 2, &p, image, NULL, &e);
+    mf_stop_measure(films, mutations, 2, &p, image, NULL, 1, &e);
     assert_true(fabs(e.rel_error - 0.05) < 1e-12);
     assert_true(e.pass_relmse == 0.04 * 0.04);
     struct mf_engine_options o = no_budget();
@@ -155,11 +155,11 @@ static void test_stop_measure_takes_per_pixel_scale_errors(void **state)
     struct mf_engine_prep p = prep_for(2, 1, 1.0, 0.03);
     float image[6];
     struct mf_stop_error e;
-    mf_stop_measure(films, mutations, 2, &p, image, NULL, &e);
+    mf_stop_measure(films, mutations, 2, &p, image, NULL, 1, &e);
     assert_true(fabs(e.rel_error - 0.03) < 1e-12);
     float rel2[2] = {0.04f, 0.0f};
     p.scale_rel2 = rel2;
-    mf_stop_measure(films, mutations, 2, &p, image, NULL, &e);
+    mf_stop_measure(films, mutations, 2, &p, image, NULL, 1, &e);
     double want = 0.5 * (double)rel2[0] * 100.0 / 100.01;
     assert_true(fabs(e.est_relmse - want) < 1e-9);
     assert_true(fabs(e.rel_error - sqrt(want)) < 1e-9);
@@ -206,16 +206,16 @@ static void test_stop_measure_without_chains(void **state)
     (void)state;
     struct mf_engine_prep p = prep_for(4, 4, 0.0, 0.0);
     struct mf_stop_error e;
-    mf_stop_measure(NULL, NULL, 0, &p, NULL, NULL, &e);
+    mf_stop_measure(NULL, NULL, 0, &p, NULL, NULL, 1, &e);
     assert_true(e.est_relmse == 0.0 && e.rel_error == 0.0);
     assert_true(e.est_top_share == 0.0);
     p.caustic_on = 1;
     p.caustic_relmse = 0.02 * 0.02;
-    mf_stop_measure(NULL, NULL, 0, &p, NULL, NULL, &e);
+    mf_stop_measure(NULL, NULL, 0, &p, NULL, NULL, 1, &e);
     assert_true(e.est_relmse == 0.0);
     assert_true(fabs(e.rel_error - 0.02) < 1e-12);
     p.pool.b = 1.0;
-    mf_stop_measure(NULL, NULL, 0, &p, NULL, NULL, &e);
+    mf_stop_measure(NULL, NULL, 0, &p, NULL, NULL, 1, &e);
     assert_true(e.est_relmse == -1.0 && e.rel_error == -1.0);
 }
 
@@ -235,22 +235,22 @@ static void test_stop_measure_adds_the_pass_variance(void **state)
     struct mf_stop_error e;
     /* Groups that agree exactly: the pass's variance alone, over the final
      * pixel 5 + 7 = 12 (known to 10 %: 1 <= 0.01 * 144); b* in quadrature. */
-    mf_stop_measure(agree, mutations, 2, &p, image, NULL, &e);
+    mf_stop_measure(agree, mutations, 2, &p, image, NULL, 1, &e);
     assert_near(e.est_relmse, 1.0 / 144.01, 1e-12);
     assert_near(e.rel_error, sqrt(1.0 / 144.01 + 0.01), 1e-12);
     /* Groups 2 and 4 (variance of their mean 1) and a pass variance of
      * 0.5: they add, over (3 + 7)^2 + 0.01. */
     var[0] = 0.5f;
-    mf_stop_measure(spread, mutations, 2, &p, image, NULL, &e);
+    mf_stop_measure(spread, mutations, 2, &p, image, NULL, 1, &e);
     assert_near(e.est_relmse, 1.5 / 100.01, 1e-12);
     /* Unknown (a prep from before the variance was kept): counted as 0. */
     p.direct_var = NULL;
-    mf_stop_measure(spread, mutations, 2, &p, image, NULL, &e);
+    mf_stop_measure(spread, mutations, 2, &p, image, NULL, 1, &e);
     assert_near(e.est_relmse, 1.0 / 100.01, 1e-12);
     /* No chain and nothing for them (b* = 0): the pass's error alone. */
     p.direct_var = var;
     p.pool.b = 0.0;
-    mf_stop_measure(NULL, NULL, 0, &p, NULL, NULL, &e);
+    mf_stop_measure(NULL, NULL, 0, &p, NULL, NULL, 1, &e);
     assert_near(e.est_relmse, 0.5 / 49.01, 1e-12);
     assert_near(e.rel_error, sqrt(0.5 / 49.01), 1e-12);
 }
@@ -314,7 +314,7 @@ static void test_stop_pass_variance_matches_the_pass_error(void **state)
         truth /= PIX;
         mf_direct_batch_variance(s1, s2, PIX, var);
         struct mf_stop_error e;
-        mf_stop_measure(films, mutations, 2, &p, image, NULL, &e);
+        mf_stop_measure(films, mutations, 2, &p, image, NULL, 1, &e);
         double d = e.est_relmse - truth;
         sum_d += d;
         sum_d2 += d * d;
@@ -427,7 +427,7 @@ static void test_stop_measure_two_groups_one_pixel(void **state)
     struct mf_engine_prep p = prep_for(1, 1, 1.0, 0.1);
     float image[3], se[3];
     struct mf_stop_error e;
-    mf_stop_measure(films, mutations, 2, &p, image, se, &e);
+    mf_stop_measure(films, mutations, 2, &p, image, se, 1, &e);
     for (int k = 0; k < 3; k++) {
         assert_near((double)image[k], 3.0, 1e-6);
         assert_near((double)se[k], 1.0, 1e-6);
@@ -440,7 +440,7 @@ static void test_stop_measure_two_groups_one_pixel(void **state)
      * relative to it (1 / (10^2 + 0.01)), the image stays the chains'. */
     float direct[3] = {7, 7, 7};
     p.direct = direct;
-    mf_stop_measure(films, mutations, 2, &p, image, se, &e);
+    mf_stop_measure(films, mutations, 2, &p, image, se, 1, &e);
     assert_near((double)image[0], 3.0, 1e-6);
     assert_near(e.est_relmse, 1.0 / 100.01, 1e-12);
 }
@@ -463,7 +463,7 @@ static void test_stop_measure_weights_groups_by_mutations(void **state)
     struct mf_engine_prep p = prep_for(2, 1, 0.5, 0.0); /* scale = width * height * b* = 1 */
     float image[6], se[6];
     struct mf_stop_error e;
-    mf_stop_measure(films, mutations, 3, &p, image, se, &e);
+    mf_stop_measure(films, mutations, 3, &p, image, se, 1, &e);
     for (int k = 0; k < 3; k++) {
         assert_near((double)image[k], 20.5, 1e-5);
         assert_near((double)se[k], 1.0, 1e-6);
@@ -476,7 +476,7 @@ static void test_stop_measure_weights_groups_by_mutations(void **state)
 
     p.pool.b = 0.0;
     p.pool.se = 1.0;
-    mf_stop_measure(films, mutations, 3, &p, image, NULL, &e);
+    mf_stop_measure(films, mutations, 3, &p, image, NULL, 1, &e);
     assert_near(e.b_rel_se, 0.0, 0.0);
 }
 
@@ -493,10 +493,10 @@ static void test_stop_measure_gives_the_top_share(void **state)
     struct mf_engine_prep p = prep_for(2, 1, 1.0, 0.0);
     float image[6];
     struct mf_stop_error e;
-    mf_stop_measure(lone, mutations, 2, &p, image, NULL, &e);
+    mf_stop_measure(lone, mutations, 2, &p, image, NULL, 1, &e);
     assert_true(e.est_relmse > 0.0);
     assert_true(fabs(e.est_top_share - 1.0) < 1e-12);
-    mf_stop_measure(both, mutations, 2, &p, image, NULL, &e);
+    mf_stop_measure(both, mutations, 2, &p, image, NULL, 1, &e);
     assert_true(e.est_top_share > 0.5 - 1e-9 && e.est_top_share < 0.51);
 }
 
