@@ -263,10 +263,13 @@ static void idle(struct mf_worker *w)
  * a lease comes, ends or the worker stops. Without the wait such a lease
  * sent a delta a round, as fast as the worker could make them (a spinning
  * core, and up to the queue cap of deltas ahead of any other lease's). */
-static void pause_after_idle_round(struct mf_worker *w)
+static void pause_after_idle_round(struct mf_worker *w, uint64_t gen)
 {
     pthread_mutex_lock(&w->lock);
-    if (!atomic_load(&w->quit) && !atomic_load(&w->draining)) {
+    /* What came since the round's leases were listed (a lease ended, one
+     * started) signalled before this wait began: it is seen here. */
+    if (!atomic_load(&w->quit) && !atomic_load(&w->draining) && !atomic_load(&w->cut) &&
+        w->lease_gen == gen) {
         struct timespec ts;
         clock_gettime(CLOCK_REALTIME, &ts);
         double s = (double)ts.tv_sec + ts.tv_nsec * 1e-9 + w->opt.delta_seconds;
@@ -334,6 +337,7 @@ static void *on_executor_thread(void *arg)
         /* Ends from here on cut the coming round; those before are
          * flushed and reaped now. */
         atomic_store(&w->cut, 0);
+        uint64_t gen = w->lease_gen;
         flush_leases(w);
         reap(w);
         size_t n = 0, most = 0;
@@ -366,7 +370,7 @@ static void *on_executor_thread(void *arg)
         send_round(w, ls, n, dt);
         uv_async_send(&w->wake);
         if (!advanced) {
-            pause_after_idle_round(w);
+            pause_after_idle_round(w, gen);
             continue;
         }
         /* A cut round's time says nothing of a whole one's. */

@@ -55,6 +55,7 @@ struct mf_worker {
     pthread_mutex_t lock;
     pthread_cond_t cond;
     struct wlease *leases;              /* wlease.c */
+    uint64_t lease_gen;                 /* under lock: bumped as each lease starts (wlease.c) */
     struct wjob *jobs;                  /* wjob.c */
     struct wdelta *out_head, *out_tail; /* wdelta.c */
     atomic_size_t queued_bytes;         /* unsent delta bytes, ours plus the socket's */

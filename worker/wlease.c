@@ -95,6 +95,7 @@ static void activate_lease(struct mf_worker *w, const Metrofarm__V1__Lease *m, s
     pthread_mutex_lock(&w->lock);
     l->next = w->leases;
     w->leases = l;
+    w->lease_gen++;
     pthread_cond_signal(&w->cond);
     pthread_mutex_unlock(&w->lock);
     char from[64] = "";
