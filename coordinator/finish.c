@@ -144,8 +144,8 @@ static void take_regions(struct job *j, const struct stats_work *w)
     j->regions_valid = 1;
 }
 
-/* Back on the loop: R-hat's batch, the figures, the trace and the stop
- * rule. */
+/* Back on the loop: the diagnosis and the figures taken over, the trace
+ * and the stop rule. */
 static void stats_apply(struct job *j, struct stats_work *w)
 {
     size_t pixels = (size_t)j->prep.width * (size_t)j->prep.height;
@@ -277,7 +277,6 @@ static int write_report(struct job *j)
     struct mf_engine_result *r = &j->res;
     char rep[4200];
     coord_result_path(j, "report", rep, sizeof(rep));
-    int rc = 0;
     struct mf_report_worker *ws = calloc(j->worker_count + 1, sizeof(*ws));
     double chain_s = r->chain_seconds > 0 ? r->chain_seconds : 1e-9;
     for (size_t i = 0; ws && i < j->worker_count; i++)
@@ -304,8 +303,7 @@ static int write_report(struct job *j)
                                   .handbacks_refused = c->handbacks_refused,
                                   .chains_continued = c->chains_continued,
                                   .chains_from_pool = c->chains_from_pool};
-    if (rc == 0)
-        rc = mf_report_write(rep, j->scene_rel, &j->opt, r, &farm);
+    int rc = mf_report_write(rep, j->scene_rel, &j->opt, r, &farm);
     free(ws);
     return rc;
 }
@@ -343,6 +341,8 @@ static void job_ended(struct job *j)
 /* A running job fails: no results are written. */
 void finish_fail(struct job *j, const char *fmt, ...)
 {
+    if (j->ending) /* every lease has ended and the results are being written */
+        return;
     lease_end_all(j, "job failed");
     va_list ap;
     va_start(ap, fmt);
@@ -387,9 +387,11 @@ static void direct_only(struct job *j, size_t pixels)
  * more is admitted) and the rest runs once the merges are done. */
 void finish_stop(struct job *j, enum mf_engine_stop stop, enum mf_wire_job_state final)
 {
-    if (j->looking || j->ending) {
-        /* The job ends when the look (or the final measure) is done; a
-         * cancel meanwhile still ends it as cancelled. */
+    if (j->ending) /* the results are being written: they stand */
+        return;
+    if (j->looking) {
+        /* The job ends when the look is done; a cancel meanwhile still
+         * ends it as cancelled. */
         if (final == JOB_CANCELLED) {
             j->end_stop = stop;
             j->end_final = final;

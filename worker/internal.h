@@ -60,8 +60,10 @@ struct mf_worker {
     struct wdelta *out_head, *out_tail; /* wdelta.c */
     atomic_size_t queued_bytes;         /* unsent delta bytes, ours plus the socket's */
     atomic_int draining, executor_done, quit;
-    /* A lease ended since the round began: the round stops after the
-     * chain segments under way (under lock to set and clear). */
+    /* A lease ended since the round began (or the worker stops): the
+     * round stops after the chain segments under way. Cleared by the
+     * executor under lock as it lists a round's leases; a lease's end
+     * sets it under lock too, so none is missed. */
     atomic_int cut;
     atomic_int tiled;    /* session.c: the coordinator takes tiled deltas (1.2) */
     atomic_int handback; /* session.c: the coordinator takes the chains' states back (1.4) */

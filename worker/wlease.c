@@ -264,19 +264,24 @@ void mf_wlease_end(struct mf_worker *w, const Metrofarm__V1__LeaseEnd *e)
         }
     }
     pthread_mutex_lock(&w->lock);
+    int changed = 0;
     for (struct wlease *l = w->leases; l; l = l->next)
-        if (l->id == e->lease && l->epoch == e->epoch) {
+        if (l->id == e->lease && l->epoch == e->epoch && l->state != LEASE_ENDED) {
             if (!e->flush)
                 l->state = LEASE_ENDED;
             else if (l->state == LEASE_RUNNING)
                 l->state = LEASE_FLUSHING;
+            changed = 1;
         }
     /* The round under way stops after its chain segments, and an
      * executor waiting out an idle round wakes: a flushed lease's last
      * delta goes now, not after a round (rounds of a megapixel film's
-     * leases last seconds: the job's end waited for them). */
-    atomic_store(&w->cut, 1);
-    pthread_cond_signal(&w->cond);
+     * leases last seconds: the job's end waited for them). An end of a
+     * lease not running here leaves the round alone. */
+    if (changed) {
+        atomic_store(&w->cut, 1);
+        pthread_cond_signal(&w->cond);
+    }
     pthread_mutex_unlock(&w->lock);
     mf_log_info("worker: lease %llu epoch %llu ended: %s", (unsigned long long)e->lease,
                 (unsigned long long)e->epoch, e->reason ? e->reason : "");
@@ -290,6 +295,7 @@ void mf_wlease_drop_all(struct mf_worker *w)
     for (struct wlease *l = w->leases; l; l = l->next)
         l->state = LEASE_ENDED;
     atomic_store(&w->cut, 1);
+    pthread_cond_signal(&w->cond);
     pthread_mutex_unlock(&w->lock);
     while (w->pending) {
         struct pending *p = w->pending;

@@ -391,8 +391,9 @@ static int add_trace(struct mf_engine_result *res, const struct mf_engine_trace 
  * many batches it is most of the statistics (64 batches at 1024x1024:
  * about 0.2 s for 4096 tiles), time in which the other render threads
  * waited. The stop rule meanwhile takes the diagnosis of the round before
- * (a target error is met one round later at worst); the trace's R-hat is
- * each round's own, filled in when its diagnosis is done. */
+ * only while the error target is not met: once it is, the stop waits for
+ * the round's own diagnosis; the trace's R-hat is each round's own,
+ * filled in when its diagnosis is done. */
 struct diag_async {
     const struct mf_conv *conv;
     struct mf_conv_summary s;
@@ -480,6 +481,15 @@ static int after_round(struct job *j, struct mf_conv *conv, double t0, struct mf
                                res->conv_valid, res->rel_error, res->conv.max_rhat};
     int stop = mf_stop_check(opt, &st, &res->stop);
     diag_start(d, conv, res);
+    if (opt->target_rel_error > 0 && res->rel_error <= opt->target_rel_error &&
+        (stop == 0 || res->stop == MF_STOP_CONVERGED)) {
+        /* The error is met: whether the job has converged is this batch's
+         * R-hat's to say, not the round before's, so it is waited for. */
+        diag_join(d, res);
+        st.estimate_valid = res->conv_valid;
+        st.max_rhat = res->conv.max_rhat;
+        stop = mf_stop_check(opt, &st, &res->stop);
+    }
     return stop;
 }
 

@@ -143,6 +143,57 @@ static void test_rhat_iid_and_shifted(void **state)
     free(ar);
 }
 
+/* Values the diagnosis and the error estimate gave before they were made
+ * faster (9ac2875: three sorts a tile and a normal quantile per draw; the
+ * group loop's sums in arrays), on inputs made here: the rewrites keep
+ * every number bit for bit, ties among the draws included. */
+static uint64_t gold_x = 5;
+
+static double gold_u(void)
+{
+    gold_x = gold_x * 6364136223846793005ull + 1442695040888963407ull;
+    return (double)(gold_x >> 11) * 0x1p-53;
+}
+
+static void test_rhat_and_error_keep_their_old_numbers(void **state)
+{
+    (void)state;
+    double d[6 * 21];
+    for (int i = 0; i < 6 * 21; i++) /* eighths: many ties */
+        d[i] = (double)(int)(gold_u() * 40) / 8.0 + (i % 21 > 14 ? 0.5 : 0.0);
+    struct mf_rhat r;
+    assert_int_equal(mf_rhat_compute(d, 6, 21, &r), 0);
+    assert_true(r.rhat_bulk == 0x1.f729e88da3ecap-1);
+    assert_true(r.rhat_tail == 0x1.fa09bd95e10c4p-1);
+    assert_true(r.rhat == 0x1.fa09bd95e10c4p-1);
+    assert_true(r.ess_bulk == 0x1.ab337547f466ep+7);
+    assert_true(r.ess_tail == 0x1.8a899ff8eb6bcp+6);
+    enum { G = 4, W = 9, H = 7, P = W * H };
+    static double f[G][3 * P];
+    const double *films[G];
+    uint64_t mu[G];
+    for (int g = 0; g < G; g++) {
+        films[g] = f[g];
+        mu[g] = 100 + 7 * (uint64_t)g;
+        for (int i = 0; i < 3 * P; i++)
+            f[g][i] = gold_u() * (1 + (i / 3) % 5);
+    }
+    float direct[3 * P], dvar[P], img[3 * P], se[3 * P];
+    for (int i = 0; i < 3 * P; i++)
+        direct[i] = (float)(i % 4) * 0.05f;
+    for (int i = 0; i < P; i++)
+        dvar[i] = 1e-4f * (float)(i % 3);
+    double jk;
+    struct mf_conv_look look = {.want = 4};
+    double e = mf_conv_error(films, mu, G, W, H, 3.0, direct, dvar, NULL, img, se, &jk, &look);
+    assert_true(e == 0x1.e471a3a4dfc99p-8);
+    assert_true(jk == 0x1.bc40ef11854fbp-12);
+    assert_true((double)img[5] == 0x1.4def7ap-5);
+    assert_true((double)se[7] == 0x1.5639e8p-6);
+    assert_int_equal(look.found, 4);
+    assert_int_equal(look.pixels[0], 4);
+}
+
 /* The estimate's pass over the groups spread over threads gives the
  * numbers of one thread, bit for bit: a film of several of its blocks of
  * pixels (16384), odd in size, with a separate pass, its variance, a
@@ -680,6 +731,7 @@ int main(void)
         cmocka_unit_test(test_conv_error_top_share_finds_a_lone_pixel),
         cmocka_unit_test(test_conv_error_second_look_gives_the_pixels_term),
         cmocka_unit_test(test_conv_error_threads_give_the_same_numbers),
+        cmocka_unit_test(test_rhat_and_error_keep_their_old_numbers),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
