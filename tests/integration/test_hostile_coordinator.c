@@ -175,6 +175,14 @@ static void send_lease(struct mf_client *c, uint64_t id, const char *job, const 
     send_lease_of(c, id, 1, job, scene, path, with_sha ? sha : NULL, strlen(demo_scene), 0);
 }
 
+/* The demo box's lease of job `job` under "s.json", its hash into sha. */
+static void send_demo_lease(struct mf_client *c, uint64_t id, uint64_t epoch, const char *job,
+                            double heartbeat, uint8_t sha[32])
+{
+    mf_sha256(demo_scene, strlen(demo_scene), sha);
+    send_lease_of(c, id, epoch, job, "s.json", "s.json", sha, strlen(demo_scene), heartbeat);
+}
+
 /* The worker's next connection, its handshake answered with the proof of
  * the right token. */
 static void accept_proven(struct mf_client *c)
@@ -314,8 +322,7 @@ static void a_worker_heartbeats_a_lease_it_is_still_fetching(void **state)
     struct mf_client c;
     accept_proven(&c);
     uint8_t sha[32];
-    mf_sha256(demo_scene, strlen(demo_scene), sha);
-    send_lease_of(&c, 41, 3, "slow", "s.json", "s.json", sha, strlen(demo_scene), 0.2);
+    send_demo_lease(&c, 41, 3, "slow", 0.2, sha);
     /* The blob request goes unanswered for 2 s. */
     int named = 0, asked = 0;
     double end = mf_clock_now() + 2;
@@ -410,8 +417,7 @@ static void a_worker_paces_a_lease_that_makes_no_mutation(void **state)
     struct mf_client c;
     accept_proven(&c);
     uint8_t sha[32];
-    mf_sha256(demo_scene, strlen(demo_scene), sha);
-    send_lease_of(&c, 61, 1, "dark", "s.json", "s.json", sha, strlen(demo_scene), 0);
+    send_demo_lease(&c, 61, 1, "dark", 0, sha);
     mf_envelope_t *e = wt_expect(&c, WIRE(BLOB_REQUEST), 10);
     wt_serve_blob(&c, e->blob_request->request, sha, demo_scene, strlen(demo_scene));
     mf_frame_free(e);
