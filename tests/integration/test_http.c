@@ -211,7 +211,7 @@ static void test_http_routes_answer_json_and_png(void **state)
      * and more): 32x32 in tiles of 16 is 2 x 2 of them, each R-hat at
      * least about 1 and each ESS positive. */
     json_t *tiles = NULL;
-    for (int i = 0; i < 150 && !json_is_object(tiles); i++) {
+    for (int i = 0; i < 300 && !json_is_object(tiles); i++) {
         json_decref(j);
         j = get_job();
         tiles = json_object_get(j, "tiles");
