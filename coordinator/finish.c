@@ -66,7 +66,8 @@ struct stats_work {
     struct job *job;
     const double *films[256];
     uint64_t mutations[256];
-    float *image; /* the loop's previous image, swapped in when done */
+    uint64_t total; /* their sum */
+    float *image;   /* the loop's previous image, swapped in when done */
     struct mf_stop_error e;
     /* R-hat's batch and the diagnosis, on the pool: at a megapixel and
      * 64 batches the diagnosis of 4096 tiles takes about 0.2 s, which
@@ -112,12 +113,9 @@ static void on_stats_work(uv_work_t *u)
     }
     mf_stop_measure(w->films, w->mutations, G, &j->prep, w->image, NULL, coord_pool_threads(j->co),
                     &w->e);
-    uint64_t total = 0;
-    for (int g = 0; g < G; g++)
-        total += w->mutations[g];
-    if (w->sums && total > j->last_batch_mutations) {
+    if (w->sums && w->total > j->last_batch_mutations) {
         mf_conv_add_batch_sums(&j->conv, &j->sums, w->mutations);
-        j->last_batch_mutations = total;
+        j->last_batch_mutations = w->total;
     }
     w->conv_valid = mf_conv_diagnose_all(&j->conv, &w->conv, w->tile_rhat, w->tile_flag) == 0;
     w->seconds = mf_clock_now() - t0;
@@ -150,9 +148,7 @@ static void stats_apply(struct job *j, struct stats_work *w)
 {
     size_t pixels = (size_t)j->prep.width * (size_t)j->prep.height;
     int G = j->sj.groups;
-    uint64_t total = 0;
-    for (int g = 0; g < G; g++)
-        total += w->mutations[g];
+    uint64_t total = w->total;
     struct mf_engine_result *r = &j->res;
     r->conv_valid = w->conv_valid;
     if (w->conv_valid) {
@@ -228,6 +224,7 @@ void finish_stats_now(struct job *j)
     w->started = mf_clock_now();
     group_films(j, w->films);
     memcpy(w->mutations, j->sj.mutations, (size_t)G * sizeof(uint64_t));
+    w->total = finish_mutations(j);
     w->image = malloc(3 * pixels * sizeof(float));
     w->rms = calloc((size_t)G * (2 + R), sizeof(double));
     if (w->image == NULL || w->rms == NULL)

@@ -304,12 +304,6 @@ int mf_conv_diagnose(const struct mf_conv *c, struct mf_conv_summary *out)
     return mf_conv_diagnose_all(c, out, NULL, NULL);
 }
 
-int mf_conv_diagnose_tiles(const struct mf_conv *c, struct mf_rhat *per_tile,
-                           unsigned char *flagged)
-{
-    return mf_conv_diagnose_all(c, NULL, per_tile, flagged);
-}
-
 void mf_conv_compare(const float *image, const float *reference, size_t pixels,
                      struct mf_conv_metrics *out)
 {

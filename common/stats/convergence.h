@@ -77,12 +77,9 @@ void mf_conv_tile_rect(const struct mf_conv *c, int tile, int *x, int *y, int *w
 /* R-hat and ESS over all tiles, and the flagged tiles; needs at least 4 batches (returns
  * MF_EINVAL before that, leaving out untouched). */
 int mf_conv_diagnose(const struct mf_conv *c, struct mf_conv_summary *out);
-/* The same per tile: per_tile and flagged hold c->tiles entries each
- * (flagged[t] is 1 where the flag's rule fires). MF_EINVAL before 4
- * batches. */
-int mf_conv_diagnose_tiles(const struct mf_conv *c, struct mf_rhat *per_tile,
-                           unsigned char *flagged);
-/* Both in one pass (out, per_tile and flagged may each be NULL). These
+/* The same, and per tile: per_tile and flagged hold c->tiles entries
+ * each (flagged[t] is 1 where the flag's rule fires); out, per_tile and
+ * flagged may each be NULL. These
  * only read c: diagnoses of one mf_conv may run on several threads while
  * no batch is added. */
 int mf_conv_diagnose_all(const struct mf_conv *c, struct mf_conv_summary *out,

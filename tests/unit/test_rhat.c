@@ -291,7 +291,7 @@ static void test_rhat_group_error_and_tiles(void **state)
     /* Per tile (the dashboard's heat maps): the same R-hat and flags. */
     struct mf_rhat per[2];
     unsigned char flagged[2];
-    assert_int_equal(mf_conv_diagnose_tiles(&c, per, flagged), 0);
+    assert_int_equal(mf_conv_diagnose_all(&c, NULL, per, flagged), 0);
     assert_true(per[0].rhat == s.max_rhat);
     assert_true(per[1].rhat < per[0].rhat);
     assert_int_equal(flagged[0] + flagged[1], s.flagged);
