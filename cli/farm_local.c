@@ -137,6 +137,7 @@ int mf_farm_local_start(struct mf_farm_local *f, int workers, int threads, int d
         wo.name = name;
         wo.token_file = f->token_path;
         wo.delta_compression = delta_compression;
+        wo.local_films = 1;
         if ((rc = mf_worker_create(&f->worker[i], &wo, why, why_len)) < 0)
             return rc;
         if (pthread_create(&f->worker_thread[i], NULL, on_worker_thread, f->worker[i]) != 0) {

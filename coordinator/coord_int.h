@@ -109,6 +109,7 @@ struct peer {
     uint8_t nonce[MF_NONCE_BYTES];      /* our challenge */
     uint8_t peer_nonce[MF_NONCE_BYTES]; /* from Hello (1.1): our proof covers it */
     int wants_proof;
+    int same_process; /* a worker of this process: its deltas' films stay in memory (1.6) */
     uv_timer_t auth_timer;
     /* Workers. */
     int worker_id;
@@ -231,9 +232,10 @@ struct job {
     double ck_next;             /* when the next one is due */
     uint64_t ck_prev_mutations; /* at the last snapshot, for the rate */
     double ck_prev_elapsed;
-    double *ck_films;      /* the last snapshot's buffer, kept for the next */
-    int restarts;          /* times the job was resumed after a coordinator restart */
-    double lost_mutations; /* merged after a checkpoint and lost to restarts (estimated) */
+    double *ck_films;          /* the last snapshot's buffer, kept for the next */
+    int restarts;              /* times the job was resumed after a coordinator restart */
+    double lost_mutations;     /* merged after a checkpoint and lost to restarts (estimated) */
+    uint64_t deltas_in_memory; /* applied films a worker of this process left in memory */
     char plan_name[MF_PLAN_ITEMS][64]; /* a restored plan's item names */
     /* Per chain k, the state handed back with its last lease (handback.c);
      * NULL until the first hand-back. Not checkpointed: after a restart

@@ -12,6 +12,7 @@
 #include "base/array.h"
 #include "base/clock.h"
 #include "base/log.h"
+#include "net/local_film.h"
 
 static struct job *job_of_lease(struct mf_coord *co, uint64_t lease_id)
 {
@@ -45,10 +46,42 @@ static int dense_copy(struct peer *p, struct job *j, const Metrofarm__V1__FilmDe
     return 0;
 }
 
+/* How a delta's film came: tiles staged from its parts, dense floats in
+ * the frame, or left in memory by a worker of this process. */
+enum film_kind { FILM_TILED, FILM_DENSE, FILM_LOCAL };
+
+/* A film left in memory (1.6), taken out by its token: from a worker that
+ * proved it is of this process, the film's exact size, whole floats. The
+ * caller frees it unless it goes to the merge. NULL (the delta is
+ * malformed, counted and logged) otherwise. */
+static float *take_local_film(struct peer *p, struct job *j, const Metrofarm__V1__FilmDelta *d,
+                              size_t *floats)
+{
+    const char *why = NULL;
+    float *rgb = NULL;
+    size_t want = (size_t)j->sj.width * (size_t)j->sj.height * 3;
+    if (!p->same_process)
+        why = "a film in memory from a worker of another process";
+    else if (d->rgb.len > 0 || d->n_tiles > 0 || d->parts > 1)
+        why = "a film in memory beside floats or tiles";
+    else if ((rgb = mf_local_film_take(d->local_film, floats)) == NULL)
+        why = "no film in memory under its token";
+    else if (*floats != want)
+        why = "a film in memory of another size than the job's";
+    if (why == NULL)
+        return rgb;
+    free(rgb);
+    j->sj.counts.malformed++;
+    mf_log_warn("coordinator: job %s: delta from %s refused: %s", j->id, p->name, why);
+    return NULL;
+}
+
 /* d is the delta's final part: its counters. The (lease, epoch, sequence)
  * checks run here, on the loop; the film goes to the thread pool
- * (merge.c), and is counted (and logged) once added. */
-static void admit_delta(struct peer *p, struct job *j, const Metrofarm__V1__FilmDelta *d, int tiled)
+ * (merge.c), and is counted (and logged) once added. A local film (kind
+ * FILM_LOCAL) is *local's, and becomes the merge's. */
+static void admit_delta(struct peer *p, struct job *j, const Metrofarm__V1__FilmDelta *d,
+                        enum film_kind kind, float **local, size_t local_floats)
 {
     struct mf_coord *co = p->co;
     struct mf_delta md = {.lease = d->lease,
@@ -69,10 +102,19 @@ static void admit_delta(struct peer *p, struct job *j, const Metrofarm__V1__Film
     if (l)
         md.max_mutations = mf_admission_max_mutations((size_t)l->count, md.now - l->heard_at);
     /* Receipt: when the delta's first part came. */
-    double received = tiled ? p->stage_at : md.now;
+    double received = kind == FILM_TILED ? p->stage_at : md.now;
     struct merge_item *m = l ? merge_item_new(j, l->group, p) : NULL;
-    if (l &&
-        (m == NULL || (tiled ? (delta_stage_take(&p->stage, m), 0) : dense_copy(p, j, d, m)) < 0)) {
+    int rc = 0;
+    if (m && kind == FILM_TILED) {
+        delta_stage_take(&p->stage, m);
+    } else if (m && kind == FILM_LOCAL) {
+        m->rgb = *local;
+        m->floats = local_floats;
+        *local = NULL;
+    } else if (m) {
+        rc = dense_copy(p, j, d, m);
+    }
+    if (l && (m == NULL || rc < 0)) {
         merge_item_free(m);
         mf_log_warn("coordinator: job %s: delta from %s not applied: out of memory or not "
                     "whole floats",
@@ -84,6 +126,7 @@ static void admit_delta(struct peer *p, struct job *j, const Metrofarm__V1__Film
         mf_sched_renew(&j->sj, d->lease, d->epoch, p->worker_id, md.now, co->opt.lease_timeout);
         m->d = md;
         m->d.now = received;
+        j->deltas_in_memory += kind == FILM_LOCAL;
         merge_submit(m);
         return;
     }
@@ -103,10 +146,20 @@ void delta_on_film(struct peer *p, const Metrofarm__V1__FilmDelta *d)
     struct mf_coord *co = p->co;
     struct job *j = job_of_lease(co, d->lease);
     if (j == NULL) {
-        /* The job has finished (or never had this lease): nothing to add. */
+        /* The job has finished (or never had this lease): nothing to add,
+         * and a film left in memory for it goes. */
+        size_t floats;
+        if (d->local_film && p->same_process)
+            free(mf_local_film_take(d->local_film, &floats));
         return;
     }
-    if (d->tile_size > 0) {
+    if (d->local_film) {
+        size_t floats = 0;
+        float *local = take_local_film(p, j, d, &floats);
+        if (local)
+            admit_delta(p, j, d, FILM_LOCAL, &local, floats);
+        free(local);
+    } else if (d->tile_size > 0) {
         /* Protocol 1.2: tiles, maybe in parts; only the final part goes
          * on to the lease's hand-back below. A stage that was not kept
          * (skip) is still admitted, so that the merge counts and logs why
@@ -115,10 +168,10 @@ void delta_on_film(struct peer *p, const Metrofarm__V1__FilmDelta *d)
         if (rc == 0)
             return;
         if (rc == 1)
-            admit_delta(p, j, d, 1);
+            admit_delta(p, j, d, FILM_TILED, NULL, 0);
     } else if (d->rgb.len > 0 || d->mutations > 0) {
         /* A lease handed back unrendered carries no film: nothing to merge. */
-        admit_delta(p, j, d, 0);
+        admit_delta(p, j, d, FILM_DENSE, NULL, 0);
     }
     struct mf_lease *l = mf_sched_find(&j->sj, d->lease);
     int refused = d->last && d->refused && d->refused[0];

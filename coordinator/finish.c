@@ -294,6 +294,7 @@ static int write_report(struct job *j)
                                   .duplicate_deltas = c->duplicates,
                                   .unknown_deltas = c->unknown,
                                   .malformed_deltas = c->malformed,
+                                  .deltas_in_memory = j->deltas_in_memory,
                                   .restarts = j->restarts,
                                   .lost_mutations = j->lost_mutations,
                                   .chains_handed_back = c->chains_handed_back,

@@ -15,6 +15,7 @@
 #include "base/clock.h"
 #include "base/error.h"
 #include "base/log.h"
+#include "net/local_film.h"
 
 /* A peer that lets more than max_queued bytes wait for it (before a new
  * frame) is not reading:
@@ -193,6 +194,10 @@ void server_on_auth(struct peer *p, const Metrofarm__V1__Auth *a)
                       p->role == METROFARM__V1__ROLE__ROLE_WORKER ? "worker" : "client");
         return;
     }
+    /* A worker of this very process (the embedded farm) leaves its films
+     * in memory; nobody else can make this MAC. */
+    p->same_process = p->role == METROFARM__V1__ROLE__ROLE_WORKER && a->same_process.len > 0 &&
+                      mf_local_film_check(p->nonce, a->same_process.data, a->same_process.len);
     admit_ready(p);
 }
 
@@ -210,6 +215,7 @@ static void admit_ready(struct peer *p)
     w.build = (char *)MF_BUILD_ID;
     w.connection = ++co->next_connection;
     w.minor = MF_PROTO_MINOR;
+    w.same_process = p->same_process;
     uint8_t proof[MF_MAC_BYTES];
     if (p->wants_proof) {
         /* Only now, to a peer that proved the token: an unauthenticated

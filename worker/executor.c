@@ -11,6 +11,7 @@
 #include "base/error.h"
 #include "base/fanout.h"
 #include "base/log.h"
+#include "net/local_film.h"
 #include "wdelta.h"
 #include "wjob.h"
 #include "wlease.h"
@@ -357,7 +358,9 @@ static void *on_executor_thread(void *arg)
             uv_async_send(&w->wake);
             break;
         }
-        if (n == 0 || atomic_load(&w->queued_bytes) > w->opt.queue_cap) {
+        /* Films left in memory for a coordinator of this process count
+         * as queued until it takes them. */
+        if (n == 0 || atomic_load(&w->queued_bytes) + mf_local_film_bytes(w) > w->opt.queue_cap) {
             idle(w);
             pthread_mutex_unlock(&w->lock);
             continue;

@@ -68,6 +68,7 @@ struct mf_worker {
     atomic_int tiled;    /* session.c: the coordinator takes tiled deltas (1.2) */
     atomic_int handback; /* session.c: the coordinator takes the chains' states back (1.4) */
     atomic_int raw;      /* session.c: tiles go uncompressed (1.5; a loopback coordinator) */
+    atomic_int local;    /* session.c: films stay in memory (1.6; a coordinator of this process) */
     struct mf_worker_delta_counts sent; /* wdelta.c, under lock */
     /* executor.c */
     pthread_t executor;

@@ -9,6 +9,7 @@
 #include "base/log.h"
 #include "executor.h"
 #include "fetch.h"
+#include "net/local_film.h"
 #include "wdelta.h"
 #include "wlease.h"
 
@@ -73,7 +74,8 @@ static void on_heartbeat(uv_timer_t *t)
     h.n_leases = h.n_epochs = n;
     h.leases = ids;
     h.epochs = epochs;
-    size_t q = atomic_load(&w->queued_bytes) + (w->conn ? w->conn->queued : 0);
+    size_t q =
+        atomic_load(&w->queued_bytes) + mf_local_film_bytes(w) + (w->conn ? w->conn->queued : 0);
     h.queued_bytes = q > UINT32_MAX ? UINT32_MAX : (uint32_t)q;
     mf_envelope_t env = METROFARM__V1__ENVELOPE__INIT;
     env.body_case = WIRE(HEARTBEAT);
@@ -121,8 +123,13 @@ static int on_handshake_frame(struct mf_worker *w, struct mf_conn *c, mf_envelop
         int raw = w->opt.delta_compression == MF_DELTA_COMPRESSION_OFF ||
                   (w->opt.delta_compression == MF_DELTA_COMPRESSION_AUTO && c->peer_loopback);
         atomic_store(&w->raw, raw && w->hs.coordinator_minor >= 5);
+        /* Films left by an earlier connection went with it. */
+        mf_local_film_drop(w);
+        atomic_store(&w->local, w->hs.coordinator_same_process);
         mf_log_info("worker %s: connected to %s (%s), film deltas %s", w->name, c->peer, build,
-                    atomic_load(&w->raw) ? "uncompressed" : "compressed");
+                    atomic_load(&w->local) ? "in memory (the same process)"
+                    : atomic_load(&w->raw) ? "uncompressed"
+                                           : "compressed");
     } else {
         mf_conn_close(c, rc, why);
     }
@@ -208,6 +215,9 @@ static void on_connect(struct mf_conn *c, int status)
         mf_conn_close(c, MF_EIO, "no random bytes for the handshake");
         return;
     }
+    /* Only a coordinator of this process can check the proof; over
+     * loopback, since no other could be one. */
+    w->hs.same_process = w->opt.local_films && c->peer_loopback;
     mf_session_send(w, &w->hs.out);
 }
 

@@ -7,6 +7,7 @@
 
 #include "base/clock.h"
 #include "base/error.h"
+#include "net/local_film.h"
 #include "net/wire.h"
 
 #include "session.h"
@@ -148,6 +149,7 @@ struct wdelta *mf_wdelta_take(struct mf_worker *w, struct wlease *l, double seco
     m->height = l->film.height;
     m->dense_bytes = n * sizeof(float);
     m->tiled = atomic_load(&w->tiled);
+    m->local = atomic_load(&w->local);
     m->codec = atomic_load(&w->raw) ? MF_DELTA_CODEC_RAW : MF_DELTA_CODEC_SHUFFLE_ZSTD;
     metrofarm__v1__film_delta__init(&m->head);
     m->head.lease = l->id;
@@ -178,7 +180,12 @@ int mf_wdelta_encode(struct mf_worker *w, struct wdelta *m)
 {
     if (m == NULL)
         return 0;
-    if (!m->tiled || encode_tiles(w, m, m->width, m->height) < 0) {
+    if (m->local) {
+        /* One frame; its film is named when it is sent (send_delta). */
+        if (alloc_parts(m, 1) < 0)
+            return MF_ENOMEM;
+        m->bytes = m->dense_bytes;
+    } else if (!m->tiled || encode_tiles(w, m, m->width, m->height) < 0) {
         free(m->env);
         free(m->d);
         m->env = NULL;
@@ -239,9 +246,26 @@ void mf_wdelta_free(struct wdelta *m)
     free(m);
 }
 
+/* A film kept in memory goes to the registry only as its frame is sent:
+ * a delta dropped before (the connection went) leaves nothing there.
+ * Without memory for the registry's entry it goes dense on the wire. */
+static void leave_film(struct mf_worker *w, struct wdelta *m)
+{
+    uint64_t token = mf_local_film_put(w, m->rgb, m->dense_bytes / sizeof(float));
+    if (token) {
+        m->d[0].local_film = token;
+        m->rgb = NULL;
+    } else {
+        m->d[0].rgb.data = (uint8_t *)m->rgb;
+        m->d[0].rgb.len = m->dense_bytes;
+    }
+}
+
 static void send_delta(struct mf_worker *w, struct wdelta *m)
 {
     size_t bytes = 0;
+    if (m->local && m->rgb)
+        leave_film(w, m);
     for (size_t p = 0; p < m->parts; p++) {
         bytes += 4 + metrofarm__v1__envelope__get_packed_size(&m->env[p]);
         mf_session_send(w, &m->env[p]);

@@ -19,6 +19,7 @@ struct wlease;
 struct wdelta {
     Metrofarm__V1__FilmDelta head; /* taken under the lock: lease, sequence, counters */
     int width, height, tiled, codec;
+    int local; /* its film stays in memory for a coordinator of this process (1.6) */
     size_t parts;
     mf_envelope_t *env;          /* parts */
     Metrofarm__V1__FilmDelta *d; /* parts */
@@ -39,10 +40,11 @@ struct wdelta {
 /* The film and counters of l since its last delta, or NULL when out of
  * memory (the film is then kept for the next one). Under w->lock. */
 struct wdelta *mf_wdelta_take(struct mf_worker *w, struct wlease *l, double seconds, int last);
-/* Makes m's frames (m NULL: nothing): tiles compressed, or one dense
- * frame. The executor calls it outside w->lock, before pushing m, so that
- * a 4K film's compression does not hold up the loop thread's heartbeats.
- * Returns 0 or MF_ENOMEM (m must then be freed, not pushed). */
+/* Makes m's frames (m NULL: nothing): tiles compressed, one dense frame,
+ * or for a coordinator of this process one frame naming the film, which
+ * is left in memory when it is sent. The executor calls it outside w->lock, before pushing m, so
+ * that a 4K film's compression does not hold up the loop thread's heartbeats. Returns 0 or
+ * MF_ENOMEM (m must then be freed, not pushed). */
 int mf_wdelta_encode(struct mf_worker *w, struct wdelta *m);
 /* Queues m (NULL: nothing), encoded, for the loop; takes ownership. Under
  * w->lock. */

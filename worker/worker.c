@@ -12,6 +12,7 @@
 #include "executor.h"
 #include "fetch.h"
 #include "internal.h"
+#include "net/local_film.h"
 #include "net/tls.h"
 #include "render/runner.h"
 #include "session.h"
@@ -126,6 +127,7 @@ void mf_worker_destroy(struct mf_worker *w)
         mf_wdelta_free(m);
         m = next;
     }
+    mf_local_film_drop(w);
     pthread_mutex_destroy(&w->lock);
     pthread_cond_destroy(&w->cond);
     mf_tls_ctx_destroy(w->tls);

@@ -24,6 +24,7 @@ struct mf_worker_options {
     uint64_t cache_max;      /* > 0: bytes the cached blobs may take (least recently used go) */
     int tls;                 /* TLS even to a loopback coordinator (always off loopback) */
     int delta_compression;   /* MF_DELTA_COMPRESSION_*: AUTO leaves it out on loopback */
+    int local_films;         /* the coordinator may be in this process: films stay in memory */
 };
 
 enum {

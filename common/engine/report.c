@@ -134,6 +134,7 @@ static json_t *farm_json(const struct mf_report_farm *f)
                         json_integer((json_int_t)f->duplicate_deltas));
     json_object_set_new(o, "unknown_lease_deltas", json_integer((json_int_t)f->unknown_deltas));
     json_object_set_new(o, "malformed_deltas", json_integer((json_int_t)f->malformed_deltas));
+    json_object_set_new(o, "deltas_in_memory", json_integer((json_int_t)f->deltas_in_memory));
     json_object_set_new(o, "restarts", json_integer(f->restarts));
     json_object_set_new(o, "lost_mutations_estimate", json_real(f->lost_mutations));
     json_object_set_new(

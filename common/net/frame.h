@@ -15,7 +15,7 @@
 typedef Metrofarm__V1__Envelope mf_envelope_t;
 
 #define MF_PROTO_MAJOR 1u
-#define MF_PROTO_MINOR 5u
+#define MF_PROTO_MINOR 6u
 #define MF_FRAME_DEFAULT_LIMIT (64u << 20)
 #define MF_CHUNK_BYTES (1u << 20)
 

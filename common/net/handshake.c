@@ -4,6 +4,7 @@
 #include <string.h>
 
 #include "base/error.h"
+#include "net/local_film.h"
 
 #define WIRE(name) METROFARM__V1__ENVELOPE__BODY_##name
 
@@ -51,6 +52,10 @@ static int on_challenge(struct mf_handshake *h, const Metrofarm__V1__Challenge *
     metrofarm__v1__auth__init(&h->auth);
     h->auth.mac.data = h->mac;
     h->auth.mac.len = MF_MAC_BYTES;
+    if (h->same_process && mf_local_film_mac(h->challenge, h->local_mac) == 0) {
+        h->auth.same_process.data = h->local_mac;
+        h->auth.same_process.len = MF_MAC_BYTES;
+    }
     metrofarm__v1__envelope__init(&h->out);
     h->out.body_case = WIRE(AUTH);
     h->out.auth = &h->auth;
@@ -77,6 +82,7 @@ static int on_welcome(struct mf_handshake *h, const Metrofarm__V1__Welcome *w, c
         return MF_EPROTO;
     }
     h->coordinator_minor = w->minor > 0 ? w->minor : 1;
+    h->coordinator_same_process = h->auth.same_process.len > 0 && w->same_process;
     h->state = MF_HANDSHAKE_DONE;
     return 1;
 }

@@ -22,10 +22,13 @@ struct mf_handshake {
     uint8_t nonce[MF_NONCE_BYTES];     /* ours, sent in Hello */
     uint8_t challenge[MF_NONCE_BYTES]; /* the coordinator's */
     uint8_t mac[MF_MAC_BYTES];
+    int same_process;                /* set before the Challenge: prove it (1.6) */
+    uint8_t local_mac[MF_MAC_BYTES]; /* that proof */
     Metrofarm__V1__Hello hello;
     Metrofarm__V1__Auth auth;
     mf_envelope_t out; /* the frame to send after _start, or after a step that returned 0 */
-    unsigned coordinator_minor; /* from Welcome once done: 1.2 says it; 1 before */
+    unsigned coordinator_minor;   /* from Welcome once done: 1.2 says it; 1 before */
+    int coordinator_same_process; /* from Welcome once done: it took our proof */
 };
 
 /* Draws our nonce and makes h->out the Hello. token (NULL: no token) and

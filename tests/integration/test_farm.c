@@ -279,6 +279,31 @@ static void a_4k_job_is_delivered_in_tiles_and_matches_an_in_process_render(void
     json_decref(r);
 }
 
+/* The embedded farm of `metrofarm render` (protocol 1.6): its worker
+ * proves it shares the coordinator's process, and every delta's film then
+ * stays in memory instead of crossing the socket. The image agrees with
+ * the path-traced reference as the wire's does (check_mean: |z| < 4.5). */
+static void the_embedded_farm_keeps_its_films_in_memory_and_agrees_with_the_reference(void **state)
+{
+    (void)state;
+    char scene[400], cmd[2048];
+    snprintf(scene, sizeof(scene), "%s/scenes/cornell-box.json", MF_SOURCE_DIR);
+    snprintf(cmd, sizeof(cmd),
+             "timeout 300 %s render %s --resolution 32x32 --time 4 --seed 7 --threads 2 "
+             "-o %s/e.exr >/dev/null 2>>%s/cli.log",
+             getenv("MF_CLI"), scene, dir, dir);
+    assert_int_equal(system(cmd), 0);
+    json_t *r = load_report("e.json");
+    double applied = farmtest_number(r, "farm", "deltas_applied");
+    double in_memory = farmtest_number(r, "farm", "deltas_in_memory");
+    print_message("embedded farm: %.0f deltas applied, %.0f in memory\n", applied, in_memory);
+    assert_true(applied >= 2);
+    assert_true(in_memory == applied);
+    assert_true(farmtest_number(r, "farm", "malformed_deltas") == 0);
+    check_mean(r, "embedded farm");
+    json_decref(r);
+}
+
 /* Submits the demo box at 32x32 without waiting; writes the job id. */
 static void submit_demo(double seconds, int seed, char job[64])
 {
@@ -600,6 +625,7 @@ int main(void)
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(two_workers_render_a_submitted_job),
         cmocka_unit_test(a_4k_job_is_delivered_in_tiles_and_matches_an_in_process_render),
+        cmocka_unit_test(the_embedded_farm_keeps_its_films_in_memory_and_agrees_with_the_reference),
         cmocka_unit_test(a_paused_then_killed_worker_loses_its_chains_cleanly),
         cmocka_unit_test(sigterm_hands_leases_back_and_exits_0),
         cmocka_unit_test(bad_input_closes_only_its_connection),

@@ -29,6 +29,7 @@
 #include "base/clock.h"
 #include "farmtest.h"
 #include "limitstest.h"
+#include "net/local_film.h"
 #include "wiretest.h"
 
 /* ---- a budget that ends before any chain ran ---------------------------- */
@@ -315,6 +316,70 @@ static void heartbeats_keep_a_loading_lease_until_the_load_timeout(void **state)
     mf_client_close(&c);
 }
 
+/* ---- films left in memory (1.6) ------------------------------------------- */
+
+/* Only a worker of the coordinator's own process may name a film left in
+ * memory. One of another process that claims to be (its MAC under its own
+ * process's key) is not believed, its deltas naming films count for
+ * nothing, and its connection and its real deltas still do. */
+static void a_film_in_memory_counts_only_from_the_coordinators_own_process(void **state)
+{
+    (void)state;
+    struct mf_client c, w;
+    lt_client(&c);
+    wt_wrap_fd(&w, wt_connect(lt.addr));
+    uint8_t mine[MF_NONCE_BYTES], nonce[MF_NONCE_BYTES], mac[MF_MAC_BYTES], claim[MF_MAC_BYTES];
+    assert_int_equal(mf_auth_nonce(mine), 0);
+    Metrofarm__V1__Hello h = METROFARM__V1__HELLO__INIT;
+    h.role = METROFARM__V1__ROLE__ROLE_WORKER;
+    h.major = MF_PROTO_MAJOR;
+    h.minor = MF_PROTO_MINOR;
+    h.cores = 1;
+    h.name = "claims-the-same-process";
+    h.nonce.data = mine;
+    h.nonce.len = sizeof(mine);
+    wt_send(&w, WIRE(HELLO), &h);
+    mf_envelope_t *e = wt_expect(&w, WIRE(CHALLENGE), 10);
+    memcpy(nonce, e->challenge->nonce.data, MF_NONCE_BYTES);
+    mf_frame_free(e);
+    mf_auth_mac("worker-secret", nonce, MF_NONCE_BYTES, mac);
+    assert_int_equal(mf_local_film_mac(nonce, claim), 0);
+    Metrofarm__V1__Auth a = METROFARM__V1__AUTH__INIT;
+    a.mac.data = mac;
+    a.mac.len = sizeof(mac);
+    a.same_process.data = claim;
+    a.same_process.len = sizeof(claim);
+    wt_send(&w, WIRE(AUTH), &a);
+    e = wt_expect(&w, WIRE(WELCOME), 10);
+    assert_false(e->welcome->same_process);
+    mf_frame_free(e);
+    Metrofarm__V1__JobOptions o;
+    wt_small_options(&o);
+    o.time_budget = 60;
+    char job[64];
+    lt_submit_demo(&c, &o, job);
+    mf_envelope_t *l = wt_expect(&w, WIRE(LEASE), 30);
+    /* Tokens such a worker might guess: the first, and any. */
+    const uint64_t tokens[] = {1, 2, UINT64_MAX};
+    for (size_t i = 0; i < sizeof(tokens) / sizeof(tokens[0]); i++) {
+        Metrofarm__V1__FilmDelta d = METROFARM__V1__FILM_DELTA__INIT;
+        d.lease = l->lease->lease;
+        d.epoch = l->lease->epoch;
+        d.sequence = 1;
+        d.mutations = 1000;
+        d.local_film = tokens[i];
+        wt_send(&w, WIRE(FILM_DELTA), &d);
+    }
+    send_delta(&w, l->lease, 1, 100);
+    mf_frame_free(l);
+    usleep(300 * 1000);
+    uint64_t n = lt_job_mutations(&c, job);
+    print_message("mutations counted: %llu\n", (unsigned long long)n);
+    assert_int_equal(n, 100);
+    mf_client_close(&w);
+    mf_client_close(&c);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -328,6 +393,9 @@ int main(void)
                                         lt_start_coordinator, lt_stop),
         cmocka_unit_test_setup_teardown(heartbeats_keep_a_loading_lease_until_the_load_timeout,
                                         lt_start_short_leases, lt_stop),
+        cmocka_unit_test_setup_teardown(
+            a_film_in_memory_counts_only_from_the_coordinators_own_process, lt_start_coordinator,
+            lt_stop),
     };
     return lt_main("test_lease_limits", tests, sizeof(tests) / sizeof(tests[0]));
 }
