@@ -193,9 +193,11 @@ static void on_stats_done(uv_work_t *u, int status)
     struct stats_work *w = u->data;
     struct job *j = w->job;
     j->stats_busy = 0;
-    /* Never more than ~3 % of the pool's time: big films with many groups
-     * get their statistics less often. */
-    j->next_stats = w->started + fmax(j->co->opt.stats_interval, 30.0 * w->seconds) - 0.05;
+    /* Never more than ~3 % of the pool's time (the in-process engine's
+     * rule as well): big films with many groups get their statistics less
+     * often. */
+    j->next_stats =
+        w->started + mf_stop_stats_period(w->seconds, j->co->opt.stats_interval) - 0.05;
     if (status == 0)
         j->res.stats_seconds += w->seconds;
     if (status == 0 && j->state == JOB_RUNNING && !j->stopping)

@@ -134,10 +134,12 @@ static void take_now(struct mf_worker *w, struct wlease *l)
     mf_wdelta_push(w, m);
 }
 
-/* The deltas a round took, encoded by all render threads together: one
- * thread alone would leave the others waiting (a film a lease a round; 16
- * leases of 256x256 take about 50 ms, 5 % of a one-second round on two
- * threads). Encodings touch only their own delta and w's options. */
+/* The deltas a round took, their films taken and encoded by all render
+ * threads together: one thread alone would leave the others waiting (a
+ * film a lease a round; 16 leases of 256x256 take about 50 ms, 5 % of a
+ * one-second round on two threads, and at 1024x1024 taking the films
+ * alone took 0.2-0.4 s). Encodings touch only their own delta, its
+ * lease's film and w's options. */
 struct encode_work {
     struct mf_worker *w;
     struct wdelta **items;
@@ -187,16 +189,36 @@ static void encode_all(struct mf_worker *w, struct wdelta *taken)
     free(items);
 }
 
-/* The round's deltas, taken under w->lock, are encoded outside it (the
- * loop thread's heartbeats need the lock), then queued. */
-static void send_round(struct mf_worker *w, struct wlease **ls, size_t n, double dt)
+/* The time between a lease's deltas: delta_seconds, longer when the
+ * deltas would otherwise exceed ~32 MiB/s (dense films of a megapixel and
+ * more: every lease sends 12 bytes per pixel). */
+static double delta_period(const struct mf_worker *w, struct wlease **ls, size_t n)
+{
+    double bytes = 0.0;
+    for (size_t i = 0; i < n; i++)
+        bytes += 12.0 * (double)ls[i]->film.width * (double)ls[i]->film.height;
+    return fmax(w->opt.delta_seconds, bytes / (32.0 * 1024.0 * 1024.0));
+}
+
+/* The deltas due after a round, taken under w->lock, are encoded outside
+ * it (the loop thread's heartbeats need the lock), then queued. A lease's
+ * delta is due a period after its last (or its start), or when it ends:
+ * the short rounds while the round length grows from 16 mutations a
+ * chain add to its film and send nothing. Each of them sent every
+ * lease's whole film before (at 1024x1024, 16 leases of 12 MB in each of
+ * the first five rounds, for a few hundred thousand mutations). */
+static void send_round(struct mf_worker *w, struct wlease **ls, size_t n)
 {
     struct wdelta *taken = NULL, **tail = &taken;
+    double now = mf_clock_now(), due = 0.9 * delta_period(w, ls, n);
     pthread_mutex_lock(&w->lock);
     for (size_t i = 0; i < n; i++)
         if (ls[i]->state != LEASE_ENDED) {
             int last = ls[i]->state == LEASE_FLUSHING;
-            struct wdelta *m = mf_wdelta_take(w, ls[i], dt, last);
+            if (!last && now - ls[i]->sent_at < due)
+                continue;
+            struct wdelta *m = mf_wdelta_take(w, ls[i], now - ls[i]->sent_at, last);
+            ls[i]->sent_at = now;
             if (m) {
                 *tail = m;
                 tail = &m->next;
@@ -313,16 +335,11 @@ static double run_round(struct mf_worker *w, struct wlease **ls, size_t n, size_
     return dt;
 }
 
-/* Rounds of about delta_seconds, longer when the deltas would otherwise
- * exceed ~32 MiB/s (dense films of a megapixel and more: every lease sends
- * 12 bytes per pixel per round). */
+/* Rounds of about a delta period. */
 static uint64_t next_per_chain(const struct mf_worker *w, struct wlease **ls, size_t n,
                                uint64_t per_chain, double dt)
 {
-    double bytes = 0.0;
-    for (size_t i = 0; i < n; i++)
-        bytes += 12.0 * (double)ls[i]->film.width * (double)ls[i]->film.height;
-    double period = fmax(w->opt.delta_seconds, bytes / (32.0 * 1024.0 * 1024.0));
+    double period = delta_period(w, ls, n);
     double f = fmin(fmax(period / fmax(dt, 1e-6), 0.5), 4.0);
     return (uint64_t)fmax(1.0, fmin((double)per_chain * f, 1e7));
 }
@@ -370,7 +387,7 @@ static void *on_executor_thread(void *arg)
             per_chain = cap;
         int advanced = 0;
         double dt = run_round(w, ls, n, most, per_chain, &advanced);
-        send_round(w, ls, n, dt);
+        send_round(w, ls, n);
         uv_async_send(&w->wake);
         if (!advanced) {
             pause_after_idle_round(w, gen);

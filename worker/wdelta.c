@@ -144,7 +144,7 @@ struct wdelta *mf_wdelta_take(struct mf_worker *w, struct wlease *l, double seco
         free(m);
         return NULL;
     }
-    mf_film_take(&l->film, m->rgb);
+    m->film = &l->film;
     m->width = l->film.width;
     m->height = l->film.height;
     m->dense_bytes = n * sizeof(float);
@@ -180,6 +180,10 @@ int mf_wdelta_encode(struct mf_worker *w, struct wdelta *m)
 {
     if (m == NULL)
         return 0;
+    if (m->film) {
+        mf_film_take(m->film, m->rgb);
+        m->film = NULL;
+    }
     if (m->local) {
         /* One frame; its film is named when it is sent (send_delta). */
         if (alloc_parts(m, 1) < 0)

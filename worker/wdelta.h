@@ -25,9 +25,10 @@ struct wdelta {
     Metrofarm__V1__FilmDelta *d; /* parts */
     Metrofarm__V1__FilmTile *tiles, **tile_ptrs;
     struct mf_delta_encoding enc;
-    float *rgb;         /* a dense delta's floats */
-    size_t bytes;       /* what it holds of w->queued_bytes */
-    size_t dense_bytes; /* its film as dense floats (benchmarks) */
+    float *rgb;           /* a dense delta's floats */
+    struct mf_film *film; /* the lease's, borrowed until encoded: taken into rgb then */
+    size_t bytes;         /* what it holds of w->queued_bytes */
+    size_t dense_bytes;   /* its film as dense floats (benchmarks) */
     /* A lease handed back (1.4): its chains' states, owned, and their
      * messages in head, borrowing them. */
     struct mf_chain_state *states;
@@ -37,8 +38,11 @@ struct wdelta {
     struct wdelta *next;
 };
 
-/* The film and counters of l since its last delta, or NULL when out of
- * memory (the film is then kept for the next one). Under w->lock. */
+/* The counters of l since its last delta, and room for its film, which
+ * mf_wdelta_encode takes (the executor's, between rounds: no lock needed,
+ * so that the leases' films are taken on all render threads at once); or
+ * NULL when out of memory (the film is then kept for the next one). Under
+ * w->lock. */
 struct wdelta *mf_wdelta_take(struct mf_worker *w, struct wlease *l, double seconds, int last);
 /* Makes m's frames (m NULL: nothing): tiles compressed, one dense frame,
  * or for a coordinator of this process one frame naming the film, which

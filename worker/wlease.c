@@ -6,6 +6,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "base/clock.h"
 #include "base/error.h"
 #include "base/log.h"
 #include "base/path.h"
@@ -80,6 +81,7 @@ static void activate_lease(struct mf_worker *w, const Metrofarm__V1__Lease *m, s
     l->job = j;
     l->group = (int)m->group;
     l->segment_cap = m->segment;
+    l->sent_at = mf_clock_now();
     l->chain_count = m->n_chains;
     size_t handed = 0;
     for (size_t i = 0; i < m->n_chains; i++) {

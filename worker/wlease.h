@@ -42,6 +42,7 @@ struct wlease {
     struct mf_film film;
     pthread_mutex_t lock;
     uint64_t sequence;
+    double sent_at;                /* when its last delta was taken (or it started) */
     uint64_t mutations;            /* since the last delta */
     uint64_t replay_mismatches;    /* since the last delta */
     uint32_t continued, from_pool; /* chains started since the last delta, by where from */

@@ -499,7 +499,8 @@ static int after_round(struct job *j, struct mf_conv *conv, double t0, struct mf
  * large film the statistics cost more than a second's rendering (R-hat
  * per tile, the error estimate: at 1024x1024 they took several times the
  * round), so a round is made at least 30 times as long as the statistics'
- * wait took (about 3 % of the time, the farm's rule: finish.c), but no
+ * wait took (about 3 % of the time: mf_stop_stats_period, the farm's
+ * rule too), but no
  * longer than an eighth of a time budget (a run keeps about 8 batches for
  * R-hat), growing up to 64-fold a round while they dominate, and never
  * longer than what a time budget has left, since a round is not
@@ -513,7 +514,7 @@ static uint64_t next_segment(const struct job *j, uint64_t per, double render_se
         per = opt->segment;
     } else {
         double rate = (double)per / fmax(render_seconds, 1e-6); /* per chain per second */
-        double target = fmax(1.0, 30.0 * stats_seconds);
+        double target = mf_stop_stats_period(stats_seconds, 1.0);
         if (opt->time_budget > 0.0)
             target = fmin(target, fmax(1.0, opt->time_budget / 8.0));
         double grow = stats_seconds > render_seconds ? 64.0 : 4.0;

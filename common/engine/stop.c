@@ -20,6 +20,11 @@ int mf_stop_check(const struct mf_engine_options *opt, const struct mf_stop_stat
     return 1;
 }
 
+double mf_stop_stats_period(double stats_seconds, double floor_seconds)
+{
+    return fmax(floor_seconds, 30.0 * stats_seconds);
+}
+
 uint64_t mf_stop_segment_cap(const struct mf_engine_options *opt, size_t pixels, int chains)
 {
     if (!(opt->mutations_per_pixel > 0))

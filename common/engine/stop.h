@@ -29,6 +29,12 @@ struct mf_stop_state {
 int mf_stop_check(const struct mf_engine_options *opt, const struct mf_stop_state *s,
                   enum mf_engine_stop *why);
 
+/* How long to render between two statistics updates that took
+ * stats_seconds: 30 times that (so they take about 3 % of the time), and
+ * at least floor_seconds. The in-process engine sets its rounds by it
+ * (engine.c), the coordinator its statistics' cadence (finish.c). */
+double mf_stop_stats_period(double stats_seconds, double floor_seconds);
+
 /* Mutations per chain per segment that a mutation budget allows, so that
  * each chain reports at least 16 batches (R-hat needs them); 0 without a
  * mutation budget. Clamped to 1..10^18 before the conversion, which is

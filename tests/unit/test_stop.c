@@ -380,6 +380,19 @@ static void test_stop_precedence_when_two_hold(void **state)
     assert_int_equal(why, MF_STOP_MUTATIONS);
 }
 
+/* The statistics take about 3 % of the time in one process and on the
+ * farm alike: 30 times their cost between updates, never under the floor. */
+static void test_stop_stats_period_keeps_the_statistics_near_3_percent(void **state)
+{
+    (void)state;
+    assert_true(fabs(mf_stop_stats_period(0.1, 1.0) - 3.0) < 1e-12);
+    assert_true(fabs(mf_stop_stats_period(0.5, 0.25) - 15.0) < 1e-12);
+    assert_true(mf_stop_stats_period(0.01, 1.0) == 1.0);
+    assert_true(mf_stop_stats_period(0.0, 0.25) == 0.25);
+    double stats = 0.37, period = mf_stop_stats_period(stats, 1.0);
+    assert_true(fabs(stats / (stats + period) - 1.0 / 31.0) < 1e-12);
+}
+
 static void test_stop_segment_cap_gives_each_chain_16_batches(void **state)
 {
     (void)state;
@@ -509,6 +522,7 @@ int main(void)
         cmocka_unit_test(test_stop_time_budget),
         cmocka_unit_test(test_stop_none_without_a_budget),
         cmocka_unit_test(test_stop_precedence_when_two_hold),
+        cmocka_unit_test(test_stop_stats_period_keeps_the_statistics_near_3_percent),
         cmocka_unit_test(test_stop_segment_cap_gives_each_chain_16_batches),
         cmocka_unit_test(test_stop_segment_cap_is_clamped_for_huge_budgets),
         cmocka_unit_test(test_stop_measure_two_groups_one_pixel),
