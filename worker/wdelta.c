@@ -5,6 +5,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "base/array.h"
 #include "base/clock.h"
 #include "base/error.h"
 #include "net/local_film.h"
@@ -140,7 +141,7 @@ struct wdelta *mf_wdelta_take(struct mf_worker *w, struct wlease *l, double seco
 {
     size_t n = (size_t)l->film.width * (size_t)l->film.height * 3;
     struct wdelta *m = calloc(1, sizeof(*m));
-    if (m == NULL || (m->rgb = malloc(n * sizeof(float))) == NULL) {
+    if (m == NULL || (m->rgb = mf_alloc_film(n * sizeof(float))) == NULL) {
         free(m);
         return NULL;
     }

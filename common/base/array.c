@@ -3,6 +3,7 @@
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/mman.h>
 
 #include "base/error.h"
 
@@ -43,6 +44,25 @@ void *mf_alloc_lines(size_t n)
     void *p = aligned_alloc(MF_CACHE_LINE, bytes);
     if (p)
         memset(p, 0, bytes);
+    return p;
+}
+
+#define HUGE_PAGE ((size_t)2 << 20)
+
+void *mf_alloc_film(size_t n)
+{
+    size_t bytes = n > 0 ? n : 1;
+    if (bytes > SIZE_MAX - HUGE_PAGE)
+        return NULL;
+    if (bytes < 2 * HUGE_PAGE) {
+        bytes = (bytes + MF_CACHE_LINE - 1) / MF_CACHE_LINE * MF_CACHE_LINE;
+        return aligned_alloc(MF_CACHE_LINE, bytes);
+    }
+    bytes = (bytes + HUGE_PAGE - 1) / HUGE_PAGE * HUGE_PAGE;
+    void *p = aligned_alloc(HUGE_PAGE, bytes);
+    /* Only advice: without huge pages the block works as any other. */
+    if (p)
+        (void)madvise(p, bytes, MADV_HUGEPAGE);
     return p;
 }
 

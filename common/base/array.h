@@ -15,6 +15,13 @@ int mf_array_reserve_lines(void **items, size_t *cap, size_t need, size_t elem_s
 /* n zeroed bytes in whole cache lines of their own (NULL when out of
  * memory); free with free(). */
 void *mf_alloc_lines(size_t n);
+/* n bytes (not zeroed) for a film-sized buffer; free with free(). From 4
+ * MiB on, the block is in whole 2-MiB pages and asks the kernel for huge
+ * pages (transparent huge pages, where the kernel grants them on
+ * request): a megapixel film is then 13 pages, not 6,144, to fault in,
+ * zero and keep in the TLB while splats land all over it. Smaller blocks
+ * start on a cache line. NULL when out of memory. */
+void *mf_alloc_film(size_t n);
 
 #define MF_CACHE_LINE 64
 

@@ -22,10 +22,11 @@ int mf_film_init(struct mf_film *film, int width, int height)
      * page until written, and a splat reads its pixel before it writes, so
      * every page's first splat would fault twice and the second fault's
      * copy-on-write flushes the page from every thread's TLB (an IPI per
-     * page: 10 % of a 1024x1024 job's time in a profile). aligned_alloc
-     * (cache lines), because compilers turn malloc and memset into calloc. */
+     * page: 10 % of a 1024x1024 job's time in a profile). mf_alloc_film
+     * (cache lines; huge pages for large films), because compilers turn
+     * malloc and memset into calloc. */
     size_t bytes = (n * sizeof(double) + 63) / 64 * 64;
-    film->rgb = aligned_alloc(64, bytes);
+    film->rgb = mf_alloc_film(bytes);
     if (film->rgb == NULL)
         return MF_ENOMEM;
     memset(film->rgb, 0, bytes);
