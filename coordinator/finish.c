@@ -196,8 +196,7 @@ static void on_stats_done(uv_work_t *u, int status)
     /* Never more than ~3 % of the pool's time (the in-process engine's
      * rule as well): big films with many groups get their statistics less
      * often. */
-    j->next_stats =
-        w->started + mf_stop_stats_period(w->seconds, j->co->opt.stats_interval) - 0.05;
+    j->next_stats = w->started + mf_stop_stats_period(w->seconds, j->co->opt.stats_interval) - 0.05;
     if (status == 0)
         j->res.stats_seconds += w->seconds;
     if (status == 0 && j->state == JOB_RUNNING && !j->stopping)
