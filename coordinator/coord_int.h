@@ -109,7 +109,8 @@ struct peer {
     uint8_t nonce[MF_NONCE_BYTES];      /* our challenge */
     uint8_t peer_nonce[MF_NONCE_BYTES]; /* from Hello (1.1): our proof covers it */
     int wants_proof;
-    int same_process; /* a worker of this process: its deltas' films stay in memory (1.6) */
+    int same_process;    /* a worker of this process: its deltas' films stay in memory (1.6) */
+    uint64_t connection; /* the Welcome's number: the session its films are left under */
     uv_timer_t auth_timer;
     /* Workers. */
     int worker_id;
@@ -235,7 +236,7 @@ struct job {
     double *ck_films;          /* the last snapshot's buffer, kept for the next */
     int restarts;              /* times the job was resumed after a coordinator restart */
     double lost_mutations;     /* merged after a checkpoint and lost to restarts (estimated) */
-    uint64_t deltas_in_memory; /* applied films a worker of this process left in memory */
+    uint64_t deltas_in_memory; /* admitted films a worker of this process left in memory */
     char plan_name[MF_PLAN_ITEMS][64]; /* a restored plan's item names */
     /* Per chain k, the state handed back with its last lease (handback.c);
      * NULL until the first hand-back. Not checkpointed: after a restart

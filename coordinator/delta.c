@@ -51,9 +51,11 @@ static int dense_copy(struct peer *p, struct job *j, const Metrofarm__V1__FilmDe
 enum film_kind { FILM_TILED, FILM_DENSE, FILM_LOCAL };
 
 /* A film left in memory (1.6), taken out by its token: from a worker that
- * proved it is of this process, the film's exact size, whole floats. The
+ * proved it is of this process, left under its connection, the film's
+ * exact size, alone in its delta (no floats, tiles or parts). The
  * caller frees it unless it goes to the merge. NULL (the delta is
- * malformed, counted and logged) otherwise. */
+ * malformed, counted and logged) otherwise; a film the delta named is
+ * taken out and freed whatever else is wrong with it. */
 static float *take_local_film(struct peer *p, struct job *j, const Metrofarm__V1__FilmDelta *d,
                               size_t *floats)
 {
@@ -62,10 +64,10 @@ static float *take_local_film(struct peer *p, struct job *j, const Metrofarm__V1
     size_t want = (size_t)j->sj.width * (size_t)j->sj.height * 3;
     if (!p->same_process)
         why = "a film in memory from a worker of another process";
+    else if ((rgb = mf_local_film_take(d->local_film, p->connection, floats)) == NULL)
+        why = "no film in memory under its token for this connection";
     else if (d->rgb.len > 0 || d->n_tiles > 0 || d->parts > 1)
-        why = "a film in memory beside floats or tiles";
-    else if ((rgb = mf_local_film_take(d->local_film, floats)) == NULL)
-        why = "no film in memory under its token";
+        why = "a film in memory beside floats, tiles or parts";
     else if (*floats != want)
         why = "a film in memory of another size than the job's";
     if (why == NULL)
@@ -150,7 +152,7 @@ void delta_on_film(struct peer *p, const Metrofarm__V1__FilmDelta *d)
          * and a film left in memory for it goes. */
         size_t floats;
         if (d->local_film && p->same_process)
-            free(mf_local_film_take(d->local_film, &floats));
+            free(mf_local_film_take(d->local_film, p->connection, &floats));
         return;
     }
     if (d->local_film) {

@@ -196,8 +196,9 @@ void server_on_auth(struct peer *p, const Metrofarm__V1__Auth *a)
     }
     /* A worker of this very process (the embedded farm) leaves its films
      * in memory; nobody else can make this MAC. */
-    p->same_process = p->role == METROFARM__V1__ROLE__ROLE_WORKER && a->same_process.len > 0 &&
-                      mf_local_film_check(p->nonce, a->same_process.data, a->same_process.len);
+    p->same_process =
+        p->role == METROFARM__V1__ROLE__ROLE_WORKER && p->wants_proof &&
+        mf_local_film_check(MF_LOCAL_WORKER, p->nonce, a->same_process.data, a->same_process.len);
     admit_ready(p);
 }
 
@@ -215,8 +216,14 @@ static void admit_ready(struct peer *p)
     w.build = (char *)MF_BUILD_ID;
     w.connection = ++co->next_connection;
     w.minor = MF_PROTO_MINOR;
-    w.same_process = p->same_process;
-    uint8_t proof[MF_MAC_BYTES];
+    p->connection = w.connection;
+    uint8_t proof[MF_MAC_BYTES], same[MF_MAC_BYTES];
+    if (p->same_process && mf_local_film_prove(MF_LOCAL_COORDINATOR, p->peer_nonce, same) == 0) {
+        w.same_process.data = same;
+        w.same_process.len = MF_MAC_BYTES;
+    } else {
+        p->same_process = 0;
+    }
     if (p->wants_proof) {
         /* Only now, to a peer that proved the token: an unauthenticated
          * peer learns nothing signed. */

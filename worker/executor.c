@@ -200,22 +200,35 @@ static double delta_period(const struct mf_worker *w, struct wlease **ls, size_t
     return fmax(w->opt.delta_seconds, bytes / (32.0 * 1024.0 * 1024.0));
 }
 
-/* The deltas due after a round, taken under w->lock, are encoded outside
- * it (the loop thread's heartbeats need the lock), then queued. A lease's
- * delta is due a period after its last (or its start), or when it ends:
- * the short rounds while the round length grows from 16 mutations a
- * chain add to its film and send nothing. Each of them sent every
+/* Whether l's delta goes after this round: when it ends; after every
+ * round of a job with a mutation budget (its rounds are capped so that
+ * each chain reports 16 times, and the coordinator stops the job on the
+ * mutations it has merged); otherwise a delta period after its last, and
+ * its first a delta_seconds after its start (a megapixel job's period is
+ * seconds, and a lease that sends nothing within the coordinator's load
+ * timeout is let go). The short rounds while the round length grows from
+ * 16 mutations a chain add to the film and send nothing: each sent every
  * lease's whole film before (at 1024x1024, 16 leases of 12 MB in each of
  * the first five rounds, for a few hundred thousand mutations). */
+static int delta_due(const struct mf_worker *w, const struct wlease *l, double period, double now)
+{
+    if (l->state == LEASE_FLUSHING || l->segment_cap)
+        return 1;
+    double wait = l->sequence == 0 ? fmin(period, w->opt.delta_seconds) : period;
+    return now - l->sent_at >= 0.9 * wait;
+}
+
+/* The deltas due after a round, taken under w->lock, are encoded outside
+ * it (the loop thread's heartbeats need the lock), then queued. */
 static void send_round(struct mf_worker *w, struct wlease **ls, size_t n)
 {
     struct wdelta *taken = NULL, **tail = &taken;
-    double now = mf_clock_now(), due = 0.9 * delta_period(w, ls, n);
+    double now = mf_clock_now(), period = delta_period(w, ls, n);
     pthread_mutex_lock(&w->lock);
     for (size_t i = 0; i < n; i++)
         if (ls[i]->state != LEASE_ENDED) {
             int last = ls[i]->state == LEASE_FLUSHING;
-            if (!last && now - ls[i]->sent_at < due)
+            if (!delta_due(w, ls[i], period, now))
                 continue;
             struct wdelta *m = mf_wdelta_take(w, ls[i], now - ls[i]->sent_at, last);
             ls[i]->sent_at = now;

@@ -69,6 +69,7 @@ struct mf_worker {
     atomic_int handback; /* session.c: the coordinator takes the chains' states back (1.4) */
     atomic_int raw;      /* session.c: tiles go uncompressed (1.5; a loopback coordinator) */
     atomic_int local;    /* session.c: films stay in memory (1.6; a coordinator of this process) */
+    uint64_t session;    /* session.c, loop thread: the Welcome's connection number */
     struct mf_worker_delta_counts sent; /* wdelta.c, under lock */
     /* executor.c */
     pthread_t executor;

@@ -13,13 +13,14 @@
 #include "wdelta.h"
 #include "wlease.h"
 
-void mf_session_send(struct mf_worker *w, mf_envelope_t *env)
+int mf_session_send(struct mf_worker *w, mf_envelope_t *env)
 {
     if (w->conn == NULL || w->conn->closing)
-        return;
+        return MF_EIO;
     int rc = mf_conn_send(w->conn, env);
     if (rc < 0 && rc != MF_EIO)
         mf_log_warn("worker: cannot send %s: %s", mf_frame_kind(env), mf_strerror(rc));
+    return rc < 0 ? rc : 0;
 }
 
 static void on_drain_timer(uv_timer_t *t)
@@ -125,6 +126,7 @@ static int on_handshake_frame(struct mf_worker *w, struct mf_conn *c, mf_envelop
         atomic_store(&w->raw, raw && w->hs.coordinator_minor >= 5);
         /* Films left by an earlier connection went with it. */
         mf_local_film_drop(w);
+        w->session = w->hs.connection;
         atomic_store(&w->local, w->hs.coordinator_same_process);
         mf_log_info("worker %s: connected to %s (%s), film deltas %s", w->name, c->peer, build,
                     atomic_load(&w->local) ? "in memory (the same process)"

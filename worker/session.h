@@ -21,8 +21,10 @@ void mf_session_close(struct mf_worker *w);
  * as if a 1.3 coordinator had proved the token, else its Hello is sent
  * and the handshake awaits a Challenge. 0 or MF_ENOMEM. */
 int mf_session_attach_detached(struct mf_worker *w, int ready);
-/* Sends env on the connection, if there is one (env is borrowed). */
-void mf_session_send(struct mf_worker *w, mf_envelope_t *env);
+/* Sends env on the connection, if there is one (env is borrowed): 0 when
+ * it is queued, else an error (no connection, one closing, or the frame
+ * could not be packed or queued). */
+int mf_session_send(struct mf_worker *w, mf_envelope_t *env);
 /* The coordinator's heartbeat period (seconds; ignored when not positive, over an hour
  * or unchanged). */
 void mf_session_set_heartbeat(struct mf_worker *w, double seconds);

@@ -252,11 +252,16 @@ void mf_wdelta_free(struct wdelta *m)
 }
 
 /* A film kept in memory goes to the registry only as its frame is sent:
- * a delta dropped before (the connection went) leaves nothing there.
- * Without memory for the registry's entry it goes dense on the wire. */
+ * a delta dropped before (the connection went) leaves nothing there, nor
+ * does a frame that could not be queued (the film is taken back and
+ * freed). Without memory for the registry's entry, or when this
+ * connection's coordinator is not of this process (the delta was taken
+ * under an earlier one), the film goes dense on the wire. */
 static void leave_film(struct mf_worker *w, struct wdelta *m)
 {
-    uint64_t token = mf_local_film_put(w, m->rgb, m->dense_bytes / sizeof(float));
+    uint64_t token = atomic_load(&w->local)
+                         ? mf_local_film_put(w, w->session, m->rgb, m->dense_bytes / sizeof(float))
+                         : 0;
     if (token) {
         m->d[0].local_film = token;
         m->rgb = NULL;
@@ -273,7 +278,10 @@ static void send_delta(struct mf_worker *w, struct wdelta *m)
         leave_film(w, m);
     for (size_t p = 0; p < m->parts; p++) {
         bytes += 4 + metrofarm__v1__envelope__get_packed_size(&m->env[p]);
-        mf_session_send(w, &m->env[p]);
+        uint64_t token = m->d[p].local_film;
+        size_t floats;
+        if (mf_session_send(w, &m->env[p]) < 0 && token)
+            free(mf_local_film_take(token, w->session, &floats));
     }
     uint64_t ms = (uint64_t)(mf_clock_now() * 1e3);
     pthread_mutex_lock(&w->lock);

@@ -61,8 +61,10 @@ void *mf_alloc_film(size_t n)
     bytes = (bytes + HUGE_PAGE - 1) / HUGE_PAGE * HUGE_PAGE;
     void *p = aligned_alloc(HUGE_PAGE, bytes);
     /* Only advice: without huge pages the block works as any other. */
+#ifdef MADV_HUGEPAGE
     if (p)
         (void)madvise(p, bytes, MADV_HUGEPAGE);
+#endif
     return p;
 }
 

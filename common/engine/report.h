@@ -20,7 +20,7 @@ struct mf_report_farm {
     uint64_t leases;          /* slices of the groups' chains at the end */
     double max_reissue_delay; /* seconds a silent holder kept a lease before it moved */
     uint64_t deltas_applied, stale_deltas, duplicate_deltas, unknown_deltas, malformed_deltas;
-    uint64_t deltas_in_memory; /* of those applied: films left in memory by the embedded worker */
+    uint64_t deltas_in_memory; /* of those admitted: films left in memory by the embedded worker */
     int restarts;              /* coordinator restarts the job was resumed after */
     double lost_mutations; /* merged after a checkpoint and lost to those restarts (estimated) */
     /* Chains' states handed back with leases (kept, refused), and chains

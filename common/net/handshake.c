@@ -52,7 +52,7 @@ static int on_challenge(struct mf_handshake *h, const Metrofarm__V1__Challenge *
     metrofarm__v1__auth__init(&h->auth);
     h->auth.mac.data = h->mac;
     h->auth.mac.len = MF_MAC_BYTES;
-    if (h->same_process && mf_local_film_mac(h->challenge, h->local_mac) == 0) {
+    if (h->same_process && mf_local_film_prove(MF_LOCAL_WORKER, h->challenge, h->local_mac) == 0) {
         h->auth.same_process.data = h->local_mac;
         h->auth.same_process.len = MF_MAC_BYTES;
     }
@@ -82,7 +82,10 @@ static int on_welcome(struct mf_handshake *h, const Metrofarm__V1__Welcome *w, c
         return MF_EPROTO;
     }
     h->coordinator_minor = w->minor > 0 ? w->minor : 1;
-    h->coordinator_same_process = h->auth.same_process.len > 0 && w->same_process;
+    h->coordinator_same_process = h->auth.same_process.len > 0 &&
+                                  mf_local_film_check(MF_LOCAL_COORDINATOR, h->nonce,
+                                                      w->same_process.data, w->same_process.len);
+    h->connection = w->connection;
     h->state = MF_HANDSHAKE_DONE;
     return 1;
 }

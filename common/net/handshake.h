@@ -27,8 +27,11 @@ struct mf_handshake {
     Metrofarm__V1__Hello hello;
     Metrofarm__V1__Auth auth;
     mf_envelope_t out; /* the frame to send after _start, or after a step that returned 0 */
-    unsigned coordinator_minor;   /* from Welcome once done: 1.2 says it; 1 before */
-    int coordinator_same_process; /* from Welcome once done: it took our proof */
+    unsigned coordinator_minor; /* from Welcome once done: 1.2 says it; 1 before */
+    /* From Welcome once done: the coordinator took our proof and proved
+     * it is of this process too (1.6); and its number for this connection. */
+    int coordinator_same_process;
+    uint64_t connection;
 };
 
 /* Draws our nonce and makes h->out the Hello. token (NULL: no token) and

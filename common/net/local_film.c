@@ -8,7 +8,7 @@
 
 struct entry {
     struct entry *next;
-    uint64_t token;
+    uint64_t token, session;
     const void *owner;
     float *rgb;
     size_t floats;
@@ -37,56 +37,64 @@ static void draw_key(void)
     key_rc = 0;
 }
 
-/* What the MAC covers: a label (no other MAC of the protocol starts so),
- * then the challenge. */
-#define LABEL "metrofarm/v1 same process"
+/* What a MAC covers: its side's label (no other MAC of the protocol
+ * starts so), then the nonce. */
+static const char *const labels[] = {"metrofarm/v1 same process worker",
+                                     "metrofarm/v1 same process coordinator"};
+#define LABEL_MAX 40
 
-static void label_nonce(const uint8_t nonce[MF_NONCE_BYTES], uint8_t *out)
+static size_t label_nonce(enum mf_local_side side, const uint8_t nonce[MF_NONCE_BYTES],
+                          uint8_t *out)
 {
-    memcpy(out, LABEL, sizeof(LABEL) - 1);
-    memcpy(out + sizeof(LABEL) - 1, nonce, MF_NONCE_BYTES);
+    size_t n = strlen(labels[side]);
+    memcpy(out, labels[side], n);
+    memcpy(out + n, nonce, MF_NONCE_BYTES);
+    return n + MF_NONCE_BYTES;
 }
 
-int mf_local_film_mac(const uint8_t nonce[MF_NONCE_BYTES], uint8_t mac[MF_MAC_BYTES])
+int mf_local_film_prove(enum mf_local_side side, const uint8_t nonce[MF_NONCE_BYTES],
+                        uint8_t mac[MF_MAC_BYTES])
 {
     pthread_once(&key_once, draw_key);
     if (key_rc < 0)
         return key_rc;
-    uint8_t msg[sizeof(LABEL) - 1 + MF_NONCE_BYTES];
-    label_nonce(nonce, msg);
-    mf_auth_mac(key, msg, sizeof(msg), mac);
+    uint8_t msg[LABEL_MAX + MF_NONCE_BYTES];
+    mf_auth_mac(key, msg, label_nonce(side, nonce, msg), mac);
     return 0;
 }
 
-int mf_local_film_check(const uint8_t nonce[MF_NONCE_BYTES], const uint8_t *mac, size_t mac_len)
+int mf_local_film_check(enum mf_local_side side, const uint8_t nonce[MF_NONCE_BYTES],
+                        const uint8_t *mac, size_t mac_len)
 {
     pthread_once(&key_once, draw_key);
     if (key_rc < 0 || mac == NULL)
         return 0;
-    uint8_t msg[sizeof(LABEL) - 1 + MF_NONCE_BYTES];
-    label_nonce(nonce, msg);
-    return mf_auth_check(key, msg, sizeof(msg), mac, mac_len);
+    uint8_t msg[LABEL_MAX + MF_NONCE_BYTES];
+    return mf_auth_check(key, msg, label_nonce(side, nonce, msg), mac, mac_len);
 }
 
-uint64_t mf_local_film_put(const void *owner, float *rgb, size_t floats)
+uint64_t mf_local_film_put(const void *owner, uint64_t session, float *rgb, size_t floats)
 {
     struct entry *e = malloc(sizeof(*e));
     if (e == NULL)
         return 0;
     pthread_mutex_lock(&lock);
-    *e = (struct entry){entries, ++last_token, owner, rgb, floats};
+    uint64_t token = ++last_token;
+    *e = (struct entry){entries, token, session, owner, rgb, floats};
     entries = e;
     pthread_mutex_unlock(&lock);
-    return e->token;
+    return token;
 }
 
-float *mf_local_film_take(uint64_t token, size_t *floats)
+float *mf_local_film_take(uint64_t token, uint64_t session, size_t *floats)
 {
     float *rgb = NULL;
     pthread_mutex_lock(&lock);
     for (struct entry **pe = &entries; *pe; pe = &(*pe)->next)
         if ((*pe)->token == token) {
             struct entry *e = *pe;
+            if (e->session != session)
+                break;
             *pe = e->next;
             rgb = e->rgb;
             *floats = e->floats;

@@ -5,9 +5,13 @@
  * socket, and is neither packed, assembled, unpacked nor staged (at
  * 1024x1024, 16 leases move 200 MB a round: docs/BENCHMARKS.md).
  *
- * Only a peer that proved it runs in the coordinator's process may send
- * tokens: its Auth carries a MAC, under a key this process drew at random
- * and never sends, of the coordinator's challenge (mf_local_film_mac). */
+ * Each side proves that it runs in this process with a MAC, under a key
+ * the process drew at random and never sends, of the other side's nonce:
+ * the worker's Auth over the coordinator's challenge, the coordinator's
+ * Welcome over the worker's Hello nonce. The labels differ, so neither
+ * MAC can be replayed as the other. A film is left under the session
+ * (the Welcome's connection number) it was sent on, and only that
+ * session's peer can take it. */
 #ifndef MF_NET_LOCAL_FILM_H
 #define MF_NET_LOCAL_FILM_H
 
@@ -16,19 +20,25 @@
 
 #include "net/auth.h"
 
-/* The MAC of a challenge under this process's key; 0, or MF_EIO when no
- * random bytes could be had for the key. */
-int mf_local_film_mac(const uint8_t nonce[MF_NONCE_BYTES], uint8_t mac[MF_MAC_BYTES]);
-/* 1 when mac is that MAC, compared in constant time. */
-int mf_local_film_check(const uint8_t nonce[MF_NONCE_BYTES], const uint8_t *mac, size_t mac_len);
+enum mf_local_side { MF_LOCAL_WORKER, MF_LOCAL_COORDINATOR };
 
-/* Leaves rgb (floats floats, malloc'd) under a new token, owned by owner
- * until taken; returns the token, or 0 (rgb stays the caller's) without
- * memory. */
-uint64_t mf_local_film_put(const void *owner, float *rgb, size_t floats);
+/* The MAC side proves with over the peer's nonce; 0, or MF_EIO when no
+ * random bytes could be had for the key. */
+int mf_local_film_prove(enum mf_local_side side, const uint8_t nonce[MF_NONCE_BYTES],
+                        uint8_t mac[MF_MAC_BYTES]);
+/* 1 when mac is side's MAC of nonce under this process's key (constant
+ * time). */
+int mf_local_film_check(enum mf_local_side side, const uint8_t nonce[MF_NONCE_BYTES],
+                        const uint8_t *mac, size_t mac_len);
+
+/* Leaves rgb (floats floats, malloc'd) under a new token for session,
+ * owned by owner until taken; returns the token, or 0 (rgb stays the
+ * caller's) without memory. */
+uint64_t mf_local_film_put(const void *owner, uint64_t session, float *rgb, size_t floats);
 /* The floats under token, now the caller's to free, or NULL when there
- * is no such token (taken already, dropped, or never put). */
-float *mf_local_film_take(uint64_t token, size_t *floats);
+ * is none for session (taken already, dropped, never put, or another
+ * session's, which stays). */
+float *mf_local_film_take(uint64_t token, uint64_t session, size_t *floats);
 /* Bytes left by owner and not yet taken. */
 size_t mf_local_film_bytes(const void *owner);
 /* Frees what owner left and nobody took (its connection went away). */

@@ -11,6 +11,7 @@
 #include <dirent.h>
 #include <errno.h>
 #include <netinet/in.h>
+#include <pthread.h>
 #include <setjmp.h>
 #include <signal.h>
 #include <stdarg.h>
@@ -27,6 +28,7 @@
 
 #include "../../cli/farm_local.h"
 #include "base/clock.h"
+#include "coord.h"
 #include "farmtest.h"
 #include "limitstest.h"
 #include "net/local_film.h"
@@ -343,7 +345,7 @@ static void a_film_in_memory_counts_only_from_the_coordinators_own_process(void 
     memcpy(nonce, e->challenge->nonce.data, MF_NONCE_BYTES);
     mf_frame_free(e);
     mf_auth_mac("worker-secret", nonce, MF_NONCE_BYTES, mac);
-    assert_int_equal(mf_local_film_mac(nonce, claim), 0);
+    assert_int_equal(mf_local_film_prove(MF_LOCAL_WORKER, nonce, claim), 0);
     Metrofarm__V1__Auth a = METROFARM__V1__AUTH__INIT;
     a.mac.data = mac;
     a.mac.len = sizeof(mac);
@@ -351,7 +353,7 @@ static void a_film_in_memory_counts_only_from_the_coordinators_own_process(void 
     a.same_process.len = sizeof(claim);
     wt_send(&w, WIRE(AUTH), &a);
     e = wt_expect(&w, WIRE(WELCOME), 10);
-    assert_false(e->welcome->same_process);
+    assert_int_equal(e->welcome->same_process.len, 0);
     mf_frame_free(e);
     Metrofarm__V1__JobOptions o;
     wt_small_options(&o);
@@ -380,6 +382,108 @@ static void a_film_in_memory_counts_only_from_the_coordinators_own_process(void 
     mf_client_close(&c);
 }
 
+/* A coordinator in the test's own process, as the embedded farm's is:
+ * dir, tokens and address in lt, as lt_start_coordinator leaves them. */
+static struct mf_coord *inproc;
+static pthread_t inproc_thread;
+
+static void *on_inproc(void *arg)
+{
+    mf_coord_run(arg);
+    return NULL;
+}
+
+static int start_in_process(void **state)
+{
+    (void)state;
+    snprintf(lt.dir, sizeof(lt.dir), "/tmp/mf-limits-XXXXXX");
+    assert_non_null(mkdtemp(lt.dir));
+    char client[300], worker[300];
+    snprintf(client, sizeof(client), "%s/client.token", lt.dir);
+    snprintf(worker, sizeof(worker), "%s/worker.token", lt.dir);
+    snprintf(lt.data, sizeof(lt.data), "%s/data", lt.dir);
+    farmtest_token(client, "client-secret");
+    farmtest_token(worker, "worker-secret");
+    struct mf_coord_options o;
+    mf_coord_options_init(&o);
+    o.listen = "127.0.0.1:0";
+    o.data_dir = lt.data;
+    o.client_token = client;
+    o.worker_token = worker;
+    o.pool_threads = 1;
+    o.checkpoint_interval = 0;
+    char why[600];
+    if (mf_coord_create(&inproc, &o, why, sizeof(why)) < 0)
+        fail_msg("coordinator: %s", why);
+    assert_int_equal(pthread_create(&inproc_thread, NULL, on_inproc, inproc), 0);
+    snprintf(lt.addr, sizeof(lt.addr), "127.0.0.1:%d", mf_coord_port(inproc));
+    lt.child = 0;
+    return 0;
+}
+
+static int stop_in_process(void **state)
+{
+    (void)state;
+    mf_coord_stop(inproc);
+    pthread_join(inproc_thread, NULL);
+    mf_coord_destroy(inproc);
+    inproc = NULL;
+    char cmd[400];
+    snprintf(cmd, sizeof(cmd), "rm -rf %s", lt.dir);
+    assert_int_equal(system(cmd), 0);
+    return 0;
+}
+
+/* In the coordinator's own process, films left in memory under every
+ * session a worker could have are neither taken nor counted when a worker
+ * that did not prove it shares the process names them: for a lease it
+ * holds, or for one no job has. Its real delta still counts. */
+static void a_film_in_memory_is_not_taken_by_a_worker_without_the_proof(void **state)
+{
+    (void)state;
+    struct mf_client c, w;
+    lt_client(&c);
+    lt_fake_worker(&w);
+    Metrofarm__V1__JobOptions o;
+    wt_small_options(&o);
+    o.time_budget = 60;
+    char job[64];
+    lt_submit_demo(&c, &o, job);
+    mf_envelope_t *l = wt_expect(&w, WIRE(LEASE), 30);
+    size_t floats = (size_t)l->lease->setup->width * l->lease->setup->height * 3;
+    enum { SESSIONS = 16 };
+    int owner;
+    uint64_t tokens[SESSIONS];
+    for (int k = 0; k < SESSIONS; k++) {
+        float *rgb = calloc(floats, sizeof(float));
+        assert_non_null(rgb);
+        rgb[0] = 1.0f;
+        tokens[k] = mf_local_film_put(&owner, (uint64_t)k + 1, rgb, floats);
+        assert_true(tokens[k] != 0);
+    }
+    for (int unknown = 0; unknown < 2; unknown++)
+        for (int k = 0; k < SESSIONS; k++) {
+            Metrofarm__V1__FilmDelta d = METROFARM__V1__FILM_DELTA__INIT;
+            d.lease = unknown ? 987654321 : l->lease->lease;
+            d.epoch = l->lease->epoch;
+            d.sequence = 1;
+            d.mutations = 1000;
+            d.local_film = tokens[k];
+            wt_send(&w, WIRE(FILM_DELTA), &d);
+        }
+    send_delta(&w, l->lease, 1, 100);
+    mf_frame_free(l);
+    usleep(300 * 1000);
+    uint64_t n = lt_job_mutations(&c, job);
+    print_message("mutations counted: %llu; films left: %zu of %d\n", (unsigned long long)n,
+                  mf_local_film_bytes(&owner) / (floats * sizeof(float)), SESSIONS);
+    assert_int_equal(n, 100);
+    assert_int_equal(mf_local_film_bytes(&owner), SESSIONS * floats * sizeof(float));
+    mf_local_film_drop(&owner);
+    mf_client_close(&w);
+    mf_client_close(&c);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -396,6 +500,8 @@ int main(void)
         cmocka_unit_test_setup_teardown(
             a_film_in_memory_counts_only_from_the_coordinators_own_process, lt_start_coordinator,
             lt_stop),
+        cmocka_unit_test_setup_teardown(a_film_in_memory_is_not_taken_by_a_worker_without_the_proof,
+                                        start_in_process, stop_in_process),
     };
     return lt_main("test_lease_limits", tests, sizeof(tests) / sizeof(tests[0]));
 }
