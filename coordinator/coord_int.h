@@ -283,7 +283,7 @@ struct mf_coord {
     struct job **jobs;
     size_t job_count, job_cap;
     struct job *loading; /* submits whose scene is loading, not yet in jobs */
-    uint64_t next_lease_id, job_serial, next_connection;
+    uint64_t next_lease_id, job_serial;
     int next_worker_id;
     int pool_busy;
     int port;

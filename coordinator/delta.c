@@ -55,7 +55,8 @@ enum film_kind { FILM_TILED, FILM_DENSE, FILM_LOCAL };
  * exact size, alone in its delta (no floats, tiles or parts). The
  * caller frees it unless it goes to the merge. NULL (the delta is
  * malformed, counted and logged) otherwise; a film the delta named is
- * taken out and freed whatever else is wrong with it. */
+ * taken out and freed whatever else is wrong with it, except from a peer
+ * without the proof, which takes nothing. */
 static float *take_local_film(struct peer *p, struct job *j, const Metrofarm__V1__FilmDelta *d,
                               size_t *floats)
 {

@@ -214,7 +214,9 @@ static void admit_ready(struct peer *p)
     p->connected_at = mf_clock_now();
     Metrofarm__V1__Welcome w = METROFARM__V1__WELCOME__INIT;
     w.build = (char *)MF_BUILD_ID;
-    w.connection = ++co->next_connection;
+    /* Numbered across the process: the embedded farm's films are left
+     * under this number, and a process may run coordinators in turn. */
+    w.connection = mf_local_film_next_session();
     w.minor = MF_PROTO_MINOR;
     p->connection = w.connection;
     uint8_t proof[MF_MAC_BYTES], same[MF_MAC_BYTES];

@@ -214,7 +214,7 @@ static int delta_due(const struct mf_worker *w, const struct wlease *l, double p
 {
     if (l->state == LEASE_FLUSHING || l->segment_cap)
         return 1;
-    double wait = l->sequence == 0 ? fmin(period, w->opt.delta_seconds) : period;
+    double wait = l->sequence == 0 ? w->opt.delta_seconds : period;
     return now - l->sent_at >= 0.9 * wait;
 }
 

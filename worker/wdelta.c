@@ -274,15 +274,21 @@ static void leave_film(struct mf_worker *w, struct wdelta *m)
 static void send_delta(struct mf_worker *w, struct wdelta *m)
 {
     size_t bytes = 0;
+    int sent = 1;
     if (m->local && m->rgb)
         leave_film(w, m);
     for (size_t p = 0; p < m->parts; p++) {
         bytes += 4 + metrofarm__v1__envelope__get_packed_size(&m->env[p]);
         uint64_t token = m->d[p].local_film;
         size_t floats;
-        if (mf_session_send(w, &m->env[p]) < 0 && token)
-            free(mf_local_film_take(token, w->session, &floats));
+        if (mf_session_send(w, &m->env[p]) < 0) {
+            sent = 0;
+            if (token)
+                free(mf_local_film_take(token, w->session, &floats));
+        }
     }
+    if (!sent)
+        return;
     uint64_t ms = (uint64_t)(mf_clock_now() * 1e3);
     pthread_mutex_lock(&w->lock);
     struct mf_worker_delta_counts *c = &w->sent;

@@ -1,6 +1,7 @@
 #include "net/local_film.h"
 
 #include <pthread.h>
+#include <stdatomic.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -42,6 +43,8 @@ static void draw_key(void)
 static const char *const labels[] = {"metrofarm/v1 same process worker",
                                      "metrofarm/v1 same process coordinator"};
 #define LABEL_MAX 40
+_Static_assert(sizeof("metrofarm/v1 same process coordinator") <= LABEL_MAX,
+               "a label longer than its buffer");
 
 static size_t label_nonce(enum mf_local_side side, const uint8_t nonce[MF_NONCE_BYTES],
                           uint8_t *out)
@@ -71,6 +74,12 @@ int mf_local_film_check(enum mf_local_side side, const uint8_t nonce[MF_NONCE_BY
         return 0;
     uint8_t msg[LABEL_MAX + MF_NONCE_BYTES];
     return mf_auth_check(key, msg, label_nonce(side, nonce, msg), mac, mac_len);
+}
+
+uint64_t mf_local_film_next_session(void)
+{
+    static atomic_uint_fast64_t last_session;
+    return atomic_fetch_add(&last_session, 1) + 1;
 }
 
 uint64_t mf_local_film_put(const void *owner, uint64_t session, float *rgb, size_t floats)

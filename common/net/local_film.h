@@ -31,6 +31,11 @@ int mf_local_film_prove(enum mf_local_side side, const uint8_t nonce[MF_NONCE_BY
 int mf_local_film_check(enum mf_local_side side, const uint8_t nonce[MF_NONCE_BYTES],
                         const uint8_t *mac, size_t mac_len);
 
+/* A connection number no other connection of this process has had, from
+ * 1 on, for every coordinator of the process alike (a film is left under
+ * it, so two coordinators' numbers must not meet). */
+uint64_t mf_local_film_next_session(void);
+
 /* Leaves rgb (floats floats, malloc'd) under a new token for session,
  * owned by owner until taken; returns the token, or 0 (rgb stays the
  * caller's) without memory. */

@@ -320,6 +320,70 @@ static void heartbeats_keep_a_loading_lease_until_the_load_timeout(void **state)
 
 /* ---- films left in memory (1.6) ------------------------------------------- */
 
+/* A raw worker handshake; with prove, its Auth carries the same-process
+ * MAC of the challenge. Writes its Hello nonce; returns the Welcome (the
+ * caller frees it). */
+static mf_envelope_t *raw_worker(struct mf_client *w, const char *name, int prove,
+                                 uint8_t mine[MF_NONCE_BYTES])
+{
+    wt_wrap_fd(w, wt_connect(lt.addr));
+    uint8_t nonce[MF_NONCE_BYTES], mac[MF_MAC_BYTES], claim[MF_MAC_BYTES];
+    assert_int_equal(mf_auth_nonce(mine), 0);
+    Metrofarm__V1__Hello h = METROFARM__V1__HELLO__INIT;
+    h.role = METROFARM__V1__ROLE__ROLE_WORKER;
+    h.major = MF_PROTO_MAJOR;
+    h.minor = MF_PROTO_MINOR;
+    h.cores = 1;
+    h.name = (char *)name;
+    h.nonce.data = mine;
+    h.nonce.len = MF_NONCE_BYTES;
+    wt_send(w, WIRE(HELLO), &h);
+    mf_envelope_t *e = wt_expect(w, WIRE(CHALLENGE), 10);
+    memcpy(nonce, e->challenge->nonce.data, MF_NONCE_BYTES);
+    mf_frame_free(e);
+    mf_auth_mac("worker-secret", nonce, MF_NONCE_BYTES, mac);
+    Metrofarm__V1__Auth a = METROFARM__V1__AUTH__INIT;
+    a.mac.data = mac;
+    a.mac.len = sizeof(mac);
+    if (prove) {
+        assert_int_equal(mf_local_film_prove(MF_LOCAL_WORKER, nonce, claim), 0);
+        a.same_process.data = claim;
+        a.same_process.len = sizeof(claim);
+    }
+    wt_send(w, WIRE(AUTH), &a);
+    return wt_expect(w, WIRE(WELCOME), 10);
+}
+
+/* The job's mutations once they reach want (bounded: 20 s). Deltas on one
+ * stream are handled in order, so those sent before the one that makes
+ * want have been handled too. */
+static uint64_t await_mutations(struct mf_client *c, const char *job, uint64_t want)
+{
+    uint64_t n = 0;
+    double end = mf_clock_now() + 20;
+    while ((n = lt_job_mutations(c, job)) < want && mf_clock_now() < end)
+        usleep(50 * 1000);
+    return n;
+}
+
+/* A delta of l naming a film in memory, maybe with dense floats beside. */
+static void send_token(struct mf_client *w, const Metrofarm__V1__Lease *l, uint64_t seq,
+                       uint64_t mutations, uint64_t token, int with_rgb)
+{
+    static float rgb[8 * 8 * 3];
+    Metrofarm__V1__FilmDelta d = METROFARM__V1__FILM_DELTA__INIT;
+    d.lease = l->lease;
+    d.epoch = l->epoch;
+    d.sequence = seq;
+    d.mutations = mutations;
+    d.local_film = token;
+    if (with_rgb) {
+        d.rgb.data = (uint8_t *)rgb;
+        d.rgb.len = sizeof(rgb);
+    }
+    wt_send(w, WIRE(FILM_DELTA), &d);
+}
+
 /* Only a worker of the coordinator's own process may name a film left in
  * memory. One of another process that claims to be (its MAC under its own
  * process's key) is not believed, its deltas naming films count for
@@ -329,30 +393,8 @@ static void a_film_in_memory_counts_only_from_the_coordinators_own_process(void 
     (void)state;
     struct mf_client c, w;
     lt_client(&c);
-    wt_wrap_fd(&w, wt_connect(lt.addr));
-    uint8_t mine[MF_NONCE_BYTES], nonce[MF_NONCE_BYTES], mac[MF_MAC_BYTES], claim[MF_MAC_BYTES];
-    assert_int_equal(mf_auth_nonce(mine), 0);
-    Metrofarm__V1__Hello h = METROFARM__V1__HELLO__INIT;
-    h.role = METROFARM__V1__ROLE__ROLE_WORKER;
-    h.major = MF_PROTO_MAJOR;
-    h.minor = MF_PROTO_MINOR;
-    h.cores = 1;
-    h.name = "claims-the-same-process";
-    h.nonce.data = mine;
-    h.nonce.len = sizeof(mine);
-    wt_send(&w, WIRE(HELLO), &h);
-    mf_envelope_t *e = wt_expect(&w, WIRE(CHALLENGE), 10);
-    memcpy(nonce, e->challenge->nonce.data, MF_NONCE_BYTES);
-    mf_frame_free(e);
-    mf_auth_mac("worker-secret", nonce, MF_NONCE_BYTES, mac);
-    assert_int_equal(mf_local_film_prove(MF_LOCAL_WORKER, nonce, claim), 0);
-    Metrofarm__V1__Auth a = METROFARM__V1__AUTH__INIT;
-    a.mac.data = mac;
-    a.mac.len = sizeof(mac);
-    a.same_process.data = claim;
-    a.same_process.len = sizeof(claim);
-    wt_send(&w, WIRE(AUTH), &a);
-    e = wt_expect(&w, WIRE(WELCOME), 10);
+    uint8_t mine[MF_NONCE_BYTES];
+    mf_envelope_t *e = raw_worker(&w, "claims-the-same-process", 1, mine);
     assert_int_equal(e->welcome->same_process.len, 0);
     mf_frame_free(e);
     Metrofarm__V1__JobOptions o;
@@ -363,19 +405,11 @@ static void a_film_in_memory_counts_only_from_the_coordinators_own_process(void 
     mf_envelope_t *l = wt_expect(&w, WIRE(LEASE), 30);
     /* Tokens such a worker might guess: the first, and any. */
     const uint64_t tokens[] = {1, 2, UINT64_MAX};
-    for (size_t i = 0; i < sizeof(tokens) / sizeof(tokens[0]); i++) {
-        Metrofarm__V1__FilmDelta d = METROFARM__V1__FILM_DELTA__INIT;
-        d.lease = l->lease->lease;
-        d.epoch = l->lease->epoch;
-        d.sequence = 1;
-        d.mutations = 1000;
-        d.local_film = tokens[i];
-        wt_send(&w, WIRE(FILM_DELTA), &d);
-    }
+    for (size_t i = 0; i < sizeof(tokens) / sizeof(tokens[0]); i++)
+        send_token(&w, l->lease, 1, 1000, tokens[i], 0);
     send_delta(&w, l->lease, 1, 100);
     mf_frame_free(l);
-    usleep(300 * 1000);
-    uint64_t n = lt_job_mutations(&c, job);
+    uint64_t n = await_mutations(&c, job, 100);
     print_message("mutations counted: %llu\n", (unsigned long long)n);
     assert_int_equal(n, 100);
     mf_client_close(&w);
@@ -383,9 +417,11 @@ static void a_film_in_memory_counts_only_from_the_coordinators_own_process(void 
 }
 
 /* A coordinator in the test's own process, as the embedded farm's is:
- * dir, tokens and address in lt, as lt_start_coordinator leaves them. */
+ * dir, tokens and address in lt, as lt_start_coordinator leaves them.
+ * The films a test leaves are owned by `owner` and go at teardown. */
 static struct mf_coord *inproc;
 static pthread_t inproc_thread;
+static int owner;
 
 static void *on_inproc(void *arg)
 {
@@ -428,10 +464,25 @@ static int stop_in_process(void **state)
     pthread_join(inproc_thread, NULL);
     mf_coord_destroy(inproc);
     inproc = NULL;
+    mf_local_film_drop(&owner);
     char cmd[400];
-    snprintf(cmd, sizeof(cmd), "rm -rf %s", lt.dir);
-    assert_int_equal(system(cmd), 0);
+    if (getenv("MF_KEEP") == NULL) {
+        snprintf(cmd, sizeof(cmd), "rm -rf %s", lt.dir);
+        assert_int_equal(system(cmd), 0);
+    } else {
+        print_message("kept %s\n", lt.dir);
+    }
     return 0;
+}
+
+static uint64_t leave(uint64_t session, size_t floats)
+{
+    float *rgb = calloc(floats, sizeof(float));
+    assert_non_null(rgb);
+    rgb[0] = 1.0f;
+    uint64_t token = mf_local_film_put(&owner, session, rgb, floats);
+    assert_true(token != 0);
+    return token;
 }
 
 /* In the coordinator's own process, films left in memory under every
@@ -451,35 +502,71 @@ static void a_film_in_memory_is_not_taken_by_a_worker_without_the_proof(void **s
     lt_submit_demo(&c, &o, job);
     mf_envelope_t *l = wt_expect(&w, WIRE(LEASE), 30);
     size_t floats = (size_t)l->lease->setup->width * l->lease->setup->height * 3;
-    enum { SESSIONS = 16 };
-    int owner;
+    /* Connection numbers run across the process's coordinators: cover the
+     * ones this test's connections can have had. */
+    enum { SESSIONS = 64 };
     uint64_t tokens[SESSIONS];
+    for (int k = 0; k < SESSIONS; k++)
+        tokens[k] = leave((uint64_t)k + 1, floats);
+    Metrofarm__V1__Lease unknown = *l->lease;
+    unknown.lease = 987654321;
     for (int k = 0; k < SESSIONS; k++) {
-        float *rgb = calloc(floats, sizeof(float));
-        assert_non_null(rgb);
-        rgb[0] = 1.0f;
-        tokens[k] = mf_local_film_put(&owner, (uint64_t)k + 1, rgb, floats);
-        assert_true(tokens[k] != 0);
+        send_token(&w, l->lease, 1, 1000, tokens[k], 0);
+        send_token(&w, &unknown, 1, 1000, tokens[k], 0);
     }
-    for (int unknown = 0; unknown < 2; unknown++)
-        for (int k = 0; k < SESSIONS; k++) {
-            Metrofarm__V1__FilmDelta d = METROFARM__V1__FILM_DELTA__INIT;
-            d.lease = unknown ? 987654321 : l->lease->lease;
-            d.epoch = l->lease->epoch;
-            d.sequence = 1;
-            d.mutations = 1000;
-            d.local_film = tokens[k];
-            wt_send(&w, WIRE(FILM_DELTA), &d);
-        }
     send_delta(&w, l->lease, 1, 100);
     mf_frame_free(l);
-    usleep(300 * 1000);
-    uint64_t n = lt_job_mutations(&c, job);
+    uint64_t n = await_mutations(&c, job, 100);
     print_message("mutations counted: %llu; films left: %zu of %d\n", (unsigned long long)n,
                   mf_local_film_bytes(&owner) / (floats * sizeof(float)), SESSIONS);
     assert_int_equal(n, 100);
     assert_int_equal(mf_local_film_bytes(&owner), SESSIONS * floats * sizeof(float));
-    mf_local_film_drop(&owner);
+    mf_client_close(&w);
+    mf_client_close(&c);
+}
+
+/* A worker that proves it shares the process gets the coordinator's proof
+ * back (over its own Hello nonce), and its films count by token on its
+ * own connection only: another connection's film stays where it is, a
+ * film named beside dense floats is taken out and refused, and a film
+ * alone is merged with its mutations. */
+static void a_worker_that_proves_the_process_hands_films_by_token_on_its_connection(void **state)
+{
+    (void)state;
+    struct mf_client c, w;
+    lt_client(&c);
+    uint8_t mine[MF_NONCE_BYTES];
+    mf_envelope_t *e = raw_worker(&w, "same-process", 1, mine);
+    assert_true(mf_local_film_check(MF_LOCAL_COORDINATOR, mine, e->welcome->same_process.data,
+                                    e->welcome->same_process.len));
+    uint64_t session = e->welcome->connection;
+    mf_frame_free(e);
+    Metrofarm__V1__JobOptions o;
+    wt_small_options(&o);
+    o.time_budget = 60;
+    char job[64];
+    lt_submit_demo(&c, &o, job);
+    mf_envelope_t *l = wt_expect(&w, WIRE(LEASE), 30);
+    size_t floats = (size_t)l->lease->setup->width * l->lease->setup->height * 3;
+    size_t film = floats * sizeof(float);
+    uint64_t other = leave(session + 1, floats), beside = leave(session, floats);
+    uint64_t alone = leave(session, floats), small = leave(session, floats - 3);
+    send_token(&w, l->lease, 1, 1000, other, 0);
+    send_token(&w, l->lease, 1, 1000, beside, 1);
+    send_token(&w, l->lease, 1, 1000, small, 0);
+    send_token(&w, l->lease, 1, 100, alone, 0);
+    mf_frame_free(l);
+    uint64_t n = await_mutations(&c, job, 100);
+    print_message("mutations counted: %llu; films left: %zu of 4\n", (unsigned long long)n,
+                  mf_local_film_bytes(&owner) / film);
+    assert_int_equal(n, 100);
+    /* Only the other connection's film is left. */
+    assert_int_equal(mf_local_film_bytes(&owner), film);
+    size_t got = 0;
+    float *rgb = mf_local_film_take(other, session + 1, &got);
+    assert_non_null(rgb);
+    assert_int_equal(got, floats);
+    free(rgb);
     mf_client_close(&w);
     mf_client_close(&c);
 }
@@ -502,6 +589,9 @@ int main(void)
             lt_stop),
         cmocka_unit_test_setup_teardown(a_film_in_memory_is_not_taken_by_a_worker_without_the_proof,
                                         start_in_process, stop_in_process),
+        cmocka_unit_test_setup_teardown(
+            a_worker_that_proves_the_process_hands_films_by_token_on_its_connection,
+            start_in_process, stop_in_process),
     };
     return lt_main("test_lease_limits", tests, sizeof(tests) / sizeof(tests[0]));
 }
