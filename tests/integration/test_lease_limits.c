@@ -98,8 +98,10 @@ static void a_lease_no_worker_can_load_fails_its_job(void **state)
 
 /* ---- L3: the role table and a worker's deltas ---------------------------- */
 
-static void send_delta(struct mf_client *w, const Metrofarm__V1__Lease *l, uint64_t seq,
-                       uint64_t mutations)
+/* A delta of l: dense floats (an 8x8 film of zeros), or naming a film
+ * in memory (token), or both. */
+static void send_token(struct mf_client *w, const Metrofarm__V1__Lease *l, uint64_t seq,
+                       uint64_t mutations, uint64_t token, int with_rgb)
 {
     static float rgb[8 * 8 * 3];
     Metrofarm__V1__FilmDelta d = METROFARM__V1__FILM_DELTA__INIT;
@@ -107,9 +109,29 @@ static void send_delta(struct mf_client *w, const Metrofarm__V1__Lease *l, uint6
     d.epoch = l->epoch;
     d.sequence = seq;
     d.mutations = mutations;
-    d.rgb.data = (uint8_t *)rgb;
-    d.rgb.len = sizeof(rgb);
+    d.local_film = token;
+    if (with_rgb) {
+        d.rgb.data = (uint8_t *)rgb;
+        d.rgb.len = sizeof(rgb);
+    }
     wt_send(w, WIRE(FILM_DELTA), &d);
+}
+
+static void send_delta(struct mf_client *w, const Metrofarm__V1__Lease *l, uint64_t seq,
+                       uint64_t mutations)
+{
+    send_token(w, l, seq, mutations, 0, 1);
+}
+
+/* Submits the demo box (8x8, a 60-s budget) from c and returns the Lease
+ * that w, the only worker, then gets (the caller frees it). */
+static mf_envelope_t *submit_for_a_lease(struct mf_client *c, struct mf_client *w, char job[64])
+{
+    Metrofarm__V1__JobOptions o;
+    wt_small_options(&o);
+    o.time_budget = 60;
+    lt_submit_demo(c, &o, job);
+    return wt_expect(w, WIRE(LEASE), 30);
 }
 
 static void a_worker_sends_only_worker_frames_and_plausible_deltas(void **state)
@@ -118,12 +140,8 @@ static void a_worker_sends_only_worker_frames_and_plausible_deltas(void **state)
     struct mf_client c, w;
     lt_client(&c);
     lt_fake_worker(&w);
-    Metrofarm__V1__JobOptions o;
-    wt_small_options(&o);
-    o.time_budget = 60;
     char job[64];
-    lt_submit_demo(&c, &o, job);
-    mf_envelope_t *l = wt_expect(&w, WIRE(LEASE), 30);
+    mf_envelope_t *l = submit_for_a_lease(&c, &w, job);
     assert_int_equal(l->lease->setup->width, 8);
     /* A jump to UINT64_MAX, then more mutations than one second of its
      * chains can make: neither counts. Then a real first delta. */
@@ -290,12 +308,8 @@ static void heartbeats_keep_a_loading_lease_until_the_load_timeout(void **state)
     struct mf_client c, w;
     lt_client(&c);
     lt_fake_worker(&w);
-    Metrofarm__V1__JobOptions o;
-    wt_small_options(&o);
-    o.time_budget = 60;
     char job[64];
-    lt_submit_demo(&c, &o, job);
-    mf_envelope_t *l = wt_expect(&w, WIRE(LEASE), 30);
+    mf_envelope_t *l = submit_for_a_lease(&c, &w, job);
     uint64_t id = l->lease->lease, epoch = l->lease->epoch;
     mf_frame_free(l);
     double t0 = mf_clock_now(), ended = -1;
@@ -366,24 +380,6 @@ static uint64_t await_mutations(struct mf_client *c, const char *job, uint64_t w
     return n;
 }
 
-/* A delta of l naming a film in memory, maybe with dense floats beside. */
-static void send_token(struct mf_client *w, const Metrofarm__V1__Lease *l, uint64_t seq,
-                       uint64_t mutations, uint64_t token, int with_rgb)
-{
-    static float rgb[8 * 8 * 3];
-    Metrofarm__V1__FilmDelta d = METROFARM__V1__FILM_DELTA__INIT;
-    d.lease = l->lease;
-    d.epoch = l->epoch;
-    d.sequence = seq;
-    d.mutations = mutations;
-    d.local_film = token;
-    if (with_rgb) {
-        d.rgb.data = (uint8_t *)rgb;
-        d.rgb.len = sizeof(rgb);
-    }
-    wt_send(w, WIRE(FILM_DELTA), &d);
-}
-
 /* Only a worker of the coordinator's own process may name a film left in
  * memory. One of another process that claims to be (its MAC under its own
  * process's key) is not believed, its deltas naming films count for
@@ -397,12 +393,8 @@ static void a_film_in_memory_counts_only_from_the_coordinators_own_process(void 
     mf_envelope_t *e = raw_worker(&w, "claims-the-same-process", 1, mine);
     assert_int_equal(e->welcome->same_process.len, 0);
     mf_frame_free(e);
-    Metrofarm__V1__JobOptions o;
-    wt_small_options(&o);
-    o.time_budget = 60;
     char job[64];
-    lt_submit_demo(&c, &o, job);
-    mf_envelope_t *l = wt_expect(&w, WIRE(LEASE), 30);
+    mf_envelope_t *l = submit_for_a_lease(&c, &w, job);
     /* Tokens such a worker might guess: the first, and any. */
     const uint64_t tokens[] = {1, 2, UINT64_MAX};
     for (size_t i = 0; i < sizeof(tokens) / sizeof(tokens[0]); i++)
@@ -465,13 +457,7 @@ static int stop_in_process(void **state)
     mf_coord_destroy(inproc);
     inproc = NULL;
     mf_local_film_drop(&owner);
-    char cmd[400];
-    if (getenv("MF_KEEP") == NULL) {
-        snprintf(cmd, sizeof(cmd), "rm -rf %s", lt.dir);
-        assert_int_equal(system(cmd), 0);
-    } else {
-        print_message("kept %s\n", lt.dir);
-    }
+    lt_remove_dir();
     return 0;
 }
 
@@ -495,12 +481,8 @@ static void a_film_in_memory_is_not_taken_by_a_worker_without_the_proof(void **s
     struct mf_client c, w;
     lt_client(&c);
     lt_fake_worker(&w);
-    Metrofarm__V1__JobOptions o;
-    wt_small_options(&o);
-    o.time_budget = 60;
     char job[64];
-    lt_submit_demo(&c, &o, job);
-    mf_envelope_t *l = wt_expect(&w, WIRE(LEASE), 30);
+    mf_envelope_t *l = submit_for_a_lease(&c, &w, job);
     size_t floats = (size_t)l->lease->setup->width * l->lease->setup->height * 3;
     /* Connection numbers run across the process's coordinators: cover the
      * ones this test's connections can have had. */
@@ -541,12 +523,8 @@ static void a_worker_that_proves_the_process_hands_films_by_token_on_its_connect
                                     e->welcome->same_process.len));
     uint64_t session = e->welcome->connection;
     mf_frame_free(e);
-    Metrofarm__V1__JobOptions o;
-    wt_small_options(&o);
-    o.time_budget = 60;
     char job[64];
-    lt_submit_demo(&c, &o, job);
-    mf_envelope_t *l = wt_expect(&w, WIRE(LEASE), 30);
+    mf_envelope_t *l = submit_for_a_lease(&c, &w, job);
     size_t floats = (size_t)l->lease->setup->width * l->lease->setup->height * 3;
     size_t film = floats * sizeof(float);
     uint64_t other = leave(session + 1, floats), beside = leave(session, floats);

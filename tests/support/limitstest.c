@@ -80,11 +80,8 @@ int lt_start_short_retention(void **state)
     return 0;
 }
 
-int lt_stop(void **state)
+void lt_remove_dir(void)
 {
-    (void)state;
-    farmtest_terminate(lt.child);
-    lt.child = 0;
     char cmd[400];
     if (getenv("MF_KEEP") == NULL) {
         snprintf(cmd, sizeof(cmd), "rm -rf %s", lt.dir);
@@ -92,6 +89,14 @@ int lt_stop(void **state)
     } else {
         print_message("kept %s\n", lt.dir);
     }
+}
+
+int lt_stop(void **state)
+{
+    (void)state;
+    farmtest_terminate(lt.child);
+    lt.child = 0;
+    lt_remove_dir();
     return 0;
 }
 

@@ -30,6 +30,8 @@ int lt_start_short_retention(void **state);
 /* cmocka teardown: stops the coordinator, removes its folder (unless
  * MF_KEEP is set). */
 int lt_stop(void **state);
+/* Removes lt.dir (kept, and named, when MF_KEEP is set). */
+void lt_remove_dir(void);
 
 /* Connects as a client, or as a fake worker "fake" with one core. */
 void lt_client(struct mf_client *c);
