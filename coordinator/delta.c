@@ -46,10 +46,6 @@ static int dense_copy(struct peer *p, struct job *j, const Metrofarm__V1__FilmDe
     return 0;
 }
 
-/* How a delta's film came: tiles staged from its parts, dense floats in
- * the frame, or left in memory by a worker of this process. */
-enum film_kind { FILM_TILED, FILM_DENSE, FILM_LOCAL };
-
 /* A film left in memory (1.6), taken out by its token: from a worker that
  * proved it is of this process, left under its connection, the film's
  * exact size, alone in its delta (no floats, tiles or parts). The
@@ -81,10 +77,11 @@ static float *take_local_film(struct peer *p, struct job *j, const Metrofarm__V1
 
 /* d is the delta's final part: its counters. The (lease, epoch, sequence)
  * checks run here, on the loop; the film goes to the thread pool
- * (merge.c), and is counted (and logged) once added. A local film (kind
- * FILM_LOCAL) is *local's, and becomes the merge's. */
-static void admit_delta(struct peer *p, struct job *j, const Metrofarm__V1__FilmDelta *d,
-                        enum film_kind kind, float **local, size_t local_floats)
+ * (merge.c), and is counted (and logged) once added. The film is the
+ * stage's tiles (tiled), a film left in memory (local not NULL: *local,
+ * which becomes the merge's), or the frame's dense floats. */
+static void admit_delta(struct peer *p, struct job *j, const Metrofarm__V1__FilmDelta *d, int tiled,
+                        float **local, size_t local_floats)
 {
     struct mf_coord *co = p->co;
     struct mf_delta md = {.lease = d->lease,
@@ -105,12 +102,12 @@ static void admit_delta(struct peer *p, struct job *j, const Metrofarm__V1__Film
     if (l)
         md.max_mutations = mf_admission_max_mutations((size_t)l->count, md.now - l->heard_at);
     /* Receipt: when the delta's first part came. */
-    double received = kind == FILM_TILED ? p->stage_at : md.now;
+    double received = tiled ? p->stage_at : md.now;
     struct merge_item *m = l ? merge_item_new(j, l->group, p) : NULL;
-    int rc = 0;
-    if (m && kind == FILM_TILED) {
+    int rc = 0, in_memory = local != NULL;
+    if (m && tiled) {
         delta_stage_take(&p->stage, m);
-    } else if (m && kind == FILM_LOCAL) {
+    } else if (m && local) {
         m->rgb = *local;
         m->floats = local_floats;
         *local = NULL;
@@ -129,7 +126,7 @@ static void admit_delta(struct peer *p, struct job *j, const Metrofarm__V1__Film
         mf_sched_renew(&j->sj, d->lease, d->epoch, p->worker_id, md.now, co->opt.lease_timeout);
         m->d = md;
         m->d.now = received;
-        j->deltas_in_memory += kind == FILM_LOCAL;
+        j->deltas_in_memory += in_memory;
         merge_submit(m);
         return;
     }
@@ -160,7 +157,7 @@ void delta_on_film(struct peer *p, const Metrofarm__V1__FilmDelta *d)
         size_t floats = 0;
         float *local = take_local_film(p, j, d, &floats);
         if (local)
-            admit_delta(p, j, d, FILM_LOCAL, &local, floats);
+            admit_delta(p, j, d, 0, &local, floats);
         free(local);
     } else if (d->tile_size > 0) {
         /* Protocol 1.2: tiles, maybe in parts; only the final part goes
@@ -171,10 +168,10 @@ void delta_on_film(struct peer *p, const Metrofarm__V1__FilmDelta *d)
         if (rc == 0)
             return;
         if (rc == 1)
-            admit_delta(p, j, d, FILM_TILED, NULL, 0);
+            admit_delta(p, j, d, 1, NULL, 0);
     } else if (d->rgb.len > 0 || d->mutations > 0) {
         /* A lease handed back unrendered carries no film: nothing to merge. */
-        admit_delta(p, j, d, FILM_DENSE, NULL, 0);
+        admit_delta(p, j, d, 0, NULL, 0);
     }
     struct mf_lease *l = mf_sched_find(&j->sj, d->lease);
     int refused = d->last && d->refused && d->refused[0];

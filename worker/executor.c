@@ -220,10 +220,10 @@ static int delta_due(const struct mf_worker *w, const struct wlease *l, double p
 
 /* The deltas due after a round, taken under w->lock, are encoded outside
  * it (the loop thread's heartbeats need the lock), then queued. */
-static void send_round(struct mf_worker *w, struct wlease **ls, size_t n)
+static void send_round(struct mf_worker *w, struct wlease **ls, size_t n, double period)
 {
     struct wdelta *taken = NULL, **tail = &taken;
-    double now = mf_clock_now(), period = delta_period(w, ls, n);
+    double now = mf_clock_now();
     pthread_mutex_lock(&w->lock);
     for (size_t i = 0; i < n; i++)
         if (ls[i]->state != LEASE_ENDED) {
@@ -349,10 +349,8 @@ static double run_round(struct mf_worker *w, struct wlease **ls, size_t n, size_
 }
 
 /* Rounds of about a delta period. */
-static uint64_t next_per_chain(const struct mf_worker *w, struct wlease **ls, size_t n,
-                               uint64_t per_chain, double dt)
+static uint64_t next_per_chain(uint64_t per_chain, double period, double dt)
 {
-    double period = delta_period(w, ls, n);
     double f = fmin(fmax(period / fmax(dt, 1e-6), 0.5), 4.0);
     return (uint64_t)fmax(1.0, fmin((double)per_chain * f, 1e7));
 }
@@ -400,7 +398,8 @@ static void *on_executor_thread(void *arg)
             per_chain = cap;
         int advanced = 0;
         double dt = run_round(w, ls, n, most, per_chain, &advanced);
-        send_round(w, ls, n);
+        double period = delta_period(w, ls, n);
+        send_round(w, ls, n, period);
         uv_async_send(&w->wake);
         if (!advanced) {
             pause_after_idle_round(w, gen);
@@ -408,7 +407,7 @@ static void *on_executor_thread(void *arg)
         }
         /* A cut round's time says nothing of a whole one's. */
         if (!atomic_load(&w->cut))
-            per_chain = next_per_chain(w, ls, n, per_chain, dt);
+            per_chain = next_per_chain(per_chain, period, dt);
     }
     free(ls);
     return NULL;

@@ -44,11 +44,13 @@ struct wdelta {
  * NULL when out of memory (the film is then kept for the next one). Under
  * w->lock. */
 struct wdelta *mf_wdelta_take(struct mf_worker *w, struct wlease *l, double seconds, int last);
-/* Makes m's frames (m NULL: nothing): tiles compressed, one dense frame,
- * or for a coordinator of this process one frame naming the film, which
- * is left in memory when it is sent. The executor calls it outside w->lock, before pushing m, so
- * that a 4K film's compression does not hold up the loop thread's heartbeats. Returns 0 or
- * MF_ENOMEM (m must then be freed, not pushed). */
+/* Takes the lease's film into m, then makes m's frames (m NULL:
+ * nothing): tiles compressed, one dense frame, or for a coordinator of
+ * this process one frame naming the film, which is left in memory when it
+ * is sent. The executor calls it outside w->lock, before pushing m, so
+ * that a 4K film's compression does not hold up the loop thread's
+ * heartbeats. Returns 0 or MF_ENOMEM (m must then be freed, not
+ * pushed). */
 int mf_wdelta_encode(struct mf_worker *w, struct wdelta *m);
 /* Queues m (NULL: nothing), encoded, for the loop; takes ownership. Under
  * w->lock. */

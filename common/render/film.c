@@ -16,7 +16,7 @@ int mf_film_init(struct mf_film *film, int width, int height)
     film->height = height;
     film->nonfinite = 0;
     size_t n = (size_t)width * (size_t)height * 3;
-    if (n > (SIZE_MAX - 63) / sizeof(double))
+    if (n > SIZE_MAX / sizeof(double))
         return MF_ENOMEM;
     /* Written, not calloc'd: a fresh mapping's pages are the shared zero
      * page until written, and a splat reads its pixel before it writes, so
@@ -25,11 +25,10 @@ int mf_film_init(struct mf_film *film, int width, int height)
      * page: 10 % of a 1024x1024 job's time in a profile). mf_alloc_film
      * (cache lines; huge pages for large films), because compilers turn
      * malloc and memset into calloc. */
-    size_t bytes = (n * sizeof(double) + 63) / 64 * 64;
-    film->rgb = mf_alloc_film(bytes);
+    film->rgb = mf_alloc_film(n * sizeof(double));
     if (film->rgb == NULL)
         return MF_ENOMEM;
-    memset(film->rgb, 0, bytes);
+    memset(film->rgb, 0, n * sizeof(double));
     return 0;
 }
 

@@ -334,40 +334,6 @@ static void heartbeats_keep_a_loading_lease_until_the_load_timeout(void **state)
 
 /* ---- films left in memory (1.6) ------------------------------------------- */
 
-/* A raw worker handshake; with prove, its Auth carries the same-process
- * MAC of the challenge. Writes its Hello nonce; returns the Welcome (the
- * caller frees it). */
-static mf_envelope_t *raw_worker(struct mf_client *w, const char *name, int prove,
-                                 uint8_t mine[MF_NONCE_BYTES])
-{
-    wt_wrap_fd(w, wt_connect(lt.addr));
-    uint8_t nonce[MF_NONCE_BYTES], mac[MF_MAC_BYTES], claim[MF_MAC_BYTES];
-    assert_int_equal(mf_auth_nonce(mine), 0);
-    Metrofarm__V1__Hello h = METROFARM__V1__HELLO__INIT;
-    h.role = METROFARM__V1__ROLE__ROLE_WORKER;
-    h.major = MF_PROTO_MAJOR;
-    h.minor = MF_PROTO_MINOR;
-    h.cores = 1;
-    h.name = (char *)name;
-    h.nonce.data = mine;
-    h.nonce.len = MF_NONCE_BYTES;
-    wt_send(w, WIRE(HELLO), &h);
-    mf_envelope_t *e = wt_expect(w, WIRE(CHALLENGE), 10);
-    memcpy(nonce, e->challenge->nonce.data, MF_NONCE_BYTES);
-    mf_frame_free(e);
-    mf_auth_mac("worker-secret", nonce, MF_NONCE_BYTES, mac);
-    Metrofarm__V1__Auth a = METROFARM__V1__AUTH__INIT;
-    a.mac.data = mac;
-    a.mac.len = sizeof(mac);
-    if (prove) {
-        assert_int_equal(mf_local_film_prove(MF_LOCAL_WORKER, nonce, claim), 0);
-        a.same_process.data = claim;
-        a.same_process.len = sizeof(claim);
-    }
-    wt_send(w, WIRE(AUTH), &a);
-    return wt_expect(w, WIRE(WELCOME), 10);
-}
-
 /* The job's mutations once they reach want (bounded: 20 s). Deltas on one
  * stream are handled in order, so those sent before the one that makes
  * want have been handled too. */
@@ -389,8 +355,9 @@ static void a_film_in_memory_counts_only_from_the_coordinators_own_process(void 
     (void)state;
     struct mf_client c, w;
     lt_client(&c);
-    uint8_t mine[MF_NONCE_BYTES];
-    mf_envelope_t *e = raw_worker(&w, "claims-the-same-process", 1, mine);
+    uint8_t nonce[MF_NONCE_BYTES], mine[MF_NONCE_BYTES];
+    mf_envelope_t *e = wt_handshake_welcome(&w, lt.addr, METROFARM__V1__ROLE__ROLE_WORKER,
+                                            "worker-secret", 1, nonce, mine);
     assert_int_equal(e->welcome->same_process.len, 0);
     mf_frame_free(e);
     char job[64];
@@ -517,8 +484,9 @@ static void a_worker_that_proves_the_process_hands_films_by_token_on_its_connect
     (void)state;
     struct mf_client c, w;
     lt_client(&c);
-    uint8_t mine[MF_NONCE_BYTES];
-    mf_envelope_t *e = raw_worker(&w, "same-process", 1, mine);
+    uint8_t nonce[MF_NONCE_BYTES], mine[MF_NONCE_BYTES];
+    mf_envelope_t *e = wt_handshake_welcome(&w, lt.addr, METROFARM__V1__ROLE__ROLE_WORKER,
+                                            "worker-secret", 1, nonce, mine);
     assert_true(mf_local_film_check(MF_LOCAL_COORDINATOR, mine, e->welcome->same_process.data,
                                     e->welcome->same_process.len));
     uint64_t session = e->welcome->connection;

@@ -12,6 +12,7 @@
 #include <cmocka.h>
 
 #include "base/clock.h"
+#include "net/local_film.h"
 
 void wt_wrap_fd(struct mf_client *c, int fd)
 {
@@ -66,11 +67,11 @@ void wt_send(struct mf_client *c, int kind, void *body)
     assert_int_equal(mf_client_send(c, &env), 0);
 }
 
-void wt_handshake(struct mf_client *c, const char *addr, int role, const char *token,
-                  uint8_t nonce[MF_NONCE_BYTES])
+mf_envelope_t *wt_handshake_welcome(struct mf_client *c, const char *addr, int role,
+                                    const char *token, int same_process,
+                                    uint8_t nonce[MF_NONCE_BYTES], uint8_t mine[MF_NONCE_BYTES])
 {
     wt_wrap_fd(c, wt_connect(addr));
-    uint8_t mine[MF_NONCE_BYTES];
     assert_int_equal(mf_auth_nonce(mine), 0);
     Metrofarm__V1__Hello h = METROFARM__V1__HELLO__INIT;
     h.role = (Metrofarm__V1__Role)role;
@@ -78,24 +79,36 @@ void wt_handshake(struct mf_client *c, const char *addr, int role, const char *t
     h.minor = MF_PROTO_MINOR;
     h.cores = 1;
     h.nonce.data = mine;
-    h.nonce.len = sizeof(mine);
+    h.nonce.len = MF_NONCE_BYTES;
     wt_send(c, WIRE(HELLO), &h);
     mf_envelope_t *e = wt_expect(c, WIRE(CHALLENGE), 10);
     assert_int_equal(e->challenge->nonce.len, MF_NONCE_BYTES);
     memcpy(nonce, e->challenge->nonce.data, MF_NONCE_BYTES);
     mf_frame_free(e);
     if (token == NULL)
-        return;
-    uint8_t mac[MF_MAC_BYTES];
+        return NULL;
+    uint8_t mac[MF_MAC_BYTES], claim[MF_MAC_BYTES];
     mf_auth_mac(token, nonce, MF_NONCE_BYTES, mac);
     Metrofarm__V1__Auth a = METROFARM__V1__AUTH__INIT;
     a.mac.data = mac;
     a.mac.len = sizeof(mac);
+    if (same_process) {
+        assert_int_equal(mf_local_film_prove(MF_LOCAL_WORKER, nonce, claim), 0);
+        a.same_process.data = claim;
+        a.same_process.len = sizeof(claim);
+    }
     wt_send(c, WIRE(AUTH), &a);
     e = wt_expect(c, WIRE(WELCOME), 10);
     /* A serial number, not a heap address (L1). */
     assert_true(e->welcome->connection > 0 && e->welcome->connection < 100000);
-    mf_frame_free(e);
+    return e;
+}
+
+void wt_handshake(struct mf_client *c, const char *addr, int role, const char *token,
+                  uint8_t nonce[MF_NONCE_BYTES])
+{
+    uint8_t mine[MF_NONCE_BYTES];
+    mf_frame_free(wt_handshake_welcome(c, addr, role, token, 0, nonce, mine));
 }
 
 void wt_sync(struct mf_client *c)

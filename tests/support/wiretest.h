@@ -30,6 +30,12 @@ void wt_send(struct mf_client *c, int kind, void *body);
  * coordinator's nonce. token NULL stops after the Challenge. */
 void wt_handshake(struct mf_client *c, const char *addr, int role, const char *token,
                   uint8_t nonce[MF_NONCE_BYTES]);
+/* The same, writing our Hello nonce too and returning the Welcome (the
+ * caller frees it); with same_process, the Auth also carries the MAC that
+ * proves this process (protocol 1.6, net/local_film.h). */
+mf_envelope_t *wt_handshake_welcome(struct mf_client *c, const char *addr, int role,
+                                    const char *token, int same_process,
+                                    uint8_t nonce[MF_NONCE_BYTES], uint8_t mine[MF_NONCE_BYTES]);
 /* A round trip: every frame sent before it has been handled. */
 void wt_sync(struct mf_client *c);
 /* Submits files (each the given blob) and returns the reply (Error or
